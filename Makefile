@@ -1,0 +1,37 @@
+# The two commands of the README:
+#   make run    regenerate, compile, and run the main job
+#   make test   the whole test suite (and the check that generated/ is current)
+# Each sets up what it needs: system packages (gcc) and a virtual environment.
+PYTHON ?= python3
+VENV   := .venv
+PY     := $(VENV)/bin/python
+STAMP  := $(VENV)/.installed
+
+.PHONY: run test bench generate check clean system-deps
+
+system-deps:
+	@./.ci/system-deps
+
+$(STAMP): pyproject.toml constraints.txt | system-deps
+	$(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install --quiet -c constraints.txt -e '.[test]'
+	@touch $(STAMP)
+
+run: $(STAMP)
+	$(PY) -m modelgen summary
+
+test: $(STAMP)
+	$(PY) -m modelgen check
+	$(PY) -m pytest -q
+
+bench: $(STAMP)
+	$(PY) -m modelgen bench
+
+generate: $(STAMP)
+	$(PY) -m modelgen generate
+
+check: $(STAMP)
+	$(PY) -m modelgen check
+
+clean:
+	rm -rf build .pytest_cache

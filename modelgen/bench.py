@@ -1,0 +1,90 @@
+"""``python -m modelgen bench``: generation and compile times, code size,
+operation counts and host time per call of each generated function.
+
+Times per call are measured in C (a harness rendered from ``bench.c.j2`` and
+linked with the generated code), best of several batches of at least 20 ms.
+"""
+from __future__ import annotations
+
+import subprocess
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from .codegen import _env, render
+from .compiled import CFLAGS, compiler
+from .model import build_model
+from .params import Params
+
+
+def _sample_inputs(model, params: Params) -> dict[str, list[np.ndarray]]:
+    """Plausible inputs: a tilted pose off home with some velocity."""
+    q = params.home_pose + np.array([0.01, -0.02, 0.04, 0.05, -0.04, 0.1])
+    qd = np.array([0.1, -0.2, 0.15, 0.5, -0.3, 0.7])
+    u = np.array([0.3, 0.1, -0.2, 1.0, 0.5, -0.4])
+    F = np.array(model.fl_forces(q, qd, u)).ravel()
+    s = np.array(model.leg_lengths(q)).ravel()
+    xi = np.concatenate([q, qd])
+    return {"leg_lengths": [q], "leg_jacobian": [q], "mass_matrix": [q],
+            "bias_forces": [q, qd], "gravity_forces": [q], "inverse_dynamics": [q, qd, u],
+            "forward_dynamics": [q, qd, F], "fl_forces": [q, qd, u], "measurement": [xi],
+            "measurement_jacobian": [xi], "fk_newton": [s, params.home_pose],
+            "plant_step": [xi, F]}
+
+
+def run_benchmark(params: Params, repeats: int = 5) -> int:
+    t0 = time.perf_counter()
+    model = build_model(params)
+    t1 = time.perf_counter()
+    files = render(params, model)
+    t2 = time.perf_counter()
+    inputs = _sample_inputs(model, params)
+    funcs = []
+    for name, f in zip(model.GENERATED, model.generated_functions()):
+        vals = np.concatenate([np.ravel(v, order="F") for v in inputs[name]])
+        in_sizes = [f.nnz_in(i) for i in range(f.n_in())]
+        out_sizes = [f.nnz_out(i) for i in range(f.n_out())]
+        funcs.append(dict(name=name, c_name=f.name(), n_in_total=int(sum(in_sizes)),
+                          n_out_total=int(sum(out_sizes)),
+                          in_values=", ".join(repr(float(v)) for v in vals),
+                          in_offsets=np.cumsum([0] + in_sizes[:-1]).tolist(),
+                          out_offsets=np.cumsum([0] + out_sizes[:-1]).tolist()))
+    harness = _env.get_template("bench.c.j2").render(functions=funcs, repeats=repeats)
+    cc = compiler()
+    with tempfile.TemporaryDirectory(prefix="modelgen-bench-") as tmp:
+        tmp = Path(tmp)
+        for n, data in files.items():
+            (tmp / n).write_bytes(data)
+        (tmp / "bench.c").write_text(harness)
+        t3 = time.perf_counter()
+        subprocess.run([cc, *CFLAGS, "-o", str(tmp / "libstewart.so"), str(tmp / "stewart.c"),
+                        "-lm"], check=True)
+        t4 = time.perf_counter()
+        subprocess.run([cc, "-O2", "-std=c99", "-c", "-o", str(tmp / "stewart.o"),
+                        str(tmp / "stewart.c")], check=True)
+        subprocess.run([cc, "-O2", "-std=c99", "-o", str(tmp / "bench"), str(tmp / "bench.c"),
+                        str(tmp / "stewart.o"), "-lm"], check=True)
+        out = subprocess.run([str(tmp / "bench")], check=True, capture_output=True,
+                             text=True).stdout
+    per_call = {line.split()[0]: float(line.split()[1]) for line in out.splitlines()}
+    c_bytes = len(files["stewart.c"])
+    c_lines = files["stewart.c"].count(b"\n")
+    gen_total = t2 - t0
+    print(f"parameters: {params.source_name} (sha256 {params.sha256[:12]})")
+    print(f"build symbolic model:     {t1 - t0:8.3f} s")
+    print(f"generate C (render):      {t2 - t1:8.3f} s")
+    print(f"compile {' '.join(CFLAGS)}: {t4 - t3:8.3f} s")
+    print(f"regenerate + compile:     {gen_total + (t4 - t3):8.3f} s   (target < 10 s)")
+    print(f"stewart.c:                {c_bytes / 1024:8.1f} KiB, {c_lines} lines")
+    print()
+    print(f"{'function':22s} {'operations':>10s} {'host time/call':>15s}")
+    from .codegen import operation_count
+    for name, f in zip(model.GENERATED, model.generated_functions()):
+        t = per_call[name]
+        print(f"{name:22s} {operation_count(f):10d} {t * 1e6:12.3f} us")
+    print()
+    print("fl_forces target < 1 us on the host: "
+          f"{'met' if per_call['fl_forces'] < 1e-6 else 'NOT met'} ({per_call['fl_forces'] * 1e6:.3f} us)")
+    return 0

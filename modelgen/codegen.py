@@ -1,0 +1,247 @@
+"""Emit the model as C: CasADi's code generator for the functions, Jinja2 for the rest.
+
+Output folder (``generated/`` by default), owned entirely by the generator:
+
+- ``stewart.c``, ``stewart.h``: every function of :data:`Model.GENERATED` as
+  ``stewart_<name>`` with CasADi's calling convention
+  ``int f(const double** arg, double** res, long long* iw, double* w, int mem)``
+  and ``stewart_<name>_SZ_{ARG,RES,IW,W}`` macros sizing all work memory;
+- ``stewart_params.h``: dimensions, limits, gains and covariances as constants;
+- ``manifest.json``: each function's inputs, outputs, shapes, operation count
+  and work sizes, the parameter file's hash and the CasADi version.
+
+Generation is deterministic and atomic: everything is written into a temporary
+folder beside the output, which replaces the output only when all succeeded.
+"""
+from __future__ import annotations
+
+import json
+import os
+import re
+import shutil
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path
+
+import casadi as cs
+import jinja2
+import numpy as np
+
+from . import __version__
+from .control_design import ekf_prediction_matrices, lqr_gain
+from .model import NLEG, NQ, NX, NY, PREFIX, Model, build_model
+from .params import Params
+
+BASENAME = "stewart"
+GENERATED_FILES = ("manifest.json", "stewart.c", "stewart.h", "stewart_params.h")
+CASADI_INT = "long long int"   # not "int": casadi.external breaks on it (casadi#2616)
+CODEGEN_OPTIONS = {"with_header": True, "avoid_stack": True, "casadi_int": CASADI_INT,
+                   "verbose": False}
+
+_env = jinja2.Environment(loader=jinja2.PackageLoader("modelgen", "templates"),
+                          undefined=jinja2.StrictUndefined, keep_trailing_newline=True,
+                          trim_blocks=False, lstrip_blocks=False)
+
+_DOCS = {
+    "leg_lengths": "leg lengths s(q), m",
+    "leg_jacobian": "leg Jacobian J = ds/dq",
+    "mass_matrix": "mass matrix M(q) of the Lagrangian",
+    "bias_forces": "bias h(q, qd) = C(q, qd) qd + G(q)",
+    "gravity_forces": "gravity term G(q)",
+    "inverse_dynamics": "tau = M(q) qdd + h(q, qd)",
+    "forward_dynamics": "qdd = M^-1 (J^T F - h)",
+    "fl_forces": "feedback-linearizing leg forces F = J^-T (M u + h), N",
+    "measurement": "measurement y = (s(q), r, omega_p(r, rdot))",
+    "measurement_jacobian": "measurement Jacobian dy/dxi",
+    "fk_newton": "forward kinematics by Newton iterations from q0; converged flag, "
+                 "iteration count, max leg-length residual (m)",
+    "plant_step": "state after one sample time under constant F (RK4 sub-steps)",
+}
+
+
+class GenerationError(RuntimeError):
+    """The generator could not produce or place its output."""
+
+
+@dataclass
+class CheckResult:
+    differing: list[str]
+    missing: list[str]
+    extra: list[str]
+
+    @property
+    def ok(self) -> bool:
+        return not (self.differing or self.missing or self.extra)
+
+
+def _fmt(x: float) -> str:
+    """Lossless C literal of a double (repr is the shortest round-trip form)."""
+    x = float(x)
+    if not np.isfinite(x):
+        raise GenerationError(f"non-finite constant {x!r}")
+    s = repr(x)
+    return s if any(c in s for c in ".en") else s + ".0"
+
+
+def _array(name: str, a: np.ndarray, doc: str) -> dict:
+    a = np.atleast_2d(np.asarray(a, dtype=float))
+    rows, cols = a.shape
+    lines = [", ".join(_fmt(v) for v in a[:, j]) + "," for j in range(cols)]
+    return dict(name=name, doc=doc, rows=rows, cols=cols, size=rows * cols, lines=lines)
+
+
+def _header_context(params: Params) -> dict:
+    return dict(modelgen_version=__version__, casadi_version=cs.__version__,
+                params_name=params.source_name, params_sha256=params.sha256)
+
+
+def _header(params: Params, style: str) -> str:
+    ctx = _header_context(params)
+    if style == "c":
+        ctx.update(open="/*", cont=" *", close=" */")
+    return _env.get_template("file_header.j2").render(**ctx)
+
+
+def _io(f: cs.Function, inputs: bool) -> list[dict]:
+    n = f.n_in() if inputs else f.n_out()
+    out = []
+    for i in range(n):
+        sp = f.sparsity_in(i) if inputs else f.sparsity_out(i)
+        name = f.name_in(i) if inputs else f.name_out(i)
+        out.append({"name": name, "shape": [sp.size1(), sp.size2()]})
+    return out
+
+
+def operation_count(f: cs.Function) -> int:
+    """Scalar operations of ``f`` with every call inlined (SX instructions)."""
+    return int(f.expand().n_instructions()) if f.is_a("MXFunction") else int(f.n_instructions())
+
+
+def _work_sizes(header: str, c_name: str) -> dict:
+    sizes = {}
+    for key in ("ARG", "RES", "IW", "W"):
+        m = re.search(rf"#define {c_name}_SZ_{key} (\d+)", header)
+        if not m:
+            raise GenerationError(f"{c_name}_SZ_{key} missing from the generated header")
+        sizes[key.lower()] = int(m.group(1))
+    return sizes
+
+
+def render(params: Params, model: Model | None = None) -> dict[str, bytes]:
+    """Every output file's bytes, keyed by file name (nothing is written)."""
+    model = build_model(params) if model is None else model
+    with tempfile.TemporaryDirectory(prefix="modelgen-cg-") as tmp:
+        cg = cs.CodeGenerator(BASENAME + ".c", CODEGEN_OPTIONS)
+        for f in model.generated_functions():
+            cg.add(f)
+        cg.generate(tmp + os.sep)
+        c_src = Path(tmp, BASENAME + ".c").read_text()
+        c_hdr = Path(tmp, BASENAME + ".h").read_text()
+    if tmp in c_src or tmp in c_hdr:
+        raise GenerationError("the generated code names a temporary path")
+    c_header = _header(params, "c")
+    files = {BASENAME + ".c": c_header + c_src, BASENAME + ".h": c_header + c_hdr}
+
+    k = lqr_gain(params)
+    ad, bd = ekf_prediction_matrices(params)
+    p = params
+    arrays = [
+        _array("STEWART_BASE_JOINTS", p.base_joints.T, "base joints b_i in {B}, column i = leg i, m"),
+        _array("STEWART_PLATFORM_JOINTS", p.platform_joints.T,
+               "platform joints p_i in {P}, column i = leg i, m"),
+        _array("STEWART_HOME_POSE", p.home_pose.reshape(-1, 1), "home pose q"),
+        _array("STEWART_LQR_GAIN", k, "LQR gain K of the double integrator, u = -K (xi - xi_des)"),
+        _array("STEWART_LQR_STATE_WEIGHT", p.state_weight, "LQR state weight N"),
+        _array("STEWART_LQR_INPUT_WEIGHT", p.input_weight, "LQR input weight O"),
+        _array("STEWART_EKF_A", ad, "EKF prediction A_d = [[I, dt I], [0, I]]"),
+        _array("STEWART_EKF_B", bd, "EKF prediction B_d = [[0], [dt I]]"),
+        _array("STEWART_EKF_PROCESS_NOISE", p.process_noise, "EKF process noise covariance"),
+        _array("STEWART_EKF_MEASUREMENT_NOISE", p.measurement_noise,
+               "EKF measurement noise covariance"),
+        _array("STEWART_EKF_INITIAL_COVARIANCE", p.initial_covariance,
+               "EKF initial state covariance P0"),
+    ]
+    ctx = _header_context(params)
+    ctx.update(open="/*", cont=" *", close=" */", nq=NQ, nx=NX, ny=NY, nleg=NLEG,
+               sample_time=_fmt(p.sample_time), plant_substeps=p.plant_substeps,
+               gravity=_fmt(p.gravity), min_length=_fmt(p.min_length),
+               max_length=_fmt(p.max_length), min_force=_fmt(p.min_force),
+               max_force=_fmt(p.max_force), fk_max_iterations=p.fk_max_iterations,
+               fk_tolerance=_fmt(p.fk_tolerance), arrays=arrays)
+    files["stewart_params.h"] = _env.get_template("stewart_params.h.j2").render(**ctx)
+
+    functions = []
+    for name, f in zip(model.GENERATED, model.generated_functions()):
+        functions.append(dict(name=name, c_name=f.name(), doc=_DOCS[name],
+                              inputs=_io(f, True), outputs=_io(f, False),
+                              operations=operation_count(f),
+                              work=_work_sizes(c_hdr, f.name())))
+    header_text = (f"Generated by modelgen {__version__} with CasADi {cs.__version__} from "
+                   f"parameters {p.source_name} (sha256 {p.sha256}). Do not edit: change the "
+                   "parameters and run `python -m modelgen generate`.")
+    ctx = _header_context(params)
+    ctx.update(header_text=header_text, casadi_int=CASADI_INT, functions=functions)
+    manifest = _env.get_template("manifest.json.j2").render(**ctx)
+    json.loads(manifest)   # the template must produce valid JSON
+    files["manifest.json"] = manifest
+    assert tuple(sorted(files)) == GENERATED_FILES
+    return {name: text.encode("utf-8") for name, text in files.items()}
+
+
+def _check_owned(out: Path) -> None:
+    if out.exists():
+        if not out.is_dir():
+            raise GenerationError(f"{out} exists and is not a folder")
+        foreign = sorted(p.name for p in out.iterdir() if p.name not in GENERATED_FILES)
+        if foreign:
+            raise GenerationError(
+                f"{out} holds files the generator did not write ({', '.join(foreign)}); "
+                "it replaces the whole folder, so move them away or choose another --out")
+
+
+def write(files: dict[str, bytes], out: str | Path) -> None:
+    """Replace folder ``out`` with ``files``, atomically as far as the OS allows.
+
+    Files go into a temporary sibling folder that is renamed into place; the
+    previous folder is kept until the new one is in place.
+    """
+    out = Path(out)
+    _check_owned(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.new-", dir=out.parent))
+    old = None
+    try:
+        for name, data in files.items():
+            (tmp / name).write_bytes(data)
+        os.chmod(tmp, 0o755)
+        if out.exists():
+            old = Path(tempfile.mkdtemp(prefix=f".{out.name}.old-", dir=out.parent))
+            os.rmdir(old)
+            os.rename(out, old)
+        os.rename(tmp, out)
+    except BaseException:
+        if old is not None and not out.exists():
+            os.rename(old, out)
+            old = None
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    if old is not None:
+        shutil.rmtree(old, ignore_errors=True)
+
+
+def generate(params: Params, out: str | Path) -> dict[str, bytes]:
+    """Render and write the output folder; returns the files written."""
+    files = render(params)
+    write(files, out)
+    return files
+
+
+def check(params: Params, out: str | Path) -> CheckResult:
+    """Compare folder ``out`` with what ``params`` produce, byte for byte."""
+    files = render(params)
+    out = Path(out)
+    present = {p.name for p in out.iterdir()} if out.is_dir() else set()
+    differing = sorted(n for n in files if n in present and (out / n).read_bytes() != files[n])
+    missing = sorted(n for n in files if n not in present)
+    extra = sorted(present - set(files))
+    return CheckResult(differing, missing, extra)

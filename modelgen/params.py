@@ -1,0 +1,414 @@
+"""Platform parameter files (TOML): loading and validation.
+
+A parameter file describes one platform completely; see ``default_params.toml``
+for the format, with every key documented. :func:`load_params` returns a frozen
+:class:`Params`; every problem found is reported at once in one
+:class:`ParameterError` whose lines name the field, the value and the rule.
+"""
+from __future__ import annotations
+
+import hashlib
+import math
+import tomllib
+import warnings
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+DEFAULT_PARAMS_PATH = Path(__file__).with_name("default_params.toml")
+SCHEMA_VERSION = 1
+LEG_ENERGY_MODELS = ("complete", "paper_b9")
+#: Two joints closer than this (m) are taken as coincident.
+JOINT_MIN_SEPARATION = 1e-6
+
+
+class ParameterError(ValueError):
+    """A parameter file breaks one or more rules; ``problems`` lists them."""
+
+    def __init__(self, source: str, problems: list[str]):
+        self.source = source
+        self.problems = list(problems)
+        lines = "\n".join(f"  - {p}" for p in problems)
+        super().__init__(f"invalid parameters in {source}:\n{lines}")
+
+
+class ParameterWarning(UserWarning):
+    """A parameter is allowed but physically suspect."""
+
+
+@dataclass(frozen=True)
+class Params:
+    """Validated platform parameters, SI units.
+
+    Arrays: ``base_joints``, ``platform_joints`` (6, 3), row i the joint of leg i
+    in {B} and {P}; ``platform_inertia`` (3, 3) about the COM in {P};
+    ``platform_com`` (3,); ``home_pose`` (6,) q = (x, y, z, phi, theta, psi);
+    ``state_weight`` N (12, 12); ``input_weight`` O (6, 6); ``process_noise``,
+    ``measurement_noise``, ``initial_covariance`` (12, 12).
+    """
+
+    base_joints: np.ndarray
+    platform_joints: np.ndarray
+    platform_mass: float
+    platform_inertia: np.ndarray
+    platform_com: np.ndarray
+    leg_energy: str
+    bottom_mass: float
+    bottom_com_distance: float
+    bottom_inertia: float
+    top_mass: float
+    top_com_distance: float
+    top_inertia: float
+    min_length: float
+    max_length: float
+    min_force: float
+    max_force: float
+    gravity: float
+    sample_time: float
+    plant_substeps: int
+    home_pose: np.ndarray
+    state_weight: np.ndarray
+    input_weight: np.ndarray
+    process_noise: np.ndarray
+    measurement_noise: np.ndarray
+    initial_covariance: np.ndarray
+    fk_max_iterations: int
+    fk_tolerance: float
+    source_name: str = "<memory>"
+    sha256: str = ""
+    raw: dict = field(default_factory=dict, repr=False, compare=False)
+
+    def replace(self, **changes) -> "Params":
+        """A copy with some fields changed (e.g. massless legs for a test)."""
+        from dataclasses import replace
+
+        return replace(self, **changes)
+
+
+# ---------------------------------------------------------------------------
+# schema: section -> key -> kind ("required" keys have no default)
+
+_GEOMETRY_PAIRS = ("base_radius", "platform_radius", "base_pair_centres_deg",
+                   "platform_pair_centres_deg", "base_half_spacing_deg",
+                   "platform_half_spacing_deg")
+_GEOMETRY_EXPLICIT = ("base_joints", "platform_joints")
+
+_SCHEMA = {
+    "geometry": set(_GEOMETRY_PAIRS + _GEOMETRY_EXPLICIT),
+    "platform": {"mass", "inertia", "com_offset"},
+    "legs": {"energy", "bottom_mass", "bottom_com_distance", "bottom_inertia_transverse",
+             "top_mass", "top_com_distance", "top_inertia_transverse",
+             "min_length", "max_length", "min_force", "max_force"},
+    "environment": {"gravity"},
+    "simulation": {"sample_time", "plant_substeps", "home_pose"},
+    "control": {"state_weight", "input_weight"},
+    "estimation": {"process_noise", "measurement_noise", "initial_covariance"},
+    "forward_kinematics": {"max_iterations", "tolerance"},
+}
+_OPTIONAL = {("platform", "com_offset"), ("legs", "energy")}
+
+
+class _Checker:
+    """Collects problems instead of stopping at the first."""
+
+    def __init__(self, doc: dict):
+        self.doc = doc
+        self.problems: list[str] = []
+
+    def fail(self, name: str, value, rule: str) -> None:
+        self.problems.append(f"{name} = {_short(value)}: {rule}")
+
+    def get(self, section: str, key: str):
+        return self.doc.get(section, {}).get(key)
+
+    def number(self, section, key, *, positive=False, nonneg=False):
+        name = f"{section}.{key}"
+        v = self.get(section, key)
+        if isinstance(v, bool) or not isinstance(v, (int, float)):
+            self.fail(name, v, "must be a number")
+            return math.nan
+        v = float(v)
+        if not math.isfinite(v):
+            self.fail(name, v, "must be finite")
+        elif positive and v <= 0:
+            self.fail(name, v, "must be > 0")
+        elif nonneg and v < 0:
+            self.fail(name, v, "must be >= 0")
+        return v
+
+    def integer(self, section, key, *, minimum=1):
+        name = f"{section}.{key}"
+        v = self.get(section, key)
+        if isinstance(v, bool) or not isinstance(v, int):
+            self.fail(name, v, "must be an integer")
+            return minimum
+        if v < minimum:
+            self.fail(name, v, f"must be >= {minimum}")
+            return minimum
+        return v
+
+    def array(self, section, key, shape):
+        """A numeric array of the given shape, or None (problem recorded)."""
+        name = f"{section}.{key}"
+        v = self.get(section, key)
+        if _not_numeric(v):
+            self.fail(name, v, f"must be a numeric array of shape {shape}")
+            return None
+        try:
+            a = np.array(v, dtype=float)
+        except (TypeError, ValueError):
+            self.fail(name, v, f"must be a numeric array of shape {shape}")
+            return None
+        if a.shape != shape:
+            self.fail(name, v, f"must be a numeric array of shape {shape}, got shape {a.shape}")
+            return None
+        if not np.all(np.isfinite(a)):
+            self.fail(name, v, "must contain only finite numbers")
+            return None
+        return a
+
+    def matrix(self, section, key, n, *, definite):
+        """A symmetric n x n matrix given as a diagonal list or a full nested list.
+
+        ``definite`` is "pd" (positive definite) or "psd" (semi-definite).
+        """
+        name = f"{section}.{key}"
+        v = self.get(section, key)
+        if isinstance(v, list) and v and not isinstance(v[0], list):
+            a = self.array(section, key, (n,))
+            a = None if a is None else np.diag(a)
+        else:
+            a = self.array(section, key, (n, n))
+        if a is None:
+            return np.full((n, n), np.nan)
+        if not np.allclose(a, a.T, rtol=0, atol=1e-12 * max(1.0, np.abs(a).max())):
+            self.fail(name, v, "must be symmetric")
+            return a
+        eig = np.linalg.eigvalsh(a)
+        tol = 1e-12 * max(1.0, np.abs(eig).max())
+        if definite == "pd" and eig.min() <= tol:
+            self.fail(name, v, f"must be symmetric positive definite (smallest eigenvalue {eig.min():.6g})")
+        elif definite == "psd" and eig.min() < -tol:
+            self.fail(name, v, f"must be symmetric positive semi-definite (smallest eigenvalue {eig.min():.6g})")
+        return a
+
+
+def _not_numeric(v) -> bool:
+    """True if a (nested) list holds anything but ints and floats (bools and strings included)."""
+    if isinstance(v, list):
+        return any(_not_numeric(x) for x in v)
+    return isinstance(v, bool) or not isinstance(v, (int, float))
+
+
+def _short(value) -> str:
+    s = repr(value)
+    return s if len(s) <= 120 else s[:117] + "..."
+
+
+def _ring_joints(radius, centres_deg, half_deg, *, platform: bool) -> np.ndarray:
+    c = np.asarray(centres_deg, dtype=float)
+    if platform:
+        # leg 2k+1 -> pair k-1, + half spacing; leg 2k+2 -> pair k, - half spacing
+        angles = [a for k in range(3) for a in (c[k - 1] + half_deg, c[k] - half_deg)]
+    else:
+        angles = [a for k in range(3) for a in (c[k] - half_deg, c[k] + half_deg)]
+    a = np.deg2rad(np.array(angles))
+    return radius * np.stack([np.cos(a), np.sin(a), np.zeros(6)], axis=1)
+
+
+def rotation_matrix_np(r) -> np.ndarray:
+    """ZYX rotation Rz(psi) Ry(theta) Rx(phi) for r = (phi, theta, psi), numpy."""
+    phi, theta, psi = r
+    cx, sx, cy, sy, cz, sz = (np.cos(phi), np.sin(phi), np.cos(theta),
+                              np.sin(theta), np.cos(psi), np.sin(psi))
+    rx = np.array([[1, 0, 0], [0, cx, -sx], [0, sx, cx]])
+    ry = np.array([[cy, 0, sy], [0, 1, 0], [-sy, 0, cy]])
+    rz = np.array([[cz, -sz, 0], [sz, cz, 0], [0, 0, 1]])
+    return rz @ ry @ rx
+
+
+def leg_lengths_np(base_joints, platform_joints, q) -> np.ndarray:
+    """Leg lengths (6,) at pose q (6,), numpy (used for validation)."""
+    q = np.asarray(q, dtype=float)
+    legs = q[:3] + platform_joints @ rotation_matrix_np(q[3:]).T - base_joints
+    return np.linalg.norm(legs, axis=1)
+
+
+def validate(doc: dict, source: str = "<memory>", sha256: str = "") -> Params:
+    """Check a parsed parameter document and build :class:`Params`.
+
+    Raises :class:`ParameterError` listing every problem; warns with
+    :class:`ParameterWarning` for allowed but unphysical values.
+    """
+    ck = _Checker(doc)
+    if not isinstance(doc, dict):
+        raise ParameterError(source, ["the document must be a TOML table"])
+    # unknown / missing keys and sections
+    for key, value in doc.items():
+        if key == "schema":
+            continue
+        if key not in _SCHEMA:
+            ck.fail(key, value if not isinstance(value, dict) else "{...}",
+                    f"unknown section or key (known: schema, {', '.join(_SCHEMA)})")
+        elif not isinstance(value, dict):
+            ck.fail(key, value, "must be a table [" + key + "]")
+    if isinstance(doc.get("schema"), bool) or doc.get("schema") != SCHEMA_VERSION:
+        ck.fail("schema", doc.get("schema"), f"must be {SCHEMA_VERSION}")
+    for section, keys in _SCHEMA.items():
+        table = doc.get(section)
+        if not isinstance(table, dict):
+            if section not in doc:
+                ck.fail(section, None, "missing section")
+            continue
+        for key in table:
+            if key not in keys:
+                ck.fail(f"{section}.{key}", table[key],
+                        f"unknown key (known: {', '.join(sorted(keys))})")
+        if section == "geometry":
+            continue
+        for key in sorted(keys):
+            if key not in table and (section, key) not in _OPTIONAL:
+                ck.fail(f"{section}.{key}", None, "missing key")
+    if ck.problems:
+        raise ParameterError(source, ck.problems)
+
+    # geometry: either ring description or explicit joints, not both
+    geo = doc["geometry"]
+    has_pairs = [k for k in _GEOMETRY_PAIRS if k in geo]
+    has_explicit = [k for k in _GEOMETRY_EXPLICIT if k in geo]
+    base = plat = None
+    if has_explicit and has_pairs:
+        ck.fail("geometry", sorted(geo), "give either the ring keys "
+                f"({', '.join(_GEOMETRY_PAIRS)}) or explicit joints "
+                f"({', '.join(_GEOMETRY_EXPLICIT)}), not both")
+    elif has_explicit:
+        for k in _GEOMETRY_EXPLICIT:
+            if k not in geo:
+                ck.fail(f"geometry.{k}", None, "missing key (explicit joints need both)")
+        if len(has_explicit) == 2:
+            base = ck.array("geometry", "base_joints", (6, 3))
+            plat = ck.array("geometry", "platform_joints", (6, 3))
+    else:
+        missing = [k for k in _GEOMETRY_PAIRS if k not in geo]
+        for k in missing:
+            ck.fail(f"geometry.{k}", None, "missing key")
+        if not missing:
+            rb = ck.number("geometry", "base_radius", positive=True)
+            rp = ck.number("geometry", "platform_radius", positive=True)
+            cb = ck.array("geometry", "base_pair_centres_deg", (3,))
+            cp = ck.array("geometry", "platform_pair_centres_deg", (3,))
+            hb = ck.number("geometry", "base_half_spacing_deg", positive=True)
+            hp = ck.number("geometry", "platform_half_spacing_deg", positive=True)
+            if cb is not None and cp is not None and not ck.problems:
+                base = _ring_joints(rb, cb, hb, platform=False)
+                plat = _ring_joints(rp, cp, hp, platform=True)
+    for name, joints in (("geometry.base_joints", base), ("geometry.platform_joints", plat)):
+        if joints is None:
+            continue
+        for i in range(6):
+            for j in range(i + 1, 6):
+                d = float(np.linalg.norm(joints[i] - joints[j]))
+                if d < JOINT_MIN_SEPARATION:
+                    ck.fail(name, joints.round(6).tolist(),
+                            f"joints of legs {i + 1} and {j + 1} coincide "
+                            f"(distance {d:.3g} m < {JOINT_MIN_SEPARATION:g} m)")
+
+    mp = ck.number("platform", "mass", positive=True)
+    ip = ck.array("platform", "inertia", (3, 3))
+    if ip is not None:
+        if not np.allclose(ip, ip.T, rtol=0, atol=1e-15):
+            ck.fail("platform.inertia", ip.tolist(), "must be symmetric")
+        else:
+            moments = np.linalg.eigvalsh(ip)
+            if moments.min() < -1e-15:
+                ck.fail("platform.inertia", ip.tolist(),
+                        f"must be positive semi-definite (principal moments {moments.round(6).tolist()})")
+            elif moments[0] + moments[1] < moments[2] * (1 - 1e-12):
+                warnings.warn(
+                    f"{source}: platform.inertia has principal moments "
+                    f"{', '.join(f'{m:.4g}' for m in moments)} kg m^2, which break the "
+                    f"triangle inequality A + B >= C ({moments[0] + moments[1]:.4g} < "
+                    f"{moments[2]:.4g}): no rigid body has this inertia. It is used as given.",
+                    ParameterWarning, stacklevel=3)
+    else:
+        ip = np.full((3, 3), np.nan)
+    com = ck.array("platform", "com_offset", (3,)) if "com_offset" in doc["platform"] else np.zeros(3)
+
+    legs = doc["legs"]
+    energy = legs.get("energy", "complete")
+    if energy not in LEG_ENERGY_MODELS:
+        ck.fail("legs.energy", energy, f"must be one of {', '.join(LEG_ENERGY_MODELS)}")
+    mb = ck.number("legs", "bottom_mass", nonneg=True)
+    lb = ck.number("legs", "bottom_com_distance", nonneg=True)
+    ib = ck.number("legs", "bottom_inertia_transverse", nonneg=True)
+    mt = ck.number("legs", "top_mass", nonneg=True)
+    lt = ck.number("legs", "top_com_distance", nonneg=True)
+    it = ck.number("legs", "top_inertia_transverse", nonneg=True)
+    smin = ck.number("legs", "min_length", positive=True)
+    smax = ck.number("legs", "max_length", positive=True)
+    if smin >= smax:
+        ck.fail("legs.max_length", smax, f"must be > legs.min_length = {smin}")
+    if lt >= smin:
+        ck.fail("legs.top_com_distance", lt,
+                f"must be < legs.min_length = {smin} (the top part's COM must stay on the leg)")
+    fmin = ck.number("legs", "min_force")
+    fmax = ck.number("legs", "max_force")
+    if fmin >= fmax:
+        ck.fail("legs.max_force", fmax, f"must be > legs.min_force = {fmin}")
+
+    g = ck.number("environment", "gravity", nonneg=True)
+    dt = ck.number("simulation", "sample_time", positive=True)
+    substeps = ck.integer("simulation", "plant_substeps")
+    home = ck.array("simulation", "home_pose", (6,))
+
+    nw = ck.matrix("control", "state_weight", 12, definite="psd")
+    ow = ck.matrix("control", "input_weight", 6, definite="pd")
+    qn = ck.matrix("estimation", "process_noise", 12, definite="psd")
+    rn = ck.matrix("estimation", "measurement_noise", 12, definite="pd")
+    p0 = ck.matrix("estimation", "initial_covariance", 12, definite="pd")
+    fk_iter = ck.integer("forward_kinematics", "max_iterations")
+    fk_tol = ck.number("forward_kinematics", "tolerance", positive=True)
+
+    if base is not None and plat is not None and home is not None and not ck.problems:
+        s_home = leg_lengths_np(base, plat, home)
+        for i, s in enumerate(s_home):
+            if not smin <= s <= smax:
+                ck.fail("simulation.home_pose", home.tolist(),
+                        f"leg {i + 1} is {s:.6g} m long there, outside the leg limits "
+                        f"[legs.min_length, legs.max_length] = [{smin}, {smax}] m")
+    if ck.problems:
+        raise ParameterError(source, ck.problems)
+    return Params(
+        base_joints=base, platform_joints=plat, platform_mass=mp, platform_inertia=ip,
+        platform_com=com, leg_energy=energy, bottom_mass=mb, bottom_com_distance=lb,
+        bottom_inertia=ib, top_mass=mt, top_com_distance=lt, top_inertia=it,
+        min_length=smin, max_length=smax, min_force=fmin, max_force=fmax, gravity=g,
+        sample_time=dt, plant_substeps=substeps, home_pose=home, state_weight=nw,
+        input_weight=ow, process_noise=qn, measurement_noise=rn, initial_covariance=p0,
+        fk_max_iterations=fk_iter, fk_tolerance=fk_tol, source_name=source,
+        sha256=sha256, raw=doc)
+
+
+def load_params(path: str | Path | None = None) -> Params:
+    """Load and validate a parameter file (the shipped prototype when ``None``).
+
+    Raises :class:`ParameterError` (a ``ValueError``) naming each bad field,
+    ``FileNotFoundError`` if the file is missing.
+    """
+    path = DEFAULT_PARAMS_PATH if path is None else Path(path)
+    data = path.read_bytes()
+    try:
+        doc = tomllib.loads(data.decode("utf-8"))
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+        raise ParameterError(path.name, [f"not a valid TOML file: {exc}"]) from None
+    return validate(doc, source=path.name, sha256=hashlib.sha256(data).hexdigest())
+
+
+def loads_params(text: str, source: str = "<string>") -> Params:
+    """Validate parameters given as TOML text (used by tests and scripts)."""
+    try:
+        doc = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ParameterError(source, [f"not a valid TOML file: {exc}"]) from None
+    return validate(doc, source=source, sha256=hashlib.sha256(text.encode()).hexdigest())

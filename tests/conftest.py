@@ -1,0 +1,56 @@
+"""Shared fixtures: the default platform, its CasADi model and its compiled C.
+
+The generated code is compiled once per run (``build_library`` caches by a
+hash of the source), never once per test.
+"""
+from __future__ import annotations
+
+import warnings
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import modelgen
+from modelgen.compiled import CompiledModel
+
+REPO = Path(__file__).resolve().parent.parent
+
+
+@pytest.fixture(scope="session")
+def params():
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", modelgen.ParameterWarning)
+        return modelgen.load_params()
+
+
+@pytest.fixture(scope="session")
+def model(params):
+    return modelgen.build_model(params)
+
+
+@pytest.fixture(scope="session")
+def compiled():
+    return CompiledModel(REPO / "generated", REPO / "build" / "host")
+
+
+@pytest.fixture
+def rng():
+    return np.random.default_rng(20261213)
+
+
+def random_pose(rng, params, spread=1.0):
+    """A pose around the home pose whose legs stay well inside their limits."""
+    from modelgen.params import leg_lengths_np
+
+    while True:
+        dq = spread * rng.uniform([-0.06, -0.06, -0.03, -0.2, -0.2, -0.3],
+                                  [0.06, 0.06, 0.09, 0.2, 0.2, 0.3])
+        q = params.home_pose + dq
+        s = leg_lengths_np(params.base_joints, params.platform_joints, q)
+        if np.all(s > params.min_length + 0.005) and np.all(s < params.max_length - 0.005):
+            return q
+
+
+def col(x):
+    return np.asarray(x, dtype=float).reshape(-1)
