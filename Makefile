@@ -1,5 +1,5 @@
 # The two commands of the README:
-#   make run    regenerate, compile, and run the main job
+#   make run    regenerate, compile, simulate the paper's step scenario, print metrics, plot
 #   make test   the whole test suite (and the check that generated/ is current)
 # Each sets up what it needs: system packages (gcc) and a virtual environment.
 PYTHON ?= python3
@@ -19,6 +19,7 @@ $(STAMP): pyproject.toml constraints.txt | system-deps
 
 run: $(STAMP)
 	$(PY) -m modelgen summary
+	$(PY) -m runtime_py sim step --out out/step --json out/step/metrics.json
 
 test: $(STAMP)
 	$(PY) -m modelgen check
@@ -26,6 +27,7 @@ test: $(STAMP)
 
 bench: $(STAMP)
 	$(PY) -m modelgen bench
+	$(PY) -m runtime_py bench
 
 generate: $(STAMP)
 	$(PY) -m modelgen generate
@@ -34,4 +36,4 @@ check: $(STAMP)
 	$(PY) -m modelgen check
 
 clean:
-	rm -rf build .pytest_cache
+	rm -rf build out .pytest_cache

@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from .codegen import _env, render
+from .control_design import lqr_gain, physical_ekf_tuning
 from .compiled import CFLAGS, compiler
 from .model import build_model
 from .params import Params
@@ -27,11 +28,19 @@ def _sample_inputs(model, params: Params) -> dict[str, list[np.ndarray]]:
     F = np.array(model.fl_forces(q, qd, u)).ravel()
     s = np.array(model.leg_lengths(q)).ravel()
     xi = np.concatenate([q, qd])
+    y = np.array(model.measurement(xi)).ravel() + 1e-3
+    xi_des = np.concatenate([params.home_pose, np.zeros(6)])
+    tuning = physical_ekf_tuning(params, model)
     return {"leg_lengths": [q], "leg_jacobian": [q], "mass_matrix": [q],
             "bias_forces": [q, qd], "gravity_forces": [q], "inverse_dynamics": [q, qd, u],
             "forward_dynamics": [q, qd, F], "fl_forces": [q, qd, u], "measurement": [xi],
             "measurement_jacobian": [xi], "fk_newton": [s, params.home_pose],
-            "plant_step": [xi, F]}
+            "plant_step": [xi, F],
+            "ekf_step": [xi, tuning.initial_covariance, u, y, tuning.process_noise,
+                         tuning.measurement_noise, tuning.mean_transition, tuning.input_matrix,
+                         tuning.transition],
+            "fl_lqr_control": [xi, xi_des, u, lqr_gain(params),
+                               np.array([params.min_force, params.max_force])]}
 
 
 def run_benchmark(params: Params, repeats: int = 5) -> int:
@@ -80,10 +89,11 @@ def run_benchmark(params: Params, repeats: int = 5) -> int:
     print(f"stewart.c:                {c_bytes / 1024:8.1f} KiB, {c_lines} lines")
     print()
     print(f"{'function':22s} {'operations':>10s} {'host time/call':>15s}")
-    from .codegen import operation_count
+    from .codegen import operation_count, operation_count_exact
     for name, f in zip(model.GENERATED, model.generated_functions()):
         t = per_call[name]
-        print(f"{name:22s} {operation_count(f):10d} {t * 1e6:12.3f} us")
+        ops = ("" if operation_count_exact(f) else "~") + str(operation_count(f))
+        print(f"{name:22s} {ops:>10s} {t * 1e6:12.3f} us")
     print()
     print("fl_forces target < 1 us on the host: "
           f"{'met' if per_call['fl_forces'] < 1e-6 else 'NOT met'} ({per_call['fl_forces'] * 1e6:.3f} us)")

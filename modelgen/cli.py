@@ -60,7 +60,7 @@ def cmd_check(args) -> int:
 
 
 def cmd_info(args) -> int:
-    from .codegen import operation_count
+    from .codegen import operation_count, operation_count_exact
     from .model import build_model
 
     params = _load(args.params)
@@ -70,7 +70,8 @@ def cmd_info(args) -> int:
         ins = ", ".join(f"{f.name_in(i)}[{f.size1_in(i)}x{f.size2_in(i)}]" for i in range(f.n_in()))
         outs = ", ".join(f"{f.name_out(i)}[{f.size1_out(i)}x{f.size2_out(i)}]"
                          for i in range(f.n_out()))
-        print(f"{f.name():24s} {operation_count(f):10d}  {ins} -> {outs}")
+        approx = "" if operation_count_exact(f) else "~"
+        print(f"{f.name():24s} {approx + str(operation_count(f)):>10s}  {ins} -> {outs}")
     return 0
 
 
@@ -90,11 +91,12 @@ def cmd_summary(args) -> int:
           f"leg energy: {params.leg_energy}")
     print(f"generated {_rel(args.out)} in {t1 - t0:.2f} s, compiled {lib.name} in {t2 - t1:.2f} s")
     print()
-    print(f"{'function':22s} {'operations':>10s}  inputs -> outputs")
+    print(f"{'function':22s} {'operations':>10s}  inputs -> outputs   (~: estimated)")
     for name, f in cm.functions.items():
         ins = ", ".join(f"{n}[{s[0]}x{s[1]}]" for n, s in f.inputs)
         outs = ", ".join(f"{n}[{s[0]}x{s[1]}]" for n, s in f.outputs)
-        print(f"{name:22s} {f.operations:10d}  {ins} -> {outs}")
+        ops = ("" if f.operations_exact else "~") + str(f.operations)
+        print(f"{name:22s} {ops:>10s}  {ins} -> {outs}")
     print()
     home = params.home_pose
     zeros = np.zeros(6)

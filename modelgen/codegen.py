@@ -28,7 +28,7 @@ import jinja2
 import numpy as np
 
 from . import __version__
-from .control_design import ekf_prediction_matrices, lqr_gain
+from .control_design import ekf_prediction_matrices, lqr_gain, physical_ekf_tuning
 from .model import NLEG, NQ, NX, NY, PREFIX, Model, build_model
 from .params import Params
 
@@ -56,6 +56,10 @@ _DOCS = {
     "fk_newton": "forward kinematics by Newton iterations from q0; converged flag, "
                  "iteration count, max leg-length residual (m)",
     "plant_step": "state after one sample time under constant F (RK4 sub-steps)",
+    "ekf_step": "one EKF cycle: prediction xi- = A xi + B a, P- = Phi P Phi^T + Q, "
+                "update with y (Joseph form)",
+    "fl_lqr_control": "u = qdd_des - K (xi_hat - xi_des), F = J^-T (M u + h) saturated, "
+                      "and the acceleration u_applied of the saturated F at xi_hat",
 }
 
 
@@ -113,8 +117,48 @@ def _io(f: cs.Function, inputs: bool) -> list[dict]:
 
 
 def operation_count(f: cs.Function) -> int:
-    """Scalar operations of ``f`` with every call inlined (SX instructions)."""
-    return int(f.expand().n_instructions()) if f.is_a("MXFunction") else int(f.n_instructions())
+    """Scalar operations of ``f`` with every call inlined (SX instructions).
+
+    A function with a linear-solver node cannot be expanded to SX; its count is
+    that of its MX instructions' SX parts plus a dense estimate for the solve.
+    """
+    if not f.is_a("MXFunction"):
+        return int(f.n_instructions())
+    try:
+        return int(f.expand().n_instructions())
+    except RuntimeError:
+        return _mx_operation_estimate(f)
+
+
+def operation_count_exact(f: cs.Function) -> bool:
+    """Whether :func:`operation_count` is an exact count (no linear-solver node)."""
+    if not f.is_a("MXFunction"):
+        return True
+    try:
+        f.expand()
+        return True
+    except RuntimeError:
+        return False
+
+
+def _mx_operation_estimate(f: cs.Function) -> int:
+    """Count the scalar work of an MX function node by node (calls expanded)."""
+    total = 0
+    for k in range(f.n_instructions()):
+        op = f.instruction_id(k)
+        if op == cs.OP_CALL:
+            total += operation_count(f.instruction_MX(k).which_function())
+        elif op == cs.OP_MTIMES:
+            x = f.instruction_MX(k)
+            a, b = x.dep(1), x.dep(2)
+            total += 2 * a.size1() * a.size2() * b.size2()
+        elif op == cs.OP_SOLVE:
+            x = f.instruction_MX(k)
+            n = x.dep(1).size1()
+            total += n ** 3 // 3 + 2 * n * n * x.dep(0).size2()
+        elif op not in (cs.OP_INPUT, cs.OP_OUTPUT, cs.OP_CONST, cs.OP_PARAMETER):
+            total += f.instruction_MX(k).nnz()
+    return total
 
 
 def _work_sizes(header: str, c_name: str) -> dict:
@@ -144,22 +188,39 @@ def render(params: Params, model: Model | None = None) -> dict[str, bytes]:
 
     k = lqr_gain(params)
     ad, bd = ekf_prediction_matrices(params)
+    phys = physical_ekf_tuning(params, model)
     p = params
     arrays = [
         _array("STEWART_BASE_JOINTS", p.base_joints.T, "base joints b_i in {B}, column i = leg i, m"),
         _array("STEWART_PLATFORM_JOINTS", p.platform_joints.T,
                "platform joints p_i in {P}, column i = leg i, m"),
         _array("STEWART_HOME_POSE", p.home_pose.reshape(-1, 1), "home pose q"),
-        _array("STEWART_LQR_GAIN", k, "LQR gain K of the double integrator, u = -K (xi - xi_des)"),
+        _array("STEWART_LQR_GAIN", k,
+               "LQR gain K of the double integrator, u = qdd_des - K (xi - xi_des)"),
+        _array("STEWART_LQR_PAPER_GAIN", lqr_gain(params, paper=True),
+               "LQR gain K with the paper's weights"),
         _array("STEWART_LQR_STATE_WEIGHT", p.state_weight, "LQR state weight N"),
         _array("STEWART_LQR_INPUT_WEIGHT", p.input_weight, "LQR input weight O"),
-        _array("STEWART_EKF_A", ad, "EKF prediction A_d = [[I, dt I], [0, I]]"),
-        _array("STEWART_EKF_B", bd, "EKF prediction B_d = [[0], [dt I]]"),
-        _array("STEWART_EKF_PROCESS_NOISE", p.process_noise, "EKF process noise covariance"),
-        _array("STEWART_EKF_MEASUREMENT_NOISE", p.measurement_noise,
-               "EKF measurement noise covariance"),
-        _array("STEWART_EKF_INITIAL_COVARIANCE", p.initial_covariance,
-               "EKF initial state covariance P0"),
+        _array("STEWART_EKF_A", phys.mean_transition,
+               "EKF mean prediction A (default: zero-order hold [[I, dt I], [0, I]])"),
+        _array("STEWART_EKF_B", phys.input_matrix,
+               "EKF mean prediction B (default: zero-order hold [[dt^2/2 I], [dt I]])"),
+        _array("STEWART_EKF_PHI", phys.transition,
+               "EKF covariance prediction Phi = expm(A_c dt), A_c at the home pose"),
+        _array("STEWART_EKF_PAPER_A", ad, "paper's EKF prediction A_d = [[I, dt I], [0, I]]"),
+        _array("STEWART_EKF_PAPER_B", bd, "paper's EKF prediction B_d = [[0], [dt I]]"),
+        _array("STEWART_EKF_PROCESS_NOISE", phys.process_noise,
+               "EKF process noise Q, physically derived (default tuning)"),
+        _array("STEWART_EKF_MEASUREMENT_NOISE", phys.measurement_noise,
+               "EKF measurement noise R, from the sensor noise (default tuning)"),
+        _array("STEWART_EKF_INITIAL_COVARIANCE", phys.initial_covariance,
+               "EKF initial covariance P0 (default tuning)"),
+        _array("STEWART_EKF_PAPER_PROCESS_NOISE", p.process_noise,
+               "EKF process noise, the paper's tuning"),
+        _array("STEWART_EKF_PAPER_MEASUREMENT_NOISE", p.measurement_noise,
+               "EKF measurement noise, the paper's tuning"),
+        _array("STEWART_EKF_PAPER_INITIAL_COVARIANCE", p.initial_covariance,
+               "EKF initial covariance, the paper's tuning"),
     ]
     ctx = _header_context(params)
     ctx.update(open="/*", cont=" *", close=" */", nq=NQ, nx=NX, ny=NY, nleg=NLEG,
@@ -167,7 +228,9 @@ def render(params: Params, model: Model | None = None) -> dict[str, bytes]:
                gravity=_fmt(p.gravity), min_length=_fmt(p.min_length),
                max_length=_fmt(p.max_length), min_force=_fmt(p.min_force),
                max_force=_fmt(p.max_force), fk_max_iterations=p.fk_max_iterations,
-               fk_tolerance=_fmt(p.fk_tolerance), arrays=arrays)
+               fk_tolerance=_fmt(p.fk_tolerance), leg_length_std=_fmt(p.leg_length_std),
+               euler_angle_std=_fmt(p.euler_angle_std), body_rate_std=_fmt(p.body_rate_std),
+               arrays=arrays)
     files["stewart_params.h"] = _env.get_template("stewart_params.h.j2").render(**ctx)
 
     functions = []
@@ -175,6 +238,7 @@ def render(params: Params, model: Model | None = None) -> dict[str, bytes]:
         functions.append(dict(name=name, c_name=f.name(), doc=_DOCS[name],
                               inputs=_io(f, True), outputs=_io(f, False),
                               operations=operation_count(f),
+                              operations_exact=operation_count_exact(f),
                               work=_work_sizes(c_hdr, f.name())))
     header_text = (f"Generated by modelgen {__version__} with CasADi {cs.__version__} from "
                    f"parameters {p.source_name} (sha256 {p.sha256}). Do not edit: change the "

@@ -84,6 +84,7 @@ class CompiledFunction:
         self.inputs = [(io["name"], tuple(io["shape"])) for io in entry["inputs"]]
         self.outputs = [(io["name"], tuple(io["shape"])) for io in entry["outputs"]]
         self.operations = entry["operations"]
+        self.operations_exact = entry.get("operations_exact", True)
         fn = getattr(lib, self.c_name)
         fn.restype = ctypes.c_int
         fn.argtypes = [ctypes.POINTER(ctypes.POINTER(ctypes.c_double)),
@@ -108,6 +109,15 @@ class CompiledFunction:
             self._res[i] = b.ctypes.data_as(dptr)
         self._iw = (ctypes.c_longlong * max(sz_iw, 1))()
         self._w = (ctypes.c_double * max(sz_w, 1))()
+
+    def bind_input(self, i: int, array: np.ndarray) -> None:
+        """Read input ``i`` straight from ``array`` (float64, C-contiguous, of the
+        input's size), which the caller keeps alive: saves a copy per call."""
+        if array.dtype != np.float64 or not array.flags.c_contiguous or array.size != self.in_buf[i].size:
+            raise ValueError(f"{self.name}: input {self.inputs[i][0]} needs a contiguous float64 "
+                             f"array of {self.in_buf[i].size} values")
+        self.in_buf[i] = array
+        self._arg[i] = array.ctypes.data_as(ctypes.POINTER(ctypes.c_double))
 
     def call(self) -> None:
         """Evaluate on ``in_buf`` into ``out_buf`` (column-major), no allocation."""

@@ -109,7 +109,13 @@ class Model:
     ``measurement(xi) -> y = (s, r, omega_p) (12,)``;
     ``measurement_jacobian(xi) -> dy/dxi (12, 12)``;
     ``fk_newton(s_meas, q0) -> (q, converged, iterations, residual)``;
-    ``plant_step(xi, F) -> xi after one sample_time under constant F``.
+    ``plant_step(xi, F) -> xi after one sample_time under constant F``;
+    ``ekf_step(xi_hat, P, a, y, Q, R, A, B, Phi) -> (xi_hat, P)``: one EKF cycle
+    (Algorithm 1): prediction xi- = A xi_hat + B a, P- = Phi P Phi^T + Q, update
+    with y (Joseph form);
+    ``fl_lqr_control(xi_hat, xi_des, qdd_des, K, F_limits) -> (F, u, u_applied)``:
+    u = qdd_des - K (xi_hat - xi_des), F = J^-T (M u + h) saturated to
+    F_limits = (min, max), and the acceleration u_applied those F give at xi_hat.
 
     ``energy(q, qd) -> (kinetic, potential)`` (J) is for tests, not generated.
     """
@@ -127,13 +133,16 @@ class Model:
     measurement_jacobian: cs.Function
     fk_newton: cs.Function
     plant_step: cs.Function
+    ekf_step: cs.Function
+    fl_lqr_control: cs.Function
     energy: cs.Function
     kernels: dict
 
     #: the functions emitted as C, in the order of the generated file
     GENERATED = ("leg_lengths", "leg_jacobian", "mass_matrix", "bias_forces",
                  "gravity_forces", "inverse_dynamics", "forward_dynamics", "fl_forces", "measurement",
-                 "measurement_jacobian", "fk_newton", "plant_step")
+                 "measurement_jacobian", "fk_newton", "plant_step", "ekf_step",
+                 "fl_lqr_control")
 
     def generated_functions(self) -> list[cs.Function]:
         return [getattr(self, name) for name in self.GENERATED]
@@ -309,6 +318,52 @@ def build_model(params: Params) -> Model:
                             [z_fin[:6], resid <= p.fk_tolerance, z_fin[6], resid],
                             ["s_meas", "q0"], ["q", "converged", "iterations", "residual"])
 
+    # ---- one EKF cycle (Algorithm 1): predict with a linear model, update with y.
+    # x- = A x + B a,  P- = Phi P Phi^T + Q  (eq. 23 with A = Phi = A_d, B = B_d,
+    # a = u); then eq. 22, 24, 25 with the Joseph form. MX with matrix
+    # products and a linear solve: loops in C rather than 20k lines.
+    xh = cs.MX.sym("xi_hat", NX)
+    Pm = cs.MX.sym("P", NX, NX)
+    a_prev = cs.MX.sym("a", NQ)
+    y_meas = cs.MX.sym("y", NY)
+    Qn = cs.MX.sym("Q", NX, NX)
+    Rn = cs.MX.sym("R", NY, NY)
+    A_pred = cs.MX.sym("A", NX, NX)
+    B_pred = cs.MX.sym("B", NX, NQ)
+    Phi = cs.MX.sym("Phi", NX, NX)
+    x_pred = cs.mtimes(A_pred, xh) + cs.mtimes(B_pred, a_prev)
+    P_pred = cs.mtimes([Phi, Pm, Phi.T]) + Qn
+    P_pred = 0.5 * (P_pred + P_pred.T)
+    H = measurement_jacobian(x_pred)
+    HP = cs.mtimes(H, P_pred)
+    S = cs.mtimes(HP, H.T) + Rn
+    Kg = cs.solve(S, HP, "ldl").T                                # K = P H^T S^-1, S SPD
+    x_upd = x_pred + cs.mtimes(Kg, y_meas - measurement(x_pred))
+    IKH = cs.DM.eye(NX) - cs.mtimes(Kg, H)
+    P_upd = cs.mtimes([IKH, P_pred, IKH.T]) + cs.mtimes([Kg, Rn, Kg.T])   # Joseph form
+    P_upd = 0.5 * (P_upd + P_upd.T)
+    ekf_step = cs.Function(PREFIX + "ekf_step",
+                           [xh, Pm, a_prev, y_meas, Qn, Rn, A_pred, B_pred, Phi],
+                           [x_upd, cs.densify(P_upd)],
+                           ["xi_hat", "P", "a", "y", "Q", "R", "A", "B", "Phi"],
+                           ["xi_hat_next", "P_next"])
+
+    # ---- feedback linearization with LQR at the estimate, saturated
+    xh_m = cs.MX.sym("xi_hat", NX)
+    xdes_m = cs.MX.sym("xi_des", NX)
+    qdd_des_m = cs.MX.sym("qdd_des", NQ)
+    K_m = cs.MX.sym("K", NQ, NX)
+    lim_m = cs.MX.sym("F_limits", 2)
+    u_cmd = qdd_des_m - cs.mtimes(K_m, xh_m - xdes_m)
+    F_cmd = fl_forces(xh_m[:NQ], xh_m[NQ:], u_cmd)
+    F_sat = cs.fmin(cs.fmax(F_cmd, lim_m[0]), lim_m[1])
+    u_applied = forward_dynamics(xh_m[:NQ], xh_m[NQ:], F_sat)
+    fl_lqr_control = cs.Function(PREFIX + "fl_lqr_control",
+                                 [xh_m, xdes_m, qdd_des_m, K_m, lim_m],
+                                 [F_sat, u_cmd, u_applied],
+                                 ["xi_hat", "xi_des", "qdd_des", "K", "F_limits"],
+                                 ["F", "u", "u_applied"])
+
     # ---- energy for tests ---------------------------------------------------
     t_legs, v_legs = 0, 0
     for i in range(NLEG):
@@ -327,4 +382,5 @@ def build_model(params: Params) -> Model:
                  gravity_forces=gravity_forces, inverse_dynamics=inverse_dynamics,
                  forward_dynamics=forward_dynamics, fl_forces=fl_forces,
                  measurement=measurement, measurement_jacobian=measurement_jacobian,
-                 fk_newton=fk_newton, plant_step=plant_step, energy=energy, kernels=kernels)
+                 fk_newton=fk_newton, plant_step=plant_step, ekf_step=ekf_step,
+                 fl_lqr_control=fl_lqr_control, energy=energy, kernels=kernels)

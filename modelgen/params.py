@@ -44,8 +44,11 @@ class Params:
     Arrays: ``base_joints``, ``platform_joints`` (6, 3), row i the joint of leg i
     in {B} and {P}; ``platform_inertia`` (3, 3) about the COM in {P};
     ``platform_com`` (3,); ``home_pose`` (6,) q = (x, y, z, phi, theta, psi);
-    ``state_weight`` N (12, 12); ``input_weight`` O (6, 6); ``process_noise``,
-    ``measurement_noise``, ``initial_covariance`` (12, 12).
+    ``state_weight`` N (12, 12); ``input_weight`` O (6, 6) (and the paper's
+    ``paper_state_weight``, ``paper_input_weight``); ``process_noise``,
+    ``measurement_noise``, ``initial_covariance`` (12, 12): the paper's EKF
+    tuning. Sensor standard deviations: ``leg_length_std`` (m),
+    ``euler_angle_std`` (rad), ``body_rate_std`` (rad/s).
     """
 
     base_joints: np.ndarray
@@ -70,11 +73,20 @@ class Params:
     home_pose: np.ndarray
     state_weight: np.ndarray
     input_weight: np.ndarray
+    paper_state_weight: np.ndarray
+    paper_input_weight: np.ndarray
     process_noise: np.ndarray
     measurement_noise: np.ndarray
     initial_covariance: np.ndarray
     fk_max_iterations: int
     fk_tolerance: float
+    leg_length_std: float = 2e-4
+    euler_angle_std: float = 0.5 * math.pi / 180
+    body_rate_std: float = 0.01
+    leg_length_quantum: float = 0.0
+    actuator_force_noise_std: float = 0.0
+    leg_force_noise_std: float = 0.05
+    initial_velocity_std: float = 0.01
     source_name: str = "<memory>"
     sha256: str = ""
     raw: dict = field(default_factory=dict, repr=False, compare=False)
@@ -101,12 +113,15 @@ _SCHEMA = {
              "top_mass", "top_com_distance", "top_inertia_transverse",
              "min_length", "max_length", "min_force", "max_force"},
     "environment": {"gravity"},
-    "simulation": {"sample_time", "plant_substeps", "home_pose"},
-    "control": {"state_weight", "input_weight"},
-    "estimation": {"process_noise", "measurement_noise", "initial_covariance"},
+    "simulation": {"sample_time", "plant_substeps", "home_pose", "actuator_force_noise_std"},
+    "sensors": {"leg_length_std", "euler_angle_std_deg", "body_rate_std", "leg_length_quantum"},
+    "control": {"state_weight", "input_weight", "paper_state_weight", "paper_input_weight"},
+    "estimation": {"process_noise", "measurement_noise", "initial_covariance",
+                   "leg_force_noise_std", "initial_velocity_std"},
     "forward_kinematics": {"max_iterations", "tolerance"},
 }
-_OPTIONAL = {("platform", "com_offset"), ("legs", "energy")}
+_OPTIONAL = {("platform", "com_offset"), ("legs", "energy"),
+             ("simulation", "actuator_force_noise_std"), ("sensors", "leg_length_quantum")}
 
 
 class _Checker:
@@ -364,9 +379,21 @@ def validate(doc: dict, source: str = "<memory>", sha256: str = "") -> Params:
 
     nw = ck.matrix("control", "state_weight", 12, definite="psd")
     ow = ck.matrix("control", "input_weight", 6, definite="pd")
+    nw_paper = ck.matrix("control", "paper_state_weight", 12, definite="psd")
+    ow_paper = ck.matrix("control", "paper_input_weight", 6, definite="pd")
     qn = ck.matrix("estimation", "process_noise", 12, definite="psd")
     rn = ck.matrix("estimation", "measurement_noise", 12, definite="pd")
     p0 = ck.matrix("estimation", "initial_covariance", 12, definite="pd")
+    sim = doc["simulation"]
+    f_noise = (ck.number("simulation", "actuator_force_noise_std", nonneg=True)
+               if "actuator_force_noise_std" in sim else 0.0)
+    s_std = ck.number("sensors", "leg_length_std", positive=True)
+    e_std = ck.number("sensors", "euler_angle_std_deg", positive=True)
+    w_std = ck.number("sensors", "body_rate_std", positive=True)
+    quantum = (ck.number("sensors", "leg_length_quantum", nonneg=True)
+               if "leg_length_quantum" in doc["sensors"] else 0.0)
+    ekf_f = ck.number("estimation", "leg_force_noise_std", positive=True)
+    ekf_v0 = ck.number("estimation", "initial_velocity_std", positive=True)
     fk_iter = ck.integer("forward_kinematics", "max_iterations")
     fk_tol = ck.number("forward_kinematics", "tolerance", positive=True)
 
@@ -385,8 +412,12 @@ def validate(doc: dict, source: str = "<memory>", sha256: str = "") -> Params:
         bottom_inertia=ib, top_mass=mt, top_com_distance=lt, top_inertia=it,
         min_length=smin, max_length=smax, min_force=fmin, max_force=fmax, gravity=g,
         sample_time=dt, plant_substeps=substeps, home_pose=home, state_weight=nw,
-        input_weight=ow, process_noise=qn, measurement_noise=rn, initial_covariance=p0,
-        fk_max_iterations=fk_iter, fk_tolerance=fk_tol, source_name=source,
+        input_weight=ow, paper_state_weight=nw_paper, paper_input_weight=ow_paper,
+        process_noise=qn, measurement_noise=rn, initial_covariance=p0,
+        fk_max_iterations=fk_iter, fk_tolerance=fk_tol, leg_length_std=s_std,
+        euler_angle_std=math.radians(e_std), body_rate_std=w_std, leg_length_quantum=quantum,
+        actuator_force_noise_std=f_noise, leg_force_noise_std=ekf_f,
+        initial_velocity_std=ekf_v0, source_name=source,
         sha256=sha256, raw=doc)
 
 

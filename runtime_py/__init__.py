@@ -1,9 +1,9 @@
-"""runtime_py: closed-loop simulation (EKF + feedback-linearizing LQR) on the
-compiled generated functions of ``generated/``.
-
-The simulation itself is the next stage of the project; for now the package
-exposes the compiled model loader shared by the tests and scripts.
+"""runtime_py: closed-loop simulation of the paper's estimation and control loop
+(EKF + feedback-linearizing LQR) on the compiled generated functions of
+``generated/``: scenarios, metrics, time series and plots.
 """
-from modelgen.compiled import CompiledModel, build_library
+from .scenarios import Reference, TrajectoryError, dancing, from_csv, step
+from .sim import CasadiBackend, CompiledBackend, SimOptions, SimResult, SimulationError, simulate
 
-__all__ = ["CompiledModel", "build_library"]
+__all__ = ["Reference", "TrajectoryError", "dancing", "from_csv", "step", "CasadiBackend",
+           "CompiledBackend", "SimOptions", "SimResult", "SimulationError", "simulate"]

@@ -16,6 +16,11 @@ from modelgen.compiled import CompiledModel, build_library
 from conftest import REPO, col, random_pose
 
 
+def spd(rng, n, scale):
+    a = rng.normal(size=(n, n))
+    return scale * (a @ a.T + n * np.eye(n))
+
+
 def test_compiled_equals_symbolic(compiled, model, params, rng):
     """Every generated function, compiled C vs CasADi's virtual machine, random inputs."""
     worst = {}
@@ -29,7 +34,13 @@ def test_compiled_equals_symbolic(compiled, model, params, rng):
                  "forward_dynamics": [q, qd, F], "fl_forces": [q, qd, u],
                  "measurement": [xi], "measurement_jacobian": [xi],
                  "fk_newton": [np.array(model.leg_lengths(q)).ravel(), params.home_pose],
-                 "plant_step": [xi, F]}
+                 "plant_step": [xi, F],
+                 "ekf_step": [xi, spd(rng, 12, 1e-3), u, rng.normal(size=12), spd(rng, 12, 1e-4),
+                              spd(rng, 12, 1e-2), np.eye(12) + 0.01 * rng.normal(size=(12, 12)),
+                              rng.normal(size=(12, 6)),
+                              np.eye(12) + 0.01 * rng.normal(size=(12, 12))],
+                 "fl_lqr_control": [xi, xi + rng.normal(scale=0.01, size=12), u,
+                                    rng.normal(size=(6, 12)), np.array([-1.0, 1.5])]}
         assert set(cases) == set(model.GENERATED)
         for name, args in cases.items():
             sym = getattr(model, name)(*args)
@@ -185,4 +196,4 @@ def test_info_prints_operation_counts():
     man = json.loads((REPO / "generated" / "manifest.json").read_text())
     for f in man["functions"]:
         line = next(l for l in proc.stdout.splitlines() if l.startswith(f["c_name"] + " "))
-        assert str(f["operations"]) in line.split()
+        assert (("" if f["operations_exact"] else "~") + str(f["operations"])) in line.split()

@@ -1,5 +1,6 @@
 """Forward kinematics round trip, the plant step, and the linear designs."""
 import numpy as np
+import pytest
 import scipy.linalg
 
 from modelgen.control_design import ekf_prediction_matrices, lqr_gain
@@ -48,11 +49,13 @@ def test_plant_step_matches_fine_integration(compiled, params, rng):
     np.testing.assert_allclose(compiled.plant_step(xi, F), x, rtol=0, atol=1e-10)
 
 
-def test_lqr_gain_solves_riccati_and_matches_closed_form(params):
-    K = lqr_gain(params)
+@pytest.mark.parametrize("paper", [False, True])
+def test_lqr_gain_solves_riccati_and_matches_closed_form(params, paper):
+    K = lqr_gain(params, paper=paper)
     A = np.zeros((12, 12)); A[:6, 6:] = np.eye(6)
     B = np.zeros((12, 6)); B[6:] = np.eye(6)
-    N, O = params.state_weight, params.input_weight
+    N, O = ((params.paper_state_weight, params.paper_input_weight) if paper
+            else (params.state_weight, params.input_weight))
     D = scipy.linalg.solve_continuous_are(A, B, N, O)
     np.testing.assert_allclose(K, np.linalg.solve(O, B.T @ D), atol=1e-10)
     # per axis, for diagonal N and O: Kp = sqrt(Nq/O), Kd = sqrt(Nqd/O + 2 Kp)
@@ -61,8 +64,9 @@ def test_lqr_gain_solves_riccati_and_matches_closed_form(params):
     kd = np.sqrt(nqd / o + 2 * kp)
     np.testing.assert_allclose(np.diag(K[:, :6]), kp, rtol=1e-10)
     np.testing.assert_allclose(np.diag(K[:, 6:]), kd, rtol=1e-10)
-    np.testing.assert_allclose(kp[[0, 2, 5]], [1.732, 0.707, 4.472], atol=5e-4)
-    np.testing.assert_allclose(kd[[0, 2, 5]], [1.940, 1.231, 3.308], atol=5e-4)
+    if paper:   # the notes' figures for the paper's weights
+        np.testing.assert_allclose(kp[[0, 2, 5]], [1.732, 0.707, 4.472], atol=5e-4)
+        np.testing.assert_allclose(kd[[0, 2, 5]], [1.940, 1.231, 3.308], atol=5e-4)
 
 
 def test_ekf_matrices(params):
@@ -70,3 +74,69 @@ def test_ekf_matrices(params):
     dt = params.sample_time
     x, u = np.arange(12.0), np.arange(6.0) + 1
     np.testing.assert_allclose(Ad @ x + Bd @ u, np.concatenate([x[:6] + dt * x[6:], x[6:] + dt * u]))
+
+
+def test_ekf_step_matches_numpy_algorithm(compiled, params, rng):
+    """Algorithm 1 written out in numpy: predict, Kalman gain, update, Joseph form."""
+    for _ in range(5):
+        xi = np.concatenate([random_pose(rng, params), rng.normal(scale=0.2, size=6)])
+        L = rng.normal(size=(12, 12))
+        P = 1e-3 * (L @ L.T) + 1e-4 * np.eye(12)
+        a, y = rng.normal(size=6), compiled.measurement(xi) + 1e-3 * rng.normal(size=12)
+        Q, R = np.diag(rng.uniform(1e-6, 1e-4, 12)), np.diag(rng.uniform(1e-6, 1e-3, 12))
+        A = np.eye(12) + 0.01 * np.eye(12, k=6)
+        B = rng.normal(scale=0.01, size=(12, 6))
+        Phi = A + 0.001 * rng.normal(size=(12, 12))
+        x_pred = A @ xi + B @ a
+        P_pred = Phi @ P @ Phi.T + Q
+        H = compiled.measurement_jacobian(x_pred)
+        K = P_pred @ H.T @ np.linalg.inv(H @ P_pred @ H.T + R)
+        x_ref = x_pred + K @ (y - compiled.measurement(x_pred))
+        I_KH = np.eye(12) - K @ H
+        P_ref = I_KH @ P_pred @ I_KH.T + K @ R @ K.T
+        x_new, P_new = compiled.ekf_step(xi, P, a, y, Q, R, A, B, Phi)
+        np.testing.assert_allclose(x_new, x_ref, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(P_new, P_ref, rtol=1e-9, atol=1e-15)
+        np.testing.assert_allclose(P_new, P_new.T, atol=0)
+        assert np.linalg.eigvalsh(P_new).min() > 0
+
+
+def test_fl_lqr_control_composition(compiled, params, rng):
+    K = lqr_gain(params)
+    for limits in ([-50.0, 50.0], [-1.0, 1.1]):
+        xi_hat = np.concatenate([random_pose(rng, params), rng.normal(scale=0.1, size=6)])
+        xi_des = xi_hat + rng.normal(scale=0.02, size=12)
+        qdd = rng.normal(size=6)
+        F, u, u_applied = compiled.fl_lqr_control(xi_hat, xi_des, qdd, K, np.array(limits))
+        np.testing.assert_allclose(u, qdd - K @ (xi_hat - xi_des), atol=1e-13)
+        F_free = compiled.fl_forces(xi_hat[:6], xi_hat[6:], u)
+        np.testing.assert_allclose(F, np.clip(F_free, *limits), atol=1e-13)
+        np.testing.assert_allclose(u_applied, compiled.forward_dynamics(xi_hat[:6], xi_hat[6:], F),
+                                   atol=1e-12)
+        if np.all((F_free > limits[0]) & (F_free < limits[1])):
+            np.testing.assert_allclose(u_applied, u, atol=1e-10)
+
+
+def test_physical_tuning_is_consistent(params, model, compiled):
+    from modelgen.control_design import hover_linearization, physical_ekf_tuning
+    tun = physical_ekf_tuning(params, model)
+    assert np.linalg.eigvalsh(tun.process_noise).min() > -1e-20
+    np.testing.assert_allclose(np.diag(tun.measurement_noise)[[0, 6, 9]],
+                               [params.leg_length_std ** 2, params.euler_angle_std ** 2,
+                                params.body_rate_std ** 2])
+    # Phi against a fine Euler product of the same linearization
+    A = hover_linearization(params, model)
+    n = 1000
+    step = np.eye(12) + A * params.sample_time / n
+    np.testing.assert_allclose(tun.transition, np.linalg.matrix_power(step, n), rtol=1e-3, atol=1e-6)
+    # the stiffness, by differences of the compiled dynamics: a displaced platform under
+    # its holding forces accelerates away (the legs are in compression)
+    cm = compiled
+    q0, z6 = params.home_pose, np.zeros(6)
+    F0 = cm.fl_forces(q0, z6, z6)
+    h = 1e-6
+    for i in (0, 1, 5):
+        dq = h * np.eye(6)[i]
+        fd = (cm.forward_dynamics(q0 + dq, z6, F0) - cm.forward_dynamics(q0 - dq, z6, F0)) / (2 * h)
+        np.testing.assert_allclose(A[6:, i], fd, atol=1e-6)
+        assert fd[i] > 30

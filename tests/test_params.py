@@ -174,8 +174,12 @@ def test_default_file_values_and_hash():
     assert (p.min_length, p.max_length) == (0.27, 0.47)
     np.testing.assert_array_equal(p.home_pose, [0, 0, 0.32, 0, 0, 0])
     np.testing.assert_array_equal(p.input_weight, 10 * np.eye(6))
-    np.testing.assert_array_equal(np.diag(p.state_weight),
+    np.testing.assert_array_equal(np.diag(p.paper_state_weight),
                                   [30, 30, 5, 30, 30, 200, 3, 3, 1, 3, 3, 20])
+    np.testing.assert_array_equal(p.paper_input_weight, 10 * np.eye(6))
+    np.testing.assert_array_equal(np.diag(p.process_noise), [1] * 6 + [5] * 6)
+    np.testing.assert_array_equal(np.diag(p.measurement_noise), [10] * 6 + [1] * 3 + [3] * 3)
+    np.testing.assert_allclose(np.diag(p.initial_covariance), 1e-2 * np.array([100] * 6 + [1] * 6))
     assert p.state_weight.shape == p.initial_covariance.shape == (12, 12)
 
 

@@ -1,0 +1,148 @@
+"""Command line: ``python -m runtime_py sim step|dancing|FILE.csv`` and ``bench``."""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import warnings
+from pathlib import Path
+
+import numpy as np
+
+from modelgen.params import ParameterError, ParameterWarning, load_params
+
+REPO = Path(__file__).resolve().parent.parent
+
+
+def _params(path):
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ParameterWarning)   # modelgen reports it
+        return load_params(path)
+
+
+def _compiled(params, generated: Path):
+    """The compiled model of ``generated``, refusing a folder made from other parameters."""
+    from modelgen.compiled import CompiledModel
+
+    manifest = json.loads((generated / "manifest.json").read_text())
+    if manifest["params_sha256"] != params.sha256:
+        raise SystemExit(
+            f"error: {generated.name}/ was generated from {manifest['params_name']} "
+            f"(sha256 {manifest['params_sha256'][:12]}), not from {params.source_name} "
+            f"(sha256 {params.sha256[:12]}): run `python -m modelgen generate"
+            f"{' --params ' + params.source_name if params.source_name != 'default_params.toml' else ''}`")
+    return CompiledModel(generated)
+
+
+def cmd_sim(args) -> int:
+    from . import scenarios
+    from .output import format_metrics, metrics, write_plots, write_timeseries
+    from .sim import CasadiBackend, CompiledBackend, SimOptions, SimulationError, simulate
+    from modelgen.model import build_model
+
+    params = _params(args.params)
+    try:
+        ref = scenarios.load(args.scenario, params.sample_time)
+    except scenarios.TrajectoryError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    model = build_model(params)
+    backend = (CasadiBackend(model) if args.backend == "casadi"
+               else CompiledBackend(_compiled(params, args.generated)))
+    opts = SimOptions(paper=args.paper, seed=args.seed, sensor_noise=not args.no_noise,
+                      fl_at_true_state=args.fl_at_true_state, progress=sys.stderr.isatty())
+    try:
+        result = simulate(ref, params, backend, opts, model=model)
+    except SimulationError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 3
+    m = metrics(result, params)
+    print(format_metrics(m))
+    out = args.out or REPO / "out" / (ref.name + ("-paper" if args.paper else ""))
+    out.mkdir(parents=True, exist_ok=True)
+    write_timeseries(result, out / "timeseries.csv")
+    written = [out / "timeseries.csv"]
+    if not args.no_plots:
+        written += write_plots(result, params, out)
+    if args.json:
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        args.json.write_text(json.dumps(m, indent=2, sort_keys=True) + "\n")
+        written.append(args.json)
+    print()
+    print("wrote " + ", ".join(_rel(p) for p in written))
+    return 0
+
+
+def _rel(p: Path) -> str:
+    try:
+        return str(Path(p).resolve().relative_to(Path.cwd()))
+    except ValueError:
+        return str(p)
+
+
+def cmd_bench(args) -> int:
+    from .bench import run_benchmark
+
+    params = _params(args.params)
+    return run_benchmark(params, _compiled(params, args.generated), repeats=args.repeats)
+
+
+def cmd_analyze(args) -> int:
+    from modelgen.control_design import hover_linearization, lqr_gain
+    from modelgen.model import build_model
+    from .analysis import closed_loop_spectral_radius, paper_dancing_readings
+
+    params = _params(args.params)
+    compiled = _compiled(params, args.generated)
+    model = build_model(params)
+    a = hover_linearization(params, model)
+    print("geometric stiffness at the home pose under the holding forces, diag dqdd/dq (1/s^2):")
+    print("  " + "  ".join(f"{n} {v:+.2f}" for n, v in zip(("x", "y", "z", "phi", "theta", "psi"),
+                                                         np.diag(a[6:, :6]))))
+    for paper in (True, False):
+        kp = np.diag(lqr_gain(params, paper=paper)[:, :6])
+        rho = closed_loop_spectral_radius(params, compiled, paper, model)
+        print(f"{'paper' if paper else 'default'} loop: Kp = {np.array2string(kp, precision=3)}; "
+              f"closed loop at hover, spectral radius {rho:.6f} "
+              f"({'UNSTABLE' if rho > 1 else 'stable'})")
+    print("paper's loop on 'dancing', no noise, exact linearization, e_t at t = 20 s:")
+    for reading, value in paper_dancing_readings(params).items():
+        print(f"  {reading:52s} {value:.5f}")
+    return 0
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog="runtime_py", description=__doc__)
+    sub = ap.add_subparsers(dest="command", required=True)
+    s = sub.add_parser("sim", help="simulate a scenario in closed loop")
+    s.add_argument("scenario", help="step, dancing, or a CSV file (t, q_des[, qd_des[, qdd_des]])")
+    s.add_argument("--paper", action="store_true",
+                   help="the paper's loop: no feed-forward, its LQR weights and EKF tuning")
+    s.add_argument("--seed", type=int, default=0, help="sensor noise seed (default 0)")
+    s.add_argument("--out", type=Path, default=None,
+                   help="output folder (default out/<scenario>[-paper])")
+    s.add_argument("--no-plots", action="store_true", help="write no PNG figures")
+    s.add_argument("--json", type=Path, default=None, help="write the metrics as JSON here")
+    s.add_argument("--no-noise", action="store_true", help="noise-free sensors")
+    s.add_argument("--fl-at-true-state", action="store_true",
+                   help="idealization: evaluate M, h, J of the linearization at the true state")
+    s.add_argument("--backend", choices=("compiled", "casadi"), default="compiled",
+                   help="generated C (default) or CasADi's virtual machine")
+    b = sub.add_parser("bench", help="real-time factor, compiled C against CasADi's VM")
+    b.add_argument("--repeats", type=int, default=3, help="runs per backend (best is kept)")
+    an = sub.add_parser("analyze", help="stability of the loops and closed-form references")
+    for p in (s, b, an):
+        p.add_argument("--params", type=Path, default=None,
+                       help="parameter file (default: the shipped one); generated/ must match it")
+        p.add_argument("--generated", type=Path, default=REPO / "generated",
+                       help="folder of the generated code (default generated/)")
+    args = ap.parse_args(argv)
+    try:
+        return {"sim": cmd_sim, "bench": cmd_bench, "analyze": cmd_analyze}[args.command](args)
+    except (ParameterError, FileNotFoundError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,212 @@
+"""Metrics, the time-series file and the plots of a simulation run.
+
+``timeseries.csv`` (read back by :func:`read_timeseries`, and by the C
+runtime's replay tool): one header row, then one row per sample k with the
+columns, all written with ``%.17g`` (lossless for doubles):
+
+    t, xi_0..xi_11 (true state), xi_hat_0..xi_hat_11 (estimate),
+    y_0..y_11 (measurement), q_des_0..q_des_5, qd_des_0..qd_des_5,
+    qdd_des_0..qdd_des_5 (reference), F_0..F_5 (applied leg forces, N)
+
+State order: xi = (x, y, z, phi, theta, psi, their time derivatives); y =
+(six leg lengths, phi, theta, psi, body rates omega_p). SI units.
+"""
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+
+#: the paper's convergence bounds (sec. 5.1) for e_t and e_l
+R_T = 0.02
+R_L = 0.01
+STATE_NAMES = ("x", "y", "z", "phi", "theta", "psi",
+               "xd", "yd", "zd", "phid", "thetad", "psid")
+
+COLUMNS = (["t"] + [f"xi_{i}" for i in range(12)] + [f"xi_hat_{i}" for i in range(12)]
+           + [f"y_{i}" for i in range(12)] + [f"q_des_{i}" for i in range(6)]
+           + [f"qd_des_{i}" for i in range(6)] + [f"qdd_des_{i}" for i in range(6)]
+           + [f"F_{i}" for i in range(6)])
+
+
+def errors(result) -> tuple[np.ndarray, np.ndarray]:
+    """Per-sample tracking error e_t = |xi - xi_des| and estimation error
+    e_l = |xi_hat - xi| (plain 2-norms over all 12 states, as the paper)."""
+    xi_des = np.hstack([result.q_des, result.qd_des])
+    return (np.linalg.norm(result.xi - xi_des, axis=1),
+            np.linalg.norm(result.xi_hat - result.xi, axis=1))
+
+
+def metrics(result, params) -> dict:
+    """The run's figures; keys are stable (see the README)."""
+    dt = params.sample_time
+    e_t, e_l = errors(result)
+    xi_des = np.hstack([result.q_des, result.qd_des])
+    track = result.xi - xi_des
+    est = result.xi_hat - result.xi
+    last = max(1, int(round(1.0 / dt)))
+    absF = np.abs(result.F)
+    k_peak = np.unravel_index(np.argmax(absF), absF.shape)
+    at_limit = (result.F <= params.min_force + 1e-12) | (result.F >= params.max_force - 1e-12)
+    duration = float(result.t[-1] - result.t[0])
+    m = {
+        "scenario": result.reference.name,
+        "mode": "paper" if result.options.paper else "default",
+        "seed": result.options.seed,
+        "backend": result.backend,
+        "ekf_tuning": result.tuning,
+        "feedforward": bool((not result.options.paper) if result.options.feedforward is None
+                            else result.options.feedforward),
+        "fl_at_true_state": result.options.fl_at_true_state,
+        "sensor_noise": result.options.sensor_noise,
+        "sensor_std": {"leg_length_m": params.leg_length_std,
+                       "euler_angle_rad": params.euler_angle_std,
+                       "body_rate_rad_s": params.body_rate_std},
+        "sample_time": dt,
+        "duration_s": duration,
+        "n_samples": int(result.t.size),
+        "e_t_final": float(e_t[-1]),
+        "e_t_rms": float(np.sqrt(np.mean(e_t ** 2))),
+        "e_t_last1s_rms": float(np.sqrt(np.mean(e_t[-last:] ** 2))),
+        "e_l_final": float(e_l[-1]),
+        "e_l_rms": float(np.sqrt(np.mean(e_l ** 2))),
+        "e_l_last1s_rms": float(np.sqrt(np.mean(e_l[-last:] ** 2))),
+        "tracking_rms": {n: float(v) for n, v in zip(STATE_NAMES, np.sqrt(np.mean(track ** 2, 0)))},
+        "estimation_rms": {n: float(v) for n, v in zip(STATE_NAMES, np.sqrt(np.mean(est ** 2, 0)))},
+        "peak_force": float(absF[k_peak]),
+        "peak_force_leg": int(k_peak[1]) + 1,
+        "peak_force_t": float(result.t[k_peak[0]]),
+        "saturated_time_s": float(np.count_nonzero(at_limit.any(axis=1)) * dt),
+        "r_t": R_T,
+        "r_l": R_L,
+        "time_outside_r_t_s": float(np.count_nonzero(e_t > R_T) * dt),
+        "time_outside_r_l_s": float(np.count_nonzero(e_l > R_L) * dt),
+        "fk_init_iterations": result.fk_iterations,
+        "sim_wall_s": result.sim_wall_s,
+        # each of the N samples advances the plant by dt
+        "realtime_factor": (result.t.size * dt / result.sim_wall_s if result.sim_wall_s > 0
+                            else math.inf),
+    }
+    return m
+
+
+def format_metrics(m: dict) -> str:
+    """The metrics as an aligned text table."""
+    lines = [f"scenario {m['scenario']} ({m['duration_s']:g} s, {m['n_samples']} samples), "
+             f"mode {m['mode']}, seed {m['seed']}, EKF tuning {m['ekf_tuning']}, "
+             f"feed-forward {'on' if m['feedforward'] else 'off'}"
+             + (", FL at the TRUE state (idealization)" if m["fl_at_true_state"] else ""),
+             "sensor noise: " + (f"legs {m['sensor_std']['leg_length_m'] * 1e3:g} mm, Euler angles "
+                                 f"{math.degrees(m['sensor_std']['euler_angle_rad']):g} deg, body "
+                                 f"rates {m['sensor_std']['body_rate_rad_s']:g} rad/s"
+                                 if m["sensor_noise"] else "none"),
+             "",
+             f"{'':24s}{'final':>12s}{'RMS':>12s}{'last 1 s RMS':>14s}",
+             f"{'tracking  e_t':24s}{m['e_t_final']:12.5f}{m['e_t_rms']:12.5f}{m['e_t_last1s_rms']:14.5f}"
+             f"   (r_t = {m['r_t']}, outside for {m['time_outside_r_t_s']:.2f} s)",
+             f"{'estimation e_l':24s}{m['e_l_final']:12.5f}{m['e_l_rms']:12.5f}{m['e_l_last1s_rms']:14.5f}"
+             f"   (r_l = {m['r_l']}, outside for {m['time_outside_r_l_s']:.2f} s)",
+             "",
+             f"{'per-axis RMS':14s}" + "".join(f"{n:>9s}" for n in STATE_NAMES),
+             f"{'  tracking':14s}" + "".join(f"{m['tracking_rms'][n]:9.2e}" for n in STATE_NAMES),
+             f"{'  estimation':14s}" + "".join(f"{m['estimation_rms'][n]:9.2e}" for n in STATE_NAMES),
+             "",
+             f"peak leg force {m['peak_force']:.3f} N (leg {m['peak_force_leg']} at t = "
+             f"{m['peak_force_t']:.2f} s), at a force limit for {m['saturated_time_s']:.2f} s",
+             f"loop: {m['sim_wall_s']:.3f} s wall ({m['backend']}), "
+             f"{m['realtime_factor']:.0f}x real time"]
+    return "\n".join(lines)
+
+
+def write_timeseries(result, path: str | Path) -> Path:
+    path = Path(path)
+    data = np.hstack([result.t[:, None], result.xi, result.xi_hat, result.y, result.q_des,
+                      result.qd_des, result.qdd_des, result.F])
+    np.savetxt(path, data, fmt="%.17g", delimiter=",", header=",".join(COLUMNS), comments="")
+    return path
+
+
+def read_timeseries(path: str | Path) -> dict[str, np.ndarray]:
+    """Read ``timeseries.csv`` back: arrays ``t`` (N,), ``xi``, ``xi_hat``, ``y``
+    (N, 12), ``q_des``, ``qd_des``, ``qdd_des``, ``F`` (N, 6)."""
+    path = Path(path)
+    with path.open() as fh:
+        header = fh.readline().strip().split(",")
+    if header != COLUMNS:
+        raise ValueError(f"{path.name}: header is not the time-series format "
+                         f"(expected {len(COLUMNS)} columns t, xi_0, ..., F_5)")
+    data = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
+    cols = {name: i for i, name in enumerate(COLUMNS)}
+
+    def block(prefix, n):
+        return data[:, cols[f"{prefix}_0"]:cols[f"{prefix}_0"] + n]
+    return {"t": data[:, 0], "xi": block("xi", 12), "xi_hat": block("xi_hat", 12),
+            "y": block("y", 12), "q_des": block("q_des", 6), "qd_des": block("qd_des", 6),
+            "qdd_des": block("qdd_des", 6), "F": block("F", 6)}
+
+
+def write_plots(result, params, out_dir: str | Path) -> list[Path]:
+    """PNG figures in the style of the paper's Figures 9-13."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    out_dir = Path(out_dir)
+    t = result.t
+    title = (f"{result.reference.name}, "
+             f"{'paper mode' if result.options.paper else 'default mode'}")
+    files = []
+
+    def save(fig, ax, ylabel, heading, path):
+        ax.set_xlabel("time [s]")
+        ax.set_ylabel(ylabel)
+        ax.grid(True, which="both", alpha=0.3)
+        ax.set_title(heading)
+        fig.tight_layout()
+        fig.savefig(path, dpi=110)
+        plt.close(fig)
+        return path
+
+    labels_q = [("x", "m"), ("y", "m"), ("z", "m"), ("φ (roll)", "rad"), ("θ (pitch)", "rad"),
+                ("ψ (yaw)", "rad")]
+    for kind, offset, des, suffix in (("positions", 0, result.q_des, ""),
+                                      ("velocities", 6, result.qd_des, "/s")):
+        fig, axes = plt.subplots(3, 2, figsize=(11, 8), sharex=True)
+        for i, ax in enumerate(axes.T.ravel()):
+            name, unit = labels_q[i]
+            ax.plot(t, result.xi[:, offset + i], color="tab:green", lw=1.4, label="true")
+            ax.plot(t, result.xi_hat[:, offset + i], ".", color="tab:blue", ms=1.2,
+                    label="estimated (EKF)")
+            ax.plot(t, des[:, i], "--", color="black", lw=1.0, label="desired")
+            ax.set_ylabel(f"{'d' + name.split()[0] + '/dt' if offset else name} [{unit}{suffix}]")
+            ax.grid(True, alpha=0.3)
+        for ax in axes[-1]:
+            ax.set_xlabel("time [s]")
+        axes[0, 0].legend(loc="best", fontsize=8, markerscale=6)
+        fig.suptitle(f"{kind.capitalize()}: {title}")
+        fig.tight_layout()
+        path = out_dir / f"{kind}.png"
+        fig.savefig(path, dpi=110)
+        plt.close(fig)
+        files.append(path)
+
+    fig, ax = plt.subplots(figsize=(11, 4.5))
+    for i in range(6):
+        ax.plot(t, result.F[:, i], lw=1.0, label=f"leg {i + 1}")
+    ax.legend(loc="best", fontsize=8, ncol=3)
+    files.append(save(fig, ax, "leg force F [N]", f"Leg forces (limits ±{params.max_force:g} N): "
+                      f"{title}", out_dir / "forces.png"))
+
+    e_t, e_l = errors(result)
+    fig, ax = plt.subplots(figsize=(11, 4.5))
+    ax.semilogy(t, np.maximum(e_t, 1e-12), color="tab:red", lw=1.0,
+                label="tracking error $e_t = \\|\\xi - \\xi_{des}\\|$")
+    ax.semilogy(t, np.maximum(e_l, 1e-12), color="tab:blue", lw=1.0,
+                label="estimation error $e_l = \\|\\hat\\xi - \\xi\\|$")
+    ax.axhline(R_T, color="tab:red", ls="--", lw=0.8, label=f"$r_t$ = {R_T}")
+    ax.axhline(R_L, color="tab:blue", ls="--", lw=0.8, label=f"$r_l$ = {R_L}")
+    ax.legend(loc="best", fontsize=8)
+    files.append(save(fig, ax, "error norm [mixed SI units]", f"Errors: {title}",
+                      out_dir / "errors.png"))
+    return files

@@ -1,0 +1,152 @@
+"""Reference trajectories: the paper's "step" and "dancing" scenarios and CSV files.
+
+A :class:`Reference` holds, at every sample time t_k = k dt (k = 0..N-1):
+``q_des`` (N, 6), ``qd_des`` (N, 6) and ``qdd_des`` (N, 6) in SI units, the
+initial true state ``xi0`` (12,) and a name.
+"""
+from __future__ import annotations
+
+import csv
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+#: initial state of both paper scenarios (sec. 5): level, centred, at rest
+PAPER_XI0 = np.array([0, 0, 0.32, 0, 0, 0, 0, 0, 0, 0, 0, 0], dtype=float)
+
+
+@dataclass(frozen=True)
+class Reference:
+    name: str
+    t: np.ndarray
+    q_des: np.ndarray
+    qd_des: np.ndarray
+    qdd_des: np.ndarray
+    xi0: np.ndarray
+
+    @property
+    def xi_des(self) -> np.ndarray:
+        """(N, 12) desired state (q_des, qd_des)."""
+        return np.hstack([self.q_des, self.qd_des])
+
+
+class TrajectoryError(ValueError):
+    """A trajectory file is malformed; the message names the row."""
+
+
+def _times(duration: float, dt: float) -> np.ndarray:
+    n = int(round(duration / dt))
+    return np.arange(n + 1) * dt
+
+
+def step(dt: float = 0.01) -> Reference:
+    """The paper's "step" scenario (eq. 26), 60 s: z_des = 0.4 m throughout (a
+    step from 0.32 m at t = 0), then 0.075 m in x, y and 0.15 rad in phi,
+    theta, psi, each for 10 s in turn; qd_des = 0."""
+    t = _times(60.0, dt)
+    q = np.zeros((t.size, 6))
+    q[:, 2] = 0.4
+    for axis, (lo, value) in enumerate([(10, 0.075), (20, 0.075), (None, None),
+                                        (30, 0.15), (40, 0.15), (50, 0.15)]):
+        if lo is None:
+            continue
+        # psi holds up to and including t = 60 (eq. 26); compare in samples, not floats
+        k = np.arange(t.size)
+        mask = (k >= round(lo / dt)) & (k < round((lo + 10) / dt))
+        if lo == 50:
+            mask |= k == round(60 / dt)
+        q[mask, axis] = value
+    zeros = np.zeros_like(q)
+    return Reference("step", t, q, zeros, zeros.copy(), PAPER_XI0.copy())
+
+
+def dancing(dt: float = 0.01) -> Reference:
+    """The paper's "dancing" scenario (eq. 27, with erratum 6: zd_des = 0), 20 s:
+    q_des = (0, 0, 0.4, 0.1 sin t, 0.1 cos t, 0)."""
+    t = _times(20.0, dt)
+    q = np.zeros((t.size, 6))
+    qd = np.zeros_like(q)
+    qdd = np.zeros_like(q)
+    q[:, 2] = 0.4
+    q[:, 3], q[:, 4] = 0.1 * np.sin(t), 0.1 * np.cos(t)
+    qd[:, 3], qd[:, 4] = 0.1 * np.cos(t), -0.1 * np.sin(t)
+    qdd[:, 3], qdd[:, 4] = -0.1 * np.sin(t), -0.1 * np.cos(t)
+    return Reference("dancing", t, q, qd, qdd, PAPER_XI0.copy())
+
+
+SCENARIOS = {"step": step, "dancing": dancing}
+
+
+def from_csv(path: str | Path, dt: float = 0.01, xi0: np.ndarray | None = None) -> Reference:
+    """Read a trajectory: columns t, q_des (6) [, qd_des (6) [, qdd_des (6)]].
+
+    One optional header row (any non-numeric first row). Times must increase
+    strictly; the reference is resampled linearly at the sample time ``dt``
+    from the first to the last time. Missing derivatives are computed by
+    finite differences (second order, ``numpy.gradient``) on the file's own
+    time grid. The run starts at rest at ``xi0`` (default: the first q_des).
+    """
+    path = Path(path)
+    rows = []
+    header_seen = False
+    try:
+        text = path.read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError) as exc:
+        raise TrajectoryError(f"{path.name}: cannot be read as a UTF-8 CSV file ({exc})") from None
+    for lineno, row in enumerate(csv.reader(text.splitlines()), start=1):
+        if not row or all(not c.strip() for c in row):
+            continue
+        try:
+            values = [float(c) for c in row]
+        except ValueError:
+            if not rows and not header_seen:
+                header_seen = True                # one header row, before any data
+                continue
+            raise TrajectoryError(f"{path.name}: row {lineno}: not a number in {row!r}") from None
+        rows.append((lineno, values))
+    if len(rows) < 2:
+        raise TrajectoryError(f"{path.name}: needs at least two data rows, found {len(rows)}")
+    ncols = len(rows[0][1])
+    if ncols not in (7, 13, 19):
+        raise TrajectoryError(f"{path.name}: row {rows[0][0]}: {ncols} columns; expected 7 "
+                              "(t, q_des), 13 (+ qd_des) or 19 (+ qdd_des)")
+    for lineno, values in rows:
+        if len(values) != ncols:
+            raise TrajectoryError(f"{path.name}: row {lineno}: {len(values)} columns, "
+                                  f"the first data row has {ncols}")
+        bad = [i for i, v in enumerate(values) if not math.isfinite(v)]
+        if bad:
+            raise TrajectoryError(f"{path.name}: row {lineno}: non-finite value in column {bad[0] + 1}")
+    data = np.array([v for _, v in rows])
+    t_file = data[:, 0]
+    for i in range(1, len(rows)):
+        if not t_file[i] > t_file[i - 1]:
+            raise TrajectoryError(f"{path.name}: row {rows[i][0]}: time {t_file[i]!r} does not "
+                                  f"increase (previous {t_file[i - 1]!r}); times must increase strictly")
+    edge = 2 if len(t_file) > 2 else 1
+    q_f = data[:, 1:7]
+    qd_f = data[:, 7:13] if ncols >= 13 else np.gradient(q_f, t_file, axis=0, edge_order=edge)
+    qdd_f = data[:, 13:19] if ncols == 19 else np.gradient(qd_f, t_file, axis=0, edge_order=edge)
+    n = int(math.floor((t_file[-1] - t_file[0]) / dt + 1e-9))
+    t = t_file[0] + np.arange(n + 1) * dt
+
+    def resample(a):
+        return np.stack([np.interp(t, t_file, a[:, j]) for j in range(6)], axis=1)
+
+    q, qd, qdd = resample(q_f), resample(qd_f), resample(qdd_f)
+    if xi0 is None:
+        xi0 = np.concatenate([q[0], np.zeros(6)])
+    return Reference(path.stem, t - t[0], q, qd, qdd, np.asarray(xi0, dtype=float))
+
+
+def load(name_or_path: str, dt: float = 0.01) -> Reference:
+    """A named scenario ("step", "dancing") or a CSV file."""
+    if name_or_path in SCENARIOS:
+        return SCENARIOS[name_or_path](dt)
+    path = Path(name_or_path)
+    if not path.exists():
+        raise TrajectoryError(f"{name_or_path}: neither a scenario ({', '.join(SCENARIOS)}) "
+                              "nor an existing CSV file")
+    return from_csv(path, dt)

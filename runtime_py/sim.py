@@ -1,0 +1,281 @@
+"""Closed-loop simulation: plant, sensors, EKF and feedback-linearizing LQR (paper Fig. 8).
+
+Every model-based computation is a generated function, called through a
+backend: :class:`CompiledBackend` (the C of ``generated/``, the default) or
+:class:`CasadiBackend` (the same functions in CasADi's virtual machine, for
+comparison). Per sample the loop makes four calls: ``measurement`` (true
+leg lengths and IMU signals), ``ekf_step``, ``fl_lqr_control`` and
+``plant_step``, on preallocated buffers.
+
+Modes: the default uses the acceleration feed-forward u = qdd_des - K (xi_hat -
+xi_des), the physically derived EKF tuning, and predicts with the acceleration
+that the saturated forces give; ``paper=True`` drops the feed-forward, uses the
+paper's EKF tuning numbers and predicts with the virtual input u, as in the paper.
+"""
+from __future__ import annotations
+
+import math
+import sys
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from modelgen.control_design import lqr_gain, paper_ekf_tuning, physical_ekf_tuning
+from modelgen.params import Params
+
+from .scenarios import Reference
+
+LOOP_FUNCTIONS = ("measurement", "ekf_step", "fl_lqr_control", "plant_step", "fk_newton")
+
+
+class SimulationError(RuntimeError):
+    """The run cannot go on (a leg left its limits, forward kinematics failed)."""
+
+
+class CompiledBackend:
+    """The generated C functions (``modelgen.compiled.CompiledModel``)."""
+
+    name = "compiled C"
+
+    def __init__(self, compiled=None):
+        if compiled is None:
+            from modelgen.compiled import CompiledModel
+            compiled = CompiledModel()
+        self.model = compiled
+        self.functions = {n: compiled.functions[n] for n in LOOP_FUNCTIONS}
+
+
+class _CasadiFunction:
+    """A CasADi Function with the buffer interface of ``CompiledFunction``."""
+
+    def __init__(self, f):
+        self.f = f
+        self.shapes_in = [(f.size1_in(i), f.size2_in(i)) for i in range(f.n_in())]
+        self.shapes_out = [(f.size1_out(i), f.size2_out(i)) for i in range(f.n_out())]
+        self.in_buf = [np.zeros(r * c) for r, c in self.shapes_in]
+        self.out_buf = [np.zeros(r * c) for r, c in self.shapes_out]
+
+    def bind_input(self, i, array):
+        self.in_buf[i] = array
+
+    def call(self):
+        args = [b.reshape(s, order="F") for b, s in zip(self.in_buf, self.shapes_in)]
+        outs = self.f.call(args)
+        for buf, o in zip(self.out_buf, outs):
+            buf[:] = np.asarray(o).reshape(-1, order="F")
+
+
+class CasadiBackend:
+    """The same functions evaluated by CasADi's virtual machine (no C)."""
+
+    name = "CasADi virtual machine"
+
+    def __init__(self, model):
+        self.model = model
+        self.functions = {n: _CasadiFunction(getattr(model, n)) for n in LOOP_FUNCTIONS}
+
+
+@dataclass
+class SimOptions:
+    """What the loop includes. The defaults are the real closed loop."""
+
+    paper: bool = False          # paper mode: no feed-forward, paper EKF tuning
+    seed: int = 0
+    use_ekf: bool = True         # False: feed back the true state (wiring checks)
+    sensor_noise: bool = True
+    saturate: bool = True
+    progress: bool = False
+    feedforward: bool | None = None   # None: on unless paper
+    #: evaluate M, h, J of the feedback linearization at the true state while u
+    #: still comes from the estimate: a simulation-only idealization (see README)
+    fl_at_true_state: bool = False
+
+
+@dataclass
+class SimResult:
+    """Time series, one row per sample k (t_k = k dt): ``t`` (N,), true state
+    ``xi`` (N, 12), estimate ``xi_hat`` (N, 12), measurement ``y`` (N, 12),
+    reference ``q_des``, ``qd_des``, ``qdd_des`` (N, 6), applied forces ``F``
+    (N, 6), and the loop's wall time."""
+
+    reference: Reference
+    options: SimOptions
+    t: np.ndarray
+    xi: np.ndarray
+    xi_hat: np.ndarray
+    y: np.ndarray
+    F: np.ndarray
+    sim_wall_s: float
+    backend: str
+    tuning: str
+    fk_iterations: int
+    extra: dict = field(default_factory=dict)
+
+    @property
+    def q_des(self):
+        return self.reference.q_des
+
+    @property
+    def qd_des(self):
+        return self.reference.qd_des
+
+    @property
+    def qdd_des(self):
+        return self.reference.qdd_des
+
+
+class _Progress:
+    """A one-line progress bar on stderr, shown once a run passes two seconds."""
+
+    def __init__(self, total: int, enabled: bool):
+        self.total, self.enabled = total, enabled
+        self.t0 = time.perf_counter()
+        self.last = 0.0
+        self.shown = False
+
+    def update(self, k: int):
+        now = time.perf_counter()
+        if not self.enabled or now - self.t0 < 2.0 or now - self.last < 0.2:
+            return
+        self.last, self.shown = now, True
+        frac = (k + 1) / self.total
+        bar = "#" * int(30 * frac)
+        eta = (now - self.t0) * (1 - frac) / max(frac, 1e-9)
+        sys.stderr.write(f"\r  [{bar:<30s}] {100 * frac:5.1f}%  {eta:5.1f} s left")
+        sys.stderr.flush()
+
+    def close(self):
+        if self.shown:
+            sys.stderr.write("\r" + " " * 60 + "\r")
+            sys.stderr.flush()
+
+
+def sensor_std(params: Params) -> np.ndarray:
+    """(12,) standard deviations of y = (leg lengths, Euler angles, body rates)."""
+    return np.array([params.leg_length_std] * 6 + [params.euler_angle_std] * 3
+                    + [params.body_rate_std] * 3)
+
+
+def simulate(reference: Reference, params: Params, backend=None,
+             options: SimOptions | None = None, model=None) -> SimResult:
+    """Run the closed loop over the reference's samples; see the module docstring."""
+    opt = options or SimOptions()
+    backend = backend or CompiledBackend()
+    fns = backend.functions
+    feedforward = (not opt.paper) if opt.feedforward is None else opt.feedforward
+    if opt.paper:
+        tuning = paper_ekf_tuning(params)
+    else:
+        if model is None:
+            from modelgen.model import build_model
+            model = build_model(params)
+        tuning = physical_ekf_tuning(params, model)
+    K = lqr_gain(params, paper=opt.paper)
+    n = reference.t.size
+    dt = params.sample_time
+    if n > 1 and abs(reference.t[1] - reference.t[0] - dt) > 1e-9:
+        raise ValueError(f"reference sampled at {reference.t[1] - reference.t[0]} s, "
+                         f"the parameters' sample time is {dt} s")
+    rng = np.random.default_rng(opt.seed)
+    noise = rng.standard_normal((n, 12)) * sensor_std(params) if opt.sensor_noise \
+        else np.zeros((n, 12))
+    force_noise = (rng.standard_normal((n, 6)) * params.actuator_force_noise_std
+                   if params.actuator_force_noise_std > 0 else None)
+    quantum = params.leg_length_quantum
+
+    xi_des = reference.xi_des
+    qdd_ff = reference.qdd_des if feedforward else np.zeros_like(reference.qdd_des)
+    limits = (np.array([params.min_force, params.max_force]) if opt.saturate
+              else np.array([-np.inf, np.inf]))
+
+    meas, ekf, ctrl, plant, fk = (fns[k] for k in LOOP_FUNCTIONS)
+    for i, a in ((4, tuning.process_noise), (5, tuning.measurement_noise),
+                 (6, tuning.mean_transition), (7, tuning.input_matrix), (8, tuning.transition)):
+        ekf.in_buf[i][:] = a.reshape(-1, order="F")
+    ctrl.in_buf[3][:] = K.reshape(-1, order="F")
+    ctrl.in_buf[4][:] = limits
+
+    # state buffers shared by the functions (no copies between calls)
+    xi = np.array(reference.xi0, dtype=float)
+    xi_hat = np.zeros(12)
+    P = tuning.initial_covariance.reshape(-1, order="F").copy()
+    u_prev = np.zeros(6)
+    y = np.zeros(12)
+    F_applied = np.zeros(6)
+    meas.bind_input(0, xi)
+    plant.bind_input(0, xi)
+    plant.bind_input(1, F_applied)
+    for i, a in enumerate((xi_hat, P, u_prev, y)):
+        ekf.bind_input(i, a)
+    if not opt.fl_at_true_state:
+        ctrl.bind_input(0, xi_hat)
+    y_true = meas.out_buf[0]
+    xi_hat_next, P_next = ekf.out_buf
+    F_out, u_out, u_applied = ctrl.out_buf
+    xi_next = plant.out_buf[0]
+    ctrl_xi_des, ctrl_qdd = ctrl.in_buf[1], ctrl.in_buf[2]
+
+    rec_xi = np.empty((n, 12))
+    rec_xi_hat = np.empty((n, 12))
+    rec_y = np.empty((n, 12))
+    rec_F = np.empty((n, 6))
+    smin, smax = params.min_length, params.max_length
+    fk_iterations = 0
+    progress = _Progress(n, opt.progress)
+    t0 = time.perf_counter()
+    for k in range(n):
+        meas.call()
+        s = y_true[:6]
+        if s.min() < smin or s.max() > smax:
+            i = int(np.argmax(np.maximum(smin - s, s - smax)))
+            raise SimulationError(
+                f"leg {i + 1} is {s[i]:.5f} m long at t = {reference.t[k]:.2f} s, outside its "
+                f"limits [{smin}, {smax}] m: the run stops")
+        np.add(y_true, noise[k], out=y)
+        if quantum > 0:
+            y[:6] = np.round(y[:6] / quantum) * quantum
+        if not opt.use_ekf:
+            xi_hat[:] = xi
+        elif k == 0:
+            # Algorithm 1, initialization: forward kinematics of the encoder lengths, at rest
+            fk.in_buf[0][:] = y[:6]
+            fk.in_buf[1][:] = params.home_pose
+            fk.call()
+            q_fk, converged, iters, residual = fk.out_buf
+            if converged[0] != 1.0:
+                raise SimulationError(f"forward kinematics of the first leg lengths did not "
+                                      f"converge (residual {residual[0]:.3g} m)")
+            fk_iterations = int(iters[0])
+            xi_hat[:6], xi_hat[6:] = q_fk, 0.0
+        else:
+            ekf.call()
+            xi_hat[:] = xi_hat_next
+            P[:] = P_next
+        if opt.fl_at_true_state:
+            # u = qdd - K (xi_hat - xi_des) = qdd - K (xi - (xi_des + xi - xi_hat))
+            ctrl.in_buf[0][:] = xi
+            ctrl_xi_des[:] = xi_des[k] + xi - xi_hat
+        else:
+            ctrl_xi_des[:] = xi_des[k]
+        ctrl_qdd[:] = qdd_ff[k]
+        ctrl.call()
+        u_prev[:] = u_out if opt.paper else u_applied
+        if force_noise is None:
+            F_applied[:] = F_out
+        else:
+            np.add(F_out, force_noise[k], out=F_applied)
+        rec_xi[k] = xi
+        rec_xi_hat[k] = xi_hat
+        rec_y[k] = y
+        rec_F[k] = F_out
+        plant.call()
+        xi[:] = xi_next
+        if not math.isfinite(xi_next[2]):
+            raise SimulationError(f"the plant state became non-finite at t = {reference.t[k]:.2f} s")
+        progress.update(k)
+    wall = time.perf_counter() - t0
+    progress.close()
+    return SimResult(reference, opt, reference.t, rec_xi, rec_xi_hat, rec_y, rec_F, wall,
+                     backend.name, tuning.name if opt.use_ekf else "none (true state)",
+                     fk_iterations)
