@@ -197,3 +197,11 @@ def test_info_prints_operation_counts():
     for f in man["functions"]:
         line = next(l for l in proc.stdout.splitlines() if l.startswith(f["c_name"] + " "))
         assert (("" if f["operations_exact"] else "~") + str(f["operations"])) in line.split()
+
+
+def test_all_inputs_and_outputs_are_dense(model):
+    """The runtimes pass plain column-major arrays: no sparse storage anywhere."""
+    for f in model.generated_functions():
+        for sp in [f.sparsity_in(i) for i in range(f.n_in())] + \
+                  [f.sparsity_out(i) for i in range(f.n_out())]:
+            assert sp.nnz() == sp.numel(), f.name()
