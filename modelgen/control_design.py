@@ -35,6 +35,15 @@ def lqr_gain(params: Params, paper: bool = False) -> np.ndarray:
     return np.asarray(k, dtype=float)
 
 
+def zoh_double_integrator(dt: float) -> tuple[np.ndarray, np.ndarray]:
+    """Exact zero-order-hold sampling of qdd = u over dt: A (12, 12) =
+    [[I, dt I], [0, I]], B (12, 6) = [[dt^2/2 I], [dt I]]."""
+    a = np.eye(12)
+    a[:6, 6:] = dt * np.eye(6)
+    b = np.vstack([0.5 * dt ** 2 * np.eye(6), dt * np.eye(6)])
+    return a, b
+
+
 def ekf_prediction_matrices(params: Params) -> tuple[np.ndarray, np.ndarray]:
     """Forward-Euler discretization of the double integrator (eq. 21).
 
@@ -128,17 +137,14 @@ def physical_ekf_tuning(params: Params, model=None) -> EkfTuning:
     accel_per_force = np.linalg.solve(M, J.T)
     cov_a = params.leg_force_noise_std ** 2 * accel_per_force @ accel_per_force.T
     dt = params.sample_time
-    G = np.vstack([0.5 * dt ** 2 * np.eye(6), dt * np.eye(6)])
-    Q = G @ cov_a @ G.T
+    A, B = zoh_double_integrator(dt)     # B is also the noise input G of the docstring
+    Q = B @ cov_a @ B.T
     var_s = params.leg_length_std ** 2 + params.leg_length_quantum ** 2 / 12
     R = np.diag([var_s] * 6 + [params.euler_angle_std ** 2] * 3 + [params.body_rate_std ** 2] * 3)
     Jinv = np.linalg.inv(J)
     P0 = np.zeros((12, 12))
     P0[:6, :6] = var_s * Jinv @ Jinv.T
     P0[6:, 6:] = params.initial_velocity_std ** 2 * np.eye(6)
-    A = np.eye(12)
-    A[:6, 6:] = dt * np.eye(6)
-    B = G.copy()
     Phi = scipy.linalg.expm(hover_linearization(params, model) * dt)
 
     def sym(a):

@@ -14,16 +14,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from modelgen.control_design import lqr_gain, paper_ekf_tuning, physical_ekf_tuning
+from modelgen.control_design import (lqr_gain, paper_ekf_tuning, physical_ekf_tuning,
+                                     zoh_double_integrator)
 
 from .scenarios import Reference, dancing
-
-
-def zoh_double_integrator(dt: float) -> tuple[np.ndarray, np.ndarray]:
-    a = np.eye(12)
-    a[:6, 6:] = dt * np.eye(6)
-    b = np.vstack([0.5 * dt ** 2 * np.eye(6), dt * np.eye(6)])
-    return a, b
 
 
 def linear_sampled_loop(reference: Reference, K: np.ndarray, dt: float, feedforward: bool,

@@ -9,6 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
+from modelgen.cli import _rel
 from modelgen.params import ParameterError, ParameterWarning, load_params
 
 REPO = Path(__file__).resolve().parent.parent
@@ -71,13 +72,6 @@ def cmd_sim(args) -> int:
     print()
     print("wrote " + ", ".join(_rel(p) for p in written))
     return 0
-
-
-def _rel(p: Path) -> str:
-    try:
-        return str(Path(p).resolve().relative_to(Path.cwd()))
-    except ValueError:
-        return str(p)
 
 
 def cmd_bench(args) -> int:

@@ -17,7 +17,7 @@ from __future__ import annotations
 import math
 import sys
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -110,7 +110,6 @@ class SimResult:
     backend: str
     tuning: str
     fk_iterations: int
-    extra: dict = field(default_factory=dict)
 
     @property
     def q_des(self):
