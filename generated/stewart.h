@@ -165,6 +165,24 @@ int stewart_fl_forces_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_
 #define stewart_fl_forces_SZ_RES 4
 #define stewart_fl_forces_SZ_IW 0
 #define stewart_fl_forces_SZ_W 235
+int stewart_dynamics_terms(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int stewart_dynamics_terms_checkout(void);
+void stewart_dynamics_terms_release(int mem);
+void stewart_dynamics_terms_incref(void);
+void stewart_dynamics_terms_decref(void);
+casadi_int stewart_dynamics_terms_n_in(void);
+casadi_int stewart_dynamics_terms_n_out(void);
+casadi_real stewart_dynamics_terms_default_in(casadi_int i);
+const char* stewart_dynamics_terms_name_in(casadi_int i);
+const char* stewart_dynamics_terms_name_out(casadi_int i);
+const casadi_int* stewart_dynamics_terms_sparsity_in(casadi_int i);
+const casadi_int* stewart_dynamics_terms_sparsity_out(casadi_int i);
+int stewart_dynamics_terms_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int stewart_dynamics_terms_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define stewart_dynamics_terms_SZ_ARG 2
+#define stewart_dynamics_terms_SZ_RES 3
+#define stewart_dynamics_terms_SZ_IW 0
+#define stewart_dynamics_terms_SZ_W 249
 int stewart_measurement(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
 int stewart_measurement_checkout(void);
 void stewart_measurement_release(int mem);

@@ -52,6 +52,11 @@ static const double STEWART_HOME_POSE[6] = {
   0.0, 0.0, 0.32, 0.0, 0.0, 0.0,
 };
 
+/* leg forces that hold the platform at rest at the home pose, N (6 x 1) */
+static const double STEWART_HOME_HOLDING_FORCES[6] = {
+  1.1791757795131457, 1.179175779513175, 1.179175779513165, 1.1791757795131605, 1.1791757795131568, 1.179175779513174,
+};
+
 /* LQR gain K of the double integrator, u = qdd_des - K (xi - xi_des) (6 x 12) */
 static const double STEWART_LQR_GAIN[72] = {
   5.477225575051667, 0.0, 0.0, 0.0, 0.0, 0.0,

@@ -33,7 +33,8 @@ def _sample_inputs(model, params: Params) -> dict[str, list[np.ndarray]]:
     tuning = physical_ekf_tuning(params, model)
     return {"leg_lengths": [q], "leg_jacobian": [q], "mass_matrix": [q],
             "bias_forces": [q, qd], "gravity_forces": [q], "inverse_dynamics": [q, qd, u],
-            "forward_dynamics": [q, qd, F], "fl_forces": [q, qd, u], "measurement": [xi],
+            "forward_dynamics": [q, qd, F], "fl_forces": [q, qd, u], "dynamics_terms": [q, qd],
+            "measurement": [xi],
             "measurement_jacobian": [xi], "fk_newton": [s, params.home_pose],
             "plant_step": [xi, F],
             "ekf_step": [xi, tuning.initial_covariance, u, y, tuning.process_noise,

@@ -51,6 +51,7 @@ _DOCS = {
     "inverse_dynamics": "tau = M(q) qdd + h(q, qd)",
     "forward_dynamics": "qdd = M^-1 (J^T F - h)",
     "fl_forces": "feedback-linearizing leg forces F = J^-T (M u + h), N",
+    "dynamics_terms": "mass matrix M(q), bias h(q, qd) and leg Jacobian J(q) in one call",
     "measurement": "measurement y = (s(q), r, omega_p(r, rdot))",
     "measurement_jacobian": "measurement Jacobian dy/dxi",
     "fk_newton": "forward kinematics by Newton iterations from q0; converged flag, "
@@ -195,6 +196,9 @@ def render(params: Params, model: Model | None = None) -> dict[str, bytes]:
         _array("STEWART_PLATFORM_JOINTS", p.platform_joints.T,
                "platform joints p_i in {P}, column i = leg i, m"),
         _array("STEWART_HOME_POSE", p.home_pose.reshape(-1, 1), "home pose q"),
+        _array("STEWART_HOME_HOLDING_FORCES",
+               np.array(model.fl_forces(p.home_pose, np.zeros(NQ), np.zeros(NQ))),
+               "leg forces that hold the platform at rest at the home pose, N"),
         _array("STEWART_LQR_GAIN", k,
                "LQR gain K of the double integrator, u = qdd_des - K (xi - xi_des)"),
         _array("STEWART_LQR_PAPER_GAIN", lqr_gain(params, paper=True),

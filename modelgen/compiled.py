@@ -149,6 +149,7 @@ class CompiledModel:
     def __init__(self, generated: str | Path = DEFAULT_GENERATED,
                  build_dir: str | Path = DEFAULT_BUILD, library: str | Path | None = None):
         generated = Path(generated)
+        self.generated = generated
         self.manifest = json.loads((generated / "manifest.json").read_text())
         self.library_path = Path(library) if library else build_library(generated, build_dir)
         self._lib = ctypes.CDLL(str(self.library_path))

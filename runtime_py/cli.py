@@ -1,4 +1,5 @@
-"""Command line: ``python -m runtime_py sim step|dancing|FILE.csv`` and ``bench``."""
+"""Command line: ``python -m runtime_py sim step|dancing|FILE.csv``, ``replay LOG``,
+``analyze``, ``bench`` and ``bench-c``."""
 from __future__ import annotations
 
 import argparse
@@ -38,6 +39,7 @@ def _compiled(params, generated: Path):
 def cmd_sim(args) -> int:
     from . import scenarios
     from .output import format_metrics, metrics, write_plots, write_timeseries
+    from .c_controller import BuildError
     from .sim import CasadiBackend, CompiledBackend, SimOptions, SimulationError, simulate
     from modelgen.model import build_model
 
@@ -51,10 +53,11 @@ def cmd_sim(args) -> int:
     backend = (CasadiBackend(model) if args.backend == "casadi"
                else CompiledBackend(_compiled(params, args.generated)))
     opts = SimOptions(paper=args.paper, seed=args.seed, sensor_noise=not args.no_noise,
-                      fl_at_true_state=args.fl_at_true_state, progress=sys.stderr.isatty())
+                      fl_at_true_state=args.fl_at_true_state, progress=sys.stderr.isatty(),
+                      controller=args.controller)
     try:
         result = simulate(ref, params, backend, opts, model=model)
-    except SimulationError as exc:
+    except (SimulationError, ValueError, BuildError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 3
     m = metrics(result, params)
@@ -79,6 +82,55 @@ def cmd_bench(args) -> int:
 
     params = _params(args.params)
     return run_benchmark(params, _compiled(params, args.generated), repeats=args.repeats)
+
+
+def cmd_bench_c(args) -> int:
+    from modelgen.model import build_model
+    from .bench_c import run_benchmark
+
+    params = _params(args.params)
+    return run_benchmark(params, _compiled(params, args.generated), build_model(params))
+
+
+def cmd_replay(args) -> int:
+    """Build the C runtime for the target and replay a time series through it."""
+    import subprocess
+    from .c_controller import BuildError, build
+    from .output import read_timeseries
+
+    params = _params(args.params)
+    _compiled(params, args.generated)            # refuses generated/ of other parameters
+    try:
+        out_dir = build(args.target, args.generated)
+    except BuildError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    exe = [str(out_dir / "stewart_replay")] + (["--paper"] if args.paper else [])
+    if args.target == "myrio":
+        exe = ["qemu-arm", "-L", "/usr/arm-linux-gnueabi"] + exe
+    out = args.out or args.log.with_name(f"replay-{args.target}.csv")
+    with open(args.log) as fin, open(out, "w") as fout:
+        proc = subprocess.run(exe, stdin=fin, stdout=fout, stderr=subprocess.PIPE, text=True)
+    if proc.returncode != 0:
+        print(proc.stderr.strip(), file=sys.stderr)
+        return 2
+    log = read_timeseries(args.log)
+    rep = np.loadtxt(out, delimiter=",", skiprows=1, ndmin=2)
+    print(f"C controller ({args.target}{' under qemu-arm' if args.target == 'myrio' else ''}, "
+          f"{'paper' if args.paper else 'default'} mode) replayed {rep.shape[0]} samples of "
+          f"{_rel(args.log)}")
+    import re
+    bad = re.search(r"(\d+) of \d+ steps did not return STEWART_OK", proc.stderr)
+    print(f"  steps not STEWART_OK: {bad.group(1) if bad else 0}")
+    for name, a, b in (("F", rep[:, 1:7], log["F"]), ("xi_hat", rep[:, 7:19], log["xi_hat"])):
+        scale = np.maximum(np.abs(b).max(axis=0), 1e-300)
+        print(f"  {name:7s} max |C - log| {np.abs(a - b).max():.2e}, relative to each "
+              f"column's scale {(np.abs(a - b) / scale).max():.2e}")
+    written = [out]
+    if args.target == "myrio":
+        written.append(out_dir / "libstewart_controller.so")
+    print("wrote " + ", ".join(_rel(p) for p in written))
+    return 0
 
 
 def cmd_analyze(args) -> int:
@@ -122,17 +174,30 @@ def main(argv=None) -> int:
                    help="idealization: evaluate M, h, J of the linearization at the true state")
     s.add_argument("--backend", choices=("compiled", "casadi"), default="compiled",
                    help="generated C (default) or CasADi's virtual machine")
+    s.add_argument("--controller", choices=("python", "c"), default="python",
+                   help="EKF and control law of the Python runtime (default) or of the C "
+                        "runtime (runtime_c/, built with CMake, called through ctypes)")
     b = sub.add_parser("bench", help="real-time factor, compiled C against CasADi's VM")
     b.add_argument("--repeats", type=int, default=3, help="runs per backend (best is kept)")
     an = sub.add_parser("analyze", help="stability of the loops and closed-form references")
-    for p in (s, b, an):
+    bc = sub.add_parser("bench-c", help="one control step of the C runtime: host time, "
+                                        "instruction counts, myRIO estimate, ratio to Python")
+    rp = sub.add_parser("replay", help="replay a timeseries.csv through the C controller")
+    rp.add_argument("log", type=Path, help="a timeseries.csv written by `sim`")
+    rp.add_argument("--paper", action="store_true", help="the paper's mode (as the log's run)")
+    rp.add_argument("--target", choices=("host", "myrio"), default="host",
+                    help="host build, or the myRIO (Cortex-A9) build run under qemu-arm")
+    rp.add_argument("--out", type=Path, default=None,
+                    help="output CSV (default replay-<target>.csv beside the log)")
+    for p in (s, b, an, bc, rp):
         p.add_argument("--params", type=Path, default=None,
                        help="parameter file (default: the shipped one); generated/ must match it")
         p.add_argument("--generated", type=Path, default=REPO / "generated",
                        help="folder of the generated code (default generated/)")
     args = ap.parse_args(argv)
     try:
-        return {"sim": cmd_sim, "bench": cmd_bench, "analyze": cmd_analyze}[args.command](args)
+        return {"sim": cmd_sim, "bench": cmd_bench, "analyze": cmd_analyze, "bench-c": cmd_bench_c,
+                "replay": cmd_replay}[args.command](args)
     except (ParameterError, FileNotFoundError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2

@@ -55,6 +55,7 @@ def metrics(result, params) -> dict:
         "mode": "paper" if result.options.paper else "default",
         "seed": result.options.seed,
         "backend": result.backend,
+        "controller": result.options.controller,
         "ekf_tuning": result.tuning,
         "feedforward": bool((not result.options.paper) if result.options.feedforward is None
                             else result.options.feedforward),

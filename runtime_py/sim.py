@@ -90,6 +90,9 @@ class SimOptions:
     #: evaluate M, h, J of the feedback linearization at the true state while u
     #: still comes from the estimate: a simulation-only idealization (see README)
     fl_at_true_state: bool = False
+    #: "python": the EKF and control law of this module (generated ekf_step and
+    #: fl_lqr_control); "c": the C runtime's controller (runtime_c/) through ctypes
+    controller: str = "python"
 
 
 @dataclass
@@ -109,7 +112,7 @@ class SimResult:
     sim_wall_s: float
     backend: str
     tuning: str
-    fk_iterations: int
+    fk_iterations: int | None
 
     @property
     def q_des(self):
@@ -150,6 +153,11 @@ class _Progress:
             sys.stderr.flush()
 
 
+def _default_generated():
+    from modelgen.compiled import DEFAULT_GENERATED
+    return DEFAULT_GENERATED
+
+
 def sensor_std(params: Params) -> np.ndarray:
     """(12,) standard deviations of y = (leg lengths, Euler angles, body rates)."""
     return np.array([params.leg_length_std] * 6 + [params.euler_angle_std] * 3
@@ -160,6 +168,15 @@ def simulate(reference: Reference, params: Params, backend=None,
              options: SimOptions | None = None, model=None) -> SimResult:
     """Run the closed loop over the reference's samples; see the module docstring."""
     opt = options or SimOptions()
+    if opt.controller not in ("python", "c"):
+        raise ValueError(f"controller must be 'python' or 'c', not {opt.controller!r}")
+    if opt.controller == "c":
+        unsupported = [name for name, on in (("use_ekf=False", not opt.use_ekf),
+                                             ("saturate=False", not opt.saturate),
+                                             ("fl_at_true_state", opt.fl_at_true_state)) if on]
+        if unsupported:
+            raise ValueError("the C controller always estimates, saturates and linearizes at "
+                             "its estimate: not available with " + ", ".join(unsupported))
     backend = backend or CompiledBackend()
     fns = backend.functions
     feedforward = (not opt.paper) if opt.feedforward is None else opt.feedforward
@@ -221,6 +238,15 @@ def simulate(reference: Reference, params: Params, backend=None,
     rec_F = np.empty((n, 6))
     smin, smax = params.min_length, params.max_length
     fk_iterations = 0
+    c_ctrl = None
+    if opt.controller == "c":
+        from .c_controller import CController, ControllerError, build
+        c_ctrl = CController("paper" if opt.paper else "default",
+                             build(generated=getattr(backend.model, "generated", None)
+                                   or _default_generated()) / "libstewart_controller.so",
+                             feedforward=feedforward)
+        fk_iterations = None
+        q_des_all, qd_des_all, qdd_des_all = reference.q_des, reference.qd_des, reference.qdd_des
     progress = _Progress(n, opt.progress)
     t0 = time.perf_counter()
     for k in range(n):
@@ -234,32 +260,42 @@ def simulate(reference: Reference, params: Params, backend=None,
         np.add(y_true, noise[k], out=y)
         if quantum > 0:
             y[:6] = np.round(y[:6] / quantum) * quantum
-        if not opt.use_ekf:
-            xi_hat[:] = xi
-        elif k == 0:
-            # Algorithm 1, initialization: forward kinematics of the encoder lengths, at rest
-            fk.in_buf[0][:] = y[:6]
-            fk.in_buf[1][:] = params.home_pose
-            fk.call()
-            q_fk, converged, iters, residual = fk.out_buf
-            if converged[0] != 1.0:
-                raise SimulationError(f"forward kinematics of the first leg lengths did not "
-                                      f"converge (residual {residual[0]:.3g} m)")
-            fk_iterations = int(iters[0])
-            xi_hat[:6], xi_hat[6:] = q_fk, 0.0
+        if c_ctrl is not None:
+            # the C runtime estimates and controls (on its first call: FK start)
+            status, F_c = c_ctrl.step(y, q_des_all[k], qd_des_all[k], qdd_des_all[k])
+            if status != 0:
+                raise SimulationError(str(ControllerError(
+                    status, c_ctrl.status_message(status),
+                    f"C controller at t = {reference.t[k]:.2f} s: ")))
+            F_out[:] = F_c
+            xi_hat[:] = c_ctrl.estimate()
         else:
-            ekf.call()
-            xi_hat[:] = xi_hat_next
-            P[:] = P_next
-        if opt.fl_at_true_state:
-            # u = qdd - K (xi_hat - xi_des) = qdd - K (xi - (xi_des + xi - xi_hat))
-            ctrl.in_buf[0][:] = xi
-            ctrl_xi_des[:] = xi_des[k] + xi - xi_hat
-        else:
-            ctrl_xi_des[:] = xi_des[k]
-        ctrl_qdd[:] = qdd_ff[k]
-        ctrl.call()
-        u_prev[:] = u_out if opt.paper else u_applied
+            if not opt.use_ekf:
+                xi_hat[:] = xi
+            elif k == 0:
+                # Algorithm 1, initialization: forward kinematics of the encoder lengths, at rest
+                fk.in_buf[0][:] = y[:6]
+                fk.in_buf[1][:] = params.home_pose
+                fk.call()
+                q_fk, converged, iters, residual = fk.out_buf
+                if converged[0] != 1.0:
+                    raise SimulationError(f"forward kinematics of the first leg lengths did not "
+                                          f"converge (residual {residual[0]:.3g} m)")
+                fk_iterations = int(iters[0])
+                xi_hat[:6], xi_hat[6:] = q_fk, 0.0
+            else:
+                ekf.call()
+                xi_hat[:] = xi_hat_next
+                P[:] = P_next
+            if opt.fl_at_true_state:
+                # u = qdd - K (xi_hat - xi_des) = qdd - K (xi - (xi_des + xi - xi_hat))
+                ctrl.in_buf[0][:] = xi
+                ctrl_xi_des[:] = xi_des[k] + xi - xi_hat
+            else:
+                ctrl_xi_des[:] = xi_des[k]
+            ctrl_qdd[:] = qdd_ff[k]
+            ctrl.call()
+            u_prev[:] = u_out if opt.paper else u_applied
         if force_noise is None:
             F_applied[:] = F_out
         else:
@@ -276,5 +312,5 @@ def simulate(reference: Reference, params: Params, backend=None,
     wall = time.perf_counter() - t0
     progress.close()
     return SimResult(reference, opt, reference.t, rec_xi, rec_xi_hat, rec_y, rec_F, wall,
-                     backend.name, tuning.name if opt.use_ekf else "none (true state)",
+                     backend.name + (", C controller" if c_ctrl is not None else ""), tuning.name if opt.use_ekf else "none (true state)",
                      fk_iterations)

@@ -32,6 +32,7 @@ def test_compiled_equals_symbolic(compiled, model, params, rng):
         cases = {"leg_lengths": [q], "leg_jacobian": [q], "mass_matrix": [q],
                  "bias_forces": [q, qd], "gravity_forces": [q], "inverse_dynamics": [q, qd, u],
                  "forward_dynamics": [q, qd, F], "fl_forces": [q, qd, u],
+                 "dynamics_terms": [q, qd],
                  "measurement": [xi], "measurement_jacobian": [xi],
                  "fk_newton": [np.array(model.leg_lengths(q)).ravel(), params.home_pose],
                  "plant_step": [xi, F],
@@ -205,3 +206,21 @@ def test_all_inputs_and_outputs_are_dense(model):
         for sp in [f.sparsity_in(i) for i in range(f.n_in())] + \
                   [f.sparsity_out(i) for i in range(f.n_out())]:
             assert sp.nnz() == sp.numel(), f.name()
+
+
+def test_benchmark_has_inputs_for_every_generated_function(model, params):
+    from modelgen.bench import _sample_inputs
+    inputs = _sample_inputs(model, params)
+    assert set(inputs) == set(model.GENERATED)
+    for name, f in zip(model.GENERATED, model.generated_functions()):
+        assert [np.size(v) for v in inputs[name]] == [f.nnz_in(i) for i in range(f.n_in())], name
+
+
+def test_dynamics_terms_equal_the_separate_functions(model, params, rng):
+    from conftest import random_pose
+    for _ in range(5):
+        q, qd = random_pose(rng, params), rng.normal(scale=0.5, size=6)
+        M, h, J = (np.array(v) for v in model.dynamics_terms(q, qd))
+        np.testing.assert_allclose(M, np.array(model.mass_matrix(q)), rtol=1e-13, atol=1e-15)
+        np.testing.assert_allclose(h, np.array(model.bias_forces(q, qd)), rtol=1e-13, atol=1e-14)
+        np.testing.assert_allclose(J, np.array(model.leg_jacobian(q)), rtol=1e-13, atol=1e-15)

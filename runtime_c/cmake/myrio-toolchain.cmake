@@ -1,0 +1,27 @@
+# Cross-compiling for the NI myRIO-1900 (Xilinx Zynq-7010: ARM Cortex-A9 with
+# VFPv3, NI Linux Real-Time, soft-float calling convention with hardware FP):
+#   apt-get install gcc-arm-linux-gnueabi qemu-user
+#   cmake -S runtime_c -B build/runtime_c/myrio -DCMAKE_TOOLCHAIN_FILE=runtime_c/cmake/myrio-toolchain.cmake
+#   cmake --build build/runtime_c/myrio && ctest --test-dir build/runtime_c/myrio
+# ctest then runs the ARM test programs under qemu-arm.
+set(CMAKE_SYSTEM_NAME Linux)
+set(CMAKE_SYSTEM_PROCESSOR arm)
+
+set(MYRIO_TRIPLE arm-linux-gnueabi CACHE STRING "Cross toolchain prefix")
+set(MYRIO_SYSROOT /usr/${MYRIO_TRIPLE} CACHE PATH "Target libraries (for qemu-arm -L)")
+find_program(MYRIO_CC ${MYRIO_TRIPLE}-gcc)
+if(NOT MYRIO_CC)
+  message(FATAL_ERROR "${MYRIO_TRIPLE}-gcc not found: apt-get install gcc-${MYRIO_TRIPLE}")
+endif()
+set(CMAKE_C_COMPILER ${MYRIO_CC})
+set(CMAKE_C_FLAGS_INIT "-mcpu=cortex-a9 -mfpu=vfpv3 -mfloat-abi=softfp")
+
+set(CMAKE_FIND_ROOT_PATH ${MYRIO_SYSROOT})
+set(CMAKE_FIND_ROOT_PATH_MODE_PROGRAM NEVER)
+set(CMAKE_FIND_ROOT_PATH_MODE_LIBRARY ONLY)
+set(CMAKE_FIND_ROOT_PATH_MODE_INCLUDE ONLY)
+
+find_program(MYRIO_QEMU qemu-arm)
+if(MYRIO_QEMU)
+  set(CMAKE_CROSSCOMPILING_EMULATOR ${MYRIO_QEMU} -L ${MYRIO_SYSROOT})
+endif()

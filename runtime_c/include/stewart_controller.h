@@ -1,0 +1,188 @@
+/* Stewart platform controller: EKF + feedback-linearizing LQR, allocation-free.
+ *
+ * One controller lives in memory the caller provides (a C variable, or a
+ * LabVIEW array of DBL of stewart_controller_size_doubles() elements); several
+ * may coexist. No function allocates, recurses, or touches global mutable
+ * state, so calls on different controllers may run in parallel.
+ *
+ * Units are SI. Arrays are flat double arrays:
+ *   y        (12) measurement: leg lengths s_1..s_6 (m), Euler angles
+ *                 phi, theta, psi (rad, ZYX), body rates omega_p (rad/s)
+ *   q_des    (6)  desired pose (x, y, z in m; phi, theta, psi in rad)
+ *   qd_des   (6)  its rate, qdd_des (6) its second derivative
+ *   forces   (6)  leg forces, N, positive pushing the legs apart
+ *   xi_hat   (12) state estimate (q, qdot)
+ *   P        (144) its covariance, column-major 12 x 12
+ *
+ * Every function returns a stewart_status. Whatever the status, stewart_
+ * controller_step writes finite forces (unless `forces` itself is NULL): see
+ * the status list for what the controller does with each kind of bad input.
+ */
+#ifndef STEWART_CONTROLLER_H
+#define STEWART_CONTROLLER_H
+
+#include <stddef.h>
+#include <stdint.h>
+
+#include "stewart.h"          /* generated: work sizes of the model functions */
+#include "stewart_params.h"   /* generated: dimensions, limits, gains */
+
+#ifdef __cplusplus
+extern "C" {
+#endif
+
+#define STEWART_CONTROLLER_API_VERSION 1
+
+/* Plausibility limits of a measurement, beyond which it is rejected. */
+#define STEWART_LEG_LENGTH_MARGIN 0.005      /* m beyond the leg-length limits */
+#define STEWART_MAX_TILT_ANGLE 1.2           /* rad, |phi| and |theta| (ZYX chart ends at pi/2) */
+#define STEWART_MAX_YAW_ANGLE 3.14159265358979323846   /* rad, |psi| */
+#define STEWART_MAX_BODY_RATE 35.0           /* rad/s, about a 2000 deg/s gyro's full scale */
+/* 1-norm condition number of J^T above which feedback linearization is refused */
+#define STEWART_MAX_JACOBIAN_CONDITION 1e6
+
+typedef enum stewart_status {
+    STEWART_OK = 0,
+    /* A pointer argument is NULL. Nothing is changed; the forces, if their
+     * pointer is valid, are the fallback forces (see below). */
+    STEWART_ERR_NULL_POINTER = 1,
+    /* The controller memory was not set up by stewart_controller_init (or was
+     * overwritten). Nothing is changed; forces = the home holding forces. */
+    STEWART_ERR_NOT_INITIALIZED = 2,
+    /* init: the memory is smaller than stewart_controller_size() or not
+     * aligned for double. */
+    STEWART_ERR_MEMORY = 3,
+    /* init: unknown mode. */
+    STEWART_ERR_BAD_MODE = 4,
+    /* step: a measurement is NaN or infinite. The estimator makes its time
+     * update only (estimate and covariance become the prediction); forces =
+     * the last good forces. */
+    STEWART_ERR_MEASUREMENT_NONFINITE = 5,
+    /* step: a measurement is outside its plausibility limits (above). Same
+     * handling as STEWART_ERR_MEASUREMENT_NONFINITE. */
+    STEWART_ERR_MEASUREMENT_RANGE = 6,
+    /* step: a reference value is NaN or infinite, or q_des puts a leg
+     * outside its length limits. The estimator runs normally; forces = the
+     * last good forces. */
+    STEWART_ERR_REFERENCE = 7,
+    /* step, first call after init or reset: forward kinematics of the leg
+     * lengths did not converge. The controller stays uninitialized and
+     * waits for the next measurement; forces = the fallback forces. */
+    STEWART_ERR_FORWARD_KINEMATICS = 8,
+    /* step: the leg Jacobian at the estimate is singular or its condition
+     * number exceeds STEWART_MAX_JACOBIAN_CONDITION. The estimator runs
+     * normally; forces = the last good forces. */
+    STEWART_ERR_ILL_CONDITIONED = 9,
+    /* step: the innovation covariance H P H^T + R is not positive definite.
+     * Estimate and covariance become the prediction; forces = the last good
+     * forces. */
+    STEWART_ERR_ESTIMATOR = 10,
+    /* step: a computed value came out non-finite (or a generated function
+     * failed). The controller state is left exactly as it was before the
+     * call; forces = the fallback forces. */
+    STEWART_ERR_NUMERIC = 11
+} stewart_status;
+
+/* Fallback forces: the last good forces of this controller; before its first
+ * good step, the forces that hold the platform at rest at the home pose
+ * (STEWART_HOME_HOLDING_FORCES). */
+
+typedef enum stewart_mode {
+    /* physically derived EKF (R from the sensor noise, Q from a leg-force
+     * error, Phi of the platform's linearization), feed-forward of qdd_des,
+     * prediction with the acceleration of the applied (saturated) forces */
+    STEWART_MODE_DEFAULT = 0,
+    /* the paper's law: its LQR weights and EKF numbers, no feed-forward,
+     * prediction with the virtual input u */
+    STEWART_MODE_PAPER = 1
+} stewart_mode;
+
+/* Work memory of the generated functions, sized at generation time. */
+#define STEWART_CTRL_MAX2_(a, b) ((a) > (b) ? (a) : (b))
+#define STEWART_CTRL_WORK_W \
+    STEWART_CTRL_MAX2_(STEWART_CTRL_MAX2_(stewart_dynamics_terms_SZ_W, stewart_fk_newton_SZ_W), \
+    STEWART_CTRL_MAX2_(STEWART_CTRL_MAX2_(stewart_measurement_SZ_W, \
+                                          stewart_measurement_jacobian_SZ_W), \
+                       stewart_leg_lengths_SZ_W))
+#define STEWART_CTRL_WORK_ARG \
+    STEWART_CTRL_MAX2_(STEWART_CTRL_MAX2_(stewart_dynamics_terms_SZ_ARG, stewart_fk_newton_SZ_ARG), \
+    STEWART_CTRL_MAX2_(STEWART_CTRL_MAX2_(stewart_measurement_SZ_ARG, \
+                                          stewart_measurement_jacobian_SZ_ARG), \
+                       stewart_leg_lengths_SZ_ARG))
+#define STEWART_CTRL_WORK_RES \
+    STEWART_CTRL_MAX2_(STEWART_CTRL_MAX2_(stewart_dynamics_terms_SZ_RES, stewart_fk_newton_SZ_RES), \
+    STEWART_CTRL_MAX2_(STEWART_CTRL_MAX2_(stewart_measurement_SZ_RES, \
+                                          stewart_measurement_jacobian_SZ_RES), \
+                       stewart_leg_lengths_SZ_RES))
+
+/* scratch of the controller's own linear algebra (checked at compile time) */
+#define STEWART_CTRL_WORK_DOUBLES (12 * STEWART_NX * STEWART_NX)
+
+/* The controller. Its fields are private: read it through the functions below. */
+typedef struct stewart_controller {
+    uint32_t magic;              /* set by init; guards against uninitialized memory */
+    int32_t mode;                /* stewart_mode */
+    int32_t feedforward;         /* 1: u = qdd_des - K (xi_hat - xi_des) */
+    int32_t started;             /* the estimate has been initialized from a measurement */
+    int32_t have_forces;         /* forces holds the output of a good step */
+    int32_t r_diagonal;          /* the mode's R is diagonal (K R is a column scaling) */
+    uint32_t steps;              /* step calls that returned STEWART_OK */
+    double xi_hat[STEWART_NX];
+    double P[STEWART_NX * STEWART_NX];
+    double accel[STEWART_NQ];    /* acceleration the next prediction uses */
+    double forces[STEWART_NLEG]; /* last good forces */
+    /* scratch of one step (contents meaningless between calls) */
+    double work_w[STEWART_CTRL_WORK_W];
+    double work[STEWART_CTRL_WORK_DOUBLES];
+    const double *work_arg[STEWART_CTRL_WORK_ARG];
+    double *work_res[STEWART_CTRL_WORK_RES];
+    casadi_int work_iw[1];       /* the generated functions use no integer work */
+} stewart_controller;
+
+/* API version the library was built with (STEWART_CONTROLLER_API_VERSION). */
+int32_t stewart_controller_api_version(void);
+
+/* Bytes of one controller, and the same in doubles (for a LabVIEW DBL array). */
+int32_t stewart_controller_size(void);
+int32_t stewart_controller_size_doubles(void);
+
+/* Set up a controller in `memory` (`size` bytes, aligned for double) in the
+ * given mode. It then waits for its first measurement. */
+int32_t stewart_controller_init(void *memory, int32_t size, int32_t mode);
+
+/* Forget the estimate: the next step initializes from its measurement again. */
+int32_t stewart_controller_reset(stewart_controller *ctrl);
+
+/* Turn the acceleration feed-forward on (1) or off (0); init sets it on in
+ * the default mode and off in the paper's. */
+int32_t stewart_controller_set_feedforward(stewart_controller *ctrl, int32_t enabled);
+
+/* Replace the estimate and its covariance (an external initialization, or a
+ * known pose at start-up). Both must be finite and P exactly symmetric with a
+ * non-negative diagonal (else STEWART_ERR_NUMERIC or STEWART_ERR_ESTIMATOR,
+ * and nothing changes). The controller counts as started afterwards. */
+int32_t stewart_controller_set_estimate(stewart_controller *ctrl, const double xi_hat[12],
+                                        const double P[144]);
+
+/* One sample: EKF predict and update with y (on the first call, or after
+ * reset: forward kinematics of the leg lengths, at rest, with the initial
+ * covariance), then u = qdd_des - K (xi_hat - xi_des) (qdd_des only with
+ * feed-forward), F = J^-T (M u + h) at the estimate, saturated to the force
+ * limits. Writes the six leg forces to `forces`. */
+int32_t stewart_controller_step(stewart_controller *ctrl, const double y[12],
+                                const double q_des[6], const double qd_des[6],
+                                const double qdd_des[6], double forces[6]);
+
+/* Read-outs: the state estimate, its covariance, the last good forces. */
+int32_t stewart_controller_estimate(const stewart_controller *ctrl, double xi_hat[12]);
+int32_t stewart_controller_covariance(const stewart_controller *ctrl, double P[144]);
+int32_t stewart_controller_forces(const stewart_controller *ctrl, double forces[6]);
+
+/* A short English description of a status code (never NULL). */
+const char *stewart_status_message(int32_t status);
+
+#ifdef __cplusplus
+}
+#endif
+
+#endif /* STEWART_CONTROLLER_H */

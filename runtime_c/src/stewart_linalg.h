@@ -1,0 +1,270 @@
+/* Small dense linear algebra for the controller: column-major m x n arrays
+ * (element (i, j) at a[i + m*j]), sizes at most SL_MAX_N, no allocation.
+ * Internal to the library; tests/test_linalg.c checks it on its own.
+ *
+ * The kernels are generic in their sizes and forced inline, so that each call
+ * with constant sizes (all of the controller's) compiles to loops of known
+ * length, vectorized, with the accumulators in registers. Loops run down
+ * columns (the contiguous direction). No multiply-add contraction is assumed,
+ * so host and target builds round alike (-ffp-contract=off), and no sum is
+ * reordered. Divisions that would sit on a dependency chain are replaced by
+ * one reciprocal each. */
+#ifndef STEWART_LINALG_H
+#define STEWART_LINALG_H
+
+#include <math.h>
+
+#if defined(__GNUC__) || defined(__clang__)
+#define SL_INLINE static inline __attribute__((always_inline))
+#else
+#define SL_INLINE static inline
+#endif
+
+#define SL_MAX_N 16   /* largest dimension of any kernel call */
+
+/* C (m x n) = A (m x k) B (k x n). */
+SL_INLINE void sl_gemm(int m, int n, int k, const double *restrict a, const double *restrict b,
+                       double *restrict c)
+{
+    for (int j = 0; j < n; ++j) {
+        double acc[SL_MAX_N] = {0};
+        for (int p = 0; p < k; ++p) {
+            const double bpj = b[p + k * j];
+            const double *ap = a + m * p;
+            for (int i = 0; i < m; ++i) acc[i] += ap[i] * bpj;
+        }
+        for (int i = 0; i < m; ++i) c[i + m * j] = acc[i];
+    }
+}
+
+/* C (m x n) = A (m x k) B^T, B (n x k). */
+SL_INLINE void sl_gemm_nt(int m, int n, int k, const double *restrict a, const double *restrict b,
+                          double *restrict c)
+{
+    for (int j = 0; j < n; ++j) {
+        double acc[SL_MAX_N] = {0};
+        for (int p = 0; p < k; ++p) {
+            const double bjp = b[j + n * p];
+            const double *ap = a + m * p;
+            for (int i = 0; i < m; ++i) acc[i] += ap[i] * bjp;
+        }
+        for (int i = 0; i < m; ++i) c[i + m * j] = acc[i];
+    }
+}
+
+/* C (n x n) = A B^T for a product known to be symmetric, A and B (n x k): the
+ * lower triangle is kept and mirrored, so C is exactly symmetric. */
+SL_INLINE void sl_gemm_nt_sym(int n, int k, const double *restrict a, const double *restrict b,
+                              double *restrict c)
+{
+    sl_gemm_nt(n, n, k, a, b, c);
+    for (int j = 0; j < n; ++j)
+        for (int i = 0; i < j; ++i) c[i + n * j] = c[j + n * i];
+}
+
+/* y (m) = A (m x n) x. */
+SL_INLINE void sl_gemv(int m, int n, const double *restrict a, const double *restrict x,
+                       double *restrict y)
+{
+    double acc[SL_MAX_N] = {0};
+    for (int j = 0; j < n; ++j) {
+        const double xj = x[j];
+        const double *aj = a + m * j;
+        for (int i = 0; i < m; ++i) acc[i] += aj[i] * xj;
+    }
+    for (int i = 0; i < m; ++i) y[i] = acc[i];
+}
+
+/* B (n x m) = A^T for A (m x n). */
+SL_INLINE void sl_transpose(int m, int n, const double *restrict a, double *restrict b)
+{
+    for (int j = 0; j < n; ++j)
+        for (int i = 0; i < m; ++i) b[j + n * i] = a[i + m * j];
+}
+
+/* A = (A + A^T) / 2 in place (n x n). */
+SL_INLINE void sl_symmetrize(int n, double *a)
+{
+    for (int j = 0; j < n; ++j)
+        for (int i = j + 1; i < n; ++i) {
+            const double v = 0.5 * (a[i + n * j] + a[j + n * i]);
+            a[i + n * j] = v;
+            a[j + n * i] = v;
+        }
+}
+
+/* In-place Cholesky factor A = L L^T: L in the lower triangle, the strict upper
+ * triangle zeroed. Returns 0, or -1 if A is not (numerically) positive
+ * definite or holds a non-finite value. Right-looking: each column updates
+ * the trailing lower triangle, work that is independent down a column (a
+ * left-looking dot product would be one long chain of dependent adds). */
+SL_INLINE int sl_cholesky(int n, double *a)
+{
+    for (int j = 0; j < n; ++j) {
+        double *aj = a + n * j;
+        const double d2 = aj[j];
+        if (!(d2 > 0.0) || !isfinite(d2)) return -1;
+        const double d = sqrt(d2);
+        const double inv_d = 1.0 / d;
+        aj[j] = d;
+        for (int i = j + 1; i < n; ++i) aj[i] *= inv_d;
+        for (int k = j + 1; k < n; ++k) {
+            const double lkj = aj[k];
+            double *ak = a + n * k;
+            for (int i = k; i < n; ++i) ak[i] -= aj[i] * lkj;
+        }
+    }
+    for (int j = 1; j < n; ++j)
+        for (int i = 0; i < j; ++i) a[i + n * j] = 0.0;
+    return 0;
+}
+
+/* Solve L L^T X = B in place of B (n x nrhs), L from sl_cholesky. */
+SL_INLINE void sl_cholesky_solve(int n, const double *restrict l, int nrhs, double *restrict b)
+{
+    double inv_diag[SL_MAX_N];
+    for (int j = 0; j < n; ++j) inv_diag[j] = 1.0 / l[j + n * j];
+    for (int r = 0; r < nrhs; ++r) {
+        double *x = b + n * r;
+        for (int j = 0; j < n; ++j) {            /* L z = b, column-oriented */
+            x[j] *= inv_diag[j];
+            const double xj = x[j];
+            for (int i = j + 1; i < n; ++i) x[i] -= l[i + n * j] * xj;
+        }
+        for (int i = n - 1; i >= 0; --i) {       /* L^T x = z; row i of L^T is column i of L */
+            double s = x[i];
+            for (int p = i + 1; p < n; ++p) s -= l[p + n * i] * x[p];
+            x[i] = s * inv_diag[i];
+        }
+    }
+}
+
+/* Solve X L L^T = B in place of B (m x n), L (n x n) from sl_cholesky: X = B A^-1,
+ * e.g. a Kalman gain P H^T S^-1. First Z L^T = B, then X L = Z, a whole
+ * column of m values at a time (independent work, no long chains). */
+SL_INLINE void sl_cholesky_solve_right(int n, const double *restrict l, int m, double *restrict b)
+{
+    double inv_diag[SL_MAX_N];
+    for (int j = 0; j < n; ++j) inv_diag[j] = 1.0 / l[j + n * j];
+    for (int j = 0; j < n; ++j) {    /* Z[:, j] = (B[:, j] - sum_{p<j} Z[:, p] L[j, p]) / L[j, j] */
+        double *zj = b + m * j;
+        for (int p = 0; p < j; ++p) {
+            const double ljp = l[j + n * p];
+            const double *zp = b + m * p;
+            for (int i = 0; i < m; ++i) zj[i] -= zp[i] * ljp;
+        }
+        for (int i = 0; i < m; ++i) zj[i] *= inv_diag[j];
+    }
+    for (int j = n - 1; j >= 0; --j) {   /* X[:, j] = (Z[:, j] - sum_{p>j} X[:, p] L[p, j]) / L[j, j] */
+        double *xj = b + m * j;
+        for (int p = j + 1; p < n; ++p) {
+            const double lpj = l[p + n * j];
+            const double *xp = b + m * p;
+            for (int i = 0; i < m; ++i) xj[i] -= xp[i] * lpj;
+        }
+        for (int i = 0; i < m; ++i) xj[i] *= inv_diag[j];
+    }
+}
+
+/* In-place LU factorization with partial pivoting, P A = L U (unit L below
+ * the diagonal, U on and above); piv[i] is the row swapped with row i at
+ * step i. Returns 0, or -1 if a pivot is zero or non-finite. */
+SL_INLINE int sl_lu(int n, double *a, int *piv)
+{
+    for (int j = 0; j < n; ++j) {
+        int p = j;
+        double best = fabs(a[j + n * j]);
+        for (int i = j + 1; i < n; ++i) {
+            const double v = fabs(a[i + n * j]);
+            if (v > best) { best = v; p = i; }
+        }
+        piv[j] = p;
+        if (!(best > 0.0) || !isfinite(best)) return -1;
+        if (p != j)
+            for (int c = 0; c < n; ++c) {
+                const double t = a[j + n * c];
+                a[j + n * c] = a[p + n * c];
+                a[p + n * c] = t;
+            }
+        const double inv_d = 1.0 / a[j + n * j];
+        for (int i = j + 1; i < n; ++i) a[i + n * j] *= inv_d;
+        for (int c = j + 1; c < n; ++c) {
+            const double f = a[j + n * c];
+            for (int i = j + 1; i < n; ++i) a[i + n * c] -= a[i + n * j] * f;
+        }
+    }
+    return 0;
+}
+
+/* Solve A x = b in place of b, with the factors of sl_lu. */
+SL_INLINE void sl_lu_solve(int n, const double *restrict lu, const int *restrict piv,
+                           double *restrict b)
+{
+    for (int j = 0; j < n; ++j)
+        if (piv[j] != j) {
+            const double t = b[j];
+            b[j] = b[piv[j]];
+            b[piv[j]] = t;
+        }
+    for (int j = 0; j < n; ++j) {                /* unit lower */
+        const double bj = b[j];
+        for (int i = j + 1; i < n; ++i) b[i] -= lu[i + n * j] * bj;
+    }
+    for (int j = n - 1; j >= 0; --j) {           /* upper */
+        b[j] /= lu[j + n * j];
+        const double bj = b[j];
+        for (int i = 0; i < j; ++i) b[i] -= lu[i + n * j] * bj;
+    }
+}
+
+/* A^-1 (n x n) from the factors of sl_lu: U^-1 L^-1 P, all n columns at once
+ * (row operations on the identity, independent across columns). */
+SL_INLINE void sl_lu_inverse(int n, const double *restrict lu, const int *restrict piv,
+                             double *restrict inv)
+{
+    double inv_diag[SL_MAX_N];
+    for (int j = 0; j < n; ++j) inv_diag[j] = 1.0 / lu[j + n * j];
+    for (int j = 0; j < n; ++j)
+        for (int i = 0; i < n; ++i) inv[i + n * j] = (i == j) ? 1.0 : 0.0;
+    for (int j = 0; j < n; ++j)                  /* row swaps of P */
+        if (piv[j] != j)
+            for (int c = 0; c < n; ++c) {
+                const double t = inv[j + n * c];
+                inv[j + n * c] = inv[piv[j] + n * c];
+                inv[piv[j] + n * c] = t;
+            }
+    for (int c = 0; c < n; ++c) {
+        double *x = inv + n * c;
+        for (int j = 0; j < n; ++j) {            /* unit lower */
+            const double xj = x[j];
+            for (int i = j + 1; i < n; ++i) x[i] -= lu[i + n * j] * xj;
+        }
+        for (int j = n - 1; j >= 0; --j) {       /* upper */
+            x[j] *= inv_diag[j];
+            const double xj = x[j];
+            for (int i = 0; i < j; ++i) x[i] -= lu[i + n * j] * xj;
+        }
+    }
+}
+
+/* 1-norm of A (m x n): the largest column sum of absolute values (NaN if any). */
+SL_INLINE double sl_norm1(int m, int n, const double *a)
+{
+    double best = 0.0;
+    for (int j = 0; j < n; ++j) {
+        double s = 0.0;
+        for (int i = 0; i < m; ++i) s += fabs(a[i + m * j]);
+        if (s > best || isnan(s)) best = s;
+    }
+    return best;
+}
+
+/* 1 if every one of the n values is finite, else 0. */
+SL_INLINE int sl_all_finite(int n, const double *x)
+{
+    int ok = 1;
+    for (int i = 0; i < n; ++i) ok &= isfinite(x[i]) != 0;
+    return ok;
+}
+
+#endif /* STEWART_LINALG_H */

@@ -1,0 +1,184 @@
+"""``python -m runtime_py bench-c``: the speed of one full control step (EKF
+predict and update, FL-LQR) of the C runtime, against the Python runtime's step,
+measured in one run.
+
+Figures printed:
+- host: median time per step of ``stewart_bench`` (batches of 100 steps);
+- instructions per step: ``valgrind --tool=callgrind`` on the host binary,
+  and on the ARM binary by counting the guest instructions qemu-arm executes
+  (``-d in_asm,exec,nochain``: each translated block's size times its runs),
+  taking the difference of a 300- and a 100-step run;
+- an estimate for the myRIO's 667 MHz Cortex-A9 from the ARM count, for
+  1 to 2 cycles per instruction (stated assumption: the A9's VFPv3 issues a
+  double multiply every other cycle and stalls on divides and square roots,
+  so scalar double code runs between those bounds);
+- the Python runtime's controller step (generated ``ekf_step`` and
+  ``fl_lqr_control`` called through ctypes from the loop of ``sim.py``) and the
+  C step called through ctypes, on the same logged measurements.
+"""
+from __future__ import annotations
+
+import os
+import re
+import shutil
+import subprocess
+import tempfile
+import time
+
+import numpy as np
+
+from modelgen.control_design import lqr_gain, physical_ekf_tuning
+
+from . import scenarios
+from .c_controller import CController, build
+from .sim import CompiledBackend, SimOptions, simulate
+
+A9_CLOCK_HZ = 667e6
+ARM_SYSROOT = "/usr/arm-linux-gnueabi"
+
+
+def host_step_times(bench, repeats=3, steps=20000):
+    """Median, p10, p90 (s) of each of ``repeats`` runs of ``stewart_bench``."""
+    runs = []
+    for _ in range(repeats):
+        out = subprocess.run([str(bench), "--steps", str(steps)], capture_output=True,
+                             text=True, check=True).stdout
+        med, p10, p90 = (float(v) * 1e-6 for v in
+                         re.search(r"median ([\d.]+) us\s+p10 ([\d.]+) us\s+p90 ([\d.]+) us",
+                                   out).groups())
+        runs.append((med, p10, p90))
+    return runs
+
+
+def callgrind_instructions(bench, steps=1000):
+    """Instructions per step inside stewart_controller_step, or None without valgrind."""
+    if shutil.which("valgrind") is None:
+        return None
+    with tempfile.TemporaryDirectory() as tmp:
+        proc = subprocess.run(["valgrind", "--tool=callgrind",
+                               f"--callgrind-out-file={os.path.join(tmp, 'cg.out')}",
+                               "--toggle-collect=stewart_controller_step", str(bench),
+                               "--steps", str(steps)], capture_output=True, text=True, check=True)
+    collected = int(re.search(r"Collected : (\d+)", proc.stderr).group(1))
+    return collected / steps
+
+
+def _qemu_guest_instructions(bench, steps):
+    with tempfile.TemporaryDirectory() as tmp:
+        log = os.path.join(tmp, "qemu.log")
+        subprocess.run(["qemu-arm", "-L", ARM_SYSROOT, "-d", "in_asm,exec,nochain", "-D", log,
+                        str(bench), "--steps", str(steps)], check=True,
+                       stdout=subprocess.DEVNULL)
+        sizes, total, start, count = {}, 0, None, 0
+        with open(log) as fh:
+            for line in fh:
+                if line.startswith("IN:"):
+                    start, count = None, 0
+                elif line.startswith("0x") and ":" in line[:12]:
+                    if start is None:
+                        start = int(line[2:line.index(":")], 16)
+                    count += 1
+                    sizes[start] = count
+                elif line.startswith("Trace"):
+                    total += sizes.get(int(line.split("[")[1].split("/")[1], 16), 0)
+    return total
+
+
+def arm_instructions(bench):
+    """ARM instructions per step: the difference of a 300- and a 100-step run."""
+    if shutil.which("qemu-arm") is None:
+        return None
+    return (_qemu_guest_instructions(bench, 300) - _qemu_guest_instructions(bench, 100)) / 200
+
+
+def _median_per_step(fn, n, batch=100, rounds=5):
+    per = []
+    for _ in range(rounds):
+        for b0 in range(0, n - batch + 1, batch):
+            t0 = time.perf_counter()
+            fn(b0, b0 + batch)
+            per.append((time.perf_counter() - t0) / batch)
+    return float(np.median(per))
+
+
+def python_step_times(params, compiled, model):
+    """Median time per step (s): the Python runtime's controller step and the C
+    step through ctypes, on the measurements of a logged 'step' run."""
+    ref = scenarios.step(params.sample_time)
+    log = simulate(ref, params, CompiledBackend(compiled), SimOptions(seed=0), model=model)
+    n = min(2000, log.t.size)
+    y, q, qd, qdd = log.y[:n], log.q_des[:n], log.qd_des[:n], log.qdd_des[:n]
+    xi_des = np.hstack([q, qd])
+    tuning = physical_ekf_tuning(params, model)
+    fns = CompiledBackend(compiled).functions
+    ekf, ctrl = fns["ekf_step"], fns["fl_lqr_control"]
+    for i, a in ((4, tuning.process_noise), (5, tuning.measurement_noise),
+                 (6, tuning.mean_transition), (7, tuning.input_matrix), (8, tuning.transition)):
+        ekf.in_buf[i][:] = a.reshape(-1, order="F")
+    ctrl.in_buf[3][:] = lqr_gain(params).reshape(-1, order="F")
+    ctrl.in_buf[4][:] = [params.min_force, params.max_force]
+    xi_hat, P, a_prev, y_buf = (ekf.in_buf[i] for i in range(4))
+    xi_hat[:] = log.xi_hat[0]
+    P[:] = tuning.initial_covariance.reshape(-1, order="F")
+    ctrl.bind_input(0, xi_hat)
+    xn, pn = ekf.out_buf
+    u_applied = ctrl.out_buf[2]
+
+    def python_steps(k0, k1):          # the loop body of sim.py, without the plant
+        for k in range(k0, k1):
+            y_buf[:] = y[k]
+            ekf.call()
+            xi_hat[:] = xn
+            P[:] = pn
+            ctrl.in_buf[1][:] = xi_des[k]
+            ctrl.in_buf[2][:] = qdd[k]
+            ctrl.call()
+            a_prev[:] = u_applied
+
+    c = CController("default")
+
+    def c_steps(k0, k1):
+        for k in range(k0, k1):
+            c.step(y[k], q[k], qd[k], qdd[k])
+            c.estimate()
+
+    c_steps(0, 1)                       # forward-kinematics start outside the timing
+    return _median_per_step(python_steps, n), _median_per_step(c_steps, n)
+
+
+def run_benchmark(params, compiled, model) -> int:
+    host = build("host")
+    bench = host / "stewart_bench"
+    runs = host_step_times(bench)
+    medians = sorted(r[0] for r in runs)
+    c_host = medians[len(medians) // 2]
+    print("one control step (EKF predict + update, FL-LQR), default mode")
+    for i, (med, p10, p90) in enumerate(runs):
+        print(f"  host run {i + 1}: median {med * 1e6:.2f} us  (p10 {p10 * 1e6:.2f}, "
+              f"p90 {p90 * 1e6:.2f})")
+    print(f"  host, median of runs: {c_host * 1e6:.2f} us per step "
+          f"(target under 5 us: {'met' if c_host < 5e-6 else 'NOT met'})")
+    x86 = callgrind_instructions(bench)
+    print(f"  callgrind, host x86-64: "
+          + (f"{x86:,.0f} instructions per step" if x86 else "valgrind not found"))
+    try:
+        arm_bench = build("myrio") / "stewart_bench"
+        arm = arm_instructions(arm_bench)
+    except Exception as exc:                   # no cross compiler: say so, keep the rest
+        arm, why = None, str(exc).splitlines()[0]
+    else:
+        why = "qemu-arm not found"
+    if arm:
+        lo, hi = arm / A9_CLOCK_HZ, 2 * arm / A9_CLOCK_HZ
+        print(f"  qemu-arm, Cortex-A9 build: {arm:,.0f} ARM instructions per step")
+        print(f"  myRIO estimate at 667 MHz, 1-2 cycles per instruction: {lo * 1e6:.0f}-"
+              f"{hi * 1e6:.0f} us per step ({100 * hi / 1e-3:.0f}% of a 1 kHz period at most)")
+    else:
+        print(f"  ARM instruction count unavailable: {why}")
+    py_step, c_ctypes = python_step_times(params, compiled, model)
+    print(f"  Python runtime's step (generated ekf_step + fl_lqr_control via ctypes): "
+          f"{py_step * 1e6:.2f} us")
+    print(f"  C step called from Python through ctypes: {c_ctypes * 1e6:.2f} us")
+    print(f"  ratio Python runtime step / C step: {py_step / c_host:.1f}x "
+          f"(through ctypes: {py_step / c_ctypes:.1f}x)")
+    return 0

@@ -1,0 +1,168 @@
+"""The C runtime (``runtime_c/``) from Python: built with CMake, called through ctypes.
+
+:func:`build` configures and builds the library, its tools and tests for the
+host (or, with the myRIO toolchain file, for the target) into ``build/runtime_c/``;
+:class:`CController` loads ``libstewart_controller.so`` and runs its EKF and
+FL-LQR step by step, on arrays bound once (no copies per call).
+"""
+from __future__ import annotations
+
+import ctypes
+import hashlib
+import shutil
+import subprocess
+from pathlib import Path
+
+import numpy as np
+
+REPO = Path(__file__).resolve().parent.parent
+SOURCE = REPO / "runtime_c"
+DEFAULT_GENERATED = REPO / "generated"
+BUILD_ROOT = REPO / "build" / "runtime_c"
+TOOLCHAIN = SOURCE / "cmake" / "myrio-toolchain.cmake"
+
+MODES = {"default": 0, "paper": 1}
+#: status codes of stewart_controller.h
+STATUS = {0: "STEWART_OK", 1: "STEWART_ERR_NULL_POINTER", 2: "STEWART_ERR_NOT_INITIALIZED",
+          3: "STEWART_ERR_MEMORY", 4: "STEWART_ERR_BAD_MODE",
+          5: "STEWART_ERR_MEASUREMENT_NONFINITE", 6: "STEWART_ERR_MEASUREMENT_RANGE",
+          7: "STEWART_ERR_REFERENCE", 8: "STEWART_ERR_FORWARD_KINEMATICS",
+          9: "STEWART_ERR_ILL_CONDITIONED", 10: "STEWART_ERR_ESTIMATOR", 11: "STEWART_ERR_NUMERIC"}
+
+
+class BuildError(RuntimeError):
+    """CMake or the compiler failed; the message carries their output."""
+
+
+class ControllerError(RuntimeError):
+    """The C controller returned a status other than STEWART_OK where one was required."""
+
+    def __init__(self, status: int, message: str, context: str = ""):
+        self.status = status
+        super().__init__(f"{context}{STATUS.get(status, status)} ({status}): {message}")
+
+
+def build_dir(target: str = "host", generated: str | Path = DEFAULT_GENERATED) -> Path:
+    """``build/runtime_c/<target>``; another generated folder gets its own build."""
+    generated = Path(generated).resolve()
+    if generated == DEFAULT_GENERATED.resolve():
+        return BUILD_ROOT / target
+    tag = hashlib.sha256(str(generated).encode()).hexdigest()[:10]
+    return BUILD_ROOT / f"{target}-{tag}"
+
+
+def _run(cmd, what):
+    proc = subprocess.run([str(c) for c in cmd], capture_output=True, text=True)
+    if proc.returncode != 0:
+        raise BuildError(f"{what} failed ({' '.join(str(c) for c in cmd)}):\n"
+                         f"{proc.stdout[-4000:]}{proc.stderr[-4000:]}")
+    return proc
+
+
+def build(target: str = "host", generated: str | Path = DEFAULT_GENERATED,
+          sanitize: bool = False, jobs: int = 2) -> Path:
+    """Configure (first time) and build the C runtime; returns the build folder.
+
+    ``target`` is ``"host"`` or ``"myrio"`` (the cross toolchain of
+    ``runtime_c/cmake/myrio-toolchain.cmake``). ``sanitize`` builds with
+    AddressSanitizer and UBSan into a folder of its own. CMake rebuilds only
+    what changed, so a second call costs a fraction of a second.
+    """
+    cmake = shutil.which("cmake")
+    if cmake is None:
+        raise BuildError("cmake not found: install it (apt-get install cmake)")
+    if target not in ("host", "myrio"):
+        raise ValueError(f"target must be 'host' or 'myrio', not {target!r}")
+    out = build_dir(target + ("-asan" if sanitize else ""), generated)
+    if not (out / "CMakeCache.txt").exists():
+        cmd = [cmake, "-S", SOURCE, "-B", out, "-DCMAKE_BUILD_TYPE=Release",
+               f"-DSTEWART_GENERATED_DIR={Path(generated).resolve()}"]
+        if target == "myrio":
+            if shutil.which("arm-linux-gnueabi-gcc") is None:
+                raise BuildError("arm-linux-gnueabi-gcc not found: "
+                                 "apt-get install gcc-arm-linux-gnueabi qemu-user")
+            cmd.append(f"-DCMAKE_TOOLCHAIN_FILE={TOOLCHAIN}")
+        if sanitize:   # -O1 keeps the instrumented build quick to compile
+            cmd += ["-DSTEWART_SANITIZE=ON", "-DSTEWART_OPT_FLAGS=-O1"]
+        _run(cmd, "CMake configuration")
+    _run([cmake, "--build", out, "-j", str(jobs)], "CMake build")
+    return out
+
+
+class CController:
+    """One C controller (``stewart_controller``) in memory owned by this object.
+
+    ``step(y, q_des, qd_des, qdd_des)`` takes (12,), (6,), (6,), (6,) arrays and
+    returns ``(status, forces)``: the status code and the (6,) forces in N (a
+    view of a buffer reused by the next call). ``estimate()`` (12,) and
+    ``covariance()`` (12, 12) read the state.
+    """
+
+    def __init__(self, mode: str = "default", library: str | Path | None = None,
+                 feedforward: bool | None = None):
+        if mode not in MODES:
+            raise ValueError(f"mode must be one of {sorted(MODES)}, not {mode!r}")
+        if library is None:
+            library = build() / "libstewart_controller.so"
+        self.library = Path(library)
+        lib = ctypes.CDLL(str(self.library))
+        dp = ctypes.POINTER(ctypes.c_double)
+        i32 = ctypes.c_int32
+        for name, args in (("stewart_controller_init", [ctypes.c_void_p, i32, i32]),
+                           ("stewart_controller_reset", [ctypes.c_void_p]),
+                           ("stewart_controller_set_feedforward", [ctypes.c_void_p, i32]),
+                           ("stewart_controller_step", [ctypes.c_void_p, dp, dp, dp, dp, dp]),
+                           ("stewart_controller_estimate", [ctypes.c_void_p, dp]),
+                           ("stewart_controller_covariance", [ctypes.c_void_p, dp]),
+                           ("stewart_controller_size_doubles", []),
+                           ("stewart_controller_size", []),
+                           ("stewart_controller_api_version", [])):
+            fn = getattr(lib, name)
+            fn.argtypes, fn.restype = args, i32
+        lib.stewart_status_message.argtypes, lib.stewart_status_message.restype = [i32], ctypes.c_char_p
+        self._lib = lib
+        self.api_version = lib.stewart_controller_api_version()
+        # a double array is aligned for double, as the library requires
+        self._memory = np.zeros(lib.stewart_controller_size_doubles())
+        self._handle = ctypes.c_void_p(self._memory.ctypes.data)
+        self._check(lib.stewart_controller_init(self._handle, lib.stewart_controller_size(),
+                                                MODES[mode]), "init: ")
+        self.mode = mode
+        if feedforward is not None:
+            self._check(lib.stewart_controller_set_feedforward(self._handle, int(feedforward)),
+                        "set_feedforward: ")
+        self._y, self._q, self._qd, self._qdd = (np.zeros(n) for n in (12, 6, 6, 6))
+        self._forces = np.zeros(6)
+        self._xi_hat = np.zeros(12)
+        self._P = np.zeros(144)
+        self._ptr = {name: arr.ctypes.data_as(dp) for name, arr in
+                     (("y", self._y), ("q", self._q), ("qd", self._qd), ("qdd", self._qdd),
+                      ("F", self._forces), ("xi", self._xi_hat), ("P", self._P))}
+        self._step = lib.stewart_controller_step
+
+    def status_message(self, status: int) -> str:
+        return self._lib.stewart_status_message(status).decode()
+
+    def _check(self, status, context=""):
+        if status != 0:
+            raise ControllerError(status, self.status_message(status), context)
+
+    def reset(self) -> None:
+        self._check(self._lib.stewart_controller_reset(self._handle), "reset: ")
+
+    def step(self, y, q_des, qd_des, qdd_des):
+        self._y[:] = y
+        self._q[:] = q_des
+        self._qd[:] = qd_des
+        self._qdd[:] = qdd_des
+        p = self._ptr
+        status = self._step(self._handle, p["y"], p["q"], p["qd"], p["qdd"], p["F"])
+        return status, self._forces
+
+    def estimate(self) -> np.ndarray:
+        self._check(self._lib.stewart_controller_estimate(self._handle, self._ptr["xi"]))
+        return self._xi_hat.copy()
+
+    def covariance(self) -> np.ndarray:
+        self._check(self._lib.stewart_controller_covariance(self._handle, self._ptr["P"]))
+        return self._P.reshape(12, 12, order="F").copy()

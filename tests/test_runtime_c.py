@@ -1,0 +1,260 @@
+"""The C runtime: its own unit tests (ctest) on the host, under the sanitizers
+and for the myRIO under qemu-arm; replay parity with the Python runtime; the
+ARM build's attributes; the C controller inside the Python closed loop.
+
+Each build is made once per run (CMake rebuilds only what changed). Parity is
+measured as max |C - Python| / max |Python| per column of F and xi_hat;
+measured on this machine (pytest -s prints it): host and ARM both at most
+about 3e-12 (the 1e-9 bound leaves room for other compilers and C libraries).
+"""
+from __future__ import annotations
+
+import dataclasses
+import re
+import shutil
+import subprocess
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from runtime_py import scenarios
+from runtime_py.c_controller import CController, build
+from runtime_py.output import metrics, read_timeseries, write_timeseries
+from runtime_py.sim import CompiledBackend, SimOptions, simulate
+
+PARITY_TOLERANCE = 1e-9
+ARM_SYSROOT = "/usr/arm-linux-gnueabi"
+
+
+def _need(tool):
+    if shutil.which(tool) is None:
+        pytest.fail(f"{tool} not found: the README's set-up installs it "
+                    "(apt-get install gcc-arm-linux-gnueabi qemu-user)")
+
+
+@pytest.fixture(scope="session")
+def host_build():
+    return build("host")
+
+
+@pytest.fixture(scope="session")
+def myrio_build():
+    _need("arm-linux-gnueabi-gcc")
+    _need("qemu-arm")
+    return build("myrio")
+
+
+@pytest.fixture(scope="session")
+def sanitized_build():
+    return build("host", sanitize=True)
+
+
+def _ctest(build_dir):
+    return subprocess.run(["ctest", "--test-dir", str(build_dir), "--output-on-failure"],
+                          capture_output=True, text=True)
+
+
+@pytest.mark.parametrize("which", ["host", "sanitized", "myrio"])
+def test_ctest_unit_tests_pass(which, request):
+    build_dir = request.getfixturevalue({"host": "host_build", "sanitized": "sanitized_build",
+                                         "myrio": "myrio_build"}[which])
+    proc = _ctest(build_dir)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    assert "100% tests passed, 0 tests failed out of 3" in proc.stdout
+
+
+# ---- replay parity ----------------------------------------------------------
+
+@pytest.fixture(scope="session")
+def logs(params, compiled, tmp_path_factory):
+    """Python-runtime logs: full step and dancing (default mode), and the first
+    2.5 s of step in the paper's mode (it goes unstable later, see README)."""
+    out = tmp_path_factory.mktemp("logs")
+    backend = CompiledBackend(compiled)
+    runs = {}
+    for name, paper in (("step", False), ("dancing", False), ("step", True)):
+        ref = scenarios.load(name, params.sample_time)
+        if paper:
+            n = int(round(2.5 / params.sample_time)) + 1
+            ref = dataclasses.replace(ref, t=ref.t[:n], q_des=ref.q_des[:n],
+                                      qd_des=ref.qd_des[:n], qdd_des=ref.qdd_des[:n])
+        result = simulate(ref, params, backend, SimOptions(paper=paper, seed=0))
+        key = name + ("-paper" if paper else "")
+        runs[key] = write_timeseries(result, out / f"{key}.csv")
+    return runs
+
+
+def _replay(binary, log, paper, emulator=()):
+    with open(log) as fh:
+        proc = subprocess.run([*emulator, str(binary)] + (["--paper"] if paper else []),
+                              stdin=fh, capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr
+    return proc
+
+
+def _parity(log, replay_stdout):
+    ref = read_timeseries(log)
+    lines = replay_stdout.strip().splitlines()
+    assert lines[0] == ",".join(["t"] + [f"F_{i}" for i in range(6)]
+                                + [f"xi_hat_{i}" for i in range(12)])
+    data = np.array([[float(v) for v in ln.split(",")] for ln in lines[1:]])
+    assert data.shape == (ref["t"].size, 19)
+    np.testing.assert_array_equal(data[:, 0], ref["t"])
+    worst = 0.0
+    for a, b in ((data[:, 1:7], ref["F"]), (data[:, 7:19], ref["xi_hat"])):
+        scale = np.maximum(np.abs(b).max(axis=0), 1e-300)
+        worst = max(worst, float((np.abs(a - b) / scale).max()))
+    return worst
+
+
+@pytest.mark.parametrize("key", ["step", "dancing", "step-paper"])
+def test_host_replay_matches_python_runtime(key, logs, host_build):
+    proc = _replay(host_build / "stewart_replay", logs[key], key.endswith("paper"))
+    assert proc.stderr == ""           # every step returned STEWART_OK
+    worst = _parity(logs[key], proc.stdout)
+    print(f"\nhost replay of {key}: max relative difference to the Python runtime {worst:.2e}")
+    assert worst < PARITY_TOLERANCE
+
+
+@pytest.mark.parametrize("key", ["step", "dancing", "step-paper"])
+def test_arm_replay_under_qemu_matches_python_runtime(key, logs, myrio_build):
+    proc = _replay(myrio_build / "stewart_replay", logs[key], key.endswith("paper"),
+                   emulator=("qemu-arm", "-L", ARM_SYSROOT))
+    assert proc.stderr == ""
+    worst = _parity(logs[key], proc.stdout)
+    print(f"\nqemu-arm replay of {key}: max relative difference to the Python runtime {worst:.2e}")
+    assert worst < PARITY_TOLERANCE
+
+
+def test_sanitized_replay_is_clean(logs, sanitized_build):
+    proc = _replay(sanitized_build / "stewart_replay", logs["dancing"], False)
+    assert proc.stderr == ""
+    assert _parity(logs["dancing"], proc.stdout) < PARITY_TOLERANCE
+
+
+# ---- replay input errors ------------------------------------------------------
+
+def _replay_text(binary, text, *args):
+    return subprocess.run([str(binary), *args], input=text, capture_output=True, text=True)
+
+
+def _header_and_rows(log, n):
+    with open(log) as fh:
+        return [next(fh) for _ in range(n + 1)]
+
+
+def test_replay_names_the_bad_line(logs, host_build):
+    exe = host_build / "stewart_replay"
+    lines = _header_and_rows(logs["step"], 4)
+    bad = lines[:3] + [lines[3].replace(lines[3].split(",")[30], "abc", 1)] + lines[4:]
+    proc = _replay_text(exe, "".join(bad))
+    assert proc.returncode == 1
+    assert "line 4" in proc.stderr and "is not a number: 'abc'" in proc.stderr
+
+    short = lines[:2] + [",".join(lines[2].split(",")[:10]) + "\n"]
+    proc = _replay_text(exe, "".join(short))
+    assert proc.returncode == 1 and "line 3: 10 fields, the header has 61" in proc.stderr
+
+    gap = lines[:2] + [lines[3]]                      # skips a sample
+    proc = _replay_text(exe, "".join(gap))
+    assert proc.returncode == 1 and "line 3: t advances by 0.02 s" in proc.stderr
+
+    header = lines[0].replace("qd_des_2,", "qd_des_x,")
+    proc = _replay_text(exe, header + "".join(lines[1:]))
+    assert proc.returncode == 1 and "missing column 'qd_des_2'" in proc.stderr
+
+    assert _replay_text(exe, "").returncode == 1
+    proc = _replay_text(exe, "".join(lines), "--frobnicate")
+    assert proc.returncode == 2 and "unknown argument '--frobnicate'" in proc.stderr
+
+
+def test_replay_reports_rejected_measurements(logs, host_build):
+    lines = _header_and_rows(logs["step"], 3)
+    cols = lines[0].strip().split(",")
+    fields = lines[2].rstrip("\n").split(",")
+    fields[cols.index("y_4")] = "nan"
+    text = "".join([lines[0], lines[1], ",".join(fields) + "\n", lines[3]])
+    proc = _replay_text(host_build / "stewart_replay", text)
+    assert proc.returncode == 0
+    assert "line 3 (t = 0.01 s): status 5: measurement is NaN or infinite" in proc.stderr
+    rows = [list(map(float, ln.split(","))) for ln in proc.stdout.strip().splitlines()[1:]]
+    assert len(rows) == 3 and np.all(np.isfinite(rows))
+    assert rows[1][1:7] == rows[0][1:7]              # the last good forces are held
+
+
+# ---- the ARM build ----------------------------------------------------------
+
+def test_arm_binaries_are_cortex_a9_vfpv3_softfp(myrio_build):
+    """readelf -A: ARMv7-A application profile with the multiprocessing
+    extension (Cortex-A9 MPCore: -mcpu=cortex-a9; a generic ARMv7-A or a
+    Cortex-A8 build lacks it), VFPv3 with 32 D-registers, and no
+    Tag_ABI_VFP_args, i.e. floating-point arguments in core registers (softfp).
+    binutils names the CPU by its architecture ("7-A") once GCC's .arch follows
+    its .cpu directive."""
+    readelf = shutil.which("arm-linux-gnueabi-readelf") or "readelf"
+    for binary in (myrio_build / "libstewart_controller.so", myrio_build / "stewart_replay"):
+        attrs = subprocess.run([readelf, "-A", str(binary)], capture_output=True, text=True).stdout
+        assert "Tag_CPU_arch: v7" in attrs
+        assert "Tag_CPU_arch_profile: Application" in attrs
+        assert "Tag_MPextension_use: Allowed" in attrs
+        assert "Tag_FP_arch: VFPv3\n" in attrs                # not VFPv3-D16
+        assert "Tag_ABI_VFP_args" not in attrs                 # softfp: base AAPCS
+        header = subprocess.run([readelf, "-h", str(binary)], capture_output=True, text=True).stdout
+        assert "Machine:                           ARM" in header
+        assert "soft-float ABI" in header
+
+
+def test_arm_library_needs_only_an_old_glibc(myrio_build):
+    """The .so loads on any NI Linux Real-Time image: it binds no glibc symbol
+    version newer than 2.17 (measured: GLIBC_2.4 only)."""
+    objdump = shutil.which("arm-linux-gnueabi-objdump") or "objdump"
+    dyn = subprocess.run([objdump, "-T", str(myrio_build / "libstewart_controller.so")],
+                         capture_output=True, text=True, check=True).stdout
+    versions = {tuple(int(v) for v in m.split(".")) for m in re.findall(r"GLIBC_([\d.]+)", dyn)}
+    assert versions and max(versions) <= (2, 17), sorted(versions)
+
+
+# ---- the C controller in the Python closed loop ---------------------------------
+
+@pytest.mark.parametrize("name", ["step", "dancing"])
+def test_closed_loop_with_c_controller_reaches_same_metrics(name, params, compiled, host_build):
+    ref = scenarios.load(name, params.sample_time)
+    backend = CompiledBackend(compiled)
+    py = simulate(ref, params, backend, SimOptions(seed=3))
+    c = simulate(ref, params, backend, SimOptions(seed=3, controller="c"))
+    assert c.backend.endswith("C controller")
+    m_py, m_c = metrics(py, params), metrics(c, params)
+    for key in ("e_t_final", "e_l_final", "e_t_rms", "e_t_last1s_rms"):
+        assert m_c[key] == pytest.approx(m_py[key], rel=1e-9), key
+    assert np.abs(c.xi - py.xi).max() < 1e-9
+    print(f"\n{name}: C controller e_t_final {m_c['e_t_final']:.6f}, "
+          f"max |xi_C - xi_py| {np.abs(c.xi - py.xi).max():.1e}")
+
+
+def test_c_controller_refuses_options_it_does_not_have(params, compiled):
+    ref = scenarios.load("step", params.sample_time)
+    with pytest.raises(ValueError, match="saturate=False"):
+        simulate(ref, params, CompiledBackend(compiled),
+                 SimOptions(controller="c", saturate=False))
+    with pytest.raises(ValueError, match="controller must be"):
+        simulate(ref, params, CompiledBackend(compiled), SimOptions(controller="rust"))
+
+
+def test_ctypes_binding_reports_status_and_keeps_forces_finite(params, compiled, host_build):
+    ctrl = CController("default", host_build / "libstewart_controller.so")
+    assert ctrl.api_version == 1
+    xi = np.concatenate([params.home_pose, np.zeros(6)])
+    y = compiled.measurement(xi)
+    z6 = np.zeros(6)
+    status, forces = ctrl.step(y, params.home_pose, z6, z6)
+    assert status == 0
+    good = forces.copy()
+    y_bad = y.copy()
+    y_bad[0] = np.inf
+    status, forces = ctrl.step(y_bad, params.home_pose, z6, z6)
+    assert status == 5 and "NaN or infinite" in ctrl.status_message(status)
+    np.testing.assert_array_equal(forces, good)
+    assert np.all(np.isfinite(ctrl.covariance()))
+    with pytest.raises(ValueError, match="mode must be"):
+        CController("fast", host_build / "libstewart_controller.so")
