@@ -21,7 +21,7 @@ set(CMAKE_POSITION_INDEPENDENT_CODE ON)
 # so that the host and the ARM build round identically.
 set(STEWART_OPT_FLAGS "-O3" CACHE STRING "Optimization flags of the Release build")
 set(CMAKE_C_FLAGS_RELEASE "${STEWART_OPT_FLAGS} -DNDEBUG")
-add_compile_options(-Wall -Wextra -Werror -ffp-contract=off)
+add_compile_options(-Wall -Wextra -Wpedantic -Wshadow -Werror -ffp-contract=off)
 if(STEWART_SANITIZE)
   add_compile_options(-fsanitize=address,undefined -fno-sanitize-recover=all -fno-omit-frame-pointer)
   add_link_options(-fsanitize=address,undefined)
@@ -33,9 +33,11 @@ foreach(f stewart.c stewart.h stewart_params.h)
   endif()
 endforeach()
 
-# CasADi's generated functions keep unused arguments (mem, iw) in their signatures.
+# CasADi's generated functions keep unused arguments (mem, iw) in their
+# signatures, and its inlined ldl solve declares a local w beside the work
+# argument w: the two warnings are off for that file only.
 set_source_files_properties("${STEWART_GENERATED_DIR}/stewart.c" PROPERTIES
-                            COMPILE_OPTIONS "-Wno-unused-parameter")
+                            COMPILE_OPTIONS "-Wno-unused-parameter;-Wno-shadow")
 set(STEWART_SOURCES src/stewart_controller.c
                     "${STEWART_GENERATED_DIR}/stewart.c")
 

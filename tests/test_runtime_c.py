@@ -258,3 +258,26 @@ def test_ctypes_binding_reports_status_and_keeps_forces_finite(params, compiled,
     assert np.all(np.isfinite(ctrl.covariance()))
     with pytest.raises(ValueError, match="mode must be"):
         CController("fast", host_build / "libstewart_controller.so")
+
+
+#: what gcc's start-up files (crtstuff) put into every shared library
+_CRT_OBJECTS = {"completed.0", "__dso_handle", "__TMC_END__"}
+
+
+@pytest.mark.parametrize("which", ["host", "myrio"])
+def test_library_allocates_nothing_and_has_no_mutable_globals(which, request):
+    """No heap function is linked, and no object of the project lives in a
+    writable section (.data or .bss; .data.rel.ro is read-only once loaded)."""
+    build_dir = request.getfixturevalue(f"{which}_build")
+    prefix = "arm-linux-gnueabi-" if which == "myrio" else ""
+    lib = str(build_dir / "libstewart_controller.so")
+    undefined = subprocess.run([f"{prefix}nm", "-D", "--undefined-only", lib],
+                               capture_output=True, text=True, check=True).stdout
+    names = {ln.split()[-1].split("@")[0] for ln in undefined.splitlines() if ln.strip()}
+    assert not names & {"malloc", "calloc", "realloc", "free", "aligned_alloc",
+                        "posix_memalign", "alloca"}, sorted(names)
+    table = subprocess.run([f"{prefix}objdump", "-t", lib], capture_output=True, text=True,
+                           check=True).stdout
+    writable = {f[-1] for f in (ln.split() for ln in table.splitlines())
+                if len(f) >= 5 and "O" in f[1:3] and f[-3] in (".data", ".bss")}
+    assert writable <= _CRT_OBJECTS, sorted(writable - _CRT_OBJECTS)
