@@ -60,20 +60,22 @@ def _run(cmd, what):
 
 
 def build(target: str = "host", generated: str | Path = DEFAULT_GENERATED,
-          sanitize: bool = False, jobs: int = 2) -> Path:
+          sanitize: bool = False, jobs: int = 2, out: str | Path | None = None) -> Path:
     """Configure (first time) and build the C runtime; returns the build folder.
 
     ``target`` is ``"host"`` or ``"myrio"`` (the cross toolchain of
     ``runtime_c/cmake/myrio-toolchain.cmake``). ``sanitize`` builds with
-    AddressSanitizer and UBSan into a folder of its own. CMake rebuilds only
-    what changed, so a second call costs a fraction of a second.
+    AddressSanitizer and UBSan into a folder of its own. ``out`` overrides the
+    build folder (default :func:`build_dir`). CMake rebuilds only what
+    changed, so a second call costs a fraction of a second.
     """
     cmake = shutil.which("cmake")
     if cmake is None:
         raise BuildError("cmake not found: install it (apt-get install cmake)")
     if target not in ("host", "myrio"):
         raise ValueError(f"target must be 'host' or 'myrio', not {target!r}")
-    out = build_dir(target + ("-asan" if sanitize else ""), generated)
+    out = Path(out) if out is not None else build_dir(target + ("-asan" if sanitize else ""),
+                                                      generated)
     if not (out / "CMakeCache.txt").exists():
         cmd = [cmake, "-S", SOURCE, "-B", out, "-DCMAKE_BUILD_TYPE=Release",
                f"-DSTEWART_GENERATED_DIR={Path(generated).resolve()}"]

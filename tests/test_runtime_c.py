@@ -24,6 +24,7 @@ from runtime_py.output import metrics, read_timeseries, write_timeseries
 from runtime_py.sim import CompiledBackend, SimOptions, simulate
 
 PARITY_TOLERANCE = 1e-9
+REPO_GENERATED = Path(__file__).resolve().parent.parent / "generated"
 ARM_SYSROOT = "/usr/arm-linux-gnueabi"
 
 
@@ -281,3 +282,26 @@ def test_library_allocates_nothing_and_has_no_mutable_globals(which, request):
     writable = {f[-1] for f in (ln.split() for ln in table.splitlines())
                 if len(f) >= 5 and "O" in f[1:3] and f[-3] in (".data", ".bss")}
     assert writable <= _CRT_OBJECTS, sorted(writable - _CRT_OBJECTS)
+
+
+def test_parameter_change_reaches_the_c_controller(params, tmp_path):
+    """Regenerate with 0.2 kg more platform mass, rebuild the C runtime on that
+    folder, and hover: by statics the legs' vertical force components must
+    carry exactly 0.2 kg x g more (the legs themselves are unchanged)."""
+    from modelgen import codegen
+
+    def hover_forces(generated, out=None):
+        out = build("host", generated, out=out)
+        line = subprocess.run([str(out / "stewart_hover_example")], capture_output=True,
+                              text=True, check=True).stdout
+        return np.array([float(v) for v in line.split(":")[1].split()])
+
+    heavier = params.replace(platform_mass=params.platform_mass + 0.2)
+    codegen.generate(heavier, tmp_path / "gen")
+    f0 = hover_forces(REPO_GENERATED)
+    f1 = hover_forces(tmp_path / "gen", tmp_path / "build")
+    t = params.home_pose[:3]
+    legs = t + params.platform_joints - params.base_joints     # home pose is level
+    n_z = legs[:, 2] / np.linalg.norm(legs, axis=1)
+    # the example prints 6 decimals
+    assert np.sum((f1 - f0) * n_z) == pytest.approx(0.2 * params.gravity, abs=6e-6 * 6)
