@@ -60,6 +60,14 @@ target_link_libraries(stewart_replay PRIVATE stewart_controller_static)
 add_executable(stewart_bench bench/bench_step.c)
 target_link_libraries(stewart_bench PRIVATE stewart_controller_static)
 
+# On the target the tools link statically: they then run on any NI Linux
+# Real-Time image (and under qemu-arm without a sysroot), and the benchmark's
+# instruction count can be split by symbol into controller and C library.
+if(CMAKE_CROSSCOMPILING)
+  target_link_options(stewart_replay PRIVATE -static)
+  target_link_options(stewart_bench PRIVATE -static)
+endif()
+
 add_executable(stewart_hover_example examples/hover.c)
 target_link_libraries(stewart_hover_example PRIVATE stewart_controller)
 

@@ -5,9 +5,11 @@ measured in one run.
 Figures printed:
 - host: median time per step of ``stewart_bench`` (batches of 100 steps);
 - instructions per step: ``valgrind --tool=callgrind`` on the host binary,
-  and on the ARM binary by counting the guest instructions qemu-arm executes
-  (``-d in_asm,exec,nochain``: each translated block's size times its runs),
-  taking the difference of a 300- and a 100-step run;
+  and on the (static) ARM binary by counting the guest instructions qemu-arm
+  executes (``-d in_asm,exec,nochain``: each translated block's size times its
+  runs), taking the difference of a 300- and a 100-step run, split by symbol
+  into the project's code and the C library (Debian's armel libm is soft-float,
+  so its sin/cos cost far more here than with NI Linux RT's VFP libm);
 - an estimate for the myRIO's 667 MHz Cortex-A9 from the ARM count, for
   1 to 2 cycles per instruction (stated assumption: the A9's VFPv3 issues a
   double multiply every other cycle and stalls on divides and square roots,
@@ -34,7 +36,6 @@ from .c_controller import CController, build
 from .sim import CompiledBackend, SimOptions, simulate
 
 A9_CLOCK_HZ = 667e6
-ARM_SYSROOT = "/usr/arm-linux-gnueabi"
 
 
 def host_step_times(bench, repeats=3, steps=20000):
@@ -63,13 +64,32 @@ def callgrind_instructions(bench, steps=1000):
     return collected / steps
 
 
-def _qemu_guest_instructions(bench, steps):
+def _function_table(nm, binary):
+    """Sorted entry addresses of the functions of a binary, and each one's names."""
+    out = subprocess.run([nm, "--defined-only", str(binary)], capture_output=True, text=True,
+                         check=True).stdout
+    funcs = {}
+    for line in out.splitlines():
+        parts = line.split()
+        if len(parts) == 3 and parts[1] in "tTwW":
+            funcs.setdefault(int(parts[0], 16), set()).add(parts[2])
+    addrs = sorted(funcs)
+    return addrs, [funcs[a] for a in addrs]
+
+
+def _qemu_guest_instructions(bench, steps, addrs, own_addrs, trig_entries):
+    """Guest instructions qemu-arm executes for ``steps`` steps, split into the
+    project's code (``own_addrs``: entry addresses of its functions) and the
+    rest (C library, libgcc); plus the calls of sin/cos/sincos."""
+    import bisect
+
     with tempfile.TemporaryDirectory() as tmp:
         log = os.path.join(tmp, "qemu.log")
-        subprocess.run(["qemu-arm", "-L", ARM_SYSROOT, "-d", "in_asm,exec,nochain", "-D", log,
+        subprocess.run(["qemu-arm", "-d", "in_asm,exec,nochain", "-D", log,
                         str(bench), "--steps", str(steps)], check=True,
                        stdout=subprocess.DEVNULL)
-        sizes, total, start, count = {}, 0, None, 0
+        sizes, start, count = {}, None, 0
+        own = other = trig = 0
         with open(log) as fh:
             for line in fh:
                 if line.startswith("IN:"):
@@ -80,15 +100,33 @@ def _qemu_guest_instructions(bench, steps):
                     count += 1
                     sizes[start] = count
                 elif line.startswith("Trace"):
-                    total += sizes.get(int(line.split("[")[1].split("/")[1], 16), 0)
-    return total
+                    pc = int(line.split("[")[1].split("/")[1], 16)
+                    n = sizes.get(pc, 0)
+                    entry = addrs[max(0, bisect.bisect_right(addrs, pc) - 1)]
+                    if entry in own_addrs:
+                        own += n
+                    else:
+                        other += n
+                    trig += pc in trig_entries
+    return own, other, trig
 
 
-def arm_instructions(bench):
-    """ARM instructions per step: the difference of a 300- and a 100-step run."""
+def arm_instructions(build_dir):
+    """ARM instructions per step of the static ARM ``stewart_bench``: the
+    difference of a 300- and a 100-step run, as (controller code, C library,
+    sin/cos/sincos calls) per step; None without qemu-arm."""
     if shutil.which("qemu-arm") is None:
         return None
-    return (_qemu_guest_instructions(bench, 300) - _qemu_guest_instructions(bench, 100)) / 200
+    nm = shutil.which("arm-linux-gnueabi-nm") or "nm"
+    bench = build_dir / "stewart_bench"
+    addrs, names = _function_table(nm, bench)
+    own_names = set().union(*_function_table(nm, build_dir / "libstewart_controller.a")[1])
+    own_names |= {"main", "now_s", "noise", "cmp", "reference_at"}     # the benchmark's own
+    own_addrs = {a for a, n in zip(addrs, names) if n & own_names}
+    trig_entries = {a for a, n in zip(addrs, names) if n & {"sin", "cos", "sincos"}}
+    a = _qemu_guest_instructions(bench, 100, addrs, own_addrs, trig_entries)
+    b = _qemu_guest_instructions(bench, 300, addrs, own_addrs, trig_entries)
+    return tuple((y - x) / 200 for x, y in zip(a, b))
 
 
 def _median_per_step(fn, n, batch=100, rounds=5):
@@ -162,17 +200,22 @@ def run_benchmark(params, compiled, model) -> int:
     print(f"  callgrind, host x86-64: "
           + (f"{x86:,.0f} instructions per step" if x86 else "valgrind not found"))
     try:
-        arm_bench = build("myrio") / "stewart_bench"
-        arm = arm_instructions(arm_bench)
+        arm = arm_instructions(build("myrio"))
     except Exception as exc:                   # no cross compiler: say so, keep the rest
         arm, why = None, str(exc).splitlines()[0]
     else:
         why = "qemu-arm not found"
     if arm:
-        lo, hi = arm / A9_CLOCK_HZ, 2 * arm / A9_CLOCK_HZ
-        print(f"  qemu-arm, Cortex-A9 build: {arm:,.0f} ARM instructions per step")
-        print(f"  myRIO estimate at 667 MHz, 1-2 cycles per instruction: {lo * 1e6:.0f}-"
-              f"{hi * 1e6:.0f} us per step ({100 * hi / 1e-3:.0f}% of a 1 kHz period at most)")
+        own, libc, trig = arm
+        total = own + libc
+        print(f"  qemu-arm, Cortex-A9 build: {total:,.0f} ARM instructions per step: "
+              f"{own:,.0f} in the controller and generated code, {libc:,.0f} in the C library "
+              f"({trig:.0f} sin/cos/sincos calls; Debian's armel libm used here is soft-float, "
+              f"NI Linux RT's uses the VFP)")
+        print(f"  myRIO estimate at 667 MHz, 1-2 cycles per instruction: controller code "
+              f"{own / A9_CLOCK_HZ * 1e6:.0f}-{2 * own / A9_CLOCK_HZ * 1e6:.0f} us, all of it "
+              f"(soft-float libm included) at most {2 * total / A9_CLOCK_HZ * 1e6:.0f} us per "
+              f"step ({100 * 2 * total / A9_CLOCK_HZ / 1e-3:.0f}% of a 1 kHz period)")
     else:
         print(f"  ARM instruction count unavailable: {why}")
     py_step, c_ctypes = python_step_times(params, compiled, model)
