@@ -325,6 +325,32 @@ static void test_instances_are_independent(void)
     free(b);
 }
 
+/* The memory holds no pointer between calls: a byte copy (what LabVIEW makes
+ * when it copies the array) is a controller of its own, in the same state. */
+static void test_byte_copy_is_a_snapshot(void)
+{
+    enum { N = 40 };
+    double xi[12], y[12], fa[6], fb[6];
+    stewart_controller *a = new_controller(STEWART_MODE_DEFAULT);
+    stewart_controller *b = malloc(sizeof *b);
+    home_state(xi);
+    for (int k = 0; k < 2 * N; ++k) {
+        xi[1] = 0.004 * cos(0.07 * k);
+        measure(xi, y);
+        if (k == N) memcpy(b, a, sizeof *a);
+        CHECK_STATUS(stewart_controller_step(a, y, STEWART_HOME_POSE, ZERO6, ZERO6, fa), STEWART_OK);
+        if (k >= N) {
+            CHECK_STATUS(stewart_controller_step(b, y, STEWART_HOME_POSE, ZERO6, ZERO6, fb),
+                         STEWART_OK);
+            CHECK(same(fa, fb, 6));
+        }
+    }
+    memset(a, 0, sizeof *a);                   /* the copy does not depend on the original */
+    CHECK_STATUS(stewart_controller_step(b, y, STEWART_HOME_POSE, ZERO6, ZERO6, fb), STEWART_OK);
+    free(a);
+    free(b);
+}
+
 int main(void)
 {
     test_init();
@@ -339,5 +365,6 @@ int main(void)
     test_numeric_failure();
     test_reset_and_feedforward();
     test_instances_are_independent();
+    test_byte_copy_is_a_snapshot();
     return check_report("test_controller");
 }
