@@ -116,19 +116,22 @@ class CController:
                            ("stewart_controller_step", [ctypes.c_void_p, dp, dp, dp, dp, dp]),
                            ("stewart_controller_estimate", [ctypes.c_void_p, dp]),
                            ("stewart_controller_covariance", [ctypes.c_void_p, dp]),
-                           ("stewart_controller_size_doubles", []),
-                           ("stewart_controller_size", []),
-                           ("stewart_controller_api_version", [])):
+                           ("stewart_controller_size", [ctypes.POINTER(i32)] * 2),
+                           ("stewart_controller_api_version", [ctypes.POINTER(i32)])):
             fn = getattr(lib, name)
             fn.argtypes, fn.restype = args, i32
         lib.stewart_status_message.argtypes, lib.stewart_status_message.restype = [i32], ctypes.c_char_p
         self._lib = lib
-        self.api_version = lib.stewart_controller_api_version()
+        version, n_bytes, n_doubles = i32(), i32(), i32()
+        self._check(lib.stewart_controller_api_version(ctypes.byref(version)), "api_version: ")
+        self._check(lib.stewart_controller_size(ctypes.byref(n_bytes), ctypes.byref(n_doubles)),
+                    "size: ")
+        self.api_version = version.value
         # a double array is aligned for double, as the library requires
-        self._memory = np.zeros(lib.stewart_controller_size_doubles())
+        self._memory = np.zeros(n_doubles.value)
         self._handle = ctypes.c_void_p(self._memory.ctypes.data)
-        self._check(lib.stewart_controller_init(self._handle, lib.stewart_controller_size(),
-                                                MODES[mode]), "init: ")
+        self._check(lib.stewart_controller_init(self._handle, n_bytes.value, MODES[mode]),
+                    "init: ")
         self.mode = mode
         if feedforward is not None:
             self._check(lib.stewart_controller_set_feedforward(self._handle, int(feedforward)),

@@ -1,7 +1,7 @@
 /* Stewart platform controller: EKF + feedback-linearizing LQR, allocation-free.
  *
  * One controller lives in memory the caller provides (a C variable, or a
- * LabVIEW array of DBL of stewart_controller_size_doubles() elements); several
+ * LabVIEW array of DBL of the size stewart_controller_size gives); several
  * may coexist. No function allocates, recurses, or touches global mutable
  * state, so calls on different controllers may run in parallel.
  *
@@ -14,8 +14,8 @@
  *   xi_hat   (12) state estimate (q, qdot)
  *   P        (144) its covariance, column-major 12 x 12
  *
- * Every function returns a stewart_status. Whatever the status, stewart_
- * controller_step writes finite forces (unless `forces` itself is NULL): see
+ * Every function but stewart_status_message (which decodes one) returns a
+ * stewart_status. Whatever the status, stewart_controller_step writes finite forces (unless `forces` itself is NULL): see
  * the status list for what the controller does with each kind of bad input.
  */
 #ifndef STEWART_CONTROLLER_H
@@ -49,7 +49,7 @@ typedef enum stewart_status {
     /* The controller memory was not set up by stewart_controller_init (or was
      * overwritten). Nothing is changed; forces = the home holding forces. */
     STEWART_ERR_NOT_INITIALIZED = 2,
-    /* init: the memory is smaller than stewart_controller_size() or not
+    /* init: the memory is smaller than stewart_controller_size gives or not
      * aligned for double. */
     STEWART_ERR_MEMORY = 3,
     /* init: unknown mode. */
@@ -139,12 +139,12 @@ typedef struct stewart_controller {
     casadi_int work_iw[1];       /* the generated functions use no integer work */
 } stewart_controller;
 
-/* API version the library was built with (STEWART_CONTROLLER_API_VERSION). */
-int32_t stewart_controller_api_version(void);
+/* The API version the library was built with (STEWART_CONTROLLER_API_VERSION). */
+int32_t stewart_controller_api_version(int32_t *version);
 
-/* Bytes of one controller, and the same in doubles (for a LabVIEW DBL array). */
-int32_t stewart_controller_size(void);
-int32_t stewart_controller_size_doubles(void);
+/* The memory one controller needs: in bytes, and in doubles (the length of a
+ * LabVIEW DBL array). Either pointer may be NULL, not both. */
+int32_t stewart_controller_size(int32_t *bytes, int32_t *doubles);
 
 /* Set up a controller in `memory` (`size` bytes, aligned for double) in the
  * given mode. It then waits for its first measurement. */

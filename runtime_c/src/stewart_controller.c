@@ -101,13 +101,20 @@ static void write_fallback(const stewart_controller *c, double *forces)
     memcpy(forces, src, sizeof(double) * NL);
 }
 
-int32_t stewart_controller_api_version(void) { return STEWART_CONTROLLER_API_VERSION; }
-
-int32_t stewart_controller_size(void) { return (int32_t)sizeof(stewart_controller); }
-
-int32_t stewart_controller_size_doubles(void)
+int32_t stewart_controller_api_version(int32_t *version)
 {
-    return (int32_t)((sizeof(stewart_controller) + sizeof(double) - 1) / sizeof(double));
+    if (!version) return STEWART_ERR_NULL_POINTER;
+    *version = STEWART_CONTROLLER_API_VERSION;
+    return STEWART_OK;
+}
+
+int32_t stewart_controller_size(int32_t *bytes, int32_t *doubles)
+{
+    if (!bytes && !doubles) return STEWART_ERR_NULL_POINTER;
+    if (bytes) *bytes = (int32_t)sizeof(stewart_controller);
+    if (doubles)
+        *doubles = (int32_t)((sizeof(stewart_controller) + sizeof(double) - 1) / sizeof(double));
+    return STEWART_OK;
 }
 
 int32_t stewart_controller_init(void *memory, int32_t size, int32_t mode)

@@ -37,22 +37,26 @@ static stewart_controller *new_controller(int mode)
 {
     stewart_controller *c = malloc(sizeof *c);
     CHECK(c != NULL);
-    CHECK_STATUS(stewart_controller_init(c, stewart_controller_size(), mode), STEWART_OK);
+    CHECK_STATUS(stewart_controller_init(c, (int32_t)sizeof *c, mode), STEWART_OK);
     return c;
 }
 
 static void test_init(void)
 {
-    CHECK(stewart_controller_api_version() == STEWART_CONTROLLER_API_VERSION);
-    CHECK(stewart_controller_size() == (int32_t)sizeof(stewart_controller));
-    CHECK(stewart_controller_size_doubles() * (int32_t)sizeof(double) >= stewart_controller_size());
-    double *mem = malloc(sizeof(double) * (size_t)(stewart_controller_size_doubles() + 1));
-    CHECK_STATUS(stewart_controller_init(NULL, stewart_controller_size(), 0), STEWART_ERR_NULL_POINTER);
-    CHECK_STATUS(stewart_controller_init(mem, stewart_controller_size() - 1, 0), STEWART_ERR_MEMORY);
-    CHECK_STATUS(stewart_controller_init((char *)mem + 4, stewart_controller_size(), 0),
-                 STEWART_ERR_MEMORY);
-    CHECK_STATUS(stewart_controller_init(mem, stewart_controller_size(), 7), STEWART_ERR_BAD_MODE);
-    CHECK_STATUS(stewart_controller_init(mem, stewart_controller_size(), STEWART_MODE_PAPER), STEWART_OK);
+    int32_t version = 0, bytes = 0, doubles = 0;
+    CHECK_STATUS(stewart_controller_api_version(&version), STEWART_OK);
+    CHECK(version == STEWART_CONTROLLER_API_VERSION);
+    CHECK_STATUS(stewart_controller_api_version(NULL), STEWART_ERR_NULL_POINTER);
+    CHECK_STATUS(stewart_controller_size(&bytes, &doubles), STEWART_OK);
+    CHECK(bytes == (int32_t)sizeof(stewart_controller));
+    CHECK(doubles * (int32_t)sizeof(double) >= bytes && (doubles - 1) * (int32_t)sizeof(double) < bytes);
+    CHECK_STATUS(stewart_controller_size(NULL, NULL), STEWART_ERR_NULL_POINTER);
+    double *mem = malloc(sizeof(double) * (size_t)(doubles + 1));
+    CHECK_STATUS(stewart_controller_init(NULL, bytes, 0), STEWART_ERR_NULL_POINTER);
+    CHECK_STATUS(stewart_controller_init(mem, bytes - 1, 0), STEWART_ERR_MEMORY);
+    CHECK_STATUS(stewart_controller_init((char *)mem + 4, bytes, 0), STEWART_ERR_MEMORY);
+    CHECK_STATUS(stewart_controller_init(mem, bytes, 7), STEWART_ERR_BAD_MODE);
+    CHECK_STATUS(stewart_controller_init(mem, bytes, STEWART_MODE_PAPER), STEWART_OK);
     free(mem);
     for (int s = 0; s <= STEWART_ERR_NUMERIC + 1; ++s) CHECK(stewart_status_message(s) != NULL);
 }
@@ -72,7 +76,7 @@ static void test_uninitialized_and_null(void)
     CHECK_STATUS(stewart_controller_step(NULL, y, STEWART_HOME_POSE, ZERO6, ZERO6, f),
                  STEWART_ERR_NULL_POINTER);
     CHECK(same(f, STEWART_HOME_HOLDING_FORCES, 6));
-    CHECK_STATUS(stewart_controller_init(c, stewart_controller_size(), 0), STEWART_OK);
+    CHECK_STATUS(stewart_controller_init(c, (int32_t)sizeof *c, 0), STEWART_OK);
     CHECK_STATUS(stewart_controller_step(c, y, STEWART_HOME_POSE, ZERO6, ZERO6, NULL),
                  STEWART_ERR_NULL_POINTER);
     CHECK_STATUS(stewart_controller_step(c, NULL, STEWART_HOME_POSE, ZERO6, ZERO6, f),
@@ -310,7 +314,7 @@ static void test_instances_are_independent(void)
         measure(xi, y);
         stewart_controller_step(a, y, STEWART_HOME_POSE, ZERO6, ZERO6, fa[k]);
     }
-    stewart_controller_init(a, stewart_controller_size(), STEWART_MODE_DEFAULT);
+    stewart_controller_init(a, (int32_t)sizeof *a, STEWART_MODE_DEFAULT);
     for (int k = 0; k < N; ++k) {
         xi[0] = 0.005 * sin(0.1 * k);
         measure(xi, y);
