@@ -120,7 +120,8 @@ class CController:
                            ("stewart_controller_api_version", [ctypes.POINTER(i32)])):
             fn = getattr(lib, name)
             fn.argtypes, fn.restype = args, i32
-        lib.stewart_status_message.argtypes, lib.stewart_status_message.restype = [i32], ctypes.c_char_p
+        lib.stewart_status_message.argtypes = [i32]
+        lib.stewart_status_message.restype = ctypes.c_char_p
         self._lib = lib
         version, n_bytes, n_doubles = i32(), i32(), i32()
         self._check(lib.stewart_controller_api_version(ctypes.byref(version)), "api_version: ")

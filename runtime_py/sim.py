@@ -312,5 +312,5 @@ def simulate(reference: Reference, params: Params, backend=None,
     wall = time.perf_counter() - t0
     progress.close()
     return SimResult(reference, opt, reference.t, rec_xi, rec_xi_hat, rec_y, rec_F, wall,
-                     backend.name + (", C controller" if c_ctrl is not None else ""), tuning.name if opt.use_ekf else "none (true state)",
-                     fk_iterations)
+                     backend.name + (", C controller" if c_ctrl is not None else ""),
+                     tuning.name if opt.use_ekf else "none (true state)", fk_iterations)
