@@ -148,10 +148,12 @@ def _header_and_rows(log, n):
 def test_replay_names_the_bad_line(logs, host_build):
     exe = host_build / "stewart_replay"
     lines = _header_and_rows(logs["step"], 4)
-    bad = lines[:3] + [lines[3].replace(lines[3].split(",")[30], "abc", 1)] + lines[4:]
+    fields = lines[3].rstrip("\n").split(",")
+    fields[lines[0].strip().split(",").index("y_5")] = "abc"
+    bad = lines[:3] + [",".join(fields) + "\n"] + lines[4:]
     proc = _replay_text(exe, "".join(bad))
     assert proc.returncode == 1
-    assert "line 4" in proc.stderr and "is not a number: 'abc'" in proc.stderr
+    assert "line 4: column 'y_5' is not a number: 'abc'" in proc.stderr
 
     short = lines[:2] + [",".join(lines[2].split(",")[:10]) + "\n"]
     proc = _replay_text(exe, "".join(short))
