@@ -33,7 +33,7 @@ from modelgen.control_design import lqr_gain, physical_ekf_tuning
 
 from . import scenarios
 from .c_controller import CController, build
-from .sim import CompiledBackend, SimOptions, simulate
+from .sim import CompiledBackend, SimOptions, bind_controller_constants, simulate
 
 A9_CLOCK_HZ = 667e6
 
@@ -150,11 +150,8 @@ def python_step_times(params, compiled, model):
     tuning = physical_ekf_tuning(params, model)
     fns = CompiledBackend(compiled).functions
     ekf, ctrl = fns["ekf_step"], fns["fl_lqr_control"]
-    for i, a in ((4, tuning.process_noise), (5, tuning.measurement_noise),
-                 (6, tuning.mean_transition), (7, tuning.input_matrix), (8, tuning.transition)):
-        ekf.in_buf[i][:] = a.reshape(-1, order="F")
-    ctrl.in_buf[3][:] = lqr_gain(params).reshape(-1, order="F")
-    ctrl.in_buf[4][:] = [params.min_force, params.max_force]
+    bind_controller_constants(ekf, ctrl, tuning, lqr_gain(params),
+                              np.array([params.min_force, params.max_force]))
     xi_hat, P, a_prev, y_buf = (ekf.in_buf[i] for i in range(4))
     xi_hat[:] = log.xi_hat[0]
     P[:] = tuning.initial_covariance.reshape(-1, order="F")

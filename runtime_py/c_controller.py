@@ -15,19 +15,13 @@ from pathlib import Path
 
 import numpy as np
 
-REPO = Path(__file__).resolve().parent.parent
+from modelgen.compiled import DEFAULT_GENERATED, REPO_ROOT as REPO
+
 SOURCE = REPO / "runtime_c"
-DEFAULT_GENERATED = REPO / "generated"
 BUILD_ROOT = REPO / "build" / "runtime_c"
 TOOLCHAIN = SOURCE / "cmake" / "myrio-toolchain.cmake"
 
 MODES = {"default": 0, "paper": 1}
-#: status codes of stewart_controller.h
-STATUS = {0: "STEWART_OK", 1: "STEWART_ERR_NULL_POINTER", 2: "STEWART_ERR_NOT_INITIALIZED",
-          3: "STEWART_ERR_MEMORY", 4: "STEWART_ERR_BAD_MODE",
-          5: "STEWART_ERR_MEASUREMENT_NONFINITE", 6: "STEWART_ERR_MEASUREMENT_RANGE",
-          7: "STEWART_ERR_REFERENCE", 8: "STEWART_ERR_FORWARD_KINEMATICS",
-          9: "STEWART_ERR_ILL_CONDITIONED", 10: "STEWART_ERR_ESTIMATOR", 11: "STEWART_ERR_NUMERIC"}
 
 
 class BuildError(RuntimeError):
@@ -39,7 +33,7 @@ class ControllerError(RuntimeError):
 
     def __init__(self, status: int, message: str, context: str = ""):
         self.status = status
-        super().__init__(f"{context}{STATUS.get(status, status)} ({status}): {message}")
+        super().__init__(f"{context}status {status}: {message}")
 
 
 def build_dir(target: str = "host", generated: str | Path = DEFAULT_GENERATED) -> Path:

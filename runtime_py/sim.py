@@ -153,9 +153,14 @@ class _Progress:
             sys.stderr.flush()
 
 
-def _default_generated():
-    from modelgen.compiled import DEFAULT_GENERATED
-    return DEFAULT_GENERATED
+def bind_controller_constants(ekf, ctrl, tuning, K, limits) -> None:
+    """Load the constant inputs of the generated ``ekf_step`` (Q, R, A, B, Phi of
+    ``tuning``) and ``fl_lqr_control`` (LQR gain K (6, 12), force limits (2,))."""
+    for i, a in ((4, tuning.process_noise), (5, tuning.measurement_noise),
+                 (6, tuning.mean_transition), (7, tuning.input_matrix), (8, tuning.transition)):
+        ekf.in_buf[i][:] = a.reshape(-1, order="F")
+    ctrl.in_buf[3][:] = K.reshape(-1, order="F")
+    ctrl.in_buf[4][:] = limits
 
 
 def sensor_std(params: Params) -> np.ndarray:
@@ -206,11 +211,7 @@ def simulate(reference: Reference, params: Params, backend=None,
               else np.array([-np.inf, np.inf]))
 
     meas, ekf, ctrl, plant, fk = (fns[k] for k in LOOP_FUNCTIONS)
-    for i, a in ((4, tuning.process_noise), (5, tuning.measurement_noise),
-                 (6, tuning.mean_transition), (7, tuning.input_matrix), (8, tuning.transition)):
-        ekf.in_buf[i][:] = a.reshape(-1, order="F")
-    ctrl.in_buf[3][:] = K.reshape(-1, order="F")
-    ctrl.in_buf[4][:] = limits
+    bind_controller_constants(ekf, ctrl, tuning, K, limits)
 
     # state buffers shared by the functions (no copies between calls)
     xi = np.array(reference.xi0, dtype=float)
@@ -240,10 +241,11 @@ def simulate(reference: Reference, params: Params, backend=None,
     fk_iterations = 0
     c_ctrl = None
     if opt.controller == "c":
-        from .c_controller import CController, ControllerError, build
+        from modelgen.compiled import DEFAULT_GENERATED
+        from .c_controller import CController, build
+        generated = getattr(backend.model, "generated", DEFAULT_GENERATED)   # VM: the default
         c_ctrl = CController("paper" if opt.paper else "default",
-                             build(generated=getattr(backend.model, "generated", None)
-                                   or _default_generated()) / "libstewart_controller.so",
+                             build(generated=generated) / "libstewart_controller.so",
                              feedforward=feedforward)
         fk_iterations = None
         q_des_all, qd_des_all, qdd_des_all = reference.q_des, reference.qd_des, reference.qdd_des
@@ -264,9 +266,8 @@ def simulate(reference: Reference, params: Params, backend=None,
             # the C runtime estimates and controls (on its first call: FK start)
             status, F_c = c_ctrl.step(y, q_des_all[k], qd_des_all[k], qdd_des_all[k])
             if status != 0:
-                raise SimulationError(str(ControllerError(
-                    status, c_ctrl.status_message(status),
-                    f"C controller at t = {reference.t[k]:.2f} s: ")))
+                raise SimulationError(f"C controller at t = {reference.t[k]:.2f} s: status "
+                                      f"{status}: {c_ctrl.status_message(status)}")
             F_out[:] = F_c
             xi_hat[:] = c_ctrl.estimate()
         else:

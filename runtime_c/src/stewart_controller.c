@@ -334,10 +334,10 @@ static int32_t control(stewart_controller *c, const tuning *tu, const double *xi
     sl_gemv(NQ, NQ, m, u, tau);
     for (int i = 0; i < NQ; ++i) tau[i] += hb[i];
     sl_transpose(NL, NQ, j, jt);
+    const double jt_norm = sl_norm1(NQ, NQ, jt);   /* before the LU overwrites J^T */
     if (sl_lu(NQ, jt, piv)) return STEWART_ERR_ILL_CONDITIONED;
     sl_lu_inverse(NQ, jt, piv, jinv);              /* J^-T */
-    sl_transpose(NL, NQ, j, jt);                   /* J^T again, for its norm */
-    const double cond = sl_norm1(NQ, NQ, jt) * sl_norm1(NQ, NQ, jinv);
+    const double cond = jt_norm * sl_norm1(NQ, NQ, jinv);
     if (!(cond <= STEWART_MAX_JACOBIAN_CONDITION)) return STEWART_ERR_ILL_CONDITIONED;
     sl_gemv(NQ, NQ, jinv, tau, f);
     int saturated = 0;
