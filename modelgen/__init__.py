@@ -1,7 +1,8 @@
 """modelgen: symbolic Stewart platform model and C code generator."""
+__version__ = "0.1.0"
+
 from .params import ParameterError, ParameterWarning, Params, load_params, loads_params
 from .model import Model, build_model
 
-__version__ = "0.1.0"
 __all__ = ["ParameterError", "ParameterWarning", "Params", "load_params", "loads_params",
            "Model", "build_model", "__version__"]

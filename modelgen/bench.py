@@ -15,7 +15,7 @@ import numpy as np
 
 from .codegen import _env, render
 from .control_design import lqr_gain, physical_ekf_tuning
-from .compiled import CFLAGS, compiler
+from .cc import CFLAGS, compiler
 from .model import build_model
 from .params import Params
 

@@ -1,4 +1,8 @@
-"""Command line: ``python -m modelgen {generate,check,info,summary,bench}``."""
+"""Command line: ``python -m modelgen {generate,check,info,summary,bench}``.
+
+Exit codes: 0 success, 1 ``check`` found stale files, 2 bad input (parameter
+file, folder, option), 4 ``summary`` refused to overwrite another platform's code.
+"""
 from __future__ import annotations
 
 import argparse
@@ -9,18 +13,39 @@ from pathlib import Path
 
 import numpy as np
 
+from . import paths
 from .params import DEFAULT_PARAMS_PATH, ParameterError, ParameterWarning, load_params
 
-DEFAULT_OUT = Path(__file__).resolve().parent.parent / "generated"
+_warned: set[str] = set()
 
 
 def _load(path):
+    """Load a parameter file, printing each of its warnings once per command."""
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", ParameterWarning)
         params = load_params(path)
     for w in caught:
-        print(f"warning: {w.message}", file=sys.stderr)
+        if str(w.message) not in _warned:
+            _warned.add(str(w.message))
+            print(f"warning: {w.message}", file=sys.stderr)
     return params
+
+
+def positive_int(text: str) -> int:
+    """argparse type: an integer >= 1."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be at least 1, not {value}")
+    return value
+
+
+def prog_name(module: str) -> str:
+    """How the user called the command: ``python -m <module>`` or the script's name."""
+    name = Path(sys.argv[0]).name if sys.argv and sys.argv[0] else module
+    return f"python -m {module}" if name in ("__main__.py", "-m", "-c", "") else name
 
 
 def _rel(path: Path) -> str:
@@ -76,39 +101,57 @@ def cmd_info(args) -> int:
 
 
 def cmd_summary(args) -> int:
-    """The main job of this stage: generate, compile, print the model summary."""
-    from .codegen import generate
-    from .compiled import CompiledModel, build_library
+    """The main job of this stage: generate (when needed), print the model summary.
+
+    The output folder is (re)generated only when it is missing or was made from
+    these very parameters; a folder of another platform is never overwritten
+    (that takes an explicit ``generate``).
+    """
+    from .codegen import check, generate, read_params_sha256
+    from .model import build_model
 
     params = _load(args.params)
+    out = Path(args.out)
     t0 = time.perf_counter()
-    generate(params, args.out)
+    present = read_params_sha256(out)
+    if present is not None and present != params.sha256:
+        print(f"error: {_rel(out)} holds the code of another parameter file (sha256 "
+              f"{present[:12]}), not of {params.source_name} (sha256 {params.sha256[:12]}); "
+              f"it is left as it is: run `python -m modelgen generate"
+              f"{' --params ' + str(args.params) if args.params else ''} --out {_rel(out)}` "
+              "to replace it, or choose another --out", file=sys.stderr)
+        return 4
+    if present is None or not check(params, out).ok:
+        generate(params, out)
+        what = "generated"
+    else:
+        what = "up to date:"
     t1 = time.perf_counter()
-    lib = build_library(args.out)
-    t2 = time.perf_counter()
-    cm = CompiledModel(args.out, library=lib)
+    model = build_model(params)
     print(f"parameters {params.source_name} (sha256 {params.sha256[:12]}), "
           f"leg energy: {params.leg_energy}")
-    print(f"generated {_rel(args.out)} in {t1 - t0:.2f} s, compiled {lib.name} in {t2 - t1:.2f} s")
+    print(f"{what} {_rel(out)} ({t1 - t0:.2f} s)")
     print()
+    import json
+    manifest = json.loads((out / "manifest.json").read_text())
     print(f"{'function':22s} {'operations':>10s}  inputs -> outputs   (~: estimated)")
-    for name, f in cm.functions.items():
-        ins = ", ".join(f"{n}[{s[0]}x{s[1]}]" for n, s in f.inputs)
-        outs = ", ".join(f"{n}[{s[0]}x{s[1]}]" for n, s in f.outputs)
-        ops = ("" if f.operations_exact else "~") + str(f.operations)
-        print(f"{name:22s} {ops:>10s}  {ins} -> {outs}")
+    for f in manifest["functions"]:
+        ins = ", ".join(f"{io['name']}[{io['shape'][0]}x{io['shape'][1]}]" for io in f["inputs"])
+        outs = ", ".join(f"{io['name']}[{io['shape'][0]}x{io['shape'][1]}]" for io in f["outputs"])
+        ops = ("" if f["operations_exact"] else "~") + str(f["operations"])
+        print(f"{f['name']:22s} {ops:>10s}  {ins} -> {outs}")
     print()
     home = params.home_pose
     zeros = np.zeros(6)
-    s = cm.leg_lengths(home)
-    F = cm.fl_forces(home, zeros, zeros)
-    qdd = cm.forward_dynamics(home, zeros, F)
+    s = np.array(model.leg_lengths(home)).ravel()
+    F = np.array(model.fl_forces(home, zeros, zeros)).ravel()
+    qdd = np.array(model.forward_dynamics(home, zeros, F)).ravel()
     np.set_printoptions(precision=8, suppress=False, linewidth=120)
-    print(f"home pose q = {home}")
+    print(f"home pose q = {home}   (symbolic model, CasADi)")
     print(f"  leg lengths s (m)           = {s}")
     print(f"  gravity-holding forces F (N) = {F}")
     print(f"  forward dynamics under F    = {qdd}  (m/s^2, rad/s^2: should be ~0)")
-    q, conv, iters, res = cm.fk_newton(s + 1e-3, home)
+    q, conv, iters, res = (np.array(v).ravel() for v in model.fk_newton(s + 1e-3, home))
     print(f"  forward kinematics of s + 1 mm from home: {int(iters[0])} iterations, "
           f"converged={bool(conv[0])}, residual {res[0]:.2e} m")
     return 0
@@ -121,7 +164,7 @@ def cmd_bench(args) -> int:
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(prog="modelgen", description=__doc__)
+    ap = argparse.ArgumentParser(prog=prog_name("modelgen"), description=__doc__)
     sub = ap.add_subparsers(dest="command", required=True)
 
     def add(name, fn, help, out=True):
@@ -129,8 +172,9 @@ def main(argv=None) -> int:
         p.add_argument("--params", type=Path, default=None,
                        help=f"parameter file (default: the shipped {DEFAULT_PARAMS_PATH.name})")
         if out:
-            p.add_argument("--out", type=Path, default=DEFAULT_OUT,
-                           help="output folder (default: generated/)")
+            p.add_argument("--out", type=Path, default=paths.generate_out(),
+                           help="output folder (default: generated/ of the checkout, or of "
+                                "the current directory when installed)")
         p.set_defaults(fn=fn)
         return p
 
@@ -139,15 +183,16 @@ def main(argv=None) -> int:
     add("info", cmd_info, "print each function's operation count and sizes", out=False)
     add("summary", cmd_summary, "generate, compile and print a summary of the model")
     b = add("bench", cmd_bench, "measure generation, compile and per-call times", out=False)
-    b.add_argument("--repeats", type=int, default=5, help="timing batches per function")
+    b.add_argument("--repeats", type=positive_int, default=5, help="timing batches per function")
     args = ap.parse_args(argv)
+    from .codegen import GenerationError
     try:
         return args.fn(args)
-    except ParameterError as exc:
+    except (ParameterError, GenerationError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
-    except FileNotFoundError as exc:
-        print(f"error: {exc}", file=sys.stderr)
+    except OSError as exc:
+        print(f"error: {exc.filename or ''}: {exc.strerror or exc}", file=sys.stderr)
         return 2
 
 

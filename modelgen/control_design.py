@@ -7,9 +7,9 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-import control
 import numpy as np
 
+from . import exact
 from .params import Params
 
 
@@ -24,15 +24,13 @@ def double_integrator(nq: int = 6) -> tuple[np.ndarray, np.ndarray]:
 
 def lqr_gain(params: Params, paper: bool = False) -> np.ndarray:
     """Continuous LQR gain K (6, 12) of the double integrator with N, O (eq. 19):
-    the default loop's weights, or the paper's with ``paper=True``.
-
-    ``method="scipy"`` so that the presence of slycot cannot change the result.
+    the default loop's weights, or the paper's with ``paper=True``. Computed in
+    exact arithmetic (:func:`modelgen.exact.lqr`): the same bits on every CPU.
     """
     a, b = double_integrator()
     n, o = ((params.paper_state_weight, params.paper_input_weight) if paper
             else (params.state_weight, params.input_weight))
-    k, _, _ = control.lqr(a, b, n, o, method="scipy")
-    return np.asarray(k, dtype=float)
+    return exact.lqr(a, b, n, o)
 
 
 def zoh_double_integrator(dt: float) -> tuple[np.ndarray, np.ndarray]:
@@ -126,27 +124,24 @@ def physical_ekf_tuning(params: Params, model=None) -> EkfTuning:
     - Initial covariance: the pose comes from forward kinematics of noisy leg
       lengths, cov q = sigma_s^2 J^-1 J^-T; the velocity is 0 with
       ``initial_velocity_std``.
+
+    Every matrix product, solve and exponential is exact arithmetic rounded
+    once (:mod:`modelgen.exact`), so the tuning has the same bits on every CPU.
     """
-    import scipy.linalg
     from .model import build_model
 
     model = build_model(params) if model is None else model
     q0 = params.home_pose
     M = np.array(model.mass_matrix(q0))
     J = np.array(model.leg_jacobian(q0))
-    accel_per_force = np.linalg.solve(M, J.T)
-    cov_a = params.leg_force_noise_std ** 2 * accel_per_force @ accel_per_force.T
     dt = params.sample_time
     A, B = zoh_double_integrator(dt)     # B is also the noise input G of the docstring
-    Q = B @ cov_a @ B.T
+    cov_a = exact.gram(exact.solve(M, J.T), params.leg_force_noise_std ** 2)
+    Q = exact.congruence(B, cov_a)
     var_s = params.leg_length_std ** 2 + params.leg_length_quantum ** 2 / 12
     R = np.diag([var_s] * 6 + [params.euler_angle_std ** 2] * 3 + [params.body_rate_std ** 2] * 3)
-    Jinv = np.linalg.inv(J)
     P0 = np.zeros((12, 12))
-    P0[:6, :6] = var_s * Jinv @ Jinv.T
+    P0[:6, :6] = exact.gram(exact.solve(J, np.eye(6)), var_s)
     P0[6:, 6:] = params.initial_velocity_std ** 2 * np.eye(6)
-    Phi = scipy.linalg.expm(hover_linearization(params, model) * dt)
-
-    def sym(a):
-        return 0.5 * (a + a.T)
-    return EkfTuning(sym(Q), R, sym(P0), A, B, Phi, "physical")
+    Phi = exact.expm(hover_linearization(params, model), dt)
+    return EkfTuning(Q, R, P0, A, B, Phi, "physical")

@@ -16,6 +16,8 @@ from pathlib import Path
 
 import numpy as np
 
+from . import exact
+
 DEFAULT_PARAMS_PATH = Path(__file__).with_name("default_params.toml")
 SCHEMA_VERSION = 1
 LEG_ENERGY_MODELS = ("complete", "paper_b9")
@@ -29,8 +31,11 @@ class ParameterError(ValueError):
     def __init__(self, source: str, problems: list[str]):
         self.source = source
         self.problems = list(problems)
-        lines = "\n".join(f"  - {p}" for p in problems)
-        super().__init__(f"invalid parameters in {source}:\n{lines}")
+        if len(problems) == 1:
+            super().__init__(f"invalid parameters in {source}: {problems[0]}")
+        else:
+            lines = "\n".join(f"  - {p}" for p in problems)
+            super().__init__(f"invalid parameters in {source} ({len(problems)} problems):\n{lines}")
 
 
 class ParameterWarning(UserWarning):
@@ -92,9 +97,17 @@ class Params:
     raw: dict = field(default_factory=dict, repr=False, compare=False)
 
     def replace(self, **changes) -> "Params":
-        """A copy with some fields changed (e.g. massless legs for a test)."""
+        """A copy with some fields changed (e.g. massless legs for a test).
+
+        The copy gets a hash of its own (of the original's and the changes), so
+        that code generated from the original is never taken for the copy's.
+        """
         from dataclasses import replace
 
+        if "sha256" not in changes:
+            tag = self.sha256 + repr(sorted((k, np.asarray(v).tolist()) for k, v in changes.items()))
+            changes["sha256"] = hashlib.sha256(tag.encode()).hexdigest()
+            changes.setdefault("source_name", f"{self.source_name} (modified)")
         return replace(self, **changes)
 
 
@@ -228,8 +241,9 @@ def _ring_joints(radius, centres_deg, half_deg, *, platform: bool) -> np.ndarray
         angles = [a for k in range(3) for a in (c[k - 1] + half_deg, c[k] - half_deg)]
     else:
         angles = [a for k in range(3) for a in (c[k] - half_deg, c[k] + half_deg)]
-    a = np.deg2rad(np.array(angles))
-    return radius * np.stack([np.cos(a), np.sin(a), np.zeros(6)], axis=1)
+    # correctly rounded: numpy's sin/cos change their last bits with the CPU
+    cos, sin = exact.cos_sin_deg(angles)
+    return radius * np.stack([cos, sin, np.zeros(6)], axis=1)
 
 
 def rotation_matrix_np(r) -> np.ndarray:
@@ -428,7 +442,14 @@ def load_params(path: str | Path | None = None) -> Params:
     ``FileNotFoundError`` if the file is missing.
     """
     path = DEFAULT_PARAMS_PATH if path is None else Path(path)
-    data = path.read_bytes()
+    if path.is_dir():
+        raise ParameterError(str(path), ["is a folder, not a parameter file"])
+    try:
+        data = path.read_bytes()
+    except FileNotFoundError:
+        raise
+    except OSError as exc:
+        raise ParameterError(str(path), [f"cannot be read ({exc.strerror or exc})"]) from None
     try:
         doc = tomllib.loads(data.decode("utf-8"))
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:

@@ -14,8 +14,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from modelgen.control_design import (lqr_gain, paper_ekf_tuning, physical_ekf_tuning,
-                                     zoh_double_integrator)
+from modelgen.control_design import lqr_gain, zoh_double_integrator
 
 from .scenarios import Reference, dancing
 
@@ -82,8 +81,9 @@ def closed_loop_spectral_radius(params, compiled, paper: bool, model=None) -> fl
     The loop state is (xi_k, xi_hat_{k-1}, a_{k-1}) (30,); the EKF gain is
     frozen at its steady state, as for a linear analysis. Above 1: unstable.
     """
-    tuning = paper_ekf_tuning(params) if paper else physical_ekf_tuning(params, model)
-    K = lqr_gain(params, paper=paper)
+    from .sim import loop_constants
+
+    tuning, K = loop_constants(compiled.constants, paper)
     xi_d = np.concatenate([params.home_pose, np.zeros(6)])
     xi_d[2] = 0.4
     P = steady_state_covariance(compiled, tuning, xi_d)

@@ -29,11 +29,9 @@ import time
 
 import numpy as np
 
-from modelgen.control_design import lqr_gain, physical_ekf_tuning
-
 from . import scenarios
 from .c_controller import CController, build
-from .sim import CompiledBackend, SimOptions, bind_controller_constants, simulate
+from .sim import CompiledBackend, SimOptions, bind_controller_constants, loop_constants, simulate
 
 A9_CLOCK_HZ = 667e6
 
@@ -147,10 +145,10 @@ def python_step_times(params, compiled, model):
     n = min(2000, log.t.size)
     y, q, qd, qdd = log.y[:n], log.q_des[:n], log.qd_des[:n], log.qdd_des[:n]
     xi_des = np.hstack([q, qd])
-    tuning = physical_ekf_tuning(params, model)
+    tuning, K = loop_constants(compiled.constants, paper=False)
     fns = CompiledBackend(compiled).functions
     ekf, ctrl = fns["ekf_step"], fns["fl_lqr_control"]
-    bind_controller_constants(ekf, ctrl, tuning, lqr_gain(params),
+    bind_controller_constants(ekf, ctrl, tuning, K,
                               np.array([params.min_force, params.max_force]))
     xi_hat, P, a_prev, y_buf = (ekf.in_buf[i] for i in range(4))
     xi_hat[:] = log.xi_hat[0]

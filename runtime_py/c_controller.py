@@ -15,10 +15,9 @@ from pathlib import Path
 
 import numpy as np
 
-from modelgen.compiled import DEFAULT_GENERATED, REPO_ROOT as REPO
+from modelgen import paths
 
-SOURCE = REPO / "runtime_c"
-BUILD_ROOT = REPO / "build" / "runtime_c"
+SOURCE = paths.runtime_c_source()
 TOOLCHAIN = SOURCE / "cmake" / "myrio-toolchain.cmake"
 
 MODES = {"default": 0, "paper": 1}
@@ -36,13 +35,15 @@ class ControllerError(RuntimeError):
         super().__init__(f"{context}status {status}: {message}")
 
 
-def build_dir(target: str = "host", generated: str | Path = DEFAULT_GENERATED) -> Path:
-    """``build/runtime_c/<target>``; another generated folder gets its own build."""
-    generated = Path(generated).resolve()
-    if generated == DEFAULT_GENERATED.resolve():
-        return BUILD_ROOT / target
+def build_dir(target: str = "host", generated: str | Path | None = None) -> Path:
+    """``<build root>/runtime_c/<target>`` (see :mod:`modelgen.paths`); another
+    generated folder than the shipped one gets its own build."""
+    root = paths.build_root() / "runtime_c"
+    generated = Path(generated if generated is not None else paths.default_generated()).resolve()
+    if generated == paths.shipped_generated().resolve():
+        return root / target
     tag = hashlib.sha256(str(generated).encode()).hexdigest()[:10]
-    return BUILD_ROOT / f"{target}-{tag}"
+    return root / f"{target}-{tag}"
 
 
 def _run(cmd, what):
@@ -53,7 +54,7 @@ def _run(cmd, what):
     return proc
 
 
-def build(target: str = "host", generated: str | Path = DEFAULT_GENERATED,
+def build(target: str = "host", generated: str | Path | None = None,
           sanitize: bool = False, jobs: int = 2, out: str | Path | None = None) -> Path:
     """Configure (first time) and build the C runtime; returns the build folder.
 
@@ -63,6 +64,7 @@ def build(target: str = "host", generated: str | Path = DEFAULT_GENERATED,
     build folder (default :func:`build_dir`). CMake rebuilds only what
     changed, so a second call costs a fraction of a second.
     """
+    generated = Path(generated) if generated is not None else paths.default_generated()
     cmake = shutil.which("cmake")
     if cmake is None:
         raise BuildError("cmake not found: install it (apt-get install cmake)")

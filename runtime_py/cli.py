@@ -1,77 +1,113 @@
 """Command line: ``python -m runtime_py sim step|dancing|FILE.csv``, ``replay LOG``,
-``analyze``, ``bench`` and ``bench-c``."""
+``analyze``, ``bench`` and ``bench-c``.
+
+Exit codes: 0 success, 1 ``replay`` failed its tolerance, 2 bad input
+(parameter file, folder, log, option), 3 the simulation stopped.
+"""
 from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
-import warnings
 from pathlib import Path
 
 import numpy as np
 
-from modelgen.cli import _rel
-from modelgen.params import ParameterError, ParameterWarning, load_params
+from modelgen import paths
+from modelgen.cli import _load, _rel, positive_int, prog_name
+from modelgen.params import ParameterError
 
-REPO = Path(__file__).resolve().parent.parent
+
+class UsageError(Exception):
+    """A user's mistake: printed as one line, exit code 2."""
 
 
 def _params(path):
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", ParameterWarning)   # modelgen reports it
-        return load_params(path)
+    return _load(path)
 
 
 def _compiled(params, generated: Path):
     """The compiled model of ``generated``, refusing a folder made from other parameters."""
-    from modelgen.compiled import CompiledModel
+    from .compiled import CompiledModel, GeneratedError, ProvenanceError, read_manifest
 
-    manifest = json.loads((generated / "manifest.json").read_text())
-    if manifest["params_sha256"] != params.sha256:
-        raise SystemExit(
-            f"error: {generated.name}/ was generated from {manifest['params_name']} "
-            f"(sha256 {manifest['params_sha256'][:12]}), not from {params.source_name} "
-            f"(sha256 {params.sha256[:12]}): run `python -m modelgen generate"
-            f"{' --params ' + params.source_name if params.source_name != 'default_params.toml' else ''}`")
-    return CompiledModel(generated)
+    generated = Path(generated)
+    if not generated.is_dir():
+        raise UsageError(f"{generated}: not a folder of generated code "
+                         "(run `python -m modelgen generate --out FOLDER`)")
+    try:
+        read_manifest(generated)
+        cm = CompiledModel(generated)
+        cm.check_params(params)
+    except (GeneratedError, ProvenanceError) as exc:
+        raise UsageError(str(exc)) from None
+    return cm
+
+
+def _output_folder(path: Path) -> Path:
+    """An output folder that can be written (made when the run writes): refused
+    if it is an existing file."""
+    if path.exists() and not path.is_dir():
+        raise UsageError(f"{path}: exists and is not a folder (--out names the output folder)")
+    return path
+
+
+def _write_run(result, params, out: Path, plots: bool, m: dict | None, json_path) -> list[Path]:
+    from .output import write_plots, write_timeseries
+
+    out.mkdir(parents=True, exist_ok=True)
+    written = [write_timeseries(result, out / "timeseries.csv", params)]
+    if plots:
+        written += write_plots(result, params, out)
+    if json_path and m is not None:
+        json_path.parent.mkdir(parents=True, exist_ok=True)
+        json_path.write_text(json.dumps(m, indent=2, sort_keys=True) + "\n")
+        written.append(json_path)
+    return written
 
 
 def cmd_sim(args) -> int:
     from . import scenarios
-    from .output import format_metrics, metrics, write_plots, write_timeseries
+    from .output import format_metrics, metrics
     from .c_controller import BuildError
     from .sim import CasadiBackend, CompiledBackend, SimOptions, SimulationError, simulate
     from modelgen.model import build_model
 
     params = _params(args.params)
+    name = args.scenario if args.scenario in scenarios.SCENARIOS else Path(args.scenario).stem
+    out = _output_folder(args.out or paths.out_root() / (name + ("-paper" if args.paper else "")))
+    if args.json and args.json.is_dir():
+        raise UsageError(f"{args.json}: is a folder (--json names the metrics file)")
     try:
-        ref = scenarios.load(args.scenario, params.sample_time)
+        ref = scenarios.load(args.scenario, params.sample_time, params=params)
     except scenarios.TrajectoryError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     model = build_model(params)
-    backend = (CasadiBackend(model) if args.backend == "casadi"
-               else CompiledBackend(_compiled(params, args.generated)))
+    compiled = _compiled(params, args.generated)
+    backend = CasadiBackend(model, args.generated) if args.backend == "casadi" \
+        else CompiledBackend(compiled)
     opts = SimOptions(paper=args.paper, seed=args.seed, sensor_noise=not args.no_noise,
                       fl_at_true_state=args.fl_at_true_state, progress=sys.stderr.isatty(),
                       controller=args.controller)
     try:
         result = simulate(ref, params, backend, opts, model=model)
-    except (SimulationError, ValueError, BuildError) as exc:
+    except SimulationError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        if exc.result is not None:
+            m = metrics(exc.result, params)
+            m["stopped"] = str(exc)
+            written = _write_run(exc.result, params, out, not args.no_plots, m, args.json)
+            print(f"the {exc.result.t.size} samples before the stop (t = 0 to "
+                  f"{exc.result.t[-1]:.2f} s) are in " + ", ".join(_rel(p) for p in written),
+                  file=sys.stderr)
+        return 3
+    except (ValueError, BuildError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 3
     m = metrics(result, params)
     print(format_metrics(m))
-    out = args.out or REPO / "out" / (ref.name + ("-paper" if args.paper else ""))
-    out.mkdir(parents=True, exist_ok=True)
-    write_timeseries(result, out / "timeseries.csv")
-    written = [out / "timeseries.csv"]
-    if not args.no_plots:
-        written += write_plots(result, params, out)
-    if args.json:
-        args.json.parent.mkdir(parents=True, exist_ok=True)
-        args.json.write_text(json.dumps(m, indent=2, sort_keys=True) + "\n")
-        written.append(args.json)
+    written = _write_run(result, params, out, not args.no_plots, m, args.json)
     print()
     print("wrote " + ", ".join(_rel(p) for p in written))
     return 0
@@ -92,45 +128,90 @@ def cmd_bench_c(args) -> int:
     return run_benchmark(params, _compiled(params, args.generated), build_model(params))
 
 
+#: replay parity bound: max |C - log| relative to each column's largest |log| value
+REPLAY_TOLERANCE = 1e-9
+
+
+def replay_mode(prov: dict | None, params, paper_flag: bool) -> str:
+    """The mode to replay a log in, refusing one the C controller cannot judge.
+
+    ``prov`` is the log's provenance (None for a log without one: then the mode
+    is the flag's and the parameters cannot be checked)."""
+    from .compiled import check_provenance, ProvenanceError
+
+    wanted = "paper" if paper_flag else None
+    if prov is None:
+        return wanted or "default"
+    try:
+        check_provenance(prov.get("params_sha256", ""), params, "the log")
+    except ProvenanceError as exc:
+        raise UsageError(str(exc)) from None
+    mode = prov.get("mode", "default")
+    if wanted and mode != wanted:
+        raise UsageError(f"the log was made in the {mode} mode, not the paper mode: "
+                         "replay it without --paper")
+    settings = {"fl_at_true_state": "0", "use_ekf": "1", "saturate": "1",
+                "velocity_reference": "paper",
+                "feedforward": "0" if mode == "paper" else "1"}
+    odd = [f"{k}={prov[k]}" for k, v in settings.items() if k in prov and prov[k] != v]
+    if odd:
+        raise UsageError("cannot judge this log: it was made with controller settings the C "
+                         f"controller does not have ({', '.join(odd)})")
+    return mode
+
+
 def cmd_replay(args) -> int:
-    """Build the C runtime for the target and replay a time series through it."""
+    """Build the C runtime for the target and replay a time series through it;
+    pass if its forces and estimates equal the log's within REPLAY_TOLERANCE."""
+    import re
     import subprocess
     from .c_controller import BuildError, build
     from .output import read_timeseries
 
     params = _params(args.params)
+    try:
+        log = read_timeseries(args.log)
+    except (OSError, ValueError) as exc:
+        raise UsageError(str(exc)) from None
+    mode = replay_mode(log["provenance"], params, args.paper)
+    if log["provenance"] is None:
+        print(f"warning: {_rel(args.log)} has no provenance line: the parameters and mode it "
+              f"was made with cannot be checked (replaying in the {mode} mode)", file=sys.stderr)
     _compiled(params, args.generated)            # refuses generated/ of other parameters
     try:
         out_dir = build(args.target, args.generated)
     except BuildError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
-    exe = [str(out_dir / "stewart_replay")] + (["--paper"] if args.paper else [])
+    exe = [str(out_dir / "stewart_replay")] + (["--paper"] if mode == "paper" else [])
     if args.target == "myrio":
         exe = ["qemu-arm", "-L", "/usr/arm-linux-gnueabi"] + exe
     out = args.out or args.log.with_name(f"replay-{args.target}.csv")
     with open(args.log) as fin, open(out, "w") as fout:
         proc = subprocess.run(exe, stdin=fin, stdout=fout, stderr=subprocess.PIPE, text=True)
-    if proc.returncode != 0:
+    if proc.returncode not in (0, 1):      # 1: the tool's own comparison failed
         print(proc.stderr.strip(), file=sys.stderr)
         return 2
-    log = read_timeseries(args.log)
     rep = np.loadtxt(out, delimiter=",", skiprows=1, ndmin=2)
     print(f"C controller ({args.target}{' under qemu-arm' if args.target == 'myrio' else ''}, "
-          f"{'paper' if args.paper else 'default'} mode) replayed {rep.shape[0]} samples of "
-          f"{_rel(args.log)}")
-    import re
+          f"{mode} mode) replayed {rep.shape[0]} samples of {_rel(args.log)}")
     bad = re.search(r"(\d+) of \d+ steps did not return STEWART_OK", proc.stderr)
     print(f"  steps not STEWART_OK: {bad.group(1) if bad else 0}")
+    worst = 0.0
     for name, a, b in (("F", rep[:, 1:7], log["F"]), ("xi_hat", rep[:, 7:19], log["xi_hat"])):
         scale = np.maximum(np.abs(b).max(axis=0), 1e-300)
-        print(f"  {name:7s} max |C - log| {np.abs(a - b).max():.2e}, relative to each "
-              f"column's scale {(np.abs(a - b) / scale).max():.2e}")
+        rel = float((np.abs(a - b) / scale).max()) if a.shape == b.shape else math.inf
+        worst = max(worst, rel)
+        print(f"  {name:7s} max |C - log| {np.abs(a - b).max() if a.shape == b.shape else math.inf:.2e}, "
+              f"relative to each column's scale {rel:.2e}")
     written = [out]
     if args.target == "myrio":
         written.append(out_dir / "libstewart_controller.so")
     print("wrote " + ", ".join(_rel(p) for p in written))
-    return 0
+    ok = worst <= args.tolerance
+    print(f"replay: {'PASS' if ok else 'FAIL'}: largest relative difference {worst:.2e} "
+          f"(tolerance {args.tolerance:g})")
+    return 0 if ok else 1
 
 
 def cmd_analyze(args) -> int:
@@ -158,7 +239,7 @@ def cmd_analyze(args) -> int:
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(prog="runtime_py", description=__doc__)
+    ap = argparse.ArgumentParser(prog=prog_name("runtime_py"), description=__doc__)
     sub = ap.add_subparsers(dest="command", required=True)
     s = sub.add_parser("sim", help="simulate a scenario in closed loop")
     s.add_argument("scenario", help="step, dancing, or a CSV file (t, q_des[, qd_des[, qdd_des]])")
@@ -178,13 +259,16 @@ def main(argv=None) -> int:
                    help="EKF and control law of the Python runtime (default) or of the C "
                         "runtime (runtime_c/, built with CMake, called through ctypes)")
     b = sub.add_parser("bench", help="real-time factor, compiled C against CasADi's VM")
-    b.add_argument("--repeats", type=int, default=3, help="runs per backend (best is kept)")
+    b.add_argument("--repeats", type=positive_int, default=3, help="runs per backend (best is kept)")
     an = sub.add_parser("analyze", help="stability of the loops and closed-form references")
     bc = sub.add_parser("bench-c", help="one control step of the C runtime: host time, "
                                         "instruction counts, myRIO estimate, ratio to Python")
     rp = sub.add_parser("replay", help="replay a timeseries.csv through the C controller")
     rp.add_argument("log", type=Path, help="a timeseries.csv written by `sim`")
-    rp.add_argument("--paper", action="store_true", help="the paper's mode (as the log's run)")
+    rp.add_argument("--paper", action="store_true",
+                    help="the paper's mode (a log's recorded mode is used; this must match it)")
+    rp.add_argument("--tolerance", type=float, default=REPLAY_TOLERANCE,
+                    help=f"pass bound on the relative difference (default {REPLAY_TOLERANCE:g})")
     rp.add_argument("--target", choices=("host", "myrio"), default="host",
                     help="host build, or the myRIO (Cortex-A9) build run under qemu-arm")
     rp.add_argument("--out", type=Path, default=None,
@@ -192,14 +276,18 @@ def main(argv=None) -> int:
     for p in (s, b, an, bc, rp):
         p.add_argument("--params", type=Path, default=None,
                        help="parameter file (default: the shipped one); generated/ must match it")
-        p.add_argument("--generated", type=Path, default=REPO / "generated",
-                       help="folder of the generated code (default generated/)")
+        p.add_argument("--generated", type=Path, default=paths.default_generated(),
+                       help="folder of the generated code (default: generated/ of the "
+                            "checkout; installed: ./generated if present, else the shipped one)")
     args = ap.parse_args(argv)
     try:
         return {"sim": cmd_sim, "bench": cmd_bench, "analyze": cmd_analyze, "bench-c": cmd_bench_c,
                 "replay": cmd_replay}[args.command](args)
-    except (ParameterError, FileNotFoundError) as exc:
+    except (ParameterError, UsageError) as exc:
         print(f"error: {exc}", file=sys.stderr)
+        return 2
+    except OSError as exc:
+        print(f"error: {exc.filename or ''}: {exc.strerror or exc}", file=sys.stderr)
         return 2
 
 

@@ -1,8 +1,10 @@
 """Metrics, the time-series file and the plots of a simulation run.
 
 ``timeseries.csv`` (read back by :func:`read_timeseries`, and by the C
-runtime's replay tool): one header row, then one row per sample k with the
-columns, all written with ``%.17g`` (lossless for doubles):
+runtime's replay tool): one provenance comment line (``# stewart-codegen
+provenance: key=value ...``: project version, parameter hash, mode, seed,
+noise scale, controller and its settings), one header row, then one row per
+sample k with the columns, all written with ``%.17g`` (lossless for doubles):
 
     t, xi_0..xi_11 (true state), xi_hat_0..xi_hat_11 (estimate),
     y_0..y_11 (measurement), q_des_0..q_des_5, qd_des_0..qd_des_5,
@@ -30,6 +32,36 @@ COLUMNS = (["t"] + [f"xi_{i}" for i in range(12)] + [f"xi_hat_{i}" for i in rang
            + [f"F_{i}" for i in range(6)])
 
 
+PROVENANCE_PREFIX = "# stewart-codegen provenance:"
+
+
+def provenance(result, params) -> dict:
+    """What a run was made with: enough to refuse replaying it against other
+    parameters or another controller configuration (values without spaces)."""
+    from modelgen import __version__
+
+    opt = result.options
+    feedforward = (not opt.paper) if opt.feedforward is None else opt.feedforward
+    noise_scale = getattr(opt, "noise_scale", 1.0) if opt.sensor_noise else 0.0
+    return {"version": __version__, "params_sha256": params.sha256,
+            "mode": "paper" if opt.paper else "default", "seed": opt.seed,
+            "noise_scale": float(noise_scale), "controller": opt.controller,
+            "fl_at_true_state": int(opt.fl_at_true_state), "feedforward": int(feedforward),
+            "velocity_reference": getattr(opt, "velocity_reference", "paper"),
+            "use_ekf": int(opt.use_ekf), "saturate": int(opt.saturate)}
+
+
+def format_provenance(prov: dict) -> str:
+    return PROVENANCE_PREFIX + "".join(f" {k}={v}" for k, v in prov.items())
+
+
+def parse_provenance(line: str) -> dict | None:
+    """The key=value pairs of a provenance line (strings), None if it is not one."""
+    if not line.startswith(PROVENANCE_PREFIX):
+        return None
+    return dict(tok.split("=", 1) for tok in line[len(PROVENANCE_PREFIX):].split() if "=" in tok)
+
+
 def errors(result) -> tuple[np.ndarray, np.ndarray]:
     """Per-sample tracking error e_t = |xi - xi_des| and estimation error
     e_l = |xi_hat - xi| (plain 2-norms over all 12 states, as the paper)."""
@@ -50,7 +82,11 @@ def metrics(result, params) -> dict:
     k_peak = np.unravel_index(np.argmax(absF), absF.shape)
     at_limit = (result.F <= params.min_force + 1e-12) | (result.F >= params.max_force - 1e-12)
     duration = float(result.t[-1] - result.t[0])
+    prov = provenance(result, params)
     m = {
+        "version": prov["version"],
+        "params_sha256": prov["params_sha256"],
+        "noise_scale": prov["noise_scale"],
         "scenario": result.reference.name,
         "mode": "paper" if result.options.paper else "default",
         "seed": result.options.seed,
@@ -120,31 +156,51 @@ def format_metrics(m: dict) -> str:
     return "\n".join(lines)
 
 
-def write_timeseries(result, path: str | Path) -> Path:
+def write_timeseries(result, path: str | Path, params) -> Path:
+    """Write ``timeseries.csv`` (format in the module docstring) atomically."""
     path = Path(path)
     data = np.hstack([result.t[:, None], result.xi, result.xi_hat, result.y, result.q_des,
                       result.qd_des, result.qdd_des, result.F])
-    np.savetxt(path, data, fmt="%.17g", delimiter=",", header=",".join(COLUMNS), comments="")
+    header = format_provenance(provenance(result, params)) + "\n" + ",".join(COLUMNS)
+    tmp = path.with_name(f".{path.name}.tmp")
+    np.savetxt(tmp, data, fmt="%.17g", delimiter=",", header=header, comments="")
+    tmp.replace(path)
     return path
 
 
 def read_timeseries(path: str | Path) -> dict[str, np.ndarray]:
     """Read ``timeseries.csv`` back: arrays ``t`` (N,), ``xi``, ``xi_hat``, ``y``
-    (N, 12), ``q_des``, ``qd_des``, ``qdd_des``, ``F`` (N, 6)."""
+    (N, 12), ``q_des``, ``qd_des``, ``qdd_des``, ``F`` (N, 6), and ``provenance``
+    (dict of strings, None for a file without the provenance line).
+
+    Raises ValueError naming the problem for a file that is not a time series."""
     path = Path(path)
-    with path.open() as fh:
-        header = fh.readline().strip().split(",")
+    if path.is_dir():
+        raise ValueError(f"{path}: is a folder, not a timeseries.csv")
+    try:
+        with path.open(encoding="utf-8") as fh:
+            first = fh.readline().strip()
+            prov = parse_provenance(first)
+            header = (fh.readline().strip() if prov is not None else first).split(",")
+    except UnicodeDecodeError:
+        raise ValueError(f"{path}: not a text file") from None
     if header != COLUMNS:
         raise ValueError(f"{path.name}: header is not the time-series format "
                          f"(expected {len(COLUMNS)} columns t, xi_0, ..., F_5)")
-    data = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
+    skip = 2 if prov is not None else 1
+    try:
+        data = np.loadtxt(path, delimiter=",", skiprows=skip, ndmin=2)
+    except ValueError as exc:
+        raise ValueError(f"{path.name}: not a numeric time series ({exc})") from None
+    if data.shape[1] != len(COLUMNS) or data.shape[0] == 0:
+        raise ValueError(f"{path.name}: expected rows of {len(COLUMNS)} numbers")
     cols = {name: i for i, name in enumerate(COLUMNS)}
 
     def block(prefix, n):
         return data[:, cols[f"{prefix}_0"]:cols[f"{prefix}_0"] + n]
     return {"t": data[:, 0], "xi": block("xi", 12), "xi_hat": block("xi_hat", 12),
             "y": block("y", 12), "q_des": block("q_des", 6), "qd_des": block("qd_des", 6),
-            "qdd_des": block("qdd_des", 6), "F": block("F", 6)}
+            "qdd_des": block("qdd_des", 6), "F": block("F", 6), "provenance": prov}
 
 
 def write_plots(result, params, out_dir: str | Path) -> list[Path]:

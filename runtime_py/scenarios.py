@@ -79,10 +79,42 @@ def dancing(dt: float = 0.01) -> Reference:
 SCENARIOS = {"step": step, "dancing": dancing}
 
 
-def from_csv(path: str | Path, dt: float = 0.01, xi0: np.ndarray | None = None) -> Reference:
+def _is_number(cell: str) -> bool:
+    try:
+        float(cell)
+        return True
+    except ValueError:
+        return False
+
+
+def leg_limit_violation(q: np.ndarray, params) -> str | None:
+    """None if every leg of pose q (6,) is inside its limits, else which is not."""
+    from modelgen.params import leg_lengths_np
+
+    s = leg_lengths_np(params.base_joints, params.platform_joints, q)
+    for i, si in enumerate(s):
+        if not params.min_length <= si <= params.max_length:
+            return (f"leg {i + 1} would be {si:.4f} m long, outside its limits "
+                    f"[{params.min_length}, {params.max_length}] m")
+    return None
+
+
+def check_workspace(ref: Reference, params) -> None:
+    """Raise TrajectoryError at the first sample whose pose puts a leg outside its limits."""
+    for k, q in enumerate(ref.q_des):
+        bad = leg_limit_violation(q, params)
+        if bad:
+            raise TrajectoryError(f"{ref.name}: at t = {ref.t[k]:.2f} s the reference pose is "
+                                  f"outside the workspace: {bad}")
+
+
+def from_csv(path: str | Path, dt: float = 0.01, xi0: np.ndarray | None = None,
+             params=None) -> Reference:
     """Read a trajectory: columns t, q_des (6) [, qd_des (6) [, qdd_des (6)]].
 
-    One optional header row (any non-numeric first row). Times must increase
+    One optional header row: a first row none of whose cells is a number (a
+    row with some numbers is data, and a typo in it an error). With ``params``
+    every row's pose is checked against the leg limits. Times must increase
     strictly; the reference is resampled linearly at the sample time ``dt``
     from the first to the last time. Missing derivatives are computed by
     finite differences (second order, ``numpy.gradient``) on the file's own
@@ -98,14 +130,15 @@ def from_csv(path: str | Path, dt: float = 0.01, xi0: np.ndarray | None = None) 
     for lineno, row in enumerate(csv.reader(text.splitlines()), start=1):
         if not row or all(not c.strip() for c in row):
             continue
-        try:
-            values = [float(c) for c in row]
-        except ValueError:
-            if not rows and not header_seen:
+        numeric = [_is_number(c) for c in row]
+        if not all(numeric):
+            if not rows and not header_seen and not any(numeric):
                 header_seen = True                # one header row, before any data
                 continue
-            raise TrajectoryError(f"{path.name}: row {lineno}: not a number in {row!r}") from None
-        rows.append((lineno, values))
+            bad = row[numeric.index(False)]
+            raise TrajectoryError(f"{path.name}: row {lineno}: not a number: {bad.strip()!r}"
+                                  + (" (a header row has no numbers)" if not rows else ""))
+        rows.append((lineno, [float(c) for c in row]))
     if len(rows) < 2:
         raise TrajectoryError(f"{path.name}: needs at least two data rows, found {len(rows)}")
     ncols = len(rows[0][1])
@@ -120,11 +153,17 @@ def from_csv(path: str | Path, dt: float = 0.01, xi0: np.ndarray | None = None) 
         if bad:
             raise TrajectoryError(f"{path.name}: row {lineno}: non-finite value in column {bad[0] + 1}")
     data = np.array([v for _, v in rows])
+    if params is not None:
+        for lineno, values in rows:
+            bad = leg_limit_violation(np.array(values[1:7]), params)
+            if bad:
+                raise TrajectoryError(f"{path.name}: row {lineno}: the pose is outside the "
+                                      f"workspace: {bad}")
     t_file = data[:, 0]
     for i in range(1, len(rows)):
         if not t_file[i] > t_file[i - 1]:
-            raise TrajectoryError(f"{path.name}: row {rows[i][0]}: time {t_file[i]!r} does not "
-                                  f"increase (previous {t_file[i - 1]!r}); times must increase strictly")
+            raise TrajectoryError(f"{path.name}: row {rows[i][0]}: time {float(t_file[i])!r} does not "
+                                  f"increase (previous {float(t_file[i - 1])!r}); times must increase strictly")
     edge = 2 if len(t_file) > 2 else 1
     q_f = data[:, 1:7]
     qd_f = data[:, 7:13] if ncols >= 13 else np.gradient(q_f, t_file, axis=0, edge_order=edge)
@@ -141,12 +180,19 @@ def from_csv(path: str | Path, dt: float = 0.01, xi0: np.ndarray | None = None) 
     return Reference(path.stem, t - t[0], q, qd, qdd, np.asarray(xi0, dtype=float))
 
 
-def load(name_or_path: str, dt: float = 0.01) -> Reference:
-    """A named scenario ("step", "dancing") or a CSV file."""
+def load(name_or_path: str, dt: float = 0.01, params=None) -> Reference:
+    """A named scenario ("step", "dancing") or a CSV file; with ``params``,
+    checked against the workspace (every pose's legs inside their limits)."""
     if name_or_path in SCENARIOS:
-        return SCENARIOS[name_or_path](dt)
-    path = Path(name_or_path)
-    if not path.exists():
-        raise TrajectoryError(f"{name_or_path}: neither a scenario ({', '.join(SCENARIOS)}) "
-                              "nor an existing CSV file")
-    return from_csv(path, dt)
+        ref = SCENARIOS[name_or_path](dt)
+    else:
+        path = Path(name_or_path)
+        if not path.exists():
+            raise TrajectoryError(f"{name_or_path}: neither a scenario ({', '.join(SCENARIOS)}) "
+                                  "nor an existing CSV file")
+        if path.is_dir():
+            raise TrajectoryError(f"{name_or_path}: is a folder, not a CSV trajectory")
+        ref = from_csv(path, dt, params=params)
+    if params is not None:
+        check_workspace(ref, params)
+    return ref

@@ -18,10 +18,11 @@ import math
 import sys
 import time
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
-from modelgen.control_design import lqr_gain, paper_ekf_tuning, physical_ekf_tuning
+from modelgen.control_design import EkfTuning
 from modelgen.params import Params
 
 from .scenarios import Reference
@@ -30,7 +31,15 @@ LOOP_FUNCTIONS = ("measurement", "ekf_step", "fl_lqr_control", "plant_step", "fk
 
 
 class SimulationError(RuntimeError):
-    """The run cannot go on (a leg left its limits, forward kinematics failed)."""
+    """The run cannot go on (a leg left its limits, forward kinematics failed).
+
+    ``result`` holds the :class:`SimResult` of the samples before the stop (or
+    None if the run stopped at its first sample), so that it can be inspected.
+    """
+
+    def __init__(self, message: str, result=None):
+        super().__init__(message)
+        self.result = result
 
 
 class CompiledBackend:
@@ -40,10 +49,13 @@ class CompiledBackend:
 
     def __init__(self, compiled=None):
         if compiled is None:
-            from modelgen.compiled import CompiledModel
+            from .compiled import CompiledModel
             compiled = CompiledModel()
         self.model = compiled
         self.functions = {n: compiled.functions[n] for n in LOOP_FUNCTIONS}
+        self.generated = compiled.generated
+        self.constants = compiled.constants
+        self.params_sha256 = compiled.params_sha256
 
 
 class _CasadiFunction:
@@ -71,9 +83,17 @@ class CasadiBackend:
 
     name = "CasADi virtual machine"
 
-    def __init__(self, model):
+    def __init__(self, model, generated=None):
+        """``model``: the CasADi model; ``generated``: the folder whose constants
+        (gains, EKF matrices, limits) the loop uses (default: the default one)."""
+        from modelgen import paths
+        from .compiled import read_constants, read_manifest
+
         self.model = model
         self.functions = {n: _CasadiFunction(getattr(model, n)) for n in LOOP_FUNCTIONS}
+        self.generated = Path(generated) if generated is not None else paths.default_generated()
+        self.constants = read_constants(self.generated)
+        self.params_sha256 = read_manifest(self.generated)["params_sha256"]
 
 
 @dataclass
@@ -153,6 +173,22 @@ class _Progress:
             sys.stderr.flush()
 
 
+def loop_constants(constants: dict, paper: bool) -> tuple[EkfTuning, np.ndarray]:
+    """The EKF tuning and LQR gain K (6, 12) of a mode, from the constants of a
+    generated folder (``read_constants``): the same numbers the C runtime reads."""
+    c = constants
+    if paper:
+        tuning = EkfTuning(c["STEWART_EKF_PAPER_PROCESS_NOISE"],
+                           c["STEWART_EKF_PAPER_MEASUREMENT_NOISE"],
+                           c["STEWART_EKF_PAPER_INITIAL_COVARIANCE"], c["STEWART_EKF_PAPER_A"],
+                           c["STEWART_EKF_PAPER_B"], c["STEWART_EKF_PAPER_A"], "paper")
+        return tuning, c["STEWART_LQR_PAPER_GAIN"]
+    tuning = EkfTuning(c["STEWART_EKF_PROCESS_NOISE"], c["STEWART_EKF_MEASUREMENT_NOISE"],
+                       c["STEWART_EKF_INITIAL_COVARIANCE"], c["STEWART_EKF_A"], c["STEWART_EKF_B"],
+                       c["STEWART_EKF_PHI"], "physical")
+    return tuning, c["STEWART_LQR_GAIN"]
+
+
 def bind_controller_constants(ekf, ctrl, tuning, K, limits) -> None:
     """Load the constant inputs of the generated ``ekf_step`` (Q, R, A, B, Phi of
     ``tuning``) and ``fl_lqr_control`` (LQR gain K (6, 12), force limits (2,))."""
@@ -183,16 +219,12 @@ def simulate(reference: Reference, params: Params, backend=None,
             raise ValueError("the C controller always estimates, saturates and linearizes at "
                              "its estimate: not available with " + ", ".join(unsupported))
     backend = backend or CompiledBackend()
+    from .compiled import check_provenance
+    check_provenance(backend.params_sha256, params, f"the generated code in {backend.generated.name}/")
     fns = backend.functions
     feedforward = (not opt.paper) if opt.feedforward is None else opt.feedforward
-    if opt.paper:
-        tuning = paper_ekf_tuning(params)
-    else:
-        if model is None:
-            from modelgen.model import build_model
-            model = build_model(params)
-        tuning = physical_ekf_tuning(params, model)
-    K = lqr_gain(params, paper=opt.paper)
+    const = backend.constants
+    tuning, K = loop_constants(const, opt.paper)
     n = reference.t.size
     dt = params.sample_time
     if n > 1 and abs(reference.t[1] - reference.t[0] - dt) > 1e-9:
@@ -207,7 +239,7 @@ def simulate(reference: Reference, params: Params, backend=None,
 
     xi_des = reference.xi_des
     qdd_ff = reference.qdd_des if feedforward else np.zeros_like(reference.qdd_des)
-    limits = (np.array([params.min_force, params.max_force]) if opt.saturate
+    limits = (np.array([const["STEWART_MIN_FORCE"], const["STEWART_MAX_FORCE"]]) if opt.saturate
               else np.array([-np.inf, np.inf]))
 
     meas, ekf, ctrl, plant, fk = (fns[k] for k in LOOP_FUNCTIONS)
@@ -237,81 +269,96 @@ def simulate(reference: Reference, params: Params, backend=None,
     rec_xi_hat = np.empty((n, 12))
     rec_y = np.empty((n, 12))
     rec_F = np.empty((n, 6))
-    smin, smax = params.min_length, params.max_length
+    smin, smax = const["STEWART_MIN_LEG_LENGTH"], const["STEWART_MAX_LEG_LENGTH"]
     fk_iterations = 0
     c_ctrl = None
     if opt.controller == "c":
-        from modelgen.compiled import DEFAULT_GENERATED
         from .c_controller import CController, build
-        generated = getattr(backend.model, "generated", DEFAULT_GENERATED)   # VM: the default
         c_ctrl = CController("paper" if opt.paper else "default",
-                             build(generated=generated) / "libstewart_controller.so",
+                             build(generated=backend.generated) / "libstewart_controller.so",
                              feedforward=feedforward)
         fk_iterations = None
         q_des_all, qd_des_all, qdd_des_all = reference.q_des, reference.qd_des, reference.qdd_des
     progress = _Progress(n, opt.progress)
     t0 = time.perf_counter()
-    for k in range(n):
-        meas.call()
-        s = y_true[:6]
-        if s.min() < smin or s.max() > smax:
-            i = int(np.argmax(np.maximum(smin - s, s - smax)))
-            raise SimulationError(
-                f"leg {i + 1} is {s[i]:.5f} m long at t = {reference.t[k]:.2f} s, outside its "
-                f"limits [{smin}, {smax}] m: the run stops")
-        np.add(y_true, noise[k], out=y)
-        if quantum > 0:
-            y[:6] = np.round(y[:6] / quantum) * quantum
-        if c_ctrl is not None:
-            # the C runtime estimates and controls (on its first call: FK start)
-            status, F_c = c_ctrl.step(y, q_des_all[k], qd_des_all[k], qdd_des_all[k])
-            if status != 0:
-                raise SimulationError(f"C controller at t = {reference.t[k]:.2f} s: status "
-                                      f"{status}: {c_ctrl.status_message(status)}")
-            F_out[:] = F_c
-            xi_hat[:] = c_ctrl.estimate()
-        else:
-            if not opt.use_ekf:
-                xi_hat[:] = xi
-            elif k == 0:
-                # Algorithm 1, initialization: forward kinematics of the encoder lengths, at rest
-                fk.in_buf[0][:] = y[:6]
-                fk.in_buf[1][:] = params.home_pose
-                fk.call()
-                q_fk, converged, iters, residual = fk.out_buf
-                if converged[0] != 1.0:
-                    raise SimulationError(f"forward kinematics of the first leg lengths did not "
-                                          f"converge (residual {residual[0]:.3g} m)")
-                fk_iterations = int(iters[0])
-                xi_hat[:6], xi_hat[6:] = q_fk, 0.0
+    done = 0      # samples recorded
+
+    def result(rows: int) -> SimResult:
+        ref = reference if rows == n else _head(reference, rows)
+        return SimResult(ref, opt, ref.t, rec_xi[:rows], rec_xi_hat[:rows], rec_y[:rows],
+                         rec_F[:rows], time.perf_counter() - t0,
+                         backend.name + (", C controller" if c_ctrl is not None else ""),
+                         tuning.name if opt.use_ekf else "none (true state)", fk_iterations)
+    try:
+        for k in range(n):
+            meas.call()
+            s = y_true[:6]
+            if s.min() < smin or s.max() > smax:
+                i = int(np.argmax(np.maximum(smin - s, s - smax)))
+                raise SimulationError(
+                    f"leg {i + 1} is {s[i]:.5f} m long at t = {reference.t[k]:.2f} s, outside its "
+                    f"limits [{smin}, {smax}] m: the run stops")
+            np.add(y_true, noise[k], out=y)
+            if quantum > 0:
+                y[:6] = np.round(y[:6] / quantum) * quantum
+            if c_ctrl is not None:
+                # the C runtime estimates and controls (on its first call: FK start)
+                status, F_c = c_ctrl.step(y, q_des_all[k], qd_des_all[k], qdd_des_all[k])
+                if status != 0:
+                    raise SimulationError(f"C controller at t = {reference.t[k]:.2f} s: status "
+                                          f"{status}: {c_ctrl.status_message(status)}")
+                F_out[:] = F_c
+                xi_hat[:] = c_ctrl.estimate()
             else:
-                ekf.call()
-                xi_hat[:] = xi_hat_next
-                P[:] = P_next
-            if opt.fl_at_true_state:
-                # u = qdd - K (xi_hat - xi_des) = qdd - K (xi - (xi_des + xi - xi_hat))
-                ctrl.in_buf[0][:] = xi
-                ctrl_xi_des[:] = xi_des[k] + xi - xi_hat
+                if not opt.use_ekf:
+                    xi_hat[:] = xi
+                elif k == 0:
+                    # Algorithm 1, initialization: forward kinematics of the encoder lengths, at rest
+                    fk.in_buf[0][:] = y[:6]
+                    fk.in_buf[1][:] = const["STEWART_HOME_POSE"]
+                    fk.call()
+                    q_fk, converged, iters, residual = fk.out_buf
+                    if converged[0] != 1.0:
+                        raise SimulationError(f"forward kinematics of the first leg lengths did not "
+                                              f"converge (residual {residual[0]:.3g} m)")
+                    fk_iterations = int(iters[0])
+                    xi_hat[:6], xi_hat[6:] = q_fk, 0.0
+                else:
+                    ekf.call()
+                    xi_hat[:] = xi_hat_next
+                    P[:] = P_next
+                if opt.fl_at_true_state:
+                    # u = qdd - K (xi_hat - xi_des) = qdd - K (xi - (xi_des + xi - xi_hat))
+                    ctrl.in_buf[0][:] = xi
+                    ctrl_xi_des[:] = xi_des[k] + xi - xi_hat
+                else:
+                    ctrl_xi_des[:] = xi_des[k]
+                ctrl_qdd[:] = qdd_ff[k]
+                ctrl.call()
+                u_prev[:] = u_out if opt.paper else u_applied
+            if force_noise is None:
+                F_applied[:] = F_out
             else:
-                ctrl_xi_des[:] = xi_des[k]
-            ctrl_qdd[:] = qdd_ff[k]
-            ctrl.call()
-            u_prev[:] = u_out if opt.paper else u_applied
-        if force_noise is None:
-            F_applied[:] = F_out
-        else:
-            np.add(F_out, force_noise[k], out=F_applied)
-        rec_xi[k] = xi
-        rec_xi_hat[k] = xi_hat
-        rec_y[k] = y
-        rec_F[k] = F_out
-        plant.call()
-        xi[:] = xi_next
-        if not math.isfinite(xi_next[2]):
-            raise SimulationError(f"the plant state became non-finite at t = {reference.t[k]:.2f} s")
-        progress.update(k)
-    wall = time.perf_counter() - t0
+                np.add(F_out, force_noise[k], out=F_applied)
+            rec_xi[k] = xi
+            rec_xi_hat[k] = xi_hat
+            rec_y[k] = y
+            rec_F[k] = F_out
+            done = k + 1
+            plant.call()
+            xi[:] = xi_next
+            if not math.isfinite(xi_next[2]):
+                raise SimulationError(f"the plant state became non-finite at t = {reference.t[k]:.2f} s")
+            progress.update(k)
+    except SimulationError as exc:
+        progress.close()
+        exc.result = result(done) if done > 0 else None
+        raise
     progress.close()
-    return SimResult(reference, opt, reference.t, rec_xi, rec_xi_hat, rec_y, rec_F, wall,
-                     backend.name + (", C controller" if c_ctrl is not None else ""),
-                     tuning.name if opt.use_ekf else "none (true state)", fk_iterations)
+    return result(n)
+
+
+def _head(ref: Reference, rows: int) -> Reference:
+    """The first ``rows`` samples of a reference."""
+    return Reference(ref.name, ref.t[:rows], ref.q_des[:rows], ref.qd_des[:rows],
+                     ref.qdd_des[:rows], ref.xi0)

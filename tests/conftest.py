@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 import modelgen
-from modelgen.compiled import CompiledModel
+from runtime_py.compiled import CompiledModel
 
 REPO = Path(__file__).resolve().parent.parent
 
@@ -32,6 +32,15 @@ def model(params):
 @pytest.fixture(scope="session")
 def compiled():
     return CompiledModel(REPO / "generated", REPO / "build" / "host")
+
+
+def compile_variant(params, folder: Path) -> CompiledModel:
+    """Generate and compile the code of a parameter variant (``params.replace``)
+    into ``folder``: the loop refuses code generated from other parameters."""
+    from modelgen.codegen import generate
+
+    generate(params, folder)
+    return CompiledModel(folder, REPO / "build" / "host")
 
 
 @pytest.fixture

@@ -12,7 +12,7 @@ import pytest
 
 import modelgen
 from modelgen import codegen
-from modelgen.compiled import CompiledModel, build_library
+from runtime_py.compiled import CompiledModel, build_library
 from conftest import REPO, col, random_pose
 
 

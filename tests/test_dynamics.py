@@ -205,5 +205,7 @@ def test_statics(compiled, params, rng):
         F = compiled.fl_forces(q, ZERO, ZERO)
         np.testing.assert_allclose(compiled.forward_dynamics(q, ZERO, F), ZERO, atol=1e-11)
     F_home = compiled.fl_forces(params.home_pose, ZERO, ZERO)
-    np.testing.assert_allclose(F_home, F_home[0], rtol=1e-13)
+    # the joints are 3-fold symmetric only to the rounding of their cos and sin
+    # (1 ulp), which the solve through J^T amplifies by its condition number
+    np.testing.assert_allclose(F_home, F_home[0], rtol=1e-12)
     assert F_home[0] > 0    # the legs push the platform up

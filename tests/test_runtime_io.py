@@ -17,6 +17,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from conftest import compile_variant
 from runtime_py import output
 from runtime_py.output import (COLUMNS, STATE_NAMES, metrics, read_timeseries,
                                write_timeseries)
@@ -282,22 +283,26 @@ def test_columns_layout():
     assert len(COLUMNS) == 1 + 3 * 12 + 4 * 6 == 61
 
 
-def test_timeseries_round_trip_is_lossless(tmp_path, short_run):
-    path = write_timeseries(short_run, tmp_path / "timeseries.csv")
+def test_timeseries_round_trip_is_lossless(tmp_path, short_run, params):
+    path = write_timeseries(short_run, tmp_path / "timeseries.csv", params)
     lines = path.read_text().splitlines()
-    assert lines[0].split(",") == list(COLUMNS)
-    assert len(lines) == 1 + short_run.t.size
-    assert all(len(line.split(",")) == 61 for line in lines[1:])
+    assert lines[0].startswith("# stewart-codegen provenance: ")
+    assert lines[1].split(",") == list(COLUMNS)
+    assert len(lines) == 2 + short_run.t.size
+    assert all(len(line.split(",")) == 61 for line in lines[2:])
     back = read_timeseries(path)
-    assert set(back) == {"t", "xi", "xi_hat", "y", "q_des", "qd_des", "qdd_des", "F"}
+    assert set(back) == {"t", "xi", "xi_hat", "y", "q_des", "qd_des", "qdd_des", "F", "provenance"}
+    prov = back.pop("provenance")
+    assert prov["params_sha256"] == params.sha256 and prov["mode"] == "default"
+    assert prov["seed"] == "2" and prov["controller"] == "python"
     for key in back:
         original = getattr(short_run, key)
         assert back[key].shape == original.shape, key
         assert np.array_equal(back[key], original), key
 
 
-def test_read_timeseries_rejects_a_wrong_header(tmp_path, short_run):
-    good = write_timeseries(short_run, tmp_path / "good.csv").read_text().splitlines()
+def test_read_timeseries_rejects_a_wrong_header(tmp_path, short_run, params):
+    good = write_timeseries(short_run, tmp_path / "good.csv", params).read_text().splitlines()[1:]
     wrong_name = tmp_path / "renamed.csv"
     wrong_name.write_text("\n".join([good[0].replace("xi_hat_3", "xihat_3")] + good[1:]) + "\n")
     missing = tmp_path / "missing.csv"
@@ -346,10 +351,10 @@ def test_sensor_seed(params, compiled, model):
     assert np.all(np.any(a.y != c.y, axis=1))
 
 
-def test_leg_length_quantization(params, compiled, model):
+def test_leg_length_quantization(params, model, tmp_path):
     quantum = 1e-3
     p = params.replace(leg_length_quantum=quantum)
-    res = run(head(dancing(), 200), p, compiled, model, seed=1)
+    res = run(head(dancing(), 200), p, compile_variant(p, tmp_path / "gen"), model, seed=1)
     legs = res.y[:, :6]
     steps = np.round(legs / quantum)
     np.testing.assert_allclose(legs, steps * quantum, rtol=0, atol=1e-12)
@@ -392,19 +397,20 @@ def test_leg_limit_from_a_csv(tmp_path, params, compiled, model):
 # ---------------------------------------------------------------------------
 # 6. force saturation
 
-def test_force_saturation(params, compiled, model):
+def test_force_saturation(params, compiled, model, tmp_path):
     """Limits of +-1 N, below the ~1.17 N per leg that holds the platform: the
     controller asks for more, gets 1 N. 25 samples: with less than hover force
     the platform sinks and a leg reaches min_length at ~0.3 s."""
     p = params.replace(max_force=1.0, min_force=-1.0)
     ref = head(step(), 25)
-    res = run(ref, p, compiled, model, seed=0)
+    variant = compile_variant(p, tmp_path / "gen")
+    res = run(ref, p, variant, model, seed=0)
     assert res.F.min() >= -1.0 and res.F.max() <= 1.0
     m = metrics(res, p)
     assert m["saturated_time_s"] > 0
     assert m["peak_force"] == pytest.approx(1.0, abs=1e-12)
     # without the limits the same loop asks for more than 1 N
-    free = run(ref, p, compiled, model, seed=0, saturate=False)
+    free = run(ref, p, variant, model, seed=0, saturate=False)
     assert np.abs(free.F).max() > 1.0
     # and with the default +-50 N nothing saturates
     assert metrics(run(ref, params, compiled, model, seed=0), params)["saturated_time_s"] == 0
@@ -544,7 +550,8 @@ def test_cli_bad_csv_exits_2_naming_the_row(tmp_path):
     proc = cli("sim", path, "--out", out, "--no-plots")
     assert proc.returncode == 2, (proc.stdout, proc.stderr)
     assert f"row {row}:" in proc.stderr, proc.stderr
-    assert proc.stderr.startswith("error:")
+    errors = [line for line in proc.stderr.splitlines() if not line.startswith("warning:")]
+    assert len(errors) == 1 and errors[0].startswith("error:"), proc.stderr
     assert not out.exists()                 # it failed before writing anything
 
 

@@ -12,40 +12,91 @@ import ctypes
 import hashlib
 import json
 import os
-import shutil
+import re
 import subprocess
 import tempfile
 from pathlib import Path
 
 import numpy as np
 
-REPO_ROOT = Path(__file__).resolve().parent.parent
-DEFAULT_GENERATED = REPO_ROOT / "generated"
-DEFAULT_BUILD = REPO_ROOT / "build" / "host"
-#: no -ffast-math: the runtimes rely on IEEE semantics (NaN checks, exact zeros)
-CFLAGS = ("-O2", "-std=c99", "-fPIC", "-shared")
+from modelgen import paths
+from modelgen.cc import CFLAGS, CompileError, compiler
+
+__all__ = ["CompileError", "GeneratedError", "ProvenanceError", "build_library",
+           "read_manifest", "read_constants", "CompiledFunction", "CompiledModel"]
 
 
-class CompileError(RuntimeError):
-    """The C compiler failed; the message carries its output."""
+class GeneratedError(ValueError):
+    """A generated folder is missing, incomplete or corrupt."""
 
 
-def compiler() -> str:
-    cc = os.environ.get("CC") or shutil.which("cc") or shutil.which("gcc")
-    if not cc:
-        raise CompileError("no C compiler found (set CC or install gcc)")
-    return cc
+class ProvenanceError(ValueError):
+    """Generated code (or a log) was made from other parameters than the ones given."""
 
 
-def build_library(generated: str | Path = DEFAULT_GENERATED,
-                  build_dir: str | Path = DEFAULT_BUILD) -> Path:
+def read_manifest(generated: str | Path) -> dict:
+    """``manifest.json`` of a generated folder, checked enough to be used."""
+    path = Path(generated) / "manifest.json"
+    try:
+        manifest = json.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise GeneratedError(f"{path} not found: not a generated folder "
+                             "(run `python -m modelgen generate --out FOLDER`)") from None
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise GeneratedError(f"{path} is not readable JSON ({exc}): regenerate the folder "
+                             "with `python -m modelgen generate`") from None
+    if (not isinstance(manifest, dict) or not isinstance(manifest.get("functions"), list)
+            or not isinstance(manifest.get("params_sha256"), str)):
+        raise GeneratedError(f"{path} lacks the functions or params_sha256 of a modelgen "
+                             "manifest: regenerate the folder with `python -m modelgen generate`")
+    return manifest
+
+
+_DEFINE = re.compile(r"^#define (STEWART_\w+) (\S+)", re.M)
+_ARRAY = re.compile(r"/\* [^\n]* \((\d+) x (\d+)\) \*/\nstatic const double (\w+)\[(\d+)\] = \{"
+                    r"([^}]*)\};")
+
+
+def read_constants(generated: str | Path) -> dict:
+    """The constants of ``stewart_params.h``, the one file every runtime reads
+    them from: ``#define`` values as int, float or str, arrays as numpy arrays
+    of their documented shape (column-major in the file; a column as (n,))."""
+    path = Path(generated) / "stewart_params.h"
+    try:
+        text = path.read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError) as exc:
+        raise GeneratedError(f"{path} cannot be read ({exc})") from None
+    out: dict = {}
+    for name, value in _DEFINE.findall(text):
+        if value.startswith('"'):
+            out[name] = value.strip('"')
+            continue
+        try:
+            out[name] = int(value)
+        except ValueError:
+            try:
+                out[name] = float(value)
+            except ValueError:
+                continue     # include guards, macros with expressions
+    for rows, cols, name, size, body in _ARRAY.findall(text):
+        values = np.array([float(v) for v in body.replace("\n", " ").split(",") if v.strip()])
+        rows, cols = int(rows), int(cols)
+        if values.size != rows * cols or int(size) != values.size:
+            raise GeneratedError(f"{path}: {name} holds {values.size} values, not {rows} x {cols}")
+        out[name] = values if cols == 1 else values.reshape((rows, cols), order="F")
+    if "STEWART_LQR_GAIN" not in out:
+        raise GeneratedError(f"{path} holds no STEWART_LQR_GAIN: not a modelgen parameter header")
+    return out
+
+
+def build_library(generated: str | Path | None = None, build_dir: str | Path | None = None) -> Path:
     """Compile ``generated/stewart.c`` once; returns the shared library's path.
 
     The name is ``libstewart-<hash>.so`` with the hash of the source, header
     and compiler flags, so an unchanged source is never rebuilt and a changed
     one never collides with a library already loaded in this process.
     """
-    generated = Path(generated)
+    generated = Path(generated) if generated is not None else paths.default_generated()
     src = generated / "stewart.c"
     if not src.exists():
         raise CompileError(f"{src} not found: run `python -m modelgen generate` first")
@@ -54,7 +105,7 @@ def build_library(generated: str | Path = DEFAULT_GENERATED,
     for part in (src.read_bytes(), (generated / "stewart.h").read_bytes(),
                  " ".join((cc,) + CFLAGS).encode()):
         digest.update(part)
-    build_dir = Path(build_dir)
+    build_dir = Path(build_dir) if build_dir is not None else paths.build_root() / "host"
     build_dir.mkdir(parents=True, exist_ok=True)
     lib = build_dir / f"libstewart-{digest.hexdigest()[:16]}.so"
     if lib.exists():
@@ -141,16 +192,20 @@ class CompiledFunction:
 
 
 class CompiledModel:
-    """The generated functions of one ``generated/`` folder, by their short names.
+    """The generated functions of one ``generated/`` folder, by their short names,
+    and its constants (:func:`read_constants`).
 
     ``CompiledModel().fl_forces(q, qd, u)`` evaluates ``stewart_fl_forces`` in C.
+    ``params_sha256`` names the parameter file the folder was generated from.
     """
 
-    def __init__(self, generated: str | Path = DEFAULT_GENERATED,
-                 build_dir: str | Path = DEFAULT_BUILD, library: str | Path | None = None):
-        generated = Path(generated)
+    def __init__(self, generated: str | Path | None = None,
+                 build_dir: str | Path | None = None, library: str | Path | None = None):
+        generated = Path(generated) if generated is not None else paths.default_generated()
         self.generated = generated
-        self.manifest = json.loads((generated / "manifest.json").read_text())
+        self.manifest = read_manifest(generated)
+        self.params_sha256 = self.manifest["params_sha256"]
+        self.constants = read_constants(generated)
         self.library_path = Path(library) if library else build_library(generated, build_dir)
         self._lib = ctypes.CDLL(str(self.library_path))
         int_size = getattr(self._lib, "stewart_casadi_int_size")
@@ -161,3 +216,18 @@ class CompiledModel:
             f = CompiledFunction(self._lib, entry)
             self.functions[entry["name"]] = f
             setattr(self, entry["name"], f)
+
+    def check_params(self, params) -> None:
+        """Raise :class:`ProvenanceError` unless this code was generated from ``params``."""
+        check_provenance(self.params_sha256, params, f"{self.generated.name}/")
+
+
+def check_provenance(sha256: str, params, what: str) -> None:
+    """Raise :class:`ProvenanceError` unless ``sha256`` is that of ``params``' file."""
+    if sha256 != params.sha256:
+        hint = ("" if params.source_name in ("default_params.toml", "<memory>")
+                else f" --params {params.source_name}")
+        raise ProvenanceError(
+            f"{what} was made from the parameter file with sha256 {sha256[:12]}, not from "
+            f"{params.source_name} (sha256 {params.sha256[:12] or 'none'}): regenerate with "
+            f"`python -m modelgen generate{hint}` or pass the matching --params/--generated")

@@ -1,0 +1,19 @@
+"""The host C compiler and the flags the generated code is compiled with."""
+from __future__ import annotations
+
+import os
+import shutil
+
+#: no -ffast-math: the runtimes rely on IEEE semantics (NaN checks, exact zeros)
+CFLAGS = ("-O2", "-std=c99", "-fPIC", "-shared")
+
+
+class CompileError(RuntimeError):
+    """The C compiler failed; the message carries its output."""
+
+
+def compiler() -> str:
+    cc = os.environ.get("CC") or shutil.which("cc") or shutil.which("gcc")
+    if not cc:
+        raise CompileError("no C compiler found (set CC or install gcc)")
+    return cc
