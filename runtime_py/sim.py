@@ -11,9 +11,16 @@ Modes: the default uses the acceleration feed-forward u = qdd_des - K (xi_hat -
 xi_des), the physically derived EKF tuning, and predicts with the acceleration
 that the saturated forces give; ``paper=True`` drops the feed-forward, uses the
 paper's EKF tuning numbers and predicts with the virtual input u, as in the paper.
+
+Two options serve the reproduction of the paper's figures: ``noise_scale``
+multiplies every sensor standard deviation (0: noise-free), and
+``velocity_reference="zero"`` replaces qd_des by 0 in the law and in the
+result's reference (so the metrics measure against it too), the reading of
+the paper's dancing figure e_t ~ 0.13.
 """
 from __future__ import annotations
 
+import dataclasses
 import math
 import sys
 import time
@@ -26,6 +33,7 @@ from modelgen.params import Params
 
 from .scenarios import Reference
 
+VELOCITY_REFERENCES = ("paper", "zero")
 LOOP_FUNCTIONS = ("measurement", "ekf_step", "fl_lqr_control", "plant_step", "fk_newton")
 
 
@@ -93,6 +101,44 @@ class SimOptions:
     #: "python": the EKF and control law of this module (generated ekf_step and
     #: fl_lqr_control); "c": the C runtime's controller (runtime_c/) through ctypes
     controller: str = "python"
+    #: every sensor standard deviation times this (>= 0; 0 = noise-free, as
+    #: ``sensor_noise=False``); the EKF tuning is not changed
+    noise_scale: float = 1.0
+    #: "paper": the scenario's qd_des; "zero": qd_des = 0 in the law and in the metric
+    velocity_reference: str = "paper"
+
+    @property
+    def effective_noise_scale(self) -> float:
+        """The factor applied to the sensor standard deviations (0 if noise is off)."""
+        return float(self.noise_scale) if self.sensor_noise else 0.0
+
+
+def validate_options(opt: SimOptions) -> None:
+    """Raise ValueError naming the first option that is out of its range."""
+    if opt.controller not in ("python", "c"):
+        raise ValueError(f"controller must be 'python' or 'c', not {opt.controller!r}")
+    scale = opt.noise_scale
+    if isinstance(scale, bool) or not isinstance(scale, (int, float, np.floating, np.integer)) \
+            or not math.isfinite(scale) or scale < 0:
+        raise ValueError(f"noise_scale must be a finite number >= 0, not {scale!r}")
+    if opt.velocity_reference not in VELOCITY_REFERENCES:
+        raise ValueError(f"velocity_reference must be one of {', '.join(VELOCITY_REFERENCES)}, "
+                         f"not {opt.velocity_reference!r}")
+    if opt.controller == "c":
+        unsupported = [name for name, on in (("use_ekf=False", not opt.use_ekf),
+                                             ("saturate=False", not opt.saturate),
+                                             ("fl_at_true_state", opt.fl_at_true_state)) if on]
+        if unsupported:
+            raise ValueError("the C controller always estimates, saturates and linearizes at "
+                             "its estimate: not available with " + ", ".join(unsupported))
+
+
+def law_reference(reference: Reference, velocity_reference: str) -> Reference:
+    """The reference the law tracks: ``reference`` itself ("paper"), or a copy
+    with qd_des (N, 6) set to 0 ("zero"; q_des and qdd_des unchanged)."""
+    if velocity_reference == "paper":
+        return reference
+    return dataclasses.replace(reference, qd_des=np.zeros_like(reference.qd_des))
 
 
 @dataclass
@@ -100,7 +146,8 @@ class SimResult:
     """Time series, one row per sample k (t_k = k dt): ``t`` (N,), true state
     ``xi`` (N, 12), estimate ``xi_hat`` (N, 12), measurement ``y`` (N, 12),
     reference ``q_des``, ``qd_des``, ``qdd_des`` (N, 6), applied forces ``F``
-    (N, 6), and the loop's wall time."""
+    (N, 6), and the loop's wall time. ``reference`` is the one the law
+    tracked (qd_des = 0 with ``velocity_reference="zero"``)."""
 
     reference: Reference
     options: SimOptions
@@ -163,25 +210,26 @@ def bind_controller_constants(ekf, ctrl, tuning, K, limits) -> None:
     ctrl.in_buf[4][:] = limits
 
 
-def sensor_std(params: Params) -> np.ndarray:
-    """(12,) standard deviations of y = (leg lengths, Euler angles, body rates)."""
-    return np.array([params.leg_length_std] * 6 + [params.euler_angle_std] * 3
-                    + [params.body_rate_std] * 3)
+def sensor_std(params: Params, scale: float = 1.0) -> np.ndarray:
+    """(12,) standard deviations of y = (leg lengths m, Euler angles rad, body
+    rates rad/s), times ``scale``."""
+    return scale * np.array([params.leg_length_std] * 6 + [params.euler_angle_std] * 3
+                            + [params.body_rate_std] * 3)
+
+
+def sensor_noise(rng: np.random.Generator, n: int, params: Params, scale: float) -> np.ndarray:
+    """(n, 12) additive sensor noise. The standard normals are drawn whatever
+    the scale, so one seed gives the same realization, scaled, at every scale
+    (and the draws after it do not depend on the scale)."""
+    return rng.standard_normal((n, 12)) * sensor_std(params, scale)
 
 
 def simulate(reference: Reference, params: Params, backend=None,
              options: SimOptions | None = None, model=None) -> SimResult:
     """Run the closed loop over the reference's samples; see the module docstring."""
     opt = options or SimOptions()
-    if opt.controller not in ("python", "c"):
-        raise ValueError(f"controller must be 'python' or 'c', not {opt.controller!r}")
-    if opt.controller == "c":
-        unsupported = [name for name, on in (("use_ekf=False", not opt.use_ekf),
-                                             ("saturate=False", not opt.saturate),
-                                             ("fl_at_true_state", opt.fl_at_true_state)) if on]
-        if unsupported:
-            raise ValueError("the C controller always estimates, saturates and linearizes at "
-                             "its estimate: not available with " + ", ".join(unsupported))
+    validate_options(opt)
+    reference = law_reference(reference, opt.velocity_reference)
     backend = backend or CompiledBackend()
     fns = backend.functions
     feedforward = (not opt.paper) if opt.feedforward is None else opt.feedforward
@@ -199,8 +247,7 @@ def simulate(reference: Reference, params: Params, backend=None,
         raise ValueError(f"reference sampled at {reference.t[1] - reference.t[0]} s, "
                          f"the parameters' sample time is {dt} s")
     rng = np.random.default_rng(opt.seed)
-    noise = rng.standard_normal((n, 12)) * sensor_std(params) if opt.sensor_noise \
-        else np.zeros((n, 12))
+    noise = sensor_noise(rng, n, params, opt.effective_noise_scale)
     force_noise = (rng.standard_normal((n, 6)) * params.actuator_force_noise_std
                    if params.actuator_force_noise_std > 0 else None)
     quantum = params.leg_length_quantum
