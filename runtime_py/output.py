@@ -60,7 +60,10 @@ def metrics(result, params) -> dict:
         "feedforward": bool((not result.options.paper) if result.options.feedforward is None
                             else result.options.feedforward),
         "fl_at_true_state": result.options.fl_at_true_state,
-        "sensor_noise": result.options.sensor_noise,
+        "sensor_noise": result.options.effective_noise_scale > 0,
+        # the simulated sensor sigma are sensor_std times noise_scale
+        "noise_scale": result.options.effective_noise_scale,
+        "velocity_reference": result.options.velocity_reference,
         "sensor_std": {"leg_length_m": params.leg_length_std,
                        "euler_angle_rad": params.euler_angle_std,
                        "body_rate_rad_s": params.body_rate_std},
@@ -92,16 +95,34 @@ def metrics(result, params) -> dict:
     return m
 
 
+#: printed under the metrics table of ``sim``: what the figures are
+LEGEND = ("e_t = |xi - xi_des|, e_l = |xi_hat - xi|: 2-norms over all 12 states, mixed units "
+          "(m, rad, m/s, rad/s); r_t, r_l: the paper's bounds",
+          "per-axis rows: RMS over the run of each state's error, in its own unit "
+          "(x y z m, phi theta psi rad, xd yd zd m/s, phid thetad psid rad/s)")
+
+
+def _noise_line(m: dict) -> str:
+    """The simulated sensor noise: the scale and the resulting sigma."""
+    scale = m.get("noise_scale", 1.0 if m["sensor_noise"] else 0.0)
+    if scale == 0:
+        return "sensor noise: none (noise scale 0)"
+    std = m["sensor_std"]
+    return (f"sensor noise: {scale:g} x nominal = legs {scale * std['leg_length_m'] * 1e3:.3g} mm, "
+            f"Euler angles {scale * math.degrees(std['euler_angle_rad']):.3g} deg, "
+            f"body rates {scale * std['body_rate_rad_s']:.3g} rad/s")
+
+
 def format_metrics(m: dict) -> str:
     """The metrics as an aligned text table."""
+    velocity = m.get("velocity_reference", "paper")
     lines = [f"scenario {m['scenario']} ({m['duration_s']:g} s, {m['n_samples']} samples), "
              f"mode {m['mode']}, seed {m['seed']}, EKF tuning {m['ekf_tuning']}, "
              f"feed-forward {'on' if m['feedforward'] else 'off'}"
              + (", FL at the TRUE state (idealization)" if m["fl_at_true_state"] else ""),
-             "sensor noise: " + (f"legs {m['sensor_std']['leg_length_m'] * 1e3:g} mm, Euler angles "
-                                 f"{math.degrees(m['sensor_std']['euler_angle_rad']):g} deg, body "
-                                 f"rates {m['sensor_std']['body_rate_rad_s']:g} rad/s"
-                                 if m["sensor_noise"] else "none"),
+             _noise_line(m),
+             "velocity reference: " + ("the scenario's qd_des" if velocity == "paper" else
+                                       "zero (qd_des = 0 in the law and in e_t)"),
              "",
              f"{'':24s}{'final':>12s}{'RMS':>12s}{'last 1 s RMS':>14s}",
              f"{'tracking  e_t':24s}{m['e_t_final']:12.5f}{m['e_t_rms']:12.5f}{m['e_t_last1s_rms']:14.5f}"
@@ -112,6 +133,7 @@ def format_metrics(m: dict) -> str:
              f"{'per-axis RMS':14s}" + "".join(f"{n:>9s}" for n in STATE_NAMES),
              f"{'  tracking':14s}" + "".join(f"{m['tracking_rms'][n]:9.2e}" for n in STATE_NAMES),
              f"{'  estimation':14s}" + "".join(f"{m['estimation_rms'][n]:9.2e}" for n in STATE_NAMES),
+             *LEGEND,
              "",
              f"peak leg force {m['peak_force']:.3f} N (leg {m['peak_force_leg']} at t = "
              f"{m['peak_force_t']:.2f} s), at a force limit for {m['saturated_time_s']:.2f} s",
