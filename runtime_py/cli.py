@@ -52,7 +52,12 @@ def cmd_sim(args) -> int:
     model = build_model(params)
     backend = (CasadiBackend(model) if args.backend == "casadi"
                else CompiledBackend(_compiled(params, args.generated)))
-    opts = SimOptions(paper=args.paper, seed=args.seed, sensor_noise=not args.no_noise,
+    if args.no_noise and args.noise_scale not in (None, 0.0):
+        print("error: --no-noise is --noise-scale 0; give one of them", file=sys.stderr)
+        return 2
+    noise_scale = 0.0 if args.no_noise else (1.0 if args.noise_scale is None else args.noise_scale)
+    opts = SimOptions(paper=args.paper, seed=args.seed, noise_scale=noise_scale,
+                      velocity_reference=args.velocity_reference,
                       fl_at_true_state=args.fl_at_true_state, progress=sys.stderr.isatty(),
                       controller=args.controller)
     try:
@@ -169,7 +174,12 @@ def main(argv=None) -> int:
                    help="output folder (default out/<scenario>[-paper])")
     s.add_argument("--no-plots", action="store_true", help="write no PNG figures")
     s.add_argument("--json", type=Path, default=None, help="write the metrics as JSON here")
-    s.add_argument("--no-noise", action="store_true", help="noise-free sensors")
+    s.add_argument("--noise-scale", type=float, default=None, metavar="X",
+                   help="every sensor standard deviation times X (default 1; 0 = noise-free)")
+    s.add_argument("--no-noise", action="store_true", help="noise-free sensors: --noise-scale 0")
+    s.add_argument("--velocity-reference", choices=("paper", "zero"), default="paper",
+                   help="qd_des of the law and of e_t: the scenario's (default) or zero, the "
+                        "reading that gives the paper's dancing e_t ~ 0.13")
     s.add_argument("--fl-at-true-state", action="store_true",
                    help="idealization: evaluate M, h, J of the linearization at the true state")
     s.add_argument("--backend", choices=("compiled", "casadi"), default="compiled",
