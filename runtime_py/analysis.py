@@ -9,8 +9,12 @@
 - :func:`closed_loop_spectral_radius`: stability of the full loop (plant,
   sensors, EKF, estimate-based feedback linearization) linearized at hover,
   by central differences of the generated functions.
+- :func:`paper_stability_thresholds`: how far each of three quantities must
+  move from the paper's values for that spectral radius to fall to 1.
 """
 from __future__ import annotations
+
+import dataclasses
 
 import numpy as np
 
@@ -76,13 +80,25 @@ def steady_state_covariance(compiled, tuning, xi: np.ndarray, steps: int = 3000)
     return P
 
 
-def closed_loop_spectral_radius(params, compiled, paper: bool, model=None) -> float:
+def _central_jacobian(f, z0: np.ndarray, h: float = 1e-7) -> np.ndarray:
+    """(m, n) Jacobian of f: R^n -> R^m at z0 by central differences."""
+    return np.stack([(f(z0 + h * e) - f(z0 - h * e)) / (2 * h) for e in np.eye(z0.size)], axis=1)
+
+
+def closed_loop_spectral_radius(params, compiled, paper: bool, model=None, tuning=None,
+                                stiffness_scale: float = 1.0) -> float:
     """Largest |eigenvalue| of the sampled closed loop linearized at hover (z = 0.4 m).
 
     The loop state is (xi_k, xi_hat_{k-1}, a_{k-1}) (30,); the EKF gain is
     frozen at its steady state, as for a linear analysis. Above 1: unstable.
+    ``tuning`` replaces the mode's EKF tuning. ``stiffness_scale`` s scales
+    the platform's own state dependence under constant forces (the plant
+    step's Jacobian beyond the double integrator's, i.e. the legs' geometric
+    stiffness) in the plant and, consistently, in the linearization's
+    cancellation of it (dF/dxi_hat at K = 0): a platform s times as stiff.
     """
-    tuning = paper_ekf_tuning(params) if paper else physical_ekf_tuning(params, model)
+    if tuning is None:
+        tuning = paper_ekf_tuning(params) if paper else physical_ekf_tuning(params, model)
     K = lqr_gain(params, paper=paper)
     xi_d = np.concatenate([params.home_pose, np.zeros(6)])
     xi_d[2] = 0.4
@@ -90,15 +106,72 @@ def closed_loop_spectral_radius(params, compiled, paper: bool, model=None) -> fl
     args = (tuning.process_noise, tuning.measurement_noise, tuning.mean_transition,
             tuning.input_matrix, tuning.transition)
     no_limits = np.array([-np.inf, np.inf])
+    zeros6 = np.zeros(6)
+    F0 = compiled.fl_lqr_control(xi_d, xi_d, zeros6, K, no_limits)[0]
+    # the parts that stiffness_scale removes (0 at s = 1): linear in the deviation
+    plant_extra = (1.0 - stiffness_scale) * (
+        _central_jacobian(lambda x: compiled.plant_step(x, F0), xi_d)
+        - zoh_double_integrator(params.sample_time)[0])
+    cancel_extra = (1.0 - stiffness_scale) * _central_jacobian(
+        lambda x: compiled.fl_lqr_control(x, xi_d, zeros6, 0 * K, no_limits)[0], xi_d)
 
     def step(z):
         xi, xi_hat, a = z[:12], z[12:24], z[24:]
         y = compiled.measurement(xi)
         xi_hat2, _ = compiled.ekf_step(xi_hat, P, a, y, *args)
-        F, u, u_applied = compiled.fl_lqr_control(xi_hat2, xi_d, np.zeros(6), K, no_limits)
-        return np.concatenate([compiled.plant_step(xi, F), xi_hat2, u if paper else u_applied])
+        F, u, u_applied = compiled.fl_lqr_control(xi_hat2, xi_d, zeros6, K, no_limits)
+        F = F - cancel_extra @ (xi_hat2 - xi_d)
+        xi_next = compiled.plant_step(xi, F) - plant_extra @ (xi - xi_d)
+        return np.concatenate([xi_next, xi_hat2, u if paper else u_applied])
 
     z0 = np.concatenate([xi_d, xi_d, np.zeros(6)])
-    h = 1e-7
-    jac = np.stack([(step(z0 + h * e) - step(z0 - h * e)) / (2 * h) for e in np.eye(30)], axis=1)
-    return float(np.abs(np.linalg.eigvals(jac)).max())
+    return float(np.abs(np.linalg.eigvals(_central_jacobian(step, z0))).max())
+
+
+def _scaled_tuning(tuning, which: str, value: float):
+    """The tuning with the leg-length entries of R (``which="R_legs"``) or the
+    velocity entries of Q (``"Q_velocities"``) set to ``value``."""
+    if which == "R_legs":
+        r = tuning.measurement_noise.copy()
+        r[range(6), range(6)] = value
+        return dataclasses.replace(tuning, measurement_noise=r)
+    q = tuning.process_noise.copy()
+    q[range(6, 12), range(6, 12)] = value
+    return dataclasses.replace(tuning, process_noise=q)
+
+
+def _bisect_unit_radius(radius, lo: float, hi: float, rel_tol: float = 2e-3) -> float:
+    """The point in [lo, hi] where radius(x) crosses 1 (radius(lo) - 1 and
+    radius(hi) - 1 of opposite signs), by bisection to ``rel_tol``."""
+    below_at_lo = radius(lo) < 1.0
+    if below_at_lo == (radius(hi) < 1.0):
+        raise ValueError(f"no stability boundary between {lo} and {hi}")
+    while hi - lo > rel_tol * hi:
+        mid = 0.5 * (lo + hi)
+        if (radius(mid) < 1.0) == below_at_lo:
+            lo = mid
+        else:
+            hi = mid
+    return 0.5 * (lo + hi)
+
+
+def paper_stability_thresholds(params, compiled) -> dict[str, float]:
+    """Where the paper's loop (at hover) becomes stable, one quantity at a time.
+
+    Returns ``R_legs`` (m^2: measurement noise entries of the leg lengths,
+    stable below; the paper's 10), ``Q_velocities`` (process noise entries of
+    the velocities, stable above; the paper's 5) and ``stiffness_scale``
+    (stable below; 1 = this platform).
+    """
+    tuning = paper_ekf_tuning(params)
+
+    def with_tuning(which):
+        return lambda v: closed_loop_spectral_radius(
+            params, compiled, True, tuning=_scaled_tuning(tuning, which, v))
+    return {
+        "R_legs": _bisect_unit_radius(with_tuning("R_legs"), 1.0, 10.0),
+        "Q_velocities": _bisect_unit_radius(with_tuning("Q_velocities"), 5.0, 100.0),
+        "stiffness_scale": _bisect_unit_radius(
+            lambda s: closed_loop_spectral_radius(params, compiled, True, stiffness_scale=s),
+            0.0, 1.0),
+    }

@@ -141,7 +141,8 @@ def cmd_replay(args) -> int:
 def cmd_analyze(args) -> int:
     from modelgen.control_design import hover_linearization, lqr_gain
     from modelgen.model import build_model
-    from .analysis import closed_loop_spectral_radius, paper_dancing_readings
+    from .analysis import (closed_loop_spectral_radius, paper_dancing_readings,
+                           paper_stability_thresholds)
 
     params = _params(args.params)
     compiled = _compiled(params, args.generated)
@@ -156,6 +157,11 @@ def cmd_analyze(args) -> int:
         print(f"{'paper' if paper else 'default'} loop: Kp = {np.array2string(kp, precision=3)}; "
               f"closed loop at hover, spectral radius {rho:.6f} "
               f"({'UNSTABLE' if rho > 1 else 'stable'})")
+    th = paper_stability_thresholds(params, compiled)
+    print("the paper's loop at hover becomes stable, one change at a time, if:")
+    print(f"  EKF measurement noise R on the leg lengths < {th['R_legs']:.2f} m^2 (paper 10)")
+    print(f"  EKF process noise Q on the velocities > {th['Q_velocities']:.2f} (paper 5)")
+    print(f"  the geometric stiffness were < {th['stiffness_scale']:.3f} x this platform's")
     print("paper's loop on 'dancing', no noise, exact linearization, e_t at t = 20 s:")
     for reading, value in paper_dancing_readings(params).items():
         print(f"  {reading:52s} {value:.5f}")
