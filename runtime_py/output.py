@@ -169,8 +169,25 @@ def read_timeseries(path: str | Path) -> dict[str, np.ndarray]:
             "qdd_des": block("qdd_des", 6), "F": block("F", 6)}
 
 
+#: legend beside its panel, outside the data area (the layout makes room)
+LEGEND_OUTSIDE = dict(loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0,
+                      fontsize=7, frameon=False)
+
+
+def _plot_state_panel(ax, t, true, est, des):
+    """One coordinate: the estimate thin below, the truth thick and partly
+    transparent above it (both stay visible where they coincide), the
+    reference dashed on top. Arrays (N,), SI units."""
+    ax.plot(t, est, color="tab:blue", lw=0.7, alpha=0.9, zorder=2, label="estimate (EKF)")
+    ax.plot(t, true, color="tab:green", lw=2.6, alpha=0.55, zorder=3, label="true")
+    ax.plot(t, des, "--", color="black", lw=0.9, zorder=4, label="desired")
+    ax.legend(**LEGEND_OUTSIDE)
+    ax.grid(True, alpha=0.3)
+
+
 def write_plots(result, params, out_dir: str | Path) -> list[Path]:
-    """PNG figures in the style of the paper's Figures 9-13."""
+    """PNG figures in the style of the paper's Figures 9-13, each panel with
+    its legend beside it."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -186,7 +203,7 @@ def write_plots(result, params, out_dir: str | Path) -> list[Path]:
         ax.set_ylabel(ylabel)
         ax.grid(True, which="both", alpha=0.3)
         ax.set_title(heading)
-        fig.tight_layout()
+        ax.legend(**LEGEND_OUTSIDE)
         fig.savefig(path, dpi=110)
         plt.close(fig)
         return path
@@ -195,41 +212,34 @@ def write_plots(result, params, out_dir: str | Path) -> list[Path]:
                 ("ψ (yaw)", "rad")]
     for kind, offset, des, suffix in (("positions", 0, result.q_des, ""),
                                       ("velocities", 6, result.qd_des, "/s")):
-        fig, axes = plt.subplots(3, 2, figsize=(11, 8), sharex=True)
+        fig, axes = plt.subplots(3, 2, figsize=(13, 8), sharex=True, layout="constrained")
         for i, ax in enumerate(axes.T.ravel()):
             name, unit = labels_q[i]
-            ax.plot(t, result.xi[:, offset + i], color="tab:green", lw=1.4, label="true")
-            ax.plot(t, result.xi_hat[:, offset + i], ".", color="tab:blue", ms=1.2,
-                    label="estimated (EKF)")
-            ax.plot(t, des[:, i], "--", color="black", lw=1.0, label="desired")
+            _plot_state_panel(ax, t, result.xi[:, offset + i], result.xi_hat[:, offset + i],
+                              des[:, i])
             ax.set_ylabel(f"{'d' + name.split()[0] + '/dt' if offset else name} [{unit}{suffix}]")
-            ax.grid(True, alpha=0.3)
         for ax in axes[-1]:
             ax.set_xlabel("time [s]")
-        axes[0, 0].legend(loc="best", fontsize=8, markerscale=6)
         fig.suptitle(f"{kind.capitalize()}: {title}")
-        fig.tight_layout()
         path = out_dir / f"{kind}.png"
         fig.savefig(path, dpi=110)
         plt.close(fig)
         files.append(path)
 
-    fig, ax = plt.subplots(figsize=(11, 4.5))
+    fig, ax = plt.subplots(figsize=(11, 4.5), layout="constrained")
     for i in range(6):
         ax.plot(t, result.F[:, i], lw=1.0, label=f"leg {i + 1}")
-    ax.legend(loc="best", fontsize=8, ncol=3)
     files.append(save(fig, ax, "leg force F [N]", f"Leg forces (limits ±{params.max_force:g} N): "
                       f"{title}", out_dir / "forces.png"))
 
     e_t, e_l = errors(result)
-    fig, ax = plt.subplots(figsize=(11, 4.5))
+    fig, ax = plt.subplots(figsize=(11, 4.5), layout="constrained")
     ax.semilogy(t, np.maximum(e_t, 1e-12), color="tab:red", lw=1.0,
-                label="tracking error $e_t = \\|\\xi - \\xi_{des}\\|$")
+                label="tracking $e_t = \\|\\xi - \\xi_{des}\\|$")
     ax.semilogy(t, np.maximum(e_l, 1e-12), color="tab:blue", lw=1.0,
-                label="estimation error $e_l = \\|\\hat\\xi - \\xi\\|$")
+                label="estimation $e_l = \\|\\hat\\xi - \\xi\\|$")
     ax.axhline(R_T, color="tab:red", ls="--", lw=0.8, label=f"$r_t$ = {R_T}")
     ax.axhline(R_L, color="tab:blue", ls="--", lw=0.8, label=f"$r_l$ = {R_L}")
-    ax.legend(loc="best", fontsize=8)
-    files.append(save(fig, ax, "error norm [mixed SI units]", f"Errors: {title}",
+    files.append(save(fig, ax, "error norm [mixed: m, rad, m/s, rad/s]", f"Errors: {title}",
                       out_dir / "errors.png"))
     return files
