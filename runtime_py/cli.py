@@ -43,6 +43,10 @@ def cmd_sim(args) -> int:
     from .sim import CasadiBackend, CompiledBackend, SimOptions, SimulationError, simulate
     from modelgen.model import build_model
 
+    if args.no_noise and args.noise_scale not in (None, 0.0):
+        print("error: --no-noise is --noise-scale 0; give one of them", file=sys.stderr)
+        return 2
+    noise_scale = 0.0 if args.no_noise else (1.0 if args.noise_scale is None else args.noise_scale)
     params = _params(args.params)
     try:
         ref = scenarios.load(args.scenario, params.sample_time)
@@ -52,10 +56,6 @@ def cmd_sim(args) -> int:
     model = build_model(params)
     backend = (CasadiBackend(model) if args.backend == "casadi"
                else CompiledBackend(_compiled(params, args.generated)))
-    if args.no_noise and args.noise_scale not in (None, 0.0):
-        print("error: --no-noise is --noise-scale 0; give one of them", file=sys.stderr)
-        return 2
-    noise_scale = 0.0 if args.no_noise else (1.0 if args.noise_scale is None else args.noise_scale)
     opts = SimOptions(paper=args.paper, seed=args.seed, noise_scale=noise_scale,
                       velocity_reference=args.velocity_reference,
                       fl_at_true_state=args.fl_at_true_state, progress=sys.stderr.isatty(),
