@@ -73,6 +73,10 @@ def cmd_sim(args) -> int:
     from .sim import CasadiBackend, CompiledBackend, SimOptions, SimulationError, simulate
     from modelgen.model import build_model
 
+    if args.no_noise and args.noise_scale not in (None, 0.0):
+        print("error: --no-noise is --noise-scale 0; give one of them", file=sys.stderr)
+        return 2
+    noise_scale = 0.0 if args.no_noise else (1.0 if args.noise_scale is None else args.noise_scale)
     params = _params(args.params)
     name = args.scenario if args.scenario in scenarios.SCENARIOS else Path(args.scenario).stem
     out = _output_folder(args.out or paths.out_root() / (name + ("-paper" if args.paper else "")))
@@ -87,7 +91,8 @@ def cmd_sim(args) -> int:
     compiled = _compiled(params, args.generated)
     backend = CasadiBackend(model, args.generated) if args.backend == "casadi" \
         else CompiledBackend(compiled)
-    opts = SimOptions(paper=args.paper, seed=args.seed, sensor_noise=not args.no_noise,
+    opts = SimOptions(paper=args.paper, seed=args.seed, noise_scale=noise_scale,
+                      velocity_reference=args.velocity_reference,
                       fl_at_true_state=args.fl_at_true_state, progress=sys.stderr.isatty(),
                       controller=args.controller)
     try:
@@ -217,7 +222,8 @@ def cmd_replay(args) -> int:
 def cmd_analyze(args) -> int:
     from modelgen.control_design import hover_linearization, lqr_gain
     from modelgen.model import build_model
-    from .analysis import closed_loop_spectral_radius, paper_dancing_readings
+    from .analysis import (closed_loop_spectral_radius, paper_dancing_readings,
+                           paper_stability_thresholds)
 
     params = _params(args.params)
     compiled = _compiled(params, args.generated)
@@ -232,6 +238,11 @@ def cmd_analyze(args) -> int:
         print(f"{'paper' if paper else 'default'} loop: Kp = {np.array2string(kp, precision=3)}; "
               f"closed loop at hover, spectral radius {rho:.6f} "
               f"({'UNSTABLE' if rho > 1 else 'stable'})")
+    th = paper_stability_thresholds(params, compiled)
+    print("the paper's loop at hover becomes stable, one change at a time, if:")
+    print(f"  EKF measurement noise R on the leg lengths < {th['R_legs']:.2f} m^2 (paper 10)")
+    print(f"  EKF process noise Q on the velocities > {th['Q_velocities']:.2f} (paper 5)")
+    print(f"  the geometric stiffness were < {th['stiffness_scale']:.3f} x this platform's")
     print("paper's loop on 'dancing', no noise, exact linearization, e_t at t = 20 s:")
     for reading, value in paper_dancing_readings(params).items():
         print(f"  {reading:52s} {value:.5f}")
@@ -250,7 +261,12 @@ def main(argv=None) -> int:
                    help="output folder (default out/<scenario>[-paper])")
     s.add_argument("--no-plots", action="store_true", help="write no PNG figures")
     s.add_argument("--json", type=Path, default=None, help="write the metrics as JSON here")
-    s.add_argument("--no-noise", action="store_true", help="noise-free sensors")
+    s.add_argument("--noise-scale", type=float, default=None, metavar="X",
+                   help="every sensor standard deviation times X (default 1; 0 = noise-free)")
+    s.add_argument("--no-noise", action="store_true", help="noise-free sensors: --noise-scale 0")
+    s.add_argument("--velocity-reference", choices=("paper", "zero"), default="paper",
+                   help="qd_des of the law and of e_t: the scenario's (default) or zero, the "
+                        "reading that gives the paper's dancing e_t ~ 0.13")
     s.add_argument("--fl-at-true-state", action="store_true",
                    help="idealization: evaluate M, h, J of the linearization at the true state")
     s.add_argument("--backend", choices=("compiled", "casadi"), default="compiled",

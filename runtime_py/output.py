@@ -42,12 +42,12 @@ def provenance(result, params) -> dict:
 
     opt = result.options
     feedforward = (not opt.paper) if opt.feedforward is None else opt.feedforward
-    noise_scale = getattr(opt, "noise_scale", 1.0) if opt.sensor_noise else 0.0
+    noise_scale = opt.effective_noise_scale
     return {"version": __version__, "params_sha256": params.sha256,
             "mode": "paper" if opt.paper else "default", "seed": opt.seed,
             "noise_scale": float(noise_scale), "controller": opt.controller,
             "fl_at_true_state": int(opt.fl_at_true_state), "feedforward": int(feedforward),
-            "velocity_reference": getattr(opt, "velocity_reference", "paper"),
+            "velocity_reference": opt.velocity_reference,
             "use_ekf": int(opt.use_ekf), "saturate": int(opt.saturate)}
 
 
@@ -86,7 +86,6 @@ def metrics(result, params) -> dict:
     m = {
         "version": prov["version"],
         "params_sha256": prov["params_sha256"],
-        "noise_scale": prov["noise_scale"],
         "scenario": result.reference.name,
         "mode": "paper" if result.options.paper else "default",
         "seed": result.options.seed,
@@ -96,7 +95,10 @@ def metrics(result, params) -> dict:
         "feedforward": bool((not result.options.paper) if result.options.feedforward is None
                             else result.options.feedforward),
         "fl_at_true_state": result.options.fl_at_true_state,
-        "sensor_noise": result.options.sensor_noise,
+        "sensor_noise": result.options.effective_noise_scale > 0,
+        # the simulated sensor sigma are sensor_std times noise_scale
+        "noise_scale": result.options.effective_noise_scale,
+        "velocity_reference": result.options.velocity_reference,
         "sensor_std": {"leg_length_m": params.leg_length_std,
                        "euler_angle_rad": params.euler_angle_std,
                        "body_rate_rad_s": params.body_rate_std},
@@ -128,16 +130,34 @@ def metrics(result, params) -> dict:
     return m
 
 
+#: printed under the metrics table of ``sim``: what the figures are
+LEGEND = ("e_t = |xi - xi_des|, e_l = |xi_hat - xi|: 2-norms over all 12 states, mixed units "
+          "(m, rad, m/s, rad/s); r_t, r_l: the paper's bounds",
+          "per-axis rows: RMS over the run of each state's error, in its own unit "
+          "(x y z m, phi theta psi rad, xd yd zd m/s, phid thetad psid rad/s)")
+
+
+def _noise_line(m: dict) -> str:
+    """The simulated sensor noise: the scale and the resulting sigma."""
+    scale = m.get("noise_scale", 1.0 if m["sensor_noise"] else 0.0)
+    if scale == 0:
+        return "sensor noise: none (noise scale 0)"
+    std = m["sensor_std"]
+    return (f"sensor noise: {scale:g} x nominal = legs {scale * std['leg_length_m'] * 1e3:.3g} mm, "
+            f"Euler angles {scale * math.degrees(std['euler_angle_rad']):.3g} deg, "
+            f"body rates {scale * std['body_rate_rad_s']:.3g} rad/s")
+
+
 def format_metrics(m: dict) -> str:
     """The metrics as an aligned text table."""
+    velocity = m.get("velocity_reference", "paper")
     lines = [f"scenario {m['scenario']} ({m['duration_s']:g} s, {m['n_samples']} samples), "
              f"mode {m['mode']}, seed {m['seed']}, EKF tuning {m['ekf_tuning']}, "
              f"feed-forward {'on' if m['feedforward'] else 'off'}"
              + (", FL at the TRUE state (idealization)" if m["fl_at_true_state"] else ""),
-             "sensor noise: " + (f"legs {m['sensor_std']['leg_length_m'] * 1e3:g} mm, Euler angles "
-                                 f"{math.degrees(m['sensor_std']['euler_angle_rad']):g} deg, body "
-                                 f"rates {m['sensor_std']['body_rate_rad_s']:g} rad/s"
-                                 if m["sensor_noise"] else "none"),
+             _noise_line(m),
+             "velocity reference: " + ("the scenario's qd_des" if velocity == "paper" else
+                                       "zero (qd_des = 0 in the law and in e_t)"),
              "",
              f"{'':24s}{'final':>12s}{'RMS':>12s}{'last 1 s RMS':>14s}",
              f"{'tracking  e_t':24s}{m['e_t_final']:12.5f}{m['e_t_rms']:12.5f}{m['e_t_last1s_rms']:14.5f}"
@@ -148,6 +168,7 @@ def format_metrics(m: dict) -> str:
              f"{'per-axis RMS':14s}" + "".join(f"{n:>9s}" for n in STATE_NAMES),
              f"{'  tracking':14s}" + "".join(f"{m['tracking_rms'][n]:9.2e}" for n in STATE_NAMES),
              f"{'  estimation':14s}" + "".join(f"{m['estimation_rms'][n]:9.2e}" for n in STATE_NAMES),
+             *LEGEND,
              "",
              f"peak leg force {m['peak_force']:.3f} N (leg {m['peak_force_leg']} at t = "
              f"{m['peak_force_t']:.2f} s), at a force limit for {m['saturated_time_s']:.2f} s",
@@ -203,8 +224,25 @@ def read_timeseries(path: str | Path) -> dict[str, np.ndarray]:
             "qdd_des": block("qdd_des", 6), "F": block("F", 6), "provenance": prov}
 
 
+#: legend beside its panel, outside the data area (the layout makes room)
+LEGEND_OUTSIDE = dict(loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0,
+                      fontsize=7, frameon=False)
+
+
+def _plot_state_panel(ax, t, true, est, des):
+    """One coordinate: the estimate thin below, the truth thick and partly
+    transparent above it (both stay visible where they coincide), the
+    reference dashed on top. Arrays (N,), SI units."""
+    ax.plot(t, est, color="tab:blue", lw=0.7, alpha=0.9, zorder=2, label="estimate (EKF)")
+    ax.plot(t, true, color="tab:green", lw=2.6, alpha=0.55, zorder=3, label="true")
+    ax.plot(t, des, "--", color="black", lw=0.9, zorder=4, label="desired")
+    ax.legend(**LEGEND_OUTSIDE)
+    ax.grid(True, alpha=0.3)
+
+
 def write_plots(result, params, out_dir: str | Path) -> list[Path]:
-    """PNG figures in the style of the paper's Figures 9-13."""
+    """PNG figures in the style of the paper's Figures 9-13, each panel with
+    its legend beside it."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -220,7 +258,7 @@ def write_plots(result, params, out_dir: str | Path) -> list[Path]:
         ax.set_ylabel(ylabel)
         ax.grid(True, which="both", alpha=0.3)
         ax.set_title(heading)
-        fig.tight_layout()
+        ax.legend(**LEGEND_OUTSIDE)
         fig.savefig(path, dpi=110)
         plt.close(fig)
         return path
@@ -229,41 +267,34 @@ def write_plots(result, params, out_dir: str | Path) -> list[Path]:
                 ("ψ (yaw)", "rad")]
     for kind, offset, des, suffix in (("positions", 0, result.q_des, ""),
                                       ("velocities", 6, result.qd_des, "/s")):
-        fig, axes = plt.subplots(3, 2, figsize=(11, 8), sharex=True)
+        fig, axes = plt.subplots(3, 2, figsize=(13, 8), sharex=True, layout="constrained")
         for i, ax in enumerate(axes.T.ravel()):
             name, unit = labels_q[i]
-            ax.plot(t, result.xi[:, offset + i], color="tab:green", lw=1.4, label="true")
-            ax.plot(t, result.xi_hat[:, offset + i], ".", color="tab:blue", ms=1.2,
-                    label="estimated (EKF)")
-            ax.plot(t, des[:, i], "--", color="black", lw=1.0, label="desired")
+            _plot_state_panel(ax, t, result.xi[:, offset + i], result.xi_hat[:, offset + i],
+                              des[:, i])
             ax.set_ylabel(f"{'d' + name.split()[0] + '/dt' if offset else name} [{unit}{suffix}]")
-            ax.grid(True, alpha=0.3)
         for ax in axes[-1]:
             ax.set_xlabel("time [s]")
-        axes[0, 0].legend(loc="best", fontsize=8, markerscale=6)
         fig.suptitle(f"{kind.capitalize()}: {title}")
-        fig.tight_layout()
         path = out_dir / f"{kind}.png"
         fig.savefig(path, dpi=110)
         plt.close(fig)
         files.append(path)
 
-    fig, ax = plt.subplots(figsize=(11, 4.5))
+    fig, ax = plt.subplots(figsize=(11, 4.5), layout="constrained")
     for i in range(6):
         ax.plot(t, result.F[:, i], lw=1.0, label=f"leg {i + 1}")
-    ax.legend(loc="best", fontsize=8, ncol=3)
     files.append(save(fig, ax, "leg force F [N]", f"Leg forces (limits ±{params.max_force:g} N): "
                       f"{title}", out_dir / "forces.png"))
 
     e_t, e_l = errors(result)
-    fig, ax = plt.subplots(figsize=(11, 4.5))
+    fig, ax = plt.subplots(figsize=(11, 4.5), layout="constrained")
     ax.semilogy(t, np.maximum(e_t, 1e-12), color="tab:red", lw=1.0,
-                label="tracking error $e_t = \\|\\xi - \\xi_{des}\\|$")
+                label="tracking $e_t = \\|\\xi - \\xi_{des}\\|$")
     ax.semilogy(t, np.maximum(e_l, 1e-12), color="tab:blue", lw=1.0,
-                label="estimation error $e_l = \\|\\hat\\xi - \\xi\\|$")
+                label="estimation $e_l = \\|\\hat\\xi - \\xi\\|$")
     ax.axhline(R_T, color="tab:red", ls="--", lw=0.8, label=f"$r_t$ = {R_T}")
     ax.axhline(R_L, color="tab:blue", ls="--", lw=0.8, label=f"$r_l$ = {R_L}")
-    ax.legend(loc="best", fontsize=8)
-    files.append(save(fig, ax, "error norm [mixed SI units]", f"Errors: {title}",
+    files.append(save(fig, ax, "error norm [mixed: m, rad, m/s, rad/s]", f"Errors: {title}",
                       out_dir / "errors.png"))
     return files
