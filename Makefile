@@ -5,6 +5,19 @@
 #   make test   the whole test suite (and the check that generated/ is current)
 # Each sets up what it needs: system packages (gcc) and a virtual environment.
 PYTHON ?= python3
+# PARAMS=my_platform.toml runs the main job for another platform: its code is
+# generated into out/<name>/generated, the committed generated/ stays as it is.
+PARAMS ?=
+ifeq ($(strip $(PARAMS)),)
+  PARAMS_ARG :=
+  GEN        := generated
+  RUN_OUT    := out/step
+else
+  PLATFORM   := $(basename $(notdir $(PARAMS)))
+  PARAMS_ARG := --params $(PARAMS)
+  GEN        := out/$(PLATFORM)/generated
+  RUN_OUT    := out/$(PLATFORM)/step
+endif
 VENV   := .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
@@ -20,9 +33,9 @@ $(STAMP): pyproject.toml constraints.txt | system-deps
 	@touch $(STAMP)
 
 run: $(STAMP)
-	$(PY) -m modelgen summary
-	$(PY) -m runtime_py sim step --out out/step --json out/step/metrics.json
-	$(PY) -m runtime_py replay out/step/timeseries.csv --target myrio
+	$(PY) -m modelgen summary $(PARAMS_ARG) --out $(GEN)
+	$(PY) -m runtime_py sim step $(PARAMS_ARG) --generated $(GEN) --out $(RUN_OUT) --json $(RUN_OUT)/metrics.json
+	$(PY) -m runtime_py replay $(RUN_OUT)/timeseries.csv --target myrio $(PARAMS_ARG) --generated $(GEN)
 
 test: $(STAMP)
 	$(PY) -m modelgen check
@@ -34,10 +47,10 @@ bench: $(STAMP)
 	$(PY) -m runtime_py bench-c
 
 generate: $(STAMP)
-	$(PY) -m modelgen generate
+	$(PY) -m modelgen generate $(PARAMS_ARG) --out $(GEN)
 
 check: $(STAMP)
-	$(PY) -m modelgen check
+	$(PY) -m modelgen check $(PARAMS_ARG) --out $(GEN)
 
 clean:
 	rm -rf build out .pytest_cache

@@ -164,6 +164,7 @@ def cmd_bench(args) -> int:
 
 
 def main(argv=None) -> int:
+    _warned.clear()             # once per command, also when called in-process
     ap = argparse.ArgumentParser(prog=prog_name("modelgen"), description=__doc__)
     sub = ap.add_subparsers(dest="command", required=True)
 

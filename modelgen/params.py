@@ -8,6 +8,7 @@ for the format, with every key documented. :func:`load_params` returns a frozen
 from __future__ import annotations
 
 import hashlib
+import json
 import math
 import tomllib
 import warnings
@@ -148,11 +149,14 @@ class _Checker:
         self.problems.append(f"{name} = {_short(value)}: {rule}")
 
     def get(self, section: str, key: str):
-        return self.doc.get(section, {}).get(key)
+        table = self.doc.get(section)
+        return table.get(key, _MISSING) if isinstance(table, dict) else _MISSING
 
     def number(self, section, key, *, positive=False, nonneg=False):
         name = f"{section}.{key}"
         v = self.get(section, key)
+        if v is _MISSING:               # reported once, as a missing key
+            return math.nan
         if isinstance(v, bool) or not isinstance(v, (int, float)):
             self.fail(name, v, "must be a number")
             return math.nan
@@ -168,6 +172,8 @@ class _Checker:
     def integer(self, section, key, *, minimum=1):
         name = f"{section}.{key}"
         v = self.get(section, key)
+        if v is _MISSING:
+            return minimum
         if isinstance(v, bool) or not isinstance(v, int):
             self.fail(name, v, "must be an integer")
             return minimum
@@ -180,6 +186,8 @@ class _Checker:
         """A numeric array of the given shape, or None (problem recorded)."""
         name = f"{section}.{key}"
         v = self.get(section, key)
+        if v is _MISSING:
+            return None
         if _not_numeric(v):
             self.fail(name, v, f"must be a numeric array of shape {shape}")
             return None
@@ -229,8 +237,34 @@ def _not_numeric(v) -> bool:
     return isinstance(v, bool) or not isinstance(v, (int, float))
 
 
+_MISSING = object()
+
+
+def _toml(value) -> str:
+    """A value as TOML writes it (true, "text", [1.0, 2.0]), for messages."""
+    if value is None or value is _MISSING:
+        return "(missing)"
+    if isinstance(value, (bool, np.bool_)):
+        return "true" if value else "false"
+    if isinstance(value, (int, np.integer)):
+        return str(int(value))
+    if isinstance(value, (float, np.floating)):
+        v = float(value)
+        return "nan" if math.isnan(v) else ("inf" if v == math.inf else
+                                            "-inf" if v == -math.inf else repr(v))
+    if isinstance(value, str):
+        return json.dumps(value, ensure_ascii=False)
+    if isinstance(value, np.ndarray):
+        value = value.tolist()
+    if isinstance(value, (list, tuple)):
+        return "[" + ", ".join(_toml(v) for v in value) + "]"
+    if isinstance(value, dict):
+        return "{" + ", ".join(f"{k} = {_toml(v)}" for k, v in value.items()) + "}"
+    return str(value)
+
+
 def _short(value) -> str:
-    s = repr(value)
+    s = _toml(value)
     return s if len(s) <= 120 else s[:117] + "..."
 
 
@@ -299,11 +333,14 @@ def validate(doc: dict, source: str = "<memory>", sha256: str = "") -> Params:
         for key in sorted(keys):
             if key not in table and (section, key) not in _OPTIONAL:
                 ck.fail(f"{section}.{key}", None, "missing key")
-    if ck.problems:
-        raise ParameterError(source, ck.problems)
+    # go on: the values present are checked too, so that one pass names every problem
+
+    def table(name):
+        t = doc.get(name)
+        return t if isinstance(t, dict) else {}
 
     # geometry: either ring description or explicit joints, not both
-    geo = doc["geometry"]
+    geo = table("geometry")
     has_pairs = [k for k in _GEOMETRY_PAIRS if k in geo]
     has_explicit = [k for k in _GEOMETRY_EXPLICIT if k in geo]
     base = plat = None
@@ -323,13 +360,14 @@ def validate(doc: dict, source: str = "<memory>", sha256: str = "") -> Params:
         for k in missing:
             ck.fail(f"geometry.{k}", None, "missing key")
         if not missing:
+            before = len(ck.problems)
             rb = ck.number("geometry", "base_radius", positive=True)
             rp = ck.number("geometry", "platform_radius", positive=True)
             cb = ck.array("geometry", "base_pair_centres_deg", (3,))
             cp = ck.array("geometry", "platform_pair_centres_deg", (3,))
             hb = ck.number("geometry", "base_half_spacing_deg", positive=True)
             hp = ck.number("geometry", "platform_half_spacing_deg", positive=True)
-            if cb is not None and cp is not None and not ck.problems:
+            if cb is not None and cp is not None and len(ck.problems) == before:
                 base = _ring_joints(rb, cb, hb, platform=False)
                 plat = _ring_joints(rp, cp, hp, platform=True)
     for name, joints in (("geometry.base_joints", base), ("geometry.platform_joints", plat)):
@@ -362,9 +400,9 @@ def validate(doc: dict, source: str = "<memory>", sha256: str = "") -> Params:
                     ParameterWarning, stacklevel=3)
     else:
         ip = np.full((3, 3), np.nan)
-    com = ck.array("platform", "com_offset", (3,)) if "com_offset" in doc["platform"] else np.zeros(3)
+    com = ck.array("platform", "com_offset", (3,)) if "com_offset" in table("platform") else np.zeros(3)
 
-    legs = doc["legs"]
+    legs = table("legs")
     energy = legs.get("energy", "complete")
     if energy not in LEG_ENERGY_MODELS:
         ck.fail("legs.energy", energy, f"must be one of {', '.join(LEG_ENERGY_MODELS)}")
@@ -398,14 +436,14 @@ def validate(doc: dict, source: str = "<memory>", sha256: str = "") -> Params:
     qn = ck.matrix("estimation", "process_noise", 12, definite="psd")
     rn = ck.matrix("estimation", "measurement_noise", 12, definite="pd")
     p0 = ck.matrix("estimation", "initial_covariance", 12, definite="pd")
-    sim = doc["simulation"]
+    sim = table("simulation")
     f_noise = (ck.number("simulation", "actuator_force_noise_std", nonneg=True)
                if "actuator_force_noise_std" in sim else 0.0)
     s_std = ck.number("sensors", "leg_length_std", positive=True)
     e_std = ck.number("sensors", "euler_angle_std_deg", positive=True)
     w_std = ck.number("sensors", "body_rate_std", positive=True)
     quantum = (ck.number("sensors", "leg_length_quantum", nonneg=True)
-               if "leg_length_quantum" in doc["sensors"] else 0.0)
+               if "leg_length_quantum" in table("sensors") else 0.0)
     ekf_f = ck.number("estimation", "leg_force_noise_std", positive=True)
     ekf_v0 = ck.number("estimation", "initial_velocity_std", positive=True)
     fk_iter = ck.integer("forward_kinematics", "max_iterations")

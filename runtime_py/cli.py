@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from modelgen import paths
-from modelgen.cli import _load, _rel, positive_int, prog_name
+from modelgen.cli import _load, _rel, _warned, positive_int, prog_name
 from modelgen.params import ParameterError
 
 
@@ -250,6 +250,7 @@ def cmd_analyze(args) -> int:
 
 
 def main(argv=None) -> int:
+    _warned.clear()             # once per command, also when called in-process
     ap = argparse.ArgumentParser(prog=prog_name("runtime_py"), description=__doc__)
     sub = ap.add_subparsers(dest="command", required=True)
     s = sub.add_parser("sim", help="simulate a scenario in closed loop")

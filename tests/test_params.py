@@ -11,6 +11,8 @@ import copy
 import json
 import math
 import re
+import subprocess
+import sys
 import tomllib
 import warnings
 
@@ -20,6 +22,8 @@ import pytest
 import modelgen
 from modelgen import ParameterError, ParameterWarning
 from modelgen.params import DEFAULT_PARAMS_PATH
+
+REPO = DEFAULT_PARAMS_PATH.parent.parent
 
 RING_KEYS = ("base_radius", "platform_radius", "base_pair_centres_deg",
              "platform_pair_centres_deg", "base_half_spacing_deg",
@@ -587,3 +591,34 @@ def test_modified_file_loads_from_disk(tmp_path, doc):
     path.write_text(to_toml(doc), encoding="utf-8")
     p = modelgen.load_params(path)
     assert p.platform_mass == 1.25 and p.source_name == "heavier.toml"
+
+
+def test_key_errors_do_not_hide_value_errors(doc):
+    """One pass names every problem: an unknown key, a missing key and bad values."""
+    doc["legs"]["colour"] = "red"
+    del doc["legs"]["min_force"]
+    doc["platform"]["mass"] = -1.0
+    doc["sensors"]["body_rate_std"] = True
+    problems = problems_of(doc)
+    text = "\n".join(problems)
+    assert 'legs.colour = "red": unknown key' in text, text
+    assert "legs.min_force = (missing): missing key" in text, text
+    assert "platform.mass = -1.0: must be > 0" in text, text
+    # values as TOML writes them: true, not True; no numpy reprs
+    assert "sensors.body_rate_std = true: must be a number" in text, text
+    assert "True" not in text and "np." not in text
+    assert len(problems) == 4, problems
+
+
+def test_a_folder_or_unreadable_file_as_parameters_is_one_clean_error(tmp_path):
+    for bad in (tmp_path, tmp_path / "binary.toml"):
+        if bad.suffix:
+            bad.write_bytes(b"\xff\xfe\x00 not text")
+        with pytest.raises(ParameterError) as info:
+            modelgen.load_params(bad)
+        assert "\n" not in str(info.value)
+    proc = subprocess.run([sys.executable, "-m", "modelgen", "check", "--params", str(tmp_path)],
+                          capture_output=True, text=True, cwd=REPO)
+    assert proc.returncode == 2
+    assert proc.stderr.strip().splitlines()[-1].startswith("error: ")
+    assert "Traceback" not in proc.stderr and "is a folder" in proc.stderr

@@ -1,0 +1,139 @@
+"""A user's mistake gets one clear error line and a documented exit code, never
+a traceback, and nothing already written is lost or half-replaced."""
+from __future__ import annotations
+
+import json
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from modelgen.cli import main as modelgen_main
+from runtime_py.cli import main as runtime_main
+
+REPO = Path(__file__).resolve().parent.parent
+
+
+def error_lines(captured) -> list[str]:
+    return [line for line in captured.err.splitlines() if not line.startswith("warning:")]
+
+
+def assert_one_error(capsys, code, expected_code, *fragments):
+    cap = capsys.readouterr()
+    assert code == expected_code, cap
+    lines = error_lines(cap)
+    assert len(lines) == 1 and lines[0].startswith("error: "), cap.err
+    for f in fragments:
+        assert f in lines[0], lines[0]
+    assert "Traceback" not in cap.err
+    return lines[0]
+
+
+def test_generate_into_a_file_is_refused_and_the_file_kept(tmp_path, capsys):
+    target = tmp_path / "notes.txt"
+    target.write_text("mine")
+    assert_one_error(capsys, modelgen_main(["generate", "--out", str(target)]), 2,
+                     "is not a folder")
+    assert target.read_text() == "mine"
+
+
+def test_generate_into_a_folder_with_foreign_files_is_refused(tmp_path, capsys):
+    (tmp_path / "keep.txt").write_text("mine")
+    assert_one_error(capsys, modelgen_main(["generate", "--out", str(tmp_path)]), 2, "keep.txt")
+    assert (tmp_path / "keep.txt").read_text() == "mine"
+
+
+def test_summary_never_overwrites_another_platforms_code(tmp_path, capsys):
+    other = tmp_path / "other.toml"
+    other.write_text((REPO / "modelgen" / "default_params.toml").read_text()
+                     .replace("mass = 0.528", "mass = 0.6"))
+    gen = tmp_path / "gen"
+    assert modelgen_main(["generate", "--params", str(other), "--out", str(gen)]) == 0
+    before = {p.name: p.read_bytes() for p in gen.iterdir()}
+    capsys.readouterr()
+    assert_one_error(capsys, modelgen_main(["summary", "--out", str(gen)]), 4,
+                     "another parameter file", "left as it is")
+    assert {p.name: p.read_bytes() for p in gen.iterdir()} == before
+    # the same parameters: up to date, nothing rewritten
+    assert modelgen_main(["summary", "--params", str(other), "--out", str(gen)]) == 0
+    assert "up to date" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("main", [modelgen_main, runtime_main])
+def test_bench_repeats_must_be_positive(main, capsys):
+    with pytest.raises(SystemExit) as exc:
+        main(["bench", "--repeats", "0"])
+    assert exc.value.code == 2
+    assert "--repeats: must be at least 1, not 0" in capsys.readouterr().err
+
+
+def test_sim_out_an_existing_file(tmp_path, capsys):
+    target = tmp_path / "out.txt"
+    target.write_text("mine")
+    assert_one_error(capsys, runtime_main(["sim", "step", "--out", str(target), "--no-plots"]),
+                     2, "is not a folder")
+    assert target.read_text() == "mine"
+
+
+@pytest.mark.parametrize("damage", ["garbage", "no functions", "missing"])
+def test_a_corrupt_manifest(tmp_path, capsys, damage):
+    gen = tmp_path / "gen"
+    shutil.copytree(REPO / "generated", gen)
+    if damage == "garbage":
+        (gen / "manifest.json").write_text("{ not json")
+    elif damage == "no functions":
+        (gen / "manifest.json").write_text(json.dumps({"params_sha256": "x"}))
+    else:
+        (gen / "manifest.json").unlink()
+    assert_one_error(capsys, runtime_main(["sim", "step", "--generated", str(gen), "--no-plots",
+                                           "--out", str(tmp_path / "o")]), 2, "manifest.json")
+
+
+def test_replay_of_a_folder(tmp_path, capsys):
+    assert_one_error(capsys, runtime_main(["replay", str(tmp_path)]), 2, "is a folder")
+
+
+def test_a_typo_in_the_first_data_row_is_not_a_header(tmp_path, capsys):
+    path = tmp_path / "typo.csv"
+    path.write_text("0,0,0,0.4,0,0,0\n0.5,0,0,0.4x,0,0,0\n1,0,0,0.4,0,0,0\n".replace(
+        "0,0,0,0.4,0,0,0\n0.5", "0,0,0,0.4o,0,0,0\n0.5", 1))
+    assert_one_error(capsys, runtime_main(["sim", str(path), "--no-plots",
+                                           "--out", str(tmp_path / "o")]), 2, "row 1:", "0.4o")
+
+
+def test_a_trajectory_outside_the_workspace_names_row_and_leg(tmp_path, capsys):
+    path = tmp_path / "high.csv"
+    path.write_text("t,x,y,z,phi,theta,psi\n0,0,0,0.4,0,0,0\n1,0,0,0.4,0,0,0\n"
+                    "2,0,0,0.6,0,0,0\n3,0,0,0.4,0,0,0\n")
+    line = assert_one_error(capsys, runtime_main(["sim", str(path), "--no-plots",
+                                                  "--out", str(tmp_path / "o")]), 2, "row 4:")
+    assert "leg 1 would be 0.6" in line and "outside its limits" in line
+    assert not (tmp_path / "o").exists()
+
+
+def test_a_run_that_stops_keeps_its_time_series_and_plots(tmp_path, capsys):
+    """The paper's loop diverges (README): the samples before the stop are written."""
+    out = tmp_path / "run"
+    code = runtime_main(["sim", "step", "--paper", "--out", str(out),
+                         "--json", str(out / "metrics.json")])
+    cap = capsys.readouterr()
+    assert code == 3
+    assert "leg 6 is 0.47" in cap.err and "outside its limits" in cap.err
+    assert f"are in {out}" in cap.err or "timeseries.csv" in cap.err
+    from runtime_py.output import read_timeseries
+
+    ts = read_timeseries(out / "timeseries.csv")
+    assert 200 < ts["t"].size < 400 and ts["provenance"]["mode"] == "paper"
+    # the last row written is the last sample before the legs left their limits
+    assert np.all(np.isfinite(ts["xi"]))
+    for png in ("positions.png", "velocities.png", "forces.png", "errors.png"):
+        assert (out / png).stat().st_size > 10_000
+    m = json.loads((out / "metrics.json").read_text())
+    assert "outside its limits" in m["stopped"] and m["n_samples"] == ts["t"].size
+
+
+def test_the_inertia_warning_shows_once_per_command(tmp_path, capsys):
+    assert runtime_main(["sim", "dancing", "--no-plots", "--out", str(tmp_path / "o")]) == 0
+    warnings = [line for line in capsys.readouterr().err.splitlines() if "triangle" in line]
+    assert len(warnings) == 1, warnings
