@@ -163,9 +163,10 @@ def cmd_bench(args) -> int:
     return run_benchmark(_load(args.params), repeats=args.repeats)
 
 
-def main(argv=None) -> int:
-    _warned.clear()             # once per command, also when called in-process
-    ap = argparse.ArgumentParser(prog=prog_name("modelgen"), description=__doc__)
+def build_parser() -> argparse.ArgumentParser:
+    """The command line's parser (the README's synopses are tested against it)."""
+    ap = argparse.ArgumentParser(prog=prog_name("modelgen"), description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = ap.add_subparsers(dest="command", required=True)
 
     def add(name, fn, help, out=True):
@@ -182,10 +183,15 @@ def main(argv=None) -> int:
     add("generate", cmd_generate, "emit the C code and manifest")
     add("check", cmd_check, "fail if the output folder is not what the parameters produce")
     add("info", cmd_info, "print each function's operation count and sizes", out=False)
-    add("summary", cmd_summary, "generate, compile and print a summary of the model")
+    add("summary", cmd_summary, "generate when needed (never over another platform) and print the model summary")
     b = add("bench", cmd_bench, "measure generation, compile and per-call times", out=False)
     b.add_argument("--repeats", type=positive_int, default=5, help="timing batches per function")
-    args = ap.parse_args(argv)
+    return ap
+
+
+def main(argv=None) -> int:
+    _warned.clear()             # once per command, also when called in-process
+    args = build_parser().parse_args(argv)
     from .codegen import GenerationError
     try:
         return args.fn(args)

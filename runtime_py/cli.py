@@ -249,9 +249,10 @@ def cmd_analyze(args) -> int:
     return 0
 
 
-def main(argv=None) -> int:
-    _warned.clear()             # once per command, also when called in-process
-    ap = argparse.ArgumentParser(prog=prog_name("runtime_py"), description=__doc__)
+def build_parser() -> argparse.ArgumentParser:
+    """The command line's parser (the README's synopses are tested against it)."""
+    ap = argparse.ArgumentParser(prog=prog_name("runtime_py"), description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = ap.add_subparsers(dest="command", required=True)
     s = sub.add_parser("sim", help="simulate a scenario in closed loop")
     s.add_argument("scenario", help="step, dancing, or a CSV file (t, q_des[, qd_des[, qdd_des]])")
@@ -296,7 +297,12 @@ def main(argv=None) -> int:
         p.add_argument("--generated", type=Path, default=paths.default_generated(),
                        help="folder of the generated code (default: generated/ of the "
                             "checkout; installed: ./generated if present, else the shipped one)")
-    args = ap.parse_args(argv)
+    return ap
+
+
+def main(argv=None) -> int:
+    _warned.clear()             # once per command, also when called in-process
+    args = build_parser().parse_args(argv)
     try:
         return {"sim": cmd_sim, "bench": cmd_bench, "analyze": cmd_analyze, "bench-c": cmd_bench_c,
                 "replay": cmd_replay}[args.command](args)
