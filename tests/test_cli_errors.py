@@ -137,3 +137,21 @@ def test_the_inertia_warning_shows_once_per_command(tmp_path, capsys):
     assert runtime_main(["sim", "dancing", "--no-plots", "--out", str(tmp_path / "o")]) == 0
     warnings = [line for line in capsys.readouterr().err.splitlines() if "triangle" in line]
     assert len(warnings) == 1, warnings
+
+
+def test_replay_judges_the_logs_provenance(params):
+    from runtime_py.cli import UsageError, replay_mode
+
+    prov = {"params_sha256": params.sha256, "mode": "default", "fl_at_true_state": "0",
+            "feedforward": "1", "velocity_reference": "paper", "use_ekf": "1", "saturate": "1"}
+    assert replay_mode(prov, params, paper_flag=False) == "default"
+    assert replay_mode(dict(prov, mode="paper", feedforward="0"), params, False) == "paper"
+    assert replay_mode(None, params, paper_flag=True) == "paper"       # cannot check: the flag
+    with pytest.raises(UsageError, match="other|not from"):
+        replay_mode(dict(prov, params_sha256="0" * 64), params, False)
+    with pytest.raises(UsageError, match="default mode, not the paper mode"):
+        replay_mode(prov, params, paper_flag=True)
+    for key, value in (("fl_at_true_state", "1"), ("velocity_reference", "zero"),
+                       ("use_ekf", "0"), ("feedforward", "0")):
+        with pytest.raises(UsageError, match=f"cannot judge.*{key}={value}"):
+            replay_mode(dict(prov, **{key: value}), params, False)

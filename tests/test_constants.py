@@ -64,3 +64,13 @@ def test_a_header_without_the_constants_is_refused(tmp_path):
     (gen / "stewart_params.h").write_text("/* empty */\n")
     with pytest.raises(GeneratedError, match="STEWART_LQR_GAIN"):
         read_constants(gen)
+
+
+def test_simulate_refuses_code_generated_from_other_parameters(params, model):
+    from runtime_py.compiled import ProvenanceError
+
+    backend = CompiledBackend(CompiledModel(REPO / "generated", REPO / "build" / "host"))
+    heavier = params.replace(platform_mass=params.platform_mass + 0.1)
+    ref = step()
+    with pytest.raises(ProvenanceError, match="not from default_params.toml \\(modified\\)"):
+        simulate(ref, heavier, backend, SimOptions(), model=model)
