@@ -9,6 +9,10 @@
 #ifndef STEWART_PARAMS_H
 #define STEWART_PARAMS_H
 
+/* sha256 of the parameter file these constants (and the generated model
+ * functions) come from: lets a log or a deployment be matched to its build */
+#define STEWART_PARAMS_SHA256 "824381b36a7798b4f2e40faafe4cc63257e172ce52d757c35dcc90e248be99bd"
+
 #define STEWART_NQ 6        /* generalized coordinates q = (x, y, z, phi, theta, psi) */
 #define STEWART_NX 12       /* state xi = (q, qdot), qdot with Euler-angle rates */
 #define STEWART_NY 12       /* measurement y = (leg lengths, Euler angles, body rates) */
@@ -26,6 +30,18 @@
 #define STEWART_LEG_LENGTH_STD 0.0002      /* m, leg encoder noise */
 #define STEWART_EULER_ANGLE_STD 0.008726646259971648    /* rad, IMU angle noise */
 #define STEWART_BODY_RATE_STD 0.01        /* rad/s, IMU rate noise */
+
+/* Work memory of one controller for the generated functions it calls, the
+ * largest of their work sizes (so its public struct needs no stewart.h):
+ *   stewart_fk_newton,
+ *   stewart_measurement,
+ *   stewart_measurement_jacobian,
+ *   stewart_dynamics_terms,
+ *   stewart_leg_lengths */
+#define STEWART_CTRL_WORK_ARG 8      /* input pointers */
+#define STEWART_CTRL_WORK_RES 7      /* output pointers */
+#define STEWART_CTRL_WORK_IW 0       /* integers */
+#define STEWART_CTRL_WORK_W 417      /* doubles */
 
 /* base joints b_i in {B}, column i = leg i, m (3 x 6) */
 static const double STEWART_BASE_JOINTS[18] = {

@@ -6,7 +6,10 @@ Output folder (``generated/`` by default), owned entirely by the generator:
   ``stewart_<name>`` with CasADi's calling convention
   ``int f(const double** arg, double** res, long long* iw, double* w, int mem)``
   and ``stewart_<name>_SZ_{ARG,RES,IW,W}`` macros sizing all work memory;
-- ``stewart_params.h``: dimensions, limits, gains and covariances as constants;
+- ``stewart_params.h``: dimensions, limits, gains and covariances as constants,
+  the parameter file's sha256 (``STEWART_PARAMS_SHA256``) and the work sizes
+  of the functions the C controller calls (``STEWART_CTRL_WORK_*``), all as
+  plain C: the C runtime's public header includes it, CasADi's header not;
 - ``manifest.json``: each function's inputs, outputs, shapes, operation count
   and work sizes, the parameter file's hash and the CasADi version.
 
@@ -37,6 +40,11 @@ GENERATED_FILES = ("manifest.json", "stewart.c", "stewart.h", "stewart_params.h"
 CASADI_INT = "long long int"   # not "int": casadi.external breaks on it (casadi#2616)
 CODEGEN_OPTIONS = {"with_header": True, "avoid_stack": True, "casadi_int": CASADI_INT,
                    "verbose": False}
+
+#: the generated functions runtime_c/src/stewart_controller.c calls (it checks
+#: at compile time that each fits the STEWART_CTRL_WORK_* sizes emitted for them)
+CONTROLLER_FUNCTIONS = ("fk_newton", "measurement", "measurement_jacobian", "dynamics_terms",
+                        "leg_lengths")
 
 _env = jinja2.Environment(loader=jinja2.PackageLoader("modelgen", "templates"),
                           undefined=jinja2.StrictUndefined, keep_trailing_newline=True,
@@ -172,6 +180,13 @@ def _work_sizes(header: str, c_name: str) -> dict:
     return sizes
 
 
+def controller_work_sizes(c_hdr: str) -> dict:
+    """The largest of each work size (arg, res, iw, w) over
+    :data:`CONTROLLER_FUNCTIONS`: what one controller's work arrays hold."""
+    per = [_work_sizes(c_hdr, PREFIX + name) for name in CONTROLLER_FUNCTIONS]
+    return {key: max(s[key] for s in per) for key in ("arg", "res", "iw", "w")}
+
+
 def render(params: Params, model: Model | None = None) -> dict[str, bytes]:
     """Every output file's bytes, keyed by file name (nothing is written)."""
     model = build_model(params) if model is None else model
@@ -234,7 +249,8 @@ def render(params: Params, model: Model | None = None) -> dict[str, bytes]:
                max_force=_fmt(p.max_force), fk_max_iterations=p.fk_max_iterations,
                fk_tolerance=_fmt(p.fk_tolerance), leg_length_std=_fmt(p.leg_length_std),
                euler_angle_std=_fmt(p.euler_angle_std), body_rate_std=_fmt(p.body_rate_std),
-               arrays=arrays)
+               arrays=arrays, controller_functions=[PREFIX + n for n in CONTROLLER_FUNCTIONS],
+               work=controller_work_sizes(c_hdr))
     files["stewart_params.h"] = _env.get_template("stewart_params.h.j2").render(**ctx)
 
     functions = []

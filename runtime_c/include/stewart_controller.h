@@ -97,24 +97,7 @@ typedef enum stewart_mode {
     STEWART_MODE_PAPER = 1
 } stewart_mode;
 
-/* Work memory of the generated functions, sized at generation time. */
-#define STEWART_CTRL_MAX2_(a, b) ((a) > (b) ? (a) : (b))
-#define STEWART_CTRL_WORK_W \
-    STEWART_CTRL_MAX2_(STEWART_CTRL_MAX2_(stewart_dynamics_terms_SZ_W, stewart_fk_newton_SZ_W), \
-    STEWART_CTRL_MAX2_(STEWART_CTRL_MAX2_(stewart_measurement_SZ_W, \
-                                          stewart_measurement_jacobian_SZ_W), \
-                       stewart_leg_lengths_SZ_W))
-#define STEWART_CTRL_WORK_ARG \
-    STEWART_CTRL_MAX2_(STEWART_CTRL_MAX2_(stewart_dynamics_terms_SZ_ARG, stewart_fk_newton_SZ_ARG), \
-    STEWART_CTRL_MAX2_(STEWART_CTRL_MAX2_(stewart_measurement_SZ_ARG, \
-                                          stewart_measurement_jacobian_SZ_ARG), \
-                       stewart_leg_lengths_SZ_ARG))
-#define STEWART_CTRL_WORK_RES \
-    STEWART_CTRL_MAX2_(STEWART_CTRL_MAX2_(stewart_dynamics_terms_SZ_RES, stewart_fk_newton_SZ_RES), \
-    STEWART_CTRL_MAX2_(STEWART_CTRL_MAX2_(stewart_measurement_SZ_RES, \
-                                          stewart_measurement_jacobian_SZ_RES), \
-                       stewart_leg_lengths_SZ_RES))
-
+/* STEWART_CTRL_WORK_{ARG,RES,IW,W}: generated into stewart_params.h */
 /* scratch of the controller's own linear algebra (checked at compile time) */
 #define STEWART_CTRL_WORK_DOUBLES (12 * STEWART_NX * STEWART_NX)
 
