@@ -29,7 +29,7 @@ extern "C" {
 #endif
 
 #ifndef casadi_int
-#define casadi_int long long int
+#define casadi_int int
 #endif
 
 /* Add prefix to internal symbols */

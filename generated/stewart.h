@@ -18,7 +18,7 @@ extern "C" {
 #endif
 
 #ifndef casadi_int
-#define casadi_int long long int
+#define casadi_int int
 #endif
 
 int stewart_leg_lengths(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);

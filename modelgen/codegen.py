@@ -4,7 +4,7 @@ Output folder (``generated/`` by default), owned entirely by the generator:
 
 - ``stewart.c``, ``stewart.h``: every function of :data:`Model.GENERATED` as
   ``stewart_<name>`` with CasADi's calling convention
-  ``int f(const double** arg, double** res, long long* iw, double* w, int mem)``
+  ``int f(const double** arg, double** res, int* iw, double* w, int mem)``
   and ``stewart_<name>_SZ_{ARG,RES,IW,W}`` macros sizing all work memory;
 - ``stewart_params.h``: dimensions, limits, gains and covariances as constants,
   the parameter file's sha256 (``STEWART_PARAMS_SHA256``) and the work sizes
@@ -37,7 +37,10 @@ from .params import Params
 
 BASENAME = "stewart"
 GENERATED_FILES = ("manifest.json", "stewart.c", "stewart.h", "stewart_params.h")
-CASADI_INT = "long long int"   # not "int": casadi.external breaks on it (casadi#2616)
+#: the generated code's integer type; int is the natural word on the myRIO's ARM and
+#: the C runtime's public struct uses int. (casadi.external, which breaks on int,
+#: casadi#2616, is not used: modelgen.compiled loads the code through ctypes.)
+CASADI_INT = "int"
 CODEGEN_OPTIONS = {"with_header": True, "avoid_stack": True, "casadi_int": CASADI_INT,
                    "verbose": False}
 

@@ -89,10 +89,10 @@ class CompiledFunction:
         fn.restype = ctypes.c_int
         fn.argtypes = [ctypes.POINTER(ctypes.POINTER(ctypes.c_double)),
                        ctypes.POINTER(ctypes.POINTER(ctypes.c_double)),
-                       ctypes.POINTER(ctypes.c_longlong),
+                       ctypes.POINTER(ctypes.c_int),
                        ctypes.POINTER(ctypes.c_double), ctypes.c_int]
         self._fn = fn
-        sz = [ctypes.c_longlong() for _ in range(4)]
+        sz = [ctypes.c_int() for _ in range(4)]
         work = getattr(lib, self.c_name + "_work")
         work.restype = ctypes.c_int
         if work(*[ctypes.byref(s) for s in sz]) != 0:
@@ -107,7 +107,7 @@ class CompiledFunction:
             self._arg[i] = b.ctypes.data_as(dptr)
         for i, b in enumerate(self.out_buf):
             self._res[i] = b.ctypes.data_as(dptr)
-        self._iw = (ctypes.c_longlong * max(sz_iw, 1))()
+        self._iw = (ctypes.c_int * max(sz_iw, 1))()
         self._w = (ctypes.c_double * max(sz_w, 1))()
 
     def bind_input(self, i: int, array: np.ndarray) -> None:
@@ -154,7 +154,7 @@ class CompiledModel:
         self.library_path = Path(library) if library else build_library(generated, build_dir)
         self._lib = ctypes.CDLL(str(self.library_path))
         int_size = getattr(self._lib, "stewart_casadi_int_size")
-        if int_size() != ctypes.sizeof(ctypes.c_longlong):
+        if int_size() != ctypes.sizeof(ctypes.c_int):   # casadi_int is int
             raise RuntimeError("generated code was built with an unexpected casadi_int")
         self.functions = {}
         for entry in self.manifest["functions"]:
