@@ -1,9 +1,11 @@
 # C runtime: the controller library on the generated model, its tools and tests.
 #   host:  cmake -S runtime_c -B build/runtime_c/host && cmake --build build/runtime_c/host
 #   myRIO: cmake -S runtime_c -B build/runtime_c/myrio \
-#            -DCMAKE_TOOLCHAIN_FILE=runtime_c/cmake/myrio-toolchain.cmake
+#            -DCMAKE_TOOLCHAIN_FILE="$PWD/runtime_c/cmake/myrio-toolchain.cmake"
+#   install: cmake --install build/runtime_c/host --prefix DIR   (see README.md)
 cmake_minimum_required(VERSION 3.16)
-project(stewart_controller VERSION 1.0 LANGUAGES C)
+# VERSION's major is the API version (STEWART_CONTROLLER_API_VERSION) and the soname's
+project(stewart_controller VERSION 2.0 LANGUAGES C)
 
 option(STEWART_SANITIZE "Build with -fsanitize=address,undefined" OFF)
 option(STEWART_BUILD_TESTS "Build the unit tests and register them with ctest" ON)
@@ -33,6 +35,19 @@ foreach(f stewart.c stewart.h stewart_params.h)
   endif()
 endforeach()
 
+include(GNUInstallDirs)
+include(CMakePackageConfigHelpers)
+
+# The public headers as consumers see them, <stewart/...>: the generated
+# stewart_params.h is copied beside the API header (configure_file reruns
+# CMake when it changes), so that CasADi's stewart.h stays private.
+set(STEWART_PUBLIC_INCLUDE "${CMAKE_CURRENT_BINARY_DIR}/include")
+configure_file("${STEWART_GENERATED_DIR}/stewart_params.h"
+               "${STEWART_PUBLIC_INCLUDE}/stewart/stewart_params.h" COPYONLY)
+file(STRINGS "${STEWART_GENERATED_DIR}/stewart_params.h" STEWART_PARAMS_SHA256
+     REGEX "^#define STEWART_PARAMS_SHA256 ")
+string(REGEX REPLACE ".*\"([0-9a-f]+)\".*" "\\1" STEWART_PARAMS_SHA256 "${STEWART_PARAMS_SHA256}")
+
 # CasADi's generated functions keep unused arguments (mem, iw) in their
 # signatures, and its inlined ldl solve declares a local w beside the work
 # argument w: the two warnings are off for that file only.
@@ -41,23 +56,43 @@ set_source_files_properties("${STEWART_GENERATED_DIR}/stewart.c" PROPERTIES
 set(STEWART_SOURCES src/stewart_controller.c
                     "${STEWART_GENERATED_DIR}/stewart.c")
 
+# One object per function and data item, hidden unless marked STEWART_API:
+# the shared library's linker then drops the generated functions the
+# controller does not call (--gc-sections), and exports the API alone.
 add_library(stewart_objects OBJECT ${STEWART_SOURCES})
-target_include_directories(stewart_objects PUBLIC include "${STEWART_GENERATED_DIR}" PRIVATE src)
+set_target_properties(stewart_objects PROPERTIES C_VISIBILITY_PRESET hidden)
+target_compile_options(stewart_objects PRIVATE -ffunction-sections -fdata-sections)
+target_include_directories(stewart_objects
+  PUBLIC "$<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/include>"
+         "$<BUILD_INTERFACE:${STEWART_PUBLIC_INCLUDE}>"
+  PRIVATE src "${STEWART_GENERATED_DIR}")
 
 add_library(stewart_controller SHARED $<TARGET_OBJECTS:stewart_objects>)
 add_library(stewart_controller_static STATIC $<TARGET_OBJECTS:stewart_objects>)
-set_target_properties(stewart_controller_static PROPERTIES OUTPUT_NAME stewart_controller)
+target_link_options(stewart_controller PRIVATE -Wl,--gc-sections)
+target_link_libraries(stewart_controller PRIVATE m)
+target_link_libraries(stewart_controller_static PUBLIC m)
 foreach(t stewart_controller stewart_controller_static)
-  target_include_directories(${t} PUBLIC include "${STEWART_GENERATED_DIR}")
-  target_link_libraries(${t} PUBLIC m)
+  target_include_directories(${t} PUBLIC
+    "$<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/include>"
+    "$<BUILD_INTERFACE:${STEWART_PUBLIC_INCLUDE}>"
+    "$<INSTALL_INTERFACE:${CMAKE_INSTALL_INCLUDEDIR}>")
 endforeach()
 set_target_properties(stewart_controller PROPERTIES VERSION ${PROJECT_VERSION}
-                      SOVERSION ${PROJECT_VERSION_MAJOR})
+                      SOVERSION ${PROJECT_VERSION_MAJOR} EXPORT_NAME controller)
+set_target_properties(stewart_controller_static PROPERTIES OUTPUT_NAME stewart_controller
+                      EXPORT_NAME controller_static)
+# The same names as the installed package's, for add_subdirectory(runtime_c).
+add_library(stewart::controller ALIAS stewart_controller)
+add_library(stewart::controller_static ALIAS stewart_controller_static)
 
+# Tools and tests link the static library, which holds every generated
+# function; tests and benchmark call one (stewart_measurement) themselves.
 add_executable(stewart_replay tools/stewart_replay.c)
 target_link_libraries(stewart_replay PRIVATE stewart_controller_static)
 
 add_executable(stewart_bench bench/bench_step.c)
+target_include_directories(stewart_bench PRIVATE "${STEWART_GENERATED_DIR}")
 target_link_libraries(stewart_bench PRIVATE stewart_controller_static)
 
 # On the target the tools link statically: they then run on any NI Linux
@@ -69,19 +104,45 @@ if(CMAKE_CROSSCOMPILING)
 endif()
 
 add_executable(stewart_hover_example examples/hover.c)
-target_link_libraries(stewart_hover_example PRIVATE stewart_controller)
+target_link_libraries(stewart_hover_example PRIVATE stewart::controller m)
 
 if(STEWART_BUILD_TESTS)
   enable_testing()
   foreach(t test_linalg test_controller)
     add_executable(${t} tests/${t}.c)
-    target_include_directories(${t} PRIVATE src)
+    target_include_directories(${t} PRIVATE src "${STEWART_GENERATED_DIR}")
     target_link_libraries(${t} PRIVATE stewart_controller_static)
     add_test(NAME ${t} COMMAND ${t})
   endforeach()
   add_test(NAME hover_example COMMAND stewart_hover_example)
 endif()
 
-install(TARGETS stewart_controller stewart_controller_static stewart_replay)
-install(FILES include/stewart_controller.h "${STEWART_GENERATED_DIR}/stewart.h"
-              "${STEWART_GENERATED_DIR}/stewart_params.h" DESTINATION include)
+# Installed: the libraries, <stewart/stewart_controller.h> and
+# <stewart/stewart_params.h>, a CMake package (find_package(stewart_controller)
+# -> stewart::controller, stewart::controller_static), a relocatable
+# pkg-config file, and stewart_replay.
+set(STEWART_CMAKE_DIR "${CMAKE_INSTALL_LIBDIR}/cmake/stewart_controller")
+install(TARGETS stewart_controller stewart_controller_static EXPORT stewart_controller_targets
+        ARCHIVE DESTINATION "${CMAKE_INSTALL_LIBDIR}"
+        LIBRARY DESTINATION "${CMAKE_INSTALL_LIBDIR}"
+        RUNTIME DESTINATION "${CMAKE_INSTALL_BINDIR}")
+install(TARGETS stewart_replay RUNTIME DESTINATION "${CMAKE_INSTALL_BINDIR}")
+install(FILES include/stewart/stewart_controller.h
+              "${STEWART_PUBLIC_INCLUDE}/stewart/stewart_params.h"
+        DESTINATION "${CMAKE_INSTALL_INCLUDEDIR}/stewart")
+install(EXPORT stewart_controller_targets NAMESPACE stewart::
+        FILE stewart_controllerTargets.cmake DESTINATION "${STEWART_CMAKE_DIR}")
+configure_package_config_file(cmake/stewart_controllerConfig.cmake.in
+  "${CMAKE_CURRENT_BINARY_DIR}/stewart_controllerConfig.cmake"
+  INSTALL_DESTINATION "${STEWART_CMAKE_DIR}")
+write_basic_package_version_file("${CMAKE_CURRENT_BINARY_DIR}/stewart_controllerConfigVersion.cmake"
+  COMPATIBILITY SameMajorVersion)
+install(FILES "${CMAKE_CURRENT_BINARY_DIR}/stewart_controllerConfig.cmake"
+              "${CMAKE_CURRENT_BINARY_DIR}/stewart_controllerConfigVersion.cmake"
+        DESTINATION "${STEWART_CMAKE_DIR}")
+file(RELATIVE_PATH STEWART_PC_PREFIX_FROM_PCDIR "/p/${CMAKE_INSTALL_LIBDIR}/pkgconfig" "/p")
+string(REGEX REPLACE "/$" "" STEWART_PC_PREFIX_FROM_PCDIR "${STEWART_PC_PREFIX_FROM_PCDIR}")
+configure_file(cmake/stewart_controller.pc.in
+               "${CMAKE_CURRENT_BINARY_DIR}/stewart_controller.pc" @ONLY)
+install(FILES "${CMAKE_CURRENT_BINARY_DIR}/stewart_controller.pc"
+        DESTINATION "${CMAKE_INSTALL_LIBDIR}/pkgconfig")

@@ -246,7 +246,7 @@ def test_c_controller_refuses_options_it_does_not_have(params, compiled):
 
 def test_ctypes_binding_reports_status_and_keeps_forces_finite(params, compiled, host_build):
     ctrl = CController("default", host_build / "libstewart_controller.so")
-    assert ctrl.api_version == 1
+    assert ctrl.api_version == 2
     xi = np.concatenate([params.home_pose, np.zeros(6)])
     y = compiled.measurement(xi)
     z6 = np.zeros(6)
@@ -295,7 +295,7 @@ def test_parameter_change_reaches_the_c_controller(params, tmp_path):
     def hover_forces(generated, out=None):
         out = build("host", generated, out=out)
         line = subprocess.run([str(out / "stewart_hover_example")], capture_output=True,
-                              text=True, check=True).stdout
+                              text=True, check=True).stdout.splitlines()[0]
         return np.array([float(v) for v in line.split(":")[1].split()])
 
     heavier = params.replace(platform_mass=params.platform_mass + 0.2)

@@ -14,7 +14,9 @@
 #include <string.h>
 #include <time.h>
 
-#include "stewart_controller.h"
+#include <stewart/stewart_controller.h>
+
+#include "stewart.h"      /* the generated model: measurements of the reference */
 
 #define BATCH 100
 
@@ -73,7 +75,7 @@ int main(int argc, char **argv)
     double w[stewart_measurement_SZ_W];
     const casadi_real *arg[stewart_measurement_SZ_ARG];
     casadi_real *res[stewart_measurement_SZ_RES];
-    casadi_int iw[1];
+    casadi_int iw[stewart_measurement_SZ_IW + 1];
     for (int k = 0; k < BATCH; ++k) {
         double xi[12];
         reference_at(k * STEWART_SAMPLE_TIME, qr[k], qdr[k], qddr[k]);

@@ -1,8 +1,10 @@
 # Cross-compiling for the NI myRIO-1900 (Xilinx Zynq-7010: ARM Cortex-A9 with
 # VFPv3, NI Linux Real-Time, soft-float calling convention with hardware FP):
 #   apt-get install gcc-arm-linux-gnueabi qemu-user
-#   cmake -S runtime_c -B build/runtime_c/myrio -DCMAKE_TOOLCHAIN_FILE=runtime_c/cmake/myrio-toolchain.cmake
+#   cmake -S runtime_c -B build/runtime_c/myrio \
+#         -DCMAKE_TOOLCHAIN_FILE="$PWD/runtime_c/cmake/myrio-toolchain.cmake"
 #   cmake --build build/runtime_c/myrio && ctest --test-dir build/runtime_c/myrio
+# (an absolute path: CMake resolves a relative one against the build folder).
 # ctest then runs the ARM test programs under qemu-arm.
 set(CMAKE_SYSTEM_NAME Linux)
 set(CMAKE_SYSTEM_PROCESSOR arm)

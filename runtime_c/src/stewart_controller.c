@@ -1,11 +1,12 @@
 /* EKF (Algorithm 1 of the paper, Joseph-form update, Cholesky solve) and
  * feedback-linearizing LQR on the generated model functions. The same
  * algorithm as runtime_py/sim.py; see stewart_controller.h for the API. */
-#include "stewart_controller.h"
+#include <stewart/stewart_controller.h>
 
 #include <math.h>
 #include <string.h>
 
+#include "stewart.h"           /* generated model functions: private to the library */
 #include "stewart_linalg.h"
 
 #define NQ STEWART_NQ
@@ -17,10 +18,18 @@
 
 /* compile-time checks (C99 has no static_assert) */
 typedef char check_dims_[(NX == 2 * NQ && NY == NX && NL == NQ) ? 1 : -1];
-typedef char check_work_iw_[(stewart_dynamics_terms_SZ_IW == 0 && stewart_fk_newton_SZ_IW == 0 &&
-                             stewart_measurement_SZ_IW == 0 &&
-                             stewart_measurement_jacobian_SZ_IW == 0 &&
-                             stewart_leg_lengths_SZ_IW == 0) ? 1 : -1];
+/* The public struct is sized by the generated STEWART_CTRL_WORK_* macros; each
+ * generated function called here must fit them (a function added here must be
+ * added to modelgen.codegen.CONTROLLER_FUNCTIONS too, or this fails). */
+#define FITS_(f) (f##_SZ_ARG <= STEWART_CTRL_WORK_ARG && f##_SZ_RES <= STEWART_CTRL_WORK_RES && \
+                  f##_SZ_IW <= STEWART_CTRL_WORK_IW && f##_SZ_W <= STEWART_CTRL_WORK_W)
+typedef char check_work_sizes_[(FITS_(stewart_fk_newton) && FITS_(stewart_measurement) &&
+                                FITS_(stewart_measurement_jacobian) &&
+                                FITS_(stewart_dynamics_terms) && FITS_(stewart_leg_lengths))
+                               ? 1 : -1];
+typedef char check_casadi_types_[(sizeof(casadi_int) == sizeof(int) &&
+                                  sizeof(casadi_real) == sizeof(double)) ? 1 : -1];
+typedef char check_sha256_[(sizeof STEWART_PARAMS_SHA256 == 65) ? 1 : -1];
 
 /* One mode's constant tables, all from the generated stewart_params.h. */
 typedef struct tuning {
@@ -105,6 +114,14 @@ int32_t stewart_controller_api_version(int32_t *version)
 {
     if (!version) return STEWART_ERR_NULL_POINTER;
     *version = STEWART_CONTROLLER_API_VERSION;
+    return STEWART_OK;
+}
+
+int32_t stewart_controller_params_sha256(char *out, int32_t size)
+{
+    if (!out) return STEWART_ERR_NULL_POINTER;
+    if (size < (int32_t)sizeof STEWART_PARAMS_SHA256) return STEWART_ERR_MEMORY;
+    memcpy(out, STEWART_PARAMS_SHA256, sizeof STEWART_PARAMS_SHA256);
     return STEWART_OK;
 }
 
@@ -435,7 +452,7 @@ const char *stewart_status_message(int32_t status)
     case STEWART_OK: return "ok";
     case STEWART_ERR_NULL_POINTER: return "a pointer argument is NULL";
     case STEWART_ERR_NOT_INITIALIZED: return "controller memory not initialized by stewart_controller_init";
-    case STEWART_ERR_MEMORY: return "controller memory too small or not aligned for double";
+    case STEWART_ERR_MEMORY: return "memory too small, or controller memory not aligned for double";
     case STEWART_ERR_BAD_MODE: return "unknown controller mode";
     case STEWART_ERR_MEASUREMENT_NONFINITE: return "measurement is NaN or infinite: rejected";
     case STEWART_ERR_MEASUREMENT_RANGE: return "measurement outside its plausibility limits: rejected";

@@ -3,8 +3,10 @@
 #include <stdlib.h>
 #include <string.h>
 
+#include <stewart/stewart_controller.h>
+
 #include "check.h"
-#include "stewart_controller.h"
+#include "stewart.h"      /* the generated model: measurements of a known state */
 
 static const double ZERO6[6] = {0, 0, 0, 0, 0, 0};
 
@@ -14,7 +16,7 @@ static void measure(const double *xi, double *y)
     double w[stewart_measurement_SZ_W];
     const casadi_real *arg[stewart_measurement_SZ_ARG] = {xi};
     casadi_real *res[stewart_measurement_SZ_RES] = {y};
-    casadi_int iw[1];
+    casadi_int iw[stewart_measurement_SZ_IW + 1];
     stewart_measurement(arg, res, iw, w, 0);
 }
 
@@ -47,6 +49,14 @@ static void test_init(void)
     CHECK_STATUS(stewart_controller_api_version(&version), STEWART_OK);
     CHECK(version == STEWART_CONTROLLER_API_VERSION);
     CHECK_STATUS(stewart_controller_api_version(NULL), STEWART_ERR_NULL_POINTER);
+    char sha[66];
+    memset(sha, 'x', sizeof sha);
+    CHECK_STATUS(stewart_controller_params_sha256(NULL, 65), STEWART_ERR_NULL_POINTER);
+    CHECK_STATUS(stewart_controller_params_sha256(sha, 64), STEWART_ERR_MEMORY);
+    CHECK(sha[0] == 'x');                                  /* nothing written */
+    CHECK_STATUS(stewart_controller_params_sha256(sha, 65), STEWART_OK);
+    CHECK(strlen(sha) == 64 && !strcmp(sha, STEWART_PARAMS_SHA256) && sha[65] == 'x');
+    for (int i = 0; i < 64; ++i) CHECK((sha[i] >= '0' && sha[i] <= '9') || (sha[i] >= 'a' && sha[i] <= 'f'));
     CHECK_STATUS(stewart_controller_size(&bytes, &doubles), STEWART_OK);
     CHECK(bytes == (int32_t)sizeof(stewart_controller));
     CHECK(doubles * (int32_t)sizeof(double) >= bytes && (doubles - 1) * (int32_t)sizeof(double) < bytes);

@@ -16,7 +16,7 @@
 #include <stdlib.h>
 #include <string.h>
 
-#include "stewart_controller.h"
+#include <stewart/stewart_controller.h>
 
 #define MAX_LINE 65536
 #define MAX_FIELDS 1024

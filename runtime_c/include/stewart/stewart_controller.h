@@ -15,8 +15,12 @@
  *   P        (144) its covariance, column-major 12 x 12
  *
  * Every function but stewart_status_message (which decodes one) returns a
- * stewart_status. Whatever the status, stewart_controller_step writes finite forces (unless `forces` itself is NULL): see
- * the status list for what the controller does with each kind of bad input.
+ * stewart_status. Whatever the status, stewart_controller_step writes finite
+ * forces (unless `forces` itself is NULL): see the status list for what the
+ * controller does with each kind of bad input.
+ *
+ * Include it as <stewart/stewart_controller.h>; the generated
+ * <stewart/stewart_params.h> is installed beside it.
  */
 #ifndef STEWART_CONTROLLER_H
 #define STEWART_CONTROLLER_H
@@ -24,14 +28,22 @@
 #include <stddef.h>
 #include <stdint.h>
 
-#include "stewart.h"          /* generated: work sizes of the model functions */
-#include "stewart_params.h"   /* generated: dimensions, limits, gains */
+/* generated: dimensions, limits, gains, work sizes (plain C: no model functions) */
+#include <stewart/stewart_params.h>
 
 #ifdef __cplusplus
 extern "C" {
 #endif
 
-#define STEWART_CONTROLLER_API_VERSION 1
+/* 2: stewart_controller_params_sha256; the header no longer includes stewart.h */
+#define STEWART_CONTROLLER_API_VERSION 2
+
+/* The library's functions; everything else in it is hidden (-fvisibility=hidden). */
+#if defined(__GNUC__)
+#define STEWART_API __attribute__((visibility("default")))
+#else
+#define STEWART_API
+#endif
 
 /* Plausibility limits of a measurement, beyond which it is rejected. */
 #define STEWART_LEG_LENGTH_MARGIN 0.005      /* m beyond the leg-length limits */
@@ -50,7 +62,7 @@ typedef enum stewart_status {
      * overwritten). Nothing is changed; forces = the home holding forces. */
     STEWART_ERR_NOT_INITIALIZED = 2,
     /* init: the memory is smaller than stewart_controller_size gives or not
-     * aligned for double. */
+     * aligned for double; params_sha256: the buffer holds under 65 chars. */
     STEWART_ERR_MEMORY = 3,
     /* init: unknown mode. */
     STEWART_ERR_BAD_MODE = 4,
@@ -97,8 +109,9 @@ typedef enum stewart_mode {
     STEWART_MODE_PAPER = 1
 } stewart_mode;
 
-/* STEWART_CTRL_WORK_{ARG,RES,IW,W}: generated into stewart_params.h */
-/* scratch of the controller's own linear algebra (checked at compile time) */
+/* Work memory: STEWART_CTRL_WORK_{ARG,RES,IW,W} (the generated functions') come
+ * from stewart_params.h; this is the scratch of the controller's own linear
+ * algebra (checked at compile time). */
 #define STEWART_CTRL_WORK_DOUBLES (12 * STEWART_NX * STEWART_NX)
 
 /* The controller. Its fields are private: read it through the functions below. */
@@ -119,50 +132,60 @@ typedef struct stewart_controller {
     double work[STEWART_CTRL_WORK_DOUBLES];
     const double *work_arg[STEWART_CTRL_WORK_ARG];
     double *work_res[STEWART_CTRL_WORK_RES];
-    casadi_int work_iw[1];       /* the generated functions use no integer work */
+    /* the generated code's casadi_int is int (checked in stewart_controller.c) */
+    int work_iw[STEWART_CTRL_WORK_IW > 0 ? STEWART_CTRL_WORK_IW : 1];
 } stewart_controller;
 
 /* The API version the library was built with (STEWART_CONTROLLER_API_VERSION). */
-int32_t stewart_controller_api_version(int32_t *version);
+STEWART_API int32_t stewart_controller_api_version(int32_t *version);
 
 /* The memory one controller needs: in bytes, and in doubles (the length of a
  * LabVIEW DBL array). Either pointer may be NULL, not both. */
-int32_t stewart_controller_size(int32_t *bytes, int32_t *doubles);
+STEWART_API int32_t stewart_controller_size(int32_t *bytes, int32_t *doubles);
 
 /* Set up a controller in `memory` (`size` bytes, aligned for double) in the
  * given mode. It then waits for its first measurement. */
-int32_t stewart_controller_init(void *memory, int32_t size, int32_t mode);
+STEWART_API int32_t stewart_controller_init(void *memory, int32_t size, int32_t mode);
 
 /* Forget the estimate: the next step initializes from its measurement again. */
-int32_t stewart_controller_reset(stewart_controller *ctrl);
+STEWART_API int32_t stewart_controller_reset(stewart_controller *ctrl);
 
 /* Turn the acceleration feed-forward on (1) or off (0); init sets it on in
  * the default mode and off in the paper's. */
-int32_t stewart_controller_set_feedforward(stewart_controller *ctrl, int32_t enabled);
+STEWART_API int32_t stewart_controller_set_feedforward(stewart_controller *ctrl,
+                                                       int32_t enabled);
 
 /* Replace the estimate and its covariance (an external initialization, or a
  * known pose at start-up). Both must be finite and P exactly symmetric with a
  * non-negative diagonal (else STEWART_ERR_NUMERIC or STEWART_ERR_ESTIMATOR,
  * and nothing changes). The controller counts as started afterwards. */
-int32_t stewart_controller_set_estimate(stewart_controller *ctrl, const double xi_hat[12],
-                                        const double P[144]);
+STEWART_API int32_t stewart_controller_set_estimate(stewart_controller *ctrl,
+                                                    const double xi_hat[12], const double P[144]);
 
 /* One sample: EKF predict and update with y (on the first call, or after
  * reset: forward kinematics of the leg lengths, at rest, with the initial
  * covariance), then u = qdd_des - K (xi_hat - xi_des) (qdd_des only with
  * feed-forward), F = J^-T (M u + h) at the estimate, saturated to the force
  * limits. Writes the six leg forces to `forces`. */
-int32_t stewart_controller_step(stewart_controller *ctrl, const double y[12],
-                                const double q_des[6], const double qd_des[6],
-                                const double qdd_des[6], double forces[6]);
+STEWART_API int32_t stewart_controller_step(stewart_controller *ctrl, const double y[12],
+                                            const double q_des[6], const double qd_des[6],
+                                            const double qdd_des[6], double forces[6]);
+
+/* The sha256 of the parameter file the library was generated from
+ * (STEWART_PARAMS_SHA256): 64 lowercase hex digits and a NUL into `out`, which
+ * holds `size` >= 65 chars (else STEWART_ERR_MEMORY, and nothing is written). */
+STEWART_API int32_t stewart_controller_params_sha256(char *out, int32_t size);
 
 /* Read-outs: the state estimate, its covariance, the last good forces. */
-int32_t stewart_controller_estimate(const stewart_controller *ctrl, double xi_hat[12]);
-int32_t stewart_controller_covariance(const stewart_controller *ctrl, double P[144]);
-int32_t stewart_controller_forces(const stewart_controller *ctrl, double forces[6]);
+STEWART_API int32_t stewart_controller_estimate(const stewart_controller *ctrl,
+                                               double xi_hat[12]);
+STEWART_API int32_t stewart_controller_covariance(const stewart_controller *ctrl,
+                                                 double P[144]);
+STEWART_API int32_t stewart_controller_forces(const stewart_controller *ctrl,
+                                             double forces[6]);
 
 /* A short English description of a status code (never NULL). */
-const char *stewart_status_message(int32_t status);
+STEWART_API const char *stewart_status_message(int32_t status);
 
 #ifdef __cplusplus
 }
