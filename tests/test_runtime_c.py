@@ -86,12 +86,46 @@ def logs(params, compiled, tmp_path_factory):
     return runs
 
 
+#: the verdict line of stewart_replay
+VERDICT = re.compile(r"replay: (PASS|FAIL) max relative difference F (\S+), xi_hat (\S+) "
+                     r"\(tolerance (\S+)\)\n")
+
+
+def _provenance_line(params, **changes):
+    """The provenance comment the Python runtime writes before the header row."""
+    items = {"version": "0.1.0", "params_sha256": params.sha256, "mode": "default", "seed": "0",
+             "noise_scale": "1", "controller": "python", "fl_at_true_state": "0",
+             "feedforward": "1", "velocity_reference": "paper"}
+    items.update(changes)
+    return ("# stewart-codegen provenance: "
+            + " ".join(f"{k}={v}" for k, v in items.items() if v is not None) + "\n")
+
+
+@pytest.fixture(scope="session")
+def logs_with_provenance(logs, params, tmp_path_factory):
+    """The logs with the provenance line of their mode prepended."""
+    out = tmp_path_factory.mktemp("prov")
+    runs = {}
+    for key, log in logs.items():
+        mode = {"mode": "paper", "feedforward": "0"} if key.endswith("paper") else {}
+        runs[key] = out / f"{key}.csv"
+        runs[key].write_text(_provenance_line(params, **mode) + Path(log).read_text())
+    return runs
+
+
 def _replay(binary, log, paper, emulator=()):
     with open(log) as fh:
         proc = subprocess.run([*emulator, str(binary)] + (["--paper"] if paper else []),
                               stdin=fh, capture_output=True, text=True)
     assert proc.returncode == 0, proc.stderr
     return proc
+
+
+def _verdict(stderr):
+    """(PASS or FAIL, max relative difference of F, of xi_hat, tolerance)."""
+    m = VERDICT.search(stderr)
+    assert m, stderr
+    return m.group(1), float(m.group(2)), float(m.group(3)), float(m.group(4))
 
 
 def _parity(log, replay_stdout):
@@ -109,29 +143,119 @@ def _parity(log, replay_stdout):
     return worst
 
 
-@pytest.mark.parametrize("key", ["step", "dancing", "step-paper"])
-def test_host_replay_matches_python_runtime(key, logs, host_build):
-    proc = _replay(host_build / "stewart_replay", logs[key], key.endswith("paper"))
-    assert proc.stderr == ""           # every step returned STEWART_OK
-    worst = _parity(logs[key], proc.stdout)
-    print(f"\nhost replay of {key}: max relative difference to the Python runtime {worst:.2e}")
+def _check_replay(proc, log, label):
+    """Every step STEWART_OK, and the tool's own verdict: PASS, with the figures
+    this test computes from its output."""
+    assert VERDICT.fullmatch(proc.stderr), proc.stderr     # nothing else on stderr
+    verdict, rel_f, rel_xi, tol = _verdict(proc.stderr)
+    worst = _parity(log, proc.stdout)
+    print(f"\n{label}: max relative difference to the Python runtime {worst:.2e}")
     assert worst < PARITY_TOLERANCE
+    assert verdict == "PASS" and tol == PARITY_TOLERANCE
+    assert max(rel_f, rel_xi) == pytest.approx(worst, rel=0.06)   # printed with 2 digits
 
 
 @pytest.mark.parametrize("key", ["step", "dancing", "step-paper"])
-def test_arm_replay_under_qemu_matches_python_runtime(key, logs, myrio_build):
-    proc = _replay(myrio_build / "stewart_replay", logs[key], key.endswith("paper"),
-                   emulator=("qemu-arm", "-L", ARM_SYSROOT))
-    assert proc.stderr == ""
-    worst = _parity(logs[key], proc.stdout)
-    print(f"\nqemu-arm replay of {key}: max relative difference to the Python runtime {worst:.2e}")
-    assert worst < PARITY_TOLERANCE
+def test_host_replay_matches_python_runtime(key, logs, logs_with_provenance, host_build):
+    proc = _replay(host_build / "stewart_replay", logs_with_provenance[key],
+                   key.endswith("paper"))
+    _check_replay(proc, logs[key], f"host replay of {key}")
 
 
-def test_sanitized_replay_is_clean(logs, sanitized_build):
-    proc = _replay(sanitized_build / "stewart_replay", logs["dancing"], False)
-    assert proc.stderr == ""
-    assert _parity(logs["dancing"], proc.stdout) < PARITY_TOLERANCE
+@pytest.mark.parametrize("key", ["step", "dancing", "step-paper"])
+def test_arm_replay_under_qemu_matches_python_runtime(key, logs, logs_with_provenance,
+                                                      myrio_build):
+    proc = _replay(myrio_build / "stewart_replay", logs_with_provenance[key],
+                   key.endswith("paper"), emulator=("qemu-arm", "-L", ARM_SYSROOT))
+    _check_replay(proc, logs[key], f"qemu-arm replay of {key}")
+
+
+def test_sanitized_replay_is_clean(logs, logs_with_provenance, sanitized_build):
+    proc = _replay(sanitized_build / "stewart_replay", logs_with_provenance["dancing"], False)
+    _check_replay(proc, logs["dancing"], "sanitized replay of dancing")
+
+
+# ---- replay provenance and verdict --------------------------------------------
+
+def _replay_with(exe, params, log, *args, **provenance):
+    text = _provenance_line(params, **provenance) + Path(log).read_text()
+    return subprocess.run([str(exe), *args], input=text, capture_output=True, text=True)
+
+
+def test_replay_refuses_a_log_of_other_parameters(params, logs, host_build):
+    exe = host_build / "stewart_replay"
+    other = "0" * 64
+    proc = _replay_with(exe, params, logs["step"], params_sha256=other)
+    assert proc.returncode == 2 and proc.stdout == ""
+    assert proc.stderr.count("\n") == 1                    # one line
+    assert other in proc.stderr and params.sha256 in proc.stderr
+    assert _replay_with(exe, params, logs["step"]).returncode == 0      # the same, right sha
+
+
+def test_replay_refuses_a_log_of_another_mode(params, logs, host_build):
+    exe = host_build / "stewart_replay"
+    proc = _replay_with(exe, params, logs["step"], "--paper")       # log: default mode
+    assert proc.returncode == 2
+    assert "the log was run in mode default, the replay is in mode paper" in proc.stderr
+    proc = _replay_with(exe, params, logs["step-paper"], mode="paper", feedforward="0")
+    assert proc.returncode == 2 and "(add --paper)" in proc.stderr
+    proc = _replay_with(exe, params, logs["step-paper"], "--paper", mode="paper",
+                        feedforward="0")
+    assert proc.returncode == 0, proc.stderr
+
+
+@pytest.mark.parametrize("setting", [{"fl_at_true_state": "1"}, {"feedforward": "0"},
+                                     {"velocity_reference": "zero"}])
+def test_replay_refuses_controller_settings_it_does_not_have(setting, params, logs, host_build):
+    proc = _replay_with(host_build / "stewart_replay", params, logs["step"], **setting)
+    assert proc.returncode == 2 and proc.stdout == ""
+    (key, value), = setting.items()
+    assert (f"cannot replay: the log's controller settings ({key}={value}) are not the C "
+            "controller's") in proc.stderr
+
+
+def test_replay_accepts_any_key_order_and_unknown_keys(params, logs, host_build):
+    line = _provenance_line(params, future_key="x").split(": ", 1)[1].split()
+    text = ("# stewart-codegen provenance: " + " ".join(reversed(line)) + "\n"
+            + Path(logs["step"]).read_text())
+    proc = subprocess.run([str(host_build / "stewart_replay")], input=text,
+                          capture_output=True, text=True)
+    assert proc.returncode == 0 and _verdict(proc.stderr)[0] == "PASS", proc.stderr
+    bad = "# stewart-codegen provenance: mode\n" + Path(logs["step"]).read_text()
+    proc = subprocess.run([str(host_build / "stewart_replay")], input=bad,
+                          capture_output=True, text=True)
+    assert proc.returncode == 1 and "'mode' is not key=value" in proc.stderr
+
+
+def test_replay_without_provenance_warns_and_goes_on(logs, host_build):
+    proc = _replay(host_build / "stewart_replay", logs["step"], False)
+    warning, verdict = proc.stderr.splitlines()
+    assert warning.startswith("stewart_replay: warning: the log has no provenance line: "
+                              "cannot check that its parameters")
+    assert "mode" in warning
+    assert verdict.startswith("replay: PASS")
+    assert _parity(logs["step"], proc.stdout) < PARITY_TOLERANCE
+
+
+def test_replay_fails_on_a_tampered_force_column(params, logs, host_build, tmp_path):
+    """One force of one row off by 1 mN: the verdict is FAIL, exit status 1;
+    the output is still complete."""
+    lines = Path(logs["step"]).read_text().splitlines(keepends=True)
+    c = lines[0].strip().split(",").index("F_3")
+    fields = lines[300].rstrip("\n").split(",")
+    fields[c] = repr(float(fields[c]) + 1e-3)
+    lines[300] = ",".join(fields) + "\n"
+    tampered = tmp_path / "tampered.csv"
+    tampered.write_text("".join(lines))
+    exe = host_build / "stewart_replay"
+    proc = _replay_with(exe, params, tampered)
+    assert proc.returncode == 1
+    verdict, rel_f, rel_xi, _ = _verdict(proc.stderr)
+    assert verdict == "FAIL" and rel_f > 1e-6 and rel_xi < PARITY_TOLERANCE
+    assert len(proc.stdout.splitlines()) == len(lines)
+    # a tolerance above the difference passes it; a bad tolerance is a usage error
+    assert _replay_with(exe, params, tampered, "--tolerance", "1e-3").returncode == 0
+    assert _replay_with(exe, params, tampered, "--tolerance", "-1").returncode == 2
 
 
 # ---- replay input errors ------------------------------------------------------
@@ -179,8 +303,10 @@ def test_replay_reports_rejected_measurements(logs, host_build):
     fields[cols.index("y_4")] = "nan"
     text = "".join([lines[0], lines[1], ",".join(fields) + "\n", lines[3]])
     proc = _replay_text(host_build / "stewart_replay", text)
-    assert proc.returncode == 0
+    assert proc.returncode == 1           # the replay's estimate now differs from the log's
     assert "line 3 (t = 0.01 s): status 5: measurement is NaN or infinite" in proc.stderr
+    assert "1 of 3 steps did not return STEWART_OK" in proc.stderr
+    assert _verdict(proc.stderr)[0] == "FAIL"
     rows = [list(map(float, ln.split(","))) for ln in proc.stdout.strip().splitlines()[1:]]
     assert len(rows) == 3 and np.all(np.isfinite(rows))
     assert rows[1][1:7] == rows[0][1:7]              # the last good forces are held

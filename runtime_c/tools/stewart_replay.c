@@ -1,14 +1,27 @@
 /* stewart_replay: run a recorded or simulated log through the C controller.
  *
- *   stewart_replay [--paper] [--no-feedforward] < timeseries.csv > replay.csv
+ *   stewart_replay [--paper] [--no-feedforward] [--tolerance X] < timeseries.csv > replay.csv
  *
- * Input: CSV with a header row (the simulation's timeseries.csv format); the
- * columns t, y_0..y_11, q_des_0..q_des_5, qd_des_0..qd_des_5 and
- * qdd_des_0..qdd_des_5 are found by name, others are ignored. Rows must be
- * one sample time apart. Output: t, F_0..F_5, xi_hat_0..xi_hat_11 (%.17g), one
- * row per input row. A step that returns a status other than STEWART_OK is
- * reported on standard error (its forces are the controller's fallback).
- * Exit status: 0 done, 1 bad input (the message names the line), 2 usage.
+ * Input: CSV with a header row (the simulation's timeseries.csv format),
+ * optionally preceded by one provenance comment line
+ *   # stewart-codegen provenance: params_sha256=<64 hex> mode=default ...
+ * (space-separated key=value, any order, unknown keys ignored). The columns
+ * t, y_0..y_11, q_des_0..q_des_5, qd_des_0..qd_des_5 and qdd_des_0..qdd_des_5
+ * are found by name, others are ignored. Rows must be one sample time apart.
+ * Output: t, F_0..F_5, xi_hat_0..xi_hat_11 (%.17g), one row per input row. A
+ * step that returns a status other than STEWART_OK is reported on standard
+ * error (its forces are the controller's fallback).
+ *
+ * The provenance line is checked first: a log of other parameters, another
+ * mode or controller settings the C controller does not have is refused
+ * (without the line: a warning). When the log has the columns F_* and
+ * xi_hat_*, the replay's forces and estimates are compared with them (max
+ * |C - log| over each column relative to the column's max |log|) and a line
+ * "replay: PASS|FAIL max relative difference F .., xi_hat .. (tolerance ..)"
+ * goes to standard error.
+ *
+ * Exit status: 0 done (and PASS); 1 bad input (the message names the line) or
+ * FAIL; 2 usage, or a log this controller cannot replay.
  */
 #include <errno.h>
 #include <math.h>
@@ -21,9 +34,28 @@
 #define MAX_LINE 65536
 #define MAX_FIELDS 1024
 #define N_WANTED (1 + 12 + 18)
+#define N_COMPARED (6 + 12)               /* F_0..F_5, xi_hat_0..xi_hat_11 */
+#define PROVENANCE_PREFIX "# stewart-codegen provenance:"
+#define DEFAULT_TOLERANCE 1e-9
+
+enum { EXIT_DONE = 0, EXIT_BAD_INPUT = 1, EXIT_REFUSED = 2 };
 
 static char line[MAX_LINE];
 static char *fields[MAX_FIELDS];
+
+typedef struct options {
+    int mode;                 /* STEWART_MODE_* */
+    int feedforward;          /* effective: the mode's default unless --no-feedforward */
+    double tolerance;
+} options;
+
+/* The provenance keys this tool checks; a value longer than its buffer is
+ * kept truncated (it then differs from every value accepted). */
+typedef struct provenance {
+    int present;
+    char params_sha256[80], mode[16], fl_at_true_state[16], feedforward[16],
+        velocity_reference[32];
+} provenance;
 
 static int split(char *s, char **out, int max)
 {
@@ -50,138 +82,310 @@ static int is_blank(const char *s)
 
 static void usage(FILE *f)
 {
-    fprintf(f, "usage: stewart_replay [--paper] [--no-feedforward] < timeseries.csv > out.csv\n"
+    fprintf(f, "usage: stewart_replay [--paper] [--no-feedforward] [--tolerance X] "
+               "< timeseries.csv > out.csv\n"
                "Replays the measurements and references of a time series (columns t, y_*,\n"
                "q_des_*, qd_des_*, qdd_des_*) through the C controller and writes t, F_0..F_5,\n"
-               "xi_hat_0..xi_hat_11.\n");
+               "xi_hat_0..xi_hat_11; compares them with the log's F_* and xi_hat_* (relative\n"
+               "tolerance X, default %g).\n", DEFAULT_TOLERANCE);
+}
+
+/* 0, or the exit status */
+static int parse_args(int argc, char **argv, options *opt)
+{
+    int no_feedforward = 0;
+    opt->mode = STEWART_MODE_DEFAULT;
+    opt->tolerance = DEFAULT_TOLERANCE;
+    for (int i = 1; i < argc; ++i) {
+        if (!strcmp(argv[i], "--paper")) opt->mode = STEWART_MODE_PAPER;
+        else if (!strcmp(argv[i], "--no-feedforward")) no_feedforward = 1;
+        else if (!strcmp(argv[i], "--tolerance") && i + 1 < argc) {
+            char *end;
+            opt->tolerance = strtod(argv[++i], &end);
+            if (end == argv[i] || *end != '\0' || !(opt->tolerance >= 0.0) ||
+                !isfinite(opt->tolerance)) {
+                fprintf(stderr, "stewart_replay: --tolerance needs a finite number >= 0, not '%s'\n",
+                        argv[i]);
+                return EXIT_REFUSED;
+            }
+        } else if (!strcmp(argv[i], "-h") || !strcmp(argv[i], "--help")) {
+            usage(stdout);
+            return -1;
+        } else {
+            fprintf(stderr, "stewart_replay: unknown argument '%s'\n", argv[i]);
+            usage(stderr);
+            return EXIT_REFUSED;
+        }
+    }
+    /* feed-forward is on in the default mode and off in the paper's (init) */
+    opt->feedforward = (opt->mode == STEWART_MODE_DEFAULT) && !no_feedforward;
+    return 0;
+}
+
+/* Read the key=value pairs of a provenance line (after its prefix). */
+static int parse_provenance(char *s, provenance *p)
+{
+    struct { const char *key; char *dst; size_t size; } keys[] = {
+        {"params_sha256", p->params_sha256, sizeof p->params_sha256},
+        {"mode", p->mode, sizeof p->mode},
+        {"fl_at_true_state", p->fl_at_true_state, sizeof p->fl_at_true_state},
+        {"feedforward", p->feedforward, sizeof p->feedforward},
+        {"velocity_reference", p->velocity_reference, sizeof p->velocity_reference},
+    };
+    memset(p, 0, sizeof *p);
+    p->present = 1;
+    for (char *tok = strtok(s, " \t\r\n"); tok; tok = strtok(NULL, " \t\r\n")) {
+        char *eq = strchr(tok, '=');
+        if (!eq || eq == tok) {
+            fprintf(stderr, "stewart_replay: line 1: provenance item '%s' is not key=value\n", tok);
+            return EXIT_BAD_INPUT;
+        }
+        *eq = '\0';
+        for (size_t k = 0; k < sizeof keys / sizeof keys[0]; ++k)
+            if (!strcmp(tok, keys[k].key)) snprintf(keys[k].dst, keys[k].size, "%s", eq + 1);
+    }
+    return 0;
+}
+
+/* Refuse a log this controller cannot reproduce; 0 or the exit status. */
+static int check_provenance(const provenance *p, const options *opt)
+{
+    char sha[65];
+    if (stewart_controller_params_sha256(sha, (int32_t)sizeof sha) != STEWART_OK)
+        return EXIT_BAD_INPUT;
+    const char *mode = opt->mode == STEWART_MODE_PAPER ? "paper" : "default";
+    if (!p->present) {
+        fprintf(stderr, "stewart_replay: warning: the log has no provenance line: cannot check "
+                        "that its parameters (this controller's: sha256 %s) and mode (%s) are "
+                        "the replay's\n", sha, mode);
+        return 0;
+    }
+    if (!p->params_sha256[0] || !p->mode[0])
+        fprintf(stderr, "stewart_replay: warning: the provenance line names no %s: not checked\n",
+                !p->params_sha256[0] ? "params_sha256" : "mode");
+    if (p->params_sha256[0] && strcmp(p->params_sha256, sha) != 0) {
+        fprintf(stderr, "stewart_replay: the log was made with parameters sha256 %s, this "
+                        "controller was generated from sha256 %s: regenerate and rebuild with "
+                        "the log's parameters\n", p->params_sha256, sha);
+        return EXIT_REFUSED;
+    }
+    if (p->mode[0] && strcmp(p->mode, mode) != 0) {
+        fprintf(stderr, "stewart_replay: the log was run in mode %s, the replay is in mode %s%s\n",
+                p->mode, mode, !strcmp(p->mode, "paper") ? " (add --paper)"
+                               : !strcmp(p->mode, "default") ? " (drop --paper)" : "");
+        return EXIT_REFUSED;
+    }
+    /* the C controller: estimate-based linearization, the mode's feed-forward
+     * (or --no-feedforward), the reference velocity as given */
+    char bad[160] = "";
+    size_t n = 0;
+    const char *ff = opt->feedforward ? "1" : "0";
+    if (p->fl_at_true_state[0] && strcmp(p->fl_at_true_state, "0") != 0)
+        n += (size_t)snprintf(bad + n, sizeof bad - n, "%sfl_at_true_state=%s", n ? ", " : "",
+                              p->fl_at_true_state);
+    if (n < sizeof bad && p->feedforward[0] && strcmp(p->feedforward, ff) != 0)
+        n += (size_t)snprintf(bad + n, sizeof bad - n, "%sfeedforward=%s", n ? ", " : "",
+                              p->feedforward);
+    if (n < sizeof bad && p->velocity_reference[0] && strcmp(p->velocity_reference, "paper") != 0)
+        n += (size_t)snprintf(bad + n, sizeof bad - n, "%svelocity_reference=%s", n ? ", " : "",
+                              p->velocity_reference);
+    if (n) {
+        fprintf(stderr, "stewart_replay: cannot replay: the log's controller settings (%s) are "
+                        "not the C controller's (fl_at_true_state=0, feedforward=%s, "
+                        "velocity_reference=paper)\n", bad, ff);
+        return EXIT_REFUSED;
+    }
+    return 0;
+}
+
+/* Column of `name` in the header, or -1. */
+static int find_column(const char *name, int n_cols)
+{
+    for (int c = 0; c < n_cols; ++c)
+        if (!strcmp(fields[c], name)) return c;
+    return -1;
+}
+
+/* Parse field `s` of column `name` into *v; 0 or the exit status. */
+static int parse_number(const char *s, const char *name, long lineno, double *v)
+{
+    char *end;
+    errno = 0;
+    *v = strtod(s, &end);
+    while (*end == ' ' || *end == '\t') ++end;
+    if (end == s || *end != '\0' || errno == ERANGE) {
+        fprintf(stderr, "stewart_replay: line %ld: column '%s' is not a number: '%s'\n", lineno,
+                name, s);
+        return EXIT_BAD_INPUT;
+    }
+    return 0;
+}
+
+/* "replay: PASS|FAIL ..." on stderr; 0 (PASS) or EXIT_BAD_INPUT (FAIL). */
+static int report_comparison(const double *max_diff, const double *max_abs, double tolerance)
+{
+    double worst[2] = {0.0, 0.0};          /* F, xi_hat */
+    for (int c = 0; c < N_COMPARED; ++c) {
+        const double scale = max_abs[c] > 1e-300 ? max_abs[c] : 1e-300;
+        const double r = max_diff[c] / scale;
+        double *w = &worst[c < 6 ? 0 : 1];
+        if (!(r <= *w)) *w = r;            /* NaN counts as the worst */
+    }
+    const int pass = worst[0] <= tolerance && worst[1] <= tolerance;
+    fprintf(stderr, "replay: %s max relative difference F %.1e, xi_hat %.1e (tolerance %g)\n",
+            pass ? "PASS" : "FAIL", worst[0], worst[1], tolerance);
+    return pass ? 0 : EXIT_BAD_INPUT;
 }
 
 int main(int argc, char **argv)
 {
-    int mode = STEWART_MODE_DEFAULT, feedforward = -1;
-    for (int i = 1; i < argc; ++i) {
-        if (!strcmp(argv[i], "--paper")) mode = STEWART_MODE_PAPER;
-        else if (!strcmp(argv[i], "--no-feedforward")) feedforward = 0;
-        else if (!strcmp(argv[i], "-h") || !strcmp(argv[i], "--help")) { usage(stdout); return 0; }
-        else {
-            fprintf(stderr, "stewart_replay: unknown argument '%s'\n", argv[i]);
-            usage(stderr);
-            return 2;
-        }
-    }
+    options opt;
+    int st = parse_args(argc, argv, &opt);
+    if (st) return st < 0 ? EXIT_DONE : st;
 
     static stewart_controller ctrl;
-    int st = stewart_controller_init(&ctrl, (int32_t)sizeof ctrl, mode);
-    if (st == STEWART_OK && feedforward >= 0) st = stewart_controller_set_feedforward(&ctrl, feedforward);
+    st = stewart_controller_init(&ctrl, (int32_t)sizeof ctrl, opt.mode);
+    if (st == STEWART_OK) st = stewart_controller_set_feedforward(&ctrl, opt.feedforward);
     if (st != STEWART_OK) {
         fprintf(stderr, "stewart_replay: %s\n", stewart_status_message(st));
-        return 1;
+        return EXIT_BAD_INPUT;
     }
 
-    /* header: find the wanted columns by name */
-    char names[N_WANTED][24];
-    int col[N_WANTED];
+    /* the wanted columns by name: inputs, then the log's outputs to compare */
+    char names[N_WANTED][24], cmp_names[N_COMPARED][24];
+    int col[N_WANTED], cmp_col[N_COMPARED];
     int w = 0;
     snprintf(names[w++], sizeof names[0], "t");
     for (int i = 0; i < 12; ++i) snprintf(names[w++], sizeof names[0], "y_%d", i);
     for (int i = 0; i < 6; ++i) snprintf(names[w++], sizeof names[0], "q_des_%d", i);
     for (int i = 0; i < 6; ++i) snprintf(names[w++], sizeof names[0], "qd_des_%d", i);
     for (int i = 0; i < 6; ++i) snprintf(names[w++], sizeof names[0], "qdd_des_%d", i);
+    for (int i = 0; i < 6; ++i) snprintf(cmp_names[i], sizeof cmp_names[0], "F_%d", i);
+    for (int i = 0; i < 12; ++i) snprintf(cmp_names[6 + i], sizeof cmp_names[0], "xi_hat_%d", i);
 
+    long lineno = 1;
+    provenance prov;
+    memset(&prov, 0, sizeof prov);
     if (!fgets(line, sizeof line, stdin)) {
         fprintf(stderr, "stewart_replay: line 1: no header row (empty input)\n");
-        return 1;
+        return EXIT_BAD_INPUT;
     }
+    if (line[0] == '#') {
+        if (strncmp(line, PROVENANCE_PREFIX, strlen(PROVENANCE_PREFIX)) != 0) {
+            fprintf(stderr, "stewart_replay: line 1: a comment line that is not the provenance "
+                            "line '" PROVENANCE_PREFIX " key=value ...'\n");
+            return EXIT_BAD_INPUT;
+        }
+        st = parse_provenance(line + strlen(PROVENANCE_PREFIX), &prov);
+        if (st) return st;
+        ++lineno;
+        if (!fgets(line, sizeof line, stdin)) {
+            fprintf(stderr, "stewart_replay: line 2: no header row after the provenance line\n");
+            return EXIT_BAD_INPUT;
+        }
+    }
+    st = check_provenance(&prov, &opt);
+    if (st) return st;
+
     if (!strchr(line, '\n') && !feof(stdin)) {
-        fprintf(stderr, "stewart_replay: line 1: longer than %d characters\n", MAX_LINE - 1);
-        return 1;
+        fprintf(stderr, "stewart_replay: line %ld: longer than %d characters\n", lineno,
+                MAX_LINE - 1);
+        return EXIT_BAD_INPUT;
     }
     const int n_cols = split(line, fields, MAX_FIELDS);
     if (n_cols < 0) {
-        fprintf(stderr, "stewart_replay: line 1: more than %d columns\n", MAX_FIELDS);
-        return 1;
+        fprintf(stderr, "stewart_replay: line %ld: more than %d columns\n", lineno, MAX_FIELDS);
+        return EXIT_BAD_INPUT;
     }
-    int missing = 0;
+    int missing = 0, n_cmp = 0;
     for (int k = 0; k < N_WANTED; ++k) {
-        col[k] = -1;
-        for (int c = 0; c < n_cols; ++c)
-            if (!strcmp(fields[c], names[k])) { col[k] = c; break; }
+        col[k] = find_column(names[k], n_cols);
         if (col[k] < 0) {
-            fprintf(stderr, "%s'%s'", missing ? ", " : "stewart_replay: line 1: missing column ",
-                    names[k]);
+            if (!missing) fprintf(stderr, "stewart_replay: line %ld: missing column ", lineno);
+            fprintf(stderr, "%s'%s'", missing ? ", " : "", names[k]);
             missing = 1;
         }
     }
     if (missing) {
         fprintf(stderr, "\n");
-        return 1;
+        return EXIT_BAD_INPUT;
     }
+    /* a log from the platform may lack the outputs: then nothing is compared */
+    for (int k = 0; k < N_COMPARED; ++k) n_cmp += (cmp_col[k] = find_column(cmp_names[k], n_cols)) >= 0;
+    if (n_cmp != 0 && n_cmp != N_COMPARED) {
+        fprintf(stderr, "stewart_replay: line %ld: has only %d of the %d columns F_0..F_5, "
+                        "xi_hat_0..xi_hat_11\n", lineno, n_cmp, N_COMPARED);
+        return EXIT_BAD_INPUT;
+    }
+    const int compare = n_cmp == N_COMPARED;
 
     printf("t");
     for (int i = 0; i < 6; ++i) printf(",F_%d", i);
     for (int i = 0; i < 12; ++i) printf(",xi_hat_%d", i);
     printf("\n");
 
-    double v[N_WANTED], forces[6], xi_hat[12], t_prev = 0.0;
-    long lineno = 1, rows = 0, not_ok = 0;
+    double v[N_WANTED], logged[N_COMPARED], out[N_COMPARED], t_prev = 0.0;
+    double max_diff[N_COMPARED] = {0}, max_abs[N_COMPARED] = {0};
+    long rows = 0, not_ok = 0;
     while (fgets(line, sizeof line, stdin)) {
         ++lineno;
         if (!strchr(line, '\n') && !feof(stdin)) {
             fprintf(stderr, "stewart_replay: line %ld: longer than %d characters\n", lineno,
                     MAX_LINE - 1);
-            return 1;
+            return EXIT_BAD_INPUT;
         }
         if (is_blank(line)) continue;
         const int n = split(line, fields, MAX_FIELDS);
         if (n != n_cols) {
             fprintf(stderr, "stewart_replay: line %ld: %d fields, the header has %d\n", lineno,
                     n < 0 ? MAX_FIELDS : n, n_cols);
-            return 1;
+            return EXIT_BAD_INPUT;
         }
-        for (int k = 0; k < N_WANTED; ++k) {
-            const char *s = fields[col[k]];
-            char *end;
-            errno = 0;
-            v[k] = strtod(s, &end);
-            while (*end == ' ' || *end == '\t') ++end;
-            if (end == s || *end != '\0' || errno == ERANGE) {
-                fprintf(stderr, "stewart_replay: line %ld: column '%s' is not a number: '%s'\n",
-                        lineno, names[k], s);
-                return 1;
-            }
-        }
+        for (int k = 0; k < N_WANTED; ++k)
+            if ((st = parse_number(fields[col[k]], names[k], lineno, &v[k]))) return st;
+        for (int k = 0; compare && k < N_COMPARED; ++k)
+            if ((st = parse_number(fields[cmp_col[k]], cmp_names[k], lineno, &logged[k])))
+                return st;
         if (!isfinite(v[0])) {
             fprintf(stderr, "stewart_replay: line %ld: t is not finite\n", lineno);
-            return 1;
+            return EXIT_BAD_INPUT;
         }
         if (rows > 0 && fabs(v[0] - t_prev - STEWART_SAMPLE_TIME) > 1e-9) {
             fprintf(stderr, "stewart_replay: line %ld: t advances by %.9g s; the controller's "
                             "sample time is %.9g s\n", lineno, v[0] - t_prev, STEWART_SAMPLE_TIME);
-            return 1;
+            return EXIT_BAD_INPUT;
         }
         t_prev = v[0];
         ++rows;
-        st = stewart_controller_step(&ctrl, v + 1, v + 13, v + 19, v + 25, forces);
+        st = stewart_controller_step(&ctrl, v + 1, v + 13, v + 19, v + 25, out);
         if (st != STEWART_OK) {
             ++not_ok;
             fprintf(stderr, "stewart_replay: line %ld (t = %.9g s): status %d: %s\n", lineno, v[0],
                     st, stewart_status_message(st));
         }
-        if (stewart_controller_estimate(&ctrl, xi_hat) != STEWART_OK) return 1;
+        if (stewart_controller_estimate(&ctrl, out + 6) != STEWART_OK) return EXIT_BAD_INPUT;
         printf("%.17g", v[0]);
-        for (int i = 0; i < 6; ++i) printf(",%.17g", forces[i]);
-        for (int i = 0; i < 12; ++i) printf(",%.17g", xi_hat[i]);
+        for (int i = 0; i < N_COMPARED; ++i) printf(",%.17g", out[i]);
         printf("\n");
+        for (int k = 0; compare && k < N_COMPARED; ++k) {
+            const double d = fabs(out[k] - logged[k]), a = fabs(logged[k]);
+            if (!(d <= max_diff[k])) max_diff[k] = isnan(d) ? INFINITY : d;
+            if (!(a <= max_abs[k])) max_abs[k] = a;
+        }
     }
     if (ferror(stdin)) {
         fprintf(stderr, "stewart_replay: read error after line %ld\n", lineno);
-        return 1;
+        return EXIT_BAD_INPUT;
     }
     if (fflush(stdout) != 0) {
         fprintf(stderr, "stewart_replay: write error\n");
-        return 1;
+        return EXIT_BAD_INPUT;
     }
     if (not_ok) fprintf(stderr, "stewart_replay: %ld of %ld steps did not return STEWART_OK\n",
                         not_ok, rows);
-    return 0;
+    if (!compare) {
+        fprintf(stderr, "replay: the log has no F_* and xi_hat_* columns: nothing compared\n");
+        return EXIT_DONE;
+    }
+    return report_comparison(max_diff, max_abs, opt.tolerance);
 }
