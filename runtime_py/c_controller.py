@@ -36,6 +36,10 @@ class ControllerError(RuntimeError):
         super().__init__(f"{context}status {status}: {message}")
 
 
+class ProvenanceError(ValueError):
+    """The C library was generated from other parameters than the caller expects."""
+
+
 def build_dir(target: str = "host", generated: str | Path = DEFAULT_GENERATED) -> Path:
     """``build/runtime_c/<target>``; another generated folder gets its own build."""
     generated = Path(generated).resolve()
@@ -91,11 +95,13 @@ class CController:
     ``step(y, q_des, qd_des, qdd_des)`` takes (12,), (6,), (6,), (6,) arrays and
     returns ``(status, forces)``: the status code and the (6,) forces in N (a
     view of a buffer reused by the next call). ``estimate()`` (12,) and
-    ``covariance()`` (12, 12) read the state.
+    ``covariance()`` (12, 12) read the state. ``params_sha256`` is the sha256
+    of the parameter file the library was generated from; with
+    ``expected_sha256`` another one raises :class:`ProvenanceError`.
     """
 
     def __init__(self, mode: str = "default", library: str | Path | None = None,
-                 feedforward: bool | None = None):
+                 feedforward: bool | None = None, expected_sha256: str | None = None):
         if mode not in MODES:
             raise ValueError(f"mode must be one of {sorted(MODES)}, not {mode!r}")
         if library is None:
@@ -111,7 +117,8 @@ class CController:
                            ("stewart_controller_estimate", [ctypes.c_void_p, dp]),
                            ("stewart_controller_covariance", [ctypes.c_void_p, dp]),
                            ("stewart_controller_size", [ctypes.POINTER(i32)] * 2),
-                           ("stewart_controller_api_version", [ctypes.POINTER(i32)])):
+                           ("stewart_controller_api_version", [ctypes.POINTER(i32)]),
+                           ("stewart_controller_params_sha256", [ctypes.c_char_p, i32])):
             fn = getattr(lib, name)
             fn.argtypes, fn.restype = args, i32
         lib.stewart_status_message.argtypes = [i32]
@@ -122,6 +129,13 @@ class CController:
         self._check(lib.stewart_controller_size(ctypes.byref(n_bytes), ctypes.byref(n_doubles)),
                     "size: ")
         self.api_version = version.value
+        sha = ctypes.create_string_buffer(65)
+        self._check(lib.stewart_controller_params_sha256(sha, len(sha)), "params_sha256: ")
+        self.params_sha256 = sha.value.decode("ascii")
+        if expected_sha256 is not None and expected_sha256.lower() != self.params_sha256:
+            raise ProvenanceError(f"{self.library} was generated from parameters sha256 "
+                                  f"{self.params_sha256}, not the expected {expected_sha256}: "
+                                  "regenerate and rebuild the C runtime")
         # a double array is aligned for double, as the library requires
         self._memory = np.zeros(n_doubles.value)
         self._handle = ctypes.c_void_p(self._memory.ctypes.data)

@@ -19,7 +19,7 @@ import numpy as np
 import pytest
 
 from runtime_py import scenarios
-from runtime_py.c_controller import CController, build
+from runtime_py.c_controller import CController, ProvenanceError, build
 from runtime_py.output import metrics, read_timeseries, write_timeseries
 from runtime_py.sim import CompiledBackend, SimOptions, simulate
 
@@ -368,6 +368,17 @@ def test_c_controller_refuses_options_it_does_not_have(params, compiled):
                  SimOptions(controller="c", saturate=False))
     with pytest.raises(ValueError, match="controller must be"):
         simulate(ref, params, CompiledBackend(compiled), SimOptions(controller="rust"))
+
+
+def test_ctypes_binding_reads_and_checks_the_parameters_hash(params, host_build):
+    lib = host_build / "libstewart_controller.so"
+    ctrl = CController("default", lib, expected_sha256=params.sha256)
+    assert ctrl.params_sha256 == params.sha256
+    other = "f" * 64
+    with pytest.raises(ProvenanceError) as err:
+        CController("default", lib, expected_sha256=other)
+    assert other in str(err.value) and params.sha256 in str(err.value)
+    assert isinstance(err.value, ValueError)
 
 
 def test_ctypes_binding_reports_status_and_keeps_forces_finite(params, compiled, host_build):
