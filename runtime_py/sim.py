@@ -323,7 +323,7 @@ def simulate(reference: Reference, params: Params, backend=None,
         from .c_controller import CController, build
         c_ctrl = CController("paper" if opt.paper else "default",
                              build(generated=backend.generated) / "libstewart_controller.so",
-                             feedforward=feedforward)
+                             feedforward=feedforward, expected_sha256=params.sha256)
         fk_iterations = None
         q_des_all, qd_des_all, qdd_des_all = reference.q_des, reference.qd_des, reference.qdd_des
     progress = _Progress(n, opt.progress)
