@@ -1,8 +1,11 @@
 """Numbers that must come out with the same bits on every machine.
 
 LAPACK and BLAS results depend on the kernels OpenBLAS picks for the CPU at
-run time, and numpy's sin and cos on its SIMD dispatch (AVX-512 or not): both
-change the last bits of a result, and so the bytes of ``generated/``. Every
+run time (measured: the LQR gain, Phi, Q and P0 changed in their last bits
+under four OPENBLAS_CORETYPE values), and numpy's sin and cos are SIMD-dispatched
+loops whose last bits no one promises across CPUs or numpy versions (equal
+here with and without AVX-512 for numpy 2.4): either would change the bytes
+of ``generated/``. Every
 constant the generator derives from the parameters (joint positions, LQR
 gain, EKF matrices) is therefore computed here in ``DIGITS``-digit arithmetic
 (mpmath: pure Python on integers, no BLAS, no SIMD) and rounded once to a

@@ -275,7 +275,7 @@ def _ring_joints(radius, centres_deg, half_deg, *, platform: bool) -> np.ndarray
         angles = [a for k in range(3) for a in (c[k - 1] + half_deg, c[k] - half_deg)]
     else:
         angles = [a for k in range(3) for a in (c[k] - half_deg, c[k] + half_deg)]
-    # correctly rounded: numpy's sin/cos change their last bits with the CPU
+    # correctly rounded: numpy's SIMD sin/cos promise no last bits across CPUs
     cos, sin = exact.cos_sin_deg(angles)
     return radius * np.stack([cos, sin, np.zeros(6)], axis=1)
 
