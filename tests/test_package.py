@@ -107,6 +107,11 @@ def test_installed_package_runs_outside_the_repository(installed, tmp_path):
               "--no-plots", "--controller", "c", "--out", "c-run"], cwd=work, env=env)
     assert (work / "c-run" / "timeseries.csv").is_file(), c.stdout
     assert list((tmp_path / "cache").rglob("libstewart_controller.so"))
+    # the log replayed through the C controller built from the shipped sources
+    rep = _run([bin_dir / "runtime-py", "replay", "out/dancing/timeseries.csv", "--params", params,
+                "--generated", "gen"], cwd=work, env=env)
+    assert "replay: PASS" in rep.stdout, rep.stdout
+    _run([bin_dir / "modelgen", "check", "--params", params, "--out", "gen"], cwd=work, env=env)
     # the default platform from the shipped copy, with no generated/ here
     empty = tmp_path / "empty"
     empty.mkdir()
