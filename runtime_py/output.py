@@ -87,6 +87,10 @@ def metrics(result, params) -> dict:
         "version": prov["version"],
         "params_sha256": prov["params_sha256"],
         "scenario": result.reference.name,
+        "plant": result.plant,
+        "status_counts": ({str(int(c)): int(n) for c, n in
+                           zip(*np.unique(result.status, return_counts=True))}
+                          if result.status is not None else {}),
         "mode": "paper" if result.options.paper else "default",
         "seed": result.options.seed,
         "backend": result.backend,

@@ -166,8 +166,10 @@ class SimResult:
     """Time series, one row per sample k (t_k = k dt): ``t`` (N,), true state
     ``xi`` (N, 12), estimate ``xi_hat`` (N, 12), measurement ``y`` (N, 12),
     reference ``q_des``, ``qd_des``, ``qdd_des`` (N, 6), applied forces ``F``
-    (N, 6), and the loop's wall time. ``reference`` is the one the law
-    tracked (qd_des = 0 with ``velocity_reference="zero"``)."""
+    (N, 6) as the controller commanded them, the controller's status code per
+    sample ``status`` (N,) (the C runtime's codes; 0 from the Python runtime),
+    and the loop's wall time. ``reference`` is the one the law tracked
+    (qd_des = 0 with ``velocity_reference="zero"``); ``plant`` names the truth."""
 
     reference: Reference
     options: SimOptions
@@ -180,6 +182,8 @@ class SimResult:
     backend: str
     tuning: str
     fk_iterations: int | None
+    status: np.ndarray | None = None
+    plant: str = "generated model"
 
     @property
     def q_des(self):
@@ -260,19 +264,148 @@ def sensor_noise(rng: np.random.Generator, n: int, params: Params, scale: float)
     return rng.standard_normal((n, 12)) * sensor_std(params, scale)
 
 
+class GeneratedPlant:
+    """The true platform and its ideal sensors: the generated ``plant_step`` (RK4)
+    and ``measurement`` of a compiled model (by default the controller's own;
+    give another one, generated from other parameters, for a model mismatch).
+
+    ``state`` (12,) is the true xi; ``measure()`` returns the noise-free y
+    (12,), a view reused by the next call; ``step(F)`` advances one sample
+    under constant leg forces F (6,), N. ``min_length``, ``max_length`` (m)
+    are the legs' end stops.
+    """
+
+    def __init__(self, compiled, xi0: np.ndarray, name: str = "generated model"):
+        fns = compiled.functions
+        self.name = name
+        self._meas, self._step = fns["measurement"], fns["plant_step"]
+        self.state = np.array(xi0, dtype=float)
+        self._F = np.zeros(6)
+        self._meas.bind_input(0, self.state)
+        self._step.bind_input(0, self.state)
+        self._step.bind_input(1, self._F)
+        self._next = self._step.out_buf[0]
+        self.min_length = compiled.constants["STEWART_MIN_LEG_LENGTH"]
+        self.max_length = compiled.constants["STEWART_MAX_LEG_LENGTH"]
+
+    def measure(self) -> np.ndarray:
+        self._meas.call()
+        return self._meas.out_buf[0]
+
+    def step(self, forces: np.ndarray) -> None:
+        self._F[:] = forces
+        self._step.call()
+        self.state[:] = self._next
+
+
+class PythonController:
+    """The Python runtime's estimator and control law on the generated
+    ``fk_newton``, ``ekf_step`` and ``fl_lqr_control`` (Algorithm 1 of the paper
+    with the mode's tuning). ``step(k, y, xi_true)`` returns ``(status, F)``:
+    status 0 always (the C runtime's codes are its own), F (6,) the forces.
+    ``xi_true`` serves the idealizations only (no EKF, FL at the true state)."""
+
+    def __init__(self, backend, opt: SimOptions, reference: Reference, feedforward: bool):
+        fns = backend.functions
+        const = backend.constants
+        self.opt = opt
+        self.tuning, K = loop_constants(const, opt.paper)
+        limits = (np.array([const["STEWART_MIN_FORCE"], const["STEWART_MAX_FORCE"]])
+                  if opt.saturate else np.array([-np.inf, np.inf]))
+        self._ekf, self._ctrl, self._fk = fns["ekf_step"], fns["fl_lqr_control"], fns["fk_newton"]
+        bind_controller_constants(self._ekf, self._ctrl, self.tuning, K, limits)
+        self.home = const["STEWART_HOME_POSE"]
+        self.xi_hat = np.zeros(12)
+        self._P = self.tuning.initial_covariance.reshape(-1, order="F").copy()
+        self._u_prev = np.zeros(6)
+        self._y = np.zeros(12)
+        for i, a in enumerate((self.xi_hat, self._P, self._u_prev, self._y)):
+            self._ekf.bind_input(i, a)
+        if not opt.fl_at_true_state:
+            self._ctrl.bind_input(0, self.xi_hat)
+        self._xi_des = reference.xi_des
+        self._qdd = reference.qdd_des if feedforward else np.zeros_like(reference.qdd_des)
+        self.fk_iterations: int | None = 0
+        self.name = self.tuning.name if opt.use_ekf else "none (true state)"
+
+    def step(self, k: int, y: np.ndarray, xi_true: np.ndarray, t: float):
+        opt, ctrl = self.opt, self._ctrl
+        self._y[:] = y
+        if not opt.use_ekf:
+            self.xi_hat[:] = xi_true
+        elif k == 0:
+            # Algorithm 1, initialization: forward kinematics of the encoder lengths, at rest
+            self._fk.in_buf[0][:] = y[:6]
+            self._fk.in_buf[1][:] = self.home
+            self._fk.call()
+            q_fk, converged, iters, residual = self._fk.out_buf
+            if converged[0] != 1.0:
+                raise SimulationError(f"forward kinematics of the first leg lengths did not "
+                                      f"converge (residual {residual[0]:.3g} m)")
+            self.fk_iterations = int(iters[0])
+            self.xi_hat[:6], self.xi_hat[6:] = q_fk, 0.0
+        else:
+            self._ekf.call()
+            self.xi_hat[:] = self._ekf.out_buf[0]
+            self._P[:] = self._ekf.out_buf[1]
+        if opt.fl_at_true_state:
+            # u = qdd - K (xi_hat - xi_des) = qdd - K (xi - (xi_des + xi - xi_hat))
+            ctrl.in_buf[0][:] = xi_true
+            ctrl.in_buf[1][:] = self._xi_des[k] + xi_true - self.xi_hat
+        else:
+            ctrl.in_buf[1][:] = self._xi_des[k]
+        ctrl.in_buf[2][:] = self._qdd[k]
+        ctrl.call()
+        F, u, u_applied = ctrl.out_buf
+        self._u_prev[:] = u if opt.paper else u_applied
+        return 0, F
+
+    def estimate(self) -> np.ndarray:
+        return self.xi_hat
+
+
+class _CControllerLoop:
+    """The C runtime's controller in the loop (its own FK start on the first call)."""
+
+    def __init__(self, backend, opt: SimOptions, reference: Reference, feedforward: bool,
+                 params: Params):
+        from .c_controller import CController, build
+        self.ctrl = CController("paper" if opt.paper else "default",
+                                build(generated=backend.generated) / "libstewart_controller.so",
+                                feedforward=feedforward, expected_sha256=params.sha256)
+        self._ref = reference
+        self.fk_iterations = None
+        self.name = loop_constants(backend.constants, opt.paper)[0].name
+
+    def step(self, k: int, y: np.ndarray, xi_true: np.ndarray, t: float):
+        """Its status is recorded, not raised: the forces are finite whatever it is."""
+        r = self._ref
+        return self.ctrl.step(y, r.q_des[k], r.qd_des[k], r.qdd_des[k])
+
+    def estimate(self) -> np.ndarray:
+        return self.ctrl.estimate()
+
+
 def simulate(reference: Reference, params: Params, backend=None,
-             options: SimOptions | None = None, model=None) -> SimResult:
-    """Run the closed loop over the reference's samples; see the module docstring."""
+             options: SimOptions | None = None, model=None, plant=None,
+             faults=None) -> SimResult:
+    """Run the closed loop over the reference's samples; see the module docstring.
+
+    ``backend`` holds the controller's generated functions and constants;
+    ``plant`` the truth (default: :class:`GeneratedPlant` of the backend, the
+    controller's own model). ``params`` give the sensors' noise. ``faults``,
+    if given, has ``sensors(k, y)`` and ``actuators(k, F)``, which change the
+    measurement y (12,) the controller gets and the forces F (6,) the plant
+    gets at sample k, in place.
+    """
     opt = options or SimOptions()
     validate_options(opt)
     reference = law_reference(reference, opt.velocity_reference)
     backend = backend or CompiledBackend()
     from .compiled import check_provenance
-    check_provenance(backend.params_sha256, params, f"the generated code in {backend.generated.name}/")
-    fns = backend.functions
+    check_provenance(backend.params_sha256, params,
+                     f"the generated code in {backend.generated.name}/")
     feedforward = (not opt.paper) if opt.feedforward is None else opt.feedforward
-    const = backend.constants
-    tuning, K = loop_constants(const, opt.paper)
     n = reference.t.size
     dt = params.sample_time
     if n > 1 and abs(reference.t[1] - reference.t[0] - dt) > 1e-9:
@@ -284,48 +417,19 @@ def simulate(reference: Reference, params: Params, backend=None,
                    if params.actuator_force_noise_std > 0 else None)
     quantum = params.leg_length_quantum
 
-    xi_des = reference.xi_des
-    qdd_ff = reference.qdd_des if feedforward else np.zeros_like(reference.qdd_des)
-    limits = (np.array([const["STEWART_MIN_FORCE"], const["STEWART_MAX_FORCE"]]) if opt.saturate
-              else np.array([-np.inf, np.inf]))
-
-    meas, ekf, ctrl, plant, fk = (fns[k] for k in LOOP_FUNCTIONS)
-    bind_controller_constants(ekf, ctrl, tuning, K, limits)
-
-    # state buffers shared by the functions (no copies between calls)
-    xi = np.array(reference.xi0, dtype=float)
-    xi_hat = np.zeros(12)
-    P = tuning.initial_covariance.reshape(-1, order="F").copy()
-    u_prev = np.zeros(6)
+    if plant is None:
+        plant = GeneratedPlant(backend, reference.xi0)
+    controller = (_CControllerLoop(backend, opt, reference, feedforward, params)
+                  if opt.controller == "c" else PythonController(backend, opt, reference,
+                                                                  feedforward))
     y = np.zeros(12)
     F_applied = np.zeros(6)
-    meas.bind_input(0, xi)
-    plant.bind_input(0, xi)
-    plant.bind_input(1, F_applied)
-    for i, a in enumerate((xi_hat, P, u_prev, y)):
-        ekf.bind_input(i, a)
-    if not opt.fl_at_true_state:
-        ctrl.bind_input(0, xi_hat)
-    y_true = meas.out_buf[0]
-    xi_hat_next, P_next = ekf.out_buf
-    F_out, u_out, u_applied = ctrl.out_buf
-    xi_next = plant.out_buf[0]
-    ctrl_xi_des, ctrl_qdd = ctrl.in_buf[1], ctrl.in_buf[2]
-
     rec_xi = np.empty((n, 12))
     rec_xi_hat = np.empty((n, 12))
     rec_y = np.empty((n, 12))
     rec_F = np.empty((n, 6))
-    smin, smax = const["STEWART_MIN_LEG_LENGTH"], const["STEWART_MAX_LEG_LENGTH"]
-    fk_iterations = 0
-    c_ctrl = None
-    if opt.controller == "c":
-        from .c_controller import CController, build
-        c_ctrl = CController("paper" if opt.paper else "default",
-                             build(generated=backend.generated) / "libstewart_controller.so",
-                             feedforward=feedforward, expected_sha256=params.sha256)
-        fk_iterations = None
-        q_des_all, qd_des_all, qdd_des_all = reference.q_des, reference.qd_des, reference.qdd_des
+    rec_status = np.zeros(n, dtype=np.int32)
+    smin, smax = plant.min_length, plant.max_length
     progress = _Progress(n, opt.progress)
     t0 = time.perf_counter()
     done = 0      # samples recorded
@@ -334,68 +438,41 @@ def simulate(reference: Reference, params: Params, backend=None,
         ref = reference if rows == n else _head(reference, rows)
         return SimResult(ref, opt, ref.t, rec_xi[:rows], rec_xi_hat[:rows], rec_y[:rows],
                          rec_F[:rows], time.perf_counter() - t0,
-                         backend.name + (", C controller" if c_ctrl is not None else ""),
-                         tuning.name if opt.use_ekf else "none (true state)", fk_iterations)
+                         backend.name + (", C controller" if opt.controller == "c" else ""),
+                         controller.name, controller.fk_iterations, rec_status[:rows],
+                         plant.name)
     try:
         for k in range(n):
-            meas.call()
+            xi = plant.state
+            y_true = plant.measure()
             s = y_true[:6]
             if s.min() < smin or s.max() > smax:
                 i = int(np.argmax(np.maximum(smin - s, s - smax)))
                 raise SimulationError(
-                    f"leg {i + 1} is {s[i]:.5f} m long at t = {reference.t[k]:.2f} s, outside its "
-                    f"limits [{smin}, {smax}] m: the run stops")
+                    f"leg {i + 1} is {s[i]:.5f} m long at t = {reference.t[k]:.2f} s, outside "
+                    f"its limits [{smin}, {smax}] m: the run stops")
             np.add(y_true, noise[k], out=y)
             if quantum > 0:
                 y[:6] = np.round(y[:6] / quantum) * quantum
-            if c_ctrl is not None:
-                # the C runtime estimates and controls (on its first call: FK start)
-                status, F_c = c_ctrl.step(y, q_des_all[k], qd_des_all[k], qdd_des_all[k])
-                if status != 0:
-                    raise SimulationError(f"C controller at t = {reference.t[k]:.2f} s: status "
-                                          f"{status}: {c_ctrl.status_message(status)}")
-                F_out[:] = F_c
-                xi_hat[:] = c_ctrl.estimate()
-            else:
-                if not opt.use_ekf:
-                    xi_hat[:] = xi
-                elif k == 0:
-                    # Algorithm 1, initialization: forward kinematics of the encoder lengths, at rest
-                    fk.in_buf[0][:] = y[:6]
-                    fk.in_buf[1][:] = const["STEWART_HOME_POSE"]
-                    fk.call()
-                    q_fk, converged, iters, residual = fk.out_buf
-                    if converged[0] != 1.0:
-                        raise SimulationError(f"forward kinematics of the first leg lengths did not "
-                                              f"converge (residual {residual[0]:.3g} m)")
-                    fk_iterations = int(iters[0])
-                    xi_hat[:6], xi_hat[6:] = q_fk, 0.0
-                else:
-                    ekf.call()
-                    xi_hat[:] = xi_hat_next
-                    P[:] = P_next
-                if opt.fl_at_true_state:
-                    # u = qdd - K (xi_hat - xi_des) = qdd - K (xi - (xi_des + xi - xi_hat))
-                    ctrl.in_buf[0][:] = xi
-                    ctrl_xi_des[:] = xi_des[k] + xi - xi_hat
-                else:
-                    ctrl_xi_des[:] = xi_des[k]
-                ctrl_qdd[:] = qdd_ff[k]
-                ctrl.call()
-                u_prev[:] = u_out if opt.paper else u_applied
+            if faults is not None:
+                faults.sensors(k, y)
+            status, F = controller.step(k, y, xi, reference.t[k])
             if force_noise is None:
-                F_applied[:] = F_out
+                F_applied[:] = F
             else:
-                np.add(F_out, force_noise[k], out=F_applied)
+                np.add(F, force_noise[k], out=F_applied)
+            if faults is not None:
+                faults.actuators(k, F_applied)
+            rec_status[k] = status
             rec_xi[k] = xi
-            rec_xi_hat[k] = xi_hat
+            rec_xi_hat[k] = controller.estimate()
             rec_y[k] = y
-            rec_F[k] = F_out
+            rec_F[k] = F
             done = k + 1
-            plant.call()
-            xi[:] = xi_next
-            if not math.isfinite(xi_next[2]):
-                raise SimulationError(f"the plant state became non-finite at t = {reference.t[k]:.2f} s")
+            plant.step(F_applied)
+            if not np.all(np.isfinite(plant.state)):
+                raise SimulationError(f"the plant state became non-finite at "
+                                      f"t = {reference.t[k]:.2f} s")
             progress.update(k)
     except SimulationError as exc:
         progress.close()
