@@ -37,9 +37,10 @@ def _sample_inputs(model, params: Params) -> dict[str, list[np.ndarray]]:
             "measurement": [xi],
             "measurement_jacobian": [xi], "fk_newton": [s, params.home_pose],
             "plant_step": [xi, F],
-            "ekf_step": [xi, tuning.initial_covariance, u, y, tuning.process_noise,
-                         tuning.measurement_noise, tuning.mean_transition, tuning.input_matrix,
-                         tuning.transition],
+            "ekf_step": [np.concatenate([xi, np.zeros(6)]), tuning.initial_covariance, u, y,
+                         np.ones(12), tuning.process_noise,
+                         np.diag(tuning.measurement_noise), tuning.mean_transition,
+                         tuning.input_matrix, tuning.transition, tuning.gate_sigma],
             "fl_lqr_control": [xi, xi_des, u, lqr_gain(params),
                                np.array([params.min_force, params.max_force])]}
 

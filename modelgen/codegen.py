@@ -31,8 +31,8 @@ import jinja2
 import numpy as np
 
 from . import __version__
-from .control_design import ekf_prediction_matrices, lqr_gain, physical_ekf_tuning
-from .model import NLEG, NQ, NX, NY, PREFIX, Model, build_model
+from .control_design import lqr_gain, paper_ekf_tuning, physical_ekf_tuning
+from .model import NE, NLEG, NQ, NX, NY, PREFIX, Model, build_model
 from .params import Params
 
 BASENAME = "stewart"
@@ -68,8 +68,9 @@ _DOCS = {
     "fk_newton": "forward kinematics by Newton iterations from q0; converged flag, "
                  "iteration count, max leg-length residual (m)",
     "plant_step": "state after one sample time under constant F (RK4 sub-steps)",
-    "ekf_step": "one EKF cycle: prediction xi- = A xi + B a, P- = Phi P Phi^T + Q, "
-                "update with y (Joseph form)",
+    "ekf_step": "one EKF cycle on x = (q, qd, d): prediction x- = A x + B a, "
+                "P- = Phi P Phi^T + Q, update one channel at a time (Joseph form), skipping "
+                "unusable channels and gating outliers",
     "fl_lqr_control": "u = qdd_des - K (xi_hat - xi_des), F = J^-T (M u + h) saturated, "
                       "and the acceleration u_applied of the saturated F at xi_hat",
 }
@@ -208,9 +209,13 @@ def render(params: Params, model: Model | None = None) -> dict[str, bytes]:
     files = {BASENAME + ".c": c_header + c_src, BASENAME + ".h": c_header + c_hdr}
 
     k = lqr_gain(params)
-    ad, bd = ekf_prediction_matrices(params)
     phys = physical_ekf_tuning(params, model)
+    paper = paper_ekf_tuning(params)
     p = params
+    n_sched = phys.heights.size
+
+    def schedule(mats):
+        return np.stack([m.reshape(-1, order="F") for m in mats], axis=1)
     arrays = [
         _array("STEWART_BASE_JOINTS", p.base_joints.T, "base joints b_i in {B}, column i = leg i, m"),
         _array("STEWART_PLATFORM_JOINTS", p.platform_joints.T,
@@ -226,25 +231,38 @@ def render(params: Params, model: Model | None = None) -> dict[str, bytes]:
         _array("STEWART_LQR_STATE_WEIGHT", p.state_weight, "LQR state weight N"),
         _array("STEWART_LQR_INPUT_WEIGHT", p.input_weight, "LQR input weight O"),
         _array("STEWART_EKF_A", phys.mean_transition,
-               "EKF mean prediction A (default: zero-order hold [[I, dt I], [0, I]])"),
+               "EKF mean prediction A of x = (q, qd, d) (default: zero-order hold, "
+               "[[I, dt I, dt^2/2 I], [0, I, dt I], [0, 0, I]])"),
         _array("STEWART_EKF_B", phys.input_matrix,
-               "EKF mean prediction B (default: zero-order hold [[dt^2/2 I], [dt I]])"),
+               "EKF mean prediction B (default: zero-order hold [[dt^2/2 I], [dt I], [0]])"),
         _array("STEWART_EKF_PHI", phys.transition,
-               "EKF covariance prediction Phi = expm(A_c dt), A_c at the home pose"),
-        _array("STEWART_EKF_PAPER_A", ad, "paper's EKF prediction A_d = [[I, dt I], [0, I]]"),
-        _array("STEWART_EKF_PAPER_B", bd, "paper's EKF prediction B_d = [[0], [dt I]]"),
+               "EKF covariance prediction Phi = expm(A_c dt), A_c at the home height"),
+        _array("STEWART_EKF_SCHEDULE_HEIGHTS", phys.heights.reshape(-1, 1),
+               "heights z (m) of the scheduled covariance prediction, level pose"),
+        _array("STEWART_EKF_PHI_SCHEDULE", schedule(phys.transitions),
+               "Phi = expm(A_c(z) dt) at each scheduled height, column k = Phi_k column-major"),
+        _array("STEWART_EKF_Q_SCHEDULE", schedule(phys.process_noises),
+               "process noise Q(z) at each scheduled height, column k = Q_k column-major"),
+        _array("STEWART_EKF_PAPER_A", paper.mean_transition,
+               "paper's EKF prediction A_d = [[I, dt I], [0, I]] (d: constant, unused)"),
+        _array("STEWART_EKF_PAPER_B", paper.input_matrix,
+               "paper's EKF prediction B_d = [[0], [dt I], [0]]"),
         _array("STEWART_EKF_PROCESS_NOISE", phys.process_noise,
-               "EKF process noise Q, physically derived (default tuning)"),
+               "EKF process noise Q, physically derived (default tuning), home height"),
         _array("STEWART_EKF_MEASUREMENT_NOISE", phys.measurement_noise,
                "EKF measurement noise R, from the sensor noise (default tuning)"),
         _array("STEWART_EKF_INITIAL_COVARIANCE", phys.initial_covariance,
                "EKF initial covariance P0 (default tuning)"),
-        _array("STEWART_EKF_PAPER_PROCESS_NOISE", p.process_noise,
-               "EKF process noise, the paper's tuning"),
-        _array("STEWART_EKF_PAPER_MEASUREMENT_NOISE", p.measurement_noise,
+        _array("STEWART_EKF_PAPER_PROCESS_NOISE", paper.process_noise,
+               "EKF process noise, the paper's tuning (d block 0)"),
+        _array("STEWART_EKF_PAPER_MEASUREMENT_NOISE", paper.measurement_noise,
                "EKF measurement noise, the paper's tuning"),
-        _array("STEWART_EKF_PAPER_INITIAL_COVARIANCE", p.initial_covariance,
-               "EKF initial covariance, the paper's tuning"),
+        _array("STEWART_EKF_PAPER_INITIAL_COVARIANCE", paper.initial_covariance,
+               "EKF initial covariance, the paper's tuning (d block 0)"),
+        _array("STEWART_MAX_REFERENCE_RATE", p.max_reference_rate.reshape(-1, 1),
+               "references with |qd_des| above this are refused, m/s and rad/s"),
+        _array("STEWART_MAX_REFERENCE_ACCELERATION", p.max_reference_acceleration.reshape(-1, 1),
+               "references with |qdd_des| above this are refused, m/s^2 and rad/s^2"),
     ]
     ctx = _header_context(params)
     ctx.update(open="/*", cont=" *", close=" */", nq=NQ, nx=NX, ny=NY, nleg=NLEG,
@@ -254,6 +272,8 @@ def render(params: Params, model: Model | None = None) -> dict[str, bytes]:
                max_force=_fmt(p.max_force), fk_max_iterations=p.fk_max_iterations,
                fk_tolerance=_fmt(p.fk_tolerance), leg_length_std=_fmt(p.leg_length_std),
                euler_angle_std=_fmt(p.euler_angle_std), body_rate_std=_fmt(p.body_rate_std),
+               ne=NE, n_schedule=n_sched, gate_sigma=_fmt(phys.gate_sigma),
+               reinit_samples=max(1, int(round(p.reinit_after_s / p.sample_time))),
                arrays=arrays, controller_functions=[PREFIX + n for n in CONTROLLER_FUNCTIONS],
                work=controller_work_sizes(c_hdr))
     files["stewart_params.h"] = _env.get_template("stewart_params.h.j2").render(**ctx)

@@ -55,13 +55,24 @@ def ekf_prediction_matrices(params: Params) -> tuple[np.ndarray, np.ndarray]:
     return ad, bd
 
 
+#: estimator state: xi = (q, qdot) (12) and the generalized disturbance acceleration d (6)
+NE = 18
+
+
 @dataclass(frozen=True)
 class EkfTuning:
-    """An EKF design: prediction xi- = A xi + B a, P- = Phi P Phi^T + Q, then the
-    update with measurement noise R; initial covariance P0.
+    """An EKF design on the estimator state x = (q, qdot, d) (18,): prediction
+    x- = A x + B a, P- = Phi P Phi^T + Q, then the update, one channel at a
+    time, with the diagonal measurement noise R; initial covariance P0.
 
-    ``process_noise`` Q, ``measurement_noise`` R, ``initial_covariance`` P0,
-    ``transition`` Phi, ``mean_transition`` A (all 12 x 12), ``input_matrix`` B (12 x 6).
+    ``process_noise`` Q, ``initial_covariance`` P0, ``transition`` Phi,
+    ``mean_transition`` A (18, 18), ``input_matrix`` B (18, 6),
+    ``measurement_noise`` R (12, 12, diagonal). The covariance prediction is
+    scheduled over the height z: ``heights`` (n,), ``transitions`` and
+    ``process_noises`` (n, 18, 18), interpolated linearly in z and clamped at
+    the ends; ``transition`` and ``process_noise`` are their values at the home
+    height. ``gate_sigma``: innovation gate in standard deviations (0: none).
+    ``disturbance``: whether d is estimated (off: its variance is 0 and it stays 0).
     """
 
     process_noise: np.ndarray
@@ -71,19 +82,48 @@ class EkfTuning:
     input_matrix: np.ndarray
     transition: np.ndarray
     name: str
+    heights: np.ndarray
+    transitions: np.ndarray
+    process_noises: np.ndarray
+    gate_sigma: float
+    disturbance: bool
+
+
+def _augment(a12: np.ndarray, b12: np.ndarray, dt: float, disturbance: bool):
+    """A (18, 18), B (18, 6) of x = (q, qdot, d) from the 12-state A, B: d adds
+    to the acceleration as the input does (zero-order hold), and is constant."""
+    a = np.eye(NE)
+    a[:12, :12] = a12
+    b = np.zeros((NE, 6))
+    b[:12] = b12
+    if disturbance:
+        a[:12, 12:] = b12          # q += dt^2/2 d, qd += dt d: d enters like a
+    return a, b
+
+
+def _embed(m12: np.ndarray, d_block: float = 0.0) -> np.ndarray:
+    out = np.zeros((NE, NE))
+    out[:12, :12] = m12
+    out[12:, 12:] = d_block * np.eye(6)
+    return out
 
 
 def paper_ekf_tuning(params: Params) -> EkfTuning:
     """The paper's EKF: forward-Euler double integrator (eq. 21, 23) for the mean
-    and the covariance, and its tuning numbers (sec. 5.1) from the parameter file."""
+    and the covariance, and its tuning numbers (sec. 5.1) from the parameter
+    file; no disturbance state (it stays 0) and no innovation gate."""
     ad, bd = ekf_prediction_matrices(params)
-    return EkfTuning(params.process_noise, params.measurement_noise,
-                     params.initial_covariance, ad, bd, ad, "paper")
+    a, b = _augment(ad, bd, params.sample_time, disturbance=False)
+    q = _embed(params.process_noise)
+    home_z = float(params.home_pose[2])
+    return EkfTuning(q, params.measurement_noise, _embed(params.initial_covariance), a, b, a,
+                     "paper", np.array([home_z]), a[None], q[None], 0.0, False)
 
 
-def hover_linearization(params: Params, model=None) -> np.ndarray:
-    """A_c (12, 12): d(xi_dot)/d(xi) of the platform at the home pose, at rest,
-    under the leg forces that hold it there (held constant).
+def hover_linearization(params: Params, model=None, pose=None) -> np.ndarray:
+    """A_c (12, 12): d(xi_dot)/d(xi) of the platform at rest at ``pose`` (6,)
+    (default: the home pose), under the leg forces that hold it there (held
+    constant).
 
     Its block dqdd/dq is the legs' geometric stiffness: legs in compression
     push a displaced platform further (positive entries, an unstable plant),
@@ -97,7 +137,7 @@ def hover_linearization(params: Params, model=None) -> np.ndarray:
     F = cs.MX.sym("F", 6)
     qdd = model.forward_dynamics(xi[:6], xi[6:], F)
     jac = cs.Function("hover_jacobian", [xi, F], [cs.jacobian(qdd, xi)])
-    q0 = params.home_pose
+    q0 = params.home_pose if pose is None else np.asarray(pose, dtype=float)
     F0 = np.array(model.fl_forces(q0, np.zeros(6), np.zeros(6))).ravel()
     a = np.zeros((12, 12))
     a[:6, 6:] = np.eye(6)
@@ -105,25 +145,45 @@ def hover_linearization(params: Params, model=None) -> np.ndarray:
     return a
 
 
-def physical_ekf_tuning(params: Params, model=None) -> EkfTuning:
+def schedule_heights(params: Params, n: int = 9) -> np.ndarray:
+    """(n,) heights z (m) of the level pose (x, y of the home pose) spanning
+    where every leg stays 5 mm inside its limits, rounded inward to 1 mm.
+    Plain float arithmetic (sqrt is correctly rounded): the same on every CPU."""
+    import math
+
+    x0, y0 = float(params.home_pose[0]), float(params.home_pose[1])
+    lo, hi = -math.inf, math.inf
+    for b, p in zip(params.base_joints.tolist(), params.platform_joints.tolist()):
+        d2 = (p[0] + x0 - b[0]) ** 2 + (p[1] + y0 - b[1]) ** 2      # horizontal, squared
+        smin, smax = params.min_length + 0.005, params.max_length - 0.005
+        lo = max(lo, math.sqrt(max(smin * smin - d2, 0.0)))
+        hi = min(hi, math.sqrt(max(smax * smax - d2, 0.0)))
+    lo, hi = math.ceil(lo * 1000) / 1000, math.floor(hi * 1000) / 1000
+    return np.array([lo + (hi - lo) * k / (n - 1) for k in range(n)])
+
+
+def physical_ekf_tuning(params: Params, model=None, n_heights: int = 9) -> EkfTuning:
     """EKF design derived from the platform and the noise sources it stands for.
 
     - Mean prediction: exact zero-order hold of the double integrator under the
-      acceleration a the applied forces give at the estimate:
-      q+ = q + dt qd + dt^2/2 a, qd+ = qd + dt a.
+      acceleration a the applied forces give at the estimate, plus the
+      disturbance d: q+ = q + dt qd + dt^2/2 (a + d), qd+ = qd + dt (a + d), d+ = d.
     - Covariance prediction: Phi = expm(A_c dt) with A_c the platform's
-      linearization at the home pose under its holding forces
-      (:func:`hover_linearization`): a pose error grows through the legs'
-      geometric stiffness, and the filter must know it to stay ahead of it.
+      linearization at rest at the level pose of height z under its holding
+      forces (:func:`hover_linearization`; d enters qdd as a does), scheduled
+      over :func:`schedule_heights`: a pose error grows through the legs'
+      geometric stiffness (36 1/s^2 at z = 0.32 m, 29 at 0.40 m in x), and the
+      filter must know it to stay ahead of it.
     - Process noise: each leg's force is off by white noise of
       ``leg_force_noise_std`` (N), constant over a sample, accelerating the
-      platform by M^-1 J^T dF (home pose): Q = G (sigma_F^2 M^-1 J^T J M^-T) G^T
-      with G = [dt^2/2 I; dt I].
+      platform by M^-1 J^T dF (at each scheduled pose): Q = G (sigma_F^2 M^-1
+      J^T J M^-T) G^T with G = [dt^2/2 I; dt I]; d is a random walk of
+      ``disturbance_rate_std`` per sqrt(s): its Q block is sigma_d^2 dt I.
     - Measurement noise: R = diag(sigma_s^2 (+ quantum^2/12), sigma_r^2, sigma_w^2)
       from the sensor standard deviations.
     - Initial covariance: the pose comes from forward kinematics of noisy leg
       lengths, cov q = sigma_s^2 J^-1 J^-T; the velocity is 0 with
-      ``initial_velocity_std``.
+      ``initial_velocity_std``, d is 0 with ``initial_disturbance_std``.
 
     Every matrix product, solve and exponential is exact arithmetic rounded
     once (:mod:`modelgen.exact`), so the tuning has the same bits on every CPU.
@@ -131,17 +191,30 @@ def physical_ekf_tuning(params: Params, model=None) -> EkfTuning:
     from .model import build_model
 
     model = build_model(params) if model is None else model
-    q0 = params.home_pose
-    M = np.array(model.mass_matrix(q0))
-    J = np.array(model.leg_jacobian(q0))
     dt = params.sample_time
-    A, B = zoh_double_integrator(dt)     # B is also the noise input G of the docstring
-    cov_a = exact.gram(exact.solve(M, J.T), params.leg_force_noise_std ** 2)
-    Q = exact.congruence(B, cov_a)
+    A12, B12 = zoh_double_integrator(dt)     # B12 is also the noise input G of the docstring
+    A, B = _augment(A12, B12, dt, disturbance=True)
+    q_d = params.disturbance_rate_std ** 2 * dt
+    heights = schedule_heights(params, n_heights)
+    phis, qs = [], []
+    for z in heights:
+        pose = np.array(params.home_pose, dtype=float)
+        pose[2], pose[3:] = z, 0.0
+        M = np.array(model.mass_matrix(pose))
+        J = np.array(model.leg_jacobian(pose))
+        cov_a = exact.gram(exact.solve(M, J.T), params.leg_force_noise_std ** 2)
+        qs.append(_embed(exact.congruence(B12, cov_a), q_d))
+        a_c = np.zeros((NE, NE))
+        a_c[:12, :12] = hover_linearization(params, model, pose)
+        a_c[6:12, 12:] = np.eye(6)
+        phis.append(exact.expm(a_c, dt))
     var_s = params.leg_length_std ** 2 + params.leg_length_quantum ** 2 / 12
     R = np.diag([var_s] * 6 + [params.euler_angle_std ** 2] * 3 + [params.body_rate_std ** 2] * 3)
-    P0 = np.zeros((12, 12))
-    P0[:6, :6] = exact.gram(exact.solve(J, np.eye(6)), var_s)
-    P0[6:, 6:] = params.initial_velocity_std ** 2 * np.eye(6)
-    Phi = exact.expm(hover_linearization(params, model), dt)
-    return EkfTuning(Q, R, P0, A, B, Phi, "physical")
+    J0 = np.array(model.leg_jacobian(params.home_pose))
+    P0 = np.zeros((NE, NE))
+    P0[:6, :6] = exact.gram(exact.solve(J0, np.eye(6)), var_s)
+    P0[6:12, 6:12] = params.initial_velocity_std ** 2 * np.eye(6)
+    P0[12:, 12:] = params.initial_disturbance_std ** 2 * np.eye(6)
+    home = int(np.argmin(np.abs(heights - params.home_pose[2])))
+    return EkfTuning(qs[home], R, P0, A, B, phis[home], "physical", heights, np.array(phis),
+                     np.array(qs), float(params.innovation_gate_sigma), True)

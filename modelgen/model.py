@@ -27,6 +27,9 @@ NQ = 6    # generalized coordinates
 NX = 12   # state xi = (q, qd)
 NY = 12   # measurement y = (s, r, omega_p)
 NLEG = 6
+NE = 18   # estimator state x = (q, qd, d), d the generalized disturbance acceleration
+#: measurement channels that are angles: their innovations are wrapped to (-pi, pi]
+ANGLE_CHANNELS = (6, 7, 8)
 #: C symbol prefix of the public generated functions
 PREFIX = "stewart_"
 
@@ -93,6 +96,60 @@ def _max_abs(v):
     return cs.if_else(finite == v.numel(), cs.mmax(cs.fabs(v)), float("nan"))
 
 
+def wrap_angle(v):
+    """v wrapped to [-pi, pi): v - 2 pi floor((v + pi) / (2 pi)) (SX or MX)."""
+    two_pi = 2 * np.pi
+    return v - two_pi * cs.floor((v + np.pi) / two_pi)
+
+
+def joseph_update_function() -> cs.Function:
+    """``joseph_update(P, k, h, r) -> (I - k h) P (I - k h)^T + r k k^T`` for a
+    scalar measurement (P (n, n) symmetric, gain k (n,), row h (n,) as a column,
+    noise variance r), valid for ANY gain k: as T = P - k (h P), then
+    T - (T h^T) k^T + r k k^T, symmetrized. Rank-one steps, no n^3 product."""
+    Pm = cs.SX.sym("P", NE, NE)
+    k = cs.SX.sym("k", NE)
+    h = cs.SX.sym("h", NE)
+    r = cs.SX.sym("r")
+    T = Pm - cs.mtimes(k, cs.mtimes(h.T, Pm))
+    out = T - cs.mtimes(cs.mtimes(T, h), k.T) + r * cs.mtimes(k, k.T)
+    out = 0.5 * (out + out.T)
+    return cs.Function("joseph_update", [Pm, k, h, r], [out], ["P", "k", "h", "r"], ["P_next"],
+                       {"cse": True})
+
+
+def channel_update_function(joseph: cs.Function) -> cs.Function:
+    """One scalar channel of the sequential update (the channels of a diagonal
+    R processed one at a time equal the batch update for a linear model):
+
+    ``channel_update(x, P, xp, h, nu0, r, use, gate) -> (x, P, accepted, gated, nis)``:
+    innovation nu = nu0 - h (x - xp) (nu0 = y_i - h_i(xp), wrapped for angles:
+    the measurement linearized at the prediction xp), s = h P h^T + r; the
+    channel is used if ``use`` and s > 0 and (gate <= 0 or nu^2 <= gate^2 s):
+    then k = P h^T / s, x + k nu, and the Joseph form; else x, P unchanged.
+    """
+    x = cs.SX.sym("x", NE)
+    Pm = cs.SX.sym("P", NE, NE)
+    xp = cs.SX.sym("xp", NE)
+    h = cs.SX.sym("h", NE)
+    nu0, r, use, gate = (cs.SX.sym(n) for n in ("nu0", "r", "use", "gate"))
+    nu = nu0 - cs.dot(h, x - xp)
+    ph = cs.mtimes(Pm, h)
+    s = cs.dot(h, ph) + r
+    passes = cs.logic_or(gate <= 0, nu * nu <= gate * gate * s)
+    ok = cs.logic_and(use > 0, s > 0)
+    accept = cs.logic_and(ok, passes)
+    k = ph / cs.if_else(s > 0, s, 1)
+    P_acc = joseph(Pm, k, h, r)
+    x_next = cs.if_else(accept, x + k * nu, x)
+    P_next = cs.if_else(accept, P_acc, Pm)
+    nis = cs.if_else(accept, nu * nu / cs.if_else(s > 0, s, 1), 0)
+    return cs.Function("ekf_channel_update", [x, Pm, xp, h, nu0, r, use, gate],
+                       [x_next, P_next, accept, cs.logic_and(ok, cs.logic_not(passes)), nis],
+                       ["x", "P", "xp", "h", "nu0", "r", "use", "gate"],
+                       ["x_next", "P_next", "accepted", "gated", "nis"], {"cse": True})
+
+
 # --------------------------------------------------------------------------
 
 @dataclass
@@ -112,9 +169,13 @@ class Model:
     ``measurement_jacobian(xi) -> dy/dxi (12, 12)``;
     ``fk_newton(s_meas, q0) -> (q, converged, iterations, residual)``;
     ``plant_step(xi, F) -> xi after one sample_time under constant F``;
-    ``ekf_step(xi_hat, P, a, y, Q, R, A, B, Phi) -> (xi_hat, P)``: one EKF cycle
-    (Algorithm 1): prediction xi- = A xi_hat + B a, P- = Phi P Phi^T + Q, update
-    with y (Joseph form);
+    ``ekf_step(x_hat, P, a, y, use, Q, r, A, B, Phi, gate) -> (x_hat, P,
+    accepted, gated, nis)``: one EKF cycle (Algorithm 1) on the estimator state
+    x = (q, qd, d) (18,): prediction x- = A x_hat + B a, P- = Phi P Phi^T + Q,
+    then the update one channel at a time (variances r (12,); channels with
+    use = 0 are skipped, a channel whose innovation exceeds ``gate`` standard
+    deviations is gated; Joseph form); ``accepted``, ``gated`` (12,) flags and
+    the normalized innovation squared of the accepted channels;
     ``fl_lqr_control(xi_hat, xi_des, qdd_des, K, F_limits) -> (F, u, u_applied)``:
     u = qdd_des - K (xi_hat - xi_des), F = J^-T (M u + h) saturated to
     F_limits = (min, max), and the acceleration u_applied those F give at xi_hat.
@@ -328,35 +389,46 @@ def build_model(params: Params) -> Model:
                             [z_fin[:6], resid <= p.fk_tolerance, z_fin[6], resid],
                             ["s_meas", "q0"], ["q", "converged", "iterations", "residual"])
 
-    # ---- one EKF cycle (Algorithm 1): predict with a linear model, update with y.
-    # x- = A x + B a,  P- = Phi P Phi^T + Q  (eq. 23 with A = Phi = A_d, B = B_d,
-    # a = u); then eq. 22, 24, 25 with the Joseph form. MX with matrix
-    # products and a linear solve: loops in C rather than 20k lines.
-    xh = cs.MX.sym("xi_hat", NX)
-    Pm = cs.MX.sym("P", NX, NX)
+    # ---- one EKF cycle (Algorithm 1): predict with a linear model, update with y
+    # one channel at a time: x- = A x + B a, P- = Phi P Phi^T + Q (eq. 23 with
+    # A = Phi = A_d, B = B_d, a = u in the paper's mode), then eq. 22, 24, 25 per
+    # channel in the Joseph form, skipping unusable and gated channels. MX with
+    # a loop (mapaccum) over one SX channel kernel: loops in C, not 40k lines.
+    joseph = joseph_update_function()
+    channel = channel_update_function(joseph)
+    xh = cs.MX.sym("x_hat", NE)
+    Pm = cs.MX.sym("P", NE, NE)
     a_prev = cs.MX.sym("a", NQ)
     y_meas = cs.MX.sym("y", NY)
-    Qn = cs.MX.sym("Q", NX, NX)
-    Rn = cs.MX.sym("R", NY, NY)
-    A_pred = cs.MX.sym("A", NX, NX)
-    B_pred = cs.MX.sym("B", NX, NQ)
-    Phi = cs.MX.sym("Phi", NX, NX)
+    use_m = cs.MX.sym("use", NY)
+    Qn = cs.MX.sym("Q", NE, NE)
+    r_m = cs.MX.sym("r", NY)
+    A_pred = cs.MX.sym("A", NE, NE)
+    B_pred = cs.MX.sym("B", NE, NQ)
+    Phi = cs.MX.sym("Phi", NE, NE)
+    gate_m = cs.MX.sym("gate")
     x_pred = cs.mtimes(A_pred, xh) + cs.mtimes(B_pred, a_prev)
     P_pred = cs.mtimes([Phi, Pm, Phi.T]) + Qn
     P_pred = 0.5 * (P_pred + P_pred.T)
-    H = measurement_jacobian(x_pred)
-    HP = cs.mtimes(H, P_pred)
-    S = cs.mtimes(HP, H.T) + Rn
-    Kg = cs.solve(S, HP, "ldl").T                                # K = P H^T S^-1, S SPD
-    x_upd = x_pred + cs.mtimes(Kg, y_meas - measurement(x_pred))
-    IKH = cs.DM.eye(NX) - cs.mtimes(Kg, H)
-    P_upd = cs.mtimes([IKH, P_pred, IKH.T]) + cs.mtimes([Kg, Rn, Kg.T])   # Joseph form
-    P_upd = 0.5 * (P_upd + P_upd.T)
+    H = cs.horzcat(measurement_jacobian(x_pred[:NX]), cs.MX(NY, NE - NX))   # d is not measured
+    nu0 = y_meas - measurement(x_pred[:NX])
+    nu0 = cs.vertcat(nu0[:ANGLE_CHANNELS[0]], wrap_angle(nu0[ANGLE_CHANNELS[0]:ANGLE_CHANNELS[-1] + 1]),
+                     nu0[ANGLE_CHANNELS[-1] + 1:])
+    # the state (x, P) is carried through the twelve channels, in order
+    x_cur, P_cur = x_pred, P_pred
+    acc, gat, nis_all = [], [], []
+    for i in range(NY):
+        x_cur, P_cur, ai, gi, ni = channel(x_cur, P_cur, x_pred, H[i, :].T, nu0[i], r_m[i],
+                                           use_m[i], gate_m)
+        acc.append(ai)
+        gat.append(gi)
+        nis_all.append(ni)
     ekf_step = cs.Function(PREFIX + "ekf_step",
-                           [xh, Pm, a_prev, y_meas, Qn, Rn, A_pred, B_pred, Phi],
-                           [x_upd, cs.densify(P_upd)],
-                           ["xi_hat", "P", "a", "y", "Q", "R", "A", "B", "Phi"],
-                           ["xi_hat_next", "P_next"])
+                           [xh, Pm, a_prev, y_meas, use_m, Qn, r_m, A_pred, B_pred, Phi, gate_m],
+                           [x_cur, cs.densify(P_cur), cs.vertcat(*acc), cs.vertcat(*gat),
+                            sum(nis_all[1:], nis_all[0])],
+                           ["x_hat", "P", "a", "y", "use", "Q", "r", "A", "B", "Phi", "gate"],
+                           ["x_hat_next", "P_next", "accepted", "gated", "nis"])
 
     # ---- feedback linearization with LQR at the estimate, saturated
     xh_m = cs.MX.sym("xi_hat", NX)
@@ -386,7 +458,8 @@ def build_model(params: Params) -> Model:
     kernels = dict(leg_inverse_dynamics=leg_id, leg_mass=leg_mass, joint_kinematics=joint_kin,
                    assemble_generalized_force=assemble, assemble_mass_matrix=mass_assemble,
                    joint_positions=joint_pos, spd_solve=spd_solve, dense_solve=gen_solve,
-                   rk4_substep=rk4, fk_newton_iteration=newton)
+                   rk4_substep=rk4, fk_newton_iteration=newton, joseph_update=joseph,
+                   ekf_channel_update=channel)
     return Model(params=p, leg_lengths=leg_lengths, leg_jacobian=leg_jacobian,
                  mass_matrix=mass_matrix, bias_forces=bias_forces,
                  gravity_forces=gravity_forces, inverse_dynamics=inverse_dynamics,

@@ -93,6 +93,19 @@ class Params:
     actuator_force_noise_std: float = 0.0
     leg_force_noise_std: float = 0.05
     initial_velocity_std: float = 0.01
+    #: innovation gate: a channel whose innovation exceeds this many standard
+    #: deviations of its own S is dropped from the update
+    innovation_gate_sigma: float = 5.0
+    #: random walk of the disturbance-acceleration state, m/s^2 (rad/s^2) per sqrt(s)
+    disturbance_rate_std: float = 1.0
+    #: its initial standard deviation, m/s^2 (rad/s^2)
+    initial_disturbance_std: float = 1.0
+    #: samples with no leg length accepted after which the estimate counts as lost
+    reinit_after_s: float = 0.25
+    #: references beyond these are refused: |qd_des| (m/s, rad/s), |qdd_des| (m/s^2, rad/s^2)
+    max_reference_rate: np.ndarray = field(default_factory=lambda: np.array([0.5] * 3 + [2.0] * 3))
+    max_reference_acceleration: np.ndarray = field(
+        default_factory=lambda: np.array([20.0] * 3 + [50.0] * 3))
     source_name: str = "<memory>"
     sha256: str = ""
     raw: dict = field(default_factory=dict, repr=False, compare=False)
@@ -129,12 +142,17 @@ _SCHEMA = {
     "environment": {"gravity"},
     "simulation": {"sample_time", "plant_substeps", "home_pose", "actuator_force_noise_std"},
     "sensors": {"leg_length_std", "euler_angle_std_deg", "body_rate_std", "leg_length_quantum"},
-    "control": {"state_weight", "input_weight", "paper_state_weight", "paper_input_weight"},
+    "control": {"state_weight", "input_weight", "paper_state_weight", "paper_input_weight",
+                "max_reference_rate", "max_reference_acceleration"},
     "estimation": {"process_noise", "measurement_noise", "initial_covariance",
-                   "leg_force_noise_std", "initial_velocity_std"},
+                   "leg_force_noise_std", "initial_velocity_std", "innovation_gate_sigma",
+                   "disturbance_rate_std", "initial_disturbance_std", "reinit_after_s"},
     "forward_kinematics": {"max_iterations", "tolerance"},
 }
 _OPTIONAL = {("platform", "com_offset"), ("legs", "energy"),
+             ("estimation", "innovation_gate_sigma"), ("estimation", "disturbance_rate_std"),
+             ("estimation", "initial_disturbance_std"), ("estimation", "reinit_after_s"),
+             ("control", "max_reference_rate"), ("control", "max_reference_acceleration"),
              ("simulation", "actuator_force_noise_std"), ("sensors", "leg_length_quantum")}
 
 
@@ -446,6 +464,27 @@ def validate(doc: dict, source: str = "<memory>", sha256: str = "") -> Params:
                if "leg_length_quantum" in table("sensors") else 0.0)
     ekf_f = ck.number("estimation", "leg_force_noise_std", positive=True)
     ekf_v0 = ck.number("estimation", "initial_velocity_std", positive=True)
+    est = table("estimation")
+    ctl = table("control")
+    optional = {}
+    for key in ("innovation_gate_sigma", "disturbance_rate_std", "initial_disturbance_std",
+                "reinit_after_s"):
+        if key in est:
+            optional[key] = ck.number("estimation", key, positive=True)
+    for key in ("max_reference_rate", "max_reference_acceleration"):
+        if key in ctl:
+            a = ck.array("control", key, (6,))
+            if a is not None and np.any(a <= 0):
+                ck.fail(f"control.{key}", a.tolist(), "must be > 0 in every coordinate")
+            elif a is not None:
+                optional[key] = a
+    if "reinit_after_s" in optional and optional["reinit_after_s"] < dt:
+        ck.fail("estimation.reinit_after_s", optional["reinit_after_s"],
+                f"must be at least one sample (simulation.sample_time = {dt})")
+    for name, m in (("estimation.measurement_noise", rn),):
+        if np.all(np.isfinite(m)) and np.any(m - np.diag(np.diag(m))):
+            ck.fail(name, m.tolist(), "must be diagonal: the estimator processes the twelve "
+                    "channels one at a time (a sensor's noise is independent of the others)")
     fk_iter = ck.integer("forward_kinematics", "max_iterations")
     fk_tol = ck.number("forward_kinematics", "tolerance", positive=True)
 
@@ -469,7 +508,7 @@ def validate(doc: dict, source: str = "<memory>", sha256: str = "") -> Params:
         fk_max_iterations=fk_iter, fk_tolerance=fk_tol, leg_length_std=s_std,
         euler_angle_std=math.radians(e_std), body_rate_std=w_std, leg_length_quantum=quantum,
         actuator_force_noise_std=f_noise, leg_force_noise_std=ekf_f,
-        initial_velocity_std=ekf_v0, source_name=source,
+        initial_velocity_std=ekf_v0, source_name=source, **optional,
         sha256=sha256, raw=doc)
 
 

@@ -67,15 +67,26 @@ def paper_dancing_readings(params) -> dict[str, float]:
     }
 
 
+def _ekf_arguments(tuning, z: float) -> tuple:
+    """The constant inputs of the generated ``ekf_step`` after (x, P, a, y):
+    every channel used, the tuning's Q, R, A, B and Phi at height z, no gate
+    (a linear analysis)."""
+    from .controller import scheduled
+
+    phi, q = scheduled(tuning, z)
+    return (np.ones(12), q, np.diag(tuning.measurement_noise), tuning.mean_transition,
+            tuning.input_matrix, phi, 0.0)
+
+
 def steady_state_covariance(compiled, tuning, xi: np.ndarray, steps: int = 3000) -> np.ndarray:
-    """The EKF's covariance after ``steps`` cycles at a fixed state (12 x 12)."""
-    ekf = compiled.ekf_step
-    args = (tuning.process_noise, tuning.measurement_noise, tuning.mean_transition,
-            tuning.input_matrix, tuning.transition)
+    """The EKF's covariance after ``steps`` cycles at a fixed state, (18 x 18)
+    for x = (xi, d)."""
+    args = _ekf_arguments(tuning, xi[2])
     P = tuning.initial_covariance.copy()
     y = compiled.measurement(xi)
+    x = np.concatenate([xi, np.zeros(6)])
     for _ in range(steps):
-        _, P = ekf(xi, P, np.zeros(6), y, *args)
+        P = compiled.ekf_step(x, P, np.zeros(6), y, *args)[1]
     return P
 
 
@@ -88,8 +99,9 @@ def closed_loop_spectral_radius(params, compiled, paper: bool, model=None, tunin
                                 stiffness_scale: float = 1.0) -> float:
     """Largest |eigenvalue| of the sampled closed loop linearized at hover (z = 0.4 m).
 
-    The loop state is (xi_k, xi_hat_{k-1}, a_{k-1}) (30,); the EKF gain is
-    frozen at its steady state, as for a linear analysis. Above 1: unstable.
+    The loop state is (xi_k, x_hat_{k-1}, a_{k-1}) (36,), x_hat = (xi_hat,
+    d_hat); the EKF gain is frozen at its steady state, as for a linear
+    analysis. Above 1: unstable.
     ``tuning`` replaces the mode's EKF tuning. ``stiffness_scale`` s scales
     the platform's own state dependence under constant forces (the plant
     step's Jacobian beyond the double integrator's, i.e. the legs' geometric
@@ -103,8 +115,7 @@ def closed_loop_spectral_radius(params, compiled, paper: bool, model=None, tunin
     xi_d = np.concatenate([params.home_pose, np.zeros(6)])
     xi_d[2] = 0.4
     P = steady_state_covariance(compiled, tuning, xi_d)
-    args = (tuning.process_noise, tuning.measurement_noise, tuning.mean_transition,
-            tuning.input_matrix, tuning.transition)
+    args = _ekf_arguments(tuning, xi_d[2])
     no_limits = np.array([-np.inf, np.inf])
     zeros6 = np.zeros(6)
     F0 = compiled.fl_lqr_control(xi_d, xi_d, zeros6, K, no_limits)[0]
@@ -116,15 +127,17 @@ def closed_loop_spectral_radius(params, compiled, paper: bool, model=None, tunin
         lambda x: compiled.fl_lqr_control(x, xi_d, zeros6, 0 * K, no_limits)[0], xi_d)
 
     def step(z):
-        xi, xi_hat, a = z[:12], z[12:24], z[24:]
+        xi, x_hat, a = z[:12], z[12:30], z[30:]
         y = compiled.measurement(xi)
-        xi_hat2, _ = compiled.ekf_step(xi_hat, P, a, y, *args)
-        F, u, u_applied = compiled.fl_lqr_control(xi_hat2, xi_d, zeros6, K, no_limits)
-        F = F - cancel_extra @ (xi_hat2 - xi_d)
+        x_hat2 = compiled.ekf_step(x_hat, P, a, y, *args)[0]
+        if not tuning.disturbance:
+            x_hat2[12:] = 0.0      # not estimated: no (marginal) mode of its own
+        F, u, u_applied = compiled.fl_lqr_control(x_hat2[:12], xi_d, -x_hat2[12:], K, no_limits)
+        F = F - cancel_extra @ (x_hat2[:12] - xi_d)
         xi_next = compiled.plant_step(xi, F) - plant_extra @ (xi - xi_d)
-        return np.concatenate([xi_next, xi_hat2, u if paper else u_applied])
+        return np.concatenate([xi_next, x_hat2, u if paper else u_applied])
 
-    z0 = np.concatenate([xi_d, xi_d, np.zeros(6)])
+    z0 = np.concatenate([xi_d, xi_d, np.zeros(12)])
     return float(np.abs(np.linalg.eigvals(_central_jacobian(step, z0))).max())
 
 
@@ -137,7 +150,7 @@ def _scaled_tuning(tuning, which: str, value: float):
         return dataclasses.replace(tuning, measurement_noise=r)
     q = tuning.process_noise.copy()
     q[range(6, 12), range(6, 12)] = value
-    return dataclasses.replace(tuning, process_noise=q)
+    return dataclasses.replace(tuning, process_noise=q, process_noises=q[None])
 
 
 def _bisect_unit_radius(radius, lo: float, hi: float, rel_tol: float = 2e-3) -> float:

@@ -31,7 +31,8 @@ import numpy as np
 
 from . import scenarios
 from .c_controller import CController, build
-from .sim import CompiledBackend, SimOptions, bind_controller_constants, loop_constants, simulate
+from .controller import PythonController
+from .sim import CompiledBackend, SimOptions, simulate
 
 A9_CLOCK_HZ = 667e6
 
@@ -144,30 +145,13 @@ def python_step_times(params, compiled, model):
     log = simulate(ref, params, CompiledBackend(compiled), SimOptions(seed=0), model=model)
     n = min(2000, log.t.size)
     y, q, qd, qdd = log.y[:n], log.q_des[:n], log.qd_des[:n], log.qdd_des[:n]
-    xi_des = np.hstack([q, qd])
-    tuning, K = loop_constants(compiled.constants, paper=False)
-    fns = CompiledBackend(compiled).functions
-    ekf, ctrl = fns["ekf_step"], fns["fl_lqr_control"]
-    bind_controller_constants(ekf, ctrl, tuning, K,
-                              np.array([params.min_force, params.max_force]))
-    xi_hat, P, a_prev, y_buf = (ekf.in_buf[i] for i in range(4))
-    xi_hat[:] = log.xi_hat[0]
-    P[:] = tuning.initial_covariance.reshape(-1, order="F")
-    ctrl.bind_input(0, xi_hat)
-    xn, pn = ekf.out_buf
-    u_applied = ctrl.out_buf[2]
+    py = PythonController(CompiledBackend(compiled))
 
-    def python_steps(k0, k1):          # the loop body of sim.py, without the plant
+    def python_steps(k0, k1):          # the Python runtime's controller, without the plant
         for k in range(k0, k1):
-            y_buf[:] = y[k]
-            ekf.call()
-            xi_hat[:] = xn
-            P[:] = pn
-            ctrl.in_buf[1][:] = xi_des[k]
-            ctrl.in_buf[2][:] = qdd[k]
-            ctrl.call()
-            a_prev[:] = u_applied
+            py.step(y[k], q[k], qd[k], qdd[k])
 
+    python_steps(0, 1)                 # forward-kinematics start outside the timing
     c = CController("default")
 
     def c_steps(k0, k1):

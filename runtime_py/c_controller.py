@@ -116,6 +116,11 @@ class CController:
                            ("stewart_controller_step", [ctypes.c_void_p, dp, dp, dp, dp, dp]),
                            ("stewart_controller_estimate", [ctypes.c_void_p, dp]),
                            ("stewart_controller_covariance", [ctypes.c_void_p, dp]),
+                           ("stewart_controller_estimator_covariance", [ctypes.c_void_p, dp]),
+                           ("stewart_controller_disturbance", [ctypes.c_void_p, dp]),
+                           ("stewart_controller_counters",
+                            [ctypes.c_void_p, ctypes.POINTER(ctypes.c_int32)]),
+                           ("stewart_controller_set_estimate", [ctypes.c_void_p, dp, dp]),
                            ("stewart_controller_size", [ctypes.POINTER(i32)] * 2),
                            ("stewart_controller_api_version", [ctypes.POINTER(i32)]),
                            ("stewart_controller_params_sha256", [ctypes.c_char_p, i32])):
@@ -180,3 +185,33 @@ class CController:
     def covariance(self) -> np.ndarray:
         self._check(self._lib.stewart_controller_covariance(self._handle, self._ptr["P"]))
         return self._P.reshape(12, 12, order="F").copy()
+
+    def estimator_covariance(self) -> np.ndarray:
+        """(18, 18) covariance of (xi_hat, d_hat)."""
+        P = np.zeros(324)
+        self._check(self._lib.stewart_controller_estimator_covariance(
+            self._handle, P.ctypes.data_as(ctypes.POINTER(ctypes.c_double))))
+        return P.reshape(18, 18, order="F")
+
+    def disturbance(self) -> np.ndarray:
+        """(6,) the disturbance estimate d_hat, m/s^2 and rad/s^2."""
+        d = np.zeros(6)
+        self._check(self._lib.stewart_controller_disturbance(
+            self._handle, d.ctypes.data_as(ctypes.POINTER(ctypes.c_double))))
+        return d
+
+    def counters(self) -> np.ndarray:
+        """(3, 12) per channel: samples accepted, rejected, gated; and the
+        re-initializations as ``reinitializations``."""
+        raw = (ctypes.c_int32 * 37)()
+        self._check(self._lib.stewart_controller_counters(self._handle, raw))
+        self.reinitializations = int(raw[36])
+        return np.array(raw[:36], dtype=np.int64).reshape(3, 12)
+
+    def set_estimate(self, xi_hat, P) -> int:
+        """Replace the estimate (12,) and its covariance (12, 12); returns the status."""
+        xi = np.ascontiguousarray(xi_hat, dtype=float)
+        Pm = np.ascontiguousarray(np.asarray(P, dtype=float).reshape(-1, order="F"))
+        dp = ctypes.POINTER(ctypes.c_double)
+        return int(self._lib.stewart_controller_set_estimate(self._handle, xi.ctypes.data_as(dp),
+                                                              Pm.ctypes.data_as(dp)))

@@ -35,7 +35,8 @@ from modelgen.params import Params
 from .scenarios import Reference
 
 VELOCITY_REFERENCES = ("paper", "zero")
-LOOP_FUNCTIONS = ("measurement", "ekf_step", "fl_lqr_control", "plant_step", "fk_newton")
+LOOP_FUNCTIONS = ("measurement", "ekf_step", "fl_lqr_control", "plant_step", "fk_newton",
+                  "leg_lengths", "leg_jacobian")
 
 
 class SimulationError(RuntimeError):
@@ -224,30 +225,7 @@ class _Progress:
             sys.stderr.flush()
 
 
-def loop_constants(constants: dict, paper: bool) -> tuple[EkfTuning, np.ndarray]:
-    """The EKF tuning and LQR gain K (6, 12) of a mode, from the constants of a
-    generated folder (``read_constants``): the same numbers the C runtime reads."""
-    c = constants
-    if paper:
-        tuning = EkfTuning(c["STEWART_EKF_PAPER_PROCESS_NOISE"],
-                           c["STEWART_EKF_PAPER_MEASUREMENT_NOISE"],
-                           c["STEWART_EKF_PAPER_INITIAL_COVARIANCE"], c["STEWART_EKF_PAPER_A"],
-                           c["STEWART_EKF_PAPER_B"], c["STEWART_EKF_PAPER_A"], "paper")
-        return tuning, c["STEWART_LQR_PAPER_GAIN"]
-    tuning = EkfTuning(c["STEWART_EKF_PROCESS_NOISE"], c["STEWART_EKF_MEASUREMENT_NOISE"],
-                       c["STEWART_EKF_INITIAL_COVARIANCE"], c["STEWART_EKF_A"], c["STEWART_EKF_B"],
-                       c["STEWART_EKF_PHI"], "physical")
-    return tuning, c["STEWART_LQR_GAIN"]
-
-
-def bind_controller_constants(ekf, ctrl, tuning, K, limits) -> None:
-    """Load the constant inputs of the generated ``ekf_step`` (Q, R, A, B, Phi of
-    ``tuning``) and ``fl_lqr_control`` (LQR gain K (6, 12), force limits (2,))."""
-    for i, a in ((4, tuning.process_noise), (5, tuning.measurement_noise),
-                 (6, tuning.mean_transition), (7, tuning.input_matrix), (8, tuning.transition)):
-        ekf.in_buf[i][:] = a.reshape(-1, order="F")
-    ctrl.in_buf[3][:] = K.reshape(-1, order="F")
-    ctrl.in_buf[4][:] = limits
+from .controller import loop_constants  # noqa: E402  (the constants of a mode)
 
 
 def sensor_std(params: Params, scale: float = 1.0) -> np.ndarray:
@@ -298,70 +276,27 @@ class GeneratedPlant:
         self.state[:] = self._next
 
 
-class PythonController:
-    """The Python runtime's estimator and control law on the generated
-    ``fk_newton``, ``ekf_step`` and ``fl_lqr_control`` (Algorithm 1 of the paper
-    with the mode's tuning). ``step(k, y, xi_true)`` returns ``(status, F)``:
-    status 0 always (the C runtime's codes are its own), F (6,) the forces.
-    ``xi_true`` serves the idealizations only (no EKF, FL at the true state)."""
+class _PythonLoop:
+    """The Python runtime's controller (:mod:`runtime_py.controller`) in the loop."""
 
     def __init__(self, backend, opt: SimOptions, reference: Reference, feedforward: bool):
-        fns = backend.functions
-        const = backend.constants
-        self.opt = opt
-        self.tuning, K = loop_constants(const, opt.paper)
-        limits = (np.array([const["STEWART_MIN_FORCE"], const["STEWART_MAX_FORCE"]])
-                  if opt.saturate else np.array([-np.inf, np.inf]))
-        self._ekf, self._ctrl, self._fk = fns["ekf_step"], fns["fl_lqr_control"], fns["fk_newton"]
-        bind_controller_constants(self._ekf, self._ctrl, self.tuning, K, limits)
-        self.home = const["STEWART_HOME_POSE"]
-        self.xi_hat = np.zeros(12)
-        self._P = self.tuning.initial_covariance.reshape(-1, order="F").copy()
-        self._u_prev = np.zeros(6)
-        self._y = np.zeros(12)
-        for i, a in enumerate((self.xi_hat, self._P, self._u_prev, self._y)):
-            self._ekf.bind_input(i, a)
-        if not opt.fl_at_true_state:
-            self._ctrl.bind_input(0, self.xi_hat)
-        self._xi_des = reference.xi_des
-        self._qdd = reference.qdd_des if feedforward else np.zeros_like(reference.qdd_des)
-        self.fk_iterations: int | None = 0
-        self.name = self.tuning.name if opt.use_ekf else "none (true state)"
+        from .controller import PythonController
+        self.ctrl = PythonController(backend, paper=opt.paper, feedforward=feedforward,
+                                     saturate=opt.saturate, true_state=not opt.use_ekf,
+                                     fl_at_true_state=opt.fl_at_true_state)
+        self._ref = reference
+        self.name = self.ctrl.tuning.name if opt.use_ekf else "none (true state)"
+
+    @property
+    def fk_iterations(self):
+        return self.ctrl.fk_iterations
 
     def step(self, k: int, y: np.ndarray, xi_true: np.ndarray, t: float):
-        opt, ctrl = self.opt, self._ctrl
-        self._y[:] = y
-        if not opt.use_ekf:
-            self.xi_hat[:] = xi_true
-        elif k == 0:
-            # Algorithm 1, initialization: forward kinematics of the encoder lengths, at rest
-            self._fk.in_buf[0][:] = y[:6]
-            self._fk.in_buf[1][:] = self.home
-            self._fk.call()
-            q_fk, converged, iters, residual = self._fk.out_buf
-            if converged[0] != 1.0:
-                raise SimulationError(f"forward kinematics of the first leg lengths did not "
-                                      f"converge (residual {residual[0]:.3g} m)")
-            self.fk_iterations = int(iters[0])
-            self.xi_hat[:6], self.xi_hat[6:] = q_fk, 0.0
-        else:
-            self._ekf.call()
-            self.xi_hat[:] = self._ekf.out_buf[0]
-            self._P[:] = self._ekf.out_buf[1]
-        if opt.fl_at_true_state:
-            # u = qdd - K (xi_hat - xi_des) = qdd - K (xi - (xi_des + xi - xi_hat))
-            ctrl.in_buf[0][:] = xi_true
-            ctrl.in_buf[1][:] = self._xi_des[k] + xi_true - self.xi_hat
-        else:
-            ctrl.in_buf[1][:] = self._xi_des[k]
-        ctrl.in_buf[2][:] = self._qdd[k]
-        ctrl.call()
-        F, u, u_applied = ctrl.out_buf
-        self._u_prev[:] = u if opt.paper else u_applied
-        return 0, F
+        r = self._ref
+        return self.ctrl.step(y, r.q_des[k], r.qd_des[k], r.qdd_des[k], xi_true)
 
     def estimate(self) -> np.ndarray:
-        return self.xi_hat
+        return self.ctrl.estimate()
 
 
 class _CControllerLoop:
@@ -420,8 +355,7 @@ def simulate(reference: Reference, params: Params, backend=None,
     if plant is None:
         plant = GeneratedPlant(backend, reference.xi0)
     controller = (_CControllerLoop(backend, opt, reference, feedforward, params)
-                  if opt.controller == "c" else PythonController(backend, opt, reference,
-                                                                  feedforward))
+                  if opt.controller == "c" else _PythonLoop(backend, opt, reference, feedforward))
     y = np.zeros(12)
     F_applied = np.zeros(6)
     rec_xi = np.empty((n, 12))

@@ -36,10 +36,13 @@ def test_compiled_equals_symbolic(compiled, model, params, rng):
                  "measurement": [xi], "measurement_jacobian": [xi],
                  "fk_newton": [np.array(model.leg_lengths(q)).ravel(), params.home_pose],
                  "plant_step": [xi, F],
-                 "ekf_step": [xi, spd(rng, 12, 1e-3), u, rng.normal(size=12), spd(rng, 12, 1e-4),
-                              spd(rng, 12, 1e-2), np.eye(12) + 0.01 * rng.normal(size=(12, 12)),
-                              rng.normal(size=(12, 6)),
-                              np.eye(12) + 0.01 * rng.normal(size=(12, 12))],
+                 "ekf_step": [np.concatenate([xi, rng.normal(size=6)]), spd(rng, 18, 1e-3), u,
+                              np.array(model.measurement(xi)).ravel() + 1e-3 * rng.normal(size=12),
+                              (rng.uniform(size=12) > 0.2).astype(float), spd(rng, 18, 1e-4),
+                              rng.uniform(1e-6, 1e-2, size=12),
+                              np.eye(18) + 0.01 * rng.normal(size=(18, 18)),
+                              rng.normal(size=(18, 6)),
+                              np.eye(18) + 0.01 * rng.normal(size=(18, 18)), 3.0],
                  "fl_lqr_control": [xi, xi + rng.normal(scale=0.01, size=12), u,
                                     rng.normal(size=(6, 12)), np.array([-1.0, 1.5])]}
         assert set(cases) == set(model.GENERATED)

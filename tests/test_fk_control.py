@@ -76,29 +76,67 @@ def test_ekf_matrices(params):
     np.testing.assert_allclose(Ad @ x + Bd @ u, np.concatenate([x[:6] + dt * x[6:], x[6:] + dt * u]))
 
 
+def _batch_update(compiled, x_pred, P_pred, y, R, used):
+    """Algorithm 1's update written out in numpy, the batch form over the used
+    channels: K = P H^T (H P H^T + R)^-1 and the Joseph form."""
+    H = np.hstack([compiled.measurement_jacobian(x_pred[:12]), np.zeros((12, 6))])[used]
+    Rm = R[np.ix_(used, used)]
+    K = P_pred @ H.T @ np.linalg.inv(H @ P_pred @ H.T + Rm)
+    x_ref = x_pred + K @ (y - compiled.measurement(x_pred[:12]))[used]
+    I_KH = np.eye(18) - K @ H
+    return x_ref, I_KH @ P_pred @ I_KH.T + K @ Rm @ K.T
+
+
 def test_ekf_step_matches_numpy_algorithm(compiled, params, rng):
-    """Algorithm 1 written out in numpy: predict, Kalman gain, update, Joseph form."""
-    for _ in range(5):
+    """The generated cycle (prediction, then one channel at a time) equals the
+    prediction and the batch update in numpy over the used channels, with a
+    channel dropped and an outlier gated."""
+    for trial in range(6):
         xi = np.concatenate([random_pose(rng, params), rng.normal(scale=0.2, size=6)])
-        L = rng.normal(size=(12, 12))
-        P = 1e-3 * (L @ L.T) + 1e-4 * np.eye(12)
+        x = np.concatenate([xi, rng.normal(scale=0.1, size=6)])
+        L = rng.normal(size=(18, 18))
+        P = 1e-3 * (L @ L.T) + 1e-4 * np.eye(18)
         a, y = rng.normal(size=6), compiled.measurement(xi) + 1e-3 * rng.normal(size=12)
-        Q, R = np.diag(rng.uniform(1e-6, 1e-4, 12)), np.diag(rng.uniform(1e-6, 1e-3, 12))
-        A = np.eye(12) + 0.01 * np.eye(12, k=6)
-        B = rng.normal(scale=0.01, size=(12, 6))
-        Phi = A + 0.001 * rng.normal(size=(12, 12))
-        x_pred = A @ xi + B @ a
+        Q, r = np.diag(rng.uniform(1e-6, 1e-4, 18)), rng.uniform(1e-6, 1e-3, 12)
+        A = np.eye(18) + 0.01 * np.eye(18, k=6)
+        B = rng.normal(scale=0.01, size=(18, 6))
+        Phi = A + 0.001 * rng.normal(size=(18, 18))
+        x_pred = A @ x + B @ a
         P_pred = Phi @ P @ Phi.T + Q
-        H = compiled.measurement_jacobian(x_pred)
-        K = P_pred @ H.T @ np.linalg.inv(H @ P_pred @ H.T + R)
-        x_ref = x_pred + K @ (y - compiled.measurement(x_pred))
-        I_KH = np.eye(12) - K @ H
-        P_ref = I_KH @ P_pred @ I_KH.T + K @ R @ K.T
-        x_new, P_new = compiled.ekf_step(xi, P, a, y, Q, R, A, B, Phi)
-        np.testing.assert_allclose(x_new, x_ref, rtol=0, atol=1e-12)
-        np.testing.assert_allclose(P_new, P_ref, rtol=1e-9, atol=1e-15)
+        use = np.ones(12)
+        gate = 0.0
+        if trial >= 2:
+            use[trial] = 0.0                      # a dropped channel (its y is anything)
+            y[trial] = 1e3
+        if trial >= 4:
+            gate = 6.0                            # an outlier, 1e4 standard deviations off
+            y[9] = compiled.measurement(x_pred[:12])[9] + 1e4 * np.sqrt(r[9] + 1.0)
+        x_new, P_new, accepted, gated, nis = compiled.ekf_step(x, P, a, y, use, Q, r, A, B, Phi,
+                                                               gate)
+        used = (use > 0) & ~(gated > 0)
+        assert not gated.any() if trial < 4 else (gated[9] == 1 and gated.sum() == 1)
+        np.testing.assert_array_equal(accepted > 0, used)
+        x_ref, P_ref = _batch_update(compiled, x_pred, P_pred, y, np.diag(r), used)
+        np.testing.assert_allclose(x_new, x_ref, rtol=0, atol=1e-10)
+        np.testing.assert_allclose(P_new, P_ref, rtol=1e-8, atol=1e-14)
         np.testing.assert_allclose(P_new, P_new.T, atol=0)
-        assert np.linalg.eigvalsh(P_new).min() > 0
+        assert np.linalg.eigvalsh(P_new).min() > 0 and nis > 0
+
+
+def test_joseph_form_holds_for_any_gain(model, rng):
+    """The Joseph kernel with a gain that is NOT the optimal one equals
+    (I - k h) P (I - k h)^T + r k k^T (where (I - k h) P would differ)."""
+    joseph = model.kernels["joseph_update"]
+    L = rng.normal(size=(18, 18))
+    P = L @ L.T + np.eye(18)
+    h = rng.normal(size=18)
+    k = rng.normal(size=18)                  # arbitrary, far from P h / (h P h + r)
+    r = 0.3
+    out = np.array(joseph(P, k, h, r))
+    A = np.eye(18) - np.outer(k, h)
+    ref = A @ P @ A.T + r * np.outer(k, k)
+    np.testing.assert_allclose(out, ref, rtol=1e-12, atol=1e-12)
+    assert np.abs(out - A @ P).max() > 1.0
 
 
 def test_fl_lqr_control_composition(compiled, params, rng):
@@ -124,11 +162,18 @@ def test_physical_tuning_is_consistent(params, model, compiled):
     np.testing.assert_allclose(np.diag(tun.measurement_noise)[[0, 6, 9]],
                                [params.leg_length_std ** 2, params.euler_angle_std ** 2,
                                 params.body_rate_std ** 2])
-    # Phi against a fine Euler product of the same linearization
-    A = hover_linearization(params, model)
+    # Phi at each scheduled height against a fine Euler product of the same
+    # linearization, the disturbance entering the acceleration
     n = 1000
-    step = np.eye(12) + A * params.sample_time / n
-    np.testing.assert_allclose(tun.transition, np.linalg.matrix_power(step, n), rtol=1e-3, atol=1e-6)
+    for z, phi in zip(tun.heights[::4], tun.transitions[::4]):
+        pose = params.home_pose.copy()
+        pose[2] = z
+        A = np.zeros((18, 18))
+        A[:12, :12] = hover_linearization(params, model, pose)
+        A[6:12, 12:] = np.eye(6)
+        step = np.eye(18) + A * params.sample_time / n
+        np.testing.assert_allclose(phi, np.linalg.matrix_power(step, n), rtol=1e-3, atol=1e-6)
+    A = hover_linearization(params, model)
     # the stiffness, by differences of the compiled dynamics: a displaced platform under
     # its holding forces accelerates away (the legs are in compression)
     cm = compiled

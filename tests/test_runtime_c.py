@@ -312,12 +312,16 @@ def test_replay_reports_rejected_measurements(logs, host_build):
     text = "".join([lines[0], lines[1], ",".join(fields) + "\n", lines[3]])
     proc = _replay_text(host_build / "stewart_replay", text)
     assert proc.returncode == 1           # the replay's estimate now differs from the log's
-    assert "line 3 (t = 0.01 s): status 5: measurement is NaN or infinite" in proc.stderr
+    assert ("line 3 (t = 0.01 s): status 5: a measurement channel is NaN or infinite: that "
+            "channel dropped") in proc.stderr
     assert "1 of 3 steps did not return STEWART_OK" in proc.stderr
     assert _verdict(proc.stderr)[0] == "FAIL"
     rows = [list(map(float, ln.split(","))) for ln in proc.stdout.strip().splitlines()[1:]]
     assert len(rows) == 3 and np.all(np.isfinite(rows))
-    assert rows[1][1:7] == rows[0][1:7]              # the last good forces are held
+    # the other eleven channels were used: the forces are fresh and close to the log's
+    assert rows[1][1:7] != rows[0][1:7]
+    log_F = [float(v) for v in lines[2].rstrip("\n").split(",")[cols.index("F_0"):cols.index("F_0") + 6]]
+    assert np.abs(np.array(rows[1][1:7]) - log_F).max() < 0.05
 
 
 # ---- the ARM build ----------------------------------------------------------
@@ -391,7 +395,7 @@ def test_ctypes_binding_reads_and_checks_the_parameters_hash(params, host_build)
 
 def test_ctypes_binding_reports_status_and_keeps_forces_finite(params, compiled, host_build):
     ctrl = CController("default", host_build / "libstewart_controller.so")
-    assert ctrl.api_version == 2
+    assert ctrl.api_version == 3
     xi = np.concatenate([params.home_pose, np.zeros(6)])
     y = compiled.measurement(xi)
     z6 = np.zeros(6)
@@ -402,8 +406,11 @@ def test_ctypes_binding_reports_status_and_keeps_forces_finite(params, compiled,
     y_bad[0] = np.inf
     status, forces = ctrl.step(y_bad, params.home_pose, z6, z6)
     assert status == 5 and "NaN or infinite" in ctrl.status_message(status)
-    np.testing.assert_array_equal(forces, good)
+    np.testing.assert_allclose(forces, good, rtol=1e-6)      # computed from the other channels
     assert np.all(np.isfinite(ctrl.covariance()))
+    counts = ctrl.counters()
+    assert counts[1, 0] == 1 and counts[0, 0] == 0 and counts[0, 1] == 1
+    assert ctrl.reinitializations == 0 and ctrl.disturbance().shape == (6,)
     with pytest.raises(ValueError, match="mode must be"):
         CController("fast", host_build / "libstewart_controller.so")
 

@@ -370,28 +370,47 @@ def test_leg_length_quantization(params, model, tmp_path):
 # 5. leg limits
 
 def test_leg_limit_stops_the_run(params, compiled, model):
-    """z_des = 0.6 m needs legs of ~0.6 m, longer than max_length = 0.47 m."""
-    ref = constant_pose([0, 0, 0.6, 0, 0, 0], 300)
+    """The paper's loop diverges (README): the run stops when a leg leaves its limits."""
     with pytest.raises(SimulationError) as exc:
-        run(ref, params, compiled, model)
+        run(head(step(), 400), params, compiled, model, paper=True)
     msg = str(exc.value)
     assert "outside its limits" in msg, msg
-    assert "t =" in msg
     import re
     m = re.search(r"leg (\d) is ([0-9.]+) m long at t = ([0-9.]+) s", msg)
     assert m, msg
     assert 1 <= int(m.group(1)) <= 6
-    assert float(m.group(2)) > params.max_length
-    assert 0 < float(m.group(3)) < 3.0
+    assert float(m.group(2)) > params.max_length or float(m.group(2)) < params.min_length
+    assert 2.0 < float(m.group(3)) < 4.0
+    assert exc.value.result is not None and exc.value.result.t.size > 200
 
 
-def test_leg_limit_from_a_csv(tmp_path, params, compiled, model):
-    t = np.arange(201) * 0.01
-    q = np.tile([0, 0, 0.32, 0, 0, 0], (201, 1))
-    q[:, 2] = 0.32 + 0.14 * t                # rises to 0.6 m over 2 s
+@pytest.mark.parametrize("controller", ["python", "c"])
+def test_an_unreachable_reference_is_refused_and_the_pose_held(params, compiled, model, controller):
+    """z_des = 0.6 m needs legs of ~0.6 m, longer than max_length = 0.47 m: the
+    controller refuses it (status 7) and holds its pose; the run goes on."""
+    ref = constant_pose([0, 0, 0.6, 0, 0, 0], 300)
+    res = run(ref, params, compiled, model, controller=controller)
+    assert np.all(res.status[1:] == 7)
+    assert abs(res.xi[-1, 2] - 0.32) < 0.01 and np.all(np.isfinite(res.F))
+
+
+def test_a_reference_leaving_the_workspace_holds_the_last_valid_pose(tmp_path, params, compiled,
+                                                                     model):
+    """A slow rise (5 mm/s, so that stopping overshoots by little) to beyond the
+    workspace: refused once a leg comes within 5 mm of its limit, then held."""
+    t = np.arange(801) * 0.01
+    q = np.tile([0, 0, 0.44, 0, 0, 0], (801, 1))
+    q[:, 2] = 0.44 + 0.005 * t               # 0.48 m after 8 s: the legs would exceed 0.47 m
     ref = from_csv(write_csv(tmp_path / "up.csv", np.hstack([t[:, None], q])))
-    with pytest.raises(SimulationError, match=r"leg \d .*t = .*outside its limits"):
-        run(ref, params, compiled, model)
+    ref = Reference(ref.name, ref.t, ref.q_des, ref.qd_des, ref.qdd_des,
+                    np.concatenate([ref.q_des[0], np.zeros(6)]))
+    res = run(ref, params, compiled, model)
+    refused = res.status == 7
+    first = int(np.argmax(refused))
+    assert refused.any() and np.all(refused[first:])
+    held = ref.q_des[first - 1, 2]           # the last pose the controller accepted
+    assert 0.45 < held < 0.47
+    assert abs(res.xi[-1, 2] - held) < 0.003
 
 
 # ---------------------------------------------------------------------------

@@ -1,6 +1,8 @@
-/* EKF (Algorithm 1 of the paper, Joseph-form update, Cholesky solve) and
- * feedback-linearizing LQR on the generated model functions. The same
- * algorithm as runtime_py/sim.py; see stewart_controller.h for the API. */
+/* Fault-tolerant EKF (Algorithm 1 of the paper, one channel at a time in the
+ * Joseph form, innovation gating, re-initialization) with a disturbance
+ * estimate, and feedback-linearizing LQR, on the generated model functions.
+ * The same algorithm as runtime_py/controller.py; see stewart_controller.h
+ * for the API. */
 #include <stewart/stewart_controller.h>
 
 #include <math.h>
@@ -13,11 +15,14 @@
 #define NX STEWART_NX
 #define NY STEWART_NY
 #define NL STEWART_NLEG
+#define NE STEWART_NE
 #define NN (NX * NX)
-#define MAGIC 0x53545731u          /* "STW1" */
+#define NEE (NE * NE)
+#define NS STEWART_EKF_SCHEDULE_N
+#define MAGIC 0x53545733u          /* "STW3" */
 
 /* compile-time checks (C99 has no static_assert) */
-typedef char check_dims_[(NX == 2 * NQ && NY == NX && NL == NQ) ? 1 : -1];
+typedef char check_dims_[(NX == 2 * NQ && NY == NX && NL == NQ && NE == NX + NQ) ? 1 : -1];
 /* The public struct is sized by the generated STEWART_CTRL_WORK_* macros; each
  * generated function called here must fit them (a function added here must be
  * added to modelgen.codegen.CONTROLLER_FUNCTIONS too, or this fails). */
@@ -34,49 +39,48 @@ typedef char check_sha256_[(sizeof STEWART_PARAMS_SHA256 == 65) ? 1 : -1];
 /* One mode's constant tables, all from the generated stewart_params.h. */
 typedef struct tuning {
     const double *lqr_gain;      /* K (6 x 12) */
-    const double *mean_a;        /* A (12 x 12): xi- = A xi + B a */
-    const double *mean_b;        /* B (12 x 6) */
-    const double *phi;           /* Phi (12 x 12): P- = Phi P Phi^T + Q */
-    const double *q;             /* Q (12 x 12) */
-    const double *r;             /* R (12 x 12) */
-    const double *p0;            /* P0 (12 x 12) */
+    const double *mean_a;        /* A (18 x 18): x- = A x + B a, x = (q, qd, d) */
+    const double *mean_b;        /* B (18 x 6) */
+    const double *phi_table;     /* Phi (18 x 18) at each scheduled height (NS columns) */
+    const double *q_table;       /* Q (18 x 18) likewise */
+    const double *heights;       /* the scheduled heights (n_heights) */
+    int n_heights;
+    const double *r;             /* R (12 x 12), diagonal */
+    const double *p0;            /* P0 (18 x 18) */
+    double gate;                 /* innovation gate in standard deviations, 0: none */
+    int disturbance;             /* d is estimated (else it stays 0, its variance 0) */
     int predict_with_u;          /* 1: a = u (paper), 0: a = acceleration of the saturated F */
 } tuning;
 
-/* R diagonal (both shipped tunings): K R is a column scaling */
-static int tu_r_diagonal(const tuning *tu)
-{
-    for (int j = 0; j < NY; ++j)
-        for (int i = 0; i < NY; ++i)
-            if (i != j && tu->r[i + NY * j] != 0.0) return 0;
-    return 1;
-}
+static const double PAPER_HEIGHT[1] = {0.0};   /* one entry: no schedule */
 
 static const tuning TUNINGS[2] = {
-    {STEWART_LQR_GAIN, STEWART_EKF_A, STEWART_EKF_B, STEWART_EKF_PHI, STEWART_EKF_PROCESS_NOISE,
-     STEWART_EKF_MEASUREMENT_NOISE, STEWART_EKF_INITIAL_COVARIANCE, 0},
+    {STEWART_LQR_GAIN, STEWART_EKF_A, STEWART_EKF_B, STEWART_EKF_PHI_SCHEDULE,
+     STEWART_EKF_Q_SCHEDULE, STEWART_EKF_SCHEDULE_HEIGHTS, NS, STEWART_EKF_MEASUREMENT_NOISE,
+     STEWART_EKF_INITIAL_COVARIANCE, STEWART_EKF_GATE_SIGMA, 1, 0},
     {STEWART_LQR_PAPER_GAIN, STEWART_EKF_PAPER_A, STEWART_EKF_PAPER_B, STEWART_EKF_PAPER_A,
-     STEWART_EKF_PAPER_PROCESS_NOISE, STEWART_EKF_PAPER_MEASUREMENT_NOISE,
-     STEWART_EKF_PAPER_INITIAL_COVARIANCE, 1},
+     STEWART_EKF_PAPER_PROCESS_NOISE, PAPER_HEIGHT, 1, STEWART_EKF_PAPER_MEASUREMENT_NOISE,
+     STEWART_EKF_PAPER_INITIAL_COVARIANCE, 0.0, 0, 1},
 };
 
-/* Layout of ctrl->work: 12 x 12 blocks, then vectors. */
+/* Layout of ctrl->work: 18 x 18 blocks, then vectors. */
 enum {
-    W_PP = 0,          /* predicted covariance P- */
-    W_T = 1 * NN,      /* product temporary, then T = (I - K H) P- */
-    W_H = 2 * NN,      /* measurement Jacobian H */
-    W_PHT = 3 * NN,    /* P- H^T */
-    W_HP = 4 * NN,     /* H P-, its transpose */
-    W_S = 5 * NN,      /* S = H P- H^T + R, then its Cholesky factor */
-    W_K = 6 * NN,      /* gain K */
-    W_KR = 7 * NN,     /* K R - T H^T */
-    W_PN = 8 * NN,     /* updated covariance */
-    W_P2 = 9 * NN,     /* T H^T */
-    W_VEC = 10 * NN,   /* vectors below */
-    W_XP = W_VEC,              /* predicted state (12) */
-    W_XN = W_XP + NX,          /* updated state (12) */
-    W_YP = W_XN + NX,          /* predicted measurement (12) */
-    W_M = W_YP + NY,           /* mass matrix (36) */
+    W_PN = 0,          /* the step's covariance: prediction, then updated channel by channel */
+    W_T = 1 * NEE,     /* Phi P */
+    W_PHI = 2 * NEE,   /* Phi at the estimate's height */
+    W_Q = 3 * NEE,     /* Q at the estimate's height */
+    W_CHOL = 4 * NEE,  /* Cholesky factor of the covariance (health check) */
+    W_H = 5 * NEE,     /* measurement Jacobian dy/dxi (12 x 12) */
+    W_VEC = W_H + NY * NX,
+    W_XP = W_VEC,              /* predicted state (18) */
+    W_XN = W_XP + NE,          /* the step's estimate (18) */
+    W_YP = W_XN + NE,          /* predicted measurement (12) */
+    W_NU0 = W_YP + NY,         /* innovations at the prediction (12) */
+    W_PH = W_NU0 + NY,         /* P h^T (18) */
+    W_KG = W_PH + NE,          /* gain (18) */
+    W_HROW = W_KG + NE,        /* row of H (18) */
+    W_TMP = W_HROW + NE,       /* scratch (18) */
+    W_M = W_TMP + NE,          /* mass matrix (36) */
     W_HB = W_M + NQ * NQ,      /* bias forces (6) */
     W_J = W_HB + NQ,           /* leg Jacobian (36) */
     W_JT = W_J + NQ * NQ,      /* J^T, LU factors (36) */
@@ -87,10 +91,14 @@ enum {
     W_A = W_U + NQ,            /* acceleration (6) */
     W_E = W_A + NQ,            /* state error (12) */
     W_S6 = W_E + NX,           /* leg lengths (6) */
-    W_MISC = W_S6 + NL,        /* fk outputs (4) */
+    W_REF = W_S6 + NL,         /* the reference tracked: q, qd, qdd (18) */
+    W_MISC = W_REF + 3 * NQ,   /* fk outputs (4) */
     W_END = W_MISC + 8
 };
 typedef char check_work_size_[(W_END <= STEWART_CTRL_WORK_DOUBLES) ? 1 : -1];
+
+/* what happened in a step: one bit per status code */
+#define HAPPENED(code) (1u << (code))
 
 static int call_generated(stewart_controller *c,
                           int (*f)(const casadi_real **, casadi_real **, casadi_int *,
@@ -144,7 +152,6 @@ int32_t stewart_controller_init(void *memory, int32_t size, int32_t mode)
     memset(c, 0, sizeof *c);
     c->mode = mode;
     c->feedforward = (mode == STEWART_MODE_DEFAULT);
-    c->r_diagonal = tu_r_diagonal(&TUNINGS[mode]);
     c->magic = MAGIC;
     return STEWART_OK;
 }
@@ -162,10 +169,14 @@ int32_t stewart_controller_reset(stewart_controller *c)
     const int32_t st = check_ctrl(c);
     if (st) return st;
     c->started = 0;
+    c->lost = 0;
     c->have_forces = 0;
-    memset(c->xi_hat, 0, sizeof c->xi_hat);
+    c->have_hold = 0;
+    c->no_leg_samples = 0;
+    memset(c->x, 0, sizeof c->x);
     memset(c->P, 0, sizeof c->P);
     memset(c->accel, 0, sizeof c->accel);
+    memset(c->counters, 0, sizeof c->counters);
     return STEWART_OK;
 }
 
@@ -177,11 +188,27 @@ int32_t stewart_controller_set_feedforward(stewart_controller *c, int32_t enable
     return STEWART_OK;
 }
 
-static void commit_estimate(stewart_controller *c, const double *xi_hat, const double *P)
+/* The estimate is finite, its pose inside the workspace (legs within their
+ * limits and the margin, tilt within the plausibility limit), and its
+ * covariance positive definite (the block of the states the mode estimates). */
+static int healthy(stewart_controller *c, const tuning *tu, const double *x, const double *p)
 {
-    memcpy(c->xi_hat, xi_hat, sizeof c->xi_hat);
-    memcpy(c->P, P, sizeof c->P);
-    c->started = 1;
+    double *w = c->work;
+    if (!sl_all_finite(NE, x) || !sl_all_finite(NEE, p)) return 0;
+    double *s = w + W_S6;
+    const double *in[1] = {x};
+    double *out[1] = {s};
+    if (call_generated(c, stewart_leg_lengths, 1, in, 1, out) || !sl_all_finite(NL, s)) return 0;
+    for (int i = 0; i < NL; ++i)
+        if (s[i] < STEWART_MIN_LEG_LENGTH - STEWART_LEG_LENGTH_MARGIN ||
+            s[i] > STEWART_MAX_LEG_LENGTH + STEWART_LEG_LENGTH_MARGIN)
+            return 0;
+    if (fabs(x[3]) > STEWART_MAX_TILT_ANGLE || fabs(x[4]) > STEWART_MAX_TILT_ANGLE) return 0;
+    const int n = tu->disturbance ? NE : NX;
+    double *l = w + W_CHOL;
+    for (int j = 0; j < n; ++j)
+        for (int i = 0; i < n; ++i) l[i + n * j] = p[i + NE * j];
+    return sl_cholesky(n, l) == 0;
 }
 
 int32_t stewart_controller_set_estimate(stewart_controller *c, const double xi_hat[12],
@@ -191,25 +218,41 @@ int32_t stewart_controller_set_estimate(stewart_controller *c, const double xi_h
     if (st) return st;
     if (!xi_hat || !P) return STEWART_ERR_NULL_POINTER;
     if (!sl_all_finite(NX, xi_hat) || !sl_all_finite(NN, P)) return STEWART_ERR_NUMERIC;
-    for (int j = 0; j < NX; ++j) {
-        if (P[j + NX * j] < 0.0) return STEWART_ERR_ESTIMATOR;
+    for (int j = 0; j < NX; ++j)
         for (int i = j + 1; i < NX; ++i)
             if (P[i + NX * j] != P[j + NX * i]) return STEWART_ERR_ESTIMATOR;
-    }
-    commit_estimate(c, xi_hat, P);
+    const tuning *tu = &TUNINGS[c->mode];
+    double *x = c->work + W_XN, *p = c->work + W_PN;
+    memcpy(p, tu->p0, sizeof(double) * NEE);        /* d: its initial variance */
+    for (int j = 0; j < NX; ++j)
+        for (int i = 0; i < NX; ++i) p[i + NE * j] = P[i + NX * j];
+    for (int j = 0; j < NX; ++j)
+        for (int i = NX; i < NE; ++i) p[i + NE * j] = p[j + NE * i] = 0.0;
+    memcpy(x, xi_hat, sizeof(double) * NX);
+    memset(x + NX, 0, sizeof(double) * NQ);
+    if (!healthy(c, tu, x, p)) return STEWART_ERR_ESTIMATOR;
+    memcpy(c->x, x, sizeof c->x);
+    memcpy(c->P, p, sizeof c->P);
+    c->started = 1;
+    c->lost = 0;
+    c->no_leg_samples = 0;
     return STEWART_OK;
 }
 
-enum { OUT_ESTIMATE, OUT_COVARIANCE, OUT_FORCES };
+enum { OUT_ESTIMATE, OUT_COVARIANCE, OUT_FORCES, OUT_DISTURBANCE, OUT_FULL_COVARIANCE };
 
 static int32_t read_out(const stewart_controller *c, double *dst, int what)
 {
     const int32_t st = check_ctrl(c);
     if (st) return st;
     if (!dst) return STEWART_ERR_NULL_POINTER;
-    if (what == OUT_ESTIMATE) memcpy(dst, c->xi_hat, sizeof c->xi_hat);
-    else if (what == OUT_COVARIANCE) memcpy(dst, c->P, sizeof c->P);
-    else write_fallback(c, dst);
+    if (what == OUT_ESTIMATE) memcpy(dst, c->x, sizeof(double) * NX);
+    else if (what == OUT_DISTURBANCE) memcpy(dst, c->x + NX, sizeof(double) * NQ);
+    else if (what == OUT_FULL_COVARIANCE) memcpy(dst, c->P, sizeof c->P);
+    else if (what == OUT_COVARIANCE) {
+        for (int j = 0; j < NX; ++j)
+            for (int i = 0; i < NX; ++i) dst[i + NX * j] = c->P[i + NE * j];
+    } else write_fallback(c, dst);
     return STEWART_OK;
 }
 
@@ -228,124 +271,201 @@ int32_t stewart_controller_forces(const stewart_controller *c, double forces[6])
     return read_out(c, forces, OUT_FORCES);
 }
 
-static int32_t check_measurement(const double *y)
+int32_t stewart_controller_disturbance(const stewart_controller *c, double d_hat[6])
 {
-    if (!sl_all_finite(NY, y)) return STEWART_ERR_MEASUREMENT_NONFINITE;
-    for (int i = 0; i < NL; ++i)
-        if (y[i] < STEWART_MIN_LEG_LENGTH - STEWART_LEG_LENGTH_MARGIN ||
-            y[i] > STEWART_MAX_LEG_LENGTH + STEWART_LEG_LENGTH_MARGIN)
-            return STEWART_ERR_MEASUREMENT_RANGE;
-    if (fabs(y[6]) > STEWART_MAX_TILT_ANGLE || fabs(y[7]) > STEWART_MAX_TILT_ANGLE ||
-        fabs(y[8]) > STEWART_MAX_YAW_ANGLE)
-        return STEWART_ERR_MEASUREMENT_RANGE;
-    for (int i = 9; i < NY; ++i)
-        if (fabs(y[i]) > STEWART_MAX_BODY_RATE) return STEWART_ERR_MEASUREMENT_RANGE;
+    return read_out(c, d_hat, OUT_DISTURBANCE);
+}
+
+int32_t stewart_controller_estimator_covariance(const stewart_controller *c, double P[324])
+{
+    return read_out(c, P, OUT_FULL_COVARIANCE);
+}
+
+int32_t stewart_controller_counters(const stewart_controller *c, int32_t counters[37])
+{
+    const int32_t st = check_ctrl(c);
+    if (st) return st;
+    if (!counters) return STEWART_ERR_NULL_POINTER;
+    memcpy(counters, c->counters, sizeof c->counters);
     return STEWART_OK;
 }
 
-static int32_t check_reference(stewart_controller *c, const double *q_des, const double *qd_des,
-                               const double *qdd_des)
+/* Which channels of y are usable (finite and plausible), and the status the
+ * others give: NONFINITE if any is NaN or infinite, else RANGE if any is
+ * implausible, else OK. */
+static int32_t screen_measurement(const double *y, int *usable)
 {
-    if (!sl_all_finite(NQ, q_des) || !sl_all_finite(NQ, qd_des) || !sl_all_finite(NQ, qdd_des))
-        return STEWART_ERR_REFERENCE;
-    double *s = c->work + W_S6;
-    const double *in[1] = {q_des};
-    double *out[1] = {s};
-    if (call_generated(c, stewart_leg_lengths, 1, in, 1, out) || !sl_all_finite(NL, s))
-        return STEWART_ERR_REFERENCE;
-    for (int i = 0; i < NL; ++i)
-        if (s[i] < STEWART_MIN_LEG_LENGTH || s[i] > STEWART_MAX_LEG_LENGTH)
-            return STEWART_ERR_REFERENCE;
-    return STEWART_OK;
+    int nonfinite = 0, implausible = 0;
+    for (int i = 0; i < NY; ++i) {
+        int ok = isfinite(y[i]) != 0;
+        if (!ok) nonfinite = 1;
+        else {
+            if (i < NL)
+                ok = y[i] >= STEWART_MIN_LEG_LENGTH - STEWART_LEG_LENGTH_MARGIN &&
+                     y[i] <= STEWART_MAX_LEG_LENGTH + STEWART_LEG_LENGTH_MARGIN;
+            else if (i < 8) ok = fabs(y[i]) <= STEWART_MAX_TILT_ANGLE;
+            else if (i == 8) ok = fabs(y[i]) <= STEWART_MAX_YAW_ANGLE;
+            else ok = fabs(y[i]) <= STEWART_MAX_BODY_RATE;
+            if (!ok) implausible = 1;
+        }
+        usable[i] = ok;
+    }
+    return nonfinite ? STEWART_ERR_MEASUREMENT_NONFINITE
+                     : (implausible ? STEWART_ERR_MEASUREMENT_RANGE : STEWART_OK);
+}
+
+/* The reference to track into W_REF: the given one if valid (and it becomes
+ * the held pose), else the held pose (before any: the estimate's) at rest.
+ * Returns 1 if the given reference was refused. */
+static int choose_reference(stewart_controller *c, const double *x, const double *q_des,
+                            const double *qd_des, const double *qdd_des)
+{
+    double *ref = c->work + W_REF, *s = c->work + W_S6;
+    int ok = sl_all_finite(NQ, q_des) && sl_all_finite(NQ, qd_des) && sl_all_finite(NQ, qdd_des);
+    for (int i = 0; ok && i < NQ; ++i)
+        ok = fabs(qd_des[i]) <= STEWART_MAX_REFERENCE_RATE[i] &&
+             fabs(qdd_des[i]) <= STEWART_MAX_REFERENCE_ACCELERATION[i];
+    if (ok) {
+        const double *in[1] = {q_des};
+        double *out[1] = {s};
+        ok = call_generated(c, stewart_leg_lengths, 1, in, 1, out) == 0 && sl_all_finite(NL, s);
+        for (int i = 0; ok && i < NL; ++i)
+            ok = s[i] >= STEWART_MIN_LEG_LENGTH + STEWART_LEG_LENGTH_MARGIN &&
+                 s[i] <= STEWART_MAX_LEG_LENGTH - STEWART_LEG_LENGTH_MARGIN;
+    }
+    if (ok) {
+        memcpy(ref, q_des, sizeof(double) * NQ);
+        memcpy(ref + NQ, qd_des, sizeof(double) * NQ);
+        memcpy(ref + 2 * NQ, qdd_des, sizeof(double) * NQ);
+        memcpy(c->hold, q_des, sizeof c->hold);
+        c->have_hold = 1;
+        return 0;
+    }
+    memcpy(ref, c->have_hold ? c->hold : x, sizeof(double) * NQ);
+    memset(ref + NQ, 0, sizeof(double) * 2 * NQ);
+    return 1;
 }
 
 /* Algorithm 1, initialization: forward kinematics of the leg lengths, at rest,
- * into W_XN (the covariance is the mode's P0). */
-static int32_t start_from_measurement(stewart_controller *c, const double *y)
+ * d = 0, into x; the covariance P0 into p. Returns 0, or -1 if it failed. */
+static int fk_start(stewart_controller *c, const tuning *tu, const double *y, double *x,
+                    double *p)
 {
-    double *q = c->work + W_XN, *misc = c->work + W_MISC;
+    double *misc = c->work + W_MISC, *q = c->work + W_TMP;
     const double *in[2] = {y, STEWART_HOME_POSE};
     double *out[4] = {q, misc, misc + 1, misc + 2};
     if (call_generated(c, stewart_fk_newton, 2, in, 4, out) || misc[0] != 1.0 ||
         !sl_all_finite(NQ, q))
-        return STEWART_ERR_FORWARD_KINEMATICS;
-    memset(q + NQ, 0, sizeof(double) * NQ);
-    return STEWART_OK;
+        return -1;
+    memset(x, 0, sizeof(double) * NE);
+    memcpy(x, q, sizeof(double) * NQ);
+    memcpy(p, tu->p0, sizeof(double) * NEE);
+    return 0;
 }
 
-/* xi- = A xi_hat + B a,  P- = Phi P Phi^T + Q, into W_XP and W_PP. */
-static void predict(stewart_controller *c, const tuning *tu)
+/* Phi and Q at the height z into W_PHI and W_Q: linear between the scheduled
+ * heights, clamped at the ends (runtime_py/controller.py `scheduled`). */
+static void schedule(stewart_controller *c, const tuning *tu, double z)
 {
-    double *w = c->work;
-    double *xp = w + W_XP, *t = w + W_T, *pp = w + W_PP;
-    sl_gemv(NX, NX, tu->mean_a, c->xi_hat, xp);
-    sl_gemv(NX, NQ, tu->mean_b, c->accel, w + W_E);
-    for (int i = 0; i < NX; ++i) xp[i] += w[W_E + i];
-    sl_gemm(NX, NX, NX, tu->phi, c->P, t);
-    sl_gemm_nt_sym(NX, NX, t, tu->phi, pp);
-    for (int i = 0; i < NN; ++i) pp[i] += tu->q[i];
+    double *phi = c->work + W_PHI, *q = c->work + W_Q;
+    const double *hs = tu->heights;
+    const int n = tu->n_heights;
+    int i = 0;
+    double w = 0.0;
+    if (n > 1 && z > hs[0]) {
+        if (z >= hs[n - 1]) {
+            i = n - 1;
+        } else {
+            i = (int)((z - hs[0]) / (hs[1] - hs[0]));
+            if (i > n - 2) i = n - 2;
+            w = (z - hs[i]) / (hs[i + 1] - hs[i]);
+        }
+    }
+    const double *pa = tu->phi_table + (size_t)NEE * i, *qa = tu->q_table + (size_t)NEE * i;
+    if (w == 0.0) {
+        memcpy(phi, pa, sizeof(double) * NEE);
+        memcpy(q, qa, sizeof(double) * NEE);
+        return;
+    }
+    for (int k = 0; k < NEE; ++k) {
+        phi[k] = pa[k] + w * (pa[k + NEE] - pa[k]);
+        q[k] = qa[k] + w * (qa[k + NEE] - qa[k]);
+    }
 }
 
-/* Measurement update of the prediction, Joseph form, into W_XN and W_PN. */
-static int32_t update(stewart_controller *c, const tuning *tu, const double *y)
+/* One EKF cycle into x and p (which hold the previous estimate on entry):
+ * prediction, then the update one usable channel at a time, gated. Sets
+ * accepted[i] and gated[i]; returns -1 if a generated function failed. */
+static int ekf_cycle(stewart_controller *c, const tuning *tu, const double *y, const int *usable,
+                     double *x, double *p, int *accepted, int *gated)
 {
     double *w = c->work;
-    double *xp = w + W_XP, *pp = w + W_PP, *h = w + W_H, *pht = w + W_PHT, *hp = w + W_HP;
-    double *s = w + W_S, *k = w + W_K, *kr = w + W_KR, *pn = w + W_PN;
-    double *xn = w + W_XN, *yp = w + W_YP, *t = w + W_T, *p2 = w + W_P2;
+    double *xp = w + W_XP, *t = w + W_T, *phi = w + W_PHI, *q = w + W_Q, *h = w + W_H;
+    double *yp = w + W_YP, *nu0 = w + W_NU0, *ph = w + W_PH, *kg = w + W_KG, *hr = w + W_HROW;
+    double *tmp = w + W_TMP;
+    schedule(c, tu, x[2]);
+    sl_gemv(NE, NE, tu->mean_a, x, xp);              /* x- = A x + B a */
+    sl_gemv(NE, NQ, tu->mean_b, c->accel, tmp);
+    for (int i = 0; i < NE; ++i) xp[i] += tmp[i];
+    sl_gemm(NE, NE, NE, phi, p, t);                  /* P- = Phi P Phi^T + Q */
+    sl_gemm_nt(NE, NE, NE, t, phi, p);
+    for (int i = 0; i < NEE; ++i) p[i] += q[i];
+    sl_symmetrize(NE, p);
     const double *in[1] = {xp};
     double *out_y[1] = {yp}, *out_h[1] = {h};
     if (call_generated(c, stewart_measurement, 1, in, 1, out_y) ||
         call_generated(c, stewart_measurement_jacobian, 1, in, 1, out_h))
-        return STEWART_ERR_NUMERIC;
-    sl_gemm_nt(NX, NY, NX, pp, h, pht);            /* P- H^T (12 x 12) */
-    sl_transpose(NX, NY, pht, hp);                 /* H P- */
-    sl_gemm_nt_sym(NY, NX, hp, h, s);              /* H P- H^T */
-    for (int i = 0; i < NY * NY; ++i) s[i] += tu->r[i];
-    if (sl_cholesky(NY, s)) return STEWART_ERR_ESTIMATOR;
-    memcpy(k, pht, sizeof(double) * NX * NY);
-    sl_cholesky_solve_right(NY, s, NX, k);         /* K = P- H^T S^-1 */
-    for (int i = 0; i < NY; ++i) yp[i] = y[i] - yp[i];     /* innovation */
-    sl_gemv(NX, NY, k, yp, xn);
-    for (int i = 0; i < NX; ++i) xn[i] += xp[i];
-    /* Joseph form (I - K H) P- (I - K H)^T + K R K^T, valid for any gain K,
-     * associated as T = (I - K H) P- = P- - K (H P-), then
-     * T (I - K H)^T + K R K^T = T + (K R - T H^T) K^T. */
-    sl_gemm(NX, NX, NY, k, hp, t);                 /* K (H P-) */
-    for (int i = 0; i < NN; ++i) t[i] = pp[i] - t[i];
-    sl_gemm_nt(NX, NY, NX, t, h, p2);              /* T H^T */
-    if (c->r_diagonal) {
-        for (int j = 0; j < NY; ++j) {
-            const double rj = tu->r[j + NY * j];
-            for (int i = 0; i < NX; ++i) kr[i + NX * j] = k[i + NX * j] * rj - p2[i + NX * j];
+        return -1;
+    memcpy(x, xp, sizeof(double) * NE);
+    for (int i = 0; i < NY; ++i) {
+        double v = usable[i] ? y[i] - yp[i] : -yp[i];   /* (dropped: never used) */
+        if (i >= 6 && i <= 8) {                          /* angles: wrapped to [-pi, pi) */
+            const double two_pi = 6.283185307179586;
+            v = v - two_pi * floor((v + 3.141592653589793) / two_pi);
         }
-    } else {
-        sl_gemm(NX, NY, NY, k, tu->r, kr);
-        for (int i = 0; i < NX * NY; ++i) kr[i] -= p2[i];
+        nu0[i] = v;
     }
-    sl_gemm_nt(NX, NX, NY, kr, k, pn);
-    for (int i = 0; i < NN; ++i) pn[i] += t[i];
-    sl_symmetrize(NX, pn);
-    return STEWART_OK;
+    memset(hr, 0, sizeof(double) * NE);                 /* d is not measured */
+    for (int i = 0; i < NY; ++i) {
+        accepted[i] = gated[i] = 0;
+        if (!usable[i]) continue;
+        for (int j = 0; j < NX; ++j) hr[j] = h[i + NY * j];
+        double nu = nu0[i];                          /* linearized at the prediction */
+        for (int j = 0; j < NE; ++j) nu -= hr[j] * (x[j] - xp[j]);
+        sl_gemv(NE, NE, p, hr, ph);                  /* P h^T */
+        double s = tu->r[i + NY * i];
+        double hph = 0.0;
+        for (int j = 0; j < NE; ++j) hph += hr[j] * ph[j];
+        s = hph + s;
+        if (!(s > 0.0)) continue;
+        if (tu->gate > 0.0 && !(nu * nu <= tu->gate * tu->gate * s)) {
+            gated[i] = 1;
+            continue;
+        }
+        const double inv_s = 1.0 / s;
+        for (int j = 0; j < NE; ++j) kg[j] = ph[j] * inv_s;
+        for (int j = 0; j < NE; ++j) x[j] += kg[j] * nu;
+        sl_joseph_rank1(NE, p, kg, hr, tu->r[i + NY * i], tmp);
+        accepted[i] = 1;
+    }
+    return 0;
 }
 
-/* u = qdd_ff - K (xi_hat - xi_des), F = J^-T (M u + h) saturated, and the
- * acceleration the next prediction uses, into W_F and W_A. */
-static int32_t control(stewart_controller *c, const tuning *tu, const double *xi_hat,
-                       const double *q_des, const double *qd_des, const double *qdd_des)
+/* u = qdd_ff - K (xi_hat - xi_ref) - d_hat, F = J^-T (M u + h) saturated, and
+ * the acceleration the next prediction uses, into W_F and W_A. */
+static int32_t control(stewart_controller *c, const tuning *tu, const double *x)
 {
     double *w = c->work;
+    const double *ref = w + W_REF;
     double *e = w + W_E, *u = w + W_U, *m = w + W_M, *hb = w + W_HB, *j = w + W_J;
     double *jt = w + W_JT, *tau = w + W_TAU, *f = w + W_F, *a = w + W_A, *jinv = w + W_JINV;
     int piv[NQ];
-    for (int i = 0; i < NQ; ++i) {
-        e[i] = xi_hat[i] - q_des[i];
-        e[NQ + i] = xi_hat[NQ + i] - qd_des[i];
-    }
+    for (int i = 0; i < NX; ++i) e[i] = x[i] - ref[i];
     sl_gemv(NQ, NX, tu->lqr_gain, e, u);
-    for (int i = 0; i < NQ; ++i) u[i] = (c->feedforward ? qdd_des[i] : 0.0) - u[i];
+    for (int i = 0; i < NQ; ++i)
+        u[i] = ((c->feedforward ? ref[2 * NQ + i] : 0.0) - x[NX + i]) - u[i];
 
-    const double *in[2] = {xi_hat, xi_hat + NQ};
+    const double *in[2] = {x, x + NQ};
     double *out[3] = {m, hb, j};
     if (call_generated(c, stewart_dynamics_terms, 2, in, 3, out)) return STEWART_ERR_NUMERIC;
     sl_gemv(NQ, NQ, m, u, tau);
@@ -378,6 +498,18 @@ static int32_t control(stewart_controller *c, const tuning *tu, const double *xi
     return STEWART_OK;
 }
 
+/* a step's status: the most severe of what happened (stewart_controller.h) */
+static int32_t most_severe(unsigned happened)
+{
+    static const int32_t order[] = {
+        STEWART_ERR_NUMERIC, STEWART_ERR_FORWARD_KINEMATICS, STEWART_ERR_ILL_CONDITIONED,
+        STEWART_ERR_ESTIMATOR, STEWART_WARN_REINITIALIZED, STEWART_ERR_REFERENCE,
+        STEWART_ERR_MEASUREMENT_NONFINITE, STEWART_ERR_MEASUREMENT_RANGE, STEWART_WARN_GATED};
+    for (size_t i = 0; i < sizeof order / sizeof order[0]; ++i)
+        if (happened & HAPPENED(order[i])) return order[i];
+    return STEWART_OK;
+}
+
 int32_t stewart_controller_step(stewart_controller *c, const double y[12], const double q_des[6],
                                 const double qd_des[6], const double qdd_des[6],
                                 double forces[6])
@@ -393,57 +525,95 @@ int32_t stewart_controller_step(stewart_controller *c, const double y[12], const
         return STEWART_ERR_NULL_POINTER;
     }
     const tuning *tu = &TUNINGS[c->mode];
-    const int32_t meas_status = check_measurement(y);
-    const double *xi_new, *P_new;            /* the estimate this sample produces */
+    double *x = c->work + W_XN, *p = c->work + W_PN;
+    int usable[NY], accepted[NY], gated[NY];
+    unsigned happened = 0;
+    const int32_t meas = screen_measurement(y, usable);
+    if (meas) happened |= HAPPENED(meas);
+    int legs_usable = 1;
+    for (int i = 0; i < NY; ++i) {
+        if (!usable[i]) c->counters[NY + i]++;
+        if (i < NL) legs_usable &= usable[i];
+    }
+    int no_leg = c->no_leg_samples, lost = c->lost, reinit = 0, hold_p = 0;
+    memcpy(x, c->x, sizeof c->x);
+    memcpy(p, c->P, sizeof c->P);
 
-    if (!c->started) {
-        st = meas_status ? meas_status : start_from_measurement(c, y);
-        if (st) {
+    if (!c->started || lost) {
+        if (legs_usable && fk_start(c, tu, y, x, p) == 0) {
+            if (c->started) {
+                happened |= HAPPENED(STEWART_WARN_REINITIALIZED);
+                reinit = 1;
+            }
+            lost = 0;
+            no_leg = 0;
+            memset(c->accel, 0, sizeof c->accel);
+        } else if (!c->started) {
             write_fallback(c, forces);
-            return st;
+            return legs_usable ? STEWART_ERR_FORWARD_KINEMATICS : meas;
+        } else {                                    /* lost: predict the mean only */
+            double *tmp = c->work + W_TMP;
+            sl_gemv(NE, NE, tu->mean_a, c->x, x);
+            sl_gemv(NE, NQ, tu->mean_b, c->accel, tmp);
+            for (int i = 0; i < NE; ++i) x[i] += tmp[i];
+            hold_p = 1;                             /* the covariance is held */
+            happened |= HAPPENED(STEWART_ERR_ESTIMATOR);
         }
-        xi_new = c->work + W_XN;
-        P_new = tu->p0;
-        memset(c->accel, 0, sizeof c->accel);
     } else {
-        predict(c, tu);
-        xi_new = c->work + W_XP;
-        P_new = c->work + W_PP;
-        if (!sl_all_finite(NX, xi_new) || !sl_all_finite(NN, P_new)) {
+        int any_leg = 0, any_gated = 0;
+        if (ekf_cycle(c, tu, y, usable, x, p, accepted, gated) || !sl_all_finite(NE, x) ||
+            !sl_all_finite(NEE, p)) {
+            c->lost = 1;                            /* the next good legs re-initialize */
             write_fallback(c, forces);
             return STEWART_ERR_NUMERIC;
         }
-        st = meas_status ? meas_status : update(c, tu, y);
-        if (st == STEWART_ERR_NUMERIC) {
-            write_fallback(c, forces);
-            return st;
+        for (int i = 0; i < NY; ++i) {
+            c->counters[i] += accepted[i];
+            c->counters[2 * NY + i] += gated[i];
+            any_gated |= gated[i];
+            if (i < NL) any_leg |= accepted[i];
         }
-        if (st) {            /* rejected measurement or failed update: keep the time update */
-            commit_estimate(c, xi_new, P_new);
-            write_fallback(c, forces);
-            return st;
-        }
-        xi_new = c->work + W_XN;
-        P_new = c->work + W_PN;
-        if (!sl_all_finite(NX, xi_new) || !sl_all_finite(NN, P_new)) {
-            write_fallback(c, forces);
-            return STEWART_ERR_NUMERIC;
+        if (any_gated) happened |= HAPPENED(STEWART_WARN_GATED);
+        no_leg = any_leg ? 0 : no_leg + 1;
+        if (no_leg >= STEWART_REINIT_SAMPLES || !healthy(c, tu, x, p)) {
+            if (legs_usable && fk_start(c, tu, y, x, p) == 0) {
+                happened |= HAPPENED(STEWART_WARN_REINITIALIZED);
+                reinit = 1;
+                no_leg = 0;
+                memset(c->accel, 0, sizeof c->accel);
+            } else {
+                lost = 1;
+                happened |= HAPPENED(STEWART_ERR_ESTIMATOR);
+            }
         }
     }
 
-    st = check_reference(c, q_des, qd_des, qdd_des);
-    if (st == STEWART_OK) st = control(c, tu, xi_new, q_des, qd_des, qdd_des);
-    if (st != STEWART_ERR_NUMERIC) commit_estimate(c, xi_new, P_new);
-    if (st) {
+    if (choose_reference(c, x, q_des, qd_des, qdd_des)) happened |= HAPPENED(STEWART_ERR_REFERENCE);
+    st = control(c, tu, x);
+    if (st == STEWART_ERR_NUMERIC) {
+        c->lost = 1;
         write_fallback(c, forces);
         return st;
+    }
+    /* commit the estimate (also when the law failed: the estimator ran) */
+    memcpy(c->x, x, sizeof c->x);
+    if (!hold_p) memcpy(c->P, p, sizeof c->P);
+    c->started = 1;
+    c->lost = lost;
+    c->no_leg_samples = no_leg;
+    c->counters[3 * NY] += reinit;
+    if (st) {
+        happened |= HAPPENED(st);
+        write_fallback(c, forces);
+        return most_severe(happened);
     }
     memcpy(c->forces, c->work + W_F, sizeof c->forces);
     memcpy(c->accel, c->work + W_A, sizeof c->accel);
     c->have_forces = 1;
-    c->steps++;
+    st = most_severe(happened);
+    if (st == STEWART_OK) c->steps++;
     memcpy(forces, c->forces, sizeof c->forces);
-    return STEWART_OK;
+    return st;
 }
 
 const char *stewart_status_message(int32_t status)
@@ -454,13 +624,15 @@ const char *stewart_status_message(int32_t status)
     case STEWART_ERR_NOT_INITIALIZED: return "controller memory not initialized by stewart_controller_init";
     case STEWART_ERR_MEMORY: return "memory too small, or controller memory not aligned for double";
     case STEWART_ERR_BAD_MODE: return "unknown controller mode";
-    case STEWART_ERR_MEASUREMENT_NONFINITE: return "measurement is NaN or infinite: rejected";
-    case STEWART_ERR_MEASUREMENT_RANGE: return "measurement outside its plausibility limits: rejected";
-    case STEWART_ERR_REFERENCE: return "reference non-finite or outside the leg-length limits";
-    case STEWART_ERR_FORWARD_KINEMATICS: return "forward kinematics of the leg lengths did not converge";
+    case STEWART_ERR_MEASUREMENT_NONFINITE: return "a measurement channel is NaN or infinite: that channel dropped";
+    case STEWART_ERR_MEASUREMENT_RANGE: return "a measurement channel is outside its plausibility limits: that channel dropped";
+    case STEWART_ERR_REFERENCE: return "reference refused (non-finite, too fast, or outside the leg limits): the last valid pose held";
+    case STEWART_ERR_FORWARD_KINEMATICS: return "no usable leg lengths or their forward kinematics did not converge: waiting";
     case STEWART_ERR_ILL_CONDITIONED: return "leg Jacobian at the estimate is singular or ill-conditioned";
-    case STEWART_ERR_ESTIMATOR: return "innovation covariance not positive definite: update skipped";
-    case STEWART_ERR_NUMERIC: return "a computed value was not finite: state left unchanged";
+    case STEWART_ERR_ESTIMATOR: return "estimate lost: predicting until six usable leg lengths re-initialize it";
+    case STEWART_ERR_NUMERIC: return "a computed value was not finite: state left unchanged, estimate marked lost";
+    case STEWART_WARN_REINITIALIZED: return "estimate re-initialized from forward kinematics of the leg lengths";
+    case STEWART_WARN_GATED: return "a measurement channel failed the innovation gate: that channel dropped";
     default: return "unknown status code";
     }
 }

@@ -20,7 +20,7 @@
 #define SL_INLINE static inline
 #endif
 
-#define SL_MAX_N 16   /* largest dimension of any kernel call */
+#define SL_MAX_N 18   /* largest dimension of any kernel call */
 
 /* C (m x n) = A (m x k) B (k x n). */
 SL_INLINE void sl_gemm(int m, int n, int k, const double *restrict a, const double *restrict b,
@@ -257,6 +257,30 @@ SL_INLINE double sl_norm1(int m, int n, const double *a)
         if (s > best || isnan(s)) best = s;
     }
     return best;
+}
+
+/* The Joseph form of a scalar measurement update, in place on P (n x n,
+ * symmetric): P = (I - k h) P (I - k h)^T + r k k^T for ANY gain k (n) and
+ * measurement row h (n), noise variance r. Rank-one steps: T = P - k (h P),
+ * then T - (T h^T) k^T + r k k^T, then symmetrized; t (n) is scratch. */
+SL_INLINE void sl_joseph_rank1(int n, double *restrict p, const double *restrict k,
+                               const double *restrict h, double r, double *restrict t)
+{
+    for (int j = 0; j < n; ++j) {                 /* t = (h P)^T, column sums */
+        double s = 0.0;
+        for (int i = 0; i < n; ++i) s += h[i] * p[i + n * j];
+        t[j] = s;
+    }
+    for (int j = 0; j < n; ++j)                   /* T = P - k t^T */
+        for (int i = 0; i < n; ++i) p[i + n * j] -= k[i] * t[j];
+    for (int i = 0; i < n; ++i) {                 /* t = T h */
+        double s = 0.0;
+        for (int j = 0; j < n; ++j) s += p[i + n * j] * h[j];
+        t[i] = s;
+    }
+    for (int j = 0; j < n; ++j)                   /* T - t k^T + r k k^T */
+        for (int i = 0; i < n; ++i) p[i + n * j] += (r * k[i] - t[i]) * k[j];
+    sl_symmetrize(n, p);
 }
 
 /* 1 if every one of the n values is finite, else 0. */

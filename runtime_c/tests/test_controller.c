@@ -7,6 +7,7 @@
 
 #include "check.h"
 #include "stewart.h"      /* the generated model: measurements of a known state */
+#include "stewart_linalg.h"
 
 static const double ZERO6[6] = {0, 0, 0, 0, 0, 0};
 
@@ -68,7 +69,11 @@ static void test_init(void)
     CHECK_STATUS(stewart_controller_init(mem, bytes, 7), STEWART_ERR_BAD_MODE);
     CHECK_STATUS(stewart_controller_init(mem, bytes, STEWART_MODE_PAPER), STEWART_OK);
     free(mem);
-    for (int s = 0; s <= STEWART_ERR_NUMERIC + 1; ++s) CHECK(stewart_status_message(s) != NULL);
+    for (int s = 0; s <= STEWART_WARN_GATED; ++s) {
+        CHECK(stewart_status_message(s) != NULL);
+        CHECK(strcmp(stewart_status_message(s), "unknown status code") != 0);
+    }
+    CHECK(!strcmp(stewart_status_message(STEWART_WARN_GATED + 1), "unknown status code"));
 }
 
 static void test_uninitialized_and_null(void)
@@ -124,51 +129,148 @@ static void test_hover_in(int mode)
     free(c);
 }
 
-/* A rejected measurement: time update only, forces held. */
+/* The 12 x 12 block of the mode's initial covariance (the estimator's is 18 x 18). */
+static void p0_block(int mode, double *P)
+{
+    const double *p0 = mode == STEWART_MODE_PAPER ? STEWART_EKF_PAPER_INITIAL_COVARIANCE
+                                                  : STEWART_EKF_INITIAL_COVARIANCE;
+    for (int j = 0; j < 12; ++j)
+        for (int i = 0; i < 12; ++i) P[i + 12 * j] = p0[i + STEWART_NE * j];
+}
+
+static int32_t counter(const stewart_controller *c, int kind, int channel)
+{
+    int32_t n[STEWART_COUNTERS];
+    stewart_controller_counters(c, n);
+    return kind == 3 ? n[3 * STEWART_NY] : n[kind * STEWART_NY + channel];
+}
+
+static int spd(const double *P, int n)
+{
+    double l[STEWART_NE * STEWART_NE];
+    memcpy(l, P, sizeof(double) * (size_t)(n * n));
+    return sl_cholesky(n, l) == 0;
+}
+
+/* A bad channel costs that channel only: the rest of y is used, the forces
+ * are computed, and each check (roll and pitch included) rejects what it should. */
 static void test_bad_measurements(void)
 {
     stewart_controller *c = new_controller(STEWART_MODE_DEFAULT);
-    double xi[12], y[12], f[6], f_good[6], est[12], P_before[144], P[144];
+    double xi[12], y[12], f[6], est[12], ybad[12];
     home_state(xi);
-    xi[6] = 0.01;                    /* moving along x, so the prediction moves the estimate */
     measure(xi, y);
-    /* before the first good step: nothing is started, forces = home holding forces */
-    double ybad[12];
+    /* before the first good step: a leg missing, nothing starts, home holding forces */
     memcpy(ybad, y, sizeof y);
     ybad[2] = NAN;
     CHECK_STATUS(stewart_controller_step(c, ybad, STEWART_HOME_POSE, ZERO6, ZERO6, f),
                  STEWART_ERR_MEASUREMENT_NONFINITE);
     CHECK(same(f, STEWART_HOME_HOLDING_FORCES, 6));
     CHECK(c->started == 0);
-    for (int k = 0; k < 3; ++k)
-        CHECK_STATUS(stewart_controller_step(c, y, STEWART_HOME_POSE, ZERO6, ZERO6, f_good), STEWART_OK);
+    CHECK_STATUS(stewart_controller_step(c, y, STEWART_HOME_POSE, ZERO6, ZERO6, f), STEWART_OK);
 
     struct { int index; double value; int status; } cases[] = {
         {0, INFINITY, STEWART_ERR_MEASUREMENT_NONFINITE},
         {11, NAN, STEWART_ERR_MEASUREMENT_NONFINITE},
         {3, 0.1, STEWART_ERR_MEASUREMENT_RANGE},                  /* leg far too short */
         {5, STEWART_MAX_LEG_LENGTH + 0.01, STEWART_ERR_MEASUREMENT_RANGE},
-        {7, 1.3, STEWART_ERR_MEASUREMENT_RANGE},                  /* tilt beyond the limit */
+        {6, 1.3, STEWART_ERR_MEASUREMENT_RANGE},                  /* roll beyond the limit */
+        {7, -1.3, STEWART_ERR_MEASUREMENT_RANGE},                 /* pitch beyond the limit */
         {8, -4.0, STEWART_ERR_MEASUREMENT_RANGE},                 /* yaw beyond pi */
         {10, 100.0, STEWART_ERR_MEASUREMENT_RANGE},               /* rate beyond full scale */
     };
     for (size_t n = 0; n < sizeof cases / sizeof cases[0]; ++n) {
-        stewart_controller_estimate(c, est);
-        stewart_controller_covariance(c, P_before);
+        const int ch = cases[n].index;
+        const int32_t rejected = counter(c, 1, ch), accepted_other = counter(c, 0, ch == 0 ? 1 : 0);
+        const int32_t accepted_self = counter(c, 0, ch);
         memcpy(ybad, y, sizeof y);
-        ybad[cases[n].index] = cases[n].value;
+        ybad[ch] = cases[n].value;
         CHECK_STATUS(stewart_controller_step(c, ybad, STEWART_HOME_POSE, ZERO6, ZERO6, f),
                      cases[n].status);
-        CHECK(same(f, f_good, 6));
-        /* the time update happened: covariance grew by at least Q, position moved by dt v */
-        stewart_controller_covariance(c, P);
-        for (int i = 0; i < 12; ++i) CHECK(P[i + 12 * i] > P_before[i + 12 * i]);
-        double est2[12];
-        stewart_controller_estimate(c, est2);
-        CHECK_NEAR(est2[0] - est[0], STEWART_SAMPLE_TIME * est[6], 1e-9);
-        CHECK(all_finite(est2, 12) && all_finite(P, 144));
+        CHECK(counter(c, 1, ch) == rejected + 1);                /* this channel: rejected */
+        CHECK(counter(c, 0, ch) == accepted_self);
+        CHECK(counter(c, 0, ch == 0 ? 1 : 0) == accepted_other + 1);   /* the others: used */
+        /* forces computed, not held: at rest at home they hold the platform */
+        for (int i = 0; i < 6; ++i) CHECK_NEAR(f[i], STEWART_HOME_HOLDING_FORCES[i], 1e-6);
+        stewart_controller_estimate(c, est);
+        for (int i = 0; i < 12; ++i) CHECK_NEAR(est[i], xi[i], 1e-6);
     }
-    /* a good measurement afterwards is accepted again */
+    /* the rates' channels alone missing for long: the legs keep the pose, no
+     * re-initialization, and the covariance stays bounded and SPD */
+    memcpy(ybad, y, sizeof y);
+    ybad[9] = ybad[10] = ybad[11] = NAN;
+    for (int k = 0; k < 600; ++k)
+        CHECK_STATUS(stewart_controller_step(c, ybad, STEWART_HOME_POSE, ZERO6, ZERO6, f),
+                     STEWART_ERR_MEASUREMENT_NONFINITE);
+    double Pfull[STEWART_NE * STEWART_NE];
+    stewart_controller_estimator_covariance(c, Pfull);
+    CHECK(spd(Pfull, STEWART_NE));
+    for (int i = 0; i < STEWART_NE; ++i) CHECK(Pfull[i + STEWART_NE * i] < 1.0);
+    CHECK(counter(c, 3, 0) == 0);
+    CHECK_STATUS(stewart_controller_step(c, y, STEWART_HOME_POSE, ZERO6, ZERO6, f), STEWART_OK);
+    free(c);
+}
+
+/* An in-range glitch (a plausible but wrong rate) fails the gate and is left out. */
+static void test_gating(void)
+{
+    stewart_controller *c = new_controller(STEWART_MODE_DEFAULT);
+    stewart_controller *p = new_controller(STEWART_MODE_PAPER);
+    double xi[12], y[12], f[6], est[12], yg[12];
+    home_state(xi);
+    measure(xi, y);
+    for (int k = 0; k < 50; ++k) {
+        stewart_controller_step(c, y, STEWART_HOME_POSE, ZERO6, ZERO6, f);
+        stewart_controller_step(p, y, STEWART_HOME_POSE, ZERO6, ZERO6, f);
+    }
+    memcpy(yg, y, sizeof y);
+    yg[9] = STEWART_MAX_BODY_RATE;            /* exactly the plausibility limit: in range */
+    for (int k = 0; k < 3; ++k)
+        CHECK_STATUS(stewart_controller_step(c, yg, STEWART_HOME_POSE, ZERO6, ZERO6, f),
+                     STEWART_WARN_GATED);
+    CHECK(counter(c, 2, 9) == 3);
+    stewart_controller_estimate(c, est);
+    CHECK(fabs(est[9]) < 1e-6);               /* the roll rate estimate did not take it */
+    /* the paper's filter has no gate: it takes the glitch */
+    CHECK_STATUS(stewart_controller_step(p, yg, STEWART_HOME_POSE, ZERO6, ZERO6, f), STEWART_OK);
+    stewart_controller_estimate(p, est);
+    CHECK(fabs(est[9]) > 1.0);
+    free(c);
+    free(p);
+}
+
+/* Every leg missing for long: the estimate is lost, predicted meanwhile, and
+ * re-initialized from forward kinematics when the legs return. */
+static void test_lost_and_reinitialized(void)
+{
+    stewart_controller *c = new_controller(STEWART_MODE_DEFAULT);
+    double xi[12], y[12], f[6], ybad[12], est[12], Pfull[STEWART_NE * STEWART_NE];
+    home_state(xi);
+    measure(xi, y);
+    CHECK_STATUS(stewart_controller_step(c, y, STEWART_HOME_POSE, ZERO6, ZERO6, f), STEWART_OK);
+    memcpy(ybad, y, sizeof y);
+    for (int i = 0; i < 6; ++i) ybad[i] = NAN;
+    for (int k = 1; k < STEWART_REINIT_SAMPLES; ++k)
+        CHECK_STATUS(stewart_controller_step(c, ybad, STEWART_HOME_POSE, ZERO6, ZERO6, f),
+                     STEWART_ERR_MEASUREMENT_NONFINITE);
+    for (int k = 0; k < 6000; ++k)            /* a minute without legs */
+        CHECK_STATUS(stewart_controller_step(c, ybad, STEWART_HOME_POSE, ZERO6, ZERO6, f),
+                     STEWART_ERR_ESTIMATOR);
+    CHECK(c->lost == 1 && all_finite(f, 6));
+    stewart_controller_estimator_covariance(c, Pfull);
+    CHECK(all_finite(Pfull, STEWART_NE * STEWART_NE));
+    /* the platform has moved meanwhile: the legs say where it is now */
+    xi[0] = 0.01;
+    xi[2] = 0.35;
+    measure(xi, y);
+    CHECK_STATUS(stewart_controller_step(c, y, STEWART_HOME_POSE, ZERO6, ZERO6, f),
+                 STEWART_WARN_REINITIALIZED);
+    CHECK(counter(c, 3, 0) == 1 && c->lost == 0);
+    stewart_controller_estimate(c, est);
+    for (int i = 0; i < 6; ++i) CHECK_NEAR(est[i], xi[i], 1e-9);
+    for (int i = 6; i < 12; ++i) CHECK(est[i] == 0.0);
+    stewart_controller_estimator_covariance(c, Pfull);
+    CHECK(same(Pfull, STEWART_EKF_INITIAL_COVARIANCE, STEWART_NE * STEWART_NE));
     CHECK_STATUS(stewart_controller_step(c, y, STEWART_HOME_POSE, ZERO6, ZERO6, f), STEWART_OK);
     free(c);
 }
@@ -176,26 +278,44 @@ static void test_bad_measurements(void)
 static void test_bad_reference(void)
 {
     stewart_controller *c = new_controller(STEWART_MODE_DEFAULT);
-    double xi[12], y[12], f[6], f_good[6], q_bad[6], qd_bad[6], est[12], est2[12];
+    stewart_controller *h = new_controller(STEWART_MODE_DEFAULT);   /* given the held pose */
+    double xi[12], y[12], f[6], fh[6], q_bad[6], qd_bad[6], qdd_bad[6], est[12], est2[12];
+    double q_up[6];
     home_state(xi);
     measure(xi, y);
-    CHECK_STATUS(stewart_controller_step(c, y, STEWART_HOME_POSE, ZERO6, ZERO6, f_good), STEWART_OK);
+    memcpy(q_up, STEWART_HOME_POSE, sizeof q_up);
+    q_up[2] += 0.01;
+    CHECK_STATUS(stewart_controller_step(c, y, q_up, ZERO6, ZERO6, f), STEWART_OK);
+    CHECK_STATUS(stewart_controller_step(h, y, q_up, ZERO6, ZERO6, fh), STEWART_OK);
     memcpy(q_bad, STEWART_HOME_POSE, sizeof q_bad);
     q_bad[2] = 0.6;                                   /* every leg beyond its maximum */
-    /* the estimator still runs: the platform measured 2 mm higher moves the estimate */
-    stewart_controller_estimate(c, est);
-    xi[2] += 0.002;
-    measure(xi, y);
-    CHECK_STATUS(stewart_controller_step(c, y, q_bad, ZERO6, ZERO6, f), STEWART_ERR_REFERENCE);
-    CHECK(same(f, f_good, 6));
-    stewart_controller_estimate(c, est2);
-    CHECK(est2[2] > est[2] + 0.001);
     memcpy(qd_bad, ZERO6, sizeof qd_bad);
-    qd_bad[4] = NAN;
-    CHECK_STATUS(stewart_controller_step(c, y, STEWART_HOME_POSE, qd_bad, ZERO6, f), STEWART_ERR_REFERENCE);
-    CHECK(same(f, f_good, 6));
-    CHECK(c->steps == 1);
+    memcpy(qdd_bad, ZERO6, sizeof qdd_bad);
+    qdd_bad[2] = 1e3;                                 /* far beyond the acceleration limit */
+    stewart_controller_estimate(c, est);
+    xi[2] += 0.0005;                                  /* the estimator still runs */
+    measure(xi, y);
+    const double *refs[3][3] = {{q_bad, ZERO6, ZERO6}, {q_up, qd_bad, ZERO6}, {q_up, ZERO6, qdd_bad}};
+    for (int n = 0; n < 3; ++n) {
+        if (n == 1) qd_bad[4] = NAN;
+        CHECK_STATUS(stewart_controller_step(c, y, refs[n][0], refs[n][1], refs[n][2], f),
+                     STEWART_ERR_REFERENCE);
+        CHECK_STATUS(stewart_controller_step(h, y, q_up, ZERO6, ZERO6, fh), STEWART_OK);
+        CHECK(same(f, fh, 6));                        /* the last valid pose, held at rest */
+    }
+    stewart_controller_estimate(c, est2);
+    CHECK(est2[2] > est[2] + 0.0002);
+    qd_bad[4] = STEWART_MAX_REFERENCE_RATE[4] * 1.01;     /* just too fast */
+    CHECK_STATUS(stewart_controller_step(c, y, q_up, qd_bad, ZERO6, f), STEWART_ERR_REFERENCE);
+    qd_bad[4] = STEWART_MAX_REFERENCE_RATE[4] * 0.99;     /* just allowed */
+    CHECK_STATUS(stewart_controller_step(c, y, q_up, qd_bad, ZERO6, f), STEWART_OK);
+    /* no valid reference ever: the estimate's pose is held */
+    stewart_controller *d = new_controller(STEWART_MODE_DEFAULT);
+    CHECK_STATUS(stewart_controller_step(d, y, q_bad, ZERO6, ZERO6, f), STEWART_ERR_REFERENCE);
+    CHECK(all_finite(f, 6));
     free(c);
+    free(h);
+    free(d);
 }
 
 static void test_forward_kinematics_failure(void)
@@ -214,47 +334,105 @@ static void test_forward_kinematics_failure(void)
     free(c);
 }
 
-/* Rotated by 90 degrees about z the platform is singular (det J = 0). */
+/* cond_1(J^T) at the home pose turned by psi about z */
+static double condition_at(double psi)
+{
+    double q[6], jt[36], jinv[36];
+    int piv[6];
+    memcpy(q, STEWART_HOME_POSE, sizeof q);
+    q[5] = psi;
+    double w[stewart_leg_jacobian_SZ_W + 1], j[36];
+    const casadi_real *arg[stewart_leg_jacobian_SZ_ARG + 1] = {q};
+    casadi_real *res[stewart_leg_jacobian_SZ_RES + 1] = {j};
+    casadi_int iw[stewart_leg_jacobian_SZ_IW + 1];
+    stewart_leg_jacobian(arg, res, iw, w, 0);
+    sl_transpose(6, 6, j, jt);
+    const double n1 = sl_norm1(6, 6, jt);
+    if (sl_lu(6, jt, piv)) return INFINITY;
+    sl_lu_inverse(6, jt, piv, jinv);
+    return n1 * sl_norm1(6, 6, jinv);
+}
+
+/* Turned by 90 degrees about z the platform is singular (det J = 0): the law
+ * refuses just above the condition limit, and works just below it. */
 static void test_ill_conditioned(void)
 {
-    stewart_controller *c = new_controller(STEWART_MODE_DEFAULT);
-    double xi[12], y[12], f[6], f_good[6];
-    home_state(xi);
-    measure(xi, y);
-    CHECK_STATUS(stewart_controller_step(c, y, STEWART_HOME_POSE, ZERO6, ZERO6, f_good), STEWART_OK);
-    xi[5] = 1.5707963267948966;
-    measure(xi, y);
-    CHECK_STATUS(stewart_controller_set_estimate(c, xi, STEWART_EKF_INITIAL_COVARIANCE), STEWART_OK);
-    CHECK_STATUS(stewart_controller_step(c, y, STEWART_HOME_POSE, ZERO6, ZERO6, f),
-                 STEWART_ERR_ILL_CONDITIONED);
-    CHECK(same(f, f_good, 6));
-    double est[12];
-    stewart_controller_estimate(c, est);
-    CHECK(all_finite(est, 12));
-    free(c);
+    double lo = 1.5, hi = 1.5707963267948966;       /* cond(lo) < limit < cond(hi) */
+    for (int it = 0; it < 80; ++it) {
+        const double mid = 0.5 * (lo + hi);
+        if (condition_at(mid) < STEWART_MAX_JACOBIAN_CONDITION) lo = mid; else hi = mid;
+    }
+    double below = 1.5, above = 1.5707963267948966;   /* cond 0.5x and 2x the limit */
+    for (int it = 0; it < 80; ++it) {
+        const double mid = 0.5 * (below + lo);
+        if (condition_at(mid) < 0.5 * STEWART_MAX_JACOBIAN_CONDITION) below = mid; else lo = mid;
+    }
+    for (int it = 0; it < 80; ++it) {
+        const double mid = 0.5 * (hi + above);
+        if (condition_at(mid) < 2.0 * STEWART_MAX_JACOBIAN_CONDITION) hi = mid; else above = mid;
+    }
+    CHECK(condition_at(below) < STEWART_MAX_JACOBIAN_CONDITION);
+    CHECK(condition_at(above) > STEWART_MAX_JACOBIAN_CONDITION);
+    const double psis[2] = {below, above};
+    for (int n = 0; n < 2; ++n) {
+        stewart_controller *c = new_controller(STEWART_MODE_DEFAULT);
+        double xi[12], y[12], f[6], f_good[6], P[144], est[12], q_ref[6];
+        home_state(xi);
+        measure(xi, y);
+        CHECK_STATUS(stewart_controller_step(c, y, STEWART_HOME_POSE, ZERO6, ZERO6, f_good),
+                     STEWART_OK);
+        xi[5] = psis[n];
+        measure(xi, y);
+        p0_block(STEWART_MODE_DEFAULT, P);
+        CHECK_STATUS(stewart_controller_set_estimate(c, xi, P), STEWART_OK);
+        memcpy(q_ref, xi, sizeof q_ref);
+        const int32_t st = stewart_controller_step(c, y, q_ref, ZERO6, ZERO6, f);
+        if (n == 0) {
+            CHECK(st == STEWART_OK);
+            CHECK(!same(f, f_good, 6));
+        } else {
+            CHECK(st == STEWART_ERR_ILL_CONDITIONED);
+            CHECK(same(f, f_good, 6));                 /* the last good forces */
+        }
+        stewart_controller_estimate(c, est);
+        CHECK(all_finite(est, 12));
+        CHECK_NEAR(est[5], psis[n], 1e-9);              /* the estimator ran */
+        free(c);
+    }
 }
 
-/* An indefinite covariance makes H P H^T + R indefinite: the update is skipped. */
-static void test_estimator_failure(void)
+/* set_estimate refuses what it cannot use, and changes nothing. */
+static void test_set_estimate_refusals(void)
 {
     stewart_controller *c = new_controller(STEWART_MODE_DEFAULT);
-    double xi[12], y[12], f[6], f_good[6], P[144], est[12];
+    double xi[12], y[12], f[6], P[144], bad[144], est[12], xi_bad[12];
     home_state(xi);
     measure(xi, y);
-    CHECK_STATUS(stewart_controller_step(c, y, STEWART_HOME_POSE, ZERO6, ZERO6, f_good), STEWART_OK);
-    memcpy(P, STEWART_EKF_INITIAL_COVARIANCE, sizeof P);
-    P[0] += 1.0; P[13] += 1.0; P[1] += 2.0; P[12] += 2.0;     /* x-y block [[1, 2], [2, 1]] */
-    CHECK_STATUS(stewart_controller_set_estimate(c, xi, P), STEWART_OK);
-    CHECK_STATUS(stewart_controller_step(c, y, STEWART_HOME_POSE, ZERO6, ZERO6, f), STEWART_ERR_ESTIMATOR);
-    CHECK(same(f, f_good, 6));
+    CHECK_STATUS(stewart_controller_step(c, y, STEWART_HOME_POSE, ZERO6, ZERO6, f), STEWART_OK);
     stewart_controller_estimate(c, est);
-    CHECK(all_finite(est, 12));
-    /* the estimate is the prediction of the state set (at rest: unchanged) */
-    for (int i = 0; i < 12; ++i) CHECK_NEAR(est[i], xi[i], 1e-12);
+    p0_block(STEWART_MODE_DEFAULT, P);
+    memcpy(bad, P, sizeof bad);
+    bad[1] = 1e-3;                                          /* not symmetric */
+    CHECK_STATUS(stewart_controller_set_estimate(c, xi, bad), STEWART_ERR_ESTIMATOR);
+    memcpy(bad, P, sizeof bad);
+    bad[0] += 1.0; bad[13] += 1.0; bad[1] += 2.0; bad[12] += 2.0;  /* x-y block [[1,2],[2,1]] */
+    CHECK_STATUS(stewart_controller_set_estimate(c, xi, bad), STEWART_ERR_ESTIMATOR);
+    memcpy(bad, P, sizeof bad);
+    bad[13] = -1.0;                                         /* negative variance */
+    CHECK_STATUS(stewart_controller_set_estimate(c, xi, bad), STEWART_ERR_ESTIMATOR);
+    memcpy(xi_bad, xi, sizeof xi_bad);
+    xi_bad[2] = 5.0;                                        /* finite but absurd */
+    CHECK_STATUS(stewart_controller_set_estimate(c, xi_bad, P), STEWART_ERR_ESTIMATOR);
+    xi_bad[2] = NAN;
+    CHECK_STATUS(stewart_controller_set_estimate(c, xi_bad, P), STEWART_ERR_NUMERIC);
+    double est2[12];
+    stewart_controller_estimate(c, est2);
+    CHECK(same(est, est2, 12));
     free(c);
 }
 
-/* Overflow in the prediction: the state is left exactly as it was. */
+/* Overflow in the prediction: the state is left as it was, the estimate is
+ * marked lost, and the next good leg lengths bring it back. */
 static void test_numeric_failure(void)
 {
     stewart_controller *c = new_controller(STEWART_MODE_DEFAULT);
@@ -271,22 +449,80 @@ static void test_numeric_failure(void)
     stewart_controller_estimate(c, est);
     CHECK(same(P_after, P, 144));
     CHECK(same(est, xi, 12));
-    /* set_estimate refuses what it cannot use, and changes nothing */
-    double bad[144];
-    memcpy(bad, STEWART_EKF_INITIAL_COVARIANCE, sizeof bad);
-    bad[1] = 1e-3;                                         /* not symmetric */
-    CHECK_STATUS(stewart_controller_set_estimate(c, xi, bad), STEWART_ERR_ESTIMATOR);
-    memcpy(bad, STEWART_EKF_INITIAL_COVARIANCE, sizeof bad);
-    bad[13] = -1.0;                                        /* negative variance */
-    CHECK_STATUS(stewart_controller_set_estimate(c, xi, bad), STEWART_ERR_ESTIMATOR);
-    double xi_nan[12];
-    memcpy(xi_nan, xi, sizeof xi_nan);
-    xi_nan[3] = NAN;
-    CHECK_STATUS(stewart_controller_set_estimate(c, xi_nan, STEWART_EKF_INITIAL_COVARIANCE),
-                 STEWART_ERR_NUMERIC);
-    stewart_controller_covariance(c, P_after);
-    CHECK(same(P_after, P, 144));
+    CHECK(c->lost == 1);
+    CHECK_STATUS(stewart_controller_step(c, y, STEWART_HOME_POSE, ZERO6, ZERO6, f),
+                 STEWART_WARN_REINITIALIZED);
+    CHECK_STATUS(stewart_controller_step(c, y, STEWART_HOME_POSE, ZERO6, ZERO6, f), STEWART_OK);
     free(c);
+}
+
+/* M a = J^T F - h at the estimate, solved here on its own */
+static void saturated_acceleration(const double *est, const double *f, double *a)
+{
+    double m[36], hb[6], j[36];
+    double w[stewart_dynamics_terms_SZ_W + 1];
+    const casadi_real *arg[stewart_dynamics_terms_SZ_ARG + 1] = {est, est + 6};
+    casadi_real *res[stewart_dynamics_terms_SZ_RES + 1] = {m, hb, j};
+    casadi_int iw[stewart_dynamics_terms_SZ_IW + 1];
+    stewart_dynamics_terms(arg, res, iw, w, 0);
+    double aug[6][7];
+    for (int r = 0; r < 6; ++r) {
+        double s = -hb[r];
+        for (int l = 0; l < 6; ++l) s += j[l + 6 * r] * f[l];
+        for (int k = 0; k < 6; ++k) aug[r][k] = m[r + 6 * k];
+        aug[r][6] = s;
+    }
+    for (int k = 0; k < 6; ++k)                    /* Gauss-Jordan, M is SPD */
+        for (int r = 0; r < 6; ++r) {
+            if (r == k) continue;
+            const double g = aug[r][k] / aug[k][k];
+            for (int q = k; q < 7; ++q) aug[r][q] -= g * aug[k][q];
+        }
+    for (int r = 0; r < 6; ++r) a[r] = aug[r][6] / aug[r][r];
+}
+
+/* A yaw rate far off makes the law ask for forces beyond both limits: they
+ * are clamped to exactly -50 and +50 N, and the next prediction uses the
+ * acceleration of the clamped forces (the paper's: u itself). */
+static void test_saturation_at_both_limits(void)
+{
+    for (int mode = 0; mode < 2; ++mode) {
+        stewart_controller *c = new_controller(mode);
+        double xi[12], y[12], f[6], P[144], est[12], a[6];
+        home_state(xi);
+        measure(xi, y);
+        CHECK_STATUS(stewart_controller_step(c, y, STEWART_HOME_POSE, ZERO6, ZERO6, f),
+                     STEWART_OK);
+        double xs[12];
+        memcpy(xs, xi, sizeof xs);
+        xs[11] = 200.0;                             /* estimated yaw rate, rad/s */
+        p0_block(mode, P);
+        CHECK_STATUS(stewart_controller_set_estimate(c, xs, P), STEWART_OK);
+        const int32_t st = stewart_controller_step(c, y, STEWART_HOME_POSE, ZERO6, ZERO6, f);
+        CHECK(st == STEWART_OK || st == STEWART_WARN_GATED);
+        int lo = 0, hi = 0;
+        for (int i = 0; i < 6; ++i) {
+            lo += f[i] == STEWART_MIN_FORCE;
+            hi += f[i] == STEWART_MAX_FORCE;
+            CHECK(f[i] >= STEWART_MIN_FORCE && f[i] <= STEWART_MAX_FORCE);
+        }
+        CHECK(lo >= 1 && hi >= 1);
+        stewart_controller_estimate(c, est);
+        if (mode == STEWART_MODE_DEFAULT) {
+            saturated_acceleration(est, f, a);
+            for (int i = 0; i < 6; ++i) CHECK_NEAR(c->accel[i], a[i], 1e-9 * (1.0 + fabs(a[i])));
+        } else {                                    /* u = -K (xi_hat - xi_des) */
+            for (int i = 0; i < 6; ++i) {
+                double u = 0.0;
+                for (int k = 0; k < 12; ++k) {
+                    const double ref = k < 6 ? STEWART_HOME_POSE[k] : 0.0;
+                    u -= STEWART_LQR_PAPER_GAIN[i + 6 * k] * (est[k] - ref);
+                }
+                CHECK_NEAR(c->accel[i], u, 1e-9 * (1.0 + fabs(u)));
+            }
+        }
+        free(c);
+    }
 }
 
 /* reset restarts from forward kinematics; feed-forward changes the forces. */
@@ -372,11 +608,14 @@ int main(void)
     test_hover_in(STEWART_MODE_DEFAULT);
     test_hover_in(STEWART_MODE_PAPER);
     test_bad_measurements();
+    test_gating();
+    test_lost_and_reinitialized();
     test_bad_reference();
     test_forward_kinematics_failure();
     test_ill_conditioned();
-    test_estimator_failure();
+    test_set_estimate_refusals();
     test_numeric_failure();
+    test_saturation_at_both_limits();
     test_reset_and_feedforward();
     test_instances_are_independent();
     test_byte_copy_is_a_snapshot();

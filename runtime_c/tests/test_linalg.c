@@ -143,8 +143,38 @@ static void test_finite(void)
     CHECK(sl_all_finite(2, nan_) == 0);
 }
 
+/* The Joseph form with a gain that is NOT the optimal one (where it differs
+ * from (I - k h) P): against the dense product written out. */
+static void test_joseph_any_gain(void)
+{
+    enum { N = 5 };
+    double p[N * N], dense[N * N], a[N * N], ap[N * N], t[N];
+    const double k[N] = {0.3, -1.2, 0.5, 2.0, -0.7}, h[N] = {1.0, 0.4, -0.6, 0.2, 1.5};
+    const double r = 0.25;
+    for (int j = 0; j < N; ++j)                   /* P = L L^T + I, L a fixed pattern */
+        for (int i = 0; i < N; ++i) {
+            double s = i == j ? 1.0 : 0.0;
+            for (int q = 0; q <= (i < j ? i : j); ++q) s += (1.0 + i + q) * (1.0 + j + q) * 0.1;
+            p[i + N * j] = s;
+        }
+    for (int j = 0; j < N; ++j)
+        for (int i = 0; i < N; ++i) a[i + N * j] = (i == j) - k[i] * h[j];
+    sl_gemm(N, N, N, a, p, ap);                   /* (I - k h) P */
+    sl_gemm_nt(N, N, N, ap, a, dense);            /* ... (I - k h)^T */
+    for (int j = 0; j < N; ++j)
+        for (int i = 0; i < N; ++i) dense[i + N * j] += r * k[i] * k[j];
+    double diff_from_short = 0.0;
+    for (int i = 0; i < N * N; ++i) diff_from_short = fmax(diff_from_short, fabs(dense[i] - ap[i]));
+    CHECK(diff_from_short > 0.1);                 /* the short form would be wrong here */
+    sl_joseph_rank1(N, p, k, h, r, t);
+    for (int i = 0; i < N * N; ++i) CHECK_NEAR(p[i], dense[i], 1e-12 * (1.0 + fabs(dense[i])));
+    for (int j = 0; j < N; ++j)
+        for (int i = 0; i < N; ++i) CHECK(p[i + N * j] == p[j + N * i]);
+}
+
 int main(void)
 {
+    test_joseph_any_gain();
     test_products();
     test_cholesky();
     test_lu();

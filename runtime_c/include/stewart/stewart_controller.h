@@ -11,7 +11,7 @@
  *   q_des    (6)  desired pose (x, y, z in m; phi, theta, psi in rad)
  *   qd_des   (6)  its rate, qdd_des (6) its second derivative
  *   forces   (6)  leg forces, N, positive pushing the legs apart
- *   xi_hat   (12) state estimate (q, qdot)
+ *   xi_hat   (12) state estimate (q, qdot); d_hat (6) disturbance estimate
  *   P        (144) its covariance, column-major 12 x 12
  *
  * Every function but stewart_status_message (which decodes one) returns a
@@ -35,8 +35,12 @@
 extern "C" {
 #endif
 
-/* 2: stewart_controller_params_sha256; the header no longer includes stewart.h */
-#define STEWART_CONTROLLER_API_VERSION 2
+/* 2: stewart_controller_params_sha256; the header no longer includes stewart.h
+ * 3: fault-tolerant estimation: channels dropped one at a time, innovation
+ *    gating, re-initialization, the disturbance estimate (offset-free
+ *    tracking), reference checks; statuses 12 and 13; counters, disturbance,
+ *    estimator covariance read-outs */
+#define STEWART_CONTROLLER_API_VERSION 3
 
 /* The library's functions; everything else in it is hidden (-fvisibility=hidden). */
 #if defined(__GNUC__)
@@ -45,7 +49,7 @@ extern "C" {
 #define STEWART_API
 #endif
 
-/* Plausibility limits of a measurement, beyond which it is rejected. */
+/* Plausibility limits of a measurement channel, beyond which it is dropped. */
 #define STEWART_LEG_LENGTH_MARGIN 0.005      /* m beyond the leg-length limits */
 #define STEWART_MAX_TILT_ANGLE 1.2           /* rad, |phi| and |theta| (ZYX chart ends at pi/2) */
 #define STEWART_MAX_YAW_ANGLE 3.14159265358979323846   /* rad, |psi| */
@@ -53,6 +57,9 @@ extern "C" {
 /* 1-norm condition number of J^T above which feedback linearization is refused */
 #define STEWART_MAX_JACOBIAN_CONDITION 1e6
 
+/* A step's status is the most severe condition of the sample, in this order:
+ * 11, 8, 9, 10, 12, 7, 5, 6, 13. Codes 5, 6, 7, 10, 12 and 13 are the
+ * controller working around a problem: the forces are freshly computed. */
 typedef enum stewart_status {
     STEWART_OK = 0,
     /* A pointer argument is NULL. Nothing is changed; the forces, if their
@@ -66,33 +73,49 @@ typedef enum stewart_status {
     STEWART_ERR_MEMORY = 3,
     /* init: unknown mode. */
     STEWART_ERR_BAD_MODE = 4,
-    /* step: a measurement is NaN or infinite. The estimator makes its time
-     * update only (estimate and covariance become the prediction); forces =
-     * the last good forces. */
+    /* step: a measurement channel is NaN or infinite. That channel only is
+     * left out of the update (counted as rejected); the others are used;
+     * forces computed as usual. */
     STEWART_ERR_MEASUREMENT_NONFINITE = 5,
-    /* step: a measurement is outside its plausibility limits (above). Same
+    /* step: a channel is outside its plausibility limits (above). Same
      * handling as STEWART_ERR_MEASUREMENT_NONFINITE. */
     STEWART_ERR_MEASUREMENT_RANGE = 6,
-    /* step: a reference value is NaN or infinite, or q_des puts a leg
-     * outside its length limits. The estimator runs normally; forces = the
-     * last good forces. */
+    /* step: the reference is refused: a value NaN or infinite, |qd_des| or
+     * |qdd_des| above STEWART_MAX_REFERENCE_RATE / _ACCELERATION, or q_des
+     * puts a leg within STEWART_LEG_LENGTH_MARGIN of its length limits (the
+     * tracking needs room before the end stops). The controller holds the last
+     * valid reference pose at rest (before any, the estimate's pose); the
+     * estimator runs normally. */
     STEWART_ERR_REFERENCE = 7,
-    /* step, first call after init or reset: forward kinematics of the leg
-     * lengths did not converge. The controller stays uninitialized and
-     * waits for the next measurement; forces = the fallback forces. */
+    /* step, first call after init or reset: the six leg lengths are not all
+     * usable or their forward kinematics did not converge. The controller
+     * stays uninitialized and waits for the next measurement (only the
+     * channel counters change); forces = the fallback forces. */
     STEWART_ERR_FORWARD_KINEMATICS = 8,
     /* step: the leg Jacobian at the estimate is singular or its condition
      * number exceeds STEWART_MAX_JACOBIAN_CONDITION. The estimator runs
-     * normally; forces = the last good forces. */
+     * normally; forces = the fallback forces. */
     STEWART_ERR_ILL_CONDITIONED = 9,
-    /* step: the innovation covariance H P H^T + R is not positive definite.
-     * Estimate and covariance become the prediction; forces = the last good
-     * forces. */
+    /* step: the estimate is lost (no leg length accepted for
+     * STEWART_REINIT_SAMPLES samples, the estimate outside the workspace, or
+     * its covariance not positive definite) and not all six leg lengths are
+     * usable to re-initialize it. The mean is predicted, the covariance held,
+     * and the forces are computed on that prediction; the first step with six
+     * usable leg lengths re-initializes (STEWART_WARN_REINITIALIZED). */
     STEWART_ERR_ESTIMATOR = 10,
     /* step: a computed value came out non-finite (or a generated function
-     * failed). The controller state is left exactly as it was before the
-     * call; forces = the fallback forces. */
-    STEWART_ERR_NUMERIC = 11
+     * failed). The estimate, covariance and forces are left as they were
+     * before the call, but the estimate is marked lost, so that the next
+     * usable leg lengths re-initialize it; forces = the fallback forces. */
+    STEWART_ERR_NUMERIC = 11,
+    /* step: the estimate was lost and has been re-initialized from forward
+     * kinematics of the leg lengths at rest, with the initial covariance (as
+     * at start-up); forces computed on it. */
+    STEWART_WARN_REINITIALIZED = 12,
+    /* step: a channel's innovation exceeded STEWART_EKF_GATE_SIGMA standard
+     * deviations of its innovation variance: that channel is left out of the
+     * update (counted as gated); forces computed as usual. */
+    STEWART_WARN_GATED = 13
 } stewart_status;
 
 /* Fallback forces: the last good forces of this controller; before its first
@@ -100,33 +123,45 @@ typedef enum stewart_status {
  * (STEWART_HOME_HOLDING_FORCES). */
 
 typedef enum stewart_mode {
-    /* physically derived EKF (R from the sensor noise, Q from a leg-force
-     * error, Phi of the platform's linearization), feed-forward of qdd_des,
-     * prediction with the acceleration of the applied (saturated) forces */
+    /* physically derived EKF with the disturbance estimate (R from the sensor
+     * noise, Q from a leg-force error, Phi of the platform's linearization
+     * scheduled over the height), innovation gating, feed-forward of qdd_des
+     * and of the disturbance, prediction with the acceleration of the applied
+     * (saturated) forces */
     STEWART_MODE_DEFAULT = 0,
-    /* the paper's law: its LQR weights and EKF numbers, no feed-forward,
-     * prediction with the virtual input u */
+    /* the paper's law: its LQR weights and EKF numbers, no feed-forward, no
+     * disturbance estimate, no gate, prediction with the virtual input u
+     * (channels that are NaN or implausible are still dropped) */
     STEWART_MODE_PAPER = 1
 } stewart_mode;
+
+/* Length of stewart_controller_counters' array: per channel of y, how many
+ * samples it was accepted [0, 12), rejected as NaN or implausible [12, 24)
+ * and gated [24, 36); then the number of re-initializations [36]. */
+#define STEWART_COUNTERS (3 * STEWART_NY + 1)
 
 /* Work memory: STEWART_CTRL_WORK_{ARG,RES,IW,W} (the generated functions') come
  * from stewart_params.h; this is the scratch of the controller's own linear
  * algebra (checked at compile time). */
-#define STEWART_CTRL_WORK_DOUBLES (12 * STEWART_NX * STEWART_NX)
+#define STEWART_CTRL_WORK_DOUBLES (8 * STEWART_NE * STEWART_NE)
 
 /* The controller. Its fields are private: read it through the functions below. */
 typedef struct stewart_controller {
     uint32_t magic;              /* set by init; guards against uninitialized memory */
     int32_t mode;                /* stewart_mode */
-    int32_t feedforward;         /* 1: u = qdd_des - K (xi_hat - xi_des) */
+    int32_t feedforward;         /* 1: u = qdd_des - K (xi_hat - xi_des) - d_hat */
     int32_t started;             /* the estimate has been initialized from a measurement */
+    int32_t lost;                /* the estimate is lost: re-initialize at the next chance */
     int32_t have_forces;         /* forces holds the output of a good step */
-    int32_t r_diagonal;          /* the mode's R is diagonal (K R is a column scaling) */
+    int32_t have_hold;           /* hold is a valid reference pose */
+    int32_t no_leg_samples;      /* consecutive samples without an accepted leg length */
     uint32_t steps;              /* step calls that returned STEWART_OK */
-    double xi_hat[STEWART_NX];
-    double P[STEWART_NX * STEWART_NX];
+    int32_t counters[STEWART_COUNTERS];
+    double x[STEWART_NE];        /* estimate (xi_hat, d_hat) */
+    double P[STEWART_NE * STEWART_NE];
     double accel[STEWART_NQ];    /* acceleration the next prediction uses */
     double forces[STEWART_NLEG]; /* last good forces */
+    double hold[STEWART_NQ];     /* last valid reference pose */
     /* scratch of one step (contents meaningless between calls) */
     double work_w[STEWART_CTRL_WORK_W];
     double work[STEWART_CTRL_WORK_DOUBLES];
@@ -156,17 +191,22 @@ STEWART_API int32_t stewart_controller_set_feedforward(stewart_controller *ctrl,
                                                        int32_t enabled);
 
 /* Replace the estimate and its covariance (an external initialization, or a
- * known pose at start-up). Both must be finite and P exactly symmetric with a
- * non-negative diagonal (else STEWART_ERR_NUMERIC or STEWART_ERR_ESTIMATOR,
- * and nothing changes). The controller counts as started afterwards. */
+ * known pose at start-up); the disturbance estimate restarts at 0 with its
+ * initial variance. Both must be finite (else STEWART_ERR_NUMERIC), P exactly
+ * symmetric and positive definite, and the pose inside the workspace (every
+ * leg within its limits and STEWART_LEG_LENGTH_MARGIN, tilt within
+ * STEWART_MAX_TILT_ANGLE) (else STEWART_ERR_ESTIMATOR); on an error nothing
+ * changes. The controller counts as started afterwards. */
 STEWART_API int32_t stewart_controller_set_estimate(stewart_controller *ctrl,
                                                     const double xi_hat[12], const double P[144]);
 
-/* One sample: EKF predict and update with y (on the first call, or after
- * reset: forward kinematics of the leg lengths, at rest, with the initial
- * covariance), then u = qdd_des - K (xi_hat - xi_des) (qdd_des only with
- * feed-forward), F = J^-T (M u + h) at the estimate, saturated to the force
- * limits. Writes the six leg forces to `forces`. */
+/* One sample: screen the twelve channels of y and the reference; EKF
+ * prediction and the update one usable, ungated channel at a time (on the
+ * first call, after reset, or when the estimate is lost: forward kinematics
+ * of the leg lengths, at rest, with the initial covariance); then
+ * u = qdd_des - K (xi_hat - xi_des) - d_hat (qdd_des only with feed-forward),
+ * F = J^-T (M u + h) at the estimate, saturated to the force limits. Writes
+ * the six leg forces to `forces`; see the status list. */
 STEWART_API int32_t stewart_controller_step(stewart_controller *ctrl, const double y[12],
                                             const double q_des[6], const double qd_des[6],
                                             const double qdd_des[6], double forces[6]);
@@ -176,13 +216,24 @@ STEWART_API int32_t stewart_controller_step(stewart_controller *ctrl, const doub
  * holds `size` >= 65 chars (else STEWART_ERR_MEMORY, and nothing is written). */
 STEWART_API int32_t stewart_controller_params_sha256(char *out, int32_t size);
 
-/* Read-outs: the state estimate, its covariance, the last good forces. */
+/* Read-outs: the state estimate xi_hat, its covariance (the 12 x 12 block of
+ * the estimator's), the last good forces; the disturbance estimate d_hat
+ * (6: generalized accelerations, m/s^2 and rad/s^2, that the model misses);
+ * the estimator's whole covariance of (xi_hat, d_hat), 18 x 18; the counters
+ * (STEWART_COUNTERS int32: per channel accepted, rejected, gated, then the
+ * number of re-initializations). */
 STEWART_API int32_t stewart_controller_estimate(const stewart_controller *ctrl,
                                                double xi_hat[12]);
 STEWART_API int32_t stewart_controller_covariance(const stewart_controller *ctrl,
                                                  double P[144]);
 STEWART_API int32_t stewart_controller_forces(const stewart_controller *ctrl,
                                              double forces[6]);
+STEWART_API int32_t stewart_controller_disturbance(const stewart_controller *ctrl,
+                                                  double d_hat[6]);
+STEWART_API int32_t stewart_controller_estimator_covariance(const stewart_controller *ctrl,
+                                                           double P[324]);
+STEWART_API int32_t stewart_controller_counters(const stewart_controller *ctrl,
+                                               int32_t counters[37]);
 
 /* A short English description of a status code (never NULL). */
 STEWART_API const char *stewart_status_message(int32_t status);

@@ -1,0 +1,377 @@
+"""The Python runtime's controller: the same algorithm as the C runtime's
+(``runtime_c/src/stewart_controller.c``), on the generated functions.
+
+Per sample, ``step(y, q_des, qd_des, qdd_des)``:
+
+1. Each of the twelve channels of y is screened: a NaN, infinite or
+   implausible reading (the limits of ``runtime_c``'s header) is dropped, the
+   others are used.
+2. The reference is screened: non-finite, a rate or acceleration beyond the
+   generated limits, or a pose with a leg within 5 mm of its limits is refused; the
+   controller then holds the last valid pose at rest (before any: the estimate's).
+3. The estimator state x = (q, qd, d) (18,), d the generalized disturbance
+   acceleration: started from forward kinematics of the legs at rest; then per
+   sample the generated ``ekf_step``: prediction with the covariance transition
+   and process noise interpolated in the estimate's height, update one channel
+   at a time, each channel gated against its innovation variance.
+4. Health: if no leg length has been accepted for STEWART_REINIT_SAMPLES
+   samples, or the estimate leaves the workspace, or P is not symmetric
+   positive definite, the estimate is lost: it is re-initialized from forward
+   kinematics of the legs as soon as all six are usable (until then the mean is
+   predicted, P held, and the law acts on that prediction).
+5. The law at the estimate: u = qdd_des - K (xi_hat - xi_des) - d_hat (qdd_des
+   only with feed-forward), F = J^-T (M u + h) saturated; the next prediction
+   uses the acceleration of the saturated F (the paper's mode: u).
+
+The status codes are the C runtime's (:data:`STATUS`), one per sample, the most
+severe condition of the sample; ``counters()`` gives per channel how often it
+was accepted, rejected and gated.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from modelgen.control_design import NE, EkfTuning
+
+# status codes of runtime_c/include/stewart/stewart_controller.h (a test checks them)
+OK = 0
+ERR_MEASUREMENT_NONFINITE = 5
+ERR_MEASUREMENT_RANGE = 6
+ERR_REFERENCE = 7
+ERR_FORWARD_KINEMATICS = 8
+ERR_ILL_CONDITIONED = 9
+ERR_ESTIMATOR = 10
+ERR_NUMERIC = 11
+WARN_REINITIALIZED = 12
+WARN_GATED = 13
+STATUS = {"OK": OK, "ERR_MEASUREMENT_NONFINITE": ERR_MEASUREMENT_NONFINITE,
+          "ERR_MEASUREMENT_RANGE": ERR_MEASUREMENT_RANGE, "ERR_REFERENCE": ERR_REFERENCE,
+          "ERR_FORWARD_KINEMATICS": ERR_FORWARD_KINEMATICS,
+          "ERR_ILL_CONDITIONED": ERR_ILL_CONDITIONED, "ERR_ESTIMATOR": ERR_ESTIMATOR,
+          "ERR_NUMERIC": ERR_NUMERIC, "WARN_REINITIALIZED": WARN_REINITIALIZED,
+          "WARN_GATED": WARN_GATED}
+#: most severe first: a sample's status is the first of these that happened
+SEVERITY = (ERR_NUMERIC, ERR_FORWARD_KINEMATICS, ERR_ILL_CONDITIONED, ERR_ESTIMATOR,
+            WARN_REINITIALIZED, ERR_REFERENCE, ERR_MEASUREMENT_NONFINITE,
+            ERR_MEASUREMENT_RANGE, WARN_GATED)
+
+# plausibility limits of a reading (stewart_controller.h)
+LEG_LENGTH_MARGIN = 0.005
+MAX_TILT_ANGLE = 1.2
+MAX_YAW_ANGLE = math.pi
+MAX_BODY_RATE = 35.0
+MAX_JACOBIAN_CONDITION = 1e6
+
+
+def loop_constants(constants: dict, paper: bool) -> tuple[EkfTuning, np.ndarray]:
+    """The EKF tuning and LQR gain K (6, 12) of a mode, from the constants of a
+    generated folder (``read_constants``): the same numbers the C runtime reads."""
+    c = constants
+    if paper:
+        a = c["STEWART_EKF_PAPER_A"]
+        q = c["STEWART_EKF_PAPER_PROCESS_NOISE"]
+        z = np.array([c["STEWART_HOME_POSE"][2]])
+        tuning = EkfTuning(q, c["STEWART_EKF_PAPER_MEASUREMENT_NOISE"],
+                           c["STEWART_EKF_PAPER_INITIAL_COVARIANCE"], a, c["STEWART_EKF_PAPER_B"],
+                           a, "paper", z, a[None], q[None], 0.0, False)
+        return tuning, c["STEWART_LQR_PAPER_GAIN"]
+    n = c["STEWART_EKF_SCHEDULE_N"]
+
+    def unstack(table):
+        return np.stack([table[:, k].reshape((NE, NE), order="F") for k in range(n)])
+    tuning = EkfTuning(c["STEWART_EKF_PROCESS_NOISE"], c["STEWART_EKF_MEASUREMENT_NOISE"],
+                       c["STEWART_EKF_INITIAL_COVARIANCE"], c["STEWART_EKF_A"], c["STEWART_EKF_B"],
+                       c["STEWART_EKF_PHI"], "physical", c["STEWART_EKF_SCHEDULE_HEIGHTS"],
+                       unstack(c["STEWART_EKF_PHI_SCHEDULE"]), unstack(c["STEWART_EKF_Q_SCHEDULE"]),
+                       float(c["STEWART_EKF_GATE_SIGMA"]), True)
+    return tuning, c["STEWART_LQR_GAIN"]
+
+
+def scheduled(tuning: EkfTuning, z: float) -> tuple[np.ndarray, np.ndarray]:
+    """Phi, Q (18, 18) at height z: linear in z between the scheduled heights,
+    clamped at the ends (the C runtime's formula, a + w (b - a))."""
+    hs = tuning.heights
+    if hs.size == 1 or not z > hs[0]:
+        return tuning.transitions[0], tuning.process_noises[0]
+    if z >= hs[-1]:
+        return tuning.transitions[-1], tuning.process_noises[-1]
+    i = min(int((z - hs[0]) / (hs[1] - hs[0])), hs.size - 2)
+    w = (z - hs[i]) / (hs[i + 1] - hs[i])
+    phi = tuning.transitions[i] + w * (tuning.transitions[i + 1] - tuning.transitions[i])
+    q = tuning.process_noises[i] + w * (tuning.process_noises[i + 1] - tuning.process_noises[i])
+    return phi, q
+
+
+def usable_channels(y: np.ndarray, min_length: float, max_length: float) -> tuple[np.ndarray, int]:
+    """(12,) bool: which readings are finite and plausible; and the status the
+    dropped ones give (0, NONFINITE, or RANGE)."""
+    finite = np.isfinite(y)
+    plausible = np.zeros(12, dtype=bool)
+    with np.errstate(invalid="ignore"):
+        legs = y[:6]
+        plausible[:6] = (legs >= min_length - LEG_LENGTH_MARGIN) & (legs <= max_length + LEG_LENGTH_MARGIN)
+        plausible[6:8] = np.abs(y[6:8]) <= MAX_TILT_ANGLE
+        plausible[8] = abs(y[8]) <= MAX_YAW_ANGLE
+        plausible[9:] = np.abs(y[9:]) <= MAX_BODY_RATE
+    usable = finite & plausible
+    status = (ERR_MEASUREMENT_NONFINITE if not finite.all()
+              else ERR_MEASUREMENT_RANGE if not usable.all() else OK)
+    return usable, status
+
+
+class PythonController:
+    """The controller on the generated functions of a backend (see the module
+    docstring). ``step(y, q_des, qd_des, qdd_des)`` -> ``(status, F)`` with F
+    (6,) in N (a buffer reused by the next call). ``estimate()`` (12,) xi_hat,
+    ``disturbance()`` (6,) d_hat, ``covariance()`` (18, 18), ``counters()``
+    (3, 12) accepted/rejected/gated per channel, ``reinitializations``.
+
+    ``feedforward``: qdd_des in the law (None: on unless paper); ``saturate``:
+    the force limits (False: none, for wiring checks). Two simulation-only
+    idealizations take the true state ``xi_true`` of ``step``: ``true_state``
+    feeds it back instead of an estimate; ``fl_at_true_state`` evaluates M, h, J
+    of the linearization there while u still comes from the estimate.
+    """
+
+    def __init__(self, backend, paper: bool = False, feedforward: bool | None = None,
+                 saturate: bool = True, true_state: bool = False,
+                 fl_at_true_state: bool = False):
+        self.true_state, self.fl_at_true_state = true_state, fl_at_true_state
+        fns, c = backend.functions, backend.constants
+        self.paper = paper
+        self.feedforward = (not paper) if feedforward is None else feedforward
+        self.tuning, self.K = loop_constants(c, paper)
+        self.r = np.diag(self.tuning.measurement_noise).copy()
+        self.limits = (np.array([c["STEWART_MIN_FORCE"], c["STEWART_MAX_FORCE"]]) if saturate
+                       else np.array([-np.inf, np.inf]))
+        self.min_length, self.max_length = c["STEWART_MIN_LEG_LENGTH"], c["STEWART_MAX_LEG_LENGTH"]
+        self.max_rate, self.max_accel = (c["STEWART_MAX_REFERENCE_RATE"],
+                                         c["STEWART_MAX_REFERENCE_ACCELERATION"])
+        self.reinit_samples = int(c["STEWART_REINIT_SAMPLES"])
+        self.home = c["STEWART_HOME_POSE"]
+        self.holding = c["STEWART_HOME_HOLDING_FORCES"]
+        self._ekf, self._ctrl = fns["ekf_step"], fns["fl_lqr_control"]
+        self._fk, self._legs, self._jac = fns["fk_newton"], fns["leg_lengths"], fns["leg_jacobian"]
+        ekf = self._ekf
+        for i, a in ((6, self.r), (7, self.tuning.mean_transition), (8, self.tuning.input_matrix)):
+            ekf.in_buf[i][:] = a.reshape(-1, order="F")
+        ekf.in_buf[10][:] = self.tuning.gate_sigma
+        self._ctrl.in_buf[3][:] = self.K.reshape(-1, order="F")
+        self._ctrl.in_buf[4][:] = self.limits
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget the estimate: the next step starts from forward kinematics."""
+        self.started = False
+        self.lost = False
+        self.x = np.zeros(NE)
+        self.P = np.zeros((NE, NE))
+        self.accel = np.zeros(6)
+        self.forces = self.holding.copy()
+        self.have_forces = False
+        self.hold = None                  # last valid reference pose
+        self.no_leg_samples = 0
+        self.reinitializations = 0
+        self._counts = np.zeros((3, 12), dtype=np.int64)
+        self.fk_iterations: int | None = None
+
+    # ---- the parts of a step ----------------------------------------------
+
+    def _fk_start(self, legs: np.ndarray):
+        """(x, P): forward kinematics of the legs, at rest, d = 0, and P0; None
+        if it did not converge."""
+        fk = self._fk
+        fk.in_buf[0][:] = legs
+        fk.in_buf[1][:] = self.home
+        fk.call()
+        q, converged, iters, _ = fk.out_buf
+        if converged[0] != 1.0 or not np.all(np.isfinite(q)):
+            return None
+        x = np.zeros(NE)
+        x[:6] = q
+        if self.fk_iterations is None:
+            self.fk_iterations = int(iters[0])
+        return x, self.tuning.initial_covariance.copy()
+
+    def _reference(self, x, q_des, qd_des, qdd_des):
+        """(q, qd, qdd) to track, and whether the given one was refused."""
+        ok = (np.all(np.isfinite(q_des)) and np.all(np.isfinite(qd_des))
+              and np.all(np.isfinite(qdd_des)) and np.all(np.abs(qd_des) <= self.max_rate)
+              and np.all(np.abs(qdd_des) <= self.max_accel))
+        if ok:
+            self._legs.in_buf[0][:] = q_des
+            self._legs.call()
+            s = self._legs.out_buf[0]
+            # the tracking needs room before the end stops
+            ok = bool(np.all(s >= self.min_length + LEG_LENGTH_MARGIN)
+                      and np.all(s <= self.max_length - LEG_LENGTH_MARGIN))
+        if ok:
+            self.hold = np.array(q_des, dtype=float)
+            return q_des, qd_des, qdd_des, False
+        pose = self.hold if self.hold is not None else x[:6].copy()
+        return pose, np.zeros(6), np.zeros(6), True
+
+    def _healthy(self, x, P) -> bool:
+        """The estimate is finite, inside the workspace, and P is SPD."""
+        if not (np.all(np.isfinite(x)) and np.all(np.isfinite(P))):
+            return False
+        self._legs.in_buf[0][:] = x[:6]
+        self._legs.call()
+        s = self._legs.out_buf[0]
+        if not (np.all(s >= self.min_length - LEG_LENGTH_MARGIN)
+                and np.all(s <= self.max_length + LEG_LENGTH_MARGIN)
+                and np.all(np.abs(x[3:5]) <= MAX_TILT_ANGLE)):
+            return False
+        p = P if self.tuning.disturbance else P[:12, :12]
+        try:
+            np.linalg.cholesky(p)
+        except np.linalg.LinAlgError:
+            return False
+        return True
+
+    def _ekf_cycle(self, x, P, y, usable):
+        """One generated EKF cycle from (x, P); returns (x, P, accepted, gated)."""
+        ekf = self._ekf
+        phi, q = scheduled(self.tuning, x[2])
+        ekf.in_buf[0][:] = x
+        ekf.in_buf[1][:] = P.reshape(-1, order="F")
+        ekf.in_buf[2][:] = self.accel
+        ekf.in_buf[3][:] = np.where(usable, y, 0.0)       # dropped channels: no NaN inside
+        ekf.in_buf[4][:] = usable
+        ekf.in_buf[5][:] = q.reshape(-1, order="F")
+        ekf.in_buf[9][:] = phi.reshape(-1, order="F")
+        ekf.call()
+        x_next, P_next, accepted, gated, _ = ekf.out_buf
+        return (x_next.copy(), P_next.reshape((NE, NE), order="F").copy(), accepted > 0.5,
+                gated > 0.5)
+
+    def _control(self, x, ref, xi_true=None):
+        """The law at the estimate x: (status, F, a) with status OK,
+        ILL_CONDITIONED (J^T singular or cond_1 above the limit) or NUMERIC."""
+        q_ref, qd_ref, qdd_ref = ref
+        ctrl = self._ctrl
+        xi = x[:12]
+        self._jac.in_buf[0][:] = xi[:6]
+        self._jac.call()
+        jt = self._jac.out_buf[0].reshape((6, 6), order="F").T
+        try:
+            cond = np.linalg.norm(jt, 1) * np.linalg.norm(np.linalg.inv(jt), 1)
+        except np.linalg.LinAlgError:
+            cond = math.inf
+        if not cond <= MAX_JACOBIAN_CONDITION:
+            return ERR_ILL_CONDITIONED, None, None
+        ctrl.in_buf[1][:6], ctrl.in_buf[1][6:] = q_ref, qd_ref
+        if self.fl_at_true_state:
+            # u = qdd - K (xi_hat - xi_des) = qdd - K (xi - (xi_des + xi - xi_hat))
+            ctrl.in_buf[0][:] = xi_true
+            ctrl.in_buf[1][:] += xi_true - xi
+        else:
+            ctrl.in_buf[0][:] = xi
+        ctrl.in_buf[2][:] = (qdd_ref if self.feedforward else 0.0) - x[12:]
+        ctrl.call()
+        F, u, u_applied = ctrl.out_buf
+        a = u if self.paper else u_applied
+        if not (np.all(np.isfinite(F)) and np.all(np.isfinite(a))):
+            return ERR_NUMERIC, None, None
+        return OK, F.copy(), a.copy()
+
+    # ---- one sample (the order of runtime_c's stewart_controller_step) ----
+
+    def step(self, y, q_des, qd_des, qdd_des, xi_true=None):
+        y = np.asarray(y, dtype=float)
+        happened = set()
+        if self.true_state:
+            x = np.concatenate([xi_true, np.zeros(6)])
+            st, F, a = self._control(x, self._reference(x, q_des, qd_des, qdd_des)[:3])
+            if st:
+                return st, self._fallback()
+            self.x[:], self.forces[:], self.accel[:], self.have_forces = x, F, a, True
+            return OK, self.forces
+        usable, meas = usable_channels(y, self.min_length, self.max_length)
+        self._counts[1] += ~usable
+        if meas:
+            happened.add(meas)
+        legs_usable = bool(usable[:6].all())
+        x, P = self.x.copy(), self.P.copy()
+        no_leg, lost, reinit, hold_p = self.no_leg_samples, self.lost, False, False
+        if not self.started or lost:
+            start = self._fk_start(y[:6]) if legs_usable else None
+            if start is not None:
+                x, P = start
+                if self.started:
+                    happened.add(WARN_REINITIALIZED)
+                    reinit = True
+                lost, no_leg = False, 0
+                self.accel[:] = 0.0
+            elif not self.started:
+                return (ERR_FORWARD_KINEMATICS if legs_usable else meas), self._fallback()
+            else:                                    # lost: predict the mean only
+                x = self.tuning.mean_transition @ self.x + self.tuning.input_matrix @ self.accel
+                hold_p = True
+                happened.add(ERR_ESTIMATOR)
+        else:
+            x, P, accepted, gated = self._ekf_cycle(x, P, y, usable)
+            if not (np.all(np.isfinite(x)) and np.all(np.isfinite(P))):
+                self.lost = True                     # the next good legs re-initialize
+                return ERR_NUMERIC, self._fallback()
+            self._counts[0] += accepted
+            self._counts[2] += gated
+            if gated.any():
+                happened.add(WARN_GATED)
+            no_leg = 0 if accepted[:6].any() else no_leg + 1
+            if no_leg >= self.reinit_samples or not self._healthy(x, P):
+                start = self._fk_start(y[:6]) if legs_usable else None
+                if start is not None:
+                    x, P = start
+                    happened.add(WARN_REINITIALIZED)
+                    reinit, no_leg = True, 0
+                    self.accel[:] = 0.0
+                else:
+                    lost = True
+                    happened.add(ERR_ESTIMATOR)
+        ref = self._reference(x, q_des, qd_des, qdd_des)
+        if ref[3]:
+            happened.add(ERR_REFERENCE)
+        st, F, a = self._control(x, ref[:3], xi_true)
+        if st == ERR_NUMERIC:
+            self.lost = True
+            return ERR_NUMERIC, self._fallback()
+        # commit the estimate (also when the law failed: the estimator ran)
+        self.x[:] = x
+        if not hold_p:
+            self.P[:] = P
+        self.started, self.lost, self.no_leg_samples = True, lost, no_leg
+        self.reinitializations += reinit
+        if st:
+            happened.add(st)
+            return self._finish(happened), self._fallback()
+        self.forces[:], self.accel[:], self.have_forces = F, a, True
+        return self._finish(happened), self.forces
+
+    @staticmethod
+    def _finish(happened: set) -> int:
+        for code in SEVERITY:
+            if code in happened:
+                return code
+        return OK
+
+    def _fallback(self) -> np.ndarray:
+        return self.forces if self.have_forces else self.holding.copy()
+
+    # ---- read-outs ----------------------------------------------------------
+
+    def estimate(self) -> np.ndarray:
+        return self.x[:12]
+
+    def disturbance(self) -> np.ndarray:
+        return self.x[12:]
+
+    def covariance(self) -> np.ndarray:
+        return self.P
+
+    def counters(self) -> np.ndarray:
+        """(3, 12): per channel, samples accepted, rejected (non-finite or
+        implausible), gated."""
+        return self._counts.copy()
