@@ -184,6 +184,10 @@ class SimResult:
     fk_iterations: int | None
     status: np.ndarray | None = None
     plant: str = "generated model"
+    #: the fault specs of the run's ``faults`` schedule, as given
+    faults: tuple[str, ...] = ()
+    #: the parameter hash of the plant's generated code ("" if it has none)
+    plant_params_sha256: str = ""
 
     @property
     def q_des(self):
@@ -278,6 +282,7 @@ class GeneratedPlant:
     def __init__(self, compiled, xi0: np.ndarray, name: str = "generated model"):
         fns = compiled.functions
         self.name = name
+        self.params_sha256 = compiled.params_sha256
         self._meas, self._step = fns["measurement"], fns["plant_step"]
         self.state = np.array(xi0, dtype=float)
         self._F = np.zeros(6)
@@ -394,9 +399,11 @@ def simulate(reference: Reference, params: Params, backend=None,
     ``backend`` holds the controller's generated functions and constants;
     ``plant`` the truth (default: :class:`GeneratedPlant` of the backend, the
     controller's own model). ``params`` give the sensors' noise. ``faults``,
-    if given, has ``sensors(k, y)`` and ``actuators(k, F)``, which change the
-    measurement y (12,) the controller gets and the forces F (6,) the plant
-    gets at sample k, in place.
+    if given (e.g. ``faults.FaultSchedule``), has ``sensors(k, y, y_true)``
+    and ``actuators(k, F)``, which change the measurement y (12,) the
+    controller gets (``y_true`` (12,) is its noise-free value) and the forces
+    F (6,) the plant gets at sample k, in place; the result records the
+    commanded F, before ``actuators``.
     """
     opt = options or SimOptions()
     validate_options(opt)
@@ -440,7 +447,8 @@ def simulate(reference: Reference, params: Params, backend=None,
                          rec_F[:rows], time.perf_counter() - t0,
                          backend.name + (", C controller" if opt.controller == "c" else ""),
                          controller.name, controller.fk_iterations, rec_status[:rows],
-                         plant.name)
+                         plant.name, tuple(getattr(faults, "specs", ())),
+                         getattr(plant, "params_sha256", ""))
     try:
         for k in range(n):
             xi = plant.state
@@ -455,7 +463,7 @@ def simulate(reference: Reference, params: Params, backend=None,
             if quantum > 0:
                 y[:6] = np.round(y[:6] / quantum) * quantum
             if faults is not None:
-                faults.sensors(k, y)
+                faults.sensors(k, y, y_true)
             status, F = controller.step(k, y, xi, reference.t[k])
             if force_noise is None:
                 F_applied[:] = F
