@@ -3,12 +3,15 @@
 ``timeseries.csv`` (read back by :func:`read_timeseries`, and by the C
 runtime's replay tool): one provenance comment line (``# stewart-codegen
 provenance: key=value ...``: project version, parameter hash, mode, seed,
-noise scale, controller and its settings), one header row, then one row per
+noise scale, controller and its settings; ``faults=`` the fault specs joined by
+``;`` and ``plant_params_sha256=`` when the run had faults or a plant of other
+parameters), one header row, then one row per
 sample k with the columns, all written with ``%.17g`` (lossless for doubles):
 
     t, xi_0..xi_11 (true state), xi_hat_0..xi_hat_11 (estimate),
     y_0..y_11 (measurement), q_des_0..q_des_5, qd_des_0..qd_des_5,
-    qdd_des_0..qdd_des_5 (reference), F_0..F_5 (applied leg forces, N)
+    qdd_des_0..qdd_des_5 (reference), F_0..F_5 (the leg forces the controller
+    commanded, N: a ``force-loss`` fault changes what the plant got, not these)
 
 State order: xi = (x, y, z, phi, theta, psi, their time derivatives); y =
 (six leg lengths, phi, theta, psi, body rates omega_p). SI units.
@@ -48,7 +51,20 @@ def provenance(result, params) -> dict:
             "noise_scale": float(noise_scale), "controller": opt.controller,
             "fl_at_true_state": int(opt.fl_at_true_state), "feedforward": int(feedforward),
             "velocity_reference": opt.velocity_reference,
-            "use_ekf": int(opt.use_ekf), "saturate": int(opt.saturate)}
+            "use_ekf": int(opt.use_ekf), "saturate": int(opt.saturate),
+            **_fault_provenance(result, params)}
+
+
+def _fault_provenance(result, params) -> dict:
+    """Issue 9's provenance keys, only when they say something: the fault specs
+    (``;``-joined, no spaces) and the hash of a plant of other parameters."""
+    out = {}
+    if getattr(result, "faults", ()):
+        out["faults"] = ";".join(result.faults)
+    plant_sha = getattr(result, "plant_params_sha256", "")
+    if plant_sha and plant_sha != params.sha256:
+        out["plant_params_sha256"] = plant_sha
+    return out
 
 
 def format_provenance(prov: dict) -> str:
@@ -88,6 +104,8 @@ def metrics(result, params) -> dict:
         "params_sha256": prov["params_sha256"],
         "scenario": result.reference.name,
         "plant": result.plant,
+        "plant_params_sha256": getattr(result, "plant_params_sha256", "") or None,
+        "faults": list(getattr(result, "faults", ())),
         "status_counts": ({str(int(c)): int(n) for c, n in
                            zip(*np.unique(result.status, return_counts=True))}
                           if result.status is not None else {}),
@@ -152,6 +170,15 @@ def _noise_line(m: dict) -> str:
             f"body rates {scale * std['body_rate_rad_s']:.3g} rad/s")
 
 
+def _fault_lines(m: dict) -> list[str]:
+    """The faults and a mismatched plant, when the run had them."""
+    lines = [f"fault: {spec}" for spec in m.get("faults", [])]
+    sha = m.get("plant_params_sha256")
+    if sha and sha != m["params_sha256"]:
+        lines.append(f"plant: {m['plant']}, not the controller's model")
+    return lines
+
+
 def format_metrics(m: dict) -> str:
     """The metrics as an aligned text table."""
     velocity = m.get("velocity_reference", "paper")
@@ -160,6 +187,7 @@ def format_metrics(m: dict) -> str:
              f"feed-forward {'on' if m['feedforward'] else 'off'}"
              + (", FL at the TRUE state (idealization)" if m["fl_at_true_state"] else ""),
              _noise_line(m),
+             *_fault_lines(m),
              "velocity reference: " + ("the scenario's qd_des" if velocity == "paper" else
                                        "zero (qd_des = 0 in the law and in e_t)"),
              "",
