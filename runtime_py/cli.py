@@ -1,5 +1,5 @@
 """Command line: ``python -m runtime_py sim step|dancing|FILE.csv``, ``replay LOG``,
-``analyze``, ``bench`` and ``bench-c``.
+``analyze``, ``bench``, ``bench-c`` and ``study faults|mismatch``.
 
 Exit codes: 0 success, 1 ``replay`` failed its tolerance, 2 bad input
 (parameter file, folder, log, option), 3 the simulation stopped.
@@ -66,6 +66,27 @@ def _write_run(result, params, out: Path, plots: bool, m: dict | None, json_path
     return written
 
 
+def _fault_schedule(args, ref, params):
+    """The ``--fault`` specs as a schedule over the run (None without any)."""
+    from .faults import schedule
+    try:
+        return schedule(args.fault, ref.t.size, params.sample_time)
+    except ValueError as exc:
+        raise UsageError(f"--fault: {exc}") from None
+
+
+def _plant(args, ref, params):
+    """The plant of ``--plant-params`` (None: the controller's own model)."""
+    if args.plant_params is None:
+        return None
+    from .plants import mismatched_plant
+    try:
+        return mismatched_plant(_params(args.plant_params), str(args.plant_params), ref.xi0,
+                                params)
+    except ValueError as exc:
+        raise UsageError(f"--plant-params: {exc}") from None
+
+
 def cmd_sim(args) -> int:
     from . import scenarios
     from .output import format_metrics, metrics
@@ -95,8 +116,9 @@ def cmd_sim(args) -> int:
                       velocity_reference=args.velocity_reference,
                       fl_at_true_state=args.fl_at_true_state, progress=sys.stderr.isatty(),
                       controller=args.controller)
+    faults, plant = _fault_schedule(args, ref, params), _plant(args, ref, params)
     try:
-        result = simulate(ref, params, backend, opts, model=model)
+        result = simulate(ref, params, backend, opts, model=model, plant=plant, faults=faults)
     except SimulationError as exc:
         print(f"error: {exc}", file=sys.stderr)
         if exc.result is not None:
@@ -219,6 +241,29 @@ def cmd_replay(args) -> int:
     return 0 if ok else 1
 
 
+def cmd_study(args) -> int:
+    """``study faults|mismatch``: one table row per fault or plant variant."""
+    from . import scenarios, study
+    from .sim import CompiledBackend, SimOptions
+
+    params = _params(args.params)
+    backend = CompiledBackend(_compiled(params, args.generated))
+    ref = scenarios.load(args.scenario, params.sample_time, params=params)
+    try:
+        ref = study.truncate(ref, args.duration, params.sample_time)
+    except ValueError as exc:
+        raise UsageError(str(exc)) from None
+    opts = SimOptions(seed=args.seed, controller=args.controller)
+    if args.which == "faults":
+        rows, columns = study.study_faults(ref, params, backend, opts), study.FAULT_COLUMNS
+    else:
+        rows, columns = study.study_mismatch(ref, params, backend, opts), study.MISMATCH_COLUMNS
+    print(f"study {args.which}: {ref.name}, {ref.t[-1] - ref.t[0]:g} s, {args.controller} "
+          f"controller, seed {args.seed}; r_t = {study.R_T}")
+    print(study.table(rows, columns, args.markdown))
+    return 0
+
+
 def cmd_analyze(args) -> int:
     from modelgen.control_design import hover_linearization, lqr_gain
     from modelgen.model import build_model
@@ -249,6 +294,30 @@ def cmd_analyze(args) -> int:
     return 0
 
 
+def _add_fault_options(s) -> None:
+    """``sim``'s options of issue 9: faults and a plant of other parameters."""
+    from .faults import help_text
+    s.add_argument("--fault", action="append", default=[], metavar="SPEC",
+                   help="inject a fault (repeatable): NAME[,t=S][,d=S][,leg=1-6][,channel=CH]"
+                        "[,value=X]; " + help_text())
+    s.add_argument("--plant-params", type=Path, default=None, metavar="FILE",
+                   help="the true platform generated from this parameter file (the controller "
+                        "keeps --params/--generated)")
+
+
+def _add_study_parser(sub):
+    st = sub.add_parser("study", help="robustness tables: each fault of a list, or plants of "
+                                      "perturbed parameters")
+    st.add_argument("which", choices=("faults", "mismatch"))
+    st.add_argument("--scenario", choices=("step", "dancing"), default="step")
+    st.add_argument("--controller", choices=("python", "c"), default="python")
+    st.add_argument("--markdown", action="store_true", help="print a Markdown table")
+    st.add_argument("--duration", type=float, default=None, metavar="S",
+                    help="only the first S seconds of the scenario")
+    st.add_argument("--seed", type=int, default=0, help="sensor noise seed (default 0)")
+    return st
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The command line's parser (the README's synopses are tested against it)."""
     ap = argparse.ArgumentParser(prog=prog_name("runtime_py"), description=__doc__,
@@ -276,6 +345,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--controller", choices=("python", "c"), default="python",
                    help="EKF and control law of the Python runtime (default) or of the C "
                         "runtime (runtime_c/, built with CMake, called through ctypes)")
+    _add_fault_options(s)
     b = sub.add_parser("bench", help="real-time factor, compiled C against CasADi's VM")
     b.add_argument("--repeats", type=positive_int, default=3, help="runs per backend (best is kept)")
     an = sub.add_parser("analyze", help="stability of the loops and closed-form references")
@@ -291,7 +361,8 @@ def build_parser() -> argparse.ArgumentParser:
                     help="host build, or the myRIO (Cortex-A9) build run under qemu-arm")
     rp.add_argument("--out", type=Path, default=None,
                     help="output CSV (default replay-<target>.csv beside the log)")
-    for p in (s, b, an, bc, rp):
+    st = _add_study_parser(sub)
+    for p in (s, b, an, bc, rp, st):
         p.add_argument("--params", type=Path, default=None,
                        help="parameter file (default: the shipped one); generated/ must match it")
         p.add_argument("--generated", type=Path, default=paths.default_generated(),
@@ -305,7 +376,7 @@ def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     try:
         return {"sim": cmd_sim, "bench": cmd_bench, "analyze": cmd_analyze, "bench-c": cmd_bench_c,
-                "replay": cmd_replay}[args.command](args)
+                "replay": cmd_replay, "study": cmd_study}[args.command](args)
     except (ParameterError, UsageError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
