@@ -407,7 +407,7 @@ def test_study_faults_prints_one_row_per_fault(capsys):
 def test_study_mismatch_prints_one_row_per_plant(capsys, monkeypatch, plant_root):
     import runtime_py.study as study
     full = study.mismatch_variants
-    monkeypatch.setattr(study, "mismatch_variants", lambda p: full(p)[:2])
+    monkeypatch.setattr(study, "mismatch_variants", lambda p: [full(p)[0], full(p)[2]])
     assert main(["study", "mismatch", "--duration", "0.5"]) == 0
     out = capsys.readouterr().out.splitlines()
     assert out[1].split()[:2] == ["plant", "stable"]
