@@ -177,28 +177,26 @@ def _check_noise(got, base, rows, cols, expected_in):
 
 
 @pytest.mark.parametrize("controller", ["python", "c"])
-@pytest.mark.parametrize("spec,cols,change", [
-    ("encoder-spike,t=2,leg=3,value=0.05", [2], lambda b: b + 0.05),
-    ("imu-bias,t=1.2,d=0.03,channel=wx,value=0.5", [9], lambda b: b + 0.5),
-    ("noise-scale,value=5,t=1,d=0.5", list(range(12)), lambda b: 5 * b),
+@pytest.mark.parametrize("spec,k0,k1,cols,change", [
+    ("encoder-spike,t=2,leg=3,value=0.05", 200, 201, [2], lambda b: b + 0.05),
+    ("imu-bias,t=1.2,d=0.03,channel=wx,value=0.5", 120, 123, [9], lambda b: b + 0.5),
+    ("noise-scale,value=5,t=1,d=0.5", 100, 150, list(range(12)), lambda b: 5 * b),
 ])
 def test_additive_and_scaling_faults_change_y_exactly_in_their_window(
-        spec, cols, change, controller, head, params, backend, compiled, baseline):
-    k0, k1 = parse_fault(spec, DT).window(N, DT)
+        spec, k0, k1, cols, change, controller, head, params, backend, compiled, baseline):
     base = baseline[controller]
     got = measured_noise(_run(head, params, backend, [spec], controller), compiled)
     rows = list(range(k0, k1))
     _check_noise(got, base, rows, cols, change(base[np.ix_(rows, cols)]))
 
 
-@pytest.mark.parametrize("spec,cols", [
-    ("imu-dropout,t=1,d=0.5", list(range(6, 12))),
-    ("gyro-dropout,t=1,d=0.3", [9, 10, 11]),
-    ("encoder-dropout,leg=2,t=1,d=0.1", [1]),
+@pytest.mark.parametrize("spec,k0,k1,cols", [
+    ("imu-dropout,t=1,d=0.5", 100, 150, list(range(6, 12))),
+    ("gyro-dropout,t=1,d=0.3", 100, 130, [9, 10, 11]),
+    ("encoder-dropout,leg=2,t=1,d=0.1", 100, 110, [1]),
 ])
 def test_dropouts_make_exactly_their_window_nan_and_the_c_controller_says_so(
-        spec, cols, head, params, backend, compiled, baseline):
-    k0, k1 = parse_fault(spec, DT).window(N, DT)
+        spec, k0, k1, cols, head, params, backend, compiled, baseline):
     result = _run(head, params, backend, [spec], "c")
     got = measured_noise(result, compiled)
     assert np.isnan(result.y[k0:k1][:, cols]).all()
@@ -219,14 +217,13 @@ def test_the_python_controller_has_no_fallback_for_a_dropout(head, params, backe
     assert np.isnan(exc.value.result.y[100:, 6:]).all()
 
 
-@pytest.mark.parametrize("spec,cols", [
-    ("encoder-stuck,t=1.5,d=0.5,leg=2", [1]),
-    ("gyro-stuck,t=1,d=0.2", [9, 10, 11]),
-    ("stuck,channel=phi,t=1,d=0.2", [6]),
+@pytest.mark.parametrize("spec,k0,k1,cols", [
+    ("encoder-stuck,t=1.5,d=0.5,leg=2", 150, 200, [1]),
+    ("gyro-stuck,t=1,d=0.2", 100, 120, [9, 10, 11]),
+    ("stuck,channel=phi,t=1,d=0.2", 100, 120, [6]),
 ])
-def test_stuck_readings_hold_the_value_of_their_first_sample(spec, cols, head, params, backend,
-                                                             compiled, baseline):
-    k0, k1 = parse_fault(spec, DT).window(N, DT)
+def test_stuck_readings_hold_the_value_of_their_first_sample(spec, k0, k1, cols, head, params,
+                                                             backend, compiled, baseline):
     result = _run(head, params, backend, [spec])
     got = measured_noise(result, compiled)
     np.testing.assert_allclose(got[k0], baseline["python"][k0], rtol=0, atol=1e-12)
