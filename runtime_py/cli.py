@@ -66,6 +66,18 @@ def _write_run(result, params, out: Path, plots: bool, m: dict | None, json_path
     return written
 
 
+def _plant(kind: str, params, xi0):
+    """The truth of a run: None for the generated model (the loop's default),
+    else a :class:`runtime_py.plant_mujoco.MujocoPlant` starting at xi0 (12,)."""
+    if kind == "generated":
+        return None
+    try:
+        from .plant_mujoco import MujocoPlant
+        return MujocoPlant(params, xi0)
+    except (ImportError, ValueError) as exc:
+        raise UsageError(str(exc)) from None
+
+
 def cmd_sim(args) -> int:
     from . import scenarios
     from .output import format_metrics, metrics
@@ -96,7 +108,8 @@ def cmd_sim(args) -> int:
                       fl_at_true_state=args.fl_at_true_state, progress=sys.stderr.isatty(),
                       controller=args.controller)
     try:
-        result = simulate(ref, params, backend, opts, model=model)
+        result = simulate(ref, params, backend, opts, model=model,
+                          plant=_plant(args.plant, params, ref.xi0))
     except SimulationError as exc:
         print(f"error: {exc}", file=sys.stderr)
         if exc.result is not None:
@@ -276,6 +289,9 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--controller", choices=("python", "c"), default="python",
                    help="EKF and control law of the Python runtime (default) or of the C "
                         "runtime (runtime_c/, built with CMake, called through ctypes)")
+    s.add_argument("--plant", choices=("generated", "mujoco"), default="generated",
+                   help="the truth: the generated model's plant_step (default) or MuJoCo, "
+                        "an independent physics engine (runtime_py/plant_mujoco.py)")
     b = sub.add_parser("bench", help="real-time factor, compiled C against CasADi's VM")
     b.add_argument("--repeats", type=positive_int, default=3, help="runs per backend (best is kept)")
     an = sub.add_parser("analyze", help="stability of the loops and closed-form references")

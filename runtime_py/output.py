@@ -177,7 +177,9 @@ def format_metrics(m: dict) -> str:
              f"peak leg force {m['peak_force']:.3f} N (leg {m['peak_force_leg']} at t = "
              f"{m['peak_force_t']:.2f} s), at a force limit for {m['saturated_time_s']:.2f} s",
              f"loop: {m['sim_wall_s']:.3f} s wall ({m['backend']}), "
-             f"{m['realtime_factor']:.0f}x real time"]
+             f"{m['realtime_factor']:.0f}x real time"
+             + (f"; plant {m['plant']}" if m.get("plant", "generated model") != "generated model"
+                else "")]
     return "\n".join(lines)
 
 
