@@ -18,9 +18,13 @@ This module needs no MuJoCo: it only writes text.
 """
 from __future__ import annotations
 
+import jinja2
 import numpy as np
 
 from .params import Params, rotation_matrix_np
+
+_env = jinja2.Environment(loader=jinja2.PackageLoader("modelgen", "templates"),
+                          undefined=jinja2.StrictUndefined, keep_trailing_newline=True)
 
 #: MuJoCo integration step per sample: 10 RK4 steps per 0.01 s sample
 SUBSTEPS = 10
@@ -124,8 +128,6 @@ def render_mjcf(params: Params, substeps: int = SUBSTEPS, integrator: str = INTE
     ``substeps`` MuJoCo steps make one sample (``params.sample_time`` s);
     ``integrator`` is MuJoCo's ("RK4", "implicitfast", "Euler").
     """
-    from .codegen import _env
-
     timestep = params.sample_time / substeps
     legs = home_legs(params)
     q = params.home_pose
