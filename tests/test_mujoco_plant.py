@@ -16,8 +16,9 @@ per 0.01 s sample, connect constraints solref (0.002 s, 1), solimp 0.9999:
 - closed loop against the linear sampled loop, started on the reference, true
   state fed back: "spin" max |q - q_des| 5.2e-4, "translate" max |qd - qd_des|
   3.2e-3. A controller model with the Coriolis term's sign flipped gives
-  1.1e-2 and 3.8e-3, one without the leg parts' inertia 5.3e-4 and 4.5e-3
-  (README, "MuJoCo plant": the mutation check).
+  1.1e-2 and 3.8e-3, one without the leg parts' inertia 5.3e-4 and 4.5e-3;
+  the two loops of "dancing" then differ by 2.7e-3 and 4.2e-4 (README, "MuJoCo
+  plant": the mutation check).
 """
 from __future__ import annotations
 
@@ -205,7 +206,7 @@ def test_closed_loop_targets_on_mujoco(dancing_runs, params, model, backend):
 def test_closed_loop_on_mujoco_follows_the_loop_on_the_model(dancing_runs):
     """The whole loop (EKF, noise) on MuJoCo and on the controller's own model
     agree to 3e-8: any error in the controller's model (and so in the generated
-    plant) shows here (a Coriolis sign error: 2.7e-3, no leg inertia: 7e-5)."""
+    plant) shows here (a Coriolis sign error: 2.7e-3, no leg inertia: 4.2e-4)."""
     r_mj, r_gen, _, _ = dancing_runs
     assert np.abs(r_mj.xi - r_gen.xi).max() < 1e-6
     assert np.abs(r_mj.F - r_gen.F).max() < 1e-5
@@ -251,3 +252,15 @@ def test_closed_loop_on_mujoco_matches_the_linear_loop(case, params, model, back
                                      feedforward=True)
     residual = np.abs(err[:, :6] if which == "q" else err[:, 6:]).max()
     assert residual < bound
+
+
+def test_cli_sim_plant_mujoco(tmp_path, capsys):
+    """`sim --plant mujoco` runs the loop on MuJoCo and names it in the metrics."""
+    import json
+    from runtime_py.cli import main
+    out = tmp_path / "run"
+    assert main(["sim", "dancing", "--plant", "mujoco", "--no-plots", "--out", str(out),
+                 "--json", str(tmp_path / "m.json")]) == 0
+    m = json.loads((tmp_path / "m.json").read_text())
+    assert m["plant"].startswith("MuJoCo") and m["e_t_final"] <= 0.02
+    assert "plant MuJoCo" in capsys.readouterr().out
