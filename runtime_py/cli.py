@@ -76,7 +76,17 @@ def _fault_schedule(args, ref, params):
 
 
 def _plant(args, ref, params):
-    """The plant of ``--plant-params`` (None: the controller's own model)."""
+    """The truth of a run: None for the generated model of the controller's
+    own parameters (the loop's default), a MuJoCo model (``--plant mujoco``),
+    or the generated model of ``--plant-params`` (with ``--plant mujoco``: the
+    MuJoCo model of those parameters)."""
+    if args.plant == "mujoco":
+        truth = _params(args.plant_params) if args.plant_params is not None else params
+        try:
+            from .plant_mujoco import MujocoPlant
+            return MujocoPlant(truth, ref.xi0)
+        except (ImportError, ValueError) as exc:
+            raise UsageError(str(exc)) from None
     if args.plant_params is None:
         return None
     from .plants import mismatched_plant
@@ -346,6 +356,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="EKF and control law of the Python runtime (default) or of the C "
                         "runtime (runtime_c/, built with CMake, called through ctypes)")
     _add_fault_options(s)
+    s.add_argument("--plant", choices=("generated", "mujoco"), default="generated",
+                   help="the truth: the generated model's plant_step (default) or MuJoCo, "
+                        "an independent physics engine (runtime_py/plant_mujoco.py)")
     b = sub.add_parser("bench", help="real-time factor, compiled C against CasADi's VM")
     b.add_argument("--repeats", type=positive_int, default=3, help="runs per backend (best is kept)")
     an = sub.add_parser("analyze", help="stability of the loops and closed-form references")
