@@ -22,7 +22,7 @@ VENV   := .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 
-.PHONY: run test bench generate check clean system-deps
+.PHONY: run test bench generate check clean system-deps mutants
 
 system-deps:
 	@./.ci/system-deps
@@ -45,6 +45,10 @@ bench: $(STAMP)
 	$(PY) -m modelgen bench
 	$(PY) -m runtime_py bench
 	$(PY) -m runtime_py bench-c
+
+# not part of `make test`: every mutant rebuilds what it touches
+mutants: $(STAMP)
+	$(PY) tests/mutants/run.py
 
 generate: $(STAMP)
 	$(PY) -m modelgen generate $(PARAMS_ARG) --out $(GEN)

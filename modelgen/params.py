@@ -95,9 +95,9 @@ class Params:
     initial_velocity_std: float = 0.01
     #: innovation gate: a channel whose innovation exceeds this many standard
     #: deviations of its own S is dropped from the update
-    innovation_gate_sigma: float = 5.0
+    innovation_gate_sigma: float = 20.0
     #: random walk of the disturbance-acceleration state, m/s^2 (rad/s^2) per sqrt(s)
-    disturbance_rate_std: float = 1.0
+    disturbance_rate_std: float = 0.003
     #: its initial standard deviation, m/s^2 (rad/s^2)
     initial_disturbance_std: float = 1.0
     #: samples with no leg length accepted after which the estimate counts as lost

@@ -15,7 +15,9 @@ Per sample, ``step(y, q_des, qd_des, qdd_des)``:
    and process noise interpolated in the estimate's height, update one channel
    at a time, each channel gated against its innovation variance.
 4. Health: if no leg length has been accepted for STEWART_REINIT_SAMPLES
-   samples, or the estimate leaves the workspace, or P is not symmetric
+   samples, or all six were usable and two or more gated for 3 samples
+   running (one faulty encoder fails the gate alone), or the
+   estimate leaves the workspace, or P is not symmetric
    positive definite, the estimate is lost: it is re-initialized from forward
    kinematics of the legs as soon as all six are usable (until then the mean is
    predicted, P held, and the law acts on that prediction).
@@ -63,6 +65,8 @@ MAX_TILT_ANGLE = 1.2
 MAX_YAW_ANGLE = math.pi
 MAX_BODY_RATE = 35.0
 MAX_JACOBIAN_CONDITION = 1e6
+#: six usable legs, two or more gated, this many samples running: the estimate is lost
+REINIT_CONTRADICTED_SAMPLES = 3
 
 
 def loop_constants(constants: dict, paper: bool) -> tuple[EkfTuning, np.ndarray]:
@@ -173,6 +177,7 @@ class PythonController:
         self.have_forces = False
         self.hold = None                  # last valid reference pose
         self.no_leg_samples = 0
+        self.contradicted = 0
         self.reinitializations = 0
         self._counts = np.zeros((3, 12), dtype=np.int64)
         self.fk_iterations: int | None = None
@@ -296,6 +301,7 @@ class PythonController:
         legs_usable = bool(usable[:6].all())
         x, P = self.x.copy(), self.P.copy()
         no_leg, lost, reinit, hold_p = self.no_leg_samples, self.lost, False, False
+        contradicted = self.contradicted
         if not self.started or lost:
             start = self._fk_start(y[:6]) if legs_usable else None
             if start is not None:
@@ -303,7 +309,7 @@ class PythonController:
                 if self.started:
                     happened.add(WARN_REINITIALIZED)
                     reinit = True
-                lost, no_leg = False, 0
+                lost, no_leg, contradicted = False, 0, 0
                 self.accel[:] = 0.0
             elif not self.started:
                 return (ERR_FORWARD_KINEMATICS if legs_usable else meas), self._fallback()
@@ -321,12 +327,14 @@ class PythonController:
             if gated.any():
                 happened.add(WARN_GATED)
             no_leg = 0 if accepted[:6].any() else no_leg + 1
-            if no_leg >= self.reinit_samples or not self._healthy(x, P):
+            contradicted = contradicted + 1 if legs_usable and gated[:6].sum() >= 2 else 0
+            if (no_leg >= self.reinit_samples or contradicted >= REINIT_CONTRADICTED_SAMPLES
+                    or not self._healthy(x, P)):
                 start = self._fk_start(y[:6]) if legs_usable else None
                 if start is not None:
                     x, P = start
                     happened.add(WARN_REINITIALIZED)
-                    reinit, no_leg = True, 0
+                    reinit, no_leg, contradicted = True, 0, 0
                     self.accel[:] = 0.0
                 else:
                     lost = True
@@ -343,6 +351,7 @@ class PythonController:
         if not hold_p:
             self.P[:] = P
         self.started, self.lost, self.no_leg_samples = True, lost, no_leg
+        self.contradicted = contradicted
         self.reinitializations += reinit
         if st:
             happened.add(st)

@@ -43,6 +43,13 @@ def compile_variant(params, folder: Path) -> CompiledModel:
     return CompiledModel(folder, REPO / "build" / "host")
 
 
+@pytest.fixture(scope="session")
+def host_build():
+    """The C runtime built for the host (CMake; a second build is incremental)."""
+    from runtime_py.c_controller import build
+    return build("host")
+
+
 @pytest.fixture
 def rng():
     return np.random.default_rng(20261213)

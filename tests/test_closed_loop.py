@@ -87,7 +87,9 @@ def test_paper_loop_is_unstable_and_default_is_not(params, compiled, model):
     stiffness (dqdd/dq ~ +36 1/s^2 in x, y, psi) acting on the estimation error;
     the paper's EKF tuning (R = 10 m^2 on the leg lengths) is too slow for it."""
     assert closed_loop_spectral_radius(params, compiled, paper=True) > 1.004
-    assert closed_loop_spectral_radius(params, compiled, paper=False, model=model) < 0.995
+    # the default loop's slowest mode is its disturbance estimate's (e-folding
+    # in about 3.5 s: the random walk it assumes is slow)
+    assert closed_loop_spectral_radius(params, compiled, paper=False, model=model) < 0.998
 
 
 @pytest.mark.parametrize("name", ["step", "dancing"])

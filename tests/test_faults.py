@@ -209,12 +209,12 @@ def test_dropouts_make_exactly_their_window_nan_and_the_c_controller_says_so(
     np.testing.assert_array_equal(result.status, expected)
 
 
-def test_the_python_controller_has_no_fallback_for_a_dropout(head, params, backend):
-    """It feeds the NaN to its EKF: the run stops soon after the dropout starts."""
-    with pytest.raises(SimulationError) as exc:
-        _run(head, params, backend, ["imu-dropout,t=1,d=0.5"])
-    assert 100 < exc.value.result.t.size < 150
-    assert np.isnan(exc.value.result.y[100:, 6:]).all()
+def test_the_python_controller_drops_a_missing_channel(head, params, backend):
+    """It leaves the NaN channels out of the update and goes on (status 5)."""
+    result = _run(head, params, backend, ["imu-dropout,t=1,d=0.5"])
+    assert np.isnan(result.y[100:150, 6:]).all()
+    assert np.all(result.status[100:150] == 5) and np.all(result.status[150:] != 5)
+    assert np.all(np.isfinite(result.F)) and np.all(np.isfinite(result.xi_hat))
 
 
 @pytest.mark.parametrize("spec,k0,k1,cols", [
@@ -300,7 +300,8 @@ def test_sim_records_the_faults_and_their_log_replays(tmp_path, capsys):
     text = capsys.readouterr().out
     assert "fault: imu-dropout,t=0.5,d=0.2" in text
     m = json.loads((out / "m.json").read_text())
-    assert m["faults"] == specs and m["status_counts"] == {"0": 181, "5": 20}
+    assert m["faults"] == specs and m["status_counts"]["5"] == 20      # the dropout
+    assert int(m["status_counts"].get("13", 0)) >= 1                    # the spike, gated
     first = (out / "timeseries.csv").read_text().splitlines()[0]
     assert " faults=" + ";".join(specs) in first and "plant_params_sha256" not in first
     assert main(["replay", str(out / "timeseries.csv")]) == 0

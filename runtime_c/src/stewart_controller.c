@@ -173,6 +173,7 @@ int32_t stewart_controller_reset(stewart_controller *c)
     c->have_forces = 0;
     c->have_hold = 0;
     c->no_leg_samples = 0;
+    c->contradicted = 0;
     memset(c->x, 0, sizeof c->x);
     memset(c->P, 0, sizeof c->P);
     memset(c->accel, 0, sizeof c->accel);
@@ -236,6 +237,7 @@ int32_t stewart_controller_set_estimate(stewart_controller *c, const double xi_h
     c->started = 1;
     c->lost = 0;
     c->no_leg_samples = 0;
+    c->contradicted = 0;
     return STEWART_OK;
 }
 
@@ -535,7 +537,8 @@ int32_t stewart_controller_step(stewart_controller *c, const double y[12], const
         if (!usable[i]) c->counters[NY + i]++;
         if (i < NL) legs_usable &= usable[i];
     }
-    int no_leg = c->no_leg_samples, lost = c->lost, reinit = 0, hold_p = 0;
+    int no_leg = c->no_leg_samples, contradicted = c->contradicted, lost = c->lost, reinit = 0;
+    int hold_p = 0;
     memcpy(x, c->x, sizeof c->x);
     memcpy(p, c->P, sizeof c->P);
 
@@ -546,7 +549,7 @@ int32_t stewart_controller_step(stewart_controller *c, const double y[12], const
                 reinit = 1;
             }
             lost = 0;
-            no_leg = 0;
+            no_leg = contradicted = 0;
             memset(c->accel, 0, sizeof c->accel);
         } else if (!c->started) {
             write_fallback(c, forces);
@@ -560,7 +563,7 @@ int32_t stewart_controller_step(stewart_controller *c, const double y[12], const
             happened |= HAPPENED(STEWART_ERR_ESTIMATOR);
         }
     } else {
-        int any_leg = 0, any_gated = 0;
+        int any_leg = 0, any_gated = 0, legs_gated = 0;
         if (ekf_cycle(c, tu, y, usable, x, p, accepted, gated) || !sl_all_finite(NE, x) ||
             !sl_all_finite(NEE, p)) {
             c->lost = 1;                            /* the next good legs re-initialize */
@@ -571,15 +574,20 @@ int32_t stewart_controller_step(stewart_controller *c, const double y[12], const
             c->counters[i] += accepted[i];
             c->counters[2 * NY + i] += gated[i];
             any_gated |= gated[i];
-            if (i < NL) any_leg |= accepted[i];
+            if (i < NL) {
+                any_leg |= accepted[i];
+                legs_gated += gated[i];
+            }
         }
         if (any_gated) happened |= HAPPENED(STEWART_WARN_GATED);
         no_leg = any_leg ? 0 : no_leg + 1;
-        if (no_leg >= STEWART_REINIT_SAMPLES || !healthy(c, tu, x, p)) {
+        contradicted = (legs_usable && legs_gated >= 2) ? contradicted + 1 : 0;
+        if (no_leg >= STEWART_REINIT_SAMPLES || contradicted >= STEWART_REINIT_CONTRADICTED_SAMPLES ||
+            !healthy(c, tu, x, p)) {
             if (legs_usable && fk_start(c, tu, y, x, p) == 0) {
                 happened |= HAPPENED(STEWART_WARN_REINITIALIZED);
                 reinit = 1;
-                no_leg = 0;
+                no_leg = contradicted = 0;
                 memset(c->accel, 0, sizeof c->accel);
             } else {
                 lost = 1;
@@ -601,6 +609,7 @@ int32_t stewart_controller_step(stewart_controller *c, const double y[12], const
     c->started = 1;
     c->lost = lost;
     c->no_leg_samples = no_leg;
+    c->contradicted = contradicted;
     c->counters[3 * NY] += reinit;
     if (st) {
         happened |= HAPPENED(st);

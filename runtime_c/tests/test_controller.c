@@ -275,6 +275,31 @@ static void test_lost_and_reinitialized(void)
     free(c);
 }
 
+/* An estimate that the legs contradict (several gated together) is lost and
+ * re-initialized after STEWART_REINIT_CONTRADICTED_SAMPLES samples. */
+static void test_contradicted_estimate(void)
+{
+    stewart_controller *c = new_controller(STEWART_MODE_DEFAULT);
+    double xi[12], y[12], f[6], P[144], est[12], off[12];
+    home_state(xi);
+    measure(xi, y);
+    CHECK_STATUS(stewart_controller_step(c, y, STEWART_HOME_POSE, ZERO6, ZERO6, f), STEWART_OK);
+    for (int k = 0; k < 100; ++k) stewart_controller_step(c, y, STEWART_HOME_POSE, ZERO6, ZERO6, f);
+    memcpy(off, xi, sizeof off);
+    off[0] += 0.03;                                /* 3 cm off in x: every leg disagrees */
+    for (int j = 0; j < 12; ++j)
+        for (int i = 0; i < 12; ++i) P[i + 12 * j] = i == j ? 1e-10 : 0.0;   /* and sure of it */
+    CHECK_STATUS(stewart_controller_set_estimate(c, off, P), STEWART_OK);
+    for (int k = 1; k < STEWART_REINIT_CONTRADICTED_SAMPLES; ++k)
+        CHECK_STATUS(stewart_controller_step(c, y, STEWART_HOME_POSE, ZERO6, ZERO6, f),
+                     STEWART_WARN_GATED);
+    CHECK_STATUS(stewart_controller_step(c, y, STEWART_HOME_POSE, ZERO6, ZERO6, f),
+                 STEWART_WARN_REINITIALIZED);
+    stewart_controller_estimate(c, est);
+    for (int i = 0; i < 6; ++i) CHECK_NEAR(est[i], xi[i], 1e-9);
+    free(c);
+}
+
 static void test_bad_reference(void)
 {
     stewart_controller *c = new_controller(STEWART_MODE_DEFAULT);
@@ -610,6 +635,7 @@ int main(void)
     test_bad_measurements();
     test_gating();
     test_lost_and_reinitialized();
+    test_contradicted_estimate();
     test_bad_reference();
     test_forward_kinematics_failure();
     test_ill_conditioned();

@@ -54,6 +54,12 @@ extern "C" {
 #define STEWART_MAX_TILT_ANGLE 1.2           /* rad, |phi| and |theta| (ZYX chart ends at pi/2) */
 #define STEWART_MAX_YAW_ANGLE 3.14159265358979323846   /* rad, |psi| */
 #define STEWART_MAX_BODY_RATE 35.0           /* rad/s, about a 2000 deg/s gyro's full scale */
+/* Consecutive samples in which all six leg lengths were usable and at least
+ * two failed the gate, after which the estimate counts as lost: six legs
+ * determine the pose (they are the pose's only redundancy-free measurement),
+ * so one faulty encoder fails the gate alone, while several failing together
+ * mean the estimate is wrong (e.g. after a stuck encoder dragged it along). */
+#define STEWART_REINIT_CONTRADICTED_SAMPLES 3
 /* 1-norm condition number of J^T above which feedback linearization is refused */
 #define STEWART_MAX_JACOBIAN_CONDITION 1e6
 
@@ -97,8 +103,9 @@ typedef enum stewart_status {
      * normally; forces = the fallback forces. */
     STEWART_ERR_ILL_CONDITIONED = 9,
     /* step: the estimate is lost (no leg length accepted for
-     * STEWART_REINIT_SAMPLES samples, the estimate outside the workspace, or
-     * its covariance not positive definite) and not all six leg lengths are
+     * STEWART_REINIT_SAMPLES samples, or all six usable and two or more gated
+     * for STEWART_REINIT_CONTRADICTED_SAMPLES, the estimate outside the workspace,
+     * or its covariance not positive definite) and not all six leg lengths are
      * usable to re-initialize it. The mean is predicted, the covariance held,
      * and the forces are computed on that prediction; the first step with six
      * usable leg lengths re-initializes (STEWART_WARN_REINITIALIZED). */
@@ -155,6 +162,7 @@ typedef struct stewart_controller {
     int32_t have_forces;         /* forces holds the output of a good step */
     int32_t have_hold;           /* hold is a valid reference pose */
     int32_t no_leg_samples;      /* consecutive samples without an accepted leg length */
+    int32_t contradicted;        /* consecutive samples with six usable legs, two or more gated */
     uint32_t steps;              /* step calls that returned STEWART_OK */
     int32_t counters[STEWART_COUNTERS];
     double x[STEWART_NE];        /* estimate (xi_hat, d_hat) */

@@ -1,0 +1,124 @@
+"""Apply each mutant of MUTANTS to a scratch copy of the repository and run the
+tests that should kill it; print which the suite kills.
+
+    python tests/mutants/run.py [NAME ...]        (make mutants)
+
+A mutant is a plausible bug: one exact text replacement in one file (it must
+match exactly once). A mutant is killed when its tests fail. Not part of the
+test suite: each mutant rebuilds what it touches (a minute or two each).
+"""
+from __future__ import annotations
+
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[2]
+
+C_UNIT = ["tests/test_runtime_c.py", "-k", "ctest_unit_tests_pass and host"]
+PY_FT = ["tests/test_fault_tolerance.py", "tests/test_fk_control.py"]
+MUJOCO = ["tests/test_mujoco_plant.py"]
+
+#: name, file, old text, new text, the tests that should kill it
+MUTANTS = [
+    ("legs' Coriolis term: sign flipped", "modelgen/model.py",
+     "             - cs.gradient(t_leg, qp) + cs.gradient(v_leg, qp))",
+     "             + cs.gradient(t_leg, qp) + cs.gradient(v_leg, qp))", MUJOCO),
+    ("leg parts' inertia missing", "modelgen/model.py",
+     "    k_rot = p.top_mass * p.top_com_distance ** 2 + p.top_inertia + p.bottom_inertia",
+     "    k_rot = p.top_mass * p.top_com_distance ** 2", MUJOCO),
+    ("C saturation: +50 N clamped to -50 N", "runtime_c/src/stewart_controller.c",
+     "else if (f[i] > STEWART_MAX_FORCE) { f[i] = STEWART_MAX_FORCE; saturated = 1; }",
+     "else if (f[i] > STEWART_MAX_FORCE) { f[i] = STEWART_MIN_FORCE; saturated = 1; }", C_UNIT),
+    ("C predicts with u when saturated", "runtime_c/src/stewart_controller.c",
+     "if (tu->predict_with_u || !saturated) {", "if (1) {", C_UNIT),
+    ("Python predicts with u when saturated", "runtime_py/controller.py",
+     "a = u if self.paper else u_applied", "a = u", PY_FT),
+    ("Python Joseph form replaced by (I - KH) P", "modelgen/model.py",
+     "    out = T - cs.mtimes(cs.mtimes(T, h), k.T) + r * cs.mtimes(k, k.T)",
+     "    out = T", PY_FT),
+    ("C Joseph form replaced by (I - KH) P", "runtime_c/src/stewart_linalg.h",
+     "        for (int i = 0; i < n; ++i) p[i + n * j] += (r * k[i] - t[i]) * k[j];",
+     "        for (int i = 0; i < n; ++i) p[i + n * j] += 0.0 * (r * k[i] - t[i]) * k[j];",
+     ["tests/test_runtime_c.py", "-k", "ctest_unit_tests_pass and host"]),
+    ("C commits the estimate on STEWART_ERR_NUMERIC", "runtime_c/src/stewart_controller.c",
+     "            c->lost = 1;                            /* the next good legs re-initialize */\n"
+     "            write_fallback(c, forces);\n            return STEWART_ERR_NUMERIC;",
+     "            c->lost = 1;                            /* the next good legs re-initialize */\n"
+     "            memcpy(c->x, x, sizeof c->x);\n            memcpy(c->P, p, sizeof c->P);\n"
+     "            write_fallback(c, forces);\n            return STEWART_ERR_NUMERIC;", C_UNIT),
+    ("C roll plausibility check removed", "runtime_c/src/stewart_controller.c",
+     "            else if (i < 8) ok = fabs(y[i]) <= STEWART_MAX_TILT_ANGLE;",
+     "            else if (i == 7) ok = fabs(y[i]) <= STEWART_MAX_TILT_ANGLE;", C_UNIT),
+    ("Python roll plausibility check removed", "runtime_py/controller.py",
+     "        plausible[6:8] = np.abs(y[6:8]) <= MAX_TILT_ANGLE",
+     "        plausible[6:8] = np.abs(y[6:8]) <= [np.inf, MAX_TILT_ANGLE]",
+     ["tests/test_fault_tolerance.py", "-k", "agree_under_faults"]),
+    ("C gate removed", "runtime_c/src/stewart_controller.c",
+     "        if (tu->gate > 0.0 && !(nu * nu <= tu->gate * tu->gate * s)) {",
+     "        if (0) {", C_UNIT),
+    ("C drops the whole update on one bad channel", "runtime_c/src/stewart_controller.c",
+     "        if (!usable[i]) continue;", "        if (!legs_usable) break;\n        if (!usable[i]) continue;",
+     C_UNIT),
+    ("C never re-initializes a lost estimate", "runtime_c/src/stewart_controller.c",
+     "    if (!c->started || lost) {", "    if (!c->started) {", C_UNIT),
+    ("C condition limit ignored", "runtime_c/src/stewart_controller.c",
+     "    if (!(cond <= STEWART_MAX_JACOBIAN_CONDITION)) return STEWART_ERR_ILL_CONDITIONED;",
+     "    (void)cond;", C_UNIT),
+]
+
+
+def copy_repo(dest: Path) -> None:
+    files = subprocess.run(["git", "ls-files", "-z"], cwd=REPO, capture_output=True,
+                           check=True).stdout.decode().split("\0")
+    for f in filter(None, files):
+        src = REPO / f
+        if src.is_file():
+            (dest / f).parent.mkdir(parents=True, exist_ok=True)
+            shutil.copy2(src, dest / f)
+
+
+def run_one(name, path, old, new, tests) -> tuple[str, float]:
+    with tempfile.TemporaryDirectory(prefix="mutant-") as tmp:
+        root = Path(tmp)
+        copy_repo(root)
+        target = root / path
+        text = target.read_text()
+        if text.count(old) != 1:
+            return f"not applied ({text.count(old)} matches)", 0.0
+        target.write_text(text.replace(old, new))
+        py = [sys.executable]
+        t0 = time.perf_counter()
+        if path.startswith("modelgen/"):
+            gen = subprocess.run(py + ["-m", "modelgen", "generate"], cwd=root,
+                                 capture_output=True, text=True)
+            if gen.returncode != 0:
+                return "killed (generation fails)", time.perf_counter() - t0
+        proc = subprocess.run(py + ["-m", "pytest", "-q", "-x", "-p", "no:cacheprovider"] + tests,
+                              cwd=root, capture_output=True, text=True)
+        dt = time.perf_counter() - t0
+        if proc.returncode == 0:
+            return "SURVIVED", dt
+        if proc.returncode == 5:
+            return "no test selected", dt
+        failed = [ln.split("::")[-1] for ln in proc.stdout.splitlines() if ln.startswith("FAILED")]
+        return "killed by " + (failed[0] if failed else "an error"), dt
+
+
+def main(argv: list[str]) -> int:
+    chosen = [m for m in MUTANTS if not argv or m[0] in argv]
+    print(f"{'mutant':48s} result")
+    survived = 0
+    for name, path, old, new, tests in chosen:
+        result, dt = run_one(name, path, old, new, tests)
+        survived += result in ("SURVIVED",) or result.startswith("not applied")
+        print(f"{name:48s} {result}  ({dt:.0f} s)", flush=True)
+    print(f"{len(chosen) - survived} of {len(chosen)} mutants killed")
+    return 1 if survived else 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main(sys.argv[1:]))

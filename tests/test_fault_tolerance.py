@@ -1,0 +1,228 @@
+"""The estimator survives sensor faults and model error, in the C runtime and
+the Python runtime alike (issue 9): a bad channel costs that channel only,
+outliers are gated, a lost estimate is re-initialized, references are
+checked, the covariance stays positive definite, and a plant that is not the
+controller's model is tracked without a steady-state error."""
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from conftest import compile_variant
+from runtime_py import controller as pyctl
+from runtime_py.c_controller import CController
+from runtime_py.faults import schedule
+from runtime_py.output import errors
+from runtime_py.scenarios import Reference, dancing, step
+from runtime_py.sim import CompiledBackend, GeneratedPlant, SimOptions, simulate
+
+REPO = Path(__file__).resolve().parent.parent
+R_T = 0.02
+
+
+def test_status_codes_are_the_c_headers():
+    text = (REPO / "runtime_c" / "include" / "stewart" / "stewart_controller.h").read_text()
+    enum = dict(re.findall(r"STEWART_((?:ERR|WARN)_\w+) = (\d+)", text))
+    for name, code in pyctl.STATUS.items():
+        if name != "OK":
+            assert int(enum[name]) == code, name
+
+
+def _controllers(compiled, host_build, mode="default"):
+    lib = host_build / "libstewart_controller.so"
+    return (pyctl.PythonController(CompiledBackend(compiled), paper=mode == "paper"),
+            CController(mode, lib))
+
+
+def _clean_log(params, compiled, n=700):
+    ref = dancing()
+    ref = Reference(ref.name, ref.t[:n], ref.q_des[:n], ref.qd_des[:n], ref.qdd_des[:n], ref.xi0)
+    return simulate(ref, params, CompiledBackend(compiled), SimOptions(seed=4))
+
+
+def _faulty_inputs(log):
+    """y and the reference of a clean run with every kind of fault written in."""
+    y = log.y.copy()
+    q, qd, qdd = log.q_des.copy(), log.qd_des.copy(), log.qdd_des.copy()
+    y[100:180, 6:] = np.nan                       # IMU dropout
+    y[200:240, :6] = np.nan                       # every leg: the estimate is lost, then re-initialized
+    y[300, 2] += 0.05                             # encoder spike
+    y[350:353, 9] = 35.0                          # in-range gyro glitch
+    y[400:500, 10] = 5.0                          # a gyro channel stuck at 5 rad/s
+    y[450, 7] = 1.3                               # implausible pitch
+    y[455, 6] = -1.3                              # implausible roll
+    y[460, 11] = np.inf
+    q[520, 2] = 0.6                               # unreachable reference
+    qdd[530, 2] = 1e3                             # absurd acceleration
+    qd[540, 4] = np.nan
+    return y, q, qd, qdd
+
+
+@pytest.mark.parametrize("mode", ["default", "paper"])
+def test_python_and_c_agree_under_faults(mode, params, compiled, host_build):
+    log = _clean_log(params, compiled)
+    y, q, qd, qdd = _faulty_inputs(log)
+    py, c = _controllers(compiled, host_build, mode)
+    st = np.zeros((2, len(y)), dtype=int)
+    F = np.zeros((2, len(y), 6))
+    X = np.zeros((2, len(y), 12))
+    for k in range(len(y)):
+        for i, ctrl in enumerate((py, c)):
+            s, f = ctrl.step(y[k], q[k], qd[k], qdd[k])
+            st[i, k], F[i, k], X[i, k] = s, f, ctrl.estimate()
+    np.testing.assert_array_equal(st[0], st[1])
+    for a, b in ((F[0], F[1]), (X[0], X[1])):
+        scale = np.maximum(np.abs(b).max(axis=0), 1e-12)
+        assert (np.abs(a - b) / scale).max() < 1e-9
+    seen = set(st[1])
+    expected = {5, 6, 7, 12} | ({13} if mode == "default" else set()) | {0}
+    assert expected <= seen | {10}, seen
+    assert 10 in seen and st[1][240] == 12 and c.counters()[1, 2] >= 40
+    np.testing.assert_array_equal(py.counters(), c.counters())
+    assert py.reinitializations == c.reinitializations >= 1
+    if mode == "default":
+        assert c.counters()[2, 9] >= 3 and c.counters()[2, 2] >= 1   # glitch and spike gated
+
+
+def _spd(P):
+    try:
+        np.linalg.cholesky(0.5 * (P + P.T))
+        return np.allclose(P, P.T, rtol=0, atol=1e-12 * np.abs(P).max())
+    except np.linalg.LinAlgError:
+        return False
+
+
+@pytest.mark.parametrize("seed", [1, 2, 3])
+def test_fuzzed_inputs_never_break_the_controllers(seed, params, compiled, host_build):
+    """Random corruption of every kind, then clean data: forces always finite,
+    the covariance SPD throughout, and the controllers back to status 0."""
+    rng = np.random.default_rng(seed)
+    xi = np.concatenate([params.home_pose, np.zeros(6)])
+    y0 = compiled.measurement(xi)
+    z6 = np.zeros(6)
+    py, c = _controllers(compiled, host_build)
+    for k in range(500):
+        y = y0 + 1e-4 * rng.normal(size=12)
+        for i in np.flatnonzero(rng.uniform(size=12) < 0.15):
+            y[i] = rng.choice([np.nan, np.inf, -np.inf, 1e6, -1e3, y[i] + rng.normal(scale=0.1),
+                               y[i] + rng.normal(scale=10.0)])
+        q = params.home_pose + (rng.normal(scale=0.3, size=6) if rng.uniform() < 0.1 else 0)
+        qd = rng.normal(scale=5.0, size=6) if rng.uniform() < 0.05 else z6
+        for ctrl in (py, c):
+            s, f = ctrl.step(y, q, qd, z6)
+            assert np.all(np.isfinite(f)) and s in pyctl.STATUS.values(), s
+        if k % 25 == 0 and py.started:           # (the two start together: same inputs)
+            assert _spd(c.estimator_covariance()) and _spd(py.covariance())
+    for k in range(100):
+        statuses = [ctrl.step(y0 + 1e-4 * rng.normal(size=12), params.home_pose, z6, z6)[0]
+                    for ctrl in (py, c)]
+    assert statuses == [0, 0]
+    for ctrl in (py, c):
+        np.testing.assert_allclose(ctrl.estimate()[:6], params.home_pose, atol=2e-3)
+
+
+def _extended(ref: Reference, seconds: float, dt: float = 0.01) -> Reference:
+    """The reference held at its last sample for ``seconds`` more."""
+    n = int(round(seconds / dt))
+    t = np.concatenate([ref.t, ref.t[-1] + dt * np.arange(1, n + 1)])
+
+    def hold(a, rest=None):
+        tail = np.repeat(a[-1:], n, axis=0) if rest is None else np.zeros((n, a.shape[1]))
+        return np.vstack([a, tail])
+    return Reference(ref.name, t, hold(ref.q_des), hold(ref.qd_des, 0), hold(ref.qdd_des, 0),
+                     ref.xi0)
+
+
+def _run(ref, params, compiled, specs, controller="python", plant=None):
+    backend = CompiledBackend(compiled)
+    faults = schedule(specs, ref.t.size, params.sample_time) if specs else None
+    return simulate(ref, params, backend, SimOptions(seed=0, controller=controller),
+                    faults=faults, plant=plant)
+
+
+@pytest.mark.parametrize("controller", ["python", "c"])
+@pytest.mark.parametrize("t0,d", [(10.0, 1.0), (10.0, 5.0), (0.5, 60.0)])
+def test_recovery_after_an_imu_outage(controller, t0, d, params, compiled, host_build):
+    """During "step" (extended so that a 60 s outage ends inside the run): the
+    loop stays stable and e_t is back inside r_t within 2 s of the IMU's return
+    (once the reference's own step transient, if one falls there, has passed)."""
+    ref = _extended(step(), 4.0)
+    res = _run(ref, params, compiled, [f"imu-dropout,t={t0},d={d}"], controller)
+    e_t, _ = errors(res)
+    back = int(round((t0 + d) / 0.01))
+    clean = _run(ref, params, compiled, [], controller)
+    e_clean, _ = errors(clean)
+    # after 2 s of the return, e_t is inside r_t wherever the fault-free loop is
+    window = slice(back + 200, min(back + 400, e_t.size))
+    inside = e_clean[window] < R_T
+    assert inside.any()
+    assert np.all(e_t[window][inside] < R_T)
+    assert np.abs(e_t - e_clean)[back + 200:].max() < 0.005
+    assert np.all(res.status[int(round(t0 / 0.01)):back] == 5)
+
+
+@pytest.mark.parametrize("controller", ["python", "c"])
+def test_an_encoder_spike_and_gyro_glitches_are_gated(controller, params, compiled, host_build):
+    ref = step()
+    clean = errors(_run(ref, params, compiled, [], controller))[0]
+    for specs, bound in ((["encoder-spike,t=20,leg=3,value=0.05"], 0.002),
+                         (["set,channel=wx,value=35,t=10,d=0.03"], 0.05),
+                         (["set,channel=wx,value=5,t=10,d=1"], 0.05)):
+        res = _run(ref, params, compiled, specs, controller)
+        assert np.abs(errors(res)[0] - clean).max() < bound, specs
+        assert 13 in set(res.status) if controller == "c" else True
+
+
+def test_five_times_the_sensor_noise(params, compiled, host_build):
+    res = _run(step(), params, compiled, ["noise-scale,value=5"], "c")
+    assert errors(res)[0][-1] <= 0.02
+
+
+@pytest.mark.parametrize("change,value", [("mass = 0.528", "mass = 0.792"),      # payload +50 %
+                                          ("mass = 0.528", "mass = 0.3696"),     # -30 %
+                                          ("bottom_mass = 0.1187", "bottom_mass = 0.15431"),
+                                          ("bottom_mass = 0.1187", "bottom_mass = 0.08309")])
+def test_a_plant_that_is_not_the_model_is_tracked_without_sag(change, value, params, compiled,
+                                                              host_build, tmp_path):
+    import modelgen
+
+    text = (REPO / "modelgen" / "default_params.toml").read_text()
+    assert change in text
+    path = tmp_path / "plant.toml"
+    path.write_text(text.replace(change, value, 1))
+    plant_cm = compile_variant(modelgen.load_params(path), tmp_path / "gen")
+    ref = step()
+    res = _run(ref, params, compiled, [], "c", plant=GeneratedPlant(plant_cm, ref.xi0, "variant"))
+    assert errors(res)[0][-1] <= 0.01
+    # z is held at 0.40 m all along; the disturbance estimate settles in about
+    # 8 s (a time constant of 1.5 s): the sag over 9-10 s and over the last 5 s
+    sag = res.xi[:, 2] - res.q_des[:, 2]
+    assert abs(np.mean(sag[900:1000])) < 1e-3 and abs(np.mean(sag[-500:])) < 2e-4
+
+
+@pytest.mark.parametrize("paper", [False, True])
+def test_the_python_controller_saturates_at_both_limits(paper, params, compiled):
+    """A yaw-rate estimate far off asks for forces beyond both limits: they are
+    clamped to exactly -50 and +50 N, and the next prediction uses the
+    acceleration those forces give at the estimate (the paper's mode: u)."""
+    ctrl = pyctl.PythonController(CompiledBackend(compiled), paper=paper)
+    xi = np.concatenate([params.home_pose, np.zeros(6)])
+    y = compiled.measurement(xi)
+    z6 = np.zeros(6)
+    assert ctrl.step(y, params.home_pose, z6, z6)[0] == 0
+    ctrl.x[11] = 200.0                                # estimated yaw rate, rad/s
+    ctrl.P[11, 11] = 1e-12                            # and sure of it
+    status, F = ctrl.step(y, params.home_pose, z6, z6)
+    assert status in (0, 13)
+    assert (F == params.min_force).any() and (F == params.max_force).any()
+    x = ctrl.estimate()
+    if paper:
+        K = compiled.constants["STEWART_LQR_PAPER_GAIN"]
+        u = -K @ (x - np.concatenate([params.home_pose, z6]))
+        np.testing.assert_allclose(ctrl.accel, u, rtol=1e-12)
+    else:
+        a = compiled.forward_dynamics(x[:6], x[6:], F)
+        np.testing.assert_allclose(ctrl.accel, a, rtol=1e-9, atol=1e-9)
