@@ -200,13 +200,19 @@ class CController:
             self._handle, d.ctypes.data_as(ctypes.POINTER(ctypes.c_double))))
         return d
 
-    def counters(self) -> np.ndarray:
-        """(3, 12) per channel: samples accepted, rejected, gated; and the
-        re-initializations as ``reinitializations``."""
+    def _counters(self):
         raw = (ctypes.c_int32 * 37)()
         self._check(self._lib.stewart_controller_counters(self._handle, raw))
-        self.reinitializations = int(raw[36])
-        return np.array(raw[:36], dtype=np.int64).reshape(3, 12)
+        return raw
+
+    def counters(self) -> np.ndarray:
+        """(3, 12) per channel: samples accepted, rejected, gated."""
+        return np.array(self._counters()[:36], dtype=np.int64).reshape(3, 12)
+
+    @property
+    def reinitializations(self) -> int:
+        """How often the lost estimate was re-initialized from the legs."""
+        return int(self._counters()[36])
 
     def set_estimate(self, xi_hat, P) -> int:
         """Replace the estimate (12,) and its covariance (12, 12); returns the status."""

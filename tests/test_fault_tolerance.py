@@ -226,3 +226,20 @@ def test_the_python_controller_saturates_at_both_limits(paper, params, compiled)
     else:
         a = compiled.forward_dynamics(x[:6], x[6:], F)
         np.testing.assert_allclose(ctrl.accel, a, rtol=1e-9, atol=1e-9)
+
+
+@pytest.mark.parametrize("samples", [100, 500, 6000])      # 1 s, 5 s, 60 s
+def test_covariance_stays_spd_through_an_imu_outage(samples, params, compiled, host_build):
+    xi = np.concatenate([params.home_pose, np.zeros(6)])
+    y = compiled.measurement(xi)
+    y_out = y.copy()
+    y_out[6:] = np.nan
+    z6 = np.zeros(6)
+    py, c = _controllers(compiled, host_build)
+    for k in range(samples + 50):
+        for ctrl in (py, c):
+            ctrl.step(y_out if 10 <= k < 10 + samples else y, params.home_pose, z6, z6)
+        if k == 10 + samples - 1 or k == samples + 49:
+            for P in (c.estimator_covariance(), py.covariance()):
+                assert _spd(P) and np.abs(P).max() < 1.0
+    assert c.reinitializations == py.reinitializations == 0

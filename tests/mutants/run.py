@@ -21,6 +21,8 @@ REPO = Path(__file__).resolve().parents[2]
 C_UNIT = ["tests/test_runtime_c.py", "-k", "ctest_unit_tests_pass and host"]
 PY_FT = ["tests/test_fault_tolerance.py", "tests/test_fk_control.py"]
 MUJOCO = ["tests/test_mujoco_plant.py"]
+#: the closed-loop tests on MuJoCo alone (the issue: they must catch a model error too)
+MUJOCO_LOOP = ["tests/test_mujoco_plant.py", "-k", "closed_loop"]
 
 #: name, file, old text, new text, the tests that should kill it
 MUTANTS = [
@@ -30,6 +32,12 @@ MUTANTS = [
     ("leg parts' inertia missing", "modelgen/model.py",
      "    k_rot = p.top_mass * p.top_com_distance ** 2 + p.top_inertia + p.bottom_inertia",
      "    k_rot = p.top_mass * p.top_com_distance ** 2", MUJOCO),
+    ("legs' Coriolis term: sign flipped (closed loop only)", "modelgen/model.py",
+     "             - cs.gradient(t_leg, qp) + cs.gradient(v_leg, qp))",
+     "             + cs.gradient(t_leg, qp) + cs.gradient(v_leg, qp))", MUJOCO_LOOP),
+    ("leg parts' inertia missing (closed loop only)", "modelgen/model.py",
+     "    k_rot = p.top_mass * p.top_com_distance ** 2 + p.top_inertia + p.bottom_inertia",
+     "    k_rot = p.top_mass * p.top_com_distance ** 2", MUJOCO_LOOP),
     ("C saturation: +50 N clamped to -50 N", "runtime_c/src/stewart_controller.c",
      "else if (f[i] > STEWART_MAX_FORCE) { f[i] = STEWART_MAX_FORCE; saturated = 1; }",
      "else if (f[i] > STEWART_MAX_FORCE) { f[i] = STEWART_MIN_FORCE; saturated = 1; }", C_UNIT),
