@@ -32,7 +32,7 @@ cmake_minimum_required(VERSION 3.16)
 project(stewart_consumer LANGUAGES C)
 set(CMAKE_C_STANDARD 99)
 add_compile_options(-Wall -Wextra -Wpedantic -Wshadow -Werror)
-find_package(stewart_controller 2 REQUIRED)
+find_package(stewart_controller 3 REQUIRED)
 add_executable(hover_shared hover.c)
 target_link_libraries(hover_shared PRIVATE stewart::controller m)
 add_executable(hover_static hover.c)
@@ -158,7 +158,10 @@ def test_consumer_builds_with_find_package_and_runs(target, installed, builds, p
     # the shared one really loads the installed library
     readelf = shutil.which(TARGETS[target]["prefix"] + "readelf") or "readelf"
     dyn = _run([readelf, "-d", project / "build" / "hover_shared"]).stdout
-    assert "libstewart_controller.so.2" in dyn
+    api = re.search(r"#define STEWART_CONTROLLER_API_VERSION (\d+)",
+                    (REPO / "runtime_c" / "include" / "stewart" / "stewart_controller.h")
+                    .read_text()).group(1)
+    assert f"libstewart_controller.so.{api}" in dyn       # the soname's major is the API's
 
 
 @pytest.mark.parametrize("target", ["host", "myrio"])
