@@ -89,7 +89,7 @@ class EkfTuning:
     disturbance: bool
 
 
-def _augment(a12: np.ndarray, b12: np.ndarray, dt: float, disturbance: bool):
+def _augment(a12: np.ndarray, b12: np.ndarray, disturbance: bool):
     """A (18, 18), B (18, 6) of x = (q, qdot, d) from the 12-state A, B: d adds
     to the acceleration as the input does (zero-order hold), and is constant."""
     a = np.eye(NE)
@@ -113,7 +113,7 @@ def paper_ekf_tuning(params: Params) -> EkfTuning:
     and the covariance, and its tuning numbers (sec. 5.1) from the parameter
     file; no disturbance state (it stays 0) and no innovation gate."""
     ad, bd = ekf_prediction_matrices(params)
-    a, b = _augment(ad, bd, params.sample_time, disturbance=False)
+    a, b = _augment(ad, bd, disturbance=False)
     q = _embed(params.process_noise)
     home_z = float(params.home_pose[2])
     return EkfTuning(q, params.measurement_noise, _embed(params.initial_covariance), a, b, a,
@@ -193,7 +193,7 @@ def physical_ekf_tuning(params: Params, model=None, n_heights: int = 9) -> EkfTu
     model = build_model(params) if model is None else model
     dt = params.sample_time
     A12, B12 = zoh_double_integrator(dt)     # B12 is also the noise input G of the docstring
-    A, B = _augment(A12, B12, dt, disturbance=True)
+    A, B = _augment(A12, B12, disturbance=True)
     q_d = params.disturbance_rate_std ** 2 * dt
     heights = schedule_heights(params, n_heights)
     phis, qs = [], []

@@ -29,7 +29,6 @@ from pathlib import Path
 
 import numpy as np
 
-from modelgen.control_design import EkfTuning
 from modelgen.params import Params
 
 from .scenarios import Reference

@@ -17,7 +17,7 @@ import pytest
 from runtime_py import scenarios
 from runtime_py.cli import main
 from runtime_py.faults import CHANNELS, KINDS, FaultSchedule, parse_fault, schedule
-from runtime_py.sim import (CompiledBackend, GeneratedPlant, SimOptions, SimulationError, _head,
+from runtime_py.sim import (CompiledBackend, GeneratedPlant, SimOptions, _head,
                             simulate)
 
 from test_cli_errors import assert_one_error

@@ -16,7 +16,6 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-import modelgen
 from modelgen import exact
 from modelgen.control_design import lqr_gain
 
