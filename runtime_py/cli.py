@@ -274,6 +274,36 @@ def cmd_study(args) -> int:
     return 0
 
 
+def cmd_legs(args) -> int:
+    """Leg speeds and forces a scenario demands, from the reference and from the loop."""
+    from . import scenarios
+    from .legs import reference_demand, run_demand, summary
+    from .sim import CompiledBackend, SimOptions, SimulationError, simulate
+
+    params = _params(args.params)
+    compiled = _compiled(params, args.generated)
+    try:
+        ref = scenarios.load(args.scenario, params.sample_time, params=params)
+    except scenarios.TrajectoryError as exc:
+        raise UsageError(str(exc)) from None
+    from_ref = summary(reference_demand(ref, compiled))
+    try:
+        res = simulate(ref, params, CompiledBackend(compiled), SimOptions(seed=0))
+    except SimulationError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 3
+    from_run = summary(run_demand(res, compiled))
+    print(f"leg demand of '{ref.name}' ({ref.t[-1]:g} s; all six legs, all samples)")
+    print(f"{'':34s}{'peak |speed|':>14s}{'RMS |speed|':>13s}{'peak |F|':>10s}{'RMS |F|':>9s}")
+    for label, d in (("reference (exact linearization)", from_ref),
+                     ("closed loop (default mode, seed 0)", from_run)):
+        print(f"{label:34s}{d['peak_speed'] * 1e3:11.1f} mm/s{d['rms_speed'] * 1e3:8.1f} mm/s"
+              f"{d['peak_force']:8.2f} N{d['rms_force']:7.2f} N")
+    print(f"largest stroke used by one leg along the reference: {from_ref['stroke'] * 1e3:.1f} mm"
+          " (a step in the reference is a jump: its speed shows in the closed loop only)")
+    return 0
+
+
 def cmd_analyze(args) -> int:
     from modelgen.control_design import hover_linearization, lqr_gain
     from modelgen.model import build_model
@@ -362,6 +392,8 @@ def build_parser() -> argparse.ArgumentParser:
     b = sub.add_parser("bench", help="real-time factor, compiled C against CasADi's VM")
     b.add_argument("--repeats", type=positive_int, default=3, help="runs per backend (best is kept)")
     an = sub.add_parser("analyze", help="stability of the loops and closed-form references")
+    lg = sub.add_parser("legs", help="leg speeds and forces a scenario demands (reference, loop)")
+    lg.add_argument("scenario", help="step, dancing, or a CSV file")
     bc = sub.add_parser("bench-c", help="one control step of the C runtime: host time, "
                                         "instruction counts, myRIO estimate, ratio to Python")
     rp = sub.add_parser("replay", help="replay a timeseries.csv through the C controller")
@@ -375,7 +407,7 @@ def build_parser() -> argparse.ArgumentParser:
     rp.add_argument("--out", type=Path, default=None,
                     help="output CSV (default replay-<target>.csv beside the log)")
     st = _add_study_parser(sub)
-    for p in (s, b, an, bc, rp, st):
+    for p in (s, b, an, bc, rp, st, lg):
         p.add_argument("--params", type=Path, default=None,
                        help="parameter file (default: the shipped one); generated/ must match it")
         p.add_argument("--generated", type=Path, default=paths.default_generated(),
@@ -389,7 +421,7 @@ def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     try:
         return {"sim": cmd_sim, "bench": cmd_bench, "analyze": cmd_analyze, "bench-c": cmd_bench_c,
-                "replay": cmd_replay, "study": cmd_study}[args.command](args)
+                "replay": cmd_replay, "study": cmd_study, "legs": cmd_legs}[args.command](args)
     except (ParameterError, UsageError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
