@@ -3,9 +3,11 @@
 Every model-based computation is a generated function, called through a
 backend: :class:`CompiledBackend` (the C of ``generated/``, the default) or
 :class:`CasadiBackend` (the same functions in CasADi's virtual machine, for
-comparison). Per sample the loop makes four calls: ``measurement`` (true
-leg lengths and IMU signals), ``ekf_step``, ``fl_lqr_control`` and
-``plant_step``, on preallocated buffers.
+comparison). Per sample: the plant's noise-free measurement (true leg
+lengths and IMU signals), sensor noise and faults, one step of the
+controller (the Python runtime's, :mod:`runtime_py.controller`, on the
+generated ``ekf_step`` and ``fl_lqr_control``; or the C runtime's), and the
+plant step (the generated ``plant_step``, another platform's, or MuJoCo).
 
 Modes: the default uses the acceleration feed-forward u = qdd_des - K (xi_hat -
 xi_des), the physically derived EKF tuning, and predicts with the acceleration
@@ -31,6 +33,7 @@ import numpy as np
 
 from modelgen.params import Params
 
+from .controller import loop_constants
 from .scenarios import Reference
 
 VELOCITY_REFERENCES = ("paper", "zero")
@@ -226,9 +229,6 @@ class _Progress:
         if self.shown:
             sys.stderr.write("\r" + " " * 60 + "\r")
             sys.stderr.flush()
-
-
-from .controller import loop_constants  # noqa: E402  (the constants of a mode)
 
 
 def sensor_std(params: Params, scale: float = 1.0) -> np.ndarray:
