@@ -22,7 +22,7 @@ VENV   := .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 
-.PHONY: fuzz-link run test bench board-bench generate check clean system-deps mutants identify-figures
+.PHONY: fuzz-link run test bench board-bench hmi-latency generate check clean system-deps mutants identify-figures
 
 system-deps:
 	@./.ci/system-deps
@@ -54,6 +54,10 @@ identify-figures: $(STAMP)
 board-bench: $(STAMP)
 	$(PY) -m runtime_py board-bench
 
+# the HMI over the link: telemetry rate and latency board send -> drawn in chromium, E-stop times
+hmi-latency: $(STAMP)
+	$(PY) tests/hmi_latency.py
+
 # not part of `make test`: every mutant rebuilds what it touches
 mutants: $(STAMP)
 	$(PY) tests/mutants/run.py
@@ -75,5 +79,5 @@ fuzz-link: system-deps
 	  -I runtime_c/board runtime_c/board/fuzz_link.c runtime_c/board/link.c -o build/fuzz/fuzz_link
 	@mkdir -p build/fuzz/corpus
 	$(PYTHON) -c "import json; [open('build/fuzz/corpus/' + v['type'], 'wb').write(bytes.fromhex(v['hex'])) for v in json.load(open('runtime_c/board/link_vectors.json'))['vectors']]"
-	build/fuzz/fuzz_link -runs=$(FUZZ_RUNS) -max_len=600 build/fuzz/corpus 2>&1 | tail -n 3
+	build/fuzz/fuzz_link -runs=$(FUZZ_RUNS) -max_len=1100 build/fuzz/corpus 2>&1 | tail -n 3
 	@echo "fuzz-link: $(FUZZ_RUNS) inputs, no crash, no sanitizer report"

@@ -680,10 +680,10 @@ def _add_pc_parsers(sub) -> None:
     where.add_argument("--board", default=None, metavar="HOST:PORT",
                        help="the board program over the UDP link (docs/link.md)")
     where.add_argument("--sil", action="store_true",
-                       help="the Python simulation in-process (the default)")
-    where.add_argument("--sil-board", action="store_true",
-                       help="start the host build of stewart_board (--io sim) on a free "
-                            "port and connect to it over the link")
+                       help="the default: start the host build of stewart_board (--io sim) "
+                            "on a free port and connect to it over the link")
+    where.add_argument("--sim", action="store_true",
+                       help="the Python simulation in-process, no board program")
     hm.add_argument("--port", type=int, default=8712, help="HTTP port (default 8712; 0: any)")
     hm.add_argument("--no-browser", action="store_true", help="do not open a browser")
     hm.add_argument("--params", type=Path, default=None,

@@ -12,7 +12,14 @@ Client (one board; heartbeats in the background)::
     await link.pose([0, 0, 0.34, 0, 0, 0])        # ACK, or LinkError(NACK reason)
     async for tm in link.telemetry():            # Telemetry records, newest first-come
         ...
+    await link.upload_trajectory(rows)           # (n, 7): t, q[6]; then scenario("uploaded")
+    csv_bytes = await link.fetch_log()           # the board's own log (stewart_board --log)
     await link.estop(); link.stats; await link.close()
+
+The client estimates the board's clock against its own from the heartbeats'
+round trips (the sample of least round trip of the last 64): ``to_local_us``
+turns a board timestamp (a datagram's t_us, e.g. ``Telemetry.board_t_us``)
+into the client's ``time.monotonic`` microseconds.
 
 ``send_command`` retries a COMMAND with the same seq until its ACK/NACK (the
 board answers a duplicate with the same answer without executing it twice).
@@ -33,13 +40,19 @@ VERSION = 1
 HEADER = struct.Struct("<HBBIQH")          # magic, version, type, seq, t_us, len
 CRC = struct.Struct("<H")
 
-HELLO, HEARTBEAT, COMMAND, ACK, NACK, TELEMETRY, IMU = range(1, 8)
+HELLO, HEARTBEAT, COMMAND, ACK, NACK, TELEMETRY, IMU, TRAJ_CHUNK, LOG_REQUEST, LOG_CHUNK = range(1, 11)
 TYPE_NAMES = {HELLO: "HELLO", HEARTBEAT: "HEARTBEAT", COMMAND: "COMMAND", ACK: "ACK",
-              NACK: "NACK", TELEMETRY: "TELEMETRY", IMU: "IMU"}
+              NACK: "NACK", TELEMETRY: "TELEMETRY", IMU: "IMU", TRAJ_CHUNK: "TRAJ_CHUNK",
+              LOG_REQUEST: "LOG_REQUEST", LOG_CHUNK: "LOG_CHUNK"}
+MAX_DATAGRAM = 1472                        # a 1500-byte MTU less the IP and UDP headers
+TRAJ_CHUNK_ROWS = 16                       # rows (t, q[6]) per TRAJ_CHUNK
+TRAJ_MAX_ROWS = 4096                       # rows of one uploaded trajectory
+LOG_CHUNK_BYTES = 1024
+LOG_MAX_CHUNKS = 64                        # LOG_CHUNKs per LOG_REQUEST
 CMD_HOLD, CMD_RESUME, CMD_POSE, CMD_SCENARIO, CMD_STOP, CMD_RESET, CMD_ESTOP, CMD_SHUTDOWN = range(1, 9)
-SCENARIOS = {"program": 0, "step": 1, "dancing": 2}
+SCENARIOS = {"program": 0, "step": 1, "dancing": 2, "uploaded": 3}
 REASONS = {0: "ok", 1: "version", 2: "params", 3: "no-hello", 4: "state", 5: "argument",
-           6: "unknown", 7: "stale", 8: "not-at-start"}
+           6: "unknown", 7: "stale", 8: "not-at-start", 9: "no-trajectory", 10: "no-log"}
 STATES = ["INIT", "IDLE", "HOMING", "RUN", "HOLD", "FAULT"]
 F_USED, F_OK, F_TRUTH = 1, 2, 4
 
@@ -167,11 +180,59 @@ class Imu:
         return cls(tuple(v[:3]), tuple(v[3:]))
 
 
+@dataclass
+class TrajChunk:
+    """Rows index*16 .. of an uploaded trajectory: (t s, x y z m, phi theta psi rad)."""
+    upload: int = 0                     # the upload's id, new per upload
+    index: int = 0
+    count: int = 0                      # chunks of the upload
+    rows: int = 0                       # valid rows in this chunk (1..16)
+    total_rows: int = 0
+    row: tuple = ((0.0,) * 7,) * TRAJ_CHUNK_ROWS
+    FMT = struct.Struct(f"<HHHHI{TRAJ_CHUNK_ROWS * 7}d")
+
+    def pack(self):
+        flat = [float(v) for r in self.row for v in r]
+        return self.FMT.pack(self.upload, self.index, self.count, self.rows, self.total_rows, *flat)
+
+    @classmethod
+    def unpack(cls, b):
+        v = cls.FMT.unpack(b)
+        return cls(*v[:5], tuple(tuple(v[5 + 7 * i:12 + 7 * i]) for i in range(TRAJ_CHUNK_ROWS)))
+
+
+@dataclass
+class LogRequest:
+    offset: int = 0                     # bytes into the board's log CSV
+    chunks: int = 1                     # LOG_CHUNKs wanted (1..64)
+    reserved: int = 0
+    FMT = struct.Struct("<IHH")
+
+    def pack(self):
+        return self.FMT.pack(self.offset, self.chunks, self.reserved)
+
+
+@dataclass
+class LogChunk:
+    offset: int = 0
+    size: int = 0                       # the log's bytes written so far
+    n: int = 0                          # valid bytes of data
+    flags: int = 0                      # 1: the log is complete
+    reserved: int = 0
+    data: bytes = bytes(LOG_CHUNK_BYTES)
+    FMT = struct.Struct(f"<IIHBB{LOG_CHUNK_BYTES}s")
+
+    def pack(self):
+        return self.FMT.pack(self.offset, self.size, self.n, self.flags, self.reserved, self.data)
+
+
 PAYLOADS = {HELLO: Hello, HEARTBEAT: Heartbeat, COMMAND: Command, ACK: Ack, NACK: Ack,
-            TELEMETRY: Telemetry, IMU: Imu}
-for _cls in (Hello, Heartbeat, Ack):
+            TELEMETRY: Telemetry, IMU: Imu, TRAJ_CHUNK: TrajChunk, LOG_REQUEST: LogRequest,
+            LOG_CHUNK: LogChunk}
+for _cls in (Hello, Heartbeat, Ack, LogRequest, LogChunk):
     _cls.unpack = classmethod(lambda cls, b: cls(*cls.FMT.unpack(b)))
-assert [c.FMT.size for c in (Hello, Heartbeat, Command, Ack, Telemetry, Imu)] == [20, 20, 52, 8, 476, 48]
+assert [c.FMT.size for c in (Hello, Heartbeat, Command, Ack, Telemetry, Imu, TrajChunk, LogRequest,
+                              LogChunk)] == [20, 20, 52, 8, 476, 48, 908, 8, 1036]
 
 
 @dataclass
@@ -232,6 +293,13 @@ def golden_messages() -> dict[str, Message]:
             1.25, 125, 3, 0, 1, F_USED | F_OK, 0, 2, 57, 812, 1, 3, seq(12, 0.5, 0.125),
             seq(12, -1.0, 0.25), seq(18, 0.0, -0.0625), seq(6, 10.0, 1.5), seq(6, -0.5, 0.2))),
         "IMU": Message(IMU, 7, 7000007, Imu((0.01, -0.02, 0.03), (0.1, -0.2, 0.3))),
+        "TRAJ_CHUNK": Message(TRAJ_CHUNK, 8, 8000008, TrajChunk(
+            77, 1, 3, 2, 34, ((0.16, 0.0, 0.0, 0.32, 0.0, 0.0, 0.01),
+                              (0.17, 0.001, -0.002, 0.325, 0.01, -0.02, 0.03))
+            + ((0.0,) * 7,) * (TRAJ_CHUNK_ROWS - 2))),
+        "LOG_REQUEST": Message(LOG_REQUEST, 9, 9000009, LogRequest(4096, 64, 0)),
+        "LOG_CHUNK": Message(LOG_CHUNK, 10, 10000010, LogChunk(
+            1024, 1030, 6, 1, 0, b"0.01,1" + bytes(LOG_CHUNK_BYTES - 6))),
     }
 
 
@@ -267,6 +335,7 @@ class LinkStats:
     dropped_rx: int = 0
     rtt_ms: float = float("nan")
     rtt_ms_max: float = 0.0
+    clock_offset_us: float = float("nan")   # board clock - client clock (least-rtt estimate)
 
     def as_dict(self):
         return {f.name: getattr(self, f.name) for f in fields(self)}
@@ -309,6 +378,9 @@ class BoardLink:
         self._seen_set: set[int] = set()
         self._missing: set[int] = set()
         self._echo = (0, 0)
+        self._clock = collections.deque(maxlen=64)     # (rtt us, offset us)
+        self._log_sink: asyncio.Queue | None = None
+        self._upload_id = random.SystemRandom().randrange(1, 65536)
         self.hello: Hello | None = None
         self.last: Telemetry | None = None
 
@@ -374,10 +446,17 @@ class BoardLink:
         if msg.type == HEARTBEAT:
             hb = msg.payload
             if hb.echo_t_us:
-                rtt = (now_us() - hb.echo_t_us) / 1000.0
+                now = now_us()
+                rtt = (now - hb.echo_t_us) / 1000.0
                 self.stats.rtt_ms = rtt
                 self.stats.rtt_ms_max = max(self.stats.rtt_ms_max, rtt)
+                self._clock.append((now - hb.echo_t_us, msg.t_us - 0.5 * (hb.echo_t_us + now)))
+                self.stats.clock_offset_us = min(self._clock)[1]
+        elif msg.type == LOG_CHUNK:
+            if self._log_sink is not None and not self._log_sink.full():
+                self._log_sink.put_nowait(msg.payload)
         elif msg.type == TELEMETRY:
+            msg.payload.board_t_us = msg.t_us           # when the board sent it (its clock)
             self.last = msg.payload
             if self._queue.full():
                 self._queue.get_nowait()
@@ -418,15 +497,18 @@ class BoardLink:
             self._send(HEARTBEAT, Heartbeat(0, 0, self.stats.received, self.stats.bad))
             await asyncio.sleep(self.heartbeat_s)
 
-    async def send_command(self, cmd: int, arg: int = 0, pose=(0.0,) * 6) -> Message:
-        """A COMMAND, retransmitted (same seq) until its ACK; LinkError on a NACK or no answer."""
+    def to_local_us(self, board_t_us: int) -> float:
+        """A board timestamp as the client's monotonic us (nan before the first echo)."""
+        return board_t_us - self.stats.clock_offset_us
+
+    async def _request(self, mtype: int, payload, what: str) -> Message:
+        """A datagram retransmitted (same seq) until its ACK; LinkError on a NACK or no answer."""
         loop = asyncio.get_running_loop()
-        payload = Command(cmd, arg, 0, tuple(float(v) for v in pose))
         seq = None
         fut = loop.create_future()
         try:
             for _ in range(self.retries + 1):
-                seq = self._send(COMMAND, payload, seq)
+                seq = self._send(mtype, payload, seq)
                 self._waiters[seq] = fut
                 try:
                     msg = await asyncio.wait_for(asyncio.shield(fut), self.retry_s)
@@ -434,12 +516,108 @@ class BoardLink:
                 except asyncio.TimeoutError:
                     continue
             else:
-                raise LinkError(f"no answer to COMMAND {cmd} after {self.retries + 1} tries")
+                raise LinkError(f"no answer to {what} after {self.retries + 1} tries")
         finally:
             self._waiters.pop(seq, None)
         if msg.type == NACK:
-            raise LinkError(f"COMMAND {cmd} refused: {REASONS.get(msg.payload.reason, '?')}")
+            raise LinkError(f"{what} refused: {REASONS.get(msg.payload.reason, '?')}")
         return msg
+
+    async def send_command(self, cmd: int, arg: int = 0, pose=(0.0,) * 6) -> Message:
+        """A COMMAND, retransmitted (same seq) until its ACK; LinkError on a NACK or no answer."""
+        payload = Command(cmd, arg, 0, tuple(float(v) for v in pose))
+        return await self._request(COMMAND, payload, f"COMMAND {cmd}")
+
+    async def upload_trajectory(self, rows, window: int = 16) -> int:
+        """Upload a trajectory, rows (n, 7) of t (s), x y z (m), phi theta psi (rad),
+        2 <= n <= TRAJ_MAX_ROWS, as TRAJ_CHUNKs (chunk 0 first: it starts the
+        upload; the rest ``window`` at a time), each until its ACK. The board
+        checks each row (finite, inside the legs' limits) and, once all are
+        in, the times; ``scenario("uploaded")`` plays it. Returns the chunks
+        sent; LinkError on a NACK (argument: a row outside the limits or bad
+        times; state: the uploaded trajectory is playing)."""
+        data = [tuple(float(v) for v in r) for r in rows]
+        n = len(data)
+        if not 2 <= n <= TRAJ_MAX_ROWS or any(len(r) != 7 for r in data):
+            raise LinkError(f"a trajectory upload is 2..{TRAJ_MAX_ROWS} rows of t and six pose "
+                            f"values, not {n} rows")
+        self._upload_id = self._upload_id % 65535 + 1
+        count = -(-n // TRAJ_CHUNK_ROWS)
+
+        def chunk(i):
+            part = data[i * TRAJ_CHUNK_ROWS:(i + 1) * TRAJ_CHUNK_ROWS]
+            pad = ((0.0,) * 7,) * (TRAJ_CHUNK_ROWS - len(part))
+            return TrajChunk(self._upload_id, i, count, len(part), n, tuple(part) + pad)
+
+        async def send(i):
+            try:
+                await self._request(TRAJ_CHUNK, chunk(i), f"TRAJ_CHUNK {i}")
+            except LinkError as exc:
+                first = i * TRAJ_CHUNK_ROWS
+                raise LinkError(f"{exc} (rows {first + 1}..{min(first + TRAJ_CHUNK_ROWS, n)}, or "
+                                f"the times of the whole trajectory if it was the last chunk)") from None
+
+        await send(0)
+        for start in range(1, count, window):
+            await asyncio.gather(*(send(i) for i in range(start, min(start + window, count))))
+        return count
+
+    async def fetch_log(self, timeout: float = 0.5, progress=None) -> bytes:
+        """The board's log CSV as it is on file now (up to its last complete
+        line), LOG_CHUNK by LOG_CHUNK (LOG_MAX_CHUNKS per request; lost chunks
+        asked again). ``progress(done, total)`` after each request. LinkError if
+        the board keeps no log or stops answering."""
+        loop = asyncio.get_running_loop()
+        self._log_sink = asyncio.Queue(4 * LOG_MAX_CHUNKS)
+        out = bytearray()
+        size = None
+        tries = 0
+        try:
+            while size is None or len(out) < size:
+                fut = loop.create_future()
+                seq = self._send(LOG_REQUEST, LogRequest(len(out), LOG_MAX_CHUNKS))
+                self._waiters[seq] = fut
+                got: dict[int, LogChunk] = {}
+                deadline = loop.time() + timeout
+                try:
+                    while True:
+                        wait = deadline - loop.time()
+                        if wait <= 0 or fut.done():
+                            break
+                        try:
+                            c = await asyncio.wait_for(self._log_sink.get(), wait)
+                        except asyncio.TimeoutError:
+                            break
+                        got[c.offset] = c
+                        deadline = loop.time() + min(timeout, 0.05)   # the burst's end
+                        if c.n < LOG_CHUNK_BYTES or len(got) == LOG_MAX_CHUNKS:
+                            break
+                finally:
+                    self._waiters.pop(seq, None)
+                if fut.done() and fut.result().type == NACK:
+                    raise LinkError(f"LOG_REQUEST refused: {REASONS.get(fut.result().payload.reason, '?')}")
+                before = len(out)
+                while len(out) in got:
+                    c = got.pop(len(out))
+                    if size is None:
+                        size = c.size
+                    out += c.data[:c.n]
+                    if c.n < LOG_CHUNK_BYTES:
+                        break
+                if size is not None and len(out) >= size:
+                    break
+                if len(out) == before:
+                    tries += 1
+                    if tries > self.retries:
+                        raise LinkError(f"the log stopped coming at byte {len(out)}")
+                else:
+                    tries = 0
+                if progress:
+                    progress(len(out), size)
+        finally:
+            self._log_sink = None
+        data = bytes(out[:size])
+        return data[:data.rfind(b"\n") + 1]
 
     async def pose(self, pose):
         return await self.send_command(CMD_POSE, pose=pose)

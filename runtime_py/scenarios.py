@@ -120,6 +120,29 @@ def from_csv(path: str | Path, dt: float = 0.01, xi0: np.ndarray | None = None,
     finite differences (second order, ``numpy.gradient``) on the file's own
     time grid. The run starts at rest at ``xi0`` (default: the first q_des).
     """
+    data = read_rows(path, params)
+    ncols = data.shape[1]
+    t_file = data[:, 0]
+    edge = 2 if len(t_file) > 2 else 1
+    q_f = data[:, 1:7]
+    qd_f = data[:, 7:13] if ncols >= 13 else np.gradient(q_f, t_file, axis=0, edge_order=edge)
+    qdd_f = data[:, 13:19] if ncols == 19 else np.gradient(qd_f, t_file, axis=0, edge_order=edge)
+    n = int(math.floor((t_file[-1] - t_file[0]) / dt + 1e-9))
+    t = t_file[0] + np.arange(n + 1) * dt
+
+    def resample(a):
+        return np.stack([np.interp(t, t_file, a[:, j]) for j in range(6)], axis=1)
+
+    q, qd, qdd = resample(q_f), resample(qd_f), resample(qdd_f)
+    if xi0 is None:
+        xi0 = np.concatenate([q[0], np.zeros(6)])
+    return Reference(Path(path).stem, t - t[0], q, qd, qdd, np.asarray(xi0, dtype=float))
+
+
+def read_rows(path: str | Path, params=None) -> np.ndarray:
+    """A trajectory CSV's data rows, (n, 7 | 13 | 19), checked as :func:`from_csv`
+    describes (numbers, columns, finite, strictly increasing times; with
+    ``params`` every row's pose inside the leg limits); TrajectoryError if not."""
     path = Path(path)
     rows = []
     header_seen = False
@@ -164,20 +187,7 @@ def from_csv(path: str | Path, dt: float = 0.01, xi0: np.ndarray | None = None,
         if not t_file[i] > t_file[i - 1]:
             raise TrajectoryError(f"{path.name}: row {rows[i][0]}: time {float(t_file[i])!r} does not "
                                   f"increase (previous {float(t_file[i - 1])!r}); times must increase strictly")
-    edge = 2 if len(t_file) > 2 else 1
-    q_f = data[:, 1:7]
-    qd_f = data[:, 7:13] if ncols >= 13 else np.gradient(q_f, t_file, axis=0, edge_order=edge)
-    qdd_f = data[:, 13:19] if ncols == 19 else np.gradient(qd_f, t_file, axis=0, edge_order=edge)
-    n = int(math.floor((t_file[-1] - t_file[0]) / dt + 1e-9))
-    t = t_file[0] + np.arange(n + 1) * dt
-
-    def resample(a):
-        return np.stack([np.interp(t, t_file, a[:, j]) for j in range(6)], axis=1)
-
-    q, qd, qdd = resample(q_f), resample(qd_f), resample(qdd_f)
-    if xi0 is None:
-        xi0 = np.concatenate([q[0], np.zeros(6)])
-    return Reference(path.stem, t - t[0], q, qd, qdd, np.asarray(xi0, dtype=float))
+    return data
 
 
 def load(name_or_path: str, dt: float = 0.01, params=None) -> Reference:

@@ -200,11 +200,12 @@ def test_link_source_on_the_sil_board(params, host_build):
             assert msg["fault"] == "estop" and msg["duty"] is None
             refused = await src.send_command({"type": "pose", "q": target})
             assert not refused["ok"] and "reset" in refused["reason"]
-            return dt, src.log_csv()
+            board_log = await src.log_csv()             # the board's own, over the link
+            return dt, board_log, src.telemetry_csv()
         finally:
             await src.close()
 
-    dt, text = asyncio.run(run())
+    dt, text, telemetry_text = asyncio.run(run())
     print(f"LinkSource: E-stop -> FAULT telemetry in {dt * 1e3:.1f} ms")
     assert src.proc is None                                   # the SIL board was ended
     import tempfile
@@ -212,4 +213,14 @@ def test_link_source_on_the_sil_board(params, host_build):
         path = Path(tmp) / "log.csv"
         path.write_text(text)
         log = read_timeseries(path)
-    assert log["provenance"]["source"] == "hmi-link" and log["t"].size > 300
+        path.write_text(telemetry_text)
+        received = read_timeseries(path)
+    assert log["provenance"]["program"] == "stewart_board" and log["t"].size > 300
+    assert np.isfinite(log["xi"]).all()                       # the SIL plant's truth
+    assert received["provenance"]["source"] == "hmi-link" and received["t"].size > 300
+    # the telemetry's estimates are the board's logged ones
+    common = np.intersect1d(log["t"], received["t"])
+    assert common.size > 100
+    a = log["xi_hat"][np.searchsorted(log["t"], common)]
+    b = received["xi_hat"][np.searchsorted(received["t"], common)]
+    assert np.array_equal(a, b)

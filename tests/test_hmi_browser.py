@@ -1,11 +1,15 @@
 """The operator HMI in a real browser: Playwright driving Debian's chromium
 (/usr/bin/chromium, installed by .ci/system-deps; no browser download), against
-the HMI server on the in-process simulation source.
+the HMI server of ``runtime_py hmi --sil``: the SIL board (the host build of
+stewart_board --io sim) over the UDP link.
 
 Checked: the page loads without console errors, the 3D canvas renders a
-non-blank image, telemetry updates the plots, a pose command moves the
-platform to the commanded pose, E-stop puts the source in FAULT within 100 ms;
-and the telemetry rate and latency (source -> drawn) the page measures.
+non-blank image, telemetry updates the plots at 100 Hz, a pose command moves
+the simulated platform (its true state, in the board's own log fetched over
+the link) to the commanded pose, E-stop puts the board in FAULT within 100 ms,
+reset, a trajectory CSV uploaded and played, the log download; and the
+latency from the board's send to the frame that draws it, which the page
+measures.
 """
 from __future__ import annotations
 
@@ -30,15 +34,16 @@ if not Path(CHROMIUM).exists():
 
 
 def _source():
+    """The source of ``runtime_py hmi --sil``."""
     from modelgen.params import load_params
-    from runtime_py.hmi.source import SimSource
+    from runtime_py.hmi.source import sil_board_source
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        return SimSource(load_params())
+        return sil_board_source(load_params())
 
 
 class Session:
-    """A server on a fresh simulation source and a page on it."""
+    """A server on a fresh SIL board and a page on it."""
 
     def __init__(self):
         from runtime_py.hmi.server import ServerThread, build_app
@@ -54,7 +59,8 @@ class Session:
         self.page.on("console", lambda m: self.messages.append((m.type, m.text)))
         self.page.on("pageerror", lambda e: self.messages.append(("pageerror", str(e))))
         self.page.goto(self.server.url)
-        self.page.wait_for_function("window.hmi && hmi.frames > 5", timeout=15000)
+        self.page.wait_for_function("window.hmi && hmi.frames > 5", timeout=20000)
+        self.wait_state("RUN", 20000)                    # the board homes, then RUN
         return self
 
     def __exit__(self, *exc):
@@ -67,6 +73,18 @@ class Session:
 
     def wait_state(self, state: str, timeout_ms: int = 10000):
         self.page.wait_for_function(f"hmi.last && hmi.last.state === '{state}'", timeout=timeout_ms)
+
+    def board_log(self) -> dict:
+        """The board's log, downloaded through the server (fetched over the link)."""
+        import tempfile
+        import urllib.request
+        from runtime_py.output import read_timeseries
+        with urllib.request.urlopen(self.server.url + "/log.csv", timeout=30) as r:
+            text = r.read()
+        with tempfile.TemporaryDirectory() as tmp:
+            path = Path(tmp) / "timeseries.csv"
+            path.write_bytes(text)
+            return read_timeseries(path)
 
 
 @pytest.fixture(scope="module")
@@ -85,7 +103,7 @@ def test_page_loads_without_console_errors(session):
     errors = [m for m in session.messages if m[0] in ("error", "pageerror")]
     assert errors == []
     assert session.js("hmi.connected") is True
-    assert session.js("hmi.info.source").startswith("sim")
+    assert session.js("hmi.info.source").startswith("SIL board")
 
 
 def test_3d_view_renders_a_non_blank_image(session):
@@ -109,54 +127,70 @@ def test_pose_command_moves_the_platform(session):
     target = [0.02, -0.015, 0.36, 0.04, -0.03, 0.1]
     session.js(f"hmi.setSliders({json.dumps(target)})")
     session.page.click("#send-pose")
-    session.wait_state("RUN")
     deadline = time.monotonic() + 15
     while time.monotonic() < deadline:
         drawn = np.array(session.js("hmi.drawnPose"))
-        truth = session.source.plant.state[:6]
-        if (np.abs(drawn[:3] - target[:3]).max() < 3e-3
-                and np.abs(drawn[3:] - target[3:]).max() < 0.01
-                and np.abs(truth - target).max() < 0.01):
+        if np.abs(drawn[:3] - target[:3]).max() < 3e-3 and np.abs(drawn[3:] - target[3:]).max() < 0.01:
             break
         time.sleep(0.1)
     else:
-        pytest.fail(f"drawn pose {drawn}, true {truth}, commanded {target}")
+        pytest.fail(f"drawn pose {drawn}, commanded {target}")
+    time.sleep(1.0)
     replies = session.js("hmi.replies")
     assert any(r["command"] == "pose" and r["ok"] for r in replies)
+    log = session.board_log()                   # the simulated plant's true pose, last 0.5 s
+    truth = log["xi"][-50:, :6].mean(axis=0)
+    assert log["provenance"]["program"] == "stewart_board"
+    assert np.abs(truth[:3] - target[:3]).max() < 3e-3, truth
+    assert np.abs(truth[3:] - target[3:]).max() < 0.01, truth
 
 
 def test_pose_outside_the_workspace_is_refused(session):
     session.js("hmi.send({type: 'pose', q: [0, 0, 0.6, 0, 0, 0]})")
     session.page.wait_for_function(
         "hmi.replies.some(r => r.command === 'pose' && !r.ok)", timeout=5000)
-    assert session.source.state == "RUN"
+    assert session.source.link.last.state_name == "RUN"
 
 
 def test_rate_and_latency(session, capsys):
-    """100 Hz to the page; the median source -> drawn latency (reported)."""
+    """100 Hz to the page; the median board send -> drawn latency (reported;
+    ``make hmi-latency`` measures it longer). The link's clock estimate on one
+    machine is checked against zero: both ends read CLOCK_MONOTONIC."""
     session.js("hmi.latencies.length = 0")
     time.sleep(3)
     s = session.js("hmi.stats()")
+    offset_ms = session.source.link.stats.clock_offset_us / 1e3
     with capsys.disabled():
-        print(f"\nHMI telemetry: {s['rate_hz']} Hz at the page, latency source -> drawn "
+        print(f"\nHMI telemetry: {s['rate_hz']} Hz at the page, latency board send -> drawn "
               f"median {s['latency_median_ms']:.1f} ms, p95 {s['latency_p95_ms']:.1f} ms "
-              f"({s['samples']} samples)")
+              f"({s['samples']} samples); clock offset estimate {offset_ms:.2f} ms")
+    assert abs(offset_ms) < 2.0
     assert s["rate_hz"] >= 85
-    assert s["latency_median_ms"] < 100
+    assert 0 < s["latency_median_ms"] < 100
 
 
-def test_estop_key_faults_within_100_ms(session):
-    """Escape on the page: the source is in FAULT within 100 ms of the key press."""
+def test_estop_key_faults_the_board_within_100_ms(session, capsys):
+    """Escape on the page: the board is in FAULT within 100 ms of the key press
+    (the send time of its first FAULT telemetry, on this machine's clock through
+    the link's clock estimate; and that telemetry's arrival here)."""
     session.wait_state("RUN")
+    link = session.source.link
     session.page.evaluate("window.__t_key = performance.timeOrigin + performance.now()")
-    t_press = time.time()
+    t_press = time.monotonic()
     session.page.keyboard.press("Escape")
     deadline = t_press + 2.0
-    while session.source.state != "FAULT" and time.time() < deadline:
-        time.sleep(0.001)
-    t_fault = time.time()
-    assert session.source.state == "FAULT"
-    assert t_fault - t_press < 0.1, f"{(t_fault - t_press) * 1e3:.0f} ms"
+    while link.last.state_name != "FAULT" and time.monotonic() < deadline:
+        time.sleep(0.0005)
+    t_seen = time.monotonic()
+    first = link.last
+    assert first.state_name == "FAULT" and first.fault == 4          # SV_SRC_ESTOP
+    assert all(d == 0 for d in first.duty)
+    t_board = link.to_local_us(first.board_t_us) / 1e6
+    with capsys.disabled():
+        print(f"\nE-stop key -> board FAULT {(t_board - t_press) * 1e3:.1f} ms, "
+              f"-> FAULT telemetry here {(t_seen - t_press) * 1e3:.1f} ms")
+    assert t_board - t_press < 0.1, f"{(t_board - t_press) * 1e3:.0f} ms"
+    assert t_seen - t_press < 0.1, f"{(t_seen - t_press) * 1e3:.0f} ms"
     session.wait_state("FAULT", 2000)
     assert "estop" in session.js("hmi.last.fault")
     # the page's own figure: key press to FAULT drawn
@@ -164,10 +198,51 @@ def test_estop_key_faults_within_100_ms(session):
     drawn = session.js("hmi.states.find(s => s.state === 'FAULT').at + performance.timeOrigin "
                        "- window.__t_key")
     assert drawn < 200, f"FAULT drawn {drawn:.0f} ms after the key"
-    # a pose is refused in FAULT; reset brings IDLE
+    # a pose is refused in FAULT; reset leaves FAULT (IDLE, homing, RUN)
     session.js("hmi.send({type: 'pose', q: hmi.info.home})")
+    session.page.wait_for_function(
+        "hmi.replies.some(r => r.command === 'pose' && !r.ok && r.reason.includes('reset'))",
+        timeout=5000)
     session.page.click("#reset")
-    session.wait_state("IDLE")
+    session.wait_state("RUN", 20000)
+
+
+def test_uploaded_trajectory_plays_on_the_board(session, tmp_path):
+    """A CSV chosen on the page: uploaded over the link (TRAJ_CHUNKs), started,
+    the board's reference follows it (its log against runtime_py.scenarios)."""
+    from modelgen.params import load_params
+    from runtime_py import scenarios
+    session.wait_state("RUN", 20000)
+    t = np.arange(0.0, 2.0001, 0.02)                      # 101 rows: 7 chunks
+    rows = np.zeros((t.size, 7))
+    rows[:, 0] = t
+    rows[:, 3] = 0.33 + 0.01 * np.sin(np.pi * t)
+    rows[:, 4] = 0.03 * np.sin(np.pi * t / 2) ** 2
+    csv = tmp_path / "wave.csv"
+    np.savetxt(csv, rows, delimiter=",", header="t,x,y,z,phi,theta,psi", comments="")
+    session.page.set_input_files("#csv", str(csv))
+    session.page.click("#upload")
+    session.page.wait_for_function("hmi.replies.some(r => r.command === 'upload')", timeout=10000)
+    reply = [r for r in session.js("hmi.replies") if r["command"] == "upload"][-1]
+    assert reply["ok"], reply
+    session.page.select_option("#scenario", "uploaded")
+    session.page.click("#start")
+    session.page.wait_for_function("hmi.replies.some(r => r.command === 'scenario')", timeout=10000)
+    assert [r for r in session.js("hmi.replies") if r["command"] == "scenario"][-1]["ok"]
+    link = session.source.link                             # a move to its start, then 2 s
+    for mode in (1, 0):                                    # playing, then played
+        deadline = time.monotonic() + 20
+        while link.last.mode != mode and time.monotonic() < deadline:
+            time.sleep(0.01)
+        assert link.last.mode == mode, link.last
+    time.sleep(0.3)
+    log = session.board_log()
+    ref = scenarios.load(str(csv), 0.01, params=load_params())
+    q_des = log["q_des"]
+    # the played samples: where the board's reference equals the trajectory's
+    hits = [k for k in range(len(q_des) - ref.t.size)
+            if np.abs(q_des[k:k + ref.t.size] - ref.q_des).max() < 1e-9]
+    assert hits, "the uploaded trajectory's samples are not in the board's reference"
 
 
 def test_log_download_is_a_timeseries(session, tmp_path):
@@ -177,7 +252,8 @@ def test_log_download_is_a_timeseries(session, tmp_path):
     path = tmp_path / "timeseries.csv"
     dl.value.save_as(path)
     log = read_timeseries(path)
-    assert log["t"].size > 100 and log["provenance"]["source"] == "hmi-sim"
+    assert log["t"].size > 100 and log["provenance"]["program"] == "stewart_board"
+    assert np.isfinite(log["xi"]).all()                    # the SIL plant's true state
 
 
 def screenshots(folder: Path) -> list[Path]:

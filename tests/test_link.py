@@ -35,7 +35,8 @@ def test_crc_check_value():
 
 def test_python_codec_matches_the_golden_vectors():
     vec, gold = _vectors(), L.golden_messages()
-    assert set(vec) == set(gold) == {"HELLO", "HEARTBEAT", "COMMAND", "ACK", "NACK", "TELEMETRY", "IMU"}
+    assert set(vec) == set(gold) == {"HELLO", "HEARTBEAT", "COMMAND", "ACK", "NACK", "TELEMETRY", "IMU",
+                                   "TRAJ_CHUNK", "LOG_REQUEST", "LOG_CHUNK"}
     for name, msg in gold.items():
         assert L.encode(msg) == vec[name], name
         assert L.decode(vec[name]) == msg, name
@@ -45,7 +46,7 @@ def _ctest_one(build_dir, name):
     proc = subprocess.run(["ctest", "--test-dir", str(build_dir), "-R", f"^{name}$",
                            "--output-on-failure", "-V"], capture_output=True, text=True)
     assert proc.returncode == 0, proc.stdout + proc.stderr
-    assert "7 vectors decoded, re-encoded byte for byte" in proc.stdout
+    assert "10 vectors decoded, re-encoded byte for byte" in proc.stdout
 
 
 def test_c_codec_matches_the_golden_vectors_on_host_and_under_qemu(host_build):
@@ -72,13 +73,19 @@ def test_round_trips_of_random_messages():
                                                      -rng.getrandbits(31), 1, 2, 3, 4, 5, f(12), f(12),
                                                      f(18), f(6), f(6))),
             L.Message(L.IMU, 3, 4, L.Imu(f(3), f(3))),
+            L.Message(L.TRAJ_CHUNK, 5, 6, L.TrajChunk(rng.getrandbits(16), rng.getrandbits(16), 3, 16,
+                                                      rng.getrandbits(32),
+                                                      tuple(f(7) for _ in range(L.TRAJ_CHUNK_ROWS)))),
+            L.Message(L.LOG_REQUEST, 7, 8, L.LogRequest(rng.getrandbits(32), rng.getrandbits(16), 0)),
+            L.Message(L.LOG_CHUNK, 9, 10, L.LogChunk(rng.getrandbits(32), rng.getrandbits(32), 1024,
+                                                     1, 0, rng.randbytes(L.LOG_CHUNK_BYTES))),
         ]
         for m in msgs:
             assert L.decode(L.encode(m)) == m
 
 
 @settings(max_examples=3000, deadline=None)
-@given(st.binary(max_size=600))
+@given(st.binary(max_size=1100))
 def test_python_decoder_on_random_bytes_raises_only_link_error(data):
     try:
         L.decode(data)
@@ -87,8 +94,8 @@ def test_python_decoder_on_random_bytes_raises_only_link_error(data):
 
 
 @settings(max_examples=3000, deadline=None)
-@given(st.sampled_from(sorted(_vectors().items())), st.integers(0, 600), st.integers(0, 255),
-       st.integers(0, 600))
+@given(st.sampled_from(sorted(_vectors().items())), st.integers(0, 1100), st.integers(0, 255),
+       st.integers(0, 1100))
 def test_python_decoder_on_mutated_vectors(item, pos, value, cut):
     """Byte changes and truncations of valid datagrams: refused (CRC, length), never a crash."""
     _, data = item
@@ -116,7 +123,7 @@ def test_c_decoder_under_libfuzzer_short_run(tmp_path):
     corpus.mkdir()
     for name, data in _vectors().items():
         (corpus / name).write_bytes(data)
-    proc = subprocess.run([str(exe), "-runs=200000", "-max_len=600", str(corpus)],
+    proc = subprocess.run([str(exe), "-runs=200000", "-max_len=1100", str(corpus)],
                           capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, proc.stderr[-3000:]
     assert "Done 200000 runs" in proc.stderr
@@ -247,3 +254,119 @@ def test_link_survives_20_percent_loss_and_goes_safe_when_cut(board_exe):
     assert 0.15 < stats["dropped_rx"] / (stats["dropped_rx"] + stats["received"]) < 0.25
     assert dt < timeout / 100 + 0.1
     assert rc == 3 and "link" in out, out + err
+
+
+def test_link_commands_upload_and_log_fetch(board_exe, tmp_path):
+    """HOLD/RESUME, a scenario and STOP, not-at-start, a stale COMMAND, E-stop
+    and RESET back to RUN; a trajectory uploaded (a row outside the limits
+    refused) and played, sample for sample as runtime_py.scenarios resamples
+    it; the board's log fetched over the link, byte for byte its file."""
+    import numpy as np
+    from modelgen.params import load_params
+    from runtime_py import scenarios
+    log_path = tmp_path / "board.csv"
+    board = _Board(board_exe, "--link-timeout", "20", "--miss-budget", "-1", "--log", str(log_path))
+    t = np.arange(0.0, 1.5001, 0.05)                       # 31 rows: 2 chunks
+    rows = np.zeros((t.size, 7))
+    rows[:, 0] = t
+    rows[:, 3] = 0.32 + 0.01 * np.sin(2 * t)
+    rows[:, 6] = 0.04 * np.sin(t) ** 2
+    csv = tmp_path / "wave.csv"
+    np.savetxt(csv, rows, delimiter=",")
+
+    async def nack(link, coro, reason):
+        with pytest.raises(L.LinkError, match=reason):
+            await coro
+
+    async def run():
+        link = L.BoardLink()
+        await link.connect("127.0.0.1", board.port)
+        await _until(link, lambda t: t.state_name == "RUN", 15)
+        await link.hold()
+        await _until(link, lambda t: t.state_name == "HOLD", 1)
+        await nack(link, link.pose((0, 0, 0.33, 0, 0, 0)), "state")
+        await link.resume()
+        await _until(link, lambda t: t.state_name == "RUN", 1)
+        # RESUME rests the reference at the held estimate: back home first
+        home = (0.0, 0.0, 0.32, 0.0, 0.0, 0.0)
+        await link.pose(home)
+        await _until(link, lambda t: max(abs(a - b) for a, b in zip(t.ref[:6], home)) < 1e-4
+                     and max(map(abs, t.ref[6:12])) < 1e-4, 5)
+        await link.scenario("dancing")                     # at rest at its start: accepted
+        await _until(link, lambda t: t.mode == 1, 1)
+        await link.stop()
+        await _until(link, lambda t: t.mode == 0, 1)
+        await nack(link, link.scenario("step"), "not-at-start")   # the reference moved
+        # a COMMAND older than the last accepted one is not executed
+        fut = asyncio.get_running_loop().create_future()
+        link._waiters[1] = fut
+        link._send(L.COMMAND, L.Command(L.CMD_ESTOP), seq=1)
+        answer = await asyncio.wait_for(fut, 1)
+        assert answer.type == L.NACK and L.REASONS[answer.payload.reason] == "stale"
+        await asyncio.sleep(0.05)
+        assert link.last.state_name == "RUN"
+        await link.estop()
+        await _until(link, lambda t: t.state_name == "FAULT", 1)
+        await link.reset()
+        await _until(link, lambda t: t.state_name == "RUN", 15)
+        # the upload: a row outside the legs' limits is refused whole
+        bad = rows.copy()
+        bad[20, 3] = 0.9
+        await nack(link, link.upload_trajectory(bad), "argument")
+        await nack(link, link.scenario("uploaded"), "no-trajectory")
+        assert await link.upload_trajectory(rows) == 2
+        await link.pose(tuple(rows[0, 1:]))
+        await asyncio.sleep(1.5)
+        await link.scenario("uploaded")
+        await asyncio.sleep(2.0)
+        data = await link.fetch_log()
+        await link.close()
+        return data
+
+    try:
+        data = asyncio.run(run())
+    finally:
+        board.stop()
+    disk = log_path.read_bytes()
+    assert len(data) > 100_000 and disk.startswith(data) and data.endswith(b"\n")
+    assert data.startswith(b"# stewart-codegen provenance:")
+    from runtime_py.output import read_timeseries
+    log = read_timeseries(log_path)
+    ref = scenarios.load(str(csv), 0.01, params=load_params())
+    n = ref.t.size
+    hits = [k for k in range(len(log["q_des"]) - n)
+            if np.abs(log["q_des"][k:k + n] - ref.q_des).max() < 1e-12]
+    assert hits, "the uploaded trajectory is not in the board's reference"
+    k = hits[0]
+    assert np.abs(log["qd_des"][k:k + n] - ref.qd_des).max() < 1e-9   # numpy.gradient's, on the board
+
+
+def test_link_imu_from_the_pc_and_params_refusal(board_exe):
+    """--link-imu: the IMU channels are the PC's samples, NaN once they stop;
+    a PC with other parameters is refused; LOG fetch without --log: NACK."""
+    board = _Board(board_exe, "--link-timeout", "20", "--miss-budget", "-1", "--link-imu",
+                   "--no-imu")
+
+    async def run():
+        with pytest.raises(L.LinkError, match="params"):
+            await L.BoardLink(params_sha256="0" * 64).connect("127.0.0.1", board.port, timeout=2)
+        link = L.BoardLink()
+        await link.connect("127.0.0.1", board.port)
+        euler, rates = (0.001, -0.002, 0.0005), (0.0, 0.01, -0.01)
+        t0 = time.monotonic()
+        while time.monotonic() - t0 < 1.0:
+            link.send_imu(euler, rates)
+            await asyncio.sleep(0.005)
+        assert tuple(link.last.y[6:9]) == euler and tuple(link.last.y[9:12]) == rates
+        await asyncio.sleep(0.2)                           # > IMU_TIMEOUT_PERIODS without one
+        y = link.last.y
+        with pytest.raises(L.LinkError, match="no-log"):
+            await link.fetch_log()
+        await link.close()
+        return y
+
+    try:
+        y = asyncio.run(run())
+    finally:
+        board.stop()
+    assert all(v != v for v in y[6:12]) and all(v == v for v in y[:6])

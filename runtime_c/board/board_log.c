@@ -52,7 +52,11 @@ static void *drainer(void *arg)
     board_log *log = arg;
     for (;;) {
         const int stop = __atomic_load_n(&log->stop, __ATOMIC_ACQUIRE);
-        drain(log);
+        if (drain(log) && log->fh) {
+            if (fflush(log->fh) != 0) log->io_error = 1;
+            const long at = ftell(log->fh);
+            if (at > 0) __atomic_store_n(&log->flushed_bytes, (uint64_t)at, __ATOMIC_RELEASE);
+        }
         if (log->hook) log->hook(log->hook_ctx);
         if (stop) break;
         sleep_ms(10);
@@ -84,6 +88,9 @@ int board_log_open(board_log *log, const char *path, const char *provenance, int
     for (int c = 0; c < (driven ? 8 : 7); ++c)
         for (int i = 0; i < cols[c].n; ++i) fprintf(log->fh, ",%s_%d", cols[c].name, i);
     fputc('\n', log->fh);
+    if (fflush(log->fh) != 0) log->io_error = 1;
+    const long at = ftell(log->fh);
+    log->flushed_bytes = at > 0 ? (uint64_t)at : 0;
     return BOARD_LOG_OK;
 }
 

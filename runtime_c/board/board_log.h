@@ -6,7 +6,9 @@
  * an allocation). The drainer thread (SCHED_OTHER, below the loop's
  * SCHED_FIFO; 256 KiB stack) wakes every 10 ms, writes the rows to the CSV
  * and calls a hook (the program prints the supervisor's new transitions from
- * it). When the ring is full the row is dropped and counted, unless the log
+ * it; the link serves LOG requests from it). After each drain the CSV is
+ * flushed, so that its bytes on file (flushed_bytes) can be read back while
+ * it grows. When the ring is full the row is dropped and counted, unless the log
  * is blocking (free run, no real time): then the loop waits for room, so that
  * a simulation's log is complete.
  *
@@ -38,6 +40,7 @@ typedef struct board_log {
     int driven, blocking;
     uint32_t head, tail;      /* head: the loop's (release), tail: the drainer's (release) */
     uint64_t rows_written, dropped;
+    volatile uint64_t flushed_bytes;   /* the CSV's bytes on file (flushed after each drain) */
     int stop, io_error, started;
     pthread_t thread;
     void (*hook)(void *ctx);

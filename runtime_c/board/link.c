@@ -23,6 +23,9 @@ size_t link_payload_size(int type)
     case LINK_ACK: case LINK_NACK: return 8;
     case LINK_TELEMETRY: return 476;
     case LINK_IMU: return 48;
+    case LINK_TRAJ_CHUNK: return 908;
+    case LINK_LOG_REQUEST: return 8;
+    case LINK_LOG_CHUNK: return 1036;
     default: return 0;
     }
 }
@@ -95,6 +98,23 @@ int link_encode(const link_msg *m, uint8_t *buf, size_t size, size_t *len)
     case LINK_IMU:
         wf64n(&c, m->u.imu.euler, 3); wf64n(&c, m->u.imu.rates, 3);
         break;
+    case LINK_TRAJ_CHUNK: {
+        const link_traj_chunk *k = &m->u.traj;
+        w16(&c, k->upload); w16(&c, k->index); w16(&c, k->count); w16(&c, k->rows);
+        w32(&c, k->total_rows); wf64n(&c, &k->row[0][0], LINK_TRAJ_CHUNK_ROWS * 7);
+        break;
+    }
+    case LINK_LOG_REQUEST:
+        w32(&c, m->u.log_request.offset); w16(&c, m->u.log_request.chunks);
+        w16(&c, m->u.log_request.reserved);
+        break;
+    case LINK_LOG_CHUNK: {
+        const link_log_chunk *k = &m->u.log_chunk;
+        w32(&c, k->offset); w32(&c, k->size); w16(&c, k->n); w8(&c, k->flags); w8(&c, k->reserved);
+        memcpy(c.p, k->data, LINK_LOG_CHUNK_BYTES);
+        c.p += LINK_LOG_CHUNK_BYTES;
+        break;
+    }
     default: return LINK_ERR_ARGUMENT;
     }
     if ((size_t)(c.p - buf) != LINK_HEADER_SIZE + pl) return LINK_ERR_ARGUMENT;  /* never */
@@ -163,6 +183,23 @@ int link_decode(const uint8_t *buf, size_t len, link_msg *m)
     case LINK_IMU:
         rf64n(&c, m->u.imu.euler, 3); rf64n(&c, m->u.imu.rates, 3);
         break;
+    case LINK_TRAJ_CHUNK: {
+        link_traj_chunk *k = &m->u.traj;
+        k->upload = r16(&c); k->index = r16(&c); k->count = r16(&c); k->rows = r16(&c);
+        k->total_rows = r32(&c); rf64n(&c, &k->row[0][0], LINK_TRAJ_CHUNK_ROWS * 7);
+        break;
+    }
+    case LINK_LOG_REQUEST:
+        m->u.log_request.offset = r32(&c); m->u.log_request.chunks = r16(&c);
+        m->u.log_request.reserved = r16(&c);
+        break;
+    case LINK_LOG_CHUNK: {
+        link_log_chunk *k = &m->u.log_chunk;
+        k->offset = r32(&c); k->size = r32(&c); k->n = r16(&c); k->flags = r8(&c); k->reserved = r8(&c);
+        memcpy(k->data, c.r, LINK_LOG_CHUNK_BYTES);
+        c.r += LINK_LOG_CHUNK_BYTES;
+        break;
+    }
     default: return LINK_ERR_TYPE;
     }
     return LINK_OK;

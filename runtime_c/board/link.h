@@ -19,8 +19,12 @@
 #define LINK_VERSION 1
 #define LINK_HEADER_SIZE 18
 #define LINK_OVERHEAD 20                /* header and CRC */
-#define LINK_MAX_DATAGRAM 512
+#define LINK_MAX_DATAGRAM 1472              /* a 1500-byte Ethernet MTU less the IP and UDP headers */
 #define LINK_SHA_PREFIX 8               /* bytes: the first 16 hex digits of the params sha256 */
+#define LINK_TRAJ_CHUNK_ROWS 16         /* rows (t, q[6]) per TRAJ_CHUNK */
+#define LINK_TRAJ_MAX_ROWS 4096         /* rows of one uploaded trajectory (256 chunks) */
+#define LINK_LOG_CHUNK_BYTES 1024       /* bytes of the log per LOG_CHUNK */
+#define LINK_LOG_MAX_CHUNKS 64          /* LOG_CHUNKs one LOG_REQUEST may ask for */
 
 enum {
     LINK_OK = 0,
@@ -36,7 +40,7 @@ enum {
 
 typedef enum link_type {
     LINK_HELLO = 1, LINK_HEARTBEAT = 2, LINK_COMMAND = 3, LINK_ACK = 4, LINK_NACK = 5,
-    LINK_TELEMETRY = 6, LINK_IMU = 7
+    LINK_TELEMETRY = 6, LINK_IMU = 7, LINK_TRAJ_CHUNK = 8, LINK_LOG_REQUEST = 9, LINK_LOG_CHUNK = 10
 } link_type;
 
 /* COMMAND codes */
@@ -49,7 +53,7 @@ typedef enum link_cmd {
 typedef enum link_reason {
     LINK_R_OK = 0, LINK_R_VERSION = 1, LINK_R_PARAMS = 2, LINK_R_NO_HELLO = 3,
     LINK_R_STATE = 4, LINK_R_ARGUMENT = 5, LINK_R_UNKNOWN = 6, LINK_R_STALE = 7,
-    LINK_R_NOT_AT_START = 8
+    LINK_R_NOT_AT_START = 8, LINK_R_NO_TRAJECTORY = 9, LINK_R_NO_LOG = 10
 } link_reason;
 
 /* the telemetry's link flags */
@@ -74,7 +78,8 @@ typedef struct link_heartbeat {       /* 20 bytes */
 
 typedef struct link_command {         /* 52 bytes */
     uint8_t cmd;                      /* link_cmd */
-    uint8_t arg;                      /* SCENARIO: 0 the program's --scenario, 1 step, 2 dancing */
+    uint8_t arg;                      /* SCENARIO: 0 the program's --scenario, 1 step, 2 dancing,
+                                         3 the uploaded trajectory */
     uint16_t reserved;
     double pose[6];                   /* POSE: x, y, z (m), phi, theta, psi (rad) */
 } link_command;
@@ -111,6 +116,30 @@ typedef struct link_imu {             /* 48 bytes */
     double rates[3];                  /* body rates (rad/s) */
 } link_imu;
 
+typedef struct link_traj_chunk {    /* 908 bytes */
+    uint16_t upload;                  /* the upload's id (chosen by the PC, new per upload) */
+    uint16_t index;                   /* this chunk, 0 .. count-1 (rows index*16 ..) */
+    uint16_t count;                   /* chunks of the upload */
+    uint16_t rows;                    /* rows in this chunk, 1 .. 16 (the rest is zero) */
+    uint32_t total_rows;              /* rows of the upload, 2 .. LINK_TRAJ_MAX_ROWS */
+    double row[LINK_TRAJ_CHUNK_ROWS][7];   /* t (s), x, y, z (m), phi, theta, psi (rad) */
+} link_traj_chunk;
+
+typedef struct link_log_request {    /* 8 bytes */
+    uint32_t offset;                  /* byte offset into the board's log CSV */
+    uint16_t chunks;                  /* LOG_CHUNKs wanted from there, 1 .. LINK_LOG_MAX_CHUNKS */
+    uint16_t reserved;
+} link_log_request;
+
+typedef struct link_log_chunk {      /* 1036 bytes */
+    uint32_t offset;                  /* of data[0] in the log */
+    uint32_t size;                    /* the log's bytes written so far */
+    uint16_t n;                       /* valid bytes in data (0: offset >= size) */
+    uint8_t flags;                    /* 1: the log is complete (the program has stopped logging) */
+    uint8_t reserved;
+    uint8_t data[LINK_LOG_CHUNK_BYTES];
+} link_log_chunk;
+
 typedef struct link_msg {
     uint8_t version, type;
     uint32_t seq;
@@ -122,6 +151,9 @@ typedef struct link_msg {
         link_ack ack;                 /* ACK and NACK */
         link_telemetry telemetry;
         link_imu imu;
+        link_traj_chunk traj;
+        link_log_request log_request;
+        link_log_chunk log_chunk;
     } u;
 } link_msg;
 

@@ -90,6 +90,7 @@ int link_board_open(link_board *l, const char *spec, int timeout_periods, int de
 
 void link_board_close(link_board *l)
 {
+    if (l && l->log_fh) { fclose(l->log_fh); l->log_fh = NULL; }
     if (l && l->fd >= 0) close(l->fd);
     if (l) l->fd = -1;
 }
@@ -98,11 +99,11 @@ static void send_to(link_board *l, const struct sockaddr_in *to, link_msg *m)
 {
     uint8_t buf[LINK_MAX_DATAGRAM];
     size_t len;
-    m->seq = ++l->tx_seq;
+    m->seq = __atomic_add_fetch(&l->tx_seq, 1, __ATOMIC_RELAXED);   /* the loop and the log thread */
     m->t_us = now_us();
     if (link_encode(m, buf, sizeof buf, &len) != LINK_OK
         || sendto(l->fd, buf, len, MSG_DONTWAIT, (const struct sockaddr *)to, sizeof *to) < 0)
-        l->tx_errors++;
+        __atomic_add_fetch(&l->tx_errors, 1, __ATOMIC_RELAXED);
 }
 
 static void answer(link_board *l, const struct sockaddr_in *to, uint32_t seq, uint8_t type,
@@ -171,9 +172,10 @@ static int execute(link_board *l, board_app *a, int64_t k, const link_msg *m)
         l->playing = NULL;
         return LINK_R_OK;
     case LINK_CMD_SCENARIO: {
-        if (c->arg > 2 || !l->scenarios[c->arg]) return LINK_R_ARGUMENT;
+        if (c->arg > 3 || (c->arg < 3 && !l->scenarios[c->arg])) return LINK_R_ARGUMENT;
+        if (c->arg == 3 && !l->traj_ready) return LINK_R_NO_TRAJECTORY;
         if (sv->state != SV_RUN) return LINK_R_STATE;
-        const scenario *sc = l->scenarios[c->arg];
+        const scenario *sc = c->arg == 3 ? &l->traj_sc : l->scenarios[c->arg];
         for (int i = 0; i < 6; ++i)
             if (fabs(l->q[i] - sc->xi0[i]) > 1e-3 || fabs(l->qd[i]) > 1e-3) return LINK_R_NOT_AT_START;
         l->playing = sc;
@@ -209,6 +211,102 @@ static int execute(link_board *l, board_app *a, int64_t k, const link_msg *m)
     }
 }
 
+/* A TRAJ_CHUNK: its reason (LINK_R_OK: stored; the last one also completes the upload). */
+static int traj_chunk(link_board *l, const link_traj_chunk *c)
+{
+    const uint32_t total = c->total_rows, per = LINK_TRAJ_CHUNK_ROWS;
+    if (total < 2 || total > LINK_TRAJ_MAX_ROWS || c->upload == 0) return LINK_R_ARGUMENT;
+    const uint32_t count = (total + per - 1) / per, first = (uint32_t)c->index * per;
+    if (c->count != count || c->index >= count) return LINK_R_ARGUMENT;
+    if (c->rows != (total - first < per ? total - first : per)) return LINK_R_ARGUMENT;
+    if (c->index == 0 && c->upload != l->traj_upload) {        /* a new upload replaces the buffer */
+        if (l->playing == &l->traj_sc) return LINK_R_STATE;
+        l->traj_upload = c->upload;
+        l->traj_count = (uint16_t)count;
+        l->traj_rows = total;
+        l->traj_received = 0;
+        l->traj_ready = 0;
+        memset(l->traj_have, 0, sizeof l->traj_have);
+    } else if (c->upload != l->traj_upload || count != l->traj_count || total != l->traj_rows) {
+        return LINK_R_STALE;                                    /* of another (older) upload */
+    }
+    for (uint32_t i = 0; i < c->rows; ++i)
+        if (!isfinite(c->row[i][0]) || !in_workspace(&c->row[i][1])) return LINK_R_ARGUMENT;
+    for (uint32_t i = 0; i < c->rows; ++i) {
+        l->traj_t[first + i] = c->row[i][0];
+        memcpy(&l->traj_q[(first + i) * 6], &c->row[i][1], 6 * sizeof(double));
+    }
+    if (!l->traj_have[c->index]) { l->traj_have[c->index] = 1; l->traj_received++; }
+    if (l->traj_received == l->traj_count && !l->traj_ready) {
+        char err[160];
+        if (scenario_from_rows(&l->traj_sc, "uploaded", STEWART_SAMPLE_TIME, (long)total, l->traj_t,
+                               l->traj_q, l->traj_qd, l->traj_qdd, err, sizeof err) != SCENARIO_OK) {
+            l->traj_upload = 0;                                 /* refused whole: upload again */
+            l->traj_count = 0;
+            return LINK_R_ARGUMENT;
+        }
+        l->traj_ready = 1;
+    }
+    return LINK_R_OK;
+}
+
+/* A LOG_REQUEST: handed to the log thread (link_board_serve_log) if the mailbox is free;
+ * else dropped (the PC asks again). Its answer is LOG_CHUNKs, or a NACK. */
+static void log_request(link_board *l, const link_msg *m, const struct sockaddr_in *from)
+{
+    const link_log_request *r = &m->u.log_request;
+    if (!l->log_path || !l->log_bytes) {
+        answer(l, from, m->seq, LINK_LOG_REQUEST, 0, LINK_R_NO_LOG);
+        return;
+    }
+    if (r->chunks < 1 || r->chunks > LINK_LOG_MAX_CHUNKS) {
+        answer(l, from, m->seq, LINK_LOG_REQUEST, 0, LINK_R_ARGUMENT);
+        return;
+    }
+    if (__atomic_load_n(&l->log_pending, __ATOMIC_ACQUIRE)) return;
+    l->log_offset = r->offset;
+    l->log_chunks = r->chunks;
+    l->log_peer = *from;
+    __atomic_store_n(&l->log_pending, 1, __ATOMIC_RELEASE);
+}
+
+void link_board_serve_log(link_board *l)
+{
+    if (!l || !__atomic_load_n(&l->log_pending, __ATOMIC_ACQUIRE)) return;
+    const uint32_t offset = l->log_offset;
+    const int chunks = l->log_chunks;
+    const struct sockaddr_in peer = l->log_peer;
+    __atomic_store_n(&l->log_pending, 0, __ATOMIC_RELEASE);
+    const uint64_t size64 = __atomic_load_n(l->log_bytes, __ATOMIC_ACQUIRE);
+    const uint32_t size = size64 > UINT32_MAX ? UINT32_MAX : (uint32_t)size64;
+    if (!l->log_fh) l->log_fh = fopen(l->log_path, "rb");
+    FILE *fh = l->log_fh;
+    static link_msg m;                   /* the log thread's only: not on its stack */
+    for (int i = 0; i < chunks; ++i) {
+        memset(&m, 0, sizeof m);
+        m.type = LINK_LOG_CHUNK;
+        link_log_chunk *c = &m.u.log_chunk;
+        c->offset = offset + (uint32_t)i * LINK_LOG_CHUNK_BYTES;
+        if (c->offset < offset) break;                      /* past 4 GiB */
+        c->size = size;
+        c->flags = __atomic_load_n(l->log_stopping, __ATOMIC_ACQUIRE) ? 1 : 0;
+        uint32_t n = c->offset < size ? size - c->offset : 0;
+        if (n > LINK_LOG_CHUNK_BYTES) n = LINK_LOG_CHUNK_BYTES;
+        if (n) {
+            if (!fh || fseek(fh, (long)c->offset, SEEK_SET) || fread(c->data, 1, n, fh) != n) {
+                if (fh) clearerr(fh);
+                memset(c->data, 0, sizeof c->data);
+                n = 0;
+                c->flags |= 2;                                 /* the file cannot be read */
+            }
+        }
+        c->n = (uint16_t)n;
+        send_to(l, &peer, &m);
+        __atomic_add_fetch(&l->log_served, 1, __ATOMIC_RELAXED);
+        if (n < LINK_LOG_CHUNK_BYTES) break;                  /* the end of what is on file */
+    }
+}
+
 static int same_peer(const link_board *l, const struct sockaddr_in *from)
 {
     return l->have_peer && l->peer.sin_addr.s_addr == from->sin_addr.s_addr
@@ -234,6 +332,7 @@ static void handle(link_board *l, board_app *a, int64_t k, const uint8_t *buf, s
         l->have_peer = 1;
         l->last_rx_seq = l->last_cmd_seq = m.seq;
         l->have_answer = 0;
+        l->traj_upload = 0;               /* the next chunk 0 starts a new upload (a kept one stays ready) */
         l->last_rx_period = k;
         l->rx_count++;
         a->link_used = 1;
@@ -269,6 +368,10 @@ static void handle(link_board *l, board_app *a, int64_t k, const uint8_t *buf, s
     } else if (m.type == LINK_IMU) {
         l->imu = m.u.imu;
         l->imu_period = k;
+    } else if (m.type == LINK_TRAJ_CHUNK) {
+        answer(l, from, m.seq, LINK_TRAJ_CHUNK, 0, traj_chunk(l, &m.u.traj));
+    } else if (m.type == LINK_LOG_REQUEST) {
+        log_request(l, &m, from);
     } else if (m.type == LINK_COMMAND) {
         if (l->have_answer && m.seq == l->last_cmd_seq) {       /* a duplicate: the same answer */
             answer(l, from, m.seq, LINK_COMMAND, l->answer.cmd, l->answer.reason);
@@ -355,13 +458,18 @@ int link_board_reference(void *ctx, int64_t k, double q[6], double qd[6], double
     if (l->mode == 1 && l->playing) {
         if (l->play_k0 < 0) l->play_k0 = k;
         const long i = (long)(k - l->play_k0);
-        double t;
-        if (i < l->playing->n && scenario_sample(l->playing, i, &t, l->q, l->qd, l->qdd) == SCENARIO_OK) {
+        double t, sq[6], sqd[6], sqdd[6];
+        if (i < l->playing->n && scenario_sample(l->playing, i, &t, sq, sqd, sqdd) == SCENARIO_OK
+            && (l->playing != &l->traj_sc || in_workspace(sq))) {  /* an upload: each sample checked */
+            memcpy(l->q, sq, sizeof l->q);
+            memcpy(l->qd, sqd, sizeof l->qd);
+            memcpy(l->qdd, sqdd, sizeof l->qdd);
             memcpy(q, l->q, sizeof l->q);
             memcpy(qd, l->qd, sizeof l->qd);
             memcpy(qdd, l->qdd, sizeof l->qdd);
             return 0;
         }
+        if (i < l->playing->n) l->traj_stopped++;       /* outside the limits: stop there */
         memcpy(l->target, l->q, sizeof l->target);     /* the end: rest at its last pose */
         l->mode = 0;
         l->playing = NULL;

@@ -9,6 +9,16 @@
  * pose setpoint through a critically damped second-order filter, or plays a
  * scenario. No function allocates or blocks; send errors are counted.
  *
+ * Trajectory upload: TRAJ_CHUNKs fill a fixed buffer (LINK_TRAJ_MAX_ROWS rows,
+ * each row checked as it arrives: finite, inside the legs' limits); once all
+ * chunks of the upload are in, the derivatives are computed (scenario_from_rows)
+ * and SCENARIO arg 3 plays it; each sample is checked again as it plays (a pose
+ * outside the limits stops it there).
+ *
+ * LOG fetch: a LOG_REQUEST is handed to the log thread through a one-slot
+ * mailbox (link_board_serve_log, called from board_log's hook): the file is
+ * read and the LOG_CHUNKs sent from that thread, never from the loop.
+ *
  * Liveness: after an accepted HELLO the link is used (board_app.link_used);
  * it is lost (link_ok = 0, the supervisor's link fault in RUN and HOLD: zero
  * duty) when no valid datagram has come from the peer for more than
@@ -51,6 +61,25 @@ typedef struct link_board {
     /* the IMU from the PC */
     link_imu imu;
     int64_t imu_period;
+    /* the uploaded trajectory */
+    uint16_t traj_upload, traj_count, traj_received;
+    uint32_t traj_rows;
+    int traj_ready;                       /* every chunk in, derivatives computed */
+    uint8_t traj_have[LINK_TRAJ_MAX_ROWS / LINK_TRAJ_CHUNK_ROWS];
+    uint32_t traj_stopped;                /* plays stopped at a pose outside the limits */
+    scenario traj_sc;
+    double traj_t[LINK_TRAJ_MAX_ROWS], traj_q[LINK_TRAJ_MAX_ROWS * 6];
+    double traj_qd[LINK_TRAJ_MAX_ROWS * 6], traj_qdd[LINK_TRAJ_MAX_ROWS * 6];
+    /* LOG fetch: the loop's request to the log thread (pending: 0 free, 1 handed over) */
+    const char *log_path;                 /* NULL: no log (LOG_REQUEST: NACK no-log) */
+    const volatile uint64_t *log_bytes;   /* the bytes the log thread has flushed */
+    const volatile int *log_stopping;
+    int log_pending;
+    uint32_t log_offset;
+    uint16_t log_chunks;
+    struct sockaddr_in log_peer;
+    void *log_fh;                         /* the log thread's read-only FILE */
+    uint32_t log_served;                  /* LOG_CHUNKs sent */
 } link_board;
 
 /* spec "PORT" (127.0.0.1) or "HOST:PORT"; err one line on failure. */
@@ -63,6 +92,8 @@ void link_board_publish(link_board *l, board_app *a, const rt_tick *tick, const 
                         const double q[6], const double qd[6], const double qdd[6],
                         const board_command *cmd);
 int link_board_reference(void *ctx, int64_t k, double q[6], double qd[6], double qdd[6]);
+/* From the log thread (board_log's hook): serve a pending LOG_REQUEST. */
+void link_board_serve_log(link_board *l);
 void link_board_close(link_board *l);
 
 #endif /* STEWART_BOARD_LINK_BOARD_H */

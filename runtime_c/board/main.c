@@ -243,6 +243,15 @@ static scenario builtin[2];     /* the link's SCENARIO 1 (step) and 2 (dancing) 
 static board_log blog;
 static metrics run_metrics;
 
+/* The log thread's hook: the supervisor's transitions printed, the link's LOG requests served. */
+typedef struct log_hook_ctx { board_report *rep; link_board *link; } log_hook_ctx;
+static void log_hook(void *arg)
+{
+    log_hook_ctx *h = arg;
+    board_report_transitions(h->rep);
+    if (h->link) link_board_serve_log(h->link);
+}
+
 int main(int argc, char **argv)
 {
     options o;
@@ -307,6 +316,9 @@ int main(int argc, char **argv)
         if (link_board_open(&lb, o.link, o.link_timeout, o.decimation, sc.xi0, o.rate, err, sizeof err))
             return usage_error("%s", err);
         lb.imu_from_link = o.link_imu;
+        lb.log_path = o.log;
+        lb.log_bytes = &blog.flushed_bytes;
+        lb.log_stopping = &blog.stop;
         lb.scenarios[0] = &sc;
         const char *names[2] = {"step", "dancing"};
         for (int i = 0; i < 2; ++i) {
@@ -354,7 +366,8 @@ int main(int argc, char **argv)
     } else {
         sv_apply(&app.sv, SV_EV_READY, 0, msg);
     }
-    if (board_log_start(&blog, board_report_transitions, &rep)) {
+    log_hook_ctx hook = {&rep, o.link ? &lb : NULL};
+    if (board_log_start(&blog, log_hook, &hook)) {
         fprintf(stderr, "stewart_board: warning: no log thread: the log is written at the end\n");
     }
     if (app.sv.state != SV_FAULT) {

@@ -312,11 +312,43 @@ int scenario_sample(const scenario *sc, long k, double *t, double q[6], double q
     return SCENARIO_OK;
 }
 
+int scenario_from_rows(scenario *sc, const char *name, double dt, long rows, double *t, double *q,
+                       double *qd, double *qdd, char *err, size_t size)
+{
+    if (!sc || !name || !t || !q || !qd || !qdd || !(dt > 0)) return SCENARIO_ERR_INPUT;
+    memset(sc, 0, sizeof *sc);
+    if (rows < 2) return fail(err, size, "%s: needs at least two rows, has %ld", name, rows);
+    for (long i = 0; i < rows; ++i) {
+        int finite = isfinite(t[i]);
+        for (int j = 0; j < 6; ++j) finite = finite && isfinite(q[i * 6 + j]);
+        if (!finite) return fail(err, size, "%s: row %ld is not finite", name, i + 1);
+        if (i > 0 && !(t[i] > t[i - 1]))
+            return fail(err, size, "%s: row %ld: t = %g s after %g s: the times must increase strictly",
+                        name, i + 1, t[i], t[i - 1]);
+    }
+    sc->kind = SCENARIO_CSV;
+    snprintf(sc->name, sizeof sc->name, "%s", name);
+    sc->dt = dt;
+    sc->rows = rows;
+    sc->t_file = t;
+    sc->q_file = q;
+    sc->qd_file = qd;
+    sc->qdd_file = qdd;
+    sc->borrowed = 1;
+    gradient(t, q, rows, qd);
+    gradient(t, qd, rows, qdd);
+    sc->n = (long)floor((t[rows - 1] - t[0]) / dt + 1e-9) + 1;
+    for (int j = 0; j < 6; ++j) { sc->xi0[j] = q[j]; sc->xi0[6 + j] = 0.0; }
+    return SCENARIO_OK;
+}
+
 void scenario_free(scenario *sc)
 {
     if (!sc) return;
-    free(sc->t_file);
-    free(sc->q_file);
+    if (!sc->borrowed) {
+        free(sc->t_file);
+        free(sc->q_file);
+    }
     sc->t_file = sc->q_file = sc->qd_file = sc->qdd_file = NULL;
     sc->rows = 0;
 }

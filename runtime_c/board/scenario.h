@@ -37,10 +37,19 @@ typedef struct scenario {
     /* CSV only: the file's rows, and the derivatives on its time grid */
     long rows;
     double *t_file, *q_file, *qd_file, *qdd_file;   /* rows, rows x 6 (row-major) */
+    int borrowed;         /* the rows are the caller's (scenario_from_rows): not freed */
 } scenario;
 
 /* "step", "dancing" or a CSV file; err gets one line on failure. */
 int scenario_load(scenario *sc, const char *name_or_path, double dt, char *err, size_t size);
+
+/* A CSV-kind scenario on the caller's buffers (no allocation): t (rows) and q
+ * (rows x 6) are the trajectory's rows, qd and qdd (rows x 6) receive their
+ * numpy.gradient derivatives. Checks: 2 <= rows, every value finite, t strictly
+ * increasing; the poses' workspace is the caller's (the board checks each row
+ * as it arrives and each sample as it plays). */
+int scenario_from_rows(scenario *sc, const char *name, double dt, long rows, double *t, double *q,
+                       double *qd, double *qdd, char *err, size_t size);
 
 /* Keep the first `duration` s (round(duration / dt) + 1 samples, at most all). */
 int scenario_truncate(scenario *sc, double duration, char *err, size_t size);

@@ -44,6 +44,17 @@ static void check_fields(const char *type, const link_msg *m)
         CHECK(t->ref[17] == -0.0625 * 17 && t->force[5] == 10.0 + 1.5 * 5 && t->duty[0] == -0.5);
     } else if (!strcmp(type, "IMU")) {
         CHECK(m->type == LINK_IMU && m->u.imu.euler[2] == 0.03 && m->u.imu.rates[1] == -0.2);
+    } else if (!strcmp(type, "TRAJ_CHUNK")) {
+        const link_traj_chunk *k = &m->u.traj;
+        CHECK(m->type == LINK_TRAJ_CHUNK && k->upload == 77 && k->index == 1 && k->count == 3);
+        CHECK(k->rows == 2 && k->total_rows == 34 && k->row[0][0] == 0.16 && k->row[0][6] == 0.01);
+        CHECK(k->row[1][3] == 0.325 && k->row[1][5] == -0.02 && k->row[15][6] == 0.0);
+    } else if (!strcmp(type, "LOG_REQUEST")) {
+        CHECK(m->type == LINK_LOG_REQUEST && m->u.log_request.offset == 4096 && m->u.log_request.chunks == 64);
+    } else if (!strcmp(type, "LOG_CHUNK")) {
+        const link_log_chunk *k = &m->u.log_chunk;
+        CHECK(m->type == LINK_LOG_CHUNK && k->offset == 1024 && k->size == 1030 && k->n == 6 && k->flags == 1);
+        CHECK(!memcmp(k->data, "0.01,1", 6) && k->data[6] == 0);
     } else {
         fprintf(stderr, "unknown vector type %s\n", type);
         ++failures;
@@ -55,7 +66,7 @@ int main(int argc, char **argv)
     if (argc != 2) { fprintf(stderr, "usage: test_link VECTORS.json\n"); return 2; }
     FILE *fh = fopen(argv[1], "rb");
     if (!fh) { perror(argv[1]); return 2; }
-    static char text[65536];
+    static char text[1 << 17];
     const size_t n = fread(text, 1, sizeof text - 1, fh);
     fclose(fh);
     text[n] = '\0';
@@ -99,7 +110,7 @@ int main(int argc, char **argv)
                 bytes[i] ^= (uint8_t)(1u << b);
             }
     }
-    CHECK(vectors == 7);
+    CHECK(vectors == 10);
     link_msg m;
     memset(&m, 0, sizeof m);
     m.type = 99;

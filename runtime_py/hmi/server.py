@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import inspect
 import json
 import sys
 import threading
@@ -37,7 +38,14 @@ def build_app(source):
         return JSONResponse(source.info)
 
     async def log(request):
-        return Response(source.log_csv(), media_type="text/csv", headers={
+        text = source.log_csv()
+        if inspect.isawaitable(text):
+            try:
+                text = await text
+            except Exception as exc:          # the link lost mid-fetch: say so, keep serving
+                return Response(f"the log could not be fetched: {exc}\n", status_code=502,
+                                media_type="text/plain")
+        return Response(text, media_type="text/csv", headers={
             "Content-Disposition": 'attachment; filename="timeseries.csv"'})
 
     async def command(request):
@@ -119,9 +127,9 @@ def make_source(args, params):
     from .source import SimSource, link_source, sil_board_source
     if args.board:
         return link_source(params, args.board)
-    if getattr(args, "sil_board", False):
-        return sil_board_source(params, args.generated)
-    return SimSource(params, args.generated)
+    if getattr(args, "sim", False):
+        return SimSource(params, args.generated)
+    return sil_board_source(params, args.generated)
 
 
 def main(args) -> int:

@@ -4,15 +4,16 @@
 it: :class:`SimSource`, the Python simulation in-process, stepped at 100 Hz by
 the asyncio loop (the generated plant, the sensor model of ``runtime_py.sim``,
 :class:`runtime_py.controller.PythonController`), behind a small supervisor
-with the board program's states (README, "The supervisor"), for ``--sil``;
+with the board program's states (README, "The supervisor"), for ``--sim``;
 and :class:`LinkSource`, the board program over the UDP link
-(``runtime_py.link``, docs/link.md), for ``--board HOST:PORT`` and
-``--sil-board`` (which starts the host build of ``stewart_board --io sim``).
+(``runtime_py.link``, docs/link.md), for ``--board HOST:PORT`` and ``--sil``
+(the default: it starts the host build of ``stewart_board --io sim``).
 
 Telemetry: one dict per sample, JSON-ready::
 
     {"type": "telemetry", "seq": int, "t": s (the source's clock),
-     "ts": ms since the epoch when the sample was sent (time.time() * 1e3),
+     "ts": ms since the epoch when the sample was sent (time.time() * 1e3; over
+           the link the board's send time, through the link's clock estimate),
      "state": "INIT|IDLE|HOMING|RUN|HOLD|FAULT", "fault": str|None,
      "status": controller status code, "q": (6,) true pose or null,
      "q_hat": (6,) estimate, "q_des": (6,) reference, "F": (6,) N,
@@ -71,7 +72,8 @@ class TelemetrySource(Protocol):
         ...
 
     def log_csv(self) -> str:
-        """The recorded samples as a ``timeseries.csv`` (runtime_py.output format)."""
+        """The recorded samples as a ``timeseries.csv`` (runtime_py.output format);
+        a source may return an awaitable of it (the board's log comes over the link)."""
         ...
 
 
@@ -473,11 +475,11 @@ class LinkSource(_Broadcast):
     docs/link.md): HELLO on :meth:`start`, each TELEMETRY as the module's
     telemetry dict (no true pose: ``q`` and ``e_l`` are null, ``e_t`` is the
     estimate's distance to the reference), the page's commands as COMMANDs (the
-    reply from the ACK/NACK). ``board_cmd``: a board program to start first
-    (the SIL board, :meth:`sil`) and to terminate on :meth:`close`.
-
-    Not over link version 1: trajectory upload (``TRAJ_CHUNK`` is reserved),
-    so ``upload`` and the ``uploaded`` scenario are refused."""
+    reply from the ACK/NACK; ``upload`` as TRAJ_CHUNKs, checked here first as
+    ``sim`` checks a CSV). The log download is the board's own log, fetched over
+    the link (LOG_REQUEST), or the telemetry received if the board keeps none.
+    ``board_cmd``: a board program to start first (the SIL board, :meth:`sil`)
+    and to terminate on :meth:`close`; ``workdir``: a folder removed then."""
 
     def __init__(self, params: Params, host: str, port: int, board_cmd: list[str] | None = None,
                  connect_timeout: float = 10.0, label: str | None = None):
@@ -492,6 +494,8 @@ class LinkSource(_Broadcast):
         self.link = None
         self.hello = None
         self.start_error = None
+        self.workdir: tempfile.TemporaryDirectory | None = None
+        self.uploaded = None               # the uploaded trajectory's Reference
         self.seq = 0
         self._subscribers: set[asyncio.Queue] = set()
         self._task: asyncio.Task | None = None
@@ -501,12 +505,19 @@ class LinkSource(_Broadcast):
 
     @classmethod
     def sil(cls, params: Params, exe: Path | str, timeout_periods: int = 20) -> "LinkSource":
-        """The SIL board: ``exe --io sim --link 127.0.0.1:PORT --link-timeout N`` on a free port."""
+        """The SIL board: ``exe --io sim --link 127.0.0.1:PORT --link-timeout N`` on a
+        free port, logging to a temporary folder. Without real-time priority on a
+        desktop (``--no-rt``) and with the deadline-miss fault off (``--miss-budget
+        -1``): a busy PC delays periods, which the status shows as misses."""
         port = _free_udp_port()
-        cmd = [str(exe), "--io", "sim", "--scenario", "step", "--no-rt", "--quiet",
-               "--link", f"127.0.0.1:{port}", "--link-timeout", str(timeout_periods)]
-        return cls(params, "127.0.0.1", port, board_cmd=cmd,
-                   label=f"SIL board (stewart_board --io sim) over the link at 127.0.0.1:{port}")
+        workdir = tempfile.TemporaryDirectory(prefix="stewart-sil-")
+        cmd = [str(exe), "--io", "sim", "--scenario", "step", "--no-rt", "--quiet", "--miss-budget", "-1",
+               "--link", f"127.0.0.1:{port}", "--link-timeout", str(timeout_periods),
+               "--log", str(Path(workdir.name) / "timeseries.csv")]
+        src = cls(params, "127.0.0.1", port, board_cmd=cmd,
+                  label=f"SIL board (stewart_board --io sim) over the link at 127.0.0.1:{port}")
+        src.workdir = workdir
+        return src
 
     # ---- the adapter's interface ---------------------------------------------
 
@@ -547,6 +558,9 @@ class LinkSource(_Broadcast):
                 self.proc.kill()
                 self.proc.communicate()
             self.proc = None
+        if self.workdir is not None:
+            self.workdir.cleanup()
+            self.workdir = None
 
 
 
@@ -578,8 +592,7 @@ class LinkSource(_Broadcast):
             elif kind == "scenario":
                 return await self._scenario(command.get("name"))
             elif kind == "upload":
-                return {"ok": False, "reason": "upload: trajectory upload is not available "
-                                               "over the link yet (docs/link.md, Future)"}
+                return await self._upload(command.get("name", "upload.csv"), command.get("csv", ""))
             else:
                 return {"ok": False, "reason": f"unknown command {kind!r}"}
         except LinkError as exc:
@@ -594,6 +607,33 @@ class LinkSource(_Broadcast):
             return f"{exc} (the board is in {last.state_name}{extra})"
         return str(exc)
 
+    async def _upload(self, name: str, text: str) -> dict:
+        """A trajectory CSV checked as ``sim`` checks it, then its rows (t, q) over
+        the link; the board differentiates q as for a 7-column CSV."""
+        from runtime_py import scenarios
+        from runtime_py.link import TRAJ_MAX_ROWS, LinkError
+        with tempfile.TemporaryDirectory() as tmp:
+            path = Path(tmp) / (Path(str(name)).name or "upload.csv")
+            path.write_text(str(text))
+            try:
+                ref = scenarios.load(str(path), self.dt, params=self.params)
+                rows = scenarios.read_rows(path, self.params)
+            except (scenarios.TrajectoryError, ValueError) as exc:
+                return {"ok": False, "reason": f"upload: {exc}"}
+        if len(rows) > TRAJ_MAX_ROWS:
+            return {"ok": False, "reason": f"upload: {len(rows)} rows; the link carries at most "
+                                           f"{TRAJ_MAX_ROWS} (resample the trajectory coarser)"}
+        self._cancel_scenario()
+        try:
+            chunks = await self.link.upload_trajectory(rows[:, :7])
+        except LinkError as exc:
+            return {"ok": False, "reason": f"upload: {self._why(exc)}"}
+        self.uploaded = ref
+        note = ("; its qd/qdd columns stay here: the board differentiates q"
+                if rows.shape[1] > 7 else "")
+        return {"ok": True, "reason": f"{ref.name}: {ref.t[-1]:.2f} s, {len(rows)} rows in "
+                                      f"{chunks} chunks{note}"}
+
     def _cancel_scenario(self):
         if self._scenario_task is not None:
             self._scenario_task.cancel()
@@ -604,9 +644,8 @@ class LinkSource(_Broadcast):
         there first and the SCENARIO once the reference rests there."""
         from runtime_py import scenarios
         from runtime_py.link import SCENARIOS, LinkError
-        if name == "uploaded":
-            return {"ok": False, "reason": "uploaded trajectories are not available over the "
-                                           "link yet (docs/link.md, Future)"}
+        if name == "uploaded" and self.uploaded is None:
+            return {"ok": False, "reason": "no trajectory uploaded"}
         if name not in SCENARIOS or name == "program":
             return {"ok": False, "reason": f"unknown scenario {name!r}"}
         self._cancel_scenario()
@@ -616,7 +655,10 @@ class LinkSource(_Broadcast):
         except LinkError as exc:
             if "not-at-start" not in str(exc):
                 return {"ok": False, "reason": self._why(exc)}
-        start = scenarios.load(name, self.dt, params=self.params).q_des[0]
+        # where the board's check looks: the start state (at rest at home for the
+        # paper's scenarios, which begin with a jump; a CSV's first pose)
+        start = (self.uploaded if name == "uploaded"
+                 else scenarios.load(name, self.dt, params=self.params)).xi0[:6]
         try:
             await self.link.pose(np.asarray(start, float).tolist())
         except LinkError as exc:
@@ -671,7 +713,15 @@ class LinkSource(_Broadcast):
                 "duty": duty if any(duty) else None,
                 "e_t": float(np.linalg.norm(est - ref[:12])), "e_l": None,
                 "misses": int(tm.misses), "work_ms": tm.latency_us / 1e3,
-                "link": self.link_quality(), "ts": time.time() * 1e3}
+                "link": self.link_quality(), "ts": self.sent_ms(tm)}
+
+    def sent_ms(self, tm) -> float:
+        """When the board sent ``tm``, in ms since the epoch on this machine's clock
+        (the link's clock estimate; the arrival time until it has one)."""
+        local_us = self.link.to_local_us(getattr(tm, "board_t_us", 0))
+        if local_us != local_us:
+            return time.time() * 1e3
+        return (local_us / 1e6 - time.monotonic() + time.time()) * 1e3
 
     async def _run(self) -> None:
         nan12 = np.full(12, np.nan)
@@ -681,7 +731,19 @@ class LinkSource(_Broadcast):
             self._log.append(np.r_[tm.t, nan12, tm.estimate, tm.y, tm.ref, tm.force])
             self._publish(msg)
 
-    def log_csv(self) -> str:
+    async def log_csv(self) -> str:
+        """The board's log (``stewart_board --log``) over the link; without one,
+        the telemetry received (:meth:`telemetry_csv`)."""
+        from runtime_py.link import LinkError
+        if self.link is not None:
+            try:
+                return (await self.link.fetch_log()).decode("utf-8", "replace")
+            except LinkError as exc:
+                if "no-log" not in str(exc):
+                    raise
+        return self.telemetry_csv()
+
+    def telemetry_csv(self) -> str:
         """The telemetry received so far as a ``timeseries.csv`` (``xi_*`` nan:
         the link carries no true state)."""
         from modelgen import __version__
@@ -704,11 +766,11 @@ def link_source(params: Params, address: str) -> LinkSource:
 
 
 def sil_board_source(params: Params, generated: Path | None = None) -> LinkSource:
-    """The source for ``--sil-board``: the host build of stewart_board (built
-    if needed) started with the sim backend, over the link."""
+    """The source for ``--sil``: the host build of stewart_board (built if
+    needed) started with the sim backend, over the link."""
     from runtime_py.c_controller import BuildError, build
     try:
         folder = build("host", generated)
     except BuildError as exc:
-        raise RuntimeError(f"--sil-board: cannot build stewart_board: {exc}") from None
+        raise RuntimeError(f"--sil: cannot build stewart_board: {exc}") from None
     return LinkSource.sil(params, folder / "board" / "stewart_board")

@@ -11,14 +11,16 @@ const $ = (id) => document.getElementById(id);
 
 const hmi = window.hmi = {
   info: null, last: null, connected: false, frames: 0, plotUpdates: 0,
-  drawnPose: null, latencies: [], arrivals: [], replies: [], states: [],
+  drawnPose: null, latencies: [], arrivalLatencies: [], frameMs: [], arrivals: [], replies: [],
+  states: [],
   stats() {
     const now = performance.now();
     const recent = this.arrivals.filter((a) => now - a < 1000);
-    const lat = [...this.latencies].sort((a, b) => a - b);
-    return { rate_hz: recent.length, latency_median_ms: lat.length ? lat[lat.length >> 1] : null,
-             latency_p95_ms: lat.length ? lat[Math.floor(lat.length * 0.95)] : null,
-             samples: lat.length, frames: this.frames, plotUpdates: this.plotUpdates };
+    const q = (xs, p) => { const s = [...xs].sort((a, b) => a - b); return s.length ? s[Math.floor(s.length * p)] : null; };
+    return { rate_hz: recent.length, latency_median_ms: q(this.latencies, 0.5),
+             latency_p95_ms: q(this.latencies, 0.95), samples: this.latencies.length,
+             arrival_median_ms: q(this.arrivalLatencies, 0.5), frame_median_ms: q(this.frameMs, 0.5),
+             frames: this.frames, plotUpdates: this.plotUpdates };
   },
 };
 
@@ -49,6 +51,8 @@ function connect() {
     if (msg.type === 'telemetry') {
       hmi.arrivals.push(performance.now());
       if (hmi.arrivals.length > 400) hmi.arrivals.splice(0, hmi.arrivals.length - 400);
+      hmi.arrivalLatencies.push(performance.timeOrigin + performance.now() - msg.ts);
+      if (hmi.arrivalLatencies.length > 1000) hmi.arrivalLatencies.splice(0, hmi.arrivalLatencies.length - 1000);
       pending.push(msg);
     } else if (msg.type === 'info') {
       setup(msg);
@@ -86,7 +90,9 @@ function plateMesh(points, material) {
 function setup3d(info) {
   const el = $('view3d');
   if (view.renderer) { el.removeChild(view.renderer.domElement); }
-  const renderer = new THREE.WebGLRenderer({ antialias: true });
+  // no MSAA: with software WebGL (no GPU) it made each frame ~3x dearer and the
+  // telemetry wait behind it (median latency 44 -> 15 ms here)
+  const renderer = new THREE.WebGLRenderer({ antialias: false });
   renderer.setPixelRatio(1);
   renderer.setSize(el.clientWidth, el.clientHeight);
   renderer.setClearColor(0xffffff);
@@ -241,6 +247,7 @@ function showStatus(m) {
 function frame() {
   requestAnimationFrame(frame);
   if (!pending.length || !buf) return;
+  const started = performance.now();
   const batch = pending;
   pending = [];
   for (const m of batch) {
@@ -260,10 +267,16 @@ function frame() {
   showStatus(last);
   $('legend3d').textContent = last.duty ? 'legs: duty, blue −1 … red +1'
     : `legs: force, blue ${range[0].toFixed(2)} N … red ${range[1].toFixed(2)} N; grey ghost: desired pose`;
-  const drawnAt = performance.timeOrigin + performance.now();
-  for (const m of batch) hmi.latencies.push(drawnAt - m.ts);
-  if (hmi.latencies.length > 1000) hmi.latencies.splice(0, hmi.latencies.length - 1000);
-  hmi.frames++;
+  // uPlot draws in a microtask queued by setData: this one runs after it (FIFO), so
+  // "drawn" is when the plots and the 3D view of this frame have been drawn
+  queueMicrotask(() => {
+    const drawnAt = performance.timeOrigin + performance.now();
+    for (const m of batch) hmi.latencies.push(drawnAt - m.ts);
+    if (hmi.latencies.length > 1000) hmi.latencies.splice(0, hmi.latencies.length - 1000);
+    hmi.frameMs.push(drawnAt - performance.timeOrigin - started);
+    if (hmi.frameMs.length > 200) hmi.frameMs.splice(0, hmi.frameMs.length - 200);
+    hmi.frames++;
+  });
 }
 
 // ---- controls -------------------------------------------------------------
