@@ -224,3 +224,34 @@ def test_link_source_on_the_sil_board(params, host_build):
     a = log["xi_hat"][np.searchsorted(log["t"], common)]
     b = received["xi_hat"][np.searchsorted(received["t"], common)]
     assert np.array_equal(a, b)
+
+
+def test_sil_board_ends_with_a_crashed_hmi(host_build):
+    """The HMI process dies without closing its source: its SIL board (which
+    FAULT does not end, with the link) gets SIGTERM from the kernel."""
+    import os
+    import subprocess
+    import sys
+    import time
+    code = ("import asyncio, os, warnings\n"
+            "warnings.simplefilter('ignore')\n"
+            "from modelgen.params import load_params\n"
+            "from runtime_py.hmi.source import sil_board_source\n"
+            "src = sil_board_source(load_params())\n"
+            "async def main():\n"
+            "    await src.start()\n"
+            "    print(src.proc.pid, flush=True)\n"
+            "    os._exit(1)\n"
+            "asyncio.run(main())\n")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+    pid = int(out.stdout.split()[0])
+    deadline = time.monotonic() + 5
+    while time.monotonic() < deadline:
+        try:
+            os.kill(pid, 0)
+        except ProcessLookupError:
+            break
+        time.sleep(0.05)
+    else:
+        os.kill(pid, 9)
+        pytest.fail(f"the SIL board {pid} outlived the HMI process")

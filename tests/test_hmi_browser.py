@@ -52,6 +52,13 @@ class Session:
         self.messages: list[tuple[str, str]] = []
 
     def __enter__(self):
+        try:
+            return self._enter()
+        except BaseException:
+            self.__exit__(None, None, None)
+            raise
+
+    def _enter(self):
         self.server.__enter__()
         self.pw = sync_api.sync_playwright().start()
         self.browser = self.pw.chromium.launch(executable_path=CHROMIUM, args=ARGS)
@@ -64,8 +71,10 @@ class Session:
         return self
 
     def __exit__(self, *exc):
-        self.browser.close()
-        self.pw.stop()
+        if getattr(self, "browser", None) is not None:
+            self.browser.close()
+        if getattr(self, "pw", None) is not None:
+            self.pw.stop()
         self.server.__exit__(*exc)
 
     def js(self, expr: str):

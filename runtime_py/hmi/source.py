@@ -463,6 +463,17 @@ def parse_address(address: str, default_host: str = "127.0.0.1") -> tuple[str, i
     return host or default_host, n
 
 
+def _die_with_parent() -> None:
+    """In the SIL board's child process (Linux): SIGTERM when the HMI process
+    ends, however it ends (with the link, FAULT does not end the board program)."""
+    import ctypes
+    import signal
+    try:
+        ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGTERM)     # PR_SET_PDEATHSIG
+    except (OSError, AttributeError):
+        pass
+
+
 def _free_udp_port() -> int:
     import socket
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
@@ -526,7 +537,8 @@ class LinkSource(_Broadcast):
         from runtime_py.link import BoardLink
         if self.board_cmd is not None:
             self.proc = subprocess.Popen(self.board_cmd, stdout=subprocess.DEVNULL,
-                                         stderr=subprocess.PIPE, text=True)
+                                         stderr=subprocess.PIPE, text=True,
+                                         preexec_fn=_die_with_parent)
         self.link = BoardLink(params_sha256=self.params.sha256)
         try:
             self.hello = await self.link.connect(self.host, self.port, timeout=self.connect_timeout)
