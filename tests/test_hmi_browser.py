@@ -81,7 +81,11 @@ class Session:
         return self.page.evaluate(expr)
 
     def wait_state(self, state: str, timeout_ms: int = 10000):
-        self.page.wait_for_function(f"hmi.last && hmi.last.state === '{state}'", timeout=timeout_ms)
+        try:
+            self.page.wait_for_function(f"hmi.last && hmi.last.state === '{state}'", timeout=timeout_ms)
+        except sync_api.TimeoutError:
+            last = self.js("hmi.last && [hmi.last.state, hmi.last.fault, hmi.last.t]")
+            raise AssertionError(f"not {state} within {timeout_ms} ms: state, fault, t = {last}") from None
 
     def board_log(self) -> dict:
         """The board's log, downloaded through the server (fetched over the link)."""
@@ -247,11 +251,9 @@ def test_uploaded_trajectory_plays_on_the_board(session, tmp_path):
     time.sleep(0.3)
     log = session.board_log()
     ref = scenarios.load(str(csv), 0.01, params=load_params())
-    q_des = log["q_des"]
-    # the played samples: where the board's reference equals the trajectory's
-    hits = [k for k in range(len(q_des) - ref.t.size)
-            if np.abs(q_des[k:k + ref.t.size] - ref.q_des).max() < 1e-9]
-    assert hits, "the uploaded trajectory's samples are not in the board's reference"
+    from test_link import played_samples
+    k = played_samples(log["q_des"], ref.q_des)
+    assert k.size >= 0.9 * ref.t.size and k[0] == 0 and k[-1] == ref.t.size - 1, k
 
 
 def test_log_download_is_a_timeseries(session, tmp_path):

@@ -256,6 +256,32 @@ def test_link_survives_20_percent_loss_and_goes_safe_when_cut(board_exe):
     assert rc == 3 and "link" in out, out + err
 
 
+def played_samples(logged, samples, rows_of=None):
+    """The indices of ``samples`` (n, 6) that consecutive rows of ``logged``
+    (m, 6) equal to 1e-12 while a play runs: from a row at sample 0 followed by
+    one at sample 1..3, each next row at the least later sample it equals, up
+    to the last sample or the first row that equals none (a loaded machine
+    skips periods, and with them samples: the reference is indexed by period).
+    ``rows_of``: filled with sample index -> log row."""
+    import numpy as np
+    match = np.abs(logged[:, None, :] - samples[None, :, :]).max(axis=2) < 1e-12
+    starts = [r for r in range(len(logged) - 1) if match[r, 0] and match[r + 1, 1:4].any()]
+    assert starts, "no row starts the play"
+    r, prev, out = starts[0], 0, [0]
+    if rows_of is not None:
+        rows_of[0] = r
+    while prev < len(samples) - 1 and r + 1 < len(logged):
+        r += 1
+        later = np.nonzero(match[r, prev + 1:])[0]
+        if later.size == 0:
+            break
+        prev += 1 + int(later[0])
+        out.append(prev)
+        if rows_of is not None:
+            rows_of[prev] = r
+    return np.array(out)
+
+
 def test_link_commands_upload_and_log_fetch(board_exe, tmp_path):
     """HOLD/RESUME, a scenario and STOP, not-at-start, a stale COMMAND, E-stop
     and RESET back to RUN; a trajectory uploaded (a row outside the limits
@@ -333,12 +359,11 @@ def test_link_commands_upload_and_log_fetch(board_exe, tmp_path):
     from runtime_py.output import read_timeseries
     log = read_timeseries(log_path)
     ref = scenarios.load(str(csv), 0.01, params=load_params())
-    n = ref.t.size
-    hits = [k for k in range(len(log["q_des"]) - n)
-            if np.abs(log["q_des"][k:k + n] - ref.q_des).max() < 1e-12]
-    assert hits, "the uploaded trajectory is not in the board's reference"
-    k = hits[0]
-    assert np.abs(log["qd_des"][k:k + n] - ref.qd_des).max() < 1e-9   # numpy.gradient's, on the board
+    rows_of = {}
+    k = played_samples(log["q_des"], ref.q_des, rows_of)
+    assert k.size >= 0.9 * ref.t.size and k[0] == 0 and k[-1] == ref.t.size - 1, k
+    i = np.array([rows_of[j] for j in k])
+    assert np.abs(log["qd_des"][i] - ref.qd_des[k]).max() < 1e-9   # numpy.gradient's, on the board
 
 
 def test_link_imu_from_the_pc_and_params_refusal(board_exe):

@@ -5,6 +5,7 @@ import * as THREE from 'three';
 import { OrbitControls } from 'three';
 
 const WINDOW_S = 10;             // seconds of history in the plots
+const THIN_S = 0.0199;           // s between the history's points (50 Hz)
 const AXES = ['x', 'y', 'z', 'φ', 'θ', 'ψ'];
 const LEG_COLOURS = ['#1f77b4', '#ff7f0e', '#2ca02c', '#d62728', '#9467bd', '#8c564b'];
 const $ = (id) => document.getElementById(id);
@@ -168,8 +169,10 @@ const plots = {};
 let buf = null;
 
 function series(labels, colours, dashed = []) {
-  return [{}, ...labels.map((l, i) => ({ label: l, stroke: colours[i], width: 1.2,
-                                         dash: dashed.includes(i) ? [4, 3] : undefined }))];
+  // references: the measured series' colour, half transparent (a dashed stroke
+  // costs several times a plain one in a software-rendered canvas)
+  return [{}, ...labels.map((l, i) => ({ label: l, width: 1,
+                                         stroke: dashed.includes(i) ? `${colours[i]}80` : colours[i] }))];
 }
 
 function makePlot(id, title, labels, colours, dashed, yLabel, log = false) {
@@ -196,6 +199,13 @@ function setupPlots() {
 }
 
 function pushSample(m) {
+  // the history at most every THIN_S: a sample that follows its predecessor by
+  // less replaces it (the newest sample is always drawn; older ones thin out)
+  const n = buf.t.length;
+  if (n >= 2 && buf.t[n - 1] - buf.t[n - 2] < THIN_S) {
+    buf.t.pop();
+    for (const key of ['pos', 'ang', 'err', 'force']) for (const a of buf[key]) a.pop();
+  }
   buf.t.push(m.t);
   for (let i = 0; i < 3; i++) {
     const off = i === 2 ? hmi.info.home[2] : 0;      // z about the home height
