@@ -1,9 +1,10 @@
 """Command line: ``python -m runtime_py sim step|dancing|FILE.csv``, ``replay LOG``,
-``analyze``, ``bench``, ``bench-c``, ``study faults|mismatch``, and the board
-program's ``board-sil`` and ``board-bench``.
+``analyze``, ``bench``, ``bench-c``, ``study faults|mismatch``, ``mc``, and the
+board program's ``board-sil`` and ``board-bench``.
 
-Exit codes: 0 success, 1 ``replay`` failed its tolerance, 2 bad input
-(parameter file, folder, log, option), 3 the simulation stopped.
+Exit codes: 0 success, 1 ``replay`` failed its tolerance (``mc consistency``:
+outside its bands), 2 bad input (parameter file, folder, log, option), 3 the
+simulation stopped (``mc``: a run raised), 130 ``mc`` interrupted.
 """
 from __future__ import annotations
 
@@ -507,12 +508,14 @@ def _add_board_parsers(sub):
     return bs, bb
 
 
-def _add_fault_options(s) -> None:
+def _add_fault_options(s, plant: bool = True) -> None:
     """``sim``'s options of issue 9: faults and a plant of other parameters."""
     from .faults import help_text
     s.add_argument("--fault", action="append", default=[], metavar="SPEC",
                    help="inject a fault (repeatable): NAME[,t=S][,d=S][,leg=1-6][,channel=CH]"
                         "[,value=X]; " + help_text())
+    if not plant:
+        return
     s.add_argument("--plant-params", type=Path, default=None, metavar="FILE",
                    help="the true platform generated from this parameter file (the controller "
                         "keeps --params/--generated)")
@@ -529,6 +532,82 @@ def _add_study_parser(sub):
                     help="only the first S seconds of the scenario")
     st.add_argument("--seed", type=int, default=0, help="sensor noise seed (default 0)")
     return st
+
+
+# ---- issue 13, section 3: Monte Carlo studies (runtime_py/studies) --------------
+def cmd_mc(args) -> int:
+    """``mc SCENARIO|consistency --runs N``: many runs, written as they end (studies.mc)."""
+    from .studies import mc
+    from .studies.store import StoreError
+    from .studies.variants import VaryError, check_varies, parse_vary
+
+    params = _params(args.params)
+    _compiled(params, args.generated)      # refuses code of other parameters; compiles it once
+    if args.controller == "c" and args.scenario == "consistency":
+        raise UsageError("mc consistency needs the filter's innovations, which only the Python "
+                         "controller exposes: use --controller python")
+    try:
+        varies = [parse_vary(v) for v in args.vary]
+        check_varies(varies, params)
+        study = mc.Study(args.scenario, args.runs, params, args.params, args.generated,
+                         args.out or paths.out_root() / f"mc-{Path(args.scenario).stem}",
+                         seed=args.seed, varies=varies, faults=args.fault,
+                         controller=args.controller, paper=args.paper, duration=args.duration,
+                         workers=args.workers or mc.default_workers(), dask=args.dask,
+                         plots=not args.no_plots, progress=sys.stderr.isatty())
+        _check_mc_run(study)
+        return mc.run_study(study)
+    except (VaryError, StoreError, mc.StudyInputError) as exc:
+        raise UsageError(str(exc)) from None
+    except mc.RunError as exc:
+        print(f"error: {exc}; the finished runs are kept (the same command resumes)",
+              file=sys.stderr)
+        return 3
+
+
+def _check_mc_run(study) -> None:
+    """The scenario, duration and faults, checked here rather than in every worker."""
+    from . import scenarios, study as robustness
+    from .studies.mc import StudyInputError
+
+    dt = study.params.sample_time
+    try:
+        ref = robustness.truncate(scenarios.load(study.reference_name, dt, params=study.params),
+                                  study.duration, dt)
+    except (scenarios.TrajectoryError, ValueError, OSError) as exc:
+        raise StudyInputError(str(exc)) from None
+    try:
+        from .faults import schedule
+        schedule(study.faults, ref.t.size, dt)
+    except ValueError as exc:
+        raise StudyInputError(f"--fault: {exc}") from None
+
+
+def _add_mc_parser(sub):
+    mcp = sub.add_parser("mc", help="Monte Carlo study: many runs with their own seeds, "
+                                    "perturbed plants and faults; or the EKF consistency study")
+    mcp.add_argument("scenario", help="step, dancing, a CSV file, or consistency (the EKF's "
+                                      "NEES and NIS on step)")
+    mcp.add_argument("--runs", type=positive_int, default=50, help="number of runs (default 50)")
+    mcp.add_argument("--vary", action="append", default=[], metavar="KEY=SPREAD",
+                     help="perturb the plant's parameter KEY (table.key of the parameter file) "
+                          "uniformly within +-SPREAD relative, per run (repeatable)")
+    _add_fault_options(mcp, plant=False)
+    where = mcp.add_mutually_exclusive_group()
+    where.add_argument("--workers", type=positive_int, default=None, metavar="K",
+                       help="local worker processes (default: the CPU count; 1: this process)")
+    where.add_argument("--dask", default=None, metavar="ADDRESS",
+                       help="run on the Dask scheduler at ADDRESS (e.g. tcp://host:8786)")
+    mcp.add_argument("--out", type=Path, default=None,
+                     help="the study's folder (default out/mc-<scenario>); the same command on "
+                          "it resumes the study")
+    mcp.add_argument("--seed", type=int, default=0, help="the study's seed (default 0)")
+    mcp.add_argument("--duration", type=float, default=None, metavar="S",
+                     help="only the first S seconds of the scenario")
+    mcp.add_argument("--controller", choices=("python", "c"), default="python")
+    mcp.add_argument("--paper", action="store_true", help="the paper's loop (as sim --paper)")
+    mcp.add_argument("--no-plots", action="store_true", help="write no histograms or plots")
+    return mcp
 
 
 # ---- issue 10, section 4: identifying a leg's drive from a bench log ---------
@@ -757,8 +836,9 @@ def build_parser() -> argparse.ArgumentParser:
     rp.add_argument("--out", type=Path, default=None,
                     help="output CSV (default replay-<target>.csv beside the log)")
     st = _add_study_parser(sub)
+    mcp = _add_mc_parser(sub)
     bs, bb = _add_board_parsers(sub)
-    for p in (s, b, an, bc, rp, st, lg, bs, bb):
+    for p in (s, b, an, bc, rp, st, lg, bs, bb, mcp):
         p.add_argument("--params", type=Path, default=None,
                        help="parameter file (default: the shipped one); generated/ must match it")
         p.add_argument("--generated", type=Path, default=paths.default_generated(),
@@ -774,7 +854,7 @@ def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     try:
         return {"sim": cmd_sim, "bench": cmd_bench, "analyze": cmd_analyze, "bench-c": cmd_bench_c,
-                "replay": cmd_replay, "study": cmd_study, "legs": cmd_legs,
+                "replay": cmd_replay, "study": cmd_study, "legs": cmd_legs, "mc": cmd_mc,
                 "board-sil": cmd_board_sil, "board-bench": cmd_board_bench,
                 **IDENTIFY_COMMANDS, **PC_COMMANDS}[args.command](args)
     except (ParameterError, UsageError) as exc:

@@ -151,7 +151,8 @@ class PythonController:
     """The controller on the generated functions of a backend (see the module
     docstring). ``step(y, q_des, qd_des, qdd_des)`` -> ``(status, F)`` with F
     (6,) in N (a buffer reused by the next call). ``estimate()`` (12,) xi_hat,
-    ``disturbance()`` (6,) d_hat, ``covariance()`` (18, 18), ``counters()``
+    ``disturbance()`` (6,) d_hat, ``covariance()`` (18, 18), ``innovation()``
+    the last update's NIS and its number of channels, ``counters()``
     (3, 12) accepted/rejected/gated per channel, ``reinitializations``.
 
     ``feedforward``: qdd_des in the law (None: on unless paper); ``saturate``:
@@ -216,6 +217,7 @@ class PythonController:
         self.governed = None              # the governor's pose (None: not started)
         self._servo_legs = np.zeros(6)    # accepted leg readings of this sample
         self._servo_use = np.zeros(6, dtype=bool)
+        self._innovation = (math.nan, 0)
 
     # ---- the parts of a step ----------------------------------------------
 
@@ -326,7 +328,8 @@ class PythonController:
         ekf.in_buf[5][:] = q.reshape(-1, order="F")
         ekf.in_buf[9][:] = phi.reshape(-1, order="F")
         ekf.call()
-        x_next, P_next, accepted, gated, _ = ekf.out_buf
+        x_next, P_next, accepted, gated, nis = ekf.out_buf
+        self._innovation = (float(nis[0]), int(np.count_nonzero(accepted > 0.5)))
         return (x_next.copy(), P_next.reshape((NE, NE), order="F").copy(), accepted > 0.5,
                 gated > 0.5)
 
@@ -365,6 +368,7 @@ class PythonController:
     def step(self, y, q_des, qd_des, qdd_des, xi_true=None):
         y = np.asarray(y, dtype=float)
         happened = set()
+        self._innovation = (math.nan, 0)            # unless the EKF update runs
         self.duty[:] = 0.0                          # unless the law succeeds
         if self.true_state:
             x = np.concatenate([xi_true, np.zeros(6)])
@@ -473,6 +477,14 @@ class PythonController:
 
     def covariance(self) -> np.ndarray:
         return self.P
+
+    def innovation(self) -> tuple[float, int]:
+        """(NIS, m) of the last step's EKF update: the sum over its m accepted
+        channels of nu_i^2 / s_i (the sequential update's innovations, which
+        equal the batch nu^T S^-1 nu of the update linearized at the
+        prediction); (nan, 0) if the step ran no update (a start from forward
+        kinematics, a lost estimate, the true state fed back)."""
+        return self._innovation
 
     def counters(self) -> np.ndarray:
         """(3, 12): per channel, samples accepted, rejected (non-finite or

@@ -385,7 +385,7 @@ class _CControllerLoop:
 
 def simulate(reference: Reference, params: Params, backend=None,
              options: SimOptions | None = None, model=None, plant=None,
-             faults=None) -> SimResult:
+             faults=None, probe=None) -> SimResult:
     """Run the closed loop over the reference's samples; see the module docstring.
 
     ``backend`` holds the controller's generated functions and constants;
@@ -395,7 +395,10 @@ def simulate(reference: Reference, params: Params, backend=None,
     and ``actuators(k, F)``, which change the measurement y (12,) the
     controller gets (``y_true`` (12,) is its noise-free value) and the forces
     F (6,) the plant gets at sample k, in place; the result records the
-    commanded F, before ``actuators``.
+    commanded F, before ``actuators``. ``probe``, if given, is called as
+    ``probe(k, controller)`` after the controller's step at sample k, with the
+    runtime's controller object (``PythonController`` or ``CController``), to
+    read what the result does not record (its covariance, its innovations).
     """
     opt = options or SimOptions()
     validate_options(opt)
@@ -463,6 +466,8 @@ def simulate(reference: Reference, params: Params, backend=None,
             if faults is not None:
                 faults.sensors(k, y, y_true)
             status, F = controller.step(k, y, xi, reference.t[k])
+            if probe is not None:
+                probe(k, controller.ctrl)
             if force_noise is None:
                 F_applied[:] = F
             else:
