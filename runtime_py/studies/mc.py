@@ -46,6 +46,8 @@ CONSISTENCY_SCENARIO = "step"
 METRICS = (("e_t_rms", "e_t RMS"), ("e_t_final", "e_t final"), ("e_l_rms", "e_l RMS"),
            ("e_l_final", "e_l final"), ("peak_force", "peak |F| N"))
 QUANTILES = (0.0, 0.05, 0.5, 0.95, 1.0)
+#: how long --dask waits for its scheduler, s
+DASK_CONNECT_TIMEOUT_S = 10.0
 
 
 class StudyInputError(ValueError):
@@ -259,7 +261,7 @@ def _execute_dask(specs, address: str, on_record) -> None:
         raise StudyInputError("--dask needs dask[distributed]: pip install -c constraints.txt "
                               "'dask[distributed]'") from None
     try:
-        client = Client(address, timeout="10s")
+        client = Client(address, timeout=DASK_CONNECT_TIMEOUT_S)
     except (OSError, TimeoutError, ValueError) as exc:
         raise StudyInputError(f"--dask {address}: cannot connect to a Dask scheduler there "
                               f"({exc})") from None
