@@ -22,7 +22,7 @@ VENV   := .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 
-.PHONY: fuzz-link run test bench board-bench hmi-latency generate check clean system-deps mutants identify-figures
+.PHONY: fuzz-link run test bench board-bench hmi-latency mc-bench generate check clean system-deps mutants identify-figures
 
 system-deps:
 	@./.ci/system-deps
@@ -49,6 +49,10 @@ bench: $(STAMP)
 # not part of `make test`: the README's identification figures (about a minute)
 identify-figures: $(STAMP)
 	$(PY) tests/identify_figures.py
+
+# not part of `make test`: `mc step --runs 200` on 1 and on 2 local workers (minutes)
+mc-bench: $(STAMP)
+	$(PY) -m runtime_py.studies.bench --runs 200
 
 # the board program's loop latency at 100 Hz and 1 kHz, with and without SCHED_FIFO
 board-bench: $(STAMP)

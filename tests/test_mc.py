@@ -26,11 +26,11 @@ BASE = ["mc", "step", "--duration", "1", "--no-plots", "--fault", FAULT]
 
 
 def records(folder: Path) -> dict[int, dict]:
-    """The runs of a study folder by index, without their wall times."""
+    """The runs of a study folder by index, without their wall and CPU times."""
     out = {}
     for line in (folder / "runs.jsonl").read_text().splitlines():
         r = json.loads(line)
-        r.pop("wall_s")
+        r.pop("wall_s"), r.pop("cpu_s")
         assert r["index"] not in out, f"run {r['index']} written twice"
         out[r["index"]] = r
     return out
@@ -253,3 +253,20 @@ def test_the_consistency_study_writes_its_report(tmp_path, capsys):
     assert len(figures["nees_mean_k"]) == 101
     assert {p.name for p in out.iterdir()} >= {"consistency.png", "histograms.png",
                                                 "summary.txt", "spec.json", "runs.jsonl"}
+
+
+def test_each_run_gets_its_own_variant_and_the_spec_records_the_spreads(params, tmp_path):
+    from runtime_py.studies import mc
+    from runtime_py.studies.variants import Vary
+
+    study = mc.Study("step", 3, params, None, REPO / "generated", tmp_path / "v",
+                     varies=[Vary("platform.mass", 0.2), Vary("legs.top_mass", 0.1)])
+    specs = mc.run_specs(study, [0, 1, 2])
+    mass = [dict(s.variant)["platform.mass"] / params.raw["platform"]["mass"] for s in specs]
+    top = [dict(s.variant)["legs.top_mass"] / params.raw["legs"]["top_mass"] for s in specs]
+    assert len(set(mass)) == 3 and all(0.8 <= m <= 1.2 for m in mass)
+    assert len(set(top)) == 3 and all(0.9 <= m <= 1.1 for m in top)
+    assert mc.run_specs(study, [1])[0] == specs[1]              # by index, not by order
+    spec = mc.study_spec(study)
+    assert spec["vary"] == [["platform.mass", 0.2], ["legs.top_mass", 0.1]]
+    assert spec["distribution"] == "uniform" and spec["params_sha256"] == params.sha256

@@ -166,11 +166,12 @@ def run_one(spec: RunSpec) -> dict:
     {key: value}, ``loop``, ``stopped`` (the stop message, None if it ran to
     the end), ``n_samples``, ``e_t_rms``, ``e_t_final``, ``e_l_rms``,
     ``e_l_final`` (the 2-norms of ``output.errors``), ``peak_force`` (N, the
-    largest |F| commanded), ``status_counts``, ``wall_s``, and for a
+    largest |F| commanded), ``status_counts``, ``wall_s`` and ``cpu_s`` (its
+    wall-clock and processor time, s: the only fields that vary), and for a
     consistency run the figures of ``consistency.run_record``."""
     from ..output import errors
 
-    t0 = time.perf_counter()
+    t0, cpu0 = time.perf_counter(), time.process_time()
     ctx = _context(spec)
     recorder = _Recorder(ctx.reference.t.size) if spec.consistency else None
     result, stopped = _simulate(spec, ctx, recorder)
@@ -189,6 +190,7 @@ def run_one(spec: RunSpec) -> dict:
             record.update(consistency.run_record(result, recorder.cov, recorder.nis,
                                                  recorder.dof))
     record["wall_s"] = time.perf_counter() - t0
+    record["cpu_s"] = time.process_time() - cpu0      # < wall_s when the CPU is shared
     return record
 
 
