@@ -270,3 +270,20 @@ def test_each_run_gets_its_own_variant_and_the_spec_records_the_spreads(params, 
     spec = mc.study_spec(study)
     assert spec["vary"] == [["platform.mass", 0.2], ["legs.top_mass", 0.1]]
     assert spec["distribution"] == "uniform" and spec["params_sha256"] == params.sha256
+
+
+def test_a_csv_scenario_is_named_by_its_contents(tmp_path, capsys):
+    path = tmp_path / "hover.csv"
+    rows = [f"{t:.2f},0,0,0.34,0,0,0" for t in np.arange(0, 0.5 + 1e-9, 0.01)]
+    path.write_text("t,x,y,z,phi,theta,psi\n" + "\n".join(rows) + "\n")
+    out = tmp_path / "csv"
+    assert main(["mc", str(path), "--runs", "2", "--workers", "1", "--no-plots",
+                 "--out", str(out)]) == 0
+    spec = json.loads((out / "spec.json").read_text())
+    assert spec["scenario"] == "hover.csv"
+    assert spec["scenario_sha256"] == __import__("hashlib").sha256(path.read_bytes()).hexdigest()
+    assert all(r["n_samples"] == 51 for r in records(out).values())
+    path.write_text(path.read_text().replace(",0.34,", ",0.35,"))     # another trajectory
+    capsys.readouterr()
+    code = main(["mc", str(path), "--runs", "2", "--workers", "1", "--out", str(out)])
+    assert_one_error(capsys, code, 2, "another spec", "scenario_sha256")
