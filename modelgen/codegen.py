@@ -37,6 +37,7 @@ from . import __version__
 from .control_design import lqr_gain, paper_ekf_tuning, physical_ekf_tuning
 from .model import NE, NLEG, NQ, NX, NY, PREFIX, Model, build_model
 from .params import Params
+from .plant import N_PLANT_PARAMETERS
 
 BASENAME = "stewart"
 GENERATED_FILES = ("manifest.json", "stewart.c", "stewart.h", "stewart_board_config.h",
@@ -71,7 +72,8 @@ _DOCS = {
     "measurement_jacobian": "measurement Jacobian dy/dxi",
     "fk_newton": "forward kinematics by Newton iterations from q0; converged flag, "
                  "iteration count, max leg-length residual (m)",
-    "plant_step": "state after one sample time under constant F (RK4 sub-steps)",
+    "plant_step": "state after one sample time under constant F (RK4 sub-steps around one "
+                  "forward-dynamics function)",
     "ekf_step": "one EKF cycle on x = (q, qd, d): prediction x- = A x + B a, "
                 "P- = Phi P Phi^T + Q, update one channel at a time (Joseph form), skipping "
                 "unusable channels and gating outliers",
@@ -84,6 +86,12 @@ _DOCS = {
     "pot_voltage": "potentiometer voltages of leg lengths s, V (noise-free, not quantized)",
     "duty_for_force": "the duty in [-1, 1] that makes each leg push F (N) at leg speed s_dot "
                       "and acceleration s_ddot: the drive model inverted, dead band compensated",
+    "plant_step_param": "plant_step of the platform whose physical parameters are theta "
+                        "(modelgen.plant.PLANT_PARAMETERS)",
+    "plant_step_driven_param": "plant_step_driven of the platform whose physical parameters "
+                               "are theta",
+    "measurement_param": "noise-free measurement y = (s, r, omega_p) of the platform whose "
+                         "physical parameters are theta",
 }
 
 
@@ -350,6 +358,7 @@ def render(params: Params, model: Model | None = None) -> dict[str, bytes]:
     ctx = _header_context(params)
     ctx.update(open="/*", cont=" *", close=" */", nq=NQ, nx=NX, ny=NY, nleg=NLEG,
                sample_time=_fmt(p.sample_time), plant_substeps=p.plant_substeps,
+               plant_parameters=N_PLANT_PARAMETERS,
                gravity=_fmt(p.gravity), min_length=_fmt(p.min_length),
                max_length=_fmt(p.max_length), min_force=_fmt(p.min_force),
                max_force=_fmt(p.max_force), fk_max_iterations=p.fk_max_iterations,

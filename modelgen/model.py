@@ -161,6 +161,114 @@ def channel_update_function(joseph: cs.Function) -> cs.Function:
 
 
 # --------------------------------------------------------------------------
+# the physics written once, for numbers (the platform's own model) and for
+# CasADi symbols (the parametric plant of modelgen.plant, whose parameters are
+# an input): the same operations in the same order either way
+
+def leg_energy_terms(b, qp, qpd, p, gvec):
+    """Kinetic and potential energy (J) of one leg: base joint b (3,), platform
+    joint qp (3,) and its velocity qpd (3,), gravity gvec (3,) m/s^2; ``p`` has
+    the leg's ``top_mass``, ``top_com_distance``, ``top_inertia``,
+    ``bottom_mass``, ``bottom_com_distance``, ``bottom_inertia`` (numbers or
+    symbols) and ``leg_energy``."""
+    leg = qp - b
+    s = cs.norm_2(leg)
+    sd = cs.dot(leg, qpd) / s                   # leg extension rate
+    # With n = leg/s, dn/dt = (qpd - n sd)/s and |dn/dt|^2 = (|qpd|^2 - sd^2)/s^2.
+    # Top COM velocity qpd - l_t dn/dt, bottom COM velocity l_b dn/dt, both parts
+    # spin at |dn/dt| about axes normal to the leg; collected in powers of 1/s:
+    #   T = m_t |qpd|^2 / 2 + a(s) (|qpd|^2 - sd^2) / 2,  a(s) = -2 m_t l_t / s + k / s^2
+    k_rot = p.top_mass * p.top_com_distance ** 2 + p.top_inertia + p.bottom_inertia
+    if p.leg_energy == "complete":
+        k_rot += p.bottom_mass * p.bottom_com_distance ** 2
+    a_s = -2.0 * p.top_mass * p.top_com_distance / s + k_rot / (s * s)
+    v2 = cs.dot(qpd, qpd)
+    t_leg = 0.5 * p.top_mass * v2 + 0.5 * a_s * (v2 - sd * sd)
+    n = leg / s
+    v_leg = -cs.dot(gvec, p.top_mass * (qp - p.top_com_distance * n)
+                    + p.bottom_mass * (b + p.bottom_com_distance * n))
+    return t_leg, v_leg
+
+
+def platform_energy_terms(q, qd, mass, com, inertia, gvec):
+    """Kinetic and potential energy (J) of the platform at q, qd (6,), and its
+    rotation R (3, 3): ``mass`` (kg), ``com`` (3,) its centre of mass in {P} (m),
+    ``inertia`` (3, 3) about it (kg m^2), gravity gvec (3,)."""
+    t, r = q[:3], q[3:]
+    R = rotation(r)
+    omega = cs.mtimes(R, body_angular_velocity(r, qd[3:]))     # in {B}
+    c_world = cs.mtimes(R, com)
+    v_com = qd[:3] + cs.cross(omega, c_world)
+    w_p = body_angular_velocity(r, qd[3:])
+    t_plat = 0.5 * mass * cs.dot(v_com, v_com) + 0.5 * cs.dot(w_p, cs.mtimes(inertia, w_p))
+    v_plat = -mass * cs.dot(gvec, t + c_world)
+    return t_plat, v_plat, R
+
+
+def driven_terms(qd_x, duty, M_x, h_x, J_x, s_x, jdot_qd, dp, s_min, s_max):
+    """The platform on driven legs (modelgen.drive), SX: from the rates qd_x (6,),
+    duties (6,), M, h, J at the state, leg lengths s_x (6,) and J-dot qd (6,),
+    the drive ``dp`` and the end stops s_min, s_max (m): q-ddot (6,), the legs'
+    forces on the platform (6,) N, end stops included, and the currents (6,) A."""
+    sd_x = cs.mtimes(J_x, qd_x)
+    cur = drv.motor_current(dp, duty, sd_x)
+    f_mot = dp.force_constant * cur
+    f_net = f_mot - drv.friction_force(dp, sd_x)
+    f_stop = drv.end_stop_force(dp, s_x, sd_x, s_min, s_max)
+    # M^-1 J^T and M^-1 (J^T F_stop - h) from one factorization of M
+    sol = _cholesky_solve_columns(M_x, cs.horzcat(J_x.T, cs.mtimes(J_x.T, f_stop) - h_x))
+    minv_jt, minv_b = sol[:, :NLEG], sol[:, NLEG]
+    m_r = dp.reflected_inertia
+    a_m = m_r * cs.mtimes(J_x, minv_jt)
+    rhs_f = f_net - m_r * (cs.mtimes(J_x, minv_b) + jdot_qd)
+    # k(F s_dot) F + a_m F = rhs_f: Newton from k at zero power. a_m is symmetric
+    # positive definite and dominates |d(k F)/dF| (modelgen.drive.check_dominance),
+    # so Newton's matrices are too: Cholesky
+    k0 = 0.5 * (1 / dp.efficiency_driving + dp.efficiency_backdriven)
+    F_x = _cholesky_solve(a_m + k0 * cs.SX.eye(NLEG), rhs_f)
+    for _ in range(drv.NEWTON_PASSES):
+        slope = drv.screw_force_slope(dp, F_x, sd_x)
+        resid = drv.efficiency_factor(dp, F_x, sd_x) * F_x + cs.mtimes(a_m, F_x) - rhs_f
+        F_x = F_x - _cholesky_solve(a_m + cs.diag(slope), resid)
+    qdd_x = cs.mtimes(minv_jt, F_x) + minv_b
+    return qdd_x, F_x + f_stop, cur
+
+
+def rk4_plant(qdd_of, inputs, h: float, substeps: int, name: str, c_name: str,
+              names) -> tuple[cs.Function, cs.Function]:
+    """The sample of a plant: ``substeps`` RK4 steps of h s of xi' = (qd,
+    qdd_of(xi, *inputs)), the inputs held. A step is MX calling the SX function
+    behind ``qdd_of`` four times (its code emitted once), repeated by fold (a
+    loop in C). ``inputs``: (name, rows) of the inputs after xi. Returns the
+    step and the sample function ``c_name``."""
+    x = cs.MX.sym("xi", NX)
+    args = [cs.MX.sym(n, rows) for n, rows in inputs]
+
+    def f(xv):
+        return cs.vertcat(xv[NQ:], qdd_of(xv, *args))
+    k1 = f(x)
+    k2 = f(x + h / 2 * k1)
+    k3 = f(x + h / 2 * k2)
+    k4 = f(x + h * k3)
+    step = cs.Function(name, [x] + args, [x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)])
+    if substeps > 1:
+        # the inputs are the same every sub-step
+        out = step.fold(substeps)(x, *[cs.repmat(a, 1, substeps) for a in args])[:, -1]
+    else:
+        out = step(x, *args)
+    return step, cs.Function(c_name, [x] + args, [out], names, ["xi_next"])
+
+
+def expand_sx(f: cs.Function, name: str) -> cs.Function:
+    """``f`` (MX, calls inlined) as one SX function with common subexpressions
+    shared: the same operations, each computed once (R(phi, theta, psi) once,
+    not once per kernel), so the same results to the bit."""
+    e = f.expand()
+    return cs.Function(name, e.sx_in(), e.call(e.sx_in()), f.name_in(), f.name_out(),
+                       {"cse": True})
+
+
+# --------------------------------------------------------------------------
 
 @dataclass
 class Model:
@@ -201,6 +309,11 @@ class Model:
     ``duty_for_force(F, s_dot, s_ddot) -> duty (6,)``: the drive inverted, the
     duty that makes each leg push F while moving at s_dot, s_ddot, in [-1, 1].
 
+    The parametric plant (``modelgen.plant``: the physical parameters an input
+    vector theta, ``modelgen.plant.plant_parameters``):
+    ``plant_step_param(xi, F, theta)``, ``plant_step_driven_param(xi, duty,
+    theta)``, ``measurement_param(xi, theta) -> y``.
+
     ``energy(q, qd) -> (kinetic, potential)`` (J) is for tests, not generated.
     """
 
@@ -225,6 +338,9 @@ class Model:
     plant_step_driven: cs.Function
     pot_voltage: cs.Function
     duty_for_force: cs.Function
+    plant_step_param: cs.Function
+    plant_step_driven_param: cs.Function
+    measurement_param: cs.Function
     energy: cs.Function
     kernels: dict
 
@@ -234,7 +350,8 @@ class Model:
                  "dynamics_terms", "measurement", "measurement_jacobian", "fk_newton",
                  "plant_step", "ekf_step", "fl_lqr_control",
                  "leg_accel_bias", "driven_dynamics", "plant_step_driven", "pot_voltage",
-                 "duty_for_force")
+                 "duty_for_force", "plant_step_param", "plant_step_driven_param",
+                 "measurement_param")
 
     def generated_functions(self) -> list[cs.Function]:
         return [getattr(self, name) for name in self.GENERATED]
@@ -252,22 +369,7 @@ def build_model(params: Params) -> Model:
     qp = cs.SX.sym("qp", 3)
     qpd = cs.SX.sym("qpd", 3)
     qpdd = cs.SX.sym("qpdd", 3)
-    leg = qp - b
-    s = cs.norm_2(leg)
-    sd = cs.dot(leg, qpd) / s                   # leg extension rate
-    # With n = leg/s, dn/dt = (qpd - n sd)/s and |dn/dt|^2 = (|qpd|^2 - sd^2)/s^2.
-    # Top COM velocity qpd - l_t dn/dt, bottom COM velocity l_b dn/dt, both parts
-    # spin at |dn/dt| about axes normal to the leg; collected in powers of 1/s:
-    #   T = m_t |qpd|^2 / 2 + a(s) (|qpd|^2 - sd^2) / 2,  a(s) = -2 m_t l_t / s + k / s^2
-    k_rot = p.top_mass * p.top_com_distance ** 2 + p.top_inertia + p.bottom_inertia
-    if p.leg_energy == "complete":
-        k_rot += p.bottom_mass * p.bottom_com_distance ** 2
-    a_s = -2.0 * p.top_mass * p.top_com_distance / s + k_rot / (s * s)
-    v2 = cs.dot(qpd, qpd)
-    t_leg = 0.5 * p.top_mass * v2 + 0.5 * a_s * (v2 - sd * sd)
-    n = leg / s
-    v_leg = -cs.dot(gvec, p.top_mass * (qp - p.top_com_distance * n)
-                    + p.bottom_mass * (b + p.bottom_com_distance * n))
+    t_leg, v_leg = leg_energy_terms(b, qp, qpd, p, gvec)
     mom = cs.gradient(t_leg, qpd)
     f_leg = (cs.jtimes(mom, cs.vertcat(qp, qpd), cs.vertcat(qpd, qpdd))
              - cs.gradient(t_leg, qp) + cs.gradient(v_leg, qp))
@@ -281,15 +383,9 @@ def build_model(params: Params) -> Model:
     q = cs.SX.sym("q", NQ)
     qd = cs.SX.sym("qd", NQ)
     qdd = cs.SX.sym("qdd", NQ)
-    t, r = q[:3], q[3:]
-    R = rotation(r)
-    omega = cs.mtimes(R, body_angular_velocity(r, qd[3:]))     # in {B}
-    c_world = cs.mtimes(R, _dm(p.platform_com))
-    v_com = qd[:3] + cs.cross(omega, c_world)
-    w_p = body_angular_velocity(r, qd[3:])
-    t_plat = 0.5 * p.platform_mass * cs.dot(v_com, v_com) \
-        + 0.5 * cs.dot(w_p, cs.mtimes(_dm(p.platform_inertia), w_p))
-    v_plat = -p.platform_mass * cs.dot(gvec, t + c_world)
+    t = q[:3]
+    t_plat, v_plat, R = platform_energy_terms(q, qd, p.platform_mass, _dm(p.platform_com),
+                                              _dm(p.platform_inertia), gvec)
     xi_sx = cs.vertcat(q, qd)
     tau_plat = (cs.jtimes(cs.gradient(t_plat, qd), xi_sx, cs.vertcat(qd, qdd))
                 - cs.gradient(t_plat, q) + cs.gradient(v_plat, q))
@@ -378,26 +474,11 @@ def build_model(params: Params) -> Model:
                                  dt_mx.call(dt_mx.sx_in()), ["q", "qd"], ["M", "h", "J"],
                                  {"cse": True})
 
-    # ---- plant step: RK4 under constant F ---------------------------------
-    h = p.sample_time / p.plant_substeps
-    xim = cs.MX.sym("xi", NX)
-
-    def f_ode(x):
-        return cs.vertcat(x[6:], forward_dynamics(x[:6], x[6:], Fm))
-
-    k1 = f_ode(xim)
-    k2 = f_ode(xim + h / 2 * k1)
-    k3 = f_ode(xim + h / 2 * k2)
-    k4 = f_ode(xim + h * k3)
-    rk4 = cs.Function("rk4_substep", [xim, Fm], [xim + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)])
-    x_acc = xim
-    substep = rk4.fold(p.plant_substeps) if p.plant_substeps > 1 else None
-    if substep is not None:
-        # fold repeats the sub-step as a loop in C; F is the same every sub-step
-        x_acc = substep(xim, cs.repmat(Fm, 1, p.plant_substeps))[:, -1]
-    else:
-        x_acc = rk4(xim, Fm)
-    plant_step = cs.Function(PREFIX + "plant_step", [xim, Fm], [x_acc], ["xi", "F"], ["xi_next"])
+    # ---- plant step: RK4 under constant F, around one SX forward dynamics --
+    fd_sx = expand_sx(forward_dynamics, "forward_dynamics_sx")
+    rk4, plant_step = rk4_plant(lambda x, F: fd_sx(x[:NQ], x[NQ:], F), [("F", NLEG)],
+                                p.sample_time / p.plant_substeps, p.plant_substeps,
+                                "rk4_substep", PREFIX + "plant_step", ["xi", "F"])
 
     # ---- the platform on driven legs (modelgen.drive) -----------------------
     dp = p.drive
@@ -412,49 +493,15 @@ def build_model(params: Params) -> Model:
     duty_s = cs.SX.sym("duty", NLEG)
     q_x, qd_x = xs[:NQ], xs[NQ:]
     M_x, h_x, J_x = dt_mx.call([q_x, qd_x])
-    s_x = leg_lengths(q_x)
-    sd_x = cs.mtimes(J_x, qd_x)
-    cur = drv.motor_current(dp, duty_s, sd_x)
-    f_mot = dp.force_constant * cur
-    f_net = f_mot - drv.friction_force(dp, sd_x)
-    f_stop = drv.end_stop_force(dp, s_x, sd_x, p.min_length, p.max_length)
-    # M^-1 J^T and M^-1 (J^T F_stop - h) from one factorization of M
-    sol = _cholesky_solve_columns(M_x, cs.horzcat(J_x.T, cs.mtimes(J_x.T, f_stop) - h_x))
-    minv_jt, minv_b = sol[:, :NLEG], sol[:, NLEG]
-    m_r = dp.reflected_inertia
-    a_m = m_r * cs.mtimes(J_x, minv_jt)
-    rhs_f = f_net - m_r * (cs.mtimes(J_x, minv_b) + leg_accel_bias(q_x, qd_x))
-    # k(F s_dot) F + a_m F = rhs_f: Newton from k at zero power. a_m is symmetric
-    # positive definite and dominates |d(k F)/dF| (modelgen.drive.check_dominance),
-    # so Newton's matrices are too: Cholesky
-    k0 = 0.5 * (1 / dp.efficiency_driving + dp.efficiency_backdriven)
-    F_x = _cholesky_solve(a_m + k0 * cs.SX.eye(NLEG), rhs_f)
-    for _ in range(drv.NEWTON_PASSES):
-        slope = drv.screw_force_slope(dp, F_x, sd_x)
-        resid = drv.efficiency_factor(dp, F_x, sd_x) * F_x + cs.mtimes(a_m, F_x) - rhs_f
-        F_x = F_x - _cholesky_solve(a_m + cs.diag(slope), resid)
-    qdd_x = cs.mtimes(minv_jt, F_x) + minv_b
+    qdd_x, F_legs, cur = driven_terms(qd_x, duty_s, M_x, h_x, J_x, leg_lengths(q_x),
+                                      leg_accel_bias(q_x, qd_x), dp, p.min_length, p.max_length)
     driven_dynamics = cs.Function(PREFIX + "driven_dynamics", [xs, duty_s],
-                                  [qdd_x, F_x + f_stop, cur], ["xi", "duty"],
+                                  [qdd_x, F_legs, cur], ["xi", "duty"],
                                   ["qdd", "F", "current"], {"cse": True})
-    hd = p.sample_time / dp.plant_substeps
-    xdm = cs.MX.sym("xi", NX)
-    dm = cs.MX.sym("duty", NLEG)
-
-    def f_driven(x):
-        return cs.vertcat(x[6:], driven_dynamics(x, dm)[0])
-
-    k1 = f_driven(xdm)
-    k2 = f_driven(xdm + hd / 2 * k1)
-    k3 = f_driven(xdm + hd / 2 * k2)
-    k4 = f_driven(xdm + hd * k3)
-    rk4d = cs.Function("rk4_substep_driven", [xdm, dm], [xdm + hd / 6 * (k1 + 2 * k2 + 2 * k3 + k4)])
-    if dp.plant_substeps > 1:
-        xd_acc = rk4d.fold(dp.plant_substeps)(xdm, cs.repmat(dm, 1, dp.plant_substeps))[:, -1]
-    else:
-        xd_acc = rk4d(xdm, dm)
-    plant_step_driven = cs.Function(PREFIX + "plant_step_driven", [xdm, dm], [xd_acc],
-                                    ["xi", "duty"], ["xi_next"])
+    rk4d, plant_step_driven = rk4_plant(lambda x, d: driven_dynamics(x, d)[0], [("duty", NLEG)],
+                                        p.sample_time / dp.plant_substeps, dp.plant_substeps,
+                                        "rk4_substep_driven", PREFIX + "plant_step_driven",
+                                        ["xi", "duty"])
     s_in = cs.SX.sym("s", NLEG)
     pot_voltage = cs.Function(PREFIX + "pot_voltage", [s_in], [drv.pot_voltage(dp, s_in)],
                               ["s"], ["v"], {"cse": True})
@@ -547,6 +594,7 @@ def build_model(params: Params) -> Model:
     energy = cs.Function("energy", [q, qd], [t_plat + t_legs, v_plat + v_legs],
                          ["q", "qd"], ["kinetic", "potential"])
 
+    from .plant import build_parametric_plant
     kernels = dict(leg_inverse_dynamics=leg_id, leg_mass=leg_mass, joint_kinematics=joint_kin,
                    assemble_generalized_force=assemble, assemble_mass_matrix=mass_assemble,
                    joint_positions=joint_pos, spd_solve=spd_solve, dense_solve=gen_solve,
@@ -562,4 +610,4 @@ def build_model(params: Params) -> Model:
                  fl_lqr_control=fl_lqr_control, leg_accel_bias=leg_accel_bias,
                  driven_dynamics=driven_dynamics, plant_step_driven=plant_step_driven,
                  pot_voltage=pot_voltage, duty_for_force=duty_for_force,
-                 energy=energy, kernels=kernels)
+                 **build_parametric_plant(p), energy=energy, kernels=kernels)

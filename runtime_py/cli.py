@@ -76,11 +76,12 @@ def _fault_schedule(args, ref, params):
         raise UsageError(f"--fault: {exc}") from None
 
 
-def _plant(args, ref, params, actuators: str = "ideal"):
+def _plant(args, ref, params, actuators: str = "ideal", compiled=None):
     """The truth of a run: None for the generated model of the controller's
     own parameters (the loop's default), a MuJoCo model (``--plant mujoco``),
     or the generated model of ``--plant-params`` (with ``--plant mujoco``: the
-    MuJoCo model of those parameters)."""
+    MuJoCo model of those parameters; with ``--loop c``: the parametric plant
+    of ``compiled`` with those parameters)."""
     if args.plant == "mujoco":
         truth = _params(args.plant_params) if args.plant_params is not None else params
         try:
@@ -90,6 +91,15 @@ def _plant(args, ref, params, actuators: str = "ideal"):
             raise UsageError(str(exc)) from None
     if args.plant_params is None:
         return None
+    if args.loop == "c":      # the parametric plant: nothing generated, nothing compiled
+        from .sim import ParametricPlant
+        try:
+            return ParametricPlant.from_params(compiled, _params(args.plant_params), ref.xi0,
+                                               params, str(args.plant_params),
+                                               driven=actuators == "p16")
+        except ValueError as exc:
+            raise UsageError(f"--plant-params {args.plant_params}: {exc} (--loop c perturbs "
+                             "the physical parameters only)") from None
     from .plants import mismatched_plant
     try:
         return mismatched_plant(_params(args.plant_params), str(args.plant_params), ref.xi0,
@@ -98,10 +108,26 @@ def _plant(args, ref, params, actuators: str = "ideal"):
         raise UsageError(f"--plant-params: {exc}") from None
 
 
+def _loop_options(args) -> str:
+    """The controller of the run; the options ``--loop c`` cannot have refused,
+    one line each (exit 2)."""
+    if args.loop == "python":
+        return args.controller or "python"
+    for given, why in ((args.controller == "python", "--controller python"),
+                       (args.backend == "casadi", "--backend casadi"),
+                       (args.plant == "mujoco", "--plant mujoco"),
+                       (args.fl_at_true_state, "--fl-at-true-state")):
+        if given:
+            raise UsageError(f"--loop c runs the C controller on the compiled generated plant: "
+                             f"{why} is for --loop python")
+    return "c"
+
+
 def cmd_sim(args) -> int:
     from . import scenarios
     from .output import format_metrics, metrics
     from .c_controller import BuildError
+    from .c_loop import CLoopError
     from .sim import CasadiBackend, CompiledBackend, SimOptions, SimulationError, simulate
     from modelgen.model import build_model
 
@@ -127,11 +153,14 @@ def cmd_sim(args) -> int:
     if actuators != "ideal" and args.plant != "generated":
         raise UsageError("--actuators p16 runs on the generated model (MuJoCo has no drive "
                          "model): --plant mujoco is for ideal legs")
+    controller = _loop_options(args)
     opts = SimOptions(paper=args.paper, seed=args.seed, noise_scale=noise_scale,
                       velocity_reference=args.velocity_reference,
                       fl_at_true_state=args.fl_at_true_state, progress=sys.stderr.isatty(),
-                      controller=args.controller, actuators=actuators, drive=args.drive)
-    faults, plant = _fault_schedule(args, ref, params), _plant(args, ref, params, actuators)
+                      controller=controller, actuators=actuators, drive=args.drive,
+                      loop=args.loop)
+    faults = _fault_schedule(args, ref, params)
+    plant = _plant(args, ref, params, actuators, compiled)
     try:
         result = simulate(ref, params, backend, opts, model=model, plant=plant, faults=faults)
     except SimulationError as exc:
@@ -144,7 +173,7 @@ def cmd_sim(args) -> int:
                   f"{exc.result.t[-1]:.2f} s) are in " + ", ".join(_rel(p) for p in written),
                   file=sys.stderr)
         return 3
-    except (ValueError, BuildError) as exc:
+    except (ValueError, BuildError, CLoopError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 3
     m = metrics(result, params)
@@ -719,9 +748,12 @@ def build_parser() -> argparse.ArgumentParser:
                    help="idealization: evaluate M, h, J of the linearization at the true state")
     s.add_argument("--backend", choices=("compiled", "casadi"), default="compiled",
                    help="generated C (default) or CasADi's virtual machine")
-    s.add_argument("--controller", choices=("python", "c"), default="python",
+    s.add_argument("--controller", choices=("python", "c"), default=None,
                    help="EKF and control law of the Python runtime (default) or of the C "
                         "runtime (runtime_c/, built with CMake, called through ctypes)")
+    s.add_argument("--loop", choices=("python", "c"), default="python",
+                   help="the loop in Python (default), or the whole run in one C call "
+                        "(runtime_c/sim/, with the C controller; the same results)")
     s.add_argument("--actuators", choices=("ideal", "p16"), default=None,
                    help="the legs: ideal force sources, or P16 actuators on L298N bridges "
                         "driven by duty (default: the parameter file's actuators.model)")

@@ -45,6 +45,8 @@ LOOP_FUNCTIONS = ("measurement", "ekf_step", "fl_lqr_control", "plant_step", "fk
 ACTUATORS = ("ideal", "p16")
 #: how the controller turns forces into duties on P16 legs (controller.DRIVE_STAGES)
 DRIVE_LAWS = ("static", "feedforward", "governed", "servo")
+#: where the loop runs: this module's Python loop, or one C call (runtime_py.c_loop)
+LOOPS = ("python", "c")
 
 
 class SimulationError(RuntimeError):
@@ -140,6 +142,9 @@ class SimOptions:
     #: potentiometers through the 12-bit ADC
     actuators: str = "ideal"
     drive: str = "servo"
+    #: "python": the loop of this module; "c": the whole run in one C call
+    #: (runtime_py.c_loop, libstewart_sim), with the C controller
+    loop: str = "python"
 
     @property
     def effective_noise_scale(self) -> float:
@@ -162,6 +167,10 @@ def validate_options(opt: SimOptions) -> None:
         raise ValueError(f"actuators must be one of {', '.join(ACTUATORS)}, not {opt.actuators!r}")
     if opt.drive not in DRIVE_LAWS:
         raise ValueError(f"drive must be one of {', '.join(DRIVE_LAWS)}, not {opt.drive!r}")
+    if opt.loop not in LOOPS:
+        raise ValueError(f"loop must be one of {', '.join(LOOPS)}, not {opt.loop!r}")
+    if opt.loop == "c" and opt.controller != "c":
+        raise ValueError("the C loop runs the C controller: loop='c' needs controller='c'")
     if opt.controller == "c":
         unsupported = [name for name, on in (("use_ekf=False", not opt.use_ekf),
                                              ("saturate=False", not opt.saturate),
@@ -315,6 +324,67 @@ class DrivenPlant(GeneratedPlant):
         self.state[:] = self._next
 
 
+class ParametricPlant:
+    """The platform of the physical parameters theta (``modelgen.plant``: the
+    generated ``plant_step_param``, ``plant_step_driven_param`` and
+    ``measurement_param``): a plant perturbed without generating or compiling
+    anything, the same in the Python loop and in the C loop (``loop="c"``).
+
+    ``theta`` (N_PLANT_PARAMETERS,) as ``modelgen.plant.plant_parameters``
+    gives it; ``driven``: on P16 legs (``step(duty)``), else ``step(F)``.
+    The leg limits ``min_length``, ``max_length`` are theta's. The interface of
+    :class:`GeneratedPlant`."""
+
+    def __init__(self, compiled, theta: np.ndarray, xi0: np.ndarray,
+                 name: str = "parametric model", driven: bool = False,
+                 params_sha256: str = ""):
+        from modelgen import plant as mp
+
+        self.theta = np.array(theta, dtype=float)
+        if self.theta.shape != (mp.N_PLANT_PARAMETERS,) or not np.all(np.isfinite(self.theta)):
+            raise ValueError(f"theta must be {mp.N_PLANT_PARAMETERS} finite numbers "
+                             "(modelgen.plant.plant_parameters)")
+        self.name, self.driven, self.params_sha256 = name, driven, params_sha256
+        fns = compiled.functions
+        self._meas = fns["measurement_param"]
+        self._step = fns["plant_step_driven_param" if driven else "plant_step_param"]
+        self.state = np.array(xi0, dtype=float)
+        self._u = np.zeros(6)
+        self._meas.bind_input(0, self.state)
+        self._meas.bind_input(1, self.theta)
+        self._step.bind_input(0, self.state)
+        self._step.bind_input(1, self._u)
+        self._step.bind_input(2, self.theta)
+        self._next = self._step.out_buf[0]
+        self.min_length = float(self.theta[mp.index("legs.min_length")])
+        self.max_length = float(self.theta[mp.index("legs.max_length")])
+
+    @classmethod
+    def from_params(cls, compiled, plant_params: Params, xi0: np.ndarray, generated_from: Params,
+                    source: str | None = None, driven: bool = False) -> "ParametricPlant":
+        """The platform of another parameter file; ValueError naming what else
+        than the physical parameters differs from ``generated_from`` (the
+        parameters ``compiled`` was generated from)."""
+        from modelgen import plant as mp
+
+        problems = mp.parametric_problems(plant_params, generated_from)
+        if problems:
+            raise ValueError("; ".join(problems))
+        from .plants import plant_name
+        name = plant_name(source or plant_params.source_name, plant_params) + ", parametric"
+        return cls(compiled, mp.plant_parameters(plant_params), xi0, name, driven,
+                   plant_params.sha256)
+
+    def measure(self) -> np.ndarray:
+        self._meas.call()
+        return self._meas.out_buf[0]
+
+    def step(self, u: np.ndarray) -> None:
+        self._u[:] = u
+        self._step.call()
+        self.state[:] = self._next
+
+
 def potentiometer_legs(s_true: np.ndarray, z: np.ndarray, constants: dict, scale: float) -> np.ndarray:
     """Leg lengths (6,) m as the board reads them: wiper voltage offset + gain s,
     plus noise z (6,) standard normals times STEWART_POT_NOISE_STD times ``scale``,
@@ -415,6 +485,13 @@ def simulate(reference: Reference, params: Params, backend=None,
     force_noise = (rng.standard_normal((n, 6)) * params.actuator_force_noise_std
                    if params.actuator_force_noise_std > 0 else None)
     quantum = params.leg_length_quantum
+    if opt.loop == "c":
+        if isinstance(backend, CasadiBackend):
+            raise ValueError("the C loop runs the compiled generated code, not CasADi's "
+                             "virtual machine")
+        from . import c_loop
+        return c_loop.run(reference, params, backend, opt, noise, force_noise, feedforward,
+                          plant, faults)
 
     driven = opt.actuators == "p16"
     if plant is None:

@@ -31,14 +31,16 @@ def test_fk_reports_failure(compiled, params):
         assert 1 <= iters[0] <= params.fk_max_iterations
 
 
-def test_plant_step_matches_fine_integration(compiled, params, rng):
-    """One sample under constant F against RK4 with 50 sub-steps in numpy."""
+def test_plant_step_is_rk4_on_forward_dynamics(compiled, params, rng):
+    """One sample under constant F against RK4 in numpy with the parameter
+    file's sub-steps on the compiled forward_dynamics (its accuracy against a
+    fine integration: tests/test_plant.py)."""
     q = random_pose(rng, params)
     qd = rng.normal(scale=0.3, size=6)
     F = compiled.fl_forces(q, qd, rng.normal(size=6))
     xi = np.concatenate([q, qd])
     x = xi.copy()
-    n = 50
+    n = params.plant_substeps
     h = params.sample_time / n
 
     def f(x):
@@ -46,7 +48,7 @@ def test_plant_step_matches_fine_integration(compiled, params, rng):
     for _ in range(n):
         k1 = f(x); k2 = f(x + h / 2 * k1); k3 = f(x + h / 2 * k2); k4 = f(x + h * k3)
         x = x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
-    np.testing.assert_allclose(compiled.plant_step(xi, F), x, rtol=0, atol=1e-10)
+    np.testing.assert_allclose(compiled.plant_step(xi, F), x, rtol=0, atol=1e-13)
 
 
 @pytest.mark.parametrize("paper", [False, True])
