@@ -45,6 +45,7 @@ bench: $(STAMP)
 	$(PY) -m modelgen bench
 	$(PY) -m runtime_py bench
 	$(PY) -m runtime_py bench-c
+	$(PY) -m runtime_py bench-loop
 
 # not part of `make test`: the README's identification figures (about a minute)
 identify-figures: $(STAMP)

@@ -27,6 +27,9 @@ SCHEMA_VERSION = 1
 LEG_ENERGY_MODELS = ("complete", "paper_b9")
 #: Two joints closer than this (m) are taken as coincident.
 JOINT_MIN_SEPARATION = 1e-6
+#: RK4 sub-steps per sample beyond this are refused (a run would crawl: the
+#: plant's cost grows with them, its accuracy no longer: README "The plant's sub-steps")
+MAX_PLANT_SUBSTEPS = 1000
 
 
 class ParameterError(ValueError):
@@ -208,7 +211,7 @@ class _Checker:
             self.fail(name, v, "must be >= 0")
         return v
 
-    def integer(self, section, key, *, minimum=1):
+    def integer(self, section, key, *, minimum=1, maximum=None):
         name = f"{section}.{key}"
         v = self.get(section, key)
         if v is _MISSING:
@@ -219,6 +222,9 @@ class _Checker:
         if v < minimum:
             self.fail(name, v, f"must be >= {minimum}")
             return minimum
+        if maximum is not None and v > maximum:
+            self.fail(name, v, f"must be <= {maximum}")
+            return maximum
         return v
 
     def array(self, section, key, shape):
@@ -360,9 +366,9 @@ def _drive(ck: "_Checker", table: dict) -> DriveParams:
         if key in table:
             values[key] = ck.number("actuators", key, positive=key in positive,
                                     nonneg=key in nonneg)
-    for key, minimum in (("plant_substeps", 1), ("adc_bits", 1)):
+    for key, maximum in (("plant_substeps", MAX_PLANT_SUBSTEPS), ("adc_bits", None)):
         if key in table:
-            values[key] = ck.integer("actuators", key, minimum=minimum)
+            values[key] = ck.integer("actuators", key, minimum=1, maximum=maximum)
     d = DriveParams(**values)
     if not 0 < d.efficiency_driving <= 1:
         ck.fail("actuators.efficiency_driving", d.efficiency_driving, "must be in (0, 1]")
@@ -512,7 +518,7 @@ def validate(doc: dict, source: str = "<memory>", sha256: str = "") -> Params:
 
     g = ck.number("environment", "gravity", nonneg=True)
     dt = ck.number("simulation", "sample_time", positive=True)
-    substeps = ck.integer("simulation", "plant_substeps")
+    substeps = ck.integer("simulation", "plant_substeps", maximum=MAX_PLANT_SUBSTEPS)
     home = ck.array("simulation", "home_pose", (6,))
 
     nw = ck.matrix("control", "state_weight", 12, definite="psd")

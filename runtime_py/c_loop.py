@@ -60,12 +60,17 @@ class CLoopError(RuntimeError):
 
 
 _LIBRARIES: dict[str, ctypes.CDLL] = {}
+_BUILT: dict[str, Path] = {}
 
 
 def library_path(generated: str | Path) -> Path:
-    """libstewart_sim.so of the host build of ``generated`` (built if needed)."""
+    """libstewart_sim.so of the host build of ``generated``: built (CMake, if
+    anything changed) on the first call in a process, then reused."""
     from .c_controller import build
-    return build("host", generated) / "sim" / "libstewart_sim.so"
+    key = str(Path(generated).resolve())
+    if key not in _BUILT:
+        _BUILT[key] = build("host", generated) / "sim" / "libstewart_sim.so"
+    return _BUILT[key]
 
 
 def load(path: str | Path) -> ctypes.CDLL:

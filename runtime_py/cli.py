@@ -191,6 +191,15 @@ def cmd_bench(args) -> int:
     return run_benchmark(params, _compiled(params, args.generated), repeats=args.repeats)
 
 
+def cmd_bench_loop(args) -> int:
+    from modelgen.model import build_model
+    from .bench_loop import run_benchmark
+
+    params = _params(args.params)
+    return run_benchmark(params, _compiled(params, args.generated), build_model(params),
+                         repeats=args.repeats)
+
+
 def cmd_bench_c(args) -> int:
     from modelgen.model import build_model
     from .bench_c import run_benchmark
@@ -775,6 +784,10 @@ def build_parser() -> argparse.ArgumentParser:
     lg.add_argument("scenario", help="step, dancing, or a CSV file")
     bc = sub.add_parser("bench-c", help="one control step of the C runtime: host time, "
                                         "instruction counts, myRIO estimate, ratio to Python")
+    bl = sub.add_parser("bench-loop", help="the plant's instructions per sample, its sub-steps' "
+                                           "accuracy, the C loop's real-time factor")
+    bl.add_argument("--repeats", type=positive_int, default=3,
+                    help="runs of the C loop (the Python loops: half as many; best is kept)")
     rp = sub.add_parser("replay", help="replay a timeseries.csv through the C controller")
     rp.add_argument("log", type=Path, help="a timeseries.csv written by `sim`")
     rp.add_argument("--paper", action="store_true",
@@ -790,7 +803,7 @@ def build_parser() -> argparse.ArgumentParser:
                     help="output CSV (default replay-<target>.csv beside the log)")
     st = _add_study_parser(sub)
     bs, bb = _add_board_parsers(sub)
-    for p in (s, b, an, bc, rp, st, lg, bs, bb):
+    for p in (s, b, an, bc, bl, rp, st, lg, bs, bb):
         p.add_argument("--params", type=Path, default=None,
                        help="parameter file (default: the shipped one); generated/ must match it")
         p.add_argument("--generated", type=Path, default=paths.default_generated(),
@@ -806,6 +819,7 @@ def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     try:
         return {"sim": cmd_sim, "bench": cmd_bench, "analyze": cmd_analyze, "bench-c": cmd_bench_c,
+                "bench-loop": cmd_bench_loop,
                 "replay": cmd_replay, "study": cmd_study, "legs": cmd_legs,
                 "board-sil": cmd_board_sil, "board-bench": cmd_board_bench,
                 **IDENTIFY_COMMANDS, **PC_COMMANDS}[args.command](args)

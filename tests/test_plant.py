@@ -192,3 +192,26 @@ def test_parametric_problems_name_the_settings_built_in(params):
     assert problems == ["simulation.plant_substeps = 3, the generated parametric plant's is 1",
                         "legs.energy = 'paper_b9', the generated parametric plant's is "
                         "'complete'"]
+
+
+@pytest.mark.parametrize("line, message", [
+    ("plant_substeps = 0", "simulation.plant_substeps = 0: must be >= 1"),
+    ("plant_substeps = 1.5", "simulation.plant_substeps = 1.5: must be an integer"),
+    ("plant_substeps = 5000", "simulation.plant_substeps = 5000: must be <= 1000"),
+    ("plant_substeps = 20                    # RK4 sub-steps per sample with the drive (0.5 ms)"
+     "|plant_substeps = 1001", "actuators.plant_substeps = 1001: must be <= 1000"),
+])
+def test_bad_substeps_are_one_error_line(line, message, tmp_path):
+    """`modelgen generate` names the key, the value and the rule, writes nothing."""
+    import subprocess
+    import sys
+    from pathlib import Path
+    text = (Path(__file__).resolve().parent.parent / "modelgen" / "default_params.toml").read_text()
+    old, new = line.split("|") if "|" in line else ("plant_substeps = 1\n", line + "\n")
+    assert old in text
+    (tmp_path / "p.toml").write_text(text.replace(old, new))
+    proc = subprocess.run([sys.executable, "-m", "modelgen", "generate", "--params", "p.toml",
+                           "--out", "gen"], cwd=tmp_path, capture_output=True, text=True)
+    assert proc.returncode == 2
+    assert proc.stderr.strip().splitlines() == [f"error: invalid parameters in p.toml: {message}"]
+    assert not (tmp_path / "gen").exists()
