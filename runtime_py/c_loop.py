@@ -127,13 +127,63 @@ def fault_table(faults) -> tuple[ctypes.Array | None, bool]:
     return table, any(f.name == "delay" for f in faults.faults)
 
 
+def _config(n: int, params, backend, opt, feedforward: bool, plant, faults) -> Config:
+    from .c_controller import DRIVE_STAGES, MODES
+
+    c = backend.constants
+    driven = opt.actuators == "p16"
+    return Config(n_samples=n, mode=MODES["paper" if opt.paper else "default"],
+                  feedforward=int(feedforward), drive=DRIVE_STAGES[opt.drive if driven else None],
+                  parametric=int(plant is not None),
+                  n_faults=len(faults.faults) if faults is not None else 0,
+                  leg_min=plant.min_length if plant else c["STEWART_MIN_LEG_LENGTH"],
+                  leg_max=plant.max_length if plant else c["STEWART_MAX_LEG_LENGTH"],
+                  leg_length_std=params.leg_length_std,
+                  leg_length_quantum=params.leg_length_quantum)
+
+
+def _inputs(reference, noise, force_noise, plant, faults) -> tuple[Inputs, list]:
+    """The Inputs of a run and the arrays and table it points into (keep them alive)."""
+    table, delayed = fault_table(faults)
+    arrays = [np.ascontiguousarray(reference.xi0, dtype=float),
+              *(_rows(a, 6) for a in (reference.q_des, reference.qd_des, reference.qdd_des)),
+              _rows(noise, 12), None if force_noise is None else _rows(force_noise, 6),
+              None if plant is None else np.ascontiguousarray(plant.theta, dtype=float)]
+    history = np.zeros((reference.t.size, 12)) if delayed else None
+    inputs = Inputs(*[_ptr(a) for a in arrays], table, _ptr(history))
+    return inputs, arrays + [table, history]
+
+
+def _outputs(n: int, driven: bool) -> tuple[Outputs, dict]:
+    """The Outputs of a run of n samples and its arrays by SimResult's names."""
+    arrays = {"xi": np.zeros((n, 12)), "xi_hat": np.zeros((n, 12)), "y": np.zeros((n, 12)),
+              "F": np.zeros((n, 6)), "duty": np.zeros((n, 6)) if driven else None,
+              "status": np.zeros(n, dtype=np.int32)}
+    out = Outputs(*[_ptr(arrays[k]) for k in ("xi", "xi_hat", "y", "F", "duty")],
+                  _ptr(arrays["status"], _pi))
+    return out, arrays
+
+
+def _call(lib, cfg: Config, inputs: Inputs, outputs: Outputs) -> float:
+    """stewart_sim_run in work memory of its own; its wall time (s)."""
+    size = _i32()
+    lib.stewart_sim_work_size(ctypes.byref(size))
+    work = np.zeros(-(-size.value // 8))          # doubles: aligned for double
+    t0 = time.perf_counter()
+    rc = lib.stewart_sim_run(ctypes.byref(cfg), ctypes.byref(inputs), ctypes.byref(outputs),
+                             work.ctypes.data, size.value)
+    wall = time.perf_counter() - t0
+    if rc != 0:
+        raise CLoopError(f"stewart_sim_run: status {rc}: {_STATUS.get(rc, 'unknown')}")
+    return wall
+
+
 def run(reference, params, backend, opt, noise: np.ndarray, force_noise: np.ndarray | None,
         feedforward: bool, plant=None, faults=None):
     """The run of ``sim.simulate`` with ``opt.loop == "c"`` (already validated;
     ``reference`` the law's, ``noise`` (N, 12) and ``force_noise`` (N, 6) or
     None drawn as the Python loop draws them): a ``SimResult``, or
     ``SimulationError`` with the result up to the stop."""
-    from .c_controller import DRIVE_STAGES, MODES
     from .compiled import ProvenanceError
     from .controller import loop_constants
     from .sim import ParametricPlant, SimResult, SimulationError, _head
@@ -150,49 +200,20 @@ def run(reference, params, backend, opt, noise: np.ndarray, force_noise: np.ndar
         raise ProvenanceError(f"libstewart_sim was generated from parameters sha256 "
                               f"{params_sha256(lib)[:12]}, not {params.sha256[:12]}: rebuild it")
     n = reference.t.size
-    c = backend.constants
-    cfg = Config(n_samples=n, mode=MODES["paper" if opt.paper else "default"],
-                 feedforward=int(feedforward), drive=DRIVE_STAGES[opt.drive if driven else None],
-                 parametric=int(plant is not None),
-                 leg_min=plant.min_length if plant else c["STEWART_MIN_LEG_LENGTH"],
-                 leg_max=plant.max_length if plant else c["STEWART_MAX_LEG_LENGTH"],
-                 leg_length_std=params.leg_length_std,
-                 leg_length_quantum=params.leg_length_quantum)
-    table, delayed = fault_table(faults)
-    cfg.n_faults = len(faults.faults) if faults is not None else 0
-    xi0 = np.ascontiguousarray(reference.xi0, dtype=float)
-    q, qd, qdd = (_rows(a, 6) for a in (reference.q_des, reference.qd_des, reference.qdd_des))
-    noise = _rows(noise, 12)
-    force_noise = None if force_noise is None else _rows(force_noise, 6)
-    theta = None if plant is None else np.ascontiguousarray(plant.theta, dtype=float)
-    history = np.zeros((n, 12)) if delayed else None
-    inputs = Inputs(_ptr(xi0), _ptr(q), _ptr(qd), _ptr(qdd), _ptr(noise), _ptr(force_noise),
-                    _ptr(theta), table, _ptr(history))
-    xi, xi_hat, y = (np.zeros((n, 12)) for _ in range(3))
-    forces = np.zeros((n, 6))
-    duty = np.zeros((n, 6)) if driven else None
-    status = np.zeros(n, dtype=np.int32)
-    outputs = Outputs(_ptr(xi), _ptr(xi_hat), _ptr(y), _ptr(forces), _ptr(duty),
-                      _ptr(status, _pi))
-    size = _i32()
-    lib.stewart_sim_work_size(ctypes.byref(size))
-    work = np.zeros(-(-size.value // 8))
-    t0 = time.perf_counter()
-    rc = lib.stewart_sim_run(ctypes.byref(cfg), ctypes.byref(inputs), ctypes.byref(outputs),
-                             work.ctypes.data, size.value)
-    wall = time.perf_counter() - t0
-    if rc != 0:
-        raise CLoopError(f"stewart_sim_run: status {rc}: {_STATUS.get(rc, 'unknown')}")
+    cfg = _config(n, params, backend, opt, feedforward, plant, faults)
+    inputs, _keep = _inputs(reference, noise, force_noise, plant, faults)
+    outputs, a = _outputs(n, driven)
+    wall = _call(lib, cfg, inputs, outputs)
     rows = outputs.samples
     ref = reference if rows == n else _head(reference, rows)
     name = plant.name if plant is not None else (
         "generated model, P16 legs" if driven else "generated model")
-    result = SimResult(ref, opt, ref.t, xi[:rows], xi_hat[:rows], y[:rows], forces[:rows], wall,
-                       backend.name + ", C controller, C loop",
+    result = SimResult(ref, opt, ref.t, a["xi"][:rows], a["xi_hat"][:rows], a["y"][:rows],
+                       a["F"][:rows], wall, backend.name + ", C controller, C loop",
                        loop_constants(backend.constants, opt.paper)[0].name, None,
-                       status[:rows], name, tuple(getattr(faults, "specs", ())),
+                       a["status"][:rows], name, tuple(getattr(faults, "specs", ())),
                        plant.params_sha256 if plant is not None else backend.params_sha256,
-                       None if duty is None else duty[:rows])
+                       None if a["duty"] is None else a["duty"][:rows])
     if outputs.stop == STOP_LEG_LIMIT:
         k, i = outputs.stop_sample, outputs.stop_leg
         raise SimulationError(

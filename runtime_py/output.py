@@ -135,7 +135,6 @@ def metrics(result, params) -> dict:
         "seed": result.options.seed,
         "backend": result.backend,
         "controller": result.options.controller,
-        "loop": getattr(result.options, "loop", "python"),
         "ekf_tuning": result.tuning,
         "feedforward": bool((not result.options.paper) if result.options.feedforward is None
                             else result.options.feedforward),

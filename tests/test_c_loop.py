@@ -77,12 +77,17 @@ CASES = {
     "step, paper mode, stops": ("step", 4.0, dict(paper=True), (), None),
     "dancing, parametric, zero velocity reference": (
         "dancing", 4.0, dict(velocity_reference="zero", noise_scale=0.5), (), "ideal"),
+    "step, force noise, quantized encoders": ("step", 3.0, dict(), ("noise-scale,value=3",),
+                                              "noisy"),
 }
 
 
 @pytest.mark.parametrize("case", CASES)
 def test_c_loop_equals_the_python_loop(case, params, compiled):
     name, seconds, options, specs, plant = CASES[case]
+    if plant == "noisy":    # settings of the loop, not of the generated code: the same hash
+        params, plant = params.replace(actuator_force_noise_std=0.05, leg_length_quantum=1e-5,
+                                       sha256=params.sha256), None
     ref = _reference(params, name, seconds)
     backend = CompiledBackend(compiled)
     make = None if plant is None else _heavier(compiled, params, driven=plant == "driven")
@@ -191,9 +196,9 @@ def test_sim_loop_c_writes_the_python_loops_metrics(tmp_path, compiled):
                    plant=ParametricPlant.from_params(compiled, heavy, ref.xi0, params, str(plant)),
                    faults=schedule(["imu-dropout,t=5,d=1"], ref.t.size, params.sample_time))
     py = json.loads(json.dumps(metrics(res, params)))
-    assert c["loop"] == "c" and py["loop"] == "python" and c["plant"] == py["plant"]
+    assert c["backend"].endswith("C loop") and c["plant"] == py["plant"]
     assert c["plant_params_sha256"] == heavy.sha256 and c["faults"] == ["imu-dropout,t=5,d=1"]
-    for key in ("sim_wall_s", "realtime_factor", "backend", "loop"):
+    for key in ("sim_wall_s", "realtime_factor", "backend"):
         c.pop(key), py.pop(key)
     assert _close(c, py), (c, py)
     a = np.loadtxt(out / "timeseries.csv", delimiter=",", skiprows=2)
