@@ -18,6 +18,7 @@ from .control_design import lqr_gain, physical_ekf_tuning
 from .cc import CFLAGS, compiler
 from .model import build_model
 from .params import Params
+from .plant import plant_parameters
 
 
 def _sample_inputs(model, params: Params) -> dict[str, list[np.ndarray]]:
@@ -47,7 +48,11 @@ def _sample_inputs(model, params: Params) -> dict[str, list[np.ndarray]]:
             "driven_dynamics": [np.concatenate([q, 0.05 * qd]), np.full(6, 0.4)],
             "plant_step_driven": [np.concatenate([q, 0.05 * qd]), np.full(6, 0.4)],
             "pot_voltage": [s],
-            "duty_for_force": [F, np.full(6, 0.01), np.full(6, 0.2)]}
+            "duty_for_force": [F, np.full(6, 0.01), np.full(6, 0.2)],
+            "plant_step_param": [xi, F, plant_parameters(params)],
+            "plant_step_driven_param": [np.concatenate([q, 0.05 * qd]), np.full(6, 0.4),
+                                        plant_parameters(params)],
+            "measurement_param": [xi, plant_parameters(params)]}
 
 
 def run_benchmark(params: Params, repeats: int = 5) -> int:

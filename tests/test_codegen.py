@@ -51,6 +51,12 @@ def test_compiled_equals_symbolic(compiled, model, params, rng):
                  "pot_voltage": [np.array(model.leg_lengths(q)).ravel()],
                  "duty_for_force": [F, rng.normal(scale=0.02, size=6),
                                     rng.normal(scale=0.5, size=6)]}
+        from modelgen.plant import plant_parameters
+        theta = plant_parameters(params)
+        theta = theta * (1 + 0.02 * rng.normal(size=theta.size)) + 1e-3 * rng.normal(size=theta.size)
+        cases.update({"plant_step_param": [xi, F, theta],
+                      "plant_step_driven_param": [xi, rng.uniform(-1, 1, size=6), theta],
+                      "measurement_param": [xi, theta]})
         assert set(cases) == set(model.GENERATED)
         for name, args in cases.items():
             sym = getattr(model, name)(*args)
