@@ -77,11 +77,12 @@ def _fault_schedule(args, ref, params):
         raise UsageError(f"--fault: {exc}") from None
 
 
-def _plant(args, ref, params, actuators: str = "ideal"):
+def _plant(args, ref, params, actuators: str = "ideal", compiled=None):
     """The truth of a run: None for the generated model of the controller's
     own parameters (the loop's default), a MuJoCo model (``--plant mujoco``),
     or the generated model of ``--plant-params`` (with ``--plant mujoco``: the
-    MuJoCo model of those parameters)."""
+    MuJoCo model of those parameters; with ``--loop c``: the parametric plant
+    of ``compiled`` with those parameters)."""
     if args.plant == "mujoco":
         truth = _params(args.plant_params) if args.plant_params is not None else params
         try:
@@ -91,6 +92,15 @@ def _plant(args, ref, params, actuators: str = "ideal"):
             raise UsageError(str(exc)) from None
     if args.plant_params is None:
         return None
+    if args.loop == "c":      # the parametric plant: nothing generated, nothing compiled
+        from .sim import ParametricPlant
+        try:
+            return ParametricPlant.from_params(compiled, _params(args.plant_params), ref.xi0,
+                                               params, str(args.plant_params),
+                                               driven=actuators == "p16")
+        except ValueError as exc:
+            raise UsageError(f"--plant-params {args.plant_params}: {exc} (--loop c perturbs "
+                             "the physical parameters only)") from None
     from .plants import mismatched_plant
     try:
         return mismatched_plant(_params(args.plant_params), str(args.plant_params), ref.xi0,
@@ -99,10 +109,26 @@ def _plant(args, ref, params, actuators: str = "ideal"):
         raise UsageError(f"--plant-params: {exc}") from None
 
 
+def _loop_options(args) -> str:
+    """The controller of the run; the options ``--loop c`` cannot have refused,
+    one line each (exit 2)."""
+    if args.loop == "python":
+        return args.controller or "python"
+    for given, why in ((args.controller == "python", "--controller python"),
+                       (args.backend == "casadi", "--backend casadi"),
+                       (args.plant == "mujoco", "--plant mujoco"),
+                       (args.fl_at_true_state, "--fl-at-true-state")):
+        if given:
+            raise UsageError(f"--loop c runs the C controller on the compiled generated plant: "
+                             f"{why} is for --loop python")
+    return "c"
+
+
 def cmd_sim(args) -> int:
     from . import scenarios
     from .output import format_metrics, metrics
     from .c_controller import BuildError
+    from .c_loop import CLoopError
     from .sim import CasadiBackend, CompiledBackend, SimOptions, SimulationError, simulate
     from modelgen.model import build_model
 
@@ -128,11 +154,14 @@ def cmd_sim(args) -> int:
     if actuators != "ideal" and args.plant != "generated":
         raise UsageError("--actuators p16 runs on the generated model (MuJoCo has no drive "
                          "model): --plant mujoco is for ideal legs")
+    controller = _loop_options(args)
     opts = SimOptions(paper=args.paper, seed=args.seed, noise_scale=noise_scale,
                       velocity_reference=args.velocity_reference,
                       fl_at_true_state=args.fl_at_true_state, progress=sys.stderr.isatty(),
-                      controller=args.controller, actuators=actuators, drive=args.drive)
-    faults, plant = _fault_schedule(args, ref, params), _plant(args, ref, params, actuators)
+                      controller=controller, actuators=actuators, drive=args.drive,
+                      loop=args.loop)
+    faults = _fault_schedule(args, ref, params)
+    plant = _plant(args, ref, params, actuators, compiled)
     try:
         result = simulate(ref, params, backend, opts, model=model, plant=plant, faults=faults)
     except SimulationError as exc:
@@ -145,7 +174,7 @@ def cmd_sim(args) -> int:
                   f"{exc.result.t[-1]:.2f} s) are in " + ", ".join(_rel(p) for p in written),
                   file=sys.stderr)
         return 3
-    except (ValueError, BuildError) as exc:
+    except (ValueError, BuildError, CLoopError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 3
     m = metrics(result, params)
@@ -161,6 +190,15 @@ def cmd_bench(args) -> int:
 
     params = _params(args.params)
     return run_benchmark(params, _compiled(params, args.generated), repeats=args.repeats)
+
+
+def cmd_bench_loop(args) -> int:
+    from modelgen.model import build_model
+    from .bench_loop import run_benchmark
+
+    params = _params(args.params)
+    return run_benchmark(params, _compiled(params, args.generated), build_model(params),
+                         repeats=args.repeats)
 
 
 def cmd_bench_c(args) -> int:
@@ -798,9 +836,12 @@ def build_parser() -> argparse.ArgumentParser:
                    help="idealization: evaluate M, h, J of the linearization at the true state")
     s.add_argument("--backend", choices=("compiled", "casadi"), default="compiled",
                    help="generated C (default) or CasADi's virtual machine")
-    s.add_argument("--controller", choices=("python", "c"), default="python",
+    s.add_argument("--controller", choices=("python", "c"), default=None,
                    help="EKF and control law of the Python runtime (default) or of the C "
                         "runtime (runtime_c/, built with CMake, called through ctypes)")
+    s.add_argument("--loop", choices=("python", "c"), default="python",
+                   help="the loop in Python (default), or the whole run in one C call "
+                        "(runtime_c/sim/, with the C controller; the same results)")
     s.add_argument("--actuators", choices=("ideal", "p16"), default=None,
                    help="the legs: ideal force sources, or P16 actuators on L298N bridges "
                         "driven by duty (default: the parameter file's actuators.model)")
@@ -822,6 +863,10 @@ def build_parser() -> argparse.ArgumentParser:
     lg.add_argument("scenario", help="step, dancing, or a CSV file")
     bc = sub.add_parser("bench-c", help="one control step of the C runtime: host time, "
                                         "instruction counts, myRIO estimate, ratio to Python")
+    bl = sub.add_parser("bench-loop", help="the plant's instructions per sample, its sub-steps' "
+                                           "accuracy, the C loop's real-time factor")
+    bl.add_argument("--repeats", type=positive_int, default=3,
+                    help="runs of the C loop (the Python loops: half as many; best is kept)")
     rp = sub.add_parser("replay", help="replay a timeseries.csv through the C controller")
     rp.add_argument("log", type=Path, help="a timeseries.csv written by `sim`")
     rp.add_argument("--paper", action="store_true",
@@ -838,7 +883,7 @@ def build_parser() -> argparse.ArgumentParser:
     st = _add_study_parser(sub)
     mcp = _add_mc_parser(sub)
     bs, bb = _add_board_parsers(sub)
-    for p in (s, b, an, bc, rp, st, lg, bs, bb, mcp):
+    for p in (s, b, an, bc, bl, rp, st, lg, bs, bb, mcp):
         p.add_argument("--params", type=Path, default=None,
                        help="parameter file (default: the shipped one); generated/ must match it")
         p.add_argument("--generated", type=Path, default=paths.default_generated(),
@@ -854,6 +899,7 @@ def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     try:
         return {"sim": cmd_sim, "bench": cmd_bench, "analyze": cmd_analyze, "bench-c": cmd_bench_c,
+                "bench-loop": cmd_bench_loop,
                 "replay": cmd_replay, "study": cmd_study, "legs": cmd_legs, "mc": cmd_mc,
                 "board-sil": cmd_board_sil, "board-bench": cmd_board_bench,
                 **IDENTIFY_COMMANDS, **PC_COMMANDS}[args.command](args)
