@@ -581,16 +581,26 @@ def cmd_mc(args) -> int:
 
     params = _params(args.params)
     _compiled(params, args.generated)      # refuses code of other parameters; compiles it once
-    if args.controller == "c" and args.scenario == "consistency":
+    consistency = args.scenario == "consistency"
+    loop = args.loop or ("python" if consistency else "c")
+    controller = args.controller or ("c" if loop == "c" else "python")
+    if controller == "c" and consistency:
         raise UsageError("mc consistency needs the filter's innovations, which only the Python "
                          "controller exposes: use --controller python")
+    if loop == "c" and consistency:
+        raise UsageError("mc consistency runs the Python loop (the filter's covariance and "
+                         "innovations each sample): use --loop python")
+    if loop == "c" and controller != "c":
+        raise UsageError("--loop c runs the C controller: drop --controller python or use "
+                         "--loop python")
     try:
         varies = [parse_vary(v) for v in args.vary]
         check_varies(varies, params)
         study = mc.Study(args.scenario, args.runs, params, args.params, args.generated,
                          args.out or paths.out_root() / f"mc-{Path(args.scenario).stem}",
                          seed=args.seed, varies=varies, faults=args.fault,
-                         controller=args.controller, paper=args.paper, duration=args.duration,
+                         controller=controller, loop=loop, paper=args.paper,
+                         duration=args.duration,
                          workers=args.workers or mc.default_workers(), dask=args.dask,
                          plots=not args.no_plots, progress=sys.stderr.isatty())
         _check_mc_run(study)
@@ -642,7 +652,11 @@ def _add_mc_parser(sub):
     mcp.add_argument("--seed", type=int, default=0, help="the study's seed (default 0)")
     mcp.add_argument("--duration", type=float, default=None, metavar="S",
                      help="only the first S seconds of the scenario")
-    mcp.add_argument("--controller", choices=("python", "c"), default="python")
+    mcp.add_argument("--loop", choices=("python", "c"), default=None,
+                     help="the closed loop: c (the default; one C call per run, the C "
+                          "controller) or python (the default of consistency)")
+    mcp.add_argument("--controller", choices=("python", "c"), default=None,
+                     help="the controller of --loop python (default python)")
     mcp.add_argument("--paper", action="store_true", help="the paper's loop (as sim --paper)")
     mcp.add_argument("--no-plots", action="store_true", help="write no histograms or plots")
     return mcp

@@ -53,10 +53,11 @@ def test_runs_have_their_own_seeds_and_the_seed_reproduces_a_run(reference, para
 
     assert len({r["seed"] for r in reference.values()}) == 6
     assert len({r["e_l_rms"] for r in reference.values()}) == 6       # the noise differs
-    assert all(r["loop"] == "python" and r["stopped"] is None for r in reference.values())
+    assert all(r["loop"] == "c" and r["stopped"] is None for r in reference.values())
     # run 4 again, by hand, from its recorded seed (what `sim --seed` does)
     ref = truncate(scenarios.load("step", params.sample_time), 1.0, params.sample_time)
-    res = simulate(ref, params, CompiledBackend(compiled), SimOptions(seed=reference[4]["seed"]),
+    res = simulate(ref, params, CompiledBackend(compiled),       # the default: the C loop
+                   SimOptions(seed=reference[4]["seed"], controller="c", loop="c"),
                    faults=schedule([FAULT], ref.t.size, params.sample_time))
     e_t, e_l = errors(res)
     assert reference[4]["e_t_rms"] == float(np.sqrt(np.mean(e_t ** 2)))
@@ -230,6 +231,12 @@ def test_a_varied_plant_is_the_variants_physics(params, compiled):
     assert abs(z["nominal"]) < 1e-9
     # free fall of the extra third of the weight, 0.2 s: about -g/3 t^2/2 = -0.065 m
     assert z["heavy"] < -0.03
+    # with the compiled model: the parametric plant (nothing compiled), the same physics
+    fast = plant_for(heavy, params, xi0, compiled)
+    assert type(fast).__name__ == "ParametricPlant"
+    for _ in range(20):
+        fast.step(hold)
+    assert abs(fast.state[2] - xi0[2] - z["heavy"]) < 1e-12
     assert plant_for((), params, xi0) is None
     base = mc.RunSpec(0, 5, (), (), "step", 0.5, "python", False,
                       (REPO / "modelgen" / "default_params.toml").read_text(),

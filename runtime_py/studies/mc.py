@@ -36,8 +36,10 @@ from . import consistency
 from .store import StudyFolder
 from .variants import DISTRIBUTION, plant_for
 
-#: the closed loop run_one runs: "python" (runtime_py.sim); "c" once ``sim --loop c`` exists
-LOOP = "python"
+#: the closed loops run_one runs: runtime_py.sim's Python loop, or one C call per run
+#: (runtime_py.c_loop, sim --loop c; the C controller)
+LOOPS = ("python", "c")
+LOOP = "c"
 #: the built-in studies that take the place of SCENARIO
 STUDIES = ("consistency",)
 #: the scenario of the consistency study
@@ -81,7 +83,7 @@ class RunSpec:
     params_source: str
     generated: str
     consistency: bool = False
-    loop: str = LOOP
+    loop: str = "python"
 
 
 def run_seeds(seed: int, index: int) -> tuple[int, np.random.Generator]:
@@ -148,11 +150,12 @@ def _simulate(spec: RunSpec, ctx: _Context, probe):
     from ..faults import schedule
     from ..sim import SimOptions, SimulationError, simulate
 
-    if spec.loop != "python":
-        raise ValueError(f"loop {spec.loop!r} is not available (only 'python')")
+    if spec.loop not in LOOPS:
+        raise ValueError(f"loop {spec.loop!r} is not one of {', '.join(LOOPS)}")
     ref, params = ctx.reference, ctx.params
-    opts = SimOptions(seed=spec.seed, controller=spec.controller, paper=spec.paper)
-    plant = plant_for(spec.variant, params, ref.xi0)
+    opts = SimOptions(seed=spec.seed, controller=spec.controller, paper=spec.paper,
+                      loop=spec.loop)
+    plant = plant_for(spec.variant, params, ref.xi0, ctx.backend.model)
     faults = schedule(list(spec.faults), ref.t.size, params.sample_time)
     try:
         return simulate(ref, params, ctx.backend, opts, plant=plant, faults=faults,
@@ -374,7 +377,8 @@ class Study:
     seed: int = 0
     varies: list = field(default_factory=list)
     faults: list[str] = field(default_factory=list)
-    controller: str = "python"
+    controller: str = "c"
+    loop: str = LOOP
     paper: bool = False
     duration: float | None = None
     workers: int = 1
@@ -413,7 +417,7 @@ def study_spec(study: Study) -> dict:
             else "runs", "scenario": name, "scenario_sha256": sha, "duration_s": study.duration,
             "seed": study.seed, "vary": [[v.key, v.spread] for v in study.varies],
             "distribution": DISTRIBUTION, "faults": list(study.faults),
-            "controller": study.controller, "paper": study.paper, "loop": LOOP,
+            "controller": study.controller, "paper": study.paper, "loop": study.loop,
             "params_sha256": study.params.sha256}
 
 
@@ -436,9 +440,17 @@ def run_specs(study: Study, indices) -> list[RunSpec]:
             except ParameterError as exc:
                 raise StudyInputError(f"--vary: run {i}'s plant ({describe(variant)}) is "
                                       f"invalid: {exc.problems[0]}") from None
+            if study.loop == "c":
+                from modelgen import plant as mp
+                problems = mp.parametric_problems(
+                    variant_params(study.params, variant, f"run {i}'s plant"), study.params)
+                if problems:
+                    raise StudyInputError(f"--vary: the C loop perturbs the physical parameters "
+                                          f"only ({problems[0]}): use --loop python")
         specs.append(RunSpec(i, seed, variant, tuple(study.faults), scenario, study.duration,
                              study.controller, study.paper, text, study.params.source_name,
-                             str(Path(study.generated).resolve()), study.consistency))
+                             str(Path(study.generated).resolve()), study.consistency,
+                             study.loop))
     return specs
 
 
@@ -478,7 +490,7 @@ def run_study(study: Study, out=print) -> int:
     where = f"Dask at {study.dask}" if study.dask else (
         "this process" if study.workers == 1 else f"{study.workers} worker processes")
     out(f"mc {study.scenario}: {study.runs} runs ({len(finished)} done before, {len(todo)} to "
-        f"run) on {where}, seed {study.seed}, loop {LOOP}, controller {study.controller}"
+        f"run) on {where}, seed {study.seed}, loop {study.loop}, controller {study.controller}"
         + (f", vary {', '.join(f'{v.key}=+-{v.spread:g}' for v in study.varies)}"
            if study.varies else "")
         + (f", faults {'; '.join(study.faults)}" if study.faults else ""))

@@ -148,25 +148,34 @@ _local = threading.local()      # compiled plants per thread: their buffers are 
 PLANT_CACHE_SIZE = 4
 
 
-def plant_for(variant, params: Params, xi0: np.ndarray):
+def plant_for(variant, params: Params, xi0: np.ndarray, compiled=None):
     """The true plant of a run: None for the nominal one (the loop's default,
-    the controller's own model), else a ``sim.GeneratedPlant`` generated and
-    compiled from the variant's parameter file (once per variant: the code is
-    cached on disk by the file's hash, the loaded library per thread), starting
-    at ``xi0`` (12,). ParameterError for an invalid variant."""
+    the controller's own model), else the variant's platform starting at ``xi0``
+    (12,): with ``compiled`` (the controller's CompiledModel) a
+    ``sim.ParametricPlant`` (the physical parameters as an input: nothing
+    generated or compiled; both loops run it) when the variant changes physical
+    parameters only; else a ``sim.GeneratedPlant`` generated and compiled from
+    the variant's parameter file (once per variant: the code is cached on disk
+    by the file's hash, the loaded library per thread; the Python loop only).
+    ParameterError for an invalid variant."""
     if not variant:
         return None
     from ..compiled import CompiledModel
     from ..plants import ensure_generated, plant_name
-    from ..sim import GeneratedPlant
+    from ..sim import GeneratedPlant, ParametricPlant
     from modelgen import paths
+    from modelgen import plant as mp
 
     tag = variant_hash(variant)
+    plant_params = variant_params(params, variant, f"variant {tag}")
+    if compiled is not None and not mp.parametric_problems(plant_params, params):
+        return ParametricPlant(compiled, mp.plant_parameters(plant_params), xi0,
+                               plant_name(f"variant {tag}", plant_params) + ", parametric",
+                               params_sha256=plant_params.sha256)
     cache = getattr(_local, "plants", None)
     if cache is None:
         cache = _local.plants = {}
     if tag not in cache:
-        plant_params = variant_params(params, variant, f"variant {tag}")
         if plant_params.sample_time != params.sample_time:
             raise ParameterError(f"variant {tag}", ["its sample time is not the controller's"])
         compiled = CompiledModel(ensure_generated(plant_params), paths.build_root() / "host")
