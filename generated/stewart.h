@@ -271,8 +271,8 @@ int stewart_ekf_step_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz
 int stewart_ekf_step_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
 #define stewart_ekf_step_SZ_ARG 19
 #define stewart_ekf_step_SZ_RES 10
-#define stewart_ekf_step_SZ_IW 0
-#define stewart_ekf_step_SZ_W 1941
+#define stewart_ekf_step_SZ_IW 13
+#define stewart_ekf_step_SZ_W 2673
 int stewart_fl_lqr_control(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
 int stewart_fl_lqr_control_checkout(void);
 void stewart_fl_lqr_control_release(int mem);
@@ -381,6 +381,42 @@ int stewart_duty_for_force_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, ca
 #define stewart_duty_for_force_SZ_RES 1
 #define stewart_duty_for_force_SZ_IW 0
 #define stewart_duty_for_force_SZ_W 28
+int stewart_measurement_and_jacobian(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int stewart_measurement_and_jacobian_checkout(void);
+void stewart_measurement_and_jacobian_release(int mem);
+void stewart_measurement_and_jacobian_incref(void);
+void stewart_measurement_and_jacobian_decref(void);
+casadi_int stewart_measurement_and_jacobian_n_in(void);
+casadi_int stewart_measurement_and_jacobian_n_out(void);
+casadi_real stewart_measurement_and_jacobian_default_in(casadi_int i);
+const char* stewart_measurement_and_jacobian_name_in(casadi_int i);
+const char* stewart_measurement_and_jacobian_name_out(casadi_int i);
+const casadi_int* stewart_measurement_and_jacobian_sparsity_in(casadi_int i);
+const casadi_int* stewart_measurement_and_jacobian_sparsity_out(casadi_int i);
+int stewart_measurement_and_jacobian_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int stewart_measurement_and_jacobian_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define stewart_measurement_and_jacobian_SZ_ARG 1
+#define stewart_measurement_and_jacobian_SZ_RES 2
+#define stewart_measurement_and_jacobian_SZ_IW 0
+#define stewart_measurement_and_jacobian_SZ_W 56
+int stewart_control_terms(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int stewart_control_terms_checkout(void);
+void stewart_control_terms_release(int mem);
+void stewart_control_terms_incref(void);
+void stewart_control_terms_decref(void);
+casadi_int stewart_control_terms_n_in(void);
+casadi_int stewart_control_terms_n_out(void);
+casadi_real stewart_control_terms_default_in(casadi_int i);
+const char* stewart_control_terms_name_in(casadi_int i);
+const char* stewart_control_terms_name_out(casadi_int i);
+const casadi_int* stewart_control_terms_sparsity_in(casadi_int i);
+const casadi_int* stewart_control_terms_sparsity_out(casadi_int i);
+int stewart_control_terms_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int stewart_control_terms_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define stewart_control_terms_SZ_ARG 3
+#define stewart_control_terms_SZ_RES 3
+#define stewart_control_terms_SZ_IW 0
+#define stewart_control_terms_SZ_W 175
 void stewart_casadi_version(int* major, int* minor, int* patch);
 int stewart_casadi_int_size(void);
 int stewart_casadi_real_size(void);

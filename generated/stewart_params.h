@@ -67,16 +67,27 @@
 /* Work memory of one controller for the generated functions it calls, the
  * largest of their work sizes (so its public struct needs no stewart.h):
  *   stewart_fk_newton,
- *   stewart_measurement,
- *   stewart_measurement_jacobian,
+ *   stewart_measurement_and_jacobian,
+ *   stewart_control_terms,
  *   stewart_dynamics_terms,
  *   stewart_leg_lengths,
+ *   stewart_leg_jacobian,
  *   stewart_leg_accel_bias,
  *   stewart_duty_for_force */
 #define STEWART_CTRL_WORK_ARG 8      /* input pointers */
 #define STEWART_CTRL_WORK_RES 7      /* output pointers */
 #define STEWART_CTRL_WORK_IW 0       /* integers */
 #define STEWART_CTRL_WORK_W 416      /* doubles */
+/* structural non-zeros of the measurement Jacobian dy/dxi (12 x 12), the
+ * second output of stewart_measurement_and_jacobian, row by row */
+#define STEWART_MEAS_JAC_NNZ 50
+
+/* non-zeros of row i of dy/dxi: [start[i], start[i + 1]) */
+static const int STEWART_MEAS_JAC_ROW_START[13] = { 0, 6, 12, 18, 24, 30, 36, 37, 38, 39, 42, 46, 50 };
+
+/* column of each non-zero of dy/dxi, row by row */
+static const int STEWART_MEAS_JAC_COL[50] = { 0, 1, 2, 3, 4, 5, 0, 1, 2, 3, 4, 5, 0, 1, 2, 3, 4, 5, 0, 1, 2, 3, 4, 5, 0, 1, 2, 3, 4, 5, 0, 1, 2, 3, 4, 5, 3, 4, 5, 4, 9, 11, 3, 4, 10, 11, 3, 4, 10, 11 };
+
 
 /* base joints b_i in {B}, column i = leg i, m (3 x 6) */
 static const double STEWART_BASE_JOINTS[18] = {
@@ -401,6 +412,30 @@ static const double STEWART_EKF_PAPER_INITIAL_COVARIANCE[324] = {
   0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0,
   0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0,
   0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0,
+};
+
+/* STEWART_EKF_A as 6 x 6 blocks c_IJ I of (q, qd, d): the c_IJ (3 x 3) */
+static const double STEWART_EKF_A_BLOCKS[9] = {
+  1.0, 0.0, 0.0,
+  0.01, 1.0, 0.0,
+  5e-05, 0.01, 1.0,
+};
+
+/* STEWART_EKF_B as blocks c_I I: the c_I (3 x 1) */
+static const double STEWART_EKF_B_BLOCKS[3] = {
+  5e-05, 0.01, 0.0,
+};
+
+/* STEWART_EKF_PAPER_A's block scalars (3 x 3) */
+static const double STEWART_EKF_PAPER_A_BLOCKS[9] = {
+  1.0, 0.0, 0.0,
+  0.01, 1.0, 0.0,
+  0.0, 0.0, 1.0,
+};
+
+/* STEWART_EKF_PAPER_B's block scalars (3 x 1) */
+static const double STEWART_EKF_PAPER_B_BLOCKS[3] = {
+  0.0, 0.01, 0.0,
 };
 
 /* references with |qd_des| above this are refused, m/s and rad/s (6 x 1) */

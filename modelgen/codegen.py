@@ -50,8 +50,9 @@ CODEGEN_OPTIONS = {"with_header": True, "avoid_stack": True, "casadi_int": CASAD
 
 #: the generated functions runtime_c/src/stewart_controller.c calls (it checks
 #: at compile time that each fits the STEWART_CTRL_WORK_* sizes emitted for them)
-CONTROLLER_FUNCTIONS = ("fk_newton", "measurement", "measurement_jacobian", "dynamics_terms",
-                        "leg_lengths", "leg_accel_bias", "duty_for_force")
+CONTROLLER_FUNCTIONS = ("fk_newton", "measurement_and_jacobian", "control_terms",
+                        "dynamics_terms", "leg_lengths", "leg_jacobian", "leg_accel_bias",
+                        "duty_for_force")
 
 _env = jinja2.Environment(loader=jinja2.PackageLoader("modelgen", "templates"),
                           undefined=jinja2.StrictUndefined, keep_trailing_newline=True,
@@ -73,8 +74,8 @@ _DOCS = {
                  "iteration count, max leg-length residual (m)",
     "plant_step": "state after one sample time under constant F (RK4 sub-steps)",
     "ekf_step": "one EKF cycle on x = (q, qd, d): prediction x- = A x + B a, "
-                "P- = Phi P Phi^T + Q, update one channel at a time (Joseph form), skipping "
-                "unusable channels and gating outliers",
+                "P- = Phi P Phi^T + Q (Phi = [[F, G], [0, I]]), update one channel at a time "
+                "(P - g g^T, g = P h^T / sqrt(s)), skipping unusable channels and gating outliers",
     "fl_lqr_control": "u = qdd_des - K (xi_hat - xi_des), F = J^-T (M u + h) saturated, "
                       "and the acceleration u_applied of the saturated F at xi_hat",
     "leg_accel_bias": "leg accelerations at zero platform acceleration, Jdot(q, qd) qd, m/s^2",
@@ -84,6 +85,10 @@ _DOCS = {
     "pot_voltage": "potentiometer voltages of leg lengths s, V (noise-free, not quantized)",
     "duty_for_force": "the duty in [-1, 1] that makes each leg push F (N) at leg speed s_dot "
                       "and acceleration s_ddot: the drive model inverted, dead band compensated",
+    "measurement_and_jacobian": "measurement y and the structural non-zeros of dy/dxi row by "
+                                "row (columns: STEWART_MEAS_JAC_COL) in one call",
+    "control_terms": "tau = M(q) u + h(q, qd) by inverse dynamics, leg Jacobian J(q) and leg "
+                     "lengths s(q) in one call",
 }
 
 
@@ -204,6 +209,36 @@ def controller_work_sizes(c_hdr: str) -> dict:
     return {key: max(s[key] for s in per) for key in ("arg", "res", "iw", "w")}
 
 
+def _identity_blocks(m: np.ndarray, what: str) -> np.ndarray:
+    """The scalars c_IJ of a matrix made of 6 x 6 blocks c_IJ I (rows and
+    columns multiples of 6), or GenerationError naming the matrix."""
+    rows, cols = m.shape[0] // NQ, m.shape[1] // NQ
+    c = m[::NQ, ::NQ].copy()
+    if not np.array_equal(np.kron(c, np.eye(NQ)), m):
+        raise GenerationError(f"{what} is not made of multiples of the 6 x 6 identity: the C "
+                              "controller's structured mean prediction does not apply")
+    return c.reshape(rows, cols)
+
+
+def _ekf_structure(tuning, mode: str) -> tuple[np.ndarray, np.ndarray]:
+    """Check the structure the C controller's prediction relies on and return
+    the block scalars of A (3 x 3) and B (3 x 1): every scheduled Phi is
+    [[F, G], [0, I]] (d a random walk) and every Q block diagonal in (xi, d)."""
+    for phi, q in zip(tuning.transitions, tuning.process_noises):
+        if not (np.array_equal(phi[NX:, :NX], np.zeros((NE - NX, NX)))
+                and np.array_equal(phi[NX:, NX:], np.eye(NE - NX))):
+            raise GenerationError(f"{mode} EKF: Phi's disturbance rows are not [0, I]")
+        if np.any(q[:NX, NX:] != 0) or np.any(q[NX:, :NX] != 0):
+            raise GenerationError(f"{mode} EKF: Q couples xi and d")
+    return (_identity_blocks(tuning.mean_transition, f"{mode} EKF mean transition A"),
+            _identity_blocks(tuning.input_matrix, f"{mode} EKF input matrix B"))
+
+
+def _int_array(name: str, values, doc: str) -> dict:
+    values = [int(v) for v in values]
+    return dict(name=name, doc=doc, size=len(values), line=", ".join(map(str, values)))
+
+
 def _drive_context(p: Params) -> dict:
     from . import drive
     d = p.drive
@@ -299,6 +334,9 @@ def render(params: Params, model: Model | None = None) -> dict[str, bytes]:
 
     def schedule(mats):
         return np.stack([m.reshape(-1, order="F") for m in mats], axis=1)
+    a_blocks, b_blocks = _ekf_structure(phys, "default")
+    pa_blocks, pb_blocks = _ekf_structure(paper, "paper")
+    row_start, jac_col = model.measurement_jacobian_pattern
     arrays = [
         _array("STEWART_BASE_JOINTS", p.base_joints.T, "base joints b_i in {B}, column i = leg i, m"),
         _array("STEWART_PLATFORM_JOINTS", p.platform_joints.T,
@@ -342,6 +380,11 @@ def render(params: Params, model: Model | None = None) -> dict[str, bytes]:
                "EKF measurement noise, the paper's tuning"),
         _array("STEWART_EKF_PAPER_INITIAL_COVARIANCE", paper.initial_covariance,
                "EKF initial covariance, the paper's tuning (d block 0)"),
+        _array("STEWART_EKF_A_BLOCKS", a_blocks,
+               "STEWART_EKF_A as 6 x 6 blocks c_IJ I of (q, qd, d): the c_IJ"),
+        _array("STEWART_EKF_B_BLOCKS", b_blocks, "STEWART_EKF_B as blocks c_I I: the c_I"),
+        _array("STEWART_EKF_PAPER_A_BLOCKS", pa_blocks, "STEWART_EKF_PAPER_A's block scalars"),
+        _array("STEWART_EKF_PAPER_B_BLOCKS", pb_blocks, "STEWART_EKF_PAPER_B's block scalars"),
         _array("STEWART_MAX_REFERENCE_RATE", p.max_reference_rate.reshape(-1, 1),
                "references with |qd_des| above this are refused, m/s and rad/s"),
         _array("STEWART_MAX_REFERENCE_ACCELERATION", p.max_reference_acceleration.reshape(-1, 1),
@@ -358,6 +401,11 @@ def render(params: Params, model: Model | None = None) -> dict[str, bytes]:
                ne=NE, n_schedule=n_sched, gate_sigma=_fmt(phys.gate_sigma),
                reinit_samples=max(1, int(round(p.reinit_after_s / p.sample_time))),
                arrays=arrays, controller_functions=[PREFIX + n for n in CONTROLLER_FUNCTIONS],
+               jac_nnz=int(row_start[-1]),
+               int_arrays=[_int_array("STEWART_MEAS_JAC_ROW_START", row_start,
+                                      "non-zeros of row i of dy/dxi: [start[i], start[i + 1])"),
+                           _int_array("STEWART_MEAS_JAC_COL", jac_col,
+                                      "column of each non-zero of dy/dxi, row by row")],
                work=controller_work_sizes(c_hdr), drive=_drive_context(p))
     files["stewart_params.h"] = _env.get_template("stewart_params.h.j2").render(**ctx)
     ctx = _header_context(params)

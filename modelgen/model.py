@@ -112,23 +112,7 @@ def wrap_angle(v):
     return v - two_pi * cs.floor((v + np.pi) / two_pi)
 
 
-def joseph_update_function() -> cs.Function:
-    """``joseph_update(P, k, h, r) -> (I - k h) P (I - k h)^T + r k k^T`` for a
-    scalar measurement (P (n, n) symmetric, gain k (n,), row h (n,) as a column,
-    noise variance r), valid for ANY gain k: as T = P - k (h P), then
-    T - (T h^T) k^T + r k k^T, symmetrized. Rank-one steps, no n^3 product."""
-    Pm = cs.SX.sym("P", NE, NE)
-    k = cs.SX.sym("k", NE)
-    h = cs.SX.sym("h", NE)
-    r = cs.SX.sym("r")
-    T = Pm - cs.mtimes(k, cs.mtimes(h.T, Pm))
-    out = T - cs.mtimes(cs.mtimes(T, h), k.T) + r * cs.mtimes(k, k.T)
-    out = 0.5 * (out + out.T)
-    return cs.Function("joseph_update", [Pm, k, h, r], [out], ["P", "k", "h", "r"], ["P_next"],
-                       {"cse": True})
-
-
-def channel_update_function(joseph: cs.Function) -> cs.Function:
+def channel_update_function() -> cs.Function:
     """One scalar channel of the sequential update (the channels of a diagonal
     R processed one at a time equal the batch update for a linear model):
 
@@ -136,7 +120,15 @@ def channel_update_function(joseph: cs.Function) -> cs.Function:
     innovation nu = nu0 - h (x - xp) (nu0 = y_i - h_i(xp), wrapped for angles:
     the measurement linearized at the prediction xp), s = h P h^T + r; the
     channel is used if ``use`` and s > 0 and (gate <= 0 or nu^2 <= gate^2 s):
-    then k = P h^T / s, x + k nu, and the Joseph form; else x, P unchanged.
+    then x + (P h^T) nu / s and P - g g^T with g = P h^T / sqrt(s); else x, P
+    unchanged.
+
+    P - g g^T is the Joseph form (I - k h) P (I - k h)^T + r k k^T for the
+    gain this filter uses, k = P h^T / s (the two are equal in real
+    arithmetic), at a fraction of its cost, and exactly symmetric: g_i g_j and
+    g_j g_i are the same product. Its diagonal cannot lose positivity to
+    rounding unless h P h^T / r exceeds about 1/eps (P_ii - g_i^2 >= P_ii r / s
+    by Cauchy-Schwarz), and the runtimes check P's Cholesky factor every sample.
     """
     x = cs.SX.sym("x", NE)
     Pm = cs.SX.sym("P", NE, NE)
@@ -149,15 +141,30 @@ def channel_update_function(joseph: cs.Function) -> cs.Function:
     passes = cs.logic_or(gate <= 0, nu * nu <= gate * gate * s)
     ok = cs.logic_and(use > 0, s > 0)
     accept = cs.logic_and(ok, passes)
-    k = ph / cs.if_else(s > 0, s, 1)
-    P_acc = joseph(Pm, k, h, r)
-    x_next = cs.if_else(accept, x + k * nu, x)
+    s_safe = cs.if_else(s > 0, s, 1)
+    g = ph * (1 / cs.sqrt(s_safe))
+    P_acc = Pm - cs.mtimes(g, g.T)
+    x_next = cs.if_else(accept, x + ph * (nu / s_safe), x)
     P_next = cs.if_else(accept, P_acc, Pm)
-    nis = cs.if_else(accept, nu * nu / cs.if_else(s > 0, s, 1), 0)
+    nis = cs.if_else(accept, nu * nu / s_safe, 0)
     return cs.Function("ekf_channel_update", [x, Pm, xp, h, nu0, r, use, gate],
                        [x_next, P_next, accept, cs.logic_and(ok, cs.logic_not(passes)), nis],
                        ["x", "P", "xp", "h", "nu0", "r", "use", "gate"],
                        ["x_next", "P_next", "accepted", "gated", "nis"], {"cse": True})
+
+
+def covariance_prediction(P, Phi, Q):
+    """P- = Phi P Phi^T + Q (18, 18) for Phi = [[F, G], [0, I]] (F (12, 12),
+    G (12, 6): d is a random walk) and Q = [[Q_x, 0], [0, Q_d]], the structure
+    of every tuning (checked by the generator): W = [F G] P (12, 18), then
+    P-_xx = W [F G]^T + Q_x (its lower triangle, mirrored: exactly symmetric),
+    P-_xd = W[:, 12:], P-_dd = P_dd + Q_d. Works on SX and MX."""
+    top = Phi[:NX, :]
+    W = cs.mtimes(top, P)
+    Pxx = cs.tril2symm(cs.tril(cs.mtimes(W, top.T) + Q[:NX, :NX]))
+    Pxd = W[:, NX:]
+    Pdd = P[NX:, NX:] + Q[NX:, NX:]
+    return cs.vertcat(cs.horzcat(Pxx, Pxd), cs.horzcat(Pxd.T, Pdd))
 
 
 # --------------------------------------------------------------------------
@@ -177,6 +184,13 @@ class Model:
     linearization in one call, for runtimes that do their own 6 x 6 solves;
     ``measurement(xi) -> y = (s, r, omega_p) (12,)``;
     ``measurement_jacobian(xi) -> dy/dxi (12, 12)``;
+    ``measurement_and_jacobian(xi) -> (y (12,), the structural non-zeros of
+    dy/dxi row by row (nnz,))``: both in one call (each angle's sin and cos
+    once), the non-zeros' columns in ``measurement_jacobian_pattern``
+    (row_start (13,), column (nnz,)), for the C runtime's sparse update;
+    ``control_terms(q, qd, u) -> (tau = M u + h (6,), J (6, 6), s (6,))``: the
+    feedback linearization's terms by inverse dynamics (M is never formed) and
+    the leg lengths, one call, for the C runtime;
     ``fk_newton(s_meas, q0) -> (q, converged, iterations, residual)``;
     ``plant_step(xi, F) -> xi after one sample_time under constant F``;
     ``ekf_step(x_hat, P, a, y, use, Q, r, A, B, Phi, gate) -> (x_hat, P,
@@ -184,7 +198,9 @@ class Model:
     x = (q, qd, d) (18,): prediction x- = A x_hat + B a, P- = Phi P Phi^T + Q,
     then the update one channel at a time (variances r (12,); channels with
     use = 0 are skipped, a channel whose innovation exceeds ``gate`` standard
-    deviations is gated; Joseph form); ``accepted``, ``gated`` (12,) flags and
+    deviations is gated; the symmetric form P - (P h^T)(P h^T)^T / s, equal to
+    the Joseph form for the optimal gain); Phi must be [[F, G], [0, I]] and Q
+    block diagonal (:func:`covariance_prediction`); ``accepted``, ``gated`` (12,) flags and
     the normalized innovation squared of the accepted channels;
     ``fl_lqr_control(xi_hat, xi_des, qdd_des, K, F_limits) -> (F, u, u_applied)``:
     u = qdd_des - K (xi_hat - xi_des), F = J^-T (M u + h) saturated to
@@ -216,6 +232,9 @@ class Model:
     dynamics_terms: cs.Function
     measurement: cs.Function
     measurement_jacobian: cs.Function
+    measurement_and_jacobian: cs.Function
+    measurement_jacobian_pattern: tuple
+    control_terms: cs.Function
     fk_newton: cs.Function
     plant_step: cs.Function
     ekf_step: cs.Function
@@ -234,7 +253,7 @@ class Model:
                  "dynamics_terms", "measurement", "measurement_jacobian", "fk_newton",
                  "plant_step", "ekf_step", "fl_lqr_control",
                  "leg_accel_bias", "driven_dynamics", "plant_step_driven", "pot_voltage",
-                 "duty_for_force")
+                 "duty_for_force", "measurement_and_jacobian", "control_terms")
 
     def generated_functions(self) -> list[cs.Function]:
         return [getattr(self, name) for name in self.GENERATED]
@@ -330,6 +349,12 @@ def build_model(params: Params) -> Model:
     measurement_jacobian = cs.Function(PREFIX + "measurement_jacobian", [xi],
                                        [cs.densify(cs.jacobian(y, xi))], ["xi"], ["dy_dxi"],
                                        {"cse": True})
+    # the Jacobian's non-zeros row by row: those of its transpose, column by column
+    jac_t = cs.jacobian(y, xi).T
+    measurement_and_jacobian = cs.Function(
+        PREFIX + "measurement_and_jacobian", [xi], [y, cs.vertcat(*jac_t.nonzeros())],
+        ["xi"], ["y", "dy_dxi_nz"], {"cse": True})
+    jac_pattern = (np.array(jac_t.sparsity().colind()), np.array(jac_t.sparsity().row()))
 
     # solve kernels (dense, SX): J^T F = tau and M qdd = rhs
     a66 = cs.SX.sym("A", 6, 6)
@@ -377,6 +402,13 @@ def build_model(params: Params) -> Model:
     dynamics_terms = cs.Function(PREFIX + "dynamics_terms", dt_mx.sx_in(),
                                  dt_mx.call(dt_mx.sx_in()), ["q", "qd"], ["M", "h", "J"],
                                  {"cse": True})
+    # tau = M u + h as one directional derivative (inverse dynamics), J and s
+    # sharing its kinematics: 1640 operations against 2834 for (M, h, J) and s
+    ct_mx = cs.Function("control_terms_mx", [qm, qdm, um],
+                        [tau_of(qm, qdm, um), leg_jacobian(qm), leg_lengths(qm)]).expand()
+    control_terms = cs.Function(PREFIX + "control_terms", ct_mx.sx_in(),
+                                ct_mx.call(ct_mx.sx_in()), ["q", "qd", "u"], ["tau", "J", "s"],
+                                {"cse": True})
 
     # ---- plant step: RK4 under constant F ---------------------------------
     h = p.sample_time / p.plant_substeps
@@ -483,11 +515,11 @@ def build_model(params: Params) -> Model:
 
     # ---- one EKF cycle (Algorithm 1): predict with a linear model, update with y
     # one channel at a time: x- = A x + B a, P- = Phi P Phi^T + Q (eq. 23 with
-    # A = Phi = A_d, B = B_d, a = u in the paper's mode), then eq. 22, 24, 25 per
-    # channel in the Joseph form, skipping unusable and gated channels. MX with
-    # a loop (mapaccum) over one SX channel kernel: loops in C, not 40k lines.
-    joseph = joseph_update_function()
-    channel = channel_update_function(joseph)
+    # A = Phi = A_d, B = B_d, a = u in the paper's mode; the product on the
+    # structure of Phi and Q, covariance_prediction), then eq. 22, 24, 25 per
+    # channel (the symmetric form of channel_update_function), skipping unusable
+    # and gated channels. MX calling one SX channel kernel: loops in C, not 40k lines.
+    channel = channel_update_function()
     xh = cs.MX.sym("x_hat", NE)
     Pm = cs.MX.sym("P", NE, NE)
     a_prev = cs.MX.sym("a", NQ)
@@ -500,8 +532,7 @@ def build_model(params: Params) -> Model:
     Phi = cs.MX.sym("Phi", NE, NE)
     gate_m = cs.MX.sym("gate")
     x_pred = cs.mtimes(A_pred, xh) + cs.mtimes(B_pred, a_prev)
-    P_pred = cs.mtimes([Phi, Pm, Phi.T]) + Qn
-    P_pred = 0.5 * (P_pred + P_pred.T)
+    P_pred = covariance_prediction(Pm, Phi, Qn)
     H = cs.horzcat(measurement_jacobian(x_pred[:NX]), cs.MX(NY, NE - NX))   # d is not measured
     nu0 = y_meas - measurement(x_pred[:NX])
     nu0 = cs.vertcat(nu0[:ANGLE_CHANNELS[0]], wrap_angle(nu0[ANGLE_CHANNELS[0]:ANGLE_CHANNELS[-1] + 1]),
@@ -550,7 +581,7 @@ def build_model(params: Params) -> Model:
     kernels = dict(leg_inverse_dynamics=leg_id, leg_mass=leg_mass, joint_kinematics=joint_kin,
                    assemble_generalized_force=assemble, assemble_mass_matrix=mass_assemble,
                    joint_positions=joint_pos, spd_solve=spd_solve, dense_solve=gen_solve,
-                   rk4_substep=rk4, rk4_substep_driven=rk4d, fk_newton_iteration=newton, joseph_update=joseph,
+                   rk4_substep=rk4, rk4_substep_driven=rk4d, fk_newton_iteration=newton,
                    ekf_channel_update=channel)
     return Model(params=p, leg_lengths=leg_lengths, leg_jacobian=leg_jacobian,
                  mass_matrix=mass_matrix, bias_forces=bias_forces,
@@ -558,6 +589,8 @@ def build_model(params: Params) -> Model:
                  forward_dynamics=forward_dynamics, fl_forces=fl_forces,
                  dynamics_terms=dynamics_terms,
                  measurement=measurement, measurement_jacobian=measurement_jacobian,
+                 measurement_and_jacobian=measurement_and_jacobian,
+                 measurement_jacobian_pattern=jac_pattern, control_terms=control_terms,
                  fk_newton=fk_newton, plant_step=plant_step, ekf_step=ekf_step,
                  fl_lqr_control=fl_lqr_control, leg_accel_bias=leg_accel_bias,
                  driven_dynamics=driven_dynamics, plant_step_driven=plant_step_driven,

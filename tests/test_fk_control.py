@@ -88,9 +88,9 @@ def _batch_update(compiled, x_pred, P_pred, y, R, used):
 
 
 def test_ekf_step_matches_numpy_algorithm(compiled, params, rng):
-    """The generated cycle (prediction, then one channel at a time) equals the
-    prediction and the batch update in numpy over the used channels, with a
-    channel dropped and an outlier gated."""
+    """The generated cycle (the structured prediction, then one channel at a
+    time) equals the dense prediction and the batch update (Joseph form) in
+    numpy over the used channels, with a channel dropped and an outlier gated."""
     for trial in range(6):
         xi = np.concatenate([random_pose(rng, params), rng.normal(scale=0.2, size=6)])
         x = np.concatenate([xi, rng.normal(scale=0.1, size=6)])
@@ -101,6 +101,7 @@ def test_ekf_step_matches_numpy_algorithm(compiled, params, rng):
         A = np.eye(18) + 0.01 * np.eye(18, k=6)
         B = rng.normal(scale=0.01, size=(18, 6))
         Phi = A + 0.001 * rng.normal(size=(18, 18))
+        Phi[12:] = np.eye(18)[12:]                # d a random walk: the structure ekf_step uses
         x_pred = A @ x + B @ a
         P_pred = Phi @ P @ Phi.T + Q
         use = np.ones(12)

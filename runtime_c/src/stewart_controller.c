@@ -1,9 +1,20 @@
-/* Fault-tolerant EKF (Algorithm 1 of the paper, one channel at a time in the
- * Joseph form, innovation gating, re-initialization) with a disturbance
- * estimate, feedback-linearizing LQR, and the drive stage (forces to duties,
- * the leg-speed reference governor), on the generated model functions.
+/* Fault-tolerant EKF (Algorithm 1 of the paper, one channel at a time,
+ * innovation gating, re-initialization) with a disturbance estimate,
+ * feedback-linearizing LQR, and the drive stage (forces to duties, the
+ * leg-speed reference governor), on the generated model functions.
  * The same algorithm as runtime_py/controller.py; see stewart_controller.h
- * for the API. */
+ * for the API.
+ *
+ * Where the time goes, and the structure each part uses (README "Speed"):
+ * the prediction P- = Phi P Phi^T + Q works on Phi = [[F, G], [0, I]] (d is a
+ * random walk; the generator checks it) and writes the lower triangle only;
+ * the mean's A and B are multiples of the identity in 6 x 6 blocks; the update
+ * takes one channel at a time on the Jacobian's structural non-zeros (50 of
+ * 144) and downdates the lower triangle, P - g g^T; the Cholesky factorization
+ * of the health check doubles as the finiteness check of P; one generated call
+ * gives y and its Jacobian (each angle's sin and cos once), one the
+ * linearization's tau = M u + h by inverse dynamics, J and the leg lengths
+ * that the health check needs. */
 #include <stewart/stewart_controller.h>
 
 #include <math.h>
@@ -29,11 +40,13 @@ typedef char check_dims_[(NX == 2 * NQ && NY == NX && NL == NQ && NE == NX + NQ)
  * added to modelgen.codegen.CONTROLLER_FUNCTIONS too, or this fails). */
 #define FITS_(f) (f##_SZ_ARG <= STEWART_CTRL_WORK_ARG && f##_SZ_RES <= STEWART_CTRL_WORK_RES && \
                   f##_SZ_IW <= STEWART_CTRL_WORK_IW && f##_SZ_W <= STEWART_CTRL_WORK_W)
-typedef char check_work_sizes_[(FITS_(stewart_fk_newton) && FITS_(stewart_measurement) &&
-                                FITS_(stewart_measurement_jacobian) &&
-                                FITS_(stewart_dynamics_terms) && FITS_(stewart_leg_lengths) &&
+typedef char check_work_sizes_[(FITS_(stewart_fk_newton) && FITS_(stewart_measurement_and_jacobian) &&
+                                FITS_(stewart_control_terms) && FITS_(stewart_dynamics_terms) &&
+                                FITS_(stewart_leg_lengths) && FITS_(stewart_leg_jacobian) &&
                                 FITS_(stewart_leg_accel_bias) && FITS_(stewart_duty_for_force))
                                ? 1 : -1];
+/* the update reads the Jacobian's non-zeros; none is in a d column */
+typedef char check_jacobian_[(STEWART_MEAS_JAC_NNZ <= NY * NX) ? 1 : -1];
 typedef char check_casadi_types_[(sizeof(casadi_int) == sizeof(int) &&
                                   sizeof(casadi_real) == sizeof(double)) ? 1 : -1];
 typedef char check_sha256_[(sizeof STEWART_PARAMS_SHA256 == 65) ? 1 : -1];
@@ -41,8 +54,8 @@ typedef char check_sha256_[(sizeof STEWART_PARAMS_SHA256 == 65) ? 1 : -1];
 /* One mode's constant tables, all from the generated stewart_params.h. */
 typedef struct tuning {
     const double *lqr_gain;      /* K (6 x 12) */
-    const double *mean_a;        /* A (18 x 18): x- = A x + B a, x = (q, qd, d) */
-    const double *mean_b;        /* B (18 x 6) */
+    const double *mean_a;        /* A (3 x 3 blocks c I): x- = A x + B a, x = (q, qd, d) */
+    const double *mean_b;        /* B (3 blocks c I) */
     const double *phi_table;     /* Phi (18 x 18) at each scheduled height (NS columns) */
     const double *q_table;       /* Q (18 x 18) likewise */
     const double *heights;       /* the scheduled heights (n_heights) */
@@ -57,33 +70,34 @@ typedef struct tuning {
 static const double PAPER_HEIGHT[1] = {0.0};   /* one entry: no schedule */
 
 static const tuning TUNINGS[2] = {
-    {STEWART_LQR_GAIN, STEWART_EKF_A, STEWART_EKF_B, STEWART_EKF_PHI_SCHEDULE,
+    {STEWART_LQR_GAIN, STEWART_EKF_A_BLOCKS, STEWART_EKF_B_BLOCKS, STEWART_EKF_PHI_SCHEDULE,
      STEWART_EKF_Q_SCHEDULE, STEWART_EKF_SCHEDULE_HEIGHTS, NS, STEWART_EKF_MEASUREMENT_NOISE,
      STEWART_EKF_INITIAL_COVARIANCE, STEWART_EKF_GATE_SIGMA, 1, 0},
-    {STEWART_LQR_PAPER_GAIN, STEWART_EKF_PAPER_A, STEWART_EKF_PAPER_B, STEWART_EKF_PAPER_A,
+    {STEWART_LQR_PAPER_GAIN, STEWART_EKF_PAPER_A_BLOCKS, STEWART_EKF_PAPER_B_BLOCKS,
+     STEWART_EKF_PAPER_A,
      STEWART_EKF_PAPER_PROCESS_NOISE, PAPER_HEIGHT, 1, STEWART_EKF_PAPER_MEASUREMENT_NOISE,
      STEWART_EKF_PAPER_INITIAL_COVARIANCE, 0.0, 0, 1},
 };
 
-/* Layout of ctrl->work: 18 x 18 blocks, then vectors. */
+/* Layout of ctrl->work: matrices, then vectors. */
 enum {
-    W_PN = 0,          /* the step's covariance: prediction, then updated channel by channel */
-    W_T = 1 * NEE,     /* Phi P */
-    W_PHI = 2 * NEE,   /* Phi at the estimate's height */
-    W_Q = 3 * NEE,     /* Q at the estimate's height */
-    W_CHOL = 4 * NEE,  /* Cholesky factor of the covariance (health check) */
-    W_H = 5 * NEE,     /* measurement Jacobian dy/dxi (12 x 12) */
-    W_VEC = W_H + NY * NX,
+    W_PN = 0,                  /* the step's covariance, 18 x 18: its lower triangle */
+    W_CHOL = W_PN + NEE,       /* Cholesky factor of the covariance (health check) */
+    W_PHI = W_CHOL + NEE,      /* [F G], the top 12 rows of Phi at the estimate's height */
+    W_WP = W_PHI + NX * NE,    /* [F G] P (12 x 18) */
+    W_Q = W_WP + NX * NE,      /* Q_xx (12 x 12) at the estimate's height: lower triangle */
+    W_QD = W_Q + NX * NX,      /* Q_dd (6 x 6): lower triangle */
+    W_VEC = W_QD + NQ * NQ,
     W_XP = W_VEC,              /* predicted state (18) */
     W_XN = W_XP + NE,          /* the step's estimate (18) */
     W_YP = W_XN + NE,          /* predicted measurement (12) */
-    W_NU0 = W_YP + NY,         /* innovations at the prediction (12) */
+    W_HNZ = W_YP + NY,         /* the Jacobian's non-zeros at the prediction */
+    W_NU0 = W_HNZ + STEWART_MEAS_JAC_NNZ,   /* innovations at the prediction (12) */
     W_PH = W_NU0 + NY,         /* P h^T (18) */
-    W_KG = W_PH + NE,          /* gain (18) */
-    W_HROW = W_KG + NE,        /* row of H (18) */
-    W_TMP = W_HROW + NE,       /* scratch (18) */
-    W_M = W_TMP + NE,          /* mass matrix (36) */
-    W_HB = W_M + NQ * NQ,      /* bias forces (6) */
+    W_G = W_PH + NE,           /* P h^T / sqrt(s) (18) */
+    W_TMP = W_G + NE,          /* scratch (18) */
+    W_M = W_TMP + NE,          /* mass matrix (36; saturated forces only) */
+    W_HB = W_M + NQ * NQ,      /* bias forces (6; likewise) */
     W_J = W_HB + NQ,           /* leg Jacobian (36) */
     W_JT = W_J + NQ * NQ,      /* J^T, LU factors (36) */
     W_JINV = W_JT + NQ * NQ,   /* J^-T (36) */
@@ -93,7 +107,8 @@ enum {
     W_A = W_U + NQ,            /* acceleration (6) */
     W_E = W_A + NQ,            /* state error (12) */
     W_S6 = W_E + NX,           /* leg lengths (6) */
-    W_REF = W_S6 + NL,         /* the reference tracked: q, qd, qdd (18) */
+    W_SX = W_S6 + NL,          /* leg lengths at the estimate, from the law's call (6) */
+    W_REF = W_SX + NL,         /* the reference tracked: q, qd, qdd (18) */
     W_MISC = W_REF + 3 * NQ,   /* fk outputs (4) */
     W_GOV = W_MISC + 8,        /* the governor's pose after this step (6) */
     W_GE = W_GOV + NQ,         /* reference minus governor pose (6) */
@@ -117,8 +132,6 @@ static int call_generated(stewart_controller *c,
     for (int i = 0; i < n_out; ++i) c->work_res[i] = out[i];
     return f(c->work_arg, c->work_res, c->work_iw, c->work_w, 0);
 }
-
-static const double ZERO_RATES[NQ] = {0.0, 0.0, 0.0, 0.0, 0.0, 0.0};
 
 static void write_fallback(const stewart_controller *c, double *forces)
 {
@@ -221,27 +234,51 @@ int32_t stewart_controller_set_drive(stewart_controller *c, int32_t stage)
     return STEWART_OK;
 }
 
-/* The estimate is finite, its pose inside the workspace (legs within their
- * limits and the margin, tilt within the plausibility limit), and its
- * covariance positive definite (the block of the states the mode estimates). */
-static int healthy(stewart_controller *c, const tuning *tu, const double *x, const double *p)
+/* The states the mode estimates: (xi, d), or xi alone (d then stays 0, and
+ * so do its covariance entries). */
+static int n_estimated(const tuning *tu)
 {
-    double *w = c->work;
-    if (!sl_all_finite(NE, x) || !sl_all_finite(NEE, p)) return 0;
-    double *s = w + W_S6;
-    const double *in[1] = {x};
-    double *out[1] = {s};
-    if (call_generated(c, stewart_leg_lengths, 1, in, 1, out) || !sl_all_finite(NL, s)) return 0;
+    return tu->disturbance ? NE : NX;
+}
+
+/* Whether p's lower triangle (the estimated states' block) is positive
+ * definite; see sl_lower_is_pd (a success also proves it finite). */
+static int covariance_pd(stewart_controller *c, const tuning *tu, const double *p)
+{
+    return tu->disturbance ? sl_lower_is_pd(NE, p, NE, c->work + W_CHOL)
+                           : sl_lower_is_pd(NX, p, NE, c->work + W_CHOL);
+}
+
+/* The step's covariance (p: columns 0..11 whole, the rest lower) committed,
+ * both triangles. */
+static void commit_covariance(stewart_controller *c, const tuning *tu, const double *p)
+{
+    if (tu->disturbance) sl_sym_to_full(NE, NX, p, NE, c->P, NE);
+    else sl_sym_to_full(NX, NX, p, NE, c->P, NE);
+}
+
+/* The pose of x is inside the workspace: legs s (at x) within their limits
+ * and the margin, tilt within the plausibility limit. */
+static int plausible_pose(const double *x, const double *s)
+{
+    if (!sl_all_finite(NL, s)) return 0;
     for (int i = 0; i < NL; ++i)
         if (s[i] < STEWART_MIN_LEG_LENGTH - STEWART_LEG_LENGTH_MARGIN ||
             s[i] > STEWART_MAX_LEG_LENGTH + STEWART_LEG_LENGTH_MARGIN)
             return 0;
-    if (fabs(x[3]) > STEWART_MAX_TILT_ANGLE || fabs(x[4]) > STEWART_MAX_TILT_ANGLE) return 0;
-    const int n = tu->disturbance ? NE : NX;
-    double *l = w + W_CHOL;
-    for (int j = 0; j < n; ++j)
-        for (int i = 0; i < n; ++i) l[i + n * j] = p[i + NE * j];
-    return sl_cholesky(n, l) == 0;
+    return fabs(x[3]) <= STEWART_MAX_TILT_ANGLE && fabs(x[4]) <= STEWART_MAX_TILT_ANGLE;
+}
+
+/* The estimate is finite, its pose inside the workspace, and its covariance
+ * (p's lower triangle, the block of the states the mode estimates) positive
+ * definite. */
+static int healthy(stewart_controller *c, const tuning *tu, const double *x, const double *p)
+{
+    if (!sl_all_finite(NE, x) || !covariance_pd(c, tu, p)) return 0;
+    double *s = c->work + W_S6;
+    const double *in[1] = {x};
+    double *out[1] = {s};
+    return call_generated(c, stewart_leg_lengths, 1, in, 1, out) == 0 && plausible_pose(x, s);
 }
 
 int32_t stewart_controller_set_estimate(stewart_controller *c, const double xi_hat[12],
@@ -397,13 +434,15 @@ static int fk_start(stewart_controller *c, const tuning *tu, const double *y, do
     return 0;
 }
 
-/* Phi and Q at the height z into W_PHI and W_Q: linear between the scheduled
- * heights, clamped at the ends (runtime_py/controller.py `scheduled`). */
+/* What the prediction needs of Phi and Q at the height z: [F G] (the top 12
+ * rows of Phi, n columns) into W_PHI, the lower triangles of Q_xx and Q_dd
+ * into W_Q and W_QD; linear between the scheduled heights, clamped at the
+ * ends (runtime_py/controller.py `scheduled`: the same a + w (b - a)). */
 static void schedule(stewart_controller *c, const tuning *tu, double z)
 {
-    double *phi = c->work + W_PHI, *q = c->work + W_Q;
+    double *phi = c->work + W_PHI, *qx = c->work + W_Q, *qd = c->work + W_QD;
     const double *hs = tu->heights;
-    const int n = tu->n_heights;
+    const int n = tu->n_heights, ne = n_estimated(tu);
     int i = 0;
     double w = 0.0;
     if (n > 1 && z > hs[0]) {
@@ -417,44 +456,157 @@ static void schedule(stewart_controller *c, const tuning *tu, double z)
     }
     const double *pa = tu->phi_table + (size_t)NEE * i, *qa = tu->q_table + (size_t)NEE * i;
     if (w == 0.0) {
-        memcpy(phi, pa, sizeof(double) * NEE);
-        memcpy(q, qa, sizeof(double) * NEE);
-        return;
+        for (int j = 0; j < ne; ++j)
+            for (int r = 0; r < NX; ++r) phi[r + NX * j] = pa[r + NE * j];
+        for (int j = 0; j < NX; ++j)
+            for (int r = j; r < NX; ++r) qx[r + NX * j] = qa[r + NE * j];
+        for (int j = NX; j < ne; ++j)
+            for (int r = j; r < NE; ++r) qd[(r - NX) + NQ * (j - NX)] = qa[r + NE * j];
+    } else {
+        const double *pb = pa + NEE, *qb = qa + NEE;
+        for (int j = 0; j < ne; ++j)
+            for (int r = 0; r < NX; ++r) {
+                const int k = r + NE * j;
+                phi[r + NX * j] = pa[k] + w * (pb[k] - pa[k]);
+            }
+        for (int j = 0; j < NX; ++j)
+            for (int r = j; r < NX; ++r) {
+                const int k = r + NE * j;
+                qx[r + NX * j] = qa[k] + w * (qb[k] - qa[k]);
+            }
+        for (int j = NX; j < ne; ++j)
+            for (int r = j; r < NE; ++r) {
+                const int k = r + NE * j;
+                qd[(r - NX) + NQ * (j - NX)] = qa[k] + w * (qb[k] - qa[k]);
+            }
     }
-    for (int k = 0; k < NEE; ++k) {
-        phi[k] = pa[k] + w * (pa[k + NEE] - pa[k]);
-        q[k] = qa[k] + w * (qa[k + NEE] - qa[k]);
+    if (c->drive != STEWART_DRIVE_STAGE_NONE && tu->disturbance)
+        for (int j = 0; j < NQ; ++j)       /* driven legs: the d block's own random walk */
+            for (int r = j; r < NQ; ++r)
+                qd[r + NQ * j] = (r == j) ? STEWART_EKF_DRIVEN_DISTURBANCE_VARIANCE : 0.0;
+}
+
+/* x- = A x + B a with A, B made of blocks c I (the generated block scalars):
+ * row block I is sum_J c_IJ x_J + c_I a, summed in the order of the dense
+ * product A x + B a (runtime_py's ekf_step), whose other terms are zeros. */
+static void predict_mean(const tuning *tu, const double *x, const double *a, double *xp)
+{
+    for (int bi = 0; bi < 3; ++bi)
+        for (int i = 0; i < NQ; ++i) {
+            double v = 0.0;
+            for (int bj = 0; bj < 3; ++bj) v += tu->mean_a[bi + 3 * bj] * x[NQ * bj + i];
+            xp[NQ * bi + i] = v + tu->mean_b[bi] * a[i];
+        }
+}
+
+/* P- = Phi P Phi^T + Q into pn (n = 18, or 12 without d: its columns 0..11
+ * whole, the others' lower part; sl_sym_downdate), for Phi = [[F, G], [0, I]]
+ * and Q = [[Q_x, 0], [0, Q_d]] (the generator checks both): W = [F G] P,
+ * P-_xx = W [F G]^T + Q_x (the lower triangle, mirrored), P-_dx =
+ * W[:, 12:]^T, P-_dd = P_dd + Q_d; 5,292 multiply-adds for 18 states,
+ * against 11,664 for the dense product. The sums run in runtime_py's order
+ * (modelgen.model.covariance_prediction). p: the committed covariance (full). */
+SL_INLINE void predict_covariance(int n, const double *restrict p, const double *restrict top,
+                                  const double *restrict qx, const double *restrict qd,
+                                  double *restrict wp, double *restrict pn)
+{
+    for (int j = 0; j < n; j += SL_BLOCK) {          /* W = [F G] P (12 x n) */
+        double acc[SL_BLOCK][NX] = {{0}};
+        for (int k = 0; k < n; ++k) {
+            const double *tk = top + NX * k;
+            for (int b = 0; b < SL_BLOCK; ++b) {
+                const double pkj = p[k + NE * (j + b)];
+                SL_UNROLL_SCALAR
+                for (int i = 0; i < NX; ++i) acc[b][i] += tk[i] * pkj;
+            }
+        }
+        for (int b = 0; b < SL_BLOCK; ++b)
+            for (int i = 0; i < NX; ++i) wp[i + NX * (j + b)] = acc[b][i];
+    }
+    SL_UNROLL
+    for (int j = 0; j < NX; j += SL_BLOCK) {         /* P-_xx: columns j.. from row j on */
+        double acc[SL_BLOCK][NX] = {{0}};
+        for (int k = 0; k < n; ++k) {
+            const double *wk = wp + NX * k;
+            for (int b = 0; b < SL_BLOCK; ++b) {
+                const double tjk = top[j + b + NX * k];
+                for (int i = j; i < NX; ++i) acc[b][i] += wk[i] * tjk;
+            }
+        }
+        for (int b = 0; b < SL_BLOCK; ++b)
+            for (int i = j + b; i < NX; ++i)
+                pn[i + NE * (j + b)] = pn[j + b + NE * i] = acc[b][i] + qx[i + NX * (j + b)];
+    }
+    for (int m = NX; m < n; ++m) {                   /* P-_dx, P-_dd */
+        for (int i = 0; i < NX; ++i) pn[m + NE * i] = wp[i + NX * m];
+        for (int l = NX; l <= m; ++l) pn[m + NE * l] = p[m + NE * l] + qd[(m - NX) + NQ * (l - NX)];
     }
 }
 
-/* One EKF cycle into x and p (which hold the previous estimate on entry):
- * prediction, then the update one usable channel at a time, gated. Sets
- * accepted[i] and gated[i]; returns -1 if a generated function failed. */
+/* The update, one usable channel i at a time, of x (which holds the
+ * prediction xp on entry) and p (n estimated states; columns 0..11 whole):
+ * innovation nu = nu0_i - h_i (x - xp) (linearized at the prediction), gated
+ * against s = h_i P h_i^T + r_i; then x + k nu and P - k s k^T with
+ * k = P h_i^T / s, the Joseph form for this gain, exactly symmetric as g g^T
+ * with g = P h_i^T / sqrt(s) (modelgen.model.channel_update_function on why it
+ * stays positive definite). h_i: the Jacobian's non-zeros of row i (none in
+ * a d column). Sets accepted[i], gated[i]. */
+SL_INLINE void update_channels(int n, const tuning *tu, const int *usable, const double *xp,
+                               const double *hnz, const double *nu0, double *x, double *p,
+                               int *accepted, int *gated)
+{
+    for (int i = 0; i < NY; ++i) {
+        accepted[i] = gated[i] = 0;
+        if (!usable[i]) continue;
+        const int k0 = STEWART_MEAS_JAC_ROW_START[i], k1 = STEWART_MEAS_JAC_ROW_START[i + 1];
+        double hdx = 0.0;
+        for (int k = k0; k < k1; ++k) {
+            const int j = STEWART_MEAS_JAC_COL[k];
+            hdx += hnz[k] * (x[j] - xp[j]);
+        }
+        const double nu = nu0[i] - hdx;
+        double ph[NE] = {0}, g[NE];                  /* P h^T: whole columns */
+        for (int k = k0; k < k1; ++k) {
+            const double hk = hnz[k], *pj = p + NE * STEWART_MEAS_JAC_COL[k];
+            SL_UNROLL
+            for (int r = 0; r < n; ++r) ph[r] += hk * pj[r];
+        }
+        double hph = 0.0;
+        for (int k = k0; k < k1; ++k) hph += hnz[k] * ph[STEWART_MEAS_JAC_COL[k]];
+        const double s = hph + tu->r[i + NY * i];
+        if (!(s > 0.0)) continue;
+        if (tu->gate > 0.0 && !(nu * nu <= tu->gate * tu->gate * s)) {
+            gated[i] = 1;
+            continue;
+        }
+        const double step = nu / s, inv_root_s = 1.0 / sqrt(s);
+        for (int r = 0; r < n; ++r) {
+            x[r] += ph[r] * step;
+            g[r] = ph[r] * inv_root_s;
+        }
+        sl_sym_downdate(n, NX, p, NE, g);
+        accepted[i] = 1;
+    }
+}
+
+/* One EKF cycle into x (which holds the previous estimate on entry) and p
+ * (its lower triangle, columns 0..11 whole; the committed covariance c->P is
+ * the previous one):
+ * prediction, then the update. Sets accepted[i] and gated[i]; returns -1 if
+ * a generated function failed. The kernels are instantiated for 18 and 12
+ * estimated states: loops of known length. */
 static int ekf_cycle(stewart_controller *c, const tuning *tu, const double *y, const int *usable,
                      double *x, double *p, int *accepted, int *gated)
 {
     double *w = c->work;
-    double *xp = w + W_XP, *t = w + W_T, *phi = w + W_PHI, *q = w + W_Q, *h = w + W_H;
-    double *yp = w + W_YP, *nu0 = w + W_NU0, *ph = w + W_PH, *kg = w + W_KG, *hr = w + W_HROW;
-    double *tmp = w + W_TMP;
+    double *xp = w + W_XP, *yp = w + W_YP, *hnz = w + W_HNZ, *nu0 = w + W_NU0;
     schedule(c, tu, x[2]);
-    if (c->drive != STEWART_DRIVE_STAGE_NONE && tu->disturbance) {
-        for (int i = NX; i < NE; ++i)      /* driven legs: the d block's own random walk */
-            for (int j = NX; j < NE; ++j)
-                q[i + NE * j] = (i == j) ? STEWART_EKF_DRIVEN_DISTURBANCE_VARIANCE : 0.0;
-    }
-    sl_gemv(NE, NE, tu->mean_a, x, xp);              /* x- = A x + B a */
-    sl_gemv(NE, NQ, tu->mean_b, c->accel, tmp);
-    for (int i = 0; i < NE; ++i) xp[i] += tmp[i];
-    sl_gemm(NE, NE, NE, phi, p, t);                  /* P- = Phi P Phi^T + Q */
-    sl_gemm_nt(NE, NE, NE, t, phi, p);
-    for (int i = 0; i < NEE; ++i) p[i] += q[i];
-    sl_symmetrize(NE, p);
+    predict_mean(tu, x, c->accel, xp);
+    if (tu->disturbance) predict_covariance(NE, c->P, w + W_PHI, w + W_Q, w + W_QD, w + W_WP, p);
+    else predict_covariance(NX, c->P, w + W_PHI, w + W_Q, w + W_QD, w + W_WP, p);
     const double *in[1] = {xp};
-    double *out_y[1] = {yp}, *out_h[1] = {h};
-    if (call_generated(c, stewart_measurement, 1, in, 1, out_y) ||
-        call_generated(c, stewart_measurement_jacobian, 1, in, 1, out_h))
-        return -1;
+    double *out[2] = {yp, hnz};
+    if (call_generated(c, stewart_measurement_and_jacobian, 1, in, 2, out)) return -1;
     memcpy(x, xp, sizeof(double) * NE);
     for (int i = 0; i < NY; ++i) {
         double v = usable[i] ? y[i] - yp[i] : -yp[i];   /* (dropped: never used) */
@@ -464,51 +616,34 @@ static int ekf_cycle(stewart_controller *c, const tuning *tu, const double *y, c
         }
         nu0[i] = v;
     }
-    memset(hr, 0, sizeof(double) * NE);                 /* d is not measured */
-    for (int i = 0; i < NY; ++i) {
-        accepted[i] = gated[i] = 0;
-        if (!usable[i]) continue;
-        for (int j = 0; j < NX; ++j) hr[j] = h[i + NY * j];
-        double nu = nu0[i];                          /* linearized at the prediction */
-        for (int j = 0; j < NE; ++j) nu -= hr[j] * (x[j] - xp[j]);
-        sl_gemv(NE, NE, p, hr, ph);                  /* P h^T */
-        double s = tu->r[i + NY * i];
-        double hph = 0.0;
-        for (int j = 0; j < NE; ++j) hph += hr[j] * ph[j];
-        s = hph + s;
-        if (!(s > 0.0)) continue;
-        if (tu->gate > 0.0 && !(nu * nu <= tu->gate * tu->gate * s)) {
-            gated[i] = 1;
-            continue;
-        }
-        const double inv_s = 1.0 / s;
-        for (int j = 0; j < NE; ++j) kg[j] = ph[j] * inv_s;
-        for (int j = 0; j < NE; ++j) x[j] += kg[j] * nu;
-        sl_joseph_rank1(NE, p, kg, hr, tu->r[i + NY * i], tmp);
-        accepted[i] = 1;
-    }
+    if (tu->disturbance)
+        update_channels(NE, tu, usable, xp, hnz, nu0, x, p, accepted, gated);
+    else
+        update_channels(NX, tu, usable, xp, hnz, nu0, x, p, accepted, gated);
     return 0;
 }
 
-/* u = qdd_ff - K (xi_hat - xi_ref) - d_hat, F = J^-T (M u + h) saturated, and
- * the acceleration the next prediction uses, into W_F and W_A. */
-static int32_t control(stewart_controller *c, const tuning *tu, const double *x)
+/* u = qdd_ff - K (xi_hat - xi_ref) - d_hat, F = J^-T tau saturated with
+ * tau = M u + h (inverse dynamics), and the acceleration the next prediction
+ * uses, into W_F and W_A; J into W_J and the leg lengths at x into W_SX (the
+ * health check's), which *legs_known says were computed. */
+static int32_t control(stewart_controller *c, const tuning *tu, const double *x, int *legs_known)
 {
     double *w = c->work;
     const double *ref = w + W_REF;
     double *e = w + W_E, *u = w + W_U, *m = w + W_M, *hb = w + W_HB, *j = w + W_J;
     double *jt = w + W_JT, *tau = w + W_TAU, *f = w + W_F, *a = w + W_A, *jinv = w + W_JINV;
     int piv[NQ];
+    *legs_known = 0;
     for (int i = 0; i < NX; ++i) e[i] = x[i] - ref[i];
     sl_gemv(NQ, NX, tu->lqr_gain, e, u);
     for (int i = 0; i < NQ; ++i)
         u[i] = ((c->feedforward ? ref[2 * NQ + i] : 0.0) - x[NX + i]) - u[i];
 
-    const double *in[2] = {x, x + NQ};
-    double *out[3] = {m, hb, j};
-    if (call_generated(c, stewart_dynamics_terms, 2, in, 3, out)) return STEWART_ERR_NUMERIC;
-    sl_gemv(NQ, NQ, m, u, tau);
-    for (int i = 0; i < NQ; ++i) tau[i] += hb[i];
+    const double *in[3] = {x, x + NQ, u};
+    double *out[3] = {tau, j, w + W_SX};
+    if (call_generated(c, stewart_control_terms, 3, in, 3, out)) return STEWART_ERR_NUMERIC;
+    *legs_known = 1;
     sl_transpose(NL, NQ, j, jt);
     const double jt_norm = sl_norm1(NQ, NQ, jt);   /* before the LU overwrites J^T */
     if (sl_lu(NQ, jt, piv)) return STEWART_ERR_ILL_CONDITIONED;
@@ -525,6 +660,9 @@ static int32_t control(stewart_controller *c, const tuning *tu, const double *x)
         /* the paper predicts with u; unsaturated forces give exactly u, too */
         memcpy(a, u, sizeof(double) * NQ);
     } else {                                        /* M a = J^T F - h */
+        const double *in_d[2] = {x, x + NQ};
+        double *out_d[3] = {m, hb, jt};             /* J again, into the spent J^T */
+        if (call_generated(c, stewart_dynamics_terms, 2, in_d, 3, out_d)) return STEWART_ERR_NUMERIC;
         for (int i = 0; i < NQ; ++i) {
             double s = 0.0;
             for (int l = 0; l < NL; ++l) s += j[l + NL * i] * f[l];
@@ -549,9 +687,9 @@ static int govern(stewart_controller *c, const double *x)
     const double reach = STEWART_GOVERNOR_LEG_SPEED * STEWART_SAMPLE_TIME;   /* m per sample */
     memcpy(gov, c->governor_started ? c->governor : x, sizeof(double) * NQ);
     for (int i = 0; i < NQ; ++i) e[i] = ref[i] - gov[i];
-    const double *in[2] = {gov, ZERO_RATES};
-    double *out[3] = {w + W_M, w + W_HB, j};        /* J at the governor's pose; M, h unused */
-    if (call_generated(c, stewart_dynamics_terms, 2, in, 3, out)) return -1;
+    const double *in[1] = {gov};
+    double *out[1] = {j};                           /* J at the governor's pose */
+    if (call_generated(c, stewart_leg_jacobian, 1, in, 1, out)) return -1;
     double ds = 0.0;                                /* max over the legs of |J e| */
     for (int l = 0; l < NL; ++l) {
         double s = 0.0;
@@ -644,6 +782,48 @@ static int32_t fail(const stewart_controller *c, double *forces, double *duties,
     return status;
 }
 
+/* The estimator's bookkeeping of one sample, committed with the estimate. */
+typedef struct sample {
+    unsigned happened;           /* one bit per status code */
+    int no_leg, contradicted, lost, reinit, hold_p;
+} sample;
+
+/* The estimate is lost: re-initialized from forward kinematics of the legs
+ * (into x and p) if all six are usable, else marked lost. Returns 1 if it
+ * was re-initialized. */
+static int reinit_or_lose(stewart_controller *c, const tuning *tu, const double *y,
+                          int legs_usable, double *x, double *p, sample *sm)
+{
+    if (legs_usable && fk_start(c, tu, y, x, p) == 0) {
+        sm->happened |= HAPPENED(STEWART_WARN_REINITIALIZED);
+        sm->reinit = 1;
+        sm->no_leg = sm->contradicted = 0;
+        memset(c->accel, 0, sizeof c->accel);
+        return 1;
+    }
+    sm->lost = 1;
+    sm->happened |= HAPPENED(STEWART_ERR_ESTIMATOR);
+    return 0;
+}
+
+/* The law at the estimate x: the reference (screened, then governed), the
+ * forces and, with `duties`, the duties. Returns the law's status (0,
+ * STEWART_ERR_ILL_CONDITIONED or STEWART_ERR_NUMERIC); *legs_known: the leg
+ * lengths at x are in W_SX. */
+static int32_t apply_law(stewart_controller *c, const tuning *tu, const double *x,
+                         const double *y, const double *q_des, const double *qd_des,
+                         const double *qdd_des, const int *servo_use, const double *duties,
+                         sample *sm, int *legs_known)
+{
+    *legs_known = 0;
+    if (choose_reference(c, x, q_des, qd_des, qdd_des)) sm->happened |= HAPPENED(STEWART_ERR_REFERENCE);
+    const int governed = c->drive == STEWART_DRIVE_STAGE_GOVERNED ||
+                         c->drive == STEWART_DRIVE_STAGE_SERVO;
+    int32_t st = (governed && govern(c, x)) ? STEWART_ERR_NUMERIC : control(c, tu, x, legs_known);
+    if (st == STEWART_OK && duties && drive_duties(c, x, y, servo_use)) st = STEWART_ERR_NUMERIC;
+    return st;
+}
+
 /* One sample (stewart_controller_step); with `duties`, the drive stage's
  * duties too (stewart_controller_step_duty, which checks the drive stage). */
 static int32_t step_sample(stewart_controller *c, const double *y, const double *q_des,
@@ -658,46 +838,47 @@ static int32_t step_sample(stewart_controller *c, const double *y, const double 
     }
     if (!y || !q_des || !qd_des || !qdd_des) return fail(c, forces, duties, STEWART_ERR_NULL_POINTER);
     const tuning *tu = &TUNINGS[c->mode];
-    double *x = c->work + W_XN, *p = c->work + W_PN;
+    double *x = c->work + W_XN, *p = c->work + W_PN;   /* p: its lower triangle */
     int usable[NY], accepted[NY], gated[NY];
     int servo_use[NL] = {0, 0, 0, 0, 0, 0};   /* legs the EKF accepted this sample */
-    unsigned happened = 0;
+    sample sm = {0, c->no_leg_samples, c->contradicted, c->lost, 0, 0};
     const int32_t meas = screen_measurement(y, usable);
-    if (meas) happened |= HAPPENED(meas);
+    if (meas) sm.happened |= HAPPENED(meas);
     int legs_usable = 1;
     for (int i = 0; i < NY; ++i) {
         if (!usable[i]) c->counters[NY + i]++;
         if (i < NL) legs_usable &= usable[i];
     }
-    int no_leg = c->no_leg_samples, contradicted = c->contradicted, lost = c->lost, reinit = 0;
-    int hold_p = 0;
+    int check_pose = 0;       /* the estimate's pose is to be checked at the law's leg lengths */
     memcpy(x, c->x, sizeof c->x);
-    memcpy(p, c->P, sizeof c->P);
 
-    if (!c->started || lost) {
+    if (!c->started || sm.lost) {
         if (legs_usable && fk_start(c, tu, y, x, p) == 0) {
             if (c->started) {
-                happened |= HAPPENED(STEWART_WARN_REINITIALIZED);
-                reinit = 1;
+                sm.happened |= HAPPENED(STEWART_WARN_REINITIALIZED);
+                sm.reinit = 1;
             }
-            lost = 0;
-            no_leg = contradicted = 0;
+            sm.lost = 0;
+            sm.no_leg = sm.contradicted = 0;
             memset(c->accel, 0, sizeof c->accel);
         } else if (!c->started) {
             return fail(c, forces, duties, legs_usable ? STEWART_ERR_FORWARD_KINEMATICS : meas);
         } else {                                    /* lost: predict the mean only */
-            double *tmp = c->work + W_TMP;
-            sl_gemv(NE, NE, tu->mean_a, c->x, x);
-            sl_gemv(NE, NQ, tu->mean_b, c->accel, tmp);
-            for (int i = 0; i < NE; ++i) x[i] += tmp[i];
-            hold_p = 1;                             /* the covariance is held */
-            happened |= HAPPENED(STEWART_ERR_ESTIMATOR);
+            predict_mean(tu, c->x, c->accel, x);
+            sm.hold_p = 1;                          /* the covariance is held */
+            sm.happened |= HAPPENED(STEWART_ERR_ESTIMATOR);
         }
     } else {
         int any_leg = 0, any_gated = 0, legs_gated = 0;
-        if (ekf_cycle(c, tu, y, usable, x, p, accepted, gated) || !sl_all_finite(NE, x) ||
-            !sl_all_finite(NEE, p)) {
+        if (ekf_cycle(c, tu, y, usable, x, p, accepted, gated) || !sl_all_finite(NE, x)) {
             c->lost = 1;                            /* the next good legs re-initialize */
+            return fail(c, forces, duties, STEWART_ERR_NUMERIC);
+        }
+        /* the health check's factorization; when it fails, a scan tells a
+         * non-finite P (numeric failure) from one not positive definite */
+        const int pd = covariance_pd(c, tu, p);
+        if (!pd && !sl_lower_all_finite(n_estimated(tu), p, NE)) {
+            c->lost = 1;
             return fail(c, forces, duties, STEWART_ERR_NUMERIC);
         }
         for (int i = 0; i < NY; ++i) {
@@ -709,29 +890,32 @@ static int32_t step_sample(stewart_controller *c, const double *y, const double 
                 legs_gated += gated[i];
             }
         }
-        if (any_gated) happened |= HAPPENED(STEWART_WARN_GATED);
+        if (any_gated) sm.happened |= HAPPENED(STEWART_WARN_GATED);
         for (int l = 0; l < NL; ++l) servo_use[l] = accepted[l];
-        no_leg = any_leg ? 0 : no_leg + 1;
-        contradicted = (legs_usable && legs_gated >= 2) ? contradicted + 1 : 0;
-        if (no_leg >= STEWART_REINIT_SAMPLES || contradicted >= STEWART_REINIT_CONTRADICTED_SAMPLES ||
-            !healthy(c, tu, x, p)) {
-            if (legs_usable && fk_start(c, tu, y, x, p) == 0) {
-                happened |= HAPPENED(STEWART_WARN_REINITIALIZED);
-                reinit = 1;
-                no_leg = contradicted = 0;
-                memset(c->accel, 0, sizeof c->accel);
-            } else {
-                lost = 1;
-                happened |= HAPPENED(STEWART_ERR_ESTIMATOR);
-            }
-        }
+        sm.no_leg = any_leg ? 0 : sm.no_leg + 1;
+        sm.contradicted = (legs_usable && legs_gated >= 2) ? sm.contradicted + 1 : 0;
+        if (sm.no_leg >= STEWART_REINIT_SAMPLES ||
+            sm.contradicted >= STEWART_REINIT_CONTRADICTED_SAMPLES || !pd)
+            reinit_or_lose(c, tu, y, legs_usable, x, p, &sm);
+        else
+            check_pose = 1;
     }
 
-    if (choose_reference(c, x, q_des, qd_des, qdd_des)) happened |= HAPPENED(STEWART_ERR_REFERENCE);
-    const int governed = c->drive == STEWART_DRIVE_STAGE_GOVERNED ||
-                         c->drive == STEWART_DRIVE_STAGE_SERVO;
-    st = (governed && govern(c, x)) ? STEWART_ERR_NUMERIC : control(c, tu, x);
-    if (st == STEWART_OK && duties && drive_duties(c, x, y, servo_use)) st = STEWART_ERR_NUMERIC;
+    int legs_known;
+    st = apply_law(c, tu, x, y, q_des, qd_des, qdd_des, servo_use, duties, &sm, &legs_known);
+    if (check_pose) {
+        /* the rest of the health check, on the leg lengths of the law's
+         * generated call (computed here if the law stopped before it): a pose
+         * outside the workspace is lost, and if re-initialized, the law runs
+         * again at the new estimate */
+        double *s = c->work + W_SX;
+        const double *in[1] = {x};
+        double *out[1] = {s};
+        const int have_legs = legs_known || call_generated(c, stewart_leg_lengths, 1, in, 1, out) == 0;
+        if (!(have_legs && plausible_pose(x, s)) && reinit_or_lose(c, tu, y, legs_usable, x, p, &sm))
+            st = apply_law(c, tu, x, y, q_des, qd_des, qdd_des, servo_use, duties, &sm,
+                           &legs_known);
+    }
     if (st == STEWART_ERR_NUMERIC) {
         c->lost = 1;
         return fail(c, forces, duties, st);
@@ -739,24 +923,24 @@ static int32_t step_sample(stewart_controller *c, const double *y, const double 
     /* commit the estimate (also when the law failed: the estimator ran) and
      * the governor's pose */
     memcpy(c->x, x, sizeof c->x);
-    if (governed) {
+    if (c->drive == STEWART_DRIVE_STAGE_GOVERNED || c->drive == STEWART_DRIVE_STAGE_SERVO) {
         memcpy(c->governor, c->work + W_GOV, sizeof c->governor);
         c->governor_started = 1;
     }
-    if (!hold_p) memcpy(c->P, p, sizeof c->P);
+    if (!sm.hold_p) commit_covariance(c, tu, p);
     c->started = 1;
-    c->lost = lost;
-    c->no_leg_samples = no_leg;
-    c->contradicted = contradicted;
-    c->counters[3 * NY] += reinit;
+    c->lost = sm.lost;
+    c->no_leg_samples = sm.no_leg;
+    c->contradicted = sm.contradicted;
+    c->counters[3 * NY] += sm.reinit;
     if (st) {
-        happened |= HAPPENED(st);
-        return fail(c, forces, duties, most_severe(happened));
+        sm.happened |= HAPPENED(st);
+        return fail(c, forces, duties, most_severe(sm.happened));
     }
     memcpy(c->forces, c->work + W_F, sizeof c->forces);
     memcpy(c->accel, c->work + W_A, sizeof c->accel);
     c->have_forces = 1;
-    st = most_severe(happened);
+    st = most_severe(sm.happened);
     if (st == STEWART_OK) c->steps++;
     memcpy(forces, c->forces, sizeof c->forces);
     if (duties) memcpy(duties, c->work + W_DUTY, sizeof(double) * NL);

@@ -22,6 +22,31 @@
 
 #define SL_MAX_N 18   /* largest dimension of any kernel call */
 
+/* Unrolls the loop that follows completely (its trip count a constant of at
+ * most SL_MAX_N): the triangle kernels' inner loops then have constant
+ * lengths too, and compile to straight vector code. */
+#if defined(__clang__)
+#define SL_UNROLL _Pragma("unroll")
+#elif defined(__GNUC__)
+#define SL_UNROLL _Pragma("GCC unroll 18")
+#else
+#define SL_UNROLL
+#endif
+
+/* Where doubles have no vector unit (32-bit ARM: VFPv3, 32 registers),
+ * fixed-length inner loops are unrolled too (SL_UNROLL_SCALAR), so that
+ * their operands stay in registers, and product kernels accumulate two
+ * columns at once (SL_BLOCK); elsewhere (x86-64: SSE2, 16 registers of two
+ * doubles) the vectorizer takes those loops as they are. The sums are the
+ * same either way. */
+#if defined(__arm__) && !defined(__clang__) && defined(__GNUC__)
+#define SL_UNROLL_SCALAR _Pragma("GCC unroll 18")
+#define SL_BLOCK 2
+#else
+#define SL_UNROLL_SCALAR
+#define SL_BLOCK 1
+#endif
+
 /* C (m x n) = A (m x k) B (k x n). */
 SL_INLINE void sl_gemm(int m, int n, int k, const double *restrict a, const double *restrict b,
                        double *restrict c)
@@ -171,6 +196,7 @@ SL_INLINE void sl_cholesky_solve_right(int n, const double *restrict l, int m, d
  * step i. Returns 0, or -1 if a pivot is zero or non-finite. */
 SL_INLINE int sl_lu(int n, double *a, int *piv)
 {
+    SL_UNROLL
     for (int j = 0; j < n; ++j) {
         int p = j;
         double best = fabs(a[j + n * j]);
@@ -233,12 +259,15 @@ SL_INLINE void sl_lu_inverse(int n, const double *restrict lu, const int *restri
                 inv[j + n * c] = inv[piv[j] + n * c];
                 inv[piv[j] + n * c] = t;
             }
+    SL_UNROLL
     for (int c = 0; c < n; ++c) {
         double *x = inv + n * c;
+        SL_UNROLL
         for (int j = 0; j < n; ++j) {            /* unit lower */
             const double xj = x[j];
             for (int i = j + 1; i < n; ++i) x[i] -= lu[i + n * j] * xj;
         }
+        SL_UNROLL
         for (int j = n - 1; j >= 0; --j) {       /* upper */
             x[j] *= inv_diag[j];
             const double xj = x[j];
@@ -259,36 +288,88 @@ SL_INLINE double sl_norm1(int m, int n, const double *a)
     return best;
 }
 
-/* The Joseph form of a scalar measurement update, in place on P (n x n,
- * symmetric): P = (I - k h) P (I - k h)^T + r k k^T for ANY gain k (n) and
- * measurement row h (n), noise variance r. Rank-one steps: T = P - k (h P),
- * then T - (T h^T) k^T + r k k^T, then symmetrized; t (n) is scratch. */
-SL_INLINE void sl_joseph_rank1(int n, double *restrict p, const double *restrict k,
-                               const double *restrict h, double r, double *restrict t)
+/* Symmetric matrices stored by their lower triangle: element (i, j), i >= j,
+ * of an n x n matrix at a[i + lda*j] (lda >= n); the strict upper triangle
+ * is not read. The covariance update keeps the first nf columns whole (both
+ * triangles: the columns a scalar measurement row touches, so that P h^T
+ * reads whole columns), the others as their lower part. */
+
+/* A = A - g g^T (A symmetric, g (n)): columns j < nf whole, the others from
+ * row j on: a scalar measurement's covariance update P - (P h^T)(P h^T)^T / s
+ * with g = P h^T / sqrt(s). g_i g_j and g_j g_i are the same product, so the
+ * whole columns stay exactly symmetric. */
+SL_INLINE void sl_sym_downdate(int n, int nf, double *restrict a, int lda,
+                               const double *restrict g)
 {
-    for (int j = 0; j < n; ++j) {                 /* t = (h P)^T, column sums */
-        double s = 0.0;
-        for (int i = 0; i < n; ++i) s += h[i] * p[i + n * j];
-        t[j] = s;
+    for (int j = 0; j < nf; ++j) {                /* whole columns: g stays in registers */
+        const double gj = g[j];
+        double *aj = a + lda * j;
+        SL_UNROLL_SCALAR
+        for (int i = 0; i < n; ++i) aj[i] -= g[i] * gj;
     }
-    for (int j = 0; j < n; ++j)                   /* T = P - k t^T */
-        for (int i = 0; i < n; ++i) p[i + n * j] -= k[i] * t[j];
-    for (int i = 0; i < n; ++i) {                 /* t = T h */
-        double s = 0.0;
-        for (int j = 0; j < n; ++j) s += p[i + n * j] * h[j];
-        t[i] = s;
+    SL_UNROLL
+    for (int j = nf; j < n; ++j) {                /* the others' lower part */
+        const double gj = g[j];
+        double *aj = a + lda * j;
+        for (int i = j; i < n; ++i) aj[i] -= g[i] * gj;
     }
-    for (int j = 0; j < n; ++j)                   /* T - t k^T + r k k^T */
-        for (int i = 0; i < n; ++i) p[i + n * j] += (r * k[i] - t[i]) * k[j];
-    sl_symmetrize(n, p);
+}
+
+/* B (n x n, full, leading dimension ldb) = A symmetric, its first nf
+ * columns whole and the others' lower part (sl_sym_downdate's layout): both
+ * triangles, so B is exactly symmetric when A's whole columns are. */
+SL_INLINE void sl_sym_to_full(int n, int nf, const double *restrict a, int lda,
+                              double *restrict b, int ldb)
+{
+    for (int j = 0; j < nf; ++j)
+        for (int i = 0; i < n; ++i) b[i + ldb * j] = a[i + lda * j];
+    SL_UNROLL
+    for (int j = nf; j < n; ++j) {
+        for (int i = 0; i < nf; ++i) b[i + ldb * j] = a[j + lda * i];
+        for (int i = j; i < n; ++i) b[i + ldb * j] = b[j + ldb * i] = a[i + lda * j];
+    }
+}
+
+/* 1 if every entry of A's lower triangle is finite, else 0. */
+SL_INLINE int sl_lower_all_finite(int n, const double *a, int lda)
+{
+    int ok = 1;
+    for (int j = 0; j < n; ++j)
+        for (int i = j; i < n; ++i) ok &= isfinite(a[i + lda * j]) != 0;
+    return ok;
+}
+
+/* 1 if A (symmetric, lower storage) is positive definite: its Cholesky
+ * factorization (into w, n x n, leading dimension n) runs through with every
+ * pivot positive and finite; else 0. A NaN or infinite entry of the triangle
+ * always fails a pivot (it reaches pivot i as L_ij^2, or is one), so success
+ * also proves every entry finite. */
+SL_INLINE int sl_lower_is_pd(int n, const double *restrict a, int lda, double *restrict w)
+{
+    SL_UNROLL
+    for (int j = 0; j < n; ++j) {    /* left-looking: L[j:, j] from the columns before it */
+        double acc[SL_MAX_N];
+        for (int i = j; i < n; ++i) acc[i] = a[i + lda * j];
+        for (int k = 0; k < j; ++k) {
+            const double ljk = w[j + n * k];
+            const double *wk = w + n * k;
+            for (int i = j; i < n; ++i) acc[i] -= wk[i] * ljk;
+        }
+        const double d2 = acc[j];
+        if (!(d2 > 0.0) || !isfinite(d2)) return 0;
+        const double d = sqrt(d2), inv_d = 1.0 / d;
+        w[j + n * j] = d;
+        for (int i = j + 1; i < n; ++i) w[i + n * j] = acc[i] * inv_d;
+    }
+    return 1;
 }
 
 /* 1 if every one of the n values is finite, else 0. */
 SL_INLINE int sl_all_finite(int n, const double *x)
 {
-    int ok = 1;
-    for (int i = 0; i < n; ++i) ok &= isfinite(x[i]) != 0;
-    return ok;
+    double z = 0.0;            /* v - v is 0 for a finite v, NaN otherwise: no branch */
+    for (int i = 0; i < n; ++i) z += x[i] - x[i];
+    return z == 0.0;
 }
 
 #endif /* STEWART_LINALG_H */

@@ -143,38 +143,93 @@ static void test_finite(void)
     CHECK(sl_all_finite(2, nan_) == 0);
 }
 
-/* The Joseph form with a gain that is NOT the optimal one (where it differs
- * from (I - k h) P): against the dense product written out. */
-static void test_joseph_any_gain(void)
+/* P = L L^T + I (N x N), L a fixed pattern; the strict upper triangle of
+ * `lower` is NaN: the lower-storage kernels must neither read nor write it. */
+enum { N = 5 };
+static void test_matrix(double *p, double *lower)
 {
-    enum { N = 5 };
-    double p[N * N], dense[N * N], a[N * N], ap[N * N], t[N];
-    const double k[N] = {0.3, -1.2, 0.5, 2.0, -0.7}, h[N] = {1.0, 0.4, -0.6, 0.2, 1.5};
-    const double r = 0.25;
-    for (int j = 0; j < N; ++j)                   /* P = L L^T + I, L a fixed pattern */
+    for (int j = 0; j < N; ++j)
         for (int i = 0; i < N; ++i) {
             double s = i == j ? 1.0 : 0.0;
             for (int q = 0; q <= (i < j ? i : j); ++q) s += (1.0 + i + q) * (1.0 + j + q) * 0.1;
             p[i + N * j] = s;
+            lower[i + N * j] = i >= j ? s : NAN;
         }
+}
+
+/* The covariance update P - g g^T, g = P h^T / sqrt(s), columns 0..1 whole
+ * and the others' lower part, against the Joseph form (I - k h) P (I - k h)^T
+ * + r k k^T of the optimal gain k = P h^T / s written out densely (the two
+ * agree in real arithmetic; the short form (I - k h) P would too, but not
+ * exactly symmetric). */
+static void test_sym_downdate_is_joseph(void)
+{
+    enum { NF = 2 };
+    double p[N * N], lower[N * N], dense[N * N], a[N * N], ap[N * N], ph[N], g[N], k[N];
+    const double h[N] = {1.0, 0.4, -0.6, 0.2, 1.5}, r = 0.25;
+    test_matrix(p, lower);
+    for (int j = 0; j < NF; ++j)
+        for (int i = 0; i < j; ++i) lower[i + N * j] = p[i + N * j];
+    sl_gemv(N, N, p, h, ph);
+    double s = r;
+    for (int i = 0; i < N; ++i) s += h[i] * ph[i];
+    for (int i = 0; i < N; ++i) {
+        k[i] = ph[i] / s;
+        g[i] = ph[i] / sqrt(s);
+    }
     for (int j = 0; j < N; ++j)
         for (int i = 0; i < N; ++i) a[i + N * j] = (i == j) - k[i] * h[j];
     sl_gemm(N, N, N, a, p, ap);                   /* (I - k h) P */
     sl_gemm_nt(N, N, N, ap, a, dense);            /* ... (I - k h)^T */
     for (int j = 0; j < N; ++j)
         for (int i = 0; i < N; ++i) dense[i + N * j] += r * k[i] * k[j];
-    double diff_from_short = 0.0;
-    for (int i = 0; i < N * N; ++i) diff_from_short = fmax(diff_from_short, fabs(dense[i] - ap[i]));
-    CHECK(diff_from_short > 0.1);                 /* the short form would be wrong here */
-    sl_joseph_rank1(N, p, k, h, r, t);
-    for (int i = 0; i < N * N; ++i) CHECK_NEAR(p[i], dense[i], 1e-12 * (1.0 + fabs(dense[i])));
+    sl_sym_downdate(N, NF, lower, N, g);
     for (int j = 0; j < N; ++j)
-        for (int i = 0; i < N; ++i) CHECK(p[i + N * j] == p[j + N * i]);
+        for (int i = 0; i < N; ++i) {
+            if (i >= j || j < NF)
+                CHECK_NEAR(lower[i + N * j], dense[i + N * j], 1e-12 * (1.0 + fabs(dense[i + N * j])));
+            else CHECK(isnan(lower[i + N * j]));     /* the upper part of the others: untouched */
+        }
+    for (int j = 0; j < NF; ++j)                  /* the whole columns: exactly symmetric */
+        for (int i = 0; i < NF; ++i) CHECK(lower[i + N * j] == lower[j + N * i]);
+    double full[N * N];
+    sl_sym_to_full(N, NF, lower, N, full, N);
+    for (int j = 0; j < N; ++j)
+        for (int i = 0; i < N; ++i) {
+            CHECK(full[i + N * j] == full[j + N * i]);
+            CHECK(full[i + N * j] == lower[(i > j ? i : j) + N * (i > j ? j : i)]);
+        }
+}
+
+/* Positive definiteness from the lower triangle: closed-form cases, and a
+ * non-finite entry anywhere in the triangle (never in the upper) refused. */
+static void test_lower_is_pd(void)
+{
+    double p[N * N], lower[N * N], w[N * N];
+    test_matrix(p, lower);
+    CHECK(sl_lower_is_pd(N, lower, N, w) == 1);
+    CHECK(sl_lower_all_finite(N, lower, N) == 1);
+    const double indefinite[4] = {1.0, 2.0, NAN, 1.0};   /* [[1, 2], [2, 1]]: eigenvalues 3, -1 */
+    CHECK(sl_lower_is_pd(2, indefinite, 2, w) == 0);
+    const double semidefinite[4] = {1.0, 1.0, NAN, 1.0};  /* [[1, 1], [1, 1]]: singular */
+    CHECK(sl_lower_is_pd(2, semidefinite, 2, w) == 0);
+    const double values[3] = {NAN, INFINITY, -INFINITY};
+    for (int v = 0; v < 3; ++v)
+        for (int j = 0; j < N; ++j)
+            for (int i = j; i < N; ++i) {
+                const double keep = lower[i + N * j];
+                lower[i + N * j] = values[v];
+                CHECK(sl_lower_is_pd(N, lower, N, w) == 0);
+                CHECK(sl_lower_all_finite(N, lower, N) == 0);
+                lower[i + N * j] = keep;
+            }
+    CHECK(sl_lower_is_pd(N, lower, N, w) == 1);
 }
 
 int main(void)
 {
-    test_joseph_any_gain();
+    test_sym_downdate_is_joseph();
+    test_lower_is_pd();
     test_products();
     test_cholesky();
     test_lu();
