@@ -35,6 +35,15 @@ from .controller import PythonController
 from .sim import CompiledBackend, SimOptions, simulate
 
 A9_CLOCK_HZ = 667e6
+#: issue 13's targets for one step: host time, x86-64 instructions (callgrind, the
+#: whole step), ARM instructions in the controller and generated code (C library apart)
+TARGET_HOST_S = 2e-6
+TARGET_X86 = 25_000
+TARGET_ARM_OWN = 35_000
+
+
+def _verdict(value, target) -> str:
+    return "met" if value <= target else "NOT met"
 
 
 def host_step_times(bench, repeats=3, steps=20000):
@@ -174,10 +183,11 @@ def run_benchmark(params, compiled, model) -> int:
         print(f"  host run {i + 1}: median {med * 1e6:.2f} us  (p10 {p10 * 1e6:.2f}, "
               f"p90 {p90 * 1e6:.2f})")
     print(f"  host, median of runs: {c_host * 1e6:.2f} us per step "
-          f"(target under 5 us: {'met' if c_host < 5e-6 else 'NOT met'})")
+          f"(target {TARGET_HOST_S * 1e6:.0f} us: {_verdict(c_host, TARGET_HOST_S)})")
     x86 = callgrind_instructions(bench)
     print(f"  callgrind, host x86-64: "
-          + (f"{x86:,.0f} instructions per step" if x86 else "valgrind not found"))
+          + (f"{x86:,.0f} instructions per step (target {TARGET_X86:,}: "
+             f"{_verdict(x86, TARGET_X86)})" if x86 else "valgrind not found"))
     try:
         arm = arm_instructions(build("myrio"))
     except Exception as exc:                   # no cross compiler: say so, keep the rest
@@ -188,7 +198,8 @@ def run_benchmark(params, compiled, model) -> int:
         own, libc, trig = arm
         total = own + libc
         print(f"  qemu-arm, Cortex-A9 build: {total:,.0f} ARM instructions per step: "
-              f"{own:,.0f} in the controller and generated code, {libc:,.0f} in the C library "
+              f"{own:,.0f} in the controller and generated code (target {TARGET_ARM_OWN:,}: "
+              f"{_verdict(own, TARGET_ARM_OWN)}), {libc:,.0f} in the C library "
               f"({trig:.0f} sin/cos/sincos calls; Debian's armel libm used here is soft-float, "
               f"NI Linux RT's uses the VFP)")
         print(f"  myRIO estimate at 667 MHz, 1-2 cycles per instruction: controller code "

@@ -34,6 +34,7 @@ def test_compiled_equals_symbolic(compiled, model, params, rng):
                  "forward_dynamics": [q, qd, F], "fl_forces": [q, qd, u],
                  "dynamics_terms": [q, qd],
                  "measurement": [xi], "measurement_jacobian": [xi],
+                 "measurement_and_jacobian": [xi], "control_terms": [q, qd, u],
                  "fk_newton": [np.array(model.leg_lengths(q)).ravel(), params.home_pose],
                  "plant_step": [xi, F],
                  "ekf_step": [np.concatenate([xi, rng.normal(size=6)]), spd(rng, 18, 1e-3), u,
@@ -42,7 +43,8 @@ def test_compiled_equals_symbolic(compiled, model, params, rng):
                               rng.uniform(1e-6, 1e-2, size=12),
                               np.eye(18) + 0.01 * rng.normal(size=(18, 18)),
                               rng.normal(size=(18, 6)),
-                              np.eye(18) + 0.01 * rng.normal(size=(18, 18)), 3.0],
+                              np.vstack([np.eye(12, 18) + 0.01 * rng.normal(size=(12, 18)),
+                                         np.eye(18)[12:]]), 3.0],
                  "fl_lqr_control": [xi, xi + rng.normal(scale=0.01, size=12), u,
                                     rng.normal(size=(6, 12)), np.array([-1.0, 1.5])],
                  "leg_accel_bias": [q, qd],
@@ -233,3 +235,26 @@ def test_dynamics_terms_equal_the_separate_functions(model, params, rng):
         np.testing.assert_allclose(M, np.array(model.mass_matrix(q)), rtol=1e-13, atol=1e-15)
         np.testing.assert_allclose(h, np.array(model.bias_forces(q, qd)), rtol=1e-13, atol=1e-14)
         np.testing.assert_allclose(J, np.array(model.leg_jacobian(q)), rtol=1e-13, atol=1e-15)
+
+
+def test_control_terms_and_merged_measurement_equal_the_separate_functions(model, params, rng):
+    """tau of control_terms (inverse dynamics) is M u + h from the mass matrix
+    (the kinetic energy's Hessian) and the bias forces; the merged
+    measurement's non-zeros, put where measurement_jacobian_pattern says, are
+    the dense Jacobian, which is exactly 0 everywhere else."""
+    from conftest import random_pose
+    row_start, cols = model.measurement_jacobian_pattern
+    for _ in range(5):
+        q, qd, u = random_pose(rng, params), rng.normal(scale=0.5, size=6), rng.normal(size=6)
+        tau, J, s = (np.array(v) for v in model.control_terms(q, qd, u))
+        M, h = np.array(model.mass_matrix(q)), np.array(model.bias_forces(q, qd)).ravel()
+        np.testing.assert_allclose(tau.ravel(), M @ u + h, rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(J, np.array(model.leg_jacobian(q)), rtol=1e-13, atol=1e-15)
+        np.testing.assert_allclose(s.ravel(), np.array(model.leg_lengths(q)).ravel(), rtol=1e-15)
+        xi = np.concatenate([q, qd])
+        y, nz = (np.array(v).ravel() for v in model.measurement_and_jacobian(xi))
+        np.testing.assert_array_equal(y, np.array(model.measurement(xi)).ravel())
+        H = np.zeros((12, 12))
+        for i in range(12):
+            H[i, cols[row_start[i]:row_start[i + 1]]] = nz[row_start[i]:row_start[i + 1]]
+        np.testing.assert_array_equal(H, np.array(model.measurement_jacobian(xi)))

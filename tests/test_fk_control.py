@@ -124,22 +124,6 @@ def test_ekf_step_matches_numpy_algorithm(compiled, params, rng):
         assert np.linalg.eigvalsh(P_new).min() > 0 and nis > 0
 
 
-def test_joseph_form_holds_for_any_gain(model, rng):
-    """The Joseph kernel with a gain that is NOT the optimal one equals
-    (I - k h) P (I - k h)^T + r k k^T (where (I - k h) P would differ)."""
-    joseph = model.kernels["joseph_update"]
-    L = rng.normal(size=(18, 18))
-    P = L @ L.T + np.eye(18)
-    h = rng.normal(size=18)
-    k = rng.normal(size=18)                  # arbitrary, far from P h / (h P h + r)
-    r = 0.3
-    out = np.array(joseph(P, k, h, r))
-    A = np.eye(18) - np.outer(k, h)
-    ref = A @ P @ A.T + r * np.outer(k, k)
-    np.testing.assert_allclose(out, ref, rtol=1e-12, atol=1e-12)
-    assert np.abs(out - A @ P).max() > 1.0
-
-
 def test_fl_lqr_control_composition(compiled, params, rng):
     K = lqr_gain(params)
     for limits in ([-50.0, 50.0], [-1.0, 1.1]):

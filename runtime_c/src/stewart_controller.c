@@ -45,8 +45,10 @@ typedef char check_work_sizes_[(FITS_(stewart_fk_newton) && FITS_(stewart_measur
                                 FITS_(stewart_leg_lengths) && FITS_(stewart_leg_jacobian) &&
                                 FITS_(stewart_leg_accel_bias) && FITS_(stewart_duty_for_force))
                                ? 1 : -1];
-/* the update reads the Jacobian's non-zeros; none is in a d column */
+/* the update reads the non-zeros of dy/dxi (columns of xi: d is not measured) */
 typedef char check_jacobian_[(STEWART_MEAS_JAC_NNZ <= NY * NX) ? 1 : -1];
+/* the product kernels take columns SL_BLOCK at a time */
+typedef char check_block_[(NE % SL_BLOCK == 0 && NX % SL_BLOCK == 0) ? 1 : -1];
 typedef char check_casadi_types_[(sizeof(casadi_int) == sizeof(int) &&
                                   sizeof(casadi_real) == sizeof(double)) ? 1 : -1];
 typedef char check_sha256_[(sizeof STEWART_PARAMS_SHA256 == 65) ? 1 : -1];
@@ -81,7 +83,7 @@ static const tuning TUNINGS[2] = {
 
 /* Layout of ctrl->work: matrices, then vectors. */
 enum {
-    W_PN = 0,                  /* the step's covariance, 18 x 18: its lower triangle */
+    W_PN = 0,                  /* the step's covariance, 18 x 18 (sl_sym_downdate's layout) */
     W_CHOL = W_PN + NEE,       /* Cholesky factor of the covariance (health check) */
     W_PHI = W_CHOL + NEE,      /* [F G], the top 12 rows of Phi at the estimate's height */
     W_WP = W_PHI + NX * NE,    /* [F G] P (12 x 18) */
@@ -93,9 +95,7 @@ enum {
     W_YP = W_XN + NE,          /* predicted measurement (12) */
     W_HNZ = W_YP + NY,         /* the Jacobian's non-zeros at the prediction */
     W_NU0 = W_HNZ + STEWART_MEAS_JAC_NNZ,   /* innovations at the prediction (12) */
-    W_PH = W_NU0 + NY,         /* P h^T (18) */
-    W_G = W_PH + NE,           /* P h^T / sqrt(s) (18) */
-    W_TMP = W_G + NE,          /* scratch (18) */
+    W_TMP = W_NU0 + NY,        /* scratch (18) */
     W_M = W_TMP + NE,          /* mass matrix (36; saturated forces only) */
     W_HB = W_M + NQ * NQ,      /* bias forces (6; likewise) */
     W_J = W_HB + NQ,           /* leg Jacobian (36) */
@@ -590,9 +590,8 @@ SL_INLINE void update_channels(int n, const tuning *tu, const int *usable, const
 }
 
 /* One EKF cycle into x (which holds the previous estimate on entry) and p
- * (its lower triangle, columns 0..11 whole; the committed covariance c->P is
- * the previous one):
- * prediction, then the update. Sets accepted[i] and gated[i]; returns -1 if
+ * (sl_sym_downdate's layout: columns 0..11 whole, the others' lower part; the
+ * committed covariance c->P is the previous one): prediction, then the update. Sets accepted[i] and gated[i]; returns -1 if
  * a generated function failed. The kernels are instantiated for 18 and 12
  * estimated states: loops of known length. */
 static int ekf_cycle(stewart_controller *c, const tuning *tu, const double *y, const int *usable,
@@ -870,15 +869,12 @@ static int32_t step_sample(stewart_controller *c, const double *y, const double 
         }
     } else {
         int any_leg = 0, any_gated = 0, legs_gated = 0;
-        if (ekf_cycle(c, tu, y, usable, x, p, accepted, gated) || !sl_all_finite(NE, x)) {
+        /* P's factorization is the health check's; when it fails, a scan
+         * tells a non-finite P (numeric failure) from one not positive definite */
+        int pd = 0;
+        if (ekf_cycle(c, tu, y, usable, x, p, accepted, gated) || !sl_all_finite(NE, x) ||
+            (!(pd = covariance_pd(c, tu, p)) && !sl_lower_all_finite(n_estimated(tu), p, NE))) {
             c->lost = 1;                            /* the next good legs re-initialize */
-            return fail(c, forces, duties, STEWART_ERR_NUMERIC);
-        }
-        /* the health check's factorization; when it fails, a scan tells a
-         * non-finite P (numeric failure) from one not positive definite */
-        const int pd = covariance_pd(c, tu, p);
-        if (!pd && !sl_lower_all_finite(n_estimated(tu), p, NE)) {
-            c->lost = 1;
             return fail(c, forces, duties, STEWART_ERR_NUMERIC);
         }
         for (int i = 0; i < NY; ++i) {

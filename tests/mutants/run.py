@@ -25,6 +25,9 @@ MUJOCO = ["tests/test_mujoco_plant.py"]
 MUJOCO_LOOP = ["tests/test_mujoco_plant.py", "-k", "closed_loop"]
 
 DRIVE = ["tests/test_drive.py"]
+#: the structured EKF against the dense one written out in the test (both runtimes; C alone)
+EKF_DENSE = ["tests/test_ekf_structure.py"]
+EKF_DENSE_C = ["tests/test_ekf_structure.py", "-k", "dense"]
 
 #: name, file, old text, new text, the tests that should kill it
 MUTANTS = [
@@ -57,19 +60,28 @@ MUTANTS = [
      "if (tu->predict_with_u || !saturated) {", "if (1) {", C_UNIT),
     ("Python predicts with u when saturated", "runtime_py/controller.py",
      "a = u if self.paper else u_applied", "a = u", PY_FT),
-    ("Python Joseph form replaced by (I - KH) P", "modelgen/model.py",
-     "    out = T - cs.mtimes(cs.mtimes(T, h), k.T) + r * cs.mtimes(k, k.T)",
-     "    out = T", PY_FT),
-    ("C Joseph form replaced by (I - KH) P", "runtime_c/src/stewart_linalg.h",
-     "        for (int i = 0; i < n; ++i) p[i + n * j] += (r * k[i] - t[i]) * k[j];",
-     "        for (int i = 0; i < n; ++i) p[i + n * j] += 0.0 * (r * k[i] - t[i]) * k[j];",
-     ["tests/test_runtime_c.py", "-k", "ctest_unit_tests_pass and host"]),
+    ("Python update: g = P h / s, not / sqrt(s)", "modelgen/model.py",
+     "    g = ph * (1 / cs.sqrt(s_safe))", "    g = ph * (1 / s_safe)", EKF_DENSE),
+    ("C prediction: the d columns of [F G] left out", "runtime_c/src/stewart_controller.c",
+     "            for (int b = 0; b < SL_BLOCK; ++b) {\n                const double pkj",
+     "            for (int b = 0; b < SL_BLOCK && k < NX; ++b) {\n                const double pkj",
+     EKF_DENSE_C),
+    ("C prediction: Q_dd left out", "runtime_c/src/stewart_controller.c",
+     "pn[m + NE * l] = p[m + NE * l] + qd[(m - NX) + NQ * (l - NX)];",
+     "pn[m + NE * l] = p[m + NE * l] + 0.0 * qd[(m - NX) + NQ * (l - NX)];", EKF_DENSE_C),
+    ("C update: whole columns downdated below the diagonal only", "runtime_c/src/stewart_linalg.h",
+     "        SL_UNROLL_SCALAR\n        for (int i = 0; i < n; ++i) aj[i] -= g[i] * gj;",
+     "        SL_UNROLL_SCALAR\n        for (int i = j; i < n; ++i) aj[i] -= g[i] * gj;",
+     EKF_DENSE_C),
+    ("C update: downdate P + g g^T", "runtime_c/src/stewart_linalg.h",
+     "        for (int i = 0; i < n; ++i) aj[i] -= g[i] * gj;",
+     "        for (int i = 0; i < n; ++i) aj[i] += g[i] * gj;", C_UNIT),
     ("C commits the estimate on STEWART_ERR_NUMERIC", "runtime_c/src/stewart_controller.c",
      "            c->lost = 1;                            /* the next good legs re-initialize */\n"
-     "            write_fallback(c, forces);\n            return STEWART_ERR_NUMERIC;",
+     "            return fail(c, forces, duties, STEWART_ERR_NUMERIC);",
      "            c->lost = 1;                            /* the next good legs re-initialize */\n"
      "            memcpy(c->x, x, sizeof c->x);\n            memcpy(c->P, p, sizeof c->P);\n"
-     "            write_fallback(c, forces);\n            return STEWART_ERR_NUMERIC;", C_UNIT),
+     "            return fail(c, forces, duties, STEWART_ERR_NUMERIC);", C_UNIT),
     ("C roll plausibility check removed", "runtime_c/src/stewart_controller.c",
      "            else if (i < 8) ok = fabs(y[i]) <= STEWART_MAX_TILT_ANGLE;",
      "            else if (i == 7) ok = fabs(y[i]) <= STEWART_MAX_TILT_ANGLE;", C_UNIT),
@@ -84,7 +96,7 @@ MUTANTS = [
      "        if (!usable[i]) continue;", "        if (!legs_usable) break;\n        if (!usable[i]) continue;",
      C_UNIT),
     ("C never re-initializes a lost estimate", "runtime_c/src/stewart_controller.c",
-     "    if (!c->started || lost) {", "    if (!c->started) {", C_UNIT),
+     "    if (!c->started || sm.lost) {", "    if (!c->started) {", C_UNIT),
     ("C condition limit ignored", "runtime_c/src/stewart_controller.c",
      "    if (!(cond <= STEWART_MAX_JACOBIAN_CONDITION)) return STEWART_ERR_ILL_CONDITIONED;",
      "    (void)cond;", C_UNIT),

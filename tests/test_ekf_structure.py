@@ -1,0 +1,181 @@
+"""The structured EKF step of both runtimes against a plain dense EKF written
+out here in numpy: the algorithm before the structure was exploited (dense
+Phi P Phi^T + Q with Phi, Q interpolated entry by entry, and the sequential
+Joseph form (I - k h) P (I - k h)^T + r k k^T per channel on the dense
+Jacobian). Random states and covariances, several steps in a row so that
+every block of P (the disturbance's, the cross terms) is populated; then the
+covariance over a long faulty run, and the symmetric update at an extreme
+ratio of prior to measurement variance."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from conftest import random_pose
+from runtime_py import controller as pyctl
+from runtime_py.c_controller import CController
+from runtime_py.sim import CompiledBackend
+
+
+def _tuning(c: dict, mode: str):
+    """A, B (18, 18), (18, 6); Phi(z), Q(z) as functions; R's diagonal; P0; gate; K."""
+    if mode == "paper":
+        a, q = c["STEWART_EKF_PAPER_A"], c["STEWART_EKF_PAPER_PROCESS_NOISE"]
+        return (a, c["STEWART_EKF_PAPER_B"], lambda z: a, lambda z: q,
+                np.diag(c["STEWART_EKF_PAPER_MEASUREMENT_NOISE"]),
+                c["STEWART_EKF_PAPER_INITIAL_COVARIANCE"], 0.0, c["STEWART_LQR_PAPER_GAIN"])
+    hs = c["STEWART_EKF_SCHEDULE_HEIGHTS"]
+
+    def interpolated(table):      # each entry linear in z, clamped at the ends
+        return lambda z: np.array([np.interp(z, hs, row) for row in table]).reshape(
+            (18, 18), order="F")
+    return (c["STEWART_EKF_A"], c["STEWART_EKF_B"], interpolated(c["STEWART_EKF_PHI_SCHEDULE"]),
+            interpolated(c["STEWART_EKF_Q_SCHEDULE"]), np.diag(c["STEWART_EKF_MEASUREMENT_NOISE"]),
+            c["STEWART_EKF_INITIAL_COVARIANCE"], float(c["STEWART_EKF_GATE_SIGMA"]),
+            c["STEWART_LQR_GAIN"])
+
+
+def dense_ekf(compiled, tuning, x, P, a, y):
+    """One cycle of the plain EKF: (x (18,), P (18, 18), gated channels)."""
+    A, B, phi, q, r, _, gate, _ = tuning
+    xp = A @ x + B @ a
+    Pn = phi(x[2]) @ P @ phi(x[2]).T + q(x[2])
+    H = np.hstack([compiled.measurement_jacobian(xp[:12]), np.zeros((12, 6))])
+    nu0 = y - compiled.measurement(xp[:12])
+    nu0[6:9] = (nu0[6:9] + np.pi) % (2 * np.pi) - np.pi
+    xn, gated = xp.copy(), []
+    for i in range(12):
+        h = H[i]
+        nu = nu0[i] - h @ (xn - xp)
+        s = h @ Pn @ h + r[i]
+        if gate > 0 and nu * nu > gate * gate * s:
+            gated.append(i)
+            continue
+        k = Pn @ h / s
+        xn = xn + k * nu
+        i_kh = np.eye(18) - np.outer(k, h)
+        Pn = i_kh @ Pn @ i_kh.T + r[i] * np.outer(k, k)
+    return xn, Pn, gated
+
+
+def _random_covariance(rng, p0_diag):
+    """SPD (12, 12) with every pair of states correlated, ~10 times P0's scale."""
+    s = np.sqrt(10 * p0_diag[:12])
+    L = np.tril(rng.normal(size=(12, 12))) + 3 * np.eye(12)
+    corr = L @ L.T
+    d = 1 / np.sqrt(np.diag(corr))
+    return (s * d)[:, None] * corr * (s * d)[None, :]
+
+
+def _close(actual, desired, what):
+    scale = np.abs(desired).max()
+    assert np.abs(actual - desired).max() <= 1e-11 * scale, (what, np.abs(actual - desired).max(),
+                                                            scale)
+
+
+@pytest.mark.parametrize("mode", ["default", "paper"])
+def test_both_runtimes_equal_the_dense_ekf(mode, params, compiled, host_build, rng):
+    """From a random estimate and covariance (set_estimate, so the first
+    prediction's acceleration is 0), five samples in a row; each compared with
+    one dense cycle from the state the runtime had before it, whose
+    acceleration is the law's u at that state (the forces stay unsaturated)."""
+    c = compiled.constants
+    tuning = _tuning(c, mode)
+    K, p0 = tuning[7], tuning[5]
+    ref = np.concatenate([params.home_pose, np.zeros(6)])
+    z6 = np.zeros(6)
+    for trial in range(3):
+        xi = np.concatenate([random_pose(rng, params, 0.5), rng.normal(scale=0.05, size=6)])
+        P12 = _random_covariance(rng, np.diag(p0) if mode == "default" else np.full(18, 1e-6))
+        P12 = 0.5 * (P12 + P12.T)
+        ctrl = CController(mode, host_build / "libstewart_controller.so")
+        assert ctrl.set_estimate(xi, P12) == 0
+        py = pyctl.PythonController(CompiledBackend(compiled), paper=mode == "paper")
+        x = np.concatenate([xi, z6])
+        P = p0.copy()
+        P[:12, :12], P[:12, 12:], P[12:, :12] = P12, 0.0, 0.0
+        py.x[:], py.P[:], py.started = x, P, True
+        a = np.zeros(6)
+        truth = xi + np.concatenate([rng.normal(scale=3e-4, size=6), np.zeros(6)])
+        for k in range(5):
+            y = compiled.measurement(truth) + rng.normal(scale=1e-4, size=12)
+            x_ref, P_ref, gated = dense_ekf(compiled, tuning, x, P, a, y)
+            assert not gated
+            status, F = ctrl.step(y, params.home_pose, z6, z6)
+            assert status == 0 and np.all(np.abs(F) < params.max_force)
+            x_c = np.concatenate([ctrl.estimate(), ctrl.disturbance()])
+            P_c = ctrl.estimator_covariance()
+            py_status, _ = py.step(y, params.home_pose, z6, z6)
+            assert py_status == 0
+            for name, xa, Pa in (("C", x_c, P_c), ("Python", py.x, py.P)):
+                _close(xa, x_ref, f"{name} estimate, trial {trial} sample {k}")
+                for blk in (np.s_[:12, :12], np.s_[12:, :12], np.s_[12:, 12:]):
+                    if mode == "default" or blk == np.s_[:12, :12]:
+                        _close(Pa[blk], P_ref[blk], f"{name} covariance {blk}, sample {k}")
+                assert np.array_equal(Pa, Pa.T)
+            # the next prediction's acceleration: u of the law at this estimate
+            x, P = x_c, P_c
+            u = -K @ (x[:12] - ref)
+            a = u - x[12:] if mode == "default" else u
+    if mode == "paper":       # no disturbance state: its block stays exactly 0
+        assert not P_c[12:].any() and not P_c[:, 12:].any()
+
+
+def _spd(P):
+    return np.array_equal(P, P.T) and np.linalg.eigvalsh(P).min() > 0
+
+
+def test_covariance_spd_and_symmetric_every_sample_of_a_faulty_run(params, compiled,
+                                                                   host_build):
+    """The C covariance through 1,500 samples of dancing with 5x the sensor
+    noise, an IMU dropout, stuck and spiking channels and lost legs: exactly
+    symmetric and positive definite after every sample the estimator ran."""
+    from runtime_py.faults import schedule
+    from runtime_py.scenarios import Reference, dancing
+    from runtime_py.sim import SimOptions, simulate
+
+    n = 1500
+    d = dancing()
+    ref = Reference(d.name, d.t[:n], d.q_des[:n], d.qd_des[:n], d.qdd_des[:n], d.xi0)
+    specs = ["noise-scale,value=5", "imu-dropout,t=2,d=2", "set,channel=wy,value=4,t=6,d=1",
+             "encoder-spike,t=8,leg=2,value=0.03", "encoder-dropout,leg=4,t=10,d=0.5"]
+    specs += [f"encoder-dropout,leg={leg},t=12,d=0.4" for leg in range(1, 7)]
+    log = simulate(ref, params, CompiledBackend(compiled), SimOptions(seed=3),
+                   faults=schedule(specs, n, params.sample_time))
+    c = CController("default", host_build / "libstewart_controller.so")
+    seen = set()
+    for k in range(log.t.size):
+        status, _ = c.step(log.y[k], log.q_des[k], log.qd_des[k], log.qdd_des[k])
+        seen.add(status)
+        if status not in (8, 10, 11):
+            assert _spd(c.estimator_covariance()), k
+    assert {0, 5, 10, 12, 13} <= seen
+
+
+def test_symmetric_update_at_an_extreme_variance_ratio(model, rng):
+    """One channel whose prior variance along h exceeds its noise 1e12 times
+    (P's condition number 1e10): the generated channel kernel's P - g g^T is
+    exactly symmetric, positive definite, and the Joseph form's result to
+    rounding (numpy, dense)."""
+    kernel = model.kernels["ekf_channel_update"]
+    Q, _ = np.linalg.qr(rng.normal(size=(18, 18)))
+    P = Q @ np.diag(np.logspace(0, -10, 18)) @ Q.T
+    P = 0.5 * (P + P.T)
+    h = rng.normal(size=18)
+    h[12:] = 0.0
+    hph = h @ P @ h
+    r = 1e-12 * hph
+    x = rng.normal(size=18)
+    out = kernel(x, P, x, h, 1e-3, r, 1.0, 0.0)
+    P_new = np.array(out[1])
+    assert float(out[2]) == 1.0
+    k = P @ h / (hph + r)
+    i_kh = np.eye(18) - np.outer(k, h)
+    joseph = i_kh @ P @ i_kh.T + r * np.outer(k, k)
+    assert np.array_equal(P_new, P_new.T)
+    assert np.linalg.eigvalsh(P_new).min() > 0
+    # agreement relative to each entry's own scale sqrt(P_ii P_jj)
+    scale = np.sqrt(np.outer(np.diag(P), np.diag(P)))
+    assert (np.abs(P_new - joseph) / scale).max() < 1e-10
+    # the variance along h collapsed to about r, as it should
+    assert abs(h @ P_new @ h - r * hph / (hph + r)) < 1e-3 * r
