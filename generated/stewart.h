@@ -38,7 +38,7 @@ int stewart_leg_lengths_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casad
 #define stewart_leg_lengths_SZ_ARG 1
 #define stewart_leg_lengths_SZ_RES 1
 #define stewart_leg_lengths_SZ_IW 0
-#define stewart_leg_lengths_SZ_W 0
+#define stewart_leg_lengths_SZ_W 19
 int stewart_leg_jacobian(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
 int stewart_leg_jacobian_checkout(void);
 void stewart_leg_jacobian_release(int mem);
@@ -56,7 +56,7 @@ int stewart_leg_jacobian_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casa
 #define stewart_leg_jacobian_SZ_ARG 1
 #define stewart_leg_jacobian_SZ_RES 1
 #define stewart_leg_jacobian_SZ_IW 0
-#define stewart_leg_jacobian_SZ_W 0
+#define stewart_leg_jacobian_SZ_W 49
 int stewart_mass_matrix(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
 int stewart_mass_matrix_checkout(void);
 void stewart_mass_matrix_release(int mem);
@@ -182,7 +182,7 @@ int stewart_dynamics_terms_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, ca
 #define stewart_dynamics_terms_SZ_ARG 2
 #define stewart_dynamics_terms_SZ_RES 3
 #define stewart_dynamics_terms_SZ_IW 0
-#define stewart_dynamics_terms_SZ_W 0
+#define stewart_dynamics_terms_SZ_W 247
 int stewart_measurement(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
 int stewart_measurement_checkout(void);
 void stewart_measurement_release(int mem);
@@ -200,7 +200,7 @@ int stewart_measurement_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casad
 #define stewart_measurement_SZ_ARG 1
 #define stewart_measurement_SZ_RES 1
 #define stewart_measurement_SZ_IW 0
-#define stewart_measurement_SZ_W 0
+#define stewart_measurement_SZ_W 25
 int stewart_measurement_jacobian(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
 int stewart_measurement_jacobian_checkout(void);
 void stewart_measurement_jacobian_release(int mem);
@@ -218,7 +218,7 @@ int stewart_measurement_jacobian_work_bytes(casadi_int *sz_arg, casadi_int* sz_r
 #define stewart_measurement_jacobian_SZ_ARG 1
 #define stewart_measurement_jacobian_SZ_RES 1
 #define stewart_measurement_jacobian_SZ_IW 0
-#define stewart_measurement_jacobian_SZ_W 0
+#define stewart_measurement_jacobian_SZ_W 54
 int stewart_fk_newton(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
 int stewart_fk_newton_checkout(void);
 void stewart_fk_newton_release(int mem);
@@ -308,7 +308,7 @@ int stewart_leg_accel_bias_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, ca
 #define stewart_leg_accel_bias_SZ_ARG 2
 #define stewart_leg_accel_bias_SZ_RES 1
 #define stewart_leg_accel_bias_SZ_IW 0
-#define stewart_leg_accel_bias_SZ_W 0
+#define stewart_leg_accel_bias_SZ_W 81
 int stewart_driven_dynamics(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
 int stewart_driven_dynamics_checkout(void);
 void stewart_driven_dynamics_release(int mem);
@@ -326,7 +326,7 @@ int stewart_driven_dynamics_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, c
 #define stewart_driven_dynamics_SZ_ARG 2
 #define stewart_driven_dynamics_SZ_RES 3
 #define stewart_driven_dynamics_SZ_IW 0
-#define stewart_driven_dynamics_SZ_W 0
+#define stewart_driven_dynamics_SZ_W 349
 int stewart_plant_step_driven(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
 int stewart_plant_step_driven_checkout(void);
 void stewart_plant_step_driven_release(int mem);
@@ -362,7 +362,7 @@ int stewart_pot_voltage_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casad
 #define stewart_pot_voltage_SZ_ARG 1
 #define stewart_pot_voltage_SZ_RES 1
 #define stewart_pot_voltage_SZ_IW 0
-#define stewart_pot_voltage_SZ_W 0
+#define stewart_pot_voltage_SZ_W 3
 int stewart_duty_for_force(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
 int stewart_duty_for_force_checkout(void);
 void stewart_duty_for_force_release(int mem);
@@ -380,7 +380,7 @@ int stewart_duty_for_force_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, ca
 #define stewart_duty_for_force_SZ_ARG 3
 #define stewart_duty_for_force_SZ_RES 1
 #define stewart_duty_for_force_SZ_IW 0
-#define stewart_duty_for_force_SZ_W 0
+#define stewart_duty_for_force_SZ_W 28
 int stewart_measurement_and_jacobian(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
 int stewart_measurement_and_jacobian_checkout(void);
 void stewart_measurement_and_jacobian_release(int mem);
@@ -398,7 +398,7 @@ int stewart_measurement_and_jacobian_work_bytes(casadi_int *sz_arg, casadi_int* 
 #define stewart_measurement_and_jacobian_SZ_ARG 1
 #define stewart_measurement_and_jacobian_SZ_RES 2
 #define stewart_measurement_and_jacobian_SZ_IW 0
-#define stewart_measurement_and_jacobian_SZ_W 0
+#define stewart_measurement_and_jacobian_SZ_W 56
 int stewart_control_terms(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
 int stewart_control_terms_checkout(void);
 void stewart_control_terms_release(int mem);
@@ -416,7 +416,7 @@ int stewart_control_terms_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, cas
 #define stewart_control_terms_SZ_ARG 3
 #define stewart_control_terms_SZ_RES 3
 #define stewart_control_terms_SZ_IW 0
-#define stewart_control_terms_SZ_W 0
+#define stewart_control_terms_SZ_W 175
 void stewart_casadi_version(int* major, int* minor, int* patch);
 int stewart_casadi_int_size(void);
 int stewart_casadi_real_size(void);

@@ -45,7 +45,7 @@ GENERATED_FILES = ("manifest.json", "stewart.c", "stewart.h", "stewart_board_con
 #: the C runtime's public struct uses int. (casadi.external, which breaks on int,
 #: casadi#2616, is not used: modelgen.compiled loads the code through ctypes.)
 CASADI_INT = "int"
-CODEGEN_OPTIONS = {"with_header": True, "avoid_stack": False, "casadi_int": CASADI_INT,
+CODEGEN_OPTIONS = {"with_header": True, "avoid_stack": True, "casadi_int": CASADI_INT,
                    "verbose": False}
 
 #: the generated functions runtime_c/src/stewart_controller.c calls (it checks

@@ -64,7 +64,12 @@ SIL_CASES = [  # scenario, legs, duration (None: all of it), target, Python cont
     ("step", "p16", 15.0, "host", "c"),
     ("dancing", "ideal", None, "host", "python"),
     ("step", "ideal", 10.0, "myrio", "c"),
-    ("dancing", "p16", 3.0, "myrio", "c"),
+    # ARM against x86-64: their libm's sin/cos differ in the last bit now and then,
+    # and the closed p16 loop (servo, governor) amplifies that: seeds 0..3 of this
+    # case, largest relative difference at 2 s 5e-11..1.5e-9 (1e-7 for seed 3) and
+    # at 3 s 4e-10..2e-7 with the controller before issue 13's control step;
+    # 6e-11..1.1e-9 at 2 s and 1.2e-9..6.5e-9 at 3 s after it (seed 0: 1e-10 at 2 s)
+    ("dancing", "p16", 2.0, "myrio", "c"),
 ]
 
 

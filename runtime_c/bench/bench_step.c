@@ -86,7 +86,7 @@ int main(int argc, char **argv)
 
     /* measurements of the reference motion itself, plus noise */
     static double y[BATCH][12], qr[BATCH][6], qdr[BATCH][6], qddr[BATCH][6];
-    double w[stewart_measurement_SZ_W + 1];
+    double w[stewart_measurement_SZ_W];
     const casadi_real *arg[stewart_measurement_SZ_ARG];
     casadi_real *res[stewart_measurement_SZ_RES];
     casadi_int iw[stewart_measurement_SZ_IW + 1];

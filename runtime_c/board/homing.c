@@ -11,7 +11,7 @@
 int homing_init(homing *h, const double q_start[6], double rate_hz)
 {
     if (!h || !q_start || !(rate_hz > 0)) return HOMING_ERR_ARGUMENT;
-    double w[stewart_leg_lengths_SZ_W + 1];
+    double w[stewart_leg_lengths_SZ_W];
     const double *arg[stewart_leg_lengths_SZ_ARG] = {q_start};
     double *res[stewart_leg_lengths_SZ_RES] = {h->target};
     if (stewart_leg_lengths(arg, res, NULL, w, 0)) return HOMING_ERR_MODEL;
@@ -48,7 +48,7 @@ int homing_settled(homing *h, const double y[6], int *done)
 int homing_duty(homing *h, const double y[6], const int ok[6], double duty[6], int *done)
 {
     if (!h || !y || !ok || !duty || !done) return HOMING_ERR_ARGUMENT;
-    double v[6], zero[6] = {0, 0, 0, 0, 0, 0}, w[stewart_duty_for_force_SZ_W + 1];
+    double v[6], zero[6] = {0, 0, 0, 0, 0, 0}, w[stewart_duty_for_force_SZ_W];
     for (int i = 0; i < 6; ++i) {
         double vi = ok[i] && isfinite(y[i]) ? h->gain * (h->target[i] - y[i]) : 0.0;
         v[i] = vi > h->speed ? h->speed : vi < -h->speed ? -h->speed : vi;

@@ -131,7 +131,7 @@ static void rest_at(link_board *l, const double q[6])
 static int in_workspace(const double q[6])
 {
     for (int i = 0; i < 6; ++i) if (!isfinite(q[i])) return 0;
-    double s[6], w[stewart_leg_lengths_SZ_W + 1];
+    double s[6], w[stewart_leg_lengths_SZ_W];
     const double *arg[stewart_leg_lengths_SZ_ARG] = {q};
     double *res[stewart_leg_lengths_SZ_RES] = {s};
     if (stewart_leg_lengths(arg, res, NULL, w, 0)) return 0;

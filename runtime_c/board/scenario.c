@@ -29,7 +29,7 @@ static const double PAPER_XI0[12] = {0, 0, 0.32, 0, 0, 0, 0, 0, 0, 0, 0, 0};
 /* Leg lengths of pose q; 0 if inside [min, max] (inclusive), else 1 with the leg. */
 static int outside_workspace(const double q[6], int *leg, double *length)
 {
-    double s[6], w[stewart_leg_lengths_SZ_W + 1];
+    double s[6], w[stewart_leg_lengths_SZ_W];
     const double *arg[stewart_leg_lengths_SZ_ARG] = {q};
     double *res[stewart_leg_lengths_SZ_RES] = {s};
     if (stewart_leg_lengths(arg, res, NULL, w, 0)) { *leg = 0; *length = NAN; return 1; }

@@ -15,7 +15,7 @@ static const double ZERO6[6] = {0, 0, 0, 0, 0, 0};
 /* y = measurement(xi) through the generated function */
 static void measure(const double *xi, double *y)
 {
-    double w[stewart_measurement_SZ_W + 1];
+    double w[stewart_measurement_SZ_W];
     const casadi_real *arg[stewart_measurement_SZ_ARG] = {xi};
     casadi_real *res[stewart_measurement_SZ_RES] = {y};
     casadi_int iw[stewart_measurement_SZ_IW + 1];
