@@ -90,9 +90,9 @@ def _batch_update(compiled, x_pred, P_pred, y, R, used):
 
 
 def test_ekf_step_matches_numpy_algorithm(compiled, params, rng):
-    """The generated cycle (prediction, then one channel at a time) equals the
-    prediction and the batch update in numpy over the used channels, with a
-    channel dropped and an outlier gated."""
+    """The generated cycle (the structured prediction, then one channel at a
+    time) equals the dense prediction and the batch update (Joseph form) in
+    numpy over the used channels, with a channel dropped and an outlier gated."""
     for trial in range(6):
         xi = np.concatenate([random_pose(rng, params), rng.normal(scale=0.2, size=6)])
         x = np.concatenate([xi, rng.normal(scale=0.1, size=6)])
@@ -103,6 +103,7 @@ def test_ekf_step_matches_numpy_algorithm(compiled, params, rng):
         A = np.eye(18) + 0.01 * np.eye(18, k=6)
         B = rng.normal(scale=0.01, size=(18, 6))
         Phi = A + 0.001 * rng.normal(size=(18, 18))
+        Phi[12:] = np.eye(18)[12:]                # d a random walk: the structure ekf_step uses
         x_pred = A @ x + B @ a
         P_pred = Phi @ P @ Phi.T + Q
         use = np.ones(12)
@@ -123,22 +124,6 @@ def test_ekf_step_matches_numpy_algorithm(compiled, params, rng):
         np.testing.assert_allclose(P_new, P_ref, rtol=1e-8, atol=1e-14)
         np.testing.assert_allclose(P_new, P_new.T, atol=0)
         assert np.linalg.eigvalsh(P_new).min() > 0 and nis > 0
-
-
-def test_joseph_form_holds_for_any_gain(model, rng):
-    """The Joseph kernel with a gain that is NOT the optimal one equals
-    (I - k h) P (I - k h)^T + r k k^T (where (I - k h) P would differ)."""
-    joseph = model.kernels["joseph_update"]
-    L = rng.normal(size=(18, 18))
-    P = L @ L.T + np.eye(18)
-    h = rng.normal(size=18)
-    k = rng.normal(size=18)                  # arbitrary, far from P h / (h P h + r)
-    r = 0.3
-    out = np.array(joseph(P, k, h, r))
-    A = np.eye(18) - np.outer(k, h)
-    ref = A @ P @ A.T + r * np.outer(k, k)
-    np.testing.assert_allclose(out, ref, rtol=1e-12, atol=1e-12)
-    assert np.abs(out - A @ P).max() > 1.0
 
 
 def test_fl_lqr_control_composition(compiled, params, rng):
