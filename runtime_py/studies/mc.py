@@ -498,8 +498,14 @@ def run_study(study: Study, out=print) -> int:
     t0 = time.perf_counter()
 
     def on_record(record: dict) -> None:
-        folder.append(record)
-        finished[record["index"]] = record
+        # Ctrl-C held back while a record is written and counted: the file and
+        # the count agree, whenever the interrupt comes
+        blocked = _block_sigint()
+        try:
+            folder.append(record)
+            finished[record["index"]] = record
+        finally:
+            _unblock_sigint(blocked)
         progress.update(record)
     try:
         execute(specs, on_record, workers=study.workers, dask=study.dask)
@@ -533,6 +539,20 @@ def run_study(study: Study, out=print) -> int:
     from modelgen.cli import _rel
     out("wrote " + ", ".join(_rel(p) for p in written))
     return code
+
+
+def _block_sigint() -> bool:
+    import signal
+    if threading.current_thread() is not threading.main_thread():
+        return False
+    signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+    return True
+
+
+def _unblock_sigint(blocked: bool) -> None:
+    import signal
+    if blocked:
+        signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
 
 
 def default_workers() -> int:
