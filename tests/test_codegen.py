@@ -258,3 +258,26 @@ def test_control_terms_and_merged_measurement_equal_the_separate_functions(model
         for i in range(12):
             H[i, cols[row_start[i]:row_start[i + 1]]] = nz[row_start[i]:row_start[i + 1]]
         np.testing.assert_array_equal(H, np.array(model.measurement_jacobian(xi)))
+
+
+def test_generation_checks_the_structure_the_c_prediction_uses(params, model):
+    """The shipped tunings have it (d a random walk, Q block diagonal, A and B
+    multiples of the identity in 6 x 6 blocks); a tuning without it is refused
+    by name rather than emitted for a C prediction that would ignore the rest."""
+    from dataclasses import replace
+    from modelgen.control_design import physical_ekf_tuning
+    t = physical_ekf_tuning(params, model)
+    a_blocks, b_blocks = codegen._ekf_structure(t, "default")
+    np.testing.assert_array_equal(np.kron(a_blocks, np.eye(6)), t.mean_transition)
+    np.testing.assert_array_equal(np.kron(b_blocks, np.eye(6)), t.input_matrix)
+    phis = t.transitions.copy()
+    phis[3, 12, 0] = 1e-9                       # d driven by the pose
+    qs = t.process_noises.copy()
+    qs[0, 2, 14] = qs[0, 14, 2] = 1e-12         # process noise coupling xi and d
+    a = t.mean_transition.copy()
+    a[0, 1] = 1e-3                              # not a multiple of the identity
+    for bad, match in ((replace(t, transitions=phis), "disturbance rows"),
+                       (replace(t, process_noises=qs), "couples xi and d"),
+                       (replace(t, mean_transition=a), "mean transition A")):
+        with pytest.raises(codegen.GenerationError, match=match):
+            codegen._ekf_structure(bad, "default")
