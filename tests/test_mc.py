@@ -101,7 +101,9 @@ def test_more_runs_extend_a_study_and_its_first_runs_stay(reference, tmp_path, c
 def test_an_interrupted_study_resumes_without_a_run_done_twice(tmp_path):
     """Ctrl-C (SIGINT) in the middle of a study on two workers, then the same command."""
     out = tmp_path / "int"
-    cmd = [sys.executable, "-m", "runtime_py", "mc", "step", "--duration", "1", "--runs", "40",
+    N = 400
+    # enough runs that the C loop (milliseconds a run) is still busy when Ctrl-C comes
+    cmd = [sys.executable, "-m", "runtime_py", "mc", "step", "--duration", "5", "--runs", str(N),
            "--workers", "2", "--no-plots", "--out", str(out)]
     env = dict(os.environ, PYTHONPATH=str(REPO))
     proc = subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
@@ -116,16 +118,16 @@ def test_an_interrupted_study_resumes_without_a_run_done_twice(tmp_path):
     assert proc.returncode == 130, stderr
     assert "Traceback" not in stderr, stderr
     kept = records(out)
-    assert 3 <= len(kept) < 40 and f"interrupted: {len(kept)} of 40 runs" in stdout
+    assert 3 <= len(kept) < N and f"interrupted: {len(kept)} of {N} runs" in stdout
     before = runs.read_text()
     again = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=300)
     assert again.returncode == 0, again.stderr
-    assert f"({len(kept)} done before, {40 - len(kept)} to run)" in again.stdout
+    assert f"({len(kept)} done before, {N - len(kept)} to run)" in again.stdout
     assert runs.read_text().startswith(before)            # nothing rewritten
     final = records(out)                                   # each index once
-    assert sorted(final) == list(range(40))
+    assert sorted(final) == list(range(N))
     # the same runs as an uninterrupted study of the first of them
-    assert main(["mc", "step", "--duration", "1", "--runs", "5", "--workers", "1",
+    assert main(["mc", "step", "--duration", "5", "--runs", "5", "--workers", "1",
                  "--no-plots", "--out", str(tmp_path / "clean")]) == 0
     clean = records(tmp_path / "clean")
     assert all(final[i] == clean[i] for i in clean)

@@ -498,20 +498,15 @@ def run_study(study: Study, out=print) -> int:
     t0 = time.perf_counter()
 
     def on_record(record: dict) -> None:
-        # Ctrl-C held back while a record is written and counted: the file and
-        # the count agree, whenever the interrupt comes
-        blocked = _block_sigint()
-        try:
-            folder.append(record)
-            finished[record["index"]] = record
-        finally:
-            _unblock_sigint(blocked)
+        folder.append(record)
+        finished[record["index"]] = record
         progress.update(record)
     try:
         execute(specs, on_record, workers=study.workers, dask=study.dask)
     except KeyboardInterrupt:
         progress.close()
-        done = sum(1 for i in range(study.runs) if i in finished)
+        # the file is the record: Ctrl-C may come between a run's append and its count
+        done = sum(1 for i in folder.records() if i < study.runs)
         out(f"interrupted: {done} of {study.runs} runs are in {folder.runs_path}; the same "
             "command resumes the study")
         return 130
@@ -539,20 +534,6 @@ def run_study(study: Study, out=print) -> int:
     from modelgen.cli import _rel
     out("wrote " + ", ".join(_rel(p) for p in written))
     return code
-
-
-def _block_sigint() -> bool:
-    import signal
-    if threading.current_thread() is not threading.main_thread():
-        return False
-    signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
-    return True
-
-
-def _unblock_sigint(blocked: bool) -> None:
-    import signal
-    if blocked:
-        signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
 
 
 def default_workers() -> int:

@@ -103,6 +103,10 @@ class StudyFolder:
             os.truncate(path, good_end)
         return runs
 
+    def records(self) -> dict[int, dict]:
+        """The finished runs on disk now, by index."""
+        return self._read_runs()
+
     def append(self, record: dict) -> None:
         """Add one finished run, on disk before this returns."""
         with self.runs_path.open("a", encoding="utf-8") as fh:
