@@ -45,6 +45,7 @@ bench: $(STAMP)
 	$(PY) -m modelgen bench
 	$(PY) -m runtime_py bench
 	$(PY) -m runtime_py bench-c
+	$(PY) -m runtime_py.bench_edit
 	$(PY) -m runtime_py bench-loop
 
 # not part of `make test`: the README's identification figures (about a minute)
@@ -58,6 +59,10 @@ mc-bench: $(STAMP)
 # the board program's loop latency at 100 Hz and 1 kHz, with and without SCHED_FIFO
 board-bench: $(STAMP)
 	$(PY) -m runtime_py board-bench
+
+# the edit-to-result time of a parameter change: regenerate, every build, the first simulation
+edit-bench: $(STAMP)
+	$(PY) -m runtime_py.bench_edit
 
 # the HMI over the link: telemetry rate and latency board send -> drawn in chromium, E-stop times
 hmi-latency: $(STAMP)
