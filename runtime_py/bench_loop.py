@@ -66,7 +66,8 @@ int main(int argc, char **argv)
 
 def old_plant_step(model, substeps: int) -> cs.Function:
     """plant_step as built before the shared forward dynamics (tests/test_plant.py
-    keeps the same construction): RK4 in MX over the MX forward_dynamics."""
+    checks the new one against it bit for bit): RK4 in MX over the MX
+    forward_dynamics, whose kernels each evaluate their own R(phi, theta, psi)."""
     h = model.params.sample_time / substeps
     xim, Fm = cs.MX.sym("xi", NX), cs.MX.sym("F", NLEG)
 

@@ -6,36 +6,16 @@ from __future__ import annotations
 import json
 import warnings
 
-import casadi as cs
 import numpy as np
 import pytest
 import scipy.integrate
 
 import modelgen
 from modelgen import plant as mp
-from modelgen.model import NLEG, NX
 from modelgen.params import validate
+from runtime_py.bench_loop import old_plant_step   # the plant_step before issue 13
 
 from conftest import random_pose
-
-
-def old_plant_step(model, substeps: int) -> cs.Function:
-    """plant_step as it was built before the shared forward dynamics: RK4 in MX
-    over the MX forward_dynamics, whose kernels (rotation, joint kinematics,
-    leg forces, mass matrix, Jacobian) each evaluate their own R(phi, theta, psi)."""
-    h = model.params.sample_time / substeps
-    xim, Fm = cs.MX.sym("xi", NX), cs.MX.sym("F", NLEG)
-
-    def f_ode(x):
-        return cs.vertcat(x[6:], model.forward_dynamics(x[:6], x[6:], Fm))
-    k1 = f_ode(xim)
-    k2 = f_ode(xim + h / 2 * k1)
-    k3 = f_ode(xim + h / 2 * k2)
-    k4 = f_ode(xim + h * k3)
-    rk4 = cs.Function("rk4_substep", [xim, Fm], [xim + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)])
-    out = (rk4.fold(substeps)(xim, cs.repmat(Fm, 1, substeps))[:, -1] if substeps > 1
-           else rk4(xim, Fm))
-    return cs.Function("plant_step", [xim, Fm], [out])
 
 
 def _states(rng, params, model, n, speed=0.1):

@@ -121,6 +121,30 @@ def pose_problem(params: Params, q, margin: float = REFERENCE_MARGIN) -> str | N
     return None
 
 
+def pose_target(params: Params, home: np.ndarray, command: dict):
+    """The target (6,) of a ``pose`` or ``home`` command and None, or None and
+    the refusal's reply."""
+    target = home if command.get("type") == "home" else command.get("q")
+    try:
+        target = np.asarray(target, dtype=float)
+    except (TypeError, ValueError):
+        return None, {"ok": False, "reason": "pose: q must be six numbers"}
+    bad = pose_problem(params, target)
+    if bad:
+        return None, {"ok": False, "reason": f"pose outside the workspace: {bad}"}
+    return target, None
+
+
+def load_upload(params: Params, dt: float, name: str, text: str):
+    """An uploaded trajectory CSV checked as ``sim`` checks one: its Reference
+    and its data rows (runtime_py.scenarios); TrajectoryError or ValueError."""
+    from runtime_py import scenarios
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / (Path(str(name)).name or "upload.csv")
+        path.write_text(str(text))
+        return scenarios.load(str(path), dt, params=params), scenarios.read_rows(path, params)
+
+
 def platform_info(params: Params, source: str) -> dict:
     """What the page draws and limits with (JSON-ready)."""
     return {"type": "info", "source": source,
@@ -277,14 +301,9 @@ class SimSource(_Broadcast):
             self._to("HOLD", "stop")
             return {"ok": True, "reason": ""}
         if kind in ("pose", "home"):
-            target = self.home if kind == "home" else command.get("q")
-            try:
-                target = np.asarray(target, dtype=float)
-            except (TypeError, ValueError):
-                return {"ok": False, "reason": "pose: q must be six numbers"}
-            bad = pose_problem(self.params, target)
-            if bad:
-                return {"ok": False, "reason": f"pose outside the workspace: {bad}"}
+            target, refused = pose_target(self.params, self.home, command)
+            if refused:
+                return refused
             self._scenario = None
             self._start_move(target)
             return {"ok": True, "reason": ""}
@@ -306,13 +325,10 @@ class SimSource(_Broadcast):
 
     def _upload(self, name: str, text: str) -> dict:
         from runtime_py import scenarios
-        with tempfile.TemporaryDirectory() as tmp:
-            path = Path(tmp) / (Path(str(name)).name or "upload.csv")
-            path.write_text(str(text))
-            try:
-                ref = scenarios.load(str(path), self.dt, params=self.params)
-            except (scenarios.TrajectoryError, ValueError) as exc:
-                return {"ok": False, "reason": f"upload: {exc}"}
+        try:
+            ref, _ = load_upload(self.params, self.dt, name, text)
+        except (scenarios.TrajectoryError, ValueError) as exc:
+            return {"ok": False, "reason": f"upload: {exc}"}
         self.uploaded = ref
         return {"ok": True, "reason": f"{ref.name}: {ref.t[-1]:.2f} s, {ref.t.size} samples"}
 
@@ -591,14 +607,9 @@ class LinkSource(_Broadcast):
                 self._cancel_scenario()
                 await link.stop()
             elif kind in ("pose", "home"):
-                target = self.home if kind == "home" else command.get("q")
-                try:
-                    target = np.asarray(target, dtype=float)
-                except (TypeError, ValueError):
-                    return {"ok": False, "reason": "pose: q must be six numbers"}
-                bad = pose_problem(self.params, target)
-                if bad:
-                    return {"ok": False, "reason": f"pose outside the workspace: {bad}"}
+                target, refused = pose_target(self.params, self.home, command)
+                if refused:
+                    return refused
                 self._cancel_scenario()
                 await link.pose(target.tolist())
             elif kind == "scenario":
@@ -624,14 +635,10 @@ class LinkSource(_Broadcast):
         the link; the board differentiates q as for a 7-column CSV."""
         from runtime_py import scenarios
         from runtime_py.link import TRAJ_MAX_ROWS, LinkError
-        with tempfile.TemporaryDirectory() as tmp:
-            path = Path(tmp) / (Path(str(name)).name or "upload.csv")
-            path.write_text(str(text))
-            try:
-                ref = scenarios.load(str(path), self.dt, params=self.params)
-                rows = scenarios.read_rows(path, self.params)
-            except (scenarios.TrajectoryError, ValueError) as exc:
-                return {"ok": False, "reason": f"upload: {exc}"}
+        try:
+            ref, rows = load_upload(self.params, self.dt, name, text)
+        except (scenarios.TrajectoryError, ValueError) as exc:
+            return {"ok": False, "reason": f"upload: {exc}"}
         if len(rows) > TRAJ_MAX_ROWS:
             return {"ok": False, "reason": f"upload: {len(rows)} rows; the link carries at most "
                                            f"{TRAJ_MAX_ROWS} (resample the trajectory coarser)"}
