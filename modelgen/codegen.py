@@ -360,8 +360,9 @@ def render(params: Params, model: Model | None = None) -> dict[str, bytes]:
         _array("STEWART_LQR_STATE_WEIGHT", p.state_weight, "LQR state weight N"),
         _array("STEWART_LQR_INPUT_WEIGHT", p.input_weight, "LQR input weight O"),
         _array("STEWART_EKF_A", phys.mean_transition,
-               "EKF mean prediction A of x = (q, qd, d) (default: zero-order hold, "
-               "[[I, dt I, dt^2/2 I], [0, I, dt I], [0, 0, I]])"),
+               "EKF mean prediction A of x = (q, qd, d), zero-order hold "
+               "[[I, dt I, dt^2/2 I], [0, I, dt I], [0, 0, I]] (the default filter "
+               "steps with STEWART_EKF_MEAN_STEP_SCHEDULE; A, B are its limit at A_c = 0)"),
         _array("STEWART_EKF_B", phys.input_matrix,
                "EKF mean prediction B (default: zero-order hold [[dt^2/2 I], [dt I], [0]])"),
         _array("STEWART_EKF_PHI", phys.transition,
@@ -372,6 +373,9 @@ def render(params: Params, model: Model | None = None) -> dict[str, bytes]:
                "Phi = expm(A_c(z) dt) at each scheduled height, column k = Phi_k column-major"),
         _array("STEWART_EKF_Q_SCHEDULE", schedule(phys.process_noises),
                "process noise Q(z) at each scheduled height, column k = Q_k column-major"),
+        _array("STEWART_EKF_MEAN_STEP_SCHEDULE", schedule(phys.mean_steps),
+               "mean prediction x-[:12] = x[:12] + Psi(z) (qd, a + d), Psi = the integral "
+               "of expm(s A_c(z)) over the sample (12 x 12), column k = Psi_k column-major"),
         _array("STEWART_EKF_PAPER_A", paper.mean_transition,
                "paper's EKF prediction A_d = [[I, dt I], [0, I]] (d: constant, unused)"),
         _array("STEWART_EKF_PAPER_B", paper.input_matrix,

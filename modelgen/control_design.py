@@ -73,6 +73,10 @@ class EkfTuning:
     the ends; ``transition`` and ``process_noise`` are their values at the home
     height. ``gate_sigma``: innovation gate in standard deviations (0: none).
     ``disturbance``: whether d is estimated (off: its variance is 0 and it stays 0).
+    ``mean_steps`` (n, 12, 12), if given, replaces A and B by the scheduled
+    exponential-Euler step x-[:12] = x[:12] + Psi(z) (qd, a + d), d- = d, with
+    Psi = the integral of exp(s A_c) over the sample (interpolated as Phi is);
+    A and B are then its zero-order-hold limit A_c -> the double integrator.
     """
 
     process_noise: np.ndarray
@@ -87,6 +91,7 @@ class EkfTuning:
     process_noises: np.ndarray
     gate_sigma: float
     disturbance: bool
+    mean_steps: np.ndarray | None = None
 
 
 def _augment(a12: np.ndarray, b12: np.ndarray, disturbance: bool):
@@ -165,9 +170,17 @@ def schedule_heights(params: Params, n: int = 9) -> np.ndarray:
 def physical_ekf_tuning(params: Params, model=None, n_heights: int = 9) -> EkfTuning:
     """EKF design derived from the platform and the noise sources it stands for.
 
-    - Mean prediction: exact zero-order hold of the double integrator under the
-      acceleration a the applied forces give at the estimate, plus the
-      disturbance d: q+ = q + dt qd + dt^2/2 (a + d), qd+ = qd + dt (a + d), d+ = d.
+    - Mean prediction: from the acceleration a the applied forces give at the
+      estimate, plus the disturbance d, the exact step of the linearized
+      motion (``mean_steps``): x-[:12] = x[:12] + Psi (qd, a + d), d- = d,
+      Psi = the integral of expm(s A_c) over the sample (A_c below; for the
+      double integrator it is the zero-order hold A, B: q+ = q + dt qd +
+      dt^2/2 (a + d), qd+ = qd + dt (a + d)). Over a sample the
+      acceleration changes by A_c's pull on the moving platform (about 29 1/s^2
+      times the speed); the zero-order hold above misses dt^2/2 of it in the
+      velocity on every sample (at 0.05 m/s, 7e-5 m/s per sample), a bias of
+      1.7e-3 m/s after the filter's correction, where its P says 1.5e-3
+      (the consistency study's NEES 14-15 for half a second after a step).
     - Covariance prediction: Phi = expm(A_c dt) with A_c the platform's
       linearization at rest at the level pose of height z under its holding
       forces (:func:`hover_linearization`; d enters qdd as a does), scheduled
@@ -196,7 +209,7 @@ def physical_ekf_tuning(params: Params, model=None, n_heights: int = 9) -> EkfTu
     A, B = _augment(A12, B12, disturbance=True)
     q_d = params.disturbance_rate_std ** 2 * dt
     heights = schedule_heights(params, n_heights)
-    phis, qs = [], []
+    phis, qs, psis = [], [], []
     for z in heights:
         pose = np.array(params.home_pose, dtype=float)
         pose[2], pose[3:] = z, 0.0
@@ -208,6 +221,7 @@ def physical_ekf_tuning(params: Params, model=None, n_heights: int = 9) -> EkfTu
         a_c[:12, :12] = hover_linearization(params, model, pose)
         a_c[6:12, 12:] = np.eye(6)
         phis.append(exact.expm(a_c, dt))
+        psis.append(exact.expm_integral(a_c[:12, :12], dt))   # d- = d: xi's block is all of it
     var_s = params.leg_length_std ** 2 + params.leg_length_quantum ** 2 / 12
     R = np.diag([var_s] * 6 + [params.euler_angle_std ** 2] * 3 + [params.body_rate_std ** 2] * 3)
     J0 = np.array(model.leg_jacobian(params.home_pose))
@@ -217,4 +231,4 @@ def physical_ekf_tuning(params: Params, model=None, n_heights: int = 9) -> EkfTu
     P0[12:, 12:] = params.initial_disturbance_std ** 2 * np.eye(6)
     home = int(np.argmin(np.abs(heights - params.home_pose[2])))
     return EkfTuning(qs[home], R, P0, A, B, phis[home], "physical", heights, np.array(phis),
-                     np.array(qs), float(params.innovation_gate_sigma), True)
+                     np.array(qs), float(params.innovation_gate_sigma), True, np.array(psis))

@@ -79,6 +79,23 @@ def expm(a, scale: float = 1.0) -> np.ndarray:
     return _np(_ctx.expm(_m(a) * _ctx.mpf(float(scale))))
 
 
+def expm_integral(a, t: float) -> np.ndarray:
+    """The integral of exp(s a) ds over s in [0, t] of a square matrix a:
+    t sum_k (t a)^k / (k + 1)!, summed until a term is below the working
+    precision of the sum."""
+    ta = _m(a) * _ctx.mpf(float(t))
+    n = ta.rows
+    term = _ctx.eye(n)
+    total = _ctx.eye(n)
+    tol = _ctx.mpf(10) ** (-DIGITS)
+    for k in range(1, 1000):
+        term = term * ta / (k + 1)
+        total += term
+        if _max_abs(term) <= tol * _max_abs(total):
+            return _np(total * _ctx.mpf(float(t)))
+    raise ExactError("the series of the integral of exp(s a) did not converge")
+
+
 def gram(a, scale: float = 1.0) -> np.ndarray:
     """scale * a a^T, exactly symmetric."""
     m = _m(a)

@@ -71,11 +71,11 @@ def _ekf_arguments(tuning, z: float) -> tuple:
     """The constant inputs of the generated ``ekf_step`` after (x, P, a, y):
     every channel used, the tuning's Q, R, A, B and Phi at height z, no gate
     (a linear analysis)."""
-    from .controller import scheduled
+    from .controller import mean_prediction, scheduled
 
     phi, q = scheduled(tuning, z)
-    return (np.ones(12), q, np.diag(tuning.measurement_noise), tuning.mean_transition,
-            tuning.input_matrix, phi, 0.0)
+    return (np.ones(12), q, np.diag(tuning.measurement_noise), *mean_prediction(tuning, z),
+            phi, 0.0)
 
 
 def steady_state_covariance(compiled, tuning, xi: np.ndarray, steps: int = 3000) -> np.ndarray:

@@ -111,23 +111,43 @@ def loop_constants(constants: dict, paper: bool) -> tuple[EkfTuning, np.ndarray]
                        c["STEWART_EKF_INITIAL_COVARIANCE"], c["STEWART_EKF_A"], c["STEWART_EKF_B"],
                        c["STEWART_EKF_PHI"], "physical", c["STEWART_EKF_SCHEDULE_HEIGHTS"],
                        unstack(c["STEWART_EKF_PHI_SCHEDULE"]), unstack(c["STEWART_EKF_Q_SCHEDULE"]),
-                       float(c["STEWART_EKF_GATE_SIGMA"]), True)
+                       float(c["STEWART_EKF_GATE_SIGMA"]), True,
+                       np.stack([c["STEWART_EKF_MEAN_STEP_SCHEDULE"][:, k].reshape((12, 12), order="F")
+                                 for k in range(n)]))
     return tuning, c["STEWART_LQR_GAIN"]
 
 
+def _interpolate(heights: np.ndarray, tables: np.ndarray, z: float) -> np.ndarray:
+    """tables[k] (each the value at heights[k]) at height z: linear in z
+    between the heights, clamped at the ends (the C runtime's formula, a + w (b - a))."""
+    if heights.size == 1 or not z > heights[0]:
+        return tables[0]
+    if z >= heights[-1]:
+        return tables[-1]
+    i = min(int((z - heights[0]) / (heights[1] - heights[0])), heights.size - 2)
+    w = (z - heights[i]) / (heights[i + 1] - heights[i])
+    return tables[i] + w * (tables[i + 1] - tables[i])
+
+
 def scheduled(tuning: EkfTuning, z: float) -> tuple[np.ndarray, np.ndarray]:
-    """Phi, Q (18, 18) at height z: linear in z between the scheduled heights,
-    clamped at the ends (the C runtime's formula, a + w (b - a))."""
-    hs = tuning.heights
-    if hs.size == 1 or not z > hs[0]:
-        return tuning.transitions[0], tuning.process_noises[0]
-    if z >= hs[-1]:
-        return tuning.transitions[-1], tuning.process_noises[-1]
-    i = min(int((z - hs[0]) / (hs[1] - hs[0])), hs.size - 2)
-    w = (z - hs[i]) / (hs[i + 1] - hs[i])
-    phi = tuning.transitions[i] + w * (tuning.transitions[i + 1] - tuning.transitions[i])
-    q = tuning.process_noises[i] + w * (tuning.process_noises[i + 1] - tuning.process_noises[i])
-    return phi, q
+    """Phi, Q (18, 18) at height z (:func:`_interpolate`)."""
+    return (_interpolate(tuning.heights, tuning.transitions, z),
+            _interpolate(tuning.heights, tuning.process_noises, z))
+
+
+def mean_prediction(tuning: EkfTuning, z: float) -> tuple[np.ndarray, np.ndarray]:
+    """A (18, 18), B (18, 6) of the mean prediction x- = A x + B a at height z:
+    the tuning's own without ``mean_steps``, else x-[:12] = x[:12] + Psi(z)
+    (qd, a + d), d- = d with Psi (12, 12) interpolated (:func:`_interpolate`)."""
+    if tuning.mean_steps is None:
+        return tuning.mean_transition, tuning.input_matrix
+    psi = _interpolate(tuning.heights, tuning.mean_steps, z)
+    a = np.eye(NE)
+    a[:12, 6:12] += psi[:, :6]
+    a[:12, 12:] = psi[:, 6:]
+    b = np.zeros((NE, 6))
+    b[:12] = psi[:, 6:]
+    return a, b
 
 
 def usable_channels(y: np.ndarray, min_length: float, max_length: float) -> tuple[np.ndarray, int]:
@@ -191,8 +211,7 @@ class PythonController:
         self._ekf, self._ctrl = fns["ekf_step"], fns["fl_lqr_control"]
         self._fk, self._legs, self._jac = fns["fk_newton"], fns["leg_lengths"], fns["leg_jacobian"]
         ekf = self._ekf
-        for i, a in ((6, self.r), (7, self.tuning.mean_transition), (8, self.tuning.input_matrix)):
-            ekf.in_buf[i][:] = a.reshape(-1, order="F")
+        ekf.in_buf[6][:] = self.r.reshape(-1, order="F")
         ekf.in_buf[10][:] = self.tuning.gate_sigma
         self._ctrl.in_buf[3][:] = self.K.reshape(-1, order="F")
         self._ctrl.in_buf[4][:] = self.limits
@@ -317,6 +336,7 @@ class PythonController:
         """One generated EKF cycle from (x, P); returns (x, P, accepted, gated)."""
         ekf = self._ekf
         phi, q = scheduled(self.tuning, x[2])
+        a_mean, b_mean = mean_prediction(self.tuning, x[2])
         if self.drive is not None and self.tuning.disturbance:
             q = q.copy()       # the d block of Q: the driven legs' random walk
             q[12:, 12:] = np.diag(np.full(6, self.driven_q_d))
@@ -326,6 +346,8 @@ class PythonController:
         ekf.in_buf[3][:] = np.where(usable, y, 0.0)       # dropped channels: no NaN inside
         ekf.in_buf[4][:] = usable
         ekf.in_buf[5][:] = q.reshape(-1, order="F")
+        ekf.in_buf[7][:] = a_mean.reshape(-1, order="F")
+        ekf.in_buf[8][:] = b_mean.reshape(-1, order="F")
         ekf.in_buf[9][:] = phi.reshape(-1, order="F")
         ekf.call()
         x_next, P_next, accepted, gated, nis = ekf.out_buf
@@ -404,7 +426,8 @@ class PythonController:
             elif not self.started:
                 return (ERR_FORWARD_KINEMATICS if legs_usable else meas), self._fallback()
             else:                                    # lost: predict the mean only
-                x = self.tuning.mean_transition @ self.x + self.tuning.input_matrix @ self.accel
+                a_mean, b_mean = mean_prediction(self.tuning, self.x[2])
+                x = a_mean @ self.x + b_mean @ self.accel
                 hold_p = True
                 happened.add(ERR_ESTIMATOR)
         else:

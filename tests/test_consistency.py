@@ -101,7 +101,7 @@ def test_a_mistuned_filter_fails(scale, too):
 def test_the_controllers_nis_is_the_batch_form_of_its_update(params, compiled):
     """innovation() after a step = nu^T S^-1 nu of the update linearized at the
     prediction, over the channels it used (one of them dropped here)."""
-    from runtime_py.controller import PythonController, scheduled
+    from runtime_py.controller import PythonController, mean_prediction, scheduled
     from runtime_py.sim import CompiledBackend, GeneratedPlant, sensor_std
 
     ctrl = PythonController(CompiledBackend(compiled))
@@ -119,7 +119,8 @@ def test_the_controllers_nis_is_the_batch_form_of_its_update(params, compiled):
         assert k == 0 or ctrl.innovation()[1] == (11 if k == 29 else 12)
     t = ctrl.tuning
     phi, q = scheduled(t, x[2])
-    x_pred = t.mean_transition @ x + t.input_matrix @ a
+    a_mean, b_mean = mean_prediction(t, x[2])
+    x_pred = a_mean @ x + b_mean @ a
     P_pred = phi @ P @ phi.T + q
     used = [i for i in range(12) if i != 10]
     H = np.hstack([compiled.measurement_jacobian(x_pred[:12]), np.zeros((12, 6))])[used]
@@ -128,3 +129,38 @@ def test_the_controllers_nis_is_the_batch_form_of_its_update(params, compiled):
     nis, m = ctrl.innovation()
     assert m == 11
     assert nis == pytest.approx(float(nu @ np.linalg.solve(S, nu)), rel=1e-9)
+
+
+def test_the_disturbed_plant_feels_d_as_a_generalized_acceleration(compiled, params):
+    """The forces DisturbedPlant passes on accelerate the platform by exactly d
+    more than the commanded ones (the generated forward dynamics, not the
+    M and J the plant uses), at a tilted moving pose."""
+    class Recorder:
+        name = "recorder"
+
+        def __init__(self):
+            self.state = np.concatenate([params.home_pose + [0.01, -0.02, 0.03, 0.05, -0.04, 0.1],
+                                         [0.02, 0.0, -0.01, 0.1, 0.0, 0.05]])
+            self.forces = None
+
+        def step(self, forces):
+            self.forces = np.array(forces)
+    d = np.array([[0.1, -0.2, 0.05, 0.3, -0.1, 0.2]])
+    inner = Recorder()
+    plant = consistency.DisturbedPlant(inner, compiled, d)
+    F = np.asarray(compiled.constants["STEWART_HOME_HOLDING_FORCES"]) + 0.5
+    plant.step(F)
+    q, qd = inner.state[:6], inner.state[6:]
+    extra = (np.asarray(compiled.forward_dynamics(q, qd, inner.forces)).ravel()
+             - np.asarray(compiled.forward_dynamics(q, qd, F)).ravel())
+    np.testing.assert_allclose(extra, d[0], rtol=1e-9, atol=1e-12)
+    assert plant.state is inner.state and "disturbance" in plant.name
+
+
+def test_the_disturbance_walk_has_the_filters_rate():
+    """Increments N(0, rate^2 dt) from 0, the filter's Q_dd = rate^2 dt I."""
+    walk = consistency.disturbance_walk(np.random.default_rng(3), 200_001, 0.01, 0.003)
+    assert walk.shape == (200_001, 6) and np.all(walk[0] == 0)
+    steps = np.diff(walk, axis=0)
+    assert np.std(steps) == pytest.approx(0.003 * 0.1, rel=0.01)
+    assert abs(np.mean(steps)) < 3e-6

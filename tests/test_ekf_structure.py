@@ -18,18 +18,25 @@ from runtime_py.sim import CompiledBackend
 
 
 def _tuning(c: dict, mode: str):
-    """A, B (18, 18), (18, 6); Phi(z), Q(z) as functions; R's diagonal; P0; gate; K."""
+    """A(z), B(z) (18, 18), (18, 6), Phi(z), Q(z) as functions; R's diagonal; P0; gate; K."""
     if mode == "paper":
-        a, q = c["STEWART_EKF_PAPER_A"], c["STEWART_EKF_PAPER_PROCESS_NOISE"]
-        return (a, c["STEWART_EKF_PAPER_B"], lambda z: a, lambda z: q,
+        a, q, b = c["STEWART_EKF_PAPER_A"], c["STEWART_EKF_PAPER_PROCESS_NOISE"], c["STEWART_EKF_PAPER_B"]
+        return (lambda z: a, lambda z: b, lambda z: a, lambda z: q,
                 np.diag(c["STEWART_EKF_PAPER_MEASUREMENT_NOISE"]),
                 c["STEWART_EKF_PAPER_INITIAL_COVARIANCE"], 0.0, c["STEWART_LQR_PAPER_GAIN"])
     hs = c["STEWART_EKF_SCHEDULE_HEIGHTS"]
 
-    def interpolated(table):      # each entry linear in z, clamped at the ends
+    def interpolated(table, n=18):      # each entry linear in z, clamped at the ends
         return lambda z: np.array([np.interp(z, hs, row) for row in table]).reshape(
-            (18, 18), order="F")
-    return (c["STEWART_EKF_A"], c["STEWART_EKF_B"], interpolated(c["STEWART_EKF_PHI_SCHEDULE"]),
+            (n, n), order="F")
+    psi = interpolated(c["STEWART_EKF_MEAN_STEP_SCHEDULE"], 12)
+
+    def a_of(z):                  # x-[:12] = x[:12] + Psi (qd, a + d), d- = d
+        a = np.eye(18)
+        a[:12, 6:] += psi(z)
+        return a
+    return (a_of, lambda z: np.vstack([psi(z)[:, 6:], np.zeros((6, 6))]),
+            interpolated(c["STEWART_EKF_PHI_SCHEDULE"]),
             interpolated(c["STEWART_EKF_Q_SCHEDULE"]), np.diag(c["STEWART_EKF_MEASUREMENT_NOISE"]),
             c["STEWART_EKF_INITIAL_COVARIANCE"], float(c["STEWART_EKF_GATE_SIGMA"]),
             c["STEWART_LQR_GAIN"])
@@ -38,7 +45,7 @@ def _tuning(c: dict, mode: str):
 def dense_ekf(compiled, tuning, x, P, a, y):
     """One cycle of the plain EKF: (x (18,), P (18, 18), gated channels)."""
     A, B, phi, q, r, _, gate, _ = tuning
-    xp = A @ x + B @ a
+    xp = A(x[2]) @ x + B(x[2]) @ a
     Pn = phi(x[2]) @ P @ phi(x[2]).T + q(x[2])
     H = np.hstack([compiled.measurement_jacobian(xp[:12]), np.zeros((12, 6))])
     nu0 = y - compiled.measurement(xp[:12])
@@ -179,3 +186,36 @@ def test_symmetric_update_at_an_extreme_variance_ratio(model, rng):
     assert (np.abs(P_new - joseph) / scale).max() < 1e-10
     # the variance along h collapsed to about r, as it should
     assert abs(h @ P_new @ h - r * hph / (hph + r)) < 1e-3 * r
+
+
+@pytest.mark.parametrize("speed", [(0.05, 0, 0, 0, 0, 0), (0, 0.03, 0.02, 0.2, 0, -0.1)])
+@pytest.mark.parametrize("extra_force, factor", [(0.0, 20), (0.3, 3)])
+def test_the_mean_prediction_follows_the_moving_platform(params, compiled, speed, extra_force,
+                                                          factor):
+    """Over one sample of a moving platform under constant forces, the mean
+    prediction against the motion integrated here (DOP853 on the generated
+    forward dynamics): the scheduled step x + Psi (qd, a) is closer in velocity
+    than the zero-order hold q + dt qd + dt^2/2 a, qd + dt a, which misses the
+    change of the acceleration as the platform moves
+    (modelgen.control_design.physical_ekf_tuning): 20 times under the holding
+    forces Psi linearizes at, 3 times 0.3 N away from them."""
+    from scipy.integrate import solve_ivp
+
+    tuning, _ = pyctl.loop_constants(compiled.constants, paper=False)
+    dt = params.sample_time
+    q = params.home_pose.copy()
+    q[2] = 0.37                                    # between two scheduled heights
+    xi = np.concatenate([q, speed])
+    F = np.asarray(compiled.constants["STEWART_HOME_HOLDING_FORCES"]) + extra_force
+    a = np.asarray(compiled.forward_dynamics(q, xi[6:], F)).ravel()
+    truth = solve_ivp(lambda t, s: np.concatenate(
+        [s[6:], np.asarray(compiled.forward_dynamics(s[:6], s[6:], F)).ravel()]),
+        (0.0, dt), xi, method="DOP853", rtol=1e-13, atol=1e-16).y[:, -1]
+    x = np.concatenate([xi, np.zeros(6)])
+    a_psi, b_psi = pyctl.mean_prediction(tuning, q[2])
+    psi_err = np.abs((a_psi @ x + b_psi @ a)[:12] - truth)
+    zoh_err = np.abs((tuning.mean_transition @ x + tuning.input_matrix @ a)[:12] - truth)
+    assert zoh_err[6:].max() > 1e-6                 # the effect is there to be caught
+    print(f"velocity error: Psi {psi_err[6:].max():.3g}, zero-order hold {zoh_err[6:].max():.3g}")
+    assert psi_err[6:].max() < zoh_err[6:].max() / factor, (psi_err, zoh_err)
+    assert psi_err[:6].max() <= zoh_err[:6].max()

@@ -111,6 +111,19 @@ def test_exact_expm_and_trig_against_closed_forms():
     assert sin[3] == pytest.approx(-math.sin(math.radians(20.0)), rel=2e-16)
 
 
+def test_exact_expm_integral_against_closed_forms():
+    """The integral of exp(s a) over [0, t]: the harmonic oscillator's
+    [[sin(w t)/w, (1 - cos(w t))/w^2], [-(1 - cos(w t)), sin(w t)/w]], and
+    the double integrator's zero-order hold [[t, t^2/2], [0, t]] exactly."""
+    t, w = 0.01, 30.0
+    c, s = math.cos(w * t), math.sin(w * t)
+    psi = exact.expm_integral(np.array([[0.0, 1.0], [-w * w, 0.0]]), t)
+    np.testing.assert_allclose(psi, [[s / w, (1 - c) / w ** 2], [-(1 - c), s / w]],
+                               rtol=1e-15, atol=1e-20)
+    zoh = exact.expm_integral(np.array([[0.0, 1.0], [0.0, 0.0]]), t)
+    assert zoh.tolist() == [[t, t * t / 2], [0.0, t]]
+
+
 def test_a_renamed_parameter_file_is_current(tmp_path):
     text = (REPO / "modelgen" / "default_params.toml").read_text()
     copy = tmp_path / "another_name.toml"

@@ -58,6 +58,7 @@ typedef struct tuning {
     const double *lqr_gain;      /* K (6 x 12) */
     const double *mean_a;        /* A (3 x 3 blocks c I): x- = A x + B a, x = (q, qd, d) */
     const double *mean_b;        /* B (3 blocks c I) */
+    const double *mean_steps;    /* Psi (12 x 12) at each scheduled height, or NULL: A, B */
     const double *phi_table;     /* Phi (18 x 18) at each scheduled height (NS columns) */
     const double *q_table;       /* Q (18 x 18) likewise */
     const double *heights;       /* the scheduled heights (n_heights) */
@@ -72,10 +73,11 @@ typedef struct tuning {
 static const double PAPER_HEIGHT[1] = {0.0};   /* one entry: no schedule */
 
 static const tuning TUNINGS[2] = {
-    {STEWART_LQR_GAIN, STEWART_EKF_A_BLOCKS, STEWART_EKF_B_BLOCKS, STEWART_EKF_PHI_SCHEDULE,
+    {STEWART_LQR_GAIN, STEWART_EKF_A_BLOCKS, STEWART_EKF_B_BLOCKS,
+     STEWART_EKF_MEAN_STEP_SCHEDULE, STEWART_EKF_PHI_SCHEDULE,
      STEWART_EKF_Q_SCHEDULE, STEWART_EKF_SCHEDULE_HEIGHTS, NS, STEWART_EKF_MEASUREMENT_NOISE,
      STEWART_EKF_INITIAL_COVARIANCE, STEWART_EKF_GATE_SIGMA, 1, 0},
-    {STEWART_LQR_PAPER_GAIN, STEWART_EKF_PAPER_A_BLOCKS, STEWART_EKF_PAPER_B_BLOCKS,
+    {STEWART_LQR_PAPER_GAIN, STEWART_EKF_PAPER_A_BLOCKS, STEWART_EKF_PAPER_B_BLOCKS, NULL,
      STEWART_EKF_PAPER_A,
      STEWART_EKF_PAPER_PROCESS_NOISE, PAPER_HEIGHT, 1, STEWART_EKF_PAPER_MEASUREMENT_NOISE,
      STEWART_EKF_PAPER_INITIAL_COVARIANCE, 0.0, 0, 1},
@@ -434,15 +436,13 @@ static int fk_start(stewart_controller *c, const tuning *tu, const double *y, do
     return 0;
 }
 
-/* What the prediction needs of Phi and Q at the height z: [F G] (the top 12
- * rows of Phi, n columns) into W_PHI, the lower triangles of Q_xx and Q_dd
- * into W_Q and W_QD; linear between the scheduled heights, clamped at the
- * ends (runtime_py/controller.py `scheduled`: the same a + w (b - a)). */
-static void schedule(stewart_controller *c, const tuning *tu, double z)
+/* Where z lies among the scheduled heights: the interval's index i and the
+ * weight w of the next height (0 at and beyond the ends, one height: i = 0),
+ * as runtime_py/controller.py `_interpolate`. */
+static void schedule_point(const tuning *tu, double z, int *index, double *weight)
 {
-    double *phi = c->work + W_PHI, *qx = c->work + W_Q, *qd = c->work + W_QD;
     const double *hs = tu->heights;
-    const int n = tu->n_heights, ne = n_estimated(tu);
+    const int n = tu->n_heights;
     int i = 0;
     double w = 0.0;
     if (n > 1 && z > hs[0]) {
@@ -454,6 +454,21 @@ static void schedule(stewart_controller *c, const tuning *tu, double z)
             w = (z - hs[i]) / (hs[i + 1] - hs[i]);
         }
     }
+    *index = i;
+    *weight = w;
+}
+
+/* What the prediction needs of Phi and Q at the height z: [F G] (the top 12
+ * rows of Phi, n columns) into W_PHI, the lower triangles of Q_xx and Q_dd
+ * into W_Q and W_QD; linear between the scheduled heights, clamped at the
+ * ends (runtime_py/controller.py `scheduled`: the same a + w (b - a)). */
+static void schedule(stewart_controller *c, const tuning *tu, double z)
+{
+    double *phi = c->work + W_PHI, *qx = c->work + W_Q, *qd = c->work + W_QD;
+    const int ne = n_estimated(tu);
+    int i;
+    double w;
+    schedule_point(tu, z, &i, &w);
     const double *pa = tu->phi_table + (size_t)NEE * i, *qa = tu->q_table + (size_t)NEE * i;
     if (w == 0.0) {
         for (int j = 0; j < ne; ++j)
@@ -486,11 +501,34 @@ static void schedule(stewart_controller *c, const tuning *tu, double z)
                 qd[r + NQ * j] = (r == j) ? STEWART_EKF_DRIVEN_DISTURBANCE_VARIANCE : 0.0;
 }
 
-/* x- = A x + B a with A, B made of blocks c I (the generated block scalars):
- * row block I is sum_J c_IJ x_J + c_I a, summed in the order of the dense
- * product A x + B a (runtime_py's ekf_step), whose other terms are zeros. */
+/* The mean prediction xp of x under the acceleration a. With mean_steps
+ * (the default filter): xp[:12] = x[:12] + Psi(x's height) (qd, a + d),
+ * xp[12:] = d, Psi interpolated as Phi is (modelgen.control_design: the
+ * exact step of the linearized motion). Else x- = A x + B a with A, B made of
+ * blocks c I (the generated block scalars): row block I is sum_J c_IJ x_J +
+ * c_I a, summed in the order of the dense product A x + B a (runtime_py's
+ * ekf_step), whose other terms are zeros. */
 static void predict_mean(const tuning *tu, const double *x, const double *a, double *xp)
 {
+    if (tu->mean_steps) {
+        int i;
+        double w, f[NX];
+        schedule_point(tu, x[2], &i, &w);
+        const double *pa = tu->mean_steps + (size_t)NX * NX * i;
+        const double *pb = w == 0.0 ? pa : pa + NX * NX;
+        for (int j = 0; j < NQ; ++j) {
+            f[j] = x[NQ + j];
+            f[NQ + j] = a[j] + x[NX + j];
+        }
+        for (int r = 0; r < NX; ++r) xp[r] = x[r];
+        for (int j = 0; j < NX; ++j)
+            for (int r = 0; r < NX; ++r) {
+                const int k = r + NX * j;
+                xp[r] += (pa[k] + w * (pb[k] - pa[k])) * f[j];
+            }
+        for (int j = NX; j < NE; ++j) xp[j] = x[j];
+        return;
+    }
     for (int bi = 0; bi < 3; ++bi)
         for (int i = 0; i < NQ; ++i) {
             double v = 0.0;

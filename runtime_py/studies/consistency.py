@@ -14,6 +14,14 @@ the m_k channels the update accepted of nu_i^2 / s_i (the controller's
   consistent filter, not of its estimation errors (correlated from one sample
   to the next), so the NEES band is narrower than its real spread.
 
+The truth the filter is tested against carries the noise its model assumes
+(:func:`model_noise_params`, :class:`DisturbedPlant`): every leg's force off
+by white noise of ``estimation.leg_force_noise_std`` held over each sample,
+and a generalized disturbance acceleration d walking at
+``estimation.disturbance_rate_std`` per sqrt(s) from 0. Without them the
+filter's Q covers noise the plant does not have and the NEES is low for that
+reason alone (README: 8.1 against 12).
+
 Verdict (:func:`verdict`): PASS when, for NEES and for NIS, at least
 :data:`MIN_INSIDE` of the samples have their run-average inside the band.
 The per-state ratios mean(e_i^2) / mean(P_ii) (1 when consistent) tell
@@ -29,6 +37,50 @@ import numpy as np
 LEVEL = 0.95
 #: the fraction of samples whose run-average must lie inside the band to pass
 MIN_INSIDE = 0.90
+def model_noise_params(params):
+    """``params`` with the simulated plant's leg-force noise set to the one the
+    filter's Q assumes (``simulation.actuator_force_noise_std`` =
+    ``estimation.leg_force_noise_std``)."""
+    from dataclasses import replace
+    return replace(params, actuator_force_noise_std=params.leg_force_noise_std)
+
+
+def disturbance_walk(rng: np.random.Generator, n: int, dt: float, rate_std: float) -> np.ndarray:
+    """(n, 6) a random walk from 0 with increments N(0, rate_std^2 dt) per
+    sample of ``dt`` s (the filter's model of d: Q_dd = rate_std^2 dt I)."""
+    steps = rng.standard_normal((n, 6)) * (rate_std * np.sqrt(dt))
+    steps[0] = 0.0
+    return np.cumsum(steps, axis=0)
+
+
+class DisturbedPlant:
+    """A plant (``sim.GeneratedPlant`` or alike) whose platform also feels the
+    generalized acceleration ``d[k]`` (6,) over sample k: the leg forces
+    F + J^-T M d at the true pose of the sample's start (the filter's model:
+    qdd = M^-1 (J^T F - h) + d). ``compiled`` gives M and J; everything
+    else is the wrapped plant's."""
+
+    def __init__(self, plant, compiled, d: np.ndarray):
+        self._plant, self._d, self._k = plant, d, 0
+        self._mass, self._jac = compiled.functions["mass_matrix"], compiled.functions["leg_jacobian"]
+        self.name = plant.name + ", with the filter's disturbance walk"
+
+    def __getattr__(self, name):
+        return getattr(self._plant, name)
+
+    def step(self, forces: np.ndarray) -> None:
+        q = self._plant.state[:6]
+        self._mass.in_buf[0][:] = q
+        self._mass.call()
+        self._jac.in_buf[0][:] = q
+        self._jac.call()
+        m = self._mass.out_buf[0].reshape((6, 6), order="F")
+        j = self._jac.out_buf[0].reshape((6, 6), order="F")
+        d = self._d[min(self._k, len(self._d) - 1)]
+        self._k += 1
+        self._plant.step(forces + np.linalg.solve(j.T, m @ d))
+
+
 def nees(err: np.ndarray, cov: np.ndarray) -> np.ndarray:
     """(K,) e_k^T P_k^-1 e_k of errors ``err`` (K, n) and covariances ``cov`` (K, n, n)."""
     return np.einsum("ki,ki->k", err, np.linalg.solve(cov, err[..., None])[..., 0])

@@ -9,7 +9,8 @@ loop, the parameter file's hash) is the study's spec; run i is a
 :func:`run_one`, which loads the compiled code in the process (or thread) it
 runs in: ctypes handles do not cross processes. Its seeds come from the
 study's seed and i alone (``numpy.random.SeedSequence(seed, spawn_key=(i,))``
-for the noise, ``(i, 1)`` for the plant), so a run's result does not depend
+for the noise, ``(i, 1)`` for the plant; the consistency study's disturbance walk from
+the noise seed), so a run's result does not depend
 on how many workers there are or which one ran it.
 
 The runs go to local worker processes (``--workers K``, default the CPU count;
@@ -156,6 +157,14 @@ def _simulate(spec: RunSpec, ctx: _Context, probe):
     opts = SimOptions(seed=spec.seed, controller=spec.controller, paper=spec.paper,
                       loop=spec.loop)
     plant = plant_for(spec.variant, params, ref.xi0, ctx.backend.model)
+    if spec.consistency:          # the truth carries the noise the filter's model assumes
+        from ..sim import GeneratedPlant
+        params = consistency.model_noise_params(params)
+        walk = consistency.disturbance_walk(
+            np.random.default_rng(np.random.SeedSequence(spec.seed, spawn_key=(2,))),
+            ref.t.size, params.sample_time, params.disturbance_rate_std)
+        plant = consistency.DisturbedPlant(
+            plant or GeneratedPlant(ctx.backend.model, ref.xi0), ctx.backend.model, walk)
     faults = schedule(list(spec.faults), ref.t.size, params.sample_time)
     try:
         return simulate(ref, params, ctx.backend, opts, plant=plant, faults=faults,
