@@ -93,7 +93,7 @@ add_executable(stewart_replay tools/stewart_replay.c)
 target_link_libraries(stewart_replay PRIVATE stewart_controller_static)
 
 add_executable(stewart_bench bench/bench_step.c)
-target_include_directories(stewart_bench PRIVATE "${STEWART_GENERATED_DIR}")
+target_include_directories(stewart_bench PRIVATE src "${STEWART_GENERATED_DIR}")
 target_link_libraries(stewart_bench PRIVATE stewart_controller_static)
 
 # On the target the tools link statically: they then run on any NI Linux

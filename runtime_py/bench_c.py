@@ -4,8 +4,10 @@ measured in one run.
 
 Figures printed:
 - host: median time per step of ``stewart_bench`` (batches of 100 steps);
-- instructions per step: ``valgrind --tool=callgrind`` on the host binary,
-  and on the (static) ARM binary by counting the guest instructions qemu-arm
+- instructions per step: ``valgrind --tool=callgrind`` on the host binary
+  (also with ``--no-disturbance``: the same step with the disturbance estimate
+  off, the 12-state instantiation of the same kernels, which issue 13's
+  targets were set for), and on the (static) ARM binary by counting the guest instructions qemu-arm
   executes (``-d in_asm,exec,nochain``: each translated block's size times its
   runs), taking the difference of a 300- and a 100-step run, split by symbol
   into the project's code and the C library (Debian's armel libm is soft-float,
@@ -59,15 +61,17 @@ def host_step_times(bench, repeats=3, steps=20000):
     return runs
 
 
-def callgrind_instructions(bench, steps=1000):
-    """Instructions per step inside stewart_controller_step, or None without valgrind."""
+def callgrind_instructions(bench, steps=1000, args=()):
+    """Instructions per step inside stewart_controller_step (``args``: more options of
+    ``stewart_bench``), or None without valgrind."""
     if shutil.which("valgrind") is None:
         return None
     with tempfile.TemporaryDirectory() as tmp:
         proc = subprocess.run(["valgrind", "--tool=callgrind",
                                f"--callgrind-out-file={os.path.join(tmp, 'cg.out')}",
                                "--toggle-collect=stewart_controller_step", str(bench),
-                               "--steps", str(steps)], capture_output=True, text=True, check=True)
+                               "--steps", str(steps), *args], capture_output=True, text=True,
+                              check=True)
     collected = int(re.search(r"Collected : (\d+)", proc.stderr).group(1))
     return collected / steps
 
@@ -188,6 +192,11 @@ def run_benchmark(params, compiled, model) -> int:
     print(f"  callgrind, host x86-64: "
           + (f"{x86:,.0f} instructions per step (target {TARGET_X86:,}: "
              f"{_verdict(x86, TARGET_X86)})" if x86 else "valgrind not found"))
+    if x86:
+        x86_12 = callgrind_instructions(bench, args=("--no-disturbance",))
+        print(f"  callgrind, the same step with the disturbance estimate off (12 states, the "
+              f"same kernels; stewart_bench --no-disturbance): {x86_12:,.0f} instructions "
+              f"per step (target {TARGET_X86:,}: {_verdict(x86_12, TARGET_X86)})")
     try:
         arm = arm_instructions(build("myrio"))
     except Exception as exc:                   # no cross compiler: say so, keep the rest

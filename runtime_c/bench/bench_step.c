@@ -1,7 +1,12 @@
 /* Benchmark of one full control step (EKF predict and update, FL-LQR; with
  * --drive, stewart_controller_step_duty in that drive stage).
  *
- *   stewart_bench [--steps N] [--paper] [--drive static|feedforward|governed|servo]
+ *   stewart_bench [--steps N] [--paper | --no-disturbance]
+ *                 [--drive static|feedforward|governed|servo]
+ *
+ * --no-disturbance: the default mode's tuning with the disturbance estimate
+ * off, the 12-state instantiation of the same EKF kernels (a testing hook of
+ * the library, not a mode of its API).
  *
  * Drives the controller along a 0.5 Hz circle-and-yaw motion about the home
  * pose with deterministic pseudo-random sensor noise, and prints the median,
@@ -19,6 +24,7 @@
 #include <stewart/stewart_controller.h>
 
 #include "stewart.h"      /* the generated model: measurements of the reference */
+#include "stewart_controller_testing.h"
 
 #define BATCH 100
 
@@ -58,11 +64,12 @@ static void reference_at(double t, double *q, double *qd, double *qdd)
 int main(int argc, char **argv)
 {
     long steps = 20000;
-    int mode = STEWART_MODE_DEFAULT, drive = STEWART_DRIVE_STAGE_NONE;
+    int mode = STEWART_MODE_DEFAULT, drive = STEWART_DRIVE_STAGE_NONE, no_disturbance = 0;
     static const char *const stages[] = {"static", "feedforward", "governed", "servo"};
     for (int i = 1; i < argc; ++i) {
         if (!strcmp(argv[i], "--steps") && i + 1 < argc) steps = atol(argv[++i]);
         else if (!strcmp(argv[i], "--paper")) mode = STEWART_MODE_PAPER;
+        else if (!strcmp(argv[i], "--no-disturbance")) no_disturbance = 1;
         else if (!strcmp(argv[i], "--drive") && i + 1 < argc) {
             ++i;
             for (int k = 0; k < 4; ++k)
@@ -72,15 +79,20 @@ int main(int argc, char **argv)
                 return 2;
             }
         } else {
-            fprintf(stderr, "usage: stewart_bench [--steps N] [--paper] "
+            fprintf(stderr, "usage: stewart_bench [--steps N] [--paper | --no-disturbance] "
                             "[--drive static|feedforward|governed|servo]\n");
             return 2;
         }
+    }
+    if (no_disturbance && mode == STEWART_MODE_PAPER) {
+        fprintf(stderr, "stewart_bench: --no-disturbance is the default mode's tuning: not with --paper\n");
+        return 2;
     }
     if (steps < BATCH) steps = BATCH;
     const long batches = steps / BATCH;
     static stewart_controller ctrl;
     if (stewart_controller_init(&ctrl, (int32_t)sizeof ctrl, mode) != STEWART_OK ||
+        (no_disturbance && stewart_controller_testing_no_disturbance(&ctrl) != STEWART_OK) ||
         stewart_controller_set_drive(&ctrl, drive) != STEWART_OK)
         return 1;
 

@@ -22,6 +22,7 @@
 
 #include "stewart.h"           /* generated model functions: private to the library */
 #include "stewart_linalg.h"
+#include "stewart_controller_testing.h"
 
 #define NQ STEWART_NQ
 #define NX STEWART_NX
@@ -32,6 +33,7 @@
 #define NEE (NE * NE)
 #define NS STEWART_EKF_SCHEDULE_N
 #define MAGIC 0x53545734u          /* "STW4": the struct of API version 4 */
+#define MODE_NO_DISTURBANCE 2      /* internal: stewart_controller_testing_no_disturbance */
 
 /* compile-time checks (C99 has no static_assert) */
 typedef char check_dims_[(NX == 2 * NQ && NY == NX && NL == NQ && NE == NX + NQ) ? 1 : -1];
@@ -71,7 +73,7 @@ typedef struct tuning {
 
 static const double PAPER_HEIGHT[1] = {0.0};   /* one entry: no schedule */
 
-static const tuning TUNINGS[2] = {
+static const tuning TUNINGS[3] = {
     {STEWART_LQR_GAIN, STEWART_EKF_A_BLOCKS, STEWART_EKF_B_BLOCKS, STEWART_EKF_PHI_SCHEDULE,
      STEWART_EKF_Q_SCHEDULE, STEWART_EKF_SCHEDULE_HEIGHTS, NS, STEWART_EKF_MEASUREMENT_NOISE,
      STEWART_EKF_INITIAL_COVARIANCE, STEWART_EKF_GATE_SIGMA, 1, 0},
@@ -79,6 +81,9 @@ static const tuning TUNINGS[2] = {
      STEWART_EKF_PAPER_A,
      STEWART_EKF_PAPER_PROCESS_NOISE, PAPER_HEIGHT, 1, STEWART_EKF_PAPER_MEASUREMENT_NOISE,
      STEWART_EKF_PAPER_INITIAL_COVARIANCE, 0.0, 0, 1},
+    {STEWART_LQR_GAIN, STEWART_EKF_A_BLOCKS, STEWART_EKF_B_BLOCKS, STEWART_EKF_PHI_SCHEDULE,
+     STEWART_EKF_Q_SCHEDULE, STEWART_EKF_SCHEDULE_HEIGHTS, NS, STEWART_EKF_MEASUREMENT_NOISE,
+     STEWART_EKF_INITIAL_COVARIANCE, STEWART_EKF_GATE_SIGMA, 0, 0},   /* MODE_NO_DISTURBANCE */
 };
 
 /* Layout of ctrl->work: matrices, then vectors. */
@@ -189,10 +194,21 @@ int32_t stewart_controller_init(void *memory, int32_t size, int32_t mode)
 static int32_t check_ctrl(const stewart_controller *c)
 {
     if (!c) return STEWART_ERR_NULL_POINTER;
-    if (c->magic != MAGIC || (c->mode != STEWART_MODE_DEFAULT && c->mode != STEWART_MODE_PAPER) ||
+    if (c->magic != MAGIC ||
+        (c->mode != STEWART_MODE_DEFAULT && c->mode != STEWART_MODE_PAPER &&
+         c->mode != MODE_NO_DISTURBANCE) ||
         c->drive < STEWART_DRIVE_STAGE_NONE || c->drive > STEWART_DRIVE_STAGE_SERVO)
         return STEWART_ERR_NOT_INITIALIZED;
     return STEWART_OK;
+}
+
+int32_t stewart_controller_testing_no_disturbance(stewart_controller *c)
+{
+    const int32_t st = check_ctrl(c);
+    if (st) return st;
+    if (c->mode != STEWART_MODE_DEFAULT) return STEWART_ERR_BAD_MODE;
+    c->mode = MODE_NO_DISTURBANCE;
+    return stewart_controller_reset(c);
 }
 
 int32_t stewart_controller_reset(stewart_controller *c)
@@ -249,12 +265,12 @@ static int covariance_pd(stewart_controller *c, const tuning *tu, const double *
                            : sl_lower_is_pd(NX, p, NE, c->work + W_CHOL);
 }
 
-/* The step's covariance (p: columns 0..11 whole, the rest lower) committed,
+/* The step's covariance (p: columns 0..5 whole, the rest lower) committed,
  * both triangles. */
 static void commit_covariance(stewart_controller *c, const tuning *tu, const double *p)
 {
-    if (tu->disturbance) sl_sym_to_full(NE, NX, p, NE, c->P, NE);
-    else sl_sym_to_full(NX, NX, p, NE, c->P, NE);
+    if (tu->disturbance) sl_sym_to_full(NE, NQ, p, NE, c->P, NE);
+    else sl_sym_to_full(NX, NQ, p, NE, c->P, NE);
 }
 
 /* The pose of x is inside the workspace: legs s (at x) within their limits
@@ -499,7 +515,7 @@ static void predict_mean(const tuning *tu, const double *x, const double *a, dou
         }
 }
 
-/* P- = Phi P Phi^T + Q into pn (n = 18, or 12 without d: its columns 0..11
+/* P- = Phi P Phi^T + Q into pn (n = 18, or 12 without d: its columns 0..5
  * whole, the others' lower part; sl_sym_downdate), for Phi = [[F, G], [0, I]]
  * and Q = [[Q_x, 0], [0, Q_d]] (the generator checks both): W = [F G] P,
  * P-_xx = W [F G]^T + Q_x (the lower triangle, mirrored), P-_dx =
@@ -534,8 +550,10 @@ SL_INLINE void predict_covariance(int n, const double *restrict p, const double 
             }
         }
         for (int b = 0; b < SL_BLOCK; ++b)
-            for (int i = j + b; i < NX; ++i)
-                pn[i + NE * (j + b)] = pn[j + b + NE * i] = acc[b][i] + qx[i + NX * (j + b)];
+            for (int i = j + b; i < NX; ++i) {
+                pn[i + NE * (j + b)] = acc[b][i] + qx[i + NX * (j + b)];
+                if (i < NQ) pn[j + b + NE * i] = pn[i + NE * (j + b)];
+            }
     }
     for (int m = NX; m < n; ++m) {                   /* P-_dx, P-_dd */
         for (int i = 0; i < NX; ++i) pn[m + NE * i] = wp[i + NX * m];
@@ -544,7 +562,9 @@ SL_INLINE void predict_covariance(int n, const double *restrict p, const double 
 }
 
 /* The update, one usable channel i at a time, of x (which holds the
- * prediction xp on entry) and p (n estimated states; columns 0..11 whole):
+ * prediction xp on entry) and p (n estimated states; the pose's columns 0..5
+ * whole, as every leg channel reads them, the others' lower part: 186 entries
+ * downdated per channel for 18 states, not 237 with columns 0..11 whole):
  * innovation nu = nu0_i - h_i (x - xp) (linearized at the prediction), gated
  * against s = h_i P h_i^T + r_i; then x + k nu and P - k s k^T with
  * k = P h_i^T / s, the Joseph form for this gain, exactly symmetric as g g^T
@@ -565,11 +585,17 @@ SL_INLINE void update_channels(int n, const tuning *tu, const int *usable, const
             hdx += hnz[k] * (x[j] - xp[j]);
         }
         const double nu = nu0[i] - hdx;
-        double ph[NE] = {0}, g[NE];                  /* P h^T: whole columns */
+        double ph[NE] = {0}, g[NE];                  /* P h^T, summed as for whole columns */
         for (int k = k0; k < k1; ++k) {
-            const double hk = hnz[k], *pj = p + NE * STEWART_MEAS_JAC_COL[k];
-            SL_UNROLL
-            for (int r = 0; r < n; ++r) ph[r] += hk * pj[r];
+            const int cj = STEWART_MEAS_JAC_COL[k];
+            const double hk = hnz[k], *pj = p + NE * cj;
+            if (cj < NQ) {                           /* a whole column */
+                SL_UNROLL
+                for (int r = 0; r < n; ++r) ph[r] += hk * pj[r];
+            } else {                                 /* P_rc = P_cr above the diagonal */
+                SL_UNROLL
+                for (int r = 0; r < n; ++r) ph[r] += hk * (r < cj ? p[cj + NE * r] : pj[r]);
+            }
         }
         double hph = 0.0;
         for (int k = k0; k < k1; ++k) hph += hnz[k] * ph[STEWART_MEAS_JAC_COL[k]];
@@ -584,13 +610,13 @@ SL_INLINE void update_channels(int n, const tuning *tu, const int *usable, const
             x[r] += ph[r] * step;
             g[r] = ph[r] * inv_root_s;
         }
-        sl_sym_downdate(n, NX, p, NE, g);
+        sl_sym_downdate(n, NQ, p, NE, g);
         accepted[i] = 1;
     }
 }
 
 /* One EKF cycle into x (which holds the previous estimate on entry) and p
- * (sl_sym_downdate's layout: columns 0..11 whole, the others' lower part; the
+ * (sl_sym_downdate's layout: columns 0..5 whole, the others' lower part; the
  * committed covariance c->P is the previous one): prediction, then the update. Sets accepted[i] and gated[i]; returns -1 if
  * a generated function failed. The kernels are instantiated for 18 and 12
  * estimated states: loops of known length. */

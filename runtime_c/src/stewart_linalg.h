@@ -311,6 +311,7 @@ SL_INLINE void sl_sym_downdate(int n, int nf, double *restrict a, int lda,
     for (int j = nf; j < n; ++j) {                /* the others' lower part */
         const double gj = g[j];
         double *aj = a + lda * j;
+        SL_UNROLL_SCALAR
         for (int i = j; i < n; ++i) aj[i] -= g[i] * gj;
     }
 }

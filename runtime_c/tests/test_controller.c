@@ -9,6 +9,7 @@
 #include "check.h"
 #include "stewart.h"      /* the generated model: measurements of a known state */
 #include "stewart_linalg.h"
+#include "stewart_controller_testing.h"
 
 static const double ZERO6[6] = {0, 0, 0, 0, 0, 0};
 
@@ -151,6 +152,53 @@ static int spd(const double *P, int n)
     double l[STEWART_NE * STEWART_NE];
     memcpy(l, P, sizeof(double) * (size_t)(n * n));
     return sl_cholesky(n, l) == 0;
+}
+
+/* The benchmark's hook: the default tuning with the disturbance estimate off
+ * keeps d and its covariance exactly 0 while the 18-state filter, on the same
+ * measurements of a platform off its estimate, moves them; it refuses the
+ * paper mode. */
+static void test_no_disturbance_hook(void)
+{
+    stewart_controller *c18 = new_controller(STEWART_MODE_DEFAULT);
+    stewart_controller *c12 = new_controller(STEWART_MODE_DEFAULT);
+    stewart_controller *cp = new_controller(STEWART_MODE_PAPER);
+    CHECK_STATUS(stewart_controller_testing_no_disturbance(cp), STEWART_ERR_BAD_MODE);
+    CHECK_STATUS(stewart_controller_testing_no_disturbance(NULL), STEWART_ERR_NULL_POINTER);
+    CHECK_STATUS(stewart_controller_testing_no_disturbance(c12), STEWART_OK);
+    CHECK_STATUS(stewart_controller_testing_no_disturbance(c12), STEWART_ERR_BAD_MODE);
+    double xi[12], y[12], f[6], d12[6], d18[6], P12[324], P18[324];
+    home_state(xi);
+    xi[2] += 0.01;                  /* the truth 1 cm above the reference: the law pushes */
+    measure(xi, y);
+    for (int k = 0; k < 20; ++k) {
+        CHECK_STATUS(stewart_controller_step(c18, y, STEWART_HOME_POSE, ZERO6, ZERO6, f), STEWART_OK);
+        CHECK_STATUS(stewart_controller_step(c12, y, STEWART_HOME_POSE, ZERO6, ZERO6, f), STEWART_OK);
+    }
+    CHECK_STATUS(stewart_controller_disturbance(c12, d12), STEWART_OK);
+    CHECK_STATUS(stewart_controller_disturbance(c18, d18), STEWART_OK);
+    CHECK_STATUS(stewart_controller_estimator_covariance(c12, P12), STEWART_OK);
+    CHECK_STATUS(stewart_controller_estimator_covariance(c18, P18), STEWART_OK);
+    int d18_moved = 0;
+    for (int i = 0; i < 6; ++i) {
+        CHECK(d12[i] == 0.0);
+        d18_moved |= d18[i] != 0.0;
+    }
+    CHECK(d18_moved);
+    int cross18 = 0;
+    for (int j = 0; j < STEWART_NE; ++j)
+        for (int i = 0; i < STEWART_NE; ++i)
+            if (i >= 12 || j >= 12) {
+                CHECK(P12[i + STEWART_NE * j] == 0.0);
+                cross18 |= P18[i + STEWART_NE * j] != 0.0;
+            }
+    CHECK(cross18);
+    double P[144];
+    CHECK_STATUS(stewart_controller_covariance(c12, P), STEWART_OK);
+    CHECK(spd(P, 12));
+    free(c18);
+    free(c12);
+    free(cp);
 }
 
 /* A bad channel costs that channel only: the rest of y is used, the forces
@@ -890,6 +938,7 @@ static void test_governor(void)
 int main(void)
 {
     test_init();
+    test_no_disturbance_hook();
     test_uninitialized_and_null();
     test_hover_in(STEWART_MODE_DEFAULT);
     test_hover_in(STEWART_MODE_PAPER);
