@@ -1,4 +1,9 @@
-"""The host C compiler and the flags the generated code is compiled with."""
+"""The host C compiler, and the flags ``modelgen bench`` compiles the generated code with.
+
+The runtimes do not use these flags: the Python runtime's library and the C
+runtime are built by runtime_c's CMake (-O3 -ffp-contract=off), from one
+compile of the generated code per target (runtime_py.compiled.build_library).
+"""
 from __future__ import annotations
 
 import os

@@ -49,28 +49,40 @@ file(STRINGS "${STEWART_GENERATED_DIR}/stewart_params.h" STEWART_PARAMS_SHA256
      REGEX "^#define STEWART_PARAMS_SHA256 ")
 string(REGEX REPLACE ".*\"([0-9a-f]+)\".*" "\\1" STEWART_PARAMS_SHA256 "${STEWART_PARAMS_SHA256}")
 
+# The generated code (38,000 lines) is compiled once per build, into one
+# object library that every consumer links: the controller libraries (and
+# through the static one the C loop, the board program, tools and tests) and
+# stewart_model, the Python runtime's library of all generated functions.
 # CasADi's generated functions keep unused arguments (mem, iw) in their
 # signatures, and its inlined ldl solve declares a local w beside the work
-# argument w: the two warnings are off for that file only.
-set_source_files_properties("${STEWART_GENERATED_DIR}/stewart.c" PROPERTIES
-                            COMPILE_OPTIONS "-Wno-unused-parameter;-Wno-shadow")
-set(STEWART_SOURCES src/stewart_controller.c
-                    "${STEWART_GENERATED_DIR}/stewart.c")
+# argument w: the two warnings are off for that file only. One object per
+# function and data item, hidden except CasADi's entry points
+# (GCC_HASCLASSVISIBILITY: CASADI_SYMBOL_EXPORT is visibility("default")),
+# which stewart_model exports and the controller's export map hides.
+add_library(stewart_generated_objects OBJECT "${STEWART_GENERATED_DIR}/stewart.c")
+set_target_properties(stewart_generated_objects PROPERTIES C_VISIBILITY_PRESET hidden)
+target_compile_definitions(stewart_generated_objects PRIVATE GCC_HASCLASSVISIBILITY)
+target_compile_options(stewart_generated_objects PRIVATE -ffunction-sections -fdata-sections
+                       -Wno-unused-parameter -Wno-shadow)
 
-# One object per function and data item, hidden unless marked STEWART_API:
-# the shared library's linker then drops the generated functions the
-# controller does not call (--gc-sections), and exports the API alone.
-add_library(stewart_objects OBJECT ${STEWART_SOURCES})
+# The controller, hidden unless marked STEWART_API: the shared library's
+# linker then drops the generated functions the controller does not call
+# (--gc-sections), and exports the API alone (cmake/stewart_controller.map).
+add_library(stewart_objects OBJECT src/stewart_controller.c)
 set_target_properties(stewart_objects PROPERTIES C_VISIBILITY_PRESET hidden)
 target_compile_options(stewart_objects PRIVATE -ffunction-sections -fdata-sections)
 target_include_directories(stewart_objects
   PUBLIC "$<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/include>"
          "$<BUILD_INTERFACE:${STEWART_PUBLIC_INCLUDE}>"
   PRIVATE src "${STEWART_GENERATED_DIR}")
+set(STEWART_OBJECTS $<TARGET_OBJECTS:stewart_objects> $<TARGET_OBJECTS:stewart_generated_objects>)
 
-add_library(stewart_controller SHARED $<TARGET_OBJECTS:stewart_objects>)
-add_library(stewart_controller_static STATIC $<TARGET_OBJECTS:stewart_objects>)
-target_link_options(stewart_controller PRIVATE -Wl,--gc-sections)
+add_library(stewart_controller SHARED ${STEWART_OBJECTS})
+add_library(stewart_controller_static STATIC ${STEWART_OBJECTS})
+set(STEWART_EXPORT_MAP "${CMAKE_CURRENT_SOURCE_DIR}/cmake/stewart_controller.map")
+target_link_options(stewart_controller PRIVATE -Wl,--gc-sections
+                    "-Wl,--version-script=${STEWART_EXPORT_MAP}")
+set_target_properties(stewart_controller PROPERTIES LINK_DEPENDS "${STEWART_EXPORT_MAP}")
 target_link_libraries(stewart_controller PRIVATE m)
 target_link_libraries(stewart_controller_static PUBLIC m)
 foreach(t stewart_controller stewart_controller_static)
@@ -86,6 +98,11 @@ set_target_properties(stewart_controller_static PROPERTIES OUTPUT_NAME stewart_c
 # The same names as the installed package's, for add_subdirectory(runtime_c).
 add_library(stewart::controller ALIAS stewart_controller)
 add_library(stewart::controller_static ALIAS stewart_controller_static)
+
+# The Python runtime's library (runtime_py.compiled.build_library): every
+# generated function, exported, from the same objects; built on demand only.
+add_library(stewart_model SHARED EXCLUDE_FROM_ALL $<TARGET_OBJECTS:stewart_generated_objects>)
+target_link_libraries(stewart_model PRIVATE m)
 
 # Tools and tests link the static library, which holds every generated
 # function; tests and benchmark call one (stewart_measurement) themselves.

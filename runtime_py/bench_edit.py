@@ -7,13 +7,17 @@ one after the other (wall time and the processor time of the child
 processes):
 
 1. ``modelgen generate`` of the changed file into a temporary folder;
-2. the C runtime's CMake builds of that code (cold, temporary folders): host,
+2. the C runtime's CMake builds of that code (cold, the build folders that
+   ``runtime_py.c_controller.build`` uses for it, removed at the end): host,
    myRIO (cross) and host with the sanitizers, as ``make test`` builds them;
-3. the first ``runtime_py sim step`` on it, which compiles the Python
-   runtime's library of the generated code, then a second one (warm): their
-   difference is that compile, the second the simulation alone.
+3. the first ``runtime_py sim step`` on it, which links the Python runtime's
+   library of the generated code from the host build's objects, then a second
+   one (warm): their difference is that library, the second the simulation alone.
 
-Wall-clock figures: on a shared machine they follow its load.
+Every compile of ``stewart.c`` is counted (a compiler launcher that logs it,
+CMAKE_C_COMPILER_LAUNCHER), per step and in all: one per target (host,
+myRIO, sanitizers). Wall-clock figures follow a shared machine's load; the
+processor time of the child processes less so.
 """
 from __future__ import annotations
 
@@ -22,6 +26,7 @@ import os
 import random
 import re
 import resource
+import shutil
 import subprocess
 import sys
 import tempfile
@@ -58,40 +63,77 @@ def changed_params(text: str, factor: float) -> str:
     return text[:m.start(1)] + repr(mass) + text[m.end(1):]
 
 
+#: the compiler launcher: logs each compile of a stewart.c, then runs the compiler
+LAUNCHER = """#!/bin/sh
+for a in "$@"; do
+  case "$a" in */stewart.c) echo "$a" >> "{log}" ;; esac
+done
+exec "$@"
+"""
+
+
+def compile_logger(folder: Path) -> tuple[Path, Path]:
+    """A compiler launcher in ``folder`` and the log it appends each compiled
+    stewart.c to (one line per compile)."""
+    log, script = folder / "compiles.log", folder / "count-cc"
+    log.write_text("")
+    script.write_text(LAUNCHER.format(log=log))
+    script.chmod(0o755)
+    return script, log
+
+
+def compiles(log: Path) -> int:
+    return len(log.read_text().splitlines())
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="python -m runtime_py.bench_edit", description=__doc__)
     ap.parse_args(argv)
-    from .c_controller import build
+    from .c_controller import build, build_dir
     py = sys.executable
-    rows: list[tuple[str, float, float]] = []
+    rows: list[tuple[str, float, float, int]] = []
     factor = 1.02 + random.random() * 1e-6          # a new file every call: nothing cached
     with tempfile.TemporaryDirectory(prefix="stewart-edit-") as tmp:
         tmp = Path(tmp)
+        launcher, log = compile_logger(tmp)
+
+        def timed(what, fn):
+            n0 = compiles(log)
+            _timed(what, fn, rows)
+            rows[-1] += (compiles(log) - n0,)
+
         params = tmp / "edited.toml"
         params.write_text(changed_params(Path(DEFAULT_PARAMS_PATH).read_text(), factor))
         gen = tmp / "generated"
-        _timed("modelgen generate", lambda: _run(
-            [py, "-m", "modelgen", "generate", "--params", str(params), "--out", str(gen)]), rows)
-        _timed("C runtime, host build (CMake, -O3)",
-               lambda: build("host", gen, out=tmp / "rc-host"), rows)
-        _timed("C runtime, myRIO build (cross, -O3)",
-               lambda: build("myrio", gen, out=tmp / "rc-myrio"), rows)
-        _timed("C runtime, host build with ASan/UBSan",
-               lambda: build("host", gen, sanitize=True, out=tmp / "rc-asan"), rows)
-        sim = [py, "-m", "runtime_py", "sim", "step", "--params", str(params), "--generated",
-               str(gen), "--no-plots", "--out", str(tmp / "out")]
-        _timed("first sim step (compiles the Python library, then 60 s of step)",
-               lambda: _run(sim), rows)
-        _timed("second sim step (the simulation alone)", lambda: _run(sim), rows)
+        folders = [build_dir(t, gen) for t in ("host", "myrio", "host-asan")]
+        try:
+            timed("modelgen generate", lambda: _run(
+                [py, "-m", "modelgen", "generate", "--params", str(params), "--out", str(gen)]))
+            timed("C runtime, host build (CMake, -O3)",
+                  lambda: build("host", gen, launcher=launcher))
+            timed("C runtime, myRIO build (cross, -O3)",
+                  lambda: build("myrio", gen, launcher=launcher))
+            timed("C runtime, host build with ASan/UBSan",
+                  lambda: build("host", gen, sanitize=True, launcher=launcher))
+            sim = [py, "-m", "runtime_py", "sim", "step", "--params", str(params), "--generated",
+                   str(gen), "--no-plots", "--out", str(tmp / "out")]
+            timed("first sim step (links the Python library, then 60 s of step)",
+                  lambda: _run(sim))
+            timed("second sim step (the simulation alone)", lambda: _run(sim))
+            n_compiles = compiles(log)
+        finally:
+            for folder in folders:
+                shutil.rmtree(folder, ignore_errors=True)
     print(f"edit-to-result of a parameter change (platform.mass x {factor:.7f}), "
           f"build root {paths.build_root().name}/, one step after the other:")
-    for what, wall, cpu in rows:
-        print(f"  {what:66s} {wall:6.1f} s wall {cpu:6.1f} s CPU")
-    compile_s = rows[-2][1] - rows[-1][1]
-    total = sum(w for _, w, _ in rows[:-1])
-    print(f"  of the first sim, the Python library's compile: {compile_s:.1f} s")
+    for what, wall, cpu, n in rows:
+        print(f"  {what:62s} {wall:6.1f} s wall {cpu:6.1f} s CPU {n:2d} x stewart.c")
+    library_s = rows[-2][1] - rows[-1][1]
+    total = sum(r[1] for r in rows[:-1])
+    print(f"  of the first sim, the Python library (no compile: a link): {library_s:.1f} s")
     print(f"  total, edit to the first result (every build included): {total:.1f} s wall, "
-          f"{sum(c for _, _, c in rows[:-1]):.1f} s CPU; cpu count {os.cpu_count()}")
+          f"{sum(r[2] for r in rows[:-1]):.1f} s CPU, {n_compiles} compiles of stewart.c "
+          f"(host, myRIO, sanitizers); cpu count {os.cpu_count()}")
     return 0
 
 

@@ -7,7 +7,9 @@ FL-LQR step by step, on arrays bound once (no copies per call).
 """
 from __future__ import annotations
 
+import contextlib
 import ctypes
+import fcntl
 import hashlib
 import shutil
 import subprocess
@@ -59,24 +61,32 @@ def _run(cmd, what):
     return proc
 
 
-def build(target: str = "host", generated: str | Path | None = None,
-          sanitize: bool = False, jobs: int = 2, out: str | Path | None = None) -> Path:
-    """Configure (first time) and build the C runtime; returns the build folder.
+def _out(target: str, generated: Path, sanitize: bool, out) -> Path:
+    if target not in ("host", "myrio"):
+        raise ValueError(f"target must be 'host' or 'myrio', not {target!r}")
+    return Path(out) if out is not None else build_dir(target + ("-asan" if sanitize else ""),
+                                                       generated)
 
-    ``target`` is ``"host"`` or ``"myrio"`` (the cross toolchain of
-    ``runtime_c/cmake/myrio-toolchain.cmake``). ``sanitize`` builds with
-    AddressSanitizer and UBSan into a folder of its own. ``out`` overrides the
-    build folder (default :func:`build_dir`). CMake rebuilds only what
-    changed, so a second call costs a fraction of a second.
-    """
-    generated = Path(generated) if generated is not None else paths.default_generated()
+
+@contextlib.contextmanager
+def locked(out: Path):
+    """Hold the build folder ``out``'s lock (``out/.build.lock``, flock): two
+    processes never configure or build one folder at the same time."""
+    out.mkdir(parents=True, exist_ok=True)
+    with open(out / ".build.lock", "a") as fh:
+        fcntl.flock(fh, fcntl.LOCK_EX)
+        try:
+            yield out
+        finally:
+            fcntl.flock(fh, fcntl.LOCK_UN)
+
+
+def _build(out: Path, target: str, generated: Path, sanitize: bool, jobs: int,
+           targets, launcher) -> None:
+    """Configure (first time) and build ``out``; the caller holds its lock."""
     cmake = shutil.which("cmake")
     if cmake is None:
         raise BuildError("cmake not found: install it (apt-get install cmake)")
-    if target not in ("host", "myrio"):
-        raise ValueError(f"target must be 'host' or 'myrio', not {target!r}")
-    out = Path(out) if out is not None else build_dir(target + ("-asan" if sanitize else ""),
-                                                      generated)
     if not (out / "CMakeCache.txt").exists():
         cmd = [cmake, "-S", SOURCE, "-B", out, "-DCMAKE_BUILD_TYPE=Release",
                f"-DSTEWART_GENERATED_DIR={Path(generated).resolve()}"]
@@ -87,8 +97,33 @@ def build(target: str = "host", generated: str | Path | None = None,
             cmd.append(f"-DCMAKE_TOOLCHAIN_FILE={TOOLCHAIN}")
         if sanitize:   # -O1 keeps the instrumented build quick to compile
             cmd += ["-DSTEWART_SANITIZE=ON", "-DSTEWART_OPT_FLAGS=-O1"]
+        if launcher is not None:
+            cmd.append(f"-DCMAKE_C_COMPILER_LAUNCHER={launcher}")
         _run(cmd, "CMake configuration")
-    _run([cmake, "--build", out, "-j", str(jobs)], "CMake build")
+    _run([cmake, "--build", out, "-j", str(jobs), *(["--target", *targets] if targets else [])],
+         "CMake build")
+
+
+def build(target: str = "host", generated: str | Path | None = None,
+          sanitize: bool = False, jobs: int = 2, out: str | Path | None = None,
+          targets: list[str] | None = None, launcher: str | Path | None = None) -> Path:
+    """Configure (first time) and build the C runtime; returns the build folder.
+
+    ``target`` is ``"host"`` or ``"myrio"`` (the cross toolchain of
+    ``runtime_c/cmake/myrio-toolchain.cmake``). ``sanitize`` builds with
+    AddressSanitizer and UBSan into a folder of its own. ``out`` overrides the
+    build folder (default :func:`build_dir`); ``targets`` builds only those
+    CMake targets (default: all); ``launcher``, given when the folder is
+    first configured, prefixes every compile command (CMAKE_C_COMPILER_LAUNCHER:
+    ccache, or a counter). CMake rebuilds only what changed, so a second call
+    costs a fraction of a second; the generated code is compiled once per
+    folder, into the objects every target links. Two processes building one
+    folder take turns (:func:`locked`).
+    """
+    generated = Path(generated) if generated is not None else paths.default_generated()
+    out = _out(target, generated, sanitize, out)
+    with locked(out):
+        _build(out, target, generated, sanitize, jobs, targets, launcher)
     return out
 
 

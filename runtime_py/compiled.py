@@ -1,10 +1,11 @@
 """Python access to the compiled generated C (not the CasADi virtual machine).
 
-:func:`build_library` compiles ``generated/stewart.c`` into a shared library in
-an ignored build folder; :class:`CompiledModel` calls it through ctypes.
+:func:`build_library` gives the shared library of ``generated/stewart.c``
+(the C runtime's CMake host build links it from the objects it compiles once
+for every consumer; see there); :class:`CompiledModel` calls it through ctypes.
 ``casadi.external`` is avoided on purpose (it has crashed on generated code,
-casadi#2616) and each library's file name carries a hash of its source and
-flags, because ``dlopen`` caches by path: a rebuilt library gets a new name.
+casadi#2616) and each library's file name carries a hash of its bytes,
+because ``dlopen`` caches by path: a rebuilt library gets a new name.
 """
 from __future__ import annotations
 
@@ -13,14 +14,13 @@ import hashlib
 import json
 import os
 import re
-import subprocess
 import tempfile
 from pathlib import Path
 
 import numpy as np
 
 from modelgen import paths
-from modelgen.cc import CFLAGS, CompileError, compiler
+from modelgen.cc import CompileError
 
 __all__ = ["CompileError", "GeneratedError", "ProvenanceError", "build_library",
            "read_manifest", "read_constants", "CompiledFunction", "CompiledModel"]
@@ -89,34 +89,45 @@ def read_constants(generated: str | Path) -> dict:
     return out
 
 
-def build_library(generated: str | Path | None = None, build_dir: str | Path | None = None) -> Path:
-    """Compile ``generated/stewart.c`` once; returns the shared library's path.
+#: the Python runtime's library in the C runtime's host build (the CMake target stewart_model)
+MODEL_LIBRARY = "libstewart_model.so"
 
-    The name is ``libstewart-<hash>.so`` with the hash of the source, header
-    and compiler flags, so an unchanged source is never rebuilt and a changed
-    one never collides with a library already loaded in this process.
+
+def build_library(generated: str | Path | None = None, build_dir: str | Path | None = None) -> Path:
+    """The shared library of every function of ``generated/stewart.c``; returns its path.
+
+    It is the CMake target ``stewart_model`` of the C runtime's host build of
+    that folder (:func:`runtime_py.c_controller.build`, built on demand): the
+    generated code is compiled once per host build, into the objects that the
+    controller library, the C loop, the board program and this library all
+    link. CMake decides what to rebuild (a changed source or flag recompiles,
+    an unchanged one never does); the library is then copied to
+    ``build_dir/libstewart-<hash>.so``, the hash that of its bytes, because
+    ``dlopen`` caches by path: a rebuilt library gets a new name, and a copy
+    already loaded in a process is never overwritten.
     """
+    from .c_controller import BuildError, _build, _out, locked
+
     generated = Path(generated) if generated is not None else paths.default_generated()
     src = generated / "stewart.c"
     if not src.exists():
         raise CompileError(f"{src} not found: run `python -m modelgen generate` first")
-    cc = compiler()
-    digest = hashlib.sha256()
-    for part in (src.read_bytes(), (generated / "stewart.h").read_bytes(),
-                 " ".join((cc,) + CFLAGS).encode()):
-        digest.update(part)
     build_dir = Path(build_dir) if build_dir is not None else paths.build_root() / "host"
     build_dir.mkdir(parents=True, exist_ok=True)
-    lib = build_dir / f"libstewart-{digest.hexdigest()[:16]}.so"
+    out = _out("host", generated, False, None)
+    with locked(out):            # no other process relinks it while it is read
+        try:
+            _build(out, "host", generated, False, 2, ["stewart_model"], None)
+        except BuildError as exc:
+            raise CompileError(str(exc)) from None
+        data = (out / MODEL_LIBRARY).read_bytes()
+    lib = build_dir / f"libstewart-{hashlib.sha256(data).hexdigest()[:16]}.so"
     if lib.exists():
         return lib
     fd, tmp = tempfile.mkstemp(suffix=".so", dir=build_dir)
-    os.close(fd)
-    cmd = [cc, *CFLAGS, "-o", tmp, str(src), "-lm"]
-    proc = subprocess.run(cmd, capture_output=True, text=True)
-    if proc.returncode != 0:
-        os.unlink(tmp)
-        raise CompileError(f"{' '.join(cmd)} failed:\n{proc.stderr}")
+    with os.fdopen(fd, "wb") as fh:
+        fh.write(data)
+    os.chmod(tmp, 0o755)
     os.replace(tmp, lib)   # atomic: parallel builders never see a half-written file
     return lib
 

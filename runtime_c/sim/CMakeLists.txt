@@ -8,7 +8,10 @@ target_include_directories(stewart_sim PUBLIC "${CMAKE_CURRENT_SOURCE_DIR}"
                            PRIVATE "${STEWART_GENERATED_DIR}")
 target_link_libraries(stewart_sim PRIVATE stewart_controller_static m)
 # its own controller and plant even where another copy of the controller is loaded
-target_link_options(stewart_sim PRIVATE -Wl,--gc-sections -Wl,-Bsymbolic)
+# (the export map: the STEWART_API functions, not the generated code's)
+target_link_options(stewart_sim PRIVATE -Wl,--gc-sections -Wl,-Bsymbolic
+                    "-Wl,--version-script=${STEWART_EXPORT_MAP}")
+set_target_properties(stewart_sim PROPERTIES LINK_DEPENDS "${STEWART_EXPORT_MAP}")
 
 if(STEWART_BUILD_TESTS)
   add_executable(test_sim test_sim.c stewart_sim.c)

@@ -1,0 +1,137 @@
+"""One compile of the generated code per target (issue 13, section 4).
+
+The host consumers of ``stewart.c`` (the Python runtime's library, the C
+controller library, the C loop's library, the board program) link the objects
+of one CMake host build; every compile of a ``stewart.c`` is counted by the
+compiler launcher of ``runtime_py.bench_edit`` (CMAKE_C_COMPILER_LAUNCHER).
+The builds here are -O0 (the quickest compile; the sharing does not depend on
+the flags), in the build folder ``build_library`` and ``build`` use for a copy
+of the shipped generated folder, removed at the end.
+"""
+from __future__ import annotations
+
+import json
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from runtime_py.bench_edit import compile_logger, compiles
+from runtime_py.c_controller import SOURCE, build, build_dir
+from runtime_py.compiled import MODEL_LIBRARY, CompiledModel, build_library
+
+REPO = Path(__file__).resolve().parent.parent
+#: the CMake targets of the other host consumers
+CONSUMERS = ["stewart_controller", "stewart_sim", "stewart_board"]
+
+
+@pytest.fixture
+def fresh(tmp_path):
+    """(generated copy, its host build folder configured -O0 with the counting
+    launcher, the launcher's log)."""
+    gen = tmp_path / "generated"
+    shutil.copytree(REPO / "generated", gen)
+    out = build_dir("host", gen)
+    shutil.rmtree(out, ignore_errors=True)
+    launcher, log = compile_logger(tmp_path)
+    _configure(out, gen, "-O0", launcher)
+    yield gen, out, log
+    shutil.rmtree(out, ignore_errors=True)
+
+
+def _configure(out: Path, gen: Path, opt: str, launcher=None):
+    cmd = ["cmake", "-S", str(SOURCE), "-B", str(out), "-DCMAKE_BUILD_TYPE=Release",
+           f"-DSTEWART_GENERATED_DIR={gen.resolve()}", f"-DSTEWART_OPT_FLAGS={opt}"]
+    if launcher is not None:
+        cmd.append(f"-DCMAKE_C_COMPILER_LAUNCHER={launcher}")
+    proc = subprocess.run(cmd, capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+
+
+def _fl_forces(lib: Path, gen: Path, compiled, params):
+    """fl_forces at the home pose from ``lib`` and from the shipped library."""
+    args = (params.home_pose, np.zeros(6), np.zeros(6))
+    return CompiledModel(gen, library=lib).fl_forces(*args), compiled.fl_forces(*args)
+
+
+def test_every_host_consumer_links_the_one_compile(fresh, tmp_path, compiled, params):
+    gen, out, log = fresh
+    libs = tmp_path / "py"
+    lib = build_library(gen, libs)                     # the Python runtime's library
+    assert compiles(log) == 1
+    mine, shipped = _fl_forces(lib, gen, compiled, params)
+    assert np.array_equal(mine, shipped)               # the same code, every function there
+    build("host", gen, targets=CONSUMERS)              # controller, C loop, board program
+    assert compiles(log) == 1
+    for f in (MODEL_LIBRARY, "libstewart_controller.so", "sim/libstewart_sim.so",
+              "board/stewart_board"):
+        assert (out / f).is_file(), f
+    # unchanged: nothing recompiles, the same library
+    assert build_library(gen, libs) == lib
+    build("host", gen, targets=CONSUMERS)
+    assert compiles(log) == 1
+
+    # a changed source recompiles once, for every consumer, and renames the library
+    with open(gen / "stewart.c", "a") as fh:
+        fh.write("int stewart_edited_marker(void) { return 7; }\n")
+    edited = build_library(gen, libs)
+    assert compiles(log) == 2 and edited != lib
+    build("host", gen, targets=CONSUMERS)
+    assert compiles(log) == 2
+    assert build_library(gen, libs) == edited and compiles(log) == 2
+
+    # a changed flag recompiles once, and renames the library
+    _configure(out, gen, "-O0 -fstack-protector-all")
+    flagged = build_library(gen, libs)
+    assert compiles(log) == 3 and flagged not in (lib, edited)
+    build("host", gen, targets=CONSUMERS)
+    assert compiles(log) == 3
+    mine, shipped = _fl_forces(flagged, gen, compiled, params)
+    assert np.array_equal(mine, shipped)
+    assert sorted(p.name for p in libs.iterdir()) == sorted({lib.name, edited.name,
+                                                             flagged.name})
+
+
+def test_two_processes_building_at_once_compile_once(fresh, tmp_path):
+    """Two processes ask for the Python library of one folder at the same time:
+    the folder's lock makes them take turns; one compile, one library."""
+    gen, out, log = fresh
+    code = ("import sys; from runtime_py.compiled import build_library; "
+            "print(build_library(sys.argv[1], sys.argv[2]))")
+    procs = [subprocess.Popen([sys.executable, "-c", code, str(gen), str(tmp_path / "py")],
+                              stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                              cwd=REPO) for _ in range(2)]
+    results = [p.communicate() + (p.returncode,) for p in procs]
+    assert all(rc == 0 for _, _, rc in results), results
+    paths = {stdout.strip() for stdout, _, _ in results}
+    assert len(paths) == 1 and Path(paths.pop()).is_file()
+    assert compiles(log) == 1
+    assert [p.name for p in (tmp_path / "py").iterdir()] == [Path(results[0][0].strip()).name]
+
+
+def _exported(lib: Path) -> set[str]:
+    out = subprocess.run(["nm", "-D", "--defined-only", str(lib)], capture_output=True,
+                         text=True, check=True).stdout
+    return {ln.split()[-1].split("@")[0] for ln in out.splitlines() if ln.strip()}
+
+
+def test_model_library_exports_the_generated_functions_and_the_others_do_not(host_build,
+                                                                            compiled):
+    """The generated objects' CasADi entry points are visible (for the Python
+    runtime's library) and the controller's export map keeps them out of
+    libstewart_controller.so and libstewart_sim.so."""
+    manifest = json.loads((REPO / "generated" / "manifest.json").read_text())
+    names = {f["c_name"] for f in manifest["functions"]}
+    model = _exported(compiled.library_path)
+    assert names <= model
+    for lib in ("libstewart_controller.so", "sim/libstewart_sim.so"):
+        exported = _exported(host_build / lib)
+        assert not {n for n in exported if not n.startswith(("stewart_controller_",
+                                                              "stewart_sim_",
+                                                              "stewart_status_message"))}, lib
+        assert "stewart_controller_step" in exported
+    assert {"stewart_sim_run", "stewart_sim_work_size"} <= _exported(host_build / "sim" /
+                                                                    "libstewart_sim.so")
