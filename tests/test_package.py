@@ -45,6 +45,7 @@ def test_wheel_and_sdist_carry_what_the_commands_need(dist):
                  "modelgen/shipped/runtime_c/CMakeLists.txt",
                  "modelgen/shipped/runtime_c/src/stewart_controller.c",
                  "modelgen/shipped/runtime_c/cmake/myrio-toolchain.cmake",
+                 "modelgen/shipped/runtime_c/cmake/stewart_controller.map",
                  "modelgen/shipped/runtime_c/tools/stewart_replay.c"):
         assert need in names, need
     # the shipped code is the committed code, byte for byte
