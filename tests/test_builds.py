@@ -57,10 +57,27 @@ def _fl_forces(lib: Path, gen: Path, compiled, params):
     return CompiledModel(gen, library=lib).fl_forces(*args), compiled.fl_forces(*args)
 
 
+def _two_at_once(gen: Path, libs: Path) -> Path:
+    """The Python library of ``gen`` asked for by two processes at the same
+    time: the build folder's lock makes them take turns; one library."""
+    code = ("import sys; from runtime_py.compiled import build_library; "
+            "print(build_library(sys.argv[1], sys.argv[2]))")
+    procs = [subprocess.Popen([sys.executable, "-c", code, str(gen), str(libs)],
+                              stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                              cwd=REPO) for _ in range(2)]
+    results = [p.communicate() + (p.returncode,) for p in procs]
+    assert all(rc == 0 for _, _, rc in results), results
+    paths = {stdout.strip() for stdout, _, _ in results}
+    assert len(paths) == 1
+    lib = Path(paths.pop())
+    assert lib.is_file() and [p.name for p in libs.iterdir()] == [lib.name]
+    return lib
+
+
 def test_every_host_consumer_links_the_one_compile(fresh, tmp_path, compiled, params):
     gen, out, log = fresh
     libs = tmp_path / "py"
-    lib = build_library(gen, libs)                     # the Python runtime's library
+    lib = _two_at_once(gen, libs)                      # the Python runtime's library
     assert compiles(log) == 1
     mine, shipped = _fl_forces(lib, gen, compiled, params)
     assert np.array_equal(mine, shipped)               # the same code, every function there
@@ -93,23 +110,6 @@ def test_every_host_consumer_links_the_one_compile(fresh, tmp_path, compiled, pa
     assert np.array_equal(mine, shipped)
     assert sorted(p.name for p in libs.iterdir()) == sorted({lib.name, edited.name,
                                                              flagged.name})
-
-
-def test_two_processes_building_at_once_compile_once(fresh, tmp_path):
-    """Two processes ask for the Python library of one folder at the same time:
-    the folder's lock makes them take turns; one compile, one library."""
-    gen, out, log = fresh
-    code = ("import sys; from runtime_py.compiled import build_library; "
-            "print(build_library(sys.argv[1], sys.argv[2]))")
-    procs = [subprocess.Popen([sys.executable, "-c", code, str(gen), str(tmp_path / "py")],
-                              stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                              cwd=REPO) for _ in range(2)]
-    results = [p.communicate() + (p.returncode,) for p in procs]
-    assert all(rc == 0 for _, _, rc in results), results
-    paths = {stdout.strip() for stdout, _, _ in results}
-    assert len(paths) == 1 and Path(paths.pop()).is_file()
-    assert compiles(log) == 1
-    assert [p.name for p in (tmp_path / "py").iterdir()] == [Path(results[0][0].strip()).name]
 
 
 def _exported(lib: Path) -> set[str]:
