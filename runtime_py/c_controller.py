@@ -87,7 +87,8 @@ def _build(out: Path, target: str, generated: Path, sanitize: bool, jobs: int,
     cmake = shutil.which("cmake")
     if cmake is None:
         raise BuildError("cmake not found: install it (apt-get install cmake)")
-    if not (out / "CMakeCache.txt").exists():
+    configured = (out / "CMakeCache.txt").exists()
+    if not configured:
         cmd = [cmake, "-S", SOURCE, "-B", out, "-DCMAKE_BUILD_TYPE=Release",
                f"-DSTEWART_GENERATED_DIR={Path(generated).resolve()}"]
         if target == "myrio":
@@ -100,8 +101,17 @@ def _build(out: Path, target: str, generated: Path, sanitize: bool, jobs: int,
         if launcher is not None:
             cmd.append(f"-DCMAKE_C_COMPILER_LAUNCHER={launcher}")
         _run(cmd, "CMake configuration")
-    _run([cmake, "--build", out, "-j", str(jobs), *(["--target", *targets] if targets else [])],
-         "CMake build")
+    build = [cmake, "--build", out, "-j", str(jobs), *(["--target", *targets] if targets else [])]
+    try:
+        _run(build, "CMake build")
+    except BuildError:
+        if not (configured and targets):
+            raise
+        # a folder configured by an older CMakeLists.txt does not know a target
+        # added since (the generated Makefile refuses it before it regenerates):
+        # configure it again with its cached options, then build once more
+        _run([cmake, "-S", SOURCE, "-B", out], "CMake configuration")
+        _run(build, "CMake build")
 
 
 def build(target: str = "host", generated: str | Path | None = None,

@@ -923,6 +923,13 @@ def main(argv=None) -> int:
     except OSError as exc:
         print(f"error: {exc.filename or ''}: {exc.strerror or exc}", file=sys.stderr)
         return 2
+    except RuntimeError as exc:
+        from modelgen.cc import CompileError
+        from .c_controller import BuildError
+        if not isinstance(exc, (CompileError, BuildError)):
+            raise
+        print(f"error: {exc}", file=sys.stderr)       # the compiler's own output follows
+        return 2
 
 
 if __name__ == "__main__":

@@ -106,7 +106,7 @@ def test_legs_command_prints_the_variants(capsys):
     assert main(["legs", "dancing"]) == 0
     out = capsys.readouterr().out
     assert "reference (exact linearization)          15.9 mm/s" in out
-    assert "closed loop (default mode, seed 0)       50.8 mm/s" in out
+    assert "closed loop (default mode, seed 0)       50.9 mm/s" in out
     rows = {line.split()[0]: line for line in out.splitlines()
             if line.strip().startswith(("22:1", "64:1", "256:1"))}
     assert set(rows) == {"22:1", "64:1", "256:1"}

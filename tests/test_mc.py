@@ -102,8 +102,9 @@ def test_an_interrupted_study_resumes_without_a_run_done_twice(tmp_path):
     """Ctrl-C (SIGINT) in the middle of a study on two workers, then the same command."""
     out = tmp_path / "int"
     N = 400
-    # enough runs that the C loop (milliseconds a run) is still busy when Ctrl-C comes
-    cmd = [sys.executable, "-m", "runtime_py", "mc", "step", "--duration", "5", "--runs", str(N),
+    # enough runs of enough samples that the C loop (about 20 ms a run of 30 s)
+    # is still busy when Ctrl-C comes
+    cmd = [sys.executable, "-m", "runtime_py", "mc", "step", "--duration", "30", "--runs", str(N),
            "--workers", "2", "--no-plots", "--out", str(out)]
     env = dict(os.environ, PYTHONPATH=str(REPO))
     proc = subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
@@ -127,7 +128,7 @@ def test_an_interrupted_study_resumes_without_a_run_done_twice(tmp_path):
     final = records(out)                                   # each index once
     assert sorted(final) == list(range(N))
     # the same runs as an uninterrupted study of the first of them
-    assert main(["mc", "step", "--duration", "5", "--runs", "5", "--workers", "1",
+    assert main(["mc", "step", "--duration", "30", "--runs", "5", "--workers", "1",
                  "--no-plots", "--out", str(tmp_path / "clean")]) == 0
     clean = records(tmp_path / "clean")
     assert all(final[i] == clean[i] for i in clean)
