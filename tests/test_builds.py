@@ -135,3 +135,21 @@ def test_model_library_exports_the_generated_functions_and_the_others_do_not(hos
         assert "stewart_controller_step" in exported
     assert {"stewart_sim_run", "stewart_sim_work_size"} <= _exported(host_build / "sim" /
                                                                     "libstewart_sim.so")
+
+
+def test_a_folder_configured_before_its_target_existed_still_builds_it(fresh):
+    """A host build folder configured by an older CMakeLists.txt (one without
+    the stewart_model target: an existing checkout after a pull) builds the
+    Python runtime's library all the same: the Makefile refuses the unknown
+    target, and ``build`` configures the folder again and retries."""
+    gen, out, _ = fresh
+    makefile = out / "Makefile"
+    text = makefile.read_text()
+    assert "stewart_model" in text
+    makefile.write_text("".join(line for line in text.splitlines(True)
+                                if "stewart_model" not in line))
+    refused = subprocess.run(["cmake", "--build", str(out), "--target", "stewart_model"],
+                             capture_output=True, text=True)
+    assert refused.returncode != 0                      # the situation is reproduced
+    build("host", gen, targets=["stewart_model"])
+    assert (out / MODEL_LIBRARY).exists()
