@@ -101,9 +101,9 @@ def test_more_runs_extend_a_study_and_its_first_runs_stay(reference, tmp_path, c
 def test_an_interrupted_study_resumes_without_a_run_done_twice(tmp_path):
     """Ctrl-C (SIGINT) in the middle of a study on two workers, then the same command."""
     out = tmp_path / "int"
-    N = 400
-    # enough runs of enough samples that the C loop (about 20 ms a run of 30 s)
-    # is still busy when Ctrl-C comes
+    N = 2000
+    # enough runs of enough samples (about 20 ms a run of 30 s, 20 s in all) that the C loop
+    # is still busy when Ctrl-C comes, also on a loaded machine late in the suite
     cmd = [sys.executable, "-m", "runtime_py", "mc", "step", "--duration", "30", "--runs", str(N),
            "--workers", "2", "--no-plots", "--out", str(out)]
     env = dict(os.environ, PYTHONPATH=str(REPO))
