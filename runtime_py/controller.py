@@ -105,15 +105,14 @@ def loop_constants(constants: dict, paper: bool) -> tuple[EkfTuning, np.ndarray]
         return tuning, c["STEWART_LQR_PAPER_GAIN"]
     n = c["STEWART_EKF_SCHEDULE_N"]
 
-    def unstack(table):
-        return np.stack([table[:, k].reshape((NE, NE), order="F") for k in range(n)])
+    def unstack(table, size=NE):       # column k: the k-th height's (size, size) matrix
+        return np.stack([table[:, k].reshape((size, size), order="F") for k in range(n)])
     tuning = EkfTuning(c["STEWART_EKF_PROCESS_NOISE"], c["STEWART_EKF_MEASUREMENT_NOISE"],
                        c["STEWART_EKF_INITIAL_COVARIANCE"], c["STEWART_EKF_A"], c["STEWART_EKF_B"],
                        c["STEWART_EKF_PHI"], "physical", c["STEWART_EKF_SCHEDULE_HEIGHTS"],
                        unstack(c["STEWART_EKF_PHI_SCHEDULE"]), unstack(c["STEWART_EKF_Q_SCHEDULE"]),
                        float(c["STEWART_EKF_GATE_SIGMA"]), True,
-                       np.stack([c["STEWART_EKF_MEAN_STEP_SCHEDULE"][:, k].reshape((12, 12), order="F")
-                                 for k in range(n)]))
+                       unstack(c["STEWART_EKF_MEAN_STEP_SCHEDULE"], 12))
     return tuning, c["STEWART_LQR_GAIN"]
 
 
