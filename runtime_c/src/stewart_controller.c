@@ -49,8 +49,8 @@ typedef char check_work_sizes_[(FITS_(stewart_fk_newton) && FITS_(stewart_measur
                                ? 1 : -1];
 /* the update reads the non-zeros of dy/dxi (columns of xi: d is not measured) */
 typedef char check_jacobian_[(STEWART_MEAS_JAC_NNZ <= NY * NX) ? 1 : -1];
-/* the product kernels take columns SL_BLOCK at a time */
-typedef char check_block_[(NE % SL_BLOCK == 0 && NX % SL_BLOCK == 0) ? 1 : -1];
+/* the kernels take rows and columns in pairs */
+typedef char check_pairs_[(NE % 2 == 0 && NX % 2 == 0) ? 1 : -1];
 typedef char check_casadi_types_[(sizeof(casadi_int) == sizeof(int) &&
                                   sizeof(casadi_real) == sizeof(double)) ? 1 : -1];
 typedef char check_sha256_[(sizeof STEWART_PARAMS_SHA256 == 65) ? 1 : -1];
@@ -92,7 +92,7 @@ static const tuning TUNINGS[3] = {
 /* Layout of ctrl->work: matrices, then vectors. */
 enum {
     W_PN = 0,                  /* the step's covariance, 18 x 18 (sl_sym_downdate's layout) */
-    W_CHOL = W_PN + NEE,       /* Cholesky factor of the covariance (health check) */
+    W_CHOL = W_PN + NEE,       /* Cholesky factor of the covariance (health check; n x n, n estimated) */
     W_PHI = W_CHOL + NEE,      /* [F G], the top 12 rows of Phi at the estimate's height */
     W_WP = W_PHI + NX * NE,    /* [F G] P (12 x 18) */
     W_Q = W_WP + NX * NE,      /* Q_xx (12 x 12) at the estimate's height: lower triangle */
@@ -124,7 +124,8 @@ enum {
     W_SDD = W_SD + NL,         /* leg accelerations s_ddot (6) */
     W_JDQ = W_SDD + NL,        /* Jdot qd (6) */
     W_DUTY = W_JDQ + NL,       /* duties (6) */
-    W_END = W_DUTY + NL
+    W_FACTORED = W_DUTY + NL,  /* 1.0: W_CHOL is the factor of the committed covariance c->P */
+    W_END = W_FACTORED + 1
 };
 typedef char check_work_size_[(W_END <= STEWART_CTRL_WORK_DOUBLES) ? 1 : -1];
 
@@ -226,6 +227,7 @@ int32_t stewart_controller_reset(stewart_controller *c)
     c->contradicted = 0;
     memset(c->x, 0, sizeof c->x);
     memset(c->P, 0, sizeof c->P);
+    c->work[W_FACTORED] = 0.0;
     memset(c->accel, 0, sizeof c->accel);
     memset(c->counters, 0, sizeof c->counters);
     c->governor_started = 0;
@@ -261,9 +263,12 @@ static int n_estimated(const tuning *tu)
 }
 
 /* Whether p's lower triangle (the estimated states' block) is positive
- * definite; see sl_lower_is_pd (a success also proves it finite). */
+ * definite; see sl_lower_is_pd (a success also proves it finite). Its
+ * Cholesky factor goes to W_CHOL, which then no longer belongs to c->P (until
+ * the caller commits p: W_FACTORED). */
 static int covariance_pd(stewart_controller *c, const tuning *tu, const double *p)
 {
+    c->work[W_FACTORED] = 0.0;
     return tu->disturbance ? sl_lower_is_pd(NE, p, NE, c->work + W_CHOL)
                            : sl_lower_is_pd(NX, p, NE, c->work + W_CHOL);
 }
@@ -322,6 +327,7 @@ int32_t stewart_controller_set_estimate(stewart_controller *c, const double xi_h
     if (!healthy(c, tu, x, p)) return STEWART_ERR_ESTIMATOR;
     memcpy(c->x, x, sizeof c->x);
     memcpy(c->P, p, sizeof c->P);
+    c->work[W_FACTORED] = 1.0;                      /* healthy() factored p */
     c->started = 1;
     c->lost = 0;
     c->no_leg_samples = 0;
@@ -537,12 +543,22 @@ static void predict_mean(const tuning *tu, const double *x, const double *a, dou
             f[j] = x[NQ + j];
             f[NQ + j] = a[j] + x[NX + j];
         }
-        for (int r = 0; r < NX; ++r) xp[r] = x[r];
-        for (int j = 0; j < NX; ++j)
-            for (int r = 0; r < NX; ++r) {
-                const int k = r + NX * j;
-                xp[r] += (pa[k] + w * (pb[k] - pa[k])) * f[j];
+        sl_v2 acc[NX / 2];
+        SL_UNROLL_SCALAR
+        for (int v = 0; v < NX / 2; ++v) acc[v] = sl_load2(x + 2 * v);
+        const sl_v2 wv = sl_splat2(w);
+        for (int j = 0; j < NX; ++j) {
+            const sl_v2 fj = sl_splat2(f[j]);
+            const double *ca = pa + NX * j, *cb = pb + NX * j;
+            SL_UNROLL_SCALAR
+            for (int v = 0; v < NX / 2; ++v) {
+                const sl_v2 lo = sl_load2(ca + 2 * v);
+                const sl_v2 psi = sl_madd2(lo, wv, sl_sub2(sl_load2(cb + 2 * v), lo));
+                acc[v] = sl_madd2(acc[v], psi, fj);
             }
+        }
+        SL_UNROLL_SCALAR
+        for (int v = 0; v < NX / 2; ++v) sl_store2(xp + 2 * v, acc[v]);
         for (int j = NX; j < NE; ++j) xp[j] = x[j];
         return;
     }
@@ -556,48 +572,98 @@ static void predict_mean(const tuning *tu, const double *x, const double *a, dou
 
 /* P- = Phi P Phi^T + Q into pn (n = 18, or 12 without d: its columns 0..5
  * whole, the others' lower part; sl_sym_downdate), for Phi = [[F, G], [0, I]]
- * and Q = [[Q_x, 0], [0, Q_d]] (the generator checks both): W = [F G] P,
- * P-_xx = W [F G]^T + Q_x (the lower triangle, mirrored), P-_dx =
- * W[:, 12:]^T, P-_dd = P_dd + Q_d; 5,292 multiply-adds for 18 states,
- * against 11,664 for the dense product. The sums run in runtime_py's order
- * (modelgen.model.covariance_prediction). p: the committed covariance (full). */
-SL_INLINE void predict_covariance(int n, const double *restrict p, const double *restrict top,
-                                  const double *restrict qx, const double *restrict qd,
-                                  double *restrict wp, double *restrict pn)
+ * and Q = [[Q_x, 0], [0, Q_d]] (the generator checks both), from the
+ * Cholesky factor L of P (l: lower, n x n, leading dimension n; the health
+ * check's, P = L L^T): T = [F G] L (into wp, 12 x n; column j sums rows
+ * k >= j of L), P-_xx = T T^T + Q_x (the lower triangle, mirrored into the
+ * whole columns), P-_dx = L_d T^T (L_d: the rows of d; row m sums k <= m),
+ * P-_dd = P_dd + Q_d. 4,572 multiply-adds for 18 states, 5,292 from P
+ * itself (modelgen.model.covariance_prediction, which the Python runtime
+ * runs: the two agree to rounding) and 11,664 for the dense product.
+ * p: the committed covariance (full), for P_dd. */
+SL_INLINE void predict_covariance(int n, const double *restrict p, const double *restrict l,
+                                  const double *restrict top, const double *restrict qx,
+                                  const double *restrict qd, double *restrict wp,
+                                  double *restrict pn)
 {
-    for (int j = 0; j < n; j += SL_BLOCK) {          /* W = [F G] P (12 x n) */
-        double acc[SL_BLOCK][NX] = {{0}};
-        for (int k = 0; k < n; ++k) {
+    enum { V = NX / 2 };                             /* pairs of rows of a 12-row column */
+    for (int j = 0; j < n; j += 2) {                 /* T = [F G] L, two columns at once */
+        sl_v2 a0[V], a1[V];
+        const sl_v2 d0 = sl_splat2(l[j + n * j]);    /* k = j: L[j, j + 1] = 0 */
+        SL_UNROLL_SCALAR
+        for (int v = 0; v < V; ++v) {
+            a0[v] = sl_madd2(sl_splat2(0.0), sl_load2(top + NX * j + 2 * v), d0);
+            a1[v] = sl_splat2(0.0);
+        }
+        for (int k = j + 1; k < n; ++k) {
+            const sl_v2 b0 = sl_splat2(l[k + n * j]), b1 = sl_splat2(l[k + n * (j + 1)]);
             const double *tk = top + NX * k;
-            for (int b = 0; b < SL_BLOCK; ++b) {
-                const double pkj = p[k + NE * (j + b)];
-                SL_UNROLL_SCALAR
-                for (int i = 0; i < NX; ++i) acc[b][i] += tk[i] * pkj;
+            SL_UNROLL_SCALAR
+            for (int v = 0; v < V; ++v) {
+                const sl_v2 t = sl_load2(tk + 2 * v);
+                a0[v] = sl_madd2(a0[v], t, b0);
+                a1[v] = sl_madd2(a1[v], t, b1);
             }
         }
-        for (int b = 0; b < SL_BLOCK; ++b)
-            for (int i = 0; i < NX; ++i) wp[i + NX * (j + b)] = acc[b][i];
+        SL_UNROLL_SCALAR
+        for (int v = 0; v < V; ++v) {
+            sl_store2(wp + NX * j + 2 * v, a0[v]);
+            sl_store2(wp + NX * (j + 1) + 2 * v, a1[v]);
+        }
     }
     SL_UNROLL
-    for (int j = 0; j < NX; j += SL_BLOCK) {         /* P-_xx: columns j.. from row j on */
-        double acc[SL_BLOCK][NX] = {{0}};
+    for (int j = 0; j < NX; j += 2) {                /* P-_xx: columns j, j + 1 from row j on */
+        sl_v2 a0[V], a1[V];
+        SL_UNROLL_SCALAR
+        for (int v = j / 2; v < V; ++v) a0[v] = a1[v] = sl_splat2(0.0);
         for (int k = 0; k < n; ++k) {
-            const double *wk = wp + NX * k;
-            for (int b = 0; b < SL_BLOCK; ++b) {
-                const double tjk = top[j + b + NX * k];
-                for (int i = j; i < NX; ++i) acc[b][i] += wk[i] * tjk;
+            const double *tk = wp + NX * k;
+            const sl_v2 b0 = sl_splat2(tk[j]), b1 = sl_splat2(tk[j + 1]);
+            SL_UNROLL_SCALAR
+            for (int v = j / 2; v < V; ++v) {
+                const sl_v2 t = sl_load2(tk + 2 * v);
+                a0[v] = sl_madd2(a0[v], t, b0);
+                a1[v] = sl_madd2(a1[v], t, b1);
             }
         }
-        for (int b = 0; b < SL_BLOCK; ++b)
-            for (int i = j + b; i < NX; ++i) {
-                pn[i + NE * (j + b)] = acc[b][i] + qx[i + NX * (j + b)];
-                if (i < NQ) pn[j + b + NE * i] = pn[i + NE * (j + b)];
+        /* + Q_x, stored from row j; row j of column j + 1 (above its
+         * diagonal) is then overwritten by the mirror or never read */
+        SL_UNROLL_SCALAR
+        for (int v = j / 2; v < V; ++v) {
+            sl_store2(pn + NE * j + 2 * v, sl_add2(a0[v], sl_load2(qx + NX * j + 2 * v)));
+            sl_store2(pn + NE * (j + 1) + 2 * v, sl_add2(a1[v], sl_load2(qx + NX * (j + 1) + 2 * v)));
+        }
+        for (int b = 0; b < 2; ++b)                  /* the whole columns' upper part */
+            for (int i = j + b + 1; i < NQ; ++i) pn[j + b + NE * i] = pn[i + NE * (j + b)];
+    }
+    for (int m = NX; m < n; m += 2) {                /* P-_dx: rows m, m + 1 */
+        sl_v2 a0[V], a1[V];
+        SL_UNROLL_SCALAR
+        for (int v = 0; v < V; ++v) a0[v] = a1[v] = sl_splat2(0.0);
+        for (int k = 0; k <= m; ++k) {
+            const sl_v2 b0 = sl_splat2(l[m + n * k]), b1 = sl_splat2(l[m + 1 + n * k]);
+            const double *tk = wp + NX * k;
+            SL_UNROLL_SCALAR
+            for (int v = 0; v < V; ++v) {
+                const sl_v2 t = sl_load2(tk + 2 * v);
+                a0[v] = sl_madd2(a0[v], t, b0);
+                a1[v] = sl_madd2(a1[v], t, b1);
             }
+        }
+        const sl_v2 d1 = sl_splat2(l[m + 1 + n * (m + 1)]);   /* k = m + 1: L[m, m + 1] = 0 */
+        double r0[NX], r1[NX];
+        SL_UNROLL_SCALAR
+        for (int v = 0; v < V; ++v) {
+            sl_store2(r0 + 2 * v, a0[v]);
+            sl_store2(r1 + 2 * v, sl_madd2(a1[v], sl_load2(wp + NX * (m + 1) + 2 * v), d1));
+        }
+        for (int i = 0; i < NX; ++i) {
+            pn[m + NE * i] = r0[i];
+            pn[m + 1 + NE * i] = r1[i];
+        }
     }
-    for (int m = NX; m < n; ++m) {                   /* P-_dx, P-_dd */
-        for (int i = 0; i < NX; ++i) pn[m + NE * i] = wp[i + NX * m];
-        for (int l = NX; l <= m; ++l) pn[m + NE * l] = p[m + NE * l] + qd[(m - NX) + NQ * (l - NX)];
-    }
+    for (int m = NX; m < n; ++m)                     /* P-_dd */
+        for (int k = NX; k <= m; ++k) pn[m + NE * k] = p[m + NE * k] + qd[(m - NX) + NQ * (k - NX)];
 }
 
 /* The update, one usable channel i at a time, of x (which holds the
@@ -614,6 +680,7 @@ SL_INLINE void update_channels(int n, const tuning *tu, const int *usable, const
                                const double *hnz, const double *nu0, double *x, double *p,
                                int *accepted, int *gated)
 {
+    SL_UNROLL
     for (int i = 0; i < NY; ++i) {
         accepted[i] = gated[i] = 0;
         if (!usable[i]) continue;
@@ -624,18 +691,27 @@ SL_INLINE void update_channels(int n, const tuning *tu, const int *usable, const
             hdx += hnz[k] * (x[j] - xp[j]);
         }
         const double nu = nu0[i] - hdx;
-        double ph[NE] = {0}, g[NE];                  /* P h^T, summed as for whole columns */
+        sl_v2 phv[NE / 2];                           /* P h^T, summed as for whole columns */
+        SL_UNROLL_SCALAR
+        for (int v = 0; v < n / 2; ++v) phv[v] = sl_splat2(0.0);
         for (int k = k0; k < k1; ++k) {
             const int cj = STEWART_MEAS_JAC_COL[k];
             const double hk = hnz[k], *pj = p + NE * cj;
+            const sl_v2 hv = sl_splat2(hk);
             if (cj < NQ) {                           /* a whole column */
-                SL_UNROLL
-                for (int r = 0; r < n; ++r) ph[r] += hk * pj[r];
+                SL_UNROLL_SCALAR
+                for (int v = 0; v < n / 2; ++v) phv[v] = sl_madd2(phv[v], sl_load2(pj + 2 * v), hv);
             } else {                                 /* P_rc = P_cr above the diagonal */
-                SL_UNROLL
-                for (int r = 0; r < n; ++r) ph[r] += hk * (r < cj ? p[cj + NE * r] : pj[r]);
+                double col[NE];
+                for (int r = 0; r < cj; ++r) col[r] = p[cj + NE * r];
+                for (int r = cj; r < n; ++r) col[r] = pj[r];
+                SL_UNROLL_SCALAR
+                for (int v = 0; v < n / 2; ++v) phv[v] = sl_madd2(phv[v], sl_load2(col + 2 * v), hv);
             }
         }
+        double ph[NE], g[NE];
+        SL_UNROLL_SCALAR
+        for (int v = 0; v < n / 2; ++v) sl_store2(ph + 2 * v, phv[v]);
         double hph = 0.0;
         for (int k = k0; k < k1; ++k) hph += hnz[k] * ph[STEWART_MEAS_JAC_COL[k]];
         const double s = hph + tu->r[i + NY * i];
@@ -645,9 +721,10 @@ SL_INLINE void update_channels(int n, const tuning *tu, const int *usable, const
             continue;
         }
         const double step = nu / s, inv_root_s = 1.0 / sqrt(s);
-        for (int r = 0; r < n; ++r) {
-            x[r] += ph[r] * step;
-            g[r] = ph[r] * inv_root_s;
+        SL_UNROLL_SCALAR
+        for (int v = 0; v < n / 2; ++v) {
+            sl_store2(x + 2 * v, sl_add2(sl_load2(x + 2 * v), sl_scale2(phv[v], step)));
+            sl_store2(g + 2 * v, sl_scale2(phv[v], inv_root_s));
         }
         sl_sym_downdate(n, NQ, p, NE, g);
         accepted[i] = 1;
@@ -664,10 +741,16 @@ static int ekf_cycle(stewart_controller *c, const tuning *tu, const double *y, c
 {
     double *w = c->work;
     double *xp = w + W_XP, *yp = w + W_YP, *hnz = w + W_HNZ, *nu0 = w + W_NU0;
+    /* the factor of c->P: the last health check's, committed with it; else
+     * (after a re-initialization or set_estimate's P) factored here. A
+     * committed P is positive definite, so this fails only on a broken one */
+    if (!(w[W_FACTORED] == 1.0) && !covariance_pd(c, tu, c->P)) return -1;
     schedule(c, tu, x[2]);
     predict_mean(tu, x, c->accel, xp);
-    if (tu->disturbance) predict_covariance(NE, c->P, w + W_PHI, w + W_Q, w + W_QD, w + W_WP, p);
-    else predict_covariance(NX, c->P, w + W_PHI, w + W_Q, w + W_QD, w + W_WP, p);
+    if (tu->disturbance)
+        predict_covariance(NE, c->P, w + W_CHOL, w + W_PHI, w + W_Q, w + W_QD, w + W_WP, p);
+    else
+        predict_covariance(NX, c->P, w + W_CHOL, w + W_PHI, w + W_Q, w + W_QD, w + W_WP, p);
     const double *in[1] = {xp};
     double *out[2] = {yp, hnz};
     if (call_generated(c, stewart_measurement_and_jacobian, 1, in, 2, out)) return -1;
@@ -914,6 +997,7 @@ static int32_t step_sample(stewart_controller *c, const double *y, const double 
         if (i < NL) legs_usable &= usable[i];
     }
     int check_pose = 0;       /* the estimate's pose is to be checked at the law's leg lengths */
+    int pd = 0;               /* the health check factored p (W_CHOL), positive definite */
     memcpy(x, c->x, sizeof c->x);
 
     if (!c->started || sm.lost) {
@@ -936,7 +1020,6 @@ static int32_t step_sample(stewart_controller *c, const double *y, const double 
         int any_leg = 0, any_gated = 0, legs_gated = 0;
         /* P's factorization is the health check's; when it fails, a scan
          * tells a non-finite P (numeric failure) from one not positive definite */
-        int pd = 0;
         if (ekf_cycle(c, tu, y, usable, x, p, accepted, gated) || !sl_all_finite(NE, x) ||
             (!(pd = covariance_pd(c, tu, p)) && !sl_lower_all_finite(n_estimated(tu), p, NE))) {
             c->lost = 1;                            /* the next good legs re-initialize */
@@ -988,7 +1071,11 @@ static int32_t step_sample(stewart_controller *c, const double *y, const double 
         memcpy(c->governor, c->work + W_GOV, sizeof c->governor);
         c->governor_started = 1;
     }
-    if (!sm.hold_p) commit_covariance(c, tu, p);
+    if (!sm.hold_p) {
+        commit_covariance(c, tu, p);
+        /* the next prediction's factor, unless p is a re-initialization's P0 */
+        c->work[W_FACTORED] = (pd && !sm.reinit) ? 1.0 : 0.0;
+    }
     c->started = 1;
     c->lost = sm.lost;
     c->no_leg_samples = sm.no_leg;

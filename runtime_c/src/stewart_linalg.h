@@ -13,6 +13,7 @@
 #define STEWART_LINALG_H
 
 #include <math.h>
+#include <string.h>
 
 #if defined(__GNUC__) || defined(__clang__)
 #define SL_INLINE static inline __attribute__((always_inline))
@@ -33,18 +34,60 @@
 #define SL_UNROLL
 #endif
 
-/* Where doubles have no vector unit (32-bit ARM: VFPv3, 32 registers),
- * fixed-length inner loops are unrolled too (SL_UNROLL_SCALAR), so that
- * their operands stay in registers, and product kernels accumulate two
- * columns at once (SL_BLOCK); elsewhere (x86-64: SSE2, 16 registers of two
- * doubles) the vectorizer takes those loops as they are. The sums are the
- * same either way. */
+/* Where doubles have no vector unit (32-bit ARM: VFPv3, 32 registers), the
+ * loops over pairs of rows (SL_UNROLL_SCALAR) are unrolled too, so that
+ * their operands stay in registers; elsewhere (x86-64: SSE2, 16 registers of
+ * two doubles) each pair is one register and the compiler unrolls as it
+ * sees fit. The sums are the same either way. */
 #if defined(__arm__) && !defined(__clang__) && defined(__GNUC__)
 #define SL_UNROLL_SCALAR _Pragma("GCC unroll 18")
-#define SL_BLOCK 2
 #else
 #define SL_UNROLL_SCALAR
-#define SL_BLOCK 1
+#endif
+
+/* Two doubles at a time, the unit of the kernels that dominate a step
+ * (rows in pairs down a column): GCC's and clang's generic vectors where
+ * doubles have vector registers (SSE2 on x86-64, NEON on AArch64), else a
+ * struct of two doubles that the compiler keeps in two scalar registers
+ * (32-bit ARM's VFP: generic vectors go through memory there, 1.8 times
+ * the step's instructions). Each lane is the scalar operation, rounded
+ * alike, so a kernel written with pairs sums in the order of its scalar loop
+ * and host and target builds agree bit for bit. (GCC's own vectorizer left
+ * the update's rank-one loops scalar: about 5 instructions per entry.) */
+#if (defined(__GNUC__) || defined(__clang__)) && (defined(__SSE2__) || defined(__aarch64__))
+#define SL_PAIRS_ARE_VECTORS 1
+#else
+#define SL_PAIRS_ARE_VECTORS 0
+#endif
+#if SL_PAIRS_ARE_VECTORS
+typedef double sl_v2 __attribute__((vector_size(16)));
+SL_INLINE sl_v2 sl_splat2(double a) { const sl_v2 v = {a, a}; return v; }
+SL_INLINE sl_v2 sl_add2(sl_v2 a, sl_v2 b) { return a + b; }
+SL_INLINE sl_v2 sl_sub2(sl_v2 a, sl_v2 b) { return a - b; }
+SL_INLINE sl_v2 sl_madd2(sl_v2 acc, sl_v2 a, sl_v2 b) { return acc + a * b; }
+SL_INLINE sl_v2 sl_msub2(sl_v2 acc, sl_v2 a, sl_v2 b) { return acc - a * b; }
+SL_INLINE sl_v2 sl_scale2(sl_v2 a, double s) { return a * s; }
+/* unaligned loads and stores (memcpy: no alignment or aliasing assumed) */
+SL_INLINE sl_v2 sl_load2(const double *p) { sl_v2 v; memcpy(&v, p, sizeof v); return v; }
+SL_INLINE void sl_store2(double *p, sl_v2 v) { memcpy(p, &v, sizeof v); }
+#else
+typedef struct { double v[2]; } sl_v2;
+SL_INLINE sl_v2 sl_splat2(double a) { sl_v2 r = {{a, a}}; return r; }
+SL_INLINE sl_v2 sl_add2(sl_v2 a, sl_v2 b) { sl_v2 r = {{a.v[0] + b.v[0], a.v[1] + b.v[1]}}; return r; }
+SL_INLINE sl_v2 sl_sub2(sl_v2 a, sl_v2 b) { sl_v2 r = {{a.v[0] - b.v[0], a.v[1] - b.v[1]}}; return r; }
+SL_INLINE sl_v2 sl_madd2(sl_v2 acc, sl_v2 a, sl_v2 b)
+{
+    sl_v2 r = {{acc.v[0] + a.v[0] * b.v[0], acc.v[1] + a.v[1] * b.v[1]}};
+    return r;
+}
+SL_INLINE sl_v2 sl_msub2(sl_v2 acc, sl_v2 a, sl_v2 b)
+{
+    sl_v2 r = {{acc.v[0] - a.v[0] * b.v[0], acc.v[1] - a.v[1] * b.v[1]}};
+    return r;
+}
+SL_INLINE sl_v2 sl_scale2(sl_v2 a, double s) { sl_v2 r = {{a.v[0] * s, a.v[1] * s}}; return r; }
+SL_INLINE sl_v2 sl_load2(const double *p) { sl_v2 v = {{p[0], p[1]}}; return v; }
+SL_INLINE void sl_store2(double *p, sl_v2 v) { p[0] = v.v[0]; p[1] = v.v[1]; }
 #endif
 
 /* C (m x n) = A (m x k) B (k x n). */
@@ -301,18 +344,26 @@ SL_INLINE double sl_norm1(int m, int n, const double *a)
 SL_INLINE void sl_sym_downdate(int n, int nf, double *restrict a, int lda,
                                const double *restrict g)
 {
-    for (int j = 0; j < nf; ++j) {                /* whole columns: g stays in registers */
-        const double gj = g[j];
+    const int n2 = n / 2;                         /* pairs of rows; row n - 1 alone if n is odd */
+    sl_v2 gv[SL_MAX_N / 2];                       /* g in registers */
+    SL_UNROLL_SCALAR
+    for (int v = 0; v < n2; ++v) gv[v] = sl_load2(g + 2 * v);
+    for (int j = 0; j < nf; ++j) {                /* whole columns */
+        const sl_v2 gj = sl_splat2(g[j]);
         double *aj = a + lda * j;
         SL_UNROLL_SCALAR
-        for (int i = 0; i < n; ++i) aj[i] -= g[i] * gj;
+        for (int v = 0; v < n2; ++v) sl_store2(aj + 2 * v, sl_msub2(sl_load2(aj + 2 * v), gv[v], gj));
+        if (n & 1) aj[n - 1] -= g[n - 1] * g[j];
     }
     SL_UNROLL
     for (int j = nf; j < n; ++j) {                /* the others' lower part */
-        const double gj = g[j];
+        const sl_v2 gj = sl_splat2(g[j]);
         double *aj = a + lda * j;
+        if (j & 1) aj[j] -= g[j] * g[j];          /* an odd row alone: pairs start even */
         SL_UNROLL_SCALAR
-        for (int i = j; i < n; ++i) aj[i] -= g[i] * gj;
+        for (int v = (j + 1) / 2; v < n2; ++v)
+            sl_store2(aj + 2 * v, sl_msub2(sl_load2(aj + 2 * v), gv[v], gj));
+        if (n & 1) aj[n - 1] -= g[n - 1] * g[j];
     }
 }
 
@@ -347,15 +398,26 @@ SL_INLINE int sl_lower_all_finite(int n, const double *a, int lda)
  * also proves every entry finite. */
 SL_INLINE int sl_lower_is_pd(int n, const double *restrict a, int lda, double *restrict w)
 {
+    const int n2 = n / 2;
     SL_UNROLL
     for (int j = 0; j < n; ++j) {    /* left-looking: L[j:, j] from the columns before it */
-        double acc[SL_MAX_N];
-        for (int i = j; i < n; ++i) acc[i] = a[i + lda * j];
+        double acc[SL_MAX_N + 1];
+        const int v0 = j / 2;        /* rows in pairs from 2 v0 (row j - 1 as well for an odd j: unused) */
+        sl_v2 av[SL_MAX_N / 2];
+        SL_UNROLL_SCALAR
+        for (int v = v0; v < n2; ++v) av[v] = sl_load2(a + lda * j + 2 * v);
+        double tail = (n & 1) ? a[n - 1 + lda * j] : 0.0;
         for (int k = 0; k < j; ++k) {
             const double ljk = w[j + n * k];
+            const sl_v2 lv = sl_splat2(ljk);
             const double *wk = w + n * k;
-            for (int i = j; i < n; ++i) acc[i] -= wk[i] * ljk;
+            SL_UNROLL_SCALAR
+            for (int v = v0; v < n2; ++v) av[v] = sl_msub2(av[v], sl_load2(wk + 2 * v), lv);
+            if (n & 1) tail -= wk[n - 1] * ljk;
         }
+        SL_UNROLL_SCALAR
+        for (int v = v0; v < n2; ++v) sl_store2(acc + 2 * v, av[v]);
+        if (n & 1) acc[n - 1] = tail;
         const double d2 = acc[j];
         if (!(d2 > 0.0) || !isfinite(d2)) return 0;
         const double d = sqrt(d2), inv_d = 1.0 / d;
