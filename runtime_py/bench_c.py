@@ -89,7 +89,7 @@ def _function_table(nm, binary):
     return addrs, [funcs[a] for a in addrs]
 
 
-def _qemu_guest_instructions(bench, steps, addrs, own_addrs, trig_entries):
+def _qemu_guest_instructions(bench, steps, addrs, own_addrs, trig_entries, args=()):
     """Guest instructions qemu-arm executes for ``steps`` steps, split into the
     project's code (``own_addrs``: entry addresses of its functions) and the
     rest (C library, libgcc); plus the calls of sin/cos/sincos."""
@@ -98,7 +98,7 @@ def _qemu_guest_instructions(bench, steps, addrs, own_addrs, trig_entries):
     with tempfile.TemporaryDirectory() as tmp:
         log = os.path.join(tmp, "qemu.log")
         subprocess.run(["qemu-arm", "-d", "in_asm,exec,nochain", "-D", log,
-                        str(bench), "--steps", str(steps)], check=True,
+                        str(bench), "--steps", str(steps), *args], check=True,
                        stdout=subprocess.DEVNULL)
         sizes, start, count = {}, None, 0
         own = other = trig = 0
@@ -123,10 +123,11 @@ def _qemu_guest_instructions(bench, steps, addrs, own_addrs, trig_entries):
     return own, other, trig
 
 
-def arm_instructions(build_dir):
-    """ARM instructions per step of the static ARM ``stewart_bench``: the
-    difference of a 300- and a 100-step run, as (controller code, C library,
-    sin/cos/sincos calls) per step; None without qemu-arm."""
+def arm_instructions(build_dir, args=()):
+    """ARM instructions per step of the static ARM ``stewart_bench`` (``args``:
+    more of its options): the difference of a 300- and a 100-step run, as
+    (controller code, C library, sin/cos/sincos calls) per step; None without
+    qemu-arm."""
     if shutil.which("qemu-arm") is None:
         return None
     nm = shutil.which("arm-linux-gnueabi-nm") or "nm"
@@ -136,8 +137,8 @@ def arm_instructions(build_dir):
     own_names |= {"main", "now_s", "noise", "cmp", "reference_at"}     # the benchmark's own
     own_addrs = {a for a, n in zip(addrs, names) if n & own_names}
     trig_entries = {a for a, n in zip(addrs, names) if n & {"sin", "cos", "sincos"}}
-    a = _qemu_guest_instructions(bench, 100, addrs, own_addrs, trig_entries)
-    b = _qemu_guest_instructions(bench, 300, addrs, own_addrs, trig_entries)
+    a = _qemu_guest_instructions(bench, 100, addrs, own_addrs, trig_entries, args)
+    b = _qemu_guest_instructions(bench, 300, addrs, own_addrs, trig_entries, args)
     return tuple((y - x) / 200 for x, y in zip(a, b))
 
 
@@ -198,7 +199,8 @@ def run_benchmark(params, compiled, model) -> int:
               f"same kernels; stewart_bench --no-disturbance): {x86_12:,.0f} instructions "
               f"per step (target {TARGET_X86:,}: {_verdict(x86_12, TARGET_X86)})")
     try:
-        arm = arm_instructions(build("myrio"))
+        myrio = build("myrio")
+        arm = arm_instructions(myrio)
     except Exception as exc:                   # no cross compiler: say so, keep the rest
         arm, why = None, str(exc).splitlines()[0]
     else:
@@ -215,6 +217,10 @@ def run_benchmark(params, compiled, model) -> int:
               f"{own / A9_CLOCK_HZ * 1e6:.0f}-{2 * own / A9_CLOCK_HZ * 1e6:.0f} us, all of it "
               f"(soft-float libm included) at most {2 * total / A9_CLOCK_HZ * 1e6:.0f} us per "
               f"step ({100 * 2 * total / A9_CLOCK_HZ / 1e-3:.0f}% of a 1 kHz period)")
+        own_12 = arm_instructions(myrio, ("--no-disturbance",))[0]
+        print(f"  qemu-arm, the same step with the disturbance estimate off (12 states): "
+              f"{own_12:,.0f} in the controller and generated code (target {TARGET_ARM_OWN:,}: "
+              f"{_verdict(own_12, TARGET_ARM_OWN)})")
     else:
         print(f"  ARM instruction count unavailable: {why}")
     py_step, c_ctypes = python_step_times(params, compiled, model)

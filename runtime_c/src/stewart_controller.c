@@ -7,11 +7,13 @@
  *
  * Where the time goes, and the structure each part uses (README "Speed"):
  * the prediction P- = Phi P Phi^T + Q works on Phi = [[F, G], [0, I]] (d is a
- * random walk; the generator checks it) and writes the lower triangle only;
- * the mean's A and B are multiples of the identity in 6 x 6 blocks; the update
- * takes one channel at a time on the Jacobian's structural non-zeros (50 of
- * 144) and downdates the lower triangle, P - g g^T; the Cholesky factorization
- * of the health check doubles as the finiteness check of P; one generated call
+ * random walk; the generator checks it) and on the Cholesky factor of P that
+ * the last health check left, and writes the lower triangle only; the mean's
+ * A and B are multiples of the identity in 6 x 6 blocks; the update takes one
+ * channel at a time on the Jacobian's structural non-zeros (50 of 144) and
+ * downdates the lower triangle, P - g g^T; the Cholesky factorization of the
+ * health check doubles as the finiteness check of P; the kernels work on
+ * pairs of doubles (stewart_linalg.h: sl_v2); one generated call
  * gives y and its Jacobian (each angle's sin and cos once), one the
  * linearization's tau = M u + h by inverse dynamics, J and the leg lengths
  * that the health check needs. */
@@ -94,7 +96,7 @@ enum {
     W_PN = 0,                  /* the step's covariance, 18 x 18 (sl_sym_downdate's layout) */
     W_CHOL = W_PN + NEE,       /* Cholesky factor of the covariance (health check; n x n, n estimated) */
     W_PHI = W_CHOL + NEE,      /* [F G], the top 12 rows of Phi at the estimate's height */
-    W_WP = W_PHI + NX * NE,    /* [F G] P (12 x 18) */
+    W_WP = W_PHI + NX * NE,    /* T = [F G] L (12 x 18), L the factor of P */
     W_Q = W_WP + NX * NE,      /* Q_xx (12 x 12) at the estimate's height: lower triangle */
     W_QD = W_Q + NX * NX,      /* Q_dd (6 x 6): lower triangle */
     W_VEC = W_QD + NQ * NQ,
