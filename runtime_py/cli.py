@@ -339,13 +339,20 @@ def cmd_study(args) -> int:
     from . import scenarios, study
     from .sim import CompiledBackend, SimOptions
 
+    if args.seed < 0:
+        raise UsageError(f"--seed must be >= 0, not {args.seed}")
+    if args.duration is not None and not args.duration > 0:
+        raise UsageError(f"--duration must be > 0 s, not {args.duration:g}")
+    if args.which == "lab":
+        return _study_lab(args)
     params = _params(args.params)
     backend = CompiledBackend(_compiled(params, args.generated))
-    ref = scenarios.load(args.scenario, params.sample_time, params=params)
+    ref = scenarios.load(args.scenario or "step", params.sample_time, params=params)
     try:
         ref = study.truncate(ref, args.duration, params.sample_time)
     except ValueError as exc:
         raise UsageError(str(exc)) from None
+    args.controller = args.controller or "python"
     opts = SimOptions(seed=args.seed, controller=args.controller)
     if args.which == "faults":
         rows, columns = study.study_faults(ref, params, backend, opts), study.FAULT_COLUMNS
@@ -356,6 +363,26 @@ def cmd_study(args) -> int:
     print(f"study {args.which}: {ref.name}, {ref.t[-1] - ref.t[0]:g} s, {args.controller} "
           f"controller, seed {args.seed}; r_t = {study.R_T}")
     print(study.table(rows, columns, args.markdown))
+    return 0
+
+
+def _study_lab(args) -> int:
+    """``study lab``: :mod:`runtime_py.studies.lab`'s cases, one row each."""
+    from . import study
+    from .studies import lab
+    from .sim import CompiledBackend
+
+    for option in ("scenario", "controller"):
+        if getattr(args, option) is not None:
+            raise UsageError(f"study lab: --{option} does not apply (each case names its "
+                             "scenario; the cases run the C controller)")
+    params = _params(args.params)
+    backend = CompiledBackend(_compiled(params, args.generated))
+    rows = lab.study_lab(params, backend, seed=args.seed, duration=args.duration)
+    span = "" if args.duration is None else f", the first {args.duration:g} s of each scenario"
+    print(f"study lab: C controller, seed {args.seed}{span}; r_t = {study.R_T}")
+    print(study.table(rows, lab.LAB_COLUMNS, args.markdown))
+    print(lab.summary(rows))
     return 0
 
 
@@ -560,11 +587,14 @@ def _add_fault_options(s, plant: bool = True) -> None:
 
 
 def _add_study_parser(sub):
-    st = sub.add_parser("study", help="robustness tables: each fault of a list, or plants of "
-                                      "perturbed parameters")
-    st.add_argument("which", choices=("faults", "mismatch", "drive"))
-    st.add_argument("--scenario", choices=("step", "dancing"), default="step")
-    st.add_argument("--controller", choices=("python", "c"), default="python")
+    st = sub.add_parser("study", help="robustness tables: each fault of a list, plants of "
+                                      "perturbed parameters, or a real lab's first-day faults "
+                                      "against the figures set for them (lab)")
+    st.add_argument("which", choices=("faults", "mismatch", "drive", "lab"))
+    st.add_argument("--scenario", choices=("step", "dancing"), default=None,
+                    help="default step (not with lab: its cases name their scenarios)")
+    st.add_argument("--controller", choices=("python", "c"), default=None,
+                    help="default python (not with lab: it runs the C controller)")
     st.add_argument("--markdown", action="store_true", help="print a Markdown table")
     st.add_argument("--duration", type=float, default=None, metavar="S",
                     help="only the first S seconds of the scenario")

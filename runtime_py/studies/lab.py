@@ -1,0 +1,201 @@
+"""``runtime_py study lab``: the faults every real platform has on its first day.
+
+A gyro with a bias, measurements that arrive late, an encoder that sticks, a leg
+weaker or stronger than its datasheet, a leg-length calibration offset, a
+platform that is not the controller's model: one seeded closed-loop run per
+case of :data:`CASES`, each against the figure the project sets for it
+(issue 20's "Numbers to reach"), on the generated plant, on a plant with other
+physical parameters (the parametric plant, run in the C loop) or on MuJoCo.
+
+A case's verdict:
+
+- ``e_t <= B``: the run completes without a leg leaving its limits and its
+  final tracking error e_t (``output.errors``) is at most B;
+- ``declared``: either that with B = 0.02, or the controller's status is not
+  0 on every sample from 0.5 s after the fault's start until the run's end or
+  stop (the supervisor can then fault the board before a leg leaves its limits);
+- ``-``: a row the table shows for reference, with no figure to reach.
+
+Fault specs are ``runtime_py.faults``' (``{rest}``: to the run's end); a run
+shortened by ``--duration`` moves late starts into the run as ``study faults``
+does (``study.fit_spec``).
+"""
+from __future__ import annotations
+
+import json
+import tempfile
+import warnings
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from ..faults import schedule
+from ..output import errors
+from ..study import Run, _joint_errors, _stable, _statuses, dump_toml, fit_spec, run, truncate
+
+#: how long after a fault's start a run may still show status 0 (s)
+DECLARE_WITHIN_S = 0.5
+#: e_t bound of a "declared" case that keeps running instead
+DECLARED_RUNNING_E_T = 0.02
+
+
+@dataclass(frozen=True)
+class Case:
+    """One row: ``faults`` the specs (templates of ``study.fit_spec``),
+    ``plant`` "model" (the controller's own), "mismatch" (:func:`combined_mismatch`)
+    or "mujoco", ``actuators`` "ideal" or "p16", ``target`` "e_t<=B",
+    "declared" or "-"."""
+
+    label: str
+    scenario: str
+    faults: tuple[str, ...]
+    target: str
+    plant: str = "model"
+    actuators: str = "ideal"
+
+
+def _bias(channels: str, value: float) -> tuple[str, ...]:
+    return tuple(f"imu-bias,channel={c},value={value},d={{rest}}" for c in channels.split())
+
+
+#: the study's cases, in the order of issue 20's table
+CASES = (
+    Case("no fault", "step", (), "e_t<=0.01"),
+    Case("no fault", "dancing", (), "e_t<=0.01"),
+    Case("gyro bias 0.05 rad/s on wz, whole run", "step", _bias("wz", 0.05), "e_t<=0.01"),
+    Case("gyro bias 0.05 rad/s on wz, whole run", "dancing", _bias("wz", 0.05), "e_t<=0.01"),
+    Case("gyro bias 0.05 rad/s on wx, wy, wz", "step", _bias("wx wy wz", 0.05), "e_t<=0.01"),
+    Case("gyro bias 0.01 rad/s on wx, wy, wz", "step", _bias("wx wy wz", 0.01), "e_t<=0.01"),
+    Case("gyro bias 0.05 rad/s on wz, whole run", "step", _bias("wz", 0.05), "e_t<=0.01",
+         plant="mujoco"),
+    Case("measurements 5 samples late", "step", ("delay,value=5",), "e_t<=0.02"),
+    Case("measurements 5 samples late", "dancing", ("delay,value=5",), "e_t<=0.02"),
+    Case("encoder 2 stuck for 40 s", "step", ("encoder-stuck,leg=2,t=10,d=40",), "e_t<=0.02"),
+    Case("encoder 2 stuck from 5 s", "dancing", ("encoder-stuck,leg=2,t=5,d={rest}",),
+         "e_t<=0.02"),
+    Case("encoder 2 stuck for 40 s", "step", ("encoder-stuck,leg=2,t=10,d=40",), "e_t<=0.02",
+         actuators="p16"),
+    Case("encoders 2 and 5 stuck from 12 s", "step",
+         ("encoder-stuck,leg=2,t=12,d={rest}", "encoder-stuck,leg=5,t=12,d={rest}"),
+         "declared"),
+    Case("gyro stuck from 10 s", "step", ("gyro-stuck,t=10,d={rest}",), "e_t<=0.02"),
+    Case("leg 4 at 0.9x its force", "step", ("force-loss,leg=4,value=0.9",), "e_t<=0.02"),
+    Case("leg 4 at 1.2x its force", "step", ("force-loss,leg=4,value=1.2",), "e_t<=0.02"),
+    Case("leg 4 at 0.7x its force", "step", ("force-loss,leg=4,value=0.7",), "e_t<=0.02"),
+    Case("leg 4 at 1.3x its force", "step", ("force-loss,leg=4,value=1.3",), "e_t<=0.02"),
+    Case("leg 1 at 0.7x its force", "dancing", ("force-loss,leg=1,value=0.7",), "e_t<=0.02"),
+    Case("leg 4 at 1.3x its force", "dancing", ("force-loss,leg=4,value=1.3",), "e_t<=0.02"),
+    Case("leg 4 at 0.9x its force", "step", ("force-loss,leg=4,value=0.9",), "e_t<=0.02",
+         plant="mujoco"),
+    Case("leg 4 at 0.3x its force from 5 s", "step", ("force-loss,leg=4,value=0.3,t=5",),
+         "declared"),
+    Case("leg 1 reads 3 mm long (calibration offset)", "step",
+         ("imu-bias,channel=s1,value=0.003,d={rest}",), "-"),
+    Case("mass +30 %, COM 1 cm, inertia x1.5, leg masses +20 %, joints 1 mm", "dancing", (),
+         "e_t<=0.02", plant="mismatch"),
+)
+
+
+def combined_mismatch(params) -> dict:
+    """The parameter document of the combined mismatch: platform mass x1.3, its
+    COM 1 cm off in x, its inertia x1.5, the legs' masses and transverse
+    inertias x1.2 (the same legs, heavier), every joint 1 mm off in a fixed
+    pseudo-random direction."""
+    doc = _joint_errors(params.raw, params, size=0.001)
+    doc = json.loads(json.dumps(doc))
+    plat, legs = doc["platform"], doc["legs"]
+    plat["mass"] = plat["mass"] * 1.3
+    plat["com_offset"] = [0.01, 0.0, 0.0]
+    plat["inertia"] = [[1.5 * v for v in row] for row in plat["inertia"]]
+    for key in ("bottom_mass", "top_mass", "bottom_inertia_transverse", "top_inertia_transverse"):
+        legs[key] = legs[key] * 1.2
+    return doc
+
+
+def verdict(case: Case, r: Run, fault_start_k: int, dt: float) -> str:
+    """"meets", "misses" or "-" (see the module docstring)."""
+    if case.target == "-":
+        return "-"
+    res = r.result
+    if res is None or res.t.size == 0:
+        return "misses"
+    e_final = float(errors(res)[0][-1])
+    if case.target == "declared":
+        if r.stopped is None and e_final <= DECLARED_RUNNING_E_T:
+            return "meets"
+        k = fault_start_k + int(round(DECLARE_WITHIN_S / dt))
+        status = res.status
+        if status is None or k >= status.size:
+            return "misses"
+        return "meets" if bool(np.all(status[k:] != 0)) else "misses"
+    bound = float(case.target.split("<=")[1])
+    return "meets" if r.stopped is None and e_final <= bound else "misses"
+
+
+def _plant(case: Case, params, backend, ref, mismatch_params):
+    from ..sim import ParametricPlant
+
+    if case.plant == "mujoco":
+        from ..plant_mujoco import MujocoPlant
+        return MujocoPlant(params, ref.xi0)
+    if case.plant == "mismatch":
+        return ParametricPlant.from_params(backend.model, mismatch_params, ref.xi0, params,
+                                           "combined mismatch", driven=case.actuators == "p16")
+    return None
+
+
+def study_lab(params, backend, seed: int = 0, duration: float | None = None,
+              cases=CASES) -> list[dict]:
+    """One row per case: its figures and verdict. ``backend`` a
+    ``sim.CompiledBackend`` of ``params``; runs in the C loop, MuJoCo cases in
+    the Python loop with the C controller."""
+    from modelgen.params import load_params
+
+    from .. import scenarios
+    from ..sim import SimOptions
+
+    dt = params.sample_time
+    rows = []
+    with tempfile.TemporaryDirectory(prefix="stewart-lab-") as tmp:
+        path = Path(tmp, "mismatch.toml")
+        path.write_text(dump_toml(combined_mismatch(params)))
+        with warnings.catch_warnings():        # the controller's inertia, warned already
+            warnings.simplefilter("ignore")
+            mismatch_params = load_params(path)
+        for case in cases:
+            ref = truncate(scenarios.load(case.scenario, dt, params=params), duration, dt)
+            span = float(ref.t[-1] - ref.t[0])
+            specs = [fit_spec(s, span) for s in case.faults]
+            faults = schedule(specs, ref.t.size, dt) if specs else None
+            loop = "python" if case.plant == "mujoco" else "c"
+            opts = SimOptions(seed=seed, controller="c", loop=loop, actuators=case.actuators)
+            plant = _plant(case, params, backend, ref, mismatch_params)
+            r = run(ref, params, backend, opts, plant=plant, faults=faults)
+            k0 = min(faults.windows[i][0] for i in range(len(specs))) if faults else 0
+            row = {"case": case.label, "scenario": case.scenario,
+                   "plant": {"model": "model", "mismatch": "mismatch",
+                             "mujoco": "MuJoCo"}[case.plant]
+                   + (", P16" if case.actuators == "p16" else ""),
+                   "stable": _stable(r), "target": case.target.replace("<=", " <= "),
+                   "verdict": verdict(case, r, k0, dt)}
+            if r.result is not None and r.result.t.size:
+                e_t = errors(r.result)[0]
+                row.update({"final_e_t": float(e_t[-1]), "peak_e_t": float(e_t[k0:].max()),
+                            "status": _statuses(r.result)
+                            if r.result.status is not None else ""})
+            rows.append(row)
+    return rows
+
+
+LAB_COLUMNS = (("case", "case"), ("scenario", "scenario"), ("plant", "plant"),
+               ("stable", "stable"), ("final_e_t", "final e_t"),
+               ("peak_e_t", "peak e_t after the fault"), ("status", "status:count"),
+               ("target", "target"), ("verdict", "verdict"))
+
+
+def summary(rows: list[dict]) -> str:
+    """One line: how many cases meet their figure."""
+    judged = [r for r in rows if r["verdict"] != "-"]
+    met = sum(r["verdict"] == "meets" for r in judged)
+    return f"{met} of {len(judged)} cases meet their figure"

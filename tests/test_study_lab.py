@@ -1,0 +1,124 @@
+"""``runtime_py study lab``: the first-day faults of a real platform, each against
+its figure. The verdict rule and the combined mismatch are checked against
+independent constructions; the command against its own output's shape."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from runtime_py.cli import main as runtime_main
+from runtime_py.studies import lab
+from runtime_py.study import Run
+
+from test_cli_errors import assert_one_error
+
+
+class _Result:
+    """The parts of a SimResult the verdict reads: t, xi, xi_hat, q_des, qd_des, status."""
+
+    def __init__(self, n, status, final_error=0.0):
+        self.t = np.arange(n) * 0.01
+        self.xi = np.zeros((n, 12))
+        self.xi_hat = np.zeros((n, 12))
+        self.xi[-1, 0] = final_error
+        self.q_des = np.zeros((n, 6))
+        self.qd_des = np.zeros((n, 6))
+        self.status = np.asarray(status)
+
+
+def _case(target):
+    return lab.Case("x", "step", (), target)
+
+
+def test_an_e_t_target_needs_a_completed_run_under_its_bound():
+    ok = Run(_Result(100, np.zeros(100), final_error=0.009), None)
+    high = Run(_Result(100, np.zeros(100), final_error=0.011), None)
+    stopped = Run(_Result(100, np.zeros(100), final_error=0.001), "leg 1 left its limits")
+    assert lab.verdict(_case("e_t<=0.01"), ok, 0, 0.01) == "meets"
+    assert lab.verdict(_case("e_t<=0.01"), high, 0, 0.01) == "misses"
+    assert lab.verdict(_case("e_t<=0.01"), stopped, 0, 0.01) == "misses"
+    assert lab.verdict(_case("-"), stopped, 0, 0.01) == "-"
+
+
+def test_declared_means_no_status_0_from_half_a_second_after_the_fault():
+    n, k0 = 300, 100                    # fault at sample 100, 0.01 s samples
+    late = int(round(lab.DECLARE_WITHIN_S / 0.01))
+    status = np.zeros(n, dtype=int)
+    status[k0 + late:] = 10             # declared exactly 0.5 s after the fault
+    stopped = "leg 2 left its limits"
+    assert lab.verdict(_case("declared"), Run(_Result(n, status, 1.0), stopped), k0, 0.01) \
+        == "meets"
+    status[k0 + late] = 0               # one sample of status 0 inside the window
+    assert lab.verdict(_case("declared"), Run(_Result(n, status, 1.0), stopped), k0, 0.01) \
+        == "misses"
+    status[:] = 0
+    status[k0 + late: n - 1] = 13       # status 0 again at the stop: not declared
+    assert lab.verdict(_case("declared"), Run(_Result(n, status, 1.0), stopped), k0, 0.01) \
+        == "misses"
+    # a run that keeps running within the bound needs no declaration
+    assert lab.verdict(_case("declared"), Run(_Result(n, np.zeros(n), 0.015), None), k0,
+                       0.01) == "meets"
+    assert lab.verdict(_case("declared"), Run(_Result(n, np.zeros(n), 0.025), None), k0,
+                       0.01) == "misses"
+
+
+def test_the_combined_mismatch_is_the_one_named(params):
+    doc = lab.combined_mismatch(params)
+    raw = params.raw
+    assert doc["platform"]["mass"] == pytest.approx(1.3 * raw["platform"]["mass"])
+    assert doc["platform"]["com_offset"] == [0.01, 0.0, 0.0]
+    assert np.allclose(doc["platform"]["inertia"], 1.5 * np.asarray(raw["platform"]["inertia"]))
+    for key in ("bottom_mass", "top_mass", "bottom_inertia_transverse", "top_inertia_transverse"):
+        assert doc["legs"][key] == pytest.approx(1.2 * raw["legs"][key])
+    for key, joints in (("base_joints", params.base_joints),
+                        ("platform_joints", params.platform_joints)):
+        moved = np.linalg.norm(np.asarray(doc["geometry"][key]) - joints, axis=1)
+        assert np.allclose(moved, 0.001, rtol=1e-12), key
+    assert raw["platform"]["com_offset"] != [0.01, 0.0, 0.0]   # the controller's is untouched
+
+
+def test_lab_refuses_options_that_do_not_apply(capsys):
+    assert_one_error(capsys, runtime_main(["study", "lab", "--scenario", "step"]), 2,
+                     "--scenario does not apply")
+    assert_one_error(capsys, runtime_main(["study", "lab", "--controller", "c"]), 2,
+                     "--controller does not apply")
+    assert_one_error(capsys, runtime_main(["study", "lab", "--seed", "-1"]), 2, "--seed")
+    assert_one_error(capsys, runtime_main(["study", "lab", "--duration", "0"]), 2, "--duration")
+
+
+@pytest.mark.slow
+def test_lab_prints_every_case_with_a_verdict(capsys):
+    """Two seconds of each case: every row, a verdict each, and the summary count."""
+    assert runtime_main(["study", "lab", "--markdown", "--duration", "2"]) == 0
+    out = capsys.readouterr().out.splitlines()
+    rows = [line for line in out if line.startswith("| ") and not line.startswith("| case")]
+    assert len(rows) == len(lab.CASES)
+    verdicts = [line.rstrip(" |").rsplit("| ", 1)[1] for line in rows]
+    assert set(verdicts) <= {"meets", "misses", "-"}
+    judged = [v for v in verdicts if v != "-"]
+    assert out[-1] == f"{judged.count('meets')} of {len(judged)} cases meet their figure"
+
+
+def test_each_case_runs_on_the_plant_it_names(params, compiled, tmp_path):
+    from types import SimpleNamespace
+
+    from modelgen import plant as mp
+    from modelgen.params import load_params
+    from runtime_py import scenarios
+    from runtime_py.plant_mujoco import MujocoPlant
+    from runtime_py.study import dump_toml
+
+    assert {c.plant for c in lab.CASES} == {"model", "mismatch", "mujoco"}
+    ref = scenarios.load("step", params.sample_time, params=params)
+    path = tmp_path / "mismatch.toml"
+    path.write_text(dump_toml(lab.combined_mismatch(params)))
+    other = load_params(path)
+    backend = SimpleNamespace(model=compiled)
+    assert isinstance(lab._plant(lab.Case("x", "step", (), "-", plant="mujoco"), params,
+                                 backend, ref, other), MujocoPlant)
+    assert lab._plant(lab.Case("x", "step", (), "-"), params, backend, ref, other) is None
+    plant = lab._plant(lab.Case("x", "step", (), "-", plant="mismatch"), params, backend, ref,
+                       other)
+    mass = mp.index("platform.mass")
+    assert plant.theta[mass] == pytest.approx(1.3 * params.platform_mass)
+    assert plant.params_sha256 == other.sha256
