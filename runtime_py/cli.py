@@ -379,6 +379,7 @@ def _study_lab(args) -> int:
     params = _params(args.params)
     backend = CompiledBackend(_compiled(params, args.generated))
     rows = lab.study_lab(params, backend, seed=args.seed, duration=args.duration)
+    rows += lab.study_sweeps(params, backend, seed=args.seed, duration=args.duration)
     span = "" if args.duration is None else f", the first {args.duration:g} s of each scenario"
     print(f"study lab: C controller, seed {args.seed}{span}; r_t = {study.R_T}")
     print(study.table(rows, lab.LAB_COLUMNS, args.markdown))

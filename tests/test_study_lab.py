@@ -62,6 +62,21 @@ def test_declared_means_no_status_0_from_half_a_second_after_the_fault():
                        0.01) == "misses"
 
 
+def test_a_sweep_row_names_the_first_stop_or_the_worst_run():
+    def r(final, stopped=None):
+        return Run(_Result(10, np.zeros(10), final), stopped)
+    runs = [(1, 0.7, r(0.004)), (2, 1.3, r(0.019)), (3, 0.9, r(0.002))]
+    row = lab.sweep_row("step", "ideal", runs)
+    assert (row["verdict"], row["final_e_t"], row["peak_e_t"]) == \
+        ("meets", 0.019, "largest: leg 2 at 1.3x")
+    runs[2] = (3, 0.9, r(0.021))
+    assert lab.sweep_row("step", "ideal", runs)["verdict"] == "misses"
+    runs[0] = (1, 0.7, r(0.001, "leg 1 is 0.47 m long"))
+    row = lab.sweep_row("dancing", "p16", runs)
+    assert row["verdict"] == "misses" and row["stable"].startswith("2 of 3; leg 1 at 0.7x stops")
+    assert row["plant"] == "model, P16"
+
+
 def test_the_combined_mismatch_is_the_one_named(params):
     doc = lab.combined_mismatch(params)
     raw = params.raw
@@ -92,7 +107,7 @@ def test_lab_prints_every_case_with_a_verdict(capsys):
     assert runtime_main(["study", "lab", "--markdown", "--duration", "2"]) == 0
     out = capsys.readouterr().out.splitlines()
     rows = [line for line in out if line.startswith("| ") and not line.startswith("| case")]
-    assert len(rows) == len(lab.CASES)
+    assert len(rows) == len(lab.CASES) + len(lab.SWEEPS)
     verdicts = [line.rstrip(" |").rsplit("| ", 1)[1] for line in rows]
     assert set(verdicts) <= {"meets", "misses", "-"}
     judged = [v for v in verdicts if v != "-"]

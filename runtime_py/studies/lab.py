@@ -16,6 +16,10 @@ A case's verdict:
   stop (the supervisor can then fault the board before a leg leaves its limits);
 - ``-``: a row the table shows for reference, with no figure to reach.
 
+After the cases, :data:`SWEEPS`: every leg at every gain of :data:`SWEEP_GAINS`
+(``force-loss`` from the start) on each scenario with ideal and P16 legs, one
+row each with the first run that stopped or the largest final e_t.
+
 Fault specs are ``runtime_py.faults``' (``{rest}``: to the run's end); a run
 shortened by ``--duration`` moves late starts into the run as ``study faults``
 does (``study.fit_spec``).
@@ -95,6 +99,12 @@ CASES = (
     Case("mass +30 %, COM 1 cm, inertia x1.5, leg masses +20 %, joints 1 mm", "dancing", (),
          "e_t<=0.02", plant="mismatch"),
 )
+
+
+#: the leg-force sweep: every leg at each of these gains, on each (scenario, actuators)
+SWEEP_GAINS = (0.7, 0.8, 0.9, 1.1, 1.2, 1.3)
+SWEEPS = (("step", "ideal"), ("dancing", "ideal"), ("step", "p16"), ("dancing", "p16"))
+SWEEP_BOUND = 0.02
 
 
 def combined_mismatch(params) -> dict:
@@ -185,6 +195,49 @@ def study_lab(params, backend, seed: int = 0, duration: float | None = None,
                             "status": _statuses(r.result)
                             if r.result.status is not None else ""})
             rows.append(row)
+    return rows
+
+
+def sweep_row(scenario: str, actuators: str, runs: list[tuple[int, float, Run]]) -> dict:
+    """One row for the runs (leg 1-6, gain, run) of a leg-force sweep: the
+    first run that stopped, else the largest final e_t and whose it is."""
+    n = len(runs)
+    row = {"case": f"any one leg at {SWEEP_GAINS[0]:g}..{SWEEP_GAINS[-1]:g}x its force "
+                   f"({n} runs)",
+           "scenario": scenario, "plant": "model" + (", P16" if actuators == "p16" else ""),
+           "target": f"e_t <= {SWEEP_BOUND:g}"}
+    stopped = [(leg, g, r) for leg, g, r in runs if r.stopped is not None]
+    if stopped:
+        leg, g, r = stopped[0]
+        row.update({"stable": f"{n - len(stopped)} of {n}; leg {leg} at {g:g}x "
+                              f"{_stable(r)[4:-1]}", "verdict": "misses"})
+        return row
+    finals = [(float(errors(r.result)[0][-1]), leg, g) for leg, g, r in runs]
+    worst, leg, g = max(finals)
+    row.update({"stable": f"{n} of {n}", "final_e_t": worst,
+                "peak_e_t": f"largest: leg {leg} at {g:g}x",
+                "verdict": "meets" if worst <= SWEEP_BOUND else "misses"})
+    return row
+
+
+def study_sweeps(params, backend, seed: int = 0, duration: float | None = None,
+                 sweeps=SWEEPS, gains=SWEEP_GAINS) -> list[dict]:
+    """One :func:`sweep_row` per (scenario, actuators) of ``sweeps``: every leg
+    at every gain of ``gains`` (``force-loss`` from the start), C loop."""
+    from .. import scenarios
+    from ..sim import SimOptions
+
+    dt = params.sample_time
+    rows = []
+    for scenario, actuators in sweeps:
+        ref = truncate(scenarios.load(scenario, dt, params=params), duration, dt)
+        opts = SimOptions(seed=seed, controller="c", loop="c", actuators=actuators)
+        runs = []
+        for leg in range(1, 7):
+            for g in gains:
+                faults = schedule([f"force-loss,leg={leg},value={g:g}"], ref.t.size, dt)
+                runs.append((leg, g, run(ref, params, backend, opts, faults=faults)))
+        rows.append(sweep_row(scenario, actuators, runs))
     return rows
 
 
