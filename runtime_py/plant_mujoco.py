@@ -94,6 +94,8 @@ class MujocoPlant:
     def __init__(self, params: Params, xi0: np.ndarray, substeps: int = mjcf.SUBSTEPS,
                  integrator: str = mjcf.INTEGRATOR):
         self.params = params
+        #: the sha256 of the parameter file it was built from (the metrics' plant_params_sha256)
+        self.params_sha256 = params.sha256
         self.model = m = load_model(params, substeps, integrator)
         self.data = mujoco.MjData(m)
         self.substeps = substeps

@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import dataclasses
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -264,3 +265,31 @@ def test_cli_sim_plant_mujoco(tmp_path, capsys):
     m = json.loads((tmp_path / "m.json").read_text())
     assert m["plant"].startswith("MuJoCo") and m["e_t_final"] <= 0.02
     assert "plant MuJoCo" in capsys.readouterr().out
+
+
+def test_cli_sim_plant_mujoco_records_the_plant_files_sha256(tmp_path):
+    """`--plant mujoco --plant-params FILE`: the metrics and the provenance line
+    carry the sha256 of FILE's bytes (computed here, independently), and the
+    run is another platform's: the legs carry the extra 0.264 kg (their forces
+    sum to at least its weight more, the legs being inclined)."""
+    import hashlib
+    import json
+    from runtime_py.cli import main
+    src = (Path(__file__).resolve().parents[1] / "modelgen" / "default_params.toml").read_text()
+    assert "mass = 0.528" in src
+    heavy = tmp_path / "heavy.toml"
+    heavy.write_text(src.replace("mass = 0.528", "mass = 0.792", 1))
+    runs = {}
+    for name, extra in (("nominal", []), ("heavy", ["--plant-params", str(heavy)])):
+        out = tmp_path / name
+        assert main(["sim", "dancing", "--plant", "mujoco", "--no-plots", "--out", str(out),
+                     "--json", str(out / "m.json")] + extra) == 0
+        runs[name] = (json.loads((out / "m.json").read_text()),
+                      np.loadtxt(out / "timeseries.csv", delimiter=",", skiprows=2))
+    sha = hashlib.sha256(heavy.read_bytes()).hexdigest()
+    m = runs["heavy"][0]
+    assert m["plant_params_sha256"] == sha and m["plant"].startswith("MuJoCo")
+    first = (tmp_path / "heavy" / "timeseries.csv").read_text().splitlines()[0]
+    assert f"plant_params_sha256={sha}" in first
+    extra = [ts[-500:, -6:].sum(axis=1).mean() for ts in (runs["heavy"][1], runs["nominal"][1])]
+    assert extra[0] - extra[1] > 0.264 * 9.81
