@@ -11,7 +11,13 @@ round(t/dt) <= k < round(t/dt) + max(1, round(d/dt)), clipped to the run.
 :class:`FaultSchedule` is the ``faults`` argument of ``sim.simulate``: per
 sample it changes the measurement y (12,) the controller gets
 (``sensors(k, y, y_true)``) and the forces F (6,) the plant gets
-(``actuators(k, F)``), in place. Sensor faults apply in three stages:
+(``actuators(k, F)``), in place. On P16 legs (``--actuators p16``) the plant
+takes duties, not forces, and ``actuators`` gets the duties: ``force-loss``
+then scales the leg's duty, i.e. the voltage value d V_s its motor sees (a
+weak bridge channel or supply; modelgen.drive), so the motor's force from the
+duty is value times at stall and beyond the bridge's dead band; the back-EMF
+is the motor's own, so at speed the loss is larger than 1 - value. The duty
+recorded is the commanded one. Sensor faults apply in three stages:
 ``noise-scale`` first (y = y_true + value (y - y_true), on the noisy and, if
 the encoders are quantized, quantized y: the quantization error is scaled
 too), then the others in the order given (a ``stuck`` reading is frozen at
@@ -57,8 +63,9 @@ KINDS = {
     "set": Kind("the channel set to value (its SI unit)", ("channel", "value")),
     "noise-scale": Kind("the sensor noise times value", ("value",), to_end=True, stage="scale"),
     "delay": Kind("measurements value samples late", ("value",), to_end=True, stage="delay"),
-    "force-loss": Kind("that actuator delivers value times its force", ("leg", "value"),
-                       to_end=True, stage="actuator"),
+    "force-loss": Kind("that actuator delivers value times its force (P16 legs: the motor "
+                       "gets value times the commanded duty, so its force from the duty, at "
+                       "stall, is value times)", ("leg", "value"), to_end=True, stage="actuator"),
 }
 
 
@@ -217,10 +224,11 @@ class FaultSchedule:
         for f, _, _ in self._active("delay", k):
             y[:] = self._history[max(0, k - int(f.value))]
 
-    def actuators(self, k: int, F: np.ndarray) -> None:
-        """Change the leg forces F (6,) N the plant gets at sample k in place."""
+    def actuators(self, k: int, u: np.ndarray) -> None:
+        """Change what the plant gets at sample k in place: the leg forces u (6,)
+        N, or on P16 legs the duties u (6,) (module docstring)."""
         for f, _, _ in self._active("actuator", k):
-            F[f.leg] *= f.value
+            u[f.leg] *= f.value
 
 
 def _apply_sensor(f: Fault, first: bool, y: np.ndarray, held: np.ndarray) -> None:

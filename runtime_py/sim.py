@@ -462,10 +462,11 @@ def simulate(reference: Reference, params: Params, backend=None,
     ``plant`` the truth (default: :class:`GeneratedPlant` of the backend, the
     controller's own model). ``params`` give the sensors' noise. ``faults``,
     if given (e.g. ``faults.FaultSchedule``), has ``sensors(k, y, y_true)``
-    and ``actuators(k, F)``, which change the measurement y (12,) the
-    controller gets (``y_true`` (12,) is its noise-free value) and the forces
-    F (6,) the plant gets at sample k, in place; the result records the
-    commanded F, before ``actuators``. ``probe``, if given, is called as
+    and ``actuators(k, u)``, which change the measurement y (12,) the
+    controller gets (``y_true`` (12,) is its noise-free value) and what the
+    plant gets at sample k (u: the forces F (6,) N, or on P16 legs the duties
+    (6,)), in place; the result records the commanded F (and duties), before
+    ``actuators``. ``probe``, if given, is called as
     ``probe(k, controller)`` after the controller's step at sample k, with the
     runtime's controller object (``PythonController`` or ``CController``), to
     read what the result does not record (its covariance, its innovations).
@@ -557,9 +558,12 @@ def simulate(reference: Reference, params: Params, backend=None,
             rec_y[k] = y
             rec_F[k] = F
             done = k + 1
-            if driven:
+            if driven:      # the actuator faults act on the duty's effect (faults.py)
                 rec_duty[k] = controller.duty()
-                plant.step(rec_duty[k])
+                duty_applied = rec_duty[k].copy()
+                if faults is not None:
+                    faults.actuators(k, duty_applied)
+                plant.step(duty_applied)
             else:
                 plant.step(F_applied)
             if not np.all(np.isfinite(plant.state)):

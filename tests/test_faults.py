@@ -17,7 +17,7 @@ import pytest
 from runtime_py import scenarios
 from runtime_py.cli import main
 from runtime_py.faults import CHANNELS, KINDS, FaultSchedule, parse_fault, schedule
-from runtime_py.sim import (CompiledBackend, GeneratedPlant, SimOptions, _head,
+from runtime_py.sim import (CompiledBackend, DrivenPlant, GeneratedPlant, SimOptions, _head,
                             simulate)
 
 from test_cli_errors import assert_one_error
@@ -275,6 +275,52 @@ def test_force_loss_halves_what_the_plant_gets_in_its_window(controller, head, p
     expected[100:120, 3] *= 0.5
     np.testing.assert_array_equal(got, expected)
     assert result.faults == (spec,)
+
+
+@pytest.mark.parametrize("loop", ["python", "c"])
+@pytest.mark.parametrize("value", [0.5, 1.25])
+def test_force_loss_on_p16_legs_scales_the_duty_the_motor_sees(loop, value, params, backend):
+    """P16 legs take duties: force-loss scales the voltage the leg's motor gets
+    from its duty. To make the same motion the motor needs the same voltage,
+    so over "dancing" the loop (its disturbance estimate) commands that leg
+    1/value times the fault-free duty (RMS, within 10 %), the others about
+    theirs (5 %); on main the fault did nothing (ratio 1, bit-identical)."""
+    ref = _head(scenarios.load("dancing", params.sample_time, params=params), 600)
+    opt = SimOptions(controller="c", loop=loop, actuators="p16")
+    rms = []
+    for specs in ([], [f"force-loss,leg=4,value={value}"]):
+        r = simulate(ref, params, backend, opt,
+                     faults=schedule(specs, ref.t.size, params.sample_time))
+        rms.append(np.sqrt((r.duty[300:] ** 2).mean(axis=0)))
+    ratio = rms[1] / rms[0]
+    assert abs(ratio[3] * value - 1) < 0.1, ratio
+    assert np.abs(np.delete(ratio, 3) - 1).max() < 0.05, ratio
+
+
+class RecordingDrivenPlant(DrivenPlant):
+    """The generated plant on P16 legs, keeping every duty it is given."""
+
+    def __init__(self, *args, **kw):
+        super().__init__(*args, **kw)
+        self.received = []
+
+    def step(self, duty):
+        self.received.append(np.array(duty))
+        super().step(duty)
+
+
+def test_force_loss_on_p16_legs_scales_the_duty_the_plant_gets(head, params, compiled):
+    """In its window the plant gets value times the commanded duty of the leg,
+    elsewhere the commanded duties (recorded as commanded)."""
+    plant = RecordingDrivenPlant(compiled, head.xi0)
+    spec = "force-loss,leg=2,value=0.5,t=1,d=0.2"
+    result = simulate(head, params, CompiledBackend(compiled),
+                      SimOptions(controller="c", actuators="p16"), plant=plant,
+                      faults=schedule([spec], head.t.size, params.sample_time))
+    expected = result.duty.copy()
+    expected[100:120, 1] *= 0.5
+    np.testing.assert_array_equal(np.array(plant.received), expected)
+    assert np.abs(result.duty[100:120, 1]).min() > 0
 
 
 # ---- command line, metrics, provenance, replay ---------------------------------

@@ -127,13 +127,15 @@ static void sensor_faults(const stewart_sim_config *cfg, const stewart_sim_input
     }
 }
 
+/* runtime_py.faults.FaultSchedule.actuators: u (6) at sample k in place, the
+ * forces (ideal legs) or the duties (P16 legs: the gain acts on the duty's effect) */
 static void actuator_faults(const stewart_sim_config *cfg, const stewart_sim_inputs *in,
-                            int32_t k, double forces[6])
+                            int32_t k, double u[6])
 {
     for (int32_t i = 0; i < cfg->n_faults; ++i) {
         const stewart_sim_fault *f = &in->faults[i];
         if (f->kind == STEWART_SIM_FAULT_FORCE_GAIN && k >= f->k0 && k < f->k1)
-            forces[f->leg] *= f->value;
+            u[f->leg] *= f->value;
     }
 }
 
@@ -218,7 +220,8 @@ int32_t stewart_sim_run(const stewart_sim_config *cfg, const stewart_sim_inputs 
     if ((st = controller_setup(&w->ctrl, cfg)) != STEWART_SIM_OK) return st;
     const int driven = cfg->drive != STEWART_DRIVE_STAGE_NONE;
     const double *theta = cfg->parametric ? in->theta : NULL;
-    double xi[12], xi_next[12], y_true[12], y[12], forces[6] = {0}, duty[6] = {0}, applied[6];
+    double xi[12], xi_next[12], y_true[12], y[12], forces[6] = {0}, duty[6] = {0}, applied[6],
+           duty_applied[6];
     memcpy(xi, in->xi0, sizeof xi);
     out->samples = 0;
     out->stop = STEWART_SIM_COMPLETED;
@@ -242,9 +245,12 @@ int32_t stewart_sim_run(const stewart_sim_config *cfg, const stewart_sim_inputs 
                                            in->qdd_des + r6, forces, duty)
             : stewart_controller_step(&w->ctrl, y, in->q_des + r6, in->qd_des + r6,
                                       in->qdd_des + r6, forces);
-        for (int i = 0; i < 6; ++i)
+        for (int i = 0; i < 6; ++i) {
             applied[i] = in->force_noise ? forces[i] + in->force_noise[r6 + i] : forces[i];
-        actuator_faults(cfg, in, k, applied);
+            duty_applied[i] = duty[i];
+        }
+        if (driven) actuator_faults(cfg, in, k, duty_applied);
+        else actuator_faults(cfg, in, k, applied);
         out->status[k] = status;
         memcpy(out->xi + r12, xi, sizeof xi);
         if (stewart_controller_estimate(&w->ctrl, out->xi_hat + r12) != STEWART_OK)
@@ -253,7 +259,7 @@ int32_t stewart_sim_run(const stewart_sim_config *cfg, const stewart_sim_inputs 
         memcpy(out->forces + r6, forces, sizeof forces);
         if (driven) memcpy(out->duty + r6, duty, sizeof duty);
         out->samples = k + 1;
-        if (advance(w, driven, xi, driven ? duty : applied, theta, xi_next))
+        if (advance(w, driven, xi, driven ? duty_applied : applied, theta, xi_next))
             return STEWART_SIM_ERR_PLANT;
         memcpy(xi, xi_next, sizeof xi);
         for (int i = 0; i < 12; ++i)

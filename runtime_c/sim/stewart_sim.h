@@ -11,8 +11,9 @@
  *   the sensor faults: scale, then the others in order, then delay
  *   forces (and duties) = stewart_controller_step(_duty)(y, reference[k])
  *   applied = forces + force_noise[k], then the actuator faults
- *   record xi, xi_hat, y, forces, duties, status
- *   xi = plant_step(xi, applied)        (P16 legs: plant_step_driven(xi, duties))
+ *                                       (P16 legs: the faults act on the duties)
+ *   record xi, xi_hat, y, forces, duties (commanded), status
+ *   xi = plant_step(xi, applied)        (P16 legs: plant_step_driven(xi, faulted duties))
  *   stop if xi is not finite
  * The plant is the generated one (plant_step, plant_step_driven, measurement)
  * or, with `parametric`, the platform whose physical parameters are theta
@@ -62,7 +63,8 @@ typedef enum stewart_sim_fault_kind {
     STEWART_SIM_FAULT_SET = 4,       /* its channels read value */
     STEWART_SIM_FAULT_ADD = 5,       /* value added to its channels (spike, bias) */
     STEWART_SIM_FAULT_DELAY = 6,     /* y of value samples earlier (last) */
-    STEWART_SIM_FAULT_FORCE_GAIN = 7 /* the plant gets value times the force of leg */
+    STEWART_SIM_FAULT_FORCE_GAIN = 7 /* the plant gets value times the force of leg
+                                        (P16 legs: value times its duty) */
 } stewart_sim_fault_kind;
 
 typedef struct stewart_sim_fault {
