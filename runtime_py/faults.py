@@ -5,7 +5,9 @@ A fault is written as a name and ``key=value`` pairs, comma-separated, e.g.
 start (s, default 0), ``d`` the duration (s; default one sample, or the rest of
 the run for ``noise-scale``, ``force-loss`` and ``delay``), ``leg`` (1-6),
 ``channel`` (a measurement: ``s1``..``s6``, ``phi``, ``theta``, ``psi``,
-``wx``, ``wy``, ``wz``) and ``value``. The window is the samples k with
+``wx``, ``wy``, ``wz``), ``group`` (``delay`` only: ``legs`` the six leg
+lengths, ``imu`` the Euler angles and body rates; default every channel) and
+``value``. The window is the samples k with
 round(t/dt) <= k < round(t/dt) + max(1, round(d/dt)), clipped to the run.
 
 :class:`FaultSchedule` is the ``faults`` argument of ``sim.simulate``: per
@@ -32,7 +34,9 @@ from dataclasses import dataclass
 import numpy as np
 
 CHANNELS = ("s1", "s2", "s3", "s4", "s5", "s6", "phi", "theta", "psi", "wx", "wy", "wz")
-KEYS = ("t", "d", "leg", "channel", "value")
+KEYS = ("t", "d", "leg", "channel", "group", "value")
+#: the sensor groups of ``delay``'s ``group`` key: their y indices
+GROUPS = {"legs": tuple(range(6)), "imu": tuple(range(6, 12))}
 EULER = (6, 7, 8)
 GYRO = (9, 10, 11)
 
@@ -62,7 +66,8 @@ KINDS = {
                      ("channel", "value")),
     "set": Kind("the channel set to value (its SI unit)", ("channel", "value")),
     "noise-scale": Kind("the sensor noise times value", ("value",), to_end=True, stage="scale"),
-    "delay": Kind("measurements value samples late", ("value",), to_end=True, stage="delay"),
+    "delay": Kind("measurements value samples late (group=legs or imu: only that group's; "
+                  "default all)", ("value",), ("group",), to_end=True, stage="delay"),
     "force-loss": Kind("that actuator delivers value times its force (P16 legs: the motor "
                        "gets value times the commanded duty, so its force from the duty, at "
                        "stall, is value times)", ("leg", "value"), to_end=True, stage="actuator"),
@@ -140,6 +145,11 @@ def _channels(name: str, leg: int | None, fields: dict, spec: str) -> tuple[int,
             raise ValueError(f"fault {spec!r}: unknown channel {fields['channel']!r} "
                              f"(channels: {', '.join(CHANNELS)})")
         return (CHANNELS.index(fields["channel"]),)
+    if name == "delay":
+        if "group" in fields and fields["group"] not in GROUPS:
+            raise ValueError(f"fault {spec!r}: unknown group {fields['group']!r} "
+                             f"(groups: {', '.join(GROUPS)})")
+        return GROUPS[fields["group"]] if "group" in fields else tuple(range(12))
     if name == "noise-scale":
         return tuple(range(12))
     if name == "imu-dropout":
@@ -222,7 +232,8 @@ class FaultSchedule:
             _apply_sensor(f, k == k0, y, held)
         self._history[k] = y
         for f, _, _ in self._active("delay", k):
-            y[:] = self._history[max(0, k - int(f.value))]
+            ch = list(f.channels)
+            y[ch] = self._history[max(0, k - int(f.value)), ch]
 
     def actuators(self, k: int, u: np.ndarray) -> None:
         """Change what the plant gets at sample k in place: the leg forces u (6,)

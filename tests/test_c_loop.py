@@ -68,7 +68,8 @@ CASES = {
     "step, faults": ("step", 12.0, dict(), (
         "imu-dropout,t=2,d=1", "encoder-stuck,t=3,d=0.5,leg=2", "noise-scale,value=2,t=5",
         "delay,value=1,t=6", "set,channel=wx,value=5,t=7,d=0.2",
-        "encoder-spike,t=8,leg=3,value=0.05", "force-loss,leg=4,value=0.9,t=9"), None),
+        "encoder-spike,t=8,leg=3,value=0.05", "force-loss,leg=4,value=0.9,t=9",
+        "delay,value=5,group=imu,t=9.5", "delay,value=2,group=legs,t=10.5,d=1"), None),
     "dancing, P16 servo, fault": ("dancing", 3.0, dict(actuators="p16", drive="servo"),
                                   ("gyro-dropout,t=1,d=0.3", "imu-bias,channel=psi,value=0.01",
                                    "force-loss,leg=2,value=0.7,t=1.5"),

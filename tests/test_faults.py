@@ -43,7 +43,9 @@ N = 300          # samples of the head of "step": 3 s
     ("noise-scale,value=5", (0, N), tuple(range(12)), 5.0),
     ("noise-scale,value=5,t=1,d=1", (100, 200), tuple(range(12)), 5.0),
     ("force-loss,leg=4,value=0.5", (0, N), (), 0.5),
-    ("delay,value=1", (0, N), (), 1.0),
+    ("delay,value=1", (0, N), tuple(range(12)), 1.0),
+    ("delay,value=5,group=imu", (0, N), (6, 7, 8, 9, 10, 11), 5.0),
+    ("delay,value=2,group=legs,t=1", (100, N), (0, 1, 2, 3, 4, 5), 2.0),
     (" imu-dropout , t=1 , d=10 ", (100, N), (6, 7, 8, 9, 10, 11), None),   # clipped to the run
 ])
 def test_good_specs_parse_to_their_window_and_channels(spec, window, channels, value):
@@ -78,6 +80,9 @@ def test_force_loss_names_its_leg_zero_based():
     ("noise-scale,value=-1", "value must be >= 0"),
     ("force-loss,leg=1,value=-0.5", "value must be >= 0"),
     ("delay,value=1.5", "an integer >= 0"),
+    ("delay,value=1,group=gps", "unknown group 'gps' (groups: legs, imu)"),
+    ("imu-dropout,group=imu", "imu-dropout takes no group"),
+    ("delay,value=1,group=imu,group=legs", "group given twice"),
 ])
 def test_bad_specs_are_refused_naming_the_problem(spec, fragment):
     with pytest.raises(ValueError) as exc:
@@ -250,6 +255,28 @@ def test_delay_feeds_the_previous_sample(controller, head, params, backend, comp
         meas.call()
         np.testing.assert_allclose(result.y[k] - meas.out_buf[0], base[max(0, k - 1)],
                                    rtol=0, atol=1e-12)
+
+
+@pytest.mark.parametrize("controller", ["python", "c"])
+@pytest.mark.parametrize("group,late,prompt", [("imu", list(range(6, 12)), list(range(6))),
+                                               ("legs", list(range(6)), list(range(6, 12)))])
+def test_delay_of_a_group_makes_only_its_readings_late(group, late, prompt, controller, head,
+                                                       params, backend, compiled, baseline):
+    """delay,value=5,group=G: G's readings are h(xi[k-5]) + noise[k-5] (the first
+    samples the earliest), the other group's h(xi[k]) + noise[k], as fault-free."""
+    result = _run(head, params, backend, [f"delay,value=5,group={group},t=1"], controller)
+    meas = compiled.functions["measurement"]
+    base = baseline[controller]
+    for k in (0, 99, 100, 101, 104, 105, 150, N - 1):
+        src = k - 5 if k >= 100 else k
+        meas.in_buf[0][:] = result.xi[src]
+        meas.call()
+        np.testing.assert_allclose(result.y[k, late] - meas.out_buf[0][late], base[src, late],
+                                   rtol=0, atol=1e-12)
+        meas.in_buf[0][:] = result.xi[k]
+        meas.call()
+        np.testing.assert_allclose(result.y[k, prompt] - meas.out_buf[0][prompt],
+                                   base[k, prompt], rtol=0, atol=1e-12)
 
 
 class RecordingPlant(GeneratedPlant):

@@ -123,7 +123,8 @@ static void sensor_faults(const stewart_sim_config *cfg, const stewart_sim_input
         const stewart_sim_fault *f = &in->faults[i];
         if (f->kind != STEWART_SIM_FAULT_DELAY || k < f->k0 || k >= f->k1) continue;
         const int32_t from = k - (int32_t)f->value;
-        memcpy(y, in->history + (size_t)(from > 0 ? from : 0) * 12, 12 * sizeof(double));
+        const double *past = in->history + (size_t)(from > 0 ? from : 0) * 12;
+        for (int32_t c = 0; c < f->n_channels; ++c) y[f->channels[c]] = past[f->channels[c]];
     }
 }
 

@@ -62,7 +62,7 @@ typedef enum stewart_sim_fault_kind {
     STEWART_SIM_FAULT_STUCK = 3,     /* its channels frozen at their reading at k0 */
     STEWART_SIM_FAULT_SET = 4,       /* its channels read value */
     STEWART_SIM_FAULT_ADD = 5,       /* value added to its channels (spike, bias) */
-    STEWART_SIM_FAULT_DELAY = 6,     /* y of value samples earlier (last) */
+    STEWART_SIM_FAULT_DELAY = 6,     /* its channels of value samples earlier (last) */
     STEWART_SIM_FAULT_FORCE_GAIN = 7 /* the plant gets value times the force of leg
                                         (P16 legs: value times its duty) */
 } stewart_sim_fault_kind;
