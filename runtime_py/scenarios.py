@@ -108,6 +108,96 @@ def check_workspace(ref: Reference, params) -> None:
                                   f"outside the workspace: {bad}")
 
 
+#: the knot data limits of :func:`knot_data`: a quintic Hermite piece (secant
+#: delta, length h) whose end slopes m are within [0, SLOPE_LIMIT] delta and end
+#: curvatures c within CURVATURE_LIMIT |m| / h, or at an end of slope 0 that is
+#: an extremum (curving away from the piece) within EXTREMUM_CURVATURE_LIMIT
+#: |delta| / h, is monotone: it stays between its rows' values. The derivative
+#: is linear in (m0, m1, c0, c1), and the sets are inside polytopes, so their
+#: vertices decide: checked on a fine grid of the piece, they hold up to 1.5,
+#: 5.33 and 20.0 (at slope limit 2 the curvature limit drops to 1)
+SLOPE_LIMIT = 1.5
+CURVATURE_LIMIT = 5.0
+EXTREMUM_CURVATURE_LIMIT = 16.0
+
+
+def knot_data(t: np.ndarray, f: np.ndarray, curvature: bool = True, rest: bool = True):
+    """Shape-preserving slopes and curvatures (n, m) at the knots t (n,) of the
+    values f (n, m).
+
+    Interior knots: slope 0 where the secants on either side change sign or
+    one is 0 (a local extremum or a flat stretch), else their weighted harmonic
+    mean (Fritsch-Butland, as scipy's ``PchipInterpolator``) cut to
+    SLOPE_LIMIT times the smaller; curvature the three-point second difference,
+    cut to CURVATURE_LIMIT |slope| / (the longer adjacent piece), at an
+    extremum to EXTREMUM_CURVATURE_LIMIT times the smaller |secant| / piece,
+    0 next to a flat stretch (and everywhere if not ``curvature``). First and last knot: curvature
+    0, slope 0 with ``rest`` (a pose reference starts and ends at rest, as the
+    run starts at rest), else the adjacent secant."""
+    h = np.diff(t)[:, None]
+    delta = np.diff(f, axis=0) / h
+    m = np.zeros_like(f)
+    c = np.zeros_like(f)
+    if not rest:
+        m[0], m[-1] = delta[0], delta[-1]
+    if f.shape[0] > 2:
+        d0, d1, h0, h1 = delta[:-1], delta[1:], h[:-1], h[1:]
+        w0, w1 = 2 * h1 + h0, h1 + 2 * h0
+        same = d0 * d1 > 0
+        with np.errstate(divide="ignore", invalid="ignore"):
+            mean = np.where(same, (w0 + w1) / (w0 / d0 + w1 / d1), 0.0)
+        cap = SLOPE_LIMIT * np.minimum(np.abs(d0), np.abs(d1))
+        m[1:-1] = np.where(same, np.sign(mean) * np.minimum(np.abs(mean), cap), 0.0)
+        if curvature:
+            second = 2.0 * (d1 - d0) / (h0 + h1)
+            bound = np.where(same, CURVATURE_LIMIT * np.abs(m[1:-1]) / np.maximum(h0, h1),
+                             EXTREMUM_CURVATURE_LIMIT * np.minimum(np.abs(d0) / h0,
+                                                                   np.abs(d1) / h1))
+            c[1:-1] = np.sign(second) * np.minimum(np.abs(second), bound)
+    return m, c
+
+
+def quintic_resample(t_file: np.ndarray, f: np.ndarray, t: np.ndarray, curvature: bool = True,
+                     rest: bool = True):
+    """The C^2 spline of the rows f (n, m) at the strictly increasing times
+    t_file (n,), and its first and second derivatives, at the times t (N,)
+    inside [t_file[0], t_file[-1]]: three (N, m) arrays.
+
+    Each piece is the quintic Hermite polynomial of its two rows' values and
+    the slopes and curvatures of :func:`knot_data` (zero curvature without
+    ``curvature``; ``rest`` as there): values, slopes and curvatures agree at every row (C^2); a
+    piece between equal rows is constant (no velocity reference where the pose
+    holds) and no piece leaves the range of its two rows (no overshoot: a plain
+    natural cubic spline does both). At a row that is a local extremum the
+    slope is 0, at one that ends a flat stretch the curvature too. Operation for operation as
+    the board's ``scenario.c`` (the same samples to the bit).
+    """
+    m, c = knot_data(t_file, f, curvature, rest)
+    i = np.clip(np.searchsorted(t_file, t, side="right") - 1, 0, t_file.size - 2)
+    h = (t_file[i + 1] - t_file[i])[:, None]
+    s = ((t - t_file[i])[:, None]) / h
+    dp = f[i + 1] - f[i]
+    m0, m1 = m[i] * h, m[i + 1] * h        # per piece length
+    k0, k1 = c[i] * (h * h), c[i + 1] * (h * h)
+    s2 = s * s
+    s3 = s2 * s
+    # the basis: smoothstep 10 s^3 - 15 s^4 + 6 s^5 (values), s - 6 s^3 + 8 s^4 - 3 s^5
+    # and -4 s^3 + 7 s^4 - 3 s^5 (slopes), s^2 (1 - s)^3 / 2 and s^3 (1 - s)^2 / 2 (curvatures)
+    b = (s3 * (10.0 + s * (-15.0 + 6.0 * s)), s + s3 * (-6.0 + s * (8.0 - 3.0 * s)),
+         s3 * (-4.0 + s * (7.0 - 3.0 * s)), s2 * (0.5 + s * (-1.5 + s * (1.5 - 0.5 * s))),
+         s3 * (0.5 + s * (-1.0 + 0.5 * s)))
+    db = (30.0 * s2 * (1.0 - s) * (1.0 - s), 1.0 + s2 * (-18.0 + s * (32.0 - 15.0 * s)),
+          s2 * (-12.0 + s * (28.0 - 15.0 * s)), s * (1.0 + s * (-4.5 + s * (6.0 - 2.5 * s))),
+          s2 * (1.5 + s * (-4.0 + 2.5 * s)))
+    ddb = (s * (60.0 + s * (-180.0 + 120.0 * s)), s * (-36.0 + s * (96.0 - 60.0 * s)),
+           s * (-24.0 + s * (84.0 - 60.0 * s)), 1.0 + s * (-9.0 + s * (18.0 - 10.0 * s)),
+           s * (3.0 + s * (-12.0 + 10.0 * s)))
+
+    def combine(w):
+        return dp * w[0] + (m0 * w[1] + m1 * w[2]) + (k0 * w[3] + k1 * w[4])
+    return f[i] + combine(b), combine(db) / h, combine(ddb) / (h * h)
+
+
 def from_csv(path: str | Path, dt: float = 0.01, xi0: np.ndarray | None = None,
              params=None) -> Reference:
     """Read a trajectory: columns t, q_des (6) [, qd_des (6) [, qdd_des (6)]].
@@ -115,25 +205,29 @@ def from_csv(path: str | Path, dt: float = 0.01, xi0: np.ndarray | None = None,
     One optional header row: a first row none of whose cells is a number (a
     row with some numbers is data, and a typo in it an error). With ``params``
     every row's pose is checked against the leg limits. Times must increase
-    strictly; the reference is resampled linearly at the sample time ``dt``
-    from the first to the last time. Missing derivatives are computed by
-    finite differences (second order, ``numpy.gradient``) on the file's own
-    time grid. The run starts at rest at ``xi0`` (default: the first q_des).
+    strictly; the reference is resampled at the sample time ``dt`` from the
+    first to the last time. Poses only: q_des, qd_des and qdd_des are the C^2
+    spline of :func:`quintic_resample` (flat between equal rows, no overshoot)
+    and its derivatives. With qd_des: q_des and qd_des are resampled linearly,
+    qdd_des is the derivative of qd_des's spline. With all three: all linearly.
+    The run starts at rest at ``xi0`` (default: the first q_des).
     """
     data = read_rows(path, params)
     ncols = data.shape[1]
     t_file = data[:, 0]
-    edge = 2 if len(t_file) > 2 else 1
-    q_f = data[:, 1:7]
-    qd_f = data[:, 7:13] if ncols >= 13 else np.gradient(q_f, t_file, axis=0, edge_order=edge)
-    qdd_f = data[:, 13:19] if ncols == 19 else np.gradient(qd_f, t_file, axis=0, edge_order=edge)
     n = int(math.floor((t_file[-1] - t_file[0]) / dt + 1e-9))
     t = t_file[0] + np.arange(n + 1) * dt
 
     def resample(a):
         return np.stack([np.interp(t, t_file, a[:, j]) for j in range(6)], axis=1)
 
-    q, qd, qdd = resample(q_f), resample(qd_f), resample(qdd_f)
+    if ncols == 7:
+        q, qd, qdd = quintic_resample(t_file, data[:, 1:7], t)
+    elif ncols == 13:
+        q, qd = resample(data[:, 1:7]), resample(data[:, 7:13])
+        _, qdd, _ = quintic_resample(t_file, data[:, 7:13], t, curvature=False, rest=False)
+    else:
+        q, qd, qdd = (resample(data[:, c:c + 6]) for c in (1, 7, 13))
     if xi0 is None:
         xi0 = np.concatenate([q[0], np.zeros(6)])
     return Reference(Path(path).stem, t - t[0], q, qd, qdd, np.asarray(xi0, dtype=float))

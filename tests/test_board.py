@@ -179,8 +179,9 @@ def test_own_generator_is_deterministic_per_seed(tmp_path, host_build):
 
 
 def test_csv_reference_equals_runtime_pys(params, compiled, tmp_path, host_build):
-    """A CSV of poses only (derivatives by numpy.gradient) on an uneven time grid,
-    resampled by numpy.interp: the same reference samples and the same loop."""
+    """A CSV of poses only on an uneven time grid, resampled by the C^2 spline
+    (scenarios.quintic_resample; scenario.c's to the bit): the same reference
+    samples and the same loop."""
     t = np.array([0.0, 0.37, 1.0, 1.55, 2.4, 3.0])
     q = np.zeros((t.size, 6))
     q[:, 2] = [0.32, 0.34, 0.36, 0.35, 0.33, 0.34]

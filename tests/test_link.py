@@ -363,7 +363,7 @@ def test_link_commands_upload_and_log_fetch(board_exe, tmp_path):
     k = played_samples(log["q_des"], ref.q_des, rows_of)
     assert k.size >= 0.9 * ref.t.size and k[0] == 0 and k[-1] == ref.t.size - 1, k
     i = np.array([rows_of[j] for j in k])
-    assert np.abs(log["qd_des"][i] - ref.qd_des[k]).max() < 1e-9   # numpy.gradient's, on the board
+    assert np.abs(log["qd_des"][i] - ref.qd_des[k]).max() < 1e-9   # the spline's, on the board
 
 
 def test_link_imu_from_the_pc_and_params_refusal(board_exe):

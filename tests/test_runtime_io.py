@@ -141,15 +141,13 @@ def smooth_q(t):
 
 
 def test_csv_positions_only_resampled_and_differentiated(tmp_path):
-    """7 columns with a header, sampled at 0.005 s for 2 s: resampled at 0.01 s,
-    derivatives by second-order finite differences on the file's grid.
+    """7 columns with a header, sampled at 0.005 s for 2 s: resampled at 0.01 s
+    by the C^2 spline, derivatives the spline's.
 
-    Measured errors at interior points (the first and last resampled sample are
-    left out: they use one-sided differences): qd 3.3e-7 = h^2/6 max|q'''|
-    (h = 0.005, max|q'''| = 0.08), qdd 1.33e-6 = (2h)^2/12 max|q''''| (a
-    gradient of a gradient is a central difference of step 2h, max|q''''| = 0.16).
-    The tolerances are 5e-7 and 2e-6.
-    """
+    Measured against the closed forms, away from the first and last 0.05 s
+    (the spline starts and ends at rest): q exact (every sample is a row), qd
+    5.8e-5 (at z's extremum, t = pi/4, where the knot slope is 0), qdd 3.3e-7.
+    The tolerances are 1e-4 and 1e-6."""
     tf = np.arange(401) * 0.005
     path = write_csv(tmp_path / "smooth.csv", np.hstack([tf[:, None], smooth_q(tf)]),
                      header="t,x,y,z,phi,theta,psi")
@@ -161,13 +159,85 @@ def test_csv_positions_only_resampled_and_differentiated(tmp_path):
     z = np.zeros_like(t)
     qd = np.stack([z, z, 0.02 * np.cos(2 * t), 0.05 * np.cos(t), z, z], axis=1)
     qdd = np.stack([z, z, -0.04 * np.sin(2 * t), -0.05 * np.sin(t), z, z], axis=1)
-    np.testing.assert_allclose(ref.q_des, smooth_q(t), rtol=0, atol=1e-12)
-    np.testing.assert_allclose(ref.qd_des[1:-1], qd[1:-1], rtol=0, atol=5e-7)
-    np.testing.assert_allclose(ref.qdd_des[1:-1], qdd[1:-1], rtol=0, atol=2e-6)
-    # the edges are first order but still close
-    np.testing.assert_allclose(ref.qd_des, qd, rtol=0, atol=2e-6)
-    # starts at rest at the first pose
+    np.testing.assert_allclose(ref.q_des, smooth_q(t), rtol=0, atol=1e-15)
+    np.testing.assert_allclose(ref.qd_des[5:-5], qd[5:-5], rtol=0, atol=1e-4)
+    np.testing.assert_allclose(ref.qdd_des[5:-5], qdd[5:-5], rtol=0, atol=1e-6)
+    # at rest at the first and last row
+    assert not ref.qd_des[0].any() and not ref.qd_des[-1].any()
     assert np.array_equal(ref.xi0, np.concatenate([ref.q_des[0], np.zeros(6)]))
+
+
+def _jump_csv(tmp_path) -> Path:
+    """The issue's coarse grid: 4 rows, x steps 5 cm between t = 10 and 10.5 s."""
+    q = np.zeros((4, 6))
+    q[:, 2] = 0.4
+    q[2:, 0] = 0.05
+    return write_csv(tmp_path / "jump.csv", np.hstack([[[0.0], [10.0], [10.5], [20.0]], q]),
+                     header="t,x,y,z,phi,theta,psi")
+
+
+def test_csv_coarse_grid_gives_no_velocity_where_the_pose_holds(tmp_path):
+    """Between equal rows the reference is the pose at rest (numpy.gradient
+    gave 0.095 m/s there); over the jump it rises monotonically from 0 to
+    0.05 m with a continuous velocity and acceleration (C^2)."""
+    ref = from_csv(_jump_csv(tmp_path))
+    flat = (ref.t <= 10.0) | (ref.t >= 10.5)
+    assert np.array_equal(ref.q_des[flat & (ref.t <= 10.0), 0], np.zeros(1001))
+    assert np.all(ref.q_des[flat & (ref.t >= 10.5), 0] == 0.05)
+    assert not ref.qd_des[flat].any() and not ref.qdd_des[flat].any()
+    x, v = ref.q_des[~flat, 0], ref.qd_des[~flat, 0]
+    assert np.all(np.diff(x) > 0) and np.all(v > 0) and x.min() > 0 and x.max() < 0.05
+    # the derivatives are those of the resampled pose (central differences; of
+    # qd first order at the rows, where the third derivative jumps: 5 %)
+    for f, df, tol in ((ref.q_des[:, 0], ref.qd_des[:, 0], 0.002),
+                       (ref.qd_des[:, 0], ref.qdd_des[:, 0], 0.06)):
+        fd = (f[2:] - f[:-2]) / 0.02
+        assert np.abs(fd - df[1:-1]).max() < tol * np.abs(df).max()
+    assert np.all(ref.q_des[:, [1, 3, 4, 5]] == 0) and np.all(ref.q_des[:, 2] == 0.4)
+
+
+def _rows(rng, n):
+    t = np.cumsum(rng.uniform(0.05, 1.0, n))
+    f = rng.standard_normal((n, 6))
+    f[rng.random((n, 6)) < 0.3] = 0.0          # flat stretches and repeated rows
+    f[3:5] = f[2]
+    return t - t[0], f
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_quintic_spline_is_c2_flat_and_never_overshoots(seed):
+    """On random rows (uneven grid, repeated values): scipy's BPoly of the same
+    knot values, slopes and curvatures (an independent evaluation) gives the same
+    spline and derivatives; values, slopes and curvatures agree from both sides
+    of every row; no piece leaves its two rows' range; a piece between equal
+    rows is constant; the slopes are those of the values (central differences)."""
+    from scipy.interpolate import BPoly
+    from runtime_py.scenarios import knot_data, quintic_resample
+
+    rng = np.random.default_rng(seed)
+    t_file, f = _rows(rng, 12)
+    t = np.linspace(0, t_file[-1], 20001)
+    value, slope, curvature = quintic_resample(t_file, f, t)
+    m, c = knot_data(t_file, f)
+    for j in range(6):
+        bp = BPoly.from_derivatives(t_file, np.stack([f[:, j], m[:, j], c[:, j]], axis=1))
+        for got, order in ((value, 0), (slope, 1), (curvature, 2)):
+            want = bp(t, nu=order)
+            assert np.abs(got[:, j] - want).max() <= 1e-9 * (1 + np.abs(want).max())
+    eps = 1e-9
+    for k in range(1, t_file.size - 1):
+        left = quintic_resample(t_file, f, np.array([t_file[k] - eps]))
+        right = quintic_resample(t_file, f, np.array([t_file[k] + eps]))
+        for a, b in zip(left, right):
+            assert np.abs(a - b).max() < 1e-5 * (1 + np.abs(curvature).max())
+    piece = np.clip(np.searchsorted(t_file, t, side="right") - 1, 0, t_file.size - 2)
+    lo, hi = np.minimum(f[piece], f[piece + 1]), np.maximum(f[piece], f[piece + 1])
+    assert np.all(value >= lo - 1e-12) and np.all(value <= hi + 1e-12)
+    equal = f[piece] == f[piece + 1]
+    assert np.all(value[equal] == f[piece][equal]) and not slope[equal].any()
+    h = t[1] - t[0]
+    fd = (value[2:] - value[:-2]) / (2 * h)
+    assert np.abs(fd - slope[1:-1]).max() < 1e-3 * (1 + np.abs(slope).max())
 
 
 @pytest.mark.parametrize("ncols", [13, 19])
@@ -599,3 +669,23 @@ def test_csv_header_after_blank_line(tmp_path):
     path.write_text("\nt,x,y,z,phi,theta,psi\n0,0,0,0.4,0,0,0\n0.01,0,0,0.4,0,0,0\n")
     ref = from_csv(path)
     assert ref.t.size == 2 and np.all(ref.q_des[:, 2] == 0.4)
+
+
+def test_coarse_csv_is_tracked_on_a_heavier_plant(tmp_path):
+    """The issue's case in the loop, on another truth than the controller's
+    model (the parametric plant of a 50 % heavier platform, --loop c): with
+    numpy.gradient's 0.095 m/s velocity reference where the pose holds the
+    platform ended 84 mm off in x; now within 2 mm, e_t final below 0.01."""
+    from runtime_py.cli import main
+    src = (REPO / "modelgen" / "default_params.toml").read_text()
+    heavy = tmp_path / "heavy.toml"
+    heavy.write_text(src.replace("mass = 0.528", "mass = 0.792", 1))
+    assert heavy.read_text() != src
+    out = tmp_path / "run"
+    assert main(["sim", str(_jump_csv(tmp_path)), "--loop", "c", "--controller", "c",
+                 "--plant-params", str(heavy), "--no-plots", "--out", str(out),
+                 "--json", str(out / "m.json")]) == 0
+    m = json.loads((out / "m.json").read_text())
+    assert m["plant"].startswith("generated from") and m["e_t_final"] < 0.01
+    ts = output.read_timeseries(out / "timeseries.csv")
+    assert abs(ts["xi"][-1, 0] - 0.05) < 0.002

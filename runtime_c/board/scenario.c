@@ -56,48 +56,96 @@ static int parse_cell(const char *a, const char *b, double *v)
     return *end == '\0';
 }
 
-/* numpy.gradient of f (rows x 6, row-major, column j) on the grid t. */
-static void gradient(const double *t, const double *f, long rows, double *out)
+/* runtime_py.scenarios.knot_data: the shape-preserving slopes m and (if c is
+ * not NULL) curvatures c (rows x 6) of f (rows x 6) at the knots t. First and
+ * last knot: curvature 0, slope 0 with rest, else the adjacent secant. Interior
+ * knots: slope 0 where the secants on either side change sign or one is 0, else their weighted harmonic mean cut to SLOPE_LIMIT times the
+ * smaller; curvature the second difference cut to CURVATURE_LIMIT |m| / the
+ * longer adjacent piece, at an extremum to EXTREMUM_CURVATURE_LIMIT times the
+ * smaller |secant| / piece (0 next to a flat stretch). */
+#define SLOPE_LIMIT 1.5
+#define CURVATURE_LIMIT 5.0
+#define EXTREMUM_CURVATURE_LIMIT 16.0
+static double signed_min(double x, double bound)
 {
-    const long m = rows;
-    int uniform = 1;
-    const double d0 = t[1] - t[0];
-    for (long i = 1; i + 1 < m; ++i) if (t[i + 1] - t[i] != d0) uniform = 0;
+    const double mag = fmin(fabs(x), bound);
+    return x > 0 ? mag : (x < 0 ? -mag : 0.0);
+}
+
+static void knot_data(const double *t, const double *f, long rows, double *m, double *c, int rest)
+{
     for (int j = 0; j < 6; ++j) {
-#define F(i) f[(i) * 6 + j]
-#define O(i) out[(i) * 6 + j]
-        if (m == 2) {                                   /* edge_order 1 */
-            O(0) = (F(1) - F(0)) / d0;
-            O(1) = (F(1) - F(0)) / d0;
-            continue;
+        m[j] = rest ? 0.0 : (f[6 + j] - f[j]) / (t[1] - t[0]);
+        m[(rows - 1) * 6 + j] = rest ? 0.0 : (f[(rows - 1) * 6 + j] - f[(rows - 2) * 6 + j])
+                                              / (t[rows - 1] - t[rows - 2]);
+        if (c) c[j] = c[(rows - 1) * 6 + j] = 0.0;
+        for (long i = 1; i + 1 < rows; ++i) {
+            const double h0 = t[i] - t[i - 1], h1 = t[i + 1] - t[i];
+            const double d0 = (f[i * 6 + j] - f[(i - 1) * 6 + j]) / h0;
+            const double d1 = (f[(i + 1) * 6 + j] - f[i * 6 + j]) / h1;
+            double slope = 0.0;
+            if (d0 * d1 > 0) {
+                const double w0 = 2 * h1 + h0, w1 = h1 + 2 * h0;
+                const double mean = (w0 + w1) / (w0 / d0 + w1 / d1);
+                slope = signed_min(mean, SLOPE_LIMIT * fmin(fabs(d0), fabs(d1)));
+            }
+            m[i * 6 + j] = slope;
+            const double bound = d0 * d1 > 0 ? CURVATURE_LIMIT * fabs(slope) / fmax(h0, h1)
+                : EXTREMUM_CURVATURE_LIMIT * fmin(fabs(d0) / h0, fabs(d1) / h1);
+            if (c) c[i * 6 + j] = signed_min(2.0 * (d1 - d0) / (h0 + h1), bound);
         }
-        for (long i = 1; i + 1 < m; ++i) {
-            if (uniform) { O(i) = (F(i + 1) - F(i - 1)) / (2. * d0); continue; }
-            const double dx1 = t[i] - t[i - 1], dx2 = t[i + 1] - t[i];
-            const double a = -(dx2) / (dx1 * (dx1 + dx2));
-            const double b = (dx2 - dx1) / (dx1 * dx2);
-            const double c = dx1 / (dx2 * (dx1 + dx2));
-            O(i) = a * F(i - 1) + b * F(i) + c * F(i + 1);
-        }
-        double a, b, c;
-        if (uniform) { a = -1.5 / d0; b = 2. / d0; c = -0.5 / d0; }
-        else {
-            const double dx1 = t[1] - t[0], dx2 = t[2] - t[1];
-            a = -(2. * dx1 + dx2) / (dx1 * (dx1 + dx2));
-            b = (dx1 + dx2) / (dx1 * dx2);
-            c = -dx1 / (dx2 * (dx1 + dx2));
-        }
-        O(0) = a * F(0) + b * F(1) + c * F(2);
-        if (uniform) { a = 0.5 / d0; b = -2. / d0; c = 1.5 / d0; }
-        else {
-            const double dx1 = t[m - 2] - t[m - 3], dx2 = t[m - 1] - t[m - 2];
-            a = (dx2) / (dx1 * (dx1 + dx2));
-            b = -(dx2 + dx1) / (dx1 * dx2);
-            c = (2. * dx2 + dx1) / (dx2 * (dx1 + dx2));
-        }
-        O(m - 1) = a * F(m - 3) + b * F(m - 2) + c * F(m - 1);
-#undef F
-#undef O
+    }
+}
+
+/* The piece of the file's grid holding x: lo with t[lo] <= x < t[lo + 1]
+ * (numpy.searchsorted(t, x, "right") - 1, clipped to 0 .. rows - 2). */
+static long piece_of(const scenario *sc, double x)
+{
+    const double *t = sc->t_file;
+    long lo = 0, hi = sc->rows - 1;
+    if (x >= t[hi]) return hi - 1;
+    if (x < t[0]) return 0;
+    while (hi - lo > 1) {
+        const long mid = lo + (hi - lo) / 2;
+        if (t[mid] <= x) lo = mid; else hi = mid;
+    }
+    return lo;
+}
+
+/* runtime_py.scenarios.quintic_resample at x for the six columns of f with
+ * knot slopes m and curvatures c (NULL: 0): the value, slope and curvature of
+ * the C^2 spline (quintic Hermite pieces), operation for operation. */
+static void quintic(const scenario *sc, const double *f, const double *m, const double *c,
+                    double x, double value[6], double slope[6], double curvature[6])
+{
+    const double *t = sc->t_file;
+    const long i = piece_of(sc, x);
+    const double h = t[i + 1] - t[i];
+    const double s = (x - t[i]) / h;
+    const double s2 = s * s, s3 = s2 * s;
+    const double b[5] = {s3 * (10.0 + s * (-15.0 + 6.0 * s)), s + s3 * (-6.0 + s * (8.0 - 3.0 * s)),
+                         s3 * (-4.0 + s * (7.0 - 3.0 * s)),
+                         s2 * (0.5 + s * (-1.5 + s * (1.5 - 0.5 * s))),
+                         s3 * (0.5 + s * (-1.0 + 0.5 * s))};
+    const double db[5] = {30.0 * s2 * (1.0 - s) * (1.0 - s),
+                          1.0 + s2 * (-18.0 + s * (32.0 - 15.0 * s)),
+                          s2 * (-12.0 + s * (28.0 - 15.0 * s)),
+                          s * (1.0 + s * (-4.5 + s * (6.0 - 2.5 * s))),
+                          s2 * (1.5 + s * (-4.0 + 2.5 * s))};
+    const double ddb[5] = {s * (60.0 + s * (-180.0 + 120.0 * s)),
+                           s * (-36.0 + s * (96.0 - 60.0 * s)),
+                           s * (-24.0 + s * (84.0 - 60.0 * s)),
+                           1.0 + s * (-9.0 + s * (18.0 - 10.0 * s)),
+                           s * (3.0 + s * (-12.0 + 10.0 * s))};
+    for (int j = 0; j < 6; ++j) {
+        const double w[5] = {f[(i + 1) * 6 + j] - f[i * 6 + j], m[i * 6 + j] * h,
+                             m[(i + 1) * 6 + j] * h, c ? c[i * 6 + j] * (h * h) : 0.0,
+                             c ? c[(i + 1) * 6 + j] * (h * h) : 0.0};
+#define COMBINE(B) (w[0] * B[0] + (w[1] * B[1] + w[2] * B[2]) + (w[3] * B[3] + w[4] * B[4]))
+        value[j] = f[i * 6 + j] + COMBINE(b);
+        slope[j] = COMBINE(db) / h;
+        curvature[j] = COMBINE(ddb) / (h * h);
+#undef COMBINE
     }
 }
 
@@ -220,8 +268,11 @@ static int load_csv(scenario *sc, const char *path, char *err, size_t size)
             if (ncols >= 13) memcpy(sc->qd_file + i * 6, data + i * 19 + 7, 6 * sizeof(double));
             if (ncols == 19) memcpy(sc->qdd_file + i * 6, data + i * 19 + 13, 6 * sizeof(double));
         }
-        if (ncols < 13) gradient(sc->t_file, sc->q_file, rows, sc->qd_file);
-        if (ncols < 19) gradient(sc->t_file, sc->qd_file, rows, sc->qdd_file);
+        /* poses only: qd_file, qdd_file hold q's knot slopes and curvatures;
+         * with qd: qdd_file holds qd's knot slopes */
+        sc->spline = ncols == 7 ? 1 : (ncols == 13 ? 2 : 0);
+        if (ncols == 7) knot_data(sc->t_file, sc->q_file, rows, sc->qd_file, sc->qdd_file, 1);
+        if (ncols == 13) knot_data(sc->t_file, sc->qd_file, rows, sc->qdd_file, NULL, 0);
         const double span = sc->t_file[rows - 1] - sc->t_file[0];
         sc->n = (long)floor(span / sc->dt + 1e-9) + 1;
         for (int j = 0; j < 6; ++j) { sc->xi0[j] = sc->q_file[j]; sc->xi0[6 + j] = 0.0; }
@@ -285,9 +336,18 @@ int scenario_sample(const scenario *sc, long k, double *t, double q[6], double q
     if (sc->kind == SCENARIO_CSV) {
         const double t0 = sc->t_file[0], x = t0 + (double)k * dt;
         *t = x - t0;
-        interp(sc, sc->q_file, x, q);
-        interp(sc, sc->qd_file, x, qd);
-        interp(sc, sc->qdd_file, x, qdd);
+        double unused[6];
+        if (sc->spline == 1) {
+            quintic(sc, sc->q_file, sc->qd_file, sc->qdd_file, x, q, qd, qdd);
+        } else if (sc->spline == 2) {
+            interp(sc, sc->q_file, x, q);
+            interp(sc, sc->qd_file, x, qd);
+            quintic(sc, sc->qd_file, sc->qdd_file, NULL, x, unused, qdd, unused);
+        } else {
+            interp(sc, sc->q_file, x, q);
+            interp(sc, sc->qd_file, x, qd);
+            interp(sc, sc->qdd_file, x, qdd);
+        }
         return SCENARIO_OK;
     }
     *t = (double)k * dt;
@@ -335,8 +395,8 @@ int scenario_from_rows(scenario *sc, const char *name, double dt, long rows, dou
     sc->qd_file = qd;
     sc->qdd_file = qdd;
     sc->borrowed = 1;
-    gradient(t, q, rows, qd);
-    gradient(t, qd, rows, qdd);
+    sc->spline = 1;
+    knot_data(t, q, rows, qd, qdd, 1);
     sc->n = (long)floor((t[rows - 1] - t[0]) / dt + 1e-9) + 1;
     for (int j = 0; j < 6; ++j) { sc->xi0[j] = q[j]; sc->xi0[6 + j] = 0.0; }
     return SCENARIO_OK;

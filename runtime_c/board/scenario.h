@@ -34,9 +34,13 @@ typedef struct scenario {
     double dt;            /* s */
     long n;               /* samples, k = 0 .. n-1 */
     double xi0[12];       /* start state: at rest at the first pose (paper: home) */
-    /* CSV only: the file's rows, and the derivatives on its time grid */
+    /* CSV only: the file's rows, and on its time grid the file's derivatives or
+     * the knot slopes of the C^2 spline (runtime_py.scenarios.quintic_resample) */
     long rows;
     double *t_file, *q_file, *qd_file, *qdd_file;   /* rows, rows x 6 (row-major) */
+    int spline;           /* 0: all columns linear; 1: q_des the spline of q_file, its
+                           * knot slopes in qd_file, curvatures in qdd_file; 2: qdd_des
+                           * qd_file's spline's slope, its knot slopes in qdd_file */
     int borrowed;         /* the rows are the caller's (scenario_from_rows): not freed */
 } scenario;
 
@@ -44,8 +48,9 @@ typedef struct scenario {
 int scenario_load(scenario *sc, const char *name_or_path, double dt, char *err, size_t size);
 
 /* A CSV-kind scenario on the caller's buffers (no allocation): t (rows) and q
- * (rows x 6) are the trajectory's rows, qd and qdd (rows x 6) receive their
- * numpy.gradient derivatives. Checks: 2 <= rows, every value finite, t strictly
+ * (rows x 6) are the trajectory's poses, qd and qdd (rows x 6) receive the knot
+ * slopes and curvatures of their C^2 spline (q_des, qd_des, qdd_des are the
+ * spline and its derivatives, as runtime_py.scenarios.from_csv). Checks: 2 <= rows, every value finite, t strictly
  * increasing; the poses' workspace is the caller's (the board checks each row
  * as it arrives and each sample as it plays). */
 int scenario_from_rows(scenario *sc, const char *name, double dt, long rows, double *t, double *q,
