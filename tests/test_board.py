@@ -257,6 +257,81 @@ def test_each_fault_source_drives_fault_with_zero_duty_in_its_period(spec, legs,
     read_timeseries(log)                       # the log of a faulted run reads back too
 
 
+def _sim_log(tmp_path, name, *inject):
+    """The log of 2 s of "step" on ideal legs (seed 4, free run) with the
+    injections given; a fault later in the run is allowed (exit 3)."""
+    log = tmp_path / f"{name}.csv"
+    args = [a for spec in inject for a in ("--inject", spec)]
+    proc = _run("--io", "sim", "--scenario", "step", "--duration", "2", "--free-run",
+                "--actuators", "ideal", "--seed", "4", "--log", log, "--quiet", *args)
+    assert proc.returncode in (0, 3), proc.stderr
+    ts = read_timeseries(log)
+    assert ts["t"].size > 120
+    np.testing.assert_allclose(ts["t"], np.arange(ts["t"].size) * 0.01, rtol=0, atol=1e-9)
+    return ts
+
+
+def _sensor_noise(ts, compiled):
+    """(N, 12) y - h(xi) of a board log: h the generated sensor model at the
+    logged true state (the noise of each sample, and the injections)."""
+    meas = compiled.functions["measurement"]
+    out = np.empty_like(ts["y"])
+    for k, xi in enumerate(ts["xi"]):
+        meas.in_buf[0][:] = xi
+        meas.call()
+        out[k] = ts["y"][k] - meas.out_buf[0]
+    return out
+
+
+def _truth(ts, compiled, k):
+    meas = compiled.functions["measurement"]
+    meas.in_buf[0][:] = ts["xi"][k]
+    meas.call()
+    return meas.out_buf[0].copy()
+
+
+@pytest.fixture(scope="module")
+def fault_free_log(tmp_path_factory, host_build):
+    return _sim_log(tmp_path_factory.mktemp("board_base"), "base")
+
+
+def test_injected_stuck_channel_is_frozen_in_the_log(tmp_path, fault_free_log, compiled):
+    """stuck-channel@0.5:3: s3 reads, from sample 50 on, exactly its reading at
+    sample 50 (the fault-free run's) while the true leg moves; the other channels
+    keep their own noise (y - h(xi) as fault-free)."""
+    base, ts = fault_free_log, _sim_log(tmp_path, "stuck", "stuck-channel@0.5:3")
+    n = ts["t"].size
+    np.testing.assert_array_equal(ts["y"][:51], base["y"][:51])
+    assert np.all(ts["y"][50:, 2] == base["y"][50, 2])
+    true_s3 = [_truth(ts, compiled, k)[2] for k in (50, n - 1)]
+    assert abs(true_s3[1] - true_s3[0]) > 1e-3          # the leg moved, its reading did not
+    others = [c for c in range(12) if c != 2]
+    np.testing.assert_allclose(_sensor_noise(ts, compiled)[:, others],
+                               _sensor_noise(base, compiled)[:n, others], rtol=0, atol=1e-12)
+
+
+@pytest.mark.parametrize("spec,late,n_late", [("delay-imu@1:5", list(range(6, 12)), 5),
+                                             ("delay-legs@1:3", list(range(6)), 3),
+                                             ("delay@1:2", list(range(12)), 2)])
+def test_injected_delay_makes_its_group_late_in_the_log(spec, late, n_late, tmp_path,
+                                                        fault_free_log, compiled):
+    """From sample 100 on the group's readings are h(xi[k - N]) + noise[k - N] (the
+    noise the fault-free run drew at sample k - N), the other channels h(xi[k]) +
+    noise[k]; before, the fault-free readings."""
+    base, ts = fault_free_log, _sim_log(tmp_path, "late", spec)
+    n = ts["t"].size
+    np.testing.assert_array_equal(ts["y"][:100], base["y"][:100])
+    noise = _sensor_noise(base, compiled)
+    prompt = [c for c in range(12) if c not in late]
+    for k in range(100, n):
+        y_late = _truth(ts, compiled, k - n_late)[late] + noise[k - n_late, late]
+        np.testing.assert_allclose(ts["y"][k, late], y_late, rtol=0, atol=1e-12)
+        if prompt:
+            np.testing.assert_allclose(ts["y"][k, prompt],
+                                       _truth(ts, compiled, k)[prompt] + noise[k, prompt],
+                                       rtol=0, atol=1e-12)
+
+
 def test_no_imu_runs_on_the_legs_alone(tmp_path, host_build):
     js = tmp_path / "m.json"
     proc = _run("--io", "sim", "--scenario", "step", "--duration", "3", "--free-run",
@@ -353,6 +428,10 @@ BAD_INPUT = [
     (["--scenario", "step", "--drive", "turbo"], "--drive must be static|feedforward|governed|servo"),
     (["--scenario", "step", "--inject", "meteor@1"], "unknown fault 'meteor'"),
     (["--scenario", "step", "--inject", "status@1"], "status needs an argument"),
+    (["--scenario", "step", "--inject", "delay-imu@1:101"],
+     "the argument of delay-imu must be an integer in [1, 100]"),
+    (["--scenario", "step", "--inject", "stuck-channel@1:13"],
+     "the argument of stuck-channel must be an integer in [1, 12]"),
     (["--scenario", "step", "--noise-file", "/nonexistent.csv"], "--noise-file /nonexistent.csv: cannot be read"),
     (["--scenario", "step", "--io", "myrio", "--free-run"], "are for --io sim"),
     (["--scenario", "step", "--json", "/"], "--json /: is a folder"),

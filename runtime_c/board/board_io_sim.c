@@ -29,6 +29,7 @@ typedef struct sim_state {
     int have_spare;
     double spare;
     double std[12];               /* scale * sigma of each channel */
+    double history[INJECT_DELAY_MAX + 1][12];   /* the readings before the delays, by k mod rows */
     board_io_sim_record rec;
     double w[SZ_W];
     const double *arg[SZ_ARG];
@@ -153,6 +154,39 @@ static double potentiometer(double s_true, double z)
     return (STEWART_ADC_MIN + code * lsb - STEWART_POT_OFFSET) / STEWART_POT_GAIN;
 }
 
+/* The injections stuck-channel (each frozen at its first active reading) and,
+ * after the readings of sample k are kept, delay, delay-legs, delay-imu (their
+ * channels of N samples earlier, of sample 0 before sample N): y (12) in place. */
+static void stuck_and_delayed(sim_state *s, double y[12])
+{
+    injections *inj = s->cfg.inject;
+    const long rows = INJECT_DELAY_MAX + 1;
+    if (!inj) return;
+    for (int i = 0; i < inj->n; ++i) {
+        inject_item *it = &inj->item[i];
+        if (it->kind != INJECT_STUCK_CHANNEL
+            || (double)s->k < nearbyint(it->t / STEWART_SAMPLE_TIME)) continue;
+        const int ch = (int)it->arg - 1;
+        if (!it->fired) { it->held = y[ch]; it->fired = 1; }
+        y[ch] = it->held;
+    }
+    memcpy(s->history[s->k % rows], y, sizeof s->history[0]);
+    for (int i = 0; i < inj->n; ++i) {
+        const inject_item *it = &inj->item[i];
+        int lo, hi;
+        switch (it->kind) {
+        case INJECT_DELAY: lo = 0; hi = 12; break;
+        case INJECT_DELAY_LEGS: lo = 0; hi = 6; break;
+        case INJECT_DELAY_IMU: lo = 6; hi = 12; break;
+        default: continue;
+        }
+        if ((double)s->k < nearbyint(it->t / STEWART_SAMPLE_TIME)) continue;
+        const long from = s->k - (long)it->arg;
+        const double *past = s->history[(from > 0 ? from : 0) % rows];
+        for (int c = lo; c < hi; ++c) y[c] = past[c];
+    }
+}
+
 /* ---- the interface ---- */
 
 static int sim_open(board_io *io)
@@ -186,6 +220,7 @@ static int sim_read(board_io *io, board_sensors *out)
     if (leg) out->y[(int)leg->arg - 1] = STEWART_MAX_LEG_LENGTH - 0.001;
     const inject_item *nan_ch = inject_active(inj, INJECT_NAN_CHANNEL, s->k, dt);
     if (nan_ch) out->y[(int)nan_ch->arg - 1] = NAN;
+    stuck_and_delayed(s, out->y);
     for (int i = 0; i < 12; ++i) out->channel_ok[i] = isfinite(out->y[i]) != 0;
     return BOARD_IO_OK;
 }

@@ -26,7 +26,9 @@
  * the seed, Box-Muller pairs; deterministic per seed, not numpy's sequence.
  *
  * The sim's own faults (nan-channel, channel-error, estop, leg-limit,
- * write-error: inject.h) act from their sample on. It records what the
+ * write-error, stuck-channel, delay, delay-legs, delay-imu: inject.h) act from
+ * their sample on; the delays replay the readings the sim kept (the last
+ * INJECT_DELAY_MAX + 1 samples'). It records what the
  * outputs got (board_io_sim_record): every exit path must leave zero there.
  */
 #ifndef STEWART_BOARD_IO_SIM_H

@@ -19,6 +19,10 @@ static const struct { const char *name; int arg; double def, lo, hi; } KINDS[INJ
     [INJECT_STALL] = {"stall", 2, 0, 0, 10000},
     [INJECT_SIGTERM] = {"sigterm", 0, 0, 0, 0},
     [INJECT_LINK_LOST] = {"link-lost", 0, 0, 0, 0},
+    [INJECT_STUCK_CHANNEL] = {"stuck-channel", 1, 1, 1, 12},
+    [INJECT_DELAY] = {"delay", 1, 1, 1, INJECT_DELAY_MAX},
+    [INJECT_DELAY_LEGS] = {"delay-legs", 1, 1, 1, INJECT_DELAY_MAX},
+    [INJECT_DELAY_IMU] = {"delay-imu", 1, 1, 1, INJECT_DELAY_MAX},
 };
 
 const char *inject_name(inject_kind kind)
@@ -38,7 +42,7 @@ int inject_parse(injections *inj, const char *spec, char *err, size_t size)
         if (strlen(KINDS[k].name) == (size_t)(at - spec) && !strncmp(spec, KINDS[k].name, (size_t)(at - spec)))
             kind = k;
     if (kind < 0) {
-        char names[256] = "";
+        char names[384] = "";
         for (int k = 0; k < INJECT_N_KINDS; ++k) {
             strncat(names, KINDS[k].name, sizeof names - strlen(names) - 1);
             if (k + 1 < INJECT_N_KINDS) strncat(names, ", ", sizeof names - strlen(names) - 1);
@@ -77,7 +81,7 @@ int inject_parse(injections *inj, const char *spec, char *err, size_t size)
         snprintf(err, size, "--inject: at most %d faults", INJECT_MAX);
         return -1;
     }
-    inj->item[inj->n++] = (inject_item){(inject_kind)kind, t, arg, 0};
+    inj->item[inj->n++] = (inject_item){(inject_kind)kind, t, arg, 0, 0.0};
     return 0;
 }
 

@@ -13,6 +13,13 @@
  *                leg-limit[:LEG]   leg LEG (1-6, default 1) reads 1 mm short of
  *                                  its maximum length
  *                write-error       write() fails with BOARD_IO_ERR_CHANNEL
+ *                stuck-channel[:CH] channel CH (1-12, default 1) frozen at its
+ *                                  reading at T (after the noise, before delays)
+ *                delay[:N]         every channel reads its reading of N samples
+ *                                  earlier (1-100, default 1; before sample N:
+ *                                  the reading of sample 0), as a slow bus would
+ *                delay-legs[:N]    the same for the leg lengths (channels 1-6)
+ *                delay-imu[:N]     the same for the IMU (channels 7-12)
  *   program      saturate          the command of leg 1 at its limit (duty +1,
  *                                  or the maximum force with ideal legs)
  *                nan-output        the control step's output non-finite
@@ -31,16 +38,19 @@
 typedef enum inject_kind {
     INJECT_NAN_CHANNEL, INJECT_CHANNEL_ERROR, INJECT_ESTOP, INJECT_LEG_LIMIT, INJECT_WRITE_ERROR,
     INJECT_SATURATE, INJECT_NAN_OUTPUT, INJECT_STATUS, INJECT_STALL, INJECT_SIGTERM,
-    INJECT_LINK_LOST, INJECT_N_KINDS
+    INJECT_LINK_LOST, INJECT_STUCK_CHANNEL, INJECT_DELAY, INJECT_DELAY_LEGS, INJECT_DELAY_IMU,
+    INJECT_N_KINDS
 } inject_kind;
 
 #define INJECT_MAX 16
+#define INJECT_DELAY_MAX 100  /* samples: the longest delay (the sim keeps as many readings) */
 
 typedef struct inject_item {
     inject_kind kind;
     double t;          /* s */
-    double arg;        /* CH, LEG, CODE or MS (the default where optional) */
-    int fired;         /* one-shot faults (sigterm): already done */
+    double arg;        /* CH, LEG, CODE, MS or N (the default where optional) */
+    int fired;         /* one-shot faults (sigterm): already done; stuck-channel: held set */
+    double held;       /* stuck-channel: the frozen reading */
 } inject_item;
 
 typedef struct injections {
