@@ -8,10 +8,11 @@
  *   dancing  20 s: q_des = (0, 0, 0.4, 0.1 sin t, 0.1 cos t, 0) and its
  *            derivatives
  *   FILE.csv columns t, q_des (6) [, qd_des (6) [, qdd_des (6)]], one optional
- *            header row (no number in it); resampled linearly at the sample
- *            time (numpy.interp), missing derivatives by numpy.gradient's
- *            second-order differences on the file's own times; starts at rest
- *            at its first pose. Every row's pose and every resampled pose must
+ *            header row (no number in it); poses only: q_des, qd_des, qdd_des
+ *            the C^2 spline of runtime_py.scenarios.quintic_resample and its
+ *            derivatives (flat between equal rows, no overshoot); given
+ *            columns resampled linearly (numpy.interp), a missing qdd_des the
+ *            derivative of qd_des's spline; starts at rest at its first pose. Every row's pose and every resampled pose must
  *            keep the legs within their limits.
  *
  * Both paper scenarios start at rest at the home pose (0, 0, 0.32, 0, 0, 0).
