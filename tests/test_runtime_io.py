@@ -689,3 +689,20 @@ def test_coarse_csv_is_tracked_on_a_heavier_plant(tmp_path):
     assert m["plant"].startswith("generated from") and m["e_t_final"] < 0.01
     ts = output.read_timeseries(out / "timeseries.csv")
     assert abs(ts["xi"][-1, 0] - 0.05) < 0.002
+
+
+@pytest.mark.parametrize("rows,slope,curvature", [
+    ((0.0, 1.0, 3.0), 4 / 3, 1.0),        # harmonic mean 6 / (3/1 + 3/2); second difference 1
+    ((0.0, 1.0, 1.01), 0.015, -0.075),    # harmonic mean 0.0198 cut to 1.5 x 0.01; c to 5 |m|
+    ((0.0, 1.0, 0.0), 0.0, -2.0),         # an extremum: slope 0, curvature kept (bound 16)
+    ((0.0, 0.0, 1.0), 0.0, 0.0),          # next to a flat stretch: both 0
+])
+def test_knot_data_follow_the_documented_rule(rows, slope, curvature):
+    """The middle knot of three rows at t = 0, 1, 2 s, computed by hand from
+    knot_data's docstring; the first and last knot at rest."""
+    from runtime_py.scenarios import knot_data
+    f = np.tile(np.array(rows)[:, None], (1, 6))
+    m, c = knot_data(np.array([0.0, 1.0, 2.0]), f)
+    np.testing.assert_allclose(m[1], slope, rtol=1e-12, atol=1e-15)
+    np.testing.assert_allclose(c[1], curvature, rtol=1e-12, atol=1e-15)
+    assert not m[[0, 2]].any() and not c[[0, 2]].any()
