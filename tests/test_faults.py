@@ -17,7 +17,7 @@ import pytest
 from runtime_py import scenarios
 from runtime_py.cli import main
 from runtime_py.faults import CHANNELS, KINDS, FaultSchedule, parse_fault, schedule
-from runtime_py.sim import (CompiledBackend, GeneratedPlant, SimOptions, _head,
+from runtime_py.sim import (CompiledBackend, DrivenPlant, GeneratedPlant, SimOptions, _head,
                             simulate)
 
 from test_cli_errors import assert_one_error
@@ -43,7 +43,9 @@ N = 300          # samples of the head of "step": 3 s
     ("noise-scale,value=5", (0, N), tuple(range(12)), 5.0),
     ("noise-scale,value=5,t=1,d=1", (100, 200), tuple(range(12)), 5.0),
     ("force-loss,leg=4,value=0.5", (0, N), (), 0.5),
-    ("delay,value=1", (0, N), (), 1.0),
+    ("delay,value=1", (0, N), tuple(range(12)), 1.0),
+    ("delay,value=5,group=imu", (0, N), (6, 7, 8, 9, 10, 11), 5.0),
+    ("delay,value=2,group=legs,t=1", (100, N), (0, 1, 2, 3, 4, 5), 2.0),
     (" imu-dropout , t=1 , d=10 ", (100, N), (6, 7, 8, 9, 10, 11), None),   # clipped to the run
 ])
 def test_good_specs_parse_to_their_window_and_channels(spec, window, channels, value):
@@ -78,6 +80,9 @@ def test_force_loss_names_its_leg_zero_based():
     ("noise-scale,value=-1", "value must be >= 0"),
     ("force-loss,leg=1,value=-0.5", "value must be >= 0"),
     ("delay,value=1.5", "an integer >= 0"),
+    ("delay,value=1,group=gps", "unknown group 'gps' (groups: legs, imu)"),
+    ("imu-dropout,group=imu", "imu-dropout takes no group"),
+    ("delay,value=1,group=imu,group=legs", "group given twice"),
 ])
 def test_bad_specs_are_refused_naming_the_problem(spec, fragment):
     with pytest.raises(ValueError) as exc:
@@ -252,6 +257,28 @@ def test_delay_feeds_the_previous_sample(controller, head, params, backend, comp
                                    rtol=0, atol=1e-12)
 
 
+@pytest.mark.parametrize("controller", ["python", "c"])
+@pytest.mark.parametrize("group,late,prompt", [("imu", list(range(6, 12)), list(range(6))),
+                                               ("legs", list(range(6)), list(range(6, 12)))])
+def test_delay_of_a_group_makes_only_its_readings_late(group, late, prompt, controller, head,
+                                                       params, backend, compiled, baseline):
+    """delay,value=5,group=G: G's readings are h(xi[k-5]) + noise[k-5] (the first
+    samples the earliest), the other group's h(xi[k]) + noise[k], as fault-free."""
+    result = _run(head, params, backend, [f"delay,value=5,group={group},t=1"], controller)
+    meas = compiled.functions["measurement"]
+    base = baseline[controller]
+    for k in (0, 99, 100, 101, 104, 105, 150, N - 1):
+        src = k - 5 if k >= 100 else k
+        meas.in_buf[0][:] = result.xi[src]
+        meas.call()
+        np.testing.assert_allclose(result.y[k, late] - meas.out_buf[0][late], base[src, late],
+                                   rtol=0, atol=1e-12)
+        meas.in_buf[0][:] = result.xi[k]
+        meas.call()
+        np.testing.assert_allclose(result.y[k, prompt] - meas.out_buf[0][prompt],
+                                   base[k, prompt], rtol=0, atol=1e-12)
+
+
 class RecordingPlant(GeneratedPlant):
     """The generated plant, keeping every force it is given."""
 
@@ -275,6 +302,52 @@ def test_force_loss_halves_what_the_plant_gets_in_its_window(controller, head, p
     expected[100:120, 3] *= 0.5
     np.testing.assert_array_equal(got, expected)
     assert result.faults == (spec,)
+
+
+@pytest.mark.parametrize("loop", ["python", "c"])
+@pytest.mark.parametrize("value", [0.5, 1.25])
+def test_force_loss_on_p16_legs_scales_the_duty_the_motor_sees(loop, value, params, backend):
+    """P16 legs take duties: force-loss scales the voltage the leg's motor gets
+    from its duty. To make the same motion the motor needs the same voltage,
+    so over "dancing" the loop (its disturbance estimate) commands that leg
+    1/value times the fault-free duty (RMS, within 10 %), the others about
+    theirs (5 %); on main the fault did nothing (ratio 1, bit-identical)."""
+    ref = _head(scenarios.load("dancing", params.sample_time, params=params), 600)
+    opt = SimOptions(controller="c", loop=loop, actuators="p16")
+    rms = []
+    for specs in ([], [f"force-loss,leg=4,value={value}"]):
+        r = simulate(ref, params, backend, opt,
+                     faults=schedule(specs, ref.t.size, params.sample_time))
+        rms.append(np.sqrt((r.duty[300:] ** 2).mean(axis=0)))
+    ratio = rms[1] / rms[0]
+    assert abs(ratio[3] * value - 1) < 0.1, ratio
+    assert np.abs(np.delete(ratio, 3) - 1).max() < 0.05, ratio
+
+
+class RecordingDrivenPlant(DrivenPlant):
+    """The generated plant on P16 legs, keeping every duty it is given."""
+
+    def __init__(self, *args, **kw):
+        super().__init__(*args, **kw)
+        self.received = []
+
+    def step(self, duty):
+        self.received.append(np.array(duty))
+        super().step(duty)
+
+
+def test_force_loss_on_p16_legs_scales_the_duty_the_plant_gets(head, params, compiled):
+    """In its window the plant gets value times the commanded duty of the leg,
+    elsewhere the commanded duties (recorded as commanded)."""
+    plant = RecordingDrivenPlant(compiled, head.xi0)
+    spec = "force-loss,leg=2,value=0.5,t=1,d=0.2"
+    result = simulate(head, params, CompiledBackend(compiled),
+                      SimOptions(controller="c", actuators="p16"), plant=plant,
+                      faults=schedule([spec], head.t.size, params.sample_time))
+    expected = result.duty.copy()
+    expected[100:120, 1] *= 0.5
+    np.testing.assert_array_equal(np.array(plant.received), expected)
+    assert np.abs(result.duty[100:120, 1]).min() > 0
 
 
 # ---- command line, metrics, provenance, replay ---------------------------------
