@@ -181,6 +181,8 @@ class CController:
                            ("stewart_controller_disturbance", [ctypes.c_void_p, dp]),
                            ("stewart_controller_counters",
                             [ctypes.c_void_p, ctypes.POINTER(ctypes.c_int32)]),
+                           ("stewart_controller_conditions",
+                            [ctypes.c_void_p, ctypes.POINTER(ctypes.c_uint32)]),
                            ("stewart_controller_set_estimate", [ctypes.c_void_p, dp, dp]),
                            ("stewart_controller_size", [ctypes.POINTER(i32)] * 2),
                            ("stewart_controller_api_version", [ctypes.POINTER(i32)]),
@@ -287,6 +289,14 @@ class CController:
     def counters(self) -> np.ndarray:
         """(3, 12) per channel: samples accepted, rejected, gated."""
         return np.array(self._counters()[:36], dtype=np.int64).reshape(3, 12)
+
+    @property
+    def conditions(self) -> int:
+        """The last step's conditions: bit ``1 << code`` for every status code
+        that happened in it (``stewart_controller_conditions``)."""
+        mask = ctypes.c_uint32()
+        self._check(self._lib.stewart_controller_conditions(self._handle, ctypes.byref(mask)))
+        return int(mask.value)
 
     @property
     def reinitializations(self) -> int:

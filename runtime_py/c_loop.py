@@ -51,7 +51,8 @@ class Inputs(ctypes.Structure):
 
 class Outputs(ctypes.Structure):
     _fields_ = [("xi", _pd), ("xi_hat", _pd), ("y", _pd), ("forces", _pd), ("duty", _pd),
-                ("status", _pi), ("samples", _i32), ("stop", _i32), ("stop_sample", _i32),
+                ("status", _pi), ("conditions", ctypes.POINTER(ctypes.c_uint32)),
+                ("samples", _i32), ("stop", _i32), ("stop_sample", _i32),
                 ("stop_leg", _i32), ("stop_length", _dbl)]
 
 
@@ -158,9 +159,11 @@ def _outputs(n: int, driven: bool) -> tuple[Outputs, dict]:
     """The Outputs of a run of n samples and its arrays by SimResult's names."""
     arrays = {"xi": np.zeros((n, 12)), "xi_hat": np.zeros((n, 12)), "y": np.zeros((n, 12)),
               "F": np.zeros((n, 6)), "duty": np.zeros((n, 6)) if driven else None,
-              "status": np.zeros(n, dtype=np.int32)}
+              "status": np.zeros(n, dtype=np.int32),
+              "conditions": np.zeros(n, dtype=np.uint32)}
     out = Outputs(*[_ptr(arrays[k]) for k in ("xi", "xi_hat", "y", "F", "duty")],
-                  _ptr(arrays["status"], _pi))
+                  _ptr(arrays["status"], _pi),
+                  _ptr(arrays["conditions"], ctypes.POINTER(ctypes.c_uint32)))
     return out, arrays
 
 
@@ -213,7 +216,8 @@ def run(reference, params, backend, opt, noise: np.ndarray, force_noise: np.ndar
                        loop_constants(backend.constants, opt.paper)[0].name, None,
                        a["status"][:rows], name, tuple(getattr(faults, "specs", ())),
                        plant.params_sha256 if plant is not None else backend.params_sha256,
-                       None if a["duty"] is None else a["duty"][:rows])
+                       None if a["duty"] is None else a["duty"][:rows],
+                       a["conditions"][:rows])
     if outputs.stop == STOP_LEG_LIMIT:
         k, i = outputs.stop_sample, outputs.stop_leg
         raise SimulationError(

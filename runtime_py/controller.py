@@ -46,8 +46,11 @@ Per sample, ``step(y, q_des, qd_des, qdd_des)``:
    takes up the drive's model error).
 
 The status codes are the C runtime's (:data:`STATUS`), one per sample, the most
-severe condition of the sample; ``counters()`` gives per channel how often it
-was accepted, rejected and gated.
+severe condition of the sample; ``conditions`` is the bitmask of every
+condition of the last sample (bit ``1 << code``, as C's
+``stewart_controller_conditions``: a dropped channel does not hide a gated
+one); ``counters()`` gives per channel how often it was accepted, rejected
+and gated.
 """
 from __future__ import annotations
 
@@ -78,6 +81,20 @@ STATUS = {"OK": OK, "ERR_MEASUREMENT_NONFINITE": ERR_MEASUREMENT_NONFINITE,
 SEVERITY = (ERR_NUMERIC, ERR_FORWARD_KINEMATICS, ERR_ILL_CONDITIONED, ERR_ESTIMATOR,
             WARN_REINITIALIZED, ERR_REFERENCE, ERR_MEASUREMENT_NONFINITE,
             ERR_MEASUREMENT_RANGE, WARN_GATED)
+
+
+def most_severe(conditions: int) -> int:
+    """The status a bitmask of conditions (bit ``1 << code``) gives: the first
+    code of :data:`SEVERITY` whose bit is set, else OK."""
+    for code in SEVERITY:
+        if conditions >> code & 1:
+            return code
+    return OK
+
+
+def condition_codes(conditions: int) -> list[int]:
+    """The status codes whose bits are set in a bitmask of conditions, ascending."""
+    return [code for code in STATUS.values() if code and conditions >> code & 1]
 
 # plausibility limits of a reading (stewart_controller.h)
 LEG_LENGTH_MARGIN = 0.005
@@ -236,6 +253,7 @@ class PythonController:
         self._servo_legs = np.zeros(6)    # accepted leg readings of this sample
         self._servo_use = np.zeros(6, dtype=bool)
         self._innovation = (math.nan, 0)
+        self.conditions = 0               # the last step's, bit 1 << code
 
     # ---- the parts of a step ----------------------------------------------
 
@@ -399,11 +417,11 @@ class PythonController:
             self._servo_legs[:], self._servo_use[:] = y[:6], np.isfinite(y[:6])
             st, F, a = self._control(x, ref)
             if st:
-                return st, self._fallback()
+                return self._finish({st}), self._fallback()
             self.x[:], self.forces[:], self.accel[:], self.have_forces = x, F, a, True
             if self.drive is not None:
                 self.duty[:] = self._duties(x, a, ref[0])
-            return OK, self.forces
+            return self._finish(set()), self.forces
         usable, meas = usable_channels(y, self.min_length, self.max_length)
         self._servo_use[:] = False        # the servo uses legs the EKF accepts this sample
         self._counts[1] += ~usable
@@ -423,7 +441,9 @@ class PythonController:
                 lost, no_leg, contradicted = False, 0, 0
                 self.accel[:] = 0.0
             elif not self.started:
-                return (ERR_FORWARD_KINEMATICS if legs_usable else meas), self._fallback()
+                if legs_usable:
+                    happened.add(ERR_FORWARD_KINEMATICS)
+                return self._finish(happened), self._fallback()
             else:                                    # lost: predict the mean only
                 a_mean, b_mean = mean_prediction(self.tuning, self.x[2])
                 x = a_mean @ self.x + b_mean @ self.accel
@@ -434,7 +454,7 @@ class PythonController:
             self._servo_legs[:], self._servo_use[:] = y[:6], accepted[:6]
             if not (np.all(np.isfinite(x)) and np.all(np.isfinite(P))):
                 self.lost = True                     # the next good legs re-initialize
-                return ERR_NUMERIC, self._fallback()
+                return self._finish(happened | {ERR_NUMERIC}), self._fallback()
             self._counts[0] += accepted
             self._counts[2] += gated
             if gated.any():
@@ -460,7 +480,7 @@ class PythonController:
         st, F, a = self._control(x, law_ref, xi_true)
         if st == ERR_NUMERIC:
             self.lost = True
-            return ERR_NUMERIC, self._fallback()
+            return self._finish(happened | {ERR_NUMERIC}), self._fallback()
         # commit the estimate (also when the law failed: the estimator ran)
         # and the governor's pose
         if governed is not None:
@@ -479,12 +499,10 @@ class PythonController:
             self.duty[:] = self._duties(x, a, law_ref[0])
         return self._finish(happened), self.forces
 
-    @staticmethod
-    def _finish(happened: set) -> int:
-        for code in SEVERITY:
-            if code in happened:
-                return code
-        return OK
+    def _finish(self, happened: set) -> int:
+        """Record the sample's conditions; its status, the most severe."""
+        self.conditions = sum(1 << code for code in happened)
+        return most_severe(self.conditions)
 
     def _fallback(self) -> np.ndarray:
         return self.forces if self.have_forces else self.holding.copy()

@@ -108,6 +108,18 @@ def errors(result) -> tuple[np.ndarray, np.ndarray]:
             np.linalg.norm(result.xi_hat - result.xi, axis=1))
 
 
+def condition_counts(conditions) -> dict:
+    """Per status code, the samples in which that condition happened (bit
+    ``1 << code`` of the (N,) conditions), whether or not it was the sample's
+    most severe; {} without conditions."""
+    if conditions is None:
+        return {}
+    c = np.asarray(conditions, dtype=np.uint64)
+    counts = {code: int(np.count_nonzero((c >> np.uint64(code)) & np.uint64(1)))
+              for code in range(1, 32)}
+    return {str(code): n for code, n in counts.items() if n}
+
+
 def metrics(result, params) -> dict:
     """The run's figures; keys are stable (see the README)."""
     dt = params.sample_time
@@ -131,6 +143,7 @@ def metrics(result, params) -> dict:
         "status_counts": ({str(int(c)): int(n) for c, n in
                            zip(*np.unique(result.status, return_counts=True))}
                           if result.status is not None else {}),
+        "condition_counts": condition_counts(getattr(result, "conditions", None)),
         "mode": "paper" if result.options.paper else "default",
         "seed": result.options.seed,
         "backend": result.backend,
@@ -226,6 +239,9 @@ def format_metrics(m: dict) -> str:
              + (", FL at the TRUE state (idealization)" if m["fl_at_true_state"] else ""),
              _noise_line(m),
              *_fault_lines(m),
+             *([("conditions (samples): " + ", ".join(
+                 f"{code} in {n}" for code, n in m["condition_counts"].items()))]
+               if m.get("condition_counts") else []),
              "velocity reference: " + ("the scenario's qd_des" if velocity == "paper" else
                                        "zero (qd_des = 0 in the law and in e_t)"),
              "",

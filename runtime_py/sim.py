@@ -217,6 +217,9 @@ class SimResult:
     plant_params_sha256: str = ""
     #: (N, 6) the duties the controller commanded (P16 legs), None with ideal legs
     duty: np.ndarray | None = None
+    #: (N,) uint32 every condition of each sample (bit ``1 << code``; the
+    #: controller's ``conditions``): ``status`` is its most severe
+    conditions: np.ndarray | None = None
 
     @property
     def q_des(self):
@@ -509,6 +512,7 @@ def simulate(reference: Reference, params: Params, backend=None,
     rec_y = np.empty((n, 12))
     rec_F = np.empty((n, 6))
     rec_status = np.zeros(n, dtype=np.int32)
+    rec_conditions = np.zeros(n, dtype=np.uint32)
     smin, smax = plant.min_length, plant.max_length
     progress = _Progress(n, opt.progress)
     t0 = time.perf_counter()
@@ -522,7 +526,7 @@ def simulate(reference: Reference, params: Params, backend=None,
                          controller.name, controller.fk_iterations, rec_status[:rows],
                          plant.name, tuple(getattr(faults, "specs", ())),
                          getattr(plant, "params_sha256", ""),
-                         None if rec_duty is None else rec_duty[:rows])
+                         None if rec_duty is None else rec_duty[:rows], rec_conditions[:rows])
     try:
         for k in range(n):
             xi = plant.state
@@ -552,6 +556,7 @@ def simulate(reference: Reference, params: Params, backend=None,
             if faults is not None:
                 faults.actuators(k, F_applied)
             rec_status[k] = status
+            rec_conditions[k] = controller.ctrl.conditions
             rec_xi[k] = xi
             rec_xi_hat[k] = controller.estimate()
             rec_y[k] = y

@@ -67,13 +67,16 @@ def test_python_and_c_agree_under_faults(mode, params, compiled, host_build):
     y, q, qd, qdd = _faulty_inputs(log)
     py, c = _controllers(compiled, host_build, mode)
     st = np.zeros((2, len(y)), dtype=int)
+    cond = np.zeros((2, len(y)), dtype=np.int64)
     F = np.zeros((2, len(y), 6))
     X = np.zeros((2, len(y), 12))
     for k in range(len(y)):
         for i, ctrl in enumerate((py, c)):
             s, f = ctrl.step(y[k], q[k], qd[k], qdd[k])
-            st[i, k], F[i, k], X[i, k] = s, f, ctrl.estimate()
+            st[i, k], F[i, k], X[i, k], cond[i, k] = s, f, ctrl.estimate(), ctrl.conditions
     np.testing.assert_array_equal(st[0], st[1])
+    np.testing.assert_array_equal(cond[0], cond[1])
+    assert [pyctl.most_severe(int(m)) for m in cond[1]] == list(st[1])
     for a, b in ((F[0], F[1]), (X[0], X[1])):
         scale = np.maximum(np.abs(b).max(axis=0), 1e-12)
         assert (np.abs(a - b) / scale).max() < 1e-9
@@ -85,6 +88,41 @@ def test_python_and_c_agree_under_faults(mode, params, compiled, host_build):
     assert py.reinitializations == c.reinitializations >= 1
     if mode == "default":
         assert c.counters()[2, 9] >= 3 and c.counters()[2, 2] >= 1   # glitch and spike gated
+
+
+def _step_both(py, c, y, q, qd, qdd):
+    """Both runtimes over the inputs: statuses and conditions, (2, N) each."""
+    st = np.zeros((2, len(y)), dtype=int)
+    cond = np.zeros((2, len(y)), dtype=np.int64)
+    for k in range(len(y)):
+        for i, ctrl in enumerate((py, c)):
+            st[i, k] = ctrl.step(y[k], q[k], qd[k], qdd[k])[0]
+            cond[i, k] = ctrl.conditions
+    return st, cond
+
+
+def test_a_dropped_channel_does_not_hide_a_gated_one(params, compiled, host_build):
+    """The IMU dropped (status 5) while an encoder spikes: the status shows 5,
+    the conditions both 5 and 13, the same in both runtimes; the status is
+    always the most severe condition of the mask."""
+    log = _clean_log(params, compiled, n=300)
+    y, q, qd, qdd = log.y.copy(), log.q_des, log.qd_des, log.qdd_des
+    y[100:180, 6:] = np.nan                       # IMU dropout
+    y[120:125, 2] += 0.05                         # encoder spike inside it
+    y[250, 2] += 0.05                             # and one alone
+    st, cond = _step_both(*_controllers(compiled, host_build), y, q, qd, qdd)
+    np.testing.assert_array_equal(st[0], st[1])
+    np.testing.assert_array_equal(cond[0], cond[1])
+    for k in range(len(y)):
+        assert pyctl.most_severe(int(cond[1, k])) == st[1, k], k
+        assert cond[1, k] >> st[1, k] & 1 or st[1, k] == 0, k
+    both = (1 << 5) | (1 << 13)
+    assert np.all(st[1, 120:125] == 5)
+    assert np.all(cond[1, 120:125] & both == both)           # the spike gated, and seen
+    assert np.all(cond[1, 100:120] == 1 << 5)                # the dropout alone
+    assert st[1, 250] == 13 and cond[1, 250] == 1 << 13
+    assert np.all(cond[1, 190:240] == 0) and np.all(st[1, 190:240] == 0)
+    assert pyctl.condition_codes(both) == [5, 13]
 
 
 def _spd(P):

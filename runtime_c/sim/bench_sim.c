@@ -97,7 +97,7 @@ int main(int argc, char **argv)
                               STEWART_MIN_LEG_LENGTH, STEWART_MAX_LEG_LENGTH,
                               STEWART_LEG_LENGTH_STD, 0.0};
     stewart_sim_inputs in = {sc.xi0, q, qd, qdd, noise, NULL, NULL, NULL, NULL};
-    stewart_sim_outputs out = {xi, xi_hat, y, forces, duty, status, 0, 0, 0, 0, 0.0};
+    stewart_sim_outputs out = {xi, xi_hat, y, forces, duty, status, NULL, 0, 0, 0, 0, 0.0};
     double best = INFINITY;
     for (int r = 0; r < (repeats > 0 ? repeats : 1); ++r) {
         const double t0 = now_s();

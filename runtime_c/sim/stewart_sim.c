@@ -246,6 +246,9 @@ int32_t stewart_sim_run(const stewart_sim_config *cfg, const stewart_sim_inputs 
             applied[i] = in->force_noise ? forces[i] + in->force_noise[r6 + i] : forces[i];
         actuator_faults(cfg, in, k, applied);
         out->status[k] = status;
+        if (out->conditions &&
+            stewart_controller_conditions(&w->ctrl, out->conditions + k) != STEWART_OK)
+            return STEWART_SIM_ERR_CONTROLLER;
         memcpy(out->xi + r12, xi, sizeof xi);
         if (stewart_controller_estimate(&w->ctrl, out->xi_hat + r12) != STEWART_OK)
             return STEWART_SIM_ERR_CONTROLLER;

@@ -11,7 +11,7 @@
  *   the sensor faults: scale, then the others in order, then delay
  *   forces (and duties) = stewart_controller_step(_duty)(y, reference[k])
  *   applied = forces + force_noise[k], then the actuator faults
- *   record xi, xi_hat, y, forces, duties, status
+ *   record xi, xi_hat, y, forces, duties, status, conditions
  *   xi = plant_step(xi, applied)        (P16 legs: plant_step_driven(xi, duties))
  *   stop if xi is not finite
  * The plant is the generated one (plant_step, plant_step_driven, measurement)
@@ -36,7 +36,8 @@
 extern "C" {
 #endif
 
-#define STEWART_SIM_API_VERSION 1
+/* 2: the controller's conditions per sample (outputs.conditions) */
+#define STEWART_SIM_API_VERSION 2
 
 typedef enum stewart_sim_status {
     STEWART_SIM_OK = 0,              /* the run completed or stopped (see stop) */
@@ -106,6 +107,8 @@ typedef struct stewart_sim_outputs {
     double *forces;                  /* n x 6: the commanded forces, N */
     double *duty;                    /* n x 6 (P16 legs), else NULL */
     int32_t *status;                 /* n: the controller's status */
+    uint32_t *conditions;            /* n: its conditions (stewart_controller_conditions),
+                                        or NULL: not recorded */
     int32_t samples;                 /* rows written */
     int32_t stop;                    /* stewart_sim_stop */
     int32_t stop_sample;             /* the sample of the stop */

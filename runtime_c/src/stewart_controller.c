@@ -34,7 +34,7 @@
 #define NN (NX * NX)
 #define NEE (NE * NE)
 #define NS STEWART_EKF_SCHEDULE_N
-#define MAGIC 0x53545734u          /* "STW4": the struct of API version 4 */
+#define MAGIC 0x53545735u          /* "STW5": the struct of API version 5 */
 #define MODE_NO_DISTURBANCE 2      /* internal: stewart_controller_testing_no_disturbance */
 
 /* compile-time checks (C99 has no static_assert) */
@@ -232,6 +232,7 @@ int32_t stewart_controller_reset(stewart_controller *c)
     c->work[W_FACTORED] = 0.0;
     memset(c->accel, 0, sizeof c->accel);
     memset(c->counters, 0, sizeof c->counters);
+    c->conditions = 0;
     c->governor_started = 0;
     memset(c->governor, 0, sizeof c->governor);
     return STEWART_OK;
@@ -385,6 +386,15 @@ int32_t stewart_controller_counters(const stewart_controller *c, int32_t counter
     if (st) return st;
     if (!counters) return STEWART_ERR_NULL_POINTER;
     memcpy(counters, c->counters, sizeof c->counters);
+    return STEWART_OK;
+}
+
+int32_t stewart_controller_conditions(const stewart_controller *c, uint32_t *mask)
+{
+    const int32_t st = check_ctrl(c);
+    if (st) return st;
+    if (!mask) return STEWART_ERR_NULL_POINTER;
+    *mask = c->conditions;
     return STEWART_OK;
 }
 
@@ -915,7 +925,7 @@ static int drive_duties(stewart_controller *c, const double *x, const double *y,
 static int32_t most_severe(unsigned happened)
 {
     static const int32_t order[] = {
-        STEWART_ERR_NUMERIC, STEWART_ERR_FORWARD_KINEMATICS, STEWART_ERR_ILL_CONDITIONED,
+        STEWART_ERR_NULL_POINTER, STEWART_ERR_BAD_MODE, STEWART_ERR_NUMERIC, STEWART_ERR_FORWARD_KINEMATICS, STEWART_ERR_ILL_CONDITIONED,
         STEWART_ERR_ESTIMATOR, STEWART_WARN_REINITIALIZED, STEWART_ERR_REFERENCE,
         STEWART_ERR_MEASUREMENT_NONFINITE, STEWART_ERR_MEASUREMENT_RANGE, STEWART_WARN_GATED};
     for (size_t i = 0; i < sizeof order / sizeof order[0]; ++i)
@@ -929,6 +939,14 @@ static int32_t fail(const stewart_controller *c, double *forces, double *duties,
     write_fallback(c, forces);
     write_zero_duties(duties);
     return status;
+}
+
+/* The step's conditions (stewart_controller_conditions) and its status: the
+ * most severe of them. */
+static int32_t conclude(stewart_controller *c, unsigned happened)
+{
+    c->conditions = happened;
+    return most_severe(happened);
 }
 
 /* The estimator's bookkeeping of one sample, committed with the estimate. */
@@ -983,9 +1001,10 @@ static int32_t step_sample(stewart_controller *c, const double *y, const double 
     if (st) return fail(NULL, forces, duties, st);
     if (!forces) {
         write_zero_duties(duties);
-        return STEWART_ERR_NULL_POINTER;
+        return conclude(c, HAPPENED(STEWART_ERR_NULL_POINTER));
     }
-    if (!y || !q_des || !qd_des || !qdd_des) return fail(c, forces, duties, STEWART_ERR_NULL_POINTER);
+    if (!y || !q_des || !qd_des || !qdd_des)
+        return fail(c, forces, duties, conclude(c, HAPPENED(STEWART_ERR_NULL_POINTER)));
     const tuning *tu = &TUNINGS[c->mode];
     double *x = c->work + W_XN, *p = c->work + W_PN;   /* p: its lower triangle */
     int usable[NY], accepted[NY], gated[NY];
@@ -1012,7 +1031,8 @@ static int32_t step_sample(stewart_controller *c, const double *y, const double 
             sm.no_leg = sm.contradicted = 0;
             memset(c->accel, 0, sizeof c->accel);
         } else if (!c->started) {
-            return fail(c, forces, duties, legs_usable ? STEWART_ERR_FORWARD_KINEMATICS : meas);
+            if (legs_usable) sm.happened |= HAPPENED(STEWART_ERR_FORWARD_KINEMATICS);
+            return fail(c, forces, duties, conclude(c, sm.happened));
         } else {                                    /* lost: predict the mean only */
             predict_mean(tu, c->x, c->accel, x);
             sm.hold_p = 1;                          /* the covariance is held */
@@ -1025,7 +1045,8 @@ static int32_t step_sample(stewart_controller *c, const double *y, const double 
         if (ekf_cycle(c, tu, y, usable, x, p, accepted, gated) || !sl_all_finite(NE, x) ||
             (!(pd = covariance_pd(c, tu, p)) && !sl_lower_all_finite(n_estimated(tu), p, NE))) {
             c->lost = 1;                            /* the next good legs re-initialize */
-            return fail(c, forces, duties, STEWART_ERR_NUMERIC);
+            return fail(c, forces, duties,
+                        conclude(c, sm.happened | HAPPENED(STEWART_ERR_NUMERIC)));
         }
         for (int i = 0; i < NY; ++i) {
             c->counters[i] += accepted[i];
@@ -1064,7 +1085,7 @@ static int32_t step_sample(stewart_controller *c, const double *y, const double 
     }
     if (st == STEWART_ERR_NUMERIC) {
         c->lost = 1;
-        return fail(c, forces, duties, st);
+        return fail(c, forces, duties, conclude(c, sm.happened | HAPPENED(st)));
     }
     /* commit the estimate (also when the law failed: the estimator ran) and
      * the governor's pose */
@@ -1085,12 +1106,12 @@ static int32_t step_sample(stewart_controller *c, const double *y, const double 
     c->counters[3 * NY] += sm.reinit;
     if (st) {
         sm.happened |= HAPPENED(st);
-        return fail(c, forces, duties, most_severe(sm.happened));
+        return fail(c, forces, duties, conclude(c, sm.happened));
     }
     memcpy(c->forces, c->work + W_F, sizeof c->forces);
     memcpy(c->accel, c->work + W_A, sizeof c->accel);
     c->have_forces = 1;
-    st = most_severe(sm.happened);
+    st = conclude(c, sm.happened);
     if (st == STEWART_OK) c->steps++;
     memcpy(forces, c->forces, sizeof c->forces);
     if (duties) memcpy(duties, c->work + W_DUTY, sizeof(double) * NL);
@@ -1110,8 +1131,10 @@ int32_t stewart_controller_step_duty(stewart_controller *c, const double y[12],
 {
     const int32_t st = check_ctrl(c);
     if (st) return fail(NULL, forces, duties, st);
-    if (!forces || !duties) return fail(c, forces, duties, STEWART_ERR_NULL_POINTER);
-    if (c->drive == STEWART_DRIVE_STAGE_NONE) return fail(c, forces, duties, STEWART_ERR_BAD_MODE);
+    if (!forces || !duties)
+        return fail(c, forces, duties, conclude(c, HAPPENED(STEWART_ERR_NULL_POINTER)));
+    if (c->drive == STEWART_DRIVE_STAGE_NONE)
+        return fail(c, forces, duties, conclude(c, HAPPENED(STEWART_ERR_BAD_MODE)));
     return step_sample(c, y, q_des, qd_des, qdd_des, forces, duties);
 }
 

@@ -44,8 +44,10 @@ extern "C" {
  *    estimator covariance read-outs
  * 4: the drive stage (P16 legs driven by duty): stewart_controller_set_drive,
  *    stewart_controller_step_duty, the governor's state in the struct (its
- *    size changed, hence a new major version) */
-#define STEWART_CONTROLLER_API_VERSION 4
+ *    size changed, hence a new major version)
+ * 5: stewart_controller_conditions, the step's conditions as a bitmask (a
+ *    field in the struct: its size changed) */
+#define STEWART_CONTROLLER_API_VERSION 5
 
 /* The library's functions; everything else in it is hidden (-fvisibility=hidden). */
 #if defined(__GNUC__)
@@ -70,7 +72,10 @@ extern "C" {
 
 /* A step's status is the most severe condition of the sample, in this order:
  * 11, 8, 9, 10, 12, 7, 5, 6, 13. Codes 5, 6, 7, 10, 12 and 13 are the
- * controller working around a problem: the forces are freshly computed. */
+ * controller working around a problem: the forces are freshly computed.
+ * Every condition of the sample, not only the most severe, is in the bitmask
+ * of stewart_controller_conditions (bit 1 << code): a dropped channel (5)
+ * does not hide a gated one (13). */
 typedef enum stewart_status {
     STEWART_OK = 0,
     /* A pointer argument is NULL. Nothing is changed; the forces, if their
@@ -205,6 +210,7 @@ typedef struct stewart_controller {
     int32_t no_leg_samples;      /* consecutive samples without an accepted leg length */
     int32_t contradicted;        /* consecutive samples with six usable legs, two or more gated */
     uint32_t steps;              /* step calls that returned STEWART_OK */
+    uint32_t conditions;         /* the last step's conditions: bit 1 << code */
     int32_t counters[STEWART_COUNTERS];
     double x[STEWART_NE];        /* estimate (xi_hat, d_hat) */
     double P[STEWART_NE * STEWART_NE];
@@ -301,6 +307,14 @@ STEWART_API int32_t stewart_controller_estimator_covariance(const stewart_contro
                                                            double P[324]);
 STEWART_API int32_t stewart_controller_counters(const stewart_controller *ctrl,
                                                int32_t counters[37]);
+
+/* The conditions of the last step call on this controller (0 after init and
+ * reset): bit (1u << code) for every status code that happened in it, so
+ * that its status is the most severe bit set, in the order 1, 4, 11, 8, 9,
+ * 10, 12, 7, 5, 6, 13 (1 and 4, the step's argument errors, come alone;
+ * a call refused with STEWART_ERR_NOT_INITIALIZED records nothing). */
+STEWART_API int32_t stewart_controller_conditions(const stewart_controller *ctrl,
+                                                 uint32_t *mask);
 
 /* A short English description of a status code (never NULL). */
 STEWART_API const char *stewart_status_message(int32_t status);
