@@ -197,7 +197,11 @@ int board_period(void *ctx, const rt_tick *tick)
         if ((it = inject_active(a->inject, INJECT_STATUS, (long)k, step)) && st >= 0) st = (int32_t)it->arg;
         int32_t counters[STEWART_COUNTERS];
         const int have = st >= 0 && stewart_controller_counters(&a->ctrl, counters) == STEWART_OK;
-        const sv_outputs out = {st, a->driven, cmd.force, cmd.duty, have ? counters : NULL};
+        uint32_t conditions = 0;
+        if (st >= 0 && stewart_controller_conditions(&a->ctrl, &conditions) != STEWART_OK)
+            conditions = 0;
+        const sv_outputs out = {st, conditions, a->driven, cmd.force, cmd.duty,
+                                have ? counters : NULL};
         sv_check_outputs(sv, k, &out);
     }
     if (computed && (sv->state == SV_HOMING || sv->state == SV_RUN || sv->state == SV_HOLD)) {

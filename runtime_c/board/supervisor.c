@@ -30,7 +30,7 @@ static const char *const EVENT_NAMES[SV_N_EVENTS] = {
     "ready", "start-run", "start-homing", "homed", "hold", "resume", "stop", "done", "fault", "reset"};
 static const char *const SOURCE_NAMES[SV_N_SOURCES] = {
     "none", "self-test", "io-read", "io-write", "estop", "channel", "leg-limit", "saturation",
-    "estimator", "control", "deadline", "link", "homing-timeout"};
+    "estimator", "control", "deadline", "link", "homing-timeout", "reinit"};
 
 const char *sv_state_name(sv_state s) { return (unsigned)s < SV_N_STATES ? STATE_NAMES[s] : "?"; }
 const char *sv_event_name(sv_event e) { return (unsigned)e < SV_N_EVENTS ? EVENT_NAMES[e] : "?"; }
@@ -49,6 +49,7 @@ int sv_default_config(sv_config *cfg, double rate_hz)
         .sat_budget = (int32_t)ceil(0.5 * r), .fk_budget = 10,
         .reinit_max = 3, .reinit_window = (int32_t)ceil(10.0 * r),
         .gated_budget = (int32_t)ceil(0.5 * r),
+        .reinit_budget = (int32_t)ceil(SV_REINIT_BUDGET_S * r),
         .miss_budget = 5, .miss_window = (int32_t)ceil(1.0 * r)};
 #ifdef STEWART_BOARD_DEADLINE_MISS_BUDGET
     cfg->leg_margin = STEWART_BOARD_LEG_MARGIN;
@@ -90,7 +91,7 @@ static void log_transition(supervisor *sv, sv_state from, sv_event ev, int64_t p
 static void reset_checks(supervisor *sv)
 {
     memset(sv->bad_run, 0, sizeof sv->bad_run);
-    sv->sat_run = sv->fk_run = sv->gated_run = 0;
+    sv->sat_run = sv->fk_run = sv->gated_run = sv->reinit_run = 0;
     sv->have_counters = 0;
 }
 
@@ -200,9 +201,25 @@ static int controller_health(supervisor *sv, int64_t period, const sv_outputs *o
     const sv_config *c = &sv->cfg;
     char d[SV_REASON_MAX];
     const int32_t st = out->status;
-    if (st == STEWART_ERR_ESTIMATOR || st == STEWART_ERR_NUMERIC) {
-        snprintf(d, sizeof d, "status %d: %s", (int)st, stewart_status_message(st));
+    /* the step's conditions beside its status: one hidden behind a more
+     * severe one still counts */
+    const uint32_t seen = out->conditions | (st >= 0 && st < 32 ? 1u << st : 0u);
+    const uint32_t fatal = (1u << STEWART_ERR_ESTIMATOR) | (1u << STEWART_ERR_NUMERIC);
+    if (seen & fatal) {
+        const int32_t code = (seen & (1u << STEWART_ERR_NUMERIC)) ? STEWART_ERR_NUMERIC
+                                                                 : STEWART_ERR_ESTIMATOR;
+        snprintf(d, sizeof d, "status %d (conditions 0x%x): %s", (int)st, (unsigned)seen,
+                 stewart_status_message(code));
         return sv_fault(sv, SV_SRC_ESTIMATOR, period, d);
+    }
+    /* (a lost estimate, status 10, has faulted above) */
+    if (!(seen & (1u << STEWART_WARN_REINITIALIZED))) sv->reinit_run = 0;
+    else sv->reinit_run = (sv->reinit_run > 0 && period == sv->reinit_last + 1) ? sv->reinit_run + 1 : 1;
+    sv->reinit_last = period;
+    if (sv->reinit_run > c->reinit_budget) {
+        snprintf(d, sizeof d, "the estimate re-initializing or lost for %d periods (budget %d)",
+                 (int)sv->reinit_run, (int)c->reinit_budget);
+        return sv_fault(sv, SV_SRC_REINIT, period, d);
     }
     if ((st >= STEWART_ERR_NULL_POINTER && st <= STEWART_ERR_BAD_MODE)
         || st == STEWART_ERR_ILL_CONDITIONED || st < 0 || st > STEWART_WARN_GATED) {

@@ -41,7 +41,8 @@
  *   leg-limit       a leg reading within leg_margin of its limits       (RUN, HOLD)
  *   saturation      a duty at +-1 (ideal legs: a force at its limit) for more
  *                   than sat_budget periods in a row                    (HOMING..HOLD)
- *   estimator       the step's status STEWART_ERR_ESTIMATOR or _NUMERIC;
+ *   estimator       the step's status or conditions STEWART_ERR_ESTIMATOR or
+ *                   _NUMERIC;
  *                   _FORWARD_KINEMATICS for more than fk_budget periods;
  *                   more than reinit_max re-initializations within
  *                   reinit_window periods; a channel gated in more than
@@ -52,6 +53,9 @@
  *                   miss_window periods (1 s)                           (HOMING..HOLD)
  *   link            the command link is used and lost (a stub flag today) (RUN, HOLD)
  *   homing-timeout  HOMING did not reach the start pose in time         (HOMING)
+ *   reinit          the estimate re-initialized (the step's status or conditions
+ *                   STEWART_WARN_REINITIALIZED) in more than reinit_budget
+ *                   periods in a row (lost, status 10: estimator, at once) (HOMING..HOLD)
  * The first fault is latched with its period and detail; later ones are not
  * recorded. The caller writes zero duty in that same period (io->safe()).
  *
@@ -78,7 +82,7 @@ typedef enum sv_event {
 typedef enum sv_fault_source {
     SV_SRC_NONE, SV_SRC_SELF_TEST, SV_SRC_IO_READ, SV_SRC_IO_WRITE, SV_SRC_ESTOP, SV_SRC_CHANNEL,
     SV_SRC_LEG_LIMIT, SV_SRC_SATURATION, SV_SRC_ESTIMATOR, SV_SRC_CONTROL, SV_SRC_DEADLINE,
-    SV_SRC_LINK, SV_SRC_HOMING_TIMEOUT, SV_N_SOURCES
+    SV_SRC_LINK, SV_SRC_HOMING_TIMEOUT, SV_SRC_REINIT, SV_N_SOURCES
 } sv_fault_source;
 
 typedef struct sv_transition { sv_state from; sv_event event; sv_state to; } sv_transition;
@@ -93,8 +97,15 @@ typedef struct sv_config {
     int32_t fk_budget;                     /* periods waiting for the first forward kinematics */
     int32_t reinit_max, reinit_window;     /* re-initializations allowed within the window (periods) */
     int32_t gated_budget;                  /* periods in a row with a gated channel */
+    int32_t reinit_budget;                 /* periods in a row re-initialized (status 12) */
     int32_t miss_budget, miss_window;      /* missed periods allowed within the window; < 0: off */
 } sv_config;
+
+/* s the estimate may be re-initialized in a row: a healthy
+ * re-initialization is one period, a lost estimate faults at once (status
+ * 10), so a status 12 that persists means the estimate cannot settle. A
+ * named constant until [board] of the parameter file has a key for it. */
+#define SV_REINIT_BUDGET_S 0.5
 
 #define SV_LOG_MAX 64
 #define SV_REASON_MAX 112
@@ -115,7 +126,8 @@ typedef struct supervisor {
     int64_t fault_period;
     char fault_detail[SV_REASON_MAX];
     /* fault checks */
-    int32_t bad_run[12], sat_run, fk_run, gated_run;
+    int32_t bad_run[12], sat_run, fk_run, gated_run, reinit_run;
+    int64_t reinit_last;                   /* the period of reinit_run's last step */
     int32_t prev_gated, prev_reinit, have_counters;
     int64_t reinit_at[16];
     int32_t reinit_count;
@@ -129,7 +141,8 @@ typedef struct supervisor {
 
 /* The defaults at a loop rate: leg margin 2 mm, a leg 0.1 s, the IMU 1 s,
  * saturation 0.5 s, 10 periods for the first forward kinematics, 3
- * re-initializations in 10 s, gating 0.5 s, 5 missed periods in 1 s; where
+ * re-initializations in 10 s, gating 0.5 s, re-initialized in a row
+ * SV_REINIT_BUDGET_S, 5 missed periods in 1 s; where
  * the generated stewart_board_config.h exists ([board] of the parameter
  * file), its leg margin, saturation and deadline budgets replace those. */
 int sv_default_config(sv_config *cfg, double rate_hz);
@@ -151,9 +164,12 @@ typedef struct sv_inputs {
 int sv_check_inputs(supervisor *sv, int64_t period, const sv_inputs *in);
 
 /* After the control step (or the homing law): its status (-1: no controller
- * step), the outputs, and the controller's counters (NULL: none). */
+ * step), its conditions (stewart_controller_conditions: bit 1 << code; 0 with
+ * no controller step), the outputs, and the controller's counters (NULL:
+ * none). */
 typedef struct sv_outputs {
     int32_t status;
+    uint32_t conditions;
     int driven;
     const double *forces, *duties;
     const int32_t *counters;               /* STEWART_COUNTERS (37) */

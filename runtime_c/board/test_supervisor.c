@@ -39,13 +39,19 @@ static int inputs(supervisor *sv, int64_t k, const board_sensors *s, int read_st
     return sv_check_inputs(sv, k, &in);
 }
 
-static int outputs(supervisor *sv, int64_t k, int32_t status, int driven, double value,
-                   const int32_t *counters)
+static int outputs_with(supervisor *sv, int64_t k, int32_t status, uint32_t conditions,
+                        int driven, double value, const int32_t *counters)
 {
     double F[6] = {1, 1, 1, 1, 1, 1}, d[6] = {0.1, 0.1, 0.1, 0.1, 0.1, 0.1};
     if (driven) d[2] = value; else F[2] = value;
-    const sv_outputs out = {status, driven, F, d, counters};
+    const sv_outputs out = {status, conditions, driven, F, d, counters};
     return sv_check_outputs(sv, k, &out);
+}
+
+static int outputs(supervisor *sv, int64_t k, int32_t status, int driven, double value,
+                   const int32_t *counters)
+{
+    return outputs_with(sv, k, status, 0u, driven, value, counters);
 }
 
 static void test_table(void)
@@ -194,6 +200,56 @@ static void test_deadline(void)
     CHECK(inputs(&sv, 80, &s, 0, 1000, 0, 1) == SV_OK);
 }
 
+/* The step's status and conditions, not only the counters: re-initialized in
+ * more than reinit_budget periods in a row faults (source reinit), whether
+ * the status or only the conditions show it, with counters that never move;
+ * a gap restarts the run; a lost or failed estimate hidden behind a more
+ * severe status still faults. */
+static void test_status_and_conditions(void)
+{
+    supervisor sv;
+    int32_t counters[STEWART_COUNTERS];
+    const uint32_t r12 = 1u << STEWART_WARN_REINITIALIZED;
+    CHECK(cfg.reinit_budget >= 1 && cfg.reinit_budget < cfg.reinit_window);
+    memset(counters, 0, sizeof counters);
+    const sv_state moving[3] = {SV_HOMING, SV_RUN, SV_HOLD};
+    for (int i = 0; i < 3; ++i)
+        for (int hidden = 0; hidden < 2; ++hidden) {
+            /* status 12, or status 5 with 12 among the conditions */
+            const int32_t st = hidden ? STEWART_ERR_MEASUREMENT_NONFINITE : STEWART_WARN_REINITIALIZED;
+            const uint32_t mask = hidden ? (r12 | 1u << STEWART_ERR_MEASUREMENT_NONFINITE) : 0u;
+            reach(&sv, moving[i]);
+            for (int32_t k = 0; k < cfg.reinit_budget; ++k)
+                CHECK(outputs_with(&sv, 1000 + k, st, mask, 0, 1.0, counters) == SV_OK);
+            CHECK(outputs_with(&sv, 1000 + cfg.reinit_budget, 0, 0u, 0, 1.0, counters) == SV_OK);
+            for (int32_t k = 1; k <= cfg.reinit_budget; ++k)    /* the gap restarted the run */
+                CHECK(outputs_with(&sv, 1000 + cfg.reinit_budget + k, st, mask, 0, 1.0, counters) == SV_OK);
+            CHECK(outputs_with(&sv, 1001 + 2 * cfg.reinit_budget, st, mask, 0, 1.0, counters)
+                  == SV_FAULTED);
+            expect_fault(&sv, SV_SRC_REINIT, 1001 + 2 * cfg.reinit_budget);
+            CHECK(strcmp(sv_source_name(SV_SRC_REINIT), "reinit") == 0);
+            /* a skipped period breaks the run too */
+            reach(&sv, moving[i]);
+            for (int32_t k = 0; k < cfg.reinit_budget; ++k)
+                CHECK(outputs_with(&sv, 2000 + k, st, mask, 0, 1.0, counters) == SV_OK);
+            CHECK(outputs_with(&sv, 2001 + cfg.reinit_budget, st, mask, 0, 1.0, counters) == SV_OK);
+        }
+    /* lost (10) or numeric (11) among the conditions, behind another status */
+    const uint32_t hidden_fatal[] = {1u << STEWART_ERR_ESTIMATOR, 1u << STEWART_ERR_NUMERIC};
+    for (int j = 0; j < 2; ++j) {
+        reach(&sv, SV_RUN);
+        CHECK(outputs_with(&sv, 3000, STEWART_ERR_FORWARD_KINEMATICS,
+                           hidden_fatal[j] | 1u << STEWART_ERR_FORWARD_KINEMATICS, 0, 1.0, NULL)
+              == SV_FAULTED);
+        expect_fault(&sv, SV_SRC_ESTIMATOR, 3000);
+    }
+    /* tolerated conditions together: no fault */
+    reach(&sv, SV_RUN);
+    CHECK(outputs_with(&sv, 3100, STEWART_ERR_MEASUREMENT_NONFINITE,
+                       1u << STEWART_ERR_MEASUREMENT_NONFINITE | 1u << STEWART_WARN_GATED
+                       | 1u << STEWART_ERR_REFERENCE, 0, 1.0, NULL) == SV_OK);
+}
+
 static void test_output_sources(void)
 {
     supervisor sv;
@@ -273,6 +329,7 @@ static void test_output_sources(void)
     }
     reach(&sv, SV_IDLE);                                       /* IDLE: outputs off, not checked */
     CHECK(outputs(&sv, 1, STEWART_ERR_NUMERIC, 0, NAN, NULL) == SV_OK && sv.state == SV_IDLE);
+    test_status_and_conditions();
     CHECK(sv_check_outputs(&sv, 1, NULL) == SV_ERR_ARGUMENT);
 }
 

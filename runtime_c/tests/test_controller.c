@@ -288,6 +288,66 @@ static void test_gating(void)
     free(p);
 }
 
+static uint32_t conditions_of(const stewart_controller *c)
+{
+    uint32_t mask = 0xffffffffu;
+    CHECK_STATUS(stewart_controller_conditions(c, &mask), STEWART_OK);
+    return mask;
+}
+
+/* The step's conditions: every one of the sample (a NaN channel and a gated
+ * one together), the status their most severe; the argument errors alone;
+ * reset clears them; the read-out's own refusals. */
+static void test_conditions(void)
+{
+    stewart_controller *c = new_controller(STEWART_MODE_DEFAULT);
+    double xi[12], y[12], f[6], yb[12], dty[6];
+    uint32_t mask = 7;
+    home_state(xi);
+    measure(xi, y);
+    CHECK(conditions_of(c) == 0);
+    for (int k = 0; k < 50; ++k)
+        CHECK_STATUS(stewart_controller_step(c, y, STEWART_HOME_POSE, ZERO6, ZERO6, f), STEWART_OK);
+    CHECK(conditions_of(c) == 0);
+    memcpy(yb, y, sizeof y);
+    yb[6] = NAN;                              /* roll dropped */
+    yb[9] = STEWART_MAX_BODY_RATE;            /* roll rate in range, gated */
+    CHECK_STATUS(stewart_controller_step(c, yb, STEWART_HOME_POSE, ZERO6, ZERO6, f),
+                 STEWART_ERR_MEASUREMENT_NONFINITE);
+    CHECK(conditions_of(c) == ((1u << STEWART_ERR_MEASUREMENT_NONFINITE) | (1u << STEWART_WARN_GATED)));
+    yb[6] = 2.0;                              /* roll implausible, and the reference refused */
+    double q_bad[6];
+    memcpy(q_bad, STEWART_HOME_POSE, sizeof q_bad);
+    q_bad[2] = 10.0;
+    CHECK_STATUS(stewart_controller_step(c, yb, q_bad, ZERO6, ZERO6, f), STEWART_ERR_REFERENCE);
+    CHECK(conditions_of(c) == ((1u << STEWART_ERR_MEASUREMENT_RANGE) | (1u << STEWART_WARN_GATED)
+                               | (1u << STEWART_ERR_REFERENCE)));
+    CHECK_STATUS(stewart_controller_step(c, y, STEWART_HOME_POSE, ZERO6, ZERO6, NULL),
+                 STEWART_ERR_NULL_POINTER);
+    CHECK(conditions_of(c) == 1u << STEWART_ERR_NULL_POINTER);
+    CHECK_STATUS(stewart_controller_step_duty(c, y, STEWART_HOME_POSE, ZERO6, ZERO6, f, dty),
+                 STEWART_ERR_BAD_MODE);
+    CHECK(conditions_of(c) == 1u << STEWART_ERR_BAD_MODE);
+    CHECK_STATUS(stewart_controller_step(c, y, STEWART_HOME_POSE, ZERO6, ZERO6, f), STEWART_OK);
+    CHECK(conditions_of(c) == 0);
+    yb[6] = NAN;
+    stewart_controller_step(c, yb, STEWART_HOME_POSE, ZERO6, ZERO6, f);
+    CHECK(conditions_of(c) != 0);
+    CHECK_STATUS(stewart_controller_reset(c), STEWART_OK);
+    CHECK(conditions_of(c) == 0);
+    /* the first step with a leg dropped: no start, the status and mask of the drop */
+    yb[0] = NAN;
+    CHECK_STATUS(stewart_controller_step(c, yb, STEWART_HOME_POSE, ZERO6, ZERO6, f),
+                 STEWART_ERR_MEASUREMENT_NONFINITE);
+    CHECK(conditions_of(c) == 1u << STEWART_ERR_MEASUREMENT_NONFINITE);
+    CHECK_STATUS(stewart_controller_conditions(c, NULL), STEWART_ERR_NULL_POINTER);
+    CHECK_STATUS(stewart_controller_conditions(NULL, &mask), STEWART_ERR_NULL_POINTER);
+    CHECK(mask == 7);
+    c->magic = 0;
+    CHECK_STATUS(stewart_controller_conditions(c, &mask), STEWART_ERR_NOT_INITIALIZED);
+    free(c);
+}
+
 /* Every leg missing for long: the estimate is lost, predicted meanwhile, and
  * re-initialized from forward kinematics when the legs return. */
 static void test_lost_and_reinitialized(void)
@@ -944,6 +1004,7 @@ int main(void)
     test_hover_in(STEWART_MODE_PAPER);
     test_bad_measurements();
     test_gating();
+    test_conditions();
     test_lost_and_reinitialized();
     test_contradicted_estimate();
     test_bad_reference();
