@@ -13,9 +13,11 @@ against the Python controller; pytest -s prints them).
 from __future__ import annotations
 
 import json
+import re
 import signal
 import subprocess
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -23,6 +25,8 @@ import pytest
 from runtime_py import board
 from runtime_py.cli import main as runtime_main
 from runtime_py.output import read_timeseries
+
+REPO = Path(__file__).resolve().parent.parent
 
 
 #: what stewart_board adds to the keys of `runtime_py sim --json`
@@ -231,6 +235,10 @@ FAULTS = [
     ("status@1:11", "ideal", "estimator", 100),
     ("status@1:10", "p16", "estimator", 100),
     ("status@1:9", "ideal", "control", 100),
+    # re-initialized in every period: the counters never move, the status does;
+    # more than 50 periods (0.5 s) in a row
+    ("status@1:12", "ideal", "reinit", 150),
+    ("status@1:12", "p16", "reinit", 150),
     ("write-error@1", "p16", "io-write", 100),
     ("link-lost@1", "ideal", "link", 100),
 ]
@@ -254,6 +262,17 @@ def test_each_fault_source_drives_fault_with_zero_duty_in_its_period(spec, legs,
     assert f"exit: FAULT ({source} at t = {period / 100:.3f} s" in proc.stdout
     assert m["faults"] == [spec]
     read_timeseries(log)                       # the log of a faulted run reads back too
+
+
+def test_the_hmi_names_the_supervisors_fault_sources():
+    """runtime_py.hmi's copy of the names, in the order of sv_fault_source."""
+    from runtime_py.hmi.source import BOARD_FAULTS
+    text = (REPO / "runtime_c" / "board" / "supervisor.c").read_text()
+    names = re.search(r"SOURCE_NAMES\[SV_N_SOURCES\] = \{(.*?)\};", text, re.S).group(1)
+    assert tuple(re.findall(r'"([^"]+)"', names)) == BOARD_FAULTS
+    header = (REPO / "runtime_c" / "board" / "supervisor.h").read_text()
+    enum = re.search(r"typedef enum sv_fault_source \{(.*?)\}", header, re.S).group(1)
+    assert len(re.findall(r"SV_SRC_\w+", enum)) == len(BOARD_FAULTS)
 
 
 def test_no_imu_runs_on_the_legs_alone(tmp_path, host_build):
