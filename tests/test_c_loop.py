@@ -50,6 +50,8 @@ def assert_same_run(a, b):
         scale = np.maximum(np.nanmax(np.abs(x), axis=0), 1e-300)
         assert np.nanmax(np.abs(x - y) / scale) <= 1e-12, name
     assert np.array_equal(a.status, b.status)
+    assert a.conditions.dtype == b.conditions.dtype == np.uint32
+    assert np.array_equal(a.conditions, b.conditions)
 
 
 def _heavier(compiled, params, driven=False):
@@ -115,6 +117,31 @@ def _worker(seconds):
     ref = _reference(params, "dancing", seconds)
     res = simulate(ref, params, CompiledBackend(), SimOptions(controller="c", loop="c", seed=3))
     return res.xi, res.F
+
+
+def test_every_condition_is_recorded_and_counted(params, compiled):
+    """A leg dropped for 3 s and, inside it, another leg spiking by 1 cm (50
+    sigma) for 0.5 s: the status shows only the drop (5), the conditions the
+    gating (13) in every spiked sample too; the Python controller, the C
+    controller in the Python loop and the C loop record the same conditions."""
+    from runtime_py.controller import most_severe
+    from runtime_py.output import metrics
+    specs = ("encoder-dropout,leg=2,t=2,d=3", "encoder-spike,leg=4,value=0.01,t=3,d=0.5")
+    ref = _reference(params, "step", 6.0)
+    backend = CompiledBackend(compiled)
+    runs = [_run(ref, params, backend, opt, specs)[0] for opt in
+            (SimOptions(), SimOptions(controller="c"), SimOptions(controller="c", loop="c"))]
+    for r in runs[1:]:
+        assert np.array_equal(r.status, runs[0].status)
+        assert np.array_equal(r.conditions, runs[0].conditions)
+    c = runs[2]
+    assert [most_severe(int(m)) for m in c.conditions] == list(c.status)
+    spiked = slice(300, 350)
+    assert np.all(c.status[spiked] == 5)
+    assert np.all(c.conditions[spiked] == (1 << 5) | (1 << 13))
+    m = metrics(c, params)
+    assert m["status_counts"] == {"0": ref.t.size - 300, "5": 300}           # 13 hidden
+    assert m["condition_counts"] == {"5": 300, "13": 50}                     # 13 seen
 
 
 def test_c_loop_runs_in_a_worker_process(params, compiled):

@@ -92,10 +92,10 @@ MUTANTS = [
      "n2; ++v) sl_store2(aj + 2 * v, sl_madd2(sl_load2(aj + 2 * v), gv[v], gj));", C_UNIT),
     ("C commits the estimate on STEWART_ERR_NUMERIC", "runtime_c/src/stewart_controller.c",
      "            c->lost = 1;                            /* the next good legs re-initialize */\n"
-     "            return fail(c, forces, duties, STEWART_ERR_NUMERIC);",
+     "            return fail(c, forces, duties,\n",
      "            c->lost = 1;                            /* the next good legs re-initialize */\n"
      "            memcpy(c->x, x, sizeof c->x);\n            memcpy(c->P, p, sizeof c->P);\n"
-     "            return fail(c, forces, duties, STEWART_ERR_NUMERIC);", C_UNIT),
+     "            return fail(c, forces, duties,\n", C_UNIT),
     ("C roll plausibility check removed", "runtime_c/src/stewart_controller.c",
      "            else if (i < 8) ok = fabs(y[i]) <= STEWART_MAX_TILT_ANGLE;",
      "            else if (i == 7) ok = fabs(y[i]) <= STEWART_MAX_TILT_ANGLE;", C_UNIT),
@@ -113,6 +113,25 @@ MUTANTS = [
     ("C condition limit ignored", "runtime_c/src/stewart_controller.c",
      "    if (!(cond <= STEWART_MAX_JACOBIAN_CONDITION)) return STEWART_ERR_ILL_CONDITIONED;",
      "    (void)cond;", C_UNIT),
+    ("C conditions: the worst status's bit alone", "runtime_c/src/stewart_controller.c",
+     "    c->conditions = happened;", "    c->conditions = 1u << most_severe(happened);", C_UNIT),
+    ("Python conditions: the worst status's bit alone", "runtime_py/controller.py",
+     "        self.conditions = sum(1 << code for code in happened)",
+     "        self.conditions = 1 << most_severe(sum(1 << code for code in happened))",
+     ["tests/test_fault_tolerance.py", "-k", "hide_a_gated"]),
+    ("C loop: conditions not recorded", "runtime_c/sim/stewart_sim.c",
+     "        if (out->conditions &&", "        if (0 &&",
+     ["tests/test_c_loop.py", "-k", "every_condition"]),
+    ("supervisor: re-initialization read from the conditions only, not the status",
+     "runtime_c/board/supervisor.c",
+     "    const uint32_t seen = out->conditions | (st >= 0 && st < 32 ? 1u << st : 0u);",
+     "    const uint32_t seen = out->conditions;", C_UNIT),
+    ("supervisor: the status alone, the conditions ignored", "runtime_c/board/supervisor.c",
+     "    const uint32_t seen = out->conditions | (st >= 0 && st < 32 ? 1u << st : 0u);",
+     "    const uint32_t seen = (st >= 0 && st < 32 ? 1u << st : 0u);", C_UNIT),
+    ("supervisor: a skipped period does not break the re-initialization run",
+     "runtime_c/board/supervisor.c",
+     "(sv->reinit_run > 0 && period == sv->reinit_last + 1)", "(sv->reinit_run > 0)", C_UNIT),
 ]
 
 
