@@ -217,7 +217,7 @@ static int controller_health(supervisor *sv, int64_t period, const sv_outputs *o
     else sv->reinit_run = (sv->reinit_run > 0 && period == sv->reinit_last + 1) ? sv->reinit_run + 1 : 1;
     sv->reinit_last = period;
     if (sv->reinit_run > c->reinit_budget) {
-        snprintf(d, sizeof d, "the estimate re-initializing or lost for %d periods (budget %d)",
+        snprintf(d, sizeof d, "the estimate re-initialized in %d periods in a row (budget %d)",
                  (int)sv->reinit_run, (int)c->reinit_budget);
         return sv_fault(sv, SV_SRC_REINIT, period, d);
     }
