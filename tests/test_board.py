@@ -96,6 +96,7 @@ def test_sil_equals_the_python_simulation(scenario, legs, duration, target, cont
         assert b[key] == pytest.approx(p[key], rel=1e-9, abs=1e-15), key
     assert b["n_samples"] == p["n_samples"] == res["samples"]
     assert b["status_counts"] == p["status_counts"]
+    assert b["condition_counts"] == p["condition_counts"]
     if legs == "p16":
         assert b["peak_duty"] == pytest.approx(p["peak_duty"], rel=1e-9)
         assert b["duty_saturated_longest_s"] == p["duty_saturated_longest_s"]
@@ -282,6 +283,7 @@ def test_no_imu_runs_on_the_legs_alone(tmp_path, host_build):
     assert proc.returncode == 0, proc.stderr
     m = json.loads(js.read_text())
     assert m["supervisor"]["fault"] is None and m["status_counts"] == {"5": 301}
+    assert m["condition_counts"] == {"5": 301}          # wx NaN in every sample, nothing else
 
 
 def test_deadline_misses_beyond_the_budget_fault(tmp_path, host_build):

@@ -189,6 +189,7 @@ int board_period(void *ctx, const rt_tick *tick)
         st = control(a, s.y, q, qd, qdd, cmd.force, cmd.duty);
         stepped = computed = 1;
     }
+    uint32_t conditions = 0;      /* the controller step's (0 without one) */
     if (computed) {
         if (inject_active(a->inject, INJECT_SATURATE, (long)k, step)) {
             if (a->driven) cmd.duty[0] = 1.0; else cmd.force[0] = STEWART_MAX_FORCE;
@@ -197,7 +198,6 @@ int board_period(void *ctx, const rt_tick *tick)
         if ((it = inject_active(a->inject, INJECT_STATUS, (long)k, step)) && st >= 0) st = (int32_t)it->arg;
         int32_t counters[STEWART_COUNTERS];
         const int have = st >= 0 && stewart_controller_counters(&a->ctrl, counters) == STEWART_OK;
-        uint32_t conditions = 0;
         if (st >= 0 && stewart_controller_conditions(&a->ctrl, &conditions) != STEWART_OK)
             conditions = 0;
         const sv_outputs out = {st, conditions, a->driven, cmd.force, cmd.duty,
@@ -232,7 +232,7 @@ int board_period(void *ctx, const rt_tick *tick)
         a->last_status = st;
         if (a->metrics && run_sample)
             metrics_add(a->metrics, t, truth ? xi : NULL, row.xi_hat, q, qd, cmd.force,
-                        a->driven ? cmd.duty : NULL, st);
+                        a->driven ? cmd.duty : NULL, st, conditions);
     }
     if (a->link) link_board_publish(a->link, a, tick, &s, q, qd, qdd, &cmd);
     if (sv->state == SV_FAULT) return a->link && !a->stop ? RT_CONTINUE : RT_STOP;

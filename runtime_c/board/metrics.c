@@ -24,7 +24,7 @@ int metrics_init(metrics *m, double dt, int have_truth, int driven)
 
 int metrics_add(metrics *m, double t, const double xi[12], const double xi_hat[12],
                 const double q_des[6], const double qd_des[6], const double F[6],
-                const double duty[6], int32_t status)
+                const double duty[6], int32_t status, uint32_t conditions)
 {
     if (!m || !xi_hat || !q_des || !qd_des || !F || (m->driven && !duty)) return METRICS_ERR_ARGUMENT;
     if (m->n == 0) m->t_first = t;
@@ -71,6 +71,7 @@ int metrics_add(metrics *m, double t, const double xi[12], const double xi_hat[1
     }
     if (status >= 0 && status < 14) m->status_counts[status]++;
     else m->status_other++;
+    for (int c = 0; c < 32; ++c) m->condition_counts[c] += (conditions >> c) & 1u;
     m->n++;
     return METRICS_OK;
 }
@@ -135,6 +136,13 @@ int metrics_write_json(const metrics *m, FILE *fh)
             first = 0;
         }
     if (m->status_other) fprintf(fh, "%s\"other\": %ld", first ? "" : ", ", m->status_other);
+    fputs("},\n  \"condition_counts\": {", fh);
+    first = 1;
+    for (int c = 0; c < 32; ++c)
+        if (m->condition_counts[c]) {
+            fprintf(fh, "%s\"%d\": %ld", first ? "" : ", ", c, m->condition_counts[c]);
+            first = 0;
+        }
     fputs("},\n", fh);
     return METRICS_OK;
 }

@@ -9,7 +9,8 @@
  *   backend has it; on the real board (no truth) they are left out.
  *   peak_force (leg, t), saturated_time_s (a force at a limit), peak_duty,
  *   duty_saturated_s and duty_saturated_longest_s (|duty| at 1; null with
- *   ideal legs), status_counts, n_samples, duration_s.
+ *   ideal legs), status_counts, condition_counts (samples per condition of
+ *   the step's conditions bitmask), n_samples, duration_s.
  */
 #ifndef STEWART_BOARD_METRICS_H
 #define STEWART_BOARD_METRICS_H
@@ -37,13 +38,14 @@ typedef struct metrics {
     double peak_duty;
     long duty_saturated, duty_run[6], duty_longest;
     long status_counts[14], status_other;
+    long condition_counts[32];      /* samples with bit 1 << code of the conditions */
 } metrics;
 
 int metrics_init(metrics *m, double dt, int have_truth, int driven);
 /* One RUN sample: xi may be NULL (no truth), duty NULL with ideal legs. */
 int metrics_add(metrics *m, double t, const double xi[12], const double xi_hat[12],
                 const double q_des[6], const double qd_des[6], const double F[6],
-                const double duty[6], int32_t status);
+                const double duty[6], int32_t status, uint32_t conditions);
 /* The metrics as JSON members ("key": value,\n each, indented), for main's object. */
 int metrics_write_json(const metrics *m, FILE *fh);
 
