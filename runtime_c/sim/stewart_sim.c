@@ -253,6 +253,9 @@ int32_t stewart_sim_run(const stewart_sim_config *cfg, const stewart_sim_inputs 
         if (driven) actuator_faults(cfg, in, k, duty_applied);
         else actuator_faults(cfg, in, k, applied);
         out->status[k] = status;
+        if (out->conditions &&
+            stewart_controller_conditions(&w->ctrl, out->conditions + k) != STEWART_OK)
+            return STEWART_SIM_ERR_CONTROLLER;
         memcpy(out->xi + r12, xi, sizeof xi);
         if (stewart_controller_estimate(&w->ctrl, out->xi_hat + r12) != STEWART_OK)
             return STEWART_SIM_ERR_CONTROLLER;

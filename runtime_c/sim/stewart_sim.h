@@ -12,7 +12,7 @@
  *   forces (and duties) = stewart_controller_step(_duty)(y, reference[k])
  *   applied = forces + force_noise[k], then the actuator faults
  *                                       (P16 legs: the faults act on the duties)
- *   record xi, xi_hat, y, forces, duties (commanded), status
+ *   record xi, xi_hat, y, forces, duties (commanded), status, conditions
  *   xi = plant_step(xi, applied)        (P16 legs: plant_step_driven(xi, faulted duties))
  *   stop if xi is not finite
  * The plant is the generated one (plant_step, plant_step_driven, measurement)
@@ -37,7 +37,8 @@
 extern "C" {
 #endif
 
-#define STEWART_SIM_API_VERSION 1
+/* 2: the controller's conditions per sample (outputs.conditions) */
+#define STEWART_SIM_API_VERSION 2
 
 typedef enum stewart_sim_status {
     STEWART_SIM_OK = 0,              /* the run completed or stopped (see stop) */
@@ -108,6 +109,8 @@ typedef struct stewart_sim_outputs {
     double *forces;                  /* n x 6: the commanded forces, N */
     double *duty;                    /* n x 6 (P16 legs), else NULL */
     int32_t *status;                 /* n: the controller's status */
+    uint32_t *conditions;            /* n: its conditions (stewart_controller_conditions),
+                                        or NULL: not recorded */
     int32_t samples;                 /* rows written */
     int32_t stop;                    /* stewart_sim_stop */
     int32_t stop_sample;             /* the sample of the stop */
