@@ -162,7 +162,8 @@ static void test_sensor_faults(void)
     stewart_sim_fault faults[3] = {
         {STEWART_SIM_FAULT_NAN, 10, 12, 0, 2, {9, 10}, 0.0, {0}},
         {STEWART_SIM_FAULT_STUCK, 20, 25, 0, 1, {3}, 0.0, {0}},
-        {STEWART_SIM_FAULT_DELAY, 40, N, 0, 0, {0}, 2.0, {0}}};
+        {STEWART_SIM_FAULT_DELAY, 40, N, 0, 12, {0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11}, 2.0,
+         {0}}};
     cfg.n_faults = 3;
     in.faults = faults;
     in.history = history;
