@@ -16,7 +16,7 @@ import numpy as np
 from .codegen import _env, render
 from .control_design import lqr_gain, physical_ekf_tuning
 from .cc import CFLAGS, compiler
-from .model import build_model
+from .model import NE, NX, build_model
 from .params import Params
 from .plant import plant_parameters
 
@@ -36,10 +36,11 @@ def _sample_inputs(model, params: Params) -> dict[str, list[np.ndarray]]:
             "bias_forces": [q, qd], "gravity_forces": [q], "inverse_dynamics": [q, qd, u],
             "forward_dynamics": [q, qd, F], "fl_forces": [q, qd, u], "dynamics_terms": [q, qd],
             "measurement": [xi],
-            "measurement_jacobian": [xi], "measurement_and_jacobian": [xi],
+            "measurement_jacobian": [xi],
+            "measurement_and_jacobian": [np.concatenate([xi, np.zeros(NE - NX)])],
             "control_terms": [q, qd, u], "fk_newton": [s, params.home_pose],
             "plant_step": [xi, F],
-            "ekf_step": [np.concatenate([xi, np.zeros(6)]), tuning.initial_covariance, u, y,
+            "ekf_step": [np.concatenate([xi, np.zeros(NE - NX)]), tuning.initial_covariance, u, y,
                          np.ones(12), tuning.process_noise,
                          np.diag(tuning.measurement_noise), tuning.mean_transition,
                          tuning.input_matrix, tuning.transition, tuning.gate_sigma],

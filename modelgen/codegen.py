@@ -238,8 +238,13 @@ def _ekf_structure(tuning, mode: str) -> tuple[np.ndarray, np.ndarray]:
             raise GenerationError(f"{mode} EKF: Phi's disturbance rows are not [0, I]")
         if np.any(q[:NX, NX:] != 0) or np.any(q[NX:, :NX] != 0):
             raise GenerationError(f"{mode} EKF: Q couples xi and d")
-    return (_identity_blocks(tuning.mean_transition, f"{mode} EKF mean transition A"),
-            _identity_blocks(tuning.input_matrix, f"{mode} EKF input matrix B"))
+    # the gyro bias and the pad (rows and columns 18 on) do not move in the mean step
+    a, b, n3 = tuning.mean_transition, tuning.input_matrix, 3 * NQ
+    if not (np.array_equal(a[n3:], np.eye(NE)[n3:]) and np.array_equal(a[:n3, n3:], 0 * a[:n3, n3:])
+            and not b[n3:].any()):
+        raise GenerationError(f"{mode} EKF: the mean step moves the gyro bias or the pad")
+    return (_identity_blocks(a[:n3, :n3], f"{mode} EKF mean transition A"),
+            _identity_blocks(b[:n3], f"{mode} EKF input matrix B"))
 
 
 def _int_array(name: str, values, doc: str) -> dict:

@@ -10,6 +10,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import exact
+from .model import BIAS, NB, ND, NE
 from .params import Params
 
 
@@ -55,24 +56,25 @@ def ekf_prediction_matrices(params: Params) -> tuple[np.ndarray, np.ndarray]:
     return ad, bd
 
 
-#: estimator state: xi = (q, qdot) (12) and the generalized disturbance acceleration d (6)
-NE = 18
+#: the estimator state (modelgen.model.NE): xi = (q, qdot) (12), the generalized
+#: disturbance acceleration d (6), the gyro bias b (3) and a pad state (1)
 
 
 @dataclass(frozen=True)
 class EkfTuning:
-    """An EKF design on the estimator state x = (q, qdot, d) (18,): prediction
+    """An EKF design on the estimator state x = (q, qdot, d, b, pad) (22,): prediction
     x- = A x + B a, P- = Phi P Phi^T + Q, then the update, one channel at a
     time, with the diagonal measurement noise R; initial covariance P0.
 
     ``process_noise`` Q, ``initial_covariance`` P0, ``transition`` Phi,
-    ``mean_transition`` A (18, 18), ``input_matrix`` B (18, 6),
+    ``mean_transition`` A (22, 22), ``input_matrix`` B (22, 6),
     ``measurement_noise`` R (12, 12, diagonal). The covariance prediction is
     scheduled over the height z: ``heights`` (n,), ``transitions`` and
-    ``process_noises`` (n, 18, 18), interpolated linearly in z and clamped at
+    ``process_noises`` (n, 22, 22), interpolated linearly in z and clamped at
     the ends; ``transition`` and ``process_noise`` are their values at the home
     height. ``gate_sigma``: innovation gate in standard deviations (0: none).
-    ``disturbance``: whether d is estimated (off: its variance is 0 and it stays 0).
+    ``disturbance``: whether d and the gyro bias b are estimated (off: their
+    variances are 0 and they stay 0).
     ``mean_steps`` (n, 12, 12), if given, replaces A and B by the scheduled
     exponential-Euler step x-[:12] = x[:12] + Psi(z) (qd, a + d), d- = d, with
     Psi = the integral of exp(s A_c) over the sample (interpolated as Phi is);
@@ -95,21 +97,26 @@ class EkfTuning:
 
 
 def _augment(a12: np.ndarray, b12: np.ndarray, disturbance: bool):
-    """A (18, 18), B (18, 6) of x = (q, qdot, d) from the 12-state A, B: d adds
-    to the acceleration as the input does (zero-order hold), and is constant."""
+    """A (22, 22), B (22, 6) of x = (q, qdot, d, b, pad) from the 12-state A, B: d
+    adds to the acceleration as the input does (zero-order hold); d, b and the
+    pad are constant."""
     a = np.eye(NE)
     a[:12, :12] = a12
     b = np.zeros((NE, 6))
     b[:12] = b12
     if disturbance:
-        a[:12, 12:] = b12          # q += dt^2/2 d, qd += dt d: d enters like a
+        a[:12, 12:12 + ND] = b12   # q += dt^2/2 d, qd += dt d: d enters like a
     return a, b
 
 
-def _embed(m12: np.ndarray, d_block: float = 0.0) -> np.ndarray:
+def _embed(m12: np.ndarray, d_block: float = 0.0, b_block: float = 0.0,
+           pad: float = 0.0) -> np.ndarray:
+    """(22, 22): m12 for xi, then d_block I (d), b_block I (the gyro bias b), pad."""
     out = np.zeros((NE, NE))
     out[:12, :12] = m12
-    out[12:, 12:] = d_block * np.eye(6)
+    out[12:12 + ND, 12:12 + ND] = d_block * np.eye(ND)
+    out[BIAS:BIAS + NB, BIAS:BIAS + NB] = b_block * np.eye(NB)
+    out[NE - 1, NE - 1] = pad
     return out
 
 
@@ -197,6 +204,12 @@ def physical_ekf_tuning(params: Params, model=None, n_heights: int = 9) -> EkfTu
     - Initial covariance: the pose comes from forward kinematics of noisy leg
       lengths, cov q = sigma_s^2 J^-1 J^-T; the velocity is 0 with
       ``initial_velocity_std``, d is 0 with ``initial_disturbance_std``.
+    - Gyro bias b (the body-rate channels read omega_p + b): 0 with
+      ``initial_gyro_bias_std``, a random walk of ``gyro_bias_rate_std`` per
+      sqrt(s) (Q block sigma_b^2 dt I); it does not drive the motion (Phi's
+      and Psi's b columns are zero: the mean step leaves it unchanged).
+    - The pad state (an even size for the C kernels): variance 1, Q 0, never
+      observed or coupled, so it stays 0 and its variance 1.
 
     Every matrix product, solve and exponential is exact arithmetic rounded
     once (:mod:`modelgen.exact`), so the tuning has the same bits on every CPU.
@@ -208,6 +221,7 @@ def physical_ekf_tuning(params: Params, model=None, n_heights: int = 9) -> EkfTu
     A12, B12 = zoh_double_integrator(dt)     # B12 is also the noise input G of the docstring
     A, B = _augment(A12, B12, disturbance=True)
     q_d = params.disturbance_rate_std ** 2 * dt
+    q_b = params.gyro_bias_rate_std ** 2 * dt
     heights = schedule_heights(params, n_heights)
     phis, qs, psis = [], [], []
     for z in heights:
@@ -216,10 +230,10 @@ def physical_ekf_tuning(params: Params, model=None, n_heights: int = 9) -> EkfTu
         M = np.array(model.mass_matrix(pose))
         J = np.array(model.leg_jacobian(pose))
         cov_a = exact.gram(exact.solve(M, J.T), params.leg_force_noise_std ** 2)
-        qs.append(_embed(exact.congruence(B12, cov_a), q_d))
+        qs.append(_embed(exact.congruence(B12, cov_a), q_d, q_b))
         a_c = np.zeros((NE, NE))
         a_c[:12, :12] = hover_linearization(params, model, pose)
-        a_c[6:12, 12:] = np.eye(6)
+        a_c[6:12, 12:12 + ND] = np.eye(ND)
         phis.append(exact.expm(a_c, dt))
         psis.append(exact.expm_integral(a_c[:12, :12], dt))   # d- = d: xi's block is all of it
     var_s = params.leg_length_std ** 2 + params.leg_length_quantum ** 2 / 12
@@ -228,7 +242,9 @@ def physical_ekf_tuning(params: Params, model=None, n_heights: int = 9) -> EkfTu
     P0 = np.zeros((NE, NE))
     P0[:6, :6] = exact.gram(exact.solve(J0, np.eye(6)), var_s)
     P0[6:12, 6:12] = params.initial_velocity_std ** 2 * np.eye(6)
-    P0[12:, 12:] = params.initial_disturbance_std ** 2 * np.eye(6)
+    P0[12:12 + ND, 12:12 + ND] = params.initial_disturbance_std ** 2 * np.eye(ND)
+    P0[BIAS:BIAS + NB, BIAS:BIAS + NB] = params.initial_gyro_bias_std ** 2 * np.eye(NB)
+    P0[NE - 1, NE - 1] = 1.0
     home = int(np.argmin(np.abs(heights - params.home_pose[2])))
     return EkfTuning(qs[home], R, P0, A, B, phis[home], "physical", heights, np.array(phis),
                      np.array(qs), float(params.innovation_gate_sigma), True, np.array(psis))

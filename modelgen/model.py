@@ -29,7 +29,15 @@ NQ = 6    # generalized coordinates
 NX = 12   # state xi = (q, qd)
 NY = 12   # measurement y = (s, r, omega_p)
 NLEG = 6
-NE = 18   # estimator state x = (q, qd, d), d the generalized disturbance acceleration
+#: estimator state x = (q, qd, d, b, pad) (22,): d the generalized disturbance
+#: acceleration (6), b the gyro bias (3, rad/s: the IMU's body rates read
+#: omega_p + b), and one pad state (never observed, never coupled: variance
+#: constant) so that the C kernels, which work on pairs of rows, see an even size
+NE = 22
+ND = 6    # disturbance states, x[12:18]
+NB = 3    # gyro bias states, x[18:21]
+BIAS = NX + ND           # index of b in x
+GYRO_CHANNELS = (9, 10, 11)   # the body-rate channels of y, read with the bias
 #: measurement channels that are angles: their innovations are wrapped to (-pi, pi]
 ANGLE_CHANNELS = (6, 7, 8)
 #: C symbol prefix of the public generated functions
@@ -154,9 +162,9 @@ def channel_update_function() -> cs.Function:
 
 
 def covariance_prediction(P, Phi, Q):
-    """P- = Phi P Phi^T + Q (18, 18) for Phi = [[F, G], [0, I]] (F (12, 12),
-    G (12, 6): d is a random walk) and Q = [[Q_x, 0], [0, Q_d]], the structure
-    of every tuning (checked by the generator): W = [F G] P (12, 18), then
+    """P- = Phi P Phi^T + Q (22, 22) for Phi = [[F, G], [0, I]] (F (12, 12),
+    G (12, 10): d, b and the pad are random walks) and Q = [[Q_x, 0], [0, Q_d]],
+    the structure of every tuning (checked by the generator): W = [F G] P (12, 22), then
     P-_xx = W [F G]^T + Q_x (its lower triangle, mirrored: exactly symmetric),
     P-_xd = W[:, 12:], P-_dd = P_dd + Q_d. Works on SX and MX."""
     top = Phi[:NX, :]
@@ -165,6 +173,14 @@ def covariance_prediction(P, Phi, Q):
     Pxd = W[:, NX:]
     Pdd = P[NX:, NX:] + Q[NX:, NX:]
     return cs.vertcat(cs.horzcat(Pxx, Pxd), cs.horzcat(Pxd.T, Pdd))
+
+
+def ekf_measurement(measurement, x):
+    """The EKF's measurement model (12,) on the estimator state x (NE,): the
+    sensors' y = (s, r, omega_p) of xi = x[:12], the body rates read with the
+    gyro bias b = x[18:21] added (an IMU's rate reads omega_p + b)."""
+    y = measurement(x[:NX])
+    return cs.vertcat(y[:GYRO_CHANNELS[0]], y[GYRO_CHANNELS[0]:] + x[BIAS:BIAS + NB])
 
 
 # --------------------------------------------------------------------------
@@ -292,8 +308,10 @@ class Model:
     linearization in one call, for runtimes that do their own 6 x 6 solves;
     ``measurement(xi) -> y = (s, r, omega_p) (12,)``;
     ``measurement_jacobian(xi) -> dy/dxi (12, 12)``;
-    ``measurement_and_jacobian(xi) -> (y (12,), the structural non-zeros of
-    dy/dxi row by row (nnz,))``: both in one call (each angle's sin and cos
+    ``measurement_and_jacobian(x) -> (y (12,), the structural non-zeros of
+    dy/dx row by row (nnz,))``: the EKF's measurement model on the estimator
+    state x (22,) (:func:`ekf_measurement`: the gyro rows read omega_p + b),
+    both in one call (each angle's sin and cos
     once), the non-zeros' columns in ``measurement_jacobian_pattern``
     (row_start (13,), column (nnz,)), for the C runtime's sparse update;
     ``control_terms(q, qd, u) -> (tau = M u + h (6,), J (6, 6), s (6,))``: the
@@ -303,7 +321,7 @@ class Model:
     ``plant_step(xi, F) -> xi after one sample_time under constant F``;
     ``ekf_step(x_hat, P, a, y, use, Q, r, A, B, Phi, gate) -> (x_hat, P,
     accepted, gated, nis)``: one EKF cycle (Algorithm 1) on the estimator state
-    x = (q, qd, d) (18,): prediction x- = A x_hat + B a, P- = Phi P Phi^T + Q,
+    x = (q, qd, d, b, pad) (22,): prediction x- = A x_hat + B a, P- = Phi P Phi^T + Q,
     then the update one channel at a time (variances r (12,); channels with
     use = 0 are skipped, a channel whose innovation exceeds ``gate`` standard
     deviations is gated; the symmetric form P - (P h^T)(P h^T)^T / s, equal to
@@ -445,11 +463,15 @@ def build_model(params: Params) -> Model:
     measurement_jacobian = cs.Function(PREFIX + "measurement_jacobian", [xi],
                                        [cs.densify(cs.jacobian(y, xi))], ["xi"], ["dy_dxi"],
                                        {"cse": True})
-    # the Jacobian's non-zeros row by row: those of its transpose, column by column
-    jac_t = cs.jacobian(y, xi).T
+    # the EKF's measurement model on the estimator state: the gyro reads the
+    # body rates plus its bias b; the Jacobian's non-zeros row by row (those
+    # of its transpose, column by column)
+    xe = cs.SX.sym("x", NE)
+    y_e = ekf_measurement(measurement, xe)
+    jac_t = cs.jacobian(y_e, xe).T
     measurement_and_jacobian = cs.Function(
-        PREFIX + "measurement_and_jacobian", [xi], [y, cs.vertcat(*jac_t.nonzeros())],
-        ["xi"], ["y", "dy_dxi_nz"], {"cse": True})
+        PREFIX + "measurement_and_jacobian", [xe], [y_e, cs.vertcat(*jac_t.nonzeros())],
+        ["x"], ["y", "dy_dx_nz"], {"cse": True})
     jac_pattern = (np.array(jac_t.sparsity().colind()), np.array(jac_t.sparsity().row()))
 
     # solve kernels (dense, SX): J^T F = tau and M qdd = rhs
@@ -580,8 +602,14 @@ def build_model(params: Params) -> Model:
     gate_m = cs.MX.sym("gate")
     x_pred = cs.mtimes(A_pred, xh) + cs.mtimes(B_pred, a_prev)
     P_pred = covariance_prediction(Pm, Phi, Qn)
-    H = cs.horzcat(measurement_jacobian(x_pred[:NX]), cs.MX(NY, NE - NX))   # d is not measured
-    nu0 = y_meas - measurement(x_pred[:NX])
+    # d is not measured; b is in the gyro's rows (Jacobian by CasADi, as the rest)
+    xe_sym = cs.SX.sym("x", NE)
+    h_fun = cs.Function("ekf_measurement_model", [xe_sym],
+                        [ekf_measurement(measurement, xe_sym),
+                         cs.densify(cs.jacobian(ekf_measurement(measurement, xe_sym), xe_sym))],
+                        {"cse": True})
+    y_pred, H = h_fun(x_pred)
+    nu0 = y_meas - y_pred
     nu0 = cs.vertcat(nu0[:ANGLE_CHANNELS[0]], wrap_angle(nu0[ANGLE_CHANNELS[0]:ANGLE_CHANNELS[-1] + 1]),
                      nu0[ANGLE_CHANNELS[-1] + 1:])
     # the state (x, P) is carried through the twelve channels, in order

@@ -106,6 +106,10 @@ class Params:
     disturbance_rate_std: float = 0.003
     #: its initial standard deviation, m/s^2 (rad/s^2)
     initial_disturbance_std: float = 1.0
+    #: random walk of the gyro-bias states, rad/s per sqrt(s)
+    gyro_bias_rate_std: float = 1.0e-3
+    #: their initial standard deviation, rad/s
+    initial_gyro_bias_std: float = 0.05
     #: samples with no leg length accepted after which the estimate counts as lost
     reinit_after_s: float = 0.25
     #: references beyond these are refused: |qd_des| (m/s, rad/s), |qdd_des| (m/s^2, rad/s^2)
@@ -156,7 +160,8 @@ _SCHEMA = {
                 "max_reference_rate", "max_reference_acceleration"},
     "estimation": {"process_noise", "measurement_noise", "initial_covariance",
                    "leg_force_noise_std", "initial_velocity_std", "innovation_gate_sigma",
-                   "disturbance_rate_std", "initial_disturbance_std", "reinit_after_s"},
+                   "disturbance_rate_std", "initial_disturbance_std", "reinit_after_s",
+                   "gyro_bias_rate_std", "initial_gyro_bias_std"},
     "forward_kinematics": {"max_iterations", "tolerance"},
     # optional as a whole: without it the legs are ideal force sources and the
     # drive functions are generated from the P16 defaults of modelgen.drive
@@ -176,6 +181,7 @@ _OPTIONAL_SECTIONS = {"actuators", "board"}
 _OPTIONAL = {("platform", "com_offset"), ("legs", "energy"),
              ("estimation", "innovation_gate_sigma"), ("estimation", "disturbance_rate_std"),
              ("estimation", "initial_disturbance_std"), ("estimation", "reinit_after_s"),
+             ("estimation", "gyro_bias_rate_std"), ("estimation", "initial_gyro_bias_std"),
              ("control", "max_reference_rate"), ("control", "max_reference_acceleration"),
              ("simulation", "actuator_force_noise_std"), ("sensors", "leg_length_quantum")}
 
@@ -542,7 +548,7 @@ def validate(doc: dict, source: str = "<memory>", sha256: str = "") -> Params:
     ctl = table("control")
     optional = {}
     for key in ("innovation_gate_sigma", "disturbance_rate_std", "initial_disturbance_std",
-                "reinit_after_s"):
+                "reinit_after_s", "gyro_bias_rate_std", "initial_gyro_bias_std"):
         if key in est:
             optional[key] = ck.number("estimation", key, positive=True)
     for key in ("max_reference_rate", "max_reference_acceleration"):

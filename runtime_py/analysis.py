@@ -18,7 +18,7 @@ import dataclasses
 
 import numpy as np
 
-from modelgen.control_design import lqr_gain, zoh_double_integrator
+from modelgen.control_design import NE, lqr_gain, zoh_double_integrator
 
 from .scenarios import Reference, dancing
 
@@ -79,12 +79,12 @@ def _ekf_arguments(tuning, z: float) -> tuple:
 
 
 def steady_state_covariance(compiled, tuning, xi: np.ndarray, steps: int = 3000) -> np.ndarray:
-    """The EKF's covariance after ``steps`` cycles at a fixed state, (18 x 18)
-    for x = (xi, d)."""
+    """The EKF's covariance after ``steps`` cycles at a fixed state, (22 x 22)
+    for x = (xi, d, b, pad)."""
     args = _ekf_arguments(tuning, xi[2])
     P = tuning.initial_covariance.copy()
     y = compiled.measurement(xi)
-    x = np.concatenate([xi, np.zeros(6)])
+    x = np.concatenate([xi, np.zeros(NE - 12)])
     for _ in range(steps):
         P = compiled.ekf_step(x, P, np.zeros(6), y, *args)[1]
     return P
@@ -99,8 +99,8 @@ def closed_loop_spectral_radius(params, compiled, paper: bool, model=None, tunin
                                 stiffness_scale: float = 1.0) -> float:
     """Largest |eigenvalue| of the sampled closed loop linearized at hover (z = 0.4 m).
 
-    The loop state is (xi_k, x_hat_{k-1}, a_{k-1}) (36,), x_hat = (xi_hat,
-    d_hat); the EKF gain is frozen at its steady state, as for a linear
+    The loop state is (xi_k, x_hat_{k-1}, a_{k-1}) (40,), x_hat = (xi_hat,
+    d_hat, b_hat, pad); the EKF gain is frozen at its steady state, as for a linear
     analysis. Above 1: unstable.
     ``tuning`` replaces the mode's EKF tuning. ``stiffness_scale`` s scales
     the platform's own state dependence under constant forces (the plant
@@ -127,17 +127,18 @@ def closed_loop_spectral_radius(params, compiled, paper: bool, model=None, tunin
         lambda x: compiled.fl_lqr_control(x, xi_d, zeros6, 0 * K, no_limits)[0], xi_d)
 
     def step(z):
-        xi, x_hat, a = z[:12], z[12:30], z[30:]
+        xi, x_hat, a = z[:12], z[12:12 + NE], z[12 + NE:]
         y = compiled.measurement(xi)
         x_hat2 = compiled.ekf_step(x_hat, P, a, y, *args)[0]
         if not tuning.disturbance:
             x_hat2[12:] = 0.0      # not estimated: no (marginal) mode of its own
-        F, u, u_applied = compiled.fl_lqr_control(x_hat2[:12], xi_d, -x_hat2[12:], K, no_limits)
+        x_hat2[NE - 1] = 0.0       # the pad: never observed, no mode of its own either
+        F, u, u_applied = compiled.fl_lqr_control(x_hat2[:12], xi_d, -x_hat2[12:18], K, no_limits)
         F = F - cancel_extra @ (x_hat2[:12] - xi_d)
         xi_next = compiled.plant_step(xi, F) - plant_extra @ (xi - xi_d)
         return np.concatenate([xi_next, x_hat2, u if paper else u_applied])
 
-    z0 = np.concatenate([xi_d, xi_d, np.zeros(12)])
+    z0 = np.concatenate([xi_d, xi_d, np.zeros(NE - 12 + 6)])
     return float(np.abs(np.linalg.eigvals(_central_jacobian(step, z0))).max())
 
 

@@ -18,6 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from modelgen import paths
+from modelgen.model import NE
 
 from .compiled import ProvenanceError
 
@@ -179,6 +180,7 @@ class CController:
                            ("stewart_controller_covariance", [ctypes.c_void_p, dp]),
                            ("stewart_controller_estimator_covariance", [ctypes.c_void_p, dp]),
                            ("stewart_controller_disturbance", [ctypes.c_void_p, dp]),
+                           ("stewart_controller_gyro_bias", [ctypes.c_void_p, dp]),
                            ("stewart_controller_counters",
                             [ctypes.c_void_p, ctypes.POINTER(ctypes.c_int32)]),
                            ("stewart_controller_set_estimate", [ctypes.c_void_p, dp, dp]),
@@ -266,11 +268,11 @@ class CController:
         return self._P.reshape(12, 12, order="F").copy()
 
     def estimator_covariance(self) -> np.ndarray:
-        """(18, 18) covariance of (xi_hat, d_hat)."""
-        P = np.zeros(324)
+        """(22, 22) covariance of (xi_hat, d_hat, b_hat, pad)."""
+        P = np.zeros(NE * NE)
         self._check(self._lib.stewart_controller_estimator_covariance(
             self._handle, P.ctypes.data_as(ctypes.POINTER(ctypes.c_double))))
-        return P.reshape(18, 18, order="F")
+        return P.reshape(NE, NE, order="F")
 
     def disturbance(self) -> np.ndarray:
         """(6,) the disturbance estimate d_hat, m/s^2 and rad/s^2."""
@@ -278,6 +280,13 @@ class CController:
         self._check(self._lib.stewart_controller_disturbance(
             self._handle, d.ctypes.data_as(ctypes.POINTER(ctypes.c_double))))
         return d
+
+    def gyro_bias(self) -> np.ndarray:
+        """(3,) the gyro bias estimate b_hat, rad/s (0 in the paper's mode)."""
+        b = np.zeros(3)
+        self._check(self._lib.stewart_controller_gyro_bias(
+            self._handle, b.ctypes.data_as(ctypes.POINTER(ctypes.c_double))))
+        return b
 
     def _counters(self):
         raw = (ctypes.c_int32 * 37)()

@@ -9,8 +9,10 @@ Per sample, ``step(y, q_des, qd_des, qdd_des)``:
 2. The reference is screened: non-finite, a rate or acceleration beyond the
    generated limits, or a pose with a leg within 5 mm of its limits is refused; the
    controller then holds the last valid pose at rest (before any: the estimate's).
-3. The estimator state x = (q, qd, d) (18,), d the generalized disturbance
-   acceleration: started from forward kinematics of the legs at rest; then per
+3. The estimator state x = (q, qd, d, b, pad) (22,), d the generalized disturbance
+   acceleration, b the gyro bias (the body-rate channels read omega_p + b),
+   pad a state the C kernels need (never observed: it stays 0): started from
+   forward kinematics of the legs at rest, d = b = 0; then per
    sample the generated ``ekf_step``: prediction with the covariance transition
    and process noise interpolated in the estimate's height, update one channel
    at a time, each channel gated against its innovation variance.
@@ -56,6 +58,7 @@ import math
 import numpy as np
 
 from modelgen.control_design import NE, EkfTuning
+from modelgen.model import BIAS, NB, ND
 
 # status codes of runtime_c/include/stewart/stewart_controller.h (a test checks them)
 OK = 0
@@ -129,21 +132,21 @@ def _interpolate(heights: np.ndarray, tables: np.ndarray, z: float) -> np.ndarra
 
 
 def scheduled(tuning: EkfTuning, z: float) -> tuple[np.ndarray, np.ndarray]:
-    """Phi, Q (18, 18) at height z (:func:`_interpolate`)."""
+    """Phi, Q (22, 22) at height z (:func:`_interpolate`)."""
     return (_interpolate(tuning.heights, tuning.transitions, z),
             _interpolate(tuning.heights, tuning.process_noises, z))
 
 
 def mean_prediction(tuning: EkfTuning, z: float) -> tuple[np.ndarray, np.ndarray]:
-    """A (18, 18), B (18, 6) of the mean prediction x- = A x + B a at height z:
+    """A (22, 22), B (22, 6) of the mean prediction x- = A x + B a at height z:
     the tuning's own without ``mean_steps``, else x-[:12] = x[:12] + Psi(z)
-    (qd, a + d), d- = d with Psi (12, 12) interpolated (:func:`_interpolate`)."""
+    (qd, a + d), d- = d, b- = b with Psi (12, 12) interpolated (:func:`_interpolate`)."""
     if tuning.mean_steps is None:
         return tuning.mean_transition, tuning.input_matrix
     psi = _interpolate(tuning.heights, tuning.mean_steps, z)
     a = np.eye(NE)
     a[:12, 6:12] += psi[:, :6]
-    a[:12, 12:] = psi[:, 6:]
+    a[:12, 12:12 + ND] = psi[:, 6:]
     b = np.zeros((NE, 6))
     b[:12] = psi[:, 6:]
     return a, b
@@ -170,7 +173,8 @@ class PythonController:
     """The controller on the generated functions of a backend (see the module
     docstring). ``step(y, q_des, qd_des, qdd_des)`` -> ``(status, F)`` with F
     (6,) in N (a buffer reused by the next call). ``estimate()`` (12,) xi_hat,
-    ``disturbance()`` (6,) d_hat, ``covariance()`` (18, 18), ``innovation()``
+    ``disturbance()`` (6,) d_hat, ``gyro_bias()`` (3,) b_hat (rad/s),
+    ``covariance()`` (22, 22), ``innovation()``
     the last update's NIS and its number of channels, ``counters()``
     (3, 12) accepted/rejected/gated per channel, ``reinitializations``.
 
@@ -240,7 +244,7 @@ class PythonController:
     # ---- the parts of a step ----------------------------------------------
 
     def _fk_start(self, legs: np.ndarray):
-        """(x, P): forward kinematics of the legs, at rest, d = 0, and P0; None
+        """(x, P): forward kinematics of the legs, at rest, d = b = 0, and P0; None
         if it did not converge."""
         fk = self._fk
         fk.in_buf[0][:] = legs
@@ -338,7 +342,7 @@ class PythonController:
         a_mean, b_mean = mean_prediction(self.tuning, x[2])
         if self.drive is not None and self.tuning.disturbance:
             q = q.copy()       # the d block of Q: the driven legs' random walk
-            q[12:, 12:] = np.diag(np.full(6, self.driven_q_d))
+            q[12:12 + ND, 12:12 + ND] = np.diag(np.full(ND, self.driven_q_d))
         ekf.in_buf[0][:] = x
         ekf.in_buf[1][:] = P.reshape(-1, order="F")
         ekf.in_buf[2][:] = self.accel
@@ -376,7 +380,7 @@ class PythonController:
             ctrl.in_buf[1][:] += xi_true - xi
         else:
             ctrl.in_buf[0][:] = xi
-        ctrl.in_buf[2][:] = (qdd_ref if self.feedforward else 0.0) - x[12:]
+        ctrl.in_buf[2][:] = (qdd_ref if self.feedforward else 0.0) - x[12:12 + ND]
         ctrl.call()
         F, u, u_applied = ctrl.out_buf
         a = u if self.paper else u_applied
@@ -392,7 +396,7 @@ class PythonController:
         self._innovation = (math.nan, 0)            # unless the EKF update runs
         self.duty[:] = 0.0                          # unless the law succeeds
         if self.true_state:
-            x = np.concatenate([xi_true, np.zeros(6)])
+            x = np.concatenate([xi_true, np.zeros(NE - 12)])
             ref = self._reference(x, q_des, qd_des, qdd_des)[:3]
             if self.drive in ("governed", "servo"):
                 ref, self.governed = self._govern(x, *ref)
@@ -495,7 +499,11 @@ class PythonController:
         return self.x[:12]
 
     def disturbance(self) -> np.ndarray:
-        return self.x[12:]
+        return self.x[12:12 + ND]
+
+    def gyro_bias(self) -> np.ndarray:
+        """(3,) the gyro bias estimate b_hat, rad/s (0 in the paper's mode)."""
+        return self.x[BIAS:BIAS + NB]
 
     def covariance(self) -> np.ndarray:
         return self.P

@@ -12,6 +12,7 @@ import pytest
 
 import modelgen
 from modelgen import codegen
+from modelgen.model import NE
 from runtime_py.compiled import CompiledModel, build_library
 from conftest import REPO, col, random_pose
 
@@ -34,17 +35,17 @@ def test_compiled_equals_symbolic(compiled, model, params, rng):
                  "forward_dynamics": [q, qd, F], "fl_forces": [q, qd, u],
                  "dynamics_terms": [q, qd],
                  "measurement": [xi], "measurement_jacobian": [xi],
-                 "measurement_and_jacobian": [xi], "control_terms": [q, qd, u],
+                 "measurement_and_jacobian": [np.concatenate([xi, rng.normal(scale=0.05, size=NE - 12)])], "control_terms": [q, qd, u],
                  "fk_newton": [np.array(model.leg_lengths(q)).ravel(), params.home_pose],
                  "plant_step": [xi, F],
-                 "ekf_step": [np.concatenate([xi, rng.normal(size=6)]), spd(rng, 18, 1e-3), u,
+                 "ekf_step": [np.concatenate([xi, rng.normal(size=NE - 12)]), spd(rng, NE, 1e-3), u,
                               np.array(model.measurement(xi)).ravel() + 1e-3 * rng.normal(size=12),
-                              (rng.uniform(size=12) > 0.2).astype(float), spd(rng, 18, 1e-4),
+                              (rng.uniform(size=12) > 0.2).astype(float), spd(rng, NE, 1e-4),
                               rng.uniform(1e-6, 1e-2, size=12),
-                              np.eye(18) + 0.01 * rng.normal(size=(18, 18)),
-                              rng.normal(size=(18, 6)),
-                              np.vstack([np.eye(12, 18) + 0.01 * rng.normal(size=(12, 18)),
-                                         np.eye(18)[12:]]), 3.0],
+                              np.eye(NE) + 0.01 * rng.normal(size=(NE, NE)),
+                              rng.normal(size=(NE, 6)),
+                              np.vstack([np.eye(12, NE) + 0.01 * rng.normal(size=(12, NE)),
+                                         np.eye(NE)[12:]]), 3.0],
                  "fl_lqr_control": [xi, xi + rng.normal(scale=0.01, size=12), u,
                                     rng.normal(size=(6, 12)), np.array([-1.0, 1.5])],
                  "leg_accel_bias": [q, qd],
@@ -258,12 +259,19 @@ def test_control_terms_and_merged_measurement_equal_the_separate_functions(model
         np.testing.assert_allclose(J, np.array(model.leg_jacobian(q)), rtol=1e-13, atol=1e-15)
         np.testing.assert_allclose(s.ravel(), np.array(model.leg_lengths(q)).ravel(), rtol=1e-15)
         xi = np.concatenate([q, qd])
-        y, nz = (np.array(v).ravel() for v in model.measurement_and_jacobian(xi))
-        np.testing.assert_array_equal(y, np.array(model.measurement(xi)).ravel())
-        H = np.zeros((12, 12))
+        bias = rng.normal(scale=0.05, size=3)      # the gyro reads omega_p + b
+        x = np.concatenate([xi, rng.normal(size=6), bias, [rng.normal()]])
+        y, nz = (np.array(v).ravel() for v in model.measurement_and_jacobian(x))
+        y_sensor = np.array(model.measurement(xi)).ravel()
+        np.testing.assert_array_equal(y[:9], y_sensor[:9])
+        np.testing.assert_allclose(y[9:], y_sensor[9:] + bias, rtol=0, atol=1e-15)
+        H = np.zeros((12, NE))
         for i in range(12):
             H[i, cols[row_start[i]:row_start[i + 1]]] = nz[row_start[i]:row_start[i + 1]]
-        np.testing.assert_array_equal(H, np.array(model.measurement_jacobian(xi)))
+        np.testing.assert_array_equal(H[:, :12], np.array(model.measurement_jacobian(xi)))
+        expected_bias_columns = np.zeros((12, NE - 12))
+        expected_bias_columns[9:, 6:9] = np.eye(3)  # d not measured, b in the gyro rows only
+        np.testing.assert_array_equal(H[:, 12:], expected_bias_columns)
 
 
 def test_generation_checks_the_structure_the_c_prediction_uses(params, model):
@@ -274,15 +282,19 @@ def test_generation_checks_the_structure_the_c_prediction_uses(params, model):
     from modelgen.control_design import physical_ekf_tuning
     t = physical_ekf_tuning(params, model)
     a_blocks, b_blocks = codegen._ekf_structure(t, "default")
-    np.testing.assert_array_equal(np.kron(a_blocks, np.eye(6)), t.mean_transition)
-    np.testing.assert_array_equal(np.kron(b_blocks, np.eye(6)), t.input_matrix)
+    np.testing.assert_array_equal(np.kron(a_blocks, np.eye(6)), t.mean_transition[:18, :18])
+    np.testing.assert_array_equal(np.kron(b_blocks, np.eye(6)), t.input_matrix[:18])
+    np.testing.assert_array_equal(t.mean_transition[18:], np.eye(NE)[18:])   # b, pad held
     phis = t.transitions.copy()
     phis[3, 12, 0] = 1e-9                       # d driven by the pose
     qs = t.process_noises.copy()
     qs[0, 2, 14] = qs[0, 14, 2] = 1e-12         # process noise coupling xi and d
     a = t.mean_transition.copy()
     a[0, 1] = 1e-3                              # not a multiple of the identity
+    a_b = t.mean_transition.copy()
+    a_b[6, 18] = 1e-3                           # the gyro bias driving the motion
     for bad, match in ((replace(t, transitions=phis), "disturbance rows"),
+                       (replace(t, mean_transition=a_b), "moves the gyro bias"),
                        (replace(t, process_noises=qs), "couples xi and d"),
                        (replace(t, mean_transition=a), "mean transition A")):
         with pytest.raises(codegen.GenerationError, match=match):

@@ -3,7 +3,8 @@ out here in numpy: the algorithm before the structure was exploited (dense
 Phi P Phi^T + Q with Phi, Q interpolated entry by entry, and the sequential
 Joseph form (I - k h) P (I - k h)^T + r k k^T per channel on the dense
 Jacobian). Random states and covariances, several steps in a row so that
-every block of P (the disturbance's, the cross terms) is populated; then the
+every block of P (the disturbance's, the gyro bias's, the cross terms) is
+populated; then the
 covariance over a long faulty run, and the symmetric update at an extreme
 ratio of prior to measurement variance."""
 from __future__ import annotations
@@ -14,11 +15,12 @@ import pytest
 from conftest import random_pose
 from runtime_py import controller as pyctl
 from runtime_py.c_controller import CController
+from modelgen.model import NE
 from runtime_py.sim import CompiledBackend
 
 
 def _tuning(c: dict, mode: str):
-    """A(z), B(z) (18, 18), (18, 6), Phi(z), Q(z) as functions; R's diagonal; P0; gate; K."""
+    """A(z), B(z) (22, 22), (22, 6), Phi(z), Q(z) as functions; R's diagonal; P0; gate; K."""
     if mode == "paper":
         a, q, b = c["STEWART_EKF_PAPER_A"], c["STEWART_EKF_PAPER_PROCESS_NOISE"], c["STEWART_EKF_PAPER_B"]
         return (lambda z: a, lambda z: b, lambda z: a, lambda z: q,
@@ -26,16 +28,16 @@ def _tuning(c: dict, mode: str):
                 c["STEWART_EKF_PAPER_INITIAL_COVARIANCE"], 0.0, c["STEWART_LQR_PAPER_GAIN"])
     hs = c["STEWART_EKF_SCHEDULE_HEIGHTS"]
 
-    def interpolated(table, n=18):      # each entry linear in z, clamped at the ends
+    def interpolated(table, n=NE):      # each entry linear in z, clamped at the ends
         return lambda z: np.array([np.interp(z, hs, row) for row in table]).reshape(
             (n, n), order="F")
     psi = interpolated(c["STEWART_EKF_MEAN_STEP_SCHEDULE"], 12)
 
-    def a_of(z):                  # x-[:12] = x[:12] + Psi (qd, a + d), d- = d
-        a = np.eye(18)
-        a[:12, 6:] += psi(z)
+    def a_of(z):                  # x-[:12] = x[:12] + Psi (qd, a + d), d- = d, b- = b
+        a = np.eye(NE)
+        a[:12, 6:18] += psi(z)
         return a
-    return (a_of, lambda z: np.vstack([psi(z)[:, 6:], np.zeros((6, 6))]),
+    return (a_of, lambda z: np.vstack([psi(z)[:, 6:], np.zeros((NE - 12, 6))]),
             interpolated(c["STEWART_EKF_PHI_SCHEDULE"]),
             interpolated(c["STEWART_EKF_Q_SCHEDULE"]), np.diag(c["STEWART_EKF_MEASUREMENT_NOISE"]),
             c["STEWART_EKF_INITIAL_COVARIANCE"], float(c["STEWART_EKF_GATE_SIGMA"]),
@@ -43,12 +45,15 @@ def _tuning(c: dict, mode: str):
 
 
 def dense_ekf(compiled, tuning, x, P, a, y):
-    """One cycle of the plain EKF: (x (18,), P (18, 18), gated channels)."""
+    """One cycle of the plain EKF: (x (22,), P (22, 22), gated channels). The
+    gyro channels read omega_p + b, b = x[18:21]: written out here."""
     A, B, phi, q, r, _, gate, _ = tuning
     xp = A(x[2]) @ x + B(x[2]) @ a
     Pn = phi(x[2]) @ P @ phi(x[2]).T + q(x[2])
-    H = np.hstack([compiled.measurement_jacobian(xp[:12]), np.zeros((12, 6))])
+    H = np.hstack([compiled.measurement_jacobian(xp[:12]), np.zeros((12, NE - 12))])
+    H[9:12, 18:21] = np.eye(3)
     nu0 = y - compiled.measurement(xp[:12])
+    nu0[9:12] -= xp[18:21]
     nu0[6:9] = (nu0[6:9] + np.pi) % (2 * np.pi) - np.pi
     xn, gated = xp.copy(), []
     for i in range(12):
@@ -60,7 +65,7 @@ def dense_ekf(compiled, tuning, x, P, a, y):
             continue
         k = Pn @ h / s
         xn = xn + k * nu
-        i_kh = np.eye(18) - np.outer(k, h)
+        i_kh = np.eye(NE) - np.outer(k, h)
         Pn = i_kh @ Pn @ i_kh.T + r[i] * np.outer(k, k)
     return xn, Pn, gated
 
@@ -91,6 +96,7 @@ def test_both_runtimes_equal_the_dense_ekf(mode, params, compiled, host_build, r
     K, p0 = tuning[7], tuning[5]
     ref = np.concatenate([params.home_pose, np.zeros(6)])
     z6 = np.zeros(6)
+    z10 = np.zeros(NE - 12)
     for trial in range(3):
         xi = np.concatenate([random_pose(rng, params, 0.5), rng.normal(scale=0.05, size=6)])
         P12 = _random_covariance(rng, np.diag(p0) if mode == "default" else np.full(18, 1e-6))
@@ -98,19 +104,21 @@ def test_both_runtimes_equal_the_dense_ekf(mode, params, compiled, host_build, r
         ctrl = CController(mode, host_build / "libstewart_controller.so")
         assert ctrl.set_estimate(xi, P12) == 0
         py = pyctl.PythonController(CompiledBackend(compiled), paper=mode == "paper")
-        x = np.concatenate([xi, z6])
+        x = np.concatenate([xi, z10])
         P = p0.copy()
         P[:12, :12], P[:12, 12:], P[12:, :12] = P12, 0.0, 0.0
         py.x[:], py.P[:], py.started = x, P, True
         a = np.zeros(6)
         truth = xi + np.concatenate([rng.normal(scale=3e-4, size=6), np.zeros(6)])
+        gyro_bias = rng.normal(scale=0.03, size=3)
         for k in range(5):
             y = compiled.measurement(truth) + rng.normal(scale=1e-4, size=12)
+            y[9:12] += gyro_bias
             x_ref, P_ref, gated = dense_ekf(compiled, tuning, x, P, a, y)
             assert not gated
             status, F = ctrl.step(y, params.home_pose, z6, z6)
             assert status == 0 and np.all(np.abs(F) < params.max_force)
-            x_c = np.concatenate([ctrl.estimate(), ctrl.disturbance()])
+            x_c = np.concatenate([ctrl.estimate(), ctrl.disturbance(), ctrl.gyro_bias(), [0.0]])
             P_c = ctrl.estimator_covariance()
             py_status, _ = py.step(y, params.home_pose, z6, z6)
             assert py_status == 0
@@ -123,9 +131,12 @@ def test_both_runtimes_equal_the_dense_ekf(mode, params, compiled, host_build, r
             # the next prediction's acceleration: u of the law at this estimate
             x, P = x_c, P_c
             u = -K @ (x[:12] - ref)
-            a = u - x[12:] if mode == "default" else u
-    if mode == "paper":       # no disturbance state: its block stays exactly 0
+            a = u - x[12:18] if mode == "default" else u
+    if mode == "paper":       # no disturbance or bias state: their block stays exactly 0
         assert not P_c[12:].any() and not P_c[:, 12:].any()
+        assert not ctrl.gyro_bias().any() and not py.gyro_bias().any()
+    else:                     # the bias moved towards the gyro's
+        assert np.all(ctrl.gyro_bias() * gyro_bias > 0)
 
 
 def _spd(P):
@@ -165,19 +176,19 @@ def test_symmetric_update_at_an_extreme_variance_ratio(model, rng):
     exactly symmetric, positive definite, and the Joseph form's result to
     rounding (numpy, dense)."""
     kernel = model.kernels["ekf_channel_update"]
-    Q, _ = np.linalg.qr(rng.normal(size=(18, 18)))
-    P = Q @ np.diag(np.logspace(0, -10, 18)) @ Q.T
+    Q, _ = np.linalg.qr(rng.normal(size=(NE, NE)))
+    P = Q @ np.diag(np.logspace(0, -10, NE)) @ Q.T
     P = 0.5 * (P + P.T)
-    h = rng.normal(size=18)
+    h = rng.normal(size=NE)
     h[12:] = 0.0
     hph = h @ P @ h
     r = 1e-12 * hph
-    x = rng.normal(size=18)
+    x = rng.normal(size=NE)
     out = kernel(x, P, x, h, 1e-3, r, 1.0, 0.0)
     P_new = np.array(out[1])
     assert float(out[2]) == 1.0
     k = P @ h / (hph + r)
-    i_kh = np.eye(18) - np.outer(k, h)
+    i_kh = np.eye(NE) - np.outer(k, h)
     joseph = i_kh @ P @ i_kh.T + r * np.outer(k, k)
     assert np.array_equal(P_new, P_new.T)
     assert np.linalg.eigvalsh(P_new).min() > 0
@@ -211,7 +222,7 @@ def test_the_mean_prediction_follows_the_moving_platform(params, compiled, speed
     truth = solve_ivp(lambda t, s: np.concatenate(
         [s[6:], np.asarray(compiled.forward_dynamics(s[:6], s[6:], F)).ravel()]),
         (0.0, dt), xi, method="DOP853", rtol=1e-13, atol=1e-16).y[:, -1]
-    x = np.concatenate([xi, np.zeros(6)])
+    x = np.concatenate([xi, np.zeros(NE - 12)])
     a_psi, b_psi = pyctl.mean_prediction(tuning, q[2])
     psi_err = np.abs((a_psi @ x + b_psi @ a)[:12] - truth)
     zoh_err = np.abs((tuning.mean_transition @ x + tuning.input_matrix @ a)[:12] - truth)

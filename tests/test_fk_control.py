@@ -4,6 +4,7 @@ import pytest
 import scipy.linalg
 
 from modelgen.control_design import ekf_prediction_matrices, lqr_gain
+from modelgen.model import NE
 from conftest import col, random_pose
 
 
@@ -81,11 +82,15 @@ def test_ekf_matrices(params):
 def _batch_update(compiled, x_pred, P_pred, y, R, used):
     """Algorithm 1's update written out in numpy, the batch form over the used
     channels: K = P H^T (H P H^T + R)^-1 and the Joseph form."""
-    H = np.hstack([compiled.measurement_jacobian(x_pred[:12]), np.zeros((12, 6))])[used]
+    H = np.hstack([compiled.measurement_jacobian(x_pred[:12]), np.zeros((12, NE - 12))])
+    H[9:12, 18:21] = np.eye(3)                    # the gyro reads omega_p + b
+    H = H[used]
+    y_pred = compiled.measurement(x_pred[:12])
+    y_pred[9:12] += x_pred[18:21]
     Rm = R[np.ix_(used, used)]
     K = P_pred @ H.T @ np.linalg.inv(H @ P_pred @ H.T + Rm)
-    x_ref = x_pred + K @ (y - compiled.measurement(x_pred[:12]))[used]
-    I_KH = np.eye(18) - K @ H
+    x_ref = x_pred + K @ (y - y_pred)[used]
+    I_KH = np.eye(NE) - K @ H
     return x_ref, I_KH @ P_pred @ I_KH.T + K @ Rm @ K.T
 
 
@@ -95,15 +100,16 @@ def test_ekf_step_matches_numpy_algorithm(compiled, params, rng):
     numpy over the used channels, with a channel dropped and an outlier gated."""
     for trial in range(6):
         xi = np.concatenate([random_pose(rng, params), rng.normal(scale=0.2, size=6)])
-        x = np.concatenate([xi, rng.normal(scale=0.1, size=6)])
-        L = rng.normal(size=(18, 18))
-        P = 1e-3 * (L @ L.T) + 1e-4 * np.eye(18)
+        x = np.concatenate([xi, rng.normal(scale=0.1, size=NE - 12)])
+        L = rng.normal(size=(NE, NE))
+        P = 1e-3 * (L @ L.T) + 1e-4 * np.eye(NE)
         a, y = rng.normal(size=6), compiled.measurement(xi) + 1e-3 * rng.normal(size=12)
-        Q, r = np.diag(rng.uniform(1e-6, 1e-4, 18)), rng.uniform(1e-6, 1e-3, 12)
-        A = np.eye(18) + 0.01 * np.eye(18, k=6)
-        B = rng.normal(scale=0.01, size=(18, 6))
-        Phi = A + 0.001 * rng.normal(size=(18, 18))
-        Phi[12:] = np.eye(18)[12:]                # d a random walk: the structure ekf_step uses
+        Q, r = np.diag(rng.uniform(1e-6, 1e-4, NE)), rng.uniform(1e-6, 1e-3, 12)
+        A = np.eye(NE) + 0.01 * np.eye(NE, k=6)
+        A[18:] = np.eye(NE)[18:]
+        B = rng.normal(scale=0.01, size=(NE, 6))
+        Phi = A + 0.001 * rng.normal(size=(NE, NE))
+        Phi[12:] = np.eye(NE)[12:]                # d, b random walks: the structure ekf_step uses
         x_pred = A @ x + B @ a
         P_pred = Phi @ P @ Phi.T + Q
         use = np.ones(12)
@@ -155,11 +161,20 @@ def test_physical_tuning_is_consistent(params, model, compiled):
     for z, phi in zip(tun.heights[::4], tun.transitions[::4]):
         pose = params.home_pose.copy()
         pose[2] = z
-        A = np.zeros((18, 18))
+        A = np.zeros((NE, NE))
         A[:12, :12] = hover_linearization(params, model, pose)
-        A[6:12, 12:] = np.eye(6)
-        step = np.eye(18) + A * params.sample_time / n
+        A[6:12, 12:18] = np.eye(6)
+        step = np.eye(NE) + A * params.sample_time / n
         np.testing.assert_allclose(phi, np.linalg.matrix_power(step, n), rtol=1e-3, atol=1e-6)
+    # the gyro bias b = x[18:21]: a random walk of gyro_bias_rate_std per sqrt(s)
+    # from 0 with initial_gyro_bias_std, uncoupled in Q and P0; the pad: variance 1, Q 0
+    for q in tun.process_noises:
+        np.testing.assert_array_equal(q[18:21, 18:21], np.eye(3) * (
+            params.gyro_bias_rate_std ** 2 * params.sample_time))
+        assert not q[18:, :18].any() and not q[21].any()
+    p0 = tun.initial_covariance
+    np.testing.assert_array_equal(p0[18:21, 18:21], params.initial_gyro_bias_std ** 2 * np.eye(3))
+    assert not p0[18:, :18].any() and p0[21, 21] == 1.0 and not p0[21, 18:21].any()
     A = hover_linearization(params, model)
     # the stiffness, by differences of the compiled dynamics: a displaced platform under
     # its holding forces accelerates away (the legs are in compression)

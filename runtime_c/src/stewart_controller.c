@@ -33,12 +33,14 @@
 #define NE STEWART_NE
 #define NN (NX * NX)
 #define NEE (NE * NE)
+#define NR (NE - NX)               /* the random-walk states: d (6), the gyro bias b (3), a pad (1) */
+#define NB 3                       /* gyro bias states, x[NX + NQ .. NX + NQ + 2] */
 #define NS STEWART_EKF_SCHEDULE_N
-#define MAGIC 0x53545734u          /* "STW4": the struct of API version 4 */
+#define MAGIC 0x53545735u          /* "STW5": the struct of API version 5 */
 #define MODE_NO_DISTURBANCE 2      /* internal: stewart_controller_testing_no_disturbance */
 
 /* compile-time checks (C99 has no static_assert) */
-typedef char check_dims_[(NX == 2 * NQ && NY == NX && NL == NQ && NE == NX + NQ) ? 1 : -1];
+typedef char check_dims_[(NX == 2 * NQ && NY == NX && NL == NQ && NE == NX + NQ + NB + 1) ? 1 : -1];
 /* The public struct is sized by the generated STEWART_CTRL_WORK_* macros; each
  * generated function called here must fit them (a function added here must be
  * added to modelgen.codegen.CONTROLLER_FUNCTIONS too, or this fails). */
@@ -49,8 +51,8 @@ typedef char check_work_sizes_[(FITS_(stewart_fk_newton) && FITS_(stewart_measur
                                 FITS_(stewart_leg_lengths) && FITS_(stewart_leg_jacobian) &&
                                 FITS_(stewart_leg_accel_bias) && FITS_(stewart_duty_for_force))
                                ? 1 : -1];
-/* the update reads the non-zeros of dy/dxi (columns of xi: d is not measured) */
-typedef char check_jacobian_[(STEWART_MEAS_JAC_NNZ <= NY * NX) ? 1 : -1];
+/* the update reads the non-zeros of dy/dx (columns of xi and of the gyro bias) */
+typedef char check_jacobian_[(STEWART_MEAS_JAC_NNZ <= NY * NE) ? 1 : -1];
 /* the kernels take rows and columns in pairs */
 typedef char check_pairs_[(NE % 2 == 0 && NX % 2 == 0) ? 1 : -1];
 typedef char check_casadi_types_[(sizeof(casadi_int) == sizeof(int) &&
@@ -98,8 +100,8 @@ enum {
     W_PHI = W_CHOL + NEE,      /* [F G], the top 12 rows of Phi at the estimate's height */
     W_WP = W_PHI + NX * NE,    /* T = [F G] L (12 x 18), L the factor of P */
     W_Q = W_WP + NX * NE,      /* Q_xx (12 x 12) at the estimate's height: lower triangle */
-    W_QD = W_Q + NX * NX,      /* Q_dd (6 x 6): lower triangle */
-    W_VEC = W_QD + NQ * NQ,
+    W_QD = W_Q + NX * NX,      /* Q of the random walks (d, b, pad; 10 x 10): lower triangle */
+    W_VEC = W_QD + NR * NR,
     W_XP = W_VEC,              /* predicted state (18) */
     W_XN = W_XP + NE,          /* the step's estimate (18) */
     W_YP = W_XN + NE,          /* predicted measurement (12) */
@@ -337,7 +339,8 @@ int32_t stewart_controller_set_estimate(stewart_controller *c, const double xi_h
     return STEWART_OK;
 }
 
-enum { OUT_ESTIMATE, OUT_COVARIANCE, OUT_FORCES, OUT_DISTURBANCE, OUT_FULL_COVARIANCE };
+enum { OUT_ESTIMATE, OUT_COVARIANCE, OUT_FORCES, OUT_DISTURBANCE, OUT_FULL_COVARIANCE,
+       OUT_GYRO_BIAS };
 
 static int32_t read_out(const stewart_controller *c, double *dst, int what)
 {
@@ -346,6 +349,7 @@ static int32_t read_out(const stewart_controller *c, double *dst, int what)
     if (!dst) return STEWART_ERR_NULL_POINTER;
     if (what == OUT_ESTIMATE) memcpy(dst, c->x, sizeof(double) * NX);
     else if (what == OUT_DISTURBANCE) memcpy(dst, c->x + NX, sizeof(double) * NQ);
+    else if (what == OUT_GYRO_BIAS) memcpy(dst, c->x + NX + NQ, sizeof(double) * NB);
     else if (what == OUT_FULL_COVARIANCE) memcpy(dst, c->P, sizeof c->P);
     else if (what == OUT_COVARIANCE) {
         for (int j = 0; j < NX; ++j)
@@ -374,9 +378,14 @@ int32_t stewart_controller_disturbance(const stewart_controller *c, double d_hat
     return read_out(c, d_hat, OUT_DISTURBANCE);
 }
 
-int32_t stewart_controller_estimator_covariance(const stewart_controller *c, double P[324])
+int32_t stewart_controller_estimator_covariance(const stewart_controller *c, double P[484])
 {
     return read_out(c, P, OUT_FULL_COVARIANCE);
+}
+
+int32_t stewart_controller_gyro_bias(const stewart_controller *c, double b_hat[3])
+{
+    return read_out(c, b_hat, OUT_GYRO_BIAS);
 }
 
 int32_t stewart_controller_counters(const stewart_controller *c, int32_t counters[37])
@@ -501,7 +510,7 @@ static void schedule(stewart_controller *c, const tuning *tu, double z)
         for (int j = 0; j < NX; ++j)
             for (int r = j; r < NX; ++r) qx[r + NX * j] = qa[r + NE * j];
         for (int j = NX; j < ne; ++j)
-            for (int r = j; r < NE; ++r) qd[(r - NX) + NQ * (j - NX)] = qa[r + NE * j];
+            for (int r = j; r < NE; ++r) qd[(r - NX) + NR * (j - NX)] = qa[r + NE * j];
     } else {
         const double *pb = pa + NEE, *qb = qa + NEE;
         for (int j = 0; j < ne; ++j)
@@ -517,13 +526,13 @@ static void schedule(stewart_controller *c, const tuning *tu, double z)
         for (int j = NX; j < ne; ++j)
             for (int r = j; r < NE; ++r) {
                 const int k = r + NE * j;
-                qd[(r - NX) + NQ * (j - NX)] = qa[k] + w * (qb[k] - qa[k]);
+                qd[(r - NX) + NR * (j - NX)] = qa[k] + w * (qb[k] - qa[k]);
             }
     }
     if (c->drive != STEWART_DRIVE_STAGE_NONE && tu->disturbance)
         for (int j = 0; j < NQ; ++j)       /* driven legs: the d block's own random walk */
             for (int r = j; r < NQ; ++r)
-                qd[r + NQ * j] = (r == j) ? STEWART_EKF_DRIVEN_DISTURBANCE_VARIANCE : 0.0;
+                qd[r + NR * j] = (r == j) ? STEWART_EKF_DRIVEN_DISTURBANCE_VARIANCE : 0.0;
 }
 
 /* The mean prediction xp of x under the acceleration a. With mean_steps
@@ -570,6 +579,7 @@ static void predict_mean(const tuning *tu, const double *x, const double *a, dou
             for (int bj = 0; bj < 3; ++bj) v += tu->mean_a[bi + 3 * bj] * x[NQ * bj + i];
             xp[NQ * bi + i] = v + tu->mean_b[bi] * a[i];
         }
+    for (int j = 3 * NQ; j < NE; ++j) xp[j] = x[j];   /* the gyro bias and the pad */
 }
 
 /* P- = Phi P Phi^T + Q into pn (n = 18, or 12 without d: its columns 0..5
@@ -665,7 +675,7 @@ SL_INLINE void predict_covariance(int n, const double *restrict p, const double 
         }
     }
     for (int m = NX; m < n; ++m)                     /* P-_dd */
-        for (int k = NX; k <= m; ++k) pn[m + NE * k] = p[m + NE * k] + qd[(m - NX) + NQ * (k - NX)];
+        for (int k = NX; k <= m; ++k) pn[m + NE * k] = p[m + NE * k] + qd[(m - NX) + NR * (k - NX)];
 }
 
 /* The update, one usable channel i at a time, of x (which holds the
@@ -677,7 +687,7 @@ SL_INLINE void predict_covariance(int n, const double *restrict p, const double 
  * k = P h_i^T / s, the Joseph form for this gain, exactly symmetric as g g^T
  * with g = P h_i^T / sqrt(s) (modelgen.model.channel_update_function on why it
  * stays positive definite). h_i: the Jacobian's non-zeros of row i (none in
- * a d column). Sets accepted[i], gated[i]. */
+ * a d column; the gyro rows' in the bias's). Sets accepted[i], gated[i]. */
 SL_INLINE void update_channels(int n, const tuning *tu, const int *usable, const double *xp,
                                const double *hnz, const double *nu0, double *x, double *p,
                                int *accepted, int *gated)
@@ -698,6 +708,7 @@ SL_INLINE void update_channels(int n, const tuning *tu, const int *usable, const
         for (int v = 0; v < n / 2; ++v) phv[v] = sl_splat2(0.0);
         for (int k = k0; k < k1; ++k) {
             const int cj = STEWART_MEAS_JAC_COL[k];
+            if (cj >= n) continue;                   /* a gyro bias not estimated: 0 */
             const double hk = hnz[k], *pj = p + NE * cj;
             const sl_v2 hv = sl_splat2(hk);
             if (cj < NQ) {                           /* a whole column */
@@ -715,7 +726,8 @@ SL_INLINE void update_channels(int n, const tuning *tu, const int *usable, const
         SL_UNROLL_SCALAR
         for (int v = 0; v < n / 2; ++v) sl_store2(ph + 2 * v, phv[v]);
         double hph = 0.0;
-        for (int k = k0; k < k1; ++k) hph += hnz[k] * ph[STEWART_MEAS_JAC_COL[k]];
+        for (int k = k0; k < k1; ++k)
+            if (STEWART_MEAS_JAC_COL[k] < n) hph += hnz[k] * ph[STEWART_MEAS_JAC_COL[k]];
         const double s = hph + tu->r[i + NY * i];
         if (!(s > 0.0)) continue;
         if (tu->gate > 0.0 && !(nu * nu <= tu->gate * tu->gate * s)) {

@@ -131,7 +131,7 @@ static void test_hover_in(int mode)
     free(c);
 }
 
-/* The 12 x 12 block of the mode's initial covariance (the estimator's is 18 x 18). */
+/* The 12 x 12 block of the mode's initial covariance (the estimator's is 22 x 22). */
 static void p0_block(int mode, double *P)
 {
     const double *p0 = mode == STEWART_MODE_PAPER ? STEWART_EKF_PAPER_INITIAL_COVARIANCE
@@ -167,7 +167,7 @@ static void test_no_disturbance_hook(void)
     CHECK_STATUS(stewart_controller_testing_no_disturbance(NULL), STEWART_ERR_NULL_POINTER);
     CHECK_STATUS(stewart_controller_testing_no_disturbance(c12), STEWART_OK);
     CHECK_STATUS(stewart_controller_testing_no_disturbance(c12), STEWART_ERR_BAD_MODE);
-    double xi[12], y[12], f[6], d12[6], d18[6], P12[324], P18[324];
+    double xi[12], y[12], f[6], d12[6], d18[6], P12[STEWART_NE * STEWART_NE], P18[STEWART_NE * STEWART_NE];
     home_state(xi);
     xi[2] += 0.01;                  /* the truth 1 cm above the reference: the law pushes */
     measure(xi, y);
@@ -254,7 +254,8 @@ static void test_bad_measurements(void)
     double Pfull[STEWART_NE * STEWART_NE];
     stewart_controller_estimator_covariance(c, Pfull);
     CHECK(spd(Pfull, STEWART_NE));
-    for (int i = 0; i < STEWART_NE; ++i) CHECK(Pfull[i + STEWART_NE * i] < 1.0);
+    for (int i = 0; i < STEWART_NE - 1; ++i) CHECK(Pfull[i + STEWART_NE * i] < 1.0);
+    CHECK(Pfull[STEWART_NE * STEWART_NE - 1] == 1.0);   /* the pad: never observed */
     CHECK(counter(c, 3, 0) == 0);
     CHECK_STATUS(stewart_controller_step(c, y, STEWART_HOME_POSE, ZERO6, ZERO6, f), STEWART_OK);
     free(c);

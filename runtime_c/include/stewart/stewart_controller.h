@@ -13,7 +13,8 @@
  *   forces   (6)  leg forces, N, positive pushing the legs apart
  *   duties   (6)  PWM duties in [-1, 1] of legs driven by duty (P16 + L298N),
  *                 positive extending
- *   xi_hat   (12) state estimate (q, qdot); d_hat (6) disturbance estimate
+ *   xi_hat   (12) state estimate (q, qdot); d_hat (6) disturbance estimate;
+ *                 b_hat (3) gyro bias estimate (rad/s: the body rates read omega_p + b)
  *   P        (144) its covariance, column-major 12 x 12
  *
  * Every function but stewart_status_message (which decodes one) returns a
@@ -44,8 +45,11 @@ extern "C" {
  *    estimator covariance read-outs
  * 4: the drive stage (P16 legs driven by duty): stewart_controller_set_drive,
  *    stewart_controller_step_duty, the governor's state in the struct (its
- *    size changed, hence a new major version) */
-#define STEWART_CONTROLLER_API_VERSION 4
+ *    size changed, hence a new major version)
+ * 5: gyro bias estimation: the estimator state (xi, d, b, pad) has 22 entries
+ *    (the struct's size changed), stewart_controller_gyro_bias,
+ *    stewart_controller_estimator_covariance 22 x 22 */
+#define STEWART_CONTROLLER_API_VERSION 5
 
 /* The library's functions; everything else in it is hidden (-fvisibility=hidden). */
 #if defined(__GNUC__)
@@ -206,7 +210,7 @@ typedef struct stewart_controller {
     int32_t contradicted;        /* consecutive samples with six usable legs, two or more gated */
     uint32_t steps;              /* step calls that returned STEWART_OK */
     int32_t counters[STEWART_COUNTERS];
-    double x[STEWART_NE];        /* estimate (xi_hat, d_hat) */
+    double x[STEWART_NE];        /* estimate (xi_hat, d_hat, b_hat, pad) */
     double P[STEWART_NE * STEWART_NE];
     double accel[STEWART_NQ];    /* acceleration the next prediction uses */
     double forces[STEWART_NLEG]; /* last good forces */
@@ -245,8 +249,8 @@ STEWART_API int32_t stewart_controller_set_feedforward(stewart_controller *ctrl,
 STEWART_API int32_t stewart_controller_set_drive(stewart_controller *ctrl, int32_t stage);
 
 /* Replace the estimate and its covariance (an external initialization, or a
- * known pose at start-up); the disturbance estimate restarts at 0 with its
- * initial variance. Both must be finite (else STEWART_ERR_NUMERIC), P exactly
+ * known pose at start-up); the disturbance and gyro bias estimates restart
+ * at 0 with their initial variances. Both must be finite (else STEWART_ERR_NUMERIC), P exactly
  * symmetric and positive definite, and the pose inside the workspace (every
  * leg within its limits and STEWART_LEG_LENGTH_MARGIN, tilt within
  * STEWART_MAX_TILT_ANGLE) (else STEWART_ERR_ESTIMATOR); on an error nothing
@@ -286,7 +290,9 @@ STEWART_API int32_t stewart_controller_params_sha256(char *out, int32_t size);
 /* Read-outs: the state estimate xi_hat, its covariance (the 12 x 12 block of
  * the estimator's), the last good forces; the disturbance estimate d_hat
  * (6: generalized accelerations, m/s^2 and rad/s^2, that the model misses);
- * the estimator's whole covariance of (xi_hat, d_hat), 18 x 18; the counters
+ * the gyro bias estimate b_hat (3, rad/s; 0 in the paper's mode); the
+ * estimator's whole covariance of (xi_hat, d_hat, b_hat, pad), 22 x 22 (the
+ * pad: a state the kernels' pairs need, never observed: 0, variance 1); the counters
  * (STEWART_COUNTERS int32: per channel accepted, rejected, gated, then the
  * number of re-initializations). */
 STEWART_API int32_t stewart_controller_estimate(const stewart_controller *ctrl,
@@ -298,7 +304,9 @@ STEWART_API int32_t stewart_controller_forces(const stewart_controller *ctrl,
 STEWART_API int32_t stewart_controller_disturbance(const stewart_controller *ctrl,
                                                   double d_hat[6]);
 STEWART_API int32_t stewart_controller_estimator_covariance(const stewart_controller *ctrl,
-                                                           double P[324]);
+                                                           double P[484]);
+STEWART_API int32_t stewart_controller_gyro_bias(const stewart_controller *ctrl,
+                                                double b_hat[3]);
 STEWART_API int32_t stewart_controller_counters(const stewart_controller *ctrl,
                                                int32_t counters[37]);
 
