@@ -236,6 +236,8 @@ def _ekf_structure(tuning, mode: str) -> tuple[np.ndarray, np.ndarray]:
         if not (np.array_equal(phi[NX:, :NX], np.zeros((NE - NX, NX)))
                 and np.array_equal(phi[NX:, NX:], np.eye(NE - NX))):
             raise GenerationError(f"{mode} EKF: Phi's disturbance rows are not [0, I]")
+        if np.any(phi[:NX, NX + NQ:] != 0):
+            raise GenerationError(f"{mode} EKF: Phi moves xi with the gyro bias or the pad")
         if np.any(q[:NX, NX:] != 0) or np.any(q[NX:, :NX] != 0):
             raise GenerationError(f"{mode} EKF: Q couples xi and d")
     # the gyro bias and the pad (rows and columns 18 on) do not move in the mean step

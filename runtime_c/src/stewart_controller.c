@@ -599,7 +599,10 @@ SL_INLINE void predict_covariance(int n, const double *restrict p, const double 
                                   double *restrict pn)
 {
     enum { V = NX / 2 };                             /* pairs of rows of a 12-row column */
-    for (int j = 0; j < n; j += 2) {                 /* T = [F G] L, two columns at once */
+    /* the states that move xi: (xi, d); [F G]'s columns of the gyro bias and
+     * the pad are 0 (the generator checks it), and so are T's: skipped */
+    const int nd = n < NX + NQ ? n : NX + NQ;
+    for (int j = 0; j < nd; j += 2) {                /* T = [F G] L, two columns at once */
         sl_v2 a0[V], a1[V];
         const sl_v2 d0 = sl_splat2(l[j + n * j]);    /* k = j: L[j, j + 1] = 0 */
         SL_UNROLL_SCALAR
@@ -607,7 +610,7 @@ SL_INLINE void predict_covariance(int n, const double *restrict p, const double 
             a0[v] = sl_madd2(sl_splat2(0.0), sl_load2(top + NX * j + 2 * v), d0);
             a1[v] = sl_splat2(0.0);
         }
-        for (int k = j + 1; k < n; ++k) {
+        for (int k = j + 1; k < nd; ++k) {
             const sl_v2 b0 = sl_splat2(l[k + n * j]), b1 = sl_splat2(l[k + n * (j + 1)]);
             const double *tk = top + NX * k;
             SL_UNROLL_SCALAR
@@ -628,7 +631,7 @@ SL_INLINE void predict_covariance(int n, const double *restrict p, const double 
         sl_v2 a0[V], a1[V];
         SL_UNROLL_SCALAR
         for (int v = j / 2; v < V; ++v) a0[v] = a1[v] = sl_splat2(0.0);
-        for (int k = 0; k < n; ++k) {
+        for (int k = 0; k < nd; ++k) {
             const double *tk = wp + NX * k;
             const sl_v2 b0 = sl_splat2(tk[j]), b1 = sl_splat2(tk[j + 1]);
             SL_UNROLL_SCALAR
@@ -652,7 +655,7 @@ SL_INLINE void predict_covariance(int n, const double *restrict p, const double 
         sl_v2 a0[V], a1[V];
         SL_UNROLL_SCALAR
         for (int v = 0; v < V; ++v) a0[v] = a1[v] = sl_splat2(0.0);
-        for (int k = 0; k <= m; ++k) {
+        for (int k = 0; k <= m && k < nd; ++k) {
             const sl_v2 b0 = sl_splat2(l[m + n * k]), b1 = sl_splat2(l[m + 1 + n * k]);
             const double *tk = wp + NX * k;
             SL_UNROLL_SCALAR
@@ -667,7 +670,8 @@ SL_INLINE void predict_covariance(int n, const double *restrict p, const double 
         SL_UNROLL_SCALAR
         for (int v = 0; v < V; ++v) {
             sl_store2(r0 + 2 * v, a0[v]);
-            sl_store2(r1 + 2 * v, sl_madd2(a1[v], sl_load2(wp + NX * (m + 1) + 2 * v), d1));
+            sl_store2(r1 + 2 * v, m + 1 < nd ? sl_madd2(a1[v], sl_load2(wp + NX * (m + 1) + 2 * v), d1)
+                                             : a1[v]);
         }
         for (int i = 0; i < NX; ++i) {
             pn[m + NE * i] = r0[i];

@@ -28,6 +28,10 @@ DRIVE = ["tests/test_drive.py"]
 #: the structured EKF against the dense one written out in the test (both runtimes; C alone)
 EKF_DENSE = ["tests/test_ekf_structure.py"]
 EKF_DENSE_C = ["tests/test_ekf_structure.py", "-k", "dense"]
+#: the gyro bias: its estimate and its re-learning on a mismatched plant
+GYRO_BIAS = ["tests/test_gyro_bias.py", "-k", "relearnt and wz"]
+GYRO_BIAS_GEN = GYRO_BIAS[:1] + ["tests/test_fk_control.py", "-k",
+                                 "(relearnt and wz) or physical_tuning_is_consistent"]
 
 #: name, file, old text, new text, the tests that should kill it
 MUTANTS = [
@@ -64,18 +68,28 @@ MUTANTS = [
     ("Python update: g = P h / s, not / sqrt(s)", "modelgen/model.py",
      "    g = ph * (1 / cs.sqrt(s_safe))", "    g = ph * (1 / s_safe)", EKF_DENSE),
     ("C prediction: the d columns of [F G] left out", "runtime_c/src/stewart_controller.c",
-     "        for (int k = j + 1; k < n; ++k) {",
-     "        for (int k = j + 1; k < n && k < NX; ++k) {",
+     "        for (int k = j + 1; k < nd; ++k) {",
+     "        for (int k = j + 1; k < nd && k < NX; ++k) {",
      EKF_DENSE_C),
     ("C prediction: the d rows' cross-covariance from the first rows of L only", "runtime_c/src/stewart_controller.c",
-     "        for (int k = 0; k <= m; ++k) {", "        for (int k = 0; k <= m && k < NX; ++k) {",
+     "        for (int k = 0; k <= m && k < nd; ++k) {", "        for (int k = 0; k <= m && k < NX; ++k) {",
      EKF_DENSE_C),
     ("C predicts from a re-initialization's stale factor", "runtime_c/src/stewart_controller.c",
      "c->work[W_FACTORED] = (pd && !sm.reinit) ? 1.0 : 0.0;", "c->work[W_FACTORED] = pd ? 1.0 : 0.0;",
      PY_FT),
     ("C prediction: Q_dd left out", "runtime_c/src/stewart_controller.c",
-     "pn[m + NE * k] = p[m + NE * k] + qd[(m - NX) + NQ * (k - NX)];",
-     "pn[m + NE * k] = p[m + NE * k] + 0.0 * qd[(m - NX) + NQ * (k - NX)];", EKF_DENSE_C),
+     "pn[m + NE * k] = p[m + NE * k] + qd[(m - NX) + NR * (k - NX)];",
+     "pn[m + NE * k] = p[m + NE * k] + 0.0 * qd[(m - NX) + NR * (k - NX)];", EKF_DENSE_C),
+    ("Python: the gyro bias left out of the gyro's measurement model", "modelgen/model.py",
+     "    return cs.vertcat(y[:GYRO_CHANNELS[0]], y[GYRO_CHANNELS[0]:] + x[BIAS:BIAS + NB])",
+     "    return cs.vertcat(y[:GYRO_CHANNELS[0]], y[GYRO_CHANNELS[0]:] + 0 * x[BIAS:BIAS + NB])",
+     GYRO_BIAS),
+    ("the gyro bias's random walk dropped from Q", "modelgen/control_design.py",
+     "    q_b = params.gyro_bias_rate_std ** 2 * dt",
+     "    q_b = 0.0 * params.gyro_bias_rate_std ** 2 * dt", GYRO_BIAS_GEN),
+    ("C update: the gyro bias's columns skipped", "runtime_c/src/stewart_controller.c",
+     "            if (cj >= n) continue;                   /* a gyro bias not estimated: 0 */",
+     "            if (cj >= n || cj >= NX + NQ) continue;", EKF_DENSE_C),
     ("C update: whole columns downdated below the diagonal only", "runtime_c/src/stewart_linalg.h",
      "        for (int v = 0; v < n2; ++v) sl_store2(aj + 2 * v, sl_msub2(",
      "        for (int v = j / 2; v < n2; ++v) sl_store2(aj + 2 * v, sl_msub2(",
