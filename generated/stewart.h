@@ -272,7 +272,7 @@ int stewart_ekf_step_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_i
 #define stewart_ekf_step_SZ_ARG 19
 #define stewart_ekf_step_SZ_RES 10
 #define stewart_ekf_step_SZ_IW 13
-#define stewart_ekf_step_SZ_W 3745
+#define stewart_ekf_step_SZ_W 3450
 int stewart_fl_lqr_control(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
 int stewart_fl_lqr_control_checkout(void);
 void stewart_fl_lqr_control_release(int mem);

@@ -237,14 +237,14 @@ def _ekf_structure(tuning, mode: str) -> tuple[np.ndarray, np.ndarray]:
                 and np.array_equal(phi[NX:, NX:], np.eye(NE - NX))):
             raise GenerationError(f"{mode} EKF: Phi's disturbance rows are not [0, I]")
         if np.any(phi[:NX, NX + NQ:] != 0):
-            raise GenerationError(f"{mode} EKF: Phi moves xi with the gyro bias or the pad")
+            raise GenerationError(f"{mode} EKF: Phi moves xi with the gyro bias")
         if np.any(q[:NX, NX:] != 0) or np.any(q[NX:, :NX] != 0):
             raise GenerationError(f"{mode} EKF: Q couples xi and d")
-    # the gyro bias and the pad (rows and columns 18 on) do not move in the mean step
+    # the gyro bias (rows and columns 18 on) does not move in the mean step
     a, b, n3 = tuning.mean_transition, tuning.input_matrix, 3 * NQ
     if not (np.array_equal(a[n3:], np.eye(NE)[n3:]) and np.array_equal(a[:n3, n3:], 0 * a[:n3, n3:])
             and not b[n3:].any()):
-        raise GenerationError(f"{mode} EKF: the mean step moves the gyro bias or the pad")
+        raise GenerationError(f"{mode} EKF: the mean step moves the gyro bias")
     return (_identity_blocks(a[:n3, :n3], f"{mode} EKF mean transition A"),
             _identity_blocks(b[:n3], f"{mode} EKF input matrix B"))
 

@@ -57,20 +57,20 @@ def ekf_prediction_matrices(params: Params) -> tuple[np.ndarray, np.ndarray]:
 
 
 #: the estimator state (modelgen.model.NE): xi = (q, qdot) (12), the generalized
-#: disturbance acceleration d (6), the gyro bias b (3) and a pad state (1)
+#: disturbance acceleration d (6) and the gyro bias b (3)
 
 
 @dataclass(frozen=True)
 class EkfTuning:
-    """An EKF design on the estimator state x = (q, qdot, d, b, pad) (22,): prediction
+    """An EKF design on the estimator state x = (q, qdot, d, b) (21,): prediction
     x- = A x + B a, P- = Phi P Phi^T + Q, then the update, one channel at a
     time, with the diagonal measurement noise R; initial covariance P0.
 
     ``process_noise`` Q, ``initial_covariance`` P0, ``transition`` Phi,
-    ``mean_transition`` A (22, 22), ``input_matrix`` B (22, 6),
+    ``mean_transition`` A (21, 21), ``input_matrix`` B (21, 6),
     ``measurement_noise`` R (12, 12, diagonal). The covariance prediction is
     scheduled over the height z: ``heights`` (n,), ``transitions`` and
-    ``process_noises`` (n, 22, 22), interpolated linearly in z and clamped at
+    ``process_noises`` (n, 21, 21), interpolated linearly in z and clamped at
     the ends; ``transition`` and ``process_noise`` are their values at the home
     height. ``gate_sigma``: innovation gate in standard deviations (0: none).
     ``disturbance``: whether d and the gyro bias b are estimated (off: their
@@ -97,9 +97,9 @@ class EkfTuning:
 
 
 def _augment(a12: np.ndarray, b12: np.ndarray, disturbance: bool):
-    """A (22, 22), B (22, 6) of x = (q, qdot, d, b, pad) from the 12-state A, B: d
-    adds to the acceleration as the input does (zero-order hold); d, b and the
-    pad are constant."""
+    """A (21, 21), B (21, 6) of x = (q, qdot, d, b) from the 12-state A, B: d
+    adds to the acceleration as the input does (zero-order hold); d and b are
+    constant."""
     a = np.eye(NE)
     a[:12, :12] = a12
     b = np.zeros((NE, 6))
@@ -109,14 +109,12 @@ def _augment(a12: np.ndarray, b12: np.ndarray, disturbance: bool):
     return a, b
 
 
-def _embed(m12: np.ndarray, d_block: float = 0.0, b_block: float = 0.0,
-           pad: float = 0.0) -> np.ndarray:
-    """(22, 22): m12 for xi, then d_block I (d), b_block I (the gyro bias b), pad."""
+def _embed(m12: np.ndarray, d_block: float = 0.0, b_block: float = 0.0) -> np.ndarray:
+    """(21, 21): m12 for xi, then d_block I (d), b_block I (the gyro bias b)."""
     out = np.zeros((NE, NE))
     out[:12, :12] = m12
     out[12:12 + ND, 12:12 + ND] = d_block * np.eye(ND)
     out[BIAS:BIAS + NB, BIAS:BIAS + NB] = b_block * np.eye(NB)
-    out[NE - 1, NE - 1] = pad
     return out
 
 
@@ -208,8 +206,6 @@ def physical_ekf_tuning(params: Params, model=None, n_heights: int = 9) -> EkfTu
       ``initial_gyro_bias_std``, a random walk of ``gyro_bias_rate_std`` per
       sqrt(s) (Q block sigma_b^2 dt I); it does not drive the motion (Phi's
       and Psi's b columns are zero: the mean step leaves it unchanged).
-    - The pad state (an even size for the C kernels): variance 1, Q 0, never
-      observed or coupled, so it stays 0 and its variance 1.
 
     Every matrix product, solve and exponential is exact arithmetic rounded
     once (:mod:`modelgen.exact`), so the tuning has the same bits on every CPU.
@@ -244,7 +240,6 @@ def physical_ekf_tuning(params: Params, model=None, n_heights: int = 9) -> EkfTu
     P0[6:12, 6:12] = params.initial_velocity_std ** 2 * np.eye(6)
     P0[12:12 + ND, 12:12 + ND] = params.initial_disturbance_std ** 2 * np.eye(ND)
     P0[BIAS:BIAS + NB, BIAS:BIAS + NB] = params.initial_gyro_bias_std ** 2 * np.eye(NB)
-    P0[NE - 1, NE - 1] = 1.0
     home = int(np.argmin(np.abs(heights - params.home_pose[2])))
     return EkfTuning(qs[home], R, P0, A, B, phis[home], "physical", heights, np.array(phis),
                      np.array(qs), float(params.innovation_gate_sigma), True, np.array(psis))

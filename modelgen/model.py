@@ -29,11 +29,9 @@ NQ = 6    # generalized coordinates
 NX = 12   # state xi = (q, qd)
 NY = 12   # measurement y = (s, r, omega_p)
 NLEG = 6
-#: estimator state x = (q, qd, d, b, pad) (22,): d the generalized disturbance
-#: acceleration (6), b the gyro bias (3, rad/s: the IMU's body rates read
-#: omega_p + b), and one pad state (never observed, never coupled: variance
-#: constant) so that the C kernels, which work on pairs of rows, see an even size
-NE = 22
+#: estimator state x = (q, qd, d, b) (21,): d the generalized disturbance
+#: acceleration (6), b the gyro bias (3, rad/s: the IMU's body rates read omega_p + b)
+NE = 21
 ND = 6    # disturbance states, x[12:18]
 NB = 3    # gyro bias states, x[18:21]
 BIAS = NX + ND           # index of b in x
@@ -162,9 +160,9 @@ def channel_update_function() -> cs.Function:
 
 
 def covariance_prediction(P, Phi, Q):
-    """P- = Phi P Phi^T + Q (22, 22) for Phi = [[F, G], [0, I]] (F (12, 12),
-    G (12, 10): d, b and the pad are random walks) and Q = [[Q_x, 0], [0, Q_d]],
-    the structure of every tuning (checked by the generator): W = [F G] P (12, 22), then
+    """P- = Phi P Phi^T + Q (21, 21) for Phi = [[F, G], [0, I]] (F (12, 12),
+    G (12, 9): d and b are random walks) and Q = [[Q_x, 0], [0, Q_d]],
+    the structure of every tuning (checked by the generator): W = [F G] P (12, 21), then
     P-_xx = W [F G]^T + Q_x (its lower triangle, mirrored: exactly symmetric),
     P-_xd = W[:, 12:], P-_dd = P_dd + Q_d. Works on SX and MX."""
     top = Phi[:NX, :]
@@ -310,7 +308,7 @@ class Model:
     ``measurement_jacobian(xi) -> dy/dxi (12, 12)``;
     ``measurement_and_jacobian(x) -> (y (12,), the structural non-zeros of
     dy/dx row by row (nnz,))``: the EKF's measurement model on the estimator
-    state x (22,) (:func:`ekf_measurement`: the gyro rows read omega_p + b),
+    state x (21,) (:func:`ekf_measurement`: the gyro rows read omega_p + b),
     both in one call (each angle's sin and cos
     once), the non-zeros' columns in ``measurement_jacobian_pattern``
     (row_start (13,), column (nnz,)), for the C runtime's sparse update;
@@ -321,7 +319,7 @@ class Model:
     ``plant_step(xi, F) -> xi after one sample_time under constant F``;
     ``ekf_step(x_hat, P, a, y, use, Q, r, A, B, Phi, gate) -> (x_hat, P,
     accepted, gated, nis)``: one EKF cycle (Algorithm 1) on the estimator state
-    x = (q, qd, d, b, pad) (22,): prediction x- = A x_hat + B a, P- = Phi P Phi^T + Q,
+    x = (q, qd, d, b) (21,): prediction x- = A x_hat + B a, P- = Phi P Phi^T + Q,
     then the update one channel at a time (variances r (12,); channels with
     use = 0 are skipped, a channel whose innovation exceeds ``gate`` standard
     deviations is gated; the symmetric form P - (P h^T)(P h^T)^T / s, equal to

@@ -79,8 +79,8 @@ def _ekf_arguments(tuning, z: float) -> tuple:
 
 
 def steady_state_covariance(compiled, tuning, xi: np.ndarray, steps: int = 3000) -> np.ndarray:
-    """The EKF's covariance after ``steps`` cycles at a fixed state, (22 x 22)
-    for x = (xi, d, b, pad)."""
+    """The EKF's covariance after ``steps`` cycles at a fixed state, (21 x 21)
+    for x = (xi, d, b)."""
     args = _ekf_arguments(tuning, xi[2])
     P = tuning.initial_covariance.copy()
     y = compiled.measurement(xi)
@@ -99,8 +99,8 @@ def closed_loop_spectral_radius(params, compiled, paper: bool, model=None, tunin
                                 stiffness_scale: float = 1.0) -> float:
     """Largest |eigenvalue| of the sampled closed loop linearized at hover (z = 0.4 m).
 
-    The loop state is (xi_k, x_hat_{k-1}, a_{k-1}) (40,), x_hat = (xi_hat,
-    d_hat, b_hat, pad); the EKF gain is frozen at its steady state, as for a linear
+    The loop state is (xi_k, x_hat_{k-1}, a_{k-1}) (39,), x_hat = (xi_hat,
+    d_hat, b_hat); the EKF gain is frozen at its steady state, as for a linear
     analysis. Above 1: unstable.
     ``tuning`` replaces the mode's EKF tuning. ``stiffness_scale`` s scales
     the platform's own state dependence under constant forces (the plant
@@ -132,7 +132,6 @@ def closed_loop_spectral_radius(params, compiled, paper: bool, model=None, tunin
         x_hat2 = compiled.ekf_step(x_hat, P, a, y, *args)[0]
         if not tuning.disturbance:
             x_hat2[12:] = 0.0      # not estimated: no (marginal) mode of its own
-        x_hat2[NE - 1] = 0.0       # the pad: never observed, no mode of its own either
         F, u, u_applied = compiled.fl_lqr_control(x_hat2[:12], xi_d, -x_hat2[12:18], K, no_limits)
         F = F - cancel_extra @ (x_hat2[:12] - xi_d)
         xi_next = compiled.plant_step(xi, F) - plant_extra @ (xi - xi_d)

@@ -268,7 +268,7 @@ class CController:
         return self._P.reshape(12, 12, order="F").copy()
 
     def estimator_covariance(self) -> np.ndarray:
-        """(22, 22) covariance of (xi_hat, d_hat, b_hat, pad)."""
+        """(21, 21) covariance of (xi_hat, d_hat, b_hat)."""
         P = np.zeros(NE * NE)
         self._check(self._lib.stewart_controller_estimator_covariance(
             self._handle, P.ctypes.data_as(ctypes.POINTER(ctypes.c_double))))

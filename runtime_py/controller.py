@@ -9,9 +9,9 @@ Per sample, ``step(y, q_des, qd_des, qdd_des)``:
 2. The reference is screened: non-finite, a rate or acceleration beyond the
    generated limits, or a pose with a leg within 5 mm of its limits is refused; the
    controller then holds the last valid pose at rest (before any: the estimate's).
-3. The estimator state x = (q, qd, d, b, pad) (22,), d the generalized disturbance
-   acceleration, b the gyro bias (the body-rate channels read omega_p + b),
-   pad a state the C kernels need (never observed: it stays 0): started from
+3. The estimator state x = (q, qd, d, b) (21,), d the generalized disturbance
+   acceleration, b the gyro bias (the body-rate channels read omega_p + b):
+   started from
    forward kinematics of the legs at rest, d = b = 0; then per
    sample the generated ``ekf_step``: prediction with the covariance transition
    and process noise interpolated in the estimate's height, update one channel
@@ -132,13 +132,13 @@ def _interpolate(heights: np.ndarray, tables: np.ndarray, z: float) -> np.ndarra
 
 
 def scheduled(tuning: EkfTuning, z: float) -> tuple[np.ndarray, np.ndarray]:
-    """Phi, Q (22, 22) at height z (:func:`_interpolate`)."""
+    """Phi, Q (21, 21) at height z (:func:`_interpolate`)."""
     return (_interpolate(tuning.heights, tuning.transitions, z),
             _interpolate(tuning.heights, tuning.process_noises, z))
 
 
 def mean_prediction(tuning: EkfTuning, z: float) -> tuple[np.ndarray, np.ndarray]:
-    """A (22, 22), B (22, 6) of the mean prediction x- = A x + B a at height z:
+    """A (21, 21), B (21, 6) of the mean prediction x- = A x + B a at height z:
     the tuning's own without ``mean_steps``, else x-[:12] = x[:12] + Psi(z)
     (qd, a + d), d- = d, b- = b with Psi (12, 12) interpolated (:func:`_interpolate`)."""
     if tuning.mean_steps is None:
@@ -174,7 +174,7 @@ class PythonController:
     docstring). ``step(y, q_des, qd_des, qdd_des)`` -> ``(status, F)`` with F
     (6,) in N (a buffer reused by the next call). ``estimate()`` (12,) xi_hat,
     ``disturbance()`` (6,) d_hat, ``gyro_bias()`` (3,) b_hat (rad/s),
-    ``covariance()`` (22, 22), ``innovation()``
+    ``covariance()`` (21, 21), ``innovation()``
     the last update's NIS and its number of channels, ``counters()``
     (3, 12) accepted/rejected/gated per channel, ``reinitializations``.
 

@@ -260,7 +260,7 @@ def test_control_terms_and_merged_measurement_equal_the_separate_functions(model
         np.testing.assert_allclose(s.ravel(), np.array(model.leg_lengths(q)).ravel(), rtol=1e-15)
         xi = np.concatenate([q, qd])
         bias = rng.normal(scale=0.05, size=3)      # the gyro reads omega_p + b
-        x = np.concatenate([xi, rng.normal(size=6), bias, [rng.normal()]])
+        x = np.concatenate([xi, rng.normal(size=6), bias])
         y, nz = (np.array(v).ravel() for v in model.measurement_and_jacobian(x))
         y_sensor = np.array(model.measurement(xi)).ravel()
         np.testing.assert_array_equal(y[:9], y_sensor[:9])

@@ -118,7 +118,7 @@ def test_both_runtimes_equal_the_dense_ekf(mode, params, compiled, host_build, r
             assert not gated
             status, F = ctrl.step(y, params.home_pose, z6, z6)
             assert status == 0 and np.all(np.abs(F) < params.max_force)
-            x_c = np.concatenate([ctrl.estimate(), ctrl.disturbance(), ctrl.gyro_bias(), [0.0]])
+            x_c = np.concatenate([ctrl.estimate(), ctrl.disturbance(), ctrl.gyro_bias()])
             P_c = ctrl.estimator_covariance()
             py_status, _ = py.step(y, params.home_pose, z6, z6)
             assert py_status == 0

@@ -167,14 +167,15 @@ def test_physical_tuning_is_consistent(params, model, compiled):
         step = np.eye(NE) + A * params.sample_time / n
         np.testing.assert_allclose(phi, np.linalg.matrix_power(step, n), rtol=1e-3, atol=1e-6)
     # the gyro bias b = x[18:21]: a random walk of gyro_bias_rate_std per sqrt(s)
-    # from 0 with initial_gyro_bias_std, uncoupled in Q and P0; the pad: variance 1, Q 0
+    # from 0 with initial_gyro_bias_std, uncoupled in Q and P0
+    assert NE == 21
     for q in tun.process_noises:
         np.testing.assert_array_equal(q[18:21, 18:21], np.eye(3) * (
             params.gyro_bias_rate_std ** 2 * params.sample_time))
-        assert not q[18:, :18].any() and not q[21].any()
+        assert not q[18:, :18].any()
     p0 = tun.initial_covariance
     np.testing.assert_array_equal(p0[18:21, 18:21], params.initial_gyro_bias_std ** 2 * np.eye(3))
-    assert not p0[18:, :18].any() and p0[21, 21] == 1.0 and not p0[21, 18:21].any()
+    assert not p0[18:, :18].any()
     A = hover_linearization(params, model)
     # the stiffness, by differences of the compiled dynamics: a displaced platform under
     # its holding forces accelerates away (the legs are in compression)

@@ -33,14 +33,14 @@
 #define NE STEWART_NE
 #define NN (NX * NX)
 #define NEE (NE * NE)
-#define NR (NE - NX)               /* the random-walk states: d (6), the gyro bias b (3), a pad (1) */
+#define NR (NE - NX)               /* the random-walk states: d (6), the gyro bias b (3) */
 #define NB 3                       /* gyro bias states, x[NX + NQ .. NX + NQ + 2] */
 #define NS STEWART_EKF_SCHEDULE_N
 #define MAGIC 0x53545735u          /* "STW5": the struct of API version 5 */
 #define MODE_NO_DISTURBANCE 2      /* internal: stewart_controller_testing_no_disturbance */
 
 /* compile-time checks (C99 has no static_assert) */
-typedef char check_dims_[(NX == 2 * NQ && NY == NX && NL == NQ && NE == NX + NQ + NB + 1) ? 1 : -1];
+typedef char check_dims_[(NX == 2 * NQ && NY == NX && NL == NQ && NE == NX + NQ + NB) ? 1 : -1];
 /* The public struct is sized by the generated STEWART_CTRL_WORK_* macros; each
  * generated function called here must fit them (a function added here must be
  * added to modelgen.codegen.CONTROLLER_FUNCTIONS too, or this fails). */
@@ -53,8 +53,8 @@ typedef char check_work_sizes_[(FITS_(stewart_fk_newton) && FITS_(stewart_measur
                                ? 1 : -1];
 /* the update reads the non-zeros of dy/dx (columns of xi and of the gyro bias) */
 typedef char check_jacobian_[(STEWART_MEAS_JAC_NNZ <= NY * NE) ? 1 : -1];
-/* the kernels take rows and columns in pairs */
-typedef char check_pairs_[(NE % 2 == 0 && NX % 2 == 0) ? 1 : -1];
+/* the kernels take rows and columns in pairs (the estimator state's last alone) */
+typedef char check_pairs_[(NX % 2 == 0 && NQ % 2 == 0 && NE % 2 == 1) ? 1 : -1];
 typedef char check_casadi_types_[(sizeof(casadi_int) == sizeof(int) &&
                                   sizeof(casadi_real) == sizeof(double)) ? 1 : -1];
 typedef char check_sha256_[(sizeof STEWART_PARAMS_SHA256 == 65) ? 1 : -1];
@@ -100,7 +100,7 @@ enum {
     W_PHI = W_CHOL + NEE,      /* [F G], the top 12 rows of Phi at the estimate's height */
     W_WP = W_PHI + NX * NE,    /* T = [F G] L (12 x 18), L the factor of P */
     W_Q = W_WP + NX * NE,      /* Q_xx (12 x 12) at the estimate's height: lower triangle */
-    W_QD = W_Q + NX * NX,      /* Q of the random walks (d, b, pad; 10 x 10): lower triangle */
+    W_QD = W_Q + NX * NX,      /* Q of the random walks (d, b; 9 x 9): lower triangle */
     W_VEC = W_QD + NR * NR,
     W_XP = W_VEC,              /* predicted state (18) */
     W_XN = W_XP + NE,          /* the step's estimate (18) */
@@ -378,7 +378,7 @@ int32_t stewart_controller_disturbance(const stewart_controller *c, double d_hat
     return read_out(c, d_hat, OUT_DISTURBANCE);
 }
 
-int32_t stewart_controller_estimator_covariance(const stewart_controller *c, double P[484])
+int32_t stewart_controller_estimator_covariance(const stewart_controller *c, double P[441])
 {
     return read_out(c, P, OUT_FULL_COVARIANCE);
 }
@@ -500,12 +500,13 @@ static void schedule(stewart_controller *c, const tuning *tu, double z)
 {
     double *phi = c->work + W_PHI, *qx = c->work + W_Q, *qd = c->work + W_QD;
     const int ne = n_estimated(tu);
+    const int nphi = ne < NX + NQ ? ne : NX + NQ;   /* [F G]'s gyro-bias columns: 0, unread */
     int i;
     double w;
     schedule_point(tu, z, &i, &w);
     const double *pa = tu->phi_table + (size_t)NEE * i, *qa = tu->q_table + (size_t)NEE * i;
     if (w == 0.0) {
-        for (int j = 0; j < ne; ++j)
+        for (int j = 0; j < nphi; ++j)
             for (int r = 0; r < NX; ++r) phi[r + NX * j] = pa[r + NE * j];
         for (int j = 0; j < NX; ++j)
             for (int r = j; r < NX; ++r) qx[r + NX * j] = qa[r + NE * j];
@@ -513,7 +514,7 @@ static void schedule(stewart_controller *c, const tuning *tu, double z)
             for (int r = j; r < NE; ++r) qd[(r - NX) + NR * (j - NX)] = qa[r + NE * j];
     } else {
         const double *pb = pa + NEE, *qb = qa + NEE;
-        for (int j = 0; j < ne; ++j)
+        for (int j = 0; j < nphi; ++j)
             for (int r = 0; r < NX; ++r) {
                 const int k = r + NE * j;
                 phi[r + NX * j] = pa[k] + w * (pb[k] - pa[k]);
@@ -579,7 +580,7 @@ static void predict_mean(const tuning *tu, const double *x, const double *a, dou
             for (int bj = 0; bj < 3; ++bj) v += tu->mean_a[bi + 3 * bj] * x[NQ * bj + i];
             xp[NQ * bi + i] = v + tu->mean_b[bi] * a[i];
         }
-    for (int j = 3 * NQ; j < NE; ++j) xp[j] = x[j];   /* the gyro bias and the pad */
+    for (int j = 3 * NQ; j < NE; ++j) xp[j] = x[j];   /* the gyro bias */
 }
 
 /* P- = Phi P Phi^T + Q into pn (n = 18, or 12 without d: its columns 0..5
@@ -599,8 +600,8 @@ SL_INLINE void predict_covariance(int n, const double *restrict p, const double 
                                   double *restrict pn)
 {
     enum { V = NX / 2 };                             /* pairs of rows of a 12-row column */
-    /* the states that move xi: (xi, d); [F G]'s columns of the gyro bias and
-     * the pad are 0 (the generator checks it), and so are T's: skipped */
+    /* the states that move xi: (xi, d); [F G]'s columns of the gyro bias
+     * are 0 (the generator checks it), and so are T's: skipped */
     const int nd = n < NX + NQ ? n : NX + NQ;
     for (int j = 0; j < nd; j += 2) {                /* T = [F G] L, two columns at once */
         sl_v2 a0[V], a1[V];
@@ -651,7 +652,7 @@ SL_INLINE void predict_covariance(int n, const double *restrict p, const double 
         for (int b = 0; b < 2; ++b)                  /* the whole columns' upper part */
             for (int i = j + b + 1; i < NQ; ++i) pn[j + b + NE * i] = pn[i + NE * (j + b)];
     }
-    for (int m = NX; m < n; m += 2) {                /* P-_dx: rows m, m + 1 */
+    for (int m = NX; m + 1 < n; m += 2) {            /* P-_dx: rows m, m + 1 */
         sl_v2 a0[V], a1[V];
         SL_UNROLL_SCALAR
         for (int v = 0; v < V; ++v) a0[v] = a1[v] = sl_splat2(0.0);
@@ -677,6 +678,21 @@ SL_INLINE void predict_covariance(int n, const double *restrict p, const double 
             pn[m + NE * i] = r0[i];
             pn[m + 1 + NE * i] = r1[i];
         }
+    }
+    if ((n - NX) & 1) {                              /* P-_dx: an odd last row alone */
+        const int m = n - 1, kn = m < nd ? m + 1 : nd;
+        sl_v2 a0[V];
+        SL_UNROLL_SCALAR
+        for (int v = 0; v < V; ++v) a0[v] = sl_splat2(0.0);
+        for (int k = 0; k < kn; ++k) {
+            const sl_v2 b0 = sl_splat2(l[m + n * k]);
+            SL_UNROLL_SCALAR
+            for (int v = 0; v < V; ++v) a0[v] = sl_madd2(a0[v], sl_load2(wp + NX * k + 2 * v), b0);
+        }
+        double r0[NX];
+        SL_UNROLL_SCALAR
+        for (int v = 0; v < V; ++v) sl_store2(r0 + 2 * v, a0[v]);
+        for (int i = 0; i < NX; ++i) pn[m + NE * i] = r0[i];
     }
     for (int m = NX; m < n; ++m)                     /* P-_dd */
         for (int k = NX; k <= m; ++k) pn[m + NE * k] = p[m + NE * k] + qd[(m - NX) + NR * (k - NX)];
@@ -708,6 +724,7 @@ SL_INLINE void update_channels(int n, const tuning *tu, const int *usable, const
         }
         const double nu = nu0[i] - hdx;
         sl_v2 phv[NE / 2];                           /* P h^T, summed as for whole columns */
+        double pht = 0.0;                            /* its last entry for an odd n */
         SL_UNROLL_SCALAR
         for (int v = 0; v < n / 2; ++v) phv[v] = sl_splat2(0.0);
         for (int k = k0; k < k1; ++k) {
@@ -718,17 +735,20 @@ SL_INLINE void update_channels(int n, const tuning *tu, const int *usable, const
             if (cj < NQ) {                           /* a whole column */
                 SL_UNROLL_SCALAR
                 for (int v = 0; v < n / 2; ++v) phv[v] = sl_madd2(phv[v], sl_load2(pj + 2 * v), hv);
+                if (n & 1) pht += pj[n - 1] * hk;
             } else {                                 /* P_rc = P_cr above the diagonal */
                 double col[NE];
                 for (int r = 0; r < cj; ++r) col[r] = p[cj + NE * r];
                 for (int r = cj; r < n; ++r) col[r] = pj[r];
                 SL_UNROLL_SCALAR
                 for (int v = 0; v < n / 2; ++v) phv[v] = sl_madd2(phv[v], sl_load2(col + 2 * v), hv);
+                if (n & 1) pht += col[n - 1] * hk;
             }
         }
         double ph[NE], g[NE];
         SL_UNROLL_SCALAR
         for (int v = 0; v < n / 2; ++v) sl_store2(ph + 2 * v, phv[v]);
+        if (n & 1) ph[n - 1] = pht;
         double hph = 0.0;
         for (int k = k0; k < k1; ++k)
             if (STEWART_MEAS_JAC_COL[k] < n) hph += hnz[k] * ph[STEWART_MEAS_JAC_COL[k]];
@@ -744,6 +764,10 @@ SL_INLINE void update_channels(int n, const tuning *tu, const int *usable, const
             sl_store2(x + 2 * v, sl_add2(sl_load2(x + 2 * v), sl_scale2(phv[v], step)));
             sl_store2(g + 2 * v, sl_scale2(phv[v], inv_root_s));
         }
+        if (n & 1) {
+            x[n - 1] += pht * step;
+            g[n - 1] = pht * inv_root_s;
+        }
         sl_sym_downdate(n, NQ, p, NE, g);
         accepted[i] = 1;
     }
@@ -752,7 +776,7 @@ SL_INLINE void update_channels(int n, const tuning *tu, const int *usable, const
 /* One EKF cycle into x (which holds the previous estimate on entry) and p
  * (sl_sym_downdate's layout: columns 0..5 whole, the others' lower part; the
  * committed covariance c->P is the previous one): prediction, then the update. Sets accepted[i] and gated[i]; returns -1 if
- * a generated function failed. The kernels are instantiated for 18 and 12
+ * a generated function failed. The kernels are instantiated for 21 and 12
  * estimated states: loops of known length. */
 static int ekf_cycle(stewart_controller *c, const tuning *tu, const double *y, const int *usable,
                      double *x, double *p, int *accepted, int *gated)

@@ -131,7 +131,7 @@ static void test_hover_in(int mode)
     free(c);
 }
 
-/* The 12 x 12 block of the mode's initial covariance (the estimator's is 22 x 22). */
+/* The 12 x 12 block of the mode's initial covariance (the estimator's is 21 x 21). */
 static void p0_block(int mode, double *P)
 {
     const double *p0 = mode == STEWART_MODE_PAPER ? STEWART_EKF_PAPER_INITIAL_COVARIANCE
@@ -254,8 +254,7 @@ static void test_bad_measurements(void)
     double Pfull[STEWART_NE * STEWART_NE];
     stewart_controller_estimator_covariance(c, Pfull);
     CHECK(spd(Pfull, STEWART_NE));
-    for (int i = 0; i < STEWART_NE - 1; ++i) CHECK(Pfull[i + STEWART_NE * i] < 1.0);
-    CHECK(Pfull[STEWART_NE * STEWART_NE - 1] == 1.0);   /* the pad: never observed */
+    for (int i = 0; i < STEWART_NE; ++i) CHECK(Pfull[i + STEWART_NE * i] < 1.0);
     CHECK(counter(c, 3, 0) == 0);
     CHECK_STATUS(stewart_controller_step(c, y, STEWART_HOME_POSE, ZERO6, ZERO6, f), STEWART_OK);
     free(c);

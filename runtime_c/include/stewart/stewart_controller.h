@@ -46,9 +46,9 @@ extern "C" {
  * 4: the drive stage (P16 legs driven by duty): stewart_controller_set_drive,
  *    stewart_controller_step_duty, the governor's state in the struct (its
  *    size changed, hence a new major version)
- * 5: gyro bias estimation: the estimator state (xi, d, b, pad) has 22 entries
+ * 5: gyro bias estimation: the estimator state (xi, d, b) has 21 entries
  *    (the struct's size changed), stewart_controller_gyro_bias,
- *    stewart_controller_estimator_covariance 22 x 22 */
+ *    stewart_controller_estimator_covariance 21 x 21 */
 #define STEWART_CONTROLLER_API_VERSION 5
 
 /* The library's functions; everything else in it is hidden (-fvisibility=hidden). */
@@ -210,7 +210,7 @@ typedef struct stewart_controller {
     int32_t contradicted;        /* consecutive samples with six usable legs, two or more gated */
     uint32_t steps;              /* step calls that returned STEWART_OK */
     int32_t counters[STEWART_COUNTERS];
-    double x[STEWART_NE];        /* estimate (xi_hat, d_hat, b_hat, pad) */
+    double x[STEWART_NE];        /* estimate (xi_hat, d_hat, b_hat) */
     double P[STEWART_NE * STEWART_NE];
     double accel[STEWART_NQ];    /* acceleration the next prediction uses */
     double forces[STEWART_NLEG]; /* last good forces */
@@ -291,8 +291,7 @@ STEWART_API int32_t stewart_controller_params_sha256(char *out, int32_t size);
  * the estimator's), the last good forces; the disturbance estimate d_hat
  * (6: generalized accelerations, m/s^2 and rad/s^2, that the model misses);
  * the gyro bias estimate b_hat (3, rad/s; 0 in the paper's mode); the
- * estimator's whole covariance of (xi_hat, d_hat, b_hat, pad), 22 x 22 (the
- * pad: a state the kernels' pairs need, never observed: 0, variance 1); the counters
+ * estimator's whole covariance of (xi_hat, d_hat, b_hat), 21 x 21; the counters
  * (STEWART_COUNTERS int32: per channel accepted, rejected, gated, then the
  * number of re-initializations). */
 STEWART_API int32_t stewart_controller_estimate(const stewart_controller *ctrl,
@@ -304,7 +303,7 @@ STEWART_API int32_t stewart_controller_forces(const stewart_controller *ctrl,
 STEWART_API int32_t stewart_controller_disturbance(const stewart_controller *ctrl,
                                                   double d_hat[6]);
 STEWART_API int32_t stewart_controller_estimator_covariance(const stewart_controller *ctrl,
-                                                           double P[484]);
+                                                           double P[441]);
 STEWART_API int32_t stewart_controller_gyro_bias(const stewart_controller *ctrl,
                                                 double b_hat[3]);
 STEWART_API int32_t stewart_controller_counters(const stewart_controller *ctrl,
