@@ -53,8 +53,8 @@ typedef char check_work_sizes_[(FITS_(stewart_fk_newton) && FITS_(stewart_measur
                                ? 1 : -1];
 /* the update reads the non-zeros of dy/dx (columns of xi and of the gyro bias) */
 typedef char check_jacobian_[(STEWART_MEAS_JAC_NNZ <= NY * NE) ? 1 : -1];
-/* the kernels take rows and columns in pairs (the estimator state's last alone) */
-typedef char check_pairs_[(NX % 2 == 0 && NQ % 2 == 0 && NE % 2 == 1) ? 1 : -1];
+/* the kernels take rows and columns in pairs (an odd estimator state's last alone) */
+typedef char check_pairs_[(NX % 2 == 0 && NQ % 2 == 0) ? 1 : -1];
 typedef char check_casadi_types_[(sizeof(casadi_int) == sizeof(int) &&
                                   sizeof(casadi_real) == sizeof(double)) ? 1 : -1];
 typedef char check_sha256_[(sizeof STEWART_PARAMS_SHA256 == 65) ? 1 : -1];
