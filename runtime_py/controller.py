@@ -232,6 +232,7 @@ class PythonController:
         self.hold = None                  # last valid reference pose
         self.no_leg_samples = 0
         self.contradicted = 0
+        self.gyro_gated = np.zeros(NB, dtype=np.int64)   # samples each rate channel gated running
         self.reinitializations = 0
         self._counts = np.zeros((3, 12), dtype=np.int64)
         self.fk_iterations: int | None = None
@@ -255,6 +256,7 @@ class PythonController:
             return None
         x = np.zeros(NE)
         x[:6] = q
+        self.gyro_gated[:] = 0
         if self.fk_iterations is None:
             self.fk_iterations = int(iters[0])
         return x, self.tuning.initial_covariance.copy()
@@ -355,8 +357,25 @@ class PythonController:
         ekf.call()
         x_next, P_next, accepted, gated, nis = ekf.out_buf
         self._innovation = (float(nis[0]), int(np.count_nonzero(accepted > 0.5)))
-        return (x_next.copy(), P_next.reshape((NE, NE), order="F").copy(), accepted > 0.5,
-                gated > 0.5)
+        x_next, P_next = x_next.copy(), P_next.reshape((NE, NE), order="F").copy()
+        if self.tuning.disturbance:
+            self._restart_gated_gyro_bias(gated > 0.5, x_next, P_next)
+        return x_next, P_next, accepted > 0.5, gated > 0.5
+
+    def _restart_gated_gyro_bias(self, gated, x, P) -> None:
+        """A body-rate channel gated reinit_samples samples running: its bias
+        estimate can no longer be corrected by its own readings (a lock-out);
+        that axis's bias restarts at 0 with its initial variance, uncorrelated
+        (in place; the C runtime's restart_gated_gyro_bias)."""
+        for a in range(NB):
+            self.gyro_gated[a] = self.gyro_gated[a] + 1 if gated[12 - NB + a] else 0
+            if self.gyro_gated[a] >= self.reinit_samples:
+                b = BIAS + a
+                x[b] = 0.0
+                P[b, :] = 0.0
+                P[:, b] = 0.0
+                P[b, b] = self.tuning.initial_covariance[b, b]
+                self.gyro_gated[a] = 0
 
     def _control(self, x, ref, xi_true=None):
         """The law at the estimate x: (status, F, a) with status OK,

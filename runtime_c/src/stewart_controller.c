@@ -229,6 +229,7 @@ int32_t stewart_controller_reset(stewart_controller *c)
     c->have_hold = 0;
     c->no_leg_samples = 0;
     c->contradicted = 0;
+    memset(c->gyro_gated, 0, sizeof c->gyro_gated);
     memset(c->x, 0, sizeof c->x);
     memset(c->P, 0, sizeof c->P);
     c->work[W_FACTORED] = 0.0;
@@ -336,6 +337,7 @@ int32_t stewart_controller_set_estimate(stewart_controller *c, const double xi_h
     c->lost = 0;
     c->no_leg_samples = 0;
     c->contradicted = 0;
+    memset(c->gyro_gated, 0, sizeof c->gyro_gated);
     return STEWART_OK;
 }
 
@@ -467,6 +469,7 @@ static int fk_start(stewart_controller *c, const tuning *tu, const double *y, do
     memset(x, 0, sizeof(double) * NE);
     memcpy(x, q, sizeof(double) * NQ);
     memcpy(p, tu->p0, sizeof(double) * NEE);
+    memset(c->gyro_gated, 0, sizeof c->gyro_gated);
     return 0;
 }
 
@@ -773,6 +776,27 @@ SL_INLINE void update_channels(int n, const tuning *tu, const int *usable, const
     }
 }
 
+/* A body-rate channel gated STEWART_REINIT_SAMPLES samples running has a
+ * bias estimate its own readings can no longer correct (its variance too
+ * small for the innovation to pass the gate: a lock-out): that axis's bias
+ * restarts at 0 with its initial variance, uncorrelated, and is re-learnt.
+ * p in sl_sym_downdate's layout (row b of the columns before b, column b's
+ * lower part). As runtime_py/controller.py `_restart_gated_gyro_bias`. */
+static void restart_gated_gyro_bias(stewart_controller *c, const tuning *tu, const int *gated,
+                                    double *x, double *p)
+{
+    for (int a = 0; a < NB; ++a) {
+        c->gyro_gated[a] = gated[NY - NB + a] ? c->gyro_gated[a] + 1 : 0;
+        if (c->gyro_gated[a] < STEWART_REINIT_SAMPLES) continue;
+        const int b = NX + NQ + a;
+        x[b] = 0.0;
+        for (int k = 0; k < b; ++k) p[b + NE * k] = 0.0;
+        for (int r = b; r < NE; ++r) p[r + NE * b] = 0.0;
+        p[b + NE * b] = tu->p0[b + NE * b];
+        c->gyro_gated[a] = 0;
+    }
+}
+
 /* One EKF cycle into x (which holds the previous estimate on entry) and p
  * (sl_sym_downdate's layout: columns 0..5 whole, the others' lower part; the
  * committed covariance c->P is the previous one): prediction, then the update. Sets accepted[i] and gated[i]; returns -1 if
@@ -809,6 +833,7 @@ static int ekf_cycle(stewart_controller *c, const tuning *tu, const double *y, c
         update_channels(NE, tu, usable, xp, hnz, nu0, x, p, accepted, gated);
     else
         update_channels(NX, tu, usable, xp, hnz, nu0, x, p, accepted, gated);
+    if (tu->disturbance) restart_gated_gyro_bias(c, tu, gated, x, p);
     return 0;
 }
 

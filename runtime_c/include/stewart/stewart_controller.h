@@ -208,6 +208,7 @@ typedef struct stewart_controller {
     int32_t have_hold;           /* hold is a valid reference pose */
     int32_t no_leg_samples;      /* consecutive samples without an accepted leg length */
     int32_t contradicted;        /* consecutive samples with six usable legs, two or more gated */
+    int32_t gyro_gated[3];       /* consecutive samples each body-rate channel was gated */
     uint32_t steps;              /* step calls that returned STEWART_OK */
     int32_t counters[STEWART_COUNTERS];
     double x[STEWART_NE];        /* estimate (xi_hat, d_hat, b_hat) */
