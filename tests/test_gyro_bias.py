@@ -111,3 +111,27 @@ def test_both_runtimes_estimate_the_same_bias(compiled, params):
     assert np.array_equal(rc.status, rp.status)
     assert np.abs(rc.F - rp.F).max() <= 1e-9
     assert abs(bc[-1, 1] - BIAS) <= 0.1 * BIAS
+
+
+@pytest.mark.parametrize("controller", ["c", "python"])
+def test_a_bias_jump_beyond_the_gate_is_relearnt(compiled, params, controller):
+    """A 0.5 rad/s jump of the wz bias (beyond the 20-sigma gate of a converged
+    bias estimate): the channel is gated, its bias restarts after the
+    re-initialization time and is re-learnt; without the restart the channel
+    stays gated to the end (status 13 for good, psi drifting)."""
+    specs = ["imu-bias,channel=wz,value=0.5,t=10,d=100"]
+    ref = scenarios.load("dancing", params.sample_time, params=params)
+    b_hat = np.zeros((ref.t.size, 3))
+
+    def probe(k, ctrl):
+        b_hat[k] = ctrl.gyro_bias()
+    res = simulate(ref, params, CompiledBackend(compiled), SimOptions(controller=controller),
+                   plant=_mismatched_plant(compiled, params, ref),
+                   faults=schedule(specs, ref.t.size, params.sample_time), probe=probe)
+    late = res.t >= 13.0
+    print(f"{controller}: bias error from 13 s on {np.abs(b_hat[late, 2] - 0.5).max():.2e} rad/s, "
+          f"status 13 samples after 13 s: {np.count_nonzero(res.status[late] == 13)}")
+    assert np.any(res.status[(res.t >= 10.0) & (res.t < 11.0)] == 13)   # it was gated
+    assert np.abs(b_hat[late, 2] - 0.5).max() <= 0.05
+    assert np.all(res.status[late] == 0)
+    assert _e_t_final(res) <= 0.01

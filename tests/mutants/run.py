@@ -30,6 +30,7 @@ EKF_DENSE = ["tests/test_ekf_structure.py"]
 EKF_DENSE_C = ["tests/test_ekf_structure.py", "-k", "dense"]
 #: the gyro bias: its estimate and its re-learning on a mismatched plant
 GYRO_BIAS = ["tests/test_gyro_bias.py", "-k", "relearnt and wz"]
+GYRO_LOCKOUT = ["tests/test_gyro_bias.py", "-k", "jump"]
 GYRO_BIAS_GEN = GYRO_BIAS[:1] + ["tests/test_fk_control.py", "-k",
                                  "(relearnt and wz) or physical_tuning_is_consistent"]
 
@@ -90,6 +91,12 @@ MUTANTS = [
     ("C update: the gyro bias's columns skipped", "runtime_c/src/stewart_controller.c",
      "            if (cj >= n) continue;                   /* a gyro bias not estimated: 0 */",
      "            if (cj >= n || cj >= NX + NQ) continue;", EKF_DENSE_C),
+    ("C: a gated gyro's bias never restarts", "runtime_c/src/stewart_controller.c",
+     "        if (c->gyro_gated[a] < STEWART_REINIT_SAMPLES) continue;",
+     "        if (c->gyro_gated[a] < STEWART_REINIT_SAMPLES || 1) continue;", GYRO_LOCKOUT),
+    ("Python: a gated gyro's bias never restarts", "runtime_py/controller.py",
+     "            if self.gyro_gated[a] >= self.reinit_samples:",
+     "            if self.gyro_gated[a] >= self.reinit_samples and False:", GYRO_LOCKOUT),
     ("C update: the odd last state's gain dropped", "runtime_c/src/stewart_controller.c",
      "            x[n - 1] += pht * step;", "            x[n - 1] += 0.0 * pht * step;", EKF_DENSE_C),
     ("C prediction: the odd last row's cross-covariance zeroed", "runtime_c/src/stewart_controller.c",
