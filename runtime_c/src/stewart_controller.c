@@ -33,12 +33,14 @@
 #define NE STEWART_NE
 #define NN (NX * NX)
 #define NEE (NE * NE)
+#define NR (NE - NX)               /* the random-walk states: d (6), the gyro bias b (3) */
+#define NB 3                       /* gyro bias states, x[NX + NQ .. NX + NQ + 2] */
 #define NS STEWART_EKF_SCHEDULE_N
 #define MAGIC 0x53545735u          /* "STW5": the struct of API version 5 */
 #define MODE_NO_DISTURBANCE 2      /* internal: stewart_controller_testing_no_disturbance */
 
 /* compile-time checks (C99 has no static_assert) */
-typedef char check_dims_[(NX == 2 * NQ && NY == NX && NL == NQ && NE == NX + NQ) ? 1 : -1];
+typedef char check_dims_[(NX == 2 * NQ && NY == NX && NL == NQ && NE == NX + NQ + NB) ? 1 : -1];
 /* The public struct is sized by the generated STEWART_CTRL_WORK_* macros; each
  * generated function called here must fit them (a function added here must be
  * added to modelgen.codegen.CONTROLLER_FUNCTIONS too, or this fails). */
@@ -49,10 +51,10 @@ typedef char check_work_sizes_[(FITS_(stewart_fk_newton) && FITS_(stewart_measur
                                 FITS_(stewart_leg_lengths) && FITS_(stewart_leg_jacobian) &&
                                 FITS_(stewart_leg_accel_bias) && FITS_(stewart_duty_for_force))
                                ? 1 : -1];
-/* the update reads the non-zeros of dy/dxi (columns of xi: d is not measured) */
-typedef char check_jacobian_[(STEWART_MEAS_JAC_NNZ <= NY * NX) ? 1 : -1];
-/* the kernels take rows and columns in pairs */
-typedef char check_pairs_[(NE % 2 == 0 && NX % 2 == 0) ? 1 : -1];
+/* the update reads the non-zeros of dy/dx (columns of xi and of the gyro bias) */
+typedef char check_jacobian_[(STEWART_MEAS_JAC_NNZ <= NY * NE) ? 1 : -1];
+/* the kernels take rows and columns in pairs (an odd estimator state's last alone) */
+typedef char check_pairs_[(NX % 2 == 0 && NQ % 2 == 0) ? 1 : -1];
 typedef char check_casadi_types_[(sizeof(casadi_int) == sizeof(int) &&
                                   sizeof(casadi_real) == sizeof(double)) ? 1 : -1];
 typedef char check_sha256_[(sizeof STEWART_PARAMS_SHA256 == 65) ? 1 : -1];
@@ -98,8 +100,8 @@ enum {
     W_PHI = W_CHOL + NEE,      /* [F G], the top 12 rows of Phi at the estimate's height */
     W_WP = W_PHI + NX * NE,    /* T = [F G] L (12 x 18), L the factor of P */
     W_Q = W_WP + NX * NE,      /* Q_xx (12 x 12) at the estimate's height: lower triangle */
-    W_QD = W_Q + NX * NX,      /* Q_dd (6 x 6): lower triangle */
-    W_VEC = W_QD + NQ * NQ,
+    W_QD = W_Q + NX * NX,      /* Q of the random walks (d, b; 9 x 9): lower triangle */
+    W_VEC = W_QD + NR * NR,
     W_XP = W_VEC,              /* predicted state (18) */
     W_XN = W_XP + NE,          /* the step's estimate (18) */
     W_YP = W_XN + NE,          /* predicted measurement (12) */
@@ -227,6 +229,7 @@ int32_t stewart_controller_reset(stewart_controller *c)
     c->have_hold = 0;
     c->no_leg_samples = 0;
     c->contradicted = 0;
+    memset(c->gyro_gated, 0, sizeof c->gyro_gated);
     memset(c->x, 0, sizeof c->x);
     memset(c->P, 0, sizeof c->P);
     c->work[W_FACTORED] = 0.0;
@@ -335,10 +338,12 @@ int32_t stewart_controller_set_estimate(stewart_controller *c, const double xi_h
     c->lost = 0;
     c->no_leg_samples = 0;
     c->contradicted = 0;
+    memset(c->gyro_gated, 0, sizeof c->gyro_gated);
     return STEWART_OK;
 }
 
-enum { OUT_ESTIMATE, OUT_COVARIANCE, OUT_FORCES, OUT_DISTURBANCE, OUT_FULL_COVARIANCE };
+enum { OUT_ESTIMATE, OUT_COVARIANCE, OUT_FORCES, OUT_DISTURBANCE, OUT_FULL_COVARIANCE,
+       OUT_GYRO_BIAS };
 
 static int32_t read_out(const stewart_controller *c, double *dst, int what)
 {
@@ -347,6 +352,7 @@ static int32_t read_out(const stewart_controller *c, double *dst, int what)
     if (!dst) return STEWART_ERR_NULL_POINTER;
     if (what == OUT_ESTIMATE) memcpy(dst, c->x, sizeof(double) * NX);
     else if (what == OUT_DISTURBANCE) memcpy(dst, c->x + NX, sizeof(double) * NQ);
+    else if (what == OUT_GYRO_BIAS) memcpy(dst, c->x + NX + NQ, sizeof(double) * NB);
     else if (what == OUT_FULL_COVARIANCE) memcpy(dst, c->P, sizeof c->P);
     else if (what == OUT_COVARIANCE) {
         for (int j = 0; j < NX; ++j)
@@ -375,9 +381,14 @@ int32_t stewart_controller_disturbance(const stewart_controller *c, double d_hat
     return read_out(c, d_hat, OUT_DISTURBANCE);
 }
 
-int32_t stewart_controller_estimator_covariance(const stewart_controller *c, double P[324])
+int32_t stewart_controller_estimator_covariance(const stewart_controller *c, double P[441])
 {
     return read_out(c, P, OUT_FULL_COVARIANCE);
+}
+
+int32_t stewart_controller_gyro_bias(const stewart_controller *c, double b_hat[3])
+{
+    return read_out(c, b_hat, OUT_GYRO_BIAS);
 }
 
 int32_t stewart_controller_counters(const stewart_controller *c, int32_t counters[37])
@@ -468,6 +479,7 @@ static int fk_start(stewart_controller *c, const tuning *tu, const double *y, do
     memset(x, 0, sizeof(double) * NE);
     memcpy(x, q, sizeof(double) * NQ);
     memcpy(p, tu->p0, sizeof(double) * NEE);
+    memset(c->gyro_gated, 0, sizeof c->gyro_gated);
     return 0;
 }
 
@@ -501,20 +513,21 @@ static void schedule(stewart_controller *c, const tuning *tu, double z)
 {
     double *phi = c->work + W_PHI, *qx = c->work + W_Q, *qd = c->work + W_QD;
     const int ne = n_estimated(tu);
+    const int nphi = ne < NX + NQ ? ne : NX + NQ;   /* [F G]'s gyro-bias columns: 0, unread */
     int i;
     double w;
     schedule_point(tu, z, &i, &w);
     const double *pa = tu->phi_table + (size_t)NEE * i, *qa = tu->q_table + (size_t)NEE * i;
     if (w == 0.0) {
-        for (int j = 0; j < ne; ++j)
+        for (int j = 0; j < nphi; ++j)
             for (int r = 0; r < NX; ++r) phi[r + NX * j] = pa[r + NE * j];
         for (int j = 0; j < NX; ++j)
             for (int r = j; r < NX; ++r) qx[r + NX * j] = qa[r + NE * j];
         for (int j = NX; j < ne; ++j)
-            for (int r = j; r < NE; ++r) qd[(r - NX) + NQ * (j - NX)] = qa[r + NE * j];
+            for (int r = j; r < NE; ++r) qd[(r - NX) + NR * (j - NX)] = qa[r + NE * j];
     } else {
         const double *pb = pa + NEE, *qb = qa + NEE;
-        for (int j = 0; j < ne; ++j)
+        for (int j = 0; j < nphi; ++j)
             for (int r = 0; r < NX; ++r) {
                 const int k = r + NE * j;
                 phi[r + NX * j] = pa[k] + w * (pb[k] - pa[k]);
@@ -527,13 +540,13 @@ static void schedule(stewart_controller *c, const tuning *tu, double z)
         for (int j = NX; j < ne; ++j)
             for (int r = j; r < NE; ++r) {
                 const int k = r + NE * j;
-                qd[(r - NX) + NQ * (j - NX)] = qa[k] + w * (qb[k] - qa[k]);
+                qd[(r - NX) + NR * (j - NX)] = qa[k] + w * (qb[k] - qa[k]);
             }
     }
     if (c->drive != STEWART_DRIVE_STAGE_NONE && tu->disturbance)
         for (int j = 0; j < NQ; ++j)       /* driven legs: the d block's own random walk */
             for (int r = j; r < NQ; ++r)
-                qd[r + NQ * j] = (r == j) ? STEWART_EKF_DRIVEN_DISTURBANCE_VARIANCE : 0.0;
+                qd[r + NR * j] = (r == j) ? STEWART_EKF_DRIVEN_DISTURBANCE_VARIANCE : 0.0;
 }
 
 /* The mean prediction xp of x under the acceleration a. With mean_steps
@@ -580,6 +593,7 @@ static void predict_mean(const tuning *tu, const double *x, const double *a, dou
             for (int bj = 0; bj < 3; ++bj) v += tu->mean_a[bi + 3 * bj] * x[NQ * bj + i];
             xp[NQ * bi + i] = v + tu->mean_b[bi] * a[i];
         }
+    for (int j = 3 * NQ; j < NE; ++j) xp[j] = x[j];   /* the gyro bias */
 }
 
 /* P- = Phi P Phi^T + Q into pn (n = 18, or 12 without d: its columns 0..5
@@ -599,7 +613,10 @@ SL_INLINE void predict_covariance(int n, const double *restrict p, const double 
                                   double *restrict pn)
 {
     enum { V = NX / 2 };                             /* pairs of rows of a 12-row column */
-    for (int j = 0; j < n; j += 2) {                 /* T = [F G] L, two columns at once */
+    /* the states that move xi: (xi, d); [F G]'s columns of the gyro bias
+     * are 0 (the generator checks it), and so are T's: skipped */
+    const int nd = n < NX + NQ ? n : NX + NQ;
+    for (int j = 0; j < nd; j += 2) {                /* T = [F G] L, two columns at once */
         sl_v2 a0[V], a1[V];
         const sl_v2 d0 = sl_splat2(l[j + n * j]);    /* k = j: L[j, j + 1] = 0 */
         SL_UNROLL_SCALAR
@@ -607,7 +624,7 @@ SL_INLINE void predict_covariance(int n, const double *restrict p, const double 
             a0[v] = sl_madd2(sl_splat2(0.0), sl_load2(top + NX * j + 2 * v), d0);
             a1[v] = sl_splat2(0.0);
         }
-        for (int k = j + 1; k < n; ++k) {
+        for (int k = j + 1; k < nd; ++k) {
             const sl_v2 b0 = sl_splat2(l[k + n * j]), b1 = sl_splat2(l[k + n * (j + 1)]);
             const double *tk = top + NX * k;
             SL_UNROLL_SCALAR
@@ -628,7 +645,7 @@ SL_INLINE void predict_covariance(int n, const double *restrict p, const double 
         sl_v2 a0[V], a1[V];
         SL_UNROLL_SCALAR
         for (int v = j / 2; v < V; ++v) a0[v] = a1[v] = sl_splat2(0.0);
-        for (int k = 0; k < n; ++k) {
+        for (int k = 0; k < nd; ++k) {
             const double *tk = wp + NX * k;
             const sl_v2 b0 = sl_splat2(tk[j]), b1 = sl_splat2(tk[j + 1]);
             SL_UNROLL_SCALAR
@@ -648,11 +665,11 @@ SL_INLINE void predict_covariance(int n, const double *restrict p, const double 
         for (int b = 0; b < 2; ++b)                  /* the whole columns' upper part */
             for (int i = j + b + 1; i < NQ; ++i) pn[j + b + NE * i] = pn[i + NE * (j + b)];
     }
-    for (int m = NX; m < n; m += 2) {                /* P-_dx: rows m, m + 1 */
+    for (int m = NX; m + 1 < n; m += 2) {            /* P-_dx: rows m, m + 1 */
         sl_v2 a0[V], a1[V];
         SL_UNROLL_SCALAR
         for (int v = 0; v < V; ++v) a0[v] = a1[v] = sl_splat2(0.0);
-        for (int k = 0; k <= m; ++k) {
+        for (int k = 0; k <= m && k < nd; ++k) {
             const sl_v2 b0 = sl_splat2(l[m + n * k]), b1 = sl_splat2(l[m + 1 + n * k]);
             const double *tk = wp + NX * k;
             SL_UNROLL_SCALAR
@@ -667,15 +684,31 @@ SL_INLINE void predict_covariance(int n, const double *restrict p, const double 
         SL_UNROLL_SCALAR
         for (int v = 0; v < V; ++v) {
             sl_store2(r0 + 2 * v, a0[v]);
-            sl_store2(r1 + 2 * v, sl_madd2(a1[v], sl_load2(wp + NX * (m + 1) + 2 * v), d1));
+            sl_store2(r1 + 2 * v, m + 1 < nd ? sl_madd2(a1[v], sl_load2(wp + NX * (m + 1) + 2 * v), d1)
+                                             : a1[v]);
         }
         for (int i = 0; i < NX; ++i) {
             pn[m + NE * i] = r0[i];
             pn[m + 1 + NE * i] = r1[i];
         }
     }
+    if ((n - NX) & 1) {                              /* P-_dx: an odd last row alone */
+        const int m = n - 1, kn = m < nd ? m + 1 : nd;
+        sl_v2 a0[V];
+        SL_UNROLL_SCALAR
+        for (int v = 0; v < V; ++v) a0[v] = sl_splat2(0.0);
+        for (int k = 0; k < kn; ++k) {
+            const sl_v2 b0 = sl_splat2(l[m + n * k]);
+            SL_UNROLL_SCALAR
+            for (int v = 0; v < V; ++v) a0[v] = sl_madd2(a0[v], sl_load2(wp + NX * k + 2 * v), b0);
+        }
+        double r0[NX];
+        SL_UNROLL_SCALAR
+        for (int v = 0; v < V; ++v) sl_store2(r0 + 2 * v, a0[v]);
+        for (int i = 0; i < NX; ++i) pn[m + NE * i] = r0[i];
+    }
     for (int m = NX; m < n; ++m)                     /* P-_dd */
-        for (int k = NX; k <= m; ++k) pn[m + NE * k] = p[m + NE * k] + qd[(m - NX) + NQ * (k - NX)];
+        for (int k = NX; k <= m; ++k) pn[m + NE * k] = p[m + NE * k] + qd[(m - NX) + NR * (k - NX)];
 }
 
 /* The update, one usable channel i at a time, of x (which holds the
@@ -687,7 +720,7 @@ SL_INLINE void predict_covariance(int n, const double *restrict p, const double 
  * k = P h_i^T / s, the Joseph form for this gain, exactly symmetric as g g^T
  * with g = P h_i^T / sqrt(s) (modelgen.model.channel_update_function on why it
  * stays positive definite). h_i: the Jacobian's non-zeros of row i (none in
- * a d column). Sets accepted[i], gated[i]. */
+ * a d column; the gyro rows' in the bias's). Sets accepted[i], gated[i]. */
 SL_INLINE void update_channels(int n, const tuning *tu, const int *usable, const double *xp,
                                const double *hnz, const double *nu0, double *x, double *p,
                                int *accepted, int *gated)
@@ -704,28 +737,34 @@ SL_INLINE void update_channels(int n, const tuning *tu, const int *usable, const
         }
         const double nu = nu0[i] - hdx;
         sl_v2 phv[NE / 2];                           /* P h^T, summed as for whole columns */
+        double pht = 0.0;                            /* its last entry for an odd n */
         SL_UNROLL_SCALAR
         for (int v = 0; v < n / 2; ++v) phv[v] = sl_splat2(0.0);
         for (int k = k0; k < k1; ++k) {
             const int cj = STEWART_MEAS_JAC_COL[k];
+            if (cj >= n) continue;                   /* a gyro bias not estimated: 0 */
             const double hk = hnz[k], *pj = p + NE * cj;
             const sl_v2 hv = sl_splat2(hk);
             if (cj < NQ) {                           /* a whole column */
                 SL_UNROLL_SCALAR
                 for (int v = 0; v < n / 2; ++v) phv[v] = sl_madd2(phv[v], sl_load2(pj + 2 * v), hv);
+                if (n & 1) pht += pj[n - 1] * hk;
             } else {                                 /* P_rc = P_cr above the diagonal */
                 double col[NE];
                 for (int r = 0; r < cj; ++r) col[r] = p[cj + NE * r];
                 for (int r = cj; r < n; ++r) col[r] = pj[r];
                 SL_UNROLL_SCALAR
                 for (int v = 0; v < n / 2; ++v) phv[v] = sl_madd2(phv[v], sl_load2(col + 2 * v), hv);
+                if (n & 1) pht += col[n - 1] * hk;
             }
         }
         double ph[NE], g[NE];
         SL_UNROLL_SCALAR
         for (int v = 0; v < n / 2; ++v) sl_store2(ph + 2 * v, phv[v]);
+        if (n & 1) ph[n - 1] = pht;
         double hph = 0.0;
-        for (int k = k0; k < k1; ++k) hph += hnz[k] * ph[STEWART_MEAS_JAC_COL[k]];
+        for (int k = k0; k < k1; ++k)
+            if (STEWART_MEAS_JAC_COL[k] < n) hph += hnz[k] * ph[STEWART_MEAS_JAC_COL[k]];
         const double s = hph + tu->r[i + NY * i];
         if (!(s > 0.0)) continue;
         if (tu->gate > 0.0 && !(nu * nu <= tu->gate * tu->gate * s)) {
@@ -738,15 +777,40 @@ SL_INLINE void update_channels(int n, const tuning *tu, const int *usable, const
             sl_store2(x + 2 * v, sl_add2(sl_load2(x + 2 * v), sl_scale2(phv[v], step)));
             sl_store2(g + 2 * v, sl_scale2(phv[v], inv_root_s));
         }
+        if (n & 1) {
+            x[n - 1] += pht * step;
+            g[n - 1] = pht * inv_root_s;
+        }
         sl_sym_downdate(n, NQ, p, NE, g);
         accepted[i] = 1;
+    }
+}
+
+/* A body-rate channel gated STEWART_REINIT_SAMPLES samples running has a
+ * bias estimate its own readings can no longer correct (its variance too
+ * small for the innovation to pass the gate: a lock-out): that axis's bias
+ * restarts at 0 with its initial variance, uncorrelated, and is re-learnt.
+ * p in sl_sym_downdate's layout (row b of the columns before b, column b's
+ * lower part). As runtime_py/controller.py `_restart_gated_gyro_bias`. */
+static void restart_gated_gyro_bias(stewart_controller *c, const tuning *tu, const int *gated,
+                                    double *x, double *p)
+{
+    for (int a = 0; a < NB; ++a) {
+        c->gyro_gated[a] = gated[NY - NB + a] ? c->gyro_gated[a] + 1 : 0;
+        if (c->gyro_gated[a] < STEWART_REINIT_SAMPLES) continue;
+        const int b = NX + NQ + a;
+        x[b] = 0.0;
+        for (int k = 0; k < b; ++k) p[b + NE * k] = 0.0;
+        for (int r = b; r < NE; ++r) p[r + NE * b] = 0.0;
+        p[b + NE * b] = tu->p0[b + NE * b];
+        c->gyro_gated[a] = 0;
     }
 }
 
 /* One EKF cycle into x (which holds the previous estimate on entry) and p
  * (sl_sym_downdate's layout: columns 0..5 whole, the others' lower part; the
  * committed covariance c->P is the previous one): prediction, then the update. Sets accepted[i] and gated[i]; returns -1 if
- * a generated function failed. The kernels are instantiated for 18 and 12
+ * a generated function failed. The kernels are instantiated for 21 and 12
  * estimated states: loops of known length. */
 static int ekf_cycle(stewart_controller *c, const tuning *tu, const double *y, const int *usable,
                      double *x, double *p, int *accepted, int *gated)
@@ -779,6 +843,7 @@ static int ekf_cycle(stewart_controller *c, const tuning *tu, const double *y, c
         update_channels(NE, tu, usable, xp, hnz, nu0, x, p, accepted, gated);
     else
         update_channels(NX, tu, usable, xp, hnz, nu0, x, p, accepted, gated);
+    if (tu->disturbance) restart_gated_gyro_bias(c, tu, gated, x, p);
     return 0;
 }
 

@@ -131,7 +131,7 @@ static void test_hover_in(int mode)
     free(c);
 }
 
-/* The 12 x 12 block of the mode's initial covariance (the estimator's is 18 x 18). */
+/* The 12 x 12 block of the mode's initial covariance (the estimator's is 21 x 21). */
 static void p0_block(int mode, double *P)
 {
     const double *p0 = mode == STEWART_MODE_PAPER ? STEWART_EKF_PAPER_INITIAL_COVARIANCE
@@ -167,7 +167,7 @@ static void test_no_disturbance_hook(void)
     CHECK_STATUS(stewart_controller_testing_no_disturbance(NULL), STEWART_ERR_NULL_POINTER);
     CHECK_STATUS(stewart_controller_testing_no_disturbance(c12), STEWART_OK);
     CHECK_STATUS(stewart_controller_testing_no_disturbance(c12), STEWART_ERR_BAD_MODE);
-    double xi[12], y[12], f[6], d12[6], d18[6], P12[324], P18[324];
+    double xi[12], y[12], f[6], d12[6], d18[6], P12[STEWART_NE * STEWART_NE], P18[STEWART_NE * STEWART_NE];
     home_state(xi);
     xi[2] += 0.01;                  /* the truth 1 cm above the reference: the law pushes */
     measure(xi, y);
