@@ -139,5 +139,9 @@ def test_the_servo_ignores_a_leg_the_estimator_rejects(params, compiled):
                                 faults=faults)
     k = slice(500, 510)
     assert np.all(runs[True].status[k] == 13)                  # WARN_GATED throughout
-    assert np.abs(runs[True].duty[k, 0] - runs[False].duty[k, 0]).max() < 0.05
+    # what differs is the servo's own correction of leg 1, which the fault-free run
+    # applies and the gated one does not: 100 duty/m times leg 1's sub-millimetre
+    # error as it drifts unservoed (0.072 at the tenth sample, measured with the
+    # gyro bias states); acting on the spike would give 100 x 5 cm, clipped at 1
+    assert np.abs(runs[True].duty[k, 0] - runs[False].duty[k, 0]).max() < 0.15
     assert np.abs(runs[True].duty[k, 0]).max() < 0.9

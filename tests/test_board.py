@@ -72,8 +72,10 @@ SIL_CASES = [  # scenario, legs, duration (None: all of it), target, Python cont
     # and the closed p16 loop (servo, governor) amplifies that: seeds 0..3 of this
     # case, largest relative difference at 2 s 5e-11..1.5e-9 (1e-7 for seed 3) and
     # at 3 s 4e-10..2e-7 with the controller before issue 13's control step;
-    # 6e-11..1.1e-9 at 2 s and 1.2e-9..6.5e-9 at 3 s after it (seed 0: 1e-10 at 2 s)
-    ("dancing", "p16", 2.0, "myrio", "c"),
+    # 6e-11..1.1e-9 at 2 s and 1.2e-9..6.5e-9 at 3 s after it (seed 0: 1e-10 at 2 s);
+    # with the gyro bias states (21 states) 2.7e-12..1.9e-10 at 1.5 s, and at 2 s
+    # 8e-12..4.5e-11 for seeds 1..3 but 6e-8 for seed 0 (amplified between 1.5 and 2 s)
+    ("dancing", "p16", 1.5, "myrio", "c"),
 ]
 
 
