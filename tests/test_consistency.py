@@ -123,8 +123,13 @@ def test_the_controllers_nis_is_the_batch_form_of_its_update(params, compiled):
     x_pred = a_mean @ x + b_mean @ a
     P_pred = phi @ P @ phi.T + q
     used = [i for i in range(12) if i != 10]
-    H = np.hstack([compiled.measurement_jacobian(x_pred[:12]), np.zeros((12, 6))])[used]
-    nu = (y - compiled.measurement(x_pred[:12]))[used]
+    # the gyro rows read the body rates plus the bias b = x[18:21] (an independent
+    # construction of the filter's measurement model from the plant's)
+    gyro_bias = np.zeros((12, 3))
+    gyro_bias[9:12] = np.eye(3)
+    H = np.hstack([compiled.measurement_jacobian(x_pred[:12]), np.zeros((12, 6)),
+                   gyro_bias])[used]
+    nu = (y - compiled.measurement(x_pred[:12]) - gyro_bias @ x_pred[18:21])[used]
     S = H @ P_pred @ H.T + np.diag(ctrl.r[used])
     nis, m = ctrl.innovation()
     assert m == 11
