@@ -106,14 +106,16 @@ def recovery(t: np.ndarray, e_t: np.ndarray, k_end: int, jumps: np.ndarray) -> s
     return "never" if k >= k_stop else f"{t[k] - t[k_end]:.2f}"
 
 
-def _stable(r: Run) -> str:
+def stable_text(r: Run) -> str:
+    """"yes", or "no (stops at T s)" for a run that stopped."""
     if r.stopped is None:
         return "yes"
     t = r.result.t[-1] if r.result is not None else 0.0
     return f"no (stops at {t:.2f} s)"
 
 
-def _statuses(result) -> str:
+def status_counts_text(result) -> str:
+    """"code:count ..." of the statuses of a run's samples."""
     codes, counts = np.unique(result.status, return_counts=True)
     return " ".join(f"{int(c)}:{int(n)}" for c, n in zip(codes, counts))
 
@@ -123,7 +125,7 @@ def fault_row(spec: str, r: Run, base_e_t: np.ndarray, n_samples: int, dt: float
     """The figures of one fault run of ``n_samples`` samples (``base_e_t``: the
     fault-free e_t); peaks are taken from the fault's start on."""
     res = r.result
-    row = {"fault": spec, "stable": _stable(r)}
+    row = {"fault": spec, "stable": stable_text(r)}
     if res is None:
         return row
     e_t, e_l = errors(res)
@@ -135,7 +137,7 @@ def fault_row(spec: str, r: Run, base_e_t: np.ndarray, n_samples: int, dt: float
         "final_e_t": float(e_t[-1]), "peak_e_l": float(e_l[k0:].max()),
         "final_e_l": float(e_l[-1]),
         "recovery_s": recovery(res.t, e_t, k1, jumps) if r.stopped is None else "never",
-        "status": _statuses(res)})
+        "status": status_counts_text(res)})
     return row
 
 
@@ -182,7 +184,7 @@ def _scaled(doc, changes):
     return out
 
 
-def _joint_errors(doc, params, size=0.002, seed=20260):
+def joint_errors(doc, params, size=0.002, seed=20260):
     """``doc`` with explicit joints: the ring's plus a fixed pseudo-random
     offset of ``size`` m in a random direction per joint."""
     rng = np.random.default_rng(seed)
@@ -211,7 +213,7 @@ def mismatch_variants(params) -> list[tuple[str, dict]]:
             ("leg masses +30 %", _scaled(doc, [("legs", k, 1.3) for k in legs])),
             ("leg masses -30 %", _scaled(doc, [("legs", k, 0.7) for k in legs])),
             ("COM 1 cm off in x", com),
-            ("joints 2 mm off", _joint_errors(doc, params))]
+            ("joints 2 mm off", joint_errors(doc, params))]
 
 
 def steady_sag(result, ref: Reference, window_s: float = 5.0) -> float:
@@ -227,7 +229,7 @@ def steady_sag(result, ref: Reference, window_s: float = 5.0) -> float:
 
 
 def mismatch_row(label: str, r: Run, ref: Reference) -> dict:
-    row = {"plant": label, "stable": _stable(r)}
+    row = {"plant": label, "stable": stable_text(r)}
     if r.result is None:
         return row
     e_t, e_l = errors(r.result)
@@ -301,7 +303,7 @@ OTHER_DRIVE_LABEL = ("other drive: friction, rotor inertia +30 %, bridge drop +2
 
 def drive_row(law: str, stage: str, plant_label: str, r: Run, dt: float) -> dict:
     from .output import _duty_metrics
-    row = {"law": law, "drive": stage, "plant": plant_label, "stable": _stable(r)}
+    row = {"law": law, "drive": stage, "plant": plant_label, "stable": stable_text(r)}
     if r.result is None:
         return row
     e_t, e_l = errors(r.result)

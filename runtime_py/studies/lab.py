@@ -36,7 +36,7 @@ import numpy as np
 
 from ..faults import schedule
 from ..output import errors
-from ..study import Run, _joint_errors, _stable, _statuses, dump_toml, fit_spec, run, truncate
+from ..study import Run, joint_errors, stable_text, status_counts_text, dump_toml, fit_spec, run, truncate
 
 #: how long after a fault's start a run may still show status 0 (s)
 DECLARE_WITHIN_S = 0.5
@@ -116,7 +116,7 @@ def combined_mismatch(params) -> dict:
     COM 1 cm off in x, its inertia x1.5, the legs' masses and transverse
     inertias x1.2 (the same legs, heavier), every joint 1 mm off in a fixed
     pseudo-random direction."""
-    doc = _joint_errors(params.raw, params, size=0.001)
+    doc = joint_errors(params.raw, params, size=0.001)
     doc = json.loads(json.dumps(doc))
     plat, legs = doc["platform"], doc["legs"]
     plat["mass"] = plat["mass"] * 1.3
@@ -191,12 +191,12 @@ def study_lab(params, backend, seed: int = 0, duration: float | None = None,
                    "plant": {"model": "model", "mismatch": "mismatch",
                              "mujoco": "MuJoCo"}[case.plant]
                    + (", P16" if case.actuators == "p16" else ""),
-                   "stable": _stable(r), "target": case.target.replace("<=", " <= "),
+                   "stable": stable_text(r), "target": case.target.replace("<=", " <= "),
                    "verdict": verdict(case, r, k0, dt)}
             if r.result is not None and r.result.t.size:
                 e_t = errors(r.result)[0]
                 row.update({"final_e_t": float(e_t[-1]), "peak_e_t": float(e_t[k0:].max()),
-                            "status": _statuses(r.result)
+                            "status": status_counts_text(r.result)
                             if r.result.status is not None else ""})
             rows.append(row)
     return rows
@@ -214,7 +214,7 @@ def sweep_row(scenario: str, actuators: str, runs: list[tuple[int, float, Run]])
     if stopped:
         leg, g, r = stopped[0]
         row.update({"stable": f"{n - len(stopped)} of {n}; leg {leg} at {g:g}x "
-                              f"{_stable(r)[4:-1]}", "verdict": "misses"})
+                              f"{stable_text(r)[4:-1]}", "verdict": "misses"})
         return row
     finals = [(float(errors(r.result)[0][-1]), leg, g) for leg, g, r in runs]
     worst, leg, g = max(finals)
