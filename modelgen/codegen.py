@@ -35,7 +35,7 @@ import numpy as np
 
 from . import __version__
 from .control_design import lqr_gain, paper_ekf_tuning, physical_ekf_tuning
-from .model import NE, NLEG, NQ, NX, NY, PREFIX, Model, build_model
+from .model import EFF, NE, NEF, NLEG, NQ, NX, NY, PREFIX, Model, build_model
 from .params import Params
 from .plant import N_PLANT_PARAMETERS
 
@@ -75,7 +75,7 @@ _DOCS = {
                  "iteration count, max leg-length residual (m)",
     "plant_step": "state after one sample time under constant F (RK4 sub-steps around one "
                   "forward-dynamics function)",
-    "ekf_step": "one EKF cycle on x = (q, qd, d): prediction x- = A x + B a, "
+    "ekf_step": "one EKF cycle on x = (q, qd, d, e, b): prediction x- = A x + B a, "
                 "P- = Phi P Phi^T + Q (Phi = [[F, G], [0, I]]), update one channel at a time "
                 "(P - g g^T, g = P h^T / sqrt(s)), skipping unusable channels and gating outliers",
     "fl_lqr_control": "u = qdd_des - K (xi_hat - xi_des), F = J^-T (M u + h) saturated, "
@@ -236,11 +236,12 @@ def _ekf_structure(tuning, mode: str) -> tuple[np.ndarray, np.ndarray]:
         if not (np.array_equal(phi[NX:, :NX], np.zeros((NE - NX, NX)))
                 and np.array_equal(phi[NX:, NX:], np.eye(NE - NX))):
             raise GenerationError(f"{mode} EKF: Phi's disturbance rows are not [0, I]")
-        if np.any(phi[:NX, NX + NQ:] != 0):
-            raise GenerationError(f"{mode} EKF: Phi moves xi with the gyro bias")
+        if np.any(phi[:NX, EFF:] != 0):
+            raise GenerationError(f"{mode} EKF: Phi moves xi with the gyro bias, or its leg "
+                                  "effectiveness columns are not left to the runtimes (0)")
         if np.any(q[:NX, NX:] != 0) or np.any(q[NX:, :NX] != 0):
             raise GenerationError(f"{mode} EKF: Q couples xi and d")
-    # the gyro bias (rows and columns 18 on) does not move in the mean step
+    # e and the gyro bias (rows and columns 18 on) do not move in the mean step
     a, b, n3 = tuning.mean_transition, tuning.input_matrix, 3 * NQ
     if not (np.array_equal(a[n3:], np.eye(NE)[n3:]) and np.array_equal(a[:n3, n3:], 0 * a[:n3, n3:])
             and not b[n3:].any()):
@@ -383,6 +384,10 @@ def render(params: Params, model: Model | None = None) -> dict[str, bytes]:
         _array("STEWART_EKF_MEAN_STEP_SCHEDULE", schedule(phys.mean_steps),
                "mean prediction x-[:12] = x[:12] + Psi(z) (qd, a + d), Psi = the integral "
                "of expm(s A_c(z)) over the sample (12 x 12), column k = Psi_k column-major"),
+        _array("STEWART_EKF_FORCE_INPUT_SCHEDULE", schedule(phys.force_inputs),
+               "Phi's d columns times M^-1 J^T (12 x 6) at each scheduled height: xi's "
+               "response over a sample to a constant unit force on each leg; Phi's e "
+               "columns are it times diag(F_cmd), column k = height k column-major"),
         _array("STEWART_EKF_PAPER_A", paper.mean_transition,
                "paper's EKF prediction A_d = [[I, dt I], [0, I]] (d: constant, unused)"),
         _array("STEWART_EKF_PAPER_B", paper.input_matrix,
@@ -418,7 +423,7 @@ def render(params: Params, model: Model | None = None) -> dict[str, bytes]:
                max_force=_fmt(p.max_force), fk_max_iterations=p.fk_max_iterations,
                fk_tolerance=_fmt(p.fk_tolerance), leg_length_std=_fmt(p.leg_length_std),
                euler_angle_std=_fmt(p.euler_angle_std), body_rate_std=_fmt(p.body_rate_std),
-               ne=NE, n_schedule=n_sched, gate_sigma=_fmt(phys.gate_sigma),
+               ne=NE, nef=NEF, n_schedule=n_sched, gate_sigma=_fmt(phys.gate_sigma),
                reinit_samples=max(1, int(round(p.reinit_after_s / p.sample_time))),
                arrays=arrays, controller_functions=[PREFIX + n for n in CONTROLLER_FUNCTIONS],
                jac_nnz=int(row_start[-1]),

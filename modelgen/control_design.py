@@ -10,7 +10,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import exact
-from .model import BIAS, NB, ND, NE
+from .model import BIAS, EFF, NB, ND, NE, NEF
 from .params import Params
 
 
@@ -57,24 +57,30 @@ def ekf_prediction_matrices(params: Params) -> tuple[np.ndarray, np.ndarray]:
 
 
 #: the estimator state (modelgen.model.NE): xi = (q, qdot) (12), the generalized
-#: disturbance acceleration d (6) and the gyro bias b (3)
+#: disturbance acceleration d (6), the legs' effectiveness errors e (6) and the
+#: gyro bias b (3)
 
 
 @dataclass(frozen=True)
 class EkfTuning:
-    """An EKF design on the estimator state x = (q, qdot, d, b) (21,): prediction
+    """An EKF design on the estimator state x = (q, qdot, d, e, b) (27,): prediction
     x- = A x + B a, P- = Phi P Phi^T + Q, then the update, one channel at a
     time, with the diagonal measurement noise R; initial covariance P0.
 
     ``process_noise`` Q, ``initial_covariance`` P0, ``transition`` Phi,
-    ``mean_transition`` A (21, 21), ``input_matrix`` B (21, 6),
+    ``mean_transition`` A (27, 27), ``input_matrix`` B (27, 6),
     ``measurement_noise`` R (12, 12, diagonal). The covariance prediction is
     scheduled over the height z: ``heights`` (n,), ``transitions`` and
-    ``process_noises`` (n, 21, 21), interpolated linearly in z and clamped at
+    ``process_noises`` (n, 27, 27), interpolated linearly in z and clamped at
     the ends; ``transition`` and ``process_noise`` are their values at the home
     height. ``gate_sigma``: innovation gate in standard deviations (0: none).
-    ``disturbance``: whether d and the gyro bias b are estimated (off: their
+    ``disturbance``: whether d, e and the gyro bias b are estimated (off: their
     variances are 0 and they stay 0).
+    ``force_inputs`` (n, 12, 6), if given: Phi's d columns times M^-1 J^T at
+    each scheduled height, the response of xi over a sample to a constant
+    force on each leg; the runtimes fill Phi's e columns with it times
+    diag(F_cmd), the forces commanded for the sample (Phi's e columns in
+    ``transitions`` are 0: they depend on the forces).
     ``mean_steps`` (n, 12, 12), if given, replaces A and B by the scheduled
     exponential-Euler step x-[:12] = x[:12] + Psi(z) (qd, a + d), d- = d, with
     Psi = the integral of exp(s A_c) over the sample (interpolated as Phi is);
@@ -94,6 +100,7 @@ class EkfTuning:
     gate_sigma: float
     disturbance: bool
     mean_steps: np.ndarray | None = None
+    force_inputs: np.ndarray | None = None
 
 
 def _augment(a12: np.ndarray, b12: np.ndarray, disturbance: bool):
@@ -109,11 +116,30 @@ def _augment(a12: np.ndarray, b12: np.ndarray, disturbance: bool):
     return a, b
 
 
-def _embed(m12: np.ndarray, d_block: float = 0.0, b_block: float = 0.0) -> np.ndarray:
-    """(21, 21): m12 for xi, then d_block I (d), b_block I (the gyro bias b)."""
+#: the share of e's random walk left in its common mode (all legs alike)
+COMMON_MODE_WALK = 0.01
+
+
+def effectiveness_walk(q_e: float) -> np.ndarray:
+    """(6, 6) Q of e per sample: q_e in each leg's own direction, but only
+    COMMON_MODE_WALK of it in the common mode (all legs alike). At constant
+    forces, mostly the platform's weight, all legs stronger by a share is the
+    same acceleration as a d along the weight: a full walk there drifts e and
+    d apart without bound (leg 4 at 0.7x: e_hat +0.1 on the good legs and
+    d_z -1.0 m/s^2 after 60 s); the prior P0 keeps the common mode, so a weak
+    leg present from the start is still learnt whole."""
+    common = np.full((NEF, NEF), (1.0 - COMMON_MODE_WALK) / NEF)
+    return q_e * (np.eye(NEF) - common)
+
+
+def _embed(m12: np.ndarray, d_block: float = 0.0, b_block: float = 0.0,
+           e_block: np.ndarray | float = 0.0) -> np.ndarray:
+    """(NE, NE): m12 for xi, then d_block I (d), e_block (6, 6, or a scalar
+    times I: the leg effectiveness e), b_block I (the gyro bias b)."""
     out = np.zeros((NE, NE))
     out[:12, :12] = m12
     out[12:12 + ND, 12:12 + ND] = d_block * np.eye(ND)
+    out[EFF:EFF + NEF, EFF:EFF + NEF] = e_block * np.eye(NEF) if np.isscalar(e_block) else e_block
     out[BIAS:BIAS + NB, BIAS:BIAS + NB] = b_block * np.eye(NB)
     return out
 
@@ -206,6 +232,17 @@ def physical_ekf_tuning(params: Params, model=None, n_heights: int = 9) -> EkfTu
       ``initial_gyro_bias_std``, a random walk of ``gyro_bias_rate_std`` per
       sqrt(s) (Q block sigma_b^2 dt I); it does not drive the motion (Phi's
       and Psi's b columns are zero: the mean step leaves it unchanged).
+    - Leg effectiveness e (leg i delivers (1 + e_i) F_cmd_i; the law commands
+      F_cmd = F_des / (1 + e_hat), so the expected acceleration is F_des's and
+      the mean step is unchanged): 0 with ``initial_leg_effectiveness_std``, a
+      random walk of ``leg_effectiveness_rate_std`` per sqrt(s) in each leg's
+      own direction, 1 % of it in the common mode (:func:`effectiveness_walk`). Its columns
+      of Phi are Phi_d M^-1 J^T diag(F_cmd) (Phi_d: Phi's d columns, the
+      response to a constant acceleration): the runtimes form them from
+      ``force_inputs`` = Phi_d M^-1 J^T at the scheduled heights and the
+      sample's forces. e and d are told apart when the forces change (a
+      reference step, gravity's share moving between legs): at constant
+      forces the priors split the disturbance between them.
 
     Every matrix product, solve and exponential is exact arithmetic rounded
     once (:mod:`modelgen.exact`), so the tuning has the same bits on every CPU.
@@ -218,19 +255,22 @@ def physical_ekf_tuning(params: Params, model=None, n_heights: int = 9) -> EkfTu
     A, B = _augment(A12, B12, disturbance=True)
     q_d = params.disturbance_rate_std ** 2 * dt
     q_b = params.gyro_bias_rate_std ** 2 * dt
+    q_e = effectiveness_walk(params.leg_effectiveness_rate_std ** 2 * dt)
     heights = schedule_heights(params, n_heights)
-    phis, qs, psis = [], [], []
+    phis, qs, psis, gfs = [], [], [], []
     for z in heights:
         pose = np.array(params.home_pose, dtype=float)
         pose[2], pose[3:] = z, 0.0
         M = np.array(model.mass_matrix(pose))
         J = np.array(model.leg_jacobian(pose))
-        cov_a = exact.gram(exact.solve(M, J.T), params.leg_force_noise_std ** 2)
-        qs.append(_embed(exact.congruence(B12, cov_a), q_d, q_b))
+        m_inv_jt = exact.solve(M, J.T)           # accelerations per unit leg force
+        cov_a = exact.gram(m_inv_jt, params.leg_force_noise_std ** 2)
+        qs.append(_embed(exact.congruence(B12, cov_a), q_d, q_b, q_e))
         a_c = np.zeros((NE, NE))
         a_c[:12, :12] = hover_linearization(params, model, pose)
         a_c[6:12, 12:12 + ND] = np.eye(ND)
         phis.append(exact.expm(a_c, dt))
+        gfs.append(exact.matmul(phis[-1][:12, 12:12 + ND], m_inv_jt))
         psis.append(exact.expm_integral(a_c[:12, :12], dt))   # d- = d: xi's block is all of it
     var_s = params.leg_length_std ** 2 + params.leg_length_quantum ** 2 / 12
     R = np.diag([var_s] * 6 + [params.euler_angle_std ** 2] * 3 + [params.body_rate_std ** 2] * 3)
@@ -240,6 +280,8 @@ def physical_ekf_tuning(params: Params, model=None, n_heights: int = 9) -> EkfTu
     P0[6:12, 6:12] = params.initial_velocity_std ** 2 * np.eye(6)
     P0[12:12 + ND, 12:12 + ND] = params.initial_disturbance_std ** 2 * np.eye(ND)
     P0[BIAS:BIAS + NB, BIAS:BIAS + NB] = params.initial_gyro_bias_std ** 2 * np.eye(NB)
+    P0[EFF:EFF + NEF, EFF:EFF + NEF] = params.initial_leg_effectiveness_std ** 2 * np.eye(NEF)
     home = int(np.argmin(np.abs(heights - params.home_pose[2])))
     return EkfTuning(qs[home], R, P0, A, B, phis[home], "physical", heights, np.array(phis),
-                     np.array(qs), float(params.innovation_gate_sigma), True, np.array(psis))
+                     np.array(qs), float(params.innovation_gate_sigma), True, np.array(psis),
+                     np.array(gfs))

@@ -29,12 +29,18 @@ NQ = 6    # generalized coordinates
 NX = 12   # state xi = (q, qd)
 NY = 12   # measurement y = (s, r, omega_p)
 NLEG = 6
-#: estimator state x = (q, qd, d, b) (21,): d the generalized disturbance
-#: acceleration (6), b the gyro bias (3, rad/s: the IMU's body rates read omega_p + b)
-NE = 21
+#: estimator state x = (q, qd, d, e, b) (27,): d the generalized disturbance
+#: acceleration (6), e the legs' effectiveness errors (6: leg i delivers 1 + e_i
+#: times the force commanded), b the gyro bias (3, rad/s: the IMU's body rates
+#: read omega_p + b). The states that move xi (d, e) come first: the C
+#: prediction's [F G] is then one block of columns
+NE = 27
 ND = 6    # disturbance states, x[12:18]
-NB = 3    # gyro bias states, x[18:21]
-BIAS = NX + ND           # index of b in x
+NEF = 6   # leg-effectiveness states, x[18:24]
+NB = 3    # gyro bias states, x[24:27]
+EFF = NX + ND            # index of e in x
+BIAS = EFF + NEF         # index of b in x
+NMOVE = BIAS             # the states whose columns of [F G] can be non-zero
 GYRO_CHANNELS = (9, 10, 11)   # the body-rate channels of y, read with the bias
 #: measurement channels that are angles: their innovations are wrapped to (-pi, pi]
 ANGLE_CHANNELS = (6, 7, 8)
@@ -160,8 +166,8 @@ def channel_update_function() -> cs.Function:
 
 
 def covariance_prediction(P, Phi, Q):
-    """P- = Phi P Phi^T + Q (21, 21) for Phi = [[F, G], [0, I]] (F (12, 12),
-    G (12, 9): d and b are random walks) and Q = [[Q_x, 0], [0, Q_d]],
+    """P- = Phi P Phi^T + Q (NE, NE) for Phi = [[F, G], [0, I]] (F (12, 12),
+    G (12, 15): d, e and b are random walks; the e columns the runtime's, at the forces) and Q = [[Q_x, 0], [0, Q_d]],
     the structure of every tuning (checked by the generator): W = [F G] P (12, 21), then
     P-_xx = W [F G]^T + Q_x (its lower triangle, mirrored: exactly symmetric),
     P-_xd = W[:, 12:], P-_dd = P_dd + Q_d. Works on SX and MX."""
@@ -176,7 +182,7 @@ def covariance_prediction(P, Phi, Q):
 def ekf_measurement(measurement, x):
     """The EKF's measurement model (12,) on the estimator state x (NE,): the
     sensors' y = (s, r, omega_p) of xi = x[:12], the body rates read with the
-    gyro bias b = x[18:21] added (an IMU's rate reads omega_p + b)."""
+    gyro bias b = x[BIAS:BIAS + NB] added (an IMU's rate reads omega_p + b)."""
     y = measurement(x[:NX])
     return cs.vertcat(y[:GYRO_CHANNELS[0]], y[GYRO_CHANNELS[0]:] + x[BIAS:BIAS + NB])
 
@@ -308,7 +314,7 @@ class Model:
     ``measurement_jacobian(xi) -> dy/dxi (12, 12)``;
     ``measurement_and_jacobian(x) -> (y (12,), the structural non-zeros of
     dy/dx row by row (nnz,))``: the EKF's measurement model on the estimator
-    state x (21,) (:func:`ekf_measurement`: the gyro rows read omega_p + b),
+    state x (NE,) (:func:`ekf_measurement`: the gyro rows read omega_p + b),
     both in one call (each angle's sin and cos
     once), the non-zeros' columns in ``measurement_jacobian_pattern``
     (row_start (13,), column (nnz,)), for the C runtime's sparse update;
@@ -319,7 +325,7 @@ class Model:
     ``plant_step(xi, F) -> xi after one sample_time under constant F``;
     ``ekf_step(x_hat, P, a, y, use, Q, r, A, B, Phi, gate) -> (x_hat, P,
     accepted, gated, nis)``: one EKF cycle (Algorithm 1) on the estimator state
-    x = (q, qd, d, b) (21,): prediction x- = A x_hat + B a, P- = Phi P Phi^T + Q,
+    x = (q, qd, d, e, b) (NE,): prediction x- = A x_hat + B a, P- = Phi P Phi^T + Q,
     then the update one channel at a time (variances r (12,); channels with
     use = 0 are skipped, a channel whose innovation exceeds ``gate`` standard
     deviations is gated; the symmetric form P - (P h^T)(P h^T)^T / s, equal to

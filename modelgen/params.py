@@ -110,6 +110,11 @@ class Params:
     gyro_bias_rate_std: float = 1.0e-3
     #: their initial standard deviation, rad/s
     initial_gyro_bias_std: float = 0.05
+    #: random walk of the leg-effectiveness states e (leg i delivers (1 + e_i)
+    #: times the force the law commands), 1 per sqrt(s)
+    leg_effectiveness_rate_std: float = 0.01
+    #: their initial standard deviation (e starts at 0)
+    initial_leg_effectiveness_std: float = 0.3
     #: samples with no leg length accepted after which the estimate counts as lost
     reinit_after_s: float = 0.25
     #: references beyond these are refused: |qd_des| (m/s, rad/s), |qdd_des| (m/s^2, rad/s^2)
@@ -161,7 +166,8 @@ _SCHEMA = {
     "estimation": {"process_noise", "measurement_noise", "initial_covariance",
                    "leg_force_noise_std", "initial_velocity_std", "innovation_gate_sigma",
                    "disturbance_rate_std", "initial_disturbance_std", "reinit_after_s",
-                   "gyro_bias_rate_std", "initial_gyro_bias_std"},
+                   "gyro_bias_rate_std", "initial_gyro_bias_std",
+                   "leg_effectiveness_rate_std", "initial_leg_effectiveness_std"},
     "forward_kinematics": {"max_iterations", "tolerance"},
     # optional as a whole: without it the legs are ideal force sources and the
     # drive functions are generated from the P16 defaults of modelgen.drive
@@ -182,6 +188,8 @@ _OPTIONAL = {("platform", "com_offset"), ("legs", "energy"),
              ("estimation", "innovation_gate_sigma"), ("estimation", "disturbance_rate_std"),
              ("estimation", "initial_disturbance_std"), ("estimation", "reinit_after_s"),
              ("estimation", "gyro_bias_rate_std"), ("estimation", "initial_gyro_bias_std"),
+             ("estimation", "leg_effectiveness_rate_std"),
+             ("estimation", "initial_leg_effectiveness_std"),
              ("control", "max_reference_rate"), ("control", "max_reference_acceleration"),
              ("simulation", "actuator_force_noise_std"), ("sensors", "leg_length_quantum")}
 
@@ -548,7 +556,8 @@ def validate(doc: dict, source: str = "<memory>", sha256: str = "") -> Params:
     ctl = table("control")
     optional = {}
     for key in ("innovation_gate_sigma", "disturbance_rate_std", "initial_disturbance_std",
-                "reinit_after_s", "gyro_bias_rate_std", "initial_gyro_bias_std"):
+                "reinit_after_s", "gyro_bias_rate_std", "initial_gyro_bias_std",
+                "leg_effectiveness_rate_std", "initial_leg_effectiveness_std"):
         if key in est:
             optional[key] = ck.number("estimation", key, positive=True)
     for key in ("max_reference_rate", "max_reference_acceleration"):

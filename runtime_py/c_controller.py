@@ -181,6 +181,7 @@ class CController:
                            ("stewart_controller_estimator_covariance", [ctypes.c_void_p, dp]),
                            ("stewart_controller_disturbance", [ctypes.c_void_p, dp]),
                            ("stewart_controller_gyro_bias", [ctypes.c_void_p, dp]),
+                           ("stewart_controller_leg_effectiveness", [ctypes.c_void_p, dp]),
                            ("stewart_controller_counters",
                             [ctypes.c_void_p, ctypes.POINTER(ctypes.c_int32)]),
                            ("stewart_controller_conditions",
@@ -270,7 +271,7 @@ class CController:
         return self._P.reshape(12, 12, order="F").copy()
 
     def estimator_covariance(self) -> np.ndarray:
-        """(21, 21) covariance of (xi_hat, d_hat, b_hat)."""
+        """(NE, NE) covariance of (xi_hat, d_hat, e_hat, b_hat)."""
         P = np.zeros(NE * NE)
         self._check(self._lib.stewart_controller_estimator_covariance(
             self._handle, P.ctypes.data_as(ctypes.POINTER(ctypes.c_double))))
@@ -289,6 +290,14 @@ class CController:
         self._check(self._lib.stewart_controller_gyro_bias(
             self._handle, b.ctypes.data_as(ctypes.POINTER(ctypes.c_double))))
         return b
+
+    def leg_effectiveness(self) -> np.ndarray:
+        """(6,) e_hat: leg i delivers (1 + e_hat_i) times the force commanded
+        (0 in the paper's mode)."""
+        e = np.zeros(6)
+        self._check(self._lib.stewart_controller_leg_effectiveness(
+            self._handle, e.ctypes.data_as(ctypes.POINTER(ctypes.c_double))))
+        return e
 
     def _counters(self):
         raw = (ctypes.c_int32 * 37)()

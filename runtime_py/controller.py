@@ -9,13 +9,16 @@ Per sample, ``step(y, q_des, qd_des, qdd_des)``:
 2. The reference is screened: non-finite, a rate or acceleration beyond the
    generated limits, or a pose with a leg within 5 mm of its limits is refused; the
    controller then holds the last valid pose at rest (before any: the estimate's).
-3. The estimator state x = (q, qd, d, b) (21,), d the generalized disturbance
-   acceleration, b the gyro bias (the body-rate channels read omega_p + b):
-   started from
-   forward kinematics of the legs at rest, d = b = 0; then per
+3. The estimator state x = (q, qd, d, e, b) (27,), d the generalized disturbance
+   acceleration, e the legs' effectiveness errors (leg i delivers (1 + e_i)
+   times the force commanded), b the gyro bias (the body-rate channels read
+   omega_p + b): started from
+   forward kinematics of the legs at rest, d = e = b = 0; then per
    sample the generated ``ekf_step``: prediction with the covariance transition
    and process noise interpolated in the estimate's height, update one channel
-   at a time, each channel gated against its innovation variance.
+   at a time, each channel gated against its innovation variance. Phi's e
+   columns are the scheduled force inputs Phi_d M^-1 J^T times the forces
+   commanded for the sample (:func:`force_columns`).
 4. Health: if no leg length has been accepted for STEWART_REINIT_SAMPLES
    samples, or all six were usable and two or more gated for 3 samples
    running (one faulty encoder fails the gate alone), or the
@@ -24,8 +27,12 @@ Per sample, ``step(y, q_des, qd_des, qdd_des)``:
    kinematics of the legs as soon as all six are usable (until then the mean is
    predicted, P held, and the law acts on that prediction).
 5. The law at the estimate: u = qdd_des - K (xi_hat - xi_des) - d_hat (qdd_des
-   only with feed-forward), F = J^-T (M u + h) saturated; the next prediction
-   uses the acceleration of the saturated F (the paper's mode: u).
+   only with feed-forward), F_des = J^-T (M u + h) saturated; the forces
+   commanded are F_des / (1 + e_hat) (e_hat clamped to
+   [LEG_EFFECTIVENESS_MIN, LEG_EFFECTIVENESS_MAX]) saturated, so the expected
+   delivered force is F_des; the next prediction uses the acceleration of the
+   expected forces (the paper's mode: u). A leg with e_hat below
+   LEG_WEAK_EFFECTIVENESS is declared (ERR_LEG_WEAK).
 6. With driven legs (``drive``, the P16 model of modelgen.drive), the forces
    become duties: ``duty_for_force(F, s_dot, s_ddot)`` at the estimate's leg
    speeds s_dot = J qd_hat, with s_ddot = J a + Jdot qd_hat (the leg
@@ -45,7 +52,9 @@ Per sample, ``step(y, q_des, qd_des, qdd_des)``:
    ended before it), the duty is 0: the leg holds by friction.
    With driven legs the d block of the EKF's Q is
    STEWART_EKF_DRIVEN_DISTURBANCE_VARIANCE I (a faster random walk: d also
-   takes up the drive's model error).
+   takes up the drive's model error), and e is not estimated (Phi's e columns
+   are 0, e stays 0: the drive's unmodelled dynamics would be read as
+   effectiveness).
 
 The status codes are the C runtime's (:data:`STATUS`), one per sample, the most
 severe condition of the sample; ``conditions`` is the bitmask of every
@@ -61,7 +70,7 @@ import math
 import numpy as np
 
 from modelgen.control_design import NE, EkfTuning
-from modelgen.model import BIAS, NB, ND
+from modelgen.model import BIAS, EFF, NB, ND, NEF
 
 # status codes of runtime_c/include/stewart/stewart_controller.h (a test checks them)
 OK = 0
@@ -74,15 +83,16 @@ ERR_ESTIMATOR = 10
 ERR_NUMERIC = 11
 WARN_REINITIALIZED = 12
 WARN_GATED = 13
+ERR_LEG_WEAK = 16
 STATUS = {"OK": OK, "ERR_MEASUREMENT_NONFINITE": ERR_MEASUREMENT_NONFINITE,
           "ERR_MEASUREMENT_RANGE": ERR_MEASUREMENT_RANGE, "ERR_REFERENCE": ERR_REFERENCE,
           "ERR_FORWARD_KINEMATICS": ERR_FORWARD_KINEMATICS,
           "ERR_ILL_CONDITIONED": ERR_ILL_CONDITIONED, "ERR_ESTIMATOR": ERR_ESTIMATOR,
           "ERR_NUMERIC": ERR_NUMERIC, "WARN_REINITIALIZED": WARN_REINITIALIZED,
-          "WARN_GATED": WARN_GATED}
+          "WARN_GATED": WARN_GATED, "ERR_LEG_WEAK": ERR_LEG_WEAK}
 #: most severe first: a sample's status is the first of these that happened
 SEVERITY = (ERR_NUMERIC, ERR_FORWARD_KINEMATICS, ERR_ILL_CONDITIONED, ERR_ESTIMATOR,
-            WARN_REINITIALIZED, ERR_REFERENCE, ERR_MEASUREMENT_NONFINITE,
+            ERR_LEG_WEAK, WARN_REINITIALIZED, ERR_REFERENCE, ERR_MEASUREMENT_NONFINITE,
             ERR_MEASUREMENT_RANGE, WARN_GATED)
 
 
@@ -105,6 +115,10 @@ MAX_TILT_ANGLE = 1.2
 MAX_YAW_ANGLE = math.pi
 MAX_BODY_RATE = 35.0
 MAX_JACOBIAN_CONDITION = 1e6
+#: the law's clamp of e_hat, and the declaration's threshold (stewart_controller.h)
+LEG_EFFECTIVENESS_MIN = -0.8
+LEG_EFFECTIVENESS_MAX = 1.0
+LEG_WEAK_EFFECTIVENESS = -0.5
 #: six usable legs, two or more gated, this many samples running: the estimate is lost
 REINIT_CONTRADICTED_SAMPLES = 3
 #: how forces become duties (step 6); None: ideal force-source legs, no duties
@@ -125,14 +139,16 @@ def loop_constants(constants: dict, paper: bool) -> tuple[EkfTuning, np.ndarray]
         return tuning, c["STEWART_LQR_PAPER_GAIN"]
     n = c["STEWART_EKF_SCHEDULE_N"]
 
-    def unstack(table, size=NE):       # column k: the k-th height's (size, size) matrix
-        return np.stack([table[:, k].reshape((size, size), order="F") for k in range(n)])
+    def unstack(table, size=NE, cols=None):   # column k: the k-th height's (size, cols) matrix
+        shape = (size, size if cols is None else cols)
+        return np.stack([table[:, k].reshape(shape, order="F") for k in range(n)])
     tuning = EkfTuning(c["STEWART_EKF_PROCESS_NOISE"], c["STEWART_EKF_MEASUREMENT_NOISE"],
                        c["STEWART_EKF_INITIAL_COVARIANCE"], c["STEWART_EKF_A"], c["STEWART_EKF_B"],
                        c["STEWART_EKF_PHI"], "physical", c["STEWART_EKF_SCHEDULE_HEIGHTS"],
                        unstack(c["STEWART_EKF_PHI_SCHEDULE"]), unstack(c["STEWART_EKF_Q_SCHEDULE"]),
                        float(c["STEWART_EKF_GATE_SIGMA"]), True,
-                       unstack(c["STEWART_EKF_MEAN_STEP_SCHEDULE"], 12))
+                       unstack(c["STEWART_EKF_MEAN_STEP_SCHEDULE"], 12),
+                       unstack(c["STEWART_EKF_FORCE_INPUT_SCHEDULE"], 12, NEF))
     return tuning, c["STEWART_LQR_GAIN"]
 
 
@@ -148,14 +164,21 @@ def _interpolate(heights: np.ndarray, tables: np.ndarray, z: float) -> np.ndarra
     return tables[i] + w * (tables[i + 1] - tables[i])
 
 
+def force_columns(tuning: EkfTuning, z: float, forces: np.ndarray) -> np.ndarray:
+    """(12, 6) Phi's e columns at height z for the forces commanded over the
+    sample (6,): the force inputs Phi_d M^-1 J^T interpolated
+    (:func:`_interpolate`) times diag(forces) (the C runtime's ``schedule``)."""
+    return _interpolate(tuning.heights, tuning.force_inputs, z) * forces[None, :]
+
+
 def scheduled(tuning: EkfTuning, z: float) -> tuple[np.ndarray, np.ndarray]:
-    """Phi, Q (21, 21) at height z (:func:`_interpolate`)."""
+    """Phi, Q (NE, NE) at height z (:func:`_interpolate`; Phi's e columns 0)."""
     return (_interpolate(tuning.heights, tuning.transitions, z),
             _interpolate(tuning.heights, tuning.process_noises, z))
 
 
 def mean_prediction(tuning: EkfTuning, z: float) -> tuple[np.ndarray, np.ndarray]:
-    """A (21, 21), B (21, 6) of the mean prediction x- = A x + B a at height z:
+    """A (NE, NE), B (NE, 6) of the mean prediction x- = A x + B a at height z:
     the tuning's own without ``mean_steps``, else x-[:12] = x[:12] + Psi(z)
     (qd, a + d), d- = d, b- = b with Psi (12, 12) interpolated (:func:`_interpolate`)."""
     if tuning.mean_steps is None:
@@ -191,7 +214,7 @@ class PythonController:
     docstring). ``step(y, q_des, qd_des, qdd_des)`` -> ``(status, F)`` with F
     (6,) in N (a buffer reused by the next call). ``estimate()`` (12,) xi_hat,
     ``disturbance()`` (6,) d_hat, ``gyro_bias()`` (3,) b_hat (rad/s),
-    ``covariance()`` (21, 21), ``innovation()``
+    ``leg_effectiveness()`` (6,) e_hat, ``covariance()`` (NE, NE), ``innovation()``
     the last update's NIS and its number of channels, ``counters()``
     (3, 12) accepted/rejected/gated per channel, ``reinitializations``.
 
@@ -230,6 +253,7 @@ class PythonController:
         self.holding = c["STEWART_HOME_HOLDING_FORCES"]
         self._ekf, self._ctrl = fns["ekf_step"], fns["fl_lqr_control"]
         self._fk, self._legs, self._jac = fns["fk_newton"], fns["leg_lengths"], fns["leg_jacobian"]
+        self._fd = fns["forward_dynamics"]
         ekf = self._ekf
         ekf.in_buf[6][:] = self.r.reshape(-1, order="F")
         ekf.in_buf[10][:] = self.tuning.gate_sigma
@@ -363,6 +387,9 @@ class PythonController:
         if self.drive is not None and self.tuning.disturbance:
             q = q.copy()       # the d block of Q: the driven legs' random walk
             q[12:12 + ND, 12:12 + ND] = np.diag(np.full(ND, self.driven_q_d))
+        if self.tuning.disturbance and self.tuning.force_inputs is not None:
+            phi = phi.copy()   # the e columns: at the forces commanded over the sample
+            phi[:12, EFF:EFF + NEF] = force_columns(self.tuning, x[2], self._effort)
         ekf.in_buf[0][:] = x
         ekf.in_buf[1][:] = P.reshape(-1, order="F")
         ekf.in_buf[2][:] = self.accel
@@ -421,9 +448,37 @@ class PythonController:
         ctrl.call()
         F, u, u_applied = ctrl.out_buf
         a = u if self.paper else u_applied
+        F, a = self._effective(x, F, a)
         if not (np.all(np.isfinite(F)) and np.all(np.isfinite(a))):
             return ERR_NUMERIC, None, None
-        return OK, F.copy(), a.copy()
+        return OK, F, a
+
+    @staticmethod
+    def _effectiveness(x) -> np.ndarray:
+        """(6,) 1 + e_hat, e_hat clamped: what each leg is expected to deliver
+        per unit of its command."""
+        return 1.0 + np.minimum(np.maximum(x[EFF:EFF + NEF], LEG_EFFECTIVENESS_MIN),
+                                LEG_EFFECTIVENESS_MAX)
+
+    def _effective(self, x, f_des, a):
+        """(F_cmd, a): the forces that deliver f_des (6,) with the estimated
+        effectiveness, F_cmd = f_des / (1 + e_hat) saturated (e_hat clamped), and
+        the acceleration of the expected forces (1 + e_hat) F_cmd where one
+        saturated (else ``a``, f_des's; the paper's mode keeps u)."""
+        k = self._effectiveness(x)            # 1 with a drive stage: e stays 0
+        f_cmd = f_des / k
+        lo, hi = self.limits
+        clipped = (f_cmd < lo) | (f_cmd > hi)
+        if not clipped.any():
+            return f_cmd, a.copy()
+        f_cmd = np.where(f_cmd < lo, lo, np.where(f_cmd > hi, hi, f_cmd))
+        if self.paper:
+            return f_cmd, a.copy()
+        fd = self._fd
+        fd.in_buf[0][:], fd.in_buf[1][:] = x[:6], x[6:12]
+        fd.in_buf[2][:] = np.where(clipped, k * f_cmd, f_des)
+        fd.call()
+        return f_cmd, fd.out_buf[0].copy()
 
     # ---- one sample (the order of runtime_c's stewart_controller_step) ----
 
@@ -431,6 +486,11 @@ class PythonController:
         y = np.asarray(y, dtype=float)
         happened = set()
         self._innovation = (math.nan, 0)            # unless the EKF update runs
+        # the force per unit e of each leg over the sample that ends now: the
+        # forces commanded with ideal legs; 0 with a drive stage (e is not
+        # estimated on driven legs: their unmodelled drive dynamics, which the
+        # fast d takes up, would be read as effectiveness)
+        self._effort = self._fallback().copy() if self.drive is None else np.zeros(NEF)
         self.duty[:] = 0.0                          # unless the law succeeds
         if self.true_state:
             x = np.concatenate([xi_true, np.zeros(NE - 12)])
@@ -514,6 +574,9 @@ class PythonController:
         self.started, self.lost, self.no_leg_samples = True, lost, no_leg
         self.contradicted = contradicted
         self.reinitializations += reinit
+        if (self.tuning.disturbance and not lost and not reinit
+                and np.any(x[EFF:EFF + NEF] < LEG_WEAK_EFFECTIVENESS)):
+            happened.add(ERR_LEG_WEAK)            # a leg under half its force
         if st:
             happened.add(st)
             return self._finish(happened), self._fallback()
@@ -541,6 +604,11 @@ class PythonController:
     def gyro_bias(self) -> np.ndarray:
         """(3,) the gyro bias estimate b_hat, rad/s (0 in the paper's mode)."""
         return self.x[BIAS:BIAS + NB]
+
+    def leg_effectiveness(self) -> np.ndarray:
+        """(6,) e_hat: leg i delivers (1 + e_hat_i) times the force commanded
+        (0 in the paper's mode)."""
+        return self.x[EFF:EFF + NEF]
 
     def covariance(self) -> np.ndarray:
         return self.P

@@ -101,7 +101,8 @@ def test_a_mistuned_filter_fails(scale, too):
 def test_the_controllers_nis_is_the_batch_form_of_its_update(params, compiled):
     """innovation() after a step = nu^T S^-1 nu of the update linearized at the
     prediction, over the channels it used (one of them dropped here)."""
-    from runtime_py.controller import PythonController, mean_prediction, scheduled
+    from modelgen.model import BIAS, EFF, NB, NEF
+    from runtime_py.controller import PythonController, force_columns, mean_prediction, scheduled
     from runtime_py.sim import CompiledBackend, GeneratedPlant, sensor_std
 
     ctrl = PythonController(CompiledBackend(compiled))
@@ -114,22 +115,26 @@ def test_the_controllers_nis_is_the_batch_form_of_its_update(params, compiled):
         if k == 29:
             y[10] = np.nan                                   # wy dropped
             x, P, a = ctrl.x.copy(), ctrl.P.copy(), ctrl.accel.copy()
+            F_prev = ctrl.forces.copy()                      # commanded over the sample
         _, F = ctrl.step(y, q_des, np.zeros(6), np.zeros(6))
         plant.step(F)
         assert k == 0 or ctrl.innovation()[1] == (11 if k == 29 else 12)
     t = ctrl.tuning
     phi, q = scheduled(t, x[2])
+    phi = phi.copy()
+    # the e columns: the force inputs at x's height times the forces of the sample
+    phi[:12, EFF:EFF + NEF] = force_columns(t, x[2], F_prev)
     a_mean, b_mean = mean_prediction(t, x[2])
     x_pred = a_mean @ x + b_mean @ a
     P_pred = phi @ P @ phi.T + q
     used = [i for i in range(12) if i != 10]
-    # the gyro rows read the body rates plus the bias b = x[18:21] (an independent
+    # the gyro rows read the body rates plus the bias b = x[BIAS:] (an independent
     # construction of the filter's measurement model from the plant's)
     gyro_bias = np.zeros((12, 3))
     gyro_bias[9:12] = np.eye(3)
-    H = np.hstack([compiled.measurement_jacobian(x_pred[:12]), np.zeros((12, 6)),
+    H = np.hstack([compiled.measurement_jacobian(x_pred[:12]), np.zeros((12, BIAS - 12)),
                    gyro_bias])[used]
-    nu = (y - compiled.measurement(x_pred[:12]) - gyro_bias @ x_pred[18:21])[used]
+    nu = (y - compiled.measurement(x_pred[:12]) - gyro_bias @ x_pred[BIAS:BIAS + NB])[used]
     S = H @ P_pred @ H.T + np.diag(ctrl.r[used])
     nis, m = ctrl.innovation()
     assert m == 11

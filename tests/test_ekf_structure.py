@@ -15,7 +15,7 @@ import pytest
 from conftest import random_pose
 from runtime_py import controller as pyctl
 from runtime_py.c_controller import CController
-from modelgen.model import NE
+from modelgen.model import BIAS, EFF, NB, NE, NEF
 from runtime_py.sim import CompiledBackend
 
 
@@ -28,9 +28,9 @@ def _tuning(c: dict, mode: str):
                 c["STEWART_EKF_PAPER_INITIAL_COVARIANCE"], 0.0, c["STEWART_LQR_PAPER_GAIN"])
     hs = c["STEWART_EKF_SCHEDULE_HEIGHTS"]
 
-    def interpolated(table, n=NE):      # each entry linear in z, clamped at the ends
+    def interpolated(table, n=NE, m=None):   # each entry linear in z, clamped at the ends
         return lambda z: np.array([np.interp(z, hs, row) for row in table]).reshape(
-            (n, n), order="F")
+            (n, n if m is None else m), order="F")
     psi = interpolated(c["STEWART_EKF_MEAN_STEP_SCHEDULE"], 12)
 
     def a_of(z):                  # x-[:12] = x[:12] + Psi (qd, a + d), d- = d, b- = b
@@ -41,19 +41,23 @@ def _tuning(c: dict, mode: str):
             interpolated(c["STEWART_EKF_PHI_SCHEDULE"]),
             interpolated(c["STEWART_EKF_Q_SCHEDULE"]), np.diag(c["STEWART_EKF_MEASUREMENT_NOISE"]),
             c["STEWART_EKF_INITIAL_COVARIANCE"], float(c["STEWART_EKF_GATE_SIGMA"]),
-            c["STEWART_LQR_GAIN"])
+            c["STEWART_LQR_GAIN"], interpolated(c["STEWART_EKF_FORCE_INPUT_SCHEDULE"], 12, NEF))
 
 
-def dense_ekf(compiled, tuning, x, P, a, y):
-    """One cycle of the plain EKF: (x (22,), P (22, 22), gated channels). The
-    gyro channels read omega_p + b, b = x[18:21]: written out here."""
-    A, B, phi, q, r, _, gate, _ = tuning
+def dense_ekf(compiled, tuning, x, P, a, y, forces):
+    """One cycle of the plain EKF: (x (NE,), P (NE, NE), gated channels). The
+    gyro channels read omega_p + b, b = x[BIAS:]; Phi's e columns are the
+    force inputs times the forces commanded over the sample: written out here."""
+    A, B, phi, q, r, _, gate = tuning[:7]
     xp = A(x[2]) @ x + B(x[2]) @ a
-    Pn = phi(x[2]) @ P @ phi(x[2]).T + q(x[2])
+    Phi = phi(x[2])
+    if len(tuning) > 8:                    # the default filter: the e columns
+        Phi[:12, EFF:EFF + NEF] = tuning[8](x[2]) * forces[None, :]
+    Pn = Phi @ P @ Phi.T + q(x[2])
     H = np.hstack([compiled.measurement_jacobian(xp[:12]), np.zeros((12, NE - 12))])
-    H[9:12, 18:21] = np.eye(3)
+    H[9:12, BIAS:BIAS + NB] = np.eye(3)
     nu0 = y - compiled.measurement(xp[:12])
-    nu0[9:12] -= xp[18:21]
+    nu0[9:12] -= xp[BIAS:BIAS + NB]
     nu0[6:9] = (nu0[6:9] + np.pi) % (2 * np.pi) - np.pi
     xn, gated = xp.copy(), []
     for i in range(12):
@@ -109,16 +113,19 @@ def test_both_runtimes_equal_the_dense_ekf(mode, params, compiled, host_build, r
         P[:12, :12], P[:12, 12:], P[12:, :12] = P12, 0.0, 0.0
         py.x[:], py.P[:], py.started = x, P, True
         a = np.zeros(6)
+        forces = np.asarray(c["STEWART_HOME_HOLDING_FORCES"], dtype=float).ravel()   # before any step
         truth = xi + np.concatenate([rng.normal(scale=3e-4, size=6), np.zeros(6)])
         gyro_bias = rng.normal(scale=0.03, size=3)
         for k in range(5):
             y = compiled.measurement(truth) + rng.normal(scale=1e-4, size=12)
             y[9:12] += gyro_bias
-            x_ref, P_ref, gated = dense_ekf(compiled, tuning, x, P, a, y)
+            x_ref, P_ref, gated = dense_ekf(compiled, tuning, x, P, a, y, forces)
             assert not gated
             status, F = ctrl.step(y, params.home_pose, z6, z6)
             assert status == 0 and np.all(np.abs(F) < params.max_force)
-            x_c = np.concatenate([ctrl.estimate(), ctrl.disturbance(), ctrl.gyro_bias()])
+            forces = F.copy()                          # commanded over the next sample
+            x_c = np.concatenate([ctrl.estimate(), ctrl.disturbance(), ctrl.leg_effectiveness(),
+                                  ctrl.gyro_bias()])
             P_c = ctrl.estimator_covariance()
             py_status, _ = py.step(y, params.home_pose, z6, z6)
             assert py_status == 0

@@ -4,7 +4,7 @@ import pytest
 import scipy.linalg
 
 from modelgen.control_design import ekf_prediction_matrices, lqr_gain
-from modelgen.model import NE
+from modelgen.model import BIAS, EFF, NB, NE, NEF
 from conftest import col, random_pose
 
 
@@ -83,10 +83,10 @@ def _batch_update(compiled, x_pred, P_pred, y, R, used):
     """Algorithm 1's update written out in numpy, the batch form over the used
     channels: K = P H^T (H P H^T + R)^-1 and the Joseph form."""
     H = np.hstack([compiled.measurement_jacobian(x_pred[:12]), np.zeros((12, NE - 12))])
-    H[9:12, 18:21] = np.eye(3)                    # the gyro reads omega_p + b
+    H[9:12, BIAS:BIAS + NB] = np.eye(3)           # the gyro reads omega_p + b
     H = H[used]
     y_pred = compiled.measurement(x_pred[:12])
-    y_pred[9:12] += x_pred[18:21]
+    y_pred[9:12] += x_pred[BIAS:BIAS + NB]
     Rm = R[np.ix_(used, used)]
     K = P_pred @ H.T @ np.linalg.inv(H @ P_pred @ H.T + Rm)
     x_ref = x_pred + K @ (y - y_pred)[used]
@@ -109,7 +109,7 @@ def test_ekf_step_matches_numpy_algorithm(compiled, params, rng):
         A[18:] = np.eye(NE)[18:]
         B = rng.normal(scale=0.01, size=(NE, 6))
         Phi = A + 0.001 * rng.normal(size=(NE, NE))
-        Phi[12:] = np.eye(NE)[12:]                # d, b random walks: the structure ekf_step uses
+        Phi[12:] = np.eye(NE)[12:]                # d, e, b random walks: the structure ekf_step uses
         x_pred = A @ x + B @ a
         P_pred = Phi @ P @ Phi.T + Q
         use = np.ones(12)
@@ -166,16 +166,36 @@ def test_physical_tuning_is_consistent(params, model, compiled):
         A[6:12, 12:18] = np.eye(6)
         step = np.eye(NE) + A * params.sample_time / n
         np.testing.assert_allclose(phi, np.linalg.matrix_power(step, n), rtol=1e-3, atol=1e-6)
-    # the gyro bias b = x[18:21]: a random walk of gyro_bias_rate_std per sqrt(s)
-    # from 0 with initial_gyro_bias_std, uncoupled in Q and P0
-    assert NE == 21
+    # the gyro bias b = x[BIAS:]: a random walk of gyro_bias_rate_std per sqrt(s)
+    # from 0 with initial_gyro_bias_std; the leg effectiveness e = x[EFF:BIAS]
+    # likewise with its own keys; uncoupled in Q and P0
+    assert NE == 27 and (EFF, BIAS) == (18, 24)
     for q in tun.process_noises:
-        np.testing.assert_array_equal(q[18:21, 18:21], np.eye(3) * (
+        np.testing.assert_array_equal(q[BIAS:, BIAS:], np.eye(NB) * (
             params.gyro_bias_rate_std ** 2 * params.sample_time))
-        assert not q[18:, :18].any()
+        # e's walk: whole across the legs, 1 % of it in the common mode
+        q_e = params.leg_effectiveness_rate_std ** 2 * params.sample_time
+        ones = np.ones(NEF) / np.sqrt(NEF)
+        np.testing.assert_allclose(ones @ q[EFF:BIAS, EFF:BIAS] @ ones, 0.01 * q_e, rtol=1e-12)
+        diff = np.array([1.0, -1.0, 0, 0, 0, 0]) / np.sqrt(2)
+        np.testing.assert_allclose(diff @ q[EFF:BIAS, EFF:BIAS] @ diff, q_e, rtol=1e-12)
+        np.testing.assert_array_equal(q[EFF:BIAS, EFF:BIAS], q[EFF:BIAS, EFF:BIAS].T)
+        assert not q[EFF:, :EFF].any() and not q[BIAS:, :BIAS].any()
     p0 = tun.initial_covariance
-    np.testing.assert_array_equal(p0[18:21, 18:21], params.initial_gyro_bias_std ** 2 * np.eye(3))
-    assert not p0[18:, :18].any()
+    np.testing.assert_array_equal(p0[BIAS:, BIAS:], params.initial_gyro_bias_std ** 2 * np.eye(NB))
+    np.testing.assert_array_equal(p0[EFF:BIAS, EFF:BIAS],
+                                  params.initial_leg_effectiveness_std ** 2 * np.eye(NEF))
+    assert not p0[EFF:, :EFF].any() and not p0[BIAS:, :BIAS].any()
+    # the force inputs: Phi's d columns times M^-1 J^T at each level pose, from
+    # the compiled model's M and J (numpy's solve: an independent computation);
+    # Phi's own e columns are 0, left to the runtimes
+    for z, phi, gf in zip(tun.heights, tun.transitions, tun.force_inputs):
+        pose = params.home_pose.copy()
+        pose[2], pose[3:] = z, 0.0
+        M, J = np.asarray(compiled.mass_matrix(pose)), np.asarray(compiled.leg_jacobian(pose))
+        np.testing.assert_allclose(gf, phi[:12, 12:18] @ np.linalg.solve(M, J.T),
+                                   rtol=1e-9, atol=1e-15)
+        assert not phi[:12, EFF:].any()
     A = hover_linearization(params, model)
     # the stiffness, by differences of the compiled dynamics: a displaced platform under
     # its holding forces accelerates away (the legs are in compression)

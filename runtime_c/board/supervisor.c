@@ -30,7 +30,7 @@ static const char *const EVENT_NAMES[SV_N_EVENTS] = {
     "ready", "start-run", "start-homing", "homed", "hold", "resume", "stop", "done", "fault", "reset"};
 static const char *const SOURCE_NAMES[SV_N_SOURCES] = {
     "none", "self-test", "io-read", "io-write", "estop", "channel", "leg-limit", "saturation",
-    "estimator", "control", "deadline", "link", "homing-timeout", "reinit"};
+    "estimator", "control", "deadline", "link", "homing-timeout", "reinit", "leg-weak"};
 
 const char *sv_state_name(sv_state s) { return (unsigned)s < SV_N_STATES ? STATE_NAMES[s] : "?"; }
 const char *sv_event_name(sv_event e) { return (unsigned)e < SV_N_EVENTS ? EVENT_NAMES[e] : "?"; }
@@ -220,6 +220,11 @@ static int controller_health(supervisor *sv, int64_t period, const sv_outputs *o
         snprintf(d, sizeof d, "the estimate re-initialized in %d periods in a row (budget %d)",
                  (int)sv->reinit_run, (int)c->reinit_budget);
         return sv_fault(sv, SV_SRC_REINIT, period, d);
+    }
+    if (seen & (1u << STEWART_ERR_LEG_WEAK)) {
+        snprintf(d, sizeof d, "status %d (conditions 0x%x): %s", (int)st, (unsigned)seen,
+                 stewart_status_message(STEWART_ERR_LEG_WEAK));
+        return sv_fault(sv, SV_SRC_LEG_WEAK, period, d);
     }
     if ((st >= STEWART_ERR_NULL_POINTER && st <= STEWART_ERR_BAD_MODE)
         || st == STEWART_ERR_ILL_CONDITIONED || st < 0 || st > STEWART_WARN_GATED) {

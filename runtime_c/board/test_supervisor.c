@@ -243,6 +243,16 @@ static void test_status_and_conditions(void)
               == SV_FAULTED);
         expect_fault(&sv, SV_SRC_ESTIMATOR, 3000);
     }
+    /* a weak leg (16), as the status or behind another: leg-weak, at once */
+    const int32_t weak_status[] = {STEWART_ERR_LEG_WEAK, STEWART_WARN_GATED};
+    for (int j = 0; j < 2; ++j) {
+        reach(&sv, SV_RUN);
+        CHECK(outputs_with(&sv, 3050, weak_status[j],
+                           1u << STEWART_ERR_LEG_WEAK | 1u << STEWART_WARN_GATED, 0, 1.0, NULL)
+              == SV_FAULTED);
+        expect_fault(&sv, SV_SRC_LEG_WEAK, 3050);
+        CHECK(strcmp(sv_source_name(SV_SRC_LEG_WEAK), "leg-weak") == 0);
+    }
     /* tolerated conditions together: no fault */
     reach(&sv, SV_RUN);
     CHECK(outputs_with(&sv, 3100, STEWART_ERR_MEASUREMENT_NONFINITE,

@@ -33,14 +33,19 @@
 #define NE STEWART_NE
 #define NN (NX * NX)
 #define NEE (NE * NE)
-#define NR (NE - NX)               /* the random-walk states: d (6), the gyro bias b (3) */
-#define NB 3                       /* gyro bias states, x[NX + NQ .. NX + NQ + 2] */
+#define NR (NE - NX)               /* the random-walk states: d (6), e (6), the gyro bias b (3) */
+#define NEF STEWART_NEF            /* leg-effectiveness states e, x[EFF .. EFF + 5] */
+#define EFF (NX + NQ)              /* index of e in x */
+#define NB 3                       /* gyro bias states, x[BIAS .. BIAS + 2] */
+#define BIAS (EFF + NEF)           /* index of b in x */
+#define NMOVE BIAS                 /* the states whose columns of [F G] can be non-zero: xi, d, e */
 #define NS STEWART_EKF_SCHEDULE_N
-#define MAGIC 0x53545735u          /* "STW5": the struct of API version 5 */
+#define MAGIC 0x53545736u          /* "STW6": the struct of API version 6 */
 #define MODE_NO_DISTURBANCE 2      /* internal: stewart_controller_testing_no_disturbance */
 
 /* compile-time checks (C99 has no static_assert) */
-typedef char check_dims_[(NX == 2 * NQ && NY == NX && NL == NQ && NE == NX + NQ + NB) ? 1 : -1];
+typedef char check_dims_[(NX == 2 * NQ && NY == NX && NL == NQ && NEF == NL &&
+                          NE == NX + NQ + NEF + NB) ? 1 : -1];
 /* The public struct is sized by the generated STEWART_CTRL_WORK_* macros; each
  * generated function called here must fit them (a function added here must be
  * added to modelgen.codegen.CONTROLLER_FUNCTIONS too, or this fails). */
@@ -65,12 +70,13 @@ typedef struct tuning {
     const double *mean_a;        /* A (3 x 3 blocks c I): x- = A x + B a, x = (q, qd, d) */
     const double *mean_b;        /* B (3 blocks c I) */
     const double *mean_steps;    /* Psi (12 x 12) at each scheduled height, or NULL: A, B */
-    const double *phi_table;     /* Phi (18 x 18) at each scheduled height (NS columns) */
-    const double *q_table;       /* Q (18 x 18) likewise */
+    const double *phi_table;     /* Phi (NE x NE) at each scheduled height (NS columns) */
+    const double *q_table;       /* Q (NE x NE) likewise */
     const double *heights;       /* the scheduled heights (n_heights) */
     int n_heights;
     const double *r;             /* R (12 x 12), diagonal */
-    const double *p0;            /* P0 (18 x 18) */
+    const double *p0;            /* P0 (NE x NE) */
+    const double *force_inputs;  /* Phi_d M^-1 J^T (12 x 6) at each scheduled height, or NULL (no e) */
     double gate;                 /* innovation gate in standard deviations, 0: none */
     int disturbance;             /* d is estimated (else it stays 0, its variance 0) */
     int predict_with_u;          /* 1: a = u (paper), 0: a = acceleration of the saturated F */
@@ -82,39 +88,39 @@ static const tuning TUNINGS[3] = {
     {STEWART_LQR_GAIN, STEWART_EKF_A_BLOCKS, STEWART_EKF_B_BLOCKS,
      STEWART_EKF_MEAN_STEP_SCHEDULE, STEWART_EKF_PHI_SCHEDULE,
      STEWART_EKF_Q_SCHEDULE, STEWART_EKF_SCHEDULE_HEIGHTS, NS, STEWART_EKF_MEASUREMENT_NOISE,
-     STEWART_EKF_INITIAL_COVARIANCE, STEWART_EKF_GATE_SIGMA, 1, 0},
+     STEWART_EKF_INITIAL_COVARIANCE, STEWART_EKF_FORCE_INPUT_SCHEDULE, STEWART_EKF_GATE_SIGMA, 1, 0},
     {STEWART_LQR_PAPER_GAIN, STEWART_EKF_PAPER_A_BLOCKS, STEWART_EKF_PAPER_B_BLOCKS, NULL,
      STEWART_EKF_PAPER_A,
      STEWART_EKF_PAPER_PROCESS_NOISE, PAPER_HEIGHT, 1, STEWART_EKF_PAPER_MEASUREMENT_NOISE,
-     STEWART_EKF_PAPER_INITIAL_COVARIANCE, 0.0, 0, 1},
+     STEWART_EKF_PAPER_INITIAL_COVARIANCE, NULL, 0.0, 0, 1},
     {STEWART_LQR_GAIN, STEWART_EKF_A_BLOCKS, STEWART_EKF_B_BLOCKS,
      STEWART_EKF_MEAN_STEP_SCHEDULE, STEWART_EKF_PHI_SCHEDULE,
      STEWART_EKF_Q_SCHEDULE, STEWART_EKF_SCHEDULE_HEIGHTS, NS, STEWART_EKF_MEASUREMENT_NOISE,
-     STEWART_EKF_INITIAL_COVARIANCE, STEWART_EKF_GATE_SIGMA, 0, 0},   /* MODE_NO_DISTURBANCE */
+     STEWART_EKF_INITIAL_COVARIANCE, STEWART_EKF_FORCE_INPUT_SCHEDULE, STEWART_EKF_GATE_SIGMA, 0, 0},   /* MODE_NO_DISTURBANCE */
 };
 
 /* Layout of ctrl->work: matrices, then vectors. */
 enum {
-    W_PN = 0,                  /* the step's covariance, 18 x 18 (sl_sym_downdate's layout) */
+    W_PN = 0,                  /* the step's covariance, NE x NE (sl_sym_downdate's layout) */
     W_CHOL = W_PN + NEE,       /* Cholesky factor of the covariance (health check; n x n, n estimated) */
     W_PHI = W_CHOL + NEE,      /* [F G], the top 12 rows of Phi at the estimate's height */
     W_WP = W_PHI + NX * NE,    /* T = [F G] L (12 x 18), L the factor of P */
     W_Q = W_WP + NX * NE,      /* Q_xx (12 x 12) at the estimate's height: lower triangle */
-    W_QD = W_Q + NX * NX,      /* Q of the random walks (d, b; 9 x 9): lower triangle */
+    W_QD = W_Q + NX * NX,      /* Q of the random walks (d, e, b; 15 x 15): lower triangle */
     W_VEC = W_QD + NR * NR,
-    W_XP = W_VEC,              /* predicted state (18) */
-    W_XN = W_XP + NE,          /* the step's estimate (18) */
+    W_XP = W_VEC,              /* predicted state (NE) */
+    W_XN = W_XP + NE,          /* the step's estimate (NE) */
     W_YP = W_XN + NE,          /* predicted measurement (12) */
     W_HNZ = W_YP + NY,         /* the Jacobian's non-zeros at the prediction */
     W_NU0 = W_HNZ + STEWART_MEAS_JAC_NNZ,   /* innovations at the prediction (12) */
-    W_TMP = W_NU0 + NY,        /* scratch (18) */
+    W_TMP = W_NU0 + NY,        /* scratch (NE) */
     W_M = W_TMP + NE,          /* mass matrix (36; saturated forces only) */
     W_HB = W_M + NQ * NQ,      /* bias forces (6; likewise) */
     W_J = W_HB + NQ,           /* leg Jacobian (36) */
     W_JT = W_J + NQ * NQ,      /* J^T, LU factors (36) */
     W_JINV = W_JT + NQ * NQ,   /* J^-T (36) */
     W_TAU = W_JINV + NQ * NQ,  /* generalized force (6) */
-    W_F = W_TAU + NQ,          /* forces (6) */
+    W_F = W_TAU + NQ,          /* forces commanded, F_des / (1 + e_hat) (6) */
     W_U = W_F + NL,            /* virtual input u (6) */
     W_A = W_U + NQ,            /* acceleration (6) */
     W_E = W_A + NQ,            /* state error (12) */
@@ -128,7 +134,8 @@ enum {
     W_SDD = W_SD + NL,         /* leg accelerations s_ddot (6) */
     W_JDQ = W_SDD + NL,        /* Jdot qd (6) */
     W_DUTY = W_JDQ + NL,       /* duties (6) */
-    W_FACTORED = W_DUTY + NL,  /* 1.0: W_CHOL is the factor of the committed covariance c->P */
+    W_EIN = W_DUTY + NL,       /* the force per unit e of each leg over this sample (6, N) */
+    W_FACTORED = W_EIN + NL,   /* 1.0: W_CHOL is the factor of the committed covariance c->P */
     W_END = W_FACTORED + 1
 };
 typedef char check_work_size_[(W_END <= STEWART_CTRL_WORK_DOUBLES) ? 1 : -1];
@@ -329,7 +336,7 @@ int32_t stewart_controller_set_estimate(stewart_controller *c, const double xi_h
     for (int j = 0; j < NX; ++j)
         for (int i = NX; i < NE; ++i) p[i + NE * j] = p[j + NE * i] = 0.0;
     memcpy(x, xi_hat, sizeof(double) * NX);
-    memset(x + NX, 0, sizeof(double) * NQ);
+    memset(x + NX, 0, sizeof(double) * (NE - NX));   /* d, e, b: 0 */
     if (!healthy(c, tu, x, p)) return STEWART_ERR_ESTIMATOR;
     memcpy(c->x, x, sizeof c->x);
     memcpy(c->P, p, sizeof c->P);
@@ -343,7 +350,7 @@ int32_t stewart_controller_set_estimate(stewart_controller *c, const double xi_h
 }
 
 enum { OUT_ESTIMATE, OUT_COVARIANCE, OUT_FORCES, OUT_DISTURBANCE, OUT_FULL_COVARIANCE,
-       OUT_GYRO_BIAS };
+       OUT_GYRO_BIAS, OUT_LEG_EFFECTIVENESS };
 
 static int32_t read_out(const stewart_controller *c, double *dst, int what)
 {
@@ -352,7 +359,8 @@ static int32_t read_out(const stewart_controller *c, double *dst, int what)
     if (!dst) return STEWART_ERR_NULL_POINTER;
     if (what == OUT_ESTIMATE) memcpy(dst, c->x, sizeof(double) * NX);
     else if (what == OUT_DISTURBANCE) memcpy(dst, c->x + NX, sizeof(double) * NQ);
-    else if (what == OUT_GYRO_BIAS) memcpy(dst, c->x + NX + NQ, sizeof(double) * NB);
+    else if (what == OUT_GYRO_BIAS) memcpy(dst, c->x + BIAS, sizeof(double) * NB);
+    else if (what == OUT_LEG_EFFECTIVENESS) memcpy(dst, c->x + EFF, sizeof(double) * NEF);
     else if (what == OUT_FULL_COVARIANCE) memcpy(dst, c->P, sizeof c->P);
     else if (what == OUT_COVARIANCE) {
         for (int j = 0; j < NX; ++j)
@@ -381,7 +389,7 @@ int32_t stewart_controller_disturbance(const stewart_controller *c, double d_hat
     return read_out(c, d_hat, OUT_DISTURBANCE);
 }
 
-int32_t stewart_controller_estimator_covariance(const stewart_controller *c, double P[441])
+int32_t stewart_controller_estimator_covariance(const stewart_controller *c, double P[729])
 {
     return read_out(c, P, OUT_FULL_COVARIANCE);
 }
@@ -389,6 +397,11 @@ int32_t stewart_controller_estimator_covariance(const stewart_controller *c, dou
 int32_t stewart_controller_gyro_bias(const stewart_controller *c, double b_hat[3])
 {
     return read_out(c, b_hat, OUT_GYRO_BIAS);
+}
+
+int32_t stewart_controller_leg_effectiveness(const stewart_controller *c, double e_hat[6])
+{
+    return read_out(c, e_hat, OUT_LEG_EFFECTIVENESS);
 }
 
 int32_t stewart_controller_counters(const stewart_controller *c, int32_t counters[37])
@@ -508,12 +521,14 @@ static void schedule_point(const tuning *tu, double z, int *index, double *weigh
 /* What the prediction needs of Phi and Q at the height z: [F G] (the top 12
  * rows of Phi, n columns) into W_PHI, the lower triangles of Q_xx and Q_dd
  * into W_Q and W_QD; linear between the scheduled heights, clamped at the
- * ends (runtime_py/controller.py `scheduled`: the same a + w (b - a)). */
-static void schedule(stewart_controller *c, const tuning *tu, double z)
+ * ends (runtime_py/controller.py `scheduled`: the same a + w (b - a)).
+ * [F G]'s e columns: the force inputs (interpolated alike) times the forces
+ * commanded for the sample, `forces` (runtime_py `_force_columns`). */
+static void schedule(stewart_controller *c, const tuning *tu, double z, const double *forces)
 {
     double *phi = c->work + W_PHI, *qx = c->work + W_Q, *qd = c->work + W_QD;
     const int ne = n_estimated(tu);
-    const int nphi = ne < NX + NQ ? ne : NX + NQ;   /* [F G]'s gyro-bias columns: 0, unread */
+    const int nphi = ne < EFF ? ne : EFF;   /* [F G]'s e columns below; the gyro bias's: 0, unread */
     int i;
     double w;
     schedule_point(tu, z, &i, &w);
@@ -541,6 +556,15 @@ static void schedule(stewart_controller *c, const tuning *tu, double z)
             for (int r = j; r < NE; ++r) {
                 const int k = r + NE * j;
                 qd[(r - NX) + NR * (j - NX)] = qa[k] + w * (qb[k] - qa[k]);
+            }
+    }
+    if (ne > EFF) {                        /* [F G]'s e columns: G_e = Phi_d M^-1 J^T diag(F) */
+        const double *ga = tu->force_inputs + (size_t)NX * NL * i;
+        const double *gb = w == 0.0 ? ga : ga + NX * NL;
+        for (int l = 0; l < NEF; ++l)
+            for (int r = 0; r < NX; ++r) {
+                const int k = r + NX * l;
+                phi[r + NX * (EFF + l)] = (ga[k] + w * (gb[k] - ga[k])) * forces[l];
             }
     }
     if (c->drive != STEWART_DRIVE_STAGE_NONE && tu->disturbance)
@@ -613,9 +637,9 @@ SL_INLINE void predict_covariance(int n, const double *restrict p, const double 
                                   double *restrict pn)
 {
     enum { V = NX / 2 };                             /* pairs of rows of a 12-row column */
-    /* the states that move xi: (xi, d); [F G]'s columns of the gyro bias
+    /* the states that move xi: (xi, d, e); [F G]'s columns of the gyro bias
      * are 0 (the generator checks it), and so are T's: skipped */
-    const int nd = n < NX + NQ ? n : NX + NQ;
+    const int nd = n < NMOVE ? n : NMOVE;
     for (int j = 0; j < nd; j += 2) {                /* T = [F G] L, two columns at once */
         sl_v2 a0[V], a1[V];
         const sl_v2 d0 = sl_splat2(l[j + n * j]);    /* k = j: L[j, j + 1] = 0 */
@@ -798,7 +822,7 @@ static void restart_gated_gyro_bias(stewart_controller *c, const tuning *tu, con
     for (int a = 0; a < NB; ++a) {
         c->gyro_gated[a] = gated[NY - NB + a] ? c->gyro_gated[a] + 1 : 0;
         if (c->gyro_gated[a] < STEWART_REINIT_SAMPLES) continue;
-        const int b = NX + NQ + a;
+        const int b = BIAS + a;
         x[b] = 0.0;
         for (int k = 0; k < b; ++k) p[b + NE * k] = 0.0;
         for (int r = b; r < NE; ++r) p[r + NE * b] = 0.0;
@@ -810,7 +834,7 @@ static void restart_gated_gyro_bias(stewart_controller *c, const tuning *tu, con
 /* One EKF cycle into x (which holds the previous estimate on entry) and p
  * (sl_sym_downdate's layout: columns 0..5 whole, the others' lower part; the
  * committed covariance c->P is the previous one): prediction, then the update. Sets accepted[i] and gated[i]; returns -1 if
- * a generated function failed. The kernels are instantiated for 21 and 12
+ * a generated function failed. The kernels are instantiated for 27 and 12
  * estimated states: loops of known length. */
 static int ekf_cycle(stewart_controller *c, const tuning *tu, const double *y, const int *usable,
                      double *x, double *p, int *accepted, int *gated)
@@ -821,7 +845,7 @@ static int ekf_cycle(stewart_controller *c, const tuning *tu, const double *y, c
      * (after a re-initialization or set_estimate's P) factored here. A
      * committed P is positive definite, so this fails only on a broken one */
     if (!(w[W_FACTORED] == 1.0) && !covariance_pd(c, tu, c->P)) return -1;
-    schedule(c, tu, x[2]);
+    schedule(c, tu, x[2], w + W_EIN);
     predict_mean(tu, x, c->accel, xp);
     if (tu->disturbance)
         predict_covariance(NE, c->P, w + W_CHOL, w + W_PHI, w + W_Q, w + W_QD, w + W_WP, p);
@@ -847,9 +871,19 @@ static int ekf_cycle(stewart_controller *c, const tuning *tu, const double *y, c
     return 0;
 }
 
-/* u = qdd_ff - K (xi_hat - xi_ref) - d_hat, F = J^-T tau saturated with
- * tau = M u + h (inverse dynamics), and the acceleration the next prediction
- * uses, into W_F and W_A; J into W_J and the leg lengths at x into W_SX (the
+/* 1 + e_hat_i, e_hat_i clamped: what leg i is expected to deliver per unit
+ * of its command (a wild estimate cannot command a division by 0 or a sign flip) */
+static double effectiveness(const double *x, int leg)
+{
+    double e = x[EFF + leg];
+    if (e < STEWART_LEG_EFFECTIVENESS_MIN) e = STEWART_LEG_EFFECTIVENESS_MIN;
+    if (e > STEWART_LEG_EFFECTIVENESS_MAX) e = STEWART_LEG_EFFECTIVENESS_MAX;
+    return 1.0 + e;
+}
+
+/* u = qdd_ff - K (xi_hat - xi_ref) - d_hat, F_des = J^-T tau saturated with
+ * tau = M u + h (inverse dynamics), the forces commanded F_des / (1 + e_hat)
+ * saturated, and the acceleration the next prediction uses, into W_F and W_A; J into W_J and the leg lengths at x into W_SX (the
  * health check's), which *legs_known says were computed. */
 static int32_t control(stewart_controller *c, const tuning *tu, const double *x, int *legs_known)
 {
@@ -880,6 +914,22 @@ static int32_t control(stewart_controller *c, const tuning *tu, const double *x,
         if (f[i] < STEWART_MIN_FORCE) { f[i] = STEWART_MIN_FORCE; saturated = 1; }
         else if (f[i] > STEWART_MAX_FORCE) { f[i] = STEWART_MAX_FORCE; saturated = 1; }
     }
+    /* the legs' effectiveness: leg i delivers (1 + e_i) F_cmd_i, so F_cmd =
+     * F_des / (1 + e_hat) (e_hat clamped) delivers F_des as expected; where
+     * F_cmd saturates, the expected force (1 + e_hat) F_cmd gives the
+     * acceleration (fexp, the spent W_TMP) */
+    double *fexp = w + W_TMP;
+    memcpy(fexp, f, sizeof(double) * NL);
+    for (int i = 0; i < NL; ++i) {
+        const double k = effectiveness(x, i);      /* 1 with a drive stage: e stays 0 */
+        double fc = f[i] / k;
+        if (fc < STEWART_MIN_FORCE || fc > STEWART_MAX_FORCE) {
+            fc = fc < STEWART_MIN_FORCE ? STEWART_MIN_FORCE : STEWART_MAX_FORCE;
+            fexp[i] = k * fc;
+            saturated = 1;
+        }
+        f[i] = fc;
+    }
     if (tu->predict_with_u || !saturated) {
         /* the paper predicts with u; unsaturated forces give exactly u, too */
         memcpy(a, u, sizeof(double) * NQ);
@@ -889,7 +939,7 @@ static int32_t control(stewart_controller *c, const tuning *tu, const double *x,
         if (call_generated(c, stewart_dynamics_terms, 2, in_d, 3, out_d)) return STEWART_ERR_NUMERIC;
         for (int i = 0; i < NQ; ++i) {
             double s = 0.0;
-            for (int l = 0; l < NL; ++l) s += j[l + NL * i] * f[l];
+            for (int l = 0; l < NL; ++l) s += j[l + NL * i] * fexp[l];
             a[i] = s - hb[i];
         }
         if (sl_cholesky(NQ, m)) return STEWART_ERR_NUMERIC;
@@ -991,7 +1041,7 @@ static int32_t most_severe(unsigned happened)
 {
     static const int32_t order[] = {
         STEWART_ERR_NULL_POINTER, STEWART_ERR_BAD_MODE, STEWART_ERR_NUMERIC, STEWART_ERR_FORWARD_KINEMATICS, STEWART_ERR_ILL_CONDITIONED,
-        STEWART_ERR_ESTIMATOR, STEWART_WARN_REINITIALIZED, STEWART_ERR_REFERENCE,
+        STEWART_ERR_ESTIMATOR, STEWART_ERR_LEG_WEAK, STEWART_WARN_REINITIALIZED, STEWART_ERR_REFERENCE,
         STEWART_ERR_MEASUREMENT_NONFINITE, STEWART_ERR_MEASUREMENT_RANGE, STEWART_WARN_GATED};
     for (size_t i = 0; i < sizeof order / sizeof order[0]; ++i)
         if (happened & HAPPENED(order[i])) return order[i];
@@ -1082,6 +1132,13 @@ static int32_t step_sample(stewart_controller *c, const double *y, const double 
         if (!usable[i]) c->counters[NY + i]++;
         if (i < NL) legs_usable &= usable[i];
     }
+    /* the force per unit e of each leg over the sample that ends now: the
+     * forces commanded with ideal legs; 0 with a drive stage (e is not
+     * estimated on driven legs: their unmodelled drive dynamics, which the
+     * fast d takes up, would be read as effectiveness; README) */
+    for (int l = 0; l < NL; ++l)
+        c->work[W_EIN + l] = c->drive != STEWART_DRIVE_STAGE_NONE ? 0.0
+            : (c->have_forces ? c->forces[l] : STEWART_HOME_HOLDING_FORCES[l]);
     int check_pose = 0;       /* the estimate's pose is to be checked at the law's leg lengths */
     int pd = 0;               /* the health check factored p (W_CHOL), positive definite */
     memcpy(x, c->x, sizeof c->x);
@@ -1169,6 +1226,9 @@ static int32_t step_sample(stewart_controller *c, const double *y, const double 
     c->no_leg_samples = sm.no_leg;
     c->contradicted = sm.contradicted;
     c->counters[3 * NY] += sm.reinit;
+    if (tu->disturbance && !sm.lost && !sm.reinit)   /* a leg under half its force */
+        for (int l = 0; l < NEF; ++l)
+            if (x[EFF + l] < STEWART_LEG_WEAK_EFFECTIVENESS) sm.happened |= HAPPENED(STEWART_ERR_LEG_WEAK);
     if (st) {
         sm.happened |= HAPPENED(st);
         return fail(c, forces, duties, conclude(c, sm.happened));
@@ -1220,6 +1280,7 @@ const char *stewart_status_message(int32_t status)
     case STEWART_ERR_NUMERIC: return "a computed value was not finite: state left unchanged, estimate marked lost";
     case STEWART_WARN_REINITIALIZED: return "estimate re-initialized from forward kinematics of the leg lengths";
     case STEWART_WARN_GATED: return "a measurement channel failed the innovation gate: that channel dropped";
+    case STEWART_ERR_LEG_WEAK: return "a leg delivers under half the force it is commanded (its effectiveness estimate below -0.5)";
     default: return "unknown status code";
     }
 }

@@ -21,7 +21,7 @@
 #define SL_INLINE static inline
 #endif
 
-#define SL_MAX_N 21   /* largest dimension of any kernel call */
+#define SL_MAX_N 27   /* largest dimension of any kernel call */
 
 /* Unrolls the loop that follows completely (its trip count a constant of at
  * most SL_MAX_N): the triangle kernels' inner loops then have constant

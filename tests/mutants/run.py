@@ -33,6 +33,12 @@ GYRO_BIAS = ["tests/test_gyro_bias.py", "-k", "relearnt and wz"]
 GYRO_LOCKOUT = ["tests/test_gyro_bias.py", "-k", "jump"]
 GYRO_BIAS_GEN = GYRO_BIAS[:1] + ["tests/test_fk_control.py", "-k",
                                  "(relearnt and wz) or physical_tuning_is_consistent"]
+#: the leg effectiveness: both runtimes on a weak leg's replayed loop, the 0.3x
+#: declaration, the dense EKF (e columns), the tuning's force inputs, the sweep's corner
+LEG_PARITY = ["tests/test_leg_effectiveness.py", "-k", "agree_with_a_weak_leg"]
+LEG_DECLARED = ["tests/test_leg_effectiveness.py", "-k", "declared and ideal"]
+LEG_SWEEP = ["tests/test_leg_effectiveness.py", "-k", "tracked and 4-0.7-step-ideal"]
+LEG_GEN = ["tests/test_fk_control.py", "-k", "physical_tuning_is_consistent"]
 
 #: name, file, old text, new text, the tests that should kill it
 MUTANTS = [
@@ -158,6 +164,28 @@ MUTANTS = [
     ("supervisor: a skipped period does not break the re-initialization run",
      "runtime_c/board/supervisor.c",
      "(sv->reinit_run > 0 && period == sv->reinit_last + 1)", "(sv->reinit_run > 0)", C_UNIT),
+    ("C law: the 1 / (1 + e_hat) compensation dropped", "runtime_c/src/stewart_controller.c",
+     "        double fc = f[i] / k;", "        double fc = f[i];", LEG_SWEEP),
+    ("Python law: the 1 / (1 + e_hat) compensation dropped", "runtime_py/controller.py",
+     "        f_cmd = f_des / k", "        f_cmd = f_des / 1.0", LEG_PARITY),
+    ("C prediction: the e columns of [F G] with their sign flipped", "runtime_c/src/stewart_controller.c",
+     "                phi[r + NX * (EFF + l)] = (ga[k] + w * (gb[k] - ga[k])) * forces[l];",
+     "                phi[r + NX * (EFF + l)] = -(ga[k] + w * (gb[k] - ga[k])) * forces[l];",
+     EKF_DENSE_C),
+    ("Python prediction: the e columns of Phi left out", "runtime_py/controller.py",
+     "            phi[:12, EFF:EFF + NEF] = force_columns(self.tuning, x[2], self._fallback())",
+     "            phi[:12, EFF:EFF + NEF] = 0.0", EKF_DENSE),
+    ("generator: the force inputs' sign flipped", "modelgen/control_design.py",
+     "        gfs.append(exact.matmul(phis[-1][:12, 12:12 + ND], m_inv_jt))",
+     "        gfs.append(-exact.matmul(phis[-1][:12, 12:12 + ND], m_inv_jt))", LEG_GEN),
+    ("C: a weak leg never declared", "runtime_c/src/stewart_controller.c",
+     "            if (x[EFF + l] < STEWART_LEG_WEAK_EFFECTIVENESS) sm.happened",
+     "            if (0 && x[EFF + l] < STEWART_LEG_WEAK_EFFECTIVENESS) sm.happened", LEG_DECLARED),
+    ("Python: a weak leg never declared", "runtime_py/controller.py",
+     "            happened.add(ERR_LEG_WEAK)            # a leg under half its force",
+     "            pass", LEG_PARITY),
+    ("supervisor: a weak leg not faulted", "runtime_c/board/supervisor.c",
+     "    if (seen & (1u << STEWART_ERR_LEG_WEAK)) {", "    if (0) {", C_UNIT),
 ]
 
 

@@ -49,8 +49,13 @@ extern "C" {
  * 5: gyro bias estimation: the estimator state (xi, d, b) has 21 entries,
  *    stewart_controller_gyro_bias, stewart_controller_estimator_covariance
  *    21 x 21; stewart_controller_conditions, the step's conditions as a
- *    bitmask (the struct's size changed) */
-#define STEWART_CONTROLLER_API_VERSION 5
+ *    bitmask (the struct's size changed)
+ * 6: leg effectiveness estimation: the estimator state (xi, d, e, b) has 27
+ *    entries (e the legs' effectiveness errors, before the gyro bias),
+ *    stewart_controller_leg_effectiveness, the estimator covariance 27 x 27;
+ *    the law commands F / (1 + e_hat) (ideal legs; with a drive stage e is
+ *    not estimated and stays 0); status 16 STEWART_ERR_LEG_WEAK */
+#define STEWART_CONTROLLER_API_VERSION 6
 
 /* The library's functions; everything else in it is hidden (-fvisibility=hidden). */
 #if defined(__GNUC__)
@@ -72,9 +77,17 @@ extern "C" {
 #define STEWART_REINIT_CONTRADICTED_SAMPLES 3
 /* 1-norm condition number of J^T above which feedback linearization is refused */
 #define STEWART_MAX_JACOBIAN_CONDITION 1e6
+/* Leg effectiveness (leg i delivers (1 + e_i) times the force commanded): the
+ * law commands F_des / (1 + e_hat_i) with e_hat_i clamped to [MIN, MAX] (a
+ * wild estimate cannot command a division by 0 or a sign flip), and a leg
+ * with e_hat_i below STEWART_LEG_WEAK_EFFECTIVENESS (under half its force, or
+ * its duty's effect on P16 legs) is declared: STEWART_ERR_LEG_WEAK. */
+#define STEWART_LEG_EFFECTIVENESS_MIN -0.8
+#define STEWART_LEG_EFFECTIVENESS_MAX 1.0
+#define STEWART_LEG_WEAK_EFFECTIVENESS -0.5
 
 /* A step's status is the most severe condition of the sample, in this order:
- * 11, 8, 9, 10, 12, 7, 5, 6, 13. Codes 5, 6, 7, 10, 12 and 13 are the
+ * 11, 8, 9, 10, 16, 12, 7, 5, 6, 13. Codes 5, 6, 7, 10, 12, 13 and 16 are the
  * controller working around a problem: the forces are freshly computed.
  * Every condition of the sample, not only the most severe, is in the bitmask
  * of stewart_controller_conditions (bit 1 << code): a dropped channel (5)
@@ -136,7 +149,14 @@ typedef enum stewart_status {
     /* step: a channel's innovation exceeded STEWART_EKF_GATE_SIGMA standard
      * deviations of its innovation variance: that channel is left out of the
      * update (counted as gated); forces computed as usual. */
-    STEWART_WARN_GATED = 13
+    STEWART_WARN_GATED = 13,
+    /* step: a leg's effectiveness estimate e_hat_i is below
+     * STEWART_LEG_WEAK_EFFECTIVENESS: it delivers under half the force it is
+     * commanded (P16 legs: under half its duty's effect). The law still
+     * compensates (F / (1 + e_hat), e_hat clamped) and the forces are
+     * computed as usual; a supervisor should stop (the board's FAULTs with
+     * zero duty). Codes 14, 15 and 17 are reserved. */
+    STEWART_ERR_LEG_WEAK = 16
 } stewart_status;
 
 /* Fallback forces: the last good forces of this controller; before its first
@@ -216,7 +236,7 @@ typedef struct stewart_controller {
     uint32_t steps;              /* step calls that returned STEWART_OK */
     uint32_t conditions;         /* the last step's conditions: bit 1 << code */
     int32_t counters[STEWART_COUNTERS];
-    double x[STEWART_NE];        /* estimate (xi_hat, d_hat, b_hat) */
+    double x[STEWART_NE];        /* estimate (xi_hat, d_hat, e_hat, b_hat) */
     double P[STEWART_NE * STEWART_NE];
     double accel[STEWART_NQ];    /* acceleration the next prediction uses */
     double forces[STEWART_NLEG]; /* last good forces */
@@ -297,7 +317,9 @@ STEWART_API int32_t stewart_controller_params_sha256(char *out, int32_t size);
  * the estimator's), the last good forces; the disturbance estimate d_hat
  * (6: generalized accelerations, m/s^2 and rad/s^2, that the model misses);
  * the gyro bias estimate b_hat (3, rad/s; 0 in the paper's mode); the
- * estimator's whole covariance of (xi_hat, d_hat, b_hat), 21 x 21; the counters
+ * leg effectiveness estimate e_hat (6: leg i delivers (1 + e_hat_i) times the
+ * force commanded; 0 in the paper's mode); the
+ * estimator's whole covariance of (xi_hat, d_hat, e_hat, b_hat), 27 x 27; the counters
  * (STEWART_COUNTERS int32: per channel accepted, rejected, gated, then the
  * number of re-initializations). */
 STEWART_API int32_t stewart_controller_estimate(const stewart_controller *ctrl,
@@ -309,16 +331,18 @@ STEWART_API int32_t stewart_controller_forces(const stewart_controller *ctrl,
 STEWART_API int32_t stewart_controller_disturbance(const stewart_controller *ctrl,
                                                   double d_hat[6]);
 STEWART_API int32_t stewart_controller_estimator_covariance(const stewart_controller *ctrl,
-                                                           double P[441]);
+                                                           double P[729]);
 STEWART_API int32_t stewart_controller_gyro_bias(const stewart_controller *ctrl,
                                                 double b_hat[3]);
+STEWART_API int32_t stewart_controller_leg_effectiveness(const stewart_controller *ctrl,
+                                                        double e_hat[6]);
 STEWART_API int32_t stewart_controller_counters(const stewart_controller *ctrl,
                                                int32_t counters[37]);
 
 /* The conditions of the last step call on this controller (0 after init and
  * reset): bit (1u << code) for every status code that happened in it, so
  * that its status is the most severe bit set, in the order 1, 4, 11, 8, 9,
- * 10, 12, 7, 5, 6, 13 (1 and 4, the step's argument errors, come alone;
+ * 10, 16, 12, 7, 5, 6, 13 (1 and 4, the step's argument errors, come alone;
  * a call refused with STEWART_ERR_NOT_INITIALIZED records nothing). */
 STEWART_API int32_t stewart_controller_conditions(const stewart_controller *ctrl,
                                                  uint32_t *mask);
