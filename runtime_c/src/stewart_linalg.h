@@ -29,7 +29,7 @@
 #if defined(__clang__)
 #define SL_UNROLL _Pragma("unroll")
 #elif defined(__GNUC__)
-#define SL_UNROLL _Pragma("GCC unroll 22")
+#define SL_UNROLL _Pragma("GCC unroll 28")
 #else
 #define SL_UNROLL
 #endif
@@ -40,7 +40,7 @@
  * two doubles) each pair is one register and the compiler unrolls as it
  * sees fit. The sums are the same either way. */
 #if defined(__arm__) && !defined(__clang__) && defined(__GNUC__)
-#define SL_UNROLL_SCALAR _Pragma("GCC unroll 22")
+#define SL_UNROLL_SCALAR _Pragma("GCC unroll 28")
 #else
 #define SL_UNROLL_SCALAR
 #endif
