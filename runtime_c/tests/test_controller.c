@@ -399,9 +399,15 @@ static void test_contradicted_estimate(void)
     for (int j = 0; j < 12; ++j)
         for (int i = 0; i < 12; ++i) P[i + 12 * j] = i == j ? 1e-10 : 0.0;   /* and sure of it */
     CHECK_STATUS(stewart_controller_set_estimate(c, off, P), STEWART_OK);
-    for (int k = 1; k < STEWART_REINIT_CONTRADICTED_SAMPLES; ++k)
-        CHECK_STATUS(stewart_controller_step(c, y, STEWART_HOME_POSE, ZERO6, ZERO6, f),
-                     STEWART_WARN_GATED);
+    for (int k = 1; k < STEWART_REINIT_CONTRADICTED_SAMPLES; ++k) {
+        /* gated; the platform that does not move under the off estimate's
+         * forces may also read as weak legs (16, more severe) */
+        const int32_t st = stewart_controller_step(c, y, STEWART_HOME_POSE, ZERO6, ZERO6, f);
+        uint32_t mask = 0;
+        CHECK_STATUS(stewart_controller_conditions(c, &mask), STEWART_OK);
+        CHECK(mask & (1u << STEWART_WARN_GATED));
+        CHECK(st == STEWART_WARN_GATED || st == STEWART_ERR_LEG_WEAK);
+    }
     CHECK_STATUS(stewart_controller_step(c, y, STEWART_HOME_POSE, ZERO6, ZERO6, f),
                  STEWART_WARN_REINITIALIZED);
     stewart_controller_estimate(c, est);
@@ -617,7 +623,8 @@ static void saturated_acceleration(const double *est, const double *f, double *a
 
 /* A yaw rate far off makes the law ask for forces beyond both limits: they
  * are clamped to exactly -50 and +50 N, and the next prediction uses the
- * acceleration of the clamped forces (the paper's: u itself). */
+ * acceleration of the clamped forces as the legs are expected to deliver
+ * them, (1 + e_hat) f (the paper's: u itself). */
 static void test_saturation_at_both_limits(void)
 {
     for (int mode = 0; mode < 2; ++mode) {
@@ -643,7 +650,15 @@ static void test_saturation_at_both_limits(void)
         CHECK(lo >= 1 && hi >= 1);
         stewart_controller_estimate(c, est);
         if (mode == STEWART_MODE_DEFAULT) {
-            saturated_acceleration(est, f, a);
+            /* the forces the legs are expected to deliver: (1 + e_hat) f, e_hat clamped */
+            double e[6], fexp[6];
+            CHECK_STATUS(stewart_controller_leg_effectiveness(c, e), STEWART_OK);
+            for (int i = 0; i < 6; ++i) {
+                const double ei = e[i] < STEWART_LEG_EFFECTIVENESS_MIN ? STEWART_LEG_EFFECTIVENESS_MIN
+                                  : e[i] > STEWART_LEG_EFFECTIVENESS_MAX ? STEWART_LEG_EFFECTIVENESS_MAX : e[i];
+                fexp[i] = (1.0 + ei) * f[i];
+            }
+            saturated_acceleration(est, fexp, a);
             for (int i = 0; i < 6; ++i) CHECK_NEAR(c->accel[i], a[i], 1e-9 * (1.0 + fabs(a[i])));
         } else {                                    /* u = -K (xi_hat - xi_des) */
             for (int i = 0; i < 6; ++i) {
