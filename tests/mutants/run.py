@@ -36,8 +36,8 @@ GYRO_BIAS_GEN = GYRO_BIAS[:1] + ["tests/test_fk_control.py", "-k",
 #: the leg effectiveness: both runtimes on a weak leg's replayed loop, the 0.3x
 #: declaration, the dense EKF (e columns), the tuning's force inputs, the sweep's corner
 LEG_PARITY = ["tests/test_leg_effectiveness.py", "-k", "agree_with_a_weak_leg"]
-LEG_DECLARED = ["tests/test_leg_effectiveness.py", "-k", "declared and ideal"]
-LEG_SWEEP = ["tests/test_leg_effectiveness.py", "-k", "tracked and 4-0.7-step-ideal"]
+LEG_DECLARED = ["tests/test_leg_effectiveness.py", "-k", "0_3x_its_force_is_declared"]
+LEG_SWEEP = ["tests/test_leg_effectiveness.py", "-k", "tracked and 4-0.7-step"]
 LEG_GEN = ["tests/test_fk_control.py", "-k", "physical_tuning_is_consistent"]
 
 #: name, file, old text, new text, the tests that should kill it
@@ -173,7 +173,7 @@ MUTANTS = [
      "                phi[r + NX * (EFF + l)] = -(ga[k] + w * (gb[k] - ga[k])) * forces[l];",
      EKF_DENSE_C),
     ("Python prediction: the e columns of Phi left out", "runtime_py/controller.py",
-     "            phi[:12, EFF:EFF + NEF] = force_columns(self.tuning, x[2], self._fallback())",
+     "            phi[:12, EFF:EFF + NEF] = force_columns(self.tuning, x[2], self._effort)",
      "            phi[:12, EFF:EFF + NEF] = 0.0", EKF_DENSE),
     ("generator: the force inputs' sign flipped", "modelgen/control_design.py",
      "        gfs.append(exact.matmul(phis[-1][:12, 12:12 + ND], m_inv_jt))",
