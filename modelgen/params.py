@@ -114,7 +114,7 @@ class Params:
     #: times the force the law commands), 1 per sqrt(s)
     leg_effectiveness_rate_std: float = 0.01
     #: their initial standard deviation (e starts at 0)
-    initial_leg_effectiveness_std: float = 0.3
+    initial_leg_effectiveness_std: float = 0.1
     #: samples with no leg length accepted after which the estimate counts as lost
     reinit_after_s: float = 0.25
     #: references beyond these are refused: |qd_des| (m/s, rad/s), |qdd_des| (m/s^2, rad/s^2)

@@ -60,8 +60,8 @@ def test_fault_free_runs_never_declare_a_weak_leg(compiled, params, scenario, ac
     assert not np.any(r.result.conditions.astype(np.int64) & WEAK)
 
 
-#: a leg at 0.3x from 5 s is declared within this (s; measured 0.10 s, and the
-#: leg leaves its limits 0.37 s after the fault: the supervisor faults first)
+#: a leg at 0.3x from 5 s is declared within this (s; measured 0.11 s, and the
+#: leg leaves its limits 2.9 s after the fault: the supervisor faults first)
 DECLARE_WITHIN_S = 0.2
 
 
@@ -81,8 +81,8 @@ def test_a_leg_at_0_3x_its_force_is_declared(compiled, params):
 
 
 #: the effectiveness estimate is within 10 % of the true factor from this time on
-#: (s; measured 11.45 and 11.49 s: after the first reference step at 10 s, e is
-#: learnt when the forces change)
+#: (s; measured 10.96 s for leg 4 at 0.7x, after the first reference step at
+#: 10 s: e is learnt when the forces change; 0.16 s for leg 2 at 1.3x)
 CONVERGED_BY_S = 12.0
 
 
@@ -103,7 +103,7 @@ def test_the_effectiveness_estimate_converges(compiled, params, leg, gain):
     others = np.delete(e_hat[late], leg - 1, axis=1)
     # relative to the good legs' mean: what the platform's weight cannot hide
     # (all legs alike is the same acceleration as a d along the weight, so the
-    # common mode is shared with d: measured up to 0.18 on the good legs)
+    # common mode is shared with d: measured up to 0.07 on the good legs)
     relative = factor[late] / (1.0 + others.mean(axis=1))
     print(f"leg {leg} at {gain}x: within 10 % from {settled:.2f} s on; final 1 + e_hat "
           f"{factor[-1]:.3f}; the other legs' |e_hat| <= {np.abs(others).max():.3f}; "
