@@ -245,7 +245,8 @@ def test_a_plant_that_is_not_the_model_is_tracked_without_sag(change, value, par
 def test_the_python_controller_saturates_at_both_limits(paper, params, compiled):
     """A yaw-rate estimate far off asks for forces beyond both limits: they are
     clamped to exactly -50 and +50 N, and the next prediction uses the
-    acceleration those forces give at the estimate (the paper's mode: u)."""
+    acceleration those forces give at the estimate as the legs are expected to
+    deliver them, (1 + e_hat) F (the paper's mode: u)."""
     ctrl = pyctl.PythonController(CompiledBackend(compiled), paper=paper)
     xi = np.concatenate([params.home_pose, np.zeros(6)])
     y = compiled.measurement(xi)
@@ -261,8 +262,10 @@ def test_the_python_controller_saturates_at_both_limits(paper, params, compiled)
         K = compiled.constants["STEWART_LQR_PAPER_GAIN"]
         u = -K @ (x - np.concatenate([params.home_pose, z6]))
         np.testing.assert_allclose(ctrl.accel, u, rtol=1e-12)
-    else:
-        a = compiled.forward_dynamics(x[:6], x[6:], F)
+    else:               # the forces the legs are expected to deliver: (1 + e_hat) F, clamped
+        e = np.clip(ctrl.leg_effectiveness(), pyctl.LEG_EFFECTIVENESS_MIN,
+                    pyctl.LEG_EFFECTIVENESS_MAX)
+        a = compiled.forward_dynamics(x[:6], x[6:], (1.0 + e) * F)
         np.testing.assert_allclose(ctrl.accel, a, rtol=1e-9, atol=1e-9)
 
 
