@@ -409,8 +409,17 @@ def render(params: Params, model: Model | None = None) -> dict[str, bytes]:
         _array("STEWART_MAX_REFERENCE_ACCELERATION", p.max_reference_acceleration.reshape(-1, 1),
                "references with |qdd_des| above this are refused, m/s^2 and rad/s^2"),
     ]
+    # [calibration]: emitted only when a leg reads an offset, so that the
+    # uncalibrated parameters generate the same bytes as before the table
+    # existed; the runtimes subtract it from the leg readings before fusion
+    leg_offset = bool(np.any(p.leg_length_offset != 0.0))
+    if leg_offset:
+        arrays.append(_array("STEWART_LEG_LENGTH_OFFSET", p.leg_length_offset.reshape(-1, 1),
+                             "[calibration] what leg encoder i reads beyond the true length, m "
+                             "(subtracted from y[i] before fusion)"))
     ctx = _header_context(params)
     ctx.update(open="/*", cont=" *", close=" */", nq=NQ, nx=NX, ny=NY, nleg=NLEG,
+               leg_offset=leg_offset,
                sample_time=_fmt(p.sample_time), plant_substeps=p.plant_substeps,
                plant_parameters=N_PLANT_PARAMETERS,
                gravity=_fmt(p.gravity), min_length=_fmt(p.min_length),

@@ -120,6 +120,13 @@ class Params:
     drive: DriveParams = field(default_factory=DriveParams)
     #: the board program's wiring, calibration, rates and budgets ([board])
     board: BoardParams = field(default_factory=BoardParams)
+    #: [calibration]: what leg encoder k reads beyond the true joint-to-joint
+    #: length (6,) m; the runtimes subtract it from the readings before fusion
+    leg_length_offset: np.ndarray = field(default_factory=lambda: np.zeros(6))
+    #: [calibration]: the corrections (6, 3) m already added to ``base_joints``
+    #: and ``platform_joints`` (row i: leg i, in {B} and {P}), as given
+    base_joint_correction: np.ndarray = field(default_factory=lambda: np.zeros((6, 3)))
+    platform_joint_correction: np.ndarray = field(default_factory=lambda: np.zeros((6, 3)))
     source_name: str = "<memory>"
     sha256: str = ""
     raw: dict = field(default_factory=dict, repr=False, compare=False)
@@ -176,8 +183,13 @@ _SCHEMA = {
     # optional as a whole: the board program's pin map, calibration, rates and
     # budgets (modelgen/board.py); defaults: the wiring of README "Deployment"
     "board": set(board_mod.KEYS),
+    # optional as a whole, every key default zeros: a kinematic calibration
+    # (`runtime_py calibrate`, docs/calibration.md)
+    "calibration": {"leg_length_offset", "base_joint_correction", "platform_joint_correction"},
 }
-_OPTIONAL_SECTIONS = {"actuators", "board"}
+_OPTIONAL_SECTIONS = {"actuators", "board", "calibration"}
+#: a calibration entry larger than this (m) is a wrong table, not a calibration
+MAX_CALIBRATION = 0.02
 _OPTIONAL = {("platform", "com_offset"), ("legs", "energy"),
              ("estimation", "innovation_gate_sigma"), ("estimation", "disturbance_rate_std"),
              ("estimation", "initial_disturbance_std"), ("estimation", "reinit_after_s"),
@@ -396,6 +408,24 @@ def _drive(ck: "_Checker", table: dict) -> DriveParams:
     return d
 
 
+def _calibration(ck: "_Checker", table: dict) -> dict:
+    """The [calibration] table's arrays (every key optional, default zeros):
+    leg_length_offset (6,), base_joint_correction and platform_joint_correction
+    (6, 3), all m, each entry finite and at most MAX_CALIBRATION in size."""
+    shapes = {"leg_length_offset": (6,), "base_joint_correction": (6, 3),
+              "platform_joint_correction": (6, 3)}
+    out = {}
+    for key, shape in shapes.items():
+        value = ck.array("calibration", key, shape) if key in table else None
+        if value is None:
+            value = np.zeros(shape)
+        elif np.all(np.isfinite(value)) and np.abs(value).max() > MAX_CALIBRATION:
+            ck.fail(f"calibration.{key}", value.tolist(),
+                    f"an entry exceeds {MAX_CALIBRATION} m: not a calibration of this platform")
+        out[key] = np.where(np.isfinite(value), value, 0.0)
+    return out
+
+
 def validate(doc: dict, source: str = "<memory>", sha256: str = "") -> Params:
     """Check a parsed parameter document and build :class:`Params`.
 
@@ -582,6 +612,10 @@ def validate(doc: dict, source: str = "<memory>", sha256: str = "") -> Params:
                       "prediction, LQR) assumes the sample time")
     fk_iter = ck.integer("forward_kinematics", "max_iterations")
     fk_tol = ck.number("forward_kinematics", "tolerance", positive=True)
+    calibration = _calibration(ck, table("calibration"))
+    if base is not None and plat is not None:
+        base = base + calibration["base_joint_correction"]
+        plat = plat + calibration["platform_joint_correction"]
 
     if base is not None and plat is not None and home is not None and not ck.problems:
         s_home = leg_lengths_np(base, plat, home)
@@ -604,6 +638,7 @@ def validate(doc: dict, source: str = "<memory>", sha256: str = "") -> Params:
         euler_angle_std=math.radians(e_std), body_rate_std=w_std, leg_length_quantum=quantum,
         actuator_force_noise_std=f_noise, leg_force_noise_std=ekf_f,
         initial_velocity_std=ekf_v0, drive=drive, board=board, source_name=source, **optional,
+        **calibration,
         sha256=sha256, raw=doc)
 
 

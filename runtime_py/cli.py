@@ -695,11 +695,14 @@ def _add_mc_parser(sub):
 
 # ---- issue 10, section 4: identifying a leg's drive from a bench log ---------
 def cmd_excite(args) -> int:
-    """Write a duty profile for one leg on the bench (``t,duty`` CSV)."""
+    """Write a duty profile for one leg on the bench (``t,duty`` CSV), or with
+    ``--kinematic`` the pose trajectory of a kinematic calibration."""
     from modelgen import __version__
     from .identify import LogError, excitation, write_excitation
 
     params = _params(args.params)
+    if args.kinematic:
+        return _excite_kinematic(args, params)
     try:
         t, duty = excitation(args.kind, args.amplitude, args.duration, params.sample_time,
                              params=params, f_load=args.load)
@@ -721,6 +724,66 @@ def cmd_excite(args) -> int:
           + "`")
     print(f"wrote {_rel(out)}")
     return 0
+
+
+def _excite_kinematic(args, params) -> int:
+    """``excite --kinematic``: holds at poses over the workspace (issue 20, section 5)."""
+    from . import calibration as cal
+
+    bench_only = [f"--{k}" for k, default in (("kind", "all"), ("amplitude", 0.8),
+                                              ("duration", 10.0), ("load", 0.0))
+                  if getattr(args, k) != default]
+    if bench_only or args.leg != 1:
+        raise UsageError(f"--kinematic takes --poses, --hold, --seed and --out, not "
+                         f"{', '.join(bench_only or ['--leg'])} (those are the leg bench's)")
+    if not (math.isfinite(args.hold) and args.hold >= 2 * cal.AVERAGE_S / 1.5):
+        raise UsageError(f"--hold {args.hold:g}: must be at least {2 * cal.AVERAGE_S / 1.5:g} s "
+                         f"(the platform settles, then the fit averages {cal.AVERAGE_S:g} s)")
+    if args.out.suffix.lower() != ".csv":
+        raise UsageError(f"--out {args.out}: the trajectory is a .csv file (sim's scenario format)")
+    try:
+        poses = cal.excitation_poses(params, args.poses, args.seed)
+        rows = cal.excitation_rows(params, poses, args.hold)
+        samples = int(round(cal.AVERAGE_S / params.sample_time))
+        ci_none, _ = cal.design_intervals(params, poses, samples, "none")
+        ci_all, _ = cal.design_intervals(params, poses, samples, "all")
+        out = cal.write_trajectory(args.out, rows)
+    except cal.CalibrationError as exc:
+        raise UsageError(str(exc)) from None
+    print(f"kinematic excitation: {len(poses)} poses held {args.hold:g} s (every leg "
+          f"{1e3 * cal.LEG_MARGIN:g} mm inside its limits), {rows[-1, 0]:.1f} s in all")
+    print(f"expected 95 % intervals of the leg offsets with the sensors of "
+          f"{params.source_name}: +- {1e3 * ci_none.max():.3f} mm (offsets alone), "
+          f"+- {1e3 * ci_all.max():.3f} mm (--joints all)")
+    print(f"run it (`runtime_py sim {_rel(out)} --loop c --no-plots --out DIR`, or on the "
+          "platform with its time series logged), then `runtime_py calibrate DIR/timeseries.csv`")
+    print(f"wrote {_rel(out)}")
+    return 0
+
+
+def cmd_calibrate(args) -> int:
+    """Fit the leg offsets (and joint errors) to a log; exit 0, 2 (input) or 4 (fit)."""
+    from . import calibration as cal
+
+    params = _params(args.params)
+    out = args.out or args.log.with_name(args.log.stem + "-calibration.toml")
+    try:
+        if out.is_dir():
+            raise cal.CalibrationError(f"--out {out}: is a folder (it names the TOML fragment)")
+        log = cal.read_log(args.log)
+        holds = cal.holds_of(log["t"], log["y"], log["q_des"], args.hold)
+        result = cal.fit(holds, params, args.joints)
+        text = cal.fragment_text(result, params, args.log.name, cal.file_sha256(args.log))
+        print(f"calibrate: {_rel(args.log)} ({log['t'].size} samples), parameters "
+              f"{params.source_name}")
+        print(cal.format_result(result))
+        written = cal.atomic_write(out, lambda tmp: Path(tmp).write_text(text, encoding="utf-8"))
+    except cal.CalibrationError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return exc.exit_code
+    print(f"wrote {_rel(written)}: add it to the parameter file, then `python -m modelgen "
+          "generate --params FILE`")
+    return cal.EXIT_OK
 
 
 def cmd_identify(args) -> int:
@@ -763,7 +826,7 @@ def _leg_number(text: str) -> int:
 
 
 #: the identification commands (dispatched by main)
-IDENTIFY_COMMANDS = {"excite": cmd_excite, "identify": cmd_identify}
+IDENTIFY_COMMANDS = {"excite": cmd_excite, "identify": cmd_identify, "calibrate": cmd_calibrate}
 
 
 def _add_identify_parsers(sub) -> None:
@@ -792,7 +855,26 @@ def _add_identify_parsers(sub) -> None:
     idn.add_argument("--out", type=Path, default=None,
                      help="the TOML fragment (default <LOG>-actuators.toml beside the log)")
     idn.add_argument("--plot", type=Path, default=None, help="measured against simulated (PNG)")
-    for p in (ex, idn):
+    from .calibration import HOLD_S, JOINT_MODES, POSES
+    ex.add_argument("--kinematic", action="store_true",
+                    help="instead: a pose trajectory (sim's CSV scenario) of holds over the "
+                         "workspace for `calibrate` (leg offsets, joint errors)")
+    ex.add_argument("--poses", type=positive_int, default=POSES,
+                    help=f"--kinematic: poses to hold (default {POSES})")
+    ex.add_argument("--hold", type=float, default=HOLD_S, metavar="S",
+                    help=f"--kinematic: seconds of each hold (default {HOLD_S:g})")
+    ex.add_argument("--seed", type=int, default=0, help="--kinematic: the poses' seed (default 0)")
+    cal = sub.add_parser("calibrate", help="fit leg-length offsets (and joint errors) to the "
+                                           "log of a kinematic excitation; write [calibration]")
+    cal.add_argument("log", type=Path, help="timeseries.csv of `sim` (raw readings y, q_des)")
+    cal.add_argument("--out", type=Path, default=None,
+                     help="the TOML fragment (default <LOG>-calibration.toml beside the log)")
+    cal.add_argument("--joints", choices=JOINT_MODES, default="none",
+                     help="none (default): the six offsets; all: also the 30 identifiable "
+                          "joint-error directions (docs/calibration.md)")
+    cal.add_argument("--hold", type=float, default=HOLD_S, metavar="S",
+                     help=f"the excitation's hold time (default {HOLD_S:g})")
+    for p in (ex, idn, cal):
         p.add_argument("--params", type=Path, default=None,
                        help="parameter file (default: the shipped one)")
 # ---- end of issue 10, section 4 ------------------------------------------------

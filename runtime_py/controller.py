@@ -228,6 +228,9 @@ class PythonController:
         self.reinit_samples = int(c["STEWART_REINIT_SAMPLES"])
         self.home = c["STEWART_HOME_POSE"]
         self.holding = c["STEWART_HOME_HOLDING_FORCES"]
+        # [calibration]: what each leg encoder reads beyond the true length
+        # (generated only when calibrated); subtracted before everything else
+        self.leg_offset = np.asarray(c.get("STEWART_LEG_LENGTH_OFFSET", np.zeros(6)), dtype=float)
         self._ekf, self._ctrl = fns["ekf_step"], fns["fl_lqr_control"]
         self._fk, self._legs, self._jac = fns["fk_newton"], fns["leg_lengths"], fns["leg_jacobian"]
         ekf = self._ekf
@@ -429,6 +432,9 @@ class PythonController:
 
     def step(self, y, q_des, qd_des, qdd_des, xi_true=None):
         y = np.asarray(y, dtype=float)
+        if self.leg_offset.any():        # the C runtime's calibrated_measurement
+            y = y.copy()
+            y[:6] -= self.leg_offset
         happened = set()
         self._innovation = (math.nan, 0)            # unless the EKF update runs
         self.duty[:] = 0.0                          # unless the law succeeds

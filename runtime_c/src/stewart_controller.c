@@ -1056,9 +1056,21 @@ static int32_t apply_law(stewart_controller *c, const tuning *tu, const double *
     return st;
 }
 
+/* The readings with the [calibration] leg-length offsets subtracted (the
+ * encoders read the true length plus the offset), into y_cal (NY); a header
+ * generated without offsets leaves them as read. Returns 0. */
+static int calibrated_measurement(const double *y, double *y_cal)
+{
+    memcpy(y_cal, y, sizeof(double) * NY);
+#ifdef STEWART_HAS_LEG_LENGTH_OFFSET
+    for (int l = 0; l < NL; ++l) y_cal[l] -= STEWART_LEG_LENGTH_OFFSET[l];
+#endif
+    return 0;
+}
+
 /* One sample (stewart_controller_step); with `duties`, the drive stage's
  * duties too (stewart_controller_step_duty, which checks the drive stage). */
-static int32_t step_sample(stewart_controller *c, const double *y, const double *q_des,
+static int32_t step_sample(stewart_controller *c, const double *y_read, const double *q_des,
                            const double *qd_des, const double *qdd_des, double *forces,
                            double *duties)
 {
@@ -1068,8 +1080,10 @@ static int32_t step_sample(stewart_controller *c, const double *y, const double 
         write_zero_duties(duties);
         return conclude(c, HAPPENED(STEWART_ERR_NULL_POINTER));
     }
-    if (!y || !q_des || !qd_des || !qdd_des)
+    if (!y_read || !q_des || !qd_des || !qdd_des)
         return fail(c, forces, duties, conclude(c, HAPPENED(STEWART_ERR_NULL_POINTER)));
+    double y[NY];
+    (void)calibrated_measurement(y_read, y);
     const tuning *tu = &TUNINGS[c->mode];
     double *x = c->work + W_XN, *p = c->work + W_PN;   /* p: its lower triangle */
     int usable[NY], accepted[NY], gated[NY];
