@@ -386,6 +386,33 @@ def layout_for(mode: str, params: Params, poses: np.ndarray, samples: np.ndarray
     return Layout(all_joint_basis())
 
 
+def reduced_information(J: np.ndarray, n: int, nt: int) -> tuple[np.ndarray, float]:
+    """The parameters' information (nt, nt) with every hold's pose marginalized
+    (the Schur complement of the pose blocks of J^T J, J (9 n, nt + 6 n) with
+    hold j's rows 9j..9j+8 and pose columns nt+6j..), and the condition number
+    of the problem: that of J with unit-scaled columns (the square root of the
+    scaled information's, for the parameters; inf if singular)."""
+    info = np.zeros((nt, nt))
+    worst_pose = 1.0
+    for j in range(n):
+        rows = slice(9 * j, 9 * j + 9)
+        jt, jq = J[rows, :nt], J[rows, nt + 6 * j:nt + 6 * j + 6]
+        c = jq.T @ jq
+        ev = np.linalg.eigvalsh(c)
+        if not ev[0] > 1e-12 * ev[-1]:
+            return info, math.inf
+        worst_pose = max(worst_pose, math.sqrt(ev[-1] / ev[0]))
+        b = jt.T @ jq
+        info += jt.T @ jt - b @ np.linalg.solve(c, b.T)
+    d = np.sqrt(np.diag(info))
+    if not np.all(d > 0):
+        return info, math.inf
+    ev = np.linalg.eigvalsh(info / np.outer(d, d))
+    if not ev[0] > 0:
+        return info, math.inf
+    return info, max(worst_pose, math.sqrt(ev[-1] / ev[0]))
+
+
 def fit(holds: Holds, params: Params, joints: str = "none") -> Calibration:
     """Fit the offsets and the joint errors of ``joints`` (JOINT_MODES) to the
     holds; CalibrationError: too few poses (EXIT_USAGE), no convergence, a
@@ -412,15 +439,16 @@ def fit(holds: Holds, params: Params, joints: str = "none") -> Calibration:
         return ((predict(params, layout, theta, poses) - holds.y) * w).ravel()
 
     z0 = np.r_[np.zeros(nt), start.ravel()]
-    sol = least_squares(residuals,
-                        z0, jac=lambda z: _jacobian(params, layout, z[:nt], z[nt:].reshape(n, 6), w),
-                        method="trf", xtol=1e-12, ftol=1e-12, gtol=1e-10, max_nfev=100)
+    # Levenberg-Marquardt (MINPACK's own QR: no multi-threaded LAPACK SVD of
+    # the whole problem, which contends for the cores on a loaded machine)
+    sol = least_squares(residuals, z0,
+                        jac=lambda z: _jacobian(params, layout, z[:nt], z[nt:].reshape(n, 6), w),
+                        method="lm", xtol=1e-12, ftol=1e-12, gtol=1e-10, max_nfev=100)
     if not sol.success or not np.all(np.isfinite(sol.x)):
         raise CalibrationError(f"the fit did not converge ({sol.message})", EXIT_FIT)
     theta, poses = sol.x[:nt], sol.x[nt:].reshape(n, 6)
     J = _jacobian(params, layout, theta, poses, w)
-    sv = np.linalg.svd(J, compute_uv=False)
-    condition = float(sv[0] / sv[-1]) if sv[-1] > 0 else math.inf
+    info, condition = reduced_information(J, n, nt)
     if not condition < MAX_CONDITION:
         raise CalibrationError(f"the poses do not determine the parameters (condition number "
                                f"{condition:.3g} > {MAX_CONDITION:g}: rank-deficient); log the "
@@ -431,10 +459,10 @@ def fit(holds: Holds, params: Params, joints: str = "none") -> Calibration:
         raise CalibrationError(f"the residuals are {scale:.3g} times the sensors' noise (limit "
                                f"{MAX_RESIDUAL_SCALE:g}): the log's holds are not a platform at "
                                "rest seen by these sensors", EXIT_FIT)
-    cov = scale ** 2 * np.linalg.inv(J.T @ J)
+    cov = scale ** 2 * np.linalg.inv(info)
     o, dB, dP = layout.unpack(theta)
     g = layout.joint_basis
-    cj = g @ cov[6:nt, 6:nt] @ g.T               # the joints' coordinates' covariance
+    cj = g @ cov[6:, 6:] @ g.T               # the joints' coordinates' covariance
     joint_ci = Z95 * np.sqrt(np.clip(np.diag(cj), 0.0, None))
     raw = predict(params, layout, theta, poses) - holds.y
     return Calibration(o, Z95 * np.sqrt(np.diag(cov)[:6]), dB, joint_ci[:18].reshape(6, 3),
@@ -452,7 +480,8 @@ def design_intervals(params: Params, poses: np.ndarray, samples: int,
     counts = np.full(len(poses), samples)
     layout = layout_for(joints, params, poses, counts)
     J = _jacobian(params, layout, np.zeros(layout.size), poses, _weights(params, counts))
-    cov = np.linalg.pinv(J.T @ J)
+    info, _ = reduced_information(J, len(poses), layout.size)
+    cov = np.linalg.pinv(info)
     return Z95 * np.sqrt(np.diag(cov)[:6]), layout.joint_basis.shape[1]
 
 

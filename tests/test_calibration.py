@@ -172,6 +172,7 @@ def test_excite_kinematic_refuses_bench_options(tmp_path, argv, words, capsys):
 
 # ---- the fit -------------------------------------------------------------------------
 
+@pytest.mark.slow
 def test_offsets_recovered_with_intervals_that_cover(tmp_path, params, poses):
     """An offset on one leg, noise three times [sensors]': the estimates within
     0.3 mm, and the 95 % intervals (scaled by the residual variance) cover the
@@ -264,6 +265,9 @@ def test_calibrate_refuses_garbage_and_keeps_the_old_fragment(case, tmp_path, pa
     err = _errors(capsys)
     assert rc == expected, err
     assert len(err) == 1 and err[0].startswith("error: ")
+    assert {"missing": "no such log", "not-a-series": "header is not the time-series",
+            "too-few": "needs at least", "same-pose": "rank-deficient",
+            "noise": "times the sensors' noise"}[case] in err[0]
     assert out.read_text() == "# an earlier fragment\n"
     assert not list(tmp_path.glob(".cal.toml*"))
 
@@ -280,3 +284,85 @@ def test_fragment_write_is_atomic(tmp_path, monkeypatch):
         cal.atomic_write(out, broken)
     assert out.read_text() == "old\n"
     assert [p.name for p in tmp_path.iterdir()] == ["cal.toml"]
+
+
+# ---- end to end: the generated plant with a 3 mm offset, both runtimes -------------------
+
+FAULT = "imu-bias,channel=s1,value=0.003,d=1000"      # encoder 1 reads 3 mm long, all run
+
+
+@pytest.fixture(scope="module")
+def calibrated(tmp_path_factory):
+    """excite --kinematic -> sim (C loop, the generated plant, encoder 1 offset by
+    3 mm as a sensor fault) -> calibrate -> the parameter file with the fragment
+    and its generated code: (params, generated folder, fitted Calibration)."""
+    from modelgen import codegen
+
+    out = tmp_path_factory.mktemp("calib")
+    exc = out / "exc.csv"
+    assert main(["excite", "--kinematic", "--out", str(exc)]) == 0
+    assert main(["sim", str(exc), "--loop", "c", "--no-plots", "--fault", FAULT,
+                 "--out", str(out / "run")]) == 0
+    frag = out / "cal.toml"
+    assert main(["calibrate", str(out / "run" / "timeseries.csv"), "--out", str(frag)]) == 0
+    path = out / "calibrated.toml"
+    path.write_text(cal.merge_fragment(DEFAULT_TEXT, frag.read_text()))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        p = load_params(path)
+    codegen.generate(p, out / "gen")
+    return path, out / "gen", p
+
+
+def _e_t_final(tmp_path, argv):
+    import json
+
+    m = tmp_path / "m.json"
+    assert main(["sim", "step", "--loop", "c", "--no-plots", "--fault", FAULT.replace("1000", "60"),
+                 "--out", str(tmp_path / "r"), "--json", str(m)] + argv) == 0
+    data = json.loads(m.read_text())
+    assert data["status_counts"] == {"0": 6001}
+    return data["e_t_final"]
+
+
+@pytest.mark.slow
+def test_offset_found_within_0_3_mm_and_e_t_final_below_0_005(calibrated, tmp_path):
+    """The issue's number: the offset within 0.3 mm after `calibrate`, and "step"
+    on the offset plant ends at e_t <= 0.005 with the calibrated parameters
+    (0.020 without them)."""
+    path, gen, p = calibrated
+    assert abs(p.leg_length_offset[0] - 0.003) < 0.3e-3
+    assert np.abs(p.leg_length_offset[1:]).max() < 0.3e-3
+    before = _e_t_final(tmp_path / "before", [])
+    after = _e_t_final(tmp_path / "after", ["--params", str(path), "--generated", str(gen)])
+    assert before > 0.015
+    assert after <= 0.005
+
+
+@pytest.mark.slow
+def test_both_runtimes_use_the_calibration_alike(calibrated):
+    """Python and C controllers on the calibrated code, the offset plant: the
+    same status every sample, forces and estimates within 1e-9 (parity), and
+    the estimate is that of calibrated readings (x within 1 mm, where the
+    uncalibrated filter is 3-6 mm off)."""
+    from runtime_py import scenarios
+    from runtime_py.compiled import CompiledModel
+    from runtime_py.faults import FaultSchedule, parse_fault
+    from runtime_py.sim import CompiledBackend, SimOptions, simulate
+
+    path, gen, p = calibrated
+    backend = CompiledBackend(CompiledModel(gen))
+    ref = scenarios.load("step", p.sample_time)
+    n = int(round(15 / p.sample_time)) + 1
+    ref = scenarios.Reference(ref.name, ref.t[:n], ref.q_des[:n], ref.qd_des[:n],
+                              ref.qdd_des[:n], ref.xi0)
+    runs = {}
+    for controller in ("python", "c"):
+        faults = FaultSchedule([parse_fault(FAULT, p.sample_time)], n, p.sample_time)
+        runs[controller] = simulate(ref, p, backend, SimOptions(controller=controller, seed=0),
+                                    faults=faults)
+    py, c = runs["python"], runs["c"]
+    assert np.array_equal(py.status, c.status)
+    assert np.abs(py.F - c.F).max() < 1e-9
+    assert np.abs(py.xi_hat - c.xi_hat).max() < 1e-9
+    assert np.abs(py.xi_hat[-100:, :3] - py.xi[-100:, :3]).max() < 1e-3

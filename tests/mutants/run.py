@@ -33,6 +33,11 @@ GYRO_BIAS = ["tests/test_gyro_bias.py", "-k", "relearnt and wz"]
 GYRO_LOCKOUT = ["tests/test_gyro_bias.py", "-k", "jump"]
 GYRO_BIAS_GEN = GYRO_BIAS[:1] + ["tests/test_fk_control.py", "-k",
                                  "(relearnt and wz) or physical_tuning_is_consistent"]
+#: kinematic calibration: the fit on independent synthetic logs, the table, and
+#: both runtimes on the calibrated code (parity and the estimate; slow)
+CALIB = ["tests/test_calibration.py"]
+CALIB_FIT = CALIB + ["-k", "within_0_3_mm_at_the_sensors_noise or garbage or cover"]
+CALIB_RUNTIMES = CALIB + ["-k", "both_runtimes"]
 
 #: name, file, old text, new text, the tests that should kill it
 MUTANTS = [
@@ -158,6 +163,28 @@ MUTANTS = [
     ("supervisor: a skipped period does not break the re-initialization run",
      "runtime_c/board/supervisor.c",
      "(sv->reinit_run > 0 && period == sv->reinit_last + 1)", "(sv->reinit_run > 0)", C_UNIT),
+    ("calibration: the Python runtime adds the leg offset", "runtime_py/controller.py",
+     "            y[:6] -= self.leg_offset", "            y[:6] += self.leg_offset",
+     CALIB_RUNTIMES),
+    ("calibration: the C runtime ignores the leg offset", "runtime_c/src/stewart_controller.c",
+     "    for (int l = 0; l < NL; ++l) y_cal[l] -= STEWART_LEG_LENGTH_OFFSET[l];",
+     "    for (int l = 0; l < NL; ++l) (void)STEWART_LEG_LENGTH_OFFSET[l];", CALIB_RUNTIMES),
+    ("calibration: the generator never emits the offset", "modelgen/codegen.py",
+     "    if leg_offset:\n        arrays.append(",
+     "    if False:\n        arrays.append(", CALIB + ["-k", "generator_emits"]),
+    ("calibration: platform joint corrections not applied", "modelgen/params.py",
+     "        plat = plat + calibration[\"platform_joint_correction\"]",
+     "        plat = plat", CALIB + ["-k", "moves_the_joints"]),
+    ("calibrate: the model's offset sign flipped", "runtime_py/calibration.py",
+     "        out[j, :6] = np.linalg.norm(legs, axis=1) + o",
+     "        out[j, :6] = np.linalg.norm(legs, axis=1) - o", CALIB_FIT),
+    ("calibrate: intervals without the residual variance", "runtime_py/calibration.py",
+     "    cov = scale ** 2 * np.linalg.inv(J.T @ J)",
+     "    cov = np.linalg.inv(J.T @ J)", CALIB_FIT),
+    ("calibrate: the rank check dropped", "runtime_py/calibration.py",
+     "    if not condition < MAX_CONDITION:", "    if False:", CALIB_FIT),
+    ("calibrate: the residual check dropped", "runtime_py/calibration.py",
+     "    if not scale < MAX_RESIDUAL_SCALE:", "    if False:", CALIB_FIT),
 ]
 
 
