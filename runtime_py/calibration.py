@@ -58,9 +58,10 @@ POSE_SPREAD = np.array([0.06, 0.06, 0.05, 0.25, 0.25, 0.3])
 MOVE_SPEED = np.array([0.05, 0.05, 0.05, 0.2, 0.2, 0.2])
 #: names of the fitted channels (the log's y_0..y_8)
 CHANNELS = ("s1", "s2", "s3", "s4", "s5", "s6", "phi", "theta", "psi")
-#: the fit refuses (condition number of the weighted Jacobian above this) a
+#: the fit refuses (condition number of the weighted problem, unit-scaled
+#: parameters, the poses marginalized, above this; a good log: 40, --joints all 1,700) a
 #: log whose poses do not determine the parameters
-MAX_CONDITION = 1e8
+MAX_CONDITION = 5e3
 #: and a fit whose residuals exceed the sensors' noise by this factor (RMS of
 #: the weighted residuals): the log does not show a platform at rest or this model
 MAX_RESIDUAL_SCALE = 30.0
@@ -413,6 +414,17 @@ def reduced_information(J: np.ndarray, n: int, nt: int) -> tuple[np.ndarray, flo
     return info, max(worst_pose, math.sqrt(ev[-1] / ev[0]))
 
 
+def _determined(J: np.ndarray, n: int, nt: int) -> tuple[np.ndarray, float]:
+    """:func:`reduced_information`; CalibrationError (EXIT_FIT) if the poses do
+    not determine the parameters."""
+    info, condition = reduced_information(J, n, nt)
+    if not condition < MAX_CONDITION:
+        raise CalibrationError(f"the poses do not determine the parameters (condition number "
+                               f"{condition:.3g} > {MAX_CONDITION:g}: rank-deficient); log the "
+                               "excitation of `runtime_py excite --kinematic`", EXIT_FIT)
+    return info, condition
+
+
 def fit(holds: Holds, params: Params, joints: str = "none") -> Calibration:
     """Fit the offsets and the joint errors of ``joints`` (JOINT_MODES) to the
     holds; CalibrationError: too few poses (EXIT_USAGE), no convergence, a
@@ -439,6 +451,7 @@ def fit(holds: Holds, params: Params, joints: str = "none") -> Calibration:
         return ((predict(params, layout, theta, poses) - holds.y) * w).ravel()
 
     z0 = np.r_[np.zeros(nt), start.ravel()]
+    _determined(_jacobian(params, layout, z0[:nt], start, w), n, nt)   # before, and at the end
     # Levenberg-Marquardt (MINPACK's own QR: no multi-threaded LAPACK SVD of
     # the whole problem, which contends for the cores on a loaded machine)
     sol = least_squares(residuals, z0,
@@ -448,11 +461,7 @@ def fit(holds: Holds, params: Params, joints: str = "none") -> Calibration:
         raise CalibrationError(f"the fit did not converge ({sol.message})", EXIT_FIT)
     theta, poses = sol.x[:nt], sol.x[nt:].reshape(n, 6)
     J = _jacobian(params, layout, theta, poses, w)
-    info, condition = reduced_information(J, n, nt)
-    if not condition < MAX_CONDITION:
-        raise CalibrationError(f"the poses do not determine the parameters (condition number "
-                               f"{condition:.3g} > {MAX_CONDITION:g}: rank-deficient); log the "
-                               "excitation of `runtime_py excite --kinematic`", EXIT_FIT)
+    info, condition = _determined(J, n, nt)
     dof = J.shape[0] - J.shape[1]
     scale = float(math.sqrt(np.sum(sol.fun ** 2) / dof))
     if not scale < MAX_RESIDUAL_SCALE:
