@@ -49,6 +49,8 @@ from modelgen.params import Params, leg_lengths_np, rotation_matrix_np
 POSES = 64
 HOLD_S = 3.0
 AVERAGE_S = 2.0
+#: the least time a hold gives the platform to settle before the average (s)
+SETTLE_S = 1.0
 #: distance (m) every leg keeps from its limits at every pose of the excitation
 LEG_MARGIN = 0.03
 #: the box the poses are drawn from, about the mid-stroke height: x, y, z

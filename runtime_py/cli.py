@@ -736,9 +736,10 @@ def _excite_kinematic(args, params) -> int:
     if bench_only or args.leg != 1:
         raise UsageError(f"--kinematic takes --poses, --hold, --seed and --out, not "
                          f"{', '.join(bench_only or ['--leg'])} (those are the leg bench's)")
-    if not (math.isfinite(args.hold) and args.hold >= 2 * cal.AVERAGE_S / 1.5):
-        raise UsageError(f"--hold {args.hold:g}: must be at least {2 * cal.AVERAGE_S / 1.5:g} s "
-                         f"(the platform settles, then the fit averages {cal.AVERAGE_S:g} s)")
+    shortest = cal.SETTLE_S + cal.AVERAGE_S
+    if not (math.isfinite(args.hold) and args.hold >= shortest):
+        raise UsageError(f"--hold {args.hold:g}: must be at least {shortest:g} s (the platform "
+                         f"settles for {cal.SETTLE_S:g} s, then the fit averages {cal.AVERAGE_S:g} s)")
     if args.out.suffix.lower() != ".csv":
         raise UsageError(f"--out {args.out}: the trajectory is a .csv file (sim's scenario format)")
     try:

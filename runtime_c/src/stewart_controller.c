@@ -1056,17 +1056,18 @@ static int32_t apply_law(stewart_controller *c, const tuning *tu, const double *
     return st;
 }
 
+#ifdef STEWART_HAS_LEG_LENGTH_OFFSET
 /* The readings with the [calibration] leg-length offsets subtracted (the
- * encoders read the true length plus the offset), into y_cal (NY); a header
- * generated without offsets leaves them as read. Returns 0. */
+ * encoders read the true length plus the offset), into y_cal (NY). Only in
+ * code generated with offsets: without, the step reads y as given (no copy,
+ * no cost). Returns 0. */
 static int calibrated_measurement(const double *y, double *y_cal)
 {
     memcpy(y_cal, y, sizeof(double) * NY);
-#ifdef STEWART_HAS_LEG_LENGTH_OFFSET
     for (int l = 0; l < NL; ++l) y_cal[l] -= STEWART_LEG_LENGTH_OFFSET[l];
-#endif
     return 0;
 }
+#endif
 
 /* One sample (stewart_controller_step); with `duties`, the drive stage's
  * duties too (stewart_controller_step_duty, which checks the drive stage). */
@@ -1082,8 +1083,12 @@ static int32_t step_sample(stewart_controller *c, const double *y_read, const do
     }
     if (!y_read || !q_des || !qd_des || !qdd_des)
         return fail(c, forces, duties, conclude(c, HAPPENED(STEWART_ERR_NULL_POINTER)));
+#ifdef STEWART_HAS_LEG_LENGTH_OFFSET
     double y[NY];
     (void)calibrated_measurement(y_read, y);
+#else
+    const double *y = y_read;
+#endif
     const tuning *tu = &TUNINGS[c->mode];
     double *x = c->work + W_XN, *p = c->work + W_PN;   /* p: its lower triangle */
     int usable[NY], accepted[NY], gated[NY];
