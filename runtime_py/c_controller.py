@@ -185,6 +185,8 @@ class CController:
                             [ctypes.c_void_p, ctypes.POINTER(ctypes.c_int32)]),
                            ("stewart_controller_conditions",
                             [ctypes.c_void_p, ctypes.POINTER(ctypes.c_uint32)]),
+                           ("stewart_controller_isolations",
+                            [ctypes.c_void_p, ctypes.POINTER(ctypes.c_int32)]),
                            ("stewart_controller_set_estimate", [ctypes.c_void_p, dp, dp]),
                            ("stewart_controller_size", [ctypes.POINTER(i32)] * 2),
                            ("stewart_controller_api_version", [ctypes.POINTER(i32)]),
@@ -298,6 +300,12 @@ class CController:
     def counters(self) -> np.ndarray:
         """(3, 12) per channel: samples accepted, rejected, gated."""
         return np.array(self._counters()[:36], dtype=np.int64).reshape(3, 12)
+
+    def isolations(self) -> np.ndarray:
+        """(12,): per channel, how often the stuck test isolated it."""
+        raw = (ctypes.c_int32 * 12)()
+        self._check(self._lib.stewart_controller_isolations(self._handle, raw))
+        return np.array(raw[:], dtype=np.int64)
 
     @property
     def conditions(self) -> int:

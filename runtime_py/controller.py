@@ -63,6 +63,8 @@ import numpy as np
 from modelgen.control_design import NE, EkfTuning
 from modelgen.model import BIAS, NB, ND
 
+from .channel_health import ChannelHealth, pose_observable, stuck_windows
+
 # status codes of runtime_c/include/stewart/stewart_controller.h (a test checks them)
 OK = 0
 ERR_MEASUREMENT_NONFINITE = 5
@@ -74,16 +76,19 @@ ERR_ESTIMATOR = 10
 ERR_NUMERIC = 11
 WARN_REINITIALIZED = 12
 WARN_GATED = 13
+WARN_CHANNEL_ISOLATED = 14
+ERR_UNOBSERVABLE = 15
 STATUS = {"OK": OK, "ERR_MEASUREMENT_NONFINITE": ERR_MEASUREMENT_NONFINITE,
           "ERR_MEASUREMENT_RANGE": ERR_MEASUREMENT_RANGE, "ERR_REFERENCE": ERR_REFERENCE,
           "ERR_FORWARD_KINEMATICS": ERR_FORWARD_KINEMATICS,
           "ERR_ILL_CONDITIONED": ERR_ILL_CONDITIONED, "ERR_ESTIMATOR": ERR_ESTIMATOR,
           "ERR_NUMERIC": ERR_NUMERIC, "WARN_REINITIALIZED": WARN_REINITIALIZED,
-          "WARN_GATED": WARN_GATED}
+          "WARN_GATED": WARN_GATED, "WARN_CHANNEL_ISOLATED": WARN_CHANNEL_ISOLATED,
+          "ERR_UNOBSERVABLE": ERR_UNOBSERVABLE}
 #: most severe first: a sample's status is the first of these that happened
 SEVERITY = (ERR_NUMERIC, ERR_FORWARD_KINEMATICS, ERR_ILL_CONDITIONED, ERR_ESTIMATOR,
-            WARN_REINITIALIZED, ERR_REFERENCE, ERR_MEASUREMENT_NONFINITE,
-            ERR_MEASUREMENT_RANGE, WARN_GATED)
+            ERR_UNOBSERVABLE, WARN_REINITIALIZED, ERR_REFERENCE, ERR_MEASUREMENT_NONFINITE,
+            ERR_MEASUREMENT_RANGE, WARN_CHANNEL_ISOLATED, WARN_GATED)
 
 
 def most_severe(conditions: int) -> int:
@@ -235,6 +240,9 @@ class PythonController:
         ekf.in_buf[10][:] = self.tuning.gate_sigma
         self._ctrl.in_buf[3][:] = self.K.reshape(-1, order="F")
         self._ctrl.in_buf[4][:] = self.limits
+        # the stuck test (runtime_py.channel_health); none in the paper's mode
+        self.health = ChannelHealth(np.zeros(12, dtype=np.int64) if paper
+                                    else stuck_windows(c, self.r, drive is not None))
         self.reset()
 
     def reset(self) -> None:
@@ -259,6 +267,7 @@ class PythonController:
         self._servo_use = np.zeros(6, dtype=bool)
         self._innovation = (math.nan, 0)
         self.conditions = 0               # the last step's, bit 1 << code
+        self.health.reset()
 
     # ---- the parts of a step ----------------------------------------------
 
@@ -445,11 +454,20 @@ class PythonController:
             if self.drive is not None:
                 self.duty[:] = self._duties(x, a, ref[0])
             return self._finish(set()), self.forces
-        usable, meas = usable_channels(y, self.min_length, self.max_length)
+        screened, meas = usable_channels(y, self.min_length, self.max_length)
         self._servo_use[:] = False        # the servo uses legs the EKF accepts this sample
-        self._counts[1] += ~usable
+        self._counts[1] += ~screened
         if meas:
             happened.add(meas)
+        # the stuck test: an isolated channel is left out like a dropped one
+        # (not counted as rejected), and no re-initialization uses it
+        isolated = self.health.update(y, screened)
+        usable = screened & ~isolated
+        if isolated.any():
+            happened.add(WARN_CHANNEL_ISOLATED)
+            pose = self.x[:6] if self.started else self.home      # the committed estimate
+            if not pose_observable(self._jacobian(pose), self.r, usable):
+                happened.add(ERR_UNOBSERVABLE)
         legs_usable = bool(usable[:6].all())
         x, P = self.x.copy(), self.P.copy()
         no_leg, lost, reinit, hold_p = self.no_leg_samples, self.lost, False, False
@@ -552,6 +570,10 @@ class PythonController:
         prediction); (nan, 0) if the step ran no update (a start from forward
         kinematics, a lost estimate, the true state fed back)."""
         return self._innovation
+
+    def isolations(self) -> np.ndarray:
+        """(12,): per channel, how often the stuck test isolated it."""
+        return self.health.isolations.copy()
 
     def counters(self) -> np.ndarray:
         """(3, 12): per channel, samples accepted, rejected (non-finite or

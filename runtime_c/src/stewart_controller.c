@@ -36,7 +36,7 @@
 #define NR (NE - NX)               /* the random-walk states: d (6), the gyro bias b (3) */
 #define NB 3                       /* gyro bias states, x[NX + NQ .. NX + NQ + 2] */
 #define NS STEWART_EKF_SCHEDULE_N
-#define MAGIC 0x53545735u          /* "STW5": the struct of API version 5 */
+#define MAGIC 0x53545736u          /* "STW6": the struct of API version 6 */
 #define MODE_NO_DISTURBANCE 2      /* internal: stewart_controller_testing_no_disturbance */
 
 /* compile-time checks (C99 has no static_assert) */
@@ -160,6 +160,8 @@ static void write_zero_duties(double *duties)
     if (duties) memset(duties, 0, sizeof(double) * NL);
 }
 
+static void set_stuck_windows(stewart_controller *c);
+
 int32_t stewart_controller_api_version(int32_t *version)
 {
     if (!version) return STEWART_ERR_NULL_POINTER;
@@ -196,7 +198,52 @@ int32_t stewart_controller_init(void *memory, int32_t size, int32_t mode)
     c->feedforward = (mode == STEWART_MODE_DEFAULT);
     c->drive = STEWART_DRIVE_STAGE_NONE;
     c->magic = MAGIC;
+    set_stuck_windows(c);
     return STEWART_OK;
+}
+
+/* The stuck window (samples) of a channel of noise sigma and quantum q (0:
+ * not quantized); 0: the test is off (stewart_controller.h). */
+static int32_t stuck_window(double sigma, double quantum)
+{
+    const double p = sigma > 0.0 ? erf(quantum / (2.0 * sqrt(2.0) * sigma)) : 1.0;
+    if (p <= 0.0) return STEWART_STUCK_MIN_SAMPLES;
+    if (p >= 1.0) return 0;
+    const double n = ceil(log(STEWART_STUCK_FALSE_ALARM) / log(p));
+    if (n > STEWART_STUCK_MAX_SAMPLES) return 0;
+    return n < STEWART_STUCK_MIN_SAMPLES ? STEWART_STUCK_MIN_SAMPLES : (int32_t)n;
+}
+
+/* Each channel's stuck window for the mode and drive stage (none in the
+ * paper's mode; with a drive stage the legs read potentiometers). */
+static void set_stuck_windows(stewart_controller *c)
+{
+    const double *r = (c->mode == STEWART_MODE_PAPER) ? STEWART_EKF_PAPER_MEASUREMENT_NOISE
+                                                      : STEWART_EKF_MEASUREMENT_NOISE;
+    double sigma = STEWART_LEG_LENGTH_STD, quantum;
+    if (c->drive != STEWART_DRIVE_STAGE_NONE) {
+        sigma = STEWART_POT_NOISE_STD / STEWART_POT_GAIN;
+        quantum = (STEWART_ADC_MAX - STEWART_ADC_MIN) / ldexp(1.0, STEWART_ADC_BITS) / STEWART_POT_GAIN;
+    } else {
+        const double q2 = 12.0 * (r[0] - sigma * sigma);
+        quantum = q2 > 0.0 ? sqrt(q2) : 0.0;
+    }
+    for (int i = 0; i < NY; ++i) {
+        if (c->mode == STEWART_MODE_PAPER) c->stuck_window[i] = 0;
+        else if (i < NL) c->stuck_window[i] = stuck_window(sigma, quantum);
+        else c->stuck_window[i] = stuck_window(sqrt(r[i + NY * i]), 0.0);
+    }
+}
+
+/* Forget the stuck test's history, isolations and their counts. */
+static void reset_channel_tests(stewart_controller *c)
+{
+    memset(c->stuck_have, 0, sizeof c->stuck_have);
+    memset(c->stuck_repeats, 0, sizeof c->stuck_repeats);
+    memset(c->isolated, 0, sizeof c->isolated);
+    memset(c->readmit_clean, 0, sizeof c->readmit_clean);
+    memset(c->isolations, 0, sizeof c->isolations);
+    memset(c->stuck_last, 0, sizeof c->stuck_last);
 }
 
 static int32_t check_ctrl(const stewart_controller *c)
@@ -238,6 +285,7 @@ int32_t stewart_controller_reset(stewart_controller *c)
     c->conditions = 0;
     c->governor_started = 0;
     memset(c->governor, 0, sizeof c->governor);
+    reset_channel_tests(c);
     return STEWART_OK;
 }
 
@@ -258,6 +306,7 @@ int32_t stewart_controller_set_drive(stewart_controller *c, int32_t stage)
     c->drive = stage;
     c->governor_started = 0;
     memset(c->governor, 0, sizeof c->governor);
+    set_stuck_windows(c);
     return STEWART_OK;
 }
 
@@ -400,6 +449,15 @@ int32_t stewart_controller_counters(const stewart_controller *c, int32_t counter
     return STEWART_OK;
 }
 
+int32_t stewart_controller_isolations(const stewart_controller *c, int32_t isolations[12])
+{
+    const int32_t st = check_ctrl(c);
+    if (st) return st;
+    if (!isolations) return STEWART_ERR_NULL_POINTER;
+    memcpy(isolations, c->isolations, sizeof c->isolations);
+    return STEWART_OK;
+}
+
 int32_t stewart_controller_conditions(const stewart_controller *c, uint32_t *mask)
 {
     const int32_t st = check_ctrl(c);
@@ -431,6 +489,107 @@ static int32_t screen_measurement(const double *y, int *usable)
     }
     return nonfinite ? STEWART_ERR_MEASUREMENT_NONFINITE
                      : (implausible ? STEWART_ERR_MEASUREMENT_RANGE : STEWART_OK);
+}
+
+/* The stuck test of one sample (stewart_controller.h): each usable
+ * channel's repeat run, its isolation and re-admission; then usable[i] = 0
+ * for the isolated channels. Returns 1 if any channel is isolated. */
+static int channel_tests(stewart_controller *c, const double *y, int *usable)
+{
+    int any = 0;
+    for (int i = 0; i < NY; ++i) {
+        const int32_t n = c->stuck_window[i];
+        if (usable[i] && n > 0) {
+            c->stuck_repeats[i] = (c->stuck_have[i] && y[i] == c->stuck_last[i])
+                                  ? c->stuck_repeats[i] + 1 : 0;
+            c->stuck_last[i] = y[i];
+            c->stuck_have[i] = 1;
+            if (!c->isolated[i]) {
+                if (c->stuck_repeats[i] + 1 >= n) {      /* n readings in a row equal */
+                    c->isolated[i] = 1;
+                    c->readmit_clean[i] = 0;
+                    c->isolations[i]++;
+                }
+            } else {
+                c->readmit_clean[i] = (2 * (c->stuck_repeats[i] + 1) < n) ? c->readmit_clean[i] + 1 : 0;
+                if (c->readmit_clean[i] >= STEWART_READMIT_SAMPLES) {
+                    c->isolated[i] = 0;
+                    c->readmit_clean[i] = 0;
+                }
+            }
+        }
+        if (c->isolated[i]) {
+            usable[i] = 0;
+            any = 1;
+        }
+    }
+    return any;
+}
+
+/* Lambda (6 x 6, column-major, into lam) of the kept leg and Euler-angle
+ * channels at the leg Jacobian jac (6 x 6, column-major): sum of h_i^T h_i /
+ * r_i in channel order (runtime_py/channel_health.py pose_information). */
+static void pose_information(const double *jac, const double *r, const int *kept, double *lam)
+{
+    memset(lam, 0, sizeof(double) * NQ * NQ);
+    for (int i = 0; i < NL; ++i) {
+        if (!kept[i]) continue;
+        for (int b = 0; b < NQ; ++b)
+            for (int a = 0; a < NQ; ++a)
+                lam[a + NQ * b] += jac[i + NL * a] * jac[i + NL * b] / r[i + NY * i];
+    }
+    for (int k = 0; k < 3; ++k)
+        if (kept[NL + k]) lam[(3 + k) * (NQ + 1)] += 1.0 / r[(NL + k) * (NY + 1)];
+}
+
+/* diag(Lambda^-1) into var by Cholesky (lam overwritten); -1 if Lambda is not
+ * positive definite. */
+static int pose_variances(double *lam, double *var)
+{
+    for (int j = 0; j < NQ; ++j) {
+        double d = lam[j + NQ * j];
+        for (int k = 0; k < j; ++k) d -= lam[j + NQ * k] * lam[j + NQ * k];
+        if (!(d > 0.0)) return -1;
+        const double l = sqrt(d);
+        lam[j + NQ * j] = l;
+        for (int i = j + 1; i < NQ; ++i) {
+            double v = lam[i + NQ * j];
+            for (int k = 0; k < j; ++k) v -= lam[i + NQ * k] * lam[j + NQ * k];
+            lam[i + NQ * j] = v / l;
+        }
+    }
+    /* Lambda^-1 = L^-T L^-1: var_j = sum over i of (L^-1)_ij^2, column j of L^-1 by forward substitution */
+    for (int j = 0; j < NQ; ++j) {
+        double col[NQ], sum = 0.0;
+        for (int i = 0; i < NQ; ++i) {
+            double v = (i == j) ? 1.0 : 0.0;
+            for (int k = j; k < i; ++k) v -= lam[i + NQ * k] * col[k];
+            col[i] = i < j ? 0.0 : v / lam[i + NQ * i];
+            if (i >= j) sum += col[i] * col[i];
+        }
+        var[j] = sum;
+    }
+    return 0;
+}
+
+/* Whether the kept channels fix the pose at the committed estimate (or the
+ * home pose before the first): stewart_controller.h. */
+static int pose_observable(stewart_controller *c, const int *kept)
+{
+    double *jac = c->work + W_J, lam[NQ * NQ], full[NQ], part[NQ];
+    const double *r = TUNINGS[c->mode].r;
+    const double *in[1] = {c->started ? c->x : STEWART_HOME_POSE};
+    double *out[1] = {jac};
+    static const int all[NY] = {1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1};
+    if (call_generated(c, stewart_leg_jacobian, 1, in, 1, out)) return 0;
+    pose_information(jac, r, all, lam);
+    if (pose_variances(lam, full)) return 0;
+    pose_information(jac, r, kept, lam);
+    if (pose_variances(lam, part)) return 0;
+    for (int j = 0; j < NQ; ++j)
+        if (!(part[j] <= STEWART_OBSERVABLE_STD_GROWTH * STEWART_OBSERVABLE_STD_GROWTH * full[j]))
+            return 0;
+    return 1;
 }
 
 /* The reference to track into W_REF: the given one if valid (and it becomes
@@ -991,8 +1150,9 @@ static int32_t most_severe(unsigned happened)
 {
     static const int32_t order[] = {
         STEWART_ERR_NULL_POINTER, STEWART_ERR_BAD_MODE, STEWART_ERR_NUMERIC, STEWART_ERR_FORWARD_KINEMATICS, STEWART_ERR_ILL_CONDITIONED,
-        STEWART_ERR_ESTIMATOR, STEWART_WARN_REINITIALIZED, STEWART_ERR_REFERENCE,
-        STEWART_ERR_MEASUREMENT_NONFINITE, STEWART_ERR_MEASUREMENT_RANGE, STEWART_WARN_GATED};
+        STEWART_ERR_ESTIMATOR, STEWART_ERR_UNOBSERVABLE, STEWART_WARN_REINITIALIZED,
+        STEWART_ERR_REFERENCE, STEWART_ERR_MEASUREMENT_NONFINITE, STEWART_ERR_MEASUREMENT_RANGE,
+        STEWART_WARN_CHANNEL_ISOLATED, STEWART_WARN_GATED};
     for (size_t i = 0; i < sizeof order / sizeof order[0]; ++i)
         if (happened & HAPPENED(order[i])) return order[i];
     return STEWART_OK;
@@ -1077,11 +1237,16 @@ static int32_t step_sample(stewart_controller *c, const double *y, const double 
     sample sm = {0, c->no_leg_samples, c->contradicted, c->lost, 0, 0};
     const int32_t meas = screen_measurement(y, usable);
     if (meas) sm.happened |= HAPPENED(meas);
-    int legs_usable = 1;
-    for (int i = 0; i < NY; ++i) {
+    for (int i = 0; i < NY; ++i)
         if (!usable[i]) c->counters[NY + i]++;
-        if (i < NL) legs_usable &= usable[i];
+    /* the stuck test: an isolated channel is left out like a dropped one
+     * (not counted as rejected), and no re-initialization uses it */
+    if (channel_tests(c, y, usable)) {
+        sm.happened |= HAPPENED(STEWART_WARN_CHANNEL_ISOLATED);
+        if (!pose_observable(c, usable)) sm.happened |= HAPPENED(STEWART_ERR_UNOBSERVABLE);
     }
+    int legs_usable = 1;
+    for (int i = 0; i < NL; ++i) legs_usable &= usable[i];
     int check_pose = 0;       /* the estimate's pose is to be checked at the law's leg lengths */
     int pd = 0;               /* the health check factored p (W_CHOL), positive definite */
     memcpy(x, c->x, sizeof c->x);
@@ -1220,6 +1385,8 @@ const char *stewart_status_message(int32_t status)
     case STEWART_ERR_NUMERIC: return "a computed value was not finite: state left unchanged, estimate marked lost";
     case STEWART_WARN_REINITIALIZED: return "estimate re-initialized from forward kinematics of the leg lengths";
     case STEWART_WARN_GATED: return "a measurement channel failed the innovation gate: that channel dropped";
+    case STEWART_WARN_CHANNEL_ISOLATED: return "a measurement channel is stuck: isolated, the estimator runs on the rest";
+    case STEWART_ERR_UNOBSERVABLE: return "the isolated channels leave the pose unobservable: the estimate cannot be trusted";
     default: return "unknown status code";
     }
 }

@@ -50,7 +50,7 @@ extern "C" {
  *    stewart_controller_gyro_bias, stewart_controller_estimator_covariance
  *    21 x 21; stewart_controller_conditions, the step's conditions as a
  *    bitmask (the struct's size changed) */
-#define STEWART_CONTROLLER_API_VERSION 5
+#define STEWART_CONTROLLER_API_VERSION 6
 
 /* The library's functions; everything else in it is hidden (-fvisibility=hidden). */
 #if defined(__GNUC__)
@@ -70,11 +70,35 @@ extern "C" {
  * so one faulty encoder fails the gate alone, while several failing together
  * mean the estimate is wrong (e.g. after a stuck encoder dragged it along). */
 #define STEWART_REINIT_CONTRADICTED_SAMPLES 3
+/* The stuck test (runtime_py/channel_health.py has the full story): a
+ * channel whose reading repeats exactly N times in a row is isolated, left
+ * out of the EKF (STEWART_WARN_CHANNEL_ISOLATED). N is the smallest window
+ * with p^N <= STEWART_STUCK_FALSE_ALARM, p = erf(q / (2 sqrt(2) sigma)) the
+ * probability that a still, healthy channel of noise sigma and quantum q
+ * (its value at a bin's centre) repeats, at least STEWART_STUCK_MIN_SAMPLES;
+ * above STEWART_STUCK_MAX_SAMPLES (a quantum large against the noise) the
+ * test is off for that channel. Encoders: sigma = STEWART_LEG_LENGTH_STD, q
+ * from R (sigma^2 + q^2 / 12); with a drive stage the potentiometers: sigma =
+ * STEWART_POT_NOISE_STD / STEWART_POT_GAIN, q = one ADC count /
+ * STEWART_POT_GAIN; angles and rates: sigma from R, q = 0. An isolated
+ * channel is re-admitted after STEWART_READMIT_SAMPLES samples in a row whose
+ * repeat run stayed below half its window. The paper's mode runs no test. */
+#define STEWART_STUCK_FALSE_ALARM 1e-12
+#define STEWART_STUCK_MIN_SAMPLES 10
+#define STEWART_STUCK_MAX_SAMPLES 80
+#define STEWART_READMIT_SAMPLES 50
+/* While a channel is isolated, the usable leg and Euler-angle channels must
+ * fix the pose: Lambda = sum h_i^T h_i / R_ii (h_i: J's row, or a unit row) at
+ * the committed estimate positive definite, and each diag(Lambda^-1) at most
+ * STEWART_OBSERVABLE_STD_GROWTH^2 times the one all channels give (else
+ * STEWART_ERR_UNOBSERVABLE). 40: three legs isolated still pass (their
+ * largest growth is 33, and the loop runs on the rest), four do not. */
+#define STEWART_OBSERVABLE_STD_GROWTH 40.0
 /* 1-norm condition number of J^T above which feedback linearization is refused */
 #define STEWART_MAX_JACOBIAN_CONDITION 1e6
 
 /* A step's status is the most severe condition of the sample, in this order:
- * 11, 8, 9, 10, 12, 7, 5, 6, 13. Codes 5, 6, 7, 10, 12 and 13 are the
+ * 11, 8, 9, 10, 15, 12, 7, 5, 6, 14, 13. Codes 5, 6, 7, 10, 12 and 13 are the
  * controller working around a problem: the forces are freshly computed.
  * Every condition of the sample, not only the most severe, is in the bitmask
  * of stewart_controller_conditions (bit 1 << code): a dropped channel (5)
@@ -136,7 +160,16 @@ typedef enum stewart_status {
     /* step: a channel's innovation exceeded STEWART_EKF_GATE_SIGMA standard
      * deviations of its innovation variance: that channel is left out of the
      * update (counted as gated); forces computed as usual. */
-    STEWART_WARN_GATED = 13
+    STEWART_WARN_GATED = 13,
+    /* step: a channel is isolated by the stuck test (above): left out of the
+     * EKF and of any re-initialization, every sample until re-admitted;
+     * the pose is still observable without it. Counted per channel
+     * (stewart_controller_isolations). */
+    STEWART_WARN_CHANNEL_ISOLATED = 14,
+    /* step: the isolated channels leave the pose unobservable (above): the
+     * estimate cannot be trusted; the filter and the law keep running on the
+     * rest, and a supervisor must stop the platform (the board's FAULTs). */
+    STEWART_ERR_UNOBSERVABLE = 15
 } stewart_status;
 
 /* Fallback forces: the last good forces of this controller; before its first
@@ -215,6 +248,13 @@ typedef struct stewart_controller {
     int32_t gyro_gated[3];       /* consecutive samples each body-rate channel was gated */
     uint32_t steps;              /* step calls that returned STEWART_OK */
     uint32_t conditions;         /* the last step's conditions: bit 1 << code */
+    int32_t stuck_window[STEWART_NY];  /* each channel's stuck window, 0: test off */
+    int32_t stuck_have[STEWART_NY];    /* stuck_last holds a reading */
+    int32_t stuck_repeats[STEWART_NY]; /* readings in a row equal to the one before */
+    int32_t isolated[STEWART_NY];      /* left out by the stuck test */
+    int32_t readmit_clean[STEWART_NY]; /* isolated: samples in a row with a short run */
+    int32_t isolations[STEWART_NY];    /* how often each channel was isolated */
+    double stuck_last[STEWART_NY];     /* each channel's last usable reading */
     int32_t counters[STEWART_COUNTERS];
     double x[STEWART_NE];        /* estimate (xi_hat, d_hat, b_hat) */
     double P[STEWART_NE * STEWART_NE];
@@ -230,6 +270,10 @@ typedef struct stewart_controller {
     /* the generated code's casadi_int is int (checked in stewart_controller.c) */
     int work_iw[STEWART_CTRL_WORK_IW > 0 ? STEWART_CTRL_WORK_IW : 1];
 } stewart_controller;
+
+/* Per channel of y, how often the stuck test isolated it (since init or reset). */
+STEWART_API int32_t stewart_controller_isolations(const stewart_controller *ctrl,
+                                                  int32_t isolations[12]);
 
 /* The API version the library was built with (STEWART_CONTROLLER_API_VERSION). */
 STEWART_API int32_t stewart_controller_api_version(int32_t *version);
