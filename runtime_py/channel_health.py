@@ -21,7 +21,12 @@ that channel: it cannot tell a frozen reading from a still one, and says so
   STEWART_POT_GAIN, q = one ADC count / STEWART_POT_GAIN;
 - Euler angles and body rates: sigma from R, not quantized.
 
-A channel whose repeat run reaches its window is isolated: left out of the
+Only a frame that shows noise counts: some usable channel moved by at least
+STUCK_EVIDENCE of its noise std since its last reading. Otherwise (noise-free
+inputs, a frame read again, a platform at rest without noise) every run
+holds: nothing says the channels must vary (and a frame frozen whole is not
+detected by this test). A channel whose repeat run
+reaches its window is isolated: left out of the
 EKF (as if dropped, but not counted as rejected), WARN_CHANNEL_ISOLATED (14)
 every sample it is out. It is re-admitted after READMIT_SAMPLES samples in a
 row whose repeat run stayed below half its window (the hysteresis). The
@@ -41,6 +46,8 @@ import math
 
 import numpy as np
 
+#: a frame counts if some channel moved by this fraction of its noise std
+STUCK_EVIDENCE = 0.1
 #: probability that a still, healthy channel fills its stuck window (per window)
 STUCK_FALSE_ALARM = 1e-12
 #: the shortest stuck window, samples (unquantized channels never repeat exactly)
@@ -67,11 +74,11 @@ def stuck_window(sigma: float, quantum: float) -> int:
     return max(n, STUCK_MIN_SAMPLES)
 
 
-def stuck_windows(constants: dict, r: np.ndarray, driven: bool) -> np.ndarray:
-    """(12,) int: each channel's stuck window (0: off); ``r`` (12,) the
-    diagonal of R, ``driven``: P16 legs (potentiometers through the ADC)."""
+def channel_noise(constants: dict, r: np.ndarray, driven: bool) -> tuple[np.ndarray, np.ndarray]:
+    """(12,) noise std and (12,) quantum of each channel (see the module);
+    ``r`` (12,) the diagonal of R, ``driven``: P16 legs (potentiometers
+    through the ADC)."""
     c = constants
-    out = np.zeros(12, dtype=np.int64)
     if driven:
         gain = float(c["STEWART_POT_GAIN"])
         sigma = float(c["STEWART_POT_NOISE_STD"]) / gain
@@ -80,10 +87,16 @@ def stuck_windows(constants: dict, r: np.ndarray, driven: bool) -> np.ndarray:
     else:
         sigma = float(c["STEWART_LEG_LENGTH_STD"])
         quantum = math.sqrt(max(0.0, 12.0 * (float(r[0]) - sigma * sigma)))
-    out[:6] = stuck_window(sigma, quantum)
-    for i in range(6, 12):
-        out[i] = stuck_window(math.sqrt(float(r[i])), 0.0)
-    return out
+    sigmas = np.array([sigma] * 6 + [math.sqrt(float(r[i])) for i in range(6, 12)])
+    quanta = np.array([quantum] * 6 + [0.0] * 6)
+    return sigmas, quanta
+
+
+def stuck_windows(constants: dict, r: np.ndarray, driven: bool) -> np.ndarray:
+    """(12,) int: each channel's stuck window (0: off); arguments as
+    :func:`channel_noise`."""
+    sigmas, quanta = channel_noise(constants, r, driven)
+    return np.array([stuck_window(s, q) for s, q in zip(sigmas, quanta)], dtype=np.int64)
 
 
 def pose_information(J: np.ndarray, r: np.ndarray, kept: np.ndarray) -> np.ndarray:
@@ -122,8 +135,9 @@ class ChannelHealth:
     """Per channel: the last usable reading, its repeat run, isolated or not,
     the re-admission count and the isolations (see the module)."""
 
-    def __init__(self, windows: np.ndarray):
+    def __init__(self, windows: np.ndarray, sigmas: np.ndarray):
         self.windows = np.asarray(windows, dtype=np.int64)
+        self.sigmas = np.asarray(sigmas, dtype=float)
         self.reset()
 
     def reset(self) -> None:
@@ -137,15 +151,20 @@ class ChannelHealth:
     def update(self, y: np.ndarray, usable: np.ndarray) -> np.ndarray:
         """The sample's readings y (12,) and which are usable; returns the
         isolated channels (12,) bool (the object's own array)."""
+        # only a frame that shows noise counts: some usable channel moved by at
+        # least STUCK_EVIDENCE of its noise std (else the runs hold)
+        fresh = any(usable[i] and self.have_last[i]
+                    and abs(y[i] - self.last[i]) >= STUCK_EVIDENCE * self.sigmas[i]
+                    for i in range(12))
         for i in range(12):
             n = int(self.windows[i])
-            if not usable[i] or n == 0:
+            if not usable[i]:
                 continue
-            if self.have_last[i] and y[i] == self.last[i]:
-                self.repeats[i] += 1
-            else:
-                self.repeats[i] = 0
+            repeat = bool(self.have_last[i] and y[i] == self.last[i])
             self.last[i], self.have_last[i] = y[i], True
+            if not fresh or n == 0:
+                continue
+            self.repeats[i] = self.repeats[i] + 1 if repeat else 0
             if not self.isolated[i]:
                 if self.repeats[i] + 1 >= n:           # n readings in a row equal
                     self.isolated[i], self.clean[i] = True, 0

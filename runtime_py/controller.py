@@ -63,7 +63,7 @@ import numpy as np
 from modelgen.control_design import NE, EkfTuning
 from modelgen.model import BIAS, NB, ND
 
-from .channel_health import ChannelHealth, pose_observable, stuck_windows
+from .channel_health import ChannelHealth, channel_noise, pose_observable, stuck_windows
 
 # status codes of runtime_c/include/stewart/stewart_controller.h (a test checks them)
 OK = 0
@@ -241,8 +241,10 @@ class PythonController:
         self._ctrl.in_buf[3][:] = self.K.reshape(-1, order="F")
         self._ctrl.in_buf[4][:] = self.limits
         # the stuck test (runtime_py.channel_health); none in the paper's mode
+        driven = drive is not None
         self.health = ChannelHealth(np.zeros(12, dtype=np.int64) if paper
-                                    else stuck_windows(c, self.r, drive is not None))
+                                    else stuck_windows(c, self.r, driven),
+                                    channel_noise(c, self.r, driven)[0])
         self.reset()
 
     def reset(self) -> None:

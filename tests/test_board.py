@@ -243,6 +243,9 @@ FAULTS = [
     # more than 50 periods (0.5 s) in a row
     ("status@1:12", "ideal", "reinit", 150),
     ("status@1:12", "p16", "reinit", 150),
+    # isolated channels leave the pose unobservable (status 15): at once
+    ("status@1:15", "ideal", "unobservable", 100),
+    ("status@1:15", "p16", "unobservable", 100),
     ("write-error@1", "p16", "io-write", 100),
     ("link-lost@1", "ideal", "link", 100),
 ]
@@ -352,6 +355,32 @@ def test_the_hmi_names_the_supervisors_fault_sources():
     header = (REPO / "runtime_c" / "board" / "supervisor.h").read_text()
     enum = re.search(r"typedef enum sv_fault_source \{(.*?)\}", header, re.S).group(1)
     assert len(re.findall(r"SV_SRC_\w+", enum)) == len(BOARD_FAULTS)
+
+
+def test_stuck_encoders_isolated_then_unobservable_fault_with_zero_duty(tmp_path, host_build):
+    """The board's own injections: legs 2 and 5 frozen at 1 s run on (status
+    14, the IMU and four legs fix the pose); with the IMU's angles NaN too the
+    controller declares 15 once the legs are isolated, and the supervisor
+    FAULTs (source unobservable) within 0.5 s, before the IMU channels'
+    own budget (100 periods), with zero duty."""
+    js = tmp_path / "m.json"
+    stuck = ("--inject", "stuck-channel@1:2", "--inject", "stuck-channel@1:5")
+    proc = _run("--io", "sim", "--scenario", "step", "--duration", "3", "--free-run",
+                *stuck, "--json", js, "--quiet")
+    assert proc.returncode == 0, proc.stderr
+    m = json.loads(js.read_text())
+    assert m["supervisor"]["fault"] is None and m["condition_counts"].get("14", 0) > 150
+    assert "15" not in m["condition_counts"]
+    imu = [a for ch in (7, 8, 9) for a in ("--inject", f"nan-channel@1:{ch}")]
+    proc = _run("--io", "sim", "--scenario", "step", "--duration", "3", "--free-run",
+                *stuck, *imu, "--json", js, "--quiet")
+    assert proc.returncode == 3, proc.stderr
+    m = json.loads(js.read_text())
+    sv, out = m["supervisor"], m["outputs"]
+    assert sv["fault"]["source"] == "unobservable"
+    assert 100 < sv["fault"]["period"] <= 150
+    assert out["zero_at_exit"] and out["last_command"] == [0.0] * 6
+    assert out["writes"] == sv["fault"]["period"]
 
 
 def test_no_imu_runs_on_the_legs_alone(tmp_path, host_build):

@@ -374,7 +374,7 @@ def test_ctypes_binding_reads_and_checks_the_parameters_hash(params, host_build)
 
 def test_ctypes_binding_reports_status_and_keeps_forces_finite(params, compiled, host_build):
     ctrl = CController("default", host_build / "libstewart_controller.so")
-    assert ctrl.api_version == 5
+    assert ctrl.api_version == 6
     xi = np.concatenate([params.home_pose, np.zeros(6)])
     y = compiled.measurement(xi)
     z6 = np.zeros(6)

@@ -30,7 +30,7 @@ static const char *const EVENT_NAMES[SV_N_EVENTS] = {
     "ready", "start-run", "start-homing", "homed", "hold", "resume", "stop", "done", "fault", "reset"};
 static const char *const SOURCE_NAMES[SV_N_SOURCES] = {
     "none", "self-test", "io-read", "io-write", "estop", "channel", "leg-limit", "saturation",
-    "estimator", "control", "deadline", "link", "homing-timeout", "reinit"};
+    "estimator", "control", "deadline", "link", "homing-timeout", "reinit", "unobservable"};
 
 const char *sv_state_name(sv_state s) { return (unsigned)s < SV_N_STATES ? STATE_NAMES[s] : "?"; }
 const char *sv_event_name(sv_event e) { return (unsigned)e < SV_N_EVENTS ? EVENT_NAMES[e] : "?"; }
@@ -212,6 +212,13 @@ static int controller_health(supervisor *sv, int64_t period, const sv_outputs *o
                  stewart_status_message(code));
         return sv_fault(sv, SV_SRC_ESTIMATOR, period, d);
     }
+    /* isolated channels that leave the pose unobservable: the estimate
+     * cannot be trusted (the step keeps running on the rest) */
+    if (seen & (1u << STEWART_ERR_UNOBSERVABLE)) {
+        snprintf(d, sizeof d, "status %d (conditions 0x%x): %s", (int)st, (unsigned)seen,
+                 stewart_status_message(STEWART_ERR_UNOBSERVABLE));
+        return sv_fault(sv, SV_SRC_UNOBSERVABLE, period, d);
+    }
     /* (a lost estimate, status 10, has faulted above) */
     if (!(seen & (1u << STEWART_WARN_REINITIALIZED))) sv->reinit_run = 0;
     else sv->reinit_run = (sv->reinit_run > 0 && period == sv->reinit_last + 1) ? sv->reinit_run + 1 : 1;
@@ -222,7 +229,7 @@ static int controller_health(supervisor *sv, int64_t period, const sv_outputs *o
         return sv_fault(sv, SV_SRC_REINIT, period, d);
     }
     if ((st >= STEWART_ERR_NULL_POINTER && st <= STEWART_ERR_BAD_MODE)
-        || st == STEWART_ERR_ILL_CONDITIONED || st < 0 || st > STEWART_WARN_GATED) {
+        || st == STEWART_ERR_ILL_CONDITIONED || st < 0 || st > STEWART_WARN_CHANNEL_ISOLATED) {
         snprintf(d, sizeof d, "status %d: %s", (int)st, stewart_status_message(st));
         return sv_fault(sv, SV_SRC_CONTROL, period, d);
     }

@@ -56,6 +56,8 @@
  *   reinit          the estimate re-initialized (the step's status or conditions
  *                   STEWART_WARN_REINITIALIZED) in more than reinit_budget
  *                   periods in a row (lost, status 10: estimator, at once) (HOMING..HOLD)
+ *   unobservable    the step's status or conditions STEWART_ERR_UNOBSERVABLE:
+ *                   stuck channels isolated, the rest do not fix the pose (HOMING..HOLD)
  * The first fault is latched with its period and detail; later ones are not
  * recorded. The caller writes zero duty in that same period (io->safe()).
  *
@@ -82,7 +84,7 @@ typedef enum sv_event {
 typedef enum sv_fault_source {
     SV_SRC_NONE, SV_SRC_SELF_TEST, SV_SRC_IO_READ, SV_SRC_IO_WRITE, SV_SRC_ESTOP, SV_SRC_CHANNEL,
     SV_SRC_LEG_LIMIT, SV_SRC_SATURATION, SV_SRC_ESTIMATOR, SV_SRC_CONTROL, SV_SRC_DEADLINE,
-    SV_SRC_LINK, SV_SRC_HOMING_TIMEOUT, SV_SRC_REINIT, SV_N_SOURCES
+    SV_SRC_LINK, SV_SRC_HOMING_TIMEOUT, SV_SRC_REINIT, SV_SRC_UNOBSERVABLE, SV_N_SOURCES
 } sv_fault_source;
 
 typedef struct sv_transition { sv_state from; sv_event event; sv_state to; } sv_transition;

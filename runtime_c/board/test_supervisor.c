@@ -243,11 +243,26 @@ static void test_status_and_conditions(void)
               == SV_FAULTED);
         expect_fault(&sv, SV_SRC_ESTIMATOR, 3000);
     }
-    /* tolerated conditions together: no fault */
+    /* the pose unobservable (15): at once, as the status or behind a more
+     * severe one (FK, 8), in every moving state */
+    for (int i = 0; i < 3; ++i)
+        for (int hidden = 0; hidden < 2; ++hidden) {
+            const int32_t st = hidden ? STEWART_ERR_FORWARD_KINEMATICS : STEWART_ERR_UNOBSERVABLE;
+            const uint32_t mask = 1u << STEWART_ERR_UNOBSERVABLE | 1u << STEWART_WARN_CHANNEL_ISOLATED
+                                  | (hidden ? 1u << STEWART_ERR_FORWARD_KINEMATICS : 0u);
+            reach(&sv, moving[i]);
+            CHECK(outputs_with(&sv, 3050, st, mask, 0, 1.0, counters) == SV_FAULTED);
+            expect_fault(&sv, SV_SRC_UNOBSERVABLE, 3050);
+            CHECK(strcmp(sv_source_name(SV_SRC_UNOBSERVABLE), "unobservable") == 0);
+        }
+    /* tolerated conditions together (a channel isolated, the pose observable): no fault */
     reach(&sv, SV_RUN);
     CHECK(outputs_with(&sv, 3100, STEWART_ERR_MEASUREMENT_NONFINITE,
                        1u << STEWART_ERR_MEASUREMENT_NONFINITE | 1u << STEWART_WARN_GATED
-                       | 1u << STEWART_ERR_REFERENCE, 0, 1.0, NULL) == SV_OK);
+                       | 1u << STEWART_ERR_REFERENCE | 1u << STEWART_WARN_CHANNEL_ISOLATED,
+                       0, 1.0, NULL) == SV_OK);
+    CHECK(outputs_with(&sv, 3101, STEWART_WARN_CHANNEL_ISOLATED,
+                       1u << STEWART_WARN_CHANNEL_ISOLATED, 0, 1.0, NULL) == SV_OK);
 }
 
 static void test_output_sources(void)
@@ -288,9 +303,10 @@ static void test_output_sources(void)
         }
         const int32_t tolerated[] = {STEWART_OK, STEWART_ERR_MEASUREMENT_NONFINITE,
                                      STEWART_ERR_MEASUREMENT_RANGE, STEWART_ERR_REFERENCE,
-                                     STEWART_WARN_REINITIALIZED, STEWART_WARN_GATED};
+                                     STEWART_WARN_REINITIALIZED, STEWART_WARN_GATED,
+                                     STEWART_WARN_CHANNEL_ISOLATED};
         reach(&sv, moving[i]);
-        for (int j = 0; j < 6; ++j) CHECK(outputs(&sv, 530 + j, tolerated[j], 0, 1.0, NULL) == SV_OK);
+        for (int j = 0; j < 7; ++j) CHECK(outputs(&sv, 530 + j, tolerated[j], 0, 1.0, NULL) == SV_OK);
 
         reach(&sv, moving[i]);                                 /* the first FK: budget */
         for (int32_t k = 0; k < cfg.fk_budget; ++k)

@@ -229,9 +229,9 @@ static void set_stuck_windows(stewart_controller *c)
         quantum = q2 > 0.0 ? sqrt(q2) : 0.0;
     }
     for (int i = 0; i < NY; ++i) {
+        c->stuck_sigma[i] = i < NL ? sigma : sqrt(r[i + NY * i]);
         if (c->mode == STEWART_MODE_PAPER) c->stuck_window[i] = 0;
-        else if (i < NL) c->stuck_window[i] = stuck_window(sigma, quantum);
-        else c->stuck_window[i] = stuck_window(sqrt(r[i + NY * i]), 0.0);
+        else c->stuck_window[i] = stuck_window(c->stuck_sigma[i], i < NL ? quantum : 0.0);
     }
 }
 
@@ -491,19 +491,28 @@ static int32_t screen_measurement(const double *y, int *usable)
                      : (implausible ? STEWART_ERR_MEASUREMENT_RANGE : STEWART_OK);
 }
 
-/* The stuck test of one sample (stewart_controller.h): each usable
- * channel's repeat run, its isolation and re-admission; then usable[i] = 0
+/* The stuck test of one sample (stewart_controller.h): in a new frame, each
+ * usable channel's repeat run, its isolation and re-admission; then usable[i] = 0
  * for the isolated channels. Returns 1 if any channel is isolated. */
 static int channel_tests(stewart_controller *c, const double *y, int *usable)
 {
-    int any = 0;
+    int any = 0, fresh = 0;
+    /* only a frame that shows noise counts: some usable channel moved by at
+     * least STEWART_STUCK_EVIDENCE of its noise std (else the runs hold) */
+    for (int i = 0; i < NY; ++i)
+        fresh |= usable[i] && c->stuck_have[i] &&
+                 fabs(y[i] - c->stuck_last[i]) >= STEWART_STUCK_EVIDENCE * c->stuck_sigma[i];
     for (int i = 0; i < NY; ++i) {
         const int32_t n = c->stuck_window[i];
-        if (usable[i] && n > 0) {
-            c->stuck_repeats[i] = (c->stuck_have[i] && y[i] == c->stuck_last[i])
-                                  ? c->stuck_repeats[i] + 1 : 0;
-            c->stuck_last[i] = y[i];
-            c->stuck_have[i] = 1;
+        if (!usable[i]) {
+            if (c->isolated[i]) any = 1;
+            continue;
+        }
+        const int repeat = c->stuck_have[i] && y[i] == c->stuck_last[i];
+        c->stuck_last[i] = y[i];
+        c->stuck_have[i] = 1;
+        if (fresh && n > 0) {
+            c->stuck_repeats[i] = repeat ? c->stuck_repeats[i] + 1 : 0;
             if (!c->isolated[i]) {
                 if (c->stuck_repeats[i] + 1 >= n) {      /* n readings in a row equal */
                     c->isolated[i] = 1;

@@ -29,6 +29,18 @@ static void home_state(double *xi)
     memcpy(xi, STEWART_HOME_POSE, 6 * sizeof(double));
 }
 
+/* A motion of every coordinate, at phase w k (w per sample of 0.01 s), its
+ * velocity consistent: every channel varies, as with a noisy sensor (the
+ * stuck test isolates a channel that repeats while the others move). */
+static void wander(double *xi, int k, double w)
+{
+    for (int j = 0; j < 6; ++j) {
+        const double a = 0.003;
+        xi[j] = STEWART_HOME_POSE[j] + a * sin(w * k + j);
+        xi[6 + j] = a * w / 0.01 * cos(w * k + j);
+    }
+}
+
 static int all_finite(const double *x, int n)
 {
     for (int i = 0; i < n; ++i)
@@ -71,11 +83,11 @@ static void test_init(void)
     CHECK_STATUS(stewart_controller_init(mem, bytes, 7), STEWART_ERR_BAD_MODE);
     CHECK_STATUS(stewart_controller_init(mem, bytes, STEWART_MODE_PAPER), STEWART_OK);
     free(mem);
-    for (int s = 0; s <= STEWART_WARN_GATED; ++s) {
+    for (int s = 0; s <= STEWART_ERR_UNOBSERVABLE; ++s) {
         CHECK(stewart_status_message(s) != NULL);
         CHECK(strcmp(stewart_status_message(s), "unknown status code") != 0);
     }
-    CHECK(!strcmp(stewart_status_message(STEWART_WARN_GATED + 1), "unknown status code"));
+    CHECK(!strcmp(stewart_status_message(STEWART_ERR_UNOBSERVABLE + 1), "unknown status code"));
 }
 
 static void test_uninitialized_and_null(void)
@@ -690,13 +702,13 @@ static void test_instances_are_independent(void)
     stewart_controller *b = new_controller(STEWART_MODE_PAPER);
     home_state(xi);
     for (int k = 0; k < N; ++k) {
-        xi[0] = 0.005 * sin(0.1 * k);
+        wander(xi, k, 0.1);
         measure(xi, y);
         stewart_controller_step(a, y, STEWART_HOME_POSE, ZERO6, ZERO6, fa[k]);
     }
     stewart_controller_init(a, (int32_t)sizeof *a, STEWART_MODE_DEFAULT);
     for (int k = 0; k < N; ++k) {
-        xi[0] = 0.005 * sin(0.1 * k);
+        wander(xi, k, 0.1);
         measure(xi, y);
         memcpy(yb, y, sizeof y);
         yb[0] += 0.001;
@@ -719,7 +731,7 @@ static void test_byte_copy_is_a_snapshot(void)
     stewart_controller *b = malloc(sizeof *b);
     home_state(xi);
     for (int k = 0; k < 2 * N; ++k) {
-        xi[1] = 0.004 * cos(0.07 * k);
+        wander(xi, k, 0.07);
         measure(xi, y);
         if (k == N) memcpy(b, a, sizeof *a);
         CHECK_STATUS(stewart_controller_step(a, y, STEWART_HOME_POSE, ZERO6, ZERO6, fa), STEWART_OK);

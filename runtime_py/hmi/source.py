@@ -463,7 +463,7 @@ class SimSource(_Broadcast):
 #: the board's fault sources (runtime_c/board/supervisor.c), by TELEMETRY's fault code
 BOARD_FAULTS = ("none", "self-test", "io-read", "io-write", "estop", "channel", "leg-limit",
                 "saturation", "estimator", "control", "deadline", "link", "homing-timeout",
-                "reinit")
+                "reinit", "unobservable")
 #: the window (s) over which the link field's loss and quality are measured
 LINK_WINDOW = 1.0
 

@@ -82,7 +82,13 @@ extern "C" {
  * STEWART_POT_NOISE_STD / STEWART_POT_GAIN, q = one ADC count /
  * STEWART_POT_GAIN; angles and rates: sigma from R, q = 0. An isolated
  * channel is re-admitted after STEWART_READMIT_SAMPLES samples in a row whose
- * repeat run stayed below half its window. The paper's mode runs no test. */
+ * repeat run stayed below half its window. Only a frame that shows noise
+ * counts: some usable channel moved by at least STEWART_STUCK_EVIDENCE of its
+ * noise std since its last reading; otherwise (noise-free inputs, a frame read
+ * again, a platform at rest without noise) the runs hold: nothing says the
+ * channels must vary, and a frame frozen whole is not detected here. The
+ * paper's mode runs no test. */
+#define STEWART_STUCK_EVIDENCE 0.1
 #define STEWART_STUCK_FALSE_ALARM 1e-12
 #define STEWART_STUCK_MIN_SAMPLES 10
 #define STEWART_STUCK_MAX_SAMPLES 80
@@ -255,6 +261,7 @@ typedef struct stewart_controller {
     int32_t readmit_clean[STEWART_NY]; /* isolated: samples in a row with a short run */
     int32_t isolations[STEWART_NY];    /* how often each channel was isolated */
     double stuck_last[STEWART_NY];     /* each channel's last usable reading */
+    double stuck_sigma[STEWART_NY];    /* each channel's noise std (its window's) */
     int32_t counters[STEWART_COUNTERS];
     double x[STEWART_NE];        /* estimate (xi_hat, d_hat, b_hat) */
     double P[STEWART_NE * STEWART_NE];
