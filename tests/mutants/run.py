@@ -33,6 +33,10 @@ GYRO_BIAS = ["tests/test_gyro_bias.py", "-k", "relearnt and wz"]
 GYRO_LOCKOUT = ["tests/test_gyro_bias.py", "-k", "jump"]
 GYRO_BIAS_GEN = GYRO_BIAS[:1] + ["tests/test_fk_control.py", "-k",
                                  "(relearnt and wz) or physical_tuning_is_consistent"]
+#: stuck channels: the issue's rows in the C loop, parity, windows, observability
+STUCK = ["tests/test_stuck_channels.py"]
+STUCK_ROWS = ["tests/test_stuck_channels.py", "-k", "runs_on_the_rest or without_the_imu"]
+STUCK_PARITY = ["tests/test_stuck_channels.py", "-k", "agree_through"]
 
 #: name, file, old text, new text, the tests that should kill it
 MUTANTS = [
@@ -158,6 +162,30 @@ MUTANTS = [
     ("supervisor: a skipped period does not break the re-initialization run",
      "runtime_c/board/supervisor.c",
      "(sv->reinit_run > 0 && period == sv->reinit_last + 1)", "(sv->reinit_run > 0)", C_UNIT),
+    ("C stuck test: window widened", "runtime_c/src/stewart_controller.c",
+     "                if (c->stuck_repeats[i] + 1 >= n) {",
+     "                if (c->stuck_repeats[i] + 1 >= 20 * n) {", STUCK_ROWS),
+    ("C stuck test: a flagged channel still fused", "runtime_c/src/stewart_controller.c",
+     "        if (c->isolated[i]) {\n            usable[i] = 0;\n            any = 1;",
+     "        if (c->isolated[i]) {\n            any = 1;", STUCK_ROWS),
+    ("C stuck test: the observability check dropped", "runtime_c/src/stewart_controller.c",
+     "        if (!pose_observable(c, usable)) sm.happened",
+     "        if (0 && !pose_observable(c, usable)) sm.happened", STUCK_ROWS),
+    ("C stuck test: any frame counts (noise-free inputs isolate)",
+     "runtime_c/src/stewart_controller.c",
+     "        if (fresh && n > 0) {", "        if (n > 0) {", C_UNIT),
+    ("Python stuck test: a flagged channel still fused", "runtime_py/controller.py",
+     "        usable = screened & ~isolated", "        usable = screened.copy()", STUCK_PARITY),
+    ("Python stuck test: re-admitted without hysteresis", "runtime_py/channel_health.py",
+     "                if self.clean[i] >= READMIT_SAMPLES:", "                if self.clean[i] >= 1:",
+     STUCK_PARITY),
+    ("Python stuck test: the P16 legs' ADC quantum ignored", "runtime_py/channel_health.py",
+     "        quantum = ((float(c[\"STEWART_ADC_MAX\"])",
+     "        quantum = 0.0 * ((float(c[\"STEWART_ADC_MAX\"])", STUCK),
+    ("Python observability: always observable", "runtime_py/channel_health.py",
+     "    return bool(np.all(part <= OBSERVABLE_STD_GROWTH ** 2 * full))", "    return True", STUCK),
+    ("supervisor: ERR_UNOBSERVABLE not a fault", "runtime_c/board/supervisor.c",
+     "    if (seen & (1u << STEWART_ERR_UNOBSERVABLE)) {", "    if (0) {", C_UNIT),
 ]
 
 
