@@ -345,6 +345,8 @@ def cmd_study(args) -> int:
         raise UsageError(f"--duration must be > 0 s, not {args.duration:g}")
     if args.which == "lab":
         return _study_lab(args)
+    if args.which == "stuck":
+        return _study_stuck(args)
     params = _params(args.params)
     backend = CompiledBackend(_compiled(params, args.generated))
     ref = scenarios.load(args.scenario or "step", params.sample_time, params=params)
@@ -384,6 +386,24 @@ def _study_lab(args) -> int:
     print(f"study lab: C controller, seed {args.seed}{span}; r_t = {study.R_T}")
     print(study.table(rows, lab.LAB_COLUMNS, args.markdown))
     print(lab.summary(rows))
+    return 0
+
+
+def _study_stuck(args) -> int:
+    """``study stuck``: :mod:`runtime_py.studies.stuck`'s cases, one row each."""
+    from . import study
+    from .studies import stuck
+    from .sim import CompiledBackend
+
+    for option in ("scenario", "controller", "duration"):
+        if getattr(args, option) is not None:
+            raise UsageError(f"study stuck: --{option} does not apply (each case names its "
+                             "scenario and runs whole in the C loop)")
+    params = _params(args.params)
+    backend = CompiledBackend(_compiled(params, args.generated))
+    print(f"study stuck: C loop, seed {args.seed}; times after the fault's start")
+    print(study.table(stuck.study_stuck(params, backend, seed=args.seed), stuck.COLUMNS,
+                      args.markdown))
     return 0
 
 
@@ -591,7 +611,7 @@ def _add_study_parser(sub):
     st = sub.add_parser("study", help="robustness tables: each fault of a list, plants of "
                                       "perturbed parameters, or a real lab's first-day faults "
                                       "against the figures set for them (lab)")
-    st.add_argument("which", choices=("faults", "mismatch", "drive", "lab"))
+    st.add_argument("which", choices=("faults", "mismatch", "drive", "lab", "stuck"))
     st.add_argument("--scenario", choices=("step", "dancing"), default=None,
                     help="default step (not with lab: its cases name their scenarios)")
     st.add_argument("--controller", choices=("python", "c"), default=None,

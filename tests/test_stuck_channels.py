@@ -243,3 +243,9 @@ def test_no_reinitialization_from_stuck_readings(params, compiled, host_build):
     assert not np.any(cond[first:] & (1 << 12))
     _, e_l = errors(res)
     assert e_l[-1] < 0.02
+
+
+def test_study_stuck_refuses_options_that_do_not_apply(capsys):
+    from runtime_py.cli import main
+    assert main(["study", "stuck", "--duration", "5"]) == 2
+    assert "study stuck: --duration does not apply" in capsys.readouterr().err

@@ -1,0 +1,84 @@
+"""``runtime_py study stuck``: frozen channels against the stuck test
+(:mod:`runtime_py.channel_health`), one seeded run each in the C loop on the
+generated plant with the fault written into its readings: when the channel
+was isolated (WARN_CHANNEL_ISOLATED, 14) and, where the rest cannot fix the
+pose, declared (ERR_UNOBSERVABLE, 15), measured from the fault's start; the
+final e_t; the smallest distance of a true leg length to its limits; the
+status counts. The fault-free runs show that no channel is isolated without
+a fault."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from ..faults import schedule
+from ..output import errors
+from ..scenarios import dancing, step
+from ..sim import SimOptions
+from ..study import run, status_counts_text
+
+#: (label, scenario, fault specs, actuators, the fault's start in s or None)
+CASES = (
+    ("no fault", "step", (), "ideal", None),
+    ("no fault", "dancing", (), "ideal", None),
+    ("no fault", "step", (), "p16", None),
+    ("no fault", "dancing", (), "p16", None),
+    ("encoder 2 stuck for 40 s", "step", ("encoder-stuck,leg=2,t=10,d=40",), "ideal", 10.0),
+    ("encoder 2 stuck for 40 s", "dancing", ("encoder-stuck,leg=2,t=5,d=40",), "ideal", 5.0),
+    ("encoder 2 stuck for 40 s", "step", ("encoder-stuck,leg=2,t=10,d=40",), "p16", 10.0),
+    ("encoders 2 and 5 stuck from 12 s", "step",
+     ("encoder-stuck,leg=2,t=12,d=48", "encoder-stuck,leg=5,t=12,d=48"), "ideal", 12.0),
+    ("encoders 2, 3 and 5 stuck from 12 s", "step",
+     ("encoder-stuck,leg=2,t=12,d=48", "encoder-stuck,leg=3,t=12,d=48",
+      "encoder-stuck,leg=5,t=12,d=48"), "ideal", 12.0),
+    ("encoders 2 and 5 stuck, IMU out, from 12 s", "step",
+     ("encoder-stuck,leg=2,t=12,d=48", "encoder-stuck,leg=5,t=12,d=48",
+      "imu-dropout,t=12,d=48"), "ideal", 12.0),
+    ("gyro stuck from 10 s", "step", ("gyro-stuck,t=10,d=50",), "ideal", 10.0),
+)
+
+COLUMNS = (("case", "case"), ("scenario", "scenario"), ("legs", "legs"),
+           ("stable", "stable"), ("isolated", "isolated after (s)"),
+           ("declared", "15 after (s)"), ("e_t", "final e_t"),
+           ("margin", "leg limit margin (mm)"), ("status", "status:count"))
+
+
+def _after(conditions: np.ndarray, code: int, k0: int, dt: float) -> str:
+    hits = np.flatnonzero((conditions[k0:].astype(np.int64) >> code) & 1)
+    return "-" if hits.size == 0 else f"{hits[0] * dt:.2f}"
+
+
+def leg_margin(xi: np.ndarray, backend) -> float:
+    """The smallest distance (m) of a leg length at the states xi (N, 12) to
+    the generated limits."""
+    f = backend.functions["leg_lengths"]
+    c = backend.constants
+    lo, hi = c["STEWART_MIN_LEG_LENGTH"], c["STEWART_MAX_LEG_LENGTH"]
+    worst = math.inf
+    for q in xi[:, :6]:
+        f.in_buf[0][:] = q
+        f.call()
+        s = f.out_buf[0]
+        worst = min(worst, float(np.min(s - lo)), float(np.min(hi - s)))
+    return worst
+
+
+def study_stuck(params, backend, seed: int = 0) -> list[dict]:
+    dt = params.sample_time
+    rows = []
+    for label, scenario, specs, actuators, t0 in CASES:
+        ref = {"step": step, "dancing": dancing}[scenario]()
+        faults = schedule(specs, ref.t.size, dt) if specs else None
+        opts = SimOptions(seed=seed, loop="c", controller="c", actuators=actuators)
+        r = run(ref, params, backend, opts, faults=faults)
+        res = r.result
+        e_t, _ = errors(res)
+        k0 = 0 if t0 is None else int(round(t0 / dt))
+        rows.append({"case": label, "scenario": scenario, "legs": actuators,
+                     "stable": "yes" if r.stopped is None else f"no (stops at {res.t[-1]:.2f} s)",
+                     "isolated": _after(res.conditions, 14, k0, dt),
+                     "declared": _after(res.conditions, 15, k0, dt),
+                     "e_t": f"{e_t[-1]:.4g}", "margin": f"{leg_margin(res.xi, backend) * 1e3:.1f}",
+                     "status": status_counts_text(res)})
+    return rows
