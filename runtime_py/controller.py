@@ -5,7 +5,11 @@ Per sample, ``step(y, q_des, qd_des, qdd_des)``:
 
 1. Each of the twelve channels of y is screened: a NaN, infinite or
    implausible reading (the limits of ``runtime_c``'s header) is dropped, the
-   others are used.
+   others are used. Then the stuck test (:mod:`runtime_py.channel_health`): a
+   channel that repeats its reading for its window while the others show
+   noise is isolated (WARN_CHANNEL_ISOLATED), left out of the EKF and of any
+   re-initialization until re-admitted; if the rest cannot fix the pose,
+   ERR_UNOBSERVABLE. ``isolations()`` counts them per channel.
 2. The reference is screened: non-finite, a rate or acceleration beyond the
    generated limits, or a pose with a leg within 5 mm of its limits is refused; the
    controller then holds the last valid pose at rest (before any: the estimate's).

@@ -15,7 +15,7 @@ static const struct { const char *name; int arg; double def, lo, hi; } KINDS[INJ
     [INJECT_WRITE_ERROR] = {"write-error", 0, 0, 0, 0},
     [INJECT_SATURATE] = {"saturate", 0, 0, 0, 0},
     [INJECT_NAN_OUTPUT] = {"nan-output", 0, 0, 0, 0},
-    [INJECT_STATUS] = {"status", 2, 0, 0, 13},      /* 2: ARG required */
+    [INJECT_STATUS] = {"status", 2, 0, 0, 15},      /* 2: ARG required; the codes up to 15 */
     [INJECT_STALL] = {"stall", 2, 0, 0, 10000},
     [INJECT_SIGTERM] = {"sigterm", 0, 0, 0, 0},
     [INJECT_LINK_LOST] = {"link-lost", 0, 0, 0, 0},
