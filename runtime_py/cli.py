@@ -394,6 +394,7 @@ def _study_stuck(args) -> int:
     from . import study
     from .studies import stuck
     from .sim import CompiledBackend
+    from .channel_health import OBSERVABLE_STD_GROWTH as STD_GROWTH
 
     for option in ("scenario", "controller", "duration"):
         if getattr(args, option) is not None:
@@ -403,6 +404,10 @@ def _study_stuck(args) -> int:
     backend = CompiledBackend(_compiled(params, args.generated))
     print(f"study stuck: C loop, seed {args.seed}; times after the fault's start")
     print(study.table(stuck.study_stuck(params, backend, seed=args.seed), stuck.COLUMNS,
+                      args.markdown))
+    print(f"\nthe pose without some channels, at home (observable: every pose std at most "
+          f"{STD_GROWTH:g} times the one of all twelve)")
+    print(study.table(stuck.observability_rows(backend), stuck.OBSERVABILITY_COLUMNS,
                       args.markdown))
     return 0
 

@@ -82,3 +82,50 @@ def study_stuck(params, backend, seed: int = 0) -> list[dict]:
                      "e_t": f"{e_t[-1]:.4g}", "margin": f"{leg_margin(res.xi, backend) * 1e3:.1f}",
                      "status": status_counts_text(res)})
     return rows
+
+
+OBSERVABILITY_COLUMNS = (("out", "channels out"), ("sets", "sets"),
+                         ("growth", "largest std growth"), ("observable", "observable"))
+
+
+def observability_rows(backend) -> list[dict]:
+    """At the home pose, for k = 1..4 legs out (every set of k), with and
+    without the IMU's angles: the largest growth of a pose coordinate's
+    one-sample std over the sets, against all twelve channels
+    (channel_health.pose_observable's criterion), and for how many sets the
+    rest fix the pose."""
+    import itertools
+
+    from ..channel_health import OBSERVABLE_STD_GROWTH, pose_information
+    from ..controller import PythonController
+
+    py = PythonController(backend)
+    J = py._jacobian(py.home)
+
+    def variances(kept):
+        lam = pose_information(J, py.r, kept)
+        try:
+            low = np.linalg.cholesky(lam)
+        except np.linalg.LinAlgError:
+            return None
+        inv = np.linalg.inv(low)
+        return np.sum(inv * inv, axis=0)
+    full = variances(np.ones(12, dtype=bool))
+    rows = []
+    for imu in (True, False):
+        for k in range(1, 5):
+            worst, ok, sets = 0.0, 0, 0
+            for legs in itertools.combinations(range(6), k):
+                kept = np.ones(12, dtype=bool)
+                kept[list(legs)] = False
+                if not imu:
+                    kept[6:9] = False
+                v = variances(kept)
+                g = math.inf if v is None else float(np.sqrt(np.max(v / full)))
+                worst = max(worst, g)
+                ok += g <= OBSERVABLE_STD_GROWTH
+                sets += 1
+            rows.append({"out": f"{k} leg{'s' if k > 1 else ''}" + ("" if imu else ", IMU angles"),
+                         "sets": sets, "growth": "singular" if worst == math.inf else f"{worst:.1f}",
+                         "observable": f"{ok} of {sets}"})
+    return rows
