@@ -64,13 +64,12 @@ def stuck_window(sigma: float, quantum: float) -> int:
     """The stuck window (samples) of a channel of noise ``sigma`` and quantum
     ``quantum`` (0: not quantized); 0 if the test is off (see the module)."""
     p = math.erf(quantum / (2.0 * math.sqrt(2.0) * sigma)) if sigma > 0 else 1.0
-    if p <= 0.0:
-        return STUCK_MIN_SAMPLES
-    if p >= 1.0:
-        return 0
-    n = math.ceil(math.log(STUCK_FALSE_ALARM) / math.log(p))
-    if n > STUCK_MAX_SAMPLES:
-        return 0
+    pn, n = 1.0, 0              # the smallest n with p^n <= STUCK_FALSE_ALARM, by products
+    while pn > STUCK_FALSE_ALARM:
+        n += 1
+        if n > STUCK_MAX_SAMPLES:
+            return 0
+        pn *= p
     return max(n, STUCK_MIN_SAMPLES)
 
 

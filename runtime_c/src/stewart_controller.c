@@ -207,11 +207,15 @@ int32_t stewart_controller_init(void *memory, int32_t size, int32_t mode)
 static int32_t stuck_window(double sigma, double quantum)
 {
     const double p = sigma > 0.0 ? erf(quantum / (2.0 * sqrt(2.0) * sigma)) : 1.0;
-    if (p <= 0.0) return STEWART_STUCK_MIN_SAMPLES;
-    if (p >= 1.0) return 0;
-    const double n = ceil(log(STEWART_STUCK_FALSE_ALARM) / log(p));
-    if (n > STEWART_STUCK_MAX_SAMPLES) return 0;
-    return n < STEWART_STUCK_MIN_SAMPLES ? STEWART_STUCK_MIN_SAMPLES : (int32_t)n;
+    /* the smallest n with p^n <= the false-alarm rate, by products (no log:
+     * its newer glibc symbol version would not load on the myRIO) */
+    double pn = 1.0;
+    int32_t n = 0;
+    while (pn > STEWART_STUCK_FALSE_ALARM) {
+        if (++n > STEWART_STUCK_MAX_SAMPLES) return 0;
+        pn *= p;
+    }
+    return n < STEWART_STUCK_MIN_SAMPLES ? STEWART_STUCK_MIN_SAMPLES : n;
 }
 
 /* Each channel's stuck window for the mode and drive stage (none in the
