@@ -359,10 +359,11 @@ def test_the_hmi_names_the_supervisors_fault_sources():
 
 def test_stuck_encoders_isolated_then_unobservable_fault_with_zero_duty(tmp_path, host_build):
     """The board's own injections: legs 2 and 5 frozen at 1 s run on (status
-    14, the IMU and four legs fix the pose); with the IMU's angles NaN too the
+    14, the IMU and four legs fix the pose); with the IMU's angles frozen too the
     controller declares 15 once the legs are isolated, and the supervisor
-    FAULTs (source unobservable) within 0.5 s, before the IMU channels'
-    own budget (100 periods), with zero duty."""
+    FAULTs (source unobservable) within 0.5 s, with zero duty. (The IMU's
+    angles frozen too: isolated, so four legs remain; one NaN angle alone
+    would leave the pose observable, 4 legs and 2 angles.)"""
     js = tmp_path / "m.json"
     stuck = ("--inject", "stuck-channel@1:2", "--inject", "stuck-channel@1:5")
     proc = _run("--io", "sim", "--scenario", "step", "--duration", "3", "--free-run",
@@ -371,7 +372,7 @@ def test_stuck_encoders_isolated_then_unobservable_fault_with_zero_duty(tmp_path
     m = json.loads(js.read_text())
     assert m["supervisor"]["fault"] is None and m["condition_counts"].get("14", 0) > 150
     assert "15" not in m["condition_counts"]
-    imu = [a for ch in (7, 8, 9) for a in ("--inject", f"nan-channel@1:{ch}")]
+    imu = [a for ch in (7, 8, 9) for a in ("--inject", f"stuck-channel@1:{ch}")]
     proc = _run("--io", "sim", "--scenario", "step", "--duration", "3", "--free-run",
                 *stuck, *imu, "--json", js, "--quiet")
     assert proc.returncode == 3, proc.stderr
