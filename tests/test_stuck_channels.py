@@ -169,6 +169,14 @@ def test_observability_of_the_remaining_channels(compiled):
         k = keep.copy()
         k[out] = False
         assert not ch.pose_observable(J, py.r, k), out
+    # positive definite but ill-conditioned: angles 1e5 times noisier than
+    # their R and two legs out leave the pose's std 1.7e6 times the full one
+    noisy = py.r.copy()
+    noisy[6:9] *= 1e10
+    k = keep.copy()
+    k[[1, 4]] = False
+    assert np.all(np.linalg.eigvalsh(ch.pose_information(J, noisy, k)) > 0)
+    assert not ch.pose_observable(J, noisy, k)
     # the information matrix against an independent one: finite differences of the legs
     f = compiled.functions["leg_lengths"]
 
