@@ -36,7 +36,7 @@ import numpy as np
 from . import __version__
 from .control_design import lqr_gain, paper_ekf_tuning, physical_ekf_tuning
 from .model import NE, NLEG, NQ, NX, NY, PREFIX, Model, build_model
-from .params import Params
+from .params import LATENCY_BUFFER_SAMPLES, Params
 from .plant import N_PLANT_PARAMETERS
 
 BASENAME = "stewart"
@@ -420,6 +420,10 @@ def render(params: Params, model: Model | None = None) -> dict[str, bytes]:
                euler_angle_std=_fmt(p.euler_angle_std), body_rate_std=_fmt(p.body_rate_std),
                ne=NE, n_schedule=n_sched, gate_sigma=_fmt(phys.gate_sigma),
                reinit_samples=max(1, int(round(p.reinit_after_s / p.sample_time))),
+               legs_latency=int(round(p.legs_latency / p.sample_time)),
+               imu_latency=int(round(p.imu_latency / p.sample_time)),
+               fusion_horizon=int(round(p.latency_limit / p.sample_time)),
+               latency_buffer=LATENCY_BUFFER_SAMPLES,
                arrays=arrays, controller_functions=[PREFIX + n for n in CONTROLLER_FUNCTIONS],
                jac_nnz=int(row_start[-1]),
                int_arrays=[_int_array("STEWART_MEAS_JAC_ROW_START", row_start,

@@ -30,6 +30,9 @@ JOINT_MIN_SEPARATION = 1e-6
 #: RK4 sub-steps per sample beyond this are refused (a run would crawl: the
 #: plant's cost grows with them, its accuracy no longer: README "The plant's sub-steps")
 MAX_PLANT_SUBSTEPS = 1000
+#: samples the controllers' delayed-fusion ring buffer holds
+#: (STEWART_LATENCY_BUFFER_SAMPLES): the fusion horizon is at most one less
+LATENCY_BUFFER_SAMPLES = 16
 
 
 class ParameterError(ValueError):
@@ -96,6 +99,13 @@ class Params:
     euler_angle_std: float = 0.5 * math.pi / 180
     body_rate_std: float = 0.01
     leg_length_quantum: float = 0.0
+    #: how late each sensor group's readings reach the controller, s (a whole
+    #: number of samples): the age a reading has unless the caller gives one
+    legs_latency: float = 0.0
+    imu_latency: float = 0.0
+    #: the fusion horizon, s: the EKF fuses at t - latency_limit, and a reading
+    #: older than this is refused (default: the larger group latency)
+    latency_limit: float = 0.0
     actuator_force_noise_std: float = 0.0
     leg_force_noise_std: float = 0.05
     initial_velocity_std: float = 0.01
@@ -155,7 +165,8 @@ _SCHEMA = {
              "min_length", "max_length", "min_force", "max_force"},
     "environment": {"gravity"},
     "simulation": {"sample_time", "plant_substeps", "home_pose", "actuator_force_noise_std"},
-    "sensors": {"leg_length_std", "euler_angle_std_deg", "body_rate_std", "leg_length_quantum"},
+    "sensors": {"leg_length_std", "euler_angle_std_deg", "body_rate_std", "leg_length_quantum",
+                "legs_latency", "imu_latency", "latency_limit"},
     "control": {"state_weight", "input_weight", "paper_state_weight", "paper_input_weight",
                 "max_reference_rate", "max_reference_acceleration"},
     "estimation": {"process_noise", "measurement_noise", "initial_covariance",
@@ -183,7 +194,8 @@ _OPTIONAL = {("platform", "com_offset"), ("legs", "energy"),
              ("estimation", "initial_disturbance_std"), ("estimation", "reinit_after_s"),
              ("estimation", "gyro_bias_rate_std"), ("estimation", "initial_gyro_bias_std"),
              ("control", "max_reference_rate"), ("control", "max_reference_acceleration"),
-             ("simulation", "actuator_force_noise_std"), ("sensors", "leg_length_quantum")}
+             ("simulation", "actuator_force_noise_std"), ("sensors", "leg_length_quantum"),
+             ("sensors", "legs_latency"), ("sensors", "imu_latency"), ("sensors", "latency_limit")}
 
 
 class _Checker:
@@ -542,6 +554,7 @@ def validate(doc: dict, source: str = "<memory>", sha256: str = "") -> Params:
     w_std = ck.number("sensors", "body_rate_std", positive=True)
     quantum = (ck.number("sensors", "leg_length_quantum", nonneg=True)
                if "leg_length_quantum" in table("sensors") else 0.0)
+    latency = _latencies(ck, table("sensors"), dt)
     ekf_f = ck.number("estimation", "leg_force_noise_std", positive=True)
     ekf_v0 = ck.number("estimation", "initial_velocity_std", positive=True)
     est = table("estimation")
@@ -603,8 +616,38 @@ def validate(doc: dict, source: str = "<memory>", sha256: str = "") -> Params:
         fk_max_iterations=fk_iter, fk_tolerance=fk_tol, leg_length_std=s_std,
         euler_angle_std=math.radians(e_std), body_rate_std=w_std, leg_length_quantum=quantum,
         actuator_force_noise_std=f_noise, leg_force_noise_std=ekf_f,
-        initial_velocity_std=ekf_v0, drive=drive, board=board, source_name=source, **optional,
+        initial_velocity_std=ekf_v0, **latency, drive=drive, board=board, source_name=source, **optional,
         sha256=sha256, raw=doc)
+
+
+def _latencies(ck: _Checker, sensors: dict, dt: float) -> dict:
+    """[sensors]' legs_latency, imu_latency and latency_limit (s): each >= 0 and
+    a whole number of samples, the limit (default the larger latency) at least
+    each latency and at most LATENCY_BUFFER_SAMPLES - 1 samples."""
+    out = {}
+    for key in ("legs_latency", "imu_latency", "latency_limit"):
+        if key not in sensors:
+            continue
+        v = ck.number("sensors", key, nonneg=True)
+        if not (math.isfinite(v) and v >= 0 and math.isfinite(dt) and dt > 0):
+            continue
+        n = v / dt
+        if abs(n - round(n)) > 1e-9 * max(1.0, n):
+            ck.fail(f"sensors.{key}", v, f"must be a whole number of samples "
+                    f"(simulation.sample_time = {dt:g} s)")
+            continue
+        out[key] = round(n) * dt
+    lags = [out.get(k, 0.0) for k in ("legs_latency", "imu_latency")]
+    limit = out.setdefault("latency_limit", max(lags))
+    if "latency_limit" in sensors and limit < max(lags) - 1e-12:
+        ck.fail("sensors.latency_limit", sensors["latency_limit"],
+                f"must be >= legs_latency and imu_latency (the fusion horizon: a reading "
+                f"older is refused), here {max(lags):g} s")
+    if math.isfinite(dt) and dt > 0 and round(limit / dt) > LATENCY_BUFFER_SAMPLES - 1:
+        ck.fail("sensors.latency_limit" if "latency_limit" in sensors else "sensors",
+                limit, f"the fusion horizon must be at most {LATENCY_BUFFER_SAMPLES - 1} "
+                f"samples ({(LATENCY_BUFFER_SAMPLES - 1) * dt:g} s): the ring buffer's size")
+    return out
 
 
 def load_params(path: str | Path | None = None) -> Params:

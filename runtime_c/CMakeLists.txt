@@ -6,7 +6,7 @@
 #   install: cmake --install build/runtime_c/host --prefix DIR   (see README.md)
 cmake_minimum_required(VERSION 3.16)
 # VERSION's major is the API version (STEWART_CONTROLLER_API_VERSION) and the soname's
-project(stewart_controller VERSION 5.0 LANGUAGES C)
+project(stewart_controller VERSION 6.0 LANGUAGES C)
 
 option(STEWART_SANITIZE "Build with -fsanitize=address,undefined" OFF)
 option(STEWART_BUILD_TESTS "Build the unit tests and register them with ctest" ON)

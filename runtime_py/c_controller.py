@@ -186,6 +186,9 @@ class CController:
                            ("stewart_controller_conditions",
                             [ctypes.c_void_p, ctypes.POINTER(ctypes.c_uint32)]),
                            ("stewart_controller_set_estimate", [ctypes.c_void_p, dp, dp]),
+                           ("stewart_controller_set_measurement_ages", [ctypes.c_void_p, i32, i32]),
+                           ("stewart_controller_late_counters",
+                            [ctypes.c_void_p, ctypes.POINTER(ctypes.c_int32)]),
                            ("stewart_controller_size", [ctypes.POINTER(i32)] * 2),
                            ("stewart_controller_api_version", [ctypes.POINTER(i32)]),
                            ("stewart_controller_params_sha256", [ctypes.c_char_p, i32])):
@@ -311,6 +314,22 @@ class CController:
     def reinitializations(self) -> int:
         """How often the lost estimate was re-initialized from the legs."""
         return int(self._counters()[36])
+
+    def set_measurement_ages(self, legs: int, imu: int) -> None:
+        """The age in samples of the following steps' readings, per group (the
+        legs, the IMU); ValueError for a negative or non-integer one (the C
+        library refuses a negative one with STEWART_ERR_MEASUREMENT_RANGE)."""
+        for age in (legs, imu):
+            if not (isinstance(age, (int, np.integer)) and age >= 0):
+                raise ValueError(f"a measurement age is a number of samples >= 0, not {age!r}")
+        self._check(self._lib.stewart_controller_set_measurement_ages(
+            self._handle, int(legs), int(imu)), "set_measurement_ages: ")
+
+    def late_counts(self) -> np.ndarray:
+        """(12,) per channel: readings refused as older than the fusion horizon."""
+        raw = (ctypes.c_int32 * 12)()
+        self._check(self._lib.stewart_controller_late_counters(self._handle, raw))
+        return np.array(raw[:], dtype=np.int64)
 
     def set_estimate(self, xi_hat, P) -> int:
         """Replace the estimate (12,) and its covariance (12, 12); returns the status."""

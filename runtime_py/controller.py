@@ -74,16 +74,17 @@ ERR_ESTIMATOR = 10
 ERR_NUMERIC = 11
 WARN_REINITIALIZED = 12
 WARN_GATED = 13
+WARN_MEASUREMENT_LATE = 17
 STATUS = {"OK": OK, "ERR_MEASUREMENT_NONFINITE": ERR_MEASUREMENT_NONFINITE,
           "ERR_MEASUREMENT_RANGE": ERR_MEASUREMENT_RANGE, "ERR_REFERENCE": ERR_REFERENCE,
           "ERR_FORWARD_KINEMATICS": ERR_FORWARD_KINEMATICS,
           "ERR_ILL_CONDITIONED": ERR_ILL_CONDITIONED, "ERR_ESTIMATOR": ERR_ESTIMATOR,
           "ERR_NUMERIC": ERR_NUMERIC, "WARN_REINITIALIZED": WARN_REINITIALIZED,
-          "WARN_GATED": WARN_GATED}
+          "WARN_GATED": WARN_GATED, "WARN_MEASUREMENT_LATE": WARN_MEASUREMENT_LATE}
 #: most severe first: a sample's status is the first of these that happened
 SEVERITY = (ERR_NUMERIC, ERR_FORWARD_KINEMATICS, ERR_ILL_CONDITIONED, ERR_ESTIMATOR,
             WARN_REINITIALIZED, ERR_REFERENCE, ERR_MEASUREMENT_NONFINITE,
-            ERR_MEASUREMENT_RANGE, WARN_GATED)
+            ERR_MEASUREMENT_RANGE, WARN_MEASUREMENT_LATE, WARN_GATED)
 
 
 def most_severe(conditions: int) -> int:
@@ -109,6 +110,8 @@ MAX_JACOBIAN_CONDITION = 1e6
 REINIT_CONTRADICTED_SAMPLES = 3
 #: how forces become duties (step 6); None: ideal force-source legs, no duties
 DRIVE_STAGES = (None, "static", "feedforward", "governed", "servo")
+#: the sensor groups of a measurement's age (set_measurement_ages): their y indices
+SENSOR_GROUPS = {"legs": slice(0, 6), "imu": slice(6, 12)}
 
 
 def loop_constants(constants: dict, paper: bool) -> tuple[EkfTuning, np.ndarray]:
@@ -226,6 +229,11 @@ class PythonController:
         self.max_rate, self.max_accel = (c["STEWART_MAX_REFERENCE_RATE"],
                                          c["STEWART_MAX_REFERENCE_ACCELERATION"])
         self.reinit_samples = int(c["STEWART_REINIT_SAMPLES"])
+        # delayed fusion (step 3b): the horizon H and the ring buffer's size
+        self.horizon = int(c["STEWART_FUSION_HORIZON_SAMPLES"])
+        self.buffer_samples = int(c["STEWART_LATENCY_BUFFER_SAMPLES"])
+        self.default_ages = (int(c["STEWART_LEGS_LATENCY_SAMPLES"]),
+                             int(c["STEWART_IMU_LATENCY_SAMPLES"]))
         self.home = c["STEWART_HOME_POSE"]
         self.holding = c["STEWART_HOME_HOLDING_FORCES"]
         self._ekf, self._ctrl = fns["ekf_step"], fns["fl_lqr_control"]
@@ -259,6 +267,26 @@ class PythonController:
         self._servo_use = np.zeros(6, dtype=bool)
         self._innovation = (math.nan, 0)
         self.conditions = 0               # the last step's, bit 1 << code
+        # delayed fusion: x, P are the estimate at the horizon time (a sample
+        # index); x_now the current one the law uses (x predicted forward)
+        self.sample = 0                   # index of the next step's sample
+        self.horizon_time = 0
+        self.x_now = np.zeros(NE)
+        self.ages = self.default_ages
+        self._late = np.zeros(12, dtype=np.int64)
+        b = self.buffer_samples
+        self._ring_y = np.zeros((b, 12))              # readings by the sample they were taken
+        self._ring_use = np.zeros((b, 12), dtype=bool)
+        self._ring_accel = np.zeros((b, 6))           # the acceleration applied after each sample
+
+    def set_measurement_ages(self, legs: int, imu: int) -> None:
+        """How many samples old the readings of the following steps are, per
+        group (the legs y[:6], the IMU y[6:]); init and reset: the configured
+        latencies. ValueError for a negative or non-integer age (C: range)."""
+        for age in (legs, imu):
+            if not (isinstance(age, (int, np.integer)) and age >= 0):
+                raise ValueError(f"a measurement age is a number of samples >= 0, not {age!r}")
+        self.ages = (int(legs), int(imu))
 
     # ---- the parts of a step ----------------------------------------------
 
@@ -355,8 +383,9 @@ class PythonController:
             return False
         return True
 
-    def _ekf_cycle(self, x, P, y, usable):
-        """One generated EKF cycle from (x, P); returns (x, P, accepted, gated)."""
+    def _ekf_cycle(self, x, P, y, usable, accel):
+        """One generated EKF cycle from (x, P), predicting with the acceleration
+        ``accel`` (6,); returns (x, P, accepted, gated)."""
         ekf = self._ekf
         phi, q = scheduled(self.tuning, x[2])
         a_mean, b_mean = mean_prediction(self.tuning, x[2])
@@ -365,7 +394,7 @@ class PythonController:
             q[12:12 + ND, 12:12 + ND] = np.diag(np.full(ND, self.driven_q_d))
         ekf.in_buf[0][:] = x
         ekf.in_buf[1][:] = P.reshape(-1, order="F")
-        ekf.in_buf[2][:] = self.accel
+        ekf.in_buf[2][:] = accel
         ekf.in_buf[3][:] = np.where(usable, y, 0.0)       # dropped channels: no NaN inside
         ekf.in_buf[4][:] = usable
         ekf.in_buf[5][:] = q.reshape(-1, order="F")
@@ -394,6 +423,36 @@ class PythonController:
                 P[:, b] = 0.0
                 P[b, b] = self.tuning.initial_covariance[b, b]
                 self.gyro_gated[a] = 0
+
+    def _mean_step(self, x, a):
+        """x predicted one sample under the acceleration a (the mean only)."""
+        a_mean, b_mean = mean_prediction(self.tuning, x[2])
+        return a_mean @ x + b_mean @ a
+
+    def _buffer(self, k: int, y, usable, happened: set) -> None:
+        """Sample k's part of the ring buffer: the acceleration after sample
+        k - 1 (the one the last step left), then this step's readings, each
+        group at the sample it was taken (k - its age); a group older than the
+        horizon is refused (its channels unusable this step, counted late)."""
+        b = self.buffer_samples
+        self._ring_accel[(k - 1) % b] = self.accel
+        self._ring_use[k % b] = False
+        self._ring_y[k % b] = 0.0
+        for group, age in zip(SENSOR_GROUPS.values(), self.ages):
+            if age > self.horizon:
+                self._late[group] += 1
+                usable[group] = False
+                happened.add(WARN_MEASUREMENT_LATE)
+                continue
+            self._ring_y[(k - age) % b, group] = y[group]
+            self._ring_use[(k - age) % b, group] = usable[group]
+
+    def _forward(self, x, k: int, h: int):
+        """The current estimate at sample k: x (at the horizon time h) predicted
+        through the buffered accelerations of samples h .. k - 1."""
+        for j in range(h, k):
+            x = self._mean_step(x, self._ring_accel[j % self.buffer_samples])
+        return x
 
     def _control(self, x, ref, xi_true=None):
         """The law at the estimate x: (status, F, a) with status OK,
@@ -442,6 +501,7 @@ class PythonController:
             if st:
                 return self._finish({st}), self._fallback()
             self.x[:], self.forces[:], self.accel[:], self.have_forces = x, F, a, True
+            self.x_now[:] = x
             if self.drive is not None:
                 self.duty[:] = self._duties(x, a, ref[0])
             return self._finish(set()), self.forces
@@ -450,14 +510,19 @@ class PythonController:
         self._counts[1] += ~usable
         if meas:
             happened.add(meas)
-        legs_usable = bool(usable[:6].all())
+        k = self.sample
+        self.sample += 1
+        self._buffer(k, y, usable, happened)
+        legs_usable = bool(usable[:6].all())          # this step's legs: for (re)starts
         x, P = self.x.copy(), self.P.copy()
+        h = self.horizon_time
         no_leg, lost, reinit, hold_p = self.no_leg_samples, self.lost, False, False
         contradicted = self.contradicted
         if not self.started or lost:
             start = self._fk_start(y[:6]) if legs_usable else None
             if start is not None:
                 x, P = start
+                h = k
                 if self.started:
                     happened.add(WARN_REINITIALIZED)
                     reinit = True
@@ -468,33 +533,46 @@ class PythonController:
                     happened.add(ERR_FORWARD_KINEMATICS)
                 return self._finish(happened), self._fallback()
             else:                                    # lost: predict the mean only
-                a_mean, b_mean = mean_prediction(self.tuning, self.x[2])
-                x = a_mean @ self.x + b_mean @ self.accel
+                while k - h > self.horizon:
+                    x = self._mean_step(x, self._ring_accel[h % self.buffer_samples])
+                    h += 1
                 hold_p = True
                 happened.add(ERR_ESTIMATOR)
-        else:
-            x, P, accepted, gated = self._ekf_cycle(x, P, y, usable)
-            self._servo_legs[:], self._servo_use[:] = y[:6], accepted[:6]
+            x_now = self._forward(x, k, h)
+        elif k - h <= self.horizon:                  # the horizon's buffer still filling
+            hold_p = True
+            x_now = self._forward(x, k, h)
+        else:                                        # fuse the readings taken at h + 1
+            slot = (h + 1) % self.buffer_samples
+            y_h, use_h = self._ring_y[slot].copy(), self._ring_use[slot].copy()
+            x, P, accepted, gated = self._ekf_cycle(x, P, y_h, use_h,
+                                                    self._ring_accel[h % self.buffer_samples])
+            h += 1
+            self._servo_legs[:], self._servo_use[:] = y_h[:6], accepted[:6]
             if not (np.all(np.isfinite(x)) and np.all(np.isfinite(P))):
-                self.lost = True                     # the next good legs re-initialize
+                self._lose(k)                        # the next good legs re-initialize
                 return self._finish(happened | {ERR_NUMERIC}), self._fallback()
             self._counts[0] += accepted
             self._counts[2] += gated
             if gated.any():
                 happened.add(WARN_GATED)
             no_leg = 0 if accepted[:6].any() else no_leg + 1
-            contradicted = contradicted + 1 if legs_usable and gated[:6].sum() >= 2 else 0
+            contradicted = (contradicted + 1 if use_h[:6].all() and gated[:6].sum() >= 2
+                            else 0)
+            x_now = self._forward(x, k, h)
             if (no_leg >= self.reinit_samples or contradicted >= REINIT_CONTRADICTED_SAMPLES
-                    or not self._healthy(x, P)):
+                    or not self._healthy(x_now, P)):
                 start = self._fk_start(y[:6]) if legs_usable else None
                 if start is not None:
                     x, P = start
+                    x_now, h = x, k
                     happened.add(WARN_REINITIALIZED)
                     reinit, no_leg, contradicted = True, 0, 0
                     self.accel[:] = 0.0
                 else:
                     lost = True
                     happened.add(ERR_ESTIMATOR)
+        x_h, x = x, x_now                            # the law acts on the current estimate
         ref = self._reference(x, q_des, qd_des, qdd_des)
         if ref[3]:
             happened.add(ERR_REFERENCE)
@@ -502,13 +580,13 @@ class PythonController:
                              else (ref[:3], None))
         st, F, a = self._control(x, law_ref, xi_true)
         if st == ERR_NUMERIC:
-            self.lost = True
+            self._lose(k)
             return self._finish(happened | {ERR_NUMERIC}), self._fallback()
         # commit the estimate (also when the law failed: the estimator ran)
         # and the governor's pose
         if governed is not None:
             self.governed = governed
-        self.x[:] = x
+        self.x[:], self.x_now[:], self.horizon_time = x_h, x, h
         if not hold_p:
             self.P[:] = P
         self.started, self.lost, self.no_leg_samples = True, lost, no_leg
@@ -522,6 +600,13 @@ class PythonController:
             self.duty[:] = self._duties(x, a, law_ref[0])
         return self._finish(happened), self.forces
 
+    def _lose(self, k: int) -> None:
+        """A numeric failure at sample k: the estimate is left as it was, marked
+        lost, and stands for the horizon of this sample (as if the mean had
+        stood still), so the lost estimate's prediction keeps the horizon's lag."""
+        self.lost = True
+        self.horizon_time = max(self.horizon_time, k - self.horizon)
+
     def _finish(self, happened: set) -> int:
         """Record the sample's conditions; its status, the most severe."""
         self.conditions = sum(1 << code for code in happened)
@@ -533,14 +618,21 @@ class PythonController:
     # ---- read-outs ----------------------------------------------------------
 
     def estimate(self) -> np.ndarray:
-        return self.x[:12]
+        """(12,) the current estimate xi_hat the law uses (the horizon's
+        predicted forward; the same without latency)."""
+        return self.x_now[:12]
 
     def disturbance(self) -> np.ndarray:
-        return self.x[12:12 + ND]
+        return self.x_now[12:12 + ND]
 
     def gyro_bias(self) -> np.ndarray:
         """(3,) the gyro bias estimate b_hat, rad/s (0 in the paper's mode)."""
-        return self.x[BIAS:BIAS + NB]
+        return self.x_now[BIAS:BIAS + NB]
+
+    def late_counts(self) -> np.ndarray:
+        """(12,) per channel, how many readings were refused as older than the
+        fusion horizon (WARN_MEASUREMENT_LATE)."""
+        return self._late.copy()
 
     def covariance(self) -> np.ndarray:
         return self.P

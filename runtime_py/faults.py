@@ -235,6 +235,19 @@ class FaultSchedule:
             ch = list(f.channels)
             y[ch] = self._history[max(0, k - int(f.value)), ch]
 
+    def ages(self, k: int) -> tuple[int, int]:
+        """The true age in samples of the legs' and the IMU's readings that
+        ``sensors`` gives at sample k (the controller's
+        ``set_measurement_ages``): the active ``delay``'s value, less near the
+        run's start (a delayed reading is at most sample 0's)."""
+        ages = [0, 0]
+        for f, _, _ in self._active("delay", k):
+            age = k - max(0, k - int(f.value))
+            for g, idx in enumerate(GROUPS.values()):
+                if set(idx) <= set(f.channels):
+                    ages[g] = age
+        return ages[0], ages[1]
+
     def actuators(self, k: int, u: np.ndarray) -> None:
         """Change what the plant gets at sample k in place: the leg forces u (6,)
         N, or on P16 legs the duties u (6,) (module docstring)."""

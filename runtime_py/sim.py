@@ -518,6 +518,8 @@ def simulate(reference: Reference, params: Params, backend=None,
     progress = _Progress(n, opt.progress)
     t0 = time.perf_counter()
     done = 0      # samples recorded
+    last_ages = (0, 0)     # the simulated readings are current unless a delay fault says
+    controller.ctrl.set_measurement_ages(*last_ages)
 
     def result(rows: int) -> SimResult:
         ref = reference if rows == n else _head(reference, rows)
@@ -547,6 +549,10 @@ def simulate(reference: Reference, params: Params, backend=None,
                 y[:6] = np.round(y[:6] / quantum) * quantum
             if faults is not None:
                 faults.sensors(k, y, y_true)
+            ages = faults.ages(k) if hasattr(faults, "ages") else (0, 0)
+            if ages != last_ages:          # the readings' true age (delay faults)
+                controller.ctrl.set_measurement_ages(*ages)
+                last_ages = ages
             status, F = controller.step(k, y, xi, reference.t[k])
             if probe is not None:
                 probe(k, controller.ctrl)

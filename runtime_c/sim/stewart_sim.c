@@ -128,6 +128,27 @@ static void sensor_faults(const stewart_sim_config *cfg, const stewart_sim_input
     }
 }
 
+/* runtime_py.faults.FaultSchedule.ages: the true age in samples of the legs'
+ * (ages[0]) and the IMU's (ages[1]) readings at sample k: the active delay's
+ * value on a fault whose channels hold the whole group, less near the start */
+static void reading_ages(const stewart_sim_config *cfg, const stewart_sim_inputs *in, int32_t k,
+                         int32_t ages[2])
+{
+    ages[0] = ages[1] = 0;
+    for (int32_t i = 0; i < cfg->n_faults; ++i) {
+        const stewart_sim_fault *f = &in->faults[i];
+        if (f->kind != STEWART_SIM_FAULT_DELAY || k < f->k0 || k >= f->k1) continue;
+        const int32_t from = k - (int32_t)f->value;
+        const int32_t age = k - (from > 0 ? from : 0);
+        for (int g = 0; g < 2; ++g) {
+            int held = 0;                           /* channels of group g the fault holds */
+            for (int32_t c = 0; c < f->n_channels; ++c)
+                held += f->channels[c] >= 6 * g && f->channels[c] < 6 * g + 6;
+            if (held == 6) ages[g] = age;
+        }
+    }
+}
+
 /* runtime_py.faults.FaultSchedule.actuators: u (6) at sample k in place, the
  * forces (ideal legs) or the duties (P16 legs: the gain acts on the duty's effect) */
 static void actuator_faults(const stewart_sim_config *cfg, const stewart_sim_inputs *in,
@@ -241,6 +262,10 @@ int32_t stewart_sim_run(const stewart_sim_config *cfg, const stewart_sim_inputs 
             return STEWART_SIM_OK;
         }
         sense(cfg, in, k, y_true, y);
+        int32_t ages[2];
+        reading_ages(cfg, in, k, ages);
+        if (stewart_controller_set_measurement_ages(&w->ctrl, ages[0], ages[1]) != STEWART_OK)
+            return STEWART_SIM_ERR_CONTROLLER;
         const int32_t status = driven
             ? stewart_controller_step_duty(&w->ctrl, y, in->q_des + r6, in->qd_des + r6,
                                            in->qdd_des + r6, forces, duty)

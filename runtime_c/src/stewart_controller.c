@@ -36,7 +36,9 @@
 #define NR (NE - NX)               /* the random-walk states: d (6), the gyro bias b (3) */
 #define NB 3                       /* gyro bias states, x[NX + NQ .. NX + NQ + 2] */
 #define NS STEWART_EKF_SCHEDULE_N
-#define MAGIC 0x53545735u          /* "STW5": the struct of API version 5 */
+#define NBUF STEWART_LATENCY_BUFFER_SAMPLES   /* ring buffer of delayed fusion */
+#define HORIZON STEWART_FUSION_HORIZON_SAMPLES
+#define MAGIC 0x53545736u          /* "STW6": the struct of API version 6 */
 #define MODE_NO_DISTURBANCE 2      /* internal: stewart_controller_testing_no_disturbance */
 
 /* compile-time checks (C99 has no static_assert) */
@@ -129,7 +131,9 @@ enum {
     W_JDQ = W_SDD + NL,        /* Jdot qd (6) */
     W_DUTY = W_JDQ + NL,       /* duties (6) */
     W_FACTORED = W_DUTY + NL,  /* 1.0: W_CHOL is the factor of the committed covariance c->P */
-    W_END = W_FACTORED + 1
+    W_XF = W_FACTORED + 1,     /* the current estimate: the step's x predicted forward (21) */
+    W_YH = W_XF + NE,          /* the readings fused this step, taken at the horizon (12) */
+    W_END = W_YH + NY
 };
 typedef char check_work_size_[(W_END <= STEWART_CTRL_WORK_DOUBLES) ? 1 : -1];
 
@@ -195,6 +199,8 @@ int32_t stewart_controller_init(void *memory, int32_t size, int32_t mode)
     c->mode = mode;
     c->feedforward = (mode == STEWART_MODE_DEFAULT);
     c->drive = STEWART_DRIVE_STAGE_NONE;
+    c->ages[0] = STEWART_LEGS_LATENCY_SAMPLES;
+    c->ages[1] = STEWART_IMU_LATENCY_SAMPLES;
     c->magic = MAGIC;
     return STEWART_OK;
 }
@@ -238,6 +244,14 @@ int32_t stewart_controller_reset(stewart_controller *c)
     c->conditions = 0;
     c->governor_started = 0;
     memset(c->governor, 0, sizeof c->governor);
+    c->ages[0] = STEWART_LEGS_LATENCY_SAMPLES;
+    c->ages[1] = STEWART_IMU_LATENCY_SAMPLES;
+    c->sample = c->horizon_time = 0;
+    memset(c->late, 0, sizeof c->late);
+    memset(c->x_now, 0, sizeof c->x_now);
+    memset(c->ring_y, 0, sizeof c->ring_y);
+    memset(c->ring_use, 0, sizeof c->ring_use);
+    memset(c->ring_accel, 0, sizeof c->ring_accel);
     return STEWART_OK;
 }
 
@@ -332,6 +346,8 @@ int32_t stewart_controller_set_estimate(stewart_controller *c, const double xi_h
     memset(x + NX, 0, sizeof(double) * NQ);
     if (!healthy(c, tu, x, p)) return STEWART_ERR_ESTIMATOR;
     memcpy(c->x, x, sizeof c->x);
+    memcpy(c->x_now, x, sizeof c->x_now);
+    c->horizon_time = c->sample - 1u;               /* the estimate of the last sample */
     memcpy(c->P, p, sizeof c->P);
     c->work[W_FACTORED] = 1.0;                      /* healthy() factored p */
     c->started = 1;
@@ -350,9 +366,9 @@ static int32_t read_out(const stewart_controller *c, double *dst, int what)
     const int32_t st = check_ctrl(c);
     if (st) return st;
     if (!dst) return STEWART_ERR_NULL_POINTER;
-    if (what == OUT_ESTIMATE) memcpy(dst, c->x, sizeof(double) * NX);
-    else if (what == OUT_DISTURBANCE) memcpy(dst, c->x + NX, sizeof(double) * NQ);
-    else if (what == OUT_GYRO_BIAS) memcpy(dst, c->x + NX + NQ, sizeof(double) * NB);
+    if (what == OUT_ESTIMATE) memcpy(dst, c->x_now, sizeof(double) * NX);
+    else if (what == OUT_DISTURBANCE) memcpy(dst, c->x_now + NX, sizeof(double) * NQ);
+    else if (what == OUT_GYRO_BIAS) memcpy(dst, c->x_now + NX + NQ, sizeof(double) * NB);
     else if (what == OUT_FULL_COVARIANCE) memcpy(dst, c->P, sizeof c->P);
     else if (what == OUT_COVARIANCE) {
         for (int j = 0; j < NX; ++j)
@@ -397,6 +413,26 @@ int32_t stewart_controller_counters(const stewart_controller *c, int32_t counter
     if (st) return st;
     if (!counters) return STEWART_ERR_NULL_POINTER;
     memcpy(counters, c->counters, sizeof c->counters);
+    return STEWART_OK;
+}
+
+int32_t stewart_controller_set_measurement_ages(stewart_controller *c, int32_t legs_age,
+                                                int32_t imu_age)
+{
+    const int32_t st = check_ctrl(c);
+    if (st) return st;
+    if (legs_age < 0 || imu_age < 0) return STEWART_ERR_MEASUREMENT_RANGE;
+    c->ages[0] = legs_age;
+    c->ages[1] = imu_age;
+    return STEWART_OK;
+}
+
+int32_t stewart_controller_late_counters(const stewart_controller *c, int32_t late[12])
+{
+    const int32_t st = check_ctrl(c);
+    if (st) return st;
+    if (!late) return STEWART_ERR_NULL_POINTER;
+    memcpy(late, c->late, sizeof c->late);
     return STEWART_OK;
 }
 
@@ -813,7 +849,7 @@ static void restart_gated_gyro_bias(stewart_controller *c, const tuning *tu, con
  * a generated function failed. The kernels are instantiated for 21 and 12
  * estimated states: loops of known length. */
 static int ekf_cycle(stewart_controller *c, const tuning *tu, const double *y, const int *usable,
-                     double *x, double *p, int *accepted, int *gated)
+                     const double *accel, double *x, double *p, int *accepted, int *gated)
 {
     double *w = c->work;
     double *xp = w + W_XP, *yp = w + W_YP, *hnz = w + W_HNZ, *nu0 = w + W_NU0;
@@ -822,7 +858,7 @@ static int ekf_cycle(stewart_controller *c, const tuning *tu, const double *y, c
      * committed P is positive definite, so this fails only on a broken one */
     if (!(w[W_FACTORED] == 1.0) && !covariance_pd(c, tu, c->P)) return -1;
     schedule(c, tu, x[2]);
-    predict_mean(tu, x, c->accel, xp);
+    predict_mean(tu, x, accel, xp);
     if (tu->disturbance)
         predict_covariance(NE, c->P, w + W_CHOL, w + W_PHI, w + W_Q, w + W_QD, w + W_WP, p);
     else
@@ -992,7 +1028,8 @@ static int32_t most_severe(unsigned happened)
     static const int32_t order[] = {
         STEWART_ERR_NULL_POINTER, STEWART_ERR_BAD_MODE, STEWART_ERR_NUMERIC, STEWART_ERR_FORWARD_KINEMATICS, STEWART_ERR_ILL_CONDITIONED,
         STEWART_ERR_ESTIMATOR, STEWART_WARN_REINITIALIZED, STEWART_ERR_REFERENCE,
-        STEWART_ERR_MEASUREMENT_NONFINITE, STEWART_ERR_MEASUREMENT_RANGE, STEWART_WARN_GATED};
+        STEWART_ERR_MEASUREMENT_NONFINITE, STEWART_ERR_MEASUREMENT_RANGE,
+        STEWART_WARN_MEASUREMENT_LATE, STEWART_WARN_GATED};
     for (size_t i = 0; i < sizeof order / sizeof order[0]; ++i)
         if (happened & HAPPENED(order[i])) return order[i];
     return STEWART_OK;
@@ -1018,7 +1055,59 @@ static int32_t conclude(stewart_controller *c, unsigned happened)
 typedef struct sample {
     unsigned happened;           /* one bit per status code */
     int no_leg, contradicted, lost, reinit, hold_p;
+    uint32_t k, horizon;         /* this step's sample; the one the estimate x stands at */
 } sample;
+
+/* Sample k's part of the ring buffer: the acceleration after sample k - 1
+ * (the one the last step left), then this step's readings, each group at the
+ * sample it was taken (k - its age). A group older than the horizon is
+ * refused: its channels unusable this step, counted late. As
+ * runtime_py/controller.py `_buffer`. */
+static void buffer_sample(stewart_controller *c, uint32_t k, const double *y, int *usable,
+                          unsigned *happened)
+{
+    memcpy(c->ring_accel + NQ * ((k - 1u) % NBUF), c->accel, sizeof c->accel);
+    memset(c->ring_use + NY * (k % NBUF), 0, sizeof(int32_t) * NY);
+    memset(c->ring_y + NY * (k % NBUF), 0, sizeof(double) * NY);
+    for (int g = 0; g < 2; ++g) {
+        const int i0 = g ? NL : 0, i1 = g ? NY : NL;
+        if (c->ages[g] > HORIZON) {
+            for (int i = i0; i < i1; ++i) {
+                c->late[i]++;
+                usable[i] = 0;
+            }
+            *happened |= HAPPENED(STEWART_WARN_MEASUREMENT_LATE);
+            continue;
+        }
+        const uint32_t slot = (k - (uint32_t)c->ages[g]) % NBUF;
+        for (int i = i0; i < i1; ++i) {
+            c->ring_y[NY * slot + i] = y[i];
+            c->ring_use[NY * slot + i] = usable[i];
+        }
+    }
+}
+
+/* The current estimate at sample k into xn: x (at the horizon time h)
+ * predicted through the buffered accelerations of samples h .. k - 1. */
+static void predict_forward(const stewart_controller *c, const tuning *tu, const double *x,
+                            uint32_t h, uint32_t k, double *xn)
+{
+    double tmp[NE];
+    memcpy(xn, x, sizeof(double) * NE);
+    for (uint32_t j = h; j != k; ++j) {
+        predict_mean(tu, xn, c->ring_accel + NQ * (j % NBUF), tmp);
+        memcpy(xn, tmp, sizeof tmp);
+    }
+}
+
+/* A numeric failure at sample k: the estimate is left as it was, marked lost,
+ * and stands for the horizon of this sample (as if the mean had stood still),
+ * so that the lost estimate's prediction keeps the horizon's lag. */
+static void lose(stewart_controller *c, uint32_t k)
+{
+    c->lost = 1;
+    if ((uint32_t)(k - c->horizon_time) > (uint32_t)HORIZON) c->horizon_time = k - HORIZON;
+}
 
 /* The estimate is lost: re-initialized from forward kinematics of the legs
  * (into x and p) if all six are usable, else marked lost. Returns 1 if it
@@ -1030,6 +1119,7 @@ static int reinit_or_lose(stewart_controller *c, const tuning *tu, const double 
         sm->happened |= HAPPENED(STEWART_WARN_REINITIALIZED);
         sm->reinit = 1;
         sm->no_leg = sm->contradicted = 0;
+        sm->horizon = sm->k;
         memset(c->accel, 0, sizeof c->accel);
         return 1;
     }
@@ -1072,19 +1162,22 @@ static int32_t step_sample(stewart_controller *c, const double *y, const double 
         return fail(c, forces, duties, conclude(c, HAPPENED(STEWART_ERR_NULL_POINTER)));
     const tuning *tu = &TUNINGS[c->mode];
     double *x = c->work + W_XN, *p = c->work + W_PN;   /* p: its lower triangle */
-    int usable[NY], accepted[NY], gated[NY];
+    double *xn = c->work + W_XF, *yh = c->work + W_YH;
+    int usable[NY], accepted[NY], gated[NY], use_h[NY];
     int servo_use[NL] = {0, 0, 0, 0, 0, 0};   /* legs the EKF accepted this sample */
-    sample sm = {0, c->no_leg_samples, c->contradicted, c->lost, 0, 0};
+    sample sm = {0, c->no_leg_samples, c->contradicted, c->lost, 0, 0, c->sample, c->horizon_time};
     const int32_t meas = screen_measurement(y, usable);
     if (meas) sm.happened |= HAPPENED(meas);
-    int legs_usable = 1;
-    for (int i = 0; i < NY; ++i) {
+    for (int i = 0; i < NY; ++i)
         if (!usable[i]) c->counters[NY + i]++;
-        if (i < NL) legs_usable &= usable[i];
-    }
+    c->sample++;
+    buffer_sample(c, sm.k, y, usable, &sm.happened);
+    int legs_usable = 1;                      /* this step's legs: for (re)starts */
+    for (int i = 0; i < NL; ++i) legs_usable &= usable[i];
     int check_pose = 0;       /* the estimate's pose is to be checked at the law's leg lengths */
     int pd = 0;               /* the health check factored p (W_CHOL), positive definite */
     memcpy(x, c->x, sizeof c->x);
+    memcpy(yh, y, sizeof(double) * NY);      /* the servo's legs (replaced when the EKF fuses) */
 
     if (!c->started || sm.lost) {
         if (legs_usable && fk_start(c, tu, y, x, p) == 0) {
@@ -1094,25 +1187,39 @@ static int32_t step_sample(stewart_controller *c, const double *y, const double 
             }
             sm.lost = 0;
             sm.no_leg = sm.contradicted = 0;
+            sm.horizon = sm.k;
             memset(c->accel, 0, sizeof c->accel);
         } else if (!c->started) {
             if (legs_usable) sm.happened |= HAPPENED(STEWART_ERR_FORWARD_KINEMATICS);
             return fail(c, forces, duties, conclude(c, sm.happened));
         } else {                                    /* lost: predict the mean only */
-            predict_mean(tu, c->x, c->accel, x);
+            while ((uint32_t)(sm.k - sm.horizon) > (uint32_t)HORIZON) {
+                predict_mean(tu, x, c->ring_accel + NQ * (sm.horizon % NBUF), xn);
+                memcpy(x, xn, sizeof(double) * NE);
+                sm.horizon++;
+            }
             sm.hold_p = 1;                          /* the covariance is held */
             sm.happened |= HAPPENED(STEWART_ERR_ESTIMATOR);
         }
-    } else {
-        int any_leg = 0, any_gated = 0, legs_gated = 0;
+        predict_forward(c, tu, x, sm.horizon, sm.k, xn);
+    } else if ((uint32_t)(sm.k - sm.horizon) <= (uint32_t)HORIZON) {
+        sm.hold_p = 1;                              /* the horizon's buffer still filling */
+        predict_forward(c, tu, x, sm.horizon, sm.k, xn);
+    } else {                                        /* fuse the readings taken at horizon + 1 */
+        int any_leg = 0, any_gated = 0, legs_gated = 0, legs_fusable = 1;
+        const uint32_t slot = (sm.horizon + 1u) % NBUF;
+        memcpy(yh, c->ring_y + NY * slot, sizeof(double) * NY);
+        for (int i = 0; i < NY; ++i) use_h[i] = c->ring_use[NY * slot + i];
         /* P's factorization is the health check's; when it fails, a scan
          * tells a non-finite P (numeric failure) from one not positive definite */
-        if (ekf_cycle(c, tu, y, usable, x, p, accepted, gated) || !sl_all_finite(NE, x) ||
+        if (ekf_cycle(c, tu, yh, use_h, c->ring_accel + NQ * (sm.horizon % NBUF), x, p,
+                      accepted, gated) || !sl_all_finite(NE, x) ||
             (!(pd = covariance_pd(c, tu, p)) && !sl_lower_all_finite(n_estimated(tu), p, NE))) {
-            c->lost = 1;                            /* the next good legs re-initialize */
+            lose(c, sm.k);                          /* the next good legs re-initialize */
             return fail(c, forces, duties,
                         conclude(c, sm.happened | HAPPENED(STEWART_ERR_NUMERIC)));
         }
+        sm.horizon++;
         for (int i = 0; i < NY; ++i) {
             c->counters[i] += accepted[i];
             c->counters[2 * NY + i] += gated[i];
@@ -1120,41 +1227,51 @@ static int32_t step_sample(stewart_controller *c, const double *y, const double 
             if (i < NL) {
                 any_leg |= accepted[i];
                 legs_gated += gated[i];
+                legs_fusable &= use_h[i];
             }
         }
         if (any_gated) sm.happened |= HAPPENED(STEWART_WARN_GATED);
         for (int l = 0; l < NL; ++l) servo_use[l] = accepted[l];
         sm.no_leg = any_leg ? 0 : sm.no_leg + 1;
-        sm.contradicted = (legs_usable && legs_gated >= 2) ? sm.contradicted + 1 : 0;
+        sm.contradicted = (legs_fusable && legs_gated >= 2) ? sm.contradicted + 1 : 0;
+        predict_forward(c, tu, x, sm.horizon, sm.k, xn);
         if (sm.no_leg >= STEWART_REINIT_SAMPLES ||
-            sm.contradicted >= STEWART_REINIT_CONTRADICTED_SAMPLES || !pd)
-            reinit_or_lose(c, tu, y, legs_usable, x, p, &sm);
-        else
+            sm.contradicted >= STEWART_REINIT_CONTRADICTED_SAMPLES || !pd) {
+            if (reinit_or_lose(c, tu, y, legs_usable, x, p, &sm))
+                memcpy(xn, x, sizeof(double) * NE);
+        } else {
             check_pose = 1;
+        }
     }
 
+    /* the law acts on the current estimate xn */
     int legs_known;
-    st = apply_law(c, tu, x, y, q_des, qd_des, qdd_des, servo_use, duties, &sm, &legs_known);
+    st = apply_law(c, tu, xn, yh, q_des, qd_des, qdd_des, servo_use, duties, &sm, &legs_known);
     if (check_pose) {
         /* the rest of the health check, on the leg lengths of the law's
          * generated call (computed here if the law stopped before it): a pose
          * outside the workspace is lost, and if re-initialized, the law runs
          * again at the new estimate */
         double *s = c->work + W_SX;
-        const double *in[1] = {x};
+        const double *in[1] = {xn};
         double *out[1] = {s};
         const int have_legs = legs_known || call_generated(c, stewart_leg_lengths, 1, in, 1, out) == 0;
-        if (!(have_legs && plausible_pose(x, s)) && reinit_or_lose(c, tu, y, legs_usable, x, p, &sm))
-            st = apply_law(c, tu, x, y, q_des, qd_des, qdd_des, servo_use, duties, &sm,
+        if (!(have_legs && plausible_pose(xn, s)) &&
+            reinit_or_lose(c, tu, y, legs_usable, x, p, &sm)) {
+            memcpy(xn, x, sizeof(double) * NE);
+            st = apply_law(c, tu, xn, yh, q_des, qd_des, qdd_des, servo_use, duties, &sm,
                            &legs_known);
+        }
     }
     if (st == STEWART_ERR_NUMERIC) {
-        c->lost = 1;
+        lose(c, sm.k);
         return fail(c, forces, duties, conclude(c, sm.happened | HAPPENED(st)));
     }
     /* commit the estimate (also when the law failed: the estimator ran) and
      * the governor's pose */
     memcpy(c->x, x, sizeof c->x);
+    memcpy(c->x_now, xn, sizeof c->x_now);
+    c->horizon_time = sm.horizon;
     if (c->drive == STEWART_DRIVE_STAGE_GOVERNED || c->drive == STEWART_DRIVE_STAGE_SERVO) {
         memcpy(c->governor, c->work + W_GOV, sizeof c->governor);
         c->governor_started = 1;
@@ -1220,6 +1337,7 @@ const char *stewart_status_message(int32_t status)
     case STEWART_ERR_NUMERIC: return "a computed value was not finite: state left unchanged, estimate marked lost";
     case STEWART_WARN_REINITIALIZED: return "estimate re-initialized from forward kinematics of the leg lengths";
     case STEWART_WARN_GATED: return "a measurement channel failed the innovation gate: that channel dropped";
+    case STEWART_WARN_MEASUREMENT_LATE: return "a sensor group's readings are older than the fusion horizon: refused";
     default: return "unknown status code";
     }
 }

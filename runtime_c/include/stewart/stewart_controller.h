@@ -49,8 +49,12 @@ extern "C" {
  * 5: gyro bias estimation: the estimator state (xi, d, b) has 21 entries,
  *    stewart_controller_gyro_bias, stewart_controller_estimator_covariance
  *    21 x 21; stewart_controller_conditions, the step's conditions as a
- *    bitmask (the struct's size changed) */
-#define STEWART_CONTROLLER_API_VERSION 5
+ *    bitmask (the struct's size changed)
+ * 6: delayed fusion: the EKF fuses at the horizon t - STEWART_FUSION_HORIZON_SAMPLES
+ *    from a ring buffer of readings stamped with the sample they were taken;
+ *    stewart_controller_set_measurement_ages, stewart_controller_late_counters,
+ *    status 17 STEWART_WARN_MEASUREMENT_LATE (the struct's size changed) */
+#define STEWART_CONTROLLER_API_VERSION 6
 
 /* The library's functions; everything else in it is hidden (-fvisibility=hidden). */
 #if defined(__GNUC__)
@@ -74,7 +78,7 @@ extern "C" {
 #define STEWART_MAX_JACOBIAN_CONDITION 1e6
 
 /* A step's status is the most severe condition of the sample, in this order:
- * 11, 8, 9, 10, 12, 7, 5, 6, 13. Codes 5, 6, 7, 10, 12 and 13 are the
+ * 11, 8, 9, 10, 12, 7, 5, 6, 17, 13. Codes 5, 6, 7, 10, 12 and 13 are the
  * controller working around a problem: the forces are freshly computed.
  * Every condition of the sample, not only the most severe, is in the bitmask
  * of stewart_controller_conditions (bit 1 << code): a dropped channel (5)
@@ -136,7 +140,13 @@ typedef enum stewart_status {
     /* step: a channel's innovation exceeded STEWART_EKF_GATE_SIGMA standard
      * deviations of its innovation variance: that channel is left out of the
      * update (counted as gated); forces computed as usual. */
-    STEWART_WARN_GATED = 13
+    STEWART_WARN_GATED = 13,
+    /* step: a sensor group's readings are older than the fusion horizon
+     * (their age, stewart_controller_set_measurement_ages, above
+     * STEWART_FUSION_HORIZON_SAMPLES): that group is refused this sample,
+     * as if dropped (counted per channel, stewart_controller_late_counters);
+     * forces computed as usual. */
+    STEWART_WARN_MEASUREMENT_LATE = 17
 } stewart_status;
 
 /* Fallback forces: the last good forces of this controller; before its first
@@ -199,6 +209,21 @@ typedef enum stewart_drive_stage {
  * algebra (checked at compile time). */
 #define STEWART_CTRL_WORK_DOUBLES (8 * STEWART_NE * STEWART_NE)
 
+/* Delayed fusion (PX4 EKF2's fusion horizon): each reading is stamped with
+ * the sample it was taken (the step's sample minus its group's age) and kept
+ * in a ring buffer of STEWART_LATENCY_BUFFER_SAMPLES samples, with the
+ * acceleration applied after each sample. The EKF's estimate (x, P) stands at
+ * the horizon, STEWART_FUSION_HORIZON_SAMPLES behind the step's sample: each
+ * step it predicts to the next sample and fuses the readings taken there;
+ * the law acts on the horizon's mean predicted forward through the buffered
+ * accelerations (the read-outs of xi_hat, d_hat, b_hat give that current
+ * estimate; the covariances are the horizon's). After a start or a
+ * re-initialization the horizon waits at that sample until it lies the
+ * horizon behind. With a horizon of 0 this is the filter without latency. */
+typedef char stewart_check_latency_buffer_[
+    (STEWART_LATENCY_BUFFER_SAMPLES > STEWART_FUSION_HORIZON_SAMPLES &&
+     (STEWART_LATENCY_BUFFER_SAMPLES & (STEWART_LATENCY_BUFFER_SAMPLES - 1)) == 0) ? 1 : -1];
+
 /* The controller. Its fields are private: read it through the functions below. */
 typedef struct stewart_controller {
     uint32_t magic;              /* set by init; guards against uninitialized memory */
@@ -216,7 +241,17 @@ typedef struct stewart_controller {
     uint32_t steps;              /* step calls that returned STEWART_OK */
     uint32_t conditions;         /* the last step's conditions: bit 1 << code */
     int32_t counters[STEWART_COUNTERS];
-    double x[STEWART_NE];        /* estimate (xi_hat, d_hat, b_hat) */
+    int32_t ages[2];             /* the legs' and the IMU's readings are this many samples old */
+    uint32_t sample;             /* the next step's sample index (wraps) */
+    uint32_t horizon_time;       /* the sample x, P stand at */
+    int32_t late[STEWART_NY];    /* per channel: readings refused as older than the horizon */
+    double x[STEWART_NE];        /* estimate (xi_hat, d_hat, b_hat) at the horizon */
+    double x_now[STEWART_NE];    /* the current estimate: x predicted forward */
+    /* the ring buffer, slot = sample mod its size: readings by the sample
+     * they were taken, whether each is usable, the acceleration applied after */
+    double ring_y[STEWART_LATENCY_BUFFER_SAMPLES * STEWART_NY];
+    int32_t ring_use[STEWART_LATENCY_BUFFER_SAMPLES * STEWART_NY];
+    double ring_accel[STEWART_LATENCY_BUFFER_SAMPLES * STEWART_NQ];
     double P[STEWART_NE * STEWART_NE];
     double accel[STEWART_NQ];    /* acceleration the next prediction uses */
     double forces[STEWART_NLEG]; /* last good forces */
@@ -322,6 +357,20 @@ STEWART_API int32_t stewart_controller_counters(const stewart_controller *ctrl,
  * a call refused with STEWART_ERR_NOT_INITIALIZED records nothing). */
 STEWART_API int32_t stewart_controller_conditions(const stewart_controller *ctrl,
                                                  uint32_t *mask);
+
+/* The age in samples of the readings of the following steps, per sensor
+ * group: the leg lengths (y[0..5]) and the IMU (y[6..11]); init and reset
+ * set the configured latencies (STEWART_LEGS_LATENCY_SAMPLES,
+ * STEWART_IMU_LATENCY_SAMPLES). A negative age: STEWART_ERR_MEASUREMENT_RANGE,
+ * nothing changes. An age above STEWART_FUSION_HORIZON_SAMPLES is accepted
+ * here; the step then refuses that group (STEWART_WARN_MEASUREMENT_LATE). */
+STEWART_API int32_t stewart_controller_set_measurement_ages(stewart_controller *ctrl,
+                                                           int32_t legs_age, int32_t imu_age);
+
+/* Per channel of y, how many readings were refused as late (older than the
+ * fusion horizon); 0 after init and reset. */
+STEWART_API int32_t stewart_controller_late_counters(const stewart_controller *ctrl,
+                                                    int32_t late[12]);
 
 /* A short English description of a status code (never NULL). */
 STEWART_API const char *stewart_status_message(int32_t status);
