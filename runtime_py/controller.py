@@ -278,6 +278,7 @@ class PythonController:
         self._ring_y = np.zeros((b, 12))              # readings by the sample they were taken
         self._ring_use = np.zeros((b, 12), dtype=bool)
         self._ring_accel = np.zeros((b, 6))           # the acceleration applied after each sample
+        self._ring_law = np.zeros((b, NE))            # the estimate that acceleration came from
 
     def set_measurement_ages(self, legs: int, imu: int) -> None:
         """How many samples old the readings of the following steps are, per
@@ -383,12 +384,15 @@ class PythonController:
             return False
         return True
 
-    def _ekf_cycle(self, x, P, y, usable, accel):
+    def _ekf_cycle(self, x, P, y, usable, accel, x_pred=None):
         """One generated EKF cycle from (x, P), predicting with the acceleration
-        ``accel`` (6,); returns (x, P, accepted, gated)."""
+        ``accel`` (6,), or, given ``x_pred``, with that predicted mean (the
+        covariance still from x's height); returns (x, P, accepted, gated)."""
         ekf = self._ekf
         phi, q = scheduled(self.tuning, x[2])
         a_mean, b_mean = mean_prediction(self.tuning, x[2])
+        if x_pred is not None:
+            x, accel, a_mean, b_mean = x_pred, np.zeros(6), np.eye(NE), np.zeros((NE, 6))
         if self.drive is not None and self.tuning.disturbance:
             q = q.copy()       # the d block of Q: the driven legs' random walk
             q[12:12 + ND, 12:12 + ND] = np.diag(np.full(ND, self.driven_q_d))
@@ -429,6 +433,19 @@ class PythonController:
         a_mean, b_mean = mean_prediction(self.tuning, x[2])
         return a_mean @ x + b_mean @ a
 
+    def _replay_step(self, x, j: int):
+        """x (at sample j) predicted to j + 1 under the forces applied after
+        sample j: their acceleration a_j was computed at the law's estimate
+        x_law of sample j, so the step is the mean step of (x_law, a_j) plus
+        Phi (x - x_law), the change of the motion under the same forces
+        (Phi at x_law's height); exactly the mean step where x is x_law."""
+        slot = j % self.buffer_samples
+        x_law, a = self._ring_law[slot], self._ring_accel[slot]
+        if np.array_equal(x, x_law):
+            return self._mean_step(x, a)
+        phi, _ = scheduled(self.tuning, x_law[2])
+        return self._mean_step(x_law, a) + phi @ (x - x_law)
+
     def _buffer(self, k: int, y, usable, happened: set) -> None:
         """Sample k's part of the ring buffer: the acceleration after sample
         k - 1 (the one the last step left), then this step's readings, each
@@ -436,6 +453,7 @@ class PythonController:
         horizon is refused (its channels unusable this step, counted late)."""
         b = self.buffer_samples
         self._ring_accel[(k - 1) % b] = self.accel
+        self._ring_law[(k - 1) % b] = self.x_now
         self._ring_use[k % b] = False
         self._ring_y[k % b] = 0.0
         for group, age in zip(SENSOR_GROUPS.values(), self.ages):
@@ -451,7 +469,7 @@ class PythonController:
         """The current estimate at sample k: x (at the horizon time h) predicted
         through the buffered accelerations of samples h .. k - 1."""
         for j in range(h, k):
-            x = self._mean_step(x, self._ring_accel[j % self.buffer_samples])
+            x = self._replay_step(x, j)
         return x
 
     def _control(self, x, ref, xi_true=None):
@@ -534,7 +552,7 @@ class PythonController:
                 return self._finish(happened), self._fallback()
             else:                                    # lost: predict the mean only
                 while k - h > self.horizon:
-                    x = self._mean_step(x, self._ring_accel[h % self.buffer_samples])
+                    x = self._replay_step(x, h)
                     h += 1
                 hold_p = True
                 happened.add(ERR_ESTIMATOR)
@@ -545,8 +563,11 @@ class PythonController:
         else:                                        # fuse the readings taken at h + 1
             slot = (h + 1) % self.buffer_samples
             y_h, use_h = self._ring_y[slot].copy(), self._ring_use[slot].copy()
-            x, P, accepted, gated = self._ekf_cycle(x, P, y_h, use_h,
-                                                    self._ring_accel[h % self.buffer_samples])
+            slot_h = h % self.buffer_samples
+            replay = (None if np.array_equal(x, self._ring_law[slot_h])
+                      else self._replay_step(x, h))
+            x, P, accepted, gated = self._ekf_cycle(x, P, y_h, use_h, self._ring_accel[slot_h],
+                                                    replay)
             h += 1
             self._servo_legs[:], self._servo_use[:] = y_h[:6], accepted[:6]
             if not (np.all(np.isfinite(x)) and np.all(np.isfinite(P))):

@@ -632,6 +632,50 @@ static void predict_mean(const tuning *tu, const double *x, const double *a, dou
     for (int j = 3 * NQ; j < NE; ++j) xp[j] = x[j];   /* the gyro bias */
 }
 
+/* x (at sample j) predicted to j + 1 into xp under the forces applied after
+ * sample j: their acceleration a_j was computed at the law's estimate x_law
+ * of sample j, so the step is the mean step of (x_law, a_j) plus
+ * Phi (x - x_law), the change of the motion under the same forces (Phi at
+ * x_law's height, interpolated as the covariance's); exactly the mean step
+ * where x is x_law. As runtime_py/controller.py `_replay_step`. */
+static void replay_step(const stewart_controller *c, const tuning *tu, const double *x,
+                        uint32_t j, double *xp)
+{
+    const double *x_law = c->ring_law + NE * (j % NBUF), *a = c->ring_accel + NQ * (j % NBUF);
+    int same = 1;
+    for (int i = 0; i < NE; ++i) same &= x[i] == x_law[i];
+    if (same) {
+        predict_mean(tu, x, a, xp);
+        return;
+    }
+    double dev[NE];
+    for (int i = 0; i < NE; ++i) dev[i] = x[i] - x_law[i];
+    predict_mean(tu, x_law, a, xp);
+    int i;
+    double w;
+    schedule_point(tu, x_law[2], &i, &w);
+    const double *pa = tu->phi_table + (size_t)NEE * i;
+    const double *pb = w == 0.0 ? pa : pa + NEE;
+    for (int col = 0; col < NE; ++col) {
+        const double d = dev[col];
+        const double *ca = pa + NE * col, *cb = pb + NE * col;
+        for (int r = 0; r < NE; ++r) xp[r] += (ca[r] + w * (cb[r] - ca[r])) * d;
+    }
+}
+
+/* The current estimate at sample k into xn: x (at the horizon time h)
+ * predicted through the buffered steps of samples h .. k - 1 (replay_step). */
+static void predict_forward(const stewart_controller *c, const tuning *tu, const double *x,
+                            uint32_t h, uint32_t k, double *xn)
+{
+    double tmp[NE];
+    memcpy(xn, x, sizeof(double) * NE);
+    for (uint32_t j = h; j != k; ++j) {
+        replay_step(c, tu, xn, j, tmp);
+        memcpy(xn, tmp, sizeof tmp);
+    }
+}
+
 /* P- = Phi P Phi^T + Q into pn (n = 18, or 12 without d: its columns 0..5
  * whole, the others' lower part; sl_sym_downdate), for Phi = [[F, G], [0, I]]
  * and Q = [[Q_x, 0], [0, Q_d]] (the generator checks both), from the
@@ -849,7 +893,7 @@ static void restart_gated_gyro_bias(stewart_controller *c, const tuning *tu, con
  * a generated function failed. The kernels are instantiated for 21 and 12
  * estimated states: loops of known length. */
 static int ekf_cycle(stewart_controller *c, const tuning *tu, const double *y, const int *usable,
-                     const double *accel, double *x, double *p, int *accepted, int *gated)
+                     uint32_t j, double *x, double *p, int *accepted, int *gated)
 {
     double *w = c->work;
     double *xp = w + W_XP, *yp = w + W_YP, *hnz = w + W_HNZ, *nu0 = w + W_NU0;
@@ -858,7 +902,7 @@ static int ekf_cycle(stewart_controller *c, const tuning *tu, const double *y, c
      * committed P is positive definite, so this fails only on a broken one */
     if (!(w[W_FACTORED] == 1.0) && !covariance_pd(c, tu, c->P)) return -1;
     schedule(c, tu, x[2]);
-    predict_mean(tu, x, accel, xp);
+    replay_step(c, tu, x, j, xp);
     if (tu->disturbance)
         predict_covariance(NE, c->P, w + W_CHOL, w + W_PHI, w + W_Q, w + W_QD, w + W_WP, p);
     else
@@ -1067,6 +1111,7 @@ static void buffer_sample(stewart_controller *c, uint32_t k, const double *y, in
                           unsigned *happened)
 {
     memcpy(c->ring_accel + NQ * ((k - 1u) % NBUF), c->accel, sizeof c->accel);
+    memcpy(c->ring_law + NE * ((k - 1u) % NBUF), c->x_now, sizeof c->x_now);
     memset(c->ring_use + NY * (k % NBUF), 0, sizeof(int32_t) * NY);
     memset(c->ring_y + NY * (k % NBUF), 0, sizeof(double) * NY);
     for (int g = 0; g < 2; ++g) {
@@ -1084,19 +1129,6 @@ static void buffer_sample(stewart_controller *c, uint32_t k, const double *y, in
             c->ring_y[NY * slot + i] = y[i];
             c->ring_use[NY * slot + i] = usable[i];
         }
-    }
-}
-
-/* The current estimate at sample k into xn: x (at the horizon time h)
- * predicted through the buffered accelerations of samples h .. k - 1. */
-static void predict_forward(const stewart_controller *c, const tuning *tu, const double *x,
-                            uint32_t h, uint32_t k, double *xn)
-{
-    double tmp[NE];
-    memcpy(xn, x, sizeof(double) * NE);
-    for (uint32_t j = h; j != k; ++j) {
-        predict_mean(tu, xn, c->ring_accel + NQ * (j % NBUF), tmp);
-        memcpy(xn, tmp, sizeof tmp);
     }
 }
 
@@ -1194,7 +1226,7 @@ static int32_t step_sample(stewart_controller *c, const double *y, const double 
             return fail(c, forces, duties, conclude(c, sm.happened));
         } else {                                    /* lost: predict the mean only */
             while ((uint32_t)(sm.k - sm.horizon) > (uint32_t)HORIZON) {
-                predict_mean(tu, x, c->ring_accel + NQ * (sm.horizon % NBUF), xn);
+                replay_step(c, tu, x, sm.horizon, xn);
                 memcpy(x, xn, sizeof(double) * NE);
                 sm.horizon++;
             }
@@ -1212,8 +1244,8 @@ static int32_t step_sample(stewart_controller *c, const double *y, const double 
         for (int i = 0; i < NY; ++i) use_h[i] = c->ring_use[NY * slot + i];
         /* P's factorization is the health check's; when it fails, a scan
          * tells a non-finite P (numeric failure) from one not positive definite */
-        if (ekf_cycle(c, tu, yh, use_h, c->ring_accel + NQ * (sm.horizon % NBUF), x, p,
-                      accepted, gated) || !sl_all_finite(NE, x) ||
+        if (ekf_cycle(c, tu, yh, use_h, sm.horizon, x, p, accepted, gated) ||
+            !sl_all_finite(NE, x) ||
             (!(pd = covariance_pd(c, tu, p)) && !sl_lower_all_finite(n_estimated(tu), p, NE))) {
             lose(c, sm.k);                          /* the next good legs re-initialize */
             return fail(c, forces, duties,

@@ -216,7 +216,9 @@ typedef enum stewart_drive_stage {
  * the horizon, STEWART_FUSION_HORIZON_SAMPLES behind the step's sample: each
  * step it predicts to the next sample and fuses the readings taken there;
  * the law acts on the horizon's mean predicted forward through the buffered
- * accelerations (the read-outs of xi_hat, d_hat, b_hat give that current
+ * accelerations, each step linearized about the estimate the law computed
+ * that acceleration at (the mean step there plus Phi times the difference:
+ * the same forces move a different state differently) (the read-outs of xi_hat, d_hat, b_hat give that current
  * estimate; the covariances are the horizon's). After a start or a
  * re-initialization the horizon waits at that sample until it lies the
  * horizon behind. With a horizon of 0 this is the filter without latency. */
@@ -252,6 +254,7 @@ typedef struct stewart_controller {
     double ring_y[STEWART_LATENCY_BUFFER_SAMPLES * STEWART_NY];
     int32_t ring_use[STEWART_LATENCY_BUFFER_SAMPLES * STEWART_NY];
     double ring_accel[STEWART_LATENCY_BUFFER_SAMPLES * STEWART_NQ];
+    double ring_law[STEWART_LATENCY_BUFFER_SAMPLES * STEWART_NE];   /* the estimate each came from */
     double P[STEWART_NE * STEWART_NE];
     double accel[STEWART_NQ];    /* acceleration the next prediction uses */
     double forces[STEWART_NLEG]; /* last good forces */
