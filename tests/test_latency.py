@@ -281,6 +281,31 @@ def test_late_readings_are_fused_at_the_time_they_were_taken(params, compiled, v
     assert late <= 1.3 * base
 
 
+def test_the_horizon_estimate_stands_at_its_own_sample(params, compiled, variants):
+    """Every reading 5 samples late, horizon 5, "dancing" 5 s with a tenth of
+    the sensor noise: the EKF's estimate at the horizon (the Python
+    controller's x, at horizon_time) is the platform's pose at that sample,
+    not one sample before or after (the platform moves more in a sample than
+    the estimate is off)."""
+    ref = truncate(scenarios.load("dancing", DT, params=params), 5.0, DT)
+    rows = []
+
+    def probe(k, ctrl):
+        rows.append((ctrl.horizon_time, ctrl.x[:3].copy()))
+    result, stop = _run(ref, variants[5][0], _backend(compiled, variants[5]),
+                        SimOptions(noise_scale=0.1), ("delay,value=5",), probe)
+    assert stop is None
+    rows = rows[100:]
+    assert all(result.t.size > h >= 1 for h, _ in rows)
+
+    def rms(shift):
+        return np.sqrt(np.mean([np.sum((x - result.xi[h + shift, :3]) ** 2) for h, x in rows]))
+    own, before, after = rms(0), rms(-1), rms(1)
+    print(f"horizon estimate's position error to the pose at its sample {own:.2e} m, "
+          f"one before {before:.2e}, one after {after:.2e}")
+    assert own < 0.7 * min(before, after)
+
+
 FIGURES = [   # horizon, fault, bound on e_t final (the issue's)
     (5, "delay,value=5,group=imu", 0.01),
     (10, "delay,value=10,group=imu", 0.02),

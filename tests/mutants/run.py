@@ -34,6 +34,13 @@ GYRO_LOCKOUT = ["tests/test_gyro_bias.py", "-k", "jump"]
 GYRO_BIAS_GEN = GYRO_BIAS[:1] + ["tests/test_fk_control.py", "-k",
                                  "(relearnt and wz) or physical_tuning_is_consistent"]
 
+#: delayed fusion (issue 20, latency): parity with latency on, a late group
+#: refused, the horizon's estimate at its own sample, the figures
+LAT_PARITY = ["tests/test_latency.py", "-k", "agree_with_latency"]
+LAT_LATE = ["tests/test_latency.py", "-k", "refused_counted"]
+LAT_TIMING = ["tests/test_latency.py", "-k", "own_sample"]
+LAT_FIGURES = ["tests/test_latency.py", "-k", "figures and dancing and group"]
+
 #: name, file, old text, new text, the tests that should kill it
 MUTANTS = [
     ("drive efficiency: driving and back-driven swapped", "modelgen/drive.py",
@@ -117,9 +124,9 @@ MUTANTS = [
      "n2; ++v) sl_store2(aj + 2 * v, sl_msub2(sl_load2(aj + 2 * v), gv[v], gj));",
      "n2; ++v) sl_store2(aj + 2 * v, sl_madd2(sl_load2(aj + 2 * v), gv[v], gj));", C_UNIT),
     ("C commits the estimate on STEWART_ERR_NUMERIC", "runtime_c/src/stewart_controller.c",
-     "            c->lost = 1;                            /* the next good legs re-initialize */\n"
+     "            lose(c, sm.k);                          /* the next good legs re-initialize */\n"
      "            return fail(c, forces, duties,\n",
-     "            c->lost = 1;                            /* the next good legs re-initialize */\n"
+     "            lose(c, sm.k);                          /* the next good legs re-initialize */\n"
      "            memcpy(c->x, x, sizeof c->x);\n            memcpy(c->P, p, sizeof c->P);\n"
      "            return fail(c, forces, duties,\n", C_UNIT),
     ("C roll plausibility check removed", "runtime_c/src/stewart_controller.c",
@@ -158,6 +165,32 @@ MUTANTS = [
     ("supervisor: a skipped period does not break the re-initialization run",
      "runtime_c/board/supervisor.c",
      "(sv->reinit_run > 0 && period == sv->reinit_last + 1)", "(sv->reinit_run > 0)", C_UNIT),
+    ("delayed fusion (Python): the horizon's own sample fused again, one sample off",
+     "runtime_py/controller.py", "            slot = (h + 1) % self.buffer_samples",
+     "            slot = h % self.buffer_samples", LAT_TIMING),
+    ("delayed fusion (C): fused one sample off", "runtime_c/src/stewart_controller.c",
+     "        const uint32_t slot = (sm.horizon + 1u) % NBUF;",
+     "        const uint32_t slot = sm.horizon % NBUF;", LAT_PARITY),
+    ("delayed fusion (C): no forward prediction, the law on the horizon's estimate",
+     "runtime_c/src/stewart_controller.c", "    for (uint32_t j = h; j != k; ++j) {",
+     "    for (uint32_t j = h; j != h; ++j) {", LAT_FIGURES),
+    ("delayed fusion (Python): no forward prediction", "runtime_py/controller.py",
+     "        for j in range(h, k):", "        for j in range(h, h):", LAT_PARITY),
+    ("delayed fusion (C): replayed steps not linearized about the law's estimate",
+     "runtime_c/src/stewart_controller.c",
+     "        for (int r = 0; r < NE; ++r) xp[r] += (ca[r] + w * (cb[r] - ca[r])) * d;",
+     "        (void)ca; (void)cb; (void)d;", LAT_FIGURES),
+    ("late readings (Python): the horizon's gate one sample wider", "runtime_py/controller.py",
+     "            if age > self.horizon:", "            if age > self.horizon + 1:", LAT_LATE),
+    ("late readings (C): the horizon's gate one sample wider",
+     "runtime_c/src/stewart_controller.c", "        if (c->ages[g] > HORIZON) {",
+     "        if (c->ages[g] > HORIZON + 1) {", LAT_LATE),
+    ("Python loop: the readings' true age not passed", "runtime_py/sim.py",
+     '            ages = faults.ages(k) if hasattr(faults, "ages") else (0, 0)',
+     "            ages = (0, 0)", LAT_PARITY),
+    ("C loop: the readings' true age not passed", "runtime_c/sim/stewart_sim.c",
+     "            if (held == 6) ages[g] = age;", "            if (held == 6) ages[g] = 0;",
+     LAT_PARITY),
 ]
 
 
