@@ -178,7 +178,7 @@ def python_step_times(params, compiled, model):
 
 
 def run_benchmark(params, compiled, model) -> int:
-    host = build("host")
+    host = build("host", generated=compiled.generated)     # the folder of --generated
     bench = host / "stewart_bench"
     runs = host_step_times(bench)
     medians = sorted(r[0] for r in runs)
@@ -199,7 +199,7 @@ def run_benchmark(params, compiled, model) -> int:
               f"same kernels; stewart_bench --no-disturbance): {x86_12:,.0f} instructions "
               f"per step (target {TARGET_X86:,}: {_verdict(x86_12, TARGET_X86)})")
     try:
-        myrio = build("myrio")
+        myrio = build("myrio", generated=compiled.generated)
         arm = arm_instructions(myrio)
     except Exception as exc:                   # no cross compiler: say so, keep the rest
         arm, why = None, str(exc).splitlines()[0]

@@ -244,13 +244,29 @@ def test_set_gives_the_channel_its_value(head, params, backend, compiled, baseli
     _check_noise(got, baseline["python"], [100, 101, 102], [9], got[100:103][:, [9]])
 
 
+def _run_to_stop(head, params, backend, specs, controller):
+    """The run, or its samples up to a stop: the shipped parameters fuse no
+    late reading (fusion horizon 0), so a delay of every channel leaves the
+    controller blind; it says so (17 on every late sample)."""
+    from runtime_py.controller import WARN_MEASUREMENT_LATE
+    from runtime_py.sim import SimulationError
+    try:
+        result = _run(head, params, backend, specs, controller)
+    except SimulationError as exc:
+        result = exc.result
+    return result, (result.conditions >> WARN_MEASUREMENT_LATE) & 1
+
+
 @pytest.mark.parametrize("controller", ["python", "c"])
 def test_delay_feeds_the_previous_sample(controller, head, params, backend, compiled, baseline):
-    """y[k] = h(xi[k-1]) + noise[k-1]; the first sample gets the earliest reading."""
-    result = _run(head, params, backend, ["delay,value=1"], controller)
+    """y[k] = h(xi[k-1]) + noise[k-1]; the first sample gets the earliest
+    reading (its own: age 0); every later sample is declared late."""
+    result, declared = _run_to_stop(head, params, backend, ["delay,value=1"], controller)
+    assert result.t.size >= 100
+    assert not declared[0] and declared[1:].all()
     meas = compiled.functions["measurement"]
     base = baseline[controller]
-    for k in (0, 1, 2, 150, N - 1):
+    for k in (0, 1, 2, 50, result.t.size - 1):
         meas.in_buf[0][:] = result.xi[max(0, k - 1)]
         meas.call()
         np.testing.assert_allclose(result.y[k] - meas.out_buf[0], base[max(0, k - 1)],
@@ -263,11 +279,16 @@ def test_delay_feeds_the_previous_sample(controller, head, params, backend, comp
 def test_delay_of_a_group_makes_only_its_readings_late(group, late, prompt, controller, head,
                                                        params, backend, compiled, baseline):
     """delay,value=5,group=G: G's readings are h(xi[k-5]) + noise[k-5] (the first
-    samples the earliest), the other group's h(xi[k]) + noise[k], as fault-free."""
-    result = _run(head, params, backend, [f"delay,value=5,group={group},t=1"], controller)
+    samples the earliest), the other group's h(xi[k]) + noise[k], as fault-free;
+    the late ones are declared (17) from t = 1 s."""
+    result, declared = _run_to_stop(head, params, backend,
+                                    [f"delay,value=5,group={group},t=1"], controller)
+    assert result.t.size >= 110
+    assert not declared[:100].any() and declared[100:].all()
     meas = compiled.functions["measurement"]
     base = baseline[controller]
-    for k in (0, 99, 100, 101, 104, 105, 150, N - 1):
+    for k in sorted({0, 99, 100, 101, 104, 105, min(150, result.t.size - 1),
+                     result.t.size - 1}):
         src = k - 5 if k >= 100 else k
         meas.in_buf[0][:] = result.xi[src]
         meas.call()
