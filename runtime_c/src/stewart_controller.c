@@ -656,11 +656,14 @@ static void replay_step(const stewart_controller *c, const tuning *tu, const dou
     schedule_point(tu, x_law[2], &i, &w);
     const double *pa = tu->phi_table + (size_t)NEE * i;
     const double *pb = w == 0.0 ? pa : pa + NEE;
-    for (int col = 0; col < NE; ++col) {
+    /* Phi = [[F G 0], [0 I]] (schedule's [F G]: the random walks' rows are
+     * the identity, the gyro bias columns of xi's rows zero) */
+    for (int col = 0; col < NX + NQ; ++col) {
         const double d = dev[col];
         const double *ca = pa + NE * col, *cb = pb + NE * col;
-        for (int r = 0; r < NE; ++r) xp[r] += (ca[r] + w * (cb[r] - ca[r])) * d;
+        for (int r = 0; r < NX; ++r) xp[r] += (ca[r] + w * (cb[r] - ca[r])) * d;
     }
+    for (int r = NX; r < NE; ++r) xp[r] += dev[r];
 }
 
 /* The current estimate at sample k into xn: x (at the horizon time h)

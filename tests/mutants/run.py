@@ -178,7 +178,7 @@ MUTANTS = [
      "        for j in range(h, k):", "        for j in range(h, h):", LAT_PARITY),
     ("delayed fusion (C): replayed steps not linearized about the law's estimate",
      "runtime_c/src/stewart_controller.c",
-     "        for (int r = 0; r < NE; ++r) xp[r] += (ca[r] + w * (cb[r] - ca[r])) * d;",
+     "        for (int r = 0; r < NX; ++r) xp[r] += (ca[r] + w * (cb[r] - ca[r])) * d;",
      "        (void)ca; (void)cb; (void)d;", LAT_FIGURES),
     ("late readings (Python): the horizon's gate one sample wider", "runtime_py/controller.py",
      "            if age > self.horizon:", "            if age > self.horizon + 1:", LAT_LATE),
