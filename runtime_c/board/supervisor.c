@@ -229,7 +229,8 @@ static int controller_health(supervisor *sv, int64_t period, const sv_outputs *o
         return sv_fault(sv, SV_SRC_REINIT, period, d);
     }
     if ((st >= STEWART_ERR_NULL_POINTER && st <= STEWART_ERR_BAD_MODE)
-        || st == STEWART_ERR_ILL_CONDITIONED || st < 0 || st > STEWART_WARN_CHANNEL_ISOLATED) {
+        || st == STEWART_ERR_ILL_CONDITIONED || st < 0 || st > STEWART_WARN_MEASUREMENT_LATE
+        || st == 16) {   /* 16: no status of this API version */
         snprintf(d, sizeof d, "status %d: %s", (int)st, stewart_status_message(st));
         return sv_fault(sv, SV_SRC_CONTROL, period, d);
     }

@@ -304,9 +304,10 @@ static void test_output_sources(void)
         const int32_t tolerated[] = {STEWART_OK, STEWART_ERR_MEASUREMENT_NONFINITE,
                                      STEWART_ERR_MEASUREMENT_RANGE, STEWART_ERR_REFERENCE,
                                      STEWART_WARN_REINITIALIZED, STEWART_WARN_GATED,
-                                     STEWART_WARN_CHANNEL_ISOLATED};
+                                     STEWART_WARN_CHANNEL_ISOLATED,
+                                     STEWART_WARN_MEASUREMENT_LATE};
         reach(&sv, moving[i]);
-        for (int j = 0; j < 7; ++j) CHECK(outputs(&sv, 530 + j, tolerated[j], 0, 1.0, NULL) == SV_OK);
+        for (int j = 0; j < 8; ++j) CHECK(outputs(&sv, 530 + j, tolerated[j], 0, 1.0, NULL) == SV_OK);
 
         reach(&sv, moving[i]);                                 /* the first FK: budget */
         for (int32_t k = 0; k < cfg.fk_budget; ++k)
