@@ -36,7 +36,7 @@ import numpy as np
 from . import __version__
 from .control_design import lqr_gain, paper_ekf_tuning, physical_ekf_tuning
 from .model import EFF, NE, NEF, NLEG, NQ, NX, NY, PREFIX, Model, build_model
-from .params import Params
+from .params import LATENCY_BUFFER_SAMPLES, Params
 from .plant import N_PLANT_PARAMETERS
 
 BASENAME = "stewart"
@@ -414,8 +414,17 @@ def render(params: Params, model: Model | None = None) -> dict[str, bytes]:
         _array("STEWART_MAX_REFERENCE_ACCELERATION", p.max_reference_acceleration.reshape(-1, 1),
                "references with |qdd_des| above this are refused, m/s^2 and rad/s^2"),
     ]
+    # [calibration]: emitted only when a leg reads an offset, so that the
+    # uncalibrated parameters generate the same bytes as before the table
+    # existed; the runtimes subtract it from the leg readings before fusion
+    leg_offset = bool(np.any(p.leg_length_offset != 0.0))
+    if leg_offset:
+        arrays.append(_array("STEWART_LEG_LENGTH_OFFSET", p.leg_length_offset.reshape(-1, 1),
+                             "[calibration] what leg encoder i reads beyond the true length, m "
+                             "(subtracted from y[i] before fusion)"))
     ctx = _header_context(params)
     ctx.update(open="/*", cont=" *", close=" */", nq=NQ, nx=NX, ny=NY, nleg=NLEG,
+               leg_offset=leg_offset,
                sample_time=_fmt(p.sample_time), plant_substeps=p.plant_substeps,
                plant_parameters=N_PLANT_PARAMETERS,
                gravity=_fmt(p.gravity), min_length=_fmt(p.min_length),
@@ -425,6 +434,10 @@ def render(params: Params, model: Model | None = None) -> dict[str, bytes]:
                euler_angle_std=_fmt(p.euler_angle_std), body_rate_std=_fmt(p.body_rate_std),
                ne=NE, nef=NEF, n_schedule=n_sched, gate_sigma=_fmt(phys.gate_sigma),
                reinit_samples=max(1, int(round(p.reinit_after_s / p.sample_time))),
+               legs_latency=int(round(p.legs_latency / p.sample_time)),
+               imu_latency=int(round(p.imu_latency / p.sample_time)),
+               fusion_horizon=int(round(p.latency_limit / p.sample_time)),
+               latency_buffer=LATENCY_BUFFER_SAMPLES,
                arrays=arrays, controller_functions=[PREFIX + n for n in CONTROLLER_FUNCTIONS],
                jac_nnz=int(row_start[-1]),
                int_arrays=[_int_array("STEWART_MEAS_JAC_ROW_START", row_start,

@@ -30,6 +30,9 @@ JOINT_MIN_SEPARATION = 1e-6
 #: RK4 sub-steps per sample beyond this are refused (a run would crawl: the
 #: plant's cost grows with them, its accuracy no longer: README "The plant's sub-steps")
 MAX_PLANT_SUBSTEPS = 1000
+#: samples the controllers' delayed-fusion ring buffer holds
+#: (STEWART_LATENCY_BUFFER_SAMPLES): the fusion horizon is at most one less
+LATENCY_BUFFER_SAMPLES = 16
 
 
 class ParameterError(ValueError):
@@ -96,6 +99,13 @@ class Params:
     euler_angle_std: float = 0.5 * math.pi / 180
     body_rate_std: float = 0.01
     leg_length_quantum: float = 0.0
+    #: how late each sensor group's readings reach the controller, s (a whole
+    #: number of samples): the age a reading has unless the caller gives one
+    legs_latency: float = 0.0
+    imu_latency: float = 0.0
+    #: the fusion horizon, s: the EKF fuses at t - latency_limit, and a reading
+    #: older than this is refused (default: the larger group latency)
+    latency_limit: float = 0.0
     actuator_force_noise_std: float = 0.0
     leg_force_noise_std: float = 0.05
     initial_velocity_std: float = 0.01
@@ -125,6 +135,13 @@ class Params:
     drive: DriveParams = field(default_factory=DriveParams)
     #: the board program's wiring, calibration, rates and budgets ([board])
     board: BoardParams = field(default_factory=BoardParams)
+    #: [calibration]: what leg encoder k reads beyond the true joint-to-joint
+    #: length (6,) m; the runtimes subtract it from the readings before fusion
+    leg_length_offset: np.ndarray = field(default_factory=lambda: np.zeros(6))
+    #: [calibration]: the corrections (6, 3) m already added to ``base_joints``
+    #: and ``platform_joints`` (row i: leg i, in {B} and {P}), as given
+    base_joint_correction: np.ndarray = field(default_factory=lambda: np.zeros((6, 3)))
+    platform_joint_correction: np.ndarray = field(default_factory=lambda: np.zeros((6, 3)))
     source_name: str = "<memory>"
     sha256: str = ""
     raw: dict = field(default_factory=dict, repr=False, compare=False)
@@ -160,7 +177,8 @@ _SCHEMA = {
              "min_length", "max_length", "min_force", "max_force"},
     "environment": {"gravity"},
     "simulation": {"sample_time", "plant_substeps", "home_pose", "actuator_force_noise_std"},
-    "sensors": {"leg_length_std", "euler_angle_std_deg", "body_rate_std", "leg_length_quantum"},
+    "sensors": {"leg_length_std", "euler_angle_std_deg", "body_rate_std", "leg_length_quantum",
+                "legs_latency", "imu_latency", "latency_limit"},
     "control": {"state_weight", "input_weight", "paper_state_weight", "paper_input_weight",
                 "max_reference_rate", "max_reference_acceleration"},
     "estimation": {"process_noise", "measurement_noise", "initial_covariance",
@@ -182,8 +200,13 @@ _SCHEMA = {
     # optional as a whole: the board program's pin map, calibration, rates and
     # budgets (modelgen/board.py); defaults: the wiring of README "Deployment"
     "board": set(board_mod.KEYS),
+    # optional as a whole, every key default zeros: a kinematic calibration
+    # (`runtime_py calibrate`, docs/calibration.md)
+    "calibration": {"leg_length_offset", "base_joint_correction", "platform_joint_correction"},
 }
-_OPTIONAL_SECTIONS = {"actuators", "board"}
+_OPTIONAL_SECTIONS = {"actuators", "board", "calibration"}
+#: a calibration entry larger than this (m) is a wrong table, not a calibration
+MAX_CALIBRATION = 0.02
 _OPTIONAL = {("platform", "com_offset"), ("legs", "energy"),
              ("estimation", "innovation_gate_sigma"), ("estimation", "disturbance_rate_std"),
              ("estimation", "initial_disturbance_std"), ("estimation", "reinit_after_s"),
@@ -191,7 +214,8 @@ _OPTIONAL = {("platform", "com_offset"), ("legs", "energy"),
              ("estimation", "leg_effectiveness_rate_std"),
              ("estimation", "initial_leg_effectiveness_std"),
              ("control", "max_reference_rate"), ("control", "max_reference_acceleration"),
-             ("simulation", "actuator_force_noise_std"), ("sensors", "leg_length_quantum")}
+             ("simulation", "actuator_force_noise_std"), ("sensors", "leg_length_quantum"),
+             ("sensors", "legs_latency"), ("sensors", "imu_latency"), ("sensors", "latency_limit")}
 
 
 class _Checker:
@@ -404,6 +428,24 @@ def _drive(ck: "_Checker", table: dict) -> DriveParams:
     return d
 
 
+def _calibration(ck: "_Checker", table: dict) -> dict:
+    """The [calibration] table's arrays (every key optional, default zeros):
+    leg_length_offset (6,), base_joint_correction and platform_joint_correction
+    (6, 3), all m, each entry finite and at most MAX_CALIBRATION in size."""
+    shapes = {"leg_length_offset": (6,), "base_joint_correction": (6, 3),
+              "platform_joint_correction": (6, 3)}
+    out = {}
+    for key, shape in shapes.items():
+        value = ck.array("calibration", key, shape) if key in table else None
+        if value is None:
+            value = np.zeros(shape)
+        elif np.all(np.isfinite(value)) and np.abs(value).max() > MAX_CALIBRATION:
+            ck.fail(f"calibration.{key}", value.tolist(),
+                    f"an entry exceeds {MAX_CALIBRATION} m: not a calibration of this platform")
+        out[key] = np.where(np.isfinite(value), value, 0.0)
+    return out
+
+
 def validate(doc: dict, source: str = "<memory>", sha256: str = "") -> Params:
     """Check a parsed parameter document and build :class:`Params`.
 
@@ -550,6 +592,7 @@ def validate(doc: dict, source: str = "<memory>", sha256: str = "") -> Params:
     w_std = ck.number("sensors", "body_rate_std", positive=True)
     quantum = (ck.number("sensors", "leg_length_quantum", nonneg=True)
                if "leg_length_quantum" in table("sensors") else 0.0)
+    latency = _latencies(ck, table("sensors"), dt)
     ekf_f = ck.number("estimation", "leg_force_noise_std", positive=True)
     ekf_v0 = ck.number("estimation", "initial_velocity_std", positive=True)
     est = table("estimation")
@@ -591,6 +634,10 @@ def validate(doc: dict, source: str = "<memory>", sha256: str = "") -> Params:
                       "prediction, LQR) assumes the sample time")
     fk_iter = ck.integer("forward_kinematics", "max_iterations")
     fk_tol = ck.number("forward_kinematics", "tolerance", positive=True)
+    calibration = _calibration(ck, table("calibration"))
+    if base is not None and plat is not None:
+        base = base + calibration["base_joint_correction"]
+        plat = plat + calibration["platform_joint_correction"]
 
     if base is not None and plat is not None and home is not None and not ck.problems:
         s_home = leg_lengths_np(base, plat, home)
@@ -612,8 +659,39 @@ def validate(doc: dict, source: str = "<memory>", sha256: str = "") -> Params:
         fk_max_iterations=fk_iter, fk_tolerance=fk_tol, leg_length_std=s_std,
         euler_angle_std=math.radians(e_std), body_rate_std=w_std, leg_length_quantum=quantum,
         actuator_force_noise_std=f_noise, leg_force_noise_std=ekf_f,
-        initial_velocity_std=ekf_v0, drive=drive, board=board, source_name=source, **optional,
+        initial_velocity_std=ekf_v0, **latency, drive=drive, board=board, source_name=source,
+        **optional, **calibration,
         sha256=sha256, raw=doc)
+
+
+def _latencies(ck: _Checker, sensors: dict, dt: float) -> dict:
+    """[sensors]' legs_latency, imu_latency and latency_limit (s): each >= 0 and
+    a whole number of samples, the limit (default the larger latency) at least
+    each latency and at most LATENCY_BUFFER_SAMPLES - 1 samples."""
+    out = {}
+    for key in ("legs_latency", "imu_latency", "latency_limit"):
+        if key not in sensors:
+            continue
+        v = ck.number("sensors", key, nonneg=True)
+        if not (math.isfinite(v) and v >= 0 and math.isfinite(dt) and dt > 0):
+            continue
+        n = v / dt
+        if abs(n - round(n)) > 1e-9 * max(1.0, n):
+            ck.fail(f"sensors.{key}", v, f"must be a whole number of samples "
+                    f"(simulation.sample_time = {dt:g} s)")
+            continue
+        out[key] = round(n) * dt
+    lags = [out.get(k, 0.0) for k in ("legs_latency", "imu_latency")]
+    limit = out.setdefault("latency_limit", max(lags))
+    if "latency_limit" in sensors and limit < max(lags) - 1e-12:
+        ck.fail("sensors.latency_limit", sensors["latency_limit"],
+                f"must be >= legs_latency and imu_latency (the fusion horizon: a reading "
+                f"older is refused), here {max(lags):g} s")
+    if math.isfinite(dt) and dt > 0 and round(limit / dt) > LATENCY_BUFFER_SAMPLES - 1:
+        ck.fail("sensors.latency_limit" if "latency_limit" in sensors else "sensors",
+                limit, f"the fusion horizon must be at most {LATENCY_BUFFER_SAMPLES - 1} "
+                f"samples ({(LATENCY_BUFFER_SAMPLES - 1) * dt:g} s): the ring buffer's size")
+    return out
 
 
 def load_params(path: str | Path | None = None) -> Params:

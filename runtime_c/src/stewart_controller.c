@@ -40,6 +40,8 @@
 #define BIAS (EFF + NEF)           /* index of b in x */
 #define NMOVE BIAS                 /* the states whose columns of [F G] can be non-zero: xi, d, e */
 #define NS STEWART_EKF_SCHEDULE_N
+#define NBUF STEWART_LATENCY_BUFFER_SAMPLES   /* ring buffer of delayed fusion */
+#define HORIZON STEWART_FUSION_HORIZON_SAMPLES
 #define MAGIC 0x53545736u          /* "STW6": the struct of API version 6 */
 #define MODE_NO_DISTURBANCE 2      /* internal: stewart_controller_testing_no_disturbance */
 
@@ -134,9 +136,10 @@ enum {
     W_SDD = W_SD + NL,         /* leg accelerations s_ddot (6) */
     W_JDQ = W_SDD + NL,        /* Jdot qd (6) */
     W_DUTY = W_JDQ + NL,       /* duties (6) */
-    W_EIN = W_DUTY + NL,       /* the force per unit e of each leg over this sample (6, N) */
-    W_FACTORED = W_EIN + NL,   /* 1.0: W_CHOL is the factor of the committed covariance c->P */
-    W_END = W_FACTORED + 1
+    W_FACTORED = W_DUTY + NL,  /* 1.0: W_CHOL is the factor of the committed covariance c->P */
+    W_XF = W_FACTORED + 1,     /* the current estimate: the step's x predicted forward (NE) */
+    W_YH = W_XF + NE,          /* the readings fused this step, taken at the horizon (12) */
+    W_END = W_YH + NY
 };
 typedef char check_work_size_[(W_END <= STEWART_CTRL_WORK_DOUBLES) ? 1 : -1];
 
@@ -166,6 +169,8 @@ static void write_zero_duties(double *duties)
 {
     if (duties) memset(duties, 0, sizeof(double) * NL);
 }
+
+static void set_stuck_windows(stewart_controller *c);
 
 int32_t stewart_controller_api_version(int32_t *version)
 {
@@ -202,8 +207,59 @@ int32_t stewart_controller_init(void *memory, int32_t size, int32_t mode)
     c->mode = mode;
     c->feedforward = (mode == STEWART_MODE_DEFAULT);
     c->drive = STEWART_DRIVE_STAGE_NONE;
+    c->ages[0] = STEWART_LEGS_LATENCY_SAMPLES;
+    c->ages[1] = STEWART_IMU_LATENCY_SAMPLES;
     c->magic = MAGIC;
+    set_stuck_windows(c);
     return STEWART_OK;
+}
+
+/* The stuck window (samples) of a channel of noise sigma and quantum q (0:
+ * not quantized); 0: the test is off (stewart_controller.h). */
+static int32_t stuck_window(double sigma, double quantum)
+{
+    const double p = sigma > 0.0 ? erf(quantum / (2.0 * sqrt(2.0) * sigma)) : 1.0;
+    /* the smallest n with p^n <= the false-alarm rate, by products (no log:
+     * its newer glibc symbol version would not load on the myRIO) */
+    double pn = 1.0;
+    int32_t n = 0;
+    while (pn > STEWART_STUCK_FALSE_ALARM) {
+        if (++n > STEWART_STUCK_MAX_SAMPLES) return 0;
+        pn *= p;
+    }
+    return n < STEWART_STUCK_MIN_SAMPLES ? STEWART_STUCK_MIN_SAMPLES : n;
+}
+
+/* Each channel's stuck window for the mode and drive stage (none in the
+ * paper's mode; with a drive stage the legs read potentiometers). */
+static void set_stuck_windows(stewart_controller *c)
+{
+    const double *r = (c->mode == STEWART_MODE_PAPER) ? STEWART_EKF_PAPER_MEASUREMENT_NOISE
+                                                      : STEWART_EKF_MEASUREMENT_NOISE;
+    double sigma = STEWART_LEG_LENGTH_STD, quantum;
+    if (c->drive != STEWART_DRIVE_STAGE_NONE) {
+        sigma = STEWART_POT_NOISE_STD / STEWART_POT_GAIN;
+        quantum = (STEWART_ADC_MAX - STEWART_ADC_MIN) / ldexp(1.0, STEWART_ADC_BITS) / STEWART_POT_GAIN;
+    } else {
+        const double q2 = 12.0 * (r[0] - sigma * sigma);
+        quantum = q2 > 0.0 ? sqrt(q2) : 0.0;
+    }
+    for (int i = 0; i < NY; ++i) {
+        c->stuck_sigma[i] = i < NL ? sigma : sqrt(r[i + NY * i]);
+        if (c->mode == STEWART_MODE_PAPER) c->stuck_window[i] = 0;
+        else c->stuck_window[i] = stuck_window(c->stuck_sigma[i], i < NL ? quantum : 0.0);
+    }
+}
+
+/* Forget the stuck test's history, isolations and their counts. */
+static void reset_channel_tests(stewart_controller *c)
+{
+    memset(c->stuck_have, 0, sizeof c->stuck_have);
+    memset(c->stuck_repeats, 0, sizeof c->stuck_repeats);
+    memset(c->isolated, 0, sizeof c->isolated);
+    memset(c->readmit_clean, 0, sizeof c->readmit_clean);
+    memset(c->isolations, 0, sizeof c->isolations);
+    memset(c->stuck_last, 0, sizeof c->stuck_last);
 }
 
 static int32_t check_ctrl(const stewart_controller *c)
@@ -237,6 +293,7 @@ int32_t stewart_controller_reset(stewart_controller *c)
     c->no_leg_samples = 0;
     c->contradicted = 0;
     memset(c->gyro_gated, 0, sizeof c->gyro_gated);
+    c->weak_run = 0;
     memset(c->x, 0, sizeof c->x);
     memset(c->P, 0, sizeof c->P);
     c->work[W_FACTORED] = 0.0;
@@ -245,6 +302,16 @@ int32_t stewart_controller_reset(stewart_controller *c)
     c->conditions = 0;
     c->governor_started = 0;
     memset(c->governor, 0, sizeof c->governor);
+    reset_channel_tests(c);
+    c->ages[0] = STEWART_LEGS_LATENCY_SAMPLES;
+    c->ages[1] = STEWART_IMU_LATENCY_SAMPLES;
+    c->sample = c->horizon_time = 0;
+    memset(c->late, 0, sizeof c->late);
+    memset(c->x_now, 0, sizeof c->x_now);
+    memset(c->ring_y, 0, sizeof c->ring_y);
+    memset(c->ring_use, 0, sizeof c->ring_use);
+    memset(c->ring_accel, 0, sizeof c->ring_accel);
+    memset(c->ring_force, 0, sizeof c->ring_force);
     return STEWART_OK;
 }
 
@@ -265,6 +332,7 @@ int32_t stewart_controller_set_drive(stewart_controller *c, int32_t stage)
     c->drive = stage;
     c->governor_started = 0;
     memset(c->governor, 0, sizeof c->governor);
+    set_stuck_windows(c);
     return STEWART_OK;
 }
 
@@ -339,6 +407,8 @@ int32_t stewart_controller_set_estimate(stewart_controller *c, const double xi_h
     memset(x + NX, 0, sizeof(double) * (NE - NX));   /* d, e, b: 0 */
     if (!healthy(c, tu, x, p)) return STEWART_ERR_ESTIMATOR;
     memcpy(c->x, x, sizeof c->x);
+    memcpy(c->x_now, x, sizeof c->x_now);
+    c->horizon_time = c->sample - 1u;               /* the estimate of the last sample */
     memcpy(c->P, p, sizeof c->P);
     c->work[W_FACTORED] = 1.0;                      /* healthy() factored p */
     c->started = 1;
@@ -346,6 +416,7 @@ int32_t stewart_controller_set_estimate(stewart_controller *c, const double xi_h
     c->no_leg_samples = 0;
     c->contradicted = 0;
     memset(c->gyro_gated, 0, sizeof c->gyro_gated);
+    c->weak_run = 0;
     return STEWART_OK;
 }
 
@@ -357,10 +428,10 @@ static int32_t read_out(const stewart_controller *c, double *dst, int what)
     const int32_t st = check_ctrl(c);
     if (st) return st;
     if (!dst) return STEWART_ERR_NULL_POINTER;
-    if (what == OUT_ESTIMATE) memcpy(dst, c->x, sizeof(double) * NX);
-    else if (what == OUT_DISTURBANCE) memcpy(dst, c->x + NX, sizeof(double) * NQ);
-    else if (what == OUT_GYRO_BIAS) memcpy(dst, c->x + BIAS, sizeof(double) * NB);
-    else if (what == OUT_LEG_EFFECTIVENESS) memcpy(dst, c->x + EFF, sizeof(double) * NEF);
+    if (what == OUT_ESTIMATE) memcpy(dst, c->x_now, sizeof(double) * NX);
+    else if (what == OUT_DISTURBANCE) memcpy(dst, c->x_now + NX, sizeof(double) * NQ);
+    else if (what == OUT_GYRO_BIAS) memcpy(dst, c->x_now + BIAS, sizeof(double) * NB);
+    else if (what == OUT_LEG_EFFECTIVENESS) memcpy(dst, c->x_now + EFF, sizeof(double) * NEF);
     else if (what == OUT_FULL_COVARIANCE) memcpy(dst, c->P, sizeof c->P);
     else if (what == OUT_COVARIANCE) {
         for (int j = 0; j < NX; ++j)
@@ -413,6 +484,35 @@ int32_t stewart_controller_counters(const stewart_controller *c, int32_t counter
     return STEWART_OK;
 }
 
+int32_t stewart_controller_isolations(const stewart_controller *c, int32_t isolations[12])
+{
+    const int32_t st = check_ctrl(c);
+    if (st) return st;
+    if (!isolations) return STEWART_ERR_NULL_POINTER;
+    memcpy(isolations, c->isolations, sizeof c->isolations);
+    return STEWART_OK;
+}
+
+int32_t stewart_controller_set_measurement_ages(stewart_controller *c, int32_t legs_age,
+                                                int32_t imu_age)
+{
+    const int32_t st = check_ctrl(c);
+    if (st) return st;
+    if (legs_age < 0 || imu_age < 0) return STEWART_ERR_MEASUREMENT_RANGE;
+    c->ages[0] = legs_age;
+    c->ages[1] = imu_age;
+    return STEWART_OK;
+}
+
+int32_t stewart_controller_late_counters(const stewart_controller *c, int32_t late[12])
+{
+    const int32_t st = check_ctrl(c);
+    if (st) return st;
+    if (!late) return STEWART_ERR_NULL_POINTER;
+    memcpy(late, c->late, sizeof c->late);
+    return STEWART_OK;
+}
+
 int32_t stewart_controller_conditions(const stewart_controller *c, uint32_t *mask)
 {
     const int32_t st = check_ctrl(c);
@@ -444,6 +544,116 @@ static int32_t screen_measurement(const double *y, int *usable)
     }
     return nonfinite ? STEWART_ERR_MEASUREMENT_NONFINITE
                      : (implausible ? STEWART_ERR_MEASUREMENT_RANGE : STEWART_OK);
+}
+
+/* The stuck test of one sample (stewart_controller.h): in a new frame, each
+ * usable channel's repeat run, its isolation and re-admission; then usable[i] = 0
+ * for the isolated channels. Returns 1 if any channel is isolated. */
+static int channel_tests(stewart_controller *c, const double *y, int *usable)
+{
+    int any = 0, fresh = 0;
+    /* only a frame that shows noise counts: some usable channel moved by at
+     * least STEWART_STUCK_EVIDENCE of its noise std (else the runs hold) */
+    for (int i = 0; i < NY; ++i)
+        fresh |= usable[i] && c->stuck_have[i] &&
+                 fabs(y[i] - c->stuck_last[i]) >= STEWART_STUCK_EVIDENCE * c->stuck_sigma[i];
+    for (int i = 0; i < NY; ++i) {
+        const int32_t n = c->stuck_window[i];
+        if (!usable[i]) {
+            if (c->isolated[i]) any = 1;
+            continue;
+        }
+        const int repeat = c->stuck_have[i] && y[i] == c->stuck_last[i];
+        c->stuck_last[i] = y[i];
+        c->stuck_have[i] = 1;
+        if (fresh && n > 0) {
+            c->stuck_repeats[i] = repeat ? c->stuck_repeats[i] + 1 : 0;
+            if (!c->isolated[i]) {
+                if (c->stuck_repeats[i] + 1 >= n) {      /* n readings in a row equal */
+                    c->isolated[i] = 1;
+                    c->readmit_clean[i] = 0;
+                    c->isolations[i]++;
+                }
+            } else {
+                c->readmit_clean[i] = (2 * (c->stuck_repeats[i] + 1) < n) ? c->readmit_clean[i] + 1 : 0;
+                if (c->readmit_clean[i] >= STEWART_READMIT_SAMPLES) {
+                    c->isolated[i] = 0;
+                    c->readmit_clean[i] = 0;
+                }
+            }
+        }
+        if (c->isolated[i]) {
+            usable[i] = 0;
+            any = 1;
+        }
+    }
+    return any;
+}
+
+/* Lambda (6 x 6, column-major, into lam) of the kept leg and Euler-angle
+ * channels at the leg Jacobian jac (6 x 6, column-major): sum of h_i^T h_i /
+ * r_i in channel order (runtime_py/channel_health.py pose_information). */
+static void pose_information(const double *jac, const double *r, const int *kept, double *lam)
+{
+    memset(lam, 0, sizeof(double) * NQ * NQ);
+    for (int i = 0; i < NL; ++i) {
+        if (!kept[i]) continue;
+        for (int b = 0; b < NQ; ++b)
+            for (int a = 0; a < NQ; ++a)
+                lam[a + NQ * b] += jac[i + NL * a] * jac[i + NL * b] / r[i + NY * i];
+    }
+    for (int k = 0; k < 3; ++k)
+        if (kept[NL + k]) lam[(3 + k) * (NQ + 1)] += 1.0 / r[(NL + k) * (NY + 1)];
+}
+
+/* diag(Lambda^-1) into var by Cholesky (lam overwritten); -1 if Lambda is not
+ * positive definite. */
+static int pose_variances(double *lam, double *var)
+{
+    for (int j = 0; j < NQ; ++j) {
+        double d = lam[j + NQ * j];
+        for (int k = 0; k < j; ++k) d -= lam[j + NQ * k] * lam[j + NQ * k];
+        if (!(d > 0.0)) return -1;
+        const double l = sqrt(d);
+        lam[j + NQ * j] = l;
+        for (int i = j + 1; i < NQ; ++i) {
+            double v = lam[i + NQ * j];
+            for (int k = 0; k < j; ++k) v -= lam[i + NQ * k] * lam[j + NQ * k];
+            lam[i + NQ * j] = v / l;
+        }
+    }
+    /* Lambda^-1 = L^-T L^-1: var_j = sum over i of (L^-1)_ij^2, column j of L^-1 by forward substitution */
+    for (int j = 0; j < NQ; ++j) {
+        double col[NQ], sum = 0.0;
+        for (int i = 0; i < NQ; ++i) {
+            double v = (i == j) ? 1.0 : 0.0;
+            for (int k = j; k < i; ++k) v -= lam[i + NQ * k] * col[k];
+            col[i] = i < j ? 0.0 : v / lam[i + NQ * i];
+            if (i >= j) sum += col[i] * col[i];
+        }
+        var[j] = sum;
+    }
+    return 0;
+}
+
+/* Whether the kept channels fix the pose at the committed estimate (or the
+ * home pose before the first): stewart_controller.h. */
+static int pose_observable(stewart_controller *c, const int *kept)
+{
+    double *jac = c->work + W_J, lam[NQ * NQ], full[NQ], part[NQ];
+    const double *r = TUNINGS[c->mode].r;
+    const double *in[1] = {c->started ? c->x : STEWART_HOME_POSE};
+    double *out[1] = {jac};
+    static const int all[NY] = {1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1};
+    if (call_generated(c, stewart_leg_jacobian, 1, in, 1, out)) return 0;
+    pose_information(jac, r, all, lam);
+    if (pose_variances(lam, full)) return 0;
+    pose_information(jac, r, kept, lam);
+    if (pose_variances(lam, part)) return 0;
+    for (int j = 0; j < NQ; ++j)
+        if (!(part[j] <= STEWART_OBSERVABLE_STD_GROWTH * STEWART_OBSERVABLE_STD_GROWTH * full[j]))
+            return 0;
+    return 1;
 }
 
 /* The reference to track into W_REF: the given one if valid (and it becomes
@@ -493,6 +703,7 @@ static int fk_start(stewart_controller *c, const tuning *tu, const double *y, do
     memcpy(x, q, sizeof(double) * NQ);
     memcpy(p, tu->p0, sizeof(double) * NEE);
     memset(c->gyro_gated, 0, sizeof c->gyro_gated);
+    c->weak_run = 0;
     return 0;
 }
 
@@ -618,6 +829,67 @@ static void predict_mean(const tuning *tu, const double *x, const double *a, dou
             xp[NQ * bi + i] = v + tu->mean_b[bi] * a[i];
         }
     for (int j = 3 * NQ; j < NE; ++j) xp[j] = x[j];   /* the gyro bias */
+}
+
+/* x (at sample j) predicted to j + 1 into xp under the forces applied after
+ * sample j: their acceleration a_j was computed at the law's estimate x_law
+ * of sample j, so the step is the mean step of (x_law, a_j) plus
+ * Phi (x - x_law), the change of the motion under the same forces (Phi at
+ * x_law's height, interpolated as the covariance's; its e columns at the
+ * forces commanded after sample j: another e_hat delivers another force);
+ * exactly the mean step where x is x_law. As runtime_py/controller.py `_replay_step`. */
+static void replay_step(const stewart_controller *c, const tuning *tu, const double *x,
+                        uint32_t j, double *xp)
+{
+    const double *x_law = c->ring_law + NE * (j % NBUF), *a = c->ring_accel + NQ * (j % NBUF);
+    int same = 1;
+    for (int i = 0; i < NE; ++i) same &= x[i] == x_law[i];
+    if (same) {
+        predict_mean(tu, x, a, xp);
+        return;
+    }
+    double dev[NE];
+    for (int i = 0; i < NE; ++i) dev[i] = x[i] - x_law[i];
+    predict_mean(tu, x_law, a, xp);
+    int i;
+    double w;
+    schedule_point(tu, x_law[2], &i, &w);
+    const double *pa = tu->phi_table + (size_t)NEE * i;
+    const double *pb = w == 0.0 ? pa : pa + NEE;
+    /* Phi = [[F G 0], [0 I]] (schedule's [F G]: the random walks' rows are
+     * the identity; the table's e and gyro bias columns of xi's rows zero,
+     * the e columns below) */
+    for (int col = 0; col < NX + NQ; ++col) {
+        const double d = dev[col];
+        const double *ca = pa + NE * col, *cb = pb + NE * col;
+        for (int r = 0; r < NX; ++r) xp[r] += (ca[r] + w * (cb[r] - ca[r])) * d;
+    }
+    if (n_estimated(tu) > EFF) {   /* the e columns: at the forces commanded after sample j */
+        const double *f = c->ring_force + NL * (j % NBUF);
+        const double *ga = tu->force_inputs + (size_t)NX * NL * i;
+        const double *gb = w == 0.0 ? ga : ga + NX * NL;
+        for (int l = 0; l < NEF; ++l) {
+            const double d = dev[EFF + l];
+            for (int r = 0; r < NX; ++r) {
+                const int k = r + NX * l;
+                xp[r] += (ga[k] + w * (gb[k] - ga[k])) * f[l] * d;
+            }
+        }
+    }
+    for (int r = NX; r < NE; ++r) xp[r] += dev[r];
+}
+
+/* The current estimate at sample k into xn: x (at the horizon time h)
+ * predicted through the buffered steps of samples h .. k - 1 (replay_step). */
+static void predict_forward(const stewart_controller *c, const tuning *tu, const double *x,
+                            uint32_t h, uint32_t k, double *xn)
+{
+    double tmp[NE];
+    memcpy(xn, x, sizeof(double) * NE);
+    for (uint32_t j = h; j != k; ++j) {
+        replay_step(c, tu, xn, j, tmp);
+        memcpy(xn, tmp, sizeof tmp);
+    }
 }
 
 /* P- = Phi P Phi^T + Q into pn (n = 18, or 12 without d: its columns 0..5
@@ -831,13 +1103,46 @@ static void restart_gated_gyro_bias(stewart_controller *c, const tuning *tu, con
     }
 }
 
+/* A leg declared weak (e_hat below STEWART_LEG_WEAK_EFFECTIVENESS) in
+ * STEWART_REINIT_SAMPLES EKF cycles running while no e_hat moved by more than
+ * STEWART_LEG_EFFECTIVENESS_STILL from the run's first: e restarts at 0 with
+ * its initial variance, uncorrelated (p's layout as restart_gated_gyro_bias's;
+ * the header says why). As runtime_py/controller.py
+ * `_restart_declared_effectiveness`. */
+static void restart_declared_effectiveness(stewart_controller *c, const tuning *tu, double *x,
+                                           double *p)
+{
+    int weak = 0, moved = 0;
+    for (int l = 0; l < NEF; ++l) {
+        weak |= x[EFF + l] < STEWART_LEG_WEAK_EFFECTIVENESS;
+        moved |= fabs(x[EFF + l] - c->weak_start[l]) > STEWART_LEG_EFFECTIVENESS_STILL;
+    }
+    if (!weak) {
+        c->weak_run = 0;
+        return;
+    }
+    if (c->weak_run == 0 || moved) {               /* a new run starts here */
+        c->weak_run = 0;
+        memcpy(c->weak_start, x + EFF, sizeof c->weak_start);
+    }
+    c->weak_run++;
+    if (c->weak_run < STEWART_REINIT_SAMPLES) return;
+    for (int b = EFF; b < EFF + NEF; ++b) {
+        x[b] = 0.0;
+        for (int k = 0; k < b; ++k) p[b + NE * k] = 0.0;
+        for (int r = b; r < NE; ++r) p[r + NE * b] = 0.0;
+    }
+    for (int b = EFF; b < EFF + NEF; ++b) p[b + NE * b] = tu->p0[b + NE * b];
+    c->weak_run = 0;
+}
+
 /* One EKF cycle into x (which holds the previous estimate on entry) and p
  * (sl_sym_downdate's layout: columns 0..5 whole, the others' lower part; the
  * committed covariance c->P is the previous one): prediction, then the update. Sets accepted[i] and gated[i]; returns -1 if
  * a generated function failed. The kernels are instantiated for 27 and 12
  * estimated states: loops of known length. */
 static int ekf_cycle(stewart_controller *c, const tuning *tu, const double *y, const int *usable,
-                     double *x, double *p, int *accepted, int *gated)
+                     uint32_t j, double *x, double *p, int *accepted, int *gated)
 {
     double *w = c->work;
     double *xp = w + W_XP, *yp = w + W_YP, *hnz = w + W_HNZ, *nu0 = w + W_NU0;
@@ -845,8 +1150,8 @@ static int ekf_cycle(stewart_controller *c, const tuning *tu, const double *y, c
      * (after a re-initialization or set_estimate's P) factored here. A
      * committed P is positive definite, so this fails only on a broken one */
     if (!(w[W_FACTORED] == 1.0) && !covariance_pd(c, tu, c->P)) return -1;
-    schedule(c, tu, x[2], w + W_EIN);
-    predict_mean(tu, x, c->accel, xp);
+    schedule(c, tu, x[2], c->ring_force + NL * (j % NBUF));
+    replay_step(c, tu, x, j, xp);
     if (tu->disturbance)
         predict_covariance(NE, c->P, w + W_CHOL, w + W_PHI, w + W_Q, w + W_QD, w + W_WP, p);
     else
@@ -867,7 +1172,10 @@ static int ekf_cycle(stewart_controller *c, const tuning *tu, const double *y, c
         update_channels(NE, tu, usable, xp, hnz, nu0, x, p, accepted, gated);
     else
         update_channels(NX, tu, usable, xp, hnz, nu0, x, p, accepted, gated);
-    if (tu->disturbance) restart_gated_gyro_bias(c, tu, gated, x, p);
+    if (tu->disturbance) {
+        restart_gated_gyro_bias(c, tu, gated, x, p);
+        restart_declared_effectiveness(c, tu, x, p);
+    }
     return 0;
 }
 
@@ -1041,8 +1349,10 @@ static int32_t most_severe(unsigned happened)
 {
     static const int32_t order[] = {
         STEWART_ERR_NULL_POINTER, STEWART_ERR_BAD_MODE, STEWART_ERR_NUMERIC, STEWART_ERR_FORWARD_KINEMATICS, STEWART_ERR_ILL_CONDITIONED,
-        STEWART_ERR_ESTIMATOR, STEWART_ERR_LEG_WEAK, STEWART_WARN_REINITIALIZED, STEWART_ERR_REFERENCE,
-        STEWART_ERR_MEASUREMENT_NONFINITE, STEWART_ERR_MEASUREMENT_RANGE, STEWART_WARN_GATED};
+        STEWART_ERR_ESTIMATOR, STEWART_ERR_UNOBSERVABLE, STEWART_ERR_LEG_WEAK,
+        STEWART_WARN_REINITIALIZED, STEWART_ERR_REFERENCE, STEWART_ERR_MEASUREMENT_NONFINITE,
+        STEWART_ERR_MEASUREMENT_RANGE, STEWART_WARN_MEASUREMENT_LATE,
+        STEWART_WARN_CHANNEL_ISOLATED, STEWART_WARN_GATED};
     for (size_t i = 0; i < sizeof order / sizeof order[0]; ++i)
         if (happened & HAPPENED(order[i])) return order[i];
     return STEWART_OK;
@@ -1068,7 +1378,55 @@ static int32_t conclude(stewart_controller *c, unsigned happened)
 typedef struct sample {
     unsigned happened;           /* one bit per status code */
     int no_leg, contradicted, lost, reinit, hold_p;
+    uint32_t k, horizon;         /* this step's sample; the one the estimate x stands at */
 } sample;
+
+/* Sample k's part of the ring buffer: the acceleration after sample k - 1
+ * (the one the last step left), the estimate it came from and the forces
+ * commanded over it, then this step's readings, each group at the
+ * sample it was taken (k - its age). A group older than the horizon is
+ * refused: its channels unusable this step, counted late. As
+ * runtime_py/controller.py `_buffer`. */
+static void buffer_sample(stewart_controller *c, uint32_t k, const double *y, int *usable,
+                          unsigned *happened)
+{
+    memcpy(c->ring_accel + NQ * ((k - 1u) % NBUF), c->accel, sizeof c->accel);
+    memcpy(c->ring_law + NE * ((k - 1u) % NBUF), c->x_now, sizeof c->x_now);
+    /* the force per unit e of each leg over sample k - 1: the forces
+     * commanded with ideal legs; 0 with a drive stage (e is not estimated on
+     * driven legs: their unmodelled drive dynamics, which the fast d takes up,
+     * would be read as effectiveness; README) */
+    for (int l = 0; l < NL; ++l)
+        c->ring_force[NL * ((k - 1u) % NBUF) + l] = c->drive != STEWART_DRIVE_STAGE_NONE ? 0.0
+            : (c->have_forces ? c->forces[l] : STEWART_HOME_HOLDING_FORCES[l]);
+    memset(c->ring_use + NY * (k % NBUF), 0, sizeof(int32_t) * NY);
+    memset(c->ring_y + NY * (k % NBUF), 0, sizeof(double) * NY);
+    for (int g = 0; g < 2; ++g) {
+        const int i0 = g ? NL : 0, i1 = g ? NY : NL;
+        if (c->ages[g] > HORIZON) {
+            for (int i = i0; i < i1; ++i) {
+                c->late[i]++;
+                usable[i] = 0;
+            }
+            *happened |= HAPPENED(STEWART_WARN_MEASUREMENT_LATE);
+            continue;
+        }
+        const uint32_t slot = (k - (uint32_t)c->ages[g]) % NBUF;
+        for (int i = i0; i < i1; ++i) {
+            c->ring_y[NY * slot + i] = y[i];
+            c->ring_use[NY * slot + i] = usable[i];
+        }
+    }
+}
+
+/* A numeric failure at sample k: the estimate is left as it was, marked lost,
+ * and stands for the horizon of this sample (as if the mean had stood still),
+ * so that the lost estimate's prediction keeps the horizon's lag. */
+static void lose(stewart_controller *c, uint32_t k)
+{
+    c->lost = 1;
+    if ((uint32_t)(k - c->horizon_time) > (uint32_t)HORIZON) c->horizon_time = k - HORIZON;
+}
 
 /* The estimate is lost: re-initialized from forward kinematics of the legs
  * (into x and p) if all six are usable, else marked lost. Returns 1 if it
@@ -1080,6 +1438,7 @@ static int reinit_or_lose(stewart_controller *c, const tuning *tu, const double 
         sm->happened |= HAPPENED(STEWART_WARN_REINITIALIZED);
         sm->reinit = 1;
         sm->no_leg = sm->contradicted = 0;
+        sm->horizon = sm->k;
         memset(c->accel, 0, sizeof c->accel);
         return 1;
     }
@@ -1106,9 +1465,22 @@ static int32_t apply_law(stewart_controller *c, const tuning *tu, const double *
     return st;
 }
 
+#ifdef STEWART_HAS_LEG_LENGTH_OFFSET
+/* The readings with the [calibration] leg-length offsets subtracted (the
+ * encoders read the true length plus the offset), into y_cal (NY). Only in
+ * code generated with offsets: without, the step reads y as given (no copy,
+ * no cost). Returns 0. */
+static int calibrated_measurement(const double *y, double *y_cal)
+{
+    memcpy(y_cal, y, sizeof(double) * NY);
+    for (int l = 0; l < NL; ++l) y_cal[l] -= STEWART_LEG_LENGTH_OFFSET[l];
+    return 0;
+}
+#endif
+
 /* One sample (stewart_controller_step); with `duties`, the drive stage's
  * duties too (stewart_controller_step_duty, which checks the drive stage). */
-static int32_t step_sample(stewart_controller *c, const double *y, const double *q_des,
+static int32_t step_sample(stewart_controller *c, const double *y_read, const double *q_des,
                            const double *qd_des, const double *qdd_des, double *forces,
                            double *duties)
 {
@@ -1118,30 +1490,38 @@ static int32_t step_sample(stewart_controller *c, const double *y, const double 
         write_zero_duties(duties);
         return conclude(c, HAPPENED(STEWART_ERR_NULL_POINTER));
     }
-    if (!y || !q_des || !qd_des || !qdd_des)
+    if (!y_read || !q_des || !qd_des || !qdd_des)
         return fail(c, forces, duties, conclude(c, HAPPENED(STEWART_ERR_NULL_POINTER)));
+#ifdef STEWART_HAS_LEG_LENGTH_OFFSET
+    double y[NY];
+    (void)calibrated_measurement(y_read, y);
+#else
+    const double *y = y_read;
+#endif
     const tuning *tu = &TUNINGS[c->mode];
     double *x = c->work + W_XN, *p = c->work + W_PN;   /* p: its lower triangle */
-    int usable[NY], accepted[NY], gated[NY];
+    double *xn = c->work + W_XF, *yh = c->work + W_YH;
+    int usable[NY], accepted[NY], gated[NY], use_h[NY];
     int servo_use[NL] = {0, 0, 0, 0, 0, 0};   /* legs the EKF accepted this sample */
-    sample sm = {0, c->no_leg_samples, c->contradicted, c->lost, 0, 0};
+    sample sm = {0, c->no_leg_samples, c->contradicted, c->lost, 0, 0, c->sample, c->horizon_time};
     const int32_t meas = screen_measurement(y, usable);
     if (meas) sm.happened |= HAPPENED(meas);
-    int legs_usable = 1;
-    for (int i = 0; i < NY; ++i) {
+    for (int i = 0; i < NY; ++i)
         if (!usable[i]) c->counters[NY + i]++;
-        if (i < NL) legs_usable &= usable[i];
+    /* the stuck test: an isolated channel is left out like a dropped one
+     * (not counted as rejected), and no re-initialization uses it */
+    if (channel_tests(c, y, usable)) {
+        sm.happened |= HAPPENED(STEWART_WARN_CHANNEL_ISOLATED);
+        if (!pose_observable(c, usable)) sm.happened |= HAPPENED(STEWART_ERR_UNOBSERVABLE);
     }
-    /* the force per unit e of each leg over the sample that ends now: the
-     * forces commanded with ideal legs; 0 with a drive stage (e is not
-     * estimated on driven legs: their unmodelled drive dynamics, which the
-     * fast d takes up, would be read as effectiveness; README) */
-    for (int l = 0; l < NL; ++l)
-        c->work[W_EIN + l] = c->drive != STEWART_DRIVE_STAGE_NONE ? 0.0
-            : (c->have_forces ? c->forces[l] : STEWART_HOME_HOLDING_FORCES[l]);
+    c->sample++;
+    buffer_sample(c, sm.k, y, usable, &sm.happened);
+    int legs_usable = 1;                      /* this step's legs: for (re)starts */
+    for (int i = 0; i < NL; ++i) legs_usable &= usable[i];
     int check_pose = 0;       /* the estimate's pose is to be checked at the law's leg lengths */
     int pd = 0;               /* the health check factored p (W_CHOL), positive definite */
     memcpy(x, c->x, sizeof c->x);
+    memcpy(yh, y, sizeof(double) * NY);      /* the servo's legs (replaced when the EKF fuses) */
 
     if (!c->started || sm.lost) {
         if (legs_usable && fk_start(c, tu, y, x, p) == 0) {
@@ -1151,25 +1531,39 @@ static int32_t step_sample(stewart_controller *c, const double *y, const double 
             }
             sm.lost = 0;
             sm.no_leg = sm.contradicted = 0;
+            sm.horizon = sm.k;
             memset(c->accel, 0, sizeof c->accel);
         } else if (!c->started) {
             if (legs_usable) sm.happened |= HAPPENED(STEWART_ERR_FORWARD_KINEMATICS);
             return fail(c, forces, duties, conclude(c, sm.happened));
         } else {                                    /* lost: predict the mean only */
-            predict_mean(tu, c->x, c->accel, x);
+            while ((uint32_t)(sm.k - sm.horizon) > (uint32_t)HORIZON) {
+                replay_step(c, tu, x, sm.horizon, xn);
+                memcpy(x, xn, sizeof(double) * NE);
+                sm.horizon++;
+            }
             sm.hold_p = 1;                          /* the covariance is held */
             sm.happened |= HAPPENED(STEWART_ERR_ESTIMATOR);
         }
-    } else {
-        int any_leg = 0, any_gated = 0, legs_gated = 0;
+        predict_forward(c, tu, x, sm.horizon, sm.k, xn);
+    } else if ((uint32_t)(sm.k - sm.horizon) <= (uint32_t)HORIZON) {
+        sm.hold_p = 1;                              /* the horizon's buffer still filling */
+        predict_forward(c, tu, x, sm.horizon, sm.k, xn);
+    } else {                                        /* fuse the readings taken at horizon + 1 */
+        int any_leg = 0, any_gated = 0, legs_gated = 0, legs_fusable = 1;
+        const uint32_t slot = (sm.horizon + 1u) % NBUF;
+        memcpy(yh, c->ring_y + NY * slot, sizeof(double) * NY);
+        for (int i = 0; i < NY; ++i) use_h[i] = c->ring_use[NY * slot + i];
         /* P's factorization is the health check's; when it fails, a scan
          * tells a non-finite P (numeric failure) from one not positive definite */
-        if (ekf_cycle(c, tu, y, usable, x, p, accepted, gated) || !sl_all_finite(NE, x) ||
+        if (ekf_cycle(c, tu, yh, use_h, sm.horizon, x, p, accepted, gated) ||
+            !sl_all_finite(NE, x) ||
             (!(pd = covariance_pd(c, tu, p)) && !sl_lower_all_finite(n_estimated(tu), p, NE))) {
-            c->lost = 1;                            /* the next good legs re-initialize */
+            lose(c, sm.k);                          /* the next good legs re-initialize */
             return fail(c, forces, duties,
                         conclude(c, sm.happened | HAPPENED(STEWART_ERR_NUMERIC)));
         }
+        sm.horizon++;
         for (int i = 0; i < NY; ++i) {
             c->counters[i] += accepted[i];
             c->counters[2 * NY + i] += gated[i];
@@ -1177,41 +1571,51 @@ static int32_t step_sample(stewart_controller *c, const double *y, const double 
             if (i < NL) {
                 any_leg |= accepted[i];
                 legs_gated += gated[i];
+                legs_fusable &= use_h[i];
             }
         }
         if (any_gated) sm.happened |= HAPPENED(STEWART_WARN_GATED);
         for (int l = 0; l < NL; ++l) servo_use[l] = accepted[l];
         sm.no_leg = any_leg ? 0 : sm.no_leg + 1;
-        sm.contradicted = (legs_usable && legs_gated >= 2) ? sm.contradicted + 1 : 0;
+        sm.contradicted = (legs_fusable && legs_gated >= 2) ? sm.contradicted + 1 : 0;
+        predict_forward(c, tu, x, sm.horizon, sm.k, xn);
         if (sm.no_leg >= STEWART_REINIT_SAMPLES ||
-            sm.contradicted >= STEWART_REINIT_CONTRADICTED_SAMPLES || !pd)
-            reinit_or_lose(c, tu, y, legs_usable, x, p, &sm);
-        else
+            sm.contradicted >= STEWART_REINIT_CONTRADICTED_SAMPLES || !pd) {
+            if (reinit_or_lose(c, tu, y, legs_usable, x, p, &sm))
+                memcpy(xn, x, sizeof(double) * NE);
+        } else {
             check_pose = 1;
+        }
     }
 
+    /* the law acts on the current estimate xn */
     int legs_known;
-    st = apply_law(c, tu, x, y, q_des, qd_des, qdd_des, servo_use, duties, &sm, &legs_known);
+    st = apply_law(c, tu, xn, yh, q_des, qd_des, qdd_des, servo_use, duties, &sm, &legs_known);
     if (check_pose) {
         /* the rest of the health check, on the leg lengths of the law's
          * generated call (computed here if the law stopped before it): a pose
          * outside the workspace is lost, and if re-initialized, the law runs
          * again at the new estimate */
         double *s = c->work + W_SX;
-        const double *in[1] = {x};
+        const double *in[1] = {xn};
         double *out[1] = {s};
         const int have_legs = legs_known || call_generated(c, stewart_leg_lengths, 1, in, 1, out) == 0;
-        if (!(have_legs && plausible_pose(x, s)) && reinit_or_lose(c, tu, y, legs_usable, x, p, &sm))
-            st = apply_law(c, tu, x, y, q_des, qd_des, qdd_des, servo_use, duties, &sm,
+        if (!(have_legs && plausible_pose(xn, s)) &&
+            reinit_or_lose(c, tu, y, legs_usable, x, p, &sm)) {
+            memcpy(xn, x, sizeof(double) * NE);
+            st = apply_law(c, tu, xn, yh, q_des, qd_des, qdd_des, servo_use, duties, &sm,
                            &legs_known);
+        }
     }
     if (st == STEWART_ERR_NUMERIC) {
-        c->lost = 1;
+        lose(c, sm.k);
         return fail(c, forces, duties, conclude(c, sm.happened | HAPPENED(st)));
     }
     /* commit the estimate (also when the law failed: the estimator ran) and
      * the governor's pose */
     memcpy(c->x, x, sizeof c->x);
+    memcpy(c->x_now, xn, sizeof c->x_now);
+    c->horizon_time = sm.horizon;
     if (c->drive == STEWART_DRIVE_STAGE_GOVERNED || c->drive == STEWART_DRIVE_STAGE_SERVO) {
         memcpy(c->governor, c->work + W_GOV, sizeof c->governor);
         c->governor_started = 1;
@@ -1228,7 +1632,7 @@ static int32_t step_sample(stewart_controller *c, const double *y, const double 
     c->counters[3 * NY] += sm.reinit;
     if (tu->disturbance && !sm.lost && !sm.reinit)   /* a leg under half its force */
         for (int l = 0; l < NEF; ++l)
-            if (x[EFF + l] < STEWART_LEG_WEAK_EFFECTIVENESS) sm.happened |= HAPPENED(STEWART_ERR_LEG_WEAK);
+            if (xn[EFF + l] < STEWART_LEG_WEAK_EFFECTIVENESS) sm.happened |= HAPPENED(STEWART_ERR_LEG_WEAK);
     if (st) {
         sm.happened |= HAPPENED(st);
         return fail(c, forces, duties, conclude(c, sm.happened));
@@ -1280,7 +1684,10 @@ const char *stewart_status_message(int32_t status)
     case STEWART_ERR_NUMERIC: return "a computed value was not finite: state left unchanged, estimate marked lost";
     case STEWART_WARN_REINITIALIZED: return "estimate re-initialized from forward kinematics of the leg lengths";
     case STEWART_WARN_GATED: return "a measurement channel failed the innovation gate: that channel dropped";
+    case STEWART_WARN_CHANNEL_ISOLATED: return "a measurement channel is stuck: isolated, the estimator runs on the rest";
+    case STEWART_ERR_UNOBSERVABLE: return "the isolated channels leave the pose unobservable: the estimate cannot be trusted";
     case STEWART_ERR_LEG_WEAK: return "a leg delivers under half the force it is commanded (its effectiveness estimate below -0.5)";
+    case STEWART_WARN_MEASUREMENT_LATE: return "a sensor group's readings are older than the fusion horizon: refused";
     default: return "unknown status code";
     }
 }

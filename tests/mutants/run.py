@@ -39,6 +39,26 @@ LEG_PARITY = ["tests/test_leg_effectiveness.py", "-k", "agree_with_a_weak_leg"]
 LEG_DECLARED = ["tests/test_leg_effectiveness.py", "-k", "0_3x_its_force_is_declared"]
 LEG_SWEEP = ["tests/test_leg_effectiveness.py", "-k", "tracked and 4-0.7-step"]
 LEG_GEN = ["tests/test_fk_control.py", "-k", "physical_tuning_is_consistent"]
+#: e with delayed fusion (parity through the replayed e columns), and e's
+#: restart after a declaration (the fuzzed inputs, then clean data: status 0)
+LEG_LATENCY = ["tests/test_latency.py", "-k", "latency_and_a_weak_leg"]
+LEG_RESTART = ["tests/test_fault_tolerance.py", "-k", "fuzzed"]
+#: kinematic calibration: the fit on independent synthetic logs, the table, and
+#: both runtimes on the calibrated code (parity and the estimate; slow)
+CALIB = ["tests/test_calibration.py"]
+CALIB_FIT = CALIB + ["-k", "within_0_3_mm_at_the_sensors_noise or garbage or cover"]
+CALIB_RUNTIMES = CALIB + ["-k", "both_runtimes"]
+#: stuck channels: the issue's rows in the C loop, parity, windows, observability
+STUCK = ["tests/test_stuck_channels.py"]
+STUCK_ROWS = ["tests/test_stuck_channels.py", "-k", "runs_on_the_rest or without_the_imu"]
+STUCK_PARITY = ["tests/test_stuck_channels.py", "-k", "agree_through"]
+
+#: delayed fusion (issue 20, latency): parity with latency on, a late group
+#: refused, the horizon's estimate at its own sample, the figures
+LAT_PARITY = ["tests/test_latency.py", "-k", "agree_with_latency"]
+LAT_LATE = ["tests/test_latency.py", "-k", "refused_counted"]
+LAT_TIMING = ["tests/test_latency.py", "-k", "own_sample"]
+LAT_FIGURES = ["tests/test_latency.py", "-k", "figures and dancing and group"]
 
 #: name, file, old text, new text, the tests that should kill it
 MUTANTS = [
@@ -123,9 +143,9 @@ MUTANTS = [
      "n2; ++v) sl_store2(aj + 2 * v, sl_msub2(sl_load2(aj + 2 * v), gv[v], gj));",
      "n2; ++v) sl_store2(aj + 2 * v, sl_madd2(sl_load2(aj + 2 * v), gv[v], gj));", C_UNIT),
     ("C commits the estimate on STEWART_ERR_NUMERIC", "runtime_c/src/stewart_controller.c",
-     "            c->lost = 1;                            /* the next good legs re-initialize */\n"
+     "            lose(c, sm.k);                          /* the next good legs re-initialize */\n"
      "            return fail(c, forces, duties,\n",
-     "            c->lost = 1;                            /* the next good legs re-initialize */\n"
+     "            lose(c, sm.k);                          /* the next good legs re-initialize */\n"
      "            memcpy(c->x, x, sizeof c->x);\n            memcpy(c->P, p, sizeof c->P);\n"
      "            return fail(c, forces, duties,\n", C_UNIT),
     ("C roll plausibility check removed", "runtime_c/src/stewart_controller.c",
@@ -173,19 +193,102 @@ MUTANTS = [
      "                phi[r + NX * (EFF + l)] = -(ga[k] + w * (gb[k] - ga[k])) * forces[l];",
      EKF_DENSE_C),
     ("Python prediction: the e columns of Phi left out", "runtime_py/controller.py",
-     "            phi[:12, EFF:EFF + NEF] = force_columns(self.tuning, x[2], self._effort)",
+     "            phi[:12, EFF:EFF + NEF] = force_columns(self.tuning, x[2], effort)",
      "            phi[:12, EFF:EFF + NEF] = 0.0", EKF_DENSE),
     ("generator: the force inputs' sign flipped", "modelgen/control_design.py",
      "        gfs.append(exact.matmul(phis[-1][:12, 12:12 + ND], m_inv_jt))",
      "        gfs.append(-exact.matmul(phis[-1][:12, 12:12 + ND], m_inv_jt))", LEG_GEN),
     ("C: a weak leg never declared", "runtime_c/src/stewart_controller.c",
-     "            if (x[EFF + l] < STEWART_LEG_WEAK_EFFECTIVENESS) sm.happened",
-     "            if (0 && x[EFF + l] < STEWART_LEG_WEAK_EFFECTIVENESS) sm.happened", LEG_DECLARED),
+     "            if (xn[EFF + l] < STEWART_LEG_WEAK_EFFECTIVENESS) sm.happened",
+     "            if (0 && xn[EFF + l] < STEWART_LEG_WEAK_EFFECTIVENESS) sm.happened", LEG_DECLARED),
     ("Python: a weak leg never declared", "runtime_py/controller.py",
      "            happened.add(ERR_LEG_WEAK)            # a leg under half its force",
      "            pass", LEG_PARITY),
+    ("delayed fusion (Python): the replay's e columns dropped", "runtime_py/controller.py",
+     "            phi[:12, EFF:EFF + NEF] = force_columns(self.tuning, x_law[2],",
+     "            phi[:12, EFF:EFF + NEF] = 0.0 * force_columns(self.tuning, x_law[2],",
+     LEG_LATENCY),
+    ("delayed fusion (C): the replay's e columns dropped", "runtime_c/src/stewart_controller.c",
+     "                xp[r] += (ga[k] + w * (gb[k] - ga[k])) * f[l] * d;",
+     "                xp[r] += 0.0 * (ga[k] + w * (gb[k] - ga[k])) * f[l] * d;", LEG_LATENCY),
+    ("Python: e never restarts after a declaration", "runtime_py/controller.py",
+     "        if self.weak_run < self.reinit_samples:", "        if True:", LEG_RESTART),
+    ("C: e never restarts after a declaration", "runtime_c/src/stewart_controller.c",
+     "    if (c->weak_run < STEWART_REINIT_SAMPLES) return;", "    if (1) return;", LEG_RESTART),
     ("supervisor: a weak leg not faulted", "runtime_c/board/supervisor.c",
      "    if (seen & (1u << STEWART_ERR_LEG_WEAK)) {", "    if (0) {", C_UNIT),
+    ("calibration: the Python runtime adds the leg offset", "runtime_py/controller.py",
+     "            y[:6] -= self.leg_offset", "            y[:6] += self.leg_offset",
+     CALIB_RUNTIMES),
+    ("calibration: the C runtime ignores the leg offset", "runtime_c/src/stewart_controller.c",
+     "    for (int l = 0; l < NL; ++l) y_cal[l] -= STEWART_LEG_LENGTH_OFFSET[l];",
+     "    for (int l = 0; l < NL; ++l) (void)STEWART_LEG_LENGTH_OFFSET[l];", CALIB_RUNTIMES),
+    ("calibration: the generator never emits the offset", "modelgen/codegen.py",
+     "    if leg_offset:\n        arrays.append(",
+     "    if False:\n        arrays.append(", CALIB + ["-k", "generator_emits"]),
+    ("calibration: platform joint corrections not applied", "modelgen/params.py",
+     "        plat = plat + calibration[\"platform_joint_correction\"]",
+     "        plat = plat", CALIB + ["-k", "moves_the_joints"]),
+    ("calibrate: the model's offset sign flipped", "runtime_py/calibration.py",
+     "        out[j, :6] = np.linalg.norm(legs, axis=1) + o",
+     "        out[j, :6] = np.linalg.norm(legs, axis=1) - o", CALIB_FIT),
+    ("calibrate: intervals without the residual variance", "runtime_py/calibration.py",
+     "    cov = scale ** 2 * np.linalg.inv(info)",
+     "    cov = np.linalg.inv(info)", CALIB_FIT),
+    ("calibrate: the rank check dropped", "runtime_py/calibration.py",
+     "    if not condition < MAX_CONDITION:", "    if False:", CALIB_FIT),
+    ("calibrate: the residual check dropped", "runtime_py/calibration.py",
+     "    if not scale < MAX_RESIDUAL_SCALE:", "    if False:", CALIB_FIT),
+    ("C stuck test: window widened", "runtime_c/src/stewart_controller.c",
+     "                if (c->stuck_repeats[i] + 1 >= n) {",
+     "                if (c->stuck_repeats[i] + 1 >= 20 * n) {", STUCK_ROWS),
+    ("C stuck test: a flagged channel still fused", "runtime_c/src/stewart_controller.c",
+     "        if (c->isolated[i]) {\n            usable[i] = 0;\n            any = 1;",
+     "        if (c->isolated[i]) {\n            any = 1;", STUCK_ROWS),
+    ("C stuck test: the observability check dropped", "runtime_c/src/stewart_controller.c",
+     "        if (!pose_observable(c, usable)) sm.happened",
+     "        if (0 && !pose_observable(c, usable)) sm.happened", STUCK_ROWS),
+    ("C stuck test: any frame counts (noise-free inputs isolate)",
+     "runtime_c/src/stewart_controller.c",
+     "        if (fresh && n > 0) {", "        if (n > 0) {", C_UNIT),
+    ("Python stuck test: a flagged channel still fused", "runtime_py/controller.py",
+     "        usable = screened & ~isolated", "        usable = screened.copy()", STUCK_PARITY),
+    ("Python stuck test: re-admitted without hysteresis", "runtime_py/channel_health.py",
+     "                if self.clean[i] >= READMIT_SAMPLES:", "                if self.clean[i] >= 1:",
+     STUCK_PARITY),
+    ("Python stuck test: the P16 legs' ADC quantum ignored", "runtime_py/channel_health.py",
+     "        quantum = ((float(c[\"STEWART_ADC_MAX\"])",
+     "        quantum = 0.0 * ((float(c[\"STEWART_ADC_MAX\"])", STUCK),
+    ("Python observability: always observable", "runtime_py/channel_health.py",
+     "    return bool(np.all(part <= OBSERVABLE_STD_GROWTH ** 2 * full))", "    return True", STUCK),
+    ("supervisor: ERR_UNOBSERVABLE not a fault", "runtime_c/board/supervisor.c",
+     "    if (seen & (1u << STEWART_ERR_UNOBSERVABLE)) {", "    if (0) {", C_UNIT),
+    ("delayed fusion (Python): the horizon's own sample fused again, one sample off",
+     "runtime_py/controller.py", "            slot = (h + 1) % self.buffer_samples",
+     "            slot = h % self.buffer_samples", LAT_TIMING),
+    ("delayed fusion (C): fused one sample off", "runtime_c/src/stewart_controller.c",
+     "        const uint32_t slot = (sm.horizon + 1u) % NBUF;",
+     "        const uint32_t slot = sm.horizon % NBUF;", LAT_PARITY),
+    ("delayed fusion (C): no forward prediction, the law on the horizon's estimate",
+     "runtime_c/src/stewart_controller.c", "    for (uint32_t j = h; j != k; ++j) {",
+     "    for (uint32_t j = h; j != h; ++j) {", LAT_FIGURES),
+    ("delayed fusion (Python): no forward prediction", "runtime_py/controller.py",
+     "        for j in range(h, k):", "        for j in range(h, h):", LAT_PARITY),
+    ("delayed fusion (C): replayed steps not linearized about the law's estimate",
+     "runtime_c/src/stewart_controller.c",
+     "        for (int r = 0; r < NX; ++r) xp[r] += (ca[r] + w * (cb[r] - ca[r])) * d;",
+     "        (void)ca; (void)cb; (void)d;", LAT_FIGURES),
+    ("late readings (Python): the horizon's gate one sample wider", "runtime_py/controller.py",
+     "            if age > self.horizon:", "            if age > self.horizon + 1:", LAT_LATE),
+    ("late readings (C): the horizon's gate one sample wider",
+     "runtime_c/src/stewart_controller.c", "        if (c->ages[g] > HORIZON) {",
+     "        if (c->ages[g] > HORIZON + 1) {", LAT_LATE),
+    ("Python loop: the readings' true age not passed", "runtime_py/sim.py",
+     '            ages = faults.ages(k) if hasattr(faults, "ages") else (0, 0)',
+     "            ages = (0, 0)", LAT_PARITY),
+    ("C loop: the readings' true age not passed", "runtime_c/sim/stewart_sim.c",
+     "            if (held == 6) ages[g] = age;", "            if (held == 6) ages[g] = 0;",
+     LAT_PARITY),
 ]
 
 

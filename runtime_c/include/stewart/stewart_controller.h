@@ -50,11 +50,17 @@ extern "C" {
  *    stewart_controller_gyro_bias, stewart_controller_estimator_covariance
  *    21 x 21; stewart_controller_conditions, the step's conditions as a
  *    bitmask (the struct's size changed)
- * 6: leg effectiveness estimation: the estimator state (xi, d, e, b) has 27
- *    entries (e the legs' effectiveness errors, before the gyro bias),
- *    stewart_controller_leg_effectiveness, the estimator covariance 27 x 27;
- *    the law commands F / (1 + e_hat) (ideal legs; with a drive stage e is
- *    not estimated and stays 0); status 16 STEWART_ERR_LEG_WEAK */
+ * 6: delayed fusion: the EKF fuses at the horizon t - STEWART_FUSION_HORIZON_SAMPLES
+ *    from a ring buffer of readings stamped with the sample they were taken;
+ *    stewart_controller_set_measurement_ages, stewart_controller_late_counters,
+ *    status 17 STEWART_WARN_MEASUREMENT_LATE; the stuck test:
+ *    stewart_controller_isolations, statuses 14 STEWART_WARN_CHANNEL_ISOLATED
+ *    and 15 STEWART_ERR_UNOBSERVABLE; leg effectiveness estimation: the
+ *    estimator state (xi, d, e, b) has 27 entries (e the legs' effectiveness
+ *    errors, before the gyro bias), stewart_controller_leg_effectiveness, the
+ *    estimator covariance 27 x 27; the law commands F / (1 + e_hat) (ideal
+ *    legs; with a drive stage e is not estimated and stays 0); status 16
+ *    STEWART_ERR_LEG_WEAK (the struct's size changed) */
 #define STEWART_CONTROLLER_API_VERSION 6
 
 /* The library's functions; everything else in it is hidden (-fvisibility=hidden). */
@@ -75,6 +81,36 @@ extern "C" {
  * so one faulty encoder fails the gate alone, while several failing together
  * mean the estimate is wrong (e.g. after a stuck encoder dragged it along). */
 #define STEWART_REINIT_CONTRADICTED_SAMPLES 3
+/* The stuck test (runtime_py/channel_health.py has the full story): a
+ * channel whose reading repeats exactly N times in a row is isolated, left
+ * out of the EKF (STEWART_WARN_CHANNEL_ISOLATED). N is the smallest window
+ * with p^N <= STEWART_STUCK_FALSE_ALARM, p = erf(q / (2 sqrt(2) sigma)) the
+ * probability that a still, healthy channel of noise sigma and quantum q
+ * (its value at a bin's centre) repeats, at least STEWART_STUCK_MIN_SAMPLES;
+ * above STEWART_STUCK_MAX_SAMPLES (a quantum large against the noise) the
+ * test is off for that channel. Encoders: sigma = STEWART_LEG_LENGTH_STD, q
+ * from R (sigma^2 + q^2 / 12); with a drive stage the potentiometers: sigma =
+ * STEWART_POT_NOISE_STD / STEWART_POT_GAIN, q = one ADC count /
+ * STEWART_POT_GAIN; angles and rates: sigma from R, q = 0. An isolated
+ * channel is re-admitted after STEWART_READMIT_SAMPLES samples in a row whose
+ * repeat run stayed below half its window. Only a frame that shows noise
+ * counts: some usable channel moved by at least STEWART_STUCK_EVIDENCE of its
+ * noise std since its last reading; otherwise (noise-free inputs, a frame read
+ * again, a platform at rest without noise) the runs hold: nothing says the
+ * channels must vary, and a frame frozen whole is not detected here. The
+ * paper's mode runs no test. */
+#define STEWART_STUCK_EVIDENCE 0.1
+#define STEWART_STUCK_FALSE_ALARM 1e-12
+#define STEWART_STUCK_MIN_SAMPLES 10
+#define STEWART_STUCK_MAX_SAMPLES 80
+#define STEWART_READMIT_SAMPLES 50
+/* While a channel is isolated, the usable leg and Euler-angle channels must
+ * fix the pose: Lambda = sum h_i^T h_i / R_ii (h_i: J's row, or a unit row) at
+ * the committed estimate positive definite, and each diag(Lambda^-1) at most
+ * STEWART_OBSERVABLE_STD_GROWTH^2 times the one all channels give (else
+ * STEWART_ERR_UNOBSERVABLE). 40: three legs isolated still pass (their
+ * largest growth is 33, and the loop runs on the rest), four do not. */
+#define STEWART_OBSERVABLE_STD_GROWTH 40.0
 /* 1-norm condition number of J^T above which feedback linearization is refused */
 #define STEWART_MAX_JACOBIAN_CONDITION 1e6
 /* Leg effectiveness (leg i delivers (1 + e_i) times the force commanded): the
@@ -85,9 +121,18 @@ extern "C" {
 #define STEWART_LEG_EFFECTIVENESS_MIN -0.8
 #define STEWART_LEG_EFFECTIVENESS_MAX 1.0
 #define STEWART_LEG_WEAK_EFFECTIVENESS -0.5
+/* A leg declared in STEWART_REINIT_SAMPLES EKF cycles running while no e_hat
+ * moved by more than STEWART_LEG_EFFECTIVENESS_STILL from the run's first: the
+ * readings no longer tell e (at constant forces each leg's share moves xi as d
+ * does), and the declaration rests on readings that may no longer hold
+ * (garbage fused while the forces varied would leave it declared for good);
+ * e restarts at 0 with its initial variance, uncorrelated, and is learnt again
+ * (a leg still weak is declared again once the forces vary). While e moves,
+ * a declaration stands. */
+#define STEWART_LEG_EFFECTIVENESS_STILL 0.01
 
 /* A step's status is the most severe condition of the sample, in this order:
- * 11, 8, 9, 10, 16, 12, 7, 5, 6, 13. Codes 5, 6, 7, 10, 12, 13 and 16 are the
+ * 11, 8, 9, 10, 15, 16, 12, 7, 5, 6, 17, 14, 13. Codes 5, 6, 7, 10, 12, 13 and 16 are the
  * controller working around a problem: the forces are freshly computed.
  * Every condition of the sample, not only the most severe, is in the bitmask
  * of stewart_controller_conditions (bit 1 << code): a dropped channel (5)
@@ -150,13 +195,28 @@ typedef enum stewart_status {
      * deviations of its innovation variance: that channel is left out of the
      * update (counted as gated); forces computed as usual. */
     STEWART_WARN_GATED = 13,
+    /* step: a channel is isolated by the stuck test (above): left out of the
+     * EKF and of any re-initialization, every sample until re-admitted;
+     * the pose is still observable without it. Counted per channel
+     * (stewart_controller_isolations). */
+    STEWART_WARN_CHANNEL_ISOLATED = 14,
+    /* step: the isolated channels leave the pose unobservable (above): the
+     * estimate cannot be trusted; the filter and the law keep running on the
+     * rest, and a supervisor must stop the platform (the board's FAULTs). */
+    STEWART_ERR_UNOBSERVABLE = 15,
     /* step: a leg's effectiveness estimate e_hat_i is below
      * STEWART_LEG_WEAK_EFFECTIVENESS: it delivers under half the force it is
      * commanded (P16 legs: under half its duty's effect). The law still
      * compensates (F / (1 + e_hat), e_hat clamped) and the forces are
      * computed as usual; a supervisor should stop (the board's FAULTs with
-     * zero duty). Codes 14, 15 and 17 are reserved. */
-    STEWART_ERR_LEG_WEAK = 16
+     * zero duty). */
+    STEWART_ERR_LEG_WEAK = 16,
+    /* step: a sensor group's readings are older than the fusion horizon
+     * (their age, stewart_controller_set_measurement_ages, above
+     * STEWART_FUSION_HORIZON_SAMPLES): that group is refused this sample,
+     * as if dropped (counted per channel, stewart_controller_late_counters);
+     * forces computed as usual. */
+    STEWART_WARN_MEASUREMENT_LATE = 17
 } stewart_status;
 
 /* Fallback forces: the last good forces of this controller; before its first
@@ -219,6 +279,23 @@ typedef enum stewart_drive_stage {
  * algebra (checked at compile time). */
 #define STEWART_CTRL_WORK_DOUBLES (8 * STEWART_NE * STEWART_NE)
 
+/* Delayed fusion (PX4 EKF2's fusion horizon): each reading is stamped with
+ * the sample it was taken (the step's sample minus its group's age) and kept
+ * in a ring buffer of STEWART_LATENCY_BUFFER_SAMPLES samples, with the
+ * acceleration applied after each sample. The EKF's estimate (x, P) stands at
+ * the horizon, STEWART_FUSION_HORIZON_SAMPLES behind the step's sample: each
+ * step it predicts to the next sample and fuses the readings taken there;
+ * the law acts on the horizon's mean predicted forward through the buffered
+ * accelerations, each step linearized about the estimate the law computed
+ * that acceleration at (the mean step there plus Phi times the difference:
+ * the same forces move a different state differently) (the read-outs of xi_hat, d_hat, b_hat give that current
+ * estimate; the covariances are the horizon's). After a start or a
+ * re-initialization the horizon waits at that sample until it lies the
+ * horizon behind. With a horizon of 0 this is the filter without latency. */
+typedef char stewart_check_latency_buffer_[
+    (STEWART_LATENCY_BUFFER_SAMPLES > STEWART_FUSION_HORIZON_SAMPLES &&
+     (STEWART_LATENCY_BUFFER_SAMPLES & (STEWART_LATENCY_BUFFER_SAMPLES - 1)) == 0) ? 1 : -1];
+
 /* The controller. Its fields are private: read it through the functions below. */
 typedef struct stewart_controller {
     uint32_t magic;              /* set by init; guards against uninitialized memory */
@@ -233,10 +310,32 @@ typedef struct stewart_controller {
     int32_t no_leg_samples;      /* consecutive samples without an accepted leg length */
     int32_t contradicted;        /* consecutive samples with six usable legs, two or more gated */
     int32_t gyro_gated[3];       /* consecutive samples each body-rate channel was gated */
+    int32_t weak_run;            /* consecutive EKF cycles with a leg declared weak, e still */
+    double weak_start[6];        /* e_hat at that run's start */
     uint32_t steps;              /* step calls that returned STEWART_OK */
     uint32_t conditions;         /* the last step's conditions: bit 1 << code */
+    int32_t stuck_window[STEWART_NY];  /* each channel's stuck window, 0: test off */
+    int32_t stuck_have[STEWART_NY];    /* stuck_last holds a reading */
+    int32_t stuck_repeats[STEWART_NY]; /* readings in a row equal to the one before */
+    int32_t isolated[STEWART_NY];      /* left out by the stuck test */
+    int32_t readmit_clean[STEWART_NY]; /* isolated: samples in a row with a short run */
+    int32_t isolations[STEWART_NY];    /* how often each channel was isolated */
+    double stuck_last[STEWART_NY];     /* each channel's last usable reading */
+    double stuck_sigma[STEWART_NY];    /* each channel's noise std (its window's) */
     int32_t counters[STEWART_COUNTERS];
-    double x[STEWART_NE];        /* estimate (xi_hat, d_hat, e_hat, b_hat) */
+    int32_t ages[2];             /* the legs' and the IMU's readings are this many samples old */
+    uint32_t sample;             /* the next step's sample index (wraps) */
+    uint32_t horizon_time;       /* the sample x, P stand at */
+    int32_t late[STEWART_NY];    /* per channel: readings refused as older than the horizon */
+    double x[STEWART_NE];        /* estimate (xi_hat, d_hat, e_hat, b_hat) at the horizon */
+    double x_now[STEWART_NE];    /* the current estimate: x predicted forward */
+    /* the ring buffer, slot = sample mod its size: readings by the sample
+     * they were taken, whether each is usable, the acceleration applied after */
+    double ring_y[STEWART_LATENCY_BUFFER_SAMPLES * STEWART_NY];
+    int32_t ring_use[STEWART_LATENCY_BUFFER_SAMPLES * STEWART_NY];
+    double ring_accel[STEWART_LATENCY_BUFFER_SAMPLES * STEWART_NQ];
+    double ring_law[STEWART_LATENCY_BUFFER_SAMPLES * STEWART_NE];   /* the estimate each came from */
+    double ring_force[STEWART_LATENCY_BUFFER_SAMPLES * STEWART_NLEG]; /* the forces commanded after */
     double P[STEWART_NE * STEWART_NE];
     double accel[STEWART_NQ];    /* acceleration the next prediction uses */
     double forces[STEWART_NLEG]; /* last good forces */
@@ -250,6 +349,10 @@ typedef struct stewart_controller {
     /* the generated code's casadi_int is int (checked in stewart_controller.c) */
     int work_iw[STEWART_CTRL_WORK_IW > 0 ? STEWART_CTRL_WORK_IW : 1];
 } stewart_controller;
+
+/* Per channel of y, how often the stuck test isolated it (since init or reset). */
+STEWART_API int32_t stewart_controller_isolations(const stewart_controller *ctrl,
+                                                  int32_t isolations[12]);
 
 /* The API version the library was built with (STEWART_CONTROLLER_API_VERSION). */
 STEWART_API int32_t stewart_controller_api_version(int32_t *version);
@@ -346,6 +449,20 @@ STEWART_API int32_t stewart_controller_counters(const stewart_controller *ctrl,
  * a call refused with STEWART_ERR_NOT_INITIALIZED records nothing). */
 STEWART_API int32_t stewart_controller_conditions(const stewart_controller *ctrl,
                                                  uint32_t *mask);
+
+/* The age in samples of the readings of the following steps, per sensor
+ * group: the leg lengths (y[0..5]) and the IMU (y[6..11]); init and reset
+ * set the configured latencies (STEWART_LEGS_LATENCY_SAMPLES,
+ * STEWART_IMU_LATENCY_SAMPLES). A negative age: STEWART_ERR_MEASUREMENT_RANGE,
+ * nothing changes. An age above STEWART_FUSION_HORIZON_SAMPLES is accepted
+ * here; the step then refuses that group (STEWART_WARN_MEASUREMENT_LATE). */
+STEWART_API int32_t stewart_controller_set_measurement_ages(stewart_controller *ctrl,
+                                                           int32_t legs_age, int32_t imu_age);
+
+/* Per channel of y, how many readings were refused as late (older than the
+ * fusion horizon); 0 after init and reset. */
+STEWART_API int32_t stewart_controller_late_counters(const stewart_controller *ctrl,
+                                                    int32_t late[12]);
 
 /* A short English description of a status code (never NULL). */
 STEWART_API const char *stewart_status_message(int32_t status);
