@@ -83,11 +83,11 @@ static void test_init(void)
     CHECK_STATUS(stewart_controller_init(mem, bytes, 7), STEWART_ERR_BAD_MODE);
     CHECK_STATUS(stewart_controller_init(mem, bytes, STEWART_MODE_PAPER), STEWART_OK);
     free(mem);
-    for (int s = 0; s <= STEWART_ERR_UNOBSERVABLE; ++s) {
+    for (int s = 0; s <= STEWART_WARN_MEASUREMENT_LATE; ++s) {
         CHECK(stewart_status_message(s) != NULL);
         CHECK(strcmp(stewart_status_message(s), "unknown status code") != 0);
     }
-    CHECK(!strcmp(stewart_status_message(STEWART_ERR_UNOBSERVABLE + 1), "unknown status code"));
+    CHECK(!strcmp(stewart_status_message(STEWART_WARN_MEASUREMENT_LATE + 1), "unknown status code"));
 }
 
 static void test_uninitialized_and_null(void)
