@@ -298,6 +298,20 @@ class PythonController:
         self._ring_accel = np.zeros((b, 6))           # the acceleration applied after each sample
         self._ring_law = np.zeros((b, NE))            # the estimate that acceleration came from
 
+    def set_estimate(self, x: np.ndarray, P: np.ndarray) -> None:
+        """Start from the estimate x (NE,) with covariance P (NE, NE) as the
+        estimate of the last sample (C's stewart_controller_set_estimate, which
+        takes xi and its 12 x 12 block): the horizon and the law's estimate are
+        both x, the estimator's counters start afresh."""
+        x, P = np.asarray(x, dtype=float), np.asarray(P, dtype=float)
+        if x.shape != (NE,) or P.shape != (NE, NE):
+            raise ValueError(f"set_estimate takes x ({NE},) and P ({NE}, {NE}), "
+                             f"not {x.shape} and {P.shape}")
+        self.x[:], self.x_now[:], self.P[:] = x, x, P
+        self.horizon_time = self.sample - 1
+        self.started, self.lost, self.no_leg_samples, self.contradicted = True, False, 0, 0
+        self.gyro_gated[:] = 0
+
     def set_measurement_ages(self, legs: int, imu: int) -> None:
         """How many samples old the readings of the following steps are, per
         group (the legs y[:6], the IMU y[6:]); init and reset: the configured

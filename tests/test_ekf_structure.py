@@ -107,7 +107,7 @@ def test_both_runtimes_equal_the_dense_ekf(mode, params, compiled, host_build, r
         x = np.concatenate([xi, z10])
         P = p0.copy()
         P[:12, :12], P[:12, 12:], P[12:, :12] = P12, 0.0, 0.0
-        py.x[:], py.P[:], py.started = x, P, True
+        py.set_estimate(x, P)
         a = np.zeros(6)
         truth = xi + np.concatenate([rng.normal(scale=3e-4, size=6), np.zeros(6)])
         gyro_bias = rng.normal(scale=0.03, size=3)
