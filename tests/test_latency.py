@@ -306,6 +306,9 @@ def test_the_horizon_estimate_stands_at_its_own_sample(params, compiled, variant
     assert own < 0.7 * min(before, after)
 
 
+#: the delay fault's repeated first reading: isolated, then re-admitted, by then (s)
+START_ARTIFACT_S = 1.0
+
 FIGURES = [   # horizon, fault, bound on e_t final (the issue's)
     (5, "delay,value=5,group=imu", 0.01),
     (10, "delay,value=10,group=imu", 0.02),
@@ -328,4 +331,11 @@ def test_late_measurements_meet_the_issues_figures(horizon, spec, bound, scenari
     m = metrics(result, p)
     print(f"{scenario} {spec} horizon {horizon}: e_t final {m['e_t_final']:.5f}")
     assert m["e_t_final"] <= bound
-    assert set(np.unique(result.status)) <= {0, pyctl.WARN_GATED}
+    # the delay fault repeats its first reading until the first late one
+    # arrives (runtime_py.faults): over 10 samples the stuck test isolates
+    # the IMU then, and re-admits it 50 clean samples later; after that,
+    # nothing but gating
+    late_start = result.t < START_ARTIFACT_S
+    assert set(np.unique(result.status[late_start])) <= {0, pyctl.WARN_GATED,
+                                                        pyctl.WARN_CHANNEL_ISOLATED}
+    assert set(np.unique(result.status[~late_start])) <= {0, pyctl.WARN_GATED}
