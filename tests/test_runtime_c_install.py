@@ -27,12 +27,17 @@ TARGETS = {"host": {"cc": "gcc", "prefix": "", "run": []},
            "myrio": {"cc": "arm-linux-gnueabi-gcc", "prefix": "arm-linux-gnueabi-",
                      "run": ["qemu-arm", "-L", ARM_SYSROOT]}}
 
+#: the API version of the public header: a consumer asks for exactly that major version
+API_VERSION = int(re.search(r"#define STEWART_CONTROLLER_API_VERSION (\d+)",
+                            (REPO / "runtime_c/include/stewart/stewart_controller.h")
+                            .read_text()).group(1))
+
 CONSUMER_CMAKE = """\
 cmake_minimum_required(VERSION 3.16)
 project(stewart_consumer LANGUAGES C)
 set(CMAKE_C_STANDARD 99)
 add_compile_options(-Wall -Wextra -Wpedantic -Wshadow -Werror)
-find_package(stewart_controller 5 REQUIRED)
+find_package(stewart_controller {api} REQUIRED)
 add_executable(hover_shared hover.c)
 target_link_libraries(hover_shared PRIVATE stewart::controller m)
 add_executable(hover_static hover.c)
@@ -144,7 +149,7 @@ def test_consumer_builds_with_find_package_and_runs(target, installed, builds, p
     project = tmp_path / "consumer"
     project.mkdir()
     shutil.copy(SOURCE / "examples" / "hover.c", project)
-    (project / "CMakeLists.txt").write_text(CONSUMER_CMAKE)
+    (project / "CMakeLists.txt").write_text(CONSUMER_CMAKE.replace("{api}", str(API_VERSION)))
     cmd = ["cmake", "-S", project, "-B", project / "build", f"-DCMAKE_PREFIX_PATH={prefix}"]
     if target == "myrio":
         cmd.append(f"-DCMAKE_TOOLCHAIN_FILE={TOOLCHAIN}")
