@@ -111,7 +111,7 @@ def test_both_runtimes_equal_the_dense_ekf(mode, params, compiled, host_build, r
         x = np.concatenate([xi, z10])
         P = p0.copy()
         P[:12, :12], P[:12, 12:], P[12:, :12] = P12, 0.0, 0.0
-        py.x[:], py.P[:], py.started = x, P, True
+        py.set_estimate(x, P)
         a = np.zeros(6)
         forces = np.asarray(c["STEWART_HOME_HOLDING_FORCES"], dtype=float).ravel()   # before any step
         truth = xi + np.concatenate([rng.normal(scale=3e-4, size=6), np.zeros(6)])
