@@ -343,6 +343,7 @@ class PythonController:
         self.horizon_time = self.sample - 1
         self.started, self.lost, self.no_leg_samples, self.contradicted = True, False, 0, 0
         self.gyro_gated[:] = 0
+        self.weak_run = 0
 
     def set_measurement_ages(self, legs: int, imu: int) -> None:
         """How many samples old the readings of the following steps are, per

@@ -92,7 +92,8 @@ def test_two_stuck_legs_without_the_imu_are_declared_within_half_a_second(params
                                                                           host_build):
     """Legs 2 and 5 frozen and the IMU out: four legs cannot fix the pose, so
     the controller declares 15 (before any leg reaches its limit), on every
-    sample from then on."""
+    sample from then on (in the conditions; the status 15 until the estimate is
+    lost, 10)."""
     from runtime_py.sim import SimulationError
     specs = ("encoder-stuck,leg=2,t=12,d=48", "encoder-stuck,leg=5,t=12,d=48",
              "imu-dropout,t=12,d=48")
@@ -103,7 +104,14 @@ def test_two_stuck_legs_without_the_imu_are_declared_within_half_a_second(params
     cond = res.conditions.astype(np.int64)
     first = _first(cond & UNOBSERVABLE, k0)
     assert (first - k0) * DT <= 0.5
-    assert np.all(res.status[first:] == 15)
+    # 15 on every sample from then on: the status, or behind the estimate's
+    # loss (10, more severe, also a fault) in its last samples (with the leg
+    # effectiveness states the unobservable estimate leaves the workspace 3
+    # samples before leg 4 leaves its limits)
+    assert np.all(cond[first:] & UNOBSERVABLE)
+    assert np.all(np.isin(res.status[first:], (pyctl.ERR_UNOBSERVABLE, pyctl.ERR_ESTIMATOR)))
+    lost = np.flatnonzero(res.status[first:] == pyctl.ERR_ESTIMATOR)
+    assert not lost.size or np.all(res.status[first + lost[0]:] == pyctl.ERR_ESTIMATOR)
     assert np.all(res.status[k0:] != 0)
     assert res.status.size - first > 100          # declared over 1 s before the run stops
 
