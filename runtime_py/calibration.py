@@ -36,13 +36,14 @@ from __future__ import annotations
 
 import hashlib
 import math
-import os
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from modelgen.params import Params, leg_lengths_np, rotation_matrix_np
+
+from .identify import atomic_write as _atomic_write
 
 #: the excitation's defaults: poses, seconds of each hold and the last part of
 #: it that the fit averages (the platform at rest after settling)
@@ -177,20 +178,8 @@ def write_trajectory(path: Path, rows: np.ndarray) -> Path:
 
 
 def atomic_write(path, write) -> Path:
-    """write(tmp_path) then rename onto path: an existing file is replaced whole
-    or left as it was."""
-    path = Path(path)
-    if path.is_dir():
-        raise CalibrationError(f"{path}: is a folder (give a file name)")
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    try:
-        write(tmp)
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
-    return path
+    """identify.atomic_write, refusing a folder with a CalibrationError."""
+    return _atomic_write(path, write, CalibrationError)
 
 
 # ---- the model ------------------------------------------------------------------

@@ -111,7 +111,7 @@ def pose_information(J: np.ndarray, r: np.ndarray, kept: np.ndarray) -> np.ndarr
     return lam
 
 
-def _variances(lam: np.ndarray) -> np.ndarray | None:
+def pose_variances(lam: np.ndarray) -> np.ndarray | None:
     """diag(Lambda^-1) by Cholesky (None if Lambda is not positive definite)."""
     try:
         low = np.linalg.cholesky(lam)
@@ -123,8 +123,8 @@ def _variances(lam: np.ndarray) -> np.ndarray | None:
 
 def pose_observable(J: np.ndarray, r: np.ndarray, kept: np.ndarray) -> bool:
     """Whether the kept channels fix the pose (see the module)."""
-    full = _variances(pose_information(J, r, np.ones(12, dtype=bool)))
-    part = _variances(pose_information(J, r, kept))
+    full = pose_variances(pose_information(J, r, np.ones(12, dtype=bool)))
+    part = pose_variances(pose_information(J, r, kept))
     if full is None or part is None:
         return False
     return bool(np.all(part <= OBSERVABLE_STD_GROWTH ** 2 * full))

@@ -942,13 +942,15 @@ def read_log(path) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     return t, duty, y, np.array(lines)
 
 
-def _atomic_write(path: Path, write) -> Path:
-    """write(tmp_path) then rename onto path: never a half-written file."""
+def atomic_write(path: Path, write, error=None) -> Path:
+    """write(tmp_path) then rename onto path: an existing file is replaced whole
+    or left as it was, never half-written. A folder for path raises ``error``
+    (LogError by default) with one line."""
     path = Path(path)
     if path.is_dir():
-        raise LogError(f"{path}: is a folder (give a file name)")
+        raise (error or LogError)(f"{path}: is a folder (give a file name)")
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp")
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
     try:
         write(tmp)
         os.replace(tmp, path)
@@ -966,7 +968,7 @@ def write_excitation(path, t: np.ndarray, duty: np.ndarray, provenance: dict) ->
     def write(tmp):
         np.savetxt(tmp, np.column_stack([t, duty]), fmt="%.17g", delimiter=",",
                    header=format_provenance(provenance) + "\nt,duty", comments="")
-    return _atomic_write(path, write)
+    return atomic_write(path, write)
 
 
 def write_log(path, t: np.ndarray, duty: np.ndarray, pot_volts: np.ndarray,
@@ -979,7 +981,7 @@ def write_log(path, t: np.ndarray, duty: np.ndarray, pot_volts: np.ndarray,
     def write(tmp):
         np.savetxt(tmp, np.column_stack([t, duty, pot_volts]), fmt="%.17g", delimiter=",",
                    header=head, comments="")
-    return _atomic_write(path, write)
+    return atomic_write(path, write)
 
 
 def _toml_value(v) -> str:
@@ -1043,7 +1045,7 @@ def fragment_text(result: IdentResult, params, source: str = "", source_sha256: 
 
 def write_fragment(path, text: str) -> Path:
     """Write the TOML fragment atomically (a temporary file, then a rename)."""
-    return _atomic_write(path, lambda tmp: Path(tmp).write_text(text, encoding="utf-8"))
+    return atomic_write(path, lambda tmp: Path(tmp).write_text(text, encoding="utf-8"))
 
 
 def merge_fragment(params_text: str, fragment: str) -> str:
@@ -1120,7 +1122,7 @@ def write_plot(result: IdentResult, path, title: str = "") -> Path:
     def write(tmp):
         fig.savefig(tmp, dpi=110, format=fmt)
     try:
-        return _atomic_write(path, write)
+        return atomic_write(path, write)
     finally:
         plt.close(fig)
 

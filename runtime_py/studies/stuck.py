@@ -96,20 +96,14 @@ def observability_rows(backend) -> list[dict]:
     rest fix the pose."""
     import itertools
 
-    from ..channel_health import OBSERVABLE_STD_GROWTH, pose_information
+    from ..channel_health import OBSERVABLE_STD_GROWTH, pose_information, pose_variances
     from ..controller import PythonController
 
     py = PythonController(backend)
     J = py._jacobian(py.home)
 
     def variances(kept):
-        lam = pose_information(J, py.r, kept)
-        try:
-            low = np.linalg.cholesky(lam)
-        except np.linalg.LinAlgError:
-            return None
-        inv = np.linalg.inv(low)
-        return np.sum(inv * inv, axis=0)
+        return pose_variances(pose_information(J, py.r, kept))
     full = variances(np.ones(12, dtype=bool))
     rows = []
     for imu in (True, False):
