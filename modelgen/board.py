@@ -182,6 +182,7 @@ class BoardParams:
     rt_priority: int = 70
     deadline_miss_budget: int = 10           # misses tolerated per window
     saturation_budget_s: float = 0.5         # s at |duty| = 1 tolerated
+    reinit_budget_s: float = 0.5             # s re-initialized in a row tolerated
     leg_margin: float = 0.005                # m inside the leg limits
     link_timeout_periods: int = 5
 
@@ -202,6 +203,10 @@ class BoardParams:
     def saturation_budget_periods(self) -> int:
         return max(1, int(math.ceil(self.saturation_budget_s * self.loop_rate - 1e-9)))
 
+    @property
+    def reinit_budget_periods(self) -> int:
+        return max(1, int(math.ceil(self.reinit_budget_s * self.loop_rate - 1e-9)))
+
     def pins(self, role: str) -> list[Pin]:
         return [PINS[n] for n in getattr(self, role)]
 
@@ -218,7 +223,7 @@ class BoardParams:
 _KEYS = ("pwm", "in1", "in2", "pot", "pot_gain", "pot_offset", "pwm_frequency", "imu_source",
          "imu_bus", "imu_i2c_address", "imu_i2c_speed", "imu_uart_baud", "imu_timeout_periods",
          "estop_pin", "estop_active", "loop_rate", "rt_priority", "deadline_miss_budget",
-         "saturation_budget_s", "leg_margin", "link_timeout_periods")
+         "saturation_budget_s", "reinit_budget_s", "leg_margin", "link_timeout_periods")
 KEYS = frozenset(_KEYS)
 _KIND_OF_ROLE = {"pwm": "PWM", "in1": "DIO", "in2": "DIO", "pot": "AI"}
 _ROLE_TEXT = {"pwm": "PWM (L298N EN)", "in1": "IN1", "in2": "IN2", "pot": "potentiometer",
@@ -383,6 +388,9 @@ def resolve(ck, table: dict, *, pot_gain: float, pot_offset: float, sample_time:
     x = number("saturation_budget_s", positive=True)
     if x is not None:
         v["saturation_budget_s"] = x
+    x = number("reinit_budget_s", positive=True)
+    if x is not None:
+        v["reinit_budget_s"] = x
     x = number("leg_margin", nonneg=True)
     if x is not None:
         if math.isfinite(min_length) and math.isfinite(max_length) \

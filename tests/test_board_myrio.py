@@ -107,6 +107,7 @@ def test_the_generated_header_holds_the_board_section(params):
     assert _define(text, "STEWART_BOARD_LOOP_PERIOD_NS") == "10000000L"
     assert _define(text, "STEWART_BOARD_RT_PRIORITY") == "70"
     assert _define(text, "STEWART_BOARD_SATURATION_BUDGET_PERIODS") == "50"
+    assert _define(text, "STEWART_BOARD_REINIT_BUDGET_PERIODS") == "50"
     assert float(_define(text, "STEWART_BOARD_LEG_MIN_LENGTH")) == params.min_length + b.leg_margin
     assert _define(text, "STEWART_BOARD_IMU_SOURCE") == "0"          # the link
     assert _define(text, "STEWART_BOARD_ESTOP_NAME") == '"A/DIO13"'
@@ -140,7 +141,8 @@ def test_backend_against_the_fake(variant):
 def _other_board(tmp_path: Path) -> Path:
     """The shipped parameters with another [board]: MSP C channels (signed
     +-10 V inputs), a 250 Hz PWM (clock divider 4), per-leg calibration with a
-    reversed potentiometer, an active-low E-stop."""
+    reversed potentiometer, an active-low E-stop, a 0.2 s re-initialization
+    budget."""
     doc = tomllib.loads(modelgen.params.DEFAULT_PARAMS_PATH.read_text())
     doc["board"] = {
         "pwm": ["C/PWM0", "A/PWM1", "B/PWM2", "C/PWM1", "A/PWM0", "B/PWM0"],
@@ -150,7 +152,7 @@ def _other_board(tmp_path: Path) -> Path:
         "pot_gain": [40.0, 24.0, 20.0, -40.0, 25.0, 22.0],
         "pot_offset": [-14.0, -6.4, -5.2, 14.0, -6.75, -5.9],
         "pwm_frequency": 250.0, "estop_pin": "A/DIO15", "estop_active": "low",
-        "imu_timeout_periods": 3,
+        "imu_timeout_periods": 3, "reinit_budget_s": 0.2,
     }
     from test_params import to_toml
     path = tmp_path / "other_board.toml"
@@ -171,8 +173,13 @@ def test_backend_against_the_fake_with_another_configuration(tmp_path):
     assert _array(text, "STEWART_BOARD_PWM_SYSSELECT_BIT") == ["1", "3", "4", "3", "2", "2"]
     assert _array(text, "STEWART_BOARD_POT_MIN_VOLTS")[0] == "-10.0"
     assert _define(text, "STEWART_BOARD_ESTOP_ACTIVE_HIGH") == "0"
+    assert _define(text, "STEWART_BOARD_REINIT_BUDGET_PERIODS") == "20"
     out = _build("myrio-fake-other", gen)
     _ctest(out)
+    # the supervisor takes the budget from [board]: its test checks 20 periods
+    _run(["cmake", "--build", out, "--target", "test_supervisor", "-j", "2"])
+    proc = _run(["ctest", "--test-dir", out, "-R", "^test_supervisor$", "--output-on-failure"])
+    assert "100% tests passed, 0 tests failed out of 1" in proc.stdout, proc.stdout
 
 
 def test_cmake_builds_the_backend_on_given_ni_sources(tmp_path):

@@ -738,6 +738,7 @@ def test_board_values_are_read(doc):
     ("link_timeout_periods", 0, "must be >= 1"),
     ("imu_timeout_periods", True, "must be an integer"),
     ("saturation_budget_s", 0.0, "must be > 0"),
+    ("reinit_budget_s", -0.1, "must be > 0"),
     ("leg_margin", 0.2, "must leave some stroke"),
     ("leg_margin", 0.06, "puts the home pose's leg 1 (0.32842 m) outside [0.33, 0.41] m"),
     ("pot_gain", 0, "must not be 0"),

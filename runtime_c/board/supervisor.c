@@ -49,11 +49,12 @@ int sv_default_config(sv_config *cfg, double rate_hz)
         .sat_budget = (int32_t)ceil(0.5 * r), .fk_budget = 10,
         .reinit_max = 3, .reinit_window = (int32_t)ceil(10.0 * r),
         .gated_budget = (int32_t)ceil(0.5 * r),
-        .reinit_budget = (int32_t)ceil(SV_REINIT_BUDGET_S * r),
+        .reinit_budget = (int32_t)ceil(0.5 * r),
         .miss_budget = 5, .miss_window = (int32_t)ceil(1.0 * r)};
 #ifdef STEWART_BOARD_DEADLINE_MISS_BUDGET
     cfg->leg_margin = STEWART_BOARD_LEG_MARGIN;
     cfg->sat_budget = (int32_t)ceil(STEWART_BOARD_SATURATION_BUDGET_S * r);
+    cfg->reinit_budget = (int32_t)ceil(STEWART_BOARD_REINIT_BUDGET_S * r);
     cfg->miss_budget = STEWART_BOARD_DEADLINE_MISS_BUDGET < SV_MISS_RING
                      ? STEWART_BOARD_DEADLINE_MISS_BUDGET : SV_MISS_RING - 1;
     cfg->miss_window = (int32_t)ceil(STEWART_BOARD_DEADLINE_MISS_WINDOW / STEWART_BOARD_LOOP_RATE * r);

@@ -103,12 +103,6 @@ typedef struct sv_config {
     int32_t miss_budget, miss_window;      /* missed periods allowed within the window; < 0: off */
 } sv_config;
 
-/* s the estimate may be re-initialized in a row: a healthy
- * re-initialization is one period, a lost estimate faults at once (status
- * 10), so a status 12 that persists means the estimate cannot settle. A
- * named constant until [board] of the parameter file has a key for it. */
-#define SV_REINIT_BUDGET_S 0.5
-
 #define SV_LOG_MAX 64
 #define SV_REASON_MAX 112
 #define SV_MISS_RING 64                    /* miss_budget is at most SV_MISS_RING - 1 */
@@ -143,10 +137,12 @@ typedef struct supervisor {
 
 /* The defaults at a loop rate: leg margin 2 mm, a leg 0.1 s, the IMU 1 s,
  * saturation 0.5 s, 10 periods for the first forward kinematics, 3
- * re-initializations in 10 s, gating 0.5 s, re-initialized in a row
- * SV_REINIT_BUDGET_S, 5 missed periods in 1 s; where
- * the generated stewart_board_config.h exists ([board] of the parameter
- * file), its leg margin, saturation and deadline budgets replace those. */
+ * re-initializations in 10 s, gating 0.5 s, re-initialized in a row 0.5 s
+ * (a healthy re-initialization is one period and a lost estimate faults at
+ * once, status 10, so a status 12 that persists means the estimate cannot
+ * settle), 5 missed periods in 1 s; the generated stewart_board_config.h
+ * ([board] of the parameter file) replaces the leg margin, saturation,
+ * re-initialization and deadline budgets. */
 int sv_default_config(sv_config *cfg, double rate_hz);
 int sv_init(supervisor *sv, const sv_config *cfg);          /* state INIT */
 

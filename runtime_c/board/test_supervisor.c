@@ -8,6 +8,7 @@
 #include <stewart/stewart_controller.h>
 
 #include "check.h"
+#include "stewart_board_config.h"
 #include "supervisor.h"
 
 static sv_config cfg;
@@ -382,6 +383,8 @@ int main(void)
     CHECK(cfg.leg_budget == 10 && cfg.imu_budget == 100 && cfg.sat_budget == 50);
     CHECK(cfg.miss_budget > 0 && cfg.miss_budget < SV_MISS_RING && cfg.miss_window == 100);
     CHECK(cfg.leg_margin > 0 && cfg.leg_margin < 0.01);
+    /* [board] reinit_budget_s, in periods at this rate */
+    CHECK(cfg.reinit_budget == (int32_t)ceil(STEWART_BOARD_REINIT_BUDGET_S * 100.0));
     cfg.miss_budget = 5;                        /* this test's own figures */
     cfg.leg_margin = 0.002;
     test_table();
