@@ -122,7 +122,7 @@ class Params:
     initial_gyro_bias_std: float = 0.05
     #: random walk of the leg-effectiveness states e (leg i delivers (1 + e_i)
     #: times the force the law commands), 1 per sqrt(s)
-    leg_effectiveness_rate_std: float = 0.01
+    leg_effectiveness_rate_std: float = 1.0e-4
     #: their initial standard deviation (e starts at 0)
     initial_leg_effectiveness_std: float = 0.1
     #: samples with no leg length accepted after which the estimate counts as lost

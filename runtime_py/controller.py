@@ -134,6 +134,12 @@ LEG_WEAK_EFFECTIVENESS = -0.5
 #: a declaration with no e_hat moving by more than this over reinit_samples
 #: EKF cycles: e is no longer learnt, it restarts (step 3)
 LEG_EFFECTIVENESS_STILL = 0.01
+#: the NIS summed over this many EKF cycles running above this many times as
+#: many: a surprise (a leg's force lost or regained mid-run); e's covariance
+#: restarts at this share of its initial one (step 3; stewart_controller.h)
+EFFECTIVENESS_SURPRISE_CYCLES = 5
+EFFECTIVENESS_SURPRISE_NIS = 40.0
+EFFECTIVENESS_RELEARN_SHARE = 0.3
 #: six usable legs, two or more gated, this many samples running: the estimate is lost
 REINIT_CONTRADICTED_SAMPLES = 3
 #: how forces become duties (step 6); None: ideal force-source legs, no duties
@@ -306,6 +312,7 @@ class PythonController:
         self.gyro_gated = np.zeros(NB, dtype=np.int64)   # samples each rate channel gated running
         self.weak_run = 0              # EKF cycles running with a leg declared weak, e still
         self.weak_start = np.zeros(NEF)   # e_hat at that run's start
+        self.surprise_nis: list[float] = []   # the last cycles' NIS, oldest first
         self.reinitializations = 0
         self._counts = np.zeros((3, 12), dtype=np.int64)
         self.fk_iterations: int | None = None
@@ -344,6 +351,7 @@ class PythonController:
         self.started, self.lost, self.no_leg_samples, self.contradicted = True, False, 0, 0
         self.gyro_gated[:] = 0
         self.weak_run = 0
+        self.surprise_nis = []
 
     def set_measurement_ages(self, legs: int, imu: int) -> None:
         """How many samples old the readings of the following steps are, per
@@ -370,6 +378,7 @@ class PythonController:
         x[:6] = q
         self.gyro_gated[:] = 0
         self.weak_run = 0
+        self.surprise_nis = []
         if self.fk_iterations is None:
             self.fk_iterations = int(iters[0])
         return x, self.tuning.initial_covariance.copy()
@@ -482,6 +491,7 @@ class PythonController:
         if self.tuning.disturbance:
             self._restart_gated_gyro_bias(gated > 0.5, x_next, P_next)
             self._restart_declared_effectiveness(x_next, P_next)
+            self._restart_surprised_effectiveness(float(nis[0]), P_next)
         return x_next, P_next, accepted > 0.5, gated > 0.5
 
     def _restart_gated_gyro_bias(self, gated, x, P) -> None:
@@ -525,6 +535,36 @@ class PythonController:
         P[:, e] = 0.0
         P[e, e] = self.tuning.initial_covariance[e, e]
         self.weak_run = 0
+
+    def _restart_surprised_effectiveness(self, nis: float, P) -> None:
+        """The update's NIS summed over the last EFFECTIVENESS_SURPRISE_CYCLES
+        EKF cycles above EFFECTIVENESS_SURPRISE_NIS times as many (twelve
+        channels give 12 a cycle): the readings contradict the prediction, as
+        a leg that lost (or regained) force mid-run makes them. e walks slowly
+        (a leg's effectiveness is a property of its hardware: a fast walk
+        takes up the model's other errors, which come back as a sag at the
+        next change of the forces), so its covariance has shrunk: e's
+        covariance restarts at EFFECTIVENESS_RELEARN_SHARE times its initial
+        one, uncorrelated, its mean kept, and the change is re-learnt (with
+        the correlations kept, d and e shared it in wild opposite swings: a
+        leg at 0.7x from 0.5 s left the workspace). In place; the C
+        runtime's restart_surprised_effectiveness."""
+        h = self.surprise_nis
+        h.append(nis)
+        if len(h) > EFFECTIVENESS_SURPRISE_CYCLES:
+            del h[0]
+        total = 0.0
+        for v in h:                       # oldest first: the C runtime's sum
+            total += v
+        if not (len(h) == EFFECTIVENESS_SURPRISE_CYCLES
+                and total > EFFECTIVENESS_SURPRISE_NIS * EFFECTIVENESS_SURPRISE_CYCLES):
+            return
+        e = slice(EFF, EFF + NEF)
+        P[e, :] = 0.0
+        P[:, e] = 0.0
+        for b in range(EFF, EFF + NEF):
+            P[b, b] = EFFECTIVENESS_RELEARN_SHARE * self.tuning.initial_covariance[b, b]
+        h.clear()
 
     def _mean_step(self, x, a):
         """x predicted one sample under the acceleration a (the mean only)."""

@@ -60,6 +60,31 @@ def test_fault_free_runs_never_declare_a_weak_leg(compiled, params, scenario, ac
     assert not np.any(r.result.conditions.astype(np.int64) & WEAK)
 
 
+#: a leg that changes mid-run: e's covariance has shrunk by then (e walks
+#: slowly), and with its correlations kept d and e shared the loss in wild
+#: opposite swings (leg 4 at 0.7x from 0.5 s on "dancing" left the workspace
+#: at 1.50 s, declared weak on the way); the update's NIS restarts e's
+#: covariance and the change is re-learnt
+@pytest.mark.parametrize("leg,gain", [(4, 0.7), (1, 1.3)])
+def test_a_leg_that_changes_mid_run_is_relearnt(compiled, params, leg, gain):
+    t0 = 0.5
+    ref = scenarios.load("dancing", params.sample_time, params=params)
+    e_hat = np.full((ref.t.size, 6), np.nan)
+
+    def probe(k, ctrl):
+        e_hat[k] = ctrl.leg_effectiveness()
+    res = _loop(compiled, params, "dancing", [f"force-loss,leg={leg},value={gain},t={t0}"],
+                loop="python", probe=probe)
+    e_t = float(errors(res)[0][-1])
+    factor = 1.0 + e_hat[-1, leg - 1]
+    others = 1.0 + np.delete(e_hat[-1], leg - 1).mean()
+    print(f"leg {leg} at {gain}x from {t0} s: e_t final {e_t:.4f}, 1 + e_hat {factor:.3f}, "
+          f"the others' mean {others:.3f}")
+    assert e_t <= E_T_BOUND
+    assert not np.any(res.conditions.astype(np.int64) & WEAK)   # 0.7x is not weak
+    assert abs(factor / others - gain) <= 0.1 * gain                # re-learnt
+
+
 #: a leg at 0.3x from 5 s is declared within this (s; measured 0.11 s, and the
 #: leg leaves its limits 2.9 s after the fault: the supervisor faults first)
 DECLARE_WITHIN_S = 0.2

@@ -294,6 +294,7 @@ int32_t stewart_controller_reset(stewart_controller *c)
     c->contradicted = 0;
     memset(c->gyro_gated, 0, sizeof c->gyro_gated);
     c->weak_run = 0;
+    c->surprise_n = 0;
     memset(c->x, 0, sizeof c->x);
     memset(c->P, 0, sizeof c->P);
     c->work[W_FACTORED] = 0.0;
@@ -417,6 +418,7 @@ int32_t stewart_controller_set_estimate(stewart_controller *c, const double xi_h
     c->contradicted = 0;
     memset(c->gyro_gated, 0, sizeof c->gyro_gated);
     c->weak_run = 0;
+    c->surprise_n = 0;
     return STEWART_OK;
 }
 
@@ -704,6 +706,7 @@ static int fk_start(stewart_controller *c, const tuning *tu, const double *y, do
     memcpy(p, tu->p0, sizeof(double) * NEE);
     memset(c->gyro_gated, 0, sizeof c->gyro_gated);
     c->weak_run = 0;
+    c->surprise_n = 0;
     return 0;
 }
 
@@ -1016,11 +1019,13 @@ SL_INLINE void predict_covariance(int n, const double *restrict p, const double 
  * k = P h_i^T / s, the Joseph form for this gain, exactly symmetric as g g^T
  * with g = P h_i^T / sqrt(s) (modelgen.model.channel_update_function on why it
  * stays positive definite). h_i: the Jacobian's non-zeros of row i (none in
- * a d column; the gyro rows' in the bias's). Sets accepted[i], gated[i]. */
+ * a d column; the gyro rows' in the bias's). Sets accepted[i], gated[i] and
+ * the NIS, the sum of nu^2 / s over the accepted channels. */
 SL_INLINE void update_channels(int n, const tuning *tu, const int *usable, const double *xp,
                                const double *hnz, const double *nu0, double *x, double *p,
-                               int *accepted, int *gated)
+                               int *accepted, int *gated, double *nis)
 {
+    *nis = 0.0;
     SL_UNROLL
     for (int i = 0; i < NY; ++i) {
         accepted[i] = gated[i] = 0;
@@ -1079,6 +1084,7 @@ SL_INLINE void update_channels(int n, const tuning *tu, const int *usable, const
         }
         sl_sym_downdate(n, NQ, p, NE, g);
         accepted[i] = 1;
+        *nis += nu * nu / s;
     }
 }
 
@@ -1136,6 +1142,32 @@ static void restart_declared_effectiveness(stewart_controller *c, const tuning *
     c->weak_run = 0;
 }
 
+/* The NIS of the last STEWART_EFFECTIVENESS_SURPRISE_CYCLES EKF cycles above
+ * STEWART_EFFECTIVENESS_SURPRISE_NIS times as many: e's covariance restarts
+ * at STEWART_EFFECTIVENESS_RELEARN_SHARE times its initial one, uncorrelated,
+ * its mean kept (p's layout as restart_gated_gyro_bias's; the header says
+ * why). As runtime_py/controller.py `_restart_surprised_effectiveness`. */
+static void restart_surprised_effectiveness(stewart_controller *c, const tuning *tu, double nis,
+                                            double *p)
+{
+    enum { N = STEWART_EFFECTIVENESS_SURPRISE_CYCLES };
+    if (c->surprise_n == N) {                       /* the oldest leaves */
+        memmove(c->surprise_nis, c->surprise_nis + 1, sizeof(double) * (N - 1));
+        c->surprise_n--;
+    }
+    c->surprise_nis[c->surprise_n++] = nis;
+    double total = 0.0;
+    for (int k = 0; k < c->surprise_n; ++k) total += c->surprise_nis[k];
+    if (!(c->surprise_n == N && total > STEWART_EFFECTIVENESS_SURPRISE_NIS * N)) return;
+    for (int b = EFF; b < EFF + NEF; ++b) {
+        for (int k = 0; k < b; ++k) p[b + NE * k] = 0.0;
+        for (int r = b; r < NE; ++r) p[r + NE * b] = 0.0;
+    }
+    for (int b = EFF; b < EFF + NEF; ++b)
+        p[b + NE * b] = STEWART_EFFECTIVENESS_RELEARN_SHARE * tu->p0[b + NE * b];
+    c->surprise_n = 0;
+}
+
 /* One EKF cycle into x (which holds the previous estimate on entry) and p
  * (sl_sym_downdate's layout: columns 0..5 whole, the others' lower part; the
  * committed covariance c->P is the previous one): prediction, then the update. Sets accepted[i] and gated[i]; returns -1 if
@@ -1146,6 +1178,7 @@ static int ekf_cycle(stewart_controller *c, const tuning *tu, const double *y, c
 {
     double *w = c->work;
     double *xp = w + W_XP, *yp = w + W_YP, *hnz = w + W_HNZ, *nu0 = w + W_NU0;
+    double nis = 0.0;                                /* the update's, for the surprise test */
     /* the factor of c->P: the last health check's, committed with it; else
      * (after a re-initialization or set_estimate's P) factored here. A
      * committed P is positive definite, so this fails only on a broken one */
@@ -1169,12 +1202,13 @@ static int ekf_cycle(stewart_controller *c, const tuning *tu, const double *y, c
         nu0[i] = v;
     }
     if (tu->disturbance)
-        update_channels(NE, tu, usable, xp, hnz, nu0, x, p, accepted, gated);
+        update_channels(NE, tu, usable, xp, hnz, nu0, x, p, accepted, gated, &nis);
     else
-        update_channels(NX, tu, usable, xp, hnz, nu0, x, p, accepted, gated);
+        update_channels(NX, tu, usable, xp, hnz, nu0, x, p, accepted, gated, &nis);
     if (tu->disturbance) {
         restart_gated_gyro_bias(c, tu, gated, x, p);
         restart_declared_effectiveness(c, tu, x, p);
+        restart_surprised_effectiveness(c, tu, nis, p);
     }
     return 0;
 }

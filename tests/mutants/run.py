@@ -43,6 +43,9 @@ LEG_GEN = ["tests/test_fk_control.py", "-k", "physical_tuning_is_consistent"]
 #: restart after a declaration (the fuzzed inputs, then clean data: status 0)
 LEG_LATENCY = ["tests/test_latency.py", "-k", "latency_and_a_weak_leg"]
 LEG_RESTART = ["tests/test_fault_tolerance.py", "-k", "fuzzed"]
+#: a leg that changes mid-run ("dancing", leg 4 at 0.7x from 0.5 s): e's
+#: covariance restarted by the update's NIS, and the loss re-learnt
+LEG_MIDRUN = ["tests/test_leg_effectiveness.py", "-k", "changes_mid_run and 4-0.7"]
 #: kinematic calibration: the fit on independent synthetic logs, the table, and
 #: both runtimes on the calibrated code (parity and the estimate; slow)
 CALIB = ["tests/test_calibration.py"]
@@ -215,6 +218,22 @@ MUTANTS = [
      "        if self.weak_run < self.reinit_samples:", "        if True:", LEG_RESTART),
     ("C: e never restarts after a declaration", "runtime_c/src/stewart_controller.c",
      "    if (c->weak_run < STEWART_REINIT_SAMPLES) return;", "    if (1) return;", LEG_RESTART),
+    ("C: e's covariance never restarts on a surprise", "runtime_c/src/stewart_controller.c",
+     "    if (!(c->surprise_n == N && total > STEWART_EFFECTIVENESS_SURPRISE_NIS * N)) return;",
+     "    if (1) return;", LEG_MIDRUN),
+    ("C: the surprise restart keeps e's correlations with xi and d", "runtime_c/src/stewart_controller.c",
+     "        for (int k = 0; k < b; ++k) p[b + NE * k] = 0.0;\n"
+     "        for (int r = b; r < NE; ++r) p[r + NE * b] = 0.0;\n    }\n"
+     "    for (int b = EFF; b < EFF + NEF; ++b)\n        p[b + NE * b] = STEWART_EFFECTIVENESS_RELEARN_SHARE",
+     "        for (int k = EFF; k < b; ++k) p[b + NE * k] = 0.0;\n"
+     "        for (int r = b; r < NE; ++r) p[r + NE * b] = 0.0;\n    }\n"
+     "    for (int b = EFF; b < EFF + NEF; ++b)\n        p[b + NE * b] = STEWART_EFFECTIVENESS_RELEARN_SHARE",
+     LEG_MIDRUN),
+    ("C: the update's NIS not summed (no surprise ever)", "runtime_c/src/stewart_controller.c",
+     "        *nis += nu * nu / s;", "        *nis += 0.0 * nu * nu / s;", LEG_MIDRUN),
+    ("Python: e's covariance never restarts on a surprise", "runtime_py/controller.py",
+     "        if not (len(h) == EFFECTIVENESS_SURPRISE_CYCLES",
+     "        if True or not (len(h) == EFFECTIVENESS_SURPRISE_CYCLES", LEG_PARITY),
     ("supervisor: a weak leg not faulted", "runtime_c/board/supervisor.c",
      "    if (seen & (1u << STEWART_ERR_LEG_WEAK)) {", "    if (0) {", C_UNIT),
     ("calibration: the Python runtime adds the leg offset", "runtime_py/controller.py",

@@ -130,6 +130,17 @@ extern "C" {
  * (a leg still weak is declared again once the forces vary). While e moves,
  * a declaration stands. */
 #define STEWART_LEG_EFFECTIVENESS_STILL 0.01
+/* The update's NIS (the sum of nu^2 / s over the accepted channels) summed
+ * over the last STEWART_EFFECTIVENESS_SURPRISE_CYCLES EKF cycles above
+ * STEWART_EFFECTIVENESS_SURPRISE_NIS times as many (twelve channels give 12 a
+ * cycle): the readings contradict the prediction, as a leg that lost (or
+ * regained) force mid-run makes them. e walks slowly (a leg's effectiveness
+ * belongs to its hardware; a fast walk takes up the model's other errors), so
+ * e's covariance restarts at STEWART_EFFECTIVENESS_RELEARN_SHARE times its
+ * initial one, uncorrelated, its mean kept, and the change is re-learnt. */
+#define STEWART_EFFECTIVENESS_SURPRISE_CYCLES 5
+#define STEWART_EFFECTIVENESS_SURPRISE_NIS 40.0
+#define STEWART_EFFECTIVENESS_RELEARN_SHARE 0.3
 
 /* A step's status is the most severe condition of the sample, in this order:
  * 11, 8, 9, 10, 15, 16, 12, 7, 5, 6, 17, 14, 13. Codes 5, 6, 7, 10, 12, 13 and 16 are the
@@ -312,6 +323,8 @@ typedef struct stewart_controller {
     int32_t gyro_gated[3];       /* consecutive samples each body-rate channel was gated */
     int32_t weak_run;            /* consecutive EKF cycles with a leg declared weak, e still */
     double weak_start[6];        /* e_hat at that run's start */
+    int32_t surprise_n;          /* EKF cycles held in surprise_nis */
+    double surprise_nis[STEWART_EFFECTIVENESS_SURPRISE_CYCLES];  /* their NIS, oldest first */
     uint32_t steps;              /* step calls that returned STEWART_OK */
     uint32_t conditions;         /* the last step's conditions: bit 1 << code */
     int32_t stuck_window[STEWART_NY];  /* each channel's stuck window, 0: test off */
