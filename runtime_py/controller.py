@@ -74,7 +74,7 @@ import math
 import numpy as np
 
 from modelgen.control_design import NE, EkfTuning
-from modelgen.model import BIAS, EFF, NB, ND, NEF
+from modelgen.model import BIAS, EFF, NB, ND, NEF, NY
 
 from .channel_health import ChannelHealth, channel_noise, pose_observable, stuck_windows
 
@@ -135,10 +135,14 @@ LEG_WEAK_EFFECTIVENESS = -0.5
 #: EKF cycles: e is no longer learnt, it restarts (step 3)
 LEG_EFFECTIVENESS_STILL = 0.01
 #: the NIS summed over this many EKF cycles running above this many times as
-#: many: a surprise (a leg's force lost or regained mid-run); e's covariance
-#: restarts at this share of its initial one (step 3; stewart_controller.h)
+#: many, and above SURPRISE_RATIO times the NIS's running mean (weight
+#: SURPRISE_MEAN_WEIGHT a cycle: noisier sensors are no surprise): a leg's force
+#: lost or regained mid-run; e's covariance restarts at this share of its
+#: initial one (step 3; stewart_controller.h)
 EFFECTIVENESS_SURPRISE_CYCLES = 5
 EFFECTIVENESS_SURPRISE_NIS = 40.0
+EFFECTIVENESS_SURPRISE_RATIO = 10.0 / 3.0
+EFFECTIVENESS_SURPRISE_MEAN_WEIGHT = 0.005
 EFFECTIVENESS_RELEARN_SHARE = 0.3
 #: six usable legs, two or more gated, this many samples running: the estimate is lost
 REINIT_CONTRADICTED_SAMPLES = 3
@@ -313,6 +317,7 @@ class PythonController:
         self.weak_run = 0              # EKF cycles running with a leg declared weak, e still
         self.weak_start = np.zeros(NEF)   # e_hat at that run's start
         self.surprise_nis: list[float] = []   # the last cycles' NIS, oldest first
+        self.nis_mean = float(NY)              # the NIS's running mean
         self.reinitializations = 0
         self._counts = np.zeros((3, 12), dtype=np.int64)
         self.fk_iterations: int | None = None
@@ -352,6 +357,7 @@ class PythonController:
         self.gyro_gated[:] = 0
         self.weak_run = 0
         self.surprise_nis = []
+        self.nis_mean = float(NY)
 
     def set_measurement_ages(self, legs: int, imu: int) -> None:
         """How many samples old the readings of the following steps are, per
@@ -379,6 +385,7 @@ class PythonController:
         self.gyro_gated[:] = 0
         self.weak_run = 0
         self.surprise_nis = []
+        self.nis_mean = float(NY)
         if self.fk_iterations is None:
             self.fk_iterations = int(iters[0])
         return x, self.tuning.initial_covariance.copy()
@@ -539,7 +546,10 @@ class PythonController:
     def _restart_surprised_effectiveness(self, nis: float, P) -> None:
         """The update's NIS summed over the last EFFECTIVENESS_SURPRISE_CYCLES
         EKF cycles above EFFECTIVENESS_SURPRISE_NIS times as many (twelve
-        channels give 12 a cycle): the readings contradict the prediction, as
+        channels give 12 a cycle) and above EFFECTIVENESS_SURPRISE_RATIO times
+        the NIS's running mean (sensors 5x noisier than configured give 300 a
+        cycle and restarted e all along: the loop left the workspace on
+        "step"): the readings contradict the prediction, as
         a leg that lost (or regained) force mid-run makes them. e walks slowly
         (a leg's effectiveness is a property of its hardware: a fast walk
         takes up the model's other errors, which come back as a sag at the
@@ -556,8 +566,10 @@ class PythonController:
         total = 0.0
         for v in h:                       # oldest first: the C runtime's sum
             total += v
+        limit = max(EFFECTIVENESS_SURPRISE_NIS, EFFECTIVENESS_SURPRISE_RATIO * self.nis_mean)
+        self.nis_mean += EFFECTIVENESS_SURPRISE_MEAN_WEIGHT * (nis - self.nis_mean)
         if not (len(h) == EFFECTIVENESS_SURPRISE_CYCLES
-                and total > EFFECTIVENESS_SURPRISE_NIS * EFFECTIVENESS_SURPRISE_CYCLES):
+                and total > limit * EFFECTIVENESS_SURPRISE_CYCLES):
             return
         e = slice(EFF, EFF + NEF)
         P[e, :] = 0.0

@@ -295,6 +295,7 @@ int32_t stewart_controller_reset(stewart_controller *c)
     memset(c->gyro_gated, 0, sizeof c->gyro_gated);
     c->weak_run = 0;
     c->surprise_n = 0;
+    c->nis_mean = (double)NY;
     memset(c->x, 0, sizeof c->x);
     memset(c->P, 0, sizeof c->P);
     c->work[W_FACTORED] = 0.0;
@@ -419,6 +420,7 @@ int32_t stewart_controller_set_estimate(stewart_controller *c, const double xi_h
     memset(c->gyro_gated, 0, sizeof c->gyro_gated);
     c->weak_run = 0;
     c->surprise_n = 0;
+    c->nis_mean = (double)NY;
     return STEWART_OK;
 }
 
@@ -707,6 +709,7 @@ static int fk_start(stewart_controller *c, const tuning *tu, const double *y, do
     memset(c->gyro_gated, 0, sizeof c->gyro_gated);
     c->weak_run = 0;
     c->surprise_n = 0;
+    c->nis_mean = (double)NY;
     return 0;
 }
 
@@ -1143,7 +1146,8 @@ static void restart_declared_effectiveness(stewart_controller *c, const tuning *
 }
 
 /* The NIS of the last STEWART_EFFECTIVENESS_SURPRISE_CYCLES EKF cycles above
- * STEWART_EFFECTIVENESS_SURPRISE_NIS times as many: e's covariance restarts
+ * STEWART_EFFECTIVENESS_SURPRISE_NIS times as many and above
+ * STEWART_EFFECTIVENESS_SURPRISE_RATIO times its running mean: e's covariance restarts
  * at STEWART_EFFECTIVENESS_RELEARN_SHARE times its initial one, uncorrelated,
  * its mean kept (p's layout as restart_gated_gyro_bias's; the header says
  * why). As runtime_py/controller.py `_restart_surprised_effectiveness`. */
@@ -1158,7 +1162,10 @@ static void restart_surprised_effectiveness(stewart_controller *c, const tuning 
     c->surprise_nis[c->surprise_n++] = nis;
     double total = 0.0;
     for (int k = 0; k < c->surprise_n; ++k) total += c->surprise_nis[k];
-    if (!(c->surprise_n == N && total > STEWART_EFFECTIVENESS_SURPRISE_NIS * N)) return;
+    double limit = STEWART_EFFECTIVENESS_SURPRISE_RATIO * c->nis_mean;
+    if (!(limit > STEWART_EFFECTIVENESS_SURPRISE_NIS)) limit = STEWART_EFFECTIVENESS_SURPRISE_NIS;
+    c->nis_mean += STEWART_EFFECTIVENESS_SURPRISE_MEAN_WEIGHT * (nis - c->nis_mean);
+    if (!(c->surprise_n == N && total > limit * N)) return;
     for (int b = EFF; b < EFF + NEF; ++b) {
         for (int k = 0; k < b; ++k) p[b + NE * k] = 0.0;
         for (int r = b; r < NE; ++r) p[r + NE * b] = 0.0;

@@ -707,11 +707,14 @@ static void test_reset_and_feedforward(void)
     free(c);
 }
 
-/* Two controllers interleaved give bit-identical results to each run alone. */
+/* Two controllers interleaved give bit-identical results to each run alone
+ * (the same status too: the wander, moved without its forces, contradicts the
+ * model, and the leg-effectiveness estimate may declare a weak leg). */
 static void test_instances_are_independent(void)
 {
     enum { N = 60 };
     static double fa[N][6], fb[N][6];
+    static int32_t sa[N];
     double xi[12], y[12], yb[12], f[6];
     stewart_controller *a = new_controller(STEWART_MODE_DEFAULT);
     stewart_controller *b = new_controller(STEWART_MODE_PAPER);
@@ -719,7 +722,8 @@ static void test_instances_are_independent(void)
     for (int k = 0; k < N; ++k) {
         wander(xi, k, 0.1);
         measure(xi, y);
-        stewart_controller_step(a, y, STEWART_HOME_POSE, ZERO6, ZERO6, fa[k]);
+        sa[k] = stewart_controller_step(a, y, STEWART_HOME_POSE, ZERO6, ZERO6, fa[k]);
+        CHECK(sa[k] == STEWART_OK || sa[k] == STEWART_ERR_LEG_WEAK);
     }
     stewart_controller_init(a, (int32_t)sizeof *a, STEWART_MODE_DEFAULT);
     for (int k = 0; k < N; ++k) {
@@ -728,7 +732,7 @@ static void test_instances_are_independent(void)
         memcpy(yb, y, sizeof y);
         yb[0] += 0.001;
         stewart_controller_step(b, yb, STEWART_HOME_POSE, ZERO6, ZERO6, fb[k]);
-        CHECK_STATUS(stewart_controller_step(a, y, STEWART_HOME_POSE, ZERO6, ZERO6, f), STEWART_OK);
+        CHECK_STATUS(stewart_controller_step(a, y, STEWART_HOME_POSE, ZERO6, ZERO6, f), sa[k]);
         CHECK(same(f, fa[k], 6));
     }
     CHECK(!same(fa[N - 1], fb[N - 1], 6));

@@ -133,13 +133,18 @@ extern "C" {
 /* The update's NIS (the sum of nu^2 / s over the accepted channels) summed
  * over the last STEWART_EFFECTIVENESS_SURPRISE_CYCLES EKF cycles above
  * STEWART_EFFECTIVENESS_SURPRISE_NIS times as many (twelve channels give 12 a
- * cycle): the readings contradict the prediction, as a leg that lost (or
- * regained) force mid-run makes them. e walks slowly (a leg's effectiveness
+ * cycle) and above STEWART_EFFECTIVENESS_SURPRISE_RATIO times the NIS's
+ * running mean (weight STEWART_EFFECTIVENESS_SURPRISE_MEAN_WEIGHT a cycle:
+ * sensors noisier than configured are no surprise; 5x gave 300 a cycle and
+ * restarted e all along): the readings contradict the prediction, as a leg
+ * that lost (or regained) force mid-run makes them. e walks slowly (a leg's effectiveness
  * belongs to its hardware; a fast walk takes up the model's other errors), so
  * e's covariance restarts at STEWART_EFFECTIVENESS_RELEARN_SHARE times its
  * initial one, uncorrelated, its mean kept, and the change is re-learnt. */
 #define STEWART_EFFECTIVENESS_SURPRISE_CYCLES 5
 #define STEWART_EFFECTIVENESS_SURPRISE_NIS 40.0
+#define STEWART_EFFECTIVENESS_SURPRISE_RATIO (10.0 / 3.0)
+#define STEWART_EFFECTIVENESS_SURPRISE_MEAN_WEIGHT 0.005
 #define STEWART_EFFECTIVENESS_RELEARN_SHARE 0.3
 
 /* A step's status is the most severe condition of the sample, in this order:
@@ -324,6 +329,7 @@ typedef struct stewart_controller {
     int32_t weak_run;            /* consecutive EKF cycles with a leg declared weak, e still */
     double weak_start[6];        /* e_hat at that run's start */
     int32_t surprise_n;          /* EKF cycles held in surprise_nis */
+    double nis_mean;             /* the NIS's running mean */
     double surprise_nis[STEWART_EFFECTIVENESS_SURPRISE_CYCLES];  /* their NIS, oldest first */
     uint32_t steps;              /* step calls that returned STEWART_OK */
     uint32_t conditions;         /* the last step's conditions: bit 1 << code */
