@@ -103,7 +103,7 @@ static const tuning TUNINGS[3] = {
 
 /* Layout of ctrl->work: matrices, then vectors. */
 enum {
-    W_PN = 0,                  /* the step's covariance, NE x NE (sl_sym_downdate's layout) */
+    W_PN = 0,                  /* one of the two covariance slots, NE x NE (c->P the other; W_PSLOT) */
     W_CHOL = W_PN + NEE,       /* Cholesky factor of the covariance (health check; n x n, n estimated) */
     W_PHI = W_CHOL + NEE,      /* [F G], the top 12 rows of Phi at the estimate's height */
     W_WP = W_PHI + NX * NE,    /* T = [F G] L (12 x 18), L the factor of P */
@@ -136,10 +136,11 @@ enum {
     W_SDD = W_SD + NL,         /* leg accelerations s_ddot (6) */
     W_JDQ = W_SDD + NL,        /* Jdot qd (6) */
     W_DUTY = W_JDQ + NL,       /* duties (6) */
-    W_FACTORED = W_DUTY + NL,  /* 1.0: W_CHOL is the factor of the committed covariance c->P */
+    W_FACTORED = W_DUTY + NL,  /* 1.0: W_CHOL is the factor of the committed covariance */
     W_XF = W_FACTORED + 1,     /* the current estimate: the step's x predicted forward (NE) */
     W_YH = W_XF + NE,          /* the readings fused this step, taken at the horizon (12) */
-    W_END = W_YH + NY
+    W_PSLOT = W_YH + NY,       /* 1.0: the committed covariance is in W_PN, the step's in c->P; else the reverse */
+    W_END = W_PSLOT + 1
 };
 typedef char check_work_size_[(W_END <= STEWART_CTRL_WORK_DOUBLES) ? 1 : -1];
 
@@ -296,6 +297,7 @@ int32_t stewart_controller_reset(stewart_controller *c)
     c->weak_run = 0;
     memset(c->x, 0, sizeof c->x);
     memset(c->P, 0, sizeof c->P);
+    c->work[W_PSLOT] = 0.0;
     c->work[W_FACTORED] = 0.0;
     memset(c->accel, 0, sizeof c->accel);
     memset(c->counters, 0, sizeof c->counters);
@@ -343,10 +345,24 @@ static int n_estimated(const tuning *tu)
     return tu->disturbance ? NE : NX;
 }
 
+/* The two covariance slots: the committed covariance (with d: in
+ * sl_sym_downdate's layout, columns 0..5 whole, the others' lower part, as the
+ * step left it; without d: both triangles of the 12 x 12 block) and the one a
+ * step computes into, which its commit makes the committed one (no copy). */
+static const double *committed_cov(const stewart_controller *c)
+{
+    return c->work[W_PSLOT] == 1.0 ? c->work + W_PN : c->P;
+}
+
+static double *step_cov(stewart_controller *c)
+{
+    return c->work[W_PSLOT] == 1.0 ? c->P : c->work + W_PN;
+}
+
 /* Whether p's lower triangle (the estimated states' block) is positive
  * definite; see sl_lower_is_pd (a success also proves it finite). Its
- * Cholesky factor goes to W_CHOL, which then no longer belongs to c->P (until
- * the caller commits p: W_FACTORED). */
+ * Cholesky factor goes to W_CHOL, which then no longer belongs to the
+ * committed covariance (until the caller commits p: W_FACTORED). */
 static int covariance_pd(stewart_controller *c, const tuning *tu, const double *p)
 {
     c->work[W_FACTORED] = 0.0;
@@ -354,12 +370,14 @@ static int covariance_pd(stewart_controller *c, const tuning *tu, const double *
                            : sl_lower_is_pd(NX, p, NE, c->work + W_CHOL);
 }
 
-/* The step's covariance (p: columns 0..5 whole, the rest lower) committed,
- * both triangles. */
+/* The step's covariance p (step_cov: columns 0..5 whole, the rest lower)
+ * committed: with d, its slot becomes the committed one as it is (the read-outs
+ * mirror it); without d, its 12 x 12 block into the committed slot, both
+ * triangles (the rest of that slot as it was). */
 static void commit_covariance(stewart_controller *c, const tuning *tu, const double *p)
 {
-    if (tu->disturbance) sl_sym_to_full(NE, NQ, p, NE, c->P, NE);
-    else sl_sym_to_full(NX, NQ, p, NE, c->P, NE);
+    if (tu->disturbance) c->work[W_PSLOT] = c->work[W_PSLOT] == 1.0 ? 0.0 : 1.0;
+    else sl_sym_to_full(NX, NQ, p, NE, (double *)committed_cov(c), NE);
 }
 
 /* The pose of x is inside the workspace: legs s (at x) within their limits
@@ -397,7 +415,7 @@ int32_t stewart_controller_set_estimate(stewart_controller *c, const double xi_h
         for (int i = j + 1; i < NX; ++i)
             if (P[i + NX * j] != P[j + NX * i]) return STEWART_ERR_ESTIMATOR;
     const tuning *tu = &TUNINGS[c->mode];
-    double *x = c->work + W_XN, *p = c->work + W_PN;
+    double *x = c->work + W_XN, *p = step_cov(c);
     memcpy(p, tu->p0, sizeof(double) * NEE);        /* d: its initial variance */
     for (int j = 0; j < NX; ++j)
         for (int i = 0; i < NX; ++i) p[i + NE * j] = P[i + NX * j];
@@ -409,7 +427,7 @@ int32_t stewart_controller_set_estimate(stewart_controller *c, const double xi_h
     memcpy(c->x, x, sizeof c->x);
     memcpy(c->x_now, x, sizeof c->x_now);
     c->horizon_time = c->sample - 1u;               /* the estimate of the last sample */
-    memcpy(c->P, p, sizeof c->P);
+    memcpy((double *)committed_cov(c), p, sizeof c->P);   /* both triangles */
     c->work[W_FACTORED] = 1.0;                      /* healthy() factored p */
     c->started = 1;
     c->lost = 0;
@@ -432,10 +450,13 @@ static int32_t read_out(const stewart_controller *c, double *dst, int what)
     else if (what == OUT_DISTURBANCE) memcpy(dst, c->x_now + NX, sizeof(double) * NQ);
     else if (what == OUT_GYRO_BIAS) memcpy(dst, c->x_now + BIAS, sizeof(double) * NB);
     else if (what == OUT_LEG_EFFECTIVENESS) memcpy(dst, c->x_now + EFF, sizeof(double) * NEF);
-    else if (what == OUT_FULL_COVARIANCE) memcpy(dst, c->P, sizeof c->P);
-    else if (what == OUT_COVARIANCE) {
-        for (int j = 0; j < NX; ++j)
-            for (int i = 0; i < NX; ++i) dst[i + NX * j] = c->P[i + NE * j];
+    else if (what == OUT_FULL_COVARIANCE || what == OUT_COVARIANCE) {
+        /* the committed slot, mirrored from its lower part where columns 6.. have no upper one */
+        const double *p = committed_cov(c);
+        const int n = what == OUT_COVARIANCE ? NX : NE;
+        for (int j = 0; j < n; ++j)
+            for (int i = 0; i < n; ++i)
+                dst[i + n * j] = (j < NQ || i >= j) ? p[i + NE * j] : p[j + NE * i];
     } else write_fallback(c, dst);
     return STEWART_OK;
 }
@@ -1016,7 +1037,8 @@ SL_INLINE void predict_covariance(int n, const double *restrict p, const double 
  * k = P h_i^T / s, the Joseph form for this gain, exactly symmetric as g g^T
  * with g = P h_i^T / sqrt(s) (modelgen.model.channel_update_function on why it
  * stays positive definite). h_i: the Jacobian's non-zeros of row i (none in
- * a d column; the gyro rows' in the bias's). Sets accepted[i], gated[i]. */
+ * a d column; the gyro rows' in the bias's). Sets accepted[i], gated[i].
+ */
 SL_INLINE void update_channels(int n, const tuning *tu, const int *usable, const double *xp,
                                const double *hnz, const double *nu0, double *x, double *p,
                                int *accepted, int *gated)
@@ -1138,7 +1160,7 @@ static void restart_declared_effectiveness(stewart_controller *c, const tuning *
 
 /* One EKF cycle into x (which holds the previous estimate on entry) and p
  * (sl_sym_downdate's layout: columns 0..5 whole, the others' lower part; the
- * committed covariance c->P is the previous one): prediction, then the update. Sets accepted[i] and gated[i]; returns -1 if
+ * committed covariance (committed_cov) is the previous one): prediction, then the update. Sets accepted[i] and gated[i]; returns -1 if
  * a generated function failed. The kernels are instantiated for 27 and 12
  * estimated states: loops of known length. */
 static int ekf_cycle(stewart_controller *c, const tuning *tu, const double *y, const int *usable,
@@ -1146,16 +1168,17 @@ static int ekf_cycle(stewart_controller *c, const tuning *tu, const double *y, c
 {
     double *w = c->work;
     double *xp = w + W_XP, *yp = w + W_YP, *hnz = w + W_HNZ, *nu0 = w + W_NU0;
-    /* the factor of c->P: the last health check's, committed with it; else
+    /* the factor of the committed covariance: the last health check's, committed with it; else
      * (after a re-initialization or set_estimate's P) factored here. A
      * committed P is positive definite, so this fails only on a broken one */
-    if (!(w[W_FACTORED] == 1.0) && !covariance_pd(c, tu, c->P)) return -1;
+    const double *p_committed = committed_cov(c);
+    if (!(w[W_FACTORED] == 1.0) && !covariance_pd(c, tu, p_committed)) return -1;
     schedule(c, tu, x[2], c->ring_force + NL * (j % NBUF));
     replay_step(c, tu, x, j, xp);
     if (tu->disturbance)
-        predict_covariance(NE, c->P, w + W_CHOL, w + W_PHI, w + W_Q, w + W_QD, w + W_WP, p);
+        predict_covariance(NE, p_committed, w + W_CHOL, w + W_PHI, w + W_Q, w + W_QD, w + W_WP, p);
     else
-        predict_covariance(NX, c->P, w + W_CHOL, w + W_PHI, w + W_Q, w + W_QD, w + W_WP, p);
+        predict_covariance(NX, p_committed, w + W_CHOL, w + W_PHI, w + W_Q, w + W_QD, w + W_WP, p);
     const double *in[1] = {xp};
     double *out[2] = {yp, hnz};
     if (call_generated(c, stewart_measurement_and_jacobian, 1, in, 2, out)) return -1;
@@ -1499,7 +1522,7 @@ static int32_t step_sample(stewart_controller *c, const double *y_read, const do
     const double *y = y_read;
 #endif
     const tuning *tu = &TUNINGS[c->mode];
-    double *x = c->work + W_XN, *p = c->work + W_PN;   /* p: its lower triangle */
+    double *x = c->work + W_XN, *p = step_cov(c);      /* p: sl_sym_downdate's layout */
     double *xn = c->work + W_XF, *yh = c->work + W_YH;
     int usable[NY], accepted[NY], gated[NY], use_h[NY];
     int servo_use[NL] = {0, 0, 0, 0, 0, 0};   /* legs the EKF accepted this sample */
