@@ -1038,16 +1038,28 @@ SL_INLINE void predict_covariance(int n, const double *restrict p, const double 
  * with g = P h_i^T / sqrt(s) (modelgen.model.channel_update_function on why it
  * stays positive definite). h_i: the Jacobian's non-zeros of row i (none in
  * a d column; the gyro rows' in the bias's). Sets accepted[i], gated[i].
- */
+ * A channel that reads the whole columns only (the legs and the angles)
+ * downdates those at once and leaves the rest of its downdate pending; the
+ * pending ones are applied together (sl_sym_downdate_rest: the same
+ * differences in the same order, so the same bits) before a channel that
+ * reads another column (a body rate) and at the end. */
 SL_INLINE void update_channels(int n, const tuning *tu, const int *usable, const double *xp,
                                const double *hnz, const double *nu0, double *x, double *p,
                                int *accepted, int *gated)
 {
+    double pending[NY * NE];                         /* the g of the downdates left pending */
+    int n_pending = 0;
     SL_UNROLL
     for (int i = 0; i < NY; ++i) {
         accepted[i] = gated[i] = 0;
         if (!usable[i]) continue;
         const int k0 = STEWART_MEAS_JAC_ROW_START[i], k1 = STEWART_MEAS_JAC_ROW_START[i + 1];
+        int whole_only = 1;                          /* reads the whole columns 0..5 only */
+        for (int k = k0; k < k1; ++k) whole_only &= STEWART_MEAS_JAC_COL[k] < NQ;
+        if (!whole_only && n_pending) {
+            sl_sym_downdate_rest(n, NQ, p, NE, pending, NE, n_pending);
+            n_pending = 0;
+        }
         double hdx = 0.0;
         for (int k = k0; k < k1; ++k) {
             const int j = STEWART_MEAS_JAC_COL[k];
@@ -1076,7 +1088,7 @@ SL_INLINE void update_channels(int n, const tuning *tu, const int *usable, const
                 if (n & 1) pht += col[n - 1] * hk;
             }
         }
-        double ph[NE], g[NE];
+        double ph[NE], *g = pending + NE * n_pending;
         SL_UNROLL_SCALAR
         for (int v = 0; v < n / 2; ++v) sl_store2(ph + 2 * v, phv[v]);
         if (n & 1) ph[n - 1] = pht;
@@ -1099,9 +1111,15 @@ SL_INLINE void update_channels(int n, const tuning *tu, const int *usable, const
             x[n - 1] += pht * step;
             g[n - 1] = pht * inv_root_s;
         }
-        sl_sym_downdate(n, NQ, p, NE, g);
+        if (whole_only) {
+            sl_sym_downdate_whole(n, NQ, p, NE, g);
+            n_pending++;
+        } else {
+            sl_sym_downdate(n, NQ, p, NE, g);
+        }
         accepted[i] = 1;
     }
+    if (n_pending) sl_sym_downdate_rest(n, NQ, p, NE, pending, NE, n_pending);
 }
 
 /* A body-rate channel gated STEWART_REINIT_SAMPLES samples running has a

@@ -367,6 +367,102 @@ SL_INLINE void sl_sym_downdate(int n, int nf, double *restrict a, int lda,
     }
 }
 
+/* sl_sym_downdate of the first nf columns only (whole): A - g g^T there; the
+ * others' lower part is left to sl_sym_downdate_rest. */
+SL_INLINE void sl_sym_downdate_whole(int n, int nf, double *restrict a, int lda,
+                                     const double *restrict g)
+{
+    const int n2 = n / 2;
+    sl_v2 gv[SL_MAX_N / 2];
+    SL_UNROLL_SCALAR
+    for (int v = 0; v < n2; ++v) gv[v] = sl_load2(g + 2 * v);
+    for (int j = 0; j < nf; ++j) {
+        const sl_v2 gj = sl_splat2(g[j]);
+        double *aj = a + lda * j;
+        SL_UNROLL_SCALAR
+        for (int v = 0; v < n2; ++v) sl_store2(aj + 2 * v, sl_msub2(sl_load2(aj + 2 * v), gv[v], gj));
+        if (n & 1) aj[n - 1] -= g[n - 1] * g[j];
+    }
+}
+
+/* Rows [i0, i0 + 2 np) (1 <= np <= 4) of columns j, j + 1 of
+ * sl_sym_downdate_rest: both columns' entries in registers while the m
+ * vectors pass (one load of g_q[i] serves two multiply-adds). */
+SL_INLINE void sl_downdate_rest_rows(int j, int i0, int np, double *restrict a, int lda,
+                                     const double *restrict gs, int ldg, int m)
+{
+    double *a0 = a + lda * j + i0, *a1 = a + lda * (j + 1) + i0;
+    sl_v2 c0[4], c1[4];
+    SL_UNROLL_SCALAR
+    for (int v = 0; v < np; ++v) {
+        c0[v] = sl_load2(a0 + 2 * v);
+        c1[v] = sl_load2(a1 + 2 * v);
+    }
+    for (int q = 0; q < m; ++q) {
+        const double *g = gs + ldg * q;
+        const sl_v2 g0 = sl_splat2(g[j]), g1 = sl_splat2(g[j + 1]);
+        SL_UNROLL_SCALAR
+        for (int v = 0; v < np; ++v) {
+            const sl_v2 t = sl_load2(g + i0 + 2 * v);
+            c0[v] = sl_msub2(c0[v], t, g0);
+            c1[v] = sl_msub2(c1[v], t, g1);
+        }
+    }
+    SL_UNROLL_SCALAR
+    for (int v = 0; v < np; ++v) {
+        sl_store2(a0 + 2 * v, c0[v]);
+        sl_store2(a1 + 2 * v, c1[v]);
+    }
+}
+
+/* The lower part of columns nf .. n - 1 of A (sl_sym_downdate's layout; nf
+ * even) downdated by m vectors in turn, A - g_0 g_0^T - ... - g_{m-1}
+ * g_{m-1}^T (g_q at gs + ldg q): each entry the same differences in the same
+ * order as m calls of sl_sym_downdate, so the update may defer these parts
+ * while it reads the whole columns only (sl_sym_downdate_whole) and no bit
+ * changes; two columns and up to 8 rows at a time, 1.5 loads and stores
+ * fewer per multiply-add than m calls. */
+SL_INLINE void sl_sym_downdate_rest(int n, int nf, double *restrict a, int lda,
+                                    const double *restrict gs, int ldg, int m)
+{
+    for (int j = nf; j < n; j += 2) {
+        double *a0 = a + lda * j;
+        if (j + 1 == n) {                         /* an odd n's last column: its diagonal */
+            double h = a0[j];
+            for (int q = 0; q < m; ++q) h -= gs[j + ldg * q] * gs[j + ldg * q];
+            a0[j] = h;
+            break;
+        }
+        double *a1 = a0 + lda;
+        double h00 = a0[j], h10 = a0[j + 1], h11 = a1[j + 1];
+        for (int q = 0; q < m; ++q) {
+            const double *g = gs + ldg * q;
+            h00 -= g[j] * g[j];
+            h10 -= g[j + 1] * g[j];
+            h11 -= g[j + 1] * g[j + 1];
+        }
+        a0[j] = h00;
+        a0[j + 1] = h10;
+        a1[j + 1] = h11;
+        int i = j + 2;
+        for (; i + 8 <= n; i += 8) sl_downdate_rest_rows(j, i, 4, a, lda, gs, ldg, m);
+        const int np = (n - i) / 2;
+        if (np == 3) sl_downdate_rest_rows(j, i, 3, a, lda, gs, ldg, m);
+        else if (np == 2) sl_downdate_rest_rows(j, i, 2, a, lda, gs, ldg, m);
+        else if (np == 1) sl_downdate_rest_rows(j, i, 1, a, lda, gs, ldg, m);
+        if ((n - i) & 1) {                        /* an odd n's last row */
+            double c0 = a0[n - 1], c1 = a1[n - 1];
+            for (int q = 0; q < m; ++q) {
+                const double *g = gs + ldg * q;
+                c0 -= g[n - 1] * g[j];
+                c1 -= g[n - 1] * g[j + 1];
+            }
+            a0[n - 1] = c0;
+            a1[n - 1] = c1;
+        }
+    }
+}
+
 /* B (n x n, full, leading dimension ldb) = A symmetric, its first nf
  * columns whole and the others' lower part (sl_sym_downdate's layout): both
  * triangles, so B is exactly symmetric when A's whole columns are. */

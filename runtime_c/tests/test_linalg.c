@@ -226,9 +226,49 @@ static void test_lower_is_pd(void)
     CHECK(sl_lower_is_pd(N, lower, N, w) == 1);
 }
 
+/* The update's deferred downdates (sl_sym_downdate_whole per vector, then
+ * sl_sym_downdate_rest of all of them) give the bits of one sl_sym_downdate
+ * per vector in turn, for the controller's sizes (27 and 12 states, six whole
+ * columns), odd sizes and any number of vectors; the upper part of the
+ * columns after the whole ones is never touched. */
+static void test_sym_downdate_deferred(void)
+{
+    enum { NMAX = SL_MAX_N, NF = 6, MMAX = 9 };
+    static const int sizes[] = {27, 12, 13, 8, 7};
+    unsigned long long seed = 12345u;
+    for (size_t t = 0; t < sizeof sizes / sizeof sizes[0]; ++t) {
+        const int n = sizes[t];
+        for (int m = 0; m <= MMAX; ++m) {
+            double seq[NMAX * NMAX], def[NMAX * NMAX], gs[MMAX * NMAX];
+            for (int j = 0; j < n; ++j)
+                for (int i = 0; i < n; ++i) {
+                    seed = seed * 6364136223846793005ull + 1442695040888963407ull;
+                    const double v = (double)(seed >> 11) / 9007199254740992.0 - 0.5;
+                    seq[i + n * j] = (i >= j || j < NF) ? v + (i == j ? n : 0.0) : NAN;
+                }
+            for (int q = 0; q < m * n; ++q) {
+                seed = seed * 6364136223846793005ull + 1442695040888963407ull;
+                gs[q] = (double)(seed >> 11) / 9007199254740992.0 - 0.5;
+            }
+            memcpy(def, seq, sizeof(double) * (size_t)(n * n));
+            for (int q = 0; q < m; ++q) {
+                sl_sym_downdate(n, NF, seq, n, gs + n * q);
+                sl_sym_downdate_whole(n, NF, def, n, gs + n * q);
+            }
+            sl_sym_downdate_rest(n, NF, def, n, gs, n, m);
+            for (int j = 0; j < n; ++j)
+                for (int i = 0; i < n; ++i) {
+                    if (i >= j || j < NF) CHECK(def[i + n * j] == seq[i + n * j]);
+                    else CHECK(isnan(def[i + n * j]));
+                }
+        }
+    }
+}
+
 int main(void)
 {
     test_sym_downdate_is_joseph();
+    test_sym_downdate_deferred();
     test_lower_is_pd();
     test_products();
     test_cholesky();
