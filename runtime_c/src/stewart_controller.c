@@ -11,7 +11,10 @@
  * the last health check left, and writes the lower triangle only; the mean's
  * A and B are multiples of the identity in 6 x 6 blocks; the update takes one
  * channel at a time on the Jacobian's structural non-zeros (50 of 144) and
- * downdates the lower triangle, P - g g^T; the Cholesky factorization of the
+ * downdates the lower triangle, P - g g^T (the legs' and angles' downdates of
+ * the columns no later channel of theirs reads deferred and applied together:
+ * the same bits); the covariance lives in two slots, the step computing into
+ * the one not committed (the commit: a flip); the Cholesky factorization of the
  * health check doubles as the finiteness check of P; the kernels work on
  * pairs of doubles (stewart_linalg.h: sl_v2); one generated call
  * gives y and its Jacobian (each angle's sin and cos once), one the

@@ -337,12 +337,11 @@ SL_INLINE double sl_norm1(int m, int n, const double *a)
  * triangles: the columns a scalar measurement row touches, so that P h^T
  * reads whole columns), the others as their lower part. */
 
-/* A = A - g g^T (A symmetric, g (n)): columns j < nf whole, the others from
- * row j on: a scalar measurement's covariance update P - (P h^T)(P h^T)^T / s
- * with g = P h^T / sqrt(s). g_i g_j and g_j g_i are the same product, so the
- * whole columns stay exactly symmetric. */
-SL_INLINE void sl_sym_downdate(int n, int nf, double *restrict a, int lda,
-                               const double *restrict g)
+/* sl_sym_downdate of the first nf columns only (whole): A - g g^T there; the
+ * others' lower part is left to sl_sym_downdate (which calls this first) or
+ * sl_sym_downdate_rest. */
+SL_INLINE void sl_sym_downdate_whole(int n, int nf, double *restrict a, int lda,
+                                     const double *restrict g)
 {
     const int n2 = n / 2;                         /* pairs of rows; row n - 1 alone if n is odd */
     sl_v2 gv[SL_MAX_N / 2];                       /* g in registers */
@@ -355,6 +354,20 @@ SL_INLINE void sl_sym_downdate(int n, int nf, double *restrict a, int lda,
         for (int v = 0; v < n2; ++v) sl_store2(aj + 2 * v, sl_msub2(sl_load2(aj + 2 * v), gv[v], gj));
         if (n & 1) aj[n - 1] -= g[n - 1] * g[j];
     }
+}
+
+/* A = A - g g^T (A symmetric, g (n)): columns j < nf whole, the others from
+ * row j on: a scalar measurement's covariance update P - (P h^T)(P h^T)^T / s
+ * with g = P h^T / sqrt(s). g_i g_j and g_j g_i are the same product, so the
+ * whole columns stay exactly symmetric. */
+SL_INLINE void sl_sym_downdate(int n, int nf, double *restrict a, int lda,
+                               const double *restrict g)
+{
+    sl_sym_downdate_whole(n, nf, a, lda, g);
+    const int n2 = n / 2;
+    sl_v2 gv[SL_MAX_N / 2];
+    SL_UNROLL_SCALAR
+    for (int v = 0; v < n2; ++v) gv[v] = sl_load2(g + 2 * v);
     SL_UNROLL
     for (int j = nf; j < n; ++j) {                /* the others' lower part */
         const sl_v2 gj = sl_splat2(g[j]);
@@ -363,24 +376,6 @@ SL_INLINE void sl_sym_downdate(int n, int nf, double *restrict a, int lda,
         SL_UNROLL_SCALAR
         for (int v = (j + 1) / 2; v < n2; ++v)
             sl_store2(aj + 2 * v, sl_msub2(sl_load2(aj + 2 * v), gv[v], gj));
-        if (n & 1) aj[n - 1] -= g[n - 1] * g[j];
-    }
-}
-
-/* sl_sym_downdate of the first nf columns only (whole): A - g g^T there; the
- * others' lower part is left to sl_sym_downdate_rest. */
-SL_INLINE void sl_sym_downdate_whole(int n, int nf, double *restrict a, int lda,
-                                     const double *restrict g)
-{
-    const int n2 = n / 2;
-    sl_v2 gv[SL_MAX_N / 2];
-    SL_UNROLL_SCALAR
-    for (int v = 0; v < n2; ++v) gv[v] = sl_load2(g + 2 * v);
-    for (int j = 0; j < nf; ++j) {
-        const sl_v2 gj = sl_splat2(g[j]);
-        double *aj = a + lda * j;
-        SL_UNROLL_SCALAR
-        for (int v = 0; v < n2; ++v) sl_store2(aj + 2 * v, sl_msub2(sl_load2(aj + 2 * v), gv[v], gj));
         if (n & 1) aj[n - 1] -= g[n - 1] * g[j];
     }
 }
