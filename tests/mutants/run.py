@@ -141,7 +141,8 @@ MUTANTS = [
      EKF_DENSE_C),
     ("C update: the legs' deferred downdates never applied", "runtime_c/src/stewart_controller.c",
      "    if (n_pending) sl_sym_downdate_rest(n, NQ, p, NE, pending, NE, n_pending);",
-     "    if (0) sl_sym_downdate_rest(n, NQ, p, NE, pending, NE, n_pending);", EKF_DENSE_C),
+     "    if (0) sl_sym_downdate_rest(n, NQ, p, NE, pending, NE, n_pending);",
+     ["tests/test_fault_tolerance.py", "-k", "agree_under_faults"]),   # only with the rates dropped
     ("C update: a body rate read before the deferred downdates are applied",
      "runtime_c/src/stewart_controller.c",
      "        if (!whole_only && n_pending) {", "        if (0 && !whole_only && n_pending) {",
