@@ -24,7 +24,8 @@ recorded is the commanded one. Sensor faults apply in three stages:
 the encoders are quantized, quantized y: the quantization error is scaled
 too), then the others in the order given (a ``stuck`` reading is frozen at
 the value the earlier stages gave at its start), ``delay`` last (it carries
-the faulted readings late, as a slow bus would).
+the faulted readings late, as a slow bus would; before the first late
+reading has arrived, at k < value, its channels give no reading: NaN, dropped).
 """
 from __future__ import annotations
 
@@ -233,16 +234,20 @@ class FaultSchedule:
         self._history[k] = y
         for f, _, _ in self._active("delay", k):
             ch = list(f.channels)
-            y[ch] = self._history[max(0, k - int(f.value)), ch]
+            # the reading taken value samples ago; none yet before the first
+            # arrives (NaN: dropped, not the first reading repeated, which
+            # would look like a stuck channel)
+            src = k - int(f.value)
+            y[ch] = self._history[src, ch] if src >= 0 else np.nan
 
     def ages(self, k: int) -> tuple[int, int]:
         """The true age in samples of the legs' and the IMU's readings that
         ``sensors`` gives at sample k (the controller's
-        ``set_measurement_ages``): the active ``delay``'s value, less near the
-        run's start (a delayed reading is at most sample 0's)."""
+        ``set_measurement_ages``): the active ``delay``'s value (before the
+        first late reading arrives its channels are NaN)."""
         ages = [0, 0]
         for f, _, _ in self._active("delay", k):
-            age = k - max(0, k - int(f.value))
+            age = int(f.value)
             for g, idx in enumerate(GROUPS.values()):
                 if set(idx) <= set(f.channels):
                     ages[g] = age

@@ -119,7 +119,23 @@ def test_delay_and_noise_scale_compose_as_documented():
     got = _stream(schedule(["delay,value=2", "noise-scale,value=3"], 20, DT), y_true, noise)
     scaled = y_true + 3 * noise
     np.testing.assert_allclose(got[2:], scaled[:-2], rtol=0, atol=1e-12)
-    np.testing.assert_allclose(got[:2], scaled[[0, 0]], rtol=0, atol=1e-12)
+    assert np.isnan(got[:2]).all()          # nothing has arrived yet: no reading, not sample 0's
+
+
+def test_a_delayed_group_gives_no_reading_until_its_first_late_one_arrives():
+    """delay,value=3,group=imu: the IMU channels are NaN (dropped) at k < 3, then
+    the reading of k - 3; the legs as taken; the ages (legs, imu) are (0, 3)
+    throughout (the first reading repeated would be a stuck channel to the
+    stuck test, and its age would not be 3)."""
+    rng = np.random.default_rng(2)
+    y_true, noise = rng.standard_normal((12, 12)), rng.standard_normal((12, 12))
+    sched = schedule(["delay,value=3,group=imu"], 12, DT)
+    got = _stream(sched, y_true, noise)
+    y = y_true + noise
+    assert np.isnan(got[:3, 6:]).all()
+    np.testing.assert_array_equal(got[3:, 6:], y[:-3, 6:])
+    np.testing.assert_array_equal(got[:, :6], y[:, :6])
+    assert [sched.ages(k) for k in range(12)] == [(0, 3)] * 12
 
 
 def test_actuator_faults_touch_only_their_leg_in_their_window():
@@ -259,17 +275,18 @@ def _run_to_stop(head, params, backend, specs, controller):
 
 @pytest.mark.parametrize("controller", ["python", "c"])
 def test_delay_feeds_the_previous_sample(controller, head, params, backend, compiled, baseline):
-    """y[k] = h(xi[k-1]) + noise[k-1]; the first sample gets the earliest
-    reading (its own: age 0); every later sample is declared late."""
+    """y[k] = h(xi[k-1]) + noise[k-1]; the first sample gets no reading (NaN:
+    nothing has arrived yet); every sample is declared late (age 1, horizon 0)."""
     result, declared = _run_to_stop(head, params, backend, ["delay,value=1"], controller)
     assert result.t.size >= 100
-    assert not declared[0] and declared[1:].all()
+    assert declared.all()
+    assert np.isnan(result.y[0]).all()
     meas = compiled.functions["measurement"]
     base = baseline[controller]
-    for k in (0, 1, 2, 50, result.t.size - 1):
-        meas.in_buf[0][:] = result.xi[max(0, k - 1)]
+    for k in (1, 2, 50, result.t.size - 1):
+        meas.in_buf[0][:] = result.xi[k - 1]
         meas.call()
-        np.testing.assert_allclose(result.y[k] - meas.out_buf[0], base[max(0, k - 1)],
+        np.testing.assert_allclose(result.y[k] - meas.out_buf[0], base[k - 1],
                                    rtol=0, atol=1e-12)
 
 

@@ -122,15 +122,16 @@ static void sensor_faults(const stewart_sim_config *cfg, const stewart_sim_input
     for (int32_t i = 0; i < cfg->n_faults; ++i) {
         const stewart_sim_fault *f = &in->faults[i];
         if (f->kind != STEWART_SIM_FAULT_DELAY || k < f->k0 || k >= f->k1) continue;
-        const int32_t from = k - (int32_t)f->value;
-        const double *past = in->history + (size_t)(from > 0 ? from : 0) * 12;
-        for (int32_t c = 0; c < f->n_channels; ++c) y[f->channels[c]] = past[f->channels[c]];
+        const int32_t from = k - (int32_t)f->value;      /* before it: no reading yet (NaN) */
+        const double *past = from >= 0 ? in->history + (size_t)from * 12 : NULL;
+        for (int32_t c = 0; c < f->n_channels; ++c)
+            y[f->channels[c]] = past ? past[f->channels[c]] : NAN;
     }
 }
 
 /* runtime_py.faults.FaultSchedule.ages: the true age in samples of the legs'
  * (ages[0]) and the IMU's (ages[1]) readings at sample k: the active delay's
- * value on a fault whose channels hold the whole group, less near the start */
+ * value on a fault whose channels hold the whole group */
 static void reading_ages(const stewart_sim_config *cfg, const stewart_sim_inputs *in, int32_t k,
                          int32_t ages[2])
 {
@@ -138,8 +139,7 @@ static void reading_ages(const stewart_sim_config *cfg, const stewart_sim_inputs
     for (int32_t i = 0; i < cfg->n_faults; ++i) {
         const stewart_sim_fault *f = &in->faults[i];
         if (f->kind != STEWART_SIM_FAULT_DELAY || k < f->k0 || k >= f->k1) continue;
-        const int32_t from = k - (int32_t)f->value;
-        const int32_t age = k - (from > 0 ? from : 0);
+        const int32_t age = (int32_t)f->value;
         for (int g = 0; g < 2; ++g) {
             int held = 0;                           /* channels of group g the fault holds */
             for (int32_t c = 0; c < f->n_channels; ++c)
