@@ -306,9 +306,6 @@ def test_the_horizon_estimate_stands_at_its_own_sample(params, compiled, variant
     assert own < 0.7 * min(before, after)
 
 
-#: the delay fault's repeated first reading: isolated, then re-admitted, by then (s)
-START_ARTIFACT_S = 1.0
-
 FIGURES = [   # horizon, fault, bound on e_t final (the issue's)
     (5, "delay,value=5,group=imu", 0.01),
     (10, "delay,value=10,group=imu", 0.02),
@@ -331,11 +328,10 @@ def test_late_measurements_meet_the_issues_figures(horizon, spec, bound, scenari
     m = metrics(result, p)
     print(f"{scenario} {spec} horizon {horizon}: e_t final {m['e_t_final']:.5f}")
     assert m["e_t_final"] <= bound
-    # the delay fault repeats its first reading until the first late one
-    # arrives (runtime_py.faults): over 10 samples the stuck test isolates
-    # the IMU then, and re-admits it 50 clean samples later; after that,
-    # nothing but gating
-    late_start = result.t < START_ARTIFACT_S
-    assert set(np.unique(result.status[late_start])) <= {0, pyctl.WARN_GATED,
-                                                        pyctl.WARN_CHANNEL_ISOLATED}
-    assert set(np.unique(result.status[~late_start])) <= {0, pyctl.WARN_GATED}
+    # before the first late reading arrives the delayed group reads NaN
+    # (runtime_py.faults: dropped, 5); after that nothing but gating (the
+    # first reading repeated until then was isolated as stuck, 14)
+    n_late = int(spec.split("value=")[1].split(",")[0])
+    arriving = np.arange(result.t.size) < n_late
+    assert set(np.unique(result.status[arriving])) <= {pyctl.ERR_MEASUREMENT_NONFINITE}
+    assert set(np.unique(result.status[~arriving])) <= {0, pyctl.WARN_GATED}
