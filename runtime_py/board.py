@@ -61,21 +61,31 @@ def run(args: list[str], target: str = "host", generated=None, **kw) -> subproce
 
 
 def _max_relative(a: np.ndarray, b: np.ndarray) -> float:
-    """max |a - b| over each column relative to the column's largest |b|."""
+    """max |a - b| over each column relative to the column's largest |b|; NaN
+    (a dropped reading) on both sides is equal, on one side only infinitely far."""
     if a.shape != b.shape:
         return float("inf")
+    both = np.isnan(a) & np.isnan(b)
+    if (np.isnan(a) ^ np.isnan(b)).any():
+        return float("inf")
+    a, b = np.where(both, 0.0, a), np.where(both, 0.0, b)
     scale = np.maximum(np.abs(b).max(axis=0), 1e-300)
     return float((np.abs(a - b) / scale).max()) if a.size else 0.0
 
 
 def sil_compare(scenario: str, params, compiled, actuators: str = "ideal", drive: str = "servo",
                 seed: int = 0, duration: float | None = None, target: str = "host",
-                controller: str = "c", out: str | Path | None = None, generated=None) -> dict:
+                controller: str = "c", out: str | Path | None = None, generated=None,
+                inject=(), faults=(), backend=None) -> dict:
     """Run ``stewart_board --io sim --free-run`` and ``simulate`` on the same
     reference, seed and noise (the noise file); returns the board's metrics
     (``board``), the Python loop's (``python``), the largest relative difference
     per compared column group (``difference``), the board's exit code and the
-    files written (in ``out``, default a temporary folder)."""
+    files written (in ``out``, default a temporary folder). ``inject``: the
+    board's ``--inject`` specs, ``faults``: the Python loop's fault specs (the
+    same faults in each one's syntax); ``backend``: the Python loop's (default
+    the compiled functions given, e.g. a generated variant's constants with
+    ``generated`` its folder)."""
     from . import scenarios
     from .output import metrics, read_timeseries
     from .sim import CompiledBackend, SimOptions, simulate
@@ -92,10 +102,13 @@ def sil_compare(scenario: str, params, compiled, actuators: str = "ideal", drive
             "--json", js, "--quiet"]
     if duration is not None:
         args += ["--duration", repr(float(duration))]
+    args += [a for spec in inject for a in ("--inject", spec)]
     proc = run(args, target, generated)
-    result = simulate(ref, params, CompiledBackend(compiled),
+    from .faults import schedule
+    result = simulate(ref, params, backend or CompiledBackend(compiled),
                       SimOptions(seed=seed, controller=controller, actuators=actuators,
-                                 drive=drive))
+                                 drive=drive),
+                      faults=schedule(list(faults), ref.t.size, params.sample_time))
     py = metrics(result, params)
     (folder / "python.json").write_text(json.dumps(py, indent=2, sort_keys=True) + "\n")
     out_dict = {"exit_code": proc.returncode, "stderr": proc.stderr, "stdout": proc.stdout,

@@ -31,7 +31,7 @@ REPO = Path(__file__).resolve().parent.parent
 
 #: what stewart_board adds to the keys of `runtime_py sim --json`
 BOARD_KEYS = {"program", "io", "truth", "realtime", "timing", "supervisor", "log", "noise",
-              "outputs", "exit_code"}
+              "outputs", "exit_code", "measurement_ages"}
 
 
 def _ctest_one(build_dir, name):
@@ -102,6 +102,50 @@ def test_sil_equals_the_python_simulation(scenario, legs, duration, target, cont
     if legs == "p16":
         assert b["peak_duty"] == pytest.approx(p["peak_duty"], rel=1e-9)
         assert b["duty_saturated_longest_s"] == p["duty_saturated_longest_s"]
+
+
+@pytest.fixture(scope="module")
+def imu_late_variant(params, tmp_path_factory):
+    """The shipped parameters with the IMU 10 samples late (imu_latency = 0.10 s,
+    the fusion horizon 10): (params, generated folder, its host build)."""
+    from modelgen.codegen import generate
+    from runtime_py.c_controller import build
+    p = params.replace(imu_latency=0.10, latency_limit=0.10)
+    folder = tmp_path_factory.mktemp("board_imu_late")
+    generate(p, folder)
+    return p, folder, build("host", folder)
+
+
+@pytest.mark.slow
+def test_board_passes_the_injected_delays_true_age_and_tracks_as_the_sim(
+        imu_late_variant, compiled, tmp_path):
+    """`stewart_board --inject delay-imu@0:10` on "step", built with the IMU's
+    latency configured (10 samples): the sim backend tells the controller the
+    IMU readings are 10 samples old, so delayed fusion fuses each at its own
+    sample. The board's run equals the Python loop's with `delay,value=10,
+    group=imu` (the sim's own age bookkeeping) on the same noise, sample for
+    sample, and meets the issue's figure (e_t final <= 0.02; told age 0 the
+    same board ends at 0.04, main's board did). Before the first late reading
+    arrives the IMU reads NaN on both (dropped)."""
+    from runtime_py.compiled import read_constants
+    from runtime_py.sim import CompiledBackend
+    p, folder, _ = imu_late_variant
+    be = CompiledBackend(compiled)
+    be.constants, be.generated, be.params_sha256 = read_constants(folder), folder, p.sha256
+    res = board.sil_compare("step", p, compiled, "ideal", "servo", 0, None, "host", "c", tmp_path,
+                            generated=folder, inject=["delay-imu@0:10"],
+                            faults=["delay,value=10,group=imu"], backend=be)
+    assert res["exit_code"] == 0, res["stderr"]
+    b, py = res["board"], res["python"]
+    print(f"\nboard e_t final {b['e_t_final']:.5f}, Python loop {py['e_t_final']:.5f}; "
+          + ", ".join(f"{k} {v:.1e}" for k, v in res["difference"].items()))
+    assert b["measurement_ages"]["imu_max"] == 10 and b["measurement_ages"]["legs_max"] == 0
+    assert b["measurement_ages"]["late"] == [0] * 12          # within the horizon: none refused
+    assert b["e_t_final"] <= 0.02
+    assert max(res["difference"].values()) <= board.SIL_TOLERANCE
+    assert b["e_t_final"] == pytest.approx(py["e_t_final"], rel=1e-9)
+    assert b["status_counts"] == py["status_counts"]
+    assert np.isnan(read_timeseries(res["log"])["y"][:10, 6:]).all()
 
 
 def test_json_has_the_metric_keys_of_runtime_py_sim(params, compiled, tmp_path, host_build):

@@ -29,11 +29,17 @@ static void stall_ms(double ms)
     while (nanosleep(&ts, &ts) == -1 && errno == EINTR) {}
 }
 
-/* The controller's step; `stepped` tells the caller to log and check it. */
-static int32_t control(board_app *a, const double y[12], const double q[6], const double qd[6],
+/* The controller's step; `stepped` tells the caller to log and check it. The
+ * readings' ages go first (delayed fusion fuses each at the sample it was
+ * taken; an age past the horizon is refused by the controller, status 17). */
+static int32_t control(board_app *a, const board_sensors *s, const double q[6], const double qd[6],
                        const double qdd[6], double F[6], double duty[6])
 {
     memset(duty, 0, 6 * sizeof(double));
+    const int32_t sa = stewart_controller_set_measurement_ages(&a->ctrl, s->age[0], s->age[1]);
+    if (sa != STEWART_OK) return sa;
+    for (int g = 0; g < 2; ++g) if (s->age[g] > a->age_max[g]) a->age_max[g] = s->age[g];
+    const double *y = s->y;
     if (a->driven && !a->homing_by_controller)
         return stewart_controller_step_duty(&a->ctrl, y, q, qd, qdd, F, duty);
     return stewart_controller_step(&a->ctrl, y, q, qd, qdd, F);
@@ -169,7 +175,7 @@ int board_period(void *ctx, const rt_tick *tick)
         } else {
             homing_settled(&a->home, s.y, &done);
             if (!done) {
-                st = control(a, s.y, a->sc->xi0, ZERO6, ZERO6, cmd.force, cmd.duty);
+                st = control(a, &s, a->sc->xi0, ZERO6, ZERO6, cmd.force, cmd.duty);
                 computed = 1;
             }
         }
@@ -186,7 +192,7 @@ int board_period(void *ctx, const rt_tick *tick)
         else if (sv->state == SV_RUN) t = (double)(k - a->run_start) * STEWART_SAMPLE_TIME;
         else { memcpy(q, a->q_hold, sizeof q); memset(qd, 0, sizeof qd); memset(qdd, 0, sizeof qdd); }
         run_sample = sv->state == SV_RUN;
-        st = control(a, s.y, q, qd, qdd, cmd.force, cmd.duty);
+        st = control(a, &s, q, qd, qdd, cmd.force, cmd.duty);
         stepped = computed = 1;
     }
     uint32_t conditions = 0;      /* the controller step's (0 without one) */

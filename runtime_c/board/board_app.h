@@ -73,6 +73,7 @@ typedef struct board_app {
     double q_hold[6], log_t;
     long logged, dropped;
     int32_t last_status;
+    int age_max[2];                  /* the largest legs' and IMU's ages passed (samples) */
     char stop_reason[96];
 } board_app;
 

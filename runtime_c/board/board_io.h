@@ -32,6 +32,11 @@ typedef struct board_sensors {
     double y[12];            /* leg lengths (m, calibrated), Euler angles (rad), body rates (rad/s) */
     int channel_ok[12];      /* 1: read this period */
     int estop;               /* 1: the E-stop input is active */
+    /* samples between when the legs' (0) and the IMU's (1) readings were
+     * taken and this period (>= 0; the controller's set_measurement_ages):
+     * sim: the injected delays (0 without); myrio: the configured latencies,
+     * the IMU's from the link's timestamp when it comes from the PC */
+    int age[2];
 } board_sensors;
 
 /* The legs' command of one period: duties in [-1, 1] (P16 legs), or forces

@@ -471,6 +471,8 @@ static void clear_sensors(board_sensors *out)
         out->channel_ok[k] = 0;
     }
     out->estop = 1;
+    out->age[0] = STEWART_LEGS_LATENCY_SAMPLES;   /* the lab's declared latencies (e.g. a filter's) */
+    out->age[1] = STEWART_IMU_LATENCY_SAMPLES;
 }
 
 static int myrio_read(board_io *io, board_sensors *out)

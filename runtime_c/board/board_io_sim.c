@@ -156,8 +156,9 @@ static double potentiometer(double s_true, double z)
 
 /* The injections stuck-channel (each frozen at its first active reading) and,
  * after the readings of sample k are kept, delay, delay-legs, delay-imu (their
- * channels of N samples earlier, of sample 0 before sample N): y (12) in place. */
-static void stuck_and_delayed(sim_state *s, double y[12])
+ * channels of N samples earlier; before sample N none has arrived: NaN):
+ * y (12) in place, and the readings' true ages (legs, IMU) in samples. */
+static void stuck_and_delayed(sim_state *s, double y[12], int age[2])
 {
     injections *inj = s->cfg.inject;
     const long rows = INJECT_DELAY_MAX + 1;
@@ -182,8 +183,10 @@ static void stuck_and_delayed(sim_state *s, double y[12])
         }
         if ((double)s->k < nearbyint(it->t / STEWART_SAMPLE_TIME)) continue;
         const long from = s->k - (long)it->arg;
-        const double *past = s->history[(from > 0 ? from : 0) % rows];
-        for (int c = lo; c < hi; ++c) y[c] = past[c];
+        const double *past = from >= 0 ? s->history[from % rows] : NULL;
+        for (int c = lo; c < hi; ++c) y[c] = past ? past[c] : NAN;
+        if (lo == 0) age[0] = (int)it->arg;           /* the true age goes with the reading */
+        if (hi == 12) age[1] = (int)it->arg;
     }
 }
 
@@ -220,7 +223,8 @@ static int sim_read(board_io *io, board_sensors *out)
     if (leg) out->y[(int)leg->arg - 1] = STEWART_MAX_LEG_LENGTH - 0.001;
     const inject_item *nan_ch = inject_active(inj, INJECT_NAN_CHANNEL, s->k, dt);
     if (nan_ch) out->y[(int)nan_ch->arg - 1] = NAN;
-    stuck_and_delayed(s, out->y);
+    out->age[0] = out->age[1] = 0;
+    stuck_and_delayed(s, out->y, out->age);
     for (int i = 0; i < 12; ++i) out->channel_ok[i] = isfinite(out->y[i]) != 0;
     return BOARD_IO_OK;
 }

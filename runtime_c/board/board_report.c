@@ -192,6 +192,12 @@ int board_report_json(const board_report *r, const char *path)
     }
     timing_json(fh, t);
     supervisor_json(fh, a);
+    int32_t late[12];
+    if (stewart_controller_late_counters(&a->ctrl, late) != STEWART_OK) memset(late, 0, sizeof late);
+    fprintf(fh, "  \"measurement_ages\": {\"legs_max\": %d, \"imu_max\": %d, \"late\": [",
+            a->age_max[0], a->age_max[1]);
+    for (int i = 0; i < 12; ++i) fprintf(fh, "%s%d", i ? ", " : "", (int)late[i]);
+    fputs("]},\n", fh);
     fputs("  \"log\": {\"file\": ", fh);
     if (r->log_file) json_str(fh, r->log_file); else fputs("null", fh);
     fprintf(fh, ", \"rows\": %ld, \"dropped\": %ld},\n", a->logged, a->dropped);

@@ -16,8 +16,9 @@
  *                stuck-channel[:CH] channel CH (1-12, default 1) frozen at its
  *                                  reading at T (after the noise, before delays)
  *                delay[:N]         every channel reads its reading of N samples
- *                                  earlier (1-100, default 1; before sample N:
- *                                  the reading of sample 0), as a slow bus would
+ *                                  earlier (1-100, default 1; before sample N
+ *                                  none has arrived: NaN), as a slow bus would;
+ *                                  the controller is told the true age N
  *                delay-legs[:N]    the same for the leg lengths (channels 1-6)
  *                delay-imu[:N]     the same for the IMU (channels 7-12)
  *   program      saturate          the command of leg 1 at its limit (duty +1,
