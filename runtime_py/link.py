@@ -36,7 +36,7 @@ import time
 from dataclasses import dataclass, field, fields
 
 MAGIC = 0x4C53
-VERSION = 1
+VERSION = 2                                # 2: IMU carries the time its reading was taken
 HEADER = struct.Struct("<HBBIQH")          # magic, version, type, seq, t_us, len
 CRC = struct.Struct("<H")
 
@@ -167,17 +167,18 @@ class Telemetry:
 
 @dataclass
 class Imu:
+    taken_us: int = 0                  # the PC's monotonic clock (us) when the reading was taken
     euler: tuple = (0.0,) * 3
     rates: tuple = (0.0,) * 3
-    FMT = struct.Struct("<6d")
+    FMT = struct.Struct("<Q6d")
 
     def pack(self):
-        return self.FMT.pack(*self.euler, *self.rates)
+        return self.FMT.pack(self.taken_us, *self.euler, *self.rates)
 
     @classmethod
     def unpack(cls, b):
         v = cls.FMT.unpack(b)
-        return cls(tuple(v[:3]), tuple(v[3:]))
+        return cls(v[0], tuple(v[1:4]), tuple(v[4:]))
 
 
 @dataclass
@@ -232,7 +233,7 @@ PAYLOADS = {HELLO: Hello, HEARTBEAT: Heartbeat, COMMAND: Command, ACK: Ack, NACK
 for _cls in (Hello, Heartbeat, Ack, LogRequest, LogChunk):
     _cls.unpack = classmethod(lambda cls, b: cls(*cls.FMT.unpack(b)))
 assert [c.FMT.size for c in (Hello, Heartbeat, Command, Ack, Telemetry, Imu, TrajChunk, LogRequest,
-                              LogChunk)] == [20, 20, 52, 8, 476, 48, 908, 8, 1036]
+                              LogChunk)] == [20, 20, 52, 8, 476, 56, 908, 8, 1036]
 
 
 @dataclass
@@ -292,7 +293,7 @@ def golden_messages() -> dict[str, Message]:
         "TELEMETRY": Message(TELEMETRY, 6, 6000006, Telemetry(
             1.25, 125, 3, 0, 1, F_USED | F_OK, 0, 2, 57, 812, 1, 3, seq(12, 0.5, 0.125),
             seq(12, -1.0, 0.25), seq(18, 0.0, -0.0625), seq(6, 10.0, 1.5), seq(6, -0.5, 0.2))),
-        "IMU": Message(IMU, 7, 7000007, Imu((0.01, -0.02, 0.03), (0.1, -0.2, 0.3))),
+        "IMU": Message(IMU, 7, 7000007, Imu(6999500, (0.01, -0.02, 0.03), (0.1, -0.2, 0.3))),
         "TRAJ_CHUNK": Message(TRAJ_CHUNK, 8, 8000008, TrajChunk(
             77, 1, 3, 2, 34, ((0.16, 0.0, 0.0, 0.32, 0.0, 0.0, 0.01),
                               (0.17, 0.001, -0.002, 0.325, 0.01, -0.02, 0.03))
@@ -364,6 +365,8 @@ class BoardLink:
     queue_size: int = 1000
     stats: LinkStats = field(default_factory=LinkStats)
     cut: bool = False                   # drop everything, both directions (tests)
+    clock_shift_us: int = 0             # added to every timestamp the client sends (tests:
+                                        # a PC clock far from the board's)
 
     def __post_init__(self):
         self._seq = 0
@@ -389,7 +392,7 @@ class BoardLink:
         if seq is None:
             self._seq = (self._seq + 1) & 0xFFFFFFFF
             seq = self._seq
-        data = encode(Message(mtype, seq, now_us(), payload))
+        data = encode(Message(mtype, seq, now_us() + self.clock_shift_us, payload))
         if self.cut or (self.loss and self._rng.random() < self.loss):
             self.stats.dropped_tx += 1
         else:
@@ -445,13 +448,16 @@ class BoardLink:
             return
         if msg.type == HEARTBEAT:
             hb = msg.payload
-            if hb.echo_t_us:
-                now = now_us()
+            if not hb.echo_t_us:            # the board's probe of the clocks: answered at once
+                self._send(HEARTBEAT, Heartbeat(msg.t_us, msg.seq, self.stats.received,
+                                                self.stats.bad))
+            else:
+                now = now_us() + self.clock_shift_us
                 rtt = (now - hb.echo_t_us) / 1000.0
                 self.stats.rtt_ms = rtt
                 self.stats.rtt_ms_max = max(self.stats.rtt_ms_max, rtt)
                 self._clock.append((now - hb.echo_t_us, msg.t_us - 0.5 * (hb.echo_t_us + now)))
-                self.stats.clock_offset_us = min(self._clock)[1]
+                self.stats.clock_offset_us = min(self._clock)[1] + self.clock_shift_us
         elif msg.type == LOG_CHUNK:
             if self._log_sink is not None and not self._log_sink.full():
                 self._log_sink.put_nowait(msg.payload)
@@ -643,9 +649,13 @@ class BoardLink:
     async def shutdown(self):
         return await self.send_command(CMD_SHUTDOWN)
 
-    def send_imu(self, euler, rates):
-        """One IMU sample (fire and forget)."""
-        self._send(IMU, Imu(tuple(map(float, euler)), tuple(map(float, rates))))
+    def send_imu(self, euler, rates, taken_us: int | None = None):
+        """One IMU sample (fire and forget), stamped with the time it was taken on
+        the client's monotonic clock in us (default: now). The board turns it into
+        the reading's age with its estimate of the clocks' offset (docs/link.md)."""
+        taken = now_us() if taken_us is None else int(taken_us)
+        self._send(IMU, Imu(taken + self.clock_shift_us, tuple(map(float, euler)),
+                            tuple(map(float, rates))))
 
     async def telemetry(self):
         """Telemetry records as they arrive (a bounded queue: the oldest are dropped)."""

@@ -72,7 +72,7 @@ def test_round_trips_of_random_messages():
             L.Message(L.TELEMETRY, 1, 2, L.Telemetry(rng.random(), rng.getrandbits(62), 3, 0, 1, 3,
                                                      -rng.getrandbits(31), 1, 2, 3, 4, 5, f(12), f(12),
                                                      f(18), f(6), f(6))),
-            L.Message(L.IMU, 3, 4, L.Imu(f(3), f(3))),
+            L.Message(L.IMU, 3, 4, L.Imu(rng.getrandbits(64), f(3), f(3))),
             L.Message(L.TRAJ_CHUNK, 5, 6, L.TrajChunk(rng.getrandbits(16), rng.getrandbits(16), 3, 16,
                                                       rng.getrandbits(32),
                                                       tuple(f(7) for _ in range(L.TRAJ_CHUNK_ROWS)))),
@@ -395,3 +395,63 @@ def test_link_imu_from_the_pc_and_params_refusal(board_exe):
     finally:
         board.stop()
     assert all(v != v for v in y[6:12]) and all(v == v for v in y[:6])
+
+
+def test_link_imu_age_from_the_pcs_timestamp_and_the_clock_estimate(board_exe, tmp_path):
+    """The PC's clock 3 s ahead of the board's (clock_shift_us; both are
+    CLOCK_MONOTONIC on this host, so the true offset is the shift): the board's
+    minimum-round-trip estimate finds it within its bound (half the round
+    trip); IMU samples stamped now are used at once, samples stamped 30 ms
+    before they are sent reach the controller 3-4 samples old (the shipped
+    horizon 0 refuses them: the late counters), samples stamped 1 s ahead or
+    10 s back are refused and counted, never fused."""
+    js = tmp_path / "board.json"
+    board = _Board(board_exe, "--link-timeout", "20", "--miss-budget", "-1", "--link-imu",
+                   "--no-imu", "--json", js)
+    shift = 3_000_000
+
+    async def send_for(link, seconds, euler, rates, stamp):
+        t0 = time.monotonic()
+        while time.monotonic() - t0 < seconds:
+            link.send_imu(euler, rates, taken_us=stamp())
+            await asyncio.sleep(0.005)
+
+    async def run():
+        link = L.BoardLink(clock_shift_us=shift)
+        await link.connect("127.0.0.1", board.port)
+        await asyncio.sleep(0.3)                             # a few of the board's probes
+        fresh = ((0.001, -0.002, 0.0005), (0.0, 0.01, -0.01))
+        await send_for(link, 0.5, *fresh, L.now_us)
+        used = tuple(link.last.y[6:12])
+        await asyncio.sleep(0.05)                            # the late ones newer than those
+        await send_for(link, 0.5, (0.002, 0.0, 0.0), (0.0, 0.0, 0.02), lambda: L.now_us() - 30_000)
+        n_bad = 20
+        for _ in range(n_bad):
+            link.send_imu((0.5, 0.5, 0.5), (1.0, 1.0, 1.0), taken_us=L.now_us() + 1_000_000)
+            await asyncio.sleep(0.002)
+        for _ in range(n_bad):
+            link.send_imu((0.5, 0.5, 0.5), (1.0, 1.0, 1.0), taken_us=L.now_us() - 10_000_000)
+            await asyncio.sleep(0.002)
+        await asyncio.sleep(0.1)
+        client_offset = link.stats.clock_offset_us
+        await link.close()
+        return used, fresh, n_bad, client_offset
+
+    try:
+        used, fresh, n_bad, client_offset = asyncio.run(run())
+    finally:
+        code, out, err = board.stop()
+    assert used == fresh[0] + fresh[1]
+    b = json.loads(js.read_text())
+    lk = b["link"]
+    print(f"\nboard's estimate of the PC's clock: {lk['clock_offset_us']} us (true {shift}), "
+          f"bound {lk['clock_bound_us']} us, kernel receipt times {lk['kernel_receipt_times']}; "
+          f"IMU {lk['imu_received']} received, refused {lk['imu_refused']}; largest age "
+          f"{b['measurement_ages']['imu_max']}; the client's offset {client_offset:.0f} us")
+    assert lk["probe_answers"] >= 10 and lk["probe_unmatched"] == 0
+    assert abs(lk["clock_offset_us"] - shift) <= lk["clock_bound_us"] <= 10_000
+    assert lk["imu_refused"]["future"] == n_bad and lk["imu_refused"]["old"] == n_bad
+    assert lk["imu_refused"]["reordered"] == 0
+    assert 3 <= b["measurement_ages"]["imu_max"] <= 8        # 30 ms, plus up to a period and the send interval
+    assert min(b["measurement_ages"]["late"][6:]) > 0 and max(b["measurement_ages"]["late"][:6]) == 0
+    assert abs(client_offset) <= 10_000                      # the client's own estimate, unshifted

@@ -1,6 +1,7 @@
 /* The run's summary and JSON: see board_report.h. */
 #define _POSIX_C_SOURCE 200809L
 #include "board_report.h"
+#include "link_board.h"
 
 #include <math.h>
 #include <stdio.h>
@@ -140,6 +141,24 @@ static void supervisor_json(FILE *fh, const board_app *a)
     fputs("]},\n", fh);
 }
 
+/* The PC link's clock estimate and what it did with the PC's IMU samples. */
+static void link_json(FILE *fh, const link_board *l)
+{
+    if (!l) { fputs("  \"link\": null,\n", fh); return; }
+    int64_t offset = 0, bound = 0;
+    /* at the chosen round trip's own time: its half round trip, no drift yet */
+    const int synced = link_clock_estimate(&l->clock, 0, &offset, &bound) == LINK_OK;
+    fputs("  \"link\": {\"clock_offset_us\": ", fh);
+    if (synced) fprintf(fh, "%lld", (long long)offset); else fputs("null", fh);
+    fputs(", \"clock_bound_us\": ", fh);
+    if (synced) fprintf(fh, "%lld", (long long)bound); else fputs("null", fh);
+    fprintf(fh, ", \"kernel_receipt_times\": %s, \"probes\": %u, \"probe_answers\": %u, "
+            "\"probe_unmatched\": %u, \"imu_received\": %u, \"imu_refused\": {\"unsynced\": %u, "
+            "\"future\": %u, \"old\": %u, \"reordered\": %u}},\n",
+            l->kernel_stamps ? "true" : "false", l->probes, l->probe_answers, l->probe_unmatched,
+            l->imu_received, l->imu_unsynced, l->imu_future, l->imu_old, l->imu_reordered);
+}
+
 int board_report_json(const board_report *r, const char *path)
 {
     char tmp[4096];
@@ -198,6 +217,7 @@ int board_report_json(const board_report *r, const char *path)
             a->age_max[0], a->age_max[1]);
     for (int i = 0; i < 12; ++i) fprintf(fh, "%s%d", i ? ", " : "", (int)late[i]);
     fputs("]},\n", fh);
+    link_json(fh, a->link);
     fputs("  \"log\": {\"file\": ", fh);
     if (r->log_file) json_str(fh, r->log_file); else fputs("null", fh);
     fprintf(fh, ", \"rows\": %ld, \"dropped\": %ld},\n", a->logged, a->dropped);

@@ -22,7 +22,7 @@ size_t link_payload_size(int type)
     case LINK_COMMAND: return 52;
     case LINK_ACK: case LINK_NACK: return 8;
     case LINK_TELEMETRY: return 476;
-    case LINK_IMU: return 48;
+    case LINK_IMU: return 56;
     case LINK_TRAJ_CHUNK: return 908;
     case LINK_LOG_REQUEST: return 8;
     case LINK_LOG_CHUNK: return 1036;
@@ -96,7 +96,7 @@ int link_encode(const link_msg *m, uint8_t *buf, size_t size, size_t *len)
         break;
     }
     case LINK_IMU:
-        wf64n(&c, m->u.imu.euler, 3); wf64n(&c, m->u.imu.rates, 3);
+        w64(&c, m->u.imu.taken_us); wf64n(&c, m->u.imu.euler, 3); wf64n(&c, m->u.imu.rates, 3);
         break;
     case LINK_TRAJ_CHUNK: {
         const link_traj_chunk *k = &m->u.traj;
@@ -181,7 +181,7 @@ int link_decode(const uint8_t *buf, size_t len, link_msg *m)
         break;
     }
     case LINK_IMU:
-        rf64n(&c, m->u.imu.euler, 3); rf64n(&c, m->u.imu.rates, 3);
+        m->u.imu.taken_us = r64(&c); rf64n(&c, m->u.imu.euler, 3); rf64n(&c, m->u.imu.rates, 3);
         break;
     case LINK_TRAJ_CHUNK: {
         link_traj_chunk *k = &m->u.traj;
@@ -219,4 +219,50 @@ const char *link_status_name(int status)
     case LINK_ERR_LENGTH: return "length";
     default: return "?";
     }
+}
+
+/* ---- the peer's clock ---- */
+
+void link_clock_init(link_clock *c)
+{
+    if (c) memset(c, 0, sizeof *c);
+}
+
+int link_clock_add(link_clock *c, uint64_t t1_us, uint64_t peer_us, uint64_t t4_us)
+{
+    if (!c || t4_us < t1_us) return LINK_ERR_ARGUMENT;
+    const int64_t rtt = (int64_t)(t4_us - t1_us);
+    c->rtt_us[c->next] = rtt;
+    /* differences first: the two clocks' origins are unrelated (wraps cancel) */
+    c->offset_us[c->next] = (int64_t)(peer_us - t1_us) - rtt / 2;
+    c->at_us[c->next] = t4_us;
+    c->next = (c->next + 1) % LINK_CLOCK_SAMPLES;
+    if (c->n < LINK_CLOCK_SAMPLES) c->n++;
+    return LINK_OK;
+}
+
+int link_clock_estimate(const link_clock *c, uint64_t now_us, int64_t *offset_us, int64_t *bound_us)
+{
+    if (!c || !offset_us || !bound_us || c->n < 1) return LINK_ERR_ARGUMENT;
+    int best = 0;
+    for (int i = 1; i < c->n; ++i) if (c->rtt_us[i] < c->rtt_us[best]) best = i;
+    const int64_t since = now_us > c->at_us[best] ? (int64_t)(now_us - c->at_us[best]) : 0;
+    *offset_us = c->offset_us[best];
+    *bound_us = (c->rtt_us[best] + 1) / 2 + since / (1000000 / LINK_CLOCK_DRIFT_PPM);
+    return LINK_OK;
+}
+
+int link_clock_age(const link_clock *c, uint64_t taken_us, uint64_t now_us, double sample_s,
+                   int max_samples, int *age)
+{
+    int64_t offset, bound;
+    if (!age || !(sample_s > 0) || link_clock_estimate(c, now_us, &offset, &bound) != LINK_OK)
+        return LINK_AGE_UNSYNCED;
+    /* own time of the reading = taken - offset; its age now - (taken - offset) */
+    const int64_t age_us = (int64_t)(now_us - taken_us) + offset;
+    if (age_us < -bound) return LINK_AGE_FUTURE;
+    const double samples = (double)age_us / (sample_s * 1e6);
+    if (samples > (double)max_samples) return LINK_AGE_OLD;
+    *age = samples > 0 ? (int)(samples + 0.5) : 0;           /* nearest (no libm) */
+    return LINK_AGE_OK;
 }

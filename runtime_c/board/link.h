@@ -16,7 +16,7 @@
 #include <stdint.h>
 
 #define LINK_MAGIC 0x4C53u
-#define LINK_VERSION 1
+#define LINK_VERSION 2                  /* 2: IMU carries the time its reading was taken */
 #define LINK_HEADER_SIZE 18
 #define LINK_OVERHEAD 20                /* header and CRC */
 #define LINK_MAX_DATAGRAM 1472              /* a 1500-byte Ethernet MTU less the IP and UDP headers */
@@ -70,7 +70,8 @@ typedef struct link_hello {           /* 20 bytes */
 } link_hello;
 
 typedef struct link_heartbeat {       /* 20 bytes */
-    uint64_t echo_t_us;               /* t_us of the last heartbeat received from the peer */
+    uint64_t echo_t_us;               /* 0: a probe (the peer answers at once); else an answer:
+                                         t_us of the probe it answers */
     uint32_t echo_seq;                /* and its seq */
     uint32_t rx_count;                /* valid datagrams received from the peer */
     uint32_t rx_bad;                  /* datagrams that failed to decode */
@@ -111,7 +112,8 @@ typedef struct link_telemetry {       /* 476 bytes */
     double duty[6];
 } link_telemetry;
 
-typedef struct link_imu {             /* 48 bytes */
+typedef struct link_imu {             /* 56 bytes */
+    uint64_t taken_us;                /* the PC's monotonic clock (us) when the reading was taken */
     double euler[3];                  /* phi, theta, psi (rad) */
     double rates[3];                  /* body rates (rad/s) */
 } link_imu;
@@ -166,5 +168,39 @@ int link_encode(const link_msg *m, uint8_t *buf, size_t size, size_t *len);
 /* A datagram into *m (zeroed first). On LINK_ERR_VERSION the header fields are set. */
 int link_decode(const uint8_t *buf, size_t len, link_msg *m);
 const char *link_status_name(int status);
+
+/* ---- the peer's clock against one's own (NTP's minimum-delay filter) ----
+ * A probe HEARTBEAT (echo_t_us 0) sent at own time t1 is answered by the
+ * peer at once with a HEARTBEAT stamped t_us = p (the peer's clock) that
+ * echoes t1; it is received at own time t4. The peer's stamp lies between t1
+ * and t4, so offset = p - (t1 + t4) / 2 (the peer's clock minus one's own)
+ * is off by at most (t4 - t1) / 2, the half round trip. Of the last
+ * LINK_CLOCK_SAMPLES round trips the one of least round trip is used (queueing
+ * only adds delay), its bound grown by LINK_CLOCK_DRIFT_PPM of the time since
+ * (two free-running crystals). */
+#define LINK_CLOCK_SAMPLES 16
+#define LINK_CLOCK_DRIFT_PPM 200
+
+typedef struct link_clock {
+    int n, next;                                  /* samples held, the next slot */
+    int64_t rtt_us[LINK_CLOCK_SAMPLES], offset_us[LINK_CLOCK_SAMPLES];
+    uint64_t at_us[LINK_CLOCK_SAMPLES];           /* own time of each sample (t4) */
+} link_clock;
+
+/* How a peer-stamped reading's age came out (link_clock_age). */
+enum { LINK_AGE_OK = 0, LINK_AGE_UNSYNCED = 1, LINK_AGE_FUTURE = 2, LINK_AGE_OLD = 3 };
+
+void link_clock_init(link_clock *c);
+/* One round trip (own t1 <= t4, the peer's stamp p); LINK_ERR_ARGUMENT if t4 < t1. */
+int link_clock_add(link_clock *c, uint64_t t1_us, uint64_t peer_us, uint64_t t4_us);
+/* The offset (peer - own, us) and the bound on its error (us) at own time now;
+ * LINK_ERR_ARGUMENT before the first round trip. */
+int link_clock_estimate(const link_clock *c, uint64_t now_us, int64_t *offset_us, int64_t *bound_us);
+/* The age at own time now of a reading the peer stamped taken_us, in samples of
+ * sample_s (rounded; 0 when it lies within the bound ahead of now): LINK_AGE_OK,
+ * UNSYNCED (no estimate yet), FUTURE (taken more than the bound after now) or
+ * OLD (more than max_samples ago; *age unchanged unless OK). */
+int link_clock_age(const link_clock *c, uint64_t taken_us, uint64_t now_us, double sample_s,
+                   int max_samples, int *age);
 
 #endif /* STEWART_BOARD_LINK_H */

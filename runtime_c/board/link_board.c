@@ -1,5 +1,5 @@
 /* The board's end of the PC link: see link_board.h and docs/link.md. */
-#define _POSIX_C_SOURCE 200809L
+#define _GNU_SOURCE                      /* SO_TIMESTAMPNS, SCM_TIMESTAMPNS */
 #include "link_board.h"
 
 #include <arpa/inet.h>
@@ -19,12 +19,14 @@
 #include <stewart/stewart_params.h>
 #include "stewart_board_config.h"
 
-static uint64_t now_us(void)
+static uint64_t clock_us(clockid_t id)
 {
     struct timespec ts;
-    clock_gettime(CLOCK_MONOTONIC, &ts);
+    clock_gettime(id, &ts);
     return (uint64_t)ts.tv_sec * 1000000u + (uint64_t)ts.tv_nsec / 1000u;
 }
+
+static uint64_t now_us(void) { return clock_us(CLOCK_MONOTONIC); }
 
 static int hexval(char c)
 {
@@ -74,6 +76,9 @@ int link_board_open(link_board *l, const char *spec, int timeout_periods, int de
         l->fd = -1;
         return -1;
     }
+    const int on = 1;                    /* the kernel's receipt times (else the poll's) */
+    l->kernel_stamps = setsockopt(l->fd, SOL_SOCKET, SO_TIMESTAMPNS, &on, sizeof on) == 0;
+    link_clock_init(&l->clock);
     const char *sha = STEWART_BOARD_PARAMS_SHA256;
     for (int i = 0; i < LINK_SHA_PREFIX; ++i)
         l->sha[i] = (uint8_t)(hexval(sha[2 * i]) << 4 | hexval(sha[2 * i + 1]));
@@ -313,8 +318,45 @@ static int same_peer(const link_board *l, const struct sockaddr_in *from)
         && l->peer.sin_port == from->sin_port;
 }
 
+/* An answer to one of the newest probes: a round trip of the clock estimate. */
+static void probe_answered(link_board *l, const link_msg *m, uint64_t rx_us)
+{
+    const link_heartbeat *h = &m->u.heartbeat;
+    for (int i = 0; i < LINK_BOARD_PROBES; ++i) {
+        if (l->probe_t_us[i] && l->probe_seq[i] == h->echo_seq && l->probe_t_us[i] == h->echo_t_us) {
+            l->probe_t_us[i] = 0;                              /* one answer per probe */
+            if (link_clock_add(&l->clock, h->echo_t_us, m->t_us, rx_us) == LINK_OK) {
+                l->probe_answers++;
+                return;
+            }
+            break;
+        }
+    }
+    l->probe_unmatched++;
+}
+
+/* An IMU sample: kept unless refused (counted) by its timestamp. */
+static void imu_received(link_board *l, int64_t k, const link_imu *imu, uint64_t rx_us)
+{
+    int age = 0;
+    l->imu_received++;
+    switch (link_clock_age(&l->clock, imu->taken_us, rx_us, STEWART_SAMPLE_TIME,
+                           STEWART_BOARD_IMU_TIMEOUT_PERIODS, &age)) {
+    case LINK_AGE_OK: break;
+    case LINK_AGE_UNSYNCED: l->imu_unsynced++; return;
+    case LINK_AGE_FUTURE: l->imu_future++; return;
+    default: l->imu_old++; return;
+    }
+    if (l->imu_period > -1000000 && (int64_t)(imu->taken_us - l->imu.taken_us) < 0) {
+        l->imu_reordered++;                                    /* older than the one held */
+        return;
+    }
+    l->imu = *imu;
+    l->imu_period = k;
+}
+
 static void handle(link_board *l, board_app *a, int64_t k, const uint8_t *buf, size_t n,
-                   const struct sockaddr_in *from)
+                   const struct sockaddr_in *from, uint64_t rx_us)
 {
     link_msg m;
     const int st = link_decode(buf, n, &m);
@@ -337,6 +379,10 @@ static void handle(link_board *l, board_app *a, int64_t k, const uint8_t *buf, s
         l->rx_count++;
         a->link_used = 1;
         a->link_ok = 1;
+        link_clock_init(&l->clock);       /* a new peer: its clock is measured afresh, */
+        l->probe_period = k - LINK_BOARD_PROBE_PERIODS;   /* from this period's probe on */
+        l->imu_period = -1000000;
+        l->imu.taken_us = 0;
         link_msg h;
         memset(&h, 0, sizeof h);
         h.type = LINK_HELLO;
@@ -354,8 +400,14 @@ static void handle(link_board *l, board_app *a, int64_t k, const uint8_t *buf, s
         return;
     }
     l->rx_count++;
-    l->last_rx_period = k;
     if ((int32_t)(m.seq - l->last_rx_seq) > 0) l->last_rx_seq = m.seq;
+    if (m.type == LINK_HEARTBEAT && m.u.heartbeat.echo_t_us) {
+        /* an answer to the board's probe: not answered (no ping-pong), and not
+         * the PC's liveness (that is its own heartbeats and commands) */
+        probe_answered(l, &m, rx_us);
+        return;
+    }
+    l->last_rx_period = k;
     if (m.type == LINK_HEARTBEAT) {
         link_msg h;
         memset(&h, 0, sizeof h);
@@ -366,8 +418,7 @@ static void handle(link_board *l, board_app *a, int64_t k, const uint8_t *buf, s
         h.u.heartbeat.rx_bad = l->rx_bad;
         send_to(l, from, &h);
     } else if (m.type == LINK_IMU) {
-        l->imu = m.u.imu;
-        l->imu_period = k;
+        imu_received(l, k, &m.u.imu, rx_us);
     } else if (m.type == LINK_TRAJ_CHUNK) {
         answer(l, from, m.seq, LINK_TRAJ_CHUNK, 0, traj_chunk(l, &m.u.traj));
     } else if (m.type == LINK_LOG_REQUEST) {
@@ -397,22 +448,59 @@ void link_board_poll(link_board *l, board_app *a, const rt_tick *tick)
     const int64_t k = tick->period;
     const uint32_t lat = tick->latency_ns > 0 ? (uint32_t)(tick->latency_ns / 1000) : 0;
     if (lat > l->latency_max_us) l->latency_max_us = lat;
+    const uint64_t poll_us = now_us();
+    /* CLOCK_REALTIME - CLOCK_MONOTONIC now: the kernel's receipt times are realtime */
+    const int64_t realtime_ahead = (int64_t)(clock_us(CLOCK_REALTIME) - poll_us);
     for (int i = 0; i < LINK_BOARD_MAX_RX; ++i) {
         uint8_t buf[LINK_MAX_DATAGRAM + 1];
         struct sockaddr_in from;
-        socklen_t flen = sizeof from;
-        const ssize_t n = recvfrom(l->fd, buf, sizeof buf, MSG_DONTWAIT, (struct sockaddr *)&from, &flen);
+        union { char b[CMSG_SPACE(sizeof(struct timespec))]; struct cmsghdr align; } ctl;
+        struct iovec iov = {buf, sizeof buf};
+        struct msghdr mh;
+        memset(&mh, 0, sizeof mh);
+        mh.msg_name = &from;
+        mh.msg_namelen = sizeof from;
+        mh.msg_iov = &iov;
+        mh.msg_iovlen = 1;
+        mh.msg_control = ctl.b;
+        mh.msg_controllen = sizeof ctl.b;
+        const ssize_t n = recvmsg(l->fd, &mh, MSG_DONTWAIT);
         if (n < 0) break;                                   /* EAGAIN: nothing more this period */
-        if (flen != sizeof from || from.sin_family != AF_INET) { l->rx_bad++; continue; }
-        handle(l, a, k, buf, (size_t)n, &from);
+        if (mh.msg_namelen != sizeof from || from.sin_family != AF_INET) { l->rx_bad++; continue; }
+        uint64_t rx_us = poll_us;
+        for (struct cmsghdr *c = CMSG_FIRSTHDR(&mh); c; c = CMSG_NXTHDR(&mh, c)) {
+            if (c->cmsg_level != SOL_SOCKET || c->cmsg_type != SCM_TIMESTAMPNS) continue;
+            struct timespec ts;
+            memcpy(&ts, CMSG_DATA(c), sizeof ts);
+            const uint64_t rt = (uint64_t)ts.tv_sec * 1000000u + (uint64_t)ts.tv_nsec / 1000u;
+            const uint64_t mono = rt - (uint64_t)realtime_ahead;
+            if (mono <= poll_us) rx_us = mono;              /* a realtime step: the poll's */
+        }
+        handle(l, a, k, buf, (size_t)n, &from, rx_us);
     }
     if (a->link_used) a->link_ok = k - l->last_rx_period <= l->timeout_periods;
+    if (l->have_peer && k - l->probe_period >= LINK_BOARD_PROBE_PERIODS) {
+        link_msg p;                                         /* a probe of the PC's clock */
+        memset(&p, 0, sizeof p);
+        p.type = LINK_HEARTBEAT;
+        p.u.heartbeat.rx_count = l->rx_count;
+        p.u.heartbeat.rx_bad = l->rx_bad;
+        send_to(l, &l->peer, &p);
+        const int slot = (int)(l->probes++ % LINK_BOARD_PROBES);
+        l->probe_seq[slot] = p.seq;
+        l->probe_t_us[slot] = p.t_us;
+        l->probe_period = k;
+    }
 }
 
 void link_board_sensors(link_board *l, int64_t k, board_sensors *s)
 {
     if (!l->imu_from_link) return;
-    const int fresh = k - l->imu_period <= STEWART_BOARD_IMU_TIMEOUT_PERIODS;
+    int age = 0;                          /* the held reading's age now, on the board's clock */
+    const int fresh = k - l->imu_period <= STEWART_BOARD_IMU_TIMEOUT_PERIODS
+        && link_clock_age(&l->clock, l->imu.taken_us, now_us(), STEWART_SAMPLE_TIME,
+                          STEWART_BOARD_IMU_TIMEOUT_PERIODS, &age) == LINK_AGE_OK;
+    if (fresh) s->age[1] = age;
     for (int i = 0; i < 3; ++i) {
         s->y[6 + i] = fresh ? l->imu.euler[i] : NAN;
         s->y[9 + i] = fresh ? l->imu.rates[i] : NAN;

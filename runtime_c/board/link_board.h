@@ -19,6 +19,18 @@
  * mailbox (link_board_serve_log, called from board_log's hook): the file is
  * read and the LOG_CHUNKs sent from that thread, never from the loop.
  *
+ * The PC's clock: every LINK_BOARD_PROBE_PERIODS periods (and at once after
+ * a HELLO) the board sends a probe HEARTBEAT (echo_t_us 0) that the PC
+ * answers at once; each answer is a round trip of link_clock (link.h: the
+ * offset of least round trip of the last 16, its error at most half that
+ * round trip). Receipt times are the kernel's (SO_TIMESTAMPNS, moved to
+ * CLOCK_MONOTONIC), else the poll's (then the round trip includes up to a
+ * period of polling). An IMU's taken_us (the PC's clock) becomes its age in
+ * samples (link_clock_age), passed to the controller with
+ * set_measurement_ages; an IMU before the first round trip, stamped in the
+ * future beyond the bound, older than STEWART_BOARD_IMU_TIMEOUT_PERIODS, or
+ * older than the one held is refused and counted (never fused).
+ *
  * Liveness: after an accepted HELLO the link is used (board_app.link_used);
  * it is lost (link_ok = 0, the supervisor's link fault in RUN and HOLD: zero
  * duty) when no valid datagram has come from the peer for more than
@@ -35,6 +47,8 @@
 #include "link.h"
 
 #define LINK_BOARD_MAX_RX 16              /* datagrams handled per period */
+#define LINK_BOARD_PROBE_PERIODS 10       /* a clock probe every this many periods */
+#define LINK_BOARD_PROBES 4               /* probes awaiting their answer (the newest) */
 #define LINK_BOARD_PORT 5600
 
 typedef struct link_board {
@@ -61,6 +75,14 @@ typedef struct link_board {
     /* the IMU from the PC */
     link_imu imu;
     int64_t imu_period;
+    uint32_t imu_received, imu_unsynced, imu_future, imu_old, imu_reordered;
+    /* the PC's clock (link.h's link_clock) from the board's probes */
+    link_clock clock;
+    int64_t probe_period;
+    uint32_t probe_seq[LINK_BOARD_PROBES];
+    uint64_t probe_t_us[LINK_BOARD_PROBES];
+    uint32_t probes, probe_answers, probe_unmatched;
+    int kernel_stamps;                    /* SO_TIMESTAMPNS granted */
     /* the uploaded trajectory */
     uint16_t traj_upload, traj_count, traj_received;
     uint32_t traj_rows;
@@ -86,7 +108,8 @@ typedef struct link_board {
 int link_board_open(link_board *l, const char *spec, int timeout_periods, int decimation,
                     const double start_pose[6], double rate_hz, char *err, size_t size);
 void link_board_poll(link_board *l, board_app *a, const rt_tick *tick);
-/* the IMU channels from the link's last sample (stale: NaN, not ok) */
+/* the IMU channels from the link's last sample (stale: NaN, not ok) and its
+ * age in samples (s->age[1]) */
 void link_board_sensors(link_board *l, int64_t k, board_sensors *s);
 void link_board_publish(link_board *l, board_app *a, const rt_tick *tick, const board_sensors *s,
                         const double q[6], const double qd[6], const double qdd[6],

@@ -43,7 +43,8 @@ static void check_fields(const char *type, const link_msg *m)
         CHECK(t->estimate[11] == 0.5 + 0.125 * 11 && t->y[3] == -1.0 + 0.25 * 3);
         CHECK(t->ref[17] == -0.0625 * 17 && t->force[5] == 10.0 + 1.5 * 5 && t->duty[0] == -0.5);
     } else if (!strcmp(type, "IMU")) {
-        CHECK(m->type == LINK_IMU && m->u.imu.euler[2] == 0.03 && m->u.imu.rates[1] == -0.2);
+        CHECK(m->type == LINK_IMU && m->u.imu.taken_us == 6999500u);
+        CHECK(m->u.imu.euler[2] == 0.03 && m->u.imu.rates[1] == -0.2);
     } else if (!strcmp(type, "TRAJ_CHUNK")) {
         const link_traj_chunk *k = &m->u.traj;
         CHECK(m->type == LINK_TRAJ_CHUNK && k->upload == 77 && k->index == 1 && k->count == 3);
@@ -61,8 +62,52 @@ static void check_fields(const char *type, const link_msg *m)
     }
 }
 
+/* The clock estimate (link_clock_*) on round trips written out by hand: the
+ * peer's clock runs 4.999 s ahead of one's own. */
+static void test_clock(void)
+{
+    link_clock c;
+    int64_t off = 0, bound = 0;
+    int age = -1;
+    link_clock_init(&c);
+    CHECK(link_clock_estimate(&c, 0, &off, &bound) == LINK_ERR_ARGUMENT);
+    CHECK(link_clock_age(&c, 0, 0, 0.01, 10, &age) == LINK_AGE_UNSYNCED && age == -1);
+    const int64_t ahead = 4999000;                 /* peer = own + ahead */
+    /* sent at own 1000, answered at own 1500 (the peer's 1500 + ahead), back at own 2000 */
+    CHECK(link_clock_add(&c, 1000, 1500 + ahead, 2000) == LINK_OK);
+    /* a slower round trip whose answer came late on the way out: a worse offset */
+    CHECK(link_clock_add(&c, 10000, 17000 + ahead, 19000) == LINK_OK);
+    CHECK(link_clock_add(&c, 5000, 4000, 4000) == LINK_ERR_ARGUMENT);   /* back before sent */
+    CHECK(link_clock_estimate(&c, 2000, &off, &bound) == LINK_OK);
+    CHECK(off == ahead && bound == 500);           /* the least round trip's: 1000 / 2 */
+    CHECK(link_clock_estimate(&c, 2000 + 1000000, &off, &bound) == LINK_OK && bound == 700);  /* 200 ppm */
+    /* a reading the peer took 50 ms before own 150000: 5 samples of 10 ms */
+    CHECK(link_clock_age(&c, 100000 + ahead, 150000, 0.01, 10, &age) == LINK_AGE_OK && age == 5);
+    CHECK(link_clock_age(&c, 145800 + ahead, 150000, 0.01, 10, &age) == LINK_AGE_OK && age == 0);
+    /* ahead of now: within the bound (500 us) it is now, beyond it refused */
+    CHECK(link_clock_age(&c, 150400 + ahead, 150000, 0.01, 10, &age) == LINK_AGE_OK && age == 0);
+    age = -1;
+    CHECK(link_clock_age(&c, 150600 + ahead, 150000, 0.01, 10, &age) == LINK_AGE_FUTURE && age == -1);
+    /* older than max_samples: refused; at it: kept */
+    CHECK(link_clock_age(&c, 50000 + ahead, 150000, 0.01, 10, &age) == LINK_AGE_OK && age == 10);
+    age = -1;
+    CHECK(link_clock_age(&c, 49000 + ahead, 150000, 0.01, 10, &age) == LINK_AGE_OLD && age == -1);
+    /* the peer's clock behind one's own (origins unrelated: the differences wrap) */
+    link_clock_init(&c);
+    CHECK(link_clock_add(&c, 7000000, 500 + 200, 7000400) == LINK_OK);   /* peer = own - 6999500 */
+    CHECK(link_clock_estimate(&c, 7000400, &off, &bound) == LINK_OK && off == -6999500 && bound == 200);
+    CHECK(link_clock_age(&c, 7050000 - 6999500, 7080000, 0.01, 10, &age) == LINK_AGE_OK && age == 3);
+    /* the window: LINK_CLOCK_SAMPLES later round trips push the best one out */
+    link_clock_init(&c);
+    CHECK(link_clock_add(&c, 0, 100 + ahead, 200) == LINK_OK);
+    for (int i = 1; i <= LINK_CLOCK_SAMPLES; ++i)
+        CHECK(link_clock_add(&c, 1000u * (unsigned)i, 1000u * (unsigned)i + 400 + ahead, 1000u * (unsigned)i + 800) == LINK_OK);
+    CHECK(link_clock_estimate(&c, 20000, &off, &bound) == LINK_OK && bound == 400 && off == ahead);
+}
+
 int main(int argc, char **argv)
 {
+    test_clock();
     if (argc != 2) { fprintf(stderr, "usage: test_link VECTORS.json\n"); return 2; }
     FILE *fh = fopen(argv[1], "rb");
     if (!fh) { perror(argv[1]); return 2; }
