@@ -452,6 +452,7 @@ def test_link_imu_age_from_the_pcs_timestamp_and_the_clock_estimate(board_exe, t
     assert abs(lk["clock_offset_us"] - shift) <= lk["clock_bound_us"] <= 10_000
     assert lk["imu_refused"]["future"] == n_bad and lk["imu_refused"]["old"] == n_bad
     assert lk["imu_refused"]["reordered"] == 0
-    assert 3 <= b["measurement_ages"]["imu_max"] <= 8        # 30 ms, plus up to a period and the send interval
+    # 30 ms, plus up to a period and the send interval; at most horizon (0) + IMU timeout (5)
+    assert 3 <= b["measurement_ages"]["imu_max"] <= 5
     assert min(b["measurement_ages"]["late"][6:]) > 0 and max(b["measurement_ages"]["late"][:6]) == 0
     assert abs(client_offset) <= 10_000                      # the client's own estimate, unshifted

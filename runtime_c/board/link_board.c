@@ -28,6 +28,12 @@ static uint64_t clock_us(clockid_t id)
 
 static uint64_t now_us(void) { return clock_us(CLOCK_MONOTONIC); }
 
+/* The oldest IMU reading used, samples: one the fusion horizon old on arrival
+ * may be held for the IMU timeout; older is absurd (a clock stepped, a stalled
+ * sender) and refused. Between the horizon and this the controller refuses it
+ * as late (17, its late counters). */
+#define IMU_MAX_AGE (STEWART_FUSION_HORIZON_SAMPLES + STEWART_BOARD_IMU_TIMEOUT_PERIODS)
+
 static int hexval(char c)
 {
     if (c >= '0' && c <= '9') return c - '0';
@@ -340,8 +346,7 @@ static void imu_received(link_board *l, int64_t k, const link_imu *imu, uint64_t
 {
     int age = 0;
     l->imu_received++;
-    switch (link_clock_age(&l->clock, imu->taken_us, rx_us, STEWART_SAMPLE_TIME,
-                           STEWART_BOARD_IMU_TIMEOUT_PERIODS, &age)) {
+    switch (link_clock_age(&l->clock, imu->taken_us, rx_us, STEWART_SAMPLE_TIME, IMU_MAX_AGE, &age)) {
     case LINK_AGE_OK: break;
     case LINK_AGE_UNSYNCED: l->imu_unsynced++; return;
     case LINK_AGE_FUTURE: l->imu_future++; return;
@@ -499,7 +504,7 @@ void link_board_sensors(link_board *l, int64_t k, board_sensors *s)
     int age = 0;                          /* the held reading's age now, on the board's clock */
     const int fresh = k - l->imu_period <= STEWART_BOARD_IMU_TIMEOUT_PERIODS
         && link_clock_age(&l->clock, l->imu.taken_us, now_us(), STEWART_SAMPLE_TIME,
-                          STEWART_BOARD_IMU_TIMEOUT_PERIODS, &age) == LINK_AGE_OK;
+                          IMU_MAX_AGE, &age) == LINK_AGE_OK;
     if (fresh) s->age[1] = age;
     for (int i = 0; i < 3; ++i) {
         s->y[6 + i] = fresh ? l->imu.euler[i] : NAN;

@@ -28,8 +28,10 @@
  * period of polling). An IMU's taken_us (the PC's clock) becomes its age in
  * samples (link_clock_age), passed to the controller with
  * set_measurement_ages; an IMU before the first round trip, stamped in the
- * future beyond the bound, older than STEWART_BOARD_IMU_TIMEOUT_PERIODS, or
- * older than the one held is refused and counted (never fused).
+ * future beyond the bound, older than the fusion horizon plus
+ * STEWART_BOARD_IMU_TIMEOUT_PERIODS, or older than the one held is refused
+ * and counted (never fused; one older than the horizon alone the controller
+ * refuses, status 17).
  *
  * Liveness: after an accepted HELLO the link is used (board_app.link_used);
  * it is lost (link_ok = 0, the supervisor's link fault in RUN and HOLD: zero
