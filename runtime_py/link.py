@@ -367,6 +367,7 @@ class BoardLink:
     cut: bool = False                   # drop everything, both directions (tests)
     clock_shift_us: int = 0             # added to every timestamp the client sends (tests:
                                         # a PC clock far from the board's)
+    answer_probes: bool = True          # answer the board's clock probes (tests: False)
 
     def __post_init__(self):
         self._seq = 0
@@ -449,8 +450,9 @@ class BoardLink:
         if msg.type == HEARTBEAT:
             hb = msg.payload
             if not hb.echo_t_us:            # the board's probe of the clocks: answered at once
-                self._send(HEARTBEAT, Heartbeat(msg.t_us, msg.seq, self.stats.received,
-                                                self.stats.bad))
+                if self.answer_probes:
+                        self._send(HEARTBEAT, Heartbeat(msg.t_us, msg.seq, self.stats.received,
+                                                    self.stats.bad))
             else:
                 now = now_us() + self.clock_shift_us
                 rtt = (now - hb.echo_t_us) / 1000.0

@@ -31,7 +31,7 @@ REPO = Path(__file__).resolve().parent.parent
 
 #: what stewart_board adds to the keys of `runtime_py sim --json`
 BOARD_KEYS = {"program", "io", "truth", "realtime", "timing", "supervisor", "log", "noise",
-              "outputs", "exit_code", "measurement_ages"}
+              "outputs", "exit_code", "measurement_ages", "link"}
 
 
 def _ctest_one(build_dir, name):

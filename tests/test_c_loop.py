@@ -83,6 +83,8 @@ CASES = {
         "dancing", 4.0, dict(velocity_reference="zero", noise_scale=0.5), (), "ideal"),
     "step, force noise, quantized encoders": ("step", 3.0, dict(), ("noise-scale,value=3",),
                                               "noisy"),
+    # before the first late reading arrives the group reads NaN in both loops
+    "step, IMU late from the start": ("step", 1.0, dict(), ("delay,value=3,group=imu",), None),
 }
 
 

@@ -404,7 +404,8 @@ def test_link_imu_age_from_the_pcs_timestamp_and_the_clock_estimate(board_exe, t
     trip); IMU samples stamped now are used at once, samples stamped 30 ms
     before they are sent reach the controller 3-4 samples old (the shipped
     horizon 0 refuses them: the late counters), samples stamped 1 s ahead or
-    10 s back are refused and counted, never fused."""
+    10 s back are refused and counted, never fused; so are samples before the
+    board's first round trip (the client does not answer its probes at first)."""
     js = tmp_path / "board.json"
     board = _Board(board_exe, "--link-timeout", "20", "--miss-budget", "-1", "--link-imu",
                    "--no-imu", "--json", js)
@@ -417,10 +418,17 @@ def test_link_imu_age_from_the_pcs_timestamp_and_the_clock_estimate(board_exe, t
             await asyncio.sleep(0.005)
 
     async def run():
-        link = L.BoardLink(clock_shift_us=shift)
+        link = L.BoardLink(clock_shift_us=shift, answer_probes=False)
         await link.connect("127.0.0.1", board.port)
-        await asyncio.sleep(0.3)                             # a few of the board's probes
         fresh = ((0.001, -0.002, 0.0005), (0.0, 0.01, -0.01))
+        n_unsynced = 0
+        for _ in range(20):                                  # no clock estimate: refused
+            link.send_imu(*fresh)
+            n_unsynced += 1
+            await asyncio.sleep(0.01)
+        unsynced_y = tuple(link.last.y[6:12])
+        link.answer_probes = True
+        await asyncio.sleep(0.3)                             # a few of the board's probes
         await send_for(link, 0.5, *fresh, L.now_us)
         used = tuple(link.last.y[6:12])
         await asyncio.sleep(0.05)                            # the late ones newer than those
@@ -435,13 +443,14 @@ def test_link_imu_age_from_the_pcs_timestamp_and_the_clock_estimate(board_exe, t
         await asyncio.sleep(0.1)
         client_offset = link.stats.clock_offset_us
         await link.close()
-        return used, fresh, n_bad, client_offset
+        return used, fresh, n_bad, client_offset, n_unsynced, unsynced_y
 
     try:
-        used, fresh, n_bad, client_offset = asyncio.run(run())
+        used, fresh, n_bad, client_offset, n_unsynced, unsynced_y = asyncio.run(run())
     finally:
         code, out, err = board.stop()
     assert used == fresh[0] + fresh[1]
+    assert all(v != v for v in unsynced_y)                   # NaN: nothing fused before
     b = json.loads(js.read_text())
     lk = b["link"]
     print(f"\nboard's estimate of the PC's clock: {lk['clock_offset_us']} us (true {shift}), "
@@ -451,7 +460,7 @@ def test_link_imu_age_from_the_pcs_timestamp_and_the_clock_estimate(board_exe, t
     assert lk["probe_answers"] >= 10 and lk["probe_unmatched"] == 0
     assert abs(lk["clock_offset_us"] - shift) <= lk["clock_bound_us"] <= 10_000
     assert lk["imu_refused"]["future"] == n_bad and lk["imu_refused"]["old"] == n_bad
-    assert lk["imu_refused"]["reordered"] == 0
+    assert lk["imu_refused"]["reordered"] == 0 and lk["imu_refused"]["unsynced"] == n_unsynced
     # 30 ms, plus up to a period and the send interval; at most horizon (0) + IMU timeout (5)
     assert 3 <= b["measurement_ages"]["imu_max"] <= 5
     assert min(b["measurement_ages"]["late"][6:]) > 0 and max(b["measurement_ages"]["late"][:6]) == 0

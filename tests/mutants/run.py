@@ -49,6 +49,14 @@ LAT_PARITY = ["tests/test_latency.py", "-k", "agree_with_latency"]
 LAT_LATE = ["tests/test_latency.py", "-k", "refused_counted"]
 LAT_TIMING = ["tests/test_latency.py", "-k", "own_sample"]
 LAT_FIGURES = ["tests/test_latency.py", "-k", "figures and dancing and group"]
+#: the board and the link (issue 20, latency): the injected delay's age in the
+#: SIL run (slow: a generated variant), the link's clock estimate and IMU gates
+#: (the C unit test and the end-to-end test), the delay fault's start
+BOARD_AGES = ["tests/test_board.py", "-k", "tracks_as_the_sim"]
+LINK_CLOCK = ["tests/test_link.py", "-k", "age_from_the_pcs or golden_vectors_on_host"]
+LINK_CLOCK_E2E = ["tests/test_link.py", "-k", "age_from_the_pcs"]
+DELAY_START = ["tests/test_faults.py", "-k", "delay"]
+DELAY_START_C = ["tests/test_c_loop.py", "-k", "late_from_the_start"]
 
 #: name, file, old text, new text, the tests that should kill it
 MUTANTS = [
@@ -246,6 +254,37 @@ MUTANTS = [
     ("C loop: the readings' true age not passed", "runtime_c/sim/stewart_sim.c",
      "            if (held == 6) ages[g] = age;", "            if (held == 6) ages[g] = 0;",
      LAT_PARITY),
+    ("board: the readings' ages not passed to the controller", "runtime_c/board/board_app.c",
+     "stewart_controller_set_measurement_ages(&a->ctrl, s->age[0], s->age[1]);",
+     "stewart_controller_set_measurement_ages(&a->ctrl, 0, 0);", BOARD_AGES),
+    ("board sim: delay-imu's age not told", "runtime_c/board/board_io_sim.c",
+     "        if (hi == 12) age[1] = (int)it->arg;", "        if (hi == 12) age[1] = 0;",
+     BOARD_AGES),
+    ("link clock: the offset's sign flipped", "runtime_c/board/link.c",
+     "    c->offset_us[c->next] = (int64_t)(peer_us - t1_us) - rtt / 2;",
+     "    c->offset_us[c->next] = (int64_t)(t1_us - peer_us) + rtt / 2;", LINK_CLOCK),
+    ("link clock: the offset applied with the wrong sign", "runtime_c/board/link.c",
+     "    const int64_t age_us = (int64_t)(now_us - taken_us) + offset;",
+     "    const int64_t age_us = (int64_t)(now_us - taken_us) - offset;", LINK_CLOCK_E2E),
+    ("link clock: the largest round trip chosen", "runtime_c/board/link.c",
+     "if (c->rtt_us[i] < c->rtt_us[best]) best = i;",
+     "if (c->rtt_us[i] > c->rtt_us[best]) best = i;", LINK_CLOCK),
+    ("link clock: no future gate", "runtime_c/board/link.c",
+     "    if (age_us < -bound) return LINK_AGE_FUTURE;", "    (void)bound;", LINK_CLOCK_E2E),
+    ("link clock: the future gate without the error bound", "runtime_c/board/link.c",
+     "    if (age_us < -bound) return LINK_AGE_FUTURE;",
+     "    if (age_us < 0) return LINK_AGE_FUTURE;", LINK_CLOCK),
+    ("link: an IMU before the first round trip kept", "runtime_c/board/link_board.c",
+     "    case LINK_AGE_UNSYNCED: l->imu_unsynced++; return;",
+     "    case LINK_AGE_UNSYNCED: l->imu_unsynced++; break;", LINK_CLOCK_E2E),
+    ("delay fault (Python): the first reading repeated until one arrives",
+     "runtime_py/faults.py", "            y[ch] = self._history[src, ch] if src >= 0 else np.nan",
+     "            y[ch] = self._history[max(src, 0), ch]", DELAY_START),
+    ("delay fault (C loop): the first reading repeated until one arrives",
+     "runtime_c/sim/stewart_sim.c",
+     "        const double *past = from >= 0 ? in->history + (size_t)from * 12 : NULL;",
+     "        const double *past = in->history + (size_t)(from > 0 ? from : 0) * 12;",
+     DELAY_START_C),
 ]
 
 
