@@ -124,8 +124,9 @@ def test_board_passes_the_injected_delays_true_age_and_tracks_as_the_sim(
     IMU readings are 10 samples old, so delayed fusion fuses each at its own
     sample. The board's run equals the Python loop's with `delay,value=10,
     group=imu` (the sim's own age bookkeeping) on the same noise, sample for
-    sample, and meets the issue's figure (e_t final <= 0.02; told age 0 the
-    same board ends at 0.04, main's board did). Before the first late reading
+    sample, and meets the issue's figure (e_t final <= 0.02; told age 0, as
+    main's board was, the same run leaves the legs' limits at 3.36 s: the
+    supervisor's leg-limit FAULT, exit 3). Before the first late reading
     arrives the IMU reads NaN on both (dropped)."""
     from runtime_py.compiled import read_constants
     from runtime_py.sim import CompiledBackend
