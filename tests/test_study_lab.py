@@ -137,3 +137,25 @@ def test_each_case_runs_on_the_plant_it_names(params, compiled, tmp_path):
     mass = mp.index("platform.mass")
     assert plant.theta[mass] == pytest.approx(1.3 * params.platform_mass)
     assert plant.params_sha256 == other.sha256
+
+
+@pytest.mark.slow
+def test_a_latency_case_runs_the_controller_generated_for_its_latency(params, compiled):
+    """A case with ``latency`` runs a controller generated with it (the horizon
+    the larger latency): its late IMU is fused (no 17), while the same fault
+    on the shipped parameters (horizon 0) is refused on every sample (17);
+    the study stays seeded (the same rows twice)."""
+    from runtime_py.sim import CompiledBackend
+
+    cases = [c for c in lab.CASES if c.label == "IMU 10 samples late" and c.scenario == "step"]
+    cases += [c for c in lab.CASES if c.label.startswith("IMU 5 samples late, latency not")]
+    assert len(cases) == 2 and cases[0].latency == (0.0, 0.10) and cases[1].latency is None
+    backend = CompiledBackend(compiled)
+    rows = lab.study_lab(params, backend, seed=0, duration=3.0, cases=cases)
+    configured, shipped = rows
+    print(f"\n{configured}\n{shipped}")
+    assert configured["plant"] == "model, horizon 10" and shipped["plant"] == "model"
+    assert "17:" not in configured["status"] and configured["stable"] == "yes"
+    counts = dict(item.split(":") for item in shipped["status"].split())
+    assert int(counts["17"]) >= 300 - 5            # every sample from the IMU's first arrival
+    assert lab.study_lab(params, backend, seed=0, duration=3.0, cases=cases[:1]) == rows[:1]

@@ -20,6 +20,12 @@ After the cases, :data:`SWEEPS`: every leg at every gain of :data:`SWEEP_GAINS`
 (``force-loss`` from the start) on each scenario with ideal and P16 legs, one
 row each with the first run that stopped or the largest final e_t.
 
+A case with ``latency`` runs a controller generated for it: the parameters
+with those ``[sensors]`` latencies (the fusion horizon their larger), as
+``modelgen generate --params F --out G`` writes it, into a temporary folder
+(the C loop is built for that folder); the others the shipped parameters,
+whose horizon is 0 (a late group is refused, status 17).
+
 Fault specs are ``runtime_py.faults``' (``{rest}``: to the run's end); a run
 shortened by ``--duration`` moves late starts into the run as ``study faults``
 does (``study.fit_spec``).
@@ -49,7 +55,8 @@ class Case:
     """One row: ``faults`` the specs (templates of ``study.fit_spec``),
     ``plant`` "model" (the controller's own), "mismatch" (:func:`combined_mismatch`)
     or "mujoco", ``actuators`` "ideal" or "p16", ``target`` "e_t<=B",
-    "declared" or "-"."""
+    "declared" or "-"; ``latency`` (legs, IMU) s the controller is generated
+    with (None: the shipped parameters)."""
 
     label: str
     scenario: str
@@ -57,6 +64,7 @@ class Case:
     target: str
     plant: str = "model"
     actuators: str = "ideal"
+    latency: tuple[float, float] | None = None
 
 
 def _bias(channels: str, value: float) -> tuple[str, ...]:
@@ -73,12 +81,20 @@ CASES = (
     Case("gyro bias 0.01 rad/s on wx, wy, wz", "step", _bias("wx wy wz", 0.01), "e_t<=0.01"),
     Case("gyro bias 0.05 rad/s on wz, whole run", "step", _bias("wz", 0.05), "e_t<=0.01",
          plant="mujoco"),
-    Case("IMU 5 samples late", "step", ("delay,value=5,group=imu",), "e_t<=0.01"),
-    Case("IMU 5 samples late", "dancing", ("delay,value=5,group=imu",), "e_t<=0.01"),
-    Case("IMU 10 samples late", "step", ("delay,value=10,group=imu",), "e_t<=0.02"),
-    Case("IMU 10 samples late", "dancing", ("delay,value=10,group=imu",), "e_t<=0.02"),
-    Case("measurements 5 samples late", "step", ("delay,value=5",), "e_t<=0.02"),
-    Case("measurements 5 samples late", "dancing", ("delay,value=5",), "e_t<=0.02"),
+    Case("IMU 5 samples late", "step", ("delay,value=5,group=imu",), "e_t<=0.01",
+         latency=(0.0, 0.05)),
+    Case("IMU 5 samples late", "dancing", ("delay,value=5,group=imu",), "e_t<=0.01",
+         latency=(0.0, 0.05)),
+    Case("IMU 10 samples late", "step", ("delay,value=10,group=imu",), "e_t<=0.02",
+         latency=(0.0, 0.10)),
+    Case("IMU 10 samples late", "dancing", ("delay,value=10,group=imu",), "e_t<=0.02",
+         latency=(0.0, 0.10)),
+    Case("measurements 5 samples late", "step", ("delay,value=5",), "e_t<=0.02",
+         latency=(0.05, 0.05)),
+    Case("measurements 5 samples late", "dancing", ("delay,value=5",), "e_t<=0.02",
+         latency=(0.05, 0.05)),
+    Case("IMU 5 samples late, latency not configured (refused: 17)", "step",
+         ("delay,value=5,group=imu",), "-"),
     Case("encoder 2 stuck for 40 s", "step", ("encoder-stuck,leg=2,t=10,d=40",), "e_t<=0.02"),
     Case("encoder 2 stuck from 5 s", "dancing", ("encoder-stuck,leg=2,t=5,d={rest}",),
          "e_t<=0.02"),
@@ -162,6 +178,27 @@ def _plant(case: Case, params, backend, ref, mismatch_params):
     return None
 
 
+def latency_variant(params, backend, latency: tuple[float, float], folder: Path):
+    """(params, backend) of the controller generated with the ``[sensors]``
+    latencies ``latency`` = (legs, IMU) s, the horizon their larger: the
+    parameters with those keys, generated into ``folder`` (what ``modelgen
+    generate --params F --out G`` writes); the backend the compiled functions
+    of ``backend`` with the variant's constants and folder (the model
+    functions do not depend on the latency; the C loop is built from the folder)."""
+    import copy
+
+    from modelgen.codegen import generate
+
+    from ..compiled import read_constants
+
+    legs, imu = latency
+    variant = params.replace(legs_latency=legs, imu_latency=imu, latency_limit=max(legs, imu))
+    generate(variant, folder)
+    be = copy.copy(backend)
+    be.constants, be.generated, be.params_sha256 = read_constants(folder), folder, variant.sha256
+    return variant, be
+
+
 def study_lab(params, backend, seed: int = 0, duration: float | None = None,
               cases=CASES) -> list[dict]:
     """One row per case: its figures and verdict. ``backend`` a
@@ -180,20 +217,29 @@ def study_lab(params, backend, seed: int = 0, duration: float | None = None,
         with warnings.catch_warnings():        # the controller's inertia, warned already
             warnings.simplefilter("ignore")
             mismatch_params = load_params(path)
+        variants = {}
         for case in cases:
-            ref = truncate(scenarios.load(case.scenario, dt, params=params), duration, dt)
+            p, be = params, backend
+            if case.latency is not None:
+                if case.latency not in variants:
+                    folder = Path(tmp, f"latency-{len(variants)}")
+                    variants[case.latency] = latency_variant(params, backend, case.latency, folder)
+                p, be = variants[case.latency]
+            ref = truncate(scenarios.load(case.scenario, dt, params=p), duration, dt)
             span = float(ref.t[-1] - ref.t[0])
             specs = [fit_spec(s, span) for s in case.faults]
             faults = schedule(specs, ref.t.size, dt) if specs else None
             loop = "python" if case.plant == "mujoco" else "c"
             opts = SimOptions(seed=seed, controller="c", loop=loop, actuators=case.actuators)
             plant = _plant(case, params, backend, ref, mismatch_params)
-            r = run(ref, params, backend, opts, plant=plant, faults=faults)
+            r = run(ref, p, be, opts, plant=plant, faults=faults)
             k0 = min(faults.windows[i][0] for i in range(len(specs))) if faults else 0
+            horizon = int(be.constants.get("STEWART_FUSION_HORIZON_SAMPLES", 0))
             row = {"case": case.label, "scenario": case.scenario,
                    "plant": {"model": "model", "mismatch": "mismatch",
                              "mujoco": "MuJoCo"}[case.plant]
-                   + (", P16" if case.actuators == "p16" else ""),
+                   + (", P16" if case.actuators == "p16" else "")
+                   + (f", horizon {horizon}" if case.latency is not None else ""),
                    "stable": stable_text(r), "target": case.target.replace("<=", " <= "),
                    "verdict": verdict(case, r, k0, dt)}
             if r.result is not None and r.result.t.size:
