@@ -22,8 +22,9 @@ row each with the first run that stopped or the largest final e_t.
 
 A case with ``latency`` runs a controller generated for it: the parameters
 with those ``[sensors]`` latencies (the fusion horizon their larger), as
-``modelgen generate --params F --out G`` writes it, into a temporary folder
-(the C loop is built for that folder); the others the shipped parameters,
+``modelgen generate --params F --out G`` writes it, into a folder of the build
+cache named by the variant's hash (generated once; the C loop is built for
+that folder once, then reused); the others the shipped parameters,
 whose horizon is 0 (a late group is refused, status 17).
 
 Fault specs are ``runtime_py.faults``' (``{rest}``: to the run's end); a run
@@ -178,22 +179,30 @@ def _plant(case: Case, params, backend, ref, mismatch_params):
     return None
 
 
-def latency_variant(params, backend, latency: tuple[float, float], folder: Path):
+def latency_variant(params, backend, latency: tuple[float, float], folder: Path | None = None):
     """(params, backend) of the controller generated with the ``[sensors]``
     latencies ``latency`` = (legs, IMU) s, the horizon their larger: the
     parameters with those keys, generated into ``folder`` (what ``modelgen
-    generate --params F --out G`` writes); the backend the compiled functions
-    of ``backend`` with the variant's constants and folder (the model
-    functions do not depend on the latency; the C loop is built from the folder)."""
+    generate --params F --out G`` writes; default the build cache's
+    ``lab-variants/latency-<hash>``, generated only if missing); the backend the
+    compiled functions of ``backend`` with the variant's constants and folder
+    (the model functions do not depend on the latency; the C loop is built
+    from the folder)."""
     import copy
 
+    from modelgen import paths
     from modelgen.codegen import generate
 
     from ..compiled import read_constants
 
     legs, imu = latency
     variant = params.replace(legs_latency=legs, imu_latency=imu, latency_limit=max(legs, imu))
-    generate(variant, folder)
+    if folder is None:                          # generate() replaces a folder atomically
+        folder = paths.build_root() / "lab-variants" / f"latency-{variant.sha256[:16]}"
+        if not (folder / "stewart_params.h").exists():
+            generate(variant, folder)
+    else:
+        generate(variant, folder)
     be = copy.copy(backend)
     be.constants, be.generated, be.params_sha256 = read_constants(folder), folder, variant.sha256
     return variant, be
@@ -222,8 +231,7 @@ def study_lab(params, backend, seed: int = 0, duration: float | None = None,
             p, be = params, backend
             if case.latency is not None:
                 if case.latency not in variants:
-                    folder = Path(tmp, f"latency-{len(variants)}")
-                    variants[case.latency] = latency_variant(params, backend, case.latency, folder)
+                    variants[case.latency] = latency_variant(params, backend, case.latency)
                 p, be = variants[case.latency]
             ref = truncate(scenarios.load(case.scenario, dt, params=p), duration, dt)
             span = float(ref.t[-1] - ref.t[0])
