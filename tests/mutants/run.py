@@ -56,7 +56,7 @@ BOARD_AGES = ["tests/test_board.py", "-k", "tracks_as_the_sim"]
 LINK_CLOCK = ["tests/test_link.py", "-k", "age_from_the_pcs or golden_vectors_on_host"]
 LINK_CLOCK_E2E = ["tests/test_link.py", "-k", "age_from_the_pcs"]
 DELAY_START = ["tests/test_faults.py", "-k", "delay"]
-DELAY_START_C = ["tests/test_c_loop.py", "-k", "late_from_the_start"]
+DELAY_START_C = ["tests/test_c_loop.py", "-k", "late and start"]
 
 #: name, file, old text, new text, the tests that should kill it
 MUTANTS = [
@@ -274,9 +274,8 @@ MUTANTS = [
     ("link clock: the future gate without the error bound", "runtime_c/board/link.c",
      "    if (age_us < -bound) return LINK_AGE_FUTURE;",
      "    if (age_us < 0) return LINK_AGE_FUTURE;", LINK_CLOCK),
-    ("link: an IMU before the first round trip kept", "runtime_c/board/link_board.c",
-     "    case LINK_AGE_UNSYNCED: l->imu_unsynced++; return;",
-     "    case LINK_AGE_UNSYNCED: l->imu_unsynced++; break;", LINK_CLOCK_E2E),
+    ("link: the PC's IMU's age not passed", "runtime_c/board/link_board.c",
+     "    if (fresh) s->age[1] = age;", "    (void)age;", LINK_CLOCK_E2E),
     ("delay fault (Python): the first reading repeated until one arrives",
      "runtime_py/faults.py", "            y[ch] = self._history[src, ch] if src >= 0 else np.nan",
      "            y[ch] = self._history[max(src, 0), ch]", DELAY_START),
