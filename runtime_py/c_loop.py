@@ -22,7 +22,7 @@ import numpy as np
 #: the stewart_sim_fault_kind of each fault name of runtime_py.faults
 FAULT_KINDS = {"noise-scale": 1, "imu-dropout": 2, "gyro-dropout": 2, "encoder-dropout": 2,
                "encoder-stuck": 3, "gyro-stuck": 3, "stuck": 3, "set": 4, "encoder-spike": 5,
-               "imu-bias": 5, "delay": 6, "force-loss": 7}
+               "imu-bias": 5, "delay": 6, "force-loss": 7, "drift": 8}
 STOP_LEG_LIMIT, STOP_NONFINITE = 1, 2
 _STATUS = {1: "a NULL pointer", 2: "a configuration value out of range",
            3: "work memory too small", 4: "the controller refused its set-up",
@@ -125,6 +125,8 @@ def fault_table(faults) -> tuple[ctypes.Array | None, bool]:
         for i, ch in enumerate(f.channels):
             row.channels[i] = ch
         row.value = 0.0 if f.value is None else f.value
+        if f.name == "drift":            # the C loop adds value (k - k0): the drift per sample
+            row.value = f.value * faults.dt
     return table, any(f.name == "delay" for f in faults.faults)
 
 

@@ -173,3 +173,156 @@ class ChannelHealth:
                 if self.clean[i] >= READMIT_SAMPLES:
                     self.isolated[i], self.clean[i] = False, 0
         return self.isolated
+
+
+# ---- the drift test ------------------------------------------------------------
+#
+# A channel whose reading drifts (a slowly growing offset on an encoder or an
+# Euler angle) stays inside the innovation gate (20 stds) for seconds: gating
+# does not catch it, and the estimator follows it. The test is a two-sided
+# CUSUM per pose channel (the six legs, the three Euler angles) on its parity
+# residual z, clipped to +-DRIFT_CLIP (a spike inside the gate moves a sum by
+# at most DRIFT_CLIP - DRIFT_K; the gate handles those):
+#   g+ = max(0, g+ + z - DRIFT_K),  g- = max(0, g- - z - DRIFT_K),
+# updated in each EKF cycle for each pose channel the update accepted. z is
+# the innovation at the prediction nu0 = y - h(x-) (angles wrapped) less
+# h_i dq, dq the pose correction the accepted pose channels give by weighted
+# least squares (Lambda = sum h_j^T h_j / r_j, h_j the pose columns of the
+# Jacobian's row j at x-), over its std sqrt(r_i - h_i Lambda^-1 h_i^T) (at
+# most DRIFT_MIN_REDUNDANCY r_i, or Lambda not positive definite: no residual,
+# the sums hold). An error of the predicted pose (a plant that is not the
+# model, a transient the disturbance estimate has not caught up with) is of
+# the form h dq and drops out: the innovations at the prediction themselves
+# carry it (30 % heavier leg bottoms move them by two stds for seconds), the
+# parity residuals do not. A channel's own offset does not drop out; with
+# these sensors the legs alone nearly fix the pose (the angles' noise is
+# about 40 times the legs' in pose terms, leverage 0.985 per leg), so a leg's
+# offset shows in every leg's residual, most in its own.
+#
+# A sum above DRIFT_H isolates its channel (the largest sum if several)
+# exactly as the stuck test isolates one (WARN_CHANNEL_ISOLATED from the next
+# sample, counted with the stuck test's isolations, the observability check);
+# every parity sum restarts at 0 (the evidence was shared). The residuals of
+# some channels are nearly collinear (a leg's with its neighbours' and the
+# yaw's: correlation 0.9 at home), so the largest sum can point at the wrong
+# one of them; the rest then still disagree and the alarm comes back: one
+# channel is out for drift at a time, and an alarm while one is out
+# re-admits it and isolates the new largest. While isolated
+# for drift, the channel's reading (screened: finite and plausible) is
+# compared with the pose the others fix: its parity residual outside the fit,
+# over sqrt(r_i + h_i Lambda^-1 h_i^T), feeds two re-admission sums of the
+# same form, each held at most DRIFT_H; it is re-admitted after
+# READMIT_SAMPLES EKF cycles in a row with both at most DRIFT_H / 2 (the
+# offset has gone), its sums restarting at 0. The body rates are not tested:
+# one sample has no redundancy for them, and a gyro's drift is a change of
+# its bias, which the bias states take up. The paper's mode (no gate) runs no
+# drift test. The figures that set DRIFT_K and DRIFT_H are in
+# tests/test_drift_channels.py.
+
+#: the CUSUM's drift parameter (in innovation stds): offsets below it are let be
+DRIFT_K = 0.5
+#: its threshold
+DRIFT_H = 25.0
+#: |z| is clipped to this before it enters the sums
+DRIFT_CLIP = 3.0
+#: a pose channel's residual variance must exceed this fraction of r_i
+DRIFT_MIN_REDUNDANCY = 0.01
+
+
+class DriftTest:
+    """Per pose channel: the parity sums, the re-admission sums, whether it is
+    isolated for drift, the re-admission count, and the drift isolations (see
+    above); arrays of 12 (the rates' entries stay 0)."""
+
+    def __init__(self, enabled: bool = True):
+        self.enabled = enabled
+        self.reset()
+
+    def reset(self) -> None:
+        self.parity = np.zeros((2, 12))          # g+, g- of the parity residual
+        self.readmit = np.zeros((2, 12))         # g+, g- of its residual, while isolated
+        self.drifting = np.zeros(12, dtype=bool)
+        self.clean = np.zeros(12, dtype=np.int64)
+        self.isolations = np.zeros(12, dtype=np.int64)
+
+    @staticmethod
+    def _cusum(sums: np.ndarray, i: int, z: float) -> None:
+        zc = min(max(z, -DRIFT_CLIP), DRIFT_CLIP)
+        sums[0, i] = max(0.0, sums[0, i] + zc - DRIFT_K)
+        sums[1, i] = max(0.0, sums[1, i] - zc - DRIFT_K)
+
+    def update(self, z_parity: np.ndarray, accepted: np.ndarray, watched: np.ndarray) -> int:
+        """One EKF cycle: z_parity (12,) (NaN: none; a drift-isolated
+        channel's outside the fit), ``accepted`` the channels the update fused,
+        ``watched`` the drift-isolated channels whose reading was screened.
+        Returns the channel isolated in this cycle, or -1."""
+        if not self.enabled:
+            return -1
+        worst, which = DRIFT_H, -1
+        for i in range(9):
+            zp = float(z_parity[i])
+            if self.drifting[i]:
+                if not (watched[i] and math.isfinite(zp)):
+                    continue
+                self._cusum(self.readmit, i, zp)
+                np.minimum(self.readmit[:, i], DRIFT_H, out=self.readmit[:, i])
+                quiet = 2.0 * max(self.readmit[0, i], self.readmit[1, i]) <= DRIFT_H
+                self.clean[i] = self.clean[i] + 1 if quiet else 0
+                if READMIT_SAMPLES <= self.clean[i]:               # the offset has gone
+                    self.drifting[i], self.clean[i] = False, 0
+                    self.readmit[:, i] = 0.0
+                continue
+            if not (accepted[i] and math.isfinite(zp)):
+                continue
+            self._cusum(self.parity, i, zp)
+            g = max(self.parity[0, i], self.parity[1, i])
+            if g > worst:
+                worst, which = g, i
+        if which < 0:
+            return -1
+        # one channel out for drift at a time: an alarm while one is out says
+        # that it was not (or not the only) one; it is re-admitted
+        self.clean[self.drifting] = 0
+        self.readmit[:, self.drifting] = 0.0
+        self.drifting[:] = False
+        self.drifting[which], self.clean[which] = True, 0
+        self.readmit[:, which] = 0.0
+        self.isolations[which] += 1
+        self.parity[:, :9] = 0.0
+        return which
+
+
+def parity_residuals(nu: np.ndarray, h_pose: np.ndarray, r: np.ndarray, kept: np.ndarray,
+                     watched: np.ndarray | None = None) -> np.ndarray:
+    """z (12,): the parity residuals of the kept pose channels and of the
+    ``watched`` ones outside the fit (see above), NaN elsewhere: ``nu`` (12,)
+    the innovations at the prediction, ``h_pose`` (9, 6) the pose columns of
+    their Jacobian rows, ``kept`` (9,) the channels of the fit (accepted),
+    ``watched`` (9,) (default none)."""
+    z = np.full(12, math.nan)
+    lam, b = np.zeros((6, 6)), np.zeros(6)
+    for i in range(9):
+        if kept[i]:
+            lam += np.outer(h_pose[i], h_pose[i]) / r[i]
+            b += h_pose[i] * (nu[i] / r[i])
+    try:
+        low = np.linalg.cholesky(lam)
+    except np.linalg.LinAlgError:
+        return z
+    dq = np.linalg.solve(low.T, np.linalg.solve(low, b))
+    for i in range(9):
+        if not (kept[i] or (watched is not None and watched[i])):
+            continue
+        w = np.linalg.solve(low, h_pose[i])
+        var = r[i] - float(w @ w) if kept[i] else r[i] + float(w @ w)
+        if var > DRIFT_MIN_REDUNDANCY * r[i]:
+            z[i] = (nu[i] - float(h_pose[i] @ dq)) / math.sqrt(var)
+    return z
+
+
+def wrapped_innovations(y: np.ndarray, y_pred: np.ndarray) -> np.ndarray:
+    """nu0 = y - h(x-) (12,), the angles wrapped to [-pi, pi)."""
+    nu = np.asarray(y, dtype=float) - y_pred
+    nu[6:9] = nu[6:9] - 2.0 * math.pi * np.floor((nu[6:9] + math.pi) / (2.0 * math.pi))
+    return nu
+

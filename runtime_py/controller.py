@@ -61,13 +61,16 @@ and gated.
 from __future__ import annotations
 
 import math
+import re
+from pathlib import Path
 
 import numpy as np
 
 from modelgen.control_design import NE, EkfTuning
 from modelgen.model import BIAS, NB, ND
 
-from .channel_health import ChannelHealth, channel_noise, pose_observable, stuck_windows
+from .channel_health import (ChannelHealth, DriftTest, channel_noise, parity_residuals,
+                             pose_observable, stuck_windows, wrapped_innovations)
 
 # status codes of runtime_c/include/stewart/stewart_controller.h (a test checks them)
 OK = 0
@@ -181,6 +184,22 @@ def mean_prediction(tuning: EkfTuning, z: float) -> tuple[np.ndarray, np.ndarray
     return a, b
 
 
+def jacobian_rows(generated) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Per channel (12), the columns of the non-zeros of its row of the EKF's
+    measurement Jacobian and their positions in ``measurement_and_jacobian``'s
+    second output (STEWART_MEAS_JAC_ROW_START, STEWART_MEAS_JAC_COL of the
+    generated stewart_params.h, the C runtime's sparse update's pattern)."""
+    text = (Path(generated) / "stewart_params.h").read_text(encoding="utf-8")
+    arrays = {}
+    for name in ("STEWART_MEAS_JAC_ROW_START", "STEWART_MEAS_JAC_COL"):
+        m = re.search(r"static const int " + name + r"\[\d+\] = \{([^}]*)\}", text)
+        if m is None:
+            raise ValueError(f"{generated}/stewart_params.h lacks {name}")
+        arrays[name] = np.array([int(v) for v in m.group(1).split(",") if v.strip()])
+    start, col = arrays["STEWART_MEAS_JAC_ROW_START"], arrays["STEWART_MEAS_JAC_COL"]
+    return [(col[start[i]:start[i + 1]], np.arange(start[i], start[i + 1])) for i in range(12)]
+
+
 def usable_channels(y: np.ndarray, min_length: float, max_length: float) -> tuple[np.ndarray, int]:
     """(12,) bool: which readings are finite and plausible; and the status the
     dropped ones give (0, NONFINITE, or RANGE)."""
@@ -260,6 +279,10 @@ class PythonController:
         self.health = ChannelHealth(np.zeros(12, dtype=np.int64) if paper
                                     else stuck_windows(c, self.r, driven),
                                     channel_noise(c, self.r, driven)[0])
+        # the drift test (channel_health): on the innovations at the prediction
+        self.drift = DriftTest(enabled=self.tuning.gate_sigma > 0)
+        self._meas = fns["measurement_and_jacobian"]
+        self._jac_rows = jacobian_rows(backend.generated)
         self.reset()
 
     def reset(self) -> None:
@@ -285,6 +308,7 @@ class PythonController:
         self._innovation = (math.nan, 0)
         self.conditions = 0               # the last step's, bit 1 << code
         self.health.reset()
+        self.drift.reset()
         # delayed fusion: x, P are the estimate at the horizon time (a sample
         # index); x_now the current one the law uses (x predicted forward)
         self.sample = 0                   # index of the next step's sample
@@ -295,6 +319,7 @@ class PythonController:
         b = self.buffer_samples
         self._ring_y = np.zeros((b, 12))              # readings by the sample they were taken
         self._ring_use = np.zeros((b, 12), dtype=bool)
+        self._ring_screened = np.zeros((b, 12), dtype=bool)   # finite and plausible
         self._ring_accel = np.zeros((b, 6))           # the acceleration applied after each sample
         self._ring_law = np.zeros((b, NE))            # the estimate that acceleration came from
 
@@ -428,6 +453,8 @@ class PythonController:
         if self.drive is not None and self.tuning.disturbance:
             q = q.copy()       # the d block of Q: the driven legs' random walk
             q[12:12 + ND, 12:12 + ND] = np.diag(np.full(ND, self.driven_q_d))
+        drift_terms = (self._innovations_at_prediction(x, y, accel, a_mean, b_mean)
+                       if self.drift.enabled else None)
         ekf.in_buf[0][:] = x
         ekf.in_buf[1][:] = P.reshape(-1, order="F")
         ekf.in_buf[2][:] = accel
@@ -443,7 +470,24 @@ class PythonController:
         x_next, P_next = x_next.copy(), P_next.reshape((NE, NE), order="F").copy()
         if self.tuning.disturbance:
             self._restart_gated_gyro_bias(gated > 0.5, x_next, P_next)
-        return x_next, P_next, accepted > 0.5, gated > 0.5
+        return x_next, P_next, accepted > 0.5, gated > 0.5, drift_terms
+
+    def _innovations_at_prediction(self, x, y, accel, a_mean, b_mean):
+        """The drift test's inputs at the prediction x- = A x + B a (x itself
+        when the caller gave the predicted mean), what the generated ekf_step
+        predicts, computed beside it (it gives no per-channel innovations):
+        nu0 (12,) (channel_health.wrapped_innovations) and the pose columns
+        (9, 6) of the pose channels' Jacobian rows."""
+        xp = a_mean @ x + b_mean @ accel
+        f = self._meas
+        f.in_buf[0][:] = xp
+        f.call()
+        y_pred, nz = f.out_buf[0], f.out_buf[1]
+        h_pose = np.zeros((9, 6))
+        for i in range(9):
+            cols, pos = self._jac_rows[i]
+            h_pose[i, cols[cols < 6]] = nz[pos[cols < 6]]
+        return wrapped_innovations(y, y_pred), h_pose
 
     def _restart_gated_gyro_bias(self, gated, x, P) -> None:
         """A body-rate channel gated reinit_samples samples running: its bias
@@ -478,7 +522,7 @@ class PythonController:
         phi, _ = scheduled(self.tuning, x_law[2])
         return self._mean_step(x_law, a) + phi @ (x - x_law)
 
-    def _buffer(self, k: int, y, usable, happened: set) -> None:
+    def _buffer(self, k: int, y, usable, screened, happened: set) -> None:
         """Sample k's part of the ring buffer: the acceleration after sample
         k - 1 (the one the last step left), then this step's readings, each
         group at the sample it was taken (k - its age); a group older than the
@@ -487,6 +531,7 @@ class PythonController:
         self._ring_accel[(k - 1) % b] = self.accel
         self._ring_law[(k - 1) % b] = self.x_now
         self._ring_use[k % b] = False
+        self._ring_screened[k % b] = False
         self._ring_y[k % b] = 0.0
         for group, age in zip(SENSOR_GROUPS.values(), self.ages):
             if age > self.horizon:
@@ -496,6 +541,7 @@ class PythonController:
                 continue
             self._ring_y[(k - age) % b, group] = y[group]
             self._ring_use[(k - age) % b, group] = usable[group]
+            self._ring_screened[(k - age) % b, group] = screened[group]
 
     def _forward(self, x, k: int, h: int):
         """The current estimate at sample k: x (at the horizon time h) predicted
@@ -565,7 +611,7 @@ class PythonController:
             happened.add(meas)
         # the stuck test: an isolated channel is left out like a dropped one
         # (not counted as rejected), and no re-initialization uses it
-        isolated = self.health.update(y, screened)
+        isolated = self.health.update(y, screened) | self.drift.drifting
         usable = screened & ~isolated
         if isolated.any():
             happened.add(WARN_CHANNEL_ISOLATED)
@@ -574,7 +620,7 @@ class PythonController:
                 happened.add(ERR_UNOBSERVABLE)
         k = self.sample
         self.sample += 1
-        self._buffer(k, y, usable, happened)
+        self._buffer(k, y, usable, screened, happened)
         legs_usable = bool(usable[:6].all())          # this step's legs: for (re)starts
         x, P = self.x.copy(), self.P.copy()
         h = self.horizon_time
@@ -610,13 +656,19 @@ class PythonController:
             slot_h = h % self.buffer_samples
             replay = (None if np.array_equal(x, self._ring_law[slot_h])
                       else self._replay_step(x, h))
-            x, P, accepted, gated = self._ekf_cycle(x, P, y_h, use_h, self._ring_accel[slot_h],
-                                                    replay)
+            x, P, accepted, gated, drift_terms = self._ekf_cycle(x, P, y_h, use_h,
+                                                       self._ring_accel[slot_h], replay)
             h += 1
             self._servo_legs[:], self._servo_use[:] = y_h[:6], accepted[:6]
             if not (np.all(np.isfinite(x)) and np.all(np.isfinite(P))):
                 self._lose(k)                        # the next good legs re-initialize
                 return self._finish(happened | {ERR_NUMERIC}), self._fallback()
+            # the drift test (isolates from the next sample on)
+            if drift_terms is not None:
+                nu, h_pose = drift_terms
+                watched = self._ring_screened[slot] & self.drift.drifting
+                z_parity = parity_residuals(nu, h_pose, self.r, accepted[:9], watched[:9])
+                self.drift.update(z_parity, accepted, watched)
             self._counts[0] += accepted
             self._counts[2] += gated
             if gated.any():
@@ -711,8 +763,9 @@ class PythonController:
         return self._innovation
 
     def isolations(self) -> np.ndarray:
-        """(12,): per channel, how often the stuck test isolated it."""
-        return self.health.isolations.copy()
+        """(12,): per channel, how often the stuck or the drift test isolated it
+        (``drift.isolations``: the drift test's alone)."""
+        return self.health.isolations + self.drift.isolations
 
     def counters(self) -> np.ndarray:
         """(3, 12): per channel, samples accepted, rejected (non-finite or

@@ -5,7 +5,8 @@ A fault is written as a name and ``key=value`` pairs, comma-separated, e.g.
 start (s, default 0), ``d`` the duration (s; default one sample, or the rest of
 the run for ``noise-scale``, ``force-loss`` and ``delay``), ``leg`` (1-6),
 ``channel`` (a measurement: ``s1``..``s6``, ``phi``, ``theta``, ``psi``,
-``wx``, ``wy``, ``wz``), ``group`` (``delay`` only: ``legs`` the six leg
+``wx``, ``wy``, ``wz``), ``rate`` (``drift`` only: the channel's unit per
+second), ``group`` (``delay`` only: ``legs`` the six leg
 lengths, ``imu`` the Euler angles and body rates; default every channel) and
 ``value``. The window is the samples k with
 round(t/dt) <= k < round(t/dt) + max(1, round(d/dt)), clipped to the run.
@@ -34,7 +35,7 @@ from dataclasses import dataclass
 import numpy as np
 
 CHANNELS = ("s1", "s2", "s3", "s4", "s5", "s6", "phi", "theta", "psi", "wx", "wy", "wz")
-KEYS = ("t", "d", "leg", "channel", "group", "value")
+KEYS = ("t", "d", "leg", "channel", "group", "value", "rate")
 #: the sensor groups of ``delay``'s ``group`` key: their y indices
 GROUPS = {"legs": tuple(range(6)), "imu": tuple(range(6, 12))}
 EULER = (6, 7, 8)
@@ -64,6 +65,9 @@ KINDS = {
     "stuck": Kind("the channel frozen at its reading at t", ("channel",)),
     "imu-bias": Kind("value added to the channel (any channel, its SI unit)",
                      ("channel", "value")),
+    "drift": Kind("the channel gains rate (its SI unit per second) times the time since t: "
+                  "a slowly growing offset (an encoder's or a gyro's drift)", ("channel", "rate"),
+                  to_end=True),
     "set": Kind("the channel set to value (its SI unit)", ("channel", "value")),
     "noise-scale": Kind("the sensor noise times value", ("value",), to_end=True, stage="scale"),
     "delay": Kind("measurements value samples late (group=legs or imu: only that group's; "
@@ -192,6 +196,8 @@ def parse_fault(spec: str, dt: float) -> Fault:
     value = _number("value", fields["value"], spec) if "value" in fields else None
     if value is not None:
         _check_value(name, value, spec)
+    if "rate" in fields:                 # drift: its rate is the fault's value
+        value = _number("rate", fields["rate"], spec)
     return Fault(name, spec, start, duration, leg, _channels(name, leg, fields, spec), value)
 
 
@@ -229,7 +235,7 @@ class FaultSchedule:
         for f, _, _ in self._active("scale", k):
             y[:] = y_true + f.value * (y - y_true)
         for f, k0, held in self._active("sensor", k):
-            _apply_sensor(f, k == k0, y, held)
+            _apply_sensor(f, k - k0, self.dt, y, held)
         self._history[k] = y
         for f, _, _ in self._active("delay", k):
             ch = list(f.channels)
@@ -255,13 +261,16 @@ class FaultSchedule:
             u[f.leg] *= f.value
 
 
-def _apply_sensor(f: Fault, first: bool, y: np.ndarray, held: np.ndarray) -> None:
-    """One sensor fault on y (12,) in place; ``held`` keeps a stuck reading."""
+def _apply_sensor(f: Fault, since: int, dt: float, y: np.ndarray, held: np.ndarray) -> None:
+    """One sensor fault on y (12,) in place, ``since`` samples after its start
+    (dt s each); ``held`` keeps a stuck reading."""
     ch = list(f.channels)
     if f.name.endswith("-dropout"):
         y[ch] = np.nan
+    elif f.name == "drift":
+        y[ch] += (f.value * dt) * since         # the C loop's order: per sample, times k - k0
     elif f.name.endswith("stuck"):
-        if first:
+        if since == 0:
             held[:] = y[ch]
         y[ch] = held
     elif f.name == "set":

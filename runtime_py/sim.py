@@ -39,7 +39,7 @@ from .scenarios import Reference
 VELOCITY_REFERENCES = ("paper", "zero")
 LOOP_FUNCTIONS = ("measurement", "ekf_step", "fl_lqr_control", "plant_step", "fk_newton",
                   "leg_lengths", "leg_jacobian", "plant_step_driven", "duty_for_force",
-                  "leg_accel_bias")
+                  "leg_accel_bias", "measurement_and_jacobian")
 #: the legs of the plant: "ideal" force sources (the paper's model) or the
 #: P16 + L298N drive of modelgen.drive, commanded by duty
 ACTUATORS = ("ideal", "p16")

@@ -324,6 +324,20 @@ def test_injected_stuck_channel_is_frozen_in_the_log(tmp_path, fault_free_log, c
                                _sensor_noise(base, compiled)[:n, others], rtol=0, atol=1e-12)
 
 
+def test_injected_drift_grows_in_the_log(tmp_path, fault_free_log, compiled):
+    """drift-channel@0.5:2: s2 reads, from sample 50 on, its fault-free reading
+    plus 1 mm/s times the time since 0.5 s; the other channels keep their noise."""
+    base, ts = fault_free_log, _sim_log(tmp_path, "drift", "drift-channel@0.5:2")
+    n = ts["t"].size
+    np.testing.assert_array_equal(ts["y"][:50], base["y"][:50])
+    k = np.arange(50, n)
+    np.testing.assert_allclose(_sensor_noise(ts, compiled)[50:, 1] - _sensor_noise(base, compiled)[50:n, 1],
+                               0.001 * 0.01 * (k - 50), rtol=0, atol=1e-12)
+    others = [c for c in range(12) if c != 1]
+    np.testing.assert_allclose(_sensor_noise(ts, compiled)[:, others],
+                               _sensor_noise(base, compiled)[:n, others], rtol=0, atol=1e-12)
+
+
 @pytest.mark.parametrize("spec,late,n_late", [("delay-imu@1:5", list(range(6, 12)), 5),
                                              ("delay-legs@1:3", list(range(6)), 3),
                                              ("delay@1:2", list(range(12)), 2)])

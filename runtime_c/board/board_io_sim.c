@@ -154,7 +154,8 @@ static double potentiometer(double s_true, double z)
     return (STEWART_ADC_MIN + code * lsb - STEWART_POT_OFFSET) / STEWART_POT_GAIN;
 }
 
-/* The injections stuck-channel (each frozen at its first active reading) and,
+/* The injections stuck-channel (each frozen at its first active reading),
+ * drift-channel (INJECT_DRIFT_RATE_* times the samples since its start times dt) and,
  * after the readings of sample k are kept, delay, delay-legs, delay-imu (their
  * channels of N samples earlier, of sample 0 before sample N): y (12) in place. */
 static void stuck_and_delayed(sim_state *s, double y[12])
@@ -164,9 +165,16 @@ static void stuck_and_delayed(sim_state *s, double y[12])
     if (!inj) return;
     for (int i = 0; i < inj->n; ++i) {
         inject_item *it = &inj->item[i];
-        if (it->kind != INJECT_STUCK_CHANNEL
-            || (double)s->k < nearbyint(it->t / STEWART_SAMPLE_TIME)) continue;
+        const double k0 = nearbyint(it->t / STEWART_SAMPLE_TIME);
+        if ((it->kind != INJECT_STUCK_CHANNEL && it->kind != INJECT_DRIFT_CHANNEL)
+            || (double)s->k < k0) continue;
         const int ch = (int)it->arg - 1;
+        if (it->kind == INJECT_DRIFT_CHANNEL) {
+            const double rate = ch < 6 ? INJECT_DRIFT_RATE_LEG
+                              : (ch < 9 ? INJECT_DRIFT_RATE_ANGLE : INJECT_DRIFT_RATE_GYRO);
+            y[ch] += rate * STEWART_SAMPLE_TIME * ((double)s->k - k0);
+            continue;
+        }
         if (!it->fired) { it->held = y[ch]; it->fired = 1; }
         y[ch] = it->held;
     }

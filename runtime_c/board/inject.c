@@ -23,6 +23,7 @@ static const struct { const char *name; int arg; double def, lo, hi; } KINDS[INJ
     [INJECT_DELAY] = {"delay", 1, 1, 1, INJECT_DELAY_MAX},
     [INJECT_DELAY_LEGS] = {"delay-legs", 1, 1, 1, INJECT_DELAY_MAX},
     [INJECT_DELAY_IMU] = {"delay-imu", 1, 1, 1, INJECT_DELAY_MAX},
+    [INJECT_DRIFT_CHANNEL] = {"drift-channel", 1, 1, 1, 12},
 };
 
 const char *inject_name(inject_kind kind)

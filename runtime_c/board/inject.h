@@ -15,6 +15,10 @@
  *                write-error       write() fails with BOARD_IO_ERR_CHANNEL
  *                stuck-channel[:CH] channel CH (1-12, default 1) frozen at its
  *                                  reading at T (after the noise, before delays)
+ *                drift-channel[:CH] channel CH (1-12, default 1) gains
+ *                                  INJECT_DRIFT_RATE of its kind times the time
+ *                                  since T (a growing offset; after the noise,
+ *                                  before delays)
  *                delay[:N]         every channel reads its reading of N samples
  *                                  earlier (1-100, default 1; before sample N:
  *                                  the reading of sample 0), as a slow bus would
@@ -39,11 +43,16 @@ typedef enum inject_kind {
     INJECT_NAN_CHANNEL, INJECT_CHANNEL_ERROR, INJECT_ESTOP, INJECT_LEG_LIMIT, INJECT_WRITE_ERROR,
     INJECT_SATURATE, INJECT_NAN_OUTPUT, INJECT_STATUS, INJECT_STALL, INJECT_SIGTERM,
     INJECT_LINK_LOST, INJECT_STUCK_CHANNEL, INJECT_DELAY, INJECT_DELAY_LEGS, INJECT_DELAY_IMU,
-    INJECT_N_KINDS
+    INJECT_DRIFT_CHANNEL, INJECT_N_KINDS
 } inject_kind;
 
 #define INJECT_MAX 16
 #define INJECT_DELAY_MAX 100  /* samples: the longest delay (the sim keeps as many readings) */
+/* drift-channel's rates: a leg 1 mm/s, an Euler angle 2 mrad/s, a body rate
+ * 5 mrad/s per s (the drift test's figures, tests/test_drift_channels.py) */
+#define INJECT_DRIFT_RATE_LEG 0.001
+#define INJECT_DRIFT_RATE_ANGLE 0.002
+#define INJECT_DRIFT_RATE_GYRO 0.005
 
 typedef struct inject_item {
     inject_kind kind;

@@ -113,6 +113,7 @@ static void sensor_faults(const stewart_sim_config *cfg, const stewart_sim_input
                 y[ch] = f->held[c];
                 break;
             case STEWART_SIM_FAULT_SET: y[ch] = f->value; break;
+            case STEWART_SIM_FAULT_DRIFT: y[ch] += f->value * (double)(k - f->k0); break;
             default: y[ch] += f->value; break;          /* ADD */
             }
         }
@@ -178,7 +179,7 @@ static int32_t check(const stewart_sim_config *cfg, const stewart_sim_inputs *in
         return STEWART_SIM_ERR_ARGUMENT;
     for (int32_t i = 0; i < cfg->n_faults; ++i) {
         const stewart_sim_fault *f = &in->faults[i];
-        if (f->kind < STEWART_SIM_FAULT_SCALE || f->kind > STEWART_SIM_FAULT_FORCE_GAIN
+        if (f->kind < STEWART_SIM_FAULT_SCALE || f->kind > STEWART_SIM_FAULT_DRIFT
             || f->n_channels < 0 || f->n_channels > 12 || f->k0 < 0 || f->k1 < f->k0
             || (f->kind == STEWART_SIM_FAULT_FORCE_GAIN && (f->leg < 0 || f->leg > 5))
             || (f->kind == STEWART_SIM_FAULT_DELAY && (!in->history || !(f->value >= 0))))

@@ -64,8 +64,10 @@ typedef enum stewart_sim_fault_kind {
     STEWART_SIM_FAULT_SET = 4,       /* its channels read value */
     STEWART_SIM_FAULT_ADD = 5,       /* value added to its channels (spike, bias) */
     STEWART_SIM_FAULT_DELAY = 6,     /* its channels of value samples earlier (last) */
-    STEWART_SIM_FAULT_FORCE_GAIN = 7 /* the plant gets value times the force of leg
+    STEWART_SIM_FAULT_FORCE_GAIN = 7, /* the plant gets value times the force of leg
                                         (P16 legs: value times its duty) */
+    STEWART_SIM_FAULT_DRIFT = 8      /* value (k - k0) added to its channels: value is the
+                                        drift per sample (runtime_py.faults' rate times dt) */
 } stewart_sim_fault_kind;
 
 typedef struct stewart_sim_fault {

@@ -245,7 +245,7 @@ static void set_stuck_windows(stewart_controller *c)
     }
 }
 
-/* Forget the stuck test's history, isolations and their counts. */
+/* Forget the stuck and drift tests' history, isolations and their counts. */
 static void reset_channel_tests(stewart_controller *c)
 {
     memset(c->stuck_have, 0, sizeof c->stuck_have);
@@ -254,6 +254,12 @@ static void reset_channel_tests(stewart_controller *c)
     memset(c->readmit_clean, 0, sizeof c->readmit_clean);
     memset(c->isolations, 0, sizeof c->isolations);
     memset(c->stuck_last, 0, sizeof c->stuck_last);
+    memset(c->drift_high, 0, sizeof c->drift_high);
+    memset(c->drift_low, 0, sizeof c->drift_low);
+    memset(c->drifting, 0, sizeof c->drifting);
+    memset(c->drift_clean, 0, sizeof c->drift_clean);
+    memset(c->drift_readmit_high, 0, sizeof c->drift_readmit_high);
+    memset(c->drift_readmit_low, 0, sizeof c->drift_readmit_low);
 }
 
 static int32_t check_ctrl(const stewart_controller *c)
@@ -545,7 +551,7 @@ static int channel_tests(stewart_controller *c, const double *y, int *usable)
     for (int i = 0; i < NY; ++i) {
         const int32_t n = c->stuck_window[i];
         if (!usable[i]) {
-            if (c->isolated[i]) any = 1;
+            if (c->isolated[i] || c->drifting[i]) any = 1;
             continue;
         }
         const int repeat = c->stuck_have[i] && y[i] == c->stuck_last[i];
@@ -567,12 +573,124 @@ static int channel_tests(stewart_controller *c, const double *y, int *usable)
                 }
             }
         }
-        if (c->isolated[i]) {
+        if (c->isolated[i] || c->drifting[i]) {     /* stuck, or drifting (drift_tests) */
             usable[i] = 0;
             any = 1;
         }
     }
     return any;
+}
+
+/* The drift test's parity residuals z (NP) of the pose channels (0..8:
+ * legs, Euler angles; stewart_controller.h), from the prediction's
+ * measurement yp and Jacobian hnz that ekf_cycle left: the innovation at the
+ * prediction nu0 = y - yp (angles wrapped) less h_i dq, dq the weighted least-squares pose correction of the kept
+ * (accepted) pose channels (Lambda = sum h_j^T h_j / r_j, h_j the pose
+ * columns of row j), over sqrt(r_i - h_i Lambda^-1 h_i^T) (+ for a watched
+ * channel, outside the fit); NaN for a channel neither kept nor watched, one
+ * whose residual variance is at most
+ * STEWART_DRIFT_MIN_REDUNDANCY r_i, or all if Lambda is not positive
+ * definite. As runtime_py/channel_health.py parity_residuals. */
+enum { NP = NL + 3 };                                /* the pose channels */
+static void parity_residuals(const tuning *tu, const double *y, const double *yp,
+                             const double *hnz, const int *kept, const int *watched, double *z)
+{
+    double h[NP][NQ], nu[NP], lam[NQ * NQ], dq[NQ];
+    memset(lam, 0, sizeof lam);
+    memset(dq, 0, sizeof dq);
+    for (int i = 0; i < NP; ++i) {
+        double v = y[i] - yp[i];
+        if (i >= NL) {                               /* angles: wrapped to [-pi, pi) */
+            const double two_pi = 6.283185307179586;
+            v = v - two_pi * floor((v + 3.141592653589793) / two_pi);
+        }
+        nu[i] = v;
+        z[i] = NAN;
+        for (int a = 0; a < NQ; ++a) h[i][a] = 0.0;
+        for (int k = STEWART_MEAS_JAC_ROW_START[i]; k < STEWART_MEAS_JAC_ROW_START[i + 1]; ++k)
+            if (STEWART_MEAS_JAC_COL[k] < NQ) h[i][STEWART_MEAS_JAC_COL[k]] = hnz[k];
+        if (!kept[i]) continue;
+        const double ri = tu->r[i + NY * i];
+        for (int b = 0; b < NQ; ++b) {
+            for (int a = 0; a < NQ; ++a) lam[a + NQ * b] += h[i][a] * h[i][b] / ri;
+            dq[b] += h[i][b] * (nu[i] / ri);
+        }
+    }
+    if (sl_cholesky(NQ, lam)) return;
+    sl_cholesky_solve(NQ, lam, 1, dq);
+    for (int i = 0; i < NP; ++i) {
+        if (!(kept[i] || watched[i])) continue;
+        double w[NQ], lev = 0.0, hdq = 0.0;          /* w = L^-1 h_i^T: lev = h Lambda^-1 h^T */
+        for (int a = 0; a < NQ; ++a) {
+            double v = h[i][a];
+            for (int k = 0; k < a; ++k) v -= lam[a + NQ * k] * w[k];
+            w[a] = v / lam[a + NQ * a];
+            lev += w[a] * w[a];
+            hdq += h[i][a] * dq[a];
+        }
+        const double ri = tu->r[i + NY * i];
+        const double var = kept[i] ? ri - lev : ri + lev;
+        if (var > STEWART_DRIFT_MIN_REDUNDANCY * ri) z[i] = (nu[i] - hdq) / sqrt(var);
+    }
+}
+
+/* One step of a two-sided CUSUM pair on z (clipped to +-STEWART_DRIFT_CLIP). */
+static void cusum_step(double *high, double *low, double z)
+{
+    const double zc = z < -STEWART_DRIFT_CLIP ? -STEWART_DRIFT_CLIP
+                    : (z > STEWART_DRIFT_CLIP ? STEWART_DRIFT_CLIP : z);
+    const double h = *high + zc - STEWART_DRIFT_K, l = *low - zc - STEWART_DRIFT_K;
+    *high = h > 0.0 ? h : 0.0;
+    *low = l > 0.0 ? l : 0.0;
+}
+
+/* The drift test of one EKF cycle (stewart_controller.h): the parity sums
+ * of each pose channel the update accepted (z), isolation of the largest
+ * above STEWART_DRIFT_H (every parity sum restarts); a drift-isolated
+ * channel's re-admission sums on its residual outside the fit (watched: its
+ * reading screened) and re-admission. As runtime_py/channel_health.py
+ * DriftTest.update. */
+static void drift_tests(stewart_controller *c, const double *z, const int *accepted,
+                        const int *watched)
+{
+    double worst = STEWART_DRIFT_H;
+    int which = -1;
+    for (int i = 0; i < NP; ++i) {
+        if (c->drifting[i]) {
+            if (!(watched[i] && isfinite(z[i]))) continue;
+            cusum_step(&c->drift_readmit_high[i], &c->drift_readmit_low[i], z[i]);
+            if (c->drift_readmit_high[i] > STEWART_DRIFT_H) c->drift_readmit_high[i] = STEWART_DRIFT_H;
+            if (c->drift_readmit_low[i] > STEWART_DRIFT_H) c->drift_readmit_low[i] = STEWART_DRIFT_H;
+            const double most = c->drift_readmit_high[i] > c->drift_readmit_low[i]
+                              ? c->drift_readmit_high[i] : c->drift_readmit_low[i];
+            c->drift_clean[i] = (2.0 * most <= STEWART_DRIFT_H) ? c->drift_clean[i] + 1 : 0;
+            if (c->drift_clean[i] >= STEWART_READMIT_SAMPLES) {
+                c->drifting[i] = 0;
+                c->drift_clean[i] = 0;
+                c->drift_readmit_high[i] = c->drift_readmit_low[i] = 0.0;
+            }
+            continue;
+        }
+        if (!(accepted[i] && isfinite(z[i]))) continue;   /* no residual: the sums hold */
+        cusum_step(&c->drift_high[i], &c->drift_low[i], z[i]);
+        const double g = c->drift_high[i] > c->drift_low[i] ? c->drift_high[i] : c->drift_low[i];
+        if (g > worst) {
+            worst = g;
+            which = i;
+        }
+    }
+    if (which < 0) return;
+    for (int i = 0; i < NP; ++i) {                   /* one out for drift at a time */
+        if (!c->drifting[i]) continue;
+        c->drifting[i] = 0;
+        c->drift_clean[i] = 0;
+        c->drift_readmit_high[i] = c->drift_readmit_low[i] = 0.0;
+    }
+    c->drifting[which] = 1;
+    c->drift_clean[which] = 0;
+    c->drift_readmit_high[which] = c->drift_readmit_low[which] = 0.0;
+    c->isolations[which]++;
+    for (int i = 0; i < NP; ++i) c->drift_high[i] = c->drift_low[i] = 0.0;
 }
 
 /* Lambda (6 x 6, column-major, into lam) of the kept leg and Euler-angle
@@ -1280,10 +1398,11 @@ typedef struct sample {
 /* Sample k's part of the ring buffer: the acceleration after sample k - 1
  * (the one the last step left), then this step's readings, each group at the
  * sample it was taken (k - its age). A group older than the horizon is
- * refused: its channels unusable this step, counted late. As
+ * refused: its channels unusable this step, counted late. ring_use: 1 a
+ * channel to fuse, 2 one screened but isolated, 0 neither. As
  * runtime_py/controller.py `_buffer`. */
 static void buffer_sample(stewart_controller *c, uint32_t k, const double *y, int *usable,
-                          unsigned *happened)
+                          const int *screened, unsigned *happened)
 {
     memcpy(c->ring_accel + NQ * ((k - 1u) % NBUF), c->accel, sizeof c->accel);
     memcpy(c->ring_law + NE * ((k - 1u) % NBUF), c->x_now, sizeof c->x_now);
@@ -1302,7 +1421,8 @@ static void buffer_sample(stewart_controller *c, uint32_t k, const double *y, in
         const uint32_t slot = (k - (uint32_t)c->ages[g]) % NBUF;
         for (int i = i0; i < i1; ++i) {
             c->ring_y[NY * slot + i] = y[i];
-            c->ring_use[NY * slot + i] = usable[i];
+            /* 1: fused; 2: screened but isolated (the drift test watches it) */
+            c->ring_use[NY * slot + i] = usable[i] ? 1 : (screened[i] ? 2 : 0);
         }
     }
 }
@@ -1389,13 +1509,16 @@ static int32_t step_sample(stewart_controller *c, const double *y_read, const do
     const tuning *tu = &TUNINGS[c->mode];
     double *x = c->work + W_XN, *p = c->work + W_PN;   /* p: its lower triangle */
     double *xn = c->work + W_XF, *yh = c->work + W_YH;
-    int usable[NY], accepted[NY], gated[NY], use_h[NY];
+    int usable[NY], accepted[NY], gated[NY], use_h[NY], screened[NY], screened_h[NY];
+    double z[NP];                             /* the drift test's parity residuals */
     int servo_use[NL] = {0, 0, 0, 0, 0, 0};   /* legs the EKF accepted this sample */
     sample sm = {0, c->no_leg_samples, c->contradicted, c->lost, 0, 0, c->sample, c->horizon_time};
     const int32_t meas = screen_measurement(y, usable);
     if (meas) sm.happened |= HAPPENED(meas);
-    for (int i = 0; i < NY; ++i)
+    for (int i = 0; i < NY; ++i) {
         if (!usable[i]) c->counters[NY + i]++;
+        screened[i] = usable[i];
+    }
     /* the stuck test: an isolated channel is left out like a dropped one
      * (not counted as rejected), and no re-initialization uses it */
     if (channel_tests(c, y, usable)) {
@@ -1403,7 +1526,7 @@ static int32_t step_sample(stewart_controller *c, const double *y_read, const do
         if (!pose_observable(c, usable)) sm.happened |= HAPPENED(STEWART_ERR_UNOBSERVABLE);
     }
     c->sample++;
-    buffer_sample(c, sm.k, y, usable, &sm.happened);
+    buffer_sample(c, sm.k, y, usable, screened, &sm.happened);
     int legs_usable = 1;                      /* this step's legs: for (re)starts */
     for (int i = 0; i < NL; ++i) legs_usable &= usable[i];
     int check_pose = 0;       /* the estimate's pose is to be checked at the law's leg lengths */
@@ -1441,7 +1564,10 @@ static int32_t step_sample(stewart_controller *c, const double *y_read, const do
         int any_leg = 0, any_gated = 0, legs_gated = 0, legs_fusable = 1;
         const uint32_t slot = (sm.horizon + 1u) % NBUF;
         memcpy(yh, c->ring_y + NY * slot, sizeof(double) * NY);
-        for (int i = 0; i < NY; ++i) use_h[i] = c->ring_use[NY * slot + i];
+        for (int i = 0; i < NY; ++i) {
+            use_h[i] = c->ring_use[NY * slot + i] == 1;
+            screened_h[i] = c->ring_use[NY * slot + i] != 0;
+        }
         /* P's factorization is the health check's; when it fails, a scan
          * tells a non-finite P (numeric failure) from one not positive definite */
         if (ekf_cycle(c, tu, yh, use_h, sm.horizon, x, p, accepted, gated) ||
@@ -1450,6 +1576,14 @@ static int32_t step_sample(stewart_controller *c, const double *y_read, const do
             lose(c, sm.k);                          /* the next good legs re-initialize */
             return fail(c, forces, duties,
                         conclude(c, sm.happened | HAPPENED(STEWART_ERR_NUMERIC)));
+        }
+        /* the drift test (isolates from the next sample on), on the
+         * prediction's measurement and Jacobian that ekf_cycle left */
+        if (tu->gate > 0.0) {                       /* the paper's mode: no test */
+            int watched[NP];
+            for (int i = 0; i < NP; ++i) watched[i] = screened_h[i] && c->drifting[i];
+            parity_residuals(tu, yh, c->work + W_YP, c->work + W_HNZ, accepted, watched, z);
+            drift_tests(c, z, accepted, watched);
         }
         sm.horizon++;
         for (int i = 0; i < NY; ++i) {

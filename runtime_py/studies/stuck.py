@@ -1,5 +1,5 @@
-"""``runtime_py study stuck``: frozen channels against the stuck test
-(:mod:`runtime_py.channel_health`), one seeded run each in the C loop on the
+"""``runtime_py study stuck``: frozen and drifting channels against the stuck
+and drift tests (:mod:`runtime_py.channel_health`), one seeded run each in the C loop on the
 generated plant with the fault written into its readings: when the channel
 was isolated (WARN_CHANNEL_ISOLATED, 14) and, where the rest cannot fix the
 pose, declared (ERR_UNOBSERVABLE, 15), measured from the fault's start; the
@@ -36,6 +36,19 @@ CASES = (
      ("encoder-stuck,leg=2,t=12,d=48", "encoder-stuck,leg=5,t=12,d=48",
       "imu-dropout,t=12,d=48"), "ideal", 12.0),
     ("gyro stuck from 10 s", "step", ("gyro-stuck,t=10,d=50",), "ideal", 10.0),
+    # the drift test (channel_health): a growing offset, inside the gate
+    ("encoder 2 drifting 1 mm/s from 10 s", "step", ("drift,channel=s2,rate=0.001,t=10",),
+     "ideal", 10.0),
+    ("encoder 5 drifting -1 mm/s from 5 s", "dancing", ("drift,channel=s5,rate=-0.001,t=5",),
+     "ideal", 5.0),
+    ("encoder 2 drifting 1 mm/s for 30 s", "step", ("drift,channel=s2,rate=0.001,t=10,d=30",),
+     "p16", 10.0),
+    ("roll drifting 2 mrad/s from 10 s", "step", ("drift,channel=phi,rate=0.002,t=10",),
+     "ideal", 10.0),
+    ("encoder 2 reading 3 mm long", "step", ("imu-bias,channel=s2,value=0.003,d=60",),
+     "ideal", 0.0),
+    ("gyro wz drifting 0.005 rad/s per s from 10 s", "step",
+     ("drift,channel=wz,rate=0.005,t=10",), "ideal", 10.0),
 )
 
 COLUMNS = (("case", "case"), ("scenario", "scenario"), ("legs", "legs"),

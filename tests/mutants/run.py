@@ -43,6 +43,11 @@ STUCK = ["tests/test_stuck_channels.py"]
 STUCK_ROWS = ["tests/test_stuck_channels.py", "-k", "runs_on_the_rest or without_the_imu"]
 STUCK_PARITY = ["tests/test_stuck_channels.py", "-k", "agree_through"]
 
+#: drifting channels: both runtimes through a drift, the closed-loop rows, the CUSUM's parts
+DRIFT_PARITY = ["tests/test_drift_channels.py", "-k", "agree_through_a_drift"]
+DRIFT_ROWS = ["tests/test_drift_channels.py", "-k", "runs_on_the_rest"]
+DRIFT_UNIT = ["tests/test_drift_channels.py", "-k", "cusum or restarts or parity_residuals"]
+
 #: delayed fusion (issue 20, latency): parity with latency on, a late group
 #: refused, the horizon's estimate at its own sample, the figures
 LAT_PARITY = ["tests/test_latency.py", "-k", "agree_with_latency"]
@@ -200,8 +205,10 @@ MUTANTS = [
      "                if (c->stuck_repeats[i] + 1 >= n) {",
      "                if (c->stuck_repeats[i] + 1 >= 20 * n) {", STUCK_ROWS),
     ("C stuck test: a flagged channel still fused", "runtime_c/src/stewart_controller.c",
-     "        if (c->isolated[i]) {\n            usable[i] = 0;\n            any = 1;",
-     "        if (c->isolated[i]) {\n            any = 1;", STUCK_ROWS),
+     "        if (c->isolated[i] || c->drifting[i]) {     /* stuck, or drifting (drift_tests) */\n"
+     "            usable[i] = 0;\n",
+     "        if (c->isolated[i] || c->drifting[i]) {     /* stuck, or drifting (drift_tests) */\n",
+     STUCK_ROWS),
     ("C stuck test: the observability check dropped", "runtime_c/src/stewart_controller.c",
      "        if (!pose_observable(c, usable)) sm.happened",
      "        if (0 && !pose_observable(c, usable)) sm.happened", STUCK_ROWS),
@@ -246,6 +253,33 @@ MUTANTS = [
     ("C loop: the readings' true age not passed", "runtime_c/sim/stewart_sim.c",
      "            if (held == 6) ages[g] = age;", "            if (held == 6) ages[g] = 0;",
      LAT_PARITY),
+    ("C drift test: skipped", "runtime_c/src/stewart_controller.c",
+     "            drift_tests(c, z, accepted, watched);", "            (void)watched;", DRIFT_ROWS),
+    ("C drift test: the CUSUM's lower side's sign flipped", "runtime_c/src/stewart_controller.c",
+     "l = *low - zc - STEWART_DRIFT_K;", "l = *low + zc - STEWART_DRIFT_K;", DRIFT_PARITY),
+    ("C drift test: threshold widened", "runtime_c/src/stewart_controller.c",
+     "    double worst = STEWART_DRIFT_H;", "    double worst = 4.0 * STEWART_DRIFT_H;",
+     DRIFT_PARITY),
+    ("C drift test: the parity sums not restarted on an isolation",
+     "runtime_c/src/stewart_controller.c",
+     "    for (int i = 0; i < NP; ++i) c->drift_high[i] = c->drift_low[i] = 0.0;",
+     "    (void)0;", DRIFT_PARITY),
+    ("Python drift test: the CUSUM's lower side's sign flipped", "runtime_py/channel_health.py",
+     "        sums[1, i] = max(0.0, sums[1, i] - zc - DRIFT_K)",
+     "        sums[1, i] = max(0.0, sums[1, i] + zc - DRIFT_K)", DRIFT_UNIT),
+    ("Python drift test: threshold widened", "runtime_py/channel_health.py",
+     "        worst, which = DRIFT_H, -1", "        worst, which = 4.0 * DRIFT_H, -1", DRIFT_UNIT),
+    ("Python drift test: the parity sums not restarted on an isolation",
+     "runtime_py/channel_health.py", "        self.parity[:, :9] = 0.0\n", "        pass\n",
+     DRIFT_UNIT),
+    ("Python drift test: re-admission sums not restarted", "runtime_py/channel_health.py",
+     "                    self.drifting[i], self.clean[i] = False, 0\n"
+     "                    self.readmit[:, i] = 0.0",
+     "                    self.drifting[i], self.clean[i] = False, 0", DRIFT_UNIT),
+    ("Python drift test: a parity residual's variance with the wrong sign",
+     "runtime_py/channel_health.py",
+     "        var = r[i] - float(w @ w) if kept[i] else r[i] + float(w @ w)",
+     "        var = r[i] + float(w @ w) if kept[i] else r[i] + float(w @ w)", DRIFT_UNIT),
 ]
 
 

@@ -55,7 +55,8 @@ extern "C" {
  *    stewart_controller_set_measurement_ages, stewart_controller_late_counters,
  *    status 17 STEWART_WARN_MEASUREMENT_LATE; the stuck test:
  *    stewart_controller_isolations, statuses 14 STEWART_WARN_CHANNEL_ISOLATED
- *    and 15 STEWART_ERR_UNOBSERVABLE (the struct's size changed) */
+ *    and 15 STEWART_ERR_UNOBSERVABLE (the struct's size changed); the drift
+ *    test (STEWART_DRIFT_*), whose isolations are the stuck test's (14) */
 #define STEWART_CONTROLLER_API_VERSION 6
 
 /* The library's functions; everything else in it is hidden (-fvisibility=hidden). */
@@ -99,6 +100,30 @@ extern "C" {
 #define STEWART_STUCK_MIN_SAMPLES 10
 #define STEWART_STUCK_MAX_SAMPLES 80
 #define STEWART_READMIT_SAMPLES 50
+/* The drift test (runtime_py/channel_health.py has the full story): per
+ * pose channel (legs, Euler angles) a two-sided CUSUM on its parity residual
+ * z: the innovation at the prediction nu0 = y - h(x-) (angles wrapped) less
+ * h_i dq, dq the weighted least-squares pose correction of the accepted pose
+ * channels, over its std sqrt(r_i - h_i Lambda^-1 h_i^T), clipped to
+ * +-STEWART_DRIFT_CLIP: g+ = max(0, g+ + z - K), g- = max(0, g- - z - K) in
+ * each EKF cycle the update accepted the channel (a variance at most
+ * STEWART_DRIFT_MIN_REDUNDANCY r_i: no residual, the sums hold). A sum above
+ * STEWART_DRIFT_H isolates its channel (the largest if several) as the stuck
+ * test does (STEWART_WARN_CHANNEL_ISOLATED from the next sample, counted in
+ * stewart_controller_isolations, the observability check); every parity sum
+ * restarts at 0. One channel is out for drift at a time: an alarm while one
+ * is out re-admits it (the residuals of a leg, its neighbours and the yaw are
+ * nearly collinear: the first pick can be wrong). While isolated for drift, its screened reading's parity
+ * residual outside the fit (over sqrt(r_i + h_i Lambda^-1 h_i^T)) feeds two
+ * re-admission sums of the same form, each held at most H;
+ * it is re-admitted after STEWART_READMIT_SAMPLES cycles in a row with both
+ * at most H / 2, they restart at 0. The body rates are not tested (no
+ * redundancy in a sample; a gyro's drift is its bias's change, estimated).
+ * The paper's mode runs no test. */
+#define STEWART_DRIFT_K 0.5
+#define STEWART_DRIFT_H 25.0
+#define STEWART_DRIFT_CLIP 3.0
+#define STEWART_DRIFT_MIN_REDUNDANCY 0.01
 /* While a channel is isolated, the usable leg and Euler-angle channels must
  * fix the pose: Lambda = sum h_i^T h_i / R_ii (h_i: J's row, or a unit row) at
  * the committed estimate positive definite, and each diag(Lambda^-1) at most
@@ -291,6 +316,12 @@ typedef struct stewart_controller {
     int32_t isolations[STEWART_NY];    /* how often each channel was isolated */
     double stuck_last[STEWART_NY];     /* each channel's last usable reading */
     double stuck_sigma[STEWART_NY];    /* each channel's noise std (its window's) */
+    double drift_high[STEWART_NY];     /* the drift test's parity sums g+ */
+    double drift_low[STEWART_NY];      /* and g- */
+    double drift_readmit_high[STEWART_NY];  /* drifting: the re-admission sums g+ */
+    double drift_readmit_low[STEWART_NY];   /* and g- */
+    int32_t drifting[STEWART_NY];      /* left out by the drift test */
+    int32_t drift_clean[STEWART_NY];   /* drifting: EKF cycles in a row with both sums <= H / 2 */
     int32_t counters[STEWART_COUNTERS];
     int32_t ages[2];             /* the legs' and the IMU's readings are this many samples old */
     uint32_t sample;             /* the next step's sample index (wraps) */
