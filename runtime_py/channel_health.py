@@ -219,10 +219,12 @@ class ChannelHealth:
 # drift test. The figures that set DRIFT_K and DRIFT_H are in
 # tests/test_drift_channels.py.
 
-#: the CUSUM's drift parameter (in innovation stds): offsets below it are let be
-DRIFT_K = 0.5
+#: the CUSUM's drift parameter (in residual stds): offsets below it are let be;
+#: with DRIFT_H it keeps five times the sensor noise from isolating
+#: (tests/test_drift_channels.py has the figures)
+DRIFT_K = 1.5
 #: its threshold
-DRIFT_H = 25.0
+DRIFT_H = 40.0
 #: |z| is clipped to this before it enters the sums
 DRIFT_CLIP = 3.0
 #: a pose channel's residual variance must exceed this fraction of r_i

@@ -7,20 +7,22 @@ and plants the estimator absorbs never isolate. The plant is the generated
 plant (or the parametric plant of another parameter set) with the drift
 written into its readings by runtime_py.faults, independent of the detector.
 
-Figures that set DRIFT_K = 0.5 and DRIFT_H = 25 (Python loop, seed 0 unless
-said, the largest parity sum over the nine pose channels and the run):
-fault-free, seeds 0-3, "step" and "dancing", ideal and P16 legs: 6.8-13.5;
-the plants test_fault_tolerance absorbs (platform mass +50 % / -30 %, leg
-bottom mass +30 % / -30 %) and the combined mismatch (mass +30 %, COM 1 cm,
-inertia x1.5, leg masses +20 %, a base joint 1 mm off): 6.7-11.0 (the
-innovations at the prediction themselves reach sums of 470 there: why the
-test works on parity residuals). A two-sided CUSUM of N(0, 1) at k = 0.5
-first exceeds 25 after about 5e11 samples (Siegmund). Detection: 1 mm/s on
-encoder 2 or 5 from t = 10 s ("step"): isolated 1.35-1.4 s later (1.4 mm
-off), e_t final 0.0050 / 0.0058 (without the test: the run leaves the leg
-limits at 34.0 / 21.6 s); 2 mrad/s on roll: 3.7 s (7 mrad, 0.8 of the
-angle's noise std). A 3 mm offset on encoder 2 from the start: isolated at
-0.18 s, e_t final 0.0050 (0.021 in issue 20's table).
+Figures that set DRIFT_K = 1.5 and DRIFT_H = 40 (clip 3). At k = 0.5, H = 25
+(Python loop, seed 0 unless said, the largest parity sum over the nine pose
+channels and the run): fault-free, seeds 0-3, "step" and "dancing", ideal and
+P16 legs: 6.8-13.5; the plants test_fault_tolerance absorbs (platform mass
++50 % / -30 %, leg bottom mass +30 % / -30 %) and the combined mismatch
+(mass +30 %, COM 1 cm, inertia x1.5, leg masses +20 %, a base joint 1 mm
+off): 6.7-11.0 (the innovations at the prediction themselves reach sums of
+470 there: why the test works on parity residuals). But five times the
+sensor noise (test_fault_tolerance) tripped k = 0.5 again and again (e_t
+0.023): z then has a std of 5, clipped 2.4, and the sums' false-alarm run
+length is about exp(2 k H / 2.4^2); k = 1.5, H = 40 make it exp(20) samples,
+and N(0, 1) never gets there. Detection (C loop, seed 0): 1 mm/s on encoder
+2 from t = 10 s ("step") isolated after about 3 s, e_t final within 0.02
+(without the test the run leaves the leg limits at 34.0 s); a 3 mm offset on
+encoder 2 from the start: isolated within 1 s, e_t final <= 0.008 (0.021 in
+issue 20's table).
 """
 from __future__ import annotations
 
@@ -183,17 +185,17 @@ def _feed(test, z, n):
 
 @pytest.mark.parametrize("sign", [1.0, -1.0])
 def test_the_cusum_isolates_on_the_sample_a_constant_offset_predicts(sign):
-    """z = 1.3 on channel 2: the sum grows by 1.3 - k per cycle and first
-    exceeds H after floor(H / 0.8) + 1 cycles; either sign; a z below k never."""
+    """z = k + 0.7 on channel 2: the sum grows by 0.7 per cycle and first
+    exceeds H after floor(H / 0.7) + 1 cycles; either sign; a z below k never."""
     test = ch.DriftTest()
     z = np.zeros(12)
-    z[2] = sign * 1.3
-    n = int(ch.DRIFT_H // (1.3 - ch.DRIFT_K)) + 1
+    z[2] = sign * (ch.DRIFT_K + 0.7)
+    n = int(ch.DRIFT_H // 0.7) + 1
     got = _feed(test, z, n + 5)
     assert got.index(2) == n - 1 and got.count(2) == 1
     assert test.drifting[2] and test.isolations[2] == 1 and test.isolations.sum() == 1
     quiet = ch.DriftTest()
-    z[2] = sign * 0.49
+    z[2] = sign * (ch.DRIFT_K - 0.01)
     assert _feed(quiet, z, 5000).count(-1) == 5000
     # a spike inside the gate adds at most DRIFT_CLIP - k
     spiky = ch.DriftTest()
@@ -211,7 +213,7 @@ def test_the_cusum_isolates_on_the_sample_a_constant_offset_predicts(sign):
 def test_an_isolation_restarts_every_sum_and_readmission_waits_for_the_offset_to_go():
     test = ch.DriftTest()
     z = np.zeros(12)
-    z[0], z[3] = 2.0, 1.5                  # leg 1 drifts; leg 4 shares its residual
+    z[0], z[3] = 3.0, 2.5                  # leg 1 drifts; leg 4 shares its residual
     got = _feed(test, z, 40)
     first = got.index(0)
     assert test.parity[:, :9].max() < 2.0 * (40 - first)          # restarted at the isolation
@@ -268,7 +270,7 @@ def test_python_and_c_agree_through_a_drift_and_its_end(params, compiled, host_b
     iso = (cond[1] & ISOLATED) != 0
     assert not iso[:500].any()
     first = int(np.flatnonzero(iso[500:])[0]) + 500
-    assert first - 500 <= 200                                   # within 2 s (2 mm)
+    assert first - 500 <= 350                                   # within 3.5 s (3.5 mm)
     back = int(np.flatnonzero(~iso[first:])[0]) + first
     assert 1000 + ch.READMIT_SAMPLES <= back <= 1300            # after the drift's end
     assert iso[1400:].any()                                     # the roll
@@ -284,13 +286,14 @@ def test_python_and_c_agree_through_a_drift_and_its_end(params, compiled, host_b
 DRIFTS = [
     # (scenario, fault, actuators, t0, its end (None: the run's))
     ("step", "drift,channel=s2,rate=0.001,t=10", "ideal", 10.0, None),
-    # the first pick is the yaw (its residual and leg 5's correlate 0.9);
-    # the alarm comes back and leg 5 is isolated 4.4 s after the start
+    # leg 5's residual and the yaw's correlate 0.9: at k = 0.5 the first pick
+    # was the yaw, the alarm came back and leg 5 went out 4.4 s after the
+    # start; at k = 1.5 leg 5 at once, after 3.2 s
     ("dancing", "drift,channel=s5,rate=-0.001,t=5", "ideal", 5.0, None),
     # P16 legs run worse on five legs (the stuck leg's case too: 0.046 if it
     # stays stuck to the end): a drift that ends after 30 s, then re-admitted
     ("step", "drift,channel=s2,rate=0.001,t=10,d=30", "p16", 10.0, 40.0),
-    ("step", "drift,channel=phi,rate=0.002,t=10", "ideal", 10.0, None),
+    ("step", "drift,channel=phi,rate=0.005,t=10", "ideal", 10.0, None),
 ]
 
 
@@ -303,7 +306,7 @@ def test_a_drifting_channel_is_isolated_and_the_loop_runs_on_the_rest(scenario, 
     cond = res.conditions.astype(np.int64)
     assert not np.any(cond[:k0] & ISOLATED)
     first = k0 + int(np.flatnonzero(cond[k0:] & ISOLATED)[0])
-    assert (first - k0) * DT <= 4.0
+    assert (first - k0) * DT <= 5.0
     k1 = res.status.size if t1 is None else int(round(t1 / DT))
     assert np.all(cond[first:k1] & ISOLATED)                     # out while it drifts
     assert np.all(res.status[first:k1] != 0)
@@ -334,7 +337,6 @@ def test_a_gyro_drift_is_taken_up_by_the_bias_states(params, compiled, host_buil
     assert errors(res)[0][-1] <= 0.02
 
 
-@pytest.mark.slow
 def test_no_drift_isolation_without_a_fault(params, compiled, host_build):
     """Seeds 0-3, both scenarios, ideal and P16 legs, the C loop: never
     isolated (the stuck test neither)."""
@@ -350,7 +352,6 @@ MISMATCHED = [("platform.mass", 1.5), ("platform.mass", 0.7), ("legs.bottom_mass
               ("legs.bottom_mass", 0.7)]
 
 
-@pytest.mark.slow
 @pytest.mark.parametrize("name,factor", MISMATCHED)
 def test_no_drift_isolation_on_plants_the_estimator_absorbs(name, factor, params, compiled,
                                                              host_build):

@@ -120,8 +120,8 @@ extern "C" {
  * at most H / 2, they restart at 0. The body rates are not tested (no
  * redundancy in a sample; a gyro's drift is its bias's change, estimated).
  * The paper's mode runs no test. */
-#define STEWART_DRIFT_K 0.5
-#define STEWART_DRIFT_H 25.0
+#define STEWART_DRIFT_K 1.5
+#define STEWART_DRIFT_H 40.0
 #define STEWART_DRIFT_CLIP 3.0
 #define STEWART_DRIFT_MIN_REDUNDANCY 0.01
 /* While a channel is isolated, the usable leg and Euler-angle channels must
