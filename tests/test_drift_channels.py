@@ -239,6 +239,31 @@ def test_an_isolation_restarts_every_sum_and_readmission_waits_for_the_offset_to
 
 # ---- both runtimes ----------------------------------------------------------------
 
+def test_python_and_c_agree_with_two_legs_drifting_at_once(params, compiled, host_build):
+    """Legs 3 and 6 drifting apart from 5 s (a case the test is not made
+    for: one channel out for drift at a time): both runtimes isolate on the
+    same samples, and at least one of the two."""
+    ref = step()
+    n = 1600
+    ref = Reference(ref.name, ref.t[:n], ref.q_des[:n], ref.qd_des[:n], ref.qdd_des[:n], ref.xi0)
+    clean = simulate(ref, params, CompiledBackend(compiled), SimOptions(seed=2))
+    faults = schedule(["drift,channel=s3,rate=0.002,t=5", "drift,channel=s6,rate=-0.002,t=5"],
+                      n, params.sample_time)
+    y = clean.y.copy()
+    for k in range(n):
+        faults.sensors(k, y[k], clean.y[k])
+    py = pyctl.PythonController(CompiledBackend(compiled))
+    c = CController("default", host_build / "libstewart_controller.so")
+    cond = np.zeros((2, n), dtype=np.int64)
+    for k in range(n):
+        for i, ctrl in enumerate((py, c)):
+            ctrl.step(y[k], ref.q_des[k], ref.qd_des[k], ref.qdd_des[k])
+            cond[i, k] = ctrl.conditions
+    np.testing.assert_array_equal(cond[0], cond[1])
+    np.testing.assert_array_equal(py.isolations(), c.isolations())
+    assert py.drift.isolations[[2, 5]].sum() >= 1
+
+
 def test_python_and_c_agree_through_a_drift_and_its_end(params, compiled, host_build):
     """Encoder 2 drifting at 1 mm/s for 5 s, then healthy again; roll at
     -5 mrad/s later (the other side of the CUSUM): both runtimes isolate and re-admit on the same samples,

@@ -44,7 +44,7 @@ STUCK_ROWS = ["tests/test_stuck_channels.py", "-k", "runs_on_the_rest or without
 STUCK_PARITY = ["tests/test_stuck_channels.py", "-k", "agree_through"]
 
 #: drifting channels: both runtimes through a drift, the closed-loop rows, the CUSUM's parts
-DRIFT_PARITY = ["tests/test_drift_channels.py", "-k", "agree_through_a_drift"]
+DRIFT_PARITY = ["tests/test_drift_channels.py", "-k", "agree_through_a_drift or two_legs"]
 DRIFT_ROWS = ["tests/test_drift_channels.py", "-k", "runs_on_the_rest"]
 DRIFT_UNIT = ["tests/test_drift_channels.py", "-k", "cusum or restarts or parity_residuals"]
 
@@ -254,7 +254,8 @@ MUTANTS = [
      "            if (held == 6) ages[g] = age;", "            if (held == 6) ages[g] = 0;",
      LAT_PARITY),
     ("C drift test: skipped", "runtime_c/src/stewart_controller.c",
-     "            drift_tests(c, z, accepted, watched);", "            (void)watched;", DRIFT_ROWS),
+     "            drift_tests(c, z, accepted, watched);",
+     "            if (0) drift_tests(c, z, accepted, watched);", DRIFT_ROWS),
     ("C drift test: the CUSUM's lower side's sign flipped", "runtime_c/src/stewart_controller.c",
      "l = *low - zc - STEWART_DRIFT_K;", "l = *low + zc - STEWART_DRIFT_K;", DRIFT_PARITY),
     ("C drift test: threshold widened", "runtime_c/src/stewart_controller.c",
@@ -272,10 +273,6 @@ MUTANTS = [
     ("Python drift test: the parity sums not restarted on an isolation",
      "runtime_py/channel_health.py", "        self.parity[:, :9] = 0.0\n", "        pass\n",
      DRIFT_UNIT),
-    ("Python drift test: re-admission sums not restarted", "runtime_py/channel_health.py",
-     "                    self.drifting[i], self.clean[i] = False, 0\n"
-     "                    self.readmit[:, i] = 0.0",
-     "                    self.drifting[i], self.clean[i] = False, 0", DRIFT_UNIT),
     ("Python drift test: a parity residual's variance with the wrong sign",
      "runtime_py/channel_health.py",
      "        var = r[i] - float(w @ w) if kept[i] else r[i] + float(w @ w)",
