@@ -324,7 +324,8 @@ def parity_residuals(nu: np.ndarray, h_pose: np.ndarray, r: np.ndarray, kept: np
 
 def wrapped_innovations(y: np.ndarray, y_pred: np.ndarray) -> np.ndarray:
     """nu0 = y - h(x-) (12,), the angles wrapped to [-pi, pi)."""
-    nu = np.asarray(y, dtype=float) - y_pred
-    nu[6:9] = nu[6:9] - 2.0 * math.pi * np.floor((nu[6:9] + math.pi) / (2.0 * math.pi))
+    with np.errstate(invalid="ignore"):      # a non-finite reading: never used
+        nu = np.asarray(y, dtype=float) - y_pred
+        nu[6:9] = nu[6:9] - 2.0 * math.pi * np.floor((nu[6:9] + math.pi) / (2.0 * math.pi))
     return nu
 
