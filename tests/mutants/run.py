@@ -56,12 +56,25 @@ STUCK = ["tests/test_stuck_channels.py"]
 STUCK_ROWS = ["tests/test_stuck_channels.py", "-k", "runs_on_the_rest or without_the_imu"]
 STUCK_PARITY = ["tests/test_stuck_channels.py", "-k", "agree_through"]
 
+#: drifting channels: both runtimes through a drift, the closed-loop rows, the CUSUM's parts
+DRIFT_PARITY = ["tests/test_drift_channels.py", "-k", "agree_through_a_drift or two_legs"]
+DRIFT_ROWS = ["tests/test_drift_channels.py", "-k", "runs_on_the_rest"]
+DRIFT_UNIT = ["tests/test_drift_channels.py", "-k", "cusum or restarts or parity_residuals"]
+
 #: delayed fusion (issue 20, latency): parity with latency on, a late group
 #: refused, the horizon's estimate at its own sample, the figures
 LAT_PARITY = ["tests/test_latency.py", "-k", "agree_with_latency"]
 LAT_LATE = ["tests/test_latency.py", "-k", "refused_counted"]
 LAT_TIMING = ["tests/test_latency.py", "-k", "own_sample"]
 LAT_FIGURES = ["tests/test_latency.py", "-k", "figures and dancing and group"]
+#: the board and the link (issue 20, latency): the injected delay's age in the
+#: SIL run (slow: a generated variant), the link's clock estimate and IMU gates
+#: (the C unit test and the end-to-end test), the delay fault's start
+BOARD_AGES = ["tests/test_board.py", "-k", "tracks_as_the_sim"]
+LINK_CLOCK = ["tests/test_link.py", "-k", "age_from_the_pcs or golden_vectors_on_host"]
+LINK_CLOCK_E2E = ["tests/test_link.py", "-k", "age_from_the_pcs"]
+DELAY_START = ["tests/test_faults.py", "-k", "delay"]
+DELAY_START_C = ["tests/test_c_loop.py", "-k", "late and start"]
 
 #: name, file, old text, new text, the tests that should kill it
 MUTANTS = [
@@ -284,8 +297,10 @@ MUTANTS = [
      "                if (c->stuck_repeats[i] + 1 >= n) {",
      "                if (c->stuck_repeats[i] + 1 >= 20 * n) {", STUCK_ROWS),
     ("C stuck test: a flagged channel still fused", "runtime_c/src/stewart_controller.c",
-     "        if (c->isolated[i]) {\n            usable[i] = 0;\n            any = 1;",
-     "        if (c->isolated[i]) {\n            any = 1;", STUCK_ROWS),
+     "        if (c->isolated[i] || c->drifting[i]) {     /* stuck, or drifting (drift_tests) */\n"
+     "            usable[i] = 0;\n",
+     "        if (c->isolated[i] || c->drifting[i]) {     /* stuck, or drifting (drift_tests) */\n",
+     STUCK_ROWS),
     ("C stuck test: the observability check dropped", "runtime_c/src/stewart_controller.c",
      "        if (!pose_observable(c, usable)) sm.happened",
      "        if (0 && !pose_observable(c, usable)) sm.happened", STUCK_ROWS),
@@ -334,6 +349,60 @@ MUTANTS = [
     ("C loop: the readings' true age not passed", "runtime_c/sim/stewart_sim.c",
      "            if (held == 6) ages[g] = age;", "            if (held == 6) ages[g] = 0;",
      LAT_PARITY),
+    ("board: the readings' ages not passed to the controller", "runtime_c/board/board_app.c",
+     "stewart_controller_set_measurement_ages(&a->ctrl, s->age[0], s->age[1]);",
+     "stewart_controller_set_measurement_ages(&a->ctrl, 0, 0);", BOARD_AGES),
+    ("board sim: delay-imu's age not told", "runtime_c/board/board_io_sim.c",
+     "        if (hi == 12) age[1] = (int)it->arg;", "        if (hi == 12) age[1] = 0;",
+     BOARD_AGES),
+    ("link clock: the offset's sign flipped", "runtime_c/board/link.c",
+     "    c->offset_us[c->next] = (int64_t)(peer_us - t1_us) - rtt / 2;",
+     "    c->offset_us[c->next] = (int64_t)(t1_us - peer_us) + rtt / 2;", LINK_CLOCK),
+    ("link clock: the offset applied with the wrong sign", "runtime_c/board/link.c",
+     "    const int64_t age_us = (int64_t)(now_us - taken_us) + offset;",
+     "    const int64_t age_us = (int64_t)(now_us - taken_us) - offset;", LINK_CLOCK_E2E),
+    ("link clock: the largest round trip chosen", "runtime_c/board/link.c",
+     "if (c->rtt_us[i] < c->rtt_us[best]) best = i;",
+     "if (c->rtt_us[i] > c->rtt_us[best]) best = i;", LINK_CLOCK),
+    ("link clock: no future gate", "runtime_c/board/link.c",
+     "    if (age_us < -bound) return LINK_AGE_FUTURE;", "    (void)bound;", LINK_CLOCK_E2E),
+    ("link clock: the future gate without the error bound", "runtime_c/board/link.c",
+     "    if (age_us < -bound) return LINK_AGE_FUTURE;",
+     "    if (age_us < 0) return LINK_AGE_FUTURE;", LINK_CLOCK),
+    ("link: the PC's IMU's age not passed", "runtime_c/board/link_board.c",
+     "    if (fresh) s->age[1] = age;", "    (void)age;", LINK_CLOCK_E2E),
+    ("delay fault (Python): the first reading repeated until one arrives",
+     "runtime_py/faults.py", "            y[ch] = self._history[src, ch] if src >= 0 else np.nan",
+     "            y[ch] = self._history[max(src, 0), ch]", DELAY_START),
+    ("delay fault (C loop): the first reading repeated until one arrives",
+     "runtime_c/sim/stewart_sim.c",
+     "        const double *past = from >= 0 ? in->history + (size_t)from * 12 : NULL;",
+     "        const double *past = in->history + (size_t)(from > 0 ? from : 0) * 12;",
+     DELAY_START_C),
+    ("C drift test: skipped", "runtime_c/src/stewart_controller.c",
+     "            drift_tests(c, z, accepted, watched);",
+     "            if (0) drift_tests(c, z, accepted, watched);", DRIFT_ROWS),
+    ("C drift test: the CUSUM's lower side's sign flipped", "runtime_c/src/stewart_controller.c",
+     "l = *low - zc - STEWART_DRIFT_K;", "l = *low + zc - STEWART_DRIFT_K;", DRIFT_PARITY),
+    ("C drift test: threshold widened", "runtime_c/src/stewart_controller.c",
+     "    double worst = STEWART_DRIFT_H;", "    double worst = 4.0 * STEWART_DRIFT_H;",
+     DRIFT_PARITY),
+    ("C drift test: the parity sums not restarted on an isolation",
+     "runtime_c/src/stewart_controller.c",
+     "    for (int i = 0; i < NP; ++i) c->drift_high[i] = c->drift_low[i] = 0.0;",
+     "    (void)0;", DRIFT_PARITY),
+    ("Python drift test: the CUSUM's lower side's sign flipped", "runtime_py/channel_health.py",
+     "        sums[1, i] = max(0.0, sums[1, i] - zc - DRIFT_K)",
+     "        sums[1, i] = max(0.0, sums[1, i] + zc - DRIFT_K)", DRIFT_UNIT),
+    ("Python drift test: threshold widened", "runtime_py/channel_health.py",
+     "        worst, which = DRIFT_H, -1", "        worst, which = 4.0 * DRIFT_H, -1", DRIFT_UNIT),
+    ("Python drift test: the parity sums not restarted on an isolation",
+     "runtime_py/channel_health.py", "        self.parity[:, :9] = 0.0\n", "        pass\n",
+     DRIFT_UNIT),
+    ("Python drift test: a parity residual's variance with the wrong sign",
+     "runtime_py/channel_health.py",
+     "        var = r[i] - float(w @ w) if kept[i] else r[i] + float(w @ w)",
+     "        var = r[i] + float(w @ w) if kept[i] else r[i] + float(w @ w)", DRIFT_UNIT),
 ]
 
 
