@@ -315,27 +315,31 @@ def calibrated(tmp_path_factory):
 
 
 def _e_t_final(tmp_path, argv):
+    """e_t final and the status counts of "step" on the offset plant."""
     import json
 
     m = tmp_path / "m.json"
     assert main(["sim", "step", "--loop", "c", "--no-plots", "--fault", FAULT.replace("1000", "60"),
                  "--out", str(tmp_path / "r"), "--json", str(m)] + argv) == 0
     data = json.loads(m.read_text())
-    assert data["status_counts"] == {"0": 6001}
-    return data["e_t_final"]
+    return data["e_t_final"], data["status_counts"]
 
 
 @pytest.mark.slow
 def test_offset_found_within_0_3_mm_and_e_t_final_below_0_005(calibrated, tmp_path):
     """The issue's number: the offset within 0.3 mm after `calibrate`, and "step"
-    on the offset plant ends at e_t <= 0.005 with the calibrated parameters
-    (0.020 without them)."""
+    on the offset plant ends at e_t <= 0.005 with the calibrated parameters at
+    status 0 throughout. Uncalibrated, the offset is not silent: the drift test
+    isolates the leg in its first 2 s and keeps it out (status 14; it ended at e_t 0.020
+    at status 0 before the drift test)."""
     path, gen, p = calibrated
     assert abs(p.leg_length_offset[0] - 0.003) < 0.3e-3
     assert np.abs(p.leg_length_offset[1:]).max() < 0.3e-3
-    before = _e_t_final(tmp_path / "before", [])
-    after = _e_t_final(tmp_path / "after", ["--params", str(path), "--generated", str(gen)])
-    assert before > 0.015
+    before, before_counts = _e_t_final(tmp_path / "before", [])
+    after, after_counts = _e_t_final(tmp_path / "after", ["--params", str(path), "--generated", str(gen)])
+    assert set(before_counts) == {"0", "14"} and before_counts["0"] <= 200   # out within 2 s, kept out
+    assert before <= 0.02
+    assert after_counts == {"0": 6001}
     assert after <= 0.005
 
 
