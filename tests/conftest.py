@@ -94,3 +94,30 @@ def random_pose(rng, params, spread=1.0):
 
 def col(x):
     return np.asarray(x, dtype=float).reshape(-1)
+
+
+def step_both_runtimes(py, c, ref, y):
+    """Step the Python controller ``py`` and the C controller ``c`` side by
+    side on the readings y (N, 12) against ``ref`` (its first N samples);
+    returns status (2, N), conditions (2, N), forces (2, N, 6) and estimates
+    (2, N, 12), row 0 Python, row 1 C."""
+    n = y.shape[0]
+    st = np.zeros((2, n), dtype=int)
+    cond = np.zeros((2, n), dtype=np.int64)
+    F = np.zeros((2, n, 6))
+    X = np.zeros((2, n, 12))
+    for k in range(n):
+        for i, ctrl in enumerate((py, c)):
+            s, f = ctrl.step(y[k], ref.q_des[k], ref.qd_des[k], ref.qdd_des[k])
+            st[i, k], F[i, k], X[i, k], cond[i, k] = s, f, ctrl.estimate(), ctrl.conditions
+    return st, cond, F, X
+
+
+def assert_runtimes_agree(st, cond, F, X):
+    """Parity (step_both_runtimes' arrays): the same status and conditions
+    every sample, forces and estimates within 1e-9 of each column's scale."""
+    np.testing.assert_array_equal(st[0], st[1])
+    np.testing.assert_array_equal(cond[0], cond[1])
+    for a, b in ((F[0], F[1]), (X[0], X[1])):
+        scale = np.maximum(np.abs(b).max(axis=0), 1e-12)
+        assert (np.abs(a - b) / scale).max() < 1e-9

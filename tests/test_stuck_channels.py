@@ -10,6 +10,7 @@ import math
 
 import numpy as np
 import pytest
+from conftest import assert_runtimes_agree, step_both_runtimes
 
 from runtime_py import channel_health as ch
 from runtime_py import controller as pyctl
@@ -212,19 +213,8 @@ def test_python_and_c_agree_through_isolation_and_readmission(params, compiled, 
         faults.sensors(k, y[k], clean.y[k])
     py = pyctl.PythonController(CompiledBackend(compiled))
     c = CController("default", host_build / "libstewart_controller.so")
-    st = np.zeros((2, n), dtype=int)
-    cond = np.zeros((2, n), dtype=np.int64)
-    F = np.zeros((2, n, 6))
-    X = np.zeros((2, n, 12))
-    for k in range(n):
-        for i, ctrl in enumerate((py, c)):
-            s, f = ctrl.step(y[k], ref.q_des[k], ref.qd_des[k], ref.qdd_des[k])
-            st[i, k], F[i, k], X[i, k], cond[i, k] = s, f, ctrl.estimate(), ctrl.conditions
-    np.testing.assert_array_equal(st[0], st[1])
-    np.testing.assert_array_equal(cond[0], cond[1])
-    for a, b in ((F[0], F[1]), (X[0], X[1])):
-        scale = np.maximum(np.abs(b).max(axis=0), 1e-12)
-        assert (np.abs(a - b) / scale).max() < 1e-9
+    st, cond, F, X = step_both_runtimes(py, c, ref, y)
+    assert_runtimes_agree(st, cond, F, X)
     iso = (cond[1] & ISOLATED) != 0
     first = _first(iso, 950)
     assert first == 950 + ch.STUCK_MIN_SAMPLES - 1             # the 10th equal reading
