@@ -96,6 +96,21 @@ def col(x):
     return np.asarray(x, dtype=float).reshape(-1)
 
 
+def faulted_readings(ref, params, compiled, specs, seed):
+    """The readings (N, 12) of a fault-free closed-loop run of ``ref`` (seed
+    ``seed``, the compiled model) with the sensor faults ``specs`` (fault
+    specs as --fault takes them) applied afterwards: the same readings for
+    every controller that is then stepped on them."""
+    from runtime_py.faults import schedule
+    from runtime_py.sim import CompiledBackend, SimOptions, simulate
+    clean = simulate(ref, params, CompiledBackend(compiled), SimOptions(seed=seed))
+    faults = schedule(list(specs), clean.y.shape[0], params.sample_time)
+    y = clean.y.copy()
+    for k in range(y.shape[0]):
+        faults.sensors(k, y[k], clean.y[k])
+    return y
+
+
 def step_both_runtimes(py, c, ref, y):
     """Step the Python controller ``py`` and the C controller ``c`` side by
     side on the readings y (N, 12) against ``ref`` (its first N samples);

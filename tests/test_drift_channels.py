@@ -34,7 +34,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import assert_runtimes_agree, step_both_runtimes
+from conftest import assert_runtimes_agree, faulted_readings, step_both_runtimes
 
 from runtime_py import channel_health as ch
 from runtime_py import controller as pyctl
@@ -247,12 +247,8 @@ def test_python_and_c_agree_with_two_legs_drifting_at_once(params, compiled, hos
     ref = step()
     n = 1600
     ref = Reference(ref.name, ref.t[:n], ref.q_des[:n], ref.qd_des[:n], ref.qdd_des[:n], ref.xi0)
-    clean = simulate(ref, params, CompiledBackend(compiled), SimOptions(seed=2))
-    faults = schedule(["drift,channel=s3,rate=0.002,t=5", "drift,channel=s6,rate=-0.002,t=5"],
-                      n, params.sample_time)
-    y = clean.y.copy()
-    for k in range(n):
-        faults.sensors(k, y[k], clean.y[k])
+    y = faulted_readings(ref, params, compiled, ["drift,channel=s3,rate=0.002,t=5",
+                                                 "drift,channel=s6,rate=-0.002,t=5"], seed=2)
     py = pyctl.PythonController(CompiledBackend(compiled))
     c = CController("default", host_build / "libstewart_controller.so")
     cond = np.zeros((2, n), dtype=np.int64)
@@ -272,12 +268,8 @@ def test_python_and_c_agree_through_a_drift_and_its_end(params, compiled, host_b
     ref = step()
     n = 2600
     ref = Reference(ref.name, ref.t[:n], ref.q_des[:n], ref.qd_des[:n], ref.qdd_des[:n], ref.xi0)
-    clean = simulate(ref, params, CompiledBackend(compiled), SimOptions(seed=1))
-    faults = schedule(["drift,channel=s2,rate=0.001,t=5,d=5",
-                       "drift,channel=phi,rate=-0.005,t=14,d=8"], n, params.sample_time)
-    y = clean.y.copy()
-    for k in range(n):
-        faults.sensors(k, y[k], clean.y[k])
+    y = faulted_readings(ref, params, compiled, ["drift,channel=s2,rate=0.001,t=5,d=5",
+                                                 "drift,channel=phi,rate=-0.005,t=14,d=8"], seed=1)
     py = pyctl.PythonController(CompiledBackend(compiled))
     c = CController("default", host_build / "libstewart_controller.so")
     st, cond, F, X = step_both_runtimes(py, c, ref, y)

@@ -10,7 +10,7 @@ import math
 
 import numpy as np
 import pytest
-from conftest import assert_runtimes_agree, step_both_runtimes
+from conftest import assert_runtimes_agree, faulted_readings, step_both_runtimes
 
 from runtime_py import channel_health as ch
 from runtime_py import controller as pyctl
@@ -206,11 +206,7 @@ def test_python_and_c_agree_through_isolation_and_readmission(params, compiled, 
     from runtime_py.scenarios import Reference
     ref = Reference(ref.name, ref.t[:n], ref.q_des[:n], ref.qd_des[:n], ref.qdd_des[:n], ref.xi0)
     specs = ("encoder-stuck,leg=3,t=9.5,d=2", "gyro-stuck,t=12,d=1")
-    clean = simulate(ref, params, CompiledBackend(compiled), SimOptions(seed=3))
-    faults = schedule(specs, n, params.sample_time)
-    y = clean.y.copy()
-    for k in range(n):
-        faults.sensors(k, y[k], clean.y[k])
+    y = faulted_readings(ref, params, compiled, specs, seed=3)
     py = pyctl.PythonController(CompiledBackend(compiled))
     c = CController("default", host_build / "libstewart_controller.so")
     st, cond, F, X = step_both_runtimes(py, c, ref, y)
