@@ -268,7 +268,11 @@ def _drive_context(p: Params) -> dict:
                 pot_noise_std=_fmt(d.pot_noise_std), adc_bits=d.adc_bits,
                 adc_min=_fmt(d.adc_min), adc_max=_fmt(d.adc_max),
                 leg_servo_gain=_fmt(d.leg_servo_gain),
-                disturbance_variance=_fmt(d.disturbance_rate_std ** 2 * p.sample_time))
+                servo_prediction_share=_fmt(d.leg_servo_prediction_share),
+                disturbance_variance=_fmt(d.disturbance_rate_std ** 2 * p.sample_time),
+                supply_voltage=_fmt(d.supply_voltage), force_constant=_fmt(d.force_constant),
+                circuit_resistance=_fmt(d.motor_resistance + d.bridge_resistance),
+                bridge_drop=_fmt(d.bridge_drop), bridge_smoothing=_fmt(d.bridge_smoothing_voltage))
 
 
 def _board_context(p: Params) -> dict:
@@ -390,6 +394,17 @@ def render(params: Params, model: Model | None = None) -> dict[str, bytes]:
                "Phi's d columns times M^-1 J^T (12 x 6) at each scheduled height: xi's "
                "response over a sample to a constant unit force on each leg; Phi's e "
                "columns are it times diag(F_cmd), column k = height k column-major"),
+        _array("STEWART_EKF_DRIVEN_FORCE_INPUT_SCHEDULE", schedule(phys.driven_force_inputs),
+               "driven (P16) legs: Phi's d columns times M^-1 J^T (k0 I + m_r J M^-1 J^T)^-1 "
+               "(12 x 6) at each scheduled height: xi's response over a sample to a constant "
+               "unit motor force on each leg, the rotor's reflected inertia m_r moving with "
+               "the platform; Phi's e columns are it times the duty's motor force per unit "
+               "e, column k = height k column-major"),
+        _array("STEWART_DRIVEN_ACCELERATION_SCHEDULE", schedule(phys.driven_accelerations),
+               "driven (P16) legs: M^-1 J^T (k0 I + m_r J M^-1 J^T)^-1 (6 x 6) at each "
+               "scheduled height, the platform's acceleration per unit motor force on each "
+               "leg (for the duties' force beyond the law's: the servo's), column k = "
+               "height k column-major"),
         _array("STEWART_EKF_PAPER_A", paper.mean_transition,
                "paper's EKF prediction A_d = [[I, dt I], [0, I]] (d: constant, unused)"),
         _array("STEWART_EKF_PAPER_B", paper.input_matrix,

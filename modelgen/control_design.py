@@ -85,6 +85,15 @@ class EkfTuning:
     exponential-Euler step x-[:12] = x[:12] + Psi(z) (qd, a + d), d- = d, with
     Psi = the integral of exp(s A_c) over the sample (interpolated as Phi is);
     A and B are then its zero-order-hold limit A_c -> the double integrator.
+    ``driven_force_inputs`` (n, 12, 6), if given: the same for driven (P16)
+    legs, per unit motor force (the motor side of modelgen.drive): Phi's d
+    columns times M^-1 J^T (k0 I + m_r J M^-1 J^T)^-1, the rotor's reflected
+    inertia m_r accelerated with the platform (:func:`driven_force_input`);
+    the runtimes fill Phi's e columns with it times the duty's motor force per
+    unit effectiveness of the sample. ``driven_accelerations`` (n, 6, 6): the
+    platform's acceleration per unit motor force itself
+    (:func:`driven_force_input`), for the acceleration of the motor force the
+    duties add beyond the law's forces (the servo's share).
     """
 
     process_noise: np.ndarray
@@ -101,6 +110,24 @@ class EkfTuning:
     disturbance: bool
     mean_steps: np.ndarray | None = None
     force_inputs: np.ndarray | None = None
+    driven_force_inputs: np.ndarray | None = None
+    driven_accelerations: np.ndarray | None = None
+
+
+def driven_force_input(m_inv_jt: np.ndarray, J: np.ndarray, drive) -> np.ndarray:
+    """(6, 6) the platform's acceleration per unit motor force at each driven
+    leg: a motor force X i accelerates the rotor (m_r, reflected through the
+    gear) and, through the screw, the platform; with the leg forces F,
+    k F + m_r J M^-1 J^T F = X i (modelgen.drive's elimination, velocity
+    terms left out), so q_ddot = M^-1 J^T (k0 I + m_r J M^-1 J^T)^-1 X i. k0
+    is the screw's efficiency factor at zero load power (1/eta_d + eta_b) / 2,
+    where Newton's method in the drive starts: m_r J M^-1 J^T dominates k
+    (``drive.check_dominance``), so the choice costs a few per cent."""
+    k0 = 0.5 * (1.0 / drive.efficiency_driving + drive.efficiency_backdriven)
+    leg_mobility = exact.matmul(J, m_inv_jt)                  # J M^-1 J^T
+    screw = drive.reflected_inertia * leg_mobility + k0 * np.eye(NEF)
+    # symmetric: M^-1 J^T S^-1 = (S^-1 (M^-1 J^T)^T)^T
+    return exact.solve(screw, np.ascontiguousarray(m_inv_jt.T)).T
 
 
 def _augment(a12: np.ndarray, b12: np.ndarray, disturbance: bool):
@@ -242,7 +269,10 @@ def physical_ekf_tuning(params: Params, model=None, n_heights: int = 9) -> EkfTu
       ``force_inputs`` = Phi_d M^-1 J^T at the scheduled heights and the
       sample's forces. e and d are told apart when the forces change (a
       reference step, gravity's share moving between legs): at constant
-      forces the priors split the disturbance between them.
+      forces the priors split the disturbance between them. With driven
+      (P16) legs e scales the duty's effect (a weak bridge channel or
+      supply): Phi's e columns are ``driven_force_inputs``
+      (:func:`driven_force_input`) times the duty's motor force per unit e.
 
     Every matrix product, solve and exponential is exact arithmetic rounded
     once (:mod:`modelgen.exact`), so the tuning has the same bits on every CPU.
@@ -257,7 +287,7 @@ def physical_ekf_tuning(params: Params, model=None, n_heights: int = 9) -> EkfTu
     q_b = params.gyro_bias_rate_std ** 2 * dt
     q_e = effectiveness_walk(params.leg_effectiveness_rate_std ** 2 * dt)
     heights = schedule_heights(params, n_heights)
-    phis, qs, psis, gfs = [], [], [], []
+    phis, qs, psis, gfs, gds, gas = [], [], [], [], [], []
     for z in heights:
         pose = np.array(params.home_pose, dtype=float)
         pose[2], pose[3:] = z, 0.0
@@ -271,6 +301,8 @@ def physical_ekf_tuning(params: Params, model=None, n_heights: int = 9) -> EkfTu
         a_c[6:12, 12:12 + ND] = np.eye(ND)
         phis.append(exact.expm(a_c, dt))
         gfs.append(exact.matmul(phis[-1][:12, 12:12 + ND], m_inv_jt))
+        gas.append(driven_force_input(m_inv_jt, J, params.drive))
+        gds.append(exact.matmul(phis[-1][:12, 12:12 + ND], gas[-1]))
         psis.append(exact.expm_integral(a_c[:12, :12], dt))   # d- = d: xi's block is all of it
     var_s = params.leg_length_std ** 2 + params.leg_length_quantum ** 2 / 12
     R = np.diag([var_s] * 6 + [params.euler_angle_std ** 2] * 3 + [params.body_rate_std ** 2] * 3)
@@ -284,4 +316,4 @@ def physical_ekf_tuning(params: Params, model=None, n_heights: int = 9) -> EkfTu
     home = int(np.argmin(np.abs(heights - params.home_pose[2])))
     return EkfTuning(qs[home], R, P0, A, B, phis[home], "physical", heights, np.array(phis),
                      np.array(qs), float(params.innovation_gate_sigma), True, np.array(psis),
-                     np.array(gfs))
+                     np.array(gfs), np.array(gds), np.array(gas))

@@ -98,6 +98,14 @@ class DriveParams:
     #: the "servo" drive stage adds this duty per metre of leg-length error
     #: (governed reference against the accepted potentiometer reading)
     leg_servo_gain: float = 100.0
+    #: the share of the motor force the duties add beyond the law's forces
+    #: (mostly the servo's) that the estimator's next prediction takes in; d
+    #: takes up the rest. 0 (d all of it, as before e was estimated on driven
+    #: legs): the servo's push, in the direction of motion, reads as all legs
+    #: 25 % strong (e_hat +0.25 on fault-free "dancing", e_t 0.014); 1: d no
+    #: longer holds the servo back and the two position loops stack into a
+    #: 4.4 Hz cycle on fault-free "step" (e_t 0.0073); 0.5: 0.0015 and 0.0038
+    leg_servo_prediction_share: float = 0.5
     pot_gain: float = 22.5                    # V/m
     pot_offset: float = -5.825                # V at s = 0
     pot_noise_std: float = 2.0e-3             # V

@@ -195,7 +195,8 @@ _SCHEMA = {
                   "efficiency_backdriven", "friction_smoothing_speed", "friction_compensation_speed",
                   "bridge_smoothing_voltage", "power_smoothing", "end_stop_stiffness",
                   "end_stop_damping", "plant_substeps", "governor_speed_fraction",
-                  "disturbance_rate_std", "leg_servo_gain", "pot_gain", "pot_offset",
+                  "disturbance_rate_std", "leg_servo_gain", "leg_servo_prediction_share",
+                  "pot_gain", "pot_offset",
                   "pot_noise_std", "adc_bits", "adc_min", "adc_max"},
     # optional as a whole: the board program's pin map, calibration, rates and
     # budgets (modelgen/board.py); defaults: the wiring of README "Deployment"
@@ -393,7 +394,7 @@ def _drive(ck: "_Checker", table: dict) -> DriveParams:
                 "torque_constant", "rotor_inertia", "friction_smoothing_speed",
                 "friction_compensation_speed",
                 "bridge_smoothing_voltage", "power_smoothing", "end_stop_stiffness")
-    nonneg = ("leg_servo_gain", "bridge_drop", "bridge_resistance", "viscous_friction", "coulomb_friction",
+    nonneg = ("leg_servo_gain", "leg_servo_prediction_share", "bridge_drop", "bridge_resistance", "viscous_friction", "coulomb_friction",
               "end_stop_damping", "pot_noise_std", "adc_min")
     if "governor_speed_fraction" in table:
         v = table["governor_speed_fraction"]
@@ -414,6 +415,9 @@ def _drive(ck: "_Checker", table: dict) -> DriveParams:
         ck.fail("actuators.efficiency_backdriven", d.efficiency_backdriven,
                 f"must be in (-1, actuators.efficiency_driving = {d.efficiency_driving}] "
                 "(<= 0: the screw is self-locking)")
+    if not d.leg_servo_prediction_share <= 1:
+        ck.fail("actuators.leg_servo_prediction_share", d.leg_servo_prediction_share,
+                "must be in [0, 1]")
     if "governor_speed_fraction" in table:
         ck.number("actuators", "governor_speed_fraction")
         if not 0 < d.governor_speed_fraction <= 1:

@@ -178,7 +178,9 @@ def loop_constants(constants: dict, paper: bool) -> tuple[EkfTuning, np.ndarray]
                        unstack(c["STEWART_EKF_PHI_SCHEDULE"]), unstack(c["STEWART_EKF_Q_SCHEDULE"]),
                        float(c["STEWART_EKF_GATE_SIGMA"]), True,
                        unstack(c["STEWART_EKF_MEAN_STEP_SCHEDULE"], 12),
-                       unstack(c["STEWART_EKF_FORCE_INPUT_SCHEDULE"], 12, NEF))
+                       unstack(c["STEWART_EKF_FORCE_INPUT_SCHEDULE"], 12, NEF),
+                       unstack(c["STEWART_EKF_DRIVEN_FORCE_INPUT_SCHEDULE"], 12, NEF),
+                       unstack(c["STEWART_DRIVEN_ACCELERATION_SCHEDULE"], 6, NEF))
     return tuning, c["STEWART_LQR_GAIN"]
 
 
@@ -194,11 +196,48 @@ def _interpolate(heights: np.ndarray, tables: np.ndarray, z: float) -> np.ndarra
     return tables[i] + w * (tables[i + 1] - tables[i])
 
 
-def force_columns(tuning: EkfTuning, z: float, forces: np.ndarray) -> np.ndarray:
+def force_columns(tuning: EkfTuning, z: float, forces: np.ndarray,
+                  driven: bool = False) -> np.ndarray:
     """(12, 6) Phi's e columns at height z for the forces commanded over the
     sample (6,): the force inputs Phi_d M^-1 J^T interpolated
-    (:func:`_interpolate`) times diag(forces) (the C runtime's ``schedule``)."""
-    return _interpolate(tuning.heights, tuning.force_inputs, z) * forces[None, :]
+    (:func:`_interpolate`) times diag(forces) (the C runtime's ``schedule``);
+    ``driven``: the driven legs' inputs per unit motor force
+    (``driven_force_inputs``) times the duty's motor forces per unit e."""
+    table = tuning.driven_force_inputs if driven else tuning.force_inputs
+    return _interpolate(tuning.heights, table, z) * forces[None, :]
+
+
+def _dead_zone(v, hi_sq, lo_sq):
+    """modelgen.drive's smoothed dead zone dz(v) = v - (sqrt((v + V_0)^2 +
+    eps^2) - sqrt((v - V_0)^2 + eps^2)) / 2, given the two roots' arguments."""
+    return v - 0.5 * (np.sqrt(hi_sq) - np.sqrt(lo_sq))
+
+
+def duty_forces(duty, ff, gain, s_dot, drive: dict):
+    """The motor forces (N, each (6,)) of driven legs at the duties applied
+    ``duty``, the model's feed-forward duties ``ff`` (duty_for_force's, which
+    deliver the law's forces), the expected effectiveness gain = 1 + e_hat and
+    the leg speeds s_dot (m/s), with modelgen.drive's motor X dz(v, V_0) /
+    (R + r_b), v = gain d V_s - X s_dot the expected motor voltage: (effort,
+    extra). effort = d/de of the motor force, X V_s d dz'(v) / (R + r_b), the
+    force per unit e (0 inside the bridge's dead band, where a weaker duty
+    changes nothing); extra = the force the duty adds beyond the feed-forward
+    one's (the servo's share, and what the clip took), X (dz(v) - dz(v_ff)) /
+    (R + r_b). ``drive``: the generated STEWART_DRIVE_* constants (the C
+    runtime's duty_forces)."""
+    v_s, x, v0, eps, r = (drive["STEWART_DRIVE_SUPPLY_VOLTAGE"], drive["STEWART_DRIVE_FORCE_CONSTANT"],
+                          drive["STEWART_DRIVE_BRIDGE_DROP"], drive["STEWART_DRIVE_BRIDGE_SMOOTHING"],
+                          drive["STEWART_DRIVE_CIRCUIT_RESISTANCE"])
+    eps2 = eps * eps
+    v = gain * duty * v_s - x * s_dot
+    hi, lo = v + v0, v - v0
+    hi_sq, lo_sq = hi * hi + eps2, lo * lo + eps2
+    slope = 1.0 - 0.5 * (hi / np.sqrt(hi_sq) - lo / np.sqrt(lo_sq))
+    effort = x * v_s / r * duty * slope
+    v_ff = ff * v_s - x * s_dot
+    hf, lf = v_ff + v0, v_ff - v0
+    extra = x / r * (_dead_zone(v, hi_sq, lo_sq) - _dead_zone(v_ff, hf * hf + eps2, lf * lf + eps2))
+    return effort, extra
 
 
 def scheduled(tuning: EkfTuning, z: float) -> tuple[np.ndarray, np.ndarray]:
@@ -285,6 +324,11 @@ class PythonController:
             self.dt = float(c["STEWART_SAMPLE_TIME"])
             self.driven_q_d = float(c["STEWART_EKF_DRIVEN_DISTURBANCE_VARIANCE"])
             self.servo_gain = float(c["STEWART_LEG_SERVO_GAIN"])
+            self.servo_prediction_share = float(c["STEWART_DRIVE_SERVO_PREDICTION_SHARE"])
+            self.drive_constants = {k: float(c[k]) for k in (
+                "STEWART_DRIVE_SUPPLY_VOLTAGE", "STEWART_DRIVE_FORCE_CONSTANT",
+                "STEWART_DRIVE_BRIDGE_DROP", "STEWART_DRIVE_BRIDGE_SMOOTHING",
+                "STEWART_DRIVE_CIRCUIT_RESISTANCE")}
         self.paper = paper
         self.feedforward = (not paper) if feedforward is None else feedforward
         self.tuning, self.K = loop_constants(c, paper)
@@ -345,6 +389,7 @@ class PythonController:
         self._counts = np.zeros((3, 12), dtype=np.int64)
         self.fk_iterations: int | None = None
         self.duty = np.zeros(6)
+        self._drive_effort = np.zeros(NEF)   # duty_forces' effort of the last step's duties
         self.governed = None              # the governor's pose (None: not started)
         self._servo_legs = np.zeros(6)    # accepted leg readings of this sample
         self._servo_use = np.zeros(6, dtype=bool)
@@ -451,9 +496,12 @@ class PythonController:
         governed += frac * e
         return (governed.copy(), frac * e / self.dt, np.zeros(6)), governed
 
-    def _duties(self, x, a, q_gov=None) -> np.ndarray:
-        """Duties (6,) in [-1, 1] for the forces of this sample (step 6);
-        ``q_gov``: the governed pose, for the servo."""
+    def _duties(self, x, a, q_gov=None) -> tuple[np.ndarray, np.ndarray]:
+        """Duties (6,) in [-1, 1] for the forces of this sample (step 6), and
+        the acceleration (6,) the next prediction adds for the motor force
+        they add beyond the law's forces (:func:`duty_forces`' extra, mostly
+        the servo's, times STEWART_DRIVE_SERVO_PREDICTION_SHARE); ``q_gov``:
+        the governed pose, for the servo."""
         J = self._jacobian(x[:6])
         s_dot = J @ x[6:12]
         if self.drive == "static":
@@ -466,12 +514,21 @@ class PythonController:
         f.in_buf[0][:], f.in_buf[1][:], f.in_buf[2][:] = self.forces, s_dot, s_ddot
         f.call()
         duty = f.out_buf[0].copy()
+        ff = duty.copy()
         if self.drive == "servo":
             self._legs.in_buf[0][:] = q_gov
             self._legs.call()
             err = np.where(self._servo_use, self._legs.out_buf[0] - self._servo_legs, 0.0)
-            duty = np.minimum(np.maximum(duty + self.servo_gain * err, -1.0), 1.0)
-        return duty
+            duty = duty + self.servo_gain * err
+        # the legs' effectiveness scales the duty's effect: the duty that
+        # delivers it is the model's divided by 1 + e_hat (e_hat clamped)
+        gain = self._effectiveness(x)
+        duty = np.minimum(np.maximum(duty / gain, -1.0), 1.0)
+        effort, extra = duty_forces(duty, ff, gain, s_dot, self.drive_constants)
+        self._drive_effort[:] = effort
+        share = self.servo_prediction_share * extra
+        accel = _interpolate(self.tuning.heights, self.tuning.driven_accelerations, x[2]) @ share
+        return duty, accel
 
     def _healthy(self, x, P) -> bool:
         """The estimate is finite, inside the workspace, and P is SPD."""
@@ -501,7 +558,8 @@ class PythonController:
         phi, q = scheduled(self.tuning, x[2])
         if self.tuning.disturbance and self.tuning.force_inputs is not None:
             phi = phi.copy()   # the e columns: at the forces commanded over the sample
-            phi[:12, EFF:EFF + NEF] = force_columns(self.tuning, x[2], effort)
+            phi[:12, EFF:EFF + NEF] = force_columns(self.tuning, x[2], effort,
+                                                    self.drive is not None)
         a_mean, b_mean = mean_prediction(self.tuning, x[2])
         if x_pred is not None:
             x, accel, a_mean, b_mean = x_pred, np.zeros(6), np.eye(NE), np.zeros((NE, 6))
@@ -644,7 +702,8 @@ class PythonController:
         if self.tuning.disturbance and self.tuning.force_inputs is not None:
             phi = phi.copy()
             phi[:12, EFF:EFF + NEF] = force_columns(self.tuning, x_law[2],
-                                                    self._ring_force[slot])
+                                                    self._ring_force[slot],
+                                                    self.drive is not None)
         return self._mean_step(x_law, a) + phi @ (x - x_law)
 
     def _buffer(self, k: int, y, usable, screened, happened: set) -> None:
@@ -657,6 +716,7 @@ class PythonController:
         self._ring_accel[(k - 1) % b] = self.accel
         self._ring_law[(k - 1) % b] = self.x_now
         self._ring_force[(k - 1) % b] = self._effort()
+        self._drive_effort[:] = 0.0                 # unless this step's law gives duties
         self._ring_use[k % b] = False
         self._ring_screened[k % b] = False
         self._ring_y[k % b] = 0.0
@@ -720,7 +780,8 @@ class PythonController:
         effectiveness, F_cmd = f_des / (1 + e_hat) saturated (e_hat clamped), and
         the acceleration of the expected forces (1 + e_hat) F_cmd where one
         saturated (else ``a``, f_des's; the paper's mode keeps u)."""
-        k = self._effectiveness(x)            # 1 with a drive stage: e stays 0
+        # with a drive stage e scales the duty's effect: the duty compensates (_duties)
+        k = self._effectiveness(x) if self.drive is None else np.ones(NEF)
         f_cmd = f_des / k
         lo, hi = self.limits
         clipped = (f_cmd < lo) | (f_cmd > hi)
@@ -757,7 +818,8 @@ class PythonController:
             self.x[:], self.forces[:], self.accel[:], self.have_forces = x, F, a, True
             self.x_now[:] = x
             if self.drive is not None:
-                self.duty[:] = self._duties(x, a, ref[0])
+                self.duty[:], extra = self._duties(x, a, ref[0])
+                self.accel += extra
             return self._finish(set()), self.forces
         screened, meas = usable_channels(y, self.min_length, self.max_length)
         self._servo_use[:] = False        # the servo uses legs the EKF accepts this sample
@@ -872,7 +934,8 @@ class PythonController:
             return self._finish(happened), self._fallback()
         self.forces[:], self.accel[:], self.have_forces = F, a, True
         if self.drive is not None:
-            self.duty[:] = self._duties(x, a, law_ref[0])
+            self.duty[:], extra = self._duties(x, a, law_ref[0])
+            self.accel += extra     # the next prediction: its share of the servo's force
         return self._finish(happened), self.forces
 
     def _lose(self, k: int) -> None:
@@ -892,10 +955,10 @@ class PythonController:
 
     def _effort(self) -> np.ndarray:
         """(6,) the force per unit e of each leg over the sample that ends now:
-        the forces commanded with ideal legs; 0 with a drive stage (e is not
-        estimated on driven legs: their unmodelled drive dynamics, which the
-        fast d takes up, would be read as effectiveness)."""
-        return self._fallback().copy() if self.drive is None else np.zeros(NEF)
+        the forces commanded with ideal legs; with a drive stage the motor
+        force per unit e of the duties applied (:func:`duty_forces`; 0 after
+        a step that gave the fallback's zero duties)."""
+        return self._fallback().copy() if self.drive is None else self._drive_effort.copy()
 
     # ---- read-outs ----------------------------------------------------------
 

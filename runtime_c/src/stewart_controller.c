@@ -82,6 +82,7 @@ typedef struct tuning {
     const double *r;             /* R (12 x 12), diagonal */
     const double *p0;            /* P0 (NE x NE) */
     const double *force_inputs;  /* Phi_d M^-1 J^T (12 x 6) at each scheduled height, or NULL (no e) */
+    const double *driven_force_inputs;  /* with a drive stage: per unit motor force, or NULL */
     double gate;                 /* innovation gate in standard deviations, 0: none */
     int disturbance;             /* d is estimated (else it stays 0, its variance 0) */
     int predict_with_u;          /* 1: a = u (paper), 0: a = acceleration of the saturated F */
@@ -93,15 +94,17 @@ static const tuning TUNINGS[3] = {
     {STEWART_LQR_GAIN, STEWART_EKF_A_BLOCKS, STEWART_EKF_B_BLOCKS,
      STEWART_EKF_MEAN_STEP_SCHEDULE, STEWART_EKF_PHI_SCHEDULE,
      STEWART_EKF_Q_SCHEDULE, STEWART_EKF_SCHEDULE_HEIGHTS, NS, STEWART_EKF_MEASUREMENT_NOISE,
-     STEWART_EKF_INITIAL_COVARIANCE, STEWART_EKF_FORCE_INPUT_SCHEDULE, STEWART_EKF_GATE_SIGMA, 1, 0},
+     STEWART_EKF_INITIAL_COVARIANCE, STEWART_EKF_FORCE_INPUT_SCHEDULE,
+     STEWART_EKF_DRIVEN_FORCE_INPUT_SCHEDULE, STEWART_EKF_GATE_SIGMA, 1, 0},
     {STEWART_LQR_PAPER_GAIN, STEWART_EKF_PAPER_A_BLOCKS, STEWART_EKF_PAPER_B_BLOCKS, NULL,
      STEWART_EKF_PAPER_A,
      STEWART_EKF_PAPER_PROCESS_NOISE, PAPER_HEIGHT, 1, STEWART_EKF_PAPER_MEASUREMENT_NOISE,
-     STEWART_EKF_PAPER_INITIAL_COVARIANCE, NULL, 0.0, 0, 1},
+     STEWART_EKF_PAPER_INITIAL_COVARIANCE, NULL, NULL, 0.0, 0, 1},
     {STEWART_LQR_GAIN, STEWART_EKF_A_BLOCKS, STEWART_EKF_B_BLOCKS,
      STEWART_EKF_MEAN_STEP_SCHEDULE, STEWART_EKF_PHI_SCHEDULE,
      STEWART_EKF_Q_SCHEDULE, STEWART_EKF_SCHEDULE_HEIGHTS, NS, STEWART_EKF_MEASUREMENT_NOISE,
-     STEWART_EKF_INITIAL_COVARIANCE, STEWART_EKF_FORCE_INPUT_SCHEDULE, STEWART_EKF_GATE_SIGMA, 0, 0},   /* MODE_NO_DISTURBANCE */
+     STEWART_EKF_INITIAL_COVARIANCE, STEWART_EKF_FORCE_INPUT_SCHEDULE,
+     STEWART_EKF_DRIVEN_FORCE_INPUT_SCHEDULE, STEWART_EKF_GATE_SIGMA, 0, 0},   /* MODE_NO_DISTURBANCE */
 };
 
 /* Layout of ctrl->work: matrices, then vectors. */
@@ -139,7 +142,8 @@ enum {
     W_SDD = W_SD + NL,         /* leg accelerations s_ddot (6) */
     W_JDQ = W_SDD + NL,        /* Jdot qd (6) */
     W_DUTY = W_JDQ + NL,       /* duties (6) */
-    W_FACTORED = W_DUTY + NL,  /* 1.0: W_CHOL is the factor of the committed covariance */
+    W_EFFORT = W_DUTY + NL,    /* their motor force per unit e (6) */
+    W_FACTORED = W_EFFORT + NL,  /* 1.0: W_CHOL is the factor of the committed covariance */
     W_XF = W_FACTORED + 1,     /* the current estimate: the step's x predicted forward (NE) */
     W_YH = W_XF + NE,          /* the readings fused this step, taken at the horizon (12) */
     W_PSLOT = W_YH + NY,       /* 1.0: the committed covariance is in W_PN, the step's in c->P; else the reverse */
@@ -325,6 +329,7 @@ int32_t stewart_controller_reset(stewart_controller *c)
     memset(c->ring_use, 0, sizeof c->ring_use);
     memset(c->ring_accel, 0, sizeof c->ring_accel);
     memset(c->ring_force, 0, sizeof c->ring_force);
+    memset(c->drive_effort, 0, sizeof c->drive_effort);
     return STEWART_OK;
 }
 
@@ -881,8 +886,17 @@ static void schedule_point(const tuning *tu, double z, int *index, double *weigh
  * rows of Phi, n columns) into W_PHI, the lower triangles of Q_xx and Q_dd
  * into W_Q and W_QD; linear between the scheduled heights, clamped at the
  * ends (runtime_py/controller.py `scheduled`: the same a + w (b - a)).
- * [F G]'s e columns: the force inputs (interpolated alike) times the forces
- * commanded for the sample, `forces` (runtime_py `_force_columns`). */
+ * [F G]'s e columns: the force inputs (interpolated alike; with a drive stage
+ * the driven legs' per unit motor force, force_input_table) times the forces
+ * per unit e of the sample, `forces` (runtime_py `force_columns`). */
+/* The force inputs Phi's e columns are made of: per unit leg force (ideal
+ * legs), or per unit motor force with a drive stage (e then scales the duty's
+ * effect, and the rotor's inertia moves with the platform). */
+static const double *force_input_table(const stewart_controller *c, const tuning *tu)
+{
+    return c->drive != STEWART_DRIVE_STAGE_NONE ? tu->driven_force_inputs : tu->force_inputs;
+}
+
 static void schedule(stewart_controller *c, const tuning *tu, double z, const double *forces)
 {
     double *phi = c->work + W_PHI, *qx = c->work + W_Q, *qd = c->work + W_QD;
@@ -918,7 +932,7 @@ static void schedule(stewart_controller *c, const tuning *tu, double z, const do
             }
     }
     if (ne > EFF) {                        /* [F G]'s e columns: G_e = Phi_d M^-1 J^T diag(F) */
-        const double *ga = tu->force_inputs + (size_t)NX * NL * i;
+        const double *ga = force_input_table(c, tu) + (size_t)NX * NL * i;
         const double *gb = w == 0.0 ? ga : ga + NX * NL;
         for (int l = 0; l < NEF; ++l)
             for (int r = 0; r < NX; ++r) {
@@ -1014,7 +1028,7 @@ static void replay_step(const stewart_controller *c, const tuning *tu, const dou
     }
     if (n_estimated(tu) > EFF) {   /* the e columns: at the forces commanded after sample j */
         const double *f = c->ring_force + NL * (j % NBUF);
-        const double *ga = tu->force_inputs + (size_t)NX * NL * i;
+        const double *ga = force_input_table(c, tu) + (size_t)NX * NL * i;
         const double *gb = w == 0.0 ? ga : ga + NX * NL;
         for (int l = 0; l < NEF; ++l) {
             const double d = dev[EFF + l];
@@ -1432,7 +1446,8 @@ static int32_t control(stewart_controller *c, const tuning *tu, const double *x,
     double *fexp = w + W_TMP;
     memcpy(fexp, f, sizeof(double) * NL);
     for (int i = 0; i < NL; ++i) {
-        const double k = effectiveness(x, i);      /* 1 with a drive stage: e stays 0 */
+        /* with a drive stage e scales the duty's effect: the duty compensates */
+        const double k = c->drive != STEWART_DRIVE_STAGE_NONE ? 1.0 : effectiveness(x, i);
         double fc = f[i] / k;
         if (fc < STEWART_MIN_FORCE || fc > STEWART_MAX_FORCE) {
             fc = fc < STEWART_MIN_FORCE ? STEWART_MIN_FORCE : STEWART_MAX_FORCE;
@@ -1496,10 +1511,41 @@ static int govern(stewart_controller *c, const double *x)
     return 0;
 }
 
+/* The motor forces (N) of a driven leg at the duty applied, the model's
+ * feed-forward duty ff (duty_for_force's, which delivers the law's force),
+ * the expected gain 1 + e_hat and the leg speed s_dot (m/s), with
+ * modelgen/drive.py's motor X dz(v, V_0) / (R + r_b), v = gain d V_s - X s_dot
+ * the expected motor voltage (dz smoothed over eps): *effort, d/de of it,
+ * X V_s d dz'(v) / (R + r_b), the force per unit e (0 inside the bridge's
+ * dead band); *extra, the force the duty adds beyond the feed-forward one's
+ * (the servo's share, and what the clip took), X (dz(v) - dz(v_ff)) /
+ * (R + r_b). As runtime_py/controller.py `duty_forces`. */
+static void duty_forces(double duty, double ff, double gain, double s_dot, double *effort,
+                        double *extra)
+{
+    const double x = STEWART_DRIVE_FORCE_CONSTANT, v0 = STEWART_DRIVE_BRIDGE_DROP;
+    const double eps2 = STEWART_DRIVE_BRIDGE_SMOOTHING * STEWART_DRIVE_BRIDGE_SMOOTHING;
+    const double v = gain * duty * STEWART_DRIVE_SUPPLY_VOLTAGE - x * s_dot;
+    const double hi = v + v0, lo = v - v0;
+    const double rh = sqrt(hi * hi + eps2), rl = sqrt(lo * lo + eps2);
+    const double slope = 1.0 - 0.5 * (hi / rh - lo / rl);
+    *effort = x * STEWART_DRIVE_SUPPLY_VOLTAGE / STEWART_DRIVE_CIRCUIT_RESISTANCE * duty * slope;
+    const double v_ff = ff * STEWART_DRIVE_SUPPLY_VOLTAGE - x * s_dot;
+    const double hf = v_ff + v0, lf = v_ff - v0;
+    const double dz = v - 0.5 * (rh - rl);
+    const double dz_ff = v_ff - 0.5 * (sqrt(hf * hf + eps2) - sqrt(lf * lf + eps2));
+    *extra = x / STEWART_DRIVE_CIRCUIT_RESISTANCE * (dz - dz_ff);
+}
+
 /* The duties of the law's forces W_F into W_DUTY (stewart_drive_stage):
  * duty_for_force(F, s_dot, s_ddot) at the estimate x, s_dot = J qd_hat,
  * s_ddot = 0 (static) or J a + Jdot qd_hat, with J at the estimate (W_J,
  * left by control) and a the acceleration the next prediction uses (W_A).
+ * The duties are divided by 1 + e_hat (the legs' effectiveness scales the
+ * duty's effect); the acceleration of the motor force they add beyond the
+ * law's (duty_forces' extra, mostly the servo's), times
+ * STEWART_DRIVE_SERVO_PREDICTION_SHARE, is added to W_A, the next
+ * prediction's, and their force per unit e goes to W_EFFORT.
  * Returns 0, or -1 if a generated function failed or a value came out
  * non-finite (a duty outside [-1, 1] included). */
 static int drive_duties(stewart_controller *c, const double *x, const double *y,
@@ -1508,6 +1554,7 @@ static int drive_duties(stewart_controller *c, const double *x, const double *y,
     double *w = c->work;
     const double *j = w + W_J, *a = w + W_A;
     double *sd = w + W_SD, *sdd = w + W_SDD, *jdq = w + W_JDQ, *duty = w + W_DUTY;
+    double *effort = w + W_EFFORT, *extra = jdq, *ff = sdd;   /* both spent by then */
     for (int l = 0; l < NL; ++l) {
         double s = 0.0;
         for (int i = 0; i < NQ; ++i) s += j[l + NL * i] * x[NQ + i];
@@ -1529,6 +1576,7 @@ static int drive_duties(stewart_controller *c, const double *x, const double *y,
     const double *in[3] = {w + W_F, sd, sdd};
     double *out[1] = {duty};
     if (call_generated(c, stewart_duty_for_force, 3, in, 1, out)) return -1;
+    memcpy(ff, duty, sizeof(double) * NL);
     if (c->drive == STEWART_DRIVE_STAGE_SERVO) {     /* the per-leg position loop */
         double *s_gov = w + W_S6;
         const double *in_l[1] = {w + W_GOV};
@@ -1536,10 +1584,34 @@ static int drive_duties(stewart_controller *c, const double *x, const double *y,
         if (call_generated(c, stewart_leg_lengths, 1, in_l, 1, out_l)) return -1;
         for (int l = 0; l < NL; ++l) {
             const double err = servo_use[l] ? s_gov[l] - y[l] : 0.0;
-            double v = duty[l] + STEWART_LEG_SERVO_GAIN * err;
-            if (v < -1.0) v = -1.0;
-            if (v > 1.0) v = 1.0;
-            duty[l] = v;
+            duty[l] = duty[l] + STEWART_LEG_SERVO_GAIN * err;
+        }
+    }
+    /* the legs' effectiveness scales the duty's effect: the duty that
+     * delivers it is the model's divided by 1 + e_hat (e_hat clamped) */
+    for (int l = 0; l < NL; ++l) {
+        const double gain = effectiveness(x, l);
+        double v = duty[l] / gain;
+        if (v < -1.0) v = -1.0;
+        if (v > 1.0) v = 1.0;
+        duty[l] = v;
+        duty_forces(v, ff[l], gain, sd[l], effort + l, extra + l);
+    }
+    {   /* a += G(z) (share extra), G interpolated as Phi is (schedule_point) */
+        const tuning *tu = &TUNINGS[c->mode];
+        int i;
+        double wz;
+        schedule_point(tu, x[2], &i, &wz);
+        const double *ga = STEWART_DRIVEN_ACCELERATION_SCHEDULE + (size_t)NQ * NL * i;
+        const double *gb = wz == 0.0 ? ga : ga + NQ * NL;
+        double *acc = w + W_A;
+        for (int r = 0; r < NQ; ++r) {
+            double s = 0.0;
+            for (int l = 0; l < NL; ++l) {
+                const int k = r + NQ * l;
+                s += (ga[k] + wz * (gb[k] - ga[k])) * (STEWART_DRIVE_SERVO_PREDICTION_SHARE * extra[l]);
+            }
+            acc[r] += s;
         }
     }
     for (int l = 0; l < NL; ++l)
@@ -1597,12 +1669,13 @@ static void buffer_sample(stewart_controller *c, uint32_t k, const double *y, in
     memcpy(c->ring_accel + NQ * ((k - 1u) % NBUF), c->accel, sizeof c->accel);
     memcpy(c->ring_law + NE * ((k - 1u) % NBUF), c->x_now, sizeof c->x_now);
     /* the force per unit e of each leg over sample k - 1: the forces
-     * commanded with ideal legs; 0 with a drive stage (e is not estimated on
-     * driven legs: their unmodelled drive dynamics, which the fast d takes up,
-     * would be read as effectiveness; README) */
+     * commanded with ideal legs; with a drive stage the motor force per unit
+     * e of the duties the last step gave (duty_effort; 0 after the fallback's
+     * zero duties) */
     for (int l = 0; l < NL; ++l)
-        c->ring_force[NL * ((k - 1u) % NBUF) + l] = c->drive != STEWART_DRIVE_STAGE_NONE ? 0.0
-            : (c->have_forces ? c->forces[l] : STEWART_HOME_HOLDING_FORCES[l]);
+        c->ring_force[NL * ((k - 1u) % NBUF) + l] = c->drive != STEWART_DRIVE_STAGE_NONE
+            ? c->drive_effort[l] : (c->have_forces ? c->forces[l] : STEWART_HOME_HOLDING_FORCES[l]);
+    memset(c->drive_effort, 0, sizeof c->drive_effort);   /* unless this step gives duties */
     memset(c->ring_use + NY * (k % NBUF), 0, sizeof(int32_t) * NY);
     memset(c->ring_y + NY * (k % NBUF), 0, sizeof(double) * NY);
     for (int g = 0; g < 2; ++g) {
@@ -1862,7 +1935,10 @@ static int32_t step_sample(stewart_controller *c, const double *y_read, const do
     st = conclude(c, sm.happened);
     if (st == STEWART_OK) c->steps++;
     memcpy(forces, c->forces, sizeof c->forces);
-    if (duties) memcpy(duties, c->work + W_DUTY, sizeof(double) * NL);
+    if (duties) {
+        memcpy(c->drive_effort, c->work + W_EFFORT, sizeof c->drive_effort);
+        memcpy(duties, c->work + W_DUTY, sizeof(double) * NL);
+    }
     return st;
 }
 

@@ -386,6 +386,7 @@ typedef struct stewart_controller {
     double ring_accel[STEWART_LATENCY_BUFFER_SAMPLES * STEWART_NQ];
     double ring_law[STEWART_LATENCY_BUFFER_SAMPLES * STEWART_NE];   /* the estimate each came from */
     double ring_force[STEWART_LATENCY_BUFFER_SAMPLES * STEWART_NLEG]; /* the forces commanded after */
+    double drive_effort[STEWART_NLEG];  /* with a drive stage: the motor force per unit e of the last duties */
     double P[STEWART_NE * STEWART_NE];
     double accel[STEWART_NQ];    /* acceleration the next prediction uses */
     double forces[STEWART_NLEG]; /* last good forces */
