@@ -169,3 +169,177 @@ def test_python_and_c_agree_with_a_weak_leg(compiled, params, host_build):
         assert (np.abs(a - b) / scale).max() < 1e-9
     # the replayed C controller is the loop's own: the same forces
     np.testing.assert_array_equal(F[1], res.F[:n])
+
+
+# ---- P16 (driven) legs: e scales the duty's effect ---------------------------
+#
+# The plant is the generated plant with the drive model (rotor, back-EMF,
+# bridge dead band, screw efficiency), which the controller's ideal-leg model
+# does not contain; force-loss scales the leg's duty (the motor sees value x d
+# V_s). Before e was estimated on driven legs, leg 5 at 1.3x on "step" ended
+# in a limit cycle (e_t final 0.0478) and a leg at 0.3x was never declared.
+
+#: fault-free P16 runs: not worse than this (measured 0.0015 step, 0.0038 dancing)
+P16_FAULT_FREE_E_T = 0.005
+
+
+def _last_leg_margin(compiled, params, res) -> float:
+    """The smallest distance (m) of any true leg length to its limits over the run."""
+    s = np.array([np.asarray(compiled.leg_lengths(q)).ravel() for q in res.xi[:, :6]])
+    return float(min((s - params.min_length).min(), (params.max_length - s).min()))
+
+
+@pytest.mark.parametrize("scenario", ["step", "dancing"])
+def test_fault_free_p16_runs_track_with_e_estimated(compiled, params, scenario):
+    r = _loop(compiled, params, scenario, [], "p16")
+    assert r.stopped is None, r.stopped
+    res = r.result
+    e_t = float(errors(res)[0][-1])
+    print(f"P16 {scenario}, fault-free: e_t final {e_t:.4f}")
+    assert e_t <= P16_FAULT_FREE_E_T
+    assert np.all(res.status == 0)
+    assert not np.any(res.conditions.astype(np.int64) & WEAK)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("scenario", ["step", "dancing"])
+@pytest.mark.parametrize("leg,gain", [(1, 0.7), (4, 1.3), (4, 0.7), (1, 1.3), (5, 1.3)])
+def test_one_p16_leg_at_0_7_or_1_3x_its_duty_is_tracked(compiled, params, scenario, leg, gain):
+    r = _loop(compiled, params, scenario, [f"force-loss,leg={leg},value={gain}"], "p16")
+    assert r.stopped is None, r.stopped
+    res = r.result
+    e_t = float(errors(res)[0][-1])
+    print(f"P16 {scenario} leg {leg} at {gain}x: e_t final {e_t:.4f}")
+    assert e_t <= E_T_BOUND
+    assert not np.any(res.conditions.astype(np.int64) & WEAK)
+
+
+#: a P16 leg at 0.3x from 5 s on "step" is declared within this (s; measured
+#: 5.46 s: at the reference step at 10 s, when the duties change; before it the
+#: servo holds the leg on its reference and the deficit reads as d). The leg
+#: never comes near its limits (the servo holds it): the loop is not at risk
+P16_DECLARE_WITHIN_S = 6.0
+
+
+@pytest.mark.parametrize("leg", [4, 1])
+def test_a_p16_leg_at_0_3x_its_duty_is_declared(compiled, params, leg):
+    t0 = 5.0
+    r = _loop(compiled, params, "step", [f"force-loss,leg={leg},value=0.3,t={t0}"], "p16")
+    assert r.stopped is None, r.stopped
+    res = r.result
+    weak = (res.conditions.astype(np.int64) & WEAK) != 0
+    assert not weak[res.t < t0].any()
+    first = np.flatnonzero(weak)
+    assert first.size, "never declared"
+    delay = res.t[first[0]] - t0
+    margin = _last_leg_margin(compiled, params, res)
+    print(f"P16 leg {leg} at 0.3x from {t0} s: declared {delay:.2f} s after the fault, on "
+          f"{weak[res.t >= res.t[first[0]]].mean():.0%} of the samples since; the legs stay "
+          f"{1000 * margin:.1f} mm inside their limits")
+    assert delay <= P16_DECLARE_WITHIN_S
+    assert res.status[first[0]] == pyctl.ERR_LEG_WEAK
+    assert margin > 0.005
+
+
+def test_python_and_c_agree_with_a_weak_p16_leg(compiled, params, host_build):
+    """A closed loop on P16 legs (servo drive stage) with leg 4 at 0.3x from
+    5 s (C controller, generated plant with the drive), its measurements
+    replayed through both runtimes past the declaration: the same status and
+    conditions every sample, forces, duties and e_hat within 1e-9."""
+    from runtime_py.c_controller import CController
+
+    ref = scenarios.load("step", params.sample_time, params=params)
+    r = _loop(compiled, params, "step", ["force-loss,leg=4,value=0.3,t=5"], "p16")
+    res = r.result
+    n = min(int(round(11.5 / params.sample_time)), res.t.size)   # declared at 10.46 s
+    py = pyctl.PythonController(CompiledBackend(compiled), drive="servo")
+    c = CController("default", host_build / "libstewart_controller.so", drive="servo")
+    st = np.zeros((2, n), dtype=int)
+    cond = np.zeros((2, n), dtype=np.int64)
+    F, D, E = (np.zeros((2, n, 6)) for _ in range(3))
+    for k in range(n):
+        for i, ctrl in enumerate((py, c)):
+            s, f = ctrl.step(res.y[k], ref.q_des[k], ref.qd_des[k], ref.qdd_des[k])
+            st[i, k], F[i, k], cond[i, k] = s, f, ctrl.conditions
+            D[i, k] = py.duty if i == 0 else c.duties
+            E[i, k] = ctrl.leg_effectiveness()
+    np.testing.assert_array_equal(st[0], st[1])
+    np.testing.assert_array_equal(cond[0], cond[1])
+    assert np.any(cond[1] & WEAK)                      # the weak leg was declared
+    assert np.abs(E[1, :, 3]).max() > 0.4              # e moved: the parity is not of zeros
+    for a, b in ((F[0], F[1]), (D[0], D[1]), (E[0], E[1])):
+        scale = np.maximum(np.abs(b).max(axis=0), 1e-12)
+        assert (np.abs(a - b) / scale).max() < 1e-9
+    # the replayed C controller is the loop's own: the same duties
+    np.testing.assert_array_equal(D[1], res.duty[:n])
+
+
+def _level_pose(params, z):
+    pose = np.array(params.home_pose, dtype=float)
+    pose[2], pose[3:] = z, 0.0
+    return pose
+
+
+def test_the_driven_input_maps_match_the_drive_dynamics(compiled, params):
+    """The generated driven maps against finite differences of the generated
+    driven dynamics (the drive model: rotor, screw, platform solved together)
+    at rest at each scheduled level pose: the platform's acceleration per unit
+    motor force X di (STEWART_DRIVEN_ACCELERATION_SCHEDULE), and Phi's d
+    columns times it (STEWART_EKF_DRIVEN_FORCE_INPUT_SCHEDULE)."""
+    c = compiled.constants
+    X = float(c["STEWART_DRIVE_FORCE_CONSTANT"])
+    tun, _ = pyctl.loop_constants(c, paper=False)
+    duty0, h = np.full(6, 0.4), 1e-4           # outside the bridge's dead band
+    for z, g, gd, phi in zip(tun.heights, tun.driven_accelerations, tun.driven_force_inputs,
+                             tun.transitions):
+        xi = np.concatenate([_level_pose(params, z), np.zeros(6)])
+        cols = np.zeros((6, 6))
+        for leg in range(6):
+            up, down = duty0.copy(), duty0.copy()
+            up[leg] += h
+            down[leg] -= h
+            qdd_u, _, i_u = (np.asarray(v).ravel() for v in compiled.driven_dynamics(xi, up))
+            qdd_d, _, i_d = (np.asarray(v).ravel() for v in compiled.driven_dynamics(xi, down))
+            cols[:, leg] = (qdd_u - qdd_d) / (X * (i_u[leg] - i_d[leg]))
+        # at rest the screw's efficiency factor is its zero-power k0, the map's
+        np.testing.assert_allclose(g, cols, rtol=1e-5, atol=1e-9 * np.abs(cols).max())
+        np.testing.assert_allclose(gd, phi[:12, 12:18] @ cols, rtol=1e-5,
+                                   atol=1e-9 * np.abs(gd).max())
+        # the rotor's inertia dominates: far from the ideal legs' M^-1 J^T
+        assert np.abs(g).max() < 0.2 * np.abs(tun.force_inputs[0]).max() / np.abs(phi[6:12, 12:18]).max()
+
+
+def test_duty_forces_match_the_drive_model(compiled, params):
+    """duty_forces against the generated drive model's motor current
+    (driven_dynamics' third output, X i the motor force): the effort is the
+    motor force's derivative in the duty's scale (1 + e), by central
+    differences; the extra the difference of the motor forces at the applied
+    and the feed-forward duty; inside the dead band the effort is 0."""
+    c = compiled.constants
+    X = float(c["STEWART_DRIVE_FORCE_CONSTANT"])
+    constants = {k: float(c[k]) for k in (
+        "STEWART_DRIVE_SUPPLY_VOLTAGE", "STEWART_DRIVE_FORCE_CONSTANT", "STEWART_DRIVE_BRIDGE_DROP",
+        "STEWART_DRIVE_BRIDGE_SMOOTHING", "STEWART_DRIVE_CIRCUIT_RESISTANCE")}
+    rng = np.random.default_rng(7)
+    pose = np.array(params.home_pose, dtype=float)
+    J = np.asarray(compiled.leg_jacobian(pose))
+
+    def motor_force(duty, qd):
+        return X * np.asarray(compiled.driven_dynamics(np.concatenate([pose, qd]), duty)[2]).ravel()
+    for _ in range(5):
+        qd = rng.normal(size=6) * 0.005
+        s_dot = J @ qd
+        duty = rng.uniform(-0.8, 0.8, 6)
+        ff = duty + rng.uniform(-0.1, 0.1, 6)
+        gain = rng.uniform(0.6, 1.3, 6)
+        effort, extra = pyctl.duty_forces(duty, ff, gain, s_dot, constants)
+        h = 1e-6
+        fd = (motor_force((gain + h) * duty, qd) - motor_force((gain - h) * duty, qd)) / (2 * h)
+        np.testing.assert_allclose(effort, fd, rtol=1e-5, atol=1e-6)
+        np.testing.assert_allclose(extra, motor_force(gain * duty, qd) - motor_force(ff, qd),
+                                   rtol=1e-9, atol=1e-9)
+    # a duty inside the dead band at rest (|d V_s| < V_0): no effect to scale
+    small = np.full(6, 0.5 * constants["STEWART_DRIVE_BRIDGE_DROP"] / constants["STEWART_DRIVE_SUPPLY_VOLTAGE"])
+    effort, _ = pyctl.duty_forces(small, small, np.ones(6), np.zeros(6), constants)
+    outside = X * constants["STEWART_DRIVE_SUPPLY_VOLTAGE"] / constants["STEWART_DRIVE_CIRCUIT_RESISTANCE"] * small
+    assert np.all(np.abs(effort) < 1e-3 * outside)
