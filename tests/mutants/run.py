@@ -46,6 +46,14 @@ LEG_RESTART = ["tests/test_fault_tolerance.py", "-k", "fuzzed"]
 #: a leg that changes mid-run ("dancing", leg 4 at 0.7x from 0.5 s): e's
 #: covariance restarted by the update's NIS, and the loss re-learnt
 LEG_MIDRUN = ["tests/test_leg_effectiveness.py", "-k", "changes_mid_run and 4-0.7"]
+#: e on P16 legs: both runtimes replayed past a 0.3x leg's declaration, the
+#: 1.3x corner that cycled before, the 0.3x declaration, the driven maps and
+#: duty forces against the drive model
+LEG_P16_PARITY = ["tests/test_leg_effectiveness.py", "-k", "agree_with_a_weak_p16_leg"]
+LEG_P16_SWEEP = ["tests/test_leg_effectiveness.py", "-k", "duty_is_tracked and 5-1.3-step"]
+LEG_P16_DECLARED = ["tests/test_leg_effectiveness.py", "-k", "0_3x_its_duty_is_declared"]
+LEG_P16_MAPS = ["tests/test_leg_effectiveness.py", "-k", "driven_input_maps"]
+LEG_P16_FORCES = ["tests/test_leg_effectiveness.py", "-k", "duty_forces_match"]
 #: kinematic calibration: the fit on independent synthetic logs, the table, and
 #: both runtimes on the calibrated code (parity and the estimate; slow)
 CALIB = ["tests/test_calibration.py"]
@@ -227,8 +235,9 @@ MUTANTS = [
      "                phi[r + NX * (EFF + l)] = -(ga[k] + w * (gb[k] - ga[k])) * forces[l];",
      EKF_DENSE_C),
     ("Python prediction: the e columns of Phi left out", "runtime_py/controller.py",
-     "            phi[:12, EFF:EFF + NEF] = force_columns(self.tuning, x[2], effort)",
-     "            phi[:12, EFF:EFF + NEF] = 0.0", EKF_DENSE),
+     "            phi[:12, EFF:EFF + NEF] = force_columns(self.tuning, x[2], effort,",
+     "            phi[:12, EFF:EFF + NEF] = 0.0 * force_columns(self.tuning, x[2], effort,",
+     EKF_DENSE),
     ("generator: the force inputs' sign flipped", "modelgen/control_design.py",
      "        gfs.append(exact.matmul(phis[-1][:12, 12:12 + ND], m_inv_jt))",
      "        gfs.append(-exact.matmul(phis[-1][:12, 12:12 + ND], m_inv_jt))", LEG_GEN),
@@ -269,6 +278,26 @@ MUTANTS = [
     ("Python: e's covariance never restarts on a surprise", "runtime_py/controller.py",
      "        if not (len(h) == EFFECTIVENESS_SURPRISE_CYCLES",
      "        if True or not (len(h) == EFFECTIVENESS_SURPRISE_CYCLES", LEG_PARITY),
+    ("C drive stage: the duty not divided by 1 + e_hat", "runtime_c/src/stewart_controller.c",
+     "        double v = duty[l] / gain;", "        double v = duty[l];", LEG_P16_SWEEP),
+    ("Python drive stage: the duty not divided by 1 + e_hat", "runtime_py/controller.py",
+     "        duty = np.minimum(np.maximum(duty / gain, -1.0), 1.0)",
+     "        duty = np.minimum(np.maximum(duty, -1.0), 1.0)", LEG_P16_PARITY),
+    ("C: driven legs' e columns from the ideal legs' force inputs",
+     "runtime_c/src/stewart_controller.c",
+     "    return c->drive != STEWART_DRIVE_STAGE_NONE ? tu->driven_force_inputs : tu->force_inputs;",
+     "    return tu->force_inputs;", LEG_P16_PARITY),
+    ("C: driven legs' effort left at 0 (e not estimated)", "runtime_c/src/stewart_controller.c",
+     "        memcpy(c->drive_effort, c->work + W_EFFORT, sizeof c->drive_effort);",
+     "        memset(c->drive_effort, 0, sizeof c->drive_effort);", LEG_P16_DECLARED),
+    ("C: the servo's force left out of the prediction", "runtime_c/src/stewart_controller.c",
+     "(STEWART_DRIVE_SERVO_PREDICTION_SHARE * extra[l]);", "(0.0 * extra[l]);", LEG_P16_PARITY),
+    ("Python duty forces: the dead zone's slope left out", "runtime_py/controller.py",
+     "    slope = 1.0 - 0.5 * (hi / np.sqrt(hi_sq) - lo / np.sqrt(lo_sq))",
+     "    slope = 1.0", LEG_P16_FORCES),
+    ("generator: the rotor's inertia left out of the driven map", "modelgen/control_design.py",
+     "    screw = drive.reflected_inertia * leg_mobility + k0 * np.eye(NEF)",
+     "    screw = 0.0 * leg_mobility + k0 * np.eye(NEF)", LEG_P16_MAPS),
     ("supervisor: a weak leg not faulted", "runtime_c/board/supervisor.c",
      "    if (seen & (1u << STEWART_ERR_LEG_WEAK)) {", "    if (0) {", C_UNIT),
     ("calibration: the Python runtime adds the leg offset", "runtime_py/controller.py",
