@@ -32,7 +32,7 @@ Per sample, ``step(y, q_des, qd_des, qdd_des)``:
    predicted, P held, and the law acts on that prediction).
 5. The law at the estimate: u = qdd_des - K (xi_hat - xi_des) - d_hat (qdd_des
    only with feed-forward), F_des = J^-T (M u + h) saturated; the forces
-   commanded are F_des / (1 + e_hat) (e_hat clamped to
+   commanded are F_des / (1 + e_hat) (ideal legs; e_hat clamped to
    [LEG_EFFECTIVENESS_MIN, LEG_EFFECTIVENESS_MAX]) saturated, so the expected
    delivered force is F_des; the next prediction uses the acceleration of the
    expected forces (the paper's mode: u). A leg with e_hat below
@@ -56,9 +56,14 @@ Per sample, ``step(y, q_des, qd_des, qdd_des)``:
    ended before it), the duty is 0: the leg holds by friction.
    With driven legs the d block of the EKF's Q is
    STEWART_EKF_DRIVEN_DISTURBANCE_VARIANCE I (a faster random walk: d also
-   takes up the drive's model error), and e is not estimated (Phi's e columns
-   are 0, e stays 0: the drive's unmodelled dynamics would be read as
-   effectiveness).
+   takes up the drive's model error), and e scales the duty's effect (a weak
+   bridge channel or supply): the forces are not divided by 1 + e_hat, the
+   duty is (feed-forward plus servo, then the clip); Phi's e columns are the
+   driven force inputs (per unit motor force, the rotor's reflected inertia
+   moving with the platform) times the duties' motor force per unit e
+   (:func:`duty_forces`), and the next prediction's acceleration adds
+   STEWART_DRIVE_SERVO_PREDICTION_SHARE of the motor force the duties add
+   beyond the law's forces (mostly the servo's; d takes up the rest).
 
 The status codes are the C runtime's (:data:`STATUS`), one per sample, the most
 severe condition of the sample; ``conditions`` is the bitmask of every

@@ -8,9 +8,8 @@ disturbance d, a slow random walk of generalized acceleration, cannot follow
 an error proportional to the force, which jumps at every reference step. The
 law now commands F_des / (1 + e_hat), so the compensation scales with the
 force at once; a leg below half its force is declared (status 16). With a
-drive stage (P16 legs) e is not estimated (it stays 0): the drive's
-unmodelled dynamics, which the fast d takes up, were read as effectiveness
-(fault-free "dancing" 0.0024 -> 0.011); those runs keep their behaviour."""
+drive stage (P16 legs) e scales the duty's effect and the duty is divided by
+1 + e_hat (the tests at the end of this file)."""
 from __future__ import annotations
 
 import numpy as np

@@ -60,7 +60,8 @@ extern "C" {
  *    estimator state (xi, d, e, b) has 27 entries (e the legs' effectiveness
  *    errors, before the gyro bias), stewart_controller_leg_effectiveness, the
  *    estimator covariance 27 x 27; the law commands F / (1 + e_hat) (ideal
- *    legs; with a drive stage e is not estimated and stays 0); status 16
+ *    legs; with a drive stage the duty is divided by 1 + e_hat instead, e
+ *    scaling the duty's effect); status 16
  *    STEWART_ERR_LEG_WEAK (the struct's size changed) */
 #define STEWART_CONTROLLER_API_VERSION 6
 
