@@ -142,6 +142,9 @@ def test_the_servo_ignores_a_leg_the_estimator_rejects(params, compiled):
     # what differs is the servo's own correction of leg 1, which the fault-free run
     # applies and the gated one does not: 100 duty/m times leg 1's sub-millimetre
     # error as it drifts unservoed (0.072 at the tenth sample, measured with the
-    # gyro bias states); acting on the spike would give 100 x 5 cm, clipped at 1
-    assert np.abs(runs[True].duty[k, 0] - runs[False].duty[k, 0]).max() < 0.15
+    # gyro bias states); acting on the spike would give 100 x 5 cm, clipped at 1.
+    # Magnitudes: at rest leg 1's motor needs almost no force, so its duty sits at
+    # the bridge's dead band, +-V_0 / V_s = +-0.15, its sign following the tiny
+    # force's (both runs flip between the two from sample to sample)
+    assert np.abs(np.abs(runs[True].duty[k, 0]) - np.abs(runs[False].duty[k, 0])).max() < 0.15
     assert np.abs(runs[True].duty[k, 0]).max() < 0.9

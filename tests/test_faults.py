@@ -347,9 +347,11 @@ def test_force_loss_halves_what_the_plant_gets_in_its_window(controller, head, p
 def test_force_loss_on_p16_legs_scales_the_duty_the_motor_sees(loop, value, params, backend):
     """P16 legs take duties: force-loss scales the voltage the leg's motor gets
     from its duty. To make the same motion the motor needs the same voltage,
-    so over "dancing" the loop (its disturbance estimate) commands that leg
-    1/value times the fault-free duty (RMS, within 10 %), the others about
-    theirs (5 %); on main the fault did nothing (ratio 1, bit-identical)."""
+    so over "dancing" the loop (its leg-effectiveness estimate, which divides
+    the duty by 1 + e_hat) commands that leg 1/value times the fault-free duty
+    (RMS, within 10 %), the others about theirs (8 %: while e is learnt,
+    over these 6 s, the loss is partly shared with the other legs, up to 7 %
+    at 0.5x); on main the fault did nothing (ratio 1, bit-identical)."""
     ref = _head(scenarios.load("dancing", params.sample_time, params=params), 600)
     opt = SimOptions(controller="c", loop=loop, actuators="p16")
     rms = []
@@ -359,7 +361,7 @@ def test_force_loss_on_p16_legs_scales_the_duty_the_motor_sees(loop, value, para
         rms.append(np.sqrt((r.duty[300:] ** 2).mean(axis=0)))
     ratio = rms[1] / rms[0]
     assert abs(ratio[3] * value - 1) < 0.1, ratio
-    assert np.abs(np.delete(ratio, 3) - 1).max() < 0.05, ratio
+    assert np.abs(np.delete(ratio, 3) - 1).max() < 0.08, ratio
 
 
 class RecordingDrivenPlant(DrivenPlant):
