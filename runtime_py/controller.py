@@ -526,9 +526,12 @@ class PythonController:
             err = np.where(self._servo_use, self._legs.out_buf[0] - self._servo_legs, 0.0)
             duty = duty + self.servo_gain * err
         # the legs' effectiveness scales the duty's effect: the duty that
-        # delivers it is the model's divided by 1 + e_hat (e_hat clamped)
+        # delivers it is the model's divided by 1 + e_hat (e_hat clamped);
+        # a feed-forward duty at its clip (+-1: the model asks more than full
+        # duty) stays saturated (dividing the clipped 1 would not)
         gain = self._effectiveness(x)
-        duty = np.minimum(np.maximum(duty / gain, -1.0), 1.0)
+        scaled = np.where(np.abs(ff) >= 1.0, duty, duty / gain)
+        duty = np.minimum(np.maximum(scaled, -1.0), 1.0)
         effort, extra = duty_forces(duty, ff, gain, s_dot, self.drive_constants)
         self._drive_effort[:] = effort
         share = self.servo_prediction_share * extra

@@ -1591,7 +1591,9 @@ static int drive_duties(stewart_controller *c, const double *x, const double *y,
      * delivers it is the model's divided by 1 + e_hat (e_hat clamped) */
     for (int l = 0; l < NL; ++l) {
         const double gain = effectiveness(x, l);
-        double v = duty[l] / gain;
+        /* a feed-forward duty at its clip (the model asks more than full
+         * duty) stays saturated: dividing the clipped 1 would not */
+        double v = fabs(ff[l]) >= 1.0 ? duty[l] : duty[l] / gain;
         if (v < -1.0) v = -1.0;
         if (v > 1.0) v = 1.0;
         duty[l] = v;
