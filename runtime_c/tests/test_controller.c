@@ -973,7 +973,15 @@ static double leg_travel(const double *q, const double *dq)
  * STEWART_GOVERNOR_LEG_SPEED (at most), sample after sample, until the
  * reference is reachable; from then on the law gets the reference itself
  * (pose, velocity, acceleration): a byte copy switched to the ungoverned
- * feed-forward stage gives bit-identical forces and duties. */
+ * feed-forward stage gives bit-identical forces and duties. The readings stay
+ * at home while the law drives the legs up (an open loop): to the
+ * effectiveness estimate the legs deliver nothing, and after about 60 samples
+ * it declares a weak leg (16), in both instances alike. */
+static int ok_or_weak(int32_t a, int32_t b)
+{
+    return a == b && (a == STEWART_OK || a == STEWART_ERR_LEG_WEAK);
+}
+
 static void test_governor(void)
 {
     stewart_controller *c = new_driven(STEWART_MODE_DEFAULT, STEWART_DRIVE_STAGE_GOVERNED);
@@ -995,8 +1003,8 @@ static void test_governor(void)
         memcpy(gov, c->governor, sizeof gov);
         memcpy(u, c, sizeof *c);                                 /* the same state, ungoverned */
         CHECK_STATUS(stewart_controller_set_drive(u, STEWART_DRIVE_STAGE_FEEDFORWARD), STEWART_OK);
-        CHECK_STATUS(stewart_controller_step_duty(c, y, q_up, ZERO6, ZERO6, f, d), STEWART_OK);
-        CHECK_STATUS(stewart_controller_step_duty(u, y, q_up, ZERO6, ZERO6, fu, du), STEWART_OK);
+        const int32_t sc = stewart_controller_step_duty(c, y, q_up, ZERO6, ZERO6, f, d);
+        CHECK(ok_or_weak(sc, stewart_controller_step_duty(u, y, q_up, ZERO6, ZERO6, fu, du)));
         CHECK(duties_valid(d));
         if (same(c->governor, q_up, 6)) break;                  /* reachable: passed through */
         for (int i = 0; i < 6; ++i) dq[i] = c->governor[i] - gov[i];
@@ -1015,8 +1023,8 @@ static void test_governor(void)
         q[2] += qd[2] * STEWART_SAMPLE_TIME;
         memcpy(u, c, sizeof *c);
         CHECK_STATUS(stewart_controller_set_drive(u, STEWART_DRIVE_STAGE_FEEDFORWARD), STEWART_OK);
-        CHECK_STATUS(stewart_controller_step_duty(c, y, q, qd, qdd, f, d), STEWART_OK);
-        CHECK_STATUS(stewart_controller_step_duty(u, y, q, qd, qdd, fu, du), STEWART_OK);
+        const int32_t sc = stewart_controller_step_duty(c, y, q, qd, qdd, f, d);
+        CHECK(ok_or_weak(sc, stewart_controller_step_duty(u, y, q, qd, qdd, fu, du)));
         CHECK(same(f, fu, 6) && same(d, du, 6) && same(c->governor, q, 6));
     }
     /* reset (and set_drive) restart the governor */
