@@ -279,7 +279,10 @@ FAULTS = [
     ("nan-channel@1:3", "p16", "channel", 110),
     ("nan-channel@1:10", "ideal", "channel", 200),
     ("leg-limit@1:2", "p16", "leg-limit", 100),
-    ("saturate@1", "p16", "saturation", 150),
+    # the governed stage: with the servo, leg 1, forced to full duty whatever
+    # it is commanded, reads as a leg that does not follow its duty and is
+    # declared weak (16) at period 149, one before the saturation budget
+    ("saturate@1", "p16:governed", "saturation", 150),
     ("nan-output@1", "p16", "control", 100),
     ("status@1:11", "ideal", "estimator", 100),
     ("status@1:10", "p16", "estimator", 100),
@@ -300,8 +303,10 @@ FAULTS = [
 def test_each_fault_source_drives_fault_with_zero_duty_in_its_period(spec, legs, source, period,
                                                                     tmp_path, host_build):
     js, log = tmp_path / "m.json", tmp_path / "log.csv"
+    legs, _, drive = legs.partition(":")            # "p16:STAGE": that drive stage
     proc = _run("--io", "sim", "--scenario", "step", "--duration", "3", "--free-run",
-                "--actuators", legs, "--inject", spec, "--json", js, "--log", log)
+                "--actuators", legs, *(("--drive", drive) if drive else ()), "--inject", spec,
+                "--json", js, "--log", log)
     assert proc.returncode == 3, proc.stderr
     m = json.loads(js.read_text())
     sv, out = m["supervisor"], m["outputs"]
