@@ -656,6 +656,8 @@ def test_actuators_values_are_read(doc):
     ("adc_bits", 0, "must be >= 1"),
     ("plant_substeps", 2.5, "must be an integer"),
     ("governor_speed_fraction", 1.5, "must be in (0, 1]"),
+    ("leg_servo_prediction_share", 1.5, "must be in [0, 1]"),
+    ("leg_servo_prediction_share", -0.1, "must be >= 0"),
     ("torque_constant", "fast", "must be a number"),
 ])
 def test_bad_actuator_values_are_named(doc, key, value, fragment):
