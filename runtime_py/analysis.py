@@ -19,6 +19,7 @@ import dataclasses
 import numpy as np
 
 from modelgen.control_design import NE, lqr_gain, zoh_double_integrator
+from modelgen.model import EFF, NEF
 
 from .scenarios import Reference, dancing
 
@@ -79,8 +80,8 @@ def _ekf_arguments(tuning, z: float) -> tuple:
 
 
 def steady_state_covariance(compiled, tuning, xi: np.ndarray, steps: int = 3000) -> np.ndarray:
-    """The EKF's covariance after ``steps`` cycles at a fixed state, (21 x 21)
-    for x = (xi, d, b)."""
+    """The EKF's covariance after ``steps`` cycles at a fixed state, (NE x NE)
+    for the estimator's state x = (xi, d, e, b)."""
     args = _ekf_arguments(tuning, xi[2])
     P = tuning.initial_covariance.copy()
     y = compiled.measurement(xi)
@@ -99,9 +100,14 @@ def closed_loop_spectral_radius(params, compiled, paper: bool, model=None, tunin
                                 stiffness_scale: float = 1.0) -> float:
     """Largest |eigenvalue| of the sampled closed loop linearized at hover (z = 0.4 m).
 
-    The loop state is (xi_k, x_hat_{k-1}, a_{k-1}) (39,), x_hat = (xi_hat,
-    d_hat, b_hat); the EKF gain is frozen at its steady state, as for a linear
-    analysis. Above 1: unstable.
+    The loop state is (xi_k, x_hat_{k-1}, a_{k-1}), x_hat the estimator's
+    state; the EKF gain is frozen at its steady state, as for a linear
+    analysis. Above 1: unstable. The leg effectiveness e is held at 0: its
+    columns of Phi are the forces over the sample (the scheduled Phi this
+    analysis steps has them 0) and the law's 1 / (1 + e) is not linearized,
+    so e's rows and columns of the loop's Jacobian are exactly the identity
+    and 0 (six eigenvalues 1 that belong to no mode of the loop; at a fixed
+    operating point e and d explain the same accelerations).
     ``tuning`` replaces the mode's EKF tuning. ``stiffness_scale`` s scales
     the platform's own state dependence under constant forces (the plant
     step's Jacobian beyond the double integrator's, i.e. the legs' geometric
@@ -132,6 +138,7 @@ def closed_loop_spectral_radius(params, compiled, paper: bool, model=None, tunin
         x_hat2 = compiled.ekf_step(x_hat, P, a, y, *args)[0]
         if not tuning.disturbance:
             x_hat2[12:] = 0.0      # not estimated: no (marginal) mode of its own
+        x_hat2[EFF:EFF + NEF] = 0.0   # e: held (the docstring)
         F, u, u_applied = compiled.fl_lqr_control(x_hat2[:12], xi_d, -x_hat2[12:18], K, no_limits)
         F = F - cancel_extra @ (x_hat2[:12] - xi_d)
         xi_next = compiled.plant_step(xi, F) - plant_extra @ (xi - xi_d)
