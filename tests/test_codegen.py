@@ -260,7 +260,9 @@ def test_control_terms_and_merged_measurement_equal_the_separate_functions(model
         np.testing.assert_allclose(s.ravel(), np.array(model.leg_lengths(q)).ravel(), rtol=1e-15)
         xi = np.concatenate([q, qd])
         bias = rng.normal(scale=0.05, size=3)      # the gyro reads omega_p + b
-        x = np.concatenate([xi, rng.normal(size=6), bias])
+        # (xi, d, e, b): d and the leg effectiveness e are not measured
+        x = np.concatenate([xi, rng.normal(size=6), rng.normal(scale=0.1, size=6), bias])
+        assert x.size == NE
         y, nz = (np.array(v).ravel() for v in model.measurement_and_jacobian(x))
         y_sensor = np.array(model.measurement(xi)).ravel()
         np.testing.assert_array_equal(y[:9], y_sensor[:9])
@@ -269,9 +271,11 @@ def test_control_terms_and_merged_measurement_equal_the_separate_functions(model
         for i in range(12):
             H[i, cols[row_start[i]:row_start[i + 1]]] = nz[row_start[i]:row_start[i + 1]]
         np.testing.assert_array_equal(H[:, :12], np.array(model.measurement_jacobian(xi)))
-        expected_bias_columns = np.zeros((12, NE - 12))
-        expected_bias_columns[9:, 6:9] = np.eye(3)  # d not measured, b in the gyro rows only
-        np.testing.assert_array_equal(H[:, 12:], expected_bias_columns)
+        from modelgen.model import BIAS
+        expected_state_columns = np.zeros((12, NE - 12))
+        # d and e not measured, b in the gyro rows only
+        expected_state_columns[9:, BIAS - 12:BIAS - 9] = np.eye(3)
+        np.testing.assert_array_equal(H[:, 12:], expected_state_columns)
 
 
 def test_generation_checks_the_structure_the_c_prediction_uses(params, model):
