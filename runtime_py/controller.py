@@ -339,6 +339,7 @@ class PythonController:
         self.gyro_gated = np.zeros(NB, dtype=np.int64)   # samples each rate channel gated running
         self.weak_run = 0              # EKF cycles running with a leg declared weak, e still
         self.weak_start = np.zeros(NEF)   # e_hat at that run's start
+        self.weak_hold = 0             # commits a restarted e's declaration still stands
         self.surprise_nis: list[float] = []   # the last cycles' NIS, oldest first
         self.nis_mean = float(NY)              # the NIS's running mean
         self.reinitializations = 0
@@ -381,6 +382,7 @@ class PythonController:
         self.started, self.lost, self.no_leg_samples, self.contradicted = True, False, 0, 0
         self.gyro_gated[:] = 0
         self.weak_run = 0
+        self.weak_hold = 0
         self.surprise_nis = []
         self.nis_mean = float(NY)
 
@@ -409,6 +411,7 @@ class PythonController:
         x[:6] = q
         self.gyro_gated[:] = 0
         self.weak_run = 0
+        self.weak_hold = 0
         self.surprise_nis = []
         self.nis_mean = float(NY)
         if self.fk_iterations is None:
@@ -572,7 +575,8 @@ class PythonController:
         restarts at 0 with its initial variance, uncorrelated (in place; the C
         runtime's restart_declared_effectiveness). A leg still weak is declared
         again once the forces vary. While e is being learnt (it moves), a
-        declaration stands."""
+        declaration stands, and after a restart it stands reinit_samples more
+        commits (``weak_hold``) while e is re-learnt."""
         e = slice(EFF, EFF + NEF)
         if not np.any(x[e] < LEG_WEAK_EFFECTIVENESS):
             self.weak_run = 0
@@ -587,6 +591,7 @@ class PythonController:
         P[:, e] = 0.0
         P[e, e] = self.tuning.initial_covariance[e, e]
         self.weak_run = 0
+        self.weak_hold = self.reinit_samples   # the declaration stands while e is re-learnt
 
     def _restart_surprised_effectiveness(self, nis: float, P) -> None:
         """The update's NIS summed over the last EFFECTIVENESS_SURPRISE_CYCLES
@@ -865,8 +870,10 @@ class PythonController:
         self.contradicted = contradicted
         self.reinitializations += reinit
         if (self.tuning.disturbance and not lost and not reinit
-                and np.any(x[EFF:EFF + NEF] < LEG_WEAK_EFFECTIVENESS)):
-            happened.add(ERR_LEG_WEAK)            # a leg under half its force
+                and (self.weak_hold > 0 or np.any(x[EFF:EFF + NEF] < LEG_WEAK_EFFECTIVENESS))):
+            happened.add(ERR_LEG_WEAK)            # a leg under half its force (or e restarted)
+        if self.weak_hold > 0:
+            self.weak_hold -= 1
         if st:
             happened.add(st)
             return self._finish(happened), self._fallback()

@@ -103,6 +103,12 @@ def test_a_leg_at_0_3x_its_force_is_declared(compiled, params):
     assert delay <= DECLARE_WITHIN_S
     # the status shows it (nothing more severe happened): the supervisor faults
     assert res.status[first[0]] == pyctl.ERR_LEG_WEAK
+    # and it stands: e restarts while the forces are constant (the readings
+    # no longer tell e), and the declaration holds while e is re-learnt
+    # (before the hold, 50 ms of status 0 after each restart, about every 1.5 s)
+    late = res.t >= t0 + DECLARE_WITHIN_S
+    gaps = np.flatnonzero(late & ~weak)
+    assert not gaps.size, f"status 0 again at {res.t[gaps[0]]:.2f} s"
 
 
 #: the effectiveness estimate is within 10 % of the true factor from this time on

@@ -304,6 +304,7 @@ int32_t stewart_controller_reset(stewart_controller *c)
     c->contradicted = 0;
     memset(c->gyro_gated, 0, sizeof c->gyro_gated);
     c->weak_run = 0;
+    c->weak_hold = 0;
     c->surprise_n = 0;
     c->nis_mean = (double)NY;
     memset(c->x, 0, sizeof c->x);
@@ -446,6 +447,7 @@ int32_t stewart_controller_set_estimate(stewart_controller *c, const double xi_h
     c->contradicted = 0;
     memset(c->gyro_gated, 0, sizeof c->gyro_gated);
     c->weak_run = 0;
+    c->weak_hold = 0;
     c->surprise_n = 0;
     c->nis_mean = (double)NY;
     return STEWART_OK;
@@ -850,6 +852,7 @@ static int fk_start(stewart_controller *c, const tuning *tu, const double *y, do
     memcpy(p, tu->p0, sizeof(double) * NEE);
     memset(c->gyro_gated, 0, sizeof c->gyro_gated);
     c->weak_run = 0;
+    c->weak_hold = 0;
     c->surprise_n = 0;
     c->nis_mean = (double)NY;
     return 0;
@@ -1304,6 +1307,7 @@ static void restart_declared_effectiveness(stewart_controller *c, const tuning *
     }
     for (int b = EFF; b < EFF + NEF; ++b) p[b + NE * b] = tu->p0[b + NE * b];
     c->weak_run = 0;
+    c->weak_hold = STEWART_REINIT_SAMPLES;         /* the declaration stands while e is re-learnt */
 }
 
 /* The NIS of the last STEWART_EFFECTIVENESS_SURPRISE_CYCLES EKF cycles above
@@ -1849,9 +1853,12 @@ static int32_t step_sample(stewart_controller *c, const double *y_read, const do
     c->no_leg_samples = sm.no_leg;
     c->contradicted = sm.contradicted;
     c->counters[3 * NY] += sm.reinit;
-    if (tu->disturbance && !sm.lost && !sm.reinit)   /* a leg under half its force */
-        for (int l = 0; l < NEF; ++l)
-            if (xn[EFF + l] < STEWART_LEG_WEAK_EFFECTIVENESS) sm.happened |= HAPPENED(STEWART_ERR_LEG_WEAK);
+    if (tu->disturbance && !sm.lost && !sm.reinit) { /* a leg under half its force */
+        int weak = c->weak_hold > 0;                 /* or e restarted from a declaration */
+        for (int l = 0; l < NEF; ++l) weak |= xn[EFF + l] < STEWART_LEG_WEAK_EFFECTIVENESS;
+        if (weak) sm.happened |= HAPPENED(STEWART_ERR_LEG_WEAK);
+    }
+    if (c->weak_hold > 0) c->weak_hold--;
     if (st) {
         sm.happened |= HAPPENED(st);
         return fail(c, forces, duties, conclude(c, sm.happened));

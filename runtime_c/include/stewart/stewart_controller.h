@@ -153,7 +153,9 @@ extern "C" {
  * (garbage fused while the forces varied would leave it declared for good);
  * e restarts at 0 with its initial variance, uncorrelated, and is learnt again
  * (a leg still weak is declared again once the forces vary). While e moves,
- * a declaration stands. */
+ * a declaration stands, and after a restart it stands STEWART_REINIT_SAMPLES
+ * more commits while e is re-learnt (a weak leg is then declared throughout;
+ * garbage clears after them). */
 #define STEWART_LEG_EFFECTIVENESS_STILL 0.01
 /* The update's NIS (the sum of nu^2 / s over the accepted channels) summed
  * over the last STEWART_EFFECTIVENESS_SURPRISE_CYCLES EKF cycles above
@@ -353,6 +355,7 @@ typedef struct stewart_controller {
     int32_t gyro_gated[3];       /* consecutive samples each body-rate channel was gated */
     int32_t weak_run;            /* consecutive EKF cycles with a leg declared weak, e still */
     double weak_start[6];        /* e_hat at that run's start */
+    int32_t weak_hold;           /* commits a restarted e's declaration still stands */
     int32_t surprise_n;          /* EKF cycles held in surprise_nis */
     double nis_mean;             /* the NIS's running mean */
     double surprise_nis[STEWART_EFFECTIVENESS_SURPRISE_CYCLES];  /* their NIS, oldest first */
