@@ -138,9 +138,9 @@ def _free_port():
 
 
 class _Board:
-    def __init__(self, exe, *args):
+    def __init__(self, exe, *args, runner=()):
         self.port = _free_port()
-        self.proc = subprocess.Popen([str(exe), "--io", "sim", "--scenario", "step", "--no-rt",
+        self.proc = subprocess.Popen([*runner, str(exe), "--io", "sim", "--scenario", "step", "--no-rt",
                                       "--quiet", "--link", f"127.0.0.1:{self.port}", *args],
                                      stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
 
@@ -465,3 +465,46 @@ def test_link_imu_age_from_the_pcs_timestamp_and_the_clock_estimate(board_exe, t
     assert 3 <= b["measurement_ages"]["imu_max"] <= 5
     assert min(b["measurement_ages"]["late"][6:]) > 0 and max(b["measurement_ages"]["late"][:6]) == 0
     assert abs(client_offset) <= 10_000                      # the client's own estimate, unshifted
+
+
+def test_link_clock_estimate_under_qemu_arm_without_kernel_receipt_times(myrio_build, tmp_path):
+    """The myRIO build under qemu-arm, the PC's clock 3 s ahead: qemu's user
+    mode does not pass SO_TIMESTAMPNS on (the JSON says so: kernel receipt
+    times false), so receipt times are the period's poll (up to a period
+    late) and the bound is wider than on the host (measured 3.0-4.2 ms
+    against 81-113 us), yet it still contains the true offset (1.9-3.5 ms off), and
+    fresh IMU samples are fused, none refused. NI Linux RT's kernel grants
+    the option (the host's test above measures that path)."""
+    js = tmp_path / "board.json"
+    board = _Board(myrio_build / "board" / "stewart_board", "--link-timeout", "50",
+                   "--miss-budget", "-1", "--link-imu", "--no-imu", "--json", js,
+                   runner=("qemu-arm",))
+    shift = 3_000_000
+    fresh = ((0.001, -0.002, 0.0005), (0.0, 0.01, -0.01))
+
+    async def run():
+        link = L.BoardLink(clock_shift_us=shift)
+        await link.connect("127.0.0.1", board.port)
+        await asyncio.sleep(0.5)                             # the board's first probes
+        t0 = time.monotonic()
+        while time.monotonic() - t0 < 2.0:
+            link.send_imu(*fresh, taken_us=L.now_us())
+            await asyncio.sleep(0.005)
+        used = tuple(link.last.y[6:12])
+        await link.close()
+        return used
+
+    try:
+        used = asyncio.run(run())
+    finally:
+        code, out, err = board.stop()
+    b = json.loads(js.read_text())
+    lk = b["link"]
+    print(f"\nunder qemu-arm: estimate {lk['clock_offset_us']} us (true {shift}), bound "
+          f"{lk['clock_bound_us']} us, kernel receipt times {lk['kernel_receipt_times']}, "
+          f"{lk['probe_answers']} probe answers, refused {lk['imu_refused']}")
+    # (qemu 7 refuses SO_TIMESTAMPNS: kernel receipt times false; either way the bound holds)
+    assert lk["probe_answers"] >= 5 and lk["probe_unmatched"] == 0
+    assert abs(lk["clock_offset_us"] - shift) <= lk["clock_bound_us"] <= 20_000
+    assert sum(lk["imu_refused"].values()) == 0
+    assert used == fresh[0] + fresh[1]
