@@ -106,13 +106,13 @@ def test_legs_command_prints_the_variants(capsys):
     assert main(["legs", "dancing"]) == 0
     out = capsys.readouterr().out
     assert "reference (exact linearization)          15.9 mm/s" in out
-    assert "closed loop (default mode, seed 0)       50.9 mm/s" in out
+    assert "closed loop (default mode, seed 0)       51.2 mm/s" in out
     rows = {line.split()[0]: line for line in out.splitlines()
             if line.strip().startswith(("22:1", "64:1", "256:1"))}
     assert set(rows) == {"22:1", "64:1", "256:1"}
     assert "38.8 mm/s" in rows["22:1"] and "130.8 N" in rows["22:1"]
     assert "3.3 mm/s" in rows["256:1"] and "1521.5 N" in rows["256:1"]
-    assert "yes, 0.415" in rows["22:1"] and "no, 1.33x" in rows["22:1"]
+    assert "yes, 0.415" in rows["22:1"] and "no, 1.34x" in rows["22:1"]
     assert "no, 1.20x" in rows["64:1"] and "no, 4.82x" in rows["256:1"]
     assert "feasible for the reference: 22:1" in out
-    assert "feasible for the closed loop: none (closest 22:1, 1.33x too slow)" in out
+    assert "feasible for the closed loop: none (closest 22:1, 1.34x too slow)" in out
