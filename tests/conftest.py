@@ -111,20 +111,24 @@ def faulted_readings(ref, params, compiled, specs, seed):
     return y
 
 
-def step_both_runtimes(py, c, ref, y):
+def step_both_runtimes(py, c, ref, y, read=lambda ctrl: ctrl.estimate()):
     """Step the Python controller ``py`` and the C controller ``c`` side by
     side on the readings y (N, 12) against ``ref`` (its first N samples);
-    returns status (2, N), conditions (2, N), forces (2, N, 6) and estimates
-    (2, N, 12), row 0 Python, row 1 C."""
+    returns status (2, N), conditions (2, N), forces (2, N, 6) and what
+    ``read`` gives after each step (2, N, ...; default the estimate, 12),
+    row 0 Python, row 1 C."""
     n = y.shape[0]
     st = np.zeros((2, n), dtype=int)
     cond = np.zeros((2, n), dtype=np.int64)
     F = np.zeros((2, n, 6))
-    X = np.zeros((2, n, 12))
+    X = None
     for k in range(n):
         for i, ctrl in enumerate((py, c)):
             s, f = ctrl.step(y[k], ref.q_des[k], ref.qd_des[k], ref.qdd_des[k])
-            st[i, k], F[i, k], X[i, k], cond[i, k] = s, f, ctrl.estimate(), ctrl.conditions
+            v = np.asarray(read(ctrl), dtype=float)
+            if X is None:
+                X = np.zeros((2, n) + v.shape)
+            st[i, k], F[i, k], X[i, k], cond[i, k] = s, f, v, ctrl.conditions
     return st, cond, F, X
 
 

@@ -149,6 +149,7 @@ def test_python_and_c_agree_with_a_weak_leg(compiled, params, host_build):
     its measurements replayed through both runtimes: the same status and
     conditions every sample (the declaration included), forces and e_hat
     within 1e-9."""
+    from conftest import step_both_runtimes
     from runtime_py.c_controller import CController
 
     ref = scenarios.load("step", params.sample_time, params=params)
@@ -158,15 +159,8 @@ def test_python_and_c_agree_with_a_weak_leg(compiled, params, host_build):
     n = min(n, res.t.size)
     py = pyctl.PythonController(CompiledBackend(compiled))
     c = CController("default", host_build / "libstewart_controller.so")
-    st = np.zeros((2, n), dtype=int)
-    cond = np.zeros((2, n), dtype=np.int64)
-    F = np.zeros((2, n, 6))
-    E = np.zeros((2, n, 6))
-    for k in range(n):
-        for i, ctrl in enumerate((py, c)):
-            s, f = ctrl.step(res.y[k], ref.q_des[k], ref.qd_des[k], ref.qdd_des[k])
-            st[i, k], F[i, k], cond[i, k] = s, f, ctrl.conditions
-            E[i, k] = ctrl.leg_effectiveness()
+    st, cond, F, E = step_both_runtimes(py, c, ref, res.y[:n],
+                                        read=lambda ctrl: ctrl.leg_effectiveness())
     np.testing.assert_array_equal(st[0], st[1])
     np.testing.assert_array_equal(cond[0], cond[1])
     assert np.any(cond[1] & WEAK)                      # the weak leg was declared
