@@ -253,6 +253,9 @@ MUTANTS = [
     ("C: e's covariance never restarts on a surprise", "runtime_c/src/stewart_controller.c",
      "    if (!(c->surprise_n == N && total > limit * N)) return;",
      "    if (1) return;", LEG_MIDRUN),
+    # (the mid-run run passes with e's correlations with xi and d kept: what
+    # breaks it is keeping e's own, measured in the Python loop; the C
+    # runtime must drop them all, as Python does: parity)
     ("C: the surprise restart keeps e's correlations with xi and d", "runtime_c/src/stewart_controller.c",
      "        for (int k = 0; k < b; ++k) p[b + NE * k] = 0.0;\n"
      "        for (int r = b; r < NE; ++r) p[r + NE * b] = 0.0;\n    }\n"
@@ -260,7 +263,7 @@ MUTANTS = [
      "        for (int k = EFF; k < b; ++k) p[b + NE * k] = 0.0;\n"
      "        for (int r = b; r < NE; ++r) p[r + NE * b] = 0.0;\n    }\n"
      "    for (int b = EFF; b < EFF + NEF; ++b)\n        p[b + NE * b] = STEWART_EFFECTIVENESS_RELEARN_SHARE",
-     LEG_MIDRUN),
+     LEG_PARITY),
     ("C: the update's NIS not summed (no surprise ever)", "runtime_c/src/stewart_controller.c",
      "        *nis += nu * nu / s;", "        *nis += 0.0 * nu * nu / s;", LEG_MIDRUN),
     ("C: the surprise's limit not raised with the NIS's running mean",
