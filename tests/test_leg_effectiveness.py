@@ -149,7 +149,7 @@ def test_python_and_c_agree_with_a_weak_leg(compiled, params, host_build):
     its measurements replayed through both runtimes: the same status and
     conditions every sample (the declaration included), forces and e_hat
     within 1e-9."""
-    from conftest import step_both_runtimes
+    from conftest import assert_runtimes_agree, step_both_runtimes
     from runtime_py.c_controller import CController
 
     ref = scenarios.load("step", params.sample_time, params=params)
@@ -161,11 +161,7 @@ def test_python_and_c_agree_with_a_weak_leg(compiled, params, host_build):
     c = CController("default", host_build / "libstewart_controller.so")
     st, cond, F, E = step_both_runtimes(py, c, ref, res.y[:n],
                                         read=lambda ctrl: ctrl.leg_effectiveness())
-    np.testing.assert_array_equal(st[0], st[1])
-    np.testing.assert_array_equal(cond[0], cond[1])
+    assert_runtimes_agree(st, cond, F, E)
     assert np.any(cond[1] & WEAK)                      # the weak leg was declared
-    for a, b in ((F[0], F[1]), (E[0], E[1])):
-        scale = np.maximum(np.abs(b).max(axis=0), 1e-12)
-        assert (np.abs(a - b) / scale).max() < 1e-9
     # the replayed C controller is the loop's own: the same forces
     np.testing.assert_array_equal(F[1], res.F[:n])
