@@ -113,7 +113,7 @@ class Params:
     #: deviations of its own S is dropped from the update
     innovation_gate_sigma: float = 20.0
     #: random walk of the disturbance-acceleration state, m/s^2 (rad/s^2) per sqrt(s)
-    disturbance_rate_std: float = 0.003
+    disturbance_rate_std: float = 0.03
     #: its initial standard deviation, m/s^2 (rad/s^2)
     initial_disturbance_std: float = 1.0
     #: random walk of the gyro-bias states, rad/s per sqrt(s)
