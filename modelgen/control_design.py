@@ -159,13 +159,14 @@ def effectiveness_walk(q_e: float) -> np.ndarray:
     return q_e * (np.eye(NEF) - common)
 
 
-def _embed(m12: np.ndarray, d_block: float = 0.0, b_block: float = 0.0,
+def _embed(m12: np.ndarray, d_block: np.ndarray | float = 0.0, b_block: float = 0.0,
            e_block: np.ndarray | float = 0.0) -> np.ndarray:
-    """(NE, NE): m12 for xi, then d_block I (d), e_block (6, 6, or a scalar
-    times I: the leg effectiveness e), b_block I (the gyro bias b)."""
+    """(NE, NE): m12 for xi, then diag(d_block) (d: (6,) or a scalar times
+    I), e_block (6, 6, or a scalar times I: the leg effectiveness e),
+    b_block I (the gyro bias b)."""
     out = np.zeros((NE, NE))
     out[:12, :12] = m12
-    out[12:12 + ND, 12:12 + ND] = d_block * np.eye(ND)
+    out[12:12 + ND, 12:12 + ND] = np.diag(np.broadcast_to(np.asarray(d_block, dtype=float), (ND,)))
     out[EFF:EFF + NEF, EFF:EFF + NEF] = e_block * np.eye(NEF) if np.isscalar(e_block) else e_block
     out[BIAS:BIAS + NB, BIAS:BIAS + NB] = b_block * np.eye(NB)
     return out
@@ -249,7 +250,9 @@ def physical_ekf_tuning(params: Params, model=None, n_heights: int = 9) -> EkfTu
       ``leg_force_noise_std`` (N), constant over a sample, accelerating the
       platform by M^-1 J^T dF (at each scheduled pose): Q = G (sigma_F^2 M^-1
       J^T J M^-T) G^T with G = [dt^2/2 I; dt I]; d is a random walk of
-      ``disturbance_rate_std`` per sqrt(s): its Q block is sigma_d^2 dt I.
+      ``disturbance_rate_std`` per sqrt(s) in translation and
+      ``rotational_disturbance_rate_std`` in rotation: its Q block is
+      diag(sigma_d^2) dt.
     - Measurement noise: R = diag(sigma_s^2 (+ quantum^2/12), sigma_r^2, sigma_w^2)
       from the sensor standard deviations.
     - Initial covariance: the pose comes from forward kinematics of noisy leg
@@ -283,7 +286,7 @@ def physical_ekf_tuning(params: Params, model=None, n_heights: int = 9) -> EkfTu
     dt = params.sample_time
     A12, B12 = zoh_double_integrator(dt)     # B12 is also the noise input G of the docstring
     A, B = _augment(A12, B12, disturbance=True)
-    q_d = params.disturbance_rate_std ** 2 * dt
+    q_d = params.disturbance_rate_stds ** 2 * dt
     q_b = params.gyro_bias_rate_std ** 2 * dt
     q_e = effectiveness_walk(params.leg_effectiveness_rate_std ** 2 * dt)
     heights = schedule_heights(params, n_heights)

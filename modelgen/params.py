@@ -112,8 +112,10 @@ class Params:
     #: innovation gate: a channel whose innovation exceeds this many standard
     #: deviations of its own S is dropped from the update
     innovation_gate_sigma: float = 20.0
-    #: random walk of the disturbance-acceleration state, m/s^2 (rad/s^2) per sqrt(s)
-    disturbance_rate_std: float = 0.03
+    #: random walk of the disturbance-acceleration state's translation, m/s^2 per sqrt(s)
+    disturbance_rate_std: float = 0.003
+    #: and of its rotation, rad/s^2 per sqrt(s)
+    rotational_disturbance_rate_std: float = 0.02
     #: its initial standard deviation, m/s^2 (rad/s^2)
     initial_disturbance_std: float = 1.0
     #: random walk of the gyro-bias states, rad/s per sqrt(s)
@@ -145,6 +147,13 @@ class Params:
     source_name: str = "<memory>"
     sha256: str = ""
     raw: dict = field(default_factory=dict, repr=False, compare=False)
+
+    @property
+    def disturbance_rate_stds(self) -> np.ndarray:
+        """(6,) the random walk's rate of each disturbance coordinate: the
+        translation's three (m/s^2 per sqrt(s)), then the rotation's (rad/s^2
+        per sqrt(s))."""
+        return np.array([self.disturbance_rate_std] * 3 + [self.rotational_disturbance_rate_std] * 3)
 
     def replace(self, **changes) -> "Params":
         """A copy with some fields changed (e.g. massless legs for a test).
@@ -183,7 +192,8 @@ _SCHEMA = {
                 "max_reference_rate", "max_reference_acceleration"},
     "estimation": {"process_noise", "measurement_noise", "initial_covariance",
                    "leg_force_noise_std", "initial_velocity_std", "innovation_gate_sigma",
-                   "disturbance_rate_std", "initial_disturbance_std", "reinit_after_s",
+                   "disturbance_rate_std", "rotational_disturbance_rate_std",
+                   "initial_disturbance_std", "reinit_after_s",
                    "gyro_bias_rate_std", "initial_gyro_bias_std",
                    "leg_effectiveness_rate_std", "initial_leg_effectiveness_std"},
     "forward_kinematics": {"max_iterations", "tolerance"},
@@ -210,6 +220,7 @@ _OPTIONAL_SECTIONS = {"actuators", "board", "calibration"}
 MAX_CALIBRATION = 0.02
 _OPTIONAL = {("platform", "com_offset"), ("legs", "energy"),
              ("estimation", "innovation_gate_sigma"), ("estimation", "disturbance_rate_std"),
+             ("estimation", "rotational_disturbance_rate_std"),
              ("estimation", "initial_disturbance_std"), ("estimation", "reinit_after_s"),
              ("estimation", "gyro_bias_rate_std"), ("estimation", "initial_gyro_bias_std"),
              ("estimation", "leg_effectiveness_rate_std"),
@@ -602,7 +613,8 @@ def validate(doc: dict, source: str = "<memory>", sha256: str = "") -> Params:
     est = table("estimation")
     ctl = table("control")
     optional = {}
-    for key in ("innovation_gate_sigma", "disturbance_rate_std", "initial_disturbance_std",
+    for key in ("innovation_gate_sigma", "disturbance_rate_std",
+                "rotational_disturbance_rate_std", "initial_disturbance_std",
                 "reinit_after_s", "gyro_bias_rate_std", "initial_gyro_bias_std",
                 "leg_effectiveness_rate_std", "initial_leg_effectiveness_std"):
         if key in est:

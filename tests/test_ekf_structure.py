@@ -237,3 +237,35 @@ def test_the_mean_prediction_follows_the_moving_platform(params, compiled, speed
     print(f"velocity error: Psi {psi_err[6:].max():.3g}, zero-order hold {zoh_err[6:].max():.3g}")
     assert psi_err[6:].max() < zoh_err[6:].max() / factor, (psi_err, zoh_err)
     assert psi_err[:6].max() <= zoh_err[:6].max()
+
+
+def test_the_disturbance_walks_at_its_translation_and_rotation_rates():
+    """Q's d block at every scheduled height (and the unscheduled one) is
+    diag(sigma_t^2 x3, sigma_r^2 x3) dt with the rates read here from the
+    parameter file itself: d's translation at ``disturbance_rate_std``, its
+    rotation at ``rotational_disturbance_rate_std`` (a centre of mass off
+    needs the faster rotation: test_fault_tolerance's combined mismatch), and
+    no correlation between d's coordinates or with the other states."""
+    import tomllib
+    from pathlib import Path
+
+    from modelgen.model import ND
+    from runtime_py.compiled import read_constants
+
+    repo = Path(__file__).resolve().parent.parent
+    raw = tomllib.loads((repo / "modelgen" / "default_params.toml").read_text())
+    est, dt = raw["estimation"], raw["simulation"]["sample_time"]
+    want = np.array([est["disturbance_rate_std"]] * 3
+                    + [est["rotational_disturbance_rate_std"]] * 3) ** 2 * dt
+    assert want[3] > 10 * want[0]                  # the shipped rotation walks faster
+    c = read_constants(repo / "generated")
+    schedule = np.asarray(c["STEWART_EKF_Q_SCHEDULE"]).reshape(NE * NE, -1, order="F")
+    tables = [c["STEWART_EKF_PROCESS_NOISE"]] + [schedule[:, k] for k in range(schedule.shape[1])]
+    assert len(tables) == 1 + c["STEWART_EKF_SCHEDULE_N"]
+    for q in tables:
+        q = np.asarray(q).reshape(NE, NE, order="F")
+        d = slice(12, 12 + ND)
+        np.testing.assert_allclose(np.diag(q[d, d]), want, rtol=1e-12)
+        off = q[d].copy()
+        off[:, d] = off[:, d] - np.diag(np.diag(q[d, d]))
+        assert np.all(off == 0.0)

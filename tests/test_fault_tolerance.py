@@ -241,6 +241,24 @@ def test_a_plant_that_is_not_the_model_is_tracked_without_sag(change, value, par
     assert abs(np.mean(sag[900:1000])) < 1e-3 and abs(np.mean(sag[-500:])) < 2e-4
 
 
+def test_the_combined_mismatch_is_tracked(params, compiled, host_build):
+    """Issue 20's combination row on "dancing" (C loop and C controller): the
+    plant is the parametric plant of another parameter set (mass x1.3, COM
+    1 cm off in x, inertia x1.5, leg masses x1.2, every joint 1 mm off;
+    runtime_py.studies.lab.combined_mismatch), e_t final within 0.02 at
+    status 0 throughout. With d's rotation walking at 0.003 per sqrt(s), as
+    its translation, it ends at 0.033 (the COM alone 0.024); at the default
+    0.02 at 0.0148."""
+    from runtime_py.studies import lab
+
+    case = next(c for c in lab.CASES if c.plant == "mismatch")
+    assert case.scenario == "dancing" and not case.faults
+    row, = lab.study_lab(params, CompiledBackend(compiled), seed=0, cases=[case])
+    print(f"\n{row}")
+    assert row["stable"] == "yes" and row["status"] == "0:2001"
+    assert row["final_e_t"] <= R_T
+
+
 @pytest.mark.parametrize("paper", [False, True])
 def test_the_python_controller_saturates_at_both_limits(paper, params, compiled):
     """A yaw-rate estimate far off asks for forces beyond both limits: they are

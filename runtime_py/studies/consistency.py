@@ -18,7 +18,8 @@ The truth the filter is tested against carries the noise its model assumes
 (:func:`model_noise_params`, :class:`DisturbedPlant`): every leg's force off
 by white noise of ``estimation.leg_force_noise_std`` held over each sample,
 and a generalized disturbance acceleration d walking at
-``estimation.disturbance_rate_std`` per sqrt(s) from 0. Without them the
+``estimation.disturbance_rate_std`` per sqrt(s) in translation and
+``rotational_disturbance_rate_std`` in rotation, from 0. Without them the
 filter's Q covers noise the plant does not have and the NEES is low for that
 reason alone (README: 8.1 against 12).
 
@@ -45,10 +46,11 @@ def model_noise_params(params):
     return replace(params, actuator_force_noise_std=params.leg_force_noise_std)
 
 
-def disturbance_walk(rng: np.random.Generator, n: int, dt: float, rate_std: float) -> np.ndarray:
+def disturbance_walk(rng: np.random.Generator, n: int, dt: float, rate_std) -> np.ndarray:
     """(n, 6) a random walk from 0 with increments N(0, rate_std^2 dt) per
-    sample of ``dt`` s (the filter's model of d: Q_dd = rate_std^2 dt I)."""
-    steps = rng.standard_normal((n, 6)) * (rate_std * np.sqrt(dt))
+    sample of ``dt`` s (the filter's model of d: Q_dd = diag(rate_std^2) dt);
+    ``rate_std`` a scalar or (6,) (``Params.disturbance_rate_stds``)."""
+    steps = rng.standard_normal((n, 6)) * (np.asarray(rate_std, dtype=float) * np.sqrt(dt))
     steps[0] = 0.0
     return np.cumsum(steps, axis=0)
 

@@ -162,7 +162,7 @@ def _simulate(spec: RunSpec, ctx: _Context, probe):
         params = consistency.model_noise_params(params)
         walk = consistency.disturbance_walk(
             np.random.default_rng(np.random.SeedSequence(spec.seed, spawn_key=(2,))),
-            ref.t.size, params.sample_time, params.disturbance_rate_std)
+            ref.t.size, params.sample_time, params.disturbance_rate_stds)
         plant = consistency.DisturbedPlant(
             plant or GeneratedPlant(ctx.backend.model, ref.xi0), ctx.backend.model, walk)
     faults = schedule(list(spec.faults), ref.t.size, params.sample_time)
