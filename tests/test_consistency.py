@@ -174,3 +174,13 @@ def test_the_disturbance_walk_has_the_filters_rate():
     steps = np.diff(walk, axis=0)
     assert np.std(steps) == pytest.approx(0.003 * 0.1, rel=0.01)
     assert abs(np.mean(steps)) < 3e-6
+
+
+def test_the_disturbance_walk_has_each_coordinates_rate(params):
+    """The study's truth walks as the filter's Q_dd: the translation at
+    disturbance_rate_std, the rotation at rotational_disturbance_rate_std."""
+    rates = params.disturbance_rate_stds
+    assert rates.tolist() == [params.disturbance_rate_std] * 3 + [
+        params.rotational_disturbance_rate_std] * 3
+    walk = consistency.disturbance_walk(np.random.default_rng(4), 100_001, 0.01, rates)
+    np.testing.assert_allclose(np.std(np.diff(walk, axis=0), axis=0), rates * 0.1, rtol=0.02)

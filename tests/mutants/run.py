@@ -54,6 +54,10 @@ LEG_P16_SWEEP = ["tests/test_leg_effectiveness.py", "-k", "duty_is_tracked and 5
 LEG_P16_DECLARED = ["tests/test_leg_effectiveness.py", "-k", "0_3x_its_duty_is_declared"]
 LEG_P16_MAPS = ["tests/test_leg_effectiveness.py", "-k", "driven_input_maps"]
 LEG_P16_FORCES = ["tests/test_leg_effectiveness.py", "-k", "duty_forces_match"]
+#: d's rotation walking at its own rate: the generated Q_d against the parameter
+#: file, and the combined mismatch (centre of mass 1 cm off) on "dancing"
+D_ROTATION = ["tests/test_ekf_structure.py", "tests/test_fault_tolerance.py", "-k",
+              "walks_at or combined_mismatch_is_tracked"]
 #: kinematic calibration: the fit on independent synthetic logs, the table, and
 #: both runtimes on the calibrated code (parity and the estimate; slow)
 CALIB = ["tests/test_calibration.py"]
@@ -312,6 +316,17 @@ MUTANTS = [
     ("analysis: e's bookkeeping eigenvalues (1) counted as a mode of the loop",
      "runtime_py/analysis.py", "        x_hat2[EFF:EFF + NEF] = 0.0   # e: held (the docstring)",
      "        pass", ["tests/test_closed_loop.py", "-k", "paper_loop_is_unstable"]),
+    ("generator: d's rotation walks at the translation's rate", "modelgen/params.py",
+     "        return np.array([self.disturbance_rate_std] * 3 + [self.rotational_disturbance_rate_std] * 3)",
+     "        return np.array([self.disturbance_rate_std] * 6)", D_ROTATION),
+    ("generator: d's translation and rotation rates swapped", "modelgen/params.py",
+     "        return np.array([self.disturbance_rate_std] * 3 + [self.rotational_disturbance_rate_std] * 3)",
+     "        return np.array([self.rotational_disturbance_rate_std] * 3 + [self.disturbance_rate_std] * 3)",
+     D_ROTATION),
+    ("consistency study: the truth's walk at one rate for all six", "runtime_py/studies/consistency.py",
+     "    steps = rng.standard_normal((n, 6)) * (np.asarray(rate_std, dtype=float) * np.sqrt(dt))",
+     "    steps = rng.standard_normal((n, 6)) * (np.max(rate_std) * np.sqrt(dt))",
+     ["tests/test_consistency.py", "-k", "walk"]),
     ("C: a restarted e's declaration not held", "runtime_c/src/stewart_controller.c",
      "    c->weak_hold = STEWART_REINIT_SAMPLES;", "    c->weak_hold = 0;", LEG_DECLARED),
     ("Python: a restarted e's declaration not held", "runtime_py/controller.py",
