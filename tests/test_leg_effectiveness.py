@@ -41,14 +41,19 @@ def _loop(compiled, params, scenario, specs, actuators="ideal", loop="c", probe=
 @pytest.mark.parametrize("scenario", ["step", "dancing"])
 @pytest.mark.parametrize("leg,gain", [(1, 0.7), (4, 1.3), (4, 0.7), (1, 1.3)])
 def test_one_leg_at_0_7_or_1_3x_its_force_is_tracked(compiled, params, scenario, leg, gain):
-    r = _loop(compiled, params, scenario, [f"force-loss,leg={leg},value={gain}"])
+    _assert_tracked_never_declared(
+        _loop(compiled, params, scenario, [f"force-loss,leg={leg},value={gain}"]),
+        f"{scenario} leg {leg} at {gain}x")
+
+
+def _assert_tracked_never_declared(r, label):
+    """The run completes, ends within E_T_BOUND, and no sample declares a weak
+    leg (0.7x is well above half its force)."""
     assert r.stopped is None, r.stopped
-    res = r.result
-    e_t = float(errors(res)[0][-1])
-    print(f"{scenario} leg {leg} at {gain}x: e_t final {e_t:.4f}")
+    e_t = float(errors(r.result)[0][-1])
+    print(f"{label}: e_t final {e_t:.4f}")
     assert e_t <= E_T_BOUND
-    # never declared: 0.7x is well above half its force
-    assert not np.any(res.conditions.astype(np.int64) & WEAK)
+    assert not np.any(r.result.conditions.astype(np.int64) & WEAK)
 
 
 @pytest.mark.parametrize("actuators", ["ideal", "p16"])
@@ -84,6 +89,16 @@ def test_a_leg_that_changes_mid_run_is_relearnt(compiled, params, leg, gain):
     assert abs(factor / others - gain) <= 0.1 * gain                # re-learnt
 
 
+def _first_declaration(res, t0):
+    """(weak per sample, the declaring samples' indices, the first's delay
+    after t0 in s): never declared before the fault, declared after it."""
+    weak = (res.conditions.astype(np.int64) & WEAK) != 0
+    assert not weak[res.t < t0].any()
+    first = np.flatnonzero(weak)
+    assert first.size, "never declared"
+    return weak, first, res.t[first[0]] - t0
+
+
 #: a leg at 0.3x from 5 s is declared within this (s; measured 0.11 s, and the
 #: leg leaves its limits 2.9 s after the fault: the supervisor faults first)
 DECLARE_WITHIN_S = 0.2
@@ -93,11 +108,7 @@ def test_a_leg_at_0_3x_its_force_is_declared(compiled, params):
     t0 = 5.0
     r = _loop(compiled, params, "step", [f"force-loss,leg=4,value=0.3,t={t0}"])
     res = r.result
-    weak = (res.conditions.astype(np.int64) & WEAK) != 0
-    assert not weak[res.t < t0].any()
-    first = np.flatnonzero(weak)
-    assert first.size, "never declared"
-    delay = res.t[first[0]] - t0
+    weak, first, delay = _first_declaration(res, t0)
     print(f"declared {delay:.2f} s after the fault")
     assert delay <= DECLARE_WITHIN_S
     # the status shows it (nothing more severe happened): the supervisor faults
@@ -200,13 +211,9 @@ def test_fault_free_p16_runs_track_with_e_estimated(compiled, params, scenario):
 @pytest.mark.parametrize("scenario", ["step", "dancing"])
 @pytest.mark.parametrize("leg,gain", [(1, 0.7), (4, 1.3), (4, 0.7), (1, 1.3), (5, 1.3)])
 def test_one_p16_leg_at_0_7_or_1_3x_its_duty_is_tracked(compiled, params, scenario, leg, gain):
-    r = _loop(compiled, params, scenario, [f"force-loss,leg={leg},value={gain}"], "p16")
-    assert r.stopped is None, r.stopped
-    res = r.result
-    e_t = float(errors(res)[0][-1])
-    print(f"P16 {scenario} leg {leg} at {gain}x: e_t final {e_t:.4f}")
-    assert e_t <= E_T_BOUND
-    assert not np.any(res.conditions.astype(np.int64) & WEAK)
+    _assert_tracked_never_declared(
+        _loop(compiled, params, scenario, [f"force-loss,leg={leg},value={gain}"], "p16"),
+        f"P16 {scenario} leg {leg} at {gain}x")
 
 
 #: a P16 leg at 0.3x from 5 s on "step" is declared within this (s; measured
@@ -222,11 +229,7 @@ def test_a_p16_leg_at_0_3x_its_duty_is_declared(compiled, params, leg):
     r = _loop(compiled, params, "step", [f"force-loss,leg={leg},value=0.3,t={t0}"], "p16")
     assert r.stopped is None, r.stopped
     res = r.result
-    weak = (res.conditions.astype(np.int64) & WEAK) != 0
-    assert not weak[res.t < t0].any()
-    first = np.flatnonzero(weak)
-    assert first.size, "never declared"
-    delay = res.t[first[0]] - t0
+    weak, first, delay = _first_declaration(res, t0)
     margin = _last_leg_margin(compiled, params, res)
     print(f"P16 leg {leg} at 0.3x from {t0} s: declared {delay:.2f} s after the fault, on "
           f"{weak[res.t >= res.t[first[0]]].mean():.0%} of the samples since; the legs stay "
