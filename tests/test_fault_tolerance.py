@@ -215,8 +215,17 @@ def test_an_encoder_spike_and_gyro_glitches_are_gated(controller, params, compil
 
 
 def test_five_times_the_sensor_noise(params, compiled, host_build):
+    """Sensors 5x noisier than [sensors] says: the 20-sigma gate keeps the good
+    readings (a 5-sigma one dropped a third of them and the estimate drifted
+    away) and the loop tracks with an error the noise's size. Measured (C
+    controller, "step"): the last second's RMS e_t 0.0276 (seed 0; 0.0268
+    with d's rotation walking at 0.003), 0.0272 / 0.0342 (seeds 1, 2), gated
+    samples 0.1 %; the 1x loop ends at 0.004. One sample's e_t is noise here:
+    the final one is 0.018-0.040 over seeds 0-4 at either walk rate."""
     res = _run(step(), params, compiled, ["noise-scale,value=5"], "c")
-    assert errors(res)[0][-1] <= 0.02
+    e_t = errors(res)[0]
+    assert np.sqrt(np.mean(e_t[-100:] ** 2)) <= 0.035
+    assert np.mean(res.status == 13) < 0.005
 
 
 @pytest.mark.parametrize("change,value", [("mass = 0.528", "mass = 0.792"),      # payload +50 %
