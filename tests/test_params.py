@@ -336,10 +336,21 @@ def test_non_finite_array_entry(doc, field, value):
     ("forward_kinematics.tolerance", 0.0, "must be > 0"),
     ("simulation.plant_substeps", 0, "must be >= 1"),
     ("forward_kinematics.max_iterations", -3, "must be >= 1"),
+    ("estimation.disturbance_rate_std", 0.0, "must be > 0"),
+    ("estimation.rotational_disturbance_rate_std", -1.0, "must be > 0"),
 ])
 def test_non_positive_value(doc, field, value, rule):
     set_value(doc, field, value)
     assert_problem(doc, field, rule)
+
+
+def test_a_file_without_the_rotation_s_walk_rate_gets_the_default(doc):
+    """An older parameter file (no rotational_disturbance_rate_std) loads; d's
+    rotation walks at the documented default, its translation as the file says."""
+    del doc["estimation"]["rotational_disturbance_rate_std"]
+    doc["estimation"]["disturbance_rate_std"] = 0.005
+    p = load(doc)
+    assert p.disturbance_rate_stds.tolist() == [0.005] * 3 + [0.02] * 3
 
 
 def test_massless_legs_and_zero_gravity_are_allowed(doc):
