@@ -98,6 +98,10 @@ def test_more_runs_extend_a_study_and_its_first_runs_stay(reference, tmp_path, c
     assert records(out) == reference
 
 
+def _sigint_at_default() -> None:
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def test_an_interrupted_study_resumes_without_a_run_done_twice(tmp_path):
     """Ctrl-C (SIGINT) in the middle of a study on two workers, then the same command."""
     out = tmp_path / "int"
@@ -107,8 +111,12 @@ def test_an_interrupted_study_resumes_without_a_run_done_twice(tmp_path):
     cmd = [sys.executable, "-m", "runtime_py", "mc", "step", "--duration", "30", "--runs", str(N),
            "--workers", "2", "--no-plots", "--out", str(out)]
     env = dict(os.environ, PYTHONPATH=str(REPO))
+    # Ctrl-C as a terminal's foreground job gets it: SIGINT at its default. A suite
+    # started in the background of a non-interactive shell (or under nohup) ignores
+    # SIGINT, the study inherits that, rightly takes no notice and runs to the end
+    # (exit 0: the failure this once showed on a fresh clone)
     proc = subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                            text=True)
+                            text=True, preexec_fn=_sigint_at_default)
     runs = out / "runs.jsonl"
     deadline = time.monotonic() + 120
     while not (runs.exists() and runs.read_text().count("\n") >= 3):
