@@ -26,6 +26,7 @@ import os
 import re
 import shutil
 import subprocess
+import sys
 import tempfile
 import time
 
@@ -89,37 +90,49 @@ def _function_table(nm, binary):
     return addrs, [funcs[a] for a in addrs]
 
 
-def _qemu_guest_instructions(bench, steps, addrs, own_addrs, trig_entries, args=()):
-    """Guest instructions qemu-arm executes for ``steps`` steps, split into the
-    project's code (``own_addrs``: entry addresses of its functions) and the
-    rest (C library, libgcc); plus the calls of sin/cos/sincos."""
-    import bisect
+def _qemu_blocks(bench, steps, args=()):
+    """The translated blocks qemu-arm runs for ``steps`` steps of ``bench``
+    (``-d in_asm,exec,nochain``): ({block start: its instructions' addresses},
+    {block start: times run})."""
+    import collections
 
     with tempfile.TemporaryDirectory() as tmp:
         log = os.path.join(tmp, "qemu.log")
         subprocess.run(["qemu-arm", "-d", "in_asm,exec,nochain", "-D", log,
                         str(bench), "--steps", str(steps), *args], check=True,
                        stdout=subprocess.DEVNULL)
-        sizes, start, count = {}, None, 0
-        own = other = trig = 0
+        blocks, start, runs = {}, None, collections.Counter()
         with open(log) as fh:
             for line in fh:
                 if line.startswith("IN:"):
-                    start, count = None, 0
+                    start = None
                 elif line.startswith("0x") and ":" in line[:12]:
+                    pc = int(line[2:line.index(":")], 16)
                     if start is None:
-                        start = int(line[2:line.index(":")], 16)
-                    count += 1
-                    sizes[start] = count
+                        start = pc
+                        blocks[start] = []
+                    blocks[start].append(pc)
                 elif line.startswith("Trace"):
-                    pc = int(line.split("[")[1].split("/")[1], 16)
-                    n = sizes.get(pc, 0)
-                    entry = addrs[max(0, bisect.bisect_right(addrs, pc) - 1)]
-                    if entry in own_addrs:
-                        own += n
-                    else:
-                        other += n
-                    trig += pc in trig_entries
+                    runs[int(line.split("[")[1].split("/")[1], 16)] += 1
+    return blocks, runs
+
+
+def _qemu_guest_instructions(bench, steps, addrs, own_addrs, trig_entries, args=()):
+    """Guest instructions qemu-arm executes for ``steps`` steps, split into the
+    project's code (``own_addrs``: entry addresses of its functions) and the
+    rest (C library, libgcc); plus the calls of sin/cos/sincos."""
+    import bisect
+
+    blocks, runs = _qemu_blocks(bench, steps, args)
+    own = other = trig = 0
+    for pc, n_runs in runs.items():
+        n = n_runs * len(blocks.get(pc, ()))
+        entry = addrs[max(0, bisect.bisect_right(addrs, pc) - 1)]
+        if entry in own_addrs:
+            own += n
+        else:
+            other += n
+        trig += n_runs * (pc in trig_entries)
     return own, other, trig
 
 
@@ -140,6 +153,81 @@ def arm_instructions(build_dir, args=()):
     a = _qemu_guest_instructions(bench, 100, addrs, own_addrs, trig_entries, args)
     b = _qemu_guest_instructions(bench, 300, addrs, own_addrs, trig_entries, args)
     return tuple((y - x) / 200 for x, y in zip(a, b))
+
+
+def _inline_owners(addr2line, binary, pcs):
+    """For each address, the innermost function of its inline chain that is not
+    a linear-algebra kernel (``sl_*``, forced inline into its caller), as
+    ``addr2line -a -f -i`` reads the debug information."""
+    out = subprocess.run([addr2line, "-a", "-f", "-i", "-e", str(binary),
+                          *(hex(pc) for pc in pcs)], capture_output=True, text=True,
+                         check=True).stdout.splitlines()
+    chains, i = [], 0
+    while i < len(out):
+        if out[i].startswith("0x"):
+            chains.append([])
+            i += 1
+            continue
+        chains[-1].append(out[i])
+        i += 2                                          # function, then file:line
+    return [next((f for f in ch if not f.startswith("sl_")), ch[-1] if ch else "??")
+            for ch in chains]
+
+
+def arm_profile(build_dir, args=()):
+    """ARM instructions per step of ``stewart_bench`` in ``build_dir`` (built with
+    ``-g``), by the function that runs them (kernels inlined into a function count
+    as that function's): [(name, instructions, the controller's (True) or the C
+    library's (False))], largest first; the difference of a 300- and a 100-step
+    run, as :func:`arm_instructions`."""
+    import bisect
+    import collections
+
+    nm = shutil.which("arm-linux-gnueabi-nm") or "nm"
+    addr2line = shutil.which("arm-linux-gnueabi-addr2line") or "addr2line"
+    bench = build_dir / "stewart_bench"
+    addrs, names = _function_table(nm, bench)
+    own_names = set().union(*_function_table(nm, build_dir / "libstewart_controller.a")[1])
+    own_names |= {"main", "now_s", "noise", "cmp", "reference_at"}
+    own_addrs = {a for a, n in zip(addrs, names) if n & own_names}
+    per_pc = collections.Counter()
+    for steps, sign in ((300, 1), (100, -1)):
+        blocks, runs = _qemu_blocks(bench, steps, args)
+        for start, n_runs in runs.items():
+            for pc in blocks.get(start, ()):
+                per_pc[pc] += sign * n_runs
+    pcs = sorted(pc for pc, n in per_pc.items() if n > 0)
+    table = collections.defaultdict(float)
+    for pc, owner in zip(pcs, _inline_owners(addr2line, bench, pcs)):
+        entry = addrs[max(0, bisect.bisect_right(addrs, pc) - 1)]
+        table[(owner, entry in own_addrs)] += per_pc[pc] / 200
+    return sorted(((name, n, own) for (name, own), n in table.items()),
+                  key=lambda row: -row[1])
+
+
+def print_arm_profile(compiled) -> int:
+    """``bench-c --arm-profile``: the ARM step's instructions by function."""
+    from .c_controller import build_dir as c_build_dir
+
+    if shutil.which("qemu-arm") is None:
+        print("bench-c --arm-profile: qemu-arm not found (apt-get install qemu-user)",
+              file=sys.stderr)
+        return 2
+    out = build("myrio", generated=compiled.generated,
+                out=c_build_dir("myrio-profile", compiled.generated), opt_flags="-O3 -g",
+                targets=["stewart_bench"])
+    rows = arm_profile(out)
+    own = sum(n for _, n, mine in rows if mine)
+    print("ARM instructions per step by function (qemu-arm; the myRIO build with -g, "
+          "the same code; linear-algebra kernels counted in the function they are "
+          "inlined into)")
+    print(f"  controller and generated code: {own:,.0f}; C library: "
+          f"{sum(n for _, n, mine in rows if not mine):,.0f}")
+    for name, n, mine in rows:
+        if n >= 0.005 * own:
+            print(f"  {n:9,.0f}  {100 * n / own:5.1f} %  {name}"
+                  + ("" if mine else "  (C library)"))
+    return 0
 
 
 def _median_per_step(fn, n, batch=100, rounds=5):

@@ -83,7 +83,7 @@ def locked(out: Path):
 
 
 def _build(out: Path, target: str, generated: Path, sanitize: bool, jobs: int,
-           targets, launcher) -> None:
+           targets, launcher, opt_flags=None) -> None:
     """Configure (first time) and build ``out``; the caller holds its lock."""
     cmake = shutil.which("cmake")
     if cmake is None:
@@ -101,6 +101,8 @@ def _build(out: Path, target: str, generated: Path, sanitize: bool, jobs: int,
             cmd += ["-DSTEWART_SANITIZE=ON", "-DSTEWART_OPT_FLAGS=-O1"]
         if launcher is not None:
             cmd.append(f"-DCMAKE_C_COMPILER_LAUNCHER={launcher}")
+        if opt_flags is not None:
+            cmd.append(f"-DSTEWART_OPT_FLAGS={opt_flags}")
         _run(cmd, "CMake configuration")
     build = [cmake, "--build", out, "-j", str(jobs), *(["--target", *targets] if targets else [])]
     try:
@@ -117,7 +119,8 @@ def _build(out: Path, target: str, generated: Path, sanitize: bool, jobs: int,
 
 def build(target: str = "host", generated: str | Path | None = None,
           sanitize: bool = False, jobs: int = 2, out: str | Path | None = None,
-          targets: list[str] | None = None, launcher: str | Path | None = None) -> Path:
+          targets: list[str] | None = None, launcher: str | Path | None = None,
+          opt_flags: str | None = None) -> Path:
     """Configure (first time) and build the C runtime; returns the build folder.
 
     ``target`` is ``"host"`` or ``"myrio"`` (the cross toolchain of
@@ -126,7 +129,8 @@ def build(target: str = "host", generated: str | Path | None = None,
     build folder (default :func:`build_dir`); ``targets`` builds only those
     CMake targets (default: all); ``launcher``, given when the folder is
     first configured, prefixes every compile command (CMAKE_C_COMPILER_LAUNCHER:
-    ccache, or a counter). CMake rebuilds only what changed, so a second call
+    ccache, or a counter), and ``opt_flags`` replaces the Release build's ``-O3``
+    (STEWART_OPT_FLAGS; ``-O3 -g`` for a profile of the same code). CMake rebuilds only what changed, so a second call
     costs a fraction of a second; the generated code is compiled once per
     folder, into the objects every target links. Two processes building one
     folder take turns (:func:`locked`).
@@ -134,7 +138,7 @@ def build(target: str = "host", generated: str | Path | None = None,
     generated = Path(generated) if generated is not None else paths.default_generated()
     out = _out(target, generated, sanitize, out)
     with locked(out):
-        _build(out, target, generated, sanitize, jobs, targets, launcher)
+        _build(out, target, generated, sanitize, jobs, targets, launcher, opt_flags)
     return out
 
 

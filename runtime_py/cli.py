@@ -203,9 +203,11 @@ def cmd_bench_loop(args) -> int:
 
 def cmd_bench_c(args) -> int:
     from modelgen.model import build_model
-    from .bench_c import run_benchmark
+    from .bench_c import print_arm_profile, run_benchmark
 
     params = _params(args.params)
+    if args.arm_profile:
+        return print_arm_profile(_compiled(params, args.generated))
     return run_benchmark(params, _compiled(params, args.generated), build_model(params))
 
 
@@ -1016,6 +1018,8 @@ def build_parser() -> argparse.ArgumentParser:
     lg.add_argument("scenario", help="step, dancing, or a CSV file")
     bc = sub.add_parser("bench-c", help="one control step of the C runtime: host time, "
                                         "instruction counts, myRIO estimate, ratio to Python")
+    bc.add_argument("--arm-profile", action="store_true",
+                    help="instead: the ARM step's instructions by function (qemu-arm)")
     bl = sub.add_parser("bench-loop", help="the plant's instructions per sample, its sub-steps' "
                                            "accuracy, the C loop's real-time factor")
     bl.add_argument("--repeats", type=positive_int, default=3,

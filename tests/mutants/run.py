@@ -465,6 +465,12 @@ MUTANTS = [
      "runtime_py/channel_health.py",
      "        var = r[i] - float(w @ w) if kept[i] else r[i] + float(w @ w)",
      "        var = r[i] + float(w @ w) if kept[i] else r[i] + float(w @ w)", DRIFT_UNIT),
+    ("bench-c --arm-profile: the 100-step run not subtracted", "runtime_py/bench_c.py",
+     "    for steps, sign in ((300, 1), (100, -1)):", "    for steps, sign in ((300, 1),):",
+     ["tests/test_bench_c.py"]),
+    ("bench-c --arm-profile: a block counted by its first instruction only",
+     "runtime_py/bench_c.py", "            for pc in blocks.get(start, ()):",
+     "            for pc in blocks.get(start, ())[:1]:", ["tests/test_bench_c.py"]),
 ]
 
 

@@ -1,0 +1,36 @@
+"""``bench-c``'s ARM counts: the profile by function (``--arm-profile``) and the
+step's total agree though they attribute differently (each instruction through
+the -g build's inline chains, against each translated block by the symbol it
+starts in, on the release build)."""
+from __future__ import annotations
+
+import shutil
+
+import pytest
+
+from modelgen import paths
+from runtime_py import bench_c
+from runtime_py.c_controller import build, build_dir
+
+pytestmark = pytest.mark.skipif(shutil.which("qemu-arm") is None
+                                or shutil.which("arm-linux-gnueabi-gcc") is None,
+                                reason="needs qemu-arm and arm-linux-gnueabi-gcc")
+
+
+@pytest.mark.slow
+def test_the_profile_adds_up_to_the_steps_count():
+    generated = paths.default_generated()
+    release = build("myrio", generated=generated, targets=["stewart_bench"])
+    profile = build("myrio", generated=generated, out=build_dir("myrio-profile", generated),
+                    opt_flags="-O3 -g", targets=["stewart_bench"])
+    own, libc, _ = bench_c.arm_instructions(release)
+    rows = bench_c.arm_profile(profile)
+    own_rows = {name: n for name, n, mine in rows if mine}
+    # -g changes no instruction: the same totals, to the instruction
+    assert abs(sum(own_rows.values()) - own) < 1.0
+    assert abs(sum(n for _, n, mine in rows if not mine) - libc) < 1.0
+    # the kernels are counted in the functions they are inlined into, never as sl_*
+    assert not any(name.startswith("sl_") for name in own_rows)
+    largest = max(own_rows, key=own_rows.get)
+    assert largest in ("update_channels", "predict_covariance", "ekf_cycle")
+    assert own_rows.get("update_channels", 0) > 0.1 * own
