@@ -931,6 +931,19 @@ def cmd_animate(args) -> int:
     return 0
 
 
+def cmd_keygen(args) -> int:
+    """``keygen [FILE]``: a new link key (docs/link.md, "Keys")."""
+    from . import link_auth
+    path = args.file or link_auth.default_key_path()
+    try:
+        written = link_auth.write_key(path, force=args.force)
+    except link_auth.KeyError_ as exc:
+        raise UsageError(str(exc)) from None
+    print(f"wrote the link key {written} (mode 600): copy it to the board's configuration "
+          f"folder (docs/link.md, \"Keys\") and to every PC that commands the board")
+    return 0
+
+
 def cmd_hmi(args) -> int:
     from .hmi.server import main as hmi_main
     return hmi_main(args)
@@ -947,6 +960,10 @@ def _add_pc_parsers(sub) -> None:
                     help="samples per frame (default: real time at --fps)")
     an.add_argument("--params", type=Path, default=None,
                     help="parameter file (default: the shipped one)")
+    kg = sub.add_parser("keygen", help="a new key for the authenticated link (a file, mode 600)")
+    kg.add_argument("file", nargs="?", type=Path, default=None,
+                    help="where (default: ~/.config/stewart/link.key, or $XDG_CONFIG_HOME's)")
+    kg.add_argument("--force", action="store_true", help="replace an existing key file")
     hm = sub.add_parser("hmi", help="the operator HMI in the browser (local web server)")
     where = hm.add_mutually_exclusive_group()
     where.add_argument("--board", default=None, metavar="HOST:PORT",
@@ -964,7 +981,7 @@ def _add_pc_parsers(sub) -> None:
                     help="folder of the generated code (default: generated/ of the checkout)")
 
 
-PC_COMMANDS = {"animate": cmd_animate, "hmi": cmd_hmi}
+PC_COMMANDS = {"animate": cmd_animate, "hmi": cmd_hmi, "keygen": cmd_keygen}
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -4,12 +4,21 @@
 # links them too.
 find_package(Threads REQUIRED)
 
+# libsodium's SHA-256, HMAC-SHA256 and constant-time compare, unchanged
+# (third_party/libsodium/VENDOR.md): its own code, so not the project's -Werror
+set(SODIUM_DIR "${CMAKE_CURRENT_SOURCE_DIR}/../third_party/libsodium")
+add_library(stewart_sodium STATIC "${SODIUM_DIR}/src/hash_sha256_cp.c"
+            "${SODIUM_DIR}/src/auth_hmacsha256.c" "${SODIUM_DIR}/src/verify.c")
+target_include_directories(stewart_sodium PUBLIC "${SODIUM_DIR}/include")
+target_compile_options(stewart_sodium PRIVATE -w)
+set_target_properties(stewart_sodium PROPERTIES POSITION_INDEPENDENT_CODE ON)
+
 add_library(stewart_board_core STATIC
   rt_loop.c supervisor.c homing.c board_log.c scenario.c metrics.c inject.c
-  board_io_sim.c board_app.c board_report.c link.c link_board.c)
+  board_io_sim.c board_app.c board_report.c link.c link_board.c link_mac.c)
 target_include_directories(stewart_board_core PUBLIC "${CMAKE_CURRENT_SOURCE_DIR}"
                            "${STEWART_GENERATED_DIR}")
-target_link_libraries(stewart_board_core PUBLIC stewart_controller_static Threads::Threads m)
+target_link_libraries(stewart_board_core PUBLIC stewart_controller_static stewart_sodium Threads::Threads m)
 
 add_executable(stewart_board main.c)
 target_link_libraries(stewart_board PRIVATE stewart_board_core)
@@ -38,4 +47,13 @@ if(STEWART_BUILD_TESTS)
     target_link_options(test_link PRIVATE -static)
   endif()
   add_test(NAME test_link COMMAND test_link "${CMAKE_CURRENT_SOURCE_DIR}/link_vectors.json")
+  # the MAC against RFC 4231's and FIPS 180-4's vectors
+  add_executable(test_link_mac ../tests/test_link_mac.c)
+  target_include_directories(test_link_mac PRIVATE "${CMAKE_CURRENT_SOURCE_DIR}/../tests")
+  target_link_libraries(test_link_mac PRIVATE stewart_board_core)
+  if(CMAKE_CROSSCOMPILING)
+    target_link_options(test_link_mac PRIVATE -static)
+  endif()
+  add_test(NAME test_link_mac COMMAND test_link_mac
+           "${CMAKE_CURRENT_SOURCE_DIR}/../tests/rfc4231_hmac_sha256.txt")
 endif()

@@ -471,6 +471,21 @@ MUTANTS = [
     ("bench-c --arm-profile: a block counted by its first instruction only",
      "runtime_py/bench_c.py", "            for pc in blocks.get(start, ()):",
      "            for pc in blocks.get(start, ())[:1]:", ["tests/test_bench_c.py"]),
+    ("C link MAC: any tag accepted", "runtime_c/board/link_mac.c",
+     "    const int ok = crypto_verify_16(want, tag) == 0;", "    const int ok = 1;", C_UNIT),
+    ("C link MAC: half the tag compared", "runtime_c/board/link_mac.c",
+     "    const int ok = crypto_verify_16(want, tag) == 0;",
+     "    const int ok = memcmp(want, tag, LINK_TAG_BYTES / 2) == 0;", C_UNIT),
+    ("C key file: readable by others accepted", "runtime_c/board/link_mac.c",
+     "    if (st.st_mode & (S_IRWXG | S_IRWXO)) {", "    if (0) {", C_UNIT),
+    ("Python link MAC: half the tag compared", "runtime_py/link_auth.py",
+     "    return hmac.compare_digest(tag(key, data), bytes(mac))",
+     "    return hmac.compare_digest(tag(key, data)[:8], bytes(mac)[:8])",
+     ["tests/test_link_auth.py"]),
+    ("Python key file: readable by others accepted", "runtime_py/link_auth.py",
+     "    if st.st_mode & 0o077:", "    if False:", ["tests/test_link_auth.py"]),
+    ("keygen: an existing key overwritten", "runtime_py/link_auth.py",
+     "    if path.exists() and not force:", "    if False:", ["tests/test_link_auth.py"]),
 ]
 
 
