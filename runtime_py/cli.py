@@ -973,6 +973,8 @@ def _add_pc_parsers(sub) -> None:
                             "on a free port and connect to it over the link")
     where.add_argument("--sim", action="store_true",
                        help="the Python simulation in-process, no board program")
+    hm.add_argument("--key", type=Path, default=None,
+                    help="the board's link key file (--board; default ~/.config/stewart/link.key)")
     hm.add_argument("--port", type=int, default=8712, help="HTTP port (default 8712; 0: any)")
     hm.add_argument("--no-browser", action="store_true", help="do not open a browser")
     hm.add_argument("--params", type=Path, default=None,

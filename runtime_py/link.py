@@ -31,14 +31,22 @@ from __future__ import annotations
 import asyncio
 import collections
 import random
+import secrets
 import struct
 import time
 from dataclasses import dataclass, field, fields
 
+from . import link_auth
+
 MAGIC = 0x4C53
-VERSION = 2                                # 2: IMU carries the time its reading was taken
-HEADER = struct.Struct("<HBBIQH")          # magic, version, type, seq, t_us, len
+VERSION = 3                                # 2: IMU carries the time its reading was taken;
+                                           # 3: authenticated (session, tag)
+HEADER = struct.Struct("<HBBIQQH")         # magic, version, type, seq, t_us, session, len
+SHARED = struct.Struct("<HBBIQ")           # magic .. t_us: what every version shares
 CRC = struct.Struct("<H")
+TAG_BYTES = link_auth.TAG_BYTES            # HMAC-SHA256 over header and payload, truncated
+NONCE_BYTES = 16
+SESSION_LABEL = b"stewart-link-session"
 
 HELLO, HEARTBEAT, COMMAND, ACK, NACK, TELEMETRY, IMU, TRAJ_CHUNK, LOG_REQUEST, LOG_CHUNK = range(1, 11)
 TYPE_NAMES = {HELLO: "HELLO", HEARTBEAT: "HEARTBEAT", COMMAND: "COMMAND", ACK: "ACK",
@@ -79,11 +87,12 @@ class Hello:
     rate_hz: float = 0.0
     timeout_periods: int = 0
     decimation: int = 0
-    FMT = struct.Struct("<BBH8sfHH")
+    nonce: bytes = bytes(NONCE_BYTES)  # fresh from the sender's CSPRNG (the session's input)
+    FMT = struct.Struct("<BBH8sfHH16s")
 
     def pack(self):
         return self.FMT.pack(self.role, self.version, self.reserved, self.params_sha,
-                             self.rate_hz, self.timeout_periods, self.decimation)
+                             self.rate_hz, self.timeout_periods, self.decimation, self.nonce)
 
 
 @dataclass
@@ -141,12 +150,16 @@ class Telemetry:
     latency_max_us: int = 0
     rx_bad: int = 0
     last_cmd_seq: int = 0
+    rx_bad_mac: int = 0                 # datagrams whose tag was wrong (forged, another key)
+    rx_replay: int = 0                  # authentic but a seq seen before in the session
+    rx_unknown: int = 0                 # of no session the board has (strangers, old sessions)
+    rx_dropped: int = 0                 # past the board's per-period budget (a flood)
     estimate: tuple = (0.0,) * 12
     y: tuple = (0.0,) * 12
     ref: tuple = (0.0,) * 18
     force: tuple = (0.0,) * 6
     duty: tuple = (0.0,) * 6
-    FMT = struct.Struct("<dqBBBBiIIIII12d12d18d6d6d")
+    FMT = struct.Struct("<dqBBBBiIIIIIIIII12d12d18d6d6d")
 
     @property
     def state_name(self):
@@ -155,14 +168,15 @@ class Telemetry:
     def pack(self):
         return self.FMT.pack(self.t, self.period, self.state, self.fault, self.mode, self.flags,
                              self.status, self.misses, self.latency_us, self.latency_max_us,
-                             self.rx_bad, self.last_cmd_seq, *self.estimate, *self.y, *self.ref,
+                             self.rx_bad, self.last_cmd_seq, self.rx_bad_mac, self.rx_replay,
+                             self.rx_unknown, self.rx_dropped, *self.estimate, *self.y, *self.ref,
                              *self.force, *self.duty)
 
     @classmethod
     def unpack(cls, b):
         v = cls.FMT.unpack(b)
-        return cls(*v[:12], tuple(v[12:24]), tuple(v[24:36]), tuple(v[36:54]),
-                   tuple(v[54:60]), tuple(v[60:66]))
+        return cls(*v[:16], tuple(v[16:28]), tuple(v[28:40]), tuple(v[40:58]),
+                   tuple(v[58:64]), tuple(v[64:70]))
 
 
 @dataclass
@@ -233,7 +247,7 @@ PAYLOADS = {HELLO: Hello, HEARTBEAT: Heartbeat, COMMAND: Command, ACK: Ack, NACK
 for _cls in (Hello, Heartbeat, Ack, LogRequest, LogChunk):
     _cls.unpack = classmethod(lambda cls, b: cls(*cls.FMT.unpack(b)))
 assert [c.FMT.size for c in (Hello, Heartbeat, Command, Ack, Telemetry, Imu, TrajChunk, LogRequest,
-                              LogChunk)] == [20, 20, 52, 8, 476, 56, 908, 8, 1036]
+                              LogChunk)] == [36, 20, 52, 8, 492, 56, 908, 8, 1036]
 
 
 @dataclass
@@ -243,55 +257,84 @@ class Message:
     t_us: int
     payload: object = None
     version: int = VERSION
+    session: int = 0                    # 0: none (the PC's HELLO)
 
 
-def encode(msg: Message) -> bytes:
+class MacError(LinkError):
+    """A datagram whose tag is not its own under the key: forged, or another key."""
+
+
+def encode(msg: Message, key: bytes) -> bytes:
+    """The datagram of ``msg``, tagged with ``key`` (32 bytes)."""
     if msg.type not in PAYLOADS:
         raise LinkError(f"unknown message type {msg.type}")
     try:
         body = msg.payload.pack()
-        head = HEADER.pack(MAGIC, VERSION, msg.type, msg.seq, msg.t_us, len(body))
+        head = HEADER.pack(MAGIC, VERSION, msg.type, msg.seq, msg.t_us, msg.session, len(body))
     except (struct.error, AttributeError, TypeError) as e:
         raise LinkError(f"cannot encode {TYPE_NAMES[msg.type]}: {e}") from None
     data = head + body
+    data += link_auth.tag(key, data)
     return data + CRC.pack(crc16(data))
 
 
-def decode(data: bytes) -> Message:
-    """A datagram into a Message; LinkError for anything else (never another exception)."""
+def decode(data: bytes, key: bytes | None) -> Message:
+    """A datagram into a Message, its tag checked with ``key`` (None: not
+    checked, for tools that only read); LinkError for anything else (MacError
+    for a wrong tag; never another exception)."""
     if not isinstance(data, (bytes, bytearray, memoryview)):
         raise LinkError("not bytes")
     data = bytes(data)
-    if len(data) < HEADER.size + CRC.size:
+    if len(data) < SHARED.size:
         raise LinkError("short datagram")
-    magic, version, mtype, seq, t_us, n = HEADER.unpack_from(data)
+    magic, version, mtype, seq, t_us = SHARED.unpack_from(data)
     if magic != MAGIC:
         raise LinkError("bad magic")
-    if len(data) != HEADER.size + n + CRC.size:
-        raise LinkError("length does not match the datagram")
-    if CRC.unpack_from(data, HEADER.size + n)[0] != crc16(data[:HEADER.size + n]):
-        raise LinkError("bad CRC")
     if version != VERSION:
         raise LinkError(f"protocol version {version}, not {VERSION}")
+    if len(data) < HEADER.size + TAG_BYTES + CRC.size:
+        raise LinkError("short datagram")
+    *_, session, n = HEADER.unpack_from(data)
+    if len(data) != HEADER.size + n + TAG_BYTES + CRC.size:
+        raise LinkError("length does not match the datagram")
+    signed = HEADER.size + n
+    if CRC.unpack_from(data, signed + TAG_BYTES)[0] != crc16(data[:signed + TAG_BYTES]):
+        raise LinkError("bad CRC")
     cls = PAYLOADS.get(mtype)
     if cls is None:
         raise LinkError(f"unknown message type {mtype}")
     if n != cls.FMT.size:
         raise LinkError(f"{TYPE_NAMES[mtype]} payload of {n} bytes, not {cls.FMT.size}")
-    return Message(mtype, seq, t_us, cls.unpack(data[HEADER.size:HEADER.size + n]), version)
+    if key is not None and not link_auth.verify(key, data[:signed], data[signed:signed + TAG_BYTES]):
+        raise MacError("bad MAC")
+    return Message(mtype, seq, t_us, cls.unpack(data[HEADER.size:signed]), version, session)
+
+
+def session_id(key: bytes, nonce_pc: bytes, nonce_board: bytes) -> int:
+    """The session both ends derive from the HELLOs' nonces (docs/link.md): the
+    first 8 bytes, little-endian, of HMAC-SHA256(key, label || nonce_pc || nonce_board)."""
+    return int.from_bytes(link_auth.tag(key, SESSION_LABEL + nonce_pc + nonce_board)[:8], "little")
+
+
+#: the golden vectors' key and session (runtime_c/board/link_vectors.json; never a real key)
+GOLDEN_KEY = bytes(range(0x40, 0x60))
+GOLDEN_SESSION = 0x0123456789ABCDEF
+GOLDEN_NONCES = (bytes(range(16)), bytes(range(0xF0, 0x100)))     # the PC's, the board's
 
 
 def golden_messages() -> dict[str, Message]:
-    """One message of each type with fixed contents (runtime_c/board/link_vectors.json)."""
+    """One message of each type with fixed contents (runtime_c/board/link_vectors.json),
+    in the session GOLDEN_SESSION, to be encoded with GOLDEN_KEY."""
     seq = lambda n, a, b: tuple(a + b * i for i in range(n))  # noqa: E731
-    return {
-        "HELLO": Message(HELLO, 1, 1000001, Hello(1, 1, 0, bytes.fromhex("f72da045d5dd4f2a"), 100.0, 5, 1)),
+    msgs = {
+        "HELLO": Message(HELLO, 1, 1000001, Hello(1, VERSION, 0, bytes.fromhex("f72da045d5dd4f2a"),
+                                                  100.0, 5, 1, GOLDEN_NONCES[1])),
         "HEARTBEAT": Message(HEARTBEAT, 2, 2000002, Heartbeat(123456789012, 41, 40, 3)),
         "COMMAND": Message(COMMAND, 3, 3000003, Command(CMD_POSE, 0, 0, (0.01, -0.02, 0.34, 0.05, -0.06, 0.07))),
         "ACK": Message(ACK, 4, 4000004, Ack(3, COMMAND, CMD_POSE, 0)),
         "NACK": Message(NACK, 5, 5000005, Ack(9, COMMAND, CMD_SCENARIO, 8)),
         "TELEMETRY": Message(TELEMETRY, 6, 6000006, Telemetry(
-            1.25, 125, 3, 0, 1, F_USED | F_OK, 0, 2, 57, 812, 1, 3, seq(12, 0.5, 0.125),
+            1.25, 125, 3, 0, 1, F_USED | F_OK, 0, 2, 57, 812, 1, 3, 5, 6, 7, 8, seq(12, 0.5, 0.125),
             seq(12, -1.0, 0.25), seq(18, 0.0, -0.0625), seq(6, 10.0, 1.5), seq(6, -0.5, 0.2))),
         "IMU": Message(IMU, 7, 7000007, Imu(6999500, (0.01, -0.02, 0.03), (0.1, -0.2, 0.3))),
         "TRAJ_CHUNK": Message(TRAJ_CHUNK, 8, 8000008, TrajChunk(
@@ -302,6 +345,9 @@ def golden_messages() -> dict[str, Message]:
         "LOG_CHUNK": Message(LOG_CHUNK, 10, 10000010, LogChunk(
             1024, 1030, 6, 1, 0, b"0.01,1" + bytes(LOG_CHUNK_BYTES - 6))),
     }
+    for m in msgs.values():
+        m.session = GOLDEN_SESSION
+    return msgs
 
 
 def params_sha_prefix(sha256_hex: str) -> bytes:
@@ -329,6 +375,8 @@ class LinkStats:
     sent: int = 0
     received: int = 0
     bad: int = 0
+    bad_mac: int = 0                   # a wrong tag: forged, or another key
+    unknown: int = 0                   # authentic but of another session
     lost: int = 0
     duplicates: int = 0
     reordered: int = 0
@@ -368,6 +416,7 @@ class BoardLink:
     clock_shift_us: int = 0             # added to every timestamp the client sends (tests:
                                         # a PC clock far from the board's)
     answer_probes: bool = True          # answer the board's clock probes (tests: False)
+    key: bytes | None = None            # the link key (None: link_auth.default_key_path()'s)
 
     def __post_init__(self):
         self._seq = 0
@@ -387,13 +436,18 @@ class BoardLink:
         self._upload_id = random.SystemRandom().randrange(1, 65536)
         self.hello: Hello | None = None
         self.last: Telemetry | None = None
+        self._session = 0                  # none until the board's HELLO (connect)
+        self._nonce = bytes(NONCE_BYTES)
+        if self.key is not None and len(self.key) != link_auth.KEY_BYTES:
+            raise LinkError(f"a link key is {link_auth.KEY_BYTES} bytes, not {len(self.key)}")
 
     # ---- sending and receiving -------------------------------------------------
     def _send(self, mtype, payload, seq=None):
         if seq is None:
             self._seq = (self._seq + 1) & 0xFFFFFFFF
             seq = self._seq
-        data = encode(Message(mtype, seq, now_us() + self.clock_shift_us, payload))
+        data = encode(Message(mtype, seq, now_us() + self.clock_shift_us, payload,
+                              session=self._session), self.key)
         if self.cut or (self.loss and self._rng.random() < self.loss):
             self.stats.dropped_tx += 1
         else:
@@ -429,22 +483,26 @@ class BoardLink:
             self.stats.dropped_rx += 1
             return
         try:
-            msg = decode(data)
+            msg = decode(data, self.key)
+        except MacError:
+            self.stats.bad_mac += 1               # forged, or another key: never acted on
+            return
         except LinkError:
             self.stats.bad += 1
             return
-        self.stats.received += 1
-        if msg.type == HELLO:
+        if msg.type == HELLO or (msg.type == NACK and msg.payload.type == HELLO):
+            # the board's answer to our HELLO: its session is checked by connect()
             if self._hello_fut and not self._hello_fut.done():
                 self._hello_fut.set_result(msg)
             return
+        if not self._session or msg.session != self._session:
+            self.stats.unknown += 1               # authentic, but of another session (a replay)
+            return
+        self.stats.received += 1
         if msg.type in (ACK, NACK):
             fut = self._waiters.get(msg.payload.seq)
             if fut and not fut.done():
                 fut.set_result(msg)
-            if msg.type == NACK and msg.payload.type == HELLO and self._hello_fut \
-                    and not self._hello_fut.done():
-                self._hello_fut.set_result(msg)
         if not self._track(msg.seq):
             return
         if msg.type == HEARTBEAT:
@@ -477,11 +535,18 @@ class BoardLink:
         self._queue = asyncio.Queue(self.queue_size)
         self._transport, _ = await loop.create_datagram_endpoint(
             lambda: _Protocol(self), remote_addr=(host, port))
+        if self.key is None:
+            try:
+                self.key = link_auth.read_key(link_auth.default_key_path())
+            except link_auth.KeyError_ as exc:
+                raise LinkError(f"no link key: {exc}") from None
         sha = self.params_sha256 or default_params_sha256()
         deadline = loop.time() + timeout
+        self._session = 0
+        self._nonce = secrets.token_bytes(NONCE_BYTES)   # fresh per connect: a new session
         while True:
             self._hello_fut = loop.create_future()
-            self._send(HELLO, Hello(0, VERSION, 0, params_sha_prefix(sha)))
+            self._send(HELLO, Hello(0, VERSION, 0, params_sha_prefix(sha), nonce=self._nonce))
             try:
                 msg = await asyncio.wait_for(asyncio.shield(self._hello_fut), 0.2)
                 break
@@ -490,10 +555,18 @@ class BoardLink:
                     raise LinkError(f"no HELLO from {host}:{port} within {timeout} s") from None
         if msg.type == NACK:
             raise LinkError(f"the board refused the HELLO: {REASONS.get(msg.payload.reason, '?')}")
+        if msg.session != session_id(self.key, self._nonce, msg.payload.nonce):
+            raise LinkError("the board's HELLO is not of this HELLO's session (a replay?)")
         if msg.payload.params_sha != params_sha_prefix(sha):
             raise LinkError(f"the board runs parameters {msg.payload.params_sha.hex()}..., "
                             f"not {sha[:16]}...")
         self.hello = msg.payload
+        self._session = msg.session
+        self._highest = None                        # the board's seq, tracked per session
+        self._seen.clear()
+        self._seen_set.clear()
+        self._missing.clear()
+        self._send(HEARTBEAT, Heartbeat(0, 0, self.stats.received, self.stats.bad))  # starts it
         if self.heartbeat_s is None:
             timeout_s = msg.payload.timeout_periods / max(msg.payload.rate_hz, 1e-9)
             self.heartbeat_s = min(0.1, max(0.005, timeout_s / 10))

@@ -143,10 +143,17 @@ def test_board_option_needs_host_and_port(capsys):
 def test_link_source_without_a_board_fails_to_start(params):
     from runtime_py.hmi.source import LinkSource, _free_udp_port
     from runtime_py.link import LinkError
-    src = LinkSource(params, "127.0.0.1", _free_udp_port(), connect_timeout=0.5)
+    src = LinkSource(params, "127.0.0.1", _free_udp_port(), connect_timeout=0.5, key=bytes(32))
     with pytest.raises(LinkError, match="no HELLO"):
         asyncio.run(src.start())
     assert "no HELLO" in src.start_error
+
+
+def test_link_source_without_a_key_file_says_so(params, tmp_path, monkeypatch):
+    from runtime_py.hmi.source import link_source
+    monkeypatch.setenv("XDG_CONFIG_HOME", str(tmp_path))
+    with pytest.raises(RuntimeError, match="needs the board's link key: key file .*link.key"):
+        link_source(params, "127.0.0.1:5600")
 
 
 def test_link_source_on_the_sil_board(params, host_build):

@@ -1,9 +1,9 @@
 """The PC link (docs/link.md): the Python codec and the C codec against the
-golden vectors and each other, the CRC, the decoders on arbitrary bytes
-(hypothesis on Python's, a bounded libFuzzer run on C's), and stewart_board
---io sim --link on loopback with runtime_py.link.BoardLink: the handshake,
-telemetry at the loop rate, a pose command, E-stop, 20 % loss both ways, and a
-cut link."""
+golden vectors and each other, the CRC and the tag, the decoders on arbitrary
+bytes (hypothesis on Python's, a bounded libFuzzer run on C's), and
+stewart_board --io sim --link on loopback with runtime_py.link.BoardLink: the
+handshake, telemetry at the loop rate, a pose command, E-stop, 20 % loss both
+ways, and a cut link. The attacks on the link: tests/test_link_attacks.py."""
 from __future__ import annotations
 
 import asyncio
@@ -25,6 +25,9 @@ ROOT = Path(__file__).resolve().parent.parent
 VECTORS = ROOT / "runtime_c" / "board" / "link_vectors.json"   # beside the C codec (its ctest)
 
 
+KEY = L.GOLDEN_KEY           # the codec tests' key; the boards below get their own
+
+
 def _vectors():
     return {v["type"]: bytes.fromhex(v["hex"]) for v in json.loads(VECTORS.read_text())["vectors"]}
 
@@ -37,9 +40,31 @@ def test_python_codec_matches_the_golden_vectors():
     vec, gold = _vectors(), L.golden_messages()
     assert set(vec) == set(gold) == {"HELLO", "HEARTBEAT", "COMMAND", "ACK", "NACK", "TELEMETRY", "IMU",
                                    "TRAJ_CHUNK", "LOG_REQUEST", "LOG_CHUNK"}
+    other = bytes([KEY[0] ^ 1]) + KEY[1:]
     for name, msg in gold.items():
-        assert L.encode(msg) == vec[name], name
-        assert L.decode(vec[name]) == msg, name
+        assert L.encode(msg, KEY) == vec[name], name
+        assert L.decode(vec[name], KEY) == msg, name
+        with pytest.raises(L.MacError):
+            L.decode(vec[name], other)
+    doc = json.loads(VECTORS.read_text())
+    assert bytes.fromhex(doc["key"]) == KEY
+    sess = doc["session"]
+    sid = L.session_id(KEY, bytes.fromhex(sess["nonce_pc"]), bytes.fromhex(sess["nonce_board"]))
+    assert sid.to_bytes(8, "little").hex() == sess["session_le"]
+    assert L.session_id(other, bytes.fromhex(sess["nonce_pc"]), bytes.fromhex(sess["nonce_board"])) != sid
+
+
+def test_a_signed_byte_changed_with_a_good_crc_is_refused_by_the_tag():
+    """The CRC made good again after any one byte of header or payload changed:
+    the layout may pass, the tag never does (a forger can compute a CRC)."""
+    for name, data in _vectors().items():
+        signed = len(data) - L.TAG_BYTES - 2
+        for i in range(0, signed, 3):
+            b = bytearray(data)
+            b[i] ^= 0x40
+            b[-2:] = L.CRC.pack(L.crc16(bytes(b[:-2])))
+            with pytest.raises(L.LinkError):
+                L.decode(bytes(b), KEY)
 
 
 def _ctest_one(build_dir, name):
@@ -47,6 +72,7 @@ def _ctest_one(build_dir, name):
                            "--output-on-failure", "-V"], capture_output=True, text=True)
     assert proc.returncode == 0, proc.stdout + proc.stderr
     assert "10 vectors decoded, re-encoded byte for byte" in proc.stdout
+    assert "every signed byte's flip refused by the tag" in proc.stdout
 
 
 def test_c_codec_matches_the_golden_vectors_on_host_and_under_qemu(host_build):
@@ -66,11 +92,13 @@ def test_round_trips_of_random_messages():
         msgs = [
             L.Message(L.HELLO, rng.getrandbits(32), rng.getrandbits(64),
                       L.Hello(rng.getrandbits(8), rng.getrandbits(8), 0, rng.randbytes(8), 100.0,
-                              rng.getrandbits(16), rng.getrandbits(16))),
+                              rng.getrandbits(16), rng.getrandbits(16), rng.randbytes(16)),
+                      session=rng.getrandbits(64)),
             L.Message(L.COMMAND, rng.getrandbits(32), rng.getrandbits(64),
                       L.Command(rng.getrandbits(8), rng.getrandbits(8), 0, f(6))),
             L.Message(L.TELEMETRY, 1, 2, L.Telemetry(rng.random(), rng.getrandbits(62), 3, 0, 1, 3,
-                                                     -rng.getrandbits(31), 1, 2, 3, 4, 5, f(12), f(12),
+                                                     -rng.getrandbits(31), 1, 2, 3, 4, 5, 6, 7, 8, 9,
+                                                     f(12), f(12),
                                                      f(18), f(6), f(6))),
             L.Message(L.IMU, 3, 4, L.Imu(rng.getrandbits(64), f(3), f(3))),
             L.Message(L.TRAJ_CHUNK, 5, 6, L.TrajChunk(rng.getrandbits(16), rng.getrandbits(16), 3, 16,
@@ -81,14 +109,14 @@ def test_round_trips_of_random_messages():
                                                      1, 0, rng.randbytes(L.LOG_CHUNK_BYTES))),
         ]
         for m in msgs:
-            assert L.decode(L.encode(m)) == m
+            assert L.decode(L.encode(m, KEY), KEY) == m
 
 
 @settings(max_examples=3000, deadline=None)
 @given(st.binary(max_size=1100))
 def test_python_decoder_on_random_bytes_raises_only_link_error(data):
     try:
-        L.decode(data)
+        L.decode(data, KEY)
     except L.LinkError:
         pass
 
@@ -103,10 +131,10 @@ def test_python_decoder_on_mutated_vectors(item, pos, value, cut):
     b[pos % len(b)] = value
     b = bytes(b[:cut]) if cut < len(b) else bytes(b)
     try:
-        m = L.decode(b)
+        m = L.decode(b, KEY)
     except L.LinkError:
         return
-    assert L.encode(m) == b                             # only the unchanged bytes pass
+    assert L.encode(m, KEY) == b                        # only the unchanged bytes pass
 
 
 def test_c_decoder_under_libfuzzer_short_run(tmp_path):
@@ -116,9 +144,11 @@ def test_c_decoder_under_libfuzzer_short_run(tmp_path):
         pytest.skip("clang not found: .ci/system-deps installs it (apt-get install clang)")
     exe = tmp_path / "fuzz_link"
     board = ROOT / "runtime_c" / "board"
+    sodium = ROOT / "runtime_c" / "third_party" / "libsodium"
     subprocess.run([clang, "-std=c99", "-O1", "-g", "-fsanitize=fuzzer,address,undefined",
-                    "-fno-sanitize-recover=undefined", f"-I{board}", str(board / "fuzz_link.c"),
-                    str(board / "link.c"), "-o", str(exe)], check=True)
+                    "-fno-sanitize-recover=undefined", f"-I{board}", f"-I{sodium / 'include'}",
+                    str(board / "fuzz_link.c"), str(board / "link.c"), str(board / "link_mac.c"),
+                    *map(str, sorted((sodium / "src").glob("*.c"))), "-o", str(exe)], check=True)
     corpus = tmp_path / "corpus"
     corpus.mkdir()
     for name, data in _vectors().items():
@@ -138,11 +168,28 @@ def _free_port():
 
 
 class _Board:
-    def __init__(self, exe, *args, runner=()):
+    """stewart_board --io sim --link on a free port, with a key of its own
+    (``key``: the bytes, ``key_file``; ``key_file=False``: started without one)."""
+
+    def __init__(self, exe, *args, runner=(), key_file=None):
+        import tempfile
+        from runtime_py import link_auth
         self.port = _free_port()
+        self._dir = tempfile.TemporaryDirectory(prefix="stewart-link-test-")
+        if key_file is None:
+            key_file = link_auth.write_key(Path(self._dir.name) / "link.key")
+        self.key_file = key_file
+        self.key = link_auth.read_key(key_file) if key_file else None
+        key_args = ["--key", str(key_file)] if key_file else \
+            ["--key", str(Path(self._dir.name) / "none.key")]
         self.proc = subprocess.Popen([*runner, str(exe), "--io", "sim", "--scenario", "step", "--no-rt",
-                                      "--quiet", "--link", f"127.0.0.1:{self.port}", *args],
+                                      "--quiet", "--link", f"127.0.0.1:{self.port}", *key_args,
+                                      *args],
                                      stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+    def link(self, **kw):
+        """A client holding the board's key."""
+        return L.BoardLink(key=self.key, **kw)
 
     def stop(self):
         if self.proc.poll() is None:
@@ -152,6 +199,7 @@ class _Board:
         except subprocess.TimeoutExpired:
             self.proc.kill()
             out, err = self.proc.communicate()
+        self._dir.cleanup()
         return self.proc.returncode, out, err
 
 
@@ -175,7 +223,7 @@ def test_link_end_to_end_hello_telemetry_pose_estop(board_exe):
     board = _Board(board_exe, "--link-timeout", "20")
 
     async def run():
-        link = L.BoardLink()
+        link = board.link()
         hello = await link.connect("127.0.0.1", board.port)
         assert hello.role == 1 and hello.rate_hz == 100.0
         assert hello.timeout_periods == 20 and hello.params_sha == L.params_sha_prefix(L.default_params_sha256())
@@ -227,7 +275,7 @@ def test_link_survives_20_percent_loss_and_goes_safe_when_cut(board_exe):
     board = _Board(board_exe, "--link-timeout", str(timeout))
 
     async def run():
-        link = L.BoardLink(loss=0.2, seed=3, retries=40)
+        link = board.link(loss=0.2, seed=3, retries=40)
         await link.connect("127.0.0.1", board.port)
         await _until(link, lambda t: t.state_name == "RUN", 10)
         await link.pose((0.0, 0.0, 0.33, 0.0, 0.0, 0.0))
@@ -305,7 +353,7 @@ def test_link_commands_upload_and_log_fetch(board_exe, tmp_path):
             await coro
 
     async def run():
-        link = L.BoardLink()
+        link = board.link()
         await link.connect("127.0.0.1", board.port)
         await _until(link, lambda t: t.state_name == "RUN", 15)
         await link.hold()
@@ -323,10 +371,15 @@ def test_link_commands_upload_and_log_fetch(board_exe, tmp_path):
         await link.stop()
         await _until(link, lambda t: t.mode == 0, 1)
         await nack(link, link.scenario("step"), "not-at-start")   # the reference moved
-        # a COMMAND older than the last accepted one is not executed
+        # a COMMAND older than the last accepted one (reordered: a seq the
+        # board has not seen) is not executed; a replay of one it has seen is
+        # not even answered
+        skipped = link._seq + 1
+        link._seq += 1                                     # this seq is sent later
+        await link.pose(home)
         fut = asyncio.get_running_loop().create_future()
-        link._waiters[1] = fut
-        link._send(L.COMMAND, L.Command(L.CMD_ESTOP), seq=1)
+        link._waiters[skipped] = fut
+        link._send(L.COMMAND, L.Command(L.CMD_HOLD), seq=skipped)
         answer = await asyncio.wait_for(fut, 1)
         assert answer.type == L.NACK and L.REASONS[answer.payload.reason] == "stale"
         await asyncio.sleep(0.05)
@@ -374,8 +427,8 @@ def test_link_imu_from_the_pc_and_params_refusal(board_exe):
 
     async def run():
         with pytest.raises(L.LinkError, match="params"):
-            await L.BoardLink(params_sha256="0" * 64).connect("127.0.0.1", board.port, timeout=2)
-        link = L.BoardLink()
+            await board.link(params_sha256="0" * 64).connect("127.0.0.1", board.port, timeout=2)
+        link = board.link()
         await link.connect("127.0.0.1", board.port)
         euler, rates = (0.001, -0.002, 0.0005), (0.0, 0.01, -0.01)
         t0 = time.monotonic()
@@ -418,7 +471,7 @@ def test_link_imu_age_from_the_pcs_timestamp_and_the_clock_estimate(board_exe, t
             await asyncio.sleep(0.005)
 
     async def run():
-        link = L.BoardLink(clock_shift_us=shift, answer_probes=False)
+        link = board.link(clock_shift_us=shift, answer_probes=False)
         await link.connect("127.0.0.1", board.port)
         fresh = ((0.001, -0.002, 0.0005), (0.0, 0.01, -0.01))
         n_unsynced = 0
@@ -483,7 +536,7 @@ def test_link_clock_estimate_under_qemu_arm_without_kernel_receipt_times(myrio_b
     fresh = ((0.001, -0.002, 0.0005), (0.0, 0.01, -0.01))
 
     async def run():
-        link = L.BoardLink(clock_shift_us=shift)
+        link = board.link(clock_shift_us=shift)
         await link.connect("127.0.0.1", board.port)
         await asyncio.sleep(0.5)                             # the board's first probes
         t0 = time.monotonic()

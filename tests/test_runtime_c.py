@@ -40,8 +40,9 @@ def test_ctest_unit_tests_pass(which, request):
     proc = _ctest(build_dir)
     assert proc.returncode == 0, proc.stdout + proc.stderr
     # test_linalg, test_controller, hover_example, the C loop's test_sim, the
-    # board program's test_supervisor and test_board_io_myrio
-    assert "100% tests passed, 0 tests failed out of 7" in proc.stdout
+    # board program's test_supervisor, test_board_io_myrio, test_link and the
+    # link MAC's test_link_mac (RFC 4231)
+    assert "100% tests passed, 0 tests failed out of 8" in proc.stdout
 
 
 # ---- replay parity ----------------------------------------------------------

@@ -154,9 +154,13 @@ static void link_json(FILE *fh, const link_board *l)
     if (synced) fprintf(fh, "%lld", (long long)bound); else fputs("null", fh);
     fprintf(fh, ", \"kernel_receipt_times\": %s, \"probes\": %u, \"probe_answers\": %u, "
             "\"probe_unmatched\": %u, \"imu_received\": %u, \"imu_refused\": {\"unsynced\": %u, "
-            "\"future\": %u, \"old\": %u, \"reordered\": %u}},\n",
+            "\"future\": %u, \"old\": %u, \"reordered\": %u}, \"keyed\": %s, "
+            "\"refused\": {\"bad\": %u, \"bad_mac\": %u, \"replay\": %u, \"unknown\": %u, "
+            "\"no_key\": %u, \"dropped\": %u, \"stale\": %u}, \"hello_refused\": %u},\n",
             l->kernel_stamps ? "true" : "false", l->probes, l->probe_answers, l->probe_unmatched,
-            l->imu_received, l->imu_unsynced, l->imu_future, l->imu_old, l->imu_reordered);
+            l->imu_received, l->imu_unsynced, l->imu_future, l->imu_old, l->imu_reordered,
+            l->key.set ? "true" : "false", l->rx_bad, l->rx_bad_mac, l->rx_replay, l->rx_unknown,
+            l->rx_no_key, l->rx_dropped, l->rx_stale, l->hello_refused);
 }
 
 int board_report_json(const board_report *r, const char *path)

@@ -17,11 +17,11 @@ uint16_t link_crc16(const uint8_t *p, size_t n)
 size_t link_payload_size(int type)
 {
     switch (type) {
-    case LINK_HELLO: return 20;
+    case LINK_HELLO: return 36;
     case LINK_HEARTBEAT: return 20;
     case LINK_COMMAND: return 52;
     case LINK_ACK: case LINK_NACK: return 8;
-    case LINK_TELEMETRY: return 476;
+    case LINK_TELEMETRY: return 492;
     case LINK_IMU: return 56;
     case LINK_TRAJ_CHUNK: return 908;
     case LINK_LOG_REQUEST: return 8;
@@ -49,9 +49,9 @@ static float rf32(cur *c) { uint32_t u = r32(c); float v; memcpy(&v, &u, 4); ret
 static double rf64(cur *c) { uint64_t u = r64(c); double v; memcpy(&v, &u, 8); return v; }
 static void rf64n(cur *c, double *v, int n) { for (int i = 0; i < n; ++i) v[i] = rf64(c); }
 
-int link_encode(const link_msg *m, uint8_t *buf, size_t size, size_t *len)
+int link_encode(const link_msg *m, const link_mac_key *key, uint8_t *buf, size_t size, size_t *len)
 {
-    if (!m || !buf || !len) return LINK_ERR_ARGUMENT;
+    if (!m || !buf || !len || !key || !key->set) return LINK_ERR_ARGUMENT;
     const size_t pl = link_payload_size(m->type);
     if (!pl) return LINK_ERR_ARGUMENT;
     if (size < LINK_OVERHEAD + pl) return LINK_ERR_SPACE;
@@ -61,6 +61,7 @@ int link_encode(const link_msg *m, uint8_t *buf, size_t size, size_t *len)
     w8(&c, m->type);
     w32(&c, m->seq);
     w64(&c, m->t_us);
+    w64(&c, m->session);
     w16(&c, (uint16_t)pl);
     switch (m->type) {
     case LINK_HELLO: {
@@ -68,6 +69,7 @@ int link_encode(const link_msg *m, uint8_t *buf, size_t size, size_t *len)
         w8(&c, h->role); w8(&c, h->version); w16(&c, h->reserved);
         for (int i = 0; i < LINK_SHA_PREFIX; ++i) w8(&c, h->params_sha[i]);
         wf32(&c, h->rate_hz); w16(&c, h->timeout_periods); w16(&c, h->decimation);
+        for (int i = 0; i < LINK_NONCE_BYTES; ++i) w8(&c, h->nonce[i]);
         break;
     }
     case LINK_HEARTBEAT: {
@@ -91,6 +93,7 @@ int link_encode(const link_msg *m, uint8_t *buf, size_t size, size_t *len)
         w8(&c, t->state); w8(&c, t->fault); w8(&c, t->mode); w8(&c, t->flags);
         w32(&c, (uint32_t)t->status); w32(&c, t->misses); w32(&c, t->latency_us);
         w32(&c, t->latency_max_us); w32(&c, t->rx_bad); w32(&c, t->last_cmd_seq);
+        w32(&c, t->rx_bad_mac); w32(&c, t->rx_replay); w32(&c, t->rx_unknown); w32(&c, t->rx_dropped);
         wf64n(&c, t->estimate, 12); wf64n(&c, t->y, 12); wf64n(&c, t->ref, 18);
         wf64n(&c, t->force, 6); wf64n(&c, t->duty, 6);
         break;
@@ -118,7 +121,9 @@ int link_encode(const link_msg *m, uint8_t *buf, size_t size, size_t *len)
     default: return LINK_ERR_ARGUMENT;
     }
     if ((size_t)(c.p - buf) != LINK_HEADER_SIZE + pl) return LINK_ERR_ARGUMENT;  /* never */
-    w16(&c, link_crc16(buf, LINK_HEADER_SIZE + pl));
+    if (link_mac_tag(key, buf, LINK_HEADER_SIZE + pl, c.p)) return LINK_ERR_ARGUMENT;
+    c.p += LINK_TAG_BYTES;
+    w16(&c, link_crc16(buf, LINK_HEADER_SIZE + pl + LINK_TAG_BYTES));
     *len = LINK_OVERHEAD + pl;
     return LINK_OK;
 }
@@ -128,22 +133,33 @@ int link_decode(const uint8_t *buf, size_t len, link_msg *m)
     if (!m) return LINK_ERR_ARGUMENT;
     memset(m, 0, sizeof *m);
     if (!buf) return LINK_ERR_ARGUMENT;
-    if (len < LINK_OVERHEAD) return LINK_ERR_SHORT;
+    if (len < 16) return LINK_ERR_SHORT;  /* magic .. t_us: what every version shares */
     cur c = {NULL, buf};
     if (r16(&c) != LINK_MAGIC) return LINK_ERR_MAGIC;
     const uint8_t version = r8(&c), type = r8(&c);
     const uint32_t seq = r32(&c);
     const uint64_t t_us = r64(&c);
+    if (version != LINK_VERSION) {       /* another layout past t_us (version 2: len at 16) */
+        m->version = version;
+        m->type = type;
+        m->seq = seq;
+        m->t_us = t_us;
+        return LINK_ERR_VERSION;
+    }
+    if (len < LINK_OVERHEAD) return LINK_ERR_SHORT;
+    const uint64_t session = r64(&c);
     const size_t pl = r16(&c);
     if (len < LINK_OVERHEAD + pl) return LINK_ERR_SHORT;
     if (len > LINK_OVERHEAD + pl) return LINK_ERR_LENGTH;
-    const uint16_t crc = (uint16_t)(buf[LINK_HEADER_SIZE + pl] | buf[LINK_HEADER_SIZE + pl + 1] << 8);
-    if (crc != link_crc16(buf, LINK_HEADER_SIZE + pl)) return LINK_ERR_CRC;
+    const size_t at_crc = LINK_HEADER_SIZE + pl + LINK_TAG_BYTES;
+    const uint16_t crc = (uint16_t)(buf[at_crc] | buf[at_crc + 1] << 8);
+    if (crc != link_crc16(buf, at_crc)) return LINK_ERR_CRC;
     m->version = version;
     m->type = type;
     m->seq = seq;
     m->t_us = t_us;
-    if (version != LINK_VERSION) return LINK_ERR_VERSION;
+    m->session = session;
+    memcpy(m->tag, buf + LINK_HEADER_SIZE + pl, LINK_TAG_BYTES);
     const size_t want = link_payload_size(type);
     if (!want) return LINK_ERR_TYPE;
     if (pl != want) return LINK_ERR_LENGTH;
@@ -153,6 +169,7 @@ int link_decode(const uint8_t *buf, size_t len, link_msg *m)
         h->role = r8(&c); h->version = r8(&c); h->reserved = r16(&c);
         for (int i = 0; i < LINK_SHA_PREFIX; ++i) h->params_sha[i] = r8(&c);
         h->rate_hz = rf32(&c); h->timeout_periods = r16(&c); h->decimation = r16(&c);
+        for (int i = 0; i < LINK_NONCE_BYTES; ++i) h->nonce[i] = r8(&c);
         break;
     }
     case LINK_HEARTBEAT: {
@@ -176,6 +193,8 @@ int link_decode(const uint8_t *buf, size_t len, link_msg *m)
         t->state = r8(&c); t->fault = r8(&c); t->mode = r8(&c); t->flags = r8(&c);
         t->status = (int32_t)r32(&c); t->misses = r32(&c); t->latency_us = r32(&c);
         t->latency_max_us = r32(&c); t->rx_bad = r32(&c); t->last_cmd_seq = r32(&c);
+        t->rx_bad_mac = r32(&c); t->rx_replay = r32(&c); t->rx_unknown = r32(&c);
+        t->rx_dropped = r32(&c);
         rf64n(&c, t->estimate, 12); rf64n(&c, t->y, 12); rf64n(&c, t->ref, 18);
         rf64n(&c, t->force, 6); rf64n(&c, t->duty, 6);
         break;
@@ -205,6 +224,29 @@ int link_decode(const uint8_t *buf, size_t len, link_msg *m)
     return LINK_OK;
 }
 
+int link_authenticate(const uint8_t *buf, size_t len, const link_mac_key *key)
+{
+    if (!buf || len < LINK_OVERHEAD) return LINK_ERR_MAC;
+    const size_t signed_bytes = len - LINK_TAG_BYTES - 2;
+    return link_mac_verify(key, buf, signed_bytes, buf + signed_bytes) ? LINK_ERR_MAC : LINK_OK;
+}
+
+int link_session_id(const link_mac_key *key, const uint8_t nonce_pc[LINK_NONCE_BYTES],
+                    const uint8_t nonce_board[LINK_NONCE_BYTES], uint64_t *session)
+{
+    static const char label[] = "stewart-link-session";
+    uint8_t in[sizeof label - 1 + 2 * LINK_NONCE_BYTES], tag[LINK_TAG_BYTES];
+    if (!nonce_pc || !nonce_board || !session) return LINK_ERR_ARGUMENT;
+    memcpy(in, label, sizeof label - 1);
+    memcpy(in + sizeof label - 1, nonce_pc, LINK_NONCE_BYTES);
+    memcpy(in + sizeof label - 1 + LINK_NONCE_BYTES, nonce_board, LINK_NONCE_BYTES);
+    if (link_mac_tag(key, in, sizeof in, tag)) return LINK_ERR_ARGUMENT;
+    uint64_t id = 0;
+    for (int i = 7; i >= 0; --i) id = id << 8 | tag[i];
+    *session = id;
+    return LINK_OK;
+}
+
 const char *link_status_name(int status)
 {
     switch (status) {
@@ -217,6 +259,7 @@ const char *link_status_name(int status)
     case LINK_ERR_CRC: return "crc";
     case LINK_ERR_TYPE: return "type";
     case LINK_ERR_LENGTH: return "length";
+    case LINK_ERR_MAC: return "mac";
     default: return "?";
     }
 }

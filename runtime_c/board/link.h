@@ -5,9 +5,12 @@
  * bytes (a datagram that is not exactly a valid message is an error, never a
  * read outside the buffer).
  *
- * Datagram: magic u16 (0x4C53, the bytes "SL"), version u8, type u8, seq u32,
- * t_us u64 (the sender's CLOCK_MONOTONIC in us), len u16 (payload bytes),
- * payload, crc u16 over the 18 + len bytes before it.
+ * Datagram (version 3): magic u16 (0x4C53, the bytes "SL"), version u8,
+ * type u8, seq u32, t_us u64 (the sender's CLOCK_MONOTONIC in us), session
+ * u64 (0 in the PC's HELLO), len u16 (payload bytes), payload, tag[16]
+ * (HMAC-SHA256 with the pre-shared key over the 26 + len bytes before it,
+ * truncated: link_mac.h), crc u16 over the 42 + len bytes before it. The
+ * CRC tells a damaged datagram (bad) from a forged one (bad MAC).
  */
 #ifndef STEWART_BOARD_LINK_H
 #define STEWART_BOARD_LINK_H
@@ -15,10 +18,14 @@
 #include <stddef.h>
 #include <stdint.h>
 
+#include "link_mac.h"
+
 #define LINK_MAGIC 0x4C53u
-#define LINK_VERSION 2                  /* 2: IMU carries the time its reading was taken */
-#define LINK_HEADER_SIZE 18
-#define LINK_OVERHEAD 20                /* header and CRC */
+#define LINK_VERSION 3                  /* 2: IMU carries the time its reading was taken;
+                                           3: authenticated (session, tag) */
+#define LINK_HEADER_SIZE 26
+#define LINK_OVERHEAD 44                /* header, tag and CRC */
+#define LINK_NONCE_BYTES 16             /* a HELLO's fresh random nonce */
 #define LINK_MAX_DATAGRAM 1472              /* a 1500-byte Ethernet MTU less the IP and UDP headers */
 #define LINK_SHA_PREFIX 8               /* bytes: the first 16 hex digits of the params sha256 */
 #define LINK_TRAJ_CHUNK_ROWS 16         /* rows (t, q[6]) per TRAJ_CHUNK */
@@ -35,7 +42,8 @@ enum {
     LINK_ERR_VERSION = -5,    /* another protocol version (the header is decoded) */
     LINK_ERR_CRC = -6,
     LINK_ERR_TYPE = -7,       /* an unknown message type */
-    LINK_ERR_LENGTH = -8      /* len is not the type's payload size, or trailing bytes */
+    LINK_ERR_LENGTH = -8,     /* len is not the type's payload size, or trailing bytes */
+    LINK_ERR_MAC = -9         /* the tag is not the datagram's under the key (link_authenticate) */
 };
 
 typedef enum link_type {
@@ -59,7 +67,7 @@ typedef enum link_reason {
 /* the telemetry's link flags */
 enum { LINK_F_USED = 1, LINK_F_OK = 2, LINK_F_TRUTH = 4 };
 
-typedef struct link_hello {           /* 20 bytes */
+typedef struct link_hello {           /* 36 bytes */
     uint8_t role;                     /* 0 the PC, 1 the board */
     uint8_t version;                  /* LINK_VERSION of the sender */
     uint16_t reserved;
@@ -67,6 +75,8 @@ typedef struct link_hello {           /* 20 bytes */
     float rate_hz;                    /* board: its loop rate; PC: 0 */
     uint16_t timeout_periods;         /* board: the link timeout; PC: 0 */
     uint16_t decimation;              /* board: a telemetry every N periods; PC: 0 */
+    uint8_t nonce[LINK_NONCE_BYTES];  /* fresh from the sender's CSPRNG: the session is
+                                         derived from the PC's and the board's (link_session_id) */
 } link_hello;
 
 typedef struct link_heartbeat {       /* 20 bytes */
@@ -92,7 +102,7 @@ typedef struct link_ack {             /* 8 bytes, ACK and NACK */
     uint16_t reason;                  /* link_reason (ACK: 0) */
 } link_ack;
 
-typedef struct link_telemetry {       /* 476 bytes */
+typedef struct link_telemetry {       /* 492 bytes */
     double t;                         /* s, the log's time */
     int64_t period;                   /* k */
     uint8_t state;                    /* sv_state */
@@ -105,6 +115,10 @@ typedef struct link_telemetry {       /* 476 bytes */
     uint32_t latency_max_us;
     uint32_t rx_bad;                  /* datagrams that failed to decode */
     uint32_t last_cmd_seq;            /* the newest COMMAND seq accepted */
+    uint32_t rx_bad_mac;              /* datagrams whose tag was wrong (forged, another key) */
+    uint32_t rx_replay;               /* authentic, but a seq seen before in the session */
+    uint32_t rx_unknown;              /* of no session the board has (a stranger, an old session) */
+    uint32_t rx_dropped;              /* past the period's budget (a flood) */
     double estimate[12];              /* xi_hat */
     double y[12];                     /* the readings */
     double ref[18];                   /* q_des, qd_des, qdd_des */
@@ -146,6 +160,8 @@ typedef struct link_msg {
     uint8_t version, type;
     uint32_t seq;
     uint64_t t_us;
+    uint64_t session;                 /* 0: none (the PC's HELLO) */
+    uint8_t tag[LINK_TAG_BYTES];      /* as received (link_decode); link_encode computes its own */
     union {
         link_hello hello;
         link_heartbeat heartbeat;
@@ -163,10 +179,22 @@ typedef struct link_msg {
 uint16_t link_crc16(const uint8_t *p, size_t n);
 /* The payload size of a type, 0 if unknown. */
 size_t link_payload_size(int type);
-/* m (its version is written as LINK_VERSION) into buf; *len the datagram's size. */
-int link_encode(const link_msg *m, uint8_t *buf, size_t size, size_t *len);
-/* A datagram into *m (zeroed first). On LINK_ERR_VERSION the header fields are set. */
+/* m (its version is written as LINK_VERSION) into buf, tagged with key;
+ * *len the datagram's size. LINK_ERR_ARGUMENT without a key. */
+int link_encode(const link_msg *m, const link_mac_key *key, uint8_t *buf, size_t size, size_t *len);
+/* A datagram's layout and CRC into *m (zeroed first), its tag not checked
+ * (link_authenticate: so that a datagram of no session is dropped before its
+ * MAC is computed). On LINK_ERR_VERSION the header fields are set. */
 int link_decode(const uint8_t *buf, size_t len, link_msg *m);
+/* LINK_OK if a datagram link_decode accepted carries its tag under key, else
+ * LINK_ERR_MAC (constant time in the tag). */
+int link_authenticate(const uint8_t *buf, size_t len, const link_mac_key *key);
+/* The session both ends derive from the two HELLOs' nonces: the first 8 bytes
+ * (little-endian) of HMAC-SHA256(key, "stewart-link-session" || nonce_pc ||
+ * nonce_board); LINK_ERR_ARGUMENT without a key. Never 0 in practice (2^-64):
+ * the board draws another nonce then. */
+int link_session_id(const link_mac_key *key, const uint8_t nonce_pc[LINK_NONCE_BYTES],
+                    const uint8_t nonce_board[LINK_NONCE_BYTES], uint64_t *session);
 const char *link_status_name(int status);
 
 /* ---- the peer's clock against one's own (NTP's minimum-delay filter) ----

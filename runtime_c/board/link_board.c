@@ -42,11 +42,18 @@ static int hexval(char c)
     return -1;
 }
 
-int link_board_open(link_board *l, const char *spec, int timeout_periods, int decimation,
-                    const double start_pose[6], double rate_hz, char *err, size_t size)
+int link_board_open(link_board *l, const char *spec, const char *key_path, int timeout_periods,
+                    int decimation, const double start_pose[6], double rate_hz, char *err,
+                    size_t size)
 {
     memset(l, 0, sizeof *l);
     l->fd = -1;
+    uint8_t key[LINK_KEY_BYTES];
+    if (link_key_read(key_path ? key_path : LINK_BOARD_DEFAULT_KEY, key, l->key_problem,
+                      sizeof l->key_problem) == 0) {
+        link_mac_init(&l->key, key);
+        memset(key, 0, sizeof key);
+    }
     char host[256] = "127.0.0.1";
     const char *colon = strrchr(spec, ':'), *port_s = spec;
     if (colon) {
@@ -106,13 +113,15 @@ void link_board_close(link_board *l)
     if (l) l->fd = -1;
 }
 
+/* m to `to`, in the current session unless m's is set (a HELLO's answer). */
 static void send_to(link_board *l, const struct sockaddr_in *to, link_msg *m)
 {
     uint8_t buf[LINK_MAX_DATAGRAM];
     size_t len;
     m->seq = __atomic_add_fetch(&l->tx_seq, 1, __ATOMIC_RELAXED);   /* the loop and the log thread */
     m->t_us = now_us();
-    if (link_encode(m, buf, sizeof buf, &len) != LINK_OK
+    if (!m->session) m->session = __atomic_load_n(&l->session, __ATOMIC_RELAXED);
+    if (link_encode(m, &l->key, buf, sizeof buf, &len) != LINK_OK
         || sendto(l->fd, buf, len, MSG_DONTWAIT, (const struct sockaddr *)to, sizeof *to) < 0)
         __atomic_add_fetch(&l->tx_errors, 1, __ATOMIC_RELAXED);
 }
@@ -318,12 +327,6 @@ void link_board_serve_log(link_board *l)
     }
 }
 
-static int same_peer(const link_board *l, const struct sockaddr_in *from)
-{
-    return l->have_peer && l->peer.sin_addr.s_addr == from->sin_addr.s_addr
-        && l->peer.sin_port == from->sin_port;
-}
-
 /* An answer to one of the newest probes: a round trip of the clock estimate. */
 static void probe_answered(link_board *l, const link_msg *m, uint64_t rx_us)
 {
@@ -360,48 +363,130 @@ static void imu_received(link_board *l, int64_t k, const link_imu *imu, uint64_t
     l->imu_period = k;
 }
 
-static void handle(link_board *l, board_app *a, int64_t k, const uint8_t *buf, size_t n,
-                   const struct sockaddr_in *from, uint64_t rx_us)
+/* A PC's authenticated HELLO: answered (the board's nonce, a new session id)
+ * and remembered as pending; the session starts with its first datagram
+ * (session_started). At most LINK_BOARD_HELLOS_PER_PERIOD answers a period. */
+static void hello(link_board *l, const link_msg *m, const struct sockaddr_in *from)
 {
-    link_msg m;
-    const int st = link_decode(buf, n, &m);
-    if (st == LINK_ERR_VERSION && m.type == LINK_HELLO) {
-        answer(l, from, m.seq, LINK_HELLO, 0, LINK_R_VERSION);
+    if (l->hellos_this_period >= LINK_BOARD_HELLOS_PER_PERIOD) { l->rx_dropped++; return; }
+    l->hellos_this_period++;
+    if (m->u.hello.role != 0 || memcmp(m->u.hello.params_sha, l->sha, LINK_SHA_PREFIX)) {
+        l->hello_refused++;               /* an operator's PC with other parameters: told so */
+        link_msg r;
+        memset(&r, 0, sizeof r);
+        r.type = LINK_NACK;
+        r.u.ack.seq = m->seq;
+        r.u.ack.type = LINK_HELLO;
+        r.u.ack.reason = LINK_R_PARAMS;
+        r.session = UINT64_MAX;           /* no session: a NACK is never of the current one */
+        send_to(l, from, &r);
         return;
     }
-    if (st != LINK_OK) { l->rx_bad++; return; }
-    if (m.type == LINK_HELLO) {
-        if (m.u.hello.role != 0 || memcmp(m.u.hello.params_sha, l->sha, LINK_SHA_PREFIX)) {
-            answer(l, from, m.seq, LINK_HELLO, 0, LINK_R_PARAMS);
+    link_msg h;
+    memset(&h, 0, sizeof h);
+    uint64_t id = 0;
+    for (int tries = 0; tries < 4 && id == 0; ++tries)     /* 0 is "no session": 2^-64 */
+        if (link_random(h.u.hello.nonce, LINK_NONCE_BYTES)
+            || link_session_id(&l->key, m->u.hello.nonce, h.u.hello.nonce, &id) != LINK_OK) {
+            l->tx_errors++;               /* no randomness: no session (said in the counters) */
             return;
         }
-        l->peer = *from;
-        l->have_peer = 1;
-        l->last_rx_seq = l->last_cmd_seq = m.seq;
-        l->have_answer = 0;
-        l->traj_upload = 0;               /* the next chunk 0 starts a new upload (a kept one stays ready) */
-        l->last_rx_period = k;
-        l->rx_count++;
-        a->link_used = 1;
-        a->link_ok = 1;
-        link_clock_init(&l->clock);       /* a new peer: its clock is measured afresh, */
-        l->probe_period = k - LINK_BOARD_PROBE_PERIODS;   /* from this period's probe on */
-        l->imu_period = -1000000;
-        l->imu.taken_us = 0;
-        link_msg h;
-        memset(&h, 0, sizeof h);
-        h.type = LINK_HELLO;
-        h.u.hello.role = 1;
-        h.u.hello.version = LINK_VERSION;
-        memcpy(h.u.hello.params_sha, l->sha, LINK_SHA_PREFIX);
-        h.u.hello.rate_hz = (float)l->rate_hz;
-        h.u.hello.timeout_periods = (uint16_t)l->timeout_periods;
-        h.u.hello.decimation = (uint16_t)l->decimation;
-        send_to(l, from, &h);
+    if (id == 0 || id == UINT64_MAX) return;
+    link_pending *p = &l->pending[l->pending_next];
+    l->pending_next = (l->pending_next + 1) % LINK_BOARD_PENDING;
+    p->session = id;
+    p->from = *from;
+    p->used = 1;
+    h.type = LINK_HELLO;
+    h.session = id;
+    h.u.hello.role = 1;
+    h.u.hello.version = LINK_VERSION;
+    memcpy(h.u.hello.params_sha, l->sha, LINK_SHA_PREFIX);
+    h.u.hello.rate_hz = (float)l->rate_hz;
+    h.u.hello.timeout_periods = (uint16_t)l->timeout_periods;
+    h.u.hello.decimation = (uint16_t)l->decimation;
+    send_to(l, from, &h);
+}
+
+/* The first authenticated datagram of a pending session: it becomes the
+ * board's, its sender the peer (the old session's datagrams are unknown
+ * from now on). */
+static void session_started(link_board *l, board_app *a, int64_t k, link_pending *p,
+                            const struct sockaddr_in *from)
+{
+    __atomic_store_n(&l->session, p->session, __ATOMIC_RELAXED);
+    memset(l->pending, 0, sizeof l->pending);
+    l->peer = *from;
+    l->have_peer = 1;
+    l->window_top = 0;
+    l->window_bits = 0;
+    l->last_rx_seq = l->last_cmd_seq = 0;
+    l->have_answer = 0;
+    l->traj_upload = 0;               /* the next chunk 0 starts a new upload (a kept one stays ready) */
+    l->last_rx_period = k;
+    a->link_used = 1;
+    a->link_ok = 1;
+    link_clock_init(&l->clock);       /* a new peer: its clock is measured afresh, */
+    l->probe_period = k - LINK_BOARD_PROBE_PERIODS;   /* from this period's probe on */
+    memset(l->probe_t_us, 0, sizeof l->probe_t_us);
+    l->imu_period = -1000000;
+    l->imu.taken_us = 0;
+}
+
+/* 1 if seq is new in the session (and marks it seen), 0 if seen before or
+ * older than the window: a replay (RFC 4303's anti-replay window). */
+static int fresh_seq(link_board *l, uint32_t seq)
+{
+    if (seq == 0) return 0;
+    if (l->window_top == 0 || (int32_t)(seq - l->window_top) > 0) {
+        const uint32_t ahead = l->window_top ? seq - l->window_top : 64;
+        l->window_bits = ahead >= 64 ? 0 : l->window_bits << ahead;
+        l->window_bits |= 1;
+        l->window_top = seq;
+        return 1;
+    }
+    const uint32_t behind = l->window_top - seq;
+    if (behind >= LINK_BOARD_REPLAY_WINDOW) return 0;
+    const uint64_t bit = (uint64_t)1 << behind;
+    if (l->window_bits & bit) return 0;
+    l->window_bits |= bit;
+    return 1;
+}
+
+static int is_estop(const link_msg *m)
+{
+    return m->type == LINK_COMMAND && m->u.command.cmd == LINK_CMD_ESTOP;
+}
+
+/* A decoded datagram (layout and CRC checked): authenticated, then acted on. */
+static void handle(link_board *l, board_app *a, int64_t k, const uint8_t *buf, size_t n,
+                   const link_msg *decoded, const struct sockaddr_in *from, uint64_t rx_us)
+{
+    const link_msg m = *decoded;
+    if (!l->key.set) { l->rx_no_key++; return; }
+    if (m.type == LINK_HELLO && m.session == 0) {
+        if (link_authenticate(buf, n, &l->key) != LINK_OK) { l->rx_bad_mac++; return; }
+        hello(l, &m, from);
         return;
     }
-    if (!same_peer(l, from)) {
-        if (m.type == LINK_COMMAND) answer(l, from, m.seq, LINK_COMMAND, m.u.command.cmd, LINK_R_NO_HELLO);
+    link_pending *starting = NULL;
+    if (!(l->session && m.session == l->session)) {
+        for (int i = 0; i < LINK_BOARD_PENDING; ++i)
+            if (l->pending[i].used && l->pending[i].session == m.session) starting = &l->pending[i];
+        if (!starting) { l->rx_unknown++; return; }     /* no MAC computed for a stranger */
+    }
+    if (link_authenticate(buf, n, &l->key) != LINK_OK) { l->rx_bad_mac++; return; }
+    if (starting) session_started(l, a, k, starting, from);
+    const int fresh = fresh_seq(l, m.seq);
+    if (!fresh) {
+        l->rx_replay++;
+        if (is_estop(&m)) {               /* the safe direction: done again, never refused */
+            execute(l, a, k, &m);
+            answer(l, &l->peer, m.seq, LINK_COMMAND, LINK_CMD_ESTOP, LINK_R_OK);
+        } else if (m.type == LINK_COMMAND && l->have_answer && m.seq == l->last_cmd_seq) {
+            /* the PC's retransmission of the last COMMAND: the same answer, not executed again */
+            answer(l, &l->peer, m.seq, LINK_COMMAND, l->answer.cmd, l->answer.reason);
+        }
         return;
     }
     l->rx_count++;
@@ -413,6 +498,10 @@ static void handle(link_board *l, board_app *a, int64_t k, const uint8_t *buf, s
         return;
     }
     l->last_rx_period = k;
+    /* answers go to the peer (the address the session started from), never to
+     * a datagram's source: an authentic datagram re-sent from elsewhere
+     * reflects nothing */
+    const struct sockaddr_in *to = &l->peer;
     if (m.type == LINK_HEARTBEAT) {
         link_msg h;
         memset(&h, 0, sizeof h);
@@ -421,32 +510,41 @@ static void handle(link_board *l, board_app *a, int64_t k, const uint8_t *buf, s
         h.u.heartbeat.echo_seq = m.seq;
         h.u.heartbeat.rx_count = l->rx_count;
         h.u.heartbeat.rx_bad = l->rx_bad;
-        send_to(l, from, &h);
+        send_to(l, to, &h);
     } else if (m.type == LINK_IMU) {
         imu_received(l, k, &m.u.imu, rx_us);
     } else if (m.type == LINK_TRAJ_CHUNK) {
-        answer(l, from, m.seq, LINK_TRAJ_CHUNK, 0, traj_chunk(l, &m.u.traj));
+        answer(l, to, m.seq, LINK_TRAJ_CHUNK, 0, traj_chunk(l, &m.u.traj));
     } else if (m.type == LINK_LOG_REQUEST) {
-        log_request(l, &m, from);
+        log_request(l, &m, to);
     } else if (m.type == LINK_COMMAND) {
-        if (l->have_answer && m.seq == l->last_cmd_seq) {       /* a duplicate: the same answer */
-            answer(l, from, m.seq, LINK_COMMAND, l->answer.cmd, l->answer.reason);
-            return;
-        }
-        if ((int32_t)(m.seq - l->last_cmd_seq) <= 0) {          /* older than the newest: not executed */
+        if (!is_estop(&m) && (int32_t)(m.seq - l->last_cmd_seq) <= 0) {
+            /* older than the newest command (reordered): not executed. An
+             * E-stop is never refused as stale */
             l->rx_stale++;
-            answer(l, from, m.seq, LINK_COMMAND, m.u.command.cmd, LINK_R_STALE);
+            answer(l, to, m.seq, LINK_COMMAND, m.u.command.cmd, LINK_R_STALE);
             return;
         }
-        l->last_cmd_seq = m.seq;
+        if ((int32_t)(m.seq - l->last_cmd_seq) > 0) l->last_cmd_seq = m.seq;
         l->commands++;
         const int reason = execute(l, a, k, &m);
         l->have_answer = 1;
         l->answer.cmd = m.u.command.cmd;
         l->answer.reason = (uint16_t)reason;
-        answer(l, from, m.seq, LINK_COMMAND, m.u.command.cmd, reason);
+        answer(l, to, m.seq, LINK_COMMAND, m.u.command.cmd, reason);
     }
 }
+
+/* One datagram read in a period, kept for the pass after the E-stops. */
+typedef struct rx_slot {
+    uint8_t buf[LINK_MAX_DATAGRAM];
+    size_t n;
+    struct sockaddr_in from;
+    uint64_t rx_us;
+    link_msg m;
+} rx_slot;
+
+static rx_slot rx_slots[LINK_BOARD_MAX_RX];   /* the loop's only (not on its stack) */
 
 void link_board_poll(link_board *l, board_app *a, const rt_tick *tick)
 {
@@ -456,11 +554,19 @@ void link_board_poll(link_board *l, board_app *a, const rt_tick *tick)
     const uint64_t poll_us = now_us();
     /* CLOCK_REALTIME - CLOCK_MONOTONIC now: the kernel's receipt times are realtime */
     const int64_t realtime_ahead = (int64_t)(clock_us(CLOCK_REALTIME) - poll_us);
-    for (int i = 0; i < LINK_BOARD_MAX_RX; ++i) {
-        uint8_t buf[LINK_MAX_DATAGRAM + 1];
+    l->hellos_this_period = 0;
+    /* Pass 1: drain the socket. E-stops are handled as they come; the others
+     * are kept (LINK_BOARD_MAX_RX) for pass 2, the rest dropped and counted,
+     * so that under a flood the socket's queue stays short and an E-stop waits
+     * at most one period. */
+    int kept = 0, estops = 0;
+    for (int i = 0; i < LINK_BOARD_MAX_READ; ++i) {
+        rx_slot *s = &rx_slots[kept < LINK_BOARD_MAX_RX ? kept : LINK_BOARD_MAX_RX - 1];
+        static uint8_t spill[LINK_MAX_DATAGRAM + 1];
+        uint8_t *buf = kept < LINK_BOARD_MAX_RX ? s->buf : spill;
         struct sockaddr_in from;
         union { char b[CMSG_SPACE(sizeof(struct timespec))]; struct cmsghdr align; } ctl;
-        struct iovec iov = {buf, sizeof buf};
+        struct iovec iov = {buf, LINK_MAX_DATAGRAM};
         struct msghdr mh;
         memset(&mh, 0, sizeof mh);
         mh.msg_name = &from;
@@ -471,7 +577,8 @@ void link_board_poll(link_board *l, board_app *a, const rt_tick *tick)
         mh.msg_controllen = sizeof ctl.b;
         const ssize_t n = recvmsg(l->fd, &mh, MSG_DONTWAIT);
         if (n < 0) break;                                   /* EAGAIN: nothing more this period */
-        if (mh.msg_namelen != sizeof from || from.sin_family != AF_INET) { l->rx_bad++; continue; }
+        if (mh.msg_namelen != sizeof from || from.sin_family != AF_INET
+            || (mh.msg_flags & MSG_TRUNC)) { l->rx_bad++; continue; }
         uint64_t rx_us = poll_us;
         for (struct cmsghdr *c = CMSG_FIRSTHDR(&mh); c; c = CMSG_NXTHDR(&mh, c)) {
             if (c->cmsg_level != SOL_SOCKET || c->cmsg_type != SCM_TIMESTAMPNS) continue;
@@ -481,8 +588,23 @@ void link_board_poll(link_board *l, board_app *a, const rt_tick *tick)
             const uint64_t mono = rt - (uint64_t)realtime_ahead;
             if (mono <= poll_us) rx_us = mono;              /* a realtime step: the poll's */
         }
-        handle(l, a, k, buf, (size_t)n, &from, rx_us);
+        link_msg m;
+        if (link_decode(buf, (size_t)n, &m) != LINK_OK) { l->rx_bad++; continue; }
+        if (is_estop(&m)) {
+            if (estops++ < LINK_BOARD_MAX_ESTOPS) handle(l, a, k, buf, (size_t)n, &m, &from, rx_us);
+            else l->rx_dropped++;
+            continue;
+        }
+        if (kept >= LINK_BOARD_MAX_RX) { l->rx_dropped++; continue; }
+        s->n = (size_t)n;
+        s->from = from;
+        s->rx_us = rx_us;
+        s->m = m;
+        kept++;
     }
+    for (int i = 0; i < kept; ++i)          /* pass 2: the rest, in the order they came */
+        handle(l, a, k, rx_slots[i].buf, rx_slots[i].n, &rx_slots[i].m, &rx_slots[i].from,
+               rx_slots[i].rx_us);
     if (a->link_used) a->link_ok = k - l->last_rx_period <= l->timeout_periods;
     if (l->have_peer && k - l->probe_period >= LINK_BOARD_PROBE_PERIODS) {
         link_msg p;                                         /* a probe of the PC's clock */
@@ -535,6 +657,10 @@ void link_board_publish(link_board *l, board_app *a, const rt_tick *tick, const 
     t->latency_max_us = l->latency_max_us;
     t->rx_bad = l->rx_bad;
     t->last_cmd_seq = l->last_cmd_seq;
+    t->rx_bad_mac = l->rx_bad_mac;
+    t->rx_replay = l->rx_replay;
+    t->rx_unknown = l->rx_unknown + l->rx_no_key;
+    t->rx_dropped = l->rx_dropped;
     stewart_controller_estimate(&a->ctrl, t->estimate);
     memcpy(t->y, s->y, sizeof t->y);
     memcpy(t->ref, q, 6 * sizeof(double));

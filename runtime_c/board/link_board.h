@@ -1,10 +1,23 @@
 /* The board's end of the PC link (docs/link.md), inside stewart_board.
  *
  * A non-blocking UDP socket, polled once per period at the start of
- * board_period: at most LINK_BOARD_MAX_RX datagrams (recvfrom MSG_DONTWAIT),
- * each decoded (link.h) and acted on at once (HELLO, HEARTBEAT's echo, IMU,
- * COMMAND: the supervisor's transitions, the reference of RUN, E-stop), and
- * at its end one TELEMETRY every `decimation` periods to the peer. The link's
+ * board_period (recvmsg MSG_DONTWAIT) and drained: at most LINK_BOARD_MAX_READ
+ * datagrams read, of which E-stops are acted on first and at most
+ * LINK_BOARD_MAX_RX others kept for the rest of the period (the others are
+ * dropped and counted: a flood cannot queue ahead of an E-stop). Each is
+ * decoded (link.h), authenticated (link_mac.h: nothing unauthenticated is
+ * answered or acted on) and acted on (HELLO, HEARTBEAT's echo, IMU, COMMAND:
+ * the supervisor's transitions, the reference of RUN, E-stop), and at its end
+ * one TELEMETRY every `decimation` periods to the peer.
+ *
+ * Sessions (docs/link.md, "Authentication"): a PC's authenticated HELLO
+ * (its nonce) is answered with the board's HELLO (a fresh nonce) and a new
+ * session id derived from both; the session becomes the board's, and the PC
+ * its peer, with the first authenticated datagram of that session (which
+ * proves the sender holds the key and saw the board's fresh nonce: a replayed
+ * HELLO starts nothing). Until then the current session goes on. Within a
+ * session each datagram's seq must be new (a window of LINK_BOARD_REPLAY_WINDOW):
+ * a replay is counted and dropped; a datagram of another session is unknown. The link's
  * reference (link_board_reference, board_app's link_reference hook) tracks a
  * pose setpoint through a critically damped second-order filter, or plays a
  * scenario. No function allocates or blocks; send errors are counted.
@@ -48,15 +61,37 @@
 #include "board_app.h"
 #include "link.h"
 
-#define LINK_BOARD_MAX_RX 16              /* datagrams handled per period */
+#define LINK_BOARD_MAX_RX 32              /* datagrams authenticated and handled per period (E-stops apart) */
+#define LINK_BOARD_MAX_READ 512           /* datagrams read per period (the rest of a flood dropped) */
+#define LINK_BOARD_MAX_ESTOPS 4           /* E-stop candidates per period, handled first */
+#define LINK_BOARD_PENDING 4              /* HELLOs answered whose session has not started */
+#define LINK_BOARD_HELLOS_PER_PERIOD 1    /* HELLO answers per period (a reflection bound) */
+#define LINK_BOARD_REPLAY_WINDOW 64       /* seqs remembered below the newest of the session */
+#define LINK_BOARD_DEFAULT_KEY "/etc/stewart/link.key"
 #define LINK_BOARD_PROBE_PERIODS 10       /* a clock probe every this many periods */
 #define LINK_BOARD_PROBES 4               /* probes awaiting their answer (the newest) */
 #define LINK_BOARD_PORT 5600
+
+typedef struct link_pending {           /* a HELLO answered, its session not yet started */
+    uint64_t session;
+    struct sockaddr_in from;
+    int used;
+} link_pending;
 
 typedef struct link_board {
     int fd;
     struct sockaddr_in peer;
     int have_peer;
+    /* authentication */
+    link_mac_key key;                     /* key.set 0: no key, every datagram refused */
+    char key_problem[320];                /* why there is no key (said at start) */
+    uint64_t session;                     /* the current session (0: none) */
+    uint32_t window_top;                  /* the newest seq of the session */
+    uint64_t window_bits;                 /* bit i: window_top - i seen */
+    link_pending pending[LINK_BOARD_PENDING];
+    int pending_next;
+    int hellos_this_period;
+    uint32_t rx_bad_mac, rx_replay, rx_unknown, rx_dropped, rx_no_key, hello_refused;
     uint8_t sha[LINK_SHA_PREFIX];
     int timeout_periods, decimation, imu_from_link;
     double rate_hz, wn;                  /* the setpoint filter's natural frequency, rad/s */
@@ -106,9 +141,12 @@ typedef struct link_board {
     uint32_t log_served;                  /* LOG_CHUNKs sent */
 } link_board;
 
-/* spec "PORT" (127.0.0.1) or "HOST:PORT"; err one line on failure. */
-int link_board_open(link_board *l, const char *spec, int timeout_periods, int decimation,
-                    const double start_pose[6], double rate_hz, char *err, size_t size);
+/* spec "PORT" (127.0.0.1) or "HOST:PORT"; err one line on failure. key_path:
+ * the key file (NULL: LINK_BOARD_DEFAULT_KEY); one that cannot be read leaves
+ * the link open without a key (every datagram refused, key_problem says why). */
+int link_board_open(link_board *l, const char *spec, const char *key_path, int timeout_periods,
+                    int decimation, const double start_pose[6], double rate_hz, char *err,
+                    size_t size);
 void link_board_poll(link_board *l, board_app *a, const rt_tick *tick);
 /* the IMU channels from the link's last sample (stale: NaN, not ok) and its
  * age in samples (s->age[1]) */

@@ -7,7 +7,7 @@
  *                 [--json FILE] [--inject NAME@T[:ARG]]... [--sim-start X,Y,Z,PHI,THETA,PSI]
  *                 [--idle S] [--hold S] [--miss-budget N] [--no-imu] [--quiet]
  *                 [--link [HOST:]PORT] [--link-timeout PERIODS] [--telemetry-decimation N]
- *                 [--link-imu]
+ *                 [--link-imu] [--key FILE]
  *
  * Sets up the I/O backend, the controller, the supervisor and the log thread,
  * runs the loop (rt_loop.h, board_app.h), and on every way out leaves the
@@ -41,10 +41,11 @@
     "       [--drive static|feedforward|governed|servo] [--rate HZ] [--priority N] [--no-rt]\n" \
     "       [--free-run] [--log FILE.csv] [--json FILE] [--inject NAME@T[:ARG]]...\n" \
     "       [--sim-start X,Y,Z,PHI,THETA,PSI] [--idle S] [--hold S] [--miss-budget N] [--no-imu] [--quiet]\n" \
-    "       [--link [HOST:]PORT] [--link-timeout PERIODS] [--telemetry-decimation N] [--link-imu]\n"
+    "       [--link [HOST:]PORT] [--link-timeout PERIODS] [--telemetry-decimation N] [--link-imu]\n" \
+    "       [--key FILE]\n"
 
 typedef struct options {
-    const char *io, *scenario, *noise_file, *log, *json, *actuators, *drive, *link;
+    const char *io, *scenario, *noise_file, *log, *json, *actuators, *drive, *link, *key;
     int link_timeout, decimation, link_imu;
     double duration, noise_scale, rate, idle, hold, sim_start[6];
     unsigned long long seed;
@@ -141,6 +142,7 @@ static int parse(int argc, char **argv, options *o)
         else if (!strcmp(a, "--log")) o->log = v;
         else if (!strcmp(a, "--json")) o->json = v;
         else if (!strcmp(a, "--link")) o->link = v;
+        else if (!strcmp(a, "--key")) o->key = v;
         else if (!strcmp(a, "--link-timeout") || !strcmp(a, "--telemetry-decimation")) {
             if (number(a, v, 1, 65535, &x)) return 2;
             if (x != floor(x)) return usage_error("%s must be an integer in [1, 65535], not '%s'", a, v);
@@ -192,6 +194,7 @@ static int parse(int argc, char **argv, options *o)
         } else return usage_error("unknown option '%s'", a);
     }
     if (o->link_imu && !o->link) return usage_error("--link-imu needs --link");
+    if (o->key && !o->link) return usage_error("--key needs --link");
     if (!o->scenario) return usage_error("--scenario is required (step, dancing or FILE.csv)");
     const int sim = !strcmp(o->io, "sim");
     if (!sim && (o->free_run || o->noise_file || o->have_start || o->inject.n))
@@ -313,8 +316,12 @@ int main(int argc, char **argv)
     if (o.miss_budget != -2) svc.miss_budget = o.miss_budget;
     if (o.no_imu) svc.imu_budget = -1;            /* the legs alone (no IMU until the link) */
     if (o.link) {
-        if (link_board_open(&lb, o.link, o.link_timeout, o.decimation, sc.xi0, o.rate, err, sizeof err))
+        if (link_board_open(&lb, o.link, o.key, o.link_timeout, o.decimation, sc.xi0, o.rate, err,
+                            sizeof err))
             return usage_error("%s", err);
+        if (!lb.key.set)                  /* no key, no commands: said once, at start */
+            fprintf(stderr, "stewart_board: warning: the link has no key (%s): every datagram is "
+                    "refused (runtime_py keygen; docs/link.md, \"Keys\")\n", lb.key_problem);
         lb.imu_from_link = o.link_imu;
         lb.log_path = o.log;
         lb.log_bytes = &blog.flushed_bytes;

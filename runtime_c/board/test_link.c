@@ -1,7 +1,10 @@
 /* The link codec against the golden vectors (runtime_c/board/link_vectors.json,
- * written by runtime_py.link): every vector decodes, its fields are the
- * Python side's, it encodes back to the same bytes; the CRC's check value;
- * every truncation and every single-bit flip of every vector is refused.
+ * written by runtime_py.link): every vector decodes, carries its tag under the
+ * vectors' key (and not under another), its fields are the Python side's, it
+ * encodes back to the same bytes; the CRC's check value; the session derived
+ * from the vectors' nonces; every truncation and every single-bit flip of
+ * every vector is refused, and a flip anywhere in the signed bytes with the
+ * CRC made good again is refused by the tag.
  *   test_link VECTORS.json */
 #include <math.h>
 #include <stdio.h>
@@ -22,8 +25,10 @@ static int hexval(int c)
 
 static void check_fields(const char *type, const link_msg *m)
 {
+    CHECK(m->session == 0x0123456789ABCDEFull);
     if (!strcmp(type, "HELLO")) {
         CHECK(m->type == LINK_HELLO && m->seq == 1 && m->t_us == 1000001u);
+        CHECK(m->u.hello.version == LINK_VERSION && m->u.hello.nonce[0] == 0xF0 && m->u.hello.nonce[15] == 0xFF);
         CHECK(m->u.hello.role == 1 && m->u.hello.rate_hz == 100.0f && m->u.hello.timeout_periods == 5);
         CHECK(m->u.hello.params_sha[0] == 0xf7 && m->u.hello.params_sha[7] == 0x2a);
     } else if (!strcmp(type, "HEARTBEAT")) {
@@ -40,6 +45,7 @@ static void check_fields(const char *type, const link_msg *m)
         const link_telemetry *t = &m->u.telemetry;
         CHECK(m->type == LINK_TELEMETRY && t->t == 1.25 && t->period == 125 && t->state == 3);
         CHECK(t->flags == (LINK_F_USED | LINK_F_OK) && t->misses == 2 && t->latency_max_us == 812);
+        CHECK(t->rx_bad_mac == 5 && t->rx_replay == 6 && t->rx_unknown == 7 && t->rx_dropped == 8);
         CHECK(t->estimate[11] == 0.5 + 0.125 * 11 && t->y[3] == -1.0 + 0.25 * 3);
         CHECK(t->ref[17] == -0.0625 * 17 && t->force[5] == 10.0 + 1.5 * 5 && t->duty[0] == -0.5);
     } else if (!strcmp(type, "IMU")) {
@@ -60,6 +66,22 @@ static void check_fields(const char *type, const link_msg *m)
         fprintf(stderr, "unknown vector type %s\n", type);
         ++failures;
     }
+}
+
+/* The hex string of "name": "..." in text into out; its bytes (0: not found). */
+static size_t hex_field(const char *text, const char *name, uint8_t *out, size_t cap)
+{
+    char pat[48];
+    snprintf(pat, sizeof pat, "\"%s\": \"", name);
+    const char *h = strstr(text, pat);
+    if (!h) return 0;
+    h += strlen(pat);
+    size_t n = 0;
+    while (n < cap && hexval(h[0]) >= 0 && hexval(h[1]) >= 0) {
+        out[n++] = (uint8_t)(hexval(h[0]) << 4 | hexval(h[1]));
+        h += 2;
+    }
+    return n;
 }
 
 /* The clock estimate (link_clock_*) on round trips written out by hand: the
@@ -117,6 +139,21 @@ int main(int argc, char **argv)
     text[n] = '\0';
 
     CHECK(link_crc16((const uint8_t *)"123456789", 9) == 0x6F91);
+    uint8_t key_bytes[LINK_KEY_BYTES], nonces[2][LINK_NONCE_BYTES], other_bytes[LINK_KEY_BYTES];
+    CHECK(hex_field(text, "key", key_bytes, sizeof key_bytes) == LINK_KEY_BYTES);
+    CHECK(hex_field(text, "nonce_pc", nonces[0], LINK_NONCE_BYTES) == LINK_NONCE_BYTES);
+    CHECK(hex_field(text, "nonce_board", nonces[1], LINK_NONCE_BYTES) == LINK_NONCE_BYTES);
+    uint8_t sid[8];
+    CHECK(hex_field(text, "session_le", sid, 8) == 8);
+    link_mac_key key, other;
+    link_mac_init(&key, key_bytes);
+    memcpy(other_bytes, key_bytes, sizeof other_bytes);
+    other_bytes[31] ^= 0x80;
+    link_mac_init(&other, other_bytes);
+    uint64_t session = 0, want = 0;
+    for (int i = 7; i >= 0; --i) want = want << 8 | sid[i];
+    CHECK(link_session_id(&key, nonces[0], nonces[1], &session) == LINK_OK && session == want);
+    CHECK(link_session_id(&other, nonces[0], nonces[1], &session) == LINK_OK && session != want);
 
     int vectors = 0;
     const char *p = text;
@@ -142,11 +179,24 @@ int main(int argc, char **argv)
         CHECK(st == LINK_OK);
         if (st != LINK_OK) { fprintf(stderr, "%s: %s\n", type, link_status_name(st)); continue; }
         check_fields(type, &m);
+        CHECK(link_authenticate(bytes, len, &key) == LINK_OK);
+        CHECK(link_authenticate(bytes, len, &other) == LINK_ERR_MAC);
         uint8_t again[LINK_MAX_DATAGRAM];
         size_t len2 = 0;
-        CHECK(link_encode(&m, again, sizeof again, &len2) == LINK_OK);
+        CHECK(link_encode(&m, &key, again, sizeof again, &len2) == LINK_OK);
         CHECK(len2 == len && !memcmp(again, bytes, len));
-        CHECK(link_encode(&m, again, len - 1, &len2) == LINK_ERR_SPACE);
+        CHECK(link_encode(&m, &key, again, len - 1, &len2) == LINK_ERR_SPACE);
+        CHECK(link_encode(&m, NULL, again, sizeof again, &len2) == LINK_ERR_ARGUMENT);
+        /* a flip in the signed bytes with the CRC made good: the layout may
+         * pass, the tag never does */
+        for (size_t i = 0; i + LINK_TAG_BYTES + 2 < len; ++i) {
+            memcpy(again, bytes, len);
+            again[i] ^= 0x01;
+            const uint16_t crc = link_crc16(again, len - 2);
+            again[len - 2] = (uint8_t)crc;
+            again[len - 1] = (uint8_t)(crc >> 8);
+            CHECK(link_authenticate(again, len, &key) == LINK_ERR_MAC);
+        }
         for (size_t cut = 0; cut < len; ++cut) CHECK(link_decode(bytes, cut, &m) != LINK_OK);
         for (size_t i = 0; i < len; ++i)
             for (int b = 0; b < 8; ++b) {
@@ -161,10 +211,10 @@ int main(int argc, char **argv)
     m.type = 99;
     uint8_t buf[64];
     size_t len;
-    CHECK(link_encode(&m, buf, sizeof buf, &len) == LINK_ERR_ARGUMENT);
+    CHECK(link_encode(&m, &key, buf, sizeof buf, &len) == LINK_ERR_ARGUMENT);
     CHECK(link_decode(NULL, 10, &m) == LINK_ERR_ARGUMENT);
     if (failures) { fprintf(stderr, "test_link: %d failures\n", failures); return 1; }
-    printf("test_link: %d vectors decoded, re-encoded byte for byte, every truncation and bit flip refused\n",
-           vectors);
+    printf("test_link: %d vectors decoded, re-encoded byte for byte, every truncation and bit flip refused, "
+           "every signed byte's flip refused by the tag\n", vectors);
     return 0;
 }

@@ -510,8 +510,10 @@ class LinkSource(_Broadcast):
     and to terminate on :meth:`close`; ``workdir``: a folder removed then."""
 
     def __init__(self, params: Params, host: str, port: int, board_cmd: list[str] | None = None,
-                 connect_timeout: float = 10.0, label: str | None = None):
+                 connect_timeout: float = 10.0, label: str | None = None,
+                 key: bytes | None = None):
         self.params = params
+        self.key = key                     # the link key (None: the user's key file's)
         self.host, self.port = host, port
         self.board_cmd = board_cmd
         self.connect_timeout = connect_timeout
@@ -537,13 +539,19 @@ class LinkSource(_Broadcast):
         free port, logging to a temporary folder. Without real-time priority on a
         desktop (``--no-rt``) and with the deadline-miss fault off (``--miss-budget
         -1``): a busy PC delays periods, which the status shows as misses."""
+        from runtime_py import link_auth
         port = _free_udp_port()
         workdir = tempfile.TemporaryDirectory(prefix="stewart-sil-")
+        # an ephemeral key, this launch's only: another process on this machine is a
+        # stranger to the SIL board too (the folder and the file are the user's, 0700/0600)
+        key = link_auth.new_key()
+        key_file = link_auth.write_key(Path(workdir.name) / "link.key", key)
         cmd = [str(exe), "--io", "sim", "--scenario", "step", "--no-rt", "--quiet", "--miss-budget", "-1",
                "--link", f"127.0.0.1:{port}", "--link-timeout", str(timeout_periods),
-               "--log", str(Path(workdir.name) / "timeseries.csv")]
+               "--key", str(key_file), "--log", str(Path(workdir.name) / "timeseries.csv")]
         src = cls(params, "127.0.0.1", port, board_cmd=cmd,
-                  label=f"SIL board (stewart_board --io sim) over the link at 127.0.0.1:{port}")
+                  label=f"SIL board (stewart_board --io sim) over the link at 127.0.0.1:{port}",
+                  key=key)
         src.workdir = workdir
         return src
 
@@ -556,7 +564,7 @@ class LinkSource(_Broadcast):
             self.proc = subprocess.Popen(self.board_cmd, stdout=subprocess.DEVNULL,
                                          stderr=subprocess.PIPE, text=True,
                                          preexec_fn=_die_with_parent)
-        self.link = BoardLink(params_sha256=self.params.sha256)
+        self.link = BoardLink(params_sha256=self.params.sha256, key=self.key)
         try:
             self.hello = await self.link.connect(self.host, self.port, timeout=self.connect_timeout)
         except BaseException as exc:
@@ -776,13 +784,20 @@ class LinkSource(_Broadcast):
         return "\n".join(lines) + "\n"
 
 
-def link_source(params: Params, address: str) -> LinkSource:
-    """The source for ``--board HOST:PORT``; RuntimeError for a bad address."""
+def link_source(params: Params, address: str, key_file: Path | None = None) -> LinkSource:
+    """The source for ``--board HOST:PORT [--key FILE]`` (default: the user's key
+    file, runtime_py.link_auth.default_key_path); RuntimeError for a bad address
+    or a key file that cannot be used."""
+    from runtime_py import link_auth
     try:
         host, port = parse_address(address)
     except ValueError as exc:
         raise RuntimeError(str(exc)) from None
-    return LinkSource(params, host, port)
+    try:
+        key = link_auth.read_key(key_file or link_auth.default_key_path())
+    except link_auth.KeyError_ as exc:
+        raise RuntimeError(f"--board needs the board's link key: {exc}") from None
+    return LinkSource(params, host, port, key=key)
 
 
 def sil_board_source(params: Params, generated: Path | None = None) -> LinkSource:
