@@ -230,6 +230,22 @@ def print_arm_profile(compiled) -> int:
     return 0
 
 
+def link_arm_instructions(build_dir):
+    """ARM instructions per 492-byte TELEMETRY of the myRIO build's
+    ``board/stewart_bench_link`` (qemu-arm, the difference of a 300- and a
+    100-datagram run): (encode and tag, the whole of encode + decode +
+    authenticate), C library included (the MAC calls none)."""
+    bench = build_dir / "board" / "stewart_bench_link"
+    out = []
+    for extra in (("--encode-only",), ()):
+        n = []
+        for steps in (100, 300):
+            blocks, runs = _qemu_blocks(bench, steps, extra)
+            n.append(sum(r * len(blocks.get(pc, ())) for pc, r in runs.items()))
+        out.append((n[1] - n[0]) / 200)
+    return tuple(out)
+
+
 def _median_per_step(fn, n, batch=100, rounds=5):
     per = []
     for _ in range(rounds):
@@ -305,6 +321,12 @@ def run_benchmark(params, compiled, model) -> int:
               f"{own / A9_CLOCK_HZ * 1e6:.0f}-{2 * own / A9_CLOCK_HZ * 1e6:.0f} us, all of it "
               f"(soft-float libm included) at most {2 * total / A9_CLOCK_HZ * 1e6:.0f} us per "
               f"step ({100 * 2 * total / A9_CLOCK_HZ / 1e-3:.0f}% of a 1 kHz period)")
+        enc, both = link_arm_instructions(myrio)
+        print(f"  qemu-arm, the link's MAC (docs/link.md): a 492-byte TELEMETRY encoded and "
+              f"tagged {enc:,.0f} ARM instructions ({enc / A9_CLOCK_HZ * 1e6:.0f}-"
+              f"{2 * enc / A9_CLOCK_HZ * 1e6:.0f} us, at most "
+              f"{100 * 2 * enc / A9_CLOCK_HZ / 1e-2:.2f} % of a 10 ms period); with its "
+              f"decoding and authentication {both:,.0f}")
         own_12 = arm_instructions(myrio, ("--no-disturbance",))[0]
         print(f"  qemu-arm, the same step with the disturbance estimate off (12 states): "
               f"{own_12:,.0f} in the controller and generated code (target {TARGET_ARM_OWN:,}: "

@@ -552,7 +552,8 @@ class BoardLink:
                 break
             except asyncio.TimeoutError:
                 if loop.time() > deadline:
-                    raise LinkError(f"no HELLO from {host}:{port} within {timeout} s") from None
+                    raise LinkError(f"no HELLO from {host}:{port} within {timeout} s (a board "
+                                    "with another key, or none, answers nothing)") from None
         if msg.type == NACK:
             raise LinkError(f"the board refused the HELLO: {REASONS.get(msg.payload.reason, '?')}")
         if msg.session != session_id(self.key, self._nonce, msg.payload.nonce):

@@ -32,6 +32,13 @@ elseif(CMAKE_CROSSCOMPILING)
 endif()
 install(TARGETS stewart_board RUNTIME DESTINATION "${CMAKE_INSTALL_BINDIR}")
 
+# the link's cost per datagram (bench-c: encode + tag, decode + authenticate)
+add_executable(stewart_bench_link ../bench/bench_link_mac.c)
+target_link_libraries(stewart_bench_link PRIVATE stewart_board_core)
+if(CMAKE_CROSSCOMPILING)
+  target_link_options(stewart_bench_link PRIVATE -static)
+endif()
+
 if(STEWART_BUILD_TESTS)
   add_executable(test_supervisor test_supervisor.c)
   target_include_directories(test_supervisor PRIVATE "${CMAKE_CURRENT_SOURCE_DIR}/../tests")

@@ -103,6 +103,7 @@ int link_board_open(link_board *l, const char *spec, const char *key_path, int t
     memcpy(l->q, start_pose, sizeof l->q);
     memcpy(l->target, start_pose, sizeof l->target);
     l->imu_period = -1000000;
+    if (link_random((uint8_t *)&l->rng, sizeof l->rng) || !l->rng) l->rng = 0x9E3779B97F4A7C15ull;
     return 0;
 }
 
@@ -535,16 +536,54 @@ static void handle(link_board *l, board_app *a, int64_t k, const uint8_t *buf, s
     }
 }
 
-/* One datagram read in a period, kept for the pass after the E-stops. */
+/* One datagram read in a period, kept in a reservoir for the passes after the read. */
 typedef struct rx_slot {
     uint8_t buf[LINK_MAX_DATAGRAM];
     size_t n;
     struct sockaddr_in from;
     uint64_t rx_us;
-    link_msg m;
+    int order;                            /* its place in the period's arrivals */
 } rx_slot;
 
-static rx_slot rx_slots[LINK_BOARD_MAX_RX];   /* the loop's only (not on its stack) */
+/* the loop's only (not on its stack): E-stop candidates, the others */
+static rx_slot estop_slots[LINK_BOARD_MAX_ESTOPS], rx_slots[LINK_BOARD_MAX_RX];
+
+static uint64_t next_random(link_board *l)       /* xorshift64*: which datagrams a flood leaves */
+{
+    uint64_t x = l->rng ? l->rng : 0x9E3779B97F4A7C15ull;
+    x ^= x >> 12;
+    x ^= x << 25;
+    x ^= x >> 27;
+    l->rng = x;
+    return x * 0x2545F4914F6CDD1Dull;
+}
+
+/* Reservoir sampling (Vitter's algorithm R): the slot for the seen-th
+ * candidate of a reservoir of cap (seen counted from 0), or -1 (dropped).
+ * Every candidate of the period is kept with the same probability, so a flood
+ * cannot push the operator's datagrams out by coming first or last. */
+static int reservoir_slot(link_board *l, int seen, int cap)
+{
+    if (seen < cap) return seen;
+    const int j = (int)(next_random(l) % (uint64_t)(seen + 1));
+    return j < cap ? j : -1;
+}
+
+static void keep(rx_slot *slot, const uint8_t *buf, size_t n, const struct sockaddr_in *from,
+                 uint64_t rx_us, int order)
+{
+    memcpy(slot->buf, buf, n);
+    slot->n = n;
+    slot->from = *from;
+    slot->rx_us = rx_us;
+    slot->order = order;
+}
+
+static void handle_slot(link_board *l, board_app *a, int64_t k, const rx_slot *s)
+{
+    static link_msg m;
+    if (link_decode(s->buf, s->n, &m) == LINK_OK) handle(l, a, k, s->buf, s->n, &m, &s->from, s->rx_us);
+}
 
 void link_board_poll(link_board *l, board_app *a, const rt_tick *tick)
 {
@@ -555,18 +594,19 @@ void link_board_poll(link_board *l, board_app *a, const rt_tick *tick)
     /* CLOCK_REALTIME - CLOCK_MONOTONIC now: the kernel's receipt times are realtime */
     const int64_t realtime_ahead = (int64_t)(clock_us(CLOCK_REALTIME) - poll_us);
     l->hellos_this_period = 0;
-    /* Pass 1: drain the socket. E-stops are handled as they come; the others
-     * are kept (LINK_BOARD_MAX_RX) for pass 2, the rest dropped and counted,
-     * so that under a flood the socket's queue stays short and an E-stop waits
-     * at most one period. */
-    int kept = 0, estops = 0;
-    for (int i = 0; i < LINK_BOARD_MAX_READ; ++i) {
-        rx_slot *s = &rx_slots[kept < LINK_BOARD_MAX_RX ? kept : LINK_BOARD_MAX_RX - 1];
-        static uint8_t spill[LINK_MAX_DATAGRAM + 1];
-        uint8_t *buf = kept < LINK_BOARD_MAX_RX ? s->buf : spill;
+    /* Drain the socket (at most LINK_BOARD_MAX_READ), so that under a flood its
+     * queue stays short and nothing waits more than a period. E-stop
+     * candidates and the others go into two reservoirs (LINK_BOARD_MAX_ESTOPS,
+     * LINK_BOARD_MAX_RX: what the period's MAC budget allows); the E-stops
+     * are authenticated and acted on first, then the others in the order they
+     * came; what a flood leaves out is counted as dropped. */
+    static uint8_t cur[LINK_MAX_DATAGRAM];
+    static link_msg m;
+    int estops = 0, others = 0, n_read = 0;
+    for (; n_read < LINK_BOARD_MAX_READ; ++n_read) {
         struct sockaddr_in from;
         union { char b[CMSG_SPACE(sizeof(struct timespec))]; struct cmsghdr align; } ctl;
-        struct iovec iov = {buf, LINK_MAX_DATAGRAM};
+        struct iovec iov = {cur, sizeof cur};
         struct msghdr mh;
         memset(&mh, 0, sizeof mh);
         mh.msg_name = &from;
@@ -588,23 +628,36 @@ void link_board_poll(link_board *l, board_app *a, const rt_tick *tick)
             const uint64_t mono = rt - (uint64_t)realtime_ahead;
             if (mono <= poll_us) rx_us = mono;              /* a realtime step: the poll's */
         }
-        link_msg m;
-        if (link_decode(buf, (size_t)n, &m) != LINK_OK) { l->rx_bad++; continue; }
-        if (is_estop(&m)) {
-            if (estops++ < LINK_BOARD_MAX_ESTOPS) handle(l, a, k, buf, (size_t)n, &m, &from, rx_us);
-            else l->rx_dropped++;
-            continue;
-        }
-        if (kept >= LINK_BOARD_MAX_RX) { l->rx_dropped++; continue; }
-        s->n = (size_t)n;
-        s->from = from;
-        s->rx_us = rx_us;
-        s->m = m;
-        kept++;
+        if (link_decode(cur, (size_t)n, &m) != LINK_OK) { l->rx_bad++; continue; }
+        if (!l->key.set) { l->rx_no_key++; continue; }
+        /* a stranger's datagram (no session of the board's, not a HELLO) costs no
+         * MAC and takes no slot */
+        int known = m.type == LINK_HELLO && m.session == 0;
+        known |= l->session && m.session == l->session;
+        for (int j = 0; !known && j < LINK_BOARD_PENDING; ++j)
+            known = l->pending[j].used && l->pending[j].session == m.session;
+        if (!known) { l->rx_unknown++; continue; }
+        const int estop = is_estop(&m);
+        int *seen = estop ? &estops : &others;
+        const int slot = reservoir_slot(l, *seen, estop ? LINK_BOARD_MAX_ESTOPS : LINK_BOARD_MAX_RX);
+        if (*seen >= (estop ? LINK_BOARD_MAX_ESTOPS : LINK_BOARD_MAX_RX)) l->rx_dropped++;
+        (*seen)++;
+        if (slot >= 0) keep(estop ? &estop_slots[slot] : &rx_slots[slot], cur, (size_t)n, &from,
+                            rx_us, n_read);
     }
-    for (int i = 0; i < kept; ++i)          /* pass 2: the rest, in the order they came */
-        handle(l, a, k, rx_slots[i].buf, rx_slots[i].n, &rx_slots[i].m, &rx_slots[i].from,
-               rx_slots[i].rx_us);
+    if (n_read == LINK_BOARD_MAX_READ) l->rx_drained_short++;      /* more may wait: a flood */
+    const int n_estops = estops < LINK_BOARD_MAX_ESTOPS ? estops : LINK_BOARD_MAX_ESTOPS;
+    for (int i = 0; i < n_estops; ++i) handle_slot(l, a, k, &estop_slots[i]);
+    int n_others = others < LINK_BOARD_MAX_RX ? others : LINK_BOARD_MAX_RX;
+    for (int i = 1; i < n_others; ++i) {                /* the order they came (a few: insertion) */
+        for (int j = i; j > 0 && rx_slots[j].order < rx_slots[j - 1].order; --j) {
+            static rx_slot t;
+            t = rx_slots[j];
+            rx_slots[j] = rx_slots[j - 1];
+            rx_slots[j - 1] = t;
+        }
+    }
+    for (int i = 0; i < n_others; ++i) handle_slot(l, a, k, &rx_slots[i]);
     if (a->link_used) a->link_ok = k - l->last_rx_period <= l->timeout_periods;
     if (l->have_peer && k - l->probe_period >= LINK_BOARD_PROBE_PERIODS) {
         link_msg p;                                         /* a probe of the PC's clock */

@@ -2,9 +2,12 @@
  *
  * A non-blocking UDP socket, polled once per period at the start of
  * board_period (recvmsg MSG_DONTWAIT) and drained: at most LINK_BOARD_MAX_READ
- * datagrams read, of which E-stops are acted on first and at most
- * LINK_BOARD_MAX_RX others kept for the rest of the period (the others are
- * dropped and counted: a flood cannot queue ahead of an E-stop). Each is
+ * datagrams read; a stranger's (no session of the board's) is dropped
+ * without a MAC; of the rest, E-stop candidates (at most LINK_BOARD_MAX_ESTOPS)
+ * are authenticated and acted on first, then at most LINK_BOARD_MAX_RX others,
+ * each set a uniform sample of what came (reservoir sampling: a flood cannot
+ * crowd the operator's datagrams out by coming first); the rest are dropped
+ * and counted. Each is
  * decoded (link.h), authenticated (link_mac.h: nothing unauthenticated is
  * answered or acted on) and acted on (HELLO, HEARTBEAT's echo, IMU, COMMAND:
  * the supervisor's transitions, the reference of RUN, E-stop), and at its end
@@ -61,9 +64,9 @@
 #include "board_app.h"
 #include "link.h"
 
-#define LINK_BOARD_MAX_RX 32              /* datagrams authenticated and handled per period (E-stops apart) */
-#define LINK_BOARD_MAX_READ 512           /* datagrams read per period (the rest of a flood dropped) */
-#define LINK_BOARD_MAX_ESTOPS 4           /* E-stop candidates per period, handled first */
+#define LINK_BOARD_MAX_RX 16              /* datagrams authenticated and handled per period (E-stops apart) */
+#define LINK_BOARD_MAX_READ 512           /* datagrams read per period (a longer flood waits in the socket) */
+#define LINK_BOARD_MAX_ESTOPS 64          /* E-stop candidates authenticated per period, first */
 #define LINK_BOARD_PENDING 4              /* HELLOs answered whose session has not started */
 #define LINK_BOARD_HELLOS_PER_PERIOD 1    /* HELLO answers per period (a reflection bound) */
 #define LINK_BOARD_REPLAY_WINDOW 64       /* seqs remembered below the newest of the session */
@@ -92,6 +95,8 @@ typedef struct link_board {
     int pending_next;
     int hellos_this_period;
     uint32_t rx_bad_mac, rx_replay, rx_unknown, rx_dropped, rx_no_key, hello_refused;
+    uint32_t rx_drained_short;            /* periods whose read stopped at LINK_BOARD_MAX_READ */
+    uint64_t rng;                         /* the reservoirs' xorshift state (seeded at open) */
     uint8_t sha[LINK_SHA_PREFIX];
     int timeout_periods, decimation, imu_from_link;
     double rate_hz, wn;                  /* the setpoint filter's natural frequency, rad/s */
