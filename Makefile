@@ -22,7 +22,7 @@ VENV   := .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 
-.PHONY: fuzz-link run test bench board-bench hmi-latency mc-bench generate check clean system-deps mutants identify-figures
+.PHONY: fuzz-link run test bench board-bench hmi-latency link-attack mc-bench generate check clean system-deps mutants identify-figures
 
 system-deps:
 	@./.ci/system-deps
@@ -67,6 +67,10 @@ edit-bench: $(STAMP)
 # the HMI over the link: telemetry rate and latency board send -> drawn in chromium, E-stop times
 hmi-latency: $(STAMP)
 	$(PY) tests/hmi_latency.py
+
+# the link under attack: E-stop latency without and under a flood of forged datagrams
+link-attack: $(STAMP)
+	$(PY) tests/link_attack.py
 
 # not part of `make test`: every mutant rebuilds what it touches
 mutants: $(STAMP)

@@ -238,7 +238,7 @@ def test_an_estop_under_a_flood_of_forged_datagrams(board_exe, forged):
     cmd = {"pose": L.CMD_POSE, "estop": L.CMD_ESTOP}[forged]
 
     async def scenario():
-        link = board.link(retry_s=0.02)
+        link = board.link(retry_s=0.02, retries=500)
         await link.connect("127.0.0.1", board.port)
         latencies = []
         stop = threading.Event()
@@ -295,5 +295,72 @@ def test_a_pc_with_another_key_gets_no_answer(board_exe):
         await link.connect("127.0.0.1", board.port, timeout=5.0)
         await _until(link, lambda t: t.rx_bad_mac >= 1, 2)
         await link.close()
+
+    _run(board, scenario)
+
+
+def test_answers_go_to_the_sessions_peer_only(board_exe):
+    """An authentic COMMAND of the session sent from another address (a copy
+    an attacker on the path raced ahead, or the PC's new port): executed, but
+    its ACK goes to the peer the session started from, not to that address."""
+    board = _Board(board_exe, "--link-timeout", "20")
+    other = _Attacker(board.port)
+
+    async def scenario():
+        link = board.link()
+        await link.connect("127.0.0.1", board.port)
+        await _until(link, lambda t: t.state_name == "RUN", 15)
+        seq = link._seq + 1
+        link._seq += 1
+        fut = asyncio.get_running_loop().create_future()
+        link._waiters[seq] = fut
+        other.send(L.encode(L.Message(L.COMMAND, seq, L.now_us(),
+                                      L.Command(L.CMD_POSE, 0, 0, (0.0, 0.004, 0.33, 0, 0, 0)),
+                                      session=link._session), board.key))
+        answer = await asyncio.wait_for(fut, 1)           # the ACK reached the operator
+        await asyncio.sleep(0.2)
+        await link.close()
+        return answer, other.received()
+
+    answer, got = _run(board, scenario)
+    other.close()
+    assert answer.type == L.ACK
+    assert got == []
+
+
+def test_the_client_refuses_a_replayed_board_hello(board_exe):
+    """A fake board answering the client's HELLO with the real board's HELLO of
+    an earlier session (authentic, but not made from this HELLO's nonce): refused."""
+    board = _Board(board_exe, "--link-timeout", "20")
+
+    async def scenario():
+        link = board.link()
+        heard = []
+        on = link._on_datagram
+
+        def tap(data):
+            heard.append(bytes(data))
+            on(data)
+        link._on_datagram = tap
+        await link.connect("127.0.0.1", board.port)
+        old_hello = [d for d in heard if d[3] == L.HELLO][0]
+        await link.close()
+        fake = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        fake.bind(("127.0.0.1", 0))
+        fake.setblocking(False)
+        loop = asyncio.get_running_loop()
+
+        async def answer_with_the_old_hello():
+            data, addr = await loop.sock_recvfrom(fake, 2048)
+            fake.sendto(old_hello, addr)
+        task = asyncio.ensure_future(answer_with_the_old_hello())
+        victim = board.link()
+        try:
+            with pytest.raises(L.LinkError, match="not of this HELLO's session"):
+                await victim.connect("127.0.0.1", fake.getsockname()[1], timeout=2.0)
+        finally:
+            task.cancel()
+            fake.close()
+            await victim.close()
 
     _run(board, scenario)

@@ -63,6 +63,9 @@ D_ROTATION = ["tests/test_ekf_structure.py", "tests/test_fault_tolerance.py", "-
 CALIB = ["tests/test_calibration.py"]
 CALIB_FIT = CALIB + ["-k", "within_0_3_mm_at_the_sensors_noise or garbage or cover"]
 CALIB_RUNTIMES = CALIB + ["-k", "both_runtimes"]
+#: the link's attacks (issue 21): the SIL board on loopback, the operator and an attacker
+LINK_ATTACKS = ["tests/test_link_attacks.py"]
+LINK_CODEC = ["tests/test_link.py", "-k", "golden or signed_byte"]
 #: stuck channels: the issue's rows in the C loop, parity, windows, observability
 STUCK = ["tests/test_stuck_channels.py"]
 STUCK_ROWS = ["tests/test_stuck_channels.py", "-k", "runs_on_the_rest or without_the_imu"]
@@ -486,6 +489,26 @@ MUTANTS = [
      "    if st.st_mode & 0o077:", "    if False:", ["tests/test_link_auth.py"]),
     ("keygen: an existing key overwritten", "runtime_py/link_auth.py",
      "    if path.exists() and not force:", "    if False:", ["tests/test_link_auth.py"]),
+    ("board: a session's datagrams acted on without their tag", "runtime_c/board/link_board.c",
+     "    if (link_authenticate(buf, n, &l->key) != LINK_OK) { l->rx_bad_mac++; return; }\n"
+     "    if (starting)", "    if (starting)", LINK_ATTACKS),
+    ("board: a HELLO answered without its tag", "runtime_c/board/link_board.c",
+     "        if (link_authenticate(buf, n, &l->key) != LINK_OK) { l->rx_bad_mac++; return; }\n"
+     "        hello(l, &m, from);", "        hello(l, &m, from);", LINK_ATTACKS),
+    ("board: replays not refused", "runtime_c/board/link_board.c",
+     "    if (!fresh) {", "    if (0) {", LINK_ATTACKS),
+    ("board: answers to a datagram's source", "runtime_c/board/link_board.c",
+     "    const struct sockaddr_in *to = &l->peer;", "    const struct sockaddr_in *to = from;",
+     LINK_ATTACKS),
+    ("board: a HELLO starts its session at once", "runtime_c/board/link_board.c",
+     "    p->used = 1;", "    p->used = 1;\n    if (0 == 0) { l->session = id; l->peer = *from; }",
+     LINK_ATTACKS),
+    ("client: the board's HELLO's session not checked", "runtime_py/link.py",
+     "        if msg.session != session_id(self.key, self._nonce, msg.payload.nonce):",
+     "        if False:", LINK_ATTACKS),
+    ("client: the tag not checked", "runtime_py/link.py",
+     "    if key is not None and not link_auth.verify(key, data[:signed], data[signed:signed + TAG_BYTES]):",
+     "    if False:", LINK_CODEC),
 ]
 
 
