@@ -496,7 +496,7 @@ MUTANTS = [
      "        if (link_authenticate(buf, n, &l->key) != LINK_OK) { l->rx_bad_mac++; return; }\n"
      "        hello(l, &m, from);", "        hello(l, &m, from);", LINK_ATTACKS),
     ("board: replays not refused", "runtime_c/board/link_board.c",
-     "    if (!fresh) {", "    if (0) {", LINK_ATTACKS),
+     "    if (!fresh) {", "    if (!fresh && 0) {", LINK_ATTACKS),
     ("board: answers to a datagram's source", "runtime_c/board/link_board.c",
      "    const struct sockaddr_in *to = &l->peer;", "    const struct sockaddr_in *to = from;",
      LINK_ATTACKS),
