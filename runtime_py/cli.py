@@ -957,6 +957,10 @@ def _add_pc_parsers(sub) -> None:
     where.add_argument("--sim", action="store_true",
                        help="the Python simulation in-process, no board program")
     hm.add_argument("--port", type=int, default=8712, help="HTTP port (default 8712; 0: any)")
+    hm.add_argument("--bind", default="127.0.0.1", metavar="HOST",
+                    help="the address to listen on (default 127.0.0.1, this machine only); "
+                         "another is warned about: the token in the printed URL is all that "
+                         "guards it (docs/hmi.md)")
     hm.add_argument("--no-browser", action="store_true", help="do not open a browser")
     hm.add_argument("--params", type=Path, default=None,
                     help="parameter file (default: the shipped one); generated/ must match it")

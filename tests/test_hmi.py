@@ -109,17 +109,84 @@ def test_log_csv_reads_back(source, tmp_path):
     assert log["t"].size == 30 and log["provenance"]["source"] == "hmi-sim"
 
 
-def test_server_routes_and_websocket(params):
+BASE = "http://127.0.0.1:8712"         # the TestClient's server (its Host and port)
+TOKEN = "the-launch-token"
+COOKIE = "stewart_hmi_token_8712"
+#: every route that reveals or changes state, and the assets
+ROUTES = ["/", "/api/info", "/log.csv", "/static/app.js", "/static/vendor/uPlot.iife.min.js"]
+
+
+class RecordingSource:
+    """A source that records the commands reaching it (the server's guard is
+    judged by what arrives here) and streams a telemetry dict every 10 ms."""
+
+    def __init__(self):
+        self.info = {"type": "info", "source": "recording"}
+        self.commands = []
+
+    async def start(self):
+        pass
+
+    async def close(self):
+        pass
+
+    async def telemetry(self):
+        while True:
+            await asyncio.sleep(0.01)
+            yield {"type": "telemetry", "t": 0.0}
+
+    async def send_command(self, command):
+        self.commands.append(command)
+        return {"ok": True, "reason": ""}
+
+    def log_csv(self):
+        return "t\n0\n"
+
+
+def _client(source, token=TOKEN):
+    """A TestClient of the app (launch token TOKEN) at BASE, holding ``token``'s cookie."""
     pytest.importorskip("httpx")
     from starlette.testclient import TestClient
     from runtime_py.hmi.server import build_app
+    client = TestClient(build_app(source, TOKEN), base_url=BASE)
+    if token is not None:
+        client.cookies.set(COOKIE, token)
+    return client
 
+
+def _ws_refusal(client, headers=None) -> tuple[int, str]:
+    """(status, reason) of a refused WebSocket upgrade at /ws; fails if accepted."""
+    from starlette.testclient import WebSocketDenialResponse
+    try:
+        with client.websocket_connect(BASE.replace("http", "ws") + "/ws", headers=headers or {}):
+            pass
+    except WebSocketDenialResponse as exc:
+        return exc.status_code, exc.content.decode()
+    pytest.fail("the WebSocket was accepted")
+
+
+def _post(client, body=b'{"type": "estop"}', content_type="application/json", **headers):
+    return client.post("/api/command", content=body,
+                       headers={"content-type": content_type, **headers})
+
+
+def test_server_routes_and_websocket(params):
+    """The launch URL's token becomes an HttpOnly, SameSite=Strict cookie; with
+    it every route, the WebSocket (info, telemetry, a command's reply) and a
+    same-origin JSON POST work."""
     src = SimSource(params, realtime=True)
-    with TestClient(build_app(src)) as client:
+    with _client(src, token=None) as client:
+        first = client.get(f"/?token={TOKEN}", follow_redirects=False)
+        assert first.status_code == 303 and first.headers["location"] == "/"
+        cookie = first.headers["set-cookie"]
+        assert cookie.startswith(f"{COOKIE}={TOKEN};") and "HttpOnly" in cookie \
+            and "SameSite=Strict" in cookie
+        client.cookies.set(COOKIE, TOKEN)
         assert "three.bundle.min.js" in client.get("/").text
         assert client.get("/static/vendor/uPlot.iife.min.js").status_code == 200
         assert client.get("/api/info").json()["type"] == "info"
-        with client.websocket_connect("/ws") as ws:
+        with client.websocket_connect(BASE.replace("http", "ws") + "/ws",
+                                      headers={"origin": BASE}) as ws:
             assert json.loads(ws.receive_text())["type"] == "info"
             ws.send_text(json.dumps({"type": "home", "id": 7}))
             seen = set()
@@ -131,7 +198,303 @@ def test_server_routes_and_websocket(params):
                 if {"reply", "telemetry"} <= seen:
                     break
             assert {"reply", "telemetry"} <= seen
+            ws.send_text("[1, 2]")                     # not a command: refused, still serving
+            while (msg := json.loads(ws.receive_text()))["type"] != "reply":
+                pass
+            assert not msg["ok"] and "JSON object" in msg["reason"]
         assert client.get("/log.csv").text.startswith("# stewart-codegen provenance:")
+        reply = _post(client, b'{"type": "estop"}', origin=BASE)
+        assert reply.status_code == 200 and src.state == "FAULT"
+
+
+def test_a_missing_or_wrong_token_is_refused_everywhere():
+    src = RecordingSource()
+    for token in (None, "the-launch-tokeN", ""):
+        with _client(src, token=token) as client:
+            for path in ROUTES:
+                r = client.get(path)
+                assert r.status_code == 403 and "token" in r.text, (token, path)
+                assert r.text.count("\n") == 1
+                assert client.get(f"{path}?token=wrong").status_code == 403
+            assert _post(client).status_code == 403
+            status, reason = _ws_refusal(client)
+            assert status == 403 and "token" in reason
+    assert src.commands == []
+    with _client(src) as client:                         # the right one: every route answers
+        assert all(client.get(path).status_code == 200 for path in ROUTES)
+
+
+def test_a_rebinding_host_is_refused_on_every_route_and_the_websocket():
+    """A page of rebind.attacker.example whose name now resolves to 127.0.0.1:
+    its requests carry that Host (and, had it the token, the cookie)."""
+    src = RecordingSource()
+    hosts = ["rebind.attacker.example", "rebind.attacker.example:8712", "127.0.0.1:9999",
+             "127.0.0.1.nip.io:8712", "localhost", ""]
+    with _client(src) as client:
+        for host in hosts:
+            for path in ROUTES:
+                r = client.get(path, headers={"host": host})
+                assert r.status_code == 421 and "Host" in r.text, (host, path)
+            assert _post(client, host=host).status_code == 421
+            status, reason = _ws_refusal(client, headers={"host": host})
+            assert status == 421 and "Host" in reason
+        for host in ("127.0.0.1:8712", "localhost:8712", "[::1]:8712"):      # its own names
+            assert client.get("/api/info", headers={"host": host}).status_code == 200
+    assert src.commands == []
+
+
+def test_cross_origin_websocket_and_post_are_refused():
+    """A page of another port on this host (same site: the cookie goes with it),
+    another site and a sandboxed frame ("null"): no command reaches the source."""
+    src = RecordingSource()
+    with _client(src) as client:
+        for origin in ("http://127.0.0.1:9999", "http://localhost:8712", "https://127.0.0.1:8712",
+                       "http://attacker.example", "null"):
+            status, reason = _ws_refusal(client, headers={"origin": origin})
+            assert status == 403 and "Origin" in reason, origin
+            for body in (b'{"type": "estop"}', b'{"type": "reset"}'):
+                r = _post(client, body, origin=origin)
+                assert r.status_code == 403 and "Origin" in r.text
+        assert src.commands == []
+        assert _post(client, origin=BASE).status_code == 200        # its own origin
+        with client.websocket_connect(BASE.replace("http", "ws") + "/ws",
+                                      headers={"origin": BASE}) as ws:
+            assert json.loads(ws.receive_text())["source"] == "recording"
+    assert src.commands == [{"type": "estop"}]
+
+
+def test_a_simple_cross_site_post_changes_nothing():
+    """The no-cors "simple" requests a page may send anywhere (text/plain, a
+    form) are refused before the body is parsed, even with the cookie."""
+    src = RecordingSource()
+    with _client(src) as client:
+        for kind in ("text/plain", "text/plain;charset=UTF-8", "application/x-www-form-urlencoded",
+                     "multipart/form-data; boundary=x", ""):
+            for body in (b'{"type": "estop"}', b'{"type": "reset"}'):
+                r = _post(client, body, content_type=kind)
+                assert r.status_code == 415 and "application/json" in r.text, kind
+        r = _post(client, b"{not json", origin=BASE)
+        assert r.status_code == 400 and "JSON" in r.text
+    assert src.commands == []
+
+
+def _raw_post(url: str, headers: str, body: bytes, wait_s: float) -> tuple[bytes, float]:
+    """A POST over a plain socket: the headers and the first ``body`` bytes only
+    (the rest never sent); the response's first bytes and their delay (s)."""
+    import socket
+    import time
+    host, port = url.removeprefix("http://").split(":")
+    with socket.create_connection((host, int(port)), timeout=wait_s) as sock:
+        t0 = time.monotonic()
+        sock.sendall(f"POST /api/command HTTP/1.1\r\nHost: {host}:{port}\r\n{headers}\r\n".encode()
+                     + body)
+        reply = b""
+        try:
+            while b"\r\n\r\n" not in reply:
+                reply += sock.recv(4096)
+            dt = time.monotonic() - t0
+            head, _, rest = reply.partition(b"\r\n\r\n")
+            length = int(re.search(rb"content-length: (\d+)", head, re.I).group(1))
+            while len(rest) < length:
+                rest += sock.recv(4096)
+            return head + b"\r\n\r\n" + rest, dt
+        except socket.timeout:
+            return reply, time.monotonic() - t0
+
+
+def test_an_oversized_body_is_refused_without_reading_it():
+    """64 MiB announced, 1 KiB sent: 413 at once (the server waits for no more);
+    a chunked body past 1 MiB: 413; neither reaches the source."""
+    from runtime_py.hmi.server import JSON_MAX_BYTES, ServerThread
+    src = RecordingSource()
+    with ServerThread(src) as server:
+        cookie = f"Cookie: stewart_hmi_token_{server.url.rsplit(':', 1)[1]}={server.token}\r\n"
+        kind = "Content-Type: application/json\r\n"
+        for length in (64 << 20, JSON_MAX_BYTES + 1):
+            reply, dt = _raw_post(server.url, f"{cookie}{kind}Content-Length: {length}\r\n",
+                                  b'{"type": "estop", "pad": "' + b"x" * 1024, wait_s=5.0)
+            assert reply.startswith(b"HTTP/1.1 413"), (length, reply[:80], dt)
+            assert b"at most" in reply
+        reply, _ = _raw_post(server.url, f"{cookie}{kind}Content-Length: 20\r\n",
+                             b'{"type": "estop"}   ', wait_s=5.0)       # the limit's control
+        assert reply.startswith(b"HTTP/1.1 200"), reply[:80]
+        chunk = b"x" * (256 << 10)
+        chunked = b"".join(b"%x\r\n%s\r\n" % (len(chunk), chunk) for _ in range(5)) + b"0\r\n\r\n"
+        reply, _ = _raw_post(server.url, f"{cookie}{kind}Transfer-Encoding: chunked\r\n",
+                             chunked, wait_s=5.0)
+        assert reply.startswith(b"HTTP/1.1 413"), reply[:80]
+    assert src.commands == [{"type": "estop"}]
+
+
+def _trajectory_csv(span_s: float, rows: int) -> str:
+    t = np.linspace(0.0, span_s, rows)
+    return "t,x,y,z,phi,theta,psi\n" + "\n".join(f"{v:.6f},0,0,0.33,0,0,0" for v in t) + "\n"
+
+
+def test_upload_limits_are_checked_before_the_spline(params, monkeypatch):
+    """Too many rows, too long a span, too many bytes: refused with the limit
+    named, and the spline and resampling (scenarios.load) never run; at the
+    limits the CSV loads."""
+    from runtime_py import scenarios
+    from runtime_py.hmi import source as hmi_source
+    real_load, loaded = scenarios.load, []
+
+    def load(*a, **k):
+        loaded.append(a[0])
+        return real_load(*a, **k)
+    monkeypatch.setattr(scenarios, "load", load)
+    too_big = {"rows": _trajectory_csv(10.0, hmi_source.UPLOAD_MAX_ROWS + 1),
+               "span": _trajectory_csv(hmi_source.UPLOAD_MAX_SPAN_S + 0.01, 2),
+               "300 s span": _trajectory_csv(300.0, 2),
+               "bytes": _trajectory_csv(1.0, 2) + " " * hmi_source.UPLOAD_MAX_BYTES}
+    for what, text in too_big.items():
+        with pytest.raises(ValueError, match="at most") as exc:
+            hmi_source.load_upload(params, 0.01, "big.csv", text)
+        assert "\n" not in str(exc.value), what
+    assert loaded == []
+    for text in (_trajectory_csv(10.0, hmi_source.UPLOAD_MAX_ROWS),
+                 _trajectory_csv(hmi_source.UPLOAD_MAX_SPAN_S, 2)):
+        ref, rows = hmi_source.load_upload(params, 0.01, "ok.csv", text)
+        assert ref.t[-1] == pytest.approx(rows[-1, 0])
+    assert len(loaded) == 2
+
+
+def test_the_csv_check_leaves_the_event_loop_responsive(params, monkeypatch):
+    """An upload whose check takes 1.5 s (a blocking spline, slowed here): while
+    it runs, /api/info answers within 0.5 s and telemetry keeps coming; then the
+    upload's reply. (On the event loop /api/info waited the whole check.)"""
+    import threading
+    import time
+    import urllib.request
+    pytest.importorskip("websockets")
+    from websockets.sync.client import connect
+    from runtime_py import scenarios
+    from runtime_py.hmi.server import ServerThread
+    real_load, started = scenarios.load, threading.Event()
+
+    def slow_load(*a, **k):
+        started.set()
+        time.sleep(1.5)                                   # holds its thread, as the spline does
+        return real_load(*a, **k)
+    monkeypatch.setattr(scenarios, "load", slow_load)
+    src = SimSource(params, realtime=True)
+    with ServerThread(src) as server:
+        port = server.url.rsplit(":", 1)[1]
+        cookie = f"stewart_hmi_token_{port}={server.token}"
+        with connect(server.url.replace("http", "ws") + "/ws", origin=server.url,
+                     additional_headers={"Cookie": cookie}) as ws:
+            json.loads(ws.recv(timeout=10))
+            ws.send(json.dumps({"type": "upload", "name": "slow.csv", "id": 1,
+                                "csv": _trajectory_csv(2.0, 21)}))
+            assert started.wait(10)
+            t0 = time.monotonic()
+            req = urllib.request.Request(server.url + "/api/info", headers={"Cookie": cookie})
+            with urllib.request.urlopen(req, timeout=10) as r:
+                assert json.load(r)["type"] == "info"
+            answered = time.monotonic() - t0
+            seqs, reply = [], None
+            while reply is None:
+                msg = json.loads(ws.recv(timeout=10))
+                if msg["type"] == "telemetry":
+                    seqs.append(msg["seq"])
+                elif msg["type"] == "reply":
+                    reply = msg
+            waited = time.monotonic() - t0
+    print(f"/api/info answered in {answered * 1e3:.0f} ms during a {waited:.2f} s CSV check")
+    assert answered < 0.5, answered
+    assert reply["ok"] and reply["id"] == 1, reply
+    assert waited > 1.0 and len(seqs) > 0.5 * waited / 0.01, (waited, len(seqs))
+
+
+def test_upload_over_the_link_source_is_checked_in_a_thread(params, monkeypatch):
+    """LinkSource's upload check runs in a worker thread too (the board's link
+    heartbeats go on): load_upload is called off the event loop's thread."""
+    import threading
+    from runtime_py.hmi import source as hmi_source
+    threads = []
+
+    def check(*a, **k):
+        threads.append(threading.get_ident())
+        raise ValueError("checked")
+    monkeypatch.setattr(hmi_source, "load_upload", check)
+    src = hmi_source.LinkSource(params, "127.0.0.1", 9)
+    src.link = object()                                # connected, as far as send_command sees
+
+    async def run():
+        reply = await src.send_command({"type": "upload", "csv": "t\n"})
+        return reply, threading.get_ident()
+    reply, loop_thread = asyncio.run(run())
+    assert reply == {"ok": False, "reason": "upload: checked"}
+    assert threads and threads[0] != loop_thread
+
+
+def test_hmi_bind_every_interface_is_refused(capsys):
+    from runtime_py.cli import main
+    assert main(["hmi", "--sim", "--bind", "0.0.0.0", "--no-browser"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and "--bind 0.0.0.0" in err
+
+
+def test_hmi_bind_elsewhere_warns_and_a_foreign_host_is_refused(capsys):
+    """--bind to an address not of this machine: the warning line, then exit 1
+    with one line (nothing to listen on); and a server bound to another
+    address answers only to that name."""
+    from runtime_py.cli import main
+    assert main(["hmi", "--sim", "--bind", "192.0.2.10", "--port", "0", "--no-browser"]) == 1
+    err = [ln for ln in capsys.readouterr().err.splitlines() if "ParameterWarning" not in ln
+           and "platform.inertia" not in ln]
+    assert len(err) == 2 and err[0].startswith("warning: --bind 192.0.2.10") \
+        and "token" in err[0] and err[1].startswith("error: the HMI cannot listen on 192.0.2.10")
+    from starlette.testclient import TestClient
+    from runtime_py.hmi.server import build_app
+    src = RecordingSource()
+    with TestClient(build_app(src, TOKEN, bind="192.0.2.10"), base_url="http://192.0.2.10:8712") \
+            as client:
+        client.cookies.set(COOKIE, TOKEN)
+        assert client.get("/api/info").status_code == 200
+        assert client.get("/api/info", headers={"host": "127.0.0.1:8712"}).status_code == 421
+
+
+def test_hmi_prints_the_token_url_that_opens_the_page(tmp_path):
+    """``runtime_py hmi --sim --port 0``: the printed URL (its port, its token)
+    opens the page; the same URL without the token is refused; Ctrl-C ends it
+    with exit code 0."""
+    import http.cookiejar
+    import os
+    import re
+    import signal
+    import subprocess
+    import sys
+    import urllib.error
+    import urllib.request
+    env = {**os.environ, "PYTHONWARNINGS": "ignore"}
+    proc = subprocess.Popen([sys.executable, "-m", "runtime_py", "hmi", "--sim", "--port", "0",
+                             "--no-browser"], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True, env=env)
+    try:
+        line = proc.stdout.readline()
+        m = re.match(r"HMI on (http://127\.0\.0\.1:(\d+)/)\?token=([\w-]{40,}) ", line)
+        assert m, line
+        base, token = m.group(1), m.group(3)
+        opener = urllib.request.build_opener(
+            urllib.request.HTTPCookieProcessor(http.cookiejar.CookieJar()))
+        for _ in range(100):
+            try:
+                with opener.open(f"{base}?token={token}", timeout=5) as r:
+                    assert r.url == base and b"three.bundle.min.js" in r.read()
+                break
+            except ConnectionError:
+                import time
+                time.sleep(0.1)
+        with opener.open(base + "api/info", timeout=5) as r:          # the cookie alone
+            assert json.load(r)["type"] == "info"
+        with pytest.raises(urllib.error.HTTPError) as exc:
+            urllib.request.urlopen(base + "api/info", timeout=5)
+        assert exc.value.code == 403
+    finally:
+        proc.send_signal(signal.SIGINT)
+        out, err = proc.communicate(timeout=20)
+    assert proc.returncode == 0, err
 
 
 def test_board_option_needs_host_and_port(capsys):

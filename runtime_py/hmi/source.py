@@ -135,14 +135,59 @@ def pose_target(params: Params, home: np.ndarray, command: dict):
     return target, None
 
 
+#: an uploaded trajectory CSV's limits, checked before its spline and resampling:
+#: its text (bytes), its data rows (the board's trajectory buffer, docs/link.md)
+#: and its time span (s; resampled at the sample time: 12,000 samples)
+UPLOAD_MAX_BYTES = 2 << 20
+UPLOAD_MAX_ROWS = 4096
+UPLOAD_MAX_SPAN_S = 120.0
+
+
+def upload_problem(text: str, rows: np.ndarray | None = None) -> str | None:
+    """None if an upload's text (and, once parsed, its rows) is inside the
+    UPLOAD_MAX_* limits, else why not. Without ``rows`` only what is cheap to
+    see: the size and the count of non-empty lines (one may be the header)."""
+    if rows is None:
+        size = len(text.encode("utf-8", "replace"))
+        if size > UPLOAD_MAX_BYTES:
+            return f"{size} bytes; an upload has at most {UPLOAD_MAX_BYTES}"
+        lines = sum(1 for line in text.splitlines() if line.strip())
+        if lines > UPLOAD_MAX_ROWS + 1:
+            return f"{lines} lines; an upload has at most {UPLOAD_MAX_ROWS} data rows"
+        return None
+    if len(rows) > UPLOAD_MAX_ROWS:
+        return f"{len(rows)} rows; an upload has at most {UPLOAD_MAX_ROWS}"
+    span = float(rows[-1, 0] - rows[0, 0])
+    if span > UPLOAD_MAX_SPAN_S:
+        return f"its times span {span:g} s; an upload spans at most {UPLOAD_MAX_SPAN_S:g} s"
+    return None
+
+
 def load_upload(params: Params, dt: float, name: str, text: str):
-    """An uploaded trajectory CSV checked as ``sim`` checks one: its Reference
-    and its data rows (runtime_py.scenarios); TrajectoryError or ValueError."""
+    """An uploaded trajectory CSV checked as ``sim`` checks one: its data rows
+    (runtime_py.scenarios), the UPLOAD_MAX_* limits (before the spline, whose cost
+    grows with the span), then its Reference; TrajectoryError or ValueError.
+    Seconds of work on a long CSV: the server runs it in a thread
+    (:func:`load_upload_async`)."""
     from runtime_py import scenarios
+    text = str(text)
+    too_big = upload_problem(text)
+    if too_big:
+        raise ValueError(too_big)
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / (Path(str(name)).name or "upload.csv")
-        path.write_text(str(text))
-        return scenarios.load(str(path), dt, params=params), scenarios.read_rows(path, params)
+        path.write_text(text)
+        rows = scenarios.read_rows(path, params)
+        too_big = upload_problem(text, rows)
+        if too_big:
+            raise ValueError(too_big)
+        return scenarios.load(str(path), dt, params=params), rows
+
+
+async def load_upload_async(params: Params, dt: float, name: str, text: str):
+    """:func:`load_upload` in a worker thread: the event loop (telemetry, the
+    link's heartbeats, other requests) goes on while a CSV is checked."""
+    return await asyncio.to_thread(load_upload, params, dt, name, text)
 
 
 def platform_info(params: Params, source: str) -> dict:
@@ -269,6 +314,9 @@ class SimSource(_Broadcast):
 
 
     async def send_command(self, command: dict) -> dict:
+        if command.get("type") == "upload":        # checked off the event loop
+            return await self._upload_async(command.get("name", "upload.csv"),
+                                            command.get("csv", ""))
         return self.command(command)
 
     # ---- commands (synchronous: applied before the next sample) -----------------
@@ -329,6 +377,17 @@ class SimSource(_Broadcast):
             ref, _ = load_upload(self.params, self.dt, name, text)
         except (scenarios.TrajectoryError, ValueError) as exc:
             return {"ok": False, "reason": f"upload: {exc}"}
+        return self._uploaded(ref)
+
+    async def _upload_async(self, name: str, text: str) -> dict:
+        from runtime_py import scenarios
+        try:
+            ref, _ = await load_upload_async(self.params, self.dt, name, text)
+        except (scenarios.TrajectoryError, ValueError) as exc:
+            return {"ok": False, "reason": f"upload: {exc}"}
+        return self._uploaded(ref)
+
+    def _uploaded(self, ref) -> dict:
         self.uploaded = ref
         return {"ok": True, "reason": f"{ref.name}: {ref.t[-1]:.2f} s, {ref.t.size} samples"}
 
@@ -637,7 +696,7 @@ class LinkSource(_Broadcast):
         from runtime_py import scenarios
         from runtime_py.link import TRAJ_MAX_ROWS, LinkError
         try:
-            ref, rows = load_upload(self.params, self.dt, name, text)
+            ref, rows = await load_upload_async(self.params, self.dt, name, text)
         except (scenarios.TrajectoryError, ValueError) as exc:
             return {"ok": False, "reason": f"upload: {exc}"}
         if len(rows) > TRAJ_MAX_ROWS:
