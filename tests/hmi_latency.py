@@ -54,7 +54,7 @@ def main() -> int:
                 time.sleep(0.0005)
             t_board = link.to_local_us(link.last.board_t_us) / 1e6
             stops.append((t_board - t_press) * 1e3)
-            s.page.click("#reset")
+            s.reset()
         print(f"latency board send -> drawn: median of the windows' medians "
               f"{statistics.median(medians):.1f} ms")
         print("E-stop key -> board FAULT: " + ", ".join(f"{v:.1f}" for v in stops) + " ms")

@@ -25,6 +25,9 @@ import pytest
 
 CHROMIUM = os.environ.get("STEWART_CHROMIUM", "/usr/bin/chromium")
 ARGS = ["--headless", "--no-sandbox", "--disable-gpu"]
+#: the window every plot must fit in (issue 21: the leg forces were cut off at 950 px)
+VIEWPORT = {"width": 1280, "height": 800}
+STALE_MS = 250                 # the page's staleness limit (app.js)
 
 sync_api = pytest.importorskip("playwright.sync_api")
 pytest.importorskip("starlette")
@@ -43,13 +46,16 @@ def _source():
 
 
 class Session:
-    """A server on a fresh SIL board and a page on it."""
+    """A server on a fresh SIL board (or ``source``) and a page on it, in a
+    browser of its own or in ``browser`` (one Playwright per process)."""
 
-    def __init__(self):
-        from runtime_py.hmi.server import ServerThread, build_app
-        self.source = _source()
-        self.server = ServerThread(build_app(self.source))
+    def __init__(self, source=None, until_state: str = "RUN", browser=None):
+        from runtime_py.hmi.server import ServerThread
+        self.source = source if source is not None else _source()
+        self.until_state = until_state
+        self.server = ServerThread(self.source)
         self.messages: list[tuple[str, str]] = []
+        self.shared_browser = browser
 
     def __enter__(self):
         try:
@@ -60,17 +66,20 @@ class Session:
 
     def _enter(self):
         self.server.__enter__()
-        self.pw = sync_api.sync_playwright().start()
-        self.browser = self.pw.chromium.launch(executable_path=CHROMIUM, args=ARGS)
-        self.page = self.browser.new_page(viewport={"width": 1500, "height": 900})
+        if self.shared_browser is None:
+            self.pw = sync_api.sync_playwright().start()
+            self.browser = self.pw.chromium.launch(executable_path=CHROMIUM, args=ARGS)
+        self.page = (self.shared_browser or self.browser).new_page(viewport=VIEWPORT)
         self.page.on("console", lambda m: self.messages.append((m.type, m.text)))
         self.page.on("pageerror", lambda e: self.messages.append(("pageerror", str(e))))
-        self.page.goto(self.server.url)
+        self.page.goto(self.server.url_with_token("/"))      # the launch's URL
         self.page.wait_for_function("window.hmi && hmi.frames > 5", timeout=20000)
-        self.wait_state("RUN", 20000)                    # the board homes, then RUN
+        self.wait_state(self.until_state, 20000)         # the board homes, then RUN
         return self
 
     def __exit__(self, *exc):
+        if getattr(self, "page", None) is not None:
+            self.page.close()
         if getattr(self, "browser", None) is not None:
             self.browser.close()
         if getattr(self, "pw", None) is not None:
@@ -87,12 +96,18 @@ class Session:
             last = self.js("hmi.last && [hmi.last.state, hmi.last.fault, hmi.last.t]")
             raise AssertionError(f"not {state} within {timeout_ms} ms: state, fault, t = {last}") from None
 
+    def reset(self):
+        """Reset from the page: the button, then its confirmation."""
+        self.page.click("#reset")
+        assert self.js("document.getElementById('reset-ask').hidden") is False
+        self.page.click("#reset-confirm")
+
     def board_log(self) -> dict:
         """The board's log, downloaded through the server (fetched over the link)."""
         import tempfile
         import urllib.request
         from runtime_py.output import read_timeseries
-        with urllib.request.urlopen(self.server.url + "/log.csv", timeout=30) as r:
+        with urllib.request.urlopen(self.server.url_with_token("/log.csv"), timeout=30) as r:
             text = r.read()
         with tempfile.TemporaryDirectory() as tmp:
             path = Path(tmp) / "timeseries.csv"
@@ -101,8 +116,16 @@ class Session:
 
 
 @pytest.fixture(scope="module")
-def session():
-    with Session() as s:
+def browser():
+    with sync_api.sync_playwright() as pw:
+        b = pw.chromium.launch(executable_path=CHROMIUM, args=ARGS)
+        yield b
+        b.close()
+
+
+@pytest.fixture(scope="module")
+def session(browser):
+    with Session(browser=browser) as s:
         yield s
 
 
@@ -216,7 +239,78 @@ def test_estop_key_faults_the_board_within_100_ms(session, capsys):
     session.page.wait_for_function(
         "hmi.replies.some(r => r.command === 'pose' && !r.ok && r.reason.includes('reset'))",
         timeout=5000)
+    _assert_fault_shows_no_reference(session)
+    # reset is asked, then confirmed: the first click alone leaves FAULT as it is
     session.page.click("#reset")
+    time.sleep(0.5)
+    assert link.last.state_name == "FAULT" and session.js("hmi.last.state") == "FAULT"
+    session.page.click("#reset-cancel")
+    assert session.js("document.getElementById('reset-ask').hidden") is True
+    t_before = session.js("hmi.plotTimes().at(-1)")
+    session.reset()
+    session.wait_state("RUN", 20000)
+    # the board's clock restarted at RESET; the plots' time went on
+    time.sleep(0.5)
+    _assert_plot_time_continuous(session, t_before)
+
+
+def _assert_fault_shows_no_reference(session):
+    """In FAULT: no ghost, no e_t, no reference in the plots (the board's
+    reference is all zero there: a ghost on the base)."""
+    session.page.wait_for_function("hmi.last.state === 'FAULT' && hmi.referenceShown === false",
+                                   timeout=2000)
+    assert session.js("document.getElementById('st-err').textContent").startswith("–")
+    last = session.js("[hmi.plots.pos.data.map(a => a.at(-1)), hmi.plots.err.data[1].at(-1)]")
+    assert last[0][4:] == [None, None, None] and last[1] is None, last
+    assert last[0][1] is not None                                  # the estimate still drawn
+    colour = session.js("getComputedStyle(document.getElementById('state-banner')).backgroundColor")
+    assert colour == "rgb(198, 40, 40)", colour                    # the FAULT banner is red
+
+
+def _assert_plot_time_continuous(session, t_before: float):
+    times = np.array(session.js("hmi.plotTimes()"))
+    assert times.size > 20 and np.all(np.diff(times) > 0), times
+    assert session.js("hmi.last.t") < times[-1] - 1.0               # the source's t restarted
+    assert times[0] <= t_before < times[-1]                        # the history before it kept
+
+
+def test_stale_banner_when_the_board_freezes(session, capsys):
+    """SIGSTOP the SIL board: within 300 ms of the last telemetry (the page's
+    clock) a full-width STALE banner and every command but E-stop disabled;
+    SIGCONT: it goes, the commands come back."""
+    import signal
+    session.wait_state("RUN", 20000)
+    session.page.wait_for_function("!hmi.stale")
+    pid = session.source.proc.pid
+    session.js("hmi.staleLog.length = 0")
+    t_stop = time.time() * 1e3
+    os.kill(pid, signal.SIGSTOP)
+    try:
+        session.page.wait_for_function("hmi.stale", timeout=3000)
+        time.sleep(0.3)
+        entry = session.js("hmi.staleLog[0]")
+        shown_after = entry["at"] - entry["lastAdvance"]
+        since_stop = session.js("performance.timeOrigin") + entry["at"] - t_stop
+        banner = session.page.locator("#stale-banner")
+        assert banner.is_visible() and banner.inner_text().startswith("STALE")
+        box = banner.bounding_box()
+        assert box["x"] == 0 and box["width"] == VIEWPORT["width"]
+        disabled = session.js("[...document.querySelectorAll('button, input, select')]"
+                              ".filter(e => !e.disabled).map(e => e.id)")
+        assert sorted(disabled) == ["connect", "estop", "reset-cancel"], disabled
+        assert session.js("hmi.send({type: 'home'})") is None      # refused in the page too
+        assert session.js("hmi.stale") is True
+    finally:
+        os.kill(pid, signal.SIGCONT)
+    with capsys.disabled():
+        print(f"\nSTALE shown {shown_after:.0f} ms after the last telemetry "
+              f"({since_stop:.0f} ms after SIGSTOP)")
+    assert STALE_MS <= shown_after < 300, shown_after
+    session.page.wait_for_function("!hmi.stale", timeout=3000)
+    assert not session.page.locator("#stale-banner").is_visible()
+    assert session.js("document.getElementById('send-pose').disabled") is False
+    if session.js("hmi.last.state") == "FAULT":                    # the link timed out meanwhile
+        session.reset()
     session.wait_state("RUN", 20000)
 
 
@@ -288,3 +382,124 @@ def screenshots(folder: Path) -> list[Path]:
         st = s.js("hmi.stats()")
         print(f"telemetry {st['rate_hz']} Hz, latency median {st['latency_median_ms']:.1f} ms")
     return out
+
+
+# ---- the page's logic on the in-process simulation (no board program) ------------
+
+class FrozenClockSource:
+    """SimSource's telemetry whose time and period stop advancing once
+    ``frozen_at`` (s) is set while messages keep coming (a server repeating a frozen board's last
+    sample), and whose time restarts at 0 on a reset, as the board's does."""
+
+    def __new__(cls):
+        from modelgen.params import load_params
+        from runtime_py.hmi.source import SimSource
+
+        class Source(SimSource):
+            def _publish(self, msg):
+                msg["t"] = msg["t"] - self.t0
+                if self.frozen_at is not None:
+                    msg["t"], msg["period"] = self.frozen_at, 0
+                super()._publish(msg)
+
+            def command(self, command):
+                reply = super().command(command)
+                if command.get("type") == "reset" and reply["ok"]:
+                    self.t0 = self.k * self.dt
+                return reply
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            src = Source(load_params())
+        src.t0, src.frozen_at = 0.0, None
+        return src
+
+
+@pytest.fixture(scope="module")
+def sim_session(browser):
+    with Session(FrozenClockSource(), until_state="IDLE", browser=browser) as s:
+        yield s
+
+
+def test_sim_every_plot_fits_a_1280x800_window(sim_session):
+    s = sim_session
+    s.page.wait_for_function("hmi.plotUpdates > 5")
+    boxes = s.js("""[...document.querySelectorAll('.plot .uplot, #canvas3d, #state-banner')]
+        .map(e => { const r = e.getBoundingClientRect(); return [e.parentNode.id || e.id,
+                    r.left, r.top, r.right, r.bottom]; })""")
+    assert len(boxes) == 6, boxes
+    for name, left, top, right, bottom in boxes:
+        assert left >= 0 and top >= 0 and right <= VIEWPORT["width"] and bottom <= VIEWPORT["height"], \
+            (name, left, top, right, bottom)
+    heights = s.js("Object.values(hmi.plots).map(p => p.height)")
+    assert min(heights) >= 80, heights                              # drawn, not squeezed
+    estop, reset = (s.page.locator(f"#{i}").bounding_box() for i in ("estop", "reset"))
+    assert abs(estop["y"] - reset["y"]) > 150 or abs(estop["x"] - reset["x"]) > 300   # apart
+    banner = s.page.locator("#state-banner").bounding_box()
+    assert banner["x"] == 0 and banner["width"] == VIEWPORT["width"]
+
+
+def test_sim_slider_home_detent_sends_exactly_home(sim_session):
+    """Each slider sits exactly at home; within its detent it snaps there and the
+    pose sent is home exactly; outside it, the slider's value."""
+    s = sim_session
+    s.js("hmi.setSliders(hmi.info.home)")
+    assert s.js("[0,1,2,3,4,5].every(i => +document.getElementById(`pose-${i}`).value "
+                "=== hmi.info.home[i] * (i < 3 ? 1e3 : 180 / Math.PI))")
+    s.js("""window.__sent = [];
+        const send = WebSocket.prototype.send;
+        WebSocket.prototype.send = function (d) { __sent.push(JSON.parse(d)); return send.call(this, d); };
+        undefined""")
+    nudge = [0.5, -0.5, 0.5, 0.3, -0.3, 0.2]                       # mm, deg: inside the detent
+    for i, d in enumerate(nudge):
+        s.js(f"(() => {{ const e = document.getElementById('pose-{i}'); e.value = +e.value + {d}; "
+             "e.dispatchEvent(new Event('input')); })()")
+    s.page.click("#send-pose")
+    s.page.wait_for_function("__sent.some(c => c.type === 'pose')")
+    sent = [c for c in s.js("__sent") if c["type"] == "pose"][-1]
+    home = s.js("hmi.info.home")
+    assert sent["q"] == home                                        # exactly, every axis
+    s.js("hmi.setSliders([0.004, 0, hmi.info.home[2] - 0.003, 0, 0.02, 0])")
+    q = s.js("hmi.sliderPose()")
+    assert q[0] == pytest.approx(0.004) and q[2] == pytest.approx(home[2] - 0.003)
+    assert q[4] == pytest.approx(0.02, abs=1e-3)
+    s.js("hmi.setSliders(hmi.info.home)")
+
+
+def test_sim_fault_hides_the_reference_and_reset_keeps_the_time_going(sim_session):
+    s = sim_session
+    s.page.click("#home")
+    s.wait_state("RUN")
+    s.page.wait_for_function("hmi.referenceShown === true")
+    s.page.click("#estop")
+    s.wait_state("FAULT", 2000)
+    _assert_fault_shows_no_reference(s)
+    s.page.click("#reset")
+    time.sleep(0.3)
+    assert s.source.state == "FAULT"                                # not without the confirmation
+    t_before = s.js("hmi.plotTimes().at(-1)")
+    s.reset()
+    s.wait_state("IDLE", 2000)
+    time.sleep(1.2)
+    _assert_plot_time_continuous(s, t_before)
+
+
+def test_sim_stale_when_the_clock_stops_while_messages_come(sim_session):
+    """Telemetry arriving at 100 Hz with the board's time stuck: STALE within
+    300 ms of the last advancing sample, commands disabled; live again when the
+    time moves."""
+    s = sim_session
+    s.page.wait_for_function("!hmi.stale")
+    s.js("hmi.staleLog.length = 0")
+    s.source.frozen_at = s.js("hmi.last.t")
+    try:
+        s.page.wait_for_function("hmi.staleLog.some(e => e.stale)", timeout=5000)
+        time.sleep(0.2)
+        entry = s.js("hmi.staleLog.find(e => e.stale)")
+        assert s.js("hmi.stats().rate_hz") > 50                     # messages still arrive
+        assert s.js("document.getElementById('home').disabled") is True
+        assert s.js("document.getElementById('estop').disabled") is False
+    finally:
+        s.source.frozen_at = None
+    assert STALE_MS <= entry["at"] - entry["lastAdvance"] < 300, entry
+    s.page.wait_for_function("!hmi.stale", timeout=2000)
+

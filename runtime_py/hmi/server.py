@@ -112,8 +112,9 @@ class Guard:
       "simple" text/plain POST changes nothing) and a Content-Length of at most
       JSON_MAX_BYTES (413, before the body is read; the route reads no more).
 
-    A GET with a right ``?token=`` is answered by a redirect to the same path
-    without it, setting the cookie (the token leaves the address bar)."""
+    The page with a right ``?token=`` (the launch URL) is answered by a
+    redirect to ``/`` that sets the cookie (the token leaves the address bar);
+    elsewhere ``?token=`` is accepted as the cookie is (a script's download)."""
 
     def __init__(self, app, token: str, bind: str = "127.0.0.1"):
         self.app, self.token, self.bind = app, token, bind
@@ -131,7 +132,8 @@ class Guard:
         if problem:
             return await _refuse(scope, send, *problem)
         query = parse_qs(scope.get("query_string", b"").decode("latin-1"))
-        if scope["type"] == "http" and self._right(query.get("token", [""])[-1]):
+        if scope["type"] == "http" and scope.get("path") == "/" \
+                and self._right(query.get("token", [""])[-1]):
             return await self._set_cookie(scope, send, port)
         return await self.app(scope, receive, send)
 
@@ -168,9 +170,8 @@ class Guard:
     async def _set_cookie(self, scope, send, port: int) -> None:
         cookie = (f"{self.cookie_name(port)}={self.token}; Path=/; HttpOnly; "
                   f"SameSite=Strict").encode()
-        path = scope.get("path", "/").encode("latin-1") or b"/"
         await send({"type": "http.response.start", "status": 303,
-                    "headers": [(b"location", path), (b"set-cookie", cookie),
+                    "headers": [(b"location", b"/"), (b"set-cookie", cookie),
                                 (b"cache-control", b"no-store"), (b"content-length", b"0")]})
         await send({"type": "http.response.body", "body": b""})
 

@@ -11,7 +11,10 @@ and :class:`LinkSource`, the board program over the UDP link
 
 Telemetry: one dict per sample, JSON-ready::
 
-    {"type": "telemetry", "seq": int, "t": s (the source's clock),
+    {"type": "telemetry", "seq": int, "t": s (the source's clock; the board's
+           stops in FAULT and restarts at 0 on RESET),
+     "period": the source's period count (advances every sample, in every state:
+           the page's staleness check),
      "ts": ms since the epoch when the sample was sent (time.time() * 1e3; over
            the link the board's send time, through the link's clock estimate),
      "state": "INIT|IDLE|HOMING|RUN|HOLD|FAULT", "fault": str|None,
@@ -495,7 +498,7 @@ class SimSource(_Broadcast):
         t = self.k * self.dt
         self._log.append(np.r_[t, xi, xi_hat, self._y, self.q_des, self.qd_des, self.qdd_des,
                                self.F])
-        msg = {"type": "telemetry", "seq": self.seq, "t": t, "state": self.state,
+        msg = {"type": "telemetry", "seq": self.seq, "t": t, "period": self.k, "state": self.state,
                "fault": self.fault, "status": int(self.status),
                "q": xi[:6].tolist(), "q_hat": xi_hat[:6].tolist(), "q_des": self.q_des.tolist(),
                "F": self.F.tolist(), "duty": duty, "e_t": e_t, "e_l": e_l,
@@ -785,7 +788,8 @@ class LinkSource(_Broadcast):
         fault = None
         if tm.fault:
             fault = BOARD_FAULTS[tm.fault] if tm.fault < len(BOARD_FAULTS) else f"fault {tm.fault}"
-        return {"type": "telemetry", "seq": self.seq, "t": float(tm.t), "state": tm.state_name,
+        return {"type": "telemetry", "seq": self.seq, "t": float(tm.t), "period": int(tm.period),
+                "state": tm.state_name,
                 "fault": fault, "status": int(tm.status), "q": None,
                 "q_hat": est[:6].tolist(), "q_des": ref[:6].tolist(),
                 "F": [float(v) for v in tm.force],

@@ -5,6 +5,12 @@ import * as THREE from 'three';
 import { OrbitControls } from 'three';
 
 const WINDOW_S = 10;             // seconds of history in the plots
+// telemetry older than this (no message, or the board's time not advancing) is
+// stale: a frozen board must not look live, and only E-stop stays enabled
+const STALE_MS = 250;
+const WATCHDOG_MS = 20;          // the staleness check's period (detected within STALE_MS + this)
+// a slider this close to home (mm, deg) snaps to home and sends it exactly
+const DETENT = [1.0, 1.0, 1.0, 0.5, 0.5, 0.5];
 const THIN_S = 0.0199;           // s between the history's points (50 Hz)
 const AXES = ['x', 'y', 'z', 'φ', 'θ', 'ψ'];
 const LEG_COLOURS = ['#1f77b4', '#ff7f0e', '#2ca02c', '#d62728', '#9467bd', '#8c564b'];
@@ -14,6 +20,9 @@ const hmi = window.hmi = {
   info: null, last: null, connected: false, frames: 0, plotUpdates: 0,
   drawnPose: null, latencies: [], arrivalLatencies: [], frameMs: [], arrivals: [], replies: [],
   states: [],
+  // staleness: arrival (performance.now() ms) of the last telemetry whose board
+  // period differs from its predecessor's; each change of the verdict logged
+  lastAdvance: null, lastPeriod: null, stale: true, staleLog: [],
   stats() {
     const now = performance.now();
     const recent = this.arrivals.filter((a) => now - a < 1000);
@@ -45,6 +54,7 @@ function connect() {
   ws.onopen = () => { hmi.connected = true; $('connect').textContent = 'connected'; note('connected'); };
   ws.onclose = () => {
     hmi.connected = false; $('connect').textContent = 'connect';
+    watchdog();
     $('source').textContent = 'not connected'; note('disconnected');
   };
   ws.onmessage = (ev) => {
@@ -54,7 +64,9 @@ function connect() {
       if (hmi.arrivals.length > 400) hmi.arrivals.splice(0, hmi.arrivals.length - 400);
       hmi.arrivalLatencies.push(performance.timeOrigin + performance.now() - msg.ts);
       if (hmi.arrivalLatencies.length > 1000) hmi.arrivalLatencies.splice(0, hmi.arrivalLatencies.length - 1000);
+      if (msg.period !== hmi.lastPeriod) { hmi.lastAdvance = performance.now(); hmi.lastPeriod = msg.period; }
       pending.push(msg);
+      watchdog();
     } else if (msg.type === 'info') {
       setup(msg);
     } else if (msg.type === 'reply') {
@@ -66,6 +78,7 @@ function connect() {
 
 function send(cmd) {
   if (!ws || ws.readyState !== 1) { note('not connected'); return null; }
+  if (hmi.stale && cmd.type !== 'estop') { note(`${cmd.type}: refused, the telemetry is stale`); return null; }
   cmd.id = nextId++;
   ws.send(JSON.stringify(cmd));
   return cmd.id;
@@ -73,6 +86,26 @@ function send(cmd) {
 hmi.send = send;
 
 function estop() { send({ type: 'estop' }); hmi.estopAt = performance.now(); }
+
+// ---- staleness ----------------------------------------------------------------
+function watchdog() {
+  const now = performance.now();
+  const age = hmi.lastAdvance === null ? Infinity : now - hmi.lastAdvance;
+  const stale = !hmi.connected || age > STALE_MS;
+  const banner = $('stale-banner');
+  if (stale) {
+    banner.textContent = `STALE: ${!hmi.connected ? 'not connected' : age === Infinity ? 'no telemetry yet'
+      : `no new telemetry for ${(age / 1000).toFixed(1)} s`} – commands disabled except E-STOP`;
+  }
+  if (stale === hmi.stale) return;
+  hmi.stale = stale;
+  banner.classList.toggle('live', !stale);
+  $('state-banner').classList.toggle('stale', stale);
+  for (const el of document.querySelectorAll('.cmd')) el.disabled = stale;
+  if (stale) askReset(false);
+  hmi.staleLog.push({ stale, at: now, lastAdvance: hmi.lastAdvance });
+  if (hmi.staleLog.length > 100) hmi.staleLog.shift();
+}
 
 // ---- the 3D view -----------------------------------------------------------
 const view = { };
@@ -143,10 +176,17 @@ function forceColour(value, lo, hi) {
   return new THREE.Color().setHSL(0.66 * (1 - s), 0.85, 0.45);   // blue (low) .. red (high)
 }
 
+// the reference is drawn only when there is one: not in FAULT, where the board
+// reports an all-zero reference (a ghost on the base, a meaningless e_t)
+function hasReference(m) {
+  return m.state !== 'FAULT' && m.q_des.some((v) => v !== 0);
+}
+
 function draw3d(msg, range) {
   if (!view.renderer) return;
   placePose(view.platform, msg.q_hat);
-  placePose(view.ghost, msg.q_des);
+  view.ghost.visible = hmi.referenceShown = hasReference(msg);
+  if (view.ghost.visible) placePose(view.ghost, msg.q_des);
   const info = hmi.info;
   const duty = msg.duty;
   for (let i = 0; i < 6; i++) {
@@ -166,6 +206,7 @@ function draw3d(msg, range) {
 
 // ---- plots ---------------------------------------------------------------
 const plots = {};
+hmi.plots = plots;
 let buf = null;
 
 function series(labels, colours, dashed = []) {
@@ -175,9 +216,20 @@ function series(labels, colours, dashed = []) {
                                          stroke: dashed.includes(i) ? `${colours[i]}80` : colours[i] }))];
 }
 
+// a plot fills its box (a quarter of the column, whatever the window): uPlot's
+// height is its canvas', the title and legend come on top of it
+function plotSize(el, plot = null) {
+  const part = (sel) => (plot ? plot.root.querySelector(sel)?.offsetHeight || 0 : 28);
+  const extra = part('.u-title') + part('.u-legend');
+  return { width: Math.max(200, el.clientWidth - 2), height: Math.max(50, el.clientHeight - extra - 2) };
+}
+function fitPlots() {
+  for (const [k, p] of Object.entries(plots)) p.setSize(plotSize($(`plot-${k}`), p));
+}
+
 function makePlot(id, title, labels, colours, dashed, yLabel, log = false) {
   const el = $(id);
-  const opts = { title, width: el.clientWidth || 600, height: 170,
+  const opts = { title, ...plotSize(el),
                  scales: { x: { time: false }, y: log ? { distr: 3 } : {} },
                  axes: [{ label: 't [s]', size: 30 }, { label: yLabel, size: 50 }],
                  legend: { live: false }, cursor: { show: false },
@@ -194,9 +246,22 @@ function setupPlots() {
                        [...c3, ...c3], [3, 4, 5], 'deg');
   plots.err = makePlot('plot-err', 'errors', ['e_t', 'e_l'], ['#d32f2f', '#1976d2'], [], 'norm', true);
   plots.force = makePlot('plot-force', 'leg forces', ['1', '2', '3', '4', '5', '6'], LEG_COLOURS, [], 'N');
+  fitPlots();
+  requestAnimationFrame(fitPlots);              // again once the legends are laid out
   buf = { t: [], pos: [[], [], [], [], [], []], ang: [[], [], [], [], [], []], err: [[], []],
           force: [[], [], [], [], [], []] };
 }
+
+// the plots' time: the source's t, shifted so that it goes on past a board's
+// RESET (its t restarts at 0) instead of jumping back
+const clock = { offset: 0, lastRaw: null, last: null };
+function sessionTime(m) {
+  if (clock.lastRaw !== null && m.t < clock.lastRaw) clock.offset = clock.last + hmi.info.sample_time - m.t;
+  clock.lastRaw = m.t;
+  clock.last = m.t + clock.offset;
+  return clock.last;
+}
+hmi.plotTimes = () => (buf ? buf.t.slice() : []);
 
 function pushSample(m) {
   // the history at most every THIN_S: a sample that follows its predecessor by
@@ -206,13 +271,14 @@ function pushSample(m) {
     buf.t.pop();
     for (const key of ['pos', 'ang', 'err', 'force']) for (const a of buf[key]) a.pop();
   }
-  buf.t.push(m.t);
+  buf.t.push(sessionTime(m));
+  const ref = hasReference(m);
   for (let i = 0; i < 3; i++) {
     const off = i === 2 ? hmi.info.home[2] : 0;      // z about the home height
-    buf.pos[i].push((m.q_hat[i] - off) * 1e3); buf.pos[i + 3].push((m.q_des[i] - off) * 1e3);
-    buf.ang[i].push(m.q_hat[i + 3] * 180 / Math.PI); buf.ang[i + 3].push(m.q_des[i + 3] * 180 / Math.PI);
+    buf.pos[i].push((m.q_hat[i] - off) * 1e3); buf.pos[i + 3].push(ref ? (m.q_des[i] - off) * 1e3 : null);
+    buf.ang[i].push(m.q_hat[i + 3] * 180 / Math.PI); buf.ang[i + 3].push(ref ? m.q_des[i + 3] * 180 / Math.PI : null);
   }
-  buf.err[0].push(m.e_t === null ? null : Math.max(m.e_t, 1e-6));
+  buf.err[0].push(m.e_t === null || !ref ? null : Math.max(m.e_t, 1e-6));
   buf.err[1].push(m.e_l === null ? null : Math.max(m.e_l, 1e-6));
   const f = m.duty || m.F;
   for (let i = 0; i < 6; i++) buf.force[i].push(f[i]);
@@ -237,9 +303,10 @@ function forceRange() {
 
 // ---- status ----------------------------------------------------------------
 function showStatus(m) {
-  const st = $('st-state');
-  st.textContent = m.state;
-  st.className = `state-${m.state}`;
+  const st = $('state-banner');
+  st.textContent = `supervisor: ${m.state}${m.fault ? ` – fault: ${m.fault}` : ''}`;
+  st.className = `banner state-${m.state}${hmi.stale ? ' stale' : ''}`;
+  hmi.shownState = m.state;
   $('st-fault').textContent = m.fault || 'none';
   $('st-status').textContent = m.status;
   $('st-misses').textContent = m.misses;
@@ -250,12 +317,14 @@ function showStatus(m) {
   $('st-rate').textContent = `${s.rate_hz} Hz`;
   $('st-latency').textContent = s.latency_median_ms == null ? '–' : `${s.latency_median_ms.toFixed(1)} ms`;
   $('st-t').textContent = `${m.t.toFixed(2)} s`;
-  $('st-err').textContent = `${m.e_t == null ? '–' : m.e_t.toFixed(4)} / ${m.e_l == null ? '–' : m.e_l.toFixed(4)}`;
+  const e_t = hasReference(m) ? m.e_t : null;
+  $('st-err').textContent = `${e_t == null ? '–' : e_t.toFixed(4)} / ${m.e_l == null ? '–' : m.e_l.toFixed(4)}`;
 }
 
 // ---- the frame loop ------------------------------------------------------
 function frame() {
   requestAnimationFrame(frame);
+  watchdog();
   if (!pending.length || !buf) return;
   const started = performance.now();
   const batch = pending;
@@ -276,7 +345,8 @@ function frame() {
   hmi.plotUpdates++;
   showStatus(last);
   $('legend3d').textContent = last.duty ? 'legs: duty, blue −1 … red +1'
-    : `legs: force, blue ${range[0].toFixed(2)} N … red ${range[1].toFixed(2)} N; grey ghost: desired pose`;
+    : `legs: force, blue ${range[0].toFixed(2)} N … red ${range[1].toFixed(2)} N`
+      + (hasReference(last) ? '; grey ghost: desired pose' : '; no reference');
   // uPlot draws in a microtask queued by setData: this one runs after it (FIFO), so
   // "drawn" is when the plots and the 3D view of this frame have been drawn
   queueMicrotask(() => {
@@ -296,16 +366,28 @@ function setupControls(info) {
   for (let i = 0; i < 6; i++) {
     const scale = i < 3 ? 1e3 : 180 / Math.PI;
     const unit = i < 3 ? 'mm' : 'deg';
+    // the step grid anchored at home (home is a slider position), inside the workspace
+    const step = i < 3 ? 0.5 : 0.1;
+    const home = info.home[i] * scale;
     const [lo, hi] = info.workspace[i].map((v) => v * scale);
+    const min = home - Math.floor((home - lo) / step + 1e-9) * step;
+    const max = home + Math.floor((hi - home) / step + 1e-9) * step;
     const row = document.createElement('div');
     row.className = 'slider';
     row.innerHTML = `<label for="pose-${i}">${AXES[i]}</label>
-      <input type="range" id="pose-${i}" min="${lo}" max="${hi}" step="${i < 3 ? 0.5 : 0.1}" value="${info.home[i] * scale}">
+      <input type="range" class="cmd" id="pose-${i}" min="${min}" max="${max}" step="${step}" value="${home}">
       <span id="pose-${i}-value"></span>
       <div class="lim"><span>${lo.toFixed(1)}</span><span>${unit}</span><span>${hi.toFixed(1)}</span></div>`;
     box.appendChild(row);
     const input = row.querySelector('input');
-    const show = () => { row.querySelector(`#pose-${i}-value`).textContent = `${(+input.value).toFixed(1)} ${unit}`; };
+    const show = () => {
+      const atHome = Math.abs(+input.value - home) <= DETENT[i];
+      if (atHome) input.value = home;                       // the detent
+      const label = row.querySelector(`#pose-${i}-value`);
+      label.textContent = `${(+input.value).toFixed(1)} ${unit}`;
+      label.className = atHome ? 'at-home' : '';
+      label.title = atHome ? 'home (the detent: sent exactly)' : '';
+    };
     input.addEventListener('input', show);
     show();
   }
@@ -318,9 +400,15 @@ function setupControls(info) {
   }
 }
 
+// the sliders' pose (SI); an axis in its home detent is exactly home
 function sliderPose() {
-  return [0, 1, 2, 3, 4, 5].map((i) => +$(`pose-${i}`).value / (i < 3 ? 1e3 : 180 / Math.PI));
+  return [0, 1, 2, 3, 4, 5].map((i) => {
+    const scale = i < 3 ? 1e3 : 180 / Math.PI;
+    const v = +$(`pose-${i}`).value;
+    return Math.abs(v - hmi.info.home[i] * scale) <= DETENT[i] ? hmi.info.home[i] : v / scale;
+  });
 }
+hmi.sliderPose = sliderPose;
 hmi.setSliders = (q) => {
   q.forEach((v, i) => {
     const el = $(`pose-${i}`);
@@ -335,11 +423,32 @@ function setup(info) {
   setup3d(info);
   setupPlots();
   setupControls(info);
+  for (const el of document.querySelectorAll('.cmd')) el.disabled = hmi.stale;
 }
+
+// reset leaves FAULT: asked, then confirmed on the page (away from E-STOP)
+let resetTimer = null;
+function askReset(show) {
+  $('reset-ask').hidden = !show;
+  clearTimeout(resetTimer);
+  if (show) resetTimer = setTimeout(() => askReset(false), 8000);
+}
+
+window.addEventListener('resize', () => {
+  fitPlots();
+  if (view.renderer) {
+    const el = $('view3d');
+    view.renderer.setSize(el.clientWidth, el.clientHeight);
+    view.camera.aspect = el.clientWidth / el.clientHeight;
+    view.camera.updateProjectionMatrix();
+  }
+});
 
 $('connect').addEventListener('click', connect);
 $('estop').addEventListener('click', estop);
-$('reset').addEventListener('click', () => send({ type: 'reset' }));
+$('reset').addEventListener('click', () => askReset(true));
+$('reset-cancel').addEventListener('click', () => askReset(false));
+$('reset-confirm').addEventListener('click', () => { askReset(false); send({ type: 'reset' }); });
 $('home').addEventListener('click', () => { send({ type: 'home' }); if (hmi.info) hmi.setSliders(hmi.info.home); });
 $('send-pose').addEventListener('click', () => send({ type: 'pose', q: sliderPose() }));
 $('start').addEventListener('click', () => send({ type: 'scenario', name: $('scenario').value }));
@@ -357,4 +466,5 @@ window.addEventListener('keydown', (ev) => {
 });
 
 connect();
+setInterval(watchdog, WATCHDOG_MS);
 requestAnimationFrame(frame);
