@@ -331,6 +331,33 @@ def _trajectory_csv(span_s: float, rows: int) -> str:
     return "t,x,y,z,phi,theta,psi\n" + "\n".join(f"{v:.6f},0,0,0.33,0,0,0" for v in t) + "\n"
 
 
+def test_an_oversized_websocket_message_is_refused():
+    """A WebSocket message past WS_MAX_BYTES (an upload's CSV and its JSON): the
+    connection is closed (1009, too big) without a command; the server serves on."""
+    pytest.importorskip("websockets")
+    from websockets.exceptions import ConnectionClosed
+    from websockets.sync.client import connect
+    from runtime_py.hmi.server import WS_MAX_BYTES, ServerThread
+    src = RecordingSource()
+    with ServerThread(src) as server:
+        cookie = f"stewart_hmi_token_{server.url.rsplit(':', 1)[1]}={server.token}"
+        url = server.url.replace("http", "ws") + "/ws"
+        with connect(url, origin=server.url, additional_headers={"Cookie": cookie},
+                     max_size=None) as ws:
+            json.loads(ws.recv(timeout=10))
+            ws.send(json.dumps({"type": "upload", "csv": "x" * WS_MAX_BYTES}))
+            with pytest.raises(ConnectionClosed) as closed:
+                for _ in range(300):                       # 3 s of telemetry at most
+                    ws.recv(timeout=10)
+        assert closed.value.rcvd is not None and closed.value.rcvd.code == 1009
+        with connect(url, origin=server.url, additional_headers={"Cookie": cookie}) as ws:
+            assert json.loads(ws.recv(timeout=10))["source"] == "recording"
+            ws.send(json.dumps({"type": "home", "id": 2}))
+            while json.loads(ws.recv(timeout=10))["type"] != "reply":
+                pass
+    assert src.commands == [{"type": "home", "id": 2}]
+
+
 def test_upload_limits_are_checked_before_the_spline(params, monkeypatch):
     """Too many rows, too long a span, too many bytes: refused with the limit
     named, and the spline and resampling (scenarios.load) never run; at the
@@ -346,6 +373,8 @@ def test_upload_limits_are_checked_before_the_spline(params, monkeypatch):
     too_big = {"rows": _trajectory_csv(10.0, hmi_source.UPLOAD_MAX_ROWS + 1),
                "span": _trajectory_csv(hmi_source.UPLOAD_MAX_SPAN_S + 0.01, 2),
                "300 s span": _trajectory_csv(300.0, 2),
+               "rows, no header": _trajectory_csv(10.0, hmi_source.UPLOAD_MAX_ROWS + 1)
+               .split("\n", 1)[1],
                "bytes": _trajectory_csv(1.0, 2) + " " * hmi_source.UPLOAD_MAX_BYTES}
     for what, text in too_big.items():
         with pytest.raises(ValueError, match="at most") as exc:

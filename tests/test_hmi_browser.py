@@ -498,6 +498,7 @@ def test_sim_stale_when_the_clock_stops_while_messages_come(sim_session):
         assert s.js("hmi.stats().rate_hz") > 50                     # messages still arrive
         assert s.js("document.getElementById('home').disabled") is True
         assert s.js("document.getElementById('estop').disabled") is False
+        assert s.js("hmi.send({type: 'home'})") is None            # refused in the page too
     finally:
         s.source.frozen_at = None
     assert STALE_MS <= entry["at"] - entry["lastAdvance"] < 300, entry

@@ -203,7 +203,9 @@ def platform_info(params: Params, source: str) -> dict:
             "min_length": params.min_length, "max_length": params.max_length,
             "min_force": params.min_force, "max_force": params.max_force,
             "sample_time": params.sample_time, "states": list(STATES),
-            "scenarios": ["step", "dancing"]}
+            "scenarios": ["step", "dancing"],
+            "upload_limits": {"bytes": UPLOAD_MAX_BYTES, "rows": UPLOAD_MAX_ROWS,
+                              "span_s": UPLOAD_MAX_SPAN_S}}
 
 
 class _Move:

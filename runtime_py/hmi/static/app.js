@@ -456,6 +456,11 @@ $('stop').addEventListener('click', () => send({ type: 'stop' }));
 $('upload').addEventListener('click', async () => {
   const file = $('csv').files[0];
   if (!file) { note('choose a CSV file first'); return; }
+  const lim = hmi.info.upload_limits;
+  if (file.size > lim.bytes) {
+    note(`upload: ${file.name} has ${file.size} bytes; at most ${lim.bytes} (${lim.rows} rows, ${lim.span_s} s)`);
+    return;
+  }
   send({ type: 'upload', name: file.name, csv: await file.text() });
 });
 window.addEventListener('keydown', (ev) => {
