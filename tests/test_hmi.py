@@ -170,18 +170,24 @@ def _post(client, body=b'{"type": "estop"}', content_type="application/json", **
                        headers={"content-type": content_type, **headers})
 
 
-def test_server_routes_and_websocket(params):
-    """The launch URL's token becomes an HttpOnly, SameSite=Strict cookie; with
-    it every route, the WebSocket (info, telemetry, a command's reply) and a
-    same-origin JSON POST work."""
-    src = SimSource(params, realtime=True)
-    with _client(src, token=None) as client:
+def test_the_launch_url_sets_an_http_only_strict_cookie():
+    """The launch URL's token becomes a cookie (HttpOnly: no script reads it;
+    SameSite=Strict; named with the port) and the page is the redirect's target."""
+    with _client(RecordingSource(), token=None) as client:
         first = client.get(f"/?token={TOKEN}", follow_redirects=False)
         assert first.status_code == 303 and first.headers["location"] == "/"
-        cookie = first.headers["set-cookie"]
-        assert cookie.startswith(f"{COOKIE}={TOKEN};") and "HttpOnly" in cookie \
-            and "SameSite=Strict" in cookie
-        client.cookies.set(COOKIE, TOKEN)
+        cookie = [p.strip() for p in first.headers["set-cookie"].split(";")]
+        assert cookie[0] == f"{COOKIE}={TOKEN}" and "HttpOnly" in cookie \
+            and "SameSite=Strict" in cookie and "Path=/" in cookie
+        page = client.get(f"/?token={TOKEN}")                     # followed, with the cookie
+        assert page.status_code == 200 and "three.bundle.min.js" in page.text
+
+
+def test_server_routes_and_websocket(params):
+    """With the cookie every route, the WebSocket (info, telemetry, a command's
+    reply) and a same-origin JSON POST work."""
+    src = SimSource(params, realtime=True)
+    with _client(src) as client:
         assert "three.bundle.min.js" in client.get("/").text
         assert client.get("/static/vendor/uPlot.iife.min.js").status_code == 200
         assert client.get("/api/info").json()["type"] == "info"

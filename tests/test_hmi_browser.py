@@ -240,17 +240,22 @@ def test_estop_key_faults_the_board_within_100_ms(session, capsys):
         "hmi.replies.some(r => r.command === 'pose' && !r.ok && r.reason.includes('reset'))",
         timeout=5000)
     _assert_fault_shows_no_reference(session)
-    # reset is asked, then confirmed: the first click alone leaves FAULT as it is
+    _confirmed_reset_keeps_the_time(session, lambda: link.last.state_name == "FAULT", "RUN", 0.5)
+
+
+def _confirmed_reset_keeps_the_time(session, source_in_fault, state_after: str, settle_s: float):
+    """Reset is asked, then confirmed: the first click alone (then cancel) leaves
+    FAULT as it is; after the confirmed one (the source's clock restarts at 0)
+    the plots' time goes on."""
     session.page.click("#reset")
     time.sleep(0.5)
-    assert link.last.state_name == "FAULT" and session.js("hmi.last.state") == "FAULT"
+    assert source_in_fault() and session.js("hmi.last.state") == "FAULT"
     session.page.click("#reset-cancel")
     assert session.js("document.getElementById('reset-ask').hidden") is True
     t_before = session.js("hmi.plotTimes().at(-1)")
     session.reset()
-    session.wait_state("RUN", 20000)
-    # the board's clock restarted at RESET; the plots' time went on
-    time.sleep(0.5)
+    session.wait_state(state_after, 20000)
+    time.sleep(settle_s)
     _assert_plot_time_continuous(session, t_before)
 
 
@@ -473,14 +478,7 @@ def test_sim_fault_hides_the_reference_and_reset_keeps_the_time_going(sim_sessio
     s.page.click("#estop")
     s.wait_state("FAULT", 2000)
     _assert_fault_shows_no_reference(s)
-    s.page.click("#reset")
-    time.sleep(0.3)
-    assert s.source.state == "FAULT"                                # not without the confirmation
-    t_before = s.js("hmi.plotTimes().at(-1)")
-    s.reset()
-    s.wait_state("IDLE", 2000)
-    time.sleep(1.2)
-    _assert_plot_time_continuous(s, t_before)
+    _confirmed_reset_keeps_the_time(s, lambda: s.source.state == "FAULT", "IDLE", 1.2)
 
 
 def test_sim_stale_when_the_clock_stops_while_messages_come(sim_session):

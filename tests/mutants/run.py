@@ -90,11 +90,13 @@ DELAY_START_C = ["tests/test_c_loop.py", "-k", "late and start"]
 
 #: name, file, old text, new text, the tests that should kill it
 #: the HMI's guard (issue 21): token, Host, Origin, POST type and size, cookie
-HMI_GUARD = ["tests/test_hmi.py", "-k", "token or rebinding or cross_origin or simple_cross "
-             "or oversized or routes_and"]
+#: (on a recording source: nothing to compile)
+HMI_GUARD = ["tests/test_hmi.py", "-k", "(wrong_token or rebinding or cross_origin or simple_cross "
+             "or oversized or http_only)"]
 #: the HMI's upload checks: the limits before the spline, the check in a thread
-HMI_UPLOAD = ["tests/test_hmi.py", "-k", "upload_limits or event_loop or link_source_is_checked"]
-#: the page's logic in chromium on the in-process simulation (no board build)
+HMI_UPLOAD = ["tests/test_hmi.py", "-k", "upload_limits or link_source_is_checked"]
+#: the page's logic in chromium on the in-process simulation (no board program;
+#: the compiled model is built in the mutant's copy: minutes)
 HMI_PAGE = ["tests/test_hmi_browser.py", "-k", "sim_"]
 
 MUTANTS = [
