@@ -397,7 +397,8 @@ def test_upload_limits_are_checked_before_the_spline(params, monkeypatch):
 def test_the_csv_check_leaves_the_event_loop_responsive(params, monkeypatch):
     """An upload whose check takes 1.5 s (a blocking spline, slowed here): while
     it runs, /api/info answers within 0.5 s and telemetry keeps coming; then the
-    upload's reply. (On the event loop /api/info waited the whole check.)"""
+    upload's reply. (On the event loop /api/info waited the whole check.) A 300 s
+    span and 5000 rows: refused within 1 s (before the spline)."""
     import threading
     import time
     import urllib.request
@@ -435,6 +436,13 @@ def test_the_csv_check_leaves_the_event_loop_responsive(params, monkeypatch):
                 elif msg["type"] == "reply":
                     reply = msg
             waited = time.monotonic() - t0
+            for n, csv in enumerate((_trajectory_csv(300.0, 2), _trajectory_csv(10.0, 5000)), 10):
+                t1 = time.monotonic()                    # refused before the spline: at once
+                ws.send(json.dumps({"type": "upload", "name": "big.csv", "id": n, "csv": csv}))
+                while (msg := json.loads(ws.recv(timeout=10)))["type"] != "reply":
+                    pass
+                assert msg["id"] == n and not msg["ok"] and "at most" in msg["reason"], msg
+                assert time.monotonic() - t1 < 1.0
     print(f"/api/info answered in {answered * 1e3:.0f} ms during a {waited:.2f} s CSV check")
     assert answered < 0.5, answered
     assert reply["ok"] and reply["id"] == 1, reply
