@@ -16,28 +16,14 @@ import asyncio
 import statistics
 import sys
 import threading
-import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from test_link import _Board, _until  # noqa: E402
-from test_link_attacks import _flood  # noqa: E402
+from test_link_attacks import _flood, estop_latencies  # noqa: E402
 
 from runtime_py import link as L  # noqa: E402
 from runtime_py.c_controller import build  # noqa: E402
-
-
-async def _estops(link, n):
-    out = []
-    for _ in range(n):
-        await asyncio.sleep(0.3)
-        t0 = time.monotonic()
-        await link.estop()
-        await _until(link, lambda t: t.state_name == "FAULT", 2)
-        out.append(time.monotonic() - t0)
-        await link.reset()
-        await _until(link, lambda t: t.state_name == "RUN", 15)
-    return out
 
 
 def main() -> int:
@@ -54,7 +40,7 @@ def main() -> int:
         link = board.link(retry_s=0.02, retries=500)
         await link.connect("127.0.0.1", board.port)
         await _until(link, lambda t: t.state_name == "RUN", 15)
-        rows = [("no flood", await _estops(link, args.repeats), None)]
+        rows = [("no flood", await estop_latencies(link, args.repeats), None)]
         for name, cmd in (("forged POSEs", L.CMD_POSE), ("forged E-stops", L.CMD_ESTOP)):
             stop = threading.Event()
             before = (link.last.rx_bad_mac, link.last.rx_dropped)
@@ -62,7 +48,7 @@ def main() -> int:
                                                       stop, cmd))
             t.start()
             try:
-                lat = await _estops(link, args.repeats)
+                lat = await estop_latencies(link, args.repeats)
             finally:
                 stop.set()
                 t.join()

@@ -65,6 +65,31 @@ def _forged(mtype, payload, session, seq=1 << 30):
     return L.encode(L.Message(mtype, seq, L.now_us(), payload, session=session), bytes(32))
 
 
+async def _operator_in_run(board):
+    """The operator's client connected, its datagrams recorded (:func:`_sniff`),
+    the board in RUN: (link, sent)."""
+    link = board.link()
+    await link.connect("127.0.0.1", board.port)
+    sent = _sniff(link)
+    await _until(link, lambda t: t.state_name == "RUN", 15)
+    return link, sent
+
+
+async def estop_latencies(link, n, pause_s=0.3):
+    """n E-stops, each timed from the call to the first FAULT telemetry (s),
+    each followed by a reset back to RUN."""
+    out = []
+    for _ in range(n):
+        await asyncio.sleep(pause_s)
+        t0 = time.monotonic()
+        await link.estop()
+        await _until(link, lambda t: t.state_name == "FAULT", 2)
+        out.append(time.monotonic() - t0)
+        await link.reset()
+        await _until(link, lambda t: t.state_name == "RUN", 15)
+    return out
+
+
 def _run(board, scenario):
     try:
         return asyncio.run(scenario())
@@ -81,10 +106,7 @@ def test_a_strangers_hello_and_commands_take_nothing_over(board_exe):
     attacker = _Attacker(board.port)
 
     async def scenario():
-        link = board.link()
-        await link.connect("127.0.0.1", board.port)
-        sent = _sniff(link)
-        await _until(link, lambda t: t.state_name == "RUN", 15)
+        link, sent = await _operator_in_run(board)
         await asyncio.sleep(0.1)
         session = link._session
         assert any(struct.unpack_from("<Q", d, 16)[0] == session for d in sent)   # in clear
@@ -118,10 +140,7 @@ def test_replays_are_refused_in_the_same_session_and_the_next(board_exe):
     attacker = _Attacker(board.port)
 
     async def scenario():
-        link = board.link()
-        await link.connect("127.0.0.1", board.port)
-        sent = _sniff(link)
-        await _until(link, lambda t: t.state_name == "RUN", 15)
+        link, sent = await _operator_in_run(board)
         await link.estop()
         await _until(link, lambda t: t.state_name == "FAULT", 1)
         n0 = len(sent)
@@ -240,21 +259,13 @@ def test_an_estop_under_a_flood_of_forged_datagrams(board_exe, forged):
     async def scenario():
         link = board.link(retry_s=0.02, retries=500)
         await link.connect("127.0.0.1", board.port)
-        latencies = []
         stop = threading.Event()
         flooder = threading.Thread(target=_flood,
                                    args=(board.port, link._session, 5000, 60, stop, cmd))
         await _until(link, lambda t: t.state_name == "RUN", 15)
         flooder.start()
         try:
-            for _ in range(5):
-                await asyncio.sleep(0.5)
-                t0 = time.monotonic()
-                await link.estop()
-                await _until(link, lambda t: t.state_name == "FAULT", 2)
-                latencies.append(time.monotonic() - t0)
-                await link.reset()
-                await _until(link, lambda t: t.state_name == "RUN", 15)
+            latencies = await estop_latencies(link, 5, pause_s=0.5)
         finally:
             stop.set()
             flooder.join()
