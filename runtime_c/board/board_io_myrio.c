@@ -4,11 +4,13 @@
  *
  * Which NI functions, and why not everywhere:
  *   - open() configures through NI's device functions, in this order:
- *     MyRio_Open; Dio_WriteBit (direction pins: outputs, low);
+ *     MyRio_Open; Dio_WriteBit (the enable pins as DIO: outputs, low, until
+ *     their PWM takes them; the direction pins: outputs, low);
  *     Pwm_CounterCompare(0), Pwm_Configure (enabled, not inverted),
  *     Pwm_ClockSelect, Pwm_CounterMaximum; then routes the PWM outputs to
  *     their pins (compare already 0) by setting their SYSSELECTA/B/C bits
- *     with NiFpga_ReadU8/NiFpga_WriteU8; Aio_Scaling; Dio_ReadBit (the
+ *     with NiFpga_ReadU8/NiFpga_WriteU8, clearing the bits of SPI, encoder
+ *     and I2C that would take one of our DIO pins; Aio_Scaling; Dio_ReadBit (the
  *     E-stop: an input). NI's device functions return
  *     void (a failure is only printed), so open() reads every register back
  *     with NiFpga_Read* and fails when one is not what it wrote.
@@ -20,8 +22,28 @@
  *     four bus accesses per pin; a bank's output register is written once
  *     here, from a shadow. Dio_ReadBit would turn an output into an input.)
  *   - safe() writes compare 0 and the direction pins low, and keeps the PWM
- *     outputs selected: a deselected pin would fall back to a DIO input and
- *     leave the L298N's enable line to its pull resistors.
+ *     outputs selected (a deselected pin falls back to its DIO: an output
+ *     driven low here).
+ *
+ * NI's status semantics, deliberately (NiFpga.h, MyRio.h): 0 success, < 0
+ * error, > 0 warning. MyRio_Open and NI's device functions stop at the first
+ * status that is not 0 (MyRio_IsNotSuccess), so a warning from MyRio_Open
+ * means the FPGA was maybe not reset, run or ready: open() fails on it. It
+ * then calls MyRio_Close in every case: NI's MyRio_Open returns without
+ * closing a session NiFpga_Open had opened (a later step failed), and the
+ * close resets the FPGA. A warning from one register access (NiFpga_Read*,
+ * NiFpga_Write*) means the access was done: the loop uses the value and keeps
+ * the status (last_status); open() verifies every register by reading it
+ * back, so a device function that stopped at a warning is caught there.
+ *
+ * What the FPGA does without us (hardware.md): before MyRio_Open and after
+ * MyRio_Close (NiFpga_Close resets the FPGA) every pin is an input at its
+ * pull: MXP 40 kOhm up to 3.3 V, MSP 40 kOhm down. So (1) the enable lines
+ * need external pull-downs (about 10 kOhm; not on MXP DIO14/15, whose 2.2 kOhm
+ * pull-up wins), (2) an unwired E-stop input reads high on MXP, low on MSP:
+ * open() refuses an E-stop whose active level is not that level (a cut wire
+ * must read "active"), and (3) a read with the E-stop active (or unreadable)
+ * drives zero duty at once, not only at the next write.
  *
  * Public sources checked for NI's API (names, signatures, register names,
  * SYSSELECT bits, scaling; no NI code is copied here): copies of NI's PWM.h /
@@ -82,11 +104,13 @@ typedef struct {
     int initialized, open;
     MyRio_Pwm pwm[NLEG];
     MyRio_Dio in1[NLEG], in2[NLEG];
+    MyRio_Dio en[NLEG];    /* the enable (PWM) pins as DIO */
     int in1_bank[NLEG], in2_bank[NLEG];
     MyRio_Aio pot[NLEG];
     dio_bank bank[NBANK];
     uint32_t sysselect[3];
     uint8_t sysselect_mask[3];
+    uint8_t sysselect_clear[3];   /* bits of functions that would take our DIO pins */
     MyRio_Dio estop;
     int estop_last;        /* the E-stop at the last read (1: active) */
     uint16_t cmp[NLEG];    /* compare values as last written */
@@ -131,6 +155,31 @@ static int dio_registers(int connector, int dio, MyRio_Dio *d, int *bank)
     }
     d->bit = (uint8_t)(dio % 8);
     *bank = connector * 2 + high;
+    return 0;
+}
+
+/* the pin a PWM output shares with a DIO: A/B PWM0..2 = DIO8..10, C PWM0 =
+ * DIO3, PWM1 = DIO7 (NI's myRIO pinout, as modelgen/board.py) */
+static int pwm_dio(int connector, int channel)
+{
+    if (connector < 2) return channel >= 0 && channel <= 2 ? 8 + channel : -1;
+    return channel == 0 ? 3 : channel == 1 ? 7 : -1;
+}
+
+/* the SYSSELECT bits of the functions that take a DIO pin from its DIO: MXP
+ * SPI bits 0, 1 (DIO5-7; NI's SPI example sets both), encoder bit 5 (DIO11,
+ * 12), I2C bit 7 (DIO14, 15); MSP encoders bits 0 (DIO0, 2) and 2 (DIO4, 6),
+ * assumed from the PWM bits 1 and 3 between them (not verified) */
+static uint8_t taking_bits(int connector, int dio)
+{
+    if (connector < 2) {
+        if (dio >= 5 && dio <= 7) return 0x03;
+        if (dio == 11 || dio == 12) return 0x20;
+        if (dio == 14 || dio == 15) return 0x80;
+        return 0;
+    }
+    if (dio == 0 || dio == 2) return 0x01;
+    if (dio == 4 || dio == 6) return 0x04;
     return 0;
 }
 
@@ -257,6 +306,13 @@ static int verify_output_low(const MyRio_Dio *d)
 
 static int configure(void)
 {
+    /* 0. the enable pins as DIO outputs, low: until their PWM takes them (and
+     * if SYSSELECT ever hands them back) they are driven off, not left to the
+     * 40 kOhm pull-up of an MXP line; verified */
+    for (int i = 0; i < NLEG; ++i) {
+        Dio_WriteBit(&g.en[i], NiFpga_False);
+        if (verify_output_low(&g.en[i]) != 0) return -1;
+    }
     /* 1. direction pins: outputs, low (with the enable low: the bridge off); verified */
     for (int i = 0; i < NLEG; ++i) {
         Dio_WriteBit(&g.in1[i], NiFpga_False);
@@ -286,9 +342,10 @@ static int configure(void)
         uint8_t v = 0;
         if (!g.sysselect_mask[c]) continue;
         if (read_u8(g.sysselect[c], &v)) return -1;
-        if (failed(NiFpga_WriteU8(myrio_session, g.sysselect[c], (uint8_t)(v | g.sysselect_mask[c]))))
-            return -1;
-        if (read_u8(g.sysselect[c], &v) || (v & g.sysselect_mask[c]) != g.sysselect_mask[c])
+        v = (uint8_t)((v & ~g.sysselect_clear[c]) | g.sysselect_mask[c]);
+        if (failed(NiFpga_WriteU8(myrio_session, g.sysselect[c], v))) return -1;
+        if (read_u8(g.sysselect[c], &v) || (v & g.sysselect_mask[c]) != g.sysselect_mask[c] ||
+            (v & g.sysselect_clear[c]) != 0)
             return -1;
     }
     /* 4. potentiometers: NI's scaling constants */
@@ -315,10 +372,16 @@ static int myrio_open(board_io *io)
     if (strcmp(STEWART_BOARD_PARAMS_SHA256, STEWART_PARAMS_SHA256) != 0) return BOARD_IO_ERR_OPEN;
     /* I2C and UART IMUs: configured by [board], no driver yet */
     if (STEWART_BOARD_IMU_SOURCE != STEWART_BOARD_IMU_LINK) return BOARD_IO_ERR_OPEN;
+    /* a cut or unwired E-stop must read active: its active level must be the
+     * level its pin's pull gives (MXP up, MSP down) */
+    if (STEWART_BOARD_ESTOP_PRESENT &&
+        STEWART_BOARD_ESTOP_ACTIVE_HIGH != (STEWART_BOARD_ESTOP_CONNECTOR != 2))
+        return BOARD_IO_ERR_OPEN;
     NiFpga_Status s = MyRio_Open();
-    if (MyRio_IsNotSuccess(s)) {
+    if (MyRio_IsNotSuccess(s)) {     /* != 0: a warning too (NI's MyRio_Open stopped there) */
         g.last_status = s;
-        return BOARD_IO_ERR_OPEN;   /* no session: nothing was driven */
+        (void)MyRio_Close();        /* a session it left open; the FPGA reset: nothing driven */
+        return BOARD_IO_ERR_OPEN;
     }
     g.open = 1;
     if (configure() != 0) {
@@ -510,6 +573,7 @@ static int myrio_read(board_io *io, board_sensors *out)
     out->estop = 0;
 #endif
     g.estop_last = out->estop;
+    if (out->estop) (void)outputs_zero();    /* at once, not at the next write */
     return BOARD_IO_OK;
 }
 
@@ -590,6 +654,15 @@ int board_io_myrio_init(board_io *io)
             memset(&g, 0, sizeof g);
             return BOARD_IO_ERR_ARGUMENT;
         }
+        {
+            int be = 0, dio = pwm_dio(STEWART_BOARD_PWM_CONNECTOR[i], STEWART_BOARD_PWM_CHANNEL[i]);
+            if (dio_registers(STEWART_BOARD_PWM_CONNECTOR[i], dio, &g.en[i], &be)) {
+                memset(&g, 0, sizeof g);
+                return BOARD_IO_ERR_ARGUMENT;
+            }
+        }
+        g.sysselect_clear[STEWART_BOARD_IN1_CONNECTOR[i]] |= taking_bits(STEWART_BOARD_IN1_CONNECTOR[i], STEWART_BOARD_IN1_DIO[i]);
+        g.sysselect_clear[STEWART_BOARD_IN2_CONNECTOR[i]] |= taking_bits(STEWART_BOARD_IN2_CONNECTOR[i], STEWART_BOARD_IN2_DIO[i]);
         g.in1_bank[i] = b1;
         g.in2_bank[i] = b2;
         g.bank[b1].used = g.bank[b2].used = 1;
@@ -607,6 +680,7 @@ int board_io_myrio_init(board_io *io)
             memset(&g, 0, sizeof g);
             return BOARD_IO_ERR_ARGUMENT;
         }
+        g.sysselect_clear[STEWART_BOARD_ESTOP_CONNECTOR] |= taking_bits(STEWART_BOARD_ESTOP_CONNECTOR, STEWART_BOARD_ESTOP_DIO);
     }
 #endif
     g.initialized = 1;

@@ -5,6 +5,11 @@
  * self-test's failure paths, and zero duty (compare 0, IN1 = IN2 = 0) after
  * safe(), close(), a failed open, a refused and a failed write.
  *
+ * The fake models the pins as NI's personality drives them (fake_myrio.h):
+ * "zero duty" is also checked on the enable pins' modelled output, with the
+ * README's wiring (10 kOhm pull-downs on the enable lines, the E-stop's
+ * normally-closed contact) or without it (an unwired E-stop reads active).
+ *
  * Written against the generated configuration, whatever it is; the figures of
  * the shipped [board] (20 kHz: divider 1, maximum 1999, 2000 steps; legs 1-3
  * on MXP A, 4-6 on MXP B) are checked when that is the configuration. */
@@ -52,12 +57,24 @@ static int pin_is_output(int connector, int dio) { return (fake_myrio_reg(dio_re
 static int in1(int leg) { return pin_level(STEWART_BOARD_IN1_CONNECTOR[leg], STEWART_BOARD_IN1_DIO[leg]); }
 static int in2(int leg) { return pin_level(STEWART_BOARD_IN2_CONNECTOR[leg], STEWART_BOARD_IN2_DIO[leg]); }
 
-static uint16_t expected_cmp(double duty) { return (uint16_t)floor(fabs(duty) * STEWART_BOARD_PWM_STEPS + 0.5); }
+/* the enable pin of a leg (its PWM's DIO) and its modelled output */
+static int en_dio(int leg) { return fake_myrio_pwm_pin(STEWART_BOARD_PWM_CONNECTOR[leg], STEWART_BOARD_PWM_CHANNEL[leg]); }
+static double en_duty(int leg) { return fake_myrio_pin_duty(STEWART_BOARD_PWM_CONNECTOR[leg], en_dio(leg)); }
 
-/* every leg at compare 0 with both direction pins low (outputs) */
-static int at_zero_duty(void)
+/* every leg's enable pin low all the time: no leg driven, whatever the registers say */
+static int legs_off(void)
 {
     int ok = 1;
+    for (int i = 0; i < 6; ++i) ok &= en_duty(i) == 0.0;
+    return ok;
+}
+
+static uint16_t expected_cmp(double duty) { return (uint16_t)floor(fabs(duty) * STEWART_BOARD_PWM_STEPS + 0.5); }
+
+/* every leg at compare 0 with both direction pins low (outputs), the enable pins low */
+static int at_zero_duty(void)
+{
+    int ok = legs_off();
     for (int i = 0; i < 6; ++i) {
         ok &= fake_myrio_reg(cmp_reg(i)) == 0;
         ok &= in1(i) == 0 && in2(i) == 0;
@@ -82,10 +99,19 @@ static int nothing_driven(void)
     return ok;
 }
 
-/* a fresh fake with the legs at a plausible 0.33 m and the E-stop released */
+/* the README's wiring of the enable lines: 10 kOhm to GND */
+static void wire_enable_pull_downs(void)
+{
+    for (int i = 0; i < 6; ++i)
+        fake_myrio_wire(STEWART_BOARD_PWM_CONNECTOR[i], en_dio(i), FAKE_WIRE_PULL_DOWN, 10e3);
+}
+
+/* a fresh fake with the legs at a plausible 0.33 m, the enable lines pulled
+ * down and the E-stop released (its contact closed) */
 static void world(void)
 {
     fake_myrio_reset();
+    wire_enable_pull_downs();
     for (int i = 0; i < 6; ++i)
         fake_myrio_set_volts(pot_reg(i), STEWART_BOARD_POT_OFFSET[i] + STEWART_BOARD_POT_GAIN[i] * (0.33 + 0.01 * i));
 #if STEWART_BOARD_ESTOP_PRESENT
@@ -115,7 +141,7 @@ static int write_duties(const double d[6])
 static void test_open_maps_the_generated_channels(void)
 {
     world();
-    fake_myrio_set_power_on(SYSSELECTA, 0x01);   /* a bit that is not ours stays */
+    fake_myrio_set_power_on(SYSSELECTA, 0x40);   /* a bit that is not ours (nor takes our pins) stays */
     CHECK_STATUS(board_io_myrio_init(&io), BOARD_IO_OK);
     CHECK(strcmp(io.name, "myrio") == 0);
     CHECK_STATUS(io.open(&io), BOARD_IO_OK);
@@ -134,7 +160,7 @@ static void test_open_maps_the_generated_channels(void)
         CHECK(zero != (size_t)-1 && route != (size_t)-1 && zero < route);
     }
     CHECK(at_zero_duty());
-    CHECK(fake_myrio_reg(SYSSELECTA) == (mask[0] | 0x01));
+    CHECK(fake_myrio_reg(SYSSELECTA) == (mask[0] | 0x40));
     CHECK(fake_myrio_reg(SYSSELECTB) == mask[1]);
     CHECK(fake_myrio_reg(SYSSELECTC) == mask[2]);
     /* the PWM channels not configured are untouched */
@@ -152,7 +178,7 @@ static void test_open_maps_the_generated_channels(void)
         STEWART_BOARD_PWM_CONNECTOR[5] == 1) {   /* the shipped [board] */
         CHECK(STEWART_BOARD_PWM_DIVIDER == 1 && STEWART_BOARD_PWM_CLOCK_SELECT == Pwm_1x);
         CHECK(fake_myrio_reg(PWMA_0MAX) == 1999 && fake_myrio_reg(PWMB_2MAX) == 1999);
-        CHECK(fake_myrio_reg(SYSSELECTA) == (0x1C | 0x01));    /* PWM0..2: bits 2, 3, 4 */
+        CHECK(fake_myrio_reg(SYSSELECTA) == (0x1C | 0x40));    /* PWM0..2: bits 2, 3, 4 */
         CHECK(fake_myrio_reg(SYSSELECTB) == 0x1C);
         CHECK(fake_myrio_reg(SYSSELECTC) == 0);
         CHECK(STEWART_BOARD_PWM_FREQUENCY_ACHIEVED == 20000.0);
@@ -213,7 +239,7 @@ static void test_duties_to_compare_values_and_pins(void)
     CHECK(fake_myrio_count(FAKE_OP_DIO_WRITE_BIT, 0) == 0);
     CHECK(fake_myrio_count(FAKE_OP_PWM_COUNTER_COMPARE, 0) == 0);
     io.close(&io);
-    CHECK(at_zero_duty());
+    CHECK(legs_off());
 }
 
 static void test_garbage_is_refused_with_zero_duty(void)
@@ -407,7 +433,7 @@ static void test_zero_duty_after_safe_and_close(void)
     CHECK_STATUS(io.safe(&io), BOARD_IO_OK);           /* idempotent */
     CHECK_STATUS(write_duties(d), BOARD_IO_OK);
     io.close(&io);
-    CHECK(at_zero_duty());
+    CHECK(legs_off());
     CHECK(!fake_myrio_is_open());
     CHECK(fake_myrio_count(FAKE_OP_CLOSE, 0) == 1);
     /* after close: safe() works and touches nothing, the rest refuses */
@@ -441,7 +467,7 @@ static void test_failed_open(void)
     CHECK_STATUS(io.open(&io), BOARD_IO_ERR_OPEN);
     CHECK(!fake_myrio_is_open());
     CHECK(fake_myrio_count(FAKE_OP_CLOSE, 0) == 1);
-    CHECK(at_zero_duty());
+    CHECK(legs_off());
     CHECK(nothing_driven());
     /* a PWM register that does not take its configuration (a void NI call failed) */
     world();
@@ -498,6 +524,219 @@ static void test_describe(void)
     CHECK_STATUS(board_io_myrio_init(NULL), BOARD_IO_ERR_ARGUMENT);
 }
 
+extern NiFpga_Session myrio_session;
+
+/* NI's status semantics (NiFpga.h, MyRio.h): warnings (> 0) are not
+ * success; MergeStatus keeps the first error, lets a warning replace only a
+ * success */
+static void test_ni_status_semantics(void)
+{
+    NiFpga_Status s;
+    CHECK(MyRio_IsNotSuccess((NiFpga_Status)1) && MyRio_IsNotSuccess(NiFpga_Status_FpgaBusy));
+    CHECK(!MyRio_IsNotSuccess(NiFpga_Status_Success));
+    CHECK(!NiFpga_IsError((NiFpga_Status)1));
+    s = 0;
+    CHECK(NiFpga_MergeStatus(&s, 5) == 5 && s == 5);
+    CHECK(NiFpga_MergeStatus(&s, 7) == 5);                       /* the first warning stays */
+    CHECK(NiFpga_MergeStatus(&s, NiFpga_Status_SignatureMismatch) == NiFpga_Status_SignatureMismatch);
+    CHECK(NiFpga_MergeStatus(&s, NiFpga_Status_FpgaBusy) == NiFpga_Status_SignatureMismatch);
+    CHECK(NiFpga_MergeStatus(&s, 0) == NiFpga_Status_SignatureMismatch);
+    CHECK(NiFpga_MergeStatus(NULL, 0) == NiFpga_Status_InvalidParameter);
+}
+
+/* MyRio_Open's failures: each leaves no session, nothing written, every leg off */
+static void test_each_open_failure_leaves_the_legs_off(void)
+{
+    static const struct { fake_myrio_open_stage stage; NiFpga_Status status; } cases[] = {
+        {FAKE_OPEN_INITIALIZE, NiFpga_Status_ResourceNotFound},
+        {FAKE_OPEN_BITFILE, NiFpga_Status_BitfileReadError},
+        {FAKE_OPEN_BITFILE, NiFpga_Status_SignatureMismatch},
+        {FAKE_OPEN_BITFILE, NiFpga_Status_FpgaBusy},
+        {FAKE_OPEN_BITFILE, NiFpga_Status_FpgaBusyFpgaInterfaceCApi},
+        {FAKE_OPEN_BITFILE, (NiFpga_Status)63000},    /* a warning: the session is open, not run */
+        {FAKE_OPEN_RESET, NiFpga_Status_CommunicationTimeout},
+        {FAKE_OPEN_RUN, (NiFpga_Status)1},            /* run with a warning: MyRio_Open returns it */
+        {FAKE_OPEN_SYSRDY, 0},                        /* SYSRDY not within 5 s */
+    };
+    for (size_t k = 0; k < sizeof cases / sizeof cases[0]; ++k) {
+        world();
+        CHECK_STATUS(board_io_myrio_init(&io), BOARD_IO_OK);
+        fake_myrio_fail_open_at(cases[k].stage, cases[k].status);
+        CHECK_STATUS(io.open(&io), BOARD_IO_ERR_OPEN);
+        CHECK(!fake_myrio_session_open());           /* the session MyRio_Open left is closed */
+        CHECK(!fake_myrio_running());
+        CHECK(fake_myrio_count(FAKE_OP_WRITE_U8, 0) == 0 && fake_myrio_count(FAKE_OP_WRITE_U16, 0) == 0);
+        CHECK(legs_off());
+        CHECK_STATUS(io.safe(&io), BOARD_IO_OK);
+        CHECK(legs_off());
+    }
+    /* a warning from one register read at open: NI's Pwm_Configure stops there
+     * (MyRio_ReturnIfNotSuccess), the read-back sees it, the open fails */
+    world();
+    CHECK_STATUS(board_io_myrio_init(&io), BOARD_IO_OK);
+    fake_myrio_fail_status(PWM_CNFG[STEWART_BOARD_PWM_CONNECTOR[2]][STEWART_BOARD_PWM_CHANNEL[2]],
+                           FAKE_READ, 1, (NiFpga_Status)2);
+    CHECK_STATUS(io.open(&io), BOARD_IO_ERR_OPEN);
+    CHECK(fake_myrio_silent_failures() >= 1);
+    CHECK(!fake_myrio_session_open() && legs_off());
+}
+
+/* MyRio_Close resets the FPGA: every pin an input at its pulls; the README's
+ * pull-downs keep the enables low, without them the MXP pull-up drives them high */
+static void test_close_resets_the_fpga(void)
+{
+    const double d[6] = {0.9, -0.9, 0.6, -0.6, 0.3, -0.3};
+    CHECK_STATUS(open_fresh(), BOARD_IO_OK);
+    CHECK_STATUS(write_duties(d), BOARD_IO_OK);
+    io.close(&io);
+    CHECK(!fake_myrio_running() && !fake_myrio_session_open());
+    for (int c = 0; c < 3; ++c) {
+        CHECK(fake_myrio_reg(SYSSELECT[c]) == 0);
+        for (int dio = 0; dio < (c == 2 ? 8 : 16); ++dio) CHECK(fake_myrio_pin_driven(c, dio) == 0);
+    }
+    for (int i = 0; i < 6; ++i) CHECK(fake_myrio_reg(cmp_reg(i)) == 0);
+    CHECK(legs_off());
+    /* unwired: MXP lines float high (40 kOhm up), MSP low (40 kOhm down) */
+    fake_myrio_unwire_all();
+    for (int i = 0; i < 6; ++i)
+        CHECK(en_duty(i) == (STEWART_BOARD_PWM_CONNECTOR[i] == 2 ? 0.0 : 1.0));
+    CHECK(fake_myrio_pin_duty(0, 0) == 1.0 && fake_myrio_pin_duty(2, 0) == 0.0);
+    CHECK_NEAR(fake_myrio_pin_volts(1, 3), 3.3, 1e-12);
+    /* a 10 kOhm pull-down wins over 40 kOhm (0.66 V), not over DIO14/15's 2.2 kOhm (2.7 V) */
+    fake_myrio_wire(0, 8, FAKE_WIRE_PULL_DOWN, 10e3);
+    fake_myrio_wire(0, 15, FAKE_WIRE_PULL_DOWN, 10e3);
+    CHECK_NEAR(fake_myrio_pin_volts(0, 8), 3.3 * 10e3 / 50e3, 1e-12);
+    CHECK(fake_myrio_pin_duty(0, 8) == 0.0 && fake_myrio_pin_duty(0, 15) == 1.0);
+}
+
+/* the enable pins' output from NI's registers: high for CMP of MAX + 1 counts
+ * (PWM.c: set at 0, cleared when CNTR = CMP), inverted by CNFG's invert bit,
+ * nothing while its SYSSELECT bit is clear; SPI taking DIO5-7 over */
+static void test_pwm_pin_model(void)
+{
+    const double d[6] = {0.25, 0.5, -0.75, 1.0, -0.1, 0.0};
+    CHECK_STATUS(open_fresh(), BOARD_IO_OK);
+    CHECK_STATUS(write_duties(d), BOARD_IO_OK);
+    for (int i = 0; i < 6; ++i) {
+        CHECK(fake_myrio_pin_driven(STEWART_BOARD_PWM_CONNECTOR[i], en_dio(i)) == 1);
+        CHECK_NEAR(en_duty(i), (double)expected_cmp(d[i]) / (STEWART_BOARD_PWM_COUNTER_MAX + 1.0), 1e-12);
+    }
+    /* compare above the maximum: always high */
+    const int c0 = STEWART_BOARD_PWM_CONNECTOR[0], k0 = STEWART_BOARD_PWM_CHANNEL[0];
+    CHECK(NiFpga_WriteU16(myrio_session, cmp_reg(0), 65535) == 0);
+    CHECK(en_duty(0) == 1.0);
+    CHECK(NiFpga_WriteU16(myrio_session, cmp_reg(0), expected_cmp(d[0])) == 0);
+    /* the invert bit: 1 - duty */
+    CHECK(NiFpga_WriteU8(myrio_session, PWM_CNFG[c0][k0], Pwm_Enabled | Pwm_Inverted) == 0);
+    CHECK_NEAR(en_duty(0), 1.0 - (double)expected_cmp(d[0]) / (STEWART_BOARD_PWM_COUNTER_MAX + 1.0), 1e-12);
+    /* disabled: nothing */
+    CHECK(NiFpga_WriteU8(myrio_session, PWM_CNFG[c0][k0], Pwm_Disabled) == 0);
+    CHECK(en_duty(0) == 0.0);
+    CHECK(NiFpga_WriteU8(myrio_session, PWM_CNFG[c0][k0], Pwm_Enabled) == 0);
+    CHECK(en_duty(0) > 0.0);
+    /* deselected: the pin is the DIO's again, which open() drove low */
+    uint8_t sel = (uint8_t)fake_myrio_reg(SYSSELECT[c0]);
+    CHECK(NiFpga_WriteU8(myrio_session, SYSSELECT[c0], (uint8_t)(sel & ~(1u << STEWART_BOARD_PWM_SYSSELECT_BIT[0]))) == 0);
+    CHECK(fake_myrio_pwm_duty(c0, k0) > 0.0);      /* the PWM runs, ... */
+    CHECK(en_duty(0) == 0.0);                       /* ... but does not reach its pin */
+    CHECK(fake_myrio_pin_driven(c0, en_dio(0)) == 1);
+    CHECK(NiFpga_WriteU8(myrio_session, SYSSELECT[c0], sel) == 0);
+    /* SPI (MXP bits 0, 1) takes DIO5-7: a direction pin there is no longer driven */
+    if (STEWART_BOARD_IN2_CONNECTOR[2] == 0 && STEWART_BOARD_IN2_DIO[2] == 5) {
+        CHECK(in2(2) == 1);                         /* leg 3 reverses: IN2 high */
+        CHECK(NiFpga_WriteU8(myrio_session, SYSSELECTA, (uint8_t)(sel | 0x03)) == 0);
+        CHECK(fake_myrio_pin_driven(0, 5) == 0);
+        CHECK(NiFpga_WriteU8(myrio_session, SYSSELECTA, sel) == 0);
+    }
+    /* indicators refuse writes */
+    size_t refused = fake_myrio_refused_writes();
+    CHECK(NiFpga_WriteU8(myrio_session, DIOA_70IN, 0xFF) == NiFpga_Status_InvalidParameter);
+    CHECK(NiFpga_WriteU16(myrio_session, PWMA_0CNTR, 1) == NiFpga_Status_InvalidParameter);
+    CHECK(NiFpga_WriteU16(myrio_session, AIA_0VAL, 1) == NiFpga_Status_InvalidParameter);
+    CHECK(fake_myrio_refused_writes() == refused + 3);
+    io.close(&io);
+    CHECK(legs_off());
+    fake_myrio_reset();
+    world();
+    /* open() clears SPI / encoder / I2C bits that would take one of its DIO pins */
+    fake_myrio_set_power_on(SYSSELECT[STEWART_BOARD_IN1_CONNECTOR[0]], 0xFF);
+    CHECK_STATUS(board_io_myrio_init(&io), BOARD_IO_OK);
+    CHECK_STATUS(io.open(&io), BOARD_IO_OK);
+    CHECK(at_zero_duty());
+    for (int i = 0; i < 6; ++i) {
+        CHECK(fake_myrio_pin_driven(STEWART_BOARD_IN1_CONNECTOR[i], STEWART_BOARD_IN1_DIO[i]) == 1);
+        CHECK(fake_myrio_pin_driven(STEWART_BOARD_IN2_CONNECTOR[i], STEWART_BOARD_IN2_DIO[i]) == 1);
+    }
+    io.close(&io);
+}
+
+/* an E-stop input with nothing connected (or a cut wire) reads active on the board */
+static void test_unwired_estop_reads_active(void)
+{
+#if STEWART_BOARD_ESTOP_PRESENT
+    board_sensors s;
+    const double d[6] = {0.5, 0.5, 0.5, 0.5, 0.5, 0.5};
+    CHECK_STATUS(open_fresh(), BOARD_IO_OK);
+    CHECK_STATUS(io.read(&io, &s), BOARD_IO_OK);
+    CHECK(s.estop == 0);
+    CHECK_STATUS(write_duties(d), BOARD_IO_OK);
+    CHECK(en_duty(0) > 0.0);
+    fake_myrio_wire(STEWART_BOARD_ESTOP_CONNECTOR, STEWART_BOARD_ESTOP_DIO, FAKE_WIRE_FLOAT, 0.0);
+    CHECK_STATUS(io.read(&io, &s), BOARD_IO_OK);
+    CHECK(s.estop == 1);
+    CHECK(legs_off());                            /* at the read, before any write */
+    CHECK_STATUS(write_duties(d), BOARD_IO_OK);
+    CHECK(legs_off());
+    io.close(&io);
+    /* unwired from the start */
+    world();
+    fake_myrio_wire(STEWART_BOARD_ESTOP_CONNECTOR, STEWART_BOARD_ESTOP_DIO, FAKE_WIRE_FLOAT, 0.0);
+    CHECK_STATUS(board_io_myrio_init(&io), BOARD_IO_OK);
+    CHECK_STATUS(io.open(&io), BOARD_IO_OK);
+    CHECK_STATUS(io.read(&io, &s), BOARD_IO_OK);
+    CHECK(s.estop == 1);
+    CHECK_STATUS(write_duties(d), BOARD_IO_OK);
+    CHECK(legs_off());
+    io.close(&io);
+#endif
+}
+
+/* a failed read mid-run: an unreadable E-stop stops the legs at once; a
+ * failed potentiometer is NaN and the supervisor's safe() stops them; a
+ * warning on a read is a reading (the access was done) */
+static void test_failed_read_mid_run(void)
+{
+    board_sensors s;
+    const double d[6] = {0.7, -0.7, 0.7, -0.7, 0.7, -0.7};
+    CHECK_STATUS(open_fresh(), BOARD_IO_OK);
+    CHECK_STATUS(write_duties(d), BOARD_IO_OK);
+#if STEWART_BOARD_ESTOP_PRESENT
+    fake_myrio_fail(dio_reg(STEWART_BOARD_ESTOP_CONNECTOR, STEWART_BOARD_ESTOP_DIO, 2), FAKE_READ, 1);
+    CHECK_STATUS(io.read(&io, &s), BOARD_IO_OK);
+    CHECK(s.estop == 1);
+    CHECK(at_zero_duty());
+    CHECK_STATUS(io.read(&io, &s), BOARD_IO_OK);
+    CHECK(s.estop == 0);
+    CHECK_STATUS(write_duties(d), BOARD_IO_OK);
+#endif
+    CHECK(!legs_off());
+    fake_myrio_fail(pot_reg(1), FAKE_READ, 1);
+    CHECK_STATUS(io.read(&io, &s), BOARD_IO_OK);
+    CHECK(s.channel_ok[1] == 0);
+    CHECK_STATUS(io.safe(&io), BOARD_IO_OK);
+    CHECK(at_zero_duty());
+    fake_myrio_fail_status(pot_reg(3), FAKE_READ, 1, (NiFpga_Status)3);
+    CHECK_STATUS(io.read(&io, &s), BOARD_IO_OK);
+    CHECK(s.channel_ok[3] == 1);
+    /* a failed write: the pins, not only the registers, at zero */
+    CHECK_STATUS(write_duties(d), BOARD_IO_OK);
+    fake_myrio_fail(cmp_reg(4), FAKE_WRITE, 1);
+    CHECK_STATUS(write_duties(d), BOARD_IO_ERR_CHANNEL);
+    CHECK(at_zero_duty());
+    io.close(&io);
+    CHECK(legs_off());
+}
+
 int main(void)
 {
     test_open_maps_the_generated_channels();
@@ -511,6 +750,14 @@ int main(void)
     test_failed_open();
     test_failed_write();
     test_describe();
+    test_ni_status_semantics();
+    test_each_open_failure_leaves_the_legs_off();
+    test_close_resets_the_fpga();
+    test_pwm_pin_model();
+    test_unwired_estop_reads_active();
+    test_failed_read_mid_run();
+    /* the backend never wrote an indicator (the tests' own three aside) */
+    CHECK(fake_myrio_refused_writes() == 0);
     /* the backend never accessed a register with the wrong width */
     CHECK(fake_myrio_width_errors() == 0);
     return check_report("test_board_io_myrio");

@@ -7,7 +7,9 @@
 #include "NiFpga.h"
 #include "MyRio1900.h"
 
-#define MyRio_IsNotSuccess(status) ((status) < NiFpga_Status_Success)
+/* as NI's MyRio.h: anything but success, warnings included (NI's MyRio_Open
+ * and device functions stop at the first status that is not 0) */
+#define MyRio_IsNotSuccess(status) ((status) != NiFpga_Status_Success)
 
 /* opens the session on the FPGA personality (NI: initializes NiFpga, opens and
  * runs the bitfile, waits until the system is ready) */
