@@ -141,7 +141,8 @@ def test_backend_against_the_fake(variant):
 def _other_board(tmp_path: Path) -> Path:
     """The shipped parameters with another [board]: MSP C channels (signed
     +-10 V inputs), a 250 Hz PWM (clock divider 4), per-leg calibration with a
-    reversed potentiometer, an active-low E-stop, a 0.2 s re-initialization
+    reversed potentiometer, an active-low E-stop on MSP (its 40 kOhm pull-down:
+    a cut wire reads low, active), a 0.2 s re-initialization
     budget."""
     doc = tomllib.loads(modelgen.params.DEFAULT_PARAMS_PATH.read_text())
     doc["board"] = {
@@ -151,7 +152,7 @@ def _other_board(tmp_path: Path) -> Path:
         "pot": ["C/AI0", "A/AI3", "B/AI1", "C/AI1", "A/AI0", "B/AI3"],
         "pot_gain": [40.0, 24.0, 20.0, -40.0, 25.0, 22.0],
         "pot_offset": [-14.0, -6.4, -5.2, 14.0, -6.75, -5.9],
-        "pwm_frequency": 250.0, "estop_pin": "A/DIO15", "estop_active": "low",
+        "pwm_frequency": 250.0, "estop_pin": "C/DIO6", "estop_active": "low",
         "imu_timeout_periods": 3, "reinit_budget_s": 0.2,
     }
     from test_params import to_toml

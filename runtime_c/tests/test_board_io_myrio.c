@@ -411,9 +411,14 @@ static void test_self_test(void)
 #if STEWART_BOARD_ESTOP_PRESENT
     /* an E-stop input that cannot be read; an active one is reported, not a failure */
     const uint32_t in = dio_reg(STEWART_BOARD_ESTOP_CONNECTOR, STEWART_BOARD_ESTOP_DIO, 2);
-    fake_myrio_fail(in, FAKE_READ, 1);
+    int shared = 0;     /* the E-stop's input register also read for a direction pin */
+    for (int i = 0; i < 6; ++i)
+        shared |= dio_reg(STEWART_BOARD_IN1_CONNECTOR[i], STEWART_BOARD_IN1_DIO[i], 2) == in ||
+                  dio_reg(STEWART_BOARD_IN2_CONNECTOR[i], STEWART_BOARD_IN2_DIO[i], 2) == in;
+    fake_myrio_fail(in, FAKE_READ, shared ? -1 : 1);
     CHECK_STATUS(io.self_test(&io, msg, sizeof msg), BOARD_IO_ERR_CHANNEL);
-    CHECK(strstr(msg, "E-stop") != NULL);
+    CHECK(shared || strstr(msg, "E-stop") != NULL);
+    fake_myrio_fail(in, FAKE_READ, 0);
     fake_myrio_set_input(in, STEWART_BOARD_ESTOP_DIO % 8, STEWART_BOARD_ESTOP_ACTIVE_HIGH);
     CHECK_STATUS(io.self_test(&io, msg, sizeof msg), BOARD_IO_OK);
     CHECK(strstr(msg, "E-stop ACTIVE") != NULL);
