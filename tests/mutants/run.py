@@ -25,6 +25,8 @@ MUJOCO = ["tests/test_mujoco_plant.py"]
 MUJOCO_LOOP = ["tests/test_mujoco_plant.py", "-k", "closed_loop"]
 
 DRIVE = ["tests/test_drive.py"]
+#: the myrio backend against the faithful fake of NI's C Support (host build)
+MYRIO_FAKE = ["tests/test_board_myrio.py", "-k", "test_backend_against_the_fake and host"]
 #: the structured EKF against the dense one written out in the test (both runtimes; C alone)
 EKF_DENSE = ["tests/test_ekf_structure.py"]
 EKF_DENSE_C = ["tests/test_ekf_structure.py", "-k", "dense"]
@@ -615,6 +617,37 @@ MUTANTS = [
     ("client: the tag not checked", "runtime_py/link.py",
      "    if key is not None and not link_auth.verify(key, data[:signed], data[signed:signed + TAG_BYTES]):",
      "    if False:", LINK_CODEC),
+    ("fake myRIO: no MXP pull-up (unconnected lines read low)",
+     "runtime_c/board/fake_myrio/fake_myrio.c", "        int up = c < 2; ", "        int up = 0; ",
+     MYRIO_FAKE),
+    ("fake myRIO: MyRio_IsNotSuccess back to < 0 (warnings are success)",
+     "runtime_c/board/fake_myrio/MyRio.h", "((status) != NiFpga_Status_Success)",
+     "((status) < NiFpga_Status_Success)", MYRIO_FAKE),
+    ("fake myRIO: MyRio_Close does not reset the FPGA", "runtime_c/board/fake_myrio/fake_myrio.c",
+     "    if (fk.session) reset_fpga();\n", "", MYRIO_FAKE),
+    ("fake myRIO: the PWM's invert bit ignored", "runtime_c/board/fake_myrio/fake_myrio.c",
+     "    return (cnfg & Pwm_Inverted) ? 1.0 - duty : duty;", "    return duty;", MYRIO_FAKE),
+    ("fake myRIO: a deselected PWM reaches its pin", "runtime_c/board/fake_myrio/fake_myrio.c",
+     "        if (pwm >= 0 && ((sel >> pwms[c][pwm].bit) & 1u)) {", "        if (pwm >= 0) {",
+     MYRIO_FAKE),
+    ("fake myRIO: indicators take writes", "runtime_c/board/fake_myrio/fake_myrio.c",
+     "    if (kind == FAKE_WRITE && is_indicator(i)) {", "    if (0) {", MYRIO_FAKE),
+    ("myrio backend: an unwired MXP E-stop read as released (active low)",
+     "runtime_c/board/board_io_myrio.c",
+     "1 :\n            (int)((in >> g.estop.bit) & 1u) == STEWART_BOARD_ESTOP_ACTIVE_HIGH;",
+     "1 :\n            (int)((in >> g.estop.bit) & 1u) == 0;", MYRIO_FAKE),
+    ("myrio backend: an active E-stop waits for the next write", "runtime_c/board/board_io_myrio.c",
+     "    if (out->estop) (void)outputs_zero();", "", MYRIO_FAKE),
+    ("myrio backend: the enable pins left to their pull-ups until routed",
+     "runtime_c/board/board_io_myrio.c",
+     "        Dio_WriteBit(&g.en[i], NiFpga_False);\n        if (verify_output_low(&g.en[i]) != 0) return -1;\n",
+     "", MYRIO_FAKE),
+    ("myrio backend: no MyRio_Close after a failed MyRio_Open", "runtime_c/board/board_io_myrio.c",
+     "        (void)MyRio_Close();        /* a session it left open", "        /* a session it left open",
+     MYRIO_FAKE),
+    ("myrio backend: SPI / encoder / I2C bits on our DIO pins kept", "runtime_c/board/board_io_myrio.c",
+     "        v = (uint8_t)((v & ~g.sysselect_clear[c]) | g.sysselect_mask[c]);",
+     "        v = (uint8_t)(v | g.sysselect_mask[c]);", MYRIO_FAKE),
 ]
 
 
