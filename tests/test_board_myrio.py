@@ -183,6 +183,25 @@ def test_backend_against_the_fake_with_another_configuration(tmp_path):
     assert "100% tests passed, 0 tests failed out of 1" in proc.stdout, proc.stdout
 
 
+def test_backend_refuses_an_estop_that_reads_released_when_cut(tmp_path):
+    """An active-low E-stop on MXP (its 40 kOhm pull-up: a cut wire reads high,
+    "released"): the backend's open() refuses it (the C test's refused branch)."""
+    doc = tomllib.loads(modelgen.params.DEFAULT_PARAMS_PATH.read_text())
+    doc.setdefault("board", {})["estop_active"] = "low"
+    from test_params import to_toml
+    path = tmp_path / "low_estop.toml"
+    path.write_text(to_toml(doc))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", modelgen.ParameterWarning)
+        p = modelgen.load_params(path)
+    gen = tmp_path / "generated"
+    codegen.generate(p, gen)
+    assert _define(_header(gen), "STEWART_BOARD_ESTOP_ACTIVE_HIGH") == "0"
+    out = _build("myrio-fake-low-estop", gen)
+    proc = _run(["ctest", "--test-dir", out, "-R", "^test_board_io_myrio$", "-V"])
+    assert "test_board_io_myrio (E-stop refused): " in proc.stdout and " 0 failed" in proc.stdout, proc.stdout
+
+
 def test_cmake_builds_the_backend_on_given_ni_sources(tmp_path):
     """-DMYRIO_C_SUPPORT_DIR: NI's files are found in the folder (here a stand-in
     laid out like NI's, made of the fake) and the backend compiles on them."""

@@ -742,8 +742,29 @@ static void test_failed_read_mid_run(void)
     CHECK(legs_off());
 }
 
+/* an E-stop whose active level is not what its pin's pull gives a cut wire
+ * (MXP: high, MSP: low) would read "released" when cut: open() refuses it,
+ * before MyRio_Open, nothing driven */
+#define ESTOP_CUT_READS_ACTIVE \
+    (!STEWART_BOARD_ESTOP_PRESENT || STEWART_BOARD_ESTOP_ACTIVE_HIGH == (STEWART_BOARD_ESTOP_CONNECTOR != 2))
+
+static void test_estop_whose_cut_wire_reads_released_is_refused(void)
+{
+    world();
+    fake_myrio_wire(STEWART_BOARD_ESTOP_CONNECTOR, STEWART_BOARD_ESTOP_DIO, FAKE_WIRE_FLOAT, 0.0);
+    CHECK_STATUS(board_io_myrio_init(&io), BOARD_IO_OK);
+    CHECK_STATUS(io.open(&io), BOARD_IO_ERR_OPEN);
+    CHECK(fake_myrio_count(FAKE_OP_OPEN, 0) == 0 && !fake_myrio_session_open());
+    CHECK(legs_off());
+    CHECK_STATUS(io.safe(&io), BOARD_IO_OK);
+}
+
 int main(void)
 {
+    if (!ESTOP_CUT_READS_ACTIVE) {
+        test_estop_whose_cut_wire_reads_released_is_refused();
+        return check_report("test_board_io_myrio (E-stop refused)");
+    }
     test_open_maps_the_generated_channels();
     test_duties_to_compare_values_and_pins();
     test_garbage_is_refused_with_zero_duty();
