@@ -648,6 +648,12 @@ MUTANTS = [
     ("myrio backend: SPI / encoder / I2C bits on our DIO pins kept", "runtime_c/board/board_io_myrio.c",
      "        v = (uint8_t)((v & ~g.sysselect_clear[c]) | g.sysselect_mask[c]);",
      "        v = (uint8_t)(v | g.sysselect_mask[c]);", MYRIO_FAKE),
+    ("myrio backend: an E-stop that reads released when cut accepted",
+     "runtime_c/board/board_io_myrio.c",
+     "    if (STEWART_BOARD_ESTOP_PRESENT &&\n"
+     "        STEWART_BOARD_ESTOP_ACTIVE_HIGH != (STEWART_BOARD_ESTOP_CONNECTOR != 2))\n"
+     "        return BOARD_IO_ERR_OPEN;\n", "",
+     ["tests/test_board_myrio.py", "-k", "refuses_an_estop"]),
 ]
 
 
