@@ -161,6 +161,7 @@ def _other_board(tmp_path: Path) -> Path:
     return path
 
 
+@pytest.mark.slow
 def test_backend_against_the_fake_with_another_configuration(tmp_path):
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", modelgen.ParameterWarning)
