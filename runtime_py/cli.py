@@ -944,6 +944,20 @@ def cmd_keygen(args) -> int:
     return 0
 
 
+def cmd_deploy(args) -> int:
+    """``deploy --host HOST``: the board program onto a myRIO over SSH (runtime_py/pc/deploy.py)."""
+    from .pc import deploy
+    if not 1 <= args.port <= 65535:
+        raise UsageError(f"--port {args.port}: not a TCP port (1-65535)")
+    if args.timeout <= 0:
+        raise UsageError(f"--timeout {args.timeout:g}: must be > 0 s")
+    params = _params(args.params)
+    try:
+        return deploy.main(args, params.sha256)
+    except deploy.InputError as exc:
+        raise UsageError(str(exc)) from None
+
+
 def cmd_hmi(args) -> int:
     from .hmi.server import main as hmi_main
     return hmi_main(args)
@@ -964,6 +978,46 @@ def _add_pc_parsers(sub) -> None:
     kg.add_argument("file", nargs="?", type=Path, default=None,
                     help="where (default: ~/.config/stewart/link.key, or $XDG_CONFIG_HOME's)")
     kg.add_argument("--force", action="store_true", help="replace an existing key file")
+    from .pc.deploy import DEFAULT_BITFILE, DEFAULT_BOARD_ARGS
+    dp = sub.add_parser("deploy", help="the board program, its key and its start at boot onto a "
+                                       "myRIO over SSH, then its self-test (docs/first-power-up.md)")
+    dp.add_argument("--host", required=True, help="the board's name or address")
+    dp.add_argument("--user", default="admin", help="the SSH user (default admin, NI Linux "
+                                                    "Real-Time's administrator)")
+    dp.add_argument("--port", type=int, default=22, help="the SSH port (default 22)")
+    dp.add_argument("--identity", type=Path, default=None, metavar="FILE",
+                    help="the SSH private key (default: your SSH agent and ~/.ssh's keys)")
+    dp.add_argument("--known-hosts", type=Path, default=None, metavar="FILE",
+                    help="the known hosts file (default ~/.ssh/known_hosts): an unknown host "
+                         "key is refused")
+    dp.add_argument("--program", type=Path,
+                    default=paths.build_root() / "runtime_c" / "myrio-board" / "board" / "stewart_board",
+                    help="the board program, built for the myRIO with NI's sources "
+                         "(default build/runtime_c/myrio-board/board/stewart_board)")
+    dp.add_argument("--library", type=Path,
+                    default=paths.build_root() / "runtime_c" / "myrio" / "libstewart_controller.so",
+                    help="the controller library for LabVIEW or C callers (default: make run's "
+                         "myRIO build)")
+    dp.add_argument("--no-library", action="store_true", help="do not copy the library")
+    dp.add_argument("--key", type=Path, default=None,
+                    help="the link key (default ~/.config/stewart/link.key; runtime_py keygen)")
+    dp.add_argument("--dir", default="/home/admin/stewart",
+                    help="the board's folder for the program and library (default /home/admin/stewart)")
+    dp.add_argument("--board-args", default=DEFAULT_BOARD_ARGS, metavar="ARGS",
+                    help=f"the program's arguments at boot (default \"{DEFAULT_BOARD_ARGS}\"; "
+                         "--key is added)")
+    dp.add_argument("--bitfile", default=DEFAULT_BITFILE,
+                    help=f"the FPGA personality's bitfile expected on the board (default {DEFAULT_BITFILE})")
+    dp.add_argument("--root", default="/", metavar="DIR",
+                    help="every board path under DIR (tests on an ordinary SSH server; "
+                         "update-rc.d is then not run)")
+    dp.add_argument("--remote-prefix", default="", metavar="CMD",
+                    help="run the board program through CMD (tests: qemu-arm -L SYSROOT)")
+    dp.add_argument("--timeout", type=float, default=15.0, help="the SSH connect timeout, s")
+    dp.add_argument("--params", type=Path, default=None,
+                    help="the parameter file the program was generated from (recorded in "
+                         "board.conf; default: the shipped one)")
+    dp.add_argument("--dry-run", action="store_true", help="print every step, do nothing")
     hm = sub.add_parser("hmi", help="the operator HMI in the browser (local web server)")
     where = hm.add_mutually_exclusive_group()
     where.add_argument("--board", default=None, metavar="HOST:PORT",
@@ -987,7 +1041,7 @@ def _add_pc_parsers(sub) -> None:
                     help="folder of the generated code (default: generated/ of the checkout)")
 
 
-PC_COMMANDS = {"animate": cmd_animate, "hmi": cmd_hmi, "keygen": cmd_keygen}
+PC_COMMANDS = {"animate": cmd_animate, "deploy": cmd_deploy, "hmi": cmd_hmi, "keygen": cmd_keygen}
 
 
 def build_parser() -> argparse.ArgumentParser:

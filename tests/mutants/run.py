@@ -97,6 +97,8 @@ DELAY_START_C = ["tests/test_c_loop.py", "-k", "late and start"]
 HMI_GUARD = ["tests/test_hmi.py", "-k", "(wrong_token or rebinding or cross_origin or simple_cross "
              "or oversized or http_only)"]
 #: the HMI's upload checks: the limits before the spline, the check in a thread
+#: runtime_py deploy against the test's own sshd
+DEPLOY = ["tests/test_deploy.py"]
 HMI_UPLOAD = ["tests/test_hmi.py", "-k", "upload_limits or link_source_is_checked"]
 #: the page's logic in chromium on the in-process simulation (no board program;
 #: the compiled model is built in the mutant's copy: minutes)
@@ -615,6 +617,28 @@ MUTANTS = [
     ("client: the tag not checked", "runtime_py/link.py",
      "    if key is not None and not link_auth.verify(key, data[:signed], data[signed:signed + TAG_BYTES]):",
      "    if False:", LINK_CODEC),
+    # ---- runtime_py deploy (issue 22)
+    ("deploy: a failed self-test still installs", "runtime_py/pc/deploy.py",
+     "            if test.exit_status != 0:\n", "            if test.exit_status != 0 and False:\n", DEPLOY),
+    ("deploy: the key installed readable by others", "runtime_py/pc/deploy.py",
+     'Upload("key", Path(key).read_bytes(), t.path(KEY_PATH), 0o600)',
+     'Upload("key", Path(key).read_bytes(), t.path(KEY_PATH), 0o644)', DEPLOY),
+    ("deploy: a newer glibc accepted", "runtime_py/pc/deploy.py",
+     "too_new = [v for v in versions if v > MAX_GLIBC]", "too_new = []", DEPLOY),
+    ("deploy: any machine's program accepted", "runtime_py/pc/deploy.py",
+     "if machine != EM_ARM or bits != 1 or endian != 1:", "if False:", DEPLOY),
+    ("deploy: unknown host keys trusted", "runtime_py/pc/deploy.py",
+     "known_hosts=str(known_hosts) if known_hosts else ()", "known_hosts=None", DEPLOY),
+    ("deploy: NI-RIO's version not compared", "runtime_py/pc/deploy.py",
+     "if version[:2] < MIN_NI_RIO:", "if False:", DEPLOY),
+    ("deploy: the bitfile not checked", "runtime_py/pc/deploy.py",
+     "    if r.exit_status != 0:\n        raise DeployError(f\"the bitfile",
+     "    if False:\n        raise DeployError(f\"the bitfile", DEPLOY),
+    ("deploy: staged files left after a failed self-test", "runtime_py/pc/deploy.py",
+     "                await _remove(conn, ups)\n                if was_running:",
+     "                if was_running:", DEPLOY),
+    ("deploy: the board's machine not checked", "runtime_py/pc/deploy.py",
+     'if not machine.startswith("armv7"):', "if False:", DEPLOY),
 ]
 
 
