@@ -20,7 +20,7 @@ target_include_directories(stewart_board_core PUBLIC "${CMAKE_CURRENT_SOURCE_DIR
                            "${STEWART_GENERATED_DIR}")
 target_link_libraries(stewart_board_core PUBLIC stewart_controller_static stewart_sodium Threads::Threads m)
 
-add_executable(stewart_board main.c)
+add_executable(stewart_board main.c day_one.c)   # day_one: the first day on a board
 target_link_libraries(stewart_board PRIVATE stewart_board_core)
 if(STEWART_BOARD_HAVE_MYRIO)     # board/myrio.cmake: NI's C Support for myRIO was given
   target_link_libraries(stewart_board PRIVATE board_io_myrio)

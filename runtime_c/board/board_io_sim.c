@@ -263,9 +263,11 @@ static int sim_write(board_io *io, const board_command *cmd)
         return BOARD_IO_ERR_CHANNEL;
     s->rec.writes++;
     record(s, cmd->driven ? cmd->duty : NULL, cmd->driven ? NULL : cmd->force, cmd->driven);
-    double next[12];
+    double next[12], wired[6];       /* the duties as the (mis)wired bridges apply them */
+    for (int i = 0; i < 6; ++i)
+        wired[i] = (s->cfg.reversed_legs >> i & 1u) ? -cmd->duty[i] : cmd->duty[i];
     s->arg[0] = s->xi;
-    s->arg[1] = cmd->driven ? cmd->duty : cmd->force;
+    s->arg[1] = cmd->driven ? wired : cmd->force;
     s->res[0] = next;
     const int fail = cmd->driven ? stewart_plant_step_driven(s->arg, s->res, NULL, s->w, 0)
                                  : stewart_plant_step(s->arg, s->res, NULL, s->w, 0);

@@ -48,6 +48,11 @@ typedef struct board_io_sim_config {
     const char *noise_file;     /* NULL: the own generator */
     long samples_needed;        /* the self-test says when the file has fewer rows */
     injections *inject;         /* NULL: none */
+    /* legs whose motor is wired backwards (bit i: leg i + 1): write() drives
+     * them with the duty's opposite sign, as a bridge with IN1 and IN2 swapped
+     * would (stewart_board --sim-reverse-leg, for --check-wiring's test).
+     * A trailing member: initializers that leave it out get 0, none reversed. */
+    unsigned reversed_legs;
 } board_io_sim_config;
 
 /* What the outputs saw. */

@@ -14,7 +14,8 @@
  * outputs at zero duty (io->safe(), io->close(); a crash handler does the same
  * before the default action). Exit codes: 0 done (the reference ended, or a
  * graceful stop on SIGINT/SIGTERM), 2 bad input (one error line), 3 a fault
- * (the state is in the JSON).
+ * (the state is in the JSON). The day-one modes (--self-test, --timing,
+ * --check-wiring: day_one.h) have their own options and exit codes.
  */
 #define _POSIX_C_SOURCE 200809L
 #include <errno.h>
@@ -29,6 +30,7 @@
 #include "board_app.h"
 #include "board_io_sim.h"
 #include "board_report.h"
+#include "day_one.h"             /* --self-test, --timing, --check-wiring */
 #include "link_board.h"
 #include "stewart_board_config.h"     /* the [board] section: priority, rates, budgets */
 #ifdef STEWART_BOARD_WITH_MYRIO      /* CMake: -DMYRIO_C_SUPPORT_DIR=... (board/myrio.cmake) */
@@ -42,7 +44,8 @@
     "       [--free-run] [--log FILE.csv] [--json FILE] [--inject NAME@T[:ARG]]...\n" \
     "       [--sim-start X,Y,Z,PHI,THETA,PSI] [--idle S] [--hold S] [--miss-budget N] [--no-imu] [--quiet]\n" \
     "       [--link [HOST:]PORT] [--link-timeout PERIODS] [--telemetry-decimation N] [--link-imu]\n" \
-    "       [--key FILE]\n"
+    "       [--key FILE]\n" \
+    DAY_ONE_USAGE
 
 typedef struct options {
     const char *io, *scenario, *noise_file, *log, *json, *actuators, *drive, *link, *key;
@@ -257,6 +260,8 @@ static void log_hook(void *arg)
 
 int main(int argc, char **argv)
 {
+    int day_one_code;
+    if (day_one_dispatch(argc, argv, &day_one_code)) return day_one_code;
     options o;
     if (parse(argc, argv, &o)) return 2;
     char err[1024];
@@ -268,7 +273,7 @@ int main(int argc, char **argv)
     board_io io;
     memset(&io, 0, sizeof io);
     if (sim) {
-        board_io_sim_config cfg = {driven, {0}, o.seed, o.noise_scale, o.noise_file, sc.n, &o.inject};
+        board_io_sim_config cfg = {driven, {0}, o.seed, o.noise_scale, o.noise_file, sc.n, &o.inject, 0u};
         memcpy(cfg.xi0, sc.xi0, sizeof cfg.xi0);
         if (o.have_start) { memcpy(cfg.xi0, o.sim_start, sizeof o.sim_start); memset(cfg.xi0 + 6, 0, 48); }
         if (board_io_sim_create(&io, &cfg, err, sizeof err)) return usage_error("%s", err);
