@@ -102,6 +102,11 @@ HMI_UPLOAD = ["tests/test_hmi.py", "-k", "upload_limits or link_source_is_checke
 #: the compiled model is built in the mutant's copy: minutes)
 HMI_PAGE = ["tests/test_hmi_browser.py", "-k", "sim_"]
 
+#: stewart_board --self-test, --timing, --check-wiring (the sim backend, host)
+DAY_ONE_SELF_TEST = ["tests/test_board_day_one.py", "-k", "self_test"]
+DAY_ONE_TIMING = ["tests/test_board_day_one.py", "-k", "timing_on_the_host"]
+DAY_ONE_WIRING = ["tests/test_board_day_one.py", "-k", "check_wiring"]
+
 MUTANTS = [
     ("drive efficiency: driving and back-driven swapped", "modelgen/drive.py",
      "    w = 0.5 * (1 + cs.tanh(force * s_dot / d.power_smoothing))",
@@ -615,6 +620,25 @@ MUTANTS = [
     ("client: the tag not checked", "runtime_py/link.py",
      "    if key is not None and not link_auth.verify(key, data[:signed], data[signed:signed + TAG_BYTES]):",
      "    if False:", LINK_CODEC),
+    # stewart_board's day-one modes (runtime_c/board/day_one.c, tests/test_board_day_one.py)
+    ("day one: the self-test ignores a leg off", "runtime_c/board/day_one.c",
+     "        off |= !ok;\n", "        (void)ok;\n", DAY_ONE_SELF_TEST),
+    ("day one: the timing JSON drops the last bin", "runtime_c/board/day_one.c",
+     'for (int b = 0; b < TIMING_BINS; ++b) fprintf(fh, "%s%ld"',
+     'for (int b = 0; b < TIMING_BINS - 1; ++b) fprintf(fh, "%s%ld"', DAY_ONE_TIMING),
+    ("day one: the histogram's first bin never filled", "runtime_c/board/day_one.c",
+     "while (b > 0 && us < EDGES_US[b]) --b;", "while (b > 1 && us < EDGES_US[b]) --b;",
+     DAY_ONE_TIMING),
+    ("day one: check-wiring moves with the E-stop active", "runtime_c/board/day_one.c",
+     "    if (s.estop) {                          /* refuse to move anything */",
+     "    if (0) {                          /* refuse to move anything */", DAY_ONE_WIRING),
+    ("day one: check-wiring ignores the E-stop during a pulse", "runtime_c/board/day_one.c",
+     "        if (s.estop) { io->safe(io);", "        if (0) { io->safe(io);", DAY_ONE_WIRING),
+    ("day one: check-wiring's direction sign lost", "runtime_c/board/day_one.c",
+     "L->moved * o->duty < 0 ? -1 : 0;", "L->moved * o->duty < 0 ? 1 : 0;", DAY_ONE_WIRING),
+    ("board sim: --sim-reverse-leg ignored", "runtime_c/board/board_io_sim.c",
+     "(s->cfg.reversed_legs >> i & 1u) ? -cmd->duty[i]", "(s->cfg.reversed_legs >> i & 1u) ? cmd->duty[i]",
+     DAY_ONE_WIRING),
 ]
 
 
