@@ -64,6 +64,7 @@ def test_self_test_exits_non_zero_on_anything_off(inject, code, line, host_build
 
 def _check_timing_report(js: dict, stdout: str, samples: int):
     assert js["samples"] == samples
+    assert js["io_failures"] == 0 and js["controller_refused"] == 0    # every step a real one
     assert js["step_clock"] in ("perf_cycles", "clock_monotonic")
     assert set(js["series"]) == {"step", "period_jitter", "latency"}
     for name, s in js["series"].items():
@@ -177,3 +178,52 @@ def test_check_wiring_says_when_a_leg_does_not_move(tmp_path, host_build):
     proc = _run("--check-wiring", "--io", "sim", "--out", out, "--duty", "0.01")
     assert proc.returncode == 5, proc.stdout + proc.stderr
     assert re.search(r"^leg 1 .*OFF: moved less than 1\.0 mm", proc.stdout, re.M)
+
+
+# ---- the myrio backend (on a stand-in of NI's sources made of the fake) ----------
+
+@pytest.fixture(scope="module")
+def standin_board(tmp_path_factory):
+    """stewart_board with the myrio backend, built on a folder laid out like NI's
+    C Support for myRIO made of the fake (as test_board_myrio does for the library)."""
+    import shutil
+    import subprocess
+    from runtime_py.c_controller import SOURCE
+    fake = SOURCE / "board" / "fake_myrio"
+    ni = tmp_path_factory.mktemp("ni") / "source"
+    (ni / "csupport").mkdir(parents=True)
+    for h in ("MyRio.h", "NiFpga.h", "MyRio1900.h", "AIO.h", "DIO.h", "PWM.h", "fake_myrio.h"):
+        shutil.copy(fake / h, ni / "csupport" / h)
+    shutil.copy(fake / "fake_myrio.c", ni / "MyRio.c")
+    for c in ("NiFpga.c", "AIO.c", "DIO.c", "PWM.c"):
+        (ni / c).write_text("/* stand-in */\ntypedef int stand_in;\n")
+    (ni / "csupport" / "NiFpga_MyRio1900Fpga60.h").write_text("/* stand-in */\n")
+    out = tmp_path_factory.mktemp("build")
+    for cmd in (["cmake", "-S", SOURCE, "-B", out, "-DCMAKE_BUILD_TYPE=Release",
+                 f"-DSTEWART_GENERATED_DIR={REPO / 'generated'}", f"-DMYRIO_C_SUPPORT_DIR={ni}"],
+                ["cmake", "--build", out, "--target", "stewart_board", "-j", "2"]):
+        proc = subprocess.run([str(c) for c in cmd], capture_output=True, text=True)
+        assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
+    return out / "board" / "stewart_board"
+
+
+@pytest.mark.slow
+def test_myrio_backend_day_one_on_the_fake(standin_board, tmp_path):
+    """The fake's analog inputs read 0 V: every leg below its stroke. --self-test
+    still prints the table, every leg OFF, and exits 5; --timing measures (zero
+    duty; the controller refuses those steps, and says so); --check-wiring
+    refuses to move (4)."""
+    import subprocess
+    run = lambda *a: subprocess.run([str(standin_board), *map(str, a)], capture_output=True,
+                                    text=True, timeout=120)
+    proc = run("--self-test", "--io", "myrio")
+    assert proc.returncode == 5, proc.stdout + proc.stderr
+    rows = [l.split() for l in proc.stdout.splitlines() if re.match(r"^[1-6] ", l)]
+    assert len(rows) == 6 and all(r[-1] == "OFF" and r[-3] == "0.000" for r in rows), proc.stdout
+    js = tmp_path / "t.json"
+    proc = run("--timing", "--io", "myrio", "--seconds", "0.2", "--no-rt", "--json", js)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    report = json.loads(js.read_text())
+    assert report["io"] == "myrio" and report["controller_refused"] == report["samples"] == 20
+    proc = run("--check-wiring", "--io", "myrio", "--out", tmp_path / "w.toml")
+    assert proc.returncode == 4 and not (tmp_path / "w.toml").exists(), proc.stdout

@@ -187,10 +187,12 @@ static void done(board_io *io, int opened)
     scenario_free(&g_home);
 }
 
-static int open_and_test(board_io *io, char *msg, size_t size)
+/* open (its status in *opened) and the backend's own self-test (returned) */
+static int open_and_test(board_io *io, char *msg, size_t size, int *opened)
 {
     msg[0] = '\0';
     int st = io->open(io);
+    *opened = st;
     if (st != BOARD_IO_OK) {
         printf("open: FAILED (status %d)%s\n", st, !strcmp(io->name, "myrio")
                ? ": FPGA busy (a LabVIEW start-up application?), bitfile missing or its signature "
@@ -210,13 +212,21 @@ static int self_test(const day_opts *o)
     int code = backend(o, &io);
     if (code) { scenario_free(&g_home); return code; }
     char msg[512];
-    if (open_and_test(&io, msg, sizeof msg) != BOARD_IO_OK) { done(&io, 1); return DAY_ONE_EXIT_OPEN; }
+    int opened;
+    /* a channel the backend's self-test finds off still gets its row in the
+     * table (that is when the table helps); a backend that does not open does not */
+    const int bst = open_and_test(&io, msg, sizeof msg, &opened);
+    if (opened != BOARD_IO_OK || (bst != BOARD_IO_OK && bst != BOARD_IO_ERR_CHANNEL)) {
+        done(&io, 1);
+        printf("self-test: the backend cannot be used (exit code %d)\n", DAY_ONE_EXIT_OPEN);
+        return DAY_ONE_EXIT_OPEN;
+    }
     board_sensors s;
     memset(&s, 0, sizeof s);
     const int rs = io.read(&io, &s);
     const double lo = STEWART_BOARD_LEG_MIN_LENGTH - STEWART_BOARD_LEG_MARGIN;
     const double hi = STEWART_BOARD_LEG_MAX_LENGTH + STEWART_BOARD_LEG_MARGIN;
-    int off = rs != BOARD_IO_OK;
+    int off = rs != BOARD_IO_OK || bst != BOARD_IO_OK;
     printf("read: status %d\n", rs);
     printf("leg  pwm     in1     in2     pot     expected                read                  ok\n");
     for (int i = 0; i < NLEG; ++i) {
@@ -384,7 +394,15 @@ static int timing(const day_opts *o)
     int code = backend(o, &io);
     if (code) { scenario_free(&g_home); return code; }
     char msg[512];
-    if (open_and_test(&io, msg, sizeof msg) != BOARD_IO_OK) { done(&io, 1); return DAY_ONE_EXIT_OPEN; }
+    int opened;
+    /* a channel off (legs not connected yet) does not stop the measurement:
+     * its outputs stay at zero duty */
+    const int bst = open_and_test(&io, msg, sizeof msg, &opened);
+    if (opened != BOARD_IO_OK || (bst != BOARD_IO_OK && bst != BOARD_IO_ERR_CHANNEL)) {
+        done(&io, 1);
+        return DAY_ONE_EXIT_OPEN;
+    }
+    if (bst != BOARD_IO_OK) printf("timing: a channel is off (above): measured anyway, at zero duty\n");
     if (stewart_controller_init(&g_ctrl, (int32_t)sizeof g_ctrl, STEWART_MODE_DEFAULT) != STEWART_OK
         || stewart_controller_set_drive(&g_ctrl, STEWART_DRIVE_STAGE_SERVO) != STEWART_OK) {
         fprintf(stderr, "stewart_board: error: the controller cannot be set up\n");
@@ -413,7 +431,7 @@ static int timing(const day_opts *o)
     board_command cmd;
     memset(&cmd, 0, sizeof cmd);
     cmd.driven = 1;                          /* zero duty: the legs never move */
-    long misses = 0, failures = 0;
+    long misses = 0, failures = 0, refused = 0;
     int64_t t0 = now_ns(), prev = 0;
     if (t0 < 0) { done(&io, 1); return DAY_ONE_EXIT_CLOCK; }
     t0 += period;
@@ -429,7 +447,8 @@ static int timing(const day_opts *o)
         double F[6], duty[6];
         if (io.read(&io, &s) != BOARD_IO_OK) ++failures;
         stewart_controller_set_measurement_ages(&g_ctrl, s.age[0], s.age[1]);
-        stewart_controller_step_duty(&g_ctrl, s.y, q, zero, zero, F, duty);
+        /* a refused step (unread legs, say) is not a representative one: counted */
+        if (stewart_controller_step_duty(&g_ctrl, s.y, q, zero, zero, F, duty) != STEWART_OK) ++refused;
         if (io.write(&io, &cmd) != BOARD_IO_OK) ++failures;
         if (stamp(&clk, &c1)) { done(&io, 1); return DAY_ONE_EXIT_CLOCK; }
         g_step_ns[k] = clk.fd >= 0 ? (int64_t)llround((double)(c1 - c0) * clk.ns_per_cycle) : c1 - c0;
@@ -448,7 +467,7 @@ static int timing(const day_opts *o)
     print_series("step", &st[0], n);
     print_series("jitter", &st[1], n);
     print_series("latency", &st[2], n);
-    printf("deadline misses %ld, I/O failures %ld%s\n", misses, failures,
+    printf("deadline misses %ld, I/O failures %ld, controller steps refused %ld%s\n", misses, failures, refused,
            clk.fd >= 0 ? "" : " (no cycle counter here: perf_event_open refused or absent)");
     FILE *fh = fopen(o->json, "w");
     if (!fh) {
@@ -458,9 +477,9 @@ static int timing(const day_opts *o)
     fprintf(fh, "{\n  \"program\": \"stewart_board --timing\",\n  \"io\": \"%s\",\n  \"rate_hz\": %g,\n"
             "  \"period_us\": %g,\n  \"samples\": %ld,\n  \"step_clock\": \"%s\",\n  \"ns_per_cycle\": %.6f,\n"
             "  \"realtime\": %s,\n  \"memory_locked\": %s,\n  \"deadline_misses\": %ld,\n"
-            "  \"io_failures\": %ld,\n  \"series\": {\n", o->io, rate, (double)period / 1000.0, n,
+            "  \"io_failures\": %ld,\n  \"controller_refused\": %ld,\n  \"series\": {\n", o->io, rate, (double)period / 1000.0, n,
             clk.fd >= 0 ? "perf_cycles" : "clock_monotonic", clk.fd >= 0 ? clk.ns_per_cycle : 1.0,
-            rs.realtime_granted ? "true" : "false", rs.memory_locked ? "true" : "false", misses, failures);
+            rs.realtime_granted ? "true" : "false", rs.memory_locked ? "true" : "false", misses, failures, refused);
     json_series(fh, "step", &st[0], n, 0);
     json_series(fh, "period_jitter", &st[1], n, 0);
     json_series(fh, "latency", &st[2], n, 1);
@@ -553,7 +572,8 @@ static int check_wiring(const day_opts *o)
     int code = backend(o, &io);
     if (code) { scenario_free(&g_home); return code; }
     char msg[512], why[160] = "";
-    if (open_and_test(&io, msg, sizeof msg) != BOARD_IO_OK) { done(&io, 1); return DAY_ONE_EXIT_OPEN; }
+    int opened;
+    if (open_and_test(&io, msg, sizeof msg, &opened) != BOARD_IO_OK) { done(&io, 1); return DAY_ONE_EXIT_OPEN; }
     leg_result r[NLEG];
     memset(r, 0, sizeof r);
     board_sensors s;

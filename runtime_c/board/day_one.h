@@ -14,8 +14,9 @@
  *                    the measured speeds and rest volts as comments)
  *
  * Exit codes (DAY_ONE_EXIT_*): 0 all as expected; 2 bad input (one line);
- * 3 the clock failed (--timing); 4 the backend cannot be opened or its own
- * self-test failed (myrio: FPGA busy, bitfile missing or signature mismatch);
+ * 3 the clock failed (--timing); 4 the backend cannot be opened (myrio: FPGA
+ * busy, bitfile missing or signature mismatch) or, for --check-wiring, its own
+ * self-test failed (--self-test prints the table and exits 5, --timing measures);
  * 5 a reading or a leg is off (a channel unread or out of range, a leg that
  * moves the wrong way, too little, too much, or moves another leg); 6 the
  * E-stop input is active (--check-wiring refuses to move; --self-test reports it).
@@ -39,7 +40,8 @@ enum {
     "       [--sim-reverse-leg N]... [--inject NAME@T[:ARG]]...\n" \
     "day one: --timing writes stewart_board_timing.json, --check-wiring stewart_board_wiring.toml\n" \
     "by default; exit codes 0 as expected, 2 bad input, 3 the clock failed, 4 the backend cannot\n" \
-    "be opened or its self-test failed, 5 a reading or a leg off, 6 the E-stop input is active\n"
+    "be opened (--check-wiring: or its self-test failed), 5 a reading or a leg off, 6 the E-stop\n" \
+    "input is active\n"
 
 /* 1 when argv asks for a day-one mode (then *code is the exit code), 0 otherwise. */
 int day_one_dispatch(int argc, char **argv, int *code);
