@@ -180,11 +180,14 @@ static int backend(const day_opts *o, board_io *io)
 #endif
 }
 
-static void done(board_io *io, int opened)
+/* every way out: zero duty, closed; the sim's and the reference's memory freed */
+static int done(board_io *io, int opened)
 {
-    if (opened) { io->safe(io); io->close(io); }
+    int st = BOARD_IO_OK;
+    if (opened) { st = io->safe(io); io->close(io); }
     if (!strcmp(io->name ? io->name : "", "sim")) board_io_sim_destroy(io);
     scenario_free(&g_home);
+    return st;
 }
 
 /* open (its status in *opened) and the backend's own self-test (returned) */
@@ -361,7 +364,7 @@ static int summarize(const int64_t *ns, long n, series_stats *st)
     return 0;
 }
 
-static void print_series(const char *name, const series_stats *st, long n)
+static int print_series(const char *name, const series_stats *st, long n)
 {
     printf("%-8s n %ld  min %.1f  mean %.1f  p50 %.1f  p90 %.1f  p99 %.1f  p99.9 %.1f  max %.1f us\n",
            name, n, st->min, st->mean, st->p50, st->p90, st->p99, st->p999, st->max);
@@ -374,9 +377,10 @@ static void print_series(const char *name, const series_stats *st, long n)
         printf("  %-20s %8ld  %.*s\n", range, st->counts[b], bar,
                "########################################");
     }
+    return 0;
 }
 
-static void json_series(FILE *fh, const char *name, const series_stats *st, long n, int last)
+static int json_series(FILE *fh, const char *name, const series_stats *st, long n, int last)
 {
     fprintf(fh, "    \"%s\": {\"samples\": %ld, \"min_us\": %.3f, \"mean_us\": %.3f, \"p50_us\": %.3f, "
             "\"p90_us\": %.3f, \"p99_us\": %.3f, \"p99_9_us\": %.3f, \"max_us\": %.3f,\n"
@@ -385,7 +389,7 @@ static void json_series(FILE *fh, const char *name, const series_stats *st, long
     for (int b = 0; b < TIMING_BINS; ++b) fprintf(fh, "%s%g", b ? ", " : "", EDGES_US[b]);
     fprintf(fh, "], \"last_bin_open\": true, \"counts\": [");
     for (int b = 0; b < TIMING_BINS; ++b) fprintf(fh, "%s%ld", b ? ", " : "", st->counts[b]);
-    fprintf(fh, "]}}%s\n", last ? "" : ",");
+    return fprintf(fh, "]}}%s\n", last ? "" : ",") < 0 ? -1 : 0;
 }
 
 static int timing(const day_opts *o)
@@ -480,11 +484,11 @@ static int timing(const day_opts *o)
             "  \"io_failures\": %ld,\n  \"controller_refused\": %ld,\n  \"series\": {\n", o->io, rate, (double)period / 1000.0, n,
             clk.fd >= 0 ? "perf_cycles" : "clock_monotonic", clk.fd >= 0 ? clk.ns_per_cycle : 1.0,
             rs.realtime_granted ? "true" : "false", rs.memory_locked ? "true" : "false", misses, failures, refused);
-    json_series(fh, "step", &st[0], n, 0);
-    json_series(fh, "period_jitter", &st[1], n, 0);
-    json_series(fh, "latency", &st[2], n, 1);
-    fprintf(fh, "  }\n}\n");
-    if (fclose(fh)) {
+    int bad = json_series(fh, "step", &st[0], n, 0);
+    bad |= json_series(fh, "period_jitter", &st[1], n, 0);
+    bad |= json_series(fh, "latency", &st[2], n, 1);
+    bad |= fprintf(fh, "  }\n}\n") < 0;
+    if (fclose(fh) || bad) {
         fprintf(stderr, "stewart_board: error: --json %s: cannot be written (%s)\n", o->json, strerror(errno));
         return DAY_ONE_EXIT_USAGE;
     }
@@ -500,12 +504,14 @@ typedef struct leg_result {
     char why[160];
 } leg_result;
 
-static void pace(const day_opts *o, int64_t *next)
+static int pace(const day_opts *o, int64_t *next)
 {
-    if (!strcmp(o->io, "sim")) return;       /* the sim's clock is its sample index */
+    if (!strcmp(o->io, "sim")) return 0;     /* the sim's clock is its sample index */
     *next += (int64_t)llround(STEWART_SAMPLE_TIME * 1e9);
     struct timespec ts = {(time_t)(*next / 1000000000LL), (long)(*next % 1000000000LL)};
-    while (clock_nanosleep(CLOCK_MONOTONIC, TIMER_ABSTIME, &ts, NULL) == EINTR) {}
+    int r;
+    while ((r = clock_nanosleep(CLOCK_MONOTONIC, TIMER_ABSTIME, &ts, NULL)) == EINTR) {}
+    return r;
 }
 
 /* n periods of one duty on one leg (the others zero): the legs' mean over them
@@ -531,7 +537,7 @@ static int hold(const day_opts *o, board_io *io, int leg, double duty, int n, do
             if (mean) mean[i] += s.y[i] / n;
         }
         if (io->write(io, &cmd) != BOARD_IO_OK) { io->safe(io); snprintf(why, size, "a write failed"); return DAY_ONE_EXIT_OFF; }
-        pace(o, next);
+        if (pace(o, next)) { io->safe(io); snprintf(why, size, "the clock failed"); return DAY_ONE_EXIT_OFF; }
     }
     return 0;
 }
