@@ -227,3 +227,15 @@ def test_myrio_backend_day_one_on_the_fake(standin_board, tmp_path):
     assert report["io"] == "myrio" and report["controller_refused"] == report["samples"] == 20
     proc = run("--check-wiring", "--io", "myrio", "--out", tmp_path / "w.toml")
     assert proc.returncode == 4 and not (tmp_path / "w.toml").exists(), proc.stdout
+
+
+def test_check_wiring_pulses_a_leg_in_its_upper_half_inward_first(tmp_path, host_build):
+    """Legs above the middle of their stroke get the pulse inward first (away
+    from the end stop), and pass: the direction is judged against that sign."""
+    out = tmp_path / "w.toml"
+    proc = _run("--check-wiring", "--io", "sim", "--out", out, "--sim-raise", "0.08")
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    moved = [float(m) for m in re.findall(r"^leg \d .*: ([+-][\d.]+) mm at duty -0\.30.*: ok$",
+                                          proc.stdout, re.M)]
+    assert len(moved) == 6 and all(-30.0 < m < -1.0 for m in moved), proc.stdout
+    assert _fragment(out)[1]["in1"] == _names("IN1")

@@ -49,7 +49,7 @@ static const double EDGES_US[TIMING_BINS] = {0, 5, 10, 20, 50, 100, 200, 500, 10
 typedef struct day_opts {
     int mode;                                /* 1 self-test, 2 timing, 3 check-wiring */
     const char *io, *json, *out;
-    double seconds, duty, pulse;
+    double seconds, duty, pulse, raise;      /* raise: m, the sim's start above home */
     int no_rt, priority;
     unsigned reversed;
     injections inject;
@@ -125,6 +125,8 @@ static int parse(int argc, char **argv, day_opts *o)
             if (num(a, v, 1, 99, 0, &x)) return 2;
             if (x != floor(x)) return say_usage("--priority must be an integer in [1, 99], not '%s'%s", v, "");
             o->priority = (int)x;
+        } else if (!strcmp(a, "--sim-raise")) {
+            if (num(a, v, -0.05, 0.1, 0, &o->raise)) return 2;
         } else if (!strcmp(a, "--sim-reverse-leg")) {
             if (num(a, v, 1, NLEG, 0, &x)) return 2;
             if (x != floor(x)) return say_usage("--sim-reverse-leg must be a leg 1-6, not '%s'%s", v, "");
@@ -136,8 +138,8 @@ static int parse(int argc, char **argv, day_opts *o)
                                 o->mode == 1 ? "--self-test" : o->mode == 2 ? "--timing" : "--check-wiring");
     }
     const int sim = !strcmp(o->io, "sim");
-    if (!sim && (o->reversed || o->inject.n))
-        return say_usage("--sim-reverse-leg and --inject are for --io sim%s%s", "", "");
+    if (!sim && (o->reversed || o->inject.n || o->raise != 0))
+        return say_usage("--sim-reverse-leg, --sim-raise and --inject are for --io sim%s%s", "", "");
     if (o->json && o->mode != 2) return say_usage("--json is for --timing here%s%s", "", "");
     if (o->out && o->mode != 3) return say_usage("--out is for --check-wiring%s%s", "", "");
     if (o->mode == 2) {
@@ -164,6 +166,7 @@ static int backend(const day_opts *o, board_io *io)
     if (!strcmp(o->io, "sim")) {
         board_io_sim_config cfg = {1, {0}, 1, 1.0, NULL, 0, (injections *)&o->inject, o->reversed};
         memcpy(cfg.xi0, g_home.xi0, sizeof cfg.xi0);
+        cfg.xi0[2] += o->raise;              /* z: every leg longer (or shorter) */
         if (board_io_sim_create(io, &cfg, err, sizeof err)) return say_usage("%s%s", err, "");
         return 0;
     }
@@ -500,7 +503,7 @@ static int timing(const day_opts *o)
 
 typedef struct leg_result {
     int tested, direction;                   /* +1 right way, -1 reversed, 0 not moved / untested */
-    double moved, speed, rest_volts;         /* m, m/s (at the pulse's duty), V */
+    double duty, moved, speed, rest_volts;   /* the pulse's duty, m, m/s (at that duty), V */
     char why[160];
 } leg_result;
 
@@ -554,7 +557,7 @@ static int write_fragment(const day_opts *o, const leg_result *r, int checked, c
         if (!r[i].tested) { fprintf(fh, "# leg %d: not checked\n", i + 1); continue; }
         fprintf(fh, "# leg %d: direction %s, moved %+.2f mm at duty %+.2f (%.1f mm/s), rest %.3f V%s%s\n",
                 i + 1, r[i].direction > 0 ? "+1 (as wired)" : r[i].direction < 0 ? "-1 (reversed)" : "0 (?)",
-                r[i].moved * 1e3, o->duty, r[i].speed * 1e3, r[i].rest_volts,
+                r[i].moved * 1e3, r[i].duty, r[i].speed * 1e3, r[i].rest_volts,
                 r[i].why[0] ? ": " : "", r[i].why);
     }
     fprintf(fh, "# a reversed leg: its in1 and in2 swapped below (the motor then runs the pot's way)\n"
@@ -597,7 +600,11 @@ static int check_wiring(const day_opts *o)
     for (int leg = 0; leg < NLEG && !code; ++leg) {
         double before[6], after[6];
         if ((code = hold(o, &io, -1, 0, WIRING_SETTLE, before, &next, why, sizeof why))) break;
-        if ((code = hold(o, &io, leg, o->duty, n, NULL, &next, why, sizeof why))) break;
+        /* out from the nearer end of the stroke: a leg in its upper half retracts
+         * first, so that a pulse never drives a leg into its end stop */
+        const double d = before[leg] > 0.5 * (STEWART_BOARD_LEG_MIN_LENGTH + STEWART_BOARD_LEG_MAX_LENGTH)
+                       ? -o->duty : o->duty;
+        if ((code = hold(o, &io, leg, d, n, NULL, &next, why, sizeof why))) break;
         if ((code = hold(o, &io, -1, 0, WIRING_SETTLE, after, &next, why, sizeof why))) break;
         leg_result *L = &r[leg];
         L->tested = 1;
@@ -609,7 +616,8 @@ static int check_wiring(const day_opts *o)
         for (int j = 0; j < NLEG; ++j)
             if (j != leg && fabs(after[j] - before[j]) > WIRING_OTHER_MAX
                 && (other < 0 || fabs(after[j] - before[j]) > fabs(after[other] - before[other]))) other = j;
-        L->direction = L->moved * o->duty > 0 ? 1 : L->moved * o->duty < 0 ? -1 : 0;
+        L->duty = d;
+        L->direction = L->moved * d > 0 ? 1 : L->moved * d < 0 ? -1 : 0;
         if (other >= 0) {
             snprintf(L->why, sizeof L->why, "leg %d moved %+.2f mm too: crossed wires", other + 1,
                      (after[other] - before[other]) * 1e3);
@@ -629,11 +637,11 @@ static int check_wiring(const day_opts *o)
         }
         printf("leg %d (%s, %s/%s, %s): %+.2f mm at duty %+.2f, %.1f mm/s, rest %.3f V: %s%s%s\n",
                leg + 1, STEWART_BOARD_PWM_NAME[leg], STEWART_BOARD_IN1_NAME[leg], STEWART_BOARD_IN2_NAME[leg],
-               STEWART_BOARD_POT_NAME[leg], L->moved * 1e3, o->duty, L->speed * 1e3, L->rest_volts,
+               STEWART_BOARD_POT_NAME[leg], L->moved * 1e3, d, L->speed * 1e3, L->rest_volts,
                code ? "OFF" : "ok", L->why[0] ? ": " : "", L->why);
         if (code) break;                     /* stop at the first leg off: outputs to zero below */
         /* back where it was: the same pulse with the opposite sign */
-        if ((code = hold(o, &io, leg, -o->duty, n, NULL, &next, why, sizeof why))) break;
+        if ((code = hold(o, &io, leg, -d, n, NULL, &next, why, sizeof why))) break;
     }
     io.safe(&io);
     char status[256];

@@ -37,7 +37,7 @@ enum {
     "       stewart_board --self-test [--io sim|myrio] [--inject NAME@T[:ARG]]...\n" \
     "       stewart_board --timing [--seconds S] [--json FILE] [--io sim|myrio] [--no-rt] [--priority N]\n" \
     "       stewart_board --check-wiring [--out FILE] [--duty D] [--pulse S] [--io sim|myrio]\n" \
-    "       [--sim-reverse-leg N]... [--inject NAME@T[:ARG]]...\n" \
+    "       [--sim-reverse-leg N]... [--sim-raise DZ] [--inject NAME@T[:ARG]]...\n" \
     "day one: --timing writes stewart_board_timing.json, --check-wiring stewart_board_wiring.toml\n" \
     "by default; exit codes 0 as expected, 2 bad input, 3 the clock failed, 4 the backend cannot\n" \
     "be opened (--check-wiring: or its self-test failed), 5 a reading or a leg off, 6 the E-stop\n" \
