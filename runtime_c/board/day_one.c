@@ -442,8 +442,10 @@ static int timing(const day_opts *o)
     int64_t t0 = now_ns(), prev = 0;
     if (t0 < 0) { done(&io, 1); return DAY_ONE_EXIT_CLOCK; }
     t0 += period;
-    for (long k = 0; k < n; ++k) {
-        const int64_t deadline = t0 + k * period;
+    int64_t slot = 0;                        /* the deadline's index: skipped periods count */
+    long skipped = 0;
+    for (long k = 0; k < n; ++k, ++slot) {
+        const int64_t deadline = t0 + slot * period;
         struct timespec ts = {(time_t)(deadline / 1000000000LL), (long)(deadline % 1000000000LL)};
         int r;
         while ((r = clock_nanosleep(CLOCK_MONOTONIC, TIMER_ABSTIME, &ts, NULL)) == EINTR) {}
@@ -463,7 +465,15 @@ static int timing(const day_opts *o)
         /* the whole period's jitter: |wake-up to wake-up - T| (the first has no predecessor: 0) */
         g_period_ns[k] = k ? llabs(wake - prev - period) : 0;
         prev = wake;
-        if (now_ns() > deadline + period) ++misses;
+        /* a step that ends past the next deadline is a miss: the periods passed
+         * are skipped (as rt_loop does), so that a late loop does not pile up latency */
+        const int64_t end = now_ns();
+        if (end > deadline + period) {
+            const int64_t behind = (end - deadline) / period;
+            ++misses;
+            skipped += (long)(behind - 1);
+            slot += behind - 1;
+        }
     }
     if (clk.fd >= 0) close(clk.fd);
     done(&io, 1);
@@ -474,7 +484,8 @@ static int timing(const day_opts *o)
     print_series("step", &st[0], n);
     print_series("jitter", &st[1], n);
     print_series("latency", &st[2], n);
-    printf("deadline misses %ld, I/O failures %ld, controller steps refused %ld%s\n", misses, failures, refused,
+    printf("deadline misses %ld (%ld periods skipped), I/O failures %ld, controller steps refused %ld%s\n",
+           misses, skipped, failures, refused,
            clk.fd >= 0 ? "" : " (no cycle counter here: perf_event_open refused or absent)");
     FILE *fh = fopen(o->json, "w");
     if (!fh) {
@@ -483,10 +494,10 @@ static int timing(const day_opts *o)
     }
     fprintf(fh, "{\n  \"program\": \"stewart_board --timing\",\n  \"io\": \"%s\",\n  \"rate_hz\": %g,\n"
             "  \"period_us\": %g,\n  \"samples\": %ld,\n  \"step_clock\": \"%s\",\n  \"ns_per_cycle\": %.6f,\n"
-            "  \"realtime\": %s,\n  \"memory_locked\": %s,\n  \"deadline_misses\": %ld,\n"
+            "  \"realtime\": %s,\n  \"memory_locked\": %s,\n  \"deadline_misses\": %ld,\n  \"periods_skipped\": %ld,\n"
             "  \"io_failures\": %ld,\n  \"controller_refused\": %ld,\n  \"series\": {\n", o->io, rate, (double)period / 1000.0, n,
             clk.fd >= 0 ? "perf_cycles" : "clock_monotonic", clk.fd >= 0 ? clk.ns_per_cycle : 1.0,
-            rs.realtime_granted ? "true" : "false", rs.memory_locked ? "true" : "false", misses, failures, refused);
+            rs.realtime_granted ? "true" : "false", rs.memory_locked ? "true" : "false", misses, skipped, failures, refused);
     int bad = json_series(fh, "step", &st[0], n, 0);
     bad |= json_series(fh, "period_jitter", &st[1], n, 0);
     bad |= json_series(fh, "latency", &st[2], n, 1);
