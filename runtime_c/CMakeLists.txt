@@ -113,10 +113,15 @@ add_executable(stewart_bench bench/bench_step.c)
 target_include_directories(stewart_bench PRIVATE src "${STEWART_GENERATED_DIR}")
 target_link_libraries(stewart_bench PRIVATE stewart_controller_static)
 
-# On the target the tools link statically: they then run on any NI Linux
-# Real-Time image (and under qemu-arm without a sysroot), and the benchmark's
-# instruction count can be split by symbol into controller and C library.
-if(CMAKE_CROSSCOMPILING)
+# On the target the tools link statically where the toolchain can (gcc: they
+# then run on any NI Linux Real-Time image and under qemu-arm without a sysroot,
+# and the benchmark's instruction count can be split by symbol into controller
+# and C library); the myRIO toolchain's zig cannot link glibc statically and
+# sets STEWART_STATIC_TOOLS OFF (cmake/myrio-toolchain.cmake).
+if(NOT DEFINED STEWART_STATIC_TOOLS)
+  set(STEWART_STATIC_TOOLS ${CMAKE_CROSSCOMPILING})
+endif()
+if(STEWART_STATIC_TOOLS)
   target_link_options(stewart_replay PRIVATE -static)
   target_link_options(stewart_bench PRIVATE -static)
 endif()

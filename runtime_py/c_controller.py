@@ -13,6 +13,7 @@ import fcntl
 import hashlib
 import shutil
 import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -93,10 +94,13 @@ def _build(out: Path, target: str, generated: Path, sanitize: bool, jobs: int,
         cmd = [cmake, "-S", SOURCE, "-B", out, "-DCMAKE_BUILD_TYPE=Release",
                f"-DSTEWART_GENERATED_DIR={Path(generated).resolve()}"]
         if target == "myrio":
-            if shutil.which("arm-linux-gnueabi-gcc") is None:
-                raise BuildError("arm-linux-gnueabi-gcc not found: "
-                                 "apt-get install gcc-arm-linux-gnueabi qemu-user")
-            cmd.append(f"-DCMAKE_TOOLCHAIN_FILE={TOOLCHAIN}")
+            if not Path("/usr/arm-linux-gnueabi/lib").is_dir():
+                raise BuildError("/usr/arm-linux-gnueabi (the ARM libraries qemu-arm runs "
+                                 "with) not found: apt-get install gcc-arm-linux-gnueabi qemu-user")
+            # zig cc targeting NI Linux RT's glibc 2.24 (cmake/myrio-toolchain.cmake),
+            # from this Python's ziglang package; Zig's cache under the build root
+            cmd += [f"-DCMAKE_TOOLCHAIN_FILE={TOOLCHAIN}", f"-DMYRIO_PYTHON={sys.executable}",
+                    f"-DMYRIO_ZIG_CACHE_DIR={paths.build_root() / 'zig-cache'}"]
         if sanitize:   # -O1 keeps the instrumented build quick to compile
             cmd += ["-DSTEWART_SANITIZE=ON", "-DSTEWART_OPT_FLAGS=-O1"]
         if launcher is not None:
@@ -124,7 +128,8 @@ def build(target: str = "host", generated: str | Path | None = None,
     """Configure (first time) and build the C runtime; returns the build folder.
 
     ``target`` is ``"host"`` or ``"myrio"`` (the cross toolchain of
-    ``runtime_c/cmake/myrio-toolchain.cmake``). ``sanitize`` builds with
+    ``runtime_c/cmake/myrio-toolchain.cmake``: zig cc for glibc 2.24, Zig from
+    this Python's ``ziglang`` package). ``sanitize`` builds with
     AddressSanitizer and UBSan into a folder of its own. ``out`` overrides the
     build folder (default :func:`build_dir`); ``targets`` builds only those
     CMake targets (default: all); ``launcher``, given when the folder is

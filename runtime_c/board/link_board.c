@@ -55,7 +55,9 @@ int link_board_open(link_board *l, const char *spec, const char *key_path, int t
         memset(key, 0, sizeof key);
     }
     char host[256] = "127.0.0.1";
-    const char *colon = strrchr(spec, ':'), *port_s = spec;
+    /* (strrchr): the function, not the C23 const-generic macro newer glibc headers
+       define under _GNU_SOURCE (_Generic, a C11 extension in this C99 code) */
+    const char *colon = (strrchr)(spec, ':'), *port_s = spec;
     if (colon) {
         const size_t n = (size_t)(colon - spec);
         if (n == 0 || n >= sizeof host) { snprintf(err, size, "--link %s: HOST:PORT or PORT", spec); return -1; }
