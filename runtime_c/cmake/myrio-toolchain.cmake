@@ -37,7 +37,7 @@ set(CMAKE_SYSTEM_NAME Linux)
 set(CMAKE_SYSTEM_PROCESSOR arm)
 # the compiler checks (try_compile) see the same choices as the project
 list(APPEND CMAKE_TRY_COMPILE_PLATFORM_VARIABLES MYRIO_COMPILER MYRIO_TRIPLE MYRIO_SYSROOT
-     MYRIO_USE_SYSROOT MYRIO_ZIG MYRIO_PYTHON MYRIO_ZIG_DIR MYRIO_ZIG_CACHE_DIR)
+     MYRIO_USE_SYSROOT MYRIO_ZIG MYRIO_PYTHON MYRIO_ZIG_DIR MYRIO_ZIG_CACHE_DIR MYRIO_LIBGCC)
 
 set(MYRIO_COMPILER zig CACHE STRING "The myRIO's C compiler: zig (glibc 2.24) or gcc (MYRIO_TRIPLE-gcc)")
 set(MYRIO_TRIPLE arm-linux-gnueabi CACHE STRING "Cross toolchain prefix (MYRIO_COMPILER=gcc)")
@@ -114,7 +114,27 @@ elseif(MYRIO_COMPILER STREQUAL "zig")
   set(CMAKE_AR "${MYRIO_ZIG_DIR}/ar" CACHE FILEPATH "" FORCE)
   set(CMAKE_RANLIB "${MYRIO_ZIG_DIR}/ranlib" CACHE FILEPATH "" FORCE)
   # zig's CPU name for the same Cortex-A9 with VFPv3 (it has no -mfpu)
-  set(_myrio_flags "-mcpu=cortex_a9+vfp3 -mfloat-abi=softfp")
+  set(_myrio_flags "-mcpu=cortex_a9+vfp3 -mfloat-abi=softfp -fno-unwind-tables -fno-asynchronous-unwind-tables")
+  # Zig's compiler_rt is one object that also defines sin, cos, sqrt, floor,
+  # memcpy, ... (ported from musl): once the linker takes it for one helper
+  # (__aeabi_ldivmod, an unwinder's personality), its math replaces the C
+  # library's, and the results differ from glibc's in the last bits. GCC's
+  # libgcc.a provides the helpers instead (no unwind tables: no personality
+  # routine), so every math function comes from the board's libm.
+  # tests/test_glibc_versions.py checks that no artifact holds compiler_rt.
+  set(MYRIO_LIBGCC "" CACHE FILEPATH "GCC's libgcc.a for ARM EABI (empty: arm-linux-gnueabi-gcc's)")
+  if(NOT MYRIO_LIBGCC)
+    find_program(_myrio_gcc arm-linux-gnueabi-gcc)
+    if(_myrio_gcc)
+      execute_process(COMMAND ${_myrio_gcc} -print-libgcc-file-name OUTPUT_VARIABLE MYRIO_LIBGCC
+                      OUTPUT_STRIP_TRAILING_WHITESPACE)
+    endif()
+  endif()
+  if(NOT EXISTS "${MYRIO_LIBGCC}")
+    message(FATAL_ERROR "libgcc.a for ARM not found ('${MYRIO_LIBGCC}'): apt-get install "
+                        "gcc-arm-linux-gnueabi, or -DMYRIO_LIBGCC=<libgcc.a>")
+  endif()
+  set(CMAKE_C_STANDARD_LIBRARIES_INIT "\"${MYRIO_LIBGCC}\"")
   # Zig cannot link glibc statically: the tools and tests link dynamically
   set(STEWART_STATIC_TOOLS OFF)
 else()
