@@ -55,6 +55,13 @@ def build_dir(target: str = "host", generated: str | Path | None = None) -> Path
     return root / f"{target}-{tag}"
 
 
+def toolchain_args() -> list[str]:
+    """CMake's options of a myRIO build: the toolchain file, zig from this
+    Python's ``ziglang`` package, Zig's cache under the build root."""
+    return [f"-DCMAKE_TOOLCHAIN_FILE={TOOLCHAIN}", f"-DMYRIO_PYTHON={sys.executable}",
+            f"-DMYRIO_ZIG_CACHE_DIR={paths.build_root() / 'zig-cache'}"]
+
+
 def _run(cmd, what):
     proc = subprocess.run([str(c) for c in cmd], capture_output=True, text=True)
     if proc.returncode != 0:
@@ -99,8 +106,7 @@ def _build(out: Path, target: str, generated: Path, sanitize: bool, jobs: int,
                                  "with) not found: apt-get install gcc-arm-linux-gnueabi qemu-user")
             # zig cc targeting NI Linux RT's glibc 2.24 (cmake/myrio-toolchain.cmake),
             # from this Python's ziglang package; Zig's cache under the build root
-            cmd += [f"-DCMAKE_TOOLCHAIN_FILE={TOOLCHAIN}", f"-DMYRIO_PYTHON={sys.executable}",
-                    f"-DMYRIO_ZIG_CACHE_DIR={paths.build_root() / 'zig-cache'}"]
+            cmd += toolchain_args()
         if sanitize:   # -O1 keeps the instrumented build quick to compile
             cmd += ["-DSTEWART_SANITIZE=ON", "-DSTEWART_OPT_FLAGS=-O1"]
         if launcher is not None:

@@ -28,7 +28,7 @@ import pytest
 import modelgen
 from modelgen import board as bm
 from modelgen import codegen, paths
-from runtime_py.c_controller import SOURCE, TOOLCHAIN
+from runtime_py.c_controller import SOURCE, toolchain_args
 
 REPO = Path(__file__).resolve().parent.parent
 FAKE = SOURCE / "board" / "fake_myrio"
@@ -50,7 +50,7 @@ def _build(name: str, generated: Path, *, arm=False, sanitize=False, extra=(),
     cmd = ["cmake", "-S", SOURCE, "-B", out, "-DCMAKE_BUILD_TYPE=Release",
            f"-DSTEWART_GENERATED_DIR={generated.resolve()}", *extra]
     if arm:
-        cmd.append(f"-DCMAKE_TOOLCHAIN_FILE={TOOLCHAIN}")
+        cmd += toolchain_args()
     if sanitize:
         cmd += ["-DSTEWART_SANITIZE=ON", "-DSTEWART_OPT_FLAGS=-O1"]
     _run(cmd)
@@ -182,25 +182,61 @@ def test_backend_against_the_fake_with_another_configuration(tmp_path):
     assert "100% tests passed, 0 tests failed out of 1" in proc.stdout, proc.stdout
 
 
-def test_cmake_builds_the_backend_on_given_ni_sources(tmp_path):
-    """-DMYRIO_C_SUPPORT_DIR: NI's files are found in the folder (here a stand-in
-    laid out like NI's, made of the fake) and the backend compiles on them."""
-    ni = tmp_path / "C Support for myRIO" / "source"
+def ni_standin(root: Path, dio_members: str | None = None) -> Path:
+    """A stand-in for NI's C Support for myRIO, laid out like NI's and made of
+    the fake: its MyRio.c includes "myRIO.h" as NI's does (the file is MyRio.h)
+    and loads a library with dlopen as NI's NiFpga.c does; ``dio_members``
+    replaces MyRio_Dio's members (another C Support layout)."""
+    ni = root / "C Support for myRIO" / "source"
     (ni / "csupport").mkdir(parents=True)
     for h in ("MyRio.h", "NiFpga.h", "MyRio1900.h", "AIO.h", "DIO.h", "PWM.h", "fake_myrio.h"):
         shutil.copy(FAKE / h, ni / "csupport" / h)
-    shutil.copy(FAKE / "fake_myrio.c", ni / "MyRio.c")
+    if dio_members is not None:
+        dio = ni / "csupport" / "DIO.h"
+        dio.write_text(re.sub(r"typedef struct \{[^}]*\} MyRio_Dio;",
+                              "typedef struct {" + dio_members + "} MyRio_Dio;", dio.read_text()))
+    (ni / "MyRio.c").write_text(
+        '#include "myRIO.h"\n#include <dlfcn.h>\n' + (FAKE / "fake_myrio.c").read_text()
+        + '\n__attribute__((constructor)) static void stand_in_load(void)\n'
+          '{ void *h = dlopen("libNiFpga.so", RTLD_LAZY); if (h) dlclose(h); }\n')
     for c in ("NiFpga.c", "AIO.c", "DIO.c", "PWM.c"):
         (ni / c).write_text("/* stand-in */\ntypedef int stand_in;\n")
     (ni / "csupport" / "NiFpga_MyRio1900Fpga60.h").write_text("/* stand-in */\n")
+    return ni
+
+
+def test_cmake_builds_the_backend_on_given_ni_sources(tmp_path):
+    """-DMYRIO_C_SUPPORT_DIR: NI's files are found in the folder (here a stand-in
+    laid out like NI's, made of the fake) and the backend compiles on them, as
+    they are: NI's "myRIO.h" is the generated shim, which only NI's sources see."""
+    ni = ni_standin(tmp_path)
     out = _build("myrio-ni-standin", REPO / "generated", target="board_io_myrio",
                  extra=[f"-DMYRIO_C_SUPPORT_DIR={ni}"])
     assert list(out.glob("libboard_io_myrio.a")) and list(out.glob("libmyrio_c_support.a"))
+    shim = out / "myrio_case_shim" / "myRIO.h"
+    assert '#include "MyRio.h"' in shim.read_text()
+    flags = {p.parent.name: p.read_text() for p in out.glob("**/CMakeFiles/*/flags.make")}
+    assert str(shim.parent) in flags["myrio_c_support.dir"]
+    assert str(shim.parent) not in flags["board_io_myrio.dir"]
     # without the folder: a clear error naming the missing file
     proc = subprocess.run(["cmake", "-S", str(SOURCE), "-B", str(tmp_path / "b"),
                            f"-DMYRIO_C_SUPPORT_DIR={tmp_path / 'nothing'}"],
                           capture_output=True, text=True)
     assert proc.returncode != 0 and "MyRio.c not found" in proc.stderr
+
+
+def test_cmake_refuses_another_c_support_layout(tmp_path):
+    """A 2013 (Fpga10) tree, whose MyRio_Dio is {reg, bit}: one error that says
+    what it found, before anything compiles."""
+    ni = ni_standin(tmp_path, dio_members=" uint32_t reg; uint8_t bit; ")
+    (ni / "csupport" / "NiFpga_MyRio1900Fpga60.h").rename(ni / "csupport" / "NiFpga_MyRio1900Fpga10.h")
+    proc = subprocess.run(["cmake", "-S", str(SOURCE), "-B", str(tmp_path / "b"),
+                           f"-DSTEWART_GENERATED_DIR={REPO / 'generated'}",
+                           f"-DMYRIO_C_SUPPORT_DIR={ni}"], capture_output=True, text=True)
+    assert proc.returncode != 0
+    err = " ".join(proc.stderr.split())
+    assert "unsupported C Support layout" in err and "NiFpga_MyRio1900Fpga10" in err, err
+    assert "MyRio_Dio { uint32_t reg; uint8_t bit; }" in err and "no MyRio_Dio.dir" in err, err
 
 
 # ---- the PWM arithmetic --------------------------------------------------------

@@ -17,7 +17,7 @@ import pytest
 
 from modelgen.codegen import CONTROLLER_FUNCTIONS
 from modelgen.model import PREFIX
-from runtime_py.c_controller import SOURCE, TOOLCHAIN, build
+from runtime_py.c_controller import SOURCE, toolchain_args, build
 
 REPO = Path(__file__).resolve().parent.parent
 ARM_SYSROOT = "/usr/arm-linux-gnueabi"
@@ -152,7 +152,7 @@ def test_consumer_builds_with_find_package_and_runs(target, installed, builds, p
     (project / "CMakeLists.txt").write_text(CONSUMER_CMAKE.replace("{api}", str(API_VERSION)))
     cmd = ["cmake", "-S", project, "-B", project / "build", f"-DCMAKE_PREFIX_PATH={prefix}"]
     if target == "myrio":
-        cmd.append(f"-DCMAKE_TOOLCHAIN_FILE={TOOLCHAIN}")
+        cmd += toolchain_args()
     _run(cmd)
     _run(["cmake", "--build", project / "build"])
     expected = _hover_reference(target, builds)
