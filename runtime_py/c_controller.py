@@ -91,7 +91,7 @@ def locked(out: Path):
 
 
 def _build(out: Path, target: str, generated: Path, sanitize: bool, jobs: int,
-           targets, launcher, opt_flags=None) -> None:
+           targets, launcher, opt_flags=None, extra=()) -> None:
     """Configure (first time) and build ``out``; the caller holds its lock."""
     cmake = shutil.which("cmake")
     if cmake is None:
@@ -113,6 +113,7 @@ def _build(out: Path, target: str, generated: Path, sanitize: bool, jobs: int,
             cmd.append(f"-DCMAKE_C_COMPILER_LAUNCHER={launcher}")
         if opt_flags is not None:
             cmd.append(f"-DSTEWART_OPT_FLAGS={opt_flags}")
+        cmd += list(extra)
         _run(cmd, "CMake configuration")
     build = [cmake, "--build", out, "-j", str(jobs), *(["--target", *targets] if targets else [])]
     try:
@@ -130,7 +131,7 @@ def _build(out: Path, target: str, generated: Path, sanitize: bool, jobs: int,
 def build(target: str = "host", generated: str | Path | None = None,
           sanitize: bool = False, jobs: int = 2, out: str | Path | None = None,
           targets: list[str] | None = None, launcher: str | Path | None = None,
-          opt_flags: str | None = None) -> Path:
+          opt_flags: str | None = None, extra: list[str] | None = None) -> Path:
     """Configure (first time) and build the C runtime; returns the build folder.
 
     ``target`` is ``"host"`` or ``"myrio"`` (the cross toolchain of
@@ -141,7 +142,8 @@ def build(target: str = "host", generated: str | Path | None = None,
     CMake targets (default: all); ``launcher``, given when the folder is
     first configured, prefixes every compile command (CMAKE_C_COMPILER_LAUNCHER:
     ccache, or a counter), and ``opt_flags`` replaces the Release build's ``-O3``
-    (STEWART_OPT_FLAGS; ``-O3 -g`` for a profile of the same code). CMake rebuilds only what changed, so a second call
+    (STEWART_OPT_FLAGS; ``-O3 -g`` for a profile of the same code); ``extra``
+    adds CMake options to the first configuration (``-DMYRIO_COMPILER=gcc``). CMake rebuilds only what changed, so a second call
     costs a fraction of a second; the generated code is compiled once per
     folder, into the objects every target links. Two processes building one
     folder take turns (:func:`locked`).
@@ -149,7 +151,8 @@ def build(target: str = "host", generated: str | Path | None = None,
     generated = Path(generated) if generated is not None else paths.default_generated()
     out = _out(target, generated, sanitize, out)
     with locked(out):
-        _build(out, target, generated, sanitize, jobs, targets, launcher, opt_flags)
+        _build(out, target, generated, sanitize, jobs, targets, launcher, opt_flags,
+               extra or ())
     return out
 
 
