@@ -11,6 +11,7 @@ import os
 import re
 import shutil
 import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -236,8 +237,10 @@ def test_readme_build_commands_run_as_written(tmp_path):
     root = tmp_path / "repo"
     for folder in ("runtime_c", "generated"):
         shutil.copytree(REPO / folder, root / folder)
+    # as after `. .venv/bin/activate`: python3 is the one with ziglang (the myRIO's zig)
+    env = {**os.environ, "PATH": f"{Path(sys.executable).parent}{os.pathsep}{os.environ['PATH']}"}
     proc = subprocess.run(["bash", "-euo", "pipefail", "-c", commands], cwd=root,
-                          capture_output=True, text=True)
+                          capture_output=True, text=True, env=env)
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
     for target in ("host", "myrio"):
         assert (root / "build" / "runtime_c" / target / "libstewart_controller.so").exists()

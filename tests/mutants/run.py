@@ -91,6 +91,12 @@ LINK_CLOCK_E2E = ["tests/test_link.py", "-k", "age_from_the_pcs"]
 DELAY_START = ["tests/test_faults.py", "-k", "delay"]
 DELAY_START_C = ["tests/test_c_loop.py", "-k", "late and start"]
 
+#: the myRIO build for NI Linux RT (issue 22): every ARM artifact's glibc
+#: versions, attributes and math; NI's sources as they are (shim, layout)
+GLIBC_ARTIFACTS = ["tests/test_glibc_versions.py", "-k", "every_arm_artifact"]
+NI_SOURCES = ["tests/test_board_myrio.py", "-k", "given_ni_sources"]
+NI_LAYOUT = ["tests/test_board_myrio.py", "-k", "another_c_support_layout"]
+
 #: name, file, old text, new text, the tests that should kill it
 #: the HMI's guard (issue 21): token, Host, Origin, POST type and size, cookie
 #: (on a recording source: nothing to compile)
@@ -615,6 +621,24 @@ MUTANTS = [
     ("client: the tag not checked", "runtime_py/link.py",
      "    if key is not None and not link_auth.verify(key, data[:signed], data[signed:signed + TAG_BYTES]):",
      "    if False:", LINK_CODEC),
+    ("myrio: zig's glibc version suffix dropped", "runtime_c/cmake/myrio-toolchain.cmake",
+     '      set(_args "-target arm-linux-gnueabi.2.24 ")', '      set(_args "-target arm-linux-gnueabi ")',
+     GLIBC_ARTIFACTS),
+    ("myrio: zig without -mfloat-abi=softfp", "runtime_c/cmake/myrio-toolchain.cmake",
+     'set(_myrio_flags "-mcpu=cortex_a9+vfp3 -mfloat-abi=softfp -fno-unwind-tables',
+     'set(_myrio_flags "-mcpu=cortex_a9+vfp3 -fno-unwind-tables', GLIBC_ARTIFACTS),
+    ("myrio: zig without VFPv3 (plain cortex_a9 feature set)", "runtime_c/cmake/myrio-toolchain.cmake",
+     'set(_myrio_flags "-mcpu=cortex_a9+vfp3 -mfloat-abi=softfp',
+     'set(_myrio_flags "-mcpu=cortex_a9-vfp3 -mfloat-abi=softfp', GLIBC_ARTIFACTS),
+    ("myrio: libgcc not linked (Zig's compiler_rt math)", "runtime_c/cmake/myrio-toolchain.cmake",
+     '  set(CMAKE_C_STANDARD_LIBRARIES_INIT "\\"${MYRIO_LIBGCC}\\"")\n', "", GLIBC_ARTIFACTS),
+    ("myrio: the myRIO.h shim not on NI's include path", "runtime_c/board/myrio.cmake",
+     '  target_include_directories(myrio_c_support SYSTEM PRIVATE "${_shim}")\n', "", NI_SOURCES),
+    ("myrio: the myRIO.h shim on every consumer's path", "runtime_c/board/myrio.cmake",
+     'target_include_directories(myrio_c_support SYSTEM PRIVATE "${_shim}")',
+     'target_include_directories(myrio_c_support SYSTEM PUBLIC "${_shim}")', NI_SOURCES),
+    ("myrio: the C Support layout not checked", "runtime_c/board/myrio.cmake",
+     "  if(_missing)\n", "  if(FALSE)\n", NI_LAYOUT),
 ]
 
 
