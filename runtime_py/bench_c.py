@@ -33,7 +33,8 @@ import time
 import numpy as np
 
 from . import scenarios
-from .c_controller import CController, build
+from .c_controller import GCC_ARM, CController, build
+from .c_controller import build_dir as c_build_dir
 from .controller import PythonController
 from .sim import CompiledBackend, SimOptions, simulate
 
@@ -207,7 +208,6 @@ def arm_profile(build_dir, args=()):
 
 def print_arm_profile(compiled) -> int:
     """``bench-c --arm-profile``: the ARM step's instructions by function."""
-    from .c_controller import build_dir as c_build_dir
 
     if shutil.which("qemu-arm") is None:
         print("bench-c --arm-profile: qemu-arm not found (apt-get install qemu-user)",
@@ -215,7 +215,7 @@ def print_arm_profile(compiled) -> int:
         return 2
     out = build("myrio", generated=compiled.generated,
                 out=c_build_dir("myrio-profile", compiled.generated), opt_flags="-O3 -g",
-                targets=["stewart_bench"])
+                targets=["stewart_bench"], extra=GCC_ARM)
     rows = arm_profile(out)
     own = sum(n for _, n, mine in rows if mine)
     print("ARM instructions per step by function (qemu-arm; the myRIO build with -g, "
@@ -303,7 +303,10 @@ def run_benchmark(params, compiled, model) -> int:
               f"same kernels; stewart_bench --no-disturbance): {x86_12:,.0f} instructions "
               f"per step (target {TARGET_X86:,}: {_verdict(x86_12, TARGET_X86)})")
     try:
-        myrio = build("myrio", generated=compiled.generated)
+        # Debian gcc's build: its static stewart_bench splits by symbol (zig's,
+        # the one for the board, links glibc dynamically)
+        myrio = build("myrio", generated=compiled.generated, extra=GCC_ARM,
+                      out=c_build_dir("myrio-gcc", compiled.generated))
         arm = arm_instructions(myrio)
     except Exception as exc:                   # no cross compiler: say so, keep the rest
         arm, why = None, str(exc).splitlines()[0]
@@ -312,7 +315,7 @@ def run_benchmark(params, compiled, model) -> int:
     if arm:
         own, libc, trig = arm
         total = own + libc
-        print(f"  qemu-arm, Cortex-A9 build: {total:,.0f} ARM instructions per step: "
+        print(f"  qemu-arm, Cortex-A9 build (Debian gcc, static): {total:,.0f} ARM instructions per step: "
               f"{own:,.0f} in the controller and generated code (target {TARGET_ARM_OWN:,}: "
               f"{_verdict(own, TARGET_ARM_OWN)}), {libc:,.0f} in the C library "
               f"({trig:.0f} sin/cos/sincos calls; Debian's armel libm used here is soft-float, "

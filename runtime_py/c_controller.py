@@ -55,6 +55,12 @@ def build_dir(target: str = "host", generated: str | Path | None = None) -> Path
     return root / f"{target}-{tag}"
 
 
+#: CMake options of a myRIO build with Debian's arm-linux-gnueabi-gcc instead of
+#: zig: its tools link statically (the benchmark's ARM instruction counts split
+#: by symbol and run under qemu-arm without a sysroot); not for NI Linux RT
+GCC_ARM = ["-DMYRIO_COMPILER=gcc"]
+
+
 def toolchain_args() -> list[str]:
     """CMake's options of a myRIO build: the toolchain file, zig from this
     Python's ``ziglang`` package, Zig's cache under the build root."""
@@ -96,7 +102,13 @@ def _build(out: Path, target: str, generated: Path, sanitize: bool, jobs: int,
     cmake = shutil.which("cmake")
     if cmake is None:
         raise BuildError("cmake not found: install it (apt-get install cmake)")
-    configured = (out / "CMakeCache.txt").exists()
+    cache = out / "CMakeCache.txt"
+    if target == "myrio" and cache.exists() and "MYRIO_COMPILER:" not in cache.read_text():
+        # configured by the toolchain file before it had a choice of compiler
+        # (gcc then, zig now): CMake cannot change a folder's compiler in place
+        cache.unlink()
+        shutil.rmtree(out / "CMakeFiles", ignore_errors=True)
+    configured = cache.exists()
     if not configured:
         cmd = [cmake, "-S", SOURCE, "-B", out, "-DCMAKE_BUILD_TYPE=Release",
                f"-DSTEWART_GENERATED_DIR={Path(generated).resolve()}"]

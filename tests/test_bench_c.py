@@ -10,7 +10,7 @@ import pytest
 
 from modelgen import paths
 from runtime_py import bench_c
-from runtime_py.c_controller import build, build_dir
+from runtime_py.c_controller import GCC_ARM, build, build_dir
 
 pytestmark = pytest.mark.skipif(shutil.which("qemu-arm") is None
                                 or shutil.which("arm-linux-gnueabi-gcc") is None,
@@ -20,9 +20,11 @@ pytestmark = pytest.mark.skipif(shutil.which("qemu-arm") is None
 @pytest.mark.slow
 def test_the_profile_adds_up_to_the_steps_count():
     generated = paths.default_generated()
-    release = build("myrio", generated=generated, targets=["stewart_bench"])
+    # bench-c's builds: Debian gcc's, static (runtime_py/bench_c.py)
+    release = build("myrio", generated=generated, out=build_dir("myrio-gcc", generated),
+                    targets=["stewart_bench"], extra=GCC_ARM)
     profile = build("myrio", generated=generated, out=build_dir("myrio-profile", generated),
-                    opt_flags="-O3 -g", targets=["stewart_bench"])
+                    opt_flags="-O3 -g", targets=["stewart_bench"], extra=GCC_ARM)
     own, libc, _ = bench_c.arm_instructions(release)
     rows = bench_c.arm_profile(profile)
     own_rows = {name: n for name, n, mine in rows if mine}

@@ -15,7 +15,7 @@ from pathlib import Path
 import pytest
 
 from modelgen import paths
-from runtime_py.c_controller import SOURCE, build, toolchain_args
+from runtime_py.c_controller import GCC_ARM, SOURCE, build, build_dir, toolchain_args
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from test_board_myrio import ni_standin  # noqa: E402
@@ -150,8 +150,7 @@ def test_the_zig_build_replays_byte_identically_to_debians_gcc_build(myrio_build
     qemu-arm."""
     log = tmp_path / "step" / "timeseries.csv"
     _run([sys.executable, "-m", "runtime_py", "sim", "step", "--out", log.parent], cwd=REPO)
-    gcc = build("myrio", out=paths.build_root() / "runtime_c" / "myrio-gcc",
-                targets=["stewart_replay"], extra=["-DMYRIO_COMPILER=gcc"])
+    gcc = build("myrio", out=build_dir("myrio-gcc"), targets=["stewart_replay"], extra=GCC_ARM)
     outs = []
     for folder in (myrio_build, gcc):
         with open(log) as fh:
