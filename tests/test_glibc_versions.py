@@ -70,7 +70,35 @@ def problems(path: Path) -> list[str]:
     nm = shutil.which("arm-linux-gnueabi-nm") or "nm"
     if "compiler_rt." in _run([nm, "-a", path]):
         out.append("Zig's compiler_rt is linked in (its math, not glibc's)")
+    # -mfloat-abi=soft keeps the attributes above but computes with library
+    # calls: softfp's code multiplies in the VFP and never calls __aeabi_dmul
+    # (libgcc's conversions may sit in the file, unused for arithmetic)
+    objdump = shutil.which("arm-linux-gnueabi-objdump")
+    assert objdump, "arm-linux-gnueabi-objdump not found: apt-get install binutils-arm-linux-gnueabi"
+    if soft_float_callers(path):
+        out.append("calls __aeabi_dmul/dadd: soft-float arithmetic (not softfp): "
+                   + ", ".join(sorted(soft_float_callers(path))[:5]))
     return out
+
+
+def _disassembly(path: Path) -> str:
+    objdump = shutil.which("arm-linux-gnueabi-objdump")
+    assert objdump, "arm-linux-gnueabi-objdump not found: apt-get install binutils-arm-linux-gnueabi"
+    return _run([objdump, "-d", "--no-show-raw-insn", path])
+
+
+def soft_float_callers(path: Path) -> set[str]:
+    """The functions (not libgcc's own, which start with __) that call the
+    soft-float double arithmetic __aeabi_dmul/dadd/dsub/ddiv."""
+    callers, current = set(), ""
+    for line in _disassembly(path).splitlines():
+        m = re.match(r"^[0-9a-f]+ <(.+)>:$", line)
+        if m:
+            current = m.group(1)
+        elif (re.search(r"\bbl\s+[0-9a-f]+ <__aeabi_d(?:mul|add|sub|div)(?:@plt)?>", line)
+              and not current.startswith("__")):
+            callers.add(current)
+    return callers
 
 
 def imported(path: Path) -> set[str]:
@@ -104,7 +132,8 @@ def test_the_check_finds_what_debian_gcc_and_a_hard_float_build_need(tmp_path):
     assert any("GLIBC_2.34" in p for p in found) and not any("Tag_" in p for p in found), found
     fp = tmp_path / "fp.c"                        # no headers: Debian has no hard-float ones
     fp.write_text("double scaled(double x, double k) { return x * k + 0.5; }\n")
-    for abi, tag in (("hard", "Tag_ABI_VFP_args"), ("soft", "no Tag_FP_arch: VFPv3")):
+    for abi, tag in (("hard", "Tag_ABI_VFP_args"), ("soft", "no Tag_FP_arch: VFPv3"),
+                     ("soft", "soft-float arithmetic")):
         obj = tmp_path / f"{abi}.o"
         _run([gcc, "-mcpu=cortex-a9", "-mfpu=vfpv3", f"-mfloat-abi={abi}", "-c", fp, "-o", obj])
         # an object has no versions: only its attributes are checked
@@ -124,6 +153,8 @@ def test_every_arm_artifact_runs_on_ni_linux_rt(myrio_build):
     assert not {k: v for k, v in bad.items() if v}
     lib = myrio_build / "libstewart_controller.so"
     assert "GLIBC_2.4" in glibc_versions(lib)          # the check reads something
+    # softfp: the controller computes in the VFP
+    assert len(re.findall(r"\tv(?:mul|mla|add|sub|div)\.f64\b", _disassembly(lib))) > 1000
     # sin, cos, sqrt are the board's glibc's, not a copy in the library
     assert {"sin", "cos", "sqrt", "floor"} <= imported(lib), imported(lib)
 
