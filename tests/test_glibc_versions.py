@@ -153,6 +153,9 @@ def test_every_arm_artifact_runs_on_ni_linux_rt(myrio_build):
     assert not {k: v for k, v in bad.items() if v}
     lib = myrio_build / "libstewart_controller.so"
     assert "GLIBC_2.4" in glibc_versions(lib)          # the check reads something
+    # tuned for the myRIO's CPU (zig's default ARM CPU has the same v7/VFPv3
+    # attributes; only the CPU name tells -mcpu=cortex_a9 from it)
+    assert 'Tag_CPU_name: "cortex-a9"' in _run(["readelf", "-A", lib])
     # softfp: the controller computes in the VFP
     assert len(re.findall(r"\tv(?:mul|mla|add|sub|div)\.f64\b", _disassembly(lib))) > 1000
     # sin, cos, sqrt are the board's glibc's, not a copy in the library
