@@ -50,14 +50,18 @@ def test_supervisor_unit_test_on_host_and_under_qemu(host_build, myrio_build):
     assert (myrio_build / "board" / "stewart_board").exists()
 
 
-def test_arm_board_program_is_a_static_cortex_a9_binary(myrio_build):
+def test_arm_board_program_is_a_cortex_a9_binary_for_ni_linux_rt(myrio_build):
     exe = myrio_build / "board" / "stewart_board"
     attrs = subprocess.run(["arm-linux-gnueabi-readelf", "-A", str(exe)], capture_output=True,
                            text=True).stdout
     assert "Tag_CPU_arch: v7" in attrs and "Tag_FP_arch: VFPv3" in attrs
-    dyn = subprocess.run(["arm-linux-gnueabi-readelf", "-d", str(exe)], capture_output=True,
+    # zig's build links glibc dynamically (no static glibc) and needs nothing
+    # above NI Linux RT's 2.24 (tests/test_glibc_versions.py checks every artifact)
+    dyn = subprocess.run(["arm-linux-gnueabi-readelf", "-d", "-V", str(exe)], capture_output=True,
                          text=True).stdout
-    assert "NEEDED" not in dyn                          # static: any NI Linux RT image
+    assert "Shared library: [libc.so.6]" in dyn
+    versions = {tuple(map(int, v.split("."))) for v in re.findall(r"Name: GLIBC_([0-9.]+)", dyn)}
+    assert versions and max(versions) <= (2, 24), versions
 
 
 # ---- software in the loop against the Python simulation ---------------------------
