@@ -13,6 +13,7 @@ import fcntl
 import hashlib
 import shutil
 import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -54,6 +55,19 @@ def build_dir(target: str = "host", generated: str | Path | None = None) -> Path
     return root / f"{target}-{tag}"
 
 
+#: CMake options of a myRIO build with Debian's arm-linux-gnueabi-gcc instead of
+#: zig: its tools link statically (the benchmark's ARM instruction counts split
+#: by symbol and run under qemu-arm without a sysroot); not for NI Linux RT
+GCC_ARM = ["-DMYRIO_COMPILER=gcc"]
+
+
+def toolchain_args() -> list[str]:
+    """CMake's options of a myRIO build: the toolchain file, zig from this
+    Python's ``ziglang`` package, Zig's cache under the build root."""
+    return [f"-DCMAKE_TOOLCHAIN_FILE={TOOLCHAIN}", f"-DMYRIO_PYTHON={sys.executable}",
+            f"-DMYRIO_ZIG_CACHE_DIR={paths.build_root() / 'zig-cache'}"]
+
+
 def _run(cmd, what):
     proc = subprocess.run([str(c) for c in cmd], capture_output=True, text=True)
     if proc.returncode != 0:
@@ -83,26 +97,35 @@ def locked(out: Path):
 
 
 def _build(out: Path, target: str, generated: Path, sanitize: bool, jobs: int,
-           targets, launcher, opt_flags=None) -> None:
+           targets, launcher, opt_flags=None, extra=()) -> None:
     """Configure (first time) and build ``out``; the caller holds its lock."""
     cmake = shutil.which("cmake")
     if cmake is None:
         raise BuildError("cmake not found: install it (apt-get install cmake)")
-    configured = (out / "CMakeCache.txt").exists()
+    cache = out / "CMakeCache.txt"
+    if target == "myrio" and cache.exists() and "MYRIO_COMPILER:" not in cache.read_text():
+        # configured by the toolchain file before it had a choice of compiler
+        # (gcc then, zig now): CMake cannot change a folder's compiler in place
+        cache.unlink()
+        shutil.rmtree(out / "CMakeFiles", ignore_errors=True)
+    configured = cache.exists()
     if not configured:
         cmd = [cmake, "-S", SOURCE, "-B", out, "-DCMAKE_BUILD_TYPE=Release",
                f"-DSTEWART_GENERATED_DIR={Path(generated).resolve()}"]
         if target == "myrio":
-            if shutil.which("arm-linux-gnueabi-gcc") is None:
-                raise BuildError("arm-linux-gnueabi-gcc not found: "
-                                 "apt-get install gcc-arm-linux-gnueabi qemu-user")
-            cmd.append(f"-DCMAKE_TOOLCHAIN_FILE={TOOLCHAIN}")
+            if not Path("/usr/arm-linux-gnueabi/lib").is_dir():
+                raise BuildError("/usr/arm-linux-gnueabi (the ARM libraries qemu-arm runs "
+                                 "with) not found: apt-get install gcc-arm-linux-gnueabi qemu-user")
+            # zig cc targeting NI Linux RT's glibc 2.24 (cmake/myrio-toolchain.cmake),
+            # from this Python's ziglang package; Zig's cache under the build root
+            cmd += toolchain_args()
         if sanitize:   # -O1 keeps the instrumented build quick to compile
             cmd += ["-DSTEWART_SANITIZE=ON", "-DSTEWART_OPT_FLAGS=-O1"]
         if launcher is not None:
             cmd.append(f"-DCMAKE_C_COMPILER_LAUNCHER={launcher}")
         if opt_flags is not None:
             cmd.append(f"-DSTEWART_OPT_FLAGS={opt_flags}")
+        cmd += list(extra)
         _run(cmd, "CMake configuration")
     build = [cmake, "--build", out, "-j", str(jobs), *(["--target", *targets] if targets else [])]
     try:
@@ -120,17 +143,19 @@ def _build(out: Path, target: str, generated: Path, sanitize: bool, jobs: int,
 def build(target: str = "host", generated: str | Path | None = None,
           sanitize: bool = False, jobs: int = 2, out: str | Path | None = None,
           targets: list[str] | None = None, launcher: str | Path | None = None,
-          opt_flags: str | None = None) -> Path:
+          opt_flags: str | None = None, extra: list[str] | None = None) -> Path:
     """Configure (first time) and build the C runtime; returns the build folder.
 
     ``target`` is ``"host"`` or ``"myrio"`` (the cross toolchain of
-    ``runtime_c/cmake/myrio-toolchain.cmake``). ``sanitize`` builds with
+    ``runtime_c/cmake/myrio-toolchain.cmake``: zig cc for glibc 2.24, Zig from
+    this Python's ``ziglang`` package). ``sanitize`` builds with
     AddressSanitizer and UBSan into a folder of its own. ``out`` overrides the
     build folder (default :func:`build_dir`); ``targets`` builds only those
     CMake targets (default: all); ``launcher``, given when the folder is
     first configured, prefixes every compile command (CMAKE_C_COMPILER_LAUNCHER:
     ccache, or a counter), and ``opt_flags`` replaces the Release build's ``-O3``
-    (STEWART_OPT_FLAGS; ``-O3 -g`` for a profile of the same code). CMake rebuilds only what changed, so a second call
+    (STEWART_OPT_FLAGS; ``-O3 -g`` for a profile of the same code); ``extra``
+    adds CMake options to the first configuration (``-DMYRIO_COMPILER=gcc``). CMake rebuilds only what changed, so a second call
     costs a fraction of a second; the generated code is compiled once per
     folder, into the objects every target links. Two processes building one
     folder take turns (:func:`locked`).
@@ -138,7 +163,8 @@ def build(target: str = "host", generated: str | Path | None = None,
     generated = Path(generated) if generated is not None else paths.default_generated()
     out = _out(target, generated, sanitize, out)
     with locked(out):
-        _build(out, target, generated, sanitize, jobs, targets, launcher, opt_flags)
+        _build(out, target, generated, sanitize, jobs, targets, launcher, opt_flags,
+               extra or ())
     return out
 
 

@@ -11,13 +11,14 @@ import os
 import re
 import shutil
 import subprocess
+import sys
 from pathlib import Path
 
 import pytest
 
 from modelgen.codegen import CONTROLLER_FUNCTIONS
 from modelgen.model import PREFIX
-from runtime_py.c_controller import SOURCE, TOOLCHAIN, build
+from runtime_py.c_controller import SOURCE, toolchain_args, build
 
 REPO = Path(__file__).resolve().parent.parent
 ARM_SYSROOT = "/usr/arm-linux-gnueabi"
@@ -152,7 +153,7 @@ def test_consumer_builds_with_find_package_and_runs(target, installed, builds, p
     (project / "CMakeLists.txt").write_text(CONSUMER_CMAKE.replace("{api}", str(API_VERSION)))
     cmd = ["cmake", "-S", project, "-B", project / "build", f"-DCMAKE_PREFIX_PATH={prefix}"]
     if target == "myrio":
-        cmd.append(f"-DCMAKE_TOOLCHAIN_FILE={TOOLCHAIN}")
+        cmd += toolchain_args()
     _run(cmd)
     _run(["cmake", "--build", project / "build"])
     expected = _hover_reference(target, builds)
@@ -236,8 +237,10 @@ def test_readme_build_commands_run_as_written(tmp_path):
     root = tmp_path / "repo"
     for folder in ("runtime_c", "generated"):
         shutil.copytree(REPO / folder, root / folder)
+    # as after `. .venv/bin/activate`: python3 is the one with ziglang (the myRIO's zig)
+    env = {**os.environ, "PATH": f"{Path(sys.executable).parent}{os.pathsep}{os.environ['PATH']}"}
     proc = subprocess.run(["bash", "-euo", "pipefail", "-c", commands], cwd=root,
-                          capture_output=True, text=True)
+                          capture_output=True, text=True, env=env)
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
     for target in ("host", "myrio"):
         assert (root / "build" / "runtime_c" / target / "libstewart_controller.so").exists()
