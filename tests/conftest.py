@@ -140,3 +140,74 @@ def assert_runtimes_agree(st, cond, F, X):
     for a, b in ((F[0], F[1]), (X[0], X[1])):
         scale = np.maximum(np.abs(b).max(axis=0), 1e-12)
         assert (np.abs(a - b) / scale).max() < 1e-9
+
+
+#: a stand-in NI source file that wires the fake as the README wires a board:
+#: the enable lines' 10 kOhm pull-downs, every potentiometer at the home length,
+#: the E-stop's normally-closed contact closed (released); run before main()
+#: (appended to the stand-in's MyRio.c)
+WIRED_AT_HOME = r"""
+#include "MyRio1900.h"
+#include "fake_myrio.h"
+#include "stewart_board_config.h"
+static const uint32_t AI_VAL[3][4] = {{AIA_0VAL, AIA_1VAL, AIA_2VAL, AIA_3VAL},
+                                      {AIB_0VAL, AIB_1VAL, AIB_2VAL, AIB_3VAL},
+                                      {AIC_0VAL, AIC_1VAL, 0, 0}};
+static const uint32_t DIO_IN[5] = {DIOA_70IN, DIOA_158IN, DIOB_70IN, DIOB_158IN, DIOC_70IN};
+__attribute__((constructor)) static void wired_at_home(void)
+{
+    for (int i = 0; i < 6; ++i) {
+        const int c = STEWART_BOARD_PWM_CONNECTOR[i], pin = fake_myrio_pwm_pin(c, STEWART_BOARD_PWM_CHANNEL[i]);
+        if (pin >= 0) fake_myrio_wire(c, pin, FAKE_WIRE_PULL_DOWN, 10e3);
+        fake_myrio_set_volts(AI_VAL[STEWART_BOARD_POT_CONNECTOR[i]][STEWART_BOARD_POT_CHANNEL[i]],
+                             STEWART_BOARD_POT_OFFSET[i] + STEWART_BOARD_POT_GAIN[i] * HOME_LEG_LENGTH);
+    }
+    fake_myrio_set_input(DIO_IN[STEWART_BOARD_ESTOP_CONNECTOR * 2 + (STEWART_BOARD_ESTOP_DIO >= 8)],
+                         STEWART_BOARD_ESTOP_DIO % 8, !STEWART_BOARD_ESTOP_ACTIVE_HIGH);
+}
+"""
+
+
+def _ni_board_arm(root: Path, name: str, wired: bool) -> Path:
+    import shutil
+    import subprocess
+    from modelgen import paths
+    from runtime_py.c_controller import SOURCE, toolchain_args
+    from test_board_myrio import ni_standin
+
+    need_tools("arm-linux-gnueabi-gcc", "qemu-arm")
+    ni = ni_standin(root)
+    if wired:
+        shutil.copy(REPO / "generated" / "stewart_board_config.h", ni / "csupport")
+        from modelgen.params import leg_lengths_np
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", modelgen.ParameterWarning)
+            p = modelgen.load_params()
+        home = float(leg_lengths_np(p.base_joints, p.platform_joints, p.home_pose)[0])
+        # in MyRio.c: an archive member nothing references (AIO.c here) is not linked
+        myrio_c = ni / "MyRio.c"
+        myrio_c.write_text(myrio_c.read_text() + f"\n#define HOME_LEG_LENGTH {home!r}\n"
+                           + WIRED_AT_HOME)
+    out = paths.build_root() / "runtime_c" / name
+    for cmd in (["cmake", "-S", SOURCE, "-B", out, "-DCMAKE_BUILD_TYPE=Release",
+                 f"-DSTEWART_GENERATED_DIR={(REPO / 'generated').resolve()}",
+                 f"-DMYRIO_C_SUPPORT_DIR={ni}", *toolchain_args()],
+                ["cmake", "--build", out, "--target", "stewart_board", "-j", "2"]):
+        proc = subprocess.run([str(c) for c in cmd], capture_output=True, text=True)
+        assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
+    return out / "board" / "stewart_board"
+
+
+@pytest.fixture(scope="session")
+def ni_board_arm(tmp_path_factory):
+    """stewart_board for the myRIO (the toolchain's zig, NI Linux RT's glibc) with
+    the myrio backend on a stand-in of NI's sources made of the fake
+    (test_board_myrio.ni_standin): nothing wired, every input at its rest."""
+    return _ni_board_arm(tmp_path_factory.mktemp("ni"), "myrio-ni-standin-arm", wired=False)
+
+
+@pytest.fixture(scope="session")
+def ni_board_arm_wired(tmp_path_factory):
+    """The same, its fake wired as the README wires a board, at home (WIRED_AT_HOME)."""
+    return _ni_board_arm(tmp_path_factory.mktemp("ni-wired"), "myrio-ni-standin-arm-wired",
+                         wired=True)

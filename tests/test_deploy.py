@@ -302,3 +302,58 @@ def test_the_real_board_is_armv7_unless_emulated(sshd, arm_programs, key, tmp_pa
                 "--root", _board_root(tmp_path), "--program", arm_programs["pass"],
                 "--no-library", "--key", key)
     assert proc.returncode == 3 and "not ARMv7: is HOST the myRIO?" in proc.stderr
+
+
+# ---- end to end: the board program itself -----------------------------------------
+
+def _files(root: Path) -> dict:
+    return {p.relative_to(root): p.read_bytes() for p in root.rglob("*") if p.is_file()}
+
+
+@pytest.mark.slow
+def test_the_board_program_deploys_and_passes_its_self_test(sshd, ni_board_arm_wired,
+                                                              myrio_build, key, tmp_path):
+    """The board program built for NI Linux RT (zig, glibc 2.24) on a stand-in of
+    NI's sources made of the fake, wired as the README wires a board (the legs at
+    home, the E-stop released), deployed with the library and self-tested under
+    qemu-arm on the 'board': installed. Prints the deployment's time (issue 22:
+    under 60 s from the built files)."""
+    root = _board_root(tmp_path)
+    t0 = time.monotonic()
+    proc = _deploy(sshd, root, ni_board_arm_wired, key,
+                   library=myrio_build / "libstewart_controller.so")
+    print(f"\ndeploy and self-test of the board program: {time.monotonic() - t0:.1f} s")
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    rows = [line.split() for line in proc.stdout.splitlines() if re.match(r"^  \| [1-6] ", line)]
+    assert len(rows) == 6 and all(r[-1] == "ok" for r in rows), proc.stdout
+    assert "self-test: PASS" in proc.stdout
+    program = root / "home/admin/stewart/stewart_board"
+    assert program.read_bytes() == ni_board_arm_wired.read_bytes()
+    assert (root / "home/admin/stewart/libstewart_controller.so.6").read_bytes() == \
+        (myrio_build / "libstewart_controller.so").read_bytes()
+
+
+@pytest.mark.slow
+def test_an_unwired_board_fails_its_self_test_and_nothing_is_installed(sshd, ni_board_arm, key,
+                                                                       tmp_path):
+    """The same program on the fake as it comes (nothing wired: the potentiometers
+    read 0 V, the MXP E-stop input floats high: active): the self-test's table says
+    every leg OFF and the E-stop ACTIVE and exits 6 (the E-stop's code), deploy
+    exits 1 and the board holds only NI's files."""
+    root = _board_root(tmp_path)
+    before = _files(root)
+    proc = _deploy(sshd, root, ni_board_arm, key)
+    assert proc.returncode == 1, proc.stdout + proc.stderr
+    assert "self-test: FAIL (exit 6): nothing replaced" in proc.stdout
+    assert re.search(r"estop A/DIO13 +expected released .* read ACTIVE +OFF", proc.stdout)
+    rows = [line.split() for line in proc.stdout.splitlines() if re.match(r"^  \| [1-6] ", line)]
+    assert len(rows) == 6 and all(r[-1] == "OFF" for r in rows), proc.stdout
+    assert _files(root) == before
+
+
+def test_a_deploy_says_nothing_but_its_steps(sshd, arm_programs, key, tmp_path):
+    """No library warnings on stderr: a user reads every line as a problem."""
+    proc = _deploy(sshd, _board_root(tmp_path), arm_programs["pass"], key)
+    assert proc.returncode == 0, proc.stderr
+    assert [line for line in proc.stderr.splitlines()
+            if not line.startswith("warning: default_params.toml")] == []

@@ -14,11 +14,7 @@ from pathlib import Path
 
 import pytest
 
-from modelgen import paths
 from runtime_py.c_controller import GCC_ARM, SOURCE, build, build_dir, toolchain_args
-
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from test_board_myrio import ni_standin  # noqa: E402
 
 REPO = Path(__file__).resolve().parent.parent
 ARM_SYSROOT = "/usr/arm-linux-gnueabi"
@@ -163,16 +159,10 @@ def test_every_arm_artifact_runs_on_ni_linux_rt(myrio_build):
 
 
 @pytest.mark.slow
-def test_the_board_program_on_ni_sources_runs_on_ni_linux_rt(tmp_path):
+def test_the_board_program_on_ni_sources_runs_on_ni_linux_rt(ni_board_arm):
     """stewart_board with NI's C Support (a stand-in that dlopens, as NiFpga.c
-    does) links dynamically: it needs nothing above glibc 2.24."""
-    ni = ni_standin(tmp_path)
-    out = paths.build_root() / "runtime_c" / "myrio-ni-standin-arm"
-    _run(["cmake", "-S", SOURCE, "-B", out, "-DCMAKE_BUILD_TYPE=Release",
-          f"-DSTEWART_GENERATED_DIR={(REPO / 'generated').resolve()}",
-          f"-DMYRIO_C_SUPPORT_DIR={ni}", *toolchain_args()])
-    _run(["cmake", "--build", out, "--target", "stewart_board", "-j", "2"])
-    exe = out / "board" / "stewart_board"
+    does; conftest.ni_board_arm) links dynamically: it needs nothing above glibc 2.24."""
+    exe = ni_board_arm
     assert "dlopen" in imported(exe)
     assert problems(exe) == []
 

@@ -64,6 +64,16 @@ EM_ARM = 40
 _ELF_MACHINES = {3: "x86 (32-bit)", 40: "ARM", 62: "x86-64", 183: "AArch64"}
 
 
+def _asyncssh():
+    """asyncssh, imported without the warnings cryptography gives about DSA
+    (which asyncssh still supports and deploy never uses)."""
+    import warnings
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        import asyncssh
+    return asyncssh
+
+
 class DeployError(Exception):
     """The deployment could not go on (exit 3); the message says which step and why."""
 
@@ -287,7 +297,7 @@ async def check_board(conn, t: Target, say) -> None:
 
 
 async def _stage(conn, sftp, ups: list[Upload], say) -> None:
-    import asyncssh
+    asyncssh = _asyncssh()
     for u in ups:
         parent = str(PurePosixPath(u.dest).parent)
         await _run(conn, f"mkdir -p {shlex.quote(parent)}", f"the folder of the {u.what}")
@@ -307,7 +317,7 @@ async def deploy(host: str, user: str, t: Target, ups: list[Upload], *, port: in
                  timeout: float = 15.0, say=print) -> int:
     """Steps 2-7 (step 1 is :func:`check_local`). Returns 0 or 1 (the self-test's
     verdict); DeployError when it cannot go on."""
-    import asyncssh
+    asyncssh = _asyncssh()
     options = dict(port=port, username=user, connect_timeout=timeout,
                    known_hosts=str(known_hosts) if known_hosts else ())
     if identity is not None:
@@ -390,7 +400,7 @@ def main(args, params_sha256: str) -> int:
             print(f"dry run: {line}")
         return 0
     try:
-        import asyncssh  # noqa: F401
+        _asyncssh()
     except ImportError:
         raise InputError("asyncssh is not installed: pip install asyncssh "
                          "(the package's deploy extra)") from None
