@@ -210,14 +210,17 @@ def standin_board(tmp_path_factory):
 @pytest.mark.slow
 def test_myrio_backend_day_one_on_the_fake(standin_board, tmp_path):
     """The fake's analog inputs read 0 V: every leg below its stroke. --self-test
-    still prints the table, every leg OFF, and exits 5; --timing measures (zero
+    still prints the table, every leg OFF, the E-stop ACTIVE (the MXP input floats
+    high, unwired), and exits 6; --timing measures (zero
     duty; the controller refuses those steps, and says so); --check-wiring
     refuses to move (4)."""
     import subprocess
     run = lambda *a: subprocess.run([str(standin_board), *map(str, a)], capture_output=True,
                                     text=True, timeout=120)
     proc = run("--self-test", "--io", "myrio")
-    assert proc.returncode == 5, proc.stdout + proc.stderr
+    # the fake as it comes: the MXP E-stop input floats high (its pull-up), active
+    assert proc.returncode == 6, proc.stdout + proc.stderr
+    assert re.search(r"estop A/DIO13 +expected released .* read ACTIVE +OFF", proc.stdout)
     rows = [l.split() for l in proc.stdout.splitlines() if re.match(r"^[1-6] ", l)]
     assert len(rows) == 6 and all(r[-1] == "OFF" and r[-3] == "0.000" for r in rows), proc.stdout
     js = tmp_path / "t.json"

@@ -531,7 +531,7 @@ def test_link_clock_estimate_under_qemu_arm_without_kernel_receipt_times(myrio_b
     js = tmp_path / "board.json"
     board = _Board(myrio_build / "board" / "stewart_board", "--link-timeout", "50",
                    "--miss-budget", "-1", "--link-imu", "--no-imu", "--json", js,
-                   runner=("qemu-arm",))
+                   runner=("qemu-arm", "-L", "/usr/arm-linux-gnueabi"))   # dynamic (zig)
     shift = 3_000_000
     fresh = ((0.001, -0.002, 0.0005), (0.0, 0.01, -0.01))
 
