@@ -210,23 +210,34 @@ static int open_and_test(board_io *io, char *msg, size_t size, int *opened)
     return st;
 }
 
+/* the backend made and opened and its own self-test run (its status in *bst):
+ * 0, or the exit code with everything released. A channel the self-test finds
+ * off (BOARD_IO_ERR_CHANNEL) is not a failure here: the caller reports it */
+static int open_for_day_one(const day_opts *o, board_io *io, const char *mode, int *bst)
+{
+    const int code = backend(o, io);
+    if (code) { scenario_free(&g_home); return code; }
+    char msg[512];
+    int opened;
+    *bst = open_and_test(io, msg, sizeof msg, &opened);
+    if (opened != BOARD_IO_OK || (*bst != BOARD_IO_OK && *bst != BOARD_IO_ERR_CHANNEL)) {
+        done(io, 1);
+        printf("%s: the backend cannot be used (exit code %d)\n", mode, DAY_ONE_EXIT_OPEN);
+        return DAY_ONE_EXIT_OPEN;
+    }
+    return 0;
+}
+
 /* ---- --self-test ---- */
 
 static int self_test(const day_opts *o)
 {
     board_io io;
-    int code = backend(o, &io);
-    if (code) { scenario_free(&g_home); return code; }
-    char msg[512];
-    int opened;
+    int bst;
     /* a channel the backend's self-test finds off still gets its row in the
      * table (that is when the table helps); a backend that does not open does not */
-    const int bst = open_and_test(&io, msg, sizeof msg, &opened);
-    if (opened != BOARD_IO_OK || (bst != BOARD_IO_OK && bst != BOARD_IO_ERR_CHANNEL)) {
-        done(&io, 1);
-        printf("self-test: the backend cannot be used (exit code %d)\n", DAY_ONE_EXIT_OPEN);
-        return DAY_ONE_EXIT_OPEN;
-    }
+    int code = open_for_day_one(o, &io, "self-test", &bst);
+    if (code) return code;
     board_sensors s;
     memset(&s, 0, sizeof s);
     const int rs = io.read(&io, &s);
@@ -398,17 +409,11 @@ static int json_series(FILE *fh, const char *name, const series_stats *st, long 
 static int timing(const day_opts *o)
 {
     board_io io;
-    int code = backend(o, &io);
-    if (code) { scenario_free(&g_home); return code; }
-    char msg[512];
-    int opened;
+    int bst;
     /* a channel off (legs not connected yet) does not stop the measurement:
      * its outputs stay at zero duty */
-    const int bst = open_and_test(&io, msg, sizeof msg, &opened);
-    if (opened != BOARD_IO_OK || (bst != BOARD_IO_OK && bst != BOARD_IO_ERR_CHANNEL)) {
-        done(&io, 1);
-        return DAY_ONE_EXIT_OPEN;
-    }
+    const int code = open_for_day_one(o, &io, "timing", &bst);
+    if (code) return code;
     if (bst != BOARD_IO_OK) printf("timing: a channel is off (above): measured anyway, at zero duty\n");
     if (stewart_controller_init(&g_ctrl, (int32_t)sizeof g_ctrl, STEWART_MODE_DEFAULT) != STEWART_OK
         || stewart_controller_set_drive(&g_ctrl, STEWART_DRIVE_STAGE_SERVO) != STEWART_OK) {
