@@ -467,6 +467,15 @@ def test_sim_slider_home_detent_sends_exactly_home(sim_session):
     q = s.js("hmi.sliderPose()")
     assert q[0] == pytest.approx(0.004) and q[2] == pytest.approx(home[2] - 0.003)
     assert q[4] == pytest.approx(0.02, abs=1e-3)
+    # home off the sliders' grid (0.2 mm above it in z): inside its detent the
+    # slider can only sit on the grid, and the pose is still home exactly
+    s.js("window.__home_z = hmi.info.home[2]; hmi.info.home[2] += 0.0002; "
+         "hmi.setSliders(hmi.info.home)")
+    try:
+        assert s.js("+document.getElementById('pose-2').value") != s.js("hmi.info.home[2] * 1e3")
+        assert s.js("hmi.sliderPose()") == s.js("hmi.info.home")
+    finally:
+        s.js("hmi.info.home[2] = window.__home_z")
     s.js("hmi.setSliders(hmi.info.home)")
 
 
