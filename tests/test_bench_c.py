@@ -30,7 +30,11 @@ def test_the_profile_adds_up_to_the_steps_count():
     own_rows = {name: n for name, n, mine in rows if mine}
     # -g changes no instruction: the same totals, to the instruction
     assert abs(sum(own_rows.values()) - own) < 1.0
-    assert abs(sum(n for _, n, mine in rows if not mine) - libc) < 1.0
+    # the C library's share also holds the benchmark's printf of its own timings
+    # (amortized over the steps: __printf_fp_l, __mpn_*), whose instructions follow
+    # the printed values, i.e. the wall clock: 15,072-15,077 a step on one fresh
+    # build; sin, cos and memcpy are the same in both
+    assert abs(sum(n for _, n, mine in rows if not mine) - libc) < 0.002 * libc
     # the kernels are counted in the functions they are inlined into, never as sl_*
     assert not any(name.startswith("sl_") for name in own_rows)
     largest = max(own_rows, key=own_rows.get)
