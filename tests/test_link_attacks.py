@@ -90,6 +90,14 @@ async def estop_latencies(link, n, pause_s=0.3):
     return out
 
 
+async def _replay(attacker, datagram, times=3):
+    """Send a captured datagram again, ``times`` times, and give the board 0.4 s."""
+    for _ in range(times):
+        attacker.send(datagram)
+        await asyncio.sleep(0.05)
+    await asyncio.sleep(0.4)
+
+
 def _run(board, scenario):
     try:
         return asyncio.run(scenario())
@@ -150,20 +158,14 @@ def test_replays_are_refused_in_the_same_session_and_the_next(board_exe):
         await link.estop()
         await _until(link, lambda t: t.state_name == "FAULT", 1)
         replays0 = link.last.rx_replay
-        for _ in range(3):
-            attacker.send(reset)
-            await asyncio.sleep(0.05)
-        await asyncio.sleep(0.4)
+        await _replay(attacker, reset)
         same_session = (link.last.state_name, link.last.rx_replay - replays0)
         hello_again = board.link()                         # the operator reconnects
         await link.close()
         await hello_again.connect("127.0.0.1", board.port)
         await asyncio.sleep(0.2)
         unknown0 = hello_again.last.rx_unknown
-        for _ in range(3):
-            attacker.send(reset)
-            await asyncio.sleep(0.05)
-        await asyncio.sleep(0.4)
+        await _replay(attacker, reset)
         next_session = (hello_again.last.state_name, hello_again.last.rx_unknown - unknown0)
         await hello_again.close()
         return same_session, next_session, attacker.received()
