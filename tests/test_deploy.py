@@ -357,3 +357,15 @@ def test_a_deploy_says_nothing_but_its_steps(sshd, arm_programs, key, tmp_path):
     assert proc.returncode == 0, proc.stderr
     assert [line for line in proc.stderr.splitlines()
             if not line.startswith("warning: default_params.toml")] == []
+
+
+def test_a_failed_copy_leaves_no_staged_file(sshd, arm_programs, key, tmp_path):
+    """The board's /etc is a file (a folder cannot be made): exit 3 naming the
+    step, and the program staged before it is removed again."""
+    root = _board_root(tmp_path)
+    (root / "etc").write_text("not a folder")
+    proc = _deploy(sshd, root, arm_programs["pass"], key)
+    assert proc.returncode == 3, proc.stdout + proc.stderr
+    assert "staging:" in proc.stderr and "Traceback" not in proc.stderr
+    assert "staged: program" in proc.stdout                 # one was staged, then removed
+    assert not list(root.rglob("*.deploy-*"))

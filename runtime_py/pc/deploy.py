@@ -345,8 +345,11 @@ async def deploy(host: str, user: str, t: Target, ups: list[Upload], *, port: in
         async with conn.start_sftp_client() as sftp:
             try:
                 await _stage(conn, sftp, ups, say)
-            except (asyncssh.SFTPError, OSError) as exc:
+            except (asyncssh.SFTPError, OSError, DeployError) as exc:
+                # nothing half-staged stays, and what was running runs again
                 await _remove(conn, ups)
+                if was_running:
+                    await _run(conn, f"{shlex.quote(script)} start", "restarting", check=False)
                 raise DeployError(f"staging: {exc}") from None
             test = await _run(conn, self_test_command(t, ups[0].staged), "self-test", check=False)
             for line in (test.stdout + test.stderr).rstrip().splitlines():

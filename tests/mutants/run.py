@@ -685,8 +685,11 @@ MUTANTS = [
      "    if r.exit_status != 0:\n        raise DeployError(f\"the bitfile",
      "    if False:\n        raise DeployError(f\"the bitfile", DEPLOY),
     ("deploy: staged files left after a failed self-test", "runtime_py/pc/deploy.py",
-     "                await _remove(conn, ups)\n                if was_running:",
-     "                if was_running:", DEPLOY),
+     "            if test.exit_status != 0:\n                await _remove(conn, ups)\n",
+     "            if test.exit_status != 0:\n", DEPLOY),
+    ("deploy: a failed copy's staged files left", "runtime_py/pc/deploy.py",
+     "except (asyncssh.SFTPError, OSError, DeployError) as exc:",
+     "except (asyncssh.SFTPError, OSError) as exc:", DEPLOY),
     ("deploy: the board's machine not checked", "runtime_py/pc/deploy.py",
      'if not machine.startswith("armv7"):', "if False:", DEPLOY),
     # stewart_board's day-one modes (runtime_c/board/day_one.c, tests/test_board_day_one.py)
