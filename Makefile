@@ -22,7 +22,7 @@ VENV   := .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 
-.PHONY: fuzz-link run test bench board-bench hmi-latency link-attack mc-bench generate check clean system-deps mutants identify-figures
+.PHONY: docs fuzz-link run test bench board-bench hmi-latency link-attack mc-bench generate check clean system-deps mutants identify-figures
 
 system-deps:
 	@./.ci/system-deps
@@ -75,6 +75,10 @@ link-attack: $(STAMP)
 # not part of `make test`: every mutant rebuilds what it touches
 mutants: $(STAMP)
 	$(PY) tests/mutants/run.py
+
+# the documentation site (mkdocs.yml, docs/) into build/site; any warning is an error
+docs: $(STAMP)
+	$(PY) -m mkdocs build --strict --site-dir build/site
 
 generate: $(STAMP)
 	$(PY) -m modelgen generate $(PARAMS_ARG) --out $(GEN)
