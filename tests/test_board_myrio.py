@@ -117,11 +117,12 @@ def test_the_generated_header_holds_the_board_section(params):
     assert man["board"]["steps"] == 2000
 
 
-def test_the_wiring_table_of_the_readme_is_the_default_pin_map(params):
-    """README "Deployment on the myRIO": one row per leg, the MXP pins of the
-    shipped [board]."""
-    readme = (REPO / "README.md").read_text()
-    section = readme.split("### Deployment on the myRIO", 1)[1].split("\n## ", 1)[0]
+def test_the_wiring_table_of_the_board_guide_is_the_default_pin_map(params):
+    """docs/guides/board.md "Deployment on the myRIO": one row per leg, the MXP
+    pins of the shipped [board]."""
+    guide = (REPO / "docs" / "guides" / "board.md").read_text()
+    assert "\n## Deployment on the myRIO\n" in guide, "the board guide's deployment section is missing"
+    section = guide.split("\n## Deployment on the myRIO\n", 1)[1].split("\n## ", 1)[0]
     for i in range(6):
         p = [bm.PINS[getattr(params.board, role)[i]] for role in ("pwm", "in1", "in2", "pot")]
         row = (f"| {i + 1} | {p[0].name} (pin {p[0].header[0]}) | {p[1].name} (pin {p[1].header[0]}) "
