@@ -211,7 +211,7 @@ class BoardParams:
         return [PINS[n] for n in getattr(self, role)]
 
     def wiring_rows(self) -> list[tuple]:
-        """(leg, role, name, header pin text) for the README's wiring table."""
+        """(leg, role, name, header pin text) for the wiring table of docs/guides/board.md."""
         rows = []
         for i in range(6):
             for role in ("pwm", "in1", "in2", "pot"):

@@ -169,7 +169,7 @@ def cmd_bench(args) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    """The command line's parser (the README's synopses are tested against it)."""
+    """The command line's parser (docs/reference/cli.md's synopses are tested against it)."""
     ap = argparse.ArgumentParser(prog=prog_name("modelgen"), description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = ap.add_subparsers(dest="command", required=True)

@@ -28,7 +28,7 @@ LEG_ENERGY_MODELS = ("complete", "paper_b9")
 #: Two joints closer than this (m) are taken as coincident.
 JOINT_MIN_SEPARATION = 1e-6
 #: RK4 sub-steps per sample beyond this are refused (a run would crawl: the
-#: plant's cost grows with them, its accuracy no longer: README "The plant's sub-steps")
+#: plant's cost grows with them, its accuracy no longer: docs/guides/simulation.md "The plant's sub-steps")
 MAX_PLANT_SUBSTEPS = 1000
 #: samples the controllers' delayed-fusion ring buffer holds
 #: (STEWART_LATENCY_BUFFER_SAMPLES): the fusion horizon is at most one less
@@ -209,7 +209,7 @@ _SCHEMA = {
                   "pot_gain", "pot_offset",
                   "pot_noise_std", "adc_bits", "adc_min", "adc_max"},
     # optional as a whole: the board program's pin map, calibration, rates and
-    # budgets (modelgen/board.py); defaults: the wiring of README "Deployment"
+    # budgets (modelgen/board.py); defaults: the wiring of docs/guides/board.md "Deployment on the myRIO"
     "board": set(board_mod.KEYS),
     # optional as a whole, every key default zeros: a kinematic calibration
     # (`runtime_py calibrate`, docs/calibration.md)

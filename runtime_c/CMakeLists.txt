@@ -140,14 +140,14 @@ if(STEWART_BUILD_TESTS)
   add_test(NAME hover_example COMMAND stewart_hover_example)
 endif()
 
-# libstewart_sim: the closed loop in C (runtime_c/sim/; README: "The closed loop in C")
+# libstewart_sim: the closed loop in C (runtime_c/sim/; docs/guides/simulation.md: "The closed loop in C")
 add_subdirectory(sim)
 
 # The board program's myrio I/O backend (NI's C Support for myRIO with
 # -DMYRIO_C_SUPPORT_DIR=..., else only its test against a fake of NI's API)
 include(board/myrio.cmake)
 
-# The board program stewart_board (runtime_c/board/; README: "The board program").
+# The board program stewart_board (runtime_c/board/; docs/guides/board.md).
 option(STEWART_BUILD_BOARD "Build the board program stewart_board and its tests" ON)
 if(STEWART_BUILD_BOARD)
   add_subdirectory(board)

@@ -73,7 +73,7 @@ NOISE_WARNING = 3.0
 #: degrees of freedom the fit needs beyond the unknowns
 MIN_REDUNDANCY = 10
 
-#: exit codes of `runtime_py calibrate` (README, docs/calibration.md)
+#: exit codes of `runtime_py calibrate` (docs/calibration.md, docs/reference/cli.md)
 EXIT_OK, EXIT_USAGE, EXIT_FIT = 0, 2, 4
 
 

@@ -1045,7 +1045,7 @@ PC_COMMANDS = {"animate": cmd_animate, "deploy": cmd_deploy, "hmi": cmd_hmi, "ke
 
 
 def build_parser() -> argparse.ArgumentParser:
-    """The command line's parser (the README's synopses are tested against it)."""
+    """The command line's parser (docs/reference/cli.md's synopses are tested against it)."""
     ap = argparse.ArgumentParser(prog=prog_name("runtime_py"), description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = ap.add_subparsers(dest="command", required=True)

@@ -121,7 +121,7 @@ def condition_counts(conditions) -> dict:
 
 
 def metrics(result, params) -> dict:
-    """The run's figures; keys are stable (see the README)."""
+    """The run's figures; keys are stable (docs/guides/simulation.md)."""
     dt = params.sample_time
     e_t, e_l = errors(result)
     xi_des = np.hstack([result.q_des, result.qd_des])

@@ -127,7 +127,7 @@ class SimOptions:
     progress: bool = False
     feedforward: bool | None = None   # None: on unless paper
     #: evaluate M, h, J of the feedback linearization at the true state while u
-    #: still comes from the estimate: a simulation-only idealization (see README)
+    #: still comes from the estimate: a simulation-only idealization (docs/guides/simulation.md)
     fl_at_true_state: bool = False
     #: "python": the EKF and control law of this module (generated ekf_step and
     #: fl_lqr_control); "c": the C runtime's controller (runtime_c/) through ctypes

@@ -1,4 +1,4 @@
-"""The studies behind the README's robustness tables: ``runtime_py study faults``
+"""The studies behind the robustness tables (docs/guides/faults.md, docs/results/): ``runtime_py study faults``
 (each fault of a built-in list, one row each) and ``runtime_py study mismatch``
 (plants generated from variants of the controller's parameters).
 
@@ -291,7 +291,7 @@ def table(rows: list[dict], columns, markdown: bool) -> str:
 
 # ---- the loop on P16 legs: which law and drive stage (issue 10, section 3) ------
 
-#: the drive stages of the study, in the README's order
+#: the drive stages of the study, in the order of docs/guides/legs.md
 DRIVE_STAGES = ("static", "feedforward", "governed", "servo")
 #: the other drive: what every main parameter of a real actuator might be off by
 OTHER_DRIVE = (("actuators", "coulomb_friction", 1.3), ("actuators", "rotor_inertia", 1.3),

@@ -1,4 +1,4 @@
-"""The identification figures of the README ("Identifying the drive"): the
+"""The identification figures (docs/guides/legs.md "Identifying the drive"): the
 synthetic logs of tests/test_identify.py, fitted, one row per parameter.
 
     make identify-figures            (about a minute: 2 + 16 fits)

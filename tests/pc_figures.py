@@ -1,4 +1,4 @@
-"""The README's figures of the PC side (issue 12): the example animation of
+"""The figures of the PC side (issue 12; README.md, docs/guides/hmi.md): the example animation of
 `runtime_py animate` (docs/animate-dancing.gif) and, with --hmi, the HMI's
 screenshots (docs/hmi-*.png, taken in Debian's chromium by Playwright).
 

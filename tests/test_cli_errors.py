@@ -113,7 +113,7 @@ def test_a_trajectory_outside_the_workspace_names_row_and_leg(tmp_path, capsys):
 
 
 def test_a_run_that_stops_keeps_its_time_series_and_plots(tmp_path, capsys):
-    """The paper's loop diverges (README): the samples before the stop are written."""
+    """The paper's loop diverges (docs/guides/simulation.md): the samples before the stop are written."""
     out = tmp_path / "run"
     code = runtime_main(["sim", "step", "--paper", "--out", str(out),
                          "--json", str(out / "metrics.json")])

@@ -314,7 +314,7 @@ def _files(root: Path) -> dict:
 def test_the_board_program_deploys_and_passes_its_self_test(sshd, ni_board_arm_wired,
                                                               myrio_build, key, tmp_path):
     """The board program built for NI Linux RT (zig, glibc 2.24) on a stand-in of
-    NI's sources made of the fake, wired as the README wires a board (the legs at
+    NI's sources made of the fake, wired as docs/guides/board.md wires a board (the legs at
     home, the E-stop released), deployed with the library and self-tested under
     qemu-arm on the 'board': installed. Prints the deployment's time (issue 22:
     under 60 s from the built files)."""

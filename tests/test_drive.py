@@ -16,7 +16,7 @@ against independent computations in test_dynamics.py). With these:
 5. end stops;
 6. the energy balance of the model's equations, every dissipation >= 0.
 
-``pytest -s`` prints the measured figures (the README quotes them).
+``pytest -s`` prints the measured figures (docs/results/drive.md).
 """
 from __future__ import annotations
 

@@ -18,7 +18,7 @@ from runtime_py.c_controller import GCC_ARM, SOURCE, build, build_dir, toolchain
 
 REPO = Path(__file__).resolve().parent.parent
 ARM_SYSROOT = "/usr/arm-linux-gnueabi"
-#: NI Linux Real-Time's glibc (docs: README "Deployment on the myRIO")
+#: NI Linux Real-Time's glibc (docs/guides/board.md "Deployment on the myRIO")
 NI_GLIBC = (2, 24)
 
 

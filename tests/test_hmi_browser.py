@@ -372,7 +372,7 @@ def test_log_download_is_a_timeseries(session, tmp_path):
 
 
 def screenshots(folder: Path) -> list[Path]:
-    """The README's screenshots: the HMI on a pose move, and running "dancing"."""
+    """The screenshots of docs/guides/hmi.md: the HMI on a pose move, and running "dancing"."""
     folder.mkdir(parents=True, exist_ok=True)
     out = []
     with Session() as s:

@@ -100,7 +100,7 @@ def test_step_reference_jumps_dancing_does_not(compiled):
 
 def test_legs_command_prints_the_variants(capsys):
     """`runtime_py legs dancing`: the demand table as before, then one row per P16
-    gear ratio and which can do the reference and the loop (figures of the README)."""
+    gear ratio and which can do the reference and the loop (docs/guides/legs.md)."""
     from runtime_py.cli import main
 
     assert main(["legs", "dancing"]) == 0

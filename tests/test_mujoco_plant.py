@@ -17,7 +17,7 @@ per 0.01 s sample, connect constraints solref (0.002 s, 1), solimp 0.9999:
   state fed back: "spin" max |q - q_des| 5.2e-4, "translate" max |qd - qd_des|
   3.2e-3. A controller model with the Coriolis term's sign flipped gives
   1.1e-2 and 3.8e-3, one without the leg parts' inertia 5.3e-4 and 4.5e-3;
-  the two loops of "dancing" then differ by 2.7e-3 and 4.2e-4 (README, "MuJoCo
+  the two loops of "dancing" then differ by 2.7e-3 and 4.2e-4 (docs/guides/simulation.md, "MuJoCo
   plant": the mutation check).
 """
 from __future__ import annotations

@@ -84,7 +84,7 @@ def test_paper_mode_stops_at_a_leg_limit_even_without_noise(name, params, model,
 
 
 def test_paper_loop_stability_thresholds(params, compiled):
-    """The README's thresholds (``runtime_py analyze``: R legs 6.70, Q
+    """The thresholds of docs/guides/simulation.md (``runtime_py analyze``: R legs 6.70, Q
     velocities 7.60, stiffness 0.809x): the spectral radius crosses 1 there."""
     tuning = paper_ekf_tuning(params)
 

@@ -64,7 +64,7 @@ def _fine(compiled, xi, F, dt):
 def test_default_substeps_are_accurate_against_a_fine_integration(model, compiled, params, rng):
     """The default (1 sub-step) against DOP853 at rtol 1e-13, from states with
     the closed loop's rates: positions within 1e-9 m and angles within 1e-9 rad
-    per sample (the README's table: at most 1.3e-10, 1.8e-10 over the loop's
+    per sample (the sub-steps' table, docs/results/speed.md: at most 1.3e-10, 1.8e-10 over the loop's
     states), far below the sensor noise (2e-4 m, 8.7e-3 rad); and 2 sub-steps
     at least 10 times closer (fourth order: 16)."""
     assert params.plant_substeps == 1

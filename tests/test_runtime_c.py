@@ -51,7 +51,7 @@ def test_ctest_unit_tests_pass(which, request):
 def written_logs(params, compiled, tmp_path_factory):
     """Python-runtime logs as `sim` writes them (provenance line first): full
     step and dancing (default mode), and the first 2.5 s of step in the
-    paper's mode (it goes unstable later, see README)."""
+    paper's mode (it goes unstable later, docs/guides/simulation.md)."""
     out = tmp_path_factory.mktemp("logs")
     backend = CompiledBackend(compiled)
     runs = {}

@@ -442,7 +442,7 @@ def test_leg_length_quantization(params, model, tmp_path):
 # 5. leg limits
 
 def test_leg_limit_stops_the_run(params, compiled, model):
-    """The paper's loop diverges (README): the run stops when a leg leaves its limits."""
+    """The paper's loop diverges (docs/guides/simulation.md): the run stops when a leg leaves its limits."""
     with pytest.raises(SimulationError) as exc:
         run(head(step(), 400), params, compiled, model, paper=True)
     msg = str(exc.value)

@@ -5,7 +5,7 @@
  * The same algorithm as runtime_py/controller.py; see stewart_controller.h
  * for the API.
  *
- * Where the time goes, and the structure each part uses (README "Speed"):
+ * Where the time goes, and the structure each part uses (docs/design/controller.md):
  * the prediction P- = Phi P Phi^T + Q works on Phi = [[F, G], [0, I]] (d is a
  * random walk; the generator checks it) and on the Cholesky factor of P that
  * the last health check left, and writes the lower triangle only; the mean's

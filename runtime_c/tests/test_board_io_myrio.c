@@ -7,7 +7,7 @@
  *
  * The fake models the pins as NI's personality drives them (fake_myrio.h):
  * "zero duty" is also checked on the enable pins' modelled output, with the
- * README's wiring (10 kOhm pull-downs on the enable lines, the E-stop's
+ * wiring of docs/guides/board.md (10 kOhm pull-downs on the enable lines, the E-stop's
  * normally-closed contact) or without it (an unwired E-stop reads active).
  *
  * Written against the generated configuration, whatever it is; the figures of
@@ -99,7 +99,7 @@ static int nothing_driven(void)
     return ok;
 }
 
-/* the README's wiring of the enable lines: 10 kOhm to GND */
+/* docs/guides/board.md's wiring of the enable lines: 10 kOhm to GND */
 static void wire_enable_pull_downs(void)
 {
     for (int i = 0; i < 6; ++i)
@@ -586,7 +586,7 @@ static void test_each_open_failure_leaves_the_legs_off(void)
     CHECK(!fake_myrio_session_open() && legs_off());
 }
 
-/* MyRio_Close resets the FPGA: every pin an input at its pulls; the README's
+/* MyRio_Close resets the FPGA: every pin an input at its pulls; the wiring's
  * pull-downs keep the enables low, without them the MXP pull-up drives them high */
 static void test_close_resets_the_fpga(void)
 {

@@ -356,7 +356,7 @@ def bind_problem(bind: str) -> str | None:
 
 
 def main(args) -> int:
-    """``runtime_py hmi``: see the README, "The operator HMI", and docs/hmi.md.
+    """``runtime_py hmi``: see docs/guides/hmi.md and docs/hmi.md.
     Exit codes: 0 stopped (Ctrl-C), 1 the server or its source did not start,
     2 a usage error (one line)."""
     try:

@@ -4,7 +4,7 @@
 it: :class:`SimSource`, the Python simulation in-process, stepped at 100 Hz by
 the asyncio loop (the generated plant, the sensor model of ``runtime_py.sim``,
 :class:`runtime_py.controller.PythonController`), behind a small supervisor
-with the board program's states (README, "The supervisor"), for ``--sim``;
+with the board program's states (docs/design/supervisor.md), for ``--sim``;
 and :class:`LinkSource`, the board program over the UDP link
 (``runtime_py.link``, docs/link.md), for ``--board HOST:PORT`` and ``--sil``
 (the default: it starts the host build of ``stewart_board --io sim``).

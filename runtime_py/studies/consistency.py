@@ -21,7 +21,7 @@ and a generalized disturbance acceleration d walking at
 ``estimation.disturbance_rate_std`` per sqrt(s) in translation and
 ``rotational_disturbance_rate_std`` in rotation, from 0. Without them the
 filter's Q covers noise the plant does not have and the NEES is low for that
-reason alone (README: 8.1 against 12).
+reason alone (CHANGELOG.md: 8.15 against 12).
 
 Verdict (:func:`verdict`): PASS when, for NEES and for NIS, at least
 :data:`MIN_INSIDE` of the samples have their run-average inside the band.
