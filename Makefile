@@ -22,7 +22,7 @@ VENV   := .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 
-.PHONY: docs fuzz-link run test bench board-bench hmi-latency link-attack mc-bench generate check clean system-deps mutants identify-figures
+.PHONY: docs fuzz-link run test test-fast bench board-bench hmi-latency link-attack mc-bench generate check clean system-deps mutants identify-figures
 
 system-deps:
 	@./.ci/system-deps
@@ -37,9 +37,18 @@ run: $(STAMP)
 	$(PY) -m runtime_py sim step $(PARAMS_ARG) --generated $(GEN) --out $(RUN_OUT) --json $(RUN_OUT)/metrics.json
 	$(PY) -m runtime_py replay $(RUN_OUT)/timeseries.csv --target myrio $(PARAMS_ARG) --generated $(GEN)
 
+# the tiers (markers in pyproject.toml): `make test` runs every test, one
+# worker per core, each test file on one worker (its module fixtures built
+# once); `make test-fast` leaves out the slow, qemu-arm, sanitizer, browser
+# and package tiers: what to run after each edit
+FAST := not slow and not qemu and not sanitize and not browser and not package
+
 test: $(STAMP)
 	$(PY) -m modelgen check
-	$(PY) -m pytest -q
+	$(PY) -m pytest -q -n auto --dist loadfile
+
+test-fast: $(STAMP)
+	$(PY) -m pytest -q -n auto --dist loadfile -m "$(FAST)"
 
 bench: $(STAMP)
 	$(PY) -m modelgen bench

@@ -64,6 +64,15 @@ set_target_properties(stewart_generated_objects PROPERTIES C_VISIBILITY_PRESET h
 target_compile_definitions(stewart_generated_objects PRIVATE GCC_HASCLASSVISIBILITY)
 target_compile_options(stewart_generated_objects PRIVATE -ffunction-sections -fdata-sections
                        -Wno-unused-parameter -Wno-shadow)
+# GCC's loop and SLP vectorizers are off for this file (STEWART_VECTORIZE_GENERATED):
+# on its straight-line expressions they take over 80 % of its -O3 compile time
+# (minutes for each build folder) for no fewer instructions in a control step;
+# they never change a result (no reassociation without -ffast-math).
+option(STEWART_VECTORIZE_GENERATED "GCC's vectorizers on the generated code" OFF)
+if(CMAKE_C_COMPILER_ID STREQUAL "GNU" AND NOT STEWART_VECTORIZE_GENERATED)
+  target_compile_options(stewart_generated_objects PRIVATE -fno-tree-loop-vectorize
+                         -fno-tree-slp-vectorize)
+endif()
 
 # The controller, hidden unless marked STEWART_API: the shared library's
 # linker then drops the generated functions the controller does not call

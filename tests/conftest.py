@@ -16,6 +16,31 @@ from runtime_py.compiled import CompiledModel
 
 REPO = Path(__file__).resolve().parent.parent
 
+#: the bound of a test that something happens "soon" (an E-stop reaches FAULT,
+#: telemetry arrives): one a loaded machine still meets. The figures themselves
+#: are benchmarks (`make hmi-latency`, `make link-attack`), never test bounds.
+FUNCTIONAL_S = 1.0
+
+
+#: the tiers (pyproject.toml registers the markers; `make test-fast` leaves these out):
+#: a test is marked by hand (``pytest.mark.qemu``), or here by what it uses: a
+#: fixture of that tier, or a parametrization on its build ("myrio", "arm",
+#: "sanitized").
+TIER_FIXTURES = {"myrio_build": "qemu", "ni_board_arm": "qemu", "ni_board_arm_wired": "qemu",
+                 "sanitized_build": "sanitize"}
+TIER_PARAMETERS = {"myrio": "qemu", "arm": "qemu", "sanitized": "sanitize"}
+
+
+def pytest_collection_modifyitems(config, items):
+    for item in items:
+        tiers = {TIER_FIXTURES[f] for f in getattr(item, "fixturenames", ()) if f in TIER_FIXTURES}
+        callspec = getattr(item, "callspec", None)
+        if callspec is not None:
+            tiers |= {TIER_PARAMETERS[v] for v in callspec.params.values()
+                      if isinstance(v, str) and v in TIER_PARAMETERS}
+        for tier in sorted(tiers):
+            item.add_marker(getattr(pytest.mark, tier))
+
 
 @pytest.fixture(scope="session")
 def params():

@@ -38,6 +38,7 @@ def other_drive(params, tmp_path_factory):
     return compile_variant(variant, tmp_path_factory.mktemp("other-drive"))
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("scenario, bound", [("step", 0.01), ("dancing", 0.02)])
 def test_governed_loop_meets_the_issue_numbers_on_another_drive(params, compiled, other_drive,
                                                                scenario, bound):
@@ -120,6 +121,7 @@ def test_longest_run():
     assert longest_run(np.zeros((4, 2), dtype=bool)) == 0
 
 
+@pytest.mark.slow
 def test_the_servo_ignores_a_leg_the_estimator_rejects(params, compiled):
     """A 5 cm spike on one encoder for 0.1 s: the EKF gates it, and the servo
     must not act on it (100 duty/m x 5 cm would put that leg at full duty)."""

@@ -28,6 +28,7 @@ def test_platform_points_match_the_leg_lengths(params):
                                                        params.platform_joints, q), rtol=1e-12)
 
 
+@pytest.mark.slow
 def test_animate_writes_a_gif_of_a_few_frames(short_log, tmp_path, capsys):
     from PIL import Image
 
@@ -42,6 +43,7 @@ def test_animate_writes_a_gif_of_a_few_frames(short_log, tmp_path, capsys):
     assert pixels.std() > 10          # not a blank frame
 
 
+@pytest.mark.slow
 def test_animate_board_log_draws_the_estimate(short_log, tmp_path):
     """A board log has no truth (xi = nan): the estimate is drawn."""
     from runtime_py.animate import pose_for_drawing

@@ -12,9 +12,9 @@ from modelgen import paths
 from runtime_py import bench_c
 from runtime_py.c_controller import GCC_ARM, build, build_dir
 
-pytestmark = pytest.mark.skipif(shutil.which("qemu-arm") is None
+pytestmark = [pytest.mark.qemu, pytest.mark.skipif(shutil.which("qemu-arm") is None
                                 or shutil.which("arm-linux-gnueabi-gcc") is None,
-                                reason="needs qemu-arm and arm-linux-gnueabi-gcc")
+                                reason="needs qemu-arm and arm-linux-gnueabi-gcc")]
 
 
 @pytest.mark.slow

@@ -83,6 +83,7 @@ SIL_CASES = [  # scenario, legs, duration (None: all of it), target, Python cont
 ]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("scenario,legs,duration,target,controller", SIL_CASES)
 def test_sil_equals_the_python_simulation(scenario, legs, duration, target, controller,
                                           params, compiled, tmp_path, request):
@@ -153,6 +154,7 @@ def test_board_passes_the_injected_delays_true_age_and_tracks_as_the_sim(
     assert np.isnan(read_timeseries(res["log"])["y"][:10, 6:]).all()
 
 
+@pytest.mark.slow
 def test_json_has_the_metric_keys_of_runtime_py_sim(params, compiled, tmp_path, host_build):
     res = board.sil_compare("dancing", params, compiled, "p16", "servo", 1, 2.0, "host", "c",
                             tmp_path)
@@ -173,6 +175,7 @@ def test_json_has_the_metric_keys_of_runtime_py_sim(params, compiled, tmp_path, 
                           "rows_generated": 0}
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("legs", ["ideal", "p16"])
 def test_the_log_reads_back_and_replays_pass(legs, params, compiled, tmp_path, host_build,
                                              capsys):
@@ -188,6 +191,7 @@ def test_the_log_reads_back_and_replays_pass(legs, params, compiled, tmp_path, h
     assert "replay: PASS" in out and "steps not STEWART_OK: 0" in out
 
 
+@pytest.mark.slow
 def test_the_sil_and_bench_commands(tmp_path, host_build, capsys):
     assert runtime_main(["board-sil", "dancing", "--actuators", "p16", "--duration", "1",
                          "--out", str(tmp_path)]) == 0
@@ -201,6 +205,7 @@ def test_the_sil_and_bench_commands(tmp_path, host_build, capsys):
     assert len(rows) == 4 and "normal (--no-rt)" in rows[1]
 
 
+@pytest.mark.sanitize
 def test_the_sanitized_board_program_is_clean(tmp_path):
     """The whole program under AddressSanitizer and UBSan: P16 legs, homing, a
     CSV log and a fault."""
@@ -221,6 +226,7 @@ def _run(*args, target="host", **kw):
     return board.run(list(args), target, **kw)
 
 
+@pytest.mark.slow
 def test_own_generator_is_deterministic_per_seed(tmp_path, host_build):
     runs = []
     for seed in (5, 5, 6):
@@ -234,6 +240,7 @@ def test_own_generator_is_deterministic_per_seed(tmp_path, host_build):
     assert runs[0]["noise"]["rows_generated"] == 201
 
 
+@pytest.mark.slow
 def test_csv_reference_equals_runtime_pys(params, compiled, tmp_path, host_build):
     """A CSV of poses only on an uneven time grid, resampled by the C^2 spline
     (scenarios.quintic_resample; scenario.c's to the bit): the same reference
@@ -258,6 +265,7 @@ def test_csv_reference_equals_runtime_pys(params, compiled, tmp_path, host_build
     assert res["board"]["scenario"] == "wave"
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("legs", ["p16", "ideal"])
 def test_homing_when_the_platform_starts_elsewhere(legs, tmp_path, host_build):
     js = tmp_path / "m.json"
@@ -303,6 +311,7 @@ FAULTS = [
 ]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("spec,legs,source,period", FAULTS)
 def test_each_fault_source_drives_fault_with_zero_duty_in_its_period(spec, legs, source, period,
                                                                     tmp_path, host_build):
@@ -363,6 +372,7 @@ def fault_free_log(tmp_path_factory, host_build):
     return _sim_log(tmp_path_factory.mktemp("board_base"), "base")
 
 
+@pytest.mark.slow
 def test_injected_stuck_channel_is_frozen_in_the_log(tmp_path, fault_free_log, compiled):
     """stuck-channel@0.5:3: s3 reads, from sample 50 on, exactly its reading at
     sample 50 (the fault-free run's) while the true leg moves; the other channels
@@ -425,6 +435,7 @@ def test_the_hmi_names_the_supervisors_fault_sources():
     assert len(re.findall(r"SV_SRC_\w+", enum)) == len(BOARD_FAULTS)
 
 
+@pytest.mark.slow
 def test_stuck_encoders_isolated_then_unobservable_fault_with_zero_duty(tmp_path, host_build):
     """The board's own injections: legs 2 and 5 frozen at 1 s run on (status
     14, the IMU and four legs fix the pose); with the IMU's angles frozen too the
@@ -462,6 +473,7 @@ def test_no_imu_runs_on_the_legs_alone(tmp_path, host_build):
     assert m["condition_counts"] == {"5": 301}          # wx NaN in every sample, nothing else
 
 
+@pytest.mark.slow
 def test_deadline_misses_beyond_the_budget_fault(tmp_path, host_build):
     """A real stall of 150 ms at 100 Hz: 14 periods skipped, more than the budget (5 in
     1 s; 10 with the [board] section's)."""
@@ -483,6 +495,7 @@ def test_deadline_misses_beyond_the_budget_fault(tmp_path, host_build):
     assert proc.returncode == 0 and json.loads(js.read_text())["supervisor"]["fault"] is None
 
 
+@pytest.mark.slow
 def test_sigterm_holds_then_stops_with_zero_duty(params, tmp_path, host_build, capsys):
     js, log = tmp_path / "m.json", tmp_path / "log.csv"
     proc = _run("--io", "sim", "--scenario", "step", "--duration", "3", "--free-run",
@@ -499,6 +512,7 @@ def test_sigterm_holds_then_stops_with_zero_duty(params, tmp_path, host_build, c
     assert "replay: PASS" in capsys.readouterr().out
 
 
+@pytest.mark.slow
 def test_a_real_signal_to_the_real_time_loop(tmp_path, host_build):
     """SIGTERM from outside during a paced run: HOLD, then exit 0 at zero duty;
     two SIGINTs: the hold is cut short."""

@@ -88,6 +88,7 @@ def _check_timing_report(js: dict, stdout: str, samples: int):
         assert got == [c for c in counts if c], (name, got, counts)
 
 
+@pytest.mark.slow
 def test_timing_on_the_host_reports_a_well_formed_histogram(tmp_path, host_build):
     js = tmp_path / "t.json"
     proc = _run("--timing", "--io", "sim", "--seconds", "1", "--no-rt", "--json", js)
@@ -232,6 +233,7 @@ def test_myrio_backend_day_one_on_the_fake(standin_board, tmp_path):
     assert proc.returncode == 4 and not (tmp_path / "w.toml").exists(), proc.stdout
 
 
+@pytest.mark.slow
 def test_check_wiring_pulses_a_leg_in_its_upper_half_inward_first(tmp_path, host_build):
     """Legs above the middle of their stroke get the pulse inward first (away
     from the end stop), and pass: the direction is judged against that sign."""

@@ -185,6 +185,7 @@ def test_backend_against_the_fake_with_another_configuration(tmp_path):
     assert "100% tests passed, 0 tests failed out of 1" in proc.stdout, proc.stdout
 
 
+@pytest.mark.slow
 def test_backend_refuses_an_estop_that_reads_released_when_cut(tmp_path):
     """An active-low E-stop on MXP (its 40 kOhm pull-up: a cut wire reads high,
     "released"): the backend's open() refuses it (the C test's refused branch)."""
@@ -227,6 +228,7 @@ def ni_standin(root: Path, dio_members: str | None = None) -> Path:
     return ni
 
 
+@pytest.mark.slow
 def test_cmake_builds_the_backend_on_given_ni_sources(tmp_path):
     """-DMYRIO_C_SUPPORT_DIR: NI's files are found in the folder (here a stand-in
     laid out like NI's, made of the fake) and the backend compiles on them, as

@@ -74,6 +74,7 @@ def _two_at_once(gen: Path, libs: Path) -> Path:
     return lib
 
 
+@pytest.mark.slow
 def test_every_host_consumer_links_the_one_compile(fresh, tmp_path, compiled, params):
     gen, out, log = fresh
     libs = tmp_path / "py"
@@ -137,6 +138,7 @@ def test_model_library_exports_the_generated_functions_and_the_others_do_not(hos
                                                                     "libstewart_sim.so")
 
 
+@pytest.mark.slow
 def test_a_folder_configured_before_its_target_existed_still_builds_it(fresh):
     """A host build folder configured by an older CMakeLists.txt (one without
     the stewart_model target: an existing checkout after a pull) builds the

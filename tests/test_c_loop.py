@@ -123,6 +123,7 @@ def _worker(seconds):
     return res.xi, res.F
 
 
+@pytest.mark.slow
 def test_every_condition_is_recorded_and_counted(params, compiled):
     """A leg dropped for 3 s and, inside it, another leg spiking by 1 cm (50
     sigma) for 0.5 s: the status shows only the drop (5), the conditions the
@@ -148,6 +149,7 @@ def test_every_condition_is_recorded_and_counted(params, compiled):
     assert m["condition_counts"] == {"5": 300, "13": 50}                     # 13 seen
 
 
+@pytest.mark.slow
 def test_c_loop_runs_in_a_worker_process(params, compiled):
     ctx = multiprocessing.get_context("spawn")
     with concurrent.futures.ProcessPoolExecutor(1, mp_context=ctx) as pool:
@@ -179,6 +181,7 @@ def _sim(*args, cwd):
                           capture_output=True, text=True)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("option, message", [
     (["--controller", "python"], "--controller python is for --loop python"),
     (["--backend", "casadi"], "--backend casadi is for --loop python"),
@@ -202,6 +205,7 @@ def test_sim_loop_c_refuses_options_in_one_line(option, message, tmp_path):
     assert not (tmp_path / "o").exists()
 
 
+@pytest.mark.slow
 def test_sim_loop_c_writes_the_python_loops_metrics(tmp_path, compiled):
     """The command end to end, with a plant file and a fault: the metrics and
     time series of the Python loop with the C controller on that file's

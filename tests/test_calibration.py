@@ -114,6 +114,7 @@ def test_calibration_table_is_validated(table, words):
             loads_params(DEFAULT_TEXT + "\n[calibration]\n" + table + "\n")
 
 
+@pytest.mark.slow
 def test_generator_emits_the_offset_only_when_calibrated(params):
     """Default zeros leave stewart_params.h as it was; an offset adds the array
     and the flag the C runtime reads."""
@@ -198,6 +199,7 @@ def test_offsets_within_0_3_mm_at_the_sensors_noise(tmp_path, params, poses):
     assert c.scale < 1.5
 
 
+@pytest.mark.slow
 def test_joint_errors_fitted_with_covering_intervals(tmp_path, params, poses):
     """--joints all: centroid-free joint errors of 1 mm and offsets on every leg;
     the estimates and their intervals cover the truth (90 % of 42 coordinates

@@ -30,6 +30,7 @@ def assert_one_error(capsys, code, expected_code, *fragments):
     return lines[0]
 
 
+@pytest.mark.slow
 def test_generate_into_a_file_is_refused_and_the_file_kept(tmp_path, capsys):
     target = tmp_path / "notes.txt"
     target.write_text("mine")
@@ -38,12 +39,14 @@ def test_generate_into_a_file_is_refused_and_the_file_kept(tmp_path, capsys):
     assert target.read_text() == "mine"
 
 
+@pytest.mark.slow
 def test_generate_into_a_folder_with_foreign_files_is_refused(tmp_path, capsys):
     (tmp_path / "keep.txt").write_text("mine")
     assert_one_error(capsys, modelgen_main(["generate", "--out", str(tmp_path)]), 2, "keep.txt")
     assert (tmp_path / "keep.txt").read_text() == "mine"
 
 
+@pytest.mark.slow
 def test_summary_never_overwrites_another_platforms_code(tmp_path, capsys):
     other = tmp_path / "other.toml"
     other.write_text((REPO / "modelgen" / "default_params.toml").read_text()
@@ -112,6 +115,7 @@ def test_a_trajectory_outside_the_workspace_names_row_and_leg(tmp_path, capsys):
     assert not (tmp_path / "o").exists()
 
 
+@pytest.mark.slow
 def test_a_run_that_stops_keeps_its_time_series_and_plots(tmp_path, capsys):
     """The paper's loop diverges (docs/guides/simulation.md): the samples before the stop are written."""
     out = tmp_path / "run"
@@ -133,6 +137,7 @@ def test_a_run_that_stops_keeps_its_time_series_and_plots(tmp_path, capsys):
     assert "outside its limits" in m["stopped"] and m["n_samples"] == ts["t"].size
 
 
+@pytest.mark.slow
 def test_the_inertia_warning_shows_once_per_command(tmp_path, capsys):
     assert runtime_main(["sim", "dancing", "--no-plots", "--out", str(tmp_path / "o")]) == 0
     warnings = [line for line in capsys.readouterr().err.splitlines() if "triangle" in line]

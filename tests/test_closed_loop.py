@@ -57,6 +57,7 @@ def test_analytic_paper_readings_match_notes(params):
     assert abs(r["erratum-6 reference plus feed-forward"] - 0.00034) < 1e-5
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name,e_t_max", [("step", 0.005), ("dancing", 0.01)])
 def test_default_mode_beats_the_paper(name, e_t_max, params, model, backend):
     """Default loop, seed 0: e_t final within the target (13x below the paper's
@@ -68,6 +69,7 @@ def test_default_mode_beats_the_paper(name, e_t_max, params, model, backend):
     assert m["saturated_time_s"] == 0.0
 
 
+@pytest.mark.slow
 def test_default_mode_over_seeds(params, model, backend):
     """Not one lucky seed: over seeds 1..5 the median of the final errors meets
     the targets and the last-second RMS stays near them (measured over 20
@@ -98,6 +100,7 @@ def test_paper_mode_stops_when_a_leg_leaves_its_limits(name, params, model, back
         simulate(scenarios.load(name), params, backend, SimOptions(paper=True, seed=0), model=model)
 
 
+@pytest.mark.slow
 def test_paper_mode_with_exact_linearization_reproduces_its_tracking(params, model, backend):
     """With M, h, J at the true state (the idealization under which the paper's
     figures are consistent): step e_t final <= r_t; dancing e_t final is the

@@ -115,12 +115,14 @@ def test_params_header_constants_are_lossless(params):
     np.testing.assert_array_equal(k.reshape(12, 6).T, lqr_gain(params))     # column-major
 
 
+@pytest.mark.slow
 def test_generation_is_deterministic(params):
     a = codegen.render(params)
     b = codegen.render(params)
     assert a == b
 
 
+@pytest.mark.slow
 def test_committed_generated_is_current(params):
     result = codegen.check(params, REPO / "generated")
     assert result.ok, result
@@ -136,6 +138,7 @@ def _changed_params(tmp_path, section, key, value):
     return path
 
 
+@pytest.mark.slow
 def test_check_command_names_differing_files(tmp_path):
     changed = _changed_params(tmp_path, "platform", "mass", "0.6")
     cmd = [sys.executable, "-m", "modelgen", "check", "--params", str(changed),
@@ -149,6 +152,7 @@ def test_check_command_names_differing_files(tmp_path):
     assert ok.returncode == 0, ok.stderr
 
 
+@pytest.mark.slow
 def test_regenerate_after_change_gives_other_dynamics(tmp_path):
     """A changed parameter reaches the compiled code (new library name, new numbers)."""
     changed = _changed_params(tmp_path, "platform", "mass", "0.6")
@@ -163,6 +167,7 @@ def test_regenerate_after_change_gives_other_dynamics(tmp_path):
     assert cm.library_path != build_library(REPO / "generated", REPO / "build" / "host")
 
 
+@pytest.mark.slow
 def test_failed_generation_leaves_output_untouched(params, tmp_path, monkeypatch):
     out = tmp_path / "gen"
     codegen.generate(params, out)
@@ -177,6 +182,7 @@ def test_failed_generation_leaves_output_untouched(params, tmp_path, monkeypatch
     assert sorted(p.name for p in tmp_path.iterdir()) == ["gen"]    # no leftovers
 
 
+@pytest.mark.slow
 def test_failed_write_leaves_output_untouched(params, tmp_path):
     out = tmp_path / "gen"
     files = codegen.generate(params, out)
@@ -189,6 +195,7 @@ def test_failed_write_leaves_output_untouched(params, tmp_path):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["gen"]
 
 
+@pytest.mark.slow
 def test_generate_refuses_folder_with_foreign_files(params, tmp_path):
     out = tmp_path / "mine"
     out.mkdir()
@@ -208,6 +215,7 @@ def test_cli_rejects_bad_parameters_clearly(tmp_path):
     assert not out.exists()
 
 
+@pytest.mark.slow
 def test_info_prints_operation_counts():
     proc = subprocess.run([sys.executable, "-m", "modelgen", "info"], capture_output=True,
                           text=True, cwd=REPO)
@@ -226,6 +234,7 @@ def test_all_inputs_and_outputs_are_dense(model):
             assert sp.nnz() == sp.numel(), f.name()
 
 
+@pytest.mark.slow
 def test_benchmark_has_inputs_for_every_generated_function(model, params):
     from modelgen.bench import _sample_inputs
     inputs = _sample_inputs(model, params)
@@ -278,6 +287,7 @@ def test_control_terms_and_merged_measurement_equal_the_separate_functions(model
         np.testing.assert_array_equal(H[:, 12:], expected_state_columns)
 
 
+@pytest.mark.slow
 def test_generation_checks_the_structure_the_c_prediction_uses(params, model):
     """The shipped tunings have it (d a random walk, Q block diagonal, A and B
     multiples of the identity in 6 x 6 blocks); a tuning without it is refused

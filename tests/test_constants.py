@@ -17,6 +17,7 @@ from runtime_py.sim import CompiledBackend, SimOptions, loop_constants, simulate
 REPO = Path(__file__).resolve().parent.parent
 
 
+@pytest.mark.slow
 def test_the_header_holds_the_generators_numbers_losslessly(params, model):
     c = read_constants(REPO / "generated")
     assert np.array_equal(c["STEWART_LQR_GAIN"], lqr_gain(params))
@@ -41,6 +42,7 @@ def _tampered(tmp_path: Path, name: str, factor: float) -> Path:
     return gen
 
 
+@pytest.mark.slow
 def test_the_python_loop_uses_the_generated_gain(tmp_path, params, model):
     """A gain changed in the header (and only there) changes the Python loop."""
     gen = _tampered(tmp_path, "STEWART_LQR_GAIN", 0.5)

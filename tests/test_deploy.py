@@ -199,6 +199,7 @@ def test_a_program_that_needs_a_newer_glibc_is_refused(arm_programs, key):
     assert "needs GLIBC_2.34, NI Linux Real-Time has 2.24" in proc.stderr
 
 
+@pytest.mark.slow
 def test_a_key_readable_by_others_or_missing_is_refused(arm_programs, key, tmp_path):
     os.chmod(key, 0o644)
     proc = _cli("--host", "board.invalid", "--program", arm_programs["pass"], "--no-library",
@@ -241,6 +242,7 @@ def test_an_unknown_host_key_is_refused(sshd, arm_programs, key, tmp_path):
     assert not (tmp_path / "board" / "etc").exists()          # nothing copied
 
 
+@pytest.mark.slow
 def test_a_deploy_installs_every_file_with_its_mode(sshd, arm_programs, key, tmp_path):
     root = _board_root(tmp_path)
     lib = tmp_path / "libstewart_controller.so"
@@ -267,6 +269,7 @@ def test_a_deploy_installs_every_file_with_its_mode(sshd, arm_programs, key, tmp
     assert "skipped" not in proc.stdout and "update-rc.d" not in proc.stdout   # --root: not run
 
 
+@pytest.mark.qemu
 def test_a_failed_self_test_replaces_nothing(sshd, arm_programs, key, tmp_path):
     root = _board_root(tmp_path)
     assert _deploy(sshd, root, arm_programs["pass"], key).returncode == 0
@@ -280,6 +283,7 @@ def test_a_failed_self_test_replaces_nothing(sshd, arm_programs, key, tmp_path):
     assert after == installed                                  # not a byte changed, none left
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("layout, message", [
     ({"bitfile": None}, "is not on the board: copy NI's NiFpga_MyRio1900Fpga60.lvbitx"),
     ({"ni_rio": None}, "NI-RIO not found on the board"),
@@ -351,6 +355,7 @@ def test_an_unwired_board_fails_its_self_test_and_nothing_is_installed(sshd, ni_
     assert _files(root) == before
 
 
+@pytest.mark.slow
 def test_a_deploy_says_nothing_but_its_steps(sshd, arm_programs, key, tmp_path):
     """No library warnings on stderr: a user reads every line as a problem."""
     proc = _deploy(sshd, _board_root(tmp_path), arm_programs["pass"], key)
@@ -359,6 +364,7 @@ def test_a_deploy_says_nothing_but_its_steps(sshd, arm_programs, key, tmp_path):
             if not line.startswith("warning: default_params.toml")] == []
 
 
+@pytest.mark.slow
 def test_a_failed_copy_leaves_no_staged_file(sshd, arm_programs, key, tmp_path):
     """The board's /etc is a file (a folder cannot be made): exit 3 naming the
     step, and the program staged before it is removed again."""

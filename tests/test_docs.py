@@ -104,6 +104,7 @@ def _build(root: Path, tmp_path: Path) -> subprocess.CompletedProcess:
                           cwd=root, capture_output=True, text=True, env=env, timeout=300)
 
 
+@pytest.mark.slow
 def test_the_site_builds_strictly_without_a_warning(tmp_path):
     root = _site_copy(tmp_path)
     run = _build(root, tmp_path)
@@ -123,6 +124,7 @@ def test_the_site_builds_strictly_without_a_warning(tmp_path):
     assert (site / "guides" / "board.html").exists()
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("breakage", ["dead link", "dead anchor", "missing nav page"])
 def test_a_broken_site_fails_the_strict_build(tmp_path, breakage):
     root = _site_copy(tmp_path)

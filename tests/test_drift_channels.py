@@ -104,6 +104,7 @@ def test_bad_drift_specs_are_refused(spec, message):
         parse_fault(spec, DT)
 
 
+@pytest.mark.slow
 def test_the_cli_names_a_bad_drift_and_lists_it_in_its_help():
     py = [sys.executable, "-m", "runtime_py", "sim", "step"]
     out = subprocess.run(py + ["--fault", "drift,channel=s2", "--no-plots"], cwd=REPO,
@@ -114,6 +115,7 @@ def test_the_cli_names_a_bad_drift_and_lists_it_in_its_help():
     assert "drift (channel, rate)" in " ".join(help_text.split())
 
 
+@pytest.mark.slow
 def test_the_c_loop_writes_the_drift_as_the_python_loop(params, compiled, host_build):
     ref = step()
     ref = Reference(ref.name, ref.t[:400], ref.q_des[:400], ref.qd_des[:400],
@@ -240,6 +242,7 @@ def test_an_isolation_restarts_every_sum_and_readmission_waits_for_the_offset_to
 
 # ---- both runtimes ----------------------------------------------------------------
 
+@pytest.mark.slow
 def test_python_and_c_agree_with_two_legs_drifting_at_once(params, compiled, host_build):
     """Legs 3 and 6 drifting apart from 5 s (a case the test is not made
     for: one channel out for drift at a time): both runtimes isolate on the
@@ -261,6 +264,7 @@ def test_python_and_c_agree_with_two_legs_drifting_at_once(params, compiled, hos
     assert py.drift.isolations[[2, 5]].sum() >= 1
 
 
+@pytest.mark.slow
 def test_python_and_c_agree_through_a_drift_and_its_end(params, compiled, host_build):
     """Encoder 2 drifting at 1 mm/s for 5 s, then healthy again; roll at
     -5 mrad/s later (the other side of the CUSUM): both runtimes isolate and re-admit on the same samples,
@@ -304,6 +308,7 @@ DRIFTS = [
 ]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("scenario,spec,actuators,t0,t1", DRIFTS)
 def test_a_drifting_channel_is_isolated_and_the_loop_runs_on_the_rest(scenario, spec, actuators,
                                                                      t0, t1, params, compiled,
@@ -344,6 +349,7 @@ def test_a_gyro_drift_is_taken_up_by_the_bias_states(params, compiled, host_buil
     assert errors(res)[0][-1] <= 0.02
 
 
+@pytest.mark.slow
 def test_no_drift_isolation_without_a_fault(params, compiled, host_build):
     """Seeds 0-3, both scenarios, ideal and P16 legs, the C loop: never
     isolated (the stuck test neither)."""

@@ -265,6 +265,7 @@ def test_driven_dynamics_match_the_equations(params, model, compiled, rng, varia
     assert worst < 1e-10
 
 
+@pytest.mark.slow
 def test_generated_plant_agrees_with_an_independent_integration(params, model, compiled, chirp,
                                                                 reference_run):
     """plant_step_driven (CasADi and C) over the 2 s chirp against DOP853 of the
@@ -314,6 +315,7 @@ def _sink(params, model, seconds=2.0):
     return x[2] - params.home_pose[2]
 
 
+@pytest.mark.slow
 def test_self_locking_screw_holds_at_duty_zero_a_back_drivable_one_sinks(params, compiled):
     """Duty 0 from rest at home for 2 s.
 
@@ -386,6 +388,7 @@ def _line_tolerance(d, force):
             * d.efficiency_driving)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("gear", [22, 64, 256])
 def test_steady_force_speed_line_and_no_load_speed(params, model, gear):
     """Duty 1: at the state where every leg moves at constant speed carrying the
@@ -515,6 +518,7 @@ def test_end_stop_force_is_exactly_zero_inside_the_stroke(params, rng):
 # --------------------------------------------------------------------------
 # 6. energy
 
+@pytest.mark.slow
 def test_energy_balance_of_the_driven_model(params, model, compiled, chirp):
     """Along the chirp (the model's driven_dynamics integrated by DOP853 at
     rtol 1e-11), the motor's mechanical power X i s_dot minus the friction's

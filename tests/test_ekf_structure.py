@@ -150,6 +150,7 @@ def _spd(P):
     return np.array_equal(P, P.T) and np.linalg.eigvalsh(P).min() > 0
 
 
+@pytest.mark.slow
 def test_covariance_spd_and_symmetric_every_sample_of_a_faulty_run(params, compiled,
                                                                    host_build):
     """The C covariance through 1,500 samples of dancing with 5x the sensor

@@ -181,6 +181,7 @@ def _run(ref, params, compiled, specs, controller="python", plant=None):
                     faults=faults, plant=plant)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("controller", ["python", "c"])
 @pytest.mark.parametrize("t0,d", [(10.0, 1.0), (10.0, 5.0), (0.5, 60.0)])
 def test_recovery_after_an_imu_outage(controller, t0, d, params, compiled, host_build):
@@ -202,6 +203,7 @@ def test_recovery_after_an_imu_outage(controller, t0, d, params, compiled, host_
     assert np.all(res.status[int(round(t0 / 0.01)):back] == 5)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("controller", ["python", "c"])
 def test_an_encoder_spike_and_gyro_glitches_are_gated(controller, params, compiled, host_build):
     ref = step()
@@ -228,6 +230,7 @@ def test_five_times_the_sensor_noise(params, compiled, host_build):
     assert np.mean(res.status == 13) < 0.005
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("change,value", [("mass = 0.528", "mass = 0.792"),      # payload +50 %
                                           ("mass = 0.528", "mass = 0.3696"),     # -30 %
                                           ("bottom_mass = 0.1187", "bottom_mass = 0.15431"),
@@ -296,6 +299,7 @@ def test_the_python_controller_saturates_at_both_limits(paper, params, compiled)
         np.testing.assert_allclose(ctrl.accel, a, rtol=1e-9, atol=1e-9)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("samples", [100, 500, 6000])      # 1 s, 5 s, 60 s
 def test_covariance_stays_spd_through_an_imu_outage(samples, params, compiled, host_build):
     xi = np.concatenate([params.home_pose, np.zeros(6)])

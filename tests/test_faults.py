@@ -197,6 +197,7 @@ def _check_noise(got, base, rows, cols, expected_in):
         np.testing.assert_allclose(inside, expected_in, rtol=0, atol=1e-12)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("controller", ["python", "c"])
 @pytest.mark.parametrize("spec,k0,k1,cols,change", [
     ("encoder-spike,t=2,leg=3,value=0.05", 200, 201, [2], lambda b: b + 0.05),
@@ -211,6 +212,7 @@ def test_additive_and_scaling_faults_change_y_exactly_in_their_window(
     _check_noise(got, base, rows, cols, change(base[np.ix_(rows, cols)]))
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("spec,k0,k1,cols", [
     ("imu-dropout,t=1,d=0.5", 100, 150, list(range(6, 12))),
     ("gyro-dropout,t=1,d=0.3", 100, 130, [9, 10, 11]),
@@ -273,6 +275,7 @@ def _run_to_stop(head, params, backend, specs, controller):
     return result, (result.conditions >> WARN_MEASUREMENT_LATE) & 1
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("controller", ["python", "c"])
 def test_delay_feeds_the_previous_sample(controller, head, params, backend, compiled, baseline):
     """y[k] = h(xi[k-1]) + noise[k-1]; the first sample gets no reading (NaN:
@@ -290,6 +293,7 @@ def test_delay_feeds_the_previous_sample(controller, head, params, backend, comp
                                    rtol=0, atol=1e-12)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("controller", ["python", "c"])
 @pytest.mark.parametrize("group,late,prompt", [("imu", list(range(6, 12)), list(range(6))),
                                                ("legs", list(range(6)), list(range(6, 12)))])
@@ -342,6 +346,7 @@ def test_force_loss_halves_what_the_plant_gets_in_its_window(controller, head, p
     assert result.faults == (spec,)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("loop", ["python", "c"])
 @pytest.mark.parametrize("value", [0.5, 1.25])
 def test_force_loss_on_p16_legs_scales_the_duty_the_motor_sees(loop, value, params, backend):
@@ -399,6 +404,7 @@ def _hover_csv(tmp_path, seconds=2.0) -> Path:
     return path
 
 
+@pytest.mark.slow
 def test_sim_records_the_faults_and_their_log_replays(tmp_path, capsys):
     """Sensor faults are in the logged y, and the log holds the commanded F:
     the C controller reproduces the run from it, force-loss included."""
@@ -421,6 +427,7 @@ def test_sim_records_the_faults_and_their_log_replays(tmp_path, capsys):
     assert "replay: PASS" in capsys.readouterr().out
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("spec,fragment", [
     ("imu-dropout,t=9", "starts at t = 9 s, after the run's end"),
     ("encoder-dropout,leg=9", "leg must be 1 to 6"),
@@ -452,6 +459,7 @@ def plant_root(tmp_path, monkeypatch):
     return root
 
 
+@pytest.mark.slow
 def test_a_heavier_plant_changes_the_run_and_is_recorded(tmp_path, capsys, plant_root):
     heavy = _variant(tmp_path, "heavy.toml", "mass = 0.528", "mass = 0.792")
     csv = _hover_csv(tmp_path, 0.1)
@@ -480,6 +488,7 @@ def test_a_heavier_plant_changes_the_run_and_is_recorded(tmp_path, capsys, plant
     assert {p.name: p.stat().st_mtime_ns for p in folder.iterdir()} == stamp
 
 
+@pytest.mark.slow
 def test_a_stale_plant_folder_is_regenerated(tmp_path, plant_root, params):
     from modelgen.params import load_params
     from runtime_py.plants import ensure_generated
@@ -491,6 +500,7 @@ def test_a_stale_plant_folder_is_regenerated(tmp_path, plant_root, params):
     assert "damaged" not in (folder / "stewart.c").read_text()
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("make,fragment", [
     (lambda d: _variant(d, "bad.toml", "mass = 0.528", "mass = -1.0"), "platform.mass = -1.0"),
     (lambda d: d / "missing.toml", "missing.toml"),
@@ -505,6 +515,7 @@ def test_a_bad_plant_file_gives_one_error_line(make, fragment, tmp_path, capsys,
 
 # ---- the studies (smoke: the head of "step") -----------------------------------
 
+@pytest.mark.slow
 def test_study_faults_prints_one_row_per_fault(capsys):
     from runtime_py.study import FAULTS
 
@@ -515,6 +526,7 @@ def test_study_faults_prints_one_row_per_fault(capsys):
     assert any(x.startswith("| imu-dropout,t=0.5,d=1 |") and "5:51" in x for x in lines)
 
 
+@pytest.mark.slow
 def test_study_mismatch_prints_one_row_per_plant(capsys, monkeypatch, plant_root):
     import runtime_py.study as study
     full = study.mismatch_variants

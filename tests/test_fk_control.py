@@ -148,6 +148,7 @@ def test_fl_lqr_control_composition(compiled, params, rng):
             np.testing.assert_allclose(u_applied, u, atol=1e-10)
 
 
+@pytest.mark.slow
 def test_physical_tuning_is_consistent(params, model, compiled):
     from modelgen.control_design import hover_linearization, physical_ekf_tuning
     tun = physical_ekf_tuning(params, model)

@@ -16,6 +16,8 @@ import pytest
 
 from runtime_py.c_controller import GCC_ARM, SOURCE, build, build_dir, toolchain_args
 
+pytestmark = pytest.mark.qemu   # the tier: the ARM builds
+
 REPO = Path(__file__).resolve().parent.parent
 ARM_SYSROOT = "/usr/arm-linux-gnueabi"
 #: NI Linux Real-Time's glibc (docs/guides/board.md "Deployment on the myRIO")

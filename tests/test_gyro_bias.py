@@ -88,6 +88,7 @@ def test_a_bias_step_mid_run_is_relearnt_within_10_s(compiled, params, axis):
     assert _e_t_final(res) <= 0.01
 
 
+@pytest.mark.slow
 def test_both_runtimes_estimate_the_same_bias(compiled, params):
     """Python and C controllers on the same run: the bias estimates and the
     statuses agree every sample (parity), and the estimate moved."""
@@ -113,6 +114,7 @@ def test_both_runtimes_estimate_the_same_bias(compiled, params):
     assert abs(bc[-1, 1] - BIAS) <= 0.1 * BIAS
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("controller", ["c", "python"])
 def test_a_bias_jump_beyond_the_gate_is_relearnt(compiled, params, controller):
     """A 0.5 rad/s jump of the wz bias (beyond the 20-sigma gate of a converged

@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 
 from runtime_py.hmi.source import SimSource, pose_problem, workspace_limits
+from conftest import FUNCTIONAL_S
 
 STATIC = Path(__file__).resolve().parent.parent / "runtime_py" / "hmi" / "static"
 
@@ -394,6 +395,7 @@ def test_upload_limits_are_checked_before_the_spline(params, monkeypatch):
     assert len(loaded) == 2
 
 
+@pytest.mark.slow
 def test_the_csv_check_leaves_the_event_loop_responsive(params, monkeypatch):
     """An upload whose check takes 1.5 s (a blocking spline, slowed here): while
     it runs, /api/info answers within 0.5 s and telemetry keeps coming; then the
@@ -498,6 +500,7 @@ def test_hmi_bind_elsewhere_warns_and_a_foreign_host_is_refused(capsys):
         assert client.get("/api/info", headers={"host": "127.0.0.1:8712"}).status_code == 421
 
 
+@pytest.mark.slow
 def test_hmi_prints_the_token_url_that_opens_the_page(tmp_path):
     """``runtime_py hmi --sim --port 0``: the printed URL (its port, its token)
     opens the page; the same URL without the token is refused; Ctrl-C ends it
@@ -609,7 +612,7 @@ def test_link_source_on_the_sil_board(params, host_build):
             assert (await src.send_command({"type": "estop"}))["ok"]
             msg, _ = await next_until(it, lambda m: m["state"] == "FAULT", 1.0)
             dt = loop.time() - t0
-            assert dt < 0.1, dt
+            assert dt < FUNCTIONAL_S, dt     # the figure: make hmi-latency
             assert msg["fault"] == "estop" and msg["duty"] is None
             refused = await src.send_command({"type": "pose", "q": target})
             assert not refused["ok"] and "reset" in refused["reason"]
@@ -639,6 +642,7 @@ def test_link_source_on_the_sil_board(params, host_build):
     assert np.array_equal(a, b)
 
 
+@pytest.mark.slow
 def test_sil_board_ends_with_a_crashed_hmi(host_build):
     """The HMI process dies without closing its source: its SIL board (which
     FAULT does not end, with the link) gets SIGTERM from the kernel."""

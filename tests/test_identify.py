@@ -61,6 +61,7 @@ def _rhs(d, s, v, duty, f_load, s_min, s_max):
     return (f_motor - friction - k * f_rod) / m
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("f_load", [0.0, 8.0])
 def test_the_bench_model_against_solve_ivp(params, truth, f_load):
     """RK4 with 20 sub-steps (refined where stiff) against Radau at rtol 1e-10,
@@ -107,6 +108,7 @@ def test_the_sensitivities_against_finite_differences(params, truth):
 
 
 # ---------------------------------------------------------------- the excitation
+@pytest.mark.slow
 @pytest.mark.parametrize("kind", ["steps", "ramps", "chirp", "all"])
 def test_the_excitation_stays_inside_the_stroke(params, nominal, kind):
     """On the file's nominal leg, started at mid-stroke: the identification
@@ -128,6 +130,7 @@ def test_the_excitation_stays_inside_the_stroke(params, nominal, kind):
         assert s.min() > s_min + margin and s.max() < s_max - margin, start
 
 
+@pytest.mark.slow
 def test_an_excitation_that_would_leave_the_stroke_is_refused(params):
     with pytest.raises(idf.LogError, match="closer than 15% of the stroke"):
         idf.excitation("steps", amplitude=1.0, duration=80.0, params=params)
@@ -154,6 +157,7 @@ def _check(result, truth, tolerances):
         assert abs(e.value - true) <= e.ci, (name, e.value, e.ci, true)    # the 95 % interval
 
 
+@pytest.mark.slow
 def test_the_fit_recovers_the_unloaded_leg(params, truth):
     """Unloaded, the log determines X, m_r, V_0 and the pot to ~1 %; F_c and c
     only through the short coasting phases (95 % intervals ~5 % and ~10 %: they
@@ -180,6 +184,7 @@ def test_the_fit_recovers_the_unloaded_leg(params, truth):
     assert r.nfev < 30 and r.converged
 
 
+@pytest.mark.slow
 def test_the_fit_recovers_the_loaded_leg(params, truth):
     """With a known 8 N load (0.8 kg hanging) the efficiencies are identifiable
     too, and the load's asymmetry pins F_c and c: every value within 2 % but
@@ -197,6 +202,7 @@ def test_the_fit_recovers_the_loaded_leg(params, truth):
     assert "coulomb_friction" in r.held and "viscous_friction" in r.held
 
 
+@pytest.mark.slow
 def test_without_a_sweep_the_pot_is_held(params, nominal, truth):
     """A log of steps alone cannot scale lengths: the pot is the file's, and said so."""
     leg = replace(truth, pot_gain=nominal.pot_gain, pot_offset=nominal.pot_offset)
@@ -230,6 +236,7 @@ def _read_csv(path):
     return np.loadtxt(lines[1:], delimiter=",", ndmin=2).T
 
 
+@pytest.mark.slow
 def test_the_command_line_round_trip(tmp_path, params, truth, capsys):
     """excite -> (the board: a synthetic log with extra columns) -> identify ->
     a fragment that parses and loads into the parameter file."""

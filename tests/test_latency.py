@@ -102,6 +102,7 @@ def variants(params, tmp_path_factory):
     return out
 
 
+@pytest.mark.slow
 def test_the_latency_keys_become_the_constants_and_nothing_else(variants):
     """Loaded from a file, a latency becomes samples in stewart_params.h; the
     model functions of a variant are the shipped ones (only the provenance
@@ -160,6 +161,7 @@ def _step_all(ctrls, ys, ages, params):
     return out
 
 
+@pytest.mark.slow
 def test_a_group_older_than_the_horizon_is_refused_counted_and_declared(params, compiled,
                                                                          variants):
     """Horizon 5: the IMU 6 samples old for 10 samples is refused (status 17
@@ -192,6 +194,7 @@ def test_a_group_older_than_the_horizon_is_refused_counted_and_declared(params, 
     assert all(st == 0 for st, *_ in clean)
 
 
+@pytest.mark.slow
 def test_ages_default_to_the_configured_latency_and_negative_ones_are_refused(
         params, compiled, variants):
     """Variant (legs 2, imu 3): without set_measurement_ages the controllers
@@ -224,6 +227,7 @@ def _run(ref, params, backend, opt, specs, probe=None):
         return exc.result, str(exc)
 
 
+@pytest.mark.slow
 def test_python_and_c_agree_with_latency_on(params, compiled, variants):
     """Horizon 5, "dancing" 4 s: the legs 3 late, the IMU 5 late, then 8 late
     (refused) for 0.3 s, a leg dropped: the Python controller, the C controller

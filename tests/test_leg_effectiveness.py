@@ -56,6 +56,7 @@ def _assert_tracked_never_declared(r, label):
     assert not np.any(r.result.conditions.astype(np.int64) & WEAK)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("actuators", ["ideal", "p16"])
 @pytest.mark.parametrize("scenario", ["step", "dancing"])
 def test_fault_free_runs_never_declare_a_weak_leg(compiled, params, scenario, actuators):
@@ -195,6 +196,7 @@ def _last_leg_margin(compiled, params, res) -> float:
     return float(min((s - params.min_length).min(), (params.max_length - s).min()))
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("scenario", ["step", "dancing"])
 def test_fault_free_p16_runs_track_with_e_estimated(compiled, params, scenario):
     r = _loop(compiled, params, scenario, [], "p16")
@@ -223,6 +225,7 @@ def test_one_p16_leg_at_0_7_or_1_3x_its_duty_is_tracked(compiled, params, scenar
 P16_DECLARE_WITHIN_S = 6.0
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("leg", [4, 1])
 def test_a_p16_leg_at_0_3x_its_duty_is_declared(compiled, params, leg):
     t0 = 5.0
@@ -239,6 +242,7 @@ def test_a_p16_leg_at_0_3x_its_duty_is_declared(compiled, params, leg):
     assert margin > 0.005
 
 
+@pytest.mark.slow
 def test_python_and_c_agree_with_a_weak_p16_leg(compiled, params, host_build):
     """A closed loop on P16 legs (servo drive stage) with leg 4 at 0.3x from
     5 s (C controller, generated plant with the drive), its measurements

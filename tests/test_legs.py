@@ -98,6 +98,7 @@ def test_step_reference_jumps_dancing_does_not(compiled):
     assert not has_jumps(reference_demand(_head(dancing(), 500), compiled), 0.01)
 
 
+@pytest.mark.slow
 def test_legs_command_prints_the_variants(capsys):
     """`runtime_py legs dancing`: the demand table as before, then one row per P16
     gear ratio and which can do the reference and the loop (docs/guides/legs.md)."""

@@ -105,6 +105,7 @@ def _run(board, scenario):
         board.stop()
 
 
+@pytest.mark.slow
 def test_a_strangers_hello_and_commands_take_nothing_over(board_exe):
     """Without the key: a HELLO gets no answer (no port disclosure, no session),
     a spoofed E-stop, RESET and POSE in the operator's own session (its id
@@ -140,6 +141,7 @@ def test_a_strangers_hello_and_commands_take_nothing_over(board_exe):
     assert answers == []                                   # nothing at all to the stranger
 
 
+@pytest.mark.slow
 def test_replays_are_refused_in_the_same_session_and_the_next(board_exe):
     """The operator's own RESET, captured and sent again: after the next
     E-stop it resets nothing, neither in its session (a seq seen: replay) nor
@@ -177,6 +179,7 @@ def test_replays_are_refused_in_the_same_session_and_the_next(board_exe):
     assert answers == []                   # a replay is not answered (nor to its sender)
 
 
+@pytest.mark.slow
 def test_a_replayed_hello_reflects_nothing_and_starts_nothing(board_exe):
     """The operator's authentic HELLO sent again 200 times from another
     address: the board answers at most one HELLO a period (no amplification:
@@ -247,6 +250,7 @@ def _flood(port, session, rate, seconds, stop, cmd=L.CMD_POSE):
     return n
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("forged", ["pose", "estop"])
 def test_an_estop_under_a_flood_of_forged_datagrams(board_exe, forged):
     """5000 forged datagrams/s in the operator's session (each costs the board a
@@ -283,6 +287,7 @@ def test_an_estop_under_a_flood_of_forged_datagrams(board_exe, forged):
     assert bad_mac > 1000
 
 
+@pytest.mark.slow
 def test_a_board_without_a_key_refuses_every_datagram_and_says_so(board_exe):
     board = _Board(board_exe, "--link-timeout", "20", key_file=False)
 
@@ -297,6 +302,7 @@ def test_a_board_without_a_key_refuses_every_datagram_and_says_so(board_exe):
     assert "the link has no key" in err and "every datagram is refused" in err
 
 
+@pytest.mark.slow
 def test_a_pc_with_another_key_gets_no_answer(board_exe):
     board = _Board(board_exe, "--link-timeout", "20")
 

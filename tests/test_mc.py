@@ -44,6 +44,7 @@ def reference(tmp_path_factory):
     return records(out)
 
 
+@pytest.mark.slow
 def test_runs_have_their_own_seeds_and_the_seed_reproduces_a_run(reference, params, compiled):
     from runtime_py import scenarios
     from runtime_py.faults import schedule
@@ -72,11 +73,13 @@ def test_another_study_seed_gives_other_runs(reference, tmp_path):
     assert {r["seed"] for r in other.values()}.isdisjoint(r["seed"] for r in reference.values())
 
 
+@pytest.mark.slow
 def test_two_worker_processes_give_the_same_runs(reference, tmp_path):
     assert main(BASE + ["--runs", "6", "--workers", "2", "--out", str(tmp_path / "w2")]) == 0
     assert records(tmp_path / "w2") == reference
 
 
+@pytest.mark.slow
 def test_a_dask_local_cluster_gives_the_same_runs(reference, tmp_path):
     from distributed import LocalCluster
 
@@ -102,6 +105,7 @@ def _sigint_at_default() -> None:
     signal.signal(signal.SIGINT, signal.SIG_DFL)
 
 
+@pytest.mark.slow
 def test_an_interrupted_study_resumes_without_a_run_done_twice(tmp_path):
     """Ctrl-C (SIGINT) in the middle of a study on two workers, then the same command."""
     out = tmp_path / "int"
@@ -199,6 +203,7 @@ def test_a_bad_option_is_one_error_line_and_nothing_is_written(args, fragment, t
     assert not (tmp_path / "o").exists()
 
 
+@pytest.mark.slow
 def test_an_unreachable_dask_scheduler_is_one_error_line(tmp_path, capsys, monkeypatch):
     monkeypatch.setattr("runtime_py.studies.mc.DASK_CONNECT_TIMEOUT_S", 1.0)
     code = main(BASE + ["--runs", "1", "--dask", "tcp://127.0.0.1:9", "--out",
@@ -223,6 +228,7 @@ def test_variants_are_uniform_within_the_spread(params):
     assert draws[17] == draw_variant(varies, params, run_seeds(3, 17)[1])
 
 
+@pytest.mark.slow
 def test_a_varied_plant_is_the_variants_physics(params, compiled):
     """plant_for (the seam): a platform 50 % heavier sinks under the nominal
     holding forces that keep the nominal plant at rest, and a run on it differs."""
@@ -258,6 +264,7 @@ def test_a_varied_plant_is_the_variants_physics(params, compiled):
     assert varied["e_t_final"] != nominal["e_t_final"]
 
 
+@pytest.mark.slow
 def test_the_consistency_study_writes_its_report(tmp_path, capsys):
     out = tmp_path / "c"
     code = main(["mc", "consistency", "--runs", "3", "--duration", "1", "--workers", "1",
@@ -290,6 +297,7 @@ def test_each_run_gets_its_own_variant_and_the_spec_records_the_spreads(params, 
     assert spec["distribution"] == "uniform" and spec["params_sha256"] == params.sha256
 
 
+@pytest.mark.slow
 def test_a_csv_scenario_is_named_by_its_contents(tmp_path, capsys):
     path = tmp_path / "hover.csv"
     rows = [f"{t:.2f},0,0,0.34,0,0,0" for t in np.arange(0, 0.5 + 1e-9, 0.01)]

@@ -188,6 +188,7 @@ def dancing_runs(params, model, backend):
     return r_mj, r_gen, mj.violation, wall
 
 
+@pytest.mark.slow
 def test_closed_loop_targets_on_mujoco(dancing_runs, params, model, backend):
     """Default mode, seed 0: dancing e_t final <= 0.02 (measured 0.0037), step
     <= 0.01 (0.0033); the loop stays closed (violation 1.6e-8 m) and 20 s of
@@ -204,6 +205,7 @@ def test_closed_loop_targets_on_mujoco(dancing_runs, params, model, backend):
     assert metrics(r, params)["e_t_final"] <= 0.01
 
 
+@pytest.mark.slow
 def test_closed_loop_on_mujoco_follows_the_loop_on_the_model(dancing_runs):
     """The whole loop (EKF, noise) on MuJoCo and on the controller's own model
     agree to 3e-8: any error in the controller's model (and so in the generated
@@ -255,6 +257,7 @@ def test_closed_loop_on_mujoco_matches_the_linear_loop(case, params, model, back
     assert residual < bound
 
 
+@pytest.mark.slow
 def test_cli_sim_plant_mujoco(tmp_path, capsys):
     """`sim --plant mujoco` runs the loop on MuJoCo and names it in the metrics."""
     import json
@@ -267,6 +270,7 @@ def test_cli_sim_plant_mujoco(tmp_path, capsys):
     assert "plant MuJoCo" in capsys.readouterr().out
 
 
+@pytest.mark.slow
 def test_cli_sim_plant_mujoco_records_the_plant_files_sha256(tmp_path):
     """`--plant mujoco --plant-params FILE`: the metrics and the provenance line
     carry the sha256 of FILE's bytes (computed here, independently), and the

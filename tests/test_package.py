@@ -14,6 +14,8 @@ from pathlib import Path
 
 import pytest
 
+pytestmark = pytest.mark.package   # the tier: the wheel, built and installed
+
 REPO = Path(__file__).resolve().parent.parent
 
 

@@ -83,6 +83,7 @@ def test_paper_mode_stops_at_a_leg_limit_even_without_noise(name, params, model,
                  SimOptions(paper=True, noise_scale=0.0), model=model)
 
 
+@pytest.mark.slow
 def test_paper_loop_stability_thresholds(params, compiled):
     """The thresholds of docs/guides/simulation.md (``runtime_py analyze``: R legs 6.70, Q
     velocities 7.60, stiffness 0.809x): the spectral radius crosses 1 there."""
@@ -138,6 +139,7 @@ def test_bad_options_are_refused(bad, match, params, backend):
         simulate(scenarios.load("dancing"), params, backend, SimOptions(**bad))
 
 
+@pytest.mark.slow
 def test_c_controller_gets_the_zero_velocity_reference(params, model, backend):
     """--controller c --velocity-reference zero: the C controller is fed qd_des
     = 0 too, so it follows the Python controller's run."""
@@ -164,6 +166,7 @@ def test_console_output_names_the_options_and_the_units(params, model, backend):
     assert "per-axis rows" in text
 
 
+@pytest.mark.slow
 def test_cli_noise_scale_and_velocity_reference(tmp_path, capsys):
     out = tmp_path / "run"
     assert main(["sim", "dancing", "--paper", "--fl-at-true-state", "--noise-scale", "0",

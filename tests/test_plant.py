@@ -118,6 +118,7 @@ def _variants(params):
     return out
 
 
+@pytest.mark.slow
 def test_parametric_plant_equals_the_plant_generated_from_the_varied_file(params, model, rng):
     """Per sample, the generated parametric functions at theta of a varied file
     against the functions generated from that file: within 1e-12 relative."""

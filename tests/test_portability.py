@@ -43,6 +43,7 @@ def _check(env_extra: dict) -> subprocess.CompletedProcess:
                           capture_output=True, text=True)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("coretype", sorted(CORETYPES))
 def test_check_passes_under_every_openblas_kernel(coretype):
     flags = _cpu_flags()
@@ -53,6 +54,7 @@ def test_check_passes_under_every_openblas_kernel(coretype):
     assert proc.returncode == 0, proc.stdout + proc.stderr
 
 
+@pytest.mark.slow
 def test_check_passes_without_numpys_optional_cpu_features():
     from numpy._core._multiarray_umath import __cpu_dispatch__, __cpu_features__
 
@@ -124,6 +126,7 @@ def test_exact_expm_integral_against_closed_forms():
     assert zoh.tolist() == [[t, t * t / 2], [0.0, t]]
 
 
+@pytest.mark.slow
 def test_a_renamed_parameter_file_is_current(tmp_path):
     text = (REPO / "modelgen" / "default_params.toml").read_text()
     copy = tmp_path / "another_name.toml"

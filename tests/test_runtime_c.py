@@ -338,6 +338,7 @@ def test_arm_library_needs_only_an_old_glibc(myrio_build):
 
 # ---- the C controller in the Python closed loop ---------------------------------
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", ["step", "dancing"])
 def test_closed_loop_with_c_controller_reaches_same_metrics(name, params, compiled, host_build):
     ref = scenarios.load(name, params.sample_time)
@@ -418,6 +419,7 @@ def test_library_allocates_nothing_and_has_no_mutable_globals(which, request):
     assert writable <= _CRT_OBJECTS, sorted(writable - _CRT_OBJECTS)
 
 
+@pytest.mark.slow
 def test_parameter_change_reaches_the_c_controller(params, tmp_path):
     """Regenerate with 0.2 kg more platform mass, rebuild the C runtime on that
     folder, and hover: by statics the legs' vertical force components must

@@ -213,6 +213,7 @@ def test_replay_fails_on_a_tampered_duty(driven_logs, host_build, tmp_path):
 
 # ---- runtime_py: replay and sim -------------------------------------------------
 
+@pytest.mark.slow
 def test_runtime_py_replay_of_p16_logs(driven_logs, tmp_path, capsys, host_build):
     from runtime_py.cli import main
 
@@ -263,6 +264,7 @@ def test_replay_drive_judges_the_provenance():
             replay_drive(prov, flag, duty)
 
 
+@pytest.mark.slow
 def test_sim_with_the_c_controller_on_p16_legs(tmp_path, capsys, host_build):
     """The command line: no longer refused; its log replays in its drive stage."""
     from runtime_py.cli import main

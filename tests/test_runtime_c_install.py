@@ -16,6 +16,8 @@ from pathlib import Path
 
 import pytest
 
+pytestmark = pytest.mark.package   # the tier: the installed C library and its consumers
+
 from modelgen.codegen import CONTROLLER_FUNCTIONS
 from modelgen.model import PREFIX
 from runtime_py.c_controller import SOURCE, toolchain_args, build

@@ -423,6 +423,7 @@ def test_sensor_seed(params, compiled, model):
     assert np.all(np.any(a.y != c.y, axis=1))
 
 
+@pytest.mark.slow
 def test_leg_length_quantization(params, model, tmp_path):
     quantum = 1e-3
     p = params.replace(leg_length_quantum=quantum)
@@ -488,6 +489,7 @@ def test_a_reference_leaving_the_workspace_holds_the_last_valid_pose(tmp_path, p
 # ---------------------------------------------------------------------------
 # 6. force saturation
 
+@pytest.mark.slow
 def test_force_saturation(params, compiled, model, tmp_path):
     """Limits of +-1 N, below the ~1.17 N per leg that holds the platform: the
     controller asks for more, gets 1 N. 25 samples: with less than hover force
@@ -590,6 +592,7 @@ def cli_runs(tmp_path_factory):
 PNGS = ("positions.png", "velocities.png", "forces.png", "errors.png")
 
 
+@pytest.mark.slow
 def test_cli_sim_with_plots_and_json(cli_runs, params):
     proc = cli_runs["full"]
     assert proc.returncode == 0, proc.stderr
@@ -614,6 +617,7 @@ def test_cli_sim_with_plots_and_json(cli_runs, params):
     assert m["peak_force"] == pytest.approx(np.abs(ts["F"]).max(), rel=1e-15)
 
 
+@pytest.mark.slow
 def test_cli_matches_in_process_run(cli_runs, params, compiled, model):
     """The CLI's run is the same computation as simulate() here (same seed)."""
     assert cli_runs["full"].returncode == 0, cli_runs["full"].stderr

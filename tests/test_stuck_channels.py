@@ -65,6 +65,7 @@ WHY = [
 ]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("scenario,specs,actuators,t0", WHY)
 def test_a_stuck_channel_is_isolated_and_the_loop_runs_on_the_rest(scenario, specs, actuators,
                                                                   t0, params, compiled,
@@ -117,6 +118,7 @@ def test_two_stuck_legs_without_the_imu_are_declared_within_half_a_second(params
     assert res.status.size - first > 100          # declared over 1 s before the run stops
 
 
+@pytest.mark.slow
 def test_fault_free_runs_never_isolate(params, compiled, host_build):
     for scenario, actuators, seed in (("step", "ideal", 0), ("dancing", "ideal", 1),
                                       ("step", "p16", 0), ("dancing", "p16", 2)):
@@ -205,6 +207,7 @@ def test_observability_of_the_remaining_channels(compiled):
 
 # ---- both runtimes, isolation and re-admission --------------------------------------
 
+@pytest.mark.slow
 def test_python_and_c_agree_through_isolation_and_readmission(params, compiled, host_build):
     """A leg frozen for 2 s and the gyro for 1 s, then healthy again: both
     runtimes isolate and re-admit on the same samples, with the same status
