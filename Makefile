@@ -22,7 +22,7 @@ VENV   := .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 
-.PHONY: fuzz-link run test bench board-bench hmi-latency link-attack mc-bench generate check clean system-deps mutants identify-figures
+.PHONY: fuzz-link run test results bench board-bench hmi-latency link-attack mc-bench generate check clean system-deps mutants identify-figures
 
 system-deps:
 	@./.ci/system-deps
@@ -47,6 +47,12 @@ bench: $(STAMP)
 	$(PY) -m runtime_py bench-c
 	$(PY) -m runtime_py.bench_edit
 	$(PY) -m runtime_py bench-loop
+
+# not part of `make test`: every table of measured figures in the docs, rerun and written
+# as docs/results/*.md, each page stamped (date, commit, machine, load, commands); tens of
+# minutes. One page: .venv/bin/python -m runtime_py.report.results --only NAME
+results: $(STAMP)
+	$(PY) -m runtime_py.report.results
 
 # not part of `make test`: the README's identification figures (about a minute)
 identify-figures: $(STAMP)
