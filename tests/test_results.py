@@ -195,3 +195,12 @@ def test_quick_paper_page_from_sim_json(tmp_path):
     row = next(ln for ln in page.splitlines() if ln.startswith("| `sim step`"))
     e_t_final = float(row.split("|")[2])
     assert 0 < e_t_final < 0.02
+
+
+def test_bars_inside_a_cell_are_escaped():
+    """`study faults` prints `peak |de_t|` in its header: a column of its own otherwise."""
+    row = R.escape_bars("| fault | peak |de_t| | final e_t |")
+    assert row == "| fault | peak \\|de_t\\| | final e_t |"
+    assert len(re.split(r"(?<!\\)\|", row)) - 2 == 3
+    assert R.escape_bars("|---|---|---|") == "|---|---|---|"
+    assert R.escape_bars("| a |  | b \\| c |") == "| a |  | b \\| c |"

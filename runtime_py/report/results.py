@@ -115,7 +115,7 @@ class Context:
             if block and (kind != is_table or line is None):
                 text = "\n".join(block)
                 if is_table:
-                    self.add(text)
+                    self.add("\n".join(escape_bars(ln) for ln in block))
                 elif text.strip():
                     self.add(fence(text))
                 block = []
@@ -127,6 +127,19 @@ class Context:
         out = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
         out += ["| " + " | ".join(str(c).replace("|", "\\|") for c in r) + " |" for r in rows]
         self.add("\n".join(out))
+
+
+def escape_bars(line: str) -> str:
+    """A table row with the bars inside its cells (``peak |de_t|``) escaped: a cell
+    separator has a space (or the line's end) on both sides."""
+    if re.fullmatch(r"\s*\|(\s*:?-+:?\s*\|)+\s*", line):
+        return line
+    line = line.strip()
+    out = []
+    for i, ch in enumerate(line):
+        sep = ((i == 0 or line[i - 1] == " ") and (i == len(line) - 1 or line[i + 1] == " "))
+        out.append("\\|" if ch == "|" and not sep and (i == 0 or line[i - 1] != "\\") else ch)
+    return "".join(out)
 
 
 def fence(text: str) -> str:
