@@ -224,9 +224,10 @@ def section_faults(ctx: Context) -> None:
         ctx.markdown(ctx.run(["-m", "runtime_py", "study", "faults", "--duration", "3",
                               "--markdown"]))
         return
-    ctx.heading("Faults, step, C controller")
-    ctx.markdown(ctx.run(["-m", "runtime_py", "study", "faults", "--controller", "c",
-                          "--markdown"]))
+    for scenario in ("step", "dancing"):
+        ctx.heading(f"Faults, {scenario}, C controller")
+        ctx.markdown(ctx.run(["-m", "runtime_py", "study", "faults", "--scenario", scenario,
+                              "--controller", "c", "--markdown"]))
     ctx.heading("Stuck channels")
     ctx.markdown(ctx.run(["-m", "runtime_py", "study", "stuck", "--markdown"]))
     for scenario in ("step", "dancing"):
@@ -318,6 +319,8 @@ def section_speed(ctx: Context) -> None:
     ctx.text(ctx.run(["-m", "runtime_py", "bench-c", "--arm-profile"]))
     ctx.heading("The closed loop in C, its plant's instructions and sub-steps")
     ctx.text(ctx.run(["-m", "runtime_py", "bench-loop"]))
+    ctx.heading("Edit to result: a parameter change, regenerated, every build, the first sim")
+    ctx.text(ctx.run(["-m", "runtime_py.bench_edit"]))
 
 
 def section_latency(ctx: Context) -> None:
@@ -349,7 +352,7 @@ SECTIONS = [
             "sim step/dancing in each mode (metrics from --json), analyze's thresholds, "
             "the noise-scale and MuJoCo tables", section_paper),
     Section("faults", "Faults, stuck channels, plant mismatch, the lab",
-            "study faults, stuck, mismatch (step, dancing), lab", section_faults),
+            "study faults (step, dancing), stuck, mismatch (step, dancing), lab", section_faults),
     Section("monte-carlo", "Monte Carlo studies",
             "mc step (nominal; varied mass and a weak leg), mc consistency, mc on 1 and 2 "
             "workers", section_monte_carlo),
@@ -360,7 +363,7 @@ SECTIONS = [
             "the drive fit of tests/identify_figures.py; excite, calibrate and the loop before "
             "and after", section_identification),
     Section("speed", "Speed", "modelgen bench, runtime_py bench, bench-c (and --arm-profile), "
-            "bench-loop", section_speed),
+            "bench-loop, the edit-to-result time (bench_edit)", section_speed),
     Section("latency", "Latency", "board-bench, the HMI's telemetry latency and E-stop, "
             "E-stop under a flood", section_latency),
     Section("board", "The board program against the Python simulation",
