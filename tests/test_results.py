@@ -8,6 +8,7 @@ import re
 import shlex
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -204,3 +205,35 @@ def test_bars_inside_a_cell_are_escaped():
     assert len(re.split(r"(?<!\\)\|", row)) - 2 == 3
     assert R.escape_bars("|---|---|---|") == "|---|---|---|"
     assert R.escape_bars("| a |  | b \\| c |") == "| a |  | b \\| c |"
+
+
+def test_killed_run_leaves_the_old_page(tmp_path):
+    """SIGTERM in the middle of a page's command: the old page stays, exit 130, the
+    run's temporary folder is removed."""
+    marker = tmp_path / "started"
+    driver = tmp_path / "driver.py"
+    driver.write_text(
+        "import sys\nfrom runtime_py.report import results as R\n"
+        "def slow(ctx):\n"
+        "    (ctx.tmp / 'x').write_text('x')\n"
+        f"    open({str(marker)!r}, 'w').write(str(ctx.tmp))\n"
+        "    ctx.run(['-c', 'import time; time.sleep(30)'])\n"
+        "R.SECTIONS = [R.Section('slow', 'Slow', 'sleeps', slow)]\n"
+        "sys.exit(R.main(sys.argv[1:]))\n")
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "slow.md").write_text("old\n")
+    p = subprocess.Popen([PY, str(driver), "--out", str(out)], cwd=ROOT, text=True,
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                         env={**os.environ, "PYTHONPATH": str(ROOT)})
+    for _ in range(300):
+        if marker.exists() and marker.read_text():
+            break
+        time.sleep(0.1)
+    time.sleep(0.5)
+    p.terminate()
+    _, err = p.communicate(timeout=60)
+    assert p.returncode == 130, err
+    assert (out / "slow.md").read_text() == "old\n"
+    assert not Path(marker.read_text()).exists()
+    assert "interrupted" in err

@@ -23,6 +23,7 @@ import os
 import re
 import shlex
 import shutil
+import signal
 import subprocess
 import sys
 import tempfile
@@ -529,6 +530,10 @@ def main(argv=None) -> int:
     chosen = [s for s in SECTIONS if s.name in wanted]
     rev = commit(ROOT, args.out)
     failed = {}
+
+    def terminated(signum, frame):   # kill PID: as Ctrl-C, the temporary folders removed
+        raise KeyboardInterrupt
+    signal.signal(signal.SIGTERM, terminated)
     try:
         for sec in chosen:
             generator = "python -m runtime_py.report.results --only " + sec.name \
@@ -543,7 +548,7 @@ def main(argv=None) -> int:
                       + (f" ({what.detail})" if what.detail else ""), file=sys.stderr, flush=True)
     except KeyboardInterrupt:
         print("results: interrupted; the pages not finished are left as they were",
-              file=sys.stderr)
+              file=sys.stderr, flush=True)
         return 130
     finally:
         write_atomic(args.out / "index.md", render_index(SECTIONS, args.out, failed, utc_now()))
