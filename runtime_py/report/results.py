@@ -33,11 +33,14 @@ from datetime import datetime, timezone
 from pathlib import Path
 from typing import Callable
 
+from modelgen import paths
+
 EXIT_OK, EXIT_FAILED, EXIT_USAGE = 0, 1, 2
 STAMP_MARK = "results-stamp:"
 #: the longest one command may take (s) before its page counts as failed
 COMMAND_TIMEOUT = float(os.environ.get("STEWART_RESULTS_TIMEOUT", 3600))
-ROOT = Path(__file__).resolve().parents[2]
+#: the checkout the commands run in (installed from a wheel: the current folder)
+ROOT = paths.CHECKOUT or Path.cwd()
 TMP_NAME = "OUT"   # how the run's temporary folder is shown in commands and outputs
 
 
