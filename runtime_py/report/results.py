@@ -474,7 +474,12 @@ def render_index(sections: list, out: Path, failed: dict, now: str) -> str:
              "| page | holds | produced (UTC) | commit | took | load average at start "
              "| machine | note |", "|---|---|---|---|---|---|---|---|"]
     lines += ["| " + " | ".join(r) + " |" for r in rows]
-    return "\n".join(lines) + "\n"
+    lines += ["", "Not rerun here: the mutant tables (`make mutants`, which rebuilds what each "
+              "mutant touches), the MuJoCo agreement checks (`tests/test_mujoco_plant.py` "
+              "asserts its bounds and prints no figures), the walk-rate sweep of docs/lab.md "
+              "(a generated controller per rate), and the before/after columns that compare "
+              "code no longer in the tree.", ""]
+    return "\n".join(lines)
 
 
 def produce(section: Section, out: Path, quick: bool, generator: str, rev: str,
