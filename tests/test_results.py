@@ -158,6 +158,13 @@ def test_write_is_atomic(tmp_path, monkeypatch):
     with pytest.raises(KeyboardInterrupt):
         R.write_atomic(page, "new")
     assert page.read_text() == "old" and not list(tmp_path.glob(".*.tmp"))
+    monkeypatch.undo()
+    old_umask = os.umask(0o022)
+    try:
+        R.write_atomic(page, "new")
+    finally:
+        os.umask(old_umask)
+    assert page.read_text() == "new" and page.stat().st_mode & 0o777 == 0o644
 
 
 def test_the_page_names_the_docs_link_to():
