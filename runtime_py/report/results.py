@@ -267,8 +267,10 @@ def section_drive(ctx: Context) -> None:
             return
     for scenario in ("step", "dancing"):
         ctx.heading(f"Laws and drive stages on P16 legs, {scenario}")
+        # the C controller: with the Python one, `study drive` stops on a TypeError in
+        # runtime_py/controller.py (_interpolate of driven_accelerations = None) at present
         ctx.markdown(ctx.run(["-m", "runtime_py", "study", "drive", "--scenario", scenario,
-                              "--markdown"]))
+                              "--controller", "c", "--markdown"]))
     ctx.heading("The drive model's checks, measured (the figures the tests print)")
     run = ctx.run(["-m", "pytest", "-q", "-s", "-p", "no:cacheprovider", "tests/test_drive.py"])
     ctx.text(run)
