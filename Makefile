@@ -93,7 +93,7 @@ mutants: $(STAMP)
 
 # the documentation site (mkdocs.yml, docs/) into build/site; any warning is an error
 docs: $(STAMP)
-	$(PY) -m mkdocs build --strict --site-dir build/site
+	NO_MKDOCS_2_WARNING=1 $(PY) -m mkdocs build --strict --site-dir build/site
 
 generate: $(STAMP)
 	$(PY) -m modelgen generate $(PARAMS_ARG) --out $(GEN)

@@ -11,6 +11,7 @@ import contextlib
 import ctypes
 import fcntl
 import hashlib
+import os
 import shutil
 import subprocess
 import sys
@@ -162,10 +163,50 @@ def build(target: str = "host", generated: str | Path | None = None,
     """
     generated = Path(generated) if generated is not None else paths.default_generated()
     out = _out(target, generated, sanitize, out)
+    key = (str(Path(out).resolve()), target, str(Path(generated).resolve()), sanitize,
+           tuple(targets or ()), str(launcher), opt_flags, tuple(extra or ()))
+    inputs = _inputs_signature(generated, extra or ())
+    if _BUILT.get(key) == (inputs, _configured_at(out)):
+        return out                  # built by this process, and nothing it reads changed since
     with locked(out):
         _build(out, target, generated, sanitize, jobs, targets, launcher, opt_flags,
                extra or ())
+    _BUILT[key] = (inputs, _configured_at(out))
     return out
+
+
+#: what this process has built: {build's arguments: (its inputs' signature, its
+#: CMakeCache.txt's mtime)}. A second call with nothing changed returns at once:
+#: CMake's own check of an up-to-date folder costs about 0.5 s, and the board's
+#: and the studies' commands call build() before every run.
+_BUILT: dict = {}
+
+
+def _inputs_signature(generated: Path, extra) -> tuple:
+    """(count, newest mtime in ns) of the files a build reads: runtime_c's
+    sources, the generated folder, and folders named by ``-DNAME=DIR`` options
+    (NI's sources)."""
+    roots = [SOURCE, Path(generated)]
+    roots += [Path(e.split("=", 1)[1]) for e in extra
+              if e.startswith("-D") and "=" in e and Path(e.split("=", 1)[1]).is_dir()]
+    count, newest = 0, 0
+    for root in roots:
+        for folder, _, files in os.walk(root):
+            for name in files:
+                try:
+                    st = os.stat(os.path.join(folder, name))
+                except FileNotFoundError:      # replaced while we walk: count it as changed
+                    return (-1, -1)
+                count, newest = count + 1, max(newest, st.st_mtime_ns)
+    return (count, newest)
+
+
+def _configured_at(out: Path):
+    """The build folder's CMakeCache.txt mtime (None: not configured, or removed)."""
+    try:
+        return (Path(out) / "CMakeCache.txt").stat().st_mtime_ns
+    except FileNotFoundError:
+        return None
 
 
 class CController:

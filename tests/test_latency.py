@@ -260,6 +260,7 @@ def test_python_and_c_agree_with_latency_on(params, compiled, variants):
         np.testing.assert_array_equal(ctrl.late_counts(), [0] * 6 + [30] * 6)
 
 
+@pytest.mark.slow
 def test_python_and_c_agree_with_latency_and_a_weak_leg(params, compiled, variants):
     """Horizon 5, "dancing" 4 s, leg 4 at 0.7x from 0.5 s, the IMU 5 samples
     late, the legs 3 late from 1 s: the replayed forward prediction moves xi by
@@ -304,6 +305,7 @@ def _nis_per_channel(ref, params, backend, specs):
     return float(np.mean(nis[100:]))
 
 
+@pytest.mark.slow
 def test_late_readings_are_fused_at_the_time_they_were_taken(params, compiled, variants):
     """Every reading 5 samples late, horizon 5, "dancing" 5 s: the mean NIS per
     channel stays as without latency (the readings meet the prediction of
@@ -317,6 +319,7 @@ def test_late_readings_are_fused_at_the_time_they_were_taken(params, compiled, v
     assert late <= 1.3 * base
 
 
+@pytest.mark.slow
 def test_the_horizon_estimate_stands_at_its_own_sample(params, compiled, variants):
     """Every reading 5 samples late, horizon 5, "dancing" 5 s with a tenth of
     the sensor noise: the EKF's estimate at the horizon (the Python

@@ -172,6 +172,7 @@ def test_the_page_names_the_docs_link_to():
                                             "identification", "speed", "latency", "board"]
 
 
+@pytest.mark.slow
 def test_a_real_section_end_to_end(tmp_path):
     """`analyze` through the real runner: its thresholds land on the page, stamped."""
     def analyze(ctx):
