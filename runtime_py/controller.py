@@ -164,19 +164,23 @@ def loop_constants(constants: dict, paper: bool) -> tuple[EkfTuning, np.ndarray]
     """The EKF tuning and LQR gain K (6, 12) of a mode, from the constants of a
     generated folder (``read_constants``): the same numbers the C runtime reads."""
     c = constants
-    if paper:
-        a = c["STEWART_EKF_PAPER_A"]
-        q = c["STEWART_EKF_PAPER_PROCESS_NOISE"]
-        z = np.array([c["STEWART_HOME_POSE"][2]])
-        tuning = EkfTuning(q, c["STEWART_EKF_PAPER_MEASUREMENT_NOISE"],
-                           c["STEWART_EKF_PAPER_INITIAL_COVARIANCE"], a, c["STEWART_EKF_PAPER_B"],
-                           a, "paper", z, a[None], q[None], 0.0, False)
-        return tuning, c["STEWART_LQR_PAPER_GAIN"]
     n = c["STEWART_EKF_SCHEDULE_N"]
 
     def unstack(table, size=NE, cols=None):   # column k: the k-th height's (size, cols) matrix
         shape = (size, size if cols is None else cols)
         return np.stack([table[:, k].reshape(shape, order="F") for k in range(n)])
+    driven_accelerations = unstack(c["STEWART_DRIVEN_ACCELERATION_SCHEDULE"], 6, NEF)
+    if paper:
+        a = c["STEWART_EKF_PAPER_A"]
+        q = c["STEWART_EKF_PAPER_PROCESS_NOISE"]
+        z = np.array([c["STEWART_HOME_POSE"][2]])
+        # one height: the C runtime's schedule point is then always the first
+        # height's, so a drive stage adds the first driven-acceleration table
+        tuning = EkfTuning(q, c["STEWART_EKF_PAPER_MEASUREMENT_NOISE"],
+                           c["STEWART_EKF_PAPER_INITIAL_COVARIANCE"], a, c["STEWART_EKF_PAPER_B"],
+                           a, "paper", z, a[None], q[None], 0.0, False,
+                           driven_accelerations=driven_accelerations[:1])
+        return tuning, c["STEWART_LQR_PAPER_GAIN"]
     tuning = EkfTuning(c["STEWART_EKF_PROCESS_NOISE"], c["STEWART_EKF_MEASUREMENT_NOISE"],
                        c["STEWART_EKF_INITIAL_COVARIANCE"], c["STEWART_EKF_A"], c["STEWART_EKF_B"],
                        c["STEWART_EKF_PHI"], "physical", c["STEWART_EKF_SCHEDULE_HEIGHTS"],
@@ -185,7 +189,7 @@ def loop_constants(constants: dict, paper: bool) -> tuple[EkfTuning, np.ndarray]
                        unstack(c["STEWART_EKF_MEAN_STEP_SCHEDULE"], 12),
                        unstack(c["STEWART_EKF_FORCE_INPUT_SCHEDULE"], 12, NEF),
                        unstack(c["STEWART_EKF_DRIVEN_FORCE_INPUT_SCHEDULE"], 12, NEF),
-                       unstack(c["STEWART_DRIVEN_ACCELERATION_SCHEDULE"], 6, NEF))
+                       driven_accelerations)
     return tuning, c["STEWART_LQR_GAIN"]
 
 

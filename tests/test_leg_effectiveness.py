@@ -345,3 +345,31 @@ def test_duty_forces_match_the_drive_model(compiled, params):
     effort, _ = pyctl.duty_forces(small, small, np.ones(6), np.zeros(6), constants)
     outside = X * constants["STEWART_DRIVE_SUPPLY_VOLTAGE"] / constants["STEWART_DRIVE_CIRCUIT_RESISTANCE"] * small
     assert np.all(np.abs(effort) < 1e-3 * outside)
+
+
+@pytest.mark.parametrize("drive", ["static", "feedforward", "governed", "servo"])
+def test_the_papers_law_on_p16_legs_agrees_in_python_and_c(compiled, params, host_build, drive):
+    """The paper's mode with a drive stage (``study drive``'s paper rows): the
+    Python controller used to stop on a TypeError (no driven-acceleration
+    table in the paper's tuning). On the readings of a C-controlled P16 loop,
+    both runtimes give the same status, forces and duties for 3 s; the C
+    runtime's single-height schedule adds the first height's table."""
+    from runtime_py.c_controller import CController
+
+    ref = scenarios.load("step", params.sample_time, params=params)
+    opts = SimOptions(seed=0, controller="c", loop="c", actuators="p16", paper=True, drive=drive)
+    res = run(ref, params, CompiledBackend(compiled), opts).result
+    n = min(int(round(3.0 / params.sample_time)), res.t.size)
+    py = pyctl.PythonController(CompiledBackend(compiled), paper=True, drive=drive)
+    c = CController("paper", host_build / "libstewart_controller.so", drive=drive)
+    st = np.zeros((2, n), dtype=int)
+    F, D = np.zeros((2, n, 6)), np.zeros((2, n, 6))
+    for k in range(n):
+        for i, ctrl in enumerate((py, c)):
+            st[i, k], F[i, k] = ctrl.step(res.y[k], ref.q_des[k], ref.qd_des[k], ref.qdd_des[k])
+            D[i, k] = py.duty if i == 0 else c.duties
+    np.testing.assert_array_equal(st[0], st[1])
+    assert np.abs(D[1]).max() > 0.05                     # the duties move: not a parity of zeros
+    for a, b in ((F[0], F[1]), (D[0], D[1])):
+        scale = np.maximum(np.abs(b).max(axis=0), 1e-12)
+        assert (np.abs(a - b) / scale).max() < 1e-9

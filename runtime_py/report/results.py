@@ -267,8 +267,8 @@ def section_drive(ctx: Context) -> None:
             return
     for scenario in ("step", "dancing"):
         ctx.heading(f"Laws and drive stages on P16 legs, {scenario}")
-        # the C controller: with the Python one, `study drive` stops on a TypeError in
-        # runtime_py/controller.py (_interpolate of driven_accelerations = None) at present
+        # the C controller: the one the board runs (the Python one gives the same
+        # rows, tests/test_leg_effectiveness.py checks the paper's rows' parity)
         ctx.markdown(ctx.run(["-m", "runtime_py", "study", "drive", "--scenario", scenario,
                               "--controller", "c", "--markdown"]))
     ctx.heading("The drive model's checks, measured (the figures the tests print)")

@@ -305,6 +305,10 @@ MUTANTS = [
      "        for (int r = b; r < NE; ++r) p[r + NE * b] = 0.0;\n    }\n"
      "    for (int b = EFF; b < EFF + NEF; ++b)\n        p[b + NE * b] = STEWART_EFFECTIVENESS_RELEARN_SHARE",
      LEG_PARITY),
+    ("paper mode, drive stage: the last height's driven acceleration (C: the first)",
+     "runtime_py/controller.py", "driven_accelerations=driven_accelerations[:1])",
+     "driven_accelerations=driven_accelerations[-1:])",
+     ["tests/test_leg_effectiveness.py", "-k", "papers_law"]),
     ("C: the update's NIS not summed (no surprise ever)", "runtime_c/src/stewart_controller.c",
      "        *nis += nu * nu / s;", "        *nis += 0.0 * nu * nu / s;", LEG_MIDRUN),
     ("C: the surprise's limit not raised with the NIS's running mean",
