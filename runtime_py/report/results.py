@@ -222,22 +222,25 @@ def section_paper(ctx: Context) -> None:
               keys=("e_t_final", "e_l_final", "e_t_last1s_rms", "sim_wall_s", "realtime_factor"))
 
 
+def _study_per_scenario(ctx: Context, title: str, study: str, *options: str) -> None:
+    """``runtime_py study STUDY --scenario S OPTIONS --markdown`` for step and
+    dancing, each under the heading ``title.format(S)``."""
+    for scenario in ("step", "dancing"):
+        ctx.heading(title.format(scenario))
+        ctx.markdown(ctx.run(["-m", "runtime_py", "study", study, "--scenario", scenario,
+                              *options, "--markdown"]))
+
+
 def section_faults(ctx: Context) -> None:
     if ctx.quick:
         ctx.heading("Faults (the first 3 s of step)")
         ctx.markdown(ctx.run(["-m", "runtime_py", "study", "faults", "--duration", "3",
                               "--markdown"]))
         return
-    for scenario in ("step", "dancing"):
-        ctx.heading(f"Faults, {scenario}, C controller")
-        ctx.markdown(ctx.run(["-m", "runtime_py", "study", "faults", "--scenario", scenario,
-                              "--controller", "c", "--markdown"]))
+    _study_per_scenario(ctx, "Faults, {}, C controller", "faults", "--controller", "c")
     ctx.heading("Stuck channels")
     ctx.markdown(ctx.run(["-m", "runtime_py", "study", "stuck", "--markdown"]))
-    for scenario in ("step", "dancing"):
-        ctx.heading(f"Plant mismatch, {scenario}")
-        ctx.markdown(ctx.run(["-m", "runtime_py", "study", "mismatch", "--scenario", scenario,
-                              "--markdown"]))
+    _study_per_scenario(ctx, "Plant mismatch, {}", "mismatch")
     ctx.heading("The lab (docs/lab.md): each case on its scenario and plant")
     ctx.markdown(ctx.run(["-m", "runtime_py", "study", "lab", "--markdown"]))
 
@@ -265,12 +268,10 @@ def section_drive(ctx: Context) -> None:
         ctx.text(ctx.run(["-m", "runtime_py", "legs", scenario]))
         if ctx.quick:
             return
-    for scenario in ("step", "dancing"):
-        ctx.heading(f"Laws and drive stages on P16 legs, {scenario}")
-        # the C controller: the one the board runs (the Python one gives the same
-        # rows, tests/test_leg_effectiveness.py checks the paper's rows' parity)
-        ctx.markdown(ctx.run(["-m", "runtime_py", "study", "drive", "--scenario", scenario,
-                              "--controller", "c", "--markdown"]))
+    # the C controller: the one the board runs (the Python one gives the same
+    # rows, tests/test_leg_effectiveness.py checks the paper's rows' parity)
+    _study_per_scenario(ctx, "Laws and drive stages on P16 legs, {}", "drive",
+                        "--controller", "c")
     ctx.heading("The drive model's checks, measured (the figures the tests print)")
     run = ctx.run(["-m", "pytest", "-q", "-s", "-p", "no:cacheprovider", "tests/test_drive.py"])
     ctx.text(run)
