@@ -155,3 +155,52 @@ def test_a_folder_configured_before_its_target_existed_still_builds_it(fresh):
     assert refused.returncode != 0                      # the situation is reproduced
     build("host", gen, targets=["stewart_model"])
     assert (out / MODEL_LIBRARY).exists()
+
+
+def test_a_second_build_call_returns_at_once_unless_an_input_changed(tmp_path, monkeypatch):
+    """build() runs CMake once for a folder this process built, and again when
+    a file of the generated folder or of a -DNAME=DIR folder changes, when the
+    folder's configuration is gone, or for other targets."""
+    import os
+
+    from runtime_py import c_controller
+
+    calls = []
+
+    def fake_build(out, *args):
+        calls.append(args[4])                                   # the targets
+        if not (out / "CMakeCache.txt").exists():               # configured the first time
+            (out / "CMakeCache.txt").write_text("configured")
+
+    monkeypatch.setattr(c_controller, "_build", fake_build)
+    monkeypatch.setattr(c_controller, "_BUILT", {})
+    gen, ni, out = tmp_path / "gen", tmp_path / "ni", tmp_path / "out"
+    gen.mkdir()
+    ni.mkdir()
+    (gen / "stewart.c").write_text("/* v1 */")
+    (ni / "MyRio.c").write_text("/* v1 */")
+    args = dict(generated=gen, out=out, extra=[f"-DMYRIO_C_SUPPORT={ni}"])
+
+    def touch(path):
+        st = path.stat()
+        os.utime(path, ns=(st.st_atime_ns, st.st_mtime_ns + 1_000_000))
+
+    build("host", **args)
+    build("host", **args)
+    assert len(calls) == 1
+    touch(gen / "stewart.c")
+    build("host", **args)
+    assert len(calls) == 2
+    touch(ni / "MyRio.c")
+    build("host", **args)
+    assert len(calls) == 3
+    (gen / "new.h").write_text("")                              # a file more
+    build("host", **args)
+    assert len(calls) == 4
+    (out / "CMakeCache.txt").unlink()                           # the folder removed
+    build("host", **args)
+    assert len(calls) == 5
+    build("host", targets=["stewart_board"], **args)            # other targets
+    assert len(calls) == 6
+    build("host", **args)
+    assert len(calls) == 6
