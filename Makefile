@@ -22,7 +22,7 @@ VENV   := .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 
-.PHONY: docs fuzz-link run test test-fast results bench board-bench hmi-latency link-attack mc-bench generate check clean system-deps mutants identify-figures edit-bench
+.PHONY: docs fuzz-link run test test-fast test-durations results bench board-bench hmi-latency link-attack mc-bench generate check clean system-deps mutants identify-figures edit-bench
 
 system-deps:
 	@./.ci/system-deps
@@ -39,16 +39,21 @@ run: $(STAMP)
 
 # the tiers (markers in pyproject.toml): `make test` runs every test, one
 # worker per core, each test file on one worker (its module fixtures built
-# once); `make test-fast` leaves out the slow, qemu-arm, sanitizer, browser
+# once), the longest files first (tests/conftest.py); `make test-fast` leaves out the slow, qemu-arm, sanitizer, browser
 # and package tiers: what to run after each edit
 FAST := not slow and not qemu and not sanitize and not browser and not package
 
 test: $(STAMP)
 	$(PY) -m modelgen check
-	$(PY) -m pytest -q -n auto --dist loadfile
+	$(PY) -m pytest -q -n auto --dist loadfile --no-loadscope-reorder
 
 test-fast: $(STAMP)
-	$(PY) -m pytest -q -n auto --dist loadfile -m "$(FAST)"
+	$(PY) -m pytest -q -n auto --dist loadfile --no-loadscope-reorder -m "$(FAST)"
+
+# the files' times that order `make test` (tests/file_durations.json), from a whole run
+test-durations: $(STAMP)
+	$(PY) -m pytest -q -n auto --dist loadfile --no-loadscope-reorder --junitxml=build/test-junit.xml
+	$(PY) tests/durations.py build/test-junit.xml
 
 bench: $(STAMP)
 	$(PY) -m modelgen bench

@@ -5,6 +5,7 @@ hash of the source), never once per test.
 """
 from __future__ import annotations
 
+import json
 import warnings
 from pathlib import Path
 
@@ -40,6 +41,16 @@ def pytest_collection_modifyitems(config, items):
                       if isinstance(v, str) and v in TIER_PARAMETERS}
         for tier in sorted(tiers):
             item.add_marker(getattr(pytest.mark, tier))
+    # the longest files first (LPT order: tests/file_durations.json, a whole
+    # run's times, `make test-durations`), each file's tests in their order:
+    # `make test`'s workers take a file at a time in this order
+    # (--no-loadscope-reorder), so a long file does not start last and leave
+    # one worker alone at the end; a file not in the table goes after
+    seconds = json.loads((REPO / "tests" / "file_durations.json").read_text())
+    first_seen: dict[str, int] = {}
+    for item in items:
+        first_seen.setdefault(item.path.name, len(first_seen))
+    items.sort(key=lambda item: (-seconds.get(item.path.name, 0.0), first_seen[item.path.name]))
 
 
 @pytest.fixture(scope="session")

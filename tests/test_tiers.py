@@ -2,6 +2,7 @@
 covers every package, and every marker a test uses is registered."""
 from __future__ import annotations
 
+import json
 import re
 import subprocess
 import sys
@@ -53,3 +54,36 @@ def test_the_fast_tier_covers_every_package():
     assert f"{ctest}[host]" in fast
     assert f"{ctest}[myrio]" not in fast and f"{ctest}[sanitized]" not in fast
     assert f"{ctest}[myrio]" in everything and f"{ctest}[sanitized]" in everything
+
+
+def test_the_durations_table_is_a_junit_reports_sums_and_bad_input_is_refused(tmp_path,
+                                                                            monkeypatch):
+    sys.path.insert(0, str(REPO / "tests"))
+    import durations
+
+    monkeypatch.setattr(durations, "OUT", tmp_path / "file_durations.json")
+    report = tmp_path / "junit.xml"
+    report.write_text('<testsuites><testsuite>'
+                      '<testcase classname="tests.test_a" name="x" time="1.25"/>'
+                      '<testcase classname="tests.test_a" name="y" time="2.5"/>'
+                      '<testcase classname="tests.test_b" name="z" time="9"/>'
+                      '</testsuite></testsuites>')
+    assert durations.main([str(report)]) == 0
+    table = json.loads((tmp_path / "file_durations.json").read_text())
+    assert table == {"test_b.py": 9.0, "test_a.py": 3.8} and list(table) == ["test_b.py", "test_a.py"]
+    (tmp_path / "bad.xml").write_text("not xml")
+    (tmp_path / "empty.xml").write_text("<testsuites/>")
+    for args in ([], [str(tmp_path / "missing.xml")], [str(tmp_path / "bad.xml")],
+                 [str(tmp_path / "empty.xml")]):
+        assert durations.main(args) == 2
+
+
+@pytest.mark.slow
+def test_make_test_orders_the_files_longest_first():
+    """conftest's order: the table's files by their seconds, then the others."""
+    seconds = json.loads((REPO / "tests" / "file_durations.json").read_text())
+    files = list(dict.fromkeys(ln.split("::")[0].removeprefix("tests/") for ln in _collected()))
+    known = [f for f in files if f in seconds]
+    assert known == sorted(known, key=lambda f: -seconds[f])
+    assert files[:len(known)] == known                        # the unknown ones after
+    assert len(known) >= 0.8 * len(files), "tests/file_durations.json is stale: make test-durations"
