@@ -42,17 +42,18 @@ run: $(STAMP)
 # once), the longest files first (tests/conftest.py); `make test-fast` leaves out the slow, qemu-arm, sanitizer, browser
 # and package tiers: what to run after each edit
 FAST := not slow and not qemu and not sanitize and not browser and not package
+WORKERS := -n auto --dist loadfile --no-loadscope-reorder
 
 test: $(STAMP)
 	$(PY) -m modelgen check
-	$(PY) -m pytest -q -n auto --dist loadfile --no-loadscope-reorder
+	$(PY) -m pytest -q $(WORKERS)
 
 test-fast: $(STAMP)
-	$(PY) -m pytest -q -n auto --dist loadfile --no-loadscope-reorder -m "$(FAST)"
+	$(PY) -m pytest -q $(WORKERS) -m "$(FAST)"
 
 # the files' times that order `make test` (tests/file_durations.json), from a whole run
 test-durations: $(STAMP)
-	$(PY) -m pytest -q -n auto --dist loadfile --no-loadscope-reorder --junitxml=build/test-junit.xml
+	$(PY) -m pytest -q $(WORKERS) --junitxml=build/test-junit.xml
 	$(PY) tests/durations.py build/test-junit.xml
 
 bench: $(STAMP)
