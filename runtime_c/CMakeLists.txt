@@ -59,7 +59,21 @@ string(REGEX REPLACE ".*\"([0-9a-f]+)\".*" "\\1" STEWART_PARAMS_SHA256 "${STEWAR
 # function and data item, hidden except CasADi's entry points
 # (GCC_HASCLASSVISIBILITY: CASADI_SYMBOL_EXPORT is visibility("default")),
 # which stewart_model exports and the controller's export map hides.
-add_library(stewart_generated_objects OBJECT "${STEWART_GENERATED_DIR}/stewart.c")
+# With a compiler launcher (CMAKE_C_COMPILER_LAUNCHER=ccache, CCACHE_BASEDIR a
+# parent of the build folders; the test suite sets both) it is compiled from a
+# copy in the build folder (configure_file reruns CMake when it changes): its
+# path relative to the folder the compiler runs in is then the same in every
+# build folder, and the cache compiles it once for every folder whose stewart.c
+# differs at most in its comments: variants of the parameters that change
+# constants only (latencies, limits, noise). Zig's own cache keys on the
+# source's path: the myRIO's zig builds compile the file where it is, and so
+# share one compile among the build folders of one generated folder.
+set(STEWART_GENERATED_SOURCE "${STEWART_GENERATED_DIR}/stewart.c")
+if(CMAKE_C_COMPILER_LAUNCHER AND NOT MYRIO_COMPILER STREQUAL "zig")
+  set(STEWART_GENERATED_SOURCE "${CMAKE_CURRENT_BINARY_DIR}/generated/stewart.c")
+  configure_file("${STEWART_GENERATED_DIR}/stewart.c" "${STEWART_GENERATED_SOURCE}" COPYONLY)
+endif()
+add_library(stewart_generated_objects OBJECT "${STEWART_GENERATED_SOURCE}")
 set_target_properties(stewart_generated_objects PROPERTIES C_VISIBILITY_PRESET hidden)
 target_compile_definitions(stewart_generated_objects PRIVATE GCC_HASCLASSVISIBILITY)
 target_compile_options(stewart_generated_objects PRIVATE -ffunction-sections -fdata-sections
@@ -68,6 +82,17 @@ target_compile_options(stewart_generated_objects PRIVATE -ffunction-sections -fd
 # on its straight-line expressions they take over 80 % of its -O3 compile time
 # (minutes for each build folder) for no fewer instructions in a control step;
 # they never change a result (no reassociation without -ffast-math).
+# Sanitized (STEWART_SANITIZE), the generated code keeps AddressSanitizer and
+# UBSan's arithmetic checks but not UBSan's four pointer checks (alignment, null,
+# pointer-overflow, object-size): on its 38,000 lines of array reads they take
+# 85 % of the sanitized build's compile (stewart.c: 63 s of CPU with them, 9 s
+# without, GCC 12), and what they would report there AddressSanitizer reports
+# as well (an access outside its object, a bad address). The code written by
+# hand keeps every check.
+if(STEWART_SANITIZE)
+  target_compile_options(stewart_generated_objects PRIVATE
+                         -fno-sanitize=alignment,null,pointer-overflow,object-size)
+endif()
 option(STEWART_VECTORIZE_GENERATED "GCC's vectorizers on the generated code" OFF)
 if(CMAKE_C_COMPILER_ID STREQUAL "GNU" AND NOT STEWART_VECTORIZE_GENERATED)
   target_compile_options(stewart_generated_objects PRIVATE -fno-tree-loop-vectorize

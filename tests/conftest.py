@@ -17,6 +17,28 @@ from runtime_py.compiled import CompiledModel
 
 REPO = Path(__file__).resolve().parent.parent
 
+
+def _compiler_cache() -> None:
+    """Every CMake folder the suite configures compiles through ccache
+    (CMAKE_C_COMPILER_LAUNCHER, which CMake reads at a folder's first
+    configuration), its cache in this clone's build/ccache, paths under the
+    clone rewritten relative (CCACHE_BASEDIR): a variant's build folder whose
+    stewart.c differs from another's only in the provenance comment (latency,
+    limit, noise variants; runtime_c/CMakeLists.txt compiles a copy at the
+    same relative path in every folder) reuses that compile instead of 30 s
+    of its own. The objects are the compiler's own; without ccache (or with
+    a launcher already set) the suite runs the same, only longer."""
+    import os
+    import shutil
+    ccache = shutil.which("ccache")
+    if ccache is None or "CMAKE_C_COMPILER_LAUNCHER" in os.environ:
+        return
+    os.environ.update(CMAKE_C_COMPILER_LAUNCHER=ccache,
+                      CCACHE_DIR=str(REPO / "build" / "ccache"), CCACHE_BASEDIR=str(REPO))
+
+
+_compiler_cache()
+
 #: the bound of a test that something happens "soon" (an E-stop reaches FAULT,
 #: telemetry arrives): one a loaded machine still meets. The figures themselves
 #: are benchmarks (`make hmi-latency`, `make link-attack`), never test bounds.

@@ -11,6 +11,7 @@ of the shipped generated folder, removed at the end.
 from __future__ import annotations
 
 import json
+import re
 import shutil
 import subprocess
 import sys
@@ -204,3 +205,88 @@ def test_a_second_build_call_returns_at_once_unless_an_input_changed(tmp_path, m
     assert len(calls) == 6
     build("host", **args)
     assert len(calls) == 6
+
+
+def _ccache_counts(env) -> dict[str, int]:
+    out = subprocess.run(["ccache", "--print-stats"], capture_output=True, text=True,
+                         env=env, check=True).stdout
+    return {k: int(v) for k, v in (line.split("\t") for line in out.splitlines()
+                                   if line.count("\t") == 1 and line.split("\t")[1].isdigit())}
+
+
+@pytest.mark.slow
+def test_ccache_compiles_the_generated_code_once_for_folders_that_differ_in_comments(tmp_path):
+    """With a launcher, runtime_c/CMakeLists.txt compiles a copy of stewart.c at the
+    same path relative to every build folder: a second folder of the generated
+    code with another provenance comment is a cache hit, one with another
+    function is not. Without a launcher, or for the myRIO's zig, the file is
+    compiled where it is (no copy). -O0, a cache of the test's own."""
+    import os
+    import tempfile
+
+    from runtime_py.c_controller import toolchain_args
+
+    if shutil.which("ccache") is None:
+        pytest.fail("ccache not found: .ci/system-deps installs it (apt-get install ccache)")
+    parent = build_dir("host", REPO / "generated").parent     # build/runtime_c, under the base
+    parent.mkdir(parents=True, exist_ok=True)
+    root = Path(tempfile.mkdtemp(prefix="ccache-", dir=parent))
+    env = {**os.environ, "CCACHE_DIR": str(tmp_path / "ccache"), "CCACHE_BASEDIR": str(REPO)}
+    env.pop("CMAKE_C_COMPILER_LAUNCHER", None)
+
+    def generated(name, edit):
+        gen = tmp_path / name
+        shutil.copytree(REPO / "generated", gen)
+        text = (gen / "stewart.c").read_text()
+        (gen / "stewart.c").write_text(edit(text))
+        return gen
+
+    def configure(out, gen, *extra):
+        cmd = ["cmake", "-S", str(SOURCE), "-B", str(out), "-DCMAKE_BUILD_TYPE=Release",
+               f"-DSTEWART_GENERATED_DIR={gen.resolve()}", "-DSTEWART_OPT_FLAGS=-O0", *extra]
+        proc = subprocess.run(cmd, capture_output=True, text=True, env=env)
+        assert proc.returncode == 0, proc.stderr[-3000:]
+
+    def compile_model(name, gen):
+        out = root / name
+        configure(out, gen, "-DCMAKE_C_COMPILER_LAUNCHER=ccache")
+        assert (out / "generated" / "stewart.c").read_bytes() == (gen / "stewart.c").read_bytes()
+        proc = subprocess.run(["cmake", "--build", str(out), "--target",
+                               "stewart_generated_objects"], capture_output=True, text=True,
+                              env=env)
+        assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
+        return _ccache_counts(env)
+
+    try:
+        sha = re.compile(r"sha256 [0-9a-f]{64}")
+        first = compile_model("a", generated("a", lambda t: t))
+        assert first.get("cache_miss", 0) >= 1
+        other_comment = generated("b", lambda t: sha.sub("sha256 " + "0" * 64, t, count=1))
+        second = compile_model("b", other_comment)
+        hits = lambda c: c.get("direct_cache_hit", 0) + c.get("preprocessed_cache_hit", 0)
+        assert hits(second) == hits(first) + 1 and second["cache_miss"] == first["cache_miss"]
+        other_code = generated("c", lambda t: t + "\nint stewart_other_marker(void) { return 7; }\n")
+        third = compile_model("c", other_code)
+        assert hits(third) == hits(second) and third["cache_miss"] == second["cache_miss"] + 1
+        # without a launcher, and for zig with one, no copy: the file where it is
+        configure(root / "plain", REPO / "generated")
+        assert not (root / "plain" / "generated").exists()
+        configure(root / "zig", REPO / "generated", "-DCMAKE_C_COMPILER_LAUNCHER=ccache",
+                  *toolchain_args())
+        assert not (root / "zig" / "generated").exists()
+    finally:
+        shutil.rmtree(root, ignore_errors=True)
+
+
+def test_the_sanitized_build_drops_only_the_generated_codes_pointer_checks(sanitized_build):
+    """The generated code: AddressSanitizer and UBSan without its four pointer
+    checks (runtime_c/CMakeLists.txt says why); the code written by hand: every
+    check."""
+    def flags(target):
+        text = (sanitized_build / "CMakeFiles" / f"{target}.dir" / "flags.make").read_text()
+        return next(line for line in text.splitlines() if line.startswith("C_FLAGS"))
+    generated, by_hand = flags("stewart_generated_objects"), flags("stewart_objects")
+    for line in (generated, by_hand):
+        assert "-fsanitize=address,undefined" in line, line
+    assert "-fno-sanitize=alignment,null,pointer-overflow,object-size" in generated
+    assert "-fno-sanitize=" not in by_hand, by_hand
