@@ -32,7 +32,7 @@ SIL_METRICS = ("e_t_final", "e_t_rms", "e_t_last1s_rms", "e_l_final", "e_l_rms",
 def executable(target: str = "host", generated=None) -> list[str]:
     """Build (incrementally) and return the command of ``stewart_board``."""
     from .c_controller import build
-    exe = str(build(target, generated) / "board" / "stewart_board")
+    exe = str(build(target, generated, targets=["stewart_board"]) / "board" / "stewart_board")
     return ["qemu-arm", "-L", ARM_SYSROOT, exe] if target == "myrio" else [exe]
 
 

@@ -70,7 +70,9 @@ def library_path(generated: str | Path) -> Path:
     from .c_controller import build
     key = str(Path(generated).resolve())
     if key not in _BUILT:
-        _BUILT[key] = build("host", generated) / "sim" / "libstewart_sim.so"
+        # the loop's library only: a variant's folder needs no test programs
+        _BUILT[key] = build("host", generated, targets=["stewart_sim"]) / "sim" / \
+            "libstewart_sim.so"
     return _BUILT[key]
 
 

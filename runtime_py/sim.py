@@ -437,7 +437,8 @@ class _CControllerLoop:
                  params: Params):
         from .c_controller import CController, build
         self.ctrl = CController("paper" if opt.paper else "default",
-                                build(generated=backend.generated) / "libstewart_controller.so",
+                                build(generated=backend.generated,
+                                      targets=["stewart_controller"]) / "libstewart_controller.so",
                                 feedforward=feedforward, expected_sha256=params.sha256,
                                 drive=opt.drive if opt.actuators == "p16" else None)
         self._ref = reference

@@ -3,6 +3,8 @@ its figure. The verdict rule and the combined mismatch are checked against
 independent constructions; the command against its own output's shape."""
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -11,6 +13,8 @@ from runtime_py.studies import lab
 from runtime_py.study import Run
 
 from test_cli_errors import assert_one_error
+
+REPO = Path(__file__).resolve().parent.parent
 
 
 class _Result:
@@ -159,3 +163,27 @@ def test_a_latency_case_runs_the_controller_generated_for_its_latency(params, co
     counts = dict(item.split(":") for item in shipped["status"].split())
     assert int(counts["17"]) >= 300 - 5            # every sample from the IMU's first arrival
     assert lab.study_lab(params, backend, seed=0, duration=3.0, cases=cases[:1]) == rows[:1]
+
+
+def test_a_latency_folder_is_named_by_the_code_it_is_made_from(params, tmp_path):
+    """The same variant of other generated code (another generator's, a
+    regenerated stewart_params.h) gets another folder; the same code, the same
+    folder; another latency, another folder."""
+    import shutil
+
+    from modelgen import paths
+
+    base = tmp_path / "base"
+    shutil.copytree(REPO / "generated", base)
+    variant = params.replace(legs_latency=0.0, imu_latency=0.05, latency_limit=0.05)
+    folder = lab.latency_folder(variant, base)
+    assert folder.parent == paths.build_root() / "lab-variants"
+    assert lab.latency_folder(variant, REPO / "generated") == folder
+    for name in lab.GENERATED_FILES:
+        other = tmp_path / f"other-{name}"
+        shutil.copytree(base, other)
+        with open(other / name, "a") as fh:
+            fh.write("\n")
+        assert lab.latency_folder(variant, other) != folder, name
+    later = params.replace(legs_latency=0.0, imu_latency=0.10, latency_limit=0.10)
+    assert lab.latency_folder(later, base) != folder

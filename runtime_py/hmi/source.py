@@ -870,7 +870,7 @@ def sil_board_source(params: Params, generated: Path | None = None) -> LinkSourc
     needed) started with the sim backend, over the link."""
     from runtime_py.c_controller import BuildError, build
     try:
-        folder = build("host", generated)
+        folder = build("host", generated, targets=["stewart_board"])
     except BuildError as exc:
         raise RuntimeError(f"--sil: cannot build stewart_board: {exc}") from None
     return LinkSource.sil(params, folder / "board" / "stewart_board")

@@ -179,18 +179,37 @@ def _plant(case: Case, params, backend, ref, mismatch_params):
     return None
 
 
+#: the files of a generated folder whose bytes name a latency folder
+GENERATED_FILES = ("stewart.c", "stewart.h", "stewart_params.h", "manifest.json")
+
+
+def latency_folder(variant, base: Path) -> Path:
+    """The build cache's folder of the latency variant ``variant`` (Params) of
+    the code in ``base`` (a generated folder): ``lab-variants/latency-<hash>``,
+    the hash that of the variant's parameter file and of ``base``'s files, so
+    that a folder made by another generator (another ``base``) is never reused."""
+    import hashlib
+
+    from modelgen import paths
+    key = hashlib.sha256(variant.sha256.encode())
+    for name in GENERATED_FILES:
+        key.update((Path(base) / name).read_bytes())
+    return paths.build_root() / "lab-variants" / f"latency-{key.hexdigest()[:16]}"
+
+
 def latency_variant(params, backend, latency: tuple[float, float], folder: Path | None = None):
     """(params, backend) of the controller generated with the ``[sensors]``
     latencies ``latency`` = (legs, IMU) s, the horizon their larger: the
     parameters with those keys, generated into ``folder`` (what ``modelgen
     generate --params F --out G`` writes; default the build cache's
-    ``lab-variants/latency-<hash>``, generated only if missing); the backend the
+    ``lab-variants/latency-<hash>``, generated only if missing, the hash that of
+    the variant's parameters and of the code ``backend`` was generated from, so
+    that a folder made by another generator is never reused); the backend the
     compiled functions of ``backend`` with the variant's constants and folder
     (the model functions do not depend on the latency; the C loop is built
     from the folder)."""
     import copy
 
-    from modelgen import paths
     from modelgen.codegen import generate
 
     from ..compiled import read_constants
@@ -198,7 +217,7 @@ def latency_variant(params, backend, latency: tuple[float, float], folder: Path 
     legs, imu = latency
     variant = params.replace(legs_latency=legs, imu_latency=imu, latency_limit=max(legs, imu))
     if folder is None:                          # generate() replaces a folder atomically
-        folder = paths.build_root() / "lab-variants" / f"latency-{variant.sha256[:16]}"
+        folder = latency_folder(variant, backend.generated)
         if not (folder / "stewart_params.h").exists():
             generate(variant, folder)
     else:
