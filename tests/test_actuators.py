@@ -6,11 +6,10 @@ import dataclasses
 import numpy as np
 import pytest
 
-from conftest import compile_variant
 from runtime_py import scenarios
 from runtime_py.controller import PythonController
 from runtime_py.output import longest_run, metrics
-from runtime_py.sim import (CompiledBackend, DrivenPlant, SimOptions, potentiometer_legs,
+from runtime_py.sim import (CompiledBackend, ParametricPlant, SimOptions, potentiometer_legs,
                             simulate)
 
 
@@ -25,9 +24,12 @@ def driven_run(params, compiled, scenario, plant=None, duration=None, **opts):
 
 
 @pytest.fixture(scope="module")
-def other_drive(params, tmp_path_factory):
-    """A plant whose drive is not the controller's model: more friction and rotor
-    inertia, a larger bridge drop, a weaker motor, a heavier platform."""
+def other_drive(params):
+    """The parameters of a plant whose drive is not the controller's model: more
+    friction and rotor inertia, a larger bridge drop, a weaker motor, a heavier
+    platform. Its plant is the parametric one (nothing generated or compiled),
+    the plant generated from these parameters to 1e-12 (test_plant.py's
+    test_parametric_plant_equals_the_plant_generated_from_the_varied_file)."""
     d = params.drive
     drive = dataclasses.replace(d, coulomb_friction=1.3 * d.coulomb_friction,
                                 rotor_inertia=1.3 * d.rotor_inertia,
@@ -35,7 +37,7 @@ def other_drive(params, tmp_path_factory):
                                 torque_constant=0.9 * d.torque_constant,
                                 efficiency_driving=0.9 * d.efficiency_driving)
     variant = params.replace(drive=drive, platform_mass=1.1 * params.platform_mass)
-    return compile_variant(variant, tmp_path_factory.mktemp("other-drive"))
+    return variant
 
 
 @pytest.mark.slow
@@ -45,7 +47,8 @@ def test_governed_loop_meets_the_issue_numbers_on_another_drive(params, compiled
     """The issue's numbers with the default architecture, on a plant whose drive
     differs from the controller's model by 10-30 % in every main parameter."""
     ref = scenarios.SCENARIOS[scenario](params.sample_time)
-    plant = DrivenPlant(other_drive, ref.xi0, name="other drive")
+    plant = ParametricPlant.from_params(compiled, other_drive, ref.xi0, params, "other drive",
+                                        driven=True)
     r = driven_run(params, compiled, scenario, plant=plant)
     m = metrics(r, params)
     assert m["e_t_final"] <= bound, m["e_t_final"]

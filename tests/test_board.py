@@ -110,15 +110,18 @@ def test_sil_equals_the_python_simulation(scenario, legs, duration, target, cont
 
 
 @pytest.fixture(scope="module")
-def imu_late_variant(params, tmp_path_factory):
+def imu_late_variant(params, compiled):
     """The shipped parameters with the IMU 10 samples late (imu_latency = 0.10 s,
-    the fusion horizon 10): (params, generated folder, its host build)."""
-    from modelgen.codegen import generate
+    the fusion horizon 10): (params, generated folder, its host build). The
+    folder is the lab study's of that latency (study lab's "IMU 10 samples
+    late" cases, test_latency.py's horizon 10): one generation and one build
+    for the three."""
     from runtime_py.c_controller import build
-    p = params.replace(imu_latency=0.10, latency_limit=0.10)
-    folder = tmp_path_factory.mktemp("board_imu_late")
-    generate(p, folder)
-    return p, folder, build("host", folder)
+    from runtime_py.sim import CompiledBackend
+    from runtime_py.studies import lab
+    p, be = lab.latency_variant(params, CompiledBackend(compiled), (0.0, 0.10))
+    assert (p.imu_latency, p.latency_limit, p.legs_latency) == (0.10, 0.10, 0.0)
+    return p, be.generated, build("host", be.generated, targets=["stewart_board"])
 
 
 @pytest.mark.slow

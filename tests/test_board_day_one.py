@@ -199,7 +199,10 @@ def standin_board(tmp_path_factory):
     for c in ("NiFpga.c", "AIO.c", "DIO.c", "PWM.c"):
         (ni / c).write_text("/* stand-in */\ntypedef int stand_in;\n")
     (ni / "csupport" / "NiFpga_MyRio1900Fpga60.h").write_text("/* stand-in */\n")
-    out = tmp_path_factory.mktemp("build")
+    # a folder of the build root, as the other builds: the suite's compiler cache
+    # (tests/conftest.py) serves what this build shares with them
+    from modelgen import paths
+    out = paths.build_root() / "runtime_c" / "host-ni-standin-day-one"
     for cmd in (["cmake", "-S", SOURCE, "-B", out, "-DCMAKE_BUILD_TYPE=Release",
                  f"-DSTEWART_GENERATED_DIR={REPO / 'generated'}", f"-DMYRIO_C_SUPPORT_DIR={ni}"],
                 ["cmake", "--build", out, "--target", "stewart_board", "-j", "2"]):

@@ -11,13 +11,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from conftest import compile_variant
 from runtime_py import controller as pyctl
 from runtime_py.c_controller import CController
 from runtime_py.faults import schedule
 from runtime_py.output import errors
 from runtime_py.scenarios import Reference, dancing, step
-from runtime_py.sim import CompiledBackend, GeneratedPlant, SimOptions, simulate
+from runtime_py.sim import CompiledBackend, ParametricPlant, SimOptions, simulate
 
 REPO = Path(__file__).resolve().parent.parent
 R_T = 0.02
@@ -230,7 +229,6 @@ def test_five_times_the_sensor_noise(params, compiled, host_build):
     assert np.mean(res.status == 13) < 0.005
 
 
-@pytest.mark.slow
 @pytest.mark.parametrize("change,value", [("mass = 0.528", "mass = 0.792"),      # payload +50 %
                                           ("mass = 0.528", "mass = 0.3696"),     # -30 %
                                           ("bottom_mass = 0.1187", "bottom_mass = 0.15431"),
@@ -243,9 +241,13 @@ def test_a_plant_that_is_not_the_model_is_tracked_without_sag(change, value, par
     assert change in text
     path = tmp_path / "plant.toml"
     path.write_text(text.replace(change, value, 1))
-    plant_cm = compile_variant(modelgen.load_params(path), tmp_path / "gen")
+    # the parametric plant of the varied file: the plant generated from it to 1e-12
+    # (test_plant.py's test_parametric_plant_equals_the_plant_generated_from_the_varied_file),
+    # with nothing generated or compiled; a generated variant plant in the loop is
+    # test_faults.py's test_a_heavier_plant_changes_the_run_and_is_recorded
     ref = step()
-    res = _run(ref, params, compiled, [], "c", plant=GeneratedPlant(plant_cm, ref.xi0, "variant"))
+    plant = ParametricPlant.from_params(compiled, modelgen.load_params(path), ref.xi0, params)
+    res = _run(ref, params, compiled, [], "c", plant=plant)
     assert errors(res)[0][-1] <= 0.01
     # z is held at 0.40 m all along; the disturbance estimate settles in about
     # 8 s (a time constant of 1.5 s): the sag over 9-10 s and over the last 5 s

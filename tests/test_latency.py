@@ -18,7 +18,6 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from modelgen.codegen import generate
 from modelgen.params import LATENCY_BUFFER_SAMPLES, ParameterError, loads_params
 from runtime_py import controller as pyctl
 from runtime_py import scenarios
@@ -28,6 +27,7 @@ from runtime_py.faults import schedule
 from runtime_py.output import metrics
 from runtime_py.sim import CompiledBackend, SimOptions, SimulationError, simulate
 from runtime_py.study import truncate
+from runtime_py.studies import lab
 
 REPO = Path(__file__).resolve().parent.parent
 DEFAULT_TEXT = (REPO / "modelgen" / "default_params.toml").read_text()
@@ -88,17 +88,18 @@ def test_latency_defaults_keep_the_filter_without_latency(params):
 
 
 @pytest.fixture(scope="module")
-def variants(params, tmp_path_factory):
+def variants(params, compiled):
     """{horizon: (params, generated folder)}: the IMU this many samples late,
     the legs on time, the horizon the IMU's latency; and (2, 3) for the
     defaults of the ages."""
     out = {}
     for legs, imu in ((0, 5), (0, 10), (2, 3)):
-        p = params.replace(legs_latency=legs * DT, imu_latency=imu * DT,
-                           latency_limit=max(legs, imu) * DT)
-        folder = tmp_path_factory.mktemp(f"latency{legs}_{imu}")
-        generate(p, folder)
-        out[imu] = (p, folder)
+        # the lab study's folders (build/lab-variants): (0, 5) and (0, 10) are its
+        # latency cases', generated and built once for both
+        p, be = lab.latency_variant(params, CompiledBackend(compiled), (legs * DT, imu * DT))
+        assert (p.legs_latency, p.imu_latency, p.latency_limit) == \
+            (legs * DT, imu * DT, max(legs, imu) * DT)
+        out[imu] = (p, be.generated)
     return out
 
 
@@ -129,7 +130,7 @@ def _backend(compiled, variant):
 
 def _controllers(compiled, variant):
     be = _backend(compiled, variant)
-    lib = build(generated=variant[1]) / "libstewart_controller.so"
+    lib = build(generated=variant[1], targets=["stewart_controller"]) / "libstewart_controller.so"
     return pyctl.PythonController(be), CController("default", lib,
                                                    expected_sha256=variant[0].sha256)
 

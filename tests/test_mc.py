@@ -109,9 +109,10 @@ def _sigint_at_default() -> None:
 def test_an_interrupted_study_resumes_without_a_run_done_twice(tmp_path):
     """Ctrl-C (SIGINT) in the middle of a study on two workers, then the same command."""
     out = tmp_path / "int"
-    N = 2000
-    # enough runs of enough samples (about 20 ms a run of 30 s, 20 s in all) that the C loop
-    # is still busy when Ctrl-C comes, also on a loaded machine late in the suite
+    N = 400
+    # enough runs of enough samples (about 20 ms a run of 30 s, 4 s in all on two workers)
+    # that the C loop is still busy when Ctrl-C comes, a few ms after the third record,
+    # also on a loaded machine late in the suite
     cmd = [sys.executable, "-m", "runtime_py", "mc", "step", "--duration", "30", "--runs", str(N),
            "--workers", "2", "--no-plots", "--out", str(out)]
     env = dict(os.environ, PYTHONPATH=str(REPO))

@@ -81,12 +81,20 @@ def _tree(folder: Path) -> dict[str, int]:
             for p in folder.rglob("*") if p.is_file() and "__pycache__" not in p.parts}
 
 
-def test_installed_package_runs_outside_the_repository(installed, tmp_path):
+def test_installed_package_runs_outside_the_repository(installed, tmp_path, request):
     env_dir, site = installed
     bin_dir = env_dir / "bin"
     work = tmp_path / "work"
     work.mkdir()
-    env = dict(os.environ, XDG_CACHE_HOME=str(tmp_path / "cache"))
+    # the user's cache (the C builds), in this clone's build folder (removed after):
+    # the suite's compiler cache (tests/conftest.py, paths relative to the clone)
+    # then serves the generated code's compiles the suite's own builds made
+    import shutil
+    import tempfile
+    (REPO / "build").mkdir(exist_ok=True)
+    cache = Path(tempfile.mkdtemp(prefix="package-user-cache-", dir=REPO / "build"))
+    request.addfinalizer(lambda: shutil.rmtree(cache, ignore_errors=True))
+    env = dict(os.environ, XDG_CACHE_HOME=str(cache))
     env.pop("PYTHONPATH", None)
     where = _run([bin_dir / "python", "-c", "import modelgen, runtime_py; "
                   "print(modelgen.__file__); print(runtime_py.__file__)"], cwd=work, env=env)
@@ -109,7 +117,7 @@ def test_installed_package_runs_outside_the_repository(installed, tmp_path):
     c = _run([bin_dir / "runtime-py", "sim", "dancing", "--params", params, "--generated", "gen",
               "--no-plots", "--controller", "c", "--out", "c-run"], cwd=work, env=env)
     assert (work / "c-run" / "timeseries.csv").is_file(), c.stdout
-    assert list((tmp_path / "cache").rglob("libstewart_controller.so"))
+    assert list(cache.rglob("libstewart_controller.so"))
     # the log replayed through the C controller built from the shipped sources
     rep = _run([bin_dir / "runtime-py", "replay", "out/dancing/timeseries.csv", "--params", params,
                 "--generated", "gen"], cwd=work, env=env)

@@ -421,23 +421,44 @@ def test_library_allocates_nothing_and_has_no_mutable_globals(which, request):
 
 @pytest.mark.slow
 def test_parameter_change_reaches_the_c_controller(params, tmp_path):
-    """Regenerate with 0.2 kg more platform mass, rebuild the C runtime on that
+    """Regenerate with 0.072 kg more platform mass (0.6 kg: the heavier platform
+    of `make run` and the installed package's tests, whose compile of the same
+    model the suite's compiler cache shares), rebuild the C runtime on that
     folder, and hover: by statics the legs' vertical force components must
-    carry exactly 0.2 kg x g more (the legs themselves are unchanged)."""
-    from modelgen import codegen
+    carry exactly 0.072 kg x g more (the legs themselves are unchanged)."""
+    import tempfile
+
+    import warnings
+
+    from modelgen import codegen, paths
+    from modelgen.params import load_params
 
     def hover_forces(generated, out=None):
-        out = build("host", generated, out=out)
+        out = build("host", generated, out=out, targets=["stewart_hover_example"])
         line = subprocess.run([str(out / "stewart_hover_example")], capture_output=True,
                               text=True, check=True).stdout.splitlines()[0]
         return np.array([float(v) for v in line.split(":")[1].split()])
 
-    heavier = params.replace(platform_mass=params.platform_mass + 0.2)
+    path = tmp_path / "heavier.toml"
+    path.write_text((REPO_GENERATED.parent / "modelgen" / "default_params.toml").read_text()
+                    .replace("mass = 0.528", "mass = 0.6"))
+    with warnings.catch_warnings():     # the inertia's triangle inequality, warned as given
+        warnings.simplefilter("ignore")
+        heavier = load_params(path)
+    extra = heavier.platform_mass - params.platform_mass
+    assert extra == pytest.approx(0.072)
     codegen.generate(heavier, tmp_path / "gen")
     f0 = hover_forces(REPO_GENERATED)
-    f1 = hover_forces(tmp_path / "gen", tmp_path / "build")
+    # its build folder among the build root's (removed after), as the others'
+    root = paths.build_root() / "runtime_c"
+    root.mkdir(parents=True, exist_ok=True)
+    out = Path(tempfile.mkdtemp(prefix="host-heavier-", dir=root))
+    try:
+        f1 = hover_forces(tmp_path / "gen", out)
+    finally:
+        shutil.rmtree(out, ignore_errors=True)
     t = params.home_pose[:3]
     legs = t + params.platform_joints - params.base_joints     # home pose is level
     n_z = legs[:, 2] / np.linalg.norm(legs, axis=1)
     # the example prints 6 decimals
-    assert np.sum((f1 - f0) * n_z) == pytest.approx(0.2 * params.gravity, abs=6e-6 * 6)
+    assert np.sum((f1 - f0) * n_z) == pytest.approx(extra * params.gravity, abs=6e-6 * 6)
