@@ -69,8 +69,30 @@ def toolchain_args() -> list[str]:
             f"-DMYRIO_ZIG_CACHE_DIR={paths.build_root() / 'zig-cache'}"]
 
 
-def _run(cmd, what):
-    proc = subprocess.run([str(c) for c in cmd], capture_output=True, text=True)
+def compiler_cache() -> tuple[str | None, dict]:
+    """The compiler launcher a new build folder gets and the environment its
+    compiles run in: ccache when it is on PATH, its cache in the build root
+    (``<build root>/ccache``, safe to delete), paths under the checkout
+    rewritten relative (CCACHE_BASEDIR), so the folders of ``make run``, the
+    studies and the test suite share one cache, and a copy of the checkout
+    elsewhere hits it too. ``CMAKE_C_COMPILER_LAUNCHER`` in the environment
+    (empty: none) wins: CMake reads it, and the launcher is then None here;
+    ``CCACHE_DIR`` and ``CCACHE_BASEDIR`` already set are kept."""
+    env = dict(os.environ)
+    ccache = shutil.which("ccache")
+    if "CMAKE_C_COMPILER_LAUNCHER" in env:
+        launcher = None
+    else:
+        launcher = ccache
+    if ccache is not None:
+        env.setdefault("CCACHE_DIR", str(paths.build_root() / "ccache"))
+        if paths.CHECKOUT is not None:
+            env.setdefault("CCACHE_BASEDIR", str(paths.CHECKOUT))
+    return launcher, env
+
+
+def _run(cmd, what, env=None):
+    proc = subprocess.run([str(c) for c in cmd], capture_output=True, text=True, env=env)
     if proc.returncode != 0:
         raise BuildError(f"{what} failed ({' '.join(str(c) for c in cmd)}):\n"
                          f"{proc.stdout[-4000:]}{proc.stderr[-4000:]}")
@@ -110,6 +132,11 @@ def _build(out: Path, target: str, generated: Path, sanitize: bool, jobs: int,
         cache.unlink()
         shutil.rmtree(out / "CMakeFiles", ignore_errors=True)
     configured = cache.exists()
+    default_launcher, env = compiler_cache()
+    if launcher is None:
+        launcher = default_launcher
+    elif launcher is False:
+        launcher = ""            # none, whatever the environment says
     if not configured:
         cmd = [cmake, "-S", SOURCE, "-B", out, "-DCMAKE_BUILD_TYPE=Release",
                f"-DSTEWART_GENERATED_DIR={Path(generated).resolve()}"]
@@ -127,23 +154,23 @@ def _build(out: Path, target: str, generated: Path, sanitize: bool, jobs: int,
         if opt_flags is not None:
             cmd.append(f"-DSTEWART_OPT_FLAGS={opt_flags}")
         cmd += list(extra)
-        _run(cmd, "CMake configuration")
+        _run(cmd, "CMake configuration", env)
     build = [cmake, "--build", out, "-j", str(jobs), *(["--target", *targets] if targets else [])]
     try:
-        _run(build, "CMake build")
+        _run(build, "CMake build", env)
     except BuildError:
         if not (configured and targets):
             raise
         # a folder configured by an older CMakeLists.txt does not know a target
         # added since (the generated Makefile refuses it before it regenerates):
         # configure it again with its cached options, then build once more
-        _run([cmake, "-S", SOURCE, "-B", out], "CMake configuration")
-        _run(build, "CMake build")
+        _run([cmake, "-S", SOURCE, "-B", out], "CMake configuration", env)
+        _run(build, "CMake build", env)
 
 
 def build(target: str = "host", generated: str | Path | None = None,
           sanitize: bool = False, jobs: int = 2, out: str | Path | None = None,
-          targets: list[str] | None = None, launcher: str | Path | None = None,
+          targets: list[str] | None = None, launcher: str | Path | bool | None = None,
           opt_flags: str | None = None, extra: list[str] | None = None) -> Path:
     """Configure (first time) and build the C runtime; returns the build folder.
 
@@ -154,7 +181,7 @@ def build(target: str = "host", generated: str | Path | None = None,
     build folder (default :func:`build_dir`); ``targets`` builds only those
     CMake targets (default: all); ``launcher``, given when the folder is
     first configured, prefixes every compile command (CMAKE_C_COMPILER_LAUNCHER:
-    ccache, or a counter), and ``opt_flags`` replaces the Release build's ``-O3``
+    a counter, say; None: :func:`compiler_cache`'s ccache; False: none), and ``opt_flags`` replaces the Release build's ``-O3``
     (STEWART_OPT_FLAGS; ``-O3 -g`` for a profile of the same code); ``extra``
     adds CMake options to the first configuration (``-DMYRIO_COMPILER=gcc``). CMake rebuilds only what changed, so a second call
     costs a fraction of a second; the generated code is compiled once per

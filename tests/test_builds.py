@@ -11,6 +11,7 @@ of the shipped generated folder, removed at the end.
 from __future__ import annotations
 
 import json
+import os
 import re
 import shutil
 import subprocess
@@ -290,3 +291,48 @@ def test_the_sanitized_build_drops_only_the_generated_codes_pointer_checks(sanit
         assert "-fsanitize=address,undefined" in line, line
     assert "-fno-sanitize=alignment,null,pointer-overflow,object-size" in generated
     assert "-fno-sanitize=" not in by_hand, by_hand
+
+
+def test_builds_compile_through_ccache_in_the_build_root(monkeypatch):
+    """Without a launcher in the environment, a build folder the runtime
+    configures (``make run``'s, a study's) compiles through ccache, its cache
+    in the build root and paths under the checkout relative: the suite's
+    builds after ``make run`` then reuse its compiles. Settings already in the
+    environment are kept; ``launcher=False`` is none at all."""
+    from modelgen import paths
+    from runtime_py.c_controller import compiler_cache
+
+    ccache = shutil.which("ccache")
+    if ccache is None:
+        pytest.fail("ccache not found: .ci/system-deps installs it (apt-get install ccache)")
+    monkeypatch.delenv("CMAKE_C_COMPILER_LAUNCHER", raising=False)
+    monkeypatch.delenv("CCACHE_DIR", raising=False)
+    monkeypatch.delenv("CCACHE_BASEDIR", raising=False)
+    launcher, env = compiler_cache()
+    assert launcher == ccache
+    assert env["CCACHE_DIR"] == str(paths.build_root() / "ccache")
+    assert env["CCACHE_BASEDIR"] == str(REPO)
+    monkeypatch.setenv("CCACHE_DIR", "/elsewhere")
+    assert compiler_cache()[1]["CCACHE_DIR"] == "/elsewhere"
+    monkeypatch.setenv("CMAKE_C_COMPILER_LAUNCHER", "")   # CMake reads it: none here
+    assert compiler_cache()[0] is None
+
+    import tempfile
+    parent = build_dir("host", REPO / "generated").parent
+    parent.mkdir(parents=True, exist_ok=True)
+    root = Path(tempfile.mkdtemp(prefix="launcher-", dir=parent))
+    try:
+        monkeypatch.delenv("CMAKE_C_COMPILER_LAUNCHER")
+        monkeypatch.setenv("CCACHE_DIR", str(root / "ccache"))
+        out = build("host", out=root / "cached", targets=["stewart_objects"], opt_flags="-O0")
+        cache = (out / "CMakeCache.txt").read_text()
+        assert f"CMAKE_C_COMPILER_LAUNCHER:UNINITIALIZED={ccache}" in cache \
+            or f"CMAKE_C_COMPILER_LAUNCHER:STRING={ccache}" in cache, cache[:2000]
+        assert _ccache_counts({**os.environ})["cache_miss"] >= 1
+        monkeypatch.setenv("CMAKE_C_COMPILER_LAUNCHER", ccache)
+        out = build("host", out=root / "plain", targets=["stewart_objects"], opt_flags="-O0",
+                    launcher=False)
+        assert re.search(r"^CMAKE_C_COMPILER_LAUNCHER:\w+=$", (out / "CMakeCache.txt").read_text(),
+                         re.M)
+    finally:
+        shutil.rmtree(root, ignore_errors=True)
