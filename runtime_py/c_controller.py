@@ -181,9 +181,11 @@ def build(target: str = "host", generated: str | Path | None = None,
     build folder (default :func:`build_dir`); ``targets`` builds only those
     CMake targets (default: all); ``launcher``, given when the folder is
     first configured, prefixes every compile command (CMAKE_C_COMPILER_LAUNCHER:
-    a counter, say; None: :func:`compiler_cache`'s ccache; False: none), and ``opt_flags`` replaces the Release build's ``-O3``
-    (STEWART_OPT_FLAGS; ``-O3 -g`` for a profile of the same code); ``extra``
-    adds CMake options to the first configuration (``-DMYRIO_COMPILER=gcc``). CMake rebuilds only what changed, so a second call
+    a counter, say; None: :func:`compiler_cache`'s ccache; False: none), and
+    ``opt_flags`` replaces the Release build's ``-O3`` (STEWART_OPT_FLAGS;
+    ``-O3 -g`` for a profile of the same code); ``extra`` adds CMake options to
+    the first configuration (``-DMYRIO_COMPILER=gcc``). CMake rebuilds only
+    what changed, so a second call
     costs a fraction of a second; the generated code is compiled once per
     folder, into the objects every target links. Two processes building one
     folder take turns (:func:`locked`).

@@ -19,22 +19,25 @@ REPO = Path(__file__).resolve().parent.parent
 
 
 def _compiler_cache() -> None:
-    """Every CMake folder the suite configures compiles through ccache
+    """Every CMake folder the suite configures compiles through ccache, the
+    runtime's own folders and those a test configures with cmake itself
     (CMAKE_C_COMPILER_LAUNCHER, which CMake reads at a folder's first
-    configuration), its cache in this clone's build/ccache, paths under the
-    clone rewritten relative (CCACHE_BASEDIR): a variant's build folder whose
+    configuration): the cache of ``make run``'s builds (this clone's
+    build/ccache), paths under the clone rewritten relative (CCACHE_BASEDIR;
+    runtime_py.c_controller.compiler_cache). A variant's build folder whose
     stewart.c differs from another's only in the provenance comment (latency,
     limit, noise variants; runtime_c/CMakeLists.txt compiles a copy at the
     same relative path in every folder) reuses that compile instead of 30 s
     of its own. The objects are the compiler's own; without ccache (or with
     a launcher already set) the suite runs the same, only longer."""
     import os
-    import shutil
-    ccache = shutil.which("ccache")
-    if ccache is None or "CMAKE_C_COMPILER_LAUNCHER" in os.environ:
+
+    from runtime_py.c_controller import compiler_cache
+    launcher, env = compiler_cache()
+    if launcher is None:
         return
-    os.environ.update(CMAKE_C_COMPILER_LAUNCHER=ccache,
-                      CCACHE_DIR=str(REPO / "build" / "ccache"), CCACHE_BASEDIR=str(REPO))
+    os.environ.update(CMAKE_C_COMPILER_LAUNCHER=launcher, CCACHE_DIR=env["CCACHE_DIR"],
+                      CCACHE_BASEDIR=env["CCACHE_BASEDIR"])
 
 
 _compiler_cache()
