@@ -99,6 +99,18 @@ if(CMAKE_C_COMPILER_ID STREQUAL "GNU" AND NOT STEWART_VECTORIZE_GENERATED)
                          -fno-tree-slp-vectorize)
 endif()
 
+# Flags added to the code written by hand only, to every target from here on
+# (the generated code's objects above are the one target without them): `-g`
+# for `runtime_py bench-c --arm-profile`, whose generated code then compiles
+# exactly as in the release build, so that through ccache the two builds
+# compile it once (with -g its debug information took over half a minute more).
+set(STEWART_HAND_CODE_FLAGS "" CACHE STRING
+    "Flags added to the code written by hand, not the generated code (-g for a profile)")
+if(STEWART_HAND_CODE_FLAGS)
+  separate_arguments(_stewart_hand_flags UNIX_COMMAND "${STEWART_HAND_CODE_FLAGS}")
+  add_compile_options(${_stewart_hand_flags})
+endif()
+
 # The controller, hidden unless marked STEWART_API: the shared library's
 # linker then drops the generated functions the controller does not call
 # (--gc-sections), and exports the API alone (cmake/stewart_controller.map).

@@ -177,8 +177,9 @@ def _inline_owners(addr2line, binary, pcs):
 
 def arm_profile(build_dir, args=()):
     """ARM instructions per step of ``stewart_bench`` in ``build_dir`` (built with
-    ``-g``), by the function that runs them (kernels inlined into a function count
-    as that function's): [(name, instructions, the controller's (True) or the C
+    ``-g``, :func:`arm_profile_build`), by the function that runs them (kernels
+    inlined into a function count as that function's; code without debug
+    information as the function whose symbol holds it): [(name, instructions, the controller's (True) or the C
     library's (False))], largest first; the difference of a 300- and a 100-step
     run, as :func:`arm_instructions`."""
     import bisect
@@ -200,10 +201,32 @@ def arm_profile(build_dir, args=()):
     pcs = sorted(pc for pc, n in per_pc.items() if n > 0)
     table = collections.defaultdict(float)
     for pc, owner in zip(pcs, _inline_owners(addr2line, bench, pcs)):
-        entry = addrs[max(0, bisect.bisect_right(addrs, pc) - 1)]
-        table[(owner, entry in own_addrs)] += per_pc[pc] / 200
+        i = max(0, bisect.bisect_right(addrs, pc) - 1)
+        if owner == "??":        # no debug information (the generated code): the symbol
+            owner = min(names[i])
+        table[(owner, addrs[i] in own_addrs)] += per_pc[pc] / 200
     return sorted(((name, n, own) for (name, own), n in table.items()),
                   key=lambda row: -row[1])
+
+
+def arm_release_build(generated, targets=None):
+    """The myRIO build whose ARM instructions bench-c counts: Debian gcc's
+    (``GCC_ARM``), whose static ``stewart_bench`` splits by symbol (zig's, the
+    one for the board, links glibc dynamically); its folder."""
+    return build("myrio", generated=generated, extra=GCC_ARM, targets=targets,
+                 out=c_build_dir("myrio-gcc", generated))
+
+
+def arm_profile_build(generated):
+    """The same build with debug information on the code written by hand
+    (``STEWART_HAND_CODE_FLAGS=-g``; -g changes no instruction): its inline
+    chains attribute the controller's instructions to the functions the
+    kernels are inlined into. The generated code compiles with the release
+    build's flags exactly (one compile for both through ccache), so its
+    instructions count for the function whose symbol holds them."""
+    return build("myrio", generated=generated, targets=["stewart_bench"],
+                 extra=GCC_ARM + ["-DSTEWART_HAND_CODE_FLAGS=-g"],
+                 out=c_build_dir("myrio-gcc-g", generated))
 
 
 def print_arm_profile(compiled) -> int:
@@ -213,14 +236,11 @@ def print_arm_profile(compiled) -> int:
         print("bench-c --arm-profile: qemu-arm not found (apt-get install qemu-user)",
               file=sys.stderr)
         return 2
-    out = build("myrio", generated=compiled.generated,
-                out=c_build_dir("myrio-profile", compiled.generated), opt_flags="-O3 -g",
-                targets=["stewart_bench"], extra=GCC_ARM)
-    rows = arm_profile(out)
+    rows = arm_profile(arm_profile_build(compiled.generated))
     own = sum(n for _, n, mine in rows if mine)
-    print("ARM instructions per step by function (qemu-arm; the myRIO build with -g, "
-          "the same code; linear-algebra kernels counted in the function they are "
-          "inlined into)")
+    print("ARM instructions per step by function (qemu-arm; the myRIO build, the same "
+          "code, with -g on the code written by hand; linear-algebra kernels counted in "
+          "the function they are inlined into)")
     print(f"  controller and generated code: {own:,.0f}; C library: "
           f"{sum(n for _, n, mine in rows if not mine):,.0f}")
     for name, n, mine in rows:
@@ -305,8 +325,7 @@ def run_benchmark(params, compiled, model) -> int:
     try:
         # Debian gcc's build: its static stewart_bench splits by symbol (zig's,
         # the one for the board, links glibc dynamically)
-        myrio = build("myrio", generated=compiled.generated, extra=GCC_ARM,
-                      out=c_build_dir("myrio-gcc", compiled.generated))
+        myrio = arm_release_build(compiled.generated)
         arm = arm_instructions(myrio)
     except Exception as exc:                   # no cross compiler: say so, keep the rest
         arm, why = None, str(exc).splitlines()[0]

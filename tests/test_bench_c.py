@@ -10,7 +10,6 @@ import pytest
 
 from modelgen import paths
 from runtime_py import bench_c
-from runtime_py.c_controller import GCC_ARM, build, build_dir
 
 pytestmark = [pytest.mark.qemu, pytest.mark.skipif(shutil.which("qemu-arm") is None
                                 or shutil.which("arm-linux-gnueabi-gcc") is None,
@@ -21,10 +20,16 @@ pytestmark = [pytest.mark.qemu, pytest.mark.skipif(shutil.which("qemu-arm") is N
 def test_the_profile_adds_up_to_the_steps_count():
     generated = paths.default_generated()
     # bench-c's builds: Debian gcc's, static (runtime_py/bench_c.py)
-    release = build("myrio", generated=generated, out=build_dir("myrio-gcc", generated),
-                    targets=["stewart_bench"], extra=GCC_ARM)
-    profile = build("myrio", generated=generated, out=build_dir("myrio-profile", generated),
-                    opt_flags="-O3 -g", targets=["stewart_bench"], extra=GCC_ARM)
+    release = bench_c.arm_release_build(generated, targets=["stewart_bench"])
+    profile = bench_c.arm_profile_build(generated)
+    # the generated code compiles with the release build's flags exactly (one
+    # compile for both through ccache), the code written by hand with -g
+    def flags(folder, target):
+        text = (folder / "CMakeFiles" / f"{target}.dir" / "flags.make").read_text()
+        return next(line for line in text.splitlines() if line.startswith("C_FLAGS"))
+    assert flags(profile, "stewart_generated_objects") == flags(release, "stewart_generated_objects")
+    assert " -g " in flags(profile, "stewart_objects") + " "
+    assert " -g " not in flags(release, "stewart_objects") + " "
     own, libc, _ = bench_c.arm_instructions(release)
     rows = bench_c.arm_profile(profile)
     own_rows = {name: n for name, n, mine in rows if mine}

@@ -240,7 +240,9 @@ def test_estop_key_faults_the_board(session, capsys):
     session.page.wait_for_function("hmi.states.some(s => s.state === 'FAULT')")
     drawn = session.js("hmi.states.find(s => s.state === 'FAULT').at + performance.timeOrigin "
                        "- window.__t_key")
-    assert drawn < 200, f"FAULT drawn {drawn:.0f} ms after the key"
+    # a functional bound (the figure is make hmi-latency's): 232 ms on clean code
+    # on a loaded machine failed an earlier 200 ms bound
+    assert drawn < FUNCTIONAL_S * 1e3, f"FAULT drawn {drawn:.0f} ms after the key"
     # a pose is refused in FAULT; reset leaves FAULT (IDLE, homing, RUN)
     session.js("hmi.send({type: 'pose', q: hmi.info.home})")
     session.page.wait_for_function(
