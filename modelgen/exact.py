@@ -75,8 +75,23 @@ def solve(a, b) -> np.ndarray:
 
 
 def expm(a, scale: float = 1.0) -> np.ndarray:
-    """exp(scale * a) of a square matrix a."""
-    return _np(_ctx.expm(_m(a) * _ctx.mpf(float(scale))))
+    """exp(scale * a) of a square matrix a.
+
+    A coordinate that a leaves alone (its row and its column all zero: the
+    gyro bias and the leg effectiveness in the EKF's A_c) is the identity's,
+    and the series runs on the other coordinates alone: the same digits as
+    the whole matrix's series (mpmath's Taylor scaling and its stopping test
+    read the infinity norm, which zero rows do not change; a dot product is
+    exact before its one rounding, so zero terms change nothing), at a
+    fraction of the cost (27 coordinates to 18: 3.4 times fewer products)."""
+    a = np.atleast_2d(np.asarray(a, dtype=float))
+    n = a.shape[0]
+    moving = [i for i in range(n) if a[i, :].any() or a[:, i].any()]
+    out = np.eye(n)
+    if moving:
+        block = np.ix_(moving, moving)
+        out[block] = _np(_ctx.expm(_m(a[block]) * _ctx.mpf(float(scale))))
+    return out
 
 
 def expm_integral(a, t: float) -> np.ndarray:

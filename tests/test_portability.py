@@ -113,6 +113,25 @@ def test_exact_expm_and_trig_against_closed_forms():
     assert sin[3] == pytest.approx(-math.sin(math.radians(20.0)), rel=2e-16)
 
 
+def test_exact_expm_of_coordinates_left_alone_has_the_whole_series_digits():
+    """exact.expm runs the series on the coordinates a matrix moves: a random
+    block with zero rows and columns around it (a zero row alone, as the EKF's
+    disturbance has, stays in the series) gives exactly the bits of mpmath's
+    series on the whole matrix, identity where nothing moves."""
+    rng = np.random.default_rng(7)
+    n = 9
+    a = np.zeros((n, n))
+    moving = [0, 2, 3, 5, 6]
+    a[np.ix_(moving, moving)] = rng.normal(0.0, 30.0, (5, 5))
+    a[6, :] = 0.0                                  # row zero, column not: still moving
+    ctx = exact._ctx
+    whole = exact._np(ctx.expm(exact._m(a) * ctx.mpf(0.01)))
+    got = exact.expm(a, 0.01)
+    assert got.tobytes() == whole.tobytes()
+    for i in (1, 4, 7, 8):                         # left alone: the identity's row and column
+        assert got[i].tolist() == np.eye(n)[i].tolist() and got[:, i].tolist() == np.eye(n)[i].tolist()
+
+
 def test_exact_expm_integral_against_closed_forms():
     """The integral of exp(s a) over [0, t]: the harmonic oscillator's
     [[sin(w t)/w, (1 - cos(w t))/w^2], [-(1 - cos(w t)), sin(w t)/w]], and

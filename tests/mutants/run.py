@@ -632,6 +632,10 @@ MUTANTS = [
      'runtime_py/hmi/static/app.js',
      '  return { width: Math.max(200, el.clientWidth - 2), height: Math.max(50, el.clientHeight - extra - 2) };',
      '  return { width: Math.max(200, el.clientWidth - 2), height: 170 };', HMI_PAGE),
+    ("exact: expm drops a coordinate with a zero row but a moving column",
+     "modelgen/exact.py", "if a[i, :].any() or a[:, i].any()]",
+     "if a[i, :].any() and a[:, i].any()]",
+     ["tests/test_portability.py", "-k", "left_alone"]),
     ("bench-c --arm-profile: -g on the generated code too (its own compile, 40 s more)",
      "runtime_c/CMakeLists.txt", 'set(STEWART_GENERATED_SOURCE "${STEWART_GENERATED_DIR}/stewart.c")',
      'add_compile_options(${STEWART_HAND_CODE_FLAGS})\n'
