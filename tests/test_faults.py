@@ -461,7 +461,7 @@ def plant_root(tmp_path, monkeypatch):
 
 @pytest.mark.slow
 def test_a_heavier_plant_changes_the_run_and_is_recorded(tmp_path, capsys, plant_root):
-    heavy = _variant(tmp_path, "heavy.toml", "mass = 0.528", "mass = 0.792")
+    heavy = _variant(tmp_path, "heavy.toml", "mass = 0.528", "mass = 0.6")
     csv = _hover_csv(tmp_path, 0.1)
     runs = {}
     for name, extra in (("nominal", []), ("heavy", ["--plant-params", str(heavy)])):
@@ -475,7 +475,9 @@ def test_a_heavier_plant_changes_the_run_and_is_recorded(tmp_path, capsys, plant
     assert m["plant_params_sha256"] == sha and sha[:12] in m["plant"]
     assert m["plant"].startswith(f"generated from {heavy}")
     assert runs["nominal"][0]["plant"] == "generated model"
-    # the heavier platform sinks below the nominal one (column 3: z)
+    # the heavier platform sinks below the nominal one (column 3: z): 2.0 mm with
+    # the 0.6 kg platform (the one make run's test and the C controller's
+    # parameter test generate: their compile serves this plant's too)
     assert ts[-1, 3] < runs["nominal"][1][-1, 3] - 1e-3
     first = (tmp_path / "heavy" / "timeseries.csv").read_text().splitlines()[0]
     assert f"plant_params_sha256={sha}" in first
