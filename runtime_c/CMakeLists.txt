@@ -99,6 +99,27 @@ if(CMAKE_C_COMPILER_ID STREQUAL "GNU" AND NOT STEWART_VECTORIZE_GENERATED)
                          -fno-tree-slp-vectorize)
 endif()
 
+# The generated code's optimization (empty: the release flags). A host build
+# with GCC compiles it at -O1: its straight-line expressions gain almost
+# nothing from more (the host control step is 67,461 instructions with -O1,
+# 67,200 with -O2, 67,197 with -O3: callgrind, runtime_py.bench_c), and -O1
+# compiles it three times faster (7.7 s against 23.8 s, GCC 12, this project's
+# 2-core machine), which every parameter change and every build folder pays.
+# Cross builds keep the release flags: the myRIO's zig (clang compiles it in
+# 13 s at any level) and Debian gcc's ARM build, whose instruction count
+# stands for the board's step. -O1 changes no result: there is no
+# reassociation or contraction (-ffp-contract=off) at any level.
+set(_stewart_generated_opt "")
+if(CMAKE_C_COMPILER_ID STREQUAL "GNU" AND NOT CMAKE_CROSSCOMPILING)
+  set(_stewart_generated_opt "-O1")
+endif()
+set(STEWART_GENERATED_OPT_FLAGS "${_stewart_generated_opt}" CACHE STRING
+    "Optimization flags of the generated code (empty: STEWART_OPT_FLAGS)")
+if(STEWART_GENERATED_OPT_FLAGS)
+  separate_arguments(_stewart_generated_opt UNIX_COMMAND "${STEWART_GENERATED_OPT_FLAGS}")
+  target_compile_options(stewart_generated_objects PRIVATE ${_stewart_generated_opt})
+endif()
+
 # Flags added to the code written by hand only, to every target from here on
 # (the generated code's objects above are the one target without them): `-g`
 # for `runtime_py bench-c --arm-profile`, whose generated code then compiles

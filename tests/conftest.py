@@ -42,6 +42,27 @@ def _compiler_cache() -> None:
 
 _compiler_cache()
 
+
+@pytest.fixture
+def build_tmp(request):
+    """``build_tmp(prefix, under="")``: a new folder ``<build root>/<under>/<prefix>XXXX``,
+    removed after the test. A build there (a copy of the sources, a variant's
+    folder, the installed package's user cache) has paths relative to the
+    clone as the build root's own folders do, so the compiler cache
+    (CCACHE_BASEDIR the clone) serves the compiles those made."""
+    import shutil
+    import tempfile
+
+    from modelgen import paths
+
+    def make(prefix: str, under: str = "") -> Path:
+        parent = paths.build_root() / under
+        parent.mkdir(parents=True, exist_ok=True)
+        folder = Path(tempfile.mkdtemp(prefix=prefix, dir=parent))
+        request.addfinalizer(lambda: shutil.rmtree(folder, ignore_errors=True))
+        return folder
+    return make
+
 #: the bound of a test that something happens "soon" (an E-stop reaches FAULT,
 #: telemetry arrives): one a loaded machine still meets. The figures themselves
 #: are benchmarks (`make hmi-latency`, `make link-attack`), never test bounds.

@@ -216,22 +216,18 @@ def _ccache_counts(env) -> dict[str, int]:
 
 
 @pytest.mark.slow
-def test_ccache_compiles_the_generated_code_once_for_folders_that_differ_in_comments(tmp_path):
+def test_ccache_compiles_the_generated_code_once_for_folders_that_differ_in_comments(tmp_path,
+                                                                                   build_tmp):
     """With a launcher, runtime_c/CMakeLists.txt compiles a copy of stewart.c at the
     same path relative to every build folder: a second folder of the generated
     code with another provenance comment is a cache hit, one with another
     function is not. Without a launcher, or for the myRIO's zig, the file is
     compiled where it is (no copy). -O0, a cache of the test's own."""
-    import os
-    import tempfile
-
     from runtime_py.c_controller import toolchain_args
 
     if shutil.which("ccache") is None:
         pytest.fail("ccache not found: .ci/system-deps installs it (apt-get install ccache)")
-    parent = build_dir("host", REPO / "generated").parent     # build/runtime_c, under the base
-    parent.mkdir(parents=True, exist_ok=True)
-    root = Path(tempfile.mkdtemp(prefix="ccache-", dir=parent))
+    root = build_tmp("ccache-", "runtime_c")          # beside build/runtime_c/*, under the base
     env = {**os.environ, "CCACHE_DIR": str(tmp_path / "ccache"), "CCACHE_BASEDIR": str(REPO)}
     env.pop("CMAKE_C_COMPILER_LAUNCHER", None)
 
@@ -258,25 +254,22 @@ def test_ccache_compiles_the_generated_code_once_for_folders_that_differ_in_comm
         assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
         return _ccache_counts(env)
 
-    try:
-        sha = re.compile(r"sha256 [0-9a-f]{64}")
-        first = compile_model("a", generated("a", lambda t: t))
-        assert first.get("cache_miss", 0) >= 1
-        other_comment = generated("b", lambda t: sha.sub("sha256 " + "0" * 64, t, count=1))
-        second = compile_model("b", other_comment)
-        hits = lambda c: c.get("direct_cache_hit", 0) + c.get("preprocessed_cache_hit", 0)
-        assert hits(second) == hits(first) + 1 and second["cache_miss"] == first["cache_miss"]
-        other_code = generated("c", lambda t: t + "\nint stewart_other_marker(void) { return 7; }\n")
-        third = compile_model("c", other_code)
-        assert hits(third) == hits(second) and third["cache_miss"] == second["cache_miss"] + 1
-        # without a launcher, and for zig with one, no copy: the file where it is
-        configure(root / "plain", REPO / "generated")
-        assert not (root / "plain" / "generated").exists()
-        configure(root / "zig", REPO / "generated", "-DCMAKE_C_COMPILER_LAUNCHER=ccache",
-                  *toolchain_args())
-        assert not (root / "zig" / "generated").exists()
-    finally:
-        shutil.rmtree(root, ignore_errors=True)
+    sha = re.compile(r"sha256 [0-9a-f]{64}")
+    first = compile_model("a", generated("a", lambda t: t))
+    assert first.get("cache_miss", 0) >= 1
+    other_comment = generated("b", lambda t: sha.sub("sha256 " + "0" * 64, t, count=1))
+    second = compile_model("b", other_comment)
+    hits = lambda c: c.get("direct_cache_hit", 0) + c.get("preprocessed_cache_hit", 0)
+    assert hits(second) == hits(first) + 1 and second["cache_miss"] == first["cache_miss"]
+    other_code = generated("c", lambda t: t + "\nint stewart_other_marker(void) { return 7; }\n")
+    third = compile_model("c", other_code)
+    assert hits(third) == hits(second) and third["cache_miss"] == second["cache_miss"] + 1
+    # without a launcher, and for zig with one, no copy: the file where it is
+    configure(root / "plain", REPO / "generated")
+    assert not (root / "plain" / "generated").exists()
+    configure(root / "zig", REPO / "generated", "-DCMAKE_C_COMPILER_LAUNCHER=ccache",
+              *toolchain_args())
+    assert not (root / "zig" / "generated").exists()
 
 
 def test_the_sanitized_build_drops_only_the_generated_codes_pointer_checks(sanitized_build):
@@ -293,7 +286,7 @@ def test_the_sanitized_build_drops_only_the_generated_codes_pointer_checks(sanit
     assert "-fno-sanitize=" not in by_hand, by_hand
 
 
-def test_builds_compile_through_ccache_in_the_build_root(monkeypatch):
+def test_builds_compile_through_ccache_in_the_build_root(monkeypatch, build_tmp):
     """Without a launcher in the environment, a build folder the runtime
     configures (``make run``'s, a study's) compiles through ccache, its cache
     in the build root and paths under the checkout relative: the suite's
@@ -317,22 +310,42 @@ def test_builds_compile_through_ccache_in_the_build_root(monkeypatch):
     monkeypatch.setenv("CMAKE_C_COMPILER_LAUNCHER", "")   # CMake reads it: none here
     assert compiler_cache()[0] is None
 
-    import tempfile
-    parent = build_dir("host", REPO / "generated").parent
-    parent.mkdir(parents=True, exist_ok=True)
-    root = Path(tempfile.mkdtemp(prefix="launcher-", dir=parent))
-    try:
-        monkeypatch.delenv("CMAKE_C_COMPILER_LAUNCHER")
-        monkeypatch.setenv("CCACHE_DIR", str(root / "ccache"))
-        out = build("host", out=root / "cached", targets=["stewart_objects"], opt_flags="-O0")
-        cache = (out / "CMakeCache.txt").read_text()
-        assert f"CMAKE_C_COMPILER_LAUNCHER:UNINITIALIZED={ccache}" in cache \
-            or f"CMAKE_C_COMPILER_LAUNCHER:STRING={ccache}" in cache, cache[:2000]
-        assert _ccache_counts({**os.environ})["cache_miss"] >= 1
-        monkeypatch.setenv("CMAKE_C_COMPILER_LAUNCHER", ccache)
-        out = build("host", out=root / "plain", targets=["stewart_objects"], opt_flags="-O0",
-                    launcher=False)
-        assert re.search(r"^CMAKE_C_COMPILER_LAUNCHER:\w+=$", (out / "CMakeCache.txt").read_text(),
-                         re.M)
-    finally:
-        shutil.rmtree(root, ignore_errors=True)
+    root = build_tmp("launcher-", "runtime_c")
+    monkeypatch.delenv("CMAKE_C_COMPILER_LAUNCHER")
+    monkeypatch.setenv("CCACHE_DIR", str(root / "ccache"))
+    out = build("host", out=root / "cached", targets=["stewart_objects"], opt_flags="-O0")
+    cache = (out / "CMakeCache.txt").read_text()
+    assert f"CMAKE_C_COMPILER_LAUNCHER:UNINITIALIZED={ccache}" in cache \
+        or f"CMAKE_C_COMPILER_LAUNCHER:STRING={ccache}" in cache, cache[:2000]
+    assert _ccache_counts({**os.environ})["cache_miss"] >= 1
+    monkeypatch.setenv("CMAKE_C_COMPILER_LAUNCHER", ccache)
+    out = build("host", out=root / "plain", targets=["stewart_objects"], opt_flags="-O0",
+                launcher=False)
+    assert re.search(r"^CMAKE_C_COMPILER_LAUNCHER:\w+=$", (out / "CMakeCache.txt").read_text(),
+                     re.M)
+
+
+def _c_flags(folder: Path, target: str) -> list[str]:
+    text = (folder / "CMakeFiles" / f"{target}.dir" / "flags.make").read_text()
+    return next(line for line in text.splitlines() if line.startswith("C_FLAGS")).split()
+
+
+def test_the_hosts_generated_code_compiles_at_O1_and_the_code_by_hand_at_the_release_flags(
+        host_build):
+    """runtime_c/CMakeLists.txt says why (the step's instructions at each level,
+    the compile times); the last -O of a GCC command line is the one it uses."""
+    generated = _c_flags(host_build, "stewart_generated_objects")
+    by_hand = _c_flags(host_build, "stewart_objects")
+    assert [f for f in generated if f.startswith("-O")][-1] == "-O1", generated
+    assert [f for f in by_hand if f.startswith("-O")] == ["-O3"], by_hand
+
+
+def test_the_myrios_generated_code_keeps_the_release_flags(myrio_build):
+    """The board's build (zig) and Debian gcc's ARM build compile the generated
+    code as the code by hand: the board's step is the one -O3 gives."""
+    from modelgen import paths
+    from runtime_py import bench_c
+    for folder in (myrio_build, bench_c.arm_release_build(paths.default_generated(),
+                                                          targets=["stewart_bench"])):
+        generated = _c_flags(folder, "stewart_generated_objects")
+        assert [f for f in generated if f.startswith("-O")] == ["-O3"], (folder.name, generated)

@@ -81,7 +81,7 @@ def _tree(folder: Path) -> dict[str, int]:
             for p in folder.rglob("*") if p.is_file() and "__pycache__" not in p.parts}
 
 
-def test_installed_package_runs_outside_the_repository(installed, tmp_path, request):
+def test_installed_package_runs_outside_the_repository(installed, tmp_path, build_tmp):
     env_dir, site = installed
     bin_dir = env_dir / "bin"
     work = tmp_path / "work"
@@ -89,11 +89,7 @@ def test_installed_package_runs_outside_the_repository(installed, tmp_path, requ
     # the user's cache (the C builds), in this clone's build folder (removed after):
     # the suite's compiler cache (tests/conftest.py, paths relative to the clone)
     # then serves the generated code's compiles the suite's own builds made
-    import shutil
-    import tempfile
-    (REPO / "build").mkdir(exist_ok=True)
-    cache = Path(tempfile.mkdtemp(prefix="package-user-cache-", dir=REPO / "build"))
-    request.addfinalizer(lambda: shutil.rmtree(cache, ignore_errors=True))
+    cache = build_tmp("package-user-cache-")
     env = dict(os.environ, XDG_CACHE_HOME=str(cache))
     env.pop("PYTHONPATH", None)
     where = _run([bin_dir / "python", "-c", "import modelgen, runtime_py; "

@@ -420,17 +420,15 @@ def test_library_allocates_nothing_and_has_no_mutable_globals(which, request):
 
 
 @pytest.mark.slow
-def test_parameter_change_reaches_the_c_controller(params, tmp_path):
+def test_parameter_change_reaches_the_c_controller(params, tmp_path, build_tmp):
     """Regenerate with 0.072 kg more platform mass (0.6 kg: the heavier platform
     of `make run` and the installed package's tests, whose compile of the same
     model the suite's compiler cache shares), rebuild the C runtime on that
     folder, and hover: by statics the legs' vertical force components must
     carry exactly 0.072 kg x g more (the legs themselves are unchanged)."""
-    import tempfile
-
     import warnings
 
-    from modelgen import codegen, paths
+    from modelgen import codegen
     from modelgen.params import load_params
 
     def hover_forces(generated, out=None):
@@ -450,13 +448,7 @@ def test_parameter_change_reaches_the_c_controller(params, tmp_path):
     codegen.generate(heavier, tmp_path / "gen")
     f0 = hover_forces(REPO_GENERATED)
     # its build folder among the build root's (removed after), as the others'
-    root = paths.build_root() / "runtime_c"
-    root.mkdir(parents=True, exist_ok=True)
-    out = Path(tempfile.mkdtemp(prefix="host-heavier-", dir=root))
-    try:
-        f1 = hover_forces(tmp_path / "gen", out)
-    finally:
-        shutil.rmtree(out, ignore_errors=True)
+    f1 = hover_forces(tmp_path / "gen", build_tmp("host-heavier-", "runtime_c"))
     t = params.home_pose[:3]
     legs = t + params.platform_joints - params.base_joints     # home pose is level
     n_z = legs[:, 2] / np.linalg.norm(legs, axis=1)

@@ -230,7 +230,7 @@ def _documented_build_commands() -> str:
     return m.group(1)
 
 
-def test_readme_build_commands_run_as_written(request):
+def test_readme_build_commands_run_as_written(build_tmp):
     """The host and myRIO commands of runtime_c/README.md, from the root of a
     copy of the repository (runtime_c/ and generated/), exactly as written."""
     _need("cmake", "arm-linux-gnueabi-gcc", "qemu-arm")
@@ -239,10 +239,7 @@ def test_readme_build_commands_run_as_written(request):
     # the copy sits in this clone's build folder (removed after): its build folders
     # then have the paths of build/runtime_c/* relative to their sources, and the
     # suite's compiler cache (tests/conftest.py) reuses the compiles those made
-    import tempfile
-    (REPO / "build").mkdir(exist_ok=True)
-    copy = Path(tempfile.mkdtemp(prefix="readme-commands-", dir=REPO / "build"))
-    request.addfinalizer(lambda: shutil.rmtree(copy, ignore_errors=True))
+    copy = build_tmp("readme-commands-")
     root = copy / "repo"
     for folder in ("runtime_c", "generated"):
         shutil.copytree(REPO / folder, root / folder)
