@@ -46,7 +46,8 @@ def fresh(tmp_path):
 
 def _configure(out: Path, gen: Path, opt: str, launcher=None):
     cmd = ["cmake", "-S", str(SOURCE), "-B", str(out), "-DCMAKE_BUILD_TYPE=Release",
-           f"-DSTEWART_GENERATED_DIR={gen.resolve()}", f"-DSTEWART_OPT_FLAGS={opt}"]
+           f"-DSTEWART_GENERATED_DIR={gen.resolve()}", f"-DSTEWART_OPT_FLAGS={opt}",
+           f"-DSTEWART_GENERATED_OPT_FLAGS={opt.split()[0]}"]
     if launcher is not None:
         cmd.append(f"-DCMAKE_C_COMPILER_LAUNCHER={launcher}")
     proc = subprocess.run(cmd, capture_output=True, text=True)
