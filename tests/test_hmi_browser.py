@@ -44,12 +44,18 @@ if not Path(CHROMIUM).exists():
 
 
 def _source():
-    """The source of ``runtime_py hmi --sil``."""
+    """The source of ``runtime_py hmi --sil``, its board's link timeout the
+    functional bound (FUNCTIONAL_S) rather than the board's 0.2 s: on this 2-core
+    machine, with another test worker compiling and chromium starting, the PC's
+    heartbeat once stalled past 0.2 s at a session's start (FAULT link at
+    t = 0.95 s on clean code, and every test of the module failed). These tests
+    check what the page does; test_link.py and test_hmi.py check the timeout."""
     from modelgen.params import load_params
     from runtime_py.hmi.source import sil_board_source
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        return sil_board_source(load_params())
+        params = load_params()
+        return sil_board_source(params, timeout_periods=round(FUNCTIONAL_S / params.sample_time))
 
 
 class Session:

@@ -865,12 +865,15 @@ def link_source(params: Params, address: str, key_file: Path | None = None) -> L
     return LinkSource(params, host, port, key=key)
 
 
-def sil_board_source(params: Params, generated: Path | None = None) -> LinkSource:
+def sil_board_source(params: Params, generated: Path | None = None,
+                     timeout_periods: int = 20) -> LinkSource:
     """The source for ``--sil``: the host build of stewart_board (built if
-    needed) started with the sim backend, over the link."""
+    needed) started with the sim backend, over the link; ``timeout_periods``
+    the board's link timeout (``--link-timeout``, samples: 20 is the board's
+    0.2 s)."""
     from runtime_py.c_controller import BuildError, build
     try:
         folder = build("host", generated, targets=["stewart_board"])
     except BuildError as exc:
         raise RuntimeError(f"--sil: cannot build stewart_board: {exc}") from None
-    return LinkSource.sil(params, folder / "board" / "stewart_board")
+    return LinkSource.sil(params, folder / "board" / "stewart_board", timeout_periods)
