@@ -179,9 +179,9 @@ def arm_profile(build_dir, args=()):
     """ARM instructions per step of ``stewart_bench`` in ``build_dir`` (built with
     ``-g``, :func:`arm_profile_build`), by the function that runs them (kernels
     inlined into a function count as that function's; code without debug
-    information as the function whose symbol holds it): [(name, instructions, the controller's (True) or the C
-    library's (False))], largest first; the difference of a 300- and a 100-step
-    run, as :func:`arm_instructions`."""
+    information as the function whose symbol holds it): [(name, instructions,
+    the controller's (True) or the C library's (False))], largest first; the
+    difference of a 300- and a 100-step run, as :func:`arm_instructions`."""
     import bisect
     import collections
 
