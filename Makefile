@@ -115,7 +115,7 @@ FUZZ_RUNS ?= 10000000
 fuzz-link: system-deps
 	@mkdir -p build/fuzz
 	clang -std=c99 -O1 -g -fsanitize=fuzzer,address,undefined -fno-sanitize-recover=undefined \
-	  -I runtime_c/board -I runtime_c/third_party/libsodium/include runtime_c/board/fuzz_link.c \
+	  -I runtime_c/board -I generated -I runtime_c/third_party/libsodium/include runtime_c/board/fuzz_link.c \
 	  runtime_c/board/link.c runtime_c/board/link_mac.c runtime_c/third_party/libsodium/src/*.c \
 	  -o build/fuzz/fuzz_link
 	@mkdir -p build/fuzz/corpus

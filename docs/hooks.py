@@ -18,7 +18,10 @@ import sys
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parent.parent
-HEADERS = sorted((REPO / "runtime_c" / "include" / "stewart").glob("*.h"))
+#: the public headers, as installed under <stewart/...>: the API's, and the
+#: generated contract's (modelgen/contracts.py) that it includes
+CONTRACTS_H = REPO / "generated" / "stewart_contracts.h"
+HEADERS = sorted((REPO / "runtime_c" / "include" / "stewart").glob("*.h")) + [CONTRACTS_H]
 SUPERVISOR_H = REPO / "runtime_c" / "board" / "supervisor.h"
 PARAMS = REPO / "modelgen" / "default_params.toml"
 MANIFEST = REPO / "generated" / "manifest.json"
@@ -106,7 +109,7 @@ def c_api_page() -> str:
     parts = ["# C API", "",
              "Generated at build time from the comments of the public header"
              f"{'s' if len(HEADERS) > 1 else ''} "
-             + ", ".join(f"`runtime_c/include/stewart/{h.name}`" for h in HEADERS)
+             + ", ".join(f"`{h.relative_to(REPO).as_posix()}`" for h in HEADERS)
              + " (`docs/hooks.py`). The status codes: [Status codes](status-codes.md); "
              "how to build, install and call the library: `runtime_c/README.md` and "
              "[Design → Controller](../design/controller.md).", ""]
@@ -153,13 +156,13 @@ def _cell(text: str) -> str:
 
 
 def status_page() -> str:
-    header = REPO / "runtime_c" / "include" / "stewart" / "stewart_controller.h"
-    source = header.read_text()
+    source = CONTRACTS_H.read_text()
     order = re.search(r"A step's status is the most severe condition of the sample, in this order:"
                       r"\s*\*?\s*([0-9, ]+)", source)
     parts = ["# Status codes", "",
              "Generated at build time (`docs/hooks.py`) from `stewart_status` in "
-             "`runtime_c/include/stewart/stewart_controller.h` and from the supervisor's "
+             "`generated/stewart_contracts.h` (the contract of `modelgen/contracts.py`, "
+             "installed as `<stewart/stewart_contracts.h>`) and from the supervisor's "
              "fault sources in `runtime_c/board/supervisor.h`.", "",
              "## The controller's status codes", "",
              "Every function of the C library returns one; the Python controller "

@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-from . import paths
+from . import contracts_emit, paths
 from .params import DEFAULT_PARAMS_PATH, ParameterError, ParameterWarning, load_params
 
 _warned: set[str] = set()
@@ -64,6 +64,8 @@ def cmd_generate(args) -> int:
     dt = time.perf_counter() - t0
     print(f"generated {len(files)} files in {_rel(args.out)} from {params.source_name} "
           f"(sha256 {params.sha256[:12]}) in {dt:.2f} s")
+    if paths.CHECKOUT and contracts_emit.write_python_module(paths.CHECKOUT):
+        print(f"generated {contracts_emit.PYTHON_MODULE.as_posix()} from modelgen/contracts.py")
     return 0
 
 
@@ -72,7 +74,11 @@ def cmd_check(args) -> int:
 
     params = _load(args.params)
     result = check(params, args.out)
-    if result.ok:
+    module_stale = bool(paths.CHECKOUT) and contracts_emit.python_module_stale(paths.CHECKOUT)
+    if module_stale:
+        print(f"{contracts_emit.PYTHON_MODULE.as_posix()}: differs from modelgen/contracts.py",
+              file=sys.stderr)
+    if result.ok and not module_stale:
         print(f"{_rel(args.out)} is up to date with {params.source_name}")
         return 0
     for label, names in (("differs", result.differing), ("missing", result.missing),

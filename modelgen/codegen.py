@@ -13,6 +13,10 @@ Output folder (``generated/`` by default), owned entirely by the generator:
 - ``stewart_board_config.h``: the board program's configuration (``[board]``:
   pin map, potentiometer calibration, PWM registers, IMU source, E-stop, loop
   rate, supervisor budgets), constants prefixed ``STEWART_BOARD_``;
+- ``stewart_contracts.h``, ``stewart_board_contracts.h``, ``stewart_sensors.h``:
+  the runtimes' contracts (status codes, limits, supervisor, link layouts,
+  sensor model) from :mod:`modelgen.contracts` (:mod:`modelgen.contracts_emit`;
+  the same for every parameter file);
 - ``manifest.json``: each function's inputs, outputs, shapes, operation count
   and work sizes, the parameter file's hash and the CasADi version.
 
@@ -33,7 +37,7 @@ import casadi as cs
 import jinja2
 import numpy as np
 
-from . import __version__
+from . import __version__, contracts_emit
 from .control_design import lqr_gain, paper_ekf_tuning, physical_ekf_tuning
 from .model import EFF, NE, NEF, NLEG, NQ, NX, NY, PREFIX, Model, build_model
 from .params import LATENCY_BUFFER_SAMPLES, Params
@@ -41,7 +45,8 @@ from .plant import N_PLANT_PARAMETERS
 
 BASENAME = "stewart"
 GENERATED_FILES = ("manifest.json", "stewart.c", "stewart.h", "stewart_board_config.h",
-                   "stewart_params.h")
+                   "stewart_board_contracts.h", "stewart_contracts.h", "stewart_params.h",
+                   "stewart_sensors.h")
 #: the generated code's integer type; int is the natural word on the myRIO's ARM and
 #: the C runtime's public struct uses int. (casadi.external, which breaks on int,
 #: casadi#2616, is not used: modelgen.compiled loads the code through ctypes.)
@@ -466,6 +471,7 @@ def render(params: Params, model: Model | None = None) -> dict[str, bytes]:
     ctx = _header_context(params)
     ctx.update(open="/*", cont=" *", close=" */", **_board_context(params))
     files["stewart_board_config.h"] = _env.get_template("stewart_board_config.h.j2").render(**ctx)
+    files.update(contracts_emit.c_headers())
 
     functions = []
     for name, f in zip(model.GENERATED, model.generated_functions()):

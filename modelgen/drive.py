@@ -59,6 +59,8 @@ from dataclasses import dataclass
 
 import casadi as cs
 
+from .contracts import sensor_model
+
 #: leg drive models a parameter file can name
 DRIVE_MODELS = ("ideal", "p16")
 
@@ -139,8 +141,9 @@ class DriveParams:
 
     @property
     def adc_quantum(self) -> float:
-        """V per ADC count."""
-        return (self.adc_max - self.adc_min) / 2 ** self.adc_bits
+        """V per ADC count (the contract's sensor model, modelgen.contracts)."""
+        return sensor_model("adc_lsb").evaluate(adc_min=self.adc_min, adc_max=self.adc_max,
+                                                adc_bits=self.adc_bits)
 
     @property
     def governor_speed(self) -> float:

@@ -30,7 +30,8 @@ if(STEWART_SANITIZE)
   add_link_options(-fsanitize=address,undefined)
 endif()
 
-foreach(f stewart.c stewart.h stewart_params.h)
+foreach(f stewart.c stewart.h stewart_params.h stewart_contracts.h stewart_board_contracts.h
+        stewart_sensors.h)
   if(NOT EXISTS "${STEWART_GENERATED_DIR}/${f}")
     message(FATAL_ERROR "${STEWART_GENERATED_DIR}/${f} is missing: run `python -m modelgen generate`")
   endif()
@@ -40,11 +41,13 @@ include(GNUInstallDirs)
 include(CMakePackageConfigHelpers)
 
 # The public headers as consumers see them, <stewart/...>: the generated
-# stewart_params.h is copied beside the API header (configure_file reruns
-# CMake when it changes), so that CasADi's stewart.h stays private.
+# stewart_params.h and stewart_contracts.h are copied beside the API header
+# (configure_file reruns CMake when they change), so that CasADi's stewart.h
+# stays private.
 set(STEWART_PUBLIC_INCLUDE "${CMAKE_CURRENT_BINARY_DIR}/include")
-configure_file("${STEWART_GENERATED_DIR}/stewart_params.h"
-               "${STEWART_PUBLIC_INCLUDE}/stewart/stewart_params.h" COPYONLY)
+foreach(f stewart_params.h stewart_contracts.h)
+  configure_file("${STEWART_GENERATED_DIR}/${f}" "${STEWART_PUBLIC_INCLUDE}/stewart/${f}" COPYONLY)
+endforeach()
 file(STRINGS "${STEWART_GENERATED_DIR}/stewart_params.h" STEWART_PARAMS_SHA256
      REGEX "^#define STEWART_PARAMS_SHA256 ")
 string(REGEX REPLACE ".*\"([0-9a-f]+)\".*" "\\1" STEWART_PARAMS_SHA256 "${STEWART_PARAMS_SHA256}")
@@ -220,8 +223,8 @@ if(STEWART_BUILD_BOARD)
   add_subdirectory(board)
 endif()
 
-# Installed: the libraries, <stewart/stewart_controller.h> and
-# <stewart/stewart_params.h>, a CMake package (find_package(stewart_controller)
+# Installed: the libraries, <stewart/stewart_controller.h>,
+# <stewart/stewart_params.h> and <stewart/stewart_contracts.h>, a CMake package (find_package(stewart_controller)
 # -> stewart::controller, stewart::controller_static), a relocatable
 # pkg-config file, and stewart_replay.
 set(STEWART_CMAKE_DIR "${CMAKE_INSTALL_LIBDIR}/cmake/stewart_controller")
@@ -232,6 +235,7 @@ install(TARGETS stewart_controller stewart_controller_static EXPORT stewart_cont
 install(TARGETS stewart_replay RUNTIME DESTINATION "${CMAKE_INSTALL_BINDIR}")
 install(FILES include/stewart/stewart_controller.h
               "${STEWART_PUBLIC_INCLUDE}/stewart/stewart_params.h"
+              "${STEWART_PUBLIC_INCLUDE}/stewart/stewart_contracts.h"
         DESTINATION "${CMAKE_INSTALL_INCLUDEDIR}/stewart")
 install(EXPORT stewart_controller_targets NAMESPACE stewart::
         FILE stewart_controllerTargets.cmake DESTINATION "${STEWART_CMAKE_DIR}")

@@ -46,18 +46,12 @@ import math
 
 import numpy as np
 
-#: a frame counts if some channel moved by this fraction of its noise std
-STUCK_EVIDENCE = 0.1
-#: probability that a still, healthy channel fills its stuck window (per window)
-STUCK_FALSE_ALARM = 1e-12
-#: the shortest stuck window, samples (unquantized channels never repeat exactly)
-STUCK_MIN_SAMPLES = 10
-#: the longest: a channel that would need more has its stuck test off
-STUCK_MAX_SAMPLES = 80
-#: samples in a row with a repeat run below half the window to re-admit a channel
-READMIT_SAMPLES = 50
-#: the largest growth of a pose coordinate's one-sample std, isolated channels out
-OBSERVABLE_STD_GROWTH = 40.0
+# STUCK_EVIDENCE, STUCK_FALSE_ALARM, STUCK_MIN_SAMPLES, STUCK_MAX_SAMPLES,
+# READMIT_SAMPLES, OBSERVABLE_STD_GROWTH and the drift test's DRIFT_*: the
+# generated contract (modelgen/contracts.py; stewart_controller.h's constants)
+from .contracts import (DRIFT_CLIP, DRIFT_H, DRIFT_K, DRIFT_MIN_REDUNDANCY,
+                        OBSERVABLE_STD_GROWTH, READMIT_SAMPLES, STUCK_EVIDENCE,
+                        STUCK_FALSE_ALARM, STUCK_MAX_SAMPLES, STUCK_MIN_SAMPLES, adc_lsb)
 
 
 def stuck_window(sigma: float, quantum: float) -> int:
@@ -81,8 +75,8 @@ def channel_noise(constants: dict, r: np.ndarray, driven: bool) -> tuple[np.ndar
     if driven:
         gain = float(c["STEWART_POT_GAIN"])
         sigma = float(c["STEWART_POT_NOISE_STD"]) / gain
-        quantum = ((float(c["STEWART_ADC_MAX"]) - float(c["STEWART_ADC_MIN"]))
-                   / 2.0 ** int(c["STEWART_ADC_BITS"]) / gain)
+        quantum = adc_lsb(float(c["STEWART_ADC_MIN"]), float(c["STEWART_ADC_MAX"]),
+                          int(c["STEWART_ADC_BITS"])) / gain
     else:
         sigma = float(c["STEWART_LEG_LENGTH_STD"])
         quantum = math.sqrt(max(0.0, 12.0 * (float(r[0]) - sigma * sigma)))
@@ -218,18 +212,6 @@ class ChannelHealth:
 # its bias, which the bias states take up. The paper's mode (no gate) runs no
 # drift test. The figures that set DRIFT_K and DRIFT_H are in
 # tests/test_drift_channels.py.
-
-#: the CUSUM's drift parameter (in residual stds): offsets below it are let be;
-#: with DRIFT_H it keeps five times the sensor noise from isolating
-#: (tests/test_drift_channels.py has the figures)
-DRIFT_K = 1.5
-#: its threshold
-DRIFT_H = 40.0
-#: |z| is clipped to this before it enters the sums
-DRIFT_CLIP = 3.0
-#: a pose channel's residual variance must exceed this fraction of r_i
-DRIFT_MIN_REDUNDANCY = 0.01
-
 
 class DriftTest:
     """Per pose channel: the parity sums, the re-admission sums, whether it is

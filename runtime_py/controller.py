@@ -86,34 +86,18 @@ from modelgen.model import BIAS, EFF, NB, ND, NEF, NY
 from .channel_health import (ChannelHealth, DriftTest, channel_noise, parity_residuals,
                              pose_observable, stuck_windows, wrapped_innovations)
 
-# status codes of runtime_c/include/stewart/stewart_controller.h (a test checks them)
-OK = 0
-ERR_MEASUREMENT_NONFINITE = 5
-ERR_MEASUREMENT_RANGE = 6
-ERR_REFERENCE = 7
-ERR_FORWARD_KINEMATICS = 8
-ERR_ILL_CONDITIONED = 9
-ERR_ESTIMATOR = 10
-ERR_NUMERIC = 11
-WARN_REINITIALIZED = 12
-WARN_GATED = 13
-WARN_CHANNEL_ISOLATED = 14
-ERR_UNOBSERVABLE = 15
-ERR_LEG_WEAK = 16
-WARN_MEASUREMENT_LATE = 17
-STATUS = {"OK": OK, "ERR_MEASUREMENT_NONFINITE": ERR_MEASUREMENT_NONFINITE,
-          "ERR_MEASUREMENT_RANGE": ERR_MEASUREMENT_RANGE, "ERR_REFERENCE": ERR_REFERENCE,
-          "ERR_FORWARD_KINEMATICS": ERR_FORWARD_KINEMATICS,
-          "ERR_ILL_CONDITIONED": ERR_ILL_CONDITIONED, "ERR_ESTIMATOR": ERR_ESTIMATOR,
-          "ERR_NUMERIC": ERR_NUMERIC, "WARN_REINITIALIZED": WARN_REINITIALIZED,
-          "WARN_GATED": WARN_GATED, "WARN_CHANNEL_ISOLATED": WARN_CHANNEL_ISOLATED,
-          "ERR_UNOBSERVABLE": ERR_UNOBSERVABLE, "ERR_LEG_WEAK": ERR_LEG_WEAK,
-          "WARN_MEASUREMENT_LATE": WARN_MEASUREMENT_LATE}
-#: most severe first: a sample's status is the first of these that happened
-SEVERITY = (ERR_NUMERIC, ERR_FORWARD_KINEMATICS, ERR_ILL_CONDITIONED, ERR_ESTIMATOR,
-            ERR_UNOBSERVABLE, ERR_LEG_WEAK, WARN_REINITIALIZED, ERR_REFERENCE,
-            ERR_MEASUREMENT_NONFINITE, ERR_MEASUREMENT_RANGE, WARN_MEASUREMENT_LATE,
-            WARN_CHANNEL_ISOLATED, WARN_GATED)
+# the status codes (OK, ERR_*, WARN_*, STATUS, SEVERITY) and the limits: the
+# generated contract (modelgen/contracts.py), the C runtime's
+from .contracts import (EFFECTIVENESS_RELEARN_SHARE, EFFECTIVENESS_SURPRISE_CYCLES,
+                        EFFECTIVENESS_SURPRISE_MEAN_WEIGHT, EFFECTIVENESS_SURPRISE_NIS,
+                        EFFECTIVENESS_SURPRISE_RATIO, ERR_ESTIMATOR, ERR_FORWARD_KINEMATICS,
+                        ERR_ILL_CONDITIONED, ERR_LEG_WEAK, ERR_MEASUREMENT_NONFINITE,
+                        ERR_MEASUREMENT_RANGE, ERR_NUMERIC, ERR_REFERENCE, ERR_UNOBSERVABLE,
+                        LEG_EFFECTIVENESS_MAX, LEG_EFFECTIVENESS_MIN, LEG_EFFECTIVENESS_STILL,
+                        LEG_LENGTH_MARGIN, LEG_WEAK_EFFECTIVENESS, MAX_BODY_RATE,
+                        MAX_JACOBIAN_CONDITION, MAX_TILT_ANGLE, MAX_YAW_ANGLE, OK,
+                        REINIT_CONTRADICTED_SAMPLES, SEVERITY, STATUS, WARN_CHANNEL_ISOLATED,
+                        WARN_GATED, WARN_MEASUREMENT_LATE, WARN_REINITIALIZED)
 
 
 def most_severe(conditions: int) -> int:
@@ -129,31 +113,6 @@ def condition_codes(conditions: int) -> list[int]:
     """The status codes whose bits are set in a bitmask of conditions, ascending."""
     return [code for code in STATUS.values() if code and conditions >> code & 1]
 
-# plausibility limits of a reading (stewart_controller.h)
-LEG_LENGTH_MARGIN = 0.005
-MAX_TILT_ANGLE = 1.2
-MAX_YAW_ANGLE = math.pi
-MAX_BODY_RATE = 35.0
-MAX_JACOBIAN_CONDITION = 1e6
-#: the law's clamp of e_hat, and the declaration's threshold (stewart_controller.h)
-LEG_EFFECTIVENESS_MIN = -0.8
-LEG_EFFECTIVENESS_MAX = 1.0
-LEG_WEAK_EFFECTIVENESS = -0.5
-#: a declaration with no e_hat moving by more than this over reinit_samples
-#: EKF cycles: e is no longer learnt, it restarts (step 3)
-LEG_EFFECTIVENESS_STILL = 0.01
-#: the NIS summed over this many EKF cycles running above this many times as
-#: many, and above SURPRISE_RATIO times the NIS's running mean (weight
-#: SURPRISE_MEAN_WEIGHT a cycle: noisier sensors are no surprise): a leg's force
-#: lost or regained mid-run; e's covariance restarts at this share of its
-#: initial one (step 3; stewart_controller.h)
-EFFECTIVENESS_SURPRISE_CYCLES = 5
-EFFECTIVENESS_SURPRISE_NIS = 40.0
-EFFECTIVENESS_SURPRISE_RATIO = 10.0 / 3.0
-EFFECTIVENESS_SURPRISE_MEAN_WEIGHT = 0.005
-EFFECTIVENESS_RELEARN_SHARE = 0.3
-#: six usable legs, two or more gated, this many samples running: the estimate is lost
-REINIT_CONTRADICTED_SAMPLES = 3
 #: how forces become duties (step 6); None: ideal force-source legs, no duties
 DRIVE_STAGES = (None, "static", "feedforward", "governed", "servo")
 #: the sensor groups of a measurement's age (set_measurement_ages): their y indices

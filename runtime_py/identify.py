@@ -98,6 +98,8 @@ import numpy as np
 from modelgen import drive as drv
 from modelgen.drive import DriveParams
 
+from .contracts import adc_volts
+
 #: the numeric DriveParams fields, inputs of the compiled bench functions
 FIELDS = tuple(f.name for f in dataclasses.fields(DriveParams)
                if f.type in ("float", float))
@@ -264,10 +266,9 @@ def simulate_bench(d: DriveParams, s_min: float, s_max: float, t: np.ndarray,
 
 def quantize(volts: np.ndarray, d: DriveParams) -> np.ndarray:
     """The ADC's reading (V) of voltages (any shape): ``adc_bits`` codes over
-    [adc_min, adc_max), rounded to the nearest code, clipped at the rails."""
-    q = d.adc_quantum
-    codes = np.clip(np.round((np.asarray(volts, float) - d.adc_min) / q), 0, 2 ** d.adc_bits - 1)
-    return d.adc_min + codes * q
+    [adc_min, adc_max), rounded to the nearest code, clipped at the rails (the
+    contract's sensor model, :func:`runtime_py.contracts.adc_volts`)."""
+    return adc_volts(np.asarray(volts, float), d.adc_min, d.adc_max, d.adc_bits)
 
 
 def synthetic_log(t: np.ndarray, duty: np.ndarray, d: DriveParams, s_min: float, s_max: float,

@@ -36,33 +36,41 @@ import struct
 import time
 from dataclasses import dataclass, field, fields
 
-from . import link_auth
+from . import contracts, link_auth
 
-MAGIC = 0x4C53
-VERSION = 3                                # 2: IMU carries the time its reading was taken;
-                                           # 3: authenticated (session, tag)
-HEADER = struct.Struct("<HBBIQQH")         # magic, version, type, seq, t_us, session, len
-SHARED = struct.Struct("<HBBIQ")           # magic .. t_us: what every version shares
+# the protocol's constants, codes and payload layouts: the generated contract
+# (modelgen/contracts.py, as the board's stewart_board_contracts.h), under the
+# names this module has always given them
+MAGIC, VERSION = contracts.LINK_MAGIC, contracts.LINK_VERSION
+HEADER = contracts.Header.FMT               # magic, version, type, seq, t_us, session, len
+SHARED = contracts.LINK_SHARED              # magic .. t_us: what every version shares
 CRC = struct.Struct("<H")
-TAG_BYTES = link_auth.TAG_BYTES            # HMAC-SHA256 over header and payload, truncated
-NONCE_BYTES = 16
+TAG_BYTES = contracts.LINK_TAG_BYTES        # HMAC-SHA256 over header and payload, truncated
+NONCE_BYTES = contracts.LINK_NONCE_BYTES
 SESSION_LABEL = b"stewart-link-session"
 
-HELLO, HEARTBEAT, COMMAND, ACK, NACK, TELEMETRY, IMU, TRAJ_CHUNK, LOG_REQUEST, LOG_CHUNK = range(1, 11)
-TYPE_NAMES = {HELLO: "HELLO", HEARTBEAT: "HEARTBEAT", COMMAND: "COMMAND", ACK: "ACK",
-              NACK: "NACK", TELEMETRY: "TELEMETRY", IMU: "IMU", TRAJ_CHUNK: "TRAJ_CHUNK",
-              LOG_REQUEST: "LOG_REQUEST", LOG_CHUNK: "LOG_CHUNK"}
-MAX_DATAGRAM = 1472                        # a 1500-byte MTU less the IP and UDP headers
-TRAJ_CHUNK_ROWS = 16                       # rows (t, q[6]) per TRAJ_CHUNK
-TRAJ_MAX_ROWS = 4096                       # rows of one uploaded trajectory
-LOG_CHUNK_BYTES = 1024
-LOG_MAX_CHUNKS = 64                        # LOG_CHUNKs per LOG_REQUEST
-CMD_HOLD, CMD_RESUME, CMD_POSE, CMD_SCENARIO, CMD_STOP, CMD_RESET, CMD_ESTOP, CMD_SHUTDOWN = range(1, 9)
-SCENARIOS = {"program": 0, "step": 1, "dancing": 2, "uploaded": 3}
-REASONS = {0: "ok", 1: "version", 2: "params", 3: "no-hello", 4: "state", 5: "argument",
-           6: "unknown", 7: "stale", 8: "not-at-start", 9: "no-trajectory", 10: "no-log"}
-STATES = ["INIT", "IDLE", "HOMING", "RUN", "HOLD", "FAULT"]
-F_USED, F_OK, F_TRUTH = 1, 2, 4
+HELLO, HEARTBEAT, COMMAND, ACK, NACK = (contracts.LINK_HELLO, contracts.LINK_HEARTBEAT,
+                                         contracts.LINK_COMMAND, contracts.LINK_ACK,
+                                         contracts.LINK_NACK)
+TELEMETRY, IMU, TRAJ_CHUNK, LOG_REQUEST, LOG_CHUNK = (
+    contracts.LINK_TELEMETRY, contracts.LINK_IMU, contracts.LINK_TRAJ_CHUNK,
+    contracts.LINK_LOG_REQUEST, contracts.LINK_LOG_CHUNK)
+TYPE_NAMES = contracts.LINK_TYPE_NAMES
+MAX_DATAGRAM = contracts.LINK_MAX_DATAGRAM
+TRAJ_CHUNK_ROWS = contracts.LINK_TRAJ_CHUNK_ROWS
+TRAJ_MAX_ROWS = contracts.LINK_TRAJ_MAX_ROWS
+LOG_CHUNK_BYTES = contracts.LINK_LOG_CHUNK_BYTES
+LOG_MAX_CHUNKS = contracts.LINK_LOG_MAX_CHUNKS
+CMD_HOLD, CMD_RESUME, CMD_POSE, CMD_SCENARIO = (contracts.LINK_CMD_HOLD, contracts.LINK_CMD_RESUME,
+                                                contracts.LINK_CMD_POSE,
+                                                contracts.LINK_CMD_SCENARIO)
+CMD_STOP, CMD_RESET, CMD_ESTOP, CMD_SHUTDOWN = (contracts.LINK_CMD_STOP, contracts.LINK_CMD_RESET,
+                                                contracts.LINK_CMD_ESTOP,
+                                                contracts.LINK_CMD_SHUTDOWN)
+SCENARIOS = contracts.LINK_SCENARIOS
+REASONS = contracts.LINK_REASONS
+STATES = contracts.SV_STATES
+F_USED, F_OK, F_TRUTH = contracts.LINK_F_USED, contracts.LINK_F_OK, contracts.LINK_F_TRUTH
 
 
 class LinkError(Exception):
@@ -78,176 +86,22 @@ def crc16(data: bytes, crc: int = 0xFFFF) -> int:
     return crc
 
 
-@dataclass
-class Hello:
-    role: int = 0                      # 0 PC, 1 board
-    version: int = VERSION
-    reserved: int = 0
-    params_sha: bytes = bytes(8)       # the params sha256's first 8 bytes
-    rate_hz: float = 0.0
-    timeout_periods: int = 0
-    decimation: int = 0
-    nonce: bytes = bytes(NONCE_BYTES)  # fresh from the sender's CSPRNG (the session's input)
-    FMT = struct.Struct("<BBH8sfHH16s")
-
-    def pack(self):
-        return self.FMT.pack(self.role, self.version, self.reserved, self.params_sha,
-                             self.rate_hz, self.timeout_periods, self.decimation, self.nonce)
+Hello, Heartbeat, Command, Ack = (contracts.Hello, contracts.Heartbeat, contracts.Command,
+                                 contracts.Ack)
+Imu, TrajChunk, LogRequest, LogChunk = (contracts.Imu, contracts.TrajChunk,
+                                        contracts.LogRequest, contracts.LogChunk)
 
 
 @dataclass
-class Heartbeat:
-    echo_t_us: int = 0
-    echo_seq: int = 0
-    rx_count: int = 0
-    rx_bad: int = 0
-    FMT = struct.Struct("<QIII")
-
-    def pack(self):
-        return self.FMT.pack(self.echo_t_us, self.echo_seq, self.rx_count, self.rx_bad)
-
-
-@dataclass
-class Command:
-    cmd: int = CMD_HOLD
-    arg: int = 0
-    reserved: int = 0
-    pose: tuple = (0.0,) * 6
-    FMT = struct.Struct("<BBH6d")
-
-    def pack(self):
-        return self.FMT.pack(self.cmd, self.arg, self.reserved, *self.pose)
-
-    @classmethod
-    def unpack(cls, b):
-        v = cls.FMT.unpack(b)
-        return cls(v[0], v[1], v[2], tuple(v[3:]))
-
-
-@dataclass
-class Ack:
-    seq: int = 0
-    type: int = COMMAND
-    cmd: int = 0
-    reason: int = 0
-    FMT = struct.Struct("<IBBH")
-
-    def pack(self):
-        return self.FMT.pack(self.seq, self.type, self.cmd, self.reason)
-
-
-@dataclass
-class Telemetry:
-    t: float = 0.0
-    period: int = 0
-    state: int = 0
-    fault: int = 0
-    mode: int = 0
-    flags: int = 0
-    status: int = -1
-    misses: int = 0
-    latency_us: int = 0
-    latency_max_us: int = 0
-    rx_bad: int = 0
-    last_cmd_seq: int = 0
-    rx_bad_mac: int = 0                 # datagrams whose tag was wrong (forged, another key)
-    rx_replay: int = 0                  # authentic but a seq seen before in the session
-    rx_unknown: int = 0                 # of no session the board has (strangers, old sessions)
-    rx_dropped: int = 0                 # past the board's per-period budget (a flood)
-    estimate: tuple = (0.0,) * 12
-    y: tuple = (0.0,) * 12
-    ref: tuple = (0.0,) * 18
-    force: tuple = (0.0,) * 6
-    duty: tuple = (0.0,) * 6
-    FMT = struct.Struct("<dqBBBBiIIIIIIIII12d12d18d6d6d")
+class Telemetry(contracts.Telemetry):
+    """TELEMETRY (:class:`runtime_py.contracts.Telemetry`) with its state's name."""
 
     @property
     def state_name(self):
         return STATES[self.state] if self.state < len(STATES) else "?"
 
-    def pack(self):
-        return self.FMT.pack(self.t, self.period, self.state, self.fault, self.mode, self.flags,
-                             self.status, self.misses, self.latency_us, self.latency_max_us,
-                             self.rx_bad, self.last_cmd_seq, self.rx_bad_mac, self.rx_replay,
-                             self.rx_unknown, self.rx_dropped, *self.estimate, *self.y, *self.ref,
-                             *self.force, *self.duty)
 
-    @classmethod
-    def unpack(cls, b):
-        v = cls.FMT.unpack(b)
-        return cls(*v[:16], tuple(v[16:28]), tuple(v[28:40]), tuple(v[40:58]),
-                   tuple(v[58:64]), tuple(v[64:70]))
-
-
-@dataclass
-class Imu:
-    taken_us: int = 0                  # the PC's monotonic clock (us) when the reading was taken
-    euler: tuple = (0.0,) * 3
-    rates: tuple = (0.0,) * 3
-    FMT = struct.Struct("<Q6d")
-
-    def pack(self):
-        return self.FMT.pack(self.taken_us, *self.euler, *self.rates)
-
-    @classmethod
-    def unpack(cls, b):
-        v = cls.FMT.unpack(b)
-        return cls(v[0], tuple(v[1:4]), tuple(v[4:]))
-
-
-@dataclass
-class TrajChunk:
-    """Rows index*16 .. of an uploaded trajectory: (t s, x y z m, phi theta psi rad)."""
-    upload: int = 0                     # the upload's id, new per upload
-    index: int = 0
-    count: int = 0                      # chunks of the upload
-    rows: int = 0                       # valid rows in this chunk (1..16)
-    total_rows: int = 0
-    row: tuple = ((0.0,) * 7,) * TRAJ_CHUNK_ROWS
-    FMT = struct.Struct(f"<HHHHI{TRAJ_CHUNK_ROWS * 7}d")
-
-    def pack(self):
-        flat = [float(v) for r in self.row for v in r]
-        return self.FMT.pack(self.upload, self.index, self.count, self.rows, self.total_rows, *flat)
-
-    @classmethod
-    def unpack(cls, b):
-        v = cls.FMT.unpack(b)
-        return cls(*v[:5], tuple(tuple(v[5 + 7 * i:12 + 7 * i]) for i in range(TRAJ_CHUNK_ROWS)))
-
-
-@dataclass
-class LogRequest:
-    offset: int = 0                     # bytes into the board's log CSV
-    chunks: int = 1                     # LOG_CHUNKs wanted (1..64)
-    reserved: int = 0
-    FMT = struct.Struct("<IHH")
-
-    def pack(self):
-        return self.FMT.pack(self.offset, self.chunks, self.reserved)
-
-
-@dataclass
-class LogChunk:
-    offset: int = 0
-    size: int = 0                       # the log's bytes written so far
-    n: int = 0                          # valid bytes of data
-    flags: int = 0                      # 1: the log is complete
-    reserved: int = 0
-    data: bytes = bytes(LOG_CHUNK_BYTES)
-    FMT = struct.Struct(f"<IIHBB{LOG_CHUNK_BYTES}s")
-
-    def pack(self):
-        return self.FMT.pack(self.offset, self.size, self.n, self.flags, self.reserved, self.data)
-
-
-PAYLOADS = {HELLO: Hello, HEARTBEAT: Heartbeat, COMMAND: Command, ACK: Ack, NACK: Ack,
-            TELEMETRY: Telemetry, IMU: Imu, TRAJ_CHUNK: TrajChunk, LOG_REQUEST: LogRequest,
-            LOG_CHUNK: LogChunk}
-for _cls in (Hello, Heartbeat, Ack, LogRequest, LogChunk):
-    _cls.unpack = classmethod(lambda cls, b: cls(*cls.FMT.unpack(b)))
-assert [c.FMT.size for c in (Hello, Heartbeat, Command, Ack, Telemetry, Imu, TrajChunk, LogRequest,
-                              LogChunk)] == [36, 20, 52, 8, 492, 56, 908, 8, 1036]
+PAYLOADS = {**contracts.LINK_PAYLOADS, TELEMETRY: Telemetry}
 
 
 @dataclass

@@ -19,8 +19,8 @@ import secrets
 import stat
 from pathlib import Path
 
-KEY_BYTES = 32
-TAG_BYTES = 16                 # HMAC-SHA256 truncated to 128 bits (RFC 2104 sec. 5: >= 80)
+from .contracts import LINK_KEY_BYTES as KEY_BYTES, LINK_TAG_BYTES as TAG_BYTES
+
 KEY_FILE_NAME = "link.key"
 
 

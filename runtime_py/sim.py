@@ -33,6 +33,7 @@ import numpy as np
 
 from modelgen.params import Params
 
+from .contracts import potentiometer_length
 from .controller import loop_constants
 from .scenarios import Reference
 
@@ -392,14 +393,13 @@ def potentiometer_legs(s_true: np.ndarray, z: np.ndarray, constants: dict, scale
     """Leg lengths (6,) m as the board reads them: wiper voltage offset + gain s,
     plus noise z (6,) standard normals times STEWART_POT_NOISE_STD times ``scale``,
     through the ADC (STEWART_ADC_BITS over [STEWART_ADC_MIN, STEWART_ADC_MAX],
-    clipped at its ends) and back to metres with the same calibration."""
+    clipped at its ends) and back to metres with the same calibration: the
+    contract's sensor model (:func:`runtime_py.contracts.potentiometer_length`,
+    the C runtimes' ``stewart_potentiometer_length``)."""
     c = constants
-    gain, offset = c["STEWART_POT_GAIN"], c["STEWART_POT_OFFSET"]
-    lo, hi, bits = c["STEWART_ADC_MIN"], c["STEWART_ADC_MAX"], int(c["STEWART_ADC_BITS"])
-    lsb = (hi - lo) / 2 ** bits
-    v = offset + gain * s_true + z * c["STEWART_POT_NOISE_STD"] * scale
-    code = np.clip(np.round((v - lo) / lsb), 0, 2 ** bits - 1)
-    return (lo + code * lsb - offset) / gain
+    return potentiometer_length(s_true, z * c["STEWART_POT_NOISE_STD"] * scale,
+                                c["STEWART_POT_GAIN"], c["STEWART_POT_OFFSET"],
+                                c["STEWART_ADC_MIN"], c["STEWART_ADC_MAX"], int(c["STEWART_ADC_BITS"]))
 
 
 class _PythonLoop:

@@ -427,17 +427,6 @@ def test_injected_delay_makes_its_group_late_in_the_log(spec, late, n_late, tmp_
                                        rtol=0, atol=1e-12)
 
 
-def test_the_hmi_names_the_supervisors_fault_sources():
-    """runtime_py.hmi's copy of the names, in the order of sv_fault_source."""
-    from runtime_py.hmi.source import BOARD_FAULTS
-    text = (REPO / "runtime_c" / "board" / "supervisor.c").read_text()
-    names = re.search(r"SOURCE_NAMES\[SV_N_SOURCES\] = \{(.*?)\};", text, re.S).group(1)
-    assert tuple(re.findall(r'"([^"]+)"', names)) == BOARD_FAULTS
-    header = (REPO / "runtime_c" / "board" / "supervisor.h").read_text()
-    enum = re.search(r"typedef enum sv_fault_source \{(.*?)\}", header, re.S).group(1)
-    assert len(re.findall(r"SV_SRC_\w+", enum)) == len(BOARD_FAULTS)
-
-
 @pytest.mark.slow
 def test_stuck_encoders_isolated_then_unobservable_fault_with_zero_duty(tmp_path, host_build):
     """The board's own injections: legs 2 and 5 frozen at 1 s run on (status

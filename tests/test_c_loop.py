@@ -78,6 +78,9 @@ CASES = {
                                   None),
     "step, P16 governed, parametric": ("step", 2.0, dict(actuators="p16", drive="governed"), (),
                                        "driven"),
+    # the potentiometers' noise scaled (the sensor model's noise input)
+    "step, P16 servo, half noise": ("step", 1.0, dict(actuators="p16", drive="servo",
+                                                       noise_scale=0.5), (), None),
     "step, paper mode, stops": ("step", 4.0, dict(paper=True), (), None),
     "dancing, parametric, zero velocity reference": (
         "dancing", 4.0, dict(velocity_reference="zero", noise_scale=0.5), (), "ideal"),

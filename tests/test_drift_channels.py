@@ -131,13 +131,6 @@ def test_the_c_loop_writes_the_drift_as_the_python_loop(params, compiled, host_b
 
 # ---- the test's parts, against independent computations ---------------------------
 
-def test_the_constants_are_the_c_headers():
-    text = (REPO / "runtime_c" / "include" / "stewart" / "stewart_controller.h").read_text()
-    for name in ("DRIFT_K", "DRIFT_H", "DRIFT_CLIP", "DRIFT_MIN_REDUNDANCY"):
-        m = re.search(rf"#define STEWART_{name} (\S+)", text)
-        assert m and float(m.group(1)) == getattr(ch, name), name
-
-
 def _pose_rows(compiled):
     py = pyctl.PythonController(CompiledBackend(compiled))
     J = py._jacobian(py.home)

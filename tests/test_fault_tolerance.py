@@ -5,7 +5,6 @@ checked, the covariance stays positive definite, and a plant that is not the
 controller's model is tracked without a steady-state error."""
 from __future__ import annotations
 
-import re
 from pathlib import Path
 
 import numpy as np
@@ -20,14 +19,6 @@ from runtime_py.sim import CompiledBackend, ParametricPlant, SimOptions, simulat
 
 REPO = Path(__file__).resolve().parent.parent
 R_T = 0.02
-
-
-def test_status_codes_are_the_c_headers():
-    text = (REPO / "runtime_c" / "include" / "stewart" / "stewart_controller.h").read_text()
-    enum = dict(re.findall(r"STEWART_((?:ERR|WARN)_\w+) = (\d+)", text))
-    for name, code in pyctl.STATUS.items():
-        if name != "OK":
-            assert int(enum[name]) == code, name
 
 
 def _controllers(compiled, host_build, mode="default"):

@@ -153,7 +153,8 @@ def test_c_decoder_under_libfuzzer_short_run(tmp_path):
     board = ROOT / "runtime_c" / "board"
     sodium = ROOT / "runtime_c" / "third_party" / "libsodium"
     subprocess.run([clang, "-std=c99", "-O1", "-g", "-fsanitize=fuzzer,address,undefined",
-                    "-fno-sanitize-recover=undefined", f"-I{board}", f"-I{sodium / 'include'}",
+                    "-fno-sanitize-recover=undefined", f"-I{board}", f"-I{ROOT / 'generated'}",
+                    f"-I{sodium / 'include'}",
                     str(board / "fuzz_link.c"), str(board / "link.c"), str(board / "link_mac.c"),
                     *map(str, sorted((sodium / "src").glob("*.c"))), "-o", str(exe)], check=True)
     corpus = tmp_path / "corpus"

@@ -114,8 +114,8 @@ def _hover_reference(target, builds):
 def test_install_layout_keeps_headers_in_a_project_folder(target, installed):
     prefix = installed(target)
     headers = sorted(p.relative_to(prefix).as_posix() for p in (prefix / "include").rglob("*"))
-    assert headers == ["include/stewart", "include/stewart/stewart_controller.h",
-                       "include/stewart/stewart_params.h"]
+    assert headers == ["include/stewart", "include/stewart/stewart_contracts.h",
+                       "include/stewart/stewart_controller.h", "include/stewart/stewart_params.h"]
     lib = prefix / "lib"
     for name in ("libstewart_controller.so", "libstewart_controller.a",
                  "pkgconfig/stewart_controller.pc",

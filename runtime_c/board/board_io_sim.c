@@ -9,6 +9,7 @@
 #include <string.h>
 
 #include "stewart.h"
+#include "stewart_sensors.h"
 #include <stewart/stewart_params.h>
 
 #define MAX3(a, b, c) ((a) > (b) ? ((a) > (c) ? (a) : (c)) : ((b) > (c) ? (b) : (c)))
@@ -143,17 +144,6 @@ static int measure(sim_state *s, double y[12])
     return stewart_measurement(s->arg, s->res, NULL, s->w, 0) ? BOARD_IO_ERR_CHANNEL : BOARD_IO_OK;
 }
 
-/* runtime_py.sim.potentiometer_legs for one leg, z the normal times sigma / sigma */
-static double potentiometer(double s_true, double z)
-{
-    const double lsb = (STEWART_ADC_MAX - STEWART_ADC_MIN) / (double)(1L << STEWART_ADC_BITS);
-    const double v = STEWART_POT_OFFSET + STEWART_POT_GAIN * s_true + z * STEWART_POT_NOISE_STD * 1.0;
-    double code = nearbyint((v - STEWART_ADC_MIN) / lsb);
-    if (code < 0) code = 0;
-    if (code > (double)((1L << STEWART_ADC_BITS) - 1)) code = (double)((1L << STEWART_ADC_BITS) - 1);
-    return (STEWART_ADC_MIN + code * lsb - STEWART_POT_OFFSET) / STEWART_POT_GAIN;
-}
-
 /* The injections stuck-channel (each frozen at its first active reading),
  * drift-channel (INJECT_DRIFT_RATE_* times the samples since its start times dt) and,
  * after the readings of sample k are kept, delay, delay-legs, delay-imu (their
@@ -225,8 +215,10 @@ static int sim_read(board_io *io, board_sensors *out)
     normals(s, s->k);
     for (int i = 0; i < 12; ++i) out->y[i] = y_true[i] + s->z[i] * s->std[i];
     if (s->cfg.driven)
-        for (int i = 0; i < 6; ++i)
-            out->y[i] = potentiometer(y_true[i], s->z[i] * s->std[i] / STEWART_LEG_LENGTH_STD);
+        for (int i = 0; i < 6; ++i) {
+            const double z = s->z[i] * s->std[i] / STEWART_LEG_LENGTH_STD;   /* a standard normal */
+            out->y[i] = stewart_potentiometer_length(y_true[i], z * STEWART_POT_NOISE_STD);
+        }
     const inject_item *leg = inject_active(inj, INJECT_LEG_LIMIT, s->k, dt);
     if (leg) out->y[(int)leg->arg - 1] = STEWART_MAX_LEG_LENGTH - 0.001;
     const inject_item *nan_ch = inject_active(inj, INJECT_NAN_CHANNEL, s->k, dt);

@@ -17,37 +17,18 @@ uint16_t link_crc16(const uint8_t *p, size_t n)
 size_t link_payload_size(int type)
 {
     switch (type) {
-    case LINK_HELLO: return 36;
-    case LINK_HEARTBEAT: return 20;
-    case LINK_COMMAND: return 52;
-    case LINK_ACK: case LINK_NACK: return 8;
-    case LINK_TELEMETRY: return 492;
-    case LINK_IMU: return 56;
-    case LINK_TRAJ_CHUNK: return 908;
-    case LINK_LOG_REQUEST: return 8;
-    case LINK_LOG_CHUNK: return 1036;
+    case LINK_HELLO: return LINK_HELLO_SIZE;
+    case LINK_HEARTBEAT: return LINK_HEARTBEAT_SIZE;
+    case LINK_COMMAND: return LINK_COMMAND_SIZE;
+    case LINK_ACK: case LINK_NACK: return LINK_ACK_SIZE;
+    case LINK_TELEMETRY: return LINK_TELEMETRY_SIZE;
+    case LINK_IMU: return LINK_IMU_SIZE;
+    case LINK_TRAJ_CHUNK: return LINK_TRAJ_CHUNK_SIZE;
+    case LINK_LOG_REQUEST: return LINK_LOG_REQUEST_SIZE;
+    case LINK_LOG_CHUNK: return LINK_LOG_CHUNK_SIZE;
     default: return 0;
     }
 }
-
-/* a cursor over a buffer whose size has been checked before */
-typedef struct cur { uint8_t *p; const uint8_t *r; } cur;
-
-static void w8(cur *c, uint8_t v) { *c->p++ = v; }
-static void w16(cur *c, uint16_t v) { w8(c, (uint8_t)v); w8(c, (uint8_t)(v >> 8)); }
-static void w32(cur *c, uint32_t v) { w16(c, (uint16_t)v); w16(c, (uint16_t)(v >> 16)); }
-static void w64(cur *c, uint64_t v) { w32(c, (uint32_t)v); w32(c, (uint32_t)(v >> 32)); }
-static void wf32(cur *c, float v) { uint32_t u; memcpy(&u, &v, 4); w32(c, u); }
-static void wf64(cur *c, double v) { uint64_t u; memcpy(&u, &v, 8); w64(c, u); }
-static void wf64n(cur *c, const double *v, int n) { for (int i = 0; i < n; ++i) wf64(c, v[i]); }
-
-static uint8_t r8(cur *c) { return *c->r++; }
-static uint16_t r16(cur *c) { uint16_t lo = r8(c); return (uint16_t)(lo | (uint16_t)r8(c) << 8); }
-static uint32_t r32(cur *c) { uint32_t lo = r16(c); return lo | (uint32_t)r16(c) << 16; }
-static uint64_t r64(cur *c) { uint64_t lo = r32(c); return lo | (uint64_t)r32(c) << 32; }
-static float rf32(cur *c) { uint32_t u = r32(c); float v; memcpy(&v, &u, 4); return v; }
-static double rf64(cur *c) { uint64_t u = r64(c); double v; memcpy(&v, &u, 8); return v; }
-static void rf64n(cur *c, double *v, int n) { for (int i = 0; i < n; ++i) v[i] = rf64(c); }
 
 int link_encode(const link_msg *m, const link_mac_key *key, uint8_t *buf, size_t size, size_t *len)
 {
@@ -55,75 +36,24 @@ int link_encode(const link_msg *m, const link_mac_key *key, uint8_t *buf, size_t
     const size_t pl = link_payload_size(m->type);
     if (!pl) return LINK_ERR_ARGUMENT;
     if (size < LINK_OVERHEAD + pl) return LINK_ERR_SPACE;
-    cur c = {buf, NULL};
-    w16(&c, LINK_MAGIC);
-    w8(&c, LINK_VERSION);
-    w8(&c, m->type);
-    w32(&c, m->seq);
-    w64(&c, m->t_us);
-    w64(&c, m->session);
-    w16(&c, (uint16_t)pl);
+    const link_header h = {LINK_MAGIC, LINK_VERSION, m->type, m->seq, m->t_us, m->session,
+                           (uint16_t)pl};
+    uint8_t *p = link_put_header(buf, &h);
     switch (m->type) {
-    case LINK_HELLO: {
-        const link_hello *h = &m->u.hello;
-        w8(&c, h->role); w8(&c, h->version); w16(&c, h->reserved);
-        for (int i = 0; i < LINK_SHA_PREFIX; ++i) w8(&c, h->params_sha[i]);
-        wf32(&c, h->rate_hz); w16(&c, h->timeout_periods); w16(&c, h->decimation);
-        for (int i = 0; i < LINK_NONCE_BYTES; ++i) w8(&c, h->nonce[i]);
-        break;
-    }
-    case LINK_HEARTBEAT: {
-        const link_heartbeat *h = &m->u.heartbeat;
-        w64(&c, h->echo_t_us); w32(&c, h->echo_seq); w32(&c, h->rx_count); w32(&c, h->rx_bad);
-        break;
-    }
-    case LINK_COMMAND: {
-        const link_command *k = &m->u.command;
-        w8(&c, k->cmd); w8(&c, k->arg); w16(&c, k->reserved); wf64n(&c, k->pose, 6);
-        break;
-    }
-    case LINK_ACK: case LINK_NACK: {
-        const link_ack *a = &m->u.ack;
-        w32(&c, a->seq); w8(&c, a->type); w8(&c, a->cmd); w16(&c, a->reason);
-        break;
-    }
-    case LINK_TELEMETRY: {
-        const link_telemetry *t = &m->u.telemetry;
-        wf64(&c, t->t); w64(&c, (uint64_t)t->period);
-        w8(&c, t->state); w8(&c, t->fault); w8(&c, t->mode); w8(&c, t->flags);
-        w32(&c, (uint32_t)t->status); w32(&c, t->misses); w32(&c, t->latency_us);
-        w32(&c, t->latency_max_us); w32(&c, t->rx_bad); w32(&c, t->last_cmd_seq);
-        w32(&c, t->rx_bad_mac); w32(&c, t->rx_replay); w32(&c, t->rx_unknown); w32(&c, t->rx_dropped);
-        wf64n(&c, t->estimate, 12); wf64n(&c, t->y, 12); wf64n(&c, t->ref, 18);
-        wf64n(&c, t->force, 6); wf64n(&c, t->duty, 6);
-        break;
-    }
-    case LINK_IMU:
-        w64(&c, m->u.imu.taken_us); wf64n(&c, m->u.imu.euler, 3); wf64n(&c, m->u.imu.rates, 3);
-        break;
-    case LINK_TRAJ_CHUNK: {
-        const link_traj_chunk *k = &m->u.traj;
-        w16(&c, k->upload); w16(&c, k->index); w16(&c, k->count); w16(&c, k->rows);
-        w32(&c, k->total_rows); wf64n(&c, &k->row[0][0], LINK_TRAJ_CHUNK_ROWS * 7);
-        break;
-    }
-    case LINK_LOG_REQUEST:
-        w32(&c, m->u.log_request.offset); w16(&c, m->u.log_request.chunks);
-        w16(&c, m->u.log_request.reserved);
-        break;
-    case LINK_LOG_CHUNK: {
-        const link_log_chunk *k = &m->u.log_chunk;
-        w32(&c, k->offset); w32(&c, k->size); w16(&c, k->n); w8(&c, k->flags); w8(&c, k->reserved);
-        memcpy(c.p, k->data, LINK_LOG_CHUNK_BYTES);
-        c.p += LINK_LOG_CHUNK_BYTES;
-        break;
-    }
+    case LINK_HELLO: p = link_put_hello(p, &m->u.hello); break;
+    case LINK_HEARTBEAT: p = link_put_heartbeat(p, &m->u.heartbeat); break;
+    case LINK_COMMAND: p = link_put_command(p, &m->u.command); break;
+    case LINK_ACK: case LINK_NACK: p = link_put_ack(p, &m->u.ack); break;
+    case LINK_TELEMETRY: p = link_put_telemetry(p, &m->u.telemetry); break;
+    case LINK_IMU: p = link_put_imu(p, &m->u.imu); break;
+    case LINK_TRAJ_CHUNK: p = link_put_traj_chunk(p, &m->u.traj); break;
+    case LINK_LOG_REQUEST: p = link_put_log_request(p, &m->u.log_request); break;
+    case LINK_LOG_CHUNK: p = link_put_log_chunk(p, &m->u.log_chunk); break;
     default: return LINK_ERR_ARGUMENT;
     }
-    if ((size_t)(c.p - buf) != LINK_HEADER_SIZE + pl) return LINK_ERR_ARGUMENT;  /* never */
-    if (link_mac_tag(key, buf, LINK_HEADER_SIZE + pl, c.p)) return LINK_ERR_ARGUMENT;
-    c.p += LINK_TAG_BYTES;
-    w16(&c, link_crc16(buf, LINK_HEADER_SIZE + pl + LINK_TAG_BYTES));
+    if ((size_t)(p - buf) != LINK_HEADER_SIZE + pl) return LINK_ERR_ARGUMENT;  /* never */
+    if (link_mac_tag(key, buf, LINK_HEADER_SIZE + pl, p)) return LINK_ERR_ARGUMENT;
+    p = link_put_u16(p + LINK_TAG_BYTES, link_crc16(buf, LINK_HEADER_SIZE + pl + LINK_TAG_BYTES));
     *len = LINK_OVERHEAD + pl;
     return LINK_OK;
 }
@@ -133,92 +63,45 @@ int link_decode(const uint8_t *buf, size_t len, link_msg *m)
     if (!m) return LINK_ERR_ARGUMENT;
     memset(m, 0, sizeof *m);
     if (!buf) return LINK_ERR_ARGUMENT;
-    if (len < 16) return LINK_ERR_SHORT;  /* magic .. t_us: what every version shares */
-    cur c = {NULL, buf};
-    if (r16(&c) != LINK_MAGIC) return LINK_ERR_MAGIC;
-    const uint8_t version = r8(&c), type = r8(&c);
-    const uint32_t seq = r32(&c);
-    const uint64_t t_us = r64(&c);
-    if (version != LINK_VERSION) {       /* another layout past t_us (version 2: len at 16) */
-        m->version = version;
-        m->type = type;
-        m->seq = seq;
-        m->t_us = t_us;
+    if (len < LINK_SHARED_SIZE) return LINK_ERR_SHORT;  /* magic .. t_us: what every version shares */
+    link_header h;
+    const uint8_t *r = link_get_u16(buf, &h.magic);
+    if (h.magic != LINK_MAGIC) return LINK_ERR_MAGIC;
+    r = link_get_u64(link_get_u32(link_get_u8(link_get_u8(r, &h.version), &h.type), &h.seq), &h.t_us);
+    if (h.version != LINK_VERSION) {     /* another layout past t_us (version 2: len at 16) */
+        m->version = h.version;
+        m->type = h.type;
+        m->seq = h.seq;
+        m->t_us = h.t_us;
         return LINK_ERR_VERSION;
     }
     if (len < LINK_OVERHEAD) return LINK_ERR_SHORT;
-    const uint64_t session = r64(&c);
-    const size_t pl = r16(&c);
+    r = link_get_header(buf, &h);
+    const size_t pl = h.len;
     if (len < LINK_OVERHEAD + pl) return LINK_ERR_SHORT;
     if (len > LINK_OVERHEAD + pl) return LINK_ERR_LENGTH;
     const size_t at_crc = LINK_HEADER_SIZE + pl + LINK_TAG_BYTES;
     const uint16_t crc = (uint16_t)(buf[at_crc] | buf[at_crc + 1] << 8);
     if (crc != link_crc16(buf, at_crc)) return LINK_ERR_CRC;
-    m->version = version;
-    m->type = type;
-    m->seq = seq;
-    m->t_us = t_us;
-    m->session = session;
+    m->version = h.version;
+    m->type = h.type;
+    m->seq = h.seq;
+    m->t_us = h.t_us;
+    m->session = h.session;
     memcpy(m->tag, buf + LINK_HEADER_SIZE + pl, LINK_TAG_BYTES);
-    const size_t want = link_payload_size(type);
+    const size_t want = link_payload_size(h.type);
     if (!want) return LINK_ERR_TYPE;
     if (pl != want) return LINK_ERR_LENGTH;
-    switch (type) {
-    case LINK_HELLO: {
-        link_hello *h = &m->u.hello;
-        h->role = r8(&c); h->version = r8(&c); h->reserved = r16(&c);
-        for (int i = 0; i < LINK_SHA_PREFIX; ++i) h->params_sha[i] = r8(&c);
-        h->rate_hz = rf32(&c); h->timeout_periods = r16(&c); h->decimation = r16(&c);
-        for (int i = 0; i < LINK_NONCE_BYTES; ++i) h->nonce[i] = r8(&c);
-        break;
-    }
-    case LINK_HEARTBEAT: {
-        link_heartbeat *h = &m->u.heartbeat;
-        h->echo_t_us = r64(&c); h->echo_seq = r32(&c); h->rx_count = r32(&c); h->rx_bad = r32(&c);
-        break;
-    }
-    case LINK_COMMAND: {
-        link_command *k = &m->u.command;
-        k->cmd = r8(&c); k->arg = r8(&c); k->reserved = r16(&c); rf64n(&c, k->pose, 6);
-        break;
-    }
-    case LINK_ACK: case LINK_NACK: {
-        link_ack *a = &m->u.ack;
-        a->seq = r32(&c); a->type = r8(&c); a->cmd = r8(&c); a->reason = r16(&c);
-        break;
-    }
-    case LINK_TELEMETRY: {
-        link_telemetry *t = &m->u.telemetry;
-        t->t = rf64(&c); t->period = (int64_t)r64(&c);
-        t->state = r8(&c); t->fault = r8(&c); t->mode = r8(&c); t->flags = r8(&c);
-        t->status = (int32_t)r32(&c); t->misses = r32(&c); t->latency_us = r32(&c);
-        t->latency_max_us = r32(&c); t->rx_bad = r32(&c); t->last_cmd_seq = r32(&c);
-        t->rx_bad_mac = r32(&c); t->rx_replay = r32(&c); t->rx_unknown = r32(&c);
-        t->rx_dropped = r32(&c);
-        rf64n(&c, t->estimate, 12); rf64n(&c, t->y, 12); rf64n(&c, t->ref, 18);
-        rf64n(&c, t->force, 6); rf64n(&c, t->duty, 6);
-        break;
-    }
-    case LINK_IMU:
-        m->u.imu.taken_us = r64(&c); rf64n(&c, m->u.imu.euler, 3); rf64n(&c, m->u.imu.rates, 3);
-        break;
-    case LINK_TRAJ_CHUNK: {
-        link_traj_chunk *k = &m->u.traj;
-        k->upload = r16(&c); k->index = r16(&c); k->count = r16(&c); k->rows = r16(&c);
-        k->total_rows = r32(&c); rf64n(&c, &k->row[0][0], LINK_TRAJ_CHUNK_ROWS * 7);
-        break;
-    }
-    case LINK_LOG_REQUEST:
-        m->u.log_request.offset = r32(&c); m->u.log_request.chunks = r16(&c);
-        m->u.log_request.reserved = r16(&c);
-        break;
-    case LINK_LOG_CHUNK: {
-        link_log_chunk *k = &m->u.log_chunk;
-        k->offset = r32(&c); k->size = r32(&c); k->n = r16(&c); k->flags = r8(&c); k->reserved = r8(&c);
-        memcpy(k->data, c.r, LINK_LOG_CHUNK_BYTES);
-        c.r += LINK_LOG_CHUNK_BYTES;
-        break;
-    }
+    switch (h.type) {
+    case LINK_HELLO: link_get_hello(r, &m->u.hello); break;
+    case LINK_HEARTBEAT: link_get_heartbeat(r, &m->u.heartbeat); break;
+    case LINK_COMMAND: link_get_command(r, &m->u.command); break;
+    case LINK_ACK: case LINK_NACK: link_get_ack(r, &m->u.ack); break;
+    case LINK_TELEMETRY: link_get_telemetry(r, &m->u.telemetry); break;
+    case LINK_IMU: link_get_imu(r, &m->u.imu); break;
+    case LINK_TRAJ_CHUNK: link_get_traj_chunk(r, &m->u.traj); break;
+    case LINK_LOG_REQUEST: link_get_log_request(r, &m->u.log_request); break;
+    case LINK_LOG_CHUNK: link_get_log_chunk(r, &m->u.log_chunk); break;
     default: return LINK_ERR_TYPE;
     }
     return LINK_OK;

@@ -20,18 +20,10 @@
 
 #include "link_mac.h"
 
-#define LINK_MAGIC 0x4C53u
-#define LINK_VERSION 3                  /* 2: IMU carries the time its reading was taken;
-                                           3: authenticated (session, tag) */
-#define LINK_HEADER_SIZE 26
-#define LINK_OVERHEAD 44                /* header, tag and CRC */
-#define LINK_NONCE_BYTES 16             /* a HELLO's fresh random nonce */
-#define LINK_MAX_DATAGRAM 1472              /* a 1500-byte Ethernet MTU less the IP and UDP headers */
-#define LINK_SHA_PREFIX 8               /* bytes: the first 16 hex digits of the params sha256 */
-#define LINK_TRAJ_CHUNK_ROWS 16         /* rows (t, q[6]) per TRAJ_CHUNK */
-#define LINK_TRAJ_MAX_ROWS 4096         /* rows of one uploaded trajectory (256 chunks) */
-#define LINK_LOG_CHUNK_BYTES 1024       /* bytes of the log per LOG_CHUNK */
-#define LINK_LOG_MAX_CHUNKS 64          /* LOG_CHUNKs one LOG_REQUEST may ask for */
+/* LINK_MAGIC, LINK_VERSION, the sizes, the message types, command codes,
+ * reasons, flags and every payload's struct and codec (link_put_<payload>,
+ * link_get_<payload>): the generated contract */
+#include "stewart_board_contracts.h"
 
 enum {
     LINK_OK = 0,
@@ -45,116 +37,6 @@ enum {
     LINK_ERR_LENGTH = -8,     /* len is not the type's payload size, or trailing bytes */
     LINK_ERR_MAC = -9         /* the tag is not the datagram's under the key (link_authenticate) */
 };
-
-typedef enum link_type {
-    LINK_HELLO = 1, LINK_HEARTBEAT = 2, LINK_COMMAND = 3, LINK_ACK = 4, LINK_NACK = 5,
-    LINK_TELEMETRY = 6, LINK_IMU = 7, LINK_TRAJ_CHUNK = 8, LINK_LOG_REQUEST = 9, LINK_LOG_CHUNK = 10
-} link_type;
-
-/* COMMAND codes */
-typedef enum link_cmd {
-    LINK_CMD_HOLD = 1, LINK_CMD_RESUME = 2, LINK_CMD_POSE = 3, LINK_CMD_SCENARIO = 4,
-    LINK_CMD_STOP = 5, LINK_CMD_RESET = 6, LINK_CMD_ESTOP = 7, LINK_CMD_SHUTDOWN = 8
-} link_cmd;
-
-/* ACK/NACK reasons */
-typedef enum link_reason {
-    LINK_R_OK = 0, LINK_R_VERSION = 1, LINK_R_PARAMS = 2, LINK_R_NO_HELLO = 3,
-    LINK_R_STATE = 4, LINK_R_ARGUMENT = 5, LINK_R_UNKNOWN = 6, LINK_R_STALE = 7,
-    LINK_R_NOT_AT_START = 8, LINK_R_NO_TRAJECTORY = 9, LINK_R_NO_LOG = 10
-} link_reason;
-
-/* the telemetry's link flags */
-enum { LINK_F_USED = 1, LINK_F_OK = 2, LINK_F_TRUTH = 4 };
-
-typedef struct link_hello {           /* 36 bytes */
-    uint8_t role;                     /* 0 the PC, 1 the board */
-    uint8_t version;                  /* LINK_VERSION of the sender */
-    uint16_t reserved;
-    uint8_t params_sha[LINK_SHA_PREFIX];
-    float rate_hz;                    /* board: its loop rate; PC: 0 */
-    uint16_t timeout_periods;         /* board: the link timeout; PC: 0 */
-    uint16_t decimation;              /* board: a telemetry every N periods; PC: 0 */
-    uint8_t nonce[LINK_NONCE_BYTES];  /* fresh from the sender's CSPRNG: the session is
-                                         derived from the PC's and the board's (link_session_id) */
-} link_hello;
-
-typedef struct link_heartbeat {       /* 20 bytes */
-    uint64_t echo_t_us;               /* 0: a probe (the peer answers at once); else an answer:
-                                         t_us of the probe it answers */
-    uint32_t echo_seq;                /* and its seq */
-    uint32_t rx_count;                /* valid datagrams received from the peer */
-    uint32_t rx_bad;                  /* datagrams that failed to decode */
-} link_heartbeat;
-
-typedef struct link_command {         /* 52 bytes */
-    uint8_t cmd;                      /* link_cmd */
-    uint8_t arg;                      /* SCENARIO: 0 the program's --scenario, 1 step, 2 dancing,
-                                         3 the uploaded trajectory */
-    uint16_t reserved;
-    double pose[6];                   /* POSE: x, y, z (m), phi, theta, psi (rad) */
-} link_command;
-
-typedef struct link_ack {             /* 8 bytes, ACK and NACK */
-    uint32_t seq;                     /* the seq of the datagram answered */
-    uint8_t type;                     /* its type */
-    uint8_t cmd;                      /* its command code (COMMAND), else 0 */
-    uint16_t reason;                  /* link_reason (ACK: 0) */
-} link_ack;
-
-typedef struct link_telemetry {       /* 492 bytes */
-    double t;                         /* s, the log's time */
-    int64_t period;                   /* k */
-    uint8_t state;                    /* sv_state */
-    uint8_t fault;                    /* sv_fault_source latched */
-    uint8_t mode;                     /* the link's reference mode (0 pose, 1 scenario) */
-    uint8_t flags;                    /* LINK_F_* */
-    int32_t status;                   /* the controller's last status (-1: none) */
-    uint32_t misses;                  /* deadline misses so far */
-    uint32_t latency_us;              /* this period's wake-up latency */
-    uint32_t latency_max_us;
-    uint32_t rx_bad;                  /* datagrams that failed to decode */
-    uint32_t last_cmd_seq;            /* the newest COMMAND seq accepted */
-    uint32_t rx_bad_mac;              /* datagrams whose tag was wrong (forged, another key) */
-    uint32_t rx_replay;               /* authentic, but a seq seen before in the session */
-    uint32_t rx_unknown;              /* of no session the board has (a stranger, an old session) */
-    uint32_t rx_dropped;              /* past the period's budget (a flood) */
-    double estimate[12];              /* xi_hat */
-    double y[12];                     /* the readings */
-    double ref[18];                   /* q_des, qd_des, qdd_des */
-    double force[6];                  /* N */
-    double duty[6];
-} link_telemetry;
-
-typedef struct link_imu {             /* 56 bytes */
-    uint64_t taken_us;                /* the PC's monotonic clock (us) when the reading was taken */
-    double euler[3];                  /* phi, theta, psi (rad) */
-    double rates[3];                  /* body rates (rad/s) */
-} link_imu;
-
-typedef struct link_traj_chunk {    /* 908 bytes */
-    uint16_t upload;                  /* the upload's id (chosen by the PC, new per upload) */
-    uint16_t index;                   /* this chunk, 0 .. count-1 (rows index*16 ..) */
-    uint16_t count;                   /* chunks of the upload */
-    uint16_t rows;                    /* rows in this chunk, 1 .. 16 (the rest is zero) */
-    uint32_t total_rows;              /* rows of the upload, 2 .. LINK_TRAJ_MAX_ROWS */
-    double row[LINK_TRAJ_CHUNK_ROWS][7];   /* t (s), x, y, z (m), phi, theta, psi (rad) */
-} link_traj_chunk;
-
-typedef struct link_log_request {    /* 8 bytes */
-    uint32_t offset;                  /* byte offset into the board's log CSV */
-    uint16_t chunks;                  /* LOG_CHUNKs wanted from there, 1 .. LINK_LOG_MAX_CHUNKS */
-    uint16_t reserved;
-} link_log_request;
-
-typedef struct link_log_chunk {      /* 1036 bytes */
-    uint32_t offset;                  /* of data[0] in the log */
-    uint32_t size;                    /* the log's bytes written so far */
-    uint16_t n;                       /* valid bytes in data (0: offset >= size) */
-    uint8_t flags;                    /* 1: the log is complete (the program has stopped logging) */
-    uint8_t reserved;
-    uint8_t data[LINK_LOG_CHUNK_BYTES];
-} link_log_chunk;
 
 typedef struct link_msg {
     uint8_t version, type;

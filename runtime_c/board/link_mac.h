@@ -14,9 +14,8 @@
 #include <stdint.h>
 
 #include "crypto_auth_hmacsha256.h"
+#include "stewart_board_contracts.h"     /* LINK_KEY_BYTES, LINK_TAG_BYTES */
 
-#define LINK_KEY_BYTES 32                /* the pre-shared key */
-#define LINK_TAG_BYTES 16                /* HMAC-SHA256 truncated to 128 bits (RFC 2104 sec. 5: >= 80) */
 #define LINK_KEY_FILE_CHARS 64           /* a key file: the key in hex, one line */
 
 typedef struct link_mac_key {

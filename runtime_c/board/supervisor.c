@@ -11,27 +11,12 @@
 /* The [board] section's budgets (generated/stewart_board_config.h, STEWART_BOARD_*) */
 #include "stewart_board_config.h"
 
-const sv_transition SV_TABLE[] = {
-    {SV_INIT, SV_EV_READY, SV_IDLE},        {SV_INIT, SV_EV_FAULT, SV_FAULT},
-    {SV_IDLE, SV_EV_START_RUN, SV_RUN},     {SV_IDLE, SV_EV_START_HOMING, SV_HOMING},
-    {SV_IDLE, SV_EV_FAULT, SV_FAULT},
-    {SV_HOMING, SV_EV_HOMED, SV_RUN},       {SV_HOMING, SV_EV_STOP, SV_IDLE},
-    {SV_HOMING, SV_EV_FAULT, SV_FAULT},
-    {SV_RUN, SV_EV_HOLD, SV_HOLD},          {SV_RUN, SV_EV_DONE, SV_IDLE},
-    {SV_RUN, SV_EV_FAULT, SV_FAULT},
-    {SV_HOLD, SV_EV_RESUME, SV_RUN},        {SV_HOLD, SV_EV_STOP, SV_IDLE},
-    {SV_HOLD, SV_EV_FAULT, SV_FAULT},
-    {SV_FAULT, SV_EV_RESET, SV_IDLE},
-};
+const sv_transition SV_TABLE[] = SV_TRANSITIONS;
 const int SV_TABLE_SIZE = (int)(sizeof SV_TABLE / sizeof SV_TABLE[0]);
 
-static const char *const STATE_NAMES[SV_N_STATES] = {"INIT", "IDLE", "HOMING", "RUN", "HOLD", "FAULT"};
-static const char *const EVENT_NAMES[SV_N_EVENTS] = {
-    "ready", "start-run", "start-homing", "homed", "hold", "resume", "stop", "done", "fault", "reset"};
-static const char *const SOURCE_NAMES[SV_N_SOURCES] = {
-    "none", "self-test", "io-read", "io-write", "estop", "channel", "leg-limit", "saturation",
-    "estimator", "control", "deadline", "link", "homing-timeout", "reinit", "unobservable",
-    "leg-weak"};
+static const char *const STATE_NAMES[SV_N_STATES] = SV_STATE_NAMES;
+static const char *const EVENT_NAMES[SV_N_EVENTS] = SV_EVENT_NAMES;
+static const char *const SOURCE_NAMES[SV_N_SOURCES] = SV_SOURCE_NAMES;
 
 const char *sv_state_name(sv_state s) { return (unsigned)s < SV_N_STATES ? STATE_NAMES[s] : "?"; }
 const char *sv_event_name(sv_event e) { return (unsigned)e < SV_N_EVENTS ? EVENT_NAMES[e] : "?"; }

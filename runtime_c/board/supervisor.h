@@ -73,22 +73,11 @@
 #include <stdint.h>
 
 #include "board_io.h"
+#include "stewart_board_contracts.h"
 
 enum { SV_OK = 0, SV_FAULTED = 1, SV_ERR_ARGUMENT = -1, SV_ERR_TRANSITION = -2 };
 
-typedef enum sv_state { SV_INIT, SV_IDLE, SV_HOMING, SV_RUN, SV_HOLD, SV_FAULT, SV_N_STATES } sv_state;
-
-typedef enum sv_event {
-    SV_EV_READY, SV_EV_START_RUN, SV_EV_START_HOMING, SV_EV_HOMED, SV_EV_HOLD, SV_EV_RESUME,
-    SV_EV_STOP, SV_EV_DONE, SV_EV_FAULT, SV_EV_RESET, SV_N_EVENTS
-} sv_event;
-
-typedef enum sv_fault_source {
-    SV_SRC_NONE, SV_SRC_SELF_TEST, SV_SRC_IO_READ, SV_SRC_IO_WRITE, SV_SRC_ESTOP, SV_SRC_CHANNEL,
-    SV_SRC_LEG_LIMIT, SV_SRC_SATURATION, SV_SRC_ESTIMATOR, SV_SRC_CONTROL, SV_SRC_DEADLINE,
-    SV_SRC_LINK, SV_SRC_HOMING_TIMEOUT, SV_SRC_REINIT, SV_SRC_UNOBSERVABLE, SV_SRC_LEG_WEAK,
-    SV_N_SOURCES
-} sv_fault_source;
+/* sv_state, sv_event, sv_fault_source and the transitions: the generated contract */
 
 typedef struct sv_transition { sv_state from; sv_event event; sv_state to; } sv_transition;
 /* The table above, as data (the unit test walks it). */

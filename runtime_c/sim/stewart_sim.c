@@ -6,6 +6,7 @@
 #include <string.h>
 
 #include "stewart.h"
+#include "stewart_sensors.h"
 
 #define MAX2(a, b) ((a) > (b) ? (a) : (b))
 #define MAX6(a, b, c, d, e, f) MAX2(MAX2(MAX2(a, b), MAX2(c, d)), MAX2(e, f))
@@ -66,17 +67,6 @@ static int advance(sim_work *w, int driven, const double *xi, const double u[6],
     w->arg[2] = theta;
     w->res[0] = xi_next;
     return f(w->arg, w->res, w->iw, w->w, 0);
-}
-
-/* runtime_py.sim.potentiometer_legs for one leg (scale 1), z the leg's normal */
-static double potentiometer(double s_true, double z)
-{
-    const double lsb = (STEWART_ADC_MAX - STEWART_ADC_MIN) / (double)(1L << STEWART_ADC_BITS);
-    const double v = STEWART_POT_OFFSET + STEWART_POT_GAIN * s_true + z * STEWART_POT_NOISE_STD * 1.0;
-    double code = nearbyint((v - STEWART_ADC_MIN) / lsb);
-    if (code < 0) code = 0;
-    if (code > (double)((1L << STEWART_ADC_BITS) - 1)) code = (double)((1L << STEWART_ADC_BITS) - 1);
-    return (STEWART_ADC_MIN + code * lsb - STEWART_POT_OFFSET) / STEWART_POT_GAIN;
 }
 
 static int stage_of(int32_t kind)
@@ -207,7 +197,8 @@ static void sense(const stewart_sim_config *cfg, const stewart_sim_inputs *in, i
     const double *noise = in->noise + (size_t)k * 12;
     for (int i = 0; i < 12; ++i) y[i] = y_true[i] + noise[i];
     if (cfg->drive != STEWART_DRIVE_STAGE_NONE) {           /* potentiometers, ADC */
-        for (int i = 0; i < 6; ++i) y[i] = potentiometer(y_true[i], noise[i] / cfg->leg_length_std);
+        for (int i = 0; i < 6; ++i)       /* noise[i] / leg_length_std: a standard normal */
+            y[i] = stewart_potentiometer_length(y_true[i], noise[i] / cfg->leg_length_std * STEWART_POT_NOISE_STD);
     } else if (cfg->leg_length_quantum > 0) {
         for (int i = 0; i < 6; ++i)
             y[i] = nearbyint(y[i] / cfg->leg_length_quantum) * cfg->leg_length_quantum;

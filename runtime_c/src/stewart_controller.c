@@ -26,6 +26,7 @@
 #include <string.h>
 
 #include "stewart.h"           /* generated model functions: private to the library */
+#include "stewart_sensors.h"   /* generated sensor model: the ADC's step */
 #include "stewart_linalg.h"
 #include "stewart_controller_testing.h"
 
@@ -247,7 +248,7 @@ static void set_stuck_windows(stewart_controller *c)
     double sigma = STEWART_LEG_LENGTH_STD, quantum;
     if (c->drive != STEWART_DRIVE_STAGE_NONE) {
         sigma = STEWART_POT_NOISE_STD / STEWART_POT_GAIN;
-        quantum = (STEWART_ADC_MAX - STEWART_ADC_MIN) / ldexp(1.0, STEWART_ADC_BITS) / STEWART_POT_GAIN;
+        quantum = stewart_adc_lsb() / STEWART_POT_GAIN;
     } else {
         const double q2 = 12.0 * (r[0] - sigma * sigma);
         quantum = q2 > 0.0 ? sqrt(q2) : 0.0;
@@ -1628,12 +1629,7 @@ static int drive_duties(stewart_controller *c, const double *x, const double *y,
 /* a step's status: the most severe of what happened (stewart_controller.h) */
 static int32_t most_severe(unsigned happened)
 {
-    static const int32_t order[] = {
-        STEWART_ERR_NULL_POINTER, STEWART_ERR_BAD_MODE, STEWART_ERR_NUMERIC, STEWART_ERR_FORWARD_KINEMATICS, STEWART_ERR_ILL_CONDITIONED,
-        STEWART_ERR_ESTIMATOR, STEWART_ERR_UNOBSERVABLE, STEWART_ERR_LEG_WEAK,
-        STEWART_WARN_REINITIALIZED, STEWART_ERR_REFERENCE, STEWART_ERR_MEASUREMENT_NONFINITE,
-        STEWART_ERR_MEASUREMENT_RANGE, STEWART_WARN_MEASUREMENT_LATE,
-        STEWART_WARN_CHANNEL_ISOLATED, STEWART_WARN_GATED};
+    static const int32_t order[] = STEWART_SEVERITY_ORDER;
     for (size_t i = 0; i < sizeof order / sizeof order[0]; ++i)
         if (happened & HAPPENED(order[i])) return order[i];
     return STEWART_OK;
@@ -1973,25 +1969,6 @@ int32_t stewart_controller_step_duty(stewart_controller *c, const double y[12],
 
 const char *stewart_status_message(int32_t status)
 {
-    switch (status) {
-    case STEWART_OK: return "ok";
-    case STEWART_ERR_NULL_POINTER: return "a pointer argument is NULL";
-    case STEWART_ERR_NOT_INITIALIZED: return "controller memory not initialized by stewart_controller_init";
-    case STEWART_ERR_MEMORY: return "memory too small, or controller memory not aligned for double";
-    case STEWART_ERR_BAD_MODE: return "unknown controller mode or drive stage, or step_duty without a drive stage";
-    case STEWART_ERR_MEASUREMENT_NONFINITE: return "a measurement channel is NaN or infinite: that channel dropped";
-    case STEWART_ERR_MEASUREMENT_RANGE: return "a measurement channel is outside its plausibility limits: that channel dropped";
-    case STEWART_ERR_REFERENCE: return "reference refused (non-finite, too fast, or outside the leg limits): the last valid pose held";
-    case STEWART_ERR_FORWARD_KINEMATICS: return "no usable leg lengths or their forward kinematics did not converge: waiting";
-    case STEWART_ERR_ILL_CONDITIONED: return "leg Jacobian at the estimate is singular or ill-conditioned";
-    case STEWART_ERR_ESTIMATOR: return "estimate lost: predicting until six usable leg lengths re-initialize it";
-    case STEWART_ERR_NUMERIC: return "a computed value was not finite: state left unchanged, estimate marked lost";
-    case STEWART_WARN_REINITIALIZED: return "estimate re-initialized from forward kinematics of the leg lengths";
-    case STEWART_WARN_GATED: return "a measurement channel failed the innovation gate: that channel dropped";
-    case STEWART_WARN_CHANNEL_ISOLATED: return "a measurement channel is stuck: isolated, the estimator runs on the rest";
-    case STEWART_ERR_UNOBSERVABLE: return "the isolated channels leave the pose unobservable: the estimate cannot be trusted";
-    case STEWART_ERR_LEG_WEAK: return "a leg delivers under half the force it is commanded (its effectiveness estimate below -0.5)";
-    case STEWART_WARN_MEASUREMENT_LATE: return "a sensor group's readings are older than the fusion horizon: refused";
-    default: return "unknown status code";
-    }
+    static const char *const messages[STEWART_N_STATUS] = STEWART_STATUS_MESSAGES;
+    return status >= 0 && status < STEWART_N_STATUS ? messages[status] : "unknown status code";
 }

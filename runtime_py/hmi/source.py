@@ -44,9 +44,11 @@ import numpy as np
 
 from modelgen.params import Params, leg_lengths_np
 
-STATES = ("INIT", "IDLE", "HOMING", "RUN", "HOLD", "FAULT")
+from runtime_py.contracts import LEG_LENGTH_MARGIN, SV_FAULT_SOURCES, SV_STATES
+
+STATES = SV_STATES
 #: the controller refuses a reference pose with a leg this close to its limits (m)
-REFERENCE_MARGIN = 0.005
+REFERENCE_MARGIN = LEG_LENGTH_MARGIN
 #: the supervisor's leg-limit fault: a leg reading this close to its limits (m)
 FAULT_MARGIN = 0.002
 #: fraction of the controller's rate and acceleration limits a pose move uses
@@ -524,10 +526,8 @@ class SimSource(_Broadcast):
         return "\n".join(lines) + "\n"
 
 
-#: the board's fault sources (runtime_c/board/supervisor.c), by TELEMETRY's fault code
-BOARD_FAULTS = ("none", "self-test", "io-read", "io-write", "estop", "channel", "leg-limit",
-                "saturation", "estimator", "control", "deadline", "link", "homing-timeout",
-                "reinit", "unobservable", "leg-weak")
+#: the board's fault sources (the supervisor's), by TELEMETRY's fault code
+BOARD_FAULTS = SV_FAULT_SOURCES
 #: the window (s) over which the link field's loss and quality are measured
 LINK_WINDOW = 1.0
 

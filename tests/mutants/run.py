@@ -67,6 +67,11 @@ CALIB_FIT = CALIB + ["-k", "within_0_3_mm_at_the_sensors_noise or garbage or cov
 CALIB_RUNTIMES = CALIB + ["-k", "both_runtimes"]
 #: the link's attacks (issue 21): the SIL board on loopback, the operator and an attacker
 LINK_ATTACKS = ["tests/test_link_attacks.py"]
+#: the contracts: regenerated and compared, read back, the sensor model three ways
+CONTRACTS = ["tests/test_contracts.py"]
+#: the C loop against the Python loop on P16 legs (the potentiometers)
+C_LOOP_P16 = ["tests/test_c_loop.py", "-k", "P16"]
+BOARD_SIM_P16 = ["tests/test_board.py", "-k", "sil_equals_the_python_simulation and p16 and host"]
 LINK_CODEC = ["tests/test_link.py", "-k", "golden or signed_byte"]
 #: stuck channels: the issue's rows in the C loop, parity, windows, observability
 STUCK = ["tests/test_stuck_channels.py"]
@@ -446,8 +451,8 @@ MUTANTS = [
      "                if self.clean[i] >= READMIT_SAMPLES:", "                if self.clean[i] >= 1:",
      STUCK_PARITY),
     ("Python stuck test: the P16 legs' ADC quantum ignored", "runtime_py/channel_health.py",
-     "        quantum = ((float(c[\"STEWART_ADC_MAX\"])",
-     "        quantum = 0.0 * ((float(c[\"STEWART_ADC_MAX\"])", STUCK),
+     "        quantum = adc_lsb(",
+     "        quantum = 0.0 * adc_lsb(", STUCK),
     ("Python observability: always observable", "runtime_py/channel_health.py",
      "    return bool(np.all(part <= OBSERVABLE_STD_GROWTH ** 2 * full))", "    return True", STUCK),
     ("supervisor: [board] reinit_budget_s ignored (0.5 s whatever it says)",
@@ -795,6 +800,27 @@ MUTANTS = [
      'target_include_directories(myrio_c_support SYSTEM PUBLIC "${_shim}")', NI_SOURCES),
     ("myrio: the C Support layout not checked", "runtime_c/board/myrio.cmake",
      "  if(_missing)\n", "  if(FALSE)\n", NI_LAYOUT),
+    # the contracts (modelgen/contracts.py): generated once, compared, not copied
+    ("contracts: the definition's round truncates", "modelgen/contracts.py",
+     "float(round(x))", "float(int(x))", CONTRACTS),
+    ("contracts: formulas rendered without their parentheses", "modelgen/contracts_emit.py",
+     'return f"({a} {_OPS[type(node.op)]} {b})"', 'return f"{a} {_OPS[type(node.op)]} {b}"',
+     CONTRACTS),
+    ("contracts: the C clip sends NaN to the rail", "modelgen/templates/stewart_sensors.h.j2",
+     "return x < lo ? lo : (x > hi ? hi : x);", "return !(x >= lo) ? lo : (x > hi ? hi : x);",
+     CONTRACTS),
+    ("contracts: two heartbeat fields swapped", "modelgen/contracts.py",
+     '        Field("echo_seq", "u32", "and its seq"),\n'
+     '        Field("rx_count", "u32", "valid datagrams received from the peer"),',
+     '        Field("rx_count", "u32", "valid datagrams received from the peer"),\n'
+     '        Field("echo_seq", "u32", "and its seq"),', CONTRACTS),
+    ("sim: the potentiometers' noise not scaled", "runtime_py/sim.py",
+     'z * c["STEWART_POT_NOISE_STD"] * scale,', 'z * c["STEWART_POT_NOISE_STD"],', C_LOOP_P16),
+    ("C loop: the potentiometers' noise not normalized", "runtime_c/sim/stewart_sim.c",
+     "noise[i] / cfg->leg_length_std * STEWART_POT_NOISE_STD", "noise[i] * STEWART_POT_NOISE_STD",
+     C_LOOP_P16),
+    ("board sim: the potentiometers' noise the encoders'", "runtime_c/board/board_io_sim.c",
+     "z * STEWART_POT_NOISE_STD", "z * STEWART_LEG_LENGTH_STD", BOARD_SIM_P16),
 ]
 
 
