@@ -959,6 +959,9 @@ def cmd_deploy(args) -> int:
 
 
 def cmd_hmi(args) -> int:
+    if args.sim:
+        raise UsageError("--sim was removed: the page runs on the board program's host build "
+                         "(--sil, the default)")
     from .hmi.server import main as hmi_main
     return hmi_main(args)
 
@@ -1025,8 +1028,8 @@ def _add_pc_parsers(sub) -> None:
     where.add_argument("--sil", action="store_true",
                        help="the default: start the host build of stewart_board (--io sim) "
                             "on a free port and connect to it over the link")
-    where.add_argument("--sim", action="store_true",
-                       help="the Python simulation in-process, no board program")
+    # removed (the page runs on the board program's host build): one line, exit 2
+    hm.add_argument("--sim", action="store_true", help=argparse.SUPPRESS)
     hm.add_argument("--key", type=Path, default=None,
                     help="the board's link key file (--board; default ~/.config/stewart/link.key)")
     hm.add_argument("--port", type=int, default=8712, help="HTTP port (default 8712; 0: any)")

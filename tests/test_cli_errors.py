@@ -79,6 +79,18 @@ def test_sim_out_an_existing_file(tmp_path, capsys):
     assert target.read_text() == "mine"
 
 
+@pytest.mark.parametrize("argv", [["hmi", "--sim"], ["hmi", "--sim", "--port", "0", "--no-browser"],
+                                  ["hmi", "--board", "127.0.0.1:5600", "--sim"]])
+def test_hmi_sim_was_removed(argv, capsys, monkeypatch):
+    """``hmi --sim`` (removed: the page runs on the board program's host build,
+    ``--sil``) says so in one line, exit code 2, and starts nothing."""
+    import runtime_py.hmi.server
+    monkeypatch.setattr(runtime_py.hmi.server, "main", lambda args: pytest.fail("the HMI started"))
+    line = assert_one_error(capsys, runtime_main(argv), 2, "--sim was removed", "--sil")
+    assert line == ("error: --sim was removed: the page runs on the board program's host build "
+                    "(--sil, the default)")
+
+
 @pytest.mark.parametrize("damage", ["garbage", "no functions", "missing"])
 def test_a_corrupt_manifest(tmp_path, capsys, damage):
     gen = tmp_path / "gen"

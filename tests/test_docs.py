@@ -3,6 +3,7 @@
 front page whose relative links all resolve."""
 from __future__ import annotations
 
+import argparse
 import os
 import re
 import shutil
@@ -39,9 +40,11 @@ def _synopses() -> dict[tuple[str, str], set[str]]:
 
 
 def _options(parser, command: str) -> set[str]:
+    """The options --help shows: not a hidden one (help=SUPPRESS), a removed
+    option kept only to say that it was removed, which the reference leaves out."""
     sub = next(a for a in parser._actions if a.__class__.__name__ == "_SubParsersAction")
     return {o for a in sub.choices[command]._actions for o in a.option_strings
-            if o.startswith("--") and o != "--help"}
+            if o.startswith("--") and o != "--help" and a.help != argparse.SUPPRESS}
 
 
 def _commands(parser) -> set[str]:

@@ -1,5 +1,7 @@
-"""The HMI without a browser: the simulation source's supervisor and commands,
-the server's routes and WebSocket (Starlette's test client), the vendored files."""
+"""The HMI without a browser: the SIL board's source (the host build of
+stewart_board --io sim over the link, as ``runtime_py hmi --sil`` runs it) and
+its commands, the server's routes and WebSocket (Starlette's test client), the
+vendored files."""
 from __future__ import annotations
 
 import asyncio
@@ -11,23 +13,67 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from runtime_py.hmi.source import SimSource, pose_problem, workspace_limits
+from runtime_py.hmi.source import pose_problem, sil_board_source, workspace_limits
 from conftest import FUNCTIONAL_S
 
 STATIC = Path(__file__).resolve().parent.parent / "runtime_py" / "hmi" / "static"
 
 
-@pytest.fixture
-def source(params):
-    s = SimSource(params, realtime=False)
-    s.state = "IDLE"
-    return s
+def _sil(params):
+    """The source of ``runtime_py hmi --sil``, its board's link timeout the
+    functional bound (FUNCTIONAL_S) rather than the board's 0.2 s: a loaded
+    machine's stalled heartbeat is not what these tests check
+    (test_link_source_on_the_sil_board runs the board's own timeout)."""
+    return sil_board_source(params, timeout_periods=round(FUNCTIONAL_S / params.sample_time))
 
 
-def run(source, seconds):
-    for _ in range(int(round(seconds / source.dt))):
-        msg = source.step()
-    return msg
+def on_the_sil_board(params, body):
+    """``await body(src, it)`` on a SIL board started for it (``it``: its
+    telemetry from then on), the board ended after; body's result."""
+    src = _sil(params)
+
+    async def run():
+        await src.start()
+        try:
+            it = src.telemetry().__aiter__()
+            await next_until(it, lambda m: m["state"] == "RUN", 15)    # homed, then RUN
+            return await body(src, it)
+        finally:
+            await src.close()
+    return asyncio.run(run())
+
+
+async def next_until(it, pred, timeout):
+    """The first telemetry dict that ``pred`` accepts within ``timeout`` s, and its delay."""
+    loop = asyncio.get_running_loop()
+    t0 = loop.time()
+    while True:
+        msg = await asyncio.wait_for(it.__anext__(), max(0.01, t0 + timeout - loop.time()))
+        if pred(msg):
+            return msg, loop.time() - t0
+
+
+async def periods(it, n: int) -> list[dict]:
+    """The telemetry of the board's next ``n`` periods (by its period count: a
+    loaded machine's slower periods take longer, never fewer)."""
+    first = await asyncio.wait_for(it.__anext__(), FUNCTIONAL_S)
+    out = [first]
+    while out[-1]["period"] < first["period"] + n:
+        out.append(await asyncio.wait_for(it.__anext__(), FUNCTIONAL_S))
+    return out
+
+
+async def until_mode(src, it, mode: int, timeout: float) -> None:
+    """Telemetry read until the board's reference mode (0 setpoint, 1 scenario)
+    is ``mode``, within ``timeout`` s."""
+    await next_until(it, lambda m: src.link.last.mode == mode, timeout)
+
+
+def read_log(text: str, tmp_path: Path) -> dict:
+    from runtime_py.output import read_timeseries
+    path = tmp_path / "log.csv"
+    path.write_text(text)
+    return read_timeseries(path)
 
 
 def test_vendored_files_match_vendor_md():
@@ -54,60 +100,106 @@ def test_workspace_limits_contain_home_and_are_reachable(params):
                 assert pose_problem(params, q) is not None
 
 
-def test_pose_command_is_tracked(source):
+def test_pose_command_is_tracked(params, host_build, tmp_path):
+    """A pose: the reference goes there, the estimate and the SIL plant's true
+    pose (the board's log, over the link) reach it within 3 mm and 0.01 rad
+    (their mean over 2 s, 3 s after the command: the platform sways ~2 mm)."""
     target = [0.02, -0.01, 0.36, 0.03, 0.0, -0.05]
-    assert source.command({"type": "pose", "q": target})["ok"]
-    assert source.state == "RUN"
-    msg = run(source, 3.0)
-    np.testing.assert_allclose(msg["q"], target, atol=3e-3)
-    np.testing.assert_allclose(msg["q_hat"], target, atol=3e-3)
-    assert msg["q_des"] == pytest.approx(target)
+
+    async def body(src, it):
+        assert await src.send_command({"type": "pose", "q": target}) == {"ok": True, "reason": ""}
+        msgs = await periods(it, 500)                     # 5 s of the board's periods
+        return msgs, await src.log_csv()
+    msgs, text = on_the_sil_board(params, body)
+    assert all(m["state"] == "RUN" for m in msgs)
+    assert msgs[-1]["q_des"] == pytest.approx(target, abs=1e-6)
+    estimate = np.mean([m["q_hat"] for m in msgs[-200:]], axis=0)      # the last 2 s
+    truth = read_log(text, tmp_path)["xi"][-200:, :6].mean(axis=0)
+    for q in (estimate, truth):
+        assert np.abs(q[:3] - target[:3]).max() < 3e-3, q
+        assert np.abs(q[3:] - target[3:]).max() < 0.01, q
 
 
-def test_estop_faults_at_once_and_reset_needs_fault(source):
-    assert not source.command({"type": "reset"})["ok"]
-    source.command({"type": "home"})
-    run(source, 0.2)
-    assert source.command({"type": "estop"})["ok"]
-    assert source.state == "FAULT" and "estop" in source.fault
-    frozen = source.plant.state.copy()
-    msg = run(source, 0.1)
-    assert msg["state"] == "FAULT"
-    np.testing.assert_array_equal(source.plant.state, frozen)      # outputs off, plant frozen
-    refused = source.command({"type": "pose", "q": list(source.home)})
-    assert not refused["ok"] and "reset" in refused["reason"]
-    assert source.command({"type": "reset"})["ok"] and source.state == "IDLE"
+def test_estop_faults_at_once_and_reset_needs_fault(params, host_build):
+    """Reset is refused outside FAULT; E-stop: FAULT within the functional
+    bound, the outputs zero from that sample on, a pose refused until a reset,
+    which leaves FAULT (IDLE, then homing)."""
+    async def body(src, it):
+        refused = await src.send_command({"type": "reset"})
+        assert not refused["ok"] and "RUN" in refused["reason"], refused
+        assert (await src.send_command({"type": "home"}))["ok"]
+        await periods(it, 20)
+        assert (await src.send_command({"type": "estop"}))["ok"]
+        first, _ = await next_until(it, lambda m: m["state"] == "FAULT", FUNCTIONAL_S)
+        faulted = [first] + await periods(it, 10)
+        refused = await src.send_command({"type": "pose", "q": list(src.home)})
+        reset = await src.send_command({"type": "reset"})
+        after, _ = await next_until(it, lambda m: m["state"] != "FAULT", FUNCTIONAL_S)
+        return faulted, refused, reset, after
+    faulted, refused, reset, after = on_the_sil_board(params, body)
+    assert faulted[0]["fault"] == "estop"
+    for msg in faulted:                                  # latched, the outputs off
+        assert msg["state"] == "FAULT" and msg["fault"] == "estop"
+        assert not any(msg["F"]) and msg["duty"] is None
+    assert not refused["ok"] and "reset" in refused["reason"], refused
+    assert reset == {"ok": True, "reason": ""}
+    assert after["state"] in ("IDLE", "HOMING") and after["fault"] is None, after
 
 
-def test_stop_holds_then_idles(source):
-    source.command({"type": "scenario", "name": "dancing"})
-    run(source, 1.0)
-    assert source.command({"type": "stop"})["ok"] and source.state == "HOLD"
-    run(source, 0.6)
-    assert source.state == "IDLE"
+def test_stop_brings_the_reference_to_rest(params, host_build):
+    """Stop during a scenario: the board stays in RUN, the scenario ends (the
+    setpoint mode) and the reference comes to rest where it was (docs/link.md)."""
+    async def body(src, it):
+        assert (await src.send_command({"type": "scenario", "name": "dancing"}))["ok"]
+        await until_mode(src, it, 1, 10)
+        playing = await periods(it, 100)
+        assert (await src.send_command({"type": "stop"}))["ok"]
+        await until_mode(src, it, 0, FUNCTIONAL_S)
+        await periods(it, 250)                           # the reference's filter settles
+        return playing, await periods(it, 50)
+    playing, stopped = on_the_sil_board(params, body)
+    moving = np.ptp([m["q_des"] for m in playing], axis=0)
+    assert moving.max() > 0.01, moving                   # "dancing" moved the reference
+    assert all(m["state"] == "RUN" for m in stopped)
+    at_rest = np.ptp([m["q_des"] for m in stopped], axis=0)
+    assert at_rest.max() < 1e-4, at_rest
 
 
-def test_upload_and_run_a_trajectory(source):
+def test_upload_and_run_a_trajectory(params, host_build):
+    """A CSV uploaded and played (after a move to its start): the reference
+    ends at rest at its last pose, still in RUN; a bad CSV is refused."""
     rows = ["t,x,y,z,phi,theta,psi"] + [f"{t:.2f},0,0,{0.32 + 0.02 * t:.4f},0,0,0"
                                         for t in np.arange(0, 1.01, 0.1)]
-    reply = source.command({"type": "upload", "name": "ramp.csv", "csv": "\n".join(rows)})
-    assert reply["ok"], reply
-    assert source.command({"type": "scenario", "name": "uploaded"})["ok"]
-    run(source, 1.5)
-    assert source.state == "IDLE"                       # the reference ended: RUN -> IDLE
-    assert source.transitions[-1][3] == "done"
-    bad = source.command({"type": "upload", "name": "x.csv", "csv": "t,x\n0,zero\n"})
-    assert not bad["ok"]
+
+    async def body(src, it):
+        reply = await src.send_command({"type": "upload", "name": "ramp.csv", "csv": "\n".join(rows)})
+        assert reply["ok"], reply
+        assert (await src.send_command({"type": "scenario", "name": "uploaded"}))["ok"]
+        await until_mode(src, it, 1, 20)                 # playing
+        await until_mode(src, it, 0, 10)                 # played
+        after = await periods(it, 20)
+        bad = await src.send_command({"type": "upload", "name": "x.csv", "csv": "t,x\n0,zero\n"})
+        return after, bad
+    after, bad = on_the_sil_board(params, body)
+    for msg in after:
+        assert msg["state"] == "RUN"
+        assert msg["q_des"] == pytest.approx([0, 0, 0.34, 0, 0, 0], abs=1e-9)
+    assert not bad["ok"] and bad["reason"].startswith("upload: "), bad
 
 
-def test_log_csv_reads_back(source, tmp_path):
-    from runtime_py.output import read_timeseries
-    source.command({"type": "home"})
-    run(source, 0.3)
-    path = tmp_path / "log.csv"
-    path.write_text(source.log_csv())
-    log = read_timeseries(path)
-    assert log["t"].size == 30 and log["provenance"]["source"] == "hmi-sim"
+def test_log_csv_reads_back(params, host_build, tmp_path):
+    """The log download (the board's own log, over the link) and the telemetry
+    received both read back as timeseries.csv (what animate and replay read)."""
+    async def body(src, it):
+        await src.send_command({"type": "home"})
+        await periods(it, 30)
+        return await src.log_csv(), src.telemetry_csv()
+    text, received_text = on_the_sil_board(params, body)
+    log = read_log(text, tmp_path)
+    assert log["provenance"]["program"] == "stewart_board" and log["t"].size >= 30
+    assert np.all(np.diff(log["t"]) > 0) and np.isfinite(log["xi"]).all()
+    received = read_log(received_text, tmp_path)
+    assert received["provenance"]["source"] == "hmi-link" and received["t"].size >= 30
 
 
 BASE = "http://127.0.0.1:8712"         # the TestClient's server (its Host and port)
@@ -184,10 +276,12 @@ def test_the_launch_url_sets_an_http_only_strict_cookie():
         assert page.status_code == 200 and "three.bundle.min.js" in page.text
 
 
-def test_server_routes_and_websocket(params):
-    """With the cookie every route, the WebSocket (info, telemetry, a command's
-    reply) and a same-origin JSON POST work."""
-    src = SimSource(params, realtime=True)
+def test_server_routes_and_websocket(params, host_build):
+    """On the SIL board, with the cookie: every route, the WebSocket (info,
+    telemetry, a command's reply), the board's log and a same-origin JSON POST
+    (an E-stop: the board in FAULT) work."""
+    import time
+    src = _sil(params)
     with _client(src) as client:
         assert "three.bundle.min.js" in client.get("/").text
         assert client.get("/static/vendor/uPlot.iife.min.js").status_code == 200
@@ -211,7 +305,12 @@ def test_server_routes_and_websocket(params):
             assert not msg["ok"] and "JSON object" in msg["reason"]
         assert client.get("/log.csv").text.startswith("# stewart-codegen provenance:")
         reply = _post(client, b'{"type": "estop"}', origin=BASE)
-        assert reply.status_code == 200 and src.state == "FAULT"
+        assert reply.status_code == 200 and reply.json()["ok"], reply.text
+        deadline = time.monotonic() + FUNCTIONAL_S
+        while src.link.last.state_name != "FAULT" and time.monotonic() < deadline:
+            time.sleep(0.01)
+        assert src.link.last.state_name == "FAULT"
+    assert src.proc is None                                   # the SIL board ended with the server
 
 
 def test_a_missing_or_wrong_token_is_refused_everywhere():
@@ -396,11 +495,12 @@ def test_upload_limits_are_checked_before_the_spline(params, monkeypatch):
 
 
 @pytest.mark.slow
-def test_the_csv_check_leaves_the_event_loop_responsive(params, monkeypatch):
-    """An upload whose check takes 1.5 s (a blocking spline, slowed here): while
-    it runs, /api/info answers within 0.5 s and telemetry keeps coming; then the
-    upload's reply. (On the event loop /api/info waited the whole check.) A 300 s
-    span and 5000 rows: refused within 1 s (before the spline)."""
+def test_the_csv_check_leaves_the_event_loop_responsive(params, host_build, monkeypatch):
+    """On the SIL board, an upload whose check takes twice the functional bound
+    (a blocking spline, slowed here): while it runs, /api/info answers within
+    the bound and the board's telemetry keeps coming; then the upload's reply
+    (the board took it). (On the event loop /api/info waited the whole check.)
+    A 300 s span and 5000 rows: refused within the bound (before the spline)."""
     import threading
     import time
     import urllib.request
@@ -412,10 +512,10 @@ def test_the_csv_check_leaves_the_event_loop_responsive(params, monkeypatch):
 
     def slow_load(*a, **k):
         started.set()
-        time.sleep(1.5)                                   # holds its thread, as the spline does
+        time.sleep(2 * FUNCTIONAL_S)                      # holds its thread, as the spline does
         return real_load(*a, **k)
     monkeypatch.setattr(scenarios, "load", slow_load)
-    src = SimSource(params, realtime=True)
+    src = _sil(params)
     with ServerThread(src) as server:
         port = server.url.rsplit(":", 1)[1]
         cookie = f"stewart_hmi_token_{port}={server.token}"
@@ -444,11 +544,12 @@ def test_the_csv_check_leaves_the_event_loop_responsive(params, monkeypatch):
                 while (msg := json.loads(ws.recv(timeout=10)))["type"] != "reply":
                     pass
                 assert msg["id"] == n and not msg["ok"] and "at most" in msg["reason"], msg
-                assert time.monotonic() - t1 < 1.0
+                assert time.monotonic() - t1 < FUNCTIONAL_S
     print(f"/api/info answered in {answered * 1e3:.0f} ms during a {waited:.2f} s CSV check")
-    assert answered < 0.5, answered
-    assert reply["ok"] and reply["id"] == 1, reply
-    assert waited > 1.0 and len(seqs) > 0.5 * waited / 0.01, (waited, len(seqs))
+    assert answered < FUNCTIONAL_S, answered
+    assert reply["ok"] and reply["id"] == 1 and "chunks" in reply["reason"], reply
+    assert waited > FUNCTIONAL_S and len(seqs) > 0.5 * waited / params.sample_time, \
+        (waited, len(seqs))
 
 
 def test_upload_over_the_link_source_is_checked_in_a_thread(params, monkeypatch):
@@ -475,17 +576,17 @@ def test_upload_over_the_link_source_is_checked_in_a_thread(params, monkeypatch)
 
 def test_hmi_bind_every_interface_is_refused(capsys):
     from runtime_py.cli import main
-    assert main(["hmi", "--sim", "--bind", "0.0.0.0", "--no-browser"]) == 2
+    assert main(["hmi", "--bind", "0.0.0.0", "--no-browser"]) == 2        # before any board
     err = capsys.readouterr().err.strip()
     assert err.count("\n") == 0 and "--bind 0.0.0.0" in err
 
 
-def test_hmi_bind_elsewhere_warns_and_a_foreign_host_is_refused(capsys):
+def test_hmi_bind_elsewhere_warns_and_a_foreign_host_is_refused(capsys, host_build):
     """--bind to an address not of this machine: the warning line, then exit 1
-    with one line (nothing to listen on); and a server bound to another
-    address answers only to that name."""
+    with one line (nothing to listen on: the SIL board is never started); and a
+    server bound to another address answers only to that name."""
     from runtime_py.cli import main
-    assert main(["hmi", "--sim", "--bind", "192.0.2.10", "--port", "0", "--no-browser"]) == 1
+    assert main(["hmi", "--bind", "192.0.2.10", "--port", "0", "--no-browser"]) == 1
     err = [ln for ln in capsys.readouterr().err.splitlines() if "ParameterWarning" not in ln
            and "platform.inertia" not in ln]
     assert len(err) == 2 and err[0].startswith("warning: --bind 192.0.2.10") \
@@ -501,10 +602,10 @@ def test_hmi_bind_elsewhere_warns_and_a_foreign_host_is_refused(capsys):
 
 
 @pytest.mark.slow
-def test_hmi_prints_the_token_url_that_opens_the_page(tmp_path):
-    """``runtime_py hmi --sim --port 0``: the printed URL (its port, its token)
-    opens the page; the same URL without the token is refused; Ctrl-C ends it
-    with exit code 0."""
+def test_hmi_prints_the_token_url_that_opens_the_page(tmp_path, host_build):
+    """``runtime_py hmi --port 0`` (the SIL board): the printed URL (its port,
+    its token) opens the page; the same URL without the token is refused;
+    Ctrl-C ends it with exit code 0."""
     import http.cookiejar
     import os
     import re
@@ -514,7 +615,7 @@ def test_hmi_prints_the_token_url_that_opens_the_page(tmp_path):
     import urllib.error
     import urllib.request
     env = {**os.environ, "PYTHONWARNINGS": "ignore"}
-    proc = subprocess.Popen([sys.executable, "-m", "runtime_py", "hmi", "--sim", "--port", "0",
+    proc = subprocess.Popen([sys.executable, "-m", "runtime_py", "hmi", "--port", "0",
                              "--no-browser"], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                             text=True, env=env)
     try:
@@ -533,7 +634,8 @@ def test_hmi_prints_the_token_url_that_opens_the_page(tmp_path):
                 import time
                 time.sleep(0.1)
         with opener.open(base + "api/info", timeout=5) as r:          # the cookie alone
-            assert json.load(r)["type"] == "info"
+            info = json.load(r)
+            assert info["type"] == "info" and info["source"].startswith("SIL board"), info
         with pytest.raises(urllib.error.HTTPError) as exc:
             urllib.request.urlopen(base + "api/info", timeout=5)
         assert exc.value.code == 403

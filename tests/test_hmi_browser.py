@@ -9,7 +9,10 @@ the simulated platform (its true state, in the board's own log fetched over
 the link) to the commanded pose, E-stop puts the board in FAULT within 100 ms,
 reset, a trajectory CSV uploaded and played, the log download; and the
 latency from the board's send to the frame that draws it, which the page
-measures.
+measures. The page's logic (every plot in the window, the sliders' home
+detent, no reference drawn in FAULT, the plots' time across a reset, STALE
+when the board's clock stops while messages still come) on a SIL board of its
+own, whose telemetry's clock a test can stop.
 """
 from __future__ import annotations
 
@@ -405,44 +408,35 @@ def screenshots(folder: Path) -> list[Path]:
     return out
 
 
-# ---- the page's logic on the in-process simulation (no board program) ------------
+# ---- the page's logic, on a SIL board whose clock a test can stop ------------------
 
-class FrozenClockSource:
-    """SimSource's telemetry whose time and period stop advancing once
-    ``frozen_at`` (s) is set while messages keep coming (a server repeating a frozen board's last
-    sample), and whose time restarts at 0 on a reset, as the board's does."""
+def _frozen_clock_source():
+    """The source of ``_source()`` whose telemetry's time and period stop
+    advancing while its ``frozen_at`` (s) is set, the messages still coming at
+    100 Hz: a server repeating a frozen board's last sample (a SIGSTOPped
+    board, test_stale_banner_when_the_board_freezes, stops the messages too)."""
+    from runtime_py.hmi.source import LinkSource
 
-    def __new__(cls):
-        from modelgen.params import load_params
-        from runtime_py.hmi.source import SimSource
+    class FrozenClockSource(LinkSource):
+        frozen_at = None
 
-        class Source(SimSource):
-            def _publish(self, msg):
-                msg["t"] = msg["t"] - self.t0
-                if self.frozen_at is not None:
-                    msg["t"], msg["period"] = self.frozen_at, 0
-                super()._publish(msg)
-
-            def command(self, command):
-                reply = super().command(command)
-                if command.get("type") == "reset" and reply["ok"]:
-                    self.t0 = self.k * self.dt
-                return reply
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")
-            src = Source(load_params())
-        src.t0, src.frozen_at = 0.0, None
-        return src
+        def _publish(self, msg):
+            if self.frozen_at is not None:
+                msg["t"], msg["period"] = self.frozen_at, 0
+            super()._publish(msg)
+    src = _source()
+    src.__class__ = FrozenClockSource          # the same LinkSource, its publishing wrapped
+    return src
 
 
 @pytest.fixture(scope="module")
-def sim_session(browser):
-    with Session(FrozenClockSource(), until_state="IDLE", browser=browser) as s:
+def logic_session(browser):
+    with Session(_frozen_clock_source(), browser=browser) as s:
         yield s
 
 
-def test_sim_every_plot_fits_a_1280x800_window(sim_session):
-    s = sim_session
+def test_page_logic_every_plot_fits_a_1280x800_window(logic_session):
+    s = logic_session
     s.page.wait_for_function("hmi.plotUpdates > 5")
     boxes = s.js("""[...document.querySelectorAll('.plot .uplot, #canvas3d, #state-banner')]
         .map(e => { const r = e.getBoundingClientRect(); return [e.parentNode.id || e.id,
@@ -459,10 +453,10 @@ def test_sim_every_plot_fits_a_1280x800_window(sim_session):
     assert banner["x"] == 0 and banner["width"] == VIEWPORT["width"]
 
 
-def test_sim_slider_home_detent_sends_exactly_home(sim_session):
+def test_page_logic_slider_home_detent_sends_exactly_home(logic_session):
     """Each slider sits exactly at home; within its detent it snaps there and the
     pose sent is home exactly; outside it, the slider's value."""
-    s = sim_session
+    s = logic_session
     s.js("hmi.setSliders(hmi.info.home)")
     assert s.js("[0,1,2,3,4,5].every(i => +document.getElementById(`pose-${i}`).value "
                 "=== hmi.info.home[i] * (i < 3 ? 1e3 : 180 / Math.PI))")
@@ -495,22 +489,24 @@ def test_sim_slider_home_detent_sends_exactly_home(sim_session):
     s.js("hmi.setSliders(hmi.info.home)")
 
 
-def test_sim_fault_hides_the_reference_and_reset_keeps_the_time_going(sim_session):
-    s = sim_session
+def test_page_logic_fault_hides_the_reference_and_reset_keeps_the_time_going(logic_session):
+    """The E-stop button: FAULT, no reference drawn; the confirmed reset (the
+    board homes, then RUN) keeps the plots' time going."""
+    s = logic_session
     s.page.click("#home")
     s.wait_state("RUN")
     s.page.wait_for_function("hmi.referenceShown === true")
     s.page.click("#estop")
     s.wait_state("FAULT", 2000)
     _assert_fault_shows_no_reference(s)
-    _confirmed_reset_keeps_the_time(s, lambda: s.source.state == "FAULT", "IDLE", 1.2)
+    _confirmed_reset_keeps_the_time(s, lambda: s.source.link.last.state_name == "FAULT", "RUN", 0.5)
 
 
-def test_sim_stale_when_the_clock_stops_while_messages_come(sim_session):
+def test_page_logic_stale_when_the_clock_stops_while_messages_come(logic_session):
     """Telemetry arriving at 100 Hz with the board's time stuck: STALE at the
     limit after the last advancing sample (STALE_FUNCTIONAL_MS), commands
     disabled; live again when the time moves."""
-    s = sim_session
+    s = logic_session
     s.page.wait_for_function("!hmi.stale")
     s.js("hmi.staleLog.length = 0")
     s.source.frozen_at = s.js("hmi.last.t")

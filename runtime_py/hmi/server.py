@@ -316,11 +316,9 @@ class ServerThread:
 
 
 def make_source(args, params):
-    from .source import SimSource, link_source, sil_board_source
+    from .source import link_source, sil_board_source
     if args.board:
         return link_source(params, args.board, getattr(args, "key", None))
-    if getattr(args, "sim", False):
-        return SimSource(params, args.generated)
     return sil_board_source(params, args.generated)
 
 

@@ -1,13 +1,10 @@
 """Where the HMI's telemetry comes from and where its commands go.
 
-:class:`TelemetrySource` is the adapter the web server talks to. Two implement
-it: :class:`SimSource`, the Python simulation in-process, stepped at 100 Hz by
-the asyncio loop (the generated plant, the sensor model of ``runtime_py.sim``,
-:class:`runtime_py.controller.PythonController`), behind a small supervisor
-with the board program's states (docs/design/supervisor.md), for ``--sim``;
-and :class:`LinkSource`, the board program over the UDP link
+:class:`TelemetrySource` is the adapter the web server talks to. One implements
+it: :class:`LinkSource`, the board program over the UDP link
 (``runtime_py.link``, docs/link.md), for ``--board HOST:PORT`` and ``--sil``
-(the default: it starts the host build of ``stewart_board --io sim``).
+(the default: it starts the host build of ``stewart_board --io sim``, so the
+page runs on the board program's own supervisor and C controller).
 
 Telemetry: one dict per sample, JSON-ready::
 
@@ -47,16 +44,11 @@ from modelgen.params import Params, leg_lengths_np
 STATES = ("INIT", "IDLE", "HOMING", "RUN", "HOLD", "FAULT")
 #: the controller refuses a reference pose with a leg this close to its limits (m)
 REFERENCE_MARGIN = 0.005
-#: the supervisor's leg-limit fault: a leg reading this close to its limits (m)
-FAULT_MARGIN = 0.002
-#: fraction of the controller's rate and acceleration limits a pose move uses
-MOVE_FRACTION = 0.4
-HOLD_SECONDS = 0.5
 LOG_ROWS = 60_000            # the last 10 minutes at 100 Hz
 
 
 class TelemetrySource(Protocol):
-    """What the HMI server needs of a platform (simulated, SIL or the board)."""
+    """What the HMI server needs of a platform (the SIL board or a board)."""
 
     #: geometry and limits for the page (see :func:`platform_info`)
     info: dict
@@ -208,29 +200,6 @@ def platform_info(params: Params, source: str) -> dict:
                               "span_s": UPLOAD_MAX_SPAN_S}}
 
 
-class _Move:
-    """A quintic (minimum-jerk) move from q0 to q1 at rest at both ends, then
-    the hold at q1; as fast as ``fraction`` of the rate and acceleration limits allow."""
-
-    def __init__(self, q0, q1, max_rate, max_accel, fraction=MOVE_FRACTION):
-        self.q0, self.q1 = np.asarray(q0, float).copy(), np.asarray(q1, float).copy()
-        d = np.abs(self.q1 - self.q0)
-        v, a = fraction * np.asarray(max_rate), fraction * np.asarray(max_accel)
-        self.T = float(max(0.2, np.max(1.875 * d / v), np.max(np.sqrt(5.7735 * d / a))))
-
-    def sample(self, tau: float):
-        """(q, qd, qdd, done) at tau seconds into the move."""
-        if tau >= self.T:
-            z = np.zeros(6)
-            return self.q1, z, z, True
-        s = tau / self.T
-        d = self.q1 - self.q0
-        p = 10 * s**3 - 15 * s**4 + 6 * s**5
-        pd = (30 * s**2 - 60 * s**3 + 30 * s**4) / self.T
-        pdd = (60 * s - 180 * s**2 + 120 * s**3) / self.T**2
-        return self.q0 + p * d, pd * d, pdd * d, False
-
-
 class _Broadcast:
     """Telemetry to every subscriber: each gets a bounded queue, and a slow one
     loses its oldest samples rather than holding the others up."""
@@ -254,274 +223,6 @@ class _Broadcast:
                 except asyncio.QueueEmpty:
                     pass
             q.put_nowait(msg)
-
-
-class SimSource(_Broadcast):
-    """The Python simulation in-process, paced at the sample time (see the module
-    docstring). ``realtime=False`` steps as fast as the loop allows (tests)."""
-
-    def __init__(self, params: Params, generated: Path | None = None, seed: int = 0,
-                 noise_scale: float = 1.0, realtime: bool = True):
-        from runtime_py.compiled import CompiledModel
-        from runtime_py.controller import PythonController
-        from runtime_py.sim import CompiledBackend, GeneratedPlant, sensor_std
-
-        compiled = CompiledModel(generated) if generated is not None else CompiledModel()
-        compiled.check_params(params)
-        self.params = params
-        self.backend = CompiledBackend(compiled)
-        c = self.backend.constants
-        self.dt = float(params.sample_time)
-        self.max_rate = np.asarray(c["STEWART_MAX_REFERENCE_RATE"], float)
-        self.max_accel = np.asarray(c["STEWART_MAX_REFERENCE_ACCELERATION"], float)
-        self.home = np.asarray(params.home_pose, float)
-        self.plant = GeneratedPlant(self.backend, np.r_[self.home, np.zeros(6)])
-        self.controller = PythonController(self.backend)
-        self.rng = np.random.default_rng(seed)
-        self.std = sensor_std(params, noise_scale)
-        self.quantum = params.leg_length_quantum
-        self.realtime = realtime
-        self.info = platform_info(params, "sim (in-process Python simulation)")
-        self.state, self.fault = "INIT", None
-        self.k = 0                       # samples stepped (the source's clock)
-        self.seq = 0
-        self.misses = 0
-        self.status = 0
-        self.F = np.array(self.controller.holding, float)
-        self.q_des = self.home.copy()
-        self.qd_des = np.zeros(6)
-        self.qdd_des = np.zeros(6)
-        self._move: _Move | None = None
-        self._move_t0 = 0
-        self._scenario = None            # (Reference, first sample k)
-        self._hold_until = None
-        self.uploaded = None
-        self._subscribers: set[asyncio.Queue] = set()
-        self._task: asyncio.Task | None = None
-        self._log = collections.deque(maxlen=LOG_ROWS)
-        self._y = np.zeros(12)
-        self.transitions: list[tuple[float, str, str, str]] = []
-
-    # ---- the adapter's interface ---------------------------------------------
-
-    async def start(self) -> None:
-        self._to("IDLE", "ready")
-        self._task = asyncio.get_running_loop().create_task(self._run())
-
-    async def close(self) -> None:
-        if self._task is not None:
-            self._task.cancel()
-            try:
-                await self._task
-            except asyncio.CancelledError:
-                pass
-            self._task = None
-
-
-    async def send_command(self, command: dict) -> dict:
-        if command.get("type") == "upload":        # checked off the event loop
-            return await self._upload_async(command.get("name", "upload.csv"),
-                                            command.get("csv", ""))
-        return self.command(command)
-
-    # ---- commands (synchronous: applied before the next sample) -----------------
-
-    def command(self, command: dict) -> dict:
-        kind = command.get("type")
-        if kind == "estop":
-            self._fault("estop", "the operator's E-stop")
-            return {"ok": True, "reason": ""}
-        if kind == "reset":
-            if self.state != "FAULT":
-                return {"ok": False, "reason": f"reset: not in FAULT ({self.state})"}
-            self.fault = None
-            self.controller.reset()
-            self._scenario = self._move = None
-            self._to("IDLE", "reset")
-            return {"ok": True, "reason": ""}
-        if kind == "upload":
-            return self._upload(command.get("name", "upload.csv"), command.get("csv", ""))
-        if kind in ("pose", "home", "scenario", "stop") and self.state == "FAULT":
-            return {"ok": False, "reason": f"in FAULT ({self.fault}): reset first"}
-        if kind == "stop":
-            if self.state != "RUN":
-                return {"ok": False, "reason": f"stop: not running ({self.state})"}
-            self._scenario = None
-            q = self.controller.estimate()[:6].copy()
-            self._move = _Move(q, q, self.max_rate, self.max_accel)
-            self._move_t0 = self.k
-            self._hold_until = self.k + int(round(HOLD_SECONDS / self.dt))
-            self._to("HOLD", "stop")
-            return {"ok": True, "reason": ""}
-        if kind in ("pose", "home"):
-            target, refused = pose_target(self.params, self.home, command)
-            if refused:
-                return refused
-            self._scenario = None
-            self._start_move(target)
-            return {"ok": True, "reason": ""}
-        if kind == "scenario":
-            from runtime_py import scenarios
-            name = command.get("name")
-            if name == "uploaded":
-                if self.uploaded is None:
-                    return {"ok": False, "reason": "no trajectory uploaded"}
-                ref = self.uploaded
-            elif name in scenarios.SCENARIOS:
-                ref = scenarios.load(name, self.dt, params=self.params)
-            else:
-                return {"ok": False, "reason": f"unknown scenario {name!r}"}
-            self._start_move(ref.q_des[0])
-            self._scenario = (ref, None)
-            return {"ok": True, "reason": ""}
-        return {"ok": False, "reason": f"unknown command {kind!r}"}
-
-    def _upload(self, name: str, text: str) -> dict:
-        from runtime_py import scenarios
-        try:
-            ref, _ = load_upload(self.params, self.dt, name, text)
-        except (scenarios.TrajectoryError, ValueError) as exc:
-            return {"ok": False, "reason": f"upload: {exc}"}
-        return self._uploaded(ref)
-
-    async def _upload_async(self, name: str, text: str) -> dict:
-        from runtime_py import scenarios
-        try:
-            ref, _ = await load_upload_async(self.params, self.dt, name, text)
-        except (scenarios.TrajectoryError, ValueError) as exc:
-            return {"ok": False, "reason": f"upload: {exc}"}
-        return self._uploaded(ref)
-
-    def _uploaded(self, ref) -> dict:
-        self.uploaded = ref
-        return {"ok": True, "reason": f"{ref.name}: {ref.t[-1]:.2f} s, {ref.t.size} samples"}
-
-    def _start_move(self, target):
-        start = self.q_des if self.state in ("RUN", "HOLD") else self.controller.estimate()[:6]
-        if self.state not in ("RUN", "HOLD") or not self.controller.started:
-            start = self.plant_pose_estimate()
-        self._move = _Move(start, target, self.max_rate, self.max_accel)
-        self._move_t0 = self.k
-        self._hold_until = None
-        if self.state != "RUN":
-            self._to("RUN", "command")
-
-    def plant_pose_estimate(self) -> np.ndarray:
-        """The pose to start a move from: the estimate once the controller runs,
-        else the legs' forward kinematics (the true pose here)."""
-        if self.controller.started:
-            return self.controller.estimate()[:6].copy()
-        return self.plant.state[:6].copy()
-
-    def _to(self, state: str, why: str) -> None:
-        if state != self.state:
-            self.transitions.append((self.k * self.dt, self.state, state, why))
-            self.state = state
-
-    def _fault(self, source: str, detail: str) -> None:
-        if self.state != "FAULT":
-            self.fault = f"{source}: {detail}"
-            self._scenario = self._move = None
-            self._to("FAULT", source)
-
-    # ---- the loop ------------------------------------------------------------
-
-    async def _run(self) -> None:
-        loop = asyncio.get_running_loop()
-        deadline = loop.time()
-        while True:
-            self.step()
-            if not self.realtime:
-                await asyncio.sleep(0)
-                continue
-            deadline += self.dt
-            late = loop.time() - deadline
-            if late >= self.dt:                 # a whole period or more late: skip them
-                skipped = int(late // self.dt)
-                self.misses += skipped
-                deadline += skipped * self.dt
-            await asyncio.sleep(max(0.0, deadline - loop.time()))
-
-    def _reference(self):
-        """The reference of this sample in RUN/HOLD: the move, then the scenario."""
-        if self._move is not None:
-            q, qd, qdd, done = self._move.sample((self.k - self._move_t0) * self.dt)
-            if not done or self._scenario is None:
-                return q, qd, qdd
-            self._move = None
-            self._scenario = (self._scenario[0], self.k)
-        ref, k0 = self._scenario
-        i = self.k - k0
-        if i >= ref.t.size:
-            self._scenario = None
-            self._to("IDLE", "done")
-            return None
-        return ref.q_des[i], ref.qd_des[i], ref.qdd_des[i]
-
-    def step(self) -> dict:
-        """One sample: sensors, supervisor checks, controller, plant; publishes
-        and returns the telemetry."""
-        t0 = time.perf_counter()
-        c = self.controller
-        if self.state == "HOLD" and self._hold_until is not None and self.k >= self._hold_until:
-            self._move = None
-            self._to("IDLE", "stop")
-        active = self.state in ("RUN", "HOLD")
-        y_true = self.plant.measure()
-        s = y_true[:6]
-        p = self.params
-        if active and (s.min() < p.min_length + FAULT_MARGIN or s.max() > p.max_length - FAULT_MARGIN):
-            i = int(np.argmax(np.maximum(p.min_length - s, s - p.max_length)))
-            self._fault("leg-limit", f"leg {i + 1} at {s[i] * 1e3:.1f} mm")
-            active = False
-        np.add(y_true, self.rng.standard_normal(12) * self.std, out=self._y)
-        if self.quantum > 0:
-            self._y[:6] = np.round(self._y[:6] / self.quantum) * self.quantum
-        duty = None
-        if active:
-            ref = self._reference()
-            if ref is None:
-                active = False
-            else:
-                self.q_des[:], self.qd_des[:], self.qdd_des[:] = ref
-        if active:
-            self.status, F = c.step(self._y, self.q_des, self.qd_des, self.qdd_des)
-            self.F[:] = F
-            if self.status in (10, 11):          # ERR_ESTIMATOR, ERR_NUMERIC
-                self._fault("estimator", f"controller status {self.status}")
-            else:
-                self.plant.step(self.F)          # the plant moves only while commanded
-        xi, xi_hat = self.plant.state.copy(), c.estimate().copy()
-        if not c.started:
-            xi_hat[:] = np.r_[xi[:6], np.zeros(6)]
-        xi_des = np.r_[self.q_des, self.qd_des]
-        e_t = float(np.linalg.norm(xi - xi_des))
-        e_l = float(np.linalg.norm(xi_hat - xi))
-        t = self.k * self.dt
-        self._log.append(np.r_[t, xi, xi_hat, self._y, self.q_des, self.qd_des, self.qdd_des,
-                               self.F])
-        msg = {"type": "telemetry", "seq": self.seq, "t": t, "period": self.k, "state": self.state,
-               "fault": self.fault, "status": int(self.status),
-               "q": xi[:6].tolist(), "q_hat": xi_hat[:6].tolist(), "q_des": self.q_des.tolist(),
-               "F": self.F.tolist(), "duty": duty, "e_t": e_t, "e_l": e_l,
-               "misses": self.misses, "work_ms": (time.perf_counter() - t0) * 1e3,
-               "link": {"kind": "in-process", "quality": 1.0, "loss": 0.0, "rtt_ms": None},
-               "ts": time.time() * 1e3}
-        self.k += 1
-        self.seq += 1
-        self._publish(msg)
-        return msg
-
-
-    def log_csv(self) -> str:
-        from modelgen import __version__
-        from runtime_py.output import COLUMNS, format_provenance
-
-        prov = {"version": __version__, "params_sha256": self.params.sha256, "mode": "default",
-                "source": "hmi-sim", "controller": "python"}
-        lines = [format_provenance(prov), ",".join(COLUMNS)]
-        lines += [",".join(f"{v:.17g}" for v in row) for row in self._log]
-        return "\n".join(lines) + "\n"
 
 
 #: the board's fault sources (runtime_c/board/supervisor.c), by TELEMETRY's fault code

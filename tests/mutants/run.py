@@ -108,9 +108,9 @@ HMI_GUARD = ["tests/test_hmi.py", "-k", "(wrong_token or rebinding or cross_orig
 #: runtime_py deploy against the test's own sshd
 DEPLOY = ["tests/test_deploy.py"]
 HMI_UPLOAD = ["tests/test_hmi.py", "-k", "upload_limits or link_source_is_checked"]
-#: the page's logic in chromium on the in-process simulation (no board program;
-#: the compiled model is built in the mutant's copy: minutes)
-HMI_PAGE = ["tests/test_hmi_browser.py", "-k", "sim_"]
+#: the page's logic in chromium on a SIL board whose telemetry's clock the test
+#: can stop (the host build of stewart_board is made in the mutant's copy)
+HMI_PAGE = ["tests/test_hmi_browser.py", "-k", "page_logic"]
 
 #: stewart_board --self-test, --timing, --check-wiring (the sim backend, host)
 DAY_ONE_SELF_TEST = ["tests/test_board_day_one.py", "-k", "self_test"]
