@@ -62,6 +62,7 @@ nav:
       - The parameter file: reference/parameters.md
       - CLI and exit codes: reference/cli.md
       - Status codes: reference/status-codes.md
+      - Link layouts: reference/link-layouts.md
       - Link protocol: link.md
   - Design:
       - Model: design/model.md

@@ -275,8 +275,38 @@ def functions_page() -> str:
     return "\n".join(parts) + "\n"
 
 
+def link_layouts_page() -> str:
+    """Every link payload's fields, offsets and sizes, from the contract."""
+    if str(REPO) not in sys.path:
+        sys.path.insert(0, str(REPO))
+    from modelgen import contracts as k
+
+    parts = ["# Link layouts", "",
+             "Generated at build time (`docs/hooks.py`) from `modelgen/contracts.py`, the one "
+             "definition the board's codec (`generated/stewart_board_contracts.h`) and the PC's "
+             "(`runtime_py/contracts.py`) are generated from. Every field is little-endian, in "
+             "the order given, with no padding. What each message does: [The link](../link.md).",
+             "", "| type | name | payload |", "|---|---|---|"]
+    for name, number in k.LINK_TYPES:
+        payload = k.LINK_PAYLOADS[name]
+        parts.append(f"| {number} | {name} | [`link_{payload}`](#link_{payload}) |")
+    for m in (k.LINK_HEADER,) + k.LINK_MESSAGES:
+        parts += ["", f"## `link_{m.name}`", "", f"{m.doc}; {k.payload_size(m)} bytes.", "",
+                  "| offset | bytes | type | field | meaning |", "|---|---|---|---|---|"]
+        offset = 0
+        for f in m.fields:
+            size = k.field_size(f)
+            shape = "" if f.count == 1 and f.rows == 1 and f.kind != "bytes" else (
+                f"[{f.rows}][{f.count}]" if f.rows != 1 else f"[{f.count}]")
+            kind = "u8" if f.kind == "bytes" else f.kind
+            parts.append(f"| {offset} | {size} | `{kind}{shape}` | `{f.name}` | {_cell(f.doc)} |")
+            offset += size
+    return "\n".join(parts) + "\n"
+
+
 PAGES = {
     "reference/c-api.md": c_api_page,
+    "reference/link-layouts.md": link_layouts_page,
     "reference/status-codes.md": status_page,
     "reference/parameters.md": parameters_page,
     "reference/functions.md": functions_page,

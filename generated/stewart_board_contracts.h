@@ -182,7 +182,7 @@ enum { LINK_F_USED = 1, LINK_F_OK = 2, LINK_F_TRUTH = 4 };
 /* bytes of the header's first fields, which every protocol version shares (magic .. t_us) */
 #define LINK_SHARED_SIZE 16
 
-/* a datagram's header */
+/* A datagram's header */
 #define LINK_HEADER_SIZE 26
 typedef struct link_header {
     uint16_t magic;                       /* LINK_MAGIC */

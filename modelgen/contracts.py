@@ -410,7 +410,7 @@ class Message:
 
 
 #: every datagram: header, payload (its type's), tag, CRC-16 over header, payload and tag
-LINK_HEADER = Message("header", "Header", "a datagram's header", (
+LINK_HEADER = Message("header", "Header", "A datagram's header", (
     Field("magic", "u16", "LINK_MAGIC", default="MAGIC"),
     Field("version", "u8", "LINK_VERSION", default="VERSION"),
     Field("type", "u8", "link_type"),

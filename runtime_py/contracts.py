@@ -306,7 +306,7 @@ LINK_LOG_CHUNK_SIZE = 1036
 
 @dataclass
 class Header:
-    """a datagram's header (26 bytes)."""
+    """A datagram's header (26 bytes)."""
     #: LINK_MAGIC
     magic: int = LINK_MAGIC
     #: LINK_VERSION

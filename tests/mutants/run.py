@@ -69,6 +69,9 @@ CALIB_RUNTIMES = CALIB + ["-k", "both_runtimes"]
 LINK_ATTACKS = ["tests/test_link_attacks.py"]
 #: the contracts: regenerated and compared, read back, the sensor model three ways
 CONTRACTS = ["tests/test_contracts.py"]
+#: both codecs against the committed golden vectors (a layout changed in the definition
+#: changes both codecs alike: only fixed bytes tell)
+LINK_GOLDEN = ["tests/test_link.py", "-k", "golden"]
 #: the C loop against the Python loop on P16 legs (the potentiometers)
 C_LOOP_P16 = ["tests/test_c_loop.py", "-k", "P16"]
 BOARD_SIM_P16 = ["tests/test_board.py", "-k", "sil_equals_the_python_simulation and p16 and host"]
@@ -813,7 +816,7 @@ MUTANTS = [
      '        Field("echo_seq", "u32", "and its seq"),\n'
      '        Field("rx_count", "u32", "valid datagrams received from the peer"),',
      '        Field("rx_count", "u32", "valid datagrams received from the peer"),\n'
-     '        Field("echo_seq", "u32", "and its seq"),', CONTRACTS),
+     '        Field("echo_seq", "u32", "and its seq"),', LINK_GOLDEN),
     ("sim: the potentiometers' noise not scaled", "runtime_py/sim.py",
      'z * c["STEWART_POT_NOISE_STD"] * scale,', 'z * c["STEWART_POT_NOISE_STD"],', C_LOOP_P16),
     ("C loop: the potentiometers' noise not normalized", "runtime_c/sim/stewart_sim.c",
