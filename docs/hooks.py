@@ -261,16 +261,20 @@ def functions_page() -> str:
     m = json.loads(MANIFEST.read_text())
     parts = ["# Generated functions", "",
              "Generated at build time (`docs/hooks.py`) from `generated/manifest.json`: "
-             "every function `modelgen generate` emits into `generated/stewart.c`, its inputs and "
+             "every function `modelgen generate` emits, the file it is in "
+             "(`generated/stewart_ctrl_model.c`, the C controller's, or "
+             "`generated/stewart.c`, the others), its inputs and "
              "outputs (dense, column-major) and its operation count. What the files are: "
              "[Generated files](generated-files.md).", "",
              f"Made by modelgen {m['modelgen_version']} with CasADi {m['casadi_version']}.", "",
-             "| C function | computes | inputs | outputs | operations |", "|---|---|---|---|---|"]
+             "| C function | file | computes | inputs | outputs | operations |",
+             "|---|---|---|---|---|---|"]
 
     def shapes(xs):
         return ", ".join(f"{x['name']} {x['shape'][0]}×{x['shape'][1]}" for x in xs)
     for f in m["functions"]:
-        parts.append(f"| `{f['c_name']}` | {_cell(f.get('doc', ''))} | {_cell(shapes(f['inputs']))} "
+        parts.append(f"| `{f['c_name']}` | `{f['c_file']}` | {_cell(f.get('doc', ''))} "
+                     f"| {_cell(shapes(f['inputs']))} "
                      f"| {_cell(shapes(f['outputs']))} | {f['operations']} |")
     return "\n".join(parts) + "\n"
 

@@ -57,6 +57,10 @@ def _sample_inputs(model, params: Params) -> dict[str, list[np.ndarray]]:
             "measurement_param": [xi, plant_parameters(params)]}
 
 
+#: the generated C files: the controller's functions, the others
+C_SOURCES = ("stewart_ctrl_model.c", "stewart.c")
+
+
 def run_benchmark(params: Params, repeats: int = 5) -> int:
     t0 = time.perf_counter()
     model = build_model(params)
@@ -82,25 +86,29 @@ def run_benchmark(params: Params, repeats: int = 5) -> int:
             (tmp / n).write_bytes(data)
         (tmp / "bench.c").write_text(harness)
         t3 = time.perf_counter()
-        subprocess.run([cc, *CFLAGS, "-o", str(tmp / "libstewart.so"), str(tmp / "stewart.c"),
-                        "-lm"], check=True)
+        sources = [str(tmp / n) for n in C_SOURCES]
+        subprocess.run([cc, *CFLAGS, "-o", str(tmp / "libstewart.so"), *sources, "-lm"],
+                       check=True)
         t4 = time.perf_counter()
-        subprocess.run([cc, "-O2", "-std=c99", "-c", "-o", str(tmp / "stewart.o"),
-                        str(tmp / "stewart.c")], check=True)
+        objects = []
+        for n in C_SOURCES:
+            objects.append(str(tmp / (n[:-2] + ".o")))
+            subprocess.run([cc, "-O2", "-std=c99", "-c", "-o", objects[-1], str(tmp / n)],
+                           check=True)
         subprocess.run([cc, "-O2", "-std=c99", "-o", str(tmp / "bench"), str(tmp / "bench.c"),
-                        str(tmp / "stewart.o"), "-lm"], check=True)
+                        *objects, "-lm"], check=True)
         out = subprocess.run([str(tmp / "bench")], check=True, capture_output=True,
                              text=True).stdout
     per_call = {line.split()[0]: float(line.split()[1]) for line in out.splitlines()}
-    c_bytes = len(files["stewart.c"])
-    c_lines = files["stewart.c"].count(b"\n")
+    c_bytes = sum(len(files[n]) for n in C_SOURCES)
+    c_lines = sum(files[n].count(b"\n") for n in C_SOURCES)
     gen_total = t2 - t0
     print(f"parameters: {params.source_name} (sha256 {params.sha256[:12]})")
     print(f"build symbolic model:     {t1 - t0:8.3f} s")
     print(f"generate C (render):      {t2 - t1:8.3f} s")
     print(f"compile {' '.join(CFLAGS)}: {t4 - t3:8.3f} s")
     print(f"regenerate + compile:     {gen_total + (t4 - t3):8.3f} s   (target < 10 s)")
-    print(f"stewart.c:                {c_bytes / 1024:8.1f} KiB, {c_lines} lines")
+    print(f"generated C (2 files):    {c_bytes / 1024:8.1f} KiB, {c_lines} lines")
     print()
     print(f"{'function':22s} {'operations':>10s} {'host time/call':>15s}")
     from .codegen import operation_count, operation_count_exact

@@ -2,10 +2,16 @@
 
 Output folder (``generated/`` by default), owned entirely by the generator:
 
-- ``stewart.c``, ``stewart.h``: every function of :data:`Model.GENERATED` as
-  ``stewart_<name>`` with CasADi's calling convention
+- ``stewart_ctrl_model.c``, ``stewart_ctrl_model.h``: the functions
+  the C controller calls (:data:`CONTROLLER_FUNCTIONS`), the only generated code
+  the controller library (and so the myRIO's) compiles;
+- ``stewart.c``, ``stewart.h``: the other functions of :data:`Model.GENERATED`
+  (the simulator's, the board's simulated I/O's, the Python runtime's);
+  ``stewart.h`` includes ``stewart_ctrl_model.h`` and so declares every
+  generated function. Each is ``stewart_<name>`` with CasADi's calling convention
   ``int f(const double** arg, double** res, int* iw, double* w, int mem)``
   and ``stewart_<name>_SZ_{ARG,RES,IW,W}`` macros sizing all work memory;
+  each file holds its own copy of the helpers its functions share (static);
 - ``stewart_params.h``: dimensions, limits, gains and covariances as constants,
   the parameter file's sha256 (``STEWART_PARAMS_SHA256``) and the work sizes
   of the functions the C controller calls (``STEWART_CTRL_WORK_*``), all as
@@ -44,9 +50,15 @@ from .params import LATENCY_BUFFER_SAMPLES, Params
 from .plant import N_PLANT_PARAMETERS
 
 BASENAME = "stewart"
+#: the file (without .c / .h) of the controller's functions; BASENAME's holds the others.
+#: CasADi names a file's own entry points after it (<name>_casadi_version, ...): it
+#: must not begin with stewart_controller_ or stewart_sim_, the API's names, which the
+#: libraries' export map (runtime_c/cmake/stewart_controller.map) exports
+CONTROLLER_BASENAME = "stewart_ctrl_model"
 GENERATED_FILES = ("manifest.json", "stewart.c", "stewart.h", "stewart_board_config.h",
-                   "stewart_board_contracts.h", "stewart_contracts.h", "stewart_params.h",
-                   "stewart_sensors.h")
+                   "stewart_board_contracts.h", "stewart_contracts.h",
+                   "stewart_ctrl_model.c", "stewart_ctrl_model.h",
+                   "stewart_params.h", "stewart_sensors.h")
 #: the generated code's integer type; int is the natural word on the myRIO's ARM and
 #: the C runtime's public struct uses int. (casadi.external, which breaks on int,
 #: casadi#2616, is not used: modelgen.compiled loads the code through ctypes.)
@@ -55,7 +67,8 @@ CODEGEN_OPTIONS = {"with_header": True, "avoid_stack": True, "casadi_int": CASAD
                    "verbose": False}
 
 #: the generated functions runtime_c/src/stewart_controller.c calls (it checks
-#: at compile time that each fits the STEWART_CTRL_WORK_* sizes emitted for them)
+#: at compile time that each fits the STEWART_CTRL_WORK_* sizes emitted for them):
+#: generated into CONTROLLER_BASENAME.c, the controller library's only generated code
 CONTROLLER_FUNCTIONS = ("fk_newton", "measurement_and_jacobian", "control_terms",
                         "dynamics_terms", "leg_lengths", "leg_jacobian", "leg_accel_bias",
                         "duty_for_force")
@@ -338,20 +351,40 @@ def _board_context(p: Params) -> dict:
         legs=legs)
 
 
+def _codegen(base: str, functions: list[cs.Function]) -> tuple[str, str]:
+    """CasADi's C source and header of ``functions`` as ``base``.c / ``base``.h."""
+    with tempfile.TemporaryDirectory(prefix="modelgen-cg-") as tmp:
+        cg = cs.CodeGenerator(base + ".c", CODEGEN_OPTIONS)
+        for f in functions:
+            cg.add(f)
+        cg.generate(tmp + os.sep)
+        src = Path(tmp, base + ".c").read_text()
+        hdr = Path(tmp, base + ".h").read_text()
+    if tmp in src or tmp in hdr:
+        raise GenerationError("the generated code names a temporary path")
+    return src, hdr
+
+
 def render(params: Params, model: Model | None = None) -> dict[str, bytes]:
     """Every output file's bytes, keyed by file name (nothing is written)."""
     model = build_model(params) if model is None else model
-    with tempfile.TemporaryDirectory(prefix="modelgen-cg-") as tmp:
-        cg = cs.CodeGenerator(BASENAME + ".c", CODEGEN_OPTIONS)
-        for f in model.generated_functions():
-            cg.add(f)
-        cg.generate(tmp + os.sep)
-        c_src = Path(tmp, BASENAME + ".c").read_text()
-        c_hdr = Path(tmp, BASENAME + ".h").read_text()
-    if tmp in c_src or tmp in c_hdr:
-        raise GenerationError("the generated code names a temporary path")
+    unknown = set(CONTROLLER_FUNCTIONS) - set(model.GENERATED)
+    if unknown:
+        raise GenerationError(f"CONTROLLER_FUNCTIONS not generated: {sorted(unknown)}")
     c_header = _header(params, "c")
-    files = {BASENAME + ".c": c_header + c_src, BASENAME + ".h": c_header + c_hdr}
+    files, headers, file_of = {}, {}, {}
+    for base in (CONTROLLER_BASENAME, BASENAME):
+        names = [n for n in model.GENERATED if (n in CONTROLLER_FUNCTIONS) == (base != BASENAME)]
+        src, hdr = _codegen(base, [getattr(model, n) for n in names])
+        if base == BASENAME:
+            # stewart.h declares every generated function: the controller's by inclusion
+            hdr = (f"/* Every generated function: the controller's ({CONTROLLER_BASENAME}.c) "
+                   f"from\n * {CONTROLLER_BASENAME}.h, the others ({BASENAME}.c) below. */\n"
+                   f"#include \"{CONTROLLER_BASENAME}.h\"\n" + hdr)
+        files[base + ".c"], files[base + ".h"] = c_header + src, c_header + hdr
+        headers[base] = hdr
+        file_of.update((n, base) for n in names)
+    c_hdr = headers[CONTROLLER_BASENAME]
 
     k = lqr_gain(params)
     phys = physical_ekf_tuning(params, model)
@@ -479,13 +512,15 @@ def render(params: Params, model: Model | None = None) -> dict[str, bytes]:
                               inputs=_io(f, True), outputs=_io(f, False),
                               operations=operation_count(f),
                               operations_exact=operation_count_exact(f),
-                              work=_work_sizes(c_hdr, f.name())))
+                              c_file=file_of[name] + ".c",
+                              work=_work_sizes(headers[file_of[name]], f.name())))
     header_text = (f"Generated by modelgen {__version__} with CasADi {cs.__version__} from "
                    f"the parameter file with sha256 {p.sha256}. Do not edit: change the "
                    "parameters and run `python -m modelgen generate`.")
     ctx = _header_context(params)
     pwm = p.board.pwm_setting
     ctx.update(header_text=header_text, casadi_int=CASADI_INT, functions=functions,
+               controller_basename=CONTROLLER_BASENAME, basename=BASENAME,
                board=dict(frequency_hz=pwm.achieved_hz, divider=pwm.divider,
                           counter_max=pwm.counter_max, steps=pwm.steps,
                           loop_rate_hz=p.board.loop_rate, imu_source=p.board.imu_source))

@@ -11,7 +11,7 @@ project(stewart_controller VERSION 6.0 LANGUAGES C)
 option(STEWART_SANITIZE "Build with -fsanitize=address,undefined" OFF)
 option(STEWART_BUILD_TESTS "Build the unit tests and register them with ctest" ON)
 set(STEWART_GENERATED_DIR "${CMAKE_CURRENT_SOURCE_DIR}/../generated" CACHE PATH
-    "Folder of the generated model code (stewart.c, stewart.h, stewart_params.h)")
+    "Folder of the generated model code (stewart_ctrl_model.c, stewart.c, stewart_params.h, ...)")
 
 if(NOT CMAKE_BUILD_TYPE AND NOT CMAKE_CONFIGURATION_TYPES)
   set(CMAKE_BUILD_TYPE Release CACHE STRING "Build type" FORCE)
@@ -30,8 +30,8 @@ if(STEWART_SANITIZE)
   add_link_options(-fsanitize=address,undefined)
 endif()
 
-foreach(f stewart.c stewart.h stewart_params.h stewart_contracts.h stewart_board_contracts.h
-        stewart_sensors.h)
+foreach(f stewart_ctrl_model.c stewart_ctrl_model.h stewart.c stewart.h
+        stewart_params.h stewart_contracts.h stewart_board_contracts.h stewart_sensors.h)
   if(NOT EXISTS "${STEWART_GENERATED_DIR}/${f}")
     message(FATAL_ERROR "${STEWART_GENERATED_DIR}/${f} is missing: run `python -m modelgen generate`")
   endif()
@@ -52,54 +52,70 @@ file(STRINGS "${STEWART_GENERATED_DIR}/stewart_params.h" STEWART_PARAMS_SHA256
      REGEX "^#define STEWART_PARAMS_SHA256 ")
 string(REGEX REPLACE ".*\"([0-9a-f]+)\".*" "\\1" STEWART_PARAMS_SHA256 "${STEWART_PARAMS_SHA256}")
 
-# The generated code (38,000 lines) is compiled once per build, into one
-# object library that every consumer links: the controller libraries (and
-# through the static one the C loop, the board program, tools and tests) and
-# stewart_model, the Python runtime's library of all generated functions.
+# The generated code is two files (modelgen/codegen.py): the functions the
+# controller calls, stewart_ctrl_model.c (9,100 lines), and the others,
+# stewart.c (34,000 lines: the plant, the simulated sensors and drives, the
+# Python runtime's functions). Each is compiled once per build, into an object
+# library: stewart_controller_generated_objects, the only generated code of the
+# controller libraries (stewart_controller, stewart_controller_static: the
+# myRIO's), and stewart_generated_objects, which stewart_model_static adds for
+# the C loop, the board program, the tools and tests, and stewart_model (the
+# Python runtime's library of all generated functions) links beside it.
 # CasADi's generated functions keep unused arguments (mem, iw) in their
 # signatures, and its inlined ldl solve declares a local w beside the work
-# argument w: the two warnings are off for that file only. One object per
+# argument w: the two warnings are off for those files only. One object per
 # function and data item, hidden except CasADi's entry points
 # (GCC_HASCLASSVISIBILITY: CASADI_SYMBOL_EXPORT is visibility("default")),
 # which stewart_model exports and the controller's export map hides.
 # With a compiler launcher (CMAKE_C_COMPILER_LAUNCHER=ccache, CCACHE_BASEDIR a
-# parent of the build folders; the test suite sets both) it is compiled from a
+# parent of the build folders; the test suite sets both) each is compiled from a
 # copy in the build folder (configure_file reruns CMake when it changes): its
 # path relative to the folder the compiler runs in is then the same in every
-# build folder, and the cache compiles it once for every folder whose stewart.c
+# build folder, and the cache compiles it once for every folder whose copy
 # differs at most in its comments: variants of the parameters that change
 # constants only (latencies, limits, noise). Zig's own cache keys on the
-# source's path: the myRIO's zig builds compile the file where it is, and so
+# source's path: the myRIO's zig builds compile the files where they are, and so
 # share one compile among the build folders of one generated folder.
-set(STEWART_GENERATED_SOURCE "${STEWART_GENERATED_DIR}/stewart.c")
-if(CMAKE_C_COMPILER_LAUNCHER AND NOT MYRIO_COMPILER STREQUAL "zig")
-  set(STEWART_GENERATED_SOURCE "${CMAKE_CURRENT_BINARY_DIR}/generated/stewart.c")
-  configure_file("${STEWART_GENERATED_DIR}/stewart.c" "${STEWART_GENERATED_SOURCE}" COPYONLY)
-endif()
-add_library(stewart_generated_objects OBJECT "${STEWART_GENERATED_SOURCE}")
-set_target_properties(stewart_generated_objects PROPERTIES C_VISIBILITY_PRESET hidden)
-target_compile_definitions(stewart_generated_objects PRIVATE GCC_HASCLASSVISIBILITY)
-target_compile_options(stewart_generated_objects PRIVATE -ffunction-sections -fdata-sections
-                       -Wno-unused-parameter -Wno-shadow)
-# GCC's loop and SLP vectorizers are off for this file (STEWART_VECTORIZE_GENERATED):
+set(STEWART_GENERATED_TARGETS stewart_controller_generated_objects stewart_generated_objects)
+foreach(_stewart_gen stewart_ctrl_model stewart)
+  set(_stewart_src "${STEWART_GENERATED_DIR}/${_stewart_gen}.c")
+  if(CMAKE_C_COMPILER_LAUNCHER AND NOT MYRIO_COMPILER STREQUAL "zig")
+    set(_stewart_src "${CMAKE_CURRENT_BINARY_DIR}/generated/${_stewart_gen}.c")
+    configure_file("${STEWART_GENERATED_DIR}/${_stewart_gen}.c" "${_stewart_src}" COPYONLY)
+  endif()
+  list(APPEND STEWART_GENERATED_SOURCES "${_stewart_src}")
+endforeach()
+list(GET STEWART_GENERATED_SOURCES 0 _stewart_src)
+add_library(stewart_controller_generated_objects OBJECT "${_stewart_src}")
+list(GET STEWART_GENERATED_SOURCES 1 _stewart_src)
+add_library(stewart_generated_objects OBJECT "${_stewart_src}")
+foreach(t ${STEWART_GENERATED_TARGETS})
+  set_target_properties(${t} PROPERTIES C_VISIBILITY_PRESET hidden)
+  target_compile_definitions(${t} PRIVATE GCC_HASCLASSVISIBILITY)
+  target_compile_options(${t} PRIVATE -ffunction-sections -fdata-sections
+                         -Wno-unused-parameter -Wno-shadow)
+endforeach()
+# GCC's loop and SLP vectorizers are off for these files (STEWART_VECTORIZE_GENERATED):
 # on its straight-line expressions they take over 80 % of its -O3 compile time
 # (minutes for each build folder) for no fewer instructions in a control step;
 # they never change a result (no reassociation without -ffast-math).
 # Sanitized (STEWART_SANITIZE), the generated code keeps AddressSanitizer and
 # UBSan's arithmetic checks but not UBSan's four pointer checks (alignment, null,
-# pointer-overflow, object-size): on its 38,000 lines of array reads they take
-# 85 % of the sanitized build's compile (stewart.c: 63 s of CPU with them, 9 s
+# pointer-overflow, object-size): on its 43,000 lines of array reads they took
+# 85 % of the sanitized build's compile (the one stewart.c then: 63 s of CPU with them, 9 s
 # without, GCC 12), and what they would report there AddressSanitizer reports
 # as well (an access outside its object, a bad address). The code written by
 # hand keeps every check.
 if(STEWART_SANITIZE)
-  target_compile_options(stewart_generated_objects PRIVATE
-                         -fno-sanitize=alignment,null,pointer-overflow,object-size)
+  foreach(t ${STEWART_GENERATED_TARGETS})
+    target_compile_options(${t} PRIVATE -fno-sanitize=alignment,null,pointer-overflow,object-size)
+  endforeach()
 endif()
 option(STEWART_VECTORIZE_GENERATED "GCC's vectorizers on the generated code" OFF)
 if(CMAKE_C_COMPILER_ID STREQUAL "GNU" AND NOT STEWART_VECTORIZE_GENERATED)
-  target_compile_options(stewart_generated_objects PRIVATE -fno-tree-loop-vectorize
-                         -fno-tree-slp-vectorize)
+  foreach(t ${STEWART_GENERATED_TARGETS})
+    target_compile_options(${t} PRIVATE -fno-tree-loop-vectorize -fno-tree-slp-vectorize)
+  endforeach()
 endif()
 
 # The generated code's optimization (empty: the release flags). A host build
@@ -120,7 +136,9 @@ set(STEWART_GENERATED_OPT_FLAGS "${_stewart_generated_opt}" CACHE STRING
     "Optimization flags of the generated code (empty: STEWART_OPT_FLAGS)")
 if(STEWART_GENERATED_OPT_FLAGS)
   separate_arguments(_stewart_generated_opt UNIX_COMMAND "${STEWART_GENERATED_OPT_FLAGS}")
-  target_compile_options(stewart_generated_objects PRIVATE ${_stewart_generated_opt})
+  foreach(t ${STEWART_GENERATED_TARGETS})
+    target_compile_options(${t} PRIVATE ${_stewart_generated_opt})
+  endforeach()
 endif()
 
 # Flags added to the code written by hand only, to every target from here on
@@ -135,9 +153,11 @@ if(STEWART_HAND_CODE_FLAGS)
   add_compile_options(${_stewart_hand_flags})
 endif()
 
-# The controller, hidden unless marked STEWART_API: the shared library's
-# linker then drops the generated functions the controller does not call
-# (--gc-sections), and exports the API alone (cmake/stewart_controller.map).
+# The controller, hidden unless marked STEWART_API, on the controller's
+# generated functions alone (stewart_ctrl_model.c; tests/test_builds.py
+# checks that the static library holds no other): the shared library's linker
+# drops what the controller does not call (--gc-sections), and exports the API
+# alone (cmake/stewart_controller.map).
 add_library(stewart_objects OBJECT src/stewart_controller.c)
 set_target_properties(stewart_objects PROPERTIES C_VISIBILITY_PRESET hidden)
 target_compile_options(stewart_objects PRIVATE -ffunction-sections -fdata-sections)
@@ -145,7 +165,8 @@ target_include_directories(stewart_objects
   PUBLIC "$<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/include>"
          "$<BUILD_INTERFACE:${STEWART_PUBLIC_INCLUDE}>"
   PRIVATE src "${STEWART_GENERATED_DIR}")
-set(STEWART_OBJECTS $<TARGET_OBJECTS:stewart_objects> $<TARGET_OBJECTS:stewart_generated_objects>)
+set(STEWART_OBJECTS $<TARGET_OBJECTS:stewart_objects>
+    $<TARGET_OBJECTS:stewart_controller_generated_objects>)
 
 add_library(stewart_controller SHARED ${STEWART_OBJECTS})
 add_library(stewart_controller_static STATIC ${STEWART_OBJECTS})
@@ -171,17 +192,26 @@ add_library(stewart::controller_static ALIAS stewart_controller_static)
 
 # The Python runtime's library (runtime_py.compiled.build_library): every
 # generated function, exported, from the same objects; built on demand only.
-add_library(stewart_model SHARED EXCLUDE_FROM_ALL $<TARGET_OBJECTS:stewart_generated_objects>)
+add_library(stewart_model SHARED EXCLUDE_FROM_ALL
+            $<TARGET_OBJECTS:stewart_controller_generated_objects>
+            $<TARGET_OBJECTS:stewart_generated_objects>)
 target_link_libraries(stewart_model PRIVATE m)
 
-# Tools and tests link the static library, which holds every generated
-# function; tests and benchmark call one (stewart_measurement) themselves.
+# The other generated functions (stewart.c) on top of the static controller
+# library: what the C loop, the board program (its simulated I/O), the
+# benchmark and the tests link, who call generated functions the controller
+# does not (stewart_measurement, stewart_plant_step, ...). Not installed.
+add_library(stewart_model_static STATIC $<TARGET_OBJECTS:stewart_generated_objects>)
+target_link_libraries(stewart_model_static PUBLIC stewart_controller_static m)
+
+# The replay tool needs the controller alone; the benchmark and the tests call
+# a generated function (stewart_measurement) themselves.
 add_executable(stewart_replay tools/stewart_replay.c)
 target_link_libraries(stewart_replay PRIVATE stewart_controller_static)
 
 add_executable(stewart_bench bench/bench_step.c)
 target_include_directories(stewart_bench PRIVATE src "${STEWART_GENERATED_DIR}")
-target_link_libraries(stewart_bench PRIVATE stewart_controller_static)
+target_link_libraries(stewart_bench PRIVATE stewart_model_static)
 
 # On the target the tools link statically where the toolchain can (gcc: they
 # then run on any NI Linux Real-Time image and under qemu-arm without a sysroot,
@@ -204,7 +234,7 @@ if(STEWART_BUILD_TESTS)
   foreach(t test_linalg test_controller)
     add_executable(${t} tests/${t}.c)
     target_include_directories(${t} PRIVATE src "${STEWART_GENERATED_DIR}")
-    target_link_libraries(${t} PRIVATE stewart_controller_static)
+    target_link_libraries(${t} PRIVATE stewart_model_static)
     add_test(NAME ${t} COMMAND ${t})
   endforeach()
   add_test(NAME hover_example COMMAND stewart_hover_example)

@@ -14,10 +14,11 @@ processes):
    library of the generated code from the host build's objects, then a second
    one (warm): their difference is that library, the second the simulation alone.
 
-Every compile of ``stewart.c`` is counted (a compiler launcher that logs it,
-CMAKE_C_COMPILER_LAUNCHER), per step and in all: one per target (host,
-myRIO, sanitizers). Wall-clock figures follow a shared machine's load; the
-processor time of the child processes less so.
+Every compile of a generated C file (``stewart_ctrl_model.c``,
+``stewart.c``) is counted (a compiler launcher that logs it,
+CMAKE_C_COMPILER_LAUNCHER), per step and in all: two per target (host,
+myRIO, sanitizers), one of each file. Wall-clock figures follow a shared
+machine's load; the processor time of the child processes less so.
 """
 from __future__ import annotations
 
@@ -63,10 +64,11 @@ def changed_params(text: str, factor: float) -> str:
     return text[:m.start(1)] + repr(mass) + text[m.end(1):]
 
 
-#: the compiler launcher: logs each compile of a stewart.c, then runs the compiler
+#: the compiler launcher: logs each compile of a generated C file
+#: (stewart_ctrl_model.c, stewart.c), then runs the compiler
 LAUNCHER = """#!/bin/sh
 for a in "$@"; do
-  case "$a" in */stewart.c) echo "$a" >> "{log}" ;; esac
+  case "$a" in */stewart.c|*/stewart_ctrl_model.c) echo "$a" >> "{log}" ;; esac
 done
 exec "$@"
 """
@@ -74,7 +76,7 @@ exec "$@"
 
 def compile_logger(folder: Path) -> tuple[Path, Path]:
     """A compiler launcher in ``folder`` and the log it appends each compiled
-    stewart.c to (one line per compile)."""
+    generated C file to (one line per compile)."""
     log, script = folder / "compiles.log", folder / "count-cc"
     log.write_text("")
     script.write_text(LAUNCHER.format(log=log))
@@ -127,13 +129,13 @@ def main(argv=None) -> int:
     print(f"edit-to-result of a parameter change (platform.mass x {factor:.7f}), "
           f"build root {paths.build_root().name}/, one step after the other:")
     for what, wall, cpu, n in rows:
-        print(f"  {what:62s} {wall:6.1f} s wall {cpu:6.1f} s CPU {n:2d} x stewart.c")
+        print(f"  {what:62s} {wall:6.1f} s wall {cpu:6.1f} s CPU {n:2d} x generated .c")
     library_s = rows[-2][1] - rows[-1][1]
     total = sum(r[1] for r in rows[:-1])
     print(f"  of the first sim, the Python library (no compile: a link): {library_s:.1f} s")
     print(f"  total, edit to the first result (every build included): {total:.1f} s wall, "
-          f"{sum(r[2] for r in rows[:-1]):.1f} s CPU, {n_compiles} compiles of stewart.c "
-          f"(host, myRIO, sanitizers); cpu count {os.cpu_count()}")
+          f"{sum(r[2] for r in rows[:-1]):.1f} s CPU, {n_compiles} compiles of the generated "
+          f"C files (host, myRIO, sanitizers: two each); cpu count {os.cpu_count()}")
     return 0
 
 

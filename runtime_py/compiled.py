@@ -1,8 +1,10 @@
 """Python access to the compiled generated C (not the CasADi virtual machine).
 
-:func:`build_library` gives the shared library of ``generated/stewart.c``
-(the C runtime's CMake host build links it from the objects it compiles once
-for every consumer; see there); :class:`CompiledModel` calls it through ctypes.
+:func:`build_library` gives the shared library of every generated function
+(``generated/stewart_ctrl_model.c``, the controller's, and
+``generated/stewart.c``, the others; the C runtime's CMake host build links it
+from the objects it compiles once for every consumer; see there);
+:class:`CompiledModel` calls it through ctypes.
 ``casadi.external`` is avoided on purpose (it has crashed on generated code,
 casadi#2616) and each library's file name carries a hash of its bytes,
 because ``dlopen`` caches by path: a rebuilt library gets a new name.
@@ -94,7 +96,8 @@ MODEL_LIBRARY = "libstewart_model.so"
 
 
 def build_library(generated: str | Path | None = None, build_dir: str | Path | None = None) -> Path:
-    """The shared library of every function of ``generated/stewart.c``; returns its path.
+    """The shared library of every generated function (``stewart_ctrl_model.c``
+    and ``stewart.c`` of ``generated``); returns its path.
 
     It is the CMake target ``stewart_model`` of the C runtime's host build of
     that folder (:func:`runtime_py.c_controller.build`, built on demand): the
@@ -109,9 +112,9 @@ def build_library(generated: str | Path | None = None, build_dir: str | Path | N
     from .c_controller import BuildError, _build, _out, locked
 
     generated = Path(generated) if generated is not None else paths.default_generated()
-    src = generated / "stewart.c"
-    if not src.exists():
-        raise CompileError(f"{src} not found: run `python -m modelgen generate` first")
+    for src in (generated / "stewart_ctrl_model.c", generated / "stewart.c"):
+        if not src.exists():
+            raise CompileError(f"{src} not found: run `python -m modelgen generate` first")
     build_dir = Path(build_dir) if build_dir is not None else paths.build_root() / "host"
     build_dir.mkdir(parents=True, exist_ok=True)
     out = _out("host", generated, False, None)

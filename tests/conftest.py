@@ -25,8 +25,8 @@ def _compiler_cache() -> None:
     configuration): the cache of ``make run``'s builds (this clone's
     build/ccache), paths under the clone rewritten relative (CCACHE_BASEDIR;
     runtime_py.c_controller.compiler_cache). A variant's build folder whose
-    stewart.c differs from another's only in the provenance comment (latency,
-    limit, noise variants; runtime_c/CMakeLists.txt compiles a copy at the
+    generated C files differ from another's only in the provenance comment (latency,
+    limit, noise variants; runtime_c/CMakeLists.txt compiles copies at the
     same relative path in every folder) reuses that compile instead of 30 s
     of its own. The objects are the compiler's own; without ccache (or with
     a launcher already set) the suite runs the same, only longer."""

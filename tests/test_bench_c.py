@@ -27,7 +27,8 @@ def test_the_profile_adds_up_to_the_steps_count():
     def flags(folder, target):
         text = (folder / "CMakeFiles" / f"{target}.dir" / "flags.make").read_text()
         return next(line for line in text.splitlines() if line.startswith("C_FLAGS"))
-    assert flags(profile, "stewart_generated_objects") == flags(release, "stewart_generated_objects")
+    for target in ("stewart_controller_generated_objects", "stewart_generated_objects"):
+        assert flags(profile, target) == flags(release, target), target
     assert " -g " in flags(profile, "stewart_objects") + " "
     assert " -g " not in flags(release, "stewart_objects") + " "
     own, libc, _ = bench_c.arm_instructions(release)

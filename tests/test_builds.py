@@ -1,9 +1,12 @@
-"""One compile of the generated code per target (issue 13, section 4).
+"""One compile of the generated code per target (issue 13, section 4), and the
+controller libraries on the controller's generated functions alone (issue 24).
 
-The host consumers of ``stewart.c`` (the Python runtime's library, the C
-controller library, the C loop's library, the board program) link the objects
-of one CMake host build; every compile of a ``stewart.c`` is counted by the
-compiler launcher of ``runtime_py.bench_edit`` (CMAKE_C_COMPILER_LAUNCHER).
+The host consumers of the generated C files (``stewart_ctrl_model.c``,
+the controller's functions, and ``stewart.c``, the others: the Python
+runtime's library, the C controller library, the C loop's library, the board
+program) link the objects of one CMake host build; every compile of one is
+counted by the compiler launcher of ``runtime_py.bench_edit``
+(CMAKE_C_COMPILER_LAUNCHER).
 The builds here are -O0 (the quickest compile; the sharing does not depend on
 the flags), in the build folder ``build_library`` and ``build`` use for a copy
 of the shipped generated folder, removed at the end.
@@ -28,6 +31,10 @@ from runtime_py.compiled import MODEL_LIBRARY, CompiledModel, build_library
 REPO = Path(__file__).resolve().parent.parent
 #: the CMake targets of the other host consumers
 CONSUMERS = ["stewart_controller", "stewart_sim", "stewart_board"]
+#: the object libraries of the generated C files (the controller's, the others)
+GENERATED_TARGETS = ("stewart_controller_generated_objects", "stewart_generated_objects")
+#: the generated C files, the controller's first
+GENERATED_SOURCES = ("stewart_ctrl_model.c", "stewart.c")
 
 
 @pytest.fixture
@@ -82,34 +89,34 @@ def test_every_host_consumer_links_the_one_compile(fresh, tmp_path, compiled, pa
     gen, out, log = fresh
     libs = tmp_path / "py"
     lib = _two_at_once(gen, libs)                      # the Python runtime's library
-    assert compiles(log) == 1
+    assert compiles(log) == 2                          # each generated file once
     mine, shipped = _fl_forces(lib, gen, compiled, params)
     assert np.array_equal(mine, shipped)               # the same code, every function there
     build("host", gen, targets=CONSUMERS)              # controller, C loop, board program
-    assert compiles(log) == 1
+    assert compiles(log) == 2
     for f in (MODEL_LIBRARY, "libstewart_controller.so", "sim/libstewart_sim.so",
               "board/stewart_board"):
         assert (out / f).is_file(), f
     # unchanged: nothing recompiles, the same library
     assert build_library(gen, libs) == lib
     build("host", gen, targets=CONSUMERS)
-    assert compiles(log) == 1
+    assert compiles(log) == 2
 
     # a changed source recompiles once, for every consumer, and renames the library
     with open(gen / "stewart.c", "a") as fh:
         fh.write("int stewart_edited_marker(void) { return 7; }\n")
     edited = build_library(gen, libs)
-    assert compiles(log) == 2 and edited != lib
-    build("host", gen, targets=CONSUMERS)
-    assert compiles(log) == 2
-    assert build_library(gen, libs) == edited and compiles(log) == 2
-
-    # a changed flag recompiles once, and renames the library
-    _configure(out, gen, "-O0 -fstack-protector-all")
-    flagged = build_library(gen, libs)
-    assert compiles(log) == 3 and flagged not in (lib, edited)
+    assert compiles(log) == 3 and edited != lib
     build("host", gen, targets=CONSUMERS)
     assert compiles(log) == 3
+    assert build_library(gen, libs) == edited and compiles(log) == 3
+
+    # a changed flag recompiles each file once, and renames the library
+    _configure(out, gen, "-O0 -fstack-protector-all")
+    flagged = build_library(gen, libs)
+    assert compiles(log) == 5 and flagged not in (lib, edited)
+    build("host", gen, targets=CONSUMERS)
+    assert compiles(log) == 5
     mine, shipped = _fl_forces(flagged, gen, compiled, params)
     assert np.array_equal(mine, shipped)
     assert sorted(p.name for p in libs.iterdir()) == sorted({lib.name, edited.name,
@@ -136,6 +143,7 @@ def test_model_library_exports_the_generated_functions_and_the_others_do_not(hos
         assert not {n for n in exported if not n.startswith(("stewart_controller_",
                                                               "stewart_sim_",
                                                               "stewart_status_message"))}, lib
+        assert not {n for n in exported if "casadi" in n}, lib   # a generated file's own
         assert "stewart_controller_step" in exported
     assert {"stewart_sim_run", "stewart_sim_work_size"} <= _exported(host_build / "sim" /
                                                                     "libstewart_sim.so")
@@ -219,11 +227,12 @@ def _ccache_counts(env) -> dict[str, int]:
 @pytest.mark.slow
 def test_ccache_compiles_the_generated_code_once_for_folders_that_differ_in_comments(tmp_path,
                                                                                    build_tmp):
-    """With a launcher, runtime_c/CMakeLists.txt compiles a copy of stewart.c at the
-    same path relative to every build folder: a second folder of the generated
-    code with another provenance comment is a cache hit, one with another
-    function is not. Without a launcher, or for the myRIO's zig, the file is
-    compiled where it is (no copy). -O0, a cache of the test's own."""
+    """With a launcher, runtime_c/CMakeLists.txt compiles a copy of each
+    generated C file (stewart_ctrl_model.c, stewart.c) at the same path
+    relative to every build folder: a second folder of the generated code with
+    another provenance comment is a cache hit, one with another function is
+    not. Without a launcher, or for the myRIO's zig, the files are compiled
+    where they are (no copy). -O0, a cache of the test's own."""
     from runtime_py.c_controller import toolchain_args
 
     if shutil.which("ccache") is None:
@@ -235,8 +244,8 @@ def test_ccache_compiles_the_generated_code_once_for_folders_that_differ_in_comm
     def generated(name, edit):
         gen = tmp_path / name
         shutil.copytree(REPO / "generated", gen)
-        text = (gen / "stewart.c").read_text()
-        (gen / "stewart.c").write_text(edit(text))
+        for source in GENERATED_SOURCES:
+            (gen / source).write_text(edit((gen / source).read_text()))
         return gen
 
     def configure(out, gen, *extra):
@@ -248,23 +257,23 @@ def test_ccache_compiles_the_generated_code_once_for_folders_that_differ_in_comm
     def compile_model(name, gen):
         out = root / name
         configure(out, gen, "-DCMAKE_C_COMPILER_LAUNCHER=ccache")
-        assert (out / "generated" / "stewart.c").read_bytes() == (gen / "stewart.c").read_bytes()
-        proc = subprocess.run(["cmake", "--build", str(out), "--target",
-                               "stewart_generated_objects"], capture_output=True, text=True,
-                              env=env)
+        for source in GENERATED_SOURCES:
+            assert (out / "generated" / source).read_bytes() == (gen / source).read_bytes()
+        proc = subprocess.run(["cmake", "--build", str(out), "--target", *GENERATED_TARGETS],
+                              capture_output=True, text=True, env=env)
         assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
         return _ccache_counts(env)
 
     sha = re.compile(r"sha256 [0-9a-f]{64}")
     first = compile_model("a", generated("a", lambda t: t))
-    assert first.get("cache_miss", 0) >= 1
+    assert first.get("cache_miss", 0) >= 2
     other_comment = generated("b", lambda t: sha.sub("sha256 " + "0" * 64, t, count=1))
     second = compile_model("b", other_comment)
     hits = lambda c: c.get("direct_cache_hit", 0) + c.get("preprocessed_cache_hit", 0)
-    assert hits(second) == hits(first) + 1 and second["cache_miss"] == first["cache_miss"]
+    assert hits(second) == hits(first) + 2 and second["cache_miss"] == first["cache_miss"]
     other_code = generated("c", lambda t: t + "\nint stewart_other_marker(void) { return 7; }\n")
     third = compile_model("c", other_code)
-    assert hits(third) == hits(second) and third["cache_miss"] == second["cache_miss"] + 1
+    assert hits(third) == hits(second) and third["cache_miss"] == second["cache_miss"] + 2
     # without a launcher, and for zig with one, no copy: the file where it is
     configure(root / "plain", REPO / "generated")
     assert not (root / "plain" / "generated").exists()
@@ -280,11 +289,13 @@ def test_the_sanitized_build_drops_only_the_generated_codes_pointer_checks(sanit
     def flags(target):
         text = (sanitized_build / "CMakeFiles" / f"{target}.dir" / "flags.make").read_text()
         return next(line for line in text.splitlines() if line.startswith("C_FLAGS"))
-    generated, by_hand = flags("stewart_generated_objects"), flags("stewart_objects")
-    for line in (generated, by_hand):
-        assert "-fsanitize=address,undefined" in line, line
-    assert "-fno-sanitize=alignment,null,pointer-overflow,object-size" in generated
+    by_hand = flags("stewart_objects")
+    assert "-fsanitize=address,undefined" in by_hand, by_hand
     assert "-fno-sanitize=" not in by_hand, by_hand
+    for target in GENERATED_TARGETS:
+        generated = flags(target)
+        assert "-fsanitize=address,undefined" in generated, generated
+        assert "-fno-sanitize=alignment,null,pointer-overflow,object-size" in generated
 
 
 def test_builds_compile_through_ccache_in_the_build_root(monkeypatch, build_tmp):
@@ -335,10 +346,11 @@ def test_the_hosts_generated_code_compiles_at_O1_and_the_code_by_hand_at_the_rel
         host_build):
     """runtime_c/CMakeLists.txt says why (the step's instructions at each level,
     the compile times); the last -O of a GCC command line is the one it uses."""
-    generated = _c_flags(host_build, "stewart_generated_objects")
     by_hand = _c_flags(host_build, "stewart_objects")
-    assert [f for f in generated if f.startswith("-O")][-1] == "-O1", generated
     assert [f for f in by_hand if f.startswith("-O")] == ["-O3"], by_hand
+    for target in GENERATED_TARGETS:
+        generated = _c_flags(host_build, target)
+        assert [f for f in generated if f.startswith("-O")][-1] == "-O1", (target, generated)
 
 
 def test_the_myrios_generated_code_keeps_the_release_flags(myrio_build):
@@ -348,5 +360,44 @@ def test_the_myrios_generated_code_keeps_the_release_flags(myrio_build):
     from runtime_py import bench_c
     for folder in (myrio_build, bench_c.arm_release_build(paths.default_generated(),
                                                           targets=["stewart_bench"])):
-        generated = _c_flags(folder, "stewart_generated_objects")
-        assert [f for f in generated if f.startswith("-O")] == ["-O3"], (folder.name, generated)
+        for target in GENERATED_TARGETS:
+            generated = _c_flags(folder, target)
+            assert [f for f in generated if f.startswith("-O")] == ["-O3"], (folder.name, target,
+                                                                             generated)
+
+
+def _defined(nm: str, archive: Path) -> set[str]:
+    out = subprocess.run([nm, "--defined-only", str(archive)], capture_output=True, text=True,
+                         check=True).stdout
+    return {parts[2] for parts in (ln.split() for ln in out.splitlines()) if len(parts) == 3}
+
+
+def _generated_entry_points(manifest: dict) -> dict[str, str]:
+    """{CasADi entry point: its file} of every generated function."""
+    return {f["c_name"]: f["c_file"] for f in manifest["functions"]}
+
+
+@pytest.mark.parametrize("target", ["host", "myrio"])
+def test_the_controller_library_holds_only_the_controllers_generated_functions(target,
+                                                                               request):
+    """libstewart_controller.a (what the myRIO's programs and an installed
+    package's users link) compiles and links stewart_ctrl_model.c alone:
+    every function the controller calls (modelgen.codegen.CONTROLLER_FUNCTIONS),
+    no other generated function (no stewart_plant_step, no stewart_measurement);
+    stewart_model_static adds the others for the C loop, the board and tests."""
+    from modelgen.codegen import CONTROLLER_FUNCTIONS
+    folder = request.getfixturevalue("host_build" if target == "host" else "myrio_build")
+    nm = (shutil.which("arm-linux-gnueabi-nm") or "nm") if target == "myrio" else "nm"
+    manifest = json.loads((REPO / "generated" / "manifest.json").read_text())
+    entries = _generated_entry_points(manifest)
+    controller = {"stewart_" + n for n in CONTROLLER_FUNCTIONS}
+    assert {c for c, f in entries.items() if f == "stewart_ctrl_model.c"} == controller
+    held = _defined(nm, folder / "libstewart_controller.a")
+    assert controller <= held
+    others = set(entries) - controller
+    assert "stewart_plant_step" in others and "stewart_measurement" in others
+    assert not others & held, sorted(others & held)
+    # nor any other function stewart.h declares for them (_work, _n_in, ...)
+    declared = set(re.findall(r"\b(stewart_\w+)\(", (REPO / "generated" / "stewart.h").read_text()))
+    assert others <= declared and not declared & held, sorted(declared & held)
+    assert others <= _defined(nm, folder / "libstewart_model_static.a")

@@ -1,6 +1,7 @@
 """The generated C: equal to the symbolic model, reproducible, checked, atomic."""
 import hashlib
 import json
+import re
 import subprocess
 import sys
 import tomllib
@@ -94,6 +95,38 @@ def test_manifest_describes_the_compiled_functions(compiled, params):
     assert shapes["measurement_jacobian"][1] == [{"name": "dy_dxi", "shape": [12, 12]}]
 
 
+def test_the_controllers_functions_are_generated_apart_from_the_others():
+    """stewart_ctrl_model.c defines the C controller's functions
+    (codegen.CONTROLLER_FUNCTIONS) and no other, stewart.c every other one;
+    stewart.h declares all of them (it includes the controller's header), the
+    manifest names each one's file, and STEWART_CTRL_WORK_* are the largest of
+    the controller's functions' work sizes."""
+    gen = REPO / "generated"
+    man = json.loads((gen / "manifest.json").read_text())
+    assert man["c_sources"] == ["stewart_ctrl_model.c", "stewart.c"]
+    names = [f["name"] for f in man["functions"]]
+    ctrl = set(codegen.CONTROLLER_FUNCTIONS)
+    assert ctrl < set(names)
+    defined = {}
+    for source in man["c_sources"]:
+        text = (gen / source).read_text()
+        defined[source] = set(re.findall(r"^CASADI_SYMBOL_EXPORT int stewart_(\w+)\(const "
+                                         r"casadi_real\*\* arg", text, re.M))
+    assert defined["stewart_ctrl_model.c"] == ctrl
+    assert defined["stewart.c"] == set(names) - ctrl
+    for f in man["functions"]:
+        assert f["c_file"] == ("stewart_ctrl_model.c" if f["name"] in ctrl
+                               else "stewart.c"), f["name"]
+    ctrl_header = (gen / "stewart_ctrl_model.h").read_text()
+    assert '#include "stewart_ctrl_model.h"' in (gen / "stewart.h").read_text()
+    assert set(re.findall(r"^int stewart_(\w+)\(const", ctrl_header, re.M)) == ctrl
+    params_h = (gen / "stewart_params.h").read_text()
+    for key in ("arg", "res", "iw", "w"):
+        want = max(f["work"][key] for f in man["functions"] if f["name"] in ctrl)
+        assert re.search(rf"^#define STEWART_CTRL_WORK_{key.upper()} {want}\b", params_h,
+                         re.M), key
+
+
 def test_every_generated_file_has_a_header(params):
     """The parameter-dependent files name the parameters' sha256 and CasADi;
     the contracts' headers name their definition (they depend on neither)."""
@@ -151,7 +184,8 @@ def test_check_command_names_differing_files(tmp_path):
            "--out", str(REPO / "generated")]
     proc = subprocess.run(cmd, capture_output=True, text=True, cwd=REPO)
     assert proc.returncode == 1
-    for name in ("stewart.c", "stewart.h", "manifest.json", "stewart_params.h"):
+    for name in ("stewart.c", "stewart.h", "stewart_ctrl_model.c",
+                 "stewart_ctrl_model.h", "manifest.json", "stewart_params.h"):
         assert name in proc.stderr      # the hash in every header changed
     ok = subprocess.run([sys.executable, "-m", "modelgen", "check"], capture_output=True,
                         text=True, cwd=REPO)

@@ -117,7 +117,8 @@ def test_the_latency_keys_become_the_constants_and_nothing_else(variants):
 
     def body(path):
         return [ln for ln in path.read_text().splitlines() if "sha256" not in ln]
-    assert body(folder / "stewart.c") == body(REPO / "generated" / "stewart.c")
+    for name in ("stewart_ctrl_model.c", "stewart.c"):
+        assert body(folder / name) == body(REPO / "generated" / name), name
 
 
 def _backend(compiled, variant):

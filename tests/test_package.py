@@ -42,6 +42,8 @@ def test_wheel_and_sdist_carry_what_the_commands_need(dist):
     names = set(zipfile.ZipFile(wheel).namelist())
     for need in ("modelgen/default_params.toml", "modelgen/templates/stewart_params.h.j2",
                  "modelgen/shipped/generated/stewart.c",
+                 "modelgen/shipped/generated/stewart_ctrl_model.c",
+                 "modelgen/shipped/generated/stewart_ctrl_model.h",
                  "modelgen/shipped/generated/manifest.json",
                  "modelgen/shipped/generated/stewart_params.h",
                  "modelgen/shipped/runtime_c/CMakeLists.txt",
@@ -52,10 +54,12 @@ def test_wheel_and_sdist_carry_what_the_commands_need(dist):
         assert need in names, need
     # the shipped code is the committed code, byte for byte
     with zipfile.ZipFile(wheel) as z:
-        assert z.read("modelgen/shipped/generated/stewart.c") == (REPO / "generated" /
-                                                                  "stewart.c").read_bytes()
+        for name in ("stewart.c", "stewart_ctrl_model.c"):
+            assert z.read(f"modelgen/shipped/generated/{name}") == (REPO / "generated" /
+                                                                    name).read_bytes()
     members = {m.split("/", 1)[1] for m in tarfile.open(sdist).getnames() if "/" in m}
-    for need in ("generated/stewart.c", "runtime_c/CMakeLists.txt", "modelgen/exact.py",
+    for need in ("generated/stewart.c", "generated/stewart_ctrl_model.c",
+                 "runtime_c/CMakeLists.txt", "modelgen/exact.py",
                  "tests/test_package.py", "pyproject.toml"):
         assert need in members, need
 

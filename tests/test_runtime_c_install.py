@@ -123,7 +123,8 @@ def test_install_layout_keeps_headers_in_a_project_folder(target, installed):
                  "cmake/stewart_controller/stewart_controllerConfigVersion.cmake",
                  "cmake/stewart_controller/stewart_controllerTargets.cmake"):
         assert (lib / name).exists(), name
-    assert not list(prefix.rglob("stewart.h"))                    # CasADi's header stays private
+    for header in ("stewart.h", "stewart_ctrl_model.h"):          # CasADi's headers stay private
+        assert not list(prefix.rglob(header)), header
 
 
 @pytest.mark.parametrize("target", ["host", "myrio"])
@@ -209,8 +210,10 @@ def test_shared_library_exports_exactly_the_public_api(target, builds):
 
 @pytest.mark.parametrize("target", ["host", "myrio"])
 def test_shared_library_holds_only_the_generated_functions_it_calls(target, builds):
-    """--gc-sections drops the generated functions the controller never calls
-    (the static library keeps them all, for programs that call them)."""
+    """The shared library holds the generated functions the controller calls
+    and no other: the controller libraries compile stewart_ctrl_model.c alone
+    (tests/test_builds.py checks the static library), and --gc-sections drops
+    what of it the controller never calls."""
     import json
     manifest = json.loads((REPO / "generated" / "manifest.json").read_text())
     generated = {f["c_name"] for f in manifest["functions"]}

@@ -18,7 +18,7 @@ add_library(stewart_board_core STATIC
   board_io_sim.c board_app.c board_report.c link.c link_board.c link_mac.c)
 target_include_directories(stewart_board_core PUBLIC "${CMAKE_CURRENT_SOURCE_DIR}"
                            "${STEWART_GENERATED_DIR}")
-target_link_libraries(stewart_board_core PUBLIC stewart_controller_static stewart_sodium Threads::Threads m)
+target_link_libraries(stewart_board_core PUBLIC stewart_model_static stewart_sodium Threads::Threads m)
 
 add_executable(stewart_board main.c day_one.c)   # day_one: the first day on a board
 target_link_libraries(stewart_board PRIVATE stewart_board_core)

@@ -1,12 +1,13 @@
 # libstewart_sim: the closed loop (the generated plant, the sensors, the faults
 # and the controller) in one C call, for runtime_py's `sim --loop c` and Monte
-# Carlo studies (loaded through ctypes). It links the static library, so the
+# Carlo studies (loaded through ctypes). It links the static libraries (the
+# controller's and stewart_model_static, the other generated functions), so the
 # generated plant functions it needs stay inside it, hidden.
 add_library(stewart_sim SHARED stewart_sim.c)
 set_target_properties(stewart_sim PROPERTIES C_VISIBILITY_PRESET hidden)
 target_include_directories(stewart_sim PUBLIC "${CMAKE_CURRENT_SOURCE_DIR}"
                            PRIVATE "${STEWART_GENERATED_DIR}")
-target_link_libraries(stewart_sim PRIVATE stewart_controller_static m)
+target_link_libraries(stewart_sim PRIVATE stewart_model_static m)
 # its own controller and plant even where another copy of the controller is loaded
 # (the export map: the STEWART_API functions, not the generated code's)
 target_link_options(stewart_sim PRIVATE -Wl,--gc-sections -Wl,-Bsymbolic
@@ -17,7 +18,7 @@ if(STEWART_BUILD_TESTS)
   add_executable(test_sim test_sim.c stewart_sim.c)
   target_include_directories(test_sim PRIVATE "${CMAKE_CURRENT_SOURCE_DIR}"
                              "${CMAKE_CURRENT_SOURCE_DIR}/../tests" "${STEWART_GENERATED_DIR}")
-  target_link_libraries(test_sim PRIVATE stewart_controller_static m)
+  target_link_libraries(test_sim PRIVATE stewart_model_static m)
   if(STEWART_STATIC_TOOLS)
     target_link_options(test_sim PRIVATE -static)
   endif()
@@ -29,7 +30,7 @@ endif()
 add_executable(stewart_sim_bench bench_sim.c stewart_sim.c ../board/scenario.c)
 target_include_directories(stewart_sim_bench PRIVATE "${CMAKE_CURRENT_SOURCE_DIR}"
                            "${CMAKE_CURRENT_SOURCE_DIR}/../board" "${STEWART_GENERATED_DIR}")
-target_link_libraries(stewart_sim_bench PRIVATE stewart_controller_static m)
+target_link_libraries(stewart_sim_bench PRIVATE stewart_model_static m)
 if(STEWART_STATIC_TOOLS)
   target_link_options(stewart_sim_bench PRIVATE -static)
 endif()

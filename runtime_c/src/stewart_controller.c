@@ -25,7 +25,8 @@
 #include <math.h>
 #include <string.h>
 
-#include "stewart.h"           /* generated model functions: private to the library */
+#include "stewart_ctrl_model.h"   /* the generated functions the controller calls:
+                                      private to the library, and all it links */
 #include "stewart_sensors.h"   /* generated sensor model: the ADC's step */
 #include "stewart_linalg.h"
 #include "stewart_controller_testing.h"

@@ -644,6 +644,19 @@ MUTANTS = [
      "modelgen/exact.py", "if a[i, :].any() or a[:, i].any()]",
      "if a[i, :].any() and a[:, i].any()]",
      ["tests/test_portability.py", "-k", "left_alone"]),
+    ("build: the controller libraries on every generated function again (issue 24 undone)",
+     "runtime_c/CMakeLists.txt",
+     "set(STEWART_OBJECTS $<TARGET_OBJECTS:stewart_objects>\n"
+     "    $<TARGET_OBJECTS:stewart_controller_generated_objects>)",
+     "set(STEWART_OBJECTS $<TARGET_OBJECTS:stewart_objects>\n"
+     "    $<TARGET_OBJECTS:stewart_controller_generated_objects>\n"
+     "    $<TARGET_OBJECTS:stewart_generated_objects>)",
+     ["tests/test_builds.py", "-k", "holds_only_the_controllers and host"]),
+    ("build: the host's controller generated code at the release -O3 (not the others)",
+     "runtime_c/CMakeLists.txt",
+     "  foreach(t ${STEWART_GENERATED_TARGETS})\n    target_compile_options(${t} PRIVATE ${_stewart_generated_opt})",
+     "  foreach(t stewart_generated_objects)\n    target_compile_options(${t} PRIVATE ${_stewart_generated_opt})",
+     ["tests/test_builds.py", "-k", "compiles_at_O1"]),
     ("build: the host's generated code at the release -O3 (three times the compile)",
      "runtime_c/CMakeLists.txt", '  set(_stewart_generated_opt "-O1")\n', "",
      ["tests/test_builds.py", "-k", "compiles_at_O1"]),
@@ -653,9 +666,10 @@ MUTANTS = [
      'if(CMAKE_C_COMPILER_ID STREQUAL "GNU" OR TRUE)\n  set(_stewart_generated_opt',
      ["tests/test_builds.py", "-k", "keeps_the_release_flags"]),
     ("bench-c --arm-profile: -g on the generated code too (its own compile, 40 s more)",
-     "runtime_c/CMakeLists.txt", 'set(STEWART_GENERATED_SOURCE "${STEWART_GENERATED_DIR}/stewart.c")',
-     'add_compile_options(${STEWART_HAND_CODE_FLAGS})\n'
-     'set(STEWART_GENERATED_SOURCE "${STEWART_GENERATED_DIR}/stewart.c")',
+     "runtime_c/CMakeLists.txt",
+     "set(STEWART_GENERATED_TARGETS stewart_controller_generated_objects stewart_generated_objects)",
+     "add_compile_options(${STEWART_HAND_CODE_FLAGS})\n"
+     "set(STEWART_GENERATED_TARGETS stewart_controller_generated_objects stewart_generated_objects)",
      ["tests/test_bench_c.py"]),
     ("bench-c --arm-profile: no -g on the code written by hand (no inline chains)",
      "runtime_c/CMakeLists.txt", "  add_compile_options(${_stewart_hand_flags})\n", "",
