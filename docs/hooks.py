@@ -19,7 +19,7 @@ from pathlib import Path
 
 REPO = Path(__file__).resolve().parent.parent
 #: the public headers, as installed under <stewart/...>: the API's, and the
-#: generated contract's (modelgen/contracts.py) that it includes
+#: generated contract's (modelgen/contracts/) that it includes
 CONTRACTS_H = REPO / "generated" / "stewart_contracts.h"
 HEADERS = sorted((REPO / "runtime_c" / "include" / "stewart").glob("*.h")) + [CONTRACTS_H]
 SUPERVISOR_H = REPO / "runtime_c" / "board" / "supervisor.h"
@@ -161,7 +161,7 @@ def status_page() -> str:
                       r"\s*\*?\s*([0-9, ]+)", source)
     parts = ["# Status codes", "",
              "Generated at build time (`docs/hooks.py`) from `stewart_status` in "
-             "`generated/stewart_contracts.h` (the contract of `modelgen/contracts.py`, "
+             "`generated/stewart_contracts.h` (the contract of `modelgen/contracts/`, "
              "installed as `<stewart/stewart_contracts.h>`) and from the supervisor's "
              "fault sources in `runtime_c/board/supervisor.h`.", "",
              "## The controller's status codes", "",
@@ -282,7 +282,7 @@ def link_layouts_page() -> str:
     from modelgen import contracts as k
 
     parts = ["# Link layouts", "",
-             "Generated at build time (`docs/hooks.py`) from `modelgen/contracts.py`, the one "
+             "Generated at build time (`docs/hooks.py`) from `modelgen/contracts/`, the one "
              "definition the board's codec (`generated/stewart_board_contracts.h`) and the PC's "
              "(`runtime_py/contracts.py`) are generated from. Every field is little-endian, in "
              "the order given, with no padding. What each message does: [The link](../link.md).",

@@ -65,7 +65,7 @@ def cmd_generate(args) -> int:
     print(f"generated {len(files)} files in {_rel(args.out)} from {params.source_name} "
           f"(sha256 {params.sha256[:12]}) in {dt:.2f} s")
     if paths.CHECKOUT and contracts_emit.write_python_module(paths.CHECKOUT):
-        print(f"generated {contracts_emit.PYTHON_MODULE.as_posix()} from modelgen/contracts.py")
+        print(f"generated {contracts_emit.PYTHON_MODULE.as_posix()} from modelgen/contracts/")
     return 0
 
 
@@ -76,7 +76,7 @@ def cmd_check(args) -> int:
     result = check(params, args.out)
     module_stale = bool(paths.CHECKOUT) and contracts_emit.python_module_stale(paths.CHECKOUT)
     if module_stale:
-        print(f"{contracts_emit.PYTHON_MODULE.as_posix()}: differs from modelgen/contracts.py",
+        print(f"{contracts_emit.PYTHON_MODULE.as_posix()}: differs from modelgen/contracts/",
               file=sys.stderr)
     if result.ok and not module_stale:
         print(f"{_rel(args.out)} is up to date with {params.source_name}")

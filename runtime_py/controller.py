@@ -87,7 +87,7 @@ from .channel_health import (ChannelHealth, DriftTest, channel_noise, parity_res
                              pose_observable, stuck_windows, wrapped_innovations)
 
 # the status codes (OK, ERR_*, WARN_*, STATUS, SEVERITY) and the limits: the
-# generated contract (modelgen/contracts.py), the C runtime's
+# generated contract (modelgen/contracts/), the C runtime's
 from .contracts import (EFFECTIVENESS_RELEARN_SHARE, EFFECTIVENESS_SURPRISE_CYCLES,
                         EFFECTIVENESS_SURPRISE_MEAN_WEIGHT, EFFECTIVENESS_SURPRISE_NIS,
                         EFFECTIVENESS_SURPRISE_RATIO, ERR_ESTIMATOR, ERR_FORWARD_KINEMATICS,

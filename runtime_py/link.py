@@ -39,7 +39,7 @@ from dataclasses import dataclass, field, fields
 from . import contracts, link_auth
 
 # the protocol's constants, codes and payload layouts: the generated contract
-# (modelgen/contracts.py, as the board's stewart_board_contracts.h), under the
+# (modelgen/contracts/, as the board's stewart_board_contracts.h), under the
 # names this module has always given them
 MAGIC, VERSION = contracts.LINK_MAGIC, contracts.LINK_VERSION
 HEADER = contracts.Header.FMT               # magic, version, type, seq, t_us, session, len

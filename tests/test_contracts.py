@@ -1,4 +1,4 @@
-"""The runtimes' contracts (modelgen/contracts.py): generated once, into the C
+"""The runtimes' contracts (modelgen/contracts/): generated once, into the C
 headers of every generated folder and into runtime_py/contracts.py, and
 copied nowhere else.
 
@@ -171,11 +171,11 @@ def test_the_sensor_model_is_the_same_in_c_and_python_and_the_formula(sensors_li
 
 def _sources():
     """Every hand-written source file the contracts could be copied into."""
-    skip = {REPO / "modelgen" / "contracts.py", REPO / "modelgen" / "contracts_emit.py",
-            REPO / contracts_emit.PYTHON_MODULE}
+    skip = {REPO / "modelgen" / "contracts_emit.py", REPO / contracts_emit.PYTHON_MODULE}
     for top in ("modelgen", "runtime_py", "runtime_c"):
         for path in sorted((REPO / top).rglob("*")):
             if (path.suffix in (".py", ".c", ".h", ".js") and path not in skip
+                    and path.parent != REPO / "modelgen" / "contracts"
                     and "third_party" not in path.parts and "vendor" not in path.parts
                     and "templates" not in path.parts and "shipped" not in path.parts):
                 yield path

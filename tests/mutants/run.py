@@ -803,8 +803,8 @@ MUTANTS = [
      'target_include_directories(myrio_c_support SYSTEM PUBLIC "${_shim}")', NI_SOURCES),
     ("myrio: the C Support layout not checked", "runtime_c/board/myrio.cmake",
      "  if(_missing)\n", "  if(FALSE)\n", NI_LAYOUT),
-    # the contracts (modelgen/contracts.py): generated once, compared, not copied
-    ("contracts: the definition's round truncates", "modelgen/contracts.py",
+    # the contracts (modelgen/contracts/): generated once, compared, not copied
+    ("contracts: the definition's round truncates", "modelgen/contracts/sensors.py",
      "float(round(x))", "float(int(x))", CONTRACTS),
     ("contracts: formulas rendered without their parentheses", "modelgen/contracts_emit.py",
      'return f"({a} {_OPS[type(node.op)]} {b})"', 'return f"{a} {_OPS[type(node.op)]} {b}"',
@@ -812,13 +812,14 @@ MUTANTS = [
     ("contracts: the C clip sends NaN to the rail", "modelgen/templates/stewart_sensors.h.j2",
      "return x < lo ? lo : (x > hi ? hi : x);", "return !(x >= lo) ? lo : (x > hi ? hi : x);",
      CONTRACTS),
-    ("contracts: two heartbeat fields swapped", "modelgen/contracts.py",
+    ("contracts: two heartbeat fields swapped", "modelgen/contracts/link.py",
      '        Field("echo_seq", "u32", "and its seq"),\n'
      '        Field("rx_count", "u32", "valid datagrams received from the peer"),',
      '        Field("rx_count", "u32", "valid datagrams received from the peer"),\n'
      '        Field("echo_seq", "u32", "and its seq"),', LINK_GOLDEN),
-    ("sim: the potentiometers' noise not scaled", "runtime_py/sim.py",
-     'z * c["STEWART_POT_NOISE_STD"] * scale,', 'z * c["STEWART_POT_NOISE_STD"],', C_LOOP_P16),
+    ("sim: the potentiometers read without their noise", "runtime_py/sim.py",
+     "y[:6] = potentiometer_legs(s, noise[k, :6] / params.leg_length_std,",
+     "y[:6] = potentiometer_legs(s, 0.0 * noise[k, :6],", C_LOOP_P16),
     ("C loop: the potentiometers' noise not normalized", "runtime_c/sim/stewart_sim.c",
      "noise[i] / cfg->leg_length_std * STEWART_POT_NOISE_STD", "noise[i] * STEWART_POT_NOISE_STD",
      C_LOOP_P16),

@@ -75,7 +75,7 @@ extern "C" {
 /* The status codes (stewart_status), their severity order and messages, the
  * plausibility limits of a measurement channel and the constants of the
  * stuck, drift, observability and leg-effectiveness tests: the generated
- * contract (modelgen/contracts.py). */
+ * contract (modelgen/contracts/). */
 #include <stewart/stewart_contracts.h>
 
 /* Fallback forces: the last good forces of this controller; before its first
