@@ -366,6 +366,8 @@ def test_link_commands_upload_and_log_fetch(board_exe, tmp_path):
         link = board.link()
         await link.connect("127.0.0.1", board.port)
         await _until(link, lambda t: t.state_name == "RUN", 15)
+        await nack(link, link.resume(), "state")           # RESUME leaves HOLD only
+        await nack(link, link.reset(), "state")            # RESET leaves FAULT only
         await link.hold()
         await _until(link, lambda t: t.state_name == "HOLD", 1)
         await nack(link, link.pose((0, 0, 0.33, 0, 0, 0)), "state")

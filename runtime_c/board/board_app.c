@@ -23,6 +23,49 @@ int board_app_init(board_app *a)
     return 0;
 }
 
+/* HOLD at the estimated pose, from RUN. */
+static void hold(board_app *a, int64_t k, const char *why)
+{
+    double xi_hat[12];
+    stewart_controller_estimate(&a->ctrl, xi_hat);
+    memcpy(a->q_hold, xi_hat, sizeof a->q_hold);
+    a->hold_start = k;
+    sv_apply(&a->sv, SV_EV_HOLD, k, why);
+}
+
+int board_app_execute(board_app *a, int64_t k, board_app_command cmd, const char *why)
+{
+    if (!a) return BOARD_APP_REFUSED_ARGUMENT;
+    switch (cmd) {
+    case BOARD_APP_HOLD:
+        if (a->sv.state != SV_RUN) return BOARD_APP_REFUSED_STATE;
+        hold(a, k, why);
+        return BOARD_APP_DONE;
+    case BOARD_APP_RESUME:
+        if (a->sv.state != SV_HOLD || a->stop) return BOARD_APP_REFUSED_STATE;
+        sv_apply(&a->sv, SV_EV_RESUME, k, why);
+        a->run_start = k;
+        return BOARD_APP_DONE;
+    case BOARD_APP_RESET:
+        if (a->sv.state != SV_FAULT || (a->link_used && !a->link_ok)) return BOARD_APP_REFUSED_STATE;
+        sv_apply(&a->sv, SV_EV_RESET, k, why);
+        a->started = 0;
+        a->run_start = a->hold_start = a->homing_deadline = -1;
+        stewart_controller_reset(&a->ctrl);
+        homing_init(&a->home, a->sc->xi0, a->rate_hz);
+        return BOARD_APP_DONE;
+    case BOARD_APP_ESTOP:
+        sv_fault(&a->sv, SV_SRC_ESTOP, k, why);
+        a->io->safe(a->io);
+        return BOARD_APP_DONE;
+    case BOARD_APP_SHUTDOWN:
+        a->signals[1] = SIGTERM;
+        a->signals[0]++;
+        return BOARD_APP_DONE;
+    }
+    return BOARD_APP_REFUSED_ARGUMENT;
+}
+
 static void stall_ms(double ms)
 {
     struct timespec ts = {(time_t)(ms / 1000), (long)(fmod(ms, 1000.0) * 1e6)};
@@ -92,13 +135,9 @@ static void stop_requests(board_app *a, int64_t k)
         a->stop = 1;
         snprintf(a->stop_reason, sizeof a->stop_reason, "%s", sig);
         if (a->sv.state == SV_RUN) {
-            double xi_hat[12];
-            stewart_controller_estimate(&a->ctrl, xi_hat);
-            memcpy(a->q_hold, xi_hat, sizeof a->q_hold);
-            a->hold_start = k;
             snprintf(why, sizeof why, "%s: graceful stop, holding the pose for %.2f s", sig,
                      (double)a->hold_periods / a->rate_hz);
-            sv_apply(&a->sv, SV_EV_HOLD, k, why);
+            hold(a, k, why);
         } else if (a->sv.state == SV_HOMING || (a->sv.state == SV_HOLD && second)) {
             snprintf(why, sizeof why, "%s: stop", sig);
             sv_apply(&a->sv, SV_EV_STOP, k, why);

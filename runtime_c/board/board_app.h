@@ -81,4 +81,22 @@ typedef struct board_app {
 int board_app_init(board_app *app);
 int board_period(void *app, const rt_tick *tick);
 
+/* An operator's command to the app, decoded by the link (link_board.c) from
+ * its COMMAND; the link itself handles what it owns (the reference: pose,
+ * scenario, stop). */
+typedef enum board_app_command {
+    BOARD_APP_HOLD,       /* RUN -> HOLD at the estimated pose (q_hold) */
+    BOARD_APP_RESUME,     /* HOLD -> RUN (no stop request pending), from q_hold */
+    BOARD_APP_RESET,      /* FAULT -> IDLE, the link alive: controller, homing and start reset */
+    BOARD_APP_ESTOP,      /* FAULT (source estop) and zero duty in this period */
+    BOARD_APP_SHUTDOWN    /* as SIGTERM: a graceful stop, then the program ends */
+} board_app_command;
+
+enum { BOARD_APP_DONE = 0, BOARD_APP_REFUSED_STATE = 1, BOARD_APP_REFUSED_ARGUMENT = -1 };
+
+/* Executes cmd in period k; why (may be NULL) goes into the supervisor's
+ * log. BOARD_APP_DONE, BOARD_APP_REFUSED_STATE (not in a state it applies
+ * in; nothing changed), or BOARD_APP_REFUSED_ARGUMENT (no app, unknown cmd). */
+int board_app_execute(board_app *app, int64_t k, board_app_command cmd, const char *why);
+
 #endif /* STEWART_BOARD_APP_H */

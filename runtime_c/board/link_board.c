@@ -164,41 +164,37 @@ static int in_workspace(const double q[6])
     return 1;
 }
 
-/* A new COMMAND: its reason (LINK_R_OK: done). */
+/* The app's answer to a command, as the link's reason. */
+static int app_reason(int done) { return done == BOARD_APP_DONE ? LINK_R_OK : LINK_R_STATE; }
+
+/* A new COMMAND: its reason (LINK_R_OK: done). The link owns the reference
+ * (POSE, SCENARIO, STOP); the app executes the rest (board_app_execute). */
 static int execute(link_board *l, board_app *a, int64_t k, const link_msg *m)
 {
     const link_command *c = &m->u.command;
-    supervisor *sv = &a->sv;
     char why[SV_REASON_MAX];
     snprintf(why, sizeof why, "the link's command %u (seq %lu)", (unsigned)c->cmd, (unsigned long)m->seq);
     switch (c->cmd) {
-    case LINK_CMD_HOLD: {
-        if (sv->state != SV_RUN) return LINK_R_STATE;
-        double xi_hat[12];
-        stewart_controller_estimate(&a->ctrl, xi_hat);
-        memcpy(a->q_hold, xi_hat, sizeof a->q_hold);
-        a->hold_start = k;
-        sv_apply(sv, SV_EV_HOLD, k, "the link's hold");
-        return LINK_R_OK;
+    case LINK_CMD_HOLD:
+        return app_reason(board_app_execute(a, k, BOARD_APP_HOLD, "the link's hold"));
+    case LINK_CMD_RESUME: {
+        const int done = board_app_execute(a, k, BOARD_APP_RESUME, "the link's resume");
+        if (done == BOARD_APP_DONE) rest_at(l, a->q_hold);
+        return app_reason(done);
     }
-    case LINK_CMD_RESUME:
-        if (sv->state != SV_HOLD || a->stop) return LINK_R_STATE;
-        sv_apply(sv, SV_EV_RESUME, k, "the link's resume");
-        a->run_start = k;
-        rest_at(l, a->q_hold);
-        return LINK_R_OK;
     case LINK_CMD_POSE:
         if (!in_workspace(c->pose)) return LINK_R_ARGUMENT;
-        if (sv->state != SV_RUN) return LINK_R_STATE;
+        if (a->sv.state != SV_RUN) return LINK_R_STATE;
         memcpy(l->target, c->pose, sizeof l->target);
         l->mode = 0;
         l->playing = NULL;
         return LINK_R_OK;
     case LINK_CMD_SCENARIO: {
-        if (c->arg > 3 || (c->arg < 3 && !l->scenarios[c->arg])) return LINK_R_ARGUMENT;
-        if (c->arg == 3 && !l->traj_ready) return LINK_R_NO_TRAJECTORY;
-        if (sv->state != SV_RUN) return LINK_R_STATE;
-        const scenario *sc = c->arg == 3 ? &l->traj_sc : l->scenarios[c->arg];
+        if (c->arg > LINK_SCENARIO_UPLOADED
+            || (c->arg < LINK_SCENARIO_UPLOADED && !l->scenarios[c->arg])) return LINK_R_ARGUMENT;
+        if (c->arg == LINK_SCENARIO_UPLOADED && !l->traj_ready) return LINK_R_NO_TRAJECTORY;
+        if (a->sv.state != SV_RUN) return LINK_R_STATE;
+        const scenario *sc = c->arg == LINK_SCENARIO_UPLOADED ? &l->traj_sc : l->scenarios[c->arg];
         for (int i = 0; i < 6; ++i)
             if (fabs(l->q[i] - sc->xi0[i]) > 1e-3 || fabs(l->qd[i]) > 1e-3) return LINK_R_NOT_AT_START;
         l->playing = sc;
@@ -211,24 +207,15 @@ static int execute(link_board *l, board_app *a, int64_t k, const link_msg *m)
         l->mode = 0;
         l->playing = NULL;
         return LINK_R_OK;
-    case LINK_CMD_RESET:
-        if (sv->state != SV_FAULT) return LINK_R_STATE;
-        if (a->link_used && !a->link_ok) return LINK_R_STATE;
-        sv_apply(sv, SV_EV_RESET, k, "the link's reset");
-        a->started = 0;
-        a->run_start = a->hold_start = a->homing_deadline = -1;
-        stewart_controller_reset(&a->ctrl);
-        homing_init(&a->home, a->sc->xi0, a->rate_hz);
-        rest_at(l, l->start);
-        return LINK_R_OK;
+    case LINK_CMD_RESET: {
+        const int done = board_app_execute(a, k, BOARD_APP_RESET, "the link's reset");
+        if (done == BOARD_APP_DONE) rest_at(l, l->start);
+        return app_reason(done);
+    }
     case LINK_CMD_ESTOP:
-        sv_fault(sv, SV_SRC_ESTOP, k, why);
-        a->io->safe(a->io);
-        return LINK_R_OK;
+        return app_reason(board_app_execute(a, k, BOARD_APP_ESTOP, why));
     case LINK_CMD_SHUTDOWN:
-        a->signals[1] = SIGTERM;
-        a->signals[0]++;
-        return LINK_R_OK;
+        return app_reason(board_app_execute(a, k, BOARD_APP_SHUTDOWN, why));
     default:
         return LINK_R_UNKNOWN;
     }

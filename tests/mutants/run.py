@@ -72,6 +72,7 @@ CONTRACTS = ["tests/test_contracts.py"]
 #: both codecs against the committed golden vectors (a layout changed in the definition
 #: changes both codecs alike: only fixed bytes tell)
 LINK_GOLDEN = ["tests/test_link.py", "-k", "golden"]
+LINK_COMMANDS = ["tests/test_link.py", "-k", "commands_upload_and_log_fetch"]
 #: the C loop against the Python loop on P16 legs (the potentiometers)
 C_LOOP_P16 = ["tests/test_c_loop.py", "-k", "P16"]
 BOARD_SIM_P16 = ["tests/test_board.py", "-k", "sil_equals_the_python_simulation and p16 and host"]
@@ -803,6 +804,13 @@ MUTANTS = [
      'target_include_directories(myrio_c_support SYSTEM PUBLIC "${_shim}")', NI_SOURCES),
     ("myrio: the C Support layout not checked", "runtime_c/board/myrio.cmake",
      "  if(_missing)\n", "  if(FALSE)\n", NI_LAYOUT),
+    # the board's app executes the link's commands (board_app_execute)
+    ("board app: RESUME accepted outside HOLD", "runtime_c/board/board_app.c",
+     "if (a->sv.state != SV_HOLD || a->stop) return BOARD_APP_REFUSED_STATE;",
+     "if (a->stop) return BOARD_APP_REFUSED_STATE;", LINK_COMMANDS),
+    ("board app: RESET accepted outside FAULT", "runtime_c/board/board_app.c",
+     "if (a->sv.state != SV_FAULT || (a->link_used && !a->link_ok)) return BOARD_APP_REFUSED_STATE;",
+     "if (a->link_used && !a->link_ok) return BOARD_APP_REFUSED_STATE;", LINK_COMMANDS),
     # the contracts (modelgen/contracts/): generated once, compared, not copied
     ("contracts: the definition's round truncates", "modelgen/contracts/sensors.py",
      "float(round(x))", "float(int(x))", CONTRACTS),
