@@ -313,6 +313,28 @@ PAGES = {
 }
 
 
+def _contract_tables() -> dict[str, str]:
+    """The supervisor's tables, from the contract (markers in the design pages)."""
+    if str(REPO) not in sys.path:
+        sys.path.insert(0, str(REPO))
+    from modelgen import contracts as k
+
+    states = ["| state | outputs |", "|---|---|"]
+    states += [f"| {s.text} | {_cell(s.doc)} |" for s in k.SV_STATES]
+    events = {e.name: e.text for e in k.SV_EVENTS}
+    moves = ["| from | event | to | when |", "|---|---|---|---|"]
+    moves += [f"| {a} | {events[e]} | {b} | {_cell(when)} |" for a, e, b, when in k.SV_TRANSITIONS]
+    return {"sv-states": "\n".join(states), "sv-transitions": "\n".join(moves)}
+
+
+def on_page_markdown(markdown, page, config, files):
+    """Replace each ``<!-- contract: NAME -->`` marker with its table."""
+    if "<!-- contract:" not in markdown:
+        return markdown
+    tables = _contract_tables()
+    return re.sub(r"<!-- contract: ([\w-]+) -->", lambda m: tables[m.group(1)], markdown)
+
+
 def on_files(files, config):
     """Add the generated pages to the site (MkDocs >= 1.6: File.generated)."""
     from mkdocs.structure.files import File

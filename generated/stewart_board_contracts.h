@@ -15,12 +15,12 @@
 /* ---- the supervisor ---- */
 
 typedef enum sv_state {
-    SV_INIT,      /* the I/O is opened and every channel self-tested; outputs at zero */
-    SV_IDLE,      /* outputs off (zero duty); waits for the start */
-    SV_HOMING,    /* a slow move of each leg to its length at the start pose, on the leg readings alone (homing.h) */
-    SV_RUN,       /* the controller tracks the reference (a built-in scenario, a CSV file, the link's pose or upload) */
-    SV_HOLD,      /* the controller holds the pose it had when HOLD began */
-    SV_FAULT,     /* zero duty, latched: only a reset leaves it */
+    SV_INIT,      /* zero; the I/O opened, every channel self-tested */
+    SV_IDLE,      /* off (zero duty); waits for the start */
+    SV_HOMING,    /* each leg moved to its length at the start pose on its own reading (homing.h; ideal legs: the controller in its governed stage) */
+    SV_RUN,       /* the controller on the reference (a built-in scenario, a CSV file, or the link's: board_app.link_reference) */
+    SV_HOLD,      /* the controller on the pose it had when HOLD began, at rest */
+    SV_FAULT,     /* zero duty, latched until a reset */
     SV_N_STATES
 } sv_state;
 
@@ -52,7 +52,7 @@ typedef enum sv_fault_source {
     SV_SRC_ESTIMATOR,       /* estimator: the step's status or conditions ERR_ESTIMATOR or ERR_NUMERIC, no forward kinematics, too many re-initializations, a channel gated too long (HOMING..HOLD) */
     SV_SRC_CONTROL,         /* control: the control step's output non-finite, or a status it should never give (HOMING..HOLD) */
     SV_SRC_DEADLINE,        /* deadline: more than miss_budget periods missed within miss_window (HOMING..HOLD) */
-    SV_SRC_LINK,            /* link: the command link is used and lost (RUN, HOLD) */
+    SV_SRC_LINK,            /* link: the command link used and lost (RUN, HOLD) */
     SV_SRC_HOMING_TIMEOUT,  /* homing-timeout: HOMING did not reach the start pose in time */
     SV_SRC_REINIT,          /* reinit: the estimate re-initialized in more than reinit_budget periods in a row (HOMING..HOLD) */
     SV_SRC_UNOBSERVABLE,    /* unobservable: the step's status or conditions ERR_UNOBSERVABLE (HOMING..HOLD) */
@@ -97,19 +97,19 @@ typedef enum sv_fault_source {
 #define SV_TRANSITIONS { \
     {SV_INIT, SV_EV_READY, SV_IDLE},                     /* I/O open and self-test passed */ \
     {SV_INIT, SV_EV_FAULT, SV_FAULT},                    /* open or self-test failed */ \
-    {SV_IDLE, SV_EV_START_RUN, SV_RUN},                  /* start, the legs already at the start pose */ \
-    {SV_IDLE, SV_EV_START_HOMING, SV_HOMING},            /* start, a leg farther than the homing tolerance */ \
+    {SV_IDLE, SV_EV_START_RUN, SV_RUN},                  /* the start (after --idle), every leg within the homing tolerance of the start pose */ \
+    {SV_IDLE, SV_EV_START_HOMING, SV_HOMING},            /* the start, a leg farther than the homing tolerance */ \
     {SV_IDLE, SV_EV_FAULT, SV_FAULT},                    /* a fault source */ \
-    {SV_HOMING, SV_EV_HOMED, SV_RUN},                    /* every leg within the tolerance for the settle time */ \
+    {SV_HOMING, SV_EV_HOMED, SV_RUN},                    /* every leg within the homing tolerance for the settle time */ \
     {SV_HOMING, SV_EV_STOP, SV_IDLE},                    /* SIGINT/SIGTERM during homing */ \
     {SV_HOMING, SV_EV_FAULT, SV_FAULT},                  /* a fault source, or the homing timed out */ \
     {SV_RUN, SV_EV_HOLD, SV_HOLD},                       /* SIGINT/SIGTERM (graceful stop), or the link's hold */ \
     {SV_RUN, SV_EV_DONE, SV_IDLE},                       /* the reference ended */ \
     {SV_RUN, SV_EV_FAULT, SV_FAULT},                     /* a fault source */ \
     {SV_HOLD, SV_EV_RESUME, SV_RUN},                     /* the link's resume */ \
-    {SV_HOLD, SV_EV_STOP, SV_IDLE},                      /* the hold after a stop request has lasted its time, or a second signal */ \
+    {SV_HOLD, SV_EV_STOP, SV_IDLE},                      /* the hold after a stop request is over (--hold), or a second signal */ \
     {SV_HOLD, SV_EV_FAULT, SV_FAULT},                    /* a fault source */ \
-    {SV_FAULT, SV_EV_RESET, SV_IDLE}                     /* the link's reset */ \
+    {SV_FAULT, SV_EV_RESET, SV_IDLE}                     /* the link's reset (the link alive) */ \
 }
 
 /* ---- the link ---- */

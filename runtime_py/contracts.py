@@ -222,7 +222,7 @@ SV_FAULT_SOURCES = (
     "estimator",       # the step's status or conditions ERR_ESTIMATOR or ERR_NUMERIC, no forward kinematics, too many re-initializations, a channel gated too long (HOMING..HOLD)
     "control",         # the control step's output non-finite, or a status it should never give (HOMING..HOLD)
     "deadline",        # more than miss_budget periods missed within miss_window (HOMING..HOLD)
-    "link",            # the command link is used and lost (RUN, HOLD)
+    "link",            # the command link used and lost (RUN, HOLD)
     "homing-timeout",  # HOMING did not reach the start pose in time
     "reinit",          # the estimate re-initialized in more than reinit_budget periods in a row (HOMING..HOLD)
     "unobservable",    # the step's status or conditions ERR_UNOBSERVABLE (HOMING..HOLD)
@@ -232,19 +232,19 @@ SV_FAULT_SOURCES = (
 SV_TRANSITIONS = (
     ("INIT", "ready", "IDLE"),                   # I/O open and self-test passed
     ("INIT", "fault", "FAULT"),                  # open or self-test failed
-    ("IDLE", "start-run", "RUN"),                # start, the legs already at the start pose
-    ("IDLE", "start-homing", "HOMING"),          # start, a leg farther than the homing tolerance
+    ("IDLE", "start-run", "RUN"),                # the start (after --idle), every leg within the homing tolerance of the start pose
+    ("IDLE", "start-homing", "HOMING"),          # the start, a leg farther than the homing tolerance
     ("IDLE", "fault", "FAULT"),                  # a fault source
-    ("HOMING", "homed", "RUN"),                  # every leg within the tolerance for the settle time
+    ("HOMING", "homed", "RUN"),                  # every leg within the homing tolerance for the settle time
     ("HOMING", "stop", "IDLE"),                  # SIGINT/SIGTERM during homing
     ("HOMING", "fault", "FAULT"),                # a fault source, or the homing timed out
     ("RUN", "hold", "HOLD"),                     # SIGINT/SIGTERM (graceful stop), or the link's hold
     ("RUN", "done", "IDLE"),                     # the reference ended
     ("RUN", "fault", "FAULT"),                   # a fault source
     ("HOLD", "resume", "RUN"),                   # the link's resume
-    ("HOLD", "stop", "IDLE"),                    # the hold after a stop request has lasted its time, or a second signal
+    ("HOLD", "stop", "IDLE"),                    # the hold after a stop request is over (--hold), or a second signal
     ("HOLD", "fault", "FAULT"),                  # a fault source
-    ("FAULT", "reset", "IDLE"),                  # the link's reset
+    ("FAULT", "reset", "IDLE"),                  # the link's reset (the link alive)
 )
 
 # ---- the link (docs/link.md) ----

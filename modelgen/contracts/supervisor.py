@@ -13,14 +13,14 @@ class Name:
 
 
 SV_STATES = (
-    Name("INIT", "INIT", "the I/O is opened and every channel self-tested; outputs at zero"),
-    Name("IDLE", "IDLE", "outputs off (zero duty); waits for the start"),
-    Name("HOMING", "HOMING", "a slow move of each leg to its length at the start pose, on the "
-         "leg readings alone (homing.h)"),
-    Name("RUN", "RUN", "the controller tracks the reference (a built-in scenario, a CSV file, "
-         "the link's pose or upload)"),
-    Name("HOLD", "HOLD", "the controller holds the pose it had when HOLD began"),
-    Name("FAULT", "FAULT", "zero duty, latched: only a reset leaves it"),
+    Name("INIT", "INIT", "zero; the I/O opened, every channel self-tested"),
+    Name("IDLE", "IDLE", "off (zero duty); waits for the start"),
+    Name("HOMING", "HOMING", "each leg moved to its length at the start pose on its own "
+         "reading (homing.h; ideal legs: the controller in its governed stage)"),
+    Name("RUN", "RUN", "the controller on the reference (a built-in scenario, a CSV file, or "
+         "the link's: board_app.link_reference)"),
+    Name("HOLD", "HOLD", "the controller on the pose it had when HOLD began, at rest"),
+    Name("FAULT", "FAULT", "zero duty, latched until a reset"),
 )
 
 SV_EVENTS = (
@@ -33,19 +33,20 @@ SV_EVENTS = (
 SV_TRANSITIONS = (
     ("INIT", "READY", "IDLE", "I/O open and self-test passed"),
     ("INIT", "FAULT", "FAULT", "open or self-test failed"),
-    ("IDLE", "START_RUN", "RUN", "start, the legs already at the start pose"),
-    ("IDLE", "START_HOMING", "HOMING", "start, a leg farther than the homing tolerance"),
+    ("IDLE", "START_RUN", "RUN", "the start (after --idle), every leg within the homing "
+     "tolerance of the start pose"),
+    ("IDLE", "START_HOMING", "HOMING", "the start, a leg farther than the homing tolerance"),
     ("IDLE", "FAULT", "FAULT", "a fault source"),
-    ("HOMING", "HOMED", "RUN", "every leg within the tolerance for the settle time"),
+    ("HOMING", "HOMED", "RUN", "every leg within the homing tolerance for the settle time"),
     ("HOMING", "STOP", "IDLE", "SIGINT/SIGTERM during homing"),
     ("HOMING", "FAULT", "FAULT", "a fault source, or the homing timed out"),
     ("RUN", "HOLD", "HOLD", "SIGINT/SIGTERM (graceful stop), or the link's hold"),
     ("RUN", "DONE", "IDLE", "the reference ended"),
     ("RUN", "FAULT", "FAULT", "a fault source"),
     ("HOLD", "RESUME", "RUN", "the link's resume"),
-    ("HOLD", "STOP", "IDLE", "the hold after a stop request has lasted its time, or a second signal"),
+    ("HOLD", "STOP", "IDLE", "the hold after a stop request is over (--hold), or a second signal"),
     ("HOLD", "FAULT", "FAULT", "a fault source"),
-    ("FAULT", "RESET", "IDLE", "the link's reset"),
+    ("FAULT", "RESET", "IDLE", "the link's reset (the link alive)"),
 )
 
 SV_FAULT_SOURCES = (
@@ -65,7 +66,7 @@ SV_FAULT_SOURCES = (
          "never give (HOMING..HOLD)"),
     Name("DEADLINE", "deadline", "more than miss_budget periods missed within miss_window "
          "(HOMING..HOLD)"),
-    Name("LINK", "link", "the command link is used and lost (RUN, HOLD)"),
+    Name("LINK", "link", "the command link used and lost (RUN, HOLD)"),
     Name("HOMING_TIMEOUT", "homing-timeout", "HOMING did not reach the start pose in time"),
     Name("REINIT", "reinit", "the estimate re-initialized in more than reinit_budget periods "
          "in a row (HOMING..HOLD)"),

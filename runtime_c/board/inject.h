@@ -32,8 +32,7 @@
  *                stall:MS          the period's work takes MS ms longer (real
  *                                  deadline misses; not with --free-run)
  *                sigterm           the program sends itself SIGTERM
- *                link-lost         the command link (the next issue's) is used
- *                                  and lost
+ *                link-lost         the command link is used and lost
  */
 #ifndef STEWART_BOARD_INJECT_H
 #define STEWART_BOARD_INJECT_H

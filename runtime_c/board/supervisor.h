@@ -1,34 +1,9 @@
 /* The supervisor of stewart_board: a state machine over the loop.
  *
- * States (what the outputs do):
- *   INIT    the I/O is opened and every channel self-tested; outputs at zero
- *   IDLE    outputs off (zero duty); waits for the start
- *   HOMING  a slow move of each leg to its length at the start pose, on the leg
- *           readings alone (homing.h)
- *   RUN     the controller tracks the reference (a built-in scenario or a CSV
- *           file; the command link of the next issue will feed it too)
- *   HOLD    the controller holds the pose it had when HOLD began
- *   FAULT   zero duty, latched: only a reset leaves it
- *
- * Transitions (sv_apply; any other pair is refused with SV_ERR_TRANSITION):
- *
- *   from    event         to      when
- *   INIT    READY         IDLE    I/O open and self-test passed
- *   INIT    FAULT         FAULT   open or self-test failed
- *   IDLE    START_RUN     RUN     start, the legs already at the start pose
- *   IDLE    START_HOMING  HOMING  start, a leg farther than the homing tolerance
- *   IDLE    FAULT         FAULT   a fault source (below)
- *   HOMING  HOMED         RUN     every leg within the tolerance for the settle time
- *   HOMING  STOP          IDLE    SIGINT/SIGTERM during homing
- *   HOMING  FAULT         FAULT   a fault source, or the homing timed out
- *   RUN     HOLD          HOLD    SIGINT/SIGTERM (graceful stop), or the link's hold
- *   RUN     DONE          IDLE    the reference ended
- *   RUN     FAULT         FAULT   a fault source
- *   HOLD    RESUME        RUN     the link's resume (next issue)
- *   HOLD    STOP          IDLE    the hold after a stop request has lasted its time,
- *                                 or a second signal
- *   HOLD    FAULT         FAULT   a fault source
- *   FAULT   RESET         IDLE    reset (the link's, next issue; today a restart)
+ * States, events and transitions (sv_apply; any other pair is refused with
+ * SV_ERR_TRANSITION): the generated contract, stewart_board_contracts.h
+ * (modelgen/contracts/supervisor.py: SV_STATES, SV_EVENTS, SV_TRANSITIONS with
+ * the condition of each; docs/design/supervisor.md shows them as tables).
  *
  * Fault sources, each to FAULT in the period it is seen (sv_fault):
  *   self-test       open() or self_test() failed (INIT)
@@ -51,7 +26,7 @@
  *                   an error the step should never give (1-4, 9, unknown) (HOMING..HOLD)
  *   deadline        more than miss_budget periods missed within the last
  *                   miss_window periods (1 s)                           (HOMING..HOLD)
- *   link            the command link is used and lost (a stub flag today) (RUN, HOLD)
+ *   link            the command link is used and lost                   (RUN, HOLD)
  *   homing-timeout  HOMING did not reach the start pose in time         (HOMING)
  *   reinit          the estimate re-initialized (the step's status or conditions
  *                   STEWART_WARN_REINITIALIZED) in more than reinit_budget
