@@ -682,27 +682,27 @@ void link_board_publish(link_board *l, board_app *a, const rt_tick *tick, const 
                         const board_command *cmd)
 {
     if (!l->have_peer || tick->period % l->decimation) return;
-    link_msg m;
-    memset(&m, 0, sizeof m);
-    m.type = LINK_TELEMETRY;
+    link_msg m = {.type = LINK_TELEMETRY};
     link_telemetry *t = &m.u.telemetry;
-    t->t = a->log_t;
-    t->period = tick->period;
-    t->state = (uint8_t)a->sv.state;
-    t->fault = (uint8_t)a->sv.fault;
-    t->mode = (uint8_t)l->mode;
-    t->flags = (uint8_t)((a->link_used ? LINK_F_USED : 0) | (a->link_ok ? LINK_F_OK : 0)
-                         | (a->io->truth ? LINK_F_TRUTH : 0));
-    t->status = a->last_status;
-    t->misses = (uint32_t)a->sv.misses;
-    t->latency_us = tick->latency_ns > 0 ? (uint32_t)(tick->latency_ns / 1000) : 0;
-    t->latency_max_us = l->latency_max_us;
-    t->rx_bad = l->rx_bad;
-    t->last_cmd_seq = l->last_cmd_seq;
-    t->rx_bad_mac = l->rx_bad_mac;
-    t->rx_replay = l->rx_replay;
-    t->rx_unknown = l->rx_unknown + l->rx_no_key;
-    t->rx_dropped = l->rx_dropped;
+    *t = (link_telemetry){
+        .t = a->log_t,
+        .period = tick->period,
+        .state = (uint8_t)a->sv.state,
+        .fault = (uint8_t)a->sv.fault,
+        .mode = (uint8_t)l->mode,
+        .flags = (uint8_t)((a->link_used ? LINK_F_USED : 0) | (a->link_ok ? LINK_F_OK : 0)
+                           | (a->io->truth ? LINK_F_TRUTH : 0)),
+        .status = a->last_status,
+        .misses = (uint32_t)a->sv.misses,
+        .latency_us = tick->latency_ns > 0 ? (uint32_t)(tick->latency_ns / 1000) : 0,
+        .latency_max_us = l->latency_max_us,
+        .rx_bad = l->rx_bad,
+        .last_cmd_seq = l->last_cmd_seq,
+        .rx_bad_mac = l->rx_bad_mac,
+        .rx_replay = l->rx_replay,
+        .rx_unknown = l->rx_unknown + l->rx_no_key,
+        .rx_dropped = l->rx_dropped,
+    };
     stewart_controller_estimate(&a->ctrl, t->estimate);
     memcpy(t->y, s->y, sizeof t->y);
     memcpy(t->ref, q, 6 * sizeof(double));
