@@ -19,6 +19,7 @@
 #define STEWART_NLEG 6
 #define STEWART_NE 27       /* estimator state x = (q, qdot, d, e, b): d the disturbance acceleration (6), e the legs' effectiveness errors (6), b the gyro bias (3) */
 #define STEWART_NEF 6       /* leg-effectiveness states e, x[12 + 6 ..]: leg i delivers (1 + e_i) times the force commanded */
+#define STEWART_NB 3        /* gyro-bias states b, x[12 + 6 + 6 ..]: the body-rate channels read omega + b */
 #define STEWART_EKF_SCHEDULE_N 9    /* heights of the scheduled covariance prediction */
 /* innovation gate of the default mode: a channel whose innovation exceeds
  * this many standard deviations of its innovation variance is dropped */

@@ -39,7 +39,7 @@ import numpy as np
 
 from . import __version__, contracts_emit
 from .control_design import lqr_gain, paper_ekf_tuning, physical_ekf_tuning
-from .model import EFF, NE, NEF, NLEG, NQ, NX, NY, PREFIX, Model, build_model
+from .model import EFF, NB, NE, NEF, NLEG, NQ, NX, NY, PREFIX, Model, build_model
 from .params import LATENCY_BUFFER_SAMPLES, Params
 from .plant import N_PLANT_PARAMETERS
 
@@ -454,7 +454,7 @@ def render(params: Params, model: Model | None = None) -> dict[str, bytes]:
                max_force=_fmt(p.max_force), fk_max_iterations=p.fk_max_iterations,
                fk_tolerance=_fmt(p.fk_tolerance), leg_length_std=_fmt(p.leg_length_std),
                euler_angle_std=_fmt(p.euler_angle_std), body_rate_std=_fmt(p.body_rate_std),
-               ne=NE, nef=NEF, n_schedule=n_sched, gate_sigma=_fmt(phys.gate_sigma),
+               ne=NE, nef=NEF, nb=NB, n_schedule=n_sched, gate_sigma=_fmt(phys.gate_sigma),
                reinit_samples=max(1, int(round(p.reinit_after_s / p.sample_time))),
                legs_latency=int(round(p.legs_latency / p.sample_time)),
                imu_latency=int(round(p.imu_latency / p.sample_time)),

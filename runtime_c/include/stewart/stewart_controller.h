@@ -168,9 +168,9 @@ typedef struct stewart_controller {
     int32_t have_hold;           /* hold is a valid reference pose */
     int32_t no_leg_samples;      /* consecutive samples without an accepted leg length */
     int32_t contradicted;        /* consecutive samples with six usable legs, two or more gated */
-    int32_t gyro_gated[3];       /* consecutive samples each body-rate channel was gated */
+    int32_t gyro_gated[STEWART_NB];  /* consecutive samples each body-rate channel was gated */
     int32_t weak_run;            /* consecutive EKF cycles with a leg declared weak, e still */
-    double weak_start[6];        /* e_hat at that run's start */
+    double weak_start[STEWART_NEF];  /* e_hat at that run's start */
     int32_t weak_hold;           /* commits a restarted e's declaration still stands */
     int32_t surprise_n;          /* EKF cycles held in surprise_nis */
     double nis_mean;             /* the NIS's running mean */
@@ -222,7 +222,7 @@ typedef struct stewart_controller {
 
 /* Per channel of y, how often the stuck test isolated it (since init or reset). */
 STEWART_API int32_t stewart_controller_isolations(const stewart_controller *ctrl,
-                                                  int32_t isolations[12]);
+                                                  int32_t isolations[STEWART_NY]);
 
 /* The API version the library was built with (STEWART_CONTROLLER_API_VERSION). */
 STEWART_API int32_t stewart_controller_api_version(int32_t *version);
@@ -255,7 +255,8 @@ STEWART_API int32_t stewart_controller_set_drive(stewart_controller *ctrl, int32
  * STEWART_MAX_TILT_ANGLE) (else STEWART_ERR_ESTIMATOR); on an error nothing
  * changes. The controller counts as started afterwards. */
 STEWART_API int32_t stewart_controller_set_estimate(stewart_controller *ctrl,
-                                                    const double xi_hat[12], const double P[144]);
+                                                    const double xi_hat[STEWART_NX],
+                                                    const double P[STEWART_NX * STEWART_NX]);
 
 /* One sample: screen the twelve channels of y and the reference; EKF
  * prediction and the update one usable, ungated channel at a time (on the
@@ -266,9 +267,12 @@ STEWART_API int32_t stewart_controller_set_estimate(stewart_controller *ctrl,
  * the six leg forces to `forces`; see the status list. With a drive stage it
  * is stewart_controller_step_duty without the duties (the governed stage's
  * governor still shapes the reference). */
-STEWART_API int32_t stewart_controller_step(stewart_controller *ctrl, const double y[12],
-                                            const double q_des[6], const double qd_des[6],
-                                            const double qdd_des[6], double forces[6]);
+STEWART_API int32_t stewart_controller_step(stewart_controller *ctrl,
+                                            const double y[STEWART_NY],
+                                            const double q_des[STEWART_NQ],
+                                            const double qd_des[STEWART_NQ],
+                                            const double qdd_des[STEWART_NQ],
+                                            double forces[STEWART_NLEG]);
 
 /* One sample on legs driven by duty: stewart_controller_step (in the governed
  * stage on the governed reference), then the duties of the new forces
@@ -276,10 +280,13 @@ STEWART_API int32_t stewart_controller_step(stewart_controller *ctrl, const doub
  * and in [-1, 1]; whenever the forces are the fallback forces the duties are
  * 0 (the legs then hold by their friction). Without a drive stage:
  * STEWART_ERR_BAD_MODE, nothing changed. */
-STEWART_API int32_t stewart_controller_step_duty(stewart_controller *ctrl, const double y[12],
-                                                 const double q_des[6], const double qd_des[6],
-                                                 const double qdd_des[6], double forces[6],
-                                                 double duties[6]);
+STEWART_API int32_t stewart_controller_step_duty(stewart_controller *ctrl,
+                                                 const double y[STEWART_NY],
+                                                 const double q_des[STEWART_NQ],
+                                                 const double qd_des[STEWART_NQ],
+                                                 const double qdd_des[STEWART_NQ],
+                                                 double forces[STEWART_NLEG],
+                                                 double duties[STEWART_NLEG]);
 
 /* The sha256 of the parameter file the library was generated from
  * (STEWART_PARAMS_SHA256): 64 lowercase hex digits and a NUL into `out`, which
@@ -296,21 +303,21 @@ STEWART_API int32_t stewart_controller_params_sha256(char *out, int32_t size);
  * (STEWART_COUNTERS int32: per channel accepted, rejected, gated, then the
  * number of re-initializations). */
 STEWART_API int32_t stewart_controller_estimate(const stewart_controller *ctrl,
-                                               double xi_hat[12]);
+                                               double xi_hat[STEWART_NX]);
 STEWART_API int32_t stewart_controller_covariance(const stewart_controller *ctrl,
-                                                 double P[144]);
+                                                 double P[STEWART_NX * STEWART_NX]);
 STEWART_API int32_t stewart_controller_forces(const stewart_controller *ctrl,
-                                             double forces[6]);
+                                             double forces[STEWART_NLEG]);
 STEWART_API int32_t stewart_controller_disturbance(const stewart_controller *ctrl,
-                                                  double d_hat[6]);
+                                                  double d_hat[STEWART_NQ]);
 STEWART_API int32_t stewart_controller_estimator_covariance(const stewart_controller *ctrl,
-                                                           double P[729]);
+                                                           double P[STEWART_NE * STEWART_NE]);
 STEWART_API int32_t stewart_controller_gyro_bias(const stewart_controller *ctrl,
-                                                double b_hat[3]);
+                                                double b_hat[STEWART_NB]);
 STEWART_API int32_t stewart_controller_leg_effectiveness(const stewart_controller *ctrl,
-                                                        double e_hat[6]);
+                                                        double e_hat[STEWART_NEF]);
 STEWART_API int32_t stewart_controller_counters(const stewart_controller *ctrl,
-                                               int32_t counters[37]);
+                                               int32_t counters[STEWART_COUNTERS]);
 
 /* The conditions of the last step call on this controller (0 after init and
  * reset): bit (1u << code) for every status code that happened in it, so
@@ -332,7 +339,7 @@ STEWART_API int32_t stewart_controller_set_measurement_ages(stewart_controller *
 /* Per channel of y, how many readings were refused as late (older than the
  * fusion horizon); 0 after init and reset. */
 STEWART_API int32_t stewart_controller_late_counters(const stewart_controller *ctrl,
-                                                    int32_t late[12]);
+                                                    int32_t late[STEWART_NY]);
 
 /* A short English description of a status code (never NULL). */
 STEWART_API const char *stewart_status_message(int32_t status);
