@@ -1,6 +1,5 @@
 """modelgen: symbolic Stewart platform model and C code generator."""
-__version__ = "0.1.0"
-
+from .version import __version__
 from .params import ParameterError, ParameterWarning, Params, load_params, loads_params
 from .model import Model, build_model
 

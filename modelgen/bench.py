@@ -13,16 +13,19 @@ from pathlib import Path
 
 import numpy as np
 
-from .codegen import _env, render
+from .codegen import render, render_template
 from .control_design import lqr_gain, physical_ekf_tuning
 from .cc import CFLAGS, compiler
-from .model import NE, NX, build_model
+from .model import NE, build_model
 from .params import Params
+from .physics import NX
 from .plant import plant_parameters
 
 
-def _sample_inputs(model, params: Params) -> dict[str, list[np.ndarray]]:
-    """Plausible inputs: a tilted pose off home with some velocity."""
+def sample_inputs(model, params: Params) -> dict[str, list[np.ndarray]]:
+    """Plausible inputs of every generated function, by its short name (the
+    arrays in the order of its inputs): a tilted pose off home with some
+    velocity, the forces and duties it needs, the state's measurement."""
     q = params.home_pose + np.array([0.01, -0.02, 0.04, 0.05, -0.04, 0.1])
     qd = np.array([0.1, -0.2, 0.15, 0.5, -0.3, 0.7])
     u = np.array([0.3, 0.1, -0.2, 1.0, 0.5, -0.4])
@@ -63,7 +66,7 @@ def run_benchmark(params: Params, repeats: int = 5) -> int:
     t1 = time.perf_counter()
     files = render(params, model)
     t2 = time.perf_counter()
-    inputs = _sample_inputs(model, params)
+    inputs = sample_inputs(model, params)
     funcs = []
     for name, f in zip(model.GENERATED, model.generated_functions()):
         vals = np.concatenate([np.ravel(v, order="F") for v in inputs[name]])
@@ -74,7 +77,7 @@ def run_benchmark(params: Params, repeats: int = 5) -> int:
                           in_values=", ".join(repr(float(v)) for v in vals),
                           in_offsets=np.cumsum([0] + in_sizes[:-1]).tolist(),
                           out_offsets=np.cumsum([0] + out_sizes[:-1]).tolist()))
-    harness = _env.get_template("bench.c.j2").render(functions=funcs, repeats=repeats)
+    harness = render_template("bench.c.j2", functions=funcs, repeats=repeats)
     cc = compiler()
     with tempfile.TemporaryDirectory(prefix="modelgen-bench-") as tmp:
         tmp = Path(tmp)

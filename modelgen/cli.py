@@ -8,61 +8,24 @@ from __future__ import annotations
 import argparse
 import sys
 import time
-import warnings
 from pathlib import Path
 
 import numpy as np
 
 from . import contracts_emit, paths
-from .params import DEFAULT_PARAMS_PATH, ParameterError, ParameterWarning, load_params
-
-_warned: set[str] = set()
-
-
-def _load(path):
-    """Load a parameter file, printing each of its warnings once per command."""
-    with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("always", ParameterWarning)
-        params = load_params(path)
-    for w in caught:
-        if str(w.message) not in _warned:
-            _warned.add(str(w.message))
-            print(f"warning: {w.message}", file=sys.stderr)
-    return params
-
-
-def positive_int(text: str) -> int:
-    """argparse type: an integer >= 1."""
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"must be at least 1, not {value}")
-    return value
-
-
-def prog_name(module: str) -> str:
-    """How the user called the command: ``python -m <module>`` or the script's name."""
-    name = Path(sys.argv[0]).name if sys.argv and sys.argv[0] else module
-    return f"python -m {module}" if name in ("__main__.py", "-m", "-c", "") else name
-
-
-def _rel(path: Path) -> str:
-    try:
-        return str(Path(path).resolve().relative_to(Path.cwd()))
-    except ValueError:
-        return str(path)
+from .cli_common import (display_path, load_command_params, positive_int, prog_name,
+                         start_command)
+from .params import DEFAULT_PARAMS_PATH, ParameterError
 
 
 def cmd_generate(args) -> int:
     from .codegen import generate
 
-    params = _load(args.params)
+    params = load_command_params(args.params)
     t0 = time.perf_counter()
     files = generate(params, args.out)
     dt = time.perf_counter() - t0
-    print(f"generated {len(files)} files in {_rel(args.out)} from {params.source_name} "
+    print(f"generated {len(files)} files in {display_path(args.out)} from {params.source_name} "
           f"(sha256 {params.sha256[:12]}) in {dt:.2f} s")
     if paths.CHECKOUT and contracts_emit.write_python_module(paths.CHECKOUT):
         print(f"generated {contracts_emit.PYTHON_MODULE.as_posix()} from modelgen/contracts.py")
@@ -72,20 +35,20 @@ def cmd_generate(args) -> int:
 def cmd_check(args) -> int:
     from .codegen import check
 
-    params = _load(args.params)
+    params = load_command_params(args.params)
     result = check(params, args.out)
     module_stale = bool(paths.CHECKOUT) and contracts_emit.python_module_stale(paths.CHECKOUT)
     if module_stale:
         print(f"{contracts_emit.PYTHON_MODULE.as_posix()}: differs from modelgen/contracts.py",
               file=sys.stderr)
     if result.ok and not module_stale:
-        print(f"{_rel(args.out)} is up to date with {params.source_name}")
+        print(f"{display_path(args.out)} is up to date with {params.source_name}")
         return 0
     for label, names in (("differs", result.differing), ("missing", result.missing),
                          ("not generated", result.extra)):
         for n in names:
-            print(f"{_rel(Path(args.out) / n)}: {label}", file=sys.stderr)
-    print(f"{_rel(args.out)} is stale: run `python -m modelgen generate"
+            print(f"{display_path(Path(args.out) / n)}: {label}", file=sys.stderr)
+    print(f"{display_path(args.out)} is stale: run `python -m modelgen generate"
           + (f" --params {args.params}" if args.params else "") + "`", file=sys.stderr)
     return 1
 
@@ -94,7 +57,7 @@ def cmd_info(args) -> int:
     from .codegen import operation_count, operation_count_exact
     from .model import build_model
 
-    params = _load(args.params)
+    params = load_command_params(args.params)
     model = build_model(params)
     print(f"{'function':24s} {'operations':>10s}  inputs -> outputs")
     for name, f in zip(model.GENERATED, model.generated_functions()):
@@ -116,15 +79,16 @@ def cmd_summary(args) -> int:
     from .codegen import check, generate, read_params_sha256
     from .model import build_model
 
-    params = _load(args.params)
+    params = load_command_params(args.params)
     out = Path(args.out)
     t0 = time.perf_counter()
     present = read_params_sha256(out)
     if present is not None and present != params.sha256:
-        print(f"error: {_rel(out)} holds the code of another parameter file (sha256 "
+        print(f"error: {display_path(out)} holds the code of another parameter file (sha256 "
               f"{present[:12]}), not of {params.source_name} (sha256 {params.sha256[:12]}); "
               f"it is left as it is: run `python -m modelgen generate"
-              f"{' --params ' + str(args.params) if args.params else ''} --out {_rel(out)}` "
+              f"{' --params ' + str(args.params) if args.params else ''} "
+              f"--out {display_path(out)}` "
               "to replace it, or choose another --out", file=sys.stderr)
         return 4
     if present is None or not check(params, out).ok:
@@ -136,7 +100,7 @@ def cmd_summary(args) -> int:
     model = build_model(params)
     print(f"parameters {params.source_name} (sha256 {params.sha256[:12]}), "
           f"leg energy: {params.leg_energy}")
-    print(f"{what} {_rel(out)} ({t1 - t0:.2f} s)")
+    print(f"{what} {display_path(out)} ({t1 - t0:.2f} s)")
     b, pwm = params.board, params.board.pwm_setting
     print(f"board: PWM {pwm.achieved_hz:.6g} Hz (requested {b.pwm_frequency:.6g}; divider "
           f"{pwm.divider}, counter maximum {pwm.counter_max}, {pwm.steps} steps of "
@@ -171,7 +135,7 @@ def cmd_summary(args) -> int:
 def cmd_bench(args) -> int:
     from .bench import run_benchmark
 
-    return run_benchmark(_load(args.params), repeats=args.repeats)
+    return run_benchmark(load_command_params(args.params), repeats=args.repeats)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -201,7 +165,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv=None) -> int:
-    _warned.clear()             # once per command, also when called in-process
+    start_command()             # warnings once per command, also when called in-process
     args = build_parser().parse_args(argv)
     from .codegen import GenerationError
     try:

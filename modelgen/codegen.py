@@ -37,11 +37,13 @@ import casadi as cs
 import jinja2
 import numpy as np
 
-from . import __version__, contracts_emit
+from . import contracts_emit
 from .control_design import lqr_gain, paper_ekf_tuning, physical_ekf_tuning
-from .model import EFF, NE, NEF, NLEG, NQ, NX, NY, PREFIX, Model, build_model
+from .model import EFF, NE, NEF, NY, Model, build_model
 from .params import LATENCY_BUFFER_SAMPLES, Params
+from .physics import NLEG, NQ, NX, PREFIX
 from .plant import N_PLANT_PARAMETERS
+from .version import __version__
 
 BASENAME = "stewart"
 GENERATED_FILES = ("manifest.json", "stewart.c", "stewart.h", "stewart_board_config.h",
@@ -63,6 +65,12 @@ CONTROLLER_FUNCTIONS = ("fk_newton", "measurement_and_jacobian", "control_terms"
 _env = jinja2.Environment(loader=jinja2.PackageLoader("modelgen", "templates"),
                           undefined=jinja2.StrictUndefined, keep_trailing_newline=True,
                           trim_blocks=False, lstrip_blocks=False)
+
+
+def render_template(name: str, **context) -> str:
+    """The template ``modelgen/templates/<name>`` rendered with ``context``
+    (strict: a name the template uses and ``context`` lacks is an error)."""
+    return _env.get_template(name).render(**context)
 
 _DOCS = {
     "leg_lengths": "leg lengths s(q), m",
@@ -147,7 +155,7 @@ def _header(params: Params, style: str) -> str:
     ctx = _header_context(params)
     if style == "c":
         ctx.update(open="/*", cont=" *", close=" */")
-    return _env.get_template("file_header.j2").render(**ctx)
+    return render_template("file_header.j2", **ctx)
 
 
 def _io(f: cs.Function, inputs: bool) -> list[dict]:
@@ -467,10 +475,10 @@ def render(params: Params, model: Model | None = None) -> dict[str, bytes]:
                            _int_array("STEWART_MEAS_JAC_COL", jac_col,
                                       "column of each non-zero of dy/dxi, row by row")],
                work=controller_work_sizes(c_hdr), drive=_drive_context(p))
-    files["stewart_params.h"] = _env.get_template("stewart_params.h.j2").render(**ctx)
+    files["stewart_params.h"] = render_template("stewart_params.h.j2", **ctx)
     ctx = _header_context(params)
     ctx.update(open="/*", cont=" *", close=" */", **_board_context(params))
-    files["stewart_board_config.h"] = _env.get_template("stewart_board_config.h.j2").render(**ctx)
+    files["stewart_board_config.h"] = render_template("stewart_board_config.h.j2", **ctx)
     files.update(contracts_emit.c_headers())
 
     functions = []
@@ -489,7 +497,7 @@ def render(params: Params, model: Model | None = None) -> dict[str, bytes]:
                board=dict(frequency_hz=pwm.achieved_hz, divider=pwm.divider,
                           counter_max=pwm.counter_max, steps=pwm.steps,
                           loop_rate_hz=p.board.loop_rate, imu_source=p.board.imu_source))
-    manifest = _env.get_template("manifest.json.j2").render(**ctx)
+    manifest = render_template("manifest.json.j2", **ctx)
     json.loads(manifest)   # the template must produce valid JSON
     files["manifest.json"] = manifest
     assert tuple(sorted(files)) == GENERATED_FILES

@@ -22,8 +22,8 @@ from pathlib import Path
 
 import jinja2
 
-from . import __version__
 from . import contracts as k
+from .version import __version__
 
 PYTHON_MODULE = Path("runtime_py") / "contracts.py"
 C_HEADERS = ("stewart_board_contracts.h", "stewart_contracts.h", "stewart_sensors.h")

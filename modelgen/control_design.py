@@ -122,7 +122,7 @@ def driven_force_input(m_inv_jt: np.ndarray, J: np.ndarray, drive) -> np.ndarray
     terms left out), so q_ddot = M^-1 J^T (k0 I + m_r J M^-1 J^T)^-1 X i. k0
     is the screw's efficiency factor at zero load power (1/eta_d + eta_b) / 2,
     where Newton's method in the drive starts: m_r J M^-1 J^T dominates k
-    (``drive.check_dominance``), so the choice costs a few per cent."""
+    (``drive.dominance_ratio``), so the choice costs a few per cent."""
     k0 = 0.5 * (1.0 / drive.efficiency_driving + drive.efficiency_backdriven)
     leg_mobility = exact.matmul(J, m_inv_jt)                  # J M^-1 J^T
     screw = drive.reflected_inertia * leg_mobility + k0 * np.eye(NEF)

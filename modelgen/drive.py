@@ -30,8 +30,9 @@ Platform:     M q_ddot + h = J^T (F + F_stop),   s_ddot = J q_ddot + Jdot q_dot
 Eliminating q_ddot gives k(F s_dot) F + m_r J M^-1 J^T F = rhs (6 equations in
 F, nonlinear through k only), solved by Newton's method from k at zero power
 (``NEWTON_PASSES`` passes, to rounding for the P16's rotor inertias: the
-m_r J M^-1 J^T term dominates, checked at generation by ``check_dominance``,
-which warns when it does not: at the defaults from a platform of about 4 kg).
+m_r J M^-1 J^T term dominates, checked at generation by ``dominance_ratio``,
+``modelgen.model`` warning when it does not: at the defaults from a platform of
+about 4 kg).
 
 Smoothing, and its accuracy: tanh(v / v_c) is within 0.1 % of sign(v) for
 |v| > 3.8 v_c; the smoothed dead zone is within 0.1 % of V_0 of the hard one
@@ -209,22 +210,13 @@ def screw_slope_bound(d: DriveParams) -> float:
             + 0.5 * 0.44773 * (1 / d.efficiency_driving - d.efficiency_backdriven))
 
 
-def check_dominance(d: DriveParams, min_eig_jmjt: float) -> float:
-    """The ratio m_r lambda_min(J M^-1 J^T) / max |d(k F)/dF|; warns
-    (ParameterWarning) below DOMINANCE: the driven dynamics' leg forces are then
-    not guaranteed unique, nor Newton's passes converged (the drive functions
-    are generated for every platform, so this does not refuse one)."""
-    ratio = d.reflected_inertia * min_eig_jmjt / screw_slope_bound(d)
-    if not ratio >= DOMINANCE:
-        import warnings
-        from .params import ParameterWarning
-        warnings.warn(
-            f"actuators: the reflected rotor inertia m_r = {d.reflected_inertia:.4g} kg is "
-            f"small next to the platform (m_r lambda_min(J M^-1 J^T) / max d(kF)/dF = "
-            f"{ratio:.3g} < {DOMINANCE:g}): the driven dynamics' leg forces may be ill "
-            "determined; raise actuators.rotor_inertia or the gear ratio",
-            ParameterWarning, stacklevel=3)
-    return ratio
+def dominance_ratio(d: DriveParams, min_eig_jmjt: float) -> float:
+    """The ratio m_r lambda_min(J M^-1 J^T) / max |d(k F)/dF| (dimensionless;
+    ``min_eig_jmjt`` the smallest eigenvalue of J M^-1 J^T at the home pose,
+    1/kg): below DOMINANCE the driven dynamics' leg forces are not guaranteed
+    unique, nor Newton's passes converged (``modelgen.model.check_drive_dominance``
+    warns then)."""
+    return d.reflected_inertia * min_eig_jmjt / screw_slope_bound(d)
 
 
 def dead_zone_inverse(y, width: float, eps: float, iterations: int = 5):

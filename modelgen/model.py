@@ -12,10 +12,13 @@ velocity, so its Euler-Lagrange force in q_p coordinates is one shared
 function of (b_i, q_p, q_p', q_p''); the chain rule (point transformations
 preserve Euler-Lagrange) maps it to q with J_p = dq_p/dq. The inverse dynamics
 tau(q, qd, qdd) = M qdd + h is a directional derivative of the momentum
-dT/dqd, so M is never formed on the control path.
+dT/dqd, so M is never formed on the control path. The physics itself (the
+kinematics, the energy terms, the driven legs, the RK4 sample) is
+:mod:`modelgen.physics`, shared with the parametric plant (:mod:`modelgen.plant`).
 """
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass
 
 import casadi as cs
@@ -23,12 +26,12 @@ import casadi as cs
 from . import drive as drv
 import numpy as np
 
-from .params import Params
+from .params import ParameterWarning, Params
+from .physics import (NLEG, NQ, NX, PREFIX, body_angular_velocity, cholesky_solve, driven_terms,
+                      expand_sx, leg_energy_terms, platform_energy_terms, rk4_plant)
+from .plant import build_parametric_plant
 
-NQ = 6    # generalized coordinates
-NX = 12   # state xi = (q, qd)
 NY = 12   # measurement y = (s, r, omega_p)
-NLEG = 6
 #: estimator state x = (q, qd, d, e, b) (27,): d the generalized disturbance
 #: acceleration (6), e the legs' effectiveness errors (6: leg i delivers 1 + e_i
 #: times the force commanded), b the gyro bias (3, rad/s: the IMU's body rates
@@ -44,72 +47,10 @@ NMOVE = BIAS             # the states whose columns of [F G] can be non-zero
 GYRO_CHANNELS = (9, 10, 11)   # the body-rate channels of y, read with the bias
 #: measurement channels that are angles: their innovations are wrapped to (-pi, pi]
 ANGLE_CHANNELS = (6, 7, 8)
-#: C symbol prefix of the public generated functions
-PREFIX = "stewart_"
-
-
-# --------------------------------------------------------------------------
-# kinematics (work on SX or MX)
-
-def rotation(r):
-    """ZYX rotation R = Rz(psi) Ry(theta) Rx(phi), maps {P} vectors to {B} (3, 3)."""
-    phi, theta, psi = r[0], r[1], r[2]
-    cf, sf = cs.cos(phi), cs.sin(phi)
-    ct, st = cs.cos(theta), cs.sin(theta)
-    cp, sp = cs.cos(psi), cs.sin(psi)
-    return cs.vertcat(
-        cs.horzcat(cp * ct, cp * st * sf - sp * cf, cp * st * cf + sp * sf),
-        cs.horzcat(sp * ct, sp * st * sf + cp * cf, sp * st * cf - cp * sf),
-        cs.horzcat(-st, ct * sf, ct * cf))
-
-
-def euler_rates_to_body(r):
-    """E_p(r) (3, 3) with omega_p = E_p(r) rdot, the body angular velocity (eq. 5)."""
-    phi, theta = r[0], r[1]
-    cf, sf = cs.cos(phi), cs.sin(phi)
-    ct, st = cs.cos(theta), cs.sin(theta)
-    return cs.vertcat(cs.horzcat(1, 0, -st),
-                      cs.horzcat(0, cf, ct * sf),
-                      cs.horzcat(0, -sf, ct * cf))
-
-
-def body_angular_velocity(r, rd):
-    """omega_p (3,) in {P} from Euler angles r and rates rd."""
-    return cs.mtimes(euler_rates_to_body(r), rd)
 
 
 def _dm(a):
     return cs.DM(np.asarray(a, dtype=float))
-
-
-# --------------------------------------------------------------------------
-# dense linear solves that stay in SX (no sparse storage in the runtimes)
-
-def _cholesky_solve(a, b):
-    """Solve a x = b for symmetric positive definite a (n, n), SX, no pivoting."""
-    return _cholesky_solve_columns(a, b)
-
-
-def _cholesky_solve_columns(a, b):
-    """Solve a X = b for SPD a (n, n) and every column of b (n, m), one factorization."""
-    n = a.shape[0]
-    L = [[None] * n for _ in range(n)]
-    for j in range(n):
-        d = a[j, j] - sum((L[j][k] * L[j][k] for k in range(j)), cs.SX(0))
-        L[j][j] = cs.sqrt(d)
-        inv = 1 / L[j][j]
-        for i in range(j + 1, n):
-            L[i][j] = (a[i, j] - sum((L[i][k] * L[j][k] for k in range(j)), cs.SX(0))) * inv
-    cols = []
-    for c in range(b.shape[1]):
-        y = [None] * n
-        for i in range(n):
-            y[i] = (b[i, c] - sum((L[i][k] * y[k] for k in range(i)), cs.SX(0))) / L[i][i]
-        x = [None] * n
-        for i in reversed(range(n)):
-            x[i] = (y[i] - sum((L[k][i] * x[k] for k in range(i + 1, n)), cs.SX(0))) / L[i][i]
-        cols.append(cs.vertcat(*x))
-    return cs.horzcat(*cols)
 
 
 def _max_abs(v):
@@ -187,112 +128,22 @@ def ekf_measurement(measurement, x):
     return cs.vertcat(y[:GYRO_CHANNELS[0]], y[GYRO_CHANNELS[0]:] + x[BIAS:BIAS + NB])
 
 
-# --------------------------------------------------------------------------
-# the physics written once, for numbers (the platform's own model) and for
-# CasADi symbols (the parametric plant of modelgen.plant, whose parameters are
-# an input): the same operations in the same order either way
-
-def leg_energy_terms(b, qp, qpd, p, gvec):
-    """Kinetic and potential energy (J) of one leg: base joint b (3,), platform
-    joint qp (3,) and its velocity qpd (3,), gravity gvec (3,) m/s^2; ``p`` has
-    the leg's ``top_mass``, ``top_com_distance``, ``top_inertia``,
-    ``bottom_mass``, ``bottom_com_distance``, ``bottom_inertia`` (numbers or
-    symbols) and ``leg_energy``."""
-    leg = qp - b
-    s = cs.norm_2(leg)
-    sd = cs.dot(leg, qpd) / s                   # leg extension rate
-    # With n = leg/s, dn/dt = (qpd - n sd)/s and |dn/dt|^2 = (|qpd|^2 - sd^2)/s^2.
-    # Top COM velocity qpd - l_t dn/dt, bottom COM velocity l_b dn/dt, both parts
-    # spin at |dn/dt| about axes normal to the leg; collected in powers of 1/s:
-    #   T = m_t |qpd|^2 / 2 + a(s) (|qpd|^2 - sd^2) / 2,  a(s) = -2 m_t l_t / s + k / s^2
-    k_rot = p.top_mass * p.top_com_distance ** 2 + p.top_inertia + p.bottom_inertia
-    if p.leg_energy == "complete":
-        k_rot += p.bottom_mass * p.bottom_com_distance ** 2
-    a_s = -2.0 * p.top_mass * p.top_com_distance / s + k_rot / (s * s)
-    v2 = cs.dot(qpd, qpd)
-    t_leg = 0.5 * p.top_mass * v2 + 0.5 * a_s * (v2 - sd * sd)
-    n = leg / s
-    v_leg = -cs.dot(gvec, p.top_mass * (qp - p.top_com_distance * n)
-                    + p.bottom_mass * (b + p.bottom_com_distance * n))
-    return t_leg, v_leg
-
-
-def platform_energy_terms(q, qd, mass, com, inertia, gvec):
-    """Kinetic and potential energy (J) of the platform at q, qd (6,), and its
-    rotation R (3, 3): ``mass`` (kg), ``com`` (3,) its centre of mass in {P} (m),
-    ``inertia`` (3, 3) about it (kg m^2), gravity gvec (3,)."""
-    t, r = q[:3], q[3:]
-    R = rotation(r)
-    omega = cs.mtimes(R, body_angular_velocity(r, qd[3:]))     # in {B}
-    c_world = cs.mtimes(R, com)
-    v_com = qd[:3] + cs.cross(omega, c_world)
-    w_p = body_angular_velocity(r, qd[3:])
-    t_plat = 0.5 * mass * cs.dot(v_com, v_com) + 0.5 * cs.dot(w_p, cs.mtimes(inertia, w_p))
-    v_plat = -mass * cs.dot(gvec, t + c_world)
-    return t_plat, v_plat, R
-
-
-def driven_terms(qd_x, duty, M_x, h_x, J_x, s_x, jdot_qd, dp, s_min, s_max):
-    """The platform on driven legs (modelgen.drive), SX: from the rates qd_x (6,),
-    duties (6,), M, h, J at the state, leg lengths s_x (6,) and J-dot qd (6,),
-    the drive ``dp`` and the end stops s_min, s_max (m): q-ddot (6,), the legs'
-    forces on the platform (6,) N, end stops included, and the currents (6,) A."""
-    sd_x = cs.mtimes(J_x, qd_x)
-    cur = drv.motor_current(dp, duty, sd_x)
-    f_mot = dp.force_constant * cur
-    f_net = f_mot - drv.friction_force(dp, sd_x)
-    f_stop = drv.end_stop_force(dp, s_x, sd_x, s_min, s_max)
-    # M^-1 J^T and M^-1 (J^T F_stop - h) from one factorization of M
-    sol = _cholesky_solve_columns(M_x, cs.horzcat(J_x.T, cs.mtimes(J_x.T, f_stop) - h_x))
-    minv_jt, minv_b = sol[:, :NLEG], sol[:, NLEG]
-    m_r = dp.reflected_inertia
-    a_m = m_r * cs.mtimes(J_x, minv_jt)
-    rhs_f = f_net - m_r * (cs.mtimes(J_x, minv_b) + jdot_qd)
-    # k(F s_dot) F + a_m F = rhs_f: Newton from k at zero power. a_m is symmetric
-    # positive definite and dominates |d(k F)/dF| (modelgen.drive.check_dominance),
-    # so Newton's matrices are too: Cholesky
-    k0 = 0.5 * (1 / dp.efficiency_driving + dp.efficiency_backdriven)
-    F_x = _cholesky_solve(a_m + k0 * cs.SX.eye(NLEG), rhs_f)
-    for _ in range(drv.NEWTON_PASSES):
-        slope = drv.screw_force_slope(dp, F_x, sd_x)
-        resid = drv.efficiency_factor(dp, F_x, sd_x) * F_x + cs.mtimes(a_m, F_x) - rhs_f
-        F_x = F_x - _cholesky_solve(a_m + cs.diag(slope), resid)
-    qdd_x = cs.mtimes(minv_jt, F_x) + minv_b
-    return qdd_x, F_x + f_stop, cur
-
-
-def rk4_plant(qdd_of, inputs, h: float, substeps: int, name: str, c_name: str,
-              names) -> tuple[cs.Function, cs.Function]:
-    """The sample of a plant: ``substeps`` RK4 steps of h s of xi' = (qd,
-    qdd_of(xi, *inputs)), the inputs held. A step is MX calling the SX function
-    behind ``qdd_of`` four times (its code emitted once), repeated by fold (a
-    loop in C). ``inputs``: (name, rows) of the inputs after xi. Returns the
-    step and the sample function ``c_name``."""
-    x = cs.MX.sym("xi", NX)
-    args = [cs.MX.sym(n, rows) for n, rows in inputs]
-
-    def f(xv):
-        return cs.vertcat(xv[NQ:], qdd_of(xv, *args))
-    k1 = f(x)
-    k2 = f(x + h / 2 * k1)
-    k3 = f(x + h / 2 * k2)
-    k4 = f(x + h * k3)
-    step = cs.Function(name, [x] + args, [x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)])
-    if substeps > 1:
-        # the inputs are the same every sub-step
-        out = step.fold(substeps)(x, *[cs.repmat(a, 1, substeps) for a in args])[:, -1]
-    else:
-        out = step(x, *args)
-    return step, cs.Function(c_name, [x] + args, [out], names, ["xi_next"])
-
-
-def expand_sx(f: cs.Function, name: str) -> cs.Function:
-    """``f`` (MX, calls inlined) as one SX function with common subexpressions
-    shared: the same operations, each computed once (R(phi, theta, psi) once,
-    not once per kernel), so the same results to the bit."""
-    e = f.expand()
-    return cs.Function(name, e.sx_in(), e.call(e.sx_in()), f.name_in(), f.name_out(),
-                       {"cse": True})
+def check_drive_dominance(d: drv.DriveParams, min_eig_jmjt: float) -> float:
+    """The drive's dominance ratio (:func:`modelgen.drive.dominance_ratio`;
+    ``min_eig_jmjt`` the smallest eigenvalue of J M^-1 J^T at the home pose,
+    1/kg); warns (ParameterWarning) below ``drive.DOMINANCE``: the driven
+    dynamics' leg forces are then not guaranteed unique, nor Newton's passes
+    converged (the drive functions are generated for every platform, so this
+    does not refuse one)."""
+    ratio = drv.dominance_ratio(d, min_eig_jmjt)
+    if not ratio >= drv.DOMINANCE:
+        warnings.warn(
+            f"actuators: the reflected rotor inertia m_r = {d.reflected_inertia:.4g} kg is "
+            f"small next to the platform (m_r lambda_min(J M^-1 J^T) / max d(kF)/dF = "
+            f"{ratio:.3g} < {drv.DOMINANCE:g}): the driven dynamics' leg forces may be ill "
+            "determined; raise actuators.rotor_inertia or the gear ratio",
+            ParameterWarning, stacklevel=3)
+    return ratio
 
 
 # --------------------------------------------------------------------------
@@ -481,7 +332,7 @@ def build_model(params: Params) -> Model:
     # solve kernels (dense, SX): J^T F = tau and M qdd = rhs
     a66 = cs.SX.sym("A", 6, 6)
     b6 = cs.SX.sym("b", 6)
-    spd_solve = cs.Function("spd_solve", [a66, b6], [_cholesky_solve(a66, b6)],
+    spd_solve = cs.Function("spd_solve", [a66, b6], [cholesky_solve(a66, b6)],
                             ["A", "b"], ["x"], {"cse": True})
     gen_solve = cs.Function("dense_solve", [a66, b6], [cs.solve(a66, b6)],
                             ["A", "b"], ["x"], {"cse": True})
@@ -542,7 +393,7 @@ def build_model(params: Params) -> Model:
     dp = p.drive
     m0, j0 = (np.array(f(_dm(p.home_pose))) for f in (mass_matrix, leg_jacobian))
     jmj = j0 @ np.linalg.solve(m0, j0.T)
-    drv.check_dominance(dp, float(np.linalg.eigvalsh(0.5 * (jmj + jmj.T)).min()))
+    check_drive_dominance(dp, float(np.linalg.eigvalsh(0.5 * (jmj + jmj.T)).min()))
     qs, qds = cs.SX.sym("q", NQ), cs.SX.sym("qd", NQ)
     jdot_qd = cs.jtimes(cs.mtimes(leg_jacobian(qs), qds), qs, qds)
     leg_accel_bias = cs.Function(PREFIX + "leg_accel_bias", [qs, qds], [jdot_qd],
@@ -657,7 +508,6 @@ def build_model(params: Params) -> Model:
     energy = cs.Function("energy", [q, qd], [t_plat + t_legs, v_plat + v_legs],
                          ["q", "qd"], ["kinetic", "potential"])
 
-    from .plant import build_parametric_plant
     kernels = dict(leg_inverse_dynamics=leg_id, leg_mass=leg_mass, joint_kinematics=joint_kin,
                    assemble_generalized_force=assemble, assemble_mass_matrix=mass_assemble,
                    joint_positions=joint_pos, spd_solve=spd_solve, dense_solve=gen_solve,

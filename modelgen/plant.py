@@ -5,7 +5,7 @@ folded in as constants; a Monte Carlo study or a model-mismatch run that
 perturbs them would generate and compile a plant per variant. The functions
 here take them as a vector theta (:data:`PLANT_PARAMETERS`, built by
 :func:`plant_parameters` from any parameter file) instead, from the same
-physics (``modelgen.model``'s energy and drive terms, the same operations):
+physics (``modelgen.physics``' energy and drive terms, the same operations):
 
 - ``plant_step_param(xi, F, theta) -> xi_next``: ``plant_step`` of the
   platform theta describes (RK4, ``simulation.plant_substeps`` sub-steps);
@@ -25,6 +25,7 @@ from types import SimpleNamespace
 import casadi as cs
 import numpy as np
 
+from . import physics as phy
 from .params import Params
 
 _LEG_KEYS = (("bottom_mass", "legs.bottom_mass", "kg"),
@@ -129,9 +130,7 @@ def _dynamics(params: Params):
     driven dynamics and the measurement, built the way ``build_model`` builds
     them (one leg's Euler-Lagrange force in its joint coordinates, mapped
     through the joints' chain rule; M from the Hessians of T)."""
-    from . import model as mdl
-
-    NQ, NLEG = mdl.NQ, mdl.NLEG
+    NQ, NLEG = phy.NQ, phy.NLEG
     theta = cs.SX.sym("theta", N_PLANT_PARAMETERS)
     th = _unpack(theta, params)
     gvec = cs.vertcat(0.0, 0.0, -th.gravity)
@@ -141,7 +140,7 @@ def _dynamics(params: Params):
     leg_sym = cs.SX.sym("leg", len(_LEG_KEYS) + 1)           # the leg's parameters, gravity
     leg_p = SimpleNamespace(leg_energy=params.leg_energy,
                             **{attr: leg_sym[i] for i, (attr, _, _) in enumerate(_LEG_KEYS)})
-    t_leg, v_leg = mdl.leg_energy_terms(b, qp, qpd, leg_p,
+    t_leg, v_leg = phy.leg_energy_terms(b, qp, qpd, leg_p,
                                         cs.vertcat(0.0, 0.0, -leg_sym[len(_LEG_KEYS)]))
     mom = cs.gradient(t_leg, qpd)
     f_leg = (cs.jtimes(mom, cs.vertcat(qp, qpd), cs.vertcat(qpd, qpdd))
@@ -153,7 +152,7 @@ def _dynamics(params: Params):
 
     q, qd, qdd = (cs.SX.sym(n, NQ) for n in ("q", "qd", "qdd"))
     xi = cs.vertcat(q, qd)
-    t_plat, v_plat, R = mdl.platform_energy_terms(q, qd, th.mass, th.com, th.inertia, gvec)
+    t_plat, v_plat, R = phy.platform_energy_terms(q, qd, th.mass, th.com, th.inertia, gvec)
     tau_plat = (cs.jtimes(cs.gradient(t_plat, qd), xi, cs.vertcat(qd, qdd))
                 - cs.gradient(t_plat, q) + cs.gradient(v_plat, q))
     joints = q[:3] + cs.mtimes(R, th.plat)                   # (3, 6)
@@ -176,17 +175,17 @@ def _dynamics(params: Params):
     J = cs.densify(cs.jacobian(s_all, q))
     h = cs.substitute(tau, qdd, cs.SX.zeros(NQ))
     F = cs.SX.sym("F", NLEG)
-    qdd_ideal = mdl._cholesky_solve(M, cs.mtimes(J.T, F) - h)
+    qdd_ideal = phy.cholesky_solve(M, cs.mtimes(J.T, F) - h)
     forward = cs.Function("forward_dynamics_param", [xi, F, theta], [qdd_ideal],
                           ["xi", "F", "theta"], ["qdd"], {"cse": True})
     duty = cs.SX.sym("duty", NLEG)
     jdot_qd = cs.jtimes(cs.mtimes(J, qd), q, qd)
-    qdd_driven, _, _ = mdl.driven_terms(qd, duty, M, h, J, s_all, jdot_qd, th.drive,
+    qdd_driven, _, _ = phy.driven_terms(qd, duty, M, h, J, s_all, jdot_qd, th.drive,
                                         th.s_min, th.s_max)
     driven = cs.Function("driven_dynamics_param", [xi, duty, theta], [qdd_driven],
                          ["xi", "duty", "theta"], ["qdd"], {"cse": True})
-    y = cs.vertcat(s_all, q[3:], mdl.body_angular_velocity(q[3:], qd[3:]))
-    measurement = cs.Function(mdl.PREFIX + "measurement_param", [xi, theta], [y],
+    y = cs.vertcat(s_all, q[3:], phy.body_angular_velocity(q[3:], qd[3:]))
+    measurement = cs.Function(phy.PREFIX + "measurement_param", [xi, theta], [y],
                               ["xi", "theta"], ["y"], {"cse": True})
     return forward, driven, measurement
 
@@ -194,18 +193,16 @@ def _dynamics(params: Params):
 def build_parametric_plant(params: Params) -> dict[str, cs.Function]:
     """``plant_step_param``, ``plant_step_driven_param``, ``measurement_param``
     (module docstring) with the sub-steps and sample time of ``params``."""
-    from . import model as mdl
-
     forward, driven, measurement = _dynamics(params)
     dt = params.sample_time
     n, nd = params.plant_substeps, params.drive.plant_substeps
     inputs = [("theta", N_PLANT_PARAMETERS)]
-    _, step = mdl.rk4_plant(lambda x, F, th: forward(x, F, th), [("F", mdl.NLEG)] + inputs,
-                            dt / n, n, "rk4_substep_param", mdl.PREFIX + "plant_step_param",
+    _, step = phy.rk4_plant(lambda x, F, th: forward(x, F, th), [("F", phy.NLEG)] + inputs,
+                            dt / n, n, "rk4_substep_param", phy.PREFIX + "plant_step_param",
                             ["xi", "F", "theta"])
-    _, step_d = mdl.rk4_plant(lambda x, d, th: driven(x, d, th), [("duty", mdl.NLEG)] + inputs,
+    _, step_d = phy.rk4_plant(lambda x, d, th: driven(x, d, th), [("duty", phy.NLEG)] + inputs,
                               dt / nd, nd, "rk4_substep_driven_param",
-                              mdl.PREFIX + "plant_step_driven_param", ["xi", "duty", "theta"])
+                              phy.PREFIX + "plant_step_driven_param", ["xi", "duty", "theta"])
     return {"plant_step_param": step, "plant_step_driven_param": step_d,
             "measurement_param": measurement}
 
@@ -217,8 +214,6 @@ def substep_errors(model, xi: np.ndarray, u: np.ndarray, substeps, reference: in
     the held input u (N, 6) (forces N, or duties with ``driven``), the largest
     |difference| over the N samples of positions (m), angles (rad), velocities
     (m/s) and angular rates (rad/s): n -> (4,)."""
-    from . import model as mdl
-
     p = model.params
     if driven:
         dyn = model.driven_dynamics
@@ -226,13 +221,13 @@ def substep_errors(model, xi: np.ndarray, u: np.ndarray, substeps, reference: in
         def qdd(x, v):
             return dyn(x, v)[0]
     else:
-        fd = mdl.expand_sx(model.forward_dynamics, "forward_dynamics_sx")
+        fd = phy.expand_sx(model.forward_dynamics, "forward_dynamics_sx")
 
         def qdd(x, v):
-            return fd(x[:mdl.NQ], x[mdl.NQ:], v)
+            return fd(x[:phy.NQ], x[phy.NQ:], v)
 
     def sample(n):
-        _, step = mdl.rk4_plant(qdd, [("u", mdl.NLEG)], p.sample_time / n, n, "rk4", "sample",
+        _, step = phy.rk4_plant(qdd, [("u", phy.NLEG)], p.sample_time / n, n, "rk4", "sample",
                                 ["xi", "u"])
         return np.array(step.map(xi.shape[0])(xi.T, u.T)).T
     exact = sample(reference)

@@ -33,8 +33,9 @@ import time
 import numpy as np
 
 from . import scenarios
-from .c_controller import GCC_ARM, CController, build
-from .c_controller import build_dir as c_build_dir
+from .c_build import GCC_ARM, build
+from .c_build import build_dir as c_build_dir
+from .c_controller import CController
 from .controller import PythonController
 from .sim import CompiledBackend, SimOptions, simulate
 

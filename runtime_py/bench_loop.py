@@ -31,7 +31,7 @@ import numpy as np
 
 from modelgen import plant as mp
 from modelgen.cc import compiler
-from modelgen.model import NLEG, NX
+from modelgen.physics import NLEG, NX
 
 from . import scenarios
 from .sim import CompiledBackend, SimOptions, SimulationError, simulate
@@ -122,9 +122,9 @@ def _renamed(f: cs.Function) -> cs.Function:
 
 def plant_instructions(params, model) -> list[tuple[str, float | None]]:
     """(label, instructions per sample) of each plant construction."""
-    from modelgen.bench import _sample_inputs
+    from modelgen.bench import sample_inputs
 
-    inputs = _sample_inputs(model, params)
+    inputs = sample_inputs(model, params)
     xi, F = inputs["plant_step"]
     xd, duty = inputs["plant_step_driven"]
     theta = mp.plant_parameters(params)
@@ -215,7 +215,7 @@ def c_loop_instructions(build_dir: Path) -> dict[str, float] | None:
 
 
 def run_benchmark(params, compiled, model, repeats: int = 3) -> int:
-    from .c_controller import build
+    from .c_build import build
 
     backend = CompiledBackend(compiled)
     print("plant_step, x86-64 instructions per sample (callgrind, -O3)")

@@ -1,6 +1,6 @@
 """The board program (``runtime_c/board``: ``stewart_board``) from Python.
 
-:func:`executable` builds it with the C runtime (:func:`runtime_py.c_controller.build`,
+:func:`executable` builds it with the C runtime (:func:`runtime_py.c_build.build`,
 the same CMake for the host and the myRIO) and gives the command that runs it
 (under qemu-arm for the myRIO build). :func:`write_noise_file` writes the
 sensor noise the Python loop draws for a seed, so that the board's sim backend
@@ -31,7 +31,7 @@ SIL_METRICS = ("e_t_final", "e_t_rms", "e_t_last1s_rms", "e_l_final", "e_l_rms",
 
 def executable(target: str = "host", generated=None) -> list[str]:
     """Build (incrementally) and return the command of ``stewart_board``."""
-    from .c_controller import build
+    from .c_build import build
     exe = str(build(target, generated, targets=["stewart_board"]) / "board" / "stewart_board")
     return ["qemu-arm", "-L", ARM_SYSROOT, exe] if target == "myrio" else [exe]
 

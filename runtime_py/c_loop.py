@@ -1,10 +1,11 @@
 """The closed loop in one C call: ``libstewart_sim`` (``runtime_c/sim/``) through ctypes.
 
-:func:`run` is what ``sim.simulate`` does with ``SimOptions(loop="c")``: the
-same plant (the generated one, or a :class:`sim.ParametricPlant`), the same
+:func:`run` is the run of ``sim.simulate`` with ``SimOptions(loop="c")``: the
+same plant (the generated one, or a ``plants.ParametricPlant``), the same
 pre-drawn sensor and force noise, the same faults (a ``faults.FaultSchedule``)
-and the C controller, the whole run inside C; the result is the
-``SimResult`` the Python loop gives with ``controller="c"``.
+and the C controller, the whole run inside C. It gives the run's records as
+arrays (:class:`CLoopRun`); ``sim.simulate`` makes them the ``SimResult`` the
+Python loop gives with ``controller="c"``.
 
 The library is loaded inside the process that calls (a ctypes handle cannot
 be pickled): a worker of a Monte Carlo study calls :func:`run` (or
@@ -15,9 +16,15 @@ from __future__ import annotations
 
 import ctypes
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+
+from .c_build import build
+from .c_controller import DRIVE_STAGES, MODES
+from .compiled import ProvenanceError
+from .faults import FaultSchedule
 
 #: the stewart_sim_fault_kind of each fault name of runtime_py.faults
 FAULT_KINDS = {"noise-scale": 1, "imu-dropout": 2, "gyro-dropout": 2, "encoder-dropout": 2,
@@ -67,7 +74,6 @@ _BUILT: dict[str, Path] = {}
 def library_path(generated: str | Path) -> Path:
     """libstewart_sim.so of the host build of ``generated``: built (CMake, if
     anything changed) on the first call in a process, then reused."""
-    from .c_controller import build
     key = str(Path(generated).resolve())
     if key not in _BUILT:
         # the loop's library only: a variant's folder needs no test programs
@@ -112,8 +118,6 @@ def _rows(a, cols: int) -> np.ndarray:
 def fault_table(faults) -> tuple[ctypes.Array | None, bool]:
     """The stewart_sim_fault array of a ``faults.FaultSchedule`` (None for
     none) and whether it has a delay (which needs the history array)."""
-    from .faults import FaultSchedule
-
     if faults is None:
         return None, False
     if not isinstance(faults, FaultSchedule):
@@ -133,8 +137,6 @@ def fault_table(faults) -> tuple[ctypes.Array | None, bool]:
 
 
 def _config(n: int, params, backend, opt, feedforward: bool, plant, faults) -> Config:
-    from .c_controller import DRIVE_STAGES, MODES
-
     c = backend.constants
     driven = opt.actuators == "p16"
     return Config(n_samples=n, mode=MODES["paper" if opt.paper else "default"],
@@ -185,23 +187,36 @@ def _call(lib, cfg: Config, inputs: Inputs, outputs: Outputs) -> float:
     return wall
 
 
-def run(reference, params, backend, opt, noise: np.ndarray, force_noise: np.ndarray | None,
-        feedforward: bool, plant=None, faults=None):
-    """The run of ``sim.simulate`` with ``opt.loop == "c"`` (already validated;
-    ``reference`` the law's, ``noise`` (N, 12) and ``force_noise`` (N, 6) or
-    None drawn as the Python loop draws them): a ``SimResult``, or
-    ``SimulationError`` with the result up to the stop."""
-    from .compiled import ProvenanceError
-    from .controller import loop_constants
-    from .sim import ParametricPlant, SimResult, SimulationError, _head
+@dataclass
+class CLoopRun:
+    """What one ``stewart_sim_run`` recorded. ``records``: the arrays by
+    ``SimResult``'s names, one row per sample of the reference (N): ``xi``,
+    ``xi_hat``, ``y`` (N, 12), ``F`` (N, 6) N, ``duty`` (N, 6) (None on ideal
+    legs), ``status`` (N,) int32, ``conditions`` (N,) uint32, of which the
+    first ``samples`` rows were run. ``stop``: 0, or why the run stopped early
+    (STOP_LEG_LIMIT, STOP_NONFINITE) at the sample ``stop_sample``; at a leg
+    limit, the leg ``stop_leg`` (0-based), its length ``stop_length`` (m) and
+    the limits ``leg_limits`` (min, max) m it left. ``wall_s``: the call's
+    wall time (s)."""
 
-    if plant is not None and not isinstance(plant, ParametricPlant):
-        raise ValueError(f"the C loop runs the generated plant or a sim.ParametricPlant, "
-                         f"not {getattr(plant, 'name', type(plant).__name__)}")
+    records: dict
+    samples: int
+    stop: int
+    stop_sample: int
+    stop_leg: int
+    stop_length: float
+    leg_limits: tuple[float, float]
+    wall_s: float
+
+
+def run(reference, params, backend, opt, noise: np.ndarray, force_noise: np.ndarray | None,
+        feedforward: bool, plant=None, faults=None) -> CLoopRun:
+    """The run of ``sim.simulate`` with ``opt.loop == "c"`` (already validated,
+    ``plant`` None or a ``plants.ParametricPlant`` for the run's legs;
+    ``reference`` the law's, ``noise`` (N, 12) and ``force_noise`` (N, 6) or
+    None drawn as the Python loop draws them), in one C call: its records.
+    ProvenanceError if the library was generated from other parameters."""
     driven = opt.actuators == "p16"
-    if plant is not None and plant.driven != driven:
-        raise ValueError(f"the parametric plant is for {'P16' if plant.driven else 'ideal'} "
-                         f"legs, the run for {opt.actuators}")
     lib = load(library_path(backend.generated))
     if params_sha256(lib) != params.sha256:
         raise ProvenanceError(f"libstewart_sim was generated from parameters sha256 "
@@ -209,26 +224,7 @@ def run(reference, params, backend, opt, noise: np.ndarray, force_noise: np.ndar
     n = reference.t.size
     cfg = _config(n, params, backend, opt, feedforward, plant, faults)
     inputs, _keep = _inputs(reference, noise, force_noise, plant, faults)
-    outputs, a = _outputs(n, driven)
+    outputs, records = _outputs(n, driven)
     wall = _call(lib, cfg, inputs, outputs)
-    rows = outputs.samples
-    ref = reference if rows == n else _head(reference, rows)
-    name = plant.name if plant is not None else (
-        "generated model, P16 legs" if driven else "generated model")
-    result = SimResult(ref, opt, ref.t, a["xi"][:rows], a["xi_hat"][:rows], a["y"][:rows],
-                       a["F"][:rows], wall, backend.name + ", C controller, C loop",
-                       loop_constants(backend.constants, opt.paper)[0].name, None,
-                       a["status"][:rows], name, tuple(getattr(faults, "specs", ())),
-                       plant.params_sha256 if plant is not None else backend.params_sha256,
-                       None if a["duty"] is None else a["duty"][:rows],
-                       a["conditions"][:rows])
-    if outputs.stop == STOP_LEG_LIMIT:
-        k, i = outputs.stop_sample, outputs.stop_leg
-        raise SimulationError(
-            f"leg {i + 1} is {outputs.stop_length:.5f} m long at t = {reference.t[k]:.2f} s, "
-            f"outside its limits [{cfg.leg_min}, {cfg.leg_max}] m: the run stops",
-            result if rows > 0 else None)
-    if outputs.stop == STOP_NONFINITE:
-        raise SimulationError(f"the plant state became non-finite at "
-                              f"t = {reference.t[outputs.stop_sample]:.2f} s", result)
-    return result
+    return CLoopRun(records, outputs.samples, outputs.stop, outputs.stop_sample, outputs.stop_leg,
+                    outputs.stop_length, (cfg.leg_min, cfg.leg_max), wall)

@@ -17,16 +17,11 @@ from pathlib import Path
 import numpy as np
 
 from modelgen import paths
-from modelgen.cli import _load, _rel, _warned, positive_int, prog_name
+from modelgen.cli_common import (display_path, load_command_params, positive_int, prog_name,
+                                 start_command)
 from modelgen.params import ParameterError
 
-
-class UsageError(Exception):
-    """A user's mistake: printed as one line, exit code 2."""
-
-
-def _params(path):
-    return _load(path)
+from .cli_common import UsageError
 
 
 def _compiled(params, generated: Path):
@@ -84,7 +79,7 @@ def _plant(args, ref, params, actuators: str = "ideal", compiled=None):
     MuJoCo model of those parameters; with ``--loop c``: the parametric plant
     of ``compiled`` with those parameters)."""
     if args.plant == "mujoco":
-        truth = _params(args.plant_params) if args.plant_params is not None else params
+        truth = load_command_params(args.plant_params) if args.plant_params is not None else params
         try:
             from .plant_mujoco import MujocoPlant
             return MujocoPlant(truth, ref.xi0)
@@ -93,18 +88,18 @@ def _plant(args, ref, params, actuators: str = "ideal", compiled=None):
     if args.plant_params is None:
         return None
     if args.loop == "c":      # the parametric plant: nothing generated, nothing compiled
-        from .sim import ParametricPlant
+        from .plants import ParametricPlant
         try:
-            return ParametricPlant.from_params(compiled, _params(args.plant_params), ref.xi0,
-                                               params, str(args.plant_params),
+            return ParametricPlant.from_params(compiled, load_command_params(args.plant_params),
+                                               ref.xi0, params, str(args.plant_params),
                                                driven=actuators == "p16")
         except ValueError as exc:
             raise UsageError(f"--plant-params {args.plant_params}: {exc} (--loop c perturbs "
                              "the physical parameters only)") from None
     from .plants import mismatched_plant
     try:
-        return mismatched_plant(_params(args.plant_params), str(args.plant_params), ref.xi0,
-                                params, driven=actuators == "p16")
+        return mismatched_plant(load_command_params(args.plant_params), str(args.plant_params),
+                                ref.xi0, params, driven=actuators == "p16")
     except ValueError as exc:
         raise UsageError(f"--plant-params: {exc}") from None
 
@@ -127,7 +122,7 @@ def _loop_options(args) -> str:
 def cmd_sim(args) -> int:
     from . import scenarios
     from .output import format_metrics, metrics
-    from .c_controller import BuildError
+    from .c_build import BuildError
     from .c_loop import CLoopError
     from .sim import CasadiBackend, CompiledBackend, SimOptions, SimulationError, simulate
     from modelgen.model import build_model
@@ -136,7 +131,7 @@ def cmd_sim(args) -> int:
         print("error: --no-noise is --noise-scale 0; give one of them", file=sys.stderr)
         return 2
     noise_scale = 0.0 if args.no_noise else (1.0 if args.noise_scale is None else args.noise_scale)
-    params = _params(args.params)
+    params = load_command_params(args.params)
     name = args.scenario if args.scenario in scenarios.SCENARIOS else Path(args.scenario).stem
     out = _output_folder(args.out or paths.out_root() / (name + ("-paper" if args.paper else "")))
     if args.json and args.json.is_dir():
@@ -171,8 +166,8 @@ def cmd_sim(args) -> int:
             m["stopped"] = str(exc)
             written = _write_run(exc.result, params, out, not args.no_plots, m, args.json)
             print(f"the {exc.result.t.size} samples before the stop (t = 0 to "
-                  f"{exc.result.t[-1]:.2f} s) are in " + ", ".join(_rel(p) for p in written),
-                  file=sys.stderr)
+                  f"{exc.result.t[-1]:.2f} s) are in "
+                  + ", ".join(display_path(p) for p in written), file=sys.stderr)
         return 3
     except (ValueError, BuildError, CLoopError) as exc:
         print(f"error: {exc}", file=sys.stderr)
@@ -181,14 +176,14 @@ def cmd_sim(args) -> int:
     print(format_metrics(m))
     written = _write_run(result, params, out, not args.no_plots, m, args.json)
     print()
-    print("wrote " + ", ".join(_rel(p) for p in written))
+    print("wrote " + ", ".join(display_path(p) for p in written))
     return 0
 
 
 def cmd_bench(args) -> int:
     from .bench import run_benchmark
 
-    params = _params(args.params)
+    params = load_command_params(args.params)
     return run_benchmark(params, _compiled(params, args.generated), repeats=args.repeats)
 
 
@@ -196,7 +191,7 @@ def cmd_bench_loop(args) -> int:
     from modelgen.model import build_model
     from .bench_loop import run_benchmark
 
-    params = _params(args.params)
+    params = load_command_params(args.params)
     return run_benchmark(params, _compiled(params, args.generated), build_model(params),
                          repeats=args.repeats)
 
@@ -205,7 +200,7 @@ def cmd_bench_c(args) -> int:
     from modelgen.model import build_model
     from .bench_c import print_arm_profile, run_benchmark
 
-    params = _params(args.params)
+    params = load_command_params(args.params)
     if args.arm_profile:
         return print_arm_profile(_compiled(params, args.generated))
     return run_benchmark(params, _compiled(params, args.generated), build_model(params))
@@ -280,10 +275,10 @@ def cmd_replay(args) -> int:
     log's within REPLAY_TOLERANCE."""
     import re
     import subprocess
-    from .c_controller import BuildError, build
+    from .c_build import BuildError, build
     from .output import read_timeseries
 
-    params = _params(args.params)
+    params = load_command_params(args.params)
     try:
         log = read_timeseries(args.log)
     except (OSError, ValueError) as exc:
@@ -291,8 +286,9 @@ def cmd_replay(args) -> int:
     mode = replay_mode(log["provenance"], params, args.paper)
     drive = replay_drive(log["provenance"], args.drive, log["duty"] is not None)
     if log["provenance"] is None:
-        print(f"warning: {_rel(args.log)} has no provenance line: the parameters and mode it "
-              f"was made with cannot be checked (replaying in the {mode} mode)", file=sys.stderr)
+        print(f"warning: {display_path(args.log)} has no provenance line: the parameters and "
+              f"mode it was made with cannot be checked (replaying in the {mode} mode)",
+              file=sys.stderr)
     _compiled(params, args.generated)            # refuses generated/ of other parameters
     try:
         out_dir = build(args.target, args.generated)
@@ -312,7 +308,7 @@ def cmd_replay(args) -> int:
     rep = np.loadtxt(out, delimiter=",", skiprows=1, ndmin=2)
     print(f"C controller ({args.target}{' under qemu-arm' if args.target == 'myrio' else ''}, "
           f"{mode} mode{f', {drive} drive stage' if drive else ''}) replayed {rep.shape[0]} "
-          f"samples of {_rel(args.log)}")
+          f"samples of {display_path(args.log)}")
     bad = re.search(r"(\d+) of \d+ steps did not return STEWART_OK", proc.stderr)
     print(f"  steps not STEWART_OK: {bad.group(1) if bad else 0}")
     worst = 0.0
@@ -328,7 +324,7 @@ def cmd_replay(args) -> int:
     written = [out]
     if args.target == "myrio":
         written.append(out_dir / "libstewart_controller.so")
-    print("wrote " + ", ".join(_rel(p) for p in written))
+    print("wrote " + ", ".join(display_path(p) for p in written))
     ok = worst <= args.tolerance
     print(f"replay: {'PASS' if ok else 'FAIL'}: largest relative difference {worst:.2e} "
           f"(tolerance {args.tolerance:g})")
@@ -349,7 +345,7 @@ def cmd_study(args) -> int:
         return _study_lab(args)
     if args.which == "stuck":
         return _study_stuck(args)
-    params = _params(args.params)
+    params = load_command_params(args.params)
     backend = CompiledBackend(_compiled(params, args.generated))
     ref = scenarios.load(args.scenario or "step", params.sample_time, params=params)
     try:
@@ -380,7 +376,7 @@ def _study_lab(args) -> int:
         if getattr(args, option) is not None:
             raise UsageError(f"study lab: --{option} does not apply (each case names its "
                              "scenario; the cases run the C controller)")
-    params = _params(args.params)
+    params = load_command_params(args.params)
     backend = CompiledBackend(_compiled(params, args.generated))
     rows = lab.study_lab(params, backend, seed=args.seed, duration=args.duration)
     rows += lab.study_sweeps(params, backend, seed=args.seed, duration=args.duration)
@@ -402,7 +398,7 @@ def _study_stuck(args) -> int:
         if getattr(args, option) is not None:
             raise UsageError(f"study stuck: --{option} does not apply (each case names its "
                              "scenario and runs whole in the C loop)")
-    params = _params(args.params)
+    params = load_command_params(args.params)
     backend = CompiledBackend(_compiled(params, args.generated))
     print(f"study stuck: C loop, seed {args.seed}; times after the fault's start")
     print(study.table(stuck.study_stuck(params, backend, seed=args.seed), stuck.COLUMNS,
@@ -422,7 +418,7 @@ def cmd_legs(args) -> int:
                        verdict_text)
     from .sim import CompiledBackend, SimOptions, SimulationError, simulate
 
-    params = _params(args.params)
+    params = load_command_params(args.params)
     compiled = _compiled(params, args.generated)
     try:
         ref = scenarios.load(args.scenario, params.sample_time, params=params)
@@ -485,7 +481,7 @@ def cmd_analyze(args) -> int:
     from .analysis import (closed_loop_spectral_radius, paper_dancing_readings,
                            paper_stability_thresholds)
 
-    params = _params(args.params)
+    params = load_command_params(args.params)
     compiled = _compiled(params, args.generated)
     model = build_model(params)
     a = hover_linearization(params, model)
@@ -512,9 +508,9 @@ def cmd_analyze(args) -> int:
 def cmd_board_sil(args) -> int:
     """The board program's sim backend against the Python loop, same noise."""
     from . import board, scenarios
-    from .c_controller import BuildError
+    from .c_build import BuildError
 
-    params = _params(args.params)
+    params = load_command_params(args.params)
     compiled = _compiled(params, args.generated)
     try:
         scenarios.load(args.scenario, params.sample_time, params=params)
@@ -537,8 +533,8 @@ def cmd_board_sil(args) -> int:
     where = f"{args.target} build" + (" under qemu-arm" if args.target == "myrio" else "")
     print(f"board SIL: {b['scenario']} ({b['duration_s']:g} s, {b['n_samples']} samples), "
           f"{b['actuators']} legs{', ' + b['drive'] + ' drive stage' if b['drive'] else ''}, seed "
-          f"{args.seed}, noise shared through {_rel(res['noise'])}; stewart_board ({where}) "
-          f"against simulate() with the {args.controller} controller")
+          f"{args.seed}, noise shared through {display_path(res['noise'])}; stewart_board "
+          f"({where}) against simulate() with the {args.controller} controller")
     print("  largest relative difference, per column group: "
           + ", ".join(f"{k} {v:.1e}" for k, v in diff.items())
           + f" (bound {board.SIL_TOLERANCE:g})")
@@ -548,8 +544,8 @@ def cmd_board_sil(args) -> int:
         if fb is None and fp is None:
             continue
         print(f"  {key:26s}{fb:>16.6g}{fp:>16.6g}")
-    print("wrote " + ", ".join(_rel(res[k]) for k in ("noise", "log", "json"))
-          + ", " + _rel(res["folder"] / "python.json"))
+    print("wrote " + ", ".join(display_path(res[k]) for k in ("noise", "log", "json"))
+          + ", " + display_path(res["folder"] / "python.json"))
     ok = worst <= board.SIL_TOLERANCE
     print(f"board SIL: {'PASS' if ok else 'FAIL'}: largest relative difference {worst:.2e}")
     return 0 if ok else 1
@@ -558,9 +554,9 @@ def cmd_board_sil(args) -> int:
 def cmd_board_bench(args) -> int:
     """Latency of the board program's loop at 100 Hz and 1 kHz, with and without SCHED_FIFO."""
     from . import board
-    from .c_controller import BuildError
+    from .c_build import BuildError
 
-    params = _params(args.params)
+    params = load_command_params(args.params)
     _compiled(params, args.generated)
     try:
         rows = board.bench(args.target, args.seconds, generated=args.generated,
@@ -637,7 +633,7 @@ def cmd_mc(args) -> int:
     from .studies.store import StoreError
     from .studies.variants import VaryError, check_varies, parse_vary
 
-    params = _params(args.params)
+    params = load_command_params(args.params)
     _compiled(params, args.generated)      # refuses code of other parameters; compiles it once
     consistency = args.scenario == "consistency"
     loop = args.loop or ("python" if consistency else "c")
@@ -727,7 +723,7 @@ def cmd_excite(args) -> int:
     from modelgen import __version__
     from .identify import LogError, excitation, write_excitation
 
-    params = _params(args.params)
+    params = load_command_params(args.params)
     if args.kinematic:
         return _excite_kinematic(args, params)
     try:
@@ -749,7 +745,7 @@ def cmd_excite(args) -> int:
     print(f"run it on the board from rest and log t, duty, pot_voltage every sample, then "
           f"`identify LOG.csv --leg {args.leg}" + (f" --load {args.load:g}" if args.load else "")
           + "`")
-    print(f"wrote {_rel(out)}")
+    print(f"wrote {display_path(out)}")
     return 0
 
 
@@ -783,9 +779,9 @@ def _excite_kinematic(args, params) -> int:
     print(f"expected 95 % intervals of the leg offsets with the sensors of "
           f"{params.source_name}: +- {1e3 * ci_none.max():.3f} mm (offsets alone), "
           f"+- {1e3 * ci_all.max():.3f} mm (--joints all)")
-    print(f"run it (`runtime_py sim {_rel(out)} --loop c --no-plots --out DIR`, or on the "
+    print(f"run it (`runtime_py sim {display_path(out)} --loop c --no-plots --out DIR`, or on the "
           "platform with its time series logged), then `runtime_py calibrate DIR/timeseries.csv`")
-    print(f"wrote {_rel(out)}")
+    print(f"wrote {display_path(out)}")
     return 0
 
 
@@ -793,7 +789,7 @@ def cmd_calibrate(args) -> int:
     """Fit the leg offsets (and joint errors) to a log; exit 0, 2 (input) or 4 (fit)."""
     from . import calibration as cal
 
-    params = _params(args.params)
+    params = load_command_params(args.params)
     out = args.out or args.log.with_name(args.log.stem + "-calibration.toml")
     try:
         if out.is_dir():
@@ -802,14 +798,14 @@ def cmd_calibrate(args) -> int:
         holds = cal.holds_of(log["t"], log["y"], log["q_des"], args.hold)
         result = cal.fit(holds, params, args.joints)
         text = cal.fragment_text(result, params, args.log.name, cal.file_sha256(args.log))
-        print(f"calibrate: {_rel(args.log)} ({log['t'].size} samples), parameters "
+        print(f"calibrate: {display_path(args.log)} ({log['t'].size} samples), parameters "
               f"{params.source_name}")
         print(cal.format_result(result))
         written = cal.atomic_write(out, lambda tmp: Path(tmp).write_text(text, encoding="utf-8"))
     except cal.CalibrationError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return exc.exit_code
-    print(f"wrote {_rel(written)}: add it to the parameter file, then `python -m modelgen "
+    print(f"wrote {display_path(written)}: add it to the parameter file, then `python -m modelgen "
           "generate --params FILE`")
     return cal.EXIT_OK
 
@@ -820,7 +816,7 @@ def cmd_identify(args) -> int:
     from .identify import (LogError, format_result, fragment_text, identify, plot_format,
                            read_log, write_fragment, write_plot)
 
-    params = _params(args.params)
+    params = load_command_params(args.params)
     try:
         t, duty, y, _ = read_log(args.log)
         sha = hashlib.sha256(Path(args.log).read_bytes()).hexdigest()
@@ -830,7 +826,7 @@ def cmd_identify(args) -> int:
         if args.plot:
             plot_format(args.plot)
         result = identify(t, duty, y, params, leg=args.leg, f_load=args.load)
-        print(f"identify: leg {args.leg}, {_rel(args.log)} ({t.size} samples), load "
+        print(f"identify: leg {args.leg}, {display_path(args.log)} ({t.size} samples), load "
               f"{args.load:g} N, parameters {params.source_name}")
         print(format_result(result))
         written = [write_fragment(out, fragment_text(result, params, args.log.name, sha))]
@@ -838,7 +834,7 @@ def cmd_identify(args) -> int:
             written.append(write_plot(result, args.plot))
     except LogError as exc:
         raise UsageError(str(exc)) from None
-    print("wrote " + ", ".join(_rel(p) for p in written))
+    print("wrote " + ", ".join(display_path(p) for p in written))
     return 0 if result.converged else 1
 
 
@@ -913,7 +909,7 @@ def cmd_animate(args) -> int:
     from .animate import animate
     from .output import read_timeseries
 
-    params = _params(args.params)
+    params = load_command_params(args.params)
     if args.fps < 1:
         raise UsageError(f"--fps must be >= 1, not {args.fps}")
     if args.stride is not None and args.stride < 1:
@@ -951,7 +947,7 @@ def cmd_deploy(args) -> int:
         raise UsageError(f"--port {args.port}: not a TCP port (1-65535)")
     if args.timeout <= 0:
         raise UsageError(f"--timeout {args.timeout:g}: must be > 0 s")
-    params = _params(args.params)
+    params = load_command_params(args.params)
     try:
         return deploy.main(args, params.sha256)
     except deploy.InputError as exc:
@@ -1132,7 +1128,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv=None) -> int:
-    _warned.clear()             # once per command, also when called in-process
+    start_command()             # warnings once per command, also when called in-process
     args = build_parser().parse_args(argv)
     try:
         return {"sim": cmd_sim, "bench": cmd_bench, "analyze": cmd_analyze, "bench-c": cmd_bench_c,
@@ -1148,7 +1144,7 @@ def main(argv=None) -> int:
         return 2
     except RuntimeError as exc:
         from modelgen.cc import CompileError
-        from .c_controller import BuildError
+        from .c_build import BuildError
         if not isinstance(exc, (CompileError, BuildError)):
             raise
         print(f"error: {exc}", file=sys.stderr)       # the compiler's own output follows

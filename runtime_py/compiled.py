@@ -22,6 +22,8 @@ import numpy as np
 from modelgen import paths
 from modelgen.cc import CompileError
 
+from .c_build import BuildError, build_folder, configure_and_build, locked
+
 __all__ = ["CompileError", "GeneratedError", "ProvenanceError", "build_library",
            "read_manifest", "read_constants", "CompiledFunction", "CompiledModel"]
 
@@ -97,7 +99,7 @@ def build_library(generated: str | Path | None = None, build_dir: str | Path | N
     """The shared library of every function of ``generated/stewart.c``; returns its path.
 
     It is the CMake target ``stewart_model`` of the C runtime's host build of
-    that folder (:func:`runtime_py.c_controller.build`, built on demand): the
+    that folder (:func:`runtime_py.c_build.build`, built on demand): the
     generated code is compiled once per host build, into the objects that the
     controller library, the C loop, the board program and this library all
     link. CMake decides what to rebuild (a changed source or flag recompiles,
@@ -106,18 +108,16 @@ def build_library(generated: str | Path | None = None, build_dir: str | Path | N
     ``dlopen`` caches by path: a rebuilt library gets a new name, and a copy
     already loaded in a process is never overwritten.
     """
-    from .c_controller import BuildError, _build, _out, locked
-
     generated = Path(generated) if generated is not None else paths.default_generated()
     src = generated / "stewart.c"
     if not src.exists():
         raise CompileError(f"{src} not found: run `python -m modelgen generate` first")
     build_dir = Path(build_dir) if build_dir is not None else paths.build_root() / "host"
     build_dir.mkdir(parents=True, exist_ok=True)
-    out = _out("host", generated, False, None)
+    out = build_folder("host", generated, False)
     with locked(out):            # no other process relinks it while it is read
         try:
-            _build(out, "host", generated, False, 2, ["stewart_model"], None)
+            configure_and_build(out, "host", generated, False, 2, ["stewart_model"], None)
         except BuildError as exc:
             raise CompileError(str(exc)) from None
         data = (out / MODEL_LIBRARY).read_bytes()

@@ -449,7 +449,8 @@ class PythonController:
         pose = self.hold if self.hold is not None else x[:6].copy()
         return pose, np.zeros(6), np.zeros(6), True
 
-    def _jacobian(self, q) -> np.ndarray:
+    def leg_jacobian(self, q) -> np.ndarray:
+        """J = ds/dq (6, 6) at the pose q (6,) (the generated ``leg_jacobian``), a new array."""
         self._jac.in_buf[0][:] = q
         self._jac.call()
         return self._jac.out_buf[0].reshape((6, 6), order="F").copy()
@@ -459,7 +460,7 @@ class PythonController:
         and the governor's pose after this sample (the caller commits it)."""
         governed = x[:6].copy() if self.governed is None else self.governed.copy()
         e = np.asarray(q_ref, dtype=float) - governed
-        ds = float(np.abs(self._jacobian(governed) @ e).max())
+        ds = float(np.abs(self.leg_jacobian(governed) @ e).max())
         step = self.governor_speed * self.dt
         if ds <= step:
             return (q_ref, qd_ref, qdd_ref), np.array(q_ref, dtype=float)
@@ -473,7 +474,7 @@ class PythonController:
         they add beyond the law's forces (:func:`duty_forces`' extra, mostly
         the servo's, times STEWART_DRIVE_SERVO_PREDICTION_SHARE); ``q_gov``:
         the governed pose, for the servo."""
-        J = self._jacobian(x[:6])
+        J = self.leg_jacobian(x[:6])
         s_dot = J @ x[6:12]
         if self.drive == "static":
             s_ddot = np.zeros(6)
@@ -809,7 +810,7 @@ class PythonController:
         if isolated.any():
             happened.add(WARN_CHANNEL_ISOLATED)
             pose = self.x[:6] if self.started else self.home      # the committed estimate
-            if not pose_observable(self._jacobian(pose), self.r, usable):
+            if not pose_observable(self.leg_jacobian(pose), self.r, usable):
                 happened.add(ERR_UNOBSERVABLE)
         k = self.sample
         self.sample += 1

@@ -181,7 +181,7 @@ def metrics(result, params) -> dict:
         "actuators": getattr(result.options, "actuators", "ideal"),
         "drive": (result.options.drive if getattr(result.options, "actuators", "ideal") != "ideal"
                   else None),
-        **_duty_metrics(result, dt),
+        **duty_metrics(result, dt),
         "fk_init_iterations": result.fk_iterations,
         "sim_wall_s": result.sim_wall_s,
         # each of the N samples advances the plant by dt
@@ -191,9 +191,11 @@ def metrics(result, params) -> dict:
     return m
 
 
-def _duty_metrics(result, dt: float) -> dict:
-    """Peak |duty|, the time any leg's duty is at +-1 and the longest such stretch
-    of one leg (s); None with ideal legs."""
+def duty_metrics(result, dt: float) -> dict:
+    """A run's duties (``result.duty`` (N, 6), sampled every ``dt`` s): the peak
+    |duty| (``peak_duty``), the time any leg's duty is at +-1
+    (``duty_saturated_s``) and the longest such stretch of one leg
+    (``duty_saturated_longest_s``), s; each None with ideal legs."""
     duty = getattr(result, "duty", None)
     if duty is None:
         return {"peak_duty": None, "duty_saturated_s": None, "duty_saturated_longest_s": None}

@@ -31,6 +31,11 @@ class Reference:
         """(N, 12) desired state (q_des, qd_des)."""
         return np.hstack([self.q_des, self.qd_des])
 
+    def head(self, rows: int) -> "Reference":
+        """The first ``rows`` samples of this reference (the same name and xi0)."""
+        return Reference(self.name, self.t[:rows], self.q_des[:rows], self.qd_des[:rows],
+                         self.qdd_des[:rows], self.xi0)
+
 
 class TrajectoryError(ValueError):
     """A trajectory file is malformed; the message names the row."""

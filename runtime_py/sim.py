@@ -33,8 +33,10 @@ import numpy as np
 
 from modelgen.params import Params
 
+from . import c_loop
 from .contracts import potentiometer_length
 from .controller import loop_constants
+from .plants import DrivenPlant, GeneratedPlant, ParametricPlant
 from .scenarios import Reference
 
 VELOCITY_REFERENCES = ("paper", "zero")
@@ -275,120 +277,6 @@ def sensor_noise(rng: np.random.Generator, n: int, params: Params, scale: float)
     return rng.standard_normal((n, 12)) * sensor_std(params, scale)
 
 
-class GeneratedPlant:
-    """The true platform and its ideal sensors: the generated ``plant_step`` (RK4)
-    and ``measurement`` of a compiled model (by default the controller's own;
-    give another one, generated from other parameters, for a model mismatch).
-
-    ``state`` (12,) is the true xi; ``measure()`` returns the noise-free y
-    (12,), a view reused by the next call; ``step(F)`` advances one sample
-    under constant leg forces F (6,), N. ``min_length``, ``max_length`` (m)
-    are the legs' end stops.
-    """
-
-    def __init__(self, compiled, xi0: np.ndarray, name: str = "generated model"):
-        fns = compiled.functions
-        self.name = name
-        self.params_sha256 = compiled.params_sha256
-        self._meas, self._step = fns["measurement"], fns["plant_step"]
-        self.state = np.array(xi0, dtype=float)
-        self._F = np.zeros(6)
-        self._meas.bind_input(0, self.state)
-        self._step.bind_input(0, self.state)
-        self._step.bind_input(1, self._F)
-        self._next = self._step.out_buf[0]
-        self.min_length = compiled.constants["STEWART_MIN_LEG_LENGTH"]
-        self.max_length = compiled.constants["STEWART_MAX_LEG_LENGTH"]
-
-    def measure(self) -> np.ndarray:
-        self._meas.call()
-        return self._meas.out_buf[0]
-
-    def step(self, forces: np.ndarray) -> None:
-        self._F[:] = forces
-        self._step.call()
-        self.state[:] = self._next
-
-
-class DrivenPlant(GeneratedPlant):
-    """The platform on P16 legs (the generated ``plant_step_driven``): ``step(duty)``
-    advances one sample under constant duties (6,) in [-1, 1]."""
-
-    def __init__(self, compiled, xi0: np.ndarray, name: str = "generated model, P16 legs"):
-        super().__init__(compiled, xi0, name)
-        self._step = compiled.functions["plant_step_driven"]
-        self._duty = np.zeros(6)
-        self._step.bind_input(0, self.state)
-        self._step.bind_input(1, self._duty)
-        self._next = self._step.out_buf[0]
-
-    def step(self, duty: np.ndarray) -> None:
-        self._duty[:] = duty
-        self._step.call()
-        self.state[:] = self._next
-
-
-class ParametricPlant:
-    """The platform of the physical parameters theta (``modelgen.plant``: the
-    generated ``plant_step_param``, ``plant_step_driven_param`` and
-    ``measurement_param``): a plant perturbed without generating or compiling
-    anything, the same in the Python loop and in the C loop (``loop="c"``).
-
-    ``theta`` (N_PLANT_PARAMETERS,) as ``modelgen.plant.plant_parameters``
-    gives it; ``driven``: on P16 legs (``step(duty)``), else ``step(F)``.
-    The leg limits ``min_length``, ``max_length`` are theta's. The interface of
-    :class:`GeneratedPlant`."""
-
-    def __init__(self, compiled, theta: np.ndarray, xi0: np.ndarray,
-                 name: str = "parametric model", driven: bool = False,
-                 params_sha256: str = ""):
-        from modelgen import plant as mp
-
-        self.theta = np.array(theta, dtype=float)
-        if self.theta.shape != (mp.N_PLANT_PARAMETERS,) or not np.all(np.isfinite(self.theta)):
-            raise ValueError(f"theta must be {mp.N_PLANT_PARAMETERS} finite numbers "
-                             "(modelgen.plant.plant_parameters)")
-        self.name, self.driven, self.params_sha256 = name, driven, params_sha256
-        fns = compiled.functions
-        self._meas = fns["measurement_param"]
-        self._step = fns["plant_step_driven_param" if driven else "plant_step_param"]
-        self.state = np.array(xi0, dtype=float)
-        self._u = np.zeros(6)
-        self._meas.bind_input(0, self.state)
-        self._meas.bind_input(1, self.theta)
-        self._step.bind_input(0, self.state)
-        self._step.bind_input(1, self._u)
-        self._step.bind_input(2, self.theta)
-        self._next = self._step.out_buf[0]
-        self.min_length = float(self.theta[mp.index("legs.min_length")])
-        self.max_length = float(self.theta[mp.index("legs.max_length")])
-
-    @classmethod
-    def from_params(cls, compiled, plant_params: Params, xi0: np.ndarray, generated_from: Params,
-                    source: str | None = None, driven: bool = False) -> "ParametricPlant":
-        """The platform of another parameter file; ValueError naming what else
-        than the physical parameters differs from ``generated_from`` (the
-        parameters ``compiled`` was generated from)."""
-        from modelgen import plant as mp
-
-        problems = mp.parametric_problems(plant_params, generated_from)
-        if problems:
-            raise ValueError("; ".join(problems))
-        from .plants import plant_name
-        name = plant_name(source or plant_params.source_name, plant_params) + ", parametric"
-        return cls(compiled, mp.plant_parameters(plant_params), xi0, name, driven,
-                   plant_params.sha256)
-
-    def measure(self) -> np.ndarray:
-        self._meas.call()
-        return self._meas.out_buf[0]
-
-    def step(self, u: np.ndarray) -> None:
-        self._u[:] = u
-        self._step.call()
-        self.state[:] = self._next
-
-
 def potentiometer_legs(s_true: np.ndarray, z: np.ndarray, constants: dict, scale: float) -> np.ndarray:
     """Leg lengths (6,) m as the board reads them: wiper voltage offset + gain s,
     plus noise z (6,) standard normals times STEWART_POT_NOISE_STD times ``scale``,
@@ -435,7 +323,8 @@ class _CControllerLoop:
 
     def __init__(self, backend, opt: SimOptions, reference: Reference, feedforward: bool,
                  params: Params):
-        from .c_controller import CController, build
+        from .c_build import build
+        from .c_controller import CController
         self.ctrl = CController("paper" if opt.paper else "default",
                                 build(generated=backend.generated,
                                       targets=["stewart_controller"]) / "libstewart_controller.so",
@@ -497,9 +386,8 @@ def simulate(reference: Reference, params: Params, backend=None,
         if isinstance(backend, CasadiBackend):
             raise ValueError("the C loop runs the compiled generated code, not CasADi's "
                              "virtual machine")
-        from . import c_loop
-        return c_loop.run(reference, params, backend, opt, noise, force_noise, feedforward,
-                          plant, faults)
+        return _simulate_in_c(reference, params, backend, opt, noise, force_noise, feedforward,
+                              plant, faults)
 
     driven = opt.actuators == "p16"
     if plant is None:
@@ -523,7 +411,7 @@ def simulate(reference: Reference, params: Params, backend=None,
     controller.ctrl.set_measurement_ages(*last_ages)
 
     def result(rows: int) -> SimResult:
-        ref = reference if rows == n else _head(reference, rows)
+        ref = reference if rows == n else reference.head(rows)
         return SimResult(ref, opt, ref.t, rec_xi[:rows], rec_xi_hat[:rows], rec_y[:rows],
                          rec_F[:rows], time.perf_counter() - t0,
                          backend.name + (", C controller" if opt.controller == "c" else ""),
@@ -590,7 +478,48 @@ def simulate(reference: Reference, params: Params, backend=None,
     return result(n)
 
 
-def _head(ref: Reference, rows: int) -> Reference:
-    """The first ``rows`` samples of a reference."""
-    return Reference(ref.name, ref.t[:rows], ref.q_des[:rows], ref.qd_des[:rows],
-                     ref.qdd_des[:rows], ref.xi0)
+def _simulate_in_c(reference: Reference, params: Params, backend, opt: SimOptions,
+                   noise: np.ndarray, force_noise: np.ndarray | None, feedforward: bool,
+                   plant, faults) -> SimResult:
+    """The run with ``loop="c"``, in one C call (:func:`runtime_py.c_loop.run`;
+    the arguments as :func:`simulate` has them, ``noise`` (N, 12) and
+    ``force_noise`` (N, 6) or None drawn as the Python loop draws them): its
+    records as a ``SimResult``, or ``SimulationError`` with the result up to
+    the stop."""
+    if plant is not None and not isinstance(plant, ParametricPlant):
+        raise ValueError(f"the C loop runs the generated plant or a sim.ParametricPlant, "
+                         f"not {getattr(plant, 'name', type(plant).__name__)}")
+    driven = opt.actuators == "p16"
+    if plant is not None and plant.driven != driven:
+        raise ValueError(f"the parametric plant is for {'P16' if plant.driven else 'ideal'} "
+                         f"legs, the run for {opt.actuators}")
+    run = c_loop.run(reference, params, backend, opt, noise, force_noise, feedforward, plant,
+                     faults)
+    result = _c_loop_result(run, reference, opt, backend, plant, faults)
+    if run.stop == c_loop.STOP_LEG_LIMIT:
+        k, i = run.stop_sample, run.stop_leg
+        raise SimulationError(
+            f"leg {i + 1} is {run.stop_length:.5f} m long at t = {reference.t[k]:.2f} s, "
+            f"outside its limits [{run.leg_limits[0]}, {run.leg_limits[1]}] m: the run stops",
+            result if run.samples > 0 else None)
+    if run.stop == c_loop.STOP_NONFINITE:
+        raise SimulationError(f"the plant state became non-finite at "
+                              f"t = {reference.t[run.stop_sample]:.2f} s", result)
+    return result
+
+
+def _c_loop_result(run, reference: Reference, opt: SimOptions, backend, plant,
+                   faults) -> SimResult:
+    """The ``SimResult`` of the C loop's records (``c_loop.CLoopRun``): its first
+    ``run.samples`` rows."""
+    rows, a = run.samples, run.records
+    ref = reference if rows == reference.t.size else reference.head(rows)
+    name = plant.name if plant is not None else (
+        "generated model, P16 legs" if opt.actuators == "p16" else "generated model")
+    return SimResult(ref, opt, ref.t, a["xi"][:rows], a["xi_hat"][:rows], a["y"][:rows],
+                     a["F"][:rows], run.wall_s, backend.name + ", C controller, C loop",
+                     loop_constants(backend.constants, opt.paper)[0].name, None,
+                     a["status"][:rows], name, tuple(getattr(faults, "specs", ())),
+                     plant.params_sha256 if plant is not None else backend.params_sha256,
+                     None if a["duty"] is None else a["duty"][:rows],
+                     a["conditions"][:rows])

@@ -18,9 +18,9 @@ from pathlib import Path
 import numpy as np
 
 from .faults import schedule
-from .output import R_T, errors
+from .output import R_T, duty_metrics, errors
 from .scenarios import Reference
-from .sim import SimulationError, _head, simulate
+from .sim import SimulationError, simulate
 
 #: a reference jump (m or rad in one sample) beyond which e_t may leave r_t by design
 JUMP = 5e-3
@@ -67,7 +67,7 @@ def truncate(ref: Reference, duration: float | None, dt: float) -> Reference:
         return ref
     if not duration > 0:
         raise ValueError(f"--duration must be > 0 s, not {duration:g}")
-    return _head(ref, min(ref.t.size, int(round(duration / dt)) + 1))
+    return ref.head(min(ref.t.size, int(round(duration / dt)) + 1))
 
 
 def fit_spec(spec: str, duration: float) -> str:
@@ -302,12 +302,11 @@ OTHER_DRIVE_LABEL = ("other drive: friction, rotor inertia +30 %, bridge drop +2
 
 
 def drive_row(law: str, stage: str, plant_label: str, r: Run, dt: float) -> dict:
-    from .output import _duty_metrics
     row = {"law": law, "drive": stage, "plant": plant_label, "stable": stable_text(r)}
     if r.result is None:
         return row
     e_t, e_l = errors(r.result)
-    duty = _duty_metrics(r.result, dt)
+    duty = duty_metrics(r.result, dt)
     row.update({"final_e_t": float(e_t[-1]), "final_e_l": float(e_l[-1]),
                 "peak_duty": duty["peak_duty"], "sat_s": duty["duty_saturated_s"],
                 "sat_longest_s": duty["duty_saturated_longest_s"]})

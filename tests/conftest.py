@@ -24,7 +24,7 @@ def _compiler_cache() -> None:
     (CMAKE_C_COMPILER_LAUNCHER, which CMake reads at a folder's first
     configuration): the cache of ``make run``'s builds (this clone's
     build/ccache), paths under the clone rewritten relative (CCACHE_BASEDIR;
-    runtime_py.c_controller.compiler_cache). A variant's build folder whose
+    runtime_py.c_build.compiler_cache). A variant's build folder whose
     stewart.c differs from another's only in the provenance comment (latency,
     limit, noise variants; runtime_c/CMakeLists.txt compiles a copy at the
     same relative path in every folder) reuses that compile instead of 30 s
@@ -32,7 +32,7 @@ def _compiler_cache() -> None:
     a launcher already set) the suite runs the same, only longer."""
     import os
 
-    from runtime_py.c_controller import compiler_cache
+    from runtime_py.c_build import compiler_cache
     launcher, env = compiler_cache()
     if launcher is None:
         return
@@ -128,7 +128,7 @@ def compile_variant(params, folder: Path) -> CompiledModel:
 @pytest.fixture(scope="session")
 def host_build():
     """The C runtime built for the host (CMake; a second build is incremental)."""
-    from runtime_py.c_controller import build
+    from runtime_py.c_build import build
     return build("host")
 
 
@@ -144,7 +144,7 @@ def need_tools(*tools):
 @pytest.fixture(scope="session")
 def myrio_build():
     """The C runtime cross-built for the myRIO (run under qemu-arm)."""
-    from runtime_py.c_controller import build
+    from runtime_py.c_build import build
     need_tools("arm-linux-gnueabi-gcc", "qemu-arm")
     return build("myrio")
 
@@ -152,7 +152,7 @@ def myrio_build():
 @pytest.fixture(scope="session")
 def sanitized_build():
     """The host build with AddressSanitizer and UBSan."""
-    from runtime_py.c_controller import build
+    from runtime_py.c_build import build
     return build("host", sanitize=True)
 
 
@@ -254,7 +254,7 @@ def _ni_board_arm(root: Path, name: str, wired: bool) -> Path:
     import shutil
     import subprocess
     from modelgen import paths
-    from runtime_py.c_controller import SOURCE, toolchain_args
+    from runtime_py.c_build import SOURCE, toolchain_args
     from test_board_myrio import ni_standin
 
     need_tools("arm-linux-gnueabi-gcc", "qemu-arm")

@@ -23,7 +23,7 @@ from test_link import _Board, _until  # noqa: E402
 from test_link_attacks import _flood, estop_latencies  # noqa: E402
 
 from runtime_py import link as L  # noqa: E402
-from runtime_py.c_controller import build  # noqa: E402
+from runtime_py.c_build import build  # noqa: E402
 
 
 def main() -> int:

@@ -20,10 +20,10 @@ def animation() -> Path:
     from runtime_py import scenarios
     from runtime_py.animate import animate
     from runtime_py.output import write_timeseries
-    from runtime_py.sim import SimOptions, _head, simulate
+    from runtime_py.sim import SimOptions, simulate
 
     params = load_params()
-    ref = _head(scenarios.load("dancing", params.sample_time, params=params), 601)
+    ref = scenarios.load("dancing", params.sample_time, params=params).head(601)
     r = simulate(ref, params, options=SimOptions(seed=0))
     with tempfile.TemporaryDirectory() as tmp:
         log = write_timeseries(r, Path(tmp) / "timeseries.csv", params)

@@ -9,8 +9,8 @@ import pytest
 from runtime_py import scenarios
 from runtime_py.controller import PythonController
 from runtime_py.output import longest_run, metrics
-from runtime_py.sim import (CompiledBackend, ParametricPlant, SimOptions, potentiometer_legs,
-                            simulate)
+from runtime_py.plants import ParametricPlant
+from runtime_py.sim import CompiledBackend, SimOptions, potentiometer_legs, simulate
 
 
 def driven_run(params, compiled, scenario, plant=None, duration=None, **opts):

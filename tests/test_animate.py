@@ -7,13 +7,13 @@ import pytest
 from runtime_py import scenarios
 from runtime_py.cli import main
 from runtime_py.output import write_timeseries
-from runtime_py.sim import CompiledBackend, SimOptions, _head, simulate
+from runtime_py.sim import CompiledBackend, SimOptions, simulate
 
 
 @pytest.fixture(scope="module")
 def short_log(tmp_path_factory, params, compiled):
     """1 s of "dancing": a short simulation log."""
-    ref = _head(scenarios.load("dancing", params.sample_time, params=params), 101)
+    ref = scenarios.load("dancing", params.sample_time, params=params).head(101)
     r = simulate(ref, params, CompiledBackend(compiled), SimOptions(seed=0))
     return write_timeseries(r, tmp_path_factory.mktemp("anim") / "timeseries.csv", params)
 

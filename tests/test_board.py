@@ -116,7 +116,7 @@ def imu_late_variant(params, compiled):
     folder is the lab study's of that latency (study lab's "IMU 10 samples
     late" cases, test_latency.py's horizon 10): one generation and one build
     for the three."""
-    from runtime_py.c_controller import build
+    from runtime_py.c_build import build
     from runtime_py.sim import CompiledBackend
     from runtime_py.studies import lab
     p, be = lab.latency_variant(params, CompiledBackend(compiled), (0.0, 0.10))
@@ -212,7 +212,7 @@ def test_the_sil_and_bench_commands(tmp_path, host_build, capsys):
 def test_the_sanitized_board_program_is_clean(tmp_path):
     """The whole program under AddressSanitizer and UBSan: P16 legs, homing, a
     CSV log and a fault."""
-    from runtime_py.c_controller import build
+    from runtime_py.c_build import build
     exe = build("host", sanitize=True) / "board" / "stewart_board"
     for extra in ([], ["--inject", "nan-channel@0.5:2"]):
         proc = subprocess.run([str(exe), "--io", "sim", "--scenario", "dancing", "--duration",

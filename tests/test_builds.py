@@ -22,7 +22,7 @@ import numpy as np
 import pytest
 
 from runtime_py.bench_edit import compile_logger, compiles
-from runtime_py.c_controller import SOURCE, build, build_dir
+from runtime_py.c_build import SOURCE, build, build_dir
 from runtime_py.compiled import MODEL_LIBRARY, CompiledModel, build_library
 
 REPO = Path(__file__).resolve().parent.parent
@@ -166,7 +166,7 @@ def test_a_second_build_call_returns_at_once_unless_an_input_changed(tmp_path, m
     folder's configuration is gone, or for other targets."""
     import os
 
-    from runtime_py import c_controller
+    from runtime_py import c_build
 
     calls = []
 
@@ -175,8 +175,8 @@ def test_a_second_build_call_returns_at_once_unless_an_input_changed(tmp_path, m
         if not (out / "CMakeCache.txt").exists():               # configured the first time
             (out / "CMakeCache.txt").write_text("configured")
 
-    monkeypatch.setattr(c_controller, "_build", fake_build)
-    monkeypatch.setattr(c_controller, "_BUILT", {})
+    monkeypatch.setattr(c_build, "configure_and_build", fake_build)
+    monkeypatch.setattr(c_build, "_BUILT", {})
     gen, ni, out = tmp_path / "gen", tmp_path / "ni", tmp_path / "out"
     gen.mkdir()
     ni.mkdir()
@@ -224,7 +224,7 @@ def test_ccache_compiles_the_generated_code_once_for_folders_that_differ_in_comm
     code with another provenance comment is a cache hit, one with another
     function is not. Without a launcher, or for the myRIO's zig, the file is
     compiled where it is (no copy). -O0, a cache of the test's own."""
-    from runtime_py.c_controller import toolchain_args
+    from runtime_py.c_build import toolchain_args
 
     if shutil.which("ccache") is None:
         pytest.fail("ccache not found: .ci/system-deps installs it (apt-get install ccache)")
@@ -294,7 +294,7 @@ def test_builds_compile_through_ccache_in_the_build_root(monkeypatch, build_tmp)
     builds after ``make run`` then reuse its compiles. Settings already in the
     environment are kept; ``launcher=False`` is none at all."""
     from modelgen import paths
-    from runtime_py.c_controller import compiler_cache
+    from runtime_py.c_build import compiler_cache
 
     ccache = shutil.which("ccache")
     if ccache is None:

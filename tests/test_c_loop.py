@@ -17,8 +17,8 @@ import pytest
 from modelgen import plant as mp
 from runtime_py import scenarios
 from runtime_py.faults import schedule
-from runtime_py.sim import (CompiledBackend, ParametricPlant, SimOptions, SimulationError,
-                            simulate)
+from runtime_py.plants import ParametricPlant
+from runtime_py.sim import CompiledBackend, SimOptions, SimulationError, simulate
 from runtime_py.study import truncate
 
 REPO = Path(__file__).resolve().parent.parent
@@ -167,7 +167,7 @@ def test_c_loop_refuses_what_it_cannot_run(params, compiled):
     backend = CompiledBackend(compiled)
     with pytest.raises(ValueError, match="needs controller='c'"):
         simulate(ref, params, backend, SimOptions(loop="c"))
-    from runtime_py.sim import GeneratedPlant
+    from runtime_py.plants import GeneratedPlant
     with pytest.raises(ValueError, match="generated plant or a sim.ParametricPlant"):
         simulate(ref, params, backend, SimOptions(controller="c", loop="c"),
                  plant=GeneratedPlant(compiled, ref.xi0, "another"))

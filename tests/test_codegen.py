@@ -242,8 +242,8 @@ def test_all_inputs_and_outputs_are_dense(model):
 
 @pytest.mark.slow
 def test_benchmark_has_inputs_for_every_generated_function(model, params):
-    from modelgen.bench import _sample_inputs
-    inputs = _sample_inputs(model, params)
+    from modelgen.bench import sample_inputs
+    inputs = sample_inputs(model, params)
     assert set(inputs) == set(model.GENERATED)
     for name, f in zip(model.GENERATED, model.generated_functions()):
         assert [np.size(v) for v in inputs[name]] == [f.nnz_in(i) for i in range(f.n_in())], name

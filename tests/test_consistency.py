@@ -103,7 +103,8 @@ def test_the_controllers_nis_is_the_batch_form_of_its_update(params, compiled):
     prediction, over the channels it used (one of them dropped here)."""
     from modelgen.model import BIAS, EFF, NB, NEF
     from runtime_py.controller import PythonController, force_columns, mean_prediction, scheduled
-    from runtime_py.sim import CompiledBackend, GeneratedPlant, sensor_std
+    from runtime_py.plants import GeneratedPlant
+    from runtime_py.sim import CompiledBackend, sensor_std
 
     ctrl = PythonController(CompiledBackend(compiled))
     xi0 = np.concatenate([params.home_pose, np.zeros(6)])

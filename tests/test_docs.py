@@ -71,7 +71,7 @@ def test_every_command_has_a_synopsis_with_exactly_its_options(tool, parser):
 
 
 def test_console_scripts_name_themselves(monkeypatch):
-    from modelgen.cli import prog_name
+    from modelgen.cli_common import prog_name
 
     monkeypatch.setattr("sys.argv", ["/somewhere/bin/runtime-py"])
     assert prog_name("runtime_py") == "runtime-py"

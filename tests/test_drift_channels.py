@@ -42,7 +42,8 @@ from runtime_py.c_controller import CController
 from runtime_py.faults import parse_fault, schedule
 from runtime_py.output import errors
 from runtime_py.scenarios import Reference, dancing, step
-from runtime_py.sim import CompiledBackend, ParametricPlant, SimOptions, simulate
+from runtime_py.plants import ParametricPlant
+from runtime_py.sim import CompiledBackend, SimOptions, simulate
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -133,7 +134,7 @@ def test_the_c_loop_writes_the_drift_as_the_python_loop(params, compiled, host_b
 
 def _pose_rows(compiled):
     py = pyctl.PythonController(CompiledBackend(compiled))
-    J = py._jacobian(py.home)
+    J = py.leg_jacobian(py.home)
     return np.vstack([J, np.eye(6)[3:]]), py.r
 
 

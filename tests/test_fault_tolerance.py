@@ -15,7 +15,8 @@ from runtime_py.c_controller import CController
 from runtime_py.faults import schedule
 from runtime_py.output import errors
 from runtime_py.scenarios import Reference, dancing, step
-from runtime_py.sim import CompiledBackend, ParametricPlant, SimOptions, simulate
+from runtime_py.plants import ParametricPlant
+from runtime_py.sim import CompiledBackend, SimOptions, simulate
 
 REPO = Path(__file__).resolve().parent.parent
 R_T = 0.02

@@ -17,8 +17,8 @@ import pytest
 from runtime_py import scenarios
 from runtime_py.cli import main
 from runtime_py.faults import CHANNELS, KINDS, FaultSchedule, parse_fault, schedule
-from runtime_py.sim import (CompiledBackend, DrivenPlant, GeneratedPlant, SimOptions, _head,
-                            simulate)
+from runtime_py.plants import DrivenPlant, GeneratedPlant
+from runtime_py.sim import CompiledBackend, SimOptions, simulate
 
 from test_cli_errors import assert_one_error
 
@@ -158,7 +158,7 @@ def backend(compiled):
 
 @pytest.fixture(scope="module")
 def head(params):
-    return _head(scenarios.load("step", params.sample_time, params=params), N)
+    return scenarios.load("step", params.sample_time, params=params).head(N)
 
 
 def _run(head, params, backend, specs, controller="python", plant=None):
@@ -357,7 +357,7 @@ def test_force_loss_on_p16_legs_scales_the_duty_the_motor_sees(loop, value, para
     (RMS, within 10 %), the others about theirs (8 %: while e is learnt,
     over these 6 s, the loss is partly shared with the other legs, up to 7 %
     at 0.5x); on main the fault did nothing (ratio 1, bit-identical)."""
-    ref = _head(scenarios.load("dancing", params.sample_time, params=params), 600)
+    ref = scenarios.load("dancing", params.sample_time, params=params).head(600)
     opt = SimOptions(controller="c", loop=loop, actuators="p16")
     rms = []
     for specs in ([], [f"force-loss,leg=4,value={value}"]):

@@ -13,7 +13,8 @@ import pytest
 import modelgen.plant as mp
 from runtime_py import scenarios
 from runtime_py.faults import schedule
-from runtime_py.sim import CompiledBackend, ParametricPlant, SimOptions, simulate
+from runtime_py.plants import ParametricPlant
+from runtime_py.sim import CompiledBackend, SimOptions, simulate
 
 AXES = {"wx": 0, "wy": 1, "wz": 2}
 BIAS = 0.05            # rad/s, the top of a MEMS gyro's range

@@ -2,7 +2,7 @@
 import numpy as np
 import casadi as cs
 
-from modelgen.model import body_angular_velocity, euler_rates_to_body, rotation
+from modelgen.physics import body_angular_velocity, euler_rates_to_body, rotation
 from conftest import col, random_pose
 
 

@@ -21,7 +21,8 @@ import pytest
 from modelgen.params import LATENCY_BUFFER_SAMPLES, ParameterError, loads_params
 from runtime_py import controller as pyctl
 from runtime_py import scenarios
-from runtime_py.c_controller import CController, build
+from runtime_py.c_build import build
+from runtime_py.c_controller import CController
 from runtime_py.compiled import read_constants
 from runtime_py.faults import schedule
 from runtime_py.output import metrics

@@ -81,7 +81,7 @@ def _ctest_one(build_dir, name):
 def test_c_codec_matches_the_golden_vectors_on_host_and_under_qemu(host_build):
     """runtime_c/board/test_link.c: decode, the fields, encode back byte for
     byte; every truncation and single-bit flip refused."""
-    from runtime_py.c_controller import build
+    from runtime_py.c_build import build
     _ctest_one(host_build, "test_link")
     if shutil.which("arm-linux-gnueabi-gcc") is None or shutil.which("qemu-arm") is None:
         pytest.fail("arm-linux-gnueabi-gcc / qemu-arm not found: .ci/system-deps installs them")

@@ -233,7 +233,7 @@ def test_variants_are_uniform_within_the_spread(params):
 def test_a_varied_plant_is_the_variants_physics(params, compiled):
     """plant_for (the seam): a platform 50 % heavier sinks under the nominal
     holding forces that keep the nominal plant at rest, and a run on it differs."""
-    from runtime_py.sim import GeneratedPlant
+    from runtime_py.plants import GeneratedPlant
     from runtime_py.studies import mc
     from runtime_py.studies.variants import plant_for
 

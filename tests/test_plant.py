@@ -83,7 +83,7 @@ def test_default_substeps_are_accurate_against_a_fine_integration(model, compile
 
 def _step_with(model, n):
     """plant_step with n sub-steps of the default model's forward dynamics."""
-    from modelgen.model import expand_sx, rk4_plant
+    from modelgen.physics import expand_sx, rk4_plant
     fd = expand_sx(model.forward_dynamics, "fd")
     return rk4_plant(lambda x, F: fd(x[:6], x[6:], F), [("F", 6)], model.params.sample_time / n,
                      n, "rk4", "step", ["xi", "F"])[1]

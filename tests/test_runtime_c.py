@@ -19,7 +19,9 @@ import numpy as np
 import pytest
 
 from runtime_py import scenarios
-from runtime_py.c_controller import CController, ProvenanceError, build
+from runtime_py.c_build import build
+from runtime_py.c_controller import CController
+from runtime_py.compiled import ProvenanceError
 from runtime_py.output import metrics, read_timeseries, write_timeseries
 from runtime_py.sim import CompiledBackend, SimOptions, simulate
 

@@ -245,7 +245,8 @@ def test_runtime_py_replay_of_a_p16_log_on_the_myrio(driven_logs, capsys, myrio_
 
 
 def test_replay_drive_judges_the_provenance():
-    from runtime_py.cli import UsageError, replay_drive
+    from runtime_py.cli import replay_drive
+    from runtime_py.cli_common import UsageError
 
     p16 = {"actuators": "p16", "drive": "static"}
     assert replay_drive(p16, None, True) == "static"

@@ -19,8 +19,8 @@ import pytest
 pytestmark = pytest.mark.package   # the tier: the installed C library and its consumers
 
 from modelgen.codegen import CONTROLLER_FUNCTIONS
-from modelgen.model import PREFIX
-from runtime_py.c_controller import SOURCE, toolchain_args, build
+from modelgen.physics import PREFIX
+from runtime_py.c_build import SOURCE, build, toolchain_args
 
 REPO = Path(__file__).resolve().parent.parent
 ARM_SYSROOT = "/usr/arm-linux-gnueabi"

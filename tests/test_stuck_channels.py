@@ -169,7 +169,7 @@ def test_observability_of_the_remaining_channels(compiled):
     with any three legs out (the IMU's angles), not with four, nor with two
     legs out and the angles gone."""
     py = pyctl.PythonController(CompiledBackend(compiled))
-    J = py._jacobian(py.home)
+    J = py.leg_jacobian(py.home)
     keep = np.ones(12, dtype=bool)
     assert ch.pose_observable(J, py.r, keep)
     for out in ([1, 4], [0, 1, 3], [1, 2, 4]):

@@ -29,6 +29,9 @@ import webbrowser
 from pathlib import Path
 from urllib.parse import parse_qs
 
+from modelgen.cli_common import load_command_params
+
+from ..cli_common import UsageError
 from .source import UPLOAD_MAX_BYTES
 
 STATIC = Path(__file__).resolve().parent / "static"
@@ -363,12 +366,11 @@ def main(args) -> int:
         print("error: the HMI needs starlette and uvicorn: pip install -e '.[hmi]'",
               file=sys.stderr)
         return 2
-    from runtime_py.cli import UsageError, _params
     bind = args.bind
     bad = bind_problem(bind)
     if bad:
         raise UsageError(bad)
-    params = _params(args.params)
+    params = load_command_params(args.params)
     try:
         source = make_source(args, params)
     except RuntimeError as exc:

@@ -572,7 +572,7 @@ def sil_board_source(params: Params, generated: Path | None = None,
     needed) started with the sim backend, over the link; ``timeout_periods``
     the board's link timeout (``--link-timeout``, samples: 20 is the board's
     0.2 s)."""
-    from runtime_py.c_controller import BuildError, build
+    from runtime_py.c_build import BuildError, build
     try:
         folder = build("host", generated, targets=["stewart_board"])
     except BuildError as exc:

@@ -56,7 +56,7 @@ def disturbance_walk(rng: np.random.Generator, n: int, dt: float, rate_std) -> n
 
 
 class DisturbedPlant:
-    """A plant (``sim.GeneratedPlant`` or alike) whose platform also feels the
+    """A plant (``plants.GeneratedPlant`` or alike) whose platform also feels the
     generalized acceleration ``d[k]`` (6,) over sample k: the leg forces
     F + J^-T M d at the true pose of the sample's start (the filter's model:
     qdd = M^-1 (J^T F - h) + d). ``compiled`` gives M and J; everything

@@ -168,7 +168,7 @@ def verdict(case: Case, r: Run, fault_start_k: int, dt: float) -> str:
 
 
 def _plant(case: Case, params, backend, ref, mismatch_params):
-    from ..sim import ParametricPlant
+    from ..plants import ParametricPlant
 
     if case.plant == "mujoco":
         from ..plant_mujoco import MujocoPlant

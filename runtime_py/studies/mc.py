@@ -33,6 +33,8 @@ from pathlib import Path
 
 import numpy as np
 
+from modelgen.cli_common import display_path
+
 from . import consistency
 from .store import StudyFolder
 from .variants import DISTRIBUTION, plant_for
@@ -158,7 +160,7 @@ def _simulate(spec: RunSpec, ctx: _Context, probe):
                       loop=spec.loop)
     plant = plant_for(spec.variant, params, ref.xi0, ctx.backend.model)
     if spec.consistency:          # the truth carries the noise the filter's model assumes
-        from ..sim import GeneratedPlant
+        from ..plants import GeneratedPlant
         params = consistency.model_noise_params(params)
         walk = consistency.disturbance_walk(
             np.random.default_rng(np.random.SeedSequence(spec.seed, spawn_key=(2,))),
@@ -540,8 +542,7 @@ def run_study(study: Study, out=print) -> int:
     if study.consistency:
         written.append(folder.path / "consistency.json")
     out(text)
-    from modelgen.cli import _rel
-    out("wrote " + ", ".join(_rel(p) for p in written))
+    out("wrote " + ", ".join(display_path(p) for p in written))
     return code
 
 

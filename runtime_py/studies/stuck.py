@@ -113,7 +113,7 @@ def observability_rows(backend) -> list[dict]:
     from ..controller import PythonController
 
     py = PythonController(backend)
-    J = py._jacobian(py.home)
+    J = py.leg_jacobian(py.home)
 
     def variances(kept):
         return pose_variances(pose_information(J, py.r, kept))

@@ -152,17 +152,16 @@ def plant_for(variant, params: Params, xi0: np.ndarray, compiled=None):
     """The true plant of a run: None for the nominal one (the loop's default,
     the controller's own model), else the variant's platform starting at ``xi0``
     (12,): with ``compiled`` (the controller's CompiledModel) a
-    ``sim.ParametricPlant`` (the physical parameters as an input: nothing
+    ``plants.ParametricPlant`` (the physical parameters as an input: nothing
     generated or compiled; both loops run it) when the variant changes physical
-    parameters only; else a ``sim.GeneratedPlant`` generated and compiled from
+    parameters only; else a ``plants.GeneratedPlant`` generated and compiled from
     the variant's parameter file (once per variant: the code is cached on disk
     by the file's hash, the loaded library per thread; the Python loop only).
     ParameterError for an invalid variant."""
     if not variant:
         return None
     from ..compiled import CompiledModel
-    from ..plants import ensure_generated, plant_name
-    from ..sim import GeneratedPlant, ParametricPlant
+    from ..plants import GeneratedPlant, ParametricPlant, ensure_generated, plant_name
     from modelgen import paths
     from modelgen import plant as mp
 

@@ -1,0 +1,61 @@
+"""What the two command lines (``python -m modelgen`` and ``python -m
+runtime_py``) share: a parameter file loaded for a command, its warnings
+printed once per command; a path as the user reads it; argparse's positive
+integer; the program's name as it was called.
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+import warnings
+from pathlib import Path
+
+from .params import ParameterWarning, load_params
+
+#: the parameter warnings this command has printed (each is printed once)
+_printed_warnings: set[str] = set()
+
+
+def start_command() -> None:
+    """Forget the warnings printed so far: a command called in-process after
+    another prints its parameter files' warnings again."""
+    _printed_warnings.clear()
+
+
+def load_command_params(path):
+    """The parameter file ``path`` (None: the shipped default) as
+    :func:`modelgen.params.load_params` loads it, each of its warnings printed
+    on stderr once per command (:func:`start_command`)."""
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", ParameterWarning)
+        params = load_params(path)
+    for w in caught:
+        if str(w.message) not in _printed_warnings:
+            _printed_warnings.add(str(w.message))
+            print(f"warning: {w.message}", file=sys.stderr)
+    return params
+
+
+def display_path(path) -> str:
+    """``path`` relative to the current directory when it is under it, else as given."""
+    try:
+        return str(Path(path).resolve().relative_to(Path.cwd()))
+    except ValueError:
+        return str(path)
+
+
+def positive_int(text: str) -> int:
+    """argparse type: an integer >= 1."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be at least 1, not {value}")
+    return value
+
+
+def prog_name(module: str) -> str:
+    """How the user called the command: ``python -m <module>`` or the script's name."""
+    name = Path(sys.argv[0]).name if sys.argv and sys.argv[0] else module
+    return f"python -m {module}" if name in ("__main__.py", "-m", "-c", "") else name

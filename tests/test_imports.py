@@ -1,0 +1,139 @@
+"""The import rules (CONTRIBUTING.md, "Layout and import rules"): the contracts
+of pyproject.toml's ``[tool.importlinter]`` hold (one way between the layers,
+no cycle, the generator knows no runtime; a failure shows import-linter's own
+report), no module uses another module's ``_private`` name, and both checks
+report a violation planted in a copy of the packages."""
+import ast
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+PACKAGES = ("modelgen", "runtime_py")
+
+
+def lint_imports(root: Path) -> subprocess.CompletedProcess:
+    """import-linter on the packages under ``root`` with ``root/pyproject.toml``'s
+    contracts, in this interpreter, nothing cached."""
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join(
+        [str(root)] + [p for p in os.environ.get("PYTHONPATH", "").split(os.pathsep) if p]))
+    code = "import sys; from importlinter.cli import lint_imports_command; lint_imports_command()"
+    return subprocess.run([sys.executable, "-c", code, "--no-cache", "--no-logo",
+                           str(root / "pyproject.toml")],
+                          cwd=root, env=env, capture_output=True, text=True, timeout=120)
+
+
+def test_the_import_contracts_hold():
+    run = lint_imports(REPO)
+    assert run.returncode == 0, f"lint-imports failed:\n{run.stdout}{run.stderr}"
+    assert "0 broken" in run.stdout, run.stdout
+
+
+def _copy_packages(to: Path) -> None:
+    """The Python sources of both packages and pyproject.toml, nothing else."""
+    for pkg in PACKAGES:
+        shutil.copytree(REPO / pkg, to / pkg,
+                        ignore=lambda folder, names: [n for n in names if n == "__pycache__"
+                                                      or (Path(folder, n).is_file()
+                                                          and not n.endswith(".py"))])
+    shutil.copy(REPO / "pyproject.toml", to / "pyproject.toml")
+
+
+def _plant(path: Path, function: str) -> None:
+    path.write_text(path.read_text() + "\n\n" + function)
+
+
+def test_a_planted_back_import_and_cycle_are_reported(tmp_path):
+    """A function-level import from the C runtime's build up to the simulation
+    (a layer broken, and a cycle: sim -> c_loop -> c_build -> sim) and one from
+    the generator into the runtime: import-linter names each, and only the
+    contracts they break."""
+    _copy_packages(tmp_path)
+    _plant(tmp_path / "runtime_py" / "c_build.py",
+           "def planted():\n    from .sim import simulate\n    return simulate\n")
+    _plant(tmp_path / "modelgen" / "physics.py",
+           "def planted():\n    from runtime_py import contracts\n    return contracts\n")
+    run = lint_imports(tmp_path)
+    out = run.stdout
+    assert run.returncode == 1, out + run.stderr
+    assert "Contracts: 4 kept, 3 broken." in out, out
+    assert "runtime_py.c_build is not allowed to import runtime_py.sim" in out, out
+    assert "No cycles are allowed in runtime_py." in out and ".c_build -> .sim" in out, out
+    assert "modelgen.physics -> runtime_py.contracts" in out, out
+
+
+# ---- no _private name across modules -----------------------------------------
+
+def _modules(root: Path, packages) -> dict[str, tuple[Path, bool]]:
+    """module name -> (file, is a package's __init__)."""
+    found = {}
+    for pkg in packages:
+        for f in sorted((root / pkg).rglob("*.py")):
+            parts = list(f.relative_to(root).with_suffix("").parts)
+            is_package = parts[-1] == "__init__"
+            found[".".join(parts[:-1] if is_package else parts)] = (f, is_package)
+    return found
+
+
+def _is_private(name: str) -> bool:
+    return name.startswith("_") and not (name.startswith("__") and name.endswith("__"))
+
+
+def private_uses(root: Path, packages=PACKAGES) -> list[str]:
+    """Every use of another module's _private name in ``packages`` under
+    ``root``: ``from M import _x`` and ``M._x`` (M an imported module of the
+    packages), as "importer:line: module._x"."""
+    modules = _modules(root, packages)
+    found = []
+    for name, (path, is_package) in modules.items():
+        tree = ast.parse(path.read_text(), str(path))
+        package = name if is_package else name.rpartition(".")[0]
+        aliases = {}                                   # local name -> module
+        for node in ast.walk(tree):
+            if isinstance(node, ast.ImportFrom):
+                base = node.module or ""
+                if node.level:
+                    parts = package.split(".")[:len(package.split(".")) - node.level + 1]
+                    base = ".".join(parts + ([node.module] if node.module else []))
+                for a in node.names:
+                    if f"{base}.{a.name}" in modules:
+                        aliases[a.asname or a.name] = f"{base}.{a.name}"
+                    elif base in modules and base != name and _is_private(a.name):
+                        found.append(f"{name}:{node.lineno}: {base}.{a.name}")
+            elif isinstance(node, ast.Import):
+                for a in node.names:
+                    if a.name in modules:        # import a.b binds a; import a.b as c binds c
+                        top = a.name.split(".")[0]
+                        aliases[a.asname or top] = a.name if a.asname else top
+        for node in ast.walk(tree):
+            if isinstance(node, ast.Attribute) and _is_private(node.attr):
+                chain, value = [], node.value
+                while isinstance(value, ast.Attribute):
+                    chain.append(value.attr)
+                    value = value.value
+                if isinstance(value, ast.Name) and value.id in aliases:
+                    owner = ".".join([aliases[value.id], *reversed(chain)])
+                    if owner in modules and owner != name:
+                        found.append(f"{name}:{node.lineno}: {owner}.{node.attr}")
+    return sorted(found)
+
+
+def test_no_module_uses_another_modules_private_names():
+    assert private_uses(REPO) == []
+
+
+def test_a_planted_private_use_is_reported(tmp_path):
+    pkg = tmp_path / "pkg"
+    (pkg / "sub").mkdir(parents=True)
+    for f in ("__init__.py", "sub/__init__.py"):
+        (pkg / f).write_text("")
+    (pkg / "one.py").write_text("def _secret():\n    return 1\n\n\ndef public():\n"
+                                "    return _secret()\n")
+    (pkg / "two.py").write_text("from .one import _secret, public\n")
+    (pkg / "sub" / "three.py").write_text("from .. import one\nimport pkg.one\n\n\n"
+                                          "def f():\n    return one._secret() + pkg.one._secret()\n")
+    assert private_uses(tmp_path, ("pkg",)) == [
+        "pkg.sub.three:6: pkg.one._secret", "pkg.sub.three:6: pkg.one._secret",
+        "pkg.two:1: pkg.one._secret"]
