@@ -81,7 +81,7 @@ def _ctest_one(build_dir, name):
 def test_c_codec_matches_the_golden_vectors_on_host_and_under_qemu(host_build):
     """runtime_c/board/test_link.c: decode, the fields, encode back byte for
     byte; every truncation and single-bit flip refused."""
-    from runtime_py.c_controller import build
+    from runtime_py.c_build import build
     _ctest_one(host_build, "test_link")
     if shutil.which("arm-linux-gnueabi-gcc") is None or shutil.which("qemu-arm") is None:
         pytest.fail("arm-linux-gnueabi-gcc / qemu-arm not found: .ci/system-deps installs them")
@@ -366,6 +366,8 @@ def test_link_commands_upload_and_log_fetch(board_exe, tmp_path):
         link = board.link()
         await link.connect("127.0.0.1", board.port)
         await _until(link, lambda t: t.state_name == "RUN", 15)
+        await nack(link, link.resume(), "state")           # RESUME leaves HOLD only
+        await nack(link, link.reset(), "state")            # RESET leaves FAULT only
         await link.hold()
         await _until(link, lambda t: t.state_name == "HOLD", 1)
         await nack(link, link.pose((0, 0, 0.33, 0, 0, 0)), "state")
