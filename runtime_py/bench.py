@@ -17,7 +17,7 @@ def run_benchmark(params, compiled, repeats: int = 3) -> int:
     duration = ref.t.size * params.sample_time      # simulated time: N samples of dt
     results = {}
     for backend, reps in ((CompiledBackend(compiled), repeats), (CasadiBackend(model), 1)):
-        walls = [simulate(ref, params, backend, SimOptions(seed=0), model=model).sim_wall_s
+        walls = [simulate(ref, params, backend, SimOptions(seed=0)).sim_wall_s
                  for _ in range(reps)]
         results[backend.name] = min(walls)
     n = ref.t.size

@@ -277,11 +277,11 @@ def _median_per_step(fn, n, batch=100, rounds=5):
     return float(np.median(per))
 
 
-def python_step_times(params, compiled, model):
+def python_step_times(params, compiled):
     """Median time per step (s): the Python runtime's controller step and the C
     step through ctypes, on the measurements of a logged 'step' run."""
     ref = scenarios.step(params.sample_time)
-    log = simulate(ref, params, CompiledBackend(compiled), SimOptions(seed=0), model=model)
+    log = simulate(ref, params, CompiledBackend(compiled), SimOptions(seed=0))
     n = min(2000, log.t.size)
     y, q, qd, qdd = log.y[:n], log.q_des[:n], log.qd_des[:n], log.qdd_des[:n]
     py = PythonController(CompiledBackend(compiled))
@@ -302,7 +302,7 @@ def python_step_times(params, compiled, model):
     return _median_per_step(python_steps, n), _median_per_step(c_steps, n)
 
 
-def run_benchmark(params, compiled, model) -> int:
+def run_benchmark(params, compiled) -> int:
     host = build("host", generated=compiled.generated)     # the folder of --generated
     bench = host / "stewart_bench"
     runs = host_step_times(bench)
@@ -356,7 +356,7 @@ def run_benchmark(params, compiled, model) -> int:
               f"{_verdict(own_12, TARGET_ARM_OWN)})")
     else:
         print(f"  ARM instruction count unavailable: {why}")
-    py_step, c_ctypes = python_step_times(params, compiled, model)
+    py_step, c_ctypes = python_step_times(params, compiled)
     print(f"  Python runtime's step (generated ekf_step + fl_lqr_control via ctypes): "
           f"{py_step * 1e6:.2f} us")
     print(f"  C step called from Python through ctypes: {c_ctypes * 1e6:.2f} us")

@@ -141,9 +141,9 @@ def cmd_sim(args) -> int:
     except scenarios.TrajectoryError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
-    model = build_model(params)
     compiled = _compiled(params, args.generated)
-    backend = CasadiBackend(model, args.generated) if args.backend == "casadi" \
+    # the symbolic model (a second of CasADi) only for the backend that runs it
+    backend = CasadiBackend(build_model(params), args.generated) if args.backend == "casadi" \
         else CompiledBackend(compiled)
     actuators = args.actuators or params.drive.model
     if actuators != "ideal" and args.plant != "generated":
@@ -158,7 +158,7 @@ def cmd_sim(args) -> int:
     faults = _fault_schedule(args, ref, params)
     plant = _plant(args, ref, params, actuators, compiled)
     try:
-        result = simulate(ref, params, backend, opts, model=model, plant=plant, faults=faults)
+        result = simulate(ref, params, backend, opts, plant=plant, faults=faults)
     except SimulationError as exc:
         print(f"error: {exc}", file=sys.stderr)
         if exc.result is not None:
@@ -197,13 +197,12 @@ def cmd_bench_loop(args) -> int:
 
 
 def cmd_bench_c(args) -> int:
-    from modelgen.model import build_model
     from .bench_c import print_arm_profile, run_benchmark
 
     params = load_command_params(args.params)
     if args.arm_profile:
         return print_arm_profile(_compiled(params, args.generated))
-    return run_benchmark(params, _compiled(params, args.generated), build_model(params))
+    return run_benchmark(params, _compiled(params, args.generated))
 
 
 #: replay parity bound: max |C - log| relative to each column's largest |log| value

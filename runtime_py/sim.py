@@ -347,7 +347,7 @@ class _CControllerLoop:
 
 
 def simulate(reference: Reference, params: Params, backend=None,
-             options: SimOptions | None = None, model=None, plant=None,
+             options: SimOptions | None = None, plant=None,
              faults=None, probe=None) -> SimResult:
     """Run the closed loop over the reference's samples; see the module docstring.
 

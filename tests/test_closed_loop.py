@@ -32,11 +32,10 @@ def backend(compiled):
 
 @pytest.mark.parametrize("name", ["step", "dancing"])
 @pytest.mark.parametrize("paper", [True, False])
-def test_wiring_matches_linear_sampled_loop(name, paper, params, model, backend):
+def test_wiring_matches_linear_sampled_loop(name, paper, params, backend):
     ref = scenarios.load(name)
     r = simulate(ref, params, backend,
-                 SimOptions(paper=paper, use_ekf=False, sensor_noise=False, saturate=False),
-                 model=model)
+                 SimOptions(paper=paper, use_ekf=False, sensor_noise=False, saturate=False))
     lin = linear_sampled_loop(ref, lqr_gain(params, paper=paper), params.sample_time,
                               feedforward=not paper)
     e_nl = r.xi[:, :6] - ref.q_des
@@ -59,10 +58,10 @@ def test_analytic_paper_readings_match_notes(params):
 
 @pytest.mark.slow
 @pytest.mark.parametrize("name,e_t_max", [("step", 0.005), ("dancing", 0.01)])
-def test_default_mode_beats_the_paper(name, e_t_max, params, model, backend):
+def test_default_mode_beats_the_paper(name, e_t_max, params, backend):
     """Default loop, seed 0: e_t final within the target (13x below the paper's
     0.13 on dancing) and e_l final <= 0.005."""
-    r = simulate(scenarios.load(name), params, backend, SimOptions(seed=0), model=model)
+    r = simulate(scenarios.load(name), params, backend, SimOptions(seed=0))
     m = metrics(r, params)
     assert m["e_t_final"] <= e_t_max
     assert m["e_l_final"] <= 0.005
@@ -70,14 +69,14 @@ def test_default_mode_beats_the_paper(name, e_t_max, params, model, backend):
 
 
 @pytest.mark.slow
-def test_default_mode_over_seeds(params, model, backend):
+def test_default_mode_over_seeds(params, backend):
     """Not one lucky seed: over seeds 1..5 the median of the final errors meets
     the targets and the last-second RMS stays near them (measured over 20
     seeds: step e_t final median 0.0038, <= 0.005 in 16 of 20; e_l final
     <= 0.005 in 20 of 20; dancing e_t final <= 0.01 in 20 of 20)."""
     for name, e_t_max in (("step", 0.005), ("dancing", 0.01)):
         ref = scenarios.load(name)
-        ms = [metrics(simulate(ref, params, backend, SimOptions(seed=s), model=model), params)
+        ms = [metrics(simulate(ref, params, backend, SimOptions(seed=s)), params)
               for s in range(1, 6)]
         assert np.median([m["e_t_final"] for m in ms]) <= e_t_max
         assert np.median([m["e_l_final"] for m in ms]) <= 0.005
@@ -95,23 +94,22 @@ def test_paper_loop_is_unstable_and_default_is_not(params, compiled, model):
 
 
 @pytest.mark.parametrize("name", ["step", "dancing"])
-def test_paper_mode_stops_when_a_leg_leaves_its_limits(name, params, model, backend):
+def test_paper_mode_stops_when_a_leg_leaves_its_limits(name, params, backend):
     with pytest.raises(SimulationError, match=r"leg \d is .* at t = \d+\.\d\d s, outside its limits"):
-        simulate(scenarios.load(name), params, backend, SimOptions(paper=True, seed=0), model=model)
+        simulate(scenarios.load(name), params, backend, SimOptions(paper=True, seed=0))
 
 
 @pytest.mark.slow
-def test_paper_mode_with_exact_linearization_reproduces_its_tracking(params, model, backend):
+def test_paper_mode_with_exact_linearization_reproduces_its_tracking(params, backend):
     """With M, h, J at the true state (the idealization under which the paper's
     figures are consistent): step e_t final <= r_t; dancing e_t final is the
     closed-form 0.068 of the paper's law (not 0.13: the paper regulated the
     velocity to zero), well above r_t."""
     opts = dict(paper=True, fl_at_true_state=True, seed=0)
-    step = metrics(simulate(scenarios.load("step"), params, backend, SimOptions(**opts),
-                            model=model), params)
+    step = metrics(simulate(scenarios.load("step"), params, backend, SimOptions(**opts)), params)
     assert step["e_t_final"] <= 0.02
-    dance = metrics(simulate(scenarios.load("dancing"), params, backend, SimOptions(**opts),
-                             model=model), params)
+    dance = metrics(simulate(scenarios.load("dancing"), params, backend, SimOptions(**opts)),
+                    params)
     analytic = paper_dancing_readings(params)["qd_des as erratum 6 (zd_des = 0)"]
     assert dance["e_t_final"] > 2 * 0.02
     assert abs(dance["e_t_final"] - analytic) < 0.15 * analytic

@@ -43,7 +43,7 @@ def _tampered(tmp_path: Path, name: str, factor: float) -> Path:
 
 
 @pytest.mark.slow
-def test_the_python_loop_uses_the_generated_gain(tmp_path, params, model):
+def test_the_python_loop_uses_the_generated_gain(tmp_path, params):
     """A gain changed in the header (and only there) changes the Python loop."""
     gen = _tampered(tmp_path, "STEWART_LQR_GAIN", 0.5)
     cm = CompiledModel(gen, REPO / "build" / "host")
@@ -54,8 +54,8 @@ def test_the_python_loop_uses_the_generated_gain(tmp_path, params, model):
                       ref.qdd_des[:300], ref.xi0)
     base = simulate(short, params, CompiledBackend(CompiledModel(REPO / "generated",
                                                                  REPO / "build" / "host")),
-                    SimOptions(seed=0), model=model)
-    soft = simulate(short, params, CompiledBackend(cm), SimOptions(seed=0), model=model)
+                    SimOptions(seed=0))
+    soft = simulate(short, params, CompiledBackend(cm), SimOptions(seed=0))
     # half the gain: the z step from 0.32 to 0.40 m is slower, by millimetres
     assert abs(soft.xi[150, 2] - 0.4) > abs(base.xi[150, 2] - 0.4) + 3e-3
 
@@ -68,11 +68,11 @@ def test_a_header_without_the_constants_is_refused(tmp_path):
         read_constants(gen)
 
 
-def test_simulate_refuses_code_generated_from_other_parameters(params, model):
+def test_simulate_refuses_code_generated_from_other_parameters(params):
     from runtime_py.compiled import ProvenanceError
 
     backend = CompiledBackend(CompiledModel(REPO / "generated", REPO / "build" / "host"))
     heavier = params.replace(platform_mass=params.platform_mass + 0.1)
     ref = step()
     with pytest.raises(ProvenanceError, match="not from default_params.toml \\(modified\\)"):
-        simulate(ref, heavier, backend, SimOptions(), model=model)
+        simulate(ref, heavier, backend, SimOptions())

@@ -182,14 +182,14 @@ def dancing_runs(params, model, backend):
     ref = scenarios.load("dancing")
     mj = _Watched(params, ref.xi0)
     t0 = time.perf_counter()
-    r_mj = simulate(ref, params, backend, SimOptions(seed=0), model=model, plant=mj)
+    r_mj = simulate(ref, params, backend, SimOptions(seed=0), plant=mj)
     wall = time.perf_counter() - t0
-    r_gen = simulate(ref, params, backend, SimOptions(seed=0), model=model)
+    r_gen = simulate(ref, params, backend, SimOptions(seed=0))
     return r_mj, r_gen, mj.violation, wall
 
 
 @pytest.mark.slow
-def test_closed_loop_targets_on_mujoco(dancing_runs, params, model, backend):
+def test_closed_loop_targets_on_mujoco(dancing_runs, params, backend):
     """Default mode, seed 0: dancing e_t final <= 0.02 (measured 0.0037), step
     <= 0.01 (0.0033); the loop stays closed (violation 1.6e-8 m) and 20 s of
     dancing take seconds (1.4 s measured)."""
@@ -200,7 +200,7 @@ def test_closed_loop_targets_on_mujoco(dancing_runs, params, model, backend):
     assert violation < 1e-6
     assert wall < 15.0
     ref = scenarios.load("step")
-    r = simulate(ref, params, backend, SimOptions(seed=0), model=model,
+    r = simulate(ref, params, backend, SimOptions(seed=0),
                  plant=MujocoPlant(params, ref.xi0))
     assert metrics(r, params)["e_t_final"] <= 0.01
 
@@ -239,7 +239,7 @@ MODEL_ERROR_CASES = {
 
 
 @pytest.mark.parametrize("case", sorted(MODEL_ERROR_CASES))
-def test_closed_loop_on_mujoco_matches_the_linear_loop(case, params, model, backend):
+def test_closed_loop_on_mujoco_matches_the_linear_loop(case, params, backend):
     """Exact feedback linearization makes the loop the linear double integrator
     (the closed form ``linear_sampled_loop``); on an independent plant only a
     right model gets there. Started on the reference, so no transient hides
@@ -250,7 +250,7 @@ def test_closed_loop_on_mujoco_matches_the_linear_loop(case, params, model, back
     ref = _on_reference(case, params, amplitude, omega)
     r = simulate(ref, params, backend,
                  SimOptions(use_ekf=False, sensor_noise=False, saturate=False),
-                 model=model, plant=MujocoPlant(params, ref.xi0))
+                 plant=MujocoPlant(params, ref.xi0))
     err = r.xi - linear_sampled_loop(ref, lqr_gain(params, paper=False), params.sample_time,
                                      feedforward=True)
     residual = np.abs(err[:, :6] if which == "q" else err[:, 6:]).max()

@@ -61,12 +61,12 @@ def test_closed_forms_are_the_notes_figures(params):
 
 @pytest.mark.parametrize("velocity_reference,zero", [("paper", False), ("zero", True)])
 def test_exact_linearization_reproduces_the_closed_form_within_1_percent(
-        velocity_reference, zero, params, model, backend):
+        velocity_reference, zero, params, backend):
     """--paper --fl-at-true-state --noise-scale 0 [--velocity-reference zero]:
     dancing e_t final 0.0684 (erratum 6) and 0.1345 (zero velocity reference)."""
     r = simulate(scenarios.load("dancing"), params, backend,
                  SimOptions(paper=True, fl_at_true_state=True, noise_scale=0.0,
-                            velocity_reference=velocity_reference), model=model)
+                            velocity_reference=velocity_reference))
     m = metrics(r, params)
     expected = dancing_closed_form(paper_gain(params), zero)
     assert m["e_t_final"] == pytest.approx(expected, rel=0.01)
@@ -76,11 +76,11 @@ def test_exact_linearization_reproduces_the_closed_form_within_1_percent(
 
 
 @pytest.mark.parametrize("name", ["step", "dancing"])
-def test_paper_mode_stops_at_a_leg_limit_even_without_noise(name, params, model, backend):
+def test_paper_mode_stops_at_a_leg_limit_even_without_noise(name, params, backend):
     """The divergence is the loop's, not the noise's (notes: after ~14 s noise-free)."""
     with pytest.raises(SimulationError, match=r"leg \d is .* outside its limits"):
         simulate(scenarios.load(name), params, backend,
-                 SimOptions(paper=True, noise_scale=0.0), model=model)
+                 SimOptions(paper=True, noise_scale=0.0))
 
 
 @pytest.mark.slow
@@ -100,27 +100,26 @@ def test_paper_loop_stability_thresholds(params, compiled):
     assert rho(stiffness_scale=1.0) == pytest.approx(rho(), abs=1e-12)
 
 
-def test_noise_scale_scales_the_sensor_noise(params, model, backend):
+def test_noise_scale_scales_the_sensor_noise(params, backend):
     """With the true state fed back the trajectory does not depend on the
     noise, so y(s) - y(0) is s times one seeded realization."""
     ref = scenarios.load("dancing")
-    ys = {s: simulate(ref, params, backend, SimOptions(use_ekf=False, noise_scale=s, seed=4),
-                      model=model).y for s in (0.0, 0.3, 1.0)}
+    ys = {s: simulate(ref, params, backend, SimOptions(use_ekf=False, noise_scale=s, seed=4)).y
+          for s in (0.0, 0.3, 1.0)}
     noise = ys[1.0] - ys[0.0]
     assert np.abs(ys[0.3] - ys[0.0] - 0.3 * noise).max() < 1e-12
     assert np.std(noise[:, 0]) == pytest.approx(params.leg_length_std, rel=0.1)
-    no_noise = simulate(ref, params, backend, SimOptions(use_ekf=False, sensor_noise=False),
-                        model=model)
+    no_noise = simulate(ref, params, backend, SimOptions(use_ekf=False, sensor_noise=False))
     assert np.array_equal(no_noise.y, ys[0.0])
 
 
-def test_estimation_error_grows_with_the_noise_scale(params, model, backend):
+def test_estimation_error_grows_with_the_noise_scale(params, backend):
     """Paper EKF, exact linearization, dancing: e_l over the last second is
     0.00115 at 0.07x (the paper's 0.0012) and about proportional to the scale."""
     e_l = {}
     for s in (0.07, 0.6):
         r = simulate(scenarios.load("dancing"), params, backend,
-                     SimOptions(paper=True, fl_at_true_state=True, noise_scale=s), model=model)
+                     SimOptions(paper=True, fl_at_true_state=True, noise_scale=s))
         e_l[s] = metrics(r, params)["e_l_last1s_rms"]
     assert e_l[0.07] == pytest.approx(0.0012, rel=0.1)
     assert e_l[0.6] / e_l[0.07] == pytest.approx(0.6 / 0.07, rel=0.1)
@@ -140,25 +139,24 @@ def test_bad_options_are_refused(bad, match, params, backend):
 
 
 @pytest.mark.slow
-def test_c_controller_gets_the_zero_velocity_reference(params, model, backend):
+def test_c_controller_gets_the_zero_velocity_reference(params, backend):
     """--controller c --velocity-reference zero: the C controller is fed qd_des
     = 0 too, so it follows the Python controller's run."""
     ref = scenarios.load("dancing")
     ref = scenarios.Reference(ref.name, ref.t[:300], ref.q_des[:300], ref.qd_des[:300],
                               ref.qdd_des[:300], ref.xi0)
     runs = {c: simulate(ref, params, backend,
-                        SimOptions(controller=c, velocity_reference="zero", noise_scale=0.5),
-                        model=model) for c in ("python", "c")}
+                        SimOptions(controller=c, velocity_reference="zero", noise_scale=0.5))
+            for c in ("python", "c")}
     assert np.abs(runs["c"].F - runs["python"].F).max() < 1e-9
-    paper_ref = simulate(ref, params, backend, SimOptions(controller="c", noise_scale=0.5),
-                         model=model)
+    paper_ref = simulate(ref, params, backend, SimOptions(controller="c", noise_scale=0.5))
     assert np.abs(paper_ref.F - runs["c"].F).max() > 1e-3
 
 
-def test_console_output_names_the_options_and_the_units(params, model, backend):
+def test_console_output_names_the_options_and_the_units(params, backend):
     r = simulate(scenarios.load("dancing"), params, backend,
                  SimOptions(paper=True, fl_at_true_state=True, noise_scale=0.07,
-                            velocity_reference="zero"), model=model)
+                            velocity_reference="zero"))
     text = format_metrics(metrics(r, params))
     assert "sensor noise: 0.07 x nominal = legs 0.014 mm" in text
     assert "velocity reference: zero" in text

@@ -46,8 +46,8 @@ def constant_pose(q, n: int, xi0=None) -> Reference:
                      step().xi0 if xi0 is None else np.asarray(xi0, dtype=float))
 
 
-def run(ref, params, compiled, model, **opts):
-    return simulate(ref, params, CompiledBackend(compiled), SimOptions(**opts), model=model)
+def run(ref, params, compiled, **opts):
+    return simulate(ref, params, CompiledBackend(compiled), SimOptions(**opts))
 
 
 def write_csv(path: Path, rows, header: str | None = None) -> Path:
@@ -65,9 +65,9 @@ def gamma(model, xi: np.ndarray) -> np.ndarray:
 
 
 @pytest.fixture(scope="module")
-def short_run(params, compiled, model):
+def short_run(params, compiled):
     """250 samples of "dancing" in the default closed loop (EKF on), seed 2."""
-    return run(head(dancing(), 250), params, compiled, model, seed=2)
+    return run(head(dancing(), 250), params, compiled, seed=2)
 
 
 # ---------------------------------------------------------------------------
@@ -392,7 +392,7 @@ def test_sensor_noise_statistics(params, compiled, model):
     standard deviations within 15 % of sensor_std (the sampling spread of a
     standard deviation over 300 samples is ~4 %), means within 4 standard errors."""
     n = 300
-    res = run(head(dancing(), n), params, compiled, model, use_ekf=False, seed=0)
+    res = run(head(dancing(), n), params, compiled, use_ekf=False, seed=0)
     assert np.array_equal(res.xi_hat, res.xi)        # bypassed: the true state is fed back
     noise = res.y - gamma(model, res.xi)
     std = sensor_std(params)
@@ -407,15 +407,15 @@ def test_sensor_noise_statistics(params, compiled, model):
 
 
 def test_sensor_noise_off(params, compiled, model):
-    res = run(head(dancing(), 50), params, compiled, model, use_ekf=False, sensor_noise=False)
+    res = run(head(dancing(), 50), params, compiled, use_ekf=False, sensor_noise=False)
     np.testing.assert_allclose(res.y, gamma(model, res.xi), rtol=0, atol=1e-12)
 
 
-def test_sensor_seed(params, compiled, model):
+def test_sensor_seed(params, compiled):
     ref = head(dancing(), 100)
-    a = run(ref, params, compiled, model, seed=5)
-    b = run(ref, params, compiled, model, seed=5)
-    c = run(ref, params, compiled, model, seed=6)
+    a = run(ref, params, compiled, seed=5)
+    b = run(ref, params, compiled, seed=5)
+    c = run(ref, params, compiled, seed=6)
     assert np.array_equal(a.y, b.y)
     assert np.array_equal(a.xi, b.xi) and np.array_equal(a.F, b.F)
     assert not np.array_equal(a.y, c.y)
@@ -427,7 +427,7 @@ def test_sensor_seed(params, compiled, model):
 def test_leg_length_quantization(params, model, tmp_path):
     quantum = 1e-3
     p = params.replace(leg_length_quantum=quantum)
-    res = run(head(dancing(), 200), p, compile_variant(p, tmp_path / "gen"), model, seed=1)
+    res = run(head(dancing(), 200), p, compile_variant(p, tmp_path / "gen"), seed=1)
     legs = res.y[:, :6]
     steps = np.round(legs / quantum)
     np.testing.assert_allclose(legs, steps * quantum, rtol=0, atol=1e-12)
@@ -442,10 +442,10 @@ def test_leg_length_quantization(params, model, tmp_path):
 # ---------------------------------------------------------------------------
 # 5. leg limits
 
-def test_leg_limit_stops_the_run(params, compiled, model):
+def test_leg_limit_stops_the_run(params, compiled):
     """The paper's loop diverges (docs/guides/simulation.md): the run stops when a leg leaves its limits."""
     with pytest.raises(SimulationError) as exc:
-        run(head(step(), 400), params, compiled, model, paper=True)
+        run(head(step(), 400), params, compiled, paper=True)
     msg = str(exc.value)
     assert "outside its limits" in msg, msg
     import re
@@ -458,17 +458,16 @@ def test_leg_limit_stops_the_run(params, compiled, model):
 
 
 @pytest.mark.parametrize("controller", ["python", "c"])
-def test_an_unreachable_reference_is_refused_and_the_pose_held(params, compiled, model, controller):
+def test_an_unreachable_reference_is_refused_and_the_pose_held(params, compiled, controller):
     """z_des = 0.6 m needs legs of ~0.6 m, longer than max_length = 0.47 m: the
     controller refuses it (status 7) and holds its pose; the run goes on."""
     ref = constant_pose([0, 0, 0.6, 0, 0, 0], 300)
-    res = run(ref, params, compiled, model, controller=controller)
+    res = run(ref, params, compiled, controller=controller)
     assert np.all(res.status[1:] == 7)
     assert abs(res.xi[-1, 2] - 0.32) < 0.01 and np.all(np.isfinite(res.F))
 
 
-def test_a_reference_leaving_the_workspace_holds_the_last_valid_pose(tmp_path, params, compiled,
-                                                                     model):
+def test_a_reference_leaving_the_workspace_holds_the_last_valid_pose(tmp_path, params, compiled):
     """A slow rise (5 mm/s, so that stopping overshoots by little) to beyond the
     workspace: refused once a leg comes within 5 mm of its limit, then held."""
     t = np.arange(801) * 0.01
@@ -477,7 +476,7 @@ def test_a_reference_leaving_the_workspace_holds_the_last_valid_pose(tmp_path, p
     ref = from_csv(write_csv(tmp_path / "up.csv", np.hstack([t[:, None], q])))
     ref = Reference(ref.name, ref.t, ref.q_des, ref.qd_des, ref.qdd_des,
                     np.concatenate([ref.q_des[0], np.zeros(6)]))
-    res = run(ref, params, compiled, model)
+    res = run(ref, params, compiled)
     refused = res.status == 7
     first = int(np.argmax(refused))
     assert refused.any() and np.all(refused[first:])
@@ -490,23 +489,23 @@ def test_a_reference_leaving_the_workspace_holds_the_last_valid_pose(tmp_path, p
 # 6. force saturation
 
 @pytest.mark.slow
-def test_force_saturation(params, compiled, model, tmp_path):
+def test_force_saturation(params, compiled, tmp_path):
     """Limits of +-1 N, below the ~1.17 N per leg that holds the platform: the
     controller asks for more, gets 1 N. 25 samples: with less than hover force
     the platform sinks and a leg reaches min_length at ~0.3 s."""
     p = params.replace(max_force=1.0, min_force=-1.0)
     ref = head(step(), 25)
     variant = compile_variant(p, tmp_path / "gen")
-    res = run(ref, p, variant, model, seed=0)
+    res = run(ref, p, variant, seed=0)
     assert res.F.min() >= -1.0 and res.F.max() <= 1.0
     m = metrics(res, p)
     assert m["saturated_time_s"] > 0
     assert m["peak_force"] == pytest.approx(1.0, abs=1e-12)
     # without the limits the same loop asks for more than 1 N
-    free = run(ref, p, variant, model, seed=0, saturate=False)
+    free = run(ref, p, variant, seed=0, saturate=False)
     assert np.abs(free.F).max() > 1.0
     # and with the default +-50 N nothing saturates
-    assert metrics(run(ref, params, compiled, model, seed=0), params)["saturated_time_s"] == 0
+    assert metrics(run(ref, params, compiled, seed=0), params)["saturated_time_s"] == 0
 
 
 # ---------------------------------------------------------------------------
@@ -514,8 +513,8 @@ def test_force_saturation(params, compiled, model, tmp_path):
 
 def test_compiled_and_casadi_backends_agree(params, compiled, model):
     ref = head(dancing(), 100)
-    c = simulate(ref, params, CompiledBackend(compiled), SimOptions(seed=3), model=model)
-    v = simulate(ref, params, CasadiBackend(model), SimOptions(seed=3), model=model)
+    c = simulate(ref, params, CompiledBackend(compiled), SimOptions(seed=3))
+    v = simulate(ref, params, CasadiBackend(model), SimOptions(seed=3))
     assert c.backend != v.backend
     for key in ("xi", "xi_hat", "F", "y"):
         np.testing.assert_allclose(getattr(c, key), getattr(v, key), rtol=0, atol=1e-9,
@@ -523,10 +522,10 @@ def test_compiled_and_casadi_backends_agree(params, compiled, model):
     assert c.fk_iterations == v.fk_iterations > 0
 
 
-def test_reference_sample_time_must_match(params, compiled, model):
+def test_reference_sample_time_must_match(params, compiled):
     ref = dancing(dt=0.02)
     with pytest.raises(ValueError, match="sample time"):
-        run(head(ref, 10), params, compiled, model)
+        run(head(ref, 10), params, compiled)
 
 
 # ---------------------------------------------------------------------------
@@ -618,11 +617,11 @@ def test_cli_sim_with_plots_and_json(cli_runs, params):
 
 
 @pytest.mark.slow
-def test_cli_matches_in_process_run(cli_runs, params, compiled, model):
+def test_cli_matches_in_process_run(cli_runs, params, compiled):
     """The CLI's run is the same computation as simulate() here (same seed)."""
     assert cli_runs["full"].returncode == 0, cli_runs["full"].stderr
     ts = read_timeseries(cli_runs["plots"] / "timeseries.csv")
-    res = run(dancing(), params, compiled, model, seed=1)
+    res = run(dancing(), params, compiled, seed=1)
     for key in ("xi", "xi_hat", "y", "F"):
         assert np.array_equal(ts[key], getattr(res, key)), key
 
