@@ -102,19 +102,23 @@ def test_workspace_limits_contain_home_and_are_reachable(params):
 
 def test_pose_command_is_tracked(params, host_build, tmp_path):
     """A pose: the reference goes there, the estimate and the SIL plant's true
-    pose (the board's log, over the link) reach it within 3 mm and 0.01 rad
-    (their mean over 2 s, 3 s after the command: the platform sways ~2 mm)."""
+    pose (the board's log, over the link) reach it within 3 mm and 0.01 rad:
+    their mean over 4 s, 3 s after the command. Held still, the platform sways
+    by up to ~3 mm over seconds (the sensor noise through the EKF), so the mean
+    depends on where the command lands in the noise: over 2 s, 3.4 mm off for
+    a command at period 2 of RUN (a loaded machine's), 1.7 mm at period 21 (an
+    idle one's); over 4 s, 1.7 and 0.6 mm."""
     target = [0.02, -0.01, 0.36, 0.03, 0.0, -0.05]
 
     async def body(src, it):
         assert await src.send_command({"type": "pose", "q": target}) == {"ok": True, "reason": ""}
-        msgs = await periods(it, 500)                     # 5 s of the board's periods
+        msgs = await periods(it, 700)                     # 7 s of the board's periods
         return msgs, await src.log_csv()
     msgs, text = on_the_sil_board(params, body)
     assert all(m["state"] == "RUN" for m in msgs)
     assert msgs[-1]["q_des"] == pytest.approx(target, abs=1e-6)
-    estimate = np.mean([m["q_hat"] for m in msgs[-200:]], axis=0)      # the last 2 s
-    truth = read_log(text, tmp_path)["xi"][-200:, :6].mean(axis=0)
+    estimate = np.mean([m["q_hat"] for m in msgs[-400:]], axis=0)      # the last 4 s
+    truth = read_log(text, tmp_path)["xi"][-400:, :6].mean(axis=0)
     for q in (estimate, truth):
         assert np.abs(q[:3] - target[:3]).max() < 3e-3, q
         assert np.abs(q[3:] - target[3:]).max() < 0.01, q
