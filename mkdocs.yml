@@ -55,6 +55,7 @@ nav:
       - The operator HMI: guides/hmi.md
       - HMI security: hmi.md
       - The link: guides/link.md
+      - The plant as an FMU: guides/fmu.md
   - Reference:
       - C API: reference/c-api.md
       - Generated files: reference/generated-files.md

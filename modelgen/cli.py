@@ -1,7 +1,8 @@
-"""Command line: ``python -m modelgen {generate,check,info,summary,bench}``.
+"""Command line: ``python -m modelgen {generate,check,info,summary,bench,fmu}``.
 
 Exit codes: 0 success, 1 ``check`` found stale files, 2 bad input (parameter
-file, folder, option), 4 ``summary`` refused to overwrite another platform's code.
+file, folder, option) or, for ``fmu``, no compiler or a failed compile, 4
+``summary`` refused to overwrite another platform's code.
 """
 from __future__ import annotations
 
@@ -138,6 +139,24 @@ def cmd_bench(args) -> int:
     return run_benchmark(load_command_params(args.params), repeats=args.repeats)
 
 
+def cmd_fmu(args) -> int:
+    from .cc import CompileError
+    from .fmu_export import FmuError, build_plant_fmu
+
+    params = load_command_params(args.params)
+    out = args.out if args.out is not None else paths.out_root() / "stewart_plant.fmu"
+    t0 = time.perf_counter()
+    try:
+        build_plant_fmu(params, args.generated, out,
+                        progress=lambda line: print(line, file=sys.stderr, flush=True))
+    except (FmuError, CompileError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    print(f"wrote {display_path(out)} (FMI 2.0 co-simulation, sample time "
+          f"{params.sample_time:g} s) in {time.perf_counter() - t0:.1f} s")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The command line's parser (docs/reference/cli.md's synopses are tested against it)."""
     ap = argparse.ArgumentParser(prog=prog_name("modelgen"), description=__doc__,
@@ -161,6 +180,11 @@ def build_parser() -> argparse.ArgumentParser:
     add("summary", cmd_summary, "generate when needed (never over another platform) and print the model summary")
     b = add("bench", cmd_bench, "measure generation, compile and per-call times", out=False)
     b.add_argument("--repeats", type=positive_int, default=5, help="timing batches per function")
+    f = add("fmu", cmd_fmu, "build an FMI 2.0 co-simulation FMU of the plant", out=False)
+    f.add_argument("--generated", type=Path, default=paths.default_generated(),
+                   help="the generated code to build it from (default: generated/)")
+    f.add_argument("--out", type=Path, default=None,
+                   help="the FMU's file (default: out/stewart_plant.fmu)")
     return ap
 
 

@@ -74,6 +74,7 @@ FUNCTIONAL_S = 1.0
 #: fixture of that tier, or a parametrization on its build ("myrio", "arm",
 #: "sanitized").
 TIER_FIXTURES = {"myrio_build": "qemu", "ni_board_arm": "qemu", "ni_board_arm_wired": "qemu",
+                 "plant_fmu": "slow",   # tests/test_fmu.py: compiles the generated C (20-35 s)
                  "sanitized_build": "sanitize"}
 TIER_PARAMETERS = {"myrio": "qemu", "arm": "qemu", "sanitized": "sanitize"}
 

@@ -25,6 +25,8 @@ MUJOCO = ["tests/test_mujoco_plant.py"]
 MUJOCO_LOOP = ["tests/test_mujoco_plant.py", "-k", "closed_loop"]
 
 DRIVE = ["tests/test_drive.py"]
+#: the plant FMU against FMPy and plant_step
+FMU = ["tests/test_fmu.py"]
 #: the myrio backend against the faithful fake of NI's C Support (host build)
 MYRIO_FAKE = ["tests/test_board_myrio.py", "-k", "test_backend_against_the_fake and host"]
 #: the structured EKF against the dense one written out in the test (both runtimes; C alone)
@@ -847,6 +849,25 @@ MUTANTS = [
      C_LOOP_P16),
     ("board sim: the potentiometers' noise the encoders'", "runtime_c/board/board_io_sim.c",
      "z * STEWART_POT_NOISE_STD", "z * STEWART_LEG_LENGTH_STD", BOARD_SIM_P16),
+    # modelgen fmu: the plant as an FMI 2.0 co-simulation FMU (tests/test_fmu.py)
+    ("fmu: the legs' forces rotated (F[2] drives leg 1)", "modelgen/templates/fmu/plant_fmu.c",
+     "    for (int i = 0; i < NF; ++i) force[i] = p->real[FMU_VR_F + i];",
+     "    for (int i = 0; i < NF; ++i) force[i] = p->real[FMU_VR_F + (i + 1) % NF];", FMU),
+    ("fmu: a step of 1.5 sample times rounded, not refused", "modelgen/templates/fmu/plant_fmu.c",
+     "    if (!(n >= 1.0) || fabs(n_real - n) > 1e-6 || n > 1e9) {",
+     "    if (!(n >= 1.0) || fabs(n_real - n) > 0.5 || n > 1e9) {", FMU),
+    ("fmu: another model description's GUID accepted", "modelgen/templates/fmu/plant_fmu.c",
+     "    else if (!fmuGUID || strcmp(fmuGUID, FMU_GUID) != 0)",
+     "    else if (!fmuGUID)", FMU),
+    ("fmu: the initial state (q0, qd0) not applied", "modelgen/templates/fmu/plant_fmu.c",
+     "    initial_state(p, p->xi);\n    if (update_outputs(p, p->xi) != 0) {\n        p->phase = FAILED;",
+     "    if (update_outputs(p, p->xi) != 0) {\n        p->phase = FAILED;", FMU),
+    ("fmu: the GUID the same for any code", "modelgen/fmu_export.py",
+     "        digest.update(name.encode() + b\"\\0\" + sources[name] + b\"\\0\")",
+     "        digest.update(name.encode())", FMU),
+    ("fmu: an output can be set", "modelgen/templates/fmu/plant_fmu.c",
+     "        if (!is_input && !is_parameter) return fail(p, \"%s\", \"an output cannot be set\");",
+     "", FMU),
 ]
 
 
