@@ -234,7 +234,7 @@ def resolve(ck, table: dict, *, pot_gain: float, pot_offset: float, sample_time:
             min_length: float, max_length: float, home_legs=None, warn=None) -> BoardParams:
     """Validate ``[board]`` (every key optional) into :class:`BoardParams`.
 
-    ``ck`` is the parameter checker of :mod:`modelgen.params` (problems are
+    ``ck`` is the parameter checker (:class:`modelgen.param_rules.Checker`: problems are
     collected there, one line each); ``pot_gain``/``pot_offset`` are the
     ``[actuators]`` values the calibration defaults to, ``sample_time`` the
     loop rate's default, ``home_legs`` the home pose's leg lengths (the leg

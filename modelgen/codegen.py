@@ -46,7 +46,8 @@ import numpy as np
 from . import contracts_emit
 from .control_design import lqr_gain, paper_ekf_tuning, physical_ekf_tuning
 from .model import EFF, NB, NE, NEF, NY, Model, build_model
-from .params import LATENCY_BUFFER_SAMPLES, Params
+from .param_rules import LATENCY_BUFFER_SAMPLES
+from .params import Params
 from .physics import NLEG, NQ, NX, PREFIX
 from .plant import N_PLANT_PARAMETERS
 from .version import __version__

@@ -18,7 +18,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from modelgen.params import LATENCY_BUFFER_SAMPLES, ParameterError, loads_params
+from modelgen.param_rules import LATENCY_BUFFER_SAMPLES
+from modelgen.params import ParameterError, loads_params
 from runtime_py import controller as pyctl
 from runtime_py import scenarios
 from runtime_py.c_build import build
