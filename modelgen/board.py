@@ -240,49 +240,83 @@ def resolve(ck, table: dict, *, pot_gain: float, pot_offset: float, sample_time:
     loop rate's default, ``home_legs`` the home pose's leg lengths (the leg
     margin must leave them inside) when known.
     """
-    base = BoardParams()
     v = {}
-    fail = ck.fail
     warn = warn if warn is not None else (lambda message: None)
+    pin_ok = _pin_lists(ck, table, v)
+    _pot_calibration(ck, table, v, pot_gain, pot_offset)
+    _pwm_frequency(ck, table, v)
+    _imu(ck, table, v)
+    pin_ok = _estop(ck, table, v) and pin_ok
+    _rates_and_budgets(ck, table, v, sample_time, min_length, max_length)
+    b = BoardParams(**v)
 
-    def number(key, *, positive=False, nonneg=False):
-        if key in table:
-            x = ck.number("board", key, positive=positive, nonneg=nonneg)
-            return x if math.isfinite(x) else None
+    def problem_or_warning(explicit: bool, name, value, rule):
+        # an explicit [board] value is checked as a rule; a default (the user
+        # did not write it, e.g. a simulation-only platform) only warns
+        if explicit:
+            ck.fail(name, value, rule)
+        else:
+            warn(f"{name} = {value} (default): {rule}; the board program would refuse it")
+
+    finding = _home_outside_margin(table, v, b, home_legs, min_length, max_length)
+    if finding is not None:
+        problem_or_warning(*finding)
+    # physical pins: no pin twice (under any of its names)
+    if pin_ok:
+        _check_pins(ck, b)
+    for finding in _pots_outside_range(table, v, b, min_length, max_length):
+        problem_or_warning(*finding)
+    return b
+
+
+def _number(ck, table: dict, key: str, *, positive=False, nonneg=False):
+    """``board.<key>`` as a number, or None if absent or bad (the problem recorded)."""
+    if key in table:
+        x = ck.number("board", key, positive=positive, nonneg=nonneg)
+        return x if math.isfinite(x) else None
+    return None
+
+
+def _integer(ck, table: dict, key: str, minimum: int, maximum: int | None = None):
+    """``board.<key>`` as an integer in [minimum, maximum], or None if absent or bad."""
+    if key not in table:
         return None
+    x = table[key]
+    if isinstance(x, bool) or not isinstance(x, int):
+        ck.fail(f"board.{key}", x, "must be an integer")
+        return None
+    if x < minimum or (maximum is not None and x > maximum):
+        rule = (f"must be in [{minimum}, {maximum}]" if maximum is not None
+                else f"must be >= {minimum}")
+        ck.fail(f"board.{key}", x, rule)
+        return None
+    return x
 
-    def integer(key, minimum, maximum=None):
-        if key not in table:
-            return None
-        x = table[key]
-        if isinstance(x, bool) or not isinstance(x, int):
-            fail(f"board.{key}", x, "must be an integer")
-            return None
-        if x < minimum or (maximum is not None and x > maximum):
-            rule = (f"must be in [{minimum}, {maximum}]" if maximum is not None
-                    else f"must be >= {minimum}")
-            fail(f"board.{key}", x, rule)
-            return None
-        return x
 
-    def choice(key, options):
-        if key not in table:
-            return None
-        x = table[key]
-        if not isinstance(x, str) or x not in options:
-            fail(f"board.{key}", x, "must be one of " + ", ".join(f'"{o}"' for o in options))
-            return None
-        return x
+def _choice(ck, table: dict, key: str, options):
+    """``board.<key>`` as one of the strings ``options``, or None if absent or bad."""
+    if key not in table:
+        return None
+    x = table[key]
+    if not isinstance(x, str) or x not in options:
+        ck.fail(f"board.{key}", x, "must be one of " + ", ".join(f'"{o}"' for o in options))
+        return None
+    return x
 
-    # pin lists
+
+def _pin_lists(ck, table: dict, v: dict) -> bool:
+    """The legs' pins (pwm, in1, in2, pot: six names each, every one a channel
+    of its kind) into ``v``; False if any list is bad (the pins are then not
+    checked against each other)."""
+    base = BoardParams()
     pin_ok = True
     for role in ("pwm", "in1", "in2", "pot"):
         names = table.get(role, getattr(base, role))
         kind = _KIND_OF_ROLE[role]
         if (not isinstance(names, list) and not isinstance(names, tuple)) or len(names) != 6 \
                 or not all(isinstance(n, str) for n in names):
-            fail(f"board.{role}", names, "must be a list of 6 pin names (one per leg), "
-                 f'e.g. "A/{kind}0"')
+            ck.fail(f"board.{role}", names, "must be a list of 6 pin names (one per leg), "
+                    f'e.g. "A/{kind}0"')
             pin_ok = False
             continue
         bad = False
@@ -290,19 +324,23 @@ def resolve(ck, table: dict, *, pot_gain: float, pot_offset: float, sample_time:
             p = PINS.get(n)
             if p is None:
                 known = sorted(k for k, q in PINS.items() if q.kind == kind)
-                fail(f"board.{role}", list(names), f'leg {i + 1}\'s "{n}" is not a {kind} channel '
-                     f"of the myRIO-1900's default personality (known: {', '.join(known)})")
+                ck.fail(f"board.{role}", list(names), f'leg {i + 1}\'s "{n}" is not a {kind} channel '
+                        f"of the myRIO-1900's default personality (known: {', '.join(known)})")
                 bad = True
             elif p.kind != kind:
-                fail(f"board.{role}", list(names), f'leg {i + 1}\'s "{n}" is not a {kind} '
-                     f"channel (it is {p.kind})")
+                ck.fail(f"board.{role}", list(names), f'leg {i + 1}\'s "{n}" is not a {kind} '
+                        f"channel (it is {p.kind})")
                 bad = True
         if bad:
             pin_ok = False
         else:
             v[role] = tuple(names)
+    return pin_ok
 
-    # calibration: a number (all legs) or 6 numbers; default [actuators]
+
+def _pot_calibration(ck, table: dict, v: dict, pot_gain: float, pot_offset: float) -> None:
+    """The potentiometers' gain (V/m, not 0) and offset (V) into ``v``: a number
+    (all legs) or 6 numbers; default [actuators]'."""
     for key, default in (("pot_gain", pot_gain), ("pot_offset", pot_offset)):
         x = table.get(key, default)
         if isinstance(x, (int, float)) and not isinstance(x, bool):
@@ -311,123 +349,138 @@ def resolve(ck, table: dict, *, pot_gain: float, pot_offset: float, sample_time:
                 isinstance(e, (int, float)) and not isinstance(e, bool) for e in x):
             vals = [float(e) for e in x]
         else:
-            fail(f"board.{key}", x, "must be a number (every leg) or a list of 6 numbers")
+            ck.fail(f"board.{key}", x, "must be a number (every leg) or a list of 6 numbers")
             continue
         if not all(math.isfinite(e) for e in vals):
-            fail(f"board.{key}", x, "must be finite")
+            ck.fail(f"board.{key}", x, "must be finite")
             continue
         if key == "pot_gain" and any(e == 0 for e in vals):
-            fail(f"board.{key}", x, "must not be 0")
+            ck.fail(f"board.{key}", x, "must not be 0")
             continue
         v[key] = tuple(vals)
 
-    f = number("pwm_frequency", positive=True)
+
+def _pwm_frequency(ck, table: dict, v: dict) -> None:
+    """The PWM frequency into ``v``: at most what the L298N switches, at least
+    what the 16-bit counter reaches, with PWM_MIN_STEPS duty steps or more."""
+    f = _number(ck, table, "pwm_frequency", positive=True)
     if f is not None:
         s = pwm_settings(f)
         if f > L298N_MAX_PWM_HZ:
-            fail("board.pwm_frequency", f, f"must be <= {L298N_MAX_PWM_HZ:g} Hz (the L298N "
-                 "switches up to about 25 kHz)")
+            ck.fail("board.pwm_frequency", f, f"must be <= {L298N_MAX_PWM_HZ:g} Hz (the L298N "
+                    "switches up to about 25 kHz)")
         elif s is None:
-            fail("board.pwm_frequency", f, f"must be >= {MIN_PWM_HZ:.4g} Hz (40 MHz / 64 / "
-                 "65535: the slowest the 16-bit counter reaches)")
+            ck.fail("board.pwm_frequency", f, f"must be >= {MIN_PWM_HZ:.4g} Hz (40 MHz / 64 / "
+                    "65535: the slowest the 16-bit counter reaches)")
         elif s.steps < PWM_MIN_STEPS:
-            fail("board.pwm_frequency", f, f"gives only {s.steps} duty steps (at least "
-                 f"{PWM_MIN_STEPS})")
+            ck.fail("board.pwm_frequency", f, f"gives only {s.steps} duty steps (at least "
+                    f"{PWM_MIN_STEPS})")
         else:
             v["pwm_frequency"] = f
 
-    x = choice("imu_source", IMU_SOURCES)
+
+def _imu(ck, table: dict, v: dict) -> None:
+    """The IMU's source, bus, I2C address and speed, UART baud rate and the
+    IMU's and the link's timeouts (periods) into ``v``."""
+    x = _choice(ck, table, "imu_source", IMU_SOURCES)
     if x is not None:
         v["imu_source"] = x
-    x = choice("imu_bus", ("A", "B"))
+    x = _choice(ck, table, "imu_bus", ("A", "B"))
     if x is not None:
         v["imu_bus"] = x
-    x = integer("imu_i2c_address", 0x08, 0x77)
+    x = _integer(ck, table, "imu_i2c_address", 0x08, 0x77)
     if x is not None:
         v["imu_i2c_address"] = x
     if "imu_i2c_speed" in table:
         x = table["imu_i2c_speed"]
         if isinstance(x, bool) or x not in I2C_COUNTERS:
-            fail("board.imu_i2c_speed", x, "must be 100000 or 400000 (bit/s: the MXP I2C's "
-                 "two speeds)")
+            ck.fail("board.imu_i2c_speed", x, "must be 100000 or 400000 (bit/s: the MXP I2C's "
+                    "two speeds)")
         else:
             v["imu_i2c_speed"] = int(x)
-    x = integer("imu_uart_baud", 300, 230_400)
+    x = _integer(ck, table, "imu_uart_baud", 300, 230_400)
     if x is not None:
         v["imu_uart_baud"] = x
     for key in ("imu_timeout_periods", "link_timeout_periods"):
-        x = integer(key, 1)
+        x = _integer(ck, table, key, 1)
         if x is not None:
             v[key] = x
 
+
+def _estop(ck, table: dict, v: dict) -> bool:
+    """The E-stop's input (a DIO channel or none) and active level into ``v``;
+    False if the pin is bad (the pins are then not checked against each other)."""
+    pin_ok = True
     if "estop_pin" in table:
         x = table["estop_pin"]
         if not isinstance(x, str) or (x != "" and (x not in PINS or PINS[x].kind != "DIO")):
-            fail("board.estop_pin", x, 'must be a DIO channel (e.g. "A/DIO13") or "" (none)')
+            ck.fail("board.estop_pin", x, 'must be a DIO channel (e.g. "A/DIO13") or "" (none)')
             pin_ok = False
         else:
             v["estop_pin"] = x
-    x = choice("estop_active", ESTOP_LEVELS)
+    x = _choice(ck, table, "estop_active", ESTOP_LEVELS)
     if x is not None:
         v["estop_active"] = x
+    return pin_ok
 
-    rate = number("loop_rate", positive=True)
+
+def _rates_and_budgets(ck, table: dict, v: dict, sample_time: float, min_length: float,
+                       max_length: float) -> None:
+    """The loop rate (default 1 / sample time), the real-time priority, the
+    supervisor's budgets (deadline misses, saturation, re-initialization) and
+    the leg margin (leaving some stroke) into ``v``."""
+    rate = _number(ck, table, "loop_rate", positive=True)
     if rate is not None:
         if rate > 10_000:
-            fail("board.loop_rate", rate, "must be <= 10000 Hz")
+            ck.fail("board.loop_rate", rate, "must be <= 10000 Hz")
         else:
             v["loop_rate"] = rate
     elif "loop_rate" not in table and math.isfinite(sample_time) and sample_time > 0:
         v["loop_rate"] = 1.0 / sample_time
-    x = integer("rt_priority", 1, 98)
+    x = _integer(ck, table, "rt_priority", 1, 98)
     if x is not None:
         v["rt_priority"] = x
-    x = integer("deadline_miss_budget", 0)
+    x = _integer(ck, table, "deadline_miss_budget", 0)
     if x is not None:
         v["deadline_miss_budget"] = x
-    x = number("saturation_budget_s", positive=True)
+    x = _number(ck, table, "saturation_budget_s", positive=True)
     if x is not None:
         v["saturation_budget_s"] = x
-    x = number("reinit_budget_s", positive=True)
+    x = _number(ck, table, "reinit_budget_s", positive=True)
     if x is not None:
         v["reinit_budget_s"] = x
-    x = number("leg_margin", nonneg=True)
+    x = _number(ck, table, "leg_margin", nonneg=True)
     if x is not None:
         if math.isfinite(min_length) and math.isfinite(max_length) \
                 and not 2 * x < max_length - min_length:
-            fail("board.leg_margin", x, "must leave some stroke: 2 x margin < legs.max_length - "
-                 f"legs.min_length = {max_length - min_length:.6g} m")
+            ck.fail("board.leg_margin", x, "must leave some stroke: 2 x margin < legs.max_length - "
+                    f"legs.min_length = {max_length - min_length:.6g} m")
         else:
             v["leg_margin"] = x
 
-    b = BoardParams(**v)
 
-    def problem_or_warning(explicit: bool, name, value, rule):
-        # an explicit [board] value is checked as a rule; a default (the user
-        # did not write it, e.g. a simulation-only platform) only warns
-        if explicit:
-            fail(name, value, rule)
-        else:
-            warn(f"{name} = {value} (default): {rule}; the board program would refuse it")
-
-    # the home pose must lie inside the margin (or the board could not even home)
-    # (a home pose outside the leg limits themselves is the home pose's problem)
+def _home_outside_margin(table: dict, v: dict, b: BoardParams, home_legs, min_length: float,
+                         max_length: float):
+    """The home pose must lie inside the margin (or the board could not even
+    home): the first leg outside as (explicit, field, value, rule), or None.
+    A home pose outside the leg limits themselves is the home pose's problem."""
     if home_legs is not None and ("leg_margin" in v or "leg_margin" not in table) \
             and math.isfinite(min_length) and math.isfinite(max_length) \
             and all(min_length <= s <= max_length for s in home_legs):
         lo, hi = min_length + b.leg_margin, max_length - b.leg_margin
         for i, s in enumerate(home_legs):
             if not lo <= s <= hi:
-                problem_or_warning("leg_margin" in table, "board.leg_margin", b.leg_margin,
-                                   f"puts the home pose's leg {i + 1} ({s:.6g} m) outside "
-                                   f"[{lo:.6g}, {hi:.6g}] m")
-                break
+                return ("leg_margin" in table, "board.leg_margin", b.leg_margin,
+                        f"puts the home pose's leg {i + 1} ({s:.6g} m) outside "
+                        f"[{lo:.6g}, {hi:.6g}] m")
+    return None
 
-    # physical pins: no pin twice (under any of its names)
-    if pin_ok:
-        _check_pins(ck, b)
 
-    # calibration against the inputs' ranges: the whole stroke must be readable
+def _pots_outside_range(table: dict, v: dict, b: BoardParams, min_length: float,
+                        max_length: float):
+    """The calibration against the inputs' ranges (the whole stroke must be
+    readable): each leg whose potentiometer leaves its input's range, as
+    (explicit, field, value, rule)."""
     if "pot" in v and "pot_gain" in v and "pot_offset" in v and math.isfinite(min_length) \
             and math.isfinite(max_length):
         for i in range(6):
@@ -437,13 +490,12 @@ def resolve(ck, table: dict, *, pot_gain: float, pot_offset: float, sample_time:
             if ends[0] < lo_v - 1e-6 or ends[1] > hi_v + 1e-6:
                 key = "pot_offset" if "pot_offset" in table and "pot_gain" not in table \
                     else "pot_gain"
-                problem_or_warning("pot_gain" in table or "pot_offset" in table, f"board.{key}",
-                                   list(getattr(b, key)),
-                                   f"leg {i + 1}'s potentiometer spans [{ends[0]:.4g}, "
-                                   f"{ends[1]:.4g}] V over [legs.min_length, legs.max_length] = "
-                                   f"[{min_length}, {max_length}] m, outside {p.name}'s input "
-                                   f"range [{lo_v:g}, {hi_v:g}] V")
-    return b
+                yield ("pot_gain" in table or "pot_offset" in table, f"board.{key}",
+                       list(getattr(b, key)),
+                       f"leg {i + 1}'s potentiometer spans [{ends[0]:.4g}, "
+                       f"{ends[1]:.4g}] V over [legs.min_length, legs.max_length] = "
+                       f"[{min_length}, {max_length}] m, outside {p.name}'s input "
+                       f"range [{lo_v:g}, {hi_v:g}] V")
 
 
 def _check_pins(ck, b: BoardParams) -> None:
