@@ -255,8 +255,52 @@ def build_model(params: Params) -> Model:
     B = _dm(p.base_joints.T)        # (3, 6) base joints in {B}
     P = _dm(p.platform_joints.T)    # (3, 6) platform joints in {P}
     gvec = _dm([0.0, 0.0, -p.gravity])
+    leg = _leg_kernels(p, gvec)
+    body = _platform_kernels(p, P, gvec)
+    meas = _measurement_functions(B, body)
+    # solve kernels (dense, SX): J^T F = tau and M qdd = rhs
+    a66 = cs.SX.sym("A", 6, 6)
+    b6 = cs.SX.sym("b", 6)
+    spd_solve = cs.Function("spd_solve", [a66, b6], [cholesky_solve(a66, b6)],
+                            ["A", "b"], ["x"], {"cse": True})
+    gen_solve = cs.Function("dense_solve", [a66, b6], [cs.solve(a66, b6)],
+                            ["A", "b"], ["x"], {"cse": True})
+    dyn = _dynamics_functions(B, leg, body, meas, spd_solve, gen_solve)
 
-    # ---- one leg, in its platform-joint coordinates ----------------------
+    # ---- plant step: RK4 under constant F, around one SX forward dynamics --
+    fd_sx = expand_sx(dyn["forward_dynamics"], "forward_dynamics_sx")
+    rk4, plant_step = rk4_plant(lambda x, F: fd_sx(x[:NQ], x[NQ:], F), [("F", NLEG)],
+                                p.sample_time / p.plant_substeps, p.plant_substeps,
+                                "rk4_substep", PREFIX + "plant_step", ["xi", "F"])
+
+    # ---- the platform on driven legs (modelgen.drive) -----------------------
+    m0, j0 = (np.array(f(_dm(p.home_pose))) for f in (dyn["mass_matrix"], meas["leg_jacobian"]))
+    jmj = j0 @ np.linalg.solve(m0, j0.T)
+    check_drive_dominance(p.drive, float(np.linalg.eigvalsh(0.5 * (jmj + jmj.T)).min()))
+    driven, rk4d = _driven_functions(p, meas, dyn.pop("dynamics_terms_mx"))
+
+    newton, fk_newton = _forward_kinematics(p, meas, gen_solve)
+    channel, ekf_step = _ekf_step(meas["measurement"])
+    fl_lqr_control = _fl_lqr_control(dyn["fl_forces"], dyn["forward_dynamics"])
+    energy = _energy_function(B, leg, body)
+
+    kernels = dict(leg_inverse_dynamics=leg["leg_inverse_dynamics"], leg_mass=leg["leg_mass"],
+                   joint_kinematics=body["joint_kinematics"],
+                   assemble_generalized_force=body["assemble_generalized_force"],
+                   assemble_mass_matrix=body["assemble_mass_matrix"],
+                   joint_positions=body["joint_positions"], spd_solve=spd_solve,
+                   dense_solve=gen_solve, rk4_substep=rk4, rk4_substep_driven=rk4d,
+                   fk_newton_iteration=newton, ekf_channel_update=channel)
+    return Model(params=p, **meas, **dyn, fk_newton=fk_newton, plant_step=plant_step,
+                 ekf_step=ekf_step, fl_lqr_control=fl_lqr_control, **driven,
+                 **build_parametric_plant(p), energy=energy, kernels=kernels)
+
+
+def _leg_kernels(p: Params, gvec) -> dict:
+    """One leg in its platform-joint coordinates q_p: its Euler-Lagrange force
+    (``leg_inverse_dynamics(b, qp, qpd, qpdd) -> f``), its mass matrix in q_p
+    (``leg_mass(b, qp) -> m``) and its energy (``leg_energy(b, qp, qpd) ->
+    (T, V)``), b its base joint: one shared function for all six legs."""
     b = cs.SX.sym("b", 3)
     qp = cs.SX.sym("qp", 3)
     qpd = cs.SX.sym("qpd", 3)
@@ -270,8 +314,17 @@ def build_model(params: Params) -> Model:
     leg_mass = cs.Function("leg_mass", [b, qp], [cs.densify(cs.hessian(t_leg, qpd)[0])],
                            ["b", "qp"], ["m"], {"cse": True})
     leg_energy = cs.Function("leg_energy", [b, qp, qpd], [t_leg, v_leg])
+    return dict(leg_inverse_dynamics=leg_id, leg_mass=leg_mass, leg_energy=leg_energy)
 
-    # ---- platform ---------------------------------------------------------
+
+def _platform_kernels(p: Params, P, gvec) -> dict:
+    """The platform's own Lagrangian and its joints' kinematics, in SX on
+    ``q``, ``qd``: its energy ``t_plat``, ``v_plat``, the joints q_p (3, 6)
+    ``joints`` and their velocities ``joints_d``, and the kernels the
+    compositions call: ``joint_kinematics`` (q_p and its two derivatives),
+    ``assemble_generalized_force`` (the platform's tau plus the legs' joint
+    forces mapped to q), ``assemble_mass_matrix`` (M from the legs' mass
+    matrices in q_p) and ``joint_positions``."""
     q = cs.SX.sym("q", NQ)
     qd = cs.SX.sym("qd", NQ)
     qdd = cs.SX.sym("qdd", NQ)
@@ -306,8 +359,17 @@ def build_model(params: Params) -> Model:
     mass_assemble = cs.Function("assemble_mass_matrix", [q, m_legs], [cs.densify(m_total)],
                                 ["q", "m_legs"], ["M"], {"cse": True})
     joint_pos = cs.Function("joint_positions", [q], [joints], ["q"], ["qp"], {"cse": True})
+    return dict(q=q, qd=qd, t_plat=t_plat, v_plat=v_plat, joints=joints, joints_d=joints_d,
+                joint_kinematics=joint_kin, assemble_generalized_force=assemble,
+                assemble_mass_matrix=mass_assemble, joint_positions=joint_pos)
 
-    # ---- leg lengths, Jacobian, measurement (pure SX) ---------------------
+
+def _measurement_functions(B, body: dict) -> dict:
+    """Leg lengths, their Jacobian and the sensors' measurement (pure SX):
+    the :class:`Model` fields ``leg_lengths``, ``leg_jacobian``,
+    ``measurement``, ``measurement_jacobian``, ``measurement_and_jacobian``
+    (on the estimator state) and ``measurement_jacobian_pattern``."""
+    q, joints = body["q"], body["joints"]
     s_all = cs.sqrt(cs.sum1((joints - B) ** 2)).T               # (6,)
     J = cs.jacobian(s_all, q)
     leg_lengths = cs.Function(PREFIX + "leg_lengths", [q], [s_all], ["q"], ["s"], {"cse": True})
@@ -328,22 +390,27 @@ def build_model(params: Params) -> Model:
         PREFIX + "measurement_and_jacobian", [xe], [y_e, cs.vertcat(*jac_t.nonzeros())],
         ["x"], ["y", "dy_dx_nz"], {"cse": True})
     jac_pattern = (np.array(jac_t.sparsity().colind()), np.array(jac_t.sparsity().row()))
+    return dict(leg_lengths=leg_lengths, leg_jacobian=leg_jacobian, measurement=measurement,
+                measurement_jacobian=measurement_jacobian,
+                measurement_and_jacobian=measurement_and_jacobian,
+                measurement_jacobian_pattern=jac_pattern)
 
-    # solve kernels (dense, SX): J^T F = tau and M qdd = rhs
-    a66 = cs.SX.sym("A", 6, 6)
-    b6 = cs.SX.sym("b", 6)
-    spd_solve = cs.Function("spd_solve", [a66, b6], [cholesky_solve(a66, b6)],
-                            ["A", "b"], ["x"], {"cse": True})
-    gen_solve = cs.Function("dense_solve", [a66, b6], [cs.solve(a66, b6)],
-                            ["A", "b"], ["x"], {"cse": True})
 
-    # ---- MX compositions: kernels called per leg, code emitted once -------
+def _dynamics_functions(B, leg: dict, body: dict, meas: dict, spd_solve, gen_solve) -> dict:
+    """The dynamics as MX compositions (the kernels called per leg, their code
+    emitted once): the :class:`Model` fields ``mass_matrix``, ``bias_forces``,
+    ``gravity_forces``, ``inverse_dynamics``, ``forward_dynamics``,
+    ``fl_forces``, ``dynamics_terms`` and ``control_terms`` (each expanded to
+    one SX graph), and ``dynamics_terms_mx`` (M, h, J) for the driven legs."""
+    leg_lengths, leg_jacobian = meas["leg_lengths"], meas["leg_jacobian"]
+    joint_kin, assemble = body["joint_kinematics"], body["assemble_generalized_force"]
+    mass_assemble, joint_pos = body["assemble_mass_matrix"], body["joint_positions"]
     qm = cs.MX.sym("q", NQ)
     qdm = cs.MX.sym("qd", NQ)
     um = cs.MX.sym("u", NQ)
     Fm = cs.MX.sym("F", NLEG)
-    leg_id_map = leg_id.map(NLEG, "serial")
-    leg_mass_map = leg_mass.map(NLEG, "serial")
+    leg_id_map = leg["leg_inverse_dynamics"].map(NLEG, "serial")
+    leg_mass_map = leg["leg_mass"].map(NLEG, "serial")
     Bm = cs.MX(B)
 
     def tau_of(qv, qdv, qddv):
@@ -382,18 +449,19 @@ def build_model(params: Params) -> Model:
     control_terms = cs.Function(PREFIX + "control_terms", ct_mx.sx_in(),
                                 ct_mx.call(ct_mx.sx_in()), ["q", "qd", "u"], ["tau", "J", "s"],
                                 {"cse": True})
+    return dict(mass_matrix=mass_matrix, bias_forces=bias_forces, gravity_forces=gravity_forces,
+                inverse_dynamics=inverse_dynamics, forward_dynamics=forward_dynamics,
+                fl_forces=fl_forces, dynamics_terms=dynamics_terms, control_terms=control_terms,
+                dynamics_terms_mx=dt_mx)
 
-    # ---- plant step: RK4 under constant F, around one SX forward dynamics --
-    fd_sx = expand_sx(forward_dynamics, "forward_dynamics_sx")
-    rk4, plant_step = rk4_plant(lambda x, F: fd_sx(x[:NQ], x[NQ:], F), [("F", NLEG)],
-                                p.sample_time / p.plant_substeps, p.plant_substeps,
-                                "rk4_substep", PREFIX + "plant_step", ["xi", "F"])
 
-    # ---- the platform on driven legs (modelgen.drive) -----------------------
+def _driven_functions(p: Params, meas: dict, dt_mx) -> tuple[dict, cs.Function]:
+    """The platform on driven legs (:mod:`modelgen.drive`, ``[actuators]``):
+    the :class:`Model` fields ``leg_accel_bias``, ``driven_dynamics``,
+    ``plant_step_driven``, ``pot_voltage`` and ``duty_for_force``, and the
+    RK4 sub-step kernel of the driven plant."""
     dp = p.drive
-    m0, j0 = (np.array(f(_dm(p.home_pose))) for f in (mass_matrix, leg_jacobian))
-    jmj = j0 @ np.linalg.solve(m0, j0.T)
-    check_drive_dominance(dp, float(np.linalg.eigvalsh(0.5 * (jmj + jmj.T)).min()))
+    leg_lengths, leg_jacobian = meas["leg_lengths"], meas["leg_jacobian"]
     qs, qds = cs.SX.sym("q", NQ), cs.SX.sym("qd", NQ)
     jdot_qd = cs.jtimes(cs.mtimes(leg_jacobian(qs), qds), qs, qds)
     leg_accel_bias = cs.Function(PREFIX + "leg_accel_bias", [qs, qds], [jdot_qd],
@@ -418,8 +486,16 @@ def build_model(params: Params) -> Model:
     duty_for_force = cs.Function(PREFIX + "duty_for_force", [f_in, sd_in, sdd_in],
                                  [drv.duty_for_force(dp, f_in, sd_in, sdd_in)],
                                  ["F", "s_dot", "s_ddot"], ["duty"], {"cse": True})
+    return dict(leg_accel_bias=leg_accel_bias, driven_dynamics=driven_dynamics,
+                plant_step_driven=plant_step_driven, pot_voltage=pot_voltage,
+                duty_for_force=duty_for_force), rk4d
 
-    # ---- forward kinematics: frozen-after-convergence Newton, unrolled as a loop
+
+def _forward_kinematics(p: Params, meas: dict, gen_solve) -> tuple[cs.Function, cs.Function]:
+    """Forward kinematics: Newton's iteration on the leg lengths, frozen after
+    convergence (its kernel, ``fk_newton_iteration``), unrolled as a fold of
+    ``forward_kinematics.max_iterations`` (``fk_newton``)."""
+    leg_lengths, leg_jacobian = meas["leg_lengths"], meas["leg_jacobian"]
     s_meas = cs.SX.sym("s_meas", NLEG)
     z = cs.SX.sym("z", NQ + 1)                   # (q, iterations so far)
     res = leg_lengths(z[:6]) - s_meas
@@ -436,8 +512,13 @@ def build_model(params: Params) -> Model:
     fk_newton = cs.Function(PREFIX + "fk_newton", [s_m, q0],
                             [z_fin[:6], resid <= p.fk_tolerance, z_fin[6], resid],
                             ["s_meas", "q0"], ["q", "converged", "iterations", "residual"])
+    return newton, fk_newton
 
-    # ---- one EKF cycle (Algorithm 1): predict with a linear model, update with y
+
+def _ekf_step(measurement: cs.Function) -> tuple[cs.Function, cs.Function]:
+    """One EKF cycle (Algorithm 1): its channel kernel
+    (:func:`channel_update_function`) and ``ekf_step``."""
+    # predict with a linear model, update with y
     # one channel at a time: x- = A x + B a, P- = Phi P Phi^T + Q (eq. 23 with
     # A = Phi = A_d, B = B_d, a = u in the paper's mode; the product on the
     # structure of Phi and Q, covariance_prediction), then eq. 22, 24, 25 per
@@ -482,8 +563,12 @@ def build_model(params: Params) -> Model:
                             sum(nis_all[1:], nis_all[0])],
                            ["x_hat", "P", "a", "y", "use", "Q", "r", "A", "B", "Phi", "gate"],
                            ["x_hat_next", "P_next", "accepted", "gated", "nis"])
+    return channel, ekf_step
 
-    # ---- feedback linearization with LQR at the estimate, saturated
+
+def _fl_lqr_control(fl_forces: cs.Function, forward_dynamics: cs.Function) -> cs.Function:
+    """Feedback linearization with LQR at the estimate, saturated:
+    ``fl_lqr_control(xi_hat, xi_des, qdd_des, K, F_limits) -> (F, u, u_applied)``."""
     xh_m = cs.MX.sym("xi_hat", NX)
     xdes_m = cs.MX.sym("xi_des", NX)
     qdd_des_m = cs.MX.sym("qdd_des", NQ)
@@ -493,36 +578,21 @@ def build_model(params: Params) -> Model:
     F_cmd = fl_forces(xh_m[:NQ], xh_m[NQ:], u_cmd)
     F_sat = cs.fmin(cs.fmax(F_cmd, lim_m[0]), lim_m[1])
     u_applied = forward_dynamics(xh_m[:NQ], xh_m[NQ:], F_sat)
-    fl_lqr_control = cs.Function(PREFIX + "fl_lqr_control",
-                                 [xh_m, xdes_m, qdd_des_m, K_m, lim_m],
-                                 [F_sat, u_cmd, u_applied],
-                                 ["xi_hat", "xi_des", "qdd_des", "K", "F_limits"],
-                                 ["F", "u", "u_applied"])
+    return cs.Function(PREFIX + "fl_lqr_control",
+                       [xh_m, xdes_m, qdd_des_m, K_m, lim_m],
+                       [F_sat, u_cmd, u_applied],
+                       ["xi_hat", "xi_des", "qdd_des", "K", "F_limits"],
+                       ["F", "u", "u_applied"])
 
-    # ---- energy for tests ---------------------------------------------------
+
+def _energy_function(B, leg: dict, body: dict) -> cs.Function:
+    """``energy(q, qd) -> (kinetic, potential)`` of the platform and its legs
+    (for tests, not generated)."""
     t_legs, v_legs = 0, 0
     for i in range(NLEG):
-        ti, vi = leg_energy(B[:, i], joints[:, i], joints_d[:, i])
+        ti, vi = leg["leg_energy"](B[:, i], body["joints"][:, i], body["joints_d"][:, i])
         t_legs += ti
         v_legs += vi
-    energy = cs.Function("energy", [q, qd], [t_plat + t_legs, v_plat + v_legs],
-                         ["q", "qd"], ["kinetic", "potential"])
-
-    kernels = dict(leg_inverse_dynamics=leg_id, leg_mass=leg_mass, joint_kinematics=joint_kin,
-                   assemble_generalized_force=assemble, assemble_mass_matrix=mass_assemble,
-                   joint_positions=joint_pos, spd_solve=spd_solve, dense_solve=gen_solve,
-                   rk4_substep=rk4, rk4_substep_driven=rk4d, fk_newton_iteration=newton,
-                   ekf_channel_update=channel)
-    return Model(params=p, leg_lengths=leg_lengths, leg_jacobian=leg_jacobian,
-                 mass_matrix=mass_matrix, bias_forces=bias_forces,
-                 gravity_forces=gravity_forces, inverse_dynamics=inverse_dynamics,
-                 forward_dynamics=forward_dynamics, fl_forces=fl_forces,
-                 dynamics_terms=dynamics_terms,
-                 measurement=measurement, measurement_jacobian=measurement_jacobian,
-                 measurement_and_jacobian=measurement_and_jacobian,
-                 measurement_jacobian_pattern=jac_pattern, control_terms=control_terms,
-                 fk_newton=fk_newton, plant_step=plant_step, ekf_step=ekf_step,
-                 fl_lqr_control=fl_lqr_control, leg_accel_bias=leg_accel_bias,
-                 driven_dynamics=driven_dynamics, plant_step_driven=plant_step_driven,
-                 pot_voltage=pot_voltage, duty_for_force=duty_for_force,
-                 **build_parametric_plant(p), energy=energy, kernels=kernels)
+    return cs.Function("energy", [body["q"], body["qd"]],
+                       [body["t_plat"] + t_legs, body["v_plat"] + v_legs],
+                       ["q", "qd"], ["kinetic", "potential"])
