@@ -290,6 +290,26 @@ def physical_ekf_tuning(params: Params, model=None, n_heights: int = 9) -> EkfTu
     q_b = params.gyro_bias_rate_std ** 2 * dt
     q_e = effectiveness_walk(params.leg_effectiveness_rate_std ** 2 * dt)
     heights = schedule_heights(params, n_heights)
+    phis, qs, psis, gfs, gds, gas = _scheduled_prediction(params, model, heights, B12,
+                                                          q_d, q_b, q_e)
+    var_s = params.leg_length_std ** 2 + params.leg_length_quantum ** 2 / 12
+    R = np.diag([var_s] * 6 + [params.euler_angle_std ** 2] * 3 + [params.body_rate_std ** 2] * 3)
+    P0 = _initial_covariance(params, model, var_s)
+    home = int(np.argmin(np.abs(heights - params.home_pose[2])))
+    return EkfTuning(qs[home], R, P0, A, B, phis[home], "physical", heights, np.array(phis),
+                     np.array(qs), float(params.innovation_gate_sigma), True, np.array(psis),
+                     np.array(gfs), np.array(gds), np.array(gas))
+
+
+def _scheduled_prediction(params: Params, model, heights: np.ndarray, B12: np.ndarray,
+                          q_d, q_b: float, q_e: np.ndarray) -> tuple[list, ...]:
+    """The covariance and mean prediction at each scheduled height z (the level
+    pose at z): Phi = expm(A_c dt), Q (the legs' force noise through M^-1 J^T,
+    then the random walks q_d of d, q_b of b and q_e of e), Psi (the mean
+    step), Phi_d M^-1 J^T (the force inputs), the same for driven legs and
+    the driven legs' acceleration per unit motor force: six lists, one entry
+    per height (:func:`physical_ekf_tuning`)."""
+    dt = params.sample_time
     phis, qs, psis, gfs, gds, gas = [], [], [], [], [], []
     for z in heights:
         pose = np.array(params.home_pose, dtype=float)
@@ -307,8 +327,13 @@ def physical_ekf_tuning(params: Params, model=None, n_heights: int = 9) -> EkfTu
         gas.append(driven_force_input(m_inv_jt, J, params.drive))
         gds.append(exact.matmul(phis[-1][:12, 12:12 + ND], gas[-1]))
         psis.append(exact.expm_integral(a_c[:12, :12], dt))   # d- = d: xi's block is all of it
-    var_s = params.leg_length_std ** 2 + params.leg_length_quantum ** 2 / 12
-    R = np.diag([var_s] * 6 + [params.euler_angle_std ** 2] * 3 + [params.body_rate_std ** 2] * 3)
+    return phis, qs, psis, gfs, gds, gas
+
+
+def _initial_covariance(params: Params, model, var_s: float) -> np.ndarray:
+    """P0 (NE, NE): the pose from forward kinematics of leg lengths of variance
+    ``var_s`` (sigma_s^2 J^-1 J^-T at the home pose), then the priors of the
+    velocity, d, the gyro bias and e (:func:`physical_ekf_tuning`)."""
     J0 = np.array(model.leg_jacobian(params.home_pose))
     P0 = np.zeros((NE, NE))
     P0[:6, :6] = exact.gram(exact.solve(J0, np.eye(6)), var_s)
@@ -316,7 +341,4 @@ def physical_ekf_tuning(params: Params, model=None, n_heights: int = 9) -> EkfTu
     P0[12:12 + ND, 12:12 + ND] = params.initial_disturbance_std ** 2 * np.eye(ND)
     P0[BIAS:BIAS + NB, BIAS:BIAS + NB] = params.initial_gyro_bias_std ** 2 * np.eye(NB)
     P0[EFF:EFF + NEF, EFF:EFF + NEF] = params.initial_leg_effectiveness_std ** 2 * np.eye(NEF)
-    home = int(np.argmin(np.abs(heights - params.home_pose[2])))
-    return EkfTuning(qs[home], R, P0, A, B, phis[home], "physical", heights, np.array(phis),
-                     np.array(qs), float(params.innovation_gate_sigma), True, np.array(psis),
-                     np.array(gfs), np.array(gds), np.array(gas))
+    return P0
