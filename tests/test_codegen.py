@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 import modelgen
-from modelgen import codegen
+from modelgen import codegen, constants_emit
 from modelgen.model import NE
 from runtime_py.compiled import CompiledModel, build_library
 from conftest import REPO, col, random_pose
@@ -215,7 +215,7 @@ def test_failed_generation_leaves_output_untouched(params, tmp_path, monkeypatch
 
     def broken(*a, **k):
         raise RuntimeError("simulated failure")
-    monkeypatch.setattr(codegen, "lqr_gain", broken)
+    monkeypatch.setattr(constants_emit, "lqr_gain", broken)
     with pytest.raises(RuntimeError, match="simulated failure"):
         codegen.generate(params, out)
     assert {p.name: p.read_bytes() for p in out.iterdir()} == before
@@ -335,7 +335,7 @@ def test_generation_checks_the_structure_the_c_prediction_uses(params, model):
     from dataclasses import replace
     from modelgen.control_design import physical_ekf_tuning
     t = physical_ekf_tuning(params, model)
-    a_blocks, b_blocks = codegen._ekf_structure(t, "default")
+    a_blocks, b_blocks = constants_emit._ekf_structure(t, "default")
     np.testing.assert_array_equal(np.kron(a_blocks, np.eye(6)), t.mean_transition[:18, :18])
     np.testing.assert_array_equal(np.kron(b_blocks, np.eye(6)), t.input_matrix[:18])
     np.testing.assert_array_equal(t.mean_transition[18:], np.eye(NE)[18:])   # b, pad held
@@ -351,5 +351,5 @@ def test_generation_checks_the_structure_the_c_prediction_uses(params, model):
                        (replace(t, mean_transition=a_b), "moves the gyro bias"),
                        (replace(t, process_noises=qs), "couples xi and d"),
                        (replace(t, mean_transition=a), "mean transition A")):
-        with pytest.raises(codegen.GenerationError, match=match):
-            codegen._ekf_structure(bad, "default")
+        with pytest.raises(constants_emit.GenerationError, match=match):
+            constants_emit._ekf_structure(bad, "default")

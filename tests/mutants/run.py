@@ -419,7 +419,7 @@ MUTANTS = [
     ("calibration: the C runtime ignores the leg offset", "runtime_c/src/stewart_controller.c",
      "    for (int l = 0; l < NL; ++l) y_cal[l] -= STEWART_LEG_LENGTH_OFFSET[l];",
      "    for (int l = 0; l < NL; ++l) (void)STEWART_LEG_LENGTH_OFFSET[l];", CALIB_RUNTIMES),
-    ("calibration: the generator never emits the offset", "modelgen/codegen.py",
+    ("calibration: the generator never emits the offset", "modelgen/constants_emit.py",
      "    if leg_offset:\n        arrays.append(",
      "    if False:\n        arrays.append(", CALIB + ["-k", "generator_emits"]),
     ("calibration: platform joint corrections not applied", "modelgen/params.py",
