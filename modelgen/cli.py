@@ -1,4 +1,4 @@
-"""Command line: ``python -m modelgen {generate,check,info,summary,bench,fmu}``.
+"""Command line: ``python -m modelgen {generate,check,info,summary,bench,init,fmu}``.
 
 Exit codes: 0 success, 1 ``check`` found stale files, 2 bad input (parameter
 file, folder, option) or, for ``fmu``, no compiler or a failed compile, 4
@@ -14,8 +14,8 @@ from pathlib import Path
 import numpy as np
 
 from . import contracts_emit, paths
-from .cli_common import (display_path, load_command_params, positive_int, prog_name,
-                         start_command)
+from .cli_common import (command_warnings, display_path, load_command_params, positive_int,
+                         prog_name, start_command)
 from .params import DEFAULT_PARAMS_PATH, ParameterError
 
 
@@ -157,6 +157,46 @@ def cmd_fmu(args) -> int:
     return 0
 
 
+def cmd_init(args) -> int:
+    """A commented copy of the shipped defaults at ``args.file``, never over a file."""
+    import os
+    import tempfile
+
+    target = Path(args.file)
+    if target.is_dir():
+        print(f"error: {target} is a folder: give the new parameter file's name "
+              f"(e.g. {target / 'my_platform.toml'})", file=sys.stderr)
+        return 2
+    if target.exists() or target.is_symlink():
+        print(f"error: {target} exists: modelgen init writes a new file only (remove it, or "
+              "give another name)", file=sys.stderr)
+        return 2
+    if target.suffix != ".toml":
+        print(f"error: {target}: a parameter file's name ends in .toml", file=sys.stderr)
+        return 2
+    if not target.parent.is_dir():
+        print(f"error: {target.parent} is not a folder", file=sys.stderr)
+        return 2
+    text = DEFAULT_PARAMS_PATH.read_text()
+    fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".part", dir=target.parent)
+    try:
+        with os.fdopen(fd, "w") as handle:
+            handle.write(text)
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(tmp, 0o666 & ~umask)
+        os.link(tmp, target)              # fails if the name appeared meanwhile: never over a file
+    except FileExistsError:
+        print(f"error: {target} exists: modelgen init writes a new file only", file=sys.stderr)
+        return 2
+    finally:
+        Path(tmp).unlink(missing_ok=True)
+    print(f"wrote {display_path(target)}: the default platform's parameters, each commented; "
+          f"edit them, then `python -m modelgen generate --params {display_path(target)} "
+          "--out DIR`")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The command line's parser (docs/reference/cli.md's synopses are tested against it)."""
     ap = argparse.ArgumentParser(prog=prog_name("modelgen"), description=__doc__,
@@ -180,6 +220,9 @@ def build_parser() -> argparse.ArgumentParser:
     add("summary", cmd_summary, "generate when needed (never over another platform) and print the model summary")
     b = add("bench", cmd_bench, "measure generation, compile and per-call times", out=False)
     b.add_argument("--repeats", type=positive_int, default=5, help="timing batches per function")
+    i = sub.add_parser("init", help="write a commented copy of the default parameter file")
+    i.add_argument("file", type=Path, help="the new parameter file (.toml; never overwritten)")
+    i.set_defaults(fn=cmd_init)
     f = add("fmu", cmd_fmu, "build an FMI 2.0 co-simulation FMU of the plant", out=False)
     f.add_argument("--generated", type=Path, default=paths.default_generated(),
                    help="the generated code to build it from (default: generated/)")
@@ -192,10 +235,17 @@ def main(argv=None) -> int:
     start_command()             # warnings once per command, also when called in-process
     args = build_parser().parse_args(argv)
     from .codegen import GenerationError
+    from .exact import ExactError
     try:
-        return args.fn(args)
+        with command_warnings():
+            return args.fn(args)
     except (ParameterError, GenerationError) as exc:
         print(f"error: {exc}", file=sys.stderr)
+        return 2
+    except ExactError as exc:
+        print(f"error: the controller's LQR and EKF design failed for this parameter file "
+              f"({exc}): a mass, inertia, weight or noise in it is far from what the "
+              "design can work with", file=sys.stderr)
         return 2
     except OSError as exc:
         print(f"error: {exc.filename or ''}: {exc.strerror or exc}", file=sys.stderr)

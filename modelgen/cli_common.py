@@ -22,6 +22,35 @@ def start_command() -> None:
     _printed_warnings.clear()
 
 
+def print_warning(message, category, filename, lineno, file=None, line=None) -> None:
+    """``warnings.showwarning`` for a command line: a ParameterWarning as one
+    ``warning:`` line on stderr, once per command (no source line, no
+    category); any other warning as Python prints it."""
+    if issubclass(category, ParameterWarning):
+        if str(message) not in _printed_warnings:
+            _printed_warnings.add(str(message))
+            print(f"warning: {message}", file=sys.stderr)
+        return
+    print(warnings.formatwarning(message, category, filename, lineno, line), end="",
+          file=sys.stderr if file is None else file)
+
+
+def command_warnings():
+    """The warnings filter and printer of a command (a context manager): every
+    ParameterWarning, however deep the code that issues it, as :func:`print_warning`."""
+    manager = warnings.catch_warnings()
+
+    class _Clean:
+        def __enter__(self):
+            manager.__enter__()
+            warnings.simplefilter("always", ParameterWarning)
+            warnings.showwarning = print_warning
+
+        def __exit__(self, *exc):
+            return manager.__exit__(*exc)
+    return _Clean()
+
+
 def load_command_params(path):
     """The parameter file ``path`` (None: the shipped default) as
     :func:`modelgen.params.load_params` loads it, each of its warnings printed

@@ -36,16 +36,18 @@ import os
 import re
 import shutil
 import tempfile
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 
 import casadi as cs
+import numpy as np
 import jinja2
 
 from . import constants_emit, contracts_emit
 from .constants_emit import GenerationError
 from .model import Model, build_model
-from .params import Params
+from .params import ParameterWarning, Params
 from .physics import PREFIX
 from .version import __version__
 
@@ -235,9 +237,33 @@ def _codegen(base: str, functions: list[cs.Function]) -> tuple[str, str]:
     return src, hdr
 
 
+def check_legs_hold(params: Params, model: Model) -> bool:
+    """Warn (ParameterWarning) unless the legs can hold the platform still at
+    its home pose: the gravity-holding forces F = J^-T G(q_home) (N, (6,))
+    within [legs.min_force, legs.max_force]; True if they can. Not an error: a
+    study of force saturation wants such a platform; a user who did not mean
+    it is told before the run falls at its first samples."""
+    home = np.asarray(params.home_pose, dtype=float)
+    hold = np.asarray(model.fl_forces(home, np.zeros(6), np.zeros(6))).ravel()
+    bad = [i for i, f in enumerate(hold)
+           if not np.isfinite(f) or f > params.max_force or f < params.min_force]
+    if not bad:
+        return True
+    i = max(bad, key=lambda k: abs(hold[k]) if np.isfinite(hold[k]) else np.inf)
+    warnings.warn(
+        f"the legs cannot hold the platform at its home pose: leg {i + 1} needs "
+        f"{hold[i]:.4g} N, outside [legs.min_force, legs.max_force] = "
+        f"[{params.min_force:g}, {params.max_force:g}] N (the platform's mass "
+        f"{params.platform_mass:g} kg, gravity {params.gravity:g} m/s^2): the forces "
+        "saturate and the platform falls; lighten it or give stronger legs",
+        ParameterWarning, stacklevel=2)
+    return False
+
+
 def render(params: Params, model: Model | None = None) -> dict[str, bytes]:
     """Every output file's bytes, keyed by file name (nothing is written)."""
     model = build_model(params) if model is None else model
+    check_legs_hold(params, model)
     unknown = set(CONTROLLER_FUNCTIONS) - set(model.GENERATED)
     if unknown:
         raise GenerationError(f"CONTROLLER_FUNCTIONS not generated: {sorted(unknown)}")

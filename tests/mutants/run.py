@@ -27,6 +27,7 @@ MUJOCO_LOOP = ["tests/test_mujoco_plant.py", "-k", "closed_loop"]
 DRIVE = ["tests/test_drive.py"]
 #: the plant FMU against FMPy and plant_step
 FMU = ["tests/test_fmu.py"]
+MODELGEN_CLI = ["tests/test_modelgen_cli.py"]
 #: the myrio backend against the faithful fake of NI's C Support (host build)
 MYRIO_FAKE = ["tests/test_board_myrio.py", "-k", "test_backend_against_the_fake and host"]
 #: the structured EKF against the dense one written out in the test (both runtimes; C alone)
@@ -868,6 +869,13 @@ MUTANTS = [
     ("fmu: an output can be set", "modelgen/templates/fmu/plant_fmu.c",
      "        if (!is_input && !is_parameter) return fail(p, \"%s\", \"an output cannot be set\");",
      "", FMU),
+    # modelgen's command line as a new user meets it (tests/test_modelgen_cli.py)
+    ("generate: the legs' hold check never fires", "modelgen/codegen.py",
+     "    if not bad:\n        return True", "    if True:\n        return True", MODELGEN_CLI),
+    ("generate: a failed exact design a traceback", "modelgen/cli.py",
+     "    except ExactError as exc:", "    except ZeroDivisionError as exc:", MODELGEN_CLI),
+    ("warnings: Python's format, not one line", "modelgen/cli_common.py",
+     "            warnings.showwarning = print_warning", "            pass", MODELGEN_CLI),
 ]
 
 
