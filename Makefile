@@ -115,10 +115,10 @@ FUZZ_RUNS ?= 10000000
 fuzz-link: system-deps
 	@mkdir -p build/fuzz
 	clang -std=c99 -O1 -g -fsanitize=fuzzer,address,undefined -fno-sanitize-recover=undefined \
-	  -I runtime_c/board -I generated -I runtime_c/third_party/libsodium/include runtime_c/board/fuzz_link.c \
-	  runtime_c/board/link.c runtime_c/board/link_mac.c runtime_c/third_party/libsodium/src/*.c \
+	  -I runtime_c/apps/board/link -I generated -I runtime_c/third_party/libsodium/include runtime_c/tests/fuzz/fuzz_link.c \
+	  runtime_c/apps/board/link/link.c runtime_c/apps/board/link/link_mac.c runtime_c/third_party/libsodium/src/*.c \
 	  -o build/fuzz/fuzz_link
 	@mkdir -p build/fuzz/corpus
-	$(PYTHON) -c "import json; [open('build/fuzz/corpus/' + v['type'], 'wb').write(bytes.fromhex(v['hex'])) for v in json.load(open('runtime_c/board/link_vectors.json'))['vectors']]"
+	$(PYTHON) -c "import json; [open('build/fuzz/corpus/' + v['type'], 'wb').write(bytes.fromhex(v['hex'])) for v in json.load(open('runtime_c/tests/board/link/link_vectors.json'))['vectors']]"
 	build/fuzz/fuzz_link -runs=$(FUZZ_RUNS) -max_len=1100 build/fuzz/corpus 2>&1 | tail -n 3
 	@echo "fuzz-link: $(FUZZ_RUNS) inputs, no crash, no sanitizer report"

@@ -2,7 +2,7 @@
 
 - reference/c-api.md         from runtime_c/include/stewart/*.h (its comments)
 - reference/status-codes.md  from the header's stewart_status enum and the
-                             board supervisor's fault sources (runtime_c/board/supervisor.h)
+                             board supervisor's fault sources (runtime_c/apps/board/supervisor.h)
 - reference/parameters.md    from modelgen/default_params.toml (its comments)
 - reference/functions.md     from generated/manifest.json (the generated functions)
 
@@ -163,7 +163,7 @@ def status_page() -> str:
              "Generated at build time (`docs/hooks.py`) from `stewart_status` in "
              "`generated/stewart_contracts.h` (the contract of `modelgen/contracts/`, "
              "installed as `<stewart/stewart_contracts.h>`) and from the supervisor's "
-             "fault sources in `runtime_c/board/supervisor.h`.", "",
+             "fault sources in `runtime_c/apps/board/supervisor.h`.", "",
              "## The controller's status codes", "",
              "Every function of the C library returns one; the Python controller "
              "(`runtime_py/controller.py`) returns the same codes. "

@@ -164,7 +164,7 @@ target_compile_options(stewart_objects PRIVATE -ffunction-sections -fdata-sectio
 target_include_directories(stewart_objects
   PUBLIC "$<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/include>"
          "$<BUILD_INTERFACE:${STEWART_PUBLIC_INCLUDE}>"
-  PRIVATE src "${STEWART_GENERATED_DIR}")
+  PRIVATE src/controller "${STEWART_GENERATED_DIR}")
 set(STEWART_OBJECTS $<TARGET_OBJECTS:stewart_objects>
     $<TARGET_OBJECTS:stewart_controller_generated_objects>)
 
@@ -210,7 +210,7 @@ add_executable(stewart_replay tools/stewart_replay.c)
 target_link_libraries(stewart_replay PRIVATE stewart_controller_static)
 
 add_executable(stewart_bench bench/bench_step.c)
-target_include_directories(stewart_bench PRIVATE src "${STEWART_GENERATED_DIR}")
+target_include_directories(stewart_bench PRIVATE src/controller "${STEWART_GENERATED_DIR}")
 target_link_libraries(stewart_bench PRIVATE stewart_model_static)
 
 # On the target the tools link statically where the toolchain can (gcc: they
@@ -232,25 +232,27 @@ target_link_libraries(stewart_hover_example PRIVATE stewart::controller m)
 if(STEWART_BUILD_TESTS)
   enable_testing()
   foreach(t test_linalg test_controller)
-    add_executable(${t} tests/${t}.c)
-    target_include_directories(${t} PRIVATE src "${STEWART_GENERATED_DIR}")
+    add_executable(${t} tests/controller/${t}.c)
+    target_include_directories(${t} PRIVATE src/controller tests "${STEWART_GENERATED_DIR}")
     target_link_libraries(${t} PRIVATE stewart_model_static)
     add_test(NAME ${t} COMMAND ${t})
   endforeach()
   add_test(NAME hover_example COMMAND stewart_hover_example)
 endif()
 
-# libstewart_sim: the closed loop in C (runtime_c/sim/; docs/guides/simulation.md: "The closed loop in C")
-add_subdirectory(sim)
+# libstewart_sim: the closed loop in C (runtime_c/src/sim/; docs/guides/simulation.md: "The closed loop in C"),
+# built into the build folder's sim/
+add_subdirectory(src/sim sim)
 
 # The board program's myrio I/O backend (NI's C Support for myRIO with
 # -DMYRIO_C_SUPPORT_DIR=..., else only its test against a fake of NI's API)
-include(board/myrio.cmake)
+include(apps/board/io/myrio/myrio.cmake)
 
-# The board program stewart_board (runtime_c/board/; docs/guides/board.md).
+# The board program stewart_board (runtime_c/apps/board/; docs/guides/board.md),
+# built into the build folder's board/
 option(STEWART_BUILD_BOARD "Build the board program stewart_board and its tests" ON)
 if(STEWART_BUILD_BOARD)
-  add_subdirectory(board)
+  add_subdirectory(apps/board board)
 endif()
 
 # Installed: the libraries, <stewart/stewart_controller.h>,

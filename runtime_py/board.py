@@ -1,4 +1,4 @@
-"""The board program (``runtime_c/board``: ``stewart_board``) from Python.
+"""The board program (``runtime_c/apps/board``: ``stewart_board``) from Python.
 
 :func:`executable` builds it with the C runtime (:func:`runtime_py.c_build.build`,
 the same CMake for the host and the myRIO) and gives the command that runs it

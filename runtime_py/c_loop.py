@@ -1,4 +1,4 @@
-"""The closed loop in one C call: ``libstewart_sim`` (``runtime_c/sim/``) through ctypes.
+"""The closed loop in one C call: ``libstewart_sim`` (``runtime_c/src/sim/``) through ctypes.
 
 :func:`run` is the run of ``sim.simulate`` with ``SimOptions(loop="c")``: the
 same plant (the generated one, or a ``plants.ParametricPlant``), the same

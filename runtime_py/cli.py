@@ -1071,7 +1071,7 @@ def build_parser() -> argparse.ArgumentParser:
                         "runtime (runtime_c/, built with CMake, called through ctypes)")
     s.add_argument("--loop", choices=("python", "c"), default="python",
                    help="the loop in Python (default), or the whole run in one C call "
-                        "(runtime_c/sim/, with the C controller; the same results)")
+                        "(runtime_c/src/sim/, with the C controller; the same results)")
     s.add_argument("--actuators", choices=("ideal", "p16"), default=None,
                    help="the legs: ideal force sources, or P16 actuators on L298N bridges "
                         "driven by duty (default: the parameter file's actuators.model)")

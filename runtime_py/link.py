@@ -170,14 +170,14 @@ def session_id(key: bytes, nonce_pc: bytes, nonce_board: bytes) -> int:
     return int.from_bytes(link_auth.tag(key, SESSION_LABEL + nonce_pc + nonce_board)[:8], "little")
 
 
-#: the golden vectors' key and session (runtime_c/board/link_vectors.json; never a real key)
+#: the golden vectors' key and session (runtime_c/tests/board/link/link_vectors.json; never a real key)
 GOLDEN_KEY = bytes(range(0x40, 0x60))
 GOLDEN_SESSION = 0x0123456789ABCDEF
 GOLDEN_NONCES = (bytes(range(16)), bytes(range(0xF0, 0x100)))     # the PC's, the board's
 
 
 def golden_messages() -> dict[str, Message]:
-    """One message of each type with fixed contents (runtime_c/board/link_vectors.json),
+    """One message of each type with fixed contents (runtime_c/tests/board/link/link_vectors.json),
     in the session GOLDEN_SESSION, to be encoded with GOLDEN_KEY."""
     seq = lambda n, a, b: tuple(a + b * i for i in range(n))  # noqa: E731
     msgs = {

@@ -2,8 +2,8 @@
 "Authentication"): HMAC-SHA256 (RFC 2104, Python's ``hmac``) with a
 pre-shared 32-byte key, the tag truncated to :data:`TAG_BYTES`, compared in
 constant time (``hmac.compare_digest``). The board's end is
-runtime_c/board/link_mac.c (libsodium's HMAC); both are checked against
-RFC 4231's vectors (runtime_c/tests/rfc4231_hmac_sha256.txt).
+runtime_c/apps/board/link/link_mac.c (libsodium's HMAC); both are checked against
+RFC 4231's vectors (runtime_c/tests/board/link/rfc4231_hmac_sha256.txt).
 
 A key file is the key in hex (64 digits) and a newline, mode 0600:
 ``runtime_py keygen`` writes one (:func:`write_key`), and the board, the HMI

@@ -1,4 +1,4 @@
-"""The board program (runtime_c/board: stewart_board): its build for the host
+"""The board program (runtime_c/apps/board: stewart_board): its build for the host
 and the myRIO, software in the loop against the Python simulation on the same
 noise (host and qemu-arm), its JSON and log, the supervisor's faults and exit
 paths (the outputs at zero on every one), the real-time loop.
@@ -42,7 +42,7 @@ def _ctest_one(build_dir, name):
 
 
 def test_supervisor_unit_test_on_host_and_under_qemu(host_build, myrio_build):
-    """runtime_c/board/test_supervisor.c: every transition of the table, the
+    """runtime_c/tests/board/test_supervisor.c: every transition of the table, the
     refused ones, each fault source in the period its condition is met."""
     _ctest_one(host_build, "test_supervisor")
     _ctest_one(myrio_build, "test_supervisor")

@@ -1,4 +1,4 @@
-"""stewart_board's day-one modes (runtime_c/board/day_one.c, issue 22 item 4):
+"""stewart_board's day-one modes (runtime_c/apps/board/day_one.c, issue 22 item 4):
 --self-test, --timing and --check-wiring against the sim backend on the host,
 and --timing under qemu-arm (the ARM build). The timing tests check the
 report's shape (bins, counts summing to the samples, percentiles ordered,
@@ -190,7 +190,7 @@ def standin_board(tmp_path_factory):
     import shutil
     import subprocess
     from runtime_py.c_build import SOURCE
-    fake = SOURCE / "board" / "fake_myrio"
+    fake = SOURCE / "tests" / "fakes" / "myrio"
     ni = tmp_path_factory.mktemp("ni") / "source"
     (ni / "csupport").mkdir(parents=True)
     for h in ("MyRio.h", "NiFpga.h", "MyRio1900.h", "AIO.h", "DIO.h", "PWM.h", "fake_myrio.h"):

@@ -31,7 +31,7 @@ from modelgen import codegen, paths
 from runtime_py.c_build import SOURCE, toolchain_args
 
 REPO = Path(__file__).resolve().parent.parent
-FAKE = SOURCE / "board" / "fake_myrio"
+FAKE = SOURCE / "tests" / "fakes" / "myrio"
 
 
 def _run(cmd, **kw):

@@ -1,4 +1,4 @@
-"""The closed loop in C (runtime_c/sim/, runtime_py.c_loop, `sim --loop c`): the
+"""The closed loop in C (runtime_c/src/sim/, runtime_py.c_loop, `sim --loop c`): the
 same results as the Python loop with the C controller, faults, P16 legs, the
 parametric plant and stops included; its options; its library."""
 from __future__ import annotations

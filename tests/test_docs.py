@@ -89,7 +89,7 @@ def _site_copy(tmp_path: Path) -> Path:
     root.mkdir()
     shutil.copy2(REPO / "mkdocs.yml", root / "mkdocs.yml")
     shutil.copytree(REPO / "docs", root / "docs")
-    for part in ("runtime_c/include", "runtime_c/board", "modelgen", "generated"):
+    for part in ("runtime_c/include", "runtime_c/apps/board", "modelgen", "generated"):
         shutil.copytree(REPO / part, root / part,
                         ignore=shutil.ignore_patterns("__pycache__", "*.so", "*.o"))
     (root / "docs" / "results").mkdir(exist_ok=True)

@@ -23,7 +23,7 @@ from runtime_py import link as L
 from conftest import FUNCTIONAL_S
 
 ROOT = Path(__file__).resolve().parent.parent
-VECTORS = ROOT / "runtime_c" / "board" / "link_vectors.json"   # beside the C codec (its ctest)
+VECTORS = ROOT / "runtime_c" / "tests" / "board" / "link" / "link_vectors.json"   # the C codec's ctest reads them
 
 
 KEY = L.GOLDEN_KEY           # the codec tests' key; the boards below get their own
@@ -79,7 +79,7 @@ def _ctest_one(build_dir, name):
 
 @pytest.mark.qemu
 def test_c_codec_matches_the_golden_vectors_on_host_and_under_qemu(host_build):
-    """runtime_c/board/test_link.c: decode, the fields, encode back byte for
+    """runtime_c/tests/board/link/test_link.c: decode, the fields, encode back byte for
     byte; every truncation and single-bit flip refused."""
     from runtime_py.c_build import build
     _ctest_one(host_build, "test_link")
@@ -145,17 +145,18 @@ def test_python_decoder_on_mutated_vectors(item, pos, value, cut):
 
 @pytest.mark.slow
 def test_c_decoder_under_libfuzzer_short_run(tmp_path):
-    """A bounded run of runtime_c/board/fuzz_link.c (make fuzz-link runs >= 1e7)."""
+    """A bounded run of runtime_c/tests/fuzz/fuzz_link.c (make fuzz-link runs >= 1e7)."""
     clang = shutil.which("clang")
     if clang is None:
         pytest.skip("clang not found: .ci/system-deps installs it (apt-get install clang)")
     exe = tmp_path / "fuzz_link"
-    board = ROOT / "runtime_c" / "board"
+    link = ROOT / "runtime_c" / "apps" / "board" / "link"
+    fuzz = ROOT / "runtime_c" / "tests" / "fuzz"
     sodium = ROOT / "runtime_c" / "third_party" / "libsodium"
     subprocess.run([clang, "-std=c99", "-O1", "-g", "-fsanitize=fuzzer,address,undefined",
-                    "-fno-sanitize-recover=undefined", f"-I{board}", f"-I{ROOT / 'generated'}",
+                    "-fno-sanitize-recover=undefined", f"-I{link}", f"-I{ROOT / 'generated'}",
                     f"-I{sodium / 'include'}",
-                    str(board / "fuzz_link.c"), str(board / "link.c"), str(board / "link_mac.c"),
+                    str(fuzz / "fuzz_link.c"), str(link / "link.c"), str(link / "link_mac.c"),
                     *map(str, sorted((sodium / "src").glob("*.c"))), "-o", str(exe)], check=True)
     corpus = tmp_path / "corpus"
     corpus.mkdir()

@@ -15,7 +15,7 @@ from runtime_py.cli import main
 from test_cli_errors import assert_one_error
 
 REPO = Path(__file__).resolve().parents[1]
-VECTORS = REPO / "runtime_c" / "tests" / "rfc4231_hmac_sha256.txt"
+VECTORS = REPO / "runtime_c" / "tests" / "board" / "link" / "rfc4231_hmac_sha256.txt"
 
 
 def _vectors():

@@ -24,7 +24,7 @@
 #include <stewart/stewart_controller.h>
 
 #include "stewart.h"      /* the generated model: measurements of the reference */
-#include "stewart_controller_testing.h"
+#include "testing.h"
 
 #define BATCH 100
 

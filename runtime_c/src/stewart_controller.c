@@ -28,8 +28,8 @@
 #include "stewart_ctrl_model.h"   /* the generated functions the controller calls:
                                       private to the library, and all it links */
 #include "stewart_sensors.h"   /* generated sensor model: the ADC's step */
-#include "stewart_linalg.h"
-#include "stewart_controller_testing.h"
+#include "linalg.h"
+#include "testing.h"
 
 #define NQ STEWART_NQ
 #define NX STEWART_NX

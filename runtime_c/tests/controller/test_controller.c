@@ -8,8 +8,8 @@
 
 #include "check.h"
 #include "stewart.h"      /* the generated model: measurements of a known state */
-#include "stewart_linalg.h"
-#include "stewart_controller_testing.h"
+#include "linalg.h"
+#include "testing.h"
 
 static const double ZERO6[6] = {0, 0, 0, 0, 0, 0};
 

@@ -5,7 +5,7 @@
  * when the parameters have one, and the sensor model with noise, in-process)
  * and "myrio" (board_io_myrio.c: NI's C Support for myRIO, compiled only when
  * its sources are given to CMake with -DMYRIO_C_SUPPORT_DIR=...; tested here
- * against a fake of that API, runtime_c/board/fake_myrio/).
+ * against a fake of that API, runtime_c/tests/fakes/myrio/).
  *
  * Every function returns 0 on success or a negative BOARD_IO_* code. After
  * open() fails, and after close(), the outputs are at zero duty; safe() drives

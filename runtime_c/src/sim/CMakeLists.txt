@@ -15,9 +15,9 @@ target_link_options(stewart_sim PRIVATE -Wl,--gc-sections -Wl,-Bsymbolic
 set_target_properties(stewart_sim PROPERTIES LINK_DEPENDS "${STEWART_EXPORT_MAP}")
 
 if(STEWART_BUILD_TESTS)
-  add_executable(test_sim test_sim.c stewart_sim.c)
+  add_executable(test_sim "${PROJECT_SOURCE_DIR}/tests/sim/test_sim.c" stewart_sim.c)
   target_include_directories(test_sim PRIVATE "${CMAKE_CURRENT_SOURCE_DIR}"
-                             "${CMAKE_CURRENT_SOURCE_DIR}/../tests" "${STEWART_GENERATED_DIR}")
+                             "${PROJECT_SOURCE_DIR}/tests" "${STEWART_GENERATED_DIR}")
   target_link_libraries(test_sim PRIVATE stewart_model_static m)
   if(STEWART_STATIC_TOOLS)
     target_link_options(test_sim PRIVATE -static)
@@ -27,9 +27,10 @@ endif()
 
 # the benchmark (runtime_py bench-loop): a scenario through stewart_sim_run,
 # the reference from the board program's scenario.c
-add_executable(stewart_sim_bench bench_sim.c stewart_sim.c ../board/scenario.c)
+add_executable(stewart_sim_bench "${PROJECT_SOURCE_DIR}/bench/bench_sim.c" stewart_sim.c
+               "${PROJECT_SOURCE_DIR}/apps/board/scenario.c")
 target_include_directories(stewart_sim_bench PRIVATE "${CMAKE_CURRENT_SOURCE_DIR}"
-                           "${CMAKE_CURRENT_SOURCE_DIR}/../board" "${STEWART_GENERATED_DIR}")
+                           "${PROJECT_SOURCE_DIR}/apps/board" "${STEWART_GENERATED_DIR}")
 target_link_libraries(stewart_sim_bench PRIVATE stewart_model_static m)
 if(STEWART_STATIC_TOOLS)
   target_link_options(stewart_sim_bench PRIVATE -static)

@@ -1,4 +1,4 @@
-/* The link codec against the golden vectors (runtime_c/board/link_vectors.json,
+/* The link codec against the golden vectors (runtime_c/tests/board/link/link_vectors.json,
  * written by runtime_py.link): every vector decodes, carries its tag under the
  * vectors' key (and not under another), its fields are the Python side's, it
  * encodes back to the same bytes; the CRC's check value; the session derived

@@ -1,7 +1,7 @@
 /* libFuzzer harness of the link decoder (make fuzz-link; tests/test_link.py):
- *   clang -fsanitize=fuzzer,address,undefined -I runtime_c/board \
- *         -I runtime_c/third_party/libsodium/include runtime_c/board/fuzz_link.c \
- *         runtime_c/board/link.c runtime_c/board/link_mac.c runtime_c/third_party/libsodium/src/*.c
+ *   clang -fsanitize=fuzzer,address,undefined -I runtime_c/apps/board \
+ *         -I runtime_c/third_party/libsodium/include runtime_c/tests/fuzz/fuzz_link.c \
+ *         runtime_c/apps/board/link/link.c runtime_c/apps/board/link/link_mac.c runtime_c/third_party/libsodium/src/*.c
  * Any bytes: link_decode returns a status; a decoded message encodes back to
  * the same bytes (the layouts are canonical). */
 #include <stdint.h>

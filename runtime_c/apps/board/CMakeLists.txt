@@ -6,7 +6,8 @@ find_package(Threads REQUIRED)
 
 # libsodium's SHA-256, HMAC-SHA256 and constant-time compare, unchanged
 # (third_party/libsodium/VENDOR.md): its own code, so not the project's -Werror
-set(SODIUM_DIR "${CMAKE_CURRENT_SOURCE_DIR}/../third_party/libsodium")
+set(SODIUM_DIR "${PROJECT_SOURCE_DIR}/third_party/libsodium")
+set(STEWART_TESTS_DIR "${PROJECT_SOURCE_DIR}/tests")
 add_library(stewart_sodium STATIC "${SODIUM_DIR}/src/hash_sha256_cp.c"
             "${SODIUM_DIR}/src/auth_hmacsha256.c" "${SODIUM_DIR}/src/verify.c")
 target_include_directories(stewart_sodium PUBLIC "${SODIUM_DIR}/include")
@@ -15,14 +16,15 @@ set_target_properties(stewart_sodium PROPERTIES POSITION_INDEPENDENT_CODE ON)
 
 add_library(stewart_board_core STATIC
   rt_loop.c supervisor.c homing.c board_log.c scenario.c metrics.c inject.c
-  board_io_sim.c board_app.c board_report.c link.c link_board.c link_mac.c)
+  board_app.c board_report.c io/sim/board_io_sim.c link/link.c link/link_board.c link/link_mac.c)
 target_include_directories(stewart_board_core PUBLIC "${CMAKE_CURRENT_SOURCE_DIR}"
+                           "${CMAKE_CURRENT_SOURCE_DIR}/link" "${CMAKE_CURRENT_SOURCE_DIR}/io/sim"
                            "${STEWART_GENERATED_DIR}")
 target_link_libraries(stewart_board_core PUBLIC stewart_model_static stewart_sodium Threads::Threads m)
 
 add_executable(stewart_board main.c day_one.c)   # day_one: the first day on a board
 target_link_libraries(stewart_board PRIVATE stewart_board_core)
-if(STEWART_BOARD_HAVE_MYRIO)     # board/myrio.cmake: NI's C Support for myRIO was given
+if(STEWART_BOARD_HAVE_MYRIO)     # io/myrio/myrio.cmake: NI's C Support for myRIO was given
   target_link_libraries(stewart_board PRIVATE board_io_myrio)
   target_compile_definitions(stewart_board PRIVATE STEWART_BOARD_WITH_MYRIO)
 elseif(STEWART_STATIC_TOOLS)
@@ -33,34 +35,34 @@ endif()
 install(TARGETS stewart_board RUNTIME DESTINATION "${CMAKE_INSTALL_BINDIR}")
 
 # the link's cost per datagram (bench-c: encode + tag, decode + authenticate)
-add_executable(stewart_bench_link ../bench/bench_link_mac.c)
+add_executable(stewart_bench_link "${PROJECT_SOURCE_DIR}/bench/bench_link_mac.c")
 target_link_libraries(stewart_bench_link PRIVATE stewart_board_core)
 if(STEWART_STATIC_TOOLS)
   target_link_options(stewart_bench_link PRIVATE -static)
 endif()
 
 if(STEWART_BUILD_TESTS)
-  add_executable(test_supervisor test_supervisor.c)
-  target_include_directories(test_supervisor PRIVATE "${CMAKE_CURRENT_SOURCE_DIR}/../tests")
+  add_executable(test_supervisor "${STEWART_TESTS_DIR}/board/test_supervisor.c")
+  target_include_directories(test_supervisor PRIVATE "${STEWART_TESTS_DIR}")
   target_link_libraries(test_supervisor PRIVATE stewart_board_core)
   if(STEWART_STATIC_TOOLS)
     target_link_options(test_supervisor PRIVATE -static)
   endif()
   add_test(NAME test_supervisor COMMAND test_supervisor)
   # the link codec against the golden vectors the Python codec wrote
-  add_executable(test_link test_link.c)
+  add_executable(test_link "${STEWART_TESTS_DIR}/board/link/test_link.c")
   target_link_libraries(test_link PRIVATE stewart_board_core)
   if(STEWART_STATIC_TOOLS)
     target_link_options(test_link PRIVATE -static)
   endif()
-  add_test(NAME test_link COMMAND test_link "${CMAKE_CURRENT_SOURCE_DIR}/link_vectors.json")
+  add_test(NAME test_link COMMAND test_link "${STEWART_TESTS_DIR}/board/link/link_vectors.json")
   # the MAC against RFC 4231's and FIPS 180-4's vectors
-  add_executable(test_link_mac ../tests/test_link_mac.c)
-  target_include_directories(test_link_mac PRIVATE "${CMAKE_CURRENT_SOURCE_DIR}/../tests")
+  add_executable(test_link_mac "${STEWART_TESTS_DIR}/board/link/test_link_mac.c")
+  target_include_directories(test_link_mac PRIVATE "${STEWART_TESTS_DIR}")
   target_link_libraries(test_link_mac PRIVATE stewart_board_core)
   if(STEWART_STATIC_TOOLS)
     target_link_options(test_link_mac PRIVATE -static)
   endif()
   add_test(NAME test_link_mac COMMAND test_link_mac
-           "${CMAKE_CURRENT_SOURCE_DIR}/../tests/rfc4231_hmac_sha256.txt")
+           "${STEWART_TESTS_DIR}/board/link/rfc4231_hmac_sha256.txt")
 endif()

@@ -2,7 +2,7 @@
 #include <string.h>
 
 #include "check.h"
-#include "stewart_linalg.h"
+#include "linalg.h"
 
 /* column-major from row-major literal, for readability */
 static void from_rows(int m, int n, const double *rows, double *a)
