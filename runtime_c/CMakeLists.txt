@@ -158,7 +158,7 @@ endif()
 # checks that the static library holds no other): the shared library's linker
 # drops what the controller does not call (--gc-sections), and exports the API
 # alone (cmake/stewart_controller.map).
-add_library(stewart_objects OBJECT src/stewart_controller.c)
+add_library(stewart_objects OBJECT src/controller/api.c src/controller/ekf.c src/controller/law.c)
 set_target_properties(stewart_objects PROPERTIES C_VISIBILITY_PRESET hidden)
 target_compile_options(stewart_objects PRIVATE -ffunction-sections -fdata-sections)
 target_include_directories(stewart_objects
@@ -201,7 +201,12 @@ target_link_libraries(stewart_model PRIVATE m)
 # library: what the C loop, the board program (its simulated I/O), the
 # benchmark and the tests link, who call generated functions the controller
 # does not (stewart_measurement, stewart_plant_step, ...). Not installed.
-add_library(stewart_model_static STATIC $<TARGET_OBJECTS:stewart_generated_objects>)
+# With it, the model API (src/model/stewart_model.h: kinematics, the drive's
+# inverse model, the plant and its sensors), the one way the C loop and the
+# board program reach the generated model; CasADi's stewart.h stays private to it.
+add_library(stewart_model_static STATIC src/model/stewart_model.c
+            $<TARGET_OBJECTS:stewart_generated_objects>)
+target_include_directories(stewart_model_static PUBLIC src/model PRIVATE "${STEWART_GENERATED_DIR}")
 target_link_libraries(stewart_model_static PUBLIC stewart_controller_static m)
 
 # The replay tool needs the controller alone; the benchmark and the tests call

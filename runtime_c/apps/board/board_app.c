@@ -66,6 +66,17 @@ int board_app_execute(board_app *a, int64_t k, board_app_command cmd, const char
     return BOARD_APP_REFUSED_ARGUMENT;
 }
 
+void board_app_link_session(board_app *a)
+{
+    a->link_used = 1;
+    a->link_ok = 1;
+}
+
+void board_app_link_alive(board_app *a, int alive)
+{
+    if (a->link_used) a->link_ok = alive;
+}
+
 static void stall_ms(double ms)
 {
     struct timespec ts = {(time_t)(ms / 1000), (long)(fmod(ms, 1000.0) * 1e6)};

@@ -99,4 +99,11 @@ enum { BOARD_APP_DONE = 0, BOARD_APP_REFUSED_STATE = 1, BOARD_APP_REFUSED_ARGUME
  * in; nothing changed), or BOARD_APP_REFUSED_ARGUMENT (no app, unknown cmd). */
 int board_app_execute(board_app *app, int64_t k, board_app_command cmd, const char *why);
 
+/* The link's health, as the link reports it (the supervisor's input: a link
+ * in use and not alive is a fault): a session opened (the link is in use from
+ * then on, and alive), and each period whether a datagram came within the
+ * link's timeout (no effect before the first session). */
+void board_app_link_session(board_app *app);
+void board_app_link_alive(board_app *app, int alive);
+
 #endif /* STEWART_BOARD_APP_H */

@@ -5,16 +5,13 @@
 #include <math.h>
 #include <stddef.h>
 
-#include "stewart.h"
+#include "stewart_model.h"
 #include <stewart/stewart_params.h>
 
 int homing_init(homing *h, const double q_start[6], double rate_hz)
 {
     if (!h || !q_start || !(rate_hz > 0)) return HOMING_ERR_ARGUMENT;
-    double w[stewart_leg_lengths_SZ_W];
-    const double *arg[stewart_leg_lengths_SZ_ARG] = {q_start};
-    double *res[stewart_leg_lengths_SZ_RES] = {h->target};
-    if (stewart_leg_lengths(arg, res, NULL, w, 0)) return HOMING_ERR_MODEL;
+    if (stewart_model_leg_lengths(q_start, h->target)) return HOMING_ERR_MODEL;
     h->speed = HOMING_SPEED;
     h->gain = HOMING_GAIN;
     h->tolerance = HOMING_TOLERANCE;
@@ -48,14 +45,12 @@ int homing_settled(homing *h, const double y[6], int *done)
 int homing_duty(homing *h, const double y[6], const int ok[6], double duty[6], int *done)
 {
     if (!h || !y || !ok || !duty || !done) return HOMING_ERR_ARGUMENT;
-    double v[6], zero[6] = {0, 0, 0, 0, 0, 0}, w[stewart_duty_for_force_SZ_W];
+    double v[6], zero[6] = {0, 0, 0, 0, 0, 0};
     for (int i = 0; i < 6; ++i) {
         double vi = ok[i] && isfinite(y[i]) ? h->gain * (h->target[i] - y[i]) : 0.0;
         v[i] = vi > h->speed ? h->speed : vi < -h->speed ? -h->speed : vi;
     }
-    const double *arg[stewart_duty_for_force_SZ_ARG] = {STEWART_HOME_HOLDING_FORCES, v, zero};
-    double *res[stewart_duty_for_force_SZ_RES] = {duty};
-    if (stewart_duty_for_force(arg, res, NULL, w, 0)) return HOMING_ERR_MODEL;
+    if (stewart_model_duty_for_force(STEWART_HOME_HOLDING_FORCES, v, zero, duty)) return HOMING_ERR_MODEL;
     for (int i = 0; i < 6; ++i)
         if (!ok[i] || !isfinite(duty[i])) duty[i] = 0.0;
     return homing_settled(h, y, done);

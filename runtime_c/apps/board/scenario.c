@@ -11,7 +11,7 @@
 #include <string.h>
 #include <sys/stat.h>
 
-#include "stewart.h"
+#include "stewart_model.h"
 #include <stewart/stewart_params.h>
 
 __attribute__((format(printf, 3, 4)))
@@ -29,10 +29,8 @@ static const double PAPER_XI0[12] = {0, 0, 0.32, 0, 0, 0, 0, 0, 0, 0, 0, 0};
 /* Leg lengths of pose q; 0 if inside [min, max] (inclusive), else 1 with the leg. */
 static int outside_workspace(const double q[6], int *leg, double *length)
 {
-    double s[6], w[stewart_leg_lengths_SZ_W];
-    const double *arg[stewart_leg_lengths_SZ_ARG] = {q};
-    double *res[stewart_leg_lengths_SZ_RES] = {s};
-    if (stewart_leg_lengths(arg, res, NULL, w, 0)) { *leg = 0; *length = NAN; return 1; }
+    double s[6];
+    if (stewart_model_leg_lengths(q, s)) { *leg = 0; *length = NAN; return 1; }
     for (int i = 0; i < 6; ++i)
         if (!(s[i] >= STEWART_MIN_LEG_LENGTH && s[i] <= STEWART_MAX_LEG_LENGTH)) {
             *leg = i; *length = s[i]; return 1;

@@ -5,25 +5,13 @@
 #include <stddef.h>
 #include <string.h>
 
-#include "stewart.h"
+#include "stewart_model.h"
 #include "stewart_sensors.h"
 
-#define MAX2(a, b) ((a) > (b) ? (a) : (b))
-#define MAX6(a, b, c, d, e, f) MAX2(MAX2(MAX2(a, b), MAX2(c, d)), MAX2(e, f))
-#define PLANT_SZ(K) MAX6(stewart_measurement_SZ_##K, stewart_plant_step_SZ_##K,        \
-                         stewart_plant_step_driven_SZ_##K, stewart_measurement_param_SZ_##K, \
-                         stewart_plant_step_param_SZ_##K, stewart_plant_step_driven_param_SZ_##K)
-
-/* The memory of one run: the controller and the plant functions' work arrays. */
+/* The memory of one run: the controller. */
 typedef struct sim_work {
     stewart_controller ctrl;
-    double w[PLANT_SZ(W)];
-    const double *arg[PLANT_SZ(ARG)];
-    double *res[PLANT_SZ(RES)];
-    int iw[PLANT_SZ(IW) > 0 ? PLANT_SZ(IW) : 1];
 } sim_work;
-
-typedef int (*plant_fn)(const double **, double **, int *, double *, int);
 
 int32_t stewart_sim_api_version(int32_t *version)
 {
@@ -49,24 +37,16 @@ int32_t stewart_sim_plant_parameters(int32_t *count)
 /* y = measurement(xi) of the plant */
 static int measure(sim_work *w, const double *xi, const double *theta, double y[12])
 {
-    w->arg[0] = xi;
-    w->arg[1] = theta;
-    w->res[0] = y;
-    return theta ? stewart_measurement_param(w->arg, w->res, w->iw, w->w, 0)
-                 : stewart_measurement(w->arg, w->res, w->iw, w->w, 0);
+    (void)w;
+    return stewart_model_measurement(xi, theta, y);
 }
 
 /* xi_next = the plant's sample under u (forces, or duties on P16 legs) */
 static int advance(sim_work *w, int driven, const double *xi, const double u[6],
                    const double *theta, double xi_next[12])
 {
-    plant_fn f = theta ? (driven ? stewart_plant_step_driven_param : stewart_plant_step_param)
-                       : (driven ? stewart_plant_step_driven : stewart_plant_step);
-    w->arg[0] = xi;
-    w->arg[1] = u;
-    w->arg[2] = theta;
-    w->res[0] = xi_next;
-    return f(w->arg, w->res, w->iw, w->w, 0);
+    (void)w;
+    return stewart_model_plant_step(xi, u, driven, theta, xi_next);
 }
 
 static int stage_of(int32_t kind)

@@ -21,8 +21,9 @@
  *
  * Arrays are row-major, row k = sample k (numpy's C order). The memory of a
  * run is the caller's: `work` (stewart_sim_work_size bytes, aligned for
- * double) holds the controller and the generated functions' work arrays, and
- * the delay faults' history is an input array. Nothing allocates; nothing is
+ * double) holds the controller (the generated plant functions' work arrays
+ * are on the stack: src/model/stewart_model.h), and the delay faults'
+ * history is an input array. Nothing allocates; nothing is
  * global, so runs in different threads may overlap. Every function returns a
  * stewart_sim_status.
  */

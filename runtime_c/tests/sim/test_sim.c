@@ -54,7 +54,7 @@ static void test_api(void)
     CHECK_STATUS(stewart_sim_api_version(&v), STEWART_SIM_OK);
     CHECK(v == STEWART_SIM_API_VERSION);
     CHECK_STATUS(stewart_sim_work_size(&bytes), STEWART_SIM_OK);
-    CHECK(bytes > (int32_t)sizeof(stewart_controller) && bytes <= (int32_t)sizeof work_mem);
+    CHECK(bytes >= (int32_t)sizeof(stewart_controller) && bytes <= (int32_t)sizeof work_mem);
     CHECK_STATUS(stewart_sim_plant_parameters(&count), STEWART_SIM_OK);
     CHECK(count == STEWART_PLANT_PARAMETERS);
     CHECK_STATUS(stewart_sim_work_size(NULL), STEWART_SIM_ERR_NULL_POINTER);

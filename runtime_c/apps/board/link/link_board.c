@@ -15,7 +15,7 @@
 #include <time.h>
 #include <unistd.h>
 
-#include "stewart.h"
+#include "stewart_model.h"
 #include <stewart/stewart_params.h>
 #include "stewart_board_config.h"
 
@@ -155,10 +155,8 @@ static void rest_at(link_board *l, const double q[6])
 static int in_workspace(const double q[6])
 {
     for (int i = 0; i < 6; ++i) if (!isfinite(q[i])) return 0;
-    double s[6], w[stewart_leg_lengths_SZ_W];
-    const double *arg[stewart_leg_lengths_SZ_ARG] = {q};
-    double *res[stewart_leg_lengths_SZ_RES] = {s};
-    if (stewart_leg_lengths(arg, res, NULL, w, 0)) return 0;
+    double s[6];
+    if (stewart_model_leg_lengths(q, s)) return 0;
     for (int i = 0; i < 6; ++i)
         if (!(s[i] >= STEWART_BOARD_LEG_MIN_LENGTH && s[i] <= STEWART_BOARD_LEG_MAX_LENGTH)) return 0;
     return 1;
@@ -414,8 +412,7 @@ static void session_started(link_board *l, board_app *a, int64_t k, link_pending
     l->have_answer = 0;
     l->traj_upload = 0;               /* the next chunk 0 starts a new upload (a kept one stays ready) */
     l->last_rx_period = k;
-    a->link_used = 1;
-    a->link_ok = 1;
+    board_app_link_session(a);
     link_clock_init(&l->clock);       /* a new peer: its clock is measured afresh, */
     l->probe_period = k - LINK_BOARD_PROBE_PERIODS;   /* from this period's probe on */
     memset(l->probe_t_us, 0, sizeof l->probe_t_us);
@@ -647,7 +644,7 @@ void link_board_poll(link_board *l, board_app *a, const rt_tick *tick)
         }
     }
     for (int i = 0; i < n_others; ++i) handle_slot(l, a, k, &rx_slots[i]);
-    if (a->link_used) a->link_ok = k - l->last_rx_period <= l->timeout_periods;
+    board_app_link_alive(a, k - l->last_rx_period <= l->timeout_periods);
     if (l->have_peer && k - l->probe_period >= LINK_BOARD_PROBE_PERIODS) {
         link_msg p;                                         /* a probe of the PC's clock */
         memset(&p, 0, sizeof p);

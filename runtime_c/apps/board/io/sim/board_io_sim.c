@@ -8,14 +8,9 @@
 #include <stdlib.h>
 #include <string.h>
 
-#include "stewart.h"
+#include "stewart_model.h"
 #include "stewart_sensors.h"
 #include <stewart/stewart_params.h>
-
-#define MAX3(a, b, c) ((a) > (b) ? ((a) > (c) ? (a) : (c)) : ((b) > (c) ? (b) : (c)))
-#define SZ_W MAX3(stewart_measurement_SZ_W, stewart_plant_step_SZ_W, stewart_plant_step_driven_SZ_W)
-#define SZ_ARG MAX3(stewart_measurement_SZ_ARG, stewart_plant_step_SZ_ARG, stewart_plant_step_driven_SZ_ARG)
-#define SZ_RES MAX3(stewart_measurement_SZ_RES, stewart_plant_step_SZ_RES, stewart_plant_step_driven_SZ_RES)
 
 typedef struct sim_state {
     board_io_sim_config cfg;
@@ -32,9 +27,6 @@ typedef struct sim_state {
     double std[12];               /* scale * sigma of each channel */
     double history[INJECT_DELAY_MAX + 1][12];   /* the readings before the delays, by k mod rows */
     board_io_sim_record rec;
-    double w[SZ_W];
-    const double *arg[SZ_ARG];
-    double *res[SZ_RES];
 } sim_state;
 
 static sim_state SIM;             /* one sim per process */
@@ -139,9 +131,7 @@ static int load_noise(sim_state *s, const char *path, char *err, size_t size)
 
 static int measure(sim_state *s, double y[12])
 {
-    s->arg[0] = s->xi;
-    s->res[0] = y;
-    return stewart_measurement(s->arg, s->res, NULL, s->w, 0) ? BOARD_IO_ERR_CHANNEL : BOARD_IO_OK;
+    return stewart_model_measurement(s->xi, NULL, y) ? BOARD_IO_ERR_CHANNEL : BOARD_IO_OK;
 }
 
 /* The injections stuck-channel (each frozen at its first active reading),
@@ -258,11 +248,8 @@ static int sim_write(board_io *io, const board_command *cmd)
     double next[12], wired[6];       /* the duties as the (mis)wired bridges apply them */
     for (int i = 0; i < 6; ++i)
         wired[i] = (s->cfg.reversed_legs >> i & 1u) ? -cmd->duty[i] : cmd->duty[i];
-    s->arg[0] = s->xi;
-    s->arg[1] = cmd->driven ? wired : cmd->force;
-    s->res[0] = next;
-    const int fail = cmd->driven ? stewart_plant_step_driven(s->arg, s->res, NULL, s->w, 0)
-                                 : stewart_plant_step(s->arg, s->res, NULL, s->w, 0);
+    const int fail = stewart_model_plant_step(s->xi, cmd->driven ? wired : cmd->force, cmd->driven,
+                                              NULL, next);
     memcpy(s->xi, next, sizeof next);
     for (int i = 0; i < 12; ++i) if (!isfinite(s->xi[i])) s->broken = 1;
     if (fail) s->broken = 1;
