@@ -68,7 +68,7 @@ CASADI_INT = "int"
 CODEGEN_OPTIONS = {"with_header": True, "avoid_stack": True, "casadi_int": CASADI_INT,
                    "verbose": False}
 
-#: the generated functions runtime_c/src/stewart_controller.c calls (it checks
+#: the generated functions runtime_c/src/controller/ calls (it checks
 #: at compile time that each fits the STEWART_CTRL_WORK_* sizes emitted for them):
 #: generated into CONTROLLER_BASENAME.c, the controller library's only generated code
 CONTROLLER_FUNCTIONS = ("fk_newton", "measurement_and_jacobian", "control_terms",

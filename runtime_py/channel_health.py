@@ -1,7 +1,7 @@
 """Stuck channels: the windowed test, the isolation of a flagged channel, its
 re-admission, and whether the pose stays observable without the isolated
-channels. The same algorithm as ``runtime_c/src/stewart_controller.c``
-(``channel_tests``, ``stuck_window``, ``pose_observable``).
+channels. The same algorithm as ``runtime_c/src/controller/`` (ekf.c's
+``channel_tests`` and ``pose_observable``, api.c's ``stuck_window``).
 
 The stuck test. A channel whose noise model says it must vary repeats its
 reading exactly (bit for bit) only if it is frozen, or if it is quantized and

@@ -1,5 +1,5 @@
 """The Python runtime's controller: the same algorithm as the C runtime's
-(``runtime_c/src/stewart_controller.c``), on the generated functions.
+(``runtime_c/src/controller/``), on the generated functions.
 
 Per sample, ``step(y, q_des, qd_des, qdd_des)``:
 

@@ -377,6 +377,16 @@ def _generated_entry_points(manifest: dict) -> dict[str, str]:
     return {f["c_name"]: f["c_file"] for f in manifest["functions"]}
 
 
+def test_the_loop_and_the_board_reach_the_model_through_its_api():
+    """The C loop (src/sim/) and the board program (apps/board/) include the
+    model API (src/model/stewart_model.h), never CasADi's generated headers:
+    stewart_model.c alone includes stewart.h."""
+    including = sorted(str(p.relative_to(SOURCE)) for p in SOURCE.rglob("*.[ch]")
+                       if re.search(r'#include\s+"stewart(_ctrl_model)?\.h"', p.read_text())
+                       and p.parts[len(SOURCE.parts)] in ("src", "apps"))
+    assert including == ["src/controller/internal.h", "src/model/stewart_model.c"], including
+
+
 @pytest.mark.parametrize("target", ["host", "myrio"])
 def test_the_controller_library_holds_only_the_controllers_generated_functions(target,
                                                                                request):

@@ -47,7 +47,7 @@ def test_wheel_and_sdist_carry_what_the_commands_need(dist):
                  "modelgen/shipped/generated/manifest.json",
                  "modelgen/shipped/generated/stewart_params.h",
                  "modelgen/shipped/runtime_c/CMakeLists.txt",
-                 "modelgen/shipped/runtime_c/src/stewart_controller.c",
+                 "modelgen/shipped/runtime_c/src/controller/api.c",
                  "modelgen/shipped/runtime_c/cmake/myrio-toolchain.cmake",
                  "modelgen/shipped/runtime_c/cmake/stewart_controller.map",
                  "modelgen/shipped/runtime_c/tools/stewart_replay.c"):

@@ -134,8 +134,9 @@ typedef enum stewart_drive_stage {
 #define STEWART_COUNTERS (3 * STEWART_NY + 1)
 
 /* Work memory: STEWART_CTRL_WORK_{ARG,RES,IW,W} (the generated functions') come
- * from stewart_params.h; this is the scratch of the controller's own linear
- * algebra (checked at compile time). */
+ * from stewart_params.h; this is the controller's own (its covariance slot,
+ * the Cholesky factor it carries to the next step, and the scratch of its
+ * linear algebra; checked at compile time). */
 #define STEWART_CTRL_WORK_DOUBLES (8 * STEWART_NE * STEWART_NE)
 
 /* Delayed fusion (PX4 EKF2's fusion horizon): each reading is stamped with
@@ -211,12 +212,15 @@ typedef struct stewart_controller {
     double forces[STEWART_NLEG]; /* last good forces */
     double hold[STEWART_NQ];     /* last valid reference pose */
     double governor[STEWART_NQ]; /* the pose the governed reference has reached */
-    /* scratch of one step (contents meaningless between calls) */
+    /* work memory: the generated functions' (scratch of one call), and the
+     * controller's own, laid out by its private struct (src/controller/internal.h:
+     * the second covariance slot and the Cholesky factor the next prediction
+     * starts from, kept between calls; then one step's scratch) */
     double work_w[STEWART_CTRL_WORK_W];
     double work[STEWART_CTRL_WORK_DOUBLES];
     const double *work_arg[STEWART_CTRL_WORK_ARG];
     double *work_res[STEWART_CTRL_WORK_RES];
-    /* the generated code's casadi_int is int (checked in stewart_controller.c) */
+    /* the generated code's casadi_int is int (checked in src/controller/internal.h) */
     int work_iw[STEWART_CTRL_WORK_IW > 0 ? STEWART_CTRL_WORK_IW : 1];
 } stewart_controller;
 

@@ -16,7 +16,7 @@
  * the same bits); the covariance lives in two slots, the step computing into
  * the one not committed (the commit: a flip); the Cholesky factorization of the
  * health check doubles as the finiteness check of P; the kernels work on
- * pairs of doubles (stewart_linalg.h: sl_v2); one generated call
+ * pairs of doubles (linalg.h: sl_v2); one generated call
  * gives y and its Jacobian (each angle's sin and cos once), one the
  * linearization's tau = M u + h by inverse dynamics, J and the leg lengths
  * that the health check needs. */
