@@ -314,6 +314,170 @@ static int report_comparison(const double *max_diff, const double *max_abs, int 
     return pass ? 0 : EXIT_BAD_INPUT;
 }
 
+/* A replay: the columns it reads and compares, where it is, what it found. */
+typedef struct replay {
+    char names[N_WANTED][24], cmp_names[N_COMPARED][24];
+    int col[N_WANTED], cmp_col[N_COMPARED];
+    int n_cols, n_cmp, compare, n_out, driven;
+    long lineno, rows, not_ok;
+    double t_prev, max_diff[N_COMPARED], max_abs[N_COMPARED];
+} replay;
+
+/* the wanted columns by name: inputs, then the log's outputs to compare */
+static void column_names(replay *r)
+{
+    int w = 0;
+    snprintf(r->names[w++], sizeof r->names[0], "t");
+    for (int i = 0; i < 12; ++i) snprintf(r->names[w++], sizeof r->names[0], "y_%d", i);
+    for (int i = 0; i < 6; ++i) snprintf(r->names[w++], sizeof r->names[0], "q_des_%d", i);
+    for (int i = 0; i < 6; ++i) snprintf(r->names[w++], sizeof r->names[0], "qd_des_%d", i);
+    for (int i = 0; i < 6; ++i) snprintf(r->names[w++], sizeof r->names[0], "qdd_des_%d", i);
+    for (int i = 0; i < 6; ++i) snprintf(r->cmp_names[i], sizeof r->cmp_names[0], "F_%d", i);
+    for (int i = 0; i < 12; ++i) snprintf(r->cmp_names[6 + i], sizeof r->cmp_names[0], "xi_hat_%d", i);
+    for (int i = 0; i < 6; ++i) snprintf(r->cmp_names[N_CONTROL + i], sizeof r->cmp_names[0], "duty_%d", i);
+}
+
+/* The provenance line (if any, checked against the options; the drive stage
+ * it implies set), then the header row into `line`. 0, or the exit code. */
+static int read_header(replay *r, options *opt, provenance *prov, stewart_controller *ctrl)
+{
+    int st;
+    r->lineno = 1;
+    memset(prov, 0, sizeof *prov);
+    if (!fgets(line, sizeof line, stdin)) {
+        fprintf(stderr, "stewart_replay: line 1: no header row (empty input)\n");
+        return EXIT_BAD_INPUT;
+    }
+    if (line[0] == '#') {
+        if (strncmp(line, PROVENANCE_PREFIX, strlen(PROVENANCE_PREFIX)) != 0) {
+            fprintf(stderr, "stewart_replay: line 1: a comment line that is not the provenance "
+                            "line '" PROVENANCE_PREFIX " key=value ...'\n");
+            return EXIT_BAD_INPUT;
+        }
+        st = parse_provenance(line + strlen(PROVENANCE_PREFIX), prov);
+        if (st) return st;
+        ++r->lineno;
+        if (!fgets(line, sizeof line, stdin)) {
+            fprintf(stderr, "stewart_replay: line 2: no header row after the provenance line\n");
+            return EXIT_BAD_INPUT;
+        }
+    }
+    st = check_provenance(prov, opt);
+    if (st) return st;
+    r->driven = opt->drive != STEWART_DRIVE_STAGE_NONE;
+    if (r->driven && (st = stewart_controller_set_drive(ctrl, opt->drive)) != STEWART_OK) {
+        fprintf(stderr, "stewart_replay: %s\n", stewart_status_message(st));
+        return EXIT_BAD_INPUT;
+    }
+    if (!strchr(line, '\n') && !feof(stdin)) {
+        fprintf(stderr, "stewart_replay: line %ld: longer than %d characters\n", r->lineno,
+                MAX_LINE - 1);
+        return EXIT_BAD_INPUT;
+    }
+    return 0;
+}
+
+/* The header row's columns: every input, and the outputs to compare (all of
+ * them or none). 0, or the exit code. */
+static int find_columns(replay *r, const provenance *prov)
+{
+    const long lineno = r->lineno;
+    r->n_cols = split(line, fields, MAX_FIELDS);
+    if (r->n_cols < 0) {
+        fprintf(stderr, "stewart_replay: line %ld: more than %d columns\n", lineno, MAX_FIELDS);
+        return EXIT_BAD_INPUT;
+    }
+    int missing = 0, n_cmp = 0, n_duty = 0;
+    for (int k = 0; k < N_WANTED; ++k) {
+        r->col[k] = find_column(r->names[k], r->n_cols);
+        if (r->col[k] < 0) {
+            if (!missing) fprintf(stderr, "stewart_replay: line %ld: missing column ", lineno);
+            fprintf(stderr, "%s'%s'", missing ? ", " : "", r->names[k]);
+            missing = 1;
+        }
+    }
+    if (missing) {
+        fprintf(stderr, "\n");
+        return EXIT_BAD_INPUT;
+    }
+    /* a log from the platform may lack the outputs: then nothing is compared */
+    for (int k = 0; k < N_COMPARED; ++k) {
+        const int found = (r->cmp_col[k] = find_column(r->cmp_names[k], r->n_cols)) >= 0;
+        if (k < N_CONTROL) n_cmp += found; else n_duty += found;
+    }
+    if (n_cmp != 0 && n_cmp != N_CONTROL) {
+        fprintf(stderr, "stewart_replay: line %ld: has only %d of the %d columns F_0..F_5, "
+                        "xi_hat_0..xi_hat_11\n", lineno, n_cmp, N_CONTROL);
+        return EXIT_BAD_INPUT;
+    }
+    if (n_duty != 0 && n_duty != 6) {
+        fprintf(stderr, "stewart_replay: line %ld: has only %d of the 6 columns duty_0..duty_5\n",
+                lineno, n_duty);
+        return EXIT_BAD_INPUT;
+    }
+    if (n_duty && !r->driven) {
+        fprintf(stderr, "stewart_replay: the log has the columns duty_0..duty_5 (legs driven by "
+                        "duty) but no drive stage: %s\n",
+                prov->present ? "its provenance line names no actuators=p16"
+                              : "give --drive static|feedforward|governed|servo");
+        return EXIT_REFUSED;
+    }
+    r->compare = n_cmp == N_CONTROL;
+    if (r->compare && n_duty) n_cmp = N_COMPARED;      /* and the duties */
+    r->n_cmp = n_cmp;
+    r->n_out = r->driven ? N_COMPARED : N_CONTROL;
+    return 0;
+}
+
+/* One data row in `line` (not blank): read, stepped, printed, compared. 0,
+ * or the exit code. */
+static int replay_row(replay *r, stewart_controller *ctrl)
+{
+    double v[N_WANTED], logged[N_COMPARED], out[N_COMPARED];
+    const long lineno = r->lineno;
+    int st;
+    const int n = split(line, fields, MAX_FIELDS);
+    if (n != r->n_cols) {
+        fprintf(stderr, "stewart_replay: line %ld: %d fields, the header has %d\n", lineno,
+                n < 0 ? MAX_FIELDS : n, r->n_cols);
+        return EXIT_BAD_INPUT;
+    }
+    for (int k = 0; k < N_WANTED; ++k)
+        if ((st = parse_number(fields[r->col[k]], r->names[k], lineno, &v[k]))) return st;
+    for (int k = 0; r->compare && k < r->n_cmp; ++k)
+        if ((st = parse_number(fields[r->cmp_col[k]], r->cmp_names[k], lineno, &logged[k])))
+            return st;
+    if (!isfinite(v[0])) {
+        fprintf(stderr, "stewart_replay: line %ld: t is not finite\n", lineno);
+        return EXIT_BAD_INPUT;
+    }
+    if (r->rows > 0 && fabs(v[0] - r->t_prev - STEWART_SAMPLE_TIME) > 1e-9) {
+        fprintf(stderr, "stewart_replay: line %ld: t advances by %.9g s; the controller's "
+                        "sample time is %.9g s\n", lineno, v[0] - r->t_prev, STEWART_SAMPLE_TIME);
+        return EXIT_BAD_INPUT;
+    }
+    r->t_prev = v[0];
+    ++r->rows;
+    st = r->driven ? stewart_controller_step_duty(ctrl, v + 1, v + 13, v + 19, v + 25, out,
+                                                  out + N_CONTROL)
+                   : stewart_controller_step(ctrl, v + 1, v + 13, v + 19, v + 25, out);
+    if (st != STEWART_OK) {
+        ++r->not_ok;
+        fprintf(stderr, "stewart_replay: line %ld (t = %.9g s): status %d: %s\n", lineno, v[0],
+                st, stewart_status_message(st));
+    }
+    if (stewart_controller_estimate(ctrl, out + 6) != STEWART_OK) return EXIT_BAD_INPUT;
+    printf("%.17g", v[0]);
+    for (int i = 0; i < r->n_out; ++i) printf(",%.17g", out[i]);
+    printf("\n");
+    for (int k = 0; r->compare && k < r->n_cmp; ++k) {
+        const double d = fabs(out[k] - logged[k]), a = fabs(logged[k]);
+        if (!(d <= r->max_diff[k])) r->max_diff[k] = isnan(d) ? INFINITY : d;
+        if (!(a <= r->max_abs[k])) r->max_abs[k] = a;
+    }
+    return 0;
+}
+
 int main(int argc, char **argv)
 {
     options opt;
@@ -327,168 +491,40 @@ int main(int argc, char **argv)
         fprintf(stderr, "stewart_replay: %s\n", stewart_status_message(st));
         return EXIT_BAD_INPUT;
     }
-
-    /* the wanted columns by name: inputs, then the log's outputs to compare */
-    char names[N_WANTED][24], cmp_names[N_COMPARED][24];
-    int col[N_WANTED], cmp_col[N_COMPARED];
-    int w = 0;
-    snprintf(names[w++], sizeof names[0], "t");
-    for (int i = 0; i < 12; ++i) snprintf(names[w++], sizeof names[0], "y_%d", i);
-    for (int i = 0; i < 6; ++i) snprintf(names[w++], sizeof names[0], "q_des_%d", i);
-    for (int i = 0; i < 6; ++i) snprintf(names[w++], sizeof names[0], "qd_des_%d", i);
-    for (int i = 0; i < 6; ++i) snprintf(names[w++], sizeof names[0], "qdd_des_%d", i);
-    for (int i = 0; i < 6; ++i) snprintf(cmp_names[i], sizeof cmp_names[0], "F_%d", i);
-    for (int i = 0; i < 12; ++i) snprintf(cmp_names[6 + i], sizeof cmp_names[0], "xi_hat_%d", i);
-    for (int i = 0; i < 6; ++i) snprintf(cmp_names[N_CONTROL + i], sizeof cmp_names[0], "duty_%d", i);
-
-    long lineno = 1;
+    static replay r;
     provenance prov;
-    memset(&prov, 0, sizeof prov);
-    if (!fgets(line, sizeof line, stdin)) {
-        fprintf(stderr, "stewart_replay: line 1: no header row (empty input)\n");
-        return EXIT_BAD_INPUT;
-    }
-    if (line[0] == '#') {
-        if (strncmp(line, PROVENANCE_PREFIX, strlen(PROVENANCE_PREFIX)) != 0) {
-            fprintf(stderr, "stewart_replay: line 1: a comment line that is not the provenance "
-                            "line '" PROVENANCE_PREFIX " key=value ...'\n");
-            return EXIT_BAD_INPUT;
-        }
-        st = parse_provenance(line + strlen(PROVENANCE_PREFIX), &prov);
-        if (st) return st;
-        ++lineno;
-        if (!fgets(line, sizeof line, stdin)) {
-            fprintf(stderr, "stewart_replay: line 2: no header row after the provenance line\n");
-            return EXIT_BAD_INPUT;
-        }
-    }
-    st = check_provenance(&prov, &opt);
-    if (st) return st;
-    const int driven = opt.drive != STEWART_DRIVE_STAGE_NONE;
-    if (driven && (st = stewart_controller_set_drive(&ctrl, opt.drive)) != STEWART_OK) {
-        fprintf(stderr, "stewart_replay: %s\n", stewart_status_message(st));
-        return EXIT_BAD_INPUT;
-    }
-
-    if (!strchr(line, '\n') && !feof(stdin)) {
-        fprintf(stderr, "stewart_replay: line %ld: longer than %d characters\n", lineno,
-                MAX_LINE - 1);
-        return EXIT_BAD_INPUT;
-    }
-    const int n_cols = split(line, fields, MAX_FIELDS);
-    if (n_cols < 0) {
-        fprintf(stderr, "stewart_replay: line %ld: more than %d columns\n", lineno, MAX_FIELDS);
-        return EXIT_BAD_INPUT;
-    }
-    int missing = 0, n_cmp = 0, n_duty = 0;
-    for (int k = 0; k < N_WANTED; ++k) {
-        col[k] = find_column(names[k], n_cols);
-        if (col[k] < 0) {
-            if (!missing) fprintf(stderr, "stewart_replay: line %ld: missing column ", lineno);
-            fprintf(stderr, "%s'%s'", missing ? ", " : "", names[k]);
-            missing = 1;
-        }
-    }
-    if (missing) {
-        fprintf(stderr, "\n");
-        return EXIT_BAD_INPUT;
-    }
-    /* a log from the platform may lack the outputs: then nothing is compared */
-    for (int k = 0; k < N_COMPARED; ++k) {
-        const int found = (cmp_col[k] = find_column(cmp_names[k], n_cols)) >= 0;
-        if (k < N_CONTROL) n_cmp += found; else n_duty += found;
-    }
-    if (n_cmp != 0 && n_cmp != N_CONTROL) {
-        fprintf(stderr, "stewart_replay: line %ld: has only %d of the %d columns F_0..F_5, "
-                        "xi_hat_0..xi_hat_11\n", lineno, n_cmp, N_CONTROL);
-        return EXIT_BAD_INPUT;
-    }
-    if (n_duty != 0 && n_duty != 6) {
-        fprintf(stderr, "stewart_replay: line %ld: has only %d of the 6 columns duty_0..duty_5\n",
-                lineno, n_duty);
-        return EXIT_BAD_INPUT;
-    }
-    if (n_duty && !driven) {
-        fprintf(stderr, "stewart_replay: the log has the columns duty_0..duty_5 (legs driven by "
-                        "duty) but no drive stage: %s\n",
-                prov.present ? "its provenance line names no actuators=p16"
-                             : "give --drive static|feedforward|governed|servo");
-        return EXIT_REFUSED;
-    }
-    const int compare = n_cmp == N_CONTROL;
-    if (compare && n_duty) n_cmp = N_COMPARED;         /* and the duties */
-    const int n_out = driven ? N_COMPARED : N_CONTROL;
+    column_names(&r);
+    if ((st = read_header(&r, &opt, &prov, &ctrl)) || (st = find_columns(&r, &prov))) return st;
 
     printf("t");
     for (int i = 0; i < 6; ++i) printf(",F_%d", i);
     for (int i = 0; i < 12; ++i) printf(",xi_hat_%d", i);
-    for (int i = 0; driven && i < 6; ++i) printf(",duty_%d", i);
+    for (int i = 0; r.driven && i < 6; ++i) printf(",duty_%d", i);
     printf("\n");
 
-    double v[N_WANTED], logged[N_COMPARED], out[N_COMPARED], t_prev = 0.0;
-    double max_diff[N_COMPARED] = {0}, max_abs[N_COMPARED] = {0};
-    long rows = 0, not_ok = 0;
     while (fgets(line, sizeof line, stdin)) {
-        ++lineno;
+        ++r.lineno;
         if (!strchr(line, '\n') && !feof(stdin)) {
-            fprintf(stderr, "stewart_replay: line %ld: longer than %d characters\n", lineno,
+            fprintf(stderr, "stewart_replay: line %ld: longer than %d characters\n", r.lineno,
                     MAX_LINE - 1);
             return EXIT_BAD_INPUT;
         }
         if (is_blank(line)) continue;
-        const int n = split(line, fields, MAX_FIELDS);
-        if (n != n_cols) {
-            fprintf(stderr, "stewart_replay: line %ld: %d fields, the header has %d\n", lineno,
-                    n < 0 ? MAX_FIELDS : n, n_cols);
-            return EXIT_BAD_INPUT;
-        }
-        for (int k = 0; k < N_WANTED; ++k)
-            if ((st = parse_number(fields[col[k]], names[k], lineno, &v[k]))) return st;
-        for (int k = 0; compare && k < n_cmp; ++k)
-            if ((st = parse_number(fields[cmp_col[k]], cmp_names[k], lineno, &logged[k])))
-                return st;
-        if (!isfinite(v[0])) {
-            fprintf(stderr, "stewart_replay: line %ld: t is not finite\n", lineno);
-            return EXIT_BAD_INPUT;
-        }
-        if (rows > 0 && fabs(v[0] - t_prev - STEWART_SAMPLE_TIME) > 1e-9) {
-            fprintf(stderr, "stewart_replay: line %ld: t advances by %.9g s; the controller's "
-                            "sample time is %.9g s\n", lineno, v[0] - t_prev, STEWART_SAMPLE_TIME);
-            return EXIT_BAD_INPUT;
-        }
-        t_prev = v[0];
-        ++rows;
-        st = driven ? stewart_controller_step_duty(&ctrl, v + 1, v + 13, v + 19, v + 25, out,
-                                                   out + N_CONTROL)
-                    : stewart_controller_step(&ctrl, v + 1, v + 13, v + 19, v + 25, out);
-        if (st != STEWART_OK) {
-            ++not_ok;
-            fprintf(stderr, "stewart_replay: line %ld (t = %.9g s): status %d: %s\n", lineno, v[0],
-                    st, stewart_status_message(st));
-        }
-        if (stewart_controller_estimate(&ctrl, out + 6) != STEWART_OK) return EXIT_BAD_INPUT;
-        printf("%.17g", v[0]);
-        for (int i = 0; i < n_out; ++i) printf(",%.17g", out[i]);
-        printf("\n");
-        for (int k = 0; compare && k < n_cmp; ++k) {
-            const double d = fabs(out[k] - logged[k]), a = fabs(logged[k]);
-            if (!(d <= max_diff[k])) max_diff[k] = isnan(d) ? INFINITY : d;
-            if (!(a <= max_abs[k])) max_abs[k] = a;
-        }
+        if ((st = replay_row(&r, &ctrl))) return st;
     }
     if (ferror(stdin)) {
-        fprintf(stderr, "stewart_replay: read error after line %ld\n", lineno);
+        fprintf(stderr, "stewart_replay: read error after line %ld\n", r.lineno);
         return EXIT_BAD_INPUT;
     }
     if (fflush(stdout) != 0) {
         fprintf(stderr, "stewart_replay: write error\n");
         return EXIT_BAD_INPUT;
     }
-    if (not_ok) fprintf(stderr, "stewart_replay: %ld of %ld steps did not return STEWART_OK\n",
-                        not_ok, rows);
-    if (!compare) {
+    if (r.not_ok) fprintf(stderr, "stewart_replay: %ld of %ld steps did not return STEWART_OK\n",
+                          r.not_ok, r.rows);
+    if (!r.compare) {
         fprintf(stderr, "replay: the log has no F_* and xi_hat_* columns: nothing compared\n");
         return EXIT_DONE;
     }
-    return report_comparison(max_diff, max_abs, n_cmp, opt.tolerance);
+    return report_comparison(r.max_diff, r.max_abs, r.n_cmp, opt.tolerance);
 }

@@ -158,14 +158,9 @@ static void stop_requests(board_app *a, int64_t k)
         sv_apply(&a->sv, SV_EV_STOP, k, "the hold after the stop request is over");
 }
 
-int board_period(void *ctx, const rt_tick *tick)
+/* The program's faults on demand of period k (inject.h): SIGTERM, a stall. */
+static void program_faults(board_app *a, int64_t k, double step)
 {
-    board_app *a = ctx;
-    const int64_t k = tick->period;
-    const double step = 1.0 / a->rate_hz;
-    supervisor *sv = &a->sv;
-    a->last_period = k;
-    if (a->link) link_board_poll(a->link, a, tick);     /* commands, heartbeats, the link's health */
     inject_item *it;
     if ((it = inject_active(a->inject, INJECT_SIGTERM, (long)k, step)) && !it->fired) {
         it->fired = 1;
@@ -175,6 +170,117 @@ int board_period(void *ctx, const rt_tick *tick)
         it->fired = 1;
         stall_ms(it->arg);
     }
+}
+
+/* HOMING's command into cmd: the homing law on P16 legs, the controller in
+ * its governed stage towards the start pose on ideal ones; a timeout is a
+ * fault, and once every leg is at its start length RUN begins (no command
+ * this period). *st: the controller's status (-1: no step). Returns whether
+ * a command was computed. */
+static int homing_period(board_app *a, int64_t k, const board_sensors *s, board_command *cmd,
+                         int32_t *st)
+{
+    supervisor *sv = &a->sv;
+    int done = 0, computed = 0;
+    if (k >= a->homing_deadline) {
+        double err;
+        homing_error(&a->home, s->y, &err);
+        char d[SV_REASON_MAX];
+        snprintf(d, sizeof d, "a leg still %.1f mm from its start length", err * 1e3);
+        sv_fault(sv, SV_SRC_HOMING_TIMEOUT, k, d);
+    } else if (a->driven) {
+        int ok[6];
+        for (int i = 0; i < 6; ++i) ok[i] = s->channel_ok[i];
+        computed = homing_duty(&a->home, s->y, ok, cmd->duty, &done) == HOMING_OK;
+        if (!computed) sv_fault(sv, SV_SRC_CONTROL, k, "the homing law failed");
+    } else {
+        homing_settled(&a->home, s->y, &done);
+        if (!done) {
+            *st = control(a, s, a->sc->xi0, ZERO6, ZERO6, cmd->force, cmd->duty);
+            computed = 1;
+        }
+    }
+    if (done) {
+        sv_apply(sv, SV_EV_HOMED, k, "every leg at its start length");
+        enter_run(a, k);
+        computed = 0;
+        *st = -1;
+    }
+    return computed;
+}
+
+/* The outputs' faults on demand, then the supervisor's output checks of the
+ * command; the controller's conditions (0 without a step) into *conditions. */
+static void check_outputs(board_app *a, int64_t k, double step, board_command *cmd, int32_t *st,
+                          uint32_t *conditions)
+{
+    inject_item *it;
+    if (inject_active(a->inject, INJECT_SATURATE, (long)k, step)) {
+        if (a->driven) cmd->duty[0] = 1.0; else cmd->force[0] = STEWART_MAX_FORCE;
+    }
+    if (inject_active(a->inject, INJECT_NAN_OUTPUT, (long)k, step)) cmd->force[0] = cmd->duty[0] = NAN;
+    if ((it = inject_active(a->inject, INJECT_STATUS, (long)k, step)) && *st >= 0) *st = (int32_t)it->arg;
+    int32_t counters[STEWART_COUNTERS];
+    const int have = *st >= 0 && stewart_controller_counters(&a->ctrl, counters) == STEWART_OK;
+    if (*st >= 0 && stewart_controller_conditions(&a->ctrl, conditions) != STEWART_OK)
+        *conditions = 0;
+    const sv_outputs out = {*st, *conditions, a->driven, cmd->force, cmd->duty,
+                            have ? counters : NULL};
+    sv_check_outputs(&a->sv, k, &out);
+}
+
+/* The command written in HOMING, RUN and HOLD (a failed write is a fault),
+ * else zero duty. */
+static void write_command(board_app *a, int64_t k, int computed, const board_command *cmd)
+{
+    supervisor *sv = &a->sv;
+    if (computed && (sv->state == SV_HOMING || sv->state == SV_RUN || sv->state == SV_HOLD)) {
+        const int ws = a->io->write(a->io, cmd);
+        if (ws != BOARD_IO_OK) {
+            char d[SV_REASON_MAX];
+            snprintf(d, sizeof d, "write() returned %d", ws);
+            sv_fault(sv, SV_SRC_IO_WRITE, k, d);
+            a->io->safe(a->io);
+        }
+    } else {
+        a->io->safe(a->io);
+    }
+}
+
+/* A controller step's log row (inputs, estimate, outputs) and, in RUN, its
+ * sample of the metrics. */
+static void log_step(board_app *a, double t, const double xi[12], int truth, const board_sensors *s,
+                     const double q[6], const double qd[6], const double qdd[6],
+                     const board_command *cmd, int32_t st, uint32_t conditions, int run_sample)
+{
+    board_log_row row;
+    row.t = t;
+    memcpy(row.xi, xi, sizeof row.xi);
+    stewart_controller_estimate(&a->ctrl, row.xi_hat);
+    memcpy(row.y, s->y, sizeof s->y);
+    memcpy(row.q_des, q, sizeof row.q_des);
+    memcpy(row.qd_des, qd, sizeof row.qd_des);
+    memcpy(row.qdd_des, qdd, sizeof row.qdd_des);
+    memcpy(row.F, cmd->force, sizeof row.F);
+    memcpy(row.duty, cmd->duty, sizeof row.duty);
+    if (board_log_push(a->log, &row) == BOARD_LOG_DROPPED) a->dropped++;
+    else a->logged++;
+    a->log_t = t;
+    a->last_status = st;
+    if (a->metrics && run_sample)
+        metrics_add(a->metrics, t, truth ? xi : NULL, row.xi_hat, q, qd, cmd->force,
+                    a->driven ? cmd->duty : NULL, st, conditions);
+}
+
+int board_period(void *ctx, const rt_tick *tick)
+{
+    board_app *a = ctx;
+    const int64_t k = tick->period;
+    const double step = 1.0 / a->rate_hz;
+    supervisor *sv = &a->sv;
+    a->last_period = k;
+    if (a->link) link_board_poll(a->link, a, tick);     /* commands, heartbeats, the link's health */
+    program_faults(a, k, step);
     int link_end = 0;
     double q[6] = {0}, qd[6] = {0}, qdd[6] = {0}, t = a->log_t + STEWART_SAMPLE_TIME;
     if (sv->state == SV_RUN && a->link_reference) {
@@ -209,33 +315,7 @@ int board_period(void *ctx, const rt_tick *tick)
     cmd.driven = a->driven;
     int32_t st = -1;
     int stepped = 0, computed = 0, run_sample = 0;
-    if (sv->state == SV_HOMING) {
-        int done = 0;
-        if (k >= a->homing_deadline) {
-            double err;
-            homing_error(&a->home, s.y, &err);
-            char d[SV_REASON_MAX];
-            snprintf(d, sizeof d, "a leg still %.1f mm from its start length", err * 1e3);
-            sv_fault(sv, SV_SRC_HOMING_TIMEOUT, k, d);
-        } else if (a->driven) {
-            int ok[6];
-            for (int i = 0; i < 6; ++i) ok[i] = s.channel_ok[i];
-            computed = homing_duty(&a->home, s.y, ok, cmd.duty, &done) == HOMING_OK;
-            if (!computed) sv_fault(sv, SV_SRC_CONTROL, k, "the homing law failed");
-        } else {
-            homing_settled(&a->home, s.y, &done);
-            if (!done) {
-                st = control(a, &s, a->sc->xi0, ZERO6, ZERO6, cmd.force, cmd.duty);
-                computed = 1;
-            }
-        }
-        if (done) {
-            sv_apply(sv, SV_EV_HOMED, k, "every leg at its start length");
-            enter_run(a, k);
-            computed = 0;
-            st = -1;
-        }
-    }
+    if (sv->state == SV_HOMING) computed = homing_period(a, k, &s, &cmd, &st);
     if (sv->state == SV_RUN || sv->state == SV_HOLD) {
         if (sv->state == SV_RUN && !a->link_reference)
             scenario_sample(a->sc, (long)(k - a->run_start), &t, q, qd, qdd);
@@ -246,50 +326,9 @@ int board_period(void *ctx, const rt_tick *tick)
         stepped = computed = 1;
     }
     uint32_t conditions = 0;      /* the controller step's (0 without one) */
-    if (computed) {
-        if (inject_active(a->inject, INJECT_SATURATE, (long)k, step)) {
-            if (a->driven) cmd.duty[0] = 1.0; else cmd.force[0] = STEWART_MAX_FORCE;
-        }
-        if (inject_active(a->inject, INJECT_NAN_OUTPUT, (long)k, step)) cmd.force[0] = cmd.duty[0] = NAN;
-        if ((it = inject_active(a->inject, INJECT_STATUS, (long)k, step)) && st >= 0) st = (int32_t)it->arg;
-        int32_t counters[STEWART_COUNTERS];
-        const int have = st >= 0 && stewart_controller_counters(&a->ctrl, counters) == STEWART_OK;
-        if (st >= 0 && stewart_controller_conditions(&a->ctrl, &conditions) != STEWART_OK)
-            conditions = 0;
-        const sv_outputs out = {st, conditions, a->driven, cmd.force, cmd.duty,
-                                have ? counters : NULL};
-        sv_check_outputs(sv, k, &out);
-    }
-    if (computed && (sv->state == SV_HOMING || sv->state == SV_RUN || sv->state == SV_HOLD)) {
-        const int ws = a->io->write(a->io, &cmd);
-        if (ws != BOARD_IO_OK) {
-            char d[SV_REASON_MAX];
-            snprintf(d, sizeof d, "write() returned %d", ws);
-            sv_fault(sv, SV_SRC_IO_WRITE, k, d);
-            a->io->safe(a->io);
-        }
-    } else {
-        a->io->safe(a->io);
-    }
-    if (stepped) {
-        board_log_row row;
-        row.t = t;
-        memcpy(row.xi, xi, sizeof xi);
-        stewart_controller_estimate(&a->ctrl, row.xi_hat);
-        memcpy(row.y, s.y, sizeof s.y);
-        memcpy(row.q_des, q, sizeof q);
-        memcpy(row.qd_des, qd, sizeof qd);
-        memcpy(row.qdd_des, qdd, sizeof qdd);
-        memcpy(row.F, cmd.force, sizeof row.F);
-        memcpy(row.duty, cmd.duty, sizeof row.duty);
-        if (board_log_push(a->log, &row) == BOARD_LOG_DROPPED) a->dropped++;
-        else a->logged++;
-        a->log_t = t;
-        a->last_status = st;
-        if (a->metrics && run_sample)
-            metrics_add(a->metrics, t, truth ? xi : NULL, row.xi_hat, q, qd, cmd.force,
-                        a->driven ? cmd.duty : NULL, st, conditions);
-    }
+    if (computed) check_outputs(a, k, step, &cmd, &st, &conditions);
+    write_command(a, k, computed, &cmd);
+    if (stepped) log_step(a, t, xi, truth, &s, q, qd, qdd, &cmd, st, conditions, run_sample);
     if (a->link) link_board_publish(a->link, a, tick, &s, q, qd, qdd, &cmd);
     if (sv->state == SV_FAULT) return a->link && !a->stop ? RT_CONTINUE : RT_STOP;
     if (sv->state == SV_IDLE && a->stop) return RT_STOP;

@@ -406,6 +406,91 @@ static int json_series(FILE *fh, const char *name, const series_stats *st, long 
     return fprintf(fh, "]}}%s\n", last ? "" : ",") < 0 ? -1 : 0;
 }
 
+/* What --timing counted over its periods. */
+typedef struct timing_run {
+    long n, misses, failures, refused, skipped;
+    int64_t period;                          /* ns */
+} timing_run;
+
+/* tr->n periods of read, controller step (at the home pose) and write of zero
+ * duty, each stamped into g_step_ns, g_period_ns and g_latency_ns; the
+ * misses, failures and refused steps counted. 0, or -1 if a clock failed. */
+static int measure_periods(board_io *io, step_clock *clk, timing_run *tr)
+{
+    const double q[6] = {g_home.xi0[0], g_home.xi0[1], g_home.xi0[2], g_home.xi0[3], g_home.xi0[4],
+                         g_home.xi0[5]};
+    const double zero[6] = {0, 0, 0, 0, 0, 0};
+    const int64_t period = tr->period;
+    board_command cmd;
+    memset(&cmd, 0, sizeof cmd);
+    cmd.driven = 1;                          /* zero duty: the legs never move */
+    int64_t t0 = now_ns(), prev = 0;
+    if (t0 < 0) return -1;
+    t0 += period;
+    int64_t slot = 0;                        /* the deadline's index: skipped periods count */
+    for (long k = 0; k < tr->n; ++k, ++slot) {
+        const int64_t deadline = t0 + slot * period;
+        struct timespec ts = {(time_t)(deadline / 1000000000LL), (long)(deadline % 1000000000LL)};
+        int r;
+        while ((r = clock_nanosleep(CLOCK_MONOTONIC, TIMER_ABSTIME, &ts, NULL)) == EINTR) {}
+        const int64_t wake = now_ns();
+        int64_t c0, c1;
+        if (r || wake < 0 || stamp(clk, &c0)) return -1;
+        board_sensors s;
+        double F[6], duty[6];
+        if (io->read(io, &s) != BOARD_IO_OK) ++tr->failures;
+        stewart_controller_set_measurement_ages(&g_ctrl, s.age[0], s.age[1]);
+        /* a refused step (unread legs, say) is not a representative one: counted */
+        if (stewart_controller_step_duty(&g_ctrl, s.y, q, zero, zero, F, duty) != STEWART_OK) ++tr->refused;
+        if (io->write(io, &cmd) != BOARD_IO_OK) ++tr->failures;
+        if (stamp(clk, &c1)) return -1;
+        g_step_ns[k] = clk->fd >= 0 ? (int64_t)llround((double)(c1 - c0) * clk->ns_per_cycle) : c1 - c0;
+        g_latency_ns[k] = wake - deadline;
+        /* the whole period's jitter: |wake-up to wake-up - T| (the first has no predecessor: 0) */
+        g_period_ns[k] = k ? llabs(wake - prev - period) : 0;
+        prev = wake;
+        /* a step that ends past the next deadline is a miss: the periods passed
+         * are skipped (as rt_loop does), so that a late loop does not pile up latency */
+        const int64_t end = now_ns();
+        if (end > deadline + period) {
+            const int64_t behind = (end - deadline) / period;
+            ++tr->misses;
+            tr->skipped += (long)(behind - 1);
+            slot += behind - 1;
+        }
+    }
+    return 0;
+}
+
+/* --timing's JSON file. 0, or DAY_ONE_EXIT_USAGE if it cannot be written. */
+static int write_timing_json(const day_opts *o, const timing_run *tr, const step_clock *clk,
+                             const rt_stats *rs, const series_stats st[3])
+{
+    const double rate = 1.0 / STEWART_SAMPLE_TIME;
+    const long n = tr->n;
+    FILE *fh = fopen(o->json, "w");
+    if (!fh) {
+        fprintf(stderr, "stewart_board: error: --json %s: cannot be written (%s)\n", o->json, strerror(errno));
+        return DAY_ONE_EXIT_USAGE;
+    }
+    fprintf(fh, "{\n  \"program\": \"stewart_board --timing\",\n  \"io\": \"%s\",\n  \"rate_hz\": %g,\n"
+            "  \"period_us\": %g,\n  \"samples\": %ld,\n  \"step_clock\": \"%s\",\n  \"ns_per_cycle\": %.6f,\n"
+            "  \"realtime\": %s,\n  \"memory_locked\": %s,\n  \"deadline_misses\": %ld,\n  \"periods_skipped\": %ld,\n"
+            "  \"io_failures\": %ld,\n  \"controller_refused\": %ld,\n  \"series\": {\n", o->io, rate, (double)tr->period / 1000.0, n,
+            clk->fd >= 0 ? "perf_cycles" : "clock_monotonic", clk->fd >= 0 ? clk->ns_per_cycle : 1.0,
+            rs->realtime_granted ? "true" : "false", rs->memory_locked ? "true" : "false", tr->misses,
+            tr->skipped, tr->failures, tr->refused);
+    int bad = json_series(fh, "step", &st[0], n, 0);
+    bad |= json_series(fh, "period_jitter", &st[1], n, 0);
+    bad |= json_series(fh, "latency", &st[2], n, 1);
+    bad |= fprintf(fh, "  }\n}\n") < 0;
+    if (fclose(fh) || bad) {
+        fprintf(stderr, "stewart_board: error: --json %s: cannot be written (%s)\n", o->json, strerror(errno));
+        return DAY_ONE_EXIT_USAGE;
+    }
+    return 0;
+}
+
 static int timing(const day_opts *o)
 {
     board_io io;
@@ -437,49 +522,11 @@ static int timing(const day_opts *o)
            n, rate, clk.name, clk.fd >= 0 ? " (calibrated)" : "",
            rs.realtime_granted ? "granted" : "not used", rs.memory_locked ? "locked" : "not locked");
     fflush(stdout);
-    const double q[6] = {g_home.xi0[0], g_home.xi0[1], g_home.xi0[2], g_home.xi0[3], g_home.xi0[4],
-                         g_home.xi0[5]};
-    const double zero[6] = {0, 0, 0, 0, 0, 0};
-    board_command cmd;
-    memset(&cmd, 0, sizeof cmd);
-    cmd.driven = 1;                          /* zero duty: the legs never move */
-    long misses = 0, failures = 0, refused = 0;
-    int64_t t0 = now_ns(), prev = 0;
-    if (t0 < 0) { done(&io, 1); return DAY_ONE_EXIT_CLOCK; }
-    t0 += period;
-    int64_t slot = 0;                        /* the deadline's index: skipped periods count */
-    long skipped = 0;
-    for (long k = 0; k < n; ++k, ++slot) {
-        const int64_t deadline = t0 + slot * period;
-        struct timespec ts = {(time_t)(deadline / 1000000000LL), (long)(deadline % 1000000000LL)};
-        int r;
-        while ((r = clock_nanosleep(CLOCK_MONOTONIC, TIMER_ABSTIME, &ts, NULL)) == EINTR) {}
-        const int64_t wake = now_ns();
-        int64_t c0, c1;
-        if (r || wake < 0 || stamp(&clk, &c0)) { done(&io, 1); return DAY_ONE_EXIT_CLOCK; }
-        board_sensors s;
-        double F[6], duty[6];
-        if (io.read(&io, &s) != BOARD_IO_OK) ++failures;
-        stewart_controller_set_measurement_ages(&g_ctrl, s.age[0], s.age[1]);
-        /* a refused step (unread legs, say) is not a representative one: counted */
-        if (stewart_controller_step_duty(&g_ctrl, s.y, q, zero, zero, F, duty) != STEWART_OK) ++refused;
-        if (io.write(&io, &cmd) != BOARD_IO_OK) ++failures;
-        if (stamp(&clk, &c1)) { done(&io, 1); return DAY_ONE_EXIT_CLOCK; }
-        g_step_ns[k] = clk.fd >= 0 ? (int64_t)llround((double)(c1 - c0) * clk.ns_per_cycle) : c1 - c0;
-        g_latency_ns[k] = wake - deadline;
-        /* the whole period's jitter: |wake-up to wake-up - T| (the first has no predecessor: 0) */
-        g_period_ns[k] = k ? llabs(wake - prev - period) : 0;
-        prev = wake;
-        /* a step that ends past the next deadline is a miss: the periods passed
-         * are skipped (as rt_loop does), so that a late loop does not pile up latency */
-        const int64_t end = now_ns();
-        if (end > deadline + period) {
-            const int64_t behind = (end - deadline) / period;
-            ++misses;
-            skipped += (long)(behind - 1);
-            slot += behind - 1;
-        }
-    }
+    timing_run tr;
+    memset(&tr, 0, sizeof tr);
+    tr.n = n;
+    tr.period = period;
+    if (measure_periods(&io, &clk, &tr)) { done(&io, 1); return DAY_ONE_EXIT_CLOCK; }
     if (clk.fd >= 0) close(clk.fd);
     done(&io, 1);
     series_stats st[3];
@@ -490,29 +537,12 @@ static int timing(const day_opts *o)
     print_series("jitter", &st[1], n);
     print_series("latency", &st[2], n);
     printf("deadline misses %ld (%ld periods skipped), I/O failures %ld, controller steps refused %ld%s\n",
-           misses, skipped, failures, refused,
+           tr.misses, tr.skipped, tr.failures, tr.refused,
            clk.fd >= 0 ? "" : " (no cycle counter here: perf_event_open refused or absent)");
-    FILE *fh = fopen(o->json, "w");
-    if (!fh) {
-        fprintf(stderr, "stewart_board: error: --json %s: cannot be written (%s)\n", o->json, strerror(errno));
-        return DAY_ONE_EXIT_USAGE;
-    }
-    fprintf(fh, "{\n  \"program\": \"stewart_board --timing\",\n  \"io\": \"%s\",\n  \"rate_hz\": %g,\n"
-            "  \"period_us\": %g,\n  \"samples\": %ld,\n  \"step_clock\": \"%s\",\n  \"ns_per_cycle\": %.6f,\n"
-            "  \"realtime\": %s,\n  \"memory_locked\": %s,\n  \"deadline_misses\": %ld,\n  \"periods_skipped\": %ld,\n"
-            "  \"io_failures\": %ld,\n  \"controller_refused\": %ld,\n  \"series\": {\n", o->io, rate, (double)period / 1000.0, n,
-            clk.fd >= 0 ? "perf_cycles" : "clock_monotonic", clk.fd >= 0 ? clk.ns_per_cycle : 1.0,
-            rs.realtime_granted ? "true" : "false", rs.memory_locked ? "true" : "false", misses, skipped, failures, refused);
-    int bad = json_series(fh, "step", &st[0], n, 0);
-    bad |= json_series(fh, "period_jitter", &st[1], n, 0);
-    bad |= json_series(fh, "latency", &st[2], n, 1);
-    bad |= fprintf(fh, "  }\n}\n") < 0;
-    if (fclose(fh) || bad) {
-        fprintf(stderr, "stewart_board: error: --json %s: cannot be written (%s)\n", o->json, strerror(errno));
-        return DAY_ONE_EXIT_USAGE;
-    }
+    const int jst = write_timing_json(o, &tr, &clk, &rs, st);
+    if (jst) return jst;
     printf("timing: written to %s\n", o->json);
-    return failures ? DAY_ONE_EXIT_OFF : DAY_ONE_EXIT_OK;
+    return tr.failures ? DAY_ONE_EXIT_OFF : DAY_ONE_EXIT_OK;
 }
 
 /* ---- --check-wiring ---- */
@@ -591,6 +621,44 @@ static int write_fragment(const day_opts *o, const leg_result *r, int checked, c
     return 0;
 }
 
+/* Leg `leg`'s result after its pulse of duty d over n periods (the legs'
+ * means before and after): its move, speed and rest voltage, its direction,
+ * and what is off (crossed wires, no move, too fast, reversed). 0, or
+ * DAY_ONE_EXIT_OFF. */
+static int judge_leg(leg_result *L, int leg, double d, int n, const double before[6],
+                     const double after[6])
+{
+    int code = 0;
+    L->tested = 1;
+    L->moved = after[leg] - before[leg];
+    L->speed = fabs(L->moved) / ((double)n * STEWART_SAMPLE_TIME);
+    L->rest_volts = before[leg] * STEWART_BOARD_POT_GAIN[leg] + STEWART_BOARD_POT_OFFSET[leg];
+    int other = -1;
+    for (int j = 0; j < NLEG; ++j)
+        if (j != leg && fabs(after[j] - before[j]) > WIRING_OTHER_MAX
+            && (other < 0 || fabs(after[j] - before[j]) > fabs(after[other] - before[other]))) other = j;
+    L->duty = d;
+    L->direction = L->moved * d > 0 ? 1 : L->moved * d < 0 ? -1 : 0;
+    if (other >= 0) {
+        snprintf(L->why, sizeof L->why, "leg %d moved %+.2f mm too: crossed wires", other + 1,
+                 (after[other] - before[other]) * 1e3);
+        code = DAY_ONE_EXIT_OFF;
+    } else if (fabs(L->moved) < WIRING_MIN_MOVE) {
+        snprintf(L->why, sizeof L->why, "moved less than %.1f mm: motor or bridge not connected, "
+                 "or duty below the dead band", WIRING_MIN_MOVE * 1e3);
+        L->direction = 0;
+        code = DAY_ONE_EXIT_OFF;
+    } else if (L->speed > WIRING_SPEED_MAX) {
+        snprintf(L->why, sizeof L->why, "%.1f mm/s is faster than a P16 can: the pot's gain "
+                 "or channel is wrong", L->speed * 1e3);
+        code = DAY_ONE_EXIT_OFF;
+    } else if (L->direction < 0) {
+        snprintf(L->why, sizeof L->why, "moved the wrong way: motor wires or IN1/IN2 swapped");
+        code = DAY_ONE_EXIT_OFF;
+    }
+    return code;
+}
+
 static int check_wiring(const day_opts *o)
 {
     board_io io;
@@ -623,34 +691,8 @@ static int check_wiring(const day_opts *o)
         if ((code = hold(o, &io, leg, d, n, NULL, &next, why, sizeof why))) break;
         if ((code = hold(o, &io, -1, 0, WIRING_SETTLE, after, &next, why, sizeof why))) break;
         leg_result *L = &r[leg];
-        L->tested = 1;
         ++checked;
-        L->moved = after[leg] - before[leg];
-        L->speed = fabs(L->moved) / ((double)n * STEWART_SAMPLE_TIME);
-        L->rest_volts = before[leg] * STEWART_BOARD_POT_GAIN[leg] + STEWART_BOARD_POT_OFFSET[leg];
-        int other = -1;
-        for (int j = 0; j < NLEG; ++j)
-            if (j != leg && fabs(after[j] - before[j]) > WIRING_OTHER_MAX
-                && (other < 0 || fabs(after[j] - before[j]) > fabs(after[other] - before[other]))) other = j;
-        L->duty = d;
-        L->direction = L->moved * d > 0 ? 1 : L->moved * d < 0 ? -1 : 0;
-        if (other >= 0) {
-            snprintf(L->why, sizeof L->why, "leg %d moved %+.2f mm too: crossed wires", other + 1,
-                     (after[other] - before[other]) * 1e3);
-            code = DAY_ONE_EXIT_OFF;
-        } else if (fabs(L->moved) < WIRING_MIN_MOVE) {
-            snprintf(L->why, sizeof L->why, "moved less than %.1f mm: motor or bridge not connected, "
-                     "or duty below the dead band", WIRING_MIN_MOVE * 1e3);
-            L->direction = 0;
-            code = DAY_ONE_EXIT_OFF;
-        } else if (L->speed > WIRING_SPEED_MAX) {
-            snprintf(L->why, sizeof L->why, "%.1f mm/s is faster than a P16 can: the pot's gain "
-                     "or channel is wrong", L->speed * 1e3);
-            code = DAY_ONE_EXIT_OFF;
-        } else if (L->direction < 0) {
-            snprintf(L->why, sizeof L->why, "moved the wrong way: motor wires or IN1/IN2 swapped");
-            code = DAY_ONE_EXIT_OFF;
-        }
+        code = judge_leg(L, leg, d, n, before, after);
         printf("leg %d (%s, %s/%s, %s): %+.2f mm at duty %+.2f, %.1f mm/s, rest %.3f V: %s%s%s\n",
                leg + 1, STEWART_BOARD_PWM_NAME[leg], STEWART_BOARD_IN1_NAME[leg], STEWART_BOARD_IN2_NAME[leg],
                STEWART_BOARD_POT_NAME[leg], L->moved * 1e3, d, L->speed * 1e3, L->rest_volts,

@@ -109,7 +109,7 @@ static int choice(const char *opt, const char *v, const char *const *names, int 
 
 static const char *const DRIVES[] = {"static", "feedforward", "governed", "servo"};
 
-static int parse(int argc, char **argv, options *o)
+static void set_defaults(options *o)
 {
     memset(o, 0, sizeof *o);
     o->io = "sim";
@@ -123,79 +123,86 @@ static int parse(int argc, char **argv, options *o)
     o->miss_budget = -2;                       /* the supervisor's default */
     o->link_timeout = STEWART_BOARD_LINK_TIMEOUT_PERIODS;
     o->decimation = 1;
-    for (int i = 1; i < argc; ++i) {
-        const char *a = argv[i], *v = i + 1 < argc ? argv[i + 1] : NULL;
-        double x;
-        if (!strcmp(a, "--help") || !strcmp(a, "-h")) { fputs(USAGE, stdout); exit(0); }
-        if (!strcmp(a, "--no-rt")) { o->no_rt = 1; continue; }
-        if (!strcmp(a, "--free-run")) { o->free_run = 1; continue; }
-        if (!strcmp(a, "--quiet")) { o->quiet = 1; continue; }
-        if (!strcmp(a, "--no-imu")) { o->no_imu = 1; continue; }
-        if (!strcmp(a, "--link-imu")) { o->link_imu = 1; continue; }
-        if (strncmp(a, "--", 2)) return usage_error("unexpected argument '%s'", a);
-        if (!v) return usage_error("%s needs a value", a);
-        ++i;
-        if (!strcmp(a, "--io")) {
-            static const char *const ios[] = {"sim", "myrio"};
-            const int c = choice(a, v, ios, 2);
-            if (c < 0) return 2;
-            o->io = ios[c];
-        } else if (!strcmp(a, "--scenario")) o->scenario = v;
-        else if (!strcmp(a, "--noise-file")) o->noise_file = v;
-        else if (!strcmp(a, "--log")) o->log = v;
-        else if (!strcmp(a, "--json")) o->json = v;
-        else if (!strcmp(a, "--link")) o->link = v;
-        else if (!strcmp(a, "--key")) o->key = v;
-        else if (!strcmp(a, "--link-timeout") || !strcmp(a, "--telemetry-decimation")) {
-            if (number(a, v, 1, 65535, &x)) return 2;
-            if (x != floor(x)) return usage_error("%s must be an integer in [1, 65535], not '%s'", a, v);
-            if (a[2] == 'l') o->link_timeout = (int)x; else o->decimation = (int)x;
-        }
-        else if (!strcmp(a, "--actuators")) {
-            static const char *const acts[] = {"ideal", "p16"};
-            const int c = choice(a, v, acts, 2);
-            if (c < 0) return 2;
-            o->actuators = acts[c];
-        } else if (!strcmp(a, "--drive")) {
-            const int c = choice(a, v, DRIVES, 4);
-            if (c < 0) return 2;
-            o->drive = DRIVES[c];
-        } else if (!strcmp(a, "--duration")) { if (number(a, v, 1e-9, 1e7, &o->duration)) return 2; }
-        else if (!strcmp(a, "--noise-scale")) { if (number(a, v, 0, 1e6, &o->noise_scale)) return 2; }
-        else if (!strcmp(a, "--rate")) { if (number(a, v, 0.1, 100000, &o->rate)) return 2; }
-        else if (!strcmp(a, "--idle")) { if (number(a, v, 0, 1e6, &o->idle)) return 2; }
-        else if (!strcmp(a, "--hold")) { if (number(a, v, 0, 1e6, &o->hold)) return 2; }
-        else if (!strcmp(a, "--priority")) {
-            if (number(a, v, 1, 99, &x)) return 2;
-            if (x != floor(x)) return usage_error("--priority must be an integer in [1, 99], not '%s'", v);
-            o->priority = (int)x;
-        } else if (!strcmp(a, "--miss-budget")) {
-            if (number(a, v, -1, SV_MISS_RING - 1, &x)) return 2;
-            if (x != floor(x)) return usage_error("--miss-budget must be an integer (-1: off), not '%s'", v);
-            o->miss_budget = (int)x;
-        } else if (!strcmp(a, "--seed")) {
-            char *end;
-            errno = 0;
-            o->seed = strtoull(v, &end, 10);
-            if (end == v || *end || errno || v[0] == '-')
-                return usage_error("--seed must be an integer >= 0, not '%s'", v);
-        } else if (!strcmp(a, "--inject")) {
-            char err[512];
-            if (inject_parse(&o->inject, v, err, sizeof err)) return usage_error("%s", err);
-            o->inject_specs[o->inject.n - 1] = v;
-        } else if (!strcmp(a, "--sim-start")) {
-            const char *p = v;
-            for (int j = 0; j < 6; ++j) {
-                char *end;
-                o->sim_start[j] = strtod(p, &end);
-                if (end == p || !isfinite(o->sim_start[j]) || (j < 5 ? *end != ',' : *end != '\0'))
-                    return usage_error("--sim-start must be six numbers X,Y,Z,PHI,THETA,PSI (m, rad), "
-                                       "not '%s'", v);
-                p = end + 1;
-            }
-            o->have_start = 1;
-        } else return usage_error("unknown option '%s'", a);
+}
+
+/* --sim-start's six numbers X,Y,Z,PHI,THETA,PSI; 0, or 2 after a usage error. */
+static int parse_sim_start(const char *v, options *o)
+{
+    const char *p = v;
+    for (int j = 0; j < 6; ++j) {
+        char *end;
+        o->sim_start[j] = strtod(p, &end);
+        if (end == p || !isfinite(o->sim_start[j]) || (j < 5 ? *end != ',' : *end != '\0'))
+            return usage_error("--sim-start must be six numbers X,Y,Z,PHI,THETA,PSI (m, rad), "
+                               "not '%s'", v);
+        p = end + 1;
     }
+    o->have_start = 1;
+    return 0;
+}
+
+/* The option a with its value v; 0, or 2 after a usage error. */
+static int parse_value(const char *a, const char *v, options *o)
+{
+    double x;
+    if (!strcmp(a, "--io")) {
+        static const char *const ios[] = {"sim", "myrio"};
+        const int c = choice(a, v, ios, 2);
+        if (c < 0) return 2;
+        o->io = ios[c];
+    } else if (!strcmp(a, "--scenario")) o->scenario = v;
+    else if (!strcmp(a, "--noise-file")) o->noise_file = v;
+    else if (!strcmp(a, "--log")) o->log = v;
+    else if (!strcmp(a, "--json")) o->json = v;
+    else if (!strcmp(a, "--link")) o->link = v;
+    else if (!strcmp(a, "--key")) o->key = v;
+    else if (!strcmp(a, "--link-timeout") || !strcmp(a, "--telemetry-decimation")) {
+        if (number(a, v, 1, 65535, &x)) return 2;
+        if (x != floor(x)) return usage_error("%s must be an integer in [1, 65535], not '%s'", a, v);
+        if (a[2] == 'l') o->link_timeout = (int)x; else o->decimation = (int)x;
+    }
+    else if (!strcmp(a, "--actuators")) {
+        static const char *const acts[] = {"ideal", "p16"};
+        const int c = choice(a, v, acts, 2);
+        if (c < 0) return 2;
+        o->actuators = acts[c];
+    } else if (!strcmp(a, "--drive")) {
+        const int c = choice(a, v, DRIVES, 4);
+        if (c < 0) return 2;
+        o->drive = DRIVES[c];
+    } else if (!strcmp(a, "--duration")) { if (number(a, v, 1e-9, 1e7, &o->duration)) return 2; }
+    else if (!strcmp(a, "--noise-scale")) { if (number(a, v, 0, 1e6, &o->noise_scale)) return 2; }
+    else if (!strcmp(a, "--rate")) { if (number(a, v, 0.1, 100000, &o->rate)) return 2; }
+    else if (!strcmp(a, "--idle")) { if (number(a, v, 0, 1e6, &o->idle)) return 2; }
+    else if (!strcmp(a, "--hold")) { if (number(a, v, 0, 1e6, &o->hold)) return 2; }
+    else if (!strcmp(a, "--priority")) {
+        if (number(a, v, 1, 99, &x)) return 2;
+        if (x != floor(x)) return usage_error("--priority must be an integer in [1, 99], not '%s'", v);
+        o->priority = (int)x;
+    } else if (!strcmp(a, "--miss-budget")) {
+        if (number(a, v, -1, SV_MISS_RING - 1, &x)) return 2;
+        if (x != floor(x)) return usage_error("--miss-budget must be an integer (-1: off), not '%s'", v);
+        o->miss_budget = (int)x;
+    } else if (!strcmp(a, "--seed")) {
+        char *end;
+        errno = 0;
+        o->seed = strtoull(v, &end, 10);
+        if (end == v || *end || errno || v[0] == '-')
+            return usage_error("--seed must be an integer >= 0, not '%s'", v);
+    } else if (!strcmp(a, "--inject")) {
+        char err[512];
+        if (inject_parse(&o->inject, v, err, sizeof err)) return usage_error("%s", err);
+        o->inject_specs[o->inject.n - 1] = v;
+    } else if (!strcmp(a, "--sim-start")) {
+        if (parse_sim_start(v, o)) return 2;
+    } else return usage_error("unknown option '%s'", a);
+    return 0;
+}
+
+/* The options' checks against each other and the files; 0, or 2 after a
+ * usage error. */
+static int check_options(options *o)
+{
     if (o->link_imu && !o->link) return usage_error("--link-imu needs --link");
     if (o->key && !o->link) return usage_error("--key needs --link");
     if (!o->scenario) return usage_error("--scenario is required (step, dancing or FILE.csv)");
@@ -223,6 +230,25 @@ static int parse(int argc, char **argv, options *o)
         remove(tmp);
     }
     return 0;
+}
+
+static int parse(int argc, char **argv, options *o)
+{
+    set_defaults(o);
+    for (int i = 1; i < argc; ++i) {
+        const char *a = argv[i], *v = i + 1 < argc ? argv[i + 1] : NULL;
+        if (!strcmp(a, "--help") || !strcmp(a, "-h")) { fputs(USAGE, stdout); exit(0); }
+        if (!strcmp(a, "--no-rt")) { o->no_rt = 1; continue; }
+        if (!strcmp(a, "--free-run")) { o->free_run = 1; continue; }
+        if (!strcmp(a, "--quiet")) { o->quiet = 1; continue; }
+        if (!strcmp(a, "--no-imu")) { o->no_imu = 1; continue; }
+        if (!strcmp(a, "--link-imu")) { o->link_imu = 1; continue; }
+        if (strncmp(a, "--", 2)) return usage_error("unexpected argument '%s'", a);
+        if (!v) return usage_error("%s needs a value", a);
+        ++i;
+        if (parse_value(a, v, o)) return 2;
+    }
+    return check_options(o);
 }
 
 static int drive_stage(const char *name)
@@ -258,6 +284,143 @@ static void log_hook(void *arg)
     if (h->link) link_board_serve_log(h->link);
 }
 
+/* The I/O backend of --io into io; 0, or 2 after a usage error. */
+static int open_backend(options *o, const scenario *sc, int driven, int sim, board_io *io)
+{
+    char err[1024];
+    if (sim) {
+        board_io_sim_config cfg = {driven, {0}, o->seed, o->noise_scale, o->noise_file, sc->n, &o->inject, 0u};
+        memcpy(cfg.xi0, sc->xi0, sizeof cfg.xi0);
+        if (o->have_start) { memcpy(cfg.xi0, o->sim_start, sizeof o->sim_start); memset(cfg.xi0 + 6, 0, 48); }
+        if (board_io_sim_create(io, &cfg, err, sizeof err)) return usage_error("%s", err);
+        return 0;
+    }
+    (void)err;
+#ifdef STEWART_BOARD_WITH_MYRIO
+    const int mst = board_io_myrio_init(io);
+    if (mst) return usage_error("--io myrio: the backend cannot be set up (status %d)", mst);
+    static char describe[4096];          /* the pin map, calibration and PWM figures */
+    if (!o->quiet && board_io_myrio_describe(describe, sizeof describe) == BOARD_IO_OK)
+        fputs(describe, stdout);
+    return 0;
+#else
+    return usage_error("--io myrio: this build has no myrio backend (configure CMake with "
+                       "-DMYRIO_C_SUPPORT_DIR=...)");
+#endif
+}
+
+static void install_signal_handlers(void)
+{
+    struct sigaction sa;
+    memset(&sa, 0, sizeof sa);
+    sa.sa_handler = on_stop;
+    sigaction(SIGINT, &sa, NULL);
+    sigaction(SIGTERM, &sa, NULL);
+    const int crashes[] = {SIGSEGV, SIGBUS, SIGFPE, SIGILL, SIGABRT};
+    for (int i = 0; i < 5; ++i) signal(crashes[i], on_crash);
+}
+
+/* The link of --link into lb and the app; 0, or 2 after a usage error. */
+static int open_link(options *o, scenario *sc)
+{
+    char err[1024];
+    if (link_board_open(&lb, o->link, o->key, o->link_timeout, o->decimation, sc->xi0, o->rate, err,
+                        sizeof err))
+        return usage_error("%s", err);
+    if (!lb.key.set)                  /* no key, no commands: said once, at start */
+        fprintf(stderr, "stewart_board: warning: the link has no key (%s): every datagram is "
+                "refused (runtime_py keygen; docs/link.md, \"Keys\")\n", lb.key_problem);
+    lb.imu_from_link = o->link_imu;
+    lb.log_path = o->log;
+    lb.log_bytes = &blog.flushed_bytes;
+    lb.log_stopping = &blog.stop;
+    lb.scenarios[0] = sc;
+    const char *names[2] = {"step", "dancing"};
+    for (int i = 0; i < 2; ++i) {
+        if (scenario_load(&builtin[i], names[i], STEWART_SAMPLE_TIME, err, sizeof err))
+            return usage_error("%s", err);
+        lb.scenarios[1 + i] = &builtin[i];
+    }
+    app.link = &lb;
+    app.link_reference = link_board_reference;
+    app.link_ctx = &lb;
+    return 0;
+}
+
+/* The app (main's fields of board_app), its supervisor, the link; 0, 2 after
+ * a usage error, or 3 if the controller cannot be set up. */
+static int set_up_app(options *o, scenario *sc, board_io *io, int driven, int sim)
+{
+    app.io = io;
+    app.sc = sc;
+    app.driven = driven;
+    app.drive_stage = drive_stage(o->drive);
+    app.rate_hz = o->rate;
+    app.idle_periods = (int64_t)ceil(o->idle * o->rate - 1e-9);
+    app.hold_periods = (int64_t)ceil(o->hold * o->rate - 1e-9);
+    app.inject = &o->inject;
+    app.log = &blog;
+    app.metrics = &run_metrics;
+    app.signals = g_signals;
+    metrics_init(&run_metrics, STEWART_SAMPLE_TIME, sim, driven);
+    sv_config svc;
+    sv_default_config(&svc, o->rate);
+    if (o->miss_budget != -2) svc.miss_budget = o->miss_budget;
+    if (o->no_imu) svc.imu_budget = -1;            /* the legs alone (no IMU until the link) */
+    if (o->link && open_link(o, sc)) return 2;
+    if (sv_init(&app.sv, &svc) || board_app_init(&app)) {
+        fprintf(stderr, "stewart_board: error: the controller cannot be set up\n");
+        return 3;
+    }
+    return 0;
+}
+
+static void print_banner(const options *o, const scenario *sc, int driven)
+{
+    if (o->priority < 50 || o->priority > 80)
+        fprintf(stderr, "stewart_board: warning: priority %d is outside 50-80 (PREEMPT_RT's "
+                "interrupt threads run at 50; 99 is for the kernel's own watchdogs)\n", o->priority);
+    if (!o->quiet)
+        printf("stewart_board: io %s, scenario %s (%.2f s, %ld samples), %s legs%s%s, %g Hz%s\n",
+               o->io, sc->name, (double)(sc->n - 1) * sc->dt, sc->n, driven ? "P16" : "ideal",
+               driven ? ", drive stage " : "", driven ? o->drive : "", o->rate,
+               o->free_run ? ", free run" : "");
+    if (!o->quiet && o->link)
+        printf("stewart_board: link on udp %s, timeout %d periods, telemetry every %d period(s)\n",
+               o->link, o->link_timeout, o->decimation);
+    fflush(stdout);
+}
+
+/* The backend opened and self-tested (READY, or a fault), the log thread, the
+ * loop; then zero duty, the backend closed and the log written. */
+static void run(const options *o, board_io *io, board_report *rep, rt_stats *stats)
+{
+    rt_config rc = {o->rate, o->priority, !o->no_rt, o->free_run};
+    char msg[SV_REASON_MAX] = "";
+    int st = io->open(io);
+    if (st == BOARD_IO_OK) st = io->self_test(io, msg, sizeof msg);
+    if (st != BOARD_IO_OK) {
+        char d[SV_REASON_MAX + 32];
+        snprintf(d, sizeof d, "%s (status %d)", msg[0] ? msg : "open() failed", st);
+        sv_fault(&app.sv, SV_SRC_SELF_TEST, 0, d);
+    } else {
+        sv_apply(&app.sv, SV_EV_READY, 0, msg);
+    }
+    log_hook_ctx hook = {rep, o->link ? &lb : NULL};
+    if (board_log_start(&blog, log_hook, &hook)) {
+        fprintf(stderr, "stewart_board: warning: no log thread: the log is written at the end\n");
+    }
+    if (app.sv.state != SV_FAULT) {
+        rt_prepare(&rc, stats);
+        if (rt_run(&rc, board_period, &app, stats) != RT_OK)
+            sv_fault(&app.sv, SV_SRC_DEADLINE, app.last_period, "the loop's clock failed");
+    }
+    io->safe(io);                    /* every way out: zero duty */
+    io->close(io);
+    if (board_log_close(&blog) != BOARD_LOG_OK)
+        fprintf(stderr, "stewart_board: warning: the log %s could not be written completely\n", o->log);
+}
+
 int main(int argc, char **argv)
 {
     int day_one_code;
@@ -272,126 +435,27 @@ int main(int argc, char **argv)
     const int driven = !strcmp(o.actuators, "p16"), sim = !strcmp(o.io, "sim");
     board_io io;
     memset(&io, 0, sizeof io);
-    if (sim) {
-        board_io_sim_config cfg = {driven, {0}, o.seed, o.noise_scale, o.noise_file, sc.n, &o.inject, 0u};
-        memcpy(cfg.xi0, sc.xi0, sizeof cfg.xi0);
-        if (o.have_start) { memcpy(cfg.xi0, o.sim_start, sizeof o.sim_start); memset(cfg.xi0 + 6, 0, 48); }
-        if (board_io_sim_create(&io, &cfg, err, sizeof err)) return usage_error("%s", err);
-    } else {
-#ifdef STEWART_BOARD_WITH_MYRIO
-        const int mst = board_io_myrio_init(&io);
-        if (mst) return usage_error("--io myrio: the backend cannot be set up (status %d)", mst);
-        static char describe[4096];          /* the pin map, calibration and PWM figures */
-        if (!o.quiet && board_io_myrio_describe(describe, sizeof describe) == BOARD_IO_OK)
-            fputs(describe, stdout);
-#else
-        return usage_error("--io myrio: this build has no myrio backend (configure CMake with "
-                           "-DMYRIO_C_SUPPORT_DIR=...)");
-#endif
-    }
+    int code = open_backend(&o, &sc, driven, sim, &io);
+    if (code) return code;
     g_io = &io;
     char prov[1024];
     provenance(prov, sizeof prov, &o, driven);
     const int blocking = o.free_run;
     if (board_log_open(&blog, o.log, prov, driven, blocking, err, sizeof err))
         return usage_error("%s", err);
-
-    struct sigaction sa;
-    memset(&sa, 0, sizeof sa);
-    sa.sa_handler = on_stop;
-    sigaction(SIGINT, &sa, NULL);
-    sigaction(SIGTERM, &sa, NULL);
-    const int crashes[] = {SIGSEGV, SIGBUS, SIGFPE, SIGILL, SIGABRT};
-    for (int i = 0; i < 5; ++i) signal(crashes[i], on_crash);
-
-    app.io = &io;
-    app.sc = &sc;
-    app.driven = driven;
-    app.drive_stage = drive_stage(o.drive);
-    app.rate_hz = o.rate;
-    app.idle_periods = (int64_t)ceil(o.idle * o.rate - 1e-9);
-    app.hold_periods = (int64_t)ceil(o.hold * o.rate - 1e-9);
-    app.inject = &o.inject;
-    app.log = &blog;
-    app.metrics = &run_metrics;
-    app.signals = g_signals;
-    metrics_init(&run_metrics, STEWART_SAMPLE_TIME, sim, driven);
-    sv_config svc;
-    sv_default_config(&svc, o.rate);
-    if (o.miss_budget != -2) svc.miss_budget = o.miss_budget;
-    if (o.no_imu) svc.imu_budget = -1;            /* the legs alone (no IMU until the link) */
-    if (o.link) {
-        if (link_board_open(&lb, o.link, o.key, o.link_timeout, o.decimation, sc.xi0, o.rate, err,
-                            sizeof err))
-            return usage_error("%s", err);
-        if (!lb.key.set)                  /* no key, no commands: said once, at start */
-            fprintf(stderr, "stewart_board: warning: the link has no key (%s): every datagram is "
-                    "refused (runtime_py keygen; docs/link.md, \"Keys\")\n", lb.key_problem);
-        lb.imu_from_link = o.link_imu;
-        lb.log_path = o.log;
-        lb.log_bytes = &blog.flushed_bytes;
-        lb.log_stopping = &blog.stop;
-        lb.scenarios[0] = &sc;
-        const char *names[2] = {"step", "dancing"};
-        for (int i = 0; i < 2; ++i) {
-            if (scenario_load(&builtin[i], names[i], STEWART_SAMPLE_TIME, err, sizeof err))
-                return usage_error("%s", err);
-            lb.scenarios[1 + i] = &builtin[i];
-        }
-        app.link = &lb;
-        app.link_reference = link_board_reference;
-        app.link_ctx = &lb;
-    }
-    if (sv_init(&app.sv, &svc) || board_app_init(&app)) {
-        fprintf(stderr, "stewart_board: error: the controller cannot be set up\n");
-        return 3;
-    }
-    if (o.priority < 50 || o.priority > 80)
-        fprintf(stderr, "stewart_board: warning: priority %d is outside 50-80 (PREEMPT_RT's "
-                "interrupt threads run at 50; 99 is for the kernel's own watchdogs)\n", o.priority);
-    if (!o.quiet)
-        printf("stewart_board: io %s, scenario %s (%.2f s, %ld samples), %s legs%s%s, %g Hz%s\n",
-               o.io, sc.name, (double)(sc.n - 1) * sc.dt, sc.n, driven ? "P16" : "ideal",
-               driven ? ", drive stage " : "", driven ? o.drive : "", o.rate,
-               o.free_run ? ", free run" : "");
-    if (!o.quiet && o.link)
-        printf("stewart_board: link on udp %s, timeout %d periods, telemetry every %d period(s)\n",
-               o.link, o.link_timeout, o.decimation);
-    fflush(stdout);
+    install_signal_handlers();
+    if ((code = set_up_app(&o, &sc, &io, driven, sim))) return code;
+    print_banner(&o, &sc, driven);
 
     board_report rep = {&app, NULL, o.io, o.actuators, o.drive, o.noise_file, o.log, o.json,
                         o.inject_specs, o.inject.n, o.seed, o.noise_scale, sim, {0}, 0, o.quiet, 0};
-    rt_config rc = {o.rate, o.priority, !o.no_rt, o.free_run};
     rt_stats stats;
     memset(&stats, 0, sizeof stats);
     stats.rate_hz = o.rate;
     stats.free_run = o.free_run;
     rep.rt = &stats;
-    int exit_code = 0;
-    char msg[SV_REASON_MAX] = "";
-    int st = io.open(&io);
-    if (st == BOARD_IO_OK) st = io.self_test(&io, msg, sizeof msg);
-    if (st != BOARD_IO_OK) {
-        char d[SV_REASON_MAX + 32];
-        snprintf(d, sizeof d, "%s (status %d)", msg[0] ? msg : "open() failed", st);
-        sv_fault(&app.sv, SV_SRC_SELF_TEST, 0, d);
-    } else {
-        sv_apply(&app.sv, SV_EV_READY, 0, msg);
-    }
-    log_hook_ctx hook = {&rep, o.link ? &lb : NULL};
-    if (board_log_start(&blog, log_hook, &hook)) {
-        fprintf(stderr, "stewart_board: warning: no log thread: the log is written at the end\n");
-    }
-    if (app.sv.state != SV_FAULT) {
-        rt_prepare(&rc, &stats);
-        if (rt_run(&rc, board_period, &app, &stats) != RT_OK)
-            sv_fault(&app.sv, SV_SRC_DEADLINE, app.last_period, "the loop's clock failed");
-    }
-    io.safe(&io);                    /* every way out: zero duty */
-    io.close(&io);
-    if (board_log_close(&blog) != BOARD_LOG_OK)
-        fprintf(stderr, "stewart_board: warning: the log %s could not be written completely\n", o.log);
-    exit_code = app.sv.state == SV_FAULT ? 3 : 0;
+    run(&o, &io, &rep, &stats);
+    int exit_code = app.sv.state == SV_FAULT ? 3 : 0;
     rep.exit_code = exit_code;
     if (sim) board_io_sim_get_record(&io, &rep.sim);
     board_report_print(&rep);

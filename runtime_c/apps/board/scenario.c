@@ -176,12 +176,93 @@ static void stem(const char *path, char *out, size_t size)
     if (dot && dot != out) *dot = '\0';
 }
 
+/* One CSV line's cells, up to 19 numbers into v: 1 if the line is blank;
+ * else the cells, how many are numbers, and the first that is not (NULL:
+ * none). The line loses its newline. */
+static int split_row(char *line, double v[19], int *cells, int *numeric, const char **bad)
+{
+    int blank = 1;
+    const char *a = line;
+    *cells = *numeric = 0;
+    *bad = NULL;
+    size_t len = strcspn(line, "\n");
+    line[len] = '\0';
+    for (const char *c = line; *c; ++c) if (*c != ' ' && *c != '\t' && *c != '\r' && *c != ',') blank = 0;
+    if (blank) return 1;
+    for (;;) {
+        const char *b = strchr(a, ',');
+        if (!b) b = a + strlen(a);
+        double x = 0.0;
+        if (parse_cell(a, b, &x)) { if (*cells < 19) v[*cells] = x; ++*numeric; }
+        else if (!*bad) *bad = a;
+        ++*cells;
+        if (!*b) break;
+        a = b + 1;
+    }
+    return 0;
+}
+
+/* A data row (line lineno; rows before it, the last at time *t_last): its
+ * column count (the first row's, into *ncols: 7, 13 or 19), finite values, a
+ * pose inside the workspace, a time after the last. SCENARIO_OK or fail's. */
+static int check_row(const char *name, long lineno, const double *v, int cells, int *ncols,
+                     long rows, const double *t_last, char *err, size_t size)
+{
+    if (rows == 0) {
+        *ncols = cells;
+        if (*ncols != 7 && *ncols != 13 && *ncols != 19)
+            return fail(err, size, "%s: row %ld: %d columns; expected 7 (t, q_des), 13 (+ qd_des) or "
+                        "19 (+ qdd_des)", name, lineno, *ncols);
+    } else if (cells != *ncols) {
+        return fail(err, size, "%s: row %ld: %d columns, the first data row has %d", name, lineno, cells, *ncols);
+    }
+    for (int i = 0; i < cells; ++i)
+        if (!isfinite(v[i])) return fail(err, size, "%s: row %ld: non-finite value in column %d", name, lineno, i + 1);
+    int leg; double s;
+    if (outside_workspace(v + 1, &leg, &s))
+        return fail(err, size, "%s: row %ld: the pose is outside the workspace: leg %d would be %.4f m long, "
+                    "outside its limits [%g, %g] m", name, lineno, leg + 1, s,
+                    STEWART_MIN_LEG_LENGTH, STEWART_MAX_LEG_LENGTH);
+    if (rows > 0 && !(v[0] > *t_last))
+        return fail(err, size, "%s: row %ld: time %.17g does not increase (previous %.17g); times must "
+                    "increase strictly", name, lineno, v[0], *t_last);
+    return SCENARIO_OK;
+}
+
+/* The rows read (data: rows x 19, ncols of them used) into the scenario:
+ * times, poses (and rates, accelerations), the splines' knot data, the
+ * sample count and the start. SCENARIO_OK or SCENARIO_ERR_MEMORY. */
+static int store_rows(scenario *sc, const double *data, long rows, int ncols)
+{
+    sc->rows = rows;
+    sc->t_file = malloc((size_t)rows * sizeof(double));
+    sc->q_file = malloc((size_t)rows * 18 * sizeof(double));
+    if (!sc->t_file || !sc->q_file) return SCENARIO_ERR_MEMORY;
+    sc->qd_file = sc->q_file + rows * 6;
+    sc->qdd_file = sc->q_file + rows * 12;
+    for (long i = 0; i < rows; ++i) {
+        sc->t_file[i] = data[i * 19];
+        memcpy(sc->q_file + i * 6, data + i * 19 + 1, 6 * sizeof(double));
+        if (ncols >= 13) memcpy(sc->qd_file + i * 6, data + i * 19 + 7, 6 * sizeof(double));
+        if (ncols == 19) memcpy(sc->qdd_file + i * 6, data + i * 19 + 13, 6 * sizeof(double));
+    }
+    /* poses only: qd_file, qdd_file hold q's knot slopes and curvatures;
+     * with qd: qdd_file holds qd's knot slopes */
+    sc->spline = ncols == 7 ? 1 : (ncols == 13 ? 2 : 0);
+    if (ncols == 7) knot_data(sc->t_file, sc->q_file, rows, sc->qd_file, sc->qdd_file, 1);
+    if (ncols == 13) knot_data(sc->t_file, sc->qd_file, rows, sc->qdd_file, NULL, 0);
+    const double span = sc->t_file[rows - 1] - sc->t_file[0];
+    sc->n = (long)floor(span / sc->dt + 1e-9) + 1;
+    for (int j = 0; j < 6; ++j) { sc->xi0[j] = sc->q_file[j]; sc->xi0[6 + j] = 0.0; }
+    return SCENARIO_OK;
+}
+
 static int load_csv(scenario *sc, const char *path, char *err, size_t size)
 {
     const char *name = sc->name;
     FILE *fh = fopen(path, "r");
     if (!fh) return fail(err, size, "%s: cannot be read as a UTF-8 CSV file (%s)", path, strerror(errno));
-    long cap = 1024, rows = 0, lineno = 0, first_line = 0;
+    long cap = 1024, rows = 0, lineno = 0;
     int ncols = 0, header_seen = 0, st = SCENARIO_OK;
     double *data = malloc((size_t)cap * 19 * sizeof(double));
     char line[4096];
@@ -189,22 +270,9 @@ static int load_csv(scenario *sc, const char *path, char *err, size_t size)
     while (st == SCENARIO_OK && fgets(line, sizeof line, fh)) {
         ++lineno;
         double v[19];
-        int cells = 0, numeric = 0, blank = 1;
-        const char *bad = NULL, *a = line;
-        size_t len = strcspn(line, "\n");
-        line[len] = '\0';
-        for (const char *c = line; *c; ++c) if (*c != ' ' && *c != '\t' && *c != '\r' && *c != ',') blank = 0;
-        if (blank) continue;
-        for (;;) {
-            const char *b = strchr(a, ',');
-            if (!b) b = a + strlen(a);
-            double x = 0.0;
-            if (parse_cell(a, b, &x)) { if (cells < 19) v[cells] = x; ++numeric; }
-            else if (!bad) bad = a;
-            ++cells;
-            if (!*b) break;
-            a = b + 1;
-        }
+        int cells, numeric;
+        const char *bad;
+        if (split_row(line, v, &cells, &numeric, &bad)) continue;
         if (bad) {
             if (rows == 0 && !header_seen && numeric == 0) { header_seen = 1; continue; }
             const char *e = strchr(bad, ',');
@@ -213,32 +281,9 @@ static int load_csv(scenario *sc, const char *path, char *err, size_t size)
                      rows == 0 ? " (a header row has no numbers)" : "");
             break;
         }
-        if (rows == 0) {
-            ncols = cells; first_line = lineno;
-            if (ncols != 7 && ncols != 13 && ncols != 19) {
-                st = fail(err, size, "%s: row %ld: %d columns; expected 7 (t, q_des), 13 (+ qd_des) or "
-                         "19 (+ qdd_des)", name, lineno, ncols);
-                break;
-            }
-        } else if (cells != ncols) {
-            st = fail(err, size, "%s: row %ld: %d columns, the first data row has %d", name, lineno, cells, ncols);
-            break;
-        }
-        for (int i = 0; i < cells; ++i)
-            if (!isfinite(v[i])) { st = fail(err, size, "%s: row %ld: non-finite value in column %d", name, lineno, i + 1); break; }
+        st = check_row(name, lineno, v, cells, &ncols, rows, rows > 0 ? &data[(rows - 1) * 19] : NULL,
+                       err, size);
         if (st) break;
-        int leg; double s;
-        if (outside_workspace(v + 1, &leg, &s)) {
-            st = fail(err, size, "%s: row %ld: the pose is outside the workspace: leg %d would be %.4f m long, "
-                     "outside its limits [%g, %g] m", name, lineno, leg + 1, s,
-                     STEWART_MIN_LEG_LENGTH, STEWART_MAX_LEG_LENGTH);
-            break;
-        }
-        if (rows > 0 && !(v[0] > data[(rows - 1) * 19])) {
-            st = fail(err, size, "%s: row %ld: time %.17g does not increase (previous %.17g); times must "
-                     "increase strictly", name, lineno, v[0], data[(rows - 1) * 19]);
-            break;
-        }
         if (rows == cap) {
             double *grown = realloc(data, (size_t)(cap *= 2) * 19 * sizeof(double));
             if (!grown) { st = SCENARIO_ERR_MEMORY; break; }
@@ -248,33 +293,9 @@ static int load_csv(scenario *sc, const char *path, char *err, size_t size)
         ++rows;
     }
     fclose(fh);
-    (void)first_line;
     if (st == SCENARIO_OK && rows < 2)
         st = fail(err, size, "%s: needs at least two data rows, found %ld", name, rows);
-    if (st == SCENARIO_OK) {
-        sc->rows = rows;
-        sc->t_file = malloc((size_t)rows * sizeof(double));
-        sc->q_file = malloc((size_t)rows * 18 * sizeof(double));
-        if (!sc->t_file || !sc->q_file) st = SCENARIO_ERR_MEMORY;
-    }
-    if (st == SCENARIO_OK) {
-        sc->qd_file = sc->q_file + rows * 6;
-        sc->qdd_file = sc->q_file + rows * 12;
-        for (long i = 0; i < rows; ++i) {
-            sc->t_file[i] = data[i * 19];
-            memcpy(sc->q_file + i * 6, data + i * 19 + 1, 6 * sizeof(double));
-            if (ncols >= 13) memcpy(sc->qd_file + i * 6, data + i * 19 + 7, 6 * sizeof(double));
-            if (ncols == 19) memcpy(sc->qdd_file + i * 6, data + i * 19 + 13, 6 * sizeof(double));
-        }
-        /* poses only: qd_file, qdd_file hold q's knot slopes and curvatures;
-         * with qd: qdd_file holds qd's knot slopes */
-        sc->spline = ncols == 7 ? 1 : (ncols == 13 ? 2 : 0);
-        if (ncols == 7) knot_data(sc->t_file, sc->q_file, rows, sc->qd_file, sc->qdd_file, 1);
-        if (ncols == 13) knot_data(sc->t_file, sc->qd_file, rows, sc->qdd_file, NULL, 0);
-        const double span = sc->t_file[rows - 1] - sc->t_file[0];
-        sc->n = (long)floor(span / sc->dt + 1e-9) + 1;
-        for (int j = 0; j < 6; ++j) { sc->xi0[j] = sc->q_file[j]; sc->xi0[6 + j] = 0.0; }
-    }
+    if (st == SCENARIO_OK) st = store_rows(sc, data, rows, ncols);
     free(data);
     if (st) scenario_free(sc);
     return st;

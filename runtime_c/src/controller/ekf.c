@@ -1,9 +1,9 @@
-/* The fault-tolerant EKF (Algorithm 1 of the paper, one channel at a time,
- * innovation gating, re-initialization) with a disturbance estimate,
- * feedback-linearizing LQR, and the drive stage (forces to duties, the
- * leg-speed reference governor), on the generated model functions.
- * The estimator of the controller (api.c sequences a step, law.c
- * acts on its estimate); the same algorithm as runtime_py/controller.py.
+/* The controller's estimator: the fault-tolerant EKF (Algorithm 1 of the
+ * paper, one channel at a time, innovation gating, re-initialization) with
+ * the disturbance, leg-effectiveness and gyro-bias estimates, the channels'
+ * stuck and drift tests, and delayed fusion, on the generated model
+ * functions (api.c sequences a step, law.c acts on the estimate). The same
+ * algorithm as runtime_py/controller.py.
  *
  * Where the time goes, and the structure each part uses (docs/design/controller.md):
  * the prediction P- = Phi P Phi^T + Q works on Phi = [[F, G], [0, I]] (d is a
@@ -494,26 +494,12 @@ static void predict_forward(const stewart_controller *c, const tuning *tu, const
     }
 }
 
-/* P- = Phi P Phi^T + Q into pn (n = 18, or 12 without d: its columns 0..5
- * whole, the others' lower part; sl_sym_downdate), for Phi = [[F, G], [0, I]]
- * and Q = [[Q_x, 0], [0, Q_d]] (the generator checks both), from the
- * Cholesky factor L of P (l: lower, n x n, leading dimension n; the health
- * check's, P = L L^T): T = [F G] L (into wp, 12 x n; column j sums rows
- * k >= j of L), P-_xx = T T^T + Q_x (the lower triangle, mirrored into the
- * whole columns), P-_dx = L_d T^T (L_d: the rows of d; row m sums k <= m),
- * P-_dd = P_dd + Q_d. 4,572 multiply-adds for 18 states, 5,292 from P
- * itself (modelgen.model.covariance_prediction, which the Python runtime
- * runs: the two agree to rounding) and 11,664 for the dense product.
- * p: the committed covariance (full), for P_dd. */
-SL_INLINE void predict_covariance(int n, const double *restrict p, const double *restrict l,
-                                  const double *restrict top, const double *restrict qx,
-                                  const double *restrict qd, double *restrict wp,
-                                  double *restrict pn)
+/* T = [F G] L into wp (12 x nd, nd: the states that move xi), two columns at
+ * once: column j sums rows k >= j of L (see predict_covariance). */
+SL_INLINE void predict_fg_l(int n, int nd, const double *restrict l, const double *restrict top,
+                            double *restrict wp)
 {
     enum { V = NX / 2 };                             /* pairs of rows of a 12-row column */
-    /* the states that move xi: (xi, d, e); [F G]'s columns of the gyro bias
-     * are 0 (the generator checks it), and so are T's: skipped */
-    const int nd = n < NMOVE ? n : NMOVE;
     for (int j = 0; j < nd; j += 2) {                /* T = [F G] L, two columns at once */
         sl_v2 a0[V], a1[V];
         const sl_v2 d0 = sl_splat2(l[j + n * j]);    /* k = j: L[j, j + 1] = 0 */
@@ -538,6 +524,14 @@ SL_INLINE void predict_covariance(int n, const double *restrict p, const double 
             sl_store2(wp + NX * (j + 1) + 2 * v, a1[v]);
         }
     }
+}
+
+/* P-_xx = T T^T + Q_x into pn's lower triangle, mirrored into the whole
+ * columns 0..5 (see predict_covariance). */
+SL_INLINE void predict_xx(int nd, const double *restrict wp, const double *restrict qx,
+                          double *restrict pn)
+{
+    enum { V = NX / 2 };
     SL_UNROLL
     for (int j = 0; j < NX; j += 2) {                /* P-_xx: columns j, j + 1 from row j on */
         sl_v2 a0[V], a1[V];
@@ -563,6 +557,14 @@ SL_INLINE void predict_covariance(int n, const double *restrict p, const double 
         for (int b = 0; b < 2; ++b)                  /* the whole columns' upper part */
             for (int i = j + b + 1; i < NQ; ++i) pn[j + b + NE * i] = pn[i + NE * (j + b)];
     }
+}
+
+/* P-_dx = L_d T^T into pn's rows 12.. of columns 0..11: rows in pairs, an odd
+ * last row alone (see predict_covariance). */
+SL_INLINE void predict_dx(int n, int nd, const double *restrict l, const double *restrict wp,
+                          double *restrict pn)
+{
+    enum { V = NX / 2 };
     for (int m = NX; m + 1 < n; m += 2) {            /* P-_dx: rows m, m + 1 */
         sl_v2 a0[V], a1[V];
         SL_UNROLL_SCALAR
@@ -605,6 +607,31 @@ SL_INLINE void predict_covariance(int n, const double *restrict p, const double 
         for (int v = 0; v < V; ++v) sl_store2(r0 + 2 * v, a0[v]);
         for (int i = 0; i < NX; ++i) pn[m + NE * i] = r0[i];
     }
+}
+
+/* P- = Phi P Phi^T + Q into pn (n = 18, or 12 without d: its columns 0..5
+ * whole, the others' lower part; sl_sym_downdate), for Phi = [[F, G], [0, I]]
+ * and Q = [[Q_x, 0], [0, Q_d]] (the generator checks both), from the
+ * Cholesky factor L of P (l: lower, n x n, leading dimension n; the health
+ * check's, P = L L^T): T = [F G] L (into wp, 12 x n; column j sums rows
+ * k >= j of L), P-_xx = T T^T + Q_x (the lower triangle, mirrored into the
+ * whole columns), P-_dx = L_d T^T (L_d: the rows of d; row m sums k <= m),
+ * P-_dd = P_dd + Q_d. 4,572 multiply-adds for 18 states, 5,292 from P
+ * itself (modelgen.model.covariance_prediction, which the Python runtime
+ * runs: the two agree to rounding) and 11,664 for the dense product.
+ * p: the committed covariance (full), for P_dd. */
+SL_INLINE void predict_covariance(int n, const double *restrict p, const double *restrict l,
+                                  const double *restrict top, const double *restrict qx,
+                                  const double *restrict qd, double *restrict wp,
+                                  double *restrict pn)
+{
+    enum { V = NX / 2 };                             /* pairs of rows of a 12-row column */
+    /* the states that move xi: (xi, d, e); [F G]'s columns of the gyro bias
+     * are 0 (the generator checks it), and so are T's: skipped */
+    const int nd = n < NMOVE ? n : NMOVE;
+    predict_fg_l(n, nd, l, top, wp);
+    predict_xx(nd, wp, qx, pn);
+    predict_dx(n, nd, l, wp, pn);
     for (int m = NX; m < n; ++m)                     /* P-_dd */
         for (int k = NX; k <= m; ++k) pn[m + NE * k] = p[m + NE * k] + qd[(m - NX) + NR * (k - NX)];
 }

@@ -276,84 +276,99 @@ static void test_status_and_conditions(void)
                        1u << STEWART_WARN_CHANNEL_ISOLATED, 0, 1.0, NULL) == SV_OK);
 }
 
+/* In a moving state: the saturation budget, a non-finite output, a duty out
+ * of range, the controller's errors and the statuses tolerated. */
+static void test_output_faults_in(sv_state state)
+{
+    supervisor sv;
+    for (int driven = 0; driven < 2; ++driven) {          /* saturation budget */
+        reach(&sv, state);
+        const double limit = driven ? -1.0 : STEWART_MAX_FORCE;
+        for (int32_t k = 0; k < cfg.sat_budget; ++k) CHECK(outputs(&sv, 300 + k, -1, driven, limit, NULL) == SV_OK);
+        CHECK(outputs(&sv, 300 + cfg.sat_budget, -1, driven, 0.5, NULL) == SV_OK);   /* resets */
+        for (int32_t k = 0; k < cfg.sat_budget; ++k) CHECK(outputs(&sv, 400 + k, -1, driven, limit, NULL) == SV_OK);
+        CHECK(outputs(&sv, 400 + cfg.sat_budget, -1, driven, limit, NULL) == SV_FAULTED);
+        expect_fault(&sv, SV_SRC_SATURATION, 400 + cfg.sat_budget);
+
+        reach(&sv, state);                             /* a non-finite output */
+        CHECK(outputs(&sv, 500, -1, driven, NAN, NULL) == SV_FAULTED);
+        expect_fault(&sv, SV_SRC_CONTROL, 500);
+    }
+    reach(&sv, state);                                 /* a duty out of range */
+    CHECK(outputs(&sv, 501, -1, 1, 1.5, NULL) == SV_FAULTED);
+    expect_fault(&sv, SV_SRC_CONTROL, 501);
+    const int32_t control_errors[] = {STEWART_ERR_NULL_POINTER, STEWART_ERR_NOT_INITIALIZED,
+                                      STEWART_ERR_MEMORY, STEWART_ERR_BAD_MODE,
+                                      STEWART_ERR_ILL_CONDITIONED, 99};
+    for (int j = 0; j < 6; ++j) {
+        reach(&sv, state);
+        CHECK(outputs(&sv, 510, control_errors[j], 0, 1.0, NULL) == SV_FAULTED);
+        expect_fault(&sv, SV_SRC_CONTROL, 510);
+    }
+    const int32_t estimator_errors[] = {STEWART_ERR_ESTIMATOR, STEWART_ERR_NUMERIC};
+    for (int j = 0; j < 2; ++j) {
+        reach(&sv, state);
+        CHECK(outputs(&sv, 520, estimator_errors[j], 0, 1.0, NULL) == SV_FAULTED);
+        expect_fault(&sv, SV_SRC_ESTIMATOR, 520);
+    }
+    const int32_t tolerated[] = {STEWART_OK, STEWART_ERR_MEASUREMENT_NONFINITE,
+                                 STEWART_ERR_MEASUREMENT_RANGE, STEWART_ERR_REFERENCE,
+                                 STEWART_WARN_REINITIALIZED, STEWART_WARN_GATED,
+                                 STEWART_WARN_CHANNEL_ISOLATED,
+                                 STEWART_WARN_MEASUREMENT_LATE};
+    reach(&sv, state);
+    for (int j = 0; j < 8; ++j) CHECK(outputs(&sv, 530 + j, tolerated[j], 0, 1.0, NULL) == SV_OK);
+}
+
+/* In a moving state: the estimator's budgets (the first FK, re-initializations
+ * close together or spread out, gating in a row). */
+static void test_estimator_budgets_in(sv_state state)
+{
+    supervisor sv;
+    int32_t counters[STEWART_COUNTERS];
+    reach(&sv, state);                                 /* the first FK: budget */
+    for (int32_t k = 0; k < cfg.fk_budget; ++k)
+        CHECK(outputs(&sv, 600 + k, STEWART_ERR_FORWARD_KINEMATICS, 0, 1.0, NULL) == SV_OK);
+    CHECK(outputs(&sv, 600 + cfg.fk_budget, STEWART_ERR_FORWARD_KINEMATICS, 0, 1.0, NULL) == SV_FAULTED);
+    expect_fault(&sv, SV_SRC_ESTIMATOR, 600 + cfg.fk_budget);
+
+    reach(&sv, state);                                 /* re-initializations */
+    memset(counters, 0, sizeof counters);
+    CHECK(outputs(&sv, 700, 0, 0, 1.0, counters) == SV_OK);
+    for (int r = 1; r <= cfg.reinit_max; ++r) {
+        counters[STEWART_COUNTERS - 1] = r;
+        CHECK(outputs(&sv, 700 + r, STEWART_WARN_REINITIALIZED, 0, 1.0, counters) == SV_OK);
+    }
+    counters[STEWART_COUNTERS - 1] = cfg.reinit_max + 1;
+    CHECK(outputs(&sv, 710, STEWART_WARN_REINITIALIZED, 0, 1.0, counters) == SV_FAULTED);
+    expect_fault(&sv, SV_SRC_ESTIMATOR, 710);
+    reach(&sv, state);                                 /* ... spread out: fine */
+    memset(counters, 0, sizeof counters);
+    CHECK(outputs(&sv, 0, 0, 0, 1.0, counters) == SV_OK);
+    for (int r = 1; r <= 3 * cfg.reinit_max; ++r) {
+        counters[STEWART_COUNTERS - 1] = r;
+        CHECK(outputs(&sv, (int64_t)r * cfg.reinit_window, 12, 0, 1.0, counters) == SV_OK);
+    }
+
+    reach(&sv, state);                                 /* gating in a row */
+    memset(counters, 0, sizeof counters);
+    CHECK(outputs(&sv, 800, 0, 0, 1.0, counters) == SV_OK);
+    for (int32_t k = 1; k <= cfg.gated_budget; ++k) {
+        counters[2 * STEWART_NY + 3] = k;
+        CHECK(outputs(&sv, 800 + k, STEWART_WARN_GATED, 0, 1.0, counters) == SV_OK);
+    }
+    counters[2 * STEWART_NY + 3] = cfg.gated_budget + 1;
+    CHECK(outputs(&sv, 900, STEWART_WARN_GATED, 0, 1.0, counters) == SV_FAULTED);
+    expect_fault(&sv, SV_SRC_ESTIMATOR, 900);
+}
+
 static void test_output_sources(void)
 {
     supervisor sv;
     const sv_state moving[3] = {SV_HOMING, SV_RUN, SV_HOLD};
-    int32_t counters[STEWART_COUNTERS];
     for (int i = 0; i < 3; ++i) {
-        for (int driven = 0; driven < 2; ++driven) {          /* saturation budget */
-            reach(&sv, moving[i]);
-            const double limit = driven ? -1.0 : STEWART_MAX_FORCE;
-            for (int32_t k = 0; k < cfg.sat_budget; ++k) CHECK(outputs(&sv, 300 + k, -1, driven, limit, NULL) == SV_OK);
-            CHECK(outputs(&sv, 300 + cfg.sat_budget, -1, driven, 0.5, NULL) == SV_OK);   /* resets */
-            for (int32_t k = 0; k < cfg.sat_budget; ++k) CHECK(outputs(&sv, 400 + k, -1, driven, limit, NULL) == SV_OK);
-            CHECK(outputs(&sv, 400 + cfg.sat_budget, -1, driven, limit, NULL) == SV_FAULTED);
-            expect_fault(&sv, SV_SRC_SATURATION, 400 + cfg.sat_budget);
-
-            reach(&sv, moving[i]);                             /* a non-finite output */
-            CHECK(outputs(&sv, 500, -1, driven, NAN, NULL) == SV_FAULTED);
-            expect_fault(&sv, SV_SRC_CONTROL, 500);
-        }
-        reach(&sv, moving[i]);                                 /* a duty out of range */
-        CHECK(outputs(&sv, 501, -1, 1, 1.5, NULL) == SV_FAULTED);
-        expect_fault(&sv, SV_SRC_CONTROL, 501);
-        const int32_t control_errors[] = {STEWART_ERR_NULL_POINTER, STEWART_ERR_NOT_INITIALIZED,
-                                          STEWART_ERR_MEMORY, STEWART_ERR_BAD_MODE,
-                                          STEWART_ERR_ILL_CONDITIONED, 99};
-        for (int j = 0; j < 6; ++j) {
-            reach(&sv, moving[i]);
-            CHECK(outputs(&sv, 510, control_errors[j], 0, 1.0, NULL) == SV_FAULTED);
-            expect_fault(&sv, SV_SRC_CONTROL, 510);
-        }
-        const int32_t estimator_errors[] = {STEWART_ERR_ESTIMATOR, STEWART_ERR_NUMERIC};
-        for (int j = 0; j < 2; ++j) {
-            reach(&sv, moving[i]);
-            CHECK(outputs(&sv, 520, estimator_errors[j], 0, 1.0, NULL) == SV_FAULTED);
-            expect_fault(&sv, SV_SRC_ESTIMATOR, 520);
-        }
-        const int32_t tolerated[] = {STEWART_OK, STEWART_ERR_MEASUREMENT_NONFINITE,
-                                     STEWART_ERR_MEASUREMENT_RANGE, STEWART_ERR_REFERENCE,
-                                     STEWART_WARN_REINITIALIZED, STEWART_WARN_GATED,
-                                     STEWART_WARN_CHANNEL_ISOLATED,
-                                     STEWART_WARN_MEASUREMENT_LATE};
-        reach(&sv, moving[i]);
-        for (int j = 0; j < 8; ++j) CHECK(outputs(&sv, 530 + j, tolerated[j], 0, 1.0, NULL) == SV_OK);
-
-        reach(&sv, moving[i]);                                 /* the first FK: budget */
-        for (int32_t k = 0; k < cfg.fk_budget; ++k)
-            CHECK(outputs(&sv, 600 + k, STEWART_ERR_FORWARD_KINEMATICS, 0, 1.0, NULL) == SV_OK);
-        CHECK(outputs(&sv, 600 + cfg.fk_budget, STEWART_ERR_FORWARD_KINEMATICS, 0, 1.0, NULL) == SV_FAULTED);
-        expect_fault(&sv, SV_SRC_ESTIMATOR, 600 + cfg.fk_budget);
-
-        reach(&sv, moving[i]);                                 /* re-initializations */
-        memset(counters, 0, sizeof counters);
-        CHECK(outputs(&sv, 700, 0, 0, 1.0, counters) == SV_OK);
-        for (int r = 1; r <= cfg.reinit_max; ++r) {
-            counters[STEWART_COUNTERS - 1] = r;
-            CHECK(outputs(&sv, 700 + r, STEWART_WARN_REINITIALIZED, 0, 1.0, counters) == SV_OK);
-        }
-        counters[STEWART_COUNTERS - 1] = cfg.reinit_max + 1;
-        CHECK(outputs(&sv, 710, STEWART_WARN_REINITIALIZED, 0, 1.0, counters) == SV_FAULTED);
-        expect_fault(&sv, SV_SRC_ESTIMATOR, 710);
-        reach(&sv, moving[i]);                                 /* ... spread out: fine */
-        memset(counters, 0, sizeof counters);
-        CHECK(outputs(&sv, 0, 0, 0, 1.0, counters) == SV_OK);
-        for (int r = 1; r <= 3 * cfg.reinit_max; ++r) {
-            counters[STEWART_COUNTERS - 1] = r;
-            CHECK(outputs(&sv, (int64_t)r * cfg.reinit_window, 12, 0, 1.0, counters) == SV_OK);
-        }
-
-        reach(&sv, moving[i]);                                 /* gating in a row */
-        memset(counters, 0, sizeof counters);
-        CHECK(outputs(&sv, 800, 0, 0, 1.0, counters) == SV_OK);
-        for (int32_t k = 1; k <= cfg.gated_budget; ++k) {
-            counters[2 * STEWART_NY + 3] = k;
-            CHECK(outputs(&sv, 800 + k, STEWART_WARN_GATED, 0, 1.0, counters) == SV_OK);
-        }
-        counters[2 * STEWART_NY + 3] = cfg.gated_budget + 1;
-        CHECK(outputs(&sv, 900, STEWART_WARN_GATED, 0, 1.0, counters) == SV_FAULTED);
-        expect_fault(&sv, SV_SRC_ESTIMATOR, 900);
+        test_output_faults_in(moving[i]);
+        test_estimator_budgets_in(moving[i]);
     }
     reach(&sv, SV_IDLE);                                       /* IDLE: outputs off, not checked */
     CHECK(outputs(&sv, 1, STEWART_ERR_NUMERIC, 0, NAN, NULL) == SV_OK && sv.state == SV_IDLE);

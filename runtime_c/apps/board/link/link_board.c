@@ -571,6 +571,65 @@ static void handle_slot(link_board *l, board_app *a, int64_t k, const rx_slot *s
     if (link_decode(s->buf, s->n, &m) == LINK_OK) handle(l, a, k, s->buf, s->n, &m, &s->from, s->rx_us);
 }
 
+/* A datagram's receipt time (CLOCK_MONOTONIC, us): the kernel's stamp
+ * (SCM_TIMESTAMPNS, realtime: less realtime_ahead), else the poll's. */
+static uint64_t receipt_us(struct msghdr *mh, uint64_t poll_us, int64_t realtime_ahead)
+{
+    uint64_t rx_us = poll_us;
+    for (struct cmsghdr *c = CMSG_FIRSTHDR(mh); c; c = CMSG_NXTHDR(mh, c)) {
+        if (c->cmsg_level != SOL_SOCKET || c->cmsg_type != SCM_TIMESTAMPNS) continue;
+        struct timespec ts;
+        memcpy(&ts, CMSG_DATA(c), sizeof ts);
+        const uint64_t rt = (uint64_t)ts.tv_sec * 1000000u + (uint64_t)ts.tv_nsec / 1000u;
+        const uint64_t mono = rt - (uint64_t)realtime_ahead;
+        if (mono <= poll_us) rx_us = mono;              /* a realtime step: the poll's */
+    }
+    return rx_us;
+}
+
+/* A datagram of a session the board knows (its own, a pending one, or a
+ * HELLO outside any): a stranger's costs no MAC and takes no slot. */
+static int session_known(const link_board *l, const link_msg *m)
+{
+    int known = m->type == LINK_HELLO && m->session == 0;
+    known |= l->session && m->session == l->session;
+    for (int j = 0; !known && j < LINK_BOARD_PENDING; ++j)
+        known = l->pending[j].used && l->pending[j].session == m->session;
+    return known;
+}
+
+/* The reservoir's datagrams other than E-stops handled in the order they came
+ * (a few: insertion sort). */
+static void handle_in_order(link_board *l, board_app *a, int64_t k, int n_others)
+{
+    for (int i = 1; i < n_others; ++i) {
+        for (int j = i; j > 0 && rx_slots[j].order < rx_slots[j - 1].order; --j) {
+            static rx_slot t;
+            t = rx_slots[j];
+            rx_slots[j] = rx_slots[j - 1];
+            rx_slots[j - 1] = t;
+        }
+    }
+    for (int i = 0; i < n_others; ++i) handle_slot(l, a, k, &rx_slots[i]);
+}
+
+/* Every LINK_BOARD_PROBE_PERIODS periods with a peer, a HEARTBEAT that probes
+ * the PC's clock. */
+static void probe_clock(link_board *l, int64_t k)
+{
+    if (!(l->have_peer && k - l->probe_period >= LINK_BOARD_PROBE_PERIODS)) return;
+    link_msg p;
+    memset(&p, 0, sizeof p);
+    p.type = LINK_HEARTBEAT;
+    p.u.heartbeat.rx_count = l->rx_count;
+    p.u.heartbeat.rx_bad = l->rx_bad;
+    send_to(l, &l->peer, &p);
+    const int slot = (int)(l->probes++ % LINK_BOARD_PROBES);
+    l->probe_seq[slot] = p.seq;
+    l->probe_t_us[slot] = p.t_us;
+    l->probe_period = k;
+}
+
 void link_board_poll(link_board *l, board_app *a, const rt_tick *tick)
 {
     const int64_t k = tick->period;
@@ -605,24 +664,10 @@ void link_board_poll(link_board *l, board_app *a, const rt_tick *tick)
         if (n < 0) break;                                   /* EAGAIN: nothing more this period */
         if (mh.msg_namelen != sizeof from || from.sin_family != AF_INET
             || (mh.msg_flags & MSG_TRUNC)) { l->rx_bad++; continue; }
-        uint64_t rx_us = poll_us;
-        for (struct cmsghdr *c = CMSG_FIRSTHDR(&mh); c; c = CMSG_NXTHDR(&mh, c)) {
-            if (c->cmsg_level != SOL_SOCKET || c->cmsg_type != SCM_TIMESTAMPNS) continue;
-            struct timespec ts;
-            memcpy(&ts, CMSG_DATA(c), sizeof ts);
-            const uint64_t rt = (uint64_t)ts.tv_sec * 1000000u + (uint64_t)ts.tv_nsec / 1000u;
-            const uint64_t mono = rt - (uint64_t)realtime_ahead;
-            if (mono <= poll_us) rx_us = mono;              /* a realtime step: the poll's */
-        }
+        const uint64_t rx_us = receipt_us(&mh, poll_us, realtime_ahead);
         if (link_decode(cur, (size_t)n, &m) != LINK_OK) { l->rx_bad++; continue; }
         if (!l->key.set) { l->rx_no_key++; continue; }
-        /* a stranger's datagram (no session of the board's, not a HELLO) costs no
-         * MAC and takes no slot */
-        int known = m.type == LINK_HELLO && m.session == 0;
-        known |= l->session && m.session == l->session;
-        for (int j = 0; !known && j < LINK_BOARD_PENDING; ++j)
-            known = l->pending[j].used && l->pending[j].session == m.session;
-        if (!known) { l->rx_unknown++; continue; }
+        if (!session_known(l, &m)) { l->rx_unknown++; continue; }
         const int estop = is_estop(&m);
         int *seen = estop ? &estops : &others;
         const int slot = reservoir_slot(l, *seen, estop ? LINK_BOARD_MAX_ESTOPS : LINK_BOARD_MAX_RX);
@@ -634,29 +679,9 @@ void link_board_poll(link_board *l, board_app *a, const rt_tick *tick)
     if (n_read == LINK_BOARD_MAX_READ) l->rx_drained_short++;      /* more may wait: a flood */
     const int n_estops = estops < LINK_BOARD_MAX_ESTOPS ? estops : LINK_BOARD_MAX_ESTOPS;
     for (int i = 0; i < n_estops; ++i) handle_slot(l, a, k, &estop_slots[i]);
-    int n_others = others < LINK_BOARD_MAX_RX ? others : LINK_BOARD_MAX_RX;
-    for (int i = 1; i < n_others; ++i) {                /* the order they came (a few: insertion) */
-        for (int j = i; j > 0 && rx_slots[j].order < rx_slots[j - 1].order; --j) {
-            static rx_slot t;
-            t = rx_slots[j];
-            rx_slots[j] = rx_slots[j - 1];
-            rx_slots[j - 1] = t;
-        }
-    }
-    for (int i = 0; i < n_others; ++i) handle_slot(l, a, k, &rx_slots[i]);
+    handle_in_order(l, a, k, others < LINK_BOARD_MAX_RX ? others : LINK_BOARD_MAX_RX);
     board_app_link_alive(a, k - l->last_rx_period <= l->timeout_periods);
-    if (l->have_peer && k - l->probe_period >= LINK_BOARD_PROBE_PERIODS) {
-        link_msg p;                                         /* a probe of the PC's clock */
-        memset(&p, 0, sizeof p);
-        p.type = LINK_HEARTBEAT;
-        p.u.heartbeat.rx_count = l->rx_count;
-        p.u.heartbeat.rx_bad = l->rx_bad;
-        send_to(l, &l->peer, &p);
-        const int slot = (int)(l->probes++ % LINK_BOARD_PROBES);
-        l->probe_seq[slot] = p.seq;
-        l->probe_t_us[slot] = p.t_us;
-        l->probe_period = k;
-    }
+    probe_clock(l, k);
 }
 
 void link_board_sensors(link_board *l, int64_t k, board_sensors *s)

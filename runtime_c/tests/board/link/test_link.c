@@ -127,6 +127,45 @@ static void test_clock(void)
     CHECK(link_clock_estimate(&c, 20000, &off, &bound) == LINK_OK && bound == 400 && off == ahead);
 }
 
+/* One golden vector (its message type and bytes): decoded, its fields, the
+ * tag under the key and not another, encoded back byte for byte; every
+ * signed byte's flip refused by the tag, every truncation and bit flip by
+ * the decoder. */
+static void check_vector(const char *type, uint8_t *bytes, size_t len, const link_mac_key *key,
+                         const link_mac_key *other)
+{
+    link_msg m;
+    const int st = link_decode(bytes, len, &m);
+    CHECK(st == LINK_OK);
+    if (st != LINK_OK) { fprintf(stderr, "%s: %s\n", type, link_status_name(st)); return; }
+    check_fields(type, &m);
+    CHECK(link_authenticate(bytes, len, key) == LINK_OK);
+    CHECK(link_authenticate(bytes, len, other) == LINK_ERR_MAC);
+    uint8_t again[LINK_MAX_DATAGRAM];
+    size_t len2 = 0;
+    CHECK(link_encode(&m, key, again, sizeof again, &len2) == LINK_OK);
+    CHECK(len2 == len && !memcmp(again, bytes, len));
+    CHECK(link_encode(&m, key, again, len - 1, &len2) == LINK_ERR_SPACE);
+    CHECK(link_encode(&m, NULL, again, sizeof again, &len2) == LINK_ERR_ARGUMENT);
+    /* a flip in the signed bytes with the CRC made good: the layout may
+     * pass, the tag never does */
+    for (size_t i = 0; i + LINK_TAG_BYTES + 2 < len; ++i) {
+        memcpy(again, bytes, len);
+        again[i] ^= 0x01;
+        const uint16_t crc = link_crc16(again, len - 2);
+        again[len - 2] = (uint8_t)crc;
+        again[len - 1] = (uint8_t)(crc >> 8);
+        CHECK(link_authenticate(again, len, key) == LINK_ERR_MAC);
+    }
+    for (size_t cut = 0; cut < len; ++cut) CHECK(link_decode(bytes, cut, &m) != LINK_OK);
+    for (size_t i = 0; i < len; ++i)
+        for (int b = 0; b < 8; ++b) {
+            bytes[i] ^= (uint8_t)(1u << b);
+            CHECK(link_decode(bytes, len, &m) != LINK_OK);
+            bytes[i] ^= (uint8_t)(1u << b);
+        }
+}
+
 int main(int argc, char **argv)
 {
     test_clock();
@@ -174,36 +213,7 @@ int main(int argc, char **argv)
         }
         p = h;
         ++vectors;
-        link_msg m;
-        const int st = link_decode(bytes, len, &m);
-        CHECK(st == LINK_OK);
-        if (st != LINK_OK) { fprintf(stderr, "%s: %s\n", type, link_status_name(st)); continue; }
-        check_fields(type, &m);
-        CHECK(link_authenticate(bytes, len, &key) == LINK_OK);
-        CHECK(link_authenticate(bytes, len, &other) == LINK_ERR_MAC);
-        uint8_t again[LINK_MAX_DATAGRAM];
-        size_t len2 = 0;
-        CHECK(link_encode(&m, &key, again, sizeof again, &len2) == LINK_OK);
-        CHECK(len2 == len && !memcmp(again, bytes, len));
-        CHECK(link_encode(&m, &key, again, len - 1, &len2) == LINK_ERR_SPACE);
-        CHECK(link_encode(&m, NULL, again, sizeof again, &len2) == LINK_ERR_ARGUMENT);
-        /* a flip in the signed bytes with the CRC made good: the layout may
-         * pass, the tag never does */
-        for (size_t i = 0; i + LINK_TAG_BYTES + 2 < len; ++i) {
-            memcpy(again, bytes, len);
-            again[i] ^= 0x01;
-            const uint16_t crc = link_crc16(again, len - 2);
-            again[len - 2] = (uint8_t)crc;
-            again[len - 1] = (uint8_t)(crc >> 8);
-            CHECK(link_authenticate(again, len, &key) == LINK_ERR_MAC);
-        }
-        for (size_t cut = 0; cut < len; ++cut) CHECK(link_decode(bytes, cut, &m) != LINK_OK);
-        for (size_t i = 0; i < len; ++i)
-            for (int b = 0; b < 8; ++b) {
-                bytes[i] ^= (uint8_t)(1u << b);
-                CHECK(link_decode(bytes, len, &m) != LINK_OK);
-                bytes[i] ^= (uint8_t)(1u << b);
-            }
+        check_vector(type, bytes, len, &key, &other);
     }
     CHECK(vectors == 10);
     link_msg m;

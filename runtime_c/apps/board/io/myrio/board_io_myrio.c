@@ -430,6 +430,67 @@ static void test_pin(findings *f, int leg, const char *role, const char *name,
     }
 }
 
+/* The self-test's PWM part: each leg's configuration still in place and its
+ * compare settable, the SYSSELECT bits set. */
+static void test_pwm_outputs(findings *f)
+{
+    /* PWM: configuration still in place, compare settable (enable pulses of one
+     * step with IN1 = IN2 = 0: the bridge brakes, nothing moves) */
+    for (int i = 0; i < NLEG; ++i) {
+        static const uint16_t values[2] = {1, 0};
+        if (verify_pwm(i) != 0) {
+            problem(f, "leg %d PWM %s: configuration not as written (or unreadable)", i + 1,
+                    STEWART_BOARD_PWM_NAME[i]);
+            continue;
+        }
+        for (int k = 0; k < 2; ++k) {
+            uint16_t back = 0xFFFF;
+            if (write_cmp(i, values[k]) != 0 || read_u16(g.pwm[i].cmp, &back) || back != values[k]) {
+                problem(f, "leg %d PWM %s: compare %u written, %u read back", i + 1,
+                        STEWART_BOARD_PWM_NAME[i], values[k], back);
+                break;
+            }
+        }
+    }
+    for (int c = 0; c < 3; ++c) {
+        uint8_t v = 0;
+        if (g.sysselect_mask[c] && (read_u8(g.sysselect[c], &v) ||
+                                    (v & g.sysselect_mask[c]) != g.sysselect_mask[c]))
+            problem(f, "SYSSELECT%c: PWM bits 0x%02x not set (register 0x%02x)", 'A' + c,
+                    g.sysselect_mask[c], v);
+    }
+}
+
+/* The self-test's potentiometers: readable, in the input's range, the length
+ * near the stroke; the lengths' range into smin, smax. */
+static void test_potentiometers(findings *f, double *smin, double *smax)
+{
+    for (int i = 0; i < NLEG; ++i) {
+        uint16_t raw = 0;
+        if (read_u16(g.pot[i].val, &raw)) {
+            problem(f, "leg %d potentiometer %s: read failed (NiFpga status %ld)", i + 1,
+                    STEWART_BOARD_POT_NAME[i], (long)g.last_status);
+            continue;
+        }
+        double v = volts_of(&g.pot[i], raw);
+        double s = (v - STEWART_BOARD_POT_OFFSET[i]) / STEWART_BOARD_POT_GAIN[i];
+        if (!(v >= STEWART_BOARD_POT_MIN_VOLTS[i] - VOLTS_SLACK &&
+              v <= STEWART_BOARD_POT_MAX_VOLTS[i] + VOLTS_SLACK)) {
+            problem(f, "leg %d potentiometer %s: %.3f V, outside the input's [%g, %g] V", i + 1,
+                    STEWART_BOARD_POT_NAME[i], v, STEWART_BOARD_POT_MIN_VOLTS[i],
+                    STEWART_BOARD_POT_MAX_VOLTS[i]);
+        } else if (!(s >= STEWART_MIN_LEG_LENGTH - LENGTH_SLACK &&
+                     s <= STEWART_MAX_LEG_LENGTH + LENGTH_SLACK)) {
+            problem(f, "leg %d potentiometer %s: %.3f V = %.4f m, outside the stroke [%g, %g] m "
+                    "(wiring or calibration)", i + 1, STEWART_BOARD_POT_NAME[i], v, s,
+                    STEWART_MIN_LEG_LENGTH, STEWART_MAX_LEG_LENGTH);
+        } else {
+            *smin = s < *smin ? s : *smin;
+            *smax = s > *smax ? s : *smax;
+        }
+    }
+}
+
 static int myrio_self_test(board_io *io, char *msg, size_t size)
 {
     findings f;
@@ -442,62 +503,14 @@ static int myrio_self_test(board_io *io, char *msg, size_t size)
         return BOARD_IO_ERR_STATE;
     }
     if (outputs_zero() != BOARD_IO_OK) problem(&f, "zero duty could not be written");
-    /* PWM: configuration still in place, compare settable (enable pulses of one
-     * step with IN1 = IN2 = 0: the bridge brakes, nothing moves) */
-    for (int i = 0; i < NLEG; ++i) {
-        static const uint16_t values[2] = {1, 0};
-        if (verify_pwm(i) != 0) {
-            problem(&f, "leg %d PWM %s: configuration not as written (or unreadable)", i + 1,
-                    STEWART_BOARD_PWM_NAME[i]);
-            continue;
-        }
-        for (int k = 0; k < 2; ++k) {
-            uint16_t back = 0xFFFF;
-            if (write_cmp(i, values[k]) != 0 || read_u16(g.pwm[i].cmp, &back) || back != values[k]) {
-                problem(&f, "leg %d PWM %s: compare %u written, %u read back", i + 1,
-                        STEWART_BOARD_PWM_NAME[i], values[k], back);
-                break;
-            }
-        }
-    }
-    for (int c = 0; c < 3; ++c) {
-        uint8_t v = 0;
-        if (g.sysselect_mask[c] && (read_u8(g.sysselect[c], &v) ||
-                                    (v & g.sysselect_mask[c]) != g.sysselect_mask[c]))
-            problem(&f, "SYSSELECT%c: PWM bits 0x%02x not set (register 0x%02x)", 'A' + c,
-                    g.sysselect_mask[c], v);
-    }
+    test_pwm_outputs(&f);
     /* direction pins: each high and low, alone, with the enable at 0 */
     (void)outputs_zero();
     for (int i = 0; i < NLEG; ++i) {
         test_pin(&f, i, "IN1", STEWART_BOARD_IN1_NAME[i], &g.in1[i], g.in1_bank[i]);
         test_pin(&f, i, "IN2", STEWART_BOARD_IN2_NAME[i], &g.in2[i], g.in2_bank[i]);
     }
-    /* potentiometers: readable, in the input's range, the length near the stroke */
-    for (int i = 0; i < NLEG; ++i) {
-        uint16_t raw = 0;
-        if (read_u16(g.pot[i].val, &raw)) {
-            problem(&f, "leg %d potentiometer %s: read failed (NiFpga status %ld)", i + 1,
-                    STEWART_BOARD_POT_NAME[i], (long)g.last_status);
-            continue;
-        }
-        double v = volts_of(&g.pot[i], raw);
-        double s = (v - STEWART_BOARD_POT_OFFSET[i]) / STEWART_BOARD_POT_GAIN[i];
-        if (!(v >= STEWART_BOARD_POT_MIN_VOLTS[i] - VOLTS_SLACK &&
-              v <= STEWART_BOARD_POT_MAX_VOLTS[i] + VOLTS_SLACK)) {
-            problem(&f, "leg %d potentiometer %s: %.3f V, outside the input's [%g, %g] V", i + 1,
-                    STEWART_BOARD_POT_NAME[i], v, STEWART_BOARD_POT_MIN_VOLTS[i],
-                    STEWART_BOARD_POT_MAX_VOLTS[i]);
-        } else if (!(s >= STEWART_MIN_LEG_LENGTH - LENGTH_SLACK &&
-                     s <= STEWART_MAX_LEG_LENGTH + LENGTH_SLACK)) {
-            problem(&f, "leg %d potentiometer %s: %.3f V = %.4f m, outside the stroke [%g, %g] m "
-                    "(wiring or calibration)", i + 1, STEWART_BOARD_POT_NAME[i], v, s,
-                    STEWART_MIN_LEG_LENGTH, STEWART_MAX_LEG_LENGTH);
-        } else {
-            smin = s < smin ? s : smin;
-            smax = s > smax ? s : smax;
-        }
-    }
+    test_potentiometers(&f, &smin, &smax);
 #if STEWART_BOARD_ESTOP_PRESENT
     {
         uint8_t in = 0;
