@@ -22,7 +22,7 @@ REPO = Path(__file__).resolve().parent.parent
 #: generated contract's (modelgen/contracts/) that it includes
 CONTRACTS_H = REPO / "generated" / "stewart_contracts.h"
 HEADERS = sorted((REPO / "runtime_c" / "include" / "stewart").glob("*.h")) + [CONTRACTS_H]
-SUPERVISOR_H = REPO / "runtime_c" / "board" / "supervisor.h"
+SUPERVISOR_H = REPO / "runtime_c" / "apps" / "board" / "supervisor.h"
 PARAMS = REPO / "modelgen" / "default_params.toml"
 MANIFEST = REPO / "generated" / "manifest.json"
 
