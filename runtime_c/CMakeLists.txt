@@ -234,15 +234,11 @@ endif()
 add_executable(stewart_hover_example examples/hover.c)
 target_link_libraries(stewart_hover_example PRIVATE stewart::controller m)
 
+# ctest: the tests are defined in tests/ (below); enabled before the
+# subfolders, so that CMake rewrites each folder's test file (a build folder
+# configured before the tests moved to tests/ would keep its old entries)
 if(STEWART_BUILD_TESTS)
   enable_testing()
-  foreach(t test_linalg test_controller)
-    add_executable(${t} tests/controller/${t}.c)
-    target_include_directories(${t} PRIVATE src/controller tests "${STEWART_GENERATED_DIR}")
-    target_link_libraries(${t} PRIVATE stewart_model_static)
-    add_test(NAME ${t} COMMAND ${t})
-  endforeach()
-  add_test(NAME hover_example COMMAND stewart_hover_example)
 endif()
 
 # libstewart_sim: the closed loop in C (runtime_c/src/sim/; docs/guides/simulation.md: "The closed loop in C"),
@@ -258,6 +254,12 @@ include(apps/board/io/myrio/myrio.cmake)
 option(STEWART_BUILD_BOARD "Build the board program stewart_board and its tests" ON)
 if(STEWART_BUILD_BOARD)
   add_subdirectory(apps/board board)
+endif()
+
+# The C unit tests (runtime_c/tests/, as the sources: controller/, sim/,
+# board/; ctest), in the build folder's tests/
+if(STEWART_BUILD_TESTS)
+  add_subdirectory(tests)
 endif()
 
 # Installed: the libraries, <stewart/stewart_controller.h>,

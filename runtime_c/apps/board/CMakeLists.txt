@@ -7,7 +7,6 @@ find_package(Threads REQUIRED)
 # libsodium's SHA-256, HMAC-SHA256 and constant-time compare, unchanged
 # (third_party/libsodium/VENDOR.md): its own code, so not the project's -Werror
 set(SODIUM_DIR "${PROJECT_SOURCE_DIR}/third_party/libsodium")
-set(STEWART_TESTS_DIR "${PROJECT_SOURCE_DIR}/tests")
 add_library(stewart_sodium STATIC "${SODIUM_DIR}/src/hash_sha256_cp.c"
             "${SODIUM_DIR}/src/auth_hmacsha256.c" "${SODIUM_DIR}/src/verify.c")
 target_include_directories(stewart_sodium PUBLIC "${SODIUM_DIR}/include")
@@ -39,30 +38,4 @@ add_executable(stewart_bench_link "${PROJECT_SOURCE_DIR}/bench/bench_link_mac.c"
 target_link_libraries(stewart_bench_link PRIVATE stewart_board_core)
 if(STEWART_STATIC_TOOLS)
   target_link_options(stewart_bench_link PRIVATE -static)
-endif()
-
-if(STEWART_BUILD_TESTS)
-  add_executable(test_supervisor "${STEWART_TESTS_DIR}/board/test_supervisor.c")
-  target_include_directories(test_supervisor PRIVATE "${STEWART_TESTS_DIR}")
-  target_link_libraries(test_supervisor PRIVATE stewart_board_core)
-  if(STEWART_STATIC_TOOLS)
-    target_link_options(test_supervisor PRIVATE -static)
-  endif()
-  add_test(NAME test_supervisor COMMAND test_supervisor)
-  # the link codec against the golden vectors the Python codec wrote
-  add_executable(test_link "${STEWART_TESTS_DIR}/board/link/test_link.c")
-  target_link_libraries(test_link PRIVATE stewart_board_core)
-  if(STEWART_STATIC_TOOLS)
-    target_link_options(test_link PRIVATE -static)
-  endif()
-  add_test(NAME test_link COMMAND test_link "${STEWART_TESTS_DIR}/board/link/link_vectors.json")
-  # the MAC against RFC 4231's and FIPS 180-4's vectors
-  add_executable(test_link_mac "${STEWART_TESTS_DIR}/board/link/test_link_mac.c")
-  target_include_directories(test_link_mac PRIVATE "${STEWART_TESTS_DIR}")
-  target_link_libraries(test_link_mac PRIVATE stewart_board_core)
-  if(STEWART_STATIC_TOOLS)
-    target_link_options(test_link_mac PRIVATE -static)
-  endif()
-  add_test(NAME test_link_mac COMMAND test_link_mac
-           "${STEWART_TESTS_DIR}/board/link/rfc4231_hmac_sha256.txt")
 endif()

@@ -14,17 +14,6 @@ target_link_options(stewart_sim PRIVATE -Wl,--gc-sections -Wl,-Bsymbolic
                     "-Wl,--version-script=${STEWART_EXPORT_MAP}")
 set_target_properties(stewart_sim PROPERTIES LINK_DEPENDS "${STEWART_EXPORT_MAP}")
 
-if(STEWART_BUILD_TESTS)
-  add_executable(test_sim "${PROJECT_SOURCE_DIR}/tests/sim/test_sim.c" stewart_sim.c)
-  target_include_directories(test_sim PRIVATE "${CMAKE_CURRENT_SOURCE_DIR}"
-                             "${PROJECT_SOURCE_DIR}/tests" "${STEWART_GENERATED_DIR}")
-  target_link_libraries(test_sim PRIVATE stewart_model_static m)
-  if(STEWART_STATIC_TOOLS)
-    target_link_options(test_sim PRIVATE -static)
-  endif()
-  add_test(NAME test_sim COMMAND test_sim)
-endif()
-
 # the benchmark (runtime_py bench-loop): a scenario through stewart_sim_run,
 # the reference from the board program's scenario.c
 add_executable(stewart_sim_bench "${PROJECT_SOURCE_DIR}/bench/bench_sim.c" stewart_sim.c

@@ -18,14 +18,14 @@
 # for its --io myrio). NI's NiFpga.c loads libNiFpga.so from the board at run
 # time (dlopen): a program with this backend links dynamically.
 #
-# Without it, the backend is compiled against the fake of NI's API
-# (tests/fakes/myrio/) into board_io_myrio_fake, for test_board_io_myrio only:
-# the fake is never linked into a program that runs on a board.
+# Without it, the backend is compiled only against the fake of NI's API
+# (tests/fakes/myrio/, by tests/CMakeLists.txt: board_io_myrio_fake, for
+# test_board_io_myrio only): the fake is never linked into a program that runs
+# on a board.
 set(MYRIO_C_SUPPORT_DIR "" CACHE PATH
     "Folder of NI's C Support for myRIO sources (MyRio.c, NiFpga.c, ...); empty: no myrio backend")
 set(STEWART_MYRIO_IO_DIR "${CMAKE_CURRENT_LIST_DIR}")
 get_filename_component(STEWART_BOARD_SOURCE_DIR "${CMAKE_CURRENT_LIST_DIR}/../.." ABSOLUTE)
-set(STEWART_MYRIO_FAKE_DIR "${CMAKE_CURRENT_SOURCE_DIR}/tests/fakes/myrio")
 if(NOT EXISTS "${STEWART_GENERATED_DIR}/stewart_board_config.h")
   message(FATAL_ERROR "${STEWART_GENERATED_DIR}/stewart_board_config.h is missing: "
                       "run `python -m modelgen generate`")
@@ -124,17 +124,4 @@ if(MYRIO_C_SUPPORT_DIR)
                              PRIVATE "${STEWART_GENERATED_DIR}")
   target_link_libraries(board_io_myrio PUBLIC myrio_c_support m)
   set(STEWART_BOARD_HAVE_MYRIO ON)
-endif()
-
-if(STEWART_BUILD_TESTS)
-  add_library(board_io_myrio_fake STATIC "${STEWART_MYRIO_IO_DIR}/board_io_myrio.c"
-                                         "${STEWART_MYRIO_FAKE_DIR}/fake_myrio.c")
-  target_include_directories(board_io_myrio_fake
-    PUBLIC "${STEWART_MYRIO_IO_DIR}" "${STEWART_BOARD_SOURCE_DIR}" "${STEWART_MYRIO_FAKE_DIR}"
-           "${STEWART_GENERATED_DIR}")
-  target_link_libraries(board_io_myrio_fake PUBLIC m)
-  add_executable(test_board_io_myrio tests/board/test_board_io_myrio.c)
-  target_include_directories(test_board_io_myrio PRIVATE tests)
-  target_link_libraries(test_board_io_myrio PRIVATE board_io_myrio_fake)
-  add_test(NAME test_board_io_myrio COMMAND test_board_io_myrio)
 endif()
