@@ -158,13 +158,13 @@ endif()
 # checks that the static library holds no other): the shared library's linker
 # drops what the controller does not call (--gc-sections), and exports the API
 # alone (cmake/stewart_controller.map).
-add_library(stewart_objects OBJECT src/stewart_controller.c)
+add_library(stewart_objects OBJECT src/controller/api.c src/controller/ekf.c src/controller/law.c)
 set_target_properties(stewart_objects PROPERTIES C_VISIBILITY_PRESET hidden)
 target_compile_options(stewart_objects PRIVATE -ffunction-sections -fdata-sections)
 target_include_directories(stewart_objects
   PUBLIC "$<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/include>"
          "$<BUILD_INTERFACE:${STEWART_PUBLIC_INCLUDE}>"
-  PRIVATE src "${STEWART_GENERATED_DIR}")
+  PRIVATE src/controller "${STEWART_GENERATED_DIR}")
 set(STEWART_OBJECTS $<TARGET_OBJECTS:stewart_objects>
     $<TARGET_OBJECTS:stewart_controller_generated_objects>)
 
@@ -201,7 +201,12 @@ target_link_libraries(stewart_model PRIVATE m)
 # library: what the C loop, the board program (its simulated I/O), the
 # benchmark and the tests link, who call generated functions the controller
 # does not (stewart_measurement, stewart_plant_step, ...). Not installed.
-add_library(stewart_model_static STATIC $<TARGET_OBJECTS:stewart_generated_objects>)
+# With it, the model API (src/model/stewart_model.h: kinematics, the drive's
+# inverse model, the plant and its sensors), the one way the C loop and the
+# board program reach the generated model; CasADi's stewart.h stays private to it.
+add_library(stewart_model_static STATIC src/model/stewart_model.c
+            $<TARGET_OBJECTS:stewart_generated_objects>)
+target_include_directories(stewart_model_static PUBLIC src/model PRIVATE "${STEWART_GENERATED_DIR}")
 target_link_libraries(stewart_model_static PUBLIC stewart_controller_static m)
 
 # The replay tool needs the controller alone; the benchmark and the tests call
@@ -210,7 +215,7 @@ add_executable(stewart_replay tools/stewart_replay.c)
 target_link_libraries(stewart_replay PRIVATE stewart_controller_static)
 
 add_executable(stewart_bench bench/bench_step.c)
-target_include_directories(stewart_bench PRIVATE src "${STEWART_GENERATED_DIR}")
+target_include_directories(stewart_bench PRIVATE src/controller "${STEWART_GENERATED_DIR}")
 target_link_libraries(stewart_bench PRIVATE stewart_model_static)
 
 # On the target the tools link statically where the toolchain can (gcc: they
@@ -229,28 +234,32 @@ endif()
 add_executable(stewart_hover_example examples/hover.c)
 target_link_libraries(stewart_hover_example PRIVATE stewart::controller m)
 
+# ctest: the tests are defined in tests/ (below); enabled before the
+# subfolders, so that CMake rewrites each folder's test file (a build folder
+# configured before the tests moved to tests/ would keep its old entries)
 if(STEWART_BUILD_TESTS)
   enable_testing()
-  foreach(t test_linalg test_controller)
-    add_executable(${t} tests/${t}.c)
-    target_include_directories(${t} PRIVATE src "${STEWART_GENERATED_DIR}")
-    target_link_libraries(${t} PRIVATE stewart_model_static)
-    add_test(NAME ${t} COMMAND ${t})
-  endforeach()
-  add_test(NAME hover_example COMMAND stewart_hover_example)
 endif()
 
-# libstewart_sim: the closed loop in C (runtime_c/sim/; docs/guides/simulation.md: "The closed loop in C")
-add_subdirectory(sim)
+# libstewart_sim: the closed loop in C (runtime_c/src/sim/; docs/guides/simulation.md: "The closed loop in C"),
+# built into the build folder's sim/
+add_subdirectory(src/sim sim)
 
 # The board program's myrio I/O backend (NI's C Support for myRIO with
 # -DMYRIO_C_SUPPORT_DIR=..., else only its test against a fake of NI's API)
-include(board/myrio.cmake)
+include(apps/board/io/myrio/myrio.cmake)
 
-# The board program stewart_board (runtime_c/board/; docs/guides/board.md).
+# The board program stewart_board (runtime_c/apps/board/; docs/guides/board.md),
+# built into the build folder's board/
 option(STEWART_BUILD_BOARD "Build the board program stewart_board and its tests" ON)
 if(STEWART_BUILD_BOARD)
-  add_subdirectory(board)
+  add_subdirectory(apps/board board)
+endif()
+
+# The C unit tests (runtime_c/tests/, as the sources: controller/, sim/,
+# board/; ctest), in the build folder's tests/
+if(STEWART_BUILD_TESTS)
+  add_subdirectory(tests)
 endif()
 
 # Installed: the libraries, <stewart/stewart_controller.h>,
