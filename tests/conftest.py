@@ -97,7 +97,8 @@ def pytest_collection_modifyitems(config, items):
     first_seen: dict[str, int] = {}
     for item in items:
         first_seen.setdefault(item.path.name, len(first_seen))
-    items.sort(key=lambda item: (-seconds.get(item.path.name, 0.0), first_seen[item.path.name]))
+    items.sort(key=lambda item: (item.path.name not in seconds,
+                                 -seconds.get(item.path.name, 0.0), first_seen[item.path.name]))
 
 
 @pytest.fixture(scope="session")
