@@ -584,23 +584,27 @@ static void test_set_estimate_refusals(void)
 }
 
 /* Overflow in the prediction: the state is left as it was, the estimate is
- * marked lost, and the next good leg lengths bring it back. */
+ * marked lost, and the next good leg lengths bring it back. The estimate
+ * moves (x velocity 0.05 m/s, so that the prediction changes it): the one
+ * left is the one before the step, not the step's half-done prediction. */
 static void test_numeric_failure(void)
 {
     stewart_controller *c = new_controller(STEWART_MODE_DEFAULT);
-    double xi[12], y[12], f[6], f_good[6], P[144], P_after[144], est[12];
+    double xi[12], moving[12], y[12], f[6], f_good[6], P[144], P_after[144], est[12];
     home_state(xi);
     measure(xi, y);
     CHECK_STATUS(stewart_controller_step(c, y, STEWART_HOME_POSE, ZERO6, ZERO6, f_good), STEWART_OK);
     memset(P, 0, sizeof P);
     for (int i = 0; i < 12; ++i) P[i + 12 * i] = 1.79e308;     /* Phi P Phi^T exceeds DBL_MAX */
-    CHECK_STATUS(stewart_controller_set_estimate(c, xi, P), STEWART_OK);
+    memcpy(moving, xi, sizeof moving);
+    moving[6] = 0.05;
+    CHECK_STATUS(stewart_controller_set_estimate(c, moving, P), STEWART_OK);
     CHECK_STATUS(stewart_controller_step(c, y, STEWART_HOME_POSE, ZERO6, ZERO6, f), STEWART_ERR_NUMERIC);
     CHECK(same(f, f_good, 6));
     stewart_controller_covariance(c, P_after);
     stewart_controller_estimate(c, est);
     CHECK(same(P_after, P, 144));
-    CHECK(same(est, xi, 12));
+    CHECK(same(est, moving, 12));
     CHECK(c->lost == 1);
     CHECK_STATUS(stewart_controller_step(c, y, STEWART_HOME_POSE, ZERO6, ZERO6, f),
                  STEWART_WARN_REINITIALIZED);
