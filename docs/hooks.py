@@ -166,7 +166,7 @@ def status_page() -> str:
              "fault sources in `runtime_c/board/supervisor.h`.", "",
              "## The controller's status codes", "",
              "Every function of the C library returns one; the Python controller "
-             "(`runtime_py/controller.py`) returns the same codes. "
+             "(`runtime_py/reference/controller.py`) returns the same codes. "
              + (f"A step's status is the most severe condition of the sample, in the order "
                 f"{order.group(1).strip().rstrip(',')}; every condition of the step is a bit "
                 "(`1 << code`) of `stewart_controller_conditions`." if order else ""), "",

@@ -2,8 +2,10 @@
 (EKF + feedback-linearizing LQR) on the compiled generated functions of
 ``generated/``: scenarios, metrics, time series and plots.
 """
-from .scenarios import Reference, TrajectoryError, dancing, from_csv, step
-from .sim import CasadiBackend, CompiledBackend, SimOptions, SimResult, SimulationError, simulate
+from runtime_py.sim.scenarios import Reference, TrajectoryError, dancing, from_csv, step
+from runtime_py.sim.loop import (
+    CasadiBackend, CompiledBackend, SimOptions, SimResult, SimulationError, simulate,
+)
 
 __all__ = ["Reference", "TrajectoryError", "dancing", "from_csv", "step", "CasadiBackend",
            "CompiledBackend", "SimOptions", "SimResult", "SimulationError", "simulate"]

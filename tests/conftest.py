@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 import modelgen
-from runtime_py.compiled import CompiledModel
+from runtime_py.native.compiled import CompiledModel
 
 REPO = Path(__file__).resolve().parent.parent
 
@@ -24,7 +24,7 @@ def _compiler_cache() -> None:
     (CMAKE_C_COMPILER_LAUNCHER, which CMake reads at a folder's first
     configuration): the cache of ``make run``'s builds (this clone's
     build/ccache), paths under the clone rewritten relative (CCACHE_BASEDIR;
-    runtime_py.c_build.compiler_cache). A variant's build folder whose
+    runtime_py.native.c_build.compiler_cache). A variant's build folder whose
     generated C files differ from another's only in the provenance comment (latency,
     limit, noise variants; runtime_c/CMakeLists.txt compiles copies at the
     same relative path in every folder) reuses that compile instead of 30 s
@@ -32,7 +32,7 @@ def _compiler_cache() -> None:
     a launcher already set) the suite runs the same, only longer."""
     import os
 
-    from runtime_py.c_build import compiler_cache
+    from runtime_py.native.c_build import compiler_cache
     launcher, env = compiler_cache()
     if launcher is None:
         return
@@ -128,7 +128,7 @@ def compile_variant(params, folder: Path) -> CompiledModel:
 @pytest.fixture(scope="session")
 def host_build():
     """The C runtime built for the host (CMake; a second build is incremental)."""
-    from runtime_py.c_build import build
+    from runtime_py.native.c_build import build
     return build("host")
 
 
@@ -144,7 +144,7 @@ def need_tools(*tools):
 @pytest.fixture(scope="session")
 def myrio_build():
     """The C runtime cross-built for the myRIO (run under qemu-arm)."""
-    from runtime_py.c_build import build
+    from runtime_py.native.c_build import build
     need_tools("arm-linux-gnueabi-gcc", "qemu-arm")
     return build("myrio")
 
@@ -152,7 +152,7 @@ def myrio_build():
 @pytest.fixture(scope="session")
 def sanitized_build():
     """The host build with AddressSanitizer and UBSan."""
-    from runtime_py.c_build import build
+    from runtime_py.native.c_build import build
     return build("host", sanitize=True)
 
 
@@ -183,8 +183,8 @@ def faulted_readings(ref, params, compiled, specs, seed):
     ``seed``, the compiled model) with the sensor faults ``specs`` (fault
     specs as --fault takes them) applied afterwards: the same readings for
     every controller that is then stepped on them."""
-    from runtime_py.faults import schedule
-    from runtime_py.sim import CompiledBackend, SimOptions, simulate
+    from runtime_py.sim.faults import schedule
+    from runtime_py.sim.loop import CompiledBackend, SimOptions, simulate
     clean = simulate(ref, params, CompiledBackend(compiled), SimOptions(seed=seed))
     faults = schedule(list(specs), clean.y.shape[0], params.sample_time)
     y = clean.y.copy()
@@ -254,7 +254,7 @@ def _ni_board_arm(root: Path, name: str, wired: bool) -> Path:
     import shutil
     import subprocess
     from modelgen import paths
-    from runtime_py.c_build import SOURCE, toolchain_args
+    from runtime_py.native.c_build import SOURCE, toolchain_args
     from test_board_myrio import ni_standin
 
     need_tools("arm-linux-gnueabi-gcc", "qemu-arm")

@@ -19,7 +19,7 @@ NAMES = ("torque_constant", "rotor_inertia", "coulomb_friction", "viscous_fricti
 def main() -> int:
     warnings.simplefilter("ignore")
     from modelgen.params import load_params
-    from runtime_py import identify as idf
+    from runtime_py.identify import fit as idf
     import test_identify as ti
 
     params = load_params()

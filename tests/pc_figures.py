@@ -17,10 +17,10 @@ DOCS = REPO / "docs"
 
 def animation() -> Path:
     from modelgen.params import load_params
-    from runtime_py import scenarios
-    from runtime_py.animate import animate
-    from runtime_py.output import write_timeseries
-    from runtime_py.sim import SimOptions, simulate
+    from runtime_py.sim import scenarios
+    from runtime_py.pc.animate import animate
+    from runtime_py.report.output import write_timeseries
+    from runtime_py.sim.loop import SimOptions, simulate
 
     params = load_params()
     ref = scenarios.load("dancing", params.sample_time, params=params).head(601)

@@ -6,11 +6,11 @@ import dataclasses
 import numpy as np
 import pytest
 
-from runtime_py import scenarios
-from runtime_py.controller import PythonController
-from runtime_py.output import longest_run, metrics
-from runtime_py.plants import ParametricPlant
-from runtime_py.sim import CompiledBackend, SimOptions, potentiometer_legs, simulate
+from runtime_py.sim import scenarios
+from runtime_py.reference.controller import PythonController
+from runtime_py.report.output import longest_run, metrics
+from runtime_py.sim.plants import ParametricPlant
+from runtime_py.sim.loop import CompiledBackend, SimOptions, potentiometer_legs, simulate
 
 
 def driven_run(params, compiled, scenario, plant=None, duration=None, **opts):
@@ -128,7 +128,7 @@ def test_longest_run():
 def test_the_servo_ignores_a_leg_the_estimator_rejects(params, compiled):
     """A 5 cm spike on one encoder for 0.1 s: the EKF gates it, and the servo
     must not act on it (100 duty/m x 5 cm would put that leg at full duty)."""
-    from runtime_py.faults import FaultSchedule, parse_fault
+    from runtime_py.sim.faults import FaultSchedule, parse_fault
 
     ref = scenarios.step(params.sample_time)
     n = int(round(6.0 / params.sample_time)) + 1

@@ -4,10 +4,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from runtime_py import scenarios
-from runtime_py.cli import main
-from runtime_py.output import write_timeseries
-from runtime_py.sim import CompiledBackend, SimOptions, simulate
+from runtime_py.sim import scenarios
+from runtime_py.cli.main import main
+from runtime_py.report.output import write_timeseries
+from runtime_py.sim.loop import CompiledBackend, SimOptions, simulate
 
 
 @pytest.fixture(scope="module")
@@ -20,7 +20,7 @@ def short_log(tmp_path_factory, params, compiled):
 
 def test_platform_points_match_the_leg_lengths(params):
     from modelgen.params import leg_lengths_np
-    from runtime_py.animate import platform_points
+    from runtime_py.pc.animate import platform_points
 
     q = np.array([0.01, -0.02, 0.34, 0.05, -0.03, 0.1])
     lengths = np.linalg.norm(platform_points(params, q) - params.base_joints, axis=1)
@@ -46,8 +46,8 @@ def test_animate_writes_a_gif_of_a_few_frames(short_log, tmp_path, capsys):
 @pytest.mark.slow
 def test_animate_board_log_draws_the_estimate(short_log, tmp_path):
     """A board log has no truth (xi = nan): the estimate is drawn."""
-    from runtime_py.animate import pose_for_drawing
-    from runtime_py.output import read_timeseries
+    from runtime_py.pc.animate import pose_for_drawing
+    from runtime_py.report.output import read_timeseries
 
     text = short_log.read_text().splitlines()
     header = text[1].split(",")

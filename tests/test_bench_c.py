@@ -9,7 +9,7 @@ import shutil
 import pytest
 
 from modelgen import paths
-from runtime_py import bench_c
+from runtime_py.bench import c_step as bench_c
 
 pytestmark = [pytest.mark.qemu, pytest.mark.skipif(shutil.which("qemu-arm") is None
                                 or shutil.which("arm-linux-gnueabi-gcc") is None,
@@ -19,7 +19,7 @@ pytestmark = [pytest.mark.qemu, pytest.mark.skipif(shutil.which("qemu-arm") is N
 @pytest.mark.slow
 def test_the_profile_adds_up_to_the_steps_count():
     generated = paths.default_generated()
-    # bench-c's builds: Debian gcc's, static (runtime_py/bench_c.py)
+    # bench-c's builds: Debian gcc's, static (runtime_py/bench/c_step.py)
     release = bench_c.arm_release_build(generated, targets=["stewart_bench"])
     profile = bench_c.arm_profile_build(generated)
     # the generated code compiles with the release build's flags exactly (one

@@ -4,7 +4,7 @@ noise (host and qemu-arm), its JSON and log, the supervisor's faults and exit
 paths (the outputs at zero on every one), the real-time loop.
 
 The SIL comparison shares the noise: runtime_py writes the standard normals
-numpy draws for the seed (runtime_py.board.write_noise_file), the board's sim
+numpy draws for the seed (runtime_py.native.board.write_noise_file), the board's sim
 backend reads them (--noise-file); trajectories, estimates, readings, forces
 and duties must then equal the Python loop's to a relative 1e-9 (measured: 0
 on the host against the C controller, about 2e-13 under qemu-arm, 1e-10
@@ -22,9 +22,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from runtime_py import board
-from runtime_py.cli import main as runtime_main
-from runtime_py.output import read_timeseries
+from runtime_py.native import board
+from runtime_py.studies import sil
+from runtime_py.cli.main import main as runtime_main
+from runtime_py.report.output import read_timeseries
 
 REPO = Path(__file__).resolve().parent.parent
 
@@ -88,7 +89,7 @@ SIL_CASES = [  # scenario, legs, duration (None: all of it), target, Python cont
 def test_sil_equals_the_python_simulation(scenario, legs, duration, target, controller,
                                           params, compiled, tmp_path, request):
     request.getfixturevalue("myrio_build" if target == "myrio" else "host_build")
-    res = board.sil_compare(scenario, params, compiled, legs, "servo", 0, duration, target,
+    res = sil.sil_compare(scenario, params, compiled, legs, "servo", 0, duration, target,
                             controller, tmp_path)
     assert res["exit_code"] == 0, res["stderr"]
     diff = res["difference"]
@@ -96,7 +97,7 @@ def test_sil_equals_the_python_simulation(scenario, legs, duration, target, cont
                          else {"xi", "xi_hat", "y", "F"})
     print(f"\n{scenario} {legs} {target} vs {controller}: "
           + ", ".join(f"{k} {v:.1e}" for k, v in diff.items()))
-    assert max(diff.values()) <= board.SIL_TOLERANCE
+    assert max(diff.values()) <= sil.SIL_TOLERANCE
     b, p = res["board"], res["python"]
     for key in ("e_t_final", "e_t_rms", "e_t_last1s_rms", "e_l_final", "e_l_rms",
                 "e_l_last1s_rms", "peak_force", "saturated_time_s", "time_outside_r_t_s"):
@@ -116,8 +117,8 @@ def imu_late_variant(params, compiled):
     folder is the lab study's of that latency (study lab's "IMU 10 samples
     late" cases, test_latency.py's horizon 10): one generation and one build
     for the three."""
-    from runtime_py.c_build import build
-    from runtime_py.sim import CompiledBackend
+    from runtime_py.native.c_build import build
+    from runtime_py.sim.loop import CompiledBackend
     from runtime_py.studies import lab
     p, be = lab.latency_variant(params, CompiledBackend(compiled), (0.0, 0.10))
     assert (p.imu_latency, p.latency_limit, p.legs_latency) == (0.10, 0.10, 0.0)
@@ -136,12 +137,12 @@ def test_board_passes_the_injected_delays_true_age_and_tracks_as_the_sim(
     main's board was, the same run leaves the legs' limits at 3.36 s: the
     supervisor's leg-limit FAULT, exit 3). Before the first late reading
     arrives the IMU reads NaN on both (dropped)."""
-    from runtime_py.compiled import read_constants
-    from runtime_py.sim import CompiledBackend
+    from runtime_py.native.compiled import read_constants
+    from runtime_py.sim.loop import CompiledBackend
     p, folder, _ = imu_late_variant
     be = CompiledBackend(compiled)
     be.constants, be.generated, be.params_sha256 = read_constants(folder), folder, p.sha256
-    res = board.sil_compare("step", p, compiled, "ideal", "servo", 0, None, "host", "c", tmp_path,
+    res = sil.sil_compare("step", p, compiled, "ideal", "servo", 0, None, "host", "c", tmp_path,
                             generated=folder, inject=["delay-imu@0:10"],
                             faults=["delay,value=10,group=imu"], backend=be)
     assert res["exit_code"] == 0, res["stderr"]
@@ -151,7 +152,7 @@ def test_board_passes_the_injected_delays_true_age_and_tracks_as_the_sim(
     assert b["measurement_ages"]["imu_max"] == 10 and b["measurement_ages"]["legs_max"] == 0
     assert b["measurement_ages"]["late"] == [0] * 12          # within the horizon: none refused
     assert b["e_t_final"] <= 0.02
-    assert max(res["difference"].values()) <= board.SIL_TOLERANCE
+    assert max(res["difference"].values()) <= sil.SIL_TOLERANCE
     assert b["e_t_final"] == pytest.approx(py["e_t_final"], rel=1e-9)
     assert b["status_counts"] == py["status_counts"]
     assert np.isnan(read_timeseries(res["log"])["y"][:10, 6:]).all()
@@ -159,7 +160,7 @@ def test_board_passes_the_injected_delays_true_age_and_tracks_as_the_sim(
 
 @pytest.mark.slow
 def test_json_has_the_metric_keys_of_runtime_py_sim(params, compiled, tmp_path, host_build):
-    res = board.sil_compare("dancing", params, compiled, "p16", "servo", 1, 2.0, "host", "c",
+    res = sil.sil_compare("dancing", params, compiled, "p16", "servo", 1, 2.0, "host", "c",
                             tmp_path)
     b, p = res["board"], res["python"]
     assert set(p) <= set(b), sorted(set(p) - set(b))
@@ -182,7 +183,7 @@ def test_json_has_the_metric_keys_of_runtime_py_sim(params, compiled, tmp_path, 
 @pytest.mark.parametrize("legs", ["ideal", "p16"])
 def test_the_log_reads_back_and_replays_pass(legs, params, compiled, tmp_path, host_build,
                                              capsys):
-    res = board.sil_compare("step", params, compiled, legs, "servo", 0, 5.0, "host", "c",
+    res = sil.sil_compare("step", params, compiled, legs, "servo", 0, 5.0, "host", "c",
                             tmp_path)
     log = read_timeseries(res["log"])
     assert log["provenance"]["program"] == "stewart_board"
@@ -212,7 +213,7 @@ def test_the_sil_and_bench_commands(tmp_path, host_build, capsys):
 def test_the_sanitized_board_program_is_clean(tmp_path):
     """The whole program under AddressSanitizer and UBSan: P16 legs, homing, a
     CSV log and a fault."""
-    from runtime_py.c_build import build
+    from runtime_py.native.c_build import build
     exe = build("host", sanitize=True) / "board" / "stewart_board"
     for extra in ([], ["--inject", "nan-channel@0.5:2"]):
         proc = subprocess.run([str(exe), "--io", "sim", "--scenario", "dancing", "--duration",
@@ -256,15 +257,15 @@ def test_csv_reference_equals_runtime_pys(params, compiled, tmp_path, host_build
     path = tmp_path / "wave.csv"
     np.savetxt(path, np.hstack([t[:, None], q]), fmt="%.17g", delimiter=",",
                header="t,x,y,z,phi,theta,psi", comments="")
-    res = board.sil_compare(str(path), params, compiled, "ideal", "servo", 2, None, "host", "c",
+    res = sil.sil_compare(str(path), params, compiled, "ideal", "servo", 2, None, "host", "c",
                             tmp_path)
     assert res["exit_code"] == 0, res["stderr"]
     log = read_timeseries(res["log"])
-    from runtime_py import scenarios
+    from runtime_py.sim import scenarios
     ref = scenarios.load(str(path), params.sample_time, params=params)
     for name in ("q_des", "qd_des", "qdd_des"):
         np.testing.assert_array_equal(log[name], getattr(ref, name))
-    assert max(res["difference"].values()) <= board.SIL_TOLERANCE
+    assert max(res["difference"].values()) <= sil.SIL_TOLERANCE
     assert res["board"]["scenario"] == "wave"
 
 

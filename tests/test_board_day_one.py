@@ -12,7 +12,7 @@ from pathlib import Path
 
 import pytest
 
-from runtime_py import board
+from runtime_py.native import board
 
 REPO = Path(__file__).resolve().parent.parent
 CONFIG = (REPO / "generated" / "stewart_board_config.h").read_text()
@@ -189,7 +189,7 @@ def standin_board(tmp_path_factory):
     C Support for myRIO made of the fake (as test_board_myrio does for the library)."""
     import shutil
     import subprocess
-    from runtime_py.c_build import SOURCE
+    from runtime_py.native.c_build import SOURCE
     fake = SOURCE / "board" / "fake_myrio"
     ni = tmp_path_factory.mktemp("ni") / "source"
     (ni / "csupport").mkdir(parents=True)

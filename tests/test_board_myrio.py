@@ -28,7 +28,7 @@ import pytest
 import modelgen
 from modelgen import board as bm
 from modelgen import codegen, paths
-from runtime_py.c_build import SOURCE, toolchain_args
+from runtime_py.native.c_build import SOURCE, toolchain_args
 
 REPO = Path(__file__).resolve().parent.parent
 FAKE = SOURCE / "board" / "fake_myrio"

@@ -5,7 +5,7 @@ The host consumers of the generated C files (``stewart_ctrl_model.c``,
 the controller's functions, and ``stewart.c``, the others: the Python
 runtime's library, the C controller library, the C loop's library, the board
 program) link the objects of one CMake host build; every compile of one is
-counted by the compiler launcher of ``runtime_py.bench_edit``
+counted by the compiler launcher of ``runtime_py.bench.edit``
 (CMAKE_C_COMPILER_LAUNCHER).
 The builds here are -O0 (the quickest compile; the sharing does not depend on
 the flags), in the build folder ``build_library`` and ``build`` use for a copy
@@ -24,9 +24,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from runtime_py.bench_edit import compile_logger, compiles
-from runtime_py.c_build import SOURCE, build, build_dir
-from runtime_py.compiled import MODEL_LIBRARY, CompiledModel, build_library
+from runtime_py.bench.edit import compile_logger, compiles
+from runtime_py.native.c_build import SOURCE, build, build_dir
+from runtime_py.native.compiled import MODEL_LIBRARY, CompiledModel, build_library
 
 REPO = Path(__file__).resolve().parent.parent
 #: the CMake targets of the other host consumers
@@ -70,7 +70,7 @@ def _fl_forces(lib: Path, gen: Path, compiled, params):
 def _two_at_once(gen: Path, libs: Path) -> Path:
     """The Python library of ``gen`` asked for by two processes at the same
     time: the build folder's lock makes them take turns; one library."""
-    code = ("import sys; from runtime_py.compiled import build_library; "
+    code = ("import sys; from runtime_py.native.compiled import build_library; "
             "print(build_library(sys.argv[1], sys.argv[2]))")
     procs = [subprocess.Popen([sys.executable, "-c", code, str(gen), str(libs)],
                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
@@ -174,7 +174,7 @@ def test_a_second_build_call_returns_at_once_unless_an_input_changed(tmp_path, m
     folder's configuration is gone, or for other targets."""
     import os
 
-    from runtime_py import c_build
+    from runtime_py.native import c_build
 
     calls = []
 
@@ -233,7 +233,7 @@ def test_ccache_compiles_the_generated_code_once_for_folders_that_differ_in_comm
     another provenance comment is a cache hit, one with another function is
     not. Without a launcher, or for the myRIO's zig, the files are compiled
     where they are (no copy). -O0, a cache of the test's own."""
-    from runtime_py.c_build import toolchain_args
+    from runtime_py.native.c_build import toolchain_args
 
     if shutil.which("ccache") is None:
         pytest.fail("ccache not found: .ci/system-deps installs it (apt-get install ccache)")
@@ -305,7 +305,7 @@ def test_builds_compile_through_ccache_in_the_build_root(monkeypatch, build_tmp)
     builds after ``make run`` then reuse its compiles. Settings already in the
     environment are kept; ``launcher=False`` is none at all."""
     from modelgen import paths
-    from runtime_py.c_build import compiler_cache
+    from runtime_py.native.c_build import compiler_cache
 
     ccache = shutil.which("ccache")
     if ccache is None:
@@ -357,7 +357,7 @@ def test_the_myrios_generated_code_keeps_the_release_flags(myrio_build):
     """The board's build (zig) and Debian gcc's ARM build compile the generated
     code as the code by hand: the board's step is the one -O3 gives."""
     from modelgen import paths
-    from runtime_py import bench_c
+    from runtime_py.bench import c_step as bench_c
     for folder in (myrio_build, bench_c.arm_release_build(paths.default_generated(),
                                                           targets=["stewart_bench"])):
         for target in GENERATED_TARGETS:

@@ -1,4 +1,4 @@
-"""The closed loop in C (runtime_c/sim/, runtime_py.c_loop, `sim --loop c`): the
+"""The closed loop in C (runtime_c/sim/, runtime_py.sim.c_loop, `sim --loop c`): the
 same results as the Python loop with the C controller, faults, P16 legs, the
 parametric plant and stops included; its options; its library."""
 from __future__ import annotations
@@ -15,11 +15,11 @@ import numpy as np
 import pytest
 
 from modelgen import plant as mp
-from runtime_py import scenarios
-from runtime_py.faults import schedule
-from runtime_py.plants import ParametricPlant
-from runtime_py.sim import CompiledBackend, SimOptions, SimulationError, simulate
-from runtime_py.study import truncate
+from runtime_py.sim import scenarios
+from runtime_py.sim.faults import schedule
+from runtime_py.sim.plants import ParametricPlant
+from runtime_py.sim.loop import CompiledBackend, SimOptions, SimulationError, simulate
+from runtime_py.studies.tables import truncate
 
 REPO = Path(__file__).resolve().parent.parent
 FIELDS = ("xi", "xi_hat", "y", "F")
@@ -132,8 +132,8 @@ def test_every_condition_is_recorded_and_counted(params, compiled):
     sigma) for 0.5 s: the status shows only the drop (5), the conditions the
     gating (13) in every spiked sample too; the Python controller, the C
     controller in the Python loop and the C loop record the same conditions."""
-    from runtime_py.controller import most_severe
-    from runtime_py.output import metrics
+    from runtime_py.reference.controller import most_severe
+    from runtime_py.report.output import metrics
     specs = ("encoder-dropout,leg=2,t=2,d=3", "encoder-spike,leg=4,value=0.01,t=3,d=0.5")
     ref = _reference(params, "step", 6.0)
     backend = CompiledBackend(compiled)
@@ -167,7 +167,7 @@ def test_c_loop_refuses_what_it_cannot_run(params, compiled):
     backend = CompiledBackend(compiled)
     with pytest.raises(ValueError, match="needs controller='c'"):
         simulate(ref, params, backend, SimOptions(loop="c"))
-    from runtime_py.plants import GeneratedPlant
+    from runtime_py.sim.plants import GeneratedPlant
     with pytest.raises(ValueError, match="generated plant or a sim.ParametricPlant"):
         simulate(ref, params, backend, SimOptions(controller="c", loop="c"),
                  plant=GeneratedPlant(compiled, ref.xi0, "another"))
@@ -216,7 +216,7 @@ def test_sim_loop_c_writes_the_python_loops_metrics(tmp_path, compiled):
     tests/test_plant.py), but for the wall time and the loop's name."""
     import warnings
     import modelgen
-    from runtime_py.output import metrics
+    from runtime_py.report.output import metrics
     text = (REPO / "modelgen" / "default_params.toml").read_text()
     plant = tmp_path / "heavy.toml"
     plant.write_text(text.replace("mass = 0.528\n", "mass = 0.7\n"))

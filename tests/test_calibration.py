@@ -16,9 +16,9 @@ import numpy as np
 import pytest
 
 from modelgen.params import ParameterError, leg_lengths_np, load_params, loads_params
-from runtime_py import calibration as cal
-from runtime_py.cli import main
-from runtime_py.output import COLUMNS
+from runtime_py.identify import calibration as cal
+from runtime_py.cli.main import main
+from runtime_py.report.output import COLUMNS
 
 REPO = Path(__file__).resolve().parents[1]
 DEFAULT_TEXT = (REPO / "modelgen" / "default_params.toml").read_text()
@@ -128,7 +128,7 @@ def test_generator_emits_the_offset_only_when_calibrated(params):
     assert "STEWART_LEG_LENGTH_OFFSET" not in default
     header = render(p)["stewart_params.h"].decode()
     assert "#define STEWART_HAS_LEG_LENGTH_OFFSET 1" in header
-    from runtime_py.compiled import read_constants
+    from runtime_py.native.compiled import read_constants
     import tempfile
     with tempfile.TemporaryDirectory() as tmp:
         Path(tmp, "stewart_params.h").write_text(header)
@@ -147,7 +147,7 @@ def test_excitation_poses_stay_inside_the_legs_and_span_six_dof(params, poses):
 
 
 def test_excite_kinematic_writes_a_scenario_sim_accepts(tmp_path, params, capsys):
-    from runtime_py.scenarios import load
+    from runtime_py.sim.scenarios import load
 
     out = tmp_path / "exc.csv"
     assert main(["excite", "--kinematic", "--poses", "20", "--out", str(out)]) == 0
@@ -351,10 +351,10 @@ def test_both_runtimes_use_the_calibration_alike(calibrated):
     same status every sample, forces and estimates within 1e-9 (parity), and
     the estimate is that of calibrated readings (x within 1 mm, where the
     uncalibrated filter is 3-6 mm off)."""
-    from runtime_py import scenarios
-    from runtime_py.compiled import CompiledModel
-    from runtime_py.faults import FaultSchedule, parse_fault
-    from runtime_py.sim import CompiledBackend, SimOptions, simulate
+    from runtime_py.sim import scenarios
+    from runtime_py.native.compiled import CompiledModel
+    from runtime_py.sim.faults import FaultSchedule, parse_fault
+    from runtime_py.sim.loop import CompiledBackend, SimOptions, simulate
 
     path, gen, p = calibrated
     backend = CompiledBackend(CompiledModel(gen))

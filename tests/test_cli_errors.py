@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from modelgen.cli import main as modelgen_main
-from runtime_py.cli import main as runtime_main
+from runtime_py.cli.main import main as runtime_main
 
 REPO = Path(__file__).resolve().parent.parent
 
@@ -84,8 +84,8 @@ def test_sim_out_an_existing_file(tmp_path, capsys):
 def test_hmi_sim_was_removed(argv, capsys, monkeypatch):
     """``hmi --sim`` (removed: the page runs on the board program's host build,
     ``--sil``) says so in one line, exit code 2, and starts nothing."""
-    import runtime_py.hmi.server
-    monkeypatch.setattr(runtime_py.hmi.server, "main", lambda args: pytest.fail("the HMI started"))
+    import runtime_py.pc.hmi.server
+    monkeypatch.setattr(runtime_py.pc.hmi.server, "main", lambda args: pytest.fail("the HMI started"))
     line = assert_one_error(capsys, runtime_main(argv), 2, "--sim was removed", "--sil")
     assert line == ("error: --sim was removed: the page runs on the board program's host build "
                     "(--sil, the default)")
@@ -137,7 +137,7 @@ def test_a_run_that_stops_keeps_its_time_series_and_plots(tmp_path, capsys):
     assert code == 3
     assert "leg 6 is 0.47" in cap.err and "outside its limits" in cap.err
     assert f"are in {out}" in cap.err or "timeseries.csv" in cap.err
-    from runtime_py.output import read_timeseries
+    from runtime_py.report.output import read_timeseries
 
     ts = read_timeseries(out / "timeseries.csv")
     assert 200 < ts["t"].size < 400 and ts["provenance"]["mode"] == "paper"
@@ -157,7 +157,7 @@ def test_the_inertia_warning_shows_once_per_command(tmp_path, capsys):
 
 
 def test_replay_judges_the_logs_provenance(params):
-    from runtime_py.cli import replay_mode
+    from runtime_py.cli.main import replay_mode
     from runtime_py.cli_common import UsageError
 
     prov = {"params_sha256": params.sha256, "mode": "default", "fl_at_true_state": "0",

@@ -15,11 +15,12 @@ import numpy as np
 import pytest
 
 from modelgen.control_design import lqr_gain
-from runtime_py import scenarios
-from runtime_py.analysis import (closed_loop_spectral_radius, linear_sampled_loop,
-                                 paper_dancing_readings)
-from runtime_py.output import metrics
-from runtime_py.sim import CompiledBackend, SimOptions, SimulationError, simulate
+from runtime_py.sim import scenarios
+from runtime_py.studies.analysis import (
+    closed_loop_spectral_radius, linear_sampled_loop, paper_dancing_readings,
+)
+from runtime_py.report.output import metrics
+from runtime_py.sim.loop import CompiledBackend, SimOptions, SimulationError, simulate
 
 WIRING_TOLERANCE = {("step", True): 5e-3, ("step", False): 1.5e-3,
                     ("dancing", True): 1.5e-3, ("dancing", False): 4e-4}

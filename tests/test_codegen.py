@@ -14,7 +14,7 @@ import pytest
 import modelgen
 from modelgen import codegen
 from modelgen.model import NE
-from runtime_py.compiled import CompiledModel, build_library
+from runtime_py.native.compiled import CompiledModel, build_library
 from conftest import REPO, col, random_pose
 
 

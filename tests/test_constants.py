@@ -10,9 +10,9 @@ import numpy as np
 import pytest
 
 from modelgen.control_design import lqr_gain, physical_ekf_tuning
-from runtime_py.compiled import CompiledModel, GeneratedError, read_constants
-from runtime_py.scenarios import step
-from runtime_py.sim import CompiledBackend, SimOptions, loop_constants, simulate
+from runtime_py.native.compiled import CompiledModel, GeneratedError, read_constants
+from runtime_py.sim.scenarios import step
+from runtime_py.sim.loop import CompiledBackend, SimOptions, loop_constants, simulate
 
 REPO = Path(__file__).resolve().parent.parent
 
@@ -69,7 +69,7 @@ def test_a_header_without_the_constants_is_refused(tmp_path):
 
 
 def test_simulate_refuses_code_generated_from_other_parameters(params):
-    from runtime_py.compiled import ProvenanceError
+    from runtime_py.native.compiled import ProvenanceError
 
     backend = CompiledBackend(CompiledModel(REPO / "generated", REPO / "build" / "host"))
     heavier = params.replace(platform_mass=params.platform_mass + 0.1)

@@ -139,7 +139,7 @@ def sensors_lib(tmp_path_factory):
 
 
 def test_the_sensor_model_is_the_same_in_c_and_python_and_the_formula(sensors_lib):
-    from runtime_py.compiled import read_constants
+    from runtime_py.native.compiled import read_constants
     const = read_constants(GENERATED)
     p = (const["STEWART_POT_GAIN"], const["STEWART_POT_OFFSET"], const["STEWART_ADC_MIN"],
          const["STEWART_ADC_MAX"], int(const["STEWART_ADC_BITS"]))

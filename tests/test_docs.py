@@ -14,7 +14,7 @@ from pathlib import Path
 import pytest
 
 from modelgen.cli import build_parser as modelgen_parser
-from runtime_py.cli import build_parser as runtime_parser
+from runtime_py.cli.main import build_parser as runtime_parser
 
 REPO = Path(__file__).resolve().parent.parent
 CLI_PAGE = REPO / "docs" / "reference" / "cli.md"

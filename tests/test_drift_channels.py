@@ -1,11 +1,11 @@
 """Drifting channels (issue 20, section 3): a slowly growing offset on an
 encoder or an Euler angle stays inside the innovation gate, so gating never
-catches it; the drift test (runtime_py/channel_health.py: a CUSUM per pose
+catches it; the drift test (runtime_py/reference/channel_health.py: a CUSUM per pose
 channel on its parity residual) isolates it like a stuck channel and the loop
 runs on the rest; the same in the C and the Python runtimes; fault-free runs
 and plants the estimator absorbs never isolate. The plant is the generated
 plant (or the parametric plant of another parameter set) with the drift
-written into its readings by runtime_py.faults, independent of the detector.
+written into its readings by runtime_py.sim.faults, independent of the detector.
 
 Figures that set DRIFT_K = 1.5 and DRIFT_H = 40 (clip 3). At k = 0.5, H = 25
 (Python loop, seed 0 unless said, the largest parity sum over the nine pose
@@ -36,14 +36,14 @@ import numpy as np
 import pytest
 from conftest import assert_runtimes_agree, faulted_readings, step_both_runtimes
 
-from runtime_py import channel_health as ch
-from runtime_py import controller as pyctl
-from runtime_py.c_controller import CController
-from runtime_py.faults import parse_fault, schedule
-from runtime_py.output import errors
-from runtime_py.scenarios import Reference, dancing, step
-from runtime_py.plants import ParametricPlant
-from runtime_py.sim import CompiledBackend, SimOptions, simulate
+from runtime_py.reference import channel_health as ch
+from runtime_py.reference import controller as pyctl
+from runtime_py.native.c_controller import CController
+from runtime_py.sim.faults import parse_fault, schedule
+from runtime_py.report.output import errors
+from runtime_py.sim.scenarios import Reference, dancing, step
+from runtime_py.sim.plants import ParametricPlant
+from runtime_py.sim.loop import CompiledBackend, SimOptions, simulate
 
 REPO = Path(__file__).resolve().parents[1]
 

@@ -13,10 +13,10 @@ import numpy as np
 import pytest
 
 from conftest import random_pose
-from runtime_py import controller as pyctl
-from runtime_py.c_controller import CController
+from runtime_py.reference import controller as pyctl
+from runtime_py.native.c_controller import CController
 from modelgen.model import BIAS, EFF, NB, NE, NEF
-from runtime_py.sim import CompiledBackend
+from runtime_py.sim.loop import CompiledBackend
 
 
 def _tuning(c: dict, mode: str):
@@ -156,9 +156,9 @@ def test_covariance_spd_and_symmetric_every_sample_of_a_faulty_run(params, compi
     """The C covariance through 1,500 samples of dancing with 5x the sensor
     noise, an IMU dropout, stuck and spiking channels and lost legs: exactly
     symmetric and positive definite after every sample the estimator ran."""
-    from runtime_py.faults import schedule
-    from runtime_py.scenarios import Reference, dancing
-    from runtime_py.sim import SimOptions, simulate
+    from runtime_py.sim.faults import schedule
+    from runtime_py.sim.scenarios import Reference, dancing
+    from runtime_py.sim.loop import SimOptions, simulate
 
     n = 1500
     d = dancing()
@@ -251,7 +251,7 @@ def test_the_disturbance_walks_at_its_translation_and_rotation_rates():
     from pathlib import Path
 
     from modelgen.model import ND
-    from runtime_py.compiled import read_constants
+    from runtime_py.native.compiled import read_constants
 
     repo = Path(__file__).resolve().parent.parent
     raw = tomllib.loads((repo / "modelgen" / "default_params.toml").read_text())

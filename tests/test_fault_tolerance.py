@@ -10,13 +10,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from runtime_py import controller as pyctl
-from runtime_py.c_controller import CController
-from runtime_py.faults import schedule
-from runtime_py.output import errors
-from runtime_py.scenarios import Reference, dancing, step
-from runtime_py.plants import ParametricPlant
-from runtime_py.sim import CompiledBackend, SimOptions, simulate
+from runtime_py.reference import controller as pyctl
+from runtime_py.native.c_controller import CController
+from runtime_py.sim.faults import schedule
+from runtime_py.report.output import errors
+from runtime_py.sim.scenarios import Reference, dancing, step
+from runtime_py.sim.plants import ParametricPlant
+from runtime_py.sim.loop import CompiledBackend, SimOptions, simulate
 
 REPO = Path(__file__).resolve().parent.parent
 R_T = 0.02

@@ -14,11 +14,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from runtime_py import scenarios
-from runtime_py.cli import main
-from runtime_py.faults import CHANNELS, KINDS, FaultSchedule, parse_fault, schedule
-from runtime_py.plants import DrivenPlant, GeneratedPlant
-from runtime_py.sim import CompiledBackend, SimOptions, simulate
+from runtime_py.sim import scenarios
+from runtime_py.cli.main import main
+from runtime_py.sim.faults import CHANNELS, KINDS, FaultSchedule, parse_fault, schedule
+from runtime_py.sim.plants import DrivenPlant, GeneratedPlant
+from runtime_py.sim.loop import CompiledBackend, SimOptions, simulate
 
 from test_cli_errors import assert_one_error
 
@@ -266,8 +266,8 @@ def _run_to_stop(head, params, backend, specs, controller):
     """The run, or its samples up to a stop: the shipped parameters fuse no
     late reading (fusion horizon 0), so a delay of every channel leaves the
     controller blind; it says so (17 on every late sample)."""
-    from runtime_py.controller import WARN_MEASUREMENT_LATE
-    from runtime_py.sim import SimulationError
+    from runtime_py.reference.controller import WARN_MEASUREMENT_LATE
+    from runtime_py.sim.loop import SimulationError
     try:
         result = _run(head, params, backend, specs, controller)
     except SimulationError as exc:
@@ -453,7 +453,7 @@ def _variant(tmp_path, name, old, new) -> Path:
 @pytest.fixture
 def plant_root(tmp_path, monkeypatch):
     """Plant folders in a temporary build root of their own (libraries stay cached)."""
-    import runtime_py.plants as plants
+    import runtime_py.sim.plants as plants
     root = tmp_path / "plants"
     monkeypatch.setattr(plants, "plant_folder", lambda p: root / p.sha256[:12] / "generated")
     return root
@@ -493,7 +493,7 @@ def test_a_heavier_plant_changes_the_run_and_is_recorded(tmp_path, capsys, plant
 @pytest.mark.slow
 def test_a_stale_plant_folder_is_regenerated(tmp_path, plant_root, params):
     from modelgen.params import load_params
-    from runtime_py.plants import ensure_generated
+    from runtime_py.sim.plants import ensure_generated
 
     heavy = load_params(_variant(tmp_path, "heavy.toml", "mass = 0.528", "mass = 0.6"))
     folder = ensure_generated(heavy)
@@ -519,7 +519,7 @@ def test_a_bad_plant_file_gives_one_error_line(make, fragment, tmp_path, capsys,
 
 @pytest.mark.slow
 def test_study_faults_prints_one_row_per_fault(capsys):
-    from runtime_py.study import FAULTS
+    from runtime_py.studies.tables import FAULTS
 
     assert main(["study", "faults", "--duration", "1", "--markdown", "--controller", "c"]) == 0
     lines = [x for x in capsys.readouterr().out.splitlines() if x.startswith("| ")]
@@ -530,7 +530,7 @@ def test_study_faults_prints_one_row_per_fault(capsys):
 
 @pytest.mark.slow
 def test_study_mismatch_prints_one_row_per_plant(capsys, monkeypatch, plant_root):
-    import runtime_py.study as study
+    import runtime_py.studies.tables as study
     full = study.mismatch_variants
     monkeypatch.setattr(study, "mismatch_variants", lambda p: [full(p)[0], full(p)[2]])
     assert main(["study", "mismatch", "--duration", "0.5"]) == 0
@@ -545,7 +545,7 @@ def test_study_refuses_a_bad_duration(capsys):
 
 
 def test_recovery_is_measured_up_to_the_next_reference_jump():
-    from runtime_py.study import recovery
+    from runtime_py.studies.tables import recovery
 
     t = np.arange(10) * 0.1
     e = np.array([0.5, 0.5, 0.03, 0.01, 0.03, 0.01, 0.01, 0.5, 0.01, 0.01])

@@ -14,7 +14,7 @@ from pathlib import Path
 
 import pytest
 
-from runtime_py.c_build import GCC_ARM, SOURCE, build, build_dir, toolchain_args
+from runtime_py.native.c_build import GCC_ARM, SOURCE, build, build_dir, toolchain_args
 
 pytestmark = pytest.mark.qemu   # the tier: the ARM builds
 

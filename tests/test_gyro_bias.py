@@ -11,10 +11,10 @@ import numpy as np
 import pytest
 
 import modelgen.plant as mp
-from runtime_py import scenarios
-from runtime_py.faults import schedule
-from runtime_py.plants import ParametricPlant
-from runtime_py.sim import CompiledBackend, SimOptions, simulate
+from runtime_py.sim import scenarios
+from runtime_py.sim.faults import schedule
+from runtime_py.sim.plants import ParametricPlant
+from runtime_py.sim.loop import CompiledBackend, SimOptions, simulate
 
 AXES = {"wx": 0, "wy": 1, "wz": 2}
 BIAS = 0.05            # rad/s, the top of a MEMS gyro's range

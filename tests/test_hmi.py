@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from runtime_py.hmi.source import pose_problem, sil_board_source, workspace_limits
+from runtime_py.pc.hmi.source import pose_problem, sil_board_source, workspace_limits
 from conftest import FUNCTIONAL_S
 
 STATIC = Path(__file__).resolve().parent.parent / "runtime_py" / "hmi" / "static"
@@ -70,7 +70,7 @@ async def until_mode(src, it, mode: int, timeout: float) -> None:
 
 
 def read_log(text: str, tmp_path: Path) -> dict:
-    from runtime_py.output import read_timeseries
+    from runtime_py.report.output import read_timeseries
     path = tmp_path / "log.csv"
     path.write_text(text)
     return read_timeseries(path)
@@ -244,7 +244,7 @@ def _client(source, token=TOKEN):
     """A TestClient of the app (launch token TOKEN) at BASE, holding ``token``'s cookie."""
     pytest.importorskip("httpx")
     from starlette.testclient import TestClient
-    from runtime_py.hmi.server import build_app
+    from runtime_py.pc.hmi.server import build_app
     client = TestClient(build_app(source, TOKEN), base_url=BASE)
     if token is not None:
         client.cookies.set(COOKIE, token)
@@ -415,7 +415,7 @@ def _raw_post(url: str, headers: str, body: bytes, wait_s: float) -> tuple[bytes
 def test_an_oversized_body_is_refused_without_reading_it():
     """64 MiB announced, 1 KiB sent: 413 at once (the server waits for no more);
     a chunked body past 1 MiB: 413; neither reaches the source."""
-    from runtime_py.hmi.server import JSON_MAX_BYTES, ServerThread
+    from runtime_py.pc.hmi.server import JSON_MAX_BYTES, ServerThread
     src = RecordingSource()
     with ServerThread(src) as server:
         cookie = f"Cookie: stewart_hmi_token_{server.url.rsplit(':', 1)[1]}={server.token}\r\n"
@@ -447,7 +447,7 @@ def test_an_oversized_websocket_message_is_refused():
     pytest.importorskip("websockets")
     from websockets.exceptions import ConnectionClosed
     from websockets.sync.client import connect
-    from runtime_py.hmi.server import WS_MAX_BYTES, ServerThread
+    from runtime_py.pc.hmi.server import WS_MAX_BYTES, ServerThread
     src = RecordingSource()
     with ServerThread(src) as server:
         cookie = f"stewart_hmi_token_{server.url.rsplit(':', 1)[1]}={server.token}"
@@ -472,8 +472,8 @@ def test_upload_limits_are_checked_before_the_spline(params, monkeypatch):
     """Too many rows, too long a span, too many bytes: refused with the limit
     named, and the spline and resampling (scenarios.load) never run; at the
     limits the CSV loads."""
-    from runtime_py import scenarios
-    from runtime_py.hmi import source as hmi_source
+    from runtime_py.sim import scenarios
+    from runtime_py.pc.hmi import source as hmi_source
     real_load, loaded = scenarios.load, []
 
     def load(*a, **k):
@@ -510,8 +510,8 @@ def test_the_csv_check_leaves_the_event_loop_responsive(params, host_build, monk
     import urllib.request
     pytest.importorskip("websockets")
     from websockets.sync.client import connect
-    from runtime_py import scenarios
-    from runtime_py.hmi.server import ServerThread
+    from runtime_py.sim import scenarios
+    from runtime_py.pc.hmi.server import ServerThread
     real_load, started = scenarios.load, threading.Event()
 
     def slow_load(*a, **k):
@@ -560,7 +560,7 @@ def test_upload_over_the_link_source_is_checked_in_a_thread(params, monkeypatch)
     """LinkSource's upload check runs in a worker thread too (the board's link
     heartbeats go on): load_upload is called off the event loop's thread."""
     import threading
-    from runtime_py.hmi import source as hmi_source
+    from runtime_py.pc.hmi import source as hmi_source
     threads = []
 
     def check(*a, **k):
@@ -579,7 +579,7 @@ def test_upload_over_the_link_source_is_checked_in_a_thread(params, monkeypatch)
 
 
 def test_hmi_bind_every_interface_is_refused(capsys):
-    from runtime_py.cli import main
+    from runtime_py.cli.main import main
     assert main(["hmi", "--bind", "0.0.0.0", "--no-browser"]) == 2        # before any board
     err = capsys.readouterr().err.strip()
     assert err.count("\n") == 0 and "--bind 0.0.0.0" in err
@@ -589,14 +589,14 @@ def test_hmi_bind_elsewhere_warns_and_a_foreign_host_is_refused(capsys, host_bui
     """--bind to an address not of this machine: the warning line, then exit 1
     with one line (nothing to listen on: the SIL board is never started); and a
     server bound to another address answers only to that name."""
-    from runtime_py.cli import main
+    from runtime_py.cli.main import main
     assert main(["hmi", "--bind", "192.0.2.10", "--port", "0", "--no-browser"]) == 1
     err = [ln for ln in capsys.readouterr().err.splitlines() if "ParameterWarning" not in ln
            and "platform.inertia" not in ln]
     assert len(err) == 2 and err[0].startswith("warning: --bind 192.0.2.10") \
         and "token" in err[0] and err[1].startswith("error: the HMI cannot listen on 192.0.2.10")
     from starlette.testclient import TestClient
-    from runtime_py.hmi.server import build_app
+    from runtime_py.pc.hmi.server import build_app
     src = RecordingSource()
     with TestClient(build_app(src, TOKEN, bind="192.0.2.10"), base_url="http://192.0.2.10:8712") \
             as client:
@@ -650,14 +650,14 @@ def test_hmi_prints_the_token_url_that_opens_the_page(tmp_path, host_build):
 
 
 def test_board_option_needs_host_and_port(capsys):
-    from runtime_py.cli import main
+    from runtime_py.cli.main import main
     assert main(["hmi", "--board", "192.168.1.20", "--no-browser"]) == 2
     assert "HOST:PORT" in capsys.readouterr().err
 
 
 def test_link_source_without_a_board_fails_to_start(params):
-    from runtime_py.hmi.source import LinkSource, _free_udp_port
-    from runtime_py.link import LinkError
+    from runtime_py.pc.hmi.source import LinkSource, _free_udp_port
+    from runtime_py.pc.link import LinkError
     src = LinkSource(params, "127.0.0.1", _free_udp_port(), connect_timeout=0.5, key=bytes(32))
     with pytest.raises(LinkError, match="no HELLO"):
         asyncio.run(src.start())
@@ -665,7 +665,7 @@ def test_link_source_without_a_board_fails_to_start(params):
 
 
 def test_link_source_without_a_key_file_says_so(params, tmp_path, monkeypatch):
-    from runtime_py.hmi.source import link_source
+    from runtime_py.pc.hmi.source import link_source
     monkeypatch.setenv("XDG_CONFIG_HOME", str(tmp_path))
     with pytest.raises(RuntimeError, match="needs the board's link key: key file .*link.key"):
         link_source(params, "127.0.0.1:5600")
@@ -675,8 +675,8 @@ def test_link_source_on_the_sil_board(params, host_build):
     """stewart_board --io sim --link on loopback through LinkSource: telemetry
     as the page's dicts, a pose reached by the estimate within 3 mm, E-stop to
     FAULT within 100 ms, the log, the SIL board ended on close."""
-    from runtime_py.hmi.source import LinkSource
-    from runtime_py.output import read_timeseries
+    from runtime_py.pc.hmi.source import LinkSource
+    from runtime_py.report.output import read_timeseries
     src = LinkSource.sil(params, host_build / "board" / "stewart_board")
 
     async def next_until(it, pred, timeout):
@@ -759,7 +759,7 @@ def test_sil_board_ends_with_a_crashed_hmi(host_build):
     code = ("import asyncio, os, warnings\n"
             "warnings.simplefilter('ignore')\n"
             "from modelgen.params import load_params\n"
-            "from runtime_py.hmi.source import sil_board_source\n"
+            "from runtime_py.pc.hmi.source import sil_board_source\n"
             "src = sil_board_source(load_params())\n"
             "async def main():\n"
             "    await src.start()\n"

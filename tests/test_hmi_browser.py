@@ -54,7 +54,7 @@ def _source():
     t = 0.95 s on clean code, and every test of the module failed). These tests
     check what the page does; test_link.py and test_hmi.py check the timeout."""
     from modelgen.params import load_params
-    from runtime_py.hmi.source import sil_board_source
+    from runtime_py.pc.hmi.source import sil_board_source
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         params = load_params()
@@ -66,7 +66,7 @@ class Session:
     browser of its own or in ``browser`` (one Playwright per process)."""
 
     def __init__(self, source=None, until_state: str = "RUN", browser=None):
-        from runtime_py.hmi.server import ServerThread
+        from runtime_py.pc.hmi.server import ServerThread
         self.source = source if source is not None else _source()
         self.until_state = until_state
         self.server = ServerThread(self.source)
@@ -122,7 +122,7 @@ class Session:
         """The board's log, downloaded through the server (fetched over the link)."""
         import tempfile
         import urllib.request
-        from runtime_py.output import read_timeseries
+        from runtime_py.report.output import read_timeseries
         with urllib.request.urlopen(self.server.url_with_token("/log.csv"), timeout=30) as r:
             text = r.read()
         with tempfile.TemporaryDirectory() as tmp:
@@ -340,9 +340,9 @@ def test_stale_banner_when_the_board_freezes(session, capsys):
 
 def test_uploaded_trajectory_plays_on_the_board(session, tmp_path):
     """A CSV chosen on the page: uploaded over the link (TRAJ_CHUNKs), started,
-    the board's reference follows it (its log against runtime_py.scenarios)."""
+    the board's reference follows it (its log against runtime_py.sim.scenarios)."""
     from modelgen.params import load_params
-    from runtime_py import scenarios
+    from runtime_py.sim import scenarios
     session.wait_state("RUN", 20000)
     t = np.arange(0.0, 2.0001, 0.02)                      # 101 rows: 7 chunks
     rows = np.zeros((t.size, 7))
@@ -375,7 +375,7 @@ def test_uploaded_trajectory_plays_on_the_board(session, tmp_path):
 
 
 def test_log_download_is_a_timeseries(session, tmp_path):
-    from runtime_py.output import read_timeseries
+    from runtime_py.report.output import read_timeseries
     with session.page.expect_download() as dl:
         session.page.click("#log")
     path = tmp_path / "timeseries.csv"
@@ -415,7 +415,7 @@ def _frozen_clock_source():
     advancing while its ``frozen_at`` (s) is set, the messages still coming at
     100 Hz: a server repeating a frozen board's last sample (a SIGSTOPped
     board, test_stale_banner_when_the_board_freezes, stops the messages too)."""
-    from runtime_py.hmi.source import LinkSource
+    from runtime_py.pc.hmi.source import LinkSource
 
     class FrozenClockSource(LinkSource):
         frozen_at = None

@@ -1,4 +1,4 @@
-"""Identification of a leg's drive from bench logs (runtime_py/identify.py).
+"""Identification of a leg's drive from bench logs (runtime_py/identify/fit.py).
 
 The synthetic logs come from the bench model with known parameters (the
 defaults perturbed by 15-20 %, a viscous friction of 8 % of the back-EMF
@@ -18,8 +18,8 @@ import numpy as np
 import pytest
 
 from modelgen.params import DEFAULT_PARAMS_PATH, loads_params
-from runtime_py import identify as idf
-from runtime_py.cli import main as runtime_main
+from runtime_py.identify import fit as idf
+from runtime_py.cli.main import main as runtime_main
 
 
 @pytest.fixture(scope="module")

@@ -47,20 +47,23 @@ def _plant(path: Path, function: str) -> None:
 
 def test_a_planted_back_import_and_cycle_are_reported(tmp_path):
     """A function-level import from the C runtime's build up to the simulation
-    (a layer broken, and a cycle: sim -> c_loop -> c_build -> sim) and one from
+    (a layer broken, and a cycle between the packages: sim -> native -> sim) and one from
     the generator into the runtime: import-linter names each, and only the
     contracts they break."""
     _copy_packages(tmp_path)
-    _plant(tmp_path / "runtime_py" / "c_build.py",
-           "def planted():\n    from .sim import simulate\n    return simulate\n")
+    _plant(tmp_path / "runtime_py" / "native" / "c_build.py",
+           "def planted():\n    from runtime_py.sim.loop import simulate\n    return simulate\n")
     _plant(tmp_path / "modelgen" / "physics.py",
            "def planted():\n    from runtime_py import contracts\n    return contracts\n")
     run = lint_imports(tmp_path)
     out = run.stdout
     assert run.returncode == 1, out + run.stderr
-    assert "Contracts: 4 kept, 3 broken." in out, out
-    assert "runtime_py.c_build is not allowed to import runtime_py.sim" in out, out
-    assert "No cycles are allowed in runtime_py." in out and ".c_build -> .sim" in out, out
+    # broken: the generator's, the cycles', the runtime's layers (twice: native -> sim, and
+    # report -> contracts through the generator), native's and sim's layers (through sim)
+    assert "Contracts: 6 kept, 5 broken." in out, out
+    assert "runtime_py.native is not allowed to import runtime_py.sim" in out, out
+    assert "- runtime_py.native.c_build -> runtime_py.sim.loop" in out, out
+    assert "No cycles are allowed in runtime_py." in out and ".native -> .sim" in out, out
     assert "modelgen.physics -> runtime_py.contracts" in out, out
 
 

@@ -19,15 +19,15 @@ import numpy as np
 import pytest
 
 from modelgen.params import LATENCY_BUFFER_SAMPLES, ParameterError, loads_params
-from runtime_py import controller as pyctl
-from runtime_py import scenarios
-from runtime_py.c_build import build
-from runtime_py.c_controller import CController
-from runtime_py.compiled import read_constants
-from runtime_py.faults import schedule
-from runtime_py.output import metrics
-from runtime_py.sim import CompiledBackend, SimOptions, SimulationError, simulate
-from runtime_py.study import truncate
+from runtime_py.reference import controller as pyctl
+from runtime_py.sim import scenarios
+from runtime_py.native.c_build import build
+from runtime_py.native.c_controller import CController
+from runtime_py.native.compiled import read_constants
+from runtime_py.sim.faults import schedule
+from runtime_py.report.output import metrics
+from runtime_py.sim.loop import CompiledBackend, SimOptions, SimulationError, simulate
+from runtime_py.studies.tables import truncate
 from runtime_py.studies import lab
 
 REPO = Path(__file__).resolve().parent.parent
@@ -371,7 +371,7 @@ def test_late_measurements_meet_the_issues_figures(horizon, spec, bound, scenari
     print(f"{scenario} {spec} horizon {horizon}: e_t final {m['e_t_final']:.5f}")
     assert m["e_t_final"] <= bound
     # before the first late reading arrives the delayed group reads NaN
-    # (runtime_py.faults: dropped, 5); after that nothing but gating (the
+    # (runtime_py.sim.faults: dropped, 5); after that nothing but gating (the
     # first reading repeated until then was isolated as stuck, 14)
     n_late = int(spec.split("value=")[1].split(",")[0])
     arriving = np.arange(result.t.size) < n_late

@@ -15,12 +15,12 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from runtime_py import controller as pyctl
-from runtime_py import scenarios
-from runtime_py.faults import schedule
-from runtime_py.output import errors
-from runtime_py.sim import CompiledBackend, SimOptions, simulate
-from runtime_py.study import run
+from runtime_py.reference import controller as pyctl
+from runtime_py.sim import scenarios
+from runtime_py.sim.faults import schedule
+from runtime_py.report.output import errors
+from runtime_py.sim.loop import CompiledBackend, SimOptions, simulate
+from runtime_py.studies.tables import run
 
 WEAK = 1 << pyctl.ERR_LEG_WEAK
 #: the issue's figure for any one leg at 0.7..1.3x its force
@@ -161,7 +161,7 @@ def test_python_and_c_agree_with_a_weak_leg(compiled, params, host_build):
     conditions every sample (the declaration included), forces and e_hat
     within 1e-9."""
     from conftest import assert_runtimes_agree, step_both_runtimes
-    from runtime_py.c_controller import CController
+    from runtime_py.native.c_controller import CController
 
     ref = scenarios.load("step", params.sample_time, params=params)
     n = int(round(12.0 / params.sample_time))          # a reference step at 10 s
@@ -248,7 +248,7 @@ def test_python_and_c_agree_with_a_weak_p16_leg(compiled, params, host_build):
     5 s (C controller, generated plant with the drive), its measurements
     replayed through both runtimes past the declaration: the same status and
     conditions every sample, forces, duties and e_hat within 1e-9."""
-    from runtime_py.c_controller import CController
+    from runtime_py.native.c_controller import CController
 
     ref = scenarios.load("step", params.sample_time, params=params)
     r = _loop(compiled, params, "step", ["force-loss,leg=4,value=0.3,t=5"], "p16")
@@ -354,7 +354,7 @@ def test_the_papers_law_on_p16_legs_agrees_in_python_and_c(compiled, params, hos
     table in the paper's tuning). On the readings of a C-controlled P16 loop,
     both runtimes give the same status, forces and duties for 3 s; the C
     runtime's single-height schedule adds the first height's table."""
-    from runtime_py.c_controller import CController
+    from runtime_py.native.c_controller import CController
 
     ref = scenarios.load("step", params.sample_time, params=params)
     opts = SimOptions(seed=0, controller="c", loop="c", actuators="p16", paper=True, drive=drive)

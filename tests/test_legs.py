@@ -4,9 +4,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from runtime_py.legs import reference_demand, run_demand, summary
-from runtime_py.scenarios import Reference, dancing
-from runtime_py.sim import CompiledBackend, SimOptions, simulate
+from runtime_py.studies.legs import reference_demand, run_demand, summary
+from runtime_py.sim.scenarios import Reference, dancing
+from runtime_py.sim.loop import CompiledBackend, SimOptions, simulate
 
 
 def _head(ref, n):
@@ -47,7 +47,7 @@ def test_force_speed_line_is_the_drive_models(params):
     """legs' vectorized line against modelgen.drive's steady_force and no_load_speed,
     for each P16 gear ratio; line_speed inverts it."""
     from modelgen import drive as drv
-    from runtime_py.legs import P16_GEAR_RATIOS, line_force, line_speed, stall_force
+    from runtime_py.studies.legs import P16_GEAR_RATIOS, line_force, line_speed, stall_force
 
     for n in P16_GEAR_RATIOS:
         d = params.drive.with_gear_ratio(n)
@@ -65,7 +65,7 @@ def test_force_speed_line_is_the_drive_models(params):
 
 
 def test_variant_verdict_sets_each_sample_against_the_line(params):
-    from runtime_py.legs import line_force, variant_verdict, verdict_text
+    from runtime_py.studies.legs import line_force, variant_verdict, verdict_text
 
     d = params.drive
     v0 = variant_verdict(d, {"speed": np.zeros((1, 6)), "force": np.zeros((1, 6))})["no_load_speed"]
@@ -91,8 +91,8 @@ def test_variant_verdict_sets_each_sample_against_the_line(params):
 
 
 def test_step_reference_jumps_dancing_does_not(compiled):
-    from runtime_py.legs import has_jumps
-    from runtime_py.scenarios import step
+    from runtime_py.studies.legs import has_jumps
+    from runtime_py.sim.scenarios import step
 
     assert has_jumps(reference_demand(_head(step(), 1200), compiled), 0.01)
     assert not has_jumps(reference_demand(_head(dancing(), 500), compiled), 0.01)
@@ -102,7 +102,7 @@ def test_step_reference_jumps_dancing_does_not(compiled):
 def test_legs_command_prints_the_variants(capsys):
     """`runtime_py legs dancing`: the demand table as before, then one row per P16
     gear ratio and which can do the reference and the loop (docs/guides/legs.md)."""
-    from runtime_py.cli import main
+    from runtime_py.cli.main import main
 
     assert main(["legs", "dancing"]) == 0
     out = capsys.readouterr().out

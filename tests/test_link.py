@@ -1,7 +1,7 @@
 """The PC link (docs/link.md): the Python codec and the C codec against the
 golden vectors and each other, the CRC and the tag, the decoders on arbitrary
 bytes (hypothesis on Python's, a bounded libFuzzer run on C's), and
-stewart_board --io sim --link on loopback with runtime_py.link.BoardLink: the
+stewart_board --io sim --link on loopback with runtime_py.pc.link.BoardLink: the
 handshake, telemetry at the loop rate, a pose command, E-stop, 20 % loss both
 ways, and a cut link. The attacks on the link: tests/test_link_attacks.py."""
 from __future__ import annotations
@@ -19,7 +19,7 @@ from pathlib import Path
 import pytest
 from hypothesis import given, settings, strategies as st
 
-from runtime_py import link as L
+from runtime_py.pc import link as L
 from conftest import FUNCTIONAL_S
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -81,7 +81,7 @@ def _ctest_one(build_dir, name):
 def test_c_codec_matches_the_golden_vectors_on_host_and_under_qemu(host_build):
     """runtime_c/board/test_link.c: decode, the fields, encode back byte for
     byte; every truncation and single-bit flip refused."""
-    from runtime_py.c_build import build
+    from runtime_py.native.c_build import build
     _ctest_one(host_build, "test_link")
     if shutil.which("arm-linux-gnueabi-gcc") is None or shutil.which("qemu-arm") is None:
         pytest.fail("arm-linux-gnueabi-gcc / qemu-arm not found: .ci/system-deps installs them")
@@ -181,7 +181,7 @@ class _Board:
 
     def __init__(self, exe, *args, runner=(), key_file=None):
         import tempfile
-        from runtime_py import link_auth
+        from runtime_py.pc import link_auth
         self.port = _free_port()
         self._dir = tempfile.TemporaryDirectory(prefix="stewart-link-test-")
         if key_file is None:
@@ -343,11 +343,11 @@ def played_samples(logged, samples, rows_of=None):
 def test_link_commands_upload_and_log_fetch(board_exe, tmp_path):
     """HOLD/RESUME, a scenario and STOP, not-at-start, a stale COMMAND, E-stop
     and RESET back to RUN; a trajectory uploaded (a row outside the limits
-    refused) and played, sample for sample as runtime_py.scenarios resamples
+    refused) and played, sample for sample as runtime_py.sim.scenarios resamples
     it; the board's log fetched over the link, byte for byte its file."""
     import numpy as np
     from modelgen.params import load_params
-    from runtime_py import scenarios
+    from runtime_py.sim import scenarios
     log_path = tmp_path / "board.csv"
     board = _Board(board_exe, "--link-timeout", "20", "--miss-budget", "-1", "--log", str(log_path))
     t = np.arange(0.0, 1.5001, 0.05)                       # 31 rows: 2 chunks
@@ -421,7 +421,7 @@ def test_link_commands_upload_and_log_fetch(board_exe, tmp_path):
     disk = log_path.read_bytes()
     assert len(data) > 100_000 and disk.startswith(data) and data.endswith(b"\n")
     assert data.startswith(b"# stewart-codegen provenance:")
-    from runtime_py.output import read_timeseries
+    from runtime_py.report.output import read_timeseries
     log = read_timeseries(log_path)
     ref = scenarios.load(str(csv), 0.01, params=load_params())
     rows_of = {}

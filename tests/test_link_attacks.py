@@ -14,7 +14,7 @@ import time
 
 import pytest
 
-from runtime_py import link as L
+from runtime_py.pc import link as L
 from test_link import _Board, _until
 
 

@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from runtime_py.cli import main
+from runtime_py.cli.main import main
 
 from test_cli_errors import assert_one_error
 
@@ -46,11 +46,11 @@ def reference(tmp_path_factory):
 
 @pytest.mark.slow
 def test_runs_have_their_own_seeds_and_the_seed_reproduces_a_run(reference, params, compiled):
-    from runtime_py import scenarios
-    from runtime_py.faults import schedule
-    from runtime_py.output import errors
-    from runtime_py.sim import CompiledBackend, SimOptions, simulate
-    from runtime_py.study import truncate
+    from runtime_py.sim import scenarios
+    from runtime_py.sim.faults import schedule
+    from runtime_py.report.output import errors
+    from runtime_py.sim.loop import CompiledBackend, SimOptions, simulate
+    from runtime_py.studies.tables import truncate
 
     assert len({r["seed"] for r in reference.values()}) == 6
     assert len({r["e_l_rms"] for r in reference.values()}) == 6       # the noise differs
@@ -233,7 +233,7 @@ def test_variants_are_uniform_within_the_spread(params):
 def test_a_varied_plant_is_the_variants_physics(params, compiled):
     """plant_for (the seam): a platform 50 % heavier sinks under the nominal
     holding forces that keep the nominal plant at rest, and a run on it differs."""
-    from runtime_py.plants import GeneratedPlant
+    from runtime_py.sim.plants import GeneratedPlant
     from runtime_py.studies import mc
     from runtime_py.studies.variants import plant_for
 

@@ -1,4 +1,4 @@
-"""MuJoCo as an independent plant (runtime_py/plant_mujoco.py, modelgen/mjcf.py).
+"""MuJoCo as an independent plant (runtime_py/sim/plant_mujoco.py, modelgen/mjcf.py).
 
 Figures measured with the default parameters, MuJoCo 3.3.7, RK4 with 10 steps
 per 0.01 s sample, connect constraints solref (0.002 s, 1), solimp 0.9999:
@@ -34,12 +34,12 @@ mujoco = pytest.importorskip("mujoco")
 from conftest import random_pose  # noqa: E402
 from modelgen.control_design import lqr_gain  # noqa: E402
 from modelgen.mjcf import render_mjcf  # noqa: E402
-from runtime_py import scenarios  # noqa: E402
-from runtime_py.analysis import linear_sampled_loop  # noqa: E402
-from runtime_py.output import metrics  # noqa: E402
-from runtime_py.plant_mujoco import MujocoPlant, load_model  # noqa: E402
-from runtime_py.scenarios import Reference  # noqa: E402
-from runtime_py.sim import CompiledBackend, SimOptions, simulate  # noqa: E402
+from runtime_py.sim import scenarios  # noqa: E402
+from runtime_py.studies.analysis import linear_sampled_loop  # noqa: E402
+from runtime_py.report.output import metrics  # noqa: E402
+from runtime_py.sim.plant_mujoco import MujocoPlant, load_model  # noqa: E402
+from runtime_py.sim.scenarios import Reference  # noqa: E402
+from runtime_py.sim.loop import CompiledBackend, SimOptions, simulate  # noqa: E402
 
 NOTES_STATICS = [(0.32, 0.32841996, 1.17917578), (0.36, 0.36750466, 1.16681745),
                  (0.40, 0.40676734, 1.15836609)]
@@ -80,8 +80,8 @@ def test_the_dynamics_share_nothing_with_casadi_or_the_generated_code():
     """The MuJoCo side imports neither CasADi, nor the model, nor generated code."""
     import ast
     import modelgen.mjcf
-    import runtime_py.plant_mujoco
-    for mod in (modelgen.mjcf, runtime_py.plant_mujoco):
+    import runtime_py.sim.plant_mujoco
+    for mod in (modelgen.mjcf, runtime_py.sim.plant_mujoco):
         tree = ast.parse(open(mod.__file__).read())
         names = {a.name for n in ast.walk(tree) if isinstance(n, ast.Import) for a in n.names}
         names |= {n.module or "" for n in ast.walk(tree) if isinstance(n, ast.ImportFrom)}
@@ -261,7 +261,7 @@ def test_closed_loop_on_mujoco_matches_the_linear_loop(case, params, backend):
 def test_cli_sim_plant_mujoco(tmp_path, capsys):
     """`sim --plant mujoco` runs the loop on MuJoCo and names it in the metrics."""
     import json
-    from runtime_py.cli import main
+    from runtime_py.cli.main import main
     out = tmp_path / "run"
     assert main(["sim", "dancing", "--plant", "mujoco", "--no-plots", "--out", str(out),
                  "--json", str(tmp_path / "m.json")]) == 0
@@ -278,7 +278,7 @@ def test_cli_sim_plant_mujoco_records_the_plant_files_sha256(tmp_path):
     sum to at least its weight more, the legs being inclined)."""
     import hashlib
     import json
-    from runtime_py.cli import main
+    from runtime_py.cli.main import main
     src = (Path(__file__).resolve().parents[1] / "modelgen" / "default_params.toml").read_text()
     assert "mass = 0.528" in src
     heavy = tmp_path / "heavy.toml"

@@ -11,11 +11,11 @@ import math
 import numpy as np
 import pytest
 
-from runtime_py import scenarios
-from runtime_py.analysis import _scaled_tuning, closed_loop_spectral_radius
-from runtime_py.cli import main
-from runtime_py.output import format_metrics, metrics
-from runtime_py.sim import CompiledBackend, SimOptions, SimulationError, simulate
+from runtime_py.sim import scenarios
+from runtime_py.studies.analysis import _scaled_tuning, closed_loop_spectral_radius
+from runtime_py.cli.main import main
+from runtime_py.report.output import format_metrics, metrics
+from runtime_py.sim.loop import CompiledBackend, SimOptions, SimulationError, simulate
 from modelgen.control_design import paper_ekf_tuning
 
 DT = 0.01

@@ -13,7 +13,7 @@ import scipy.integrate
 import modelgen
 from modelgen import plant as mp
 from modelgen.params import validate
-from runtime_py.bench_loop import old_plant_step   # the plant_step before issue 13
+from runtime_py.bench.c_loop import old_plant_step  # the plant_step before issue 13
 
 from conftest import random_pose
 
@@ -104,7 +104,7 @@ def test_substep_table_converges_at_fourth_order(model, params, rng):
 def _variants(params):
     """(label, parameter document) of plants to perturb: the mismatch study's and
     more (the inertia's products, gravity, the drive)."""
-    from runtime_py.study import mismatch_variants
+    from runtime_py.studies.tables import mismatch_variants
     out = [v for v in mismatch_variants(params)[2:] if "+1 %" not in v[0]]
     doc = json.loads(json.dumps(params.raw))
     doc["platform"]["inertia"] = [[0.031, 0.012, 0.008], [0.012, 0.029, 0.011],

@@ -18,12 +18,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from runtime_py import scenarios
-from runtime_py.c_build import build
-from runtime_py.c_controller import CController
-from runtime_py.compiled import ProvenanceError
-from runtime_py.output import metrics, read_timeseries, write_timeseries
-from runtime_py.sim import CompiledBackend, SimOptions, simulate
+from runtime_py.sim import scenarios
+from runtime_py.native.c_build import build
+from runtime_py.native.c_controller import CController
+from runtime_py.native.compiled import ProvenanceError
+from runtime_py.report.output import metrics, read_timeseries, write_timeseries
+from runtime_py.sim.loop import CompiledBackend, SimOptions, simulate
 
 PARITY_TOLERANCE = 1e-9
 REPO_GENERATED = Path(__file__).resolve().parent.parent / "generated"

@@ -18,10 +18,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from runtime_py import scenarios
-from runtime_py.c_controller import CController
-from runtime_py.output import read_timeseries, write_timeseries
-from runtime_py.sim import CompiledBackend, SimOptions, simulate
+from runtime_py.sim import scenarios
+from runtime_py.native.c_controller import CController
+from runtime_py.report.output import read_timeseries, write_timeseries
+from runtime_py.sim.loop import CompiledBackend, SimOptions, simulate
 
 PARITY_TOLERANCE = 1e-9
 ARM_SYSROOT = "/usr/arm-linux-gnueabi"
@@ -215,7 +215,7 @@ def test_replay_fails_on_a_tampered_duty(driven_logs, host_build, tmp_path):
 
 @pytest.mark.slow
 def test_runtime_py_replay_of_p16_logs(driven_logs, tmp_path, capsys, host_build):
-    from runtime_py.cli import main
+    from runtime_py.cli.main import main
 
     log = driven_logs["governed"]
     out = tmp_path / "replay.csv"
@@ -236,7 +236,7 @@ def test_runtime_py_replay_of_p16_logs(driven_logs, tmp_path, capsys, host_build
 
 
 def test_runtime_py_replay_of_a_p16_log_on_the_myrio(driven_logs, capsys, myrio_build):
-    from runtime_py.cli import main
+    from runtime_py.cli.main import main
 
     assert main(["replay", str(driven_logs["feedforward"]), "--target", "myrio"]) == 0
     text = capsys.readouterr().out
@@ -245,7 +245,7 @@ def test_runtime_py_replay_of_a_p16_log_on_the_myrio(driven_logs, capsys, myrio_
 
 
 def test_replay_drive_judges_the_provenance():
-    from runtime_py.cli import replay_drive
+    from runtime_py.cli.main import replay_drive
     from runtime_py.cli_common import UsageError
 
     p16 = {"actuators": "p16", "drive": "static"}
@@ -268,7 +268,7 @@ def test_replay_drive_judges_the_provenance():
 @pytest.mark.slow
 def test_sim_with_the_c_controller_on_p16_legs(tmp_path, capsys, host_build):
     """The command line: no longer refused; its log replays in its drive stage."""
-    from runtime_py.cli import main
+    from runtime_py.cli.main import main
 
     out = tmp_path / "run"
     assert main(["sim", "step", "--actuators", "p16", "--drive", "feedforward", "--controller",
@@ -306,7 +306,7 @@ def test_numeric_failure_zeroes_the_duties_in_both_controllers(drive, params, co
     """A covariance that overflows in the prediction (ERR_NUMERIC, the fallback
     forces): duty 0 from the Python and the C controller alike, and the
     governor's pose, like the estimate, left as it was."""
-    from runtime_py.controller import ERR_NUMERIC, PythonController
+    from runtime_py.reference.controller import ERR_NUMERIC, PythonController
 
     backend = CompiledBackend(compiled)
     py = PythonController(backend, drive=drive)

@@ -20,7 +20,7 @@ pytestmark = pytest.mark.package   # the tier: the installed C library and its c
 
 from modelgen.codegen import CONTROLLER_FUNCTIONS
 from modelgen.physics import PREFIX
-from runtime_py.c_build import SOURCE, build, toolchain_args
+from runtime_py.native.c_build import SOURCE, build, toolchain_args
 
 REPO = Path(__file__).resolve().parent.parent
 ARM_SYSROOT = "/usr/arm-linux-gnueabi"

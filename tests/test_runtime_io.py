@@ -18,12 +18,14 @@ import numpy as np
 import pytest
 
 from conftest import compile_variant
-from runtime_py import output
-from runtime_py.output import (COLUMNS, STATE_NAMES, metrics, read_timeseries,
-                               write_timeseries)
-from runtime_py.scenarios import Reference, TrajectoryError, dancing, from_csv, load, step
-from runtime_py.sim import (CasadiBackend, CompiledBackend, SimOptions, SimulationError,
-                            sensor_std, simulate)
+from runtime_py.report import output
+from runtime_py.report.output import (
+    COLUMNS, STATE_NAMES, metrics, read_timeseries, write_timeseries,
+)
+from runtime_py.sim.scenarios import Reference, TrajectoryError, dancing, from_csv, load, step
+from runtime_py.sim.loop import (
+    CasadiBackend, CompiledBackend, SimOptions, SimulationError, sensor_std, simulate,
+)
 
 REPO = Path(__file__).resolve().parent.parent
 DT = 0.01
@@ -212,7 +214,7 @@ def test_quintic_spline_is_c2_flat_and_never_overshoots(seed):
     of every row; no piece leaves its two rows' range; a piece between equal
     rows is constant; the slopes are those of the values (central differences)."""
     from scipy.interpolate import BPoly
-    from runtime_py.scenarios import knot_data, quintic_resample
+    from runtime_py.sim.scenarios import knot_data, quintic_resample
 
     rng = np.random.default_rng(seed)
     t_file, f = _rows(rng, 12)
@@ -654,7 +656,7 @@ def test_cli_bad_csv_exits_2_naming_the_row(tmp_path):
 
 @pytest.mark.parametrize("kind", ["directory", "not utf-8"])
 def test_cli_unreadable_trajectory_is_a_clean_error(tmp_path, capsys, kind):
-    from runtime_py.cli import main
+    from runtime_py.cli.main import main
 
     if kind == "directory":
         target = tmp_path / "adir"
@@ -679,7 +681,7 @@ def test_coarse_csv_is_tracked_on_a_heavier_plant(tmp_path):
     model (the parametric plant of a 50 % heavier platform, --loop c): with
     numpy.gradient's 0.095 m/s velocity reference where the pose holds the
     platform ended 84 mm off in x; now within 2 mm, e_t final below 0.01."""
-    from runtime_py.cli import main
+    from runtime_py.cli.main import main
     src = (REPO / "modelgen" / "default_params.toml").read_text()
     heavy = tmp_path / "heavy.toml"
     heavy.write_text(src.replace("mass = 0.528", "mass = 0.792", 1))
@@ -703,7 +705,7 @@ def test_coarse_csv_is_tracked_on_a_heavier_plant(tmp_path):
 def test_knot_data_follow_the_documented_rule(rows, slope, curvature):
     """The middle knot of three rows at t = 0, 1, 2 s, computed by hand from
     knot_data's docstring; the first and last knot at rest."""
-    from runtime_py.scenarios import knot_data
+    from runtime_py.sim.scenarios import knot_data
     f = np.tile(np.array(rows)[:, None], (1, 6))
     m, c = knot_data(np.array([0.0, 1.0, 2.0]), f)
     np.testing.assert_allclose(m[1], slope, rtol=1e-12, atol=1e-15)

@@ -2,7 +2,7 @@
 by the stuck test, the loop runs on the other channels while the pose stays
 observable, and declares ERR_UNOBSERVABLE (15) when it does not; the same in
 the C and the Python runtimes; fault-free runs never isolate. The plant is the
-generated plant with the fault written into its readings (runtime_py.faults),
+generated plant with the fault written into its readings (runtime_py.sim.faults),
 independent of the detector."""
 from __future__ import annotations
 
@@ -12,13 +12,13 @@ import numpy as np
 import pytest
 from conftest import assert_runtimes_agree, faulted_readings, step_both_runtimes
 
-from runtime_py import channel_health as ch
-from runtime_py import controller as pyctl
-from runtime_py.c_controller import CController
-from runtime_py.faults import schedule
-from runtime_py.output import errors
-from runtime_py.scenarios import dancing, step
-from runtime_py.sim import CompiledBackend, SimOptions, simulate
+from runtime_py.reference import channel_health as ch
+from runtime_py.reference import controller as pyctl
+from runtime_py.native.c_controller import CController
+from runtime_py.sim.faults import schedule
+from runtime_py.report.output import errors
+from runtime_py.sim.scenarios import dancing, step
+from runtime_py.sim.loop import CompiledBackend, SimOptions, simulate
 
 ISOLATED, UNOBSERVABLE = 1 << 14, 1 << 15
 DT = 0.01
@@ -96,7 +96,7 @@ def test_two_stuck_legs_without_the_imu_are_declared_within_half_a_second(params
     the controller declares 15 (before any leg reaches its limit), on every
     sample from then on (in the conditions; the status 15 until the estimate is
     lost, 10)."""
-    from runtime_py.sim import SimulationError
+    from runtime_py.sim.loop import SimulationError
     specs = ("encoder-stuck,leg=2,t=12,d=48", "encoder-stuck,leg=5,t=12,d=48",
              "imu-dropout,t=12,d=48")
     with pytest.raises(SimulationError) as err:
@@ -214,7 +214,7 @@ def test_python_and_c_agree_through_isolation_and_readmission(params, compiled, 
     and conditions every sample, forces and estimates within 1e-9."""
     ref = step()
     n = 1600
-    from runtime_py.scenarios import Reference
+    from runtime_py.sim.scenarios import Reference
     ref = Reference(ref.name, ref.t[:n], ref.q_des[:n], ref.qd_des[:n], ref.qdd_des[:n], ref.xi0)
     specs = ("encoder-stuck,leg=3,t=9.5,d=2", "gyro-stuck,t=12,d=1")
     y = faulted_readings(ref, params, compiled, specs, seed=3)
@@ -251,6 +251,6 @@ def test_no_reinitialization_from_stuck_readings(params, compiled, host_build):
 
 
 def test_study_stuck_refuses_options_that_do_not_apply(capsys):
-    from runtime_py.cli import main
+    from runtime_py.cli.main import main
     assert main(["study", "stuck", "--duration", "5"]) == 2
     assert "study stuck: --duration does not apply" in capsys.readouterr().err

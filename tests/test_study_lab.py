@@ -8,9 +8,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from runtime_py.cli import main as runtime_main
+from runtime_py.cli.main import main as runtime_main
 from runtime_py.studies import lab
-from runtime_py.study import Run
+from runtime_py.studies.tables import Run
 
 from test_cli_errors import assert_one_error
 
@@ -123,9 +123,9 @@ def test_each_case_runs_on_the_plant_it_names(params, compiled, tmp_path):
 
     from modelgen import plant as mp
     from modelgen.params import load_params
-    from runtime_py import scenarios
-    from runtime_py.plant_mujoco import MujocoPlant
-    from runtime_py.study import dump_toml
+    from runtime_py.sim import scenarios
+    from runtime_py.sim.plant_mujoco import MujocoPlant
+    from runtime_py.studies.tables import dump_toml
 
     assert {c.plant for c in lab.CASES} == {"model", "mismatch", "mujoco"}
     ref = scenarios.load("step", params.sample_time, params=params)
@@ -149,7 +149,7 @@ def test_a_latency_case_runs_the_controller_generated_for_its_latency(params, co
     the larger latency): its late IMU is fused (no 17), while the same fault
     on the shipped parameters (horizon 0) is refused on every sample (17);
     the study stays seeded (the same rows twice)."""
-    from runtime_py.sim import CompiledBackend
+    from runtime_py.sim.loop import CompiledBackend
 
     cases = [c for c in lab.CASES if c.label == "IMU 10 samples late" and c.scenario == "step"]
     cases += [c for c in lab.CASES if c.label.startswith("IMU 5 samples late, latency not")]

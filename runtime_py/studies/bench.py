@@ -15,7 +15,7 @@ from pathlib import Path
 from modelgen import paths
 from modelgen.params import load_params
 
-from .mc import Study, run_study
+from runtime_py.studies.mc import Study, run_study
 
 
 def _records(folder: Path) -> dict[int, dict]:

@@ -27,7 +27,7 @@ cache named by the variant's hash (generated once; the C loop is built for
 that folder once, then reused); the others the shipped parameters,
 whose horizon is 0 (a late group is refused, status 17).
 
-Fault specs are ``runtime_py.faults``' (``{rest}``: to the run's end); a run
+Fault specs are ``runtime_py.sim.faults``' (``{rest}``: to the run's end); a run
 shortened by ``--duration`` moves late starts into the run as ``study faults``
 does (``study.fit_spec``).
 """
@@ -41,9 +41,11 @@ from pathlib import Path
 
 import numpy as np
 
-from ..faults import schedule
-from ..output import errors
-from ..study import Run, joint_errors, stable_text, status_counts_text, dump_toml, fit_spec, run, truncate
+from runtime_py.sim.faults import schedule
+from runtime_py.report.output import errors
+from runtime_py.studies.tables import (
+    Run, joint_errors, stable_text, status_counts_text, dump_toml, fit_spec, run, truncate,
+)
 
 #: how long after a fault's start a run may still show status 0 (s)
 DECLARE_WITHIN_S = 0.5
@@ -168,10 +170,10 @@ def verdict(case: Case, r: Run, fault_start_k: int, dt: float) -> str:
 
 
 def _plant(case: Case, params, backend, ref, mismatch_params):
-    from ..plants import ParametricPlant
+    from runtime_py.sim.plants import ParametricPlant
 
     if case.plant == "mujoco":
-        from ..plant_mujoco import MujocoPlant
+        from runtime_py.sim.plant_mujoco import MujocoPlant
         return MujocoPlant(params, ref.xi0)
     if case.plant == "mismatch":
         return ParametricPlant.from_params(backend.model, mismatch_params, ref.xi0, params,
@@ -213,7 +215,7 @@ def latency_variant(params, backend, latency: tuple[float, float], folder: Path 
 
     from modelgen.codegen import generate
 
-    from ..compiled import read_constants
+    from runtime_py.native.compiled import read_constants
 
     legs, imu = latency
     variant = params.replace(legs_latency=legs, imu_latency=imu, latency_limit=max(legs, imu))
@@ -235,8 +237,8 @@ def study_lab(params, backend, seed: int = 0, duration: float | None = None,
     the Python loop with the C controller."""
     from modelgen.params import load_params
 
-    from .. import scenarios
-    from ..sim import SimOptions
+    from runtime_py.sim import scenarios
+    from runtime_py.sim.loop import SimOptions
 
     dt = params.sample_time
     rows = []
@@ -305,8 +307,8 @@ def study_sweeps(params, backend, seed: int = 0, duration: float | None = None,
                  sweeps=SWEEPS, gains=SWEEP_GAINS) -> list[dict]:
     """One :func:`sweep_row` per (scenario, actuators) of ``sweeps``: every leg
     at every gain of ``gains`` (``force-loss`` from the start), C loop."""
-    from .. import scenarios
-    from ..sim import SimOptions
+    from runtime_py.sim import scenarios
+    from runtime_py.sim.loop import SimOptions
 
     dt = params.sample_time
     rows = []

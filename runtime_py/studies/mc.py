@@ -2,7 +2,7 @@
 
 A study is N closed-loop runs of one scenario, run i with its own sensor-noise
 seed and its own plant (``--vary``, :mod:`.variants`), all with the same faults
-(``--fault``, the specs of ``runtime_py.faults``). What decides the runs (the
+(``--fault``, the specs of ``runtime_py.sim.faults``). What decides the runs (the
 scenario, the study's seed, the perturbations, the faults, the controller, the
 loop, the parameter file's hash) is the study's spec; run i is a
 :class:`RunSpec`, picklable, made in this process and run anywhere by
@@ -35,12 +35,12 @@ import numpy as np
 
 from modelgen.cli_common import display_path
 
-from . import consistency
-from .store import StudyFolder
-from .variants import DISTRIBUTION, plant_for
+from runtime_py.studies import consistency
+from runtime_py.studies.store import StudyFolder
+from runtime_py.studies.variants import DISTRIBUTION, plant_for
 
-#: the closed loops run_one runs: runtime_py.sim's Python loop, or one C call per run
-#: (runtime_py.c_loop, sim --loop c; the C controller)
+#: the closed loops run_one runs: runtime_py.sim.loop's Python loop, or one C call per run
+#: (runtime_py.sim.c_loop, sim --loop c; the C controller)
 LOOPS = ("python", "c")
 LOOP = "c"
 #: the built-in studies that take the place of SCENARIO
@@ -118,10 +118,10 @@ def _context(spec: RunSpec) -> _Context:
     if key not in cache:
         from modelgen import paths
         from modelgen.params import loads_params
-        from .. import scenarios
-        from ..compiled import CompiledModel
-        from ..sim import CompiledBackend
-        from ..study import truncate
+        from runtime_py.sim import scenarios
+        from runtime_py.native.compiled import CompiledModel
+        from runtime_py.sim.loop import CompiledBackend
+        from runtime_py.studies.tables import truncate
 
         with warnings.catch_warnings():      # shown once by the command already
             warnings.simplefilter("ignore")
@@ -150,8 +150,8 @@ class _Recorder:
 
 def _simulate(spec: RunSpec, ctx: _Context, probe):
     """The closed loop of a run: (result, stop message or None)."""
-    from ..faults import schedule
-    from ..sim import SimOptions, SimulationError, simulate
+    from runtime_py.sim.faults import schedule
+    from runtime_py.sim.loop import SimOptions, SimulationError, simulate
 
     if spec.loop not in LOOPS:
         raise ValueError(f"loop {spec.loop!r} is not one of {', '.join(LOOPS)}")
@@ -160,7 +160,7 @@ def _simulate(spec: RunSpec, ctx: _Context, probe):
                       loop=spec.loop)
     plant = plant_for(spec.variant, params, ref.xi0, ctx.backend.model)
     if spec.consistency:          # the truth carries the noise the filter's model assumes
-        from ..plants import GeneratedPlant
+        from runtime_py.sim.plants import GeneratedPlant
         params = consistency.model_noise_params(params)
         walk = consistency.disturbance_walk(
             np.random.default_rng(np.random.SeedSequence(spec.seed, spawn_key=(2,))),
@@ -183,7 +183,7 @@ def run_one(spec: RunSpec) -> dict:
     largest |F| commanded), ``status_counts``, ``wall_s`` and ``cpu_s`` (its
     wall-clock and processor time, s: the only fields that vary), and for a
     consistency run the figures of ``consistency.run_record``."""
-    from ..output import errors
+    from runtime_py.report.output import errors
 
     t0, cpu0 = time.perf_counter(), time.process_time()
     ctx = _context(spec)
@@ -408,7 +408,7 @@ class Study:
 
 def _scenario_identity(name: str) -> tuple[str, str]:
     """How the spec names a scenario: a built-in name, or a CSV file's name and sha256."""
-    from .. import scenarios
+    from runtime_py.sim import scenarios
     if name in scenarios.SCENARIOS:
         return name, ""
     path = Path(name)
@@ -435,7 +435,7 @@ def study_spec(study: Study) -> dict:
 def run_specs(study: Study, indices) -> list[RunSpec]:
     """The :class:`RunSpec` of each run index (variants drawn and validated here)."""
     from modelgen.params import ParameterError
-    from .variants import describe, draw_variant, variant_params
+    from runtime_py.studies.variants import describe, draw_variant, variant_params
 
     text = (study.params_path.read_bytes().decode("utf-8") if study.params_path is not None
             else _default_params_text())
@@ -466,7 +466,7 @@ def run_specs(study: Study, indices) -> list[RunSpec]:
 
 
 def _scenario_names():
-    from .. import scenarios
+    from runtime_py.sim import scenarios
     return scenarios.SCENARIOS
 
 

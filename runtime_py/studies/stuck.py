@@ -1,5 +1,5 @@
 """``runtime_py study stuck``: frozen and drifting channels against the stuck
-and drift tests (:mod:`runtime_py.channel_health`), one seeded run each in the C loop on the
+and drift tests (:mod:`runtime_py.reference.channel_health`), one seeded run each in the C loop on the
 generated plant with the fault written into its readings: when the channel
 was isolated (WARN_CHANNEL_ISOLATED, 14) and, where the rest cannot fix the
 pose, declared (ERR_UNOBSERVABLE, 15), measured from the fault's start; the
@@ -12,11 +12,11 @@ import math
 
 import numpy as np
 
-from ..faults import schedule
-from ..output import errors
-from ..scenarios import dancing, step
-from ..sim import SimOptions
-from ..study import run, status_counts_text
+from runtime_py.sim.faults import schedule
+from runtime_py.report.output import errors
+from runtime_py.sim.scenarios import dancing, step
+from runtime_py.sim.loop import SimOptions
+from runtime_py.studies.tables import run, status_counts_text
 
 #: (label, scenario, fault specs, actuators, the fault's start in s or None)
 CASES = (
@@ -109,8 +109,10 @@ def observability_rows(backend) -> list[dict]:
     rest fix the pose."""
     import itertools
 
-    from ..channel_health import OBSERVABLE_STD_GROWTH, pose_information, pose_variances
-    from ..controller import PythonController
+    from runtime_py.reference.channel_health import (
+        OBSERVABLE_STD_GROWTH, pose_information, pose_variances,
+    )
+    from runtime_py.reference.controller import PythonController
 
     py = PythonController(backend)
     J = py.leg_jacobian(py.home)

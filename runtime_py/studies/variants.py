@@ -12,7 +12,7 @@ noise is the nominal file's too.
 
 :func:`plant_for` is the one place that turns a variant into a plant: today a
 plant generated and compiled from the variant's parameter file (cached by its
-hash, ``runtime_py.plants``).
+hash, ``runtime_py.sim.plants``).
 """
 from __future__ import annotations
 
@@ -104,7 +104,7 @@ def variant_document(doc: dict, variant) -> dict:
 
 def variant_params(params: Params, variant, label: str) -> Params:
     """The validated parameters of a variant (ParameterError as ``load_params``)."""
-    from ..study import dump_toml
+    from runtime_py.studies.tables import dump_toml
 
     text = dump_toml(variant_document(params.raw, variant))
     with warnings.catch_warnings():     # the nominal file's warnings were shown already
@@ -160,8 +160,8 @@ def plant_for(variant, params: Params, xi0: np.ndarray, compiled=None):
     ParameterError for an invalid variant."""
     if not variant:
         return None
-    from ..compiled import CompiledModel
-    from ..plants import GeneratedPlant, ParametricPlant, ensure_generated, plant_name
+    from runtime_py.native.compiled import CompiledModel
+    from runtime_py.sim.plants import GeneratedPlant, ParametricPlant, ensure_generated, plant_name
     from modelgen import paths
     from modelgen import plant as mp
 

@@ -33,8 +33,8 @@ from modelgen import plant as mp
 from modelgen.cc import compiler
 from modelgen.physics import NLEG, NX
 
-from . import scenarios
-from .sim import CompiledBackend, SimOptions, SimulationError, simulate
+from runtime_py.sim import scenarios
+from runtime_py.sim.loop import CompiledBackend, SimOptions, SimulationError, simulate
 
 HARNESS = r"""
 #include <stdio.h>
@@ -215,7 +215,7 @@ def c_loop_instructions(build_dir: Path) -> dict[str, float] | None:
 
 
 def run_benchmark(params, compiled, model, repeats: int = 3) -> int:
-    from .c_build import build
+    from runtime_py.native.c_build import build
 
     backend = CompiledBackend(compiled)
     print("plant_step, x86-64 instructions per sample (callgrind, -O3)")

@@ -43,7 +43,7 @@ import numpy as np
 
 from modelgen.params import Params, leg_lengths_np, rotation_matrix_np
 
-from .identify import atomic_write as _atomic_write
+from runtime_py.identify.fit import atomic_write as _atomic_write
 
 #: the excitation's defaults: poses, seconds of each hold and the last part of
 #: it that the fit averages (the platform at rest after settling)
@@ -275,7 +275,7 @@ def holds_of(t: np.ndarray, y: np.ndarray, q_des: np.ndarray, hold_s: float = HO
 def read_log(path: Path) -> dict:
     """The time series ``sim`` writes (``output.read_timeseries``): t, y, q_des;
     CalibrationError (EXIT_USAGE) naming what is wrong with the file."""
-    from .output import read_timeseries
+    from runtime_py.report.output import read_timeseries
 
     path = Path(path)
     if not path.exists():

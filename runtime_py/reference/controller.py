@@ -5,7 +5,7 @@ Per sample, ``step(y, q_des, qd_des, qdd_des)``:
 
 1. Each of the twelve channels of y is screened: a NaN, infinite or
    implausible reading (the limits of ``runtime_c``'s header) is dropped, the
-   others are used. Then the stuck test (:mod:`runtime_py.channel_health`): a
+   others are used. Then the stuck test (:mod:`runtime_py.reference.channel_health`): a
    channel that repeats its reading for its window while the others show
    noise is isolated (WARN_CHANNEL_ISOLATED), left out of the EKF and of any
    re-initialization until re-admitted; if the rest cannot fix the pose,
@@ -83,21 +83,23 @@ import numpy as np
 from modelgen.control_design import NE, EkfTuning
 from modelgen.model import BIAS, EFF, NB, ND, NEF, NY
 
-from .channel_health import (ChannelHealth, DriftTest, channel_noise, parity_residuals,
-                             pose_observable, stuck_windows, wrapped_innovations)
+from runtime_py.reference.channel_health import (
+    ChannelHealth, DriftTest, channel_noise, parity_residuals, pose_observable, stuck_windows,
+    wrapped_innovations,
+)
 
 # the status codes (OK, ERR_*, WARN_*, STATUS, SEVERITY) and the limits: the
 # generated contract (modelgen/contracts/), the C runtime's
-from .contracts import (EFFECTIVENESS_RELEARN_SHARE, EFFECTIVENESS_SURPRISE_CYCLES,
-                        EFFECTIVENESS_SURPRISE_MEAN_WEIGHT, EFFECTIVENESS_SURPRISE_NIS,
-                        EFFECTIVENESS_SURPRISE_RATIO, ERR_ESTIMATOR, ERR_FORWARD_KINEMATICS,
-                        ERR_ILL_CONDITIONED, ERR_LEG_WEAK, ERR_MEASUREMENT_NONFINITE,
-                        ERR_MEASUREMENT_RANGE, ERR_NUMERIC, ERR_REFERENCE, ERR_UNOBSERVABLE,
-                        LEG_EFFECTIVENESS_MAX, LEG_EFFECTIVENESS_MIN, LEG_EFFECTIVENESS_STILL,
-                        LEG_LENGTH_MARGIN, LEG_WEAK_EFFECTIVENESS, MAX_BODY_RATE,
-                        MAX_JACOBIAN_CONDITION, MAX_TILT_ANGLE, MAX_YAW_ANGLE, OK,
-                        REINIT_CONTRADICTED_SAMPLES, SEVERITY, STATUS, WARN_CHANNEL_ISOLATED,
-                        WARN_GATED, WARN_MEASUREMENT_LATE, WARN_REINITIALIZED)
+from runtime_py.contracts import (
+    EFFECTIVENESS_RELEARN_SHARE, EFFECTIVENESS_SURPRISE_CYCLES, EFFECTIVENESS_SURPRISE_MEAN_WEIGHT,
+    EFFECTIVENESS_SURPRISE_NIS, EFFECTIVENESS_SURPRISE_RATIO, ERR_ESTIMATOR,
+    ERR_FORWARD_KINEMATICS, ERR_ILL_CONDITIONED, ERR_LEG_WEAK, ERR_MEASUREMENT_NONFINITE,
+    ERR_MEASUREMENT_RANGE, ERR_NUMERIC, ERR_REFERENCE, ERR_UNOBSERVABLE, LEG_EFFECTIVENESS_MAX,
+    LEG_EFFECTIVENESS_MIN, LEG_EFFECTIVENESS_STILL, LEG_LENGTH_MARGIN, LEG_WEAK_EFFECTIVENESS,
+    MAX_BODY_RATE, MAX_JACOBIAN_CONDITION, MAX_TILT_ANGLE, MAX_YAW_ANGLE, OK,
+    REINIT_CONTRADICTED_SAMPLES, SEVERITY, STATUS, WARN_CHANNEL_ISOLATED, WARN_GATED,
+    WARN_MEASUREMENT_LATE, WARN_REINITIALIZED,
+)
 
 
 def most_severe(conditions: int) -> int:
@@ -325,7 +327,7 @@ class PythonController:
         ekf.in_buf[10][:] = self.tuning.gate_sigma
         self._ctrl.in_buf[3][:] = self.K.reshape(-1, order="F")
         self._ctrl.in_buf[4][:] = self.limits
-        # the stuck test (runtime_py.channel_health); none in the paper's mode
+        # the stuck test (runtime_py.reference.channel_health); none in the paper's mode
         driven = drive is not None
         self.health = ChannelHealth(np.zeros(12, dtype=np.int64) if paper
                                     else stuck_windows(c, self.r, driven),

@@ -7,8 +7,8 @@ import numpy as np
 
 from modelgen.model import build_model
 
-from . import scenarios
-from .sim import CasadiBackend, CompiledBackend, SimOptions, simulate
+from runtime_py.sim import scenarios
+from runtime_py.sim.loop import CasadiBackend, CompiledBackend, SimOptions, simulate
 
 
 def run_benchmark(params, compiled, repeats: int = 3) -> int:

@@ -2,7 +2,7 @@
 
 :class:`TelemetrySource` is the adapter the web server talks to. One implements
 it: :class:`LinkSource`, the board program over the UDP link
-(``runtime_py.link``, docs/link.md), for ``--board HOST:PORT`` and ``--sil``
+(``runtime_py.pc.link``, docs/link.md), for ``--board HOST:PORT`` and ``--sil``
 (the default: it starts the host build of ``stewart_board --io sim``, so the
 page runs on the board program's own supervisor and C controller).
 
@@ -69,7 +69,7 @@ class TelemetrySource(Protocol):
         ...
 
     def log_csv(self) -> str:
-        """The recorded samples as a ``timeseries.csv`` (runtime_py.output format);
+        """The recorded samples as a ``timeseries.csv`` (runtime_py.report.output format);
         a source may return an awaitable of it (the board's log comes over the link)."""
         ...
 
@@ -162,11 +162,11 @@ def upload_problem(text: str, rows: np.ndarray | None = None) -> str | None:
 
 def load_upload(params: Params, dt: float, name: str, text: str):
     """An uploaded trajectory CSV checked as ``sim`` checks one: its data rows
-    (runtime_py.scenarios), the UPLOAD_MAX_* limits (before the spline, whose cost
+    (runtime_py.sim.scenarios), the UPLOAD_MAX_* limits (before the spline, whose cost
     grows with the span), then its Reference; TrajectoryError or ValueError.
     Seconds of work on a long CSV: the server runs it in a thread
     (:func:`load_upload_async`)."""
-    from runtime_py import scenarios
+    from runtime_py.sim import scenarios
     text = str(text)
     too_big = upload_problem(text)
     if too_big:
@@ -264,7 +264,7 @@ def _free_udp_port() -> int:
 
 
 class LinkSource(_Broadcast):
-    """The board program over the UDP link (``runtime_py.link.BoardLink``,
+    """The board program over the UDP link (``runtime_py.pc.link.BoardLink``,
     docs/link.md): HELLO on :meth:`start`, each TELEMETRY as the module's
     telemetry dict (no true pose: ``q`` and ``e_l`` are null, ``e_t`` is the
     estimate's distance to the reference), the page's commands as COMMANDs (the
@@ -304,7 +304,7 @@ class LinkSource(_Broadcast):
         free port, logging to a temporary folder. Without real-time priority on a
         desktop (``--no-rt``) and with the deadline-miss fault off (``--miss-budget
         -1``): a busy PC delays periods, which the status shows as misses."""
-        from runtime_py import link_auth
+        from runtime_py.pc import link_auth
         port = _free_udp_port()
         workdir = tempfile.TemporaryDirectory(prefix="stewart-sil-")
         # an ephemeral key, this launch's only: another process on this machine is a
@@ -324,7 +324,7 @@ class LinkSource(_Broadcast):
 
     async def start(self) -> None:
         import subprocess
-        from runtime_py.link import BoardLink
+        from runtime_py.pc.link import BoardLink
         if self.board_cmd is not None:
             self.proc = subprocess.Popen(self.board_cmd, stdout=subprocess.DEVNULL,
                                          stderr=subprocess.PIPE, text=True,
@@ -367,7 +367,7 @@ class LinkSource(_Broadcast):
 
 
     async def send_command(self, command: dict) -> dict:
-        from runtime_py.link import LinkError
+        from runtime_py.pc.link import LinkError
         kind = command.get("type")
         link = self.link
         if link is None:
@@ -407,8 +407,8 @@ class LinkSource(_Broadcast):
     async def _upload(self, name: str, text: str) -> dict:
         """A trajectory CSV checked as ``sim`` checks it, then its rows (t, q) over
         the link; the board differentiates q as for a 7-column CSV."""
-        from runtime_py import scenarios
-        from runtime_py.link import TRAJ_MAX_ROWS, LinkError
+        from runtime_py.sim import scenarios
+        from runtime_py.pc.link import TRAJ_MAX_ROWS, LinkError
         try:
             ref, rows = await load_upload_async(self.params, self.dt, name, text)
         except (scenarios.TrajectoryError, ValueError) as exc:
@@ -435,8 +435,8 @@ class LinkSource(_Broadcast):
     async def _scenario(self, name) -> dict:
         """SCENARIO; if the reference is not at the scenario's start, a POSE
         there first and the SCENARIO once the reference rests there."""
-        from runtime_py import scenarios
-        from runtime_py.link import SCENARIOS, LinkError
+        from runtime_py.sim import scenarios
+        from runtime_py.pc.link import SCENARIOS, LinkError
         if name == "uploaded" and self.uploaded is None:
             return {"ok": False, "reason": "no trajectory uploaded"}
         if name not in SCENARIOS or name == "program":
@@ -476,7 +476,7 @@ class LinkSource(_Broadcast):
     def link_quality(self) -> dict:
         """The ``link`` field: loss over the last LINK_WINDOW s (gaps in the board's
         seq), quality 1 - loss (0 while the board reports the link not ok)."""
-        from runtime_py.link import F_OK
+        from runtime_py.pc.link import F_OK
         s = self.link.stats
         now = time.monotonic()
         self._window.append((now, s.received, s.lost))
@@ -528,7 +528,7 @@ class LinkSource(_Broadcast):
     async def log_csv(self) -> str:
         """The board's log (``stewart_board --log``) over the link; without one,
         the telemetry received (:meth:`telemetry_csv`)."""
-        from runtime_py.link import LinkError
+        from runtime_py.pc.link import LinkError
         if self.link is not None:
             try:
                 return (await self.link.fetch_log()).decode("utf-8", "replace")
@@ -541,7 +541,7 @@ class LinkSource(_Broadcast):
         """The telemetry received so far as a ``timeseries.csv`` (``xi_*`` nan:
         the link carries no true state)."""
         from modelgen import __version__
-        from runtime_py.output import COLUMNS, format_provenance
+        from runtime_py.report.output import COLUMNS, format_provenance
 
         prov = {"version": __version__, "params_sha256": self.params.sha256, "mode": "default",
                 "source": "hmi-link", "controller": "board"}
@@ -552,9 +552,9 @@ class LinkSource(_Broadcast):
 
 def link_source(params: Params, address: str, key_file: Path | None = None) -> LinkSource:
     """The source for ``--board HOST:PORT [--key FILE]`` (default: the user's key
-    file, runtime_py.link_auth.default_key_path); RuntimeError for a bad address
+    file, runtime_py.pc.link_auth.default_key_path); RuntimeError for a bad address
     or a key file that cannot be used."""
-    from runtime_py import link_auth
+    from runtime_py.pc import link_auth
     try:
         host, port = parse_address(address)
     except ValueError as exc:
@@ -572,7 +572,7 @@ def sil_board_source(params: Params, generated: Path | None = None,
     needed) started with the sim backend, over the link; ``timeout_periods``
     the board's link timeout (``--link-timeout``, samples: 20 is the board's
     0.2 s)."""
-    from runtime_py.c_build import BuildError, build
+    from runtime_py.native.c_build import BuildError, build
     try:
         folder = build("host", generated, targets=["stewart_board"])
     except BuildError as exc:

@@ -17,10 +17,10 @@ from pathlib import Path
 
 import numpy as np
 
-from .faults import schedule
-from .output import R_T, duty_metrics, errors
-from .scenarios import Reference
-from .sim import SimulationError, simulate
+from runtime_py.sim.faults import schedule
+from runtime_py.report.output import R_T, duty_metrics, errors
+from runtime_py.sim.scenarios import Reference
+from runtime_py.sim.loop import SimulationError, simulate
 
 #: a reference jump (m or rad in one sample) beyond which e_t may leave r_t by design
 JUMP = 5e-3
@@ -243,7 +243,7 @@ def study_mismatch(ref: Reference, params, backend, options) -> list[dict]:
     """One row per plant of :func:`mismatch_variants`, each generated (once,
     cached by its hash) from a parameter file written to a temporary folder."""
     from modelgen.params import load_params
-    from .plants import mismatched_plant
+    from runtime_py.sim.plants import mismatched_plant
 
     rows = []
     with tempfile.TemporaryDirectory(prefix="stewart-mismatch-") as tmp:
@@ -318,7 +318,7 @@ def study_drive(ref: Reference, params, backend, options) -> list[dict]:
     P16 legs: on the controller's own drive model and on :data:`OTHER_DRIVE`."""
     import dataclasses
     from modelgen.params import load_params
-    from .plants import mismatched_plant
+    from runtime_py.sim.plants import mismatched_plant
 
     rows = []
     with tempfile.TemporaryDirectory(prefix="stewart-drive-") as tmp:

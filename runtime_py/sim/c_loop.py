@@ -21,12 +21,12 @@ from pathlib import Path
 
 import numpy as np
 
-from .c_build import build
-from .c_controller import DRIVE_STAGES, MODES
-from .compiled import ProvenanceError
-from .faults import FaultSchedule
+from runtime_py.native.c_build import build
+from runtime_py.native.c_controller import DRIVE_STAGES, MODES
+from runtime_py.native.compiled import ProvenanceError
+from runtime_py.sim.faults import FaultSchedule
 
-#: the stewart_sim_fault_kind of each fault name of runtime_py.faults
+#: the stewart_sim_fault_kind of each fault name of runtime_py.sim.faults
 FAULT_KINDS = {"noise-scale": 1, "imu-dropout": 2, "gyro-dropout": 2, "encoder-dropout": 2,
                "encoder-stuck": 3, "gyro-stuck": 3, "stuck": 3, "set": 4, "encoder-spike": 5,
                "imu-bias": 5, "delay": 6, "force-loss": 7, "drift": 8}
@@ -121,7 +121,7 @@ def fault_table(faults) -> tuple[ctypes.Array | None, bool]:
     if faults is None:
         return None, False
     if not isinstance(faults, FaultSchedule):
-        raise ValueError("the C loop takes faults as a runtime_py.faults.FaultSchedule, "
+        raise ValueError("the C loop takes faults as a runtime_py.sim.faults.FaultSchedule, "
                          f"not {type(faults).__name__}")
     table = (Fault * max(1, len(faults.faults)))()
     for row, f, (k0, k1) in zip(table, faults.faults, faults.windows):

@@ -1,4 +1,4 @@
-"""``python -m runtime_py.bench_edit`` (``make edit-bench``, part of ``make
+"""``python -m runtime_py.bench.edit`` (``make edit-bench``, part of ``make
 bench``): the edit-to-result time of a parameter change, step by step.
 
 A copy of the shipped parameter file with ``platform.mass`` changed (by a
@@ -8,7 +8,7 @@ processes):
 
 1. ``modelgen generate`` of the changed file into a temporary folder;
 2. the C runtime's CMake builds of that code (cold, the build folders that
-   ``runtime_py.c_build.build`` uses for it, removed at the end): host,
+   ``runtime_py.native.c_build.build`` uses for it, removed at the end): host,
    myRIO (cross) and host with the sanitizers, as ``make test`` builds them;
 3. the first ``runtime_py sim step`` on it, which links the Python runtime's
    library of the generated code from the host build's objects, then a second
@@ -89,9 +89,9 @@ def compiles(log: Path) -> int:
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m runtime_py.bench_edit", description=__doc__)
+    ap = argparse.ArgumentParser(prog="python -m runtime_py.bench.edit", description=__doc__)
     ap.parse_args(argv)
-    from .c_build import build, build_dir
+    from runtime_py.native.c_build import build, build_dir
     py = sys.executable
     rows: list[tuple[str, float, float, int]] = []
     factor = 1.02 + random.random() * 1e-6          # a new file every call: nothing cached

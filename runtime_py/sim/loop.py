@@ -5,7 +5,7 @@ backend: :class:`CompiledBackend` (the C of ``generated/``, the default) or
 :class:`CasadiBackend` (the same functions in CasADi's virtual machine, for
 comparison). Per sample: the plant's noise-free measurement (true leg
 lengths and IMU signals), sensor noise and faults, one step of the
-controller (the Python runtime's, :mod:`runtime_py.controller`, on the
+controller (the Python runtime's, :mod:`runtime_py.reference.controller`, on the
 generated ``ekf_step`` and ``fl_lqr_control``; or the C runtime's), and the
 plant step (the generated ``plant_step``, another platform's, or MuJoCo).
 
@@ -33,11 +33,11 @@ import numpy as np
 
 from modelgen.params import Params
 
-from . import c_loop
-from .contracts import potentiometer_length
-from .controller import loop_constants
-from .plants import DrivenPlant, GeneratedPlant, ParametricPlant
-from .scenarios import Reference
+from runtime_py.sim import c_loop
+from runtime_py.contracts import potentiometer_length
+from runtime_py.reference.controller import loop_constants
+from runtime_py.sim.plants import DrivenPlant, GeneratedPlant, ParametricPlant
+from runtime_py.sim.scenarios import Reference
 
 VELOCITY_REFERENCES = ("paper", "zero")
 LOOP_FUNCTIONS = ("measurement", "ekf_step", "fl_lqr_control", "plant_step", "fk_newton",
@@ -48,7 +48,7 @@ LOOP_FUNCTIONS = ("measurement", "ekf_step", "fl_lqr_control", "plant_step", "fk
 ACTUATORS = ("ideal", "p16")
 #: how the controller turns forces into duties on P16 legs (controller.DRIVE_STAGES)
 DRIVE_LAWS = ("static", "feedforward", "governed", "servo")
-#: where the loop runs: this module's Python loop, or one C call (runtime_py.c_loop)
+#: where the loop runs: this module's Python loop, or one C call (runtime_py.sim.c_loop)
 LOOPS = ("python", "c")
 
 
@@ -71,7 +71,7 @@ class CompiledBackend:
 
     def __init__(self, compiled=None):
         if compiled is None:
-            from .compiled import CompiledModel
+            from runtime_py.native.compiled import CompiledModel
             compiled = CompiledModel()
         self.model = compiled
         self.functions = {n: compiled.functions[n] for n in LOOP_FUNCTIONS}
@@ -109,7 +109,7 @@ class CasadiBackend:
         """``model``: the CasADi model; ``generated``: the folder whose constants
         (gains, EKF matrices, limits) the loop uses (default: the default one)."""
         from modelgen import paths
-        from .compiled import read_constants, read_manifest
+        from runtime_py.native.compiled import read_constants, read_manifest
 
         self.model = model
         self.functions = {n: _CasadiFunction(getattr(model, n)) for n in LOOP_FUNCTIONS}
@@ -146,7 +146,7 @@ class SimOptions:
     actuators: str = "ideal"
     drive: str = "servo"
     #: "python": the loop of this module; "c": the whole run in one C call
-    #: (runtime_py.c_loop, libstewart_sim), with the C controller
+    #: (runtime_py.sim.c_loop, libstewart_sim), with the C controller
     loop: str = "python"
 
     @property
@@ -291,10 +291,10 @@ def potentiometer_legs(s_true: np.ndarray, z: np.ndarray, constants: dict, scale
 
 
 class _PythonLoop:
-    """The Python runtime's controller (:mod:`runtime_py.controller`) in the loop."""
+    """The Python runtime's controller (:mod:`runtime_py.reference.controller`) in the loop."""
 
     def __init__(self, backend, opt: SimOptions, reference: Reference, feedforward: bool):
-        from .controller import PythonController
+        from runtime_py.reference.controller import PythonController
         self.ctrl = PythonController(backend, paper=opt.paper, feedforward=feedforward,
                                      saturate=opt.saturate, true_state=not opt.use_ekf,
                                      fl_at_true_state=opt.fl_at_true_state,
@@ -323,8 +323,8 @@ class _CControllerLoop:
 
     def __init__(self, backend, opt: SimOptions, reference: Reference, feedforward: bool,
                  params: Params):
-        from .c_build import build
-        from .c_controller import CController
+        from runtime_py.native.c_build import build
+        from runtime_py.native.c_controller import CController
         self.ctrl = CController("paper" if opt.paper else "default",
                                 build(generated=backend.generated,
                                       targets=["stewart_controller"]) / "libstewart_controller.so",
@@ -368,7 +368,7 @@ def simulate(reference: Reference, params: Params, backend=None,
     validate_options(opt)
     reference = law_reference(reference, opt.velocity_reference)
     backend = backend or CompiledBackend()
-    from .compiled import check_provenance
+    from runtime_py.native.compiled import check_provenance
     check_provenance(backend.params_sha256, params,
                      f"the generated code in {backend.generated.name}/")
     feedforward = (not opt.paper) if opt.feedforward is None else opt.feedforward
@@ -481,7 +481,7 @@ def simulate(reference: Reference, params: Params, backend=None,
 def _simulate_in_c(reference: Reference, params: Params, backend, opt: SimOptions,
                    noise: np.ndarray, force_noise: np.ndarray | None, feedforward: bool,
                    plant, faults) -> SimResult:
-    """The run with ``loop="c"``, in one C call (:func:`runtime_py.c_loop.run`;
+    """The run with ``loop="c"``, in one C call (:func:`runtime_py.sim.c_loop.run`;
     the arguments as :func:`simulate` has them, ``noise`` (N, 12) and
     ``force_noise`` (N, 6) or None drawn as the Python loop draws them): its
     records as a ``SimResult``, or ``SimulationError`` with the result up to

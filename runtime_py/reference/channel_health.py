@@ -49,9 +49,10 @@ import numpy as np
 # STUCK_EVIDENCE, STUCK_FALSE_ALARM, STUCK_MIN_SAMPLES, STUCK_MAX_SAMPLES,
 # READMIT_SAMPLES, OBSERVABLE_STD_GROWTH and the drift test's DRIFT_*: the
 # generated contract (modelgen/contracts/; stewart_controller.h's constants)
-from .contracts import (DRIFT_CLIP, DRIFT_H, DRIFT_K, DRIFT_MIN_REDUNDANCY,
-                        OBSERVABLE_STD_GROWTH, READMIT_SAMPLES, STUCK_EVIDENCE,
-                        STUCK_FALSE_ALARM, STUCK_MAX_SAMPLES, STUCK_MIN_SAMPLES, adc_lsb)
+from runtime_py.contracts import (
+    DRIFT_CLIP, DRIFT_H, DRIFT_K, DRIFT_MIN_REDUNDANCY, OBSERVABLE_STD_GROWTH, READMIT_SAMPLES,
+    STUCK_EVIDENCE, STUCK_FALSE_ALARM, STUCK_MAX_SAMPLES, STUCK_MIN_SAMPLES, adc_lsb,
+)
 
 
 def stuck_window(sigma: float, quantum: float) -> int:

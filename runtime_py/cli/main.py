@@ -21,12 +21,14 @@ from modelgen.cli_common import (display_path, load_command_params, positive_int
                                  start_command)
 from modelgen.params import ParameterError
 
-from .cli_common import UsageError
+from runtime_py.cli_common import UsageError
 
 
 def _compiled(params, generated: Path):
     """The compiled model of ``generated``, refusing a folder made from other parameters."""
-    from .compiled import CompiledModel, GeneratedError, ProvenanceError, read_manifest
+    from runtime_py.native.compiled import (
+        CompiledModel, GeneratedError, ProvenanceError, read_manifest,
+    )
 
     generated = Path(generated)
     if not generated.is_dir():
@@ -50,7 +52,7 @@ def _output_folder(path: Path) -> Path:
 
 
 def _write_run(result, params, out: Path, plots: bool, m: dict | None, json_path) -> list[Path]:
-    from .output import write_plots, write_timeseries
+    from runtime_py.report.output import write_plots, write_timeseries
 
     out.mkdir(parents=True, exist_ok=True)
     written = [write_timeseries(result, out / "timeseries.csv", params)]
@@ -65,7 +67,7 @@ def _write_run(result, params, out: Path, plots: bool, m: dict | None, json_path
 
 def _fault_schedule(args, ref, params):
     """The ``--fault`` specs as a schedule over the run (None without any)."""
-    from .faults import schedule
+    from runtime_py.sim.faults import schedule
     try:
         return schedule(args.fault, ref.t.size, params.sample_time)
     except ValueError as exc:
@@ -81,14 +83,14 @@ def _plant(args, ref, params, actuators: str = "ideal", compiled=None):
     if args.plant == "mujoco":
         truth = load_command_params(args.plant_params) if args.plant_params is not None else params
         try:
-            from .plant_mujoco import MujocoPlant
+            from runtime_py.sim.plant_mujoco import MujocoPlant
             return MujocoPlant(truth, ref.xi0)
         except (ImportError, ValueError) as exc:
             raise UsageError(str(exc)) from None
     if args.plant_params is None:
         return None
     if args.loop == "c":      # the parametric plant: nothing generated, nothing compiled
-        from .plants import ParametricPlant
+        from runtime_py.sim.plants import ParametricPlant
         try:
             return ParametricPlant.from_params(compiled, load_command_params(args.plant_params),
                                                ref.xi0, params, str(args.plant_params),
@@ -96,7 +98,7 @@ def _plant(args, ref, params, actuators: str = "ideal", compiled=None):
         except ValueError as exc:
             raise UsageError(f"--plant-params {args.plant_params}: {exc} (--loop c perturbs "
                              "the physical parameters only)") from None
-    from .plants import mismatched_plant
+    from runtime_py.sim.plants import mismatched_plant
     try:
         return mismatched_plant(load_command_params(args.plant_params), str(args.plant_params),
                                 ref.xi0, params, driven=actuators == "p16")
@@ -120,11 +122,13 @@ def _loop_options(args) -> str:
 
 
 def cmd_sim(args) -> int:
-    from . import scenarios
-    from .output import format_metrics, metrics
-    from .c_build import BuildError
-    from .c_loop import CLoopError
-    from .sim import CasadiBackend, CompiledBackend, SimOptions, SimulationError, simulate
+    from runtime_py.sim import scenarios
+    from runtime_py.report.output import format_metrics, metrics
+    from runtime_py.native.c_build import BuildError
+    from runtime_py.sim.c_loop import CLoopError
+    from runtime_py.sim.loop import (
+        CasadiBackend, CompiledBackend, SimOptions, SimulationError, simulate,
+    )
     from modelgen.model import build_model
 
     if args.no_noise and args.noise_scale not in (None, 0.0):
@@ -181,7 +185,7 @@ def cmd_sim(args) -> int:
 
 
 def cmd_bench(args) -> int:
-    from .bench import run_benchmark
+    from runtime_py.bench.realtime import run_benchmark
 
     params = load_command_params(args.params)
     return run_benchmark(params, _compiled(params, args.generated), repeats=args.repeats)
@@ -189,7 +193,7 @@ def cmd_bench(args) -> int:
 
 def cmd_bench_loop(args) -> int:
     from modelgen.model import build_model
-    from .bench_loop import run_benchmark
+    from runtime_py.bench.c_loop import run_benchmark
 
     params = load_command_params(args.params)
     return run_benchmark(params, _compiled(params, args.generated), build_model(params),
@@ -197,7 +201,7 @@ def cmd_bench_loop(args) -> int:
 
 
 def cmd_bench_c(args) -> int:
-    from .bench_c import print_arm_profile, run_benchmark
+    from runtime_py.bench.c_step import print_arm_profile, run_benchmark
 
     params = load_command_params(args.params)
     if args.arm_profile:
@@ -214,7 +218,7 @@ def replay_mode(prov: dict | None, params, paper_flag: bool) -> str:
 
     ``prov`` is the log's provenance (None for a log without one: then the mode
     is the flag's and the parameters cannot be checked)."""
-    from .compiled import check_provenance, ProvenanceError
+    from runtime_py.native.compiled import check_provenance, ProvenanceError
 
     wanted = "paper" if paper_flag else None
     if prov is None:
@@ -241,7 +245,7 @@ def replay_drive(prov: dict | None, drive_flag: str | None, has_duty: bool) -> s
     """The drive stage to replay a log in (None: ideal legs): the one its
     provenance line records (``actuators=p16 drive=...``), which ``--drive``
     must match; for a log without the line, ``--drive``'s."""
-    from .controller import DRIVE_STAGES
+    from runtime_py.reference.controller import DRIVE_STAGES
 
     if prov is None:
         if has_duty and drive_flag is None:
@@ -274,8 +278,8 @@ def cmd_replay(args) -> int:
     log's within REPLAY_TOLERANCE."""
     import re
     import subprocess
-    from .c_build import BuildError, build
-    from .output import read_timeseries
+    from runtime_py.native.c_build import BuildError, build
+    from runtime_py.report.output import read_timeseries
 
     params = load_command_params(args.params)
     try:
@@ -333,8 +337,9 @@ def cmd_replay(args) -> int:
 def cmd_study(args) -> int:
     """``study faults|mismatch|drive``: one table row per fault, plant variant, or
     law and drive stage on P16 legs."""
-    from . import scenarios, study
-    from .sim import CompiledBackend, SimOptions
+    from runtime_py.sim import scenarios
+    from runtime_py.studies import tables as study
+    from runtime_py.sim.loop import CompiledBackend, SimOptions
 
     if args.seed < 0:
         raise UsageError(f"--seed must be >= 0, not {args.seed}")
@@ -367,9 +372,9 @@ def cmd_study(args) -> int:
 
 def _study_lab(args) -> int:
     """``study lab``: :mod:`runtime_py.studies.lab`'s cases, one row each."""
-    from . import study
-    from .studies import lab
-    from .sim import CompiledBackend
+    from runtime_py.studies import tables as study
+    from runtime_py.studies import lab
+    from runtime_py.sim.loop import CompiledBackend
 
     for option in ("scenario", "controller"):
         if getattr(args, option) is not None:
@@ -388,10 +393,10 @@ def _study_lab(args) -> int:
 
 def _study_stuck(args) -> int:
     """``study stuck``: :mod:`runtime_py.studies.stuck`'s cases, one row each."""
-    from . import study
-    from .studies import stuck
-    from .sim import CompiledBackend
-    from .channel_health import OBSERVABLE_STD_GROWTH as STD_GROWTH
+    from runtime_py.studies import tables as study
+    from runtime_py.studies import stuck
+    from runtime_py.sim.loop import CompiledBackend
+    from runtime_py.reference.channel_health import OBSERVABLE_STD_GROWTH as STD_GROWTH
 
     for option in ("scenario", "controller", "duration"):
         if getattr(args, option) is not None:
@@ -412,10 +417,11 @@ def _study_stuck(args) -> int:
 def cmd_legs(args) -> int:
     """Leg speeds and forces a scenario demands, from the reference and from the loop,
     and which P16 gear ratio can deliver them."""
-    from . import scenarios
-    from .legs import (has_jumps, reference_demand, run_demand, summary, variants,
-                       verdict_text)
-    from .sim import CompiledBackend, SimOptions, SimulationError, simulate
+    from runtime_py.sim import scenarios
+    from runtime_py.studies.legs import (
+        has_jumps, reference_demand, run_demand, summary, variants, verdict_text,
+    )
+    from runtime_py.sim.loop import CompiledBackend, SimOptions, SimulationError, simulate
 
     params = load_command_params(args.params)
     compiled = _compiled(params, args.generated)
@@ -477,8 +483,9 @@ def cmd_legs(args) -> int:
 def cmd_analyze(args) -> int:
     from modelgen.control_design import hover_linearization, lqr_gain
     from modelgen.model import build_model
-    from .analysis import (closed_loop_spectral_radius, paper_dancing_readings,
-                           paper_stability_thresholds)
+    from runtime_py.studies.analysis import (
+        closed_loop_spectral_radius, paper_dancing_readings, paper_stability_thresholds,
+    )
 
     params = load_command_params(args.params)
     compiled = _compiled(params, args.generated)
@@ -506,8 +513,9 @@ def cmd_analyze(args) -> int:
 
 def cmd_board_sil(args) -> int:
     """The board program's sim backend against the Python loop, same noise."""
-    from . import board, scenarios
-    from .c_build import BuildError
+    from runtime_py.native.c_build import BuildError
+    from runtime_py.sim import scenarios
+    from runtime_py.studies import sil
 
     params = load_command_params(args.params)
     compiled = _compiled(params, args.generated)
@@ -515,9 +523,9 @@ def cmd_board_sil(args) -> int:
         scenarios.load(args.scenario, params.sample_time, params=params)
         if args.duration is not None and not args.duration > 0:
             raise UsageError(f"--duration must be > 0 s, not {args.duration:g}")
-        res = board.sil_compare(args.scenario, params, compiled, args.actuators or params.drive.model,
-                                args.drive, args.seed, args.duration, args.target, args.controller,
-                                args.out, args.generated)
+        res = sil.sil_compare(args.scenario, params, compiled, args.actuators or params.drive.model,
+                              args.drive, args.seed, args.duration, args.target, args.controller,
+                              args.out, args.generated)
     except scenarios.TrajectoryError as exc:
         raise UsageError(str(exc)) from None
     except BuildError as exc:
@@ -536,24 +544,24 @@ def cmd_board_sil(args) -> int:
           f"({where}) against simulate() with the {args.controller} controller")
     print("  largest relative difference, per column group: "
           + ", ".join(f"{k} {v:.1e}" for k, v in diff.items())
-          + f" (bound {board.SIL_TOLERANCE:g})")
+          + f" (bound {sil.SIL_TOLERANCE:g})")
     print(f"  {'metric':26s}{'stewart_board':>16s}{'runtime_py':>16s}")
-    for key in board.SIL_METRICS:
+    for key in sil.SIL_METRICS:
         fb, fp = b.get(key), p.get(key)
         if fb is None and fp is None:
             continue
         print(f"  {key:26s}{fb:>16.6g}{fp:>16.6g}")
     print("wrote " + ", ".join(display_path(res[k]) for k in ("noise", "log", "json"))
           + ", " + display_path(res["folder"] / "python.json"))
-    ok = worst <= board.SIL_TOLERANCE
+    ok = worst <= sil.SIL_TOLERANCE
     print(f"board SIL: {'PASS' if ok else 'FAIL'}: largest relative difference {worst:.2e}")
     return 0 if ok else 1
 
 
 def cmd_board_bench(args) -> int:
     """Latency of the board program's loop at 100 Hz and 1 kHz, with and without SCHED_FIFO."""
-    from . import board
-    from .c_build import BuildError
+    from runtime_py.native import board
+    from runtime_py.native.c_build import BuildError
 
     params = load_command_params(args.params)
     _compiled(params, args.generated)
@@ -598,7 +606,7 @@ def _add_board_parsers(sub):
 
 def _add_fault_options(s, plant: bool = True) -> None:
     """``sim``'s options of issue 9: faults and a plant of other parameters."""
-    from .faults import help_text
+    from runtime_py.sim.faults import help_text
     s.add_argument("--fault", action="append", default=[], metavar="SPEC",
                    help="inject a fault (repeatable): NAME[,t=S][,d=S][,leg=1-6][,channel=CH]"
                         "[,value=X]; " + help_text())
@@ -628,9 +636,9 @@ def _add_study_parser(sub):
 # ---- issue 13, section 3: Monte Carlo studies (runtime_py/studies) --------------
 def cmd_mc(args) -> int:
     """``mc SCENARIO|consistency --runs N``: many runs, written as they end (studies.mc)."""
-    from .studies import mc
-    from .studies.store import StoreError
-    from .studies.variants import VaryError, check_varies, parse_vary
+    from runtime_py.studies import mc
+    from runtime_py.studies.store import StoreError
+    from runtime_py.studies.variants import VaryError, check_varies, parse_vary
 
     params = load_command_params(args.params)
     _compiled(params, args.generated)      # refuses code of other parameters; compiles it once
@@ -668,8 +676,9 @@ def cmd_mc(args) -> int:
 
 def _check_mc_run(study) -> None:
     """The scenario, duration and faults, checked here rather than in every worker."""
-    from . import scenarios, study as robustness
-    from .studies.mc import StudyInputError
+    from runtime_py.sim import scenarios
+    from runtime_py.studies import tables as robustness
+    from runtime_py.studies.mc import StudyInputError
 
     dt = study.params.sample_time
     try:
@@ -678,7 +687,7 @@ def _check_mc_run(study) -> None:
     except (scenarios.TrajectoryError, ValueError, OSError) as exc:
         raise StudyInputError(str(exc)) from None
     try:
-        from .faults import schedule
+        from runtime_py.sim.faults import schedule
         schedule(study.faults, ref.t.size, dt)
     except ValueError as exc:
         raise StudyInputError(f"--fault: {exc}") from None
@@ -720,7 +729,7 @@ def cmd_excite(args) -> int:
     """Write a duty profile for one leg on the bench (``t,duty`` CSV), or with
     ``--kinematic`` the pose trajectory of a kinematic calibration."""
     from modelgen import __version__
-    from .identify import LogError, excitation, write_excitation
+    from runtime_py.identify.fit import LogError, excitation, write_excitation
 
     params = load_command_params(args.params)
     if args.kinematic:
@@ -750,7 +759,7 @@ def cmd_excite(args) -> int:
 
 def _excite_kinematic(args, params) -> int:
     """``excite --kinematic``: holds at poses over the workspace (issue 20, section 5)."""
-    from . import calibration as cal
+    from runtime_py.identify import calibration as cal
 
     bench_only = [f"--{k}" for k, default in (("kind", "all"), ("amplitude", 0.8),
                                               ("duration", 10.0), ("load", 0.0))
@@ -786,7 +795,7 @@ def _excite_kinematic(args, params) -> int:
 
 def cmd_calibrate(args) -> int:
     """Fit the leg offsets (and joint errors) to a log; exit 0, 2 (input) or 4 (fit)."""
-    from . import calibration as cal
+    from runtime_py.identify import calibration as cal
 
     params = load_command_params(args.params)
     out = args.out or args.log.with_name(args.log.stem + "-calibration.toml")
@@ -812,8 +821,10 @@ def cmd_calibrate(args) -> int:
 def cmd_identify(args) -> int:
     """Fit the leg drive to a bench log; print the table, write the fragment and plot."""
     import hashlib
-    from .identify import (LogError, format_result, fragment_text, identify, plot_format,
-                           read_log, write_fragment, write_plot)
+    from runtime_py.identify.fit import (
+        LogError, format_result, fragment_text, identify, plot_format, read_log, write_fragment,
+        write_plot,
+    )
 
     params = load_command_params(args.params)
     try:
@@ -854,7 +865,7 @@ IDENTIFY_COMMANDS = {"excite": cmd_excite, "identify": cmd_identify, "calibrate"
 
 def _add_identify_parsers(sub) -> None:
     """``excite`` and ``identify`` (issue 10, section 4)."""
-    from .identify import EXCITATION_KINDS
+    from runtime_py.identify.fit import EXCITATION_KINDS
 
     ex = sub.add_parser("excite", help="a duty profile for one leg on the bench: end-stop "
                                        "sweep, steps, ramps, chirp")
@@ -878,7 +889,7 @@ def _add_identify_parsers(sub) -> None:
     idn.add_argument("--out", type=Path, default=None,
                      help="the TOML fragment (default <LOG>-actuators.toml beside the log)")
     idn.add_argument("--plot", type=Path, default=None, help="measured against simulated (PNG)")
-    from .calibration import HOLD_S, JOINT_MODES, POSES
+    from runtime_py.identify.calibration import HOLD_S, JOINT_MODES, POSES
     ex.add_argument("--kinematic", action="store_true",
                     help="instead: a pose trajectory (sim's CSV scenario) of holds over the "
                          "workspace for `calibrate` (leg offsets, joint errors)")
@@ -905,8 +916,8 @@ def _add_identify_parsers(sub) -> None:
 
 # ---- issue 12, section 2: the animation and the operator HMI -----------------------
 def cmd_animate(args) -> int:
-    from .animate import animate
-    from .output import read_timeseries
+    from runtime_py.pc.animate import animate
+    from runtime_py.report.output import read_timeseries
 
     params = load_command_params(args.params)
     if args.fps < 1:
@@ -928,7 +939,7 @@ def cmd_animate(args) -> int:
 
 def cmd_keygen(args) -> int:
     """``keygen [FILE]``: a new link key (docs/link.md, "Keys")."""
-    from . import link_auth
+    from runtime_py.pc import link_auth
     path = args.file or link_auth.default_key_path()
     try:
         written = link_auth.write_key(path, force=args.force)
@@ -941,7 +952,7 @@ def cmd_keygen(args) -> int:
 
 def cmd_deploy(args) -> int:
     """``deploy --host HOST``: the board program onto a myRIO over SSH (runtime_py/pc/deploy.py)."""
-    from .pc import deploy
+    from runtime_py.pc import deploy
     if not 1 <= args.port <= 65535:
         raise UsageError(f"--port {args.port}: not a TCP port (1-65535)")
     if args.timeout <= 0:
@@ -957,7 +968,7 @@ def cmd_hmi(args) -> int:
     if args.sim:
         raise UsageError("--sim was removed: the page runs on the board program's host build "
                          "(--sil, the default)")
-    from .hmi.server import main as hmi_main
+    from runtime_py.pc.hmi.server import main as hmi_main
     return hmi_main(args)
 
 
@@ -976,7 +987,7 @@ def _add_pc_parsers(sub) -> None:
     kg.add_argument("file", nargs="?", type=Path, default=None,
                     help="where (default: ~/.config/stewart/link.key, or $XDG_CONFIG_HOME's)")
     kg.add_argument("--force", action="store_true", help="replace an existing key file")
-    from .pc.deploy import DEFAULT_BITFILE, DEFAULT_BOARD_ARGS
+    from runtime_py.pc.deploy import DEFAULT_BITFILE, DEFAULT_BOARD_ARGS
     dp = sub.add_parser("deploy", help="the board program, its key and its start at boot onto a "
                                        "myRIO over SSH, then its self-test (docs/first-power-up.md)")
     dp.add_argument("--host", required=True, help="the board's name or address")
@@ -1084,7 +1095,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_fault_options(s)
     s.add_argument("--plant", choices=("generated", "mujoco"), default="generated",
                    help="the truth: the generated model's plant_step (default) or MuJoCo, "
-                        "an independent physics engine (runtime_py/plant_mujoco.py)")
+                        "an independent physics engine (runtime_py/sim/plant_mujoco.py)")
     b = sub.add_parser("bench", help="real-time factor, compiled C against CasADi's VM")
     b.add_argument("--repeats", type=positive_int, default=3, help="runs per backend (best is kept)")
     an = sub.add_parser("analyze", help="stability of the loops and closed-form references")
@@ -1143,7 +1154,7 @@ def main(argv=None) -> int:
         return 2
     except RuntimeError as exc:
         from modelgen.cc import CompileError
-        from .c_build import BuildError
+        from runtime_py.native.c_build import BuildError
         if not isinstance(exc, (CompileError, BuildError)):
             raise
         print(f"error: {exc}", file=sys.stderr)       # the compiler's own output follows

@@ -1,6 +1,6 @@
 """MuJoCo as the plant: an independent physics engine for the closed loop.
 
-:class:`MujocoPlant` has the interface of ``runtime_py.plants.GeneratedPlant``:
+:class:`MujocoPlant` has the interface of ``runtime_py.sim.plants.GeneratedPlant``:
 ``state`` (12,) the true xi = (position of {P} in {B} m, ZYX Euler angles rad,
 their rates), ``measure()`` the noise-free y (12,) computed from MuJoCo's own
 kinematics, ``step(F)`` one sample under constant leg forces F (6,) N. The

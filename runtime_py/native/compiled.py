@@ -24,7 +24,7 @@ import numpy as np
 from modelgen import paths
 from modelgen.cc import CompileError
 
-from .c_build import BuildError, build_folder, configure_and_build, locked
+from runtime_py.native.c_build import BuildError, build_folder, configure_and_build, locked
 
 __all__ = ["CompileError", "GeneratedError", "ProvenanceError", "build_library",
            "read_manifest", "read_constants", "CompiledFunction", "CompiledModel"]
@@ -102,7 +102,7 @@ def build_library(generated: str | Path | None = None, build_dir: str | Path | N
     and ``stewart.c`` of ``generated``); returns its path.
 
     It is the CMake target ``stewart_model`` of the C runtime's host build of
-    that folder (:func:`runtime_py.c_build.build`, built on demand): the
+    that folder (:func:`runtime_py.native.c_build.build`, built on demand): the
     generated code is compiled once per host build, into the objects that the
     controller library, the C loop, the board program and this library all
     link. CMake decides what to rebuild (a changed source or flag recompiles,

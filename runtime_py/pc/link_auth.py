@@ -19,7 +19,7 @@ import secrets
 import stat
 from pathlib import Path
 
-from .contracts import LINK_KEY_BYTES as KEY_BYTES, LINK_TAG_BYTES as TAG_BYTES
+from runtime_py.contracts import LINK_KEY_BYTES as KEY_BYTES, LINK_TAG_BYTES as TAG_BYTES
 
 KEY_FILE_NAME = "link.key"
 

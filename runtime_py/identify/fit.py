@@ -98,7 +98,7 @@ import numpy as np
 from modelgen import drive as drv
 from modelgen.drive import DriveParams
 
-from .contracts import adc_volts
+from runtime_py.contracts import adc_volts
 
 #: the numeric DriveParams fields, inputs of the compiled bench functions
 FIELDS = tuple(f.name for f in dataclasses.fields(DriveParams)
@@ -964,7 +964,7 @@ def atomic_write(path: Path, write, error=None) -> Path:
 def write_excitation(path, t: np.ndarray, duty: np.ndarray, provenance: dict) -> Path:
     """The duty profile as CSV: a provenance comment line, ``t,duty``, one row per
     sample (``%.17g``)."""
-    from .output import format_provenance
+    from runtime_py.report.output import format_provenance
 
     def write(tmp):
         np.savetxt(tmp, np.column_stack([t, duty]), fmt="%.17g", delimiter=",",
@@ -975,7 +975,7 @@ def write_excitation(path, t: np.ndarray, duty: np.ndarray, provenance: dict) ->
 def write_log(path, t: np.ndarray, duty: np.ndarray, pot_volts: np.ndarray,
               provenance: dict | None = None) -> Path:
     """A bench log (``t,duty,pot_voltage``) as ``read_log`` reads it."""
-    from .output import format_provenance
+    from runtime_py.report.output import format_provenance
 
     head = (format_provenance(provenance) + "\n" if provenance else "") + ",".join(LOG_COLUMNS)
 

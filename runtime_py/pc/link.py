@@ -36,7 +36,8 @@ import struct
 import time
 from dataclasses import dataclass, field, fields
 
-from . import contracts, link_auth
+from runtime_py import contracts
+from runtime_py.pc import link_auth
 
 # the protocol's constants, codes and payload layouts: the generated contract
 # (modelgen/contracts/, as the board's stewart_board_contracts.h), under the

@@ -1,7 +1,7 @@
 """The C runtime's controller (``runtime_c/``) from Python, through ctypes.
 
 :class:`CController` loads ``libstewart_controller.so`` (of the C runtime's
-host build, :func:`runtime_py.c_build.build`) and runs its EKF and FL-LQR step
+host build, :func:`runtime_py.native.c_build.build`) and runs its EKF and FL-LQR step
 by step, on arrays bound once (no copies per call).
 """
 from __future__ import annotations
@@ -13,12 +13,12 @@ import numpy as np
 
 from modelgen.model import NE
 
-from .c_build import build
-from .compiled import ProvenanceError
+from runtime_py.native.c_build import build
+from runtime_py.native.compiled import ProvenanceError
 
 MODES = {"default": 0, "paper": 1}
 #: the drive stages of stewart_controller_set_drive (None: ideal legs, no duties);
-#: the names of runtime_py.controller.DRIVE_STAGES
+#: the names of runtime_py.reference.controller.DRIVE_STAGES
 DRIVE_STAGES = {None: 0, "static": 1, "feedforward": 2, "governed": 3, "servo": 4}
 
 

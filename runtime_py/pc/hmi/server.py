@@ -1,13 +1,13 @@
 """The HMI's web server (Starlette on uvicorn): the page and its assets from
-``runtime_py/hmi/static/`` (no CDN: the JavaScript libraries are vendored,
+``runtime_py/pc/hmi/static/`` (no CDN: the JavaScript libraries are vendored,
 see ``static/vendor/VENDOR.md``), a WebSocket ``/ws`` that streams the
 source's telemetry and takes the page's commands, and ``/log.csv``.
 
 WebSocket messages, JSON. Server to page: one ``{"type": "info", ...}``
-(:func:`runtime_py.hmi.source.platform_info`) on connect, then every
+(:func:`runtime_py.pc.hmi.source.platform_info`) on connect, then every
 telemetry dict of the source, and ``{"type": "reply", "id": ..., "ok": bool,
 "reason": str}`` for each command. Page to server: the commands of
-:mod:`runtime_py.hmi.source`, each with an ``id`` the reply echoes.
+:mod:`runtime_py.pc.hmi.source`, each with an ``id`` the reply echoes.
 
 Only the operator's page commands (:class:`Guard`, docs/hmi.md): every
 request and the WebSocket need the launch's token (``?token=`` once, then
@@ -31,8 +31,8 @@ from urllib.parse import parse_qs
 
 from modelgen.cli_common import load_command_params
 
-from ..cli_common import UsageError
-from .source import UPLOAD_MAX_BYTES
+from runtime_py.cli_common import UsageError
+from runtime_py.pc.hmi.source import UPLOAD_MAX_BYTES
 
 STATIC = Path(__file__).resolve().parent / "static"
 #: the largest POST body (bytes): a longer one is refused (413) before it is read
@@ -319,7 +319,7 @@ class ServerThread:
 
 
 def make_source(args, params):
-    from .source import link_source, sil_board_source
+    from runtime_py.pc.hmi.source import link_source, sil_board_source
     if args.board:
         return link_source(params, args.board, getattr(args, "key", None))
     return sil_board_source(params, args.generated)

@@ -32,12 +32,12 @@ import time
 
 import numpy as np
 
-from . import scenarios
-from .c_build import GCC_ARM, build
-from .c_build import build_dir as c_build_dir
-from .c_controller import CController
-from .controller import PythonController
-from .sim import CompiledBackend, SimOptions, simulate
+from runtime_py.sim import scenarios
+from runtime_py.native.c_build import GCC_ARM, build
+from runtime_py.native.c_build import build_dir as c_build_dir
+from runtime_py.native.c_controller import CController
+from runtime_py.reference.controller import PythonController
+from runtime_py.sim.loop import CompiledBackend, SimOptions, simulate
 
 A9_CLOCK_HZ = 667e6
 #: issue 13's targets for one step: host time, x86-64 instructions (callgrind, the

@@ -22,7 +22,7 @@ from modelgen import paths
 from modelgen import plant as mp
 from modelgen.params import Params
 
-from .compiled import CompiledModel
+from runtime_py.native.compiled import CompiledModel
 
 
 def plant_folder(plant_params: Params) -> Path:
