@@ -157,7 +157,7 @@ def test_the_inertia_warning_shows_once_per_command(tmp_path, capsys):
 
 
 def test_replay_judges_the_logs_provenance(params):
-    from runtime_py.cli.main import replay_mode
+    from runtime_py.cli.replay import replay_mode
     from runtime_py.cli_common import UsageError
 
     prov = {"params_sha256": params.sha256, "mode": "default", "fl_at_true_state": "0",

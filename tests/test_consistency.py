@@ -102,9 +102,8 @@ def test_the_controllers_nis_is_the_batch_form_of_its_update(params, compiled):
     """innovation() after a step = nu^T S^-1 nu of the update linearized at the
     prediction, over the channels it used (one of them dropped here)."""
     from modelgen.model import BIAS, EFF, NB, NEF
-    from runtime_py.reference.controller import (
-        PythonController, force_columns, mean_prediction, scheduled,
-    )
+    from runtime_py.reference.controller import PythonController
+    from runtime_py.reference.ekf import force_columns, mean_prediction, scheduled
     from runtime_py.sim.plants import GeneratedPlant
     from runtime_py.sim.loop import CompiledBackend, sensor_std
 

@@ -14,6 +14,7 @@ import pytest
 
 from conftest import random_pose
 from runtime_py.reference import controller as pyctl
+from runtime_py.reference import ekf
 from runtime_py.native.c_controller import CController
 from modelgen.model import BIAS, EFF, NB, NE, NEF
 from runtime_py.sim.loop import CompiledBackend
@@ -220,7 +221,7 @@ def test_the_mean_prediction_follows_the_moving_platform(params, compiled, speed
     forces Psi linearizes at, 3 times 0.3 N away from them."""
     from scipy.integrate import solve_ivp
 
-    tuning, _ = pyctl.loop_constants(compiled.constants, paper=False)
+    tuning, _ = ekf.loop_constants(compiled.constants, paper=False)
     dt = params.sample_time
     q = params.home_pose.copy()
     q[2] = 0.37                                    # between two scheduled heights
@@ -231,7 +232,7 @@ def test_the_mean_prediction_follows_the_moving_platform(params, compiled, speed
         [s[6:], np.asarray(compiled.forward_dynamics(s[:6], s[6:], F)).ravel()]),
         (0.0, dt), xi, method="DOP853", rtol=1e-13, atol=1e-16).y[:, -1]
     x = np.concatenate([xi, np.zeros(NE - 12)])
-    a_psi, b_psi = pyctl.mean_prediction(tuning, q[2])
+    a_psi, b_psi = ekf.mean_prediction(tuning, q[2])
     psi_err = np.abs((a_psi @ x + b_psi @ a)[:12] - truth)
     zoh_err = np.abs((tuning.mean_transition @ x + tuning.input_matrix @ a)[:12] - truth)
     assert zoh_err[6:].max() > 1e-6                 # the effect is there to be caught

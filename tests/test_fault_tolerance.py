@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 from runtime_py.reference import controller as pyctl
+from runtime_py import contracts
 from runtime_py.native.c_controller import CController
 from runtime_py.sim.faults import schedule
 from runtime_py.report.output import errors
@@ -287,8 +288,8 @@ def test_the_python_controller_saturates_at_both_limits(paper, params, compiled)
         u = -K @ (x - np.concatenate([params.home_pose, z6]))
         np.testing.assert_allclose(ctrl.accel, u, rtol=1e-12)
     else:               # the forces the legs are expected to deliver: (1 + e_hat) F, clamped
-        e = np.clip(ctrl.leg_effectiveness(), pyctl.LEG_EFFECTIVENESS_MIN,
-                    pyctl.LEG_EFFECTIVENESS_MAX)
+        e = np.clip(ctrl.leg_effectiveness(), contracts.LEG_EFFECTIVENESS_MIN,
+                    contracts.LEG_EFFECTIVENESS_MAX)
         a = compiled.forward_dynamics(x[:6], x[6:], (1.0 + e) * F)
         np.testing.assert_allclose(ctrl.accel, a, rtol=1e-9, atol=1e-9)
 

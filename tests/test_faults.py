@@ -266,7 +266,7 @@ def _run_to_stop(head, params, backend, specs, controller):
     """The run, or its samples up to a stop: the shipped parameters fuse no
     late reading (fusion horizon 0), so a delay of every channel leaves the
     controller blind; it says so (17 on every late sample)."""
-    from runtime_py.reference.controller import WARN_MEASUREMENT_LATE
+    from runtime_py.contracts import WARN_MEASUREMENT_LATE
     from runtime_py.sim.loop import SimulationError
     try:
         result = _run(head, params, backend, specs, controller)

@@ -16,7 +16,7 @@ import pytest
 from runtime_py.pc.hmi.source import pose_problem, sil_board_source, workspace_limits
 from conftest import FUNCTIONAL_S
 
-STATIC = Path(__file__).resolve().parent.parent / "runtime_py" / "hmi" / "static"
+STATIC = Path(__file__).resolve().parent.parent / "runtime_py" / "pc" / "hmi" / "static"
 
 
 def _sil(params):

@@ -20,6 +20,7 @@ import pytest
 
 from modelgen.params import LATENCY_BUFFER_SAMPLES, ParameterError, loads_params
 from runtime_py.reference import controller as pyctl
+from runtime_py import contracts
 from runtime_py.sim import scenarios
 from runtime_py.native.c_build import build
 from runtime_py.native.c_controller import CController
@@ -33,7 +34,7 @@ from runtime_py.studies import lab
 REPO = Path(__file__).resolve().parent.parent
 DEFAULT_TEXT = (REPO / "modelgen" / "default_params.toml").read_text()
 DT = 0.01
-LATE = 1 << pyctl.WARN_MEASUREMENT_LATE
+LATE = 1 << contracts.WARN_MEASUREMENT_LATE
 
 
 def _with_sensors(**keys) -> str:
@@ -189,7 +190,7 @@ def test_a_group_older_than_the_horizon_is_refused_counted_and_declared(params, 
         for k, (st, cond, _, _) in enumerate(rec):
             assert bool(cond & LATE) == (k in window), k
             if k in window:
-                assert st == pyctl.WARN_MEASUREMENT_LATE
+                assert st == contracts.WARN_MEASUREMENT_LATE
     for (st_p, cond_p, f_p, x_p), (st_c, cond_c, f_c, x_c) in zip(*runs):
         assert (st_p, cond_p) == (st_c, cond_c)
         np.testing.assert_allclose(f_c, f_p, rtol=0, atol=1e-9 * np.abs(f_p).max())
@@ -212,7 +213,7 @@ def test_ages_default_to_the_configured_latency_and_negative_ones_are_refused(
             assert st == 0
         ctrl.set_measurement_ages(0, 4)
         st, _ = ctrl.step(ys[0], params.home_pose, zero, zero)
-        assert st == pyctl.WARN_MEASUREMENT_LATE
+        assert st == contracts.WARN_MEASUREMENT_LATE
         with pytest.raises(ValueError, match="age"):
             ctrl.set_measurement_ages(-1, 0)
     np.testing.assert_allclose(c.estimate(), py.estimate(), rtol=0, atol=1e-9)

@@ -16,6 +16,7 @@ import numpy as np
 import pytest
 
 from runtime_py.reference import controller as pyctl
+from runtime_py.reference import ekf, law
 from runtime_py.sim import scenarios
 from runtime_py.sim.faults import schedule
 from runtime_py.report.output import errors
@@ -290,7 +291,7 @@ def test_the_driven_input_maps_match_the_drive_dynamics(compiled, params):
     columns times it (STEWART_EKF_DRIVEN_FORCE_INPUT_SCHEDULE)."""
     c = compiled.constants
     X = float(c["STEWART_DRIVE_FORCE_CONSTANT"])
-    tun, _ = pyctl.loop_constants(c, paper=False)
+    tun, _ = ekf.loop_constants(c, paper=False)
     duty0, h = np.full(6, 0.4), 1e-4           # outside the bridge's dead band
     for z, g, gd, phi in zip(tun.heights, tun.driven_accelerations, tun.driven_force_inputs,
                              tun.transitions):
@@ -334,7 +335,7 @@ def test_duty_forces_match_the_drive_model(compiled, params):
         duty = rng.uniform(-0.8, 0.8, 6)
         ff = duty + rng.uniform(-0.1, 0.1, 6)
         gain = rng.uniform(0.6, 1.3, 6)
-        effort, extra = pyctl.duty_forces(duty, ff, gain, s_dot, constants)
+        effort, extra = law.duty_forces(duty, ff, gain, s_dot, constants)
         h = 1e-6
         fd = (motor_force((gain + h) * duty, qd) - motor_force((gain - h) * duty, qd)) / (2 * h)
         np.testing.assert_allclose(effort, fd, rtol=1e-5, atol=1e-6)
@@ -342,7 +343,7 @@ def test_duty_forces_match_the_drive_model(compiled, params):
                                    rtol=1e-9, atol=1e-9)
     # a duty inside the dead band at rest (|d V_s| < V_0): no effect to scale
     small = np.full(6, 0.5 * constants["STEWART_DRIVE_BRIDGE_DROP"] / constants["STEWART_DRIVE_SUPPLY_VOLTAGE"])
-    effort, _ = pyctl.duty_forces(small, small, np.ones(6), np.zeros(6), constants)
+    effort, _ = law.duty_forces(small, small, np.ones(6), np.zeros(6), constants)
     outside = X * constants["STEWART_DRIVE_SUPPLY_VOLTAGE"] / constants["STEWART_DRIVE_CIRCUIT_RESISTANCE"] * small
     assert np.all(np.abs(effort) < 1e-3 * outside)
 

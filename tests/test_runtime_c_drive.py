@@ -245,7 +245,7 @@ def test_runtime_py_replay_of_a_p16_log_on_the_myrio(driven_logs, capsys, myrio_
 
 
 def test_replay_drive_judges_the_provenance():
-    from runtime_py.cli.main import replay_drive
+    from runtime_py.cli.replay import replay_drive
     from runtime_py.cli_common import UsageError
 
     p16 = {"actuators": "p16", "drive": "static"}

@@ -75,31 +75,28 @@ and gated.
 from __future__ import annotations
 
 import math
-import re
-from pathlib import Path
+from dataclasses import dataclass
 
 import numpy as np
 
-from modelgen.control_design import NE, EkfTuning
+from modelgen.control_design import NE
 from modelgen.model import BIAS, EFF, NB, ND, NEF, NY
 
 from runtime_py.reference.channel_health import (
     ChannelHealth, DriftTest, channel_noise, parity_residuals, pose_observable, stuck_windows,
-    wrapped_innovations,
 )
 
 # the status codes (OK, ERR_*, WARN_*, STATUS, SEVERITY) and the limits: the
 # generated contract (modelgen/contracts/), the C runtime's
 from runtime_py.contracts import (
-    EFFECTIVENESS_RELEARN_SHARE, EFFECTIVENESS_SURPRISE_CYCLES, EFFECTIVENESS_SURPRISE_MEAN_WEIGHT,
-    EFFECTIVENESS_SURPRISE_NIS, EFFECTIVENESS_SURPRISE_RATIO, ERR_ESTIMATOR,
-    ERR_FORWARD_KINEMATICS, ERR_ILL_CONDITIONED, ERR_LEG_WEAK, ERR_MEASUREMENT_NONFINITE,
-    ERR_MEASUREMENT_RANGE, ERR_NUMERIC, ERR_REFERENCE, ERR_UNOBSERVABLE, LEG_EFFECTIVENESS_MAX,
-    LEG_EFFECTIVENESS_MIN, LEG_EFFECTIVENESS_STILL, LEG_LENGTH_MARGIN, LEG_WEAK_EFFECTIVENESS,
-    MAX_BODY_RATE, MAX_JACOBIAN_CONDITION, MAX_TILT_ANGLE, MAX_YAW_ANGLE, OK,
+    ERR_ESTIMATOR, ERR_FORWARD_KINEMATICS, ERR_LEG_WEAK, ERR_MEASUREMENT_NONFINITE,
+    ERR_MEASUREMENT_RANGE, ERR_NUMERIC, ERR_REFERENCE, ERR_UNOBSERVABLE, LEG_LENGTH_MARGIN,
+    LEG_WEAK_EFFECTIVENESS, MAX_BODY_RATE, MAX_TILT_ANGLE, MAX_YAW_ANGLE, OK,
     REINIT_CONTRADICTED_SAMPLES, SEVERITY, STATUS, WARN_CHANNEL_ISOLATED, WARN_GATED,
-    WARN_MEASUREMENT_LATE, WARN_REINITIALIZED,
+    WARN_REINITIALIZED,
 )
+from runtime_py.reference.ekf import Estimator, jacobian_rows, loop_constants
+from runtime_py.reference.law import Law
 
 
 def most_severe(conditions: int) -> int:
@@ -115,136 +112,9 @@ def condition_codes(conditions: int) -> list[int]:
     """The status codes whose bits are set in a bitmask of conditions, ascending."""
     return [code for code in STATUS.values() if code and conditions >> code & 1]
 
+
 #: how forces become duties (step 6); None: ideal force-source legs, no duties
 DRIVE_STAGES = (None, "static", "feedforward", "governed", "servo")
-#: the sensor groups of a measurement's age (set_measurement_ages): their y indices
-SENSOR_GROUPS = {"legs": slice(0, 6), "imu": slice(6, 12)}
-
-
-def loop_constants(constants: dict, paper: bool) -> tuple[EkfTuning, np.ndarray]:
-    """The EKF tuning and LQR gain K (6, 12) of a mode, from the constants of a
-    generated folder (``read_constants``): the same numbers the C runtime reads."""
-    c = constants
-    n = c["STEWART_EKF_SCHEDULE_N"]
-
-    def unstack(table, size=NE, cols=None):   # column k: the k-th height's (size, cols) matrix
-        shape = (size, size if cols is None else cols)
-        return np.stack([table[:, k].reshape(shape, order="F") for k in range(n)])
-    driven_accelerations = unstack(c["STEWART_DRIVEN_ACCELERATION_SCHEDULE"], 6, NEF)
-    if paper:
-        a = c["STEWART_EKF_PAPER_A"]
-        q = c["STEWART_EKF_PAPER_PROCESS_NOISE"]
-        z = np.array([c["STEWART_HOME_POSE"][2]])
-        # one height: the C runtime's schedule point is then always the first
-        # height's, so a drive stage adds the first driven-acceleration table
-        tuning = EkfTuning(q, c["STEWART_EKF_PAPER_MEASUREMENT_NOISE"],
-                           c["STEWART_EKF_PAPER_INITIAL_COVARIANCE"], a, c["STEWART_EKF_PAPER_B"],
-                           a, "paper", z, a[None], q[None], 0.0, False,
-                           driven_accelerations=driven_accelerations[:1])
-        return tuning, c["STEWART_LQR_PAPER_GAIN"]
-    tuning = EkfTuning(c["STEWART_EKF_PROCESS_NOISE"], c["STEWART_EKF_MEASUREMENT_NOISE"],
-                       c["STEWART_EKF_INITIAL_COVARIANCE"], c["STEWART_EKF_A"], c["STEWART_EKF_B"],
-                       c["STEWART_EKF_PHI"], "physical", c["STEWART_EKF_SCHEDULE_HEIGHTS"],
-                       unstack(c["STEWART_EKF_PHI_SCHEDULE"]), unstack(c["STEWART_EKF_Q_SCHEDULE"]),
-                       float(c["STEWART_EKF_GATE_SIGMA"]), True,
-                       unstack(c["STEWART_EKF_MEAN_STEP_SCHEDULE"], 12),
-                       unstack(c["STEWART_EKF_FORCE_INPUT_SCHEDULE"], 12, NEF),
-                       unstack(c["STEWART_EKF_DRIVEN_FORCE_INPUT_SCHEDULE"], 12, NEF),
-                       driven_accelerations)
-    return tuning, c["STEWART_LQR_GAIN"]
-
-
-def _interpolate(heights: np.ndarray, tables: np.ndarray, z: float) -> np.ndarray:
-    """tables[k] (each the value at heights[k]) at height z: linear in z
-    between the heights, clamped at the ends (the C runtime's formula, a + w (b - a))."""
-    if heights.size == 1 or not z > heights[0]:
-        return tables[0]
-    if z >= heights[-1]:
-        return tables[-1]
-    i = min(int((z - heights[0]) / (heights[1] - heights[0])), heights.size - 2)
-    w = (z - heights[i]) / (heights[i + 1] - heights[i])
-    return tables[i] + w * (tables[i + 1] - tables[i])
-
-
-def force_columns(tuning: EkfTuning, z: float, forces: np.ndarray,
-                  driven: bool = False) -> np.ndarray:
-    """(12, 6) Phi's e columns at height z for the forces commanded over the
-    sample (6,): the force inputs Phi_d M^-1 J^T interpolated
-    (:func:`_interpolate`) times diag(forces) (the C runtime's ``schedule``);
-    ``driven``: the driven legs' inputs per unit motor force
-    (``driven_force_inputs``) times the duty's motor forces per unit e."""
-    table = tuning.driven_force_inputs if driven else tuning.force_inputs
-    return _interpolate(tuning.heights, table, z) * forces[None, :]
-
-
-def _dead_zone(v, hi_sq, lo_sq):
-    """modelgen.drive's smoothed dead zone dz(v) = v - (sqrt((v + V_0)^2 +
-    eps^2) - sqrt((v - V_0)^2 + eps^2)) / 2, given the two roots' arguments."""
-    return v - 0.5 * (np.sqrt(hi_sq) - np.sqrt(lo_sq))
-
-
-def duty_forces(duty, ff, gain, s_dot, drive: dict):
-    """The motor forces (N, each (6,)) of driven legs at the duties applied
-    ``duty``, the model's feed-forward duties ``ff`` (duty_for_force's, which
-    deliver the law's forces), the expected effectiveness gain = 1 + e_hat and
-    the leg speeds s_dot (m/s), with modelgen.drive's motor X dz(v, V_0) /
-    (R + r_b), v = gain d V_s - X s_dot the expected motor voltage: (effort,
-    extra). effort = d/de of the motor force, X V_s d dz'(v) / (R + r_b), the
-    force per unit e (0 inside the bridge's dead band, where a weaker duty
-    changes nothing); extra = the force the duty adds beyond the feed-forward
-    one's (the servo's share, and what the clip took), X (dz(v) - dz(v_ff)) /
-    (R + r_b). ``drive``: the generated STEWART_DRIVE_* constants (the C
-    runtime's duty_forces)."""
-    v_s, x, v0, eps, r = (drive["STEWART_DRIVE_SUPPLY_VOLTAGE"], drive["STEWART_DRIVE_FORCE_CONSTANT"],
-                          drive["STEWART_DRIVE_BRIDGE_DROP"], drive["STEWART_DRIVE_BRIDGE_SMOOTHING"],
-                          drive["STEWART_DRIVE_CIRCUIT_RESISTANCE"])
-    eps2 = eps * eps
-    v = gain * duty * v_s - x * s_dot
-    hi, lo = v + v0, v - v0
-    hi_sq, lo_sq = hi * hi + eps2, lo * lo + eps2
-    slope = 1.0 - 0.5 * (hi / np.sqrt(hi_sq) - lo / np.sqrt(lo_sq))
-    effort = x * v_s / r * duty * slope
-    v_ff = ff * v_s - x * s_dot
-    hf, lf = v_ff + v0, v_ff - v0
-    extra = x / r * (_dead_zone(v, hi_sq, lo_sq) - _dead_zone(v_ff, hf * hf + eps2, lf * lf + eps2))
-    return effort, extra
-
-
-def scheduled(tuning: EkfTuning, z: float) -> tuple[np.ndarray, np.ndarray]:
-    """Phi, Q (NE, NE) at height z (:func:`_interpolate`; Phi's e columns 0)."""
-    return (_interpolate(tuning.heights, tuning.transitions, z),
-            _interpolate(tuning.heights, tuning.process_noises, z))
-
-
-def mean_prediction(tuning: EkfTuning, z: float) -> tuple[np.ndarray, np.ndarray]:
-    """A (NE, NE), B (NE, 6) of the mean prediction x- = A x + B a at height z:
-    the tuning's own without ``mean_steps``, else x-[:12] = x[:12] + Psi(z)
-    (qd, a + d), d- = d, b- = b with Psi (12, 12) interpolated (:func:`_interpolate`)."""
-    if tuning.mean_steps is None:
-        return tuning.mean_transition, tuning.input_matrix
-    psi = _interpolate(tuning.heights, tuning.mean_steps, z)
-    a = np.eye(NE)
-    a[:12, 6:12] += psi[:, :6]
-    a[:12, 12:12 + ND] = psi[:, 6:]
-    b = np.zeros((NE, 6))
-    b[:12] = psi[:, 6:]
-    return a, b
-
-
-def jacobian_rows(generated) -> list[tuple[np.ndarray, np.ndarray]]:
-    """Per channel (12), the columns of the non-zeros of its row of the EKF's
-    measurement Jacobian and their positions in ``measurement_and_jacobian``'s
-    second output (STEWART_MEAS_JAC_ROW_START, STEWART_MEAS_JAC_COL of the
-    generated stewart_params.h, the C runtime's sparse update's pattern)."""
-    text = (Path(generated) / "stewart_params.h").read_text(encoding="utf-8")
-    arrays = {}
-    for name in ("STEWART_MEAS_JAC_ROW_START", "STEWART_MEAS_JAC_COL"):
-        m = re.search(r"static const int " + name + r"\[\d+\] = \{([^}]*)\}", text)
-        if m is None:
-            raise ValueError(f"{generated}/stewart_params.h lacks {name}")
-        arrays[name] = np.array([int(v) for v in m.group(1).split(",") if v.strip()])
-    start, col = arrays["STEWART_MEAS_JAC_ROW_START"], arrays["STEWART_MEAS_JAC_COL"]
-    return [(col[start[i]:start[i + 1]], np.arange(start[i], start[i + 1])) for i in range(12)]
 
 
 def usable_channels(y: np.ndarray, min_length: float, max_length: float) -> tuple[np.ndarray, int]:
@@ -264,7 +134,23 @@ def usable_channels(y: np.ndarray, min_length: float, max_length: float) -> tupl
     return usable, status
 
 
-class PythonController:
+@dataclass
+class StepEstimate:
+    """The estimate a step works on until it commits it (``PythonController._commit``):
+    x, P at the horizon time h, x_now predicted forward to the current sample,
+    the health counters and flags."""
+    x: np.ndarray
+    P: np.ndarray
+    h: int
+    x_now: np.ndarray | None
+    no_leg: int
+    lost: bool
+    contradicted: int
+    reinit: bool = False
+    hold_p: bool = False          # P held (not committed)
+
+
+class PythonController(Estimator, Law):
     """The controller on the generated functions of a backend (see the module
     docstring). ``step(y, q_des, qd_des, qdd_des)`` -> ``(status, F)`` with F
     (6,) in N (a buffer reused by the next call). ``estimate()`` (12,) xi_hat,
@@ -410,370 +296,6 @@ class PythonController:
                 raise ValueError(f"a measurement age is a number of samples >= 0, not {age!r}")
         self.ages = (int(legs), int(imu))
 
-    # ---- the parts of a step ----------------------------------------------
-
-    def _fk_start(self, legs: np.ndarray):
-        """(x, P): forward kinematics of the legs, at rest, d = b = 0, and P0; None
-        if it did not converge."""
-        fk = self._fk
-        fk.in_buf[0][:] = legs
-        fk.in_buf[1][:] = self.home
-        fk.call()
-        q, converged, iters, _ = fk.out_buf
-        if converged[0] != 1.0 or not np.all(np.isfinite(q)):
-            return None
-        x = np.zeros(NE)
-        x[:6] = q
-        self.gyro_gated[:] = 0
-        self.weak_run = 0
-        self.weak_hold = 0
-        self.surprise_nis = []
-        self.nis_mean = float(NY)
-        if self.fk_iterations is None:
-            self.fk_iterations = int(iters[0])
-        return x, self.tuning.initial_covariance.copy()
-
-    def _reference(self, x, q_des, qd_des, qdd_des):
-        """(q, qd, qdd) to track, and whether the given one was refused."""
-        ok = (np.all(np.isfinite(q_des)) and np.all(np.isfinite(qd_des))
-              and np.all(np.isfinite(qdd_des)) and np.all(np.abs(qd_des) <= self.max_rate)
-              and np.all(np.abs(qdd_des) <= self.max_accel))
-        if ok:
-            self._legs.in_buf[0][:] = q_des
-            self._legs.call()
-            s = self._legs.out_buf[0]
-            # the tracking needs room before the end stops
-            ok = bool(np.all(s >= self.min_length + LEG_LENGTH_MARGIN)
-                      and np.all(s <= self.max_length - LEG_LENGTH_MARGIN))
-        if ok:
-            self.hold = np.array(q_des, dtype=float)
-            return q_des, qd_des, qdd_des, False
-        pose = self.hold if self.hold is not None else x[:6].copy()
-        return pose, np.zeros(6), np.zeros(6), True
-
-    def leg_jacobian(self, q) -> np.ndarray:
-        """J = ds/dq (6, 6) at the pose q (6,) (the generated ``leg_jacobian``), a new array."""
-        self._jac.in_buf[0][:] = q
-        self._jac.call()
-        return self._jac.out_buf[0].reshape((6, 6), order="F").copy()
-
-    def _govern(self, x, q_ref, qd_ref, qdd_ref):
-        """The reference the law tracks under the leg-speed governor (step 6),
-        and the governor's pose after this sample (the caller commits it)."""
-        governed = x[:6].copy() if self.governed is None else self.governed.copy()
-        e = np.asarray(q_ref, dtype=float) - governed
-        ds = float(np.abs(self.leg_jacobian(governed) @ e).max())
-        step = self.governor_speed * self.dt
-        if ds <= step:
-            return (q_ref, qd_ref, qdd_ref), np.array(q_ref, dtype=float)
-        frac = step / ds
-        governed += frac * e
-        return (governed.copy(), frac * e / self.dt, np.zeros(6)), governed
-
-    def _duties(self, x, a, q_gov=None) -> tuple[np.ndarray, np.ndarray]:
-        """Duties (6,) in [-1, 1] for the forces of this sample (step 6), and
-        the acceleration (6,) the next prediction adds for the motor force
-        they add beyond the law's forces (:func:`duty_forces`' extra, mostly
-        the servo's, times STEWART_DRIVE_SERVO_PREDICTION_SHARE); ``q_gov``:
-        the governed pose, for the servo."""
-        J = self.leg_jacobian(x[:6])
-        s_dot = J @ x[6:12]
-        if self.drive == "static":
-            s_ddot = np.zeros(6)
-        else:
-            self._jdot.in_buf[0][:], self._jdot.in_buf[1][:] = x[:6], x[6:12]
-            self._jdot.call()
-            s_ddot = J @ a + self._jdot.out_buf[0]
-        f = self._duty_fn
-        f.in_buf[0][:], f.in_buf[1][:], f.in_buf[2][:] = self.forces, s_dot, s_ddot
-        f.call()
-        duty = f.out_buf[0].copy()
-        ff = duty.copy()
-        if self.drive == "servo":
-            self._legs.in_buf[0][:] = q_gov
-            self._legs.call()
-            err = np.where(self._servo_use, self._legs.out_buf[0] - self._servo_legs, 0.0)
-            duty = duty + self.servo_gain * err
-        # the legs' effectiveness scales the duty's effect: the duty that
-        # delivers it is the model's divided by 1 + e_hat (e_hat clamped);
-        # a feed-forward duty at its clip (+-1: the model asks more than full
-        # duty) stays saturated (dividing the clipped 1 would not)
-        gain = self._effectiveness(x)
-        scaled = np.where(np.abs(ff) >= 1.0, duty, duty / gain)
-        duty = np.minimum(np.maximum(scaled, -1.0), 1.0)
-        effort, extra = duty_forces(duty, ff, gain, s_dot, self.drive_constants)
-        self._drive_effort[:] = effort
-        share = self.servo_prediction_share * extra
-        accel = _interpolate(self.tuning.heights, self.tuning.driven_accelerations, x[2]) @ share
-        return duty, accel
-
-    def _healthy(self, x, P) -> bool:
-        """The estimate is finite, inside the workspace, and P is SPD."""
-        if not (np.all(np.isfinite(x)) and np.all(np.isfinite(P))):
-            return False
-        self._legs.in_buf[0][:] = x[:6]
-        self._legs.call()
-        s = self._legs.out_buf[0]
-        if not (np.all(s >= self.min_length - LEG_LENGTH_MARGIN)
-                and np.all(s <= self.max_length + LEG_LENGTH_MARGIN)
-                and np.all(np.abs(x[3:5]) <= MAX_TILT_ANGLE)):
-            return False
-        p = P if self.tuning.disturbance else P[:12, :12]
-        try:
-            np.linalg.cholesky(p)
-        except np.linalg.LinAlgError:
-            return False
-        return True
-
-    def _ekf_cycle(self, x, P, y, usable, accel, effort, x_pred=None):
-        """One generated EKF cycle from (x, P), predicting with the acceleration
-        ``accel`` (6,), or, given ``x_pred``, with that predicted mean (the
-        covariance still from x's height); ``effort`` (6,): the forces per unit
-        e over the sample (Phi's e columns); returns (x, P, accepted, gated,
-        the drift test's terms or None)."""
-        ekf = self._ekf
-        phi, q = scheduled(self.tuning, x[2])
-        if self.tuning.disturbance and self.tuning.force_inputs is not None:
-            phi = phi.copy()   # the e columns: at the forces commanded over the sample
-            phi[:12, EFF:EFF + NEF] = force_columns(self.tuning, x[2], effort,
-                                                    self.drive is not None)
-        a_mean, b_mean = mean_prediction(self.tuning, x[2])
-        if x_pred is not None:
-            x, accel, a_mean, b_mean = x_pred, np.zeros(6), np.eye(NE), np.zeros((NE, 6))
-        if self.drive is not None and self.tuning.disturbance:
-            q = q.copy()       # the d block of Q: the driven legs' random walk
-            q[12:12 + ND, 12:12 + ND] = np.diag(np.full(ND, self.driven_q_d))
-        drift_terms = (self._innovations_at_prediction(x, y, accel, a_mean, b_mean)
-                       if self.drift.enabled else None)
-        ekf.in_buf[0][:] = x
-        ekf.in_buf[1][:] = P.reshape(-1, order="F")
-        ekf.in_buf[2][:] = accel
-        ekf.in_buf[3][:] = np.where(usable, y, 0.0)       # dropped channels: no NaN inside
-        ekf.in_buf[4][:] = usable
-        ekf.in_buf[5][:] = q.reshape(-1, order="F")
-        ekf.in_buf[7][:] = a_mean.reshape(-1, order="F")
-        ekf.in_buf[8][:] = b_mean.reshape(-1, order="F")
-        ekf.in_buf[9][:] = phi.reshape(-1, order="F")
-        ekf.call()
-        x_next, P_next, accepted, gated, nis = ekf.out_buf
-        self._innovation = (float(nis[0]), int(np.count_nonzero(accepted > 0.5)))
-        x_next, P_next = x_next.copy(), P_next.reshape((NE, NE), order="F").copy()
-        if self.tuning.disturbance:
-            self._restart_gated_gyro_bias(gated > 0.5, x_next, P_next)
-            self._restart_declared_effectiveness(x_next, P_next)
-            self._restart_surprised_effectiveness(float(nis[0]), P_next)
-        return x_next, P_next, accepted > 0.5, gated > 0.5, drift_terms
-
-    def _innovations_at_prediction(self, x, y, accel, a_mean, b_mean):
-        """The drift test's inputs at the prediction x- = A x + B a (x itself
-        when the caller gave the predicted mean), what the generated ekf_step
-        predicts, computed beside it (it gives no per-channel innovations):
-        nu0 (12,) (channel_health.wrapped_innovations) and the pose columns
-        (9, 6) of the pose channels' Jacobian rows."""
-        xp = a_mean @ x + b_mean @ accel
-        f = self._meas
-        f.in_buf[0][:] = xp
-        f.call()
-        y_pred, nz = f.out_buf[0], f.out_buf[1]
-        h_pose = np.zeros((9, 6))
-        for i in range(9):
-            cols, pos = self._jac_rows[i]
-            h_pose[i, cols[cols < 6]] = nz[pos[cols < 6]]
-        return wrapped_innovations(y, y_pred), h_pose
-
-    def _restart_gated_gyro_bias(self, gated, x, P) -> None:
-        """A body-rate channel gated reinit_samples samples running: its bias
-        estimate can no longer be corrected by its own readings (a lock-out);
-        that axis's bias restarts at 0 with its initial variance, uncorrelated
-        (in place; the C runtime's restart_gated_gyro_bias)."""
-        for a in range(NB):
-            self.gyro_gated[a] = self.gyro_gated[a] + 1 if gated[12 - NB + a] else 0
-            if self.gyro_gated[a] >= self.reinit_samples:
-                b = BIAS + a
-                x[b] = 0.0
-                P[b, :] = 0.0
-                P[:, b] = 0.0
-                P[b, b] = self.tuning.initial_covariance[b, b]
-                self.gyro_gated[a] = 0
-
-    def _restart_declared_effectiveness(self, x, P) -> None:
-        """A leg declared weak (e_hat below LEG_WEAK_EFFECTIVENESS) in
-        reinit_samples EKF cycles running while no e_hat moved by more than
-        LEG_EFFECTIVENESS_STILL from the run's first: the readings no longer
-        tell e (at constant forces each leg's share moves xi as d does), so
-        the declaration rests on readings that may no longer hold (garbage
-        fused while the forces varied would leave it declared for good, as the
-        gyro bias gated for good would, :meth:`_restart_gated_gyro_bias`); e
-        restarts at 0 with its initial variance, uncorrelated (in place; the C
-        runtime's restart_declared_effectiveness). A leg still weak is declared
-        again once the forces vary. While e is being learnt (it moves), a
-        declaration stands, and after a restart it stands reinit_samples more
-        commits (``weak_hold``) while e is re-learnt."""
-        e = slice(EFF, EFF + NEF)
-        if not np.any(x[e] < LEG_WEAK_EFFECTIVENESS):
-            self.weak_run = 0
-            return
-        if self.weak_run == 0 or np.any(np.abs(x[e] - self.weak_start) > LEG_EFFECTIVENESS_STILL):
-            self.weak_run, self.weak_start[:] = 0, x[e]     # a new run starts here
-        self.weak_run += 1
-        if self.weak_run < self.reinit_samples:
-            return
-        x[e] = 0.0
-        P[e, :] = 0.0
-        P[:, e] = 0.0
-        P[e, e] = self.tuning.initial_covariance[e, e]
-        self.weak_run = 0
-        self.weak_hold = self.reinit_samples   # the declaration stands while e is re-learnt
-
-    def _restart_surprised_effectiveness(self, nis: float, P) -> None:
-        """The update's NIS summed over the last EFFECTIVENESS_SURPRISE_CYCLES
-        EKF cycles above EFFECTIVENESS_SURPRISE_NIS times as many (twelve
-        channels give 12 a cycle) and above EFFECTIVENESS_SURPRISE_RATIO times
-        the NIS's running mean (sensors 5x noisier than configured give 300 a
-        cycle and restarted e all along: the loop left the workspace on
-        "step"): the readings contradict the prediction, as
-        a leg that lost (or regained) force mid-run makes them. e walks slowly
-        (a leg's effectiveness is a property of its hardware: a fast walk
-        takes up the model's other errors, which come back as a sag at the
-        next change of the forces), so its covariance has shrunk: e's
-        covariance restarts at EFFECTIVENESS_RELEARN_SHARE times its initial
-        one, uncorrelated, its mean kept, and the change is re-learnt (with
-        the correlations kept, d and e shared it in wild opposite swings: a
-        leg at 0.7x from 0.5 s left the workspace). In place; the C
-        runtime's restart_surprised_effectiveness."""
-        h = self.surprise_nis
-        h.append(nis)
-        if len(h) > EFFECTIVENESS_SURPRISE_CYCLES:
-            del h[0]
-        total = 0.0
-        for v in h:                       # oldest first: the C runtime's sum
-            total += v
-        limit = max(EFFECTIVENESS_SURPRISE_NIS, EFFECTIVENESS_SURPRISE_RATIO * self.nis_mean)
-        self.nis_mean += EFFECTIVENESS_SURPRISE_MEAN_WEIGHT * (nis - self.nis_mean)
-        if not (len(h) == EFFECTIVENESS_SURPRISE_CYCLES
-                and total > limit * EFFECTIVENESS_SURPRISE_CYCLES):
-            return
-        e = slice(EFF, EFF + NEF)
-        P[e, :] = 0.0
-        P[:, e] = 0.0
-        for b in range(EFF, EFF + NEF):
-            P[b, b] = EFFECTIVENESS_RELEARN_SHARE * self.tuning.initial_covariance[b, b]
-        h.clear()
-
-    def _mean_step(self, x, a):
-        """x predicted one sample under the acceleration a (the mean only)."""
-        a_mean, b_mean = mean_prediction(self.tuning, x[2])
-        return a_mean @ x + b_mean @ a
-
-    def _replay_step(self, x, j: int):
-        """x (at sample j) predicted to j + 1 under the forces applied after
-        sample j: their acceleration a_j was computed at the law's estimate
-        x_law of sample j, so the step is the mean step of (x_law, a_j) plus
-        Phi (x - x_law), the change of the motion under the same forces
-        (Phi at x_law's height, its e columns at the forces commanded after
-        sample j: another e_hat delivers another force); exactly the mean step
-        where x is x_law."""
-        slot = j % self.buffer_samples
-        x_law, a = self._ring_law[slot], self._ring_accel[slot]
-        if np.array_equal(x, x_law):
-            return self._mean_step(x, a)
-        phi, _ = scheduled(self.tuning, x_law[2])
-        if self.tuning.disturbance and self.tuning.force_inputs is not None:
-            phi = phi.copy()
-            phi[:12, EFF:EFF + NEF] = force_columns(self.tuning, x_law[2],
-                                                    self._ring_force[slot],
-                                                    self.drive is not None)
-        return self._mean_step(x_law, a) + phi @ (x - x_law)
-
-    def _buffer(self, k: int, y, usable, screened, happened: set) -> None:
-        """Sample k's part of the ring buffer: the acceleration after sample
-        k - 1 (the one the last step left), the estimate it came from and the
-        forces per unit e over it (:meth:`_effort`), then this step's readings, each
-        group at the sample it was taken (k - its age); a group older than the
-        horizon is refused (its channels unusable this step, counted late)."""
-        b = self.buffer_samples
-        self._ring_accel[(k - 1) % b] = self.accel
-        self._ring_law[(k - 1) % b] = self.x_now
-        self._ring_force[(k - 1) % b] = self._effort()
-        self._drive_effort[:] = 0.0                 # unless this step's law gives duties
-        self._ring_use[k % b] = False
-        self._ring_screened[k % b] = False
-        self._ring_y[k % b] = 0.0
-        for group, age in zip(SENSOR_GROUPS.values(), self.ages):
-            if age > self.horizon:
-                self._late[group] += 1
-                usable[group] = False
-                happened.add(WARN_MEASUREMENT_LATE)
-                continue
-            self._ring_y[(k - age) % b, group] = y[group]
-            self._ring_use[(k - age) % b, group] = usable[group]
-            self._ring_screened[(k - age) % b, group] = screened[group]
-
-    def _forward(self, x, k: int, h: int):
-        """The current estimate at sample k: x (at the horizon time h) predicted
-        through the buffered accelerations of samples h .. k - 1."""
-        for j in range(h, k):
-            x = self._replay_step(x, j)
-        return x
-
-    def _control(self, x, ref, xi_true=None):
-        """The law at the estimate x: (status, F, a) with status OK,
-        ILL_CONDITIONED (J^T singular or cond_1 above the limit) or NUMERIC."""
-        q_ref, qd_ref, qdd_ref = ref
-        ctrl = self._ctrl
-        xi = x[:12]
-        self._jac.in_buf[0][:] = xi[:6]
-        self._jac.call()
-        jt = self._jac.out_buf[0].reshape((6, 6), order="F").T
-        try:
-            cond = np.linalg.norm(jt, 1) * np.linalg.norm(np.linalg.inv(jt), 1)
-        except np.linalg.LinAlgError:
-            cond = math.inf
-        if not cond <= MAX_JACOBIAN_CONDITION:
-            return ERR_ILL_CONDITIONED, None, None
-        ctrl.in_buf[1][:6], ctrl.in_buf[1][6:] = q_ref, qd_ref
-        if self.fl_at_true_state:
-            # u = qdd - K (xi_hat - xi_des) = qdd - K (xi - (xi_des + xi - xi_hat))
-            ctrl.in_buf[0][:] = xi_true
-            ctrl.in_buf[1][:] += xi_true - xi
-        else:
-            ctrl.in_buf[0][:] = xi
-        ctrl.in_buf[2][:] = (qdd_ref if self.feedforward else 0.0) - x[12:12 + ND]
-        ctrl.call()
-        F, u, u_applied = ctrl.out_buf
-        a = u if self.paper else u_applied
-        F, a = self._effective(x, F, a)
-        if not (np.all(np.isfinite(F)) and np.all(np.isfinite(a))):
-            return ERR_NUMERIC, None, None
-        return OK, F, a
-
-    @staticmethod
-    def _effectiveness(x) -> np.ndarray:
-        """(6,) 1 + e_hat, e_hat clamped: what each leg is expected to deliver
-        per unit of its command."""
-        return 1.0 + np.minimum(np.maximum(x[EFF:EFF + NEF], LEG_EFFECTIVENESS_MIN),
-                                LEG_EFFECTIVENESS_MAX)
-
-    def _effective(self, x, f_des, a):
-        """(F_cmd, a): the forces that deliver f_des (6,) with the estimated
-        effectiveness, F_cmd = f_des / (1 + e_hat) saturated (e_hat clamped), and
-        the acceleration of the expected forces (1 + e_hat) F_cmd where one
-        saturated (else ``a``, f_des's; the paper's mode keeps u)."""
-        # with a drive stage e scales the duty's effect: the duty compensates (_duties)
-        k = self._effectiveness(x) if self.drive is None else np.ones(NEF)
-        f_cmd = f_des / k
-        lo, hi = self.limits
-        clipped = (f_cmd < lo) | (f_cmd > hi)
-        if not clipped.any():
-            return f_cmd, a.copy()
-        f_cmd = np.where(f_cmd < lo, lo, np.where(f_cmd > hi, hi, f_cmd))
-        if self.paper:
-            return f_cmd, a.copy()
-        fd = self._fd
-        fd.in_buf[0][:], fd.in_buf[1][:] = x[:6], x[6:12]
-        fd.in_buf[2][:] = np.where(clipped, k * f_cmd, f_des)
-        fd.call()
-        return f_cmd, fd.out_buf[0].copy()
 
     # ---- one sample (the order of runtime_c's stewart_controller_step) ----
 
@@ -786,20 +308,36 @@ class PythonController:
         self._innovation = (math.nan, 0)            # unless the EKF update runs
         self.duty[:] = 0.0                          # unless the law succeeds
         if self.true_state:
-            x = np.concatenate([xi_true, np.zeros(NE - 12)])
-            ref = self._reference(x, q_des, qd_des, qdd_des)[:3]
-            if self.drive in ("governed", "servo"):
-                ref, self.governed = self._govern(x, *ref)
-            self._servo_legs[:], self._servo_use[:] = y[:6], np.isfinite(y[:6])
-            st, F, a = self._control(x, ref)
-            if st:
-                return self._finish({st}), self._fallback()
-            self.x[:], self.forces[:], self.accel[:], self.have_forces = x, F, a, True
-            self.x_now[:] = x
-            if self.drive is not None:
-                self.duty[:], extra = self._duties(x, a, ref[0])
-                self.accel += extra
-            return self._finish(set()), self.forces
+            return self._step_at_true_state(y, q_des, qd_des, qdd_des, xi_true)
+        screened, usable = self._screen(y, happened)
+        k = self.sample
+        self.sample += 1
+        self._buffer(k, y, usable, screened, happened)
+        est = self._estimate(k, y, bool(usable[:6].all()), happened)
+        if est is None:                              # no estimate, or a numeric failure
+            return self._finish(happened), self._fallback()
+        return self._act(k, est, q_des, qd_des, qdd_des, xi_true, happened)
+
+    def _step_at_true_state(self, y, q_des, qd_des, qdd_des, xi_true):
+        """``step`` with ``true_state``: the law at the true state, no estimator."""
+        x = np.concatenate([xi_true, np.zeros(NE - 12)])
+        ref = self._reference(x, q_des, qd_des, qdd_des)[:3]
+        if self.drive in ("governed", "servo"):
+            ref, self.governed = self._govern(x, *ref)
+        self._servo_legs[:], self._servo_use[:] = y[:6], np.isfinite(y[:6])
+        st, F, a = self._control(x, ref)
+        if st:
+            return self._finish({st}), self._fallback()
+        self.x[:], self.forces[:], self.accel[:], self.have_forces = x, F, a, True
+        self.x_now[:] = x
+        if self.drive is not None:
+            self.duty[:], extra = self._duties(x, a, ref[0])
+            self.accel += extra
+        return self._finish(set()), self.forces
+
+    def _screen(self, y, happened: set) -> tuple[np.ndarray, np.ndarray]:
+        """Step 1: (screened, usable), each (12,) bool: the finite and
+        plausible channels, and of those the ones the EKF may use (not isolated)."""
         screened, meas = usable_channels(y, self.min_length, self.max_length)
         self._servo_use[:] = False        # the servo uses legs the EKF accepts this sample
         self._counts[1] += ~screened
@@ -814,78 +352,97 @@ class PythonController:
             pose = self.x[:6] if self.started else self.home      # the committed estimate
             if not pose_observable(self.leg_jacobian(pose), self.r, usable):
                 happened.add(ERR_UNOBSERVABLE)
-        k = self.sample
-        self.sample += 1
-        self._buffer(k, y, usable, screened, happened)
-        legs_usable = bool(usable[:6].all())          # this step's legs: for (re)starts
-        x, P = self.x.copy(), self.P.copy()
-        h = self.horizon_time
-        no_leg, lost, reinit, hold_p = self.no_leg_samples, self.lost, False, False
-        contradicted = self.contradicted
-        if not self.started or lost:
+        return screened, usable
+
+    def _estimate(self, k: int, y, legs_usable: bool, happened: set):
+        """Steps 3 and 4 at sample k: a :class:`StepEstimate` (the committed
+        estimate's successor, not committed yet), or None when the step ends
+        here (no start yet, or a numeric failure: then ERR_NUMERIC happened)."""
+        e = StepEstimate(self.x.copy(), self.P.copy(), self.horizon_time, None,
+                         self.no_leg_samples, self.lost, self.contradicted)
+        if not self.started or e.lost:
+            return e if self._start_or_predict(e, k, y, legs_usable, happened) else None
+        if k - e.h <= self.horizon:                  # the horizon's buffer still filling
+            e.hold_p = True
+            e.x_now = self._forward(e.x, k, e.h)
+            return e
+        return e if self._fuse(e, k, y, legs_usable, happened) else None
+
+    def _start_or_predict(self, e, k: int, y, legs_usable: bool, happened: set) -> bool:
+        """No estimate yet, or a lost one: start from forward kinematics of the
+        legs if they are all usable; else (lost) predict the mean only. False
+        when there is still no estimate."""
+        start = self._fk_start(y[:6]) if legs_usable else None
+        if start is not None:
+            e.x, e.P = start
+            e.h = k
+            if self.started:
+                happened.add(WARN_REINITIALIZED)
+                e.reinit = True
+            e.lost, e.no_leg, e.contradicted = False, 0, 0
+            self.accel[:] = 0.0
+        elif not self.started:
+            if legs_usable:
+                happened.add(ERR_FORWARD_KINEMATICS)
+            return False
+        else:                                        # lost: predict the mean only
+            while k - e.h > self.horizon:
+                e.x = self._replay_step(e.x, e.h)
+                e.h += 1
+            e.hold_p = True
+            happened.add(ERR_ESTIMATOR)
+        e.x_now = self._forward(e.x, k, e.h)
+        return True
+
+    def _fuse(self, e, k: int, y, legs_usable: bool, happened: set) -> bool:
+        """Fuse the readings taken at the horizon's next sample, then the health
+        check (step 4); False on a numeric failure."""
+        x, P, h = e.x, e.P, e.h
+        slot = (h + 1) % self.buffer_samples
+        y_h, use_h = self._ring_y[slot].copy(), self._ring_use[slot].copy()
+        slot_h = h % self.buffer_samples
+        replay = (None if np.array_equal(x, self._ring_law[slot_h])
+                  else self._replay_step(x, h))
+        x, P, accepted, gated, drift_terms = self._ekf_cycle(
+            x, P, y_h, use_h, self._ring_accel[slot_h], self._ring_force[slot_h], replay)
+        e.x, e.P, e.h = x, P, h + 1
+        self._servo_legs[:], self._servo_use[:] = y_h[:6], accepted[:6]
+        if not (np.all(np.isfinite(x)) and np.all(np.isfinite(P))):
+            self._lose(k)                        # the next good legs re-initialize
+            happened.add(ERR_NUMERIC)
+            return False
+        # the drift test (isolates from the next sample on)
+        if drift_terms is not None:
+            nu, h_pose = drift_terms
+            watched = self._ring_screened[slot] & self.drift.drifting
+            z_parity = parity_residuals(nu, h_pose, self.r, accepted[:9], watched[:9])
+            self.drift.update(z_parity, accepted, watched)
+        self._counts[0] += accepted
+        self._counts[2] += gated
+        if gated.any():
+            happened.add(WARN_GATED)
+        e.no_leg = 0 if accepted[:6].any() else e.no_leg + 1
+        e.contradicted = (e.contradicted + 1 if use_h[:6].all() and gated[:6].sum() >= 2
+                          else 0)
+        e.x_now = self._forward(x, k, e.h)
+        if (e.no_leg >= self.reinit_samples or e.contradicted >= REINIT_CONTRADICTED_SAMPLES
+                or not self._healthy(e.x_now, P)):
             start = self._fk_start(y[:6]) if legs_usable else None
             if start is not None:
-                x, P = start
-                h = k
-                if self.started:
-                    happened.add(WARN_REINITIALIZED)
-                    reinit = True
-                lost, no_leg, contradicted = False, 0, 0
+                e.x, e.P = start
+                e.x_now, e.h = e.x, k
+                happened.add(WARN_REINITIALIZED)
+                e.reinit, e.no_leg, e.contradicted = True, 0, 0
                 self.accel[:] = 0.0
-            elif not self.started:
-                if legs_usable:
-                    happened.add(ERR_FORWARD_KINEMATICS)
-                return self._finish(happened), self._fallback()
-            else:                                    # lost: predict the mean only
-                while k - h > self.horizon:
-                    x = self._replay_step(x, h)
-                    h += 1
-                hold_p = True
+            else:
+                e.lost = True
                 happened.add(ERR_ESTIMATOR)
-            x_now = self._forward(x, k, h)
-        elif k - h <= self.horizon:                  # the horizon's buffer still filling
-            hold_p = True
-            x_now = self._forward(x, k, h)
-        else:                                        # fuse the readings taken at h + 1
-            slot = (h + 1) % self.buffer_samples
-            y_h, use_h = self._ring_y[slot].copy(), self._ring_use[slot].copy()
-            slot_h = h % self.buffer_samples
-            replay = (None if np.array_equal(x, self._ring_law[slot_h])
-                      else self._replay_step(x, h))
-            x, P, accepted, gated, drift_terms = self._ekf_cycle(
-                x, P, y_h, use_h, self._ring_accel[slot_h], self._ring_force[slot_h], replay)
-            h += 1
-            self._servo_legs[:], self._servo_use[:] = y_h[:6], accepted[:6]
-            if not (np.all(np.isfinite(x)) and np.all(np.isfinite(P))):
-                self._lose(k)                        # the next good legs re-initialize
-                return self._finish(happened | {ERR_NUMERIC}), self._fallback()
-            # the drift test (isolates from the next sample on)
-            if drift_terms is not None:
-                nu, h_pose = drift_terms
-                watched = self._ring_screened[slot] & self.drift.drifting
-                z_parity = parity_residuals(nu, h_pose, self.r, accepted[:9], watched[:9])
-                self.drift.update(z_parity, accepted, watched)
-            self._counts[0] += accepted
-            self._counts[2] += gated
-            if gated.any():
-                happened.add(WARN_GATED)
-            no_leg = 0 if accepted[:6].any() else no_leg + 1
-            contradicted = (contradicted + 1 if use_h[:6].all() and gated[:6].sum() >= 2
-                            else 0)
-            x_now = self._forward(x, k, h)
-            if (no_leg >= self.reinit_samples or contradicted >= REINIT_CONTRADICTED_SAMPLES
-                    or not self._healthy(x_now, P)):
-                start = self._fk_start(y[:6]) if legs_usable else None
-                if start is not None:
-                    x, P = start
-                    x_now, h = x, k
-                    happened.add(WARN_REINITIALIZED)
-                    reinit, no_leg, contradicted = True, 0, 0
-                    self.accel[:] = 0.0
-                else:
-                    lost = True
-                    happened.add(ERR_ESTIMATOR)
-        x_h, x = x, x_now                            # the law acts on the current estimate
+        return True
+
+    def _act(self, k: int, e, q_des, qd_des, qdd_des, xi_true, happened: set):
+        """Steps 2, 5 and 6 on the current estimate, and the commit of the
+        estimate ``e``: (status, F)."""
+        x = e.x_now                                  # the law acts on the current estimate
         ref = self._reference(x, q_des, qd_des, qdd_des)
         if ref[3]:
             happened.add(ERR_REFERENCE)
@@ -899,13 +456,8 @@ class PythonController:
         # and the governor's pose
         if governed is not None:
             self.governed = governed
-        self.x[:], self.x_now[:], self.horizon_time = x_h, x, h
-        if not hold_p:
-            self.P[:] = P
-        self.started, self.lost, self.no_leg_samples = True, lost, no_leg
-        self.contradicted = contradicted
-        self.reinitializations += reinit
-        if (self.tuning.disturbance and not lost and not reinit
+        self._commit(e)
+        if (self.tuning.disturbance and not e.lost and not e.reinit
                 and (self.weak_hold > 0 or np.any(x[EFF:EFF + NEF] < LEG_WEAK_EFFECTIVENESS))):
             happened.add(ERR_LEG_WEAK)            # a leg under half its force (or e restarted)
         if self.weak_hold > 0:
@@ -918,6 +470,15 @@ class PythonController:
             self.duty[:], extra = self._duties(x, a, law_ref[0])
             self.accel += extra     # the next prediction: its share of the servo's force
         return self._finish(happened), self.forces
+
+    def _commit(self, e) -> None:
+        """The step's estimate becomes the controller's."""
+        self.x[:], self.x_now[:], self.horizon_time = e.x, e.x_now, e.h
+        if not e.hold_p:
+            self.P[:] = e.P
+        self.started, self.lost, self.no_leg_samples = True, e.lost, e.no_leg
+        self.contradicted = e.contradicted
+        self.reinitializations += e.reinit
 
     def _lose(self, k: int) -> None:
         """A numeric failure at sample k: the estimate is left as it was, marked

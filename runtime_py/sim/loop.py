@@ -35,7 +35,7 @@ from modelgen.params import Params
 
 from runtime_py.sim import c_loop
 from runtime_py.contracts import potentiometer_length
-from runtime_py.reference.controller import loop_constants
+from runtime_py.reference.ekf import loop_constants
 from runtime_py.sim.plants import DrivenPlant, GeneratedPlant, ParametricPlant
 from runtime_py.sim.scenarios import Reference
 

@@ -72,7 +72,7 @@ def _ekf_arguments(tuning, z: float) -> tuple:
     """The constant inputs of the generated ``ekf_step`` after (x, P, a, y):
     every channel used, the tuning's Q, R, A, B and Phi at height z, no gate
     (a linear analysis)."""
-    from runtime_py.reference.controller import mean_prediction, scheduled
+    from runtime_py.reference.ekf import mean_prediction, scheduled
 
     phi, q = scheduled(tuning, z)
     return (np.ones(12), q, np.diag(tuning.measurement_noise), *mean_prediction(tuning, z),
