@@ -18,7 +18,10 @@ import numpy as np
 import pytest
 
 from modelgen.params import DEFAULT_PARAMS_PATH, loads_params
+from modelgen import bench_model as bench
+from runtime_py.identify import excitation
 from runtime_py.identify import fit as idf
+from runtime_py.identify import io
 from runtime_py.cli.main import main as runtime_main
 
 
@@ -83,7 +86,7 @@ def test_the_bench_model_against_solve_ivp(params, truth, f_load):
         ref.append(x)
     ref = np.array(ref)
     assert ref[:, 0].min() < s_min - 1e-4          # it did press into the end stop
-    sim = idf.simulate_bench(truth, s_min, s_max, t, duty, 0.275, f_load)
+    sim = bench.simulate_bench(truth, s_min, s_max, t, duty, 0.275, f_load)
     # measured: 5.1e-7 m unloaded (leaving the end stop, where the load's power
     # switches the efficiency within microseconds), far below the ADC's 54 um
     err_s = np.abs(sim["s"] - ref[:, 0]).max()
@@ -97,12 +100,12 @@ def test_the_sensitivities_against_finite_differences(params, truth):
     s_min, s_max = params.min_length, params.max_length
     t = np.arange(300) * 0.01
     duty = np.where(t < 1, 0.7, np.where(t < 2, -0.4, 0.2))
-    sim = idf.simulate_bench(truth, s_min, s_max, t, duty, 0.35, 8.0, sensitivities=True)
-    for j, name in enumerate(idf.SENSITIVE):
+    sim = bench.simulate_bench(truth, s_min, s_max, t, duty, 0.35, 8.0, sensitivities=True)
+    for j, name in enumerate(bench.SENSITIVE):
         v = getattr(truth, name)
         h = 1e-4 * abs(v)
-        sp = idf.simulate_bench(replace(truth, **{name: v + h}), s_min, s_max, t, duty, 0.35, 8.0)
-        sn = idf.simulate_bench(replace(truth, **{name: v - h}), s_min, s_max, t, duty, 0.35, 8.0)
+        sp = bench.simulate_bench(replace(truth, **{name: v + h}), s_min, s_max, t, duty, 0.35, 8.0)
+        sn = bench.simulate_bench(replace(truth, **{name: v - h}), s_min, s_max, t, duty, 0.35, 8.0)
         fd = (sp["s"] - sn["s"]) / (2 * h)
         assert np.abs(fd - sim["S"][:, 0, j]).max() <= 1e-4 * np.abs(fd).max(), name
 
@@ -116,11 +119,11 @@ def test_the_excitation_stays_inside_the_stroke(params, nominal, kind):
     rests against both (from any start) and then leaves them for good."""
     s_min, s_max = params.min_length, params.max_length
     margin = 0.15 * (s_max - s_min)
-    t, duty = idf.excitation(kind, params=params)
+    t, duty = excitation.excitation(kind, params=params)
     assert np.all(np.abs(duty) <= 1) and duty[0] == 0 and duty[-1] == 0
     assert np.allclose(np.diff(t), params.sample_time)
     for start in ([0.5 * (s_min + s_max)] if kind != "all" else [0.37, 0.28, 0.46]):
-        s = idf.simulate_bench(nominal, s_min, s_max, t, duty, start)["s"]
+        s = bench.simulate_bench(nominal, s_min, s_max, t, duty, start)["s"]
         if kind == "all":
             assert s.min() < s_min and s.max() > s_max              # both stops reached
             last = np.nonzero((s < s_min + 1e-3) | (s > s_max - 1e-3))[0][-1]
@@ -132,18 +135,18 @@ def test_the_excitation_stays_inside_the_stroke(params, nominal, kind):
 
 @pytest.mark.slow
 def test_an_excitation_that_would_leave_the_stroke_is_refused(params):
-    with pytest.raises(idf.LogError, match="closer than 15% of the stroke"):
-        idf.excitation("steps", amplitude=1.0, duration=80.0, params=params)
-    with pytest.raises(idf.LogError, match="amplitude"):
-        idf.excitation("steps", amplitude=1.5, params=params)
-    t, duty = idf.excitation("all", params=params, f_load=8.0)       # recentred under a load
+    with pytest.raises(io.LogError, match="closer than 15% of the stroke"):
+        excitation.excitation("steps", amplitude=1.0, duration=80.0, params=params)
+    with pytest.raises(io.LogError, match="amplitude"):
+        excitation.excitation("steps", amplitude=1.5, params=params)
+    t, duty = excitation.excitation("all", params=params, f_load=8.0)       # recentred under a load
     assert t[-1] > 60
 
 
 # ---------------------------------------------------------------- the fit
 def _log(params, truth, kind="all", f_load=0.0, seed=0, s0=0.31):
-    t, duty = idf.excitation(kind, params=params, f_load=f_load)
-    y = idf.synthetic_log(t, duty, truth, params.min_length, params.max_length, s0,
+    t, duty = excitation.excitation(kind, params=params, f_load=f_load)
+    y = excitation.synthetic_log(t, duty, truth, params.min_length, params.max_length, s0,
                           f_load=f_load, seed=seed)
     return t, duty, y
 
@@ -206,8 +209,8 @@ def test_the_fit_recovers_the_loaded_leg(params, truth):
 def test_without_a_sweep_the_pot_is_held(params, nominal, truth):
     """A log of steps alone cannot scale lengths: the pot is the file's, and said so."""
     leg = replace(truth, pot_gain=nominal.pot_gain, pot_offset=nominal.pot_offset)
-    t, duty = idf.excitation("steps", params=params)
-    y = idf.synthetic_log(t, duty, leg, params.min_length, params.max_length, 0.37, seed=2)
+    t, duty = excitation.excitation("steps", params=params)
+    y = excitation.synthetic_log(t, duty, leg, params.min_length, params.max_length, 0.37, seed=2)
     r = idf.identify(t, duty, y, params, leg=4)
     assert r.estimate("pot_gain").status == "held" and r.calibration is None
     assert r.fit_start == 0 and "pot_gain" in r.held
@@ -220,11 +223,11 @@ def test_end_stops_on_the_adcs_rails_cannot_calibrate(params, nominal, truth):
     stop the ADC reads a rail, which tells nothing."""
     gain = 5.0 / (params.max_length - params.min_length)
     leg = replace(truth, pot_gain=gain, pot_offset=-gain * params.min_length)
-    t, duty = idf.excitation("sweep", params=params)
-    y = idf.synthetic_log(t, duty, leg, params.min_length, params.max_length, 0.37)
+    t, duty = excitation.excitation("sweep", params=params)
+    y = excitation.synthetic_log(t, duty, leg, params.min_length, params.max_length, 0.37)
     cal, why = idf.pot_calibration(t, duty, y, nominal, params.min_length, params.max_length)
     assert cal is None and "rails" in why
-    y = idf.synthetic_log(t, duty, truth, params.min_length, params.max_length, 0.37)
+    y = excitation.synthetic_log(t, duty, truth, params.min_length, params.max_length, 0.37)
     cal, why = idf.pot_calibration(t, duty, y, nominal, params.min_length, params.max_length)
     assert cal is not None and abs(cal.gain - truth.pot_gain) <= cal.gain_ci
 
@@ -245,7 +248,7 @@ def test_the_command_line_round_trip(tmp_path, params, truth, capsys):
     assert exc.read_text().startswith("# stewart-codegen provenance:")
     assert "leg=2" in exc.read_text().splitlines()[0]
     t, duty = _read_csv(exc)
-    y = idf.synthetic_log(t, duty, truth, params.min_length, params.max_length, 0.33, seed=5)
+    y = excitation.synthetic_log(t, duty, truth, params.min_length, params.max_length, 0.33, seed=5)
     log = tmp_path / "leg2.csv"
     rows = [f"{a:.17g},{b:.17g},{c:.17g},{k}" for k, (a, b, c) in enumerate(zip(t, duty, y))]
     provenance = exc.read_text().splitlines()[0]       # the board may keep it: skipped
@@ -262,15 +265,15 @@ def test_the_command_line_round_trip(tmp_path, params, truth, capsys):
     text = frag.read_text()
     assert "leg 2" in text and "held at the values of" in text and "RMS residual" in text
     table = tomllib.loads(text)["actuators"]
-    merged = loads_params(idf.merge_fragment(DEFAULT_PARAMS_PATH.read_text(), text))
+    merged = loads_params(io.merge_fragment(DEFAULT_PARAMS_PATH.read_text(), text))
     assert merged.drive.model == "p16"
     for key, value in table.items():
         assert getattr(merged.drive, key) == value, key
     assert abs(merged.drive.torque_constant / truth.torque_constant - 1) < 0.02
     assert merged.drive.motor_resistance == params.drive.motor_resistance
     # merging again replaces the section instead of adding a second one
-    twice = idf.merge_fragment(idf.merge_fragment(DEFAULT_PARAMS_PATH.read_text(), text), text)
-    assert twice.count("\n[actuators]\n") == 1 and twice.count(idf.FRAGMENT_MARK) == 1
+    twice = io.merge_fragment(io.merge_fragment(DEFAULT_PARAMS_PATH.read_text(), text), text)
+    assert twice.count("\n[actuators]\n") == 1 and twice.count(io.FRAGMENT_MARK) == 1
     assert loads_params(twice).drive == merged.drive
 
 
@@ -348,7 +351,7 @@ def test_a_failed_write_keeps_the_old_fragment(tmp_path, monkeypatch):
         raise OSError(28, "No space left on device")
     monkeypatch.setattr(Path, "write_text", broken)
     with pytest.raises(OSError):
-        idf.write_fragment(target, "[actuators]\nmodel = 'p16'\n")
+        io.write_fragment(target, "[actuators]\nmodel = 'p16'\n")
     monkeypatch.undo()
     assert target.read_text() == "mine"
     assert [p.name for p in tmp_path.iterdir()] == ["frag.toml"]

@@ -20,7 +20,8 @@ def cmd_excite(args) -> int:
     """Write a duty profile for one leg on the bench (``t,duty`` CSV), or with
     ``--kinematic`` the pose trajectory of a kinematic calibration."""
     from modelgen import __version__
-    from runtime_py.identify.fit import LogError, excitation, write_excitation
+    from runtime_py.identify.excitation import excitation
+    from runtime_py.identify.io import LogError, write_excitation
 
     params = load_command_params(args.params)
     if args.kinematic:
@@ -112,10 +113,9 @@ def cmd_calibrate(args) -> int:
 def cmd_identify(args) -> int:
     """Fit the leg drive to a bench log; print the table, write the fragment and plot."""
     import hashlib
-    from runtime_py.identify.fit import (
-        LogError, format_result, fragment_text, identify, plot_format, read_log, write_fragment,
-        write_plot,
-    )
+    from runtime_py.identify.fit import identify
+    from runtime_py.identify.io import LogError, fragment_text, read_log, write_fragment
+    from runtime_py.identify.report import format_result, plot_format, write_plot
 
     params = load_command_params(args.params)
     try:
@@ -156,7 +156,7 @@ COMMANDS = {"excite": cmd_excite, "identify": cmd_identify, "calibrate": cmd_cal
 
 def add_identify_parsers(sub) -> None:
     """``excite`` and ``identify`` (issue 10, section 4)."""
-    from runtime_py.identify.fit import EXCITATION_KINDS
+    from runtime_py.identify.excitation import EXCITATION_KINDS
 
     ex = sub.add_parser("excite", help="a duty profile for one leg on the bench: end-stop "
                                        "sweep, steps, ramps, chirp")

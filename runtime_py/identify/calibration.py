@@ -43,7 +43,7 @@ import numpy as np
 
 from modelgen.params import Params, leg_lengths_np, rotation_matrix_np
 
-from runtime_py.identify.fit import atomic_write as _atomic_write
+from runtime_py.identify.io import atomic_write as _atomic_write
 
 #: the excitation's defaults: poses, seconds of each hold and the last part of
 #: it that the fit averages (the platform at rest after settling)
