@@ -3,7 +3,7 @@
     make link-attack          # or: .venv/bin/python tests/link_attack.py [--repeats N] [--rate R]
 
 The SIL board (stewart_board --io sim --link, its own key) with the operator
-connected (runtime_py.pc.link.BoardLink): N E-stops timed from the call to the
+connected (runtime_py.pc.link.client.BoardLink): N E-stops timed from the call to the
 first FAULT telemetry, each followed by a reset, without a flood, then under
 R forged datagrams/s in the operator's session (a wrong tag: each costs the
 board a MAC), forged POSEs and then forged E-stops (which compete with the real
@@ -22,7 +22,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from test_link import _Board, _until  # noqa: E402
 from test_link_attacks import _flood, estop_latencies  # noqa: E402
 
-from runtime_py.pc import link as L  # noqa: E402
+from runtime_py.pc.link import codec as L  # noqa: E402
 from runtime_py.native.c_build import build  # noqa: E402
 
 

@@ -26,7 +26,7 @@ from pathlib import Path
 
 import pytest
 
-from runtime_py.pc import link_auth
+from runtime_py.pc.link import auth as link_auth
 from runtime_py.pc import deploy as dp
 
 REPO = Path(__file__).resolve().parent.parent

@@ -657,7 +657,7 @@ def test_board_option_needs_host_and_port(capsys):
 
 def test_link_source_without_a_board_fails_to_start(params):
     from runtime_py.pc.hmi.source import LinkSource, _free_udp_port
-    from runtime_py.pc.link import LinkError
+    from runtime_py.pc.link.codec import LinkError
     src = LinkSource(params, "127.0.0.1", _free_udp_port(), connect_timeout=0.5, key=bytes(32))
     with pytest.raises(LinkError, match="no HELLO"):
         asyncio.run(src.start())

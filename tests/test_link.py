@@ -1,7 +1,7 @@
 """The PC link (docs/link.md): the Python codec and the C codec against the
 golden vectors and each other, the CRC and the tag, the decoders on arbitrary
 bytes (hypothesis on Python's, a bounded libFuzzer run on C's), and
-stewart_board --io sim --link on loopback with runtime_py.pc.link.BoardLink: the
+stewart_board --io sim --link on loopback with runtime_py.pc.link.client.BoardLink: the
 handshake, telemetry at the loop rate, a pose command, E-stop, 20 % loss both
 ways, and a cut link. The attacks on the link: tests/test_link_attacks.py."""
 from __future__ import annotations
@@ -19,7 +19,8 @@ from pathlib import Path
 import pytest
 from hypothesis import given, settings, strategies as st
 
-from runtime_py.pc import link as L
+from runtime_py.pc.link import codec as L
+from runtime_py.pc.link.client import BoardLink
 from conftest import FUNCTIONAL_S
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -181,7 +182,7 @@ class _Board:
 
     def __init__(self, exe, *args, runner=(), key_file=None):
         import tempfile
-        from runtime_py.pc import link_auth
+        from runtime_py.pc.link import auth as link_auth
         self.port = _free_port()
         self._dir = tempfile.TemporaryDirectory(prefix="stewart-link-test-")
         if key_file is None:
@@ -197,7 +198,7 @@ class _Board:
 
     def link(self, **kw):
         """A client holding the board's key."""
-        return L.BoardLink(key=self.key, **kw)
+        return BoardLink(key=self.key, **kw)
 
     def stop(self):
         if self.proc.poll() is None:

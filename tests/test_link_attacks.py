@@ -14,7 +14,8 @@ import time
 
 import pytest
 
-from runtime_py.pc import link as L
+from runtime_py.pc.link import codec as L
+from runtime_py.pc.link.client import BoardLink
 from test_link import _Board, _until
 
 
@@ -293,7 +294,7 @@ def test_a_board_without_a_key_refuses_every_datagram_and_says_so(board_exe):
 
     async def scenario():
         with pytest.raises(L.LinkError, match="no HELLO"):
-            await L.BoardLink(key=bytes(32)).connect("127.0.0.1", board.port, timeout=1.0)
+            await BoardLink(key=bytes(32)).connect("127.0.0.1", board.port, timeout=1.0)
 
     try:
         asyncio.run(scenario())
@@ -309,7 +310,7 @@ def test_a_pc_with_another_key_gets_no_answer(board_exe):
     async def scenario():
         wrong = bytes([board.key[0] ^ 1]) + board.key[1:]
         with pytest.raises(L.LinkError, match="another key"):
-            await L.BoardLink(key=wrong).connect("127.0.0.1", board.port, timeout=1.0)
+            await BoardLink(key=wrong).connect("127.0.0.1", board.port, timeout=1.0)
         link = board.link()                               # the right one is answered at once
         await link.connect("127.0.0.1", board.port, timeout=5.0)
         await _until(link, lambda t: t.rx_bad_mac >= 1, 2)

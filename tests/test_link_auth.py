@@ -1,4 +1,4 @@
-"""The link's MAC and key file on the PC's side (runtime_py/pc/link_auth.py):
+"""The link's MAC and key file on the PC's side (runtime_py/pc/link/auth.py):
 RFC 4231's HMAC-SHA-256 vectors (the file the C test reads too), the
 truncated tag, the key file's mode and contents, ``runtime_py keygen``."""
 from __future__ import annotations
@@ -9,7 +9,7 @@ from pathlib import Path
 
 import pytest
 
-from runtime_py.pc import link_auth
+from runtime_py.pc.link import auth as link_auth
 from runtime_py.cli.main import main
 
 from test_cli_errors import assert_one_error

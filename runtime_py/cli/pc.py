@@ -36,7 +36,7 @@ def cmd_animate(args) -> int:
 
 def cmd_keygen(args) -> int:
     """``keygen [FILE]``: a new link key (docs/link.md, "Keys")."""
-    from runtime_py.pc import link_auth
+    from runtime_py.pc.link import auth as link_auth
     path = args.file or link_auth.default_key_path()
     try:
         written = link_auth.write_key(path, force=args.force)

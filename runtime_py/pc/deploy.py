@@ -115,7 +115,7 @@ def glibc_versions(path: Path) -> list[tuple[int, ...]]:
 
 def check_local(program: Path, library: Path | None, key: Path) -> list[str]:
     """Step 1: the lines it prints; InputError on a file that cannot go to the board."""
-    from runtime_py.pc import link_auth
+    from runtime_py.pc.link import auth as link_auth
     lines = []
     for what, path in (("program", program), ("library", library)):
         if path is None:
@@ -382,7 +382,7 @@ async def deploy(host: str, user: str, t: Target, ups: list[Upload], *, port: in
 def main(args, params_sha256: str) -> int:
     """``runtime_py deploy``: see the module's docstring. InputError on bad input
     (the caller's exit 2)."""
-    from runtime_py.pc import link_auth
+    from runtime_py.pc.link import auth as link_auth
 
     t = Target(directory=args.dir, root=args.root, remote_prefix=args.remote_prefix or "",
                bitfile=args.bitfile, board_args=args.board_args)

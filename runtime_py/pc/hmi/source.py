@@ -264,7 +264,7 @@ def _free_udp_port() -> int:
 
 
 class LinkSource(_Broadcast):
-    """The board program over the UDP link (``runtime_py.pc.link.BoardLink``,
+    """The board program over the UDP link (``runtime_py.pc.link.client.BoardLink``,
     docs/link.md): HELLO on :meth:`start`, each TELEMETRY as the module's
     telemetry dict (no true pose: ``q`` and ``e_l`` are null, ``e_t`` is the
     estimate's distance to the reference), the page's commands as COMMANDs (the
@@ -304,7 +304,7 @@ class LinkSource(_Broadcast):
         free port, logging to a temporary folder. Without real-time priority on a
         desktop (``--no-rt``) and with the deadline-miss fault off (``--miss-budget
         -1``): a busy PC delays periods, which the status shows as misses."""
-        from runtime_py.pc import link_auth
+        from runtime_py.pc.link import auth as link_auth
         port = _free_udp_port()
         workdir = tempfile.TemporaryDirectory(prefix="stewart-sil-")
         # an ephemeral key, this launch's only: another process on this machine is a
@@ -324,7 +324,7 @@ class LinkSource(_Broadcast):
 
     async def start(self) -> None:
         import subprocess
-        from runtime_py.pc.link import BoardLink
+        from runtime_py.pc.link.client import BoardLink
         if self.board_cmd is not None:
             self.proc = subprocess.Popen(self.board_cmd, stdout=subprocess.DEVNULL,
                                          stderr=subprocess.PIPE, text=True,
@@ -367,7 +367,7 @@ class LinkSource(_Broadcast):
 
 
     async def send_command(self, command: dict) -> dict:
-        from runtime_py.pc.link import LinkError
+        from runtime_py.pc.link.codec import LinkError
         kind = command.get("type")
         link = self.link
         if link is None:
@@ -408,7 +408,7 @@ class LinkSource(_Broadcast):
         """A trajectory CSV checked as ``sim`` checks it, then its rows (t, q) over
         the link; the board differentiates q as for a 7-column CSV."""
         from runtime_py.sim import scenarios
-        from runtime_py.pc.link import TRAJ_MAX_ROWS, LinkError
+        from runtime_py.pc.link.codec import TRAJ_MAX_ROWS, LinkError
         try:
             ref, rows = await load_upload_async(self.params, self.dt, name, text)
         except (scenarios.TrajectoryError, ValueError) as exc:
@@ -436,7 +436,7 @@ class LinkSource(_Broadcast):
         """SCENARIO; if the reference is not at the scenario's start, a POSE
         there first and the SCENARIO once the reference rests there."""
         from runtime_py.sim import scenarios
-        from runtime_py.pc.link import SCENARIOS, LinkError
+        from runtime_py.pc.link.codec import SCENARIOS, LinkError
         if name == "uploaded" and self.uploaded is None:
             return {"ok": False, "reason": "no trajectory uploaded"}
         if name not in SCENARIOS or name == "program":
@@ -476,7 +476,7 @@ class LinkSource(_Broadcast):
     def link_quality(self) -> dict:
         """The ``link`` field: loss over the last LINK_WINDOW s (gaps in the board's
         seq), quality 1 - loss (0 while the board reports the link not ok)."""
-        from runtime_py.pc.link import F_OK
+        from runtime_py.pc.link.codec import F_OK
         s = self.link.stats
         now = time.monotonic()
         self._window.append((now, s.received, s.lost))
@@ -528,7 +528,7 @@ class LinkSource(_Broadcast):
     async def log_csv(self) -> str:
         """The board's log (``stewart_board --log``) over the link; without one,
         the telemetry received (:meth:`telemetry_csv`)."""
-        from runtime_py.pc.link import LinkError
+        from runtime_py.pc.link.codec import LinkError
         if self.link is not None:
             try:
                 return (await self.link.fetch_log()).decode("utf-8", "replace")
@@ -552,9 +552,9 @@ class LinkSource(_Broadcast):
 
 def link_source(params: Params, address: str, key_file: Path | None = None) -> LinkSource:
     """The source for ``--board HOST:PORT [--key FILE]`` (default: the user's key
-    file, runtime_py.pc.link_auth.default_key_path); RuntimeError for a bad address
+    file, runtime_py.pc.link.auth.default_key_path); RuntimeError for a bad address
     or a key file that cannot be used."""
-    from runtime_py.pc import link_auth
+    from runtime_py.pc.link import auth as link_auth
     try:
         host, port = parse_address(address)
     except ValueError as exc:
