@@ -184,7 +184,9 @@ def faulted_readings(ref, params, compiled, specs, seed):
     specs as --fault takes them) applied afterwards: the same readings for
     every controller that is then stepped on them."""
     from runtime_py.sim.faults import schedule
-    from runtime_py.sim.loop import CompiledBackend, SimOptions, simulate
+    from runtime_py.sim.backends import CompiledBackend
+    from runtime_py.sim.loop import simulate
+    from runtime_py.sim.options import SimOptions
     clean = simulate(ref, params, CompiledBackend(compiled), SimOptions(seed=seed))
     faults = schedule(list(specs), clean.y.shape[0], params.sample_time)
     y = clean.y.copy()

@@ -20,7 +20,8 @@ def animation() -> Path:
     from runtime_py.sim import scenarios
     from runtime_py.pc.animate import animate
     from runtime_py.report.output import write_timeseries
-    from runtime_py.sim.loop import SimOptions, simulate
+    from runtime_py.sim.loop import simulate
+    from runtime_py.sim.options import SimOptions
 
     params = load_params()
     ref = scenarios.load("dancing", params.sample_time, params=params).head(601)

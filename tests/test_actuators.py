@@ -10,7 +10,10 @@ from runtime_py.sim import scenarios
 from runtime_py.reference.controller import PythonController
 from runtime_py.report.output import longest_run, metrics
 from runtime_py.sim.plants import ParametricPlant
-from runtime_py.sim.loop import CompiledBackend, SimOptions, potentiometer_legs, simulate
+from runtime_py.sim.backends import CompiledBackend
+from runtime_py.sim.loop import simulate
+from runtime_py.sim.options import SimOptions
+from runtime_py.sim.sensors import potentiometer_legs
 
 
 def driven_run(params, compiled, scenario, plant=None, duration=None, **opts):

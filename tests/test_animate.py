@@ -7,7 +7,9 @@ import pytest
 from runtime_py.sim import scenarios
 from runtime_py.cli.main import main
 from runtime_py.report.output import write_timeseries
-from runtime_py.sim.loop import CompiledBackend, SimOptions, simulate
+from runtime_py.sim.backends import CompiledBackend
+from runtime_py.sim.loop import simulate
+from runtime_py.sim.options import SimOptions
 
 
 @pytest.fixture(scope="module")

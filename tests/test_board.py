@@ -118,7 +118,7 @@ def imu_late_variant(params, compiled):
     late" cases, test_latency.py's horizon 10): one generation and one build
     for the three."""
     from runtime_py.native.c_build import build
-    from runtime_py.sim.loop import CompiledBackend
+    from runtime_py.sim.backends import CompiledBackend
     from runtime_py.studies import lab
     p, be = lab.latency_variant(params, CompiledBackend(compiled), (0.0, 0.10))
     assert (p.imu_latency, p.latency_limit, p.legs_latency) == (0.10, 0.10, 0.0)
@@ -138,7 +138,7 @@ def test_board_passes_the_injected_delays_true_age_and_tracks_as_the_sim(
     supervisor's leg-limit FAULT, exit 3). Before the first late reading
     arrives the IMU reads NaN on both (dropped)."""
     from runtime_py.native.compiled import read_constants
-    from runtime_py.sim.loop import CompiledBackend
+    from runtime_py.sim.backends import CompiledBackend
     p, folder, _ = imu_late_variant
     be = CompiledBackend(compiled)
     be.constants, be.generated, be.params_sha256 = read_constants(folder), folder, p.sha256

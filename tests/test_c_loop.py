@@ -18,7 +18,9 @@ from modelgen import plant as mp
 from runtime_py.sim import scenarios
 from runtime_py.sim.faults import schedule
 from runtime_py.sim.plants import ParametricPlant
-from runtime_py.sim.loop import CompiledBackend, SimOptions, SimulationError, simulate
+from runtime_py.sim.backends import CompiledBackend
+from runtime_py.sim.loop import simulate
+from runtime_py.sim.options import SimOptions, SimulationError
 from runtime_py.studies.tables import truncate
 
 REPO = Path(__file__).resolve().parent.parent

@@ -354,7 +354,9 @@ def test_both_runtimes_use_the_calibration_alike(calibrated):
     from runtime_py.sim import scenarios
     from runtime_py.native.compiled import CompiledModel
     from runtime_py.sim.faults import FaultSchedule, parse_fault
-    from runtime_py.sim.loop import CompiledBackend, SimOptions, simulate
+    from runtime_py.sim.backends import CompiledBackend
+    from runtime_py.sim.loop import simulate
+    from runtime_py.sim.options import SimOptions
 
     path, gen, p = calibrated
     backend = CompiledBackend(CompiledModel(gen))

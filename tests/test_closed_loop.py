@@ -20,7 +20,9 @@ from runtime_py.studies.analysis import (
     closed_loop_spectral_radius, linear_sampled_loop, paper_dancing_readings,
 )
 from runtime_py.report.output import metrics
-from runtime_py.sim.loop import CompiledBackend, SimOptions, SimulationError, simulate
+from runtime_py.sim.backends import CompiledBackend
+from runtime_py.sim.loop import simulate
+from runtime_py.sim.options import SimOptions, SimulationError
 
 WIRING_TOLERANCE = {("step", True): 5e-3, ("step", False): 1.5e-3,
                     ("dancing", True): 1.5e-3, ("dancing", False): 4e-4}

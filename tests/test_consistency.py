@@ -105,7 +105,8 @@ def test_the_controllers_nis_is_the_batch_form_of_its_update(params, compiled):
     from runtime_py.reference.controller import PythonController
     from runtime_py.reference.ekf import force_columns, mean_prediction, scheduled
     from runtime_py.sim.plants import GeneratedPlant
-    from runtime_py.sim.loop import CompiledBackend, sensor_std
+    from runtime_py.sim.backends import CompiledBackend
+    from runtime_py.sim.sensors import sensor_std
 
     ctrl = PythonController(CompiledBackend(compiled))
     xi0 = np.concatenate([params.home_pose, np.zeros(6)])

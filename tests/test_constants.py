@@ -12,7 +12,10 @@ import pytest
 from modelgen.control_design import lqr_gain, physical_ekf_tuning
 from runtime_py.native.compiled import CompiledModel, GeneratedError, read_constants
 from runtime_py.sim.scenarios import step
-from runtime_py.sim.loop import CompiledBackend, SimOptions, loop_constants, simulate
+from runtime_py.reference.ekf import loop_constants
+from runtime_py.sim.backends import CompiledBackend
+from runtime_py.sim.loop import simulate
+from runtime_py.sim.options import SimOptions
 
 REPO = Path(__file__).resolve().parent.parent
 

@@ -43,7 +43,9 @@ from runtime_py.sim.faults import parse_fault, schedule
 from runtime_py.report.output import errors
 from runtime_py.sim.scenarios import Reference, dancing, step
 from runtime_py.sim.plants import ParametricPlant
-from runtime_py.sim.loop import CompiledBackend, SimOptions, simulate
+from runtime_py.sim.backends import CompiledBackend
+from runtime_py.sim.loop import simulate
+from runtime_py.sim.options import SimOptions
 
 REPO = Path(__file__).resolve().parents[1]
 

@@ -17,7 +17,7 @@ from runtime_py.reference import controller as pyctl
 from runtime_py.reference import ekf
 from runtime_py.native.c_controller import CController
 from modelgen.model import BIAS, EFF, NB, NE, NEF
-from runtime_py.sim.loop import CompiledBackend
+from runtime_py.sim.backends import CompiledBackend
 
 
 def _tuning(c: dict, mode: str):
@@ -159,7 +159,8 @@ def test_covariance_spd_and_symmetric_every_sample_of_a_faulty_run(params, compi
     symmetric and positive definite after every sample the estimator ran."""
     from runtime_py.sim.faults import schedule
     from runtime_py.sim.scenarios import Reference, dancing
-    from runtime_py.sim.loop import SimOptions, simulate
+    from runtime_py.sim.loop import simulate
+    from runtime_py.sim.options import SimOptions
 
     n = 1500
     d = dancing()

@@ -18,7 +18,9 @@ from runtime_py.sim import scenarios
 from runtime_py.cli.main import main
 from runtime_py.sim.faults import CHANNELS, KINDS, FaultSchedule, parse_fault, schedule
 from runtime_py.sim.plants import DrivenPlant, GeneratedPlant
-from runtime_py.sim.loop import CompiledBackend, SimOptions, simulate
+from runtime_py.sim.backends import CompiledBackend
+from runtime_py.sim.loop import simulate
+from runtime_py.sim.options import SimOptions
 
 from test_cli_errors import assert_one_error
 
@@ -267,7 +269,7 @@ def _run_to_stop(head, params, backend, specs, controller):
     late reading (fusion horizon 0), so a delay of every channel leaves the
     controller blind; it says so (17 on every late sample)."""
     from runtime_py.contracts import WARN_MEASUREMENT_LATE
-    from runtime_py.sim.loop import SimulationError
+    from runtime_py.sim.options import SimulationError
     try:
         result = _run(head, params, backend, specs, controller)
     except SimulationError as exc:

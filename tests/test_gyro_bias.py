@@ -14,7 +14,9 @@ import modelgen.plant as mp
 from runtime_py.sim import scenarios
 from runtime_py.sim.faults import schedule
 from runtime_py.sim.plants import ParametricPlant
-from runtime_py.sim.loop import CompiledBackend, SimOptions, simulate
+from runtime_py.sim.backends import CompiledBackend
+from runtime_py.sim.loop import simulate
+from runtime_py.sim.options import SimOptions
 
 AXES = {"wx": 0, "wy": 1, "wz": 2}
 BIAS = 0.05            # rad/s, the top of a MEMS gyro's range

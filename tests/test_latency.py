@@ -27,7 +27,9 @@ from runtime_py.native.c_controller import CController
 from runtime_py.native.compiled import read_constants
 from runtime_py.sim.faults import schedule
 from runtime_py.report.output import metrics
-from runtime_py.sim.loop import CompiledBackend, SimOptions, SimulationError, simulate
+from runtime_py.sim.backends import CompiledBackend
+from runtime_py.sim.loop import simulate
+from runtime_py.sim.options import SimOptions, SimulationError
 from runtime_py.studies.tables import truncate
 from runtime_py.studies import lab
 

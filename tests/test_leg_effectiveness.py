@@ -20,7 +20,9 @@ from runtime_py.reference import ekf, law
 from runtime_py.sim import scenarios
 from runtime_py.sim.faults import schedule
 from runtime_py.report.output import errors
-from runtime_py.sim.loop import CompiledBackend, SimOptions, simulate
+from runtime_py.sim.backends import CompiledBackend
+from runtime_py.sim.loop import simulate
+from runtime_py.sim.options import SimOptions
 from runtime_py.studies.tables import run
 
 WEAK = 1 << pyctl.ERR_LEG_WEAK

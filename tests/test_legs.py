@@ -6,7 +6,9 @@ import pytest
 
 from runtime_py.studies.legs import reference_demand, run_demand, summary
 from runtime_py.sim.scenarios import Reference, dancing
-from runtime_py.sim.loop import CompiledBackend, SimOptions, simulate
+from runtime_py.sim.backends import CompiledBackend
+from runtime_py.sim.loop import simulate
+from runtime_py.sim.options import SimOptions
 
 
 def _head(ref, n):

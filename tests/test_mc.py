@@ -49,7 +49,9 @@ def test_runs_have_their_own_seeds_and_the_seed_reproduces_a_run(reference, para
     from runtime_py.sim import scenarios
     from runtime_py.sim.faults import schedule
     from runtime_py.report.output import errors
-    from runtime_py.sim.loop import CompiledBackend, SimOptions, simulate
+    from runtime_py.sim.backends import CompiledBackend
+    from runtime_py.sim.loop import simulate
+    from runtime_py.sim.options import SimOptions
     from runtime_py.studies.tables import truncate
 
     assert len({r["seed"] for r in reference.values()}) == 6

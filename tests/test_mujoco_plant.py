@@ -39,7 +39,9 @@ from runtime_py.studies.analysis import linear_sampled_loop  # noqa: E402
 from runtime_py.report.output import metrics  # noqa: E402
 from runtime_py.sim.plant_mujoco import MujocoPlant, load_model  # noqa: E402
 from runtime_py.sim.scenarios import Reference  # noqa: E402
-from runtime_py.sim.loop import CompiledBackend, SimOptions, simulate  # noqa: E402
+from runtime_py.sim.backends import CompiledBackend
+from runtime_py.sim.loop import simulate
+from runtime_py.sim.options import SimOptions  # noqa: E402
 
 NOTES_STATICS = [(0.32, 0.32841996, 1.17917578), (0.36, 0.36750466, 1.16681745),
                  (0.40, 0.40676734, 1.15836609)]

@@ -15,7 +15,9 @@ from runtime_py.sim import scenarios
 from runtime_py.studies.analysis import _scaled_tuning, closed_loop_spectral_radius
 from runtime_py.cli.main import main
 from runtime_py.report.output import format_metrics, metrics
-from runtime_py.sim.loop import CompiledBackend, SimOptions, SimulationError, simulate
+from runtime_py.sim.backends import CompiledBackend
+from runtime_py.sim.loop import simulate
+from runtime_py.sim.options import SimOptions, SimulationError
 from modelgen.control_design import paper_ekf_tuning
 
 DT = 0.01

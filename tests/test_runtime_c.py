@@ -23,7 +23,9 @@ from runtime_py.native.c_build import build
 from runtime_py.native.c_controller import CController
 from runtime_py.native.compiled import ProvenanceError
 from runtime_py.report.output import metrics, read_timeseries, write_timeseries
-from runtime_py.sim.loop import CompiledBackend, SimOptions, simulate
+from runtime_py.sim.backends import CompiledBackend
+from runtime_py.sim.loop import simulate
+from runtime_py.sim.options import SimOptions
 
 PARITY_TOLERANCE = 1e-9
 REPO_GENERATED = Path(__file__).resolve().parent.parent / "generated"

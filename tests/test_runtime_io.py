@@ -23,9 +23,10 @@ from runtime_py.report.output import (
     COLUMNS, STATE_NAMES, metrics, read_timeseries, write_timeseries,
 )
 from runtime_py.sim.scenarios import Reference, TrajectoryError, dancing, from_csv, load, step
-from runtime_py.sim.loop import (
-    CasadiBackend, CompiledBackend, SimOptions, SimulationError, sensor_std, simulate,
-)
+from runtime_py.sim.backends import CasadiBackend, CompiledBackend
+from runtime_py.sim.loop import simulate
+from runtime_py.sim.options import SimOptions, SimulationError
+from runtime_py.sim.sensors import sensor_std
 
 REPO = Path(__file__).resolve().parent.parent
 DT = 0.01

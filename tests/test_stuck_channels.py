@@ -18,7 +18,9 @@ from runtime_py.native.c_controller import CController
 from runtime_py.sim.faults import schedule
 from runtime_py.report.output import errors
 from runtime_py.sim.scenarios import dancing, step
-from runtime_py.sim.loop import CompiledBackend, SimOptions, simulate
+from runtime_py.sim.backends import CompiledBackend
+from runtime_py.sim.loop import simulate
+from runtime_py.sim.options import SimOptions
 
 ISOLATED, UNOBSERVABLE = 1 << 14, 1 << 15
 DT = 0.01
@@ -96,7 +98,7 @@ def test_two_stuck_legs_without_the_imu_are_declared_within_half_a_second(params
     the controller declares 15 (before any leg reaches its limit), on every
     sample from then on (in the conditions; the status 15 until the estimate is
     lost, 10)."""
-    from runtime_py.sim.loop import SimulationError
+    from runtime_py.sim.options import SimulationError
     specs = ("encoder-stuck,leg=2,t=12,d=48", "encoder-stuck,leg=5,t=12,d=48",
              "imu-dropout,t=12,d=48")
     with pytest.raises(SimulationError) as err:

@@ -149,7 +149,7 @@ def test_a_latency_case_runs_the_controller_generated_for_its_latency(params, co
     the larger latency): its late IMU is fused (no 17), while the same fault
     on the shipped parameters (horizon 0) is refused on every sample (17);
     the study stays seeded (the same rows twice)."""
-    from runtime_py.sim.loop import CompiledBackend
+    from runtime_py.sim.backends import CompiledBackend
 
     cases = [c for c in lab.CASES if c.label == "IMU 10 samples late" and c.scenario == "step"]
     cases += [c for c in lab.CASES if c.label.startswith("IMU 5 samples late, latency not")]

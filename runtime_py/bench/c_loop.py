@@ -34,7 +34,9 @@ from modelgen.cc import compiler
 from modelgen.physics import NLEG, NX
 
 from runtime_py.sim import scenarios
-from runtime_py.sim.loop import CompiledBackend, SimOptions, SimulationError, simulate
+from runtime_py.sim.backends import CompiledBackend
+from runtime_py.sim.loop import simulate
+from runtime_py.sim.options import SimOptions, SimulationError
 
 HARNESS = r"""
 #include <stdio.h>

@@ -37,7 +37,9 @@ from runtime_py.native.c_build import GCC_ARM, build
 from runtime_py.native.c_build import build_dir as c_build_dir
 from runtime_py.native.c_controller import CController
 from runtime_py.reference.controller import PythonController
-from runtime_py.sim.loop import CompiledBackend, SimOptions, simulate
+from runtime_py.sim.backends import CompiledBackend
+from runtime_py.sim.loop import simulate
+from runtime_py.sim.options import SimOptions
 
 A9_CLOCK_HZ = 667e6
 #: issue 13's targets for one step: host time, x86-64 instructions (callgrind, the

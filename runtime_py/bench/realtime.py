@@ -8,7 +8,9 @@ import numpy as np
 from modelgen.model import build_model
 
 from runtime_py.sim import scenarios
-from runtime_py.sim.loop import CasadiBackend, CompiledBackend, SimOptions, simulate
+from runtime_py.sim.backends import CasadiBackend, CompiledBackend
+from runtime_py.sim.loop import simulate
+from runtime_py.sim.options import SimOptions
 
 
 def run_benchmark(params, compiled, repeats: int = 3) -> int:

@@ -87,9 +87,9 @@ def cmd_sim(args) -> int:
     from runtime_py.report.output import format_metrics, metrics
     from runtime_py.native.c_build import BuildError
     from runtime_py.sim.c_loop import CLoopError
-    from runtime_py.sim.loop import (
-        CasadiBackend, CompiledBackend, SimOptions, SimulationError, simulate,
-    )
+    from runtime_py.sim.backends import CasadiBackend, CompiledBackend
+    from runtime_py.sim.loop import simulate
+    from runtime_py.sim.options import SimOptions, SimulationError
     from modelgen.model import build_model
 
     if args.no_noise and args.noise_scale not in (None, 0.0):

@@ -21,7 +21,8 @@ def cmd_study(args) -> int:
     law and drive stage on P16 legs."""
     from runtime_py.sim import scenarios
     from runtime_py.studies import tables as study
-    from runtime_py.sim.loop import CompiledBackend, SimOptions
+    from runtime_py.sim.backends import CompiledBackend
+    from runtime_py.sim.options import SimOptions
 
     if args.seed < 0:
         raise UsageError(f"--seed must be >= 0, not {args.seed}")
@@ -56,7 +57,7 @@ def _study_lab(args) -> int:
     """``study lab``: :mod:`runtime_py.studies.lab`'s cases, one row each."""
     from runtime_py.studies import tables as study
     from runtime_py.studies import lab
-    from runtime_py.sim.loop import CompiledBackend
+    from runtime_py.sim.backends import CompiledBackend
 
     for option in ("scenario", "controller"):
         if getattr(args, option) is not None:
@@ -77,7 +78,7 @@ def _study_stuck(args) -> int:
     """``study stuck``: :mod:`runtime_py.studies.stuck`'s cases, one row each."""
     from runtime_py.studies import tables as study
     from runtime_py.studies import stuck
-    from runtime_py.sim.loop import CompiledBackend
+    from runtime_py.sim.backends import CompiledBackend
     from runtime_py.reference.channel_health import OBSERVABLE_STD_GROWTH as STD_GROWTH
 
     for option in ("scenario", "controller", "duration"):
@@ -103,7 +104,9 @@ def cmd_legs(args) -> int:
     from runtime_py.studies.legs import (
         has_jumps, reference_demand, run_demand, summary, variants, verdict_text,
     )
-    from runtime_py.sim.loop import CompiledBackend, SimOptions, SimulationError, simulate
+    from runtime_py.sim.backends import CompiledBackend
+    from runtime_py.sim.loop import simulate
+    from runtime_py.sim.options import SimOptions, SimulationError
 
     params = load_command_params(args.params)
     compiled = compiled_model(params, args.generated)

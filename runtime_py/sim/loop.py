@@ -22,272 +22,23 @@ the paper's dancing figure e_t ~ 0.13.
 """
 from __future__ import annotations
 
-import dataclasses
-import math
-import sys
 import time
-from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
 
 from modelgen.params import Params
 
-from runtime_py.sim import c_loop
-from runtime_py.contracts import potentiometer_length
+from runtime_py.native.compiled import check_provenance
 from runtime_py.reference.ekf import loop_constants
+from runtime_py.sim import c_loop
+from runtime_py.sim.backends import CasadiBackend, CompiledBackend
+from runtime_py.sim.options import (
+    SimOptions, SimResult, SimulationError, law_reference, validate_options,
+)
 from runtime_py.sim.plants import DrivenPlant, GeneratedPlant, ParametricPlant
+from runtime_py.sim.progress import Progress
 from runtime_py.sim.scenarios import Reference
-
-VELOCITY_REFERENCES = ("paper", "zero")
-LOOP_FUNCTIONS = ("measurement", "ekf_step", "fl_lqr_control", "plant_step", "fk_newton",
-                  "leg_lengths", "leg_jacobian", "plant_step_driven", "duty_for_force",
-                  "leg_accel_bias", "forward_dynamics", "measurement_and_jacobian")
-#: the legs of the plant: "ideal" force sources (the paper's model) or the
-#: P16 + L298N drive of modelgen.drive, commanded by duty
-ACTUATORS = ("ideal", "p16")
-#: how the controller turns forces into duties on P16 legs (controller.DRIVE_STAGES)
-DRIVE_LAWS = ("static", "feedforward", "governed", "servo")
-#: where the loop runs: this module's Python loop, or one C call (runtime_py.sim.c_loop)
-LOOPS = ("python", "c")
-
-
-class SimulationError(RuntimeError):
-    """The run cannot go on (a leg left its limits, forward kinematics failed).
-
-    ``result`` holds the :class:`SimResult` of the samples before the stop (or
-    None if the run stopped at its first sample), so that it can be inspected.
-    """
-
-    def __init__(self, message: str, result=None):
-        super().__init__(message)
-        self.result = result
-
-
-class CompiledBackend:
-    """The generated C functions (``modelgen.compiled.CompiledModel``)."""
-
-    name = "compiled C"
-
-    def __init__(self, compiled=None):
-        if compiled is None:
-            from runtime_py.native.compiled import CompiledModel
-            compiled = CompiledModel()
-        self.model = compiled
-        self.functions = {n: compiled.functions[n] for n in LOOP_FUNCTIONS}
-        self.generated = compiled.generated
-        self.constants = compiled.constants
-        self.params_sha256 = compiled.params_sha256
-
-
-class _CasadiFunction:
-    """A CasADi Function with the buffer interface of ``CompiledFunction``."""
-
-    def __init__(self, f):
-        self.f = f
-        self.shapes_in = [(f.size1_in(i), f.size2_in(i)) for i in range(f.n_in())]
-        self.shapes_out = [(f.size1_out(i), f.size2_out(i)) for i in range(f.n_out())]
-        self.in_buf = [np.zeros(r * c) for r, c in self.shapes_in]
-        self.out_buf = [np.zeros(r * c) for r, c in self.shapes_out]
-
-    def bind_input(self, i, array):
-        self.in_buf[i] = array
-
-    def call(self):
-        args = [b.reshape(s, order="F") for b, s in zip(self.in_buf, self.shapes_in)]
-        outs = self.f.call(args)
-        for buf, o in zip(self.out_buf, outs):
-            buf[:] = np.asarray(o).reshape(-1, order="F")
-
-
-class CasadiBackend:
-    """The same functions evaluated by CasADi's virtual machine (no C)."""
-
-    name = "CasADi virtual machine"
-
-    def __init__(self, model, generated=None):
-        """``model``: the CasADi model; ``generated``: the folder whose constants
-        (gains, EKF matrices, limits) the loop uses (default: the default one)."""
-        from modelgen import paths
-        from runtime_py.native.compiled import read_constants, read_manifest
-
-        self.model = model
-        self.functions = {n: _CasadiFunction(getattr(model, n)) for n in LOOP_FUNCTIONS}
-        self.generated = Path(generated) if generated is not None else paths.default_generated()
-        self.constants = read_constants(self.generated)
-        self.params_sha256 = read_manifest(self.generated)["params_sha256"]
-
-
-@dataclass
-class SimOptions:
-    """What the loop includes. The defaults are the real closed loop."""
-
-    paper: bool = False          # paper mode: no feed-forward, paper EKF tuning
-    seed: int = 0
-    use_ekf: bool = True         # False: feed back the true state (wiring checks)
-    sensor_noise: bool = True
-    saturate: bool = True
-    progress: bool = False
-    feedforward: bool | None = None   # None: on unless paper
-    #: evaluate M, h, J of the feedback linearization at the true state while u
-    #: still comes from the estimate: a simulation-only idealization (docs/guides/simulation.md)
-    fl_at_true_state: bool = False
-    #: "python": the EKF and control law of this module (generated ekf_step and
-    #: fl_lqr_control); "c": the C runtime's controller (runtime_c/) through ctypes
-    controller: str = "python"
-    #: every sensor standard deviation times this (>= 0; 0 = noise-free, as
-    #: ``sensor_noise=False``); the EKF tuning is not changed
-    noise_scale: float = 1.0
-    #: "paper": the scenario's qd_des; "zero": qd_des = 0 in the law and in the metric
-    velocity_reference: str = "paper"
-    #: the plant's legs (ACTUATORS); with "p16" the controller's forces become
-    #: duties through ``drive`` (DRIVE_LAWS) and the leg lengths come from the
-    #: potentiometers through the 12-bit ADC
-    actuators: str = "ideal"
-    drive: str = "servo"
-    #: "python": the loop of this module; "c": the whole run in one C call
-    #: (runtime_py.sim.c_loop, libstewart_sim), with the C controller
-    loop: str = "python"
-
-    @property
-    def effective_noise_scale(self) -> float:
-        """The factor applied to the sensor standard deviations (0 if noise is off)."""
-        return float(self.noise_scale) if self.sensor_noise else 0.0
-
-
-def validate_options(opt: SimOptions) -> None:
-    """Raise ValueError naming the first option that is out of its range."""
-    if opt.controller not in ("python", "c"):
-        raise ValueError(f"controller must be 'python' or 'c', not {opt.controller!r}")
-    scale = opt.noise_scale
-    if isinstance(scale, bool) or not isinstance(scale, (int, float, np.floating, np.integer)) \
-            or not math.isfinite(scale) or scale < 0:
-        raise ValueError(f"noise_scale must be a finite number >= 0, not {scale!r}")
-    if opt.velocity_reference not in VELOCITY_REFERENCES:
-        raise ValueError(f"velocity_reference must be one of {', '.join(VELOCITY_REFERENCES)}, "
-                         f"not {opt.velocity_reference!r}")
-    if opt.actuators not in ACTUATORS:
-        raise ValueError(f"actuators must be one of {', '.join(ACTUATORS)}, not {opt.actuators!r}")
-    if opt.drive not in DRIVE_LAWS:
-        raise ValueError(f"drive must be one of {', '.join(DRIVE_LAWS)}, not {opt.drive!r}")
-    if opt.loop not in LOOPS:
-        raise ValueError(f"loop must be one of {', '.join(LOOPS)}, not {opt.loop!r}")
-    if opt.loop == "c" and opt.controller != "c":
-        raise ValueError("the C loop runs the C controller: loop='c' needs controller='c'")
-    if opt.controller == "c":
-        unsupported = [name for name, on in (("use_ekf=False", not opt.use_ekf),
-                                             ("saturate=False", not opt.saturate),
-                                             ("fl_at_true_state", opt.fl_at_true_state)) if on]
-        if unsupported:
-            raise ValueError("the C controller always estimates, saturates and linearizes at "
-                             "its estimate: not available with " + ", ".join(unsupported))
-
-
-def law_reference(reference: Reference, velocity_reference: str) -> Reference:
-    """The reference the law tracks: ``reference`` itself ("paper"), or a copy
-    with qd_des (N, 6) set to 0 ("zero"; q_des and qdd_des unchanged)."""
-    if velocity_reference == "paper":
-        return reference
-    return dataclasses.replace(reference, qd_des=np.zeros_like(reference.qd_des))
-
-
-@dataclass
-class SimResult:
-    """Time series, one row per sample k (t_k = k dt): ``t`` (N,), true state
-    ``xi`` (N, 12), estimate ``xi_hat`` (N, 12), measurement ``y`` (N, 12),
-    reference ``q_des``, ``qd_des``, ``qdd_des`` (N, 6), applied forces ``F``
-    (N, 6) as the controller commanded them, the controller's status code per
-    sample ``status`` (N,) (the C runtime's codes; 0 from the Python runtime),
-    and the loop's wall time. ``reference`` is the one the law tracked
-    (qd_des = 0 with ``velocity_reference="zero"``); ``plant`` names the truth."""
-
-    reference: Reference
-    options: SimOptions
-    t: np.ndarray
-    xi: np.ndarray
-    xi_hat: np.ndarray
-    y: np.ndarray
-    F: np.ndarray
-    sim_wall_s: float
-    backend: str
-    tuning: str
-    fk_iterations: int | None
-    status: np.ndarray | None = None
-    plant: str = "generated model"
-    #: the fault specs of the run's ``faults`` schedule, as given
-    faults: tuple[str, ...] = ()
-    #: the parameter hash of the plant's generated code ("" if it has none)
-    plant_params_sha256: str = ""
-    #: (N, 6) the duties the controller commanded (P16 legs), None with ideal legs
-    duty: np.ndarray | None = None
-    #: (N,) uint32 every condition of each sample (bit ``1 << code``; the
-    #: controller's ``conditions``): ``status`` is its most severe
-    conditions: np.ndarray | None = None
-
-    @property
-    def q_des(self):
-        return self.reference.q_des
-
-    @property
-    def qd_des(self):
-        return self.reference.qd_des
-
-    @property
-    def qdd_des(self):
-        return self.reference.qdd_des
-
-
-class _Progress:
-    """A one-line progress bar on stderr, shown once a run passes two seconds."""
-
-    def __init__(self, total: int, enabled: bool):
-        self.total, self.enabled = total, enabled
-        self.t0 = time.perf_counter()
-        self.last = 0.0
-        self.shown = False
-
-    def update(self, k: int):
-        now = time.perf_counter()
-        if not self.enabled or now - self.t0 < 2.0 or now - self.last < 0.2:
-            return
-        self.last, self.shown = now, True
-        frac = (k + 1) / self.total
-        bar = "#" * int(30 * frac)
-        eta = (now - self.t0) * (1 - frac) / max(frac, 1e-9)
-        sys.stderr.write(f"\r  [{bar:<30s}] {100 * frac:5.1f}%  {eta:5.1f} s left")
-        sys.stderr.flush()
-
-    def close(self):
-        if self.shown:
-            sys.stderr.write("\r" + " " * 60 + "\r")
-            sys.stderr.flush()
-
-
-def sensor_std(params: Params, scale: float = 1.0) -> np.ndarray:
-    """(12,) standard deviations of y = (leg lengths m, Euler angles rad, body
-    rates rad/s), times ``scale``."""
-    return scale * np.array([params.leg_length_std] * 6 + [params.euler_angle_std] * 3
-                            + [params.body_rate_std] * 3)
-
-
-def sensor_noise(rng: np.random.Generator, n: int, params: Params, scale: float) -> np.ndarray:
-    """(n, 12) additive sensor noise. The standard normals are drawn whatever
-    the scale, so one seed gives the same realization, scaled, at every scale
-    (and the draws after it do not depend on the scale)."""
-    return rng.standard_normal((n, 12)) * sensor_std(params, scale)
-
-
-def potentiometer_legs(s_true: np.ndarray, z: np.ndarray, constants: dict, scale: float) -> np.ndarray:
-    """Leg lengths (6,) m as the board reads them: wiper voltage offset + gain s,
-    plus noise z (6,) standard normals times STEWART_POT_NOISE_STD times ``scale``,
-    through the ADC (STEWART_ADC_BITS over [STEWART_ADC_MIN, STEWART_ADC_MAX],
-    clipped at its ends) and back to metres with the same calibration: the
-    contract's sensor model (:func:`runtime_py.contracts.potentiometer_length`,
-    the C runtimes' ``stewart_potentiometer_length``)."""
-    c = constants
-    return potentiometer_length(s_true, z * c["STEWART_POT_NOISE_STD"] * scale,
-                                c["STEWART_POT_GAIN"], c["STEWART_POT_OFFSET"],
-                                c["STEWART_ADC_MIN"], c["STEWART_ADC_MAX"], int(c["STEWART_ADC_BITS"]))
+from runtime_py.sim.sensors import potentiometer_legs, sensor_noise
 
 
 class _PythonLoop:
@@ -368,7 +119,6 @@ def simulate(reference: Reference, params: Params, backend=None,
     validate_options(opt)
     reference = law_reference(reference, opt.velocity_reference)
     backend = backend or CompiledBackend()
-    from runtime_py.native.compiled import check_provenance
     check_provenance(backend.params_sha256, params,
                      f"the generated code in {backend.generated.name}/")
     feedforward = (not opt.paper) if opt.feedforward is None else opt.feedforward
@@ -381,101 +131,139 @@ def simulate(reference: Reference, params: Params, backend=None,
     noise = sensor_noise(rng, n, params, opt.effective_noise_scale)
     force_noise = (rng.standard_normal((n, 6)) * params.actuator_force_noise_std
                    if params.actuator_force_noise_std > 0 else None)
-    quantum = params.leg_length_quantum
     if opt.loop == "c":
         if isinstance(backend, CasadiBackend):
             raise ValueError("the C loop runs the compiled generated code, not CasADi's "
                              "virtual machine")
         return _simulate_in_c(reference, params, backend, opt, noise, force_noise, feedforward,
                               plant, faults)
+    return _PythonRun(reference, params, backend, opt, feedforward, plant, faults, probe,
+                      noise, force_noise).run()
 
-    driven = opt.actuators == "p16"
-    if plant is None:
-        plant = (DrivenPlant if driven else GeneratedPlant)(backend, reference.xi0)
-    rec_duty = np.zeros((n, 6)) if driven else None
-    controller = (_CControllerLoop(backend, opt, reference, feedforward, params)
-                  if opt.controller == "c" else _PythonLoop(backend, opt, reference, feedforward))
-    y = np.zeros(12)
-    F_applied = np.zeros(6)
-    rec_xi = np.empty((n, 12))
-    rec_xi_hat = np.empty((n, 12))
-    rec_y = np.empty((n, 12))
-    rec_F = np.empty((n, 6))
-    rec_status = np.zeros(n, dtype=np.int32)
-    rec_conditions = np.zeros(n, dtype=np.uint32)
-    smin, smax = plant.min_length, plant.max_length
-    progress = _Progress(n, opt.progress)
-    t0 = time.perf_counter()
-    done = 0      # samples recorded
-    last_ages = (0, 0)     # the simulated readings are current unless a delay fault says
-    controller.ctrl.set_measurement_ages(*last_ages)
 
-    def result(rows: int) -> SimResult:
-        ref = reference if rows == n else reference.head(rows)
-        return SimResult(ref, opt, ref.t, rec_xi[:rows], rec_xi_hat[:rows], rec_y[:rows],
-                         rec_F[:rows], time.perf_counter() - t0,
-                         backend.name + (", C controller" if opt.controller == "c" else ""),
-                         controller.name, controller.fk_iterations, rec_status[:rows],
-                         plant.name, tuple(getattr(faults, "specs", ())),
-                         getattr(plant, "params_sha256", ""),
-                         None if rec_duty is None else rec_duty[:rows], rec_conditions[:rows])
-    try:
-        for k in range(n):
-            xi = plant.state
-            y_true = plant.measure()
-            s = y_true[:6]
-            if s.min() < smin or s.max() > smax:
-                i = int(np.argmax(np.maximum(smin - s, s - smax)))
-                raise SimulationError(
-                    f"leg {i + 1} is {s[i]:.5f} m long at t = {reference.t[k]:.2f} s, outside "
-                    f"its limits [{smin}, {smax}] m: the run stops")
-            np.add(y_true, noise[k], out=y)
-            if driven:      # the legs' potentiometers, through the ADC
-                # noise holds standard normals times the leg sigma times the scale
-                y[:6] = potentiometer_legs(s, noise[k, :6] / params.leg_length_std,
-                                           backend.constants, 1.0)
-            elif quantum > 0:
-                y[:6] = np.round(y[:6] / quantum) * quantum
-            if faults is not None:
-                faults.sensors(k, y, y_true)
-            ages = faults.ages(k) if hasattr(faults, "ages") else (0, 0)
-            if ages != last_ages:          # the readings' true age (delay faults)
-                controller.ctrl.set_measurement_ages(*ages)
-                last_ages = ages
-            status, F = controller.step(k, y, xi, reference.t[k])
-            if probe is not None:
-                probe(k, controller.ctrl)
-            if force_noise is None:
-                F_applied[:] = F
-            else:
-                np.add(F, force_noise[k], out=F_applied)
-            if faults is not None:
-                faults.actuators(k, F_applied)
-            rec_status[k] = status
-            rec_conditions[k] = controller.ctrl.conditions
-            rec_xi[k] = xi
-            rec_xi_hat[k] = controller.estimate()
-            rec_y[k] = y
-            rec_F[k] = F
-            done = k + 1
-            if driven:      # the actuator faults act on the duty's effect (faults.py)
-                rec_duty[k] = controller.duty()
-                duty_applied = rec_duty[k].copy()
-                if faults is not None:
-                    faults.actuators(k, duty_applied)
-                plant.step(duty_applied)
-            else:
-                plant.step(F_applied)
-            if not np.all(np.isfinite(plant.state)):
-                raise SimulationError(f"the plant state became non-finite at "
-                                      f"t = {reference.t[k]:.2f} s")
-            progress.update(k)
-    except SimulationError as exc:
+class _PythonRun:
+    """One run of the Python loop (``simulate`` with ``loop="python"``): the
+    plant, the controller and the records, sample by sample."""
+
+    def __init__(self, reference: Reference, params: Params, backend, opt: SimOptions,
+                 feedforward: bool, plant, faults, probe, noise: np.ndarray,
+                 force_noise: np.ndarray | None):
+        n = reference.t.size
+        self.reference, self.params, self.backend, self.opt = reference, params, backend, opt
+        self.faults, self.probe, self.noise, self.force_noise = faults, probe, noise, force_noise
+        self.driven = opt.actuators == "p16"
+        if plant is None:
+            plant = (DrivenPlant if self.driven else GeneratedPlant)(backend, reference.xi0)
+        self.plant = plant
+        self.controller = (_CControllerLoop(backend, opt, reference, feedforward, params)
+                           if opt.controller == "c"
+                           else _PythonLoop(backend, opt, reference, feedforward))
+        self.y = np.zeros(12)
+        self.F_applied = np.zeros(6)
+        self.rec_duty = np.zeros((n, 6)) if self.driven else None
+        self.rec_xi = np.empty((n, 12))
+        self.rec_xi_hat = np.empty((n, 12))
+        self.rec_y = np.empty((n, 12))
+        self.rec_F = np.empty((n, 6))
+        self.rec_status = np.zeros(n, dtype=np.int32)
+        self.rec_conditions = np.zeros(n, dtype=np.uint32)
+        self.last_ages = (0, 0)   # the simulated readings are current unless a delay fault says
+        self.controller.ctrl.set_measurement_ages(*self.last_ages)
+        self.t0 = time.perf_counter()
+
+    def run(self) -> SimResult:
+        n = self.reference.t.size
+        progress = Progress(n, self.opt.progress)
+        done = 0      # samples recorded
+        try:
+            for k in range(n):
+                self.sample(k)
+                done = k + 1
+                self.advance(k)
+                progress.update(k)
+        except SimulationError as exc:
+            progress.close()
+            exc.result = self.result(done) if done > 0 else None
+            raise
         progress.close()
-        exc.result = result(done) if done > 0 else None
-        raise
-    progress.close()
-    return result(n)
+        return self.result(n)
+
+    def measure(self, k: int, y_true: np.ndarray) -> np.ndarray:
+        """The readings y (12,) the controller gets at sample k: noise, the
+        potentiometers (P16 legs) or the encoders' quantum, the sensor faults."""
+        s, y, noise, params, faults = y_true[:6], self.y, self.noise, self.params, self.faults
+        np.add(y_true, noise[k], out=y)
+        if self.driven:      # the legs' potentiometers, through the ADC
+            # noise holds standard normals times the leg sigma times the scale
+            y[:6] = potentiometer_legs(s, noise[k, :6] / params.leg_length_std,
+                                       self.backend.constants, 1.0)
+        elif params.leg_length_quantum > 0:
+            quantum = params.leg_length_quantum
+            y[:6] = np.round(y[:6] / quantum) * quantum
+        if faults is not None:
+            faults.sensors(k, y, y_true)
+        return y
+
+    def sample(self, k: int) -> None:
+        """Sample k up to the plant's input: the readings, the controller's
+        step (with the readings' true age), the records."""
+        plant, controller, faults, reference = self.plant, self.controller, self.faults, self.reference
+        xi = plant.state
+        y_true = plant.measure()
+        s = y_true[:6]
+        smin, smax = plant.min_length, plant.max_length
+        if s.min() < smin or s.max() > smax:
+            i = int(np.argmax(np.maximum(smin - s, s - smax)))
+            raise SimulationError(
+                f"leg {i + 1} is {s[i]:.5f} m long at t = {reference.t[k]:.2f} s, outside "
+                f"its limits [{smin}, {smax}] m: the run stops")
+        y = self.measure(k, y_true)
+        ages = faults.ages(k) if hasattr(faults, "ages") else (0, 0)
+        if ages != self.last_ages:          # the readings' true age (delay faults)
+            controller.ctrl.set_measurement_ages(*ages)
+            self.last_ages = ages
+        status, F = controller.step(k, y, xi, reference.t[k])
+        if self.probe is not None:
+            self.probe(k, controller.ctrl)
+        if self.force_noise is None:
+            self.F_applied[:] = F
+        else:
+            np.add(F, self.force_noise[k], out=self.F_applied)
+        if faults is not None:
+            faults.actuators(k, self.F_applied)
+        self.rec_status[k] = status
+        self.rec_conditions[k] = controller.ctrl.conditions
+        self.rec_xi[k] = xi
+        self.rec_xi_hat[k] = controller.estimate()
+        self.rec_y[k] = y
+        self.rec_F[k] = F
+
+    def advance(self, k: int) -> None:
+        """The plant's step over sample k, under the forces (or the duties)."""
+        plant = self.plant
+        if self.driven:      # the actuator faults act on the duty's effect (faults.py)
+            self.rec_duty[k] = self.controller.duty()
+            duty_applied = self.rec_duty[k].copy()
+            if self.faults is not None:
+                self.faults.actuators(k, duty_applied)
+            plant.step(duty_applied)
+        else:
+            plant.step(self.F_applied)
+        if not np.all(np.isfinite(plant.state)):
+            raise SimulationError(f"the plant state became non-finite at "
+                                  f"t = {self.reference.t[k]:.2f} s")
+
+    def result(self, rows: int) -> SimResult:
+        reference, opt, controller = self.reference, self.opt, self.controller
+        ref = reference if rows == reference.t.size else reference.head(rows)
+        return SimResult(ref, opt, ref.t, self.rec_xi[:rows], self.rec_xi_hat[:rows],
+                         self.rec_y[:rows], self.rec_F[:rows], time.perf_counter() - self.t0,
+                         self.backend.name + (", C controller" if opt.controller == "c" else ""),
+                         controller.name, controller.fk_iterations, self.rec_status[:rows],
+                         self.plant.name, tuple(getattr(self.faults, "specs", ())),
+                         getattr(self.plant, "params_sha256", ""),
+                         None if self.rec_duty is None else self.rec_duty[:rows],
+                         self.rec_conditions[:rows])
 
 
 def _simulate_in_c(reference: Reference, params: Params, backend, opt: SimOptions,

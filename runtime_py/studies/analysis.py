@@ -114,7 +114,7 @@ def closed_loop_spectral_radius(params, compiled, paper: bool, model=None, tunin
     stiffness) in the plant and, consistently, in the linearization's
     cancellation of it (dF/dxi_hat at K = 0): a platform s times as stiff.
     """
-    from runtime_py.sim.loop import loop_constants
+    from runtime_py.reference.ekf import loop_constants
 
     mode_tuning, K = loop_constants(compiled.constants, paper)
     tuning = mode_tuning if tuning is None else tuning
@@ -183,7 +183,7 @@ def paper_stability_thresholds(params, compiled) -> dict[str, float]:
     the velocities, stable above; the paper's 5) and ``stiffness_scale``
     (stable below; 1 = this platform).
     """
-    from runtime_py.sim.loop import loop_constants
+    from runtime_py.reference.ekf import loop_constants
 
     tuning, _ = loop_constants(compiled.constants, paper=True)
 

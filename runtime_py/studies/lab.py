@@ -238,7 +238,7 @@ def study_lab(params, backend, seed: int = 0, duration: float | None = None,
     from modelgen.params import load_params
 
     from runtime_py.sim import scenarios
-    from runtime_py.sim.loop import SimOptions
+    from runtime_py.sim.options import SimOptions
 
     dt = params.sample_time
     rows = []
@@ -308,7 +308,7 @@ def study_sweeps(params, backend, seed: int = 0, duration: float | None = None,
     """One :func:`sweep_row` per (scenario, actuators) of ``sweeps``: every leg
     at every gain of ``gains`` (``force-loss`` from the start), C loop."""
     from runtime_py.sim import scenarios
-    from runtime_py.sim.loop import SimOptions
+    from runtime_py.sim.options import SimOptions
 
     dt = params.sample_time
     rows = []

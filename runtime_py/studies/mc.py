@@ -120,7 +120,7 @@ def _context(spec: RunSpec) -> _Context:
         from modelgen.params import loads_params
         from runtime_py.sim import scenarios
         from runtime_py.native.compiled import CompiledModel
-        from runtime_py.sim.loop import CompiledBackend
+        from runtime_py.sim.backends import CompiledBackend
         from runtime_py.studies.tables import truncate
 
         with warnings.catch_warnings():      # shown once by the command already
@@ -151,7 +151,8 @@ class _Recorder:
 def _simulate(spec: RunSpec, ctx: _Context, probe):
     """The closed loop of a run: (result, stop message or None)."""
     from runtime_py.sim.faults import schedule
-    from runtime_py.sim.loop import SimOptions, SimulationError, simulate
+    from runtime_py.sim.loop import simulate
+    from runtime_py.sim.options import SimOptions, SimulationError
 
     if spec.loop not in LOOPS:
         raise ValueError(f"loop {spec.loop!r} is not one of {', '.join(LOOPS)}")

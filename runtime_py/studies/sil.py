@@ -17,7 +17,9 @@ from runtime_py.native.board import run, write_noise_file
 from runtime_py.report.output import metrics, read_timeseries
 from runtime_py.sim import scenarios
 from runtime_py.sim.faults import schedule
-from runtime_py.sim.loop import CompiledBackend, SimOptions, simulate
+from runtime_py.sim.backends import CompiledBackend
+from runtime_py.sim.loop import simulate
+from runtime_py.sim.options import SimOptions
 from runtime_py.studies.tables import truncate
 
 #: the columns compared by the SIL comparison (trajectories and commands)

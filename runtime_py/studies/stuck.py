@@ -15,7 +15,7 @@ import numpy as np
 from runtime_py.sim.faults import schedule
 from runtime_py.report.output import errors
 from runtime_py.sim.scenarios import dancing, step
-from runtime_py.sim.loop import SimOptions
+from runtime_py.sim.options import SimOptions
 from runtime_py.studies.tables import run, status_counts_text
 
 #: (label, scenario, fault specs, actuators, the fault's start in s or None)

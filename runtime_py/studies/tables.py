@@ -20,7 +20,8 @@ import numpy as np
 from runtime_py.sim.faults import schedule
 from runtime_py.report.output import R_T, duty_metrics, errors
 from runtime_py.sim.scenarios import Reference
-from runtime_py.sim.loop import SimulationError, simulate
+from runtime_py.sim.loop import simulate
+from runtime_py.sim.options import SimulationError
 
 #: a reference jump (m or rad in one sample) beyond which e_t may leave r_t by design
 JUMP = 5e-3
