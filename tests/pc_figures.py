@@ -19,7 +19,7 @@ def animation() -> Path:
     from modelgen.params import load_params
     from runtime_py.sim import scenarios
     from runtime_py.pc.animate import animate
-    from runtime_py.report.output import write_timeseries
+    from runtime_py.report.timeseries import write_timeseries
     from runtime_py.sim.loop import simulate
     from runtime_py.sim.options import SimOptions
 

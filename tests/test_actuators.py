@@ -8,7 +8,7 @@ import pytest
 
 from runtime_py.sim import scenarios
 from runtime_py.reference.controller import PythonController
-from runtime_py.report.output import longest_run, metrics
+from runtime_py.report.metrics import longest_run, metrics
 from runtime_py.sim.plants import ParametricPlant
 from runtime_py.sim.backends import CompiledBackend
 from runtime_py.sim.loop import simulate

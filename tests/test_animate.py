@@ -6,7 +6,7 @@ import pytest
 
 from runtime_py.sim import scenarios
 from runtime_py.cli.main import main
-from runtime_py.report.output import write_timeseries
+from runtime_py.report.timeseries import write_timeseries
 from runtime_py.sim.backends import CompiledBackend
 from runtime_py.sim.loop import simulate
 from runtime_py.sim.options import SimOptions
@@ -49,7 +49,7 @@ def test_animate_writes_a_gif_of_a_few_frames(short_log, tmp_path, capsys):
 def test_animate_board_log_draws_the_estimate(short_log, tmp_path):
     """A board log has no truth (xi = nan): the estimate is drawn."""
     from runtime_py.pc.animate import pose_for_drawing
-    from runtime_py.report.output import read_timeseries
+    from runtime_py.report.timeseries import read_timeseries
 
     text = short_log.read_text().splitlines()
     header = text[1].split(",")

@@ -25,7 +25,7 @@ import pytest
 from runtime_py.native import board
 from runtime_py.studies import sil
 from runtime_py.cli.main import main as runtime_main
-from runtime_py.report.output import read_timeseries
+from runtime_py.report.timeseries import read_timeseries
 
 REPO = Path(__file__).resolve().parent.parent
 

@@ -135,7 +135,7 @@ def test_every_condition_is_recorded_and_counted(params, compiled):
     gating (13) in every spiked sample too; the Python controller, the C
     controller in the Python loop and the C loop record the same conditions."""
     from runtime_py.reference.controller import most_severe
-    from runtime_py.report.output import metrics
+    from runtime_py.report.metrics import metrics
     specs = ("encoder-dropout,leg=2,t=2,d=3", "encoder-spike,leg=4,value=0.01,t=3,d=0.5")
     ref = _reference(params, "step", 6.0)
     backend = CompiledBackend(compiled)
@@ -218,7 +218,7 @@ def test_sim_loop_c_writes_the_python_loops_metrics(tmp_path, compiled):
     tests/test_plant.py), but for the wall time and the loop's name."""
     import warnings
     import modelgen
-    from runtime_py.report.output import metrics
+    from runtime_py.report.metrics import metrics
     text = (REPO / "modelgen" / "default_params.toml").read_text()
     plant = tmp_path / "heavy.toml"
     plant.write_text(text.replace("mass = 0.528\n", "mass = 0.7\n"))

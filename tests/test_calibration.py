@@ -18,7 +18,7 @@ import pytest
 from modelgen.params import ParameterError, leg_lengths_np, load_params, loads_params
 from runtime_py.identify import calibration as cal
 from runtime_py.cli.main import main
-from runtime_py.report.output import COLUMNS
+from runtime_py.report.timeseries import COLUMNS
 
 REPO = Path(__file__).resolve().parents[1]
 DEFAULT_TEXT = (REPO / "modelgen" / "default_params.toml").read_text()

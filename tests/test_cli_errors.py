@@ -137,7 +137,7 @@ def test_a_run_that_stops_keeps_its_time_series_and_plots(tmp_path, capsys):
     assert code == 3
     assert "leg 6 is 0.47" in cap.err and "outside its limits" in cap.err
     assert f"are in {out}" in cap.err or "timeseries.csv" in cap.err
-    from runtime_py.report.output import read_timeseries
+    from runtime_py.report.timeseries import read_timeseries
 
     ts = read_timeseries(out / "timeseries.csv")
     assert 200 < ts["t"].size < 400 and ts["provenance"]["mode"] == "paper"

@@ -19,7 +19,7 @@ from runtime_py.sim import scenarios
 from runtime_py.studies.analysis import (
     closed_loop_spectral_radius, linear_sampled_loop, paper_dancing_readings,
 )
-from runtime_py.report.output import metrics
+from runtime_py.report.metrics import metrics
 from runtime_py.sim.backends import CompiledBackend
 from runtime_py.sim.loop import simulate
 from runtime_py.sim.options import SimOptions, SimulationError

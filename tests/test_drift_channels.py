@@ -40,7 +40,7 @@ from runtime_py.reference import channel_health as ch
 from runtime_py.reference import controller as pyctl
 from runtime_py.native.c_controller import CController
 from runtime_py.sim.faults import parse_fault, schedule
-from runtime_py.report.output import errors
+from runtime_py.report.metrics import errors
 from runtime_py.sim.scenarios import Reference, dancing, step
 from runtime_py.sim.plants import ParametricPlant
 from runtime_py.sim.backends import CompiledBackend

@@ -70,7 +70,7 @@ async def until_mode(src, it, mode: int, timeout: float) -> None:
 
 
 def read_log(text: str, tmp_path: Path) -> dict:
-    from runtime_py.report.output import read_timeseries
+    from runtime_py.report.timeseries import read_timeseries
     path = tmp_path / "log.csv"
     path.write_text(text)
     return read_timeseries(path)
@@ -676,7 +676,7 @@ def test_link_source_on_the_sil_board(params, host_build):
     as the page's dicts, a pose reached by the estimate within 3 mm, E-stop to
     FAULT within 100 ms, the log, the SIL board ended on close."""
     from runtime_py.pc.hmi.source import LinkSource
-    from runtime_py.report.output import read_timeseries
+    from runtime_py.report.timeseries import read_timeseries
     src = LinkSource.sil(params, host_build / "board" / "stewart_board")
 
     async def next_until(it, pred, timeout):

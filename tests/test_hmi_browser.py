@@ -122,7 +122,7 @@ class Session:
         """The board's log, downloaded through the server (fetched over the link)."""
         import tempfile
         import urllib.request
-        from runtime_py.report.output import read_timeseries
+        from runtime_py.report.timeseries import read_timeseries
         with urllib.request.urlopen(self.server.url_with_token("/log.csv"), timeout=30) as r:
             text = r.read()
         with tempfile.TemporaryDirectory() as tmp:
@@ -375,7 +375,7 @@ def test_uploaded_trajectory_plays_on_the_board(session, tmp_path):
 
 
 def test_log_download_is_a_timeseries(session, tmp_path):
-    from runtime_py.report.output import read_timeseries
+    from runtime_py.report.timeseries import read_timeseries
     with session.page.expect_download() as dl:
         session.page.click("#log")
     path = tmp_path / "timeseries.csv"

@@ -60,7 +60,7 @@ def test_a_planted_back_import_and_cycle_are_reported(tmp_path):
     assert run.returncode == 1, out + run.stderr
     # broken: the generator's, the cycles', the runtime's layers (twice: native -> sim, and
     # report -> contracts through the generator), native's and sim's layers (through sim)
-    assert "Contracts: 10 kept, 5 broken." in out, out
+    assert "Contracts: 11 kept, 5 broken." in out, out
     assert "runtime_py.native is not allowed to import runtime_py.sim" in out, out
     assert "- runtime_py.native.c_build -> runtime_py.sim.loop" in out, out
     assert "No cycles are allowed in runtime_py." in out and ".native -> .sim" in out, out

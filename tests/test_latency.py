@@ -26,7 +26,7 @@ from runtime_py.native.c_build import build
 from runtime_py.native.c_controller import CController
 from runtime_py.native.compiled import read_constants
 from runtime_py.sim.faults import schedule
-from runtime_py.report.output import metrics
+from runtime_py.report.metrics import metrics
 from runtime_py.sim.backends import CompiledBackend
 from runtime_py.sim.loop import simulate
 from runtime_py.sim.options import SimOptions, SimulationError

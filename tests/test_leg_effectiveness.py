@@ -19,7 +19,7 @@ from runtime_py.reference import controller as pyctl
 from runtime_py.reference import ekf, law
 from runtime_py.sim import scenarios
 from runtime_py.sim.faults import schedule
-from runtime_py.report.output import errors
+from runtime_py.report.metrics import errors
 from runtime_py.sim.backends import CompiledBackend
 from runtime_py.sim.loop import simulate
 from runtime_py.sim.options import SimOptions

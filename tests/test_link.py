@@ -422,7 +422,7 @@ def test_link_commands_upload_and_log_fetch(board_exe, tmp_path):
     disk = log_path.read_bytes()
     assert len(data) > 100_000 and disk.startswith(data) and data.endswith(b"\n")
     assert data.startswith(b"# stewart-codegen provenance:")
-    from runtime_py.report.output import read_timeseries
+    from runtime_py.report.timeseries import read_timeseries
     log = read_timeseries(log_path)
     ref = scenarios.load(str(csv), 0.01, params=load_params())
     rows_of = {}

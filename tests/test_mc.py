@@ -48,7 +48,7 @@ def reference(tmp_path_factory):
 def test_runs_have_their_own_seeds_and_the_seed_reproduces_a_run(reference, params, compiled):
     from runtime_py.sim import scenarios
     from runtime_py.sim.faults import schedule
-    from runtime_py.report.output import errors
+    from runtime_py.report.metrics import errors
     from runtime_py.sim.backends import CompiledBackend
     from runtime_py.sim.loop import simulate
     from runtime_py.sim.options import SimOptions

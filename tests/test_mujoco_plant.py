@@ -36,7 +36,7 @@ from modelgen.control_design import lqr_gain  # noqa: E402
 from modelgen.mjcf import render_mjcf  # noqa: E402
 from runtime_py.sim import scenarios  # noqa: E402
 from runtime_py.studies.analysis import linear_sampled_loop  # noqa: E402
-from runtime_py.report.output import metrics  # noqa: E402
+from runtime_py.report.metrics import metrics  # noqa: E402
 from runtime_py.sim.plant_mujoco import MujocoPlant, load_model  # noqa: E402
 from runtime_py.sim.scenarios import Reference  # noqa: E402
 from runtime_py.sim.backends import CompiledBackend

@@ -14,7 +14,7 @@ import pytest
 from runtime_py.sim import scenarios
 from runtime_py.studies.analysis import _scaled_tuning, closed_loop_spectral_radius
 from runtime_py.cli.main import main
-from runtime_py.report.output import format_metrics, metrics
+from runtime_py.report.metrics import format_metrics, metrics
 from runtime_py.sim.backends import CompiledBackend
 from runtime_py.sim.loop import simulate
 from runtime_py.sim.options import SimOptions, SimulationError

@@ -22,7 +22,8 @@ from runtime_py.sim import scenarios
 from runtime_py.native.c_build import build
 from runtime_py.native.c_controller import CController
 from runtime_py.native.compiled import ProvenanceError
-from runtime_py.report.output import metrics, read_timeseries, write_timeseries
+from runtime_py.report.metrics import metrics
+from runtime_py.report.timeseries import read_timeseries, write_timeseries
 from runtime_py.sim.backends import CompiledBackend
 from runtime_py.sim.loop import simulate
 from runtime_py.sim.options import SimOptions

@@ -20,7 +20,7 @@ import pytest
 
 from runtime_py.sim import scenarios
 from runtime_py.native.c_controller import CController
-from runtime_py.report.output import read_timeseries, write_timeseries
+from runtime_py.report.timeseries import read_timeseries, write_timeseries
 from runtime_py.sim.backends import CompiledBackend
 from runtime_py.sim.loop import simulate
 from runtime_py.sim.options import SimOptions

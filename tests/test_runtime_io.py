@@ -18,10 +18,10 @@ import numpy as np
 import pytest
 
 from conftest import compile_variant
-from runtime_py.report import output
-from runtime_py.report.output import (
-    COLUMNS, STATE_NAMES, metrics, read_timeseries, write_timeseries,
-)
+from runtime_py.report import metrics as output_metrics
+from runtime_py.report import timeseries as output_timeseries
+from runtime_py.report.metrics import metrics
+from runtime_py.report.timeseries import COLUMNS, STATE_NAMES, read_timeseries, write_timeseries
 from runtime_py.sim.scenarios import Reference, TrajectoryError, dancing, from_csv, load, step
 from runtime_py.sim.backends import CasadiBackend, CompiledBackend
 from runtime_py.sim.loop import simulate
@@ -564,11 +564,11 @@ def test_metrics_recomputed(short_run, params):
     assert m["sim_wall_s"] == res.sim_wall_s > 0
     assert m["realtime_factor"] == pytest.approx(res.t.size * params.sample_time / res.sim_wall_s)
     assert m["n_samples"] == 250 and m["seed"] == 2
-    # the error norms are the ones output.errors reports
-    e_t2, e_l2 = output.errors(res)
+    # the error norms are the ones report.metrics.errors reports
+    e_t2, e_l2 = output_metrics.errors(res)
     np.testing.assert_allclose(e_t2, e_t, rtol=1e-13)
     np.testing.assert_allclose(e_l2, e_l, rtol=1e-13)
-    table = output.format_metrics(m)
+    table = output_metrics.format_metrics(m)
     assert f"{m['e_t_final']:.5f}" in table and f"{m['e_l_final']:.5f}" in table
 
 
@@ -693,7 +693,7 @@ def test_coarse_csv_is_tracked_on_a_heavier_plant(tmp_path):
                  "--json", str(out / "m.json")]) == 0
     m = json.loads((out / "m.json").read_text())
     assert m["plant"].startswith("generated from") and m["e_t_final"] < 0.01
-    ts = output.read_timeseries(out / "timeseries.csv")
+    ts = output_timeseries.read_timeseries(out / "timeseries.csv")
     assert abs(ts["xi"][-1, 0] - 0.05) < 0.002
 
 

@@ -16,7 +16,7 @@ from runtime_py.reference import channel_health as ch
 from runtime_py.reference import controller as pyctl
 from runtime_py.native.c_controller import CController
 from runtime_py.sim.faults import schedule
-from runtime_py.report.output import errors
+from runtime_py.report.metrics import errors
 from runtime_py.sim.scenarios import dancing, step
 from runtime_py.sim.backends import CompiledBackend
 from runtime_py.sim.loop import simulate

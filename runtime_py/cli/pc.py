@@ -14,7 +14,7 @@ from runtime_py.cli_common import UsageError
 # ---- issue 12, section 2: the animation and the operator HMI -----------------------
 def cmd_animate(args) -> int:
     from runtime_py.pc.animate import animate
-    from runtime_py.report.output import read_timeseries
+    from runtime_py.report.timeseries import read_timeseries
 
     params = load_command_params(args.params)
     if args.fps < 1:

@@ -83,7 +83,7 @@ def cmd_replay(args) -> int:
     import re
     import subprocess
     from runtime_py.native.c_build import BuildError, build
-    from runtime_py.report.output import read_timeseries
+    from runtime_py.report.timeseries import read_timeseries
 
     params = load_command_params(args.params)
     try:

@@ -13,7 +13,8 @@ from runtime_py.cli_common import UsageError
 
 
 def _write_run(result, params, out: Path, plots: bool, m: dict | None, json_path) -> list[Path]:
-    from runtime_py.report.output import write_plots, write_timeseries
+    from runtime_py.report.plots import write_plots
+    from runtime_py.report.timeseries import write_timeseries
 
     out.mkdir(parents=True, exist_ok=True)
     written = [write_timeseries(result, out / "timeseries.csv", params)]
@@ -84,7 +85,7 @@ def _loop_options(args) -> str:
 
 def cmd_sim(args) -> int:
     from runtime_py.sim import scenarios
-    from runtime_py.report.output import format_metrics, metrics
+    from runtime_py.report.metrics import format_metrics, metrics
     from runtime_py.native.c_build import BuildError
     from runtime_py.sim.c_loop import CLoopError
     from runtime_py.sim.backends import CasadiBackend, CompiledBackend

@@ -273,9 +273,9 @@ def holds_of(t: np.ndarray, y: np.ndarray, q_des: np.ndarray, hold_s: float = HO
 
 
 def read_log(path: Path) -> dict:
-    """The time series ``sim`` writes (``output.read_timeseries``): t, y, q_des;
+    """The time series ``sim`` writes (``runtime_py.report.timeseries.read_timeseries``): t, y, q_des;
     CalibrationError (EXIT_USAGE) naming what is wrong with the file."""
-    from runtime_py.report.output import read_timeseries
+    from runtime_py.report.timeseries import read_timeseries
 
     path = Path(path)
     if not path.exists():

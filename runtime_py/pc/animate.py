@@ -68,7 +68,7 @@ def animate(log_path: str | Path, out: str | Path, params: Params, fps: int = 20
     import matplotlib.pyplot as plt
     from matplotlib import animation, cm, colors
 
-    from runtime_py.report.output import read_timeseries
+    from runtime_py.report.timeseries import read_timeseries
 
     out = Path(out)
     suffix = out.suffix.lower()

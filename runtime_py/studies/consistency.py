@@ -172,7 +172,7 @@ def _in(x, band) -> str:
 
 def report(figures: dict) -> str:
     """The figures as text, ending with the pass/fail line."""
-    from runtime_py.report.output import STATE_NAMES
+    from runtime_py.report.timeseries import STATE_NAMES
 
     f = figures
     lo, hi = f["nees_band"]
@@ -208,7 +208,7 @@ def plot(figures: dict, dt: float, path) -> None:
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    from runtime_py.report.output import STATE_NAMES
+    from runtime_py.report.timeseries import STATE_NAMES
 
     f = figures
     t = np.arange(f["samples"]) * dt

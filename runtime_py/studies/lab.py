@@ -42,7 +42,7 @@ from pathlib import Path
 import numpy as np
 
 from runtime_py.sim.faults import schedule
-from runtime_py.report.output import errors
+from runtime_py.report.metrics import errors
 from runtime_py.studies.tables import (
     Run, joint_errors, stable_text, status_counts_text, dump_toml, fit_spec, run, truncate,
 )

@@ -180,11 +180,11 @@ def run_one(spec: RunSpec) -> dict:
     """Run ``spec``; its record (JSON-able): ``index``, ``seed``, ``variant``
     {key: value}, ``loop``, ``stopped`` (the stop message, None if it ran to
     the end), ``n_samples``, ``e_t_rms``, ``e_t_final``, ``e_l_rms``,
-    ``e_l_final`` (the 2-norms of ``output.errors``), ``peak_force`` (N, the
+    ``e_l_final`` (the 2-norms of ``runtime_py.report.metrics.errors``), ``peak_force`` (N, the
     largest |F| commanded), ``status_counts``, ``wall_s`` and ``cpu_s`` (its
     wall-clock and processor time, s: the only fields that vary), and for a
     consistency run the figures of ``consistency.run_record``."""
-    from runtime_py.report.output import errors
+    from runtime_py.report.metrics import errors
 
     t0, cpu0 = time.perf_counter(), time.process_time()
     ctx = _context(spec)

@@ -14,7 +14,8 @@ from pathlib import Path
 import numpy as np
 
 from runtime_py.native.board import run, write_noise_file
-from runtime_py.report.output import metrics, read_timeseries
+from runtime_py.report.metrics import metrics
+from runtime_py.report.timeseries import read_timeseries
 from runtime_py.sim import scenarios
 from runtime_py.sim.faults import schedule
 from runtime_py.sim.backends import CompiledBackend

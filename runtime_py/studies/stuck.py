@@ -13,7 +13,7 @@ import math
 import numpy as np
 
 from runtime_py.sim.faults import schedule
-from runtime_py.report.output import errors
+from runtime_py.report.metrics import errors
 from runtime_py.sim.scenarios import dancing, step
 from runtime_py.sim.options import SimOptions
 from runtime_py.studies.tables import run, status_counts_text

@@ -4,7 +4,7 @@
 
 Every row is one closed-loop run with the same seed; "stable" means the run
 completed without a leg leaving its limits (or the plant state turning
-non-finite). e_t, e_l are the 2-norms of ``output.errors``.
+non-finite). e_t, e_l are the 2-norms of ``runtime_py.report.metrics.errors``.
 """
 from __future__ import annotations
 
@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from runtime_py.sim.faults import schedule
-from runtime_py.report.output import R_T, duty_metrics, errors
+from runtime_py.report.metrics import R_T, duty_metrics, errors
 from runtime_py.sim.scenarios import Reference
 from runtime_py.sim.loop import simulate
 from runtime_py.sim.options import SimulationError

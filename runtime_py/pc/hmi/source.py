@@ -69,7 +69,7 @@ class TelemetrySource(Protocol):
         ...
 
     def log_csv(self) -> str:
-        """The recorded samples as a ``timeseries.csv`` (runtime_py.report.output format);
+        """The recorded samples as a ``timeseries.csv`` (runtime_py.report.timeseries format);
         a source may return an awaitable of it (the board's log comes over the link)."""
         ...
 
@@ -541,7 +541,7 @@ class LinkSource(_Broadcast):
         """The telemetry received so far as a ``timeseries.csv`` (``xi_*`` nan:
         the link carries no true state)."""
         from modelgen import __version__
-        from runtime_py.report.output import COLUMNS, format_provenance
+        from runtime_py.report.timeseries import COLUMNS, format_provenance
 
         prov = {"version": __version__, "params_sha256": self.params.sha256, "mode": "default",
                 "source": "hmi-link", "controller": "board"}
