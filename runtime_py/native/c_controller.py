@@ -22,6 +22,43 @@ MODES = {"default": 0, "paper": 1}
 DRIVE_STAGES = {None: 0, "static": 1, "feedforward": 2, "governed": 3, "servo": 4}
 
 
+def declare(lib: ctypes.CDLL) -> None:
+    """The argument and return types of the C controller's functions on ``lib``
+    (``libstewart_controller.so``): every one returns its status (int32)."""
+    dp = ctypes.POINTER(ctypes.c_double)
+    i32 = ctypes.c_int32
+    for name, args in (("stewart_controller_init", [ctypes.c_void_p, i32, i32]),
+                       ("stewart_controller_reset", [ctypes.c_void_p]),
+                       ("stewart_controller_set_feedforward", [ctypes.c_void_p, i32]),
+                       ("stewart_controller_set_drive", [ctypes.c_void_p, i32]),
+                       ("stewart_controller_step", [ctypes.c_void_p, dp, dp, dp, dp, dp]),
+                       ("stewart_controller_step_duty",
+                        [ctypes.c_void_p, dp, dp, dp, dp, dp, dp]),
+                       ("stewart_controller_estimate", [ctypes.c_void_p, dp]),
+                       ("stewart_controller_covariance", [ctypes.c_void_p, dp]),
+                       ("stewart_controller_estimator_covariance", [ctypes.c_void_p, dp]),
+                       ("stewart_controller_disturbance", [ctypes.c_void_p, dp]),
+                       ("stewart_controller_gyro_bias", [ctypes.c_void_p, dp]),
+                       ("stewart_controller_leg_effectiveness", [ctypes.c_void_p, dp]),
+                       ("stewart_controller_counters",
+                        [ctypes.c_void_p, ctypes.POINTER(ctypes.c_int32)]),
+                       ("stewart_controller_conditions",
+                        [ctypes.c_void_p, ctypes.POINTER(ctypes.c_uint32)]),
+                       ("stewart_controller_isolations",
+                        [ctypes.c_void_p, ctypes.POINTER(ctypes.c_int32)]),
+                       ("stewart_controller_set_estimate", [ctypes.c_void_p, dp, dp]),
+                       ("stewart_controller_set_measurement_ages", [ctypes.c_void_p, i32, i32]),
+                       ("stewart_controller_late_counters",
+                        [ctypes.c_void_p, ctypes.POINTER(ctypes.c_int32)]),
+                       ("stewart_controller_size", [ctypes.POINTER(i32)] * 2),
+                       ("stewart_controller_api_version", [ctypes.POINTER(i32)]),
+                       ("stewart_controller_params_sha256", [ctypes.c_char_p, i32])):
+        fn = getattr(lib, name)
+        fn.argtypes, fn.restype = args, i32
+    lib.stewart_status_message.argtypes = [i32]
+    lib.stewart_status_message.restype = ctypes.c_char_p
+
+
 class ControllerError(RuntimeError):
     """The C controller returned a status other than STEWART_OK where one was required."""
 
@@ -59,38 +96,8 @@ class CController:
             library = build() / "libstewart_controller.so"
         self.library = Path(library)
         lib = ctypes.CDLL(str(self.library))
-        dp = ctypes.POINTER(ctypes.c_double)
-        i32 = ctypes.c_int32
-        for name, args in (("stewart_controller_init", [ctypes.c_void_p, i32, i32]),
-                           ("stewart_controller_reset", [ctypes.c_void_p]),
-                           ("stewart_controller_set_feedforward", [ctypes.c_void_p, i32]),
-                           ("stewart_controller_set_drive", [ctypes.c_void_p, i32]),
-                           ("stewart_controller_step", [ctypes.c_void_p, dp, dp, dp, dp, dp]),
-                           ("stewart_controller_step_duty",
-                            [ctypes.c_void_p, dp, dp, dp, dp, dp, dp]),
-                           ("stewart_controller_estimate", [ctypes.c_void_p, dp]),
-                           ("stewart_controller_covariance", [ctypes.c_void_p, dp]),
-                           ("stewart_controller_estimator_covariance", [ctypes.c_void_p, dp]),
-                           ("stewart_controller_disturbance", [ctypes.c_void_p, dp]),
-                           ("stewart_controller_gyro_bias", [ctypes.c_void_p, dp]),
-                           ("stewart_controller_leg_effectiveness", [ctypes.c_void_p, dp]),
-                           ("stewart_controller_counters",
-                            [ctypes.c_void_p, ctypes.POINTER(ctypes.c_int32)]),
-                           ("stewart_controller_conditions",
-                            [ctypes.c_void_p, ctypes.POINTER(ctypes.c_uint32)]),
-                           ("stewart_controller_isolations",
-                            [ctypes.c_void_p, ctypes.POINTER(ctypes.c_int32)]),
-                           ("stewart_controller_set_estimate", [ctypes.c_void_p, dp, dp]),
-                           ("stewart_controller_set_measurement_ages", [ctypes.c_void_p, i32, i32]),
-                           ("stewart_controller_late_counters",
-                            [ctypes.c_void_p, ctypes.POINTER(ctypes.c_int32)]),
-                           ("stewart_controller_size", [ctypes.POINTER(i32)] * 2),
-                           ("stewart_controller_api_version", [ctypes.POINTER(i32)]),
-                           ("stewart_controller_params_sha256", [ctypes.c_char_p, i32])):
-            fn = getattr(lib, name)
-            fn.argtypes, fn.restype = args, i32
-        lib.stewart_status_message.argtypes = [i32]
-        lib.stewart_status_message.restype = ctypes.c_char_p
+        declare(lib)
+        dp, i32 = ctypes.POINTER(ctypes.c_double), ctypes.c_int32
         self._lib = lib
         version, n_bytes, n_doubles = i32(), i32(), i32()
         self._check(lib.stewart_controller_api_version(ctypes.byref(version)), "api_version: ")

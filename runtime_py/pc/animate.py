@@ -58,47 +58,28 @@ def _hexagon_order(points: np.ndarray) -> np.ndarray:
     return points[np.argsort(np.arctan2(c[:, 1], c[:, 0]))]
 
 
-def animate(log_path: str | Path, out: str | Path, params: Params, fps: int = 20,
-            stride: int | None = None, dpi: int = 72) -> tuple[Path, int]:
-    """Write the animation of ``log_path`` to ``out`` (GIF, or MP4 with ffmpeg);
-    return (path, number of frames). ``stride``: samples per frame (default:
-    real time at ``fps``)."""
+def _leg_colours(log: dict):
+    """(values (N, 6), label, norm, cmap): what colours the legs, the duties
+    over their full signed range or the forces over the log's own range."""
     import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    from matplotlib import animation, cm, colors
+    from matplotlib import colors
 
-    from runtime_py.report.timeseries import read_timeseries
-
-    out = Path(out)
-    suffix = out.suffix.lower()
-    if suffix not in (".gif", ".mp4"):
-        raise ValueError(f"{out.name}: the animation is a .gif or an .mp4")
-    if suffix == ".mp4" and shutil.which("ffmpeg") is None:
-        raise ValueError("MP4 needs ffmpeg, which is not installed: write a .gif")
-    log = read_timeseries(log_path)
-    t = log["t"]
-    dt = float(t[1] - t[0]) if t.size > 1 else params.sample_time
-    if stride is None:
-        stride = max(1, int(round(1.0 / (fps * dt))))
-    frames = np.arange(0, t.size, stride)
-    q_draw, drawn = pose_for_drawing(log)
-    q_hat, q_des = log["xi_hat"][:, :6], log["q_des"]
     duty = log["duty"]
     if duty is not None:      # duties: the full range, signed
-        values, label = duty, "duty"
-        norm, cmap = colors.Normalize(-1.0, 1.0), matplotlib.colormaps["coolwarm"]
-    else:                     # forces: the log's own range (the limits dwarf them)
-        values, label = log["F"], "F [N]"
-        lo, hi = np.percentile(values, [1, 99])
-        norm = colors.Normalize(float(lo), float(max(hi, lo + 1e-6)))
-        cmap = matplotlib.colormaps["plasma"]
-    e_pos, e_ang = pose_error(log)
+        return duty, "duty", colors.Normalize(-1.0, 1.0), matplotlib.colormaps["coolwarm"]
+    values = log["F"]         # forces: the log's own range (the limits dwarf them)
+    lo, hi = np.percentile(values, [1, 99])
+    norm = colors.Normalize(float(lo), float(max(hi, lo + 1e-6)))
+    return values, "F [N]", norm, matplotlib.colormaps["plasma"]
 
-    fig = plt.figure(figsize=(10, 5), layout="constrained")
-    gs = fig.add_gridspec(3, 2, width_ratios=(1.15, 1))
+
+def _platform_axes(fig, gs, params: Params, q_des: np.ndarray, drawn: str, norm, cmap,
+                   label: str) -> dict:
+    """The 3D view: the base, and the lines the frames move (``plat``, ``est``,
+    ``ghost``, ``legs``, ``title``)."""
+    from matplotlib import cm
+
     ax3 = fig.add_subplot(gs[:, 0], projection="3d")
-    axp, axa, axf = (fig.add_subplot(gs[i, 1]) for i in range(3))
     base = _hexagon_order(params.base_joints)
     ax3.plot(*_loop(base).T, color="black", lw=2.0)
     ax3.plot_trisurf(base[:, 0], base[:, 1], base[:, 2], color="0.8", alpha=0.4)
@@ -121,8 +102,14 @@ def animate(log_path: str | Path, out: str | Path, params: Params, fps: int = 20
     fig.colorbar(cm.ScalarMappable(norm=norm, cmap=cmap), ax=ax3, shrink=0.5, pad=0.08,
                  label=f"leg {label}")
     title = ax3.set_title("", fontsize=9)
+    return {"plat": plat, "est": est, "ghost": ghost, "legs": legs, "title": title}
 
-    order_p = np.argsort(np.arctan2(params.platform_joints[:, 1], params.platform_joints[:, 0]))
+
+def _time_axes(fig, gs, t: np.ndarray, dt: float, e_pos, e_ang, values, label: str,
+               drawn: str) -> list:
+    """The three panels over time (position and attitude errors, the legs'
+    values) and their cursors (the frames move them)."""
+    axp, axa, axf = (fig.add_subplot(gs[i, 1]) for i in range(3))
     for ax, series, names, unit in ((axp, e_pos, "xyz", "mm"), (axa, e_ang, "φθψ", "deg")):
         for i in range(3):
             ax.plot(t, series[:, i], lw=0.9, label=names[i])
@@ -139,6 +126,44 @@ def animate(log_path: str | Path, out: str | Path, params: Params, fps: int = 20
         ax.tick_params(labelsize=6)
         ax.set_xlim(t[0], t[-1] if t[-1] > t[0] else t[0] + dt)
         cursors.append(ax.axvline(t[0], color="black", lw=0.8))
+    return cursors
+
+
+def animate(log_path: str | Path, out: str | Path, params: Params, fps: int = 20,
+            stride: int | None = None, dpi: int = 72) -> tuple[Path, int]:
+    """Write the animation of ``log_path`` to ``out`` (GIF, or MP4 with ffmpeg);
+    return (path, number of frames). ``stride``: samples per frame (default:
+    real time at ``fps``)."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from matplotlib import animation
+
+    from runtime_py.report.timeseries import read_timeseries
+
+    out = Path(out)
+    suffix = out.suffix.lower()
+    if suffix not in (".gif", ".mp4"):
+        raise ValueError(f"{out.name}: the animation is a .gif or an .mp4")
+    if suffix == ".mp4" and shutil.which("ffmpeg") is None:
+        raise ValueError("MP4 needs ffmpeg, which is not installed: write a .gif")
+    log = read_timeseries(log_path)
+    t = log["t"]
+    dt = float(t[1] - t[0]) if t.size > 1 else params.sample_time
+    if stride is None:
+        stride = max(1, int(round(1.0 / (fps * dt))))
+    frames = np.arange(0, t.size, stride)
+    q_draw, drawn = pose_for_drawing(log)
+    q_hat, q_des = log["xi_hat"][:, :6], log["q_des"]
+    values, label, norm, cmap = _leg_colours(log)
+    e_pos, e_ang = pose_error(log)
+
+    fig = plt.figure(figsize=(10, 5), layout="constrained")
+    gs = fig.add_gridspec(3, 2, width_ratios=(1.15, 1))
+    art = _platform_axes(fig, gs, params, q_des, drawn, norm, cmap, label)
+    cursors = _time_axes(fig, gs, t, dt, e_pos, e_ang, values, label, drawn)
+    plat, est, ghost, legs, title = (art[k] for k in ("plat", "est", "ghost", "legs", "title"))
+    order_p = np.argsort(np.arctan2(params.platform_joints[:, 1], params.platform_joints[:, 0]))
 
     def outline(q):
         return _loop(platform_points(params, q)[order_p]).T
