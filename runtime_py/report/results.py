@@ -370,7 +370,7 @@ SECTIONS = [
             "the drive fit of tests/identify_figures.py; excite, calibrate and the loop before "
             "and after", section_identification),
     Section("speed", "Speed", "modelgen bench, runtime_py bench, bench-c (and --arm-profile), "
-            "bench-loop, the edit-to-result time (bench_edit)", section_speed),
+            "bench-loop, the edit-to-result time (bench.edit)", section_speed),
     Section("latency", "Latency", "board-bench, the HMI's telemetry latency and E-stop, "
             "E-stop under a flood", section_latency),
     Section("board", "The board program against the Python simulation",
