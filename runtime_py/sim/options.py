@@ -9,7 +9,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-
 from runtime_py.sim.scenarios import Reference
 
 

@@ -5,9 +5,6 @@ import sys
 import time
 
 
-
-
-
 class Progress:
     """A one-line progress bar on stderr, shown once a run passes two seconds."""
 

@@ -2,7 +2,6 @@
 and, on P16 legs, the potentiometers through the ADC (:func:`potentiometer_legs`)."""
 from __future__ import annotations
 
-
 import numpy as np
 
 from modelgen.params import Params
