@@ -2,7 +2,7 @@
 
 The runtimes do not use these flags: the Python runtime's library and the C
 runtime are built by runtime_c's CMake (-O3 -ffp-contract=off), from one
-compile of the generated code per target (runtime_py.compiled.build_library).
+compile of the generated code per target (runtime_py.native.compiled.build_library).
 """
 from __future__ import annotations
 

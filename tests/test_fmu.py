@@ -39,8 +39,10 @@ def plant_fmu(params, tmp_path_factory) -> Path:
 def loop_forces(params, compiled):
     """The leg forces of the closed loop on "step" (10 s; the C loop, seed 0):
     what the plant sees in use, not a diverging open loop."""
-    from runtime_py.scenarios import step
-    from runtime_py.sim import CompiledBackend, SimOptions, simulate
+    from runtime_py.sim.backends import CompiledBackend
+    from runtime_py.sim.loop import simulate
+    from runtime_py.sim.options import SimOptions
+    from runtime_py.sim.scenarios import step
     res = simulate(step(), params, CompiledBackend(compiled),
                    SimOptions(seed=0, controller="c", loop="c"))
     n = int(round(10.0 / params.sample_time))

@@ -11,10 +11,12 @@ import numpy as np
 import pytest
 
 import modelgen.plant as mp
-from runtime_py import scenarios
-from runtime_py.faults import schedule
-from runtime_py.plants import ParametricPlant
-from runtime_py.sim import CompiledBackend, SimOptions, simulate
+from runtime_py.sim import scenarios
+from runtime_py.sim.faults import schedule
+from runtime_py.sim.plants import ParametricPlant
+from runtime_py.sim.backends import CompiledBackend
+from runtime_py.sim.loop import simulate
+from runtime_py.sim.options import SimOptions
 
 AXES = {"wx": 0, "wy": 1, "wz": 2}
 BIAS = 0.05            # rad/s, the top of a MEMS gyro's range

@@ -15,12 +15,15 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from runtime_py import controller as pyctl
-from runtime_py import scenarios
-from runtime_py.faults import schedule
-from runtime_py.output import errors
-from runtime_py.sim import CompiledBackend, SimOptions, simulate
-from runtime_py.study import run
+from runtime_py.reference import controller as pyctl
+from runtime_py.reference import ekf, law
+from runtime_py.sim import scenarios
+from runtime_py.sim.faults import schedule
+from runtime_py.report.metrics import errors
+from runtime_py.sim.backends import CompiledBackend
+from runtime_py.sim.loop import simulate
+from runtime_py.sim.options import SimOptions
+from runtime_py.studies.tables import run
 
 WEAK = 1 << pyctl.ERR_LEG_WEAK
 #: the issue's figure for any one leg at 0.7..1.3x its force
@@ -161,7 +164,7 @@ def test_python_and_c_agree_with_a_weak_leg(compiled, params, host_build):
     conditions every sample (the declaration included), forces and e_hat
     within 1e-9."""
     from conftest import assert_runtimes_agree, step_both_runtimes
-    from runtime_py.c_controller import CController
+    from runtime_py.native.c_controller import CController
 
     ref = scenarios.load("step", params.sample_time, params=params)
     n = int(round(12.0 / params.sample_time))          # a reference step at 10 s
@@ -248,7 +251,7 @@ def test_python_and_c_agree_with_a_weak_p16_leg(compiled, params, host_build):
     5 s (C controller, generated plant with the drive), its measurements
     replayed through both runtimes past the declaration: the same status and
     conditions every sample, forces, duties and e_hat within 1e-9."""
-    from runtime_py.c_controller import CController
+    from runtime_py.native.c_controller import CController
 
     ref = scenarios.load("step", params.sample_time, params=params)
     r = _loop(compiled, params, "step", ["force-loss,leg=4,value=0.3,t=5"], "p16")
@@ -290,7 +293,7 @@ def test_the_driven_input_maps_match_the_drive_dynamics(compiled, params):
     columns times it (STEWART_EKF_DRIVEN_FORCE_INPUT_SCHEDULE)."""
     c = compiled.constants
     X = float(c["STEWART_DRIVE_FORCE_CONSTANT"])
-    tun, _ = pyctl.loop_constants(c, paper=False)
+    tun, _ = ekf.loop_constants(c, paper=False)
     duty0, h = np.full(6, 0.4), 1e-4           # outside the bridge's dead band
     for z, g, gd, phi in zip(tun.heights, tun.driven_accelerations, tun.driven_force_inputs,
                              tun.transitions):
@@ -334,7 +337,7 @@ def test_duty_forces_match_the_drive_model(compiled, params):
         duty = rng.uniform(-0.8, 0.8, 6)
         ff = duty + rng.uniform(-0.1, 0.1, 6)
         gain = rng.uniform(0.6, 1.3, 6)
-        effort, extra = pyctl.duty_forces(duty, ff, gain, s_dot, constants)
+        effort, extra = law.duty_forces(duty, ff, gain, s_dot, constants)
         h = 1e-6
         fd = (motor_force((gain + h) * duty, qd) - motor_force((gain - h) * duty, qd)) / (2 * h)
         np.testing.assert_allclose(effort, fd, rtol=1e-5, atol=1e-6)
@@ -342,7 +345,7 @@ def test_duty_forces_match_the_drive_model(compiled, params):
                                    rtol=1e-9, atol=1e-9)
     # a duty inside the dead band at rest (|d V_s| < V_0): no effect to scale
     small = np.full(6, 0.5 * constants["STEWART_DRIVE_BRIDGE_DROP"] / constants["STEWART_DRIVE_SUPPLY_VOLTAGE"])
-    effort, _ = pyctl.duty_forces(small, small, np.ones(6), np.zeros(6), constants)
+    effort, _ = law.duty_forces(small, small, np.ones(6), np.zeros(6), constants)
     outside = X * constants["STEWART_DRIVE_SUPPLY_VOLTAGE"] / constants["STEWART_DRIVE_CIRCUIT_RESISTANCE"] * small
     assert np.all(np.abs(effort) < 1e-3 * outside)
 
@@ -354,7 +357,7 @@ def test_the_papers_law_on_p16_legs_agrees_in_python_and_c(compiled, params, hos
     table in the paper's tuning). On the readings of a C-controlled P16 loop,
     both runtimes give the same status, forces and duties for 3 s; the C
     runtime's single-height schedule adds the first height's table."""
-    from runtime_py.c_controller import CController
+    from runtime_py.native.c_controller import CController
 
     ref = scenarios.load("step", params.sample_time, params=params)
     opts = SimOptions(seed=0, controller="c", loop="c", actuators="p16", paper=True, drive=drive)
