@@ -509,6 +509,19 @@ def test_force_saturation(params, compiled, tmp_path):
     assert np.abs(free.F).max() > 1.0
     # and with the default +-50 N nothing saturates
     assert metrics(run(ref, params, compiled, seed=0), params)["saturated_time_s"] == 0
+    # the estimator predicts with the acceleration the saturated forces give
+    # (forward dynamics, the generated function apart), not the law's u: at
+    # hover the law asks for 0 and 1 N per leg lets the platform sink
+    from runtime_py.reference.controller import PythonController
+    ctrl = PythonController(CompiledBackend(variant))
+    x = np.zeros(ctrl.x.size)
+    x[:6] = p.home_pose
+    zeros = np.zeros(6)
+    status, F, a = ctrl._control(x, (np.asarray(p.home_pose, dtype=float), zeros, zeros))
+    assert status == 0 and np.all(F == 1.0)
+    sinking = np.asarray(variant.forward_dynamics(x[:6], zeros, F)).ravel()
+    np.testing.assert_allclose(a, sinking, rtol=0, atol=1e-9)
+    assert sinking[2] < -1.0
 
 
 # ---------------------------------------------------------------------------

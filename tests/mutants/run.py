@@ -159,7 +159,8 @@ MUTANTS = [
      "if (tu->predict_with_u || !saturated) {", "if (tu->predict_with_u || saturated >= 0) {",
      C_UNIT),
     ("Python predicts with u when saturated", "runtime_py/reference/law.py",
-     "a = u if self.paper else u_applied", "a = u", PY_FT),
+     "a = u if self.paper else u_applied", "a = u",
+     ["tests/test_runtime_io.py::test_force_saturation"]),
     ("Python update: g = P h / s, not / sqrt(s)", "modelgen/model.py",
      "    g = ph * (1 / cs.sqrt(s_safe))", "    g = ph * (1 / s_safe)", EKF_DENSE),
     ("C prediction: the d columns of [F G] left out", "runtime_c/src/controller/ekf.c",
@@ -228,11 +229,13 @@ MUTANTS = [
     ("C update: downdate P + g g^T", "runtime_c/src/controller/linalg.h",
      "n2; ++v) sl_store2(aj + 2 * v, sl_msub2(sl_load2(aj + 2 * v), gv[v], gj));",
      "n2; ++v) sl_store2(aj + 2 * v, sl_madd2(sl_load2(aj + 2 * v), gv[v], gj));", C_UNIT),
+    # the half-done estimate committed where a reader sees it (x_now): writing c->x alone
+    # is not observable, the lost estimate is re-initialized from the home pose first
     ("C commits the estimate on STEWART_ERR_NUMERIC", "runtime_c/src/controller/ekf.c",
      "        sc_lose(c, sm->k);                      /* the next good legs re-initialize */\n"
      "        sm->happened |= HAPPENED(STEWART_ERR_NUMERIC);\n",
      "        sc_lose(c, sm->k);                      /* the next good legs re-initialize */\n"
-     "        memcpy(c->x, x, sizeof c->x);\n        memcpy(c->P, p, sizeof c->P);\n"
+     "        memcpy(c->x, x, sizeof c->x);\n        memcpy(c->x_now, x, sizeof c->x_now);\n"
      "        sm->happened |= HAPPENED(STEWART_ERR_NUMERIC);\n", C_UNIT),
     ("C roll plausibility check removed", "runtime_c/src/controller/ekf.c",
      "            else if (i < 8) ok = fabs(y[i]) <= STEWART_MAX_TILT_ANGLE;",

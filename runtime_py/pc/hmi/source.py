@@ -43,9 +43,6 @@ from modelgen.params import Params, leg_lengths_np
 
 from runtime_py.contracts import LEG_LENGTH_MARGIN, SV_FAULT_SOURCES, SV_STATES
 
-STATES = SV_STATES
-#: the controller refuses a reference pose with a leg this close to its limits (m)
-REFERENCE_MARGIN = LEG_LENGTH_MARGIN
 LOG_ROWS = 60_000            # the last 10 minutes at 100 Hz
 
 
@@ -74,7 +71,7 @@ class TelemetrySource(Protocol):
         ...
 
 
-def workspace_limits(params: Params, margin: float = REFERENCE_MARGIN) -> list[list[float]]:
+def workspace_limits(params: Params, margin: float = LEG_LENGTH_MARGIN) -> list[list[float]]:
     """Per axis (6) the [lo, hi] the axis reaches from the home pose, the others
     at home, with every leg ``margin`` inside its limits (bisection; at most
     0.5 m or 1.2 rad from home)."""
@@ -104,7 +101,7 @@ def workspace_limits(params: Params, margin: float = REFERENCE_MARGIN) -> list[l
     return out
 
 
-def pose_problem(params: Params, q, margin: float = REFERENCE_MARGIN) -> str | None:
+def pose_problem(params: Params, q, margin: float = LEG_LENGTH_MARGIN) -> str | None:
     """None if pose q is a valid setpoint, else why not."""
     q = np.asarray(q, dtype=float)
     if q.shape != (6,) or not np.all(np.isfinite(q)):
@@ -196,7 +193,7 @@ def platform_info(params: Params, source: str) -> dict:
             "workspace": workspace_limits(params),
             "min_length": params.min_length, "max_length": params.max_length,
             "min_force": params.min_force, "max_force": params.max_force,
-            "sample_time": params.sample_time, "states": list(STATES),
+            "sample_time": params.sample_time, "states": list(SV_STATES),
             "scenarios": ["step", "dancing"],
             "upload_limits": {"bytes": UPLOAD_MAX_BYTES, "rows": UPLOAD_MAX_ROWS,
                               "span_s": UPLOAD_MAX_SPAN_S}}
@@ -227,8 +224,6 @@ class _Broadcast:
             q.put_nowait(msg)
 
 
-#: the board's fault sources (the supervisor's), by TELEMETRY's fault code
-BOARD_FAULTS = SV_FAULT_SOURCES
 #: the window (s) over which the link field's loss and quality are measured
 LINK_WINDOW = 1.0
 
@@ -399,7 +394,8 @@ class LinkSource(_Broadcast):
     def _why(self, exc) -> str:
         last = self.link.last if self.link is not None else None
         if last is not None and "state" in str(exc):
-            fault = BOARD_FAULTS[last.fault] if last.fault < len(BOARD_FAULTS) else str(last.fault)
+            fault = (SV_FAULT_SOURCES[last.fault] if last.fault < len(SV_FAULT_SOURCES)
+                     else str(last.fault))
             extra = f"; in FAULT ({fault}): reset first" if last.state_name == "FAULT" else ""
             return f"{exc} (the board is in {last.state_name}{extra})"
         return str(exc)
@@ -498,7 +494,8 @@ class LinkSource(_Broadcast):
         duty = [float(v) for v in tm.duty]
         fault = None
         if tm.fault:
-            fault = BOARD_FAULTS[tm.fault] if tm.fault < len(BOARD_FAULTS) else f"fault {tm.fault}"
+            fault = (SV_FAULT_SOURCES[tm.fault] if tm.fault < len(SV_FAULT_SOURCES)
+                     else f"fault {tm.fault}")
         return {"type": "telemetry", "seq": self.seq, "t": float(tm.t), "period": int(tm.period),
                 "state": tm.state_name,
                 "fault": fault, "status": int(tm.status), "q": None,
