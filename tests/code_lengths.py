@@ -1,6 +1,7 @@
 """The lengths issue 24 bounds: modules over 600 lines, functions over 80.
 
     python tests/code_lengths.py [PATH ...] [--module-max N] [--function-max N]
+    python tests/code_lengths.py --c [PATH ...]        (C functions, default runtime_c)
 
 Reads every ``.py`` file under the given folders (default: ``modelgen``,
 ``runtime_py``) with ``ast`` and prints the modules longer than the module
@@ -18,6 +19,7 @@ from __future__ import annotations
 
 import argparse
 import ast
+import re
 import sys
 from pathlib import Path
 
@@ -47,6 +49,55 @@ def lengths(path: Path):
     return len(text.splitlines()), functions
 
 
+def c_functions(path: Path):
+    """(name, first line, length) of each function defined in a C file: a body
+    that opens at brace depth 0 after a parameter list's ``)``, counted from
+    the line of the function's name to its closing brace. Comments, strings
+    and character literals are blanked first, so their braces do not count."""
+    text = path.read_text(errors="replace")
+    code = re.sub(r"/\*.*?\*/|//[^\n]*|\"(?:\\.|[^\"\\\n])*\"|'(?:\\.|[^'\\\n])*'",
+                  lambda m: re.sub(r"[^\n]", " ", m.group(0)), text, flags=re.S)
+    functions, depth, start, name = [], 0, None, None
+    lines = code.split("\n")
+    for number, line in enumerate(lines, start=1):
+        for i, ch in enumerate(line):
+            if ch == "{":
+                if depth == 0:
+                    head = "\n".join(lines[max(0, number - 12):number - 1]) + "\n" + line[:i]
+                    signature = re.search(r"(\w+)\s*\([^;{}]*\)\s*$", head)
+                    if signature and signature.group(1) not in ("if", "for", "while", "switch"):
+                        name = signature.group(1)
+                        start = number - head[signature.start():].count("\n")
+                depth += 1
+            elif ch == "}":
+                depth -= 1
+                if depth == 0 and start is not None:
+                    functions.append((name, start, number - start + 1))
+                    start = None
+    return functions
+
+
+def c_main(paths, function_max: int) -> int:
+    """The C functions over the bound in the .c files under ``paths``
+    (third_party/ left out: vendored code)."""
+    long_functions, n = [], 0
+    for folder in paths:
+        base = Path(folder)
+        files = [base] if base.suffix == ".c" else sorted(base.rglob("*.c"))
+        for path in files:
+            if "third_party" in path.parts:
+                continue
+            found = c_functions(path)
+            n += len(found)
+            shown = path.relative_to(ROOT) if path.is_relative_to(ROOT) else path
+            long_functions += [(length, f"{shown}:{line} {name}")
+                               for name, line, length in found if length > function_max]
+    print(f"C functions over {function_max} lines: {len(long_functions)} of {n}")
+    for length, name in sorted(long_functions, reverse=True):
+        print(f"  {length:5d}  {name}")
+    return 1 if long_functions else 0
+
+
 def generated(path: Path) -> bool:
     """Whether the module's docstring says modelgen generated it."""
     head = "\n".join(path.read_text().splitlines()[:12])
@@ -55,10 +106,14 @@ def generated(path: Path) -> bool:
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("paths", nargs="*", default=["modelgen", "runtime_py"])
+    ap.add_argument("paths", nargs="*", default=None)
+    ap.add_argument("--c", action="store_true", help="C functions (default folder runtime_c)")
     ap.add_argument("--module-max", type=int, default=600)
     ap.add_argument("--function-max", type=int, default=80)
     args = ap.parse_args(argv)
+    if args.c:
+        return c_main(args.paths or [str(ROOT / "runtime_c")], args.function_max)
+    args.paths = args.paths or ["modelgen", "runtime_py"]
     long_modules, long_functions, n_modules, n_functions = [], [], 0, 0
     skipped = []
     for folder in args.paths:
