@@ -6,6 +6,7 @@ integer; the program's name as it was called.
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 import warnings
 from pathlib import Path
@@ -82,6 +83,60 @@ def positive_int(text: str) -> int:
     if value < 1:
         raise argparse.ArgumentTypeError(f"must be at least 1, not {value}")
     return value
+
+
+def seed(text: str) -> int:
+    """argparse type: a noise seed, an integer in [0, 2**64) (the C runtimes'
+    uint64 seed; numpy's SeedSequence takes no negative one)."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+    if not 0 <= value < 2**64:
+        raise argparse.ArgumentTypeError(f"must be in [0, 2**64), not {value}")
+    return value
+
+
+def _finite(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    if not math.isfinite(value):
+        raise argparse.ArgumentTypeError(f"must be a finite number, not {text}")
+    return value
+
+
+def nonnegative_float(text: str) -> float:
+    """argparse type: a finite number >= 0."""
+    value = _finite(text)
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"must be >= 0, not {value:g}")
+    return value
+
+
+def positive_float(text: str) -> float:
+    """argparse type: a finite number > 0."""
+    value = _finite(text)
+    if not value > 0:
+        raise argparse.ArgumentTypeError(f"must be > 0, not {value:g}")
+    return value
+
+
+def port(text: str, lowest: int = 1) -> int:
+    """argparse type: a TCP/UDP port, an integer in [1, 65535]."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+    if not lowest <= value <= 65535:
+        raise argparse.ArgumentTypeError(f"must be a port in [{lowest}, 65535], not {value}")
+    return value
+
+
+def port_or_any(text: str) -> int:
+    """argparse type: a port in [0, 65535], 0 for any free one."""
+    return port(text, lowest=0)
 
 
 def prog_name(module: str) -> str:

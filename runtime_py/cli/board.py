@@ -5,7 +5,7 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from modelgen.cli_common import display_path, load_command_params
+from modelgen.cli_common import display_path, load_command_params, seed
 
 from runtime_py.cli.inputs import compiled_model
 from runtime_py.cli_common import UsageError
@@ -85,7 +85,7 @@ def add_board_parsers(sub):
                     help="the legs (default: the parameter file's actuators.model)")
     bs.add_argument("--drive", choices=("static", "feedforward", "governed", "servo"),
                     default="servo", help="the drive stage on P16 legs (default servo)")
-    bs.add_argument("--seed", type=int, default=0, help="sensor noise seed (default 0)")
+    bs.add_argument("--seed", type=seed, default=0, help="sensor noise seed (default 0)")
     bs.add_argument("--duration", type=float, default=None, metavar="S",
                     help="only the first S seconds of the scenario")
     bs.add_argument("--target", choices=("host", "myrio"), default="host",

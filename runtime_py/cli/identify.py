@@ -10,7 +10,8 @@ from pathlib import Path
 
 import numpy as np
 
-from modelgen.cli_common import display_path, load_command_params, positive_int
+from modelgen.cli_common import (display_path, load_command_params, positive_int,
+                                 seed)
 
 from runtime_py.cli_common import UsageError
 
@@ -188,7 +189,7 @@ def add_identify_parsers(sub) -> None:
                     help=f"--kinematic: poses to hold (default {POSES})")
     ex.add_argument("--hold", type=float, default=HOLD_S, metavar="S",
                     help=f"--kinematic: seconds of each hold (default {HOLD_S:g})")
-    ex.add_argument("--seed", type=int, default=0, help="--kinematic: the poses' seed (default 0)")
+    ex.add_argument("--seed", type=seed, default=0, help="--kinematic: the poses' seed (default 0)")
     cal = sub.add_parser("calibrate", help="fit leg-length offsets (and joint errors) to the "
                                            "log of a kinematic excitation; write [calibration]")
     cal.add_argument("log", type=Path, help="timeseries.csv of `sim` (raw readings y, q_des)")

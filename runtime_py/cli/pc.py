@@ -6,7 +6,7 @@ import sys
 from pathlib import Path
 
 from modelgen import paths
-from modelgen.cli_common import load_command_params
+from modelgen.cli_common import load_command_params, port_or_any
 
 from runtime_py.cli_common import UsageError
 
@@ -135,7 +135,7 @@ def add_pc_parsers(sub) -> None:
     hm.add_argument("--sim", action="store_true", help=argparse.SUPPRESS)
     hm.add_argument("--key", type=Path, default=None,
                     help="the board's link key file (--board; default ~/.config/stewart/link.key)")
-    hm.add_argument("--port", type=int, default=8712, help="HTTP port (default 8712; 0: any)")
+    hm.add_argument("--port", type=port_or_any, default=8712, help="HTTP port (default 8712; 0: any)")
     hm.add_argument("--bind", default="127.0.0.1", metavar="HOST",
                     help="the address to listen on (default 127.0.0.1, this machine only); "
                          "another is warned about: the token in the printed URL is all that "

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
-from modelgen.cli_common import display_path, load_command_params
+from modelgen.cli_common import display_path, load_command_params, positive_float
 
 from runtime_py.cli.inputs import compiled_model
 from runtime_py.cli_common import UsageError
@@ -144,7 +144,7 @@ def add_replay_parser(sub):
     rp.add_argument("log", type=Path, help="a timeseries.csv written by `sim`")
     rp.add_argument("--paper", action="store_true",
                     help="the paper's mode (a log's recorded mode is used; this must match it)")
-    rp.add_argument("--tolerance", type=float, default=REPLAY_TOLERANCE,
+    rp.add_argument("--tolerance", type=positive_float, default=REPLAY_TOLERANCE,
                     help=f"pass bound on the relative difference (default {REPLAY_TOLERANCE:g})")
     rp.add_argument("--drive", choices=("static", "feedforward", "governed", "servo"), default=None,
                     help="the drive stage of a log on P16 legs (a log's recorded one is used; "

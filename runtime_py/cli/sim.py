@@ -6,7 +6,7 @@ import sys
 from pathlib import Path
 
 from modelgen import paths
-from modelgen.cli_common import display_path, load_command_params
+from modelgen.cli_common import display_path, load_command_params, nonnegative_float, seed
 
 from runtime_py.cli.inputs import compiled_model, output_folder
 from runtime_py.cli_common import UsageError
@@ -165,12 +165,12 @@ def add_sim_parser(sub):
     s.add_argument("scenario", help="step, dancing, or a CSV file (t, q_des[, qd_des[, qdd_des]])")
     s.add_argument("--paper", action="store_true",
                    help="the paper's loop: no feed-forward, its LQR weights and EKF tuning")
-    s.add_argument("--seed", type=int, default=0, help="sensor noise seed (default 0)")
+    s.add_argument("--seed", type=seed, default=0, help="sensor noise seed (default 0)")
     s.add_argument("--out", type=Path, default=None,
                    help="output folder (default out/<scenario>[-paper])")
     s.add_argument("--no-plots", action="store_true", help="write no PNG figures")
     s.add_argument("--json", type=Path, default=None, help="write the metrics as JSON here")
-    s.add_argument("--noise-scale", type=float, default=None, metavar="X",
+    s.add_argument("--noise-scale", type=nonnegative_float, default=None, metavar="X",
                    help="every sensor standard deviation times X (default 1; 0 = noise-free)")
     s.add_argument("--no-noise", action="store_true", help="noise-free sensors: --noise-scale 0")
     s.add_argument("--velocity-reference", choices=("paper", "zero"), default="paper",

@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 
 from modelgen import paths
-from modelgen.cli_common import load_command_params, positive_int
+from modelgen.cli_common import load_command_params, positive_int, seed
 
 from runtime_py.cli.inputs import compiled_model
 from runtime_py.cli.sim import add_fault_options
@@ -300,7 +300,7 @@ def add_mc_parser(sub):
     mcp.add_argument("--out", type=Path, default=None,
                      help="the study's folder (default out/mc-<scenario>); the same command on "
                           "it resumes the study")
-    mcp.add_argument("--seed", type=int, default=0, help="the study's seed (default 0)")
+    mcp.add_argument("--seed", type=seed, default=0, help="the study's seed (default 0)")
     mcp.add_argument("--duration", type=float, default=None, metavar="S",
                      help="only the first S seconds of the scenario")
     mcp.add_argument("--loop", choices=("python", "c"), default=None,

@@ -63,11 +63,17 @@ def run(ref: Reference, params, backend, options, plant=None, faults=None) -> Ru
 
 
 def truncate(ref: Reference, duration: float | None, dt: float) -> Reference:
-    """The first ``duration`` s of ``ref`` (all of it for None)."""
+    """The first ``duration`` s of ``ref`` (all of it for None). A duration
+    longer than the reference is refused (ValueError): the run would end
+    before it, and the user who asked for it would not know."""
     if duration is None:
         return ref
     if not duration > 0:
         raise ValueError(f"--duration must be > 0 s, not {duration:g}")
+    length = (ref.t.size - 1) * dt
+    if duration > length + 0.5 * dt:
+        raise ValueError(f"--duration {duration:g} s is longer than the scenario "
+                         f"{ref.name!r} ({length:g} s)")
     return ref.head(min(ref.t.size, int(round(duration / dt)) + 1))
 
 

@@ -28,6 +28,7 @@ DRIVE = ["tests/test_drive.py"]
 #: the plant FMU against FMPy and plant_step
 FMU = ["tests/test_fmu.py"]
 MODELGEN_CLI = ["tests/test_modelgen_cli.py"]
+CLI_OPTIONS = ["tests/test_cli_options.py"]
 #: the myrio backend against the faithful fake of NI's C Support (host build)
 MYRIO_FAKE = ["tests/test_board_myrio.py", "-k", "test_backend_against_the_fake and host"]
 #: the structured EKF against the dense one written out in the test (both runtimes; C alone)
@@ -879,6 +880,11 @@ MUTANTS = [
      "    except ExactError as exc:", "    except ZeroDivisionError as exc:", MODELGEN_CLI),
     ("warnings: Python's format, not one line", "modelgen/cli_common.py",
      "            warnings.showwarning = print_warning", "            pass", MODELGEN_CLI),
+    # the options a careless user gets wrong (tests/test_cli_options.py)
+    ("options: a negative seed accepted", "modelgen/cli_common.py",
+     "    if not 0 <= value < 2**64:", "    if not -2**63 <= value < 2**64:", CLI_OPTIONS),
+    ("options: a duration past the scenario's end accepted", "runtime_py/studies/tables.py",
+     "    if duration > length + 0.5 * dt:", "    if duration > 1e9 * length:", CLI_OPTIONS),
 ]
 
 
