@@ -177,6 +177,8 @@ def test_cli_noise_scale_and_velocity_reference(tmp_path, capsys):
     assert m["e_t_final"] == pytest.approx(0.1349, abs=2e-4)
     assert main(["sim", "dancing", "--no-noise", "--noise-scale", "1"]) == 2
     assert "--no-noise is --noise-scale 0" in capsys.readouterr().err
-    assert main(["sim", "dancing", "--noise-scale", "-1", "--no-plots",
-                 "--out", str(out)]) == 3
-    assert "noise_scale must be" in capsys.readouterr().err
+    # a negative scale is the option's mistake, refused by the parser (exit 2), not a run's stop
+    with pytest.raises(SystemExit) as exc:
+        main(["sim", "dancing", "--noise-scale", "-1", "--no-plots", "--out", str(out)])
+    assert exc.value.code == 2
+    assert "argument --noise-scale: must be >= 0, not -1" in capsys.readouterr().err
