@@ -348,39 +348,138 @@ def test_answers_go_to_the_sessions_peer_only(board_exe):
     assert got == []
 
 
-def test_the_client_refuses_a_replayed_board_hello(board_exe):
+async def _old_board_hello(board):
+    """The real board's HELLO answer of a session that has ended (authentic)."""
+    link = board.link()
+    heard = []
+    on = link._on_datagram
+
+    def tap(data):
+        heard.append(bytes(data))
+        on(data)
+    link._on_datagram = tap
+    await link.connect("127.0.0.1", board.port)
+    await link.close()
+    return [d for d in heard if d[3] == L.HELLO][0]
+
+
+def test_the_client_ignores_a_replayed_board_hello(board_exe):
     """A fake board answering the client's HELLO with the real board's HELLO of
-    an earlier session (authentic, but not made from this HELLO's nonce): refused."""
+    an earlier session (authentic, but not made from this HELLO's nonce): never
+    taken for a session; connect gives up at its timeout and says why."""
     board = _Board(board_exe, "--link-timeout", "20")
 
     async def scenario():
-        link = board.link()
-        heard = []
-        on = link._on_datagram
-
-        def tap(data):
-            heard.append(bytes(data))
-            on(data)
-        link._on_datagram = tap
-        await link.connect("127.0.0.1", board.port)
-        old_hello = [d for d in heard if d[3] == L.HELLO][0]
-        await link.close()
+        old_hello = await _old_board_hello(board)
         fake = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         fake.bind(("127.0.0.1", 0))
         fake.setblocking(False)
         loop = asyncio.get_running_loop()
 
-        async def answer_with_the_old_hello():
-            data, addr = await loop.sock_recvfrom(fake, 2048)
-            fake.sendto(old_hello, addr)
-        task = asyncio.ensure_future(answer_with_the_old_hello())
+        async def answer_every_hello_with_the_old_one():
+            while True:
+                data, addr = await loop.sock_recvfrom(fake, 2048)
+                fake.sendto(old_hello, addr)
+        task = asyncio.ensure_future(answer_every_hello_with_the_old_one())
         victim = board.link()
         try:
-            with pytest.raises(L.LinkError, match="not of this HELLO's session"):
-                await victim.connect("127.0.0.1", fake.getsockname()[1], timeout=2.0)
+            with pytest.raises(L.LinkError, match="not of this HELLO's session ignored"):
+                await victim.connect("127.0.0.1", fake.getsockname()[1], timeout=1.0)
+            assert victim._session == 0 and victim.hello is None
+            assert victim.stats.stale_hellos >= 2        # one per HELLO, every 0.2 s
         finally:
             task.cancel()
             fake.close()
             await victim.close()
+
+    _run(board, scenario)
+
+
+def test_a_stale_hello_answer_before_the_boards_does_not_stop_the_connect(board_exe):
+    """The lab's Wi-Fi delays datagrams: an answer to an earlier connect's HELLO
+    arrives first. It is ignored, and the board's answer of this HELLO starts the
+    session (a relay between the client and the real board injects the stale one)."""
+    board = _Board(board_exe, "--link-timeout", "100")
+
+    async def scenario():
+        old_hello = await _old_board_hello(board)
+        relay = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        relay.bind(("127.0.0.1", 0))
+        relay.setblocking(False)
+        upstream = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        upstream.connect(("127.0.0.1", board.port))
+        upstream.setblocking(False)
+        loop = asyncio.get_running_loop()
+        client = []
+
+        async def from_client():
+            while True:
+                data, addr = await loop.sock_recvfrom(relay, 2048)
+                if not client:
+                    client.append(addr)
+                    relay.sendto(old_hello, addr)        # the stale answer, first
+                    await asyncio.sleep(0.05)
+                upstream.send(data)
+
+        async def from_board():
+            while True:
+                data = await loop.sock_recv(upstream, 2048)
+                relay.sendto(data, client[0])
+        tasks = [asyncio.ensure_future(from_client()), asyncio.ensure_future(from_board())]
+        link = board.link()
+        try:
+            hello = await link.connect("127.0.0.1", relay.getsockname()[1], timeout=5.0)
+            assert hello.role == 1 and link._session not in (0, old_hello[4:12])
+            assert link.stats.stale_hellos == 1
+            await _until(link, lambda t: t.state_name == "RUN", 10)   # the session works
+        finally:
+            for t in tasks:
+                t.cancel()
+            relay.close()
+            upstream.close()
+            await link.close()
+
+    _run(board, scenario)
+
+
+def test_a_socket_given_the_boards_own_address_is_replaced(board_exe):
+    """A free port chosen for a board not yet started can come back as the
+    client's own local port (the kernel hands it out again): such a socket talks
+    to itself, its own HELLO as the "answer", and keeps the board from binding.
+    The first endpoint here is made so (bound to the remote address); connect
+    replaces it and reaches the board."""
+    board = _Board(board_exe, "--link-timeout", "100")
+
+    async def scenario():
+        loop = asyncio.get_running_loop()
+        real = loop.create_datagram_endpoint
+        made = []
+
+        async def first_one_talks_to_itself(factory, remote_addr=None, **kw):
+            if not made:
+                kw["local_addr"] = remote_addr
+            made.append(remote_addr)
+            return await real(factory, remote_addr=remote_addr, **kw)
+        link = board.link()
+        # the board's address is taken by the board: the self-talking socket goes to
+        # a free port of its own, as in the race
+        probe = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        probe.bind(("127.0.0.1", 0))
+        free = probe.getsockname()[1]
+        probe.close()
+        loop.create_datagram_endpoint = first_one_talks_to_itself
+        try:
+            with pytest.raises(L.LinkError, match="no HELLO"):
+                # without a board there, the replacement socket waits out the timeout;
+                # the first socket's own HELLO is never taken for an answer
+                await link.connect("127.0.0.1", free, timeout=0.5)
+            assert len(made) == 2 and link.stats.stale_hellos == 0
+            assert link._transport.get_extra_info("sockname")[1] != free
+        finally:
+            del loop.create_datagram_endpoint
+            await link.close()
+        link = board.link()
+        await link.connect("127.0.0.1", board.port, timeout=5.0)
+        await link.close()
 
     _run(board, scenario)

@@ -50,6 +50,7 @@ class LinkStats:
     bad: int = 0
     bad_mac: int = 0                   # a wrong tag: forged, or another key
     unknown: int = 0                   # authentic but of another session
+    stale_hellos: int = 0              # HELLO answers not of this connect's session
     lost: int = 0
     duplicates: int = 0
     reordered: int = 0
@@ -203,37 +204,75 @@ class BoardLink:
 
     # ---- the session -----------------------------------------------------------
     async def connect(self, host: str = "127.0.0.1", port: int = 5600, timeout: float = 5.0) -> Hello:
-        """HELLO until the board answers (its HELLO), then heartbeats in the background."""
+        """HELLO until the board answers (its HELLO), then heartbeats in the background.
+
+        An answer that is not of this HELLO's session (a replay, an answer to an
+        earlier connect's HELLO arriving late, our own HELLO) is ignored and
+        counted in ``stats.stale_hellos``; the wait goes on to ``timeout`` s."""
         loop = asyncio.get_running_loop()
         self._queue = asyncio.Queue(self.queue_size)
-        self._transport, _ = await loop.create_datagram_endpoint(
-            lambda: _Protocol(self), remote_addr=(host, port))
+        await self._open(loop, host, port)
         if self.key is None:
             try:
                 self.key = link_auth.read_key(link_auth.default_key_path())
             except link_auth.KeyError_ as exc:
                 raise LinkError(f"no link key: {exc}") from None
         sha = self.params_sha256 or default_params_sha256()
-        deadline = loop.time() + timeout
         self._session = 0
         self._nonce = secrets.token_bytes(NONCE_BYTES)   # fresh per connect: a new session
-        while True:
-            self._hello_fut = loop.create_future()
-            self._send(HELLO, Hello(0, VERSION, 0, params_sha_prefix(sha), nonce=self._nonce))
-            try:
-                msg = await asyncio.wait_for(asyncio.shield(self._hello_fut), 0.2)
-                break
-            except asyncio.TimeoutError:
-                if loop.time() > deadline:
-                    raise LinkError(f"no HELLO from {host}:{port} within {timeout} s (a board "
-                                    "with another key, or none, answers nothing)") from None
+        msg = await self._hello_answer(loop, host, port, timeout, sha)
         if msg.type == NACK:
             raise LinkError(f"the board refused the HELLO: {REASONS.get(msg.payload.reason, '?')}")
-        if msg.session != session_id(self.key, self._nonce, msg.payload.nonce):
-            raise LinkError("the board's HELLO is not of this HELLO's session (a replay?)")
         if msg.payload.params_sha != params_sha_prefix(sha):
             raise LinkError(f"the board runs parameters {msg.payload.params_sha.hex()}..., "
                             f"not {sha[:16]}...")
+        self._start_session(msg)
+        return msg.payload
+
+    async def _open(self, loop, host: str, port: int, tries: int = 8) -> None:
+        """The UDP endpoint to the board. A socket the kernel gave the board's own
+        address (a free port chosen for a board not yet started: 1 in ~20,000 on
+        Linux) would talk to itself and keep the board from binding: another one."""
+        for _ in range(tries):
+            self._transport, _ = await loop.create_datagram_endpoint(
+                lambda: _Protocol(self), remote_addr=(host, port))
+            if self._transport.get_extra_info("sockname")[:2] != (host, port):
+                return
+            self._transport.close()
+        raise LinkError(f"no local UDP port other than {host}:{port} in {tries} tries")
+
+    def _is_this_hellos_answer(self, msg: Message) -> bool:
+        if msg.type == NACK:
+            return True                   # a NACK carries no session (UINT64_MAX)
+        return (msg.payload.role == 1
+                and msg.session == session_id(self.key, self._nonce, msg.payload.nonce))
+
+    async def _hello_answer(self, loop, host: str, port: int, timeout: float, sha: str) -> Message:
+        """Our HELLO, every 0.2 s, until the board's answer of this session."""
+        deadline = loop.time() + timeout
+        hello = Hello(0, VERSION, 0, params_sha_prefix(sha), nonce=self._nonce)
+        next_send = loop.time()
+        while True:
+            if loop.time() >= next_send:
+                self._send(HELLO, hello)
+                next_send = loop.time() + 0.2
+            self._hello_fut = loop.create_future()
+            wait = max(0.0, min(next_send, deadline) - loop.time())
+            try:
+                msg = await asyncio.wait_for(asyncio.shield(self._hello_fut), wait)
+            except asyncio.TimeoutError:
+                msg = None
+            if msg is not None:
+                if self._is_this_hellos_answer(msg):
+                    return msg
+                self.stats.stale_hellos += 1
+            if loop.time() >= deadline:
+                stale = (f"; {self.stats.stale_hellos} answer(s) not of this HELLO's session "
+                         "ignored (a replay?)" if self.stats.stale_hellos else "")
+                raise LinkError(f"no HELLO from {host}:{port} within {timeout} s (a board "
+                                f"with another key, or none, answers nothing){stale}")
+
+    def _start_session(self, msg: Message) -> None:
         self.hello = msg.payload
         self._session = msg.session
         self._highest = None                        # the board's seq, tracked per session
@@ -245,7 +284,6 @@ class BoardLink:
             timeout_s = msg.payload.timeout_periods / max(msg.payload.rate_hz, 1e-9)
             self.heartbeat_s = min(0.1, max(0.005, timeout_s / 10))
         self._hb_task = asyncio.ensure_future(self._heartbeats())
-        return msg.payload
 
     async def _heartbeats(self):
         while True:
