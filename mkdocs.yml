@@ -47,6 +47,7 @@ nav:
       - Parameters: guides/parameters.md
       - Simulation: guides/simulation.md
       - Faults and studies: guides/faults.md
+      - Loop analysis and design: guides/analysis.md
       - The lab study: lab.md
       - Real legs and identification: guides/legs.md
       - Kinematic calibration: calibration.md

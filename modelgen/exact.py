@@ -127,15 +127,20 @@ def lqr(a, b, q, r) -> np.ndarray:
     """Continuous LQR gain K = r^-1 b^T X (m, n), X the stabilizing solution of
     a^T X + X a - X b r^-1 b^T X + q = 0 (a (n, n), b (n, m), q (n, n), r (m, m)).
 
-    scipy's solver gives a double-precision start; Newton-Kleinman steps then
-    drive the residual, evaluated in DIGITS digits, below 1e-40 of the scale.
-    A step's Lyapunov equation is solved in double precision: it only steers
-    the iteration, whose limit is fixed by the exact residual.
+    python-control's ``lqr`` (the control engineer's design, in double
+    precision) gives the start; Newton-Kleinman steps then drive the residual,
+    evaluated in DIGITS digits, below 1e-40 of the scale. A step's Lyapunov
+    equation is solved in double precision: it only steers the iteration,
+    whose limit is fixed by the exact residual (the same bits on every CPU).
     """
+    import control
     import scipy.linalg
 
     a, b, q, r = (np.atleast_2d(np.asarray(v, dtype=float)) for v in (a, b, q, r))
-    x0 = scipy.linalg.solve_continuous_are(a, b, q, r)
+    try:
+        x0 = np.asarray(control.lqr(a, b, q, r)[1])
+    except (ValueError, np.linalg.LinAlgError, control.ControlArgument) as exc:
+        raise ExactError(f"no LQR design: {exc}") from None
     ma, mb, mq = _m(a), _m(b), _m(q)
     try:
         r_inv_bt = _ctx.inverse(_m(r)) * mb.T

@@ -1,9 +1,9 @@
 """Command line: ``python -m runtime_py sim step|dancing|FILE.csv``, ``replay LOG``,
-``analyze``, ``bench``, ``bench-c``, ``study faults|mismatch``, ``mc``, and the
+``analyze``, ``design``, ``bench``, ``bench-c``, ``study faults|mismatch``, ``mc``, and the
 board program's ``board-sil`` and ``board-bench``.
 
 Exit codes: 0 success, 1 ``replay`` failed its tolerance (``mc consistency``:
-outside its bands), 2 bad input (parameter file, folder, log, option), 3 the
+outside its bands; ``design``: the proposed loop is unstable), 2 bad input (parameter file, folder, log, option), 3 the
 simulation stopped (``mc``: a run raised), 130 ``mc`` interrupted.
 """
 from __future__ import annotations
@@ -14,7 +14,7 @@ import sys
 from modelgen.cli_common import prog_name, start_command
 from modelgen.params import ParameterError
 
-from runtime_py.cli import bench, board, identify, pc, replay, sim, studies
+from runtime_py.cli import analysis, bench, board, identify, pc, replay, sim, studies
 from runtime_py.cli.inputs import add_model_options
 from runtime_py.cli_common import UsageError
 
@@ -26,13 +26,14 @@ def build_parser() -> argparse.ArgumentParser:
     sub = ap.add_subparsers(dest="command", required=True)
     s = sim.add_sim_parser(sub)
     b = bench.add_bench_parser(sub)
-    an, lg = studies.add_analyze_parser(sub)
+    an, de = analysis.add_analysis_parsers(sub)
+    lg = studies.add_legs_parser(sub)
     bc, bl = bench.add_bench_c_parsers(sub)
     rp = replay.add_replay_parser(sub)
     st = studies.add_study_parser(sub)
     mcp = studies.add_mc_parser(sub)
     bs, bb = board.add_board_parsers(sub)
-    for p in (s, b, an, bc, bl, rp, st, lg, bs, bb, mcp):
+    for p in (s, b, an, de, bc, bl, rp, st, lg, bs, bb, mcp):
         add_model_options(p)
     identify.add_identify_parsers(sub)
     pc.add_pc_parsers(sub)
@@ -40,7 +41,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 #: every command, by name
-COMMANDS = {**sim.COMMANDS, **bench.COMMANDS, **studies.COMMANDS, **replay.COMMANDS,
+COMMANDS = {**sim.COMMANDS, **analysis.COMMANDS, **bench.COMMANDS, **studies.COMMANDS, **replay.COMMANDS,
             **board.COMMANDS, **identify.COMMANDS, **pc.COMMANDS}
 
 

@@ -31,7 +31,11 @@ def _fault_schedule(args, ref, params):
     """The ``--fault`` specs as a schedule over the run (None without any)."""
     from runtime_py.sim.faults import schedule
     try:
-        return schedule(args.fault, ref.t.size, params.sample_time)
+        faults = schedule(args.fault, ref.t.size, params.sample_time)
+        if faults is not None and getattr(args, "loop", "python") == "c":
+            from runtime_py.sim.c_loop import fault_table
+            fault_table(faults)              # the kinds the C loop has, refused before the run
+        return faults
     except ValueError as exc:
         raise UsageError(f"--fault: {exc}") from None
 

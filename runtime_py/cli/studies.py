@@ -1,5 +1,5 @@
-"""``study``, ``mc``, ``legs`` and ``analyze``: the robustness tables, the Monte Carlo
-studies, the legs' demand and the loop's stability."""
+"""``study``, ``mc`` and ``legs``: the robustness tables, the Monte Carlo studies and
+the legs' demand."""
 from __future__ import annotations
 
 import math
@@ -165,37 +165,6 @@ def cmd_legs(args) -> int:
     return 0
 
 
-def cmd_analyze(args) -> int:
-    from modelgen.control_design import hover_linearization, lqr_gain
-    from modelgen.model import build_model
-    from runtime_py.studies.analysis import (
-        closed_loop_spectral_radius, paper_dancing_readings, paper_stability_thresholds,
-    )
-
-    params = load_command_params(args.params)
-    compiled = compiled_model(params, args.generated)
-    model = build_model(params)
-    a = hover_linearization(params, model)
-    print("geometric stiffness at the home pose under the holding forces, diag dqdd/dq (1/s^2):")
-    print("  " + "  ".join(f"{n} {v:+.2f}" for n, v in zip(("x", "y", "z", "phi", "theta", "psi"),
-                                                         np.diag(a[6:, :6]))))
-    for paper in (True, False):
-        kp = np.diag(lqr_gain(params, paper=paper)[:, :6])
-        rho = closed_loop_spectral_radius(params, compiled, paper, model)
-        print(f"{'paper' if paper else 'default'} loop: Kp = {np.array2string(kp, precision=3)}; "
-              f"closed loop at hover, spectral radius {rho:.6f} "
-              f"({'UNSTABLE' if rho > 1 else 'stable'})")
-    th = paper_stability_thresholds(params, compiled)
-    print("the paper's loop at hover becomes stable, one change at a time, if:")
-    print(f"  EKF measurement noise R on the leg lengths < {th['R_legs']:.2f} m^2 (paper 10)")
-    print(f"  EKF process noise Q on the velocities > {th['Q_velocities']:.2f} (paper 5)")
-    print(f"  the geometric stiffness were < {th['stiffness_scale']:.3f} x this platform's")
-    print("paper's loop on 'dancing', no noise, exact linearization, e_t at t = 20 s:")
-    for reading, value in paper_dancing_readings(params).items():
-        print(f"  {reading:52s} {value:.5f}")
-    return 0
-
-
 def add_study_parser(sub):
     st = sub.add_parser("study", help="robustness tables: each fault of a list, plants of "
                                       "perturbed parameters, or a real lab's first-day faults "
@@ -212,13 +181,12 @@ def add_study_parser(sub):
     return st
 
 
-def add_analyze_parser(sub):
-    """``analyze``'s and ``legs``' parsers."""
-    an = sub.add_parser("analyze", help="stability of the loops and closed-form references")
+def add_legs_parser(sub):
+    """``legs``' parser."""
     lg = sub.add_parser("legs", help="leg speeds and forces a scenario demands (reference, loop) "
                                   "and which P16 gear ratio can deliver them")
     lg.add_argument("scenario", help="step, dancing, or a CSV file")
-    return an, lg
+    return lg
 
 
 # ---- issue 13, section 3: Monte Carlo studies (runtime_py/studies) --------------
@@ -277,7 +245,10 @@ def _check_mc_run(study) -> None:
         raise StudyInputError(str(exc)) from None
     try:
         from runtime_py.sim.faults import schedule
-        schedule(study.faults, ref.t.size, dt)
+        faults = schedule(study.faults, ref.t.size, dt)
+        if faults is not None and study.loop == "c":
+            from runtime_py.sim.c_loop import fault_table
+            fault_table(faults)              # the kinds the C loop has
     except ValueError as exc:
         raise StudyInputError(f"--fault: {exc}") from None
 
@@ -314,4 +285,4 @@ def add_mc_parser(sub):
 
 
 #: the commands of this group (dispatched by runtime_py.cli.main)
-COMMANDS = {"study": cmd_study, "legs": cmd_legs, "mc": cmd_mc, "analyze": cmd_analyze}
+COMMANDS = {"study": cmd_study, "legs": cmd_legs, "mc": cmd_mc}

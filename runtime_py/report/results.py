@@ -198,7 +198,11 @@ def sim_table(ctx: Context, runs: list, keys=SIM_KEYS, extra=()) -> None:
 
 def section_paper(ctx: Context) -> None:
     ctx.heading("Loop stability at hover, thresholds, closed-form references")
-    ctx.text(ctx.run(["-m", "runtime_py", "analyze"]))
+    ctx.text(ctx.run(["-m", "runtime_py", "analyze", "--no-plots"]))
+    ctx.heading("The default loop's delay margin against the simulated breaking delay")
+    for scenario in ("step", "dancing"):
+        ctx.text(ctx.run(["-m", "runtime_py", "analyze", "--margins-only", "--no-plots",
+                          "--scenario", scenario, "--breaking-delay"]))
     ctx.heading("The scenarios by mode (seed 0)")
     modes = [[], ["--paper"], ["--paper", "--noise-scale", "0"], ["--paper", "--fl-at-true-state"],
              ["--paper", "--fl-at-true-state", "--noise-scale", "0"]]
@@ -356,7 +360,8 @@ def section_board(ctx: Context) -> None:
 
 SECTIONS = [
     Section("paper", "The paper's scenarios and figures, by command",
-            "sim step/dancing in each mode (metrics from --json), analyze's thresholds, "
+            "sim step/dancing in each mode (metrics from --json), analyze's thresholds and "
+            "margins (the delay margin against the simulated breaking delay), "
             "the noise-scale and MuJoCo tables", section_paper),
     Section("faults", "Faults, stuck channels, plant mismatch, the lab",
             "study faults (step, dancing), stuck, mismatch (step, dancing), lab", section_faults),

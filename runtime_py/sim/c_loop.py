@@ -123,6 +123,10 @@ def fault_table(faults) -> tuple[ctypes.Array | None, bool]:
     if not isinstance(faults, FaultSchedule):
         raise ValueError("the C loop takes faults as a runtime_py.sim.faults.FaultSchedule, "
                          f"not {type(faults).__name__}")
+    for f in faults.faults:
+        if f.name not in FAULT_KINDS:
+            raise ValueError(f"the C loop has no {f.name} fault ({f.spec!r}): "
+                             "run it with --loop python")
     table = (Fault * max(1, len(faults.faults)))()
     for row, f, (k0, k1) in zip(table, faults.faults, faults.windows):
         row.kind, row.k0, row.k1 = FAULT_KINDS[f.name], k0, k1

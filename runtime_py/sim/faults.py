@@ -39,6 +39,8 @@ CHANNELS = ("s1", "s2", "s3", "s4", "s5", "s6", "phi", "theta", "psi", "wx", "wy
 KEYS = ("t", "d", "leg", "channel", "group", "value", "rate")
 #: the sensor groups of ``delay``'s ``group`` key: their y indices
 GROUPS = {"legs": tuple(range(6)), "imu": tuple(range(6, 12))}
+#: force-delay's largest value (samples)
+MAX_FORCE_DELAY = 1000
 EULER = (6, 7, 8)
 GYRO = (9, 10, 11)
 
@@ -73,6 +75,11 @@ KINDS = {
     "noise-scale": Kind("the sensor noise times value", ("value",), to_end=True, stage="scale"),
     "delay": Kind("measurements value samples late (group=legs or imu: only that group's; "
                   "default all)", ("value",), ("group",), to_end=True, stage="delay"),
+    "force-delay": Kind("the plant gets the forces (P16 legs: the duties) value samples late, "
+                        "a fraction f of a sample as (1 - f) F[k - m] + f F[k - m - 1]; the "
+                        "controller is not told (an actuator's or a bus's lag): the loop's "
+                        "delay margin (analyze) says how much it takes", ("value",),
+                        to_end=True, stage="force-delay"),
     "force-loss": Kind("that actuator delivers value times its force (P16 legs: the motor "
                        "gets value times the commanded duty, so its force from the duty, at "
                        "stall, is value times)", ("leg", "value"), to_end=True, stage="actuator"),
@@ -171,6 +178,9 @@ def _check_value(name: str, value: float, spec: str) -> None:
         raise ValueError(f"fault {spec!r}: value must be >= 0")
     if name == "delay" and (value < 0 or value != int(value)):
         raise ValueError(f"fault {spec!r}: value is a number of samples, an integer >= 0")
+    if name == "force-delay" and not 0 <= value <= MAX_FORCE_DELAY:
+        raise ValueError(f"fault {spec!r}: value is a number of samples in "
+                         f"[0, {MAX_FORCE_DELAY}]")
 
 
 def parse_fault(spec: str, dt: float) -> Fault:
@@ -220,6 +230,7 @@ class FaultSchedule:
             self.windows.append((k0, k1))
         self._held = [np.zeros(len(f.channels)) for f in self.faults]
         self._history = np.zeros((n_samples, 12))     # y before the delay stage
+        self._inputs = np.zeros((n_samples, 6))       # the plant's inputs before force-delay
 
     @property
     def specs(self) -> list[str]:
@@ -264,6 +275,14 @@ class FaultSchedule:
         N, or on P16 legs the duties u (6,) (module docstring)."""
         for f, _, _ in self._active("actuator", k):
             u[f.leg] *= f.value
+        self._inputs[k] = u
+        for f, _, _ in self._active("force-delay", k):
+            whole = int(math.floor(f.value))
+            frac = f.value - whole
+            # before the run's first input, its first (the plant was at rest under it)
+            u[:] = (1.0 - frac) * self._inputs[max(k - whole, 0)]
+            if frac:
+                u += frac * self._inputs[max(k - whole - 1, 0)]
 
 
 def _apply_sensor(f: Fault, since: int, dt: float, y: np.ndarray, held: np.ndarray) -> None:

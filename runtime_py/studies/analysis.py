@@ -68,7 +68,7 @@ def paper_dancing_readings(params) -> dict[str, float]:
     }
 
 
-def _ekf_arguments(tuning, z: float) -> tuple:
+def ekf_arguments(tuning, z: float) -> tuple:
     """The constant inputs of the generated ``ekf_step`` after (x, P, a, y):
     every channel used, the tuning's Q, R, A, B and Phi at height z, no gate
     (a linear analysis)."""
@@ -82,7 +82,7 @@ def _ekf_arguments(tuning, z: float) -> tuple:
 def steady_state_covariance(compiled, tuning, xi: np.ndarray, steps: int = 3000) -> np.ndarray:
     """The EKF's covariance after ``steps`` cycles at a fixed state, (NE x NE)
     for the estimator's state x = (xi, d, e, b)."""
-    args = _ekf_arguments(tuning, xi[2])
+    args = ekf_arguments(tuning, xi[2])
     P = tuning.initial_covariance.copy()
     y = compiled.measurement(xi)
     x = np.concatenate([xi, np.zeros(NE - 12)])
@@ -121,7 +121,7 @@ def closed_loop_spectral_radius(params, compiled, paper: bool, model=None, tunin
     xi_d = np.concatenate([params.home_pose, np.zeros(6)])
     xi_d[2] = 0.4
     P = steady_state_covariance(compiled, tuning, xi_d)
-    args = _ekf_arguments(tuning, xi_d[2])
+    args = ekf_arguments(tuning, xi_d[2])
     no_limits = np.array([-np.inf, np.inf])
     zeros6 = np.zeros(6)
     F0 = compiled.fl_lqr_control(xi_d, xi_d, zeros6, K, no_limits)[0]

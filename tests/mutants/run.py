@@ -129,8 +129,33 @@ HMI_PAGE = ["tests/test_hmi_browser.py", "-k", "page_logic"]
 DAY_ONE_SELF_TEST = ["tests/test_board_day_one.py", "-k", "self_test"]
 DAY_ONE_TIMING = ["tests/test_board_day_one.py", "-k", "timing_on_the_host"]
 DAY_ONE_WIRING = ["tests/test_board_day_one.py", "-k", "check_wiring"]
+#: the loop's margins, design, force-delay (the simulated breaking delay: slow)
+MARGINS = ["tests/test_margins.py", "-m", "not slow"]
+MARGINS_SIM = ["tests/test_margins.py", "-k", "simulated_loop_breaks"]
 
 MUTANTS = [
+    ("margins: the cut loop closed with negative feedback", "runtime_py/studies/margins.py",
+     "        return control.feedback(self.plant, self.controller, sign=1)",
+     "        return control.feedback(self.plant, self.controller, sign=-1)", MARGINS),
+    ("margins: the delay margin is the phase margin, not over the crossover",
+     "runtime_py/studies/margins.py",
+     "        if pm / w < best[0]:\n            best = (pm / w, w)\n    return best\n\n\ndef uniform",
+     "        if pm < best[0]:\n            best = (pm, w)\n    return best\n\n\ndef uniform", MARGINS),
+    ("margins: an axis broken with the others open", "runtime_py/studies/margins.py",
+     "    return m[:, i, i] - np.einsum(", "    return m[:, i, i] + 0 * np.einsum(", MARGINS),
+    ("margins: the forces' fraction of a sample late dropped", "runtime_py/studies/margins.py",
+     "    taps = {whole: 1.0 - frac, whole + 1: frac}", "    taps = {whole: 1.0, whole + 1: 0.0}",
+     MARGINS),
+    ("force-delay: the fraction of a sample dropped", "runtime_py/sim/faults.py",
+     "            if frac:\n                u += frac", "            if False:\n                u += frac",
+     MARGINS),
+    ("design: the velocity weight without the 2 kp of the Riccati equation",
+     "runtime_py/studies/design.py",
+     "    return r * wn ** 4, max(0.0, 2.0 * r * wn ** 2 * (2.0 * damping ** 2 - 1.0))",
+     "    return r * wn ** 4, max(0.0, 2.0 * r * wn ** 2 * (2.0 * damping ** 2))", MARGINS),
+    ("delay study: a run that stops counts as holding", "runtime_py/studies/delay.py",
+     "    if stopped is not None or result is None:\n        return True",
+     "    if stopped is not None or result is None:\n        return False", MARGINS_SIM),
     ("drive efficiency: driving and back-driven swapped", "modelgen/drive.py",
      "    w = 0.5 * (1 + cs.tanh(force * s_dot / d.power_smoothing))",
      "    w = 0.5 * (1 - cs.tanh(force * s_dot / d.power_smoothing))", DRIVE),
