@@ -166,6 +166,9 @@ class PythonController(Estimator, Law):
     of the linearization there while u still comes from the estimate.
     """
 
+    #: the stuck and the drift tests' classes (runtime_py.reference.fast: leaner ones)
+    health_class, drift_class = ChannelHealth, DriftTest
+
     def __init__(self, backend, paper: bool = False, feedforward: bool | None = None,
                  saturate: bool = True, true_state: bool = False,
                  fl_at_true_state: bool = False, drive: str | None = None):
@@ -215,11 +218,11 @@ class PythonController(Estimator, Law):
         self._ctrl.in_buf[4][:] = self.limits
         # the stuck test (runtime_py.reference.channel_health); none in the paper's mode
         driven = drive is not None
-        self.health = ChannelHealth(np.zeros(12, dtype=np.int64) if paper
+        self.health = self.health_class(np.zeros(12, dtype=np.int64) if paper
                                     else stuck_windows(c, self.r, driven),
                                     channel_noise(c, self.r, driven)[0])
         # the drift test (channel_health): on the innovations at the prediction
-        self.drift = DriftTest(enabled=self.tuning.gate_sigma > 0)
+        self.drift = self.drift_class(enabled=self.tuning.gate_sigma > 0)
         self._meas = fns["measurement_and_jacobian"]
         self._jac_rows = jacobian_rows(backend.generated)
         self.reset()

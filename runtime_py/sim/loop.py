@@ -42,14 +42,21 @@ from runtime_py.sim.sensors import potentiometer_legs, sensor_noise
 
 
 class _PythonLoop:
-    """The Python runtime's controller (:mod:`runtime_py.reference.controller`) in the loop."""
+    """The Python runtime's controller in the loop: :mod:`runtime_py.reference.fast`'s
+    ``FastController``, or with ``controller="python-reference"`` the reference
+    implementation it equals (:mod:`runtime_py.reference.controller`)."""
 
     def __init__(self, backend, opt: SimOptions, reference: Reference, feedforward: bool):
-        from runtime_py.reference.controller import PythonController
-        self.ctrl = PythonController(backend, paper=opt.paper, feedforward=feedforward,
-                                     saturate=opt.saturate, true_state=not opt.use_ekf,
-                                     fl_at_true_state=opt.fl_at_true_state,
-                                     drive=opt.drive if opt.actuators == "p16" else None)
+        # the fast path by default; "python-reference": the readable reference
+        # implementation (the benchmark's and the equivalence test's)
+        if opt.controller == "python-reference":
+            from runtime_py.reference.controller import PythonController as controller
+        else:
+            from runtime_py.reference.fast import FastController as controller
+        self.ctrl = controller(backend, paper=opt.paper, feedforward=feedforward,
+                               saturate=opt.saturate, true_state=not opt.use_ekf,
+                               fl_at_true_state=opt.fl_at_true_state,
+                               drive=opt.drive if opt.actuators == "p16" else None)
         self._ref = reference
         self.name = self.ctrl.tuning.name if opt.use_ekf else "none (true state)"
 

@@ -24,6 +24,13 @@ ACTUATORS = ("ideal", "p16")
 DRIVE_LAWS = ("static", "feedforward", "governed", "servo")
 
 
+#: the controller in the loop: the Python runtime's (its fast path,
+#: runtime_py.reference.fast), the same algorithm in its readable reference
+#: implementation (runtime_py.reference.controller: the benchmark's and the
+#: equivalence test's), or the C runtime's
+CONTROLLERS = ("python", "python-reference", "c")
+
+
 #: where the loop runs: this module's Python loop, or one C call (runtime_py.sim.c_loop)
 LOOPS = ("python", "c")
 
@@ -54,8 +61,9 @@ class SimOptions:
     #: evaluate M, h, J of the feedback linearization at the true state while u
     #: still comes from the estimate: a simulation-only idealization (docs/guides/simulation.md)
     fl_at_true_state: bool = False
-    #: "python": the EKF and control law of this module (generated ekf_step and
-    #: fl_lqr_control); "c": the C runtime's controller (runtime_c/) through ctypes
+    #: "python": the EKF and control law of the Python runtime (generated ekf_step
+    #: and fl_lqr_control; "python-reference" the same in its reference
+    #: implementation, CONTROLLERS); "c": the C runtime's controller (runtime_c/) through ctypes
     controller: str = "python"
     #: every sensor standard deviation times this (>= 0; 0 = noise-free, as
     #: ``sensor_noise=False``); the EKF tuning is not changed
@@ -79,8 +87,9 @@ class SimOptions:
 
 def validate_options(opt: SimOptions) -> None:
     """Raise ValueError naming the first option that is out of its range."""
-    if opt.controller not in ("python", "c"):
-        raise ValueError(f"controller must be 'python' or 'c', not {opt.controller!r}")
+    if opt.controller not in CONTROLLERS:
+        raise ValueError(f"controller must be one of {', '.join(CONTROLLERS)}, "
+                         f"not {opt.controller!r}")
     scale = opt.noise_scale
     if isinstance(scale, bool) or not isinstance(scale, (int, float, np.floating, np.integer)) \
             or not math.isfinite(scale) or scale < 0:

@@ -1,0 +1,434 @@
+"""The Python controller's fast path: :class:`FastController`, the algorithm of
+:class:`runtime_py.reference.controller.PythonController` with far fewer Python
+and numpy calls per sample (the default of ``sim``'s Python loop).
+
+``PythonController`` stays the readable statement of the algorithm (the C
+runtime's parity oracle); this class overrides only the methods of the common
+sample (the screening, the ring buffer, one EKF cycle with its drift test, the
+health check, the law) with the same arithmetic on preallocated arrays:
+
+- the height schedules (Phi, Q, the mean step, the e columns) are interpolated
+  once per cycle at one point (:func:`schedule_point`), from tables whose
+  differences are computed once, straight into the generated ``ekf_step``'s
+  input buffers (column-major views, no reshaped copies);
+- the finite and range checks are one reduction each (``a.min() >= lo`` is
+  ``np.all(a >= lo)``, NaN included), the screening's bounds one pair of arrays;
+- the drift test's parity residuals solve all their channels in one call, and
+  the stuck and drift tests' per-channel loops run vectorized
+  (:class:`FastChannelHealth`, :class:`FastDriftTest`) unless a channel is
+  isolated, where the reference's loops run;
+- the rare paths (a start or re-initialization, a lost estimate, the replay of
+  delayed fusion, the drive stages' duties) are the reference's own methods.
+
+The results equal the reference's to rounding (tests/test_fast_controller.py:
+states, covariances, statuses and counters over runs with faults);
+``python -m runtime_py bench-loop`` measures both.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from modelgen.control_design import NE
+from modelgen.model import EFF, NB, ND, NEF
+
+from runtime_py.contracts import (
+    DRIFT_CLIP, DRIFT_H, DRIFT_K, DRIFT_MIN_REDUNDANCY, ERR_ESTIMATOR, ERR_ILL_CONDITIONED,
+    ERR_MEASUREMENT_NONFINITE, ERR_MEASUREMENT_RANGE, ERR_NUMERIC, ERR_UNOBSERVABLE,
+    LEG_LENGTH_MARGIN, LEG_WEAK_EFFECTIVENESS, MAX_BODY_RATE, MAX_JACOBIAN_CONDITION,
+    MAX_TILT_ANGLE, MAX_YAW_ANGLE, OK, REINIT_CONTRADICTED_SAMPLES, STUCK_EVIDENCE,
+    WARN_CHANNEL_ISOLATED, WARN_GATED, WARN_REINITIALIZED,
+)
+from runtime_py.reference.channel_health import (
+    ChannelHealth, DriftTest, pose_observable, wrapped_innovations,
+)
+from runtime_py.reference.controller import PythonController, most_severe
+
+TWO_PI = 2.0 * math.pi
+
+
+def schedule_point(heights: list[float], z: float) -> tuple[int, float | None]:
+    """Where :func:`runtime_py.reference.ekf.interpolate` evaluates its tables
+    at height z: (i, w), the value tables[i] + w (tables[i + 1] - tables[i]),
+    or (i, None), tables[i] itself (one height, or z at or beyond an end)."""
+    if len(heights) == 1 or not z > heights[0]:
+        return 0, None
+    if z >= heights[-1]:
+        return len(heights) - 1, None
+    i = min(int((z - heights[0]) / (heights[1] - heights[0])), len(heights) - 2)
+    return i, (z - heights[i]) / (heights[i + 1] - heights[i])
+
+
+class Schedule:
+    """Tables (n, ...) of a height schedule, their differences precomputed:
+    ``at(i, w, out)`` writes the interpolated value into ``out`` (any layout)."""
+
+    def __init__(self, tables: np.ndarray):
+        self.tables = np.array(tables, dtype=float)
+        self.diffs = self.tables[1:] - self.tables[:-1]
+
+    def at(self, i: int, w: float | None, out: np.ndarray) -> np.ndarray:
+        if w is None:
+            out[...] = self.tables[i]
+        else:
+            np.multiply(self.diffs[i], w, out=out)
+            np.add(self.tables[i], out, out=out)
+        return out
+
+
+def parity_residuals_batched(nu, h_pose, r, kept, watched) -> np.ndarray:
+    """:func:`runtime_py.reference.channel_health.parity_residuals` with the
+    information summed in channel order as there and every channel's solve in
+    one call: z (12,), NaN where none."""
+    z = np.full(12, math.nan)
+    idx = np.flatnonzero(kept)
+    rows, rk = h_pose[idx], r[idx]
+    lam = (rows[:, :, None] * rows[:, None, :] / rk[:, None, None]).sum(axis=0)
+    b = (rows * (nu[idx] / rk)[:, None]).sum(axis=0)
+    try:
+        low = np.linalg.cholesky(lam)
+    except np.linalg.LinAlgError:
+        return z
+    dq = np.linalg.solve(low.T, np.linalg.solve(low, b))
+    kept_or_watched = kept | watched
+    sel = np.flatnonzero(kept_or_watched)
+    w = np.linalg.solve(low, h_pose[sel].T)
+    ww = (w * w).sum(axis=0)
+    var = np.where(kept[sel], r[sel] - ww, r[sel] + ww)
+    ok = var > DRIFT_MIN_REDUNDANCY * r[sel]
+    z[sel[ok]] = (nu[sel[ok]] - h_pose[sel[ok]] @ dq) / np.sqrt(var[ok])
+    return z
+
+
+class FastChannelHealth(ChannelHealth):
+    """The stuck test of :class:`ChannelHealth`, vectorized while no channel is
+    isolated (the reference's loop otherwise)."""
+
+    def update(self, y: np.ndarray, usable: np.ndarray) -> np.ndarray:
+        if self.isolated.any():
+            return super().update(y, usable)
+        seen = usable & self.have_last
+        fresh = bool((seen & (np.abs(y - self.last) >= STUCK_EVIDENCE * self.sigmas)).any())
+        repeat = seen & (y == self.last)
+        np.copyto(self.last, y, where=usable)
+        self.have_last |= usable
+        if not fresh:
+            return self.isolated
+        tested = usable & (self.windows > 0)
+        self.repeats[tested & ~repeat] = 0
+        self.repeats[tested & repeat] += 1
+        flagged = tested & (self.repeats + 1 >= self.windows)
+        if flagged.any():
+            self.isolated |= flagged
+            self.clean[flagged] = 0
+            self.isolations[flagged] += 1
+        return self.isolated
+
+
+class FastDriftTest(DriftTest):
+    """The drift test of :class:`DriftTest`, vectorized while no channel is out
+    for drift (the reference's loop otherwise)."""
+
+    def update(self, z_parity: np.ndarray, accepted: np.ndarray, watched: np.ndarray) -> int:
+        if not self.enabled or self.drifting.any():
+            return super().update(z_parity, accepted, watched)
+        z = z_parity[:9]
+        active = accepted[:9] & np.isfinite(z)
+        zc = np.minimum(np.maximum(np.where(active, z, 0.0), -DRIFT_CLIP), DRIFT_CLIP)
+        high, low = self.parity[0, :9], self.parity[1, :9]
+        np.copyto(high, np.maximum(0.0, high + zc - DRIFT_K), where=active)
+        np.copyto(low, np.maximum(0.0, low - zc - DRIFT_K), where=active)
+        g = np.where(active, np.maximum(high, low), -math.inf)
+        which = int(np.argmax(g))
+        if not g[which] > DRIFT_H:
+            return -1
+        self.drifting[which], self.clean[which] = True, 0
+        self.readmit[:, which] = 0.0
+        self.isolations[which] += 1
+        self.parity[:, :9] = 0.0
+        return which
+
+
+class FastController(PythonController):
+    """:class:`PythonController` with the common sample's methods lean (see the
+    module docstring); the same interface, the same results to rounding."""
+
+    health_class, drift_class = FastChannelHealth, FastDriftTest
+
+    def __init__(self, backend, **options):
+        super().__init__(backend, **options)
+        t = self.tuning
+        self._heights = [float(v) for v in t.heights]
+        self._phi_tab, self._q_tab = Schedule(t.transitions), Schedule(t.process_noises)
+        self._e_tab = None
+        if t.disturbance and t.force_inputs is not None:
+            self._e_tab = Schedule(t.driven_force_inputs if self.drive is not None
+                                   else t.force_inputs)
+            self._e_cols = np.empty((12, NEF))
+        self._d_block = (np.diag(np.full(ND, self.driven_q_d))
+                         if self.drive is not None and t.disturbance else None)
+        self._psi_tab = None if t.mean_steps is None else Schedule(t.mean_steps)
+        self._psi = np.empty((12, 12))
+        self._a, self._b = np.array(t.mean_transition, dtype=float), np.array(t.input_matrix, dtype=float)
+        if self._psi_tab is not None:
+            self._a, self._b = np.eye(NE), np.zeros((NE, 6))
+        self._eye_block = np.eye(NE)[:12, 6:12].copy()
+        ekf = self._ekf
+        # column-major views of ekf_step's buffers: Phi, Q, A, B, P in and out
+        self._phi_in, self._q_in, self._a_in, self._b_in, self._p_in = (
+            ekf.in_buf[i].reshape(shape, order="F")
+            for i, shape in ((9, (NE, NE)), (5, (NE, NE)), (7, (NE, NE)), (8, (NE, 6)),
+                             (1, (NE, NE))))
+        self._p_out = ekf.out_buf[1].reshape((NE, NE), order="F")
+        # the pose columns of the pose channels' Jacobian rows: one gather
+        h_dst, h_src = [], []
+        for i in range(9):
+            cols, pos = self._jac_rows[i]
+            h_dst += [i * 6 + int(col) for col in cols[cols < 6]]
+            h_src += [int(p) for p in pos[cols < 6]]
+        self._h_dst, self._h_src = np.array(h_dst, dtype=np.intp), np.array(h_src, dtype=np.intp)
+        self._h_pose = np.zeros((9, 6))
+        self._nu = np.empty(12)
+        bounds = [(self.min_length - LEG_LENGTH_MARGIN, self.max_length + LEG_LENGTH_MARGIN)] * 6
+        bounds += [(-MAX_TILT_ANGLE, MAX_TILT_ANGLE)] * 2 + [(-MAX_YAW_ANGLE, MAX_YAW_ANGLE)]
+        bounds += [(-MAX_BODY_RATE, MAX_BODY_RATE)] * 3
+        self._lo, self._hi = (np.array(v) for v in zip(*bounds))
+        self._offset = bool(self.leg_offset.any())
+        self._leg_room = (self.min_length + LEG_LENGTH_MARGIN, self.max_length - LEG_LENGTH_MARGIN)
+        self._workspace = (self.min_length - LEG_LENGTH_MARGIN, self.max_length + LEG_LENGTH_MARGIN)
+
+    # ---- step 1 and the ring buffer -----------------------------------------
+
+    def _screen(self, y, happened: set):
+        # |v| <= m is -m <= v <= m, and a NaN or an infinity fails a bound:
+        # in bounds is finite and plausible (controller.usable_channels)
+        screened = (y >= self._lo) & (y <= self._hi)
+        self._servo_use[:] = False
+        if not screened.all():
+            happened.add(ERR_MEASUREMENT_NONFINITE if not np.isfinite(y).all()
+                         else ERR_MEASUREMENT_RANGE)
+            self._counts[1] += ~screened
+        return self._isolate(y, screened, happened)
+
+    def _isolate(self, y, screened, happened: set):
+        """The stuck and drift tests' part of :meth:`PythonController._screen`."""
+        isolated = self.health.update(y, screened) | self.drift.drifting
+        if not isolated.any():
+            return screened, screened.copy()
+        usable = screened & ~isolated
+        happened.add(WARN_CHANNEL_ISOLATED)
+        pose = self.x[:6] if self.started else self.home
+        if not pose_observable(self.leg_jacobian(pose), self.r, usable):
+            happened.add(ERR_UNOBSERVABLE)
+        return screened, usable
+
+    def _buffer(self, k: int, y, usable, screened, happened: set) -> None:
+        legs, imu = self.ages
+        if legs != imu or legs > self.horizon:
+            return super()._buffer(k, y, usable, screened, happened)
+        b = self.buffer_samples
+        self._ring_accel[(k - 1) % b] = self.accel
+        self._ring_law[(k - 1) % b] = self.x_now
+        self._ring_force[(k - 1) % b] = (self._drive_effort if self.drive is not None
+                                         else self.forces if self.have_forces else self.holding)
+        self._drive_effort[:] = 0.0
+        slot = (k - legs) % b
+        if legs:                       # the sample's own slot: no reading taken then arrives
+            self._ring_use[k % b] = False
+            self._ring_screened[k % b] = False
+            self._ring_y[k % b] = 0.0
+        self._ring_y[slot], self._ring_use[slot], self._ring_screened[slot] = y, usable, screened
+
+    # ---- steps 3 and 4 ---------------------------------------------------------
+
+    def _fuse(self, e, k: int, y, legs_usable: bool, happened: set) -> bool:
+        x, P, h = e.x, e.P, e.h
+        b = self.buffer_samples
+        slot, slot_h = (h + 1) % b, h % b
+        y_h, use_h = self._ring_y[slot].copy(), self._ring_use[slot].copy()
+        replay = None if (x == self._ring_law[slot_h]).all() else self._replay_step(x, h)
+        x, P, accepted, gated, drift_terms = self._ekf_cycle(
+            x, P, y_h, use_h, self._ring_accel[slot_h], self._ring_force[slot_h], replay)
+        e.x, e.P, e.h = x, P, h + 1
+        if self.drive is not None:
+            self._servo_legs[:], self._servo_use[:] = y_h[:6], accepted[:6]
+        if not (np.isfinite(x).all() and np.isfinite(P).all()):
+            self._lose(k)
+            happened.add(ERR_NUMERIC)
+            return False
+        if drift_terms is not None:
+            nu, h_pose = drift_terms
+            watched = self._ring_screened[slot] & self.drift.drifting
+            z_parity = parity_residuals_batched(nu, h_pose, self.r, accepted[:9], watched[:9])
+            self.drift.update(z_parity, accepted, watched)
+        self._counts[0] += accepted
+        contradicted = False
+        if gated.any():
+            self._counts[2] += gated
+            happened.add(WARN_GATED)
+            contradicted = bool(use_h[:6].all() and gated[:6].sum() >= 2)
+        e.no_leg = 0 if accepted[:6].any() else e.no_leg + 1
+        e.contradicted = e.contradicted + 1 if contradicted else 0
+        e.x_now = self._forward(x, k, e.h)
+        if (e.no_leg >= self.reinit_samples or e.contradicted >= REINIT_CONTRADICTED_SAMPLES
+                or not self._healthy(e.x_now, P)):
+            start = self._fk_start(y[:6]) if legs_usable else None
+            if start is not None:
+                e.x, e.P = start
+                e.x_now, e.h = e.x, k
+                happened.add(WARN_REINITIALIZED)
+                e.reinit, e.no_leg, e.contradicted = True, 0, 0
+                self.accel[:] = 0.0
+            else:
+                e.lost = True
+                happened.add(ERR_ESTIMATOR)
+        return True
+
+    def _healthy(self, x, P) -> bool:
+        if not (np.isfinite(x).all() and np.isfinite(P).all()):
+            return False
+        self._legs.in_buf[0][:] = x[:6]
+        self._legs.call()
+        s = self._legs.out_buf[0]
+        lo, hi = self._workspace
+        if not (s.min() >= lo and s.max() <= hi and np.abs(x[3:5]).max() <= MAX_TILT_ANGLE):
+            return False
+        try:
+            np.linalg.cholesky(P if self.tuning.disturbance else P[:12, :12])
+        except np.linalg.LinAlgError:
+            return False
+        return True
+
+    def _ekf_cycle(self, x, P, y, usable, accel, effort, x_pred=None):
+        if x_pred is not None:         # a replayed prediction: the reference's cycle
+            return super()._ekf_cycle(x, P, y, usable, accel, effort, x_pred)
+        ekf = self._ekf
+        i, w = schedule_point(self._heights, float(x[2]))
+        self._phi_tab.at(i, w, self._phi_in)
+        if self._e_tab is not None:    # the e columns: at the forces over the sample
+            np.multiply(self._e_tab.at(i, w, self._e_cols), effort,
+                        out=self._phi_in[:12, EFF:EFF + NEF])
+        self._q_tab.at(i, w, self._q_in)
+        if self._d_block is not None:
+            self._q_in[12:12 + ND, 12:12 + ND] = self._d_block
+        a, b = self._mean_prediction(i, w)
+        self._a_in[...], self._b_in[...] = a, b
+        drift_terms = self._innovations(x, y, accel, a, b) if self.drift.enabled else None
+        ekf.in_buf[0][:] = x
+        self._p_in[...] = P
+        ekf.in_buf[2][:] = accel
+        y_in = ekf.in_buf[3]
+        y_in[:] = 0.0
+        np.copyto(y_in, y, where=usable)
+        ekf.in_buf[4][:] = usable
+        ekf.call()
+        x_next, _, accepted, gated, nis = ekf.out_buf
+        accepted, gated, nis = accepted > 0.5, gated > 0.5, float(nis[0])
+        self._innovation = (nis, int(np.count_nonzero(accepted)))
+        x_next, P_next = x_next.copy(), self._p_out.copy()
+        if self.tuning.disturbance:
+            if gated[12 - NB:].any() or self.gyro_gated.any():
+                self._restart_gated_gyro_bias(gated, x_next, P_next)
+            if (x_next[EFF:EFF + NEF] < LEG_WEAK_EFFECTIVENESS).any():
+                self._restart_declared_effectiveness(x_next, P_next)
+            else:
+                self.weak_run = 0
+            self._restart_surprised_effectiveness(nis, P_next)
+        return x_next, P_next, accepted, gated, drift_terms
+
+    def _mean_prediction(self, i: int, w: float | None):
+        """A, B of :func:`runtime_py.reference.ekf.mean_prediction` at the
+        schedule point (i, w), in this object's arrays."""
+        if self._psi_tab is not None:
+            psi = self._psi_tab.at(i, w, self._psi)
+            np.add(self._eye_block, psi[:, :6], out=self._a[:12, 6:12])
+            self._a[:12, 12:12 + ND] = psi[:, 6:]
+            self._b[:12] = psi[:, 6:]
+        return self._a, self._b
+
+    def _innovations(self, x, y, accel, a, b):
+        """:meth:`Estimator._innovations_at_prediction` on preallocated arrays."""
+        f = self._meas
+        np.add(a @ x, b @ accel, out=f.in_buf[0])
+        f.call()
+        y_pred, nz = f.out_buf[0], f.out_buf[1]
+        self._h_pose.reshape(-1)[self._h_dst] = nz[self._h_src]
+        nu = np.subtract(y, y_pred, out=self._nu)
+        angles = nu[6:9].tolist()
+        if not all(map(math.isfinite, angles)):
+            return wrapped_innovations(y, y_pred), self._h_pose
+        nu[6:9] = [v - TWO_PI * math.floor((v + math.pi) / TWO_PI) for v in angles]
+        return nu, self._h_pose
+
+    # ---- steps 2 and 5 -------------------------------------------------------
+
+    def _reference(self, x, q_des, qd_des, qdd_des):
+        # |v| <= m fails for a NaN or an infinity: the finite checks of qd, qdd
+        ok = (np.isfinite(q_des).all() and (np.abs(qd_des) <= self.max_rate).all()
+              and (np.abs(qdd_des) <= self.max_accel).all())
+        if ok:
+            self._legs.in_buf[0][:] = q_des
+            self._legs.call()
+            s = self._legs.out_buf[0]
+            lo, hi = self._leg_room
+            ok = bool(s.min() >= lo and s.max() <= hi)
+        if ok:
+            self.hold = np.array(q_des, dtype=float)
+            return q_des, qd_des, qdd_des, False
+        pose = self.hold if self.hold is not None else x[:6].copy()
+        return pose, np.zeros(6), np.zeros(6), True
+
+    def _control(self, x, ref, xi_true=None):
+        if self.fl_at_true_state:
+            return super()._control(x, ref, xi_true)
+        q_ref, qd_ref, qdd_ref = ref
+        ctrl = self._ctrl
+        self._jac.in_buf[0][:] = x[:6]
+        self._jac.call()
+        jt = self._jac.out_buf[0].reshape((6, 6), order="F").T
+        try:     # cond_1 = ||J^T||_1 ||J^-T||_1, the 1-norm the max column sum (np.linalg.norm)
+            cond = np.abs(jt).sum(axis=0).max() * np.abs(np.linalg.inv(jt)).sum(axis=0).max()
+        except np.linalg.LinAlgError:
+            cond = math.inf
+        if not cond <= MAX_JACOBIAN_CONDITION:
+            return ERR_ILL_CONDITIONED, None, None
+        ctrl.in_buf[0][:] = x[:12]
+        ctrl.in_buf[1][:6], ctrl.in_buf[1][6:] = q_ref, qd_ref
+        np.subtract(qdd_ref if self.feedforward else 0.0, x[12:12 + ND], out=ctrl.in_buf[2])
+        ctrl.call()
+        F, u, u_applied = ctrl.out_buf
+        F, a = self._effective(x, F, u if self.paper else u_applied)
+        if not (np.isfinite(F).all() and np.isfinite(a).all()):
+            return ERR_NUMERIC, None, None
+        return OK, F, a
+
+    def _effective(self, x, f_des, a):
+        k = self._effectiveness(x) if self.drive is None else np.ones(NEF)
+        f_cmd = f_des / k
+        lo, hi = self.limits
+        if f_cmd.min() >= lo and f_cmd.max() <= hi:
+            return f_cmd, a.copy()
+        return super()._effective(x, f_des, a)
+
+    def _finish(self, happened: set) -> int:
+        if not happened:
+            self.conditions = 0
+            return OK
+        self.conditions = sum(1 << code for code in happened)
+        return most_severe(self.conditions)
+
+    def step(self, y, q_des, qd_des, qdd_des, xi_true=None):
+        if self.true_state or self._offset or self.drive is not None:
+            return super().step(y, q_des, qd_des, qdd_des, xi_true)
+        y = np.asarray(y, dtype=float)
+        happened = set()
+        self._innovation = (math.nan, 0)
+        screened, usable = self._screen(y, happened)
+        k = self.sample
+        self.sample += 1
+        self._buffer(k, y, usable, screened, happened)
+        est = self._estimate(k, y, bool(usable[:6].all()), happened)
+        if est is None:
+            return self._finish(happened), self._fallback()
+        return self._act(k, est, q_des, qd_des, qdd_des, xi_true, happened)
