@@ -149,3 +149,18 @@ def test_schedules_equal_interpolate(params, compiled):
         i, w = fast.schedule_point(heights, float(z))
         np.testing.assert_array_equal(table.at(i, w, out),
                                       ekf.interpolate(tuning.heights, tuning.transitions, z))
+
+
+def test_bench_loop_prints_both_implementations(capsys):
+    """``bench-loop``'s lines of the Python loop: the two real-time factors' ratio
+    and both instruction counts, with the targets' verdicts."""
+    from runtime_py.bench import c_loop
+
+    walls = {"Python loop, Python controller (sim)": 1.0, c_loop.PY_REFERENCE: 5.0}
+    c_loop.print_python_loop(walls, 60.0, {"python": 350_000.0, "python-reference": 1_400_000.0})
+    out = capsys.readouterr().out
+    assert "60x real time, 5.00x the real-time factor of the reference" in out
+    assert "(12x; target 4x: met)" in out
+    assert "350,000, reference implementation 1,400,000 (4.00x fewer; target 400,000: met)" in out
+    c_loop.print_python_loop({**walls, c_loop.PY_REFERENCE: 2.0}, 60.0, None)
+    assert "target 4x: NOT met" in capsys.readouterr().out

@@ -14,15 +14,21 @@ Figures printed, all measured in one run:
   ``sim``: the Python controller on the generated ekf_step), of the Python
   loop with the C controller, and of the C loop (``--loop c``), best of
   several runs each; the C loop's instructions per sample (callgrind on
-  ``stewart_sim_bench``), split into the controller, the plant and the rest.
+  ``stewart_sim_bench``), split into the controller, the plant and the rest;
+- the Python loop's fast path (runtime_py.reference.fast, the default) against
+  the reference implementation it replaced (``controller="python-reference"``):
+  the ratio of their real-time factors in this run, and both instructions per
+  sample (callgrind on the interpreter, the difference of two run lengths).
 """
 from __future__ import annotations
 
 import dataclasses
 import os
+import pickle
 import re
 import shutil
 import subprocess
+import sys
 import tempfile
 from pathlib import Path
 
@@ -184,6 +190,7 @@ def loop_rates(params, backend, repeats: int) -> dict[str, float]:
     """Best wall time (s) of each loop on the 60 s "step" scenario."""
     ref = scenarios.step(params.sample_time)
     cases = {"Python loop, Python controller (sim)": (SimOptions(), max(1, repeats // 2)),
+             PY_REFERENCE: (SimOptions(controller="python-reference"), max(1, repeats // 2)),
              "Python loop, C controller (--controller c)": (SimOptions(controller="c"),
                                                             max(1, repeats // 2)),
              "C loop (--loop c)": (SimOptions(controller="c", loop="c"), repeats),
@@ -193,6 +200,70 @@ def loop_rates(params, backend, repeats: int) -> dict[str, float]:
                                   max(1, repeats // 2))}
     return {label: min(simulate(ref, params, backend, opt).sim_wall_s for _ in range(reps))
             for label, (opt, reps) in cases.items()}
+
+
+#: the label of the Python controller's reference implementation, the loop's before the fast path
+PY_REFERENCE = "Python loop, reference Python controller (before)"
+
+#: one run of the Python loop on the first N samples of "step" (python -c SCRIPT
+#: PICKLE N CONTROLLER; PICKLE holds the parameters, the generated folder, the library)
+PY_LOOP_SCRIPT = """
+import pickle, sys, warnings
+warnings.simplefilter("ignore")
+from runtime_py.native.compiled import CompiledModel
+from runtime_py.sim import scenarios
+from runtime_py.sim.backends import CompiledBackend
+from runtime_py.sim.loop import simulate
+from runtime_py.sim.options import SimOptions
+with open(sys.argv[1], "rb") as fh:
+    params, generated, library = pickle.load(fh)
+backend = CompiledBackend(CompiledModel(generated, library=library))
+ref = scenarios.step(params.sample_time).head(int(sys.argv[2]))
+simulate(ref, params, backend, SimOptions(controller=sys.argv[3]))
+"""
+
+
+def python_loop_instructions(params, compiled,
+                             samples: tuple[int, int] = (100, 500)) -> dict[str, float] | None:
+    """x86-64 instructions per sample of the Python loop (callgrind on the whole
+    interpreter, the difference of two run lengths of "step": start-up, imports
+    and the library's loading cancel), per controller: "python" (the fast path)
+    and "python-reference"; None without valgrind."""
+    if shutil.which("valgrind") is None:
+        return None
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join(
+        [str(Path(__file__).resolve().parents[2])] + os.environ.get("PYTHONPATH", "").split(os.pathsep)))
+    out = {}
+    with tempfile.TemporaryDirectory(prefix="stewart-bench-pyloop-") as tmp:
+        state = Path(tmp) / "inputs.pickle"
+        state.write_bytes(pickle.dumps((params, str(compiled.generated),
+                                        str(compiled.library_path))))
+        for controller in ("python", "python-reference"):
+            counts = []
+            for n in samples:
+                proc = subprocess.run(["valgrind", "--tool=callgrind",
+                                       f"--callgrind-out-file={Path(tmp) / 'cg.out'}",
+                                       sys.executable, "-c", PY_LOOP_SCRIPT, str(state), str(n),
+                                       controller], capture_output=True, text=True, env=env,
+                                      check=True)
+                counts.append(int(re.search(r"Collected : (\d+)", proc.stderr).group(1)))
+            out[controller] = (counts[1] - counts[0]) / (samples[1] - samples[0])
+    return out
+
+
+def print_python_loop(walls: dict[str, float], duration: float, counts) -> None:
+    """The Python loop's fast path against its reference implementation: the
+    real-time factors' ratio (one run) and the instructions per sample."""
+    fast, before = walls["Python loop, Python controller (sim)"], walls[PY_REFERENCE]
+    print(f"  Python loop (sim): {duration / fast:.0f}x real time, "
+          f"{before / fast:.2f}x the real-time factor of the reference implementation "
+          f"({duration / before:.0f}x; target 4x: {'met' if before / fast >= 4 else 'NOT met'})")
+    if counts:
+        py, ref = counts["python"], counts["python-reference"]
+        print(f"  Python loop, x86-64 instructions per sample (callgrind, whole interpreter, "
+              f"500- less 100-sample run of step): {py:,.0f}, reference implementation "
+              f"{ref:,.0f} ({ref / py:.2f}x fewer; target 400,000: "
+              f"{'met' if py <= 400_000 else 'NOT met'})")
 
 
 def c_loop_instructions(build_dir: Path) -> dict[str, float] | None:
@@ -258,6 +329,7 @@ def run_benchmark(params, compiled, model, repeats: int = 3) -> int:
           f"{'met' if rtf >= 1000 else 'NOT met'}); "
           f"{walls['Python loop, C controller (--controller c)'] / c:.1f}x the Python loop "
           f"with the C controller")
+    print_python_loop(walls, duration, python_loop_instructions(params, compiled))
     counts = c_loop_instructions(build("host"))
     if counts:
         run = counts["stewart_sim_run"]

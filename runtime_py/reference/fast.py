@@ -272,7 +272,7 @@ class FastController(PythonController):
         e.contradicted = e.contradicted + 1 if contradicted else 0
         e.x_now = self._forward(x, k, e.h)
         if (e.no_leg >= self.reinit_samples or e.contradicted >= REINIT_CONTRADICTED_SAMPLES
-                or not self._healthy(e.x_now, P)):
+                or not self._healthy(e.x_now, P, finite=e.x_now is x)):
             start = self._fk_start(y[:6]) if legs_usable else None
             if start is not None:
                 e.x, e.P = start
@@ -285,8 +285,9 @@ class FastController(PythonController):
                 happened.add(ERR_ESTIMATOR)
         return True
 
-    def _healthy(self, x, P) -> bool:
-        if not (np.isfinite(x).all() and np.isfinite(P).all()):
+    def _healthy(self, x, P, finite: bool = False) -> bool:
+        """:meth:`Estimator._healthy`; ``finite``: x and P are known finite."""
+        if not (finite or (np.isfinite(x).all() and np.isfinite(P).all())):
             return False
         self._legs.in_buf[0][:] = x[:6]
         self._legs.call()

@@ -256,7 +256,7 @@ class _PythonRun:
             plant.step(duty_applied)
         else:
             plant.step(self.F_applied)
-        if not np.all(np.isfinite(plant.state)):
+        if not np.isfinite(plant.state).all():
             raise SimulationError(f"the plant state became non-finite at "
                                   f"t = {self.reference.t[k]:.2f} s")
 

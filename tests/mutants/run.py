@@ -29,6 +29,8 @@ DRIVE = ["tests/test_drive.py"]
 FMU = ["tests/test_fmu.py"]
 MODELGEN_CLI = ["tests/test_modelgen_cli.py"]
 CLI_OPTIONS = ["tests/test_cli_options.py"]
+#: the Python loop's fast path against the reference implementation, step by step and in closed loop
+FAST = ["tests/test_fast_controller.py"]
 #: the myrio backend against the faithful fake of NI's C Support (host build)
 MYRIO_FAKE = ["tests/test_board_myrio.py", "-k", "test_backend_against_the_fake and host"]
 #: the structured EKF against the dense one written out in the test (both runtimes; C alone)
@@ -885,6 +887,27 @@ MUTANTS = [
      "    if not 0 <= value < 2**64:", "    if not -2**63 <= value < 2**64:", CLI_OPTIONS),
     ("options: a duration past the scenario's end accepted", "runtime_py/studies/tables.py",
      "    if duration > length + 0.5 * dt:", "    if duration > 1e9 * length:", CLI_OPTIONS),
+    # the Python loop's fast path against the reference implementation (issue 25)
+    ("Python fast path: the schedules at the lower height, not interpolated",
+     "runtime_py/reference/fast.py",
+     "    return i, (z - heights[i]) / (heights[i + 1] - heights[i])", "    return i, None",
+     FAST),
+    ("Python fast path: the e columns of Phi at zero force", "runtime_py/reference/fast.py",
+     "            np.multiply(self._e_tab.at(i, w, self._e_cols), effort,",
+     "            np.multiply(self._e_tab.at(i, w, self._e_cols), 0.0 * effort,", FAST),
+    ("Python fast path: a stuck channel isolated one sample late", "runtime_py/reference/fast.py",
+     "        flagged = tested & (self.repeats + 1 >= self.windows)",
+     "        flagged = tested & (self.repeats + 1 > self.windows)", FAST),
+    ("Python fast path: the drift CUSUM's lower side's sign flipped",
+     "runtime_py/reference/fast.py",
+     "        np.copyto(low, np.maximum(0.0, low - zc - DRIFT_K), where=active)",
+     "        np.copyto(low, np.maximum(0.0, low + zc - DRIFT_K), where=active)", FAST),
+    ("Python fast path: a parity residual's variance with the wrong sign",
+     "runtime_py/reference/fast.py",
+     "    var = np.where(kept[sel], r[sel] - ww, r[sel] + ww)",
+     "    var = np.where(kept[sel], r[sel] + ww, r[sel] + ww)", FAST),
+    ("Python fast path: gated channels not counted", "runtime_py/reference/fast.py",
+     "            self._counts[2] += gated\n", "            pass\n", FAST),
 ]
 
 
