@@ -45,7 +45,8 @@ def add_bench_c_parsers(sub):
     bc.add_argument("--arm-profile", action="store_true",
                     help="instead: the ARM step's instructions by function (qemu-arm)")
     bl = sub.add_parser("bench-loop", help="the plant's instructions per sample, its sub-steps' "
-                                           "accuracy, the C loop's real-time factor")
+                                           "accuracy, the C loop's real-time factor, the Python "
+                                           "loop's fast path against its reference implementation")
     bl.add_argument("--repeats", type=positive_int, default=3,
                     help="runs of the C loop (the Python loops: half as many; best is kept)")
     return bc, bl
