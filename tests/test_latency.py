@@ -285,15 +285,16 @@ def test_python_and_c_agree_with_latency_and_a_weak_leg(params, compiled, varian
     e_hat = {}
 
     def probe(k, ctrl):
-        e_hat.setdefault(type(ctrl).__name__, np.zeros((ref.t.size, 6)))[k] = \
-            ctrl.leg_effectiveness()
+        # the Python loop's controller is the fast path, a PythonController
+        name = "python" if isinstance(ctrl, pyctl.PythonController) else type(ctrl).__name__
+        e_hat.setdefault(name, np.zeros((ref.t.size, 6)))[k] = ctrl.leg_effectiveness()
     py, stop_py = _run(ref, p5, be, SimOptions(), specs, probe)
     c, stop_c = _run(ref, p5, be, SimOptions(controller="c"), specs, probe)
     assert stop_py is stop_c is None
     assert np.array_equal(c.status, py.status)
     assert np.array_equal(c.conditions, py.conditions)
     for a, b in ((py.F, c.F), (py.xi_hat, c.xi_hat),
-                 (e_hat["PythonController"], e_hat["CController"])):
+                 (e_hat["python"], e_hat["CController"])):
         scale = np.maximum(np.abs(a).max(axis=0), 1e-12)
         assert np.max(np.abs(a - b) / scale) <= 1e-9
     final = e_hat["CController"][-1]
