@@ -49,14 +49,14 @@ typedef enum sv_fault_source {
     SV_SRC_CHANNEL,         /* channel: a channel not ok or non-finite for more than its budget (IDLE..HOLD) */
     SV_SRC_LEG_LIMIT,       /* leg-limit: a leg reading within leg_margin of its limits (RUN, HOLD) */
     SV_SRC_SATURATION,      /* saturation: a duty (ideal legs: a force) at its limit for more than sat_budget periods in a row (HOMING..HOLD) */
-    SV_SRC_ESTIMATOR,       /* estimator: the step's status or conditions ERR_ESTIMATOR or ERR_NUMERIC, no forward kinematics, too many re-initializations, a channel gated too long (HOMING..HOLD) */
+    SV_SRC_ESTIMATOR,       /* estimator: the step's status or conditions WARN_ESTIMATE_LOST or ERR_NUMERIC, no forward kinematics, too many re-initializations, a channel gated too long (HOMING..HOLD) */
     SV_SRC_CONTROL,         /* control: the control step's output non-finite, or a status it should never give (HOMING..HOLD) */
     SV_SRC_DEADLINE,        /* deadline: more than miss_budget periods missed within miss_window (HOMING..HOLD) */
     SV_SRC_LINK,            /* link: the command link used and lost (RUN, HOLD) */
     SV_SRC_HOMING_TIMEOUT,  /* homing-timeout: HOMING did not reach the start pose in time */
     SV_SRC_REINIT,          /* reinit: the estimate re-initialized in more than reinit_budget periods in a row (HOMING..HOLD) */
-    SV_SRC_UNOBSERVABLE,    /* unobservable: the step's status or conditions ERR_UNOBSERVABLE (HOMING..HOLD) */
-    SV_SRC_LEG_WEAK,        /* leg-weak: the step's status or conditions ERR_LEG_WEAK (HOMING..HOLD) */
+    SV_SRC_UNOBSERVABLE,    /* unobservable: the step's status or conditions WARN_UNOBSERVABLE (HOMING..HOLD) */
+    SV_SRC_LEG_WEAK,        /* leg-weak: the step's status or conditions WARN_LEG_WEAK (HOMING..HOLD) */
     SV_N_SOURCES
 } sv_fault_source;
 

@@ -74,8 +74,8 @@
  * pose: Lambda = sum h_i^T h_i / R_ii (h_i: J's row, or a unit row) at the committed
  * estimate positive definite, and each diag(Lambda^-1) at most
  * STEWART_OBSERVABLE_STD_GROWTH^2 times the one all channels give (else
- * STEWART_ERR_UNOBSERVABLE). 40: three legs isolated still pass (their largest growth is
- * 33, and the loop runs on the rest), four do not.
+ * STEWART_WARN_UNOBSERVABLE). 40: three legs isolated still pass (their largest growth
+ * is 33, and the loop runs on the rest), four do not.
  */
 #define STEWART_OBSERVABLE_STD_GROWTH 40.0
 /* 1-norm condition number of J^T above which feedback linearization is refused. */
@@ -85,7 +85,7 @@
  * commands F_des / (1 + e_hat_i) with e_hat_i clamped to [MIN, MAX] (a wild estimate
  * cannot command a division by 0 or a sign flip), and a leg with e_hat_i below
  * STEWART_LEG_WEAK_EFFECTIVENESS (under half its force, or its duty's effect on P16
- * legs) is declared: STEWART_ERR_LEG_WEAK.
+ * legs) is declared: STEWART_WARN_LEG_WEAK.
  */
 #define STEWART_LEG_EFFECTIVENESS_MIN -0.8
 #define STEWART_LEG_EFFECTIVENESS_MAX 1.0
@@ -121,17 +121,21 @@
 #define STEWART_EFFECTIVENESS_SURPRISE_MEAN_WEIGHT 0.005
 #define STEWART_EFFECTIVENESS_RELEARN_SHARE 0.3
 
-/* A step's status is the most severe condition of the sample, in this order:
- * 11, 8, 9, 10, 15, 16, 12, 7, 5, 6, 17, 14, 13. Codes 5, 6, 7, 10, 12, 13, 16 are the
- * controller working around a problem: the forces are freshly computed.
+/* The status every function of the API returns (stewart_status_message
+ * decodes one). The codes are numbered in severity order: a step's status is
+ * the most severe condition of its sample, the lowest nonzero code among them.
+ * Below STEWART_WARN_FIRST, errors: the call changed nothing, or the step's
+ * forces are the fallback forces. From STEWART_WARN_FIRST on, warnings: the
+ * controller works around a problem and the forces are freshly computed.
  * Every condition of the sample, not only the most severe, is in the bitmask
- * of stewart_controller_conditions (bit 1 << code): a dropped channel (5)
- * does not hide a gated one (13). */
+ * of stewart_controller_conditions (bit 1 << code): a dropped channel
+ * (STEWART_WARN_MEASUREMENT_NONFINITE) does not hide a gated one
+ * (STEWART_WARN_GATED). */
 typedef enum stewart_status {
     STEWART_OK = 0,
     /*
      * A pointer argument is NULL. Nothing is changed; the forces, if their pointer
-     * is valid, are the fallback forces (see below).
+     * is valid, are the fallback forces.
      */
     STEWART_ERR_NULL_POINTER = 1,
     /*
@@ -150,37 +154,32 @@ typedef enum stewart_status {
      */
     STEWART_ERR_BAD_MODE = 4,
     /*
-     * step: a measurement channel is NaN or infinite. That channel only is left out
-     * of the update (counted as rejected); the others are used; forces computed as
-     * usual.
+     * set_estimate: P not exactly symmetric or not positive definite, or the pose
+     * outside the workspace; set_measurement_ages: a negative age. Nothing is
+     * changed.
      */
-    STEWART_ERR_MEASUREMENT_NONFINITE = 5,
+    STEWART_ERR_BAD_ARGUMENT = 5,
     /*
-     * step: a channel is outside its plausibility limits (above). Same handling as
-     * STEWART_ERR_MEASUREMENT_NONFINITE.
+     * step: a computed value came out non-finite (or a generated function failed).
+     * The estimate, covariance and forces are left as they were before the call, but
+     * the estimate is marked lost, so that the next usable leg lengths re-initialize
+     * it; forces = the fallback forces. set_estimate: a value NaN or infinite,
+     * nothing changed.
      */
-    STEWART_ERR_MEASUREMENT_RANGE = 6,
-    /*
-     * step: the reference is refused: a value NaN or infinite, |qd_des| or |qdd_des|
-     * above STEWART_MAX_REFERENCE_RATE / _ACCELERATION, or q_des puts a leg within
-     * STEWART_LEG_LENGTH_MARGIN of its length limits (the tracking needs room before
-     * the end stops). The controller holds the last valid reference pose at rest
-     * (before any, the estimate's pose); the estimator runs normally.
-     */
-    STEWART_ERR_REFERENCE = 7,
+    STEWART_ERR_NUMERIC = 6,
     /*
      * step, first call after init or reset: the six leg lengths are not all usable
      * or their forward kinematics did not converge. The controller stays
      * uninitialized and waits for the next measurement (only the channel counters
      * change); forces = the fallback forces.
      */
-    STEWART_ERR_FORWARD_KINEMATICS = 8,
+    STEWART_ERR_FORWARD_KINEMATICS = 7,
     /*
      * step: the leg Jacobian at the estimate is singular or its condition number
      * exceeds STEWART_MAX_JACOBIAN_CONDITION. The estimator runs normally; forces =
      * the fallback forces.
      */
-    STEWART_ERR_ILL_CONDITIONED = 9,
+    STEWART_ERR_ILL_CONDITIONED = 8,
     /*
      * step: the estimate is lost (no leg length accepted for STEWART_REINIT_SAMPLES
      * samples, or all six usable and two or more gated for
@@ -188,40 +187,16 @@ typedef enum stewart_status {
      * its covariance not positive definite) and not all six leg lengths are usable
      * to re-initialize it. The mean is predicted, the covariance held, and the
      * forces are computed on that prediction; the first step with six usable leg
-     * lengths re-initializes (STEWART_WARN_REINITIALIZED).
+     * lengths re-initializes (STEWART_WARN_REINITIALIZED). A supervisor should stop
+     * (the board's FAULTs).
      */
-    STEWART_ERR_ESTIMATOR = 10,
-    /*
-     * step: a computed value came out non-finite (or a generated function failed).
-     * The estimate, covariance and forces are left as they were before the call, but
-     * the estimate is marked lost, so that the next usable leg lengths re-initialize
-     * it; forces = the fallback forces.
-     */
-    STEWART_ERR_NUMERIC = 11,
-    /*
-     * step: the estimate was lost and has been re-initialized from forward
-     * kinematics of the leg lengths at rest, with the initial covariance (as at
-     * start-up); forces computed on it.
-     */
-    STEWART_WARN_REINITIALIZED = 12,
-    /*
-     * step: a channel's innovation exceeded STEWART_EKF_GATE_SIGMA standard
-     * deviations of its innovation variance: that channel is left out of the update
-     * (counted as gated); forces computed as usual.
-     */
-    STEWART_WARN_GATED = 13,
-    /*
-     * step: a channel is isolated by the stuck test (above): left out of the EKF and
-     * of any re-initialization, every sample until re-admitted; the pose is still
-     * observable without it. Counted per channel (stewart_controller_isolations).
-     */
-    STEWART_WARN_CHANNEL_ISOLATED = 14,
+    STEWART_WARN_ESTIMATE_LOST = 9,
     /*
      * step: the isolated channels leave the pose unobservable (above): the estimate
      * cannot be trusted; the filter and the law keep running on the rest, and a
      * supervisor must stop the platform (the board's FAULTs).
      */
-    STEWART_ERR_UNOBSERVABLE = 15,
+    STEWART_WARN_UNOBSERVABLE = 10,
     /*
      * step: a leg's effectiveness estimate e_hat_i is below
      * STEWART_LEG_WEAK_EFFECTIVENESS: it delivers under half the force it is
@@ -229,7 +204,32 @@ typedef enum stewart_status {
      * (F / (1 + e_hat), e_hat clamped) and the forces are computed as usual; a
      * supervisor should stop (the board's FAULTs with zero duty).
      */
-    STEWART_ERR_LEG_WEAK = 16,
+    STEWART_WARN_LEG_WEAK = 11,
+    /*
+     * step: the estimate was lost and has been re-initialized from forward
+     * kinematics of the leg lengths at rest, with the initial covariance (as at
+     * start-up); forces computed on it.
+     */
+    STEWART_WARN_REINITIALIZED = 12,
+    /*
+     * step: the reference is refused: a value NaN or infinite, |qd_des| or |qdd_des|
+     * above STEWART_MAX_REFERENCE_RATE / _ACCELERATION, or q_des puts a leg within
+     * STEWART_LEG_LENGTH_MARGIN of its length limits (the tracking needs room before
+     * the end stops). The controller holds the last valid reference pose at rest
+     * (before any, the estimate's pose); the estimator runs normally.
+     */
+    STEWART_WARN_REFERENCE_REFUSED = 13,
+    /*
+     * step: a measurement channel is NaN or infinite. That channel only is left out
+     * of the update (counted as rejected); the others are used; forces computed as
+     * usual.
+     */
+    STEWART_WARN_MEASUREMENT_NONFINITE = 14,
+    /*
+     * step: a channel is outside its plausibility limits (above). Same handling as
+     * STEWART_WARN_MEASUREMENT_NONFINITE.
+     */
+    STEWART_WARN_MEASUREMENT_RANGE = 15,
     /*
      * step: a sensor group's readings are older than the fusion horizon (their age,
      * stewart_controller_set_measurement_ages, above
@@ -237,28 +237,25 @@ typedef enum stewart_status {
      * dropped (counted per channel, stewart_controller_late_counters); forces
      * computed as usual.
      */
-    STEWART_WARN_MEASUREMENT_LATE = 17
+    STEWART_WARN_MEASUREMENT_LATE = 16,
+    /*
+     * step: a channel is isolated by the stuck or the drift test (above): left out
+     * of the EKF and of any re-initialization, every sample until re-admitted; the
+     * pose is still observable without it. Counted per channel
+     * (stewart_controller_isolations).
+     */
+    STEWART_WARN_CHANNEL_ISOLATED = 17,
+    /*
+     * step: a channel's innovation exceeded STEWART_EKF_GATE_SIGMA standard
+     * deviations of its innovation variance: that channel is left out of the update
+     * (counted as gated); forces computed as usual.
+     */
+    STEWART_WARN_GATED = 18
 } stewart_status;
 
-#define STEWART_N_STATUS 18
-/* Initializer of the codes most severe first (a step's status is the first that happened). */
-#define STEWART_SEVERITY_ORDER { \
-    STEWART_ERR_NULL_POINTER, \
-    STEWART_ERR_BAD_MODE, \
-    STEWART_ERR_NUMERIC, \
-    STEWART_ERR_FORWARD_KINEMATICS, \
-    STEWART_ERR_ILL_CONDITIONED, \
-    STEWART_ERR_ESTIMATOR, \
-    STEWART_ERR_UNOBSERVABLE, \
-    STEWART_ERR_LEG_WEAK, \
-    STEWART_WARN_REINITIALIZED, \
-    STEWART_ERR_REFERENCE, \
-    STEWART_ERR_MEASUREMENT_NONFINITE, \
-    STEWART_ERR_MEASUREMENT_RANGE, \
-    STEWART_WARN_MEASUREMENT_LATE, \
-    STEWART_WARN_CHANNEL_ISOLATED, \
-    STEWART_WARN_GATED \
-}
+#define STEWART_N_STATUS 19
+/* The first warning: 0 < status < STEWART_WARN_FIRST is an error. */
+#define STEWART_WARN_FIRST STEWART_WARN_ESTIMATE_LOST
 /* Initializer of the codes' messages (stewart_status_message), by code. */
 #define STEWART_STATUS_MESSAGES { \
     "ok", \
@@ -266,19 +263,20 @@ typedef enum stewart_status {
     "controller memory not initialized by stewart_controller_init", \
     "memory too small, or controller memory not aligned for double", \
     "unknown controller mode or drive stage, or step_duty without a drive stage", \
-    "a measurement channel is NaN or infinite: that channel dropped", \
-    "a measurement channel is outside its plausibility limits: that channel dropped", \
-    "reference refused (non-finite, too fast, or outside the leg limits): the last valid pose held", \
+    "an argument is outside its domain: nothing changed", \
+    "a computed value was not finite: state left unchanged, estimate marked lost", \
     "no usable leg lengths or their forward kinematics did not converge: waiting", \
     "leg Jacobian at the estimate is singular or ill-conditioned", \
     "estimate lost: predicting until six usable leg lengths re-initialize it", \
-    "a computed value was not finite: state left unchanged, estimate marked lost", \
-    "estimate re-initialized from forward kinematics of the leg lengths", \
-    "a measurement channel failed the innovation gate: that channel dropped", \
-    "a measurement channel is stuck: isolated, the estimator runs on the rest", \
     "the isolated channels leave the pose unobservable: the estimate cannot be trusted", \
     "a leg delivers under half the force it is commanded (its effectiveness estimate below -0.5)", \
-    "a sensor group's readings are older than the fusion horizon: refused" \
+    "estimate re-initialized from forward kinematics of the leg lengths", \
+    "reference refused (non-finite, too fast, or outside the leg limits): the last valid pose held", \
+    "a measurement channel is NaN or infinite: that channel dropped", \
+    "a measurement channel is outside its plausibility limits: that channel dropped", \
+    "a sensor group's readings are older than the fusion horizon: refused", \
+    "a measurement channel is stuck: isolated, the estimator runs on the rest", \
+    "a measurement channel failed the innovation gate: that channel dropped" \
 }
 
 #endif /* STEWART_CONTRACTS_H */

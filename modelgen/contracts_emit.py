@@ -114,9 +114,9 @@ def _status_context() -> dict:
     codes = {s.name: s.code for s in k.STATUSES}
     assert sorted(codes.values()) == list(range(len(codes))), "status codes are 0..n-1"
     assert len(set(k.SEVERITY)) == len(k.SEVERITY) and set(k.SEVERITY) <= set(codes)
-    ranked = " ".join(f"{codes[n]}," for n in k.SEVERITY if codes[n] > 4).rstrip(",")
-    return dict(statuses=k.STATUSES, severity=k.SEVERITY, codes=codes, ranked=ranked,
-                worked_around=", ".join(str(codes[n]) for n in k.WORKED_AROUND))
+    warn_first = next(s for s in k.STATUSES if s.code == k.WARN_FIRST)
+    return dict(statuses=k.STATUSES, severity=k.SEVERITY, codes=codes,
+                warn_first=warn_first, worked_around=k.WORKED_AROUND)
 
 
 def _link_context() -> dict:

@@ -5,8 +5,13 @@
 #          [-DMYRIO_C_SUPPORT_DIR=/path/to/NI/C/Support/source]   (the myrio I/O backend)
 #   install: cmake --install build/runtime_c/host --prefix DIR   (see README.md)
 cmake_minimum_required(VERSION 3.16)
-# VERSION's major is the API version (STEWART_CONTROLLER_API_VERSION) and the soname's
-project(stewart_controller VERSION 6.0 LANGUAGES C)
+# VERSION's major is the API version and the soname's: the header's
+# STEWART_CONTROLLER_API_VERSION, read from it
+file(STRINGS "${CMAKE_CURRENT_SOURCE_DIR}/include/stewart/stewart_controller.h" STEWART_API_LINE
+     REGEX "^#define STEWART_CONTROLLER_API_VERSION [0-9]+$")
+string(REGEX REPLACE "^#define STEWART_CONTROLLER_API_VERSION " "" STEWART_API_VERSION
+       "${STEWART_API_LINE}")
+project(stewart_controller VERSION ${STEWART_API_VERSION}.0 LANGUAGES C)
 
 option(STEWART_SANITIZE "Build with -fsanitize=address,undefined" OFF)
 option(STEWART_BUILD_TESTS "Build the unit tests and register them with ctest" ON)

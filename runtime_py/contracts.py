@@ -21,19 +21,20 @@ ERR_NULL_POINTER = 1
 ERR_NOT_INITIALIZED = 2
 ERR_MEMORY = 3
 ERR_BAD_MODE = 4
-ERR_MEASUREMENT_NONFINITE = 5
-ERR_MEASUREMENT_RANGE = 6
-ERR_REFERENCE = 7
-ERR_FORWARD_KINEMATICS = 8
-ERR_ILL_CONDITIONED = 9
-ERR_ESTIMATOR = 10
-ERR_NUMERIC = 11
+ERR_BAD_ARGUMENT = 5
+ERR_NUMERIC = 6
+ERR_FORWARD_KINEMATICS = 7
+ERR_ILL_CONDITIONED = 8
+WARN_ESTIMATE_LOST = 9
+WARN_UNOBSERVABLE = 10
+WARN_LEG_WEAK = 11
 WARN_REINITIALIZED = 12
-WARN_GATED = 13
-WARN_CHANNEL_ISOLATED = 14
-ERR_UNOBSERVABLE = 15
-ERR_LEG_WEAK = 16
-WARN_MEASUREMENT_LATE = 17
+WARN_REFERENCE_REFUSED = 13
+WARN_MEASUREMENT_NONFINITE = 14
+WARN_MEASUREMENT_RANGE = 15
+WARN_MEASUREMENT_LATE = 16
+WARN_CHANNEL_ISOLATED = 17
+WARN_GATED = 18
 #: every code by name
 STATUS = {
     "OK": OK,
@@ -41,19 +42,20 @@ STATUS = {
     "ERR_NOT_INITIALIZED": ERR_NOT_INITIALIZED,
     "ERR_MEMORY": ERR_MEMORY,
     "ERR_BAD_MODE": ERR_BAD_MODE,
-    "ERR_MEASUREMENT_NONFINITE": ERR_MEASUREMENT_NONFINITE,
-    "ERR_MEASUREMENT_RANGE": ERR_MEASUREMENT_RANGE,
-    "ERR_REFERENCE": ERR_REFERENCE,
+    "ERR_BAD_ARGUMENT": ERR_BAD_ARGUMENT,
+    "ERR_NUMERIC": ERR_NUMERIC,
     "ERR_FORWARD_KINEMATICS": ERR_FORWARD_KINEMATICS,
     "ERR_ILL_CONDITIONED": ERR_ILL_CONDITIONED,
-    "ERR_ESTIMATOR": ERR_ESTIMATOR,
-    "ERR_NUMERIC": ERR_NUMERIC,
+    "WARN_ESTIMATE_LOST": WARN_ESTIMATE_LOST,
+    "WARN_UNOBSERVABLE": WARN_UNOBSERVABLE,
+    "WARN_LEG_WEAK": WARN_LEG_WEAK,
     "WARN_REINITIALIZED": WARN_REINITIALIZED,
-    "WARN_GATED": WARN_GATED,
-    "WARN_CHANNEL_ISOLATED": WARN_CHANNEL_ISOLATED,
-    "ERR_UNOBSERVABLE": ERR_UNOBSERVABLE,
-    "ERR_LEG_WEAK": ERR_LEG_WEAK,
+    "WARN_REFERENCE_REFUSED": WARN_REFERENCE_REFUSED,
+    "WARN_MEASUREMENT_NONFINITE": WARN_MEASUREMENT_NONFINITE,
+    "WARN_MEASUREMENT_RANGE": WARN_MEASUREMENT_RANGE,
     "WARN_MEASUREMENT_LATE": WARN_MEASUREMENT_LATE,
+    "WARN_CHANNEL_ISOLATED": WARN_CHANNEL_ISOLATED,
+    "WARN_GATED": WARN_GATED,
 }
 #: stewart_status_message's text, by code
 STATUS_MESSAGES = {
@@ -62,40 +64,58 @@ STATUS_MESSAGES = {
     ERR_NOT_INITIALIZED: "controller memory not initialized by stewart_controller_init",
     ERR_MEMORY: "memory too small, or controller memory not aligned for double",
     ERR_BAD_MODE: "unknown controller mode or drive stage, or step_duty without a drive stage",
-    ERR_MEASUREMENT_NONFINITE: "a measurement channel is NaN or infinite: that channel dropped",
-    ERR_MEASUREMENT_RANGE: "a measurement channel is outside its plausibility limits: that channel dropped",
-    ERR_REFERENCE: "reference refused (non-finite, too fast, or outside the leg limits): the last valid pose held",
+    ERR_BAD_ARGUMENT: "an argument is outside its domain: nothing changed",
+    ERR_NUMERIC: "a computed value was not finite: state left unchanged, estimate marked lost",
     ERR_FORWARD_KINEMATICS: "no usable leg lengths or their forward kinematics did not converge: waiting",
     ERR_ILL_CONDITIONED: "leg Jacobian at the estimate is singular or ill-conditioned",
-    ERR_ESTIMATOR: "estimate lost: predicting until six usable leg lengths re-initialize it",
-    ERR_NUMERIC: "a computed value was not finite: state left unchanged, estimate marked lost",
+    WARN_ESTIMATE_LOST: "estimate lost: predicting until six usable leg lengths re-initialize it",
+    WARN_UNOBSERVABLE: "the isolated channels leave the pose unobservable: the estimate cannot be trusted",
+    WARN_LEG_WEAK: "a leg delivers under half the force it is commanded (its effectiveness estimate below -0.5)",
     WARN_REINITIALIZED: "estimate re-initialized from forward kinematics of the leg lengths",
-    WARN_GATED: "a measurement channel failed the innovation gate: that channel dropped",
-    WARN_CHANNEL_ISOLATED: "a measurement channel is stuck: isolated, the estimator runs on the rest",
-    ERR_UNOBSERVABLE: "the isolated channels leave the pose unobservable: the estimate cannot be trusted",
-    ERR_LEG_WEAK: "a leg delivers under half the force it is commanded (its effectiveness estimate below -0.5)",
+    WARN_REFERENCE_REFUSED: "reference refused (non-finite, too fast, or outside the leg limits): the last valid pose held",
+    WARN_MEASUREMENT_NONFINITE: "a measurement channel is NaN or infinite: that channel dropped",
+    WARN_MEASUREMENT_RANGE: "a measurement channel is outside its plausibility limits: that channel dropped",
     WARN_MEASUREMENT_LATE: "a sensor group's readings are older than the fusion horizon: refused",
+    WARN_CHANNEL_ISOLATED: "a measurement channel is stuck: isolated, the estimator runs on the rest",
+    WARN_GATED: "a measurement channel failed the innovation gate: that channel dropped",
 }
-#: most severe first: a step's status is the first of these that happened
+#: most severe first: a step's status is the first of these that happened (the
+#: codes are numbered in this order: the most severe is the lowest nonzero code)
 SEVERITY = (
     ERR_NULL_POINTER,
+    ERR_NOT_INITIALIZED,
+    ERR_MEMORY,
     ERR_BAD_MODE,
+    ERR_BAD_ARGUMENT,
     ERR_NUMERIC,
     ERR_FORWARD_KINEMATICS,
     ERR_ILL_CONDITIONED,
-    ERR_ESTIMATOR,
-    ERR_UNOBSERVABLE,
-    ERR_LEG_WEAK,
+    WARN_ESTIMATE_LOST,
+    WARN_UNOBSERVABLE,
+    WARN_LEG_WEAK,
     WARN_REINITIALIZED,
-    ERR_REFERENCE,
-    ERR_MEASUREMENT_NONFINITE,
-    ERR_MEASUREMENT_RANGE,
+    WARN_REFERENCE_REFUSED,
+    WARN_MEASUREMENT_NONFINITE,
+    WARN_MEASUREMENT_RANGE,
     WARN_MEASUREMENT_LATE,
     WARN_CHANNEL_ISOLATED,
     WARN_GATED,
 )
+#: the first warning: 0 < status < WARN_FIRST is an error (the fallback forces)
+WARN_FIRST = WARN_ESTIMATE_LOST
 #: the controller working around a problem: the forces are freshly computed
-WORKED_AROUND = (5, 6, 7, 10, 12, 13, 16)
+WORKED_AROUND = (
+    WARN_ESTIMATE_LOST,
+    WARN_UNOBSERVABLE,
+    WARN_LEG_WEAK,
+    WARN_REINITIALIZED,
+    WARN_REFERENCE_REFUSED,
+    WARN_MEASUREMENT_NONFINITE,
+    WARN_MEASUREMENT_RANGE,
+    WARN_MEASUREMENT_LATE,
+    WARN_CHANNEL_ISOLATED,
+    WARN_GATED,
+)
 
 # ---- the controller's limits ----
 
@@ -160,8 +180,9 @@ DRIFT_MIN_REDUNDANCY = 0.01  # of r_i: below it no residual
 # While a channel is isolated, the usable leg and Euler-angle channels must fix the pose:
 # Lambda = sum h_i^T h_i / R_ii (h_i: J's row, or a unit row) at the committed estimate
 # positive definite, and each diag(Lambda^-1) at most STEWART_OBSERVABLE_STD_GROWTH^2
-# times the one all channels give (else STEWART_ERR_UNOBSERVABLE). 40: three legs isolated
-# still pass (their largest growth is 33, and the loop runs on the rest), four do not.
+# times the one all channels give (else STEWART_WARN_UNOBSERVABLE). 40: three legs
+# isolated still pass (their largest growth is 33, and the loop runs on the rest), four do
+# not.
 OBSERVABLE_STD_GROWTH = 40.0
 
 # 1-norm condition number of J^T above which feedback linearization is refused.
@@ -171,7 +192,7 @@ MAX_JACOBIAN_CONDITION = 1000000.0
 # F_des / (1 + e_hat_i) with e_hat_i clamped to [MIN, MAX] (a wild estimate cannot command
 # a division by 0 or a sign flip), and a leg with e_hat_i below
 # STEWART_LEG_WEAK_EFFECTIVENESS (under half its force, or its duty's effect on P16 legs)
-# is declared: STEWART_ERR_LEG_WEAK.
+# is declared: STEWART_WARN_LEG_WEAK.
 LEG_EFFECTIVENESS_MIN = -0.8
 LEG_EFFECTIVENESS_MAX = 1.0
 LEG_WEAK_EFFECTIVENESS = -0.5
@@ -219,14 +240,14 @@ SV_FAULT_SOURCES = (
     "channel",         # a channel not ok or non-finite for more than its budget (IDLE..HOLD)
     "leg-limit",       # a leg reading within leg_margin of its limits (RUN, HOLD)
     "saturation",      # a duty (ideal legs: a force) at its limit for more than sat_budget periods in a row (HOMING..HOLD)
-    "estimator",       # the step's status or conditions ERR_ESTIMATOR or ERR_NUMERIC, no forward kinematics, too many re-initializations, a channel gated too long (HOMING..HOLD)
+    "estimator",       # the step's status or conditions WARN_ESTIMATE_LOST or ERR_NUMERIC, no forward kinematics, too many re-initializations, a channel gated too long (HOMING..HOLD)
     "control",         # the control step's output non-finite, or a status it should never give (HOMING..HOLD)
     "deadline",        # more than miss_budget periods missed within miss_window (HOMING..HOLD)
     "link",            # the command link used and lost (RUN, HOLD)
     "homing-timeout",  # HOMING did not reach the start pose in time
     "reinit",          # the estimate re-initialized in more than reinit_budget periods in a row (HOMING..HOLD)
-    "unobservable",    # the step's status or conditions ERR_UNOBSERVABLE (HOMING..HOLD)
-    "leg-weak",        # the step's status or conditions ERR_LEG_WEAK (HOMING..HOLD)
+    "unobservable",    # the step's status or conditions WARN_UNOBSERVABLE (HOMING..HOLD)
+    "leg-weak",        # the step's status or conditions WARN_LEG_WEAK (HOMING..HOLD)
 )
 #: (from, event, to): every transition the supervisor allows
 SV_TRANSITIONS = (

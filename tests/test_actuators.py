@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 from runtime_py.sim import scenarios
+from runtime_py.contracts import WARN_GATED
 from runtime_py.reference.controller import PythonController
 from runtime_py.report.metrics import longest_run, metrics
 from runtime_py.sim.plants import ParametricPlant
@@ -146,7 +147,7 @@ def test_the_servo_ignores_a_leg_the_estimator_rejects(params, compiled):
         runs[spiked] = simulate(ref, params, backend, SimOptions(actuators="p16"),
                                 faults=faults)
     k = slice(500, 510)
-    assert np.all(runs[True].status[k] == 13)                  # WARN_GATED throughout
+    assert np.all(runs[True].status[k] == WARN_GATED)          # gated throughout
     # what differs is the servo's own correction of leg 1, which the fault-free run
     # applies and the gated one does not: 100 duty/m times leg 1's sub-millimetre
     # error as it drifts unservoed (0.072 at the tenth sample, measured with the

@@ -23,6 +23,7 @@ import numpy as np
 import pytest
 
 from runtime_py.native import board
+from runtime_py import contracts
 from runtime_py.studies import sil
 from runtime_py.cli.main import main as runtime_main
 from runtime_py.report.timeseries import read_timeseries
@@ -297,19 +298,19 @@ FAULTS = [
     ("leg-limit@1:2", "p16", "leg-limit", 100),
     # the governed stage: with the servo, leg 1, forced to full duty whatever
     # it is commanded, reads as a leg that does not follow its duty and is
-    # declared weak (16) at period 149, one before the saturation budget
+    # declared weak (WARN_LEG_WEAK) at period 149, one before the saturation budget
     ("saturate@1", "p16:governed", "saturation", 150),
     ("nan-output@1", "p16", "control", 100),
-    ("status@1:11", "ideal", "estimator", 100),
-    ("status@1:10", "p16", "estimator", 100),
-    ("status@1:9", "ideal", "control", 100),
+    (f"status@1:{contracts.ERR_NUMERIC}", "ideal", "estimator", 100),
+    (f"status@1:{contracts.WARN_ESTIMATE_LOST}", "p16", "estimator", 100),
+    (f"status@1:{contracts.ERR_ILL_CONDITIONED}", "ideal", "control", 100),
     # re-initialized in every period: the counters never move, the status does;
     # more than 50 periods (0.5 s) in a row
-    ("status@1:12", "ideal", "reinit", 150),
-    ("status@1:12", "p16", "reinit", 150),
-    # isolated channels leave the pose unobservable (status 15): at once
-    ("status@1:15", "ideal", "unobservable", 100),
-    ("status@1:15", "p16", "unobservable", 100),
+    (f"status@1:{contracts.WARN_REINITIALIZED}", "ideal", "reinit", 150),
+    (f"status@1:{contracts.WARN_REINITIALIZED}", "p16", "reinit", 150),
+    # isolated channels leave the pose unobservable (WARN_UNOBSERVABLE): at once
+    (f"status@1:{contracts.WARN_UNOBSERVABLE}", "ideal", "unobservable", 100),
+    (f"status@1:{contracts.WARN_UNOBSERVABLE}", "p16", "unobservable", 100),
     ("write-error@1", "p16", "io-write", 100),
     ("link-lost@1", "ideal", "link", 100),
 ]
@@ -430,9 +431,10 @@ def test_injected_delay_makes_its_group_late_in_the_log(spec, late, n_late, tmp_
 
 @pytest.mark.slow
 def test_stuck_encoders_isolated_then_unobservable_fault_with_zero_duty(tmp_path, host_build):
-    """The board's own injections: legs 2 and 5 frozen at 1 s run on (status
-    14, the IMU and four legs fix the pose); with the IMU's angles frozen too the
-    controller declares 15 once the legs are isolated, and the supervisor
+    """The board's own injections: legs 2 and 5 frozen at 1 s run on
+    (WARN_CHANNEL_ISOLATED, the IMU and four legs fix the pose); with the IMU's
+    angles frozen too the controller declares WARN_UNOBSERVABLE once the legs are
+    isolated, and the supervisor
     FAULTs (source unobservable) within 0.5 s, with zero duty. (The IMU's
     angles frozen too: isolated, so four legs remain; one NaN angle alone
     would leave the pose observable, 4 legs and 2 angles.)"""
@@ -442,8 +444,9 @@ def test_stuck_encoders_isolated_then_unobservable_fault_with_zero_duty(tmp_path
                 *stuck, "--json", js, "--quiet")
     assert proc.returncode == 0, proc.stderr
     m = json.loads(js.read_text())
-    assert m["supervisor"]["fault"] is None and m["condition_counts"].get("14", 0) > 150
-    assert "15" not in m["condition_counts"]
+    isolated, unobservable = str(contracts.WARN_CHANNEL_ISOLATED), str(contracts.WARN_UNOBSERVABLE)
+    assert m["supervisor"]["fault"] is None and m["condition_counts"].get(isolated, 0) > 150
+    assert unobservable not in m["condition_counts"]
     imu = [a for ch in (7, 8, 9) for a in ("--inject", f"stuck-channel@1:{ch}")]
     proc = _run("--io", "sim", "--scenario", "step", "--duration", "3", "--free-run",
                 *stuck, *imu, "--json", js, "--quiet")
@@ -462,8 +465,9 @@ def test_no_imu_runs_on_the_legs_alone(tmp_path, host_build):
                 "--inject", "nan-channel@0:10", "--no-imu", "--json", js, "--quiet")
     assert proc.returncode == 0, proc.stderr
     m = json.loads(js.read_text())
-    assert m["supervisor"]["fault"] is None and m["status_counts"] == {"5": 301}
-    assert m["condition_counts"] == {"5": 301}          # wx NaN in every sample, nothing else
+    nan = str(contracts.WARN_MEASUREMENT_NONFINITE)
+    assert m["supervisor"]["fault"] is None and m["status_counts"] == {nan: 301}
+    assert m["condition_counts"] == {nan: 301}          # wx NaN in every sample, nothing else
 
 
 @pytest.mark.slow

@@ -16,6 +16,7 @@ import pytest
 
 from modelgen import plant as mp
 from runtime_py.sim import scenarios
+from runtime_py.contracts import WARN_GATED, WARN_MEASUREMENT_NONFINITE
 from runtime_py.sim.faults import schedule
 from runtime_py.sim.plants import ParametricPlant
 from runtime_py.sim.backends import CompiledBackend
@@ -131,8 +132,8 @@ def _worker(seconds):
 @pytest.mark.slow
 def test_every_condition_is_recorded_and_counted(params, compiled):
     """A leg dropped for 3 s and, inside it, another leg spiking by 1 cm (50
-    sigma) for 0.5 s: the status shows only the drop (5), the conditions the
-    gating (13) in every spiked sample too; the Python controller, the C
+    sigma) for 0.5 s: the status shows only the drop (WARN_MEASUREMENT_NONFINITE),
+    the conditions the gating (WARN_GATED) in every spiked sample too; the Python controller, the C
     controller in the Python loop and the C loop record the same conditions."""
     from runtime_py.reference.controller import most_severe
     from runtime_py.report.metrics import metrics
@@ -147,11 +148,12 @@ def test_every_condition_is_recorded_and_counted(params, compiled):
     c = runs[2]
     assert [most_severe(int(m)) for m in c.conditions] == list(c.status)
     spiked = slice(300, 350)
-    assert np.all(c.status[spiked] == 5)
-    assert np.all(c.conditions[spiked] == (1 << 5) | (1 << 13))
+    drop, gated = WARN_MEASUREMENT_NONFINITE, WARN_GATED
+    assert np.all(c.status[spiked] == drop)
+    assert np.all(c.conditions[spiked] == (1 << drop) | (1 << gated))
     m = metrics(c, params)
-    assert m["status_counts"] == {"0": ref.t.size - 300, "5": 300}           # 13 hidden
-    assert m["condition_counts"] == {"5": 300, "13": 50}                     # 13 seen
+    assert m["status_counts"] == {"0": ref.t.size - 300, str(drop): 300}     # gated hidden
+    assert m["condition_counts"] == {str(drop): 300, str(gated): 50}         # gated seen
 
 
 @pytest.mark.slow

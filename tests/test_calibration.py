@@ -332,7 +332,7 @@ def test_offset_found_within_0_3_mm_and_e_t_final_below_0_005(calibrated, tmp_pa
     """The issue's number: the offset within 0.3 mm after `calibrate`, and "step"
     on the offset plant ends at e_t <= 0.005 with the calibrated parameters at
     status 0 throughout. Uncalibrated, the offset is not silent: the drift test
-    isolates the leg in its first 2 s and keeps it out (status 14; it ended at e_t 0.020
+    isolates the leg in its first 2 s and keeps it out (WARN_CHANNEL_ISOLATED; it ended at e_t 0.020
     at status 0 before the drift test)."""
     path, gen, p = calibrated
     assert abs(p.leg_length_offset[0] - 0.003) < 0.3e-3

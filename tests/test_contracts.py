@@ -50,6 +50,22 @@ def _enum(text: str, name: str) -> dict[str, int]:
     return out
 
 
+def test_the_codes_are_numbered_in_severity_order():
+    """A step's status is its most severe condition, which the C step takes as
+    the lowest nonzero code: the codes 1.. follow SEVERITY, every error (ERR_*:
+    nothing done, or the fallback forces) before every warning (WARN_*: the
+    forces computed), WARN_FIRST the first warning."""
+    codes = {s.name: s.code for s in k.STATUSES}
+    assert codes["OK"] == 0
+    assert [codes[name] for name in k.SEVERITY] == list(range(1, len(codes)))
+    errors = [v for name, v in codes.items() if name.startswith("ERR_")]
+    warnings = [v for name, v in codes.items() if name.startswith("WARN_")]
+    assert len(errors) + len(warnings) + 1 == len(codes)
+    assert max(errors) < k.WARN_FIRST == min(warnings)
+    assert c.SEVERITY == tuple(range(1, len(c.STATUS))) and c.WARN_FIRST == k.WARN_FIRST
+    assert c.WORKED_AROUND == tuple(sorted(warnings))
+
+
 def test_the_c_header_and_the_python_module_agree():
     text = (GENERATED / "stewart_contracts.h").read_text()
     status = _enum(text, "stewart_status")
@@ -58,8 +74,8 @@ def test_the_c_header_and_the_python_module_agree():
     for group in k.CONTROLLER_LIMITS:
         for const in group.constants:
             assert float(defines["STEWART_" + const.name]) == getattr(c, const.name), const.name
-    order = re.search(r"#define STEWART_SEVERITY_ORDER \{(.*?)\}", text, re.S).group(1)
-    assert tuple(status[n] for n in re.findall(r"STEWART_\w+", order)) == c.SEVERITY
+    assert status[defines["STEWART_WARN_FIRST"]] == c.WARN_FIRST
+    assert int(defines["STEWART_N_STATUS"]) == len(c.STATUS)
     messages = re.search(r"#define STEWART_STATUS_MESSAGES \{(.*?)\n\}", text, re.S).group(1)
     assert re.findall(r'"([^"]*)"', messages) == [c.STATUS_MESSAGES[i] for i in range(len(c.STATUS))]
 

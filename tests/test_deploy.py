@@ -254,7 +254,7 @@ def test_a_deploy_installs_every_file_with_its_mode(sshd, arm_programs, key, tmp
     board = lambda p: root / p.lstrip("/")             # noqa: E731
     program = board("/home/admin/stewart/stewart_board")
     assert program.read_bytes() == arm_programs["pass"].read_bytes()
-    assert board("/home/admin/stewart/libstewart_controller.so.6").read_bytes() == lib.read_bytes()
+    assert board("/home/admin/stewart/libstewart_controller.so.7").read_bytes() == lib.read_bytes()
     assert board(dp.KEY_PATH).read_bytes() == key.read_bytes()
     assert stat.S_IMODE(board(dp.KEY_PATH).stat().st_mode) == 0o600
     assert stat.S_IMODE(program.stat().st_mode) == 0o755
@@ -333,7 +333,7 @@ def test_the_board_program_deploys_and_passes_its_self_test(sshd, ni_board_arm_w
     assert "self-test: PASS" in proc.stdout
     program = root / "home/admin/stewart/stewart_board"
     assert program.read_bytes() == ni_board_arm_wired.read_bytes()
-    assert (root / "home/admin/stewart/libstewart_controller.so.6").read_bytes() == \
+    assert (root / "home/admin/stewart/libstewart_controller.so.7").read_bytes() == \
         (myrio_build / "libstewart_controller.so").read_bytes()
 
 

@@ -49,7 +49,7 @@ from runtime_py.sim.options import SimOptions
 
 REPO = Path(__file__).resolve().parents[1]
 
-ISOLATED, UNOBSERVABLE = 1 << 14, 1 << 15
+ISOLATED, UNOBSERVABLE = 1 << pyctl.WARN_CHANNEL_ISOLATED, 1 << pyctl.WARN_UNOBSERVABLE
 DT = 0.01
 
 

@@ -75,9 +75,12 @@ def test_python_and_c_agree_under_faults(mode, params, compiled, host_build):
         scale = np.maximum(np.abs(b).max(axis=0), 1e-12)
         assert (np.abs(a - b) / scale).max() < 1e-9
     seen = set(st[1])
-    expected = {5, 6, 7, 12} | ({13} if mode == "default" else set()) | {0}
-    assert expected <= seen | {10}, seen
-    assert 10 in seen and st[1][240] == 12 and c.counters()[1, 2] >= 40
+    expected = {contracts.WARN_MEASUREMENT_NONFINITE, contracts.WARN_MEASUREMENT_RANGE,
+                contracts.WARN_REFERENCE_REFUSED, contracts.WARN_REINITIALIZED, 0}
+    expected |= {contracts.WARN_GATED} if mode == "default" else set()
+    assert expected <= seen | {contracts.WARN_ESTIMATE_LOST}, seen
+    assert contracts.WARN_ESTIMATE_LOST in seen and st[1][240] == contracts.WARN_REINITIALIZED
+    assert c.counters()[1, 2] >= 40
     np.testing.assert_array_equal(py.counters(), c.counters())
     assert py.reinitializations == c.reinitializations >= 1
     if mode == "default":
@@ -96,9 +99,10 @@ def _step_both(py, c, y, q, qd, qdd):
 
 
 def test_a_dropped_channel_does_not_hide_a_gated_one(params, compiled, host_build):
-    """The IMU dropped (status 5) while an encoder spikes: the status shows 5,
-    the conditions both 5 and 13, the same in both runtimes; the status is
-    always the most severe condition of the mask."""
+    """The IMU dropped (WARN_MEASUREMENT_NONFINITE) while an encoder spikes: the
+    status shows the drop, the conditions both the drop and WARN_GATED, the
+    same in both runtimes; the status is always the most severe condition of
+    the mask."""
     log = _clean_log(params, compiled, n=300)
     y, q, qd, qdd = log.y.copy(), log.q_des, log.qd_des, log.qdd_des
     y[100:180, 6:] = np.nan                       # IMU dropout
@@ -110,13 +114,14 @@ def test_a_dropped_channel_does_not_hide_a_gated_one(params, compiled, host_buil
     for k in range(len(y)):
         assert pyctl.most_severe(int(cond[1, k])) == st[1, k], k
         assert cond[1, k] >> st[1, k] & 1 or st[1, k] == 0, k
-    both = (1 << 5) | (1 << 13)
-    assert np.all(st[1, 120:125] == 5)
+    drop, gated = contracts.WARN_MEASUREMENT_NONFINITE, contracts.WARN_GATED
+    both = (1 << drop) | (1 << gated)
+    assert np.all(st[1, 120:125] == drop)
     assert np.all(cond[1, 120:125] & both == both)           # the spike gated, and seen
-    assert np.all(cond[1, 100:120] == 1 << 5)                # the dropout alone
-    assert st[1, 250] == 13 and cond[1, 250] == 1 << 13
+    assert np.all(cond[1, 100:120] == 1 << drop)             # the dropout alone
+    assert st[1, 250] == gated and cond[1, 250] == 1 << gated
     assert np.all(cond[1, 190:240] == 0) and np.all(st[1, 190:240] == 0)
-    assert pyctl.condition_codes(both) == [5, 13]
+    assert pyctl.condition_codes(both) == [drop, gated]
 
 
 def _spd(P):
@@ -194,7 +199,7 @@ def test_recovery_after_an_imu_outage(controller, t0, d, params, compiled, host_
     assert inside.any()
     assert np.all(e_t[window][inside] < R_T)
     assert np.abs(e_t - e_clean)[back + 200:].max() < 0.005
-    assert np.all(res.status[int(round(t0 / 0.01)):back] == 5)
+    assert np.all(res.status[int(round(t0 / 0.01)):back] == contracts.WARN_MEASUREMENT_NONFINITE)
 
 
 @pytest.mark.slow
@@ -221,7 +226,7 @@ def test_five_times_the_sensor_noise(params, compiled, host_build):
     res = _run(step(), params, compiled, ["noise-scale,value=5"], "c")
     e_t = errors(res)[0]
     assert np.sqrt(np.mean(e_t[-100:] ** 2)) <= 0.035
-    assert np.mean(res.status == 13) < 0.005
+    assert np.mean(res.status == contracts.WARN_GATED) < 0.005
 
 
 @pytest.mark.parametrize("change,value", [("mass = 0.528", "mass = 0.792"),      # payload +50 %
@@ -282,7 +287,7 @@ def test_the_python_controller_saturates_at_both_limits(paper, params, compiled)
     ctrl.x[11] = 200.0                                # estimated yaw rate, rad/s
     ctrl.P[11, 11] = 1e-12                            # and sure of it
     status, F = ctrl.step(y, params.home_pose, z6, z6)
-    assert status in (0, 13)
+    assert status in (0, contracts.WARN_GATED)
     assert (F == params.min_force).any() and (F == params.max_force).any()
     x = ctrl.estimate()
     if paper:

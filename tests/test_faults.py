@@ -15,6 +15,7 @@ import numpy as np
 import pytest
 
 from runtime_py.sim import scenarios
+from runtime_py.contracts import WARN_GATED, WARN_MEASUREMENT_LATE, WARN_MEASUREMENT_NONFINITE
 from runtime_py.cli.main import main
 from runtime_py.sim.faults import CHANNELS, KINDS, FaultSchedule, parse_fault, schedule
 from runtime_py.sim.plants import DrivenPlant, GeneratedPlant
@@ -228,17 +229,19 @@ def test_dropouts_make_exactly_their_window_nan_and_the_c_controller_says_so(
     assert np.isfinite(np.delete(result.y, range(k0, k1), axis=0)).all()
     _check_noise(got, baseline["c"], list(range(k0, k1)), cols, np.full((k1 - k0, len(cols)),
                                                                         np.nan))
-    # STEWART_ERR_MEASUREMENT_NONFINITE exactly while the reading is missing
+    # STEWART_WARN_MEASUREMENT_NONFINITE exactly while the reading is missing
     expected = np.zeros(N, np.int32)
     expected[k0:k1] = 5
     np.testing.assert_array_equal(result.status, expected)
 
 
 def test_the_python_controller_drops_a_missing_channel(head, params, backend):
-    """It leaves the NaN channels out of the update and goes on (status 5)."""
+    """It leaves the NaN channels out of the update and goes on
+    (WARN_MEASUREMENT_NONFINITE)."""
     result = _run(head, params, backend, ["imu-dropout,t=1,d=0.5"])
     assert np.isnan(result.y[100:150, 6:]).all()
-    assert np.all(result.status[100:150] == 5) and np.all(result.status[150:] != 5)
+    nan = WARN_MEASUREMENT_NONFINITE
+    assert np.all(result.status[100:150] == nan) and np.all(result.status[150:] != nan)
     assert np.all(np.isfinite(result.F)) and np.all(np.isfinite(result.xi_hat))
 
 
@@ -268,7 +271,6 @@ def _run_to_stop(head, params, backend, specs, controller):
     """The run, or its samples up to a stop: the shipped parameters fuse no
     late reading (fusion horizon 0), so a delay of every channel leaves the
     controller blind; it says so (17 on every late sample)."""
-    from runtime_py.contracts import WARN_MEASUREMENT_LATE
     from runtime_py.sim.options import SimulationError
     try:
         result = _run(head, params, backend, specs, controller)
@@ -303,7 +305,7 @@ def test_delay_of_a_group_makes_only_its_readings_late(group, late, prompt, cont
                                                        params, backend, compiled, baseline):
     """delay,value=5,group=G: G's readings are h(xi[k-5]) + noise[k-5] (the first
     samples the earliest), the other group's h(xi[k]) + noise[k], as fault-free;
-    the late ones are declared (17) from t = 1 s."""
+    the late ones are declared (WARN_MEASUREMENT_LATE) from t = 1 s."""
     result, declared = _run_to_stop(head, params, backend,
                                     [f"delay,value=5,group={group},t=1"], controller)
     assert result.t.size >= 110
@@ -421,8 +423,9 @@ def test_sim_records_the_faults_and_their_log_replays(tmp_path, capsys):
     text = capsys.readouterr().out
     assert "fault: imu-dropout,t=0.5,d=0.2" in text
     m = json.loads((out / "m.json").read_text())
-    assert m["faults"] == specs and m["status_counts"]["5"] == 20      # the dropout
-    assert int(m["status_counts"].get("13", 0)) >= 1                    # the spike, gated
+    counts = m["status_counts"]
+    assert m["faults"] == specs and counts[str(WARN_MEASUREMENT_NONFINITE)] == 20  # the dropout
+    assert int(counts.get(str(WARN_GATED), 0)) >= 1                     # the spike, gated
     first = (out / "timeseries.csv").read_text().splitlines()[0]
     assert " faults=" + ";".join(specs) in first and "plant_params_sha256" not in first
     assert main(["replay", str(out / "timeseries.csv")]) == 0

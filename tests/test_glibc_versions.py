@@ -143,7 +143,7 @@ def test_every_arm_artifact_runs_on_ni_linux_rt(myrio_build):
     board program, the tools, every ARM test program."""
     files = arm_artifacts(myrio_build)
     names = {p.name for p in files}
-    for expected in ("libstewart_controller.so.6.0", "stewart_board", "stewart_replay",
+    for expected in ("libstewart_controller.so.7.0", "stewart_board", "stewart_replay",
                      "test_controller", "test_linalg", "test_link", "test_supervisor",
                      "test_board_io_myrio", "test_sim"):
         assert any(n.startswith(expected) for n in names), (expected, sorted(names))

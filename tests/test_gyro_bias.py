@@ -12,6 +12,7 @@ import pytest
 
 import modelgen.plant as mp
 from runtime_py.sim import scenarios
+from runtime_py.contracts import WARN_GATED
 from runtime_py.sim.faults import schedule
 from runtime_py.sim.plants import ParametricPlant
 from runtime_py.sim.backends import CompiledBackend
@@ -123,7 +124,7 @@ def test_a_bias_jump_beyond_the_gate_is_relearnt(compiled, params, controller):
     """A 0.5 rad/s jump of the wz bias (beyond the 20-sigma gate of a converged
     bias estimate): the channel is gated, its bias restarts after the
     re-initialization time and is re-learnt; without the restart the channel
-    stays gated to the end (status 13 for good, psi drifting)."""
+    stays gated to the end (WARN_GATED for good, psi drifting)."""
     specs = ["imu-bias,channel=wz,value=0.5,t=10,d=100"]
     ref = scenarios.load("dancing", params.sample_time, params=params)
     b_hat = np.zeros((ref.t.size, 3))
@@ -135,8 +136,8 @@ def test_a_bias_jump_beyond_the_gate_is_relearnt(compiled, params, controller):
                    faults=schedule(specs, ref.t.size, params.sample_time), probe=probe)
     late = res.t >= 13.0
     print(f"{controller}: bias error from 13 s on {np.abs(b_hat[late, 2] - 0.5).max():.2e} rad/s, "
-          f"status 13 samples after 13 s: {np.count_nonzero(res.status[late] == 13)}")
-    assert np.any(res.status[(res.t >= 10.0) & (res.t < 11.0)] == 13)   # it was gated
+          f"gated samples after 13 s: {np.count_nonzero(res.status[late] == WARN_GATED)}")
+    assert np.any(res.status[(res.t >= 10.0) & (res.t < 11.0)] == WARN_GATED)   # it was gated
     assert np.abs(b_hat[late, 2] - 0.5).max() <= 0.05
     assert np.all(res.status[late] == 0)
     assert _e_t_final(res) <= 0.01

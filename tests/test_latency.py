@@ -1,5 +1,5 @@
 """Delayed fusion (issue 20, latency): the [sensors] latency keys and their
-constants, late readings refused and counted (status 17), Python/C parity
+constants, late readings refused and counted (WARN_MEASUREMENT_LATE), Python/C parity
 with latency on, the fusion's timing (innovations), and the issue's figures
 with the delay fault on the generated plant (the fault delays the plant's
 readings in the loop; the filter's compensation is separate code that only
@@ -171,7 +171,7 @@ def _step_all(ctrls, ys, ages, params):
 @pytest.mark.slow
 def test_a_group_older_than_the_horizon_is_refused_counted_and_declared(params, compiled,
                                                                          variants):
-    """Horizon 5: the IMU 6 samples old for 10 samples is refused (status 17
+    """Horizon 5: the IMU 6 samples old for 10 samples is refused (WARN_MEASUREMENT_LATE
     on each, 10 per IMU channel in the late counters, the legs untouched); the
     IMU readings those samples would have fused (taken 45..54) are missing
     from the accepted ones; 5 samples old again is fused. Python = C."""
@@ -221,7 +221,7 @@ def test_ages_default_to_the_configured_latency_and_negative_ones_are_refused(
             ctrl.set_measurement_ages(-1, 0)
     np.testing.assert_allclose(c.estimate(), py.estimate(), rtol=0, atol=1e-9)
     assert c._lib.stewart_controller_set_measurement_ages(c._handle, 0, -1) == \
-        pyctl.ERR_MEASUREMENT_RANGE
+        contracts.ERR_BAD_ARGUMENT
 
 
 # ---- closed loops ---------------------------------------------------------------
@@ -375,9 +375,10 @@ def test_late_measurements_meet_the_issues_figures(horizon, spec, bound, scenari
     print(f"{scenario} {spec} horizon {horizon}: e_t final {m['e_t_final']:.5f}")
     assert m["e_t_final"] <= bound
     # before the first late reading arrives the delayed group reads NaN
-    # (runtime_py.sim.faults: dropped, 5); after that nothing but gating (the
-    # first reading repeated until then was isolated as stuck, 14)
+    # (runtime_py.sim.faults: dropped, WARN_MEASUREMENT_NONFINITE); after that
+    # nothing but gating (the first reading repeated until then was isolated as
+    # stuck, WARN_CHANNEL_ISOLATED)
     n_late = int(spec.split("value=")[1].split(",")[0])
     arriving = np.arange(result.t.size) < n_late
-    assert set(np.unique(result.status[arriving])) <= {pyctl.ERR_MEASUREMENT_NONFINITE}
+    assert set(np.unique(result.status[arriving])) <= {pyctl.WARN_MEASUREMENT_NONFINITE}
     assert set(np.unique(result.status[~arriving])) <= {0, pyctl.WARN_GATED}

@@ -7,7 +7,7 @@ knows nothing of the estimator; seed 0. Before the e states a leg at 0.9x /
 disturbance d, a slow random walk of generalized acceleration, cannot follow
 an error proportional to the force, which jumps at every reference step. The
 law now commands F_des / (1 + e_hat), so the compensation scales with the
-force at once; a leg below half its force is declared (status 16). With a
+force at once; a leg below half its force is declared (WARN_LEG_WEAK). With a
 drive stage (P16 legs) e scales the duty's effect and the duty is divided by
 1 + e_hat (the tests at the end of this file)."""
 from __future__ import annotations
@@ -25,7 +25,7 @@ from runtime_py.sim.loop import simulate
 from runtime_py.sim.options import SimOptions
 from runtime_py.studies.tables import run
 
-WEAK = 1 << pyctl.ERR_LEG_WEAK
+WEAK = 1 << pyctl.WARN_LEG_WEAK
 #: the issue's figure for any one leg at 0.7..1.3x its force
 E_T_BOUND = 0.02
 
@@ -116,7 +116,7 @@ def test_a_leg_at_0_3x_its_force_is_declared(compiled, params):
     print(f"declared {delay:.2f} s after the fault")
     assert delay <= DECLARE_WITHIN_S
     # the status shows it (nothing more severe happened): the supervisor faults
-    assert res.status[first[0]] == pyctl.ERR_LEG_WEAK
+    assert res.status[first[0]] == pyctl.WARN_LEG_WEAK
     # and it stands: e restarts while the forces are constant (the readings
     # no longer tell e), and the declaration holds while e is re-learnt
     # (before the hold, 50 ms of status 0 after each restart, about every 1.5 s)
@@ -241,7 +241,7 @@ def test_a_p16_leg_at_0_3x_its_duty_is_declared(compiled, params, leg):
           f"{weak[res.t >= res.t[first[0]]].mean():.0%} of the samples since; the legs stay "
           f"{1000 * margin:.1f} mm inside their limits")
     assert delay <= P16_DECLARE_WITHIN_S
-    assert res.status[first[0]] == pyctl.ERR_LEG_WEAK
+    assert res.status[first[0]] == pyctl.WARN_LEG_WEAK
     assert margin > 0.005
 
 

@@ -19,6 +19,7 @@ import numpy as np
 import pytest
 
 from runtime_py.sim import scenarios
+from runtime_py.contracts import WARN_MEASUREMENT_NONFINITE
 from runtime_py.native.c_build import build
 from runtime_py.native.c_controller import CController
 from runtime_py.native.compiled import ProvenanceError
@@ -297,8 +298,8 @@ def test_replay_reports_rejected_measurements(logs, host_build):
     text = "".join([lines[0], lines[1], ",".join(fields) + "\n", lines[3]])
     proc = _replay_text(host_build / "stewart_replay", text)
     assert proc.returncode == 1           # the replay's estimate now differs from the log's
-    assert ("line 3 (t = 0.01 s): status 5: a measurement channel is NaN or infinite: that "
-            "channel dropped") in proc.stderr
+    assert (f"line 3 (t = 0.01 s): status {WARN_MEASUREMENT_NONFINITE}: a measurement channel "
+            "is NaN or infinite: that channel dropped") in proc.stderr
     assert "1 of 3 steps did not return STEWART_OK" in proc.stderr
     assert _verdict(proc.stderr)[0] == "FAIL"
     rows = [list(map(float, ln.split(","))) for ln in proc.stdout.strip().splitlines()[1:]]
@@ -381,7 +382,7 @@ def test_ctypes_binding_reads_and_checks_the_parameters_hash(params, host_build)
 
 def test_ctypes_binding_reports_status_and_keeps_forces_finite(params, compiled, host_build):
     ctrl = CController("default", host_build / "libstewart_controller.so")
-    assert ctrl.api_version == 6
+    assert ctrl.api_version == 7
     xi = np.concatenate([params.home_pose, np.zeros(6)])
     y = compiled.measurement(xi)
     z6 = np.zeros(6)
@@ -391,7 +392,7 @@ def test_ctypes_binding_reports_status_and_keeps_forces_finite(params, compiled,
     y_bad = y.copy()
     y_bad[0] = np.inf
     status, forces = ctrl.step(y_bad, params.home_pose, z6, z6)
-    assert status == 5 and "NaN or infinite" in ctrl.status_message(status)
+    assert status == WARN_MEASUREMENT_NONFINITE and "NaN or infinite" in ctrl.status_message(status)
     np.testing.assert_allclose(forces, good, rtol=1e-6)      # computed from the other channels
     assert np.all(np.isfinite(ctrl.covariance()))
     counts = ctrl.counters()

@@ -288,7 +288,7 @@ def test_sim_with_the_c_controller_on_p16_legs(tmp_path, capsys, host_build):
 def test_ctypes_binding_of_the_drive_stage(params, compiled, host_build):
     lib = host_build / "libstewart_controller.so"
     ctrl = CController("default", lib, drive="static")
-    assert ctrl.api_version == 6 and ctrl.drive == "static"
+    assert ctrl.api_version == 7 and ctrl.drive == "static"
     xi = np.concatenate([params.home_pose, np.zeros(6)])
     y = compiled.measurement(xi)
     z6 = np.zeros(6)

@@ -19,6 +19,7 @@ import pytest
 
 from conftest import compile_variant
 from runtime_py.report import metrics as output_metrics
+from runtime_py.contracts import WARN_REFERENCE_REFUSED
 from runtime_py.report import timeseries as output_timeseries
 from runtime_py.report.metrics import metrics
 from runtime_py.report.timeseries import COLUMNS, STATE_NAMES, read_timeseries, write_timeseries
@@ -463,10 +464,10 @@ def test_leg_limit_stops_the_run(params, compiled):
 @pytest.mark.parametrize("controller", ["python", "c"])
 def test_an_unreachable_reference_is_refused_and_the_pose_held(params, compiled, controller):
     """z_des = 0.6 m needs legs of ~0.6 m, longer than max_length = 0.47 m: the
-    controller refuses it (status 7) and holds its pose; the run goes on."""
+    controller refuses it (WARN_REFERENCE_REFUSED) and holds its pose; the run goes on."""
     ref = constant_pose([0, 0, 0.6, 0, 0, 0], 300)
     res = run(ref, params, compiled, controller=controller)
-    assert np.all(res.status[1:] == 7)
+    assert np.all(res.status[1:] == WARN_REFERENCE_REFUSED)
     assert abs(res.xi[-1, 2] - 0.32) < 0.01 and np.all(np.isfinite(res.F))
 
 
@@ -480,7 +481,7 @@ def test_a_reference_leaving_the_workspace_holds_the_last_valid_pose(tmp_path, p
     ref = Reference(ref.name, ref.t, ref.q_des, ref.qd_des, ref.qdd_des,
                     np.concatenate([ref.q_des[0], np.zeros(6)]))
     res = run(ref, params, compiled)
-    refused = res.status == 7
+    refused = res.status == WARN_REFERENCE_REFUSED
     first = int(np.argmax(refused))
     assert refused.any() and np.all(refused[first:])
     held = ref.q_des[first - 1, 2]           # the last pose the controller accepted

@@ -1,6 +1,6 @@
 """Stuck channels (issue 20, section 3): a frozen encoder or gyro is isolated
 by the stuck test, the loop runs on the other channels while the pose stays
-observable, and declares ERR_UNOBSERVABLE (15) when it does not; the same in
+observable, and declares WARN_UNOBSERVABLE when it does not; the same in
 the C and the Python runtimes; fault-free runs never isolate. The plant is the
 generated plant with the fault written into its readings (runtime_py.sim.faults),
 independent of the detector."""
@@ -22,7 +22,7 @@ from runtime_py.sim.backends import CompiledBackend
 from runtime_py.sim.loop import simulate
 from runtime_py.sim.options import SimOptions
 
-ISOLATED, UNOBSERVABLE = 1 << 14, 1 << 15
+ISOLATED, UNOBSERVABLE = 1 << pyctl.WARN_CHANNEL_ISOLATED, 1 << pyctl.WARN_UNOBSERVABLE
 DT = 0.01
 
 
@@ -89,15 +89,15 @@ def test_a_stuck_channel_is_isolated_and_the_loop_runs_on_the_rest(scenario, spe
     # isolated on every sample the fault lasts after the window, never status 0 there
     end = min(res.status.size, int(round((t0 + 40.0) / DT)))
     assert np.all(cond[first:end] & ISOLATED)
-    assert np.all(res.status[first:end] == 14)
+    assert np.all(res.status[first:end] == pyctl.WARN_CHANNEL_ISOLATED)
 
 
 def test_two_stuck_legs_without_the_imu_are_declared_within_half_a_second(params, compiled,
                                                                           host_build):
     """Legs 2 and 5 frozen and the IMU out: four legs cannot fix the pose, so
-    the controller declares 15 (before any leg reaches its limit), on every
-    sample from then on (in the conditions; the status 15 until the estimate is
-    lost, 10)."""
+    the controller declares WARN_UNOBSERVABLE (before any leg reaches its limit),
+    on every sample from then on (in the conditions; the status until the
+    estimate is lost, WARN_ESTIMATE_LOST)."""
     from runtime_py.sim.options import SimulationError
     specs = ("encoder-stuck,leg=2,t=12,d=48", "encoder-stuck,leg=5,t=12,d=48",
              "imu-dropout,t=12,d=48")
@@ -113,9 +113,9 @@ def test_two_stuck_legs_without_the_imu_are_declared_within_half_a_second(params
     # effectiveness states the unobservable estimate leaves the workspace 3
     # samples before leg 4 leaves its limits)
     assert np.all(cond[first:] & UNOBSERVABLE)
-    assert np.all(np.isin(res.status[first:], (pyctl.ERR_UNOBSERVABLE, pyctl.ERR_ESTIMATOR)))
-    lost = np.flatnonzero(res.status[first:] == pyctl.ERR_ESTIMATOR)
-    assert not lost.size or np.all(res.status[first + lost[0]:] == pyctl.ERR_ESTIMATOR)
+    assert np.all(np.isin(res.status[first:], (pyctl.WARN_UNOBSERVABLE, pyctl.WARN_ESTIMATE_LOST)))
+    lost = np.flatnonzero(res.status[first:] == pyctl.WARN_ESTIMATE_LOST)
+    assert not lost.size or np.all(res.status[first + lost[0]:] == pyctl.WARN_ESTIMATE_LOST)
     assert np.all(res.status[k0:] != 0)
     assert res.status.size - first > 100          # declared over 1 s before the run stops
 
@@ -247,7 +247,7 @@ def test_no_reinitialization_from_stuck_readings(params, compiled, host_build):
                ("encoder-stuck,leg=2,t=12,d=48", "encoder-stuck,leg=5,t=12,d=48"))
     cond = res.conditions.astype(np.int64)
     first = _first(cond & ISOLATED, 1200)
-    assert not np.any(cond[first:] & (1 << 12))
+    assert not np.any(cond[first:] & (1 << pyctl.WARN_REINITIALIZED))
     _, e_l = errors(res)
     assert e_l[-1] < 0.02
 

@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from runtime_py.cli.main import main as runtime_main
+from runtime_py.contracts import WARN_ESTIMATE_LOST, WARN_GATED, WARN_MEASUREMENT_LATE
 from runtime_py.studies import lab
 from runtime_py.studies.tables import Run
 
@@ -48,7 +49,7 @@ def test_declared_means_no_status_0_from_half_a_second_after_the_fault():
     n, k0 = 300, 100                    # fault at sample 100, 0.01 s samples
     late = int(round(lab.DECLARE_WITHIN_S / 0.01))
     status = np.zeros(n, dtype=int)
-    status[k0 + late:] = 10             # declared exactly 0.5 s after the fault
+    status[k0 + late:] = WARN_ESTIMATE_LOST   # declared exactly 0.5 s after the fault
     stopped = "leg 2 left its limits"
     assert lab.verdict(_case("declared"), Run(_Result(n, status, 1.0), stopped), k0, 0.01) \
         == "meets"
@@ -56,7 +57,7 @@ def test_declared_means_no_status_0_from_half_a_second_after_the_fault():
     assert lab.verdict(_case("declared"), Run(_Result(n, status, 1.0), stopped), k0, 0.01) \
         == "misses"
     status[:] = 0
-    status[k0 + late: n - 1] = 13       # status 0 again at the stop: not declared
+    status[k0 + late: n - 1] = WARN_GATED     # status 0 again at the stop: not declared
     assert lab.verdict(_case("declared"), Run(_Result(n, status, 1.0), stopped), k0, 0.01) \
         == "misses"
     # a run that keeps running within the bound needs no declaration
@@ -146,8 +147,9 @@ def test_each_case_runs_on_the_plant_it_names(params, compiled, tmp_path):
 @pytest.mark.slow
 def test_a_latency_case_runs_the_controller_generated_for_its_latency(params, compiled):
     """A case with ``latency`` runs a controller generated with it (the horizon
-    the larger latency): its late IMU is fused (no 17), while the same fault
-    on the shipped parameters (horizon 0) is refused on every sample (17);
+    the larger latency): its late IMU is fused (no WARN_MEASUREMENT_LATE), while
+    the same fault on the shipped parameters (horizon 0) is refused on every
+    sample (WARN_MEASUREMENT_LATE);
     the study stays seeded (the same rows twice)."""
     from runtime_py.sim.backends import CompiledBackend
 
@@ -159,9 +161,10 @@ def test_a_latency_case_runs_the_controller_generated_for_its_latency(params, co
     configured, shipped = rows
     print(f"\n{configured}\n{shipped}")
     assert configured["plant"] == "model, horizon 10" and shipped["plant"] == "model"
-    assert "17:" not in configured["status"] and configured["stable"] == "yes"
+    late = str(WARN_MEASUREMENT_LATE)
+    assert f"{late}:" not in configured["status"] and configured["stable"] == "yes"
     counts = dict(item.split(":") for item in shipped["status"].split())
-    assert int(counts["17"]) >= 300 - 5            # every sample from the IMU's first arrival
+    assert int(counts[late]) >= 300 - 5            # every sample from the IMU's first arrival
     assert lab.study_lab(params, backend, seed=0, duration=3.0, cases=cases[:1]) == rows[:1]
 
 

@@ -17,15 +17,15 @@ parameters' (``stewart_params.h``), its formula is here.
 """
 from __future__ import annotations
 
-from .controller import (CONTROLLER_LIMITS, SEVERITY, STATUSES, WORKED_AROUND, Constant,
-                         ConstantGroup, Status)
+from .controller import (CONTROLLER_LIMITS, SEVERITY, STATUSES, WARN_FIRST, WORKED_AROUND,
+                         Constant, ConstantGroup, Status)
 from .link import (LINK_COMMANDS, LINK_CONSTANTS, LINK_FLAGS, LINK_HEADER, LINK_MESSAGES,
                    LINK_PAYLOADS, LINK_REASONS, LINK_SCENARIOS, LINK_SHARED_FIELDS, LINK_TYPES,
                    WIRE, Field, Message, field_size, link_constant, payload_size)
 from .sensors import SENSOR_MODELS, Formula, sensor_model
 from .supervisor import SV_EVENTS, SV_FAULT_SOURCES, SV_STATES, SV_TRANSITIONS, Name
 
-__all__ = ["CONTROLLER_LIMITS", "SEVERITY", "STATUSES", "WORKED_AROUND", "Constant",
+__all__ = ["CONTROLLER_LIMITS", "SEVERITY", "STATUSES", "WARN_FIRST", "WORKED_AROUND", "Constant",
            "ConstantGroup", "Status", "LINK_COMMANDS", "LINK_CONSTANTS", "LINK_FLAGS",
            "LINK_HEADER", "LINK_MESSAGES", "LINK_PAYLOADS", "LINK_REASONS", "LINK_SCENARIOS",
            "LINK_SHARED_FIELDS", "LINK_TYPES", "WIRE", "Field", "Message", "field_size",

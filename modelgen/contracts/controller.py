@@ -15,9 +15,10 @@ class Status:
 
 STATUSES = (
     Status("OK", 0, "ok", ""),
+    # ---- errors: the call did nothing, or the step's forces are the fallback forces
     Status("ERR_NULL_POINTER", 1, "a pointer argument is NULL",
            "A pointer argument is NULL. Nothing is changed; the forces, if their "
-           "pointer is valid, are the fallback forces (see below)."),
+           "pointer is valid, are the fallback forces."),
     Status("ERR_NOT_INITIALIZED", 2, "controller memory not initialized by stewart_controller_init",
            "The controller memory was not set up by stewart_controller_init (or was "
            "overwritten). Nothing is changed; forces = the home holding forces."),
@@ -28,35 +29,30 @@ STATUSES = (
            "unknown controller mode or drive stage, or step_duty without a drive stage",
            "init: unknown mode; set_drive: unknown drive stage; step_duty: no drive "
            "stage set (nothing is changed; fallback forces, zero duties)."),
-    Status("ERR_MEASUREMENT_NONFINITE", 5,
-           "a measurement channel is NaN or infinite: that channel dropped",
-           "step: a measurement channel is NaN or infinite. That channel only is "
-           "left out of the update (counted as rejected); the others are used; "
-           "forces computed as usual."),
-    Status("ERR_MEASUREMENT_RANGE", 6,
-           "a measurement channel is outside its plausibility limits: that channel dropped",
-           "step: a channel is outside its plausibility limits (above). Same "
-           "handling as STEWART_ERR_MEASUREMENT_NONFINITE."),
-    Status("ERR_REFERENCE", 7,
-           "reference refused (non-finite, too fast, or outside the leg limits): "
-           "the last valid pose held",
-           "step: the reference is refused: a value NaN or infinite, |qd_des| or "
-           "|qdd_des| above STEWART_MAX_REFERENCE_RATE / _ACCELERATION, or q_des "
-           "puts a leg within STEWART_LEG_LENGTH_MARGIN of its length limits (the "
-           "tracking needs room before the end stops). The controller holds the last "
-           "valid reference pose at rest (before any, the estimate's pose); the "
-           "estimator runs normally."),
-    Status("ERR_FORWARD_KINEMATICS", 8,
+    Status("ERR_BAD_ARGUMENT", 5,
+           "an argument is outside its domain: nothing changed",
+           "set_estimate: P not exactly symmetric or not positive definite, or the "
+           "pose outside the workspace; set_measurement_ages: a negative age. "
+           "Nothing is changed."),
+    Status("ERR_NUMERIC", 6,
+           "a computed value was not finite: state left unchanged, estimate marked lost",
+           "step: a computed value came out non-finite (or a generated function "
+           "failed). The estimate, covariance and forces are left as they were "
+           "before the call, but the estimate is marked lost, so that the next "
+           "usable leg lengths re-initialize it; forces = the fallback forces. "
+           "set_estimate: a value NaN or infinite, nothing changed."),
+    Status("ERR_FORWARD_KINEMATICS", 7,
            "no usable leg lengths or their forward kinematics did not converge: waiting",
            "step, first call after init or reset: the six leg lengths are not all "
            "usable or their forward kinematics did not converge. The controller "
            "stays uninitialized and waits for the next measurement (only the "
            "channel counters change); forces = the fallback forces."),
-    Status("ERR_ILL_CONDITIONED", 9, "leg Jacobian at the estimate is singular or ill-conditioned",
+    Status("ERR_ILL_CONDITIONED", 8, "leg Jacobian at the estimate is singular or ill-conditioned",
            "step: the leg Jacobian at the estimate is singular or its condition "
            "number exceeds STEWART_MAX_JACOBIAN_CONDITION. The estimator runs "
            "normally; forces = the fallback forces."),
-    Status("ERR_ESTIMATOR", 10,
+    # ---- warnings: the controller works around a problem; the forces are computed
+    Status("WARN_ESTIMATE_LOST", 9,
            "estimate lost: predicting until six usable leg lengths re-initialize it",
            "step: the estimate is lost (no leg length accepted for "
            "STEWART_REINIT_SAMPLES samples, or all six usable and two or more gated "
@@ -64,35 +60,14 @@ STATUSES = (
            "or its covariance not positive definite) and not all six leg lengths are "
            "usable to re-initialize it. The mean is predicted, the covariance held, "
            "and the forces are computed on that prediction; the first step with six "
-           "usable leg lengths re-initializes (STEWART_WARN_REINITIALIZED)."),
-    Status("ERR_NUMERIC", 11,
-           "a computed value was not finite: state left unchanged, estimate marked lost",
-           "step: a computed value came out non-finite (or a generated function "
-           "failed). The estimate, covariance and forces are left as they were "
-           "before the call, but the estimate is marked lost, so that the next "
-           "usable leg lengths re-initialize it; forces = the fallback forces."),
-    Status("WARN_REINITIALIZED", 12,
-           "estimate re-initialized from forward kinematics of the leg lengths",
-           "step: the estimate was lost and has been re-initialized from forward "
-           "kinematics of the leg lengths at rest, with the initial covariance (as "
-           "at start-up); forces computed on it."),
-    Status("WARN_GATED", 13,
-           "a measurement channel failed the innovation gate: that channel dropped",
-           "step: a channel's innovation exceeded STEWART_EKF_GATE_SIGMA standard "
-           "deviations of its innovation variance: that channel is left out of the "
-           "update (counted as gated); forces computed as usual."),
-    Status("WARN_CHANNEL_ISOLATED", 14,
-           "a measurement channel is stuck: isolated, the estimator runs on the rest",
-           "step: a channel is isolated by the stuck test (above): left out of the "
-           "EKF and of any re-initialization, every sample until re-admitted; "
-           "the pose is still observable without it. Counted per channel "
-           "(stewart_controller_isolations)."),
-    Status("ERR_UNOBSERVABLE", 15,
+           "usable leg lengths re-initializes (STEWART_WARN_REINITIALIZED). A "
+           "supervisor should stop (the board's FAULTs)."),
+    Status("WARN_UNOBSERVABLE", 10,
            "the isolated channels leave the pose unobservable: the estimate cannot be trusted",
            "step: the isolated channels leave the pose unobservable (above): the "
            "estimate cannot be trusted; the filter and the law keep running on the "
            "rest, and a supervisor must stop the platform (the board's FAULTs)."),
-    Status("ERR_LEG_WEAK", 16,
+    Status("WARN_LEG_WEAK", 11,
            "a leg delivers under half the force it is commanded (its effectiveness "
            "estimate below -0.5)",
            "step: a leg's effectiveness estimate e_hat_i is below "
@@ -101,26 +76,68 @@ STATUSES = (
            "compensates (F / (1 + e_hat), e_hat clamped) and the forces are "
            "computed as usual; a supervisor should stop (the board's FAULTs with "
            "zero duty)."),
-    Status("WARN_MEASUREMENT_LATE", 17,
+    Status("WARN_REINITIALIZED", 12,
+           "estimate re-initialized from forward kinematics of the leg lengths",
+           "step: the estimate was lost and has been re-initialized from forward "
+           "kinematics of the leg lengths at rest, with the initial covariance (as "
+           "at start-up); forces computed on it."),
+    Status("WARN_REFERENCE_REFUSED", 13,
+           "reference refused (non-finite, too fast, or outside the leg limits): "
+           "the last valid pose held",
+           "step: the reference is refused: a value NaN or infinite, |qd_des| or "
+           "|qdd_des| above STEWART_MAX_REFERENCE_RATE / _ACCELERATION, or q_des "
+           "puts a leg within STEWART_LEG_LENGTH_MARGIN of its length limits (the "
+           "tracking needs room before the end stops). The controller holds the last "
+           "valid reference pose at rest (before any, the estimate's pose); the "
+           "estimator runs normally."),
+    Status("WARN_MEASUREMENT_NONFINITE", 14,
+           "a measurement channel is NaN or infinite: that channel dropped",
+           "step: a measurement channel is NaN or infinite. That channel only is "
+           "left out of the update (counted as rejected); the others are used; "
+           "forces computed as usual."),
+    Status("WARN_MEASUREMENT_RANGE", 15,
+           "a measurement channel is outside its plausibility limits: that channel dropped",
+           "step: a channel is outside its plausibility limits (above). Same "
+           "handling as STEWART_WARN_MEASUREMENT_NONFINITE."),
+    Status("WARN_MEASUREMENT_LATE", 16,
            "a sensor group's readings are older than the fusion horizon: refused",
            "step: a sensor group's readings are older than the fusion horizon "
            "(their age, stewart_controller_set_measurement_ages, above "
            "STEWART_FUSION_HORIZON_SAMPLES): that group is refused this sample, "
            "as if dropped (counted per channel, stewart_controller_late_counters); "
            "forces computed as usual."),
+    Status("WARN_CHANNEL_ISOLATED", 17,
+           "a measurement channel is stuck: isolated, the estimator runs on the rest",
+           "step: a channel is isolated by the stuck or the drift test (above): left "
+           "out of the EKF and of any re-initialization, every sample until "
+           "re-admitted; the pose is still observable without it. Counted per "
+           "channel (stewart_controller_isolations)."),
+    Status("WARN_GATED", 18,
+           "a measurement channel failed the innovation gate: that channel dropped",
+           "step: a channel's innovation exceeded STEWART_EKF_GATE_SIGMA standard "
+           "deviations of its innovation variance: that channel is left out of the "
+           "update (counted as gated); forces computed as usual."),
 )
 
-#: most severe first: a step's status is the first of these that happened
-#: (codes 2 and 3 end a call before anything happens, so they are not ranked)
-SEVERITY = ("ERR_NULL_POINTER", "ERR_BAD_MODE", "ERR_NUMERIC", "ERR_FORWARD_KINEMATICS",
-            "ERR_ILL_CONDITIONED", "ERR_ESTIMATOR", "ERR_UNOBSERVABLE", "ERR_LEG_WEAK",
-            "WARN_REINITIALIZED", "ERR_REFERENCE", "ERR_MEASUREMENT_NONFINITE",
-            "ERR_MEASUREMENT_RANGE", "WARN_MEASUREMENT_LATE", "WARN_CHANNEL_ISOLATED",
-            "WARN_GATED")
+#: most severe first: a step's status is the first of these that happened. The
+#: codes are numbered in this order (tests/test_contracts.py checks it), so that
+#: the most severe is the lowest nonzero code; every error (ERR_*: no forces
+#: computed) comes before every warning (WARN_*: the forces computed).
+#: ERR_NOT_INITIALIZED, ERR_MEMORY and ERR_BAD_ARGUMENT end a call before
+#: anything happens: no step records them among its conditions.
+SEVERITY = ("ERR_NULL_POINTER", "ERR_NOT_INITIALIZED", "ERR_MEMORY", "ERR_BAD_MODE",
+            "ERR_BAD_ARGUMENT", "ERR_NUMERIC", "ERR_FORWARD_KINEMATICS", "ERR_ILL_CONDITIONED",
+            "WARN_ESTIMATE_LOST", "WARN_UNOBSERVABLE", "WARN_LEG_WEAK", "WARN_REINITIALIZED",
+            "WARN_REFERENCE_REFUSED", "WARN_MEASUREMENT_NONFINITE", "WARN_MEASUREMENT_RANGE",
+            "WARN_MEASUREMENT_LATE", "WARN_CHANNEL_ISOLATED", "WARN_GATED")
 
-#: the codes with which the controller works around a problem: the forces are freshly computed
-WORKED_AROUND = ("ERR_MEASUREMENT_NONFINITE", "ERR_MEASUREMENT_RANGE", "ERR_REFERENCE",
-                 "ERR_ESTIMATOR", "WARN_REINITIALIZED", "WARN_GATED", "ERR_LEG_WEAK")
+#: the codes with which the controller works around a problem: the forces are
+#: freshly computed (the warnings, from WARN_FIRST on)
+WORKED_AROUND = tuple(s.name for s in STATUSES if s.name.startswith("WARN_"))
+
+#: the first warning's code: a status below it and above OK is an error (no forces
+#: computed: the fallback forces)
+WARN_FIRST = min(s.code for s in STATUSES if s.name.startswith("WARN_"))
 
 
 # ---- constants ---------------------------------------------------------------
@@ -206,7 +223,7 @@ CONTROLLER_LIMITS = (
         "fix the pose: Lambda = sum h_i^T h_i / R_ii (h_i: J's row, or a unit row) at "
         "the committed estimate positive definite, and each diag(Lambda^-1) at most "
         "STEWART_OBSERVABLE_STD_GROWTH^2 times the one all channels give (else "
-        "STEWART_ERR_UNOBSERVABLE). 40: three legs isolated still pass (their "
+        "STEWART_WARN_UNOBSERVABLE). 40: three legs isolated still pass (their "
         "largest growth is 33, and the loop runs on the rest), four do not.", (
             Constant("OBSERVABLE_STD_GROWTH", 40.0),)),
     ConstantGroup("1-norm condition number of J^T above which feedback linearization is refused.", (
@@ -216,7 +233,7 @@ CONTROLLER_LIMITS = (
         "law commands F_des / (1 + e_hat_i) with e_hat_i clamped to [MIN, MAX] (a "
         "wild estimate cannot command a division by 0 or a sign flip), and a leg "
         "with e_hat_i below STEWART_LEG_WEAK_EFFECTIVENESS (under half its force, or "
-        "its duty's effect on P16 legs) is declared: STEWART_ERR_LEG_WEAK.", (
+        "its duty's effect on P16 legs) is declared: STEWART_WARN_LEG_WEAK.", (
             Constant("LEG_EFFECTIVENESS_MIN", -0.8),
             Constant("LEG_EFFECTIVENESS_MAX", 1.0),
             Constant("LEG_WEAK_EFFECTIVENESS", -0.5))),

@@ -59,7 +59,7 @@ SV_FAULT_SOURCES = (
     Name("LEG_LIMIT", "leg-limit", "a leg reading within leg_margin of its limits (RUN, HOLD)"),
     Name("SATURATION", "saturation", "a duty (ideal legs: a force) at its limit for more than "
          "sat_budget periods in a row (HOMING..HOLD)"),
-    Name("ESTIMATOR", "estimator", "the step's status or conditions ERR_ESTIMATOR or ERR_NUMERIC, "
+    Name("ESTIMATOR", "estimator", "the step's status or conditions WARN_ESTIMATE_LOST or ERR_NUMERIC, "
          "no forward kinematics, too many re-initializations, a channel gated too long "
          "(HOMING..HOLD)"),
     Name("CONTROL", "control", "the control step's output non-finite, or a status it should "
@@ -70,7 +70,7 @@ SV_FAULT_SOURCES = (
     Name("HOMING_TIMEOUT", "homing-timeout", "HOMING did not reach the start pose in time"),
     Name("REINIT", "reinit", "the estimate re-initialized in more than reinit_budget periods "
          "in a row (HOMING..HOLD)"),
-    Name("UNOBSERVABLE", "unobservable", "the step's status or conditions ERR_UNOBSERVABLE "
+    Name("UNOBSERVABLE", "unobservable", "the step's status or conditions WARN_UNOBSERVABLE "
          "(HOMING..HOLD)"),
-    Name("LEG_WEAK", "leg-weak", "the step's status or conditions ERR_LEG_WEAK (HOMING..HOLD)"),
+    Name("LEG_WEAK", "leg-weak", "the step's status or conditions WARN_LEG_WEAK (HOMING..HOLD)"),
 )

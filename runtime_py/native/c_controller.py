@@ -24,7 +24,7 @@ DRIVE_STAGES = {None: 0, "static": 1, "feedforward": 2, "governed": 3, "servo": 
 
 def declare(lib: ctypes.CDLL) -> None:
     """The argument and return types of the C controller's functions on ``lib``
-    (``libstewart_controller.so``): every one returns its status (int32)."""
+    (``libstewart_controller.so``): every one returns its stewart_status (an int32)."""
     dp = ctypes.POINTER(ctypes.c_double)
     i32 = ctypes.c_int32
     for name, args in (("stewart_controller_init", [ctypes.c_void_p, i32, i32]),
@@ -234,7 +234,7 @@ class CController:
     def set_measurement_ages(self, legs: int, imu: int) -> None:
         """The age in samples of the following steps' readings, per group (the
         legs, the IMU); ValueError for a negative or non-integer one (the C
-        library refuses a negative one with STEWART_ERR_MEASUREMENT_RANGE)."""
+        library refuses a negative one with STEWART_ERR_BAD_ARGUMENT)."""
         for age in (legs, imu):
             if not (isinstance(age, (int, np.integer)) and age >= 0):
                 raise ValueError(f"a measurement age is a number of samples >= 0, not {age!r}")

@@ -43,7 +43,10 @@ import shlex
 import struct
 import sys
 from dataclasses import dataclass, field
+from functools import cache
 from pathlib import Path, PurePosixPath
+
+from modelgen import paths
 
 #: where things go on the board (NI Linux Real-Time; docs/first-power-up.md)
 BITFILE_DIR = "/var/local/natinst/bitfiles"
@@ -142,6 +145,15 @@ def check_local(program: Path, library: Path | None, key: Path) -> list[str]:
 
 # ---- the plan -------------------------------------------------------------------
 
+@cache
+def controller_api_version() -> int:
+    """The C controller's API version, its soname's (STEWART_CONTROLLER_API_VERSION
+    of the C runtime's header)."""
+    header = paths.runtime_c_source() / "include" / "stewart" / "stewart_controller.h"
+    return int(re.search(r"^#define STEWART_CONTROLLER_API_VERSION (\d+)$", header.read_text(),
+                         re.M).group(1))
+
+
 @dataclass
 class Target:
     """Where the files go on the board, and how its programs run."""
@@ -163,7 +175,7 @@ class Target:
 
     @property
     def library(self) -> str:
-        return self.path(f"{self.directory}/libstewart_controller.so.6")
+        return self.path(f"{self.directory}/libstewart_controller.so.{controller_api_version()}")
 
 
 @dataclass

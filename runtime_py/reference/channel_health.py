@@ -38,7 +38,7 @@ pose): the information matrix Lambda = sum over them of h_i^T h_i / R_ii
 (h_i the leg Jacobian's row, or a unit row for an angle) at the committed
 estimate must be positive definite, and each pose coordinate's one-sample
 variance diag(Lambda^-1) at most OBSERVABLE_STD_GROWTH^2 times the one all
-twelve channels give. Otherwise ERR_UNOBSERVABLE (15), every sample.
+twelve channels give. Otherwise WARN_UNOBSERVABLE (15), every sample.
 """
 from __future__ import annotations
 

@@ -9,7 +9,7 @@ Per sample, ``step(y, q_des, qd_des, qdd_des)``:
    channel that repeats its reading for its window while the others show
    noise is isolated (WARN_CHANNEL_ISOLATED), left out of the EKF and of any
    re-initialization until re-admitted; if the rest cannot fix the pose,
-   ERR_UNOBSERVABLE. ``isolations()`` counts them per channel.
+   WARN_UNOBSERVABLE. ``isolations()`` counts them per channel.
 2. The reference is screened: non-finite, a rate or acceleration beyond the
    generated limits, or a pose with a leg within 5 mm of its limits is refused; the
    controller then holds the last valid pose at rest (before any: the estimate's).
@@ -36,7 +36,7 @@ Per sample, ``step(y, q_des, qd_des, qdd_des)``:
    [LEG_EFFECTIVENESS_MIN, LEG_EFFECTIVENESS_MAX]) saturated, so the expected
    delivered force is F_des; the next prediction uses the acceleration of the
    expected forces (the paper's mode: u). A leg with e_hat below
-   LEG_WEAK_EFFECTIVENESS is declared (ERR_LEG_WEAK).
+   LEG_WEAK_EFFECTIVENESS is declared (WARN_LEG_WEAK).
 6. With driven legs (``drive``, the P16 model of modelgen.drive), the forces
    become duties: ``duty_for_force(F, s_dot, s_ddot)`` at the estimate's leg
    speeds s_dot = J qd_hat, with s_ddot = J a + Jdot qd_hat (the leg
@@ -89,11 +89,11 @@ from runtime_py.reference.channel_health import (
 # the status codes (OK, ERR_*, WARN_*, STATUS, SEVERITY) and the limits: the
 # generated contract (modelgen/contracts/), the C runtime's
 from runtime_py.contracts import (
-    ERR_ESTIMATOR, ERR_FORWARD_KINEMATICS, ERR_LEG_WEAK, ERR_MEASUREMENT_NONFINITE,
-    ERR_MEASUREMENT_RANGE, ERR_NUMERIC, ERR_REFERENCE, ERR_UNOBSERVABLE, LEG_LENGTH_MARGIN,
-    LEG_WEAK_EFFECTIVENESS, MAX_BODY_RATE, MAX_TILT_ANGLE, MAX_YAW_ANGLE, OK,
-    REINIT_CONTRADICTED_SAMPLES, SEVERITY, STATUS, WARN_CHANNEL_ISOLATED, WARN_GATED,
-    WARN_REINITIALIZED,
+    ERR_FORWARD_KINEMATICS, ERR_NUMERIC, LEG_LENGTH_MARGIN, LEG_WEAK_EFFECTIVENESS, MAX_BODY_RATE,
+    MAX_TILT_ANGLE, MAX_YAW_ANGLE, OK, REINIT_CONTRADICTED_SAMPLES, SEVERITY, STATUS,
+    WARN_CHANNEL_ISOLATED, WARN_ESTIMATE_LOST, WARN_GATED, WARN_LEG_WEAK,
+    WARN_MEASUREMENT_NONFINITE, WARN_MEASUREMENT_RANGE, WARN_REFERENCE_REFUSED,
+    WARN_REINITIALIZED, WARN_UNOBSERVABLE,
 )
 from runtime_py.reference.ekf import Estimator, jacobian_rows, loop_constants
 from runtime_py.reference.law import Law
@@ -129,8 +129,8 @@ def usable_channels(y: np.ndarray, min_length: float, max_length: float) -> tupl
         plausible[8] = abs(y[8]) <= MAX_YAW_ANGLE
         plausible[9:] = np.abs(y[9:]) <= MAX_BODY_RATE
     usable = finite & plausible
-    status = (ERR_MEASUREMENT_NONFINITE if not finite.all()
-              else ERR_MEASUREMENT_RANGE if not usable.all() else OK)
+    status = (WARN_MEASUREMENT_NONFINITE if not finite.all()
+              else WARN_MEASUREMENT_RANGE if not usable.all() else OK)
     return usable, status
 
 
@@ -351,7 +351,7 @@ class PythonController(Estimator, Law):
             happened.add(WARN_CHANNEL_ISOLATED)
             pose = self.x[:6] if self.started else self.home      # the committed estimate
             if not pose_observable(self.leg_jacobian(pose), self.r, usable):
-                happened.add(ERR_UNOBSERVABLE)
+                happened.add(WARN_UNOBSERVABLE)
         return screened, usable
 
     def _estimate(self, k: int, y, legs_usable: bool, happened: set):
@@ -390,7 +390,7 @@ class PythonController(Estimator, Law):
                 e.x = self._replay_step(e.x, e.h)
                 e.h += 1
             e.hold_p = True
-            happened.add(ERR_ESTIMATOR)
+            happened.add(WARN_ESTIMATE_LOST)
         e.x_now = self._forward(e.x, k, e.h)
         return True
 
@@ -436,7 +436,7 @@ class PythonController(Estimator, Law):
                 self.accel[:] = 0.0
             else:
                 e.lost = True
-                happened.add(ERR_ESTIMATOR)
+                happened.add(WARN_ESTIMATE_LOST)
         return True
 
     def _act(self, k: int, e, q_des, qd_des, qdd_des, xi_true, happened: set):
@@ -445,7 +445,7 @@ class PythonController(Estimator, Law):
         x = e.x_now                                  # the law acts on the current estimate
         ref = self._reference(x, q_des, qd_des, qdd_des)
         if ref[3]:
-            happened.add(ERR_REFERENCE)
+            happened.add(WARN_REFERENCE_REFUSED)
         law_ref, governed = (self._govern(x, *ref[:3]) if self.drive in ("governed", "servo")
                              else (ref[:3], None))
         st, F, a = self._control(x, law_ref, xi_true)
@@ -459,7 +459,7 @@ class PythonController(Estimator, Law):
         self._commit(e)
         if (self.tuning.disturbance and not e.lost and not e.reinit
                 and (self.weak_hold > 0 or np.any(x[EFF:EFF + NEF] < LEG_WEAK_EFFECTIVENESS))):
-            happened.add(ERR_LEG_WEAK)            # a leg under half its force (or e restarted)
+            happened.add(WARN_LEG_WEAK)            # a leg under half its force (or e restarted)
         if self.weak_hold > 0:
             self.weak_hold -= 1
         if st:

@@ -25,7 +25,7 @@ with those ``[sensors]`` latencies (the fusion horizon their larger), as
 ``modelgen generate --params F --out G`` writes it, into a folder of the build
 cache named by the variant's hash (generated once; the C loop is built for
 that folder once, then reused); the others the shipped parameters,
-whose horizon is 0 (a late group is refused, status 17).
+whose horizon is 0 (a late group is refused, WARN_MEASUREMENT_LATE).
 
 Fault specs are ``runtime_py.sim.faults``' (``{rest}``: to the run's end); a run
 shortened by ``--duration`` moves late starts into the run as ``study faults``

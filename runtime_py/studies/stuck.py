@@ -1,8 +1,8 @@
 """``runtime_py study stuck``: frozen and drifting channels against the stuck
 and drift tests (:mod:`runtime_py.reference.channel_health`), one seeded run each in the C loop on the
 generated plant with the fault written into its readings: when the channel
-was isolated (WARN_CHANNEL_ISOLATED, 14) and, where the rest cannot fix the
-pose, declared (ERR_UNOBSERVABLE, 15), measured from the fault's start; the
+was isolated (WARN_CHANNEL_ISOLATED) and, where the rest cannot fix the
+pose, declared (WARN_UNOBSERVABLE), measured from the fault's start; the
 final e_t; the smallest distance of a true leg length to its limits; the
 status counts. The fault-free runs show that no channel is isolated without
 a fault."""
@@ -12,6 +12,7 @@ import math
 
 import numpy as np
 
+from runtime_py.contracts import WARN_CHANNEL_ISOLATED, WARN_UNOBSERVABLE
 from runtime_py.sim.faults import schedule
 from runtime_py.report.metrics import errors
 from runtime_py.sim.scenarios import dancing, step
@@ -53,7 +54,7 @@ CASES = (
 
 COLUMNS = (("case", "case"), ("scenario", "scenario"), ("legs", "legs"),
            ("stable", "stable"), ("isolated", "isolated after (s)"),
-           ("declared", "15 after (s)"), ("e_t", "final e_t"),
+           ("declared", "unobservable after (s)"), ("e_t", "final e_t"),
            ("margin", "leg limit margin (mm)"), ("status", "status:count"))
 
 
@@ -90,8 +91,8 @@ def study_stuck(params, backend, seed: int = 0) -> list[dict]:
         k0 = 0 if t0 is None else int(round(t0 / dt))
         rows.append({"case": label, "scenario": scenario, "legs": actuators,
                      "stable": "yes" if r.stopped is None else f"no (stops at {res.t[-1]:.2f} s)",
-                     "isolated": _after(res.conditions, 14, k0, dt),
-                     "declared": _after(res.conditions, 15, k0, dt),
+                     "isolated": _after(res.conditions, WARN_CHANNEL_ISOLATED, k0, dt),
+                     "declared": _after(res.conditions, WARN_UNOBSERVABLE, k0, dt),
                      "e_t": f"{e_t[-1]:.4g}", "margin": f"{leg_margin(res.xi, backend) * 1e3:.1f}",
                      "status": status_counts_text(res)})
     return rows

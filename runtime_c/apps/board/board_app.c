@@ -85,7 +85,7 @@ static void stall_ms(double ms)
 
 /* The controller's step; `stepped` tells the caller to log and check it. The
  * readings' ages go first (delayed fusion fuses each at the sample it was
- * taken; an age past the horizon is refused by the controller, status 17). */
+ * taken; an age past the horizon is refused by the controller, STEWART_WARN_MEASUREMENT_LATE). */
 static int32_t control(board_app *a, const board_sensors *s, const double q[6], const double qd[6],
                        const double qdd[6], double F[6], double duty[6])
 {

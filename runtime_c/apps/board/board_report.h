@@ -13,18 +13,23 @@
 #include "board_io_sim.h"
 
 typedef struct board_report {
-    const board_app *app;
-    const rt_stats *rt;
-    const char *io_name, *actuators, *drive, *noise_file, *log_file, *json_file;
-    const char *const *inject_specs;
-    int n_inject;
-    unsigned long long seed;
-    double noise_scale;
-    int have_sim;
-    board_io_sim_record sim;      /* valid when have_sim */
-    int exit_code;
-    int quiet;
-    unsigned printed;             /* transitions printed so far (the log thread's) */
+    const board_app *app;             /* the run's app: supervisor, metrics, log */
+    const rt_stats *rt;               /* the loop's timing */
+    const char *io_name;              /* the I/O backend (--io) */
+    const char *actuators;            /* ideal or p16 (--actuators), NULL: the parameters' */
+    const char *drive;                /* the drive stage (--drive) of driven legs */
+    const char *noise_file;           /* the sim backend's noise (--noise-file), NULL: none */
+    const char *log_file;             /* the CSV log (--log), NULL: none */
+    const char *json_file;            /* this JSON (--json), NULL: none */
+    const char *const *inject_specs;  /* the faults injected (--inject), n_inject of them */
+    int n_inject;                     /* how many */
+    unsigned long long seed;          /* the sim backend's noise seed */
+    double noise_scale;               /* the sim backend's noise scale */
+    int have_sim;                     /* the sim backend ran: sim is valid */
+    board_io_sim_record sim;          /* what the sim backend's outputs got */
+    int exit_code;                    /* the program's exit code */
+    int quiet;                        /* no live transition lines */
+    unsigned printed;                 /* transitions printed so far (the log thread's) */
 } board_report;
 
 /* The log thread's hook: print the supervisor's transitions not printed yet. */

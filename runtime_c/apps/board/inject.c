@@ -7,6 +7,8 @@
 #include <stdlib.h>
 #include <string.h>
 
+#include <stewart/stewart_controller.h>
+
 static const struct { const char *name; int arg; double def, lo, hi; } KINDS[INJECT_N_KINDS] = {
     [INJECT_NAN_CHANNEL] = {"nan-channel", 1, 1, 1, 12},
     [INJECT_CHANNEL_ERROR] = {"channel-error", 0, 0, 0, 0},
@@ -15,7 +17,7 @@ static const struct { const char *name; int arg; double def, lo, hi; } KINDS[INJ
     [INJECT_WRITE_ERROR] = {"write-error", 0, 0, 0, 0},
     [INJECT_SATURATE] = {"saturate", 0, 0, 0, 0},
     [INJECT_NAN_OUTPUT] = {"nan-output", 0, 0, 0, 0},
-    [INJECT_STATUS] = {"status", 2, 0, 0, 17},      /* 2: ARG required; the codes up to 17 */
+    [INJECT_STATUS] = {"status", 2, 0, 0, STEWART_N_STATUS - 1},   /* 2: ARG required; a code */
     [INJECT_STALL] = {"stall", 2, 0, 0, 10000},
     [INJECT_SIGTERM] = {"sigterm", 0, 0, 0, 0},
     [INJECT_LINK_LOST] = {"link-lost", 0, 0, 0, 0},

@@ -28,7 +28,7 @@
  *   program      saturate          the command of leg 1 at its limit (duty +1,
  *                                  or the maximum force with ideal legs)
  *                nan-output        the control step's output non-finite
- *                status:CODE       the control step returns CODE (0-15)
+ *                status:CODE       the control step returns CODE (a stewart_status)
  *                stall:MS          the period's work takes MS ms longer (real
  *                                  deadline misses; not with --free-run)
  *                sigterm           the program sends itself SIGTERM

@@ -447,8 +447,11 @@ int main(int argc, char **argv)
     if ((code = set_up_app(&o, &sc, &io, driven, sim))) return code;
     print_banner(&o, &sc, driven);
 
-    board_report rep = {&app, NULL, o.io, o.actuators, o.drive, o.noise_file, o.log, o.json,
-                        o.inject_specs, o.inject.n, o.seed, o.noise_scale, sim, {0}, 0, o.quiet, 0};
+    board_report rep = {.app = &app, .io_name = o.io, .actuators = o.actuators,
+                        .drive = o.drive, .noise_file = o.noise_file, .log_file = o.log,
+                        .json_file = o.json, .inject_specs = o.inject_specs,
+                        .n_inject = o.inject.n, .seed = o.seed, .noise_scale = o.noise_scale,
+                        .have_sim = sim, .quiet = o.quiet};
     rt_stats stats;
     memset(&stats, 0, sizeof stats);
     stats.rate_hz = o.rate;

@@ -69,7 +69,7 @@ int metrics_add(metrics *m, double t, const double xi[12], const double xi_hat[1
         }
         m->duty_saturated += sat;
     }
-    if (status >= 0 && status < 14) m->status_counts[status]++;
+    if (status >= 0 && status < STEWART_N_STATUS) m->status_counts[status]++;
     else m->status_other++;
     for (int c = 0; c < 32; ++c) m->condition_counts[c] += (conditions >> c) & 1u;
     m->n++;
@@ -130,7 +130,7 @@ int metrics_write_json(const metrics *m, FILE *fh)
     }
     fputs("  \"status_counts\": {", fh);
     int first = 1;
-    for (int s = 0; s < 14; ++s)
+    for (int s = 0; s < STEWART_N_STATUS; ++s)
         if (m->status_counts[s]) {
             fprintf(fh, "%s\"%d\": %ld", first ? "" : ", ", s, m->status_counts[s]);
             first = 0;

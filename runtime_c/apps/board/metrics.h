@@ -18,6 +18,8 @@
 #include <stdint.h>
 #include <stdio.h>
 
+#include <stewart/stewart_controller.h>
+
 #define METRICS_LAST_MAX 10000      /* samples of the last second: dt >= 0.1 ms */
 #define METRICS_R_T 0.02
 #define METRICS_R_L 0.01
@@ -37,7 +39,7 @@ typedef struct metrics {
     long force_saturated;
     double peak_duty;
     long duty_saturated, duty_run[6], duty_longest;
-    long status_counts[14], status_other;
+    long status_counts[STEWART_N_STATUS], status_other;  /* samples per status; unknown ones */
     long condition_counts[32];      /* samples with bit 1 << code of the conditions */
 } metrics;
 

@@ -191,22 +191,22 @@ static int controller_health(supervisor *sv, int64_t period, const sv_outputs *o
     /* the step's conditions beside its status: one hidden behind a more
      * severe one still counts */
     const uint32_t seen = out->conditions | (st >= 0 && st < 32 ? 1u << st : 0u);
-    const uint32_t fatal = (1u << STEWART_ERR_ESTIMATOR) | (1u << STEWART_ERR_NUMERIC);
+    const uint32_t fatal = (1u << STEWART_WARN_ESTIMATE_LOST) | (1u << STEWART_ERR_NUMERIC);
     if (seen & fatal) {
         const int32_t code = (seen & (1u << STEWART_ERR_NUMERIC)) ? STEWART_ERR_NUMERIC
-                                                                 : STEWART_ERR_ESTIMATOR;
+                                                                 : STEWART_WARN_ESTIMATE_LOST;
         snprintf(d, sizeof d, "status %d (conditions 0x%x): %s", (int)st, (unsigned)seen,
                  stewart_status_message(code));
         return sv_fault(sv, SV_SRC_ESTIMATOR, period, d);
     }
     /* isolated channels that leave the pose unobservable: the estimate
      * cannot be trusted (the step keeps running on the rest) */
-    if (seen & (1u << STEWART_ERR_UNOBSERVABLE)) {
+    if (seen & (1u << STEWART_WARN_UNOBSERVABLE)) {
         snprintf(d, sizeof d, "status %d (conditions 0x%x): %s", (int)st, (unsigned)seen,
-                 stewart_status_message(STEWART_ERR_UNOBSERVABLE));
+                 stewart_status_message(STEWART_WARN_UNOBSERVABLE));
         return sv_fault(sv, SV_SRC_UNOBSERVABLE, period, d);
     }
-    /* (a lost estimate, status 10, has faulted above) */
+    /* (a lost estimate has faulted above) */
     if (!(seen & (1u << STEWART_WARN_REINITIALIZED))) sv->reinit_run = 0;
     else sv->reinit_run = (sv->reinit_run > 0 && period == sv->reinit_last + 1) ? sv->reinit_run + 1 : 1;
     sv->reinit_last = period;
@@ -215,13 +215,15 @@ static int controller_health(supervisor *sv, int64_t period, const sv_outputs *o
                  (int)sv->reinit_run, (int)c->reinit_budget);
         return sv_fault(sv, SV_SRC_REINIT, period, d);
     }
-    if (seen & (1u << STEWART_ERR_LEG_WEAK)) {
+    if (seen & (1u << STEWART_WARN_LEG_WEAK)) {
         snprintf(d, sizeof d, "status %d (conditions 0x%x): %s", (int)st, (unsigned)seen,
-                 stewart_status_message(STEWART_ERR_LEG_WEAK));
+                 stewart_status_message(STEWART_WARN_LEG_WEAK));
         return sv_fault(sv, SV_SRC_LEG_WEAK, period, d);
     }
-    if ((st >= STEWART_ERR_NULL_POINTER && st <= STEWART_ERR_BAD_MODE)
-        || st == STEWART_ERR_ILL_CONDITIONED || st < 0 || st > STEWART_WARN_MEASUREMENT_LATE) {
+    /* an error the step should never give (ERR_NUMERIC has faulted above, no
+     * forward kinematics has its budget below), or no status at all */
+    if ((st > STEWART_OK && st < STEWART_WARN_FIRST && st != STEWART_ERR_FORWARD_KINEMATICS)
+        || st < 0 || st >= STEWART_N_STATUS) {
         snprintf(d, sizeof d, "status %d: %s", (int)st, stewart_status_message(st));
         return sv_fault(sv, SV_SRC_CONTROL, period, d);
     }

@@ -16,24 +16,25 @@
  *   leg-limit       a leg reading within leg_margin of its limits       (RUN, HOLD)
  *   saturation      a duty at +-1 (ideal legs: a force at its limit) for more
  *                   than sat_budget periods in a row                    (HOMING..HOLD)
- *   estimator       the step's status or conditions STEWART_ERR_ESTIMATOR or
- *                   _NUMERIC;
+ *   estimator       the step's status or conditions STEWART_WARN_ESTIMATE_LOST
+ *                   or STEWART_ERR_NUMERIC;
  *                   _FORWARD_KINEMATICS for more than fk_budget periods;
  *                   more than reinit_max re-initializations within
  *                   reinit_window periods; a channel gated in more than
  *                   gated_budget periods in a row                       (HOMING..HOLD)
  *   control         the control step's output non-finite, or its status
- *                   an error the step should never give (1-4, 9, unknown) (HOMING..HOLD)
+ *                   an error the step should never give (any STEWART_ERR_*
+ *                   but _NUMERIC and _FORWARD_KINEMATICS, or unknown)  (HOMING..HOLD)
  *   deadline        more than miss_budget periods missed within the last
  *                   miss_window periods (1 s)                           (HOMING..HOLD)
  *   link            the command link is used and lost                   (RUN, HOLD)
  *   homing-timeout  HOMING did not reach the start pose in time         (HOMING)
  *   reinit          the estimate re-initialized (the step's status or conditions
  *                   STEWART_WARN_REINITIALIZED) in more than reinit_budget
- *                   periods in a row (lost, status 10: estimator, at once) (HOMING..HOLD)
- *   unobservable    the step's status or conditions STEWART_ERR_UNOBSERVABLE:
+ *                   periods in a row (lost: estimator, at once)        (HOMING..HOLD)
+ *   unobservable    the step's status or conditions STEWART_WARN_UNOBSERVABLE:
  *                   stuck channels isolated, the rest do not fix the pose (HOMING..HOLD)
- *   leg-weak        the step's status or conditions STEWART_ERR_LEG_WEAK: a
+ *   leg-weak        the step's status or conditions STEWART_WARN_LEG_WEAK: a
  *                   leg delivers under half its force (duty effect)     (HOMING..HOLD)
  * The first fault is latched with its period and detail; later ones are not
  * recorded. The caller writes zero duty in that same period (io->safe()).

@@ -40,14 +40,14 @@ static void write_zero_duties(double *duties)
 
 static void set_stuck_windows(stewart_controller *c);
 
-int32_t stewart_controller_api_version(int32_t *version)
+stewart_status stewart_controller_api_version(int32_t *version)
 {
     if (!version) return STEWART_ERR_NULL_POINTER;
     *version = STEWART_CONTROLLER_API_VERSION;
     return STEWART_OK;
 }
 
-int32_t stewart_controller_params_sha256(char *out, int32_t size)
+stewart_status stewart_controller_params_sha256(char *out, int32_t size)
 {
     if (!out) return STEWART_ERR_NULL_POINTER;
     if (size < (int32_t)sizeof STEWART_PARAMS_SHA256) return STEWART_ERR_MEMORY;
@@ -55,7 +55,7 @@ int32_t stewart_controller_params_sha256(char *out, int32_t size)
     return STEWART_OK;
 }
 
-int32_t stewart_controller_size(int32_t *bytes, int32_t *doubles)
+stewart_status stewart_controller_size(int32_t *bytes, int32_t *doubles)
 {
     if (!bytes && !doubles) return STEWART_ERR_NULL_POINTER;
     if (bytes) *bytes = (int32_t)sizeof(stewart_controller);
@@ -64,7 +64,7 @@ int32_t stewart_controller_size(int32_t *bytes, int32_t *doubles)
     return STEWART_OK;
 }
 
-int32_t stewart_controller_init(void *memory, int32_t size, int32_t mode)
+stewart_status stewart_controller_init(void *memory, int32_t size, int32_t mode)
 {
     if (!memory) return STEWART_ERR_NULL_POINTER;
     if (size < (int32_t)sizeof(stewart_controller) || ((uintptr_t)memory % sizeof(double)) != 0)
@@ -136,7 +136,7 @@ static void reset_channel_tests(stewart_controller *c)
     memset(c->drift_readmit_low, 0, sizeof c->drift_readmit_low);
 }
 
-static int32_t check_ctrl(const stewart_controller *c)
+static stewart_status check_ctrl(const stewart_controller *c)
 {
     if (!c) return STEWART_ERR_NULL_POINTER;
     if (c->magic != MAGIC ||
@@ -147,18 +147,18 @@ static int32_t check_ctrl(const stewart_controller *c)
     return STEWART_OK;
 }
 
-int32_t stewart_controller_testing_no_disturbance(stewart_controller *c)
+stewart_status stewart_controller_testing_no_disturbance(stewart_controller *c)
 {
-    const int32_t st = check_ctrl(c);
+    const stewart_status st = check_ctrl(c);
     if (st) return st;
     if (c->mode != STEWART_MODE_DEFAULT) return STEWART_ERR_BAD_MODE;
     c->mode = MODE_NO_DISTURBANCE;
     return stewart_controller_reset(c);
 }
 
-int32_t stewart_controller_reset(stewart_controller *c)
+stewart_status stewart_controller_reset(stewart_controller *c)
 {
-    const int32_t st = check_ctrl(c);
+    const stewart_status st = check_ctrl(c);
     if (st) return st;
     c->started = 0;
     c->lost = 0;
@@ -194,17 +194,17 @@ int32_t stewart_controller_reset(stewart_controller *c)
     return STEWART_OK;
 }
 
-int32_t stewart_controller_set_feedforward(stewart_controller *c, int32_t enabled)
+stewart_status stewart_controller_set_feedforward(stewart_controller *c, int32_t enabled)
 {
-    const int32_t st = check_ctrl(c);
+    const stewart_status st = check_ctrl(c);
     if (st) return st;
     c->feedforward = enabled ? 1 : 0;
     return STEWART_OK;
 }
 
-int32_t stewart_controller_set_drive(stewart_controller *c, int32_t stage)
+stewart_status stewart_controller_set_drive(stewart_controller *c, int32_t stage)
 {
-    const int32_t st = check_ctrl(c);
+    const stewart_status st = check_ctrl(c);
     if (st) return st;
     if (stage < STEWART_DRIVE_STAGE_NONE || stage > STEWART_DRIVE_STAGE_SERVO)
         return STEWART_ERR_BAD_MODE;
@@ -227,16 +227,16 @@ static int healthy(stewart_controller *c, const tuning *tu, const double *x, con
     return call_generated(c, stewart_leg_lengths, 1, in, 1, out) == 0 && sc_plausible_pose(x, s);
 }
 
-int32_t stewart_controller_set_estimate(stewart_controller *c, const double xi_hat[12],
-                                        const double P[144])
+stewart_status stewart_controller_set_estimate(stewart_controller *c, const double xi_hat[STEWART_NX],
+                                        const double P[STEWART_NX * STEWART_NX])
 {
-    const int32_t st = check_ctrl(c);
+    const stewart_status st = check_ctrl(c);
     if (st) return st;
     if (!xi_hat || !P) return STEWART_ERR_NULL_POINTER;
     if (!sl_all_finite(NX, xi_hat) || !sl_all_finite(NN, P)) return STEWART_ERR_NUMERIC;
     for (int j = 0; j < NX; ++j)
         for (int i = j + 1; i < NX; ++i)
-            if (P[i + NX * j] != P[j + NX * i]) return STEWART_ERR_ESTIMATOR;
+            if (P[i + NX * j] != P[j + NX * i]) return STEWART_ERR_BAD_ARGUMENT;
     const tuning *tu = &sc_tunings[c->mode];
     double *x = sc_work_of(c)->x_step, *p = step_cov(c);
     memcpy(p, tu->p0, sizeof(double) * NEE);        /* d: its initial variance */
@@ -246,7 +246,7 @@ int32_t stewart_controller_set_estimate(stewart_controller *c, const double xi_h
         for (int i = NX; i < NE; ++i) p[i + NE * j] = p[j + NE * i] = 0.0;
     memcpy(x, xi_hat, sizeof(double) * NX);
     memset(x + NX, 0, sizeof(double) * (NE - NX));   /* d, e, b: 0 */
-    if (!healthy(c, tu, x, p)) return STEWART_ERR_ESTIMATOR;
+    if (!healthy(c, tu, x, p)) return STEWART_ERR_BAD_ARGUMENT;
     memcpy(c->x, x, sizeof c->x);
     memcpy(c->x_now, x, sizeof c->x_now);
     c->horizon_time = c->sample - 1u;               /* the estimate of the last sample */
@@ -267,9 +267,9 @@ int32_t stewart_controller_set_estimate(stewart_controller *c, const double xi_h
 enum { OUT_ESTIMATE, OUT_COVARIANCE, OUT_FORCES, OUT_DISTURBANCE, OUT_FULL_COVARIANCE,
        OUT_GYRO_BIAS, OUT_LEG_EFFECTIVENESS };
 
-static int32_t read_out(const stewart_controller *c, double *dst, int what)
+static stewart_status read_out(const stewart_controller *c, double *dst, int what)
 {
-    const int32_t st = check_ctrl(c);
+    const stewart_status st = check_ctrl(c);
     if (st) return st;
     if (!dst) return STEWART_ERR_NULL_POINTER;
     if (what == OUT_ESTIMATE) memcpy(dst, c->x_now, sizeof(double) * NX);
@@ -287,99 +287,100 @@ static int32_t read_out(const stewart_controller *c, double *dst, int what)
     return STEWART_OK;
 }
 
-int32_t stewart_controller_estimate(const stewart_controller *c, double xi_hat[12])
+stewart_status stewart_controller_estimate(const stewart_controller *c, double xi_hat[STEWART_NX])
 {
     return read_out(c, xi_hat, OUT_ESTIMATE);
 }
 
-int32_t stewart_controller_covariance(const stewart_controller *c, double P[144])
+stewart_status stewart_controller_covariance(const stewart_controller *c, double P[STEWART_NX * STEWART_NX])
 {
     return read_out(c, P, OUT_COVARIANCE);
 }
 
-int32_t stewart_controller_forces(const stewart_controller *c, double forces[6])
+stewart_status stewart_controller_forces(const stewart_controller *c, double forces[STEWART_NLEG])
 {
     return read_out(c, forces, OUT_FORCES);
 }
 
-int32_t stewart_controller_disturbance(const stewart_controller *c, double d_hat[6])
+stewart_status stewart_controller_disturbance(const stewart_controller *c, double d_hat[STEWART_NQ])
 {
     return read_out(c, d_hat, OUT_DISTURBANCE);
 }
 
-int32_t stewart_controller_estimator_covariance(const stewart_controller *c, double P[729])
+stewart_status stewart_controller_estimator_covariance(const stewart_controller *c, double P[STEWART_NE * STEWART_NE])
 {
     return read_out(c, P, OUT_FULL_COVARIANCE);
 }
 
-int32_t stewart_controller_gyro_bias(const stewart_controller *c, double b_hat[3])
+stewart_status stewart_controller_gyro_bias(const stewart_controller *c, double b_hat[STEWART_NB])
 {
     return read_out(c, b_hat, OUT_GYRO_BIAS);
 }
 
-int32_t stewart_controller_leg_effectiveness(const stewart_controller *c, double e_hat[6])
+stewart_status stewart_controller_leg_effectiveness(const stewart_controller *c, double e_hat[STEWART_NEF])
 {
     return read_out(c, e_hat, OUT_LEG_EFFECTIVENESS);
 }
 
-int32_t stewart_controller_counters(const stewart_controller *c, int32_t counters[37])
+stewart_status stewart_controller_counters(const stewart_controller *c, int32_t counters[STEWART_COUNTERS])
 {
-    const int32_t st = check_ctrl(c);
+    const stewart_status st = check_ctrl(c);
     if (st) return st;
     if (!counters) return STEWART_ERR_NULL_POINTER;
     memcpy(counters, c->counters, sizeof c->counters);
     return STEWART_OK;
 }
 
-int32_t stewart_controller_isolations(const stewart_controller *c, int32_t isolations[12])
+stewart_status stewart_controller_isolations(const stewart_controller *c, int32_t isolations[STEWART_NY])
 {
-    const int32_t st = check_ctrl(c);
+    const stewart_status st = check_ctrl(c);
     if (st) return st;
     if (!isolations) return STEWART_ERR_NULL_POINTER;
     memcpy(isolations, c->isolations, sizeof c->isolations);
     return STEWART_OK;
 }
 
-int32_t stewart_controller_set_measurement_ages(stewart_controller *c, int32_t legs_age,
+stewart_status stewart_controller_set_measurement_ages(stewart_controller *c, int32_t legs_age,
                                                 int32_t imu_age)
 {
-    const int32_t st = check_ctrl(c);
+    const stewart_status st = check_ctrl(c);
     if (st) return st;
-    if (legs_age < 0 || imu_age < 0) return STEWART_ERR_MEASUREMENT_RANGE;
+    if (legs_age < 0 || imu_age < 0) return STEWART_ERR_BAD_ARGUMENT;
     c->ages[0] = legs_age;
     c->ages[1] = imu_age;
     return STEWART_OK;
 }
 
-int32_t stewart_controller_late_counters(const stewart_controller *c, int32_t late[12])
+stewart_status stewart_controller_late_counters(const stewart_controller *c, int32_t late[STEWART_NY])
 {
-    const int32_t st = check_ctrl(c);
+    const stewart_status st = check_ctrl(c);
     if (st) return st;
     if (!late) return STEWART_ERR_NULL_POINTER;
     memcpy(late, c->late, sizeof c->late);
     return STEWART_OK;
 }
 
-int32_t stewart_controller_conditions(const stewart_controller *c, uint32_t *mask)
+stewart_status stewart_controller_conditions(const stewart_controller *c, uint32_t *mask)
 {
-    const int32_t st = check_ctrl(c);
+    const stewart_status st = check_ctrl(c);
     if (st) return st;
     if (!mask) return STEWART_ERR_NULL_POINTER;
     *mask = c->conditions;
     return STEWART_OK;
 }
 
-/* a step's status: the most severe of what happened (stewart_controller.h) */
-static int32_t most_severe(unsigned happened)
+/* a step's status: the most severe of what happened, the lowest code (the
+ * codes are numbered in severity order: stewart_contracts.h) */
+static stewart_status most_severe(unsigned happened)
 {
-    static const int32_t order[] = STEWART_SEVERITY_ORDER;
-    for (size_t i = 0; i < sizeof order / sizeof order[0]; ++i)
-        if (happened & HAPPENED(order[i])) return order[i];
+    for (int code = STEWART_OK + 1; code < STEWART_N_STATUS; ++code)
+        if (happened & HAPPENED(code)) return (stewart_status)code;
     return STEWART_OK;
 }
 
 /* The fallback forces and zero duties (if wanted), and the status. */
-static int32_t fail(const stewart_controller *c, double *forces, double *duties, int32_t status)
+static stewart_status fail(const stewart_controller *c, double *forces, double *duties,
+                           stewart_status status)
 {
     write_fallback(c, forces);
     write_zero_duties(duties);
@@ -388,7 +389,7 @@ static int32_t fail(const stewart_controller *c, double *forces, double *duties,
 
 /* The step's conditions (stewart_controller_conditions) and its status: the
  * most severe of them. */
-static int32_t conclude(stewart_controller *c, unsigned happened)
+static stewart_status conclude(stewart_controller *c, unsigned happened)
 {
     c->conditions = happened;
     return most_severe(happened);
@@ -412,15 +413,16 @@ static int calibrated_measurement(const double *y, double *y_cal)
  * law stopped before it): a pose outside the workspace is lost, and if
  * re-initialized, the law runs again at the new estimate. Returns the law's
  * status. */
-static int32_t law_and_pose_check(stewart_controller *c, const tuning *tu, const double *y,
-                                  const double *q_des, const double *qd_des,
-                                  const double *qdd_des, const double *duties, sample *sm)
+static stewart_status law_and_pose_check(stewart_controller *c, const tuning *tu,
+                                         const double *y, const double *q_des,
+                                         const double *qd_des, const double *qdd_des,
+                                         const double *duties, sample *sm)
 {
     sc_work *w = sc_work_of(c);
     double *x = w->x_step, *p = step_cov(c), *xn = w->x_now;
     const double *yh = w->y_horizon;
     int legs_known;
-    int32_t st = sc_apply_law(c, tu, xn, yh, q_des, qd_des, qdd_des, sm->servo_use, duties, sm,
+    stewart_status st = sc_apply_law(c, tu, xn, yh, q_des, qd_des, qdd_des, sm->servo_use, duties, sm,
                               &legs_known);
     if (!sm->check_pose) return st;
     double *s = w->legs_at_x;
@@ -463,21 +465,21 @@ static void commit_estimate(stewart_controller *c, const tuning *tu, sample *sm)
     if (tu->disturbance && !sm->lost && !sm->reinit) { /* a leg under half its force */
         int weak = c->weak_hold > 0;                 /* or e restarted from a declaration */
         for (int l = 0; l < NEF; ++l) weak |= xn[EFF + l] < STEWART_LEG_WEAK_EFFECTIVENESS;
-        if (weak) sm->happened |= HAPPENED(STEWART_ERR_LEG_WEAK);
+        if (weak) sm->happened |= HAPPENED(STEWART_WARN_LEG_WEAK);
     }
     if (c->weak_hold > 0) c->weak_hold--;
 }
 
 /* A good step's outputs: the forces (and duties), the acceleration the next
  * prediction uses, and the status. */
-static int32_t commit_outputs(stewart_controller *c, const sample *sm, double *forces,
-                              double *duties)
+static stewart_status commit_outputs(stewart_controller *c, const sample *sm, double *forces,
+                                     double *duties)
 {
     const sc_work *w = sc_work_of(c);
     memcpy(c->forces, w->forces, sizeof c->forces);
     memcpy(c->accel, w->accel, sizeof c->accel);
     c->have_forces = 1;
-    const int32_t st = conclude(c, sm->happened);
+    const stewart_status st = conclude(c, sm->happened);
     if (st == STEWART_OK) c->steps++;
     memcpy(forces, c->forces, sizeof c->forces);
     if (duties) {
@@ -489,11 +491,11 @@ static int32_t commit_outputs(stewart_controller *c, const sample *sm, double *f
 
 /* One sample (stewart_controller_step); with `duties`, the drive stage's
  * duties too (stewart_controller_step_duty, which checks the drive stage). */
-static int32_t step_sample(stewart_controller *c, const double *y_read, const double *q_des,
-                           const double *qd_des, const double *qdd_des, double *forces,
-                           double *duties)
+static stewart_status step_sample(stewart_controller *c, const double *y_read,
+                                  const double *q_des, const double *qd_des,
+                                  const double *qdd_des, double *forces, double *duties)
 {
-    int32_t st = check_ctrl(c);
+    stewart_status st = check_ctrl(c);
     if (st) return fail(NULL, forces, duties, st);
     if (!forces) {
         write_zero_duties(duties);
@@ -525,18 +527,23 @@ static int32_t step_sample(stewart_controller *c, const double *y_read, const do
 }
 
 
-int32_t stewart_controller_step(stewart_controller *c, const double y[12], const double q_des[6],
-                                const double qd_des[6], const double qdd_des[6],
-                                double forces[6])
+stewart_status stewart_controller_step(stewart_controller *c, const double y[STEWART_NY],
+                                       const double q_des[STEWART_NQ],
+                                       const double qd_des[STEWART_NQ],
+                                       const double qdd_des[STEWART_NQ],
+                                       double forces[STEWART_NLEG])
 {
     return step_sample(c, y, q_des, qd_des, qdd_des, forces, NULL);
 }
 
-int32_t stewart_controller_step_duty(stewart_controller *c, const double y[12],
-                                     const double q_des[6], const double qd_des[6],
-                                     const double qdd_des[6], double forces[6], double duties[6])
+stewart_status stewart_controller_step_duty(stewart_controller *c, const double y[STEWART_NY],
+                                            const double q_des[STEWART_NQ],
+                                            const double qd_des[STEWART_NQ],
+                                            const double qdd_des[STEWART_NQ],
+                                            double forces[STEWART_NLEG],
+                                            double duties[STEWART_NLEG])
 {
-    const int32_t st = check_ctrl(c);
+    const stewart_status st = check_ctrl(c);
     if (st) return fail(NULL, forces, duties, st);
     if (!forces || !duties)
         return fail(c, forces, duties, conclude(c, HAPPENED(STEWART_ERR_NULL_POINTER)));

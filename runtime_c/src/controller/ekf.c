@@ -58,7 +58,7 @@ int sc_plausible_pose(const double *x, const double *s)
 /* Which channels of y are usable (finite and plausible), and the status the
  * others give: NONFINITE if any is NaN or infinite, else RANGE if any is
  * implausible, else OK. */
-static int32_t screen_measurement(const double *y, int *usable)
+static stewart_status screen_measurement(const double *y, int *usable)
 {
     int nonfinite = 0, implausible = 0;
     for (int i = 0; i < NY; ++i) {
@@ -75,8 +75,8 @@ static int32_t screen_measurement(const double *y, int *usable)
         }
         usable[i] = ok;
     }
-    return nonfinite ? STEWART_ERR_MEASUREMENT_NONFINITE
-                     : (implausible ? STEWART_ERR_MEASUREMENT_RANGE : STEWART_OK);
+    return nonfinite ? STEWART_WARN_MEASUREMENT_NONFINITE
+                     : (implausible ? STEWART_WARN_MEASUREMENT_RANGE : STEWART_OK);
 }
 
 /* The stuck test of one sample (stewart_controller.h): in a new frame, each
@@ -929,7 +929,7 @@ int sc_reinit_or_lose(stewart_controller *c, const tuning *tu, const double *y,
         return 1;
     }
     sm->lost = 1;
-    sm->happened |= HAPPENED(STEWART_ERR_ESTIMATOR);
+    sm->happened |= HAPPENED(STEWART_WARN_ESTIMATE_LOST);
     return 0;
 }
 
@@ -947,7 +947,7 @@ void sc_begin_sample(stewart_controller *c, const double *y, sample *sm)
     sm->lost = c->lost;
     sm->k = c->sample;
     sm->horizon = c->horizon_time;
-    const int32_t meas = screen_measurement(y, usable);
+    const stewart_status meas = screen_measurement(y, usable);
     if (meas) sm->happened |= HAPPENED(meas);
     for (int i = 0; i < NY; ++i) {
         if (!usable[i]) c->counters[NY + i]++;
@@ -955,7 +955,7 @@ void sc_begin_sample(stewart_controller *c, const double *y, sample *sm)
     }
     if (channel_tests(c, y, usable)) {
         sm->happened |= HAPPENED(STEWART_WARN_CHANNEL_ISOLATED);
-        if (!pose_observable(c, usable)) sm->happened |= HAPPENED(STEWART_ERR_UNOBSERVABLE);
+        if (!pose_observable(c, usable)) sm->happened |= HAPPENED(STEWART_WARN_UNOBSERVABLE);
     }
     c->sample++;
     buffer_sample(c, sm->k, y, usable, screened, &sm->happened);
@@ -989,7 +989,7 @@ static int start_or_coast(stewart_controller *c, const tuning *tu, const double 
             sm->horizon++;
         }
         sm->hold_p = 1;                         /* the covariance is held */
-        sm->happened |= HAPPENED(STEWART_ERR_ESTIMATOR);
+        sm->happened |= HAPPENED(STEWART_WARN_ESTIMATE_LOST);
     }
     predict_forward(c, tu, x, sm->horizon, sm->k, xn);
     return 0;

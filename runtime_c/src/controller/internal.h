@@ -225,9 +225,9 @@ int sc_reinit_or_lose(stewart_controller *c, const tuning *tu, const double *y,
                       int legs_usable, double *x, double *p, sample *sm);
 
 /* law.c: the law and the drive stage */
-int32_t sc_apply_law(stewart_controller *c, const tuning *tu, const double *x,
-                     const double *y, const double *q_des, const double *qd_des,
-                     const double *qdd_des, const int *servo_use, const double *duties,
-                     sample *sm, int *legs_known);
+stewart_status sc_apply_law(stewart_controller *c, const tuning *tu, const double *x,
+                            const double *y, const double *q_des, const double *qd_des,
+                            const double *qdd_des, const int *servo_use, const double *duties,
+                            sample *sm, int *legs_known);
 
 #endif /* STEWART_CONTROLLER_INTERNAL_H */

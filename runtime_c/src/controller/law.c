@@ -51,7 +51,8 @@ static double effectiveness(const double *x, int leg)
  * tau = M u + h (inverse dynamics), the forces commanded F_des / (1 + e_hat)
  * saturated, and the acceleration the next prediction uses, into work->forces and work->accel; J into work->jac and the leg lengths at x into work->legs_at_x (the
  * health check's), which *legs_known says were computed. */
-static int32_t control(stewart_controller *c, const tuning *tu, const double *x, int *legs_known)
+static stewart_status control(stewart_controller *c, const tuning *tu, const double *x,
+                              int *legs_known)
 {
     sc_work *w = sc_work_of(c);
     const double *ref = w->ref;
@@ -266,16 +267,18 @@ static int drive_duties(stewart_controller *c, const double *x, const double *y,
  * forces and, with `duties`, the duties. Returns the law's status (0,
  * STEWART_ERR_ILL_CONDITIONED or STEWART_ERR_NUMERIC); *legs_known: the leg
  * lengths at x are in work->legs_at_x. */
-int32_t sc_apply_law(stewart_controller *c, const tuning *tu, const double *x,
-                         const double *y, const double *q_des, const double *qd_des,
-                         const double *qdd_des, const int *servo_use, const double *duties,
-                         sample *sm, int *legs_known)
+stewart_status sc_apply_law(stewart_controller *c, const tuning *tu, const double *x,
+                            const double *y, const double *q_des, const double *qd_des,
+                            const double *qdd_des, const int *servo_use, const double *duties,
+                            sample *sm, int *legs_known)
 {
     *legs_known = 0;
-    if (choose_reference(c, x, q_des, qd_des, qdd_des)) sm->happened |= HAPPENED(STEWART_ERR_REFERENCE);
+    if (choose_reference(c, x, q_des, qd_des, qdd_des))
+        sm->happened |= HAPPENED(STEWART_WARN_REFERENCE_REFUSED);
     const int governed = c->drive == STEWART_DRIVE_STAGE_GOVERNED ||
                          c->drive == STEWART_DRIVE_STAGE_SERVO;
-    int32_t st = (governed && govern(c, x)) ? STEWART_ERR_NUMERIC : control(c, tu, x, legs_known);
+    stewart_status st = (governed && govern(c, x)) ? STEWART_ERR_NUMERIC
+                                                   : control(c, tu, x, legs_known);
     if (st == STEWART_OK && duties && drive_duties(c, x, y, servo_use)) st = STEWART_ERR_NUMERIC;
     return st;
 }

@@ -10,6 +10,6 @@
  * 12-state instantiation of the EKF kernels (d stays 0, and so does its
  * covariance), for comparing the two filters' cost (stewart_bench
  * --no-disturbance). STEWART_ERR_BAD_MODE if c is not in the default mode. */
-int32_t stewart_controller_testing_no_disturbance(stewart_controller *c);
+stewart_status stewart_controller_testing_no_disturbance(stewart_controller *c);
 
 #endif /* STEWART_CONTROLLER_TESTING_H */

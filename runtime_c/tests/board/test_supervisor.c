@@ -216,9 +216,9 @@ static void test_status_and_conditions(void)
     const sv_state moving[3] = {SV_HOMING, SV_RUN, SV_HOLD};
     for (int i = 0; i < 3; ++i)
         for (int hidden = 0; hidden < 2; ++hidden) {
-            /* status 12, or status 5 with 12 among the conditions */
-            const int32_t st = hidden ? STEWART_ERR_MEASUREMENT_NONFINITE : STEWART_WARN_REINITIALIZED;
-            const uint32_t mask = hidden ? (r12 | 1u << STEWART_ERR_MEASUREMENT_NONFINITE) : 0u;
+            /* re-initialized as the status, or among the conditions behind another */
+            const int32_t st = hidden ? STEWART_WARN_MEASUREMENT_NONFINITE : STEWART_WARN_REINITIALIZED;
+            const uint32_t mask = hidden ? (r12 | 1u << STEWART_WARN_MEASUREMENT_NONFINITE) : 0u;
             reach(&sv, moving[i]);
             for (int32_t k = 0; k < cfg.reinit_budget; ++k)
                 CHECK(outputs_with(&sv, 1000 + k, st, mask, 0, 1.0, counters) == SV_OK);
@@ -235,8 +235,8 @@ static void test_status_and_conditions(void)
                 CHECK(outputs_with(&sv, 2000 + k, st, mask, 0, 1.0, counters) == SV_OK);
             CHECK(outputs_with(&sv, 2001 + cfg.reinit_budget, st, mask, 0, 1.0, counters) == SV_OK);
         }
-    /* lost (10) or numeric (11) among the conditions, behind another status */
-    const uint32_t hidden_fatal[] = {1u << STEWART_ERR_ESTIMATOR, 1u << STEWART_ERR_NUMERIC};
+    /* lost or numeric among the conditions, behind another status */
+    const uint32_t hidden_fatal[] = {1u << STEWART_WARN_ESTIMATE_LOST, 1u << STEWART_ERR_NUMERIC};
     for (int j = 0; j < 2; ++j) {
         reach(&sv, SV_RUN);
         CHECK(outputs_with(&sv, 3000, STEWART_ERR_FORWARD_KINEMATICS,
@@ -244,22 +244,22 @@ static void test_status_and_conditions(void)
               == SV_FAULTED);
         expect_fault(&sv, SV_SRC_ESTIMATOR, 3000);
     }
-    /* a weak leg (16), as the status or behind another: leg-weak, at once */
-    const int32_t weak_status[] = {STEWART_ERR_LEG_WEAK, STEWART_WARN_GATED};
+    /* a weak leg, as the status or behind another: leg-weak, at once */
+    const int32_t weak_status[] = {STEWART_WARN_LEG_WEAK, STEWART_WARN_GATED};
     for (int j = 0; j < 2; ++j) {
         reach(&sv, SV_RUN);
         CHECK(outputs_with(&sv, 3050, weak_status[j],
-                           1u << STEWART_ERR_LEG_WEAK | 1u << STEWART_WARN_GATED, 0, 1.0, NULL)
+                           1u << STEWART_WARN_LEG_WEAK | 1u << STEWART_WARN_GATED, 0, 1.0, NULL)
               == SV_FAULTED);
         expect_fault(&sv, SV_SRC_LEG_WEAK, 3050);
         CHECK(strcmp(sv_source_name(SV_SRC_LEG_WEAK), "leg-weak") == 0);
     }
-    /* the pose unobservable (15): at once, as the status or behind a more
-     * severe one (FK, 8), in every moving state */
+    /* the pose unobservable: at once, as the status or behind a more severe
+     * one (no forward kinematics), in every moving state */
     for (int i = 0; i < 3; ++i)
         for (int hidden = 0; hidden < 2; ++hidden) {
-            const int32_t st = hidden ? STEWART_ERR_FORWARD_KINEMATICS : STEWART_ERR_UNOBSERVABLE;
-            const uint32_t mask = 1u << STEWART_ERR_UNOBSERVABLE | 1u << STEWART_WARN_CHANNEL_ISOLATED
+            const int32_t st = hidden ? STEWART_ERR_FORWARD_KINEMATICS : STEWART_WARN_UNOBSERVABLE;
+            const uint32_t mask = 1u << STEWART_WARN_UNOBSERVABLE | 1u << STEWART_WARN_CHANNEL_ISOLATED
                                   | (hidden ? 1u << STEWART_ERR_FORWARD_KINEMATICS : 0u);
             reach(&sv, moving[i]);
             CHECK(outputs_with(&sv, 3050, st, mask, 0, 1.0, counters) == SV_FAULTED);
@@ -268,9 +268,9 @@ static void test_status_and_conditions(void)
         }
     /* tolerated conditions together (a channel isolated, the pose observable): no fault */
     reach(&sv, SV_RUN);
-    CHECK(outputs_with(&sv, 3100, STEWART_ERR_MEASUREMENT_NONFINITE,
-                       1u << STEWART_ERR_MEASUREMENT_NONFINITE | 1u << STEWART_WARN_GATED
-                       | 1u << STEWART_ERR_REFERENCE | 1u << STEWART_WARN_CHANNEL_ISOLATED,
+    CHECK(outputs_with(&sv, 3100, STEWART_WARN_MEASUREMENT_NONFINITE,
+                       1u << STEWART_WARN_MEASUREMENT_NONFINITE | 1u << STEWART_WARN_GATED
+                       | 1u << STEWART_WARN_REFERENCE_REFUSED | 1u << STEWART_WARN_CHANNEL_ISOLATED,
                        0, 1.0, NULL) == SV_OK);
     CHECK(outputs_with(&sv, 3101, STEWART_WARN_CHANNEL_ISOLATED,
                        1u << STEWART_WARN_CHANNEL_ISOLATED, 0, 1.0, NULL) == SV_OK);
@@ -299,20 +299,21 @@ static void test_output_faults_in(sv_state state)
     expect_fault(&sv, SV_SRC_CONTROL, 501);
     const int32_t control_errors[] = {STEWART_ERR_NULL_POINTER, STEWART_ERR_NOT_INITIALIZED,
                                       STEWART_ERR_MEMORY, STEWART_ERR_BAD_MODE,
-                                      STEWART_ERR_ILL_CONDITIONED, 99};
-    for (int j = 0; j < 6; ++j) {
+                                      STEWART_ERR_BAD_ARGUMENT, STEWART_ERR_ILL_CONDITIONED,
+                                      STEWART_N_STATUS, 99};
+    for (int j = 0; j < 8; ++j) {
         reach(&sv, state);
         CHECK(outputs(&sv, 510, control_errors[j], 0, 1.0, NULL) == SV_FAULTED);
         expect_fault(&sv, SV_SRC_CONTROL, 510);
     }
-    const int32_t estimator_errors[] = {STEWART_ERR_ESTIMATOR, STEWART_ERR_NUMERIC};
+    const int32_t estimator_errors[] = {STEWART_WARN_ESTIMATE_LOST, STEWART_ERR_NUMERIC};
     for (int j = 0; j < 2; ++j) {
         reach(&sv, state);
         CHECK(outputs(&sv, 520, estimator_errors[j], 0, 1.0, NULL) == SV_FAULTED);
         expect_fault(&sv, SV_SRC_ESTIMATOR, 520);
     }
-    const int32_t tolerated[] = {STEWART_OK, STEWART_ERR_MEASUREMENT_NONFINITE,
-                                 STEWART_ERR_MEASUREMENT_RANGE, STEWART_ERR_REFERENCE,
+    const int32_t tolerated[] = {STEWART_OK, STEWART_WARN_MEASUREMENT_NONFINITE,
+                                 STEWART_WARN_MEASUREMENT_RANGE, STEWART_WARN_REFERENCE_REFUSED,
                                  STEWART_WARN_REINITIALIZED, STEWART_WARN_GATED,
                                  STEWART_WARN_CHANNEL_ISOLATED,
                                  STEWART_WARN_MEASUREMENT_LATE};

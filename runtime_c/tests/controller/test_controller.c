@@ -83,11 +83,12 @@ static void test_init(void)
     CHECK_STATUS(stewart_controller_init(mem, bytes, 7), STEWART_ERR_BAD_MODE);
     CHECK_STATUS(stewart_controller_init(mem, bytes, STEWART_MODE_PAPER), STEWART_OK);
     free(mem);
-    for (int s = 0; s <= STEWART_WARN_MEASUREMENT_LATE; ++s) {
+    for (int s = 0; s < STEWART_N_STATUS; ++s) {
         CHECK(stewart_status_message(s) != NULL);
         CHECK(strcmp(stewart_status_message(s), "unknown status code") != 0);
     }
-    CHECK(!strcmp(stewart_status_message(STEWART_WARN_MEASUREMENT_LATE + 1), "unknown status code"));
+    CHECK(!strcmp(stewart_status_message(STEWART_N_STATUS), "unknown status code"));
+    CHECK(!strcmp(stewart_status_message(-1), "unknown status code"));
 }
 
 static void test_uninitialized_and_null(void)
@@ -225,20 +226,20 @@ static void test_bad_measurements(void)
     memcpy(ybad, y, sizeof y);
     ybad[2] = NAN;
     CHECK_STATUS(stewart_controller_step(c, ybad, STEWART_HOME_POSE, ZERO6, ZERO6, f),
-                 STEWART_ERR_MEASUREMENT_NONFINITE);
+                 STEWART_WARN_MEASUREMENT_NONFINITE);
     CHECK(same(f, STEWART_HOME_HOLDING_FORCES, 6));
     CHECK(c->started == 0);
     CHECK_STATUS(stewart_controller_step(c, y, STEWART_HOME_POSE, ZERO6, ZERO6, f), STEWART_OK);
 
     struct { int index; double value; int status; } cases[] = {
-        {0, INFINITY, STEWART_ERR_MEASUREMENT_NONFINITE},
-        {11, NAN, STEWART_ERR_MEASUREMENT_NONFINITE},
-        {3, 0.1, STEWART_ERR_MEASUREMENT_RANGE},                  /* leg far too short */
-        {5, STEWART_MAX_LEG_LENGTH + 0.01, STEWART_ERR_MEASUREMENT_RANGE},
-        {6, 1.3, STEWART_ERR_MEASUREMENT_RANGE},                  /* roll beyond the limit */
-        {7, -1.3, STEWART_ERR_MEASUREMENT_RANGE},                 /* pitch beyond the limit */
-        {8, -4.0, STEWART_ERR_MEASUREMENT_RANGE},                 /* yaw beyond pi */
-        {10, 100.0, STEWART_ERR_MEASUREMENT_RANGE},               /* rate beyond full scale */
+        {0, INFINITY, STEWART_WARN_MEASUREMENT_NONFINITE},
+        {11, NAN, STEWART_WARN_MEASUREMENT_NONFINITE},
+        {3, 0.1, STEWART_WARN_MEASUREMENT_RANGE},                  /* leg far too short */
+        {5, STEWART_MAX_LEG_LENGTH + 0.01, STEWART_WARN_MEASUREMENT_RANGE},
+        {6, 1.3, STEWART_WARN_MEASUREMENT_RANGE},                  /* roll beyond the limit */
+        {7, -1.3, STEWART_WARN_MEASUREMENT_RANGE},                 /* pitch beyond the limit */
+        {8, -4.0, STEWART_WARN_MEASUREMENT_RANGE},                 /* yaw beyond pi */
+        {10, 100.0, STEWART_WARN_MEASUREMENT_RANGE},               /* rate beyond full scale */
     };
     for (size_t n = 0; n < sizeof cases / sizeof cases[0]; ++n) {
         const int ch = cases[n].index;
@@ -262,7 +263,7 @@ static void test_bad_measurements(void)
     ybad[9] = ybad[10] = ybad[11] = NAN;
     for (int k = 0; k < 600; ++k)
         CHECK_STATUS(stewart_controller_step(c, ybad, STEWART_HOME_POSE, ZERO6, ZERO6, f),
-                     STEWART_ERR_MEASUREMENT_NONFINITE);
+                     STEWART_WARN_MEASUREMENT_NONFINITE);
     double Pfull[STEWART_NE * STEWART_NE];
     stewart_controller_estimator_covariance(c, Pfull);
     CHECK(spd(Pfull, STEWART_NE));
@@ -325,15 +326,15 @@ static void test_conditions(void)
     yb[6] = NAN;                              /* roll dropped */
     yb[9] = STEWART_MAX_BODY_RATE;            /* roll rate in range, gated */
     CHECK_STATUS(stewart_controller_step(c, yb, STEWART_HOME_POSE, ZERO6, ZERO6, f),
-                 STEWART_ERR_MEASUREMENT_NONFINITE);
-    CHECK(conditions_of(c) == ((1u << STEWART_ERR_MEASUREMENT_NONFINITE) | (1u << STEWART_WARN_GATED)));
+                 STEWART_WARN_MEASUREMENT_NONFINITE);
+    CHECK(conditions_of(c) == ((1u << STEWART_WARN_MEASUREMENT_NONFINITE) | (1u << STEWART_WARN_GATED)));
     yb[6] = 2.0;                              /* roll implausible, and the reference refused */
     double q_bad[6];
     memcpy(q_bad, STEWART_HOME_POSE, sizeof q_bad);
     q_bad[2] = 10.0;
-    CHECK_STATUS(stewart_controller_step(c, yb, q_bad, ZERO6, ZERO6, f), STEWART_ERR_REFERENCE);
-    CHECK(conditions_of(c) == ((1u << STEWART_ERR_MEASUREMENT_RANGE) | (1u << STEWART_WARN_GATED)
-                               | (1u << STEWART_ERR_REFERENCE)));
+    CHECK_STATUS(stewart_controller_step(c, yb, q_bad, ZERO6, ZERO6, f), STEWART_WARN_REFERENCE_REFUSED);
+    CHECK(conditions_of(c) == ((1u << STEWART_WARN_MEASUREMENT_RANGE) | (1u << STEWART_WARN_GATED)
+                               | (1u << STEWART_WARN_REFERENCE_REFUSED)));
     CHECK_STATUS(stewart_controller_step(c, y, STEWART_HOME_POSE, ZERO6, ZERO6, NULL),
                  STEWART_ERR_NULL_POINTER);
     CHECK(conditions_of(c) == 1u << STEWART_ERR_NULL_POINTER);
@@ -350,8 +351,8 @@ static void test_conditions(void)
     /* the first step with a leg dropped: no start, the status and mask of the drop */
     yb[0] = NAN;
     CHECK_STATUS(stewart_controller_step(c, yb, STEWART_HOME_POSE, ZERO6, ZERO6, f),
-                 STEWART_ERR_MEASUREMENT_NONFINITE);
-    CHECK(conditions_of(c) == 1u << STEWART_ERR_MEASUREMENT_NONFINITE);
+                 STEWART_WARN_MEASUREMENT_NONFINITE);
+    CHECK(conditions_of(c) == 1u << STEWART_WARN_MEASUREMENT_NONFINITE);
     CHECK_STATUS(stewart_controller_conditions(c, NULL), STEWART_ERR_NULL_POINTER);
     CHECK_STATUS(stewart_controller_conditions(NULL, &mask), STEWART_ERR_NULL_POINTER);
     CHECK(mask == 7);
@@ -373,10 +374,10 @@ static void test_lost_and_reinitialized(void)
     for (int i = 0; i < 6; ++i) ybad[i] = NAN;
     for (int k = 1; k < STEWART_REINIT_SAMPLES; ++k)
         CHECK_STATUS(stewart_controller_step(c, ybad, STEWART_HOME_POSE, ZERO6, ZERO6, f),
-                     STEWART_ERR_MEASUREMENT_NONFINITE);
+                     STEWART_WARN_MEASUREMENT_NONFINITE);
     for (int k = 0; k < 6000; ++k)            /* a minute without legs */
         CHECK_STATUS(stewart_controller_step(c, ybad, STEWART_HOME_POSE, ZERO6, ZERO6, f),
-                     STEWART_ERR_ESTIMATOR);
+                     STEWART_WARN_ESTIMATE_LOST);
     CHECK(c->lost == 1 && all_finite(f, 6));
     stewart_controller_estimator_covariance(c, Pfull);
     CHECK(all_finite(Pfull, STEWART_NE * STEWART_NE));
@@ -418,7 +419,7 @@ static void test_contradicted_estimate(void)
         uint32_t mask = 0;
         CHECK_STATUS(stewart_controller_conditions(c, &mask), STEWART_OK);
         CHECK(mask & (1u << STEWART_WARN_GATED));
-        CHECK(st == STEWART_WARN_GATED || st == STEWART_ERR_LEG_WEAK);
+        CHECK(st == STEWART_WARN_GATED || st == STEWART_WARN_LEG_WEAK);
     }
     CHECK_STATUS(stewart_controller_step(c, y, STEWART_HOME_POSE, ZERO6, ZERO6, f),
                  STEWART_WARN_REINITIALIZED);
@@ -451,19 +452,19 @@ static void test_bad_reference(void)
     for (int n = 0; n < 3; ++n) {
         if (n == 1) qd_bad[4] = NAN;
         CHECK_STATUS(stewart_controller_step(c, y, refs[n][0], refs[n][1], refs[n][2], f),
-                     STEWART_ERR_REFERENCE);
+                     STEWART_WARN_REFERENCE_REFUSED);
         CHECK_STATUS(stewart_controller_step(h, y, q_up, ZERO6, ZERO6, fh), STEWART_OK);
         CHECK(same(f, fh, 6));                        /* the last valid pose, held at rest */
     }
     stewart_controller_estimate(c, est2);
     CHECK(est2[2] > est[2] + 0.0002);
     qd_bad[4] = STEWART_MAX_REFERENCE_RATE[4] * 1.01;     /* just too fast */
-    CHECK_STATUS(stewart_controller_step(c, y, q_up, qd_bad, ZERO6, f), STEWART_ERR_REFERENCE);
+    CHECK_STATUS(stewart_controller_step(c, y, q_up, qd_bad, ZERO6, f), STEWART_WARN_REFERENCE_REFUSED);
     qd_bad[4] = STEWART_MAX_REFERENCE_RATE[4] * 0.99;     /* just allowed */
     CHECK_STATUS(stewart_controller_step(c, y, q_up, qd_bad, ZERO6, f), STEWART_OK);
     /* no valid reference ever: the estimate's pose is held */
     stewart_controller *d = new_controller(STEWART_MODE_DEFAULT);
-    CHECK_STATUS(stewart_controller_step(d, y, q_bad, ZERO6, ZERO6, f), STEWART_ERR_REFERENCE);
+    CHECK_STATUS(stewart_controller_step(d, y, q_bad, ZERO6, ZERO6, f), STEWART_WARN_REFERENCE_REFUSED);
     CHECK(all_finite(f, 6));
     free(c);
     free(h);
@@ -565,16 +566,16 @@ static void test_set_estimate_refusals(void)
     p0_block(STEWART_MODE_DEFAULT, P);
     memcpy(bad, P, sizeof bad);
     bad[1] = 1e-3;                                          /* not symmetric */
-    CHECK_STATUS(stewart_controller_set_estimate(c, xi, bad), STEWART_ERR_ESTIMATOR);
+    CHECK_STATUS(stewart_controller_set_estimate(c, xi, bad), STEWART_ERR_BAD_ARGUMENT);
     memcpy(bad, P, sizeof bad);
     bad[0] += 1.0; bad[13] += 1.0; bad[1] += 2.0; bad[12] += 2.0;  /* x-y block [[1,2],[2,1]] */
-    CHECK_STATUS(stewart_controller_set_estimate(c, xi, bad), STEWART_ERR_ESTIMATOR);
+    CHECK_STATUS(stewart_controller_set_estimate(c, xi, bad), STEWART_ERR_BAD_ARGUMENT);
     memcpy(bad, P, sizeof bad);
     bad[13] = -1.0;                                         /* negative variance */
-    CHECK_STATUS(stewart_controller_set_estimate(c, xi, bad), STEWART_ERR_ESTIMATOR);
+    CHECK_STATUS(stewart_controller_set_estimate(c, xi, bad), STEWART_ERR_BAD_ARGUMENT);
     memcpy(xi_bad, xi, sizeof xi_bad);
     xi_bad[2] = 5.0;                                        /* finite but absurd */
-    CHECK_STATUS(stewart_controller_set_estimate(c, xi_bad, P), STEWART_ERR_ESTIMATOR);
+    CHECK_STATUS(stewart_controller_set_estimate(c, xi_bad, P), STEWART_ERR_BAD_ARGUMENT);
     xi_bad[2] = NAN;
     CHECK_STATUS(stewart_controller_set_estimate(c, xi_bad, P), STEWART_ERR_NUMERIC);
     double est2[12];
@@ -727,7 +728,7 @@ static void test_instances_are_independent(void)
         wander(xi, k, 0.1);
         measure(xi, y);
         sa[k] = stewart_controller_step(a, y, STEWART_HOME_POSE, ZERO6, ZERO6, fa[k]);
-        CHECK(sa[k] == STEWART_OK || sa[k] == STEWART_ERR_LEG_WEAK);
+        CHECK(sa[k] == STEWART_OK || sa[k] == STEWART_WARN_LEG_WEAK);
     }
     stewart_controller_init(a, (int32_t)sizeof *a, STEWART_MODE_DEFAULT);
     for (int k = 0; k < N; ++k) {
@@ -983,7 +984,7 @@ static double leg_travel(const double *q, const double *dq)
  * it declares a weak leg (16), in both instances alike. */
 static int ok_or_weak(int32_t a, int32_t b)
 {
-    return a == b && (a == STEWART_OK || a == STEWART_ERR_LEG_WEAK);
+    return a == b && (a == STEWART_OK || a == STEWART_WARN_LEG_WEAK);
 }
 
 static void test_governor(void)

@@ -169,8 +169,8 @@ static void test_sensor_faults(void)
     in.history = history;
     CHECK_STATUS(run(&cfg, &in, &out), STEWART_SIM_OK);
     CHECK(out.samples == N);
-    CHECK(status[9] == STEWART_OK && status[10] == STEWART_ERR_MEASUREMENT_NONFINITE
-          && status[11] == STEWART_ERR_MEASUREMENT_NONFINITE && status[12] == STEWART_OK);
+    CHECK(status[9] == STEWART_OK && status[10] == STEWART_WARN_MEASUREMENT_NONFINITE
+          && status[11] == STEWART_WARN_MEASUREMENT_NONFINITE && status[12] == STEWART_OK);
     CHECK(isnan(y[12 * 10 + 9]) && isnan(y[12 * 11 + 10]) && !isnan(y[12 * 11 + 11]));
     for (int k = 20; k < 25; ++k) CHECK(y[12 * k + 3] == y[12 * 20 + 3]);
     CHECK(y[12 * 25 + 3] != y[12 * 20 + 3]);
