@@ -841,6 +841,33 @@ MUTANTS = [
     ("contracts: the C clip sends NaN to the rail", "modelgen/templates/stewart_sensors.h.j2",
      "return x < lo ? lo : (x > hi ? hi : x);", "return !(x >= lo) ? lo : (x > hi ? hi : x);",
      CONTRACTS),
+    ("contracts: two status codes' numbers swapped (numeric order no longer severity order)",
+     "modelgen/contracts/controller.py",
+     '    Status("WARN_CHANNEL_ISOLATED", 17,\n'
+     '           "a measurement channel is stuck: isolated, the estimator runs on the rest",\n'
+     '           "step: a channel is isolated by the stuck or the drift test (above): left "\n'
+     '           "out of the EKF and of any re-initialization, every sample until "\n'
+     '           "re-admitted; the pose is still observable without it. Counted per "\n'
+     '           "channel (stewart_controller_isolations)."),\n'
+     '    Status("WARN_GATED", 18,',
+     '    Status("WARN_CHANNEL_ISOLATED", 18,\n'
+     '           "a measurement channel is stuck: isolated, the estimator runs on the rest",\n'
+     '           "step: a channel is isolated by the stuck or the drift test (above): left "\n'
+     '           "out of the EKF and of any re-initialization, every sample until "\n'
+     '           "re-admitted; the pose is still observable without it. Counted per "\n'
+     '           "channel (stewart_controller_isolations)."),\n'
+     '    Status("WARN_GATED", 17,', CONTRACTS),
+    ("contracts: two codes swapped in the severity order", "modelgen/contracts/controller.py",
+     '"WARN_MEASUREMENT_LATE", "WARN_CHANNEL_ISOLATED", "WARN_GATED")',
+     '"WARN_MEASUREMENT_LATE", "WARN_GATED", "WARN_CHANNEL_ISOLATED")', CONTRACTS),
+    ("C step: the least severe condition reported, not the most", "runtime_c/src/controller/api.c",
+     "    for (int code = STEWART_OK + 1; code < STEWART_N_STATUS; ++code)",
+     "    for (int code = STEWART_N_STATUS - 1; code > STEWART_OK; --code)", C_UNIT),
+    ("supervisor: the last error before the warnings not a control fault",
+     "runtime_c/apps/board/supervisor.c",
+     "    if ((st > STEWART_OK && st < STEWART_WARN_FIRST && st != STEWART_ERR_FORWARD_KINEMATICS)",
+     "    if ((st > STEWART_OK && st < STEWART_WARN_FIRST - 1 && st != STEWART_ERR_FORWARD_KINEMATICS)",
+     C_UNIT),
     ("contracts: two heartbeat fields swapped", "modelgen/contracts/link.py",
      '        Field("echo_seq", "u32", "and its seq"),\n'
      '        Field("rx_count", "u32", "valid datagrams received from the peer"),',
