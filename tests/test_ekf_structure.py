@@ -175,9 +175,10 @@ def test_covariance_spd_and_symmetric_every_sample_of_a_faulty_run(params, compi
     for k in range(log.t.size):
         status, _ = c.step(log.y[k], log.q_des[k], log.qd_des[k], log.qdd_des[k])
         seen.add(status)
-        if status not in (8, 10, 11):
+        if status not in (pyctl.ERR_FORWARD_KINEMATICS, pyctl.WARN_ESTIMATE_LOST, pyctl.ERR_NUMERIC):
             assert _spd(c.estimator_covariance()), k
-    assert {0, 5, 10, 12, 13} <= seen
+    assert {0, pyctl.WARN_MEASUREMENT_NONFINITE, pyctl.WARN_ESTIMATE_LOST, pyctl.WARN_REINITIALIZED,
+            pyctl.WARN_GATED} <= seen
 
 
 def test_symmetric_update_at_an_extreme_variance_ratio(model, rng):

@@ -212,7 +212,7 @@ def test_an_encoder_spike_and_gyro_glitches_are_gated(controller, params, compil
                          (["set,channel=wx,value=5,t=10,d=1"], 0.05)):
         res = _run(ref, params, compiled, specs, controller)
         assert np.abs(errors(res)[0] - clean).max() < bound, specs
-        assert 13 in set(res.status) if controller == "c" else True
+        assert contracts.WARN_GATED in set(res.status) if controller == "c" else True
 
 
 def test_five_times_the_sensor_noise(params, compiled, host_build):

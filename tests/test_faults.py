@@ -231,7 +231,7 @@ def test_dropouts_make_exactly_their_window_nan_and_the_c_controller_says_so(
                                                                         np.nan))
     # STEWART_WARN_MEASUREMENT_NONFINITE exactly while the reading is missing
     expected = np.zeros(N, np.int32)
-    expected[k0:k1] = 5
+    expected[k0:k1] = WARN_MEASUREMENT_NONFINITE
     np.testing.assert_array_equal(result.status, expected)
 
 
@@ -530,7 +530,8 @@ def test_study_faults_prints_one_row_per_fault(capsys):
     lines = [x for x in capsys.readouterr().out.splitlines() if x.startswith("| ")]
     assert len(lines) == 2 + len(FAULTS)      # header, "none", one per fault
     assert lines[1].startswith("| none | yes |")
-    assert any(x.startswith("| imu-dropout,t=0.5,d=1 |") and "5:51" in x for x in lines)
+    assert any(x.startswith("| imu-dropout,t=0.5,d=1 |") and f"{WARN_MEASUREMENT_NONFINITE}:51" in x
+               for x in lines)
 
 
 @pytest.mark.slow

@@ -227,8 +227,9 @@ static int healthy(stewart_controller *c, const tuning *tu, const double *x, con
     return call_generated(c, stewart_leg_lengths, 1, in, 1, out) == 0 && sc_plausible_pose(x, s);
 }
 
-stewart_status stewart_controller_set_estimate(stewart_controller *c, const double xi_hat[STEWART_NX],
-                                        const double P[STEWART_NX * STEWART_NX])
+stewart_status stewart_controller_set_estimate(stewart_controller *c,
+                                               const double xi_hat[STEWART_NX],
+                                               const double P[STEWART_NX * STEWART_NX])
 {
     const stewart_status st = check_ctrl(c);
     if (st) return st;
@@ -341,7 +342,7 @@ stewart_status stewart_controller_isolations(const stewart_controller *c, int32_
 }
 
 stewart_status stewart_controller_set_measurement_ages(stewart_controller *c, int32_t legs_age,
-                                                int32_t imu_age)
+                                                       int32_t imu_age)
 {
     const stewart_status st = check_ctrl(c);
     if (st) return st;
