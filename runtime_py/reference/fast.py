@@ -34,8 +34,8 @@ from modelgen.control_design import NE
 from modelgen.model import EFF, NB, ND, NEF
 
 from runtime_py.contracts import (
-    DRIFT_CLIP, DRIFT_H, DRIFT_K, DRIFT_MIN_REDUNDANCY, ERR_ESTIMATOR, ERR_ILL_CONDITIONED,
-    ERR_MEASUREMENT_NONFINITE, ERR_MEASUREMENT_RANGE, ERR_NUMERIC, ERR_UNOBSERVABLE,
+    DRIFT_CLIP, DRIFT_H, DRIFT_K, DRIFT_MIN_REDUNDANCY, WARN_ESTIMATE_LOST, ERR_ILL_CONDITIONED,
+    WARN_MEASUREMENT_NONFINITE, WARN_MEASUREMENT_RANGE, ERR_NUMERIC, WARN_UNOBSERVABLE,
     LEG_LENGTH_MARGIN, LEG_WEAK_EFFECTIVENESS, MAX_BODY_RATE, MAX_JACOBIAN_CONDITION,
     MAX_TILT_ANGLE, MAX_YAW_ANGLE, OK, REINIT_CONTRADICTED_SAMPLES, STUCK_EVIDENCE,
     WARN_CHANNEL_ISOLATED, WARN_GATED, WARN_REINITIALIZED,
@@ -206,8 +206,8 @@ class FastController(PythonController):
         screened = (y >= self._lo) & (y <= self._hi)
         self._servo_use[:] = False
         if not screened.all():
-            happened.add(ERR_MEASUREMENT_NONFINITE if not np.isfinite(y).all()
-                         else ERR_MEASUREMENT_RANGE)
+            happened.add(WARN_MEASUREMENT_NONFINITE if not np.isfinite(y).all()
+                         else WARN_MEASUREMENT_RANGE)
             self._counts[1] += ~screened
         return self._isolate(y, screened, happened)
 
@@ -220,7 +220,7 @@ class FastController(PythonController):
         happened.add(WARN_CHANNEL_ISOLATED)
         pose = self.x[:6] if self.started else self.home
         if not pose_observable(self.leg_jacobian(pose), self.r, usable):
-            happened.add(ERR_UNOBSERVABLE)
+            happened.add(WARN_UNOBSERVABLE)
         return screened, usable
 
     def _buffer(self, k: int, y, usable, screened, happened: set) -> None:
@@ -282,7 +282,7 @@ class FastController(PythonController):
                 self.accel[:] = 0.0
             else:
                 e.lost = True
-                happened.add(ERR_ESTIMATOR)
+                happened.add(WARN_ESTIMATE_LOST)
         return True
 
     def _healthy(self, x, P, finite: bool = False) -> bool:

@@ -321,7 +321,7 @@ MUTANTS = [
      "        for (int l = 0; l < NEF; ++l) weak |= 0 && xn[EFF + l] < STEWART_LEG_WEAK_EFFECTIVENESS;",
      LEG_DECLARED),
     ("Python: a weak leg never declared", "runtime_py/reference/controller.py",
-     "            happened.add(ERR_LEG_WEAK)            # a leg under half its force (or e restarted)",
+     "            happened.add(WARN_LEG_WEAK)            # a leg under half its force (or e restarted)",
      "            pass", LEG_PARITY),
     ("delayed fusion (Python): the replay's e columns dropped", "runtime_py/reference/ekf.py",
      "            phi[:12, EFF:EFF + NEF] = force_columns(self.tuning, x_law[2],",
@@ -446,7 +446,7 @@ MUTANTS = [
     ("Python: a restarted e's declaration not held", "runtime_py/reference/ekf.py",
      "        self.weak_hold = self.reinit_samples", "        self.weak_hold = 0", LEG_PARITY),
     ("supervisor: a weak leg not faulted", "runtime_c/apps/board/supervisor.c",
-     "    if (seen & (1u << STEWART_ERR_LEG_WEAK)) {", "    if (0) {", C_UNIT),
+     "    if (seen & (1u << STEWART_WARN_LEG_WEAK)) {", "    if (0) {", C_UNIT),
     ("calibration: the Python runtime adds the leg offset", "runtime_py/reference/controller.py",
      "            y[:6] -= self.leg_offset", "            y[:6] += self.leg_offset",
      CALIB_RUNTIMES),
@@ -497,8 +497,8 @@ MUTANTS = [
      "runtime_c/apps/board/supervisor.c",
      "    cfg->reinit_budget = (int32_t)ceil(STEWART_BOARD_REINIT_BUDGET_S * r);\n", "",
      ["tests/test_board_myrio.py", "-k", "other_configuration"]),
-    ("supervisor: ERR_UNOBSERVABLE not a fault", "runtime_c/apps/board/supervisor.c",
-     "    if (seen & (1u << STEWART_ERR_UNOBSERVABLE)) {", "    if (0) {", C_UNIT),
+    ("supervisor: WARN_UNOBSERVABLE not a fault", "runtime_c/apps/board/supervisor.c",
+     "    if (seen & (1u << STEWART_WARN_UNOBSERVABLE)) {", "    if (0) {", C_UNIT),
     ("delayed fusion (Python): the horizon's own sample fused again, one sample off",
      "runtime_py/reference/controller.py", "        slot = (h + 1) % self.buffer_samples",
      "        slot = h % self.buffer_samples", LAT_TIMING),
@@ -874,6 +874,33 @@ MUTANTS = [
     ("contracts: the C clip sends NaN to the rail", "modelgen/templates/stewart_sensors.h.j2",
      "return x < lo ? lo : (x > hi ? hi : x);", "return !(x >= lo) ? lo : (x > hi ? hi : x);",
      CONTRACTS),
+    ("contracts: two status codes' numbers swapped (numeric order no longer severity order)",
+     "modelgen/contracts/controller.py",
+     '    Status("WARN_CHANNEL_ISOLATED", 17,\n'
+     '           "a measurement channel is stuck: isolated, the estimator runs on the rest",\n'
+     '           "step: a channel is isolated by the stuck or the drift test (above): left "\n'
+     '           "out of the EKF and of any re-initialization, every sample until "\n'
+     '           "re-admitted; the pose is still observable without it. Counted per "\n'
+     '           "channel (stewart_controller_isolations)."),\n'
+     '    Status("WARN_GATED", 18,',
+     '    Status("WARN_CHANNEL_ISOLATED", 18,\n'
+     '           "a measurement channel is stuck: isolated, the estimator runs on the rest",\n'
+     '           "step: a channel is isolated by the stuck or the drift test (above): left "\n'
+     '           "out of the EKF and of any re-initialization, every sample until "\n'
+     '           "re-admitted; the pose is still observable without it. Counted per "\n'
+     '           "channel (stewart_controller_isolations)."),\n'
+     '    Status("WARN_GATED", 17,', CONTRACTS),
+    ("contracts: two codes swapped in the severity order", "modelgen/contracts/controller.py",
+     '"WARN_MEASUREMENT_LATE", "WARN_CHANNEL_ISOLATED", "WARN_GATED")',
+     '"WARN_MEASUREMENT_LATE", "WARN_GATED", "WARN_CHANNEL_ISOLATED")', CONTRACTS),
+    ("C step: the least severe condition reported, not the most", "runtime_c/src/controller/api.c",
+     "    for (int code = STEWART_OK + 1; code < STEWART_N_STATUS; ++code)",
+     "    for (int code = STEWART_N_STATUS - 1; code > STEWART_OK; --code)", C_UNIT),
+    ("supervisor: the last error before the warnings not a control fault",
+     "runtime_c/apps/board/supervisor.c",
+     "    if ((st > STEWART_OK && st < STEWART_WARN_FIRST && st != STEWART_ERR_FORWARD_KINEMATICS)",
+     "    if ((st > STEWART_OK && st < STEWART_WARN_FIRST - 1 && st != STEWART_ERR_FORWARD_KINEMATICS)",
+     C_UNIT),
     ("contracts: two heartbeat fields swapped", "modelgen/contracts/link.py",
      '        Field("echo_seq", "u32", "and its seq"),\n'
      '        Field("rx_count", "u32", "valid datagrams received from the peer"),',
