@@ -60,7 +60,7 @@ bench: $(STAMP)
 	$(PY) -m modelgen bench
 	$(PY) -m runtime_py bench
 	$(PY) -m runtime_py bench-c
-	$(PY) -m runtime_py.bench.edit
+	$(PY) -m runtime_py.bench.edit --all
 	$(PY) -m runtime_py bench-loop
 
 # not part of `make test`: every table of measured figures in the docs, rerun and written
@@ -83,7 +83,7 @@ board-bench: $(STAMP)
 
 # the edit-to-result time of a parameter change: regenerate, every build, the first simulation
 edit-bench: $(STAMP)
-	$(PY) -m runtime_py.bench.edit
+	$(PY) -m runtime_py.bench.edit --all
 
 # the HMI over the link: telemetry rate and latency board send -> drawn in chromium, E-stop times
 hmi-latency: $(STAMP)

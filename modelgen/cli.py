@@ -233,7 +233,14 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv=None) -> int:
     start_command()             # warnings once per command, also when called in-process
-    args = build_parser().parse_args(argv)
+    try:
+        return _run(build_parser().parse_args(argv))
+    except KeyboardInterrupt:   # Ctrl-C, at any moment: one line, no traceback
+        print("interrupted: the command stopped (Ctrl-C)", file=sys.stderr)
+        return 130
+
+
+def _run(args) -> int:
     from .codegen import GenerationError
     from .exact import ExactError
     try:

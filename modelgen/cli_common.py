@@ -52,17 +52,63 @@ def command_warnings():
     return _Clean()
 
 
+#: the environment variable that says how often a parameter file's warnings show:
+#: "once" (default: once per file and machine), "always" (every command), "never"
+WARNINGS_ENV = "STEWART_PARAM_WARNINGS"
+
+
+def warnings_record() -> Path:
+    """The per-machine record of the parameter warnings already shown
+    (``$XDG_CACHE_HOME/stewart-codegen/parameter-warnings.txt``, default
+    ``~/.cache``): one line per (file sha256, warning), safe to delete."""
+    import os
+    cache = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
+    return Path(cache) / "stewart-codegen" / "parameter-warnings.txt"
+
+
+def _shown_before(key: str) -> bool:
+    """Whether the warning ``key`` was shown on this machine; records it if not
+    (an unwritable record: shown every time)."""
+    record = warnings_record()
+    try:
+        if key in record.read_text().split():
+            return True
+    except OSError:
+        pass
+    try:
+        record.parent.mkdir(parents=True, exist_ok=True)
+        with record.open("a") as f:
+            f.write(key + "\n")
+    except OSError:
+        pass
+    return False
+
+
 def load_command_params(path):
     """The parameter file ``path`` (None: the shipped default) as
-    :func:`modelgen.params.load_params` loads it, each of its warnings printed
-    on stderr once per command (:func:`start_command`)."""
+    :func:`modelgen.params.load_params` loads it. Each of its warnings is
+    printed on stderr once per command (:func:`start_command`), and by default
+    only the first time on this machine for this file's contents
+    (:data:`WARNINGS_ENV`: ``always`` every time, ``never`` not at all)."""
+    import hashlib
+    import os
+
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", ParameterWarning)
         params = load_params(path)
+    how = os.environ.get(WARNINGS_ENV, "once")
     for w in caught:
-        if str(w.message) not in _printed_warnings:
-            _printed_warnings.add(str(w.message))
-            print(f"warning: {w.message}", file=sys.stderr)
+        text = str(w.message)
+        if text in _printed_warnings or how == "never":
+            continue
+        _printed_warnings.add(text)
+        if how != "always":
+            key = hashlib.sha256(f"{params.sha256}\n{text}".encode()).hexdigest()[:32]
+            if _shown_before(key):
+                continue
+            text += (f" (shown once for this file on this machine: {WARNINGS_ENV}=always "
+                     "shows it every time, =never not at all)")
+        print(f"warning: {text}", file=sys.stderr)
     return params
 
 

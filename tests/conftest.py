@@ -6,6 +6,7 @@ hash of the source), never once per test.
 from __future__ import annotations
 
 import json
+import os
 import warnings
 from pathlib import Path
 
@@ -41,6 +42,9 @@ def _compiler_cache() -> None:
 
 
 _compiler_cache()
+# every command of the suite shows its parameter warnings (tests read them), and
+# nothing is written to the user's per-machine record (test_cli_errors tests "once")
+os.environ.setdefault("STEWART_PARAM_WARNINGS", "always")
 
 
 @pytest.fixture

@@ -19,6 +19,7 @@ from modelgen.params import ParameterError, leg_lengths_np, load_params, loads_p
 from runtime_py.identify import calibration as cal
 from runtime_py.cli.main import main
 from runtime_py.report.timeseries import COLUMNS
+from runtime_py.contracts import WARN_CHANNEL_ISOLATED
 
 REPO = Path(__file__).resolve().parents[1]
 DEFAULT_TEXT = (REPO / "modelgen" / "default_params.toml").read_text()
@@ -339,7 +340,8 @@ def test_offset_found_within_0_3_mm_and_e_t_final_below_0_005(calibrated, tmp_pa
     assert np.abs(p.leg_length_offset[1:]).max() < 0.3e-3
     before, before_counts = _e_t_final(tmp_path / "before", [])
     after, after_counts = _e_t_final(tmp_path / "after", ["--params", str(path), "--generated", str(gen)])
-    assert set(before_counts) == {"0", "14"} and before_counts["0"] <= 200   # out within 2 s, kept out
+    assert set(before_counts) == {"0", str(WARN_CHANNEL_ISOLATED)}   # isolated, kept out
+    assert before_counts["0"] <= 200                                # within 2 s
     assert before <= 0.02
     assert after_counts == {"0": 6001}
     assert after <= 0.005

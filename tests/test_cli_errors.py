@@ -4,6 +4,9 @@ from __future__ import annotations
 
 import json
 import shutil
+import subprocess
+import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -127,6 +130,46 @@ def test_a_trajectory_outside_the_workspace_names_row_and_leg(tmp_path, capsys):
     assert not (tmp_path / "o").exists()
 
 
+def test_a_trajectory_within_the_controllers_leg_margin_is_refused(tmp_path, capsys, params):
+    """A pose 2 mm inside a leg's limit passed the check and the controller (which
+    keeps 5 mm, LEG_LENGTH_MARGIN) refused it in the run, which then stopped at
+    3.21 s: the file is refused up front, naming the margin."""
+    from runtime_py.sim.scenarios import leg_lengths_of_poses
+
+    lo, hi = 0.40, 0.60                     # z where the longest leg is max_length - 2 mm
+    target = params.max_length - 0.002
+    for _ in range(60):
+        mid = 0.5 * (lo + hi)
+        if leg_lengths_of_poses(np.array([[0, 0, mid, 0, 0, 0]]), params).max() < target:
+            lo = mid
+        else:
+            hi = mid
+    path = tmp_path / "near.csv"
+    path.write_text(f"t,x,y,z,phi,theta,psi\n0,0,0,0.4,0,0,0\n1,0,0,{lo!r},0,0,0\n"
+                    "2,0,0,0.4,0,0,0\n")
+    line = assert_one_error(capsys, runtime_main(["sim", str(path), "--no-plots",
+                                                  "--out", str(tmp_path / "o")]), 2, "row 3:")
+    assert "within the controller's 5 mm margin" in line and "0.468" in line
+    assert not (tmp_path / "o").exists()
+
+
+def test_a_well_formed_file_reads_as_row_by_row_and_a_comment_is_no_number(tmp_path):
+    """The one-pass parse of a well-formed file gives the row-by-row reading's
+    numbers; a '#' line, which numpy would skip as a comment, is still refused."""
+    from runtime_py.sim import scenarios
+
+    rows = "\n".join(f"{0.1 * k!r}, 0, 0, {0.4 + 0.001 * k!r}, 0, 0, 0" for k in range(50))
+    text = "t,x,y,z,phi,theta,psi\n\n" + rows + "\n"
+    fast = scenarios._well_formed_rows(text)
+    assert fast is not None
+    assert np.array_equal(fast, scenarios._checked_rows(tmp_path / "f.csv", text))
+    commented = text.replace("\n\n", "\n# made by hand\n")
+    assert scenarios._well_formed_rows(commented) is None
+    (tmp_path / "c.csv").write_text(commented)
+    with pytest.raises(scenarios.TrajectoryError, match="row 2: not a number"):
+        scenarios.read_rows(tmp_path / "c.csv")
+
+
 @pytest.mark.slow
 def test_a_run_that_stops_keeps_its_time_series_and_plots(tmp_path, capsys):
     """The paper's loop diverges (docs/guides/simulation.md): the samples before the stop are written."""
@@ -154,6 +197,54 @@ def test_the_inertia_warning_shows_once_per_command(tmp_path, capsys):
     assert runtime_main(["sim", "dancing", "--no-plots", "--out", str(tmp_path / "o")]) == 0
     warnings = [line for line in capsys.readouterr().err.splitlines() if "triangle" in line]
     assert len(warnings) == 1, warnings
+
+
+def test_a_files_warning_shows_once_per_machine_unless_asked(tmp_path, monkeypatch, capsys):
+    """The inertia warning printed on every command was noise: by default it shows
+    the first time a file's contents are loaded on a machine (the record under
+    XDG_CACHE_HOME), always or never when STEWART_PARAM_WARNINGS says so."""
+    from modelgen.cli_common import load_command_params, start_command, warnings_record
+
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "cache"))
+
+    def shown(how):
+        monkeypatch.setenv("STEWART_PARAM_WARNINGS", how)
+        start_command()
+        load_command_params(None)
+        return [line for line in capsys.readouterr().err.splitlines() if "triangle" in line]
+    first = shown("once")
+    assert len(first) == 1 and "shown once for this file on this machine" in first[0]
+    assert shown("once") == [] and warnings_record().is_file()
+    assert len(shown("always")) == 1 and shown("never") == []
+    other = tmp_path / "other.toml"            # another file's contents: its own first time
+    other.write_text((REPO / "modelgen" / "default_params.toml").read_text() + "\n# mine\n")
+    monkeypatch.setenv("STEWART_PARAM_WARNINGS", "once")
+    start_command()
+    load_command_params(other)
+    assert len([l for l in capsys.readouterr().err.splitlines() if "triangle" in l]) == 1
+
+
+@pytest.mark.parametrize("after_s", [0.3, 1.0, 6.0])
+def test_ctrl_c_on_hmi_is_no_traceback(after_s, host_build):
+    """Ctrl-C, the documented way to stop ``hmi``, gave two tracebacks; while the
+    command line loads it gave one. Now: exit 0 once it serves (its way to stop),
+    130 before, and no traceback at any moment."""
+    import signal
+
+    proc = subprocess.Popen([sys.executable, "-m", "runtime_py", "hmi", "--no-browser",
+                             "--port", "0"], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
+    time.sleep(after_s)
+    proc.send_signal(signal.SIGINT)
+    try:
+        out, err = proc.communicate(timeout=60)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        out, err = proc.communicate()
+        raise AssertionError(f"hmi did not stop on Ctrl-C: {err[-500:]}")
+    assert "Traceback" not in err, err
+    assert proc.returncode in (0, 130), (proc.returncode, err)
 
 
 def test_replay_judges_the_logs_provenance(params):

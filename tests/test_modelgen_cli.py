@@ -80,6 +80,23 @@ def test_a_platform_the_legs_cannot_hold_is_named(tmp_path):
     assert "leg 1 needs 84.19 N" in warned[0] and "[-50, 50] N" in warned[0], warned
 
 
+@pytest.mark.slow
+def test_the_run_of_a_platform_the_legs_cannot_hold_names_the_cause(tmp_path):
+    """The 50 kg platform's run stopped at 0.17 s naming only a leg out of its
+    limits: the stop now says why (compiles the variant's library: slow)."""
+    params = variant(tmp_path, r"^mass = 0\.528$", "mass = 50")
+    gen = tmp_path / "generated"
+    assert modelgen_cli("generate", "--params", params, "--out", gen).returncode == 0
+    proc = subprocess.run([sys.executable, "-m", "runtime_py", "sim", "step", "--params", params,
+                           "--generated", gen, "--no-plots", "--out", tmp_path / "run"],
+                          capture_output=True, text=True, timeout=900)
+    assert proc.returncode == 3, proc.stderr
+    stop = [line for line in errors(proc) if "the run stops" in line]
+    assert len(stop) == 1 and "the cause: the legs cannot hold this platform, leg 1 needs " \
+        "84.19 N at the home pose, outside [-50, 50] N" in stop[0], proc.stderr
+    assert "Traceback" not in proc.stderr
+
+
 def test_a_mass_of_1e300_is_one_line(tmp_path):
     """The legs' warning, then the exact design's singular matrix: exit 2, one
     error line, no traceback, the output folder not created."""

@@ -4,21 +4,24 @@ bench``): the edit-to-result time of a parameter change, step by step.
 A copy of the shipped parameter file with ``platform.mass`` changed (by a
 factor that differs on every call, so that nothing is cached), then, timed
 one after the other (wall time and the processor time of the child
-processes):
+processes), the edit path:
 
 1. ``modelgen generate`` of the changed file into a temporary folder;
-2. the C runtime's CMake builds of that code (cold, the build folders that
-   ``runtime_py.native.c_build.build`` uses for it, removed at the end): host,
-   myRIO (cross) and host with the sanitizers, as ``make test`` builds them;
-3. the first ``runtime_py sim step`` on it, which links the Python runtime's
-   library of the generated code from the host build's objects, then a second
-   one (warm): their difference is that library, the second the simulation alone.
+2. the first ``runtime_py sim step`` on it: it builds what it needs, the
+   Python runtime's library of the generated code (the CMake target
+   ``stewart_model`` of the host build, cold), then runs 60 s of "step";
+3. a second one (warm): the simulation alone.
+
+The edit-to-result time is 1 + 2. The builds a user asks for separately are
+not on that path; ``--all`` times them after it, cold, as ``make test``
+builds them: the rest of the C runtime's host build, the myRIO build (cross;
+``make run``'s replay, ``deploy``) and the host build with the sanitizers
+(the tests'). Their folders are removed at the end.
 
 Every compile of a generated C file (``stewart_ctrl_model.c``,
 ``stewart.c``) is counted (a compiler launcher that logs it,
-CMAKE_C_COMPILER_LAUNCHER), per step and in all: two per target (host,
-myRIO, sanitizers), one of each file. Wall-clock figures follow a shared
-machine's load; the processor time of the child processes less so.
+CMAKE_C_COMPILER_LAUNCHER), per step and in all. Wall-clock figures follow a
+shared machine's load; the processor time of the child processes less so.
 """
 from __future__ import annotations
 
@@ -88,10 +91,48 @@ def compiles(log: Path) -> int:
     return len(log.read_text().splitlines())
 
 
+def _edit_path(py, params: Path, gen: Path, out: Path, timed) -> None:
+    """Generate, then the first and the second sim (module docstring)."""
+    timed("modelgen generate", lambda: _run(
+        [py, "-m", "modelgen", "generate", "--params", str(params), "--out", str(gen)]))
+    sim = [py, "-m", "runtime_py", "sim", "step", "--params", str(params), "--generated",
+           str(gen), "--no-plots", "--out", str(out)]
+    timed("first sim step (builds the Python library, then 60 s of step)", lambda: _run(sim))
+    timed("second sim step (the simulation alone)", lambda: _run(sim))
+
+
+def _asked_builds(gen: Path, launcher: Path, timed) -> None:
+    from runtime_py.native.c_build import build
+    timed("C runtime, the rest of the host build (CMake, -O3)",
+          lambda: build("host", gen, launcher=launcher))
+    timed("C runtime, myRIO build (cross, -O3)", lambda: build("myrio", gen, launcher=launcher))
+    timed("C runtime, host build with ASan/UBSan",
+          lambda: build("host", gen, sanitize=True, launcher=launcher))
+
+
+def _report(factor: float, rows: list, n_compiles: int) -> None:
+    print(f"edit-to-result of a parameter change (platform.mass x {factor:.7f}), "
+          f"build root {paths.build_root().name}/, one step after the other:")
+    for what, wall, cpu, n in rows[:3]:
+        print(f"  {what:62s} {wall:6.1f} s wall {cpu:6.1f} s CPU {n:2d} x generated .c")
+    total = rows[0][1] + rows[1][1]
+    print(f"  edit to the first result (generate + the first sim): {total:.1f} s wall, "
+          f"{rows[0][2] + rows[1][2]:.1f} s CPU (target 30 s: {'met' if total <= 30 else 'NOT met'}); "
+          f"of the first sim, the build of the Python library: {rows[1][1] - rows[2][1]:.1f} s")
+    if len(rows) > 3:
+        print("builds asked for separately (not on the edit path), cold, after it:")
+        for what, wall, cpu, n in rows[3:]:
+            print(f"  {what:62s} {wall:6.1f} s wall {cpu:6.1f} s CPU {n:2d} x generated .c")
+    print(f"  {n_compiles} compiles of the generated C files in all; cpu count {os.cpu_count()}")
+
+
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m runtime_py.bench.edit", description=__doc__)
-    ap.parse_args(argv)
-    from runtime_py.native.c_build import build, build_dir
+    ap = argparse.ArgumentParser(prog="python -m runtime_py.bench.edit", description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--all", action="store_true",
+                    help="also time the builds not on the edit path (host, myRIO, sanitizers)")
+    args = ap.parse_args(argv)
+    from runtime_py.native.c_build import build_dir
     py = sys.executable
     rows: list[tuple[str, float, float, int]] = []
     factor = 1.02 + random.random() * 1e-6          # a new file every call: nothing cached
@@ -108,34 +149,20 @@ def main(argv=None) -> int:
         params.write_text(changed_params(Path(DEFAULT_PARAMS_PATH).read_text(), factor))
         gen = tmp / "generated"
         folders = [build_dir(t, gen) for t in ("host", "myrio", "host-asan")]
+        env = {"CMAKE_C_COMPILER_LAUNCHER": str(launcher)}
+        old = {k: os.environ.get(k) for k in env}
+        os.environ.update(env)                      # the sims' own build counts its compiles
         try:
-            timed("modelgen generate", lambda: _run(
-                [py, "-m", "modelgen", "generate", "--params", str(params), "--out", str(gen)]))
-            timed("C runtime, host build (CMake, -O3)",
-                  lambda: build("host", gen, launcher=launcher))
-            timed("C runtime, myRIO build (cross, -O3)",
-                  lambda: build("myrio", gen, launcher=launcher))
-            timed("C runtime, host build with ASan/UBSan",
-                  lambda: build("host", gen, sanitize=True, launcher=launcher))
-            sim = [py, "-m", "runtime_py", "sim", "step", "--params", str(params), "--generated",
-                   str(gen), "--no-plots", "--out", str(tmp / "out")]
-            timed("first sim step (links the Python library, then 60 s of step)",
-                  lambda: _run(sim))
-            timed("second sim step (the simulation alone)", lambda: _run(sim))
+            _edit_path(py, params, gen, tmp / "out", timed)
+            if args.all:
+                _asked_builds(gen, launcher, timed)
             n_compiles = compiles(log)
         finally:
+            for k, v in old.items():
+                os.environ.pop(k) if v is None else os.environ.__setitem__(k, v)
             for folder in folders:
                 shutil.rmtree(folder, ignore_errors=True)
-    print(f"edit-to-result of a parameter change (platform.mass x {factor:.7f}), "
-          f"build root {paths.build_root().name}/, one step after the other:")
-    for what, wall, cpu, n in rows:
-        print(f"  {what:62s} {wall:6.1f} s wall {cpu:6.1f} s CPU {n:2d} x generated .c")
-    library_s = rows[-2][1] - rows[-1][1]
-    total = sum(r[1] for r in rows[:-1])
-    print(f"  of the first sim, the Python library (no compile: a link): {library_s:.1f} s")
-    print(f"  total, edit to the first result (every build included): {total:.1f} s wall, "
-          f"{sum(r[2] for r in rows[:-1]):.1f} s CPU, {n_compiles} compiles of the generated "
-          f"C files (host, myRIO, sanitizers: two each); cpu count {os.cpu_count()}")
+    _report(factor, rows, n_compiles)
     return 0
 
 

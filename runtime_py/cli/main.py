@@ -4,7 +4,8 @@ board program's ``board-sil`` and ``board-bench``.
 
 Exit codes: 0 success, 1 ``replay`` failed its tolerance (``mc consistency``:
 outside its bands; ``design``: the proposed loop is unstable), 2 bad input (parameter file, folder, log, option), 3 the
-simulation stopped (``mc``: a run raised), 130 ``mc`` interrupted.
+simulation stopped (``mc``: a run raised), 130 interrupted (Ctrl-C; ``hmi``'s way
+to stop exits 0).
 """
 from __future__ import annotations
 
@@ -47,7 +48,15 @@ COMMANDS = {**sim.COMMANDS, **analysis.COMMANDS, **bench.COMMANDS, **studies.COM
 
 def main(argv=None) -> int:
     start_command()             # warnings once per command, also when called in-process
-    args = build_parser().parse_args(argv)
+    try:
+        return _run(build_parser().parse_args(argv))
+    except KeyboardInterrupt:   # Ctrl-C, at any moment: the command stopped, no traceback
+        print("interrupted: the command stopped (Ctrl-C)", file=sys.stderr)
+        return 130
+
+
+def _run(args) -> int:
+    """The command, its errors as one line and an exit code (the module docstring)."""
     try:
         return COMMANDS[args.command](args)
     except (ParameterError, UsageError) as exc:

@@ -5,6 +5,8 @@ import json
 import sys
 from pathlib import Path
 
+import numpy as np
+
 from modelgen import paths
 from modelgen.cli_common import display_path, load_command_params, nonnegative_float, seed
 
@@ -87,6 +89,20 @@ def _loop_options(args) -> str:
     return "c"
 
 
+def _why_it_fell(params, compiled) -> str:
+    """A stop's cause when the legs cannot hold the platform at its home pose
+    (the gravity-holding forces outside the legs' force limits), else ""."""
+    home = np.asarray(params.home_pose, dtype=float)
+    hold = np.asarray(compiled.fl_forces(home, np.zeros(6), np.zeros(6))).ravel()
+    out = (hold > params.max_force) | (hold < params.min_force) | ~np.isfinite(hold)
+    if not out.any():
+        return ""
+    i = int(np.argmax(np.where(out, np.abs(np.nan_to_num(hold, nan=np.inf)), -1.0)))
+    return (f" (the cause: the legs cannot hold this platform, leg {i + 1} needs {hold[i]:.4g} N "
+            f"at the home pose, outside [{params.min_force:g}, {params.max_force:g}] N; the "
+            f"forces saturate and it falls: lighten it or give stronger legs)")
+
+
 def cmd_sim(args) -> int:
     from runtime_py.sim import scenarios
     from runtime_py.report.metrics import format_metrics, metrics
@@ -130,7 +146,7 @@ def cmd_sim(args) -> int:
     try:
         result = simulate(ref, params, backend, opts, plant=plant, faults=faults)
     except SimulationError as exc:
-        print(f"error: {exc}", file=sys.stderr)
+        print(f"error: {exc}{_why_it_fell(params, compiled)}", file=sys.stderr)
         if exc.result is not None:
             m = metrics(exc.result, params)
             m["stopped"] = str(exc)

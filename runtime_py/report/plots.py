@@ -15,14 +15,36 @@ LEGEND_OUTSIDE = dict(loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespa
 
 
 def _plot_state_panel(ax, t, true, est, des):
-    """One coordinate: the estimate thin below, the truth thick and partly
-    transparent above it (both stay visible where they coincide), the
-    reference dashed on top. Arrays (N,), SI units."""
-    ax.plot(t, est, color="tab:blue", lw=0.7, alpha=0.9, zorder=2, label="estimate (EKF)")
-    ax.plot(t, true, color="tab:green", lw=2.6, alpha=0.55, zorder=3, label="true")
+    """One coordinate: the truth a wide light band, the estimate a thin dark line
+    on top of it (visible where they coincide: the band shows around it), the
+    reference dashed. Arrays (N,), SI units. The figure carries one legend."""
+    ax.plot(t, true, color="tab:green", lw=3.0, alpha=0.35, zorder=2, label="true")
+    ax.plot(t, est, color="tab:blue", lw=0.8, zorder=3, label="estimate (EKF)")
     ax.plot(t, des, "--", color="black", lw=0.9, zorder=4, label="desired")
-    ax.legend(**LEGEND_OUTSIDE)
     ax.grid(True, alpha=0.3)
+
+
+LABELS_Q = [("x", "m"), ("y", "m"), ("z", "m"), ("φ (roll)", "rad"), ("θ (pitch)", "rad"),
+            ("ψ (yaw)", "rad")]
+
+
+def state_figure(plt, result, offset: int, des, heading: str):
+    """The six coordinates of the pose (``offset`` 0) or of its rates (6): one
+    panel each, one legend for the figure."""
+    suffix = "/s" if offset else ""
+    fig, axes = plt.subplots(3, 2, figsize=(13, 8), sharex=True, layout="constrained")
+    for i, ax in enumerate(axes.T.ravel()):
+        name, unit = LABELS_Q[i]
+        _plot_state_panel(ax, result.t, result.xi[:, offset + i], result.xi_hat[:, offset + i],
+                          des[:, i])
+        ax.set_ylabel(f"{'d' + name.split()[0] + '/dt' if offset else name} [{unit}{suffix}]")
+    for ax in axes[-1]:
+        ax.set_xlabel("time [s]")
+    fig.suptitle(heading)
+    handles, names = axes[0, 0].get_legend_handles_labels()
+    fig.legend(handles, names, loc="outside upper right", ncol=3, fontsize=8,
+               frameon=False)                       # once for the six panels
+    return fig
 
 
 def write_plots(result, params, out_dir: str | Path) -> list[Path]:
@@ -48,19 +70,8 @@ def write_plots(result, params, out_dir: str | Path) -> list[Path]:
         plt.close(fig)
         return path
 
-    labels_q = [("x", "m"), ("y", "m"), ("z", "m"), ("φ (roll)", "rad"), ("θ (pitch)", "rad"),
-                ("ψ (yaw)", "rad")]
-    for kind, offset, des, suffix in (("positions", 0, result.q_des, ""),
-                                      ("velocities", 6, result.qd_des, "/s")):
-        fig, axes = plt.subplots(3, 2, figsize=(13, 8), sharex=True, layout="constrained")
-        for i, ax in enumerate(axes.T.ravel()):
-            name, unit = labels_q[i]
-            _plot_state_panel(ax, t, result.xi[:, offset + i], result.xi_hat[:, offset + i],
-                              des[:, i])
-            ax.set_ylabel(f"{'d' + name.split()[0] + '/dt' if offset else name} [{unit}{suffix}]")
-        for ax in axes[-1]:
-            ax.set_xlabel("time [s]")
-        fig.suptitle(f"{kind.capitalize()}: {title}")
+    for kind, offset, des in (("positions", 0, result.q_des), ("velocities", 6, result.qd_des)):
+        fig = state_figure(plt, result, offset, des, f"{kind.capitalize()}: {title}")
         path = out_dir / f"{kind}.png"
         fig.savefig(path, dpi=110)
         plt.close(fig)

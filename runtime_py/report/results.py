@@ -331,7 +331,7 @@ def section_speed(ctx: Context) -> None:
     ctx.heading("The closed loop in C, its plant's instructions and sub-steps")
     ctx.text(ctx.run(["-m", "runtime_py", "bench-loop"]))
     ctx.heading("Edit to result: a parameter change, regenerated, every build, the first sim")
-    ctx.text(ctx.run(["-m", "runtime_py.bench.edit"]))
+    ctx.text(ctx.run(["-m", "runtime_py.bench.edit", "--all"]))
 
 
 def section_latency(ctx: Context) -> None:

@@ -8,11 +8,14 @@ from __future__ import annotations
 
 import csv
 import math
+import sys
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
+#: a trajectory file larger than this (bytes) gets a line on stderr while it is read
+BIG_FILE_BYTES = 5_000_000
 #: initial state of both paper scenarios (sec. 5): level, centred, at rest
 PAPER_XI0 = np.array([0, 0, 0.32, 0, 0, 0, 0, 0, 0, 0, 0, 0], dtype=float)
 
@@ -92,25 +95,56 @@ def _is_number(cell: str) -> bool:
         return False
 
 
-def leg_limit_violation(q: np.ndarray, params) -> str | None:
-    """None if every leg of pose q (6,) is inside its limits, else which is not."""
-    from modelgen.params import leg_lengths_np
+def leg_lengths_of_poses(q: np.ndarray, params) -> np.ndarray:
+    """Leg lengths (N, 6) m at the poses q (N, 6) (ZYX angles), all at once."""
+    q = np.atleast_2d(np.asarray(q, dtype=float))
+    cx, sx = np.cos(q[:, 3]), np.sin(q[:, 3])
+    cy, sy = np.cos(q[:, 4]), np.sin(q[:, 4])
+    cz, sz = np.cos(q[:, 5]), np.sin(q[:, 5])
+    r = np.empty((q.shape[0], 3, 3))          # Rz(psi) Ry(theta) Rx(phi)
+    r[:, 0, 0], r[:, 0, 1], r[:, 0, 2] = cz * cy, cz * sy * sx - sz * cx, cz * sy * cx + sz * sx
+    r[:, 1, 0], r[:, 1, 1], r[:, 1, 2] = sz * cy, sz * sy * sx + cz * cx, sz * sy * cx - cz * sx
+    r[:, 2, 0], r[:, 2, 1], r[:, 2, 2] = -sy, cy * sx, cy * cx
+    legs = (np.matmul(r, params.platform_joints.T) + q[:, :3, None]
+            - params.base_joints.T[None])              # (N, 3, 6): one leg per column
+    return np.sqrt(np.sum(legs * legs, axis=1))
 
-    s = leg_lengths_np(params.base_joints, params.platform_joints, q)
-    for i, si in enumerate(s):
-        if not params.min_length <= si <= params.max_length:
-            return (f"leg {i + 1} would be {si:.4f} m long, outside its limits "
-                    f"[{params.min_length}, {params.max_length}] m")
-    return None
+
+def workspace_violation(q: np.ndarray, params) -> tuple[int, str] | None:
+    """The first of the poses q (N, 6) that puts a leg outside its limits or
+    within the controller's margin of them (LEG_LENGTH_MARGIN: the controller
+    refuses such a reference and holds the last pose), as (index, what); None
+    if every pose is inside."""
+    from runtime_py.contracts import LEG_LENGTH_MARGIN
+
+    s = leg_lengths_of_poses(q, params)
+    lo, hi = params.min_length + LEG_LENGTH_MARGIN, params.max_length - LEG_LENGTH_MARGIN
+    bad = (s < lo) | (s > hi)
+    rows = np.flatnonzero(bad.any(axis=1))
+    if rows.size == 0:
+        return None
+    k = int(rows[0])
+    i = int(np.flatnonzero(bad[k])[0])
+    where = ("outside its limits" if not params.min_length <= s[k, i] <= params.max_length
+             else f"within the controller's {1e3 * LEG_LENGTH_MARGIN:g} mm margin of its limits")
+    return k, (f"leg {i + 1} would be {s[k, i]:.4f} m long, {where} "
+               f"[{params.min_length}, {params.max_length}] m")
+
+
+def leg_limit_violation(q: np.ndarray, params) -> str | None:
+    """None if every leg of pose q (6,) is inside its limits and the controller's
+    margin, else which is not."""
+    bad = workspace_violation(q, params)
+    return None if bad is None else bad[1]
 
 
 def check_workspace(ref: Reference, params) -> None:
-    """Raise TrajectoryError at the first sample whose pose puts a leg outside its limits."""
-    for k, q in enumerate(ref.q_des):
-        bad = leg_limit_violation(q, params)
-        if bad:
-            raise TrajectoryError(f"{ref.name}: at t = {ref.t[k]:.2f} s the reference pose is "
-                                  f"outside the workspace: {bad}")
+    """Raise TrajectoryError at the first sample whose pose puts a leg outside its
+    limits or within the controller's margin of them."""
+    bad = workspace_violation(ref.q_des, params)
+    if bad:
+        raise TrajectoryError(f"{ref.name}: at t = {ref.t[bad[0]]:.2f} s the reference pose is "
+                              f"outside the workspace: {bad[1]}")
 
 
 #: the knot data limits of :func:`knot_data`: a quintic Hermite piece (secant
@@ -243,12 +277,60 @@ def read_rows(path: str | Path, params=None) -> np.ndarray:
     describes (numbers, columns, finite, strictly increasing times; with
     ``params`` every row's pose inside the leg limits); TrajectoryError if not."""
     path = Path(path)
-    rows = []
-    header_seen = False
     try:
         text = path.read_text(encoding="utf-8")
     except (OSError, UnicodeDecodeError) as exc:
         raise TrajectoryError(f"{path.name}: cannot be read as a UTF-8 CSV file ({exc})") from None
+    data = _well_formed_rows(text)
+    if data is None:                  # something is wrong: the row by row reading names it
+        data = _checked_rows(path, text)
+    if params is not None:
+        bad = workspace_violation(data[:, 1:7], params)
+        if bad:
+            lineno = _data_line_numbers(text)[bad[0]]
+            raise TrajectoryError(f"{path.name}: row {lineno}: the pose is outside the "
+                                  f"workspace: {bad[1]}")
+    return data
+
+
+def _data_line_numbers(text: str) -> list[int]:
+    """The 1-based line numbers of the data rows (not blank, not the header)."""
+    numbers = [i for i, line in enumerate(text.splitlines(), start=1)
+               if line.replace(",", "").strip()]
+    if numbers and not any(_is_number(c) for c in text.splitlines()[numbers[0] - 1].split(",")):
+        numbers = numbers[1:]
+    return numbers
+
+
+def _well_formed_rows(text: str) -> np.ndarray | None:
+    """The data rows in one C-speed parse when the file is well formed (an
+    optional header of names, then rows of 7, 13 or 19 finite numbers at
+    strictly increasing times), else None: a 10^6-row file in seconds."""
+    import io
+    import warnings
+
+    lines = text.splitlines()
+    first = next((line for line in lines if line.replace(",", "").strip()), None)
+    if first is None:
+        return None
+    header = not any(_is_number(c) for c in first.split(","))
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")      # numpy's notes on empty lines and the like
+            data = np.loadtxt(io.StringIO(text), delimiter=",", ndmin=2, dtype=float, comments=None,
+                              skiprows=lines.index(first) + 1 if header else 0)
+    except ValueError:
+        return None
+    if (data.shape[0] < 2 or data.shape[1] not in (7, 13, 19) or not np.isfinite(data).all()
+            or not (np.diff(data[:, 0]) > 0).all()):
+        return None
+    return data
+
+
+def _checked_rows(path: Path, text: str) -> np.ndarray:
+    """The rows read one by one, each check naming the row that fails it."""
+    rows = []
+    header_seen = False
     for lineno, row in enumerate(csv.reader(text.splitlines()), start=1):
         if not row or all(not c.strip() for c in row):
             continue
@@ -275,12 +357,6 @@ def read_rows(path: str | Path, params=None) -> np.ndarray:
         if bad:
             raise TrajectoryError(f"{path.name}: row {lineno}: non-finite value in column {bad[0] + 1}")
     data = np.array([v for _, v in rows])
-    if params is not None:
-        for lineno, values in rows:
-            bad = leg_limit_violation(np.array(values[1:7]), params)
-            if bad:
-                raise TrajectoryError(f"{path.name}: row {lineno}: the pose is outside the "
-                                      f"workspace: {bad}")
     t_file = data[:, 0]
     for i in range(1, len(rows)):
         if not t_file[i] > t_file[i - 1]:
@@ -301,6 +377,10 @@ def load(name_or_path: str, dt: float = 0.01, params=None) -> Reference:
                                   "nor an existing CSV file")
         if path.is_dir():
             raise TrajectoryError(f"{name_or_path}: is a folder, not a CSV trajectory")
+        size = path.stat().st_size
+        if size > BIG_FILE_BYTES:             # a wait of seconds: say what it is
+            print(f"reading {path.name} ({size / 1e6:.0f} MB): parsing, checking every pose "
+                  "against the legs' limits, resampling ...", file=sys.stderr, flush=True)
         ref = from_csv(path, dt, params=params)
     if params is not None:
         check_workspace(ref, params)

@@ -50,6 +50,12 @@ CONSISTENCY_SCENARIO = "step"
 #: the per-run figures of the summary table: (record key, title)
 METRICS = (("e_t_rms", "e_t RMS"), ("e_t_final", "e_t final"), ("e_l_rms", "e_l RMS"),
            ("e_l_final", "e_l final"), ("peak_force", "peak |F| N"))
+#: the histograms' x-axis labels (e_t, e_l: 2-norms over the 12 states, mixed units)
+METRIC_AXES = {"e_t_rms": "RMS of e_t over the run (mixed units, 2-norm)",
+               "e_t_final": "e_t at the end (mixed units, 2-norm)",
+               "e_l_rms": "RMS of e_l over the run (mixed units, 2-norm)",
+               "e_l_final": "e_l at the end (mixed units, 2-norm)",
+               "peak_force": "largest |F| of any leg (N)"}
 QUANTILES = (0.0, 0.05, 0.5, 0.95, 1.0)
 #: how long --dask waits for its scheduler, s
 DASK_CONNECT_TIMEOUT_S = 10.0
@@ -365,6 +371,7 @@ def write_histograms(records: list[dict], path: Path) -> Path:
         if values:
             ax.hist(values, bins=max(5, min(40, len(values) // 4)), color="tab:blue")
         ax.set_title(title)
+        ax.set_xlabel(METRIC_AXES[key])
         ax.set_ylabel("runs")
         ax.grid(True, alpha=0.3)
     axes.ravel()[-1].axis("off")
