@@ -185,6 +185,7 @@ def test_the_fit_recovers_the_unloaded_leg(params, truth):
     assert 0.0019 < r.rms_v < 0.0021 and r.fit_percent > 99
     assert abs(r.estimate("pot_noise_std").value - truth.pot_noise_std) < 1e-4
     assert r.nfev < 30 and r.converged
+    assert r.not_identified() == []           # a bench log identifies the drive
 
 
 @pytest.mark.slow
@@ -340,6 +341,25 @@ def test_bad_excite_options_give_one_error_line(tmp_path, capsys):
                                             "--duration", "80"]))
     assert "closer than 15% of the stroke" in line
     assert not (tmp_path / "e.csv").exists()
+
+
+def test_random_data_identifies_nothing_and_writes_no_fragment(tmp_path, capsys):
+    """Random t, duty, pot data fitted "successfully" (exit 0, 95 % intervals of
+    +-750 to 100,000 %, a fragment saying "paste this"): now exit 1, one error line
+    naming the fit and the widest intervals, the old fragment untouched."""
+    rng = np.random.default_rng(0)
+    t = np.arange(3000) * 0.01
+    rows = [f"{a:.2f},{d:.4f},{v:.4f}" for a, d, v in
+            zip(t, rng.uniform(-1, 1, t.size), rng.uniform(0, 5, t.size))]
+    log = tmp_path / "random.csv"
+    log.write_text("t,duty,pot_voltage\n" + "\n".join(rows) + "\n")
+    frag = tmp_path / "f.toml"
+    frag.write_text("# the fragment of a good fit, kept\n")
+    assert runtime_main(["identify", str(log), "--out", str(frag)]) == 1
+    err = [line for line in capsys.readouterr().err.splitlines() if line.startswith("error:")]
+    assert len(err) == 1 and "does not identify leg 1's drive" in err[0], err
+    assert "at least 80 % needed" in err[0] and "torque_constant +- " in err[0]
+    assert frag.read_text() == "# the fragment of a good fit, kept\n"
 
 
 def test_a_failed_write_keeps_the_old_fragment(tmp_path, monkeypatch):

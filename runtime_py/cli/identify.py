@@ -131,6 +131,16 @@ def cmd_identify(args) -> int:
         print(f"identify: leg {args.leg}, {display_path(args.log)} ({t.size} samples), load "
               f"{args.load:g} N, parameters {params.source_name}")
         print(format_result(result))
+        why = result.not_identified()
+        if why:         # a fragment that says "paste this" would be garbage: none written
+            written = [write_plot(result, args.plot)] if args.plot else []
+            print(f"error: {display_path(args.log)} does not identify leg {args.leg}'s drive: "
+                  + "; ".join(why) + f". No fragment written ({display_path(out)} untouched): "
+                  "log the leg under a bench excitation (runtime_py excite) and fit that",
+                  file=sys.stderr)
+            if written:
+                print("wrote " + ", ".join(display_path(p) for p in written))
+            return 1
         written = [write_fragment(out, fragment_text(result, params, args.log.name, sha))]
         if args.plot:
             written.append(write_plot(result, args.plot))

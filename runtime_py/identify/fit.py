@@ -230,6 +230,12 @@ def _specs(names, d0: DriveParams, s_min: float, s_max: float) -> list[_Spec]:
     return [table[n]() for n in names]
 
 
+#: a fit that explains less of the pot's signal than this (%) identifies nothing
+MIN_FIT_PERCENT = 80.0
+#: a fitted parameter whose 95 % half-width exceeds this fraction of its value is not known
+MAX_RELATIVE_INTERVAL = 0.5
+
+
 @dataclass
 class Estimate:
     """One row of the fit table: value in SI units (``unit``), ``ci`` the 95 %
@@ -285,6 +291,23 @@ class IdentResult:
     def held(self) -> tuple[str, ...]:
         """The [actuators] fields left at the parameter file's values."""
         return tuple(e.name for e in self.estimates if e.status == "held")
+
+    def not_identified(self) -> list[str]:
+        """Why the log does not identify the drive ([] if it does): a fit below
+        MIN_FIT_PERCENT, or a fitted parameter's 95 % interval wider than
+        MAX_RELATIVE_INTERVAL of its value (a bench log of ``excite`` gives
+        0.1-11 %; random data gives 750-100,000 %)."""
+        why = []
+        if not self.fit_percent >= MIN_FIT_PERCENT:
+            why.append(f"the fit explains {self.fit_percent:.2f} % of the pot's signal "
+                       f"(at least {MIN_FIT_PERCENT:g} % needed)")
+        wide = [f"{e.name} +- {100 * e.ci / abs(e.value):.2g} %" for e in self.estimates
+                if e.status == "fitted" and e.name in FIT_UNITS and math.isfinite(e.ci)
+                and e.ci > MAX_RELATIVE_INTERVAL * abs(e.value)]
+        if wide:
+            why.append(f"95 % intervals wider than {100 * MAX_RELATIVE_INTERVAL:g} % of the "
+                       f"value: {', '.join(wide)}")
+        return why
 
 
 def _rails(volts: np.ndarray, d: DriveParams) -> np.ndarray:

@@ -134,8 +134,24 @@ DAY_ONE_WIRING = ["tests/test_board_day_one.py", "-k", "check_wiring"]
 #: the loop's margins, design, force-delay (the simulated breaking delay: slow)
 MARGINS = ["tests/test_margins.py", "-m", "not slow"]
 MARGINS_SIM = ["tests/test_margins.py", "-k", "simulated_loop_breaks"]
+#: issue 25's warts
+WARTS_CSV = ["tests/test_cli_errors.py", "-k", "margin or well_formed"]
+WARTS_IDENTIFY = ["tests/test_identify.py", "-k", "random_data"]
+WARTS_PLOTS = ["tests/test_plots.py"]
 
 MUTANTS = [
+    ("identify: a fitted parameter's wide interval accepted", "runtime_py/identify/fit.py",
+     "                and e.ci > MAX_RELATIVE_INTERVAL * abs(e.value)]",
+     "                and False]", WARTS_IDENTIFY),
+    ("trajectory check: the controller's leg margin left out", "runtime_py/sim/scenarios.py",
+     "    lo, hi = params.min_length + LEG_LENGTH_MARGIN, params.max_length - LEG_LENGTH_MARGIN",
+     "    lo, hi = params.min_length, params.max_length", WARTS_CSV),
+    ("trajectory parse: numpy's comment lines skipped", "runtime_py/sim/scenarios.py",
+     'dtype=float, comments=None,', 'dtype=float,', WARTS_CSV),
+    ("plots: the estimate drawn under the truth", "runtime_py/report/plots.py",
+     '    ax.plot(t, est, color="tab:blue", lw=0.8, zorder=3, label="estimate (EKF)")',
+     '    ax.plot(t, est, color="tab:blue", lw=0.8, zorder=1, label="estimate (EKF)")',
+     WARTS_PLOTS),
     ("margins: the cut loop closed with negative feedback", "runtime_py/studies/margins.py",
      "        return control.feedback(self.plant, self.controller, sign=1)",
      "        return control.feedback(self.plant, self.controller, sign=-1)", MARGINS),
