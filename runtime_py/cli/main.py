@@ -2,11 +2,11 @@
 ``analyze``, ``design``, ``bench``, ``bench-c``, ``study faults|mismatch``, ``mc``, and the
 board program's ``board-sil`` and ``board-bench``.
 
-Exit codes: 0 success, 1 ``replay`` failed its tolerance (``mc consistency``:
+Exit codes: 0 success; 1 ``replay`` failed its tolerance (``mc consistency``:
 outside its bands; ``design``: the proposed loop is unstable; ``identify``: the
-log does not identify the drive, or the fit did not converge), 2 bad input (parameter file, folder, log, option), 3 the
-simulation stopped (``mc``: a run raised), 130 interrupted (Ctrl-C; ``hmi``'s way
-to stop exits 0).
+log does not identify the drive, or the fit did not converge); 2 bad input
+(parameter file, folder, log, option); 3 the simulation stopped (``mc``: a run
+raised); 130 interrupted (Ctrl-C; ``hmi``'s way to stop exits 0).
 """
 from __future__ import annotations
 
