@@ -348,8 +348,11 @@ def write(files: dict[str, bytes], out: str | Path) -> None:
     """
     out = Path(out)
     _check_owned(out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.new-", dir=out.parent))
+    try:
+        out.parent.mkdir(parents=True, exist_ok=True)
+        tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.new-", dir=out.parent))
+    except OSError as exc:    # name the folder asked for, not the temporary sibling
+        raise OSError(exc.errno, f"cannot be written there ({exc.strerror})", str(out)) from None
     old = None
     try:
         for name, data in files.items():

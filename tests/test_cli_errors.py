@@ -247,6 +247,37 @@ def test_ctrl_c_on_hmi_is_no_traceback(after_s, host_build):
     assert proc.returncode in (0, 130), (proc.returncode, err)
 
 
+def test_an_output_that_cannot_be_made_is_named_as_given_before_any_work(tmp_path, capsys):
+    """`modelgen generate --out /proc/nope` named its temporary sibling
+    (/proc/.nope.new-...); `sim --out /proc/nope` ran 60 s before failing to
+    write. Both now name the path asked for, and sim refuses it up front."""
+    assert modelgen_main(["generate", "--out", "/proc/nope"]) == 2
+    err = [ln for ln in capsys.readouterr().err.splitlines() if ln.startswith("error:")]
+    assert err == ["error: /proc/nope: cannot be written there (No such file or directory)"]
+    blocker = tmp_path / "a-file"
+    blocker.write_text("x")
+    for out in ("/proc/nope", str(blocker / "run")):
+        code = runtime_main(["sim", "step", "--no-plots", "--out", out])
+        cap = capsys.readouterr()
+        assert code == 2 and "loop:" not in cap.out            # refused before the run
+        lines = error_lines(cap)
+        assert len(lines) == 1 and out in lines[0] and ".new-" not in lines[0], cap.err
+    line = assert_one_error(capsys, runtime_main(
+        ["sim", "step", "--no-plots", "--out", str(tmp_path / "o"), "--json", "/proc/x.json"]),
+        2, "/proc/x.json", "--json")
+    assert not (tmp_path / "o").exists()
+
+
+def test_a_time_series_cut_short_names_its_row_not_numpys_hint(tmp_path, capsys):
+    from runtime_py.report.timeseries import COLUMNS
+
+    row = ",".join(["0.0"] * len(COLUMNS))
+    log = tmp_path / "cut.csv"
+    log.write_text(",".join(COLUMNS) + "\n" + row + "\n" + row + "\n" + row[:40] + "\n")
+    line = assert_one_error(capsys, runtime_main(["replay", str(log)]), 2, "cut.csv: row 4:")
+    assert "a time-series row has 61" in line and "usecols" not in line
+
+
 def test_replay_judges_the_logs_provenance(params):
     from runtime_py.cli.replay import replay_mode
     from runtime_py.cli_common import UsageError

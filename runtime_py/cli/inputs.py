@@ -30,11 +30,31 @@ def compiled_model(params, generated: Path):
     return cm
 
 
+def check_writable(path: Path, what: str = "--out") -> None:
+    """Refuse, before any work, a path that cannot be made: its nearest existing
+    folder cannot take a new entry (a probe folder made there and removed at once:
+    the kernel's own answer, as root too)."""
+    import tempfile
+
+    parent = Path(path).absolute().parent
+    while not parent.exists():
+        parent = parent.parent
+    if not parent.is_dir():
+        raise UsageError(f"{path}: {parent} is not a folder ({what})")
+    try:
+        Path(tempfile.mkdtemp(prefix=".stewart-probe-", dir=parent)).rmdir()
+    except OSError as exc:
+        raise UsageError(f"{path}: cannot be written there ({exc.strerror or exc}; {what})") \
+            from None
+
+
 def output_folder(path: Path) -> Path:
     """An output folder that can be written (made when the run writes): refused
-    if it is an existing file."""
+    if it is an existing file, or if it could not be made."""
     if path.exists() and not path.is_dir():
         raise UsageError(f"{path}: exists and is not a folder (--out names the output folder)")
+    if not path.exists():
+        check_writable(path)
     return path
 
 

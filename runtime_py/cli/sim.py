@@ -10,7 +10,7 @@ import numpy as np
 from modelgen import paths
 from modelgen.cli_common import display_path, load_command_params, nonnegative_float, seed
 
-from runtime_py.cli.inputs import compiled_model, output_folder
+from runtime_py.cli.inputs import check_writable, compiled_model, output_folder
 from runtime_py.cli_common import UsageError
 
 
@@ -122,6 +122,8 @@ def cmd_sim(args) -> int:
     out = output_folder(args.out or paths.out_root() / (name + ("-paper" if args.paper else "")))
     if args.json and args.json.is_dir():
         raise UsageError(f"{args.json}: is a folder (--json names the metrics file)")
+    if args.json:
+        check_writable(args.json, "--json names the metrics file")
     try:
         ref = scenarios.load(args.scenario, params.sample_time, params=params)
     except scenarios.TrajectoryError as exc:

@@ -104,6 +104,25 @@ def write_timeseries(result, path: str | Path, params) -> Path:
     return path
 
 
+def _first_bad_row(path: Path, skip: int, ncols: int) -> str:
+    """What is wrong with the first malformed data row of a time series (read
+    only when the one-pass parse has failed), in the file's own line numbers."""
+    with path.open(encoding="utf-8") as fh:
+        for lineno, line in enumerate(fh, start=1):
+            if lineno <= skip or not line.strip():
+                continue
+            cells = line.rstrip("\n").split(",")
+            if len(cells) != ncols:
+                return (f"row {lineno}: {len(cells)} values, a time-series row has {ncols} "
+                        "(a file cut short while it was written?)")
+            for cell in cells:
+                try:
+                    float(cell)
+                except ValueError:
+                    return f"row {lineno}: not a number: {cell.strip()!r}"
+    return "not a numeric time series"
+
+
 def read_timeseries(path: str | Path) -> dict[str, np.ndarray]:
     """Read ``timeseries.csv`` back: arrays ``t`` (N,), ``xi``, ``xi_hat``, ``y``
     (N, 12), ``q_des``, ``qd_des``, ``qdd_des``, ``F`` (N, 6), ``duty`` (N, 6) for a
@@ -129,8 +148,8 @@ def read_timeseries(path: str | Path) -> dict[str, np.ndarray]:
     skip = 2 if prov is not None else 1
     try:
         data = np.loadtxt(path, delimiter=",", skiprows=skip, ndmin=2)
-    except ValueError as exc:
-        raise ValueError(f"{path.name}: not a numeric time series ({exc})") from None
+    except ValueError:
+        raise ValueError(f"{path.name}: {_first_bad_row(path, skip, len(columns))}") from None
     if data.shape[1] != len(columns) or data.shape[0] == 0:
         raise ValueError(f"{path.name}: expected rows of {len(columns)} numbers")
     cols = {name: i for i, name in enumerate(columns)}
