@@ -15,7 +15,7 @@ import numpy as np
 
 from . import contracts_emit, paths
 from .cli_common import (command_warnings, display_path, load_command_params, positive_int,
-                         prog_name, start_command)
+                         progress_line, prog_name, start_command)
 from .params import DEFAULT_PARAMS_PATH, ParameterError
 
 
@@ -24,6 +24,8 @@ def cmd_generate(args) -> int:
 
     params = load_command_params(args.params)
     t0 = time.perf_counter()
+    progress_line(f"generating from {params.source_name}: the model, its derivatives, the exact "
+                  "gains and tuning, the C (5-10 s) ...")
     files = generate(params, args.out)
     dt = time.perf_counter() - t0
     print(f"generated {len(files)} files in {display_path(args.out)} from {params.source_name} "
@@ -37,6 +39,7 @@ def cmd_check(args) -> int:
     from .codegen import check
 
     params = load_command_params(args.params)
+    progress_line(f"regenerating from {params.source_name} to compare (5-10 s) ...")
     result = check(params, args.out)
     module_stale = bool(paths.CHECKOUT) and contracts_emit.python_module_stale(paths.CHECKOUT)
     if module_stale:

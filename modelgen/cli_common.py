@@ -52,6 +52,15 @@ def command_warnings():
     return _Clean()
 
 
+def progress_line(text: str) -> None:
+    """A line on stderr before a wait of seconds or more (a compile, generation, a
+    fit, a large file): on a terminal, or wherever ``STEWART_PROGRESS=1`` (a
+    log that wants them); pipes and tests otherwise keep stderr for errors."""
+    import os
+    if os.environ.get("STEWART_PROGRESS") == "1" or sys.stderr.isatty():
+        print(text, file=sys.stderr, flush=True)
+
+
 #: the environment variable that says how often a parameter file's warnings show:
 #: "once" (default: once per file and machine), "always" (every command), "never"
 WARNINGS_ENV = "STEWART_PARAM_WARNINGS"

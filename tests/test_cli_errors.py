@@ -295,3 +295,21 @@ def test_replay_judges_the_logs_provenance(params):
                        ("use_ekf", "0"), ("feedforward", "0")):
         with pytest.raises(UsageError, match=f"cannot judge.*{key}={value}"):
             replay_mode(dict(prov, **{key: value}), params, False)
+
+
+def test_waits_of_seconds_say_what_they_are(tmp_path, monkeypatch, capsys):
+    """Generation, a fit and a large trajectory file print a line before their
+    wait (on a terminal, or with STEWART_PROGRESS=1; never in a pipe otherwise)."""
+    from runtime_py.sim import scenarios
+
+    monkeypatch.setenv("STEWART_PROGRESS", "1")
+    assert modelgen_main(["generate", "--out", str(tmp_path / "gen")]) == 0
+    assert "generating from default_params.toml: " in capsys.readouterr().err
+    path = tmp_path / "traj.csv"
+    path.write_text("t,x,y,z,phi,theta,psi\n0,0,0,0.4,0,0,0\n1,0,0,0.41,0,0,0\n")
+    monkeypatch.setattr(scenarios, "BIG_FILE_BYTES", 10)
+    scenarios.load(str(path), 0.01)
+    assert "reading traj.csv (0 MB): parsing" in capsys.readouterr().err
+    monkeypatch.setenv("STEWART_PROGRESS", "0")
+    scenarios.load(str(path), 0.01)
+    assert capsys.readouterr().err == ""          # not a terminal, not asked: quiet

@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 
 from modelgen.cli_common import (display_path, load_command_params, positive_int,
-                                 seed)
+                                 progress_line, seed)
 
 from runtime_py.cli_common import UsageError
 
@@ -127,6 +127,8 @@ def cmd_identify(args) -> int:
             raise LogError(f"{out}: is a folder (--out names the TOML fragment)")
         if args.plot:
             plot_format(args.plot)
+        progress_line(f"fitting leg {args.leg}'s drive to {t.size} samples (a simulation of the "
+                      "log per step of the fit: seconds to a minute) ...")
         result = identify(t, duty, y, params, leg=args.leg, f_load=args.load)
         print(f"identify: leg {args.leg}, {display_path(args.log)} ({t.size} samples), load "
               f"{args.load:g} N, parameters {params.source_name}")

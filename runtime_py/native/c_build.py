@@ -20,6 +20,7 @@ import sys
 from pathlib import Path
 
 from modelgen import paths
+from modelgen.cli_common import progress_line
 
 SOURCE = paths.runtime_c_source()
 TOOLCHAIN = SOURCE / "cmake" / "myrio-toolchain.cmake"
@@ -143,6 +144,13 @@ def configure_and_build(out: Path, target: str, generated: Path, sanitize: bool,
         cmd += list(extra)
         _run(cmd, "CMake configuration", env)
     build = [cmake, "--build", out, "-j", str(jobs), *(["--target", *targets] if targets else [])]
+    stamp = out / ".stewart-built"
+    newest = max((p.stat().st_mtime for p in Path(generated).glob("*.c")), default=0.0)
+    if not configured or not stamp.exists() or stamp.stat().st_mtime < newest:
+        # a wait of up to minutes (the generated code, 40,000 lines): say what it is
+        progress_line(f"compiling the generated code ({target}"
+                      f"{', sanitizers' if sanitize else ''}, {Path(out).name}/; a first build "
+                      "takes a minute or two) ...")
     try:
         _run(build, "CMake build", env)
     except BuildError:
@@ -153,6 +161,7 @@ def configure_and_build(out: Path, target: str, generated: Path, sanitize: bool,
         # configure it again with its cached options, then build once more
         _run([cmake, "-S", SOURCE, "-B", out], "CMake configuration", env)
         _run(build, "CMake build", env)
+    stamp.touch()
 
 
 def build(target: str = "host", generated: str | Path | None = None,

@@ -8,11 +8,12 @@ from __future__ import annotations
 
 import csv
 import math
-import sys
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+
+from modelgen.cli_common import progress_line
 
 #: a trajectory file larger than this (bytes) gets a line on stderr while it is read
 BIG_FILE_BYTES = 5_000_000
@@ -379,8 +380,8 @@ def load(name_or_path: str, dt: float = 0.01, params=None) -> Reference:
             raise TrajectoryError(f"{name_or_path}: is a folder, not a CSV trajectory")
         size = path.stat().st_size
         if size > BIG_FILE_BYTES:             # a wait of seconds: say what it is
-            print(f"reading {path.name} ({size / 1e6:.0f} MB): parsing, checking every pose "
-                  "against the legs' limits, resampling ...", file=sys.stderr, flush=True)
+            progress_line(f"reading {path.name} ({size / 1e6:.0f} MB): parsing, checking every "
+                          "pose against the legs' limits, resampling ...")
         ref = from_csv(path, dt, params=params)
     if params is not None:
         check_workspace(ref, params)
