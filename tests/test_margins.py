@@ -149,6 +149,8 @@ def test_design_refuses_a_damping_no_lqr_of_a_double_integrator_has():
         design.axis_weights(2.0, 0.5, 10.0)
     with pytest.raises(ValueError, match="positive"):
         design.axis_weights(-1.0, 1.0, 10.0)
+    with pytest.raises(ValueError, match="finite"):
+        design.axis_weights(2.0, math.nan, 10.0)
 
 
 def test_force_delay_gives_the_plant_earlier_forces_a_fraction_blended():

@@ -35,7 +35,9 @@ def axis_weights(bandwidth: float, damping: float, input_weight: float) -> tuple
     the -3 dB ``bandwidth`` (rad/s) and ``damping`` with input weight r."""
     if not (math.isfinite(bandwidth) and bandwidth > 0):
         raise ValueError(f"the bandwidth must be a positive number of rad/s, not {bandwidth}")
-    if not (math.isfinite(damping) and damping >= MIN_DAMPING - 1e-12):
+    if not math.isfinite(damping):
+        raise ValueError(f"the damping must be a finite number (0.7071 or more), not {damping}")
+    if not damping >= MIN_DAMPING - 1e-12:
         raise ValueError(f"damping {damping} is below {MIN_DAMPING:.4f}, the least an LQR of a "
                          "double integrator gives (its gain margin is infinite, its phase "
                          "margin at least 60 degrees): ask for 0.7071 or more")
