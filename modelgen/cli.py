@@ -144,14 +144,17 @@ def cmd_bench(args) -> int:
 
 def cmd_fmu(args) -> int:
     from .cc import CompileError
+    from .fmu_closed_loop import build_closed_loop_fmu
     from .fmu_export import FmuError, build_plant_fmu
 
     params = load_command_params(args.params)
-    out = args.out if args.out is not None else paths.out_root() / "stewart_plant.fmu"
+    build, name = ((build_closed_loop_fmu, "stewart_closed_loop.fmu") if args.closed_loop
+                   else (build_plant_fmu, "stewart_plant.fmu"))
+    out = args.out if args.out is not None else paths.out_root() / name
     t0 = time.perf_counter()
     try:
-        build_plant_fmu(params, args.generated, out,
-                        progress=lambda line: print(line, file=sys.stderr, flush=True))
+        build(params, args.generated, out,
+              progress=lambda line: print(line, file=sys.stderr, flush=True))
     except (FmuError, CompileError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
@@ -226,11 +229,15 @@ def build_parser() -> argparse.ArgumentParser:
     i = sub.add_parser("init", help="write a commented copy of the default parameter file")
     i.add_argument("file", type=Path, help="the new parameter file (.toml; never overwritten)")
     i.set_defaults(fn=cmd_init)
-    f = add("fmu", cmd_fmu, "build an FMI 2.0 co-simulation FMU of the plant", out=False)
+    f = add("fmu", cmd_fmu, "build an FMI 2.0 co-simulation FMU of the plant (or the closed loop)", out=False)
     f.add_argument("--generated", type=Path, default=paths.default_generated(),
                    help="the generated code to build it from (default: generated/)")
+    f.add_argument("--closed-loop", action="store_true",
+                   help="the closed loop instead: the plant and the C controller, the "
+                        "reference as its inputs (docs/guides/fmu.md)")
     f.add_argument("--out", type=Path, default=None,
-                   help="the FMU's file (default: out/stewart_plant.fmu)")
+                   help="the FMU's file (default: out/stewart_plant.fmu, with --closed-loop "
+                        "out/stewart_closed_loop.fmu)")
     return ap
 
 

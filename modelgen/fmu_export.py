@@ -49,8 +49,14 @@ GENERATED_HEADERS = ("stewart.h", "stewart_ctrl_model.h")
 WRAPPER_FLAGS = ("-O2", "-std=c99", "-fPIC", "-ffp-contract=off", "-Wall", "-Wextra", "-Werror")
 GENERATED_FLAGS = ("-O2", "-std=c99", "-fPIC", "-ffp-contract=off")
 POSE = ("x", "y", "z", "phi", "theta", "psi")
+PLANT_DESCRIPTION = ("Stewart platform plant (Lagrangian dynamics, RK4 over one sample time) "
+                     "from the parameter file of sha256 {sha}")
 POSE_UNITS = ("m", "m", "m", "rad", "rad", "rad")
 RATE_UNITS = ("m/s", "m/s", "m/s", "rad/s", "rad/s", "rad/s")
+#: the units a model description may define, in its order, with their SI base units
+UNITS = {"N": 'kg="1" m="1" s="-2"', "m": 'm="1"', "m/s": 'm="1" s="-1"',
+         "m/s2": 'm="1" s="-2"', "rad": 'rad="1"', "rad/s": 'rad="1" s="-1"',
+         "rad/s2": 'rad="1" s="-2"'}
 
 
 class FmuError(RuntimeError):
@@ -59,16 +65,20 @@ class FmuError(RuntimeError):
 
 @dataclass(frozen=True)
 class Variable:
-    """One FMI ScalarVariable of type Real."""
+    """One FMI ScalarVariable: a Real (``unit``) or, with ``kind="Integer"``, an Integer."""
     name: str
     causality: str          # input, output or parameter
     unit: str
     description: str
     start: float | None     # inputs and parameters have one; outputs none
+    discrete: bool = False  # a Real that changes at the samples only (the controller's)
+    kind: str = "Real"
 
     @property
     def variability(self) -> str:
-        return "fixed" if self.causality == "parameter" else "continuous"
+        if self.causality == "parameter":
+            return "fixed"
+        return "discrete" if self.discrete or self.kind != "Real" else "continuous"
 
     @property
     def start_text(self) -> str:
@@ -98,6 +108,12 @@ def plant_variables(params: Params) -> list[Variable]:
     return v
 
 
+def units_of(variables) -> list[tuple[str, str]]:
+    """The UnitDefinitions of ``variables``: (name, BaseUnit attributes), UNITS' order."""
+    used = {v.unit for v in variables if v.kind == "Real"}
+    return [(name, base) for name, base in UNITS.items() if name in used]
+
+
 def platform_folder() -> str:
     """The FMI 2.0 binaries folder of this machine (only linux64 is built here)."""
     if sys.platform.startswith("linux") and platform.machine() in ("x86_64", "AMD64"):
@@ -107,7 +123,9 @@ def platform_folder() -> str:
                    "binary can be tested here")
 
 
-def _read_generated(generated: Path, params: Params) -> dict[str, bytes]:
+def read_generated(generated: Path, params: Params,
+                   names=GENERATED_SOURCES + GENERATED_HEADERS) -> dict[str, bytes]:
+    """The files ``names`` of the generated folder, checked to be of ``params``."""
     generated = Path(generated)
     manifest = generated / "manifest.json"
     if not manifest.is_file():
@@ -121,7 +139,7 @@ def _read_generated(generated: Path, params: Params) -> dict[str, bytes]:
         raise FmuError(f"{generated} was generated from another parameter file than "
                        f"{params.source_name}: run `python -m modelgen generate` with it")
     files = {}
-    for name in GENERATED_SOURCES + GENERATED_HEADERS:
+    for name in names:
         try:
             files[name] = (generated / name).read_bytes()
         except OSError as exc:
@@ -129,7 +147,8 @@ def _read_generated(generated: Path, params: Params) -> dict[str, bytes]:
     return files
 
 
-def _render(name: str, **context) -> str:
+def render(name: str, **context) -> str:
+    """The template ``templates/fmu/name`` rendered."""
     env = jinja2.Environment(loader=jinja2.FileSystemLoader(str(TEMPLATES)),
                              keep_trailing_newline=True, undefined=jinja2.StrictUndefined,
                              autoescape=name.endswith(".xml.j2"))
@@ -139,7 +158,7 @@ def _render(name: str, **context) -> str:
 def fmu_files(params: Params, generated: Path) -> dict[str, bytes]:
     """Every file of the plant FMU but its binary, by path in the zip."""
     variables = plant_variables(params)
-    sources = _read_generated(generated, params)
+    sources = read_generated(generated, params)
     sources["plant_fmu.c"] = (TEMPLATES / "plant_fmu.c").read_bytes()
     for header in sorted(FMI_HEADERS.glob("fmi2*.h")):
         sources[header.name] = header.read_bytes()
@@ -155,10 +174,11 @@ def fmu_files(params: Params, generated: Path) -> dict[str, bytes]:
         digest.update(name.encode() + b"\0" + sources[name] + b"\0")
     guid = "{" + str(uuid.uuid5(uuid.NAMESPACE_URL, "stewart-codegen:" + MODEL_IDENTIFIER
                                 + ":" + digest.hexdigest())) + "}"
-    sources["fmu_config.h"] = _render("fmu_config.h.j2", guid=guid, **config_context).encode()
-    description = _render(
-        "modelDescription.xml.j2", guid=guid, version=__version__, params=params,
-        identifier=MODEL_IDENTIFIER, variables=variables, sample_time=float(params.sample_time),
+    sources["fmu_config.h"] = render("fmu_config.h.j2", guid=guid, **config_context).encode()
+    description = render(
+        "modelDescription.xml.j2", guid=guid, version=__version__, identifier=MODEL_IDENTIFIER,
+        description=PLANT_DESCRIPTION.format(sha=params.sha256),
+        variables=variables, units=units_of(variables), sample_time=float(params.sample_time),
         sources=[n for n in sorted(sources) if n.endswith(".c")],
         outputs=[i + 1 for i, v in enumerate(variables) if v.causality == "output"])
     files = {"modelDescription.xml": description.encode()}
@@ -174,8 +194,12 @@ def _compile(cc: str, flags, source: Path, obj: Path, include: Path) -> None:
                            f"{proc.stdout[-3000:]}{proc.stderr[-3000:]}")
 
 
-def build_binary(files: dict[str, bytes], build: Path, progress=None) -> bytes:
-    """The FMU's shared library, compiled from its ``sources/`` in folder ``build``.
+def build_binary(files: dict[str, bytes], build: Path, progress=None,
+                 identifier: str = MODEL_IDENTIFIER, hand_written=("plant_fmu.c",),
+                 link_flags=()) -> bytes:
+    """The FMU's shared library ``identifier``.so, compiled from its ``sources/``
+    in folder ``build``: the files ``hand_written`` with the warnings as errors
+    (WRAPPER_FLAGS), the generated ones as the runtimes compile them.
 
     Each object is named by the hash of what it is made from, so that a second
     FMU of the same generated code reuses the 34,000-line file's compile;
@@ -186,13 +210,14 @@ def build_binary(files: dict[str, bytes], build: Path, progress=None) -> bytes:
     for path, data in files.items():
         if path.startswith("sources/"):
             target = src / path.removeprefix("sources/")
+            target.parent.mkdir(parents=True, exist_ok=True)
             if not target.is_file() or target.read_bytes() != data:
                 target.write_bytes(data)
     headers = b"".join(files[p] for p in sorted(files) if p.endswith(".h"))
     objects = []
     for path in sorted(p for p in files if p.startswith("sources/") and p.endswith(".c")):
         name = path.removeprefix("sources/")
-        flags = WRAPPER_FLAGS if name == "plant_fmu.c" else GENERATED_FLAGS
+        flags = WRAPPER_FLAGS if name in hand_written else GENERATED_FLAGS
         key = hashlib.sha256(cc.encode() + repr(flags).encode() + files[path] + headers)
         obj = build / f"{name[:-2]}-{key.hexdigest()[:16]}.o"
         if not obj.is_file():
@@ -204,8 +229,9 @@ def build_binary(files: dict[str, bytes], build: Path, progress=None) -> bytes:
             _compile(cc, flags, src / name, partial, src)
             os.replace(partial, obj)
         objects.append(obj)
-    library = build / f"{MODEL_IDENTIFIER}.so"
-    cmd = [cc, "-shared", "-fvisibility=hidden", *map(str, objects), "-o", str(library), "-lm"]
+    library = build / f"{identifier}.so"
+    cmd = [cc, "-shared", "-fvisibility=hidden", *link_flags, *map(str, objects), "-o",
+           str(library), "-lm"]
     proc = subprocess.run(cmd, capture_output=True, text=True)
     if proc.returncode != 0:
         raise CompileError(f"linking {library.name} failed ({' '.join(cmd)}):\n{proc.stderr[-3000:]}")
@@ -233,25 +259,38 @@ def write_zip(files: dict[str, bytes], out: Path) -> None:
         raise
 
 
-def build_plant_fmu(params: Params, generated: Path, out: Path, progress=None) -> Path:
-    """The plant FMU of ``params`` from the generated code in ``generated``, at
-    ``out`` (``progress``: see :func:`build_binary`)."""
+def check_out(out: Path) -> Path:
+    """``out`` as an FMU's file name (FmuError: a folder, or no .fmu suffix)."""
     out = Path(out)
     if out.is_dir():
         raise FmuError(f"{out} is a folder: give the FMU's file name (e.g. {out / 'plant.fmu'})")
     if out.suffix != ".fmu":
         raise FmuError(f"{out}: an FMU's file name ends in .fmu")
+    return out
+
+
+def package(files: dict[str, bytes], out: Path, progress=None, identifier=MODEL_IDENTIFIER,
+            **build_options) -> Path:
+    """``files`` with their binary (:func:`build_binary`, in build/fmu/identifier/) as the
+    FMU ``out``."""
     folder = platform_folder()
-    files = fmu_files(params, generated)
-    build = paths.build_root() / "fmu" / MODEL_IDENTIFIER
+    build = paths.build_root() / "fmu" / identifier
     try:
-        binary = build_binary(files, build, progress)
+        binary = build_binary(files, build, progress, identifier, **build_options)
     except OSError as exc:
         raise FmuError(f"{build}: cannot build there ({exc.strerror})") from None
-    files[f"binaries/{folder}/{MODEL_IDENTIFIER}.so"] = binary
+    files[f"binaries/{folder}/{identifier}.so"] = binary
     try:
         write_zip(files, out)
     except OSError as exc:
         raise FmuError(f"{out}: cannot be written ({exc.strerror})") from None
     return out
+
+
+def build_plant_fmu(params: Params, generated: Path, out: Path, progress=None) -> Path:
+    """The plant FMU of ``params`` from the generated code in ``generated``, at
+    ``out`` (``progress``: see :func:`build_binary`)."""
+    out = check_out(out)
+    platform_folder()
+    return package(fmu_files(params, generated), out, progress)
 
