@@ -79,6 +79,7 @@ FUNCTIONAL_S = 1.0
 #: "sanitized").
 TIER_FIXTURES = {"myrio_build": "qemu", "ni_board_arm": "qemu", "ni_board_arm_wired": "qemu",
                  "plant_fmu": "slow",   # tests/test_fmu.py: compiles the generated C (20-35 s)
+                 "closed_loop_fmu": "slow",   # tests/test_fmu_closed_loop.py: the same, and the controller
                  "sanitized_build": "sanitize"}
 TIER_PARAMETERS = {"myrio": "qemu", "arm": "qemu", "sanitized": "sanitize"}
 
