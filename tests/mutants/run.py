@@ -27,6 +27,8 @@ MUJOCO_LOOP = ["tests/test_mujoco_plant.py", "-k", "closed_loop"]
 DRIVE = ["tests/test_drive.py"]
 #: the plant FMU against FMPy and plant_step
 FMU = ["tests/test_fmu.py"]
+#: the closed-loop FMU against FMPy and the C loop
+FMU_LOOP = ["tests/test_fmu_closed_loop.py"]
 MODELGEN_CLI = ["tests/test_modelgen_cli.py"]
 CLI_OPTIONS = ["tests/test_cli_options.py"]
 #: the Python loop's fast path against the reference implementation, step by step and in closed loop
@@ -949,6 +951,18 @@ MUTANTS = [
     ("fmu: an output can be set", "modelgen/templates/fmu/plant_fmu.c",
      "        if (!is_input && !is_parameter) return fail(p, \"%s\", \"an output cannot be set\");",
      "", FMU),
+    # modelgen fmu --closed-loop: the plant and the C controller (tests/test_fmu_closed_loop.py)
+    ("closed-loop fmu: qd_des and qdd_des swapped", "modelgen/templates/fmu/closed_loop_fmu.c",
+     "ref + NQ,\n                                                          ref + 2 * NQ, forces);",
+     "ref + 2 * NQ,\n                                                          ref + NQ, forces);",
+     FMU_LOOP),
+    ("closed-loop fmu: a leg outside its limits not refused",
+     "modelgen/templates/fmu/closed_loop_fmu.c",
+     "        if (y[i] < STEWART_MIN_LEG_LENGTH || y[i] > STEWART_MAX_LEG_LENGTH) {",
+     "        if (y[i] < 0.0) {", FMU_LOOP),
+    ("closed-loop fmu: the feed-forward off", "modelgen/templates/fmu/closed_loop_fmu.c",
+     "stewart_controller_set_feedforward(&p->ctrl, 1)",
+     "stewart_controller_set_feedforward(&p->ctrl, 0)", FMU_LOOP),
     # modelgen's command line as a new user meets it (tests/test_modelgen_cli.py)
     ("generate: the legs' hold check never fires", "modelgen/codegen.py",
      "    if not bad:\n        return True", "    if True:\n        return True", MODELGEN_CLI),
