@@ -13,9 +13,9 @@ from pathlib import Path
 
 import numpy as np
 
-from .codegen import render, render_template
-from .control_design import lqr_gain, physical_ekf_tuning
 from .cc import CFLAGS, compiler
+from .codegen import render, render_template, operation_count, operation_count_exact
+from .control_design import lqr_gain, physical_ekf_tuning
 from .model import NE, build_model
 from .params import Params
 from .physics import NX
@@ -114,7 +114,6 @@ def run_benchmark(params: Params, repeats: int = 5) -> int:
     print(f"generated C (2 files):    {c_bytes / 1024:8.1f} KiB, {c_lines} lines")
     print()
     print(f"{'function':22s} {'operations':>10s} {'host time/call':>15s}")
-    from .codegen import operation_count, operation_count_exact
     for name, f in zip(model.GENERATED, model.generated_functions()):
         t = per_call[name]
         ops = ("" if operation_count_exact(f) else "~") + str(operation_count(f))

@@ -35,6 +35,7 @@ import casadi as cs
 import numpy as np
 
 from . import drive as drv
+from .cc import compiler
 from .drive import DriveParams
 
 
@@ -136,7 +137,6 @@ def _sample_function(substeps: int, sensitivities: tuple[str, ...] = (),
     fn = None
     if compiled:
         try:
-            from .cc import compiler
             fn = cs.Function("bench_sample", [zm, um, dtm, pm], [out],
                              {"jit": True, "compiler": "shell",
                               "jit_options": {"compiler": compiler(), "flags": ["-O2"],

@@ -7,7 +7,10 @@ file, folder, option) or, for ``fmu``, no compiler or a failed compile, 4
 from __future__ import annotations
 
 import argparse
+import json
+import os
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -111,7 +114,6 @@ def cmd_summary(args) -> int:
           f"{100 * pwm.resolution:.3g} %), loop {b.loop_rate:.6g} Hz, IMU {b.imu_source}, "
           f"E-stop {b.estop_pin or 'none'}")
     print()
-    import json
     manifest = json.loads((out / "manifest.json").read_text())
     print(f"{'function':22s} {'operations':>10s}  inputs -> outputs   (~: estimated)")
     for f in manifest["functions"]:
@@ -162,8 +164,6 @@ def cmd_fmu(args) -> int:
 
 def cmd_init(args) -> int:
     """A commented copy of the shipped defaults at ``args.file``, never over a file."""
-    import os
-    import tempfile
 
     target = Path(args.file)
     if target.is_dir():

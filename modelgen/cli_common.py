@@ -6,7 +6,9 @@ integer; the program's name as it was called.
 from __future__ import annotations
 
 import argparse
+import hashlib
 import math
+import os
 import sys
 import warnings
 from pathlib import Path
@@ -56,7 +58,6 @@ def progress_line(text: str) -> None:
     """A line on stderr before a wait of seconds or more (a compile, generation, a
     fit, a large file): on a terminal, or wherever ``STEWART_PROGRESS=1`` (a
     log that wants them); pipes and tests otherwise keep stderr for errors."""
-    import os
     if os.environ.get("STEWART_PROGRESS") == "1" or sys.stderr.isatty():
         print(text, file=sys.stderr, flush=True)
 
@@ -70,7 +71,6 @@ def warnings_record() -> Path:
     """The per-machine record of the parameter warnings already shown
     (``$XDG_CACHE_HOME/stewart-codegen/parameter-warnings.txt``, default
     ``~/.cache``): one line per (file sha256, warning), safe to delete."""
-    import os
     cache = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
     return Path(cache) / "stewart-codegen" / "parameter-warnings.txt"
 
@@ -99,8 +99,6 @@ def load_command_params(path):
     printed on stderr once per command (:func:`start_command`), and by default
     only the first time on this machine for this file's contents
     (:data:`WARNINGS_ENV`: ``always`` every time, ``never`` not at all)."""
-    import hashlib
-    import os
 
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", ParameterWarning)

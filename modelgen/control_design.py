@@ -5,12 +5,14 @@ qdd = u (eq. 16): A = [[0, I6], [0, 0]], B = [[0], [I6]] (12 x 12, 12 x 6).
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
+import casadi as cs
 import numpy as np
 
 from . import exact
-from .model import BIAS, EFF, NB, ND, NE, NEF
+from .model import BIAS, EFF, NB, ND, NE, NEF, build_model
 from .params import Params
 
 
@@ -193,8 +195,6 @@ def hover_linearization(params: Params, model=None, pose=None) -> np.ndarray:
     push a displaced platform further (positive entries, an unstable plant),
     which is what an estimate-based feedback linearization leaves uncancelled.
     """
-    import casadi as cs
-    from .model import build_model
 
     model = build_model(params) if model is None else model
     xi = cs.MX.sym("xi", 12)
@@ -213,7 +213,6 @@ def schedule_heights(params: Params, n: int = 9) -> np.ndarray:
     """(n,) heights z (m) of the level pose (x, y of the home pose) spanning
     where every leg stays 5 mm inside its limits, rounded inward to 1 mm.
     Plain float arithmetic (sqrt is correctly rounded): the same on every CPU."""
-    import math
 
     x0, y0 = float(params.home_pose[0]), float(params.home_pose[1])
     lo, hi = -math.inf, math.inf
@@ -280,7 +279,6 @@ def physical_ekf_tuning(params: Params, model=None, n_heights: int = 9) -> EkfTu
     Every matrix product, solve and exponential is exact arithmetic rounded
     once (:mod:`modelgen.exact`), so the tuning has the same bits on every CPU.
     """
-    from .model import build_model
 
     model = build_model(params) if model is None else model
     dt = params.sample_time

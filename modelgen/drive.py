@@ -56,7 +56,7 @@ Radau); the platform's own loads (a few N) are far inside the limit.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import casadi as cs
 
@@ -152,7 +152,6 @@ class DriveParams:
         return self.governor_speed_fraction * no_load_speed(self)
 
     def with_gear_ratio(self, n: float) -> "DriveParams":
-        from dataclasses import replace
         return replace(self, gear_ratio=float(n))
 
 

@@ -10,6 +10,7 @@ board against the legs and the sample time, the home pose against the legs).
 """
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import math
 import tomllib
@@ -154,13 +155,11 @@ class Params:
         The copy gets a hash of its own (of the original's and the changes), so
         that code generated from the original is never taken for the copy's.
         """
-        from dataclasses import replace
-
         if "sha256" not in changes:
             tag = self.sha256 + repr(sorted((k, np.asarray(v).tolist()) for k, v in changes.items()))
             changes["sha256"] = hashlib.sha256(tag.encode()).hexdigest()
             changes.setdefault("source_name", f"{self.source_name} (modified)")
-        return replace(self, **changes)
+        return dataclasses.replace(self, **changes)
 
 
 

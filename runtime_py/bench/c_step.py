@@ -22,6 +22,8 @@ Figures printed:
 """
 from __future__ import annotations
 
+import bisect
+import collections
 import os
 import re
 import shutil
@@ -32,11 +34,11 @@ import time
 
 import numpy as np
 
-from runtime_py.sim import scenarios
 from runtime_py.native.c_build import GCC_ARM, build
 from runtime_py.native.c_build import build_dir as c_build_dir
 from runtime_py.native.c_controller import CController
 from runtime_py.reference.controller import PythonController
+from runtime_py.sim import scenarios
 from runtime_py.sim.backends import CompiledBackend
 from runtime_py.sim.loop import simulate
 from runtime_py.sim.options import SimOptions
@@ -98,7 +100,6 @@ def _qemu_blocks(bench, steps, args=()):
     """The translated blocks qemu-arm runs for ``steps`` steps of ``bench``
     (``-d in_asm,exec,nochain``): ({block start: its instructions' addresses},
     {block start: times run})."""
-    import collections
 
     with tempfile.TemporaryDirectory() as tmp:
         log = os.path.join(tmp, "qemu.log")
@@ -125,7 +126,6 @@ def _qemu_guest_instructions(bench, steps, addrs, own_addrs, trig_entries, args=
     """Guest instructions qemu-arm executes for ``steps`` steps, split into the
     project's code (``own_addrs``: entry addresses of its functions) and the
     rest (C library, libgcc); plus the calls of sin/cos/sincos."""
-    import bisect
 
     blocks, runs = _qemu_blocks(bench, steps, args)
     own = other = trig = 0
@@ -185,8 +185,6 @@ def arm_profile(build_dir, args=()):
     information as the function whose symbol holds it): [(name, instructions,
     the controller's (True) or the C library's (False))], largest first; the
     difference of a 300- and a 100-step run, as :func:`arm_instructions`."""
-    import bisect
-    import collections
 
     nm = shutil.which("arm-linux-gnueabi-nm") or "nm"
     addr2line = shutil.which("arm-linux-gnueabi-addr2line") or "addr2line"

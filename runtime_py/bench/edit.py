@@ -39,6 +39,7 @@ from pathlib import Path
 
 from modelgen import paths
 from modelgen.params import DEFAULT_PARAMS_PATH
+from runtime_py.native.c_build import build, build_dir
 
 
 def _children_cpu() -> float:
@@ -102,7 +103,6 @@ def _edit_path(py, params: Path, gen: Path, out: Path, timed) -> None:
 
 
 def _asked_builds(gen: Path, launcher: Path, timed) -> None:
-    from runtime_py.native.c_build import build
     timed("C runtime, the rest of the host build (CMake, -O3)",
           lambda: build("host", gen, launcher=launcher))
     timed("C runtime, myRIO build (cross, -O3)", lambda: build("myrio", gen, launcher=launcher))
@@ -132,7 +132,6 @@ def main(argv=None) -> int:
     ap.add_argument("--all", action="store_true",
                     help="also time the builds not on the edit path (host, myRIO, sanitizers)")
     args = ap.parse_args(argv)
-    from runtime_py.native.c_build import build_dir
     py = sys.executable
     rows: list[tuple[str, float, float, int]] = []
     factor = 1.02 + random.random() * 1e-6          # a new file every call: nothing cached

@@ -4,6 +4,7 @@ leg offsets' (and joint errors') fit to a log."""
 from __future__ import annotations
 
 import argparse
+import hashlib
 import math
 import sys
 from pathlib import Path
@@ -113,7 +114,6 @@ def cmd_calibrate(args) -> int:
 
 def cmd_identify(args) -> int:
     """Fit the leg drive to a bench log; print the table, write the fragment and plot."""
-    import hashlib
     from runtime_py.identify.fit import identify
     from runtime_py.identify.io import LogError, fragment_text, read_log, write_fragment
     from runtime_py.identify.report import format_result, plot_format, write_plot

@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 import argparse
+import tempfile
 from pathlib import Path
 
 from modelgen import paths
@@ -34,7 +35,6 @@ def check_writable(path: Path, what: str = "--out") -> None:
     """Refuse, before any work, a path that cannot be made: its nearest existing
     folder cannot take a new entry (a probe folder made there and removed at once:
     the kernel's own answer, as root too)."""
-    import tempfile
 
     parent = Path(path).absolute().parent
     while not parent.exists():

@@ -2,6 +2,8 @@
 from __future__ import annotations
 
 import math
+import re
+import subprocess
 import sys
 from pathlib import Path
 
@@ -80,8 +82,6 @@ def cmd_replay(args) -> int:
     """Build the C runtime for the target and replay a time series through it;
     pass if its forces and estimates (and a log on P16 legs: its duties) equal the
     log's within REPLAY_TOLERANCE."""
-    import re
-    import subprocess
     from runtime_py.native.c_build import BuildError, build
     from runtime_py.report.timeseries import read_timeseries
 

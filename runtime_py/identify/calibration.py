@@ -36,6 +36,7 @@ from __future__ import annotations
 
 import hashlib
 import math
+import re
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -44,6 +45,7 @@ import numpy as np
 from modelgen.params import Params, leg_lengths_np, rotation_matrix_np
 
 from runtime_py.identify.io import atomic_write as _atomic_write
+from runtime_py.report.timeseries import read_timeseries
 
 #: the excitation's defaults: poses, seconds of each hold and the last part of
 #: it that the fit averages (the platform at rest after settling)
@@ -275,7 +277,6 @@ def holds_of(t: np.ndarray, y: np.ndarray, q_des: np.ndarray, hold_s: float = HO
 def read_log(path: Path) -> dict:
     """The time series ``sim`` writes (``runtime_py.report.timeseries.read_timeseries``): t, y, q_des;
     CalibrationError (EXIT_USAGE) naming what is wrong with the file."""
-    from runtime_py.report.timeseries import read_timeseries
 
     path = Path(path)
     if not path.exists():
@@ -521,7 +522,6 @@ def fragment_text(cal: Calibration, params: Params, source: str, source_sha256: 
 def merge_fragment(params_text: str, fragment: str) -> str:
     """A parameter file's text with its [calibration] table (and the fragment
     header before it) replaced by the fragment, or the fragment appended."""
-    import re
 
     out, skipping = [], False
     for line in params_text.splitlines():

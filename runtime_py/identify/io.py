@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from modelgen.drive import DriveParams
+from runtime_py.report.timeseries import format_provenance
 
 
 class LogError(ValueError):
@@ -134,7 +135,6 @@ def atomic_write(path: Path, write, error=None) -> Path:
 def write_excitation(path, t: np.ndarray, duty: np.ndarray, provenance: dict) -> Path:
     """The duty profile as CSV: a provenance comment line, ``t,duty``, one row per
     sample (``%.17g``)."""
-    from runtime_py.report.timeseries import format_provenance
 
     def write(tmp):
         np.savetxt(tmp, np.column_stack([t, duty]), fmt="%.17g", delimiter=",",
@@ -145,7 +145,6 @@ def write_excitation(path, t: np.ndarray, duty: np.ndarray, provenance: dict) ->
 def write_log(path, t: np.ndarray, duty: np.ndarray, pot_volts: np.ndarray,
               provenance: dict | None = None) -> Path:
     """A bench log (``t,duty,pot_voltage``) as ``read_log`` reads it."""
-    from runtime_py.report.timeseries import format_provenance
 
     head = (format_provenance(provenance) + "\n" if provenance else "") + ",".join(LOG_COLUMNS)
 

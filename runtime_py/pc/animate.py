@@ -23,6 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from modelgen.params import Params, rotation_matrix_np
+from runtime_py.report.timeseries import read_timeseries
 
 
 def platform_points(params: Params, q: np.ndarray) -> np.ndarray:
@@ -139,7 +140,6 @@ def animate(log_path: str | Path, out: str | Path, params: Params, fps: int = 20
     import matplotlib.pyplot as plt
     from matplotlib import animation
 
-    from runtime_py.report.timeseries import read_timeseries
 
     out = Path(out)
     suffix = out.suffix.lower()

@@ -40,13 +40,17 @@ import asyncio
 import re
 import secrets
 import shlex
+import shutil
 import struct
+import subprocess
 import sys
+import warnings
 from dataclasses import dataclass, field
 from functools import cache
 from pathlib import Path, PurePosixPath
 
 from modelgen import paths
+from runtime_py.pc.link import auth as link_auth
 
 #: where things go on the board (NI Linux Real-Time; docs/first-power-up.md)
 BITFILE_DIR = "/var/local/natinst/bitfiles"
@@ -70,7 +74,6 @@ _ELF_MACHINES = {3: "x86 (32-bit)", 40: "ARM", 62: "x86-64", 183: "AArch64"}
 def _asyncssh():
     """asyncssh, imported without the warnings cryptography gives about DSA
     (which asyncssh still supports and deploy never uses)."""
-    import warnings
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         import asyncssh
@@ -104,8 +107,6 @@ def elf_machine(path: Path) -> str:
 def glibc_versions(path: Path) -> list[tuple[int, ...]]:
     """The GLIBC_x.y symbol versions ``path`` needs (its .gnu.version_r, through
     ``readelf -V``, binutils')."""
-    import shutil
-    import subprocess
     readelf = shutil.which("readelf") or shutil.which("arm-linux-gnueabi-readelf")
     if readelf is None:
         raise InputError("readelf not found (binutils): cannot check the glibc the program needs")
@@ -118,7 +119,6 @@ def glibc_versions(path: Path) -> list[tuple[int, ...]]:
 
 def check_local(program: Path, library: Path | None, key: Path) -> list[str]:
     """Step 1: the lines it prints; InputError on a file that cannot go to the board."""
-    from runtime_py.pc.link import auth as link_auth
     lines = []
     for what, path in (("program", program), ("library", library)):
         if path is None:
@@ -394,7 +394,6 @@ async def deploy(host: str, user: str, t: Target, ups: list[Upload], *, port: in
 def main(args, params_sha256: str) -> int:
     """``runtime_py deploy``: see the module's docstring. InputError on bad input
     (the caller's exit 2)."""
-    from runtime_py.pc.link import auth as link_auth
 
     t = Target(directory=args.dir, root=args.root, remote_prefix=args.remote_prefix or "",
                bitfile=args.bitfile, board_args=args.board_args)

@@ -24,6 +24,8 @@ from pathlib import Path
 
 import numpy as np
 
+from modelgen import __version__
+
 
 STATE_NAMES = ("x", "y", "z", "phi", "theta", "psi",
                "xd", "yd", "zd", "phid", "thetad", "psid")
@@ -43,7 +45,6 @@ PROVENANCE_PREFIX = "# stewart-codegen provenance:"
 def provenance(result, params) -> dict:
     """What a run was made with: enough to refuse replaying it against other
     parameters or another controller configuration (values without spaces)."""
-    from modelgen import __version__
 
     opt = result.options
     feedforward = (not opt.paper) if opt.feedforward is None else opt.feedforward

@@ -7,6 +7,9 @@ from pathlib import Path
 
 import numpy as np
 
+from modelgen import paths
+from runtime_py.native.compiled import read_constants, read_manifest, CompiledModel
+
 
 LOOP_FUNCTIONS = ("measurement", "ekf_step", "fl_lqr_control", "plant_step", "fk_newton",
                   "leg_lengths", "leg_jacobian", "plant_step_driven", "duty_for_force",
@@ -20,7 +23,6 @@ class CompiledBackend:
 
     def __init__(self, compiled=None):
         if compiled is None:
-            from runtime_py.native.compiled import CompiledModel
             compiled = CompiledModel()
         self.model = compiled
         self.functions = {n: compiled.functions[n] for n in LOOP_FUNCTIONS}
@@ -57,8 +59,6 @@ class CasadiBackend:
     def __init__(self, model, generated=None):
         """``model``: the CasADi model; ``generated``: the folder whose constants
         (gains, EKF matrices, limits) the loop uses (default: the default one)."""
-        from modelgen import paths
-        from runtime_py.native.compiled import read_constants, read_manifest
 
         self.model = model
         self.functions = {n: _CasadiFunction(getattr(model, n)) for n in LOOP_FUNCTIONS}

@@ -7,13 +7,16 @@ initial true state ``xi0`` (12,) and a name.
 from __future__ import annotations
 
 import csv
+import io
 import math
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from modelgen.cli_common import progress_line
+from runtime_py.contracts import LEG_LENGTH_MARGIN
 
 #: a trajectory file larger than this (bytes) gets a line on stderr while it is read
 BIG_FILE_BYTES = 5_000_000
@@ -116,7 +119,6 @@ def workspace_violation(q: np.ndarray, params) -> tuple[int, str] | None:
     within the controller's margin of them (LEG_LENGTH_MARGIN: the controller
     refuses such a reference and holds the last pose), as (index, what); None
     if every pose is inside."""
-    from runtime_py.contracts import LEG_LENGTH_MARGIN
 
     s = leg_lengths_of_poses(q, params)
     lo, hi = params.min_length + LEG_LENGTH_MARGIN, params.max_length - LEG_LENGTH_MARGIN
@@ -307,8 +309,6 @@ def _well_formed_rows(text: str) -> np.ndarray | None:
     """The data rows in one C-speed parse when the file is well formed (an
     optional header of names, then rows of 7, 13 or 19 finite numbers at
     strictly increasing times), else None: a 10^6-row file in seconds."""
-    import io
-    import warnings
 
     lines = text.splitlines()
     first = next((line for line in lines if line.replace(",", "").strip()), None)

@@ -21,6 +21,7 @@ import numpy as np
 from modelgen.control_design import NE, lqr_gain, zoh_double_integrator
 from modelgen.model import EFF, NEF
 
+from runtime_py.reference.ekf import mean_prediction, scheduled, loop_constants
 from runtime_py.sim.scenarios import Reference, dancing
 
 
@@ -72,7 +73,6 @@ def ekf_arguments(tuning, z: float) -> tuple:
     """The constant inputs of the generated ``ekf_step`` after (x, P, a, y):
     every channel used, the tuning's Q, R, A, B and Phi at height z, no gate
     (a linear analysis)."""
-    from runtime_py.reference.ekf import mean_prediction, scheduled
 
     phi, q = scheduled(tuning, z)
     return (np.ones(12), q, np.diag(tuning.measurement_noise), *mean_prediction(tuning, z),
@@ -114,7 +114,6 @@ def closed_loop_spectral_radius(params, compiled, paper: bool, model=None, tunin
     stiffness) in the plant and, consistently, in the linearization's
     cancellation of it (dF/dxi_hat at K = 0): a platform s times as stiff.
     """
-    from runtime_py.reference.ekf import loop_constants
 
     mode_tuning, K = loop_constants(compiled.constants, paper)
     tuning = mode_tuning if tuning is None else tuning
@@ -183,7 +182,6 @@ def paper_stability_thresholds(params, compiled) -> dict[str, float]:
     the velocities, stable above; the paper's 5) and ``stiffness_scale``
     (stable below; 1 = this platform).
     """
-    from runtime_py.reference.ekf import loop_constants
 
     tuning, _ = loop_constants(compiled.constants, paper=True)
 

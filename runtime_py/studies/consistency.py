@@ -31,8 +31,11 @@ which states the filter is too sure (> 1) or too unsure (< 1) of.
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import numpy as np
+
+from runtime_py.report.timeseries import STATE_NAMES
 
 #: the two-sided probability of the bands
 LEVEL = 0.95
@@ -42,7 +45,6 @@ def model_noise_params(params):
     """``params`` with the simulated plant's leg-force noise set to the one the
     filter's Q assumes (``simulation.actuator_force_noise_std`` =
     ``estimation.leg_force_noise_std``)."""
-    from dataclasses import replace
     return replace(params, actuator_force_noise_std=params.leg_force_noise_std)
 
 
@@ -172,7 +174,6 @@ def _in(x, band) -> str:
 
 def report(figures: dict) -> str:
     """The figures as text, ending with the pass/fail line."""
-    from runtime_py.report.timeseries import STATE_NAMES
 
     f = figures
     lo, hi = f["nees_band"]
@@ -208,7 +209,6 @@ def plot(figures: dict, dt: float, path) -> None:
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    from runtime_py.report.timeseries import STATE_NAMES
 
     f = figures
     t = np.arange(f["samples"]) * dt

@@ -16,12 +16,17 @@ import math
 
 import numpy as np
 
+from runtime_py.report.metrics import errors
+from runtime_py.sim.backends import CompiledBackend
+from runtime_py.sim.faults import FaultSchedule, parse_fault
+from runtime_py.sim.loop import simulate
+from runtime_py.sim.options import SimOptions, SimulationError
+
 #: a run breaks when its RMS e_t exceeds this many times the undelayed run's
 BREAK_FACTOR = 10.0
 
 
 def _rms_tracking_error(result) -> float:
-    from runtime_py.report.metrics import errors
     return float(np.sqrt(np.mean(errors(result)[0] ** 2)))
 
 
@@ -29,10 +34,6 @@ def run_with_force_delay(params, compiled, reference, samples: float, seed: int 
                          controller: str = "c"):
     """(result, stopped): the run of ``reference`` with every force ``samples``
     samples late (0: none); ``stopped`` the stop's message or None."""
-    from runtime_py.sim.backends import CompiledBackend
-    from runtime_py.sim.faults import FaultSchedule, parse_fault
-    from runtime_py.sim.loop import simulate
-    from runtime_py.sim.options import SimOptions, SimulationError
 
     dt = params.sample_time
     faults = None

@@ -20,6 +20,8 @@ import math
 
 import numpy as np
 
+from modelgen.control_design import double_integrator
+
 #: the smallest damping an LQR of a double integrator can have
 MIN_DAMPING = 1.0 / math.sqrt(2.0)
 
@@ -59,7 +61,6 @@ def lqr_gain_of(state_weight, input_weight) -> np.ndarray:
     from python-control's ``lqr`` (double precision: a design's proposal; the
     generator recomputes it exactly from the weights written to the file)."""
     import control
-    from modelgen.control_design import double_integrator
 
     a, b = double_integrator()
     K, _, _ = control.lqr(a, b, np.diag(state_weight), np.diag(input_weight))

@@ -33,6 +33,8 @@ does (``study.fit_spec``).
 """
 from __future__ import annotations
 
+import copy
+import hashlib
 import json
 import tempfile
 import warnings
@@ -41,8 +43,15 @@ from pathlib import Path
 
 import numpy as np
 
-from runtime_py.sim.faults import schedule
+from modelgen import paths
+from modelgen.codegen import generate
+from modelgen.params import load_params
+from runtime_py.native.compiled import read_constants
 from runtime_py.report.metrics import errors
+from runtime_py.sim import scenarios
+from runtime_py.sim.faults import schedule
+from runtime_py.sim.options import SimOptions
+from runtime_py.sim.plants import ParametricPlant
 from runtime_py.studies.tables import (
     Run, joint_errors, stable_text, status_counts_text, dump_toml, fit_spec, run, truncate,
 )
@@ -170,7 +179,6 @@ def verdict(case: Case, r: Run, fault_start_k: int, dt: float) -> str:
 
 
 def _plant(case: Case, params, backend, ref, mismatch_params):
-    from runtime_py.sim.plants import ParametricPlant
 
     if case.plant == "mujoco":
         from runtime_py.sim.plant_mujoco import MujocoPlant
@@ -191,9 +199,7 @@ def latency_folder(variant, base: Path) -> Path:
     the code in ``base`` (a generated folder): ``lab-variants/latency-<hash>``,
     the hash that of the variant's parameter file and of ``base``'s files, so
     that a folder made by another generator (another ``base``) is never reused."""
-    import hashlib
 
-    from modelgen import paths
     key = hashlib.sha256(variant.sha256.encode())
     for name in GENERATED_FILES:
         key.update((Path(base) / name).read_bytes())
@@ -211,11 +217,8 @@ def latency_variant(params, backend, latency: tuple[float, float], folder: Path 
     compiled functions of ``backend`` with the variant's constants and folder
     (the model functions do not depend on the latency; the C loop is built
     from the folder)."""
-    import copy
 
-    from modelgen.codegen import generate
 
-    from runtime_py.native.compiled import read_constants
 
     legs, imu = latency
     variant = params.replace(legs_latency=legs, imu_latency=imu, latency_limit=max(legs, imu))
@@ -235,10 +238,7 @@ def study_lab(params, backend, seed: int = 0, duration: float | None = None,
     """One row per case: its figures and verdict. ``backend`` a
     ``sim.CompiledBackend`` of ``params``; runs in the C loop, MuJoCo cases in
     the Python loop with the C controller."""
-    from modelgen.params import load_params
 
-    from runtime_py.sim import scenarios
-    from runtime_py.sim.options import SimOptions
 
     dt = params.sample_time
     rows = []
@@ -307,8 +307,6 @@ def study_sweeps(params, backend, seed: int = 0, duration: float | None = None,
                  sweeps=SWEEPS, gains=SWEEP_GAINS) -> list[dict]:
     """One :func:`sweep_row` per (scenario, actuators) of ``sweeps``: every leg
     at every gain of ``gains`` (``force-loss`` from the start), C loop."""
-    from runtime_py.sim import scenarios
-    from runtime_py.sim.options import SimOptions
 
     dt = params.sample_time
     rows = []

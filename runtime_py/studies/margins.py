@@ -37,6 +37,8 @@ import numpy as np
 
 from modelgen.control_design import NE
 from modelgen.model import EFF, NEF
+from runtime_py.reference.ekf import loop_constants
+from runtime_py.studies.analysis import ekf_arguments, steady_state_covariance
 
 AXES = ("x", "y", "z", "phi", "theta", "psi")
 
@@ -91,8 +93,6 @@ def linearize_loop(params, compiled, paper: bool = False, pose=None, K=None) -> 
     is its steady state there; the disturbance and leg-effectiveness estimates
     are held as in ``closed_loop_spectral_radius``."""
     import control
-    from runtime_py.reference.ekf import loop_constants
-    from runtime_py.studies.analysis import ekf_arguments, steady_state_covariance
 
     tuning, K_mode = loop_constants(compiled.constants, paper)
     K = K_mode if K is None else np.asarray(K, float)

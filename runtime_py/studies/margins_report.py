@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-from runtime_py.studies.margins import AXES, Margins, linearize_loop, margins
+from runtime_py.studies.margins import AXES, Margins, linearize_loop, margins, axis_loop_response
 
 
 def along_scenario(params, compiled, reference, every_s: float = 2.0, paper: bool = False,
@@ -87,7 +87,6 @@ def write_plots(out: Path, loop, m: Margins) -> list[Path]:
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    from runtime_py.studies.margins import axis_loop_response
 
     out.mkdir(parents=True, exist_ok=True)
     w = m.omega

@@ -23,11 +23,14 @@ from __future__ import annotations
 
 import hashlib
 import json
+import multiprocessing
 import os
+import signal
 import sys
 import threading
 import time
 import warnings
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -35,9 +38,21 @@ import numpy as np
 
 from modelgen.cli_common import display_path
 
+from modelgen import __version__, paths, plant as mp
+from modelgen.params import ParameterError, DEFAULT_PARAMS_PATH, loads_params
+from runtime_py.native.compiled import CompiledModel
+from runtime_py.report.metrics import errors
+from runtime_py.sim import scenarios
+from runtime_py.sim.backends import CompiledBackend
+from runtime_py.sim.faults import schedule
+from runtime_py.sim.loop import simulate
+from runtime_py.sim.options import SimOptions, SimulationError
+from runtime_py.sim.plants import GeneratedPlant
 from runtime_py.studies import consistency
 from runtime_py.studies.store import StudyFolder
-from runtime_py.studies.variants import DISTRIBUTION, plant_for
+from runtime_py.studies.tables import truncate
+from runtime_py.studies.variants import (
+    DISTRIBUTION, plant_for, describe, draw_variant, variant_params)
 
 #: the closed loops run_one runs: runtime_py.sim.loop's Python loop, or one C call per run
 #: (runtime_py.sim.c_loop, sim --loop c; the C controller)
@@ -122,12 +137,6 @@ def _context(spec: RunSpec) -> _Context:
     if cache is None:
         cache = _local.contexts = {}
     if key not in cache:
-        from modelgen import paths
-        from modelgen.params import loads_params
-        from runtime_py.sim import scenarios
-        from runtime_py.native.compiled import CompiledModel
-        from runtime_py.sim.backends import CompiledBackend
-        from runtime_py.studies.tables import truncate
 
         with warnings.catch_warnings():      # shown once by the command already
             warnings.simplefilter("ignore")
@@ -156,9 +165,6 @@ class _Recorder:
 
 def _simulate(spec: RunSpec, ctx: _Context, probe):
     """The closed loop of a run: (result, stop message or None)."""
-    from runtime_py.sim.faults import schedule
-    from runtime_py.sim.loop import simulate
-    from runtime_py.sim.options import SimOptions, SimulationError
 
     if spec.loop not in LOOPS:
         raise ValueError(f"loop {spec.loop!r} is not one of {', '.join(LOOPS)}")
@@ -167,7 +173,6 @@ def _simulate(spec: RunSpec, ctx: _Context, probe):
                       loop=spec.loop)
     plant = plant_for(spec.variant, params, ref.xi0, ctx.backend.model)
     if spec.consistency:          # the truth carries the noise the filter's model assumes
-        from runtime_py.sim.plants import GeneratedPlant
         params = consistency.model_noise_params(params)
         walk = consistency.disturbance_walk(
             np.random.default_rng(np.random.SeedSequence(spec.seed, spawn_key=(2,))),
@@ -190,7 +195,6 @@ def run_one(spec: RunSpec) -> dict:
     largest |F| commanded), ``status_counts``, ``wall_s`` and ``cpu_s`` (its
     wall-clock and processor time, s: the only fields that vary), and for a
     consistency run the figures of ``consistency.run_record``."""
-    from runtime_py.report.metrics import errors
 
     t0, cpu0 = time.perf_counter(), time.process_time()
     ctx = _context(spec)
@@ -228,7 +232,6 @@ def _run_guarded(spec: RunSpec) -> dict:
 
 def _ignore_sigint() -> None:
     """Workers leave Ctrl-C to the parent, which lets the runs in progress end."""
-    import signal
     signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
@@ -246,8 +249,6 @@ def _execute_local(specs, workers: int, on_record) -> None:
         for s in specs:
             on_record(run_one(s))
         return
-    import multiprocessing
-    from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 
     todo = list(reversed(specs))
     pool = ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn"),
@@ -416,7 +417,6 @@ class Study:
 
 def _scenario_identity(name: str) -> tuple[str, str]:
     """How the spec names a scenario: a built-in name, or a CSV file's name and sha256."""
-    from runtime_py.sim import scenarios
     if name in scenarios.SCENARIOS:
         return name, ""
     path = Path(name)
@@ -430,7 +430,6 @@ def _scenario_identity(name: str) -> tuple[str, str]:
 
 def study_spec(study: Study) -> dict:
     """What decides the runs (not how many, nor where they run): ``spec.json``."""
-    from modelgen import __version__
     name, sha = _scenario_identity(study.reference_name)
     return {"format": 1, "version": __version__, "study": "consistency" if study.consistency
             else "runs", "scenario": name, "scenario_sha256": sha, "duration_s": study.duration,
@@ -442,8 +441,6 @@ def study_spec(study: Study) -> dict:
 
 def run_specs(study: Study, indices) -> list[RunSpec]:
     """The :class:`RunSpec` of each run index (variants drawn and validated here)."""
-    from modelgen.params import ParameterError
-    from runtime_py.studies.variants import describe, draw_variant, variant_params
 
     text = (study.params_path.read_bytes().decode("utf-8") if study.params_path is not None
             else _default_params_text())
@@ -460,7 +457,6 @@ def run_specs(study: Study, indices) -> list[RunSpec]:
                 raise StudyInputError(f"--vary: run {i}'s plant ({describe(variant)}) is "
                                       f"invalid: {exc.problems[0]}") from None
             if study.loop == "c":
-                from modelgen import plant as mp
                 problems = mp.parametric_problems(
                     variant_params(study.params, variant, f"run {i}'s plant"), study.params)
                 if problems:
@@ -474,12 +470,10 @@ def run_specs(study: Study, indices) -> list[RunSpec]:
 
 
 def _scenario_names():
-    from runtime_py.sim import scenarios
     return scenarios.SCENARIOS
 
 
 def _default_params_text() -> str:
-    from modelgen.params import DEFAULT_PARAMS_PATH
     return Path(DEFAULT_PARAMS_PATH).read_bytes().decode("utf-8")
 
 

@@ -8,15 +8,19 @@ status counts. The fault-free runs show that no channel is isolated without
 a fault."""
 from __future__ import annotations
 
+import itertools
 import math
 
 import numpy as np
 
 from runtime_py.contracts import WARN_CHANNEL_ISOLATED, WARN_UNOBSERVABLE
-from runtime_py.sim.faults import schedule
+from runtime_py.reference.channel_health import (
+    OBSERVABLE_STD_GROWTH, pose_information, pose_variances)
+from runtime_py.reference.controller import PythonController
 from runtime_py.report.metrics import errors
-from runtime_py.sim.scenarios import dancing, step
+from runtime_py.sim.faults import schedule
 from runtime_py.sim.options import SimOptions
+from runtime_py.sim.scenarios import dancing, step
 from runtime_py.studies.tables import run, status_counts_text
 
 #: (label, scenario, fault specs, actuators, the fault's start in s or None)
@@ -108,12 +112,7 @@ def observability_rows(backend) -> list[dict]:
     one-sample std over the sets, against all twelve channels
     (channel_health.pose_observable's criterion), and for how many sets the
     rest fix the pose."""
-    import itertools
 
-    from runtime_py.reference.channel_health import (
-        OBSERVABLE_STD_GROWTH, pose_information, pose_variances,
-    )
-    from runtime_py.reference.controller import PythonController
 
     py = PythonController(backend)
     J = py.leg_jacobian(py.home)

@@ -8,6 +8,7 @@ non-finite). e_t, e_l are the 2-norms of ``runtime_py.report.metrics.errors``.
 """
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import tempfile
@@ -17,11 +18,13 @@ from pathlib import Path
 
 import numpy as np
 
-from runtime_py.sim.faults import schedule
+from modelgen.params import load_params
 from runtime_py.report.metrics import R_T, duty_metrics, errors
-from runtime_py.sim.scenarios import Reference
+from runtime_py.sim.faults import schedule
 from runtime_py.sim.loop import simulate
 from runtime_py.sim.options import SimulationError
+from runtime_py.sim.plants import mismatched_plant
+from runtime_py.sim.scenarios import Reference
 
 #: a reference jump (m or rad in one sample) beyond which e_t may leave r_t by design
 JUMP = 5e-3
@@ -249,8 +252,6 @@ def mismatch_row(label: str, r: Run, ref: Reference) -> dict:
 def study_mismatch(ref: Reference, params, backend, options) -> list[dict]:
     """One row per plant of :func:`mismatch_variants`, each generated (once,
     cached by its hash) from a parameter file written to a temporary folder."""
-    from modelgen.params import load_params
-    from runtime_py.sim.plants import mismatched_plant
 
     rows = []
     with tempfile.TemporaryDirectory(prefix="stewart-mismatch-") as tmp:
@@ -323,9 +324,6 @@ def drive_row(law: str, stage: str, plant_label: str, r: Run, dt: float) -> dict
 def study_drive(ref: Reference, params, backend, options) -> list[dict]:
     """The paper's law and the default law, each with every drive stage, on
     P16 legs: on the controller's own drive model and on :data:`OTHER_DRIVE`."""
-    import dataclasses
-    from modelgen.params import load_params
-    from runtime_py.sim.plants import mismatched_plant
 
     rows = []
     with tempfile.TemporaryDirectory(prefix="stewart-drive-") as tmp:

@@ -24,7 +24,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from modelgen import paths, plant as mp
 from modelgen.params import ParameterError, Params, loads_params
+from runtime_py.native.compiled import CompiledModel
+from runtime_py.sim.plants import GeneratedPlant, ParametricPlant, ensure_generated, plant_name
+from runtime_py.studies.tables import dump_toml
 
 #: the tables whose values reach the plant's generated code (plant_step, measurement)
 PLANT_TABLES = ("geometry", "platform", "legs", "environment", "actuators")
@@ -104,7 +108,6 @@ def variant_document(doc: dict, variant) -> dict:
 
 def variant_params(params: Params, variant, label: str) -> Params:
     """The validated parameters of a variant (ParameterError as ``load_params``)."""
-    from runtime_py.studies.tables import dump_toml
 
     text = dump_toml(variant_document(params.raw, variant))
     with warnings.catch_warnings():     # the nominal file's warnings were shown already
@@ -160,10 +163,6 @@ def plant_for(variant, params: Params, xi0: np.ndarray, compiled=None):
     ParameterError for an invalid variant."""
     if not variant:
         return None
-    from runtime_py.native.compiled import CompiledModel
-    from runtime_py.sim.plants import GeneratedPlant, ParametricPlant, ensure_generated, plant_name
-    from modelgen import paths
-    from modelgen import plant as mp
 
     tag = variant_hash(variant)
     plant_params = variant_params(params, variant, f"variant {tag}")

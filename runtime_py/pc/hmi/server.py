@@ -25,6 +25,7 @@ import secrets
 import socket
 import sys
 import threading
+import time
 import webbrowser
 from pathlib import Path
 from urllib.parse import parse_qs
@@ -32,7 +33,7 @@ from urllib.parse import parse_qs
 from modelgen.cli_common import load_command_params
 
 from runtime_py.cli_common import UsageError
-from runtime_py.pc.hmi.source import UPLOAD_MAX_BYTES
+from runtime_py.pc.hmi.source import UPLOAD_MAX_BYTES, link_source, sil_board_source
 
 STATIC = Path(__file__).resolve().parent / "static"
 #: the largest POST body (bytes): a longer one is refused (413) before it is read
@@ -298,7 +299,6 @@ class ServerThread:
         self.url = None
 
     def __enter__(self):
-        import time
         self.thread.start()
         for _ in range(500):
             if self.server.started:
@@ -319,7 +319,6 @@ class ServerThread:
 
 
 def make_source(args, params):
-    from runtime_py.pc.hmi.source import link_source, sil_board_source
     if args.board:
         return link_source(params, args.board, getattr(args, "key", None))
     return sil_board_source(params, args.generated)

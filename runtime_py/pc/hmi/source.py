@@ -32,6 +32,10 @@ from __future__ import annotations
 
 import asyncio
 import collections
+import ctypes
+import signal
+import socket
+import subprocess
 import tempfile
 import time
 from pathlib import Path
@@ -39,9 +43,16 @@ from typing import AsyncIterator, Protocol
 
 import numpy as np
 
+from modelgen import __version__
 from modelgen.params import Params, leg_lengths_np
 
 from runtime_py.contracts import LEG_LENGTH_MARGIN, SV_FAULT_SOURCES, SV_STATES
+from runtime_py.native.c_build import BuildError, build
+from runtime_py.pc.link import auth as link_auth
+from runtime_py.pc.link.client import BoardLink
+from runtime_py.pc.link.codec import LinkError, TRAJ_MAX_ROWS, SCENARIOS, F_OK
+from runtime_py.report.timeseries import COLUMNS, format_provenance
+from runtime_py.sim import scenarios
 
 LOG_ROWS = 60_000            # the last 10 minutes at 100 Hz
 
@@ -163,7 +174,6 @@ def load_upload(params: Params, dt: float, name: str, text: str):
     grows with the span), then its Reference; TrajectoryError or ValueError.
     Seconds of work on a long CSV: the server runs it in a thread
     (:func:`load_upload_async`)."""
-    from runtime_py.sim import scenarios
     text = str(text)
     too_big = upload_problem(text)
     if too_big:
@@ -243,8 +253,6 @@ def parse_address(address: str, default_host: str = "127.0.0.1") -> tuple[str, i
 def _die_with_parent() -> None:
     """In the SIL board's child process (Linux): SIGTERM when the HMI process
     ends, however it ends (with the link, FAULT does not end the board program)."""
-    import ctypes
-    import signal
     try:
         ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGTERM)     # PR_SET_PDEATHSIG
     except (OSError, AttributeError):
@@ -252,7 +260,6 @@ def _die_with_parent() -> None:
 
 
 def _free_udp_port() -> int:
-    import socket
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
         s.bind(("127.0.0.1", 0))
         return s.getsockname()[1]
@@ -299,7 +306,6 @@ class LinkSource(_Broadcast):
         free port, logging to a temporary folder. Without real-time priority on a
         desktop (``--no-rt``) and with the deadline-miss fault off (``--miss-budget
         -1``): a busy PC delays periods, which the status shows as misses."""
-        from runtime_py.pc.link import auth as link_auth
         port = _free_udp_port()
         workdir = tempfile.TemporaryDirectory(prefix="stewart-sil-")
         # an ephemeral key, this launch's only: another process on this machine is a
@@ -318,8 +324,6 @@ class LinkSource(_Broadcast):
     # ---- the adapter's interface ---------------------------------------------
 
     async def start(self) -> None:
-        import subprocess
-        from runtime_py.pc.link.client import BoardLink
         if self.board_cmd is not None:
             self.proc = subprocess.Popen(self.board_cmd, stdout=subprocess.DEVNULL,
                                          stderr=subprocess.PIPE, text=True,
@@ -346,7 +350,6 @@ class LinkSource(_Broadcast):
             await self.link.close()
             self.link = None
         if self.proc is not None:
-            import subprocess
             if self.proc.poll() is None:
                 self.proc.terminate()
             try:
@@ -362,7 +365,6 @@ class LinkSource(_Broadcast):
 
 
     async def send_command(self, command: dict) -> dict:
-        from runtime_py.pc.link.codec import LinkError
         kind = command.get("type")
         link = self.link
         if link is None:
@@ -403,8 +405,6 @@ class LinkSource(_Broadcast):
     async def _upload(self, name: str, text: str) -> dict:
         """A trajectory CSV checked as ``sim`` checks it, then its rows (t, q) over
         the link; the board differentiates q as for a 7-column CSV."""
-        from runtime_py.sim import scenarios
-        from runtime_py.pc.link.codec import TRAJ_MAX_ROWS, LinkError
         try:
             ref, rows = await load_upload_async(self.params, self.dt, name, text)
         except (scenarios.TrajectoryError, ValueError) as exc:
@@ -431,8 +431,6 @@ class LinkSource(_Broadcast):
     async def _scenario(self, name) -> dict:
         """SCENARIO; if the reference is not at the scenario's start, a POSE
         there first and the SCENARIO once the reference rests there."""
-        from runtime_py.sim import scenarios
-        from runtime_py.pc.link.codec import SCENARIOS, LinkError
         if name == "uploaded" and self.uploaded is None:
             return {"ok": False, "reason": "no trajectory uploaded"}
         if name not in SCENARIOS or name == "program":
@@ -472,7 +470,6 @@ class LinkSource(_Broadcast):
     def link_quality(self) -> dict:
         """The ``link`` field: loss over the last LINK_WINDOW s (gaps in the board's
         seq), quality 1 - loss (0 while the board reports the link not ok)."""
-        from runtime_py.pc.link.codec import F_OK
         s = self.link.stats
         now = time.monotonic()
         self._window.append((now, s.received, s.lost))
@@ -525,7 +522,6 @@ class LinkSource(_Broadcast):
     async def log_csv(self) -> str:
         """The board's log (``stewart_board --log``) over the link; without one,
         the telemetry received (:meth:`telemetry_csv`)."""
-        from runtime_py.pc.link.codec import LinkError
         if self.link is not None:
             try:
                 return (await self.link.fetch_log()).decode("utf-8", "replace")
@@ -537,8 +533,6 @@ class LinkSource(_Broadcast):
     def telemetry_csv(self) -> str:
         """The telemetry received so far as a ``timeseries.csv`` (``xi_*`` nan:
         the link carries no true state)."""
-        from modelgen import __version__
-        from runtime_py.report.timeseries import COLUMNS, format_provenance
 
         prov = {"version": __version__, "params_sha256": self.params.sha256, "mode": "default",
                 "source": "hmi-link", "controller": "board"}
@@ -551,7 +545,6 @@ def link_source(params: Params, address: str, key_file: Path | None = None) -> L
     """The source for ``--board HOST:PORT [--key FILE]`` (default: the user's key
     file, runtime_py.pc.link.auth.default_key_path); RuntimeError for a bad address
     or a key file that cannot be used."""
-    from runtime_py.pc.link import auth as link_auth
     try:
         host, port = parse_address(address)
     except ValueError as exc:
@@ -569,7 +562,6 @@ def sil_board_source(params: Params, generated: Path | None = None,
     needed) started with the sim backend, over the link; ``timeout_periods``
     the board's link timeout (``--link-timeout``, samples: 20 is the board's
     0.2 s)."""
-    from runtime_py.native.c_build import BuildError, build
     try:
         folder = build("host", generated, targets=["stewart_board"])
     except BuildError as exc:

@@ -6,10 +6,12 @@ and payloads, and every datagram encoded and decoded::
 """
 from __future__ import annotations
 
+import re
 import struct
 import time
 from dataclasses import dataclass
 
+from modelgen import paths
 from runtime_py import contracts
 from runtime_py.pc.link import auth as link_auth
 
@@ -187,8 +189,6 @@ def params_sha_prefix(sha256_hex: str) -> bytes:
 
 def default_params_sha256() -> str:
     """The sha256 of the parameters the shipped generated code comes from."""
-    import re
-    from modelgen import paths
     text = (paths.default_generated() / "stewart_board_config.h").read_text()
     return re.search(r'STEWART_BOARD_PARAMS_SHA256 "([0-9a-f]{64})"', text).group(1)
 
