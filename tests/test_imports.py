@@ -140,3 +140,130 @@ def test_a_planted_private_use_is_reported(tmp_path):
     assert private_uses(tmp_path, ("pkg",)) == [
         "pkg.sub.three:6: pkg.one._secret", "pkg.sub.three:6: pkg.one._secret",
         "pkg.two:1: pkg.one._secret"]
+
+
+# ---- imports inside functions --------------------------------------------------
+# CONTRIBUTING.md, "Layout and import rules": a module imports at its top. A
+# function may import only (a) an optional or heavy third-party package
+# (LAZY_PACKAGES), (b) in the command line (LAZY_COMMAND_LINE), the project's
+# module its command runs, so that ``python -m runtime_py`` starts fast, (c) in
+# a package's PEP 562 ``__getattr__`` (LAZY_EXPORTS), the name it exports, and
+# (d) what LAZY_SITES lists, each with its reason.
+
+#: (a) package -> why a function imports it when it runs
+LAZY_PACKAGES = {
+    "matplotlib": "the plots alone (~160 ms), after choosing the Agg backend",
+    "mujoco": "optional (pip install mujoco): the MuJoCo plant",
+    "control": "python-control and its scipy (over a second): margins, LQR design",
+    "scipy": "a subpackage costs 0.2-0.9 s: the fits, the chi-square band, the exact LQR",
+    "starlette": "optional, the HMI's web app", "uvicorn": "optional, the HMI's server",
+    "websockets": "optional, the HMI's tests and clients", "httpx": "optional, the HMI's tests",
+    "asyncssh": "optional, deploy's SSH", "playwright": "optional, the HMI page's tests",
+    "dask": "optional, the Monte Carlo study on a cluster", "distributed": "same",
+    "fmpy": "optional, the FMU's validation",
+}
+#: (b) the command line's files: a project import inside a command loads on its run
+LAZY_COMMAND_LINE = ("runtime_py/cli/", "modelgen/cli.py")
+#: (c) the lazy exports (PEP 562): file -> the function
+LAZY_EXPORTS = {"runtime_py/__init__.py": "__getattr__", "modelgen/__init__.py": "__getattr__"}
+#: (d) (file, function, imported module) -> why it stays inside the function
+LAZY_SITES = {
+    ("runtime_py/sim/loop.py", "_PythonLoop.__init__", "runtime_py.reference.controller"):
+        "the controller the options choose: a run loads only its own",
+    ("runtime_py/sim/loop.py", "_PythonLoop.__init__", "runtime_py.reference.fast"):
+        "the controller the options choose (~40 ms, not a C controller's run)",
+    ("runtime_py/sim/loop.py", "_CControllerLoop.__init__", "runtime_py.native.c_build"):
+        "the controller the options choose: the C library's build, for it alone",
+    ("runtime_py/sim/loop.py", "_CControllerLoop.__init__", "runtime_py.native.c_controller"):
+        "the controller the options choose (~30 ms, not a Python controller's run)",
+    ("runtime_py/sim/plants.py", "ensure_generated", "modelgen.codegen"):
+        "the code generator (~60 ms, 40 modules) only when generated/ must be written",
+    ("runtime_py/studies/lab.py", "_plant", "runtime_py.sim.plant_mujoco"):
+        "imports mujoco (optional): the MuJoCo plant only when asked for",
+    # pending review: files other changes are editing
+    ("runtime_py/bench/c_loop.py", "plant_instructions", "modelgen.bench"): "pending review",
+    ("runtime_py/bench/c_loop.py", "modelgen_model", "modelgen.model"): "pending review",
+    ("runtime_py/bench/c_loop.py", "run_benchmark", "runtime_py.native.c_build"): "pending review",
+}
+#: never walked: the wheel's copy of generated code and the vendored headers
+NOT_WALKED = ("modelgen/shipped/", "modelgen/third_party/")
+
+
+def function_imports(root: Path, packages=PACKAGES) -> list[tuple[str, int, str, str, str]]:
+    """Every import inside a function of ``packages`` under ``root``: (file,
+    line, the function's qualified name, the module as written (a relative one
+    with its dots; ``from m import n`` gives m), the statement)."""
+    found = []
+
+    def visit(node, path, scope, in_function):
+        for child in ast.iter_child_nodes(node):
+            if isinstance(child, (ast.FunctionDef, ast.AsyncFunctionDef, ast.ClassDef)):
+                visit(child, path, scope + [child.name],
+                      in_function or not isinstance(child, ast.ClassDef))
+            elif isinstance(child, (ast.Import, ast.ImportFrom)) and in_function:
+                modules = ([a.name for a in child.names] if isinstance(child, ast.Import)
+                           else ["." * child.level + (child.module or "")])
+                found.extend((path, child.lineno, ".".join(scope), m, ast.unparse(child))
+                             for m in modules)
+            else:
+                visit(child, path, scope, in_function)
+
+    for pkg in packages:
+        for f in sorted((root / pkg).rglob("*.py")):
+            path = f.relative_to(root).as_posix()
+            if not path.startswith(NOT_WALKED):
+                visit(ast.parse(f.read_text(), path), path, [], False)
+    return found
+
+
+def _project(module: str) -> bool:
+    return module.startswith(".") or module.split(".")[0] in PACKAGES
+
+
+def lazy_rule(path: str, function: str, module: str) -> str | None:
+    """The rule that lets ``function`` of ``path`` import ``module``, or None."""
+    if module.split(".")[0] in LAZY_PACKAGES:
+        return "package"
+    if path.startswith(LAZY_COMMAND_LINE) and _project(module):
+        return "command line"
+    if LAZY_EXPORTS.get(path) == function:
+        return "lazy export"
+    if (path, function, module) in LAZY_SITES:
+        return "listed"
+    return None
+
+
+def unlisted_function_imports(root: Path, packages=PACKAGES) -> list[str]:
+    return [f"{path}:{line}: {function}: {statement}"
+            for path, line, function, module, statement in function_imports(root, packages)
+            if lazy_rule(path, function, module) is None]
+
+
+def test_imports_inside_functions_are_listed():
+    """A function-level import not allowed above (a standard-library module, a
+    project module outside the command line) belongs at its module's top."""
+    assert unlisted_function_imports(REPO) == []
+
+
+def test_every_listed_import_site_exists():
+    """No stale entry: each of LAZY_SITES names an import that is there."""
+    sites = {(path, function, module) for path, _, function, module, _ in function_imports(REPO)}
+    assert sorted(set(LAZY_SITES) - sites) == []
+
+
+def test_a_planted_function_import_is_reported(tmp_path):
+    """A standard-library module and a project module imported inside functions
+    outside the command line are named by file and line; the same project
+    import in a command function, and a listed package, are not."""
+    _copy_packages(tmp_path)
+    faults = tmp_path / "runtime_py" / "sim" / "faults.py"
+    lines = len(faults.read_text().splitlines())
+    _plant(faults, "def planted():\n    import json\n    import matplotlib\n    return json\n")
+    _plant(tmp_path / "modelgen" / "physics.py",
+           "def planted():\n    from . import paths\n    return paths\n")
+    _plant(tmp_path / "runtime_py" / "cli" / "sim.py",
+           "def planted():\n    from runtime_py.sim import faults\n    return faults\n")
+    physics = len((REPO / "modelgen" / "physics.py").read_text().splitlines())
+    assert unlisted_function_imports(tmp_path) == [
+        f"modelgen/physics.py:{physics + 4}: planted: from . import paths",
+        f"runtime_py/sim/faults.py:{lines + 4}: planted: import json"]
