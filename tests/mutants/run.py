@@ -29,6 +29,8 @@ DRIVE = ["tests/test_drive.py"]
 FMU = ["tests/test_fmu.py"]
 MODELGEN_CLI = ["tests/test_modelgen_cli.py"]
 CLI_OPTIONS = ["tests/test_cli_options.py"]
+#: no import inside a function that no listed rule allows
+IMPORTS_IN_FUNCTIONS = ["tests/test_imports.py", "-k", "inside_functions_are_listed"]
 #: the Python loop's fast path against the reference implementation, step by step and in closed loop
 FAST = ["tests/test_fast_controller.py"]
 #: the myrio backend against the faithful fake of NI's C Support (host build)
@@ -982,6 +984,12 @@ MUTANTS = [
      "    var = np.where(kept[sel], r[sel] + ww, r[sel] + ww)", FAST),
     ("Python fast path: gated channels not counted", "runtime_py/reference/fast.py",
      "            self._counts[2] += gated\n", "            pass\n", FAST),
+    # imports at their module's top; inside a function only by a listed rule (issue 24)
+    ("imports: a standard-library module imported inside a function",
+     "runtime_py/sim/scenarios.py",
+     'strictly increasing times), else None: a 10^6-row file in seconds."""\n',
+     'strictly increasing times), else None: a 10^6-row file in seconds."""\n'
+     "    import warnings\n", IMPORTS_IN_FUNCTIONS),
 ]
 
 
