@@ -204,6 +204,42 @@ int stewart_ekf_step_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_i
 #define stewart_ekf_step_SZ_RES 10
 #define stewart_ekf_step_SZ_IW 13
 #define stewart_ekf_step_SZ_W 5430
+int stewart_ekf_step_sparse(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int stewart_ekf_step_sparse_checkout(void);
+void stewart_ekf_step_sparse_release(int mem);
+void stewart_ekf_step_sparse_incref(void);
+void stewart_ekf_step_sparse_decref(void);
+casadi_int stewart_ekf_step_sparse_n_in(void);
+casadi_int stewart_ekf_step_sparse_n_out(void);
+casadi_real stewart_ekf_step_sparse_default_in(casadi_int i);
+const char* stewart_ekf_step_sparse_name_in(casadi_int i);
+const char* stewart_ekf_step_sparse_name_out(casadi_int i);
+const casadi_int* stewart_ekf_step_sparse_sparsity_in(casadi_int i);
+const casadi_int* stewart_ekf_step_sparse_sparsity_out(casadi_int i);
+int stewart_ekf_step_sparse_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int stewart_ekf_step_sparse_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define stewart_ekf_step_sparse_SZ_ARG 19
+#define stewart_ekf_step_sparse_SZ_RES 10
+#define stewart_ekf_step_sparse_SZ_IW 13
+#define stewart_ekf_step_sparse_SZ_W 4844
+int stewart_drift_parity(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int stewart_drift_parity_checkout(void);
+void stewart_drift_parity_release(int mem);
+void stewart_drift_parity_incref(void);
+void stewart_drift_parity_decref(void);
+casadi_int stewart_drift_parity_n_in(void);
+casadi_int stewart_drift_parity_n_out(void);
+casadi_real stewart_drift_parity_default_in(casadi_int i);
+const char* stewart_drift_parity_name_in(casadi_int i);
+const char* stewart_drift_parity_name_out(casadi_int i);
+const casadi_int* stewart_drift_parity_sparsity_in(casadi_int i);
+const casadi_int* stewart_drift_parity_sparsity_out(casadi_int i);
+int stewart_drift_parity_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int stewart_drift_parity_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define stewart_drift_parity_SZ_ARG 6
+#define stewart_drift_parity_SZ_RES 2
+#define stewart_drift_parity_SZ_IW 0
+#define stewart_drift_parity_SZ_W 134
 int stewart_fl_lqr_control(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
 int stewart_fl_lqr_control_checkout(void);
 void stewart_fl_lqr_control_release(int mem);

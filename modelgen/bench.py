@@ -35,6 +35,11 @@ def sample_inputs(model, params: Params) -> dict[str, list[np.ndarray]]:
     y = np.array(model.measurement(xi)).ravel() + 1e-3
     xi_des = np.concatenate([params.home_pose, np.zeros(6)])
     tuning = physical_ekf_tuning(params, model)
+    ekf = [np.concatenate([xi, np.zeros(NE - NX)]), tuning.initial_covariance, u, y, np.ones(12),
+           tuning.process_noise, np.diag(tuning.measurement_noise), tuning.mean_transition,
+           tuning.input_matrix, tuning.transition, tuning.gate_sigma]
+    jac = np.array(model.measurement_jacobian(xi))[:9, :6]
+    r = np.diag(tuning.measurement_noise)[:9]
     return {"leg_lengths": [q], "leg_jacobian": [q], "mass_matrix": [q],
             "bias_forces": [q, qd], "gravity_forces": [q], "inverse_dynamics": [q, qd, u],
             "forward_dynamics": [q, qd, F], "fl_forces": [q, qd, u], "dynamics_terms": [q, qd],
@@ -43,10 +48,8 @@ def sample_inputs(model, params: Params) -> dict[str, list[np.ndarray]]:
             "measurement_and_jacobian": [np.concatenate([xi, np.zeros(NE - NX)])],
             "control_terms": [q, qd, u], "fk_newton": [s, params.home_pose],
             "plant_step": [xi, F],
-            "ekf_step": [np.concatenate([xi, np.zeros(NE - NX)]), tuning.initial_covariance, u, y,
-                         np.ones(12), tuning.process_noise,
-                         np.diag(tuning.measurement_noise), tuning.mean_transition,
-                         tuning.input_matrix, tuning.transition, tuning.gate_sigma],
+            "ekf_step": ekf, "ekf_step_sparse": ekf,
+            "drift_parity": [np.full(9, 1e-4), jac, r, np.ones(9), np.zeros(9), 0.05],
             "fl_lqr_control": [xi, xi_des, u, lqr_gain(params),
                                np.array([params.min_force, params.max_force])],
             "leg_accel_bias": [q, qd],

@@ -104,6 +104,10 @@ _DOCS = {
     "ekf_step": "one EKF cycle on x = (q, qd, d, e, b): prediction x- = A x + B a, "
                 "P- = Phi P Phi^T + Q (Phi = [[F, G], [0, I]]), update one channel at a time "
                 "(P - g g^T, g = P h^T / sqrt(s)), skipping unusable channels and gating outliers",
+    "ekf_step_sparse": "ekf_step on the non-zeros of each channel's Jacobian row only (P "
+                       "symmetric): the same numbers at a fraction of the operations",
+    "drift_parity": "the drift test's parity residuals of the pose channels from their "
+                    "innovations, Jacobian rows and variances, and whether the fit is well posed",
     "fl_lqr_control": "u = qdd_des - K (xi_hat - xi_des), F = J^-T (M u + h) saturated, "
                       "and the acceleration u_applied of the saturated F at xi_hat",
     "leg_accel_bias": "leg accelerations at zero platform acceleration, Jdot(q, qd) qd, m/s^2",

@@ -29,6 +29,8 @@ import numpy as np
 from .params import ParameterWarning, Params
 from .physics import (NLEG, NQ, NX, PREFIX, body_angular_velocity, cholesky_solve, driven_terms,
                       expand_sx, leg_energy_terms, platform_energy_terms, rk4_plant)
+from .ekf_kernels import (channel_gain_function, channel_update_function, downdate_function,
+                          parity_residuals_function)
 from .plant import build_parametric_plant
 
 NY = 12   # measurement y = (s, r, omega_p)
@@ -63,47 +65,6 @@ def wrap_angle(v):
     """v wrapped to [-pi, pi): v - 2 pi floor((v + pi) / (2 pi)) (SX or MX)."""
     two_pi = 2 * np.pi
     return v - two_pi * cs.floor((v + np.pi) / two_pi)
-
-
-def channel_update_function() -> cs.Function:
-    """One scalar channel of the sequential update (the channels of a diagonal
-    R processed one at a time equal the batch update for a linear model):
-
-    ``channel_update(x, P, xp, h, nu0, r, use, gate) -> (x, P, accepted, gated, nis)``:
-    innovation nu = nu0 - h (x - xp) (nu0 = y_i - h_i(xp), wrapped for angles:
-    the measurement linearized at the prediction xp), s = h P h^T + r; the
-    channel is used if ``use`` and s > 0 and (gate <= 0 or nu^2 <= gate^2 s):
-    then x + (P h^T) nu / s and P - g g^T with g = P h^T / sqrt(s); else x, P
-    unchanged.
-
-    P - g g^T is the Joseph form (I - k h) P (I - k h)^T + r k k^T for the
-    gain this filter uses, k = P h^T / s (the two are equal in real
-    arithmetic), at a fraction of its cost, and exactly symmetric: g_i g_j and
-    g_j g_i are the same product. Its diagonal cannot lose positivity to
-    rounding unless h P h^T / r exceeds about 1/eps (P_ii - g_i^2 >= P_ii r / s
-    by Cauchy-Schwarz), and the runtimes check P's Cholesky factor every sample.
-    """
-    x = cs.SX.sym("x", NE)
-    Pm = cs.SX.sym("P", NE, NE)
-    xp = cs.SX.sym("xp", NE)
-    h = cs.SX.sym("h", NE)
-    nu0, r, use, gate = (cs.SX.sym(n) for n in ("nu0", "r", "use", "gate"))
-    nu = nu0 - cs.dot(h, x - xp)
-    ph = cs.mtimes(Pm, h)
-    s = cs.dot(h, ph) + r
-    passes = cs.logic_or(gate <= 0, nu * nu <= gate * gate * s)
-    ok = cs.logic_and(use > 0, s > 0)
-    accept = cs.logic_and(ok, passes)
-    s_safe = cs.if_else(s > 0, s, 1)
-    g = ph * (1 / cs.sqrt(s_safe))
-    P_acc = Pm - cs.mtimes(g, g.T)
-    x_next = cs.if_else(accept, x + ph * (nu / s_safe), x)
-    P_next = cs.if_else(accept, P_acc, Pm)
-    nis = cs.if_else(accept, nu * nu / s_safe, 0)
-    return cs.Function("ekf_channel_update", [x, Pm, xp, h, nu0, r, use, gate],
-                       [x_next, P_next, accept, cs.logic_and(ok, cs.logic_not(passes)), nis],
-                       ["x", "P", "xp", "h", "nu0", "r", "use", "gate"],
-                       ["x_next", "P_next", "accepted", "gated", "nis"], {"cse": True})
 
 
 def covariance_prediction(P, Phi, Q):
@@ -183,6 +144,10 @@ class Model:
     the Joseph form for the optimal gain); Phi must be [[F, G], [0, I]] and Q
     block diagonal (:func:`covariance_prediction`); ``accepted``, ``gated`` (12,) flags and
     the normalized innovation squared of the accepted channels;
+    ``ekf_step_sparse``: ``ekf_step`` on the Jacobian rows' non-zeros only (P
+    symmetric), the same numbers (the Python controller's fast path);
+    ``drift_parity(nu, h, r, kept, watched, min_redundancy) -> (z, posed)``:
+    the drift test's parity residuals (:func:`parity_residuals_function`);
     ``fl_lqr_control(xi_hat, xi_des, qdd_des, K, F_limits) -> (F, u, u_applied)``:
     u = qdd_des - K (xi_hat - xi_des), F = J^-T (M u + h) saturated to
     F_limits = (min, max), and the acceleration u_applied those F give at xi_hat.
@@ -224,6 +189,8 @@ class Model:
     fk_newton: cs.Function
     plant_step: cs.Function
     ekf_step: cs.Function
+    ekf_step_sparse: cs.Function
+    drift_parity: cs.Function
     fl_lqr_control: cs.Function
     leg_accel_bias: cs.Function
     driven_dynamics: cs.Function
@@ -240,7 +207,8 @@ class Model:
     GENERATED = ("leg_lengths", "leg_jacobian", "mass_matrix", "bias_forces",
                  "gravity_forces", "inverse_dynamics", "forward_dynamics", "fl_forces",
                  "dynamics_terms", "measurement", "measurement_jacobian", "fk_newton",
-                 "plant_step", "ekf_step", "fl_lqr_control",
+                 "plant_step", "ekf_step", "ekf_step_sparse", "drift_parity",
+                 "fl_lqr_control",
                  "leg_accel_bias", "driven_dynamics", "plant_step_driven", "pot_voltage",
                  "duty_for_force", "plant_step_param", "plant_step_driven_param",
                  "measurement_param", "measurement_and_jacobian", "control_terms")
@@ -280,7 +248,7 @@ def build_model(params: Params) -> Model:
     driven, rk4d = _driven_functions(p, meas, dyn.pop("dynamics_terms_mx"))
 
     newton, fk_newton = _forward_kinematics(p, meas, gen_solve)
-    channel, ekf_step = _ekf_step(meas["measurement"])
+    channel, ekf_step, ekf_step_sparse = _ekf_step(meas["measurement"])
     fl_lqr_control = _fl_lqr_control(dyn["fl_forces"], dyn["forward_dynamics"])
     energy = _energy_function(B, leg, body)
 
@@ -292,7 +260,9 @@ def build_model(params: Params) -> Model:
                    dense_solve=gen_solve, rk4_substep=rk4, rk4_substep_driven=rk4d,
                    fk_newton_iteration=newton, ekf_channel_update=channel)
     return Model(params=p, **meas, **dyn, fk_newton=fk_newton, plant_step=plant_step,
-                 ekf_step=ekf_step, fl_lqr_control=fl_lqr_control, **driven,
+                 ekf_step=ekf_step, ekf_step_sparse=ekf_step_sparse,
+                 drift_parity=parity_residuals_function(PREFIX + "drift_parity"),
+                 fl_lqr_control=fl_lqr_control, **driven,
                  **build_parametric_plant(p), energy=energy, kernels=kernels)
 
 
@@ -515,16 +485,19 @@ def _forward_kinematics(p: Params, meas: dict, gen_solve) -> tuple[cs.Function, 
     return newton, fk_newton
 
 
-def _ekf_step(measurement: cs.Function) -> tuple[cs.Function, cs.Function]:
+def _ekf_step(measurement: cs.Function) -> tuple[cs.Function, cs.Function, cs.Function]:
     """One EKF cycle (Algorithm 1): its channel kernel
-    (:func:`channel_update_function`) and ``ekf_step``."""
+    (:func:`channel_update_function`), ``ekf_step`` and ``ekf_step_sparse``,
+    the same cycle with kernels that skip the structural zeros of each
+    channel's Jacobian row (a gain kernel per pattern of non-zero columns and
+    one downdate: the same sums in the same order, so the same numbers)."""
     # predict with a linear model, update with y
     # one channel at a time: x- = A x + B a, P- = Phi P Phi^T + Q (eq. 23 with
     # A = Phi = A_d, B = B_d, a = u in the paper's mode; the product on the
     # structure of Phi and Q, covariance_prediction), then eq. 22, 24, 25 per
     # channel (the symmetric form of channel_update_function), skipping unusable
     # and gated channels. MX calling one SX channel kernel: loops in C, not 40k lines.
-    channel = channel_update_function()
+    channel = channel_update_function(NE)
     xh = cs.MX.sym("x_hat", NE)
     Pm = cs.MX.sym("P", NE, NE)
     a_prev = cs.MX.sym("a", NQ)
@@ -540,30 +513,46 @@ def _ekf_step(measurement: cs.Function) -> tuple[cs.Function, cs.Function]:
     P_pred = covariance_prediction(Pm, Phi, Qn)
     # d is not measured; b is in the gyro's rows (Jacobian by CasADi, as the rest)
     xe_sym = cs.SX.sym("x", NE)
+    jac = cs.jacobian(ekf_measurement(measurement, xe_sym), xe_sym)
     h_fun = cs.Function("ekf_measurement_model", [xe_sym],
-                        [ekf_measurement(measurement, xe_sym),
-                         cs.densify(cs.jacobian(ekf_measurement(measurement, xe_sym), xe_sym))],
-                        {"cse": True})
+                        [ekf_measurement(measurement, xe_sym), cs.densify(jac)], {"cse": True})
     y_pred, H = h_fun(x_pred)
     nu0 = y_meas - y_pred
     nu0 = cs.vertcat(nu0[:ANGLE_CHANNELS[0]], wrap_angle(nu0[ANGLE_CHANNELS[0]:ANGLE_CHANNELS[-1] + 1]),
                      nu0[ANGLE_CHANNELS[-1] + 1:])
-    # the state (x, P) is carried through the twelve channels, in order
+    rows = [tuple(int(c) for c in jac[i, :].sparsity().get_col()) for i in range(NY)]
+    gains = {cols: channel_gain_function(NE, cols, f"ekf_channel_gain{k}")
+             for k, cols in enumerate(dict.fromkeys(rows))}
+    inputs = [xh, Pm, a_prev, y_meas, use_m, Qn, r_m, A_pred, B_pred, Phi, gate_m]
+    steps = [cs.Function(PREFIX + name, inputs,
+                         _channel_updates(channel, gains if name.endswith("sparse") else None,
+                                          rows, x_pred, P_pred, H, nu0, r_m, use_m, gate_m),
+                         ["x_hat", "P", "a", "y", "use", "Q", "r", "A", "B", "Phi", "gate"],
+                         ["x_hat_next", "P_next", "accepted", "gated", "nis"])
+             for name in ("ekf_step", "ekf_step_sparse")]
+    return channel, *steps
+
+
+def _channel_updates(channel, gains, rows, x_pred, P_pred, H, nu0, r_m, use_m, gate_m) -> list:
+    """The twelve channels' updates from (x-, P-), in order: ``channel`` on H's
+    dense rows, or (``gains`` not None) ``gains[rows[i]]`` on their non-zeros
+    and the shared downdate; the outputs of ``ekf_step``."""
+    downdate = downdate_function(NE)
     x_cur, P_cur = x_pred, P_pred
     acc, gat, nis_all = [], [], []
     for i in range(NY):
-        x_cur, P_cur, ai, gi, ni = channel(x_cur, P_cur, x_pred, H[i, :].T, nu0[i], r_m[i],
-                                           use_m[i], gate_m)
+        terms = (nu0[i], r_m[i], use_m[i], gate_m)
+        if gains is not None:
+            x_next, g, ai, gi, ni = gains[rows[i]](x_cur, P_cur, x_pred, H[i, list(rows[i])].T,
+                                                   *terms)
+            x_cur, P_cur = x_next, downdate(P_cur, g)
+        else:
+            x_cur, P_cur, ai, gi, ni = channel(x_cur, P_cur, x_pred, H[i, :].T, *terms)
         acc.append(ai)
         gat.append(gi)
         nis_all.append(ni)
-    ekf_step = cs.Function(PREFIX + "ekf_step",
-                           [xh, Pm, a_prev, y_meas, use_m, Qn, r_m, A_pred, B_pred, Phi, gate_m],
-                           [x_cur, cs.densify(P_cur), cs.vertcat(*acc), cs.vertcat(*gat),
-                            sum(nis_all[1:], nis_all[0])],
-                           ["x_hat", "P", "a", "y", "use", "Q", "r", "A", "B", "Phi", "gate"],
-                           ["x_hat_next", "P_next", "accepted", "gated", "nis"])
-    return channel, ekf_step
+    return [x_cur, cs.densify(P_cur), cs.vertcat(*acc), cs.vertcat(*gat),
+            sum(nis_all[1:], nis_all[0])]
 
 
 def _fl_lqr_control(fl_forces: cs.Function, forward_dynamics: cs.Function) -> cs.Function:

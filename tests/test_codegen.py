@@ -61,6 +61,11 @@ def test_compiled_equals_symbolic(compiled, model, params, rng):
         cases.update({"plant_step_param": [xi, F, theta],
                       "plant_step_driven_param": [xi, rng.uniform(-1, 1, size=6), theta],
                       "measurement_param": [xi, theta]})
+        cases["ekf_step_sparse"] = cases["ekf_step"]
+        cases["drift_parity"] = [rng.normal(scale=1e-3, size=9), rng.normal(size=(9, 6)),
+                                 rng.uniform(1e-8, 1e-6, size=9),
+                                 (rng.uniform(size=9) > 0.2).astype(float),
+                                 (rng.uniform(size=9) > 0.7).astype(float), 0.05]
         assert set(cases) == set(model.GENERATED)
         for name, args in cases.items():
             sym = getattr(model, name)(*args)

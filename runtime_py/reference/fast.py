@@ -158,6 +158,11 @@ class FastController(PythonController):
 
     def __init__(self, backend, **options):
         super().__init__(backend, **options)
+        # ekf_step's numbers on the Jacobian rows' non-zeros only (the rare
+        # paths' reference cycles call it too: the same numbers)
+        ekf = self._ekf = backend.functions["ekf_step_sparse"]
+        ekf.in_buf[6][:] = self.r.reshape(-1, order="F")
+        ekf.in_buf[10][:] = self.tuning.gate_sigma
         t = self.tuning
         self._heights = [float(v) for v in t.heights]
         self._phi_tab, self._q_tab = Schedule(t.transitions), Schedule(t.process_noises)
@@ -174,7 +179,6 @@ class FastController(PythonController):
         if self._psi_tab is not None:
             self._a, self._b = np.eye(NE), np.zeros((NE, 6))
         self._eye_block = np.eye(NE)[:12, 6:12].copy()
-        ekf = self._ekf
         # column-major views of ekf_step's buffers: Phi, Q, A, B, P in and out
         self._phi_in, self._q_in, self._a_in, self._b_in, self._p_in = (
             ekf.in_buf[i].reshape(shape, order="F")
@@ -189,6 +193,10 @@ class FastController(PythonController):
             h_src += [int(p) for p in pos[cols < 6]]
         self._h_dst, self._h_src = np.array(h_dst, dtype=np.intp), np.array(h_src, dtype=np.intp)
         self._h_pose = np.zeros((9, 6))
+        self._drift_parity = backend.functions["drift_parity"]
+        self._drift_parity.in_buf[2][:] = self.r[:9]
+        self._drift_parity.in_buf[5][:] = DRIFT_MIN_REDUNDANCY
+        self._z = np.full(12, math.nan)
         self._nu = np.empty(12)
         bounds = [(self.min_length - LEG_LENGTH_MARGIN, self.max_length + LEG_LENGTH_MARGIN)] * 6
         bounds += [(-MAX_TILT_ANGLE, MAX_TILT_ANGLE)] * 2 + [(-MAX_YAW_ANGLE, MAX_YAW_ANGLE)]
@@ -260,7 +268,7 @@ class FastController(PythonController):
         if drift_terms is not None:
             nu, h_pose = drift_terms
             watched = self._ring_screened[slot] & self.drift.drifting
-            z_parity = parity_residuals_batched(nu, h_pose, self.r, accepted[:9], watched[:9])
+            z_parity = self._parity(nu, h_pose, accepted[:9], watched[:9])
             self.drift.update(z_parity, accepted, watched)
         self._counts[0] += accepted
         contradicted = False
@@ -284,6 +292,19 @@ class FastController(PythonController):
                 e.lost = True
                 happened.add(ERR_ESTIMATOR)
         return True
+
+    def _parity(self, nu, h_pose, kept, watched) -> np.ndarray:
+        """The parity residuals z (12,) of :func:`parity_residuals_batched`:
+        the generated ``drift_parity``'s where its fit is well posed (its
+        Cholesky factor's, LAPACK's to rounding), else that function's."""
+        f = self._drift_parity
+        f.in_buf[0][:], f.in_buf[1][:] = nu[:9], h_pose.reshape(-1, order="F")
+        f.in_buf[3][:], f.in_buf[4][:] = kept, watched
+        f.call()
+        if f.out_buf[1][0] != 1.0:
+            return parity_residuals_batched(nu, h_pose, self.r, kept, watched)
+        self._z[:9] = f.out_buf[0]
+        return self._z
 
     def _healthy(self, x, P, finite: bool = False) -> bool:
         """:meth:`Estimator._healthy`; ``finite``: x and P are known finite."""

@@ -8,9 +8,9 @@ from pathlib import Path
 import numpy as np
 
 
-LOOP_FUNCTIONS = ("measurement", "ekf_step", "fl_lqr_control", "plant_step", "fk_newton",
-                  "leg_lengths", "leg_jacobian", "plant_step_driven", "duty_for_force",
-                  "leg_accel_bias", "forward_dynamics", "measurement_and_jacobian")
+LOOP_FUNCTIONS = ("measurement", "ekf_step", "ekf_step_sparse", "fl_lqr_control", "plant_step",
+                  "fk_newton", "leg_lengths", "leg_jacobian", "plant_step_driven", "duty_for_force",
+                  "leg_accel_bias", "forward_dynamics", "measurement_and_jacobian", "drift_parity")
 
 
 class CompiledBackend:
