@@ -112,6 +112,54 @@ def test_batched_parity_residuals_equal_the_reference():
         _assert_same(got, want, f"trial {trial}")
 
 
+def test_generated_drift_parity_equals_the_reference(model):
+    """drift_parity (the fast path's) against channel_health.parity_residuals:
+    to rounding where it calls its fit well posed, which a random fit of 7 or
+    more channels is; NaN everywhere without a fit."""
+    from runtime_py.contracts import DRIFT_MIN_REDUNDANCY
+    rng = np.random.default_rng(5)
+    r = rng.uniform(0.5, 2.0, 12) * 1e-6
+    posed = 0
+    for trial in range(200):
+        h = rng.standard_normal((9, 6))
+        nu = rng.standard_normal(12) * 1e-3
+        kept = rng.random(9) < 0.85
+        watched = ~kept & (rng.random(9) < 0.5)
+        if trial % 50 == 0:
+            kept[:] = False
+        z, ok = model.drift_parity(nu[:9], h, r[:9], kept, watched, DRIFT_MIN_REDUNDANCY)
+        want = ch.parity_residuals(nu, h, r, kept, watched)[:9]
+        assert bool(float(ok)) or kept.sum() < 7 or trial % 50 == 0, f"trial {trial}"
+        if float(ok):
+            posed += 1
+            np.testing.assert_allclose(np.array(z).ravel(), want, rtol=1e-9, atol=1e-12)
+        elif not kept.any():
+            assert np.isnan(np.array(z)).all()
+    assert posed >= 100
+
+
+def test_sparse_ekf_step_equals_the_dense_one_bit_for_bit(model):
+    """ekf_step_sparse (the fast path's) and ekf_step (the reference's) on the
+    same inputs, channels unused and gated among them: the same bits."""
+    rng = np.random.default_rng(6)
+    ne = model.ekf_step.size1_in(0)
+    for trial in range(10):
+        a = rng.standard_normal((ne, ne))
+        P = 1e-3 * a @ a.T
+        P = 0.5 * (P + P.T)                  # exactly symmetric, as every P of the filter
+        x = rng.normal(scale=0.01, size=ne)
+        x[2] = 0.6
+        phi = np.eye(ne)
+        phi[:12, :24] += rng.normal(scale=0.01, size=(12, 24))
+        y = np.array(model.measurement(x[:12])).ravel() + rng.normal(scale=1e-3, size=12)
+        args = [x, P, rng.standard_normal(6), y, (rng.random(12) > 0.2).astype(float),
+                np.diag(rng.uniform(1e-6, 1e-4, ne)), rng.uniform(1e-6, 1e-4, 12), np.eye(ne),
+                np.zeros((ne, 6)), phi, 2.0 if trial % 2 else 0.0]
+        dense, sparse = model.ekf_step(*args), model.ekf_step_sparse(*args)
+        for d, s in zip(dense, sparse):
+            assert np.array_equal(np.array(d), np.array(s)), f"trial {trial}"
+
+
 def test_vectorized_stuck_and_drift_tests_equal_the_reference():
     rng = np.random.default_rng(5)
     windows = np.array([6, 6, 0, 8, 6, 6, 5, 5, 5, 7, 7, 7])

@@ -31,6 +31,8 @@ MODELGEN_CLI = ["tests/test_modelgen_cli.py"]
 CLI_OPTIONS = ["tests/test_cli_options.py"]
 #: the Python loop's fast path against the reference implementation, step by step and in closed loop
 FAST = ["tests/test_fast_controller.py"]
+#: the fast path's generated functions against the reference's, on the CasADi model
+FAST_MODEL = ["tests/test_fast_controller.py", "-k", "generated_drift_parity or sparse_ekf_step"]
 #: the myrio backend against the faithful fake of NI's C Support (host build)
 MYRIO_FAKE = ["tests/test_board_myrio.py", "-k", "test_backend_against_the_fake and host"]
 #: the structured EKF against the dense one written out in the test (both runtimes; C alone)
@@ -189,7 +191,7 @@ MUTANTS = [
     ("Python predicts with u when saturated", "runtime_py/reference/law.py",
      "a = u if self.paper else u_applied", "a = u",
      ["tests/test_runtime_io.py::test_force_saturation"]),
-    ("Python update: g = P h / s, not / sqrt(s)", "modelgen/model.py",
+    ("Python update: g = P h / s, not / sqrt(s)", "modelgen/ekf_kernels.py",
      "    g = ph * (1 / cs.sqrt(s_safe))", "    g = ph * (1 / s_safe)", EKF_DENSE),
     ("C prediction: the d columns of [F G] left out", "runtime_c/src/controller/ekf.c",
      "        for (int k = j + 1; k < nd; ++k) {",
@@ -939,6 +941,19 @@ MUTANTS = [
      "    var = np.where(kept[sel], r[sel] + ww, r[sel] + ww)", FAST),
     ("Python fast path: gated channels not counted", "runtime_py/reference/fast.py",
      "            self._counts[2] += gated\n", "            pass\n", FAST),
+    ("Python fast path: the sparse update's g not zeroed for an unused channel",
+     "modelgen/ekf_kernels.py", "    g_used = cs.if_else(accept, g, cs.DM.zeros(n))",
+     "    g_used = g", FAST_MODEL),
+    ("Python fast path: the sparse downdate's upper triangle not mirrored",
+     "modelgen/ekf_kernels.py",
+     "    P_next = cs.tril2symm(cs.tril(Pm) - cs.tril(cs.mtimes(g, g.T)))",
+     "    P_next = Pm - cs.tril(cs.mtimes(g, g.T))", FAST_MODEL),
+    ("Python fast path: drift_parity's kept variance with the wrong sign",
+     "modelgen/ekf_kernels.py", "        var = cs.if_else(kept[i] > 0, r[i] - ww, r[i] + ww)",
+     "        var = cs.if_else(kept[i] > 0, r[i] + ww, r[i] + ww)", FAST_MODEL),
+    ("Python fast path: drift_parity never well posed", "modelgen/ekf_kernels.py",
+     "        posed = cs.logic_and(posed, d > 1e-6 * lam[j, j])",
+     "        posed = cs.logic_and(posed, d > 1e6 * lam[j, j])", FAST_MODEL),
 ]
 
 
