@@ -165,25 +165,37 @@ class FastController(PythonController):
         ekf.in_buf[10][:] = self.tuning.gate_sigma
         t = self.tuning
         self._heights = [float(v) for v in t.heights]
-        self._phi_tab, self._q_tab = Schedule(t.transitions), Schedule(t.process_noises)
-        self._e_tab = None
+        # the schedules in one buffer, one interpolation a cycle: Phi and Q
+        # column-major (ekf_step's inputs, bound to it), the e columns, Psi
+        parts = [("phi", t.transitions, "F"), ("q", t.process_noises, "F")]
         if t.disturbance and t.force_inputs is not None:
-            self._e_tab = Schedule(t.driven_force_inputs if self.drive is not None
-                                   else t.force_inputs)
-            self._e_cols = np.empty((12, NEF))
+            parts.append(("e", t.driven_force_inputs if self.drive is not None
+                          else t.force_inputs, "C"))
+        if t.mean_steps is not None:
+            parts.append(("psi", t.mean_steps, "C"))
+        self._sched = Schedule(np.concatenate(
+            [np.stack([np.asarray(m, dtype=float).ravel(order=o) for m in tables])
+             for _, tables, o in parts], axis=1))
+        self._sched_buf, views, at = np.empty(self._sched.tables.shape[1]), {}, 0
+        for name, tables, o in parts:
+            size = tables[0].size
+            views[name] = self._sched_buf[at:at + size].reshape(tables[0].shape, order=o)
+            at += size
+        self._phi_flat, self._q_flat = self._sched_buf[:NE * NE], self._sched_buf[NE * NE:2 * NE * NE]
+        self._phi_in, self._q_in = views["phi"], views["q"]
+        self._e_cols, self._psi = views.get("e"), views.get("psi")
         self._d_block = (np.diag(np.full(ND, self.driven_q_d))
                          if self.drive is not None and t.disturbance else None)
-        self._psi_tab = None if t.mean_steps is None else Schedule(t.mean_steps)
-        self._psi = np.empty((12, 12))
+        # A, B of the mean prediction (row-major: the innovations' products
+        # are the reference's to the bit)
         self._a, self._b = np.array(t.mean_transition, dtype=float), np.array(t.input_matrix, dtype=float)
-        if self._psi_tab is not None:
+        if self._psi is not None:
             self._a, self._b = np.eye(NE), np.zeros((NE, 6))
         self._eye_block = np.eye(NE)[:12, 6:12].copy()
-        # column-major views of ekf_step's buffers: Phi, Q, A, B, P in and out
-        self._phi_in, self._q_in, self._a_in, self._b_in, self._p_in = (
+        # column-major views of ekf_step's buffers: A, B, P in and out
+        self._a_in, self._b_in, self._p_in = (
             ekf.in_buf[i].reshape(shape, order="F")
-            for i, shape in ((9, (NE, NE)), (5, (NE, NE)), (7, (NE, NE)), (8, (NE, 6)),
-                             (1, (NE, NE))))
+            for i, shape in ((7, (NE, NE)), (8, (NE, 6)), (1, (NE, NE))))
         self._p_out = ekf.out_buf[1].reshape((NE, NE), order="F")
         # the pose columns of the pose channels' Jacobian rows: one gather
         h_dst, h_src = [], []
@@ -326,15 +338,16 @@ class FastController(PythonController):
         if x_pred is not None:         # a replayed prediction: the reference's cycle
             return super()._ekf_cycle(x, P, y, usable, accel, effort, x_pred)
         ekf = self._ekf
+        if ekf.in_buf[9] is not self._phi_flat:   # Phi and Q: read from the schedules' buffer
+            ekf.bind_input(9, self._phi_flat)     # (again if another controller bound them)
+            ekf.bind_input(5, self._q_flat)
         i, w = schedule_point(self._heights, float(x[2]))
-        self._phi_tab.at(i, w, self._phi_in)
-        if self._e_tab is not None:    # the e columns: at the forces over the sample
-            np.multiply(self._e_tab.at(i, w, self._e_cols), effort,
-                        out=self._phi_in[:12, EFF:EFF + NEF])
-        self._q_tab.at(i, w, self._q_in)
+        self._sched.at(i, w, self._sched_buf)
+        if self._e_cols is not None:   # the e columns: at the forces over the sample
+            np.multiply(self._e_cols, effort, out=self._phi_in[:12, EFF:EFF + NEF])
         if self._d_block is not None:
             self._q_in[12:12 + ND, 12:12 + ND] = self._d_block
-        a, b = self._mean_prediction(i, w)
+        a, b = self._mean_prediction()
         self._a_in[...], self._b_in[...] = a, b
         drift_terms = self._innovations(x, y, accel, a, b) if self.drift.enabled else None
         ekf.in_buf[0][:] = x
@@ -359,11 +372,11 @@ class FastController(PythonController):
             self._restart_surprised_effectiveness(nis, P_next)
         return x_next, P_next, accepted, gated, drift_terms
 
-    def _mean_prediction(self, i: int, w: float | None):
+    def _mean_prediction(self):
         """A, B of :func:`runtime_py.reference.ekf.mean_prediction` at the
-        schedule point (i, w), in this object's arrays."""
-        if self._psi_tab is not None:
-            psi = self._psi_tab.at(i, w, self._psi)
+        cycle's schedule point (Psi interpolated), in ekf_step's inputs."""
+        psi = self._psi
+        if psi is not None:
             np.add(self._eye_block, psi[:, :6], out=self._a[:12, 6:12])
             self._a[:12, 12:12 + ND] = psi[:, 6:]
             self._b[:12] = psi[:, 6:]
