@@ -7,13 +7,18 @@ runtime's parity oracle); this class overrides only the methods of the common
 sample (the screening, the ring buffer, one EKF cycle with its drift test, the
 health check, the law) with the same arithmetic on preallocated arrays:
 
-- the height schedules (Phi, Q, the mean step, the e columns) are interpolated
-  once per cycle at one point (:func:`schedule_point`), from tables whose
-  differences are computed once, straight into the generated ``ekf_step``'s
-  input buffers (column-major views, no reshaped copies);
+- the EKF cycle is the generated ``ekf_step_sparse``: ``ekf_step``'s numbers
+  with each channel's update on its Jacobian row's non-zeros
+  (``modelgen/ekf_kernels.py``);
+- the height schedules (Phi, Q, the e columns, the mean step) are one buffer,
+  interpolated once per cycle at one point (:func:`schedule_point`) from
+  tables whose differences are computed once; ``ekf_step_sparse`` reads Phi
+  and Q from it (column-major, no reshaped copies);
 - the finite and range checks are one reduction each (``a.min() >= lo`` is
   ``np.all(a >= lo)``, NaN included), the screening's bounds one pair of arrays;
-- the drift test's parity residuals solve all their channels in one call, and
+- the drift test's parity residuals are the generated ``drift_parity``'s
+  (:func:`parity_residuals_batched`, all channels in one numpy solve, where
+  its fit is not well posed), and
   the stuck and drift tests' per-channel loops run vectorized
   (:class:`FastChannelHealth`, :class:`FastDriftTest`) unless a channel is
   isolated, where the reference's loops run;
