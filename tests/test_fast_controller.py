@@ -160,6 +160,16 @@ def test_sparse_ekf_step_equals_the_dense_one_bit_for_bit(model):
             assert np.array_equal(np.array(d), np.array(s)), f"trial {trial}"
 
 
+@pytest.mark.filterwarnings("ignore:overflow encountered in dot:RuntimeWarning")
+def test_all_finite_is_isfinite_all():
+    """fast.all_finite against np.isfinite(a).all(), an overflowing sum of
+    squares included (finite entries: the entrywise test decides)."""
+    cases = [np.zeros(27), np.full((27, 27), 1e200), np.array([1.0, np.nan]),
+             np.array([np.inf, 1.0]), np.array([-np.inf]), [0.1, 0.2], np.eye(3)]
+    for a in cases:
+        assert fast.all_finite(a) == bool(np.isfinite(a).all()), a
+
+
 def test_vectorized_stuck_and_drift_tests_equal_the_reference():
     rng = np.random.default_rng(5)
     windows = np.array([6, 6, 0, 8, 6, 6, 5, 5, 5, 7, 7, 7])

@@ -51,6 +51,17 @@ from runtime_py.reference.channel_health import (
 from runtime_py.reference.controller import PythonController, most_severe
 
 TWO_PI = 2.0 * math.pi
+#: ndarray.any and .all without their Python-level wrapper (a sample makes
+#: some twenty): over the first axis, so on the 1-D arrays here only
+ANY, ALL = np.logical_or.reduce, np.logical_and.reduce
+
+
+def all_finite(a: np.ndarray) -> bool:
+    """``np.isfinite(a).all()``: a sum of squares is finite only if every entry
+    is, and short of an overflow conversely (entries beyond 1e154: numpy warns
+    of it, and the entrywise test decides)."""
+    v = np.asarray(a, dtype=float).reshape(-1)
+    return math.isfinite(v.dot(v)) or bool(ALL(np.isfinite(v)))
 
 
 def schedule_point(heights: list[float], z: float) -> tuple[int, float | None]:
@@ -111,10 +122,10 @@ class FastChannelHealth(ChannelHealth):
     isolated (the reference's loop otherwise)."""
 
     def update(self, y: np.ndarray, usable: np.ndarray) -> np.ndarray:
-        if self.isolated.any():
+        if ANY(self.isolated):
             return super().update(y, usable)
         seen = usable & self.have_last
-        fresh = bool((seen & (np.abs(y - self.last) >= STUCK_EVIDENCE * self.sigmas)).any())
+        fresh = bool(ANY(seen & (np.abs(y - self.last) >= STUCK_EVIDENCE * self.sigmas)))
         repeat = seen & (y == self.last)
         np.copyto(self.last, y, where=usable)
         self.have_last |= usable
@@ -124,7 +135,7 @@ class FastChannelHealth(ChannelHealth):
         self.repeats[tested & ~repeat] = 0
         self.repeats[tested & repeat] += 1
         flagged = tested & (self.repeats + 1 >= self.windows)
-        if flagged.any():
+        if ANY(flagged):
             self.isolated |= flagged
             self.clean[flagged] = 0
             self.isolations[flagged] += 1
@@ -136,7 +147,7 @@ class FastDriftTest(DriftTest):
     for drift (the reference's loop otherwise)."""
 
     def update(self, z_parity: np.ndarray, accepted: np.ndarray, watched: np.ndarray) -> int:
-        if not self.enabled or self.drifting.any():
+        if not self.enabled or ANY(self.drifting):
             return super().update(z_parity, accepted, watched)
         z = z_parity[:9]
         active = accepted[:9] & np.isfinite(z)
@@ -230,8 +241,8 @@ class FastController(PythonController):
         # in bounds is finite and plausible (controller.usable_channels)
         screened = (y >= self._lo) & (y <= self._hi)
         self._servo_use[:] = False
-        if not screened.all():
-            happened.add(ERR_MEASUREMENT_NONFINITE if not np.isfinite(y).all()
+        if not ALL(screened):
+            happened.add(ERR_MEASUREMENT_NONFINITE if not all_finite(y)
                          else ERR_MEASUREMENT_RANGE)
             self._counts[1] += ~screened
         return self._isolate(y, screened, happened)
@@ -239,7 +250,7 @@ class FastController(PythonController):
     def _isolate(self, y, screened, happened: set):
         """The stuck and drift tests' part of :meth:`PythonController._screen`."""
         isolated = self.health.update(y, screened) | self.drift.drifting
-        if not isolated.any():
+        if not ANY(isolated):
             return screened, screened.copy()
         usable = screened & ~isolated
         happened.add(WARN_CHANNEL_ISOLATED)
@@ -272,13 +283,13 @@ class FastController(PythonController):
         b = self.buffer_samples
         slot, slot_h = (h + 1) % b, h % b
         y_h, use_h = self._ring_y[slot].copy(), self._ring_use[slot].copy()
-        replay = None if (x == self._ring_law[slot_h]).all() else self._replay_step(x, h)
+        replay = None if ALL(x == self._ring_law[slot_h]) else self._replay_step(x, h)
         x, P, accepted, gated, drift_terms = self._ekf_cycle(
             x, P, y_h, use_h, self._ring_accel[slot_h], self._ring_force[slot_h], replay)
         e.x, e.P, e.h = x, P, h + 1
         if self.drive is not None:
             self._servo_legs[:], self._servo_use[:] = y_h[:6], accepted[:6]
-        if not (np.isfinite(x).all() and np.isfinite(P).all()):
+        if not (all_finite(x) and all_finite(P)):
             self._lose(k)
             happened.add(ERR_NUMERIC)
             return False
@@ -289,11 +300,11 @@ class FastController(PythonController):
             self.drift.update(z_parity, accepted, watched)
         self._counts[0] += accepted
         contradicted = False
-        if gated.any():
+        if ANY(gated):
             self._counts[2] += gated
             happened.add(WARN_GATED)
-            contradicted = bool(use_h[:6].all() and gated[:6].sum() >= 2)
-        e.no_leg = 0 if accepted[:6].any() else e.no_leg + 1
+            contradicted = bool(ALL(use_h[:6]) and gated[:6].sum() >= 2)
+        e.no_leg = 0 if ANY(accepted[:6]) else e.no_leg + 1
         e.contradicted = e.contradicted + 1 if contradicted else 0
         e.x_now = self._forward(x, k, e.h)
         if (e.no_leg >= self.reinit_samples or e.contradicted >= REINIT_CONTRADICTED_SAMPLES
@@ -325,7 +336,7 @@ class FastController(PythonController):
 
     def _healthy(self, x, P, finite: bool = False) -> bool:
         """:meth:`Estimator._healthy`; ``finite``: x and P are known finite."""
-        if not (finite or (np.isfinite(x).all() and np.isfinite(P).all())):
+        if not (finite or (all_finite(x) and all_finite(P))):
             return False
         self._legs.in_buf[0][:] = x[:6]
         self._legs.call()
@@ -368,9 +379,9 @@ class FastController(PythonController):
         self._innovation = (nis, int(np.count_nonzero(accepted)))
         x_next, P_next = x_next.copy(), self._p_out.copy()
         if self.tuning.disturbance:
-            if gated[12 - NB:].any() or self.gyro_gated.any():
+            if ANY(gated[12 - NB:]) or ANY(self.gyro_gated):
                 self._restart_gated_gyro_bias(gated, x_next, P_next)
-            if (x_next[EFF:EFF + NEF] < LEG_WEAK_EFFECTIVENESS).any():
+            if ANY(x_next[EFF:EFF + NEF] < LEG_WEAK_EFFECTIVENESS):
                 self._restart_declared_effectiveness(x_next, P_next)
             else:
                 self.weak_run = 0
@@ -405,8 +416,8 @@ class FastController(PythonController):
 
     def _reference(self, x, q_des, qd_des, qdd_des):
         # |v| <= m fails for a NaN or an infinity: the finite checks of qd, qdd
-        ok = (np.isfinite(q_des).all() and (np.abs(qd_des) <= self.max_rate).all()
-              and (np.abs(qdd_des) <= self.max_accel).all())
+        ok = (all_finite(q_des) and ALL(np.abs(qd_des) <= self.max_rate)
+              and ALL(np.abs(qdd_des) <= self.max_accel))
         if ok:
             self._legs.in_buf[0][:] = q_des
             self._legs.call()
@@ -439,7 +450,7 @@ class FastController(PythonController):
         ctrl.call()
         F, u, u_applied = ctrl.out_buf
         F, a = self._effective(x, F, u if self.paper else u_applied)
-        if not (np.isfinite(F).all() and np.isfinite(a).all()):
+        if not (all_finite(F) and all_finite(a)):
             return ERR_NUMERIC, None, None
         return OK, F, a
 
@@ -468,7 +479,7 @@ class FastController(PythonController):
         k = self.sample
         self.sample += 1
         self._buffer(k, y, usable, screened, happened)
-        est = self._estimate(k, y, bool(usable[:6].all()), happened)
+        est = self._estimate(k, y, bool(ALL(usable[:6])), happened)
         if est is None:
             return self._finish(happened), self._fallback()
         return self._act(k, est, q_des, qd_des, qdd_des, xi_true, happened)
