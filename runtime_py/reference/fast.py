@@ -7,13 +7,18 @@ runtime's parity oracle); this class overrides only the methods of the common
 sample (the screening, the ring buffer, one EKF cycle with its drift test, the
 health check, the law) with the same arithmetic on preallocated arrays:
 
-- the height schedules (Phi, Q, the mean step, the e columns) are interpolated
-  once per cycle at one point (:func:`schedule_point`), from tables whose
-  differences are computed once, straight into the generated ``ekf_step``'s
-  input buffers (column-major views, no reshaped copies);
+- the EKF cycle is the generated ``ekf_step_sparse``: ``ekf_step``'s numbers
+  with each channel's update on its Jacobian row's non-zeros
+  (``modelgen/ekf_kernels.py``);
+- the height schedules (Phi, Q, the e columns, the mean step) are one buffer,
+  interpolated once per cycle at one point (:func:`schedule_point`) from
+  tables whose differences are computed once; ``ekf_step_sparse`` reads Phi
+  and Q from it (column-major, no reshaped copies);
 - the finite and range checks are one reduction each (``a.min() >= lo`` is
   ``np.all(a >= lo)``, NaN included), the screening's bounds one pair of arrays;
-- the drift test's parity residuals solve all their channels in one call, and
+- the drift test's parity residuals are the generated ``drift_parity``'s
+  (:func:`parity_residuals_batched`, all channels in one numpy solve, where
+  its fit is not well posed), and
   the stuck and drift tests' per-channel loops run vectorized
   (:class:`FastChannelHealth`, :class:`FastDriftTest`) unless a channel is
   isolated, where the reference's loops run;
@@ -46,6 +51,17 @@ from runtime_py.reference.channel_health import (
 from runtime_py.reference.controller import PythonController, most_severe
 
 TWO_PI = 2.0 * math.pi
+#: ndarray.any and .all without their Python-level wrapper (a sample makes
+#: some twenty): over the first axis, so on the 1-D arrays here only
+ANY, ALL = np.logical_or.reduce, np.logical_and.reduce
+
+
+def all_finite(a: np.ndarray) -> bool:
+    """``np.isfinite(a).all()``: a sum of squares is finite only if every entry
+    is, and short of an overflow conversely (entries beyond 1e154: numpy warns
+    of it, and the entrywise test decides)."""
+    v = np.asarray(a, dtype=float).reshape(-1)
+    return math.isfinite(v.dot(v)) or bool(ALL(np.isfinite(v)))
 
 
 def schedule_point(heights: list[float], z: float) -> tuple[int, float | None]:
@@ -106,10 +122,10 @@ class FastChannelHealth(ChannelHealth):
     isolated (the reference's loop otherwise)."""
 
     def update(self, y: np.ndarray, usable: np.ndarray) -> np.ndarray:
-        if self.isolated.any():
+        if ANY(self.isolated):
             return super().update(y, usable)
         seen = usable & self.have_last
-        fresh = bool((seen & (np.abs(y - self.last) >= STUCK_EVIDENCE * self.sigmas)).any())
+        fresh = bool(ANY(seen & (np.abs(y - self.last) >= STUCK_EVIDENCE * self.sigmas)))
         repeat = seen & (y == self.last)
         np.copyto(self.last, y, where=usable)
         self.have_last |= usable
@@ -119,7 +135,7 @@ class FastChannelHealth(ChannelHealth):
         self.repeats[tested & ~repeat] = 0
         self.repeats[tested & repeat] += 1
         flagged = tested & (self.repeats + 1 >= self.windows)
-        if flagged.any():
+        if ANY(flagged):
             self.isolated |= flagged
             self.clean[flagged] = 0
             self.isolations[flagged] += 1
@@ -131,7 +147,7 @@ class FastDriftTest(DriftTest):
     for drift (the reference's loop otherwise)."""
 
     def update(self, z_parity: np.ndarray, accepted: np.ndarray, watched: np.ndarray) -> int:
-        if not self.enabled or self.drifting.any():
+        if not self.enabled or ANY(self.drifting):
             return super().update(z_parity, accepted, watched)
         z = z_parity[:9]
         active = accepted[:9] & np.isfinite(z)
@@ -158,28 +174,44 @@ class FastController(PythonController):
 
     def __init__(self, backend, **options):
         super().__init__(backend, **options)
+        # ekf_step's numbers on the Jacobian rows' non-zeros only (the rare
+        # paths' reference cycles call it too: the same numbers)
+        ekf = self._ekf = backend.functions["ekf_step_sparse"]
+        ekf.in_buf[6][:] = self.r.reshape(-1, order="F")
+        ekf.in_buf[10][:] = self.tuning.gate_sigma
         t = self.tuning
         self._heights = [float(v) for v in t.heights]
-        self._phi_tab, self._q_tab = Schedule(t.transitions), Schedule(t.process_noises)
-        self._e_tab = None
+        # the schedules in one buffer, one interpolation a cycle: Phi and Q
+        # column-major (ekf_step's inputs, bound to it), the e columns, Psi
+        parts = [("phi", t.transitions, "F"), ("q", t.process_noises, "F")]
         if t.disturbance and t.force_inputs is not None:
-            self._e_tab = Schedule(t.driven_force_inputs if self.drive is not None
-                                   else t.force_inputs)
-            self._e_cols = np.empty((12, NEF))
+            parts.append(("e", t.driven_force_inputs if self.drive is not None
+                          else t.force_inputs, "C"))
+        if t.mean_steps is not None:
+            parts.append(("psi", t.mean_steps, "C"))
+        self._sched = Schedule(np.concatenate(
+            [np.stack([np.asarray(m, dtype=float).ravel(order=o) for m in tables])
+             for _, tables, o in parts], axis=1))
+        self._sched_buf, views, at = np.empty(self._sched.tables.shape[1]), {}, 0
+        for name, tables, o in parts:
+            size = tables[0].size
+            views[name] = self._sched_buf[at:at + size].reshape(tables[0].shape, order=o)
+            at += size
+        self._phi_flat, self._q_flat = self._sched_buf[:NE * NE], self._sched_buf[NE * NE:2 * NE * NE]
+        self._phi_in, self._q_in = views["phi"], views["q"]
+        self._e_cols, self._psi = views.get("e"), views.get("psi")
         self._d_block = (np.diag(np.full(ND, self.driven_q_d))
                          if self.drive is not None and t.disturbance else None)
-        self._psi_tab = None if t.mean_steps is None else Schedule(t.mean_steps)
-        self._psi = np.empty((12, 12))
+        # A, B of the mean prediction (row-major: the innovations' products
+        # are the reference's to the bit)
         self._a, self._b = np.array(t.mean_transition, dtype=float), np.array(t.input_matrix, dtype=float)
-        if self._psi_tab is not None:
+        if self._psi is not None:
             self._a, self._b = np.eye(NE), np.zeros((NE, 6))
         self._eye_block = np.eye(NE)[:12, 6:12].copy()
-        ekf = self._ekf
-        # column-major views of ekf_step's buffers: Phi, Q, A, B, P in and out
-        self._phi_in, self._q_in, self._a_in, self._b_in, self._p_in = (
+        # column-major views of ekf_step's buffers: A, B, P in and out
+        self._a_in, self._b_in, self._p_in = (
             ekf.in_buf[i].reshape(shape, order="F")
-            for i, shape in ((9, (NE, NE)), (5, (NE, NE)), (7, (NE, NE)), (8, (NE, 6)),
-                             (1, (NE, NE))))
+            for i, shape in ((7, (NE, NE)), (8, (NE, 6)), (1, (NE, NE))))
         self._p_out = ekf.out_buf[1].reshape((NE, NE), order="F")
         # the pose columns of the pose channels' Jacobian rows: one gather
         h_dst, h_src = [], []
@@ -189,6 +221,10 @@ class FastController(PythonController):
             h_src += [int(p) for p in pos[cols < 6]]
         self._h_dst, self._h_src = np.array(h_dst, dtype=np.intp), np.array(h_src, dtype=np.intp)
         self._h_pose = np.zeros((9, 6))
+        self._drift_parity = backend.functions["drift_parity"]
+        self._drift_parity.in_buf[2][:] = self.r[:9]
+        self._drift_parity.in_buf[5][:] = DRIFT_MIN_REDUNDANCY
+        self._z = np.full(12, math.nan)
         self._nu = np.empty(12)
         bounds = [(self.min_length - LEG_LENGTH_MARGIN, self.max_length + LEG_LENGTH_MARGIN)] * 6
         bounds += [(-MAX_TILT_ANGLE, MAX_TILT_ANGLE)] * 2 + [(-MAX_YAW_ANGLE, MAX_YAW_ANGLE)]
@@ -205,8 +241,8 @@ class FastController(PythonController):
         # in bounds is finite and plausible (controller.usable_channels)
         screened = (y >= self._lo) & (y <= self._hi)
         self._servo_use[:] = False
-        if not screened.all():
-            happened.add(WARN_MEASUREMENT_NONFINITE if not np.isfinite(y).all()
+        if not ALL(screened):
+            happened.add(WARN_MEASUREMENT_NONFINITE if not all_finite(y)
                          else WARN_MEASUREMENT_RANGE)
             self._counts[1] += ~screened
         return self._isolate(y, screened, happened)
@@ -214,7 +250,7 @@ class FastController(PythonController):
     def _isolate(self, y, screened, happened: set):
         """The stuck and drift tests' part of :meth:`PythonController._screen`."""
         isolated = self.health.update(y, screened) | self.drift.drifting
-        if not isolated.any():
+        if not ANY(isolated):
             return screened, screened.copy()
         usable = screened & ~isolated
         happened.add(WARN_CHANNEL_ISOLATED)
@@ -247,28 +283,28 @@ class FastController(PythonController):
         b = self.buffer_samples
         slot, slot_h = (h + 1) % b, h % b
         y_h, use_h = self._ring_y[slot].copy(), self._ring_use[slot].copy()
-        replay = None if (x == self._ring_law[slot_h]).all() else self._replay_step(x, h)
+        replay = None if ALL(x == self._ring_law[slot_h]) else self._replay_step(x, h)
         x, P, accepted, gated, drift_terms = self._ekf_cycle(
             x, P, y_h, use_h, self._ring_accel[slot_h], self._ring_force[slot_h], replay)
         e.x, e.P, e.h = x, P, h + 1
         if self.drive is not None:
             self._servo_legs[:], self._servo_use[:] = y_h[:6], accepted[:6]
-        if not (np.isfinite(x).all() and np.isfinite(P).all()):
+        if not (all_finite(x) and all_finite(P)):
             self._lose(k)
             happened.add(ERR_NUMERIC)
             return False
         if drift_terms is not None:
             nu, h_pose = drift_terms
             watched = self._ring_screened[slot] & self.drift.drifting
-            z_parity = parity_residuals_batched(nu, h_pose, self.r, accepted[:9], watched[:9])
+            z_parity = self._parity(nu, h_pose, accepted[:9], watched[:9])
             self.drift.update(z_parity, accepted, watched)
         self._counts[0] += accepted
         contradicted = False
-        if gated.any():
+        if ANY(gated):
             self._counts[2] += gated
             happened.add(WARN_GATED)
-            contradicted = bool(use_h[:6].all() and gated[:6].sum() >= 2)
-        e.no_leg = 0 if accepted[:6].any() else e.no_leg + 1
+            contradicted = bool(ALL(use_h[:6]) and gated[:6].sum() >= 2)
+        e.no_leg = 0 if ANY(accepted[:6]) else e.no_leg + 1
         e.contradicted = e.contradicted + 1 if contradicted else 0
         e.x_now = self._forward(x, k, e.h)
         if (e.no_leg >= self.reinit_samples or e.contradicted >= REINIT_CONTRADICTED_SAMPLES
@@ -285,9 +321,22 @@ class FastController(PythonController):
                 happened.add(WARN_ESTIMATE_LOST)
         return True
 
+    def _parity(self, nu, h_pose, kept, watched) -> np.ndarray:
+        """The parity residuals z (12,) of :func:`parity_residuals_batched`:
+        the generated ``drift_parity``'s where its fit is well posed (its
+        Cholesky factor's, LAPACK's to rounding), else that function's."""
+        f = self._drift_parity
+        f.in_buf[0][:], f.in_buf[1][:] = nu[:9], h_pose.reshape(-1, order="F")
+        f.in_buf[3][:], f.in_buf[4][:] = kept, watched
+        f.call()
+        if f.out_buf[1][0] != 1.0:
+            return parity_residuals_batched(nu, h_pose, self.r, kept, watched)
+        self._z[:9] = f.out_buf[0]
+        return self._z
+
     def _healthy(self, x, P, finite: bool = False) -> bool:
         """:meth:`Estimator._healthy`; ``finite``: x and P are known finite."""
-        if not (finite or (np.isfinite(x).all() and np.isfinite(P).all())):
+        if not (finite or (all_finite(x) and all_finite(P))):
             return False
         self._legs.in_buf[0][:] = x[:6]
         self._legs.call()
@@ -305,15 +354,16 @@ class FastController(PythonController):
         if x_pred is not None:         # a replayed prediction: the reference's cycle
             return super()._ekf_cycle(x, P, y, usable, accel, effort, x_pred)
         ekf = self._ekf
+        if ekf.in_buf[9] is not self._phi_flat:   # Phi and Q: read from the schedules' buffer
+            ekf.bind_input(9, self._phi_flat)     # (again if another controller bound them)
+            ekf.bind_input(5, self._q_flat)
         i, w = schedule_point(self._heights, float(x[2]))
-        self._phi_tab.at(i, w, self._phi_in)
-        if self._e_tab is not None:    # the e columns: at the forces over the sample
-            np.multiply(self._e_tab.at(i, w, self._e_cols), effort,
-                        out=self._phi_in[:12, EFF:EFF + NEF])
-        self._q_tab.at(i, w, self._q_in)
+        self._sched.at(i, w, self._sched_buf)
+        if self._e_cols is not None:   # the e columns: at the forces over the sample
+            np.multiply(self._e_cols, effort, out=self._phi_in[:12, EFF:EFF + NEF])
         if self._d_block is not None:
             self._q_in[12:12 + ND, 12:12 + ND] = self._d_block
-        a, b = self._mean_prediction(i, w)
+        a, b = self._mean_prediction()
         self._a_in[...], self._b_in[...] = a, b
         drift_terms = self._innovations(x, y, accel, a, b) if self.drift.enabled else None
         ekf.in_buf[0][:] = x
@@ -329,20 +379,20 @@ class FastController(PythonController):
         self._innovation = (nis, int(np.count_nonzero(accepted)))
         x_next, P_next = x_next.copy(), self._p_out.copy()
         if self.tuning.disturbance:
-            if gated[12 - NB:].any() or self.gyro_gated.any():
+            if ANY(gated[12 - NB:]) or ANY(self.gyro_gated):
                 self._restart_gated_gyro_bias(gated, x_next, P_next)
-            if (x_next[EFF:EFF + NEF] < LEG_WEAK_EFFECTIVENESS).any():
+            if ANY(x_next[EFF:EFF + NEF] < LEG_WEAK_EFFECTIVENESS):
                 self._restart_declared_effectiveness(x_next, P_next)
             else:
                 self.weak_run = 0
             self._restart_surprised_effectiveness(nis, P_next)
         return x_next, P_next, accepted, gated, drift_terms
 
-    def _mean_prediction(self, i: int, w: float | None):
+    def _mean_prediction(self):
         """A, B of :func:`runtime_py.reference.ekf.mean_prediction` at the
-        schedule point (i, w), in this object's arrays."""
-        if self._psi_tab is not None:
-            psi = self._psi_tab.at(i, w, self._psi)
+        cycle's schedule point (Psi interpolated), in ekf_step's inputs."""
+        psi = self._psi
+        if psi is not None:
             np.add(self._eye_block, psi[:, :6], out=self._a[:12, 6:12])
             self._a[:12, 12:12 + ND] = psi[:, 6:]
             self._b[:12] = psi[:, 6:]
@@ -366,8 +416,8 @@ class FastController(PythonController):
 
     def _reference(self, x, q_des, qd_des, qdd_des):
         # |v| <= m fails for a NaN or an infinity: the finite checks of qd, qdd
-        ok = (np.isfinite(q_des).all() and (np.abs(qd_des) <= self.max_rate).all()
-              and (np.abs(qdd_des) <= self.max_accel).all())
+        ok = (all_finite(q_des) and ALL(np.abs(qd_des) <= self.max_rate)
+              and ALL(np.abs(qdd_des) <= self.max_accel))
         if ok:
             self._legs.in_buf[0][:] = q_des
             self._legs.call()
@@ -400,7 +450,7 @@ class FastController(PythonController):
         ctrl.call()
         F, u, u_applied = ctrl.out_buf
         F, a = self._effective(x, F, u if self.paper else u_applied)
-        if not (np.isfinite(F).all() and np.isfinite(a).all()):
+        if not (all_finite(F) and all_finite(a)):
             return ERR_NUMERIC, None, None
         return OK, F, a
 
@@ -429,7 +479,7 @@ class FastController(PythonController):
         k = self.sample
         self.sample += 1
         self._buffer(k, y, usable, screened, happened)
-        est = self._estimate(k, y, bool(usable[:6].all()), happened)
+        est = self._estimate(k, y, bool(ALL(usable[:6])), happened)
         if est is None:
             return self._finish(happened), self._fallback()
         return self._act(k, est, q_des, qd_des, qdd_des, xi_true, happened)

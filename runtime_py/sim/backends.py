@@ -11,9 +11,9 @@ from modelgen import paths
 from runtime_py.native.compiled import read_constants, read_manifest, CompiledModel
 
 
-LOOP_FUNCTIONS = ("measurement", "ekf_step", "fl_lqr_control", "plant_step", "fk_newton",
-                  "leg_lengths", "leg_jacobian", "plant_step_driven", "duty_for_force",
-                  "leg_accel_bias", "forward_dynamics", "measurement_and_jacobian")
+LOOP_FUNCTIONS = ("measurement", "ekf_step", "ekf_step_sparse", "fl_lqr_control", "plant_step",
+                  "fk_newton", "leg_lengths", "leg_jacobian", "plant_step_driven", "duty_for_force",
+                  "leg_accel_bias", "forward_dynamics", "measurement_and_jacobian", "drift_parity")
 
 
 class CompiledBackend:

@@ -35,6 +35,8 @@ CLI_OPTIONS = ["tests/test_cli_options.py"]
 IMPORTS_IN_FUNCTIONS = ["tests/test_imports.py", "-k", "inside_functions_are_listed"]
 #: the Python loop's fast path against the reference implementation, step by step and in closed loop
 FAST = ["tests/test_fast_controller.py"]
+#: the fast path's generated functions against the reference's, on the CasADi model
+FAST_MODEL = ["tests/test_fast_controller.py", "-k", "generated_drift_parity or sparse_ekf_step"]
 #: the myrio backend against the faithful fake of NI's C Support (host build)
 MYRIO_FAKE = ["tests/test_board_myrio.py", "-k", "test_backend_against_the_fake and host"]
 #: the structured EKF against the dense one written out in the test (both runtimes; C alone)
@@ -209,7 +211,7 @@ MUTANTS = [
     ("Python predicts with u when saturated", "runtime_py/reference/law.py",
      "a = u if self.paper else u_applied", "a = u",
      ["tests/test_runtime_io.py::test_force_saturation"]),
-    ("Python update: g = P h / s, not / sqrt(s)", "modelgen/model.py",
+    ("Python update: g = P h / s, not / sqrt(s)", "modelgen/ekf_kernels.py",
      "    g = ph * (1 / cs.sqrt(s_safe))", "    g = ph * (1 / s_safe)", EKF_DENSE),
     ("C prediction: the d columns of [F G] left out", "runtime_c/src/controller/ekf.c",
      "        for (int k = j + 1; k < nd; ++k) {",
@@ -983,8 +985,9 @@ MUTANTS = [
      "    return i, (z - heights[i]) / (heights[i + 1] - heights[i])", "    return i, None",
      FAST),
     ("Python fast path: the e columns of Phi at zero force", "runtime_py/reference/fast.py",
-     "            np.multiply(self._e_tab.at(i, w, self._e_cols), effort,",
-     "            np.multiply(self._e_tab.at(i, w, self._e_cols), 0.0 * effort,", FAST),
+     "            np.multiply(self._e_cols, effort, out=self._phi_in[:12, EFF:EFF + NEF])",
+     "            np.multiply(self._e_cols, 0.0 * effort, out=self._phi_in[:12, EFF:EFF + NEF])",
+     FAST),
     ("Python fast path: a stuck channel isolated one sample late", "runtime_py/reference/fast.py",
      "        flagged = tested & (self.repeats + 1 >= self.windows)",
      "        flagged = tested & (self.repeats + 1 > self.windows)", FAST),
@@ -1004,6 +1007,23 @@ MUTANTS = [
      'strictly increasing times), else None: a 10^6-row file in seconds."""\n',
      'strictly increasing times), else None: a 10^6-row file in seconds."""\n'
      "    import warnings\n", IMPORTS_IN_FUNCTIONS),
+    ("Python fast path: all_finite trusts an overflowing sum of squares",
+     "runtime_py/reference/fast.py",
+     "    return math.isfinite(v.dot(v)) or bool(ALL(np.isfinite(v)))",
+     "    return math.isfinite(v.dot(v))", FAST),
+    ("Python fast path: the sparse update's g not zeroed for an unused channel",
+     "modelgen/ekf_kernels.py", "    g_used = cs.if_else(accept, g, cs.DM.zeros(n))",
+     "    g_used = g", FAST_MODEL),
+    ("Python fast path: the sparse downdate's upper triangle not mirrored",
+     "modelgen/ekf_kernels.py",
+     "    P_next = cs.tril2symm(cs.tril(Pm) - cs.tril(cs.mtimes(g, g.T)))",
+     "    P_next = Pm - cs.tril(cs.mtimes(g, g.T))", FAST_MODEL),
+    ("Python fast path: drift_parity's kept variance with the wrong sign",
+     "modelgen/ekf_kernels.py", "        var = cs.if_else(kept[i] > 0, r[i] - ww, r[i] + ww)",
+     "        var = cs.if_else(kept[i] > 0, r[i] + ww, r[i] + ww)", FAST_MODEL),
+    ("Python fast path: drift_parity never well posed", "modelgen/ekf_kernels.py",
+     "        posed = cs.logic_and(posed, d > 1e-6 * lam[j, j])",
+     "        posed = cs.logic_and(posed, d > 1e6 * lam[j, j])", FAST_MODEL),
 ]
 
 
