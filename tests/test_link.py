@@ -539,8 +539,10 @@ def test_link_imu_age_from_the_pcs_timestamp_and_the_clock_estimate(board_exe, t
 def test_link_clock_estimate_under_qemu_arm_without_kernel_receipt_times(myrio_build, tmp_path):
     """The myRIO build under qemu-arm, the PC's clock 3 s ahead: qemu's user
     mode does not pass SO_TIMESTAMPNS on (the JSON says so: kernel receipt
-    times false), so receipt times are the period's poll (up to a period
-    late) and the bound is wider than on the host (measured 3.0-4.2 ms
+    times false), so receipt times are the moment the board reads the datagram
+    (up to a period late, never before it arrived: the poll's start was, for a
+    datagram that came during the drain, and once refused a fresh IMU reading as
+    "from the future" in a full suite run) and the bound is wider than on the host (measured 3.0-4.2 ms
     against 81-113 us), yet it still contains the true offset (1.9-3.5 ms off), and
     fresh IMU samples are fused, none refused. NI Linux RT's kernel grants
     the option (the host's test above measures that path)."""

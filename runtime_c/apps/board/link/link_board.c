@@ -572,17 +572,21 @@ static void handle_slot(link_board *l, board_app *a, int64_t k, const rx_slot *s
 }
 
 /* A datagram's receipt time (CLOCK_MONOTONIC, us): the kernel's stamp
- * (SCM_TIMESTAMPNS, realtime: less realtime_ahead), else the poll's. */
-static uint64_t receipt_us(struct msghdr *mh, uint64_t poll_us, int64_t realtime_ahead)
+ * (SCM_TIMESTAMPNS, realtime: less realtime_ahead), else the time it was read. */
+static uint64_t receipt_us(struct msghdr *mh, uint64_t read_us, int64_t realtime_ahead)
 {
-    uint64_t rx_us = poll_us;
+    /* read_us: the monotonic time just after recvmsg returned it, never before
+     * its arrival (the poll's start would be, for a datagram that came during
+     * the drain: an IMU reading "from the future", a probe's round trip too
+     * short for its bound) */
+    uint64_t rx_us = read_us;
     for (struct cmsghdr *c = CMSG_FIRSTHDR(mh); c; c = CMSG_NXTHDR(mh, c)) {
         if (c->cmsg_level != SOL_SOCKET || c->cmsg_type != SCM_TIMESTAMPNS) continue;
         struct timespec ts;
         memcpy(&ts, CMSG_DATA(c), sizeof ts);
         const uint64_t rt = (uint64_t)ts.tv_sec * 1000000u + (uint64_t)ts.tv_nsec / 1000u;
         const uint64_t mono = rt - (uint64_t)realtime_ahead;
-        if (mono <= poll_us) rx_us = mono;              /* a realtime step: the poll's */
+        if (mono <= read_us) rx_us = mono;              /* a realtime step: the read's */
     }
     return rx_us;
 }
@@ -664,7 +668,7 @@ void link_board_poll(link_board *l, board_app *a, const rt_tick *tick)
         if (n < 0) break;                                   /* EAGAIN: nothing more this period */
         if (mh.msg_namelen != sizeof from || from.sin_family != AF_INET
             || (mh.msg_flags & MSG_TRUNC)) { l->rx_bad++; continue; }
-        const uint64_t rx_us = receipt_us(&mh, poll_us, realtime_ahead);
+        const uint64_t rx_us = receipt_us(&mh, now_us(), realtime_ahead);
         if (link_decode(cur, (size_t)n, &m) != LINK_OK) { l->rx_bad++; continue; }
         if (!l->key.set) { l->rx_no_key++; continue; }
         if (!session_known(l, &m)) { l->rx_unknown++; continue; }
