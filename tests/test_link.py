@@ -577,5 +577,13 @@ def test_link_clock_estimate_under_qemu_arm_without_kernel_receipt_times(myrio_b
     # (qemu 7 refuses SO_TIMESTAMPNS: kernel receipt times false; either way the bound holds)
     assert lk["probe_answers"] >= 5 and lk["probe_unmatched"] == 0
     assert abs(lk["clock_offset_us"] - shift) <= lk["clock_bound_us"] <= 20_000
-    assert sum(lk["imu_refused"].values()) == 0
+    refused = lk["imu_refused"]
+    # never "from the future" (the bound holds: receipt times are never before the
+    # arrival), never unsynced or reordered; "old" only for a reading the board read
+    # more than IMU_MAX_AGE (50 ms) after it was taken, when a loaded machine stalled
+    # the emulated board's loop that long (its wake-up latency says so)
+    assert refused["future"] == 0 and refused["unsynced"] == 0 and refused["reordered"] == 0
+    timing = b["timing"]
+    stalled = timing["deadline_misses"] > 0 or (timing["latency_us"] or {}).get("max", 0) > 30_000
+    assert refused["old"] == 0 or stalled, (refused, timing)
     assert used == fresh[0] + fresh[1]
