@@ -262,7 +262,8 @@ def functions_page() -> str:
     parts = ["# Generated functions", "",
              "Generated at build time (`docs/hooks.py`) from `generated/manifest.json`: "
              "every function `modelgen generate` emits, the file it is in "
-             "(`generated/stewart_ctrl_model.c`, the C controller's, or "
+             "(`generated/stewart_ctrl_model.c`, the C controller's, "
+             "`generated/stewart_fast.c`, the Python controller's fast estimator, or "
              "`generated/stewart.c`, the others), its inputs and "
              "outputs (dense, column-major) and its operation count. What the files are: "
              "[Generated files](generated-files.md).", "",

@@ -60,11 +60,27 @@ def sample_inputs(model, params: Params) -> dict[str, list[np.ndarray]]:
             "plant_step_param": [xi, F, plant_parameters(params)],
             "plant_step_driven_param": [np.concatenate([q, 0.05 * qd]), np.full(6, 0.4),
                                         plant_parameters(params)],
-            "measurement_param": [xi, plant_parameters(params)]}
+            "measurement_param": [xi, plant_parameters(params)],
+            # the fast sample (modelgen/fast_sample.py): a clean one at xi
+            "fast_predict": [ekf[0], u, np.zeros((12, 12))],
+            "fast_update": [ekf[0], y - 1e-3,
+                            np.hstack([np.array(model.measurement_jacobian(xi)),
+                                       np.zeros((12, NE - NX))]),
+                            tuning.initial_covariance, tuning.transition,
+                            np.zeros((6, 12)), F, tuning.process_noise, y,
+                            np.diag(tuning.measurement_noise), tuning.gate_sigma,
+                            np.column_stack([y - 1.0, y + 1.0]),
+                            np.column_stack([y, np.ones(12), np.zeros(12), np.full(12, 20.0),
+                                             np.full(12, 1e-3)]),
+                            np.zeros((9, 2)), [-0.5, 0.1, 1.5, 5.0, 12.0, 0.01, 1.0, NE, 0.0]],
+            "fast_law": [ekf[0], np.column_stack([q, qd, u, np.full(6, 10.0), np.full(6, 100.0)]),
+                         lqr_gain(params),
+                         [params.min_force, params.max_force, 0.0, 10.0, 0.0, 10.0, 1.0, 1e6,
+                          1.0, 0.0, -0.9, 1.0]]}
 
 
-#: the generated C files: the controller's functions, the others
-C_SOURCES = ("stewart_ctrl_model.c", "stewart.c")
+#: the generated C files: the controller's functions, the fast estimator's, the others
+C_SOURCES = ("stewart_ctrl_model.c", "stewart_fast.c", "stewart.c")
 
 
 def run_benchmark(params: Params, repeats: int = 5) -> int:

@@ -5,10 +5,16 @@ Output folder (``generated/`` by default), owned entirely by the generator:
 - ``stewart_ctrl_model.c``, ``stewart_ctrl_model.h``: the functions
   the C controller calls (:data:`CONTROLLER_FUNCTIONS`), the only generated code
   the controller library (and so the myRIO's) compiles;
+- ``stewart_fast.c``, ``stewart_fast.h``: the estimator of the Python
+  controller's fast sample (:data:`FAST_FUNCTIONS`, :mod:`modelgen.fast_sample`),
+  straight-line code with the longest compile of the three, which does not
+  depend on the parameters' values (they enter through its inputs): the Python
+  runtime compiles it into a library of its own, once per machine for all
+  parameter files with the same file (:func:`runtime_py.native.compiled.fast_library`);
 - ``stewart.c``, ``stewart.h``: the other functions of :data:`Model.GENERATED`
   (the simulator's, the board's simulated I/O's, the Python runtime's);
-  ``stewart.h`` includes ``stewart_ctrl_model.h`` and so declares every
-  generated function. Each is ``stewart_<name>`` with CasADi's calling convention
+  ``stewart.h`` includes ``stewart_ctrl_model.h`` and ``stewart_fast.h`` and
+  so declares every generated function. Each is ``stewart_<name>`` with CasADi's calling convention
   ``int f(const double** arg, double** res, int* iw, double* w, int mem)``
   and ``stewart_<name>_SZ_{ARG,RES,IW,W}`` macros sizing all work memory;
   each file holds its own copy of the helpers its functions share (static);
@@ -57,10 +63,12 @@ BASENAME = "stewart"
 #: must not begin with stewart_controller_ or stewart_sim_, the API's names, which the
 #: libraries' export map (runtime_c/cmake/stewart_controller.map) exports
 CONTROLLER_BASENAME = "stewart_ctrl_model"
+#: the file of the Python controller's fast estimator (:data:`FAST_FUNCTIONS`)
+FAST_BASENAME = "stewart_fast"
 GENERATED_FILES = ("manifest.json", "stewart.c", "stewart.h", "stewart_board_config.h",
                    "stewart_board_contracts.h", "stewart_contracts.h",
-                   "stewart_ctrl_model.c", "stewart_ctrl_model.h",
-                   "stewart_params.h", "stewart_sensors.h")
+                   "stewart_ctrl_model.c", "stewart_ctrl_model.h", "stewart_fast.c",
+                   "stewart_fast.h", "stewart_params.h", "stewart_sensors.h")
 #: the generated code's integer type; int is the natural word on the myRIO's ARM and
 #: the C runtime's public struct uses int. (casadi.external, which breaks on int,
 #: casadi#2616, is not used: modelgen.compiled loads the code through ctypes.)
@@ -74,6 +82,8 @@ CODEGEN_OPTIONS = {"with_header": True, "avoid_stack": True, "casadi_int": CASAD
 CONTROLLER_FUNCTIONS = ("fk_newton", "measurement_and_jacobian", "control_terms",
                         "dynamics_terms", "leg_lengths", "leg_jacobian", "leg_accel_bias",
                         "duty_for_force")
+#: the functions generated into FAST_BASENAME.c (parameter-independent: its own library)
+FAST_FUNCTIONS = ("fast_update",)
 
 _env = jinja2.Environment(loader=jinja2.PackageLoader("modelgen", "templates"),
                           undefined=jinja2.StrictUndefined, keep_trailing_newline=True,
@@ -108,6 +118,13 @@ _DOCS = {
                        "symmetric): the same numbers at a fraction of the operations",
     "drift_parity": "the drift test's parity residuals of the pose channels from their "
                     "innovations, Jacobian rows and variances, and whether the fit is well posed",
+    "fast_predict": "the fast sample's prediction: the mean x- = A x + B a, the EKF's "
+                    "measurement model there and its Jacobian (dense)",
+    "fast_update": "the fast sample's estimator: screening, stuck test, EKF cycle, drift test "
+                   "and health, and whether they were clean (the platform's parameters enter "
+                   "through its inputs only)",
+    "fast_law": "the fast sample's law: workspace, reference and condition checks, the LQR "
+                "law's forces over the legs' effectiveness, and whether they were clean",
     "fl_lqr_control": "u = qdd_des - K (xi_hat - xi_des), F = J^-T (M u + h) saturated, "
                       "and the acceleration u_applied of the saturated F at xi_hat",
     "leg_accel_bias": "leg accelerations at zero platform acceleration, Jdot(q, qd) qd, m/s^2",
@@ -227,10 +244,17 @@ def controller_work_sizes(c_hdr: str) -> dict:
     return {key: max(s[key] for s in per) for key in ("arg", "res", "iw", "w")}
 
 
-def _codegen(base: str, functions: list[cs.Function]) -> tuple[str, str]:
-    """CasADi's C source and header of ``functions`` as ``base``.c / ``base``.h."""
+#: the fast estimator's file (host only, never on the board): its temporaries
+#: as C locals, which the compiler keeps in registers (a third fewer
+#: instructions than CODEGEN_OPTIONS' work array, and a quicker compile)
+FAST_CODEGEN_OPTIONS = dict(CODEGEN_OPTIONS, avoid_stack=False)
+
+
+def _codegen(base: str, functions: list[cs.Function], options=None) -> tuple[str, str]:
+    """CasADi's C source and header of ``functions`` as ``base``.c / ``base``.h
+    (``options``: CasADi's code generator options, default CODEGEN_OPTIONS)."""
     with tempfile.TemporaryDirectory(prefix="modelgen-cg-") as tmp:
-        cg = cs.CodeGenerator(base + ".c", CODEGEN_OPTIONS)
+        cg = cs.CodeGenerator(base + ".c", CODEGEN_OPTIONS if options is None else options)
         for f in functions:
             cg.add(f)
         cg.generate(tmp + os.sep)
@@ -268,7 +292,7 @@ def render(params: Params, model: Model | None = None) -> dict[str, bytes]:
     """Every output file's bytes, keyed by file name (nothing is written)."""
     model = build_model(params) if model is None else model
     check_legs_hold(params, model)
-    unknown = set(CONTROLLER_FUNCTIONS) - set(model.GENERATED)
+    unknown = (set(CONTROLLER_FUNCTIONS) | set(FAST_FUNCTIONS)) - set(model.GENERATED)
     if unknown:
         raise GenerationError(f"CONTROLLER_FUNCTIONS not generated: {sorted(unknown)}")
     files, headers, file_of = _c_sources(params, model)
@@ -292,14 +316,21 @@ def _c_sources(params: Params, model: Model) -> tuple[dict, dict, dict]:
     (by base name) and each function's base name."""
     c_header = _header(params, "c")
     files, headers, file_of = {}, {}, {}
-    for base in (CONTROLLER_BASENAME, BASENAME):
-        names = [n for n in model.GENERATED if (n in CONTROLLER_FUNCTIONS) == (base != BASENAME)]
-        src, hdr = _codegen(base, [getattr(model, n) for n in names])
+    own = {CONTROLLER_BASENAME: CONTROLLER_FUNCTIONS, FAST_BASENAME: FAST_FUNCTIONS}
+    others = set(CONTROLLER_FUNCTIONS) | set(FAST_FUNCTIONS)
+    for base in (CONTROLLER_BASENAME, FAST_BASENAME, BASENAME):
+        names = [n for n in model.GENERATED
+                 if (n in own[base] if base != BASENAME else n not in others)]
+        src, hdr = _codegen(base, [getattr(model, n) for n in names],
+                            FAST_CODEGEN_OPTIONS if base == FAST_BASENAME else None)
         if base == BASENAME:
-            # stewart.h declares every generated function: the controller's by inclusion
+            # stewart.h declares every generated function: the controller's and
+            # the fast sample's by inclusion
             hdr = (f"/* Every generated function: the controller's ({CONTROLLER_BASENAME}.c) "
-                   f"from\n * {CONTROLLER_BASENAME}.h, the others ({BASENAME}.c) below. */\n"
-                   f"#include \"{CONTROLLER_BASENAME}.h\"\n" + hdr)
+                   f"from\n * {CONTROLLER_BASENAME}.h, the Python controller's one-call sample "
+                   f"({FAST_BASENAME}.c) from\n * {FAST_BASENAME}.h, the others ({BASENAME}.c) "
+                   f"below. */\n#include \"{CONTROLLER_BASENAME}.h\"\n"
+                   f"#include \"{FAST_BASENAME}.h\"\n" + hdr)
         files[base + ".c"], files[base + ".h"] = c_header + src, c_header + hdr
         headers[base] = hdr
         file_of.update((n, base) for n in names)
@@ -323,7 +354,8 @@ def _manifest(params: Params, model: Model, headers: dict, file_of: dict) -> str
     ctx = _header_context(params)
     pwm = params.board.pwm_setting
     ctx.update(header_text=header_text, casadi_int=CASADI_INT, functions=functions,
-               controller_basename=CONTROLLER_BASENAME, basename=BASENAME,
+               controller_basename=CONTROLLER_BASENAME, fast_basename=FAST_BASENAME,
+               basename=BASENAME,
                board=dict(frequency_hz=pwm.achieved_hz, divider=pwm.divider,
                           counter_max=pwm.counter_max, steps=pwm.steps,
                           loop_rate_hz=params.board.loop_rate,

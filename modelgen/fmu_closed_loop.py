@@ -33,9 +33,10 @@ from .version import __version__
 
 MODEL_IDENTIFIER = "stewart_closed_loop"
 WRAPPER = "closed_loop_fmu.c"
-#: the generated files: the plant's (stewart.c) and the controller's (stewart_ctrl_model.c)
+#: the generated files: the plant's (stewart.c) and the controller's (stewart_ctrl_model.c);
+#: stewart.h includes the Python fast estimator's header (declarations only)
 GENERATED_FILES = ("stewart.c", "stewart_ctrl_model.c", "stewart.h", "stewart_ctrl_model.h",
-                   "stewart_params.h", "stewart_sensors.h")
+                   "stewart_fast.h", "stewart_params.h", "stewart_sensors.h")
 #: the controller's public headers, included as <stewart/...>
 PUBLIC_HEADERS = ("stewart_params.h", "stewart_contracts.h")
 #: the controller's sources, runtime_c/src/controller/

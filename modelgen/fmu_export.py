@@ -44,7 +44,7 @@ TEMPLATES = PACKAGE_DIR / "templates" / "fmu"
 MODEL_IDENTIFIER = "stewart_plant"
 #: the generated files the plant FMU compiles (stewart.h declares the controller's file too)
 GENERATED_SOURCES = ("stewart.c",)
-GENERATED_HEADERS = ("stewart.h", "stewart_ctrl_model.h")
+GENERATED_HEADERS = ("stewart.h", "stewart_ctrl_model.h", "stewart_fast.h")
 #: the wrapper, warning-free; the generated code is CasADi's and compiled as the runtimes do
 WRAPPER_FLAGS = ("-O2", "-std=c99", "-fPIC", "-ffp-contract=off", "-Wall", "-Wextra", "-Werror")
 GENERATED_FLAGS = ("-O2", "-std=c99", "-fPIC", "-ffp-contract=off")

@@ -31,6 +31,7 @@ from .physics import (NLEG, NQ, NX, PREFIX, body_angular_velocity, cholesky_solv
                       expand_sx, leg_energy_terms, platform_energy_terms, rk4_plant)
 from .ekf_kernels import (channel_gain_function, channel_update_function, downdate_function,
                           parity_residuals_function)
+from .fast_sample import fast_law_function, fast_predict_function, fast_update_function
 from .plant import build_parametric_plant
 
 NY = 12   # measurement y = (s, r, omega_p)
@@ -192,6 +193,9 @@ class Model:
     ekf_step_sparse: cs.Function
     drift_parity: cs.Function
     fl_lqr_control: cs.Function
+    fast_predict: cs.Function
+    fast_update: cs.Function
+    fast_law: cs.Function
     leg_accel_bias: cs.Function
     driven_dynamics: cs.Function
     plant_step_driven: cs.Function
@@ -208,7 +212,7 @@ class Model:
                  "gravity_forces", "inverse_dynamics", "forward_dynamics", "fl_forces",
                  "dynamics_terms", "measurement", "measurement_jacobian", "fk_newton",
                  "plant_step", "ekf_step", "ekf_step_sparse", "drift_parity",
-                 "fl_lqr_control",
+                 "fl_lqr_control", "fast_predict", "fast_update", "fast_law",
                  "leg_accel_bias", "driven_dynamics", "plant_step_driven", "pot_voltage",
                  "duty_for_force", "plant_step_param", "plant_step_driven_param",
                  "measurement_param", "measurement_and_jacobian", "control_terms")
@@ -248,7 +252,7 @@ def build_model(params: Params) -> Model:
     driven, rk4d = _driven_functions(p, meas, dyn.pop("dynamics_terms_mx"))
 
     newton, fk_newton = _forward_kinematics(p, meas, gen_solve)
-    channel, ekf_step, ekf_step_sparse = _ekf_step(meas["measurement"])
+    channel, ekf_step, ekf_step_sparse, ekf_rows, rows, gains = _ekf_step(meas["measurement"])
     fl_lqr_control = _fl_lqr_control(dyn["fl_forces"], dyn["forward_dynamics"])
     energy = _energy_function(B, leg, body)
 
@@ -259,10 +263,18 @@ def build_model(params: Params) -> Model:
                    joint_positions=body["joint_positions"], spd_solve=spd_solve,
                    dense_solve=gen_solve, rk4_substep=rk4, rk4_substep_driven=rk4d,
                    fk_newton_iteration=newton, ekf_channel_update=channel)
+    drift_parity = parity_residuals_function(PREFIX + "drift_parity")
+    fast = dict(
+        fast_predict=fast_predict_function(PREFIX + "fast_predict", ekf_rows, ND),
+        fast_update=fast_update_function(PREFIX + "fast_update", rows, gains, drift_parity,
+                                         covariance_prediction, ANGLE_CHANNELS,
+                                         slice(EFF, EFF + NEF)),
+        fast_law=fast_law_function(PREFIX + "fast_law", meas["leg_lengths"],
+                                   meas["leg_jacobian"], fl_lqr_control, NE,
+                                   slice(EFF, EFF + NEF), slice(NX, NX + ND)))
     return Model(params=p, **meas, **dyn, fk_newton=fk_newton, plant_step=plant_step,
-                 ekf_step=ekf_step, ekf_step_sparse=ekf_step_sparse,
-                 drift_parity=parity_residuals_function(PREFIX + "drift_parity"),
-                 fl_lqr_control=fl_lqr_control, **driven,
+                 ekf_step=ekf_step, ekf_step_sparse=ekf_step_sparse, drift_parity=drift_parity,
+                 fl_lqr_control=fl_lqr_control, **fast, **driven,
                  **build_parametric_plant(p), energy=energy, kernels=kernels)
 
 
@@ -485,9 +497,12 @@ def _forward_kinematics(p: Params, meas: dict, gen_solve) -> tuple[cs.Function, 
     return newton, fk_newton
 
 
-def _ekf_step(measurement: cs.Function) -> tuple[cs.Function, cs.Function, cs.Function]:
+def _ekf_step(measurement: cs.Function) -> tuple:
     """One EKF cycle (Algorithm 1): its channel kernel
     (:func:`channel_update_function`), ``ekf_step`` and ``ekf_step_sparse``,
+    and the pieces the fast sample reuses (:mod:`modelgen.fast_sample`): the
+    measurement model with its Jacobian, the rows' non-zero columns and the
+    gain kernel of each pattern;
     the same cycle with kernels that skip the structural zeros of each
     channel's Jacobian row (a gain kernel per pattern of non-zero columns and
     one downdate: the same sums in the same order, so the same numbers)."""
@@ -530,7 +545,7 @@ def _ekf_step(measurement: cs.Function) -> tuple[cs.Function, cs.Function, cs.Fu
                          ["x_hat", "P", "a", "y", "use", "Q", "r", "A", "B", "Phi", "gate"],
                          ["x_hat_next", "P_next", "accepted", "gated", "nis"])
              for name in ("ekf_step", "ekf_step_sparse")]
-    return channel, *steps
+    return channel, *steps, h_fun, rows, gains
 
 
 def _channel_updates(channel, gains, rows, x_pred, P_pred, H, nu0, r_m, use_m, gate_m) -> list:

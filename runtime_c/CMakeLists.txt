@@ -57,15 +57,20 @@ file(STRINGS "${STEWART_GENERATED_DIR}/stewart_params.h" STEWART_PARAMS_SHA256
      REGEX "^#define STEWART_PARAMS_SHA256 ")
 string(REGEX REPLACE ".*\"([0-9a-f]+)\".*" "\\1" STEWART_PARAMS_SHA256 "${STEWART_PARAMS_SHA256}")
 
-# The generated code is two files (modelgen/codegen.py): the functions the
-# controller calls, stewart_ctrl_model.c (9,100 lines), and the others,
-# stewart.c (34,000 lines: the plant, the simulated sensors and drives, the
-# Python runtime's functions). Each is compiled once per build, into an object
-# library: stewart_controller_generated_objects, the only generated code of the
+# The generated code is three files (modelgen/codegen.py): the functions the
+# controller calls, stewart_ctrl_model.c (9,100 lines), the Python controller's
+# fast estimator, stewart_fast.c (58,000 lines of straight-line code that does
+# not depend on the parameters' values), and the others, stewart.c (43,000
+# lines: the plant, the simulated sensors and drives, the Python runtime's
+# other functions). Each is compiled once per build, into an object library:
+# stewart_controller_generated_objects, the only generated code of the
 # controller libraries (stewart_controller, stewart_controller_static: the
-# myRIO's), and stewart_generated_objects, which stewart_model_static adds for
-# the C loop, the board program, the tools and tests, and stewart_model (the
-# Python runtime's library of all generated functions) links beside it.
+# myRIO's), stewart_generated_objects, which stewart_model_static adds for the
+# C loop, the board program, the tools and tests, and stewart_model (the Python
+# runtime's library of the generated functions) links beside it, and
+# stewart_fast_generated_objects, only for stewart_fast (the Python runtime's
+# library of the fast estimator, which it builds once per machine for every
+# parameter file whose stewart_fast.c is the same: runtime_py.native.compiled).
 # CasADi's generated functions keep unused arguments (mem, iw) in their
 # signatures, and its inlined ldl solve declares a local w beside the work
 # argument w: the two warnings are off for those files only. One object per
@@ -81,8 +86,9 @@ string(REGEX REPLACE ".*\"([0-9a-f]+)\".*" "\\1" STEWART_PARAMS_SHA256 "${STEWAR
 # constants only (latencies, limits, noise). Zig's own cache keys on the
 # source's path: the myRIO's zig builds compile the files where they are, and so
 # share one compile among the build folders of one generated folder.
-set(STEWART_GENERATED_TARGETS stewart_controller_generated_objects stewart_generated_objects)
-foreach(_stewart_gen stewart_ctrl_model stewart)
+set(STEWART_GENERATED_TARGETS stewart_controller_generated_objects stewart_generated_objects
+    stewart_fast_generated_objects)
+foreach(_stewart_gen stewart_ctrl_model stewart stewart_fast)
   set(_stewart_src "${STEWART_GENERATED_DIR}/${_stewart_gen}.c")
   if(CMAKE_C_COMPILER_LAUNCHER AND NOT MYRIO_COMPILER STREQUAL "zig")
     set(_stewart_src "${CMAKE_CURRENT_BINARY_DIR}/generated/${_stewart_gen}.c")
@@ -94,6 +100,8 @@ list(GET STEWART_GENERATED_SOURCES 0 _stewart_src)
 add_library(stewart_controller_generated_objects OBJECT "${_stewart_src}")
 list(GET STEWART_GENERATED_SOURCES 1 _stewart_src)
 add_library(stewart_generated_objects OBJECT "${_stewart_src}")
+list(GET STEWART_GENERATED_SOURCES 2 _stewart_src)
+add_library(stewart_fast_generated_objects OBJECT EXCLUDE_FROM_ALL "${_stewart_src}")
 foreach(t ${STEWART_GENERATED_TARGETS})
   set_target_properties(${t} PROPERTIES C_VISIBILITY_PRESET hidden)
   target_compile_definitions(${t} PRIVATE GCC_HASCLASSVISIBILITY)
@@ -201,6 +209,10 @@ add_library(stewart_model SHARED EXCLUDE_FROM_ALL
             $<TARGET_OBJECTS:stewart_controller_generated_objects>
             $<TARGET_OBJECTS:stewart_generated_objects>)
 target_link_libraries(stewart_model PRIVATE m)
+# The Python runtime's library of the fast estimator (stewart_fast.c alone).
+add_library(stewart_fast SHARED EXCLUDE_FROM_ALL
+            $<TARGET_OBJECTS:stewart_fast_generated_objects>)
+target_link_libraries(stewart_fast PRIVATE m)
 
 # The other generated functions (stewart.c) on top of the static controller
 # library: what the C loop, the board program (its simulated I/O), the

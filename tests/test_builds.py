@@ -132,12 +132,16 @@ def _exported(lib: Path) -> set[str]:
 def test_model_library_exports_the_generated_functions_and_the_others_do_not(host_build,
                                                                             compiled):
     """The generated objects' CasADi entry points are visible (for the Python
-    runtime's library) and the controller's export map keeps them out of
-    libstewart_controller.so and libstewart_sim.so."""
+    runtime's libraries: the fast estimator's in its own) and the controller's
+    export map keeps them out of libstewart_controller.so and libstewart_sim.so."""
     manifest = json.loads((REPO / "generated" / "manifest.json").read_text())
-    names = {f["c_name"] for f in manifest["functions"]}
+    fast = {f["c_name"] for f in manifest["functions"]
+            if f["c_file"] == manifest["c_fast_source"]}
+    names = {f["c_name"] for f in manifest["functions"]} - fast
+    assert fast == {"stewart_fast_update"}
     model = _exported(compiled.library_path)
-    assert names <= model
+    assert names <= model and not fast & model
+    assert fast <= _exported(compiled.fast_library_path)
     for lib in ("libstewart_controller.so", "sim/libstewart_sim.so"):
         exported = _exported(host_build / lib)
         assert not {n for n in exported if not n.startswith(("stewart_controller_",
@@ -394,7 +398,8 @@ def test_the_controller_library_holds_only_the_controllers_generated_functions(t
     package's users link) compiles and links stewart_ctrl_model.c alone:
     every function the controller calls (modelgen.codegen.CONTROLLER_FUNCTIONS),
     no other generated function (no stewart_plant_step, no stewart_measurement);
-    stewart_model_static adds the others for the C loop, the board and tests."""
+    stewart_model_static adds the others for the C loop, the board and tests
+    (but the Python fast estimator's, stewart_fast.c, in no C build's library)."""
     from modelgen.codegen import CONTROLLER_FUNCTIONS
     folder = request.getfixturevalue("host_build" if target == "host" else "myrio_build")
     nm = (shutil.which("arm-linux-gnueabi-nm") or "nm") if target == "myrio" else "nm"
@@ -408,6 +413,11 @@ def test_the_controller_library_holds_only_the_controllers_generated_functions(t
     assert "stewart_plant_step" in others and "stewart_measurement" in others
     assert not others & held, sorted(others & held)
     # nor any other function stewart.h declares for them (_work, _n_in, ...)
-    declared = set(re.findall(r"\b(stewart_\w+)\(", (REPO / "generated" / "stewart.h").read_text()))
+    gen = REPO / "generated"
+    declared = set(re.findall(r"\b(stewart_\w+)\(", (gen / "stewart.h").read_text()
+                              + (gen / "stewart_fast.h").read_text()))
     assert others <= declared and not declared & held, sorted(declared & held)
-    assert others <= _defined(nm, folder / "libstewart_model_static.a")
+    fast = {c for c, f in entries.items() if f == manifest["c_fast_source"]}
+    assert fast == {"stewart_fast_update"}
+    static = _defined(nm, folder / "libstewart_model_static.a")
+    assert others - fast <= static and not fast & static

@@ -66,6 +66,25 @@ def test_compiled_equals_symbolic(compiled, model, params, rng):
                                  rng.uniform(1e-8, 1e-6, size=9),
                                  (rng.uniform(size=9) > 0.2).astype(float),
                                  (rng.uniform(size=9) > 0.7).astype(float), 0.05]
+        # the fast sample's three calls (modelgen/fast_sample.py) on plausible inputs
+        x_est = np.concatenate([xi, rng.normal(scale=0.01, size=NE - 12)])
+        y_meas = np.array(model.measurement(xi)).ravel() + 1e-3 * rng.normal(size=12)
+        bounds = np.column_stack([y_meas - 1.0, y_meas + 1.0])
+        stuck = np.column_stack([y_meas + 1e-3, np.ones(12), np.full(12, 3.0),
+                                 np.full(12, 20.0), np.full(12, 1e-3)])
+        cases["fast_predict"] = [x_est, u, 0.01 * rng.normal(size=(12, 12))]
+        cases["fast_update"] = [x_est, np.array(model.measurement(xi)).ravel(),
+                                rng.normal(size=(12, NE)), spd(rng, NE, 1e-3),
+                                np.vstack([np.eye(12, NE) + 0.01 * rng.normal(size=(12, NE)),
+                                           np.eye(NE)[12:]]),
+                                rng.normal(size=(6, 12)), F, spd(rng, NE, 1e-4), y_meas,
+                                rng.uniform(1e-6, 1e-2, size=12), 20.0, bounds, stuck,
+                                rng.uniform(0, 2, size=(9, 2)),
+                                [-0.5, 0.1, 1.5, 5.0, 12.0, 0.01, 1.0, 27.0, 1.0]]
+        cases["fast_law"] = [x_est, np.column_stack([q, qd, u, np.full(6, 10.0),
+                                                     np.full(6, 100.0)]),
+                             rng.normal(size=(6, 12)),
+                             [-100.0, 100.0, 0.2, 0.6, 0.1, 0.7, 0.5, 1e6, 1.0, 0.0, -0.9, 1.0]]
         assert set(cases) == set(model.GENERATED)
         for name, args in cases.items():
             sym = getattr(model, name)(*args)
@@ -102,26 +121,31 @@ def test_manifest_describes_the_compiled_functions(compiled, params):
 
 def test_the_controllers_functions_are_generated_apart_from_the_others():
     """stewart_ctrl_model.c defines the C controller's functions
-    (codegen.CONTROLLER_FUNCTIONS) and no other, stewart.c every other one;
-    stewart.h declares all of them (it includes the controller's header), the
-    manifest names each one's file, and STEWART_CTRL_WORK_* are the largest of
-    the controller's functions' work sizes."""
+    (codegen.CONTROLLER_FUNCTIONS) and no other, stewart_fast.c the fast
+    estimator's (codegen.FAST_FUNCTIONS) and no other, stewart.c every other
+    one; stewart.h declares all of them (it includes the other two headers),
+    the manifest names each one's file, and STEWART_CTRL_WORK_* are the
+    largest of the controller's functions' work sizes."""
     gen = REPO / "generated"
     man = json.loads((gen / "manifest.json").read_text())
-    assert man["c_sources"] == ["stewart_ctrl_model.c", "stewart.c"]
+    assert man["c_sources"] == ["stewart_ctrl_model.c", "stewart_fast.c", "stewart.c"]
+    assert man["c_fast_source"] == "stewart_fast.c"
     names = [f["name"] for f in man["functions"]]
-    ctrl = set(codegen.CONTROLLER_FUNCTIONS)
-    assert ctrl < set(names)
+    ctrl, fast = set(codegen.CONTROLLER_FUNCTIONS), set(codegen.FAST_FUNCTIONS)
+    assert ctrl < set(names) and fast < set(names) and not ctrl & fast
     defined = {}
     for source in man["c_sources"]:
         text = (gen / source).read_text()
         defined[source] = set(re.findall(r"^CASADI_SYMBOL_EXPORT int stewart_(\w+)\(const "
                                          r"casadi_real\*\* arg", text, re.M))
     assert defined["stewart_ctrl_model.c"] == ctrl
-    assert defined["stewart.c"] == set(names) - ctrl
+    assert defined["stewart_fast.c"] == fast
+    assert defined["stewart.c"] == set(names) - ctrl - fast
     for f in man["functions"]:
         assert f["c_file"] == ("stewart_ctrl_model.c" if f["name"] in ctrl
+                               else "stewart_fast.c" if f["name"] in fast
                                else "stewart.c"), f["name"]
+    assert '#include "stewart_fast.h"' in (gen / "stewart.h").read_text()
     ctrl_header = (gen / "stewart_ctrl_model.h").read_text()
     assert '#include "stewart_ctrl_model.h"' in (gen / "stewart.h").read_text()
     assert set(re.findall(r"^int stewart_(\w+)\(const", ctrl_header, re.M)) == ctrl

@@ -122,7 +122,7 @@ def test_the_latency_keys_become_the_constants_and_nothing_else(variants):
 
     def body(path):
         return [ln for ln in path.read_text().splitlines() if "sha256" not in ln]
-    for name in ("stewart_ctrl_model.c", "stewart.c"):
+    for name in ("stewart_ctrl_model.c", "stewart.c", "stewart_fast.c"):
         assert body(folder / name) == body(REPO / "generated" / name), name
 
 

@@ -123,7 +123,7 @@ def test_install_layout_keeps_headers_in_a_project_folder(target, installed):
                  "cmake/stewart_controller/stewart_controllerConfigVersion.cmake",
                  "cmake/stewart_controller/stewart_controllerTargets.cmake"):
         assert (lib / name).exists(), name
-    for header in ("stewart.h", "stewart_ctrl_model.h"):          # CasADi's headers stay private
+    for header in ("stewart.h", "stewart_ctrl_model.h", "stewart_fast.h"):   # CasADi's: private
         assert not list(prefix.rglob(header)), header
 
 

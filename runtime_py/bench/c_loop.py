@@ -231,7 +231,11 @@ def python_loop_instructions(params, compiled,
     and "python-reference"; None without valgrind."""
     if shutil.which("valgrind") is None:
         return None
-    env = dict(os.environ, PYTHONPATH=os.pathsep.join(
+    # one BLAS thread: OpenBLAS's helper threads spin for about 0.1 s of wall
+    # time after a call (the loop's first samples make a few), idle work that
+    # callgrind counts at a length its serialized scheduling decides (tens of
+    # thousands of instructions per sample, different in every run)
+    env = dict(os.environ, OPENBLAS_NUM_THREADS="1", PYTHONPATH=os.pathsep.join(
         [str(Path(__file__).resolve().parents[2])] + os.environ.get("PYTHONPATH", "").split(os.pathsep)))
     out = {}
     with tempfile.TemporaryDirectory(prefix="stewart-bench-pyloop-") as tmp:

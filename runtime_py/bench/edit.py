@@ -12,14 +12,17 @@ processes), the edit path:
    ``stewart_model`` of the host build, cold), then runs 60 s of "step";
 3. a second one (warm): the simulation alone.
 
-The edit-to-result time is 1 + 2. The builds a user asks for separately are
-not on that path; ``--all`` times them after it, cold, as ``make test``
-builds them: the rest of the C runtime's host build, the myRIO build (cross;
+The edit-to-result time is 1 + 2. The fast estimator's library
+(``stewart_fast.c``, :func:`runtime_py.native.compiled.fast_library`) is the
+same for every parameter file (the parameters are its inputs): built once per
+machine, it is found on that path, which the report says. The builds a user
+asks for separately are not on that path; ``--all`` times them after it, cold,
+as ``make test`` builds them (the fast estimator's library too): the rest of the C runtime's host build, the myRIO build (cross;
 ``make run``'s replay, ``deploy``) and the host build with the sanitizers
 (the tests'). Their folders are removed at the end.
 
 Every compile of a generated C file (``stewart_ctrl_model.c``,
-``stewart.c``) is counted (a compiler launcher that logs it,
+``stewart.c``, ``stewart_fast.c``) is counted (a compiler launcher that logs it,
 CMAKE_C_COMPILER_LAUNCHER), per step and in all. Wall-clock figures follow a
 shared machine's load; the processor time of the child processes less so.
 """
@@ -40,6 +43,7 @@ from pathlib import Path
 from modelgen import paths
 from modelgen.params import DEFAULT_PARAMS_PATH
 from runtime_py.native.c_build import build, build_dir
+from runtime_py.native.compiled import fast_library, fast_library_file
 
 
 def _children_cpu() -> float:
@@ -72,7 +76,7 @@ def changed_params(text: str, factor: float) -> str:
 #: (stewart_ctrl_model.c, stewart.c), then runs the compiler
 LAUNCHER = """#!/bin/sh
 for a in "$@"; do
-  case "$a" in */stewart.c|*/stewart_ctrl_model.c) echo "$a" >> "{log}" ;; esac
+  case "$a" in */stewart.c|*/stewart_ctrl_model.c|*/stewart_fast.c) echo "$a" >> "{log}" ;; esac
 done
 exec "$@"
 """
@@ -92,17 +96,23 @@ def compiles(log: Path) -> int:
     return len(log.read_text().splitlines())
 
 
-def _edit_path(py, params: Path, gen: Path, out: Path, timed) -> None:
-    """Generate, then the first and the second sim (module docstring)."""
+def _edit_path(py, params: Path, gen: Path, out: Path, timed) -> bool:
+    """Generate, then the first and the second sim (module docstring); whether
+    the fast estimator's library was built already (it is the same for every
+    parameter file of one Jacobian pattern: once per machine)."""
     timed("modelgen generate", lambda: _run(
         [py, "-m", "modelgen", "generate", "--params", str(params), "--out", str(gen)]))
+    found = fast_library_file(gen).exists()
     sim = [py, "-m", "runtime_py", "sim", "step", "--params", str(params), "--generated",
            str(gen), "--no-plots", "--out", str(out)]
     timed("first sim step (builds the Python library, then 60 s of step)", lambda: _run(sim))
     timed("second sim step (the simulation alone)", lambda: _run(sim))
+    return found
 
 
-def _asked_builds(gen: Path, launcher: Path, timed) -> None:
+def _asked_builds(gen: Path, launcher: Path, timed, tmp: Path) -> None:
+    timed("the fast estimator's library (once per machine, not per edit)",
+          lambda: fast_library(gen, tmp / "fast-cold"))
     timed("C runtime, the rest of the host build (CMake, -O3)",
           lambda: build("host", gen, launcher=launcher))
     timed("C runtime, myRIO build (cross, -O3)", lambda: build("myrio", gen, launcher=launcher))
@@ -110,7 +120,7 @@ def _asked_builds(gen: Path, launcher: Path, timed) -> None:
           lambda: build("host", gen, sanitize=True, launcher=launcher))
 
 
-def _report(factor: float, rows: list, n_compiles: int) -> None:
+def _report(factor: float, rows: list, n_compiles: int, fast_found: bool) -> None:
     print(f"edit-to-result of a parameter change (platform.mass x {factor:.7f}), "
           f"build root {paths.build_root().name}/, one step after the other:")
     for what, wall, cpu, n in rows[:3]:
@@ -119,6 +129,9 @@ def _report(factor: float, rows: list, n_compiles: int) -> None:
     print(f"  edit to the first result (generate + the first sim): {total:.1f} s wall, "
           f"{rows[0][2] + rows[1][2]:.1f} s CPU (target 30 s: {'met' if total <= 30 else 'NOT met'}); "
           f"of the first sim, the build of the Python library: {rows[1][1] - rows[2][1]:.1f} s")
+    print("  the fast estimator's library (stewart_fast.c, the same for every parameter file): "
+          + ("found built, as after any first run on this machine" if fast_found
+             else "built in the first sim (the first on this machine)"))
     if len(rows) > 3:
         print("builds asked for separately (not on the edit path), cold, after it:")
         for what, wall, cpu, n in rows[3:]:
@@ -152,16 +165,16 @@ def main(argv=None) -> int:
         old = {k: os.environ.get(k) for k in env}
         os.environ.update(env)                      # the sims' own build counts its compiles
         try:
-            _edit_path(py, params, gen, tmp / "out", timed)
+            fast_found = _edit_path(py, params, gen, tmp / "out", timed)
             if args.all:
-                _asked_builds(gen, launcher, timed)
+                _asked_builds(gen, launcher, timed, tmp)
             n_compiles = compiles(log)
         finally:
             for k, v in old.items():
                 os.environ.pop(k) if v is None else os.environ.__setitem__(k, v)
             for folder in folders:
                 shutil.rmtree(folder, ignore_errors=True)
-    _report(factor, rows, n_compiles)
+    _report(factor, rows, n_compiles, fast_found)
     return 0
 
 

@@ -3,8 +3,11 @@
 :func:`build_library` gives the shared library of every generated function
 (``generated/stewart_ctrl_model.c``, the controller's, and
 ``generated/stewart.c``, the others; the C runtime's CMake host build links it
-from the objects it compiles once for every consumer; see there);
-:class:`CompiledModel` calls it through ctypes.
+from the objects it compiles once for every consumer; see there) and
+:func:`fast_library` the library of the fast estimator
+(``generated/stewart_fast.c``, the same for every parameter file of one
+Jacobian pattern: built once per machine); :class:`CompiledModel` calls them
+through ctypes.
 ``casadi.external`` is avoided on purpose (it has crashed on generated code,
 casadi#2616) and each library's file name carries a hash of its bytes,
 because ``dlopen`` caches by path: a rebuilt library gets a new name.
@@ -95,11 +98,13 @@ def read_constants(generated: str | Path) -> dict:
 
 #: the Python runtime's library in the C runtime's host build (the CMake target stewart_model)
 MODEL_LIBRARY = "libstewart_model.so"
+FAST_LIBRARY = "libstewart_fast.so"
 
 
 def build_library(generated: str | Path | None = None, build_dir: str | Path | None = None) -> Path:
-    """The shared library of every generated function (``stewart_ctrl_model.c``
-    and ``stewart.c`` of ``generated``); returns its path.
+    """The shared library of the generated functions of ``stewart_ctrl_model.c``
+    and ``stewart.c`` of ``generated`` (every one but the fast estimator's,
+    :func:`fast_library`); returns its path.
 
     It is the CMake target ``stewart_model`` of the C runtime's host build of
     that folder (:func:`runtime_py.native.c_build.build`, built on demand): the
@@ -124,15 +129,63 @@ def build_library(generated: str | Path | None = None, build_dir: str | Path | N
         except BuildError as exc:
             raise CompileError(str(exc)) from None
         data = (out / MODEL_LIBRARY).read_bytes()
-    lib = build_dir / f"libstewart-{hashlib.sha256(data).hexdigest()[:16]}.so"
+    return _publish(build_dir / f"libstewart-{hashlib.sha256(data).hexdigest()[:16]}.so", data)
+
+
+def _publish(lib: Path, data: bytes) -> Path:
+    """``data`` written to ``lib`` unless it exists (its name names its bytes)."""
     if lib.exists():
         return lib
-    fd, tmp = tempfile.mkstemp(suffix=".so", dir=build_dir)
+    fd, tmp = tempfile.mkstemp(suffix=".so", dir=lib.parent)
     with os.fdopen(fd, "wb") as fh:
         fh.write(data)
     os.chmod(tmp, 0o755)
     os.replace(tmp, lib)   # atomic: parallel builders never see a half-written file
     return lib
+
+
+def fast_source_key(source: str) -> str:
+    """The cache key of a ``stewart_fast.c``: the sha256 of its text after the
+    file header (the first comment, which names the parameter file): equal
+    for every parameter file whose fast estimator is the same code."""
+    body = source.split("*/", 1)[1] if source.startswith("/*") else source
+    return hashlib.sha256(body.encode("utf-8")).hexdigest()[:16]
+
+
+def fast_library_file(generated: str | Path | None = None,
+                      build_dir: str | Path | None = None) -> Path:
+    """Where :func:`fast_library` keeps the fast estimator's library of
+    ``generated`` (it may not exist yet)."""
+    generated = Path(generated) if generated is not None else paths.default_generated()
+    src = generated / read_manifest(generated)["c_fast_source"]
+    if not src.exists():
+        raise CompileError(f"{src} not found: run `python -m modelgen generate` first")
+    build_dir = Path(build_dir) if build_dir is not None else paths.build_root() / "host"
+    return build_dir / f"libstewart-fast-{fast_source_key(src.read_text())}.so"
+
+
+def fast_library(generated: str | Path | None = None, build_dir: str | Path | None = None) -> Path:
+    """The shared library of the fast estimator (``stewart_fast.c`` of
+    ``generated``, :mod:`modelgen.fast_sample`): ``build_dir/
+    libstewart-fast-<key>.so``, the key :func:`fast_source_key`'s. The
+    parameters' values are inputs of that code, so a parameter edit leaves it
+    the same and finds it built: only a first build (or a platform whose
+    Jacobian has other structural zeros) compiles it, as the CMake target
+    ``stewart_fast`` of ``generated``'s host build."""
+    generated = Path(generated) if generated is not None else paths.default_generated()
+    lib = fast_library_file(generated, build_dir)
+    if lib.exists():
+        return lib
+    lib.parent.mkdir(parents=True, exist_ok=True)
+    out = build_folder("host", generated, False)
+    with locked(out):
+        if lib.exists():                 # another process built it meanwhile
+            return lib
+        try:
+            configure_and_build(out, "host", generated, False, 2, ["stewart_fast"], None)
+        except BuildError as exc:
+            raise CompileError(str(exc)) from None
+        return _publish(lib, (out / FAST_LIBRARY).read_bytes())
 
 
 class CompiledFunction:
@@ -211,10 +264,13 @@ class CompiledModel:
 
     ``CompiledModel().fl_forces(q, qd, u)`` evaluates ``stewart_fl_forces`` in C.
     ``params_sha256`` names the parameter file the folder was generated from.
+    ``library`` and ``fast``: the libraries already built (:func:`build_library`,
+    :func:`fast_library`; None: built or found now).
     """
 
     def __init__(self, generated: str | Path | None = None,
-                 build_dir: str | Path | None = None, library: str | Path | None = None):
+                 build_dir: str | Path | None = None, library: str | Path | None = None,
+                 fast: str | Path | None = None):
         generated = Path(generated) if generated is not None else paths.default_generated()
         self.generated = generated
         self.manifest = read_manifest(generated)
@@ -225,9 +281,15 @@ class CompiledModel:
         int_size = getattr(self._lib, "stewart_casadi_int_size")
         if int_size() != ctypes.sizeof(ctypes.c_int):   # casadi_int is int
             raise RuntimeError("generated code was built with an unexpected casadi_int")
+        fast_file = self.manifest.get("c_fast_source")     # its own library (fast_library)
+        self.fast_library_path = None
+        if any(e.get("c_file") == fast_file for e in self.manifest["functions"]):
+            self.fast_library_path = Path(fast) if fast else fast_library(generated, build_dir)
+            self._fast_lib = ctypes.CDLL(str(self.fast_library_path))
         self.functions = {}
         for entry in self.manifest["functions"]:
-            f = CompiledFunction(self._lib, entry)
+            lib = self._fast_lib if entry.get("c_file") == fast_file else self._lib
+            f = CompiledFunction(lib, entry)
             self.functions[entry["name"]] = f
             setattr(self, entry["name"], f)
 

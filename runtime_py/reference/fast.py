@@ -36,10 +36,14 @@ import math
 import numpy as np
 
 from modelgen.control_design import NE
-from modelgen.model import EFF, NB, ND, NEF
+from modelgen.model import EFF, NB, ND, NEF, NY
+
+from modelgen.fast_sample import LAW_SETTINGS, UPDATE_SETTINGS
 
 from runtime_py.contracts import (
-    DRIFT_CLIP, DRIFT_H, DRIFT_K, DRIFT_MIN_REDUNDANCY, WARN_ESTIMATE_LOST, ERR_ILL_CONDITIONED,
+    DRIFT_CLIP, DRIFT_H, DRIFT_K, DRIFT_MIN_REDUNDANCY, EFFECTIVENESS_SURPRISE_CYCLES,
+    EFFECTIVENESS_SURPRISE_NIS, EFFECTIVENESS_SURPRISE_RATIO, LEG_EFFECTIVENESS_MAX,
+    LEG_EFFECTIVENESS_MIN, WARN_ESTIMATE_LOST, ERR_ILL_CONDITIONED,
     WARN_MEASUREMENT_NONFINITE, WARN_MEASUREMENT_RANGE, ERR_NUMERIC, WARN_UNOBSERVABLE,
     LEG_LENGTH_MARGIN, LEG_WEAK_EFFECTIVENESS, MAX_BODY_RATE, MAX_JACOBIAN_CONDITION,
     MAX_TILT_ANGLE, MAX_YAW_ANGLE, OK, REINIT_CONTRADICTED_SAMPLES, STUCK_EVIDENCE,
@@ -174,6 +178,7 @@ class FastController(PythonController):
 
     def __init__(self, backend, **options):
         super().__init__(backend, **options)
+        self._functions = backend.functions
         # ekf_step's numbers on the Jacobian rows' non-zeros only (the rare
         # paths' reference cycles call it too: the same numbers)
         ekf = self._ekf = backend.functions["ekf_step_sparse"]
@@ -193,9 +198,11 @@ class FastController(PythonController):
             [np.stack([np.asarray(m, dtype=float).ravel(order=o) for m in tables])
              for _, tables, o in parts], axis=1))
         self._sched_buf, views, at = np.empty(self._sched.tables.shape[1]), {}, 0
+        self._sched_flat = {}            # each part's span of the buffer (the fast sample's)
         for name, tables, o in parts:
             size = tables[0].size
-            views[name] = self._sched_buf[at:at + size].reshape(tables[0].shape, order=o)
+            self._sched_flat[name] = self._sched_buf[at:at + size]
+            views[name] = self._sched_flat[name].reshape(tables[0].shape, order=o)
             at += size
         self._phi_flat, self._q_flat = self._sched_buf[:NE * NE], self._sched_buf[NE * NE:2 * NE * NE]
         self._phi_in, self._q_in = views["phi"], views["q"]
@@ -233,6 +240,7 @@ class FastController(PythonController):
         self._offset = bool(self.leg_offset.any())
         self._leg_room = (self.min_length + LEG_LENGTH_MARGIN, self.max_length - LEG_LENGTH_MARGIN)
         self._workspace = (self.min_length - LEG_LENGTH_MARGIN, self.max_length + LEG_LENGTH_MARGIN)
+        self._setup_fast_sample()
 
     # ---- step 1 and the ring buffer -----------------------------------------
 
@@ -469,7 +477,169 @@ class FastController(PythonController):
         self.conditions = sum(1 << code for code in happened)
         return most_severe(self.conditions)
 
+    # ---- the clean sample: one generated call ---------------------------------
+
+    def reset(self) -> None:
+        super().reset()
+        self._clean_ready = False
+        self._clean_accepted = 0         # clean samples since the counters were last read
+
+    def counters(self) -> np.ndarray:
+        if self._clean_accepted:
+            self._counts[0] += self._clean_accepted
+            self._clean_accepted = 0
+        return super().counters()
+
+    def set_estimate(self, x: np.ndarray, P: np.ndarray) -> None:
+        super().set_estimate(x, P)
+        self._clean_ready = self._ready()
+
+    def set_measurement_ages(self, legs: int, imu: int) -> None:
+        super().set_measurement_ages(legs, imu)
+        self._clean_ready = self._ready()
+
+    def _setup_fast_sample(self) -> None:
+        """The fast sample's chain (modelgen/fast_sample.py): each call reads
+        the previous one's outputs in place; the constant inputs set once."""
+        fns = self._functions
+        if not all(n in fns for n in ("fast_predict", "fast_update", "fast_law")):
+            self._fast = None            # a backend without them: step by step always
+            return
+        pred, upd, law = self._fast = fns["fast_predict"], fns["fast_update"], fns["fast_law"]
+        flat = self._sched_flat         # the schedule's buffer, interpolated once a cycle
+        if "psi" not in flat:           # a tuning without mean steps: step by step
+            self._fast = None
+            return
+        pred.bind_input(2, flat["psi"])  # Psi's rows: its transpose by columns
+        for i in range(3):               # x_pred, y_pred, H
+            upd.bind_input(i, pred.out_buf[i])
+        upd.bind_input(4, self._phi_flat)
+        if "e" in flat:
+            upd.bind_input(5, flat["e"])
+        upd.bind_input(7, self._q_flat)
+        ib = upd.in_buf
+        ib[9][:], ib[10][:] = self.r, self.tuning.gate_sigma
+        ib[11][:NY], ib[11][NY:] = self._lo, self._hi
+        ib[12][3 * NY:4 * NY], ib[12][4 * NY:] = self.health.windows, self.health.sigmas
+        ib[14][:] = [dict(
+            leg_weak=LEG_WEAK_EFFECTIVENESS, stuck_evidence=STUCK_EVIDENCE, drift_k=DRIFT_K,
+            drift_clip=DRIFT_CLIP, drift_h=DRIFT_H, drift_min_redundancy=DRIFT_MIN_REDUNDANCY,
+            drift_enabled=float(self.drift.enabled),
+            spd_states=float(NE if self.tuning.disturbance else 12),
+            use_e_columns=float("e" in flat))[n] for n in UPDATE_SETTINGS]
+        law.bind_input(0, upd.out_buf[2])  # x_next
+        ib = law.in_buf
+        ib[1][18:24], ib[1][24:] = self.max_rate, self.max_accel
+        ib[2][:] = self.K.reshape(-1, order="F")
+        ib[3][:] = [dict(
+            force_min=self.limits[0], force_max=self.limits[1],
+            leg_room_min=self._leg_room[0], leg_room_max=self._leg_room[1],
+            workspace_min=self._workspace[0], workspace_max=self._workspace[1],
+            max_tilt=MAX_TILT_ANGLE, max_condition=MAX_JACOBIAN_CONDITION,
+            feedforward=float(self.feedforward), paper=float(self.paper),
+            effectiveness_min=LEG_EFFECTIVENESS_MIN,
+            effectiveness_max=LEG_EFFECTIVENESS_MAX)[n] for n in LAW_SETTINGS]
+        self._fast_p_out = upd.out_buf[3].reshape((NE, NE), order="F")
+        self._bound = None
+
+    def _ready(self) -> bool:
+        """Whether the next sample may be a clean one (:meth:`_clean_sample`):
+        the common configuration (no true state, calibration offset or drive;
+        the fusion horizon 0 and fresh readings), an estimate that is current
+        and healthy in the ways a clean sample keeps (started, not lost, no
+        channel isolated, no gyro gated, no leg declared weak, forces
+        commanded) and a P exactly symmetric (fast_sample reads it by rows)."""
+        return bool(getattr(self, "_fast", None) is not None
+                    and not (self.true_state or self.fl_at_true_state or self._offset
+                             or self.drive is not None)
+                    and self.horizon == 0 and self.ages == (0, 0)
+                    and self.started and not self.lost and self.have_forces
+                    and self.horizon_time == self.sample - 1
+                    and not ANY(self.health.isolated) and not ANY(self.drift.drifting)
+                    and not ANY(self.gyro_gated) and self.weak_hold == 0
+                    and np.array_equal(self.P, self.P.T))
+
+    def _surprised(self, nis: float) -> bool:
+        """Whether :meth:`_restart_surprised_effectiveness` would restart e's
+        covariance in this cycle (its test, without its bookkeeping)."""
+        h = self.surprise_nis[-(EFFECTIVENESS_SURPRISE_CYCLES - 1):] + [nis]
+        if len(h) < EFFECTIVENESS_SURPRISE_CYCLES:
+            return False
+        total = 0.0
+        for v in h:
+            total += v
+        limit = max(EFFECTIVENESS_SURPRISE_NIS, EFFECTIVENESS_SURPRISE_RATIO * self.nis_mean)
+        return total > limit * EFFECTIVENESS_SURPRISE_CYCLES
+
+    def _clean_sample(self, y, q_des, qd_des, qdd_des):
+        """One sample in three generated calls (``fast_predict``,
+        ``fast_update``, ``fast_law``): (OK, forces) if it was clean, its
+        outputs committed as the step-by-step path commits them; else None,
+        nothing changed (the caller runs the sample step by step). With the
+        fusion horizon 0 the ring buffer is left alone: a step-by-step sample
+        writes every slot it reads itself."""
+        pred, upd, law = self._fast
+        bound = self._bound            # the arrays bound (held: their memory stays theirs)
+        if bound is None or bound[0] is not self.x or bound[1] is not self.P \
+                or bound[2] is not self.accel or bound[3] is not self.forces:
+            pred.bind_input(0, self.x)  # the state itself: read, written after the calls
+            pred.bind_input(1, self.accel)
+            upd.bind_input(3, self.P)   # symmetric (_ready): rows are columns
+            upd.bind_input(6, self.forces)     # the effort: the forces (have_forces)
+            self._bound = (self.x, self.P, self.accel, self.forces)
+        i, w = schedule_point(self._heights, float(self.x[2]))
+        self._sched.at(i, w, self._sched_buf)
+        pred.call()
+        ib = upd.in_buf
+        ib[8][:] = y
+        health, stuck = self.health, ib[12]
+        stuck[:NY], stuck[NY:2 * NY], stuck[2 * NY:3 * NY] = (
+            health.last, health.have_last, health.repeats)
+        ib[13][:] = self.drift.parity[:, :9].reshape(-1)
+        upd.call()
+        clean, _, x_next, _, nis, stuck_next, cusum = upd.out_buf
+        if clean[0] != 1.0:
+            return None
+        ref = law.in_buf[1]
+        ref[:6], ref[6:12], ref[12:18] = q_des, qd_des, qdd_des
+        law.call()
+        clean, _, forces, accel = law.out_buf
+        if clean[0] != 1.0:
+            return None
+        nis = float(nis[0])
+        if self.tuning.disturbance and self._surprised(nis):
+            return None                    # e's covariance restarts: step by step
+        k = self.sample
+        self.sample = k + 1
+        self.x[:] = x_next
+        self.x_now[:] = x_next
+        self.P[...] = self._fast_p_out
+        self.horizon_time = k
+        self.no_leg_samples = self.contradicted = self.weak_run = 0
+        health.last[:] = stuck_next[:NY]
+        health.have_last[:] = True
+        health.repeats[:] = stuck_next[2 * NY:]
+        self.drift.parity[:, :9] = cusum.reshape(2, 9)
+        self._clean_accepted += 1        # every channel accepted: counters() adds them
+        self._innovation = (nis, NY)
+        if self.tuning.disturbance:
+            self._restart_surprised_effectiveness(nis, self.P)   # its bookkeeping alone
+        self.hold = np.array(q_des, dtype=float)
+        self.forces[:], self.accel[:] = forces, accel
+        self.conditions = 0
+        return OK, self.forces
+
     def step(self, y, q_des, qd_des, qdd_des, xi_true=None):
+        if self._clean_ready:
+            out = self._clean_sample(y, q_des, qd_des, qdd_des)
+            if out is not None:
+                return out
+        out = self._stepwise(y, q_des, qd_des, qdd_des, xi_true)
+        self._clean_ready = self._ready()
+        return out
+
+    def _stepwise(self, y, q_des, qd_des, qdd_des, xi_true=None):
+        """The sample step by step (the reference's order, lean methods)."""
         if self.true_state or self._offset or self.drive is not None:
             return super().step(y, q_des, qd_des, qdd_des, xi_true)
         y = np.asarray(y, dtype=float)

@@ -13,7 +13,8 @@ from runtime_py.native.compiled import read_constants, read_manifest, CompiledMo
 
 LOOP_FUNCTIONS = ("measurement", "ekf_step", "ekf_step_sparse", "fl_lqr_control", "plant_step",
                   "fk_newton", "leg_lengths", "leg_jacobian", "plant_step_driven", "duty_for_force",
-                  "leg_accel_bias", "forward_dynamics", "measurement_and_jacobian", "drift_parity")
+                  "leg_accel_bias", "forward_dynamics", "measurement_and_jacobian", "drift_parity",
+                  "fast_predict", "fast_update", "fast_law")
 
 
 class CompiledBackend:

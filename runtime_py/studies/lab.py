@@ -190,8 +190,9 @@ def _plant(case: Case, params, backend, ref, mismatch_params):
 
 
 #: the files of a generated folder whose bytes name a latency folder
-GENERATED_FILES = ("stewart_ctrl_model.c", "stewart_ctrl_model.h", "stewart.c",
-                   "stewart.h", "stewart_params.h", "manifest.json")
+GENERATED_FILES = ("stewart_ctrl_model.c", "stewart_ctrl_model.h", "stewart_fast.c",
+                   "stewart_fast.h", "stewart.c", "stewart.h", "stewart_params.h",
+                   "manifest.json")
 
 
 def latency_folder(variant, base: Path) -> Path:

@@ -35,6 +35,8 @@ CLI_OPTIONS = ["tests/test_cli_options.py"]
 IMPORTS_IN_FUNCTIONS = ["tests/test_imports.py", "-k", "inside_functions_are_listed"]
 #: the Python loop's fast path against the reference implementation, step by step and in closed loop
 FAST = ["tests/test_fast_controller.py"]
+#: the fast sample's checks, each on its own trigger (CasADi functions)
+FAST_SAMPLE = ["tests/test_fast_sample.py"]
 #: the fast path's generated functions against the reference's, on the CasADi model
 FAST_MODEL = ["tests/test_fast_controller.py", "-k", "generated_drift_parity or sparse_ekf_step"]
 #: the myrio backend against the faithful fake of NI's C Support (host build)
@@ -724,9 +726,9 @@ MUTANTS = [
      ["tests/test_builds.py", "-k", "keeps_the_release_flags"]),
     ("bench-c --arm-profile: -g on the generated code too (its own compile, 40 s more)",
      "runtime_c/CMakeLists.txt",
-     "set(STEWART_GENERATED_TARGETS stewart_controller_generated_objects stewart_generated_objects)",
+     "set(STEWART_GENERATED_TARGETS stewart_controller_generated_objects stewart_generated_objects\n",
      "add_compile_options(${STEWART_HAND_CODE_FLAGS})\n"
-     "set(STEWART_GENERATED_TARGETS stewart_controller_generated_objects stewart_generated_objects)",
+     "set(STEWART_GENERATED_TARGETS stewart_controller_generated_objects stewart_generated_objects\n",
      ["tests/test_bench_c.py"]),
     ("bench-c --arm-profile: no -g on the code written by hand (no inline chains)",
      "runtime_c/CMakeLists.txt", "  add_compile_options(${_stewart_hand_flags})\n", "",
@@ -1001,6 +1003,36 @@ MUTANTS = [
      "    var = np.where(kept[sel], r[sel] + ww, r[sel] + ww)", FAST),
     ("Python fast path: gated channels not counted", "runtime_py/reference/fast.py",
      "            self._counts[2] += gated\n", "            pass\n", FAST),
+    # the fast sample: three generated calls, committed only when clean (issue 25)
+    ("fast sample: the screening's upper bound dropped", "modelgen/fast_sample.py",
+     "    screened = [cs.logic_and(y[i] >= lo[i], y[i] <= hi[i]) for i in range(ny)]",
+     "    screened = [y[i] >= lo[i] for i in range(ny)]", FAST_SAMPLE),
+    ("fast sample: a stuck channel flagged one reading late", "modelgen/fast_sample.py",
+     "        flagged.append(cs.logic_and(tested, rep + 1 >= windows[i]))",
+     "        flagged.append(cs.logic_and(tested, rep + 1 > windows[i]))", FAST_SAMPLE),
+    ("fast sample: P's Cholesky check on xi's block alone", "modelgen/fast_sample.py",
+     "                                         _cholesky_pivots_ok(P_next, ne, PIVOT_MARGIN),",
+     "                                         _cholesky_pivots_ok(P_next, NX, PIVOT_MARGIN),",
+     FAST_SAMPLE),
+    ("fast sample: Phi's e columns at zero force", "modelgen/fast_sample.py",
+     "                s[\"use_e_columns\"] > 0, e_cols[r, c] * ins[\"effort\"][c],",
+     "                s[\"use_e_columns\"] > 0, e_cols[r, c] * 0,", FAST),
+    ("fast sample: the forces not divided by the legs' effectiveness",
+     "modelgen/fast_sample.py", "    forces = F / k\n", "    forces = F\n", FAST),
+    ("fast sample: Psi's d block left out of the mean step", "modelgen/fast_sample.py",
+     "            A[r, NX + c] = psi[r, NQ + c]", "            A[r, NX + c] = 0", FAST),
+    ("fast sample: the clean samples' accepted readings not counted",
+     "runtime_py/reference/fast.py", "        self._clean_accepted += 1 ",
+     "        self._clean_accepted += 0 ", FAST),
+    ("fast sample: e's covariance restart not left to the step-by-step path",
+     "runtime_py/reference/fast.py",
+     "        if self.tuning.disturbance and self._surprised(nis):",
+     "        if False:", FAST),
+    ("fast sample: the stuck test's repeats not carried over", "runtime_py/reference/fast.py",
+     "        health.repeats[:] = stuck_next[2 * NY:]\n", "        pass\n", FAST),
+    ("fast sample: taken with readings delayed", "runtime_py/reference/fast.py",
+     "                    and self.horizon == 0 and self.ages == (0, 0)",
+     "                    and self.horizon == 0", FAST),
     # imports at their module's top; inside a function only by a listed rule (issue 24)
     ("imports: a standard-library module imported inside a function",
      "runtime_py/sim/scenarios.py",
