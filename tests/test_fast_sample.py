@@ -18,7 +18,7 @@ from modelgen.fast_sample import (
     CONDITION_MARGIN, LAW_CHECKS, LAW_SETTINGS, PIVOT_MARGIN, UPDATE_CHECKS, UPDATE_SETTINGS,
     _cholesky_pivots_ok, _one_norm_condition,
 )
-from modelgen.model import EFF, NE
+from modelgen.model import NE
 from runtime_py.native.compiled import fast_source_key
 from runtime_py.reference import fast
 from runtime_py.sim.backends import CompiledBackend
@@ -132,9 +132,10 @@ def test_every_check_refuses_what_it_guards_and_nothing_else(model, running):
     def infinite(p, u, l):
         u[3][5 * NE + 5] = np.inf
 
-    def indefinite(p, u, l):             # a block of P not positive definite
-        P = u[3].reshape(NE, NE)
-        P[EFF:, EFF:] = -P[EFF:, EFF:]
+    def indefinite(p, u, l):             # the last gyro bias's variance negative:
+        P = u[3].reshape(NE, NE)         # only the whole P's factor sees it
+        P[-1, :] = P[:, -1] = 0.0
+        P[-1, -1] = -1e-6
 
     def weak(p, u, l):
         u[14][S("leg_weak")] = 0.5       # every e_hat near 0 is below it
@@ -257,3 +258,27 @@ def test_the_fast_estimator_does_not_depend_on_the_parameters_values(params):
                                "stewart_fast.c").read_text())
     heavier = params.replace(platform_mass=params.platform_mass * 1.3)
     assert body_key(heavier) == shipped
+
+
+def test_sensors_noisier_than_configured_give_the_references_run(params, compiled, monkeypatch):
+    """Readings 4x noisier than the tuning says: every sample is still clean
+    (nothing gated), and the NIS runs high, so the surprise test's history and
+    running mean, kept by clean samples too, decide whether e's covariance
+    restarts (a history kept by the step-by-step samples alone restarts it
+    all along): the same estimates and statuses as the reference."""
+    ref = step(params.sample_time).head(800)
+    backend = CompiledBackend(compiled)
+    tried = {"clean": 0}
+    clean_sample = fast.FastController._clean_sample
+
+    def counted(self, *args):
+        out = clean_sample(self, *args)
+        tried["clean"] += out is not None
+        return out
+    monkeypatch.setattr(fast.FastController, "_clean_sample", counted)
+    runs = [simulate(ref, params, backend, SimOptions(controller=c, noise_scale=4.0, seed=3))
+            for c in ("python-reference", "python")]
+    assert tried["clean"] >= 0.9 * len(ref.t)
+    for name in ("xi_hat", "F", "status"):
+        a, b = getattr(runs[0], name), getattr(runs[1], name)
+        assert np.all(np.abs(b - a) <= 1e-12 * np.maximum(1.0, np.abs(a))), name

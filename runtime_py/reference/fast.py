@@ -41,8 +41,7 @@ from modelgen.model import EFF, NB, ND, NEF, NY
 from modelgen.fast_sample import LAW_SETTINGS, UPDATE_SETTINGS
 
 from runtime_py.contracts import (
-    DRIFT_CLIP, DRIFT_H, DRIFT_K, DRIFT_MIN_REDUNDANCY, EFFECTIVENESS_SURPRISE_CYCLES,
-    EFFECTIVENESS_SURPRISE_NIS, EFFECTIVENESS_SURPRISE_RATIO, LEG_EFFECTIVENESS_MAX,
+    DRIFT_CLIP, DRIFT_H, DRIFT_K, DRIFT_MIN_REDUNDANCY, LEG_EFFECTIVENESS_MAX,
     LEG_EFFECTIVENESS_MIN, WARN_ESTIMATE_LOST, ERR_ILL_CONDITIONED,
     WARN_MEASUREMENT_NONFINITE, WARN_MEASUREMENT_RANGE, ERR_NUMERIC, WARN_UNOBSERVABLE,
     LEG_LENGTH_MARGIN, LEG_WEAK_EFFECTIVENESS, MAX_BODY_RATE, MAX_JACOBIAN_CONDITION,
@@ -559,18 +558,6 @@ class FastController(PythonController):
                     and not ANY(self.gyro_gated) and self.weak_hold == 0
                     and np.array_equal(self.P, self.P.T))
 
-    def _surprised(self, nis: float) -> bool:
-        """Whether :meth:`_restart_surprised_effectiveness` would restart e's
-        covariance in this cycle (its test, without its bookkeeping)."""
-        h = self.surprise_nis[-(EFFECTIVENESS_SURPRISE_CYCLES - 1):] + [nis]
-        if len(h) < EFFECTIVENESS_SURPRISE_CYCLES:
-            return False
-        total = 0.0
-        for v in h:
-            total += v
-        limit = max(EFFECTIVENESS_SURPRISE_NIS, EFFECTIVENESS_SURPRISE_RATIO * self.nis_mean)
-        return total > limit * EFFECTIVENESS_SURPRISE_CYCLES
-
     def _clean_sample(self, y, q_des, qd_des, qdd_des):
         """One sample in three generated calls (``fast_predict``,
         ``fast_update``, ``fast_law``): (OK, forces) if it was clean, its
@@ -607,8 +594,6 @@ class FastController(PythonController):
         if clean[0] != 1.0:
             return None
         nis = float(nis[0])
-        if self.tuning.disturbance and self._surprised(nis):
-            return None                    # e's covariance restarts: step by step
         k = self.sample
         self.sample = k + 1
         self.x[:] = x_next
@@ -623,7 +608,10 @@ class FastController(PythonController):
         self._clean_accepted += 1        # every channel accepted: counters() adds them
         self._innovation = (nis, NY)
         if self.tuning.disturbance:
-            self._restart_surprised_effectiveness(nis, self.P)   # its bookkeeping alone
+            # the reference's order restarts e's covariance (if the NIS surprises)
+            # before the health check: the check on P_next holds for it too (its
+            # e block uncorrelated, its diagonal positive: still positive definite)
+            self._restart_surprised_effectiveness(nis, self.P)
         self.hold = np.array(q_des, dtype=float)
         self.forces[:], self.accel[:] = forces, accel
         self.conditions = 0
