@@ -295,7 +295,7 @@ int stewart_fast_law_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_i
 #define stewart_fast_law_SZ_ARG 4
 #define stewart_fast_law_SZ_RES 4
 #define stewart_fast_law_SZ_IW 0
-#define stewart_fast_law_SZ_W 367
+#define stewart_fast_law_SZ_W 366
 int stewart_driven_dynamics(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
 int stewart_driven_dynamics_checkout(void);
 void stewart_driven_dynamics_release(int mem);

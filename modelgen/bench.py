@@ -75,8 +75,8 @@ def sample_inputs(model, params: Params) -> dict[str, list[np.ndarray]]:
                             np.zeros((9, 2)), [-0.5, 0.1, 1.5, 5.0, 12.0, 0.01, 1.0, NE, 0.0]],
             "fast_law": [ekf[0], np.column_stack([q, qd, u, np.full(6, 10.0), np.full(6, 100.0)]),
                          lqr_gain(params),
-                         [params.min_force, params.max_force, 0.0, 10.0, 0.0, 10.0, 1.0, 1e6,
-                          1.0, 0.0, -0.9, 1.0]]}
+                         [params.min_force, params.max_force, 0.0, 0.0, 10.0, 0.0, 10.0, 1.0,
+                          1e6, 1.0, 0.0, -0.9, 1.0]]}
 
 
 #: the generated C files: the controller's functions, the fast estimator's, the others

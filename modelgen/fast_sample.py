@@ -50,7 +50,8 @@ UPDATE_SETTINGS = ("leg_weak", "stuck_evidence", "drift_k", "drift_clip", "drift
 UPDATE_CHECKS = ("screened", "not_stuck", "accepted", "no_drift_alarm", "parity_posed",
                  "finite", "covariance_pd", "not_weak")
 #: ``fast_law``'s settings vector, in order
-LAW_SETTINGS = ("force_min", "force_max", "leg_room_min", "leg_room_max", "workspace_min",
+LAW_SETTINGS = ("force_min", "force_max", "force_margin", "leg_room_min", "leg_room_max",
+                "workspace_min",
                 "workspace_max", "max_tilt", "max_condition", "feedforward", "paper",
                 "effectiveness_min", "effectiveness_max")
 #: the checks a clean sample passes in ``fast_law``
@@ -60,6 +61,9 @@ LAW_CHECKS = ("in_workspace", "reference_valid", "well_conditioned", "forces_in_
 PIVOT_MARGIN = 1e-9
 #: a clean sample's condition number is below (1 - this) times the limit
 CONDITION_MARGIN = 1e-9
+#: a clean sample's forces are inside their limits by this share of the range
+#: (the caller's ``force_margin`` setting; 0 without limits)
+FORCE_MARGIN = 1e-12
 
 
 def _all(flags) -> cs.SX:
@@ -201,6 +205,44 @@ def update_interface(ne: int, ny: int) -> tuple[tuple, tuple]:
     return inputs, outputs
 
 
+def _stuck_test(y, screened, stuck, evidence):
+    """channel_health.ChannelHealth.update with no channel isolated: (the
+    next last reading, have_last and repeats (ny, 3), whether a channel's
+    readings were equal for its window); ``stuck`` (ny, 5) as fast_update's."""
+    ny = y.numel()
+    last, have, reps, windows, sig = (stuck[:, j] for j in range(5))
+    seen = [cs.logic_and(screened[i], have[i] > 0) for i in range(ny)]
+    fresh = _any([cs.logic_and(seen[i], cs.fabs(y[i] - last[i]) >= evidence * sig[i])
+                  for i in range(ny)])
+    stuck_next = cs.SX(ny, 3)
+    flagged = []
+    for i in range(ny):
+        repeat = cs.logic_and(seen[i], y[i] == last[i])
+        stuck_next[i, 0] = cs.if_else(screened[i], y[i], last[i])
+        stuck_next[i, 1] = cs.logic_or(have[i] > 0, screened[i])
+        tested = cs.logic_and(fresh, cs.logic_and(screened[i], windows[i] > 0))
+        rep = cs.if_else(tested, cs.if_else(repeat, reps[i] + 1, 0), reps[i])
+        stuck_next[i, 2] = rep
+        flagged.append(cs.logic_and(tested, rep + 1 >= windows[i]))
+    return stuck_next, _any(flagged)
+
+
+def _drift_cusum(z, kept, cusum, s):
+    """channel_health.DriftTest.update with no channel out for drift: (the
+    next sums (9, 2), whether one passed its threshold) for the parity
+    residuals z (NaN: none) of the kept channels; ``s`` the settings."""
+    cusum_next = cs.SX(9, 2)
+    alarm = []
+    for i in range(9):
+        active = cs.logic_and(kept[i] > 0.5, cs.fabs(z[i]) < cs.inf)
+        zc = cs.fmin(cs.fmax(cs.if_else(active, z[i], 0), -s["drift_clip"]), s["drift_clip"])
+        high = cs.if_else(active, cs.fmax(0, cusum[i, 0] + zc - s["drift_k"]), cusum[i, 0])
+        low = cs.if_else(active, cs.fmax(0, cusum[i, 1] - zc - s["drift_k"]), cusum[i, 1])
+        cusum_next[i, 0], cusum_next[i, 1] = high, low
+        alarm.append(cs.logic_and(active, cs.fmax(high, low) > s["drift_h"]))
+    return cusum_next, _any(alarm)
+
+
 def fast_update_function(name: str, rows, gains: dict, drift_parity: cs.Function,
                          covariance_prediction, angle_channels, effectiveness: slice) -> cs.Function:
     """``fast_update`` from the EKF's pieces: ``rows`` the non-zero columns of
@@ -218,22 +260,8 @@ def fast_update_function(name: str, rows, gains: dict, drift_parity: cs.Function
     # the screening: in bounds is finite and plausible (NaN fails a bound)
     screened = [cs.logic_and(y[i] >= lo[i], y[i] <= hi[i]) for i in range(ny)]
     checks["screened"] = _all(screened)
-    # the stuck test (channel_health.ChannelHealth.update, no channel isolated)
-    last, have, reps, windows, sig = (ins["stuck"][:, j] for j in range(5))
-    seen = [cs.logic_and(screened[i], have[i] > 0) for i in range(ny)]
-    fresh = _any([cs.logic_and(seen[i], cs.fabs(y[i] - last[i]) >= s["stuck_evidence"] * sig[i])
-                  for i in range(ny)])
-    stuck_next = cs.SX(ny, 3)
-    flagged = []
-    for i in range(ny):
-        repeat = cs.logic_and(seen[i], y[i] == last[i])
-        stuck_next[i, 0] = cs.if_else(screened[i], y[i], last[i])
-        stuck_next[i, 1] = cs.logic_or(have[i] > 0, screened[i])
-        tested = cs.logic_and(fresh, cs.logic_and(screened[i], windows[i] > 0))
-        rep = cs.if_else(tested, cs.if_else(repeat, reps[i] + 1, 0), reps[i])
-        stuck_next[i, 2] = rep
-        flagged.append(cs.logic_and(tested, rep + 1 >= windows[i]))
-    checks["not_stuck"] = cs.logic_not(_any(flagged))
+    stuck_next, flagged = _stuck_test(y, screened, ins["stuck"], s["stuck_evidence"])
+    checks["not_stuck"] = cs.logic_not(flagged)
 
     # the EKF cycle: ekf_step_sparse's (dropped channels as zeros, unused)
     use = [cs.if_else(v, 1, 0) for v in screened]
@@ -270,19 +298,9 @@ def fast_update_function(name: str, rows, gains: dict, drift_parity: cs.Function
     kept = cs.vertcat(*accepted[:9])
     z, posed = drift_parity(nu0[:9], H[:9, :NQ], ins["r"][:9], kept, cs.DM.zeros(9),
                             s["drift_min_redundancy"])
-    cusum_next = cs.SX(9, 2)
-    alarm = []
-    for i in range(9):
-        active = cs.logic_and(kept[i] > 0.5, cs.fabs(z[i]) < cs.inf)
-        zc = cs.fmin(cs.fmax(cs.if_else(active, z[i], 0), -s["drift_clip"]), s["drift_clip"])
-        high = cs.if_else(active, cs.fmax(0, ins["cusum"][i, 0] + zc - s["drift_k"]),
-                          ins["cusum"][i, 0])
-        low = cs.if_else(active, cs.fmax(0, ins["cusum"][i, 1] - zc - s["drift_k"]),
-                         ins["cusum"][i, 1])
-        cusum_next[i, 0], cusum_next[i, 1] = high, low
-        alarm.append(cs.logic_and(active, cs.fmax(high, low) > s["drift_h"]))
+    cusum_next, alarm = _drift_cusum(z, kept, ins["cusum"], s)
     enabled = s["drift_enabled"] > 0
-    checks["no_drift_alarm"] = cs.logic_or(cs.logic_not(enabled), cs.logic_not(_any(alarm)))
+    checks["no_drift_alarm"] = cs.logic_or(cs.logic_not(enabled), cs.logic_not(alarm))
     checks["parity_posed"] = cs.logic_or(cs.logic_not(enabled), posed > 0.5)
     cusum_next = cs.if_else(enabled, cusum_next, ins["cusum"])
 
@@ -345,12 +363,11 @@ def fast_law_function(name: str, leg_lengths: cs.Function, leg_jacobian: cs.Func
     k = 1 + cs.fmin(cs.fmax(x[effectiveness], s["effectiveness_min"]), s["effectiveness_max"])
     forces = F / k
     accel = cs.if_else(s["paper"] > 0, u, u_applied)
-    # strictly inside the limits: a command at a limit is the reference's to
-    # decide (its saturation path)
-    span = s["force_max"] - s["force_min"]
+    # inside the limits by force_margin: a command at a limit is the
+    # reference's to decide (its saturation path)
     checks["forces_in_limits"] = _all(
-        [cs.logic_and(forces[i] > s["force_min"] + 1e-12 * span,
-                      forces[i] < s["force_max"] - 1e-12 * span) for i in range(NQ)])
+        [cs.logic_and(forces[i] > s["force_min"] + s["force_margin"],
+                      forces[i] < s["force_max"] - s["force_margin"]) for i in range(NQ)])
     checks["law_finite"] = cs.logic_and(_finite(forces), _finite(accel))
     verdicts = [checks[c] for c in LAW_CHECKS]
     return cs.Function(name, [x, ref, K, settings],

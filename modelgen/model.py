@@ -264,14 +264,13 @@ def build_model(params: Params) -> Model:
                    dense_solve=gen_solve, rk4_substep=rk4, rk4_substep_driven=rk4d,
                    fk_newton_iteration=newton, ekf_channel_update=channel)
     drift_parity = parity_residuals_function(PREFIX + "drift_parity")
-    fast = dict(
-        fast_predict=fast_predict_function(PREFIX + "fast_predict", ekf_rows, ND),
-        fast_update=fast_update_function(PREFIX + "fast_update", rows, gains, drift_parity,
-                                         covariance_prediction, ANGLE_CHANNELS,
-                                         slice(EFF, EFF + NEF)),
-        fast_law=fast_law_function(PREFIX + "fast_law", meas["leg_lengths"],
-                                   meas["leg_jacobian"], fl_lqr_control, NE,
-                                   slice(EFF, EFF + NEF), slice(NX, NX + ND)))
+    e_slice = slice(EFF, EFF + NEF)
+    fast = dict(fast_predict=fast_predict_function(PREFIX + "fast_predict", ekf_rows, ND),
+                fast_update=fast_update_function(PREFIX + "fast_update", rows, gains, drift_parity,
+                                                 covariance_prediction, ANGLE_CHANNELS, e_slice),
+                fast_law=fast_law_function(PREFIX + "fast_law", meas["leg_lengths"],
+                                           meas["leg_jacobian"], fl_lqr_control, NE, e_slice,
+                                           slice(NX, NX + ND)))
     return Model(params=p, **meas, **dyn, fk_newton=fk_newton, plant_step=plant_step,
                  ekf_step=ekf_step, ekf_step_sparse=ekf_step_sparse, drift_parity=drift_parity,
                  fl_lqr_control=fl_lqr_control, **fast, **driven,
@@ -499,10 +498,9 @@ def _forward_kinematics(p: Params, meas: dict, gen_solve) -> tuple[cs.Function, 
 
 def _ekf_step(measurement: cs.Function) -> tuple:
     """One EKF cycle (Algorithm 1): its channel kernel
-    (:func:`channel_update_function`), ``ekf_step`` and ``ekf_step_sparse``,
-    and the pieces the fast sample reuses (:mod:`modelgen.fast_sample`): the
-    measurement model with its Jacobian, the rows' non-zero columns and the
-    gain kernel of each pattern;
+    (:func:`channel_update_function`), ``ekf_step``, ``ekf_step_sparse`` and
+    what :mod:`modelgen.fast_sample` reuses (the measurement model with its
+    Jacobian, the rows' non-zero columns, each pattern's gain kernel);
     the same cycle with kernels that skip the structural zeros of each
     channel's Jacobian row (a gain kernel per pattern of non-zero columns and
     one downdate: the same sums in the same order, so the same numbers)."""

@@ -84,7 +84,8 @@ def test_compiled_equals_symbolic(compiled, model, params, rng):
         cases["fast_law"] = [x_est, np.column_stack([q, qd, u, np.full(6, 10.0),
                                                      np.full(6, 100.0)]),
                              rng.normal(size=(6, 12)),
-                             [-100.0, 100.0, 0.2, 0.6, 0.1, 0.7, 0.5, 1e6, 1.0, 0.0, -0.9, 1.0]]
+                             [-100.0, 100.0, 1e-10, 0.2, 0.6, 0.1, 0.7, 0.5, 1e6, 1.0, 0.0,
+                              -0.9, 1.0]]
         assert set(cases) == set(model.GENERATED)
         for name, args in cases.items():
             sym = getattr(model, name)(*args)

@@ -24,7 +24,7 @@ from runtime_py.reference import fast
 from runtime_py.sim.backends import CompiledBackend
 from runtime_py.sim.loop import simulate
 from runtime_py.sim.options import SimOptions
-from runtime_py.sim.scenarios import step
+from runtime_py.sim.scenarios import dancing, step
 
 import casadi as cs
 
@@ -282,3 +282,30 @@ def test_sensors_noisier_than_configured_give_the_references_run(params, compile
     for name in ("xi_hat", "F", "status"):
         a, b = getattr(runs[0], name), getattr(runs[1], name)
         assert np.all(np.abs(b - a) <= 1e-12 * np.maximum(1.0, np.abs(a))), name
+
+
+def test_two_controllers_in_one_process_keep_their_own_state(params, compiled, monkeypatch):
+    """Each controller binds its state and keeps its constants in buffers of
+    its own (CompiledFunction.clone): two controllers stepped in turn, one
+    without feed-forward and force limits, give what each gives alone (a
+    shared buffer would have the first read the second's estimate and
+    settings); both take the fast path."""
+    backend = CompiledBackend(compiled)
+    logs = [simulate(ref.head(300), params, backend, SimOptions(controller="python-reference"))
+            for ref in (step(params.sample_time), dancing())]
+
+    def run(ctl, log, k):
+        return ctl.step(log.y[k], log.q_des[k], log.qd_des[k], log.qdd_des[k])[1].copy()
+    options = ({}, {"feedforward": False, "saturate": False})
+    alone = []
+    for log, opt in zip(logs, options):
+        ctl = fast.FastController(backend, **opt)
+        alone.append([run(ctl, log, k) for k in range(300)])
+    pair = [fast.FastController(backend, **opt) for opt in options]
+    clean_sample, seen = fast.FastController._clean_sample, []
+    monkeypatch.setattr(fast.FastController, "_clean_sample",
+                        lambda self, *a: seen.append(self) or clean_sample(self, *a))
+    for k in range(300):
+        for i in (0, 1):
+            assert np.array_equal(run(pair[i], logs[i], k), alone[i][k]), (i, k)
+    assert seen.count(pair[0]) > 250 and seen.count(pair[1]) > 250

@@ -197,6 +197,7 @@ class CompiledFunction:
     """
 
     def __init__(self, lib: ctypes.CDLL, entry: dict):
+        self._lib, self._entry = lib, entry
         self.name = entry["name"]
         self.c_name = entry["c_name"]
         self.inputs = [(io["name"], tuple(io["shape"])) for io in entry["inputs"]]
@@ -227,6 +228,12 @@ class CompiledFunction:
             self._res[i] = b.ctypes.data_as(dptr)
         self._iw = (ctypes.c_int * max(sz_iw, 1))()
         self._w = (ctypes.c_double * max(sz_w, 1))()
+
+    def clone(self) -> "CompiledFunction":
+        """The same C function with buffers of its own: for a caller that binds
+        inputs or keeps constants in them (another caller's calls then never
+        see them)."""
+        return CompiledFunction(self._lib, self._entry)
 
     def bind_input(self, i: int, array: np.ndarray) -> None:
         """Read input ``i`` straight from ``array`` (float64, C-contiguous, of the

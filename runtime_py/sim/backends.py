@@ -42,6 +42,9 @@ class _CasadiFunction:
         self.in_buf = [np.zeros(r * c) for r, c in self.shapes_in]
         self.out_buf = [np.zeros(r * c) for r, c in self.shapes_out]
 
+    def clone(self):
+        return _CasadiFunction(self.f)
+
     def bind_input(self, i, array):
         self.in_buf[i] = array
 
